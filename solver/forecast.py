@@ -1,0 +1,101 @@
+"""Inflow forecasts: expectation and standard deviation per step and inflow point.
+
+A forecast is a table over control steps k = 0..T-1 of a fixed grid (step ``dt``, starting at
+``t0`` seconds after the simulation start). ``mean[k, i]`` is the expected mean flow (m3/s) of
+inflow ``names[i]`` during step k, i.e. over [t0 + k dt, t0 + (k+1) dt).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+
+@dataclass(frozen=True)
+class ForecastWindow:
+    """What a controller sees at one step: the next N steps of expectation and deviation."""
+
+    mean: np.ndarray  # (N, n_inflows), m3/s
+    std: np.ndarray  # (N, n_inflows), m3/s
+
+    @property
+    def horizon(self) -> int:
+        return int(self.mean.shape[0])
+
+
+@dataclass(frozen=True)
+class InflowForecast:
+    names: tuple[str, ...]
+    mean: np.ndarray  # (T, n)
+    std: np.ndarray  # (T, n)
+    dt: float = 300.0
+    t0: float = 0.0  # seconds after the simulation start of row 0
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        mean = np.asarray(self.mean, dtype=float)
+        std = np.asarray(self.std, dtype=float)
+        if mean.ndim != 2 or mean.shape[1] != len(self.names):
+            raise ValueError(f"mean must have shape (steps, {len(self.names)}), got {mean.shape}")
+        if std.shape != mean.shape:
+            raise ValueError(f"std shape {std.shape} differs from mean shape {mean.shape}")
+        if not (np.isfinite(mean).all() and np.isfinite(std).all()):
+            raise ValueError("forecast contains NaN or infinite values")
+        if (std < 0).any():
+            raise ValueError("standard deviations must be >= 0")
+        object.__setattr__(self, "mean", mean)
+        object.__setattr__(self, "std", std)
+
+    @property
+    def steps(self) -> int:
+        return int(self.mean.shape[0])
+
+    def window(self, k: int, horizon: int) -> ForecastWindow:
+        """Rows k..k+horizon-1; past the end the last row is repeated (persistence)."""
+        idx = np.clip(np.arange(k, k + horizon), 0, self.steps - 1)
+        return ForecastWindow(self.mean[idx], self.std[idx])
+
+    def step_at(self, t: float) -> int:
+        """The row whose interval contains time ``t`` (s after simulation start)."""
+        return int(np.floor((t - self.t0) / self.dt + 1e-9))
+
+
+def synthetic(
+    actual: InflowForecast,
+    *,
+    scale: float = 1.0,
+    offset: float = 0.0,
+    bound: float = 0.5,
+    seed: int | None = None,
+) -> InflowForecast:
+    """The paper's forecast model built from the actual inflow (a perfect forecast).
+
+    E = scale * actual + offset (eqs. 52, 53); sigma = bound * actual / 3, so the 3-sigma upper
+    bound of the truncated normal is actual * (1 + bound) when unbiased (eq. 51).
+    With ``seed`` set, the expectation is replaced by one seeded draw from the normal
+    distribution truncated to [0, E + 3 sigma].
+    """
+    if bound < 0:
+        raise ValueError("bound must be >= 0")
+    if scale < 0:
+        raise ValueError("scale must be >= 0")
+    a = np.maximum(actual.mean, 0.0)
+    mean = scale * a + offset
+    mean = np.maximum(mean, 0.0)
+    std = bound * a / 3.0
+    if seed is not None:
+        mean = draw_truncated(mean, std, np.random.default_rng(seed))
+    meta = dict(actual.meta, scale=scale, offset=offset, bound=bound, seed=seed)
+    return InflowForecast(actual.names, mean, std, actual.dt, actual.t0, meta)
+
+
+def draw_truncated(mean: np.ndarray, std: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One draw per element from N(mean, std) truncated to [0, mean + 3 std]."""
+    out = mean.copy()
+    pos = std > 0
+    m, s = mean[pos], std[pos]
+    lo = (0.0 - m) / s
+    out[pos] = stats.truncnorm.rvs(lo, 3.0, loc=m, scale=s, random_state=rng)
+    return out
