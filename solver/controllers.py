@@ -109,7 +109,11 @@ CONTROLLERS = ("static", "bc", "efd", "mpc", "ccmpc")
 
 
 def make_controller(name: str, network: Network, **options) -> Controller:
-    """Build a controller by name: static, bc, efd, mpc, ccmpc."""
+    """Build a controller by name: static, bc, efd, mpc, ccmpc.
+
+    ``options`` (horizon, gamma, solver, ...) configure the MPC controllers; the rule-based
+    ones take none and ignore them.
+    """
     if name == "static":
         return StaticController(network)
     if name == "bc":
