@@ -97,7 +97,9 @@ class EFDController:
         settings = {tk.orifice.name: self.base[tk.orifice.name] for tk in tanks}
         depth = np.array([volumes[i] / tk.area for i, tk in zip(self.idx, tanks, strict=True)])
         if (depth > self.trigger).any():
-            fill = np.array([volumes[i] / tk.max_volume for i, tk in zip(self.idx, tanks, strict=True)])
+            fill = np.array(
+                [volumes[i] / tk.max_volume for i, tk in zip(self.idx, tanks, strict=True)]
+            )
             full, empty = int(np.argmax(fill)), int(np.argmin(fill))
             settings[tanks[full].orifice.name] = 1.0
             if empty != full:

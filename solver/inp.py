@@ -63,9 +63,11 @@ def find_events(
     ``pattern`` like ``"{event}raingage{index}"``; gauge ``RG<index>`` reads series ``index``.
     """
     regex = re.compile(
-        "^" + re.escape(pattern).replace(r"\{event\}", "(?P<event>.+?)").replace(
-            r"\{index\}", r"(?P<index>\d+)"
-        ) + "$"
+        "^"
+        + re.escape(pattern)
+        .replace(r"\{event\}", "(?P<event>.+?)")
+        .replace(r"\{index\}", r"(?P<index>\d+)")
+        + "$"
     )
     spans: dict[str, dict[str, list[datetime]]] = defaultdict(dict)
     for row in sections.get("TIMESERIES", []):
