@@ -297,11 +297,11 @@ class MPCProblem:
             s_w = np.where([not t.controlled for t in tanks], w.slack * dt, w.slack)
             q[a:b] = np.tile(s_w, N)
         # Weight scaling: the cost spans 1e-2 (roughness) to ~1e8 (early overflow); the solvers
-        # see it divided by ``cost_scale`` (objective values are reported unscaled).
-        # The default divides by the largest overflow weight: early overflow then costs
-        # O(dt N) ~ 1e3-1e4 and the WWTP and roughness terms O(1e-5), a range interior-point
-        # solvers resolve to a relative objective error far below 1e-4 (see bench/solvers.py).
-        self.cost_scale = float(self._cost_scale_opt or W.max())
+        # see it divided by ``cost_scale`` (objective values are reported unscaled). The default,
+        # 1/100 of the largest overflow weight, was the most accurate for PIQP among 1e0..1e4
+        # (bench/solvers.py); larger divisors push the WWTP and roughness terms below its
+        # tolerances in dry weather.
+        self.cost_scale = float(self._cost_scale_opt or W.max() / 100.0)
         self.q0 = q
         self._R = R
         self._P_scaled = sp.csc_matrix(self.P / self.cost_scale)

@@ -56,7 +56,7 @@ def solve_reference(
     chance: bool = False,
     gamma: float = 0.9,
     solver: str = "PIQP",
-    tol: float = 1e-9,
+    tol: float = 1e-11,
 ) -> ReferenceSolution:
     net = model.network
     dt = model.dt

@@ -1,0 +1,144 @@
+"""The MPC / CC-MPC QP: constraints hold at the optimum, and the fast path equals the CVXPY
+reference formulation on many states and forecasts."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from solver.chance import truncated_quantile
+from solver.forecast import ForecastWindow
+from solver.model import build_model
+from solver.mpc import MPCController, MPCProblem
+from solver.network import load_network
+from solver.reference import solve_reference
+
+TOL_REF = 1e-4  # fast path vs the CVXPY formulation (solved by PIQP through CVXPY)
+TOL_TIGHT = 1e-6  # fast path vs Clarabel at 1e-10 on the unscaled cost (the tight reference)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return build_model(load_network("astlingen"))
+
+
+def cases(model, n: int, seed: int):
+    """Seeded states and forecasts from dry weather to heavy rain."""
+    rng = np.random.default_rng(seed)
+    vmax = np.array([t.max_volume for t in model.network.tanks])
+    for i in range(n):
+        x0 = np.zeros(model.nx)
+        x0[: model.nt] = rng.uniform(0, 1, model.nt) * vmax
+        x0[model.nt :] = rng.uniform(0, 0.3, model.nx - model.nt)
+        level = [0.02, 0.2, 0.6, 1.5][i % 4]
+        yield x0, np.abs(rng.normal(level, level, (12, model.nw))), rng.uniform(0, 0.1, model.nu)
+
+
+def rel(a: float, b: float) -> float:
+    return abs(a - b) / max(1.0, abs(b))
+
+
+def check_plan_constraints(problem: MPCProblem, plan, x0, w_mean, chance: bool) -> None:
+    net = problem.model.network
+    dt = problem.model.dt
+    V = plan.x[:, : problem.nt]
+    Vprev = np.vstack([x0[None, : problem.nt], V[:-1]])
+    vmax = np.array([t.max_volume for t in net.tanks])
+    tol = 1e-5 * dt
+    assert (V >= -tol).all() and (V <= vmax + tol).all()  # (4), (12), (17), (25), (27)
+    assert (plan.qw >= -1e-7).all()
+    umax = np.array([t.max_flow for t in net.controlled])
+    beta = np.array([t.beta for t in net.controlled])
+    ci = [net.tank_index[t.name] for t in net.controlled]
+    assert (plan.u >= -1e-7).all() and (plan.u <= umax + 1e-7).all()  # (18), (28)
+    Q = problem.Q
+    if not chance:
+        assert (plan.u <= beta * Vprev[:, ci] + 1e-6).all()  # (19)
+        return
+    sig = plan.std
+    sig_prev = np.vstack([np.zeros((1, problem.nt)), sig[:-1]])
+    pre = V + dt * plan.qw
+    assert (pre <= vmax - sig * Q + plan.c + tol).all()  # (11), (26)
+    assert (plan.u <= beta * Vprev[:, ci] - beta * sig_prev[:, ci] * Q + plan.s[:, ci] + 1e-6).all()
+    pi = [i for i, t in enumerate(net.tanks) if not t.controlled]
+    assert (V[:, pi] >= sig[:, pi] * Q - plan.s[:, pi] - tol).all()  # (10)
+    assert (plan.s[:, pi] <= sig[:, pi] * Q + tol).all()  # (13)
+    assert (plan.s[:, ci] <= beta * sig_prev[:, ci] * Q + 1e-6).all()  # (30)
+    assert (plan.c >= -tol).all() and (plan.s >= -1e-6).all()
+
+
+@pytest.mark.parametrize("chance", [False, True], ids=["mpc", "ccmpc"])
+def test_fast_path_equals_reference_and_constraints_hold(model, chance):
+    problem = MPCProblem(model, 12, chance=chance, gamma=0.9, solver="piqp")
+    tight = MPCProblem(model, 12, chance=chance, solver="clarabel", cost_scale=1.0, eps=1e-10)
+    errors, tight_errors = [], []
+    for x0, w, u_prev in cases(model, 16, seed=7 + chance):
+        std = 0.5 * w / 3
+        plan = problem.solve(x0, w, std, None, u_prev)
+        assert plan.ok, plan.status
+        check_plan_constraints(problem, plan, x0, w, chance)
+        qp, _ = problem.data(x0, w, std, None, u_prev)
+        assert qp.violation(plan.z) < 1e-6
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ref = solve_reference(model, x0, w, std, None, u_prev, chance=chance, gamma=0.9)
+        assert ref.status == "optimal"
+        errors.append(rel(plan.objective, ref.objective))
+        # the fast path never ends above the reference formulation's optimum (minimization)
+        assert plan.objective <= ref.objective + 1e-6 * max(1.0, abs(ref.objective))
+        np.testing.assert_allclose(plan.std, ref.std, rtol=1e-9, atol=1e-9)
+        best = tight.solve(x0, w, std, None, u_prev)
+        assert best.ok
+        tight_errors.append(rel(plan.objective, best.objective))
+    assert max(errors) < TOL_REF, errors
+    assert max(tight_errors) < TOL_TIGHT, tight_errors
+
+
+def test_vectors_only_change_between_solves(model):
+    """Re-solving the built problem gives what a freshly built one gives."""
+    problem = MPCProblem(model, 12, chance=True)
+    data = list(cases(model, 4, seed=11))
+    first = [problem.solve(x0, w, 0.5 * w / 3, None, up).objective for x0, w, up in data]
+    for (x0, w, up), obj in zip(data, first, strict=True):
+        fresh = MPCProblem(model, 12, chance=True).solve(x0, w, 0.5 * w / 3, None, up)
+        assert rel(fresh.objective, obj) < 1e-7
+
+
+def test_more_confidence_keeps_more_room_in_the_tanks(model):
+    """A larger gamma tightens the upper tank limit: the planned volumes do not grow."""
+    x0 = np.zeros(model.nx)
+    x0[: model.nt] = [400, 600, 1500, 300, 250, 350]
+    w = np.full((12, model.nw), 0.3)
+    totals = []
+    for gamma in (0.6, 0.9, 1.0):
+        p = MPCProblem(model, 12, chance=True, gamma=gamma)
+        plan = p.solve(x0, w, 0.5 * w / 3, None, np.zeros(model.nu))
+        assert plan.ok
+        assert p.Q == pytest.approx(truncated_quantile(gamma))
+        totals.append(plan.x[:, 1 : model.nt].sum())  # controlled and T5 upstream volumes
+    assert totals[0] >= totals[1] - 1e-3 >= totals[2] - 2e-3
+
+
+def test_controller_turns_the_plan_into_settings(model):
+    net = model.network
+    ctl = MPCController(net, chance=True, horizon=12)
+    vols = np.array([300.0, 800.0, 2000.0, 400.0, 250.0, 500.0])
+    w = ForecastWindow(np.full((12, 6), 0.2), np.full((12, 6), 0.2 / 6))
+    act = ctl.act(vols, 0.0, w)
+    assert act.solved and act.status == "ok"
+    assert set(act.settings) == {"V2", "V3", "V4", "V6"}
+    for t in net.controlled:
+        s = act.settings[t.orifice.name]
+        assert 0.0 <= s <= 1.0
+        q = act.planned_flow[t.orifice.name]
+        depth = vols[net.tank_index[t.name]] / t.area
+        assert t.orifice.flow(s, depth) == pytest.approx(
+            min(q, t.orifice.flow(1.0, depth)), rel=1e-6
+        )
+
+
+def test_horizon_must_be_positive(model):
+    with pytest.raises(ValueError, match="horizon"):
+        MPCProblem(model, 0)
