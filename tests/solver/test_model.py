@@ -132,7 +132,7 @@ def test_variance_matches_monte_carlo(model):
 def test_step_recursion_drops_only_t1_covariance(model, net):
     """Eqs. (8)/(23) step by step equal the exact variance except for T1 (fed by T5)."""
     rng = np.random.default_rng(1)
-    N, nt = 10, model.nt
+    N = 10
     var_w = rng.uniform(0.001, 0.01, (N, model.nw))
     exact = predict_std(stacked(model, N), np.zeros(model.nx), var_w.reshape(-1)).reshape(N, -1)
     var = np.zeros(model.nx)
