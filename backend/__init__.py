@@ -1,0 +1,1 @@
+"""The service layer: the ``ccmpc`` command line (and, later, the REST service)."""

@@ -1,0 +1,306 @@
+"""The ``ccmpc`` command: closed-loop simulations, the paper's sweeps, the shipped events.
+
+Bad input (unknown event or controller, gamma outside (0, 1], negative bound, horizon < 1,
+unknown family) ends with one ``Error:`` line naming the option, exit code 2, and nothing
+written. The rules live in :meth:`solver.simulation.RunParams.validate`; this module only maps
+the field it names to the option.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import re
+import sys
+import tempfile
+from collections.abc import Iterator
+from dataclasses import fields
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from tqdm import tqdm
+
+from solver.network import Network, NetworkError, load_network
+from solver.report import Report, Scenario, build_report, controller_label
+from solver.simulation import RunParams, SimulationResult, run
+from solver.sweep import FamilyResult, distinct, families, run_families
+
+DEFAULTS = RunParams()
+FIELDS = tuple(f.name for f in fields(RunParams))
+
+app = typer.Typer(
+    name="ccmpc",
+    help="Chance-constrained MPC for the Astlingen benchmark, closed loop in SWMM.",
+    add_completion=False,
+    no_args_is_help=True,
+    rich_markup_mode=None,  # plain click errors: one "Error:" line, no wrapped panel
+    pretty_exceptions_enable=False,
+)
+
+
+class FamilyName(StrEnum):
+    gamma = "gamma"
+    bound = "bound"
+    scale = "scale"
+    offset = "offset"
+    paper = "paper"
+
+
+# --- validation ---------------------------------------------------------------------------------
+
+
+def _field_of(message: str) -> str | None:
+    """The RunParams field a validation message starts with (``"gamma must be ..."``)."""
+    m = re.match(r"\s*([a-z_]+)", message)
+    return m.group(1) if m and m.group(1) in FIELDS else None
+
+
+def _option(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def validated(ctx: typer.Context, params: RunParams) -> Network:
+    """Load the network and validate ``params``; a usage error (exit 2) naming the option."""
+    try:
+        network = load_network(params.network)
+    except NetworkError as exc:
+        raise typer.BadParameter(str(exc), ctx=ctx, param_hint=f"'{_option('network')}'") from None
+    try:
+        params.validate(network)
+    except ValueError as exc:
+        msg = str(exc)
+        name = _field_of(msg)
+        if name is not None:
+            msg = re.sub(rf"^\s*{name}:\s*", "", msg)  # the hint already names it
+        hint = f"'{_option(name)}'" if name is not None else None
+        raise typer.BadParameter(msg, ctx=ctx, param_hint=hint) from None
+    return network
+
+
+@contextlib.contextmanager
+def _workdir(path: Path | None) -> Iterator[Path]:
+    """``path`` (created), or a temporary directory removed afterwards."""
+    if path is not None:
+        path.mkdir(parents=True, exist_ok=True)
+        yield path
+        return
+    with tempfile.TemporaryDirectory(prefix="ccmpc-") as tmp:
+        yield Path(tmp)
+
+
+def _fail(message: str, code: int = 1) -> typer.Exit:
+    typer.echo(f"Error: {message}", err=True)
+    return typer.Exit(code)
+
+
+def _format_timings(t: dict[str, float]) -> str:
+    nan = float("nan")
+    return (
+        f"wall {t.get('wall_s', nan):.2f} s, solver {t.get('solver_s', nan):.2f} s, "
+        f"SWMM {t.get('swmm_s', nan):.2f} s, {int(t.get('steps', 0))} steps, "
+        f"{int(t.get('solves', 0))} solves"
+    )
+
+
+def _describe(p: RunParams) -> str:
+    text = f"{p.network} / {p.event} / {p.controller}"
+    if p.controller in ("mpc", "ccmpc"):
+        text += f", horizon {p.horizon}, scale {p.scale:g}, offset {p.offset:g}"
+    if p.controller == "ccmpc":
+        text += f", gamma {p.gamma:g}, bound {p.bound:g}"
+        if p.seed is not None:
+            text += f", seed {p.seed}"
+    return text
+
+
+# --- commands -----------------------------------------------------------------------------------
+
+EventOpt = Annotated[str, typer.Option(help="Rain event (see `ccmpc events`).")]
+HorizonOpt = Annotated[int, typer.Option(help="MPC prediction horizon, steps of 300 s.")]
+NetworkOpt = Annotated[str, typer.Option(help="Network description (shipped name or .toml).")]
+WorkdirOpt = Annotated[
+    Path | None,
+    typer.Option(help="Directory for SWMM copies and caches [default: a temporary directory]."),
+]
+
+
+@app.command()
+def simulate(
+    ctx: typer.Context,
+    event: EventOpt = DEFAULTS.event,
+    controller: Annotated[
+        str, typer.Option(help="static, bc, efd, mpc or ccmpc.")
+    ] = DEFAULTS.controller,
+    gamma: Annotated[float, typer.Option(help="CC-MPC confidence level, (0, 1].")] = DEFAULTS.gamma,
+    bound: Annotated[
+        float, typer.Option(help="Uncertainty bound p, >= 0 (sigma = p actual / 3).")
+    ] = (DEFAULTS.bound),
+    scale: Annotated[float, typer.Option(help="Scaled forecast bias a (E = a actual).")] = (
+        DEFAULTS.scale
+    ),
+    offset: Annotated[float, typer.Option(help="Offset forecast bias b, m3/s.")] = DEFAULTS.offset,
+    horizon: HorizonOpt = DEFAULTS.horizon,
+    seed: Annotated[
+        int | None, typer.Option(help="Draw the CC-MPC expectation with this seed.")
+    ] = DEFAULTS.seed,
+    network: NetworkOpt = DEFAULTS.network,
+    workdir: WorkdirOpt = None,
+    json_path: Annotated[
+        Path | None, typer.Option("--json", help="Write KPIs, parameters and timings here.")
+    ] = None,
+) -> None:
+    """Run one closed-loop simulation and print its CSO and WWTP tables."""
+    params = RunParams(
+        event=event,
+        controller=controller,
+        gamma=gamma,
+        bound=bound,
+        scale=scale,
+        offset=offset,
+        horizon=horizon,
+        seed=seed,
+        network=network,
+    )
+    validated(ctx, params)
+    typer.echo(f"Simulating {_describe(params)}", err=True)
+    with (
+        _workdir(workdir) as wd,
+        tqdm(total=100, unit="%", desc=params.event, disable=not sys.stderr.isatty()) as bar,
+    ):
+
+        def progress(done: float, total: float) -> None:
+            bar.n = round(100.0 * done / total) if total > 0 else 100
+            bar.refresh()
+
+        try:
+            result = run(params, wd, progress)
+        except Exception as exc:
+            raise _fail(f"simulation failed: {type(exc).__name__}: {exc}") from None
+    report = build_report(
+        [
+            Scenario(
+                controller_label(params.controller),
+                params.controller,
+                result.kpis,
+                params.to_dict(),
+                dict(result.timings),
+            )
+        ]
+    )
+    typer.echo(report.to_markdown())
+    typer.echo(f"Timings: {_format_timings(result.timings)}")
+    for w in result.warnings:
+        typer.echo(f"SWMM warning: {w}", err=True)
+    if json_path is not None:
+        try:
+            _write_json(json_path, _simulation_json(result))
+        except OSError as exc:
+            raise _fail(f"cannot write {json_path}: {exc}") from None
+        typer.echo(f"Wrote {json_path}", err=True)
+
+
+def _simulation_json(result: SimulationResult) -> dict[str, Any]:
+    """``params``, ``kpis``, ``timings`` (wall_s, solver_s, swmm_s, ...) and SWMM's warnings."""
+    return result.to_dict(traces=False)
+
+
+def _write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+@app.command()
+def sweep(
+    ctx: typer.Context,
+    family: Annotated[FamilyName, typer.Option(help="Experiment family of the paper.")],
+    event: EventOpt = DEFAULTS.event,
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Parallel worker processes [default: CPU count].")
+    ] = None,
+    horizon: HorizonOpt = DEFAULTS.horizon,
+    network: NetworkOpt = DEFAULTS.network,
+    out: Annotated[Path, typer.Option(help="Directory for <family>.md/.csv/.json.")] = Path(
+        "results"
+    ),
+    workdir: WorkdirOpt = None,
+) -> None:
+    """Run an experiment family (or all four: paper) and write its paper-style tables."""
+    base = RunParams(event=event, horizon=horizon, network=network)
+    validated(ctx, base)
+    fams = families(family.value, base)
+    runs = distinct([p for f in fams for p in f.params])
+    typer.echo(f"Sweep {family.value} on {event}: {len(runs)} runs, horizon {horizon}", err=True)
+    with (
+        _workdir(workdir) as wd,
+        tqdm(total=len(runs), unit="run", desc=f"sweep {family.value}") as bar,
+    ):
+
+        def progress(done: int, total: int) -> None:
+            bar.update(done - bar.n)
+
+        results = run_families(fams, wd, workers=workers, progress=progress)
+    written = write_family_results(results, out, combined=family.value if len(fams) > 1 else None)
+    for fr in results:
+        typer.echo(fr.report().to_markdown())
+    for path in written:
+        typer.echo(f"Wrote {path}", err=True)
+    failed = {r.params: r.error for fr in results for _, r in fr.failed}
+    if failed:
+        for p, err in failed.items():
+            typer.echo(f"Error: run failed ({_describe(p)}): {err}", err=True)
+        raise typer.Exit(1)
+
+
+def write_family_results(
+    results: list[FamilyResult], out: Path, combined: str | None = None
+) -> list[Path]:
+    """``<family>.md/.csv/.json`` per family, and ``<combined>.md/.json`` over all of them."""
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    reports: dict[str, Report] = {}
+    for fr in results:
+        name = fr.family.name
+        report = reports[name] = fr.report()
+        for suffix, text in (
+            (".md", report.to_markdown()),
+            (".csv", report.to_csv()),
+            (".json", json.dumps({"family": name, **report.to_dict()}, indent=2) + "\n"),
+        ):
+            path = out / f"{name}{suffix}"
+            path.write_text(text, encoding="utf-8")
+            written.append(path)
+    if combined is not None:
+        md = out / f"{combined}.md"
+        md.write_text("\n".join(r.to_markdown() for r in reports.values()), encoding="utf-8")
+        js = out / f"{combined}.json"
+        data = {"family": combined, "families": {n: r.to_dict() for n, r in reports.items()}}
+        js.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        written += [md, js]
+    return written
+
+
+@app.command()
+def events(network: NetworkOpt = DEFAULTS.network) -> None:
+    """List the rain events of the network's SWMM model."""
+    try:
+        net = load_network(network)
+    except NetworkError as exc:
+        raise typer.BadParameter(str(exc), param_hint="'--network'") from None
+    typer.echo(f"{'event':<10} {'start':<17} {'end':<17} duration")
+    for ev in net.events.values():
+        days = ev.duration_s / 86400.0
+        typer.echo(
+            f"{ev.name:<10} {ev.start:%Y-%m-%d %H:%M} {ev.end:%Y-%m-%d %H:%M} "
+            f"{days:5.2f} d ({ev.duration_s / 3600.0:.0f} h)"
+        )
+
+
+def main() -> None:
+    """Console entry point (``ccmpc``)."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,351 @@
+"""Paper-style result tables (Svensen et al., Tables 3-10) from a list of scenarios.
+
+A report has two tables over the same columns (one column per scenario, the first column is the
+reference, normally the perfect-forecast MPC):
+
+- the CSO table: volume (m3) per structure (T1..T6, P7..P10), River, Creek, Total, then the change
+  against the reference in percent for river, creek and total (``R. %``, ``C. %``, ``Tot. %``);
+  positive = less overflow than the reference, empty for the reference column;
+- the WWTP table: the volume sent to the treatment plant (``WWTP Vol.``) and its change in percent
+  (``Imp. %``); positive = more water to the WWTP than the reference.
+
+Renderers: Markdown (thousands separators, volumes as whole m3, percents with 4 decimals as in the
+paper), CSV (plain numbers at full precision, one file holding both tables) and JSON (scenarios
+with their parameters and KPIs, plus the table rows). Pure: no I/O, no simulation.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from solver.kpi import KPIs, cso_percent_change, wwtp_percent_change
+
+#: Column label of each controller, as the paper writes them.
+CONTROLLER_LABELS: dict[str, str] = {
+    "static": "Static",
+    "bc": "BC",
+    "efd": "EFD",
+    "mpc": "MPC",
+    "ccmpc": "CC-MPC",
+}
+
+RIVER_PCT, CREEK_PCT, TOTAL_PCT = "R. %", "C. %", "Tot. %"
+WWTP_VOL, WWTP_PCT = "WWTP Vol.", "Imp. %"
+CSO_CORNER = "Tank & Pipes"
+
+RowKind = Literal["volume", "percent"]
+
+
+def controller_label(controller: str) -> str:
+    return CONTROLLER_LABELS.get(controller, controller)
+
+
+def less_overflow_pct(reference: float, value: float) -> float | None:
+    """Change of an overflow volume against the reference, % (positive = less overflow).
+
+    :func:`solver.kpi.cso_percent_change`, with ``None`` where it is undefined (a zero reference
+    with a non-zero value).
+    """
+    return _defined(cso_percent_change(value, reference))
+
+
+def more_treated_pct(reference: float, value: float) -> float | None:
+    """Change of the WWTP volume against the reference, % (positive = more to the WWTP)."""
+    return _defined(wwtp_percent_change(value, reference))
+
+
+def _defined(x: float) -> float | None:
+    return None if math.isnan(x) else float(x)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One column: a label, the controller and its KPIs (``None`` when the run failed)."""
+
+    label: str
+    controller: str
+    kpis: KPIs | None
+    params: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.kpis is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "label": self.label,
+            "controller": self.controller,
+            "params": dict(self.params),
+            "kpis": self.kpis.to_dict() if self.kpis is not None else None,
+            "timings": dict(self.timings),
+            "error": self.error,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Scenario:
+        kpis = d.get("kpis")
+        return cls(
+            label=d["label"],
+            controller=d["controller"],
+            kpis=KPIs.from_dict(kpis) if kpis is not None else None,
+            params=dict(d.get("params") or {}),
+            timings=dict(d.get("timings") or {}),
+            error=d.get("error"),
+        )
+
+
+ScenarioLike = Scenario | tuple[str, str, KPIs | None]
+
+
+@dataclass(frozen=True)
+class Row:
+    label: str
+    kind: RowKind
+    values: tuple[float | None, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"label": self.label, "kind": self.kind, "values": list(self.values)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Row:
+        values = tuple(None if v is None else float(v) for v in d["values"])
+        return cls(d["label"], d["kind"], values)
+
+
+@dataclass(frozen=True)
+class Table:
+    name: str  # "cso" | "wwtp"
+    title: str
+    corner: str  # text of the header's first cell
+    columns: tuple[str, ...]
+    rows: tuple[Row, ...]
+
+    def row(self, label: str) -> Row:
+        for r in self.rows:
+            if r.label == label:
+                return r
+        raise KeyError(f"no row {label!r} in table {self.name!r}")
+
+    def value(self, row: str, column: str | int) -> float | None:
+        j = column if isinstance(column, int) else self.columns.index(column)
+        return self.row(row).values[j]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "title": self.title,
+            "corner": self.corner,
+            "columns": list(self.columns),
+            "rows": [r.to_dict() for r in self.rows],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Table:
+        return cls(
+            name=d["name"],
+            title=d["title"],
+            corner=d.get("corner", ""),
+            columns=tuple(d["columns"]),
+            rows=tuple(Row.from_dict(r) for r in d["rows"]),
+        )
+
+
+@dataclass(frozen=True)
+class Report:
+    title: str
+    scenarios: tuple[Scenario, ...]
+    cso: Table
+    wwtp: Table
+
+    @property
+    def tables(self) -> tuple[Table, Table]:
+        return (self.cso, self.wwtp)
+
+    @property
+    def reference(self) -> Scenario:
+        return self.scenarios[0]
+
+    def to_markdown(self) -> str:
+        return to_markdown(self)
+
+    def to_csv(self) -> str:
+        return to_csv(self)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "title": self.title,
+            "reference": self.reference.label,
+            "scenarios": [s.to_dict() for s in self.scenarios],
+            "tables": {t.name: t.to_dict() for t in self.tables},
+        }
+
+    def to_json(self, indent: int | None = 2) -> str:
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Report:
+        return cls(
+            title=d.get("title", ""),
+            scenarios=tuple(Scenario.from_dict(s) for s in d["scenarios"]),
+            cso=Table.from_dict(d["tables"]["cso"]),
+            wwtp=Table.from_dict(d["tables"]["wwtp"]),
+        )
+
+    @classmethod
+    def from_json(cls, text: str) -> Report:
+        return cls.from_dict(json.loads(text))
+
+
+def _as_scenario(s: ScenarioLike) -> Scenario:
+    if isinstance(s, Scenario):
+        return s
+    label, controller, kpis = s
+    return Scenario(label=label, controller=controller, kpis=kpis)
+
+
+def _structure_labels(scenarios: Iterable[Scenario]) -> list[str]:
+    """Structure rows in first-seen order (the network's order: tanks, then pipe CSOs)."""
+    seen: dict[str, None] = {}
+    for s in scenarios:
+        if s.kpis is not None:
+            for label in s.kpis.cso:
+                seen.setdefault(label, None)
+    return list(seen)
+
+
+def build_report(scenarios: Sequence[ScenarioLike], title: str = "") -> Report:
+    """Build the CSO and WWTP tables; ``scenarios[0]`` is the reference column."""
+    items = tuple(_as_scenario(s) for s in scenarios)
+    if not items:
+        raise ValueError("a report needs at least one scenario (the reference)")
+    labels = [s.label for s in items]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"column labels must be unique, got {labels}")
+    ref = items[0].kpis
+
+    def volumes(get: Any) -> tuple[float | None, ...]:
+        return tuple(None if s.kpis is None else float(get(s.kpis)) for s in items)
+
+    def percents(get: Any, pct: Any) -> tuple[float | None, ...]:
+        out: list[float | None] = [None]
+        for s in items[1:]:
+            if ref is None or s.kpis is None:
+                out.append(None)
+            else:
+                out.append(pct(float(get(ref)), float(get(s.kpis))))
+        return tuple(out)
+
+    cso_rows: list[Row] = []
+    for name in _structure_labels(items):
+        cso_rows.append(Row(name, "volume", volumes(lambda k, n=name: k.cso.get(n, 0.0))))
+    cso_rows += [
+        Row("River", "volume", volumes(lambda k: k.river)),
+        Row("Creek", "volume", volumes(lambda k: k.creek)),
+        Row("Total", "volume", volumes(lambda k: k.total)),
+        Row(RIVER_PCT, "percent", percents(lambda k: k.river, less_overflow_pct)),
+        Row(CREEK_PCT, "percent", percents(lambda k: k.creek, less_overflow_pct)),
+        Row(TOTAL_PCT, "percent", percents(lambda k: k.total, less_overflow_pct)),
+    ]
+    wwtp_rows = [
+        Row(WWTP_VOL, "volume", volumes(lambda k: k.wwtp)),
+        Row(WWTP_PCT, "percent", percents(lambda k: k.wwtp, more_treated_pct)),
+    ]
+    columns = tuple(labels)
+    cso = Table("cso", "CSO volume (m3)", CSO_CORNER, columns, tuple(cso_rows))
+    wwtp = Table("wwtp", "Volume to the WWTP (m3)", "", columns, tuple(wwtp_rows))
+    return Report(title=title, scenarios=items, cso=cso, wwtp=wwtp)
+
+
+# --- rendering ---------------------------------------------------------------------------------
+
+
+def format_volume(v: float | None) -> str:
+    return "n/a" if v is None else f"{int(round(v)):,}"
+
+
+def format_percent(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.4f}"
+
+
+def _md_escape(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def _markdown_table(table: Table, scenarios: Sequence[Scenario]) -> list[str]:
+    header = [table.corner] + list(table.columns)
+    lines = [
+        "| " + " | ".join(_md_escape(h) for h in header) + " |",
+        "|" + "|".join([":---"] + ["---:"] * len(table.columns)) + "|",
+    ]
+    single = len(table.columns) == 1
+    for row in table.rows:
+        if row.kind == "percent" and single:
+            continue  # a lone reference column has no changes to show
+        cells = [_md_escape(row.label)]
+        for j, v in enumerate(row.values):
+            if row.kind == "percent":
+                cells.append("" if j == 0 else format_percent(v))
+            else:
+                cells.append("failed" if not scenarios[j].ok else format_volume(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def to_markdown(report: Report, heading_level: int = 3) -> str:
+    """Both tables as Markdown, with a note under them for every failed scenario."""
+    h = "#" * heading_level
+    out: list[str] = []
+    if report.title:
+        out += [f"{h} {report.title}", ""]
+    for table in report.tables:
+        out += [f"**{table.title}**", ""]
+        out += _markdown_table(table, report.scenarios)
+        out.append("")
+    failed = [s for s in report.scenarios if not s.ok]
+    if failed:
+        out += [f"- {s.label}: failed ({s.error or 'no result'})" for s in failed]
+        out.append("")
+    if len(report.scenarios) > 1:
+        out.append(
+            f"Percentages against {report.reference.label}: positive = less overflow, "
+            "more to the WWTP."
+        )
+        out.append("")
+    return "\n".join(out)
+
+
+def _csv_number(v: float | None) -> str:
+    return "" if v is None else repr(float(v))
+
+
+def to_csv(report: Report) -> str:
+    """One CSV for both tables: ``table,row,<column labels...>``; empty cell = no value."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["table", "row", *report.cso.columns])
+    for table in report.tables:
+        for row in table.rows:
+            w.writerow([table.name, row.label, *(_csv_number(v) for v in row.values)])
+    return buf.getvalue()
+
+
+def parse_csv(text: str) -> dict[str, dict[str, list[float | None]]]:
+    """Read :func:`to_csv` output back: ``{table: {row: [value per column]}}``."""
+    reader = csv.reader(io.StringIO(text))
+    header = next(reader)
+    n = len(header) - 2
+    out: dict[str, dict[str, list[float | None]]] = {}
+    for rec in reader:
+        if not rec:
+            continue
+        values = [None if c == "" else float(c) for c in rec[2 : 2 + n]]
+        out.setdefault(rec[0], {})[rec[1]] = values
+    return out
