@@ -41,6 +41,8 @@ app = typer.Typer(
 
 
 class FamilyName(StrEnum):
+    """The choices of ``sweep --family``: :data:`solver.sweep.ALL_FAMILIES`."""
+
     gamma = "gamma"
     bound = "bound"
     scale = "scale"
@@ -288,7 +290,7 @@ def events(network: NetworkOpt = DEFAULTS.network) -> None:
         net = load_network(network)
     except NetworkError as exc:
         raise typer.BadParameter(str(exc), param_hint="'--network'") from None
-    typer.echo(f"{'event':<10} {'start':<17} {'end':<17} duration")
+    typer.echo(f"{'event':<10} {'start':<16} {'end':<16} duration")
     for ev in net.events.values():
         days = ev.duration_s / 86400.0
         typer.echo(

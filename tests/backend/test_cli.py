@@ -16,7 +16,7 @@ import backend.cli as cli
 from solver.kpi import KPIs
 from solver.report import parse_csv
 from solver.simulation import RunParams, SimulationResult
-from solver.sweep import FamilyResult, MemberResult, families
+from solver.sweep import ALL_FAMILIES, FamilyResult, MemberResult, families
 
 runner = CliRunner()
 
@@ -56,6 +56,10 @@ def test_bad_input_is_a_usage_error_and_writes_nothing(
     assert "Traceback" not in result.output
     assert not out.exists() and not work.exists() and not js.exists()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_family_choices_are_the_sweep_families() -> None:
+    assert [f.value for f in cli.FamilyName] == list(ALL_FAMILIES)
 
 
 def test_sweep_requires_a_family() -> None:
