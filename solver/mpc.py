@@ -3,7 +3,7 @@
 Decision vector, stacked by step k = 0..N-1 (the predicted states are variables, so the
 constraint matrices keep a fixed banded sparsity pattern)::
 
-    z = [ x~[1..N] | u[0..N-1] | qw[0..N-1] | c~[0..N-1] | s[0..N-1] ]   (c, s only for CC-MPC)
+    z = [ x~[1..N] | u[0..N-1] | qw[0..N-1] | c~[0..N-1] | s~[0..N-1] ]   (c, s only for CC-MPC)
 
 Scaling: tank volumes and volume-like slacks are divided by dt ("m3/s for one step"), so the
 mass balance has unit coefficients and volumes, flows and slacks are all O(0.01..10).
@@ -17,15 +17,24 @@ overflow is taken out, sigma from the exact stacked variance, Q = truncated-norm
 * passive (T1, T5): ``V >= sigma Q - s`` (10), ``P <= Vmax - sigma Q + c`` (11),
   ``V <= Vmax`` (12), ``0 <= s <= sigma Q`` (13), ``qw, c >= 0`` (14)
 * controlled: ``V >= 0`` (25), ``P <= Vmax - sigma Q + c`` (26), ``V <= Vmax`` (27),
-  ``0 <= u <= umax`` (28), ``u <= beta E V[k] - beta sigma(V[k]) Q + s`` (29),
-  ``0 <= s <= beta sigma(V[k]) Q`` (30), ``qw, c >= 0`` (31)
+  ``0 <= u <= umax`` (28), ``u <= f(E V[k] - sigma(V[k]) Q + s)`` (29),
+  ``0 <= s <= sigma(V[k]) Q`` (30), ``qw, c >= 0`` (31)
 
-Deterministic MPC drops c and s and the sigma terms: ``0 <= V <= Vmax``, ``u <= beta V[k]``.
+Deterministic MPC drops c and s and the sigma terms: ``0 <= V <= Vmax``, ``u <= f(V[k])``.
+
+``f`` bounds the outflow by the volume. The paper uses the line ``f(V) = beta V`` (19); with
+``outflow_limit="linear"`` that is what is built, and then ``beta s`` is exactly the paper's flow
+slack of (29)-(30). The default ``"orifice"`` uses the piecewise-linear interpolation of the
+real orifice curve (a few lines ``u <= a_j + b_j (...)``, still a QP): the linear bound passes
+only half the orifice's flow at a quarter of the depth, so the paper's MPC keeps a standing
+dry-weather volume in every tank (T3 about a quarter full on oct2005) and enters each storm with
+less room than an open orifice would leave. The slack s is a volume here for every tank; for a
+controlled tank it is weighted 10 beta per m3, i.e. 10 per m3/s of the paper's flow slack.
 
 Cost (eq. 43/47): roughness ``R sum (u[k] - u[k-1])^2``; river/creek flow ``2 sum qw``; WWTP
 ``-1 sum beta_T1 V_T1[k+1]``; accumulated overflow volume ``sum_k W' V^w[k]`` with
-``V^w[k] = sum_{i<=k} dt qw[i]`` (so qw[i] is weighted ``W dt (N - i)``); slacks ``10 (c + s)``
-in the paper's units (c and the passive s in m3, the control-limit s in m3/s).
+``V^w[k] = sum_{i<=k} dt qw[i]`` (so qw[i] is weighted ``W dt (N - i)``); slacks ``10`` per
+m3 of c and of the passive s, ``10`` per m3/s of the control-limit slack.
 """
 
 from __future__ import annotations
@@ -108,6 +117,7 @@ class MPCProblem:
         lower_z: float = -math.inf,
         eps: float = 1e-7,
         cost_scale: float | None = None,
+        outflow_limit: str = "orifice",
     ) -> None:
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
@@ -120,6 +130,9 @@ class MPCProblem:
         self.Q = truncated_quantile(self.gamma, lower=lower_z) if chance else 0.0
         self.solver_name = solver
         self.eps = eps
+        if outflow_limit not in ("orifice", "linear"):
+            raise ValueError(f"outflow_limit must be 'orifice' or 'linear', not {outflow_limit!r}")
+        self.outflow_limit = outflow_limit
         self._cost_scale_opt = cost_scale
         self._build()
         self._solver = None
@@ -160,6 +173,10 @@ class MPCProblem:
         umax = np.array([tanks[j].max_flow for j in ctrl])
         beta = np.array([tanks[j].beta for j in ctrl])
         self.vmax, self.umax, self.beta_ctrl = vmax, umax, beta
+        if self.outflow_limit == "linear":  # the paper's q_u <= beta V (19)
+            self.segments = [((0.0, float(b)),) for b in beta]
+        else:  # piecewise-linear orifice curve (see Tank.outflow_segments)
+            self.segments = [tanks[j].outflow_segments() for j in ctrl]
 
         # ---- equalities: x~[k+1] - At x~[k] - But u[k] - Bot qw[k] = Bwt w[k] (+ At x~0)
         Ix = sp.identity(nx, format="csr")
@@ -220,18 +237,20 @@ class MPCProblem:
                         self._h_sigma.append((rr, k * nt + i, -self.Q / dt))
             for jj, j in enumerate(ctrl):
                 ui = idx("u", k, jj, nu)
-                entries = [(ui, 1.0)]
-                if self.chance:
-                    entries.append((idx("s", k, j, nt), -1.0))
-                b_dt = beta[jj] * dt
-                if k == 0:
-                    rr = row(entries, 0.0)
-                    self._h_x0.append((rr, j, b_dt))
-                else:
-                    entries.append((idx("x", k - 1, j, nx), -b_dt))
-                    rr = row(entries, 0.0)
-                    if self.chance:  # (29): - beta sigma(V[k]) Q
-                        self._h_sigma.append((rr, (k - 1) * nt + j, -beta[jj] * self.Q))
+                # (19)/(29) per line of the outflow bound: u <= a + b (E V[k] - sigma Q + s)
+                for a_l, b_l in self.segments[jj]:
+                    b_dt = b_l * dt
+                    entries = [(ui, 1.0)]
+                    if self.chance:
+                        entries.append((idx("s", k, j, nt), -b_dt))
+                    if k == 0:
+                        rr = row(entries, a_l)
+                        self._h_x0.append((rr, j, b_dt))
+                    else:
+                        entries.append((idx("x", k - 1, j, nx), -b_dt))
+                        rr = row(entries, a_l)
+                        if self.chance:  # - b sigma(V[k]) Q
+                            self._h_sigma.append((rr, (k - 1) * nt + j, -b_l * self.Q))
         self.G = sp.csc_matrix((vals, (rows, cols)), shape=(r, n))
         self._h_const_arr = np.array(self._h_const)
         hs = np.array(self._h_sigma, dtype=float).reshape(-1, 3)
@@ -294,7 +313,9 @@ class MPCProblem:
             a, b = off["c"]
             q[a:b] = w.slack * dt
             a, b = off["s"]
-            s_w = np.where([not t.controlled for t in tanks], w.slack * dt, w.slack)
+            # s is a volume (m3) for every tank; for a controlled tank the paper's flow slack of
+            # (29) is beta * s, so weighing s by 10 beta keeps its cost of 10 per m3/s
+            s_w = np.array([w.slack * dt * (t.beta if t.controlled else 1.0) for t in tanks])
             q[a:b] = np.tile(s_w, N)
         # Weight scaling: the cost spans 1e-2 (roughness) to ~1e8 (early overflow); the solvers
         # see it divided by ``cost_scale`` (objective values are reported unscaled). The default,
@@ -344,14 +365,11 @@ class MPCProblem:
             vx0 = np.zeros(nx) if var_x0 is None else np.asarray(var_x0, dtype=float)
             std = self.tank_std(vx0, var_w)
             h[self._hs_rows] += self._hs_fac * std[self._hs_idx]
-            # slack bounds (13), (30): passive s~ <= sigma~ Q ; controlled s <= beta sigma(V[k]) Q
             a, _ = self.off["s"]
             sig = std.reshape(N, nt)
             prev = np.vstack([np.zeros((1, nt)), sig[:-1]])  # sigma(V[k]); V[0] is measured
-            bounds = np.zeros((N, nt))
-            bounds[:, self._s_passive] = sig[:, self._s_passive] * self.Q / self.model.dt
-            for jj, j in enumerate(self.ctrl_tanks):
-                bounds[:, j] = self.beta_ctrl[jj] * prev[:, j] * self.Q
+            # (13): passive s <= sigma(V[k+1]) Q ; (30): controlled s <= sigma(V[k]) Q
+            bounds = np.where(self._s_passive[None, :], sig, prev) * self.Q / self.model.dt
             ub[a : a + N * nt] = np.maximum(bounds.reshape(-1), 0.0)
         else:
             std = np.zeros(N * nt)
@@ -411,7 +429,7 @@ class MPCProblem:
         c = s = None
         if self.chance:
             c = z[o["c"][0] : o["c"][1]].reshape(N, nt) * self.model.dt
-            s = z[o["s"][0] : o["s"][1]].reshape(N, nt)
+            s = z[o["s"][0] : o["s"][1]].reshape(N, nt) * self.model.dt
         return Plan(status, ok, qp.objective(z), elapsed, iters, u, qw, x, std, c, s, z)
 
     def _backend_solve(self, qp: QPData) -> tuple[np.ndarray | None, str, bool, int]:

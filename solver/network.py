@@ -15,6 +15,8 @@ from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
+
 from solver.inp import Event, InpError, find_events, read_sections
 
 G = 9.81  # m/s2, as in SWMM
@@ -95,6 +97,45 @@ class Tank:
     def beta(self) -> float:
         """Volume-flow coefficient of the linear reservoir, max outflow / max volume (1/s)."""
         return self.max_flow / self.max_volume
+
+    def outflow_segments(self, rel_tol: float = 0.05) -> tuple[tuple[float, float], ...]:
+        """Lines ``(a, b)`` with ``min_j (a_j + b_j V)`` <= the fully open outflow at volume V.
+
+        The piecewise-linear interpolation of the orifice curve at breakpoints chosen so that it
+        stays within ``rel_tol`` of the curve (below it: the curve is concave above the opening
+        height and its weir part below meets the chord from the origin with the same slope).
+        The paper's linear bound ``beta V`` is the single chord from empty to full; it passes
+        only half the real flow at a quarter of the depth, so MPC holds a standing dry-weather
+        volume in every tank.
+        """
+
+        def f(v: float) -> float:
+            return self.orifice.flow(1.0, v / self.area)
+
+        vmax = self.max_volume
+        v_open = min(self.orifice.height + self.orifice.offset, self.max_depth) * self.area
+        points = [0.0, v_open]
+        grid = np.linspace(0.0, 1.0, 41)[1:]
+        while points[-1] < vmax * (1 - 1e-12):
+            v0 = points[-1]
+            best = vmax
+            for v1 in np.geomspace(v0 * 1.05 if v0 > 0 else vmax * 1e-3, vmax, 200):
+                vs = v0 + grid * (v1 - v0)
+                chord = f(v0) + (f(v1) - f(v0)) * grid
+                true = np.array([f(v) for v in vs])
+                if (true - chord > rel_tol * np.maximum(true, 1e-12)).any():
+                    break
+                best = v1
+            points.append(max(best, v0 * 1.05))
+            points[-1] = min(points[-1], vmax)
+        lines = []
+        for v0, v1 in zip(points[:-1], points[1:], strict=True):
+            b = (f(v1) - f(v0)) / (v1 - v0)
+            lines.append((f(v0) - b * v0, b))
+        slopes = [b for _, b in lines]
+        if any(s2 > s1 * (1 + 1e-9) for s1, s2 in zip(slopes, slopes[1:], strict=False)):
+            raise NetworkError(f"tank {self.name}: outflow curve is not concave; cannot bound it")
+        return tuple(lines)
 
 
 @dataclass(frozen=True)

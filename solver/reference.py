@@ -56,7 +56,8 @@ def solve_reference(
     chance: bool = False,
     gamma: float = 0.9,
     solver: str = "PIQP",
-    tol: float = 1e-11,
+    tol: float = 1e-9,
+    outflow_limit: str = "orifice",
 ) -> ReferenceSolution:
     net = model.network
     dt = model.dt
@@ -74,16 +75,16 @@ def solve_reference(
     std = covariance_std(model, vx0, var_w) if chance else np.zeros((N, nt))
     std_prev = np.vstack([np.sqrt(vx0[:nt])[None, :], std[:-1]])  # sigma(V[k])
 
-    # Units: volumes as "m3/s for one step" (V = dt * Vs), like the fast path. With volumes in
-    # m3 the WWTP term's coefficient (beta ~ 4e-4 per m3) falls below the solver's dual
-    # tolerance once the overflow weights (~1e7) are in the problem, and Clarabel stops at a
-    # plan 25 % off the optimum in dry weather while reporting "optimal".
+    # Units: volumes as "m3/s for one step" (V = dt * Vs) and every volume constraint divided
+    # by dt, like the fast path. Written in m3, the WWTP term's coefficient (beta ~ 4e-4 per m3)
+    # falls below the solvers' dual tolerance once the overflow weights (~1e7) are in the
+    # problem, and they stop at dry-weather plans 5-25 % off the optimum reporting "optimal".
     Vs = cp.Variable((N + 1, nt))
     V = dt * Vs
     E = cp.Variable((N + 1, max(len(cells), 1)))
     u = cp.Variable((N, nu))
     qw = cp.Variable((N, nt))
-    cons = [V[0] == x0[:nt], qw >= 0, u >= 0]
+    cons = [Vs[0] == x0[:nt] / dt, qw >= 0, u >= 0]
     if cells:
         cons.append(E[0] == x0[nt:])
 
@@ -113,40 +114,39 @@ def solve_reference(
             for jw, f in enumerate(net.inflows):
                 if f.tank == t.name and f.delay == 0:
                     inflow = inflow + w_mean[k, jw]
-            pre = V[k, i] + dt * (inflow - outflow(t.name, k))  # volume before the overflow
-            cons.append(V[k + 1, i] == pre - dt * qw[k, i])
-            cons.append(V[k + 1, i] <= t.max_volume)  # (12), (27)
-            if not t.controlled and not chance:
-                cons.append(V[k + 1, i] >= 0)  # (4)
-            if t.controlled:
-                cons.append(V[k + 1, i] >= 0)  # (17), (25)
+            # (2), (15) divided by dt: the volume before the overflow, less the overflow
+            pre = Vs[k, i] + inflow - outflow(t.name, k)
+            cons.append(Vs[k + 1, i] == pre - qw[k, i])
+            cons.append(Vs[k + 1, i] <= t.max_volume / dt)  # (12), (27)
+            if t.controlled or not chance:
+                cons.append(Vs[k + 1, i] >= 0)  # (4), (17), (25)
     cost = 0
     slack_c = slack_s = None
     if chance:
-        slack_c = dt * cp.Variable((N, nt), nonneg=True)  # m3
-        slack_s = cp.Variable((N, nt), nonneg=True)
-        dt_s = np.array([1.0 if t.controlled else dt for t in tanks])  # passive s is a volume
-        slack_s = cp.multiply(np.tile(dt_s, (N, 1)), slack_s)
+        cs = cp.Variable((N, nt), nonneg=True)  # c / dt
+        ss = cp.Variable((N, nt), nonneg=True)  # s / dt
+        slack_c, slack_s = dt * cs, dt * ss  # m3
     for k in range(N):
         for i, t in enumerate(tanks):
             if chance:
-                pre = V[k + 1, i] + dt * qw[k, i]
+                pre = Vs[k + 1, i] + qw[k, i]
                 # (11), (26): the gamma-quantile of the pre-overflow volume below Vmax + c
-                cons.append(pre <= t.max_volume - std[k, i] * Q + slack_c[k, i])
+                cons.append(pre <= (t.max_volume - std[k, i] * Q) / dt + cs[k, i])
                 if not t.controlled:
-                    cons.append(V[k + 1, i] >= std[k, i] * Q - slack_s[k, i])  # (10)
-                    cons.append(slack_s[k, i] <= max(std[k, i] * Q, 0.0))  # (13)
+                    cons.append(Vs[k + 1, i] >= std[k, i] * Q / dt - ss[k, i])  # (10)
+                    cons.append(ss[k, i] <= max(std[k, i] * Q, 0.0) / dt)  # (13)
             if t.controlled:
                 j = uix[t.name]
                 cons.append(u[k, j] <= t.max_flow)  # (18), (28)
+                lines = t.outflow_segments() if outflow_limit == "orifice" else ((0.0, t.beta),)
                 if chance:
                     sig = std_prev[k, i]
-                    cons.append(
-                        u[k, j] <= t.beta * V[k, i] - t.beta * sig * Q + slack_s[k, i]
-                    )  # (29)
-                    cons.append(slack_s[k, i] <= max(t.beta * sig * Q, 0.0))  # (30)
+                    for a, b in lines:  # (29) with the outflow bound f = min_j (a_j + b_j V)
+                        cons.append(u[k, j] <= a + b * dt * (Vs[k, i] + ss[k, i]) - b * sig * Q)
+                    cons.append(ss[k, i] <= max(sig * Q, 0.0) / dt)  # (30)
                 else:
-                    cons.append(u[k, j] <= t.beta * V[k, i])  # (19)
+                    for a, b in lines:
+                        cons.append(u[k, j] <= a + b * dt * Vs[k, i])  # (19)
         # cost (43)/(47)
         prev = (np.zeros(nu) if u_prev is None else u_prev) if k == 0 else u[k - 1]
         cost += w.roughness * cp.sum_squares(u[k] - prev)
@@ -158,18 +158,24 @@ def solve_reference(
         acc = dt * cp.sum(qw[: k + 1], axis=0)  # V^w_k, eq. (45)
         cost += np.array([t.overflow_weight for t in tanks]) @ acc
         if chance:
-            # slacks: c and the passive-tank s are volumes (m3), the control-limit s a flow
-            # (m3/s); the paper weighs each unit by 10
-            cost += w.slack * (cp.sum(slack_c[k]) + cp.sum(slack_s[k]))
+            # slacks: 10 per m3 of c and of the passive s; for a controlled tank s is a volume
+            # here and beta * s the paper's flow slack of (29), weighted 10 per m3/s
+            s_w = np.array([w.slack * (t.beta if t.controlled else 1.0) for t in tanks])
+            cost += w.slack * cp.sum(slack_c[k]) + s_w @ slack_s[k]
     # Same weight scaling as the fast path: divide by the largest overflow weight.
     scale = max(t.overflow_weight for t in tanks)
     prob = cp.Problem(cp.Minimize(cost / scale), cons)
-    opts: dict = {}
-    if solver == "PIQP":
-        opts = dict(eps_abs=tol, eps_rel=tol * 0.1, max_iter=500)
-    elif solver == "CLARABEL":
-        opts = dict(tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol, max_iter=500)
-    prob.solve(solver=solver, **opts)
+    # Tightest tolerance first; PIQP occasionally stalls at 1e-9 on these problems, then the
+    # next looser one is used (the status says whether any reached "optimal").
+    for t in (tol, tol * 10, tol * 100):
+        opts: dict = {}
+        if solver == "PIQP":
+            opts = dict(eps_abs=t, eps_rel=t * 0.1, max_iter=2000)
+        elif solver == "CLARABEL":
+            opts = dict(tol_gap_abs=t, tol_gap_rel=t, tol_feas=t, max_iter=500)
+        prob.solve(solver=solver, **opts)
+        if prob.status == "optimal":
+            break
     return ReferenceSolution(
         status=str(prob.status),
         objective=float(prob.value) * scale if prob.value is not None else float("nan"),

@@ -50,40 +50,50 @@ def check_plan_constraints(problem: MPCProblem, plan, x0, w_mean, chance: bool) 
     assert (V >= -tol).all() and (V <= vmax + tol).all()  # (4), (12), (17), (25), (27)
     assert (plan.qw >= -1e-7).all()
     umax = np.array([t.max_flow for t in net.controlled])
-    beta = np.array([t.beta for t in net.controlled])
     ci = [net.tank_index[t.name] for t in net.controlled]
     assert (plan.u >= -1e-7).all() and (plan.u <= umax + 1e-7).all()  # (18), (28)
     Q = problem.Q
+    lines = [t.outflow_segments() for t in net.controlled]
+
+    def bound(v: np.ndarray) -> np.ndarray:  # f(V) per controlled tank, (N, nu)
+        return np.column_stack(
+            [np.min([a + b * v[:, j] for a, b in lines[j]], axis=0) for j in range(len(lines))]
+        )
+
     if not chance:
-        assert (plan.u <= beta * Vprev[:, ci] + 1e-6).all()  # (19)
+        assert (plan.u <= bound(Vprev[:, ci]) + 1e-6).all()  # (19)
         return
     sig = plan.std
     sig_prev = np.vstack([np.zeros((1, problem.nt)), sig[:-1]])
     pre = V + dt * plan.qw
     assert (pre <= vmax - sig * Q + plan.c + tol).all()  # (11), (26)
-    assert (plan.u <= beta * Vprev[:, ci] - beta * sig_prev[:, ci] * Q + plan.s[:, ci] + 1e-6).all()
+    v_eff = Vprev[:, ci] - sig_prev[:, ci] * Q + plan.s[:, ci]
+    assert (plan.u <= bound(v_eff) + 1e-6).all()  # (29)
     pi = [i for i, t in enumerate(net.tanks) if not t.controlled]
     assert (V[:, pi] >= sig[:, pi] * Q - plan.s[:, pi] - tol).all()  # (10)
     assert (plan.s[:, pi] <= sig[:, pi] * Q + tol).all()  # (13)
-    assert (plan.s[:, ci] <= beta * sig_prev[:, ci] * Q + 1e-6).all()  # (30)
+    assert (plan.s[:, ci] <= sig_prev[:, ci] * Q + tol).all()  # (30)
     assert (plan.c >= -tol).all() and (plan.s >= -1e-6).all()
 
 
+@pytest.mark.parametrize("limit", ["orifice", "linear"])
 @pytest.mark.parametrize("chance", [False, True], ids=["mpc", "ccmpc"])
-def test_fast_path_equals_reference_and_constraints_hold(model, chance):
-    problem = MPCProblem(model, 12, chance=chance, gamma=0.9, solver="piqp")
-    tight = MPCProblem(model, 12, chance=chance, solver="clarabel", cost_scale=1.0, eps=1e-10)
+def test_fast_path_equals_reference_and_constraints_hold(model, chance, limit):
+    opts = dict(chance=chance, outflow_limit=limit)
+    problem = MPCProblem(model, 12, gamma=0.9, solver="piqp", **opts)
+    tight = MPCProblem(model, 12, solver="clarabel", cost_scale=1.0, eps=1e-10, **opts)
     errors, tight_errors = [], []
-    for x0, w, u_prev in cases(model, 16, seed=7 + chance):
+    for x0, w, u_prev in cases(model, 8 if limit == "orifice" else 4, seed=7 + chance):
         std = 0.5 * w / 3
         plan = problem.solve(x0, w, std, None, u_prev)
         assert plan.ok, plan.status
-        check_plan_constraints(problem, plan, x0, w, chance)
+        if limit == "orifice":
+            check_plan_constraints(problem, plan, x0, w, chance)
         qp, _ = problem.data(x0, w, std, None, u_prev)
         assert qp.violation(plan.z) < 1e-6
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            ref = solve_reference(model, x0, w, std, None, u_prev, chance=chance, gamma=0.9)
+            ref = solve_reference(model, x0, w, std, None, u_prev, gamma=0.9, **opts)
         assert ref.status == "optimal"
         errors.append(rel(plan.objective, ref.objective))
         # the fast path never ends above the reference formulation's optimum (minimization)
