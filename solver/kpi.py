@@ -33,6 +33,7 @@ class KPIs:
     other_flooding: dict[str, float] = field(default_factory=dict)  # non-CSO nodes that flooded
     weighted_cost: float = 0.0  # see weighted_cost()
     continuity: dict[str, float] = field(default_factory=dict)  # SWMM flow-routing continuity
+    overflow_priority: float = 0.0  # see overflow_priority()
 
     @property
     def flooding(self) -> float:
@@ -49,6 +50,7 @@ class KPIs:
             "other_flooding": {k: float(v) for k, v in self.other_flooding.items()},
             "weighted_cost": float(self.weighted_cost),
             "continuity": {k: float(v) for k, v in self.continuity.items()},
+            "overflow_priority": float(self.overflow_priority),
         }
 
     @classmethod
@@ -62,30 +64,39 @@ class KPIs:
             other_flooding={k: float(v) for k, v in d.get("other_flooding", {}).items()},
             weighted_cost=float(d.get("weighted_cost", 0.0)),
             continuity={k: float(v) for k, v in d.get("continuity", {}).items()},
+            overflow_priority=float(d.get("overflow_priority", 0.0)),
         )
 
 
-def weighted_cost(network: Network, cso: dict[str, float], wwtp: float) -> float:
-    """The closed-loop counterpart of the MPC objective, with the MPC's own weights.
-
-    ``sum_tanks W_tank * CSO_tank + w_river_creek * (total CSO of all structures)
-    + w_wwtp * wwtp`` with W from ``tank.overflow_weight`` and the flow weights from
-    ``network.weights`` (``wwtp_flow`` is negative: water sent to the plant is a gain).
-
-    The MPC objective (paper eq. 43/47) weighs the accumulated overflow volume of each tank, the
-    overflow flows and the flow to the WWTP step by step; applied to the realized volumes of a whole
-    run, the flow terms become volumes (sum of flow x dt), which is what this returns. Roughness
-    and slack terms have no closed-loop counterpart and are left out. ``cso`` is keyed by report
-    label (a tank's label is its name).
-    """
+def _check(network: Network, cso: dict[str, float]) -> dict[str, str]:
     labels = {node: label for node, label, _ in network.structures()}
     missing = set(labels.values()) - set(cso)
     if missing:
         raise ValueError(f"cso volumes missing for {sorted(missing)}")
-    tanks = sum(t.overflow_weight * cso[labels[t.name]] for t in network.tanks)
+    return labels
+
+
+def weighted_cost(network: Network, cso: dict[str, float], wwtp: float) -> float:
+    """The operational objectives of the MPC (the ``Q' z`` term of eq. 43) over a whole run.
+
+    ``w_river_creek * (total CSO of all structures) + w_wwtp * wwtp`` in m3, with the weights of
+    ``network.weights`` (2 and -1: overflow to river or creek costs twice what water sent to the
+    plant gains). Summed over a run, the step-wise flow terms become these volumes.
+
+    The paper's other term, the accumulated overflow volume weighted per tank (Table 2: 1000 for
+    T1 up to 10000 for T6), is a penalty device that ranks where an unavoidable overflow should
+    happen inside the horizon; it is reported separately as :func:`overflow_priority`.
+    """
+    labels = _check(network, cso)
     total = sum(cso[label] for label in labels.values())
     w = network.weights
-    return float(tanks + w.river_creek_flow * total + w.wwtp_flow * wwtp)
+    return float(w.river_creek_flow * total + w.wwtp_flow * wwtp)
+
+
+def overflow_priority(network: Network, cso: dict[str, float]) -> float:
+    """``sum_tanks W_tank * CSO_tank`` (m3 weighted by Table 2 of the paper)."""
+    labels = _check(network, cso)
+    return float(sum(t.overflow_weight * cso[labels[t.name]] for t in network.tanks))
 
 
 def compute_kpis(
@@ -114,6 +125,7 @@ def compute_kpis(
         other_flooding=other,
         weighted_cost=weighted_cost(network, cso, wwtp),
         continuity=dict(continuity or {}),
+        overflow_priority=overflow_priority(network, cso),
     )
 
 

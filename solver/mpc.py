@@ -118,6 +118,7 @@ class MPCProblem:
         eps: float = 1e-7,
         cost_scale: float | None = None,
         outflow_limit: str = "orifice",
+        overflow_cost: str = "accumulated",
     ) -> None:
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
@@ -133,6 +134,11 @@ class MPCProblem:
         if outflow_limit not in ("orifice", "linear"):
             raise ValueError(f"outflow_limit must be 'orifice' or 'linear', not {outflow_limit!r}")
         self.outflow_limit = outflow_limit
+        if overflow_cost not in ("accumulated", "volume"):
+            raise ValueError(
+                f"overflow_cost must be 'accumulated' or 'volume', not {overflow_cost!r}"
+            )
+        self.overflow_cost = overflow_cost
         self._cost_scale_opt = cost_scale
         self._build()
         self._solver = None
@@ -303,7 +309,8 @@ class MPCProblem:
         W = np.array([t.overflow_weight for t in tanks])
         for k in range(N):
             for i in range(nt):
-                q[idx("qw", k, i, nt)] = w.river_creek_flow + W[i] * dt * (N - k)
+                steps_counted = (N - k) if self.overflow_cost == "accumulated" else N
+                q[idx("qw", k, i, nt)] = w.river_creek_flow + W[i] * dt * steps_counted
             # WWTP flow after the step: wwtp_x @ x[k+1] (+ wwtp_u @ u for a controlled WWTP tank)
             for col in np.flatnonzero(m.wwtp_x):
                 q[idx("x", k, col, nx)] += w.wwtp_flow * m.wwtp_x[col] / d[col]
@@ -563,6 +570,11 @@ class MPCController:
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.last_plan: Plan | None = None
 
+    def _limit_now(self, jj: int, volume: float) -> float:
+        """The model's outflow bound of controlled tank ``jj`` at ``volume`` (m3/s)."""
+        bound = min(a + b * volume for a, b in self.problem.segments[jj])
+        return min(bound, float(self.problem.umax[jj]))
+
     def _advance_cells(self, volumes: np.ndarray) -> None:
         if self._last is None:
             return
@@ -591,7 +603,12 @@ class MPCController:
                 tk = tanks[i]
                 depth = volumes[i] / tk.area
                 q = float(max(plan.u[0, jj], 0.0))
-                s = tk.orifice.setting_for_flow(q, depth)
+                if q >= self._limit_now(jj, volumes[i]) * (1.0 - 1e-4):
+                    # the plan asks for all the outlet can pass: open fully (the model's bound
+                    # lies up to 5 % below the real orifice curve)
+                    s = 1.0
+                else:
+                    s = tk.orifice.setting_for_flow(q, depth)
                 settings[tk.orifice.name] = s
                 planned[tk.orifice.name] = q
                 applied[jj] = tk.orifice.flow(s, depth)

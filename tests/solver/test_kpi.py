@@ -11,6 +11,7 @@ from solver.kpi import (
     ReportError,
     compute_kpis,
     cso_percent_change,
+    overflow_priority,
     parse_report,
     percent_change,
     weighted_cost,
@@ -134,10 +135,12 @@ def test_compute_kpis_sums_by_receiving_water(network: Network) -> None:
 def test_weighted_cost_uses_the_mpc_weights(network: Network) -> None:
     cso = dict.fromkeys(LABELS, 0.0)
     assert weighted_cost(network, cso, 100.0) == pytest.approx(-100.0)  # wwtp_flow = -1
-    cso["T6"] = 2.0  # W_T6 = 10000, plus 2 per m3 of any overflow
-    assert weighted_cost(network, cso, 0.0) == pytest.approx(2.0 * 10000 + 2.0 * 2.0)
-    cso = dict.fromkeys(LABELS, 0.0) | {"P8": 3.0}  # pipe CSO: only the river/creek weight
+    cso["T6"] = 2.0  # 2 per m3 of any overflow
+    assert weighted_cost(network, cso, 0.0) == pytest.approx(2.0 * 2.0)
+    assert overflow_priority(network, cso) == pytest.approx(2.0 * 10000)  # W_T6
+    cso = dict.fromkeys(LABELS, 0.0) | {"P8": 3.0}  # pipe CSO: no tank priority
     assert weighted_cost(network, cso, 0.0) == pytest.approx(6.0)
+    assert overflow_priority(network, cso) == 0.0
     with pytest.raises(ValueError, match="missing"):
         weighted_cost(network, {"T1": 1.0}, 0.0)
 

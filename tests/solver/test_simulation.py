@@ -37,14 +37,6 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def _mpc_available() -> bool:
-    try:
-        import solver.mpc  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 @pytest.fixture(scope="module")
 def actual(network: Network, sim_workdir: Path) -> InflowForecast:
     return perfect_forecast(network, EVENT, sim_workdir)
@@ -73,8 +65,6 @@ class _Runs:
 
     def __getitem__(self, name: str) -> SimulationResult:
         if name not in self.done:
-            if name in ("mpc", "ccmpc") and not _mpc_available():
-                pytest.skip("solver/mpc.py not importable yet")
             self.done[name] = run(RunParams(event=EVENT, controller=name), self.workdir)
         return self.done[name]
 
@@ -271,6 +261,18 @@ def test_mass_balance(runs: _Runs, name: str) -> None:
     assert k.wwtp == pytest.approx(c["external_outflow"], rel=1e-3)
     assert k.total == pytest.approx(k.river + k.creek)
     assert runs[name].timings["steps"] == STEPS
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["mpc", "ccmpc"])
+def test_optimizing_controllers_beat_the_rules(runs: _Runs, name: str) -> None:
+    """With a perfect forecast, MPC and CC-MPC have a lower weighted cost (2 per m3 of CSO,
+    -1 per m3 to the WWTP) than no control and the base case: less CSO and more to the plant."""
+    k = runs[name].kpis
+    for other in ("static", "bc"):
+        o = runs[other].kpis
+        assert k.weighted_cost < o.weighted_cost, (name, other, k.weighted_cost, o.weighted_cost)
+        assert k.total < o.total and k.wwtp > o.wwtp
 
 
 def test_controllers_differ(runs: _Runs) -> None:
