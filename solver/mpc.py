@@ -55,6 +55,7 @@ from solver.network import Network
 SOLVERS = ("piqp", "clarabel", "osqp")
 DEFAULT_HORIZON = 24
 DEFAULT_SOLVER = "piqp"
+DEFAULT_SKIP_FILL = 0.5  # skip the solve while no tank can pass half its volume (clear_ahead)
 
 
 @dataclass
@@ -119,6 +120,7 @@ class MPCProblem:
         cost_scale: float | None = None,
         outflow_limit: str = "orifice",
         overflow_cost: str = "accumulated",
+        outflow_tol: float = 0.05,
     ) -> None:
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
@@ -134,6 +136,7 @@ class MPCProblem:
         if outflow_limit not in ("orifice", "linear"):
             raise ValueError(f"outflow_limit must be 'orifice' or 'linear', not {outflow_limit!r}")
         self.outflow_limit = outflow_limit
+        self.outflow_tol = float(outflow_tol)  # relative gap of the piecewise-linear bound
         if overflow_cost not in ("accumulated", "volume"):
             raise ValueError(
                 f"overflow_cost must be 'accumulated' or 'volume', not {overflow_cost!r}"
@@ -182,7 +185,7 @@ class MPCProblem:
         if self.outflow_limit == "linear":  # the paper's q_u <= beta V (19)
             self.segments = [((0.0, float(b)),) for b in beta]
         else:  # piecewise-linear orifice curve (see Tank.outflow_segments)
-            self.segments = [tanks[j].outflow_segments() for j in ctrl]
+            self.segments = [tanks[j].outflow_segments(self.outflow_tol) for j in ctrl]
 
         # ---- equalities: x~[k+1] - At x~[k] - But u[k] - Bot qw[k] = Bwt w[k] (+ At x~0)
         Ix = sp.identity(nx, format="csr")
@@ -547,9 +550,11 @@ class MPCController:
         horizon: int = DEFAULT_HORIZON,
         gamma: float = 0.9,
         solver: str = DEFAULT_SOLVER,
+        skip_fill: float = DEFAULT_SKIP_FILL,
         **problem_options,
     ) -> None:
         self.network = network
+        self.skip_fill = float(skip_fill)  # 0 disables skipping
         self.name = "ccmpc" if chance else "mpc"
         self.horizon = int(horizon)
         self.model = build_model(network)
@@ -585,6 +590,36 @@ class MPCController:
         self._cells = (m.A @ x_prev + m.Bu @ u_prev + m.Bw @ w0)[m.nt :]
         self._var_cells = m.step_variance(var_prev, var_w0)[m.nt :]
 
+    def clear_ahead(
+        self, x0: np.ndarray, mean: np.ndarray, std: np.ndarray, var_x0: np.ndarray
+    ) -> bool:
+        """True when, with every outlet as open as the model allows, no tank gets near a limit.
+
+        Rolls the internal model forward over the horizon with the outflows at their bound (the
+        tightened bound for CC-MPC) and the inflow at its gamma-quantile. If every tank stays
+        below ``skip_fill`` of its maximum volume, no overflow, slack or upper limit can bind and
+        the plan is "open fully" (what the QP returns then, up to the tiny roughness term), so
+        the solve is skipped. The closed-loop effect is measured by tests/solver/test_mpc_loop.
+        """
+        m, p = self.model, self.problem
+        nt = m.nt
+        q_up = mean + p.Q * std if p.chance else mean
+        std_v = p.tank_std(var_x0, std**2).reshape(-1, nt) if p.chance else None
+        x = x0.copy()
+        vmax = p.vmax * m.dt
+        u = np.empty(m.nu)
+        for k in range(self.horizon):
+            v = x[self.ctrl]
+            if std_v is not None and k > 0:
+                v = v - std_v[k - 1, self.ctrl] * p.Q
+            for jj in range(m.nu):
+                u[jj] = max(0.0, self._limit_now(jj, v[jj]))
+            x = m.A @ x + m.Bu @ u + m.Bw @ q_up[k]
+            top = x[:nt] if std_v is None else x[:nt] + std_v[k] * p.Q
+            if (top > self.skip_fill * vmax).any():
+                return False
+        return True
+
     def act(self, volumes: np.ndarray, t: float, forecast: ForecastWindow) -> Action:
         volumes = np.asarray(volumes, dtype=float)
         self._advance_cells(volumes)
@@ -592,12 +627,22 @@ class MPCController:
         x0 = np.concatenate([volumes, self._cells])
         var_x0 = np.concatenate([np.zeros(m.nt), self._var_cells])
         mean, std = forecast.mean[: self.horizon], forecast.std[: self.horizon]
-        plan = self.problem.solve(x0, mean, std, var_x0, self._u_prev)
-        self.last_plan = plan
         tanks = self.network.tanks
         settings: dict[str, float] = {}
         planned: dict[str, float] = {}
         applied = np.zeros(m.nu)
+        if self.skip_fill > 0 and self.clear_ahead(x0, mean, std, var_x0):
+            for jj, i in enumerate(self.ctrl):
+                tk = tanks[i]
+                settings[tk.orifice.name] = 1.0
+                planned[tk.orifice.name] = self._limit_now(jj, volumes[i])
+                applied[jj] = tk.orifice.flow(1.0, volumes[i] / tk.area)
+            self._last = (volumes, applied, mean[0].copy(), std[0].copy() ** 2)
+            self._u_prev = applied
+            self.last_plan = None
+            return Action(settings, planned, status="ok: clear ahead, open fully")
+        plan = self.problem.solve(x0, mean, std, var_x0, self._u_prev)
+        self.last_plan = plan
         if plan.ok:
             for jj, i in enumerate(self.ctrl):
                 tk = tanks[i]

@@ -275,6 +275,28 @@ def test_optimizing_controllers_beat_the_rules(runs: _Runs, name: str) -> None:
         assert k.total < o.total and k.wwtp > o.wwtp
 
 
+@pytest.mark.slow
+def test_skipping_clear_steps_does_not_change_the_result(
+    network: Network, runs: _Runs, actual: InflowForecast, tmp_path: Path
+) -> None:
+    """MPC solves only when a tank can get near a limit (clear_ahead); solving every step
+    gives the same KPIs within 0.5 % (total CSO) and 0.05 % (WWTP)."""
+    from solver.mpc import MPCController
+
+    skipping = runs["mpc"]
+    assert 0 < skipping.timings["solves"] < 0.8 * STEPS  # the rule does skip
+    inp = write_event_copy(network.inp_path, tmp_path / "every.inp", network.event(EVENT))
+    every = closed_loop(
+        network, MPCController(network, horizon=24, skip_fill=0.0), inp, actual, actual=actual
+    )
+    assert every.timings["solves"] == STEPS
+    a, b = skipping.kpis, every.kpis
+    assert a.total == pytest.approx(b.total, rel=5e-3)
+    assert a.wwtp == pytest.approx(b.wwtp, rel=5e-4)
+    for label in b.cso:
+        assert a.cso[label] == pytest.approx(b.cso[label], rel=0.02, abs=50.0), label
+
+
 def test_controllers_differ(runs: _Runs) -> None:
     """Sanity: throttling moves overflow from the tanks' neighbours, the plant volume changes."""
     assert runs["bc"].kpis.cso["T2"] > runs["static"].kpis.cso["T2"]
