@@ -133,20 +133,31 @@ def test_more_confidence_keeps_more_room_in_the_tanks(model):
 
 def test_controller_turns_the_plan_into_settings(model):
     net = model.network
-    ctl = MPCController(net, chance=True, horizon=12)
+    ctl = MPCController(net, chance=True, horizon=12, skip_fill=0.0)
     vols = np.array([300.0, 800.0, 2000.0, 400.0, 250.0, 500.0])
     w = ForecastWindow(np.full((12, 6), 0.2), np.full((12, 6), 0.2 / 6))
     act = ctl.act(vols, 0.0, w)
     assert act.solved and act.status == "ok"
     assert set(act.settings) == {"V2", "V3", "V4", "V6"}
-    for t in net.controlled:
+    for jj, t in enumerate(net.controlled):
         s = act.settings[t.orifice.name]
         assert 0.0 <= s <= 1.0
         q = act.planned_flow[t.orifice.name]
         depth = vols[net.tank_index[t.name]] / t.area
-        assert t.orifice.flow(s, depth) == pytest.approx(
-            min(q, t.orifice.flow(1.0, depth)), rel=1e-6
-        )
+        if s < 1.0:  # the orifice equation inverted at the present head
+            assert t.orifice.flow(s, depth) == pytest.approx(q, rel=1e-6)
+        else:  # fully open only when the plan asks for all the model's bound allows
+            assert q >= ctl._limit_now(jj, vols[net.tank_index[t.name]]) * (1 - 1e-4)
+
+
+def test_clear_weather_skips_the_solve_and_opens(model):
+    net = model.network
+    ctl = MPCController(net, chance=True, horizon=12)
+    dry = ForecastWindow(np.full((12, 6), 0.01), np.full((12, 6), 0.01 / 6))
+    act = ctl.act(np.array([20.0, 30.0, 60.0, 10.0, 10.0, 15.0]), 0.0, dry)
+    assert not act.solved and all(v == 1.0 for v in act.settings.values())
+    wet = ForecastWindow(np.full((12, 6), 1.0), np.full((12, 6), 1.0 / 6))
+    assert ctl.act(np.array([20.0, 30.0, 60.0, 10.0, 10.0, 15.0]), 300.0, wet).solved
 
 
 def test_horizon_must_be_positive(model):
