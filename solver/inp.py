@@ -69,17 +69,20 @@ def find_events(
         .replace(r"\{index\}", r"(?P<index>\d+)")
         + "$"
     )
-    spans: dict[str, dict[str, list[datetime]]] = defaultdict(dict)
+    # SWMM requires the rows of a time series in time order: its first and last rows span it.
+    first_last: dict[str, dict[str, list[list[str]]]] = defaultdict(dict)
     for row in sections.get("TIMESERIES", []):
         if len(row) < 4:
             continue
         m = regex.match(row[0])
         if not m:
             continue
-        t = _parse_dt(row[1], row[2])
-        span = spans[m.group("event")].setdefault(row[0], [t, t])
-        span[0] = min(span[0], t)
-        span[1] = max(span[1], t)
+        span = first_last[m.group("event")].setdefault(row[0], [row, row])
+        span[1] = row
+    spans = {
+        event: {name: [_parse_dt(a[1], a[2]), _parse_dt(b[1], b[2])] for name, (a, b) in d.items()}
+        for event, d in first_last.items()
+    }
     events: dict[str, Event] = {}
     for name, by_series in spans.items():
         series: dict[str, str] = {}

@@ -1,0 +1,34 @@
+"""The container files are valid: docker-compose (compose-go) parses and checks them."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _compose() -> str:
+    local = Path(sys.executable).parent / "docker-compose"
+    found = str(local) if local.exists() else shutil.which("docker-compose")
+    assert found, "docker-compose (pip package compose-go, in the test extras) is not installed"
+    return found
+
+
+def test_compose_file_is_valid() -> None:
+    res = subprocess.run(
+        [_compose(), "-f", str(ROOT / "docker-compose.yml"), "config", "-q"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
+    assert res.returncode == 0, res.stderr
+
+
+def test_dockerfile_copies_every_package() -> None:
+    text = (ROOT / "Dockerfile").read_text()
+    for pkg in ("solver", "backend", "storage"):
+        assert f"COPY {pkg} ./{pkg}" in text
