@@ -148,6 +148,13 @@ def simulate(
         int | None, typer.Option(help="Draw the CC-MPC expectation with this seed.")
     ] = DEFAULTS.seed,
     network: NetworkOpt = DEFAULTS.network,
+    outflow_limit: Annotated[
+        str,
+        typer.Option(
+            help="MPC outflow bound: orifice (piecewise-linear orifice curve) or linear "
+            "(the paper's beta V)."
+        ),
+    ] = DEFAULTS.outflow_limit,
     workdir: WorkdirOpt = None,
     json_path: Annotated[
         Path | None, typer.Option("--json", help="Write KPIs, parameters and timings here.")
@@ -164,6 +171,7 @@ def simulate(
         horizon=horizon,
         seed=seed,
         network=network,
+        outflow_limit=outflow_limit,
     )
     validated(ctx, params)
     typer.echo(f"Simulating {_describe(params)}", err=True)
@@ -226,10 +234,13 @@ def sweep(
     out: Annotated[Path, typer.Option(help="Directory for <family>.md/.csv/.json.")] = Path(
         "results"
     ),
+    outflow_limit: Annotated[
+        str, typer.Option(help="MPC outflow bound: orifice or linear (the paper's beta V).")
+    ] = DEFAULTS.outflow_limit,
     workdir: WorkdirOpt = None,
 ) -> None:
     """Run an experiment family (or all four: paper) and write its paper-style tables."""
-    base = RunParams(event=event, horizon=horizon, network=network)
+    base = RunParams(event=event, horizon=horizon, network=network, outflow_limit=outflow_limit)
     validated(ctx, base)
     fams = families(family.value, base)
     runs = distinct([p for f in fams for p in f.params])

@@ -30,7 +30,7 @@ import time
 import traceback
 import uuid
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +41,8 @@ from solver.forecast import ForecastWindow, InflowForecast, synthetic
 from solver.inp import write_event_copy
 from solver.kpi import KPIs, compute_kpis, read_report
 from solver.network import Network, load_network
+
+OUTFLOW_LIMITS = ("orifice", "linear")
 
 Progress = Callable[[float, float], None]  # (simulated seconds done, simulated seconds total)
 
@@ -71,6 +73,9 @@ class RunParams:
     horizon: int = 24  # MPC prediction horizon, steps
     seed: int | None = None  # CC-MPC only: draw the expectation from the truncated normal
     network: str = "astlingen"
+    # MPC outflow bound: "orifice" (piecewise-linear orifice curve) or "linear" (the paper's
+    # beta V, eq. 19); see solver/mpc.py
+    outflow_limit: str = "orifice"
 
     def validate(self, network: Network) -> None:
         """Raise ValueError naming the first field whose value cannot be run on ``network``."""
@@ -96,13 +101,19 @@ class RunParams:
             isinstance(self.seed, bool) or not isinstance(self.seed, int)
         ):
             raise ValueError(f"seed must be an integer or None, got {self.seed!r}")
+        if self.outflow_limit not in OUTFLOW_LIMITS:
+            raise ValueError(
+                f"outflow_limit must be one of {', '.join(OUTFLOW_LIMITS)}, "
+                f"got {self.outflow_limit!r}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RunParams:
-        return cls(**d)
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
 
 
 @dataclass
@@ -619,7 +630,11 @@ def run(
     else:
         forecast = None
     controller = make_controller(
-        params.controller, network, horizon=params.horizon, gamma=params.gamma
+        params.controller,
+        network,
+        horizon=params.horizon,
+        gamma=params.gamma,
+        outflow_limit=params.outflow_limit,
     )
     tag = f"{params.controller}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     inp = write_event_copy(

@@ -38,6 +38,8 @@ BAD_INPUT = [
     (["sweep", "--family", "gamma", "--event", "nosuch"], "--event", "aug2008"),
     (["sweep", "--family", "gamma", "--horizon", "0"], "--horizon", ">= 1"),
     (["sweep", "--family", "gamma", "--workers", "0"], "--workers", "1"),
+    (["simulate", "--outflow-limit", "cubic"], "--outflow-limit", "linear"),
+    (["sweep", "--family", "gamma", "--outflow-limit", "cubic"], "--outflow-limit", "orifice"),
 ]
 
 
