@@ -55,7 +55,7 @@ from solver.network import Network
 SOLVERS = ("piqp", "clarabel", "osqp")
 DEFAULT_HORIZON = 24
 DEFAULT_SOLVER = "piqp"
-DEFAULT_SKIP_FILL = 0.5  # skip the solve while no tank can pass half its volume (clear_ahead)
+DEFAULT_SKIP_FILL = 0.9  # skip the solve while no tank can pass 90 % of its volume (clear_ahead)
 
 
 @dataclass
