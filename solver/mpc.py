@@ -417,19 +417,31 @@ class MPCProblem:
         elapsed = time.perf_counter() - t0
         return self._plan(qp, z, std, status, ok, iters, elapsed)
 
-    def _plan(self, qp, z, std, status, ok, iters, elapsed) -> Plan:
+    def _plan(
+        self,
+        qp: QPData,
+        z: np.ndarray | None,
+        std: np.ndarray,
+        status: str,
+        ok: bool,
+        iters: int,
+        elapsed: float,
+    ) -> Plan:
         N, nx, nt, nu = self.N, self.nx, self.nt, self.nu
         if z is None or not np.all(np.isfinite(z)):
-            nan = np.full
+
+            def nan(shape: tuple[int, int]) -> np.ndarray:
+                return np.full(shape, np.nan)
+
             return Plan(
                 status,
                 False,
                 math.nan,
                 elapsed,
                 iters,
-                nan((N, nu), np.nan),
-                nan((N, nt), np.nan),
-                nan((N, nx), np.nan),
+                nan((N, nu)),
+                nan((N, nt)),
+                nan((N, nx)),
                 std,
             )
         o = self.off
@@ -449,7 +461,7 @@ class MPCProblem:
             return self._solve_clarabel(qp)
         return self._solve_osqp(qp)
 
-    def _solve_piqp(self, qp: QPData):
+    def _solve_piqp(self, qp: QPData) -> tuple[np.ndarray | None, str, bool, int]:
         import piqp
 
         xl, xu = qp.lb, qp.ub
@@ -471,7 +483,7 @@ class MPCProblem:
             int(self._solver.result.info.iter),
         )
 
-    def _clarabel_matrices(self, qp: QPData):
+    def _clarabel_matrices(self, qp: QPData) -> tuple[sp.csc_matrix, np.ndarray]:
         lbf, ubf = np.isfinite(qp.lb), np.isfinite(qp.ub)
         n = self.nz
         eye = sp.identity(n, format="csr")
@@ -479,7 +491,7 @@ class MPCProblem:
         b = np.concatenate([qp.beq, qp.h, -qp.lb[lbf], qp.ub[ubf]])
         return A, b
 
-    def _solve_clarabel(self, qp: QPData):
+    def _solve_clarabel(self, qp: QPData) -> tuple[np.ndarray | None, str, bool, int]:
         import clarabel
 
         A, b = self._clarabel_matrices(qp)
@@ -502,7 +514,7 @@ class MPCProblem:
         ok = status in ("Solved", "AlmostSolved")
         return np.array(sol.x), status, ok, int(sol.iterations)
 
-    def _solve_osqp(self, qp: QPData):
+    def _solve_osqp(self, qp: QPData) -> tuple[np.ndarray | None, str, bool, int]:
         import osqp
 
         n = self.nz
