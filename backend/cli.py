@@ -151,8 +151,8 @@ def simulate(
     outflow_limit: Annotated[
         str,
         typer.Option(
-            help="MPC outflow bound: orifice (piecewise-linear orifice curve) or linear "
-            "(the paper's beta V)."
+            help="MPC outflow bound: linear (the paper's beta V) or orifice "
+            "(piecewise-linear orifice curve)."
         ),
     ] = DEFAULTS.outflow_limit,
     workdir: WorkdirOpt = None,
@@ -235,7 +235,7 @@ def sweep(
         "results"
     ),
     outflow_limit: Annotated[
-        str, typer.Option(help="MPC outflow bound: orifice or linear (the paper's beta V).")
+        str, typer.Option(help="MPC outflow bound: linear (the paper's beta V) or orifice.")
     ] = DEFAULTS.outflow_limit,
     workdir: WorkdirOpt = None,
 ) -> None:

@@ -22,14 +22,17 @@ overflow is taken out, sigma from the exact stacked variance, Q = truncated-norm
 
 Deterministic MPC drops c and s and the sigma terms: ``0 <= V <= Vmax``, ``u <= f(V[k])``.
 
-``f`` bounds the outflow by the volume. The paper uses the line ``f(V) = beta V`` (19); with
-``outflow_limit="linear"`` that is what is built, and then ``beta s`` is exactly the paper's flow
-slack of (29)-(30). The default ``"orifice"`` uses the piecewise-linear interpolation of the
-real orifice curve (a few lines ``u <= a_j + b_j (...)``, still a QP): the linear bound passes
-only half the orifice's flow at a quarter of the depth, so the paper's MPC keeps a standing
-dry-weather volume in every tank (T3 about a quarter full on oct2005) and enters each storm with
-less room than an open orifice would leave. The slack s is a volume here for every tank; for a
-controlled tank it is weighted 10 beta per m3, i.e. 10 per m3/s of the paper's flow slack.
+``f`` bounds the outflow by the volume. The default ``outflow_limit="linear"`` is the paper's
+line ``f(V) = beta V`` (19), and then ``beta s`` is exactly the paper's flow slack of (29)-(30).
+``"orifice"`` uses the piecewise-linear interpolation of the real orifice curve instead (a few
+lines ``u <= a_j + b_j (...)``, still a QP). The line passes only half the orifice's flow at a
+quarter of the depth; on its own it made the MPC hold a standing dry-weather volume in every
+tank (T3 a quarter full on oct2005). :class:`MPCController` therefore opens an orifice fully
+whenever the plan asks for all the bound allows; with that rule the two bounds gave the same
+closed-loop KPIs within 0.6 % on three events (README, "Modelling choices"), and the line needs
+a quarter of the constraint rows, so it is the default. The slack s is a volume here for every
+tank; for a controlled tank it is weighted 10 beta per m3, i.e. 10 per m3/s of the paper's flow
+slack.
 
 Cost (eq. 43/47): roughness ``R sum (u[k] - u[k-1])^2``; river/creek flow ``2 sum qw``; WWTP
 ``-1 sum beta_T1 V_T1[k+1]``; accumulated overflow volume ``sum_k W' V^w[k]`` with
@@ -118,7 +121,7 @@ class MPCProblem:
         lower_z: float = -math.inf,
         eps: float = 1e-7,
         cost_scale: float | None = None,
-        outflow_limit: str = "orifice",
+        outflow_limit: str = "linear",
         overflow_cost: str = "accumulated",
         outflow_tol: float = 0.05,
     ) -> None:

@@ -57,7 +57,7 @@ def solve_reference(
     gamma: float = 0.9,
     solver: str = "PIQP",
     tol: float = 1e-9,
-    outflow_limit: str = "orifice",
+    outflow_limit: str = "linear",
 ) -> ReferenceSolution:
     net = model.network
     dt = model.dt

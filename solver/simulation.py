@@ -42,7 +42,7 @@ from solver.inp import write_event_copy
 from solver.kpi import KPIs, compute_kpis, read_report
 from solver.network import Network, load_network
 
-OUTFLOW_LIMITS = ("orifice", "linear")
+OUTFLOW_LIMITS = ("linear", "orifice")
 
 Progress = Callable[[float, float], None]  # (simulated seconds done, simulated seconds total)
 
@@ -75,7 +75,7 @@ class RunParams:
     network: str = "astlingen"
     # MPC outflow bound: "orifice" (piecewise-linear orifice curve) or "linear" (the paper's
     # beta V, eq. 19); see solver/mpc.py
-    outflow_limit: str = "orifice"
+    outflow_limit: str = "linear"
 
     def validate(self, network: Network) -> None:
         """Raise ValueError naming the first field whose value cannot be run on ``network``."""
