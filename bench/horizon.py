@@ -1,6 +1,7 @@
 """How the prediction horizon N changes closed-loop results and cost of MPC and CC-MPC.
 
-    python bench/horizon.py [--event oct2005] [--horizons 12 24 48] [--workers 2] [--out FILE]
+    python bench/horizon.py [--event oct2005] [--horizons 12 24 48] [--workers 2]
+                            [--outflow-limit linear|orifice] [--out FILE]
 
 Runs MPC (perfect forecast) and the baseline CC-MPC for each horizon, in worker processes, and
 prints total CSO, river/creek, WWTP volume, the weighted cost, solves and solver seconds.
@@ -21,13 +22,14 @@ def main() -> None:
     ap.add_argument("--event", default="oct2005")
     ap.add_argument("--horizons", type=int, nargs="+", default=[12, 24, 48])
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--outflow-limit", default="linear", choices=["linear", "orifice"])
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     members = grid(RunParams(event=args.event), controller=["mpc", "ccmpc"], horizon=args.horizons)
     with tempfile.TemporaryDirectory() as wd:
         results = run_members(members, wd, workers=args.workers)
     lines = [
-        f"Horizon study, event {args.event}",
+        f"Horizon study, event {args.event}, outflow limit {args.outflow_limit}",
         "",
         "| controller | N | total CSO m3 | river | creek | WWTP m3 | weighted cost | solves "
         "| solver s | wall s |",
