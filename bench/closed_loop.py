@@ -1,0 +1,280 @@
+"""Closed-loop run time of the controllers against a bare, uncontrolled SWMM run of the event.
+
+In one process run, sequentially (pyswmm allows one open simulation per process):
+
+- ``swmm``: the bare uncontrolled SWMM run of the event copy: open the .inp, step with
+  ``step_advance(300)``, close (repeated ``--swmm-repeat`` times, default 5);
+- ``static`` (every orifice open; a sanity row: the closed-loop machinery without a solver),
+  ``mpc`` and ``ccmpc`` through :func:`solver.simulation.closed_loop` with the forecasts that
+  :func:`solver.simulation.run` gives them (default RunParams), each ``--repeat`` times
+  (default 3).
+
+Runs go round-robin (one of each per round), so the machine's noise spreads over all of them;
+the table shows medians over the repeats, and the ratio of each median wall time to the median
+bare SWMM run. Controllers are built before the timed run (MPCProblem setup is reported apart).
+Run from the repository root::
+
+    python bench/closed_loop.py [--event oct2005] [--horizon 24] [--repeat 3] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from _common import (
+    EventData,
+    event_data,
+    fmt,
+    machine_info,
+    markdown_table,
+    median,
+    p95,
+    work_directory,
+)
+
+from solver.controllers import make_controller
+from solver.inp import write_event_copy
+from solver.mpc import MPCProblem
+from solver.simulation import closed_loop
+
+RUNS = ("static", "mpc", "ccmpc")
+
+
+def bare_swmm(inp: Path, dt: int) -> tuple[float, int]:
+    """Wall time (s) of an uncontrolled SWMM run of ``inp`` and the number of steps taken."""
+    from pyswmm import Simulation
+
+    rpt, out = inp.with_suffix(".rpt"), inp.with_suffix(".out")
+    t0 = time.perf_counter()
+    steps = 0
+    with Simulation(str(inp), str(rpt), str(out)) as sim:
+        sim.step_advance(dt)
+        for _ in sim:
+            steps += 1
+    out.unlink(missing_ok=True)
+    return time.perf_counter() - t0, steps
+
+
+@dataclass
+class Stats:
+    name: str
+    wall: list[float] = field(default_factory=list)
+    controller: list[float] = field(default_factory=list)
+    solver: list[float] = field(default_factory=list)
+    swmm: list[float] = field(default_factory=list)
+    build: list[float] = field(default_factory=list)
+    skip_check: list[float] = field(default_factory=list)  # in MPCController.clear_ahead, s
+    assembly: list[float] = field(default_factory=list)  # problem.solve() minus solver time, s
+    steps: list[float] = field(default_factory=list)
+    solves: list[float] = field(default_factory=list)
+    solve_med: list[float] = field(default_factory=list)  # per run, over solved steps
+    solve_p95: list[float] = field(default_factory=list)
+    cso: list[float] = field(default_factory=list)  # total CSO volume, m3 (sanity)
+
+
+def timed(fn: Callable[..., Any], acc: list[float]) -> Callable[..., Any]:
+    """``fn`` with its wall time added to ``acc[0]`` on every call."""
+
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            acc[0] += time.perf_counter() - t0
+
+    return wrapper
+
+
+def run_controller(
+    data: EventData, name: str, horizon: int, inp: Path, stats: Stats, options: dict[str, Any]
+) -> None:
+    net = data.network
+    t0 = time.perf_counter()
+    ctl = make_controller(name, net, horizon=horizon, **options)
+    stats.build.append(time.perf_counter() - t0)
+    # instance-level timing wrappers (the classes are left alone)
+    skip_s, solve_s = [0.0], [0.0]
+    if hasattr(ctl, "clear_ahead"):
+        ctl.clear_ahead = timed(ctl.clear_ahead, skip_s)  # type: ignore[method-assign]
+    problem = getattr(ctl, "problem", None)
+    if problem is not None:
+        problem.solve = timed(problem.solve, solve_s)
+    forecast = data.forecasts.get(name)
+    res = closed_loop(net, ctl, inp, forecast, actual=data.actual)
+    inp.with_suffix(".rpt").unlink(missing_ok=True)
+    tm = res.timings
+    stats.wall.append(tm["wall_s"])
+    stats.controller.append(tm["controller_s"])
+    stats.solver.append(tm["solver_s"])
+    stats.skip_check.append(skip_s[0])
+    stats.assembly.append(solve_s[0] - tm["solver_s"] if problem is not None else 0.0)
+    stats.swmm.append(tm["swmm_s"])
+    stats.steps.append(tm["steps"])
+    stats.solves.append(tm["solves"])
+    solved = res.traces["solved"] > 0
+    st = res.traces["solve_time"][solved]
+    stats.solve_med.append(median(st))
+    stats.solve_p95.append(p95(st))
+    stats.cso.append(res.kpis.total)
+
+
+def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
+    ref = median(bare)
+    headers = [
+        "run",
+        "wall s",
+        "x bare SWMM",
+        "controller s",
+        "solver s",
+        "assembly s",
+        "skip check s",
+        "SWMM step s",
+        "solves / steps",
+        "solve med ms",
+        "solve p95 ms",
+        "build ms",
+        "CSO m3",
+    ]
+    body = [
+        [
+            "swmm (bare, uncontrolled)",
+            fmt(ref, 3),
+            "1.00",
+            "-",
+            "-",
+            "-",
+            "-",
+            "-",
+            f"- / {bare_steps}",
+            "-",
+            "-",
+            "-",
+            "-",
+        ]
+    ]
+    for s in rows:
+        body.append(
+            [
+                s.name,
+                fmt(median(s.wall), 3),
+                fmt(median(s.wall) / ref, 2),
+                fmt(median(s.controller), 3),
+                fmt(median(s.solver), 3),
+                fmt(median(s.assembly), 3),
+                fmt(median(s.skip_check), 3),
+                fmt(median(s.swmm), 3),
+                f"{median(s.solves):.0f} / {median(s.steps):.0f}",
+                fmt(median(s.solve_med) * 1e3, 2),
+                fmt(median(s.solve_p95) * 1e3, 2),
+                fmt(median(s.build) * 1e3, 1),
+                fmt(median(s.cso), 0),
+            ]
+        )
+    return markdown_table(headers, body)
+
+
+def aims(bare: list[float], stats: dict[str, Stats], horizon: int) -> list[str]:
+    """The issue's aims: a CC-MPC run within 5x of bare SWMM, a solve median <= 1 ms at N=24."""
+    lines = []
+    for name in ("mpc", "ccmpc"):
+        s = stats.get(name)
+        if s is None or not s.wall:
+            continue
+        ratio = median(s.wall) / median(bare)
+        med = median(s.solve_med) * 1e3
+        lines.append(
+            f"- {name}: closed loop {ratio:.1f}x the bare SWMM run (aim for ccmpc: <= 5x); "
+            f"solve median {med:.2f} ms at N={horizon} (aim at N=24: <= 1 ms)"
+        )
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--event", default="oct2005")
+    ap.add_argument("--horizon", type=int, default=24)
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each controller")
+    ap.add_argument("--swmm-repeat", type=int, default=5, help="bare SWMM runs")
+    ap.add_argument("--runs", default=",".join(RUNS), help="controllers to time")
+    ap.add_argument(
+        "--outflow-limit",
+        choices=("linear", "orifice"),
+        default=None,
+        help="MPC outflow bound (default: the project's)",
+    )
+    ap.add_argument("--workdir", default=None, help="kept if given; default a temporary one")
+    ap.add_argument("--out", default=None, help="also write the table as Markdown to FILE")
+    args = ap.parse_args(argv)
+
+    t_start = time.perf_counter()
+    names = [n for n in args.runs.split(",") if n]
+    options: dict[str, Any] = {}
+    if args.outflow_limit:
+        options["outflow_limit"] = args.outflow_limit
+    limit = args.outflow_limit or str(
+        inspect.signature(MPCProblem.__init__).parameters["outflow_limit"].default
+    )
+    with work_directory(args.workdir) as wd:
+        data = event_data(args.event, wd)  # the perfect forecast (one SWMM run, cached)
+        net = data.network
+        inp = write_event_copy(net.inp_path, wd / f"{args.event}-bench.inp", net.event(args.event))
+        bare: list[float] = []
+        bare_steps = 0
+        stats = {n: Stats(n) for n in names}
+        for r in range(max(args.repeat, args.swmm_repeat)):
+            if r < args.swmm_repeat:
+                wall, bare_steps = bare_swmm(inp, int(net.dt))
+                bare.append(wall)
+                print(f"round {r + 1}: swmm {wall:.3f} s", end="", flush=True)
+            if r < args.repeat:
+                for n in names:
+                    run_controller(data, n, args.horizon, inp, stats[n], options)
+                    print(f", {n} {stats[n].wall[-1]:.3f} s", end="", flush=True)
+            print(flush=True)
+    cmd = " ".join(["python bench/closed_loop.py", *(sys.argv[1:] if argv is None else argv)])
+    out = [
+        "## Closed-loop run time",
+        "",
+        *[f"- {ln}" for ln in machine_info()],
+        f"- command: `{cmd}`",
+        f"- event: {args.event}; horizon {args.horizon}; outflow bound {limit}; "
+        f"medians of {args.repeat} runs per "
+        f"controller and {args.swmm_repeat} bare SWMM runs, round-robin in one process",
+        "",
+        table(bare, bare_steps, [stats[n] for n in names]),
+        "",
+        "wall s: closed_loop() from opening SWMM to the KPIs (the bare run: open, step, close); "
+        "controller s: time in act() (forecast handling, skip rule, vector assembly, solver, "
+        "settings); solver s: sum of Action.solve_time; assembly s: the rest of "
+        "MPCProblem.solve (QP vectors, plan); skip check s: MPCController.clear_ahead (the "
+        "open-outlet rollout that decides whether to solve); SWMM step s: time in SWMM's steps; "
+        "solve med / p95: per-step Action.solve_time over the steps with a solve; build ms: "
+        "constructing the controller (not in wall s).",
+        "",
+        *aims(bare, stats, args.horizon),
+        "",
+        "Wall times of every run (s):",
+        "",
+        "- swmm: " + ", ".join(f"{x:.3f}" for x in bare),
+        *[f"- {n}: " + ", ".join(f"{x:.3f}" for x in stats[n].wall) for n in names],
+        "",
+        f"Total run time: {time.perf_counter() - t_start:.0f} s",
+    ]
+    text = "\n".join(out) + "\n"
+    print()
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text, encoding="utf-8")
+    return 0 if np.isfinite(median(bare)) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
