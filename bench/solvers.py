@@ -14,7 +14,7 @@
 
 Prints Markdown tables (``--out FILE`` writes them too). Run from the repository root::
 
-    python bench/solvers.py            # default sizes, about 8-10 minutes on 2 cores
+    python bench/solvers.py            # default sizes, 4-8 minutes on 2 cores
     python bench/solvers.py --quick    # a minute or so
 """
 
