@@ -105,6 +105,7 @@ class Plan:
     c: np.ndarray | None = None  # (N, nt) m3
     s: np.ndarray | None = None  # (N, nt)
     z: np.ndarray | None = field(default=None, repr=False)
+    retried: bool = False  # solved by the retry solver after the first one failed
 
 
 class MPCProblem:
@@ -124,6 +125,7 @@ class MPCProblem:
         outflow_limit: str = "linear",
         overflow_cost: str = "accumulated",
         outflow_tol: float = 0.05,
+        retry_solver: str | None = "clarabel",
     ) -> None:
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
@@ -148,6 +150,20 @@ class MPCProblem:
         self._cost_scale_opt = cost_scale
         self._build()
         self._solver = None
+        # A second solver for the rare states the first one cannot finish (PIQP stalls at its
+        # iteration limit on some states with every tank full); built on first use.
+        if retry_solver is not None and retry_solver not in SOLVERS:
+            raise ValueError(f"unknown retry solver {retry_solver!r}")
+        self.retry_solver = retry_solver if retry_solver != solver else None
+        self._retry: MPCProblem | None = None
+        self._options = dict(
+            chance=chance,
+            gamma=gamma,
+            lower_z=lower_z,
+            outflow_limit=outflow_limit,
+            overflow_cost=overflow_cost,
+            outflow_tol=outflow_tol,
+        )
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
@@ -418,7 +434,25 @@ class MPCProblem:
         t0 = time.perf_counter()
         z, status, ok, iters = self._backend_solve(self.scaled(qp))
         elapsed = time.perf_counter() - t0
-        return self._plan(qp, z, std, status, ok, iters, elapsed)
+        plan = self._plan(qp, z, std, status, ok, iters, elapsed)
+        if plan.ok or self.retry_solver is None:
+            return plan
+        if self._retry is None:  # unscaled cost, tight tolerance: slower, but robust here
+            self._retry = MPCProblem(
+                self.model,
+                self.N,
+                solver=self.retry_solver,
+                eps=1e-9,
+                cost_scale=1.0,
+                retry_solver=None,
+                **self._options,
+            )
+        again = self._retry.solve(x0, w_mean, w_std, var_x0, u_prev)
+        again.status = f"{plan.status}; retried with {self.retry_solver}: {again.status}"
+        again.solve_time += plan.solve_time
+        again.iterations += plan.iterations
+        again.retried = True
+        return again
 
     def _plan(
         self,
@@ -672,7 +706,7 @@ class MPCController:
                 settings[tk.orifice.name] = s
                 planned[tk.orifice.name] = q
                 applied[jj] = tk.orifice.flow(s, depth)
-            status = "ok"
+            status = "ok (retried)" if plan.retried else "ok"
         else:
             settings = dict(self.fallback)
             for jj, i in enumerate(self.ctrl):
@@ -687,5 +721,10 @@ class MPCController:
             solve_time=plan.solve_time,
             solved=True,
             status=status,
-            info={"objective": plan.objective, "iterations": plan.iterations},
+            info={
+                "objective": plan.objective,
+                "iterations": plan.iterations,
+                "retried": plan.retried,
+                "solver_status": plan.status,
+            },
         )

@@ -3,7 +3,9 @@ reference formulation on many states and forecasts."""
 
 from __future__ import annotations
 
+import json
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -163,3 +165,18 @@ def test_clear_weather_skips_the_solve_and_opens(model):
 def test_horizon_must_be_positive(model):
     with pytest.raises(ValueError, match="horizon"):
         MPCProblem(model, 0)
+
+
+def test_states_the_first_solver_cannot_finish_are_retried(model):
+    """A recorded all-tanks-full state where PIQP alone hit its iteration limit: the retry
+    solver finishes it, and the plan equals the tight reference."""
+    data = json.loads((Path(__file__).parent / "data" / "piqp_stall.json").read_text())
+    x0, w, up = (np.array(data[k]) for k in ("x0", "w_mean", "u_prev"))
+    plan = MPCProblem(model, 24).solve(x0, w, None, None, up)
+    assert plan.ok, plan.status
+    tight = MPCProblem(model, 24, solver="clarabel", cost_scale=1.0, eps=1e-10).solve(
+        x0, w, None, None, up
+    )
+    assert rel(plan.objective, tight.objective) < TOL_TIGHT
+    alone = MPCProblem(model, 24, retry_solver=None).solve(x0, w, None, None, up)
+    assert alone.ok or plan.retried  # either PIQP now solves it, or the retry did
