@@ -507,6 +507,7 @@ class MPCProblem:
             s.settings.eps_abs = self.eps
             s.settings.eps_rel = self.eps * 1e-1
             s.settings.verbose = False
+            s.settings.max_iter = 100  # typical solves take 15-60; the rest go to the retry
             s.setup(qp.P, qp.q, qp.Aeq, qp.beq, qp.G, None, qp.h, xl, xu)
             self._solver = s
         else:
