@@ -74,6 +74,7 @@ class Stats:
     skip_check: list[float] = field(default_factory=list)  # in MPCController.clear_ahead, s
     assembly: list[float] = field(default_factory=list)  # problem.solve() minus solver time, s
     fallbacks: list[float] = field(default_factory=list)  # steps on fallback settings (no plan)
+    retried: list[float] = field(default_factory=list)  # solves finished by the retry solver
     steps: list[float] = field(default_factory=list)
     solves: list[float] = field(default_factory=list)
     solve_med: list[float] = field(default_factory=list)  # per run, over solved steps
@@ -108,12 +109,13 @@ def run_controller(
     problem = getattr(ctl, "problem", None)
     if problem is not None:
         problem.solve = timed(problem.solve, solve_s)
-    fallbacks = [0]
+    fallbacks, retried = [0], [0]
     act = ctl.act
 
     def counting_act(*args: Any, **kwargs: Any) -> Any:
         action = act(*args, **kwargs)
         fallbacks[0] += action.status.startswith("fallback")
+        retried[0] += bool(action.info.get("retried", False))
         return action
 
     ctl.act = counting_act  # type: ignore[method-assign]
@@ -126,6 +128,7 @@ def run_controller(
     stats.solver.append(tm["solver_s"])
     stats.skip_check.append(skip_s[0])
     stats.fallbacks.append(fallbacks[0])
+    stats.retried.append(retried[0])
     stats.assembly.append(solve_s[0] - tm["solver_s"] if problem is not None else 0.0)
     stats.swmm.append(tm["swmm_s"])
     stats.steps.append(tm["steps"])
@@ -149,6 +152,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
         "skip check s",
         "SWMM step s",
         "solves / steps",
+        "retried",
         "fallbacks",
         "solve med ms",
         "solve p95 ms",
@@ -171,6 +175,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
             "-",
             "-",
             "-",
+            "-",
         ]
     ]
     for s in rows:
@@ -185,6 +190,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
                 fmt(median(s.skip_check), 3),
                 fmt(median(s.swmm), 3),
                 f"{median(s.solves):.0f} / {median(s.steps):.0f}",
+                f"{median(s.retried):.0f}",
                 f"{median(s.fallbacks):.0f}",
                 fmt(median(s.solve_med) * 1e3, 2),
                 fmt(median(s.solve_p95) * 1e3, 2),
@@ -270,6 +276,7 @@ def main(argv: list[str] | None = None) -> int:
         "settings); solver s: sum of Action.solve_time; assembly s: the rest of "
         "MPCProblem.solve (QP vectors, plan); skip check s: MPCController.clear_ahead (the "
         "open-outlet rollout that decides whether to solve); SWMM step s: time in SWMM's steps; "
+        "retried: solves the first solver did not finish and MPCProblem's retry solver did; "
         "fallbacks: steps where the solver failed and the controller used its fallback settings; "
         "solve med / p95: per-step Action.solve_time over the steps with a solve; build ms: "
         "constructing the controller (not in wall s).",

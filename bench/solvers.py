@@ -105,21 +105,37 @@ class Config:
     @staticmethod
     def label(p: MPCProblem, max_iter: int | None = None) -> str:
         text = f"{p.solver_name} eps={p.eps:g} scale={p.cost_scale:g}"
-        return text + (f" iter<={max_iter}" if max_iter else "")
+        text += f" iter<={max_iter}" if max_iter else ""
+        retry = getattr(p, "retry_solver", None)
+        return text + (f" +{retry} retry" if retry else "")
+
+
+#: MPCProblem's retry (a second solver when the first fails), where it has one
+HAS_RETRY = "retry_solver" in inspect.signature(MPCProblem.__init__).parameters
+NO_RETRY: dict[str, Any] = {"retry_solver": None} if HAS_RETRY else {}
 
 
 def configs(osqp_max_iter: int) -> list[Config]:
+    """The project default (with its retry, if any), each solver on its own, OSQP capped."""
     capped = lambda *a, **k: CappedOSQP(*a, max_iter=osqp_max_iter, **k)  # noqa: E731
-    return [
-        Config("piqp", MPCProblem, dict(solver="piqp")),
-        Config("clarabel", MPCProblem, dict(solver="clarabel")),
-        Config("clarabel-tight", MPCProblem, dict(solver="clarabel", cost_scale=1.0, eps=1e-9)),
-        Config("osqp", capped, dict(solver="osqp"), limited=True),
-        Config("osqp-1e-3", capped, dict(solver="osqp", eps=1e-3), limited=True),
+    out = [Config("piqp", MPCProblem, dict(solver="piqp"))]
+    if HAS_RETRY:
+        out.append(Config("piqp-alone", MPCProblem, dict(solver="piqp", **NO_RETRY)))
+    return out + [
+        Config("clarabel", MPCProblem, dict(solver="clarabel", **NO_RETRY)),
+        Config(
+            "clarabel-tight",
+            MPCProblem,
+            dict(solver="clarabel", cost_scale=1.0, eps=1e-9, **NO_RETRY),
+        ),
+        Config("osqp", capped, dict(solver="osqp", **NO_RETRY), limited=True),
+        Config("osqp-1e-3", capped, dict(solver="osqp", eps=1e-3, **NO_RETRY), limited=True),
     ]
 
 
-REFERENCE = Config("reference", MPCProblem, dict(solver="clarabel", cost_scale=1.0, eps=1e-10))
+REFERENCE = Config(
+    "reference", MPCProblem, dict(solver="clarabel", cost_scale=1.0, eps=1e-10, **NO_RETRY)
+)
 
 
 # ------------------------------------------------------------------------------ recording
@@ -263,6 +279,7 @@ class Row:
     error: list[float] = field(default_factory=list)  # vs the tight reference
     violation: list[float] = field(default_factory=list)
     failures: int = 0
+    retried: int = 0  # solved by MPCProblem's retry solver after the first one failed
     statuses: dict[str, int] = field(default_factory=dict)  # status of each failure
     states: int = 0
     wet: int = 0
@@ -327,6 +344,7 @@ def bench_horizon(
             row.wall.append(wall)
             row.iters.append(plan.iterations)
             row.objective[int(i)] = plan.objective
+            row.retried += int(getattr(plan, "retried", False))
             if not plan.ok:
                 row.failures += 1
                 row.statuses[plan.status] = row.statuses.get(plan.status, 0) + 1
@@ -411,6 +429,7 @@ def main_table(rows: list[Row]) -> str:
         f"> {TOL:g}",
         "max viol",
         "fail",
+        "retried",
     ]
     body = []
     for r in rows:
@@ -433,35 +452,36 @@ def main_table(rows: list[Row]) -> str:
                 "-" if ref else str(count_above(r.error, TOL)),
                 fmt_sci(max(r.violation, default=math.nan)),
                 str(r.failures),
+                str(r.retried),
             ]
         )
     return markdown_table(headers, body, right=3)
 
 
 def verdicts(rows: list[Row]) -> list[str]:
-    """Per N and controller: the fastest configuration with every error below TOL, no failure."""
+    """Per N and controller: the fastest configuration with no failure and every error below
+    TOL, and the fastest with no failure and at least 99 % of its errors below TOL."""
     lines = []
     groups: dict[tuple[int, str], list[Row]] = {}
     for r in rows:
         if r.key != "reference":
             groups.setdefault((r.horizon, r.controller), []).append(r)
+
+    def fastest(rs: list[Row]) -> str:
+        if not rs:
+            return "none"
+        best = min(rs, key=lambda r: median(r.solve))
+        return f"**{best.label}** ({median(best.solve) * 1e3:.2f} ms median)"
+
     for (n, ctrl), rs in groups.items():
-        good = [r for r in rs if r.failures == 0 and count_above(r.error, TOL) == 0]
-        fastest = min(rs, key=lambda r: median(r.solve))
-        if good:
-            best = min(good, key=lambda r: median(r.solve))
-            lines.append(
-                f"- N={n} {ctrl}: fastest with every error < {TOL:g} and no failure: "
-                f"**{best.label}** ({median(best.solve) * 1e3:.2f} ms median)"
-                + (
-                    ""
-                    if fastest is best
-                    else f"; fastest overall {fastest.label} "
-                    f"({median(fastest.solve) * 1e3:.2f} ms) misses the accuracy bar"
-                )
-            )
-        else:
-            lines.append(f"- N={n} {ctrl}: no configuration has every error < {TOL:g}")
+        ok = [r for r in rs if r.failures == 0]
+        every = [r for r in ok if count_above(r.error, TOL) == 0]
+        most = [r for r in ok if count_above(r.error, TOL) <= 0.01 * len(r.error)]
+        lines.append(
+            f"- N={n} {ctrl}: fastest overall {fastest(rs)}; with no failure and every error "
+            f"< {TOL:g}: {fastest(every)}; with no failure and 99 % of errors < {TOL:g}: "
+            f"{fastest(most)}"
+        )
     return lines
 
 
