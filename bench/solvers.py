@@ -724,7 +724,8 @@ def main(argv: list[str] | None = None) -> int:
             ),
             "",
             "below CVXPY: states where the objective is lower than CVXPY's by more than 1e-6 "
-            "(relative), i.e. where CVXPY stopped above the optimum of the same problem.",
+            "(relative): either CVXPY stopped above the optimum or the point is less feasible "
+            "(see max viol above).",
         ]
     out += ["", f"Total run time: {time.perf_counter() - t_start:.0f} s"]
     text = "\n".join(out) + "\n"
