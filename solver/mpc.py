@@ -612,6 +612,7 @@ class MPCController:
             self.model, self.horizon, chance=chance, gamma=gamma, solver=solver, **problem_options
         )
         self.ctrl = [network.tank_index[t.name] for t in network.controlled]
+        self._seg_a, self._seg_b = self._segment_arrays()
         self.fallback = {
             t.orifice.name: BC_SETTINGS.get(t.orifice.name, 1.0) for t in network.controlled
         }
@@ -624,6 +625,17 @@ class MPCController:
         self._u_prev = np.zeros(m.nu)
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.last_plan: Plan | None = None
+
+    def _segment_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The outflow-bound lines as (nu, lines) arrays, padded with lines that never bind."""
+        segs = self.problem.segments
+        width = max(len(sg) for sg in segs)
+        a = np.full((len(segs), width), np.inf)
+        b = np.zeros((len(segs), width))
+        for jj, sg in enumerate(segs):
+            for j, (aj, bj) in enumerate(sg):
+                a[jj, j], b[jj, j] = aj, bj
+        return a, b
 
     def _limit_now(self, jj: int, volume: float) -> float:
         """The model's outflow bound of controlled tank ``jj`` at ``volume`` (m3/s)."""
@@ -649,24 +661,27 @@ class MPCController:
         tightened bound for CC-MPC) and the inflow at its gamma-quantile. If every tank stays
         below ``skip_fill`` of its maximum volume, no overflow, slack or upper limit can bind and
         the plan is "open fully" (what the QP returns then, up to the tiny roughness term), so
-        the solve is skipped. The closed-loop effect is measured by tests/solver/test_mpc_loop.
+        the solve is skipped. tests/solver/test_simulation.py checks that results do not change.
         """
         m, p = self.model, self.problem
-        nt = m.nt
+        nt, ctrl = m.nt, self.ctrl
         q_up = mean + p.Q * std if p.chance else mean
-        std_v = p.tank_std(var_x0, std**2).reshape(-1, nt) if p.chance else None
-        x = x0.copy()
-        vmax = p.vmax * m.dt
-        u = np.empty(m.nu)
+        inflow = q_up @ m.Bw.T  # (N, nx): what the inflows add at each step
+        limit = self.skip_fill * p.vmax * m.dt
+        if p.chance:  # the gamma-quantile of each volume must stay below the limit
+            margin = p.tank_std(var_x0, std**2).reshape(-1, nt) * p.Q
+            lower = np.vstack([np.zeros((1, nt)), margin[:-1]])[:, ctrl]  # sigma(V[k]) Q
+        else:
+            margin = np.zeros((self.horizon, nt))
+            lower = margin[:, ctrl]
+        A, Bu = m.A, m.Bu
+        seg_a, seg_b, umax = self._seg_a, self._seg_b, p.umax
+        x = x0
         for k in range(self.horizon):
-            v = x[self.ctrl]
-            if std_v is not None and k > 0:
-                v = v - std_v[k - 1, self.ctrl] * p.Q
-            for jj in range(m.nu):
-                u[jj] = max(0.0, self._limit_now(jj, v[jj]))
-            x = m.A @ x + m.Bu @ u + m.Bw @ q_up[k]
-            top = x[:nt] if std_v is None else x[:nt] + std_v[k] * p.Q
-            if (top > self.skip_fill * vmax).any():
+            v = x[ctrl] - lower[k]
+            u = np.maximum(np.minimum(umax, (seg_a + seg_b * v[:, None]).min(axis=1)), 0.0)
+            x = A @ x + Bu @ u + inflow[k]
+            if (x[:nt] + margin[k] > limit).any():
                 return False
         return True
 
