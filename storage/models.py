@@ -1,0 +1,101 @@
+"""Tables (SQLAlchemy 2.0): forecasts, runs (closed loops, plans, sweep members; their status is
+the job's), traces (one compact array per series and run), sweeps, tokens.
+
+Arrays are stored as ``.npy`` bytes (see :mod:`storage.arrays`), not one row per value.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import JSON, ForeignKey, Index, LargeBinary, String, Text
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON}
+
+
+class Forecast(Base):
+    __tablename__ = "forecasts"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    source: Mapped[str] = mapped_column(String(32))  # upload | ingest | perfect | synthetic
+    kind: Mapped[str] = mapped_column(String(16))  # inflow | rain
+    name: Mapped[str] = mapped_column(String(255), default="")
+    content_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    raw: Mapped[bytes | None] = mapped_column(LargeBinary)  # the file as uploaded
+    media_type: Mapped[str] = mapped_column(String(64), default="")
+    reference_time: Mapped[datetime | None]
+    dt: Mapped[float]
+    steps: Mapped[int]
+    inflows: Mapped[list[Any]]  # inflow point names, column order of mean/std
+    mean: Mapped[bytes] = mapped_column(LargeBinary)  # (steps, n) m3/s
+    std: Mapped[bytes] = mapped_column(LargeBinary)
+    meta: Mapped[dict[str, Any]] = mapped_column(default=dict)
+
+
+class Sweep(Base):
+    __tablename__ = "sweeps"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    name: Mapped[str] = mapped_column(String(255))
+    family: Mapped[str] = mapped_column(String(32))  # gamma | bound | scale | offset | grid
+    params: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    runs: Mapped[list[Run]] = relationship(back_populates="sweep")
+
+
+class Run(Base):
+    __tablename__ = "runs"
+    __table_args__ = (Index("ix_runs_status", "status"), Index("ix_runs_created", "created_at"))
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    kind: Mapped[str] = mapped_column(String(16))  # run | plan
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    # queued | running | done | failed | cancelled
+    params: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    event: Mapped[str | None] = mapped_column(String(64))
+    controller: Mapped[str] = mapped_column(String(16))
+    forecast_id: Mapped[int | None] = mapped_column(ForeignKey("forecasts.id"))
+    sweep_id: Mapped[int | None] = mapped_column(ForeignKey("sweeps.id"))
+    progress: Mapped[float] = mapped_column(default=0.0)  # 0..100
+    sim_time: Mapped[float] = mapped_column(default=0.0)  # simulated seconds reached
+    error: Mapped[str | None] = mapped_column(Text)
+    kpis: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    timings: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    started_at: Mapped[datetime | None]
+    finished_at: Mapped[datetime | None]
+
+    sweep: Mapped[Sweep | None] = relationship(back_populates="runs")
+    traces: Mapped[list[Trace]] = relationship(
+        back_populates="run", cascade="all, delete-orphan", passive_deletes=True
+    )
+
+
+class Trace(Base):
+    __tablename__ = "traces"
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), primary_key=True)
+    data: Mapped[bytes] = mapped_column(LargeBinary)  # .npy bytes of a 1-D array
+
+    run: Mapped[Run] = relationship(back_populates="traces")
+
+
+class Token(Base):
+    __tablename__ = "tokens"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    name: Mapped[str] = mapped_column(String(255))
+    scope: Mapped[str] = mapped_column(String(16))  # read | write
+    token_hash: Mapped[str] = mapped_column(String(128), unique=True)
+    revoked: Mapped[bool] = mapped_column(default=False)
