@@ -1,5 +1,6 @@
-"""Storage layer (SQLAlchemy over SQLite) for forecasts, runs, traces and tokens.
+"""Storage layer (SQLAlchemy 2.0 over SQLite) for forecasts, runs, traces, sweeps and tokens.
 
-Only the job layer in ``backend`` joins it with ``solver``; it knows tables, not optimization.
-The tables arrive with the REST service.
+``db`` builds engines and runs the Alembic migrations, ``models`` holds the tables, ``repository``
+is the only place that reads and writes rows. Only the job layer in ``backend`` joins it with
+``solver``; it knows tables, not optimization.
 """
