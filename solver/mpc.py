@@ -234,9 +234,9 @@ class MPCProblem:
 
         # ---- inequalities G z <= h. Row kinds recorded to fill h per solve.
         rows, cols, vals = [], [], []
-        self._h_const: list[float] = []
-        self._h_sigma: list[tuple[int, int, float]] = []  # (row, stacked sigma index, factor)
-        self._h_x0: list[tuple[int, int, float]] = []  # (row, tank, factor on x~0)
+        h_const: list[float] = []
+        h_sigma: list[tuple[int, int, float]] = []  # (row, stacked sigma index, factor)
+        h_x0: list[tuple[int, int, float]] = []  # (row, tank, factor on x~0)
         r = 0
 
         def row(entries: list[tuple[int, float]], const: float) -> int:
@@ -245,7 +245,7 @@ class MPCProblem:
                 rows.append(r)
                 cols.append(c_)
                 vals.append(v_)
-            self._h_const.append(const)
+            h_const.append(const)
             r += 1
             return r - 1
 
@@ -258,11 +258,11 @@ class MPCProblem:
                     si = idx("s", k, i, nt)
                     # (11)/(26): v~[k+1] + qw[k] - c~[k] <= vmax - sigma~ Q
                     rr = row([(vi, 1.0), (qi, 1.0), (ci, -1.0)], vmax[i])
-                    self._h_sigma.append((rr, k * nt + i, -self.Q / dt))
+                    h_sigma.append((rr, k * nt + i, -self.Q / dt))
                     if not t.controlled:
                         # (10): -v~[k+1] - s~[k] <= -sigma~ Q
                         rr = row([(vi, -1.0), (si, -1.0)], 0.0)
-                        self._h_sigma.append((rr, k * nt + i, -self.Q / dt))
+                        h_sigma.append((rr, k * nt + i, -self.Q / dt))
             for jj, j in enumerate(ctrl):
                 ui = idx("u", k, jj, nu)
                 # (19)/(29) per line of the outflow bound: u <= a + b (E V[k] - sigma Q + s)
@@ -273,21 +273,21 @@ class MPCProblem:
                         entries.append((idx("s", k, j, nt), -b_dt))
                     if k == 0:
                         rr = row(entries, a_l)
-                        self._h_x0.append((rr, j, b_dt))
+                        h_x0.append((rr, j, b_dt))
                     else:
                         entries.append((idx("x", k - 1, j, nx), -b_dt))
                         rr = row(entries, a_l)
                         if self.chance:  # - b sigma(V[k]) Q
-                            self._h_sigma.append((rr, (k - 1) * nt + j, -b_l * self.Q))
+                            h_sigma.append((rr, (k - 1) * nt + j, -b_l * self.Q))
         self.G = sp.csc_matrix((vals, (rows, cols)), shape=(r, n))
-        self._h_const_arr = np.array(self._h_const)
-        hs = np.array(self._h_sigma, dtype=float).reshape(-1, 3)
+        self._h_const_arr = np.array(h_const)
+        hs = np.array(h_sigma, dtype=float).reshape(-1, 3)
         self._hs_rows, self._hs_idx, self._hs_fac = (
             hs[:, 0].astype(int),
             hs[:, 1].astype(int),
             hs[:, 2],
         )
-        hx = np.array(self._h_x0, dtype=float).reshape(-1, 3)
+        hx = np.array(h_x0, dtype=float).reshape(-1, 3)
         self._hx_rows, self._hx_tank, self._hx_fac = (
             hx[:, 0].astype(int),
             hx[:, 1].astype(int),

@@ -102,8 +102,10 @@ class Tank:
         """Lines ``(a, b)`` with ``min_j (a_j + b_j V)`` <= the fully open outflow at volume V.
 
         The piecewise-linear interpolation of the orifice curve at breakpoints chosen so that it
-        stays within ``rel_tol`` of the curve (below it: the curve is concave above the opening
-        height and its weir part below meets the chord from the origin with the same slope).
+        stays within ``rel_tol`` below the curve, which is concave above the opening height. The
+        first line, the chord from empty to the opening height, lies a little above SWMM's weir
+        form (y^1.5) there: by at most 0.0006-0.0022 m3/s for V2, V3, V4, V6 (measured on a
+        2001-point grid); it meets the next line with the same slope, so the bound is concave.
         The paper's linear bound ``beta V`` is the single chord from empty to full; it passes
         only half the real flow at a quarter of the depth, so MPC holds a standing dry-weather
         volume in every tank.
