@@ -36,9 +36,13 @@ class Forecast(Base):
     dt: Mapped[float]
     steps: Mapped[int]
     inflows: Mapped[list[Any]]  # inflow point names, column order of mean/std
-    mean: Mapped[bytes] = mapped_column(LargeBinary)  # (steps, n) m3/s
+    mean: Mapped[bytes] = mapped_column(LargeBinary)  # (steps, n) m3/s (rain: mm/h)
     std: Mapped[bytes] = mapped_column(LargeBinary)
     meta: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    # rain forecasts given as an ensemble: (members, steps, gauges) mm/h
+    members: Mapped[bytes | None] = mapped_column(LargeBinary)
+    # an inflow forecast computed from a rain forecast points at it
+    parent_id: Mapped[int | None] = mapped_column(ForeignKey("forecasts.id"))
 
 
 class Sweep(Base):
@@ -48,16 +52,21 @@ class Sweep(Base):
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     name: Mapped[str] = mapped_column(String(255))
     family: Mapped[str] = mapped_column(String(32))  # gamma | bound | scale | offset | grid
+    title: Mapped[str] = mapped_column(String(255), default="")
     params: Mapped[dict[str, Any]] = mapped_column(default=dict)
     runs: Mapped[list[Run]] = relationship(back_populates="sweep")
 
 
 class Run(Base):
     __tablename__ = "runs"
-    __table_args__ = (Index("ix_runs_status", "status"), Index("ix_runs_created", "created_at"))
+    __table_args__ = (
+        Index("ix_runs_status", "status"),
+        Index("ix_runs_created", "created_at"),
+        Index("ix_runs_kind", "kind"),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
-    kind: Mapped[str] = mapped_column(String(16))  # run | plan
+    kind: Mapped[str] = mapped_column(String(16))  # run | plan | runoff
     status: Mapped[str] = mapped_column(String(16), default="queued")
     # queued | running | done | failed | cancelled
     params: Mapped[dict[str, Any]] = mapped_column(default=dict)
@@ -73,6 +82,10 @@ class Run(Base):
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     started_at: Mapped[datetime | None]
     finished_at: Mapped[datetime | None]
+    label: Mapped[str | None] = mapped_column(String(255))  # column label within its sweep
+    result: Mapped[dict[str, Any] | None] = mapped_column(JSON)  # plans: the plan; runoff: ids
+    attempts: Mapped[int] = mapped_column(default=0)  # times a worker started this job
+    cancel_requested: Mapped[bool] = mapped_column(default=False)
 
     sweep: Mapped[Sweep | None] = relationship(back_populates="runs")
     traces: Mapped[list[Trace]] = relationship(
@@ -99,3 +112,20 @@ class Token(Base):
     scope: Mapped[str] = mapped_column(String(16))  # read | write
     token_hash: Mapped[str] = mapped_column(String(128), unique=True)
     revoked: Mapped[bool] = mapped_column(default=False)
+
+
+class Ingestion(Base):
+    """One outcome of a scheduled (or manual) pass over a forecast source."""
+
+    __tablename__ = "ingestions"
+    __table_args__ = (Index("ix_ingestions_created", "created_at"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    source: Mapped[str] = mapped_column(String(255))  # configured source name
+    location: Mapped[str] = mapped_column(Text)  # file path or URL
+    status: Mapped[str] = mapped_column(String(16))  # ok | unchanged | rejected | error
+    detail: Mapped[str] = mapped_column(Text, default="")
+    problems: Mapped[list[Any]] = mapped_column(default=list)
+    forecast_id: Mapped[int | None] = mapped_column(ForeignKey("forecasts.id"))
+    plan_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id"))

@@ -47,10 +47,35 @@ def _forecast(sessions, raw: bytes = b"t,w1\n0,0.1\n"):
 
 def test_migration_creates_every_table_and_is_idempotent(engine) -> None:
     names = set(inspect(engine).get_table_names())
-    assert {"forecasts", "runs", "traces", "sweeps", "tokens", "alembic_version"} <= names
+    assert {
+        "forecasts", "runs", "traces", "sweeps", "tokens", "ingestions", "alembic_version"
+    } <= names
     upgrade(engine)  # a second start on the same file changes nothing
     with engine.connect() as c:
-        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0001"
+        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0002"
+
+
+def test_schema_matches_models_and_old_database_migrates(tmp_path) -> None:
+    """A database made by revision 0001, with a run in it, opens under the newest code."""
+    from alembic.autogenerate import compare_metadata
+    from alembic.migration import MigrationContext
+
+    from storage.models import Base
+
+    old = make_engine(sqlite_url(tmp_path / "old.db"))
+    upgrade(old, "0001")
+    with old.begin() as c:
+        c.execute(
+            text(
+                "INSERT INTO runs (kind, status, params, controller, progress, sim_time, "
+                "created_at) VALUES ('run', 'done', '{}', 'mpc', 100, 0, '2026-01-01')"
+            )
+        )
+    upgrade(old)
+    with old.connect() as c:
+        assert compare_metadata(MigrationContext.configure(c), Base.metadata) == []
+        row = c.execute(text("SELECT attempts, cancel_requested, status FROM runs")).one()
+    assert tuple(row) == (0, 0, "done")
 
 
 def test_sqlite_pragmas(engine) -> None:
