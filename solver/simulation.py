@@ -330,34 +330,43 @@ def perfect_forecast(network: Network, event: str, workdir: Path) -> InflowForec
 
 
 def _record_perfect(network: Network, event: str, workdir: Path) -> np.ndarray:
-    from pyswmm.toolkitapi import LinkResults
-
     tag = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
     inp = write_event_copy(
         network.inp_path, workdir / f"{event}-perfect-{tag}.inp", network.event(event)
     )
-    links = sorted({link for w in network.inflows for link in w.links})
     try:
-        with _simulation(inp) as sim:
-            tk = _tk()
-            get, flow = tk.link_get_result, LinkResults.newFlow.value
-            idx = [_index("LINK", name) for name in links]
-            for name, s in StaticController(network).settings.items():
-                tk.link_set_target_setting(_index("LINK", name), float(s))
-            duration = _duration(sim)
-            times = [0.0]
-            rows = [[get(i, flow) for i in idx]]
-            while (elapsed := _routing_step()) is not None:
-                times.append(elapsed)
-                rows.append([get(i, flow) for i in idx])
-            # the last step (the one that reached the end) reports 0 instead of its time
-            row = [get(i, flow) for i in idx]
-            if duration > times[-1] + 1e-6:
-                times.append(duration)
-                rows.append(row)
+        return record_uncontrolled(network, inp)
     finally:
         inp.unlink(missing_ok=True)
         inp.with_suffix(".rpt").unlink(missing_ok=True)
+
+
+def record_uncontrolled(network: Network, inp: Path) -> np.ndarray:
+    """Per-step mean inflows (steps, len(network.inflows)) of an uncontrolled run of ``inp``.
+
+    All controlled orifices fully open (the static controller); the recording is the one
+    :func:`perfect_forecast` documents. The .out is removed, the .rpt is left next to ``inp``.
+    """
+    from pyswmm.toolkitapi import LinkResults
+
+    links = sorted({link for w in network.inflows for link in w.links})
+    with _simulation(inp) as sim:
+        tk = _tk()
+        get, flow = tk.link_get_result, LinkResults.newFlow.value
+        idx = [_index("LINK", name) for name in links]
+        for name, s in StaticController(network).settings.items():
+            tk.link_set_target_setting(_index("LINK", name), float(s))
+        duration = _duration(sim)
+        times = [0.0]
+        rows = [[get(i, flow) for i in idx]]
+        while (elapsed := _routing_step()) is not None:
+            times.append(elapsed)
+            rows.append([get(i, flow) for i in idx])
+        # the last step (the one that reached the end) reports 0 instead of its time
+        row = [get(i, flow) for i in idx]
+        if duration > times[-1] + 1e-6:
+            times.append(duration)
+            rows.append(row)
     t = np.asarray(times)
     if (np.diff(t) <= 0).any():
         raise SimulationError("SWMM's elapsed time did not increase while recording the forecast")
@@ -606,17 +615,24 @@ def run(
     progress: Progress | None = None,
     *,
     keep_files: bool = False,
+    forecast: InflowForecast | None = None,
 ) -> SimulationResult:
     """One experiment in this process. Files go to ``workdir`` (the event's .inp copy and its
-    .rpt, removed afterwards unless ``keep_files``; the perfect-forecast cache in ``cache/``)."""
+    .rpt, removed afterwards unless ``keep_files``; the perfect-forecast cache in ``cache/``).
+
+    ``forecast`` replaces the synthetic forecast of the MPC controllers (e.g. an uploaded one,
+    on the network's grid from the event's start); scale, offset, bound and seed then do not
+    apply and are recorded as given."""
     wall0 = time.perf_counter()
     network = _network(params.network)
     params.validate(network)
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     actual = perfect_forecast(network, params.event, workdir)
-    if params.controller == "mpc":
-        forecast: InflowForecast | None = synthetic(
+    if forecast is not None and params.controller in ("mpc", "ccmpc"):
+        pass
+    elif params.controller == "mpc":
+        forecast = synthetic(
             actual, scale=params.scale, offset=params.offset, bound=0.0
         )
     elif params.controller == "ccmpc":
