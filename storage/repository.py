@@ -37,6 +37,8 @@ def add_forecast(
     media_type: str = "",
     reference_time: datetime | None = None,
     meta: Mapping[str, Any] | None = None,
+    members: np.ndarray | None = None,
+    parent_id: int | None = None,
 ) -> tuple[Forecast, bool]:
     """Store a parsed forecast beside its raw file; an identical file is not stored twice.
 
@@ -68,6 +70,8 @@ def add_forecast(
         mean=to_bytes(mean),
         std=to_bytes(std),
         meta=dict(meta or {}),
+        members=to_bytes(np.asarray(members, dtype=float)) if members is not None else None,
+        parent_id=parent_id,
     )
     session.add(fc)
     session.flush()

@@ -1,0 +1,67 @@
+"""Bearer tokens with read and write scopes, stored as SHA-256 hashes.
+
+A token is 32 random bytes (``secrets.token_urlsafe``) behind the prefix ``ccmpc_``; it is shown
+once, at creation, and only its hash is kept. With that much entropy a plain SHA-256 is the
+right hash (a slow password hash protects guessable secrets, not random ones), and the look-up
+by hash never compares the secret itself. A write token can also read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import secrets
+from dataclasses import dataclass
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from storage.models import Token
+
+PREFIX = "ccmpc_"
+SCOPES = ("read", "write")
+
+
+def hash_token(token: str) -> str:
+    return hashlib.sha256(token.encode("utf-8")).hexdigest()
+
+
+def create_token(session: Session, name: str, scope: str) -> tuple[Token, str]:
+    """A new token; returns the row and the secret (never stored)."""
+    if scope not in SCOPES:
+        raise ValueError(f"scope must be one of {', '.join(SCOPES)}, got {scope!r}")
+    name = name.strip()
+    if not name or len(name) > 255:
+        raise ValueError("name must be 1 to 255 characters")
+    secret = PREFIX + secrets.token_urlsafe(32)
+    row = Token(name=name, scope=scope, token_hash=hash_token(secret))
+    session.add(row)
+    session.flush()
+    return row, secret
+
+
+@dataclass(frozen=True)
+class Principal:
+    token_id: int | None  # None: anonymous (reads open)
+    name: str
+    scope: str
+
+    def allows(self, needed: str) -> bool:
+        return self.scope == "write" or needed == "read"
+
+
+def verify(session: Session, secret: str) -> Principal | None:
+    """The token's principal, or None for an unknown or revoked token."""
+    digest = hash_token(secret)
+    row = session.scalar(select(Token).where(Token.token_hash == digest))
+    if row is None or row.revoked or not hmac.compare_digest(row.token_hash, digest):
+        return None
+    return Principal(row.id, row.name, row.scope)
+
+
+def revoke(session: Session, token_id: int) -> bool:
+    row = session.get(Token, token_id)
+    if row is None:
+        return False
+    row.revoked = True
+    return True

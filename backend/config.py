@@ -1,0 +1,107 @@
+"""Service settings (pydantic-settings): from arguments, ``CCMPC_*`` environment variables or a
+TOML file given with ``--config`` / ``CCMPC_CONFIG``.
+
+Example ``ccmpc.toml``::
+
+    database = "/var/lib/ccmpc/ccmpc.db"
+    workers = 2
+    reads_open = false
+
+    [[ingest]]
+    name = "radar-folder"
+    folder = "/data/forecasts"
+    glob = "*.csv"
+    interval_s = 300
+    kind = "inflow"
+    plan = { controller = "ccmpc", volumes_from = "latest" }
+
+    [[ingest]]
+    name = "provider"
+    url = "https://forecasts.example.org/astlingen/latest.json"
+    cron = "*/15 * * * *"
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class PlanTrigger(BaseModel):
+    """A plan made right after a new forecast is ingested."""
+
+    controller: Literal["mpc", "ccmpc"] = "ccmpc"
+    gamma: float = Field(0.9, gt=0.0, le=1.0)
+    horizon: int = Field(24, ge=1, le=288)
+    # the state to plan from: the previous plan's starting volumes ("latest") or empty tanks
+    volumes_from: Literal["latest", "empty"] = "latest"
+
+
+class IngestSource(BaseModel):
+    name: str = Field(min_length=1, max_length=100)
+    folder: Path | None = None
+    glob: str = "*"
+    url: str | None = None
+    kind: Literal["inflow", "rain"] = "inflow"
+    interval_s: float | None = Field(None, gt=0)
+    cron: str | None = None
+    plan: PlanTrigger | None = None
+    timeout_s: float = Field(30.0, gt=0)
+
+    @model_validator(mode="after")
+    def _one_location(self) -> IngestSource:
+        if (self.folder is None) == (self.url is None):
+            raise ValueError(f"ingest source {self.name!r}: give exactly one of folder or url")
+        if self.url is not None and not self.url.startswith(("http://", "https://")):
+            raise ValueError(f"ingest source {self.name!r}: url must be http:// or https://")
+        if self.interval_s is not None and self.cron is not None:
+            raise ValueError(f"ingest source {self.name!r}: give interval_s or cron, not both")
+        return self
+
+    @property
+    def location(self) -> str:
+        return str(self.folder / self.glob) if self.folder is not None else str(self.url)
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="CCMPC_", extra="forbid")
+
+    database: Path = Path("ccmpc.db")
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+    workers: int = Field(2, ge=0, le=64)  # job worker processes; 0 = do not run jobs
+    workdir: Path | None = None  # SWMM files; default: <database>.work beside the database
+    reads_open: bool = False  # reads without a token
+    max_upload_bytes: int = Field(5_000_000, ge=1)
+    poll_s: float = Field(0.5, gt=0)  # how often the job runner looks for queued jobs
+    max_attempts: int = Field(2, ge=1)  # a job interrupted by a restart is re-run this often
+    stale_after_s: float = Field(3600.0, gt=0)  # a plan's forecast older than this is stale
+    ingest: list[IngestSource] = Field(default_factory=list)
+
+    @property
+    def database_url(self) -> str:
+        return f"sqlite:///{self.database}"
+
+    @property
+    def work_path(self) -> Path:
+        return self.workdir if self.workdir is not None else Path(f"{self.database}.work")
+
+
+def load_settings(config: Path | None = None, **overrides: Any) -> Settings:
+    """Settings from the TOML file (if any), then the environment, then ``overrides``."""
+    data: dict[str, Any] = {}
+    if config is not None:
+        try:
+            data = tomllib.loads(Path(config).read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise ValueError(f"config: cannot read {config}: {exc.strerror}") from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"config: {config} is not valid TOML: {exc}") from exc
+    env = Settings()  # environment and defaults
+    merged = env.model_dump(exclude_unset=True) | data
+    merged |= {k: v for k, v in overrides.items() if v is not None}
+    return Settings(**merged)

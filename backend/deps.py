@@ -1,0 +1,108 @@
+"""Dependencies shared by the routes: the session, the settings, the runner, the caller."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated, Any
+
+from fastapi import Depends, HTTPException, Request, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy.orm import Session
+
+from backend import auth
+from backend.config import Settings
+from backend.jobs import JobRunner
+from solver.network import Network
+
+bearer = HTTPBearer(auto_error=False, description="a token from `ccmpc token create`")
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    with request.app.state.sessions() as session:
+        yield session
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_runner(request: Request) -> JobRunner:
+    return request.app.state.runner
+
+
+def get_network(request: Request) -> Network:
+    return request.app.state.network
+
+
+SessionDep = Annotated[Session, Depends(get_session)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+RunnerDep = Annotated[JobRunner, Depends(get_runner)]
+NetworkDep = Annotated[Network, Depends(get_network)]
+Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+
+
+def _principal(request: Request, creds: Any, needed: str) -> auth.Principal:
+    settings: Settings = request.app.state.settings
+    if creds is None:
+        if needed == "read" and settings.reads_open:
+            return auth.Principal(None, "anonymous", "read")
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            detail=f"a bearer token with {needed} scope is required",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    with request.app.state.sessions() as session:
+        principal = auth.verify(session, creds.credentials)
+    if principal is None:
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            detail="unknown or revoked token",
+            headers={"WWW-Authenticate": 'Bearer error="invalid_token"'},
+        )
+    if not principal.allows(needed):
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN,
+            detail=f"token {principal.name!r} has {principal.scope} scope; this needs {needed}",
+        )
+    return principal
+
+
+def require_read(request: Request, creds: Credentials) -> auth.Principal:
+    return _principal(request, creds, "read")
+
+
+def require_write(request: Request, creds: Credentials) -> auth.Principal:
+    return _principal(request, creds, "write")
+
+
+Reader = Annotated[auth.Principal, Depends(require_read)]
+Writer = Annotated[auth.Principal, Depends(require_write)]
+
+
+def problems_error(problems: list[dict[str, Any]], where: str = "body") -> HTTPException:
+    """422 in FastAPI's shape (``detail`` is a list with ``loc`` and ``msg``), plus the row,
+    column or field each problem names."""
+    detail = []
+    for p in problems:
+        loc: list[str | int] = [where]
+        if p.get("row") is not None:
+            loc += ["row", int(p["row"])]
+        if p.get("column") is not None:
+            loc += ["column", str(p["column"])]
+        if p.get("field"):
+            loc += [str(p["field"])]
+        detail.append(
+            {
+                "loc": loc,
+                "msg": p["msg"],
+                "type": "value_error",
+                "row": p.get("row"),
+                "column": p.get("column"),
+                "field": p.get("field"),
+            }
+        )
+    return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=detail)
+
+
+def field_error(field: str, msg: str) -> HTTPException:
+    return problems_error([{"msg": msg, "field": field}])

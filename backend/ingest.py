@@ -1,0 +1,259 @@
+"""Scheduled forecast ingestion: watch a folder (glob) or poll an HTTP(S) URL.
+
+Each configured source runs on its interval or cron expression (APScheduler's background
+scheduler, one job per source, never two passes of one source at once). A pass reads every
+matching file (or the URL), sends it through the same parsing and validation as an upload, and
+records one outcome per file in ``ingestions``:
+
+- ``ok``: a new forecast was stored (and, if the source says so, a plan was made on it);
+- ``unchanged``: the content is already stored (same hash): nothing new;
+- ``rejected``: validation failed; the problems are kept with the outcome;
+- ``error``: the file or URL could not be read.
+
+A file already seen unchanged is skipped without a new row (its size and modification time are
+remembered), so a folder of old forecasts does not fill the table every five minutes.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import urllib.request
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from apscheduler.schedulers.background import BackgroundScheduler
+from apscheduler.triggers.cron import CronTrigger
+from apscheduler.triggers.interval import IntervalTrigger
+from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
+
+from backend import uploads
+from backend.config import IngestSource, Settings
+from backend.schemas import PlanRequest
+from solver.network import Network
+from storage.models import Ingestion, Run
+
+log = logging.getLogger("ccmpc.ingest")
+
+
+class Ingestor:
+    def __init__(
+        self,
+        settings: Settings,
+        sessions: sessionmaker[Session],
+        network: Network,
+        notify: Callable[[], None] = lambda: None,
+    ) -> None:
+        self.settings = settings
+        self.sessions = sessions
+        self.network = network
+        self.notify = notify
+        self.sources: dict[str, IngestSource] = {s.name: s for s in settings.ingest}
+        self._seen: dict[str, tuple[int, int]] = {}
+        self._locks = {name: threading.Lock() for name in self.sources}
+        self._scheduler: BackgroundScheduler | None = None
+
+    # --- scheduling ---------------------------------------------------------------------------
+
+    def start(self) -> None:
+        scheduled = [s for s in self.sources.values() if s.interval_s or s.cron]
+        if not scheduled:
+            return
+        self._scheduler = BackgroundScheduler(timezone="UTC")
+        for src in scheduled:
+            trigger: Any = (
+                CronTrigger.from_crontab(src.cron, timezone="UTC")
+                if src.cron
+                else IntervalTrigger(seconds=float(src.interval_s or 0))
+            )
+            self._scheduler.add_job(
+                self.run_source,
+                trigger,
+                args=[src.name],
+                id=f"ingest-{src.name}",
+                max_instances=1,
+                coalesce=True,
+                next_run_time=None if src.cron else _now(),
+            )
+        self._scheduler.start()
+
+    def stop(self) -> None:
+        if self._scheduler is not None:
+            self._scheduler.shutdown(wait=False)
+            self._scheduler = None
+
+    # --- one pass -----------------------------------------------------------------------------
+
+    def run_source(self, name: str) -> list[Ingestion]:
+        src = self.sources[name]
+        lock = self._locks.setdefault(name, threading.Lock())
+        with lock:
+            try:
+                return self._pass(src)
+            except Exception as exc:  # a scheduler thread must not die
+                log.exception("ingestion from %s failed", name)
+                return [self._record(src, src.location, "error", f"{type(exc).__name__}: {exc}")]
+
+    def _pass(self, src: IngestSource) -> list[Ingestion]:
+        out: list[Ingestion] = []
+        if src.folder is not None:
+            folder = Path(src.folder)
+            if not folder.is_dir():
+                return [self._record(src, str(folder), "error", "folder does not exist")]
+            for path in sorted(p for p in folder.glob(src.glob) if p.is_file()):
+                stat = path.stat()
+                key = (stat.st_size, stat.st_mtime_ns)
+                if self._seen.get(str(path)) == key:
+                    continue
+                try:
+                    data = path.read_bytes()
+                except OSError as exc:
+                    out.append(self._record(src, str(path), "error", f"cannot read: {exc}"))
+                    continue
+                out.append(self.ingest_bytes(src, str(path), data, "", path.name))
+                if out[-1].status in ("ok", "unchanged"):
+                    self._seen[str(path)] = key
+        else:
+            url = str(src.url)
+            try:
+                data, ctype = fetch(url, src.timeout_s, self.settings.max_upload_bytes)
+            except (OSError, ValueError) as exc:
+                return [self._record(src, url, "error", f"cannot fetch: {exc}")]
+            out.append(self.ingest_bytes(src, url, data, ctype, url.rsplit("/", 1)[-1]))
+        return out
+
+    def ingest_bytes(
+        self, src: IngestSource, location: str, data: bytes, media_type: str, filename: str
+    ) -> Ingestion:
+        """Validate and store one file as the upload endpoint does; record the outcome."""
+        from backend.routes.forecasts import store_upload
+        from backend.routes.plans import plan_from_forecast
+
+        if len(data) > self.settings.max_upload_bytes:
+            return self._record(
+                src, location, "rejected",
+                f"larger than the limit of {self.settings.max_upload_bytes:,} bytes",
+            )
+        with self.sessions() as s:
+            try:
+                fc, created, job = store_upload(
+                    s,
+                    self.network,
+                    data=data,
+                    media_type=media_type,
+                    filename=filename,
+                    kind=src.kind,
+                    source="ingest",
+                    name=filename,
+                    min_steps=src.plan.horizon if src.plan else 1,
+                )
+            except uploads.UploadError as exc:
+                s.rollback()
+                problems = [p.to_dict() for p in exc.problems]
+                return self._record(src, location, "rejected", str(exc), problems=problems)
+            if not created:
+                s.rollback()
+                return self._record(
+                    src, location, "unchanged", f"same content as forecast {fc.id}", fc.id
+                )
+            if fc.meta is not None:
+                fc.meta = dict(fc.meta, ingest_source=src.name, location=location)
+            plan_id = None
+            detail = f"stored as forecast {fc.id}"
+            if src.plan is not None and src.kind == "inflow":
+                req = PlanRequest(
+                    forecast_id=fc.id,
+                    volumes=self._state(s, src),
+                    controller=src.plan.controller,
+                    gamma=src.plan.gamma,
+                    horizon=src.plan.horizon,
+                )
+                try:
+                    plan = plan_from_forecast(s, self.network, req, self.settings)
+                    plan_id = plan.id
+                    detail += f"; plan {plan.id} made"
+                except Exception as exc:  # the forecast is still worth keeping
+                    detail += f"; no plan: {getattr(exc, 'detail', exc)}"
+            if job is not None:
+                detail += f"; run-off job {job.id} queued"
+            s.add(
+                Ingestion(
+                    source=src.name,
+                    location=location,
+                    status="ok",
+                    detail=detail,
+                    problems=[],
+                    forecast_id=fc.id,
+                    plan_id=plan_id,
+                )
+            )
+            s.commit()
+            row = s.scalars(select(Ingestion).order_by(Ingestion.id.desc()).limit(1)).one()
+            s.expunge(row)
+        if job is not None:
+            self.notify()
+        return row
+
+    def _state(self, s: Session, src: IngestSource) -> dict[str, float]:
+        assert src.plan is not None
+        if src.plan.volumes_from == "latest":
+            last = s.scalar(
+                select(Run).where(Run.kind == "plan").order_by(Run.id.desc()).limit(1)
+            )
+            if last is not None and last.params.get("volumes"):
+                return {k: float(v) for k, v in last.params["volumes"].items()}
+        return {t.name: 0.0 for t in self.network.tanks}
+
+    def _record(
+        self,
+        src: IngestSource,
+        location: str,
+        status: str,
+        detail: str,
+        forecast_id: int | None = None,
+        problems: list[Any] | None = None,
+    ) -> Ingestion:
+        with self.sessions.begin() as s:
+            row = Ingestion(
+                source=src.name,
+                location=location,
+                status=status,
+                detail=detail[:4000],
+                problems=problems or [],
+                forecast_id=forecast_id,
+            )
+            s.add(row)
+            s.flush()
+            s.expunge(row)
+        return row
+
+
+def fetch(url: str, timeout: float, limit: int) -> tuple[bytes, str]:
+    """GET ``url``; at most ``limit`` bytes (ValueError past it)."""
+    req = urllib.request.Request(url, headers={"User-Agent": "ccmpc-ingest/0.1"})
+    with urllib.request.urlopen(req, timeout=timeout) as resp:  # noqa: S310 (http/https only)
+        data = resp.read(limit + 1)
+        ctype = resp.headers.get("Content-Type", "")
+    if len(data) > limit:
+        raise ValueError(f"the response is larger than the limit of {limit:,} bytes")
+    return data, ctype.split(";")[0].strip()
+
+
+def source_from_location(location: str, kind: str = "inflow") -> IngestSource:
+    """An ad-hoc source for ``ccmpc ingest --once``: a folder, a glob, a file or a URL."""
+    if location.startswith(("http://", "https://")):
+        return IngestSource(name="once", url=location, kind=kind)  # type: ignore[arg-type]
+    p = Path(location)
+    if p.is_dir():
+        return IngestSource(name="once", folder=p, glob="*", kind=kind)  # type: ignore[arg-type]
+    return IngestSource(
+        name="once", folder=p.parent, glob=p.name, kind=kind  # type: ignore[arg-type]
+    )
+
+
+def _now() -> Any:
+    from datetime import UTC, datetime
+
+    return datetime.now(UTC)

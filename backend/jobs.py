@@ -1,0 +1,257 @@
+"""The job runner: queued jobs from the database, each in its own worker process.
+
+Jobs are rows of ``runs`` (kinds ``run`` and ``runoff``) written and committed before they run,
+so the database is the queue and survives a restart:
+
+- a dispatcher thread claims queued jobs (an atomic ``UPDATE ... WHERE status = 'queued'``, so
+  two runners on one database never take the same job), up to ``workers`` at a time, oldest
+  first, and starts a fresh spawned process for each (one SWMM simulation per process);
+- the worker writes progress while it runs and its result in one transaction at the end
+  (:mod:`backend.worker`); it only writes while the row is still running under *its* attempt
+  number, so a stale worker can never overwrite a re-run;
+- a worker that dies (killed, crashed) leaves its job failed with the exit reason;
+- a cancel request kills the worker and marks the job cancelled;
+- on start, jobs left ``running`` by a service that died are re-queued while they have attempts
+  left (``max_attempts``), else marked failed with the reason;
+- on a clean stop, running jobs are put back in the queue for the next start.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing as mp
+import signal
+import threading
+from dataclasses import dataclass
+from multiprocessing.process import BaseProcess
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from storage import repository as repo
+from storage.models import Run, utcnow
+
+log = logging.getLogger("ccmpc.jobs")
+JOB_KINDS = ("run", "runoff")
+
+
+@dataclass
+class _Active:
+    run_id: int
+    attempt: int
+    process: BaseProcess
+
+
+def _exit_reason(code: int | None) -> str:
+    if code is None:
+        return "worker process did not end"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return f"worker process was killed by {name}"
+    return f"worker process exited with code {code} without a result"
+
+
+def _child(database_url: str, run_id: int, attempt: int, workdir: str) -> None:
+    """Worker process entry: die with the service (Linux), then run the job."""
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    from backend.worker import execute
+
+    execute(database_url, run_id, workdir, attempt=attempt)
+
+
+class JobRunner:
+    def __init__(
+        self,
+        database_url: str,
+        sessions: sessionmaker[Session],
+        *,
+        workers: int,
+        workdir: Path,
+        poll_s: float = 0.5,
+        max_attempts: int = 2,
+    ) -> None:
+        self.database_url = database_url
+        self.sessions = sessions
+        self.workers = int(workers)
+        self.workdir = Path(workdir)
+        self.poll_s = float(poll_s)
+        self.max_attempts = int(max_attempts)
+        self._active: dict[int, _Active] = {}
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._ctx = mp.get_context("spawn")
+        self.last_error: str | None = None
+
+    # --- lifecycle ------------------------------------------------------------------------
+
+    def recover(self) -> dict[str, int]:
+        """Resolve jobs a previous service left running; returns counts by outcome."""
+        out = {"requeued": 0, "failed": 0}
+        with self.sessions.begin() as s:
+            stale = s.scalars(
+                select(Run).where(Run.status == "running", Run.kind.in_(JOB_KINDS))
+            ).all()
+            for run in stale:
+                if run.cancel_requested:
+                    repo.set_status(s, run, "cancelled", error="cancelled (service restarted)")
+                elif run.attempts < self.max_attempts:
+                    run.status = "queued"
+                    run.progress = 0.0
+                    run.sim_time = 0.0
+                    run.error = (
+                        f"the service stopped during attempt {run.attempts}; re-queued"
+                    )
+                    out["requeued"] += 1
+                else:
+                    repo.set_status(
+                        s,
+                        run,
+                        "failed",
+                        error=(
+                            f"interrupted: the service stopped while this job ran "
+                            f"(attempt {run.attempts} of {self.max_attempts})"
+                        ),
+                    )
+                    out["failed"] += 1
+        if any(out.values()):
+            log.info("recovered jobs after restart: %s", out)
+        return out
+
+    def start(self) -> None:
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.recover()
+        if self.workers <= 0:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._loop, name="ccmpc-jobs", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop dispatching; running jobs are killed and put back in the queue."""
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+        for act in list(self._active.values()):
+            act.process.kill()
+            act.process.join(timeout)
+            with self.sessions.begin() as s:
+                run = s.get(Run, act.run_id)
+                if run is not None and run.status == "running" and run.attempts == act.attempt:
+                    run.status = "queued"
+                    run.attempts = max(0, run.attempts - 1)
+                    run.progress = 0.0
+                    run.error = "the service stopped; re-queued"
+        self._active.clear()
+
+    def notify(self) -> None:
+        """New jobs were queued: look now instead of at the next poll."""
+        self._wake.set()
+
+    @property
+    def alive(self) -> bool:
+        return self.workers <= 0 or (self._thread is not None and self._thread.is_alive())
+
+    @property
+    def running(self) -> list[int]:
+        return sorted(self._active)
+
+    # --- the loop -------------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.tick()
+                self.last_error = None
+            except Exception as exc:  # keep dispatching; the database may be busy for a while
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                log.exception("job runner tick failed")
+            self._wake.wait(self.poll_s)
+            self._wake.clear()
+
+    def tick(self) -> None:
+        self._reap()
+        self._cancel()
+        self._dispatch()
+
+    def _reap(self) -> None:
+        for run_id, act in list(self._active.items()):
+            if act.process.is_alive():
+                continue
+            act.process.join()
+            code = act.process.exitcode
+            del self._active[run_id]
+            with self.sessions.begin() as s:
+                run = s.get(Run, run_id)
+                if run is not None and run.status == "running" and run.attempts == act.attempt:
+                    repo.set_status(s, run, "failed", error=_exit_reason(code))
+
+    def _cancel(self) -> None:
+        if not self._active:
+            return
+        with self.sessions() as s:
+            wanted = s.scalars(
+                select(Run.id).where(Run.id.in_(list(self._active)), Run.cancel_requested)
+            ).all()
+        for run_id in wanted:
+            act = self._active.pop(run_id)
+            act.process.kill()
+            act.process.join(5.0)
+            with self.sessions.begin() as s:
+                run = s.get(Run, run_id)
+                if run is not None and run.status == "running":
+                    repo.set_status(s, run, "cancelled", error="cancelled while running")
+
+    def _dispatch(self) -> None:
+        free = self.workers - len(self._active)
+        if free <= 0:
+            return
+        with self.sessions() as s:
+            ids = s.scalars(
+                select(Run.id)
+                .where(Run.status == "queued", Run.kind.in_(JOB_KINDS))
+                .order_by(Run.id)
+                .limit(free)
+            ).all()
+        for run_id in ids:
+            attempt = self._claim(run_id)
+            if attempt is None:
+                continue
+            proc = self._ctx.Process(
+                target=_child,
+                args=(self.database_url, run_id, attempt, str(self.workdir)),
+                name=f"ccmpc-job-{run_id}",
+                daemon=True,
+            )
+            proc.start()
+            self._active[run_id] = _Active(run_id, attempt, proc)
+            log.info("job %s started (attempt %s, pid %s)", run_id, attempt, proc.pid)
+
+    def _claim(self, run_id: int) -> int | None:
+        with self.sessions.begin() as s:
+            res: Any = s.execute(
+                update(Run)
+                .where(Run.id == run_id, Run.status == "queued")
+                .values(
+                    status="running",
+                    attempts=Run.attempts + 1,
+                    started_at=utcnow(),
+                    progress=0.0,
+                    sim_time=0.0,
+                )
+                .execution_options(synchronize_session=False)
+            )
+            if res.rowcount != 1:
+                return None
+            return int(s.scalar(select(Run.attempts).where(Run.id == run_id)) or 0)

@@ -1,0 +1,94 @@
+"""The FastAPI application: ``create_app(settings)`` builds everything from the settings, nothing
+at import time (the engine, the job runner and the scheduler start with the app's lifespan)."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from sqlalchemy.exc import OperationalError
+
+from backend.config import Settings
+from backend.ingest import Ingestor
+from backend.jobs import JobRunner
+from backend.routes import forecasts, meta, plans, runs
+from solver.network import load_network
+from storage.db import make_engine, session_factory, upgrade
+
+log = logging.getLogger("ccmpc.service")
+API = "/api/v1"
+
+
+def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
+    """The service for ``settings``. ``start_jobs=False`` keeps the runner and the scheduler
+    stopped (jobs stay queued): for tests that drive :meth:`JobRunner.tick` themselves."""
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        Path(settings.database).parent.mkdir(parents=True, exist_ok=True)
+        engine = make_engine(settings.database_url)
+        upgrade(engine)
+        sessions = session_factory(engine)
+        network = load_network("astlingen")
+        runner = JobRunner(
+            settings.database_url,
+            sessions,
+            workers=settings.workers,
+            workdir=settings.work_path,
+            poll_s=settings.poll_s,
+            max_attempts=settings.max_attempts,
+        )
+        ingestor = Ingestor(settings, sessions, network, notify=runner.notify)
+        app.state.settings = settings
+        app.state.engine = engine
+        app.state.sessions = sessions
+        app.state.network = network
+        app.state.runner = runner
+        app.state.ingestor = ingestor
+        if start_jobs:
+            runner.start()
+            ingestor.start()
+        else:
+            runner.recover()
+        try:
+            yield
+        finally:
+            ingestor.stop()
+            runner.stop()
+            engine.dispose()
+
+    app = FastAPI(
+        title="ccmpc",
+        version=meta.VERSION,
+        summary="CC-MPC for the Astlingen urban drainage benchmark: forecasts, plans, runs.",
+        lifespan=lifespan,
+    )
+    for module in (forecasts, plans, runs, meta):
+        app.include_router(module.router, prefix=API)
+
+    @app.exception_handler(OperationalError)
+    async def database_busy(request: Request, exc: OperationalError) -> JSONResponse:
+        locked = "locked" in str(exc.orig).lower() or "busy" in str(exc.orig).lower()
+        log.warning("database error on %s: %s", request.url.path, exc.orig)
+        return JSONResponse(
+            {"detail": "the database is busy; retry shortly" if locked else "database error"},
+            status_code=503,
+            headers={"Retry-After": "2"},
+        )
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(request: Request, exc: RequestValidationError) -> JSONResponse:
+        detail = []
+        for err in exc.errors():
+            item = {k: err[k] for k in ("loc", "msg", "type") if k in err}
+            loc = [x for x in err.get("loc", ()) if x != "body"]
+            item["field"] = ".".join(str(x) for x in loc) or None
+            detail.append(item)
+        return JSONResponse({"detail": detail}, status_code=422)
+
+    return app

@@ -1,0 +1,236 @@
+"""Request and response models of the REST API (one family per resource)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Generic, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+T = TypeVar("T")
+
+Status = Literal["queued", "running", "done", "failed", "cancelled"]
+
+
+class Page(BaseModel, Generic[T]):
+    items: list[T]
+    total: int
+    limit: int
+    offset: int
+
+
+class ProblemOut(BaseModel):
+    loc: list[str | int]
+    msg: str
+    type: str = "value_error"
+    row: int | None = None
+    column: str | None = None
+    field: str | None = None
+
+
+class ErrorOut(BaseModel):
+    detail: list[ProblemOut] | str
+
+
+# --- forecasts ---------------------------------------------------------------------------------
+
+
+class ForecastOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    created_at: datetime
+    source: str
+    kind: str
+    name: str
+    content_hash: str
+    media_type: str
+    reference_time: datetime | None
+    dt: float
+    steps: int
+    inflows: list[str] = Field(description="inflow points (inflow) or rain gauges (rain)")
+    meta: dict[str, Any]
+    parent_id: int | None = None
+
+
+class ForecastCreated(ForecastOut):
+    duplicate: bool = Field(False, description="an identical file was already stored")
+    job_id: int | None = Field(None, description="rain: the run-off job making its inflow")
+    inflow_forecast_id: int | None = None
+
+
+class SeriesBand(BaseModel):
+    mean: list[float]
+    std: list[float]
+
+
+class ForecastData(BaseModel):
+    id: int
+    kind: str
+    reference_time: datetime | None
+    dt: float
+    times: list[datetime]
+    unit: str
+    series: dict[str, SeriesBand]
+    members: list[dict[str, list[float]]] | None = None
+
+
+# --- plans -------------------------------------------------------------------------------------
+
+
+class PlanRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    forecast_id: int | None = Field(None, description="default: the newest inflow forecast")
+    volumes: dict[str, float] | None = Field(None, description="tank -> volume, m3")
+    depths: dict[str, float] | None = Field(None, description="tank -> water depth, m")
+    time: datetime | None = Field(None, description="plan for this time; default: forecast start")
+    previous_settings: dict[str, float] | None = None
+    controller: Literal["mpc", "ccmpc"] = "ccmpc"
+    gamma: float = Field(0.9, gt=0.0, le=1.0)
+    horizon: int = Field(24, ge=1, le=288)
+
+
+class PlanOut(BaseModel):
+    id: int
+    created_at: datetime
+    forecast_id: int
+    time: datetime
+    controller: str
+    gamma: float
+    horizon: int
+    dt: float
+    settings: dict[str, float]
+    planned_flow: dict[str, float]
+    tanks: list[str]
+    max_volume: dict[str, float]
+    volumes: dict[str, list[float | None]]
+    volume_std: dict[str, list[float | None]]
+    flows: dict[str, list[float | None]]
+    overflow: dict[str, list[float | None]]
+    expected_cso: dict[str, float]
+    total_expected_cso: float
+    status: str
+    fallback: bool
+    solve_time: float
+    objective: float | None
+    warnings: list[str]
+    stale: bool = Field(description="a newer forecast exists or the plan is old")
+    forecast_mean: dict[str, list[float]] = Field(default_factory=dict)
+    forecast_std: dict[str, list[float]] = Field(default_factory=dict)
+
+
+# --- runs and jobs -----------------------------------------------------------------------------
+
+
+class RunRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    event: str = "oct2005"
+    controller: Literal["static", "bc", "efd", "mpc", "ccmpc"] = "ccmpc"
+    gamma: float = Field(0.9, gt=0.0, le=1.0)
+    bound: float = Field(0.5, ge=0.0, le=10.0)
+    scale: float = Field(1.0, ge=0.0, le=10.0)
+    offset: float = Field(0.0, ge=-10.0, le=10.0)
+    horizon: int = Field(24, ge=1, le=288)
+    seed: int | None = Field(None, ge=0)
+    outflow_limit: Literal["linear", "orifice"] = "linear"
+    forecast_id: int | None = Field(
+        None, description="steer by this uploaded inflow forecast instead of the synthetic one"
+    )
+
+
+class JobOut(BaseModel):
+    id: int
+    kind: str
+    status: Status
+    progress: float = Field(description="percent")
+    sim_time: float = Field(description="simulated seconds reached")
+    error: str | None
+    attempts: int
+    cancel_requested: bool
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    result_url: str
+
+
+class RunOut(JobOut):
+    event: str | None
+    controller: str
+    params: dict[str, Any]
+    forecast_id: int | None
+    sweep_id: int | None
+    label: str | None
+    kpis: dict[str, Any] | None
+    timings: dict[str, Any] | None
+    warnings: list[str]
+    trace_names: list[str]
+
+
+class TraceSeries(BaseModel):
+    t: list[float] = Field(description="seconds after the simulation start")
+    values: list[float | None]
+
+
+class TracesOut(BaseModel):
+    run_id: int
+    dt: float
+    start_time: datetime | None = Field(description="the simulation start (model time)")
+    steps: int = Field(description="steps in the whole run")
+    window: tuple[float, float]
+    downsampled: bool
+    series: dict[str, TraceSeries]
+
+
+# --- sweeps ------------------------------------------------------------------------------------
+
+
+class SweepRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    family: Literal["gamma", "bound", "scale", "offset", "paper", "grid"]
+    event: str = "oct2005"
+    horizon: int = Field(24, ge=1, le=288)
+    outflow_limit: Literal["linear", "orifice"] = "linear"
+    name: str = Field("", max_length=255)
+    base: RunRequest | None = Field(None, description="grid: the parameters not varied")
+    axes: dict[
+        Literal["controller", "gamma", "bound", "scale", "offset", "horizon", "seed"], list[Any]
+    ] = Field(default_factory=dict, description="grid: parameter -> values")
+
+
+class SweepOut(BaseModel):
+    id: int
+    name: str
+    family: str
+    title: str
+    created_at: datetime
+    status: Status
+    progress: float
+    counts: dict[str, int]
+    members: list[JobOut]
+
+
+# --- ingestion and health ----------------------------------------------------------------------
+
+
+class IngestionOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    created_at: datetime
+    source: str
+    location: str
+    status: str
+    detail: str
+    problems: list[Any]
+    forecast_id: int | None
+    plan_id: int | None
+
+
+class HealthOut(BaseModel):
+    status: Literal["ok", "degraded"]
+    database: bool
+    workers: dict[str, Any]
+    version: str

@@ -1,0 +1,225 @@
+"""What a worker process does with one job: it gets only the job's id, reloads what it needs from
+the database, runs it, writes progress while it runs and the result in one transaction at the
+end (or the failure with its reason). Each job runs in a fresh process, so one SWMM simulation
+per process and a cancel or a crash cannot leave SWMM state behind.
+
+Job kinds (the ``kind`` column of ``runs``):
+
+- ``run``: a closed-loop simulation (:func:`solver.simulation.run`), optionally steered by an
+  uploaded inflow forecast instead of the synthetic one;
+- ``runoff``: a rain forecast turned into an inflow forecast through the SWMM model's run-off;
+  the new inflow forecast is stored with ``parent_id`` pointing at the rain forecast.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+import traceback
+from datetime import UTC
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from solver import simulation
+from solver.forecast import InflowForecast
+from solver.network import Network
+from solver.simulation import RunParams, SimulationResult, _network
+from storage import repository as repo
+from storage.arrays import from_bytes
+from storage.db import make_engine, session_factory
+from storage.models import Forecast, Run
+
+log = logging.getLogger("ccmpc.worker")
+PROGRESS_EVERY_S = 0.5
+
+
+class JobError(RuntimeError):
+    """A job that cannot run as given; the message is stored as the job's error."""
+
+
+def forecast_for_event(
+    network: Network, fc: Forecast, event: str
+) -> tuple[InflowForecast, list[str]]:
+    """An uploaded inflow forecast as the controller's forecast over ``event``'s simulation.
+
+    Row k of the result is the step starting k dt after the event's start. The forecast must
+    start at or before the event (earlier rows are dropped) on the same 300 s grid; past its
+    end the last row is repeated (persistence), which is reported as a warning.
+    """
+    mean, std = repo.forecast_arrays(fc)
+    names = [w.name for w in network.inflows]
+    if list(fc.inflows) != names:
+        raise JobError(f"forecast {fc.id} covers inflows {fc.inflows}, the network needs {names}")
+    if fc.dt != network.dt:
+        raise JobError(f"forecast {fc.id} has step {fc.dt} s, the network's step is {network.dt}")
+    start = network.event(event).start.replace(tzinfo=UTC)
+    ref = fc.reference_time
+    if ref is None:
+        raise JobError(f"forecast {fc.id} has no reference time")
+    if ref.tzinfo is None:
+        ref = ref.replace(tzinfo=UTC)
+    lead = (start - ref).total_seconds() / fc.dt
+    if lead < -1e-9 or abs(lead - round(lead)) > 1e-9:
+        raise JobError(
+            f"forecast {fc.id} starts at {ref.isoformat()}; a run of {event} needs a forecast "
+            f"starting at or before {start.isoformat()} on the {fc.dt:g} s grid"
+        )
+    k0 = int(round(lead))
+    if k0 >= mean.shape[0]:
+        raise JobError(f"forecast {fc.id} ends before the event {event} starts")
+    warnings = []
+    steps = int(math.ceil(network.event(event).duration_s / network.dt))
+    have = mean.shape[0] - k0
+    if have < steps:
+        warnings.append(
+            f"forecast {fc.id} covers {have} of the event's {steps} steps; "
+            "its last row is repeated after that"
+        )
+    meta = {"forecast_id": fc.id, "source": fc.source}
+    return InflowForecast(tuple(names), mean[k0:], std[k0:], fc.dt, 0.0, meta), warnings
+
+
+class _Progress:
+    """Writes progress to the run's row at most every PROGRESS_EVERY_S seconds."""
+
+    def __init__(self, sessions: Any, run_id: int, attempt: int | None) -> None:
+        self.sessions, self.run_id, self.attempt, self.last = sessions, run_id, attempt, 0.0
+
+    def __call__(self, done: float, total: float) -> None:
+        now = time.monotonic()
+        if now - self.last < PROGRESS_EVERY_S and done < total:
+            return
+        self.last = now
+        with self.sessions.begin() as s:
+            row = s.get(Run, self.run_id)
+            if _mine(row, self.attempt):
+                assert row is not None
+                repo.set_progress(s, row, 100.0 * done / total if total > 0 else 0.0, done)
+
+
+def _finite(x: Any) -> Any:
+    """JSON-safe: NaN and infinities become None (SQLite JSON has no NaN)."""
+    return json.loads(json.dumps(x, default=float).replace("NaN", "null"))
+
+
+def _mine(row: Run | None, attempt: int | None) -> bool:
+    """The row is still running under this worker's attempt (not cancelled, not re-run)."""
+    return (
+        row is not None
+        and row.status == "running"
+        and (attempt is None or row.attempts == attempt)
+    )
+
+
+def _run_closed_loop(session_maker: Any, run: Run, workdir: Path, attempt: int | None) -> None:
+    params = RunParams.from_dict(run.params)
+    network = _network(params.network)
+    forecast = None
+    warnings: list[str] = []
+    if run.forecast_id is not None:
+        with session_maker() as s:
+            fc = s.get(Forecast, run.forecast_id)
+            if fc is None:
+                raise JobError(f"forecast {run.forecast_id} does not exist")
+            forecast, warnings = forecast_for_event(network, fc, params.event)
+    result: SimulationResult = simulation.run(
+        params, workdir, _Progress(session_maker, run.id, attempt), forecast=forecast
+    )
+    traces = {k: np.asarray(v, dtype=float) for k, v in result.traces.items()}
+    kpis = _finite(result.kpis.to_dict())
+    timings = _finite(dict(result.timings))
+    with session_maker.begin() as s:
+        row = s.get(Run, run.id)
+        if not _mine(row, attempt):
+            return  # cancelled or re-run meanwhile: keep nothing
+        assert row is not None
+        repo.save_result(s, row, kpis=kpis, timings=timings, traces=traces)
+        row.result = {"warnings": list(result.warnings) + warnings}
+
+
+def _run_runoff(session_maker: Any, run: Run, workdir: Path, attempt: int | None) -> None:
+    from solver.runoff import RainForecast, rain_to_inflow
+
+    network = _network(run.params.get("network", "astlingen"))
+    with session_maker() as s:
+        rain = s.get(Forecast, run.forecast_id)
+        if rain is None or rain.kind != "rain":
+            raise JobError(f"rain forecast {run.forecast_id} does not exist")
+        mean, std = repo.forecast_arrays(rain)
+        members = from_bytes(rain.members) if rain.members is not None else mean[None]
+        has_std = bool(rain.meta.get("has_std"))
+        ref = rain.reference_time
+        forecast_hash, name = rain.content_hash, rain.name
+    start = ref.replace(tzinfo=None) if ref is not None else None
+    inflow = rain_to_inflow(
+        network,
+        RainForecast(
+            gauges=tuple(rain.inflows),
+            intensity=members,
+            std=std if has_std else None,
+            dt=float(rain.dt),
+            start=start,
+        ),
+        workdir,
+    )
+    raw = json.dumps(
+        {"derived_from": forecast_hash, "method": "swmm-runoff", "version": 1}
+    ).encode()
+    with session_maker.begin() as s:
+        row = s.get(Run, run.id)
+        if not _mine(row, attempt):
+            return
+        assert row is not None
+        fc, _ = repo.add_forecast(
+            s,
+            raw=raw,
+            source="rain",
+            kind="inflow",
+            inflows=inflow.names,
+            mean=inflow.mean,
+            std=inflow.std,
+            dt=inflow.dt,
+            name=f"inflow from {name}" if name else f"inflow from rain forecast {rain.id}",
+            media_type="application/json",
+            reference_time=ref,
+            meta=_finite(dict(inflow.meta, rain_forecast_id=run.forecast_id)),
+            parent_id=run.forecast_id,
+        )
+        repo.save_result(s, row, kpis={}, timings={}, traces={})
+        row.result = {"forecast_id": fc.id}
+
+
+KINDS = {"run": _run_closed_loop, "runoff": _run_runoff}
+
+
+def execute(database_url: str, run_id: int, workdir: str, attempt: int | None = None) -> None:
+    """Entry point of a worker process: run job ``run_id`` to done or failed."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(message)s")
+    engine = make_engine(database_url)
+    sessions = session_factory(engine)
+    with sessions() as s:
+        run = s.get(Run, run_id)
+        if run is None:
+            return
+        s.expunge(run)
+    try:
+        handler = KINDS.get(run.kind)
+        if handler is None:
+            raise JobError(f"unknown job kind {run.kind!r}")
+        wd = Path(workdir)
+        wd.mkdir(parents=True, exist_ok=True)
+        handler(sessions, run, wd, attempt)
+    except BaseException as exc:  # the reason is stored, whatever it was
+        reason = f"{type(exc).__name__}: {exc}"
+        log.info("job %s failed: %s\n%s", run_id, reason, traceback.format_exc())
+        with sessions.begin() as s:
+            row = s.get(Run, run_id)
+            if _mine(row, attempt):
+                assert row is not None
+                repo.set_status(s, row, "failed", error=reason)
+    finally:
+        engine.dispose()
