@@ -479,7 +479,15 @@ def ingest(
     outcomes = ingestor.run_source(name)
     for o in outcomes:
         fc = f" forecast {o.forecast_id}" if o.forecast_id else ""
-        typer.echo(f"{o.status:<9} {o.location}{fc}: {o.detail}")
+        if o.problems:
+            typer.echo(f"{o.status:<9} {o.location}: {len(o.problems)} problem(s)")
+            for p in o.problems:
+                where = ", ".join(
+                    f"{k} {p[k]}" for k in ("row", "column", "field") if p.get(k) is not None
+                )
+                typer.echo(f"    {where}: {p['msg']}" if where else f"    {p['msg']}")
+        else:
+            typer.echo(f"{o.status:<9} {o.location}{fc}: {o.detail}")
     if not outcomes:
         typer.echo("nothing new")
     if any(o.status in ("rejected", "error") for o in outcomes):
