@@ -4,6 +4,11 @@ COPY pyproject.toml README.md ./
 COPY solver ./solver
 COPY backend ./backend
 COPY storage ./storage
-RUN pip install --no-cache-dir .
+COPY frontend ./frontend
+RUN pip install --no-cache-dir . && useradd --create-home --uid 1000 ccmpc \
+    && mkdir -p /data /results && chown ccmpc /data /results
+USER ccmpc
+ENV CCMPC_DATABASE=/data/ccmpc.db CCMPC_WORKDIR=/data/work
+EXPOSE 8000
 ENTRYPOINT ["ccmpc"]
-CMD ["sweep", "--family", "paper", "--event", "oct2005", "--workers", "2", "--out", "/results"]
+CMD ["serve", "--host", "0.0.0.0", "--port", "8000"]

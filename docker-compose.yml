@@ -1,8 +1,32 @@
-# The paper's experiments in a container; tables land in ./results on the host.
-# (The REST service with its SQLite volume joins this file with the service work.)
+# The REST service with its SQLite database on a named volume, and the paper's experiments as a
+# one-off job (`docker compose run --rm sweep`); tables land in ./results on the host.
+# Create a token inside the running service:
+#   docker compose exec service ccmpc token create --name ops --scope write
 services:
+  service:
+    build: .
+    command: ["serve", "--host", "0.0.0.0", "--port", "8000"]
+    environment:
+      CCMPC_DATABASE: /data/ccmpc.db
+      CCMPC_WORKDIR: /data/work
+      CCMPC_WORKERS: "2"
+    ports:
+      - "127.0.0.1:8000:8000"
+    volumes:
+      - ccmpc-data:/data
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/v1/health/ready', timeout=3)"]
+      interval: 30s
+      timeout: 5s
+      retries: 3
+    restart: unless-stopped
+
   sweep:
     build: .
+    profiles: ["experiments"]
     command: ["sweep", "--family", "paper", "--event", "oct2005", "--workers", "2", "--out", "/results"]
     volumes:
       - ./results:/results
+
+volumes:
+  ccmpc-data:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing as mp
+import shutil
 import signal
 import threading
 from dataclasses import dataclass
@@ -43,6 +44,7 @@ class _Active:
     run_id: int
     attempt: int
     process: BaseProcess
+    workdir: Path  # this attempt's files; removed when the process has ended
 
 
 def _exit_reason(code: int | None) -> str:
@@ -129,6 +131,7 @@ class JobRunner:
 
     def start(self) -> None:
         self.workdir.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(self.workdir / "jobs", ignore_errors=True)  # left by a killed service
         self.recover()
         if self.workers <= 0:
             return
@@ -146,6 +149,7 @@ class JobRunner:
         for act in list(self._active.values()):
             act.process.kill()
             act.process.join(timeout)
+            shutil.rmtree(act.workdir, ignore_errors=True)
             with self.sessions.begin() as s:
                 run = s.get(Run, act.run_id)
                 if run is not None and run.status == "running" and run.attempts == act.attempt:
@@ -192,6 +196,7 @@ class JobRunner:
             act.process.join()
             code = act.process.exitcode
             del self._active[run_id]
+            shutil.rmtree(act.workdir, ignore_errors=True)
             with self.sessions.begin() as s:
                 run = s.get(Run, run_id)
                 if run is not None and run.status == "running" and run.attempts == act.attempt:
@@ -208,6 +213,7 @@ class JobRunner:
             act = self._active.pop(run_id)
             act.process.kill()
             act.process.join(5.0)
+            shutil.rmtree(act.workdir, ignore_errors=True)
             with self.sessions.begin() as s:
                 run = s.get(Run, run_id)
                 if run is not None and run.status == "running":
@@ -228,15 +234,27 @@ class JobRunner:
             attempt = self._claim(run_id)
             if attempt is None:
                 continue
+            jobdir = self._jobdir(run_id, attempt)
             proc = self._ctx.Process(
                 target=_child,
-                args=(self.database_url, run_id, attempt, str(self.workdir)),
+                args=(self.database_url, run_id, attempt, str(jobdir)),
                 name=f"ccmpc-job-{run_id}",
                 daemon=True,
             )
             proc.start()
-            self._active[run_id] = _Active(run_id, attempt, proc)
+            self._active[run_id] = _Active(run_id, attempt, proc, jobdir)
             log.info("job %s started (attempt %s, pid %s)", run_id, attempt, proc.pid)
+
+    def _jobdir(self, run_id: int, attempt: int) -> Path:
+        """A directory of its own for each attempt (a killed worker's SWMM files go with it),
+        sharing the perfect-forecast cache of the work directory."""
+        cache = self.workdir / "cache"
+        cache.mkdir(parents=True, exist_ok=True)
+        jobdir = self.workdir / "jobs" / f"{run_id}-{attempt}"
+        shutil.rmtree(jobdir, ignore_errors=True)
+        jobdir.mkdir(parents=True)
+        (jobdir / "cache").symlink_to(cache.resolve(), target_is_directory=True)
+        return jobdir
 
     def _claim(self, run_id: int) -> int | None:
         with self.sessions.begin() as s:

@@ -30,5 +30,24 @@ def test_compose_file_is_valid() -> None:
 
 def test_dockerfile_copies_every_package() -> None:
     text = (ROOT / "Dockerfile").read_text()
-    for pkg in ("solver", "backend", "storage"):
+    for pkg in ("solver", "backend", "storage", "frontend"):
         assert f"COPY {pkg} ./{pkg}" in text
+
+
+def test_service_keeps_its_database_on_a_volume() -> None:
+    import json
+
+    res = subprocess.run(
+        [_compose(), "-f", str(ROOT / "docker-compose.yml"), "config", "--format", "json"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
+    assert res.returncode == 0, res.stderr
+    svc = json.loads(res.stdout)["services"]["service"]
+    assert svc["command"][0] == "serve"
+    db = svc["environment"]["CCMPC_DATABASE"]
+    mounts = [v for v in svc["volumes"] if v["type"] == "volume"]
+    assert any(db.startswith(v["target"] + "/") for v in mounts), (db, mounts)
+    assert any(int(p["target"]) == 8000 for p in svc["ports"])

@@ -104,6 +104,12 @@ def test_cancel_a_running_job_and_a_killed_worker(live_api: Api) -> None:
     assert live_api.client.get(f"{V1}/health").json()["status"] == "ok"
     ok = live_api.post(f"{V1}/runs", json={"controller": "static"}).json()
     assert live_api.wait(ok["id"])["status"] == "done"
+    # each attempt's files (the SWMM copies a killed worker left behind too) are removed
+    jobs = Path(live_api.app.state.settings.work_path) / "jobs"
+    deadline = time.monotonic() + 5
+    while any(jobs.iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert list(jobs.iterdir()) == []
 
 
 def test_rain_forecast_becomes_an_inflow_forecast(live_api: Api) -> None:
