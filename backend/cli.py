@@ -25,7 +25,7 @@ from tqdm import tqdm
 from solver.network import Network, NetworkError, load_network
 from solver.report import Report, Scenario, build_report, controller_label
 from solver.simulation import RunParams, SimulationResult, run
-from solver.sweep import FamilyResult, distinct, families, run_families
+from solver.sweep import Executor, FamilyResult, distinct, executor_for, families, run_families
 
 DEFAULTS = RunParams()
 FIELDS = tuple(f.name for f in fields(RunParams))
@@ -92,6 +92,13 @@ def _workdir(path: Path | None) -> Iterator[Path]:
         yield Path(tmp)
 
 
+def _executor(ctx: typer.Context, spec: str | None, workers: int | None) -> Executor:
+    try:
+        return executor_for(spec, workers)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), ctx=ctx, param_hint="'--executor'") from None
+
+
 def _fail(message: str, code: int = 1) -> typer.Exit:
     typer.echo(f"Error: {message}", err=True)
     return typer.Exit(code)
@@ -122,6 +129,14 @@ def _describe(p: RunParams) -> str:
 EventOpt = Annotated[str, typer.Option(help="Rain event (see `ccmpc events`).")]
 HorizonOpt = Annotated[int, typer.Option(help="MPC prediction horizon, steps of 300 s.")]
 NetworkOpt = Annotated[str, typer.Option(help="Network description (shipped name or .toml).")]
+ExecutorOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="'local' worker processes, or a dask.distributed scheduler (tcp://host:8786) "
+        "[default: local; env CCMPC_EXECUTOR].",
+        envvar="CCMPC_EXECUTOR",
+    ),
+]
 WorkdirOpt = Annotated[
     Path | None,
     typer.Option(help="Directory for SWMM copies and caches [default: a temporary directory]."),
@@ -238,10 +253,12 @@ def sweep(
         str, typer.Option(help="MPC outflow bound: linear (the paper's beta V) or orifice.")
     ] = DEFAULTS.outflow_limit,
     workdir: WorkdirOpt = None,
+    executor: ExecutorOpt = None,
 ) -> None:
     """Run an experiment family (or all four: paper) and write its paper-style tables."""
     base = RunParams(event=event, horizon=horizon, network=network, outflow_limit=outflow_limit)
     validated(ctx, base)
+    execute = _executor(ctx, executor, workers)
     fams = families(family.value, base)
     runs = distinct([p for f in fams for p in f.params])
     typer.echo(f"Sweep {family.value} on {event}: {len(runs)} runs, horizon {horizon}", err=True)
@@ -253,7 +270,7 @@ def sweep(
         def progress(done: int, total: int) -> None:
             bar.update(done - bar.n)
 
-        results = run_families(fams, wd, workers=workers, progress=progress)
+        results = run_families(fams, wd, workers=workers, progress=progress, executor=execute)
     written = write_family_results(results, out, combined=family.value if len(fams) > 1 else None)
     for fr in results:
         typer.echo(fr.report().to_markdown())

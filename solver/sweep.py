@@ -30,6 +30,7 @@ from __future__ import annotations
 import itertools
 import multiprocessing
 import os
+import threading
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -242,6 +243,60 @@ def process_executor(workers: int | None = None) -> Executor:
                 yield i, BrokenProcessPool("the worker process died (crashed twice)")
 
     return execute
+
+
+class _Serialized:
+    """Runs ``fn`` under a per-process lock: a dask worker with several threads still runs one
+    SWMM simulation at a time (pyswmm allows one open simulation per process)."""
+
+    _lock = threading.Lock()
+
+    def __init__(self, fn: Callable[[T], R]) -> None:
+        self.fn = fn
+
+    def __call__(self, item: T) -> R:
+        with _Serialized._lock:
+            return self.fn(item)
+
+
+def dask_executor(address: str, *, timeout: float = 30.0) -> Executor:
+    """Run the items as tasks on the dask.distributed cluster at ``address``
+    (``tcp://host:8786``); yields results as they finish.
+
+    Tasks are pure functions of their item (``pure=False`` only so that equal items still run),
+    so when a worker is lost its tasks are re-run elsewhere by the scheduler and every item
+    still yields exactly once. Workers should run one thread each (``dask worker --nthreads 1``);
+    with more, :class:`_Serialized` keeps SWMM runs in one process one at a time.
+    """
+
+    def execute(
+        fn: Callable[[T], R], items: Sequence[T]
+    ) -> Iterator[tuple[int, R | BaseException]]:
+        if not items:
+            return
+        from distributed import Client, as_completed
+
+        with Client(address, timeout=timeout) as client:
+            futures = client.map(_Serialized(fn), list(items), pure=False)
+            index = {f.key: i for i, f in enumerate(futures)}
+            for fut in as_completed(futures):
+                i = index[fut.key]
+                try:
+                    yield i, fut.result()
+                except Exception as exc:  # the task's error, or a worker lost too often
+                    yield i, exc
+
+    return execute
+
+
+def executor_for(spec: str | None, workers: int | None = None) -> Executor:
+    """``None`` or ``"local"``: local worker processes; ``tcp://...``: a dask cluster."""
+    if spec is None or spec == "local":
+        return process_executor(workers)
+    if spec.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+        return dask_executor(spec)
+    raise ValueError(f"executor must be 'local' or a dask scheduler address (tcp://host:port), "
+                     f"got {spec!r}")
 
 
 def serial_executor(
