@@ -547,6 +547,66 @@ def forecast_export(
     typer.echo(f"wrote {out} ({len(data):,} bytes)")
 
 
+@app.command()
+def reproduce(
+    ctx: typer.Context,
+    out: Annotated[Path, typer.Option(help="Directory for the tables, figures and results.md.")],
+    events: Annotated[
+        list[str] | None,
+        typer.Option("--events", help="Events to run (repeat or comma-separate) [default: all]."),
+    ] = None,
+    executor: ExecutorOpt = None,
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Local worker processes [default: CPU count].")
+    ] = None,
+    horizon: HorizonOpt = DEFAULTS.horizon,
+    workdir: WorkdirOpt = None,
+) -> None:
+    """Run the paper's four families on the events; write tables, figures and results.md."""
+    from backend.reproduce import DEFAULT_EVENTS
+    from backend.reproduce import reproduce as run_reproduce
+
+    chosen = [e for item in (events or DEFAULT_EVENTS) for e in item.split(",") if e]
+    network = validated(ctx, RunParams(event=chosen[0] if chosen else "", horizon=horizon))
+    for e in chosen:
+        if e not in network.events:
+            raise typer.BadParameter(
+                f"unknown event {e!r}; known: {', '.join(sorted(network.events))}",
+                ctx=ctx, param_hint="'--events'",
+            )
+    execute = _executor(ctx, executor, workers)
+    bars: dict[str, tqdm] = {}
+
+    def progress(event: str, done: int, total: int) -> None:
+        bar = bars.get(event)
+        if bar is None:
+            bar = bars[event] = tqdm(total=total, unit="run", desc=event)
+        bar.update(done - bar.n)
+        if done == total:
+            bar.close()
+
+    commit = ""
+    with contextlib.suppress(Exception):
+        import subprocess
+
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+            cwd=Path(__file__).resolve().parents[1], check=False,
+        ).stdout.strip()
+    with _workdir(workdir) as wd:
+        found, wall = run_reproduce(
+            network, chosen, out, wd, executor=execute, executor_name=executor or "local",
+            horizon=horizon, progress=progress, commit=commit,
+        )
+    for f in found:
+        typer.echo(f"{f.verdict:<24} {f.section}: {f.claim}")
+    typer.echo(
+        "wall: " + ", ".join(f"{e} {s:.0f} s" for e, s in wall.items())
+        + f"; wrote {out / 'results.md'}",
+        err=True,
+    )
+
+
 def main() -> None:
     """Console entry point (``ccmpc``)."""
     app()

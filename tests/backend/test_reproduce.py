@@ -1,0 +1,105 @@
+"""The reproduction's findings and files, on constructed results (the real runs take minutes;
+``ccmpc reproduce`` is run for docs/results.md)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from backend.reproduce import figure_window, findings, report_html, results_markdown, volumes_csv
+from solver.kpi import KPIs
+from solver.simulation import RunParams, SimulationResult
+from solver.sweep import FamilyResult, MemberResult, families
+
+N = 200
+
+
+def _result(p: RunParams, total: float, wwtp: float, creek: float, fill: float) -> MemberResult:
+    traces = {f"V_{t}": np.full(N, fill) for t in ("T1", "T2", "T3", "T4", "T5", "T6")}
+    kpis = KPIs(cso={"T1": total}, river=total - creek, creek=creek, total=total, wwtp=wwtp)
+    return MemberResult(p, SimulationResult(p.to_dict(), kpis, traces, {"steps": N}))
+
+
+def _paper_like(p: RunParams) -> MemberResult:
+    """Numbers that behave as the paper describes."""
+    total, wwtp, creek, fill = 1000.0, 500.0, 100.0, 100.0
+    if p.controller == "ccmpc":
+        total -= 2.0 * p.gamma + 4.0 * p.bound  # close to MPC; more conservative, less CSO
+        fill += 10 * (1 - p.gamma) - 20 * p.bound
+    if p.scale != 1.0:
+        over = p.scale - 1.0
+        total += 100 * over if over > 0 else (-60 * over if p.controller == "mpc" else -2 * over)
+        wwtp += 5 * over if over > 0 else 0
+        creek += 30 * -over if (over < 0 and p.controller == "ccmpc") else 0
+    if p.offset:
+        total += 200 * p.offset + 1
+        wwtp -= 100 * p.offset
+    return _result(p, total, wwtp, creek, fill)
+
+
+def _fams(make) -> dict[str, FamilyResult]:
+    base = RunParams(event="oct2005")
+    return {f.name: FamilyResult(f, [make(m.params) for m in f.members])
+            for f in families("paper", base)}
+
+
+def test_paper_like_numbers_show_every_finding(network) -> None:
+    found = findings({"oct2005": _fams(_paper_like)}, network)
+    assert len(found) == 10
+    assert all(f.verdict == "shown (1 of 1 events)" for f in found), [
+        (f.key, f.evidence) for f in found if not f.evidence[0].shown]
+    text = results_markdown(found, ["oct2005"], {"oct2005": 12.0}, "local")
+    assert "| oct2005 | 12 s |" in text and text.count("(yes)") == 10
+
+
+def test_contrary_numbers_are_reported_as_not_shown(network) -> None:
+    def flat(p: RunParams) -> MemberResult:  # every scenario the same: nothing to see
+        return _result(p, 1000.0, 500.0, 100.0, 100.0)
+
+    found = {f.key: f for f in findings({"oct2005": _fams(flat)}, network)}
+    assert found["gamma_close"].evidence[0].shown  # equal is close
+    for key in ("gamma_peaks", "bound_conservative", "scale_over", "scale_under_mpc",
+                "scale_under_creek", "offset_worse", "only_biases"):
+        assert not found[key].evidence[0].shown, key
+        assert found[key].verdict == "not shown (0 of 1 events)"
+    # a failed member leaves the event out instead of inventing numbers
+    fams = _fams(_paper_like)
+    fams["gamma"].results[2] = MemberResult(fams["gamma"].results[2].params, error="boom")
+    assert all(f.verdict == "not tested" for f in findings({"oct2005": fams}, network))
+
+
+def test_tables_and_volume_csv(network) -> None:
+    fr = _fams(_paper_like)["bound"]
+    page = report_html(fr.report(), "bound")
+    assert page.count("<table>") == 2 and "Tank &amp; Pipes" in page and "1,000" in page
+    text = volumes_csv(fr, 300.0, (0.0, 3000.0))
+    lines = text.splitlines()
+    assert lines[0].startswith("time_h,MPC T2 (m3)") and len(lines) == 1 + 11
+    assert figure_window("aug2000", 13 * 86400) == (9 * 86400, 11 * 86400)
+    assert figure_window("oct2005", 4 * 86400) == (0.0, 4 * 86400)
+
+
+def test_reproduce_rejects_an_unknown_event(tmp_path: Path) -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "backend.cli", "reproduce", "--events", "oct2005,jan1999",
+         "--out", str(tmp_path / "out")],
+        capture_output=True, text=True, timeout=120, check=False,
+    )
+    assert r.returncode == 2 and "jan1999" in r.stderr and "--events" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("bad", ["foo", "http://x"])
+def test_reproduce_rejects_a_bad_executor(tmp_path: Path, bad: str) -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "backend.cli", "reproduce", "--events", "oct2005",
+         "--executor", bad, "--out", str(tmp_path / "out")],
+        capture_output=True, text=True, timeout=120, check=False,
+    )
+    assert r.returncode == 2 and "--executor" in r.stderr
+
+
