@@ -607,6 +607,57 @@ def reproduce(
     )
 
 
+@app.command()
+def montecarlo(
+    ctx: typer.Context,
+    runs: Annotated[int, typer.Option("--runs", min=1, help="Seeded realizations K.")] = 20,
+    seed: Annotated[int, typer.Option(help="Seed of the first realization.")] = 0,
+    event: EventOpt = DEFAULTS.event,
+    controller: Annotated[str, typer.Option(help="mpc or ccmpc.")] = "ccmpc",
+    gamma: Annotated[float, typer.Option(help="Confidence level.")] = DEFAULTS.gamma,
+    bound: Annotated[float, typer.Option(help="Uncertainty bound p.")] = DEFAULTS.bound,
+    scale: Annotated[float, typer.Option(help="Scaled bias a.")] = DEFAULTS.scale,
+    offset: Annotated[float, typer.Option(help="Offset bias b, m3/s.")] = DEFAULTS.offset,
+    horizon: HorizonOpt = DEFAULTS.horizon,
+    executor: ExecutorOpt = None,
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Local worker processes [default: CPU count].")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Write montecarlo.md and montecarlo.json here.")
+    ] = None,
+    workdir: WorkdirOpt = None,
+) -> None:
+    """K realizations of forecast noise: CSO and WWTP distribution, chance-constraint
+    violation frequency per tank against 1 - gamma."""
+    from solver.montecarlo import monte_carlo
+
+    if controller not in ("mpc", "ccmpc"):
+        raise typer.BadParameter("must be mpc or ccmpc", ctx=ctx, param_hint="'--controller'")
+    base = RunParams(event=event, controller=controller, gamma=gamma, bound=bound, scale=scale,
+                     offset=offset, horizon=horizon)
+    network = validated(ctx, base)
+    execute = _executor(ctx, executor, workers)
+    with (
+        _workdir(workdir) as wd,
+        tqdm(total=runs, unit="run", desc="monte carlo") as bar,
+    ):
+
+        def progress(done: int, total: int) -> None:
+            bar.update(done - bar.n)
+
+        report = monte_carlo(base, runs, network, wd, seed=seed, executor=execute,
+                             progress=progress)
+    typer.echo(report.to_markdown())
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "montecarlo.md").write_text(report.to_markdown(), encoding="utf-8")
+        _write_json(out / "montecarlo.json", report.to_dict())
+        typer.echo(f"Wrote {out / 'montecarlo.md'} and montecarlo.json", err=True)
+    if report.failed:
+        raise typer.Exit(1)
+
+
 def main() -> None:
     """Console entry point (``ccmpc``)."""
     app()

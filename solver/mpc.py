@@ -601,10 +601,13 @@ class MPCController:
         gamma: float = 0.9,
         solver: str = DEFAULT_SOLVER,
         skip_fill: float = DEFAULT_SKIP_FILL,
+        deadline: float | None = None,
         **problem_options,
     ) -> None:
         self.network = network
         self.skip_fill = float(skip_fill)  # 0 disables skipping
+        # a solve slower than this (s) is treated as failed: its plan arrives too late to apply
+        self.deadline = None if deadline is None else float(deadline)
         self.name = "ccmpc" if chance else "mpc"
         self.horizon = int(horizon)
         self.model = build_model(network)
@@ -705,10 +708,16 @@ class MPCController:
             self._last = (volumes, applied, mean[0].copy(), std[0].copy() ** 2)
             self._u_prev = applied
             self.last_plan = None
-            return Action(settings, planned, status="ok: clear ahead, open fully")
+            return Action(
+                settings,
+                planned,
+                status="ok: clear ahead, open fully",
+                info={"overflow": np.zeros(m.nt)},
+            )
         plan = self.problem.solve(x0, mean, std, var_x0, self._u_prev)
         self.last_plan = plan
-        if plan.ok:
+        late = self.deadline is not None and plan.solve_time > self.deadline
+        if plan.ok and not late:
             for jj, i in enumerate(self.ctrl):
                 tk = tanks[i]
                 depth = volumes[i] / tk.area
@@ -728,7 +737,13 @@ class MPCController:
             for jj, i in enumerate(self.ctrl):
                 tk = tanks[i]
                 applied[jj] = tk.orifice.flow(settings[tk.orifice.name], volumes[i] / tk.area)
-            status = f"fallback: solver status {plan.status}"
+            if late:
+                status = (
+                    f"fallback: the solve took {plan.solve_time:.3f} s, over the deadline of "
+                    f"{self.deadline:g} s"
+                )
+            else:
+                status = f"fallback: solver status {plan.status}"
         self._last = (volumes, applied, mean[0].copy(), std[0].copy() ** 2)
         self._u_prev = applied
         return Action(
@@ -742,5 +757,13 @@ class MPCController:
                 "iterations": plan.iterations,
                 "retried": plan.retried,
                 "solver_status": plan.status,
-            },
+                # the one-step-ahead prediction the chance constraints were set on
+                "expected_V": plan.x[0, : m.nt].copy(),
+                "upper_V": plan.x[0, : m.nt] + self.problem.Q * plan.std[0]
+                if self.problem.chance
+                else plan.x[0, : m.nt].copy(),
+                "overflow": plan.qw[0].copy(),
+            }
+            if plan.ok
+            else {"solver_status": plan.status, "retried": plan.retried},
         )

@@ -461,6 +461,10 @@ def closed_loop(
         # per-step controller outputs, preallocated
         setting = np.full((n, n_c), np.nan)
         planned = np.full((n, n_c), np.nan)
+        # the controller's one-step-ahead prediction per tank (MPC only; NaN when none)
+        pred = {key: np.full((n, n_t), np.nan) for key in ("expected_V", "upper_V", "overflow")}
+        fallback = np.zeros(n)
+        fallbacks: list[str] = []
         w_mean = np.full((n, n_w), np.nan) if forecast is not None else np.zeros((n, n_w))
         w_std = np.full((n, n_w), np.nan) if forecast is not None else np.zeros((n, n_w))
         solve_time = [0.0] * n
@@ -511,6 +515,13 @@ def closed_loop(
                 planned[k] = [plan.get(o, math.nan) for o in onames]
             solve_time[k] = action.solve_time
             solved[k] = action.solved
+            if action.info:
+                for key, arr in pred.items():
+                    if key in action.info:
+                        arr[k] = action.info[key]
+            if action.status.startswith("fallback"):
+                fallback[k] = 1.0
+                fallbacks.append(f"fallback at step {k} (t = {t:.0f} s): {action.status}")
             if forecast is not None:
                 w_mean[k] = win.mean[0]
                 w_std[k] = win.std[0]
@@ -575,6 +586,12 @@ def closed_loop(
         traces[f"w_actual_{w}"] = actual_rows[:, j].copy()
     traces["solve_time"] = np.array(solve_time[:m], dtype=float)
     traces["solved"] = np.array(solved[:m], dtype=float)
+    traces["fallback"] = fallback[:m].copy()
+    if controller.name in ("mpc", "ccmpc"):
+        for i, tank in enumerate(tanks):
+            traces[f"pred_V_{tank.name}"] = pred["expected_V"][:m, i].copy()
+            traces[f"pred_upper_{tank.name}"] = pred["upper_V"][:m, i].copy()
+            traces[f"pred_cso_{tank.name}"] = pred["overflow"][:m, i].copy()
 
     continuity = dict(report.continuity)
     if report.runoff_continuity_error_pct is not None:
@@ -591,8 +608,9 @@ def closed_loop(
         "controller_s": act_s,
         "loop_s": loop_s,
         "overhead_us_per_step": (loop_s - swmm_s - act_s) / max(m, 1) * 1e6,
+        "fallbacks": float(len(fallbacks)),
     }
-    warnings = list(report.warnings)
+    warnings = list(report.warnings) + fallbacks
     if drained:
         warnings.append(f"simulation ran {drained} steps past the control horizon of {n} steps")
     params = {"network": network.name, "controller": controller.name, "inp": str(inp_path)}
@@ -631,6 +649,14 @@ def run(
     actual = perfect_forecast(network, params.event, workdir)
     if forecast is not None and params.controller in ("mpc", "ccmpc"):
         pass
+    elif params.controller == "mpc" and params.seed is not None:
+        # the same seeded draw of the expectation as CC-MPC, without the deviation
+        drawn = synthetic(
+            actual, scale=params.scale, offset=params.offset, bound=params.bound, seed=params.seed
+        )
+        forecast = InflowForecast(
+            drawn.names, drawn.mean, np.zeros_like(drawn.std), drawn.dt, drawn.t0, drawn.meta
+        )
     elif params.controller == "mpc":
         forecast = synthetic(
             actual, scale=params.scale, offset=params.offset, bound=0.0

@@ -180,3 +180,22 @@ def test_states_the_first_solver_cannot_finish_are_retried(model):
     assert rel(plan.objective, tight.objective) < TOL_TIGHT
     alone = MPCProblem(model, 24, retry_solver=None).solve(x0, w, None, None, up)
     assert alone.ok or plan.retried  # either PIQP now solves it, or the retry did
+
+
+def test_a_solve_over_its_deadline_falls_back_to_the_base_case(network) -> None:
+    from solver.controllers import BC_SETTINGS
+    from solver.forecast import ForecastWindow
+    from solver.mpc import MPCController
+
+    vols = np.array([0.8 * t.max_volume for t in network.tanks])
+    window = ForecastWindow(np.full((24, 6), 1.5), np.full((24, 6), 0.2))
+    late = MPCController(network, chance=True, deadline=0.0, skip_fill=0.0)
+    action = late.act(vols, 0.0, window)
+    assert action.status.startswith("fallback: the solve took")
+    assert "deadline of 0 s" in action.status
+    assert action.settings == {k: BC_SETTINGS[k] for k in ("V2", "V3", "V4", "V6")}
+    on_time = MPCController(network, chance=True, deadline=60.0, skip_fill=0.0)
+    ok = on_time.act(vols, 0.0, window)
+    assert ok.status.startswith("ok") and ok.info["upper_V"].shape == (6,)
+    # the chance-constrained one-step-ahead quantile lies above the expectation
+    assert (ok.info["upper_V"] >= ok.info["expected_V"] - 1e-9).all()

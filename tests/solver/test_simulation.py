@@ -116,7 +116,7 @@ def test_traces_and_timings(network: Network, loops, actual: InflowForecast) -> 
     assert {len(v) for v in tr.values()} == {STEPS}
     assert all(v.dtype == float for v in tr.values())
     np.testing.assert_allclose(tr["time"], np.arange(STEPS) * network.dt)
-    expected = {"time", "solve_time", "solved"}
+    expected = {"time", "solve_time", "solved", "fallback"}
     expected |= {f"V_{t.name}" for t in network.tanks}
     for o in ("V2", "V3", "V4", "V6"):
         expected |= {f"{k}_{o}" for k in ("setting", "planned", "realized", "realized_mean")}
@@ -125,6 +125,7 @@ def test_traces_and_timings(network: Network, loops, actual: InflowForecast) -> 
         expected |= {f"w_mean_{w}", f"w_std_{w}", f"w_actual_{w}"}
     assert set(tr) == expected
     np.testing.assert_allclose(tr["setting_V2"], 0.2366)  # base case: fixed settings
+    assert (tr["fallback"] == 0).all() and res.timings["fallbacks"] == 0
     assert np.isnan(tr["planned_V2"]).all()  # no plan from a rule-based controller
     assert (tr["w_mean_w1"] == 0).all()  # rule-based: zero window
     np.testing.assert_array_equal(tr["w_actual_w3"], actual.mean[:, 2])

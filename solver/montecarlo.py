@@ -1,0 +1,194 @@
+"""Monte Carlo over forecast noise: K seeded realizations of the forecast error.
+
+Realization i runs the closed loop with ``seed = seed0 + i``: the forecast expectation is one
+draw from the truncated normal of the paper's forecast model (E = a actual + b, sigma = p
+actual / 3, truncated to [0, E + 3 sigma]); CC-MPC also gets sigma, MPC only the drawn
+expectation. Reported: the distribution of total CSO and WWTP volume (median, 5th and 95th
+percentiles) and, per tank, how often the chance constraint was violated.
+
+Chance-constraint violation, per tank and step: the controller's plan at step k said the tank
+would not overflow during the step (planned overflow below ``eps`` m3/s, or the step was skipped
+because every tank stays below 90 % whatever the gamma-quantile inflow), and SWMM's tank
+overflowed during it (more than ``min_volume`` m3). Two frequencies are given: over all such
+steps, and over the steps where the constraint was close to binding (the planned
+gamma-quantile of the next volume above ``near`` of the tank's maximum), the ones the chance
+constraint is about; both are compared with 1 - gamma.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from solver.network import Network
+from solver.simulation import RunParams, SimulationResult
+from solver.sweep import Executor, run_members
+
+EPS = 1e-6  # m3/s: a planned overflow below this is no overflow
+MIN_VOLUME = 1.0  # m3 in one step: a realized overflow below this is rounding
+NEAR = 0.9
+
+
+@dataclass
+class TankViolations:
+    steps: int = 0  # steps with "no overflow" planned
+    violated: int = 0
+    near_steps: int = 0  # of those, steps with the quantile above NEAR of the maximum
+    near_violated: int = 0
+
+    @property
+    def frequency(self) -> float | None:
+        return self.violated / self.steps if self.steps else None
+
+    @property
+    def near_frequency(self) -> float | None:
+        return self.near_violated / self.near_steps if self.near_steps else None
+
+    def add(self, other: TankViolations) -> None:
+        self.steps += other.steps
+        self.violated += other.violated
+        self.near_steps += other.near_steps
+        self.near_violated += other.near_violated
+
+
+def violations(result: SimulationResult, network: Network) -> dict[str, TankViolations]:
+    out: dict[str, TankViolations] = {}
+    tr = result.traces
+    dt = float(network.dt)
+    for tank in network.tanks:
+        planned = tr.get(f"pred_cso_{tank.name}")
+        if planned is None:
+            continue
+        upper = tr[f"pred_upper_{tank.name}"]
+        realized = tr[f"cso_{tank.name}"] * dt
+        none = np.where(np.isnan(planned), False, planned <= EPS)
+        over = realized > MIN_VOLUME
+        near = none & (np.nan_to_num(upper, nan=0.0) >= NEAR * tank.max_volume)
+        out[tank.name] = TankViolations(
+            steps=int(none.sum()),
+            violated=int((none & over).sum()),
+            near_steps=int(near.sum()),
+            near_violated=int((near & over).sum()),
+        )
+    return out
+
+
+@dataclass
+class MonteCarloReport:
+    params: dict[str, Any]
+    seeds: list[int]
+    totals: list[float]
+    wwtp: list[float]
+    tanks: dict[str, TankViolations]
+    failed: dict[int, str] = field(default_factory=dict)
+
+    @staticmethod
+    def _quantiles(x: list[float]) -> dict[str, float | None]:
+        if not x:
+            return {"median": None, "p5": None, "p95": None}
+        a = np.asarray(x)
+        return {
+            "median": float(np.median(a)),
+            "p5": float(np.percentile(a, 5)),
+            "p95": float(np.percentile(a, 95)),
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        gamma = float(self.params["gamma"])
+        return {
+            "params": self.params,
+            "realizations": len(self.seeds),
+            "seeds": self.seeds,
+            "failed": {str(k): v for k, v in self.failed.items()},
+            "total_cso": self._quantiles(self.totals) | {"values": self.totals},
+            "wwtp": self._quantiles(self.wwtp) | {"values": self.wwtp},
+            "one_minus_gamma": 1.0 - gamma,
+            "chance_constraints": {
+                name: {
+                    "steps": v.steps,
+                    "violated": v.violated,
+                    "frequency": v.frequency,
+                    "near_steps": v.near_steps,
+                    "near_violated": v.near_violated,
+                    "near_frequency": v.near_frequency,
+                }
+                for name, v in self.tanks.items()
+            },
+        }
+
+    def to_markdown(self) -> str:
+        d = self.to_dict()
+        p = self.params
+        lines = [
+            f"### Monte Carlo: {p['controller']} on {p['event']}, {len(self.seeds)} "
+            f"realizations (gamma {p['gamma']:g}, bound {p['bound']:g}, scale {p['scale']:g}, "
+            f"offset {p['offset']:g})",
+            "",
+            "| m3 | median | 5th percentile | 95th percentile |",
+            "| --- | ---: | ---: | ---: |",
+        ]
+        for label, key in (("Total CSO", "total_cso"), ("WWTP volume", "wwtp")):
+            q = d[key]
+            lines.append(f"| {label} | {_f(q['median'])} | {_f(q['p5'])} | {_f(q['p95'])} |")
+        lines += [
+            "",
+            f"Chance constraints (1 - gamma = {1 - float(p['gamma']):.2f}): steps planned "
+            "without overflow on which the tank overflowed.",
+            "",
+            "| tank | steps | violated | frequency | near the limit | violated | frequency |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        ]
+        for name, v in self.tanks.items():
+            lines.append(
+                f"| {name} | {v.steps:,} | {v.violated:,} | {_p(v.frequency)} | "
+                f"{v.near_steps:,} | {v.near_violated:,} | {_p(v.near_frequency)} |"
+            )
+        if self.failed:
+            lines += ["", "Failed realizations: " + ", ".join(
+                f"seed {s}: {e}" for s, e in self.failed.items())]
+        return "\n".join(lines) + "\n"
+
+
+def _f(x: float | None) -> str:
+    return "" if x is None else f"{x:,.0f}"
+
+
+def _p(x: float | None) -> str:
+    return "" if x is None else f"{x:.3f}"
+
+
+def monte_carlo(
+    base: RunParams,
+    realizations: int,
+    network: Network,
+    workdir: str | Path,
+    *,
+    seed: int = 0,
+    executor: Executor | None = None,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> MonteCarloReport:
+    if realizations < 1:
+        raise ValueError("realizations must be >= 1")
+    if base.controller not in ("mpc", "ccmpc"):
+        raise ValueError("controller: Monte Carlo over forecast noise needs mpc or ccmpc")
+    seeds = [seed + i for i in range(realizations)]
+    members = [replace(base, seed=s) for s in seeds]
+    results = run_members(members, workdir, workers=workers, progress=progress,
+                          executor=executor)
+    totals, wwtp, failed = [], [], {}
+    tanks: dict[str, TankViolations] = {}
+    for s, r in zip(seeds, results, strict=True):
+        if r.result is None:
+            failed[s] = r.error or "failed"
+            continue
+        totals.append(float(r.result.kpis.total))
+        wwtp.append(float(r.result.kpis.wwtp))
+        for name, v in violations(r.result, network).items():
+            tanks.setdefault(name, TankViolations()).add(v)
+    params = replace(base, seed=None).to_dict()
+    return MonteCarloReport(params, seeds, totals, wwtp, tanks, failed)

@@ -1,0 +1,65 @@
+"""Monte Carlo over forecast noise: the violation count on constructed traces, and a short run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solver.kpi import KPIs
+from solver.montecarlo import MIN_VOLUME, monte_carlo, violations
+from solver.simulation import RunParams, SimulationResult, run
+from solver.sweep import serial_executor
+
+
+def _traces(network, n: int = 10) -> dict[str, np.ndarray]:
+    tr: dict[str, np.ndarray] = {}
+    for t in network.tanks:
+        tr[f"pred_cso_{t.name}"] = np.zeros(n)
+        tr[f"pred_upper_{t.name}"] = np.full(n, 0.5 * t.max_volume)
+        tr[f"cso_{t.name}"] = np.zeros(n)
+    return tr
+
+
+def test_violations_count_only_unplanned_overflow(network) -> None:
+    tr = _traces(network)
+    vmax = network.tank("T2").max_volume
+    tr["pred_upper_T2"][[2, 3, 4]] = 0.95 * vmax  # near the limit
+    tr["cso_T2"][[3, 7]] = 2 * MIN_VOLUME / 300.0  # overflowed although none was planned
+    tr["pred_cso_T2"][4] = 0.5  # planned overflow: not a violation
+    tr["cso_T2"][4] = 1.0
+    tr["cso_T2"][8] = 0.5 * MIN_VOLUME / 300.0  # below the rounding threshold
+    tr["pred_cso_T3"][:] = np.nan  # no prediction at all (e.g. a failed solve)
+    res = SimulationResult({}, KPIs({}, 0, 0, 0, 0), tr, {})
+    v = violations(res, network)
+    assert (v["T2"].steps, v["T2"].violated) == (9, 2)
+    assert (v["T2"].near_steps, v["T2"].near_violated) == (2, 1)
+    assert v["T2"].frequency == pytest.approx(2 / 9) and v["T2"].near_frequency == 0.5
+    assert v["T3"].steps == 0 and v["T3"].frequency is None
+
+
+def test_mpc_and_ccmpc_see_the_same_seeded_draw(sim_workdir: Path) -> None:
+    a = run(RunParams(event="oct2005", controller="mpc", seed=3, horizon=12), sim_workdir)
+    b = run(RunParams(event="oct2005", controller="ccmpc", seed=3, horizon=12), sim_workdir)
+    np.testing.assert_array_equal(a.traces["w_mean_w2"], b.traces["w_mean_w2"])
+    assert (a.traces["w_std_w2"] == 0).all() and (b.traces["w_std_w2"] > 0).any()
+    assert not np.array_equal(a.traces["w_mean_w2"], a.traces["w_actual_w2"])
+
+
+@pytest.mark.slow
+def test_short_monte_carlo(network, sim_workdir: Path) -> None:
+    base = RunParams(event="oct2005", controller="ccmpc", horizon=12)
+    rep = monte_carlo(base, 3, network, sim_workdir, seed=10, executor=serial_executor)
+    d = rep.to_dict()
+    assert rep.seeds == [10, 11, 12] and not rep.failed and len(rep.totals) == 3
+    assert len(set(rep.totals)) == 3  # the draws differ
+    q = d["total_cso"]
+    assert q["p5"] <= q["median"] <= q["p95"]
+    assert d["one_minus_gamma"] == pytest.approx(0.1)
+    cc = d["chance_constraints"]
+    assert set(cc) == {t.name for t in network.tanks}
+    assert all(v["steps"] > 1000 and 0 <= v["violated"] <= v["steps"] for v in cc.values())
+    assert "| T2 |" in rep.to_markdown()
+    with pytest.raises(ValueError, match="controller"):
+        monte_carlo(RunParams(controller="bc"), 2, network, sim_workdir)
