@@ -357,20 +357,30 @@ def record_uncontrolled(network: Network, inp: Path) -> np.ndarray:
         for name, s in StaticController(network).settings.items():
             tk.link_set_target_setting(_index("LINK", name), float(s))
         duration = _duration(sim)
-        times = [0.0]
-        rows = [[get(i, flow) for i in idx]]
+        # one sample per routing step (about 10^6 for a year at 30 s): kept in a numpy buffer
+        # that doubles when full, 8 bytes a value instead of a Python float in a list
+        buf = np.empty((4096, len(idx) + 1))
+        buf[0, 0] = 0.0
+        buf[0, 1:] = [get(i, flow) for i in idx]
+        n = 1
         while (elapsed := _routing_step()) is not None:
-            times.append(elapsed)
-            rows.append([get(i, flow) for i in idx])
+            if n == buf.shape[0]:
+                buf = np.concatenate([buf, np.empty_like(buf)])
+            buf[n, 0] = elapsed
+            buf[n, 1:] = [get(i, flow) for i in idx]
+            n += 1
         # the last step (the one that reached the end) reports 0 instead of its time
         row = [get(i, flow) for i in idx]
-        if duration > times[-1] + 1e-6:
-            times.append(duration)
-            rows.append(row)
-    t = np.asarray(times)
+        if duration > buf[n - 1, 0] + 1e-6:
+            if n == buf.shape[0]:
+                buf = np.concatenate([buf, np.empty((1, buf.shape[1]))])
+            buf[n, 0] = duration
+            buf[n, 1:] = row
+            n += 1
+    t = buf[:n, 0].copy()
     if (np.diff(t) <= 0).any():
         raise SimulationError("SWMM's elapsed time did not increase while recording the forecast")
-    q = np.asarray(rows, dtype=float)  # (samples, links)
+    q = buf[:n, 1:]  # (samples, links)
     seg = 0.5 * (q[1:] + q[:-1]) * np.diff(t)[:, None]  # trapezoid volume per routing step
     cum = np.concatenate([np.zeros((1, q.shape[1])), np.cumsum(seg, axis=0)])
     steps = int(math.ceil(duration / network.dt - 1e-9))

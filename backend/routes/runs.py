@@ -12,9 +12,20 @@ from fastapi.responses import PlainTextResponse
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from backend.deps import NetworkDep, Reader, RunnerDep, SessionDep, Writer, field_error
+from backend.deps import (
+    MAX_ID,
+    IdPath,
+    NetworkDep,
+    OffsetQuery,
+    Reader,
+    RunnerDep,
+    SessionDep,
+    Writer,
+    field_error,
+)
 from backend.downsample import minmax_indices
 from backend.schemas import (
+    ErrorOut,
     JobOut,
     Page,
     RunOut,
@@ -159,7 +170,7 @@ StatusQ = Annotated[
     Literal["queued", "running", "done", "failed", "cancelled"] | None, Query(alias="status")
 ]
 Limit = Annotated[int, Query(ge=1, le=500)]
-Offset = Annotated[int, Query(ge=0)]
+Offset = OffsetQuery
 
 
 @router.get("/runs", response_model=Page[RunOut])
@@ -169,7 +180,7 @@ def list_runs(
     status_: StatusQ = None,
     controller: str | None = None,
     event: str | None = None,
-    sweep_id: int | None = None,
+    sweep_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
     created_after: datetime | None = None,
     created_before: datetime | None = None,
     limit: Limit = 50,
@@ -194,13 +205,13 @@ def get_run(session: Session, run_id: int, kinds: tuple[str, ...] = ("run",)) ->
 
 
 @router.get("/runs/{run_id}", response_model=RunOut)
-def read_run(run_id: int, session: SessionDep, _: Reader) -> RunOut:
+def read_run(run_id: IdPath, session: SessionDep, _: Reader) -> RunOut:
     return run_out(session, get_run(session, run_id))
 
 
 @router.get("/runs/{run_id}/traces", response_model=TracesOut)
 def read_traces(
-    run_id: int,
+    run_id: IdPath,
     session: SessionDep,
     network: NetworkDep,
     _: Reader,
@@ -216,30 +227,36 @@ def read_traces(
     """Traces of a finished run in a time window, downsampled keeping peaks."""
     run = get_run(session, run_id)
     wanted = [n.strip() for n in names.split(",") if n.strip()] if names else None
-    traces = repo.load_traces(session, run.id, wanted)
+    available = list(
+        session.scalars(select(Trace.name).where(Trace.run_id == run.id).order_by(Trace.name))
+    )
     if wanted is not None:
-        missing = sorted(set(wanted) - set(traces))
+        missing = sorted(set(wanted) - set(available))
         if missing:
             raise field_error("names", f"unknown trace(s) {missing} for run {run.id}")
     if start is not None and end is not None and end <= start:
         raise field_error("end", "end must be after start")
     dt = float(network.dt)
-    steps = max((len(v) for v in traces.values()), default=0)
-    t_all = np.arange(steps) * dt
+    steps = int((run.timings or {}).get("steps", 0))
     lo = start if start is not None else 0.0
-    hi = end if end is not None else steps * dt
-    sel = np.flatnonzero((t_all >= lo) & (t_all <= hi))
     series: dict[str, TraceSeries] = {}
     down = False
-    for name, values in traces.items():
-        v = np.asarray(values, dtype=float)[sel[sel < len(values)]]
-        t = t_all[sel[: len(v)]]
-        idx = minmax_indices(v, max_points)
+    # one series at a time: a year-long run's traces are never all in memory together
+    for name in wanted if wanted is not None else available:
+        values = np.asarray(repo.load_traces(session, run.id, [name])[name], dtype=float)
+        steps = max(steps, len(values))
+        hi = end if end is not None else steps * dt
+        k0 = max(0, int(math.ceil(lo / dt - 1e-9)))
+        k1 = min(len(values), int(math.floor(hi / dt + 1e-9)) + 1)
+        v = values[k0:k1]
+        idx = minmax_indices(v, max_points) if len(v) else np.arange(0)
         down = down or len(idx) < len(v)
         series[name] = TraceSeries(
-            t=t[idx].tolist(),
+            t=((k0 + idx) * dt).tolist(),
             values=[None if not math.isfinite(x) else x for x in v[idx].tolist()],
         )
+        del values, v
+    hi = end if end is not None else steps * dt
     start_time = network.event(run.event).start if run.event in network.events else None
     return TracesOut(
         run_id=run.id,
@@ -272,7 +289,7 @@ def list_jobs(
 
 
 @router.get("/jobs/{job_id}", response_model=JobOut, tags=["jobs"])
-def read_job(job_id: int, session: SessionDep, _: Reader) -> JobOut:
+def read_job(job_id: IdPath, session: SessionDep, _: Reader) -> JobOut:
     return job_out(get_run(session, job_id, JOB_KINDS))
 
 
@@ -293,7 +310,7 @@ def cancel(session: Session, run: Run) -> bool:
     tags=["jobs"],
     responses={409: {"description": "the job has already finished"}},
 )
-def cancel_job(job_id: int, session: SessionDep, runner: RunnerDep, _: Writer) -> JobOut:
+def cancel_job(job_id: IdPath, session: SessionDep, runner: RunnerDep, _: Writer) -> JobOut:
     run = get_run(session, job_id, JOB_KINDS)
     if not cancel(session, run):
         raise HTTPException(status.HTTP_409_CONFLICT, detail=f"job {job_id} is {run.status}")
@@ -432,12 +449,12 @@ def get_sweep(session: Session, sweep_id: int) -> Sweep:
 
 
 @router.get("/sweeps/{sweep_id}", response_model=SweepOut, tags=["sweeps"])
-def read_sweep(sweep_id: int, session: SessionDep, _: Reader) -> SweepOut:
+def read_sweep(sweep_id: IdPath, session: SessionDep, _: Reader) -> SweepOut:
     return sweep_out(session, get_sweep(session, sweep_id))
 
 
 @router.post("/sweeps/{sweep_id}/cancel", response_model=SweepOut, tags=["sweeps"])
-def cancel_sweep(sweep_id: int, session: SessionDep, runner: RunnerDep, _: Writer) -> SweepOut:
+def cancel_sweep(sweep_id: IdPath, session: SessionDep, runner: RunnerDep, _: Writer) -> SweepOut:
     sweep = get_sweep(session, sweep_id)
     for r in session.scalars(select(Run).where(Run.sweep_id == sweep.id)):
         cancel(session, r)
@@ -460,7 +477,7 @@ def scenario(run: Run | None, label: str) -> Scenario:
     responses={200: {"content": {"application/json": {}, "text/markdown": {}, "text/csv": {}}}},
 )
 def sweep_table(
-    sweep_id: int,
+    sweep_id: IdPath,
     session: SessionDep,
     _: Reader,
     format: Literal["json", "md", "csv"] = "json",
@@ -484,7 +501,11 @@ def sweep_table(
     return {"sweep_id": sweep.id, "families": {name: r.to_dict() for name, r in reports}}
 
 
-@router.get("/compare", tags=["runs"])
+@router.get(
+    "/compare",
+    tags=["runs"],
+    responses={404: {"model": ErrorOut, "description": "a run does not exist"}},
+)
 def compare_runs(
     session: SessionDep,
     _: Reader,
@@ -498,6 +519,8 @@ def compare_runs(
         raise field_error("runs", "run ids must be integers, comma-separated") from exc
     if not ids:
         raise field_error("runs", "give at least one run id")
+    if not all(1 <= i <= MAX_ID for i in ids):
+        raise field_error("runs", f"run ids are integers from 1 to {MAX_ID}")
     cols = []
     seen: set[str] = set()
     for rid in ids:

@@ -1,0 +1,56 @@
+"""Long continuous rain series from the shipped events."""
+
+from __future__ import annotations
+
+from datetime import datetime, timedelta
+from pathlib import Path
+
+import pytest
+
+from solver.inp import read_sections
+from solver.network import load_network
+from solver.series import build_series
+from solver.simulation import RunParams, run
+
+
+def _series_rows(inp: Path, name: str) -> list[list[str]]:
+    return [r for r in read_sections(inp)["TIMESERIES"] if r[0] == name]
+
+
+def test_series_places_events_with_dry_gaps_and_loads_as_an_event(network, tmp_path) -> None:
+    s = build_series(network, 60, 7, tmp_path)
+    assert s.days == 60 and len(s.placements) >= 2
+    starts = [p.start for p in s.placements]
+    assert starts == sorted(starts) and starts[0] >= s.start + timedelta(days=2)
+    for a, b in zip(s.placements, s.placements[1:], strict=False):
+        ev = network.event(a.event)
+        gap = b.start - (a.start + (ev.end - ev.start))
+        assert timedelta(days=2) - timedelta(minutes=5) <= gap <= timedelta(days=20, minutes=5)
+    net = load_network(str(s.toml))
+    ev = net.event(s.name)
+    assert ev.start == datetime(2001, 1, 1) and ev.end == s.end - timedelta(minutes=5)
+    assert set(net.events) == set(network.events) | {s.name}
+    # every gauge's series is in time order (SWMM rejects it otherwise) and holds the rain of
+    # the events placed in full
+    first = network.event(s.placements[0].event)
+    shipped = sum(float(r[3]) for r in _series_rows(network.inp_path, first.series["RG1"]))
+    rows = _series_rows(s.inp, ev.series["RG1"])
+    times = [datetime.strptime(f"{r[1]} {r[2]}", "%m/%d/%Y %H:%M:%S") for r in rows]
+    assert times == sorted(times) and len(set(times)) == len(times)
+    end_first = s.placements[0].start + (first.end - first.start)
+    placed = sum(float(r[3]) for r, t in zip(rows, times, strict=True)
+                 if s.placements[0].start <= t <= end_first)
+    assert placed == pytest.approx(shipped)
+    # seeded: the same arguments give the same series, another seed another one
+    assert build_series(network, 60, 7, tmp_path / "again").placements == s.placements
+    assert build_series(network, 60, 8, tmp_path / "other").placements != s.placements
+    with pytest.raises(ValueError, match="days"):
+        build_series(network, 0, 1, tmp_path)
+
+
+@pytest.mark.slow
+def test_closed_loop_on_a_series(network, tmp_path) -> None:
+    s = build_series(network, 8, 3, tmp_path / "s", dry_days=(0.5, 1.0))
+    res = run(RunParams(network=str(s.toml), event=s.name, controller="static"), tmp_path / "w")
+    assert res.timings["steps"] == 8 * 288 - 1
+    assert res.kpis.total > 0 and res.kpis.wwtp > 0
