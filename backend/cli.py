@@ -373,6 +373,7 @@ def serve(
     ] = None,
     workdir: WorkdirOpt = None,
     config: ConfigOpt = None,
+    executor: ExecutorOpt = None,
 ) -> None:
     """Run the REST service (OpenAPI docs at /docs); creates and migrates the database."""
     import uvicorn
@@ -387,6 +388,7 @@ def serve(
         workers=workers,
         reads_open=reads_open,
         workdir=workdir,
+        executor=executor,
     )
     typer.echo(
         f"ccmpc service on http://{settings.host}:{settings.port} "

@@ -80,6 +80,9 @@ class Settings(BaseSettings):
     poll_s: float = Field(0.5, gt=0)  # how often the job runner looks for queued jobs
     max_attempts: int = Field(2, ge=1)  # a job interrupted by a restart is re-run this often
     stale_after_s: float = Field(3600.0, gt=0)  # a plan's forecast older than this is stale
+    # closed-loop runs (and sweep members) on a dask.distributed cluster, e.g. tcp://host:8786;
+    # None or "local": the service's own worker processes
+    executor: str | None = None
     ingest: list[IngestSource] = Field(default_factory=list)
 
     @property

@@ -70,6 +70,14 @@ def _child(database_url: str, run_id: int, attempt: int, workdir: str) -> None:
     execute(database_url, run_id, workdir, attempt=attempt)
 
 
+@dataclass
+class _Remote:
+    run_id: int
+    attempt: int
+    future: Any  # distributed.Future of backend.worker.remote_run
+    warnings: list[str]
+
+
 class JobRunner:
     def __init__(
         self,
@@ -80,6 +88,8 @@ class JobRunner:
         workdir: Path,
         poll_s: float = 0.5,
         max_attempts: int = 2,
+        executor: str | None = None,
+        remote_inflight: int = 64,
     ) -> None:
         self.database_url = database_url
         self.sessions = sessions
@@ -93,6 +103,12 @@ class JobRunner:
         self._thread: threading.Thread | None = None
         self._ctx = mp.get_context("spawn")
         self.last_error: str | None = None
+        # closed-loop runs go to a dask.distributed cluster when an address is configured
+        # (run-off jobs stay local): the worker returns the result, this process stores it
+        self.executor = executor if executor not in (None, "", "local") else None
+        self.remote_inflight = int(remote_inflight)
+        self._remote: dict[int, _Remote] = {}
+        self._client: Any = None
 
     # --- lifecycle ------------------------------------------------------------------------
 
@@ -158,6 +174,22 @@ class JobRunner:
                     run.progress = 0.0
                     run.error = "the service stopped; re-queued"
         self._active.clear()
+        for rem in list(self._remote.values()):
+            rem.future.cancel()
+            self._requeue(rem.run_id, rem.attempt)
+        self._remote.clear()
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+
+    def _requeue(self, run_id: int, attempt: int) -> None:
+        with self.sessions.begin() as s:
+            run = s.get(Run, run_id)
+            if run is not None and run.status == "running" and run.attempts == attempt:
+                run.status = "queued"
+                run.attempts = max(0, run.attempts - 1)
+                run.progress = 0.0
+                run.error = "the service stopped; re-queued"
 
     def notify(self) -> None:
         """New jobs were queued: look now instead of at the next poll."""
@@ -169,7 +201,7 @@ class JobRunner:
 
     @property
     def running(self) -> list[int]:
-        return sorted(self._active)
+        return sorted([*self._active, *self._remote])
 
     # --- the loop -------------------------------------------------------------------------
 
@@ -187,6 +219,9 @@ class JobRunner:
     def tick(self) -> None:
         self._reap()
         self._cancel()
+        if self.executor is not None:
+            self._reap_remote()
+            self._dispatch_remote()
         self._dispatch()
 
     def _reap(self) -> None:
@@ -223,10 +258,11 @@ class JobRunner:
         free = self.workers - len(self._active)
         if free <= 0:
             return
+        kinds = ["runoff"] if self.executor is not None else list(JOB_KINDS)
         with self.sessions() as s:
             ids = s.scalars(
                 select(Run.id)
-                .where(Run.status == "queued", Run.kind.in_(JOB_KINDS))
+                .where(Run.status == "queued", Run.kind.in_(kinds))
                 .order_by(Run.id)
                 .limit(free)
             ).all()
@@ -273,3 +309,86 @@ class JobRunner:
             if res.rowcount != 1:
                 return None
             return int(s.scalar(select(Run.attempts).where(Run.id == run_id)) or 0)
+
+    # --- dask.distributed -----------------------------------------------------------------
+
+    def _dask(self) -> Any:
+        if self._client is None:
+            from distributed import Client
+
+            self._client = Client(self.executor, timeout=10, set_as_default=False)
+        return self._client
+
+    def _dispatch_remote(self) -> None:
+        free = self.remote_inflight - len(self._remote)
+        if free <= 0:
+            return
+        with self.sessions() as s:
+            ids = s.scalars(
+                select(Run.id)
+                .where(Run.status == "queued", Run.kind == "run")
+                .order_by(Run.id)
+                .limit(free)
+            ).all()
+        if not ids:
+            return
+        from backend.worker import remote_run, run_forecast
+        from solver.sweep import _Serialized
+
+        client = self._dask()
+        for run_id in ids:
+            attempt = self._claim(run_id)
+            if attempt is None:
+                continue
+            with self.sessions() as s:
+                run = s.get(Run, run_id)
+                assert run is not None
+                params = dict(run.params)
+                try:
+                    forecast, warnings = run_forecast(self.sessions, run)
+                except Exception as exc:
+                    self._fail(run_id, attempt, f"{type(exc).__name__}: {exc}")
+                    continue
+            fut = client.submit(_Serialized(_remote_call), (remote_run, params, forecast),
+                                pure=False, key=f"ccmpc-run-{run_id}-{attempt}")
+            self._remote[run_id] = _Remote(run_id, attempt, fut, warnings)
+            log.info("job %s sent to %s (attempt %s)", run_id, self.executor, attempt)
+
+    def _reap_remote(self) -> None:
+        from backend.worker import store_result
+
+        with self.sessions() as s:
+            cancel = set(
+                s.scalars(
+                    select(Run.id).where(Run.id.in_(list(self._remote)), Run.cancel_requested)
+                ).all()
+            ) if self._remote else set()
+        for run_id, rem in list(self._remote.items()):
+            if run_id in cancel:
+                rem.future.cancel()
+                del self._remote[run_id]
+                with self.sessions.begin() as s:
+                    run = s.get(Run, run_id)
+                    if run is not None and run.status == "running":
+                        repo.set_status(s, run, "cancelled", error="cancelled while running")
+                continue
+            if not rem.future.done():
+                continue
+            del self._remote[run_id]
+            try:
+                result = rem.future.result()
+            except Exception as exc:  # the run's error, or workers lost too often
+                self._fail(run_id, rem.attempt, f"{type(exc).__name__}: {exc}")
+                continue
+            store_result(self.sessions, run_id, rem.attempt, result, rem.warnings)
+
+    def _fail(self, run_id: int, attempt: int, reason: str) -> None:
+        with self.sessions.begin() as s:
+            run = s.get(Run, run_id)
+            if run is not None and run.status == "running" and run.attempts == attempt:
+                repo.set_status(s, run, "failed", error=reason)
+
+
+def _remote_call(task: tuple[Any, dict[str, Any], Any]) -> Any:
+    fn, params, forecast = task
+    return fn(params, forecast)

@@ -42,6 +42,7 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
             workdir=settings.work_path,
             poll_s=settings.poll_s,
             max_attempts=settings.max_attempts,
+            executor=settings.executor,
         )
         ingestor = Ingestor(settings, sessions, network, notify=runner.notify)
         app.state.settings = settings

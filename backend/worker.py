@@ -117,28 +117,54 @@ def _mine(row: Run | None, attempt: int | None) -> bool:
 
 def _run_closed_loop(session_maker: Any, run: Run, workdir: Path, attempt: int | None) -> None:
     params = RunParams.from_dict(run.params)
-    network = _network(params.network)
-    forecast = None
-    warnings: list[str] = []
-    if run.forecast_id is not None:
-        with session_maker() as s:
-            fc = s.get(Forecast, run.forecast_id)
-            if fc is None:
-                raise JobError(f"forecast {run.forecast_id} does not exist")
-            forecast, warnings = forecast_for_event(network, fc, params.event)
+    forecast, warnings = run_forecast(session_maker, run)
     result: SimulationResult = simulation.run(
         params, workdir, _Progress(session_maker, run.id, attempt), forecast=forecast
     )
+    store_result(session_maker, run.id, attempt, result, warnings)
+
+
+def run_forecast(session_maker: Any, run: Run) -> tuple[InflowForecast | None, list[str]]:
+    """The uploaded forecast a run is steered by (None: the synthetic one)."""
+    if run.forecast_id is None:
+        return None, []
+    params = RunParams.from_dict(run.params)
+    with session_maker() as s:
+        fc = s.get(Forecast, run.forecast_id)
+        if fc is None:
+            raise JobError(f"forecast {run.forecast_id} does not exist")
+        return forecast_for_event(_network(params.network), fc, params.event)
+
+
+def store_result(
+    session_maker: Any,
+    run_id: int,
+    attempt: int | None,
+    result: SimulationResult,
+    warnings: list[str],
+) -> bool:
+    """KPIs, timings and traces in one transaction, if the job is still this attempt's."""
     traces = {k: np.asarray(v, dtype=float) for k, v in result.traces.items()}
     kpis = _finite(result.kpis.to_dict())
     timings = _finite(dict(result.timings))
     with session_maker.begin() as s:
-        row = s.get(Run, run.id)
+        row = s.get(Run, run_id)
         if not _mine(row, attempt):
-            return  # cancelled or re-run meanwhile: keep nothing
+            return False  # cancelled or re-run meanwhile: keep nothing
         assert row is not None
         repo.save_result(s, row, kpis=kpis, timings=timings, traces=traces)
         row.result = {"warnings": list(result.warnings) + warnings}
+    return True
+
+
+def remote_run(params: dict[str, Any], forecast: InflowForecast | None) -> SimulationResult:
+    """A closed loop on a dask worker: no database there, the service stores the result.
+
+    SWMM files go to the worker's temporary directory (the perfect-forecast cache too)."""
+    import tempfile
+
+    workdir = Path(tempfile.gettempdir()) / "ccmpc-dask"
+    return simulation.run(RunParams.from_dict(params), workdir, forecast=forecast)
 
 
 def _run_runoff(session_maker: Any, run: Run, workdir: Path, attempt: int | None) -> None:
