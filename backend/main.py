@@ -13,6 +13,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import OperationalError
 
+import backend.routes.ui as ui
 from backend.config import Settings
 from backend.ingest import Ingestor
 from backend.jobs import JobRunner
@@ -71,6 +72,7 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
     )
     for module in (forecasts, plans, runs, meta):
         app.include_router(module.router, prefix=API)
+    app.include_router(ui.router)
 
     @app.exception_handler(OperationalError)
     async def database_busy(request: Request, exc: OperationalError) -> JSONResponse:

@@ -1,0 +1,230 @@
+// The REST client: the only module that talks to the server (the public API under /api/v1).
+//
+// Authentication: a bearer token kept in sessionStorage for this tab's session. When the server
+// answers 401, the handler registered with onAuthNeeded() is asked for a token once (all
+// requests waiting at that moment share the one question) and the request is sent again; 403
+// (a read token used for a write) is not retried and surfaces as an ApiError with status 403.
+
+export const BASE = '/api/v1';
+const TOKEN_KEY = 'ccmpc.token';
+
+export class ApiError extends Error {
+  constructor(status, detail, { method = 'GET', path = '', retryAfter = null } = {}) {
+    super(ApiError.describe(status, detail));
+    this.name = 'ApiError';
+    this.retryAfter = retryAfter;
+    this.status = status;
+    this.detail = detail;
+    this.method = method;
+    this.path = path;
+  }
+
+  /** The 422 problems ({loc, msg, row, column, field}); [] for other errors. */
+  get problems() {
+    return Array.isArray(this.detail) ? this.detail : [];
+  }
+
+  get isAuth() {
+    return this.status === 401 || this.status === 403;
+  }
+
+  static describe(status, detail) {
+    const text = Array.isArray(detail)
+      ? detail.map((d) => d.msg).join('; ')
+      : typeof detail === 'string'
+        ? detail
+        : '';
+    const what = {
+      0: 'The server cannot be reached',
+      401: 'Not authorized (401)',
+      403: 'Forbidden (403)',
+      404: 'Not found (404)',
+      409: 'Conflict (409)',
+      413: 'Too large (413)',
+      422: 'Rejected (422)',
+      429: 'Too many failed sign-ins (429)',
+      503: 'Service unavailable (503)',
+    }[status] || `Error ${status}`;
+    return text ? `${what}: ${text}` : what;
+  }
+}
+
+// --- the token ---------------------------------------------------------------------------------
+
+export function getToken() {
+  try {
+    return sessionStorage.getItem(TOKEN_KEY) || '';
+  } catch {
+    return '';
+  }
+}
+
+export function setToken(token) {
+  try {
+    if (token) sessionStorage.setItem(TOKEN_KEY, token.trim());
+    else sessionStorage.removeItem(TOKEN_KEY);
+  } catch {
+    /* storage disabled: the token lasts until the page is left */
+  }
+  memoryToken = token ? token.trim() : '';
+  for (const fn of tokenListeners) fn(currentToken());
+}
+
+let memoryToken = '';
+const currentToken = () => getToken() || memoryToken;
+const tokenListeners = new Set();
+export function onTokenChange(fn) {
+  tokenListeners.add(fn);
+  return () => tokenListeners.delete(fn);
+}
+
+let authHandler = null;
+let pendingAsk = null;
+
+/** fn(reason) -> Promise<string|null>: ask the user for a token (null = cancelled). */
+export function onAuthNeeded(fn) {
+  authHandler = fn;
+}
+
+/** Ask for a token (one dialog for every request that needs it right now). */
+export function askToken(reason) {
+  if (!authHandler) return Promise.resolve(null);
+  if (!pendingAsk) {
+    pendingAsk = Promise.resolve(authHandler(reason))
+      .then((token) => {
+        if (token) setToken(token);
+        return token || null;
+      })
+      .finally(() => {
+        pendingAsk = null;
+      });
+  }
+  return pendingAsk;
+}
+
+// --- requests ----------------------------------------------------------------------------------
+
+function url(path, params) {
+  const u = new URL(BASE + path, window.location.origin);
+  for (const [k, v] of Object.entries(params || {})) {
+    if (v === undefined || v === null || v === '') continue;
+    u.searchParams.set(k, Array.isArray(v) ? v.join(',') : String(v));
+  }
+  return u.pathname + u.search;
+}
+
+async function errorDetail(res) {
+  const type = res.headers.get('content-type') || '';
+  try {
+    if (type.includes('json')) return (await res.json()).detail;
+    return (await res.text()).slice(0, 500);
+  } catch {
+    return '';
+  }
+}
+
+/**
+ * request('GET', '/runs', {params, json, body, as: 'json'|'text'}) -> parsed body.
+ * Throws ApiError (status 0 when the server cannot be reached).
+ */
+export async function request(method, path, { params, json, body, as = 'json', signal } = {}) {
+  const target = url(path, params);
+  let asks = 0; // a refused token may be replaced a few times, then the 401 stands
+  for (;;) {
+    const headers = { Accept: as === 'text' ? 'text/csv, text/plain, */*' : 'application/json' };
+    const token = currentToken();
+    if (token) headers.Authorization = `Bearer ${token}`;
+    let payload = body;
+    if (json !== undefined) {
+      headers['Content-Type'] = 'application/json';
+      payload = JSON.stringify(json);
+    }
+    let res;
+    try {
+      res = await fetch(target, { method, headers, body: payload, signal, cache: 'no-store' });
+    } catch (exc) {
+      if (exc.name === 'AbortError') throw exc;
+      throw new ApiError(0, String(exc.message || exc), { method, path });
+    }
+    if (res.status === 401 && asks < 3) {
+      asks += 1;
+      const detail = await errorDetail(res);
+      if (currentToken() && currentToken() !== token) continue; // a new token arrived meanwhile
+      const reason = token
+        ? `The server refused the token: ${detail || 'unknown or revoked token'}.`
+        : `The server needs a token: ${detail || 'a bearer token is required'}.`;
+      if (token && currentToken() === token) setToken('');
+      const fresh = await askToken(reason);
+      if (fresh) continue;
+      throw new ApiError(401, detail, { method, path });
+    }
+    if (!res.ok) {
+      const retryAfter = Number(res.headers.get('retry-after')) || null;
+      throw new ApiError(res.status, await errorDetail(res), { method, path, retryAfter });
+    }
+    if (res.status === 204) return null;
+    if (as === 'text') return res.text();
+    return res.json();
+  }
+}
+
+const get = (path, params, opts = {}) => request('GET', path, { params, ...opts });
+const post = (path, json, params) => request('POST', path, { json, params });
+
+const memo = new Map();
+function once(key, fn) {
+  if (!memo.has(key)) {
+    const p = fn().catch((exc) => {
+      memo.delete(key);
+      throw exc;
+    });
+    memo.set(key, p);
+  }
+  return memo.get(key);
+}
+
+export const api = {
+  // network and health
+  health: () => get('/health'),
+  network: () => once('network', () => get('/network')),
+  events: () => once('events', () => get('/events')),
+
+  // forecasts
+  forecasts: (params) => get('/forecasts', params),
+  forecast: (id) => get(`/forecasts/${id}`),
+  forecastData: (id) => get(`/forecasts/${id}/data`),
+  /** Upload a file (File or Blob) as multipart `file`; params: {kind, name, min_steps}. */
+  uploadForecast(file, filename, params) {
+    const form = new FormData();
+    form.append('file', file, filename);
+    return request('POST', '/forecasts', { body: form, params });
+  },
+
+  // plans
+  latestPlan: () => get('/plans/latest'),
+  plan: (id) => get(`/plans/${id}`),
+  plans: (params) => get('/plans', params),
+  createPlan: (body) => post('/plans', body),
+
+  // runs, jobs, sweeps
+  runs: (params) => get('/runs', params),
+  run: (id) => get(`/runs/${id}`),
+  /** Traces in a window: {names: [...], start, end (s after the start), maxPoints}. */
+  traces: (id, { names, start, end, maxPoints, signal } = {}) =>
+    get(
+      `/runs/${id}/traces`,
+      { names, start, end, max_points: maxPoints ? Math.max(4, Math.round(maxPoints)) : undefined },
+      { signal },
+    ),
+  createRun: (body) => post('/runs', body),
+  job: (id) => get(`/jobs/${id}`),
+  cancelJob: (id) => post(`/jobs/${id}/cancel`),
+  sweeps: (params) => get('/sweeps', params),
+  sweep: (id) => get(`/sweeps/${id}`),
+  createSweep: (body) => post('/sweeps', body),
+  cancelSweep: (id) => post(`/sweeps/${id}/cancel`),
+  sweepTable: (id, format = 'json') =>
+    get(`/sweeps/${id}/table`, { format }, { as: format === 'json' ? 'json' : 'text' }),
+  compare: (ids, format = 'json') =>
+    get('/compare', { runs: ids, format }, { as: format === 'json' ? 'json' : 'text' }),
+};

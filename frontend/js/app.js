@@ -1,0 +1,174 @@
+// The single-page app: hash routes, the navigation, the token dialog and each page's lifetime.
+//
+//   #/now                     the latest plan (and a form for a new one)
+//   #/forecasts[?id=N]        upload, list and plot forecasts
+//   #/runs                    runs and sweeps, with live progress; launch a run or a sweep
+//   #/runs/N[?start=s&end=s]  one run's traces in a window, its KPIs
+//   #/compare?runs=1,2        the paper's tables and volume traces across runs (first = reference)
+//   #/compare?sweep=N         the same for a sweep's families
+
+import { askToken, getToken, onAuthNeeded, onTokenChange, setToken } from './api.js';
+import { h } from './dom.js';
+import * as compare from './pages/compare.js';
+import * as forecasts from './pages/forecasts.js';
+import * as now from './pages/now.js';
+import * as run from './pages/run.js';
+import * as runs from './pages/runs.js';
+import { errorBox } from './ui.js';
+
+const ROUTES = [
+  { re: /^\/?$/, page: now, nav: 'now' },
+  { re: /^\/now$/, page: now, nav: 'now' },
+  { re: /^\/forecasts$/, page: forecasts, nav: 'forecasts' },
+  { re: /^\/runs$/, page: runs, nav: 'runs' },
+  { re: /^\/runs\/(\d+)$/, page: run, nav: 'runs' },
+  { re: /^\/compare$/, page: compare, nav: 'compare' },
+];
+
+/** What a page gets: its parameters, and timers and callbacks that end with the page. */
+class PageContext {
+  constructor(path, params, match) {
+    this.path = path;
+    this.params = params;
+    this.match = match;
+    this.live = true;
+    this.cleanups = [];
+  }
+
+  alive() {
+    return this.live;
+  }
+
+  onCleanup(fn) {
+    this.cleanups.push(fn);
+  }
+
+  /** Run fn every ms (never overlapping) until the page is left or fn returns false. */
+  every(ms, fn) {
+    let timer = null;
+    const tick = async () => {
+      if (!this.live) return;
+      let more = true;
+      try {
+        more = (await fn()) !== false;
+      } catch (exc) {
+        console.warn('poll failed', exc);
+      }
+      if (this.live && more) timer = setTimeout(tick, ms);
+    };
+    timer = setTimeout(tick, ms);
+    this.onCleanup(() => clearTimeout(timer));
+  }
+
+  /** Change the query of the current route without rendering the page again. */
+  setQuery(params) {
+    const q = new URLSearchParams(params).toString();
+    const hash = `#${this.path}${q ? `?${q}` : ''}`;
+    if (hash !== window.location.hash) window.history.replaceState(null, '', hash);
+  }
+
+  destroy() {
+    this.live = false;
+    for (const fn of this.cleanups.splice(0)) {
+      try {
+        fn();
+      } catch (exc) {
+        console.warn(exc);
+      }
+    }
+  }
+}
+
+let current = null;
+
+function parseHash() {
+  const raw = window.location.hash.replace(/^#/, '') || '/now';
+  const [path, query = ''] = raw.split('?');
+  return { path: path || '/now', params: new URLSearchParams(query) };
+}
+
+async function route() {
+  const { path, params } = parseHash();
+  const main = document.getElementById('main');
+  if (current) current.destroy();
+  let found = null;
+  for (const r of ROUTES) {
+    const m = r.re.exec(path);
+    if (m) {
+      found = { route: r, match: m };
+      break;
+    }
+  }
+  for (const a of document.querySelectorAll('nav a')) {
+    a.classList.toggle('active', found !== null && a.dataset.page === found.route.nav);
+    if (found !== null && a.dataset.page === found.route.nav) a.setAttribute('aria-current', 'page');
+    else a.removeAttribute('aria-current');
+  }
+  main.replaceChildren();
+  if (!found) {
+    main.append(h('section', { class: 'card' }, h('h1', {}, 'Not found'), h('p', {}, `No page at #${path}. `, h('a', { href: '#/now' }, 'Go to Now'))));
+    return;
+  }
+  const ctx = new PageContext(path, params, found.match);
+  current = ctx;
+  document.title = `${found.route.page.title} · Astlingen CC-MPC`;
+  main.dataset.page = found.route.nav;
+  try {
+    await found.route.page.render(main, ctx);
+  } catch (exc) {
+    if (!ctx.alive()) return;
+    console.error(exc);
+    main.replaceChildren(errorBox(exc, { onRetry: route }));
+  }
+}
+
+// --- the token dialog ------------------------------------------------------------------------
+
+function tokenDialog(reason) {
+  const dialog = document.getElementById('token-dialog');
+  const input = document.getElementById('token-input');
+  document.getElementById('token-reason').textContent = reason || '';
+  input.value = '';
+  return new Promise((resolve) => {
+    const done = () => {
+      dialog.removeEventListener('close', done);
+      const value = dialog.returnValue === 'ok' ? input.value.trim() : '';
+      input.value = '';
+      resolve(value || null);
+    };
+    dialog.addEventListener('close', done);
+    dialog.returnValue = '';
+    if (!dialog.open) dialog.showModal();
+    input.focus();
+  });
+}
+
+function showAuthState() {
+  const token = getToken();
+  document.getElementById('auth-state').textContent = token ? `token …${token.slice(-4)} (this session)` : 'no token';
+  document.getElementById('auth-forget').hidden = !token;
+}
+
+function init() {
+  onAuthNeeded(tokenDialog);
+  document.getElementById('token-cancel').addEventListener('click', () => {
+    document.getElementById('token-dialog').close('cancel');
+  });
+  onTokenChange(showAuthState);
+  showAuthState();
+  document.getElementById('auth-change').addEventListener('click', async () => {
+    const token = await askToken('Enter the token to use for this session.');
+    if (token) route();
+  });
+  document.getElementById('auth-forget').addEventListener('click', () => {
+    setToken('');
+    route();
+  });
+  window.addEventListener('hashchange', route);
+  window.addEventListener('securitypolicyviolation', (e) => {
+    console.error(`CSP violation: ${e.violatedDirective} ${e.blockedURI}`);
+  });
+  route();
+}
+
+init();

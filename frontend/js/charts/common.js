@@ -1,0 +1,202 @@
+// What every chart shares: Plotly (served by the backend), the layout defaults, small-multiple
+// grids, uncertainty bands and the time axes. One file per chart builds on this.
+
+import { alpha } from '../colors.js';
+
+export const FONT = {
+  family: 'system-ui, -apple-system, "Segoe UI", Roboto, "Helvetica Neue", Arial, sans-serif',
+  size: 12,
+  color: '#1f2933',
+};
+
+export const CONFIG = {
+  displaylogo: false,
+  responsive: true,
+  // toImage needs data: images, which the page's Content-Security-Policy does not allow
+  modeBarButtonsToRemove: ['toImage', 'lasso2d', 'select2d', 'autoScale2d'],
+};
+
+/** Plotly, once plotly.min.js has run (it is a deferred script before the app's modules). */
+export function plotly() {
+  if (window.Plotly) return Promise.resolve(window.Plotly);
+  return new Promise((resolve, reject) => {
+    const started = Date.now();
+    const poll = () => {
+      if (window.Plotly) resolve(window.Plotly);
+      else if (Date.now() - started > 15000) reject(new Error('Plotly did not load'));
+      else setTimeout(poll, 50);
+    };
+    poll();
+  });
+}
+
+export function baseLayout(extra = {}) {
+  return {
+    font: FONT,
+    margin: { l: 64, r: 16, t: 36, b: 48 },
+    paper_bgcolor: '#ffffff',
+    plot_bgcolor: '#ffffff',
+    hovermode: 'x unified',
+    legend: { orientation: 'h', x: 0, xanchor: 'left', y: -0.12, yanchor: 'top' },
+    ...extra,
+  };
+}
+
+export function axis(title, extra = {}) {
+  return {
+    title: { text: title, standoff: 6 },
+    automargin: true,
+    showline: true,
+    linecolor: '#9aa5b1',
+    gridcolor: '#e4e7eb',
+    zeroline: false,
+    ticks: 'outside',
+    ...extra,
+  };
+}
+
+export function timeAxis(title = 'time (UTC)', extra = {}) {
+  return axis(title, { type: 'date', hoverformat: '%Y-%m-%d %H:%M', ...extra });
+}
+
+/**
+ * Axes of a small-multiple grid of n panels in `cols` columns: {layout, refs} where refs[i] is
+ * {x: 'x2', y: 'y2', xaxis: 'xaxis2', yaxis: 'yaxis2'} and each panel has a heading.
+ * The x axes all follow the first one (zoom one, zoom all).
+ */
+export function grid(n, cols, { titles = [], xAxis, yAxis, gapX = 0.08, gapY = 0.16 } = {}) {
+  const rows = Math.ceil(n / cols);
+  const w = (1 - gapX * (cols - 1)) / cols;
+  const hgt = (1 - gapY * (rows - 1)) / rows;
+  const layout = { annotations: [] };
+  const refs = [];
+  for (let i = 0; i < n; i += 1) {
+    const r = Math.floor(i / cols);
+    const c = i % cols;
+    const k = i === 0 ? '' : String(i + 1);
+    const x0 = c * (w + gapX);
+    const y1 = 1 - r * (hgt + gapY);
+    const lastRow = r === rows - 1 || i + cols >= n;
+    const xa = { ...(typeof xAxis === 'function' ? xAxis(i) : xAxis), domain: [x0, x0 + w] };
+    if (i > 0) xa.matches = 'x';
+    if (!lastRow) {
+      xa.title = { text: '' };
+      xa.showticklabels = false; // the panels below share this x axis and show its labels
+    }
+    xa.anchor = `y${k}`;
+    const ya = { ...(typeof yAxis === 'function' ? yAxis(i) : yAxis), domain: [y1 - hgt, y1] };
+    ya.anchor = `x${k}`;
+    layout[`xaxis${k}`] = xa;
+    layout[`yaxis${k}`] = ya;
+    refs.push({ x: `x${k}`, y: `y${k}`, xaxis: `xaxis${k}`, yaxis: `yaxis${k}` });
+    if (titles[i]) {
+      layout.annotations.push({
+        text: titles[i],
+        xref: 'paper',
+        yref: 'paper',
+        x: x0,
+        y: y1,
+        xanchor: 'left',
+        yanchor: 'bottom',
+        showarrow: false,
+        font: { size: 13, weight: 600 },
+      });
+    }
+  }
+  return { layout, refs, rows };
+}
+
+/** A filled band between lo and hi (one polygon; gaps where either is missing are skipped). */
+export function band(x, lo, hi, color, name, extra = {}) {
+  const xs = [];
+  const los = [];
+  const his = [];
+  for (let i = 0; i < x.length; i += 1) {
+    if (Number.isFinite(lo[i]) && Number.isFinite(hi[i])) {
+      xs.push(x[i]);
+      los.push(lo[i]);
+      his.push(hi[i]);
+    }
+  }
+  return {
+    type: 'scatter',
+    mode: 'lines',
+    x: xs.concat(xs.slice().reverse()),
+    y: his.concat(los.slice().reverse()),
+    fill: 'toself',
+    fillcolor: alpha(color, 0.18),
+    line: { width: 0, color: alpha(color, 0) },
+    hoverinfo: 'skip',
+    name,
+    ...extra,
+  };
+}
+
+/** A horizontal line over the whole x range of one panel, with its label on the line. */
+export function hline(y, { xref = 'x', yref = 'y', color = '#B00020', label } = {}) {
+  const axisRef = `${xref} domain`;
+  return {
+    shape: {
+      type: 'line',
+      xref: axisRef,
+      x0: 0,
+      x1: 1,
+      yref,
+      y0: y,
+      y1: y,
+      line: { color, width: 1.5, dash: 'dash' },
+    },
+    annotation: label
+      ? {
+          xref: axisRef,
+          x: 1,
+          xanchor: 'right',
+          yref,
+          y,
+          yanchor: 'bottom',
+          text: label,
+          showarrow: false,
+          font: { color, size: 11 },
+        }
+      : null,
+  };
+}
+
+/** Trace series of the API ({t, values}) on a date axis starting at startMs. */
+export function dates(series, startMs) {
+  return series.t.map((t) => startMs + t * 1000);
+}
+
+export function nulls(values) {
+  return values.map((v) => (v === null || v === undefined || !Number.isFinite(v) ? null : v));
+}
+
+/** Draw (or redraw in place) a figure. */
+export async function draw(div, traces, layout, config = {}) {
+  const Plotly = await plotly();
+  await Plotly.react(div, traces, layout, { ...CONFIG, ...config });
+  div.dataset.drawn = 'true';
+  return div;
+}
+
+/** A chart's container (the chart module sets its height in the layout). */
+export function chartDiv(id, className = 'chart') {
+  const div = document.createElement('div');
+  div.className = className;
+  if (id) div.id = id;
+  return div;
+}
+
+/** Roughly one point per pixel of the panel's width (the server keeps the peaks). */
+export function pointsFor(div, columns = 1) {
+  const w = div && div.clientWidth ? div.clientWidth : 900;
+  return Math.max(200, Math.min(4000, Math.round(w / columns)));
+}
+
+export function emptyNote(div, text) {
+  div.replaceChildren();
+  const p = document.createElement('p');
+  p.className = 'empty';
+  p.textContent = text;
+  div.append(p);
+}

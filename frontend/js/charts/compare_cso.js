@@ -1,0 +1,26 @@
+// Compare: the CSO volume per structure, one bar per scenario (colours as in the tables).
+
+import { axis, baseLayout, draw } from './common.js';
+
+/** table: the report's CSO table; colors: one per column. */
+export function drawCompareCso(div, table, colors) {
+  const rows = table.rows.filter((r) => r.kind === 'volume' && !['River', 'Creek', 'Total'].includes(r.label));
+  const data = table.columns.map((col, j) => ({
+    type: 'bar',
+    name: col,
+    x: rows.map((r) => r.label),
+    y: rows.map((r) => r.values[j]),
+    marker: { color: colors[j] },
+    hovertemplate: `${col}: %{x} %{y:,.0f} m³<extra></extra>`,
+  }));
+  const layout = baseLayout({
+    height: 320,
+    barmode: 'group',
+    hovermode: 'closest',
+    margin: { l: 64, r: 16, t: 16, b: 48 },
+    xaxis: axis('structure', { type: 'category' }),
+    yaxis: axis('CSO volume (m³)', { rangemode: 'tozero', tickformat: ',.0f' }),
+    legend: { orientation: 'h', x: 0, y: 1.02, yanchor: 'bottom' },
+  });
+  return draw(div, data, layout);
+}

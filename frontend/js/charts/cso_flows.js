@@ -1,0 +1,43 @@
+// Run detail: the overflow rate at each CSO structure (tanks T1..T6, pipes P7..P10).
+
+import { elementColor } from '../colors.js';
+import { axis, baseLayout, dates, draw, grid, nulls, timeAxis } from './common.js';
+
+/** structures: the network's [{label, receiving}]; tanks and pipes get a panel each. */
+export function drawCsoFlows(div, traces, structures, startMs) {
+  const groups = [
+    { title: 'tank overflows', items: structures.filter((s) => /^T/.test(s.label)) },
+    { title: 'pipe CSO structures', items: structures.filter((s) => !/^T/.test(s.label)) },
+  ].filter((gr) => gr.items.length);
+  const g = grid(groups.length, 2, {
+    titles: groups.map((gr) => gr.title),
+    xAxis: timeAxis('model time (UTC)'),
+    yAxis: axis('CSO flow (m³/s)', { rangemode: 'tozero' }),
+  });
+  const data = [];
+  groups.forEach((gr, i) => {
+    const ref = g.refs[i];
+    for (const s of gr.items) {
+      const tr = traces.series[`cso_${s.label}`];
+      if (!tr) continue;
+      data.push({
+        type: 'scatter',
+        mode: 'lines',
+        x: dates(tr, startMs),
+        y: nulls(tr.values),
+        name: `${s.label} (${s.receiving})`,
+        line: { color: elementColor(s.label), width: 1.3 },
+        xaxis: ref.x,
+        yaxis: ref.y,
+        hovertemplate: `${s.label} %{y:.3f} m³/s<extra></extra>`,
+      });
+    }
+  });
+  const layout = baseLayout({
+    ...g.layout,
+    height: 340,
+    margin: { l: 64, r: 16, t: 30, b: 40 },
+    legend: { orientation: 'h', x: 0, y: 1.08, yanchor: 'bottom' },
+  });
+  return draw(div, data, layout);
+}

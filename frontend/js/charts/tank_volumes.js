@@ -1,0 +1,43 @@
+// Run detail: the volume of each tank T1..T6 over the run, with its maximum.
+
+import { elementColor, MAX_LINE } from '../colors.js';
+import { num } from '../format.js';
+import { axis, baseLayout, dates, draw, grid, hline, nulls, timeAxis } from './common.js';
+
+/** traces: GET /runs/{id}/traces (V_T1..V_T6); tanks: the network's tanks; startMs: x origin. */
+export function drawTankVolumes(div, traces, tanks, startMs) {
+  const g = grid(tanks.length, 3, {
+    titles: tanks.map((t) => `${t.name} · max ${num(t.max_volume)} m³`),
+    xAxis: timeAxis('model time (UTC)'),
+    yAxis: (i) => axis('volume (m³)', { range: [0, tanks[i].max_volume * 1.12] }),
+  });
+  const data = [];
+  const marks = [];
+  tanks.forEach((tank, i) => {
+    const ref = g.refs[i];
+    const s = traces.series[`V_${tank.name}`];
+    if (s) {
+      data.push({
+        type: 'scatter',
+        mode: 'lines',
+        x: dates(s, startMs),
+        y: nulls(s.values),
+        name: `V ${tank.name}`,
+        line: { color: elementColor(tank.name), width: 1.5 },
+        xaxis: ref.x,
+        yaxis: ref.y,
+        showlegend: false,
+        hovertemplate: `${tank.name} %{y:,.0f} m³<extra></extra>`,
+      });
+    }
+    marks.push(hline(tank.max_volume, { xref: ref.x, yref: ref.y, color: MAX_LINE, label: 'max' }));
+  });
+  const layout = baseLayout({
+    ...g.layout,
+    height: 460,
+    margin: { l: 64, r: 16, t: 28, b: 40 },
+    shapes: marks.map((m) => m.shape),
+    annotations: [...g.layout.annotations, ...marks.map((m) => m.annotation)],
+  });
+  return draw(div, data, layout);
+}

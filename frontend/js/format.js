@@ -1,0 +1,103 @@
+// Numbers, times and labels, formatted the same way on every page (en-US separators so that
+// screenshots, exports and tests read alike on every machine).
+
+const LOCALE = 'en-US';
+const formatters = new Map();
+
+function formatter(digits) {
+  if (!formatters.has(digits)) {
+    formatters.set(
+      digits,
+      new Intl.NumberFormat(LOCALE, { minimumFractionDigits: digits, maximumFractionDigits: digits }),
+    );
+  }
+  return formatters.get(digits);
+}
+
+/** A number with thousands separators and a fixed number of decimals ("-0" never shows). */
+export function num(value, digits = 0) {
+  if (value === null || value === undefined || !Number.isFinite(Number(value))) return 'n/a';
+  let v = Number(Number(value).toFixed(digits));
+  if (v === 0) v = 0; // drops the sign of -0
+  return formatter(digits).format(v);
+}
+
+/** A volume in whole m3, as the paper's tables print them ("22,607"). */
+export const volume = (v) => num(v, 0);
+
+/** A percent change with 4 decimals, as the paper's tables print them. */
+export const percent = (v) => num(v, 4);
+
+/** A flow in m3/s. */
+export const flow = (v) => num(v, 3);
+
+export const UNIT = {
+  volume: 'm³',
+  flow: 'm³/s',
+  rain: 'mm/h',
+  setting: '0–1, fraction open',
+  time: 'UTC',
+};
+
+export function withUnit(text, unit) {
+  return `${text} (${unit})`;
+}
+
+/** ISO time -> "2005-10-19 20:00 UTC" (UTC, so model time reads as stored). */
+export function dateTime(iso, { seconds = false, utc = true } = {}) {
+  if (!iso) return '—';
+  const ms = typeof iso === 'number' ? iso : parseTime(iso);
+  if (!Number.isFinite(ms)) return String(iso);
+  const s = new Date(ms).toISOString();
+  return `${s.slice(0, 10)} ${s.slice(11, seconds ? 19 : 16)}${utc ? ' UTC' : ''}`;
+}
+
+/** Milliseconds since 1970 of an ISO time; a time without zone is taken as UTC (model time). */
+export function parseTime(iso) {
+  if (typeof iso === 'number') return iso;
+  const text = String(iso);
+  const zoned = /(Z|[+-]\d\d:?\d\d)$/.test(text);
+  return Date.parse(zoned ? text : `${text}Z`);
+}
+
+/** Seconds -> "3 d 14 h 05 min" / "2 h 00 min" / "45 s". */
+export function duration(seconds) {
+  if (seconds === null || seconds === undefined || !Number.isFinite(seconds)) return '—';
+  const s = Math.round(seconds);
+  if (s < 60) return `${s} s`;
+  const d = Math.floor(s / 86400);
+  const hh = Math.floor((s % 86400) / 3600);
+  const mm = Math.floor((s % 3600) / 60);
+  const parts = [];
+  if (d) parts.push(`${d} d`);
+  if (d || hh) parts.push(`${hh} h`);
+  parts.push(`${String(mm).padStart(d || hh ? 2 : 1, '0')} min`);
+  return parts.join(' ');
+}
+
+export const CONTROLLERS = {
+  static: 'Static',
+  bc: 'BC',
+  efd: 'EFD',
+  mpc: 'MPC',
+  ccmpc: 'CC-MPC',
+};
+
+export function controllerLabel(c) {
+  return CONTROLLERS[c] || c || '?';
+}
+
+/** A short description of a run's parameters ("CC-MPC, γ 0.9, p 0.5, a 1, b 0, N 24"). */
+export function describeParams(p = {}) {
+  const parts = [controllerLabel(p.controller)];
+  if (p.controller === 'mpc' || p.controller === 'ccmpc') {
+    if (p.controller === 'ccmpc') parts.push(`γ ${p.gamma}`, `p ${p.bound}`);
+    parts.push(`a ${p.scale}`, `b ${p.offset}`, `N ${p.horizon}`);
+    if (p.seed !== null && p.seed !== undefined) parts.push(`seed ${p.seed}`);
+  }
+  return parts.join(', ');
+}
+
+export function runLabel(run) {
+  return run.label || `#${run.id} ${controllerLabel(run.controller)}`;
+}
