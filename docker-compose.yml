@@ -2,6 +2,8 @@
 # one-off job (`docker compose run --rm sweep`); tables land in ./results on the host.
 # Create a token inside the running service:
 #   docker compose exec service ccmpc token create --name ops --scope write
+# Closed-loop runs and sweeps on a dask cluster beside the service (profile "dask"):
+#   CCMPC_EXECUTOR=tcp://dask-scheduler:8786 docker compose --profile dask up
 services:
   service:
     build: .
@@ -10,6 +12,7 @@ services:
       CCMPC_DATABASE: /data/ccmpc.db
       CCMPC_WORKDIR: /data/work
       CCMPC_WORKERS: "2"
+      CCMPC_EXECUTOR: ${CCMPC_EXECUTOR:-local}
     ports:
       - "127.0.0.1:8000:8000"
     volumes:
@@ -27,6 +30,22 @@ services:
     command: ["sweep", "--family", "paper", "--event", "oct2005", "--workers", "2", "--out", "/results"]
     volumes:
       - ./results:/results
+
+  dask-scheduler:
+    build: .
+    profiles: ["dask"]
+    entrypoint: ["dask"]
+    command: ["scheduler", "--host", "0.0.0.0", "--port", "8786", "--no-dashboard"]
+
+  dask-worker:
+    build: .
+    profiles: ["dask"]
+    entrypoint: ["dask"]
+    # one thread per worker process: one SWMM simulation at a time per process
+    command: ["worker", "tcp://dask-scheduler:8786", "--nthreads", "1", "--no-dashboard"]
+    depends_on: ["dask-scheduler"]
+    deploy:
+      replicas: 2
 
 volumes:
   ccmpc-data:

@@ -51,3 +51,29 @@ def test_service_keeps_its_database_on_a_volume() -> None:
     mounts = [v for v in svc["volumes"] if v["type"] == "volume"]
     assert any(db.startswith(v["target"] + "/") for v in mounts), (db, mounts)
     assert any(int(p["target"]) == 8000 for p in svc["ports"])
+
+
+def test_dask_profile_runs_a_scheduler_and_single_threaded_workers() -> None:
+    import json
+
+    res = subprocess.run(
+        [_compose(), "-f", str(ROOT / "docker-compose.yml"), "--profile", "dask", "config",
+         "--format", "json"],
+        capture_output=True, text=True, cwd=ROOT, timeout=60,
+        env={"PATH": "/usr/bin:/bin", "CCMPC_EXECUTOR": "tcp://dask-scheduler:8786"},
+    )
+    assert res.returncode == 0, res.stderr
+    services = json.loads(res.stdout)["services"]
+    assert services["dask-scheduler"]["command"][0] == "scheduler"
+    worker = services["dask-worker"]
+    assert worker["command"][:2] == ["worker", "tcp://dask-scheduler:8786"]
+    assert worker["command"][worker["command"].index("--nthreads") + 1] == "1"
+    assert worker["deploy"]["replicas"] == 2
+    assert services["service"]["environment"]["CCMPC_EXECUTOR"] == "tcp://dask-scheduler:8786"
+    plain = subprocess.run(
+        [_compose(), "-f", str(ROOT / "docker-compose.yml"), "config", "--format", "json"],
+        capture_output=True, text=True, cwd=ROOT, timeout=60, env={"PATH": "/usr/bin:/bin"},
+    )
+    assert "dask-worker" not in json.loads(plain.stdout)["services"]
+    assert json.loads(plain.stdout)["services"]["service"]["environment"][
+        "CCMPC_EXECUTOR"] == "local"
