@@ -394,7 +394,14 @@ def serve(
         f"ccmpc service on http://{settings.host}:{settings.port} "
         f"(database {settings.database}, {settings.workers} workers)"
     )
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    # no X-Forwarded-For trust: the failed-auth limiter keys on the real client address
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_level="info",
+        proxy_headers=False,
+    )
 
 
 token_app = typer.Typer(help="Bearer tokens for the service.", no_args_is_help=True)

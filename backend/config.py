@@ -6,6 +6,8 @@ Example ``ccmpc.toml``::
     database = "/var/lib/ccmpc/ccmpc.db"
     workers = 2
     reads_open = false
+    cors_origins = ["https://ops.example.org"]   # default: none (no CORS headers)
+    auth_failures_per_minute = 20                # per client address, then 429; 0: no limit
 
     [[ingest]]
     name = "radar-folder"
@@ -23,12 +25,15 @@ Example ``ccmpc.toml``::
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+_ORIGIN = re.compile(r"https?://[A-Za-z0-9.\-\[\]:]+")
 
 
 class PlanTrigger(BaseModel):
@@ -83,7 +88,26 @@ class Settings(BaseSettings):
     # closed-loop runs (and sweep members) on a dask.distributed cluster, e.g. tcp://host:8786;
     # None or "local": the service's own worker processes
     executor: str | None = None
+    # browser origins allowed to call the API from another site (CORS); empty: none (closed)
+    cors_origins: list[str] = Field(default_factory=list)
+    # requests with an unknown or revoked token from one client address within a minute before
+    # that address gets 429 (with Retry-After); 0: no limit
+    auth_failures_per_minute: int = Field(20, ge=0, le=1000)
     ingest: list[IngestSource] = Field(default_factory=list)
+
+    @field_validator("cors_origins")
+    @classmethod
+    def _origins(cls, value: list[str]) -> list[str]:
+        out = []
+        for origin in value:
+            origin = origin.strip().rstrip("/")
+            if origin != "*" and not _ORIGIN.fullmatch(origin):
+                raise ValueError(
+                    f"cors_origins: {origin!r} is not an origin (scheme://host[:port], no path) "
+                    "or '*'"
+                )
+            out.append(origin)
+        return out
 
     @property
     def database_url(self) -> str:

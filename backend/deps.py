@@ -5,14 +5,20 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated, Any
 
-from fastapi import Depends, HTTPException, Request, status
+from fastapi import Depends, HTTPException, Path, Query, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
 from backend import auth
 from backend.config import Settings
 from backend.jobs import JobRunner
+from backend.schemas import MAX_ID
 from solver.network import Network
+
+# ids, offsets and id filters are bounded by SQLite's largest integer (a larger one cannot even
+# be sent to the database)
+IdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
+OffsetQuery = Annotated[int, Query(ge=0, le=MAX_ID)]
 
 bearer = HTTPBearer(auto_error=False, description="a token from `ccmpc token create`")
 
@@ -51,9 +57,22 @@ def _principal(request: Request, creds: Any, needed: str) -> auth.Principal:
             detail=f"a bearer token with {needed} scope is required",
             headers={"WWW-Authenticate": "Bearer"},
         )
+    limiter = getattr(request.app.state, "auth_limiter", None)
+    client = request.client.host if request.client is not None else "unknown"
+    if limiter is not None:
+        wait = limiter.retry_after(client, settings.auth_failures_per_minute)
+        if wait is not None:  # refused before the token is looked up: guessing gets nowhere
+            raise HTTPException(
+                status.HTTP_429_TOO_MANY_REQUESTS,
+                detail="too many requests with an unknown or revoked token from this address; "
+                f"retry in {wait} s",
+                headers={"Retry-After": str(wait)},
+            )
     with request.app.state.sessions() as session:
         principal = auth.verify(session, creds.credentials)
     if principal is None:
+        if limiter is not None:
+            limiter.failed(client)
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
             detail="unknown or revoked token",

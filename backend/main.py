@@ -18,6 +18,16 @@ from backend.config import Settings
 from backend.ingest import Ingestor
 from backend.jobs import JobRunner
 from backend.routes import forecasts, meta, plans, runs
+from backend.security import (
+    MAX_JSON_BODY,
+    MULTIPART_OVERHEAD,
+    BodyLimit,
+    FailureLimiter,
+    Scope,
+    SecurityHeaders,
+    document_errors,
+    install_cors,
+)
 from solver.network import load_network
 from storage.db import make_engine, session_factory, upgrade
 
@@ -73,6 +83,21 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
     for module in (forecasts, plans, runs, meta):
         app.include_router(module.router, prefix=API)
     app.include_router(ui.router)
+    document_errors(app)
+
+    # request and response guards (security.py); the last added is the outermost
+    app.state.auth_limiter = FailureLimiter()
+    upload_path = f"{API}/forecasts"
+
+    def body_limit(scope: Scope) -> int:
+        if scope.get("path") == upload_path:
+            return settings.max_upload_bytes + MULTIPART_OVERHEAD
+        return MAX_JSON_BODY
+
+    app.add_middleware(BodyLimit, limit=body_limit)
+    install_cors(app, settings.cors_origins)
+    docs = {app.docs_url, app.redoc_url, app.swagger_ui_oauth2_redirect_url}
+    app.add_middleware(SecurityHeaders, docs_paths=frozenset(p for p in docs if p))
 
     @app.exception_handler(OperationalError)
     async def database_busy(request: Request, exc: OperationalError) -> JSONResponse:

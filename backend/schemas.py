@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
-from datetime import datetime
-from typing import Any, Generic, Literal, TypeVar
+from datetime import UTC, datetime
+from typing import Annotated, Any, Generic, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 T = TypeVar("T")
+MAX_ID = 2**63 - 1  # SQLite's largest integer
+
+
+def _utc(t: datetime) -> datetime:
+    return t.replace(tzinfo=UTC) if t.tzinfo is None else t
+
+
+#: A time in a response: the database keeps UTC without an offset; answers carry it (``Z``), as
+#: the OpenAPI ``date-time`` format requires. Model times (an event's start) are UTC too.
+Utc = Annotated[datetime, AfterValidator(_utc)]
 
 Status = Literal["queued", "running", "done", "failed", "cancelled"]
 
@@ -39,13 +49,13 @@ class ForecastOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
     id: int
-    created_at: datetime
+    created_at: Utc
     source: str
     kind: str
     name: str
     content_hash: str
     media_type: str
-    reference_time: datetime | None
+    reference_time: Utc | None
     dt: float
     steps: int
     inflows: list[str] = Field(description="inflow points (inflow) or rain gauges (rain)")
@@ -67,9 +77,9 @@ class SeriesBand(BaseModel):
 class ForecastData(BaseModel):
     id: int
     kind: str
-    reference_time: datetime | None
+    reference_time: Utc | None
     dt: float
-    times: list[datetime]
+    times: list[Utc]
     unit: str
     series: dict[str, SeriesBand]
     members: list[dict[str, list[float]]] | None = None
@@ -81,7 +91,9 @@ class ForecastData(BaseModel):
 class PlanRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    forecast_id: int | None = Field(None, description="default: the newest inflow forecast")
+    forecast_id: int | None = Field(
+        None, ge=1, le=MAX_ID, description="default: the newest inflow forecast"
+    )
     volumes: dict[str, float] | None = Field(None, description="tank -> volume, m3")
     depths: dict[str, float] | None = Field(None, description="tank -> water depth, m")
     time: datetime | None = Field(None, description="plan for this time; default: forecast start")
@@ -93,9 +105,9 @@ class PlanRequest(BaseModel):
 
 class PlanOut(BaseModel):
     id: int
-    created_at: datetime
+    created_at: Utc
     forecast_id: int
-    time: datetime
+    time: Utc
     controller: str
     gamma: float
     horizon: int
@@ -136,7 +148,10 @@ class RunRequest(BaseModel):
     seed: int | None = Field(None, ge=0)
     outflow_limit: Literal["linear", "orifice"] = "linear"
     forecast_id: int | None = Field(
-        None, description="steer by this uploaded inflow forecast instead of the synthetic one"
+        None,
+        ge=1,
+        le=MAX_ID,
+        description="steer by this uploaded inflow forecast instead of the synthetic one",
     )
 
 
@@ -149,9 +164,9 @@ class JobOut(BaseModel):
     error: str | None
     attempts: int
     cancel_requested: bool
-    created_at: datetime
-    started_at: datetime | None
-    finished_at: datetime | None
+    created_at: Utc
+    started_at: Utc | None
+    finished_at: Utc | None
     result_url: str
 
 
@@ -176,7 +191,7 @@ class TraceSeries(BaseModel):
 class TracesOut(BaseModel):
     run_id: int
     dt: float
-    start_time: datetime | None = Field(description="the simulation start (model time)")
+    start_time: Utc | None = Field(description="the simulation start (model time)")
     steps: int = Field(description="steps in the whole run")
     window: tuple[float, float]
     downsampled: bool
@@ -205,7 +220,7 @@ class SweepOut(BaseModel):
     name: str
     family: str
     title: str
-    created_at: datetime
+    created_at: Utc
     status: Status
     progress: float
     counts: dict[str, int]
@@ -219,7 +234,7 @@ class IngestionOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
     id: int
-    created_at: datetime
+    created_at: Utc
     source: str
     location: str
     status: str

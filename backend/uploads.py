@@ -100,7 +100,10 @@ _NOT_FINITE = frozenset({"nan", "inf", "infinity"})
 _DECIMAL_COMMA = re.compile(r"[+-]?\d*,\d+")
 _TIME_PREFIX = re.compile(r"\d{4}-\d{2}-\d{2}[Tt ]\d{2}:\d{2}")
 _MEMBER = re.compile(r"\d{1,9}")
-_JSON_TOKEN = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"|[\[\]{}]', re.S)
+# a string (an unterminated one runs to the end: every match attempt at a quote succeeds, so the
+# scan stays linear; with only terminated strings matching, each quote of a long unterminated
+# string restarted a scan to the end, quadratic in the upload's size) or a bracket
+_JSON_TOKEN = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*(?:"|\\?\Z)|[\[\]{}]', re.S)
 _T = TypeVar("_T")
 
 

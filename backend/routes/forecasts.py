@@ -5,15 +5,19 @@ from __future__ import annotations
 import re
 from datetime import UTC, datetime, timedelta
 from typing import Annotated, Any, Literal
+from urllib.parse import quote
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request, Response, status
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from backend import uploads
 from backend.deps import (
+    IdPath,
     NetworkDep,
+    OffsetQuery,
     Reader,
     RunnerDep,
     SessionDep,
@@ -149,11 +153,8 @@ def store_upload(
         std=std,
         dt=float(uploads.DT),
         name=_safe_name(name or filename),
-        media_type=(
-            media_type
-            if media_type and media_type != "application/octet-stream"
-            else ("application/json" if fmt == "json" else "text/csv")
-        ),
+        # what the file was read as, not what the client called it (served back by /raw)
+        media_type="application/json" if fmt == "json" else "text/csv",
         reference_time=reference_time,
         meta=meta,
         members=members,
@@ -216,28 +217,35 @@ async def upload_forecast(
     file uploaded again returns the stored forecast (200, `duplicate: true`). A rain forecast
     queues a run-off job that makes its inflow forecast (202)."""
     data, media_type, filename = await read_upload(request, settings.max_upload_bytes)
+
+    def store() -> tuple[Forecast, bool, Run | None]:
+        try:
+            fc, created, job = store_upload(
+                session,
+                network,
+                data=data,
+                media_type=media_type,
+                filename=filename,
+                kind=kind,
+                source="upload",
+                name=name,
+                min_steps=min_steps,
+            )
+            session.commit()
+        except Exception:
+            session.rollback()
+            raise
+        return fc, created, job
+
+    # parsing (about a second for 5 MB) and the commit (up to the 5 s busy timeout while another
+    # process holds the database) in a worker thread: the event loop keeps serving everyone else
     try:
-        fc, created, job = store_upload(
-            session,
-            network,
-            data=data,
-            media_type=media_type,
-            filename=filename,
-            kind=kind,
-            source="upload",
-            name=name,
-            min_steps=min_steps,
-        )
-        session.commit()
+        fc, created, job = await run_in_threadpool(store)
     except uploads.UploadError as exc:
-        session.rollback()
         raise problems_error([p.to_dict() for p in exc.problems], "file") from exc
-    except Exception:
-        session.rollback()
-        raise
     if job is not None and job.status == "queued":
         runner.notify()
-    out = forecast_created(session, fc, created, job)
+    out = await run_in_threadpool(forecast_created, session, fc, created, job)
     if kind == "rain" and job is not None and job.status in ("queued", "running"):
         response.status_code = 202
         response.headers["Location"] = f"/api/v1/jobs/{job.id}"
@@ -256,7 +264,7 @@ def list_forecasts(
     created_after: datetime | None = None,
     created_before: datetime | None = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
 ) -> Page[ForecastOut]:
     stmt = select(Forecast)
     if kind is not None:
@@ -285,12 +293,12 @@ def get_forecast(session: Session, forecast_id: int) -> Forecast:
 
 
 @router.get("/{forecast_id}", response_model=ForecastOut)
-def read_forecast(forecast_id: int, session: SessionDep, _: Reader) -> ForecastOut:
+def read_forecast(forecast_id: IdPath, session: SessionDep, _: Reader) -> ForecastOut:
     return ForecastOut.model_validate(get_forecast(session, forecast_id))
 
 
 @router.get("/{forecast_id}/data", response_model=ForecastData)
-def forecast_data(forecast_id: int, session: SessionDep, _: Reader) -> ForecastData:
+def forecast_data(forecast_id: IdPath, session: SessionDep, _: Reader) -> ForecastData:
     """Expectation and standard deviation per step and inflow point (m3/s) or gauge (mm/h)."""
     fc = get_forecast(session, forecast_id)
     mean, std = repo.forecast_arrays(fc)
@@ -317,13 +325,18 @@ def forecast_data(forecast_id: int, session: SessionDep, _: Reader) -> ForecastD
     response_class=Response,
     responses={200: {"content": {"text/csv": {}, "application/json": {}}}},
 )
-def forecast_raw(forecast_id: int, session: SessionDep, _: Reader) -> Response:
+def forecast_raw(forecast_id: IdPath, session: SessionDep, _: Reader) -> Response:
     """The file exactly as it was uploaded or ingested."""
     fc = get_forecast(session, forecast_id)
     ext = "json" if "json" in fc.media_type else "csv"
     fname = _safe_name(fc.name) or f"forecast-{fc.id}.{ext}"
+    # header values are Latin-1: an ASCII name, and the full one RFC 5987-encoded (RFC 6266)
+    plain = fname.encode("ascii", "replace").decode("ascii").replace("?", "_")
+    disposition = f'attachment; filename="{plain}"'
+    if plain != fname:
+        disposition += f"; filename*=UTF-8''{quote(fname, safe='')}"
     return Response(
         content=fc.raw or b"",
-        media_type=fc.media_type or "application/octet-stream",
-        headers={"Content-Disposition": f'attachment; filename="{fname}"'},
+        media_type="application/json" if ext == "json" else "text/csv",
+        headers={"Content-Disposition": disposition},
     )

@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 from sqlalchemy import func, select, text
 
-from backend.deps import NetworkDep, Reader, SessionDep, Writer
+from backend.deps import NetworkDep, OffsetQuery, Reader, SessionDep, Writer
 from backend.routes.forecasts import gauges
 from backend.schemas import HealthOut, IngestionOut, Page
 from storage.models import Ingestion
@@ -110,7 +110,7 @@ def list_ingestions(
     source: str | None = None,
     status: Literal["ok", "unchanged", "rejected", "error"] | None = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
 ) -> Any:
     stmt = select(Ingestion)
     if source is not None:

@@ -17,8 +17,17 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from backend.config import Settings
-from backend.deps import NetworkDep, Reader, SessionDep, SettingsDep, Writer, field_error
-from backend.schemas import Page, PlanOut, PlanRequest
+from backend.deps import (
+    IdPath,
+    NetworkDep,
+    OffsetQuery,
+    Reader,
+    SessionDep,
+    SettingsDep,
+    Writer,
+    field_error,
+)
+from backend.schemas import ErrorOut, Page, PlanOut, PlanRequest
 from solver.forecast import ForecastWindow
 from solver.network import Network
 from solver.plan import make_plan, volumes_from_depths
@@ -146,7 +155,12 @@ def plan_out(session: Session, run: Run, settings: Settings) -> PlanOut:
     )
 
 
-@router.post("", status_code=201, response_model=PlanOut)
+@router.post(
+    "",
+    status_code=201,
+    response_model=PlanOut,
+    responses={404: {"model": ErrorOut, "description": "the forecast does not exist"}},
+)
 def create_plan(
     req: PlanRequest,
     response: Response,
@@ -170,7 +184,7 @@ def list_plans(
     _: Reader,
     controller: str | None = None,
     limit: Annotated[int, Query(ge=1, le=200)] = 20,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
 ) -> Page[PlanOut]:
     stmt = select(Run).where(Run.kind == "plan")
     if controller is not None:
@@ -181,7 +195,11 @@ def list_plans(
     return Page[PlanOut](items=items, total=total, limit=limit, offset=offset)
 
 
-@router.get("/latest", response_model=PlanOut)
+@router.get(
+    "/latest",
+    response_model=PlanOut,
+    responses={404: {"model": ErrorOut, "description": "no plan has been made yet"}},
+)
 def latest_plan(session: SessionDep, settings: SettingsDep, _: Reader) -> PlanOut:
     run = session.scalar(select(Run).where(Run.kind == "plan").order_by(Run.id.desc()).limit(1))
     if run is None:
@@ -190,7 +208,7 @@ def latest_plan(session: SessionDep, settings: SettingsDep, _: Reader) -> PlanOu
 
 
 @router.get("/{plan_id}", response_model=PlanOut)
-def read_plan(plan_id: int, session: SessionDep, settings: SettingsDep, _: Reader) -> PlanOut:
+def read_plan(plan_id: IdPath, session: SessionDep, settings: SettingsDep, _: Reader) -> PlanOut:
     run = session.get(Run, plan_id)
     if run is None or run.kind != "plan":
         raise HTTPException(404, detail=f"plan {plan_id} does not exist")

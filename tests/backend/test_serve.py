@@ -149,11 +149,18 @@ def test_operator_path_over_http(server: Server, tmp_path: Path) -> None:
 
 def test_sigkill_during_a_run_then_restart(server: Server, tmp_path: Path) -> None:
     token = _token(tmp_path)
+    reader = _token(tmp_path, "read")
+    revoked = _token(tmp_path, "read")
+    assert ccmpc("token", "revoke", "3", "--db", str(tmp_path / "svc.db"), cwd=tmp_path) \
+        .returncode == 0
     h = {"Authorization": f"Bearer {token}"}
     with httpx.Client(base_url=server.url, headers=h, timeout=30) as c:
         first = c.post("/api/v1/runs", json={"controller": "static"}).json()["id"]
         assert _wait(c, first)["status"] == "done"
-        c.post("/api/v1/forecasts", files={"file": ("f.csv", _small_csv(), "text/csv")})
+        up = c.post("/api/v1/forecasts", files={"file": ("f.csv", _small_csv(), "text/csv")})
+        assert up.status_code == 201
+        state = dict.fromkeys(("T1", "T2", "T3", "T4", "T5", "T6"), 50.0)
+        plan = c.post("/api/v1/plans", json={"volumes": state}).json()
         victim = c.post("/api/v1/runs", json={"event": "oct2000", "controller": "ccmpc"}).json()
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
@@ -176,6 +183,16 @@ def test_sigkill_during_a_run_then_restart(server: Server, tmp_path: Path) -> No
         assert c.get(f"/api/v1/runs/{first}").json()["status"] == "done"
         assert c.get("/api/v1/forecasts").json()["total"] == 1
         assert c.get("/api/v1/runs").json()["total"] == 2
+        fc = up.json()["id"]
+        assert c.get(f"/api/v1/forecasts/{fc}/raw").content == _small_csv()
+        assert c.get("/api/v1/plans/latest").json()["settings"] == plan["settings"]
+    # tokens: the write token above, a read token and a revoked one, as they were
+    assert httpx.get(f"{server.url}/api/v1/runs", headers={
+        "Authorization": f"Bearer {reader}"}).status_code == 200
+    assert httpx.get(f"{server.url}/api/v1/runs", headers={
+        "Authorization": f"Bearer {revoked}"}).status_code == 401
+    listed = ccmpc("token", "list", "--db", str(tmp_path / "svc.db"), cwd=tmp_path).stdout
+    assert len([ln for ln in listed.splitlines() if " ops" in ln]) == 3
 
 
 def _small_csv() -> bytes:

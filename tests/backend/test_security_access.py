@@ -1,0 +1,348 @@
+"""Access (issue 6): every write refuses no token and a read token, enumerated from the app's
+routes; tokens compared in constant time and never logged; CORS closed unless configured;
+security headers on every response; failed sign-ins rate limited per client address."""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi import FastAPI
+from fastapi.responses import HTMLResponse
+from fastapi.testclient import TestClient
+from pydantic import ValidationError
+
+from backend import auth
+from backend.config import Settings, load_settings
+from backend.security import STRICT_CSP, FailureLimiter, SecurityHeaders, api_routes
+from tests.backend.conftest import Api, _tokens, forecast_bytes, make_settings
+
+V1 = "/api/v1"
+WRITE_METHODS = {"POST", "PUT", "PATCH", "DELETE"}
+BASE_HEADERS = {
+    "x-content-type-options": "nosniff",
+    "referrer-policy": "no-referrer",
+    "x-frame-options": "DENY",
+}
+
+
+def _url(path_format: str) -> str:
+    """A concrete URL for a route: every path parameter filled with 1."""
+    return re.sub(r"\{[^}]+\}", "1", path_format)
+
+
+def _routes(app: FastAPI) -> list[tuple[str, str, Any]]:
+    out = []
+    for route in api_routes(app):
+        for method in sorted(route.methods):
+            out.append((method, route.path_format, route))
+    return out
+
+
+# --- every route, enumerated ----------------------------------------------------------------------
+
+
+def test_enumeration_covers_every_documented_operation(api: Api) -> None:
+    """The enumeration below is only as good as its list of routes: it must hold every operation
+    of the OpenAPI document (and the undocumented dashboard routes)."""
+    listed = {(m, p) for m, p, _ in _routes(api.app)}
+    documented = {
+        (method.upper(), path)
+        for path, ops in api.client.get("/openapi.json").json()["paths"].items()
+        for method in ops
+    }
+    assert documented <= listed, documented - listed
+    writes = {(m, p) for m, p in listed if m in WRITE_METHODS}
+    assert {
+        ("POST", f"{V1}/forecasts"),
+        ("POST", f"{V1}/plans"),
+        ("POST", f"{V1}/runs"),
+        ("POST", f"{V1}/sweeps"),
+        ("POST", f"{V1}/jobs/{{job_id}}/cancel"),
+        ("POST", f"{V1}/sweeps/{{sweep_id}}/cancel"),
+        ("POST", f"{V1}/ingestions/{{source}}/run"),
+    } <= writes
+
+
+def test_every_write_route_refuses_no_token_and_a_read_token(api: Api) -> None:
+    writes = [(m, p) for m, p, _ in _routes(api.app) if m in WRITE_METHODS]
+    assert writes
+    for method, path in writes:
+        url = _url(path)
+        none = api.client.request(method, url, json={})
+        assert none.status_code == 401, (method, path, none.status_code, none.text)
+        assert none.headers["www-authenticate"].startswith("Bearer")
+        read = api.client.request(method, url, json={}, headers=api.read)
+        assert read.status_code == 403, (method, path, read.status_code, read.text)
+    assert api.count("forecasts") == 0 and api.count("runs") == 0 and api.count("sweeps") == 0
+
+
+def test_every_api_read_refuses_no_token(api: Api) -> None:
+    """Reads need a token too (unless --reads-open), all but the health checks."""
+    reads = [
+        (m, p)
+        for m, p, _ in _routes(api.app)
+        if m == "GET" and p.startswith(V1) and not p.startswith(f"{V1}/health")
+    ]
+    assert len(reads) >= 15
+    for method, path in reads:
+        r = api.client.request(method, _url(path))
+        assert r.status_code == 401, (method, path, r.status_code)
+
+
+# --- tokens ---------------------------------------------------------------------------------------
+
+
+def test_tokens_are_compared_as_hashes_in_constant_time(api: Api, monkeypatch) -> None:
+    seen: list[tuple[str, str]] = []
+    real = auth.hmac.compare_digest
+
+    def spy(a: str, b: str) -> bool:
+        seen.append((a, b))
+        return real(a, b)
+
+    monkeypatch.setattr(auth.hmac, "compare_digest", spy)
+    secret = api.read["Authorization"].split()[1]
+    with api.app.state.sessions() as s:
+        assert auth.verify(s, secret) is not None
+        assert auth.verify(s, secret + "x") is None  # unknown: no row, nothing to compare
+    assert seen == [(auth.hash_token(secret), auth.hash_token(secret))]
+    assert all(secret not in a and secret not in b for a, b in seen)
+
+
+def test_no_token_appears_in_any_log(api: Api, caplog: pytest.LogCaptureFixture) -> None:
+    """Requests with valid, wrong-scope, unknown and revoked tokens, succeeding and failing (201,
+    403, 401, 404, 409, 422), with every logger at DEBUG and SQLAlchemy logging its statements
+    and parameters: no secret is in any record."""
+    bogus = "ccmpc_" + "A" * 43
+    with api.app.state.sessions.begin() as s:
+        row, revoked = auth.create_token(s, "soon-revoked", "write")
+    with api.app.state.sessions.begin() as s:
+        auth.revoke(s, row.id)
+    secrets = [api.write["Authorization"][7:], api.read["Authorization"][7:], bogus, revoked]
+    sql = logging.getLogger("sqlalchemy.engine")
+    old = sql.level
+    sql.setLevel(logging.DEBUG)
+    try:
+        with caplog.at_level(logging.DEBUG):
+            up = api.post(f"{V1}/forecasts", files={"file": ("f.csv", forecast_bytes())})
+            assert up.status_code == 201
+            run = api.post(f"{V1}/runs", json={"controller": "static"})
+            assert run.status_code == 202
+            assert api.post(f"{V1}/runs", json={}, headers=api.read).status_code == 403
+            assert api.get(f"{V1}/runs", headers={"Authorization": f"Bearer {bogus}"}).status_code \
+                == 401
+            assert api.get(f"{V1}/runs", headers={"Authorization": f"Bearer {revoked}"}) \
+                .status_code == 401
+            assert api.get(f"{V1}/runs/999").status_code == 404
+            job = run.json()["id"]
+            assert api.post(f"{V1}/jobs/{job}/cancel").status_code == 200
+            assert api.post(f"{V1}/jobs/{job}/cancel").status_code == 409
+            assert api.post(f"{V1}/runs", json={"event": "nope"}).status_code == 422
+            assert api.post(f"{V1}/forecasts", content=b"garbage").status_code == 422
+    finally:
+        sql.setLevel(old)
+    assert len(caplog.records) > 10  # the statements were logged
+    for record in caplog.records:
+        text = " ".join(
+            [record.getMessage(), repr(record.args), record.exc_text or "", str(record.msg)]
+        )
+        for secret in secrets:
+            assert secret not in text, record
+
+
+def test_uvicorn_access_log_has_no_headers() -> None:
+    """The access log line is the client, the request line and the status: no header (so no
+    Authorization) is in it. The real server's log is checked in test_rel_load."""
+    from uvicorn.config import LOGGING_CONFIG
+
+    fmt = LOGGING_CONFIG["formatters"]["access"]["fmt"]
+    fields = set(re.findall(r"%\((\w+)\)", fmt))
+    assert fields <= {"levelprefix", "client_addr", "request_line", "status_code"}, fmt
+
+
+# --- failed sign-ins ------------------------------------------------------------------------------
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+@pytest.fixture
+def clock(api: Api) -> Clock:
+    c = Clock()
+    api.app.state.auth_limiter.clock = c
+    return c
+
+
+def test_failed_sign_ins_are_rate_limited_per_address(api: Api, clock: Clock) -> None:
+    bad = {"Authorization": "Bearer ccmpc_wrong"}
+    limit = api.app.state.settings.auth_failures_per_minute
+    assert limit == 20
+    for _ in range(limit):
+        assert api.get(f"{V1}/runs", headers=bad).status_code == 401
+        clock.now += 1.0
+    blocked = api.get(f"{V1}/runs", headers=bad)
+    assert blocked.status_code == 429
+    assert blocked.headers["retry-after"] == "40"  # the first failure leaves the window then
+    # a right token from the same address waits too: it is not even looked up
+    assert api.get(f"{V1}/runs").status_code == 429
+    # another address is not affected
+    other = TestClient(api.app, client=("10.0.0.7", 4321))
+    assert other.get(f"{V1}/runs", headers=api.read).status_code == 200
+    assert other.get(f"{V1}/runs", headers=bad).status_code == 401
+    # no token at all is not a guess: it is answered 401 and not counted
+    for _ in range(3 * limit):
+        assert other.get(f"{V1}/runs").status_code == 401
+    assert other.get(f"{V1}/runs", headers=api.read).status_code == 200
+    # the window slides: once the oldest failures are a minute old, the address may try again
+    clock.now += 40.0
+    assert api.get(f"{V1}/runs").status_code == 200
+    assert api.get(f"{V1}/runs", headers=bad).status_code == 401  # counted again
+    assert api.get(f"{V1}/runs", headers=bad).status_code == 429
+
+
+def test_rate_limit_can_be_turned_off(api: Api, clock: Clock) -> None:
+    api.app.state.settings.auth_failures_per_minute = 0
+    bad = {"Authorization": "Bearer ccmpc_wrong"}
+    assert all(api.get(f"{V1}/runs", headers=bad).status_code == 401 for _ in range(30))
+
+
+def test_limiter_window_and_memory_bound() -> None:
+    clock = Clock()
+    lim = FailureLimiter(window_s=60.0, max_clients=3, clock=clock)
+    for _ in range(3):
+        lim.failed("a")
+    assert lim.retry_after("a", 3) == 60 and lim.retry_after("a", 4) is None
+    clock.now += 59.5
+    assert lim.retry_after("a", 3) == 1
+    clock.now += 0.5
+    assert lim.retry_after("a", 3) is None
+    for key in ("b", "c", "d", "e"):
+        lim.failed(key)
+    assert len(lim._failures) == 3 and "b" not in lim._failures  # the oldest was forgotten
+
+
+# --- CORS -----------------------------------------------------------------------------------------
+
+
+def test_cors_is_closed_by_default(api: Api) -> None:
+    origin = {"Origin": "https://elsewhere.example"}
+    r = api.get(f"{V1}/runs", headers=api.read | origin)
+    assert r.status_code == 200 and "access-control-allow-origin" not in r.headers
+    pre = api.client.options(
+        f"{V1}/runs",
+        headers=origin | {"Access-Control-Request-Method": "GET",
+                          "Access-Control-Request-Headers": "authorization"},
+    )
+    assert pre.status_code >= 400 and "access-control-allow-origin" not in pre.headers
+
+
+@pytest.fixture
+def cors_api(tmp_path: Path) -> Iterator[Api]:
+    settings = make_settings(tmp_path, cors_origins=["https://ops.example.org"])
+    from backend.main import create_app
+
+    app = create_app(settings, start_jobs=False)
+    with TestClient(app) as client:
+        yield Api(client, *_tokens(app))
+
+
+def test_cors_for_configured_origins_only(cors_api: Api) -> None:
+    ok = {"Origin": "https://ops.example.org"}
+    r = cors_api.get(f"{V1}/runs", headers=cors_api.read | ok)
+    assert r.headers["access-control-allow-origin"] == "https://ops.example.org"
+    assert "access-control-allow-credentials" not in r.headers
+    pre = cors_api.client.options(
+        f"{V1}/runs",
+        headers=ok | {"Access-Control-Request-Method": "POST",
+                      "Access-Control-Request-Headers": "authorization,content-type"},
+    )
+    assert pre.status_code == 200
+    assert pre.headers["access-control-allow-origin"] == "https://ops.example.org"
+    assert "authorization" in pre.headers["access-control-allow-headers"].lower()
+    other = cors_api.get(f"{V1}/runs", headers=cors_api.read | {"Origin": "https://evil.example"})
+    assert "access-control-allow-origin" not in other.headers
+
+
+def test_cors_origins_setting(monkeypatch, tmp_path: Path) -> None:
+    assert Settings().cors_origins == []
+    monkeypatch.setenv("CCMPC_CORS_ORIGINS", '["https://a.example/", "http://127.0.0.1:5173"]')
+    assert load_settings().cors_origins == ["https://a.example", "http://127.0.0.1:5173"]
+    for bad in ("https://a.example/path", "a.example", "ftp://a.example"):
+        with pytest.raises(ValidationError, match="cors_origins"):
+            Settings(cors_origins=[bad])
+    assert Settings(cors_origins=["*"]).cors_origins == ["*"]
+
+
+# --- security headers -----------------------------------------------------------------------------
+
+
+def test_security_headers_on_every_kind_of_response(api: Api) -> None:
+    responses = [
+        api.client.get(f"{V1}/health"),  # 200 JSON, no token
+        api.client.get(f"{V1}/runs"),  # 401
+        api.get(f"{V1}/runs/999"),  # 404
+        api.get(f"{V1}/runs", params={"limit": 0}),  # 422
+        api.client.get("/no/such/page"),  # 404 outside the API
+        api.client.get("/openapi.json"),
+        api.post(f"{V1}/plans", content=b"x" * 2_000_000,
+                 headers=api.write | {"Content-Type": "application/json"}),  # 413, middleware
+    ]
+    assert [r.status_code for r in responses] == [200, 401, 404, 422, 404, 200, 413]
+    for r in responses:
+        for name, value in BASE_HEADERS.items():
+            assert r.headers.get(name) == value, (r.request.url, name)
+        assert "content-security-policy" not in r.headers  # JSON: no page to protect
+
+
+def test_docs_pages_get_a_csp_that_names_their_own_script(api: Api) -> None:
+    r = api.client.get("/docs")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    parts = r.headers["content-security-policy"].split(";")
+    csp = dict(part.strip().split(" ", 1) for part in parts)
+    assert csp["default-src"] == "'none'" and csp["frame-ancestors"] == "'none'"
+    assert "'unsafe-inline'" not in csp["script-src"] and "'sha256-" in csp["script-src"]
+    assert "https://cdn.jsdelivr.net" in csp["script-src"]  # where FastAPI loads Swagger UI from
+    assert r.headers["x-frame-options"] == "DENY"
+    redoc = api.client.get("/redoc").headers["content-security-policy"]
+    assert redoc.startswith("default-src 'none'") and "'unsafe-inline'" not in redoc.split(";")[1]
+
+
+def test_headers_set_by_a_route_are_kept() -> None:
+    """The dashboard's routes set their own CSP and headers: the middleware adds only what is
+    missing, and gives HTML without a policy the strict one."""
+    app = FastAPI()
+
+    @app.get("/own", response_class=HTMLResponse)
+    def own() -> HTMLResponse:
+        return HTMLResponse(
+            "<p>x</p>",
+            headers={
+                "Content-Security-Policy": "default-src 'none'",
+                "X-Frame-Options": "SAMEORIGIN",
+            },
+        )
+
+    @app.get("/plain", response_class=HTMLResponse)
+    def plain() -> str:
+        return "<p>y</p>"
+
+    app.add_middleware(SecurityHeaders)
+    client = TestClient(app)
+    a = client.get("/own")
+    assert a.headers["content-security-policy"] == "default-src 'none'"
+    assert a.headers["x-frame-options"] == "SAMEORIGIN"
+    assert a.headers["x-content-type-options"] == "nosniff"
+    assert len(a.headers.get_list("x-frame-options")) == 1
+    b = client.get("/plain")
+    assert b.headers["content-security-policy"] == STRICT_CSP
+    assert b.headers["referrer-policy"] == "no-referrer"
