@@ -431,3 +431,25 @@ def test_run_isolated_matches_run(sim_workdir: Path, runs: _Runs) -> None:
 def test_run_isolated_reraises_child_errors(sim_workdir: Path) -> None:
     with pytest.raises(ValueError, match="event: unknown event 'nope'"):
         run_isolated(RunParams(event="nope", controller="static"), sim_workdir)
+
+
+@pytest.mark.slow
+def test_every_fallback_is_recorded_with_its_step_and_reason(
+    network: Network, actual: InflowForecast, tmp_path: Path
+) -> None:
+    """A controller whose solves all miss their deadline runs on the base case at those steps;
+    the run says where and why."""
+    from solver.controllers import BC_SETTINGS
+    from solver.mpc import MPCController
+
+    ctrl = MPCController(network, chance=True, horizon=12, deadline=0.0)
+    fc = synthetic(actual, bound=0.5)
+    inp = write_event_copy(network.inp_path, tmp_path / "late.inp", network.event(EVENT))
+    res = closed_loop(network, ctrl, inp, fc, actual=actual)
+    fell = res.traces["fallback"] == 1.0
+    assert fell.sum() == res.timings["fallbacks"] == res.timings["solves"] > 0
+    notes = [w for w in res.warnings if w.startswith("fallback at step")]
+    assert len(notes) == fell.sum()
+    k = int(np.flatnonzero(fell)[0])
+    assert notes[0].startswith(f"fallback at step {k} (t = {k * 300} s): fallback: the solve took")
+    np.testing.assert_allclose(res.traces["setting_V2"][fell], BC_SETTINGS["V2"])
