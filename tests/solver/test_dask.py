@@ -86,15 +86,23 @@ def test_members_equal_the_local_executor(cluster: Cluster, sim_workdir: Path) -
     assert on_dask[0].result.kpis.total != on_dask[2].result.kpis.total
 
 
-def test_a_killed_worker_loses_no_member(cluster: Cluster, sim_workdir: Path) -> None:
+def test_a_killed_worker_loses_no_member(
+    cluster: Cluster, sim_workdir: Path, tmp_path: Path
+) -> None:
     from distributed import Client
+
+    # the killed worker leaves its SWMM files behind: keep them out of the shared work
+    # directory (whose tests check that runs clean up), sharing only its forecast cache
+    workdir = tmp_path / "work"
+    workdir.mkdir()
+    (sim_workdir / "cache").mkdir(exist_ok=True)
+    (workdir / "cache").symlink_to(sim_workdir / "cache", target_is_directory=True)
 
     members = [RunParams(event="oct2005", controller="ccmpc", gamma=g) for g in (0.6, 0.7, 0.8)]
     out: dict[str, object] = {}
 
     def sweep() -> None:
-        out["results"] = run_members(members, sim_workdir,
-                                     executor=dask_executor(cluster.address))
+        out["results"] = run_members(members, workdir, executor=dask_executor(cluster.address))
 
     t = threading.Thread(target=sweep)
     t.start()
