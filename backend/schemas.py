@@ -118,6 +118,12 @@ class PlanOut(BaseModel):
     max_volume: dict[str, float]
     volumes: dict[str, list[float | None]]
     volume_std: dict[str, list[float | None]]
+    quantile: float = Field(
+        description="Q(gamma) of the truncated normal the CC-MPC tightened with (0 for MPC)"
+    )
+    volume_upper: dict[str, list[float | None]] = Field(
+        description="volumes + quantile x volume_std: the gamma-quantile of each planned volume"
+    )
     flows: dict[str, list[float | None]]
     overflow: dict[str, list[float | None]]
     expected_cso: dict[str, float]
@@ -242,6 +248,13 @@ class IngestionOut(BaseModel):
     problems: list[Any]
     forecast_id: int | None
     plan_id: int | None
+
+
+class WhoAmI(BaseModel):
+    name: str = Field(description="the token's name, or 'anonymous' when reads are open")
+    scope: Literal["read", "write"]
+    token_id: int | None
+    reads_open: bool
 
 
 class HealthOut(BaseModel):

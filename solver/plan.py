@@ -41,6 +41,7 @@ class OperationalPlan:
     max_volume: dict[str, float]  # tank -> m3
     volumes: np.ndarray  # (N+1, nt) expected tank volumes, row 0 = the measured state, m3
     volume_std: np.ndarray  # (N+1, nt) standard deviation of the volumes, m3
+    quantile: float  # Q(gamma) the volumes were tightened with (0 for the deterministic MPC)
     flows: dict[str, np.ndarray]  # orifice -> (N,) planned outflow, m3/s
     overflow: dict[str, np.ndarray]  # tank -> (N,) planned overflow, m3/s
     expected_cso: dict[str, float]  # tank -> planned overflow volume over the horizon, m3
@@ -69,6 +70,12 @@ class OperationalPlan:
             "max_volume": dict(self.max_volume),
             "volumes": {t: clean(self.volumes[:, i]) for i, t in enumerate(self.tanks)},
             "volume_std": {t: clean(self.volume_std[:, i]) for i, t in enumerate(self.tanks)},
+            "quantile": self.quantile,
+            # the gamma-quantile of each planned volume: what the chance constraints bound
+            "volume_upper": {
+                t: clean(self.volumes[:, i] + self.quantile * self.volume_std[:, i])
+                for i, t in enumerate(self.tanks)
+            },
             "flows": {k: clean(v) for k, v in self.flows.items()},
             "overflow": {k: clean(v) for k, v in self.overflow.items()},
             "expected_cso": dict(self.expected_cso),
@@ -157,6 +164,7 @@ def make_plan(
         ctrl = _controller(network, controller, float(gamma), int(horizon), outflow_limit)
         ctrl.reset()
         action, plan = _solve(ctrl, network, x, window, previous_settings)
+        quantile = float(ctrl.problem.Q) if ctrl.problem.chance else 0.0
     nt = len(network.tanks)
     onames = [t.orifice.name for t in network.controlled]
     N = int(horizon)
@@ -198,6 +206,7 @@ def make_plan(
         max_volume={t.name: float(t.max_volume) for t in network.tanks},
         volumes=vols,
         volume_std=std,
+        quantile=quantile,
         flows=flows,
         overflow=overflow,
         expected_cso=expected,

@@ -9,7 +9,7 @@ from sqlalchemy import func, select, text
 
 from backend.deps import NetworkDep, OffsetQuery, Reader, SessionDep, Writer
 from backend.routes.forecasts import gauges
-from backend.schemas import HealthOut, IngestionOut, Page
+from backend.schemas import HealthOut, IngestionOut, Page, WhoAmI
 from storage.models import Ingestion
 
 router = APIRouter()
@@ -59,6 +59,17 @@ def ready(request: Request, response: Response) -> HealthOut:
         response.status_code = 503
         response.headers["Retry-After"] = "5"
     return out
+
+
+@router.get("/auth/me", response_model=WhoAmI, tags=["auth"])
+def whoami(principal: Reader, request: Request) -> WhoAmI:
+    """Who the caller's token is and what it may do (the dashboard hides writes for reads)."""
+    return WhoAmI(
+        name=principal.name,
+        scope=principal.scope,  # type: ignore[arg-type]
+        token_id=principal.token_id,
+        reads_open=bool(request.app.state.settings.reads_open),
+    )
 
 
 @router.get("/network", tags=["network"])

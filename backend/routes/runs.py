@@ -489,16 +489,25 @@ def sweep_table(
         _key(r.params): r for r in session.scalars(select(Run).where(Run.sweep_id == sweep.id))
     }
     reports = []
+    run_ids: dict[str, dict[str, int | None]] = {}
     for fam in sweep.params.get("families", []):
         cols = [scenario(runs.get(_key(m["params"])), m["label"]) for m in fam["members"]]
         reports.append((fam["name"], build_report(cols, title=fam["title"])))
+        run_ids[fam["name"]] = {
+            m["label"]: (r.id if (r := runs.get(_key(m["params"]))) is not None else None)
+            for m in fam["members"]
+        }
     if format == "md":
         text = "\n\n".join(to_markdown(r) for _, r in reports)
         return PlainTextResponse(text, media_type="text/markdown")
     if format == "csv":
         text = "\n".join(f"# {name}\n{to_csv(r)}" for name, r in reports)
         return PlainTextResponse(text, media_type="text/csv")
-    return {"sweep_id": sweep.id, "families": {name: r.to_dict() for name, r in reports}}
+    return {
+        "sweep_id": sweep.id,
+        "families": {name: r.to_dict() for name, r in reports},
+        "run_ids": run_ids,  # family -> column label -> the run behind it
+    }
 
 
 @router.get(

@@ -231,6 +231,12 @@ def test_plan_on_the_newest_forecast(api: Api) -> None:
     assert plan["controller"] == "ccmpc" and plan["gamma"] == 0.9 and plan["horizon"] == 24
     assert len(plan["volumes"]["T2"]) == 25 and plan["volumes"]["T2"][0] == 500
     assert len(plan["forecast_mean"]["w1"]) == 24 and plan["stale"] is False
+    from solver.chance import truncated_quantile
+
+    assert plan["quantile"] == pytest.approx(truncated_quantile(0.9))
+    for k in (0, 5, 24):
+        v, sd, up = (plan[f][("T3")][k] for f in ("volumes", "volume_std", "volume_upper"))
+        assert up == pytest.approx(v + plan["quantile"] * sd)
     # row 12 (one hour in) is the first row of the window
     from backend.uploads import parse_inflow
 
@@ -340,6 +346,9 @@ def test_sweeps_create_one_job_per_distinct_member(api: Api) -> None:
     # the reference (MPC with a perfect forecast) comes first, then the grid
     assert [m["status"] for m in grid["members"]] == ["queued"] * 3
     table = api.get(f"{V1}/sweeps/{grid['id']}/table").json()
+    ids = table["run_ids"]["rules"]
+    assert sorted(ids) == ["BC", "MPC (perfect)", "Static"]
+    assert sorted(ids.values()) == sorted(m["id"] for m in grid["members"])
     cso = table["families"]["rules"]["tables"]["cso"]
     assert cso["columns"] and all(v is None for row in cso["rows"] for v in row["values"])
     assert "Tank & Pipes" in api.get(f"{V1}/sweeps/{grid['id']}/table",
@@ -360,3 +369,14 @@ def test_ingestions_list_and_unknown_source(api: Api) -> None:
     assert api.get(f"{V1}/ingestions").json()["total"] == 0
     r = api.post(f"{V1}/ingestions/nope/run")
     assert r.status_code == 404
+
+
+def test_whoami_names_the_token_and_its_scope(api: Api) -> None:
+    me = api.get(f"{V1}/auth/me").json()
+    assert me == {"name": "test-reader", "scope": "read", "token_id": me["token_id"],
+                  "reads_open": False}
+    assert api.get(f"{V1}/auth/me", headers=api.write).json()["scope"] == "write"
+    assert api.client.get(f"{V1}/auth/me").status_code == 401
+    api.app.state.settings.reads_open = True
+    anon = api.client.get(f"{V1}/auth/me").json()
+    assert anon["name"] == "anonymous" and anon["token_id"] is None and anon["reads_open"]
