@@ -234,11 +234,16 @@ def findings(
             "scale_under_creek", "4.3 (Table 7)",
             "the CC-MPC with an underestimating forecast sends more of its CSO to the creek "
             "(checked: creek CSO at a 0.8 above the reference)"),
-        "offset_worse": Finding(
-            "offset_worse", "4.4 (Tables 9, 10)",
-            "non-zero offsets make CSO clearly worse, 0.1 m3/s the worst, and the WWTP volume "
-            "worse too (checked for MPC and CC-MPC: total CSO at b 0.02 and 0.1 above the "
-            "reference, largest at 0.1; WWTP at 0.1 below)"),
+        "offset_large": Finding(
+            "offset_large", "4.4 (Tables 9, 10)",
+            "an offset of 0.1 m3/s (10 times the dry-weather inflow) makes CSO clearly worse, "
+            "the worst of the offsets, and the WWTP volume worse too (checked for MPC and "
+            "CC-MPC: total CSO at b 0.1 more than 0.5 % above the reference and the largest, "
+            "WWTP below)"),
+        "offset_small": Finding(
+            "offset_small", "4.4 (Tables 9, 10)",
+            "the small offsets 0.005 and 0.02 m3/s make CSO worse too (checked for MPC and "
+            "CC-MPC: total CSO at both above the reference)"),
         "only_biases": Finding(
             "only_biases", "Conclusion",
             "only the biases affect the CC-MPC's performance: the confidence level and the "
@@ -315,20 +320,22 @@ def findings(
             f"({_pct(c08.creek, ref_s.creek):+.2f} %)"))
         o = _members(fams["offset"])
         ref_o = o[0][1].kpis
-        off_shown = True
+        large = small = True
         parts = []
         for ctrl in ("mpc", "ccmpc"):
             ks = {p.offset: r.kpis for p, r in o if p.controller == ctrl}
             ks.setdefault(0.0, ref_o)
-            t002, t01 = ks[0.02].total, ks[0.1].total
-            off_shown &= (t002 > ref_o.total and t01 > ref_o.total
-                          and t01 == max(k.total for k in ks.values())
-                          and ks[0.1].wwtp < ref_o.wwtp)
+            t01 = ks[0.1].total
+            large &= (_pct(t01, ref_o.total) > 0.5
+                      and t01 == max(k.total for k in ks.values())
+                      and ks[0.1].wwtp < ref_o.wwtp)
+            small &= ks[0.005].total > ref_o.total and ks[0.02].total > ref_o.total
             parts.append(f"{ctrl}: b 0.005 {_pct(ks[0.005].total, ref_o.total):+.2f} %, "
-                         f"0.02 {_pct(t002, ref_o.total):+.2f} %, 0.1 "
-                         f"{_pct(t01, ref_o.total):+.2f} % (WWTP "
+                         f"0.02 {_pct(ks[0.02].total, ref_o.total):+.2f} %, 0.1 "
+                         f"{_pct(t01, ref_o.total):+.2f} % (WWTP at 0.1 "
                          f"{_pct(ks[0.1].wwtp, ref_o.wwtp):+.2f} %)")
-        F["offset_worse"].evidence.append(Evidence(event, off_shown, "; ".join(parts)))
+        F["offset_large"].evidence.append(Evidence(event, large, "; ".join(parts)))
+        F["offset_small"].evidence.append(Evidence(event, small, "; ".join(parts)))
         cc_noise = [abs(_pct(r.kpis.total, ref.total)) for p, r in g[1:]]
         cc_noise += [abs(_pct(r.kpis.total, ref_b.total)) for p, r in b[1:]]
         cc_bias = [abs(_pct(r.kpis.total, ref_s.total)) for p, r in s if p.controller == "ccmpc"]

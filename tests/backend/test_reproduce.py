@@ -36,7 +36,7 @@ def _paper_like(p: RunParams) -> MemberResult:
         wwtp += 5 * over if over > 0 else 0
         creek += 30 * -over if (over < 0 and p.controller == "ccmpc") else 0
     if p.offset:
-        total += 200 * p.offset + 1
+        total += 200 * p.offset + 5
         wwtp -= 100 * p.offset
     return _result(p, total, wwtp, creek, fill)
 
@@ -49,11 +49,11 @@ def _fams(make) -> dict[str, FamilyResult]:
 
 def test_paper_like_numbers_show_every_finding(network) -> None:
     found = findings({"oct2005": _fams(_paper_like)}, network)
-    assert len(found) == 10
+    assert len(found) == 11
     assert all(f.verdict == "shown (1 of 1 events)" for f in found), [
         (f.key, f.evidence) for f in found if not f.evidence[0].shown]
     text = results_markdown(found, ["oct2005"], {"oct2005": 12.0}, "local")
-    assert "| oct2005 | 12 s |" in text and text.count("(yes)") == 10
+    assert "| oct2005 | 12 s |" in text and text.count("(yes)") == 11
 
 
 def test_contrary_numbers_are_reported_as_not_shown(network) -> None:
@@ -63,7 +63,7 @@ def test_contrary_numbers_are_reported_as_not_shown(network) -> None:
     found = {f.key: f for f in findings({"oct2005": _fams(flat)}, network)}
     assert found["gamma_close"].evidence[0].shown  # equal is close
     for key in ("gamma_peaks", "bound_conservative", "scale_over", "scale_under_mpc",
-                "scale_under_creek", "offset_worse", "only_biases"):
+                "scale_under_creek", "offset_large", "offset_small", "only_biases"):
         assert not found[key].evidence[0].shown, key
         assert found[key].verdict == "not shown (0 of 1 events)"
     # a failed member leaves the event out instead of inventing numbers
