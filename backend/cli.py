@@ -129,6 +129,9 @@ def _describe(p: RunParams) -> str:
 EventOpt = Annotated[str, typer.Option(help="Rain event (see `ccmpc events`).")]
 HorizonOpt = Annotated[int, typer.Option(help="MPC prediction horizon, steps of 300 s.")]
 NetworkOpt = Annotated[str, typer.Option(help="Network description (shipped name or .toml).")]
+WorkersOpt = Annotated[
+    int | None, typer.Option(min=1, help="Local worker processes [default: CPU count].")
+]
 ExecutorOpt = Annotated[
     str | None,
     typer.Option(
@@ -241,9 +244,7 @@ def sweep(
     ctx: typer.Context,
     family: Annotated[FamilyName, typer.Option(help="Experiment family of the paper.")],
     event: EventOpt = DEFAULTS.event,
-    workers: Annotated[
-        int | None, typer.Option(min=1, help="Parallel worker processes [default: CPU count].")
-    ] = None,
+    workers: WorkersOpt = None,
     horizon: HorizonOpt = DEFAULTS.horizon,
     network: NetworkOpt = DEFAULTS.network,
     out: Annotated[Path, typer.Option(help="Directory for <family>.md/.csv/.json.")] = Path(
@@ -565,9 +566,7 @@ def reproduce(
         typer.Option("--events", help="Events to run (repeat or comma-separate) [default: all]."),
     ] = None,
     executor: ExecutorOpt = None,
-    workers: Annotated[
-        int | None, typer.Option(min=1, help="Local worker processes [default: CPU count].")
-    ] = None,
+    workers: WorkersOpt = None,
     horizon: HorizonOpt = DEFAULTS.horizon,
     workdir: WorkdirOpt = None,
 ) -> None:
@@ -629,9 +628,7 @@ def montecarlo(
     offset: Annotated[float, typer.Option(help="Offset bias b, m3/s.")] = DEFAULTS.offset,
     horizon: HorizonOpt = DEFAULTS.horizon,
     executor: ExecutorOpt = None,
-    workers: Annotated[
-        int | None, typer.Option(min=1, help="Local worker processes [default: CPU count].")
-    ] = None,
+    workers: WorkersOpt = None,
     out: Annotated[
         Path | None, typer.Option(help="Write montecarlo.md and montecarlo.json here.")
     ] = None,

@@ -20,6 +20,7 @@ import logging
 import threading
 import urllib.request
 from collections.abc import Callable
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -75,7 +76,7 @@ class Ingestor:
                 id=f"ingest-{src.name}",
                 max_instances=1,
                 coalesce=True,
-                next_run_time=None if src.cron else _now(),
+                next_run_time=None if src.cron else datetime.now(UTC),
             )
         self._scheduler.start()
 
@@ -178,19 +179,17 @@ class Ingestor:
                     detail += f"; no plan: {getattr(exc, 'detail', exc)}"
             if job is not None:
                 detail += f"; run-off job {job.id} queued"
-            s.add(
-                Ingestion(
-                    source=src.name,
-                    location=location,
-                    status="ok",
-                    detail=detail,
-                    problems=[],
-                    forecast_id=fc.id,
-                    plan_id=plan_id,
-                )
+            row = Ingestion(
+                source=src.name,
+                location=location,
+                status="ok",
+                detail=detail,
+                problems=[],
+                forecast_id=fc.id,
+                plan_id=plan_id,
             )
+            s.add(row)
             s.commit()
-            row = s.scalars(select(Ingestion).order_by(Ingestion.id.desc()).limit(1)).one()
             s.expunge(row)
         if job is not None:
             self.notify()
@@ -251,9 +250,3 @@ def source_from_location(location: str, kind: str = "inflow") -> IngestSource:
     return IngestSource(
         name="once", folder=p.parent, glob=p.name, kind=kind  # type: ignore[arg-type]
     )
-
-
-def _now() -> Any:
-    from datetime import UTC, datetime
-
-    return datetime.now(UTC)

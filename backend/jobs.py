@@ -166,13 +166,7 @@ class JobRunner:
             act.process.kill()
             act.process.join(timeout)
             shutil.rmtree(act.workdir, ignore_errors=True)
-            with self.sessions.begin() as s:
-                run = s.get(Run, act.run_id)
-                if run is not None and run.status == "running" and run.attempts == act.attempt:
-                    run.status = "queued"
-                    run.attempts = max(0, run.attempts - 1)
-                    run.progress = 0.0
-                    run.error = "the service stopped; re-queued"
+            self._requeue(act.run_id, act.attempt)
         self._active.clear()
         for rem in list(self._remote.values()):
             rem.future.cancel()
@@ -232,10 +226,7 @@ class JobRunner:
             code = act.process.exitcode
             del self._active[run_id]
             shutil.rmtree(act.workdir, ignore_errors=True)
-            with self.sessions.begin() as s:
-                run = s.get(Run, run_id)
-                if run is not None and run.status == "running" and run.attempts == act.attempt:
-                    repo.set_status(s, run, "failed", error=_exit_reason(code))
+            self._fail(run_id, act.attempt, _exit_reason(code))
 
     def _cancel(self) -> None:
         if not self._active:

@@ -27,7 +27,7 @@ import numpy as np
 from solver import simulation
 from solver.forecast import InflowForecast
 from solver.network import Network
-from solver.simulation import RunParams, SimulationResult, _network
+from solver.simulation import RunParams, SimulationResult, _network, json_safe
 from storage import repository as repo
 from storage.arrays import from_bytes
 from storage.db import make_engine, session_factory
@@ -57,11 +57,9 @@ def forecast_for_event(
     if fc.dt != network.dt:
         raise JobError(f"forecast {fc.id} has step {fc.dt} s, the network's step is {network.dt}")
     start = network.event(event).start.replace(tzinfo=UTC)
-    ref = fc.reference_time
+    ref = fc.reference_time  # aware UTC (storage.models.UTCDateTime)
     if ref is None:
         raise JobError(f"forecast {fc.id} has no reference time")
-    if ref.tzinfo is None:
-        ref = ref.replace(tzinfo=UTC)
     lead = (start - ref).total_seconds() / fc.dt
     if lead < -1e-9 or abs(lead - round(lead)) > 1e-9:
         raise JobError(
@@ -99,11 +97,6 @@ class _Progress:
             if _mine(row, self.attempt):
                 assert row is not None
                 repo.set_progress(s, row, 100.0 * done / total if total > 0 else 0.0, done)
-
-
-def _finite(x: Any) -> Any:
-    """JSON-safe: NaN and infinities become None (SQLite JSON has no NaN)."""
-    return json.loads(json.dumps(x, default=float).replace("NaN", "null"))
 
 
 def _mine(row: Run | None, attempt: int | None) -> bool:
@@ -145,8 +138,8 @@ def store_result(
 ) -> bool:
     """KPIs, timings and traces in one transaction, if the job is still this attempt's."""
     traces = {k: np.asarray(v, dtype=float) for k, v in result.traces.items()}
-    kpis = _finite(result.kpis.to_dict())
-    timings = _finite(dict(result.timings))
+    summary = result.to_dict()  # KPIs and timings JSON-safe (NaN -> None)
+    kpis, timings = summary["kpis"], summary["timings"]
     with session_maker.begin() as s:
         row = s.get(Run, run_id)
         if not _mine(row, attempt):
@@ -212,7 +205,7 @@ def _run_runoff(session_maker: Any, run: Run, workdir: Path, attempt: int | None
             name=f"inflow from {name}" if name else f"inflow from rain forecast {rain.id}",
             media_type="application/json",
             reference_time=ref,
-            meta=_finite(dict(inflow.meta, rain_forecast_id=run.forecast_id)),
+            meta=json_safe(dict(inflow.meta, rain_forecast_id=run.forecast_id)),
             parent_id=run.forecast_id,
         )
         repo.save_result(s, row, kpis={}, timings={}, traces={})

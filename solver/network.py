@@ -175,6 +175,7 @@ class Network:
     wwtp_outfall: str
     wwtp_tank: str
     events: dict[str, Event] = field(repr=False)
+    gauges: tuple[str, ...] = ()  # rain gauges, in the description's order
 
     @cached_property
     def tank_index(self) -> dict[str, int]:
@@ -345,6 +346,7 @@ def build_network(description: dict, base: Path, inp_path: Path | None = None) -
         wwtp_outfall=wwtp,
         wwtp_tank=wwtp_tanks[0],
         events=events,
+        gauges=tuple(description["gauges"]),
     )
 
 

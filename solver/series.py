@@ -89,7 +89,7 @@ def build_series(
     if unknown:
         raise ValueError(f"events: unknown {unknown}; known: {sorted(network.events)}")
     sections = read_sections(network.inp_path)
-    gauges = list(next(iter(network.events.values())).series)
+    gauges = list(network.gauges)
     rows = {e: {g: _event_rows(sections, network.event(e).series[g]) for g in gauges}
             for e in chosen}
     rng = np.random.default_rng(seed)

@@ -127,13 +127,13 @@ class SimulationResult:
     def to_dict(self, traces: bool = False) -> dict[str, Any]:
         """JSON-safe (NaN becomes None); traces only when asked for."""
         d: dict[str, Any] = {
-            "params": _json_safe(self.params),
-            "kpis": _json_safe(self.kpis.to_dict()),
-            "timings": _json_safe(self.timings),
+            "params": json_safe(self.params),
+            "kpis": json_safe(self.kpis.to_dict()),
+            "timings": json_safe(self.timings),
             "warnings": list(self.warnings),
         }
         if traces:
-            d["traces"] = {k: _json_safe(v.tolist()) for k, v in self.traces.items()}
+            d["traces"] = {k: json_safe(v.tolist()) for k, v in self.traces.items()}
         return d
 
     @classmethod
@@ -151,11 +151,12 @@ class SimulationResult:
         )
 
 
-def _json_safe(x: Any) -> Any:
+def json_safe(x: Any) -> Any:
+    """JSON-safe copy: numpy scalars to Python, NaN and infinities to None."""
     if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
+        return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
+        return [json_safe(v) for v in x]
     if isinstance(x, np.generic):
         x = x.item()
     if isinstance(x, float) and not math.isfinite(x):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import re
-from datetime import UTC, datetime, timedelta
+from datetime import datetime, timedelta
 from typing import Annotated, Any, Literal
 from urllib.parse import quote
 
@@ -33,8 +33,6 @@ from storage.models import Forecast, Run
 
 router = APIRouter(prefix="/forecasts", tags=["forecasts"])
 
-GAUGE_PATTERN = re.compile(r"^RG\d+$")
-
 _BODY_DOC: dict[str, Any] = {
     "requestBody": {
         "description": (
@@ -54,17 +52,6 @@ _BODY_DOC: dict[str, Any] = {
         },
     }
 }
-
-
-def gauges(network: Network) -> tuple[str, ...]:
-    from solver.inp import read_sections
-
-    cached = getattr(network, "_gauges", None)
-    if cached is None:
-        rows = read_sections(network.inp_path).get("RAINGAGES", [])
-        cached = tuple(r[0] for r in rows if r)
-        object.__setattr__(network, "_gauges", cached)
-    return cached
 
 
 async def read_upload(request: Request, limit: int) -> tuple[bytes, str, str]:
@@ -131,7 +118,7 @@ def store_upload(
         members = None
         meta: dict[str, Any] = {"layout": parsed.layout}
     else:
-        rain = uploads.parse_rain(data, gauges=gauges(network), fmt=fmt, min_steps=min_steps)
+        rain = uploads.parse_rain(data, gauges=network.gauges, fmt=fmt, min_steps=min_steps)
         names = rain.gauges
         reference_time = rain.reference_time
         mean = rain.intensity.mean(axis=0)
@@ -272,17 +259,13 @@ def list_forecasts(
     if source is not None:
         stmt = stmt.where(Forecast.source == source)
     if created_after is not None:
-        stmt = stmt.where(Forecast.created_at >= _naive_utc(created_after))
+        stmt = stmt.where(Forecast.created_at >= created_after)  # UTCDateTime converts
     if created_before is not None:
-        stmt = stmt.where(Forecast.created_at < _naive_utc(created_before))
+        stmt = stmt.where(Forecast.created_at < created_before)
     total = session.scalar(select(func.count()).select_from(stmt.subquery())) or 0
     rows = session.scalars(stmt.order_by(Forecast.id.desc()).limit(limit).offset(offset))
     items = [ForecastOut.model_validate(r) for r in rows]
     return Page[ForecastOut](items=items, total=total, limit=limit, offset=offset)
-
-
-def _naive_utc(t: datetime) -> datetime:
-    return t.astimezone(UTC).replace(tzinfo=None) if t.tzinfo is not None else t
 
 
 def get_forecast(session: Session, forecast_id: int) -> Forecast:

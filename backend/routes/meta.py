@@ -8,7 +8,6 @@ from fastapi import APIRouter, HTTPException, Query, Request, Response
 from sqlalchemy import func, select, text
 
 from backend.deps import NetworkDep, OffsetQuery, Reader, SessionDep, Writer
-from backend.routes.forecasts import gauges
 from backend.schemas import HealthOut, IngestionOut, Page, WhoAmI
 from storage.models import Ingestion
 
@@ -92,7 +91,7 @@ def network_description(network: NetworkDep, _: Reader) -> dict[str, Any]:
             for t in network.tanks
         ],
         "inflows": [w.name for w in network.inflows],
-        "gauges": list(gauges(network)),
+        "gauges": list(network.gauges),
         "structures": [
             {"node": node, "label": label, "receiving": recv}
             for node, label, recv in network.structures()

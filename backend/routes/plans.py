@@ -136,21 +136,24 @@ def _known_depths(network: Network, depths: dict[str, float]) -> dict[str, float
     return depths
 
 
-def plan_out(session: Session, run: Run, settings: Settings) -> PlanOut:
+def newest_inflow_id(session: Session) -> int:
+    return int(session.scalar(select(func.max(Forecast.id)).where(Forecast.kind == "inflow")) or 0)
+
+
+def plan_out(
+    session: Session, run: Run, settings: Settings, newest: int | None = None
+) -> PlanOut:
+    """``newest``: the newest inflow forecast id, when the caller has it (a list asks once)."""
     res: dict[str, Any] = dict(run.result or {})
-    newer = session.scalar(
-        select(func.count())
-        .select_from(Forecast)
-        .where(Forecast.kind == "inflow", Forecast.id > (run.forecast_id or 0))
-    )
-    created = _aware(run.created_at)
-    old = (datetime.now(UTC) - created).total_seconds() > settings.stale_after_s
+    newest = newest_inflow_id(session) if newest is None else newest
+    newer = newest > (run.forecast_id or 0)
+    old = (datetime.now(UTC) - run.created_at).total_seconds() > settings.stale_after_s
     return PlanOut(
         id=run.id,
         created_at=run.created_at,
         forecast_id=run.forecast_id or 0,
         time=datetime.fromisoformat(res.pop("time")),
-        stale=bool(newer) or old,
+        stale=newer or old,
         **res,
     )
 
@@ -191,7 +194,8 @@ def list_plans(
         stmt = stmt.where(Run.controller == controller)
     total = session.scalar(select(func.count()).select_from(stmt.subquery())) or 0
     rows = session.scalars(stmt.order_by(Run.id.desc()).limit(limit).offset(offset))
-    items = [plan_out(session, r, settings) for r in rows]
+    newest = newest_inflow_id(session)
+    items = [plan_out(session, r, settings, newest) for r in rows]
     return Page[PlanOut](items=items, total=total, limit=limit, offset=offset)
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -49,10 +49,6 @@ router = APIRouter(tags=["runs"])
 JOB_KINDS = ("run", "runoff")
 
 
-def _naive(t: datetime) -> datetime:
-    return t.astimezone(UTC).replace(tzinfo=None) if t.tzinfo is not None else t
-
-
 def result_url(run: Run) -> str:
     if run.kind == "run":
         return f"/api/v1/runs/{run.id}"
@@ -79,8 +75,20 @@ def job_out(run: Run) -> JobOut:
     )
 
 
-def run_out(session: Session, run: Run) -> RunOut:
-    names = session.scalars(select(Trace.name).where(Trace.run_id == run.id).order_by(Trace.name))
+def trace_names(session: Session, run_ids: list[int]) -> dict[int, list[str]]:
+    """The trace names of several runs in one query (a list page must not ask once per run)."""
+    out: dict[int, list[str]] = {i: [] for i in run_ids}
+    rows = session.execute(
+        select(Trace.run_id, Trace.name).where(Trace.run_id.in_(run_ids)).order_by(Trace.name)
+    )
+    for run_id, name in rows:
+        out[run_id].append(name)
+    return out
+
+
+def run_out(session: Session, run: Run, names: list[str] | None = None) -> RunOut:
+    if names is None:
+        names = trace_names(session, [run.id])[run.id]
     return RunOut(
         **job_out(run).model_dump(),
         event=run.event,
@@ -92,7 +100,7 @@ def run_out(session: Session, run: Run) -> RunOut:
         kpis=run.kpis,
         timings=run.timings,
         warnings=list((run.result or {}).get("warnings", [])),
-        trace_names=list(names),
+        trace_names=names,
     )
 
 
@@ -160,9 +168,9 @@ def _filters(
     if status_ is not None:
         stmt = stmt.where(Run.status == status_)
     if created_after is not None:
-        stmt = stmt.where(Run.created_at >= _naive(created_after))
+        stmt = stmt.where(Run.created_at >= created_after)  # UTCDateTime converts
     if created_before is not None:
-        stmt = stmt.where(Run.created_at < _naive(created_before))
+        stmt = stmt.where(Run.created_at < created_before)
     return stmt
 
 
@@ -193,7 +201,11 @@ def list_runs(
         stmt = stmt.where(Run.event == event)
     if sweep_id is not None:
         stmt = stmt.where(Run.sweep_id == sweep_id)
-    return _page(session, stmt, limit, offset, lambda r: run_out(session, r))
+    total = session.scalar(select(func.count()).select_from(stmt.subquery())) or 0
+    rows = list(session.scalars(stmt.order_by(Run.id.desc()).limit(limit).offset(offset)))
+    names = trace_names(session, [r.id for r in rows])
+    items = [run_out(session, r, names[r.id]) for r in rows]
+    return {"items": items, "total": total, "limit": limit, "offset": offset}
 
 
 def get_run(session: Session, run_id: int, kinds: tuple[str, ...] = ("run",)) -> Run:
