@@ -1,11 +1,11 @@
 FROM python:3.11-slim
 WORKDIR /app
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md constraints.txt ./
 COPY solver ./solver
 COPY backend ./backend
 COPY storage ./storage
 COPY frontend ./frontend
-RUN pip install --no-cache-dir . && useradd --create-home --uid 1000 ccmpc \
+RUN pip install --no-cache-dir -c constraints.txt . && useradd --create-home --uid 1000 ccmpc \
     && mkdir -p /data /results && chown ccmpc /data /results
 USER ccmpc
 ENV CCMPC_DATABASE=/data/ccmpc.db CCMPC_WORKDIR=/data/work

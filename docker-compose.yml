@@ -1,5 +1,9 @@
 # The REST service with its SQLite database on a named volume, and the paper's experiments as a
-# one-off job (`docker compose run --rm sweep`); tables land in ./results on the host.
+# one-off job; its tables land on the named volume ccmpc-results (created owned by the image's
+# user, so the job can write it; a bind mount of a missing ./results would be created owned by
+# root). Run it and copy the tables out:
+#   docker compose --profile experiments run --name ccmpc-sweep sweep
+#   docker cp ccmpc-sweep:/results ./results && docker rm ccmpc-sweep
 # Create a token inside the running service:
 #   docker compose exec service ccmpc token create --name ops --scope write
 # Closed-loop runs and sweeps on a dask cluster beside the service (profile "dask"):
@@ -29,7 +33,7 @@ services:
     profiles: ["experiments"]
     command: ["sweep", "--family", "paper", "--event", "oct2005", "--workers", "2", "--out", "/results"]
     volumes:
-      - ./results:/results
+      - ccmpc-results:/results
 
   dask-scheduler:
     build: .
@@ -49,3 +53,4 @@ services:
 
 volumes:
   ccmpc-data:
+  ccmpc-results:

@@ -1,1 +1,2 @@
-"""The service layer: the ``ccmpc`` command line (and, later, the REST service)."""
+"""The service: the REST API, its job runner and workers, scheduled ingestion and the ``ccmpc``
+command line; it joins ``solver`` and ``storage``."""

@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
+
+from packaging.requirements import Requirement
+from packaging.specifiers import SpecifierSet
+from packaging.utils import canonicalize_name
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -77,3 +83,60 @@ def test_dask_profile_runs_a_scheduler_and_single_threaded_workers() -> None:
     assert "dask-worker" not in json.loads(plain.stdout)["services"]
     assert json.loads(plain.stdout)["services"]["service"]["environment"][
         "CCMPC_EXECUTOR"] == "local"
+
+
+def test_sweep_results_go_to_a_named_volume_the_image_user_owns() -> None:
+    """A bind mount of ./results, missing on a fresh clone, is created owned by root and the
+    image's user cannot write it; a named volume starts as a copy of the image's /results."""
+    import json
+
+    res = subprocess.run(
+        [_compose(), "-f", str(ROOT / "docker-compose.yml"), "--profile", "experiments",
+         "config", "--format", "json"],
+        capture_output=True, text=True, cwd=ROOT, timeout=60,
+    )
+    assert res.returncode == 0, res.stderr
+    sweep = json.loads(res.stdout)["services"]["sweep"]
+    out = sweep["command"][sweep["command"].index("--out") + 1]
+    mount = next(v for v in sweep["volumes"] if v["target"] == out)
+    assert mount["type"] == "volume", mount
+    dockerfile = (ROOT / "Dockerfile").read_text()
+    assert re.search(rf"mkdir -p [^\n]*{out}[^\n]*&& chown ccmpc [^\n]*{out}", dockerfile)
+
+
+def _pins() -> dict[str, str]:
+    pins = {}
+    for line in (ROOT / "constraints.txt").read_text().splitlines():
+        if "==" in line and not line.lstrip().startswith("#"):
+            name, version = line.split("==")
+            pins[canonicalize_name(name.strip())] = version.strip()
+    return pins
+
+
+def test_every_dependency_is_pinned_within_its_range() -> None:
+    """CI and the Dockerfile install from constraints.txt; it must pin every direct dependency
+    (and the test extras) at a version pyproject.toml's range admits."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    pins = _pins()
+    for spec in project["dependencies"] + project["optional-dependencies"]["test"]:
+        req = Requirement(spec)
+        name = canonicalize_name(req.name)
+        assert name in pins, f"{req.name} is not pinned in constraints.txt"
+        assert req.specifier.contains(pins[name], prereleases=True), (spec, pins[name])
+
+
+def test_ci_and_dockerfile_install_from_the_constraints() -> None:
+    assert "-c constraints.txt" in (ROOT / ".ci" / "run").read_text()
+    dockerfile = (ROOT / "Dockerfile").read_text()
+    assert "constraints.txt" in dockerfile.split("COPY pyproject.toml", 1)[1].split("\n", 1)[0]
+    assert "pip install --no-cache-dir -c constraints.txt ." in dockerfile
+    readme = (ROOT / "README.md").read_text()
+    assert "pip install -c constraints.txt -e '.[test]'" in readme
+
+
+def test_python_versions_beyond_3_11_are_admitted() -> None:
+    """Every dependency has wheels for 3.11-3.14; the code needs 3.11 (datetime.UTC, StrEnum)."""
+    requires = SpecifierSet(tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "requires-python"])
+    assert all(requires.contains(v) for v in ("3.11", "3.12", "3.13", "3.14"))
+    assert not requires.contains("3.10")
