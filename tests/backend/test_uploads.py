@@ -21,6 +21,7 @@ from backend.uploads import (
     detect_format,
     parse_inflow,
     parse_rain,
+    writers,
 )
 from tests.backend.upload_helpers import (
     GAUGES,
@@ -209,6 +210,9 @@ def test_problem_to_dict_and_error_summary() -> None:
         ({"inflows": "w1", "fmt": "csv"}, TypeError),
         ({"inflows": (), "fmt": "csv"}, ValueError),
         ({"inflows": ("w1", "W1"), "fmt": "csv"}, ValueError),
+        ({"inflows": NAMES, "fmt": "csv", "dt": 0}, ValueError),
+        ({"inflows": NAMES, "fmt": "csv", "dt": float("nan")}, ValueError),
+        ({"inflows": NAMES, "fmt": "csv", "dt": True}, ValueError),
     ],
 )
 def test_bad_arguments_are_programming_errors(
@@ -217,6 +221,49 @@ def test_bad_arguments_are_programming_errors(
     with pytest.raises(exception) as info:
         parse_inflow(b"time,w1\n2026-01-01 00:00,1\n", **kwargs)
     assert not isinstance(info.value, UploadError)
+
+
+# --- the step (the network's dt) -----------------------------------------------------------------
+
+
+def test_the_step_is_passed_in() -> None:
+    lines = ["time,w1", "2026-12-13T06:00:00Z,1", "2026-12-13T06:10:00Z,2"]
+    got = parse_inflow(to_bytes(lines), inflows=("w1",), fmt="csv", dt=600)
+    assert got.dt == 600.0 and got.steps == 2
+    doc = {"reference_time": stamp(0), "dt": 600, "gauges": {"RG1": {"intensity": [1.0, 2.0]}}}
+    rain = parse_rain(json.dumps(doc).encode(), gauges=("RG1",), fmt="json", dt=600.0)
+    assert rain.dt == 600.0 and rain.steps == 2
+
+
+def test_a_file_off_the_step_is_rejected() -> None:
+    lines = ["time,w1", "2026-12-13T06:00:00Z,1", "2026-12-13T06:05:00Z,2"]
+    with pytest.raises(UploadError) as info:
+        parse_inflow(to_bytes(lines), inflows=("w1",), fmt="csv", dt=600, min_steps=3)
+    assert [p.msg for p in info.value.problems] == [
+        "time 2026-12-13T06:05:00Z is not on the 600 s grid: it is 300 s after the first time "
+        "2026-12-13T06:00:00Z",
+    ]
+    doc = inflow_doc(steps=2)
+    with pytest.raises(UploadError) as info:
+        parse_inflow(json.dumps(doc).encode(), inflows=NAMES, fmt="json", dt=600, min_steps=3)
+    assert [(p.msg, p.field) for p in info.value.problems] == [
+        ("dt must be 600 s (the only accepted step), got 300", "dt"),
+        ("forecast horizon too short: 2 time steps of 600 s given, at least 3 needed", None),
+    ]
+
+
+# --- writers -------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fmt", ["csv", "json"])
+def test_the_writers_write_what_the_reader_reads(fmt: str) -> None:
+    mean, std = values(50, 5, 6), values(51, 5, 6)
+    write = writers.inflow_csv if fmt == "csv" else writers.inflow_json
+    data = write(T0, DEFAULT_DT, NAMES, mean, std)
+    got = parse_inflow(data, inflows=NAMES, fmt=detect_format(data, None, None))
+    assert got.reference_time == T0 and got.layout == ("wide" if fmt == "csv" else "json")
+    np.testing.assert_array_equal(got.mean, mean)
+    np.testing.assert_array_equal(got.std, std)
 
 
 # --- fuzz ----------------------------------------------------------------------------------------
