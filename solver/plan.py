@@ -5,7 +5,7 @@ and this forecast?" and shows why: the planned tank volumes over the horizon (ex
 for CC-MPC, the standard deviation the chance constraints were tightened with), the planned
 outflows and the expected overflow per tank.
 
-The solve is the one the closed loop makes (:class:`solver.mpc.MPCController`), with two
+The solve is the one the closed loop makes (:class:`solver.controllers.mpc.MPCController`), with two
 differences: it always solves (no skip rule, so there is always a trajectory to show), and the
 water on its way between tanks (the delay cells) is not measured, so it starts at zero unless the
 caller passes it. When the optimizer fails, the base-case settings are returned and
@@ -22,11 +22,14 @@ from typing import Any
 import numpy as np
 
 from solver.chance import check_gamma
+from solver.controllers import CONTROLLERS, MPCController, controllers_where
 from solver.forecast import ForecastWindow
-from solver.mpc import DEFAULT_HORIZON, MPCController
 from solver.network import Network
+from solver.qp import MPCSettings, Plan
 
-PLAN_CONTROLLERS = ("mpc", "ccmpc")
+#: the controllers that can make a plan: those that optimize
+PLAN_CONTROLLERS = controllers_where(optimizer=True)
+DEFAULT_HORIZON = MPCSettings().horizon
 
 
 @dataclass
@@ -104,14 +107,14 @@ def _controller(
     if ctrl is None:
         if len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
-        ctrl = _CACHE[key] = MPCController(
-            network,
-            chance=(controller == "ccmpc"),
+        settings = MPCSettings(
             horizon=horizon,
+            chance=CONTROLLERS[controller].chance_constrained,
             gamma=gamma,
-            skip_fill=0.0,
             outflow_limit=outflow_limit,
+            skip_fill=0.0,  # always solve: there is always a trajectory to show
         )
+        ctrl = _CACHE[key] = MPCController(network, settings)
     return ctrl
 
 
@@ -160,10 +163,12 @@ def make_plan(
     if window.horizon < horizon:
         raise ValueError(f"forecast window has {window.horizon} steps, the horizon needs {horizon}")
     x = state_vector(network, volumes)
+    u_prev = previous_flows(network, x, previous_settings)
     with _LOCK:
         ctrl = _controller(network, controller, float(gamma), int(horizon), outflow_limit)
-        ctrl.reset()
-        action, plan = _solve(ctrl, network, x, window, previous_settings)
+        ctrl.reset(u_prev=u_prev)
+        action = ctrl.act(x, 0.0, window)
+        plan: Plan | None = ctrl.last_plan
         quantile = float(ctrl.problem.Q) if ctrl.problem.chance else 0.0
     nt = len(network.tanks)
     onames = [t.orifice.name for t in network.controlled]
@@ -218,25 +223,22 @@ def make_plan(
     )
 
 
-def _solve(
-    ctrl: MPCController,
-    network: Network,
-    x: np.ndarray,
-    window: ForecastWindow,
-    previous_settings: Mapping[str, float] | None,
-) -> tuple[Any, Any]:
+def previous_flows(
+    network: Network, x: np.ndarray, previous_settings: Mapping[str, float] | None
+) -> np.ndarray | None:
+    """The flows (m3/s) the previous orifice settings pass at the tank volumes ``x``; an orifice
+    not given counts as fully open. None without previous settings."""
+    if not previous_settings:
+        return None
     onames = [t.orifice.name for t in network.controlled]
-    if previous_settings:
-        unknown = sorted(set(previous_settings) - set(onames))
-        if unknown:
-            raise ValueError(f"previous_settings: unknown orifice(s) {unknown}; known: {onames}")
-        u_prev = np.zeros(len(onames))
-        for jj, tk in enumerate(network.controlled):
-            s = float(previous_settings.get(tk.orifice.name, 1.0))
-            if not 0.0 <= s <= 1.0:
-                raise ValueError(f"previous_settings.{tk.orifice.name}: must be in [0, 1]")
-            i = network.tank_index[tk.name]
-            u_prev[jj] = tk.orifice.flow(s, x[i] / tk.area)
-        ctrl._u_prev = u_prev
-    action = ctrl.act(x, 0.0, window)
-    return action, ctrl.last_plan
+    unknown = sorted(set(previous_settings) - set(onames))
+    if unknown:
+        raise ValueError(f"previous_settings: unknown orifice(s) {unknown}; known: {onames}")
+    u_prev = np.zeros(len(onames))
+    for jj, tk in enumerate(network.controlled):
+        s = float(previous_settings.get(tk.orifice.name, 1.0))
+        if not 0.0 <= s <= 1.0:
+            raise ValueError(f"previous_settings.{tk.orifice.name}: must be in [0, 1]")
+        i = network.tank_index[tk.name]
+        u_prev[jj] = tk.orifice.flow(s, x[i] / tk.area)
+    return u_prev

@@ -3,22 +3,28 @@ reference formulation on many states and forecasts."""
 
 from __future__ import annotations
 
-import json
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from solver.chance import truncated_quantile
+from solver.controllers import BC_SETTINGS, MPCController
 from solver.forecast import ForecastWindow
 from solver.model import build_model
-from solver.mpc import MPCController, MPCProblem
 from solver.network import load_network
+from solver.qp import MPCProblem, MPCSettings
 from solver.reference import solve_reference
 
 TOL_REF = 1e-4  # fast path vs the CVXPY formulation (solved by PIQP through CVXPY)
 TOL_TIGHT = 1e-6  # fast path vs Clarabel at 1e-10 on the unscaled cost (the tight reference)
+
+
+def tight_settings(horizon: int, **options) -> MPCSettings:
+    """The tight reference: Clarabel at 1e-10 on the unscaled cost, no retry."""
+    return MPCSettings(
+        horizon=horizon, solver="clarabel", cost_scale=1.0, eps=1e-10, retry_solver=None, **options
+    )
 
 
 @pytest.fixture(scope="module")
@@ -82,8 +88,8 @@ def check_plan_constraints(problem: MPCProblem, plan, x0, w_mean, chance: bool) 
 @pytest.mark.parametrize("chance", [False, True], ids=["mpc", "ccmpc"])
 def test_fast_path_equals_reference_and_constraints_hold(model, chance, limit):
     opts = dict(chance=chance, outflow_limit=limit)
-    problem = MPCProblem(model, 12, gamma=0.9, solver="piqp", **opts)
-    tight = MPCProblem(model, 12, solver="clarabel", cost_scale=1.0, eps=1e-10, **opts)
+    problem = MPCProblem(model, MPCSettings(horizon=12, gamma=0.9, solver="piqp", **opts))
+    tight = MPCProblem(model, tight_settings(12, **opts))
     errors, tight_errors = [], []
     for x0, w, u_prev in cases(model, 8 if limit == "orifice" else 4, seed=7 + chance):
         std = 0.5 * w / 3
@@ -110,11 +116,12 @@ def test_fast_path_equals_reference_and_constraints_hold(model, chance, limit):
 
 def test_vectors_only_change_between_solves(model):
     """Re-solving the built problem gives what a freshly built one gives."""
-    problem = MPCProblem(model, 12, chance=True)
+    settings = MPCSettings(horizon=12, chance=True)
+    problem = MPCProblem(model, settings)
     data = list(cases(model, 4, seed=11))
     first = [problem.solve(x0, w, 0.5 * w / 3, None, up).objective for x0, w, up in data]
     for (x0, w, up), obj in zip(data, first, strict=True):
-        fresh = MPCProblem(model, 12, chance=True).solve(x0, w, 0.5 * w / 3, None, up)
+        fresh = MPCProblem(model, settings).solve(x0, w, 0.5 * w / 3, None, up)
         assert rel(fresh.objective, obj) < 1e-7
 
 
@@ -125,7 +132,7 @@ def test_more_confidence_keeps_more_room_in_the_tanks(model):
     w = np.full((12, model.nw), 0.3)
     totals = []
     for gamma in (0.6, 0.9, 1.0):
-        p = MPCProblem(model, 12, chance=True, gamma=gamma)
+        p = MPCProblem(model, MPCSettings(horizon=12, chance=True, gamma=gamma))
         plan = p.solve(x0, w, 0.5 * w / 3, None, np.zeros(model.nu))
         assert plan.ok
         assert p.Q == pytest.approx(truncated_quantile(gamma))
@@ -135,7 +142,7 @@ def test_more_confidence_keeps_more_room_in_the_tanks(model):
 
 def test_controller_turns_the_plan_into_settings(model):
     net = model.network
-    ctl = MPCController(net, chance=True, horizon=12, skip_fill=0.0)
+    ctl = MPCController(net, MPCSettings(chance=True, horizon=12, skip_fill=0.0))
     vols = np.array([300.0, 800.0, 2000.0, 400.0, 250.0, 500.0])
     w = ForecastWindow(np.full((12, 6), 0.2), np.full((12, 6), 0.2 / 6))
     act = ctl.act(vols, 0.0, w)
@@ -150,52 +157,71 @@ def test_controller_turns_the_plan_into_settings(model):
             assert t.orifice.flow(s, depth) == pytest.approx(q, rel=1e-6)
         else:  # fully open only when the plan asks for all the model's bound allows
             assert q >= ctl._limit_now(jj, vols[net.tank_index[t.name]]) * (1 - 1e-4)
+    # the flows applied now are the previous control of the next solve
+    applied = [
+        t.orifice.flow(act.settings[t.orifice.name], vols[net.tank_index[t.name]] / t.area)
+        for t in net.controlled
+    ]
+    np.testing.assert_allclose(ctl.u_prev, applied)
+
+
+def test_keyword_overrides_equal_the_settings_object(model):
+    net = model.network
+    a = MPCController(net, MPCSettings(chance=True, horizon=12, skip_fill=0.0))
+    b = MPCController(net, chance=True, horizon=12, skip_fill=0.0)
+    assert a.settings == b.settings and a.name == b.name == "ccmpc" and b.horizon == 12
+    with pytest.raises(TypeError):
+        MPCController(net, horizn=12)
 
 
 def test_clear_weather_skips_the_solve_and_opens(model):
     net = model.network
-    ctl = MPCController(net, chance=True, horizon=12)
+    ctl = MPCController(net, MPCSettings(chance=True, horizon=12))
     dry = ForecastWindow(np.full((12, 6), 0.01), np.full((12, 6), 0.01 / 6))
     act = ctl.act(np.array([20.0, 30.0, 60.0, 10.0, 10.0, 15.0]), 0.0, dry)
     assert not act.solved and all(v == 1.0 for v in act.settings.values())
+    assert act.solver is None and set(act.info) == {"overflow"}
     wet = ForecastWindow(np.full((12, 6), 1.0), np.full((12, 6), 1.0 / 6))
     assert ctl.act(np.array([20.0, 30.0, 60.0, 10.0, 10.0, 15.0]), 300.0, wet).solved
 
 
-def test_horizon_must_be_positive(model):
-    with pytest.raises(ValueError, match="horizon"):
-        MPCProblem(model, 0)
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"horizon": 0}, "horizon"),
+        ({"solver": "gurobi"}, "unknown solver"),
+        ({"retry_solver": "gurobi"}, "unknown retry solver"),
+        ({"gamma": 1.5}, "gamma"),
+        ({"outflow_limit": "cubic"}, "outflow_limit"),
+        ({"overflow_cost": "peak"}, "overflow_cost"),
+    ],
+)
+def test_bad_settings_are_rejected(change, needle):
+    with pytest.raises(ValueError, match=needle):
+        MPCSettings(**change)
 
 
-def test_states_the_first_solver_cannot_finish_are_retried(model):
-    """A recorded all-tanks-full state where PIQP alone hit its iteration limit: the retry
-    solver finishes it, and the plan equals the tight reference."""
-    data = json.loads((Path(__file__).parent / "data" / "piqp_stall.json").read_text())
-    x0, w, up = (np.array(data[k]) for k in ("x0", "w_mean", "u_prev"))
-    plan = MPCProblem(model, 24).solve(x0, w, None, None, up)
-    assert plan.ok, plan.status
-    tight = MPCProblem(model, 24, solver="clarabel", cost_scale=1.0, eps=1e-10).solve(
-        x0, w, None, None, up
+def test_the_retry_settings_are_the_tight_unscaled_ones():
+    retry = MPCSettings(horizon=12, chance=True).retry
+    assert retry == MPCSettings(
+        horizon=12, chance=True, solver="clarabel", eps=1e-9, cost_scale=1.0, retry_solver=None
     )
-    assert rel(plan.objective, tight.objective) < TOL_TIGHT
-    alone = MPCProblem(model, 24, retry_solver=None).solve(x0, w, None, None, up)
-    assert alone.ok or plan.retried  # either PIQP now solves it, or the retry did
+    assert MPCSettings(solver="clarabel").retry is None  # the same solver: no retry
+    assert MPCSettings(retry_solver=None).retry is None
 
 
 def test_a_solve_over_its_deadline_falls_back_to_the_base_case(network) -> None:
-    from solver.controllers import BC_SETTINGS
-    from solver.forecast import ForecastWindow
-    from solver.mpc import MPCController
-
     vols = np.array([0.8 * t.max_volume for t in network.tanks])
     window = ForecastWindow(np.full((24, 6), 1.5), np.full((24, 6), 0.2))
-    late = MPCController(network, chance=True, deadline=0.0, skip_fill=0.0)
+    late = MPCController(network, MPCSettings(chance=True, deadline=0.0, skip_fill=0.0))
     action = late.act(vols, 0.0, window)
     assert action.status.startswith("fallback: the solve took")
     assert "deadline of 0 s" in action.status
     assert action.settings == {k: BC_SETTINGS[k] for k in ("V2", "V3", "V4", "V6")}
-    on_time = MPCController(network, chance=True, deadline=60.0, skip_fill=0.0)
+    on_time = MPCController(network, MPCSettings(chance=True, deadline=60.0, skip_fill=0.0))
     ok = on_time.act(vols, 0.0, window)
     assert ok.status.startswith("ok") and ok.info["upper_V"].shape == (6,)
     # the chance-constrained one-step-ahead quantile lies above the expectation
     assert (ok.info["upper_V"] >= ok.info["expected_V"] - 1e-9).all()
+    assert ok.prediction is not None
+    np.testing.assert_array_equal(ok.prediction.upper_volume, ok.info["upper_V"])

@@ -1,17 +1,11 @@
-"""One controller interface for every strategy, usable from any pyswmm loop.
-
-``act(volumes, t, forecast)`` takes the measured tank volumes (m3, in the network's tank order),
-the time (s since the simulation start) and the forecast window for the controller's horizon,
-and returns orifice settings for the controlled tanks (and, for MPC, the planned flows).
-"""
+"""The rule-based controllers: no control (static), the Astlingen base case (BC) and the equal
+filling degree rule (EFD)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Protocol
-
 import numpy as np
 
+from solver.controllers.base import Action
 from solver.forecast import ForecastWindow
 from solver.network import Network
 
@@ -20,25 +14,6 @@ BC_SETTINGS = {"V2": 0.2366, "V3": 0.6508, "V4": 0.3523, "V6": 0.4303}
 #: Equal-filling-degree rule: throttle setting for the emptiest tank.
 EFD_THROTTLE = {"V2": 0.1075, "V3": 0.3159, "V4": 0.1894, "V6": 0.1687}
 EFD_TRIGGER_DEPTH = 1.0  # m
-
-
-@dataclass
-class Action:
-    settings: dict[str, float]  # orifice name -> setting in [0, 1]
-    planned_flow: dict[str, float] | None = None  # orifice name -> planned outflow, m3/s
-    solve_time: float = 0.0  # s spent in the optimizer
-    solved: bool = False  # an optimization was run this step
-    status: str = "ok"
-    info: dict = field(default_factory=dict)
-
-
-class Controller(Protocol):
-    name: str
-    horizon: int  # forecast steps needed; 1 for rule-based controllers
-
-    def reset(self) -> None: ...
-
-    def act(self, volumes: np.ndarray, t: float, forecast: ForecastWindow) -> Action: ...
 
 
 class StaticController:
@@ -105,25 +80,3 @@ class EFDController:
             if empty != full:
                 settings[tanks[empty].orifice.name] = self.throttle[tanks[empty].orifice.name]
         return Action(settings)
-
-
-CONTROLLERS = ("static", "bc", "efd", "mpc", "ccmpc")
-
-
-def make_controller(name: str, network: Network, **options) -> Controller:
-    """Build a controller by name: static, bc, efd, mpc, ccmpc.
-
-    ``options`` (horizon, gamma, solver, ...) configure the MPC controllers; the rule-based
-    ones take none and ignore them.
-    """
-    if name == "static":
-        return StaticController(network)
-    if name == "bc":
-        return BaseCaseController(network)
-    if name == "efd":
-        return EFDController(network)
-    if name in ("mpc", "ccmpc"):
-        from solver.mpc import MPCController
-
-        return MPCController(network, chance=(name == "ccmpc"), **options)
-    raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")

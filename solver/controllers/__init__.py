@@ -1,0 +1,102 @@
+"""The controllers and a registry that states what each one needs and does.
+
+``CONTROLLERS`` maps a controller name to its :class:`ControllerSpec`; code that has to know
+whether a controller needs a forecast, runs an optimizer or is chance constrained asks the
+spec (``CONTROLLERS[name].uses_forecast``) instead of comparing names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from solver.controllers.base import Action, Controller, Prediction, SolverInfo
+from solver.controllers.mpc import MPCController
+from solver.controllers.rules import (
+    BC_SETTINGS,
+    EFD_THROTTLE,
+    EFD_TRIGGER_DEPTH,
+    BaseCaseController,
+    EFDController,
+    StaticController,
+)
+from solver.network import Network
+from solver.qp.settings import MPCSettings
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    factory: Callable[..., Controller]  # (network, **options) -> Controller
+    uses_forecast: bool = False  # acts on an inflow forecast (the rules read only volumes)
+    optimizer: bool = False  # solves an optimization problem (MPC); can make a plan
+    chance_constrained: bool = False  # tightens its constraints by the forecast uncertainty
+
+
+def _rule(cls: Callable[[Network], Controller]) -> Callable[..., Controller]:
+    """A rule-based controller's factory: it takes no options and ignores the MPC ones."""
+
+    def make(network: Network, **options: Any) -> Controller:
+        return cls(network)
+
+    return make
+
+
+def _mpc(chance: bool) -> Callable[..., Controller]:
+    """``options`` are :class:`MPCSettings` fields (horizon, gamma, solver, ...)."""
+
+    def make(network: Network, **options: Any) -> Controller:
+        return MPCController(network, MPCSettings(chance=chance, **options))
+
+    return make
+
+
+CONTROLLERS: dict[str, ControllerSpec] = {
+    "static": ControllerSpec(_rule(StaticController)),
+    "bc": ControllerSpec(_rule(BaseCaseController)),
+    "efd": ControllerSpec(_rule(EFDController)),
+    "mpc": ControllerSpec(_mpc(False), uses_forecast=True, optimizer=True),
+    "ccmpc": ControllerSpec(
+        _mpc(True), uses_forecast=True, optimizer=True, chance_constrained=True
+    ),
+}
+
+
+def controllers_where(**capabilities: bool) -> tuple[str, ...]:
+    """The names whose spec has every given capability (``controllers_where(optimizer=True)``)."""
+    return tuple(
+        name
+        for name, spec in CONTROLLERS.items()
+        if all(getattr(spec, key) == value for key, value in capabilities.items())
+    )
+
+
+def make_controller(name: str, network: Network, **options: Any) -> Controller:
+    """Build a controller by name: static, bc, efd, mpc, ccmpc.
+
+    ``options`` (horizon, gamma, solver, ... : :class:`MPCSettings` fields) configure the MPC
+    controllers; the rule-based ones take none and ignore them.
+    """
+    spec = CONTROLLERS.get(name)
+    if spec is None:
+        raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
+    return spec.factory(network, **options)
+
+
+__all__ = [
+    "BC_SETTINGS",
+    "CONTROLLERS",
+    "EFD_THROTTLE",
+    "EFD_TRIGGER_DEPTH",
+    "Action",
+    "BaseCaseController",
+    "Controller",
+    "ControllerSpec",
+    "EFDController",
+    "MPCController",
+    "Prediction",
+    "SolverInfo",
+    "StaticController",
+    "controllers_where",
+    "make_controller",
+]

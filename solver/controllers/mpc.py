@@ -1,0 +1,233 @@
+"""MPC / CC-MPC behind the common controller interface (the QP is :mod:`solver.qp`)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from solver.controllers.base import Action, Prediction, SolverInfo
+from solver.controllers.rules import BC_SETTINGS
+from solver.forecast import ForecastWindow
+from solver.model import build_model
+from solver.network import Network
+from solver.qp import MPCProblem, MPCSettings, Plan
+
+
+class MPCController:
+    """MPC / CC-MPC behind the common controller interface.
+
+    The measured state is the tank volumes. The delay cells (water on its way between tanks)
+    are not measured; the controller carries them forward with its own model, from the
+    volumes it measured, the flows it commanded and the forecast it was given a step earlier.
+
+    ``settings`` configure it (default :class:`MPCSettings()`); keyword ``overrides`` change
+    single fields of them (``MPCController(net, horizon=12)``). ``u_prev``, the flows applied
+    at the previous step (m3/s, one per controlled tank), enters the roughness cost of the next
+    solve; :meth:`reset` sets it (zero by default) and every step updates it.
+    """
+
+    def __init__(
+        self, network: Network, settings: MPCSettings | None = None, **overrides: Any
+    ) -> None:
+        s = MPCSettings() if settings is None else settings
+        s = replace(s, **overrides) if overrides else s
+        self.settings = s
+        self.network = network
+        self.skip_fill = s.skip_fill  # 0 disables skipping
+        self.deadline = s.deadline
+        self.name = s.controller
+        self.horizon = s.horizon
+        self.model = build_model(network)
+        self.problem = MPCProblem(self.model, s)
+        self.ctrl = [network.tank_index[t.name] for t in network.controlled]
+        self._seg_a, self._seg_b = self._segment_arrays()
+        self.fallback = {
+            t.orifice.name: BC_SETTINGS.get(t.orifice.name, 1.0) for t in network.controlled
+        }
+        self.reset()
+
+    def reset(self, u_prev: np.ndarray | None = None) -> None:
+        """Forget the past: no water in the delay cells, ``u_prev`` (default 0) applied last."""
+        m = self.model
+        self._cells = np.zeros(m.nx - m.nt)
+        self._var_cells = np.zeros(m.nx - m.nt)
+        self.u_prev = np.zeros(m.nu) if u_prev is None else np.asarray(u_prev, dtype=float)
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.last_plan: Plan | None = None
+
+    def _segment_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The outflow-bound lines as (nu, lines) arrays, padded with lines that never bind."""
+        segs = self.problem.segments
+        width = max(len(sg) for sg in segs)
+        a = np.full((len(segs), width), np.inf)
+        b = np.zeros((len(segs), width))
+        for jj, sg in enumerate(segs):
+            for j, (aj, bj) in enumerate(sg):
+                a[jj, j], b[jj, j] = aj, bj
+        return a, b
+
+    def _limit_now(self, jj: int, volume: float) -> float:
+        """The model's outflow bound of controlled tank ``jj`` at ``volume`` (m3/s)."""
+        bound = min(a + b * volume for a, b in self.problem.segments[jj])
+        return min(bound, float(self.problem.umax[jj]))
+
+    def _advance_cells(self, volumes: np.ndarray) -> None:
+        if self._last is None:
+            return
+        m = self.model
+        v_prev, u_prev, w0, var_w0 = self._last
+        x_prev = np.concatenate([v_prev, self._cells])
+        var_prev = np.concatenate([np.zeros(m.nt), self._var_cells])
+        self._cells = (m.A @ x_prev + m.Bu @ u_prev + m.Bw @ w0)[m.nt :]
+        self._var_cells = m.step_variance(var_prev, var_w0)[m.nt :]
+
+    def clear_ahead(
+        self, x0: np.ndarray, mean: np.ndarray, std: np.ndarray, var_x0: np.ndarray
+    ) -> bool:
+        """True when, with every outlet as open as the model allows, no tank gets near a limit.
+
+        Rolls the internal model forward over the horizon with the outflows at their bound (the
+        tightened bound for CC-MPC) and the inflow at its gamma-quantile. If every tank stays
+        below ``skip_fill`` of its maximum volume, no overflow, slack or upper limit can bind and
+        the plan is "open fully" (what the QP returns then, up to the tiny roughness term), so
+        the solve is skipped. tests/solver/test_simulation.py checks that results do not change.
+        """
+        m, p = self.model, self.problem
+        nt, ctrl = m.nt, self.ctrl
+        q_up = mean + p.Q * std if p.chance else mean
+        inflow = q_up @ m.Bw.T  # (N, nx): what the inflows add at each step
+        limit = self.skip_fill * p.vmax * m.dt
+        if p.chance:  # the gamma-quantile of each volume must stay below the limit
+            margin = p.tank_std(var_x0, std**2).reshape(-1, nt) * p.Q
+            lower = np.vstack([np.zeros((1, nt)), margin[:-1]])[:, ctrl]  # sigma(V[k]) Q
+        else:
+            margin = np.zeros((self.horizon, nt))
+            lower = margin[:, ctrl]
+        A, Bu = m.A, m.Bu
+        seg_a, seg_b, umax = self._seg_a, self._seg_b, p.umax
+        x = x0
+        for k in range(self.horizon):
+            v = x[ctrl] - lower[k]
+            u = np.maximum(np.minimum(umax, (seg_a + seg_b * v[:, None]).min(axis=1)), 0.0)
+            x = A @ x + Bu @ u + inflow[k]
+            if (x[:nt] + margin[k] > limit).any():
+                return False
+        return True
+
+    def act(self, volumes: np.ndarray, t: float, forecast: ForecastWindow) -> Action:
+        volumes = np.asarray(volumes, dtype=float)
+        self._advance_cells(volumes)
+        m = self.model
+        x0 = np.concatenate([volumes, self._cells])
+        var_x0 = np.concatenate([np.zeros(m.nt), self._var_cells])
+        mean, std = forecast.mean[: self.horizon], forecast.std[: self.horizon]
+        if self.skip_fill > 0 and self.clear_ahead(x0, mean, std, var_x0):
+            settings, planned, applied = self._open_fully(volumes)
+            self._remember(volumes, applied, mean, std)
+            self.last_plan = None
+            return Action(
+                settings,
+                planned,
+                status="ok: clear ahead, open fully",
+                prediction=Prediction(overflow=np.zeros(m.nt)),
+            )
+        plan = self.problem.solve(x0, mean, std, var_x0, self.u_prev)
+        self.last_plan = plan
+        late = self.deadline is not None and plan.solve_time > self.deadline
+        if plan.ok and not late:
+            settings, planned, applied = self._follow(plan, volumes)
+            status = "ok (retried)" if plan.retried else "ok"
+        else:
+            settings, planned, applied = self._fall_back(volumes)
+            if late:
+                status = (
+                    f"fallback: the solve took {plan.solve_time:.3f} s, over the deadline of "
+                    f"{self.deadline:g} s"
+                )
+            else:
+                status = f"fallback: solver status {plan.status}"
+        self._remember(volumes, applied, mean, std)
+        return Action(
+            settings=settings,
+            planned_flow=planned or None,
+            solve_time=plan.solve_time,
+            solved=True,
+            status=status,
+            prediction=self._prediction(plan) if plan.ok else None,
+            solver=SolverInfo(
+                plan.status,
+                plan.retried,
+                plan.objective if plan.ok else None,
+                plan.iterations if plan.ok else None,
+            ),
+        )
+
+    def _remember(
+        self, volumes: np.ndarray, applied: np.ndarray, mean: np.ndarray, std: np.ndarray
+    ) -> None:
+        """What the next step needs: this step's state, flows and first forecast row."""
+        self._last = (volumes, applied, mean[0].copy(), std[0].copy() ** 2)
+        self.u_prev = applied
+
+    def _open_fully(
+        self, volumes: np.ndarray
+    ) -> tuple[dict[str, float], dict[str, float], np.ndarray]:
+        """Every outlet open (the skip rule): settings, the model's planned flows, the flows."""
+        tanks = self.network.tanks
+        settings: dict[str, float] = {}
+        planned: dict[str, float] = {}
+        applied = np.zeros(self.model.nu)
+        for jj, i in enumerate(self.ctrl):
+            tk = tanks[i]
+            settings[tk.orifice.name] = 1.0
+            planned[tk.orifice.name] = self._limit_now(jj, volumes[i])
+            applied[jj] = tk.orifice.flow(1.0, volumes[i] / tk.area)
+        return settings, planned, applied
+
+    def _follow(
+        self, plan: Plan, volumes: np.ndarray
+    ) -> tuple[dict[str, float], dict[str, float], np.ndarray]:
+        """The plan's first flows as orifice settings at the present heads."""
+        tanks = self.network.tanks
+        settings: dict[str, float] = {}
+        planned: dict[str, float] = {}
+        applied = np.zeros(self.model.nu)
+        for jj, i in enumerate(self.ctrl):
+            tk = tanks[i]
+            depth = volumes[i] / tk.area
+            q = float(max(plan.u[0, jj], 0.0))
+            if q >= self._limit_now(jj, volumes[i]) * (1.0 - 1e-4):
+                # the plan asks for all the outlet can pass: open fully (the model's bound
+                # lies up to 5 % below the real orifice curve)
+                s = 1.0
+            else:
+                s = tk.orifice.setting_for_flow(q, depth)
+            settings[tk.orifice.name] = s
+            planned[tk.orifice.name] = q
+            applied[jj] = tk.orifice.flow(s, depth)
+        return settings, planned, applied
+
+    def _fall_back(
+        self, volumes: np.ndarray
+    ) -> tuple[dict[str, float], dict[str, float], np.ndarray]:
+        """The base-case settings (no usable plan) and the flows they pass."""
+        tanks = self.network.tanks
+        settings = dict(self.fallback)
+        applied = np.zeros(self.model.nu)
+        for jj, i in enumerate(self.ctrl):
+            tk = tanks[i]
+            applied[jj] = tk.orifice.flow(settings[tk.orifice.name], volumes[i] / tk.area)
+        return settings, {}, applied
+
+    def _prediction(self, plan: Plan) -> Prediction:
+        """The one-step-ahead prediction the chance constraints were set on."""
+        nt = self.model.nt
+        expected = plan.x[0, :nt].copy()
+        upper = (
+            plan.x[0, :nt] + self.problem.Q * plan.std[0]
+            if self.problem.chance
+            else plan.x[0, :nt].copy()
+        )
+        return Prediction(overflow=plan.qw[0].copy(), expected_volume=expected, upper_volume=upper)

@@ -1,0 +1,440 @@
+"""MPC (paper eqs. 43-46) and CC-MPC with slacks (eqs. 47-50) as one sparse QP, built once.
+
+Decision vector, stacked by step k = 0..N-1 (the predicted states are variables, so the
+constraint matrices keep a fixed banded sparsity pattern)::
+
+    z = [ x~[1..N] | u[0..N-1] | qw[0..N-1] | c~[0..N-1] | s~[0..N-1] ]   (c, s only for CC-MPC)
+
+Scaling: tank volumes and volume-like slacks are divided by dt ("m3/s for one step"), so the
+mass balance has unit coefficients and volumes, flows and slacks are all O(0.01..10).
+Only vectors change between solves: the equality right-hand side (initial state and expected
+inflows), the inequality right-hand side and slack bounds (the chance-constraint tightening),
+and the linear cost (the previous control, for the roughness term).
+
+Constraints per tank i and step k (V = volume after step k, P = V + dt qw = volume before the
+overflow is taken out, sigma from the exact stacked variance, Q = truncated-normal quantile):
+
+* passive (T1, T5): ``V >= sigma Q - s`` (10), ``P <= Vmax - sigma Q + c`` (11),
+  ``V <= Vmax`` (12), ``0 <= s <= sigma Q`` (13), ``qw, c >= 0`` (14)
+* controlled: ``V >= 0`` (25), ``P <= Vmax - sigma Q + c`` (26), ``V <= Vmax`` (27),
+  ``0 <= u <= umax`` (28), ``u <= f(E V[k] - sigma(V[k]) Q + s)`` (29),
+  ``0 <= s <= sigma(V[k]) Q`` (30), ``qw, c >= 0`` (31)
+
+Deterministic MPC drops c and s and the sigma terms: ``0 <= V <= Vmax``, ``u <= f(V[k])``.
+
+``f`` bounds the outflow by the volume. The default ``outflow_limit="linear"`` is the paper's
+line ``f(V) = beta V`` (19), and then ``beta s`` is exactly the paper's flow slack of (29)-(30).
+``"orifice"`` uses the piecewise-linear interpolation of the real orifice curve instead (a few
+lines ``u <= a_j + b_j (...)``, still a QP). The line passes only half the orifice's flow at a
+quarter of the depth; on its own it made the MPC hold a standing dry-weather volume in every
+tank (T3 a quarter full on oct2005). The controller
+(:class:`~solver.controllers.mpc.MPCController`) therefore opens an orifice fully whenever the
+plan asks for all the bound allows; with that rule the two bounds gave the same closed-loop KPIs
+within 0.6 % on three events (README, "Modelling choices"), and the line needs a quarter of the
+constraint rows, so it is the default. The slack s is a volume here for every
+tank; for a controlled tank it is weighted 10 beta per m3, i.e. 10 per m3/s of the paper's flow
+slack.
+
+Cost (eq. 43/47): roughness ``R sum (u[k] - u[k-1])^2``; river/creek flow ``2 sum qw``; WWTP
+``-1 sum beta_T1 V_T1[k+1]``; accumulated overflow volume ``sum_k W' V^w[k]`` with
+``V^w[k] = sum_{i<=k} dt qw[i]`` (so qw[i] is weighted ``W dt (N - i)``); slacks ``10`` per
+m3 of c and of the passive s, ``10`` per m3/s of the control-limit slack.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from solver.chance import truncated_quantile
+from solver.model import LinearModel, stacked
+from solver.qp.backends import Backend, make_backend
+from solver.qp.data import Plan, QPData
+from solver.qp.settings import MPCSettings
+
+
+@dataclass
+class _Rows:
+    """The inequality rows G z <= h as they are added, and how h changes per solve."""
+
+    rows: list[int]
+    cols: list[int]
+    vals: list[float]
+    h_const: list[float]
+    h_sigma: list[tuple[int, int, float]]  # (row, stacked sigma index, factor)
+    h_x0: list[tuple[int, int, float]]  # (row, tank, factor on x~0)
+
+    def add(self, entries: list[tuple[int, float]], const: float) -> int:
+        r = len(self.h_const)
+        for c_, v_ in entries:
+            self.rows.append(r)
+            self.cols.append(c_)
+            self.vals.append(v_)
+        self.h_const.append(const)
+        return r
+
+
+def _split(rows: list[tuple[int, int, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    a = np.array(rows, dtype=float).reshape(-1, 3)
+    return a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2]
+
+
+class MPCProblem:
+    """The QP of one controller, built once; ``solve`` updates vectors and re-solves.
+
+    ``backend`` replaces the solver ``settings.solver`` names (e.g. with other solver settings);
+    ``retry_backend`` likewise for the retry solve (``settings.retry``)."""
+
+    def __init__(
+        self,
+        model: LinearModel,
+        settings: MPCSettings | None = None,
+        *,
+        backend: Backend | None = None,
+        retry_backend: Backend | None = None,
+    ) -> None:
+        s = MPCSettings() if settings is None else settings
+        self.settings = s
+        self.model = model
+        self.N = s.horizon
+        self.chance = s.chance
+        self.gamma = s.gamma
+        self.Q = truncated_quantile(s.gamma, lower=s.lower_z) if s.chance else 0.0
+        self.solver_name = s.solver
+        self.eps = s.eps
+        self.outflow_limit = s.outflow_limit
+        self.outflow_tol = s.outflow_tol
+        self.overflow_cost = s.overflow_cost
+        self._layout()
+        self._equalities()
+        self._inequalities()
+        self._bounds()
+        self._cost()
+        self._variances()
+        self.backend = make_backend(s.solver, s.eps) if backend is None else backend
+        self.retry_settings = s.retry
+        self.retry_solver = None if self.retry_settings is None else self.retry_settings.solver
+        self._retry_backend = retry_backend
+        self._retry: MPCProblem | None = None  # built on first use
+
+    # ------------------------------------------------------------------ layout
+    def _idx(self, name: str, k: int, i: int, width: int) -> int:
+        """Position in z of element ``i`` of block ``name`` at step ``k``."""
+        return self.off[name][0] + k * width + i
+
+    def _layout(self) -> None:
+        """Sizes, state scaling, the offsets of the blocks of z and the tank limits."""
+        m, N = self.model, self.N
+        dt = m.dt
+        nt, nx, nu, nw = m.nt, m.nx, m.nu, m.nw
+        self.nt, self.nx, self.nu, self.nw = nt, nx, nu, nw
+        # Scaling of the state: tank volumes / dt; delay cells (flows) as they are.
+        d = np.ones(nx)
+        d[:nt] = 1.0 / dt
+        self.d = d
+        self.At = (d[:, None] * m.A) / d[None, :]
+        self.Bwt = d[:, None] * m.Bw
+        self._But = d[:, None] * m.Bu
+        self._Bot = d[:, None] * m.Bo
+
+        off = {}
+        n = 0
+        for name, size in (("x", N * nx), ("u", N * nu), ("qw", N * nt)) + (
+            (("c", N * nt), ("s", N * nt)) if self.chance else ()
+        ):
+            off[name] = (n, n + size)
+            n += size
+        self.off, self.nz = off, n
+
+        tanks = m.network.tanks
+        ctrl = [j for j, t in enumerate(tanks) if t.controlled]
+        self.ctrl_tanks = ctrl
+        self.vmax = np.array([t.max_volume for t in tanks]) / dt
+        self.umax = np.array([tanks[j].max_flow for j in ctrl])
+        self.beta_ctrl = np.array([tanks[j].beta for j in ctrl])
+        self.segments: list[tuple[tuple[float, float], ...]]
+        if self.outflow_limit == "linear":  # the paper's q_u <= beta V (19)
+            self.segments = [((0.0, float(b)),) for b in self.beta_ctrl]
+        else:  # piecewise-linear orifice curve (see Tank.outflow_segments)
+            self.segments = [tanks[j].outflow_segments(self.outflow_tol) for j in ctrl]
+
+    def _equalities(self) -> None:
+        """x~[k+1] - At x~[k] - But u[k] - Bot qw[k] = Bwt w[k] (+ At x~0 for k = 0)."""
+        N, nx, nu, nt, off = self.N, self.nx, self.nu, self.nt, self.off
+        Ix = sp.identity(nx, format="csr")
+        blocks_rows, blocks_cols, blocks_vals = [], [], []
+
+        def add(rows0: int, cols0: int, M: sp.spmatrix | np.ndarray) -> None:
+            M = sp.coo_matrix(M)
+            blocks_rows.append(M.row + rows0)
+            blocks_cols.append(M.col + cols0)
+            blocks_vals.append(M.data)
+
+        for k in range(N):
+            r = k * nx
+            add(r, off["x"][0] + k * nx, Ix)
+            if k > 0:
+                add(r, off["x"][0] + (k - 1) * nx, -self.At)
+            add(r, off["u"][0] + k * nu, -self._But)
+            add(r, off["qw"][0] + k * nt, -self._Bot)
+        self.Aeq = sp.csc_matrix(
+            (
+                np.concatenate(blocks_vals),
+                (np.concatenate(blocks_rows), np.concatenate(blocks_cols)),
+            ),
+            shape=(N * nx, self.nz),
+        )
+        self.Aeq.eliminate_zeros()
+
+    def _inequalities(self) -> None:
+        """G z <= h: the upper tank limits with their slacks and the outflow bounds.
+
+        The rows' kinds are recorded so that :meth:`data` fills h per solve."""
+        N, nx, nt, nu, dt = self.N, self.nx, self.nt, self.nu, self.model.dt
+        tanks, idx, vmax = self.model.network.tanks, self._idx, self.vmax
+        g = _Rows([], [], [], [], [], [])
+        for k in range(N):
+            for i, t in enumerate(tanks):
+                vi = idx("x", k, i, nx)
+                qi = idx("qw", k, i, nt)
+                if self.chance:
+                    ci = idx("c", k, i, nt)
+                    si = idx("s", k, i, nt)
+                    # (11)/(26): v~[k+1] + qw[k] - c~[k] <= vmax - sigma~ Q
+                    rr = g.add([(vi, 1.0), (qi, 1.0), (ci, -1.0)], vmax[i])
+                    g.h_sigma.append((rr, k * nt + i, -self.Q / dt))
+                    if not t.controlled:
+                        # (10): -v~[k+1] - s~[k] <= -sigma~ Q
+                        rr = g.add([(vi, -1.0), (si, -1.0)], 0.0)
+                        g.h_sigma.append((rr, k * nt + i, -self.Q / dt))
+            for jj, j in enumerate(self.ctrl_tanks):
+                ui = idx("u", k, jj, nu)
+                # (19)/(29) per line of the outflow bound: u <= a + b (E V[k] - sigma Q + s)
+                for a_l, b_l in self.segments[jj]:
+                    b_dt = b_l * dt
+                    entries = [(ui, 1.0)]
+                    if self.chance:
+                        entries.append((idx("s", k, j, nt), -b_dt))
+                    if k == 0:
+                        rr = g.add(entries, a_l)
+                        g.h_x0.append((rr, j, b_dt))
+                    else:
+                        entries.append((idx("x", k - 1, j, nx), -b_dt))
+                        rr = g.add(entries, a_l)
+                        if self.chance:  # - b sigma(V[k]) Q
+                            g.h_sigma.append((rr, (k - 1) * nt + j, -b_l * self.Q))
+        self.G = sp.csc_matrix((g.vals, (g.rows, g.cols)), shape=(len(g.h_const), self.nz))
+        self._h_const_arr = np.array(g.h_const)
+        self._hs_rows, self._hs_idx, self._hs_fac = _split(g.h_sigma)
+        self._hx_rows, self._hx_tank, self._hx_fac = _split(g.h_x0)
+
+    def _bounds(self) -> None:
+        """0 <= V <= Vmax, 0 <= u <= umax, qw, c, s >= 0; the bound on s is set per solve."""
+        N, nt, nx, nu, idx, off = self.N, self.nt, self.nx, self.nu, self._idx, self.off
+        lb = np.full(self.nz, -np.inf)
+        ub = np.full(self.nz, np.inf)
+        for k in range(N):
+            for i in range(nt):
+                lb[idx("x", k, i, nx)] = 0.0
+                ub[idx("x", k, i, nx)] = self.vmax[i]
+            for jj in range(nu):
+                lb[idx("u", k, jj, nu)] = 0.0
+                ub[idx("u", k, jj, nu)] = self.umax[jj]
+        a, b = off["qw"]
+        lb[a:b] = 0.0
+        if self.chance:
+            for name in ("c", "s"):
+                a, b = off[name]
+                lb[a:b] = 0.0
+            a, b = off["s"]
+            ub[a:b] = 0.0  # filled per solve from sigma
+            self._s_passive = np.array([not t.controlled for t in self.model.network.tanks])
+        self.lb0, self.ub0 = lb, ub
+
+    def _cost(self) -> None:
+        """P and the constant part q0 of q (eq. 43/47), and the cost scale the solvers see."""
+        m, N, nx, nu, nt, n = self.model, self.N, self.nx, self.nu, self.nt, self.nz
+        dt, d, idx, off = m.dt, self.d, self._idx, self.off
+        tanks = m.network.tanks
+        w = m.network.weights
+        R = w.roughness
+        q = np.zeros(n)
+        # roughness: R sum_k |u[k] - u[k-1]|^2 -> P on u, and -2 R u_prev on u[0]
+        Dm = sp.identity(N) - sp.eye(N, k=-1)
+        Pu = 2.0 * R * sp.kron(Dm.T @ Dm, sp.identity(nu))
+        P = sp.block_diag(
+            [sp.csc_matrix((N * nx, N * nx)), Pu, sp.csc_matrix((n - N * nx - N * nu,) * 2)],
+            format="csc",
+        )
+        self.P = sp.csc_matrix(P)
+        W = np.array([t.overflow_weight for t in tanks])
+        for k in range(N):
+            for i in range(nt):
+                steps_counted = (N - k) if self.overflow_cost == "accumulated" else N
+                q[idx("qw", k, i, nt)] = w.river_creek_flow + W[i] * dt * steps_counted
+            # WWTP flow after the step: wwtp_x @ x[k+1] (+ wwtp_u @ u for a controlled WWTP tank)
+            for col in np.flatnonzero(m.wwtp_x).tolist():
+                q[idx("x", k, col, nx)] += w.wwtp_flow * m.wwtp_x[col] / d[col]
+            for jj in np.flatnonzero(m.wwtp_u).tolist():
+                q[idx("u", k, jj, nu)] += w.wwtp_flow * m.wwtp_u[jj]
+        if self.chance:
+            a, b = off["c"]
+            q[a:b] = w.slack * dt
+            a, b = off["s"]
+            # s is a volume (m3) for every tank; for a controlled tank the paper's flow slack of
+            # (29) is beta * s, so weighing s by 10 beta keeps its cost of 10 per m3/s
+            s_w = np.array([w.slack * dt * (t.beta if t.controlled else 1.0) for t in tanks])
+            q[a:b] = np.tile(s_w, N)
+        # Weight scaling: the cost spans 1e-2 (roughness) to ~1e8 (early overflow); the solvers
+        # see it divided by ``cost_scale`` (objective values are reported unscaled). The default,
+        # 1/100 of the largest overflow weight, was the most accurate for PIQP among 1e0..1e4
+        # (bench/solvers.py); larger divisors push the WWTP and roughness terms below its
+        # tolerances in dry weather.
+        self.cost_scale = float(self.settings.cost_scale or W.max() / 100.0)
+        self.q0 = q
+        self._R = R
+        self._P_scaled = sp.csc_matrix(self.P / self.cost_scale)
+
+    def _variances(self) -> None:
+        """The stacked squared sensitivities of the tank volumes (for sigma, eq. 50)."""
+        N, nx, nt = self.N, self.nx, self.nt
+        pred = stacked(self.model, N)
+        tank_rows = np.concatenate([np.arange(k * nx, k * nx + nt) for k in range(N)])
+        self._Sx2 = pred.Sx2[tank_rows]
+        self._Sw2 = sp.csr_matrix(pred.Sw2[tank_rows])
+
+    # ------------------------------------------------------------------ data
+    def tank_std(self, var_x0: np.ndarray, var_w: np.ndarray) -> np.ndarray:
+        """sigma of V[k+1] for k = 0..N-1, stacked (N*nt,), m3 (exact, eq. 50)."""
+        var = self._Sx2 @ var_x0 + self._Sw2 @ var_w.reshape(-1)
+        return np.sqrt(np.maximum(var, 0.0))
+
+    def data(
+        self,
+        x0: np.ndarray,
+        w_mean: np.ndarray,
+        w_std: np.ndarray | None = None,
+        var_x0: np.ndarray | None = None,
+        u_prev: np.ndarray | None = None,
+    ) -> tuple[QPData, np.ndarray]:
+        """The QP for one state and forecast window; returns it and sigma of tank volumes."""
+        N, nx, nt = self.N, self.nx, self.nt
+        w_mean = np.asarray(w_mean, dtype=float)
+        if w_mean.shape != (N, self.nw):
+            raise ValueError(
+                f"forecast window must have shape ({N}, {self.nw}), got {w_mean.shape}"
+            )
+        xt0 = self.d * np.asarray(x0, dtype=float)
+        beq = w_mean @ self.Bwt.T
+        beq[0] += self.At @ xt0
+        beq = beq.reshape(-1)
+        h = self._h_const_arr.copy()
+        h[self._hx_rows] += self._hx_fac * xt0[self._hx_tank]  # beta dt * V0/dt
+        ub = self.ub0.copy()
+        if self.chance:
+            var_w = np.zeros_like(w_mean) if w_std is None else np.asarray(w_std, float) ** 2
+            vx0 = np.zeros(nx) if var_x0 is None else np.asarray(var_x0, dtype=float)
+            std = self.tank_std(vx0, var_w)
+            h[self._hs_rows] += self._hs_fac * std[self._hs_idx]
+            a, _ = self.off["s"]
+            sig = std.reshape(N, nt)
+            prev = np.vstack([np.zeros((1, nt)), sig[:-1]])  # sigma(V[k]); V[0] is measured
+            # (13): passive s <= sigma(V[k+1]) Q ; (30): controlled s <= sigma(V[k]) Q
+            bounds = np.where(self._s_passive[None, :], sig, prev) * self.Q / self.model.dt
+            ub[a : a + N * nt] = np.maximum(bounds.reshape(-1), 0.0)
+        else:
+            std = np.zeros(N * nt)
+        q = self.q0.copy()
+        const = 0.0
+        if u_prev is not None:
+            up = np.asarray(u_prev, dtype=float)
+            a, _ = self.off["u"]
+            q[a : a + self.nu] += -2.0 * self._R * up
+            const = float(self._R * up @ up)
+        return (
+            QPData(self.P, q, self.Aeq, beq, self.G, h, self.lb0, ub, const),
+            std.reshape(N, nt),
+        )
+
+    def scaled(self, qp: QPData) -> QPData:
+        """The same QP with the cost divided by ``cost_scale`` (what the solvers see)."""
+        f = 1.0 / self.cost_scale
+        return QPData(
+            self._P_scaled, qp.q * f, qp.Aeq, qp.beq, qp.G, qp.h, qp.lb, qp.ub, qp.const * f
+        )
+
+    # ------------------------------------------------------------------ solve
+    def solve(
+        self,
+        x0: np.ndarray,
+        w_mean: np.ndarray,
+        w_std: np.ndarray | None = None,
+        var_x0: np.ndarray | None = None,
+        u_prev: np.ndarray | None = None,
+    ) -> Plan:
+        """Solve for one state and forecast; a failed solve goes once to the retry solver."""
+        qp, std = self.data(x0, w_mean, w_std, var_x0, u_prev)
+        t0 = time.perf_counter()
+        sol = self.backend.solve(self.scaled(qp))
+        elapsed = time.perf_counter() - t0
+        plan = self._plan(qp, sol.z, std, sol.status, sol.ok, sol.iterations, elapsed)
+        if plan.ok:
+            return plan
+        retry = self.retry_problem()
+        if retry is None:
+            return plan
+        again = retry.solve(x0, w_mean, w_std, var_x0, u_prev)
+        again.status = f"{plan.status}; retried with {self.retry_solver}: {again.status}"
+        again.solve_time += plan.solve_time
+        again.iterations += plan.iterations
+        again.retried = True
+        return again
+
+    def retry_problem(self) -> MPCProblem | None:
+        """The problem of the retry solver (built on first use), or None without one."""
+        if self.retry_settings is None:
+            return None
+        if self._retry is None:
+            self._retry = MPCProblem(self.model, self.retry_settings, backend=self._retry_backend)
+        return self._retry
+
+    def _plan(
+        self,
+        qp: QPData,
+        z: np.ndarray | None,
+        std: np.ndarray,
+        status: str,
+        ok: bool,
+        iters: int,
+        elapsed: float,
+    ) -> Plan:
+        N, nx, nt, nu = self.N, self.nx, self.nt, self.nu
+        if z is None or not np.all(np.isfinite(z)):
+
+            def nan(shape: tuple[int, int]) -> np.ndarray:
+                return np.full(shape, np.nan)
+
+            return Plan(
+                status,
+                False,
+                math.nan,
+                elapsed,
+                iters,
+                nan((N, nu)),
+                nan((N, nt)),
+                nan((N, nx)),
+                std,
+            )
+        o = self.off
+        x = z[o["x"][0] : o["x"][1]].reshape(N, nx) / self.d
+        u = z[o["u"][0] : o["u"][1]].reshape(N, nu)
+        qw = z[o["qw"][0] : o["qw"][1]].reshape(N, nt)
+        c = s = None
+        if self.chance:
+            c = z[o["c"][0] : o["c"][1]].reshape(N, nt) * self.model.dt
+            s = z[o["s"][0] : o["s"][1]].reshape(N, nt) * self.model.dt
+        return Plan(status, ok, qp.objective(z), elapsed, iters, u, qw, x, std, c, s, z)

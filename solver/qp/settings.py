@@ -1,0 +1,85 @@
+"""The settings of an MPC / CC-MPC controller and its QP, declared once with their defaults."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from solver.chance import check_gamma
+
+SOLVERS = ("piqp", "clarabel", "osqp")
+OUTFLOW_LIMITS = ("linear", "orifice")
+OVERFLOW_COSTS = ("accumulated", "volume")
+#: the retry solve: unscaled cost and a tight tolerance (slower, but robust where the first fails)
+RETRY_EPS = 1e-9
+RETRY_COST_SCALE = 1.0
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Everything that configures :class:`solver.qp.problem.MPCProblem` and
+    :class:`solver.controllers.mpc.MPCController`. Values are checked and normalized on creation
+    (``horizon`` to int, the floats to float)."""
+
+    horizon: int = 24  # prediction steps N
+    chance: bool = False  # CC-MPC (chance constraints with slacks) instead of MPC
+    gamma: float = 0.9  # confidence of the chance constraints
+    lower_z: float = -math.inf  # lower truncation of the inflow noise (solver/chance.py)
+    solver: str = "piqp"  # one of SOLVERS
+    eps: float = 1e-7  # solver tolerance (each back end maps it to its own settings)
+    cost_scale: float | None = None  # cost divisor the solver sees; None = max weight / 100
+    outflow_limit: str = "linear"  # "linear" (beta V, eq. 19) or "orifice" (piecewise linear)
+    overflow_cost: str = "accumulated"  # "accumulated" (eq. 43) or "volume"
+    outflow_tol: float = 0.05  # relative gap of the piecewise-linear orifice bound
+    # a second solver for the rare states the first cannot finish (PIQP stalls at its iteration
+    # limit on some states with every tank full); None, or the same as ``solver``, disables it
+    retry_solver: str | None = "clarabel"
+    # skip the solve while no tank can pass this fill (MPCController.clear_ahead); 0 = never skip
+    skip_fill: float = 0.9
+    # a solve slower than this (s) counts as failed: its plan arrives too late to apply
+    deadline: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}")
+        check_gamma(self.gamma)
+        if self.outflow_limit not in OUTFLOW_LIMITS:
+            raise ValueError(
+                f"outflow_limit must be 'orifice' or 'linear', not {self.outflow_limit!r}"
+            )
+        if self.overflow_cost not in OVERFLOW_COSTS:
+            raise ValueError(
+                f"overflow_cost must be 'accumulated' or 'volume', not {self.overflow_cost!r}"
+            )
+        if self.retry_solver is not None and self.retry_solver not in SOLVERS:
+            raise ValueError(f"unknown retry solver {self.retry_solver!r}")
+        normal = {
+            "horizon": int(self.horizon),
+            "chance": bool(self.chance),
+            "gamma": float(self.gamma),
+            "outflow_tol": float(self.outflow_tol),
+            "skip_fill": float(self.skip_fill),
+            "deadline": None if self.deadline is None else float(self.deadline),
+        }
+        for name, value in normal.items():
+            object.__setattr__(self, name, value)
+
+    @property
+    def controller(self) -> str:
+        """The controller name these settings make: "ccmpc" or "mpc"."""
+        return "ccmpc" if self.chance else "mpc"
+
+    @property
+    def retry(self) -> MPCSettings | None:
+        """The settings of the retry solve, or None when there is none."""
+        if self.retry_solver is None or self.retry_solver == self.solver:
+            return None
+        return replace(
+            self,
+            solver=self.retry_solver,
+            eps=RETRY_EPS,
+            cost_scale=RETRY_COST_SCALE,
+            retry_solver=None,
+        )
