@@ -20,7 +20,6 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
-import inspect
 import sys
 import time
 from collections.abc import Callable
@@ -40,9 +39,9 @@ from _common import (
     work_directory,
 )
 
-from solver.controllers import make_controller
+from solver.controllers import controllers_where, make_controller
 from solver.inp import write_event_copy
-from solver.mpc import MPCProblem
+from solver.qp import MPCSettings
 from solver.simulation import closed_loop
 
 RUNS = ("static", "mpc", "ccmpc")
@@ -115,7 +114,7 @@ def run_controller(
     def counting_act(*args: Any, **kwargs: Any) -> Any:
         action = act(*args, **kwargs)
         fallbacks[0] += action.status.startswith("fallback")
-        retried[0] += bool(action.info.get("retried", False))
+        retried[0] += action.solver is not None and action.solver.retried
         return action
 
     ctl.act = counting_act  # type: ignore[method-assign]
@@ -204,7 +203,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
 def aims(bare: list[float], stats: dict[str, Stats], horizon: int) -> list[str]:
     """The issue's aims: a CC-MPC run within 5x of bare SWMM, a solve median <= 1 ms at N=24."""
     lines = []
-    for name in ("mpc", "ccmpc"):
+    for name in controllers_where(optimizer=True):
         s = stats.get(name)
         if s is None or not s.wall:
             continue
@@ -239,9 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     options: dict[str, Any] = {}
     if args.outflow_limit:
         options["outflow_limit"] = args.outflow_limit
-    limit = args.outflow_limit or str(
-        inspect.signature(MPCProblem.__init__).parameters["outflow_limit"].default
-    )
+    limit = args.outflow_limit or MPCSettings().outflow_limit
     with work_directory(args.workdir) as wd:
         data = event_data(args.event, wd)  # the perfect forecast (one SWMM run, cached)
         net = data.network

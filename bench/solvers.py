@@ -9,7 +9,7 @@
 2. Sample: a seeded subset of the recorded states per horizon, all wet ones first (see
    :func:`wet_states`), topped up with dry ones.
 3. Solve each sampled state, in time order, with every solver configuration and with the tight
-   reference ``MPCProblem(solver="clarabel", cost_scale=1.0, eps=1e-10)``; for N = 24 also with
+   reference (``MPCSettings(solver="clarabel", cost_scale=1.0, eps=1e-10)``); for N = 24 also with
    the CVXPY formulation (:func:`solver.reference.solve_reference`) on a smaller subset.
 
 Prints Markdown tables (``--out FILE`` writes them too). Run from the repository root::
@@ -21,7 +21,6 @@ Prints Markdown tables (``--out FILE`` writes them too). Run from the repository
 from __future__ import annotations
 
 import argparse
-import inspect
 import math
 import sys
 import time
@@ -30,7 +29,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-from unittest import mock
 
 import numpy as np
 from _common import (
@@ -45,8 +43,9 @@ from _common import (
     work_directory,
 )
 
+from solver.controllers import CONTROLLERS, MPCController, controllers_where
 from solver.inp import write_event_copy
-from solver.mpc import MPCController, MPCProblem, Plan
+from solver.qp import Backend, MPCProblem, MPCSettings, OsqpBackend, Plan
 from solver.reference import solve_reference
 from solver.simulation import closed_loop
 
@@ -54,88 +53,72 @@ TOL = 1e-4  # the relative objective error a solver must stay below
 OSQP_MAX_ITER = 4000
 WET_INFLOW_FACTOR = 1.5  # inflow above 1.5x the dry-weather daily peak
 WET_TANK_FILL = 0.10  # tank more than 10 % of its volume above its dry-weather fill
-CONTROLLERS = ("mpc", "ccmpc")
+OPTIMIZERS = controllers_where(optimizer=True)  # the controllers with a QP: mpc, ccmpc
 DEFAULT_STATES = "300,150,75"  # per controller, for N = 24, 48, 96
 DEFAULT_OSQP_STATES = "60,30,15"  # OSQP hits its iteration cap: few states show it
 DEFAULT_CVXPY_STATES = 20  # per controller; CVXPY rebuilds the problem (seconds per call)
 GAMMA = 0.9  # RunParams default
-#: MPCProblem options shared by the recording controller, every configuration, the reference and
+#: MPCSettings fields shared by the recording controller, every configuration, the reference and
 #: the CVXPY formulation (set from the command line; empty = the project's defaults)
 OPTIONS: dict[str, Any] = {}
 
 
+def settings(controller: str, **fields: Any) -> MPCSettings:
+    """The benchmark's settings for ``controller`` (mpc or ccmpc) with ``fields`` changed."""
+    chance = CONTROLLERS[controller].chance_constrained
+    return MPCSettings(chance=chance, **{**OPTIONS, **fields})
+
+
 # ------------------------------------------------------------------------------ configurations
-class CappedOSQP(MPCProblem):
-    """MPCProblem with OSQP, its iteration limit lowered so the benchmark stays bounded.
+OSQP_DEFAULT_ITER = OsqpBackend().max_iter
 
-    The limit is set by intercepting the one ``OSQP.setup`` call of the first solve; everything
-    else is :meth:`MPCProblem._solve_osqp` as it is.
-    """
 
-    def __init__(self, *args: Any, max_iter: int = OSQP_MAX_ITER, **kwargs: Any) -> None:
-        self.max_iter = int(max_iter)
-        super().__init__(*args, **kwargs)
+def capped_osqp(max_iter: int) -> Callable[[MPCSettings], Backend]:
+    """OSQP with the project's settings, its iteration limit lowered to keep the run bounded."""
 
-    def _solve_osqp(self, qp: Any) -> tuple[np.ndarray | None, str, bool, int]:
-        if self._solver is not None:
-            return super()._solve_osqp(qp)
-        import osqp
+    def make(s: MPCSettings) -> Backend:
+        return OsqpBackend(eps_abs=s.eps, eps_rel=s.eps, max_iter=min(OSQP_DEFAULT_ITER, max_iter))
 
-        setup = osqp.OSQP.setup
-        cap = self.max_iter
-
-        def capped(solver: Any, *args: Any, **settings: Any) -> Any:
-            settings["max_iter"] = min(int(settings.get("max_iter", cap)), cap)
-            return setup(solver, *args, **settings)
-
-        with mock.patch.object(osqp.OSQP, "setup", capped):
-            return super()._solve_osqp(qp)
+    return make
 
 
 @dataclass(frozen=True)
 class Config:
     key: str
-    make: Callable[..., MPCProblem]  # (model, N, chance=..., gamma=...) -> MPCProblem
-    options: dict[str, Any]
+    fields: dict[str, Any]  # MPCSettings fields that differ from the benchmark's
+    backend: Callable[[MPCSettings], Backend] | None = None  # None: the solver's defaults
     limited: bool = False  # run on the smaller --osqp-states subset only
 
-    def build(self, model: Any, horizon: int, chance: bool) -> MPCProblem:
-        return self.make(model, horizon, chance=chance, gamma=GAMMA, **OPTIONS, **self.options)
+    def build(self, model: Any, horizon: int, controller: str) -> MPCProblem:
+        s = settings(controller, horizon=horizon, gamma=GAMMA, **self.fields)
+        return MPCProblem(model, s, backend=None if self.backend is None else self.backend(s))
 
     @staticmethod
-    def label(p: MPCProblem, max_iter: int | None = None) -> str:
-        text = f"{p.solver_name} eps={p.eps:g} scale={p.cost_scale:g}"
-        text += f" iter<={max_iter}" if max_iter else ""
-        retry = getattr(p, "retry_solver", None)
-        return text + (f" +{retry} retry" if retry else "")
+    def label(p: MPCProblem) -> str:
+        s = p.settings
+        text = f"{s.solver} eps={s.eps:g} scale={p.cost_scale:g}"
+        if isinstance(p.backend, OsqpBackend) and p.backend.max_iter < OSQP_DEFAULT_ITER:
+            text += f" iter<={p.backend.max_iter}"
+        return text + (f" +{p.retry_solver} retry" if p.retry_solver else "")
 
 
-#: MPCProblem's retry (a second solver when the first fails), where it has one
-HAS_RETRY = "retry_solver" in inspect.signature(MPCProblem.__init__).parameters
-NO_RETRY: dict[str, Any] = {"retry_solver": None} if HAS_RETRY else {}
+NO_RETRY: dict[str, Any] = {"retry_solver": None}
 
 
 def configs(osqp_max_iter: int) -> list[Config]:
-    """The project default (with its retry, if any), each solver on its own, OSQP capped."""
-    capped = lambda *a, **k: CappedOSQP(*a, max_iter=osqp_max_iter, **k)  # noqa: E731
-    out = [Config("piqp", MPCProblem, dict(solver="piqp"))]
-    if HAS_RETRY:
-        out.append(Config("piqp-alone", MPCProblem, dict(solver="piqp", **NO_RETRY)))
-    return out + [
-        Config("clarabel", MPCProblem, dict(solver="clarabel", **NO_RETRY)),
-        Config(
-            "clarabel-tight",
-            MPCProblem,
-            dict(solver="clarabel", cost_scale=1.0, eps=1e-9, **NO_RETRY),
-        ),
-        Config("osqp", capped, dict(solver="osqp", **NO_RETRY), limited=True),
-        Config("osqp-1e-3", capped, dict(solver="osqp", eps=1e-3, **NO_RETRY), limited=True),
+    """The project default (with its retry), each solver on its own, OSQP capped."""
+    capped = capped_osqp(osqp_max_iter)
+    return [
+        Config("piqp", dict(solver="piqp")),
+        Config("piqp-alone", dict(solver="piqp", **NO_RETRY)),
+        Config("clarabel", dict(solver="clarabel", **NO_RETRY)),
+        Config("clarabel-tight", dict(solver="clarabel", cost_scale=1.0, eps=1e-9, **NO_RETRY)),
+        Config("osqp", dict(solver="osqp", **NO_RETRY), capped, limited=True),
+        Config("osqp-1e-3", dict(solver="osqp", eps=1e-3, **NO_RETRY), capped, limited=True),
     ]
 
 
-REFERENCE = Config(
-    "reference", MPCProblem, dict(solver="clarabel", cost_scale=1.0, eps=1e-10, **NO_RETRY)
-)
+REFERENCE = Config("reference", dict(solver="clarabel", cost_scale=1.0, eps=1e-10, **NO_RETRY))
 
 
 # ------------------------------------------------------------------------------ recording
@@ -197,15 +180,13 @@ class RecordingController(MPCController):
 
 def record(data: EventData, controller: str, workdir: Path, every_step: bool) -> Recording:
     net = data.network
-    options: dict[str, Any] = {}
-    skip = "no skip rule in MPCController"
-    if "skip_fill" in inspect.signature(MPCController.__init__).parameters:
-        if every_step:
-            options["skip_fill"] = 0.0
-            skip = "skip rule off (skip_fill=0): every step solved"
-        else:
-            skip = "controller default (skip rule on)"
-    ctl = RecordingController(net, chance=(controller == "ccmpc"), **OPTIONS, **options)
+    if every_step:
+        s = settings(controller, skip_fill=0.0)
+        skip = "skip rule off (skip_fill=0): every step solved"
+    else:
+        s = settings(controller)
+        skip = "controller default (skip rule on)"
+    ctl = RecordingController(net, s)
     inp = write_event_copy(
         net.inp_path, workdir / f"{data.event}-record-{controller}.inp", net.event(data.event)
     )
@@ -304,24 +285,17 @@ def bench_horizon(
     wet: np.ndarray,
     horizon: int,
     cfgs: list[Config],
-    osqp_max_iter: int,
     limited: np.ndarray,
 ) -> list[Row]:
     """Every configuration on ``picks`` (the ``limited`` ones on the subset ``limited``)."""
     from solver.model import build_model
 
     model = build_model(data.network)
-    chance = rec.controller == "ccmpc"
     fc = data.forecasts[rec.controller]
-    ref_p = REFERENCE.build(model, horizon, chance)
-    problems = [c.build(model, horizon, chance) for c in cfgs]
+    ref_p = REFERENCE.build(model, horizon, rec.controller)
+    problems = [c.build(model, horizon, rec.controller) for c in cfgs]
     rows = [
-        Row(
-            horizon,
-            rec.controller,
-            Config.label(p, osqp_max_iter if isinstance(p, CappedOSQP) else None),
-            c.key,
-        )
+        Row(horizon, rec.controller, Config.label(p), c.key)
         for c, p in zip(cfgs, problems, strict=True)
     ]
     ref_row = Row(horizon, rec.controller, "reference: " + Config.label(ref_p), "reference")
@@ -344,7 +318,7 @@ def bench_horizon(
             row.wall.append(wall)
             row.iters.append(plan.iterations)
             row.objective[int(i)] = plan.objective
-            row.retried += int(getattr(plan, "retried", False))
+            row.retried += int(plan.retried)
             if not plan.ok:
                 row.failures += 1
                 row.statuses[plan.status] = row.statuses.get(plan.status, 0) + 1
@@ -372,9 +346,9 @@ def bench_cvxpy(
     from solver.model import build_model
 
     model = build_model(data.network)
-    chance = rec.controller == "ccmpc"
+    chance = CONTROLLERS[rec.controller].chance_constrained
     fc = data.forecasts[rec.controller]
-    limit = MPCProblem(model, 24, chance=chance, **OPTIONS).outflow_limit  # the same bound
+    limit = settings(rec.controller).outflow_limit  # the same bound
     out = [CvxpyRow(rec.controller, row.label) for row in rows]
     times: list[float] = []
     statuses: list[str] = []
@@ -487,15 +461,14 @@ def verdicts(rows: list[Row]) -> list[str]:
 
 def outflow_limit() -> str:
     """The outflow bound the benchmarked problems use."""
-    default = inspect.signature(MPCProblem.__init__).parameters["outflow_limit"].default
-    return str(OPTIONS.get("outflow_limit", default))
+    return MPCSettings(**OPTIONS).outflow_limit
 
 
 def qp_size(data: EventData, controller: str, horizon: int) -> list[str]:
     """Variables, equalities, inequalities (rows of G), finite bounds and nonzeros of the QP."""
     from solver.model import build_model
 
-    p = MPCProblem(build_model(data.network), horizon, chance=(controller == "ccmpc"), **OPTIONS)
+    p = MPCProblem(build_model(data.network), settings(controller, horizon=horizon))
     bounds = int(np.isfinite(p.lb0).sum() + np.isfinite(p.ub0).sum())
     nnz = p.P.nnz + p.Aeq.nnz + p.G.nnz
     return [
@@ -548,7 +521,7 @@ def main(argv: list[str] | None = None) -> int:
         default=DEFAULT_CVXPY_STATES,
         help="states per controller for the CVXPY reference at N=24",
     )
-    ap.add_argument("--controllers", default=",".join(CONTROLLERS))
+    ap.add_argument("--controllers", default=",".join(OPTIMIZERS))
     ap.add_argument("--osqp-max-iter", type=int, default=OSQP_MAX_ITER)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
@@ -606,7 +579,7 @@ def main(argv: list[str] | None = None) -> int:
                 picks = sample(wet, count, rng)
                 limited = np.sort(rng.choice(picks, min(n_osqp, picks.size), replace=False))
                 t0 = time.perf_counter()
-                hrows = bench_horizon(data, rec, picks, wet, n, cfgs, args.osqp_max_iter, limited)
+                hrows = bench_horizon(data, rec, picks, wet, n, cfgs, limited)
                 rows += hrows
                 size_rows.append(qp_size(data, ctrl, n))
                 per_n.append(f"N={n}: {picks.size} ({int(wet[picks].sum())} wet)")
