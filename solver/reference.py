@@ -1,7 +1,7 @@
 """A plain CVXPY formulation of the same MPC / CC-MPC problem, written tank by tank from the
 paper's equations and the network description (not from the fast path's matrices).
 
-It is the reference the fast path (:mod:`solver.mpc`) is tested and benchmarked against: slow
+It is the reference the fast path (:mod:`solver.qp`) is tested and benchmarked against: slow
 (the problem is rebuilt for every call) but easy to read against eqs. (2)-(50). It is solved
 with PIQP (interior point) at tight tolerances. Clarabel through CVXPY was tried first and
 reported "optimal" for dry-weather states at plans whose objective was 5-25 % above a point

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from solver.controllers import MPCController
 from solver.forecast import ForecastWindow
-from solver.mpc import MPCController
-from solver.plan import make_plan, state_vector, volumes_from_depths
+from solver.plan import make_plan, previous_flows, state_vector, volumes_from_depths
+from solver.qp import MPCSettings
 
 
 def _window(level: float, n: int = 24, std: float = 0.0) -> ForecastWindow:
@@ -32,7 +33,7 @@ def test_storm_plan_warns_of_cso_and_matches_the_closed_loop_controller(network)
     assert any("CSO expected" in w for w in plan.warnings)
     # the CC-MPC tightens by the forecast uncertainty: the deviation grows along the horizon
     assert (np.diff(plan.volume_std[:, 1]) >= -1e-9).all() and plan.volume_std[-1, 1] > 0
-    ref = MPCController(network, chance=True, horizon=24, gamma=0.9, skip_fill=0.0)
+    ref = MPCController(network, MPCSettings(chance=True, horizon=24, gamma=0.9, skip_fill=0.0))
     action = ref.act(state_vector(network, vols), 0.0, window)
     for name, s in action.settings.items():
         assert plan.settings[name] == pytest.approx(s, abs=1e-6)
@@ -72,3 +73,18 @@ def test_missing_tank_and_short_window_are_rejected(network) -> None:
         make_plan(network, full, _window(0.1, n=10))
     with pytest.raises(ValueError, match="previous_settings"):
         make_plan(network, full, _window(0.1), previous_settings={"V9": 0.5})
+
+
+def test_previous_settings_are_the_previous_control_of_the_solve(network) -> None:
+    """The plan with previous settings is the controller's solve with those flows as u_prev."""
+    vols = {t.name: 0.5 * t.max_volume for t in network.tanks}
+    window = _window(0.8, std=0.1)
+    previous = {"V2": 0.3, "V3": 0.6, "V4": 0.2, "V6": 0.9}
+    plan = make_plan(network, vols, window, controller="mpc", previous_settings=previous)
+    x = state_vector(network, vols)
+    ref = MPCController(network, MPCSettings(skip_fill=0.0))
+    ref.reset(u_prev=previous_flows(network, x, previous))
+    action = ref.act(x, 0.0, window)
+    assert plan.settings == pytest.approx(action.settings, abs=1e-9)
+    assert plan.objective == pytest.approx(ref.last_plan.objective, rel=1e-12)
+    assert previous_flows(network, x, None) is None
