@@ -1,4 +1,4 @@
-"""Closed-loop simulation against SWMM: event copies, forecast, KPIs, mass balance, isolation.
+"""Closed-loop simulation against SWMM: event copies, forecast, KPIs, mass balance, traces.
 
 The oct2005 event takes about 0.4 s per SWMM run; results are shared through module fixtures and
 the perfect-forecast cache lives in the session work directory (tests/conftest.py).
@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -19,15 +18,12 @@ from solver.forecast import ForecastWindow, InflowForecast, synthetic
 from solver.inp import read_sections, write_event_copy
 from solver.kpi import read_report
 from solver.network import Network
-from solver.simulation import (
-    RunParams,
-    SimulationError,
-    SimulationResult,
-    closed_loop,
-    perfect_forecast,
-    run,
-    run_isolated,
-)
+from solver.params import RunParams
+from solver.perfect import perfect_forecast
+from solver.simulation import SimulationResult, closed_loop, run
+from solver.sweep import run_members
+from solver.swmm import SimulationError
+from solver.traces import PREDICTING, TraceNames
 
 EVENT = "oct2005"
 STEPS = 1151  # 10/19/2005 00:00 .. 10/22/2005 23:55 in 300 s steps
@@ -140,6 +136,46 @@ def test_traces_and_timings(network: Network, loops, actual: InflowForecast) -> 
     again = SimulationResult.from_dict(json.loads(json.dumps(res.to_dict(traces=True))))
     assert again.kpis == res.kpis
     np.testing.assert_array_equal(again.traces["planned_V2"], tr["planned_V2"])
+
+
+def test_the_trace_catalogue_lists_exactly_the_names_of_a_run(network: Network, loops) -> None:
+    names = TraceNames(network)
+    for res, _ in loops.values():
+        assert list(res.traces) == names.all(predictions=False)
+        always = [fam for fam in names.catalogue() if fam["controllers"] is None]
+        assert {n for fam in always for n in fam["names"]} == set(res.traces)
+
+
+class _Predicting:
+    """A made-up 'mpc': fixed settings and a one-step-ahead prediction in its info."""
+
+    name = "mpc"
+    horizon = 2
+
+    def __init__(self, network: Network) -> None:
+        self.n = len(network.tanks)
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, volumes: np.ndarray, t: float, forecast: ForecastWindow) -> Action:
+        info = {"expected_V": volumes + 1.0, "upper_V": volumes + 2.0, "overflow": np.zeros(self.n)}
+        return Action({}, info=info)
+
+
+def test_predicting_controllers_add_the_prediction_traces(
+    network: Network, actual: InflowForecast, tmp_path: Path
+) -> None:
+    assert "mpc" in PREDICTING
+    inp = write_event_copy(network.inp_path, tmp_path / "pred.inp", network.event(EVENT))
+    res = closed_loop(network, _Predicting(network), inp, actual, actual=actual)
+    names = TraceNames(network)
+    assert list(res.traces) == names.all(predictions=True)
+    assert {n for fam in names.catalogue() for n in fam["names"]} == set(res.traces)
+    np.testing.assert_array_equal(res.traces["pred_V_T3"], res.traces["V_T3"] + 1.0)
+    np.testing.assert_array_equal(res.traces[names.pred_upper("T1")], res.traces["V_T1"] + 2.0)
+    assert (res.traces["pred_cso_T6"] == 0.0).all()
+    assert (res.traces["setting_V2"] == 1.0).all()  # no settings given: fully open
 
 
 class _Probe:
@@ -363,37 +399,7 @@ def test_perfect_forecast_cache(network: Network, sim_workdir: Path, actual) -> 
 
 
 # --------------------------------------------------------------------------------------------
-# Parameters, failures, isolation
-
-
-@pytest.mark.parametrize(
-    ("field", "value", "match"),
-    [
-        ("event", "jan1999", "event.*oct2005"),
-        ("controller", "pid", "controller.*ccmpc"),
-        ("gamma", 0.0, "gamma"),
-        ("gamma", 1.5, "gamma"),
-        ("gamma", math.nan, "gamma"),
-        ("bound", -0.1, "bound"),
-        ("scale", -1.0, "scale"),
-        ("offset", math.inf, "offset"),
-        ("horizon", 0, "horizon"),
-        ("horizon", 2.5, "horizon"),
-        ("seed", 1.5, "seed"),
-    ],
-)
-def test_run_params_validate(network: Network, field: str, value, match: str) -> None:
-    params = RunParams(**{field: value})
-    with pytest.raises(ValueError, match=match):
-        params.validate(network)
-
-
-def test_run_params_defaults_are_valid(network: Network) -> None:
-    params = RunParams()
-    params.validate(network)
-    assert RunParams.from_dict(params.to_dict()) == params
-    assert params.to_dict()["controller"] == "ccmpc" and params.to_dict()["gamma"] == 0.9
-    RunParams(gamma=1.0, bound=0.0, scale=0.0, offset=-0.1, horizon=1, seed=3).validate(network)
+# Failures, worker processes
 
 
 def test_swmm_errors_carry_swmms_message(network: Network, tmp_path: Path) -> None:
@@ -417,20 +423,17 @@ def test_run_leaves_no_files(sim_workdir: Path, runs: _Runs) -> None:
     assert static.params == RunParams(controller="static").to_dict()
 
 
-def test_run_isolated_matches_run(sim_workdir: Path, runs: _Runs) -> None:
-    calls: list[tuple[float, float]] = []
+def test_a_worker_process_gives_the_same_result(sim_workdir: Path, runs: _Runs) -> None:
+    """A run in a spawned worker process (what sweeps use) equals the same run in this one."""
     params = RunParams(event=EVENT, controller="static")
-    res = run_isolated(params, sim_workdir, progress=lambda d, t: calls.append((d, t)))
-    assert res.kpis.to_dict() == runs["static"].kpis.to_dict()
-    np.testing.assert_array_equal(res.traces["V_T3"], runs["static"].traces["V_T3"])
-    assert res.params == params.to_dict()
-    assert len(calls) >= 10 and calls[-1][0] == calls[-1][1] > 0
-    assert all(a[0] <= b[0] for a, b in zip(calls, calls[1:], strict=False))
-
-
-def test_run_isolated_reraises_child_errors(sim_workdir: Path) -> None:
-    with pytest.raises(ValueError, match="event: unknown event 'nope'"):
-        run_isolated(RunParams(event="nope", controller="static"), sim_workdir)
+    (member,) = run_members([params], sim_workdir, workers=1)
+    assert member.result is not None, member.error
+    here = runs["static"]
+    assert member.result.kpis.to_dict() == here.kpis.to_dict()
+    assert list(member.result.traces) == list(here.traces)
+    for name, values in here.traces.items():
+        np.testing.assert_array_equal(member.result.traces[name], values, err_msg=name)
+    assert member.result.params == params.to_dict()
 
 
 @pytest.mark.slow

@@ -1,0 +1,191 @@
+"""The parameters of one closed-loop experiment: their defaults, their bounds, their validation.
+
+:class:`RunParams` is the one owner of the run parameters. Each bounded number carries its bounds
+as pydantic ``Field`` metadata on its type (:data:`Gamma`, :data:`Bound`, ...), with the words
+of its message beside them (:class:`Must`), so a pydantic model can reuse the very same types
+(``gamma: Gamma = 0.9``) and show the bounds in its schema.
+:meth:`RunParams.validate` checks the names against the network and the registries, then every
+bounded field with a strict pydantic ``TypeAdapter`` (no coercion: ``2.0`` is no horizon), and
+raises :class:`ParamError` naming the first field in error. Its message starts with the field's
+name (``"gamma must be in (0, 1], got 2.0"``), as the callers that map it to an option expect.
+
+:func:`forecast_for` is the forecast a run's controller steers by, given its parameters.
+"""
+
+from __future__ import annotations
+
+import functools
+import typing
+from dataclasses import asdict, dataclass, fields
+from typing import Annotated, Any
+
+import numpy as np
+from pydantic import Field, TypeAdapter, ValidationError
+
+from solver.controllers import CONTROLLERS
+from solver.forecast import InflowForecast, synthetic
+from solver.network import Network
+
+#: The MPC outflow bounds: the piecewise-linear orifice curve, or the paper's beta V (eq. 19).
+OUTFLOW_LIMITS = ("linear", "orifice")
+
+
+@dataclass(frozen=True)
+class Must:
+    """The words of a field's validation message: ``"<field> must be <text>, got <value>"``.
+
+    Kept beside the bounds it states (tests/solver/test_params.py checks that it names them).
+    """
+
+    text: str
+
+
+Gamma = Annotated[
+    float,
+    Field(gt=0.0, le=1.0, description="confidence level of the chance constraints"),
+    Must("in (0, 1]"),
+]
+Bound = Annotated[
+    float,
+    Field(ge=0.0, le=10.0, description="uncertainty bound p: sigma = p * actual / 3"),
+    Must("a finite number >= 0 and <= 10"),
+]
+Scale = Annotated[
+    float,
+    Field(ge=0.0, le=10.0, description="scaled bias a: E = a * actual"),
+    Must("a finite number >= 0 and <= 10"),
+]
+Offset = Annotated[
+    float,
+    Field(ge=-10.0, le=10.0, description="offset bias b (m3/s): E = actual + b"),
+    Must("a finite number >= -10 and <= 10"),
+]
+Horizon = Annotated[
+    int,
+    Field(ge=1, le=288, description="MPC prediction horizon, steps"),
+    Must("an integer >= 1 and <= 288"),
+]
+Seed = Annotated[
+    int | None,
+    Field(ge=0, description="draw the forecast expectation from the truncated normal"),
+    Must("an integer >= 0 or None"),
+]
+
+
+class ParamError(ValueError):
+    """A run parameter that cannot be run; ``field`` names it, the message starts with it."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+        self.message = message
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """One closed-loop experiment (defaults: the paper's baseline CC-MPC on oct2005).
+
+    Construction checks nothing (sweeps build members before validating them);
+    :meth:`validate` does.
+    """
+
+    event: str = "oct2005"
+    controller: str = "ccmpc"  # one of solver.controllers.CONTROLLERS
+    gamma: Gamma = 0.9
+    bound: Bound = 0.5
+    scale: Scale = 1.0
+    offset: Offset = 0.0
+    horizon: Horizon = 24
+    seed: Seed = None  # CC-MPC (and MPC): draw the expectation from the truncated normal
+    network: str = "astlingen"
+    # MPC outflow bound: "orifice" (piecewise-linear orifice curve) or "linear" (the paper's
+    # beta V, eq. 19); see solver/mpc.py
+    outflow_limit: str = "linear"
+
+    def validate(self, network: Network) -> None:
+        """Raise :class:`ParamError` naming the first field whose value cannot be run on
+        ``network`` (fields in their order)."""
+        if self.event not in network.events:
+            known = ", ".join(sorted(network.events))
+            raise ParamError("event", f"event: unknown event {self.event!r}; known: {known}")
+        self.check()
+
+    def check(self) -> None:
+        """The network-free part of :meth:`validate`: the controller, the bounds, the outflow
+        limit."""
+        if self.controller not in CONTROLLERS:
+            raise ParamError(
+                "controller",
+                f"controller: unknown controller {self.controller!r}; known: "
+                + ", ".join(CONTROLLERS),
+            )
+        for name, rule in rules().items():
+            value = getattr(self, name)
+            try:
+                rule.adapter.validate_python(value, strict=True)
+            except ValidationError:
+                msg = f"{name} must be {rule.requirement}, got {value!r}"
+                raise ParamError(name, msg) from None
+        if self.outflow_limit not in OUTFLOW_LIMITS:
+            raise ParamError(
+                "outflow_limit",
+                f"outflow_limit must be one of {', '.join(OUTFLOW_LIMITS)}, "
+                f"got {self.outflow_limit!r}",
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunParams:
+        """The known fields of ``d`` (others, e.g. a stored ``forecast_id``, are ignored)."""
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
+
+
+@dataclass(frozen=True)
+class Rule:
+    """How one bounded field is checked (strictly: no coercion), and its :class:`Must` words."""
+
+    adapter: TypeAdapter[Any]
+    requirement: str
+
+
+@functools.cache
+def rules() -> dict[str, Rule]:
+    """One :class:`Rule` per bounded (``Annotated``) field of :class:`RunParams`, in order."""
+    hints = typing.get_type_hints(RunParams, include_extras=True)
+    out: dict[str, Rule] = {}
+    for f in fields(RunParams):
+        hint = hints[f.name]
+        if typing.get_origin(hint) is Annotated:
+            must = next(m for m in hint.__metadata__ if isinstance(m, Must))
+            out[f.name] = Rule(TypeAdapter(hint), must.text)
+    return out
+
+
+def forecast_for(
+    params: RunParams, actual: InflowForecast, given: InflowForecast | None = None
+) -> InflowForecast | None:
+    """The forecast the controller of ``params`` steers by; ``actual`` is the perfect forecast.
+
+    ``given`` (an uploaded forecast) replaces the synthetic one of the MPC controllers; scale,
+    offset, bound and seed then do not apply. Rule-based controllers get none. MPC with a seed
+    takes the same seeded draw of the expectation as CC-MPC, without the deviation.
+    """
+    if params.controller not in ("mpc", "ccmpc"):
+        return None
+    if given is not None:
+        return given
+    if params.controller == "ccmpc":
+        return synthetic(
+            actual, scale=params.scale, offset=params.offset, bound=params.bound, seed=params.seed
+        )
+    if params.seed is None:
+        return synthetic(actual, scale=params.scale, offset=params.offset, bound=0.0)
+    drawn = synthetic(
+        actual, scale=params.scale, offset=params.offset, bound=params.bound, seed=params.seed
+    )
+    return InflowForecast(
+        drawn.names, drawn.mean, np.zeros_like(drawn.std), drawn.dt, drawn.t0, drawn.meta
+    )
