@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cached_property
 from importlib import resources
@@ -389,6 +388,3 @@ def load_network(name_or_path: str = "astlingen", inp_path: str | Path | None = 
     except (KeyError, IndexError, InpError) as exc:
         raise NetworkError(f"{name_or_path}: incomplete description or model ({exc})") from exc
 
-
-def names(items: Iterable) -> list[str]:
-    return [i.name for i in items]
