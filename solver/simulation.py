@@ -32,15 +32,10 @@ from solver import swmm
 from solver.controllers import Action, Controller, make_controller
 from solver.forecast import ForecastWindow, InflowForecast
 from solver.inp import write_event_copy
-from solver.kpi import KPIs, compute_kpis, read_report
+from solver.kpi import KPIs, Report, compute_kpis, read_report
 from solver.network import Network, load_network
-from solver.params import (
-    OUTFLOW_LIMITS,  # noqa: F401  # re-export until the issue-10 merge
-    RunParams,
-    forecast_for,
-)
+from solver.params import RunParams, forecast_for
 from solver.perfect import (
-    FORECAST_VERSION,  # noqa: F401  # re-export until the issue-10 merge
     perfect_forecast,
     record_uncontrolled,  # noqa: F401  # re-export until the issue-10 merge
 )
@@ -48,8 +43,8 @@ from solver.swmm import (
     SimulationError,  # noqa: F401  # re-export until the issue-10 merge
 )
 
-# tests/backend/test_reliability.py injects SWMM failures by replacing _advance here (and raises
-# _SwmmFailure), so the loop calls _advance through this module
+# tests/backend/test_reliability.py injects SWMM failures by replacing _advance here (and raising
+# _SwmmFailure): closed_loop calls solver.swmm.advance through this name for that reason
 from solver.swmm import SwmmFailure as _SwmmFailure  # noqa: F401  # re-export until the issue-10 merge
 from solver.swmm import advance as _advance  # re-export until the issue-10 merge
 from solver.traces import PREDICTING, TraceNames
@@ -175,23 +170,18 @@ def closed_loop(
         wwtp = sim.total_inflow(plant.wwtp)
     report = read_report(inp_path.with_suffix(".rpt"))
     if report.errors:
-        raise swmm.SimulationError(
-            f"SWMM reported errors for {inp_path}: " + "; ".join(report.errors)
-        )
+        errors = "; ".join(report.errors)
+        raise swmm.SimulationError(f"SWMM reported errors for {inp_path}: {errors}")
     if progress is not None:
         progress(duration, duration)
 
     m = steps
     series = _series(network, plant, obs[: m + 1], rec, m, duration, actual)
     traces = TraceNames(network).assemble(series, controller.name in PREDICTING)
-    continuity = dict(report.continuity)
-    if report.runoff_continuity_error_pct is not None:
-        continuity["runoff_continuity_error_pct"] = report.runoff_continuity_error_pct
-    kpis = compute_kpis(network, flooding, wwtp, continuity)
-    solver_s = float(traces["solve_time"].sum())
+    kpis = compute_kpis(network, flooding, wwtp, _continuity(report))
     timings = {
         "wall_s": time.perf_counter() - wall0,
-        "solver_s": solver_s,
+        "solver_s": float(traces["solve_time"].sum()),
         "swmm_s": swmm_s,
         "steps": float(m),
         "solves": float(traces["solved"].sum()),
@@ -205,6 +195,14 @@ def closed_loop(
         warnings.append(f"simulation ran {drained} steps past the control horizon of {n} steps")
     params = {"network": network.name, "controller": controller.name, "inp": str(inp_path)}
     return SimulationResult(params, kpis, traces, timings, warnings)
+
+
+def _continuity(report: Report) -> dict[str, float]:
+    """SWMM's flow-routing continuity, with the run-off continuity error when reported."""
+    continuity = dict(report.continuity)
+    if report.runoff_continuity_error_pct is not None:
+        continuity["runoff_continuity_error_pct"] = report.runoff_continuity_error_pct
+    return continuity
 
 
 def _check_grid(
