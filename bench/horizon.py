@@ -13,8 +13,9 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from solver.experiments.families import grid
+from solver.experiments.members import run_members
 from solver.simulation import RunParams
-from solver.sweep import grid, run_members
 
 
 def main() -> None:

@@ -10,18 +10,22 @@ reference, normally the perfect-forecast MPC):
   (``Imp. %``); positive = more water to the WWTP than the reference.
 
 Renderers: Markdown (thousands separators, volumes as whole m3, percents with 4 decimals as in the
-paper), CSV (plain numbers at full precision, one file holding both tables) and JSON (scenarios
-with their parameters and KPIs, plus the table rows). Pure: no I/O, no simulation.
+paper), CSV (plain numbers at full precision, one file holding both tables), HTML (a standalone
+page, formatted as the Markdown) and JSON (scenarios with their parameters and KPIs, plus the
+table rows). No simulation; the only I/O is :func:`write_family_results`, which writes the
+renderings of a sweep's families to a directory.
 """
 
 from __future__ import annotations
 
 import csv
+import html
 import io
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 from solver.kpi import KPIs, cso_percent_change, wwtp_percent_change
@@ -178,6 +182,9 @@ class Report:
 
     def to_csv(self) -> str:
         return to_csv(self)
+
+    def to_html(self, title: str) -> str:
+        return to_html(self, title)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -337,6 +344,30 @@ def to_csv(report: Report) -> str:
     return buf.getvalue()
 
 
+def to_html(report: Report, title: str) -> str:
+    """Both tables as a standalone HTML page (thousands separators, percents as the paper)."""
+    parts = [
+        "<!doctype html><html><head><meta charset='utf-8'>",
+        f"<title>{html.escape(title)}</title>",
+        "<style>body{font-family:sans-serif}table{border-collapse:collapse;margin:1em 0}"
+        "td,th{border:1px solid #999;padding:2px 8px;text-align:right}"
+        "th:first-child,td:first-child{text-align:left}</style></head><body>",
+        f"<h1>{html.escape(title)}</h1>",
+    ]
+    for table in report.tables:
+        parts.append(f"<h2>{html.escape(table.title)}</h2><table><tr>")
+        parts.append(f"<th>{html.escape(table.corner)}</th>")
+        parts += [f"<th>{html.escape(c)}</th>" for c in table.columns]
+        parts.append("</tr>")
+        for row in table.rows:
+            fmt = format_percent if row.kind == "percent" else format_volume
+            cells = "".join(f"<td>{fmt(v)}</td>" for v in row.values)
+            parts.append(f"<tr><td>{html.escape(row.label)}</td>{cells}</tr>")
+        parts.append("</table>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
 def parse_csv(text: str) -> dict[str, dict[str, list[float | None]]]:
     """Read :func:`to_csv` output back: ``{table: {row: [value per column]}}``."""
     reader = csv.reader(io.StringIO(text))
@@ -349,3 +380,32 @@ def parse_csv(text: str) -> dict[str, dict[str, list[float | None]]]:
         values = [None if c == "" else float(c) for c in rec[2 : 2 + n]]
         out.setdefault(rec[0], {})[rec[1]] = values
     return out
+
+
+# --- files -------------------------------------------------------------------------------------
+
+
+def write_family_results(
+    reports: Mapping[str, Report], out: Path, combined: str | None = None
+) -> list[Path]:
+    """``<family>.md/.csv/.json`` per family (``reports``: family name -> its report), and
+    ``<combined>.md/.json`` over all of them; returns the files written, in that order."""
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    for name, report in reports.items():
+        for suffix, text in (
+            (".md", report.to_markdown()),
+            (".csv", report.to_csv()),
+            (".json", json.dumps({"family": name, **report.to_dict()}, indent=2) + "\n"),
+        ):
+            path = out / f"{name}{suffix}"
+            path.write_text(text, encoding="utf-8")
+            written.append(path)
+    if combined is not None:
+        md = out / f"{combined}.md"
+        md.write_text("\n".join(r.to_markdown() for r in reports.values()), encoding="utf-8")
+        js = out / f"{combined}.json"
+        data = {"family": combined, "families": {n: r.to_dict() for n, r in reports.items()}}
+        js.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        written += [md, js]
+    return written

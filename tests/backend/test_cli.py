@@ -13,10 +13,12 @@ import pytest
 from typer.testing import CliRunner
 
 import backend.cli as cli
+from backend.cli import research
+from solver.experiments.families import ALL_FAMILIES, families
+from solver.experiments.members import FamilyResult, MemberResult
 from solver.kpi import KPIs
 from solver.report import parse_csv
 from solver.simulation import RunParams, SimulationResult
-from solver.sweep import ALL_FAMILIES, FamilyResult, MemberResult, families
 
 runner = CliRunner()
 
@@ -61,7 +63,7 @@ def test_bad_input_is_a_usage_error_and_writes_nothing(
 
 
 def test_family_choices_are_the_sweep_families() -> None:
-    assert [f.value for f in cli.FamilyName] == list(ALL_FAMILIES)
+    assert [f.value for f in research.FamilyName] == list(ALL_FAMILIES)
 
 
 def test_sweep_requires_a_family() -> None:
@@ -122,7 +124,7 @@ def test_sweep_writes_tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
         calls.append({"fams": [f.name for f in fams], "workdir": workdir, **kw})
         return _fake_family_results(fams)
 
-    monkeypatch.setattr(cli, "run_families", fake)
+    monkeypatch.setattr(research, "run_families", fake)
     out = tmp_path / "res"
     result = runner.invoke(
         cli.app,
@@ -146,7 +148,7 @@ def test_sweep_writes_tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
 
 
 def test_sweep_paper_writes_every_family(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(cli, "run_families", lambda fams, *a, **k: _fake_family_results(fams))
+    monkeypatch.setattr(research, "run_families", lambda fams, *a, **k: _fake_family_results(fams))
     result = runner.invoke(cli.app, ["sweep", "--family", "paper"])  # default --out ./results
     assert result.exit_code == 1, result.output
     names = sorted(p.name for p in (tmp_path / "results").iterdir())

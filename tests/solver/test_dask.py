@@ -15,8 +15,9 @@ from pathlib import Path
 
 import pytest
 
+from solver.experiments.execute import dask_executor, process_executor
+from solver.experiments.members import run_members
 from solver.simulation import RunParams
-from solver.sweep import dask_executor, process_executor, run_members
 
 pytestmark = pytest.mark.slow
 DASK = str(Path(sys.executable).parent / "dask")

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from solver.experiments.execute import serial_executor
+from solver.experiments.montecarlo import MIN_VOLUME, monte_carlo, violations
 from solver.kpi import KPIs
-from solver.montecarlo import MIN_VOLUME, monte_carlo, violations
 from solver.simulation import RunParams, SimulationResult, run
-from solver.sweep import serial_executor
 
 
 def _traces(network, n: int = 10) -> dict[str, np.ndarray]:

@@ -11,23 +11,19 @@ from typing import Any
 
 import pytest
 
-from solver.kpi import KPIs
-from solver.simulation import RunParams, SimulationResult
-from solver.sweep import (
+from solver.experiments.execute import process_executor, serial_executor
+from solver.experiments.families import (
     FAMILY_NAMES,
     Family,
-    MemberResult,
     distinct,
     families,
     family,
-    family_report,
     grid,
     grid_family,
-    process_executor,
-    run_families,
-    run_members,
-    serial_executor,
 )
+from solver.experiments.members import MemberResult, family_report, run_families, run_members
+from solver.kpi import KPIs
+from solver.simulation import RunParams, SimulationResult
 
 
 def _values(fam: Family, attr: str, controller: str) -> list[Any]:

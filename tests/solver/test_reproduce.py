@@ -10,10 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from backend.reproduce import figure_window, findings, report_html, results_markdown, volumes_csv
+from solver.experiments.families import families
+from solver.experiments.figures import figure_window, volumes_csv
+from solver.experiments.members import FamilyResult, MemberResult
+from solver.experiments.reproduce import findings, results_markdown
 from solver.kpi import KPIs
+from solver.report import to_html
 from solver.simulation import RunParams, SimulationResult
-from solver.sweep import FamilyResult, MemberResult, families
 
 N = 200
 
@@ -74,7 +77,7 @@ def test_contrary_numbers_are_reported_as_not_shown(network) -> None:
 
 def test_tables_and_volume_csv(network) -> None:
     fr = _fams(_paper_like)["bound"]
-    page = report_html(fr.report(), "bound")
+    page = to_html(fr.report(), "bound")
     assert page.count("<table>") == 2 and "Tank &amp; Pipes" in page and "1,000" in page
     text = volumes_csv(fr, 300.0, (0.0, 3000.0))
     lines = text.splitlines()

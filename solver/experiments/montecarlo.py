@@ -24,9 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from solver.experiments.execute import Executor
+from solver.experiments.members import run_members
 from solver.network import Network
 from solver.simulation import RunParams, SimulationResult
-from solver.sweep import Executor, run_members
 
 EPS = 1e-6  # m3/s: a planned overflow below this is no overflow
 MIN_VOLUME = 1.0  # m3 in one step: a realized overflow below this is rounding

@@ -1,20 +1,13 @@
-"""The ``ccmpc`` command: closed-loop simulations, the paper's sweeps, the shipped events.
-
-Bad input (unknown event or controller, gamma outside (0, 1], negative bound, horizon < 1,
-unknown family) ends with one ``Error:`` line naming the option, exit code 2, and nothing
-written. The rules live in :meth:`solver.simulation.RunParams.validate`; this module only maps
-the field it names to the option.
-"""
+"""The research commands: ``simulate``, ``sweep``, ``events``, ``reproduce``, ``montecarlo`` and
+``forecast export``; closed-loop runs and the paper's experiments, no service or database."""
 
 from __future__ import annotations
 
 import contextlib
 import json
-import re
 import sys
 import tempfile
 from collections.abc import Iterator
-from dataclasses import fields
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -22,63 +15,33 @@ from typing import Annotated, Any
 import typer
 from tqdm import tqdm
 
-from solver.network import Network, NetworkError, load_network
-from solver.report import Report, Scenario, build_report, controller_label
-from solver.simulation import RunParams, SimulationResult, run
-from solver.sweep import Executor, FamilyResult, distinct, executor_for, families, run_families
-
-DEFAULTS = RunParams()
-FIELDS = tuple(f.name for f in fields(RunParams))
-
-app = typer.Typer(
-    name="ccmpc",
-    help="Chance-constrained MPC for the Astlingen benchmark, closed loop in SWMM.",
-    add_completion=False,
-    no_args_is_help=True,
-    rich_markup_mode=None,  # plain click errors: one "Error:" line, no wrapped panel
-    pretty_exceptions_enable=False,
+from backend.cli import options
+from backend.cli.options import (
+    DEFAULTS,
+    EventOpt,
+    ExecutorOpt,
+    HorizonOpt,
+    NetworkOpt,
+    WorkdirOpt,
+    WorkersOpt,
+    fail,
+    validated,
 )
+from solver.experiments.families import distinct, families
+from solver.experiments.members import run_families
+from solver.network import NetworkError, load_network
+from solver.report import Scenario, build_report, controller_label, write_family_results
+from solver.simulation import RunParams, SimulationResult, run
 
 
 class FamilyName(StrEnum):
-    """The choices of ``sweep --family``: :data:`solver.sweep.ALL_FAMILIES`."""
+    """The choices of ``sweep --family``: :data:`solver.experiments.families.ALL_FAMILIES`."""
 
     gamma = "gamma"
     bound = "bound"
     scale = "scale"
     offset = "offset"
     paper = "paper"
-
-
-# --- validation ---------------------------------------------------------------------------------
-
-
-def _field_of(message: str) -> str | None:
-    """The RunParams field a validation message starts with (``"gamma must be ..."``)."""
-    m = re.match(r"\s*([a-z_]+)", message)
-    return m.group(1) if m and m.group(1) in FIELDS else None
-
-
-def _option(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
-def validated(ctx: typer.Context, params: RunParams) -> Network:
-    """Load the network and validate ``params``; a usage error (exit 2) naming the option."""
-    try:
-        network = load_network(params.network)
-    except NetworkError as exc:
-        raise typer.BadParameter(str(exc), ctx=ctx, param_hint=f"'{_option('network')}'") from None
-    try:
-        params.validate(network)
-    except ValueError as exc:
-        msg = str(exc)
-        name = _field_of(msg)
-        if name is not None:
-            msg = re.sub(rf"^\s*{name}:\s*", "", msg)  # the hint already names it
-        hint = f"'{_option(name)}'" if name is not None else None
-        raise typer.BadParameter(msg, ctx=ctx, param_hint=hint) from None
-    return network
 
 
 @contextlib.contextmanager
@@ -90,18 +53,6 @@ def _workdir(path: Path | None) -> Iterator[Path]:
         return
     with tempfile.TemporaryDirectory(prefix="ccmpc-") as tmp:
         yield Path(tmp)
-
-
-def _executor(ctx: typer.Context, spec: str | None, workers: int | None) -> Executor:
-    try:
-        return executor_for(spec, workers)
-    except ValueError as exc:
-        raise typer.BadParameter(str(exc), ctx=ctx, param_hint="'--executor'") from None
-
-
-def _fail(message: str, code: int = 1) -> typer.Exit:
-    typer.echo(f"Error: {message}", err=True)
-    return typer.Exit(code)
 
 
 def _format_timings(t: dict[str, float]) -> str:
@@ -124,29 +75,6 @@ def _describe(p: RunParams) -> str:
     return text
 
 
-# --- commands -----------------------------------------------------------------------------------
-
-EventOpt = Annotated[str, typer.Option(help="Rain event (see `ccmpc events`).")]
-HorizonOpt = Annotated[int, typer.Option(help="MPC prediction horizon, steps of 300 s.")]
-NetworkOpt = Annotated[str, typer.Option(help="Network description (shipped name or .toml).")]
-WorkersOpt = Annotated[
-    int | None, typer.Option(min=1, help="Local worker processes [default: CPU count].")
-]
-ExecutorOpt = Annotated[
-    str | None,
-    typer.Option(
-        help="'local' worker processes, or a dask.distributed scheduler (tcp://host:8786) "
-        "[default: local; env CCMPC_EXECUTOR].",
-        envvar="CCMPC_EXECUTOR",
-    ),
-]
-WorkdirOpt = Annotated[
-    Path | None,
-    typer.Option(help="Directory for SWMM copies and caches [default: a temporary directory]."),
-]
-
-
-@app.command()
 def simulate(
     ctx: typer.Context,
     event: EventOpt = DEFAULTS.event,
@@ -205,7 +133,7 @@ def simulate(
         try:
             result = run(params, wd, progress)
         except Exception as exc:
-            raise _fail(f"simulation failed: {type(exc).__name__}: {exc}") from None
+            raise fail(f"simulation failed: {type(exc).__name__}: {exc}") from None
     report = build_report(
         [
             Scenario(
@@ -225,7 +153,7 @@ def simulate(
         try:
             _write_json(json_path, _simulation_json(result))
         except OSError as exc:
-            raise _fail(f"cannot write {json_path}: {exc}") from None
+            raise fail(f"cannot write {json_path}: {exc}") from None
         typer.echo(f"Wrote {json_path}", err=True)
 
 
@@ -239,7 +167,6 @@ def _write_json(path: Path, data: Any) -> None:
     path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
-@app.command()
 def sweep(
     ctx: typer.Context,
     family: Annotated[FamilyName, typer.Option(help="Experiment family of the paper.")],
@@ -259,7 +186,7 @@ def sweep(
     """Run an experiment family (or all four: paper) and write its paper-style tables."""
     base = RunParams(event=event, horizon=horizon, network=network, outflow_limit=outflow_limit)
     validated(ctx, base)
-    execute = _executor(ctx, executor, workers)
+    execute = options.executor(ctx, executor, workers)
     fams = families(family.value, base)
     runs = distinct([p for f in fams for p in f.params])
     typer.echo(f"Sweep {family.value} on {event}: {len(runs)} runs, horizon {horizon}", err=True)
@@ -272,7 +199,11 @@ def sweep(
             bar.update(done - bar.n)
 
         results = run_families(fams, wd, workers=workers, progress=progress, executor=execute)
-    written = write_family_results(results, out, combined=family.value if len(fams) > 1 else None)
+    written = write_family_results(
+        {fr.family.name: fr.report() for fr in results},
+        out,
+        combined=family.value if len(fams) > 1 else None,
+    )
     for fr in results:
         typer.echo(fr.report().to_markdown())
     for path in written:
@@ -284,35 +215,6 @@ def sweep(
         raise typer.Exit(1)
 
 
-def write_family_results(
-    results: list[FamilyResult], out: Path, combined: str | None = None
-) -> list[Path]:
-    """``<family>.md/.csv/.json`` per family, and ``<combined>.md/.json`` over all of them."""
-    out.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-    reports: dict[str, Report] = {}
-    for fr in results:
-        name = fr.family.name
-        report = reports[name] = fr.report()
-        for suffix, text in (
-            (".md", report.to_markdown()),
-            (".csv", report.to_csv()),
-            (".json", json.dumps({"family": name, **report.to_dict()}, indent=2) + "\n"),
-        ):
-            path = out / f"{name}{suffix}"
-            path.write_text(text, encoding="utf-8")
-            written.append(path)
-    if combined is not None:
-        md = out / f"{combined}.md"
-        md.write_text("\n".join(r.to_markdown() for r in reports.values()), encoding="utf-8")
-        js = out / f"{combined}.json"
-        data = {"family": combined, "families": {n: r.to_dict() for n, r in reports.items()}}
-        js.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-        written += [md, js]
-    return written
-
-
-@app.command()
 def events(network: NetworkOpt = DEFAULTS.network) -> None:
     """List the rain events of the network's SWMM model."""
     try:
@@ -328,201 +230,7 @@ def events(network: NetworkOpt = DEFAULTS.network) -> None:
         )
 
 
-# --- the service --------------------------------------------------------------------------------
-
-DbOpt = Annotated[
-    Path | None, typer.Option("--db", help="SQLite database file [default: ccmpc.db].")
-]
-ConfigOpt = Annotated[
-    Path | None,
-    typer.Option(help="TOML settings file (see backend/config.py) [env: CCMPC_CONFIG]."),
-]
-
-
-def _settings(config: Path | None, **overrides: Any) -> Any:
-    import os
-
-    from backend.config import load_settings
-
-    if config is None and os.environ.get("CCMPC_CONFIG"):
-        config = Path(os.environ["CCMPC_CONFIG"])
-    try:
-        return load_settings(config, **overrides)
-    except Exception as exc:  # pydantic's ValidationError or a config file problem
-        raise _fail(f"settings: {exc}", 2) from None
-
-
-def _sessions(settings: Any) -> Any:
-    from storage.db import make_engine, session_factory, upgrade
-
-    Path(settings.database).parent.mkdir(parents=True, exist_ok=True)
-    engine = make_engine(settings.database_url)
-    upgrade(engine)
-    return session_factory(engine)
-
-
-@app.command()
-def serve(
-    db: DbOpt = None,
-    host: Annotated[str | None, typer.Option(help="Address [default: 127.0.0.1].")] = None,
-    port: Annotated[int | None, typer.Option(help="Port [default: 8000].")] = None,
-    workers: Annotated[
-        int | None, typer.Option(help="Job worker processes [default: 2].", min=0)
-    ] = None,
-    reads_open: Annotated[
-        bool | None, typer.Option("--reads-open", help="Allow reads without a token.")
-    ] = None,
-    workdir: WorkdirOpt = None,
-    config: ConfigOpt = None,
-    executor: ExecutorOpt = None,
-) -> None:
-    """Run the REST service (OpenAPI docs at /docs); creates and migrates the database."""
-    import uvicorn
-
-    from backend.main import create_app
-
-    settings = _settings(
-        config,
-        database=db,
-        host=host,
-        port=port,
-        workers=workers,
-        reads_open=reads_open,
-        workdir=workdir,
-        executor=executor,
-    )
-    typer.echo(
-        f"ccmpc service on http://{settings.host}:{settings.port} "
-        f"(database {settings.database}, {settings.workers} workers)"
-    )
-    # no X-Forwarded-For trust: the failed-auth limiter keys on the real client address
-    uvicorn.run(
-        create_app(settings),
-        host=settings.host,
-        port=settings.port,
-        log_level="info",
-        proxy_headers=False,
-    )
-
-
-token_app = typer.Typer(help="Bearer tokens for the service.", no_args_is_help=True)
-app.add_typer(token_app, name="token")
-
-
-class Scope(StrEnum):
-    read = "read"
-    write = "write"
-
-
-@token_app.command("create")
-def token_create(
-    name: Annotated[str, typer.Option(help="Who or what uses the token.")],
-    scope: Annotated[Scope, typer.Option(help="read, or write (write can also read).")],
-    db: DbOpt = None,
-    config: ConfigOpt = None,
-) -> None:
-    """Create a token and print it once (only its hash is stored)."""
-    from backend.auth import create_token
-
-    sessions = _sessions(_settings(config, database=db))
-    try:
-        with sessions.begin() as s:
-            row, secret = create_token(s, name, scope.value)
-            token_id = row.id
-    except ValueError as exc:
-        raise _fail(f"--name: {exc}", 2) from None
-    typer.echo(secret)
-    typer.echo(f"token {token_id} ({scope.value}) for {name!r}; it is not shown again", err=True)
-
-
-@token_app.command("list")
-def token_list(db: DbOpt = None, config: ConfigOpt = None) -> None:
-    """List tokens (never their secrets)."""
-    from sqlalchemy import select
-
-    from storage.models import Token
-
-    sessions = _sessions(_settings(config, database=db))
-    with sessions() as s:
-        typer.echo(f"{'id':>4} {'scope':<6} {'revoked':<8} {'created':<20} name")
-        for t in s.scalars(select(Token).order_by(Token.id)):
-            typer.echo(
-                f"{t.id:>4} {t.scope:<6} {str(t.revoked):<8} {t.created_at:%Y-%m-%d %H:%M:%S}"
-                f"  {t.name}"
-            )
-
-
-@token_app.command("revoke")
-def token_revoke(
-    token_id: Annotated[int, typer.Argument(help="The id from `ccmpc token list`.")],
-    db: DbOpt = None,
-    config: ConfigOpt = None,
-) -> None:
-    from backend.auth import revoke
-
-    sessions = _sessions(_settings(config, database=db))
-    with sessions.begin() as s:
-        if not revoke(s, token_id):
-            raise _fail(f"no token with id {token_id}", 2)
-    typer.echo(f"token {token_id} revoked")
-
-
-class Kind(StrEnum):
-    inflow = "inflow"
-    rain = "rain"
-
-
-@app.command()
-def ingest(
-    once: Annotated[
-        str,
-        typer.Option(
-            "--once",
-            help="A configured source name, a folder, a file glob or an http(s) URL.",
-        ),
-    ],
-    kind: Annotated[Kind, typer.Option(help="What the files hold.")] = Kind.inflow,
-    db: DbOpt = None,
-    config: ConfigOpt = None,
-) -> None:
-    """One ingestion pass from the command line; prints each file's outcome.
-
-    Exits with 1 if any file was rejected or could not be read."""
-    from backend.ingest import Ingestor, source_from_location
-
-    settings = _settings(config, database=db)
-    sessions = _sessions(settings)
-    network = load_network("astlingen")
-    ingestor = Ingestor(settings, sessions, network)
-    if once in ingestor.sources:
-        name = once
-    else:
-        try:
-            src = source_from_location(once, kind.value)
-        except Exception as exc:
-            raise _fail(f"--once: {exc}", 2) from None
-        ingestor.sources[src.name] = src
-        name = src.name
-    outcomes = ingestor.run_source(name)
-    for o in outcomes:
-        fc = f" forecast {o.forecast_id}" if o.forecast_id else ""
-        if o.problems:
-            typer.echo(f"{o.status:<9} {o.location}: {len(o.problems)} problem(s)")
-            for p in o.problems:
-                where = ", ".join(
-                    f"{k} {p[k]}" for k in ("row", "column", "field") if p.get(k) is not None
-                )
-                typer.echo(f"    {where}: {p['msg']}" if where else f"    {p['msg']}")
-        else:
-            typer.echo(f"{o.status:<9} {o.location}{fc}: {o.detail}")
-    if not outcomes:
-        typer.echo("nothing new")
-    if any(o.status in ("rejected", "error") for o in outcomes):
-        raise typer.Exit(1)
-
-
 forecast_app = typer.Typer(help="Forecast files.", no_args_is_help=True)
-app.add_typer(forecast_app, name="forecast")
 
 
 class FileFormat(StrEnum):
@@ -557,7 +265,6 @@ def forecast_export(
     typer.echo(f"wrote {out} ({len(data):,} bytes)")
 
 
-@app.command()
 def reproduce(
     ctx: typer.Context,
     out: Annotated[Path, typer.Option(help="Directory for the tables, figures and results.md.")],
@@ -571,8 +278,8 @@ def reproduce(
     workdir: WorkdirOpt = None,
 ) -> None:
     """Run the paper's four families on the events; write tables, figures and results.md."""
-    from backend.reproduce import DEFAULT_EVENTS
-    from backend.reproduce import reproduce as run_reproduce
+    from solver.experiments.reproduce import DEFAULT_EVENTS
+    from solver.experiments.reproduce import reproduce as run_reproduce
 
     chosen = [e for item in (events or DEFAULT_EVENTS) for e in item.split(",") if e]
     network = validated(ctx, RunParams(event=chosen[0] if chosen else "", horizon=horizon))
@@ -582,7 +289,7 @@ def reproduce(
                 f"unknown event {e!r}; known: {', '.join(sorted(network.events))}",
                 ctx=ctx, param_hint="'--events'",
             )
-    execute = _executor(ctx, executor, workers)
+    execute = options.executor(ctx, executor, workers)
     bars: dict[str, tqdm] = {}
 
     def progress(event: str, done: int, total: int) -> None:
@@ -599,7 +306,7 @@ def reproduce(
 
         commit = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
-            cwd=Path(__file__).resolve().parents[1], check=False,
+            cwd=Path(__file__).resolve().parents[2], check=False,
         ).stdout.strip()
     with _workdir(workdir) as wd:
         found, wall = run_reproduce(
@@ -615,7 +322,6 @@ def reproduce(
     )
 
 
-@app.command()
 def montecarlo(
     ctx: typer.Context,
     runs: Annotated[int, typer.Option("--runs", min=1, help="Seeded realizations K.")] = 20,
@@ -636,14 +342,14 @@ def montecarlo(
 ) -> None:
     """K realizations of forecast noise: CSO and WWTP distribution, chance-constraint
     violation frequency per tank against 1 - gamma."""
-    from solver.montecarlo import monte_carlo
+    from solver.experiments.montecarlo import monte_carlo
 
     if controller not in ("mpc", "ccmpc"):
         raise typer.BadParameter("must be mpc or ccmpc", ctx=ctx, param_hint="'--controller'")
     base = RunParams(event=event, controller=controller, gamma=gamma, bound=bound, scale=scale,
                      offset=offset, horizon=horizon)
     network = validated(ctx, base)
-    execute = _executor(ctx, executor, workers)
+    execute = options.executor(ctx, executor, workers)
     with (
         _workdir(workdir) as wd,
         tqdm(total=runs, unit="run", desc="monte carlo") as bar,
@@ -662,12 +368,3 @@ def montecarlo(
         typer.echo(f"Wrote {out / 'montecarlo.md'} and montecarlo.json", err=True)
     if report.failed:
         raise typer.Exit(1)
-
-
-def main() -> None:
-    """Console entry point (``ccmpc``)."""
-    app()
-
-
-if __name__ == "__main__":
-    main()
