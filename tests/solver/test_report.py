@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -15,6 +16,8 @@ from solver.report import (
     format_percent,
     format_volume,
     parse_csv,
+    to_html,
+    write_family_results,
 )
 
 LABELS = ["T1", "T2", "T3", "T4", "T5", "T6", "P7", "P8", "P9", "P10"]
@@ -172,3 +175,26 @@ def test_bad_input() -> None:
     k = kpis(MPC, 1.0)
     with pytest.raises(ValueError, match="unique"):
         build_report([("MPC", "mpc", k), ("MPC", "mpc", k)])
+
+
+def test_html_page_has_both_tables_escaped(report: Report) -> None:
+    page = to_html(report, "gamma <oct2005>")
+    assert page == report.to_html("gamma <oct2005>")
+    assert page.count("<table>") == 2 and "<title>gamma &lt;oct2005&gt;</title>" in page
+    assert "<th>Tank &amp; Pipes</th>" in page and "<td>93,251</td>" in page
+
+
+def test_family_results_are_written_per_family_and_combined(
+    report: Report, tmp_path: Path
+) -> None:
+    out = tmp_path / "res"
+    written = write_family_results({"gamma": report, "bound": report}, out, combined="paper")
+    names = ["gamma.md", "gamma.csv", "gamma.json", "bound.md", "bound.csv", "bound.json"]
+    assert [p.name for p in written] == [*names, "paper.md", "paper.json"]
+    assert (out / "gamma.md").read_text() == report.to_markdown()
+    assert parse_csv((out / "bound.csv").read_text()) == parse_csv(report.to_csv())
+    assert json.loads((out / "gamma.json").read_text())["family"] == "gamma"
+    paper = json.loads((out / "paper.json").read_text())
+    assert paper["family"] == "paper" and list(paper["families"]) == ["gamma", "bound"]
+    assert write_family_results({"gamma": report}, tmp_path / "one") == [
+        tmp_path / "one" / n for n in ("gamma.md", "gamma.csv", "gamma.json")]
