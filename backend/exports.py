@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from backend.uploads import writers
-from backend.uploads.writers import inflow_csv as inflow_csv  # re-export until the issue-10 merge
 from solver.forecast import InflowForecast, synthetic
 from solver.network import Network
 
@@ -23,7 +22,7 @@ def event_forecast(
 ) -> InflowForecast:
     """The paper's synthetic forecast of an event (from its perfect forecast: one uncontrolled
     SWMM run, so call this in a process that runs no other simulation)."""
-    from solver.simulation import perfect_forecast
+    from solver.perfect import perfect_forecast
 
     actual = perfect_forecast(network, event, workdir)
     return synthetic(actual, scale=scale, offset=offset, bound=bound, seed=seed)

@@ -19,7 +19,7 @@ import numpy as np
 
 from solver.forecast import InflowForecast, synthetic
 from solver.network import Network, load_network
-from solver.simulation import perfect_forecast
+from solver.perfect import perfect_forecast
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("piqp", "clarabel", "osqp", "cvxpy", "pyswmm", "swmm-toolkit", "numpy", "scipy")

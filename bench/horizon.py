@@ -15,7 +15,7 @@ from pathlib import Path
 
 from solver.experiments.families import grid
 from solver.experiments.members import run_members
-from solver.simulation import RunParams
+from solver.params import RunParams
 
 
 def main() -> None:

@@ -26,7 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def _child(task: tuple[str, str, str, str], q: Any) -> None:
     toml, event, controller, workdir = task
-    from solver.simulation import RunParams, run
+    from solver.params import RunParams
+    from solver.simulation import run
 
     t0 = time.perf_counter()
     r = run(RunParams(network=toml, event=event, controller=controller), Path(workdir))
@@ -49,7 +50,7 @@ def _child(task: tuple[str, str, str, str], q: Any) -> None:
 def _perfect(task: tuple[str, str, str], q: Any) -> None:
     toml, event, workdir = task
     from solver.network import load_network
-    from solver.simulation import perfect_forecast
+    from solver.perfect import perfect_forecast
 
     t0 = time.perf_counter()
     fc = perfect_forecast(load_network(toml), event, Path(workdir))

@@ -173,11 +173,12 @@ def forecast_for(
     offset, bound and seed then do not apply. Rule-based controllers get none. MPC with a seed
     takes the same seeded draw of the expectation as CC-MPC, without the deviation.
     """
-    if params.controller not in ("mpc", "ccmpc"):
+    spec = CONTROLLERS[params.controller]
+    if not spec.uses_forecast:
         return None
     if given is not None:
         return given
-    if params.controller == "ccmpc":
+    if spec.chance_constrained:
         return synthetic(
             actual, scale=params.scale, offset=params.offset, bound=params.bound, seed=params.seed
         )

@@ -8,7 +8,7 @@ Astlingen), expectation and standard deviation per ``network.dt`` step.
 Method: for every rain scenario a copy of the network's .inp is written to the work directory
 (simulation window [start, start + steps dt], every rain gauge reading the scenario from a new
 time series), run uncontrolled with all controlled orifices fully open and recorded with
-:func:`solver.simulation.record_uncontrolled`, the same code that records the perfect forecast;
+:func:`solver.perfect.record_uncontrolled`, the same code that records the perfect forecast;
 the copy and its report are removed afterwards, also when the run fails. The result therefore
 contains the model's dry-weather flow, as the perfect forecast does.
 
@@ -44,7 +44,7 @@ import numpy as np
 from solver.forecast import InflowForecast
 from solver.inp import InpError, read_sections
 from solver.network import Network
-from solver.simulation import record_uncontrolled
+from solver.perfect import record_uncontrolled
 
 #: Simulation start when a forecast gives none (a Saturday, midnight).
 DEFAULT_START = datetime(2000, 1, 1)
@@ -180,7 +180,7 @@ def rain_to_inflow(network: Network, rain: RainForecast, workdir: Path) -> Inflo
     shorter length, as in the perfect forecast.
 
     Raises ValueError when ``rain.gauges`` does not match the gauges of the .inp, and
-    :class:`~solver.simulation.SimulationError` when SWMM fails.
+    :class:`~solver.swmm.SimulationError` when SWMM fails.
     """
     sections = read_sections(network.inp_path)
     model_gauges = [row[0] for row in sections.get("RAINGAGES", [])]

@@ -35,13 +35,7 @@ from solver.inp import write_event_copy
 from solver.kpi import KPIs, Report, compute_kpis, read_report
 from solver.network import Network, load_network
 from solver.params import RunParams, forecast_for
-from solver.perfect import (
-    perfect_forecast,
-    record_uncontrolled,  # noqa: F401  # re-export until the issue-10 merge
-)
-from solver.swmm import (
-    SimulationError,  # noqa: F401  # re-export until the issue-10 merge
-)
+from solver.perfect import perfect_forecast
 
 # tests/backend/test_reliability.py injects SWMM failures by replacing _advance here (and raising
 # _SwmmFailure): closed_loop calls solver.swmm.advance through this name for that reason

@@ -21,12 +21,13 @@ from typing import Any, Literal
 
 import numpy as np
 
+from solver.controllers import controllers_where
 from solver.network import Network
 
 Over = Literal["tank", "orifice", "structure", "inflow"]
 
 #: The controllers whose runs also carry the one-step-ahead predictions (``pred_*``).
-PREDICTING = ("mpc", "ccmpc")
+PREDICTING = controllers_where(optimizer=True)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ import typer
 
 from solver.experiments.execute import Executor, executor_for
 from solver.network import Network, NetworkError, load_network
-from solver.simulation import RunParams
+from solver.params import RunParams
 
 DEFAULTS = RunParams()
 FIELDS = tuple(f.name for f in fields(RunParams))

@@ -30,8 +30,9 @@ from backend.cli.options import (
 from solver.experiments.families import distinct, families
 from solver.experiments.members import run_families
 from solver.network import NetworkError, load_network
+from solver.params import RunParams
 from solver.report import Scenario, build_report, controller_label, write_family_results
-from solver.simulation import RunParams, SimulationResult, run
+from solver.simulation import SimulationResult, run
 
 
 class FamilyName(StrEnum):

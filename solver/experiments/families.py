@@ -29,8 +29,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+from solver.params import RunParams
 from solver.report import controller_label
-from solver.simulation import RunParams
 
 FAMILY_NAMES: tuple[str, ...] = ("gamma", "bound", "scale", "offset")
 ALL_FAMILIES: tuple[str, ...] = (*FAMILY_NAMES, "paper")

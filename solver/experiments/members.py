@@ -12,8 +12,9 @@ from pathlib import Path
 
 from solver.experiments.execute import Executor, process_executor
 from solver.experiments.families import Family, Member, distinct
+from solver.params import RunParams
 from solver.report import Report, Scenario, build_report
-from solver.simulation import RunParams, SimulationResult, run
+from solver.simulation import SimulationResult, run
 
 
 @dataclass

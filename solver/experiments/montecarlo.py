@@ -24,10 +24,12 @@ from typing import Any
 
 import numpy as np
 
+from solver.controllers import CONTROLLERS
 from solver.experiments.execute import Executor
 from solver.experiments.members import run_members
 from solver.network import Network
-from solver.simulation import RunParams, SimulationResult
+from solver.params import RunParams
+from solver.simulation import SimulationResult
 
 EPS = 1e-6  # m3/s: a planned overflow below this is no overflow
 MIN_VOLUME = 1.0  # m3 in one step: a realized overflow below this is rounding
@@ -175,7 +177,7 @@ def monte_carlo(
 ) -> MonteCarloReport:
     if realizations < 1:
         raise ValueError("realizations must be >= 1")
-    if base.controller not in ("mpc", "ccmpc"):
+    if not CONTROLLERS[base.controller].uses_forecast:
         raise ValueError("controller: Monte Carlo over forecast noise needs mpc or ccmpc")
     seeds = [seed + i for i in range(realizations)]
     members = [replace(base, seed=s) for s in seeds]

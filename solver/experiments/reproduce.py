@@ -35,8 +35,9 @@ from solver.experiments.figures import (
 from solver.experiments.members import FamilyResult, run_families
 from solver.kpi import KPIs
 from solver.network import Network
+from solver.params import RunParams
 from solver.report import to_html
-from solver.simulation import RunParams, SimulationResult
+from solver.simulation import SimulationResult
 
 DEFAULT_EVENTS = ("aug2000", "oct2000", "oct2005", "aug2008")
 

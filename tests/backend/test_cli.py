@@ -17,8 +17,9 @@ from backend.cli import research
 from solver.experiments.families import ALL_FAMILIES, families
 from solver.experiments.members import FamilyResult, MemberResult
 from solver.kpi import KPIs
+from solver.params import RunParams
 from solver.report import parse_csv
-from solver.simulation import RunParams, SimulationResult
+from solver.simulation import SimulationResult
 
 runner = CliRunner()
 

@@ -25,7 +25,7 @@ import httpx
 import numpy as np
 import pytest
 
-from backend.exports import inflow_csv
+from backend.uploads.writers import inflow_csv
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [

@@ -58,7 +58,6 @@ MODULES = [
     "solver.controllers.base",
     "solver.controllers.rules",
     "solver.controllers.mpc",
-    "solver.mpc",
     "solver.plan",
 ]
 

@@ -17,7 +17,7 @@ import pytest
 
 from solver.experiments.execute import dask_executor, process_executor
 from solver.experiments.members import run_members
-from solver.simulation import RunParams
+from solver.params import RunParams
 
 pytestmark = pytest.mark.slow
 DASK = str(Path(sys.executable).parent / "dask")

@@ -10,7 +10,8 @@ import pytest
 from solver.experiments.execute import serial_executor
 from solver.experiments.montecarlo import MIN_VOLUME, monte_carlo, violations
 from solver.kpi import KPIs
-from solver.simulation import RunParams, SimulationResult, run
+from solver.params import RunParams
+from solver.simulation import SimulationResult, run
 
 
 def _traces(network, n: int = 10) -> dict[str, np.ndarray]:

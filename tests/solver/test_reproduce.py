@@ -15,8 +15,9 @@ from solver.experiments.figures import figure_window, volumes_csv
 from solver.experiments.members import FamilyResult, MemberResult
 from solver.experiments.reproduce import findings, results_markdown
 from solver.kpi import KPIs
+from solver.params import RunParams
 from solver.report import to_html
-from solver.simulation import RunParams, SimulationResult
+from solver.simulation import SimulationResult
 
 N = 200
 

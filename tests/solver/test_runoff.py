@@ -18,8 +18,9 @@ import pytest
 from solver.forecast import InflowForecast
 from solver.inp import read_sections
 from solver.network import Network
+from solver.perfect import perfect_forecast
 from solver.runoff import DEFAULT_START, RainForecast, rain_to_inflow
-from solver.simulation import SimulationError, perfect_forecast
+from solver.swmm import SimulationError
 
 EVENT = "oct2005"
 GAUGES = ("RG1", "RG2", "RG3", "RG4")

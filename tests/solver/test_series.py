@@ -9,8 +9,9 @@ import pytest
 
 from solver.inp import read_sections
 from solver.network import load_network
+from solver.params import RunParams
 from solver.series import build_series
-from solver.simulation import RunParams, run
+from solver.simulation import run
 
 
 def _series_rows(inp: Path, name: str) -> list[list[str]]:

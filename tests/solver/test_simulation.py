@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.controllers import CONTROLLERS, Action, StaticController, make_controller
+from solver.controllers import CONTROLLERS, Action, Prediction, StaticController, make_controller
+from solver.experiments.members import run_members
 from solver.forecast import ForecastWindow, InflowForecast, synthetic
 from solver.inp import read_sections, write_event_copy
 from solver.kpi import read_report
@@ -21,7 +22,6 @@ from solver.network import Network
 from solver.params import RunParams
 from solver.perfect import perfect_forecast
 from solver.simulation import SimulationResult, closed_loop, run
-from solver.sweep import run_members
 from solver.swmm import SimulationError
 from solver.traces import PREDICTING, TraceNames
 
@@ -159,8 +159,7 @@ class _Predicting:
         pass
 
     def act(self, volumes: np.ndarray, t: float, forecast: ForecastWindow) -> Action:
-        info = {"expected_V": volumes + 1.0, "upper_V": volumes + 2.0, "overflow": np.zeros(self.n)}
-        return Action({}, info=info)
+        return Action({}, prediction=Prediction(np.zeros(self.n), volumes + 1.0, volumes + 2.0))
 
 
 def test_predicting_controllers_add_the_prediction_traces(
@@ -318,7 +317,7 @@ def test_skipping_clear_steps_does_not_change_the_result(
 ) -> None:
     """MPC solves only when a tank can get near a limit (clear_ahead); solving every step
     gives the same KPIs within 0.5 % (total CSO) and 0.05 % (WWTP)."""
-    from solver.mpc import MPCController
+    from solver.controllers import MPCController
 
     skipping = runs["mpc"]
     assert 0 < skipping.timings["solves"] < 0.8 * STEPS  # the rule does skip
@@ -442,8 +441,7 @@ def test_every_fallback_is_recorded_with_its_step_and_reason(
 ) -> None:
     """A controller whose solves all miss their deadline runs on the base case at those steps;
     the run says where and why."""
-    from solver.controllers import BC_SETTINGS
-    from solver.mpc import MPCController
+    from solver.controllers import BC_SETTINGS, MPCController
 
     ctrl = MPCController(network, chance=True, horizon=12, deadline=0.0)
     fc = synthetic(actual, bound=0.5)

@@ -23,7 +23,8 @@ from solver.experiments.families import (
 )
 from solver.experiments.members import MemberResult, family_report, run_families, run_members
 from solver.kpi import KPIs
-from solver.simulation import RunParams, SimulationResult
+from solver.params import RunParams
+from solver.simulation import SimulationResult
 
 
 def _values(fam: Family, attr: str, controller: str) -> list[Any]:
