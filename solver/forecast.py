@@ -7,10 +7,76 @@ inflow ``names[i]`` during step k, i.e. over [t0 + k dt, t0 + (k+1) dt).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Literal
 
 import numpy as np
 from scipy import stats
+
+#: a lead within this many steps of a row boundary counts as on it (float round-off)
+LEAD_TOL = 1e-9
+
+
+class AlignmentError(ValueError):
+    """Time ``t`` is not covered by the forecast.
+
+    ``reason``: ``before`` (t precedes the first row), ``off_grid`` (t is between rows where a
+    row boundary was required) or ``ended`` (t is at or past the end of the last row). Callers
+    phrase their own message (an API field, a job's error) from the reason.
+    """
+
+    def __init__(self, reason: Literal["before", "off_grid", "ended"], lead: float) -> None:
+        super().__init__(f"{reason} (lead {lead:g} steps)")
+        self.reason = reason
+        self.lead = lead
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """Where a time falls in a forecast of ``steps`` rows, and the rows of a horizon from there."""
+
+    k: int  # the row whose step contains the time
+    rows: np.ndarray  # k..k+horizon-1, clipped to the last row (persistence past the end)
+    covered: int  # how many of those rows the forecast really has (the rest repeat the last)
+
+    @property
+    def persisted(self) -> bool:
+        """The horizon runs past the forecast's end (its last row is repeated)."""
+        return self.covered < len(self.rows)
+
+
+def lead_steps(reference: datetime, t: datetime, dt: float) -> float:
+    """Steps of ``dt`` seconds from a forecast's reference time (its first row) to ``t``."""
+    return (t - reference).total_seconds() / dt
+
+
+def align(
+    lead: float,
+    steps: int,
+    horizon: int,
+    *,
+    on_grid: bool = False,
+    past_end: bool = False,
+) -> Alignment:
+    """The one place where a time is matched to forecast rows (lead time, clip, persistence).
+
+    ``lead`` is the time in steps after the forecast's first row (:func:`lead_steps`); the row
+    containing it is ``floor(lead)`` (within :data:`LEAD_TOL`). ``on_grid``: the time must be a
+    row boundary (a simulation steered by the forecast starts there). ``past_end``: a time at or
+    after the end is allowed (its rows are all the last row) instead of an ``ended`` error.
+    Rows past the end repeat the last row (persistence). Raises :class:`AlignmentError`.
+    """
+    if lead < -LEAD_TOL:
+        raise AlignmentError("before", lead)
+    if on_grid and abs(lead - round(lead)) > LEAD_TOL:
+        raise AlignmentError("off_grid", lead)
+    k = int(round(lead)) if on_grid else int(math.floor(lead + LEAD_TOL))
+    if k >= steps and not past_end:
+        raise AlignmentError("ended", lead)
+    rows = np.clip(np.arange(k, k + horizon), 0, steps - 1)
+    return Alignment(k, rows, max(0, min(horizon, steps - k)))
 
 
 @dataclass(frozen=True)
@@ -54,7 +120,7 @@ class InflowForecast:
 
     def window(self, k: int, horizon: int) -> ForecastWindow:
         """Rows k..k+horizon-1; past the end the last row is repeated (persistence)."""
-        idx = np.clip(np.arange(k, k + horizon), 0, self.steps - 1)
+        idx = align(k, self.steps, horizon, past_end=True).rows
         return ForecastWindow(self.mean[idx], self.std[idx])
 
     def step_at(self, t: float) -> int:
