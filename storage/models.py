@@ -7,6 +7,7 @@ Arrays are stored as ``.npy`` bytes (see :mod:`storage.arrays`), not one row per
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from enum import StrEnum
 from typing import Any
 
 from sqlalchemy import JSON, DateTime, Dialect, ForeignKey, Index, LargeBinary, String, Text
@@ -35,6 +36,46 @@ class UTCDateTime(TypeDecorator[datetime]):
         return value.replace(tzinfo=UTC) if value is not None else None
 
 
+class RunStatus(StrEnum):
+    """The status of a ``runs`` row (a job's life); stored as these strings."""
+
+    QUEUED = "queued"
+    RUNNING = "running"
+    DONE = "done"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+    @property
+    def finished(self) -> bool:
+        return self in (RunStatus.DONE, RunStatus.FAILED, RunStatus.CANCELLED)
+
+
+class JobKind(StrEnum):
+    """What a ``runs`` row is: a closed loop, an operational plan, or a run-off computation."""
+
+    RUN = "run"
+    PLAN = "plan"
+    RUNOFF = "runoff"
+
+
+#: the kinds the job runner executes (a plan is solved at once, when it is asked for)
+RUNNER_KINDS: tuple[JobKind, ...] = (JobKind.RUN, JobKind.RUNOFF)
+
+
+class ForecastKind(StrEnum):
+    INFLOW = "inflow"  # m3/s per inflow point
+    RAIN = "rain"  # mm/h per rain gauge
+
+
+class IngestionStatus(StrEnum):
+    """The outcome of one file of an ingestion pass (see :mod:`backend.ingest`)."""
+
+    OK = "ok"
+    UNCHANGED = "unchanged"
+    REJECTED = "rejected"
+    ERROR = "error"
+
+
 class Base(DeclarativeBase):
     type_annotation_map = {
         dict[str, Any]: JSON,
@@ -49,7 +90,7 @@ class Forecast(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     source: Mapped[str] = mapped_column(String(32))  # upload | ingest | perfect | synthetic
-    kind: Mapped[str] = mapped_column(String(16))  # inflow | rain
+    kind: Mapped[str] = mapped_column(String(16))  # ForecastKind
     name: Mapped[str] = mapped_column(String(255), default="")
     content_hash: Mapped[str] = mapped_column(String(64), unique=True)
     raw: Mapped[bytes | None] = mapped_column(LargeBinary)  # the file as uploaded
@@ -88,9 +129,8 @@ class Run(Base):
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
-    kind: Mapped[str] = mapped_column(String(16))  # run | plan | runoff
-    status: Mapped[str] = mapped_column(String(16), default="queued")
-    # queued | running | done | failed | cancelled
+    kind: Mapped[str] = mapped_column(String(16))  # JobKind
+    status: Mapped[str] = mapped_column(String(16), default=RunStatus.QUEUED)  # RunStatus
     params: Mapped[dict[str, Any]] = mapped_column(default=dict)
     event: Mapped[str | None] = mapped_column(String(64))
     controller: Mapped[str] = mapped_column(String(16))
@@ -146,7 +186,7 @@ class Ingestion(Base):
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     source: Mapped[str] = mapped_column(String(255))  # configured source name
     location: Mapped[str] = mapped_column(Text)  # file path or URL
-    status: Mapped[str] = mapped_column(String(16))  # ok | unchanged | rejected | error
+    status: Mapped[str] = mapped_column(String(16))  # IngestionStatus
     detail: Mapped[str] = mapped_column(Text, default="")
     problems: Mapped[list[Any]] = mapped_column(default=list)
     forecast_id: Mapped[int | None] = mapped_column(ForeignKey("forecasts.id"))

@@ -11,7 +11,7 @@ from sqlalchemy import inspect, text
 
 from storage import repository as repo
 from storage.db import make_engine, session_factory, sqlite_url, upgrade
-from storage.models import Run, Trace
+from storage.models import Forecast, Run, Trace
 
 
 @pytest.fixture
@@ -91,7 +91,7 @@ def test_identical_forecast_is_stored_once(sessions) -> None:
     assert created and not created_again and created_other
     assert again == first and other != first
     with sessions() as s:
-        fc = s.get(repo.Forecast, first)
+        fc = s.get(Forecast, first)
         mean, std = repo.forecast_arrays(fc)
         np.testing.assert_array_equal(mean, [[0.1, 0.2], [0.3, 0.4]])
         assert fc.raw == b"t,w1\n0,0.1\n" and fc.steps == 2
