@@ -1,4 +1,5 @@
-"""Dependencies shared by the routes: the session, the settings, the runner, the caller."""
+"""Dependencies shared by the routes: the session, the settings, the runner, the caller, and the
+query parameters several routes share."""
 
 from __future__ import annotations
 
@@ -7,18 +8,23 @@ from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Path, Query, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
 from backend import auth
 from backend.config import Settings
+from backend.ingest import Ingestor
 from backend.jobs import JobRunner
-from backend.schemas import MAX_ID
+from backend.schemas import MAX_ID, Status
+from backend.services.errors import Invalid
 from solver.network import Network
 
 # ids, offsets and id filters are bounded by SQLite's largest integer (a larger one cannot even
 # be sent to the database)
 IdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
 OffsetQuery = Annotated[int, Query(ge=0, le=MAX_ID)]
+Offset = OffsetQuery
+Limit = Annotated[int, Query(ge=1, le=500)]
+StatusQuery = Annotated[Status | None, Query(alias="status")]
 
 bearer = HTTPBearer(auto_error=False, description="a token from `ccmpc token create`")
 
@@ -26,6 +32,11 @@ bearer = HTTPBearer(auto_error=False, description="a token from `ccmpc token cre
 def get_session(request: Request) -> Iterator[Session]:
     with request.app.state.sessions() as session:
         yield session
+
+
+def get_sessions(request: Request) -> sessionmaker[Session]:
+    """The session factory itself (for a route that must not fail when the database does)."""
+    return request.app.state.sessions
 
 
 def get_settings(request: Request) -> Settings:
@@ -40,14 +51,22 @@ def get_network(request: Request) -> Network:
     return request.app.state.network
 
 
+def get_ingestor(request: Request) -> Ingestor:
+    return request.app.state.ingestor
+
+
 SessionDep = Annotated[Session, Depends(get_session)]
+SessionMakerDep = Annotated[sessionmaker[Session], Depends(get_sessions)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RunnerDep = Annotated[JobRunner, Depends(get_runner)]
 NetworkDep = Annotated[Network, Depends(get_network)]
+IngestorDep = Annotated[Ingestor, Depends(get_ingestor)]
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 
 
-def _principal(request: Request, creds: Any, needed: str) -> auth.Principal:
+def _principal(
+    request: Request, creds: HTTPAuthorizationCredentials | None, needed: str
+) -> auth.Principal:
     settings: Settings = request.app.state.settings
     if creds is None:
         if needed == "read" and settings.reads_open:
@@ -100,28 +119,7 @@ Writer = Annotated[auth.Principal, Depends(require_write)]
 
 def problems_error(problems: list[dict[str, Any]], where: str = "body") -> HTTPException:
     """422 in FastAPI's shape (``detail`` is a list with ``loc`` and ``msg``), plus the row,
-    column or field each problem names."""
-    detail = []
-    for p in problems:
-        loc: list[str | int] = [where]
-        if p.get("row") is not None:
-            loc += ["row", int(p["row"])]
-        if p.get("column") is not None:
-            loc += ["column", str(p["column"])]
-        if p.get("field"):
-            loc += [str(p["field"])]
-        detail.append(
-            {
-                "loc": loc,
-                "msg": p["msg"],
-                "type": "value_error",
-                "row": p.get("row"),
-                "column": p.get("column"),
-                "field": p.get("field"),
-            }
-        )
+    column or field each problem names; the same body as a service's
+    :class:`~backend.services.errors.Invalid` (for errors found before a service is called)."""
+    detail = Invalid.of(problems, where, "").detail()
     return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=detail)
-
-
-def field_error(field: str, msg: str) -> HTTPException:
-    return problems_error([{"msg": msg, "field": field}])

@@ -27,14 +27,14 @@ from typing import Any
 from apscheduler.schedulers.background import BackgroundScheduler
 from apscheduler.triggers.cron import CronTrigger
 from apscheduler.triggers.interval import IntervalTrigger
-from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
-from backend import uploads
 from backend.config import IngestSource, Settings
-from backend.schemas import PlanRequest
+from backend.services import forecasts, plans
+from backend.services.errors import Invalid
 from solver.network import Network
-from storage.models import Ingestion, Run
+from storage import repository as repo
+from storage.models import ForecastKind, Ingestion, IngestionStatus, Run
 
 log = logging.getLogger("ccmpc.ingest")
 
@@ -95,14 +95,17 @@ class Ingestor:
                 return self._pass(src)
             except Exception as exc:  # a scheduler thread must not die
                 log.exception("ingestion from %s failed", name)
-                return [self._record(src, src.location, "error", f"{type(exc).__name__}: {exc}")]
+                reason = f"{type(exc).__name__}: {exc}"
+                return [self._record(src, src.location, IngestionStatus.ERROR, reason)]
 
     def _pass(self, src: IngestSource) -> list[Ingestion]:
         out: list[Ingestion] = []
         if src.folder is not None:
             folder = Path(src.folder)
             if not folder.is_dir():
-                return [self._record(src, str(folder), "error", "folder does not exist")]
+                return [
+                    self._record(src, str(folder), IngestionStatus.ERROR, "folder does not exist")
+                ]
             for path in sorted(p for p in folder.glob(src.glob) if p.is_file()):
                 stat = path.stat()
                 key = (stat.st_size, stat.st_mtime_ns)
@@ -111,17 +114,18 @@ class Ingestor:
                 try:
                     data = path.read_bytes()
                 except OSError as exc:
-                    out.append(self._record(src, str(path), "error", f"cannot read: {exc}"))
+                    reason = f"cannot read: {exc}"
+                    out.append(self._record(src, str(path), IngestionStatus.ERROR, reason))
                     continue
                 out.append(self.ingest_bytes(src, str(path), data, "", path.name))
-                if out[-1].status in ("ok", "unchanged"):
+                if out[-1].status in (IngestionStatus.OK, IngestionStatus.UNCHANGED):
                     self._seen[str(path)] = key
         else:
             url = str(src.url)
             try:
                 data, ctype = fetch(url, src.timeout_s, self.settings.max_upload_bytes)
             except (OSError, ValueError) as exc:
-                return [self._record(src, url, "error", f"cannot fetch: {exc}")]
+                return [self._record(src, url, IngestionStatus.ERROR, f"cannot fetch: {exc}")]
             out.append(self.ingest_bytes(src, url, data, ctype, url.rsplit("/", 1)[-1]))
         return out
 
@@ -129,17 +133,14 @@ class Ingestor:
         self, src: IngestSource, location: str, data: bytes, media_type: str, filename: str
     ) -> Ingestion:
         """Validate and store one file as the upload endpoint does; record the outcome."""
-        from backend.routes.forecasts import store_upload
-        from backend.routes.plans import plan_from_forecast
-
         if len(data) > self.settings.max_upload_bytes:
             return self._record(
-                src, location, "rejected",
+                src, location, IngestionStatus.REJECTED,
                 f"larger than the limit of {self.settings.max_upload_bytes:,} bytes",
             )
         with self.sessions() as s:
             try:
-                fc, created, job = store_upload(
+                fc, created, job = forecasts.store_upload(
                     s,
                     self.network,
                     data=data,
@@ -150,60 +151,60 @@ class Ingestor:
                     name=filename,
                     min_steps=src.plan.horizon if src.plan else 1,
                 )
-            except uploads.UploadError as exc:
+            except Invalid as exc:
                 s.rollback()
-                problems = [p.to_dict() for p in exc.problems]
-                return self._record(src, location, "rejected", str(exc), problems=problems)
+                return self._record(
+                    src, location, IngestionStatus.REJECTED, exc.message, problems=exc.problems
+                )
             if not created:
                 s.rollback()
                 return self._record(
-                    src, location, "unchanged", f"same content as forecast {fc.id}", fc.id
+                    src, location, IngestionStatus.UNCHANGED,
+                    f"same content as forecast {fc.id}", fc.id,
                 )
             if fc.meta is not None:
                 fc.meta = dict(fc.meta, ingest_source=src.name, location=location)
             plan_id = None
             detail = f"stored as forecast {fc.id}"
-            if src.plan is not None and src.kind == "inflow":
-                req = PlanRequest(
-                    forecast_id=fc.id,
-                    volumes=self._state(s, src),
-                    controller=src.plan.controller,
-                    gamma=src.plan.gamma,
-                    horizon=src.plan.horizon,
-                )
+            if src.plan is not None and src.kind == ForecastKind.INFLOW:
                 try:
-                    plan = plan_from_forecast(s, self.network, req, self.settings)
+                    plan = self._plan(s, src, fc.id)
                     plan_id = plan.id
                     detail += f"; plan {plan.id} made"
                 except Exception as exc:  # the forecast is still worth keeping
-                    detail += f"; no plan: {getattr(exc, 'detail', exc)}"
+                    detail += f"; no plan: {exc}"
             if job is not None:
                 detail += f"; run-off job {job.id} queued"
-            row = Ingestion(
+            row = repo.add_ingestion(
+                s,
                 source=src.name,
                 location=location,
-                status="ok",
+                status=IngestionStatus.OK,
                 detail=detail,
                 problems=[],
                 forecast_id=fc.id,
                 plan_id=plan_id,
             )
-            s.add(row)
             s.commit()
             s.expunge(row)
         if job is not None:
             self.notify()
         return row
 
-    def _state(self, s: Session, src: IngestSource) -> dict[str, float]:
+    def _plan(self, s: Session, src: IngestSource, forecast_id: int) -> Run:
+        """The plan a source's trigger asks for, on the forecast just stored."""
         assert src.plan is not None
-        if src.plan.volumes_from == "latest":
-            last = s.scalar(
-                select(Run).where(Run.kind == "plan").order_by(Run.id.desc()).limit(1)
-            )
-            if last is not None and last.params.get("volumes"):
-                return {k: float(v) for k, v in last.params["volumes"].items()}
-        return {t.name: 0.0 for t in self.network.tanks}
+        trigger = src.plan
+        spec = plans.PlanInput(
+            forecast_id=forecast_id,
+            volumes=plans.state_from_latest(s, self.network, trigger.volumes_from == "latest"),
+            controller=trigger.controller,
+            gamma=trigger.gamma,
+            horizon=trigger.horizon,
+        )
+        return plans.plan_from_forecast(
+            s, self.network, spec, stale_after_s=self.settings.stale_after_s
+        )
 
     def _record(
         self,
@@ -215,16 +216,15 @@ class Ingestor:
         problems: list[Any] | None = None,
     ) -> Ingestion:
         with self.sessions.begin() as s:
-            row = Ingestion(
+            row = repo.add_ingestion(
+                s,
                 source=src.name,
                 location=location,
                 status=status,
                 detail=detail[:4000],
-                problems=problems or [],
+                problems=problems,
                 forecast_id=forecast_id,
             )
-            s.add(row)
-            s.flush()
             s.expunge(row)
         return row
 

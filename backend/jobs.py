@@ -29,14 +29,12 @@ from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from storage import repository as repo
-from storage.models import Run, utcnow
+from storage.models import RUNNER_KINDS, JobKind, RunStatus
 
 log = logging.getLogger("ccmpc.jobs")
-JOB_KINDS = ("run", "runoff")
 
 
 @dataclass
@@ -116,25 +114,21 @@ class JobRunner:
         """Resolve jobs a previous service left running; returns counts by outcome."""
         out = {"requeued": 0, "failed": 0}
         with self.sessions.begin() as s:
-            stale = s.scalars(
-                select(Run).where(Run.status == "running", Run.kind.in_(JOB_KINDS))
-            ).all()
-            for run in stale:
+            for run in repo.running_jobs(s):
                 if run.cancel_requested:
-                    repo.set_status(s, run, "cancelled", error="cancelled (service restarted)")
+                    repo.set_status(
+                        s, run, RunStatus.CANCELLED, error="cancelled (service restarted)"
+                    )
                 elif run.attempts < self.max_attempts:
-                    run.status = "queued"
-                    run.progress = 0.0
-                    run.sim_time = 0.0
-                    run.error = (
-                        f"the service stopped during attempt {run.attempts}; re-queued"
+                    repo.requeue(
+                        s, run, f"the service stopped during attempt {run.attempts}; re-queued"
                     )
                     out["requeued"] += 1
                 else:
                     repo.set_status(
                         s,
                         run,
-                        "failed",
+                        RunStatus.FAILED,
                         error=(
                             f"interrupted: the service stopped while this job ran "
                             f"(attempt {run.attempts} of {self.max_attempts})"
@@ -178,12 +172,7 @@ class JobRunner:
 
     def _requeue(self, run_id: int, attempt: int) -> None:
         with self.sessions.begin() as s:
-            run = s.get(Run, run_id)
-            if run is not None and run.status == "running" and run.attempts == attempt:
-                run.status = "queued"
-                run.attempts = max(0, run.attempts - 1)
-                run.progress = 0.0
-                run.error = "the service stopped; re-queued"
+            repo.requeue_attempt(s, run_id, attempt, "the service stopped; re-queued")
 
     def notify(self) -> None:
         """New jobs were queued: look now instead of at the next poll."""
@@ -232,31 +221,22 @@ class JobRunner:
         if not self._active:
             return
         with self.sessions() as s:
-            wanted = s.scalars(
-                select(Run.id).where(Run.id.in_(list(self._active)), Run.cancel_requested)
-            ).all()
+            wanted = repo.cancel_requested(s, self._active)
         for run_id in wanted:
             act = self._active.pop(run_id)
             act.process.kill()
             act.process.join(5.0)
             shutil.rmtree(act.workdir, ignore_errors=True)
             with self.sessions.begin() as s:
-                run = s.get(Run, run_id)
-                if run is not None and run.status == "running":
-                    repo.set_status(s, run, "cancelled", error="cancelled while running")
+                repo.cancel_running(s, run_id, "cancelled while running")
 
     def _dispatch(self) -> None:
         free = self.workers - len(self._active)
         if free <= 0:
             return
-        kinds = ["runoff"] if self.executor is not None else list(JOB_KINDS)
+        kinds = [JobKind.RUNOFF] if self.executor is not None else list(RUNNER_KINDS)
         with self.sessions() as s:
-            ids = s.scalars(
-                select(Run.id)
-                .where(Run.status == "queued", Run.kind.in_(kinds))
-                .order_by(Run.id)
-                .limit(free)
-            ).all()
+            ids = repo.queued_ids(s, kinds, free)
         for run_id in ids:
             attempt = self._claim(run_id)
             if attempt is None:
@@ -285,21 +265,7 @@ class JobRunner:
 
     def _claim(self, run_id: int) -> int | None:
         with self.sessions.begin() as s:
-            res: Any = s.execute(
-                update(Run)
-                .where(Run.id == run_id, Run.status == "queued")
-                .values(
-                    status="running",
-                    attempts=Run.attempts + 1,
-                    started_at=utcnow(),
-                    progress=0.0,
-                    sim_time=0.0,
-                )
-                .execution_options(synchronize_session=False)
-            )
-            if res.rowcount != 1:
-                return None
-            return int(s.scalar(select(Run.attempts).where(Run.id == run_id)) or 0)
+            return repo.claim(s, run_id)
 
     # --- dask.distributed -----------------------------------------------------------------
 
@@ -315,12 +281,7 @@ class JobRunner:
         if free <= 0:
             return
         with self.sessions() as s:
-            ids = s.scalars(
-                select(Run.id)
-                .where(Run.status == "queued", Run.kind == "run")
-                .order_by(Run.id)
-                .limit(free)
-            ).all()
+            ids = repo.queued_ids(s, [JobKind.RUN], free)
         if not ids:
             return
         from backend.worker import remote_run, run_forecast
@@ -332,7 +293,7 @@ class JobRunner:
             if attempt is None:
                 continue
             with self.sessions() as s:
-                run = s.get(Run, run_id)
+                run = repo.get_run(s, run_id)
                 assert run is not None
                 params = dict(run.params)
                 try:
@@ -349,19 +310,13 @@ class JobRunner:
         from backend.worker import store_result
 
         with self.sessions() as s:
-            cancel = set(
-                s.scalars(
-                    select(Run.id).where(Run.id.in_(list(self._remote)), Run.cancel_requested)
-                ).all()
-            ) if self._remote else set()
+            cancel = set(repo.cancel_requested(s, self._remote))
         for run_id, rem in list(self._remote.items()):
             if run_id in cancel:
                 rem.future.cancel()
                 del self._remote[run_id]
                 with self.sessions.begin() as s:
-                    run = s.get(Run, run_id)
-                    if run is not None and run.status == "running":
-                        repo.set_status(s, run, "cancelled", error="cancelled while running")
+                    repo.cancel_running(s, run_id, "cancelled while running")
                 continue
             if not rem.future.done():
                 continue
@@ -375,9 +330,7 @@ class JobRunner:
 
     def _fail(self, run_id: int, attempt: int, reason: str) -> None:
         with self.sessions.begin() as s:
-            run = s.get(Run, run_id)
-            if run is not None and run.status == "running" and run.attempts == attempt:
-                repo.set_status(s, run, "failed", error=reason)
+            repo.fail_attempt(s, run_id, attempt, reason)
 
 
 def _remote_call(task: tuple[Any, dict[str, Any], Any]) -> Any:

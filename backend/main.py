@@ -17,7 +17,18 @@ import backend.routes.ui as ui
 from backend.config import Settings
 from backend.ingest import Ingestor
 from backend.jobs import JobRunner
-from backend.routes import forecasts, meta, plans, runs
+from backend.routes import (
+    compare,
+    forecasts,
+    health,
+    ingestions,
+    jobs,
+    network,
+    plans,
+    runs,
+    sweeps,
+    traces,
+)
 from backend.security import (
     MAX_JSON_BODY,
     MULTIPART_OVERHEAD,
@@ -28,11 +39,26 @@ from backend.security import (
     document_errors,
     install_cors,
 )
+from backend.services.errors import Conflict, Invalid, NotFound, ServiceError
 from solver.network import load_network
 from storage.db import make_engine, session_factory, upgrade
 
 log = logging.getLogger("ccmpc.service")
 API = "/api/v1"
+#: the API's routers, in the order of the OpenAPI document (and of matching)
+ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions)
+#: the answer to each domain error of the services (one handler, below)
+SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
+
+
+def service_error_response(exc: ServiceError) -> JSONResponse:
+    """A service's error as today's answer: 404 and 409 with the message as ``detail``, 422
+    with FastAPI's list of problems."""
+    status = next(
+        (code for cls, code in SERVICE_STATUS.items() if isinstance(exc, cls)), 400
+    )
+    detail = exc.detail() if isinstance(exc, Invalid) else exc.message
+    return JSONResponse({"detail": detail}, status_code=status)
 
 
 def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
@@ -45,7 +71,7 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
         engine = make_engine(settings.database_url)
         upgrade(engine)
         sessions = session_factory(engine)
-        network = load_network("astlingen")
+        net = load_network("astlingen")
         runner = JobRunner(
             settings.database_url,
             sessions,
@@ -55,11 +81,11 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
             max_attempts=settings.max_attempts,
             executor=settings.executor,
         )
-        ingestor = Ingestor(settings, sessions, network, notify=runner.notify)
+        ingestor = Ingestor(settings, sessions, net, notify=runner.notify)
         app.state.settings = settings
         app.state.engine = engine
         app.state.sessions = sessions
-        app.state.network = network
+        app.state.network = net
         app.state.runner = runner
         app.state.ingestor = ingestor
         if start_jobs:
@@ -76,11 +102,11 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
 
     app = FastAPI(
         title="ccmpc",
-        version=meta.VERSION,
+        version=health.VERSION,
         summary="CC-MPC for the Astlingen urban drainage benchmark: forecasts, plans, runs.",
         lifespan=lifespan,
     )
-    for module in (forecasts, plans, runs, meta):
+    for module in ROUTERS:
         app.include_router(module.router, prefix=API)
     app.include_router(ui.router)
     document_errors(app)
@@ -108,6 +134,10 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
             status_code=503,
             headers={"Retry-After": "2"},
         )
+
+    @app.exception_handler(ServiceError)
+    async def service_error(request: Request, exc: ServiceError) -> JSONResponse:
+        return service_error_response(exc)
 
     @app.exception_handler(RequestValidationError)
     async def invalid_request(request: Request, exc: RequestValidationError) -> JSONResponse:

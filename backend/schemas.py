@@ -19,7 +19,13 @@ def _utc(t: datetime) -> datetime:
 #: the OpenAPI ``date-time`` format requires. Model times (an event's start) are UTC too.
 Utc = Annotated[datetime, AfterValidator(_utc)]
 
-Status = Literal["queued", "running", "done", "failed", "cancelled"]
+# The API's names of the fixed vocabularies of storage.models (RunStatus, JobKind, ForecastKind,
+# IngestionStatus), spelled out as Literals so the OpenAPI document and the 422 messages stay as
+# they are; tests/backend/test_vocabularies.py keeps each equal to its enum.
+Status = Literal["queued", "running", "done", "failed", "cancelled"]  # RunStatus
+RunnerKindName = Literal["run", "runoff"]  # storage.models.RUNNER_KINDS
+ForecastKindName = Literal["inflow", "rain"]  # ForecastKind
+IngestionStatusName = Literal["ok", "unchanged", "rejected", "error"]  # IngestionStatus
 
 
 class Page(BaseModel, Generic[T]):

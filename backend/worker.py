@@ -15,23 +15,25 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 import traceback
-from datetime import UTC
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from sqlalchemy.orm import Session, sessionmaker
 
+from backend.services.errors import Invalid
+from backend.services.forecasts import event_forecast
 from solver import simulation
 from solver.forecast import InflowForecast
 from solver.network import Network
 from solver.simulation import RunParams, SimulationResult, _network, json_safe
 from storage import repository as repo
-from storage.arrays import from_bytes
 from storage.db import make_engine, session_factory
-from storage.models import Forecast, Run
+from storage.models import Forecast, ForecastKind, JobKind, Run
+
+Sessions = sessionmaker[Session]
 
 log = logging.getLogger("ccmpc.worker")
 PROGRESS_EVERY_S = 0.5
@@ -44,47 +46,17 @@ class JobError(RuntimeError):
 def forecast_for_event(
     network: Network, fc: Forecast, event: str
 ) -> tuple[InflowForecast, list[str]]:
-    """An uploaded inflow forecast as the controller's forecast over ``event``'s simulation.
-
-    Row k of the result is the step starting k dt after the event's start. The forecast must
-    start at or before the event (earlier rows are dropped) on the same 300 s grid; past its
-    end the last row is repeated (persistence), which is reported as a warning.
-    """
-    mean, std = repo.forecast_arrays(fc)
-    names = [w.name for w in network.inflows]
-    if list(fc.inflows) != names:
-        raise JobError(f"forecast {fc.id} covers inflows {fc.inflows}, the network needs {names}")
-    if fc.dt != network.dt:
-        raise JobError(f"forecast {fc.id} has step {fc.dt} s, the network's step is {network.dt}")
-    start = network.event(event).start.replace(tzinfo=UTC)
-    ref = fc.reference_time  # aware UTC (storage.models.UTCDateTime)
-    if ref is None:
-        raise JobError(f"forecast {fc.id} has no reference time")
-    lead = (start - ref).total_seconds() / fc.dt
-    if lead < -1e-9 or abs(lead - round(lead)) > 1e-9:
-        raise JobError(
-            f"forecast {fc.id} starts at {ref.isoformat()}; a run of {event} needs a forecast "
-            f"starting at or before {start.isoformat()} on the {fc.dt:g} s grid"
-        )
-    k0 = int(round(lead))
-    if k0 >= mean.shape[0]:
-        raise JobError(f"forecast {fc.id} ends before the event {event} starts")
-    warnings = []
-    steps = int(math.ceil(network.event(event).duration_s / network.dt))
-    have = mean.shape[0] - k0
-    if have < steps:
-        warnings.append(
-            f"forecast {fc.id} covers {have} of the event's {steps} steps; "
-            "its last row is repeated after that"
-        )
-    meta = {"forecast_id": fc.id, "source": fc.source}
-    return InflowForecast(tuple(names), mean[k0:], std[k0:], fc.dt, 0.0, meta), warnings
+    """:func:`backend.services.forecasts.event_forecast`, failing as a job (JobError)."""
+    try:
+        return event_forecast(network, fc, event)
+    except Invalid as exc:
+        raise JobError(exc.message) from exc
 
 
 class _Progress:
     """Writes progress to the run's row at most every PROGRESS_EVERY_S seconds."""
 
-    def __init__(self, sessions: Any, run_id: int, attempt: int | None) -> None:
+    def __init__(self, sessions: Sessions, run_id: int, attempt: int | None) -> None:
         self.sessions, self.run_id, self.attempt, self.last = sessions, run_id, attempt, 0.0
 
     def __call__(self, done: float, total: float) -> None:
@@ -93,22 +65,12 @@ class _Progress:
             return
         self.last = now
         with self.sessions.begin() as s:
-            row = s.get(Run, self.run_id)
-            if _mine(row, self.attempt):
-                assert row is not None
+            row = repo.current_attempt(s, self.run_id, self.attempt)
+            if row is not None:
                 repo.set_progress(s, row, 100.0 * done / total if total > 0 else 0.0, done)
 
 
-def _mine(row: Run | None, attempt: int | None) -> bool:
-    """The row is still running under this worker's attempt (not cancelled, not re-run)."""
-    return (
-        row is not None
-        and row.status == "running"
-        and (attempt is None or row.attempts == attempt)
-    )
-
-
-def _run_closed_loop(session_maker: Any, run: Run, workdir: Path, attempt: int | None) -> None:
+def _run_closed_loop(session_maker: Sessions, run: Run, workdir: Path, attempt: int | None) -> None:
     params = RunParams.from_dict(run.params)
     forecast, warnings = run_forecast(session_maker, run)
     result: SimulationResult = simulation.run(
@@ -117,20 +79,20 @@ def _run_closed_loop(session_maker: Any, run: Run, workdir: Path, attempt: int |
     store_result(session_maker, run.id, attempt, result, warnings)
 
 
-def run_forecast(session_maker: Any, run: Run) -> tuple[InflowForecast | None, list[str]]:
+def run_forecast(session_maker: Sessions, run: Run) -> tuple[InflowForecast | None, list[str]]:
     """The uploaded forecast a run is steered by (None: the synthetic one)."""
     if run.forecast_id is None:
         return None, []
     params = RunParams.from_dict(run.params)
     with session_maker() as s:
-        fc = s.get(Forecast, run.forecast_id)
+        fc = repo.get_forecast(s, run.forecast_id)
         if fc is None:
             raise JobError(f"forecast {run.forecast_id} does not exist")
         return forecast_for_event(_network(params.network), fc, params.event)
 
 
 def store_result(
-    session_maker: Any,
+    session_maker: Sessions,
     run_id: int,
     attempt: int | None,
     result: SimulationResult,
@@ -141,10 +103,9 @@ def store_result(
     summary = result.to_dict()  # KPIs and timings JSON-safe (NaN -> None)
     kpis, timings = summary["kpis"], summary["timings"]
     with session_maker.begin() as s:
-        row = s.get(Run, run_id)
-        if not _mine(row, attempt):
+        row = repo.current_attempt(s, run_id, attempt)
+        if row is None:
             return False  # cancelled or re-run meanwhile: keep nothing
-        assert row is not None
         repo.save_result(s, row, kpis=kpis, timings=timings, traces=traces)
         row.result = {"warnings": list(result.warnings) + warnings}
     return True
@@ -160,16 +121,18 @@ def remote_run(params: dict[str, Any], forecast: InflowForecast | None) -> Simul
     return simulation.run(RunParams.from_dict(params), workdir, forecast=forecast)
 
 
-def _run_runoff(session_maker: Any, run: Run, workdir: Path, attempt: int | None) -> None:
+def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int | None) -> None:
     from solver.runoff import RainForecast, rain_to_inflow
 
     network = _network(run.params.get("network", "astlingen"))
     with session_maker() as s:
-        rain = s.get(Forecast, run.forecast_id)
-        if rain is None or rain.kind != "rain":
+        rain = repo.get_forecast(s, run.forecast_id) if run.forecast_id is not None else None
+        if rain is None or rain.kind != ForecastKind.RAIN:
             raise JobError(f"rain forecast {run.forecast_id} does not exist")
         mean, std = repo.forecast_arrays(rain)
-        members = from_bytes(rain.members) if rain.members is not None else mean[None]
+        members = repo.forecast_members(rain)
+        if members is None:
+            members = mean[None]
         has_std = bool(rain.meta.get("has_std"))
         ref = rain.reference_time
         forecast_hash, name = rain.content_hash, rain.name
@@ -189,15 +152,14 @@ def _run_runoff(session_maker: Any, run: Run, workdir: Path, attempt: int | None
         {"derived_from": forecast_hash, "method": "swmm-runoff", "version": 1}
     ).encode()
     with session_maker.begin() as s:
-        row = s.get(Run, run.id)
-        if not _mine(row, attempt):
+        row = repo.current_attempt(s, run.id, attempt)
+        if row is None:
             return
-        assert row is not None
         fc, _ = repo.add_forecast(
             s,
             raw=raw,
             source="rain",
-            kind="inflow",
+            kind=ForecastKind.INFLOW,
             inflows=inflow.names,
             mean=inflow.mean,
             std=inflow.std,
@@ -212,7 +174,7 @@ def _run_runoff(session_maker: Any, run: Run, workdir: Path, attempt: int | None
         row.result = {"forecast_id": fc.id}
 
 
-KINDS = {"run": _run_closed_loop, "runoff": _run_runoff}
+KINDS = {JobKind.RUN: _run_closed_loop, JobKind.RUNOFF: _run_runoff}
 
 
 def execute(database_url: str, run_id: int, workdir: str, attempt: int | None = None) -> None:
@@ -221,7 +183,7 @@ def execute(database_url: str, run_id: int, workdir: str, attempt: int | None = 
     engine = make_engine(database_url)
     sessions = session_factory(engine)
     with sessions() as s:
-        run = s.get(Run, run_id)
+        run = repo.get_run(s, run_id)
         if run is None:
             return
         s.expunge(run)
@@ -236,9 +198,6 @@ def execute(database_url: str, run_id: int, workdir: str, attempt: int | None = 
         reason = f"{type(exc).__name__}: {exc}"
         log.info("job %s failed: %s\n%s", run_id, reason, traceback.format_exc())
         with sessions.begin() as s:
-            row = s.get(Run, run_id)
-            if _mine(row, attempt):
-                assert row is not None
-                repo.set_status(s, row, "failed", error=reason)
+            repo.fail_attempt(s, run_id, attempt, reason)
     finally:
         engine.dispose()

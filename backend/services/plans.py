@@ -1,0 +1,164 @@
+"""Operational plans: one MPC or CC-MPC solve from the present state and a stored forecast,
+stored as a ``runs`` row of kind ``plan`` with the plan as its result."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+from typing import Any
+
+from pydantic import TypeAdapter
+from sqlalchemy.orm import Session
+
+from backend.services.errors import Invalid, NotFound
+from solver.forecast import AlignmentError, ForecastWindow, align, lead_steps
+from solver.network import Network
+from solver.plan import make_plan, volumes_from_depths
+from storage import repository as repo
+from storage.models import Forecast, ForecastKind, JobKind, Run
+
+
+@dataclass(frozen=True)
+class PlanInput:
+    """What a plan is asked for (the API's ``PlanRequest``, or an ingest source's trigger)."""
+
+    controller: str
+    gamma: float
+    horizon: int
+    forecast_id: int | None = None  # default: the newest inflow forecast
+    volumes: dict[str, float] | None = None  # the present state: volumes (m3) ...
+    depths: dict[str, float] | None = None  # ... or depths (m)
+    time: datetime | None = None  # default: the forecast's start
+    previous_settings: dict[str, float] | None = None
+
+    def stored_params(self, forecast_id: int) -> dict[str, Any]:
+        """The plan row's ``params``: the request as JSON (the API's field order), with the
+        forecast the plan used."""
+        keys = ("forecast_id", "volumes", "depths", "time", "previous_settings", "controller",
+                "gamma", "horizon")
+        as_json = _JSON.dump_python(self, mode="json")
+        return {k: as_json[k] for k in keys} | {"forecast_id": forecast_id}
+
+
+_JSON = TypeAdapter(PlanInput)
+
+
+def _aware(t: datetime) -> datetime:
+    return t.replace(tzinfo=UTC) if t.tzinfo is None else t.astimezone(UTC)
+
+
+def plan_forecast(session: Session, forecast_id: int | None) -> Forecast:
+    """The inflow forecast a plan uses: the one named (a rain forecast's derived inflow), or
+    the newest."""
+    if forecast_id is None:
+        fc = repo.newest_forecast(session, ForecastKind.INFLOW)
+        if fc is None:
+            raise Invalid("forecast_id", "no inflow forecast is stored yet; upload one")
+        return fc
+    found = repo.get_forecast(session, forecast_id)
+    if found is None:
+        raise NotFound(f"forecast {forecast_id} does not exist")
+    if found.kind == ForecastKind.INFLOW:
+        return found
+    derived = repo.derived_forecast(session, found.id)
+    if derived is None:
+        raise Invalid(
+            "forecast_id",
+            f"forecast {found.id} is a rain forecast whose inflow is not computed yet",
+        )
+    return derived
+
+
+def plan_from_forecast(
+    session: Session, network: Network, spec: PlanInput, *, stale_after_s: float
+) -> Run:
+    """Solve and store one plan (the caller commits). Raises NotFound and Invalid."""
+    fc = plan_forecast(session, spec.forecast_id)
+    if (spec.volumes is None) == (spec.depths is None):
+        raise Invalid("volumes", "give the present state as either volumes or depths")
+    volumes = spec.volumes if spec.volumes is not None else volumes_from_depths(
+        network, _known_depths(network, spec.depths or {})
+    )
+    ref = _aware(fc.reference_time) if fc.reference_time is not None else None
+    t = _aware(spec.time) if spec.time is not None else ref
+    if ref is None or t is None:
+        raise Invalid("forecast_id", f"forecast {fc.id} has no reference time")
+    try:
+        aligned = align(lead_steps(ref, t, fc.dt), fc.steps, spec.horizon)
+    except AlignmentError as exc:
+        if exc.reason == "before":
+            msg = f"{t.isoformat()} is before the forecast starts ({ref})"
+        else:
+            end = ref + timedelta(seconds=fc.steps * fc.dt)
+            msg = f"the forecast ends at {end.isoformat()}; upload a newer one"
+        raise Invalid("time", msg) from exc
+    mean, std = repo.forecast_arrays(fc)
+    idx = aligned.rows
+    try:
+        plan = make_plan(
+            network,
+            volumes,
+            ForecastWindow(mean[idx], std[idx]),
+            controller=spec.controller,
+            gamma=spec.gamma,
+            horizon=spec.horizon,
+            previous_settings=spec.previous_settings,
+        )
+    except ValueError as exc:
+        msg = str(exc)
+        head = msg.split(":")[0]
+        raise Invalid(head if re.fullmatch(r"[a-z_]+(\.\w+)?", head) else "body", msg) from exc
+    out = plan.to_dict()
+    if aligned.persisted:
+        out["warnings"].append(
+            f"the forecast covers {aligned.covered} of the {spec.horizon} horizon steps; "
+            "its last step is repeated"
+        )
+    age = (t - ref).total_seconds()
+    if age > stale_after_s:
+        out["warnings"].append(f"the forecast was issued {age / 3600:.1f} h before this plan")
+    out["forecast_mean"] = {n: mean[idx, i].tolist() for i, n in enumerate(fc.inflows)}
+    out["forecast_std"] = {n: std[idx, i].tolist() for i, n in enumerate(fc.inflows)}
+    out["time"] = t.isoformat()
+    return repo.add_plan(
+        session,
+        controller=spec.controller,
+        params=spec.stored_params(fc.id),
+        forecast_id=fc.id,
+        result=out,
+        timings={"solve_s": plan.solve_time},
+    )
+
+
+def _known_depths(network: Network, depths: dict[str, float]) -> dict[str, float]:
+    known = {t.name for t in network.tanks}
+    for name in depths:
+        if name not in known:
+            raise Invalid(f"depths.{name}", f"unknown tank {name!r}; known: {sorted(known)}")
+    return depths
+
+
+def latest_plan(session: Session) -> Run:
+    run = repo.newest_plan(session)
+    if run is None:
+        raise NotFound("no plan has been made yet")
+    return run
+
+
+def get_plan(session: Session, plan_id: int) -> Run:
+    run = repo.get_run(session, plan_id)
+    if run is None or run.kind != JobKind.PLAN:
+        raise NotFound(f"plan {plan_id} does not exist")
+    return run
+
+
+def state_from_latest(session: Session, network: Network, latest: bool) -> dict[str, float]:
+    """The state a scheduled plan starts from: the previous plan's starting volumes
+    (``latest``), else empty tanks."""
+    if latest:
+        last = repo.newest_plan(session)
+        if last is not None and last.params.get("volumes"):
+            return {k: float(v) for k, v in last.params["volumes"].items()}
+    return {t.name: 0.0 for t in network.tanks}
+
