@@ -13,9 +13,9 @@ import hmac
 import secrets
 from dataclasses import dataclass
 
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from storage import repository as repo
 from storage.models import Token
 
 PREFIX = "ccmpc_"
@@ -34,10 +34,7 @@ def create_token(session: Session, name: str, scope: str) -> tuple[Token, str]:
     if not name or len(name) > 255:
         raise ValueError("name must be 1 to 255 characters")
     secret = PREFIX + secrets.token_urlsafe(32)
-    row = Token(name=name, scope=scope, token_hash=hash_token(secret))
-    session.add(row)
-    session.flush()
-    return row, secret
+    return repo.add_token(session, name=name, scope=scope, token_hash=hash_token(secret)), secret
 
 
 @dataclass(frozen=True)
@@ -53,14 +50,14 @@ class Principal:
 def verify(session: Session, secret: str) -> Principal | None:
     """The token's principal, or None for an unknown or revoked token."""
     digest = hash_token(secret)
-    row = session.scalar(select(Token).where(Token.token_hash == digest))
+    row = repo.token_by_hash(session, digest)
     if row is None or row.revoked or not hmac.compare_digest(row.token_hash, digest):
         return None
     return Principal(row.id, row.name, row.scope)
 
 
 def revoke(session: Session, token_id: int) -> bool:
-    row = session.get(Token, token_id)
+    row = repo.get_token(session, token_id)
     if row is None:
         return False
     row.revoked = True
