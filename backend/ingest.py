@@ -242,11 +242,10 @@ def fetch(url: str, timeout: float, limit: int) -> tuple[bytes, str]:
 
 def source_from_location(location: str, kind: str = "inflow") -> IngestSource:
     """An ad-hoc source for ``ccmpc ingest --once``: a folder, a glob, a file or a URL."""
+    fields: dict[str, Any] = {"name": "once", "kind": kind}
     if location.startswith(("http://", "https://")):
-        return IngestSource(name="once", url=location, kind=kind)  # type: ignore[arg-type]
+        return IngestSource.model_validate(fields | {"url": location})
     p = Path(location)
     if p.is_dir():
-        return IngestSource(name="once", folder=p, glob="*", kind=kind)  # type: ignore[arg-type]
-    return IngestSource(
-        name="once", folder=p.parent, glob=p.name, kind=kind  # type: ignore[arg-type]
-    )
+        return IngestSource.model_validate(fields | {"folder": p, "glob": "*"})
+    return IngestSource.model_validate(fields | {"folder": p.parent, "glob": p.name})

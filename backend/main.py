@@ -125,6 +125,14 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
     docs = {app.docs_url, app.redoc_url, app.swagger_ui_oauth2_redirect_url}
     app.add_middleware(SecurityHeaders, docs_paths=frozenset(p for p in docs if p))
 
+    install_error_handlers(app)
+    return app
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    """The answers to errors raised past the routes: a busy database (503), a service's domain
+    error (404, 409, 422) and a request that fails validation (422 with each field)."""
+
     @app.exception_handler(OperationalError)
     async def database_busy(request: Request, exc: OperationalError) -> JSONResponse:
         locked = "locked" in str(exc.orig).lower() or "busy" in str(exc.orig).lower()
@@ -148,5 +156,3 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
             item["field"] = ".".join(str(x) for x in loc) or None
             detail.append(item)
         return JSONResponse({"detail": detail}, status_code=422)
-
-    return app

@@ -17,6 +17,7 @@ import json
 import logging
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -174,7 +175,10 @@ def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int |
         row.result = {"forecast_id": fc.id}
 
 
-KINDS = {JobKind.RUN: _run_closed_loop, JobKind.RUNOFF: _run_runoff}
+KINDS: dict[str, Callable[[Sessions, Run, Path, int | None], None]] = {
+    JobKind.RUN: _run_closed_loop,
+    JobKind.RUNOFF: _run_runoff,
+}
 
 
 def execute(database_url: str, run_id: int, workdir: str, attempt: int | None = None) -> None:

@@ -29,7 +29,7 @@ def create_sweep(
     _: Writer,
 ) -> SweepOut:
     """A paper family (or all four, ``paper``) or a grid; one job per distinct member."""
-    base_req = req.base or RunRequest(event=req.event)
+    base_req = req.base or RunRequest.model_validate({"event": req.event})
     base = RunParams(
         **base_req.model_dump(exclude={"forecast_id"})
         | {"event": req.event, "horizon": req.horizon, "outflow_limit": req.outflow_limit},
@@ -41,7 +41,7 @@ def create_sweep(
         family=req.family,
         event=req.event,
         base=base,
-        axes=dict(req.axes),
+        axes={str(k): v for k, v in req.axes.items()},
         name=req.name,
     )
     session.commit()
