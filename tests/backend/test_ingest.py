@@ -109,7 +109,7 @@ def test_http_source_polled_by_the_service(tmp_path: Path, http_source) -> None:
     url, handler = http_source
     src = IngestSource(name="provider", url=url, interval_s=0.3)
     for api in _api(make_settings(tmp_path, workers=0, ingest=[src])):
-        first = _outcomes(api, 1)[0]
+        first = _outcomes(api, 1)[-1]  # the oldest: on a busy machine a second poll may be in
         assert first["status"] == "ok" and first["location"] == url
         _outcomes(api, 2)  # polled again: same content
         assert api.get(f"{V1}/ingestions").json()["items"][0]["status"] == "unchanged"
