@@ -33,6 +33,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from backend.schemas import ForecastKindName
+
 _ORIGIN = re.compile(r"https?://[A-Za-z0-9.\-\[\]:]+")
 
 
@@ -51,7 +53,7 @@ class IngestSource(BaseModel):
     folder: Path | None = None
     glob: str = "*"
     url: str | None = None
-    kind: Literal["inflow", "rain"] = "inflow"
+    kind: ForecastKindName = "inflow"
     interval_s: float | None = Field(None, gt=0)
     cron: str | None = None
     plan: PlanTrigger | None = None
