@@ -124,6 +124,7 @@ def draft_network(
     if not model.storage:
         cannot.append("no [STORAGE] nodes: the internal model needs at least one tank")
     tanks = [_draft_tank(model, s, dt) for s in model.storage.values()]
+    _one_tank_per_outlet(tanks)
     wwtp, wwtp_why = _guess_wwtp(model, tanks)
     _order_tanks(tanks, wwtp)
     for t in tanks:
@@ -200,7 +201,7 @@ def _draft_tank(model: InpModel, storage: Storage, dt: float) -> TankDraft:
     todo: list[str] = []
     if outlet is None:
         controlled, why = False, "no orifice, weir, pump or outlet downstream of the tank"
-        path = follow(model, name, stops)
+        path = follow(model, name, stops - {name})
         todo.append("no outlet structure: the tank drains through conduits only")
     else:
         path = follow(model, outlet.dst, stops)
@@ -234,6 +235,19 @@ def _draft_tank(model: InpModel, storage: Storage, dt: float) -> TankDraft:
         receiving,
         todo,
     )
+
+
+def _one_tank_per_outlet(tanks: list[TankDraft]) -> None:
+    """An outlet reached from several tanks (through conduits) belongs to the nearest one."""
+    claims: dict[str, list[TankDraft]] = {}
+    for t in tanks:
+        if t.outlet is not None:
+            claims.setdefault(t.outlet.name, []).append(t)
+    for name, ts in claims.items():
+        for t in sorted(ts, key=lambda t: len(t.outlet_via))[1:]:
+            t.todo.append(f"outlet {name} is nearer another tank: this tank has none of its own")
+            t.outlet, t.controlled = None, False
+            t.control_why = f"{name} drains a tank nearer to it"
 
 
 def _draft_overflow(

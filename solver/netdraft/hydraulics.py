@@ -31,6 +31,8 @@ def _preferred(links: list[Link]) -> Link:
 
 def follow(model: InpModel, start: str, stops: set[str]) -> FlowPath:
     """Follow links downstream of ``start`` until a node in ``stops``, an outfall or a dead end."""
+    if start in stops:
+        return FlowPath((), start)
     node, seen = start, {start}
     path: list[Link] = []
     ambiguous: list[str] = []

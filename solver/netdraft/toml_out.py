@@ -117,6 +117,14 @@ def draft_to_toml(d: Draft) -> str:
             line("receiving", q(receiving), todo="check: a pipe overflow structure?"),
         ]
     for lim in d.limits:
+        if lim.max_flow <= 0:
+            out += [
+                "",
+                f"# [[limits]]   # TODO: {lim.why}: fill in its capacity and uncomment",
+                f"# link = {q(lim.link)}",
+                "# max_flow = ...",
+            ]
+            continue
         out += [
             "",
             "[[limits]]",

@@ -1,0 +1,571 @@
+"""The network description's typed schema, and ``check``: every problem with its key and line.
+
+A description is the TOML file of :mod:`solver.network` (``solver/networks/astlingen.toml`` is
+one). :func:`check` reports, without building anything:
+
+* TOML syntax errors (with the parser's line);
+* schema errors: a missing key, a wrong type, a value out of range, an unknown key, each with
+  its TOML key path (``tanks[2].orifice``), the line of that key in the file (or of the table
+  it is missing from) and what is allowed;
+* consistency errors: duplicated names, a receiving water that is not declared;
+* model errors: a name that must exist in the .inp (storage nodes, outlets, outfalls, gauges,
+  links, subcatchments, junctions) and does not, or an outlet that does not drain the tank;
+* warnings: ``# TODO`` comments left from ``network init``, an event pattern matching nothing.
+
+The keys ``receiving_waters``, ``limits``, ``inflows[].subcatchments`` and a tank without an
+``orifice`` are the schema's additions for networks other than Astlingen (issue 11); the solver
+reads them once it supports them.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt, ValidationError
+
+from solver.netdraft.hydraulics import follow
+from solver.netdraft.inpfile import InpModel, InpParseError, LinkKind, NodeKind, read_inp
+
+DEFAULT_RECEIVING = ("river", "creek")  # without [receiving_waters], as the solver has today
+OUTLET_KINDS = (LinkKind.ORIFICE, LinkKind.WEIR, LinkKind.PUMP, LinkKind.OUTLET)
+
+
+class Severity(StrEnum):
+    ERROR = "error"
+    WARNING = "warning"
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem of a description: where (key path and line), what, and what is allowed."""
+
+    path: str  # TOML key path, e.g. "tanks[2].orifice"; "" for the whole file
+    line: int | None
+    message: str
+    allowed: str = ""
+    severity: Severity = Severity.ERROR
+
+    def __str__(self) -> str:
+        where = f"line {self.line}: " if self.line else ""
+        key = f"{self.path}: " if self.path else ""
+        allowed = f" (allowed: {self.allowed})" if self.allowed else ""
+        return f"{self.severity.value}: {where}{key}{self.message}{allowed}"
+
+
+# ----- the schema -----------------------------------------------------------------------------
+
+_STRICT = ConfigDict(extra="forbid", strict=True)
+Name = Field(min_length=1)
+
+
+class WeightsSpec(BaseModel):
+    model_config = _STRICT
+    river_creek_flow: float
+    wwtp_flow: float
+    roughness: float = Field(ge=0)
+    slack: float = Field(ge=0)
+
+
+class TankSpec(BaseModel):
+    model_config = _STRICT
+    name: str = Name
+    orifice: str | None = Field(default=None, min_length=1)  # the outlet link (any structure)
+    controlled: StrictBool
+    receiving: str = Name
+    overflow_weight: float = Field(ge=0)
+    delay: StrictInt = Field(default=0, ge=0)
+
+
+class InflowSpec(BaseModel):
+    model_config = _STRICT
+    name: str = Name
+    links: list[str] = Field(default_factory=list)
+    subcatchments: list[str] = Field(default_factory=list)
+    delay: StrictInt = Field(default=0, ge=0)
+
+
+class CSOSpec(BaseModel):
+    model_config = _STRICT
+    name: str = Name
+    label: str | None = None
+    receiving: str = Name
+
+
+class LimitSpec(BaseModel):
+    model_config = _STRICT
+    link: str = Name
+    max_flow: float = Field(gt=0)
+
+
+class NetworkDescription(BaseModel):
+    """The whole file. Floats accept TOML integers (``dt = 300``), as in strict JSON mode."""
+
+    model_config = _STRICT
+    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
+    inp: str = Name
+    dt: float = Field(gt=0)
+    wwtp_outfall: str = Name
+    gauges: list[str] = Field(min_length=1)
+    event_series: str | None = Field(default=None, pattern=r"\{event\}")
+    weights: WeightsSpec
+    receiving_waters: dict[str, float] | None = None
+    tanks: list[TankSpec] = Field(min_length=1)
+    inflows: list[InflowSpec] = Field(default_factory=list)
+    csos: list[CSOSpec] = Field(default_factory=list)
+    limits: list[LimitSpec] = Field(default_factory=list)
+
+
+@dataclass
+class _Parts:
+    """The parts of a description that are valid on their own (None where an item is not), so
+    that consistency and model checks run even when the schema check found problems."""
+
+    inp: str | None
+    wwtp_outfall: str | None
+    gauges: list[str | None]
+    event_series: str | None
+    receiving_waters: dict[str, float] | None
+    tanks: list[TankSpec | None]
+    inflows: list[InflowSpec | None]
+    csos: list[CSOSpec | None]
+    limits: list[LimitSpec | None]
+
+    @classmethod
+    def of(cls, raw: dict[str, Any]) -> _Parts:
+        def text(key: str) -> str | None:
+            v = raw.get(key)
+            return v if isinstance(v, str) and v else None
+
+        def items(key: str, model: type[BaseModel]) -> list[Any]:
+            value = raw.get(key, [])
+            out: list[Any] = []
+            for item in value if isinstance(value, list) else []:
+                try:
+                    out.append(model.model_validate(item))
+                except ValidationError:
+                    out.append(None)
+            return out
+
+        gauges = raw.get("gauges", [])
+        rw = raw.get("receiving_waters")
+        return cls(
+            inp=text("inp"),
+            wwtp_outfall=text("wwtp_outfall"),
+            gauges=[g if isinstance(g, str) else None for g in gauges]
+            if isinstance(gauges, list)
+            else [],
+            event_series=text("event_series"),
+            receiving_waters=rw if isinstance(rw, dict) else None,
+            tanks=items("tanks", TankSpec),
+            inflows=items("inflows", InflowSpec),
+            csos=items("csos", CSOSpec),
+            limits=items("limits", LimitSpec),
+        )
+
+
+# ----- where keys are in the text -------------------------------------------------------------
+
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\"' -]+?)\s*\]\]?\s*(#.*)?$")
+_KEY = re.compile(
+    r"^\s*((?:[A-Za-z0-9_-]+|\"[^\"]*\"|'[^']*')(?:\s*\.\s*(?:[A-Za-z0-9_-]+|\"[^\"]*\"|'[^']*'))*)\s*="
+)
+Loc = tuple[str | int, ...]
+
+
+def _split_key(key: str) -> list[str]:
+    parts = re.findall(r"\"[^\"]*\"|'[^']*'|[A-Za-z0-9_-]+", key)
+    return [p[1:-1] if p[:1] in "\"'" else p for p in parts]
+
+
+def key_lines(text: str) -> dict[Loc, int]:
+    """``{key path: line}`` for every table header and key of a TOML text (1-based lines)."""
+    lines: dict[Loc, int] = {}
+    table: Loc = ()
+    counts: dict[Loc, int] = {}
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        h = _HEADER.match(raw)
+        if h:
+            name = tuple(_split_key(h.group(2)))
+            if h.group(1) == "[[":
+                counts[name] = counts.get(name, -1) + 1
+                table = (*name, counts[name])
+            else:
+                table = name
+            lines.setdefault(table, lineno)
+            continue
+        k = _KEY.match(raw)
+        if k:
+            lines.setdefault((*table, *_split_key(k.group(1))), lineno)
+    return lines
+
+
+def line_of(lines: dict[Loc, int], loc: Loc) -> int | None:
+    """The line of ``loc``, or of its nearest enclosing key or table that is in the file."""
+    for n in range(len(loc), 0, -1):
+        if loc[:n] in lines:
+            return lines[loc[:n]]
+    return None
+
+
+def path_text(loc: Loc) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out
+
+
+# ----- schema errors ---------------------------------------------------------------------------
+
+_ALLOWED = {
+    "missing": "a value for this required key",
+    "bool_type": "true or false",
+    "int_type": "an integer",
+    "float_type": "a number",
+    "string_type": "a string",
+    "list_type": "an array",
+    "dict_type": "a table",
+    "model_type": "a table",
+}
+
+
+def _fields_at(loc: Loc) -> list[str]:
+    model: type[BaseModel] | None = NetworkDescription
+    for part in loc:
+        if model is None or isinstance(part, int):
+            continue
+        field = model.model_fields.get(part)
+        if field is None:
+            return []
+        ann = field.annotation
+        args = getattr(ann, "__args__", ())
+        model = next(
+            (a for a in (ann, *args) if isinstance(a, type) and issubclass(a, BaseModel)), None
+        )
+    return list(model.model_fields) if model else []
+
+
+def _schema_problems(exc: ValidationError, lines: dict[Loc, int]) -> list[Problem]:
+    out = []
+    for err in exc.errors():
+        loc = tuple(err["loc"])
+        kind, ctx = err["type"], err.get("ctx", {})
+        if kind == "extra_forbidden":
+            allowed = ", ".join(_fields_at(loc[:-1]))
+            msg = "unknown key"
+        elif "ge" in ctx or "gt" in ctx:
+            allowed = f">= {ctx['ge']}" if "ge" in ctx else f"> {ctx['gt']}"
+            msg = err["msg"]
+        elif "pattern" in ctx:
+            allowed = f"text matching {ctx['pattern']}"
+            msg = "does not match the required form"
+        elif "min_length" in ctx:
+            allowed = f"at least {ctx['min_length']} item(s) or character(s)"
+            msg = "too short"
+        else:
+            allowed = _ALLOWED.get(kind, "")
+            msg = err["msg"] if kind != "missing" else "required key missing"
+        if kind != "missing" and "input" in err and not isinstance(err["input"], dict | list):
+            msg += f", got {err['input']!r}"
+        out.append(Problem(path_text(loc), line_of(lines, loc), msg, allowed))
+    return out
+
+
+def _consistency(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
+    out = []
+
+    def dup(items: list[str | None], key: str, field: str) -> None:
+        seen: set[str] = set()
+        for i, n in enumerate(items):
+            if n is None:
+                continue
+            if n in seen:
+                loc: Loc = (key, i, field)
+                out.append(
+                    Problem(
+                        path_text(loc),
+                        line_of(lines, loc),
+                        f"duplicate {n!r}",
+                        "names unique within the list",
+                    )
+                )
+            seen.add(n)
+
+    dup([t.name if t else None for t in d.tanks], "tanks", "name")
+    dup([f.name if f else None for f in d.inflows], "inflows", "name")
+    dup([t.orifice if t else None for t in d.tanks], "tanks", "orifice")
+    allowed = list(d.receiving_waters) if d.receiving_waters is not None else DEFAULT_RECEIVING
+    receivers: list[tuple[str, int, str]] = [
+        *(("tanks", i, t.receiving) for i, t in enumerate(d.tanks) if t),
+        *(("csos", i, c.receiving) for i, c in enumerate(d.csos) if c),
+    ]
+    for key, i, receiving in receivers:
+        if receiving not in allowed:
+            loc: Loc = (key, i, "receiving")
+            out.append(
+                Problem(
+                    path_text(loc),
+                    line_of(lines, loc),
+                    f"receiving water {receiving!r} is not declared",
+                    ", ".join(allowed)
+                    + (
+                        ""
+                        if d.receiving_waters is not None
+                        else " (or declare them in [receiving_waters])"
+                    ),
+                )
+            )
+    for i, t in enumerate(d.tanks):
+        if t and t.controlled and t.orifice is None:
+            loc = ("tanks", i, "controlled")
+            out.append(
+                Problem(
+                    path_text(loc),
+                    line_of(lines, loc),
+                    "a controlled tank needs its outlet in `orifice`",
+                    "controlled = false, or an orifice",
+                )
+            )
+    for i, f in enumerate(d.inflows):
+        if f and not f.links and not f.subcatchments:
+            loc = ("inflows", i)
+            out.append(
+                Problem(
+                    path_text(loc),
+                    line_of(lines, loc),
+                    "measures nothing",
+                    "non-empty links or subcatchments",
+                )
+            )
+    return out
+
+
+# ----- against the model -----------------------------------------------------------------------
+
+
+def resolve_inp(spec: str, base: Path) -> Path:
+    """``"pystorms:<name>"`` or a path (relative to the description's folder)."""
+    if spec.startswith("pystorms:"):
+        from pystorms.networks import load_network as pystorms_network
+
+        return Path(pystorms_network(spec.split(":", 1)[1]))
+    path = Path(spec)
+    return path if path.is_absolute() else base / path
+
+
+def _some(names: list[str], n: int = 12) -> str:
+    shown = ", ".join(names[:n])
+    return shown + (f", ... ({len(names)} in all)" if len(names) > n else "") if names else "none"
+
+
+class _ModelChecker:
+    def __init__(self, d: _Parts, m: InpModel, lines: dict[Loc, int]) -> None:
+        self.d, self.m, self.lines = d, m, lines
+        self.out: list[Problem] = []
+
+    def add(self, loc: Loc, msg: str, allowed: str = "", sev: Severity = Severity.ERROR) -> None:
+        self.out.append(Problem(path_text(loc), line_of(self.lines, loc), msg, allowed, sev))
+
+    def run(self) -> list[Problem]:
+        d, m = self.d, self.m
+        if d.wwtp_outfall is not None and d.wwtp_outfall not in m.outfalls:
+            self.add(
+                ("wwtp_outfall",),
+                f"{d.wwtp_outfall!r} is not an outfall of the model",
+                _some(m.outfalls),
+            )
+        for i, g in enumerate(d.gauges):
+            if g is not None and g not in m.gauges:
+                self.add(("gauges", i), f"{g!r} is not a rain gauge", _some(list(m.gauges)))
+        for i, t in enumerate(d.tanks):
+            if t is not None:
+                self.tank(i, t)
+        for i, f in enumerate(d.inflows):
+            if f is not None:
+                self.inflow(i, f)
+        junctions = [n for n, v in m.nodes.items() if v.kind is NodeKind.JUNCTION]
+        for i, c in enumerate(d.csos):
+            if c is None:
+                continue
+            if c.name not in m.nodes or m.nodes[c.name].kind is not NodeKind.JUNCTION:
+                self.add(("csos", i, "name"), f"{c.name!r} is not a junction", _some(junctions))
+        for i, lim in enumerate(d.limits):
+            if lim is not None and lim.link not in m.links:
+                self.add(
+                    ("limits", i, "link"),
+                    f"{lim.link!r} is not a link of the model",
+                    _some(list(m.links)),
+                )
+        if d.event_series is not None:
+            self.events()
+        return self.out
+
+    def tank(self, i: int, t: TankSpec) -> None:
+        m = self.m
+        if t.name not in m.storage:
+            self.add(
+                ("tanks", i, "name"), f"{t.name!r} is not a storage node", _some(list(m.storage))
+            )
+            return
+        if t.orifice is None:
+            return
+        link = m.links.get(t.orifice)
+        structures = [n for n, lk in m.links.items() if lk.kind in OUTLET_KINDS]
+        if link is None or link.kind not in OUTLET_KINDS:
+            self.add(
+                ("tanks", i, "orifice"),
+                f"{t.orifice!r} is not an orifice, weir, pump or outlet of the model",
+                _some(structures),
+            )
+            return
+        node, seen = t.name, {t.name}
+        while link.src != node:  # the outlet leaves the tank, or follows a chain of conduits
+            nxt = [lk for lk in m.links_from(node) if lk.kind is LinkKind.CONDUIT]
+            if len(nxt) != 1 or nxt[0].dst in seen:
+                leaving = [lk.name for lk in m.links_from(t.name) if lk.kind in OUTLET_KINDS]
+                self.add(
+                    ("tanks", i, "orifice"),
+                    f"{t.orifice!r} does not drain tank {t.name}",
+                    _some(leaving),
+                )
+                return
+            node = nxt[0].dst
+            seen.add(node)
+        end = follow(m, link.dst, set(m.storage)).end
+        names = {x.name for x in self.d.tanks if x}
+        if m.nodes[end].kind is NodeKind.STORAGE and end not in names:
+            self.add(
+                ("tanks", i, "orifice"),
+                f"drains to storage node {end!r}, which is not one of the tanks",
+                "list that tank too",
+            )
+        elif m.nodes[end].kind is NodeKind.OUTFALL and end != (self.d.wwtp_outfall or end):
+            self.add(
+                ("tanks", i, "orifice"),
+                f"drains to outfall {end!r}, not to the treatment plant {self.d.wwtp_outfall!r}",
+                sev=Severity.WARNING,
+            )
+
+    def inflow(self, i: int, f: InflowSpec) -> None:
+        m, names = self.m, {t.name for t in self.d.tanks if t}
+        for j, name in enumerate(f.links):
+            if name not in m.links:
+                self.add(
+                    ("inflows", i, "links", j),
+                    f"{name!r} is not a link of the model",
+                    _some([n for n, lk in m.links.items() if lk.kind is LinkKind.CONDUIT]),
+                )
+                continue
+            dst = m.links[name].dst
+            end = dst if dst in m.storage else follow(m, dst, set(m.storage)).end
+            if end not in names:
+                self.add(
+                    ("inflows", i, "links", j),
+                    f"{name!r} drains to {end!r}, not to a tank",
+                    "a link upstream of one of the tanks",
+                )
+        for j, name in enumerate(f.subcatchments):
+            if name not in m.subcatchments:
+                self.add(
+                    ("inflows", i, "subcatchments", j),
+                    f"{name!r} is not a subcatchment",
+                    _some(list(m.subcatchments)),
+                )
+
+    def events(self) -> None:
+        from solver.inp import find_events, read_sections
+
+        assert self.d.event_series is not None
+        gauges = [g for g in self.d.gauges if g]
+        if not find_events(read_sections(self.m.path), gauges, self.d.event_series):
+            self.add(
+                ("event_series",),
+                "no time series of the model match this pattern",
+                'e.g. "{event}raingage{index}" for series oct2005raingage1 read by RG1',
+                Severity.WARNING,
+            )
+
+
+def _todo_warnings(text: str) -> list[Problem]:
+    out = []
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        m = re.search(r"#.*?\b(?:TODO|CANNOT HANDLE):?\s*(.*)$", raw)
+        if m:
+            out.append(
+                Problem(
+                    "",
+                    lineno,
+                    f"TODO left from `network init`: {m.group(1)}",
+                    severity=Severity.WARNING,
+                )
+            )
+    return out
+
+
+def check_text(text: str, base: Path, inp_path: Path | None = None) -> list[Problem]:
+    """Every problem of a description given as text; ``base`` resolves a relative ``inp``."""
+    try:
+        raw: dict[str, Any] = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        m = re.search(r"line (\d+)", str(exc))
+        return [
+            Problem(
+                "",
+                int(m.group(1)) if m else None,
+                f"not valid TOML: {exc}",
+                "TOML syntax (https://toml.io)",
+            )
+        ]
+    lines = key_lines(text)
+    problems = _todo_warnings(text)
+    try:
+        NetworkDescription.model_validate(raw)
+    except ValidationError as exc:
+        problems += _schema_problems(exc, lines)
+    d = _Parts.of(raw)
+    problems += _consistency(d, lines)
+    if d.inp is None and inp_path is None:
+        return sorted(problems, key=_order)
+    try:
+        inp = inp_path or resolve_inp(d.inp or "", base)
+        model = read_inp(inp)
+    except InpParseError as exc:
+        problems.append(
+            Problem(
+                "inp", line_of(lines, ("inp",)), f"the model: {exc}", "a readable SWMM 5 .inp file"
+            )
+        )
+    except (ValueError, ImportError) as exc:
+        problems.append(
+            Problem(
+                "inp",
+                line_of(lines, ("inp",)),
+                str(exc),
+                '"pystorms:<network>" or a path to a .inp file',
+            )
+        )
+    else:
+        problems += _ModelChecker(d, model, lines).run()
+    return sorted(problems, key=_order)
+
+
+def check(path: str | Path, inp_path: str | Path | None = None) -> list[Problem]:
+    """Every problem of the description file at ``path`` (errors and warnings, by line)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        return [Problem("", None, f"cannot read {path}: {exc.strerror}")]
+    return check_text(text, path.parent, Path(inp_path) if inp_path else None)
+
+
+def errors(problems: list[Problem]) -> list[Problem]:
+    return [p for p in problems if p.severity is Severity.ERROR]
+
+
+def _order(p: Problem) -> tuple[int, str]:
+    return (p.line or 0, p.path)
