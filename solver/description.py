@@ -134,6 +134,19 @@ class _Parts:
     inflows: list[InflowSpec | None]
     csos: list[CSOSpec | None]
     limits: list[LimitSpec | None]
+    raw: dict[str, Any]
+
+    def raw_text(self, key: str, i: int, field: str) -> str | None:
+        """``raw[key][i][field]`` if it is a string (for items that failed validation)."""
+        items = self.raw.get(key)
+        item = items[i] if isinstance(items, list) and i < len(items) else None
+        value = item.get(field) if isinstance(item, dict) else None
+        return value if isinstance(value, str) else None
+
+    def names(self, key: str) -> list[str]:
+        items = self.raw.get(key)
+        n = len(items) if isinstance(items, list) else 0
+        return [x for i in range(n) if (x := self.raw_text(key, i, "name"))]
 
     @classmethod
     def of(cls, raw: dict[str, Any]) -> _Parts:
@@ -165,6 +178,7 @@ class _Parts:
             inflows=items("inflows", InflowSpec),
             csos=items("csos", CSOSpec),
             limits=items("limits", LimitSpec),
+            raw=raw,
         )
 
 
@@ -300,8 +314,10 @@ def _consistency(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
     dup([t.orifice if t else None for t in d.tanks], "tanks", "orifice")
     allowed = list(d.receiving_waters) if d.receiving_waters is not None else DEFAULT_RECEIVING
     receivers: list[tuple[str, int, str]] = [
-        *(("tanks", i, t.receiving) for i, t in enumerate(d.tanks) if t),
-        *(("csos", i, c.receiving) for i, c in enumerate(d.csos) if c),
+        (key, i, r)
+        for key, n in (("tanks", len(d.tanks)), ("csos", len(d.csos)))
+        for i in range(n)
+        if (r := d.raw_text(key, i, "receiving")) is not None
     ]
     for key, i, receiving in receivers:
         if receiving not in allowed:
@@ -436,7 +452,7 @@ class _ModelChecker:
             node = nxt[0].dst
             seen.add(node)
         end = follow(m, link.dst, set(m.storage)).end
-        names = {x.name for x in self.d.tanks if x}
+        names = set(self.d.names("tanks"))
         if m.nodes[end].kind is NodeKind.STORAGE and end not in names:
             self.add(
                 ("tanks", i, "orifice"),
@@ -451,7 +467,7 @@ class _ModelChecker:
             )
 
     def inflow(self, i: int, f: InflowSpec) -> None:
-        m, names = self.m, {t.name for t in self.d.tanks if t}
+        m, names = self.m, set(self.d.names("tanks"))
         for j, name in enumerate(f.links):
             if name not in m.links:
                 self.add(
