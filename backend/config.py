@@ -33,7 +33,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from backend.schemas import ForecastKindName
+from backend.schemas import DEFAULT_RUN, ForecastKindName, PlanControllerName
+from solver.params import Gamma, Horizon
 
 _ORIGIN = re.compile(r"https?://[A-Za-z0-9.\-\[\]:]+")
 
@@ -41,9 +42,9 @@ _ORIGIN = re.compile(r"https?://[A-Za-z0-9.\-\[\]:]+")
 class PlanTrigger(BaseModel):
     """A plan made right after a new forecast is ingested."""
 
-    controller: Literal["mpc", "ccmpc"] = "ccmpc"
-    gamma: float = Field(0.9, gt=0.0, le=1.0)
-    horizon: int = Field(24, ge=1, le=288)
+    controller: PlanControllerName = "ccmpc"
+    gamma: Gamma = DEFAULT_RUN.gamma
+    horizon: Horizon = DEFAULT_RUN.horizon
     # the state to plan from: the previous plan's starting volumes ("latest") or empty tanks
     volumes_from: Literal["latest", "empty"] = "latest"
 

@@ -271,9 +271,9 @@ class JobRunner:
 
     def _dask(self) -> Any:
         if self._client is None:
-            from distributed import Client
+            from solver.experiments.execute import dask_client
 
-            self._client = Client(self.executor, timeout=10, set_as_default=False)
+            self._client = dask_client(self.executor, timeout=10)
         return self._client
 
     def _dispatch_remote(self) -> None:
@@ -285,7 +285,7 @@ class JobRunner:
         if not ids:
             return
         from backend.worker import remote_run, run_forecast
-        from solver.sweep import _Serialized
+        from solver.experiments.execute import Serialized
 
         client = self._dask()
         for run_id in ids:
@@ -301,7 +301,7 @@ class JobRunner:
                 except Exception as exc:
                     self._fail(run_id, attempt, f"{type(exc).__name__}: {exc}")
                     continue
-            fut = client.submit(_Serialized(_remote_call), (remote_run, params, forecast),
+            fut = client.submit(Serialized(_remote_call), (remote_run, params, forecast),
                                 pure=False, key=f"ccmpc-run-{run_id}-{attempt}")
             self._remote[run_id] = _Remote(run_id, attempt, fut, warnings)
             log.info("job %s sent to %s (attempt %s)", run_id, self.executor, attempt)

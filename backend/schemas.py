@@ -7,6 +7,17 @@ from typing import Annotated, Any, Generic, Literal, TypeVar
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
+from solver.params import Bound, Gamma, Horizon, Offset, RunParams, Scale, Seed
+
+#: The defaults of every run parameter are RunParams' (solver/params.py owns them and their
+#: bounds); the Literals below are the names of solver.controllers.CONTROLLERS and of
+#: solver.params.OUTFLOW_LIMITS, spelled out for the OpenAPI document (tests/backend/
+#: test_vocabularies.py keeps them equal).
+DEFAULT_RUN = RunParams()
+ControllerName = Literal["static", "bc", "efd", "mpc", "ccmpc"]
+PlanControllerName = Literal["mpc", "ccmpc"]
+OutflowLimitName = Literal["linear", "orifice"]
+
 T = TypeVar("T")
 MAX_ID = 2**63 - 1  # SQLite's largest integer
 
@@ -104,9 +115,9 @@ class PlanRequest(BaseModel):
     depths: dict[str, float] | None = Field(None, description="tank -> water depth, m")
     time: datetime | None = Field(None, description="plan for this time; default: forecast start")
     previous_settings: dict[str, float] | None = None
-    controller: Literal["mpc", "ccmpc"] = "ccmpc"
-    gamma: float = Field(0.9, gt=0.0, le=1.0)
-    horizon: int = Field(24, ge=1, le=288)
+    controller: PlanControllerName = "ccmpc"
+    gamma: Gamma = DEFAULT_RUN.gamma
+    horizon: Horizon = DEFAULT_RUN.horizon
 
 
 class PlanOut(BaseModel):
@@ -150,15 +161,15 @@ class PlanOut(BaseModel):
 class RunRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    event: str = "oct2005"
-    controller: Literal["static", "bc", "efd", "mpc", "ccmpc"] = "ccmpc"
-    gamma: float = Field(0.9, gt=0.0, le=1.0)
-    bound: float = Field(0.5, ge=0.0, le=10.0)
-    scale: float = Field(1.0, ge=0.0, le=10.0)
-    offset: float = Field(0.0, ge=-10.0, le=10.0)
-    horizon: int = Field(24, ge=1, le=288)
-    seed: int | None = Field(None, ge=0)
-    outflow_limit: Literal["linear", "orifice"] = "linear"
+    event: str = DEFAULT_RUN.event
+    controller: ControllerName = "ccmpc"
+    gamma: Gamma = DEFAULT_RUN.gamma
+    bound: Bound = DEFAULT_RUN.bound
+    scale: Scale = DEFAULT_RUN.scale
+    offset: Offset = DEFAULT_RUN.offset
+    horizon: Horizon = DEFAULT_RUN.horizon
+    seed: Seed = DEFAULT_RUN.seed
+    outflow_limit: OutflowLimitName = "linear"
     forecast_id: int | None = Field(
         None,
         ge=1,

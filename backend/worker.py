@@ -29,7 +29,8 @@ from backend.services.forecasts import event_forecast
 from solver import simulation
 from solver.forecast import InflowForecast
 from solver.network import Network
-from solver.simulation import RunParams, SimulationResult, _network, json_safe
+from solver.params import RunParams
+from solver.simulation import SimulationResult, json_safe, shared_network
 from storage import repository as repo
 from storage.db import make_engine, session_factory
 from storage.models import Forecast, ForecastKind, JobKind, Run
@@ -89,7 +90,7 @@ def run_forecast(session_maker: Sessions, run: Run) -> tuple[InflowForecast | No
         fc = repo.get_forecast(s, run.forecast_id)
         if fc is None:
             raise JobError(f"forecast {run.forecast_id} does not exist")
-        return forecast_for_event(_network(params.network), fc, params.event)
+        return forecast_for_event(shared_network(params.network), fc, params.event)
 
 
 def store_result(
@@ -125,7 +126,7 @@ def remote_run(params: dict[str, Any], forecast: InflowForecast | None) -> Simul
 def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int | None) -> None:
     from solver.runoff import RainForecast, rain_to_inflow
 
-    network = _network(run.params.get("network", "astlingen"))
+    network = shared_network(run.params.get("network", "astlingen"))
     with session_maker() as s:
         rain = repo.get_forecast(s, run.forecast_id) if run.forecast_id is not None else None
         if rain is None or rain.kind != ForecastKind.RAIN:

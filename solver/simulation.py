@@ -36,11 +36,6 @@ from solver.kpi import KPIs, Report, compute_kpis, read_report
 from solver.network import Network, load_network
 from solver.params import RunParams, forecast_for
 from solver.perfect import perfect_forecast
-
-# tests/backend/test_reliability.py injects SWMM failures by replacing _advance here (and raising
-# _SwmmFailure): closed_loop calls solver.swmm.advance through this name for that reason
-from solver.swmm import SwmmFailure as _SwmmFailure  # noqa: F401  # re-export until the issue-10 merge
-from solver.swmm import advance as _advance  # re-export until the issue-10 merge
 from solver.traces import PREDICTING, TraceNames
 
 Progress = Callable[[float, float], None]  # (simulated seconds done, simulated seconds total)
@@ -147,7 +142,7 @@ def closed_loop(
             act_s += perf() - a0
             rec.add(k, t, action, win, apply(action.settings, t))
             s0 = perf()
-            running = _advance(sim)
+            running = swmm.advance(sim)
             swmm_s += perf() - s0
             steps = k + 1
             obs[steps] = observe()
@@ -158,7 +153,7 @@ def closed_loop(
         loop_s = perf() - loop0
         drained = 0
         while running:  # SWMM's end lies beyond n steps (should not happen): finish uncontrolled
-            running = _advance(sim)
+            running = swmm.advance(sim)
             drained += 1
         flooding = sim.flooding()
         wwtp = sim.total_inflow(plant.wwtp)
@@ -410,7 +405,6 @@ def shared_network(name: str) -> Network:
     return load_network(name)
 
 
-_network = shared_network  # re-export until the issue-10 merge
 
 
 def run(

@@ -27,6 +27,7 @@ from backend.cli.options import (
     fail,
     validated,
 )
+from solver.controllers import CONTROLLERS, controllers_where
 from solver.experiments.families import distinct, families
 from solver.experiments.members import run_families
 from solver.network import NetworkError, load_network
@@ -67,9 +68,10 @@ def _format_timings(t: dict[str, float]) -> str:
 
 def _describe(p: RunParams) -> str:
     text = f"{p.network} / {p.event} / {p.controller}"
-    if p.controller in ("mpc", "ccmpc"):
+    spec = CONTROLLERS[p.controller]
+    if spec.uses_forecast:
         text += f", horizon {p.horizon}, scale {p.scale:g}, offset {p.offset:g}"
-    if p.controller == "ccmpc":
+    if spec.chance_constrained:
         text += f", gamma {p.gamma:g}, bound {p.bound:g}"
         if p.seed is not None:
             text += f", seed {p.seed}"
@@ -345,8 +347,10 @@ def montecarlo(
     violation frequency per tank against 1 - gamma."""
     from solver.experiments.montecarlo import monte_carlo
 
-    if controller not in ("mpc", "ccmpc"):
-        raise typer.BadParameter("must be mpc or ccmpc", ctx=ctx, param_hint="'--controller'")
+    if controller not in (forecast_users := controllers_where(uses_forecast=True)):
+        raise typer.BadParameter(
+            f"must be {' or '.join(forecast_users)}", ctx=ctx, param_hint="'--controller'"
+        )
     base = RunParams(event=event, controller=controller, gamma=gamma, bound=bound, scale=scale,
                      offset=offset, horizon=horizon)
     network = validated(ctx, base)

@@ -118,14 +118,12 @@ def token_create(
 @token_app.command("list")
 def token_list(db: DbOpt = None, config: ConfigOpt = None) -> None:
     """List tokens (never their secrets)."""
-    from sqlalchemy import select
-
-    from storage.models import Token
+    from storage import repository as repo
 
     sessions = _sessions(_settings(config, database=db))
     with sessions() as s:
         typer.echo(f"{'id':>4} {'scope':<6} {'revoked':<8} {'created':<20} name")
-        for t in s.scalars(select(Token).order_by(Token.id)):
+        for t in repo.list_tokens(s):
             typer.echo(
                 f"{t.id:>4} {t.scope:<6} {str(t.revoked):<8} {t.created_at:%Y-%m-%d %H:%M:%S}"
                 f"  {t.name}"

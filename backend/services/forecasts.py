@@ -65,14 +65,17 @@ def store_upload(
         fmt = uploads.detect_format(data, media_type, filename)
         if kind == ForecastKind.INFLOW:
             parsed = uploads.parse_inflow(
-                data, inflows=[w.name for w in network.inflows], fmt=fmt, min_steps=min_steps
+                data, inflows=[w.name for w in network.inflows], fmt=fmt, min_steps=min_steps,
+                dt=network.dt,
             )
             mean, std, names = parsed.mean, parsed.std, parsed.names
             reference_time = parsed.reference_time
             members = None
             meta: dict[str, Any] = {"layout": parsed.layout}
         else:
-            rain = uploads.parse_rain(data, gauges=network.gauges, fmt=fmt, min_steps=min_steps)
+            rain = uploads.parse_rain(
+                data, gauges=network.gauges, fmt=fmt, min_steps=min_steps, dt=network.dt
+            )
             names = rain.gauges
             reference_time = rain.reference_time
             mean = rain.intensity.mean(axis=0)
@@ -94,7 +97,7 @@ def store_upload(
         inflows=names,
         mean=mean,
         std=std,
-        dt=float(uploads.DT),
+        dt=float(network.dt),
         name=safe_name(name or filename),
         # what the file was read as, not what the client called it (served back by /raw)
         media_type="application/json" if fmt == "json" else "text/csv",

@@ -9,21 +9,18 @@ from sqlalchemy.orm import Session
 
 from backend.services.errors import Conflict, Invalid, NotFound
 from backend.services.forecasts import event_forecast
+from solver.controllers import CONTROLLERS
 from solver.kpi import KPIs
 from solver.network import Network
+from solver.params import ParamError, RunParams
 from solver.report import Report, Scenario, build_report
-from solver.simulation import RunParams
 from storage import repository as repo
 from storage.models import RUNNER_KINDS, ForecastKind, JobKind, Run, RunStatus
 
-#: controllers steered by a forecast (the others ignore one)
-FORECAST_CONTROLLERS = ("mpc", "ccmpc")
 
-
-def param_error(exc: ValueError) -> Invalid:
-    """A :meth:`RunParams.validate` message as a problem with the field it starts with."""
-    msg = str(exc)
-    return Invalid(msg.split(":")[0].split(" ")[0], msg)
+def param_error(exc: ParamError) -> Invalid:
+    """A :meth:`RunParams.validate` failure as a problem with its field."""
+    return Invalid(exc.field, str(exc))
 
 
 def validate_run(
@@ -32,7 +29,7 @@ def validate_run(
     """Raise :class:`Invalid` unless ``params`` (and the forecast, if any) can run."""
     try:
         params.validate(network)
-    except ValueError as exc:
+    except ParamError as exc:
         raise param_error(exc) from exc
     if forecast_id is None:
         return
@@ -41,7 +38,7 @@ def validate_run(
         raise Invalid("forecast_id", f"forecast {forecast_id} does not exist")
     if fc.kind != ForecastKind.INFLOW:
         raise Invalid("forecast_id", f"forecast {fc.id} is a {fc.kind} forecast")
-    if params.controller not in FORECAST_CONTROLLERS:
+    if not CONTROLLERS[params.controller].uses_forecast:
         raise Invalid("forecast_id", f"{params.controller} does not use a forecast")
     event_forecast(network, fc, params.event)  # the worker's check, now
 

@@ -43,7 +43,6 @@ __all__ = [
     "parse_rain",
 ]
 
-DT = DEFAULT_DT  # re-export until the issue-10 merge
 
 _CSV_MEDIA_TYPES = frozenset({"text/csv", "text/plain", "application/vnd.ms-excel"})
 

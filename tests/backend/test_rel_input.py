@@ -25,8 +25,8 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.configuration import set_hypothesis_home_dir
 
+from backend.uploads import DEFAULT_DT as DT
 from backend.uploads import (
-    DT,
     MAX_JSON_DEPTH,
     ParsedInflow,
     ParsedRain,

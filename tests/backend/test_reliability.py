@@ -96,19 +96,19 @@ import os
 
 _STEP = os.environ.get("CCMPC_TEST_FAIL_AT_STEP")
 if _STEP:
-    import solver.simulation as _sim
+    import solver.swmm as _swmm
 
-    _real = _sim._advance
+    _real = _swmm.advance
     _count = [0]
 
     def _advance(sim):
         _count[0] += 1
         if _count[0] == int(_STEP):
             err = Exception(f"ERROR 9999: injected failure at routing step {_STEP}")
-            raise _sim._SwmmFailure(err) from err
+            raise _swmm.SwmmFailure(err) from err
         return _real(sim)
 
-    _sim._advance = _advance
+    _swmm.advance = _advance
 '''
 
 

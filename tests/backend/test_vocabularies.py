@@ -10,6 +10,9 @@ from typing import get_args
 import pytest
 
 from backend import schemas
+from solver.controllers import CONTROLLERS
+from solver.params import OUTFLOW_LIMITS
+from solver.plan import PLAN_CONTROLLERS
 from storage.models import RUNNER_KINDS, ForecastKind, IngestionStatus, JobKind, RunStatus
 
 BACKEND = Path(__file__).resolve().parents[2] / "backend"
@@ -22,6 +25,9 @@ BACKEND = Path(__file__).resolve().parents[2] / "backend"
         (schemas.RunnerKindName, [k.value for k in RUNNER_KINDS]),
         (schemas.ForecastKindName, [k.value for k in ForecastKind]),
         (schemas.IngestionStatusName, [s.value for s in IngestionStatus]),
+        (schemas.ControllerName, list(CONTROLLERS)),
+        (schemas.PlanControllerName, list(PLAN_CONTROLLERS)),
+        (schemas.OutflowLimitName, list(OUTFLOW_LIMITS)),
     ],
 )
 def test_api_literals_are_the_storage_enums(literal: object, values: list[str]) -> None:
