@@ -33,9 +33,14 @@ def event_forecast_file(
     event: str,
     workdir: Path,
     fmt: str = "csv",
-    **options: float | int | None,
+    *,
+    scale: float = 1.0,
+    offset: float = 0.0,
+    bound: float = 0.5,
+    seed: int | None = None,
 ) -> bytes:
-    fc = event_forecast(network, event, workdir, **options)  # type: ignore[arg-type]
+    """:func:`event_forecast` written as an upload file (``fmt`` csv or json)."""
+    fc = event_forecast(network, event, workdir, scale=scale, offset=offset, bound=bound, seed=seed)
     start = network.event(event).start
     writer = writers.inflow_csv if fmt == "csv" else writers.inflow_json
     return writer(start, fc.dt, fc.names, fc.mean, fc.std)

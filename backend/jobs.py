@@ -273,6 +273,7 @@ class JobRunner:
         if self._client is None:
             from solver.experiments.execute import dask_client
 
+            assert self.executor is not None  # only called for a dask executor
             self._client = dask_client(self.executor, timeout=10)
         return self._client
 

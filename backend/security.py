@@ -397,4 +397,4 @@ def document_errors(app: FastAPI) -> None:
                     responses[code] = doc
         return schema
 
-    app.openapi = openapi  # type: ignore[method-assign]
+    app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's documented override

@@ -39,7 +39,7 @@ def job_out(run: Run) -> JobOut:
     return JobOut(
         id=run.id,
         kind=run.kind,
-        status=run.status,  # type: ignore[arg-type]  # a RunStatus value (schemas.Status)
+        status=run.status,  # a RunStatus value (schemas.Status)
         progress=run.progress,
         sim_time=run.sim_time,
         error=run.error,
@@ -89,7 +89,7 @@ def sweep_out(status: SweepStatus) -> SweepOut:
         family=sweep.family,
         title=sweep.title,
         created_at=sweep.created_at,
-        status=status.state,  # type: ignore[arg-type]  # a RunStatus value (schemas.Status)
+        status=status.state,  # a RunStatus value (schemas.Status)
         progress=status.progress,
         counts=status.counts,
         members=[job_out(r) for r in status.members],

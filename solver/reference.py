@@ -157,7 +157,7 @@ def solve_reference(
         )
         acc = dt * cp.sum(qw[: k + 1], axis=0)  # V^w_k, eq. (45)
         cost += np.array([t.overflow_weight for t in tanks]) @ acc
-        if chance:
+        if slack_c is not None and slack_s is not None:  # the chance-constrained problem
             # slacks: 10 per m3 of c and of the passive s; for a controlled tank s is a volume
             # here and beta * s the paper's flow slack of (29), weighted 10 per m3/s
             s_w = np.array([w.slack * (t.beta if t.controlled else 1.0) for t in tanks])
@@ -167,12 +167,12 @@ def solve_reference(
     prob = cp.Problem(cp.Minimize(cost / scale), cons)
     # Tightest tolerance first; PIQP occasionally stalls at 1e-9 on these problems, then the
     # next looser one is used (the status says whether any reached "optimal").
-    for t in (tol, tol * 10, tol * 100):
-        opts: dict = {}
+    for tol_k in (tol, tol * 10, tol * 100):
+        opts: dict[str, float | int] = {}
         if solver == "PIQP":
-            opts = dict(eps_abs=t, eps_rel=t * 0.1, max_iter=2000)
+            opts = dict(eps_abs=tol_k, eps_rel=tol_k * 0.1, max_iter=2000)
         elif solver == "CLARABEL":
-            opts = dict(tol_gap_abs=t, tol_gap_rel=t, tol_feas=t, max_iter=500)
+            opts = dict(tol_gap_abs=tol_k, tol_gap_rel=tol_k, tol_feas=tol_k, max_iter=500)
         prob.solve(solver=solver, **opts)
         if prob.status == "optimal":
             break

@@ -56,7 +56,7 @@ def whoami(principal: Reader, request: Request) -> WhoAmI:
     """Who the caller's token is and what it may do (the dashboard hides writes for reads)."""
     return WhoAmI(
         name=principal.name,
-        scope=principal.scope,  # type: ignore[arg-type]
+        scope=principal.scope,
         token_id=principal.token_id,
         reads_open=bool(request.app.state.settings.reads_open),
     )
