@@ -59,6 +59,13 @@ def solve_reference(
     tol: float = 1e-9,
     outflow_limit: str = "linear",
 ) -> ReferenceSolution:
+    """The MPC (``chance=False``) or CC-MPC problem of one state, stated in CVXPY as the paper
+    writes it, solved to ``tol``: the audit the fast path (solver/qp) is tested against.
+
+    One long function on purpose: it reads top to bottom like eqs. 43-50 (dynamics, bounds,
+    chance constraints, cost), which is what makes it a reference; splitting it would scatter
+    the equations the fast path is compared with.
+    """
     net = model.network
     dt = model.dt
     tanks = net.tanks

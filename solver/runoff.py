@@ -35,6 +35,7 @@ import math
 import os
 import re
 import uuid
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from pathlib import Path
@@ -183,16 +184,7 @@ def rain_to_inflow(network: Network, rain: RainForecast, workdir: Path) -> Inflo
     :class:`~solver.swmm.SimulationError` when SWMM fails.
     """
     sections = read_sections(network.inp_path)
-    model_gauges = [row[0] for row in sections.get("RAINGAGES", [])]
-    unknown = [g for g in rain.gauges if g not in model_gauges]
-    missing = [g for g in model_gauges if g not in rain.gauges]
-    if unknown or missing:
-        parts = [f"unknown {unknown}"] if unknown else []
-        parts += [f"missing {missing}"] if missing else []
-        raise ValueError(
-            f"gauges must be exactly the rain gauges of {Path(network.inp_path).name} "
-            f"({model_gauges}): {', '.join(parts)}"
-        )
+    _check_gauges(rain.gauges, [row[0] for row in sections.get("RAINGAGES", [])], network)
     flow_units = next(
         (r[1].upper() for r in sections.get("OPTIONS", []) if r[0].upper() == "FLOW_UNITS"), "CFS"
     )
@@ -254,6 +246,18 @@ def rain_to_inflow(network: Network, rain: RainForecast, workdir: Path) -> Inflo
     return InflowForecast(names, mean, std, float(network.dt), 0.0, meta)
 
 
+def _check_gauges(given: Sequence[str], model_gauges: list[str], network: Network) -> None:
+    unknown = [g for g in given if g not in model_gauges]
+    missing = [g for g in model_gauges if g not in given]
+    if unknown or missing:
+        parts = [f"unknown {unknown}"] if unknown else []
+        parts += [f"missing {missing}"] if missing else []
+        raise ValueError(
+            f"gauges must be exactly the rain gauges of {Path(network.inp_path).name} "
+            f"({model_gauges}): {', '.join(parts)}"
+        )
+
+
 def _free_name(name: str, taken: set[str]) -> str:
     candidate, n = name, 1
     while candidate in taken:
@@ -296,8 +300,30 @@ def write_rain_copy(
     if len(steps) != 1 or not set(rain) <= set(series):
         raise ValueError("rain must give every gauge the same number of steps and a series name")
     n = steps.pop()
-    end = start + timedelta(seconds=n * dt)
-    options = {
+    options = _window_options(start, start + timedelta(seconds=n * dt))
+    secs = int(round(dt))
+    interval = f"{secs // 3600}:{secs // 60 % 60:02d}:{secs % 60:02d}"
+    out, at, seen_options = _rewrite_rows(
+        Path(src), options, interval, {g: series[g] for g in rain}
+    )
+    absent = [f"{k:<20} {options[k]}" for k in _WINDOW_OPTIONS if k not in seen_options]
+    ts_rows = _series_rows(rain, series, start, dt)
+    inserts: list[tuple[int, list[str]]] = []
+    for section, rows in (("OPTIONS", absent), ("TIMESERIES", ts_rows)):
+        if section in at:
+            inserts.append((at[section], rows))
+        elif rows:  # no such section: add it at the end
+            out += ["", f"[{section}]", *rows]
+    for pos, rows in sorted(inserts, key=lambda x: x[0], reverse=True):  # back to front
+        out[pos:pos] = rows
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_text("\n".join(out) + "\n", encoding="utf-8")
+    return dst
+
+
+def _window_options(start: datetime, end: datetime) -> dict[str, str]:
+    return {
         "START_DATE": _fmt_date(start),
         "START_TIME": _fmt_time(start),
         "REPORT_START_DATE": _fmt_date(start),
@@ -305,30 +331,42 @@ def write_rain_copy(
         "END_DATE": _fmt_date(end),
         "END_TIME": _fmt_time(end),
     }
-    secs = int(round(dt))
-    interval = f"{secs // 3600}:{secs // 60 % 60:02d}:{secs % 60:02d}"
-    times = [start + timedelta(seconds=k * dt) for k in range(n)]
-    stamps = [f"{_fmt_date(t)}  {_fmt_time(t)}" for t in times]
-    ts_rows = [
+
+
+def _series_rows(
+    rain: dict[str, np.ndarray], series: dict[str, str], start: datetime, dt: float
+) -> list[str]:
+    """The [TIMESERIES] rows of every gauge's series, one per step."""
+    n = len(next(iter(rain.values())))
+    stamps = [
+        f"{_fmt_date(t)}  {_fmt_time(t)}"
+        for t in (start + timedelta(seconds=k * dt) for k in range(n))
+    ]
+    return [
         f"{series[g]:<24} {stamp}  {float(v)!r}"
         for g in rain
         for stamp, v in zip(stamps, rain[g], strict=True)
     ]
 
+
+def _rewrite_rows(
+    src: Path, options: dict[str, str], interval: str, series: dict[str, str]
+) -> tuple[list[str], dict[str, int], set[str]]:
+    """The lines of ``src`` with the window ``options`` set and each gauge of ``series``
+    reading its series as INTENSITY every ``interval`` (its snow catch factor kept); also where
+    the first [OPTIONS] and [TIMESERIES] rows go, and which options were present."""
     out: list[str] = []
     current: str | None = None
     seen_options: set[str] = set()
     seen_gauges: set[str] = set()
-    options_at = timeseries_at = -1
-    for raw in Path(src).read_text(encoding="utf-8", errors="replace").splitlines():
+    at: dict[str, int] = {}
+    for raw in src.read_text(encoding="utf-8", errors="replace").splitlines():
         m = _SECTION.match(raw)
         if m:
             current = m.group(1).strip().upper()
             out.append(raw)
-            if current == "OPTIONS":
-                options_at = len(out)
-            elif current == "TIMESERIES" and timeseries_at < 0:
-                timeseries_at = len(out)
+            if current in ("OPTIONS", "TIMESERIES"):
+                at.setdefault(current, len(out))
             continue
         tokens = raw.split(";", 1)[0].split()
         if current == "OPTIONS" and tokens and tokens[0].upper() in options:
@@ -336,7 +374,7 @@ def write_rain_copy(
             seen_options.add(key)
             out.append(f"{tokens[0]:<20} {options[key]}")
             continue
-        if current == "RAINGAGES" and tokens and tokens[0] in rain:
+        if current == "RAINGAGES" and tokens and tokens[0] in series:
             if len(tokens) < 5:
                 raise InpError(f"rain gauge row of {tokens[0]} in {src} is incomplete: {raw!r}")
             g = tokens[0]
@@ -344,25 +382,10 @@ def write_rain_copy(
             out.append(f"{g:<16} INTENSITY  {interval}  {tokens[3]}  TIMESERIES  {series[g]}")
             continue
         out.append(raw)
-    missing = set(rain) - seen_gauges
+    missing = set(series) - seen_gauges
     if missing:
         raise InpError(f"rain gauges {sorted(missing)} not found in [RAINGAGES] of {src}")
-    absent = [f"{k:<20} {options[k]}" for k in _WINDOW_OPTIONS if k not in seen_options]
-    inserts: list[tuple[int, list[str]]] = []
-    for at, rows, header in (
-        (options_at, absent, "[OPTIONS]"),
-        (timeseries_at, ts_rows, "[TIMESERIES]"),
-    ):
-        if at >= 0:
-            inserts.append((at, rows))
-        elif rows:  # no such section: add it at the end
-            out += ["", header, *rows]
-    for at, rows in sorted(inserts, key=lambda x: x[0], reverse=True):  # back to front
-        out[at:at] = rows
-    dst = Path(dst)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    dst.write_text("\n".join(out) + "\n", encoding="utf-8")
-    return dst
+    return out, at, seen_options
 
 
 def _fmt_date(t: datetime) -> str:
