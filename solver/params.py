@@ -99,7 +99,7 @@ class RunParams:
     seed: Seed = None  # CC-MPC (and MPC): draw the expectation from the truncated normal
     network: str = "astlingen"
     # MPC outflow bound: "orifice" (piecewise-linear orifice curve) or "linear" (the paper's
-    # beta V, eq. 19); see solver/mpc.py
+    # beta V, eq. 19); see solver/qp/problem.py
     outflow_limit: str = "linear"
 
     def validate(self, network: Network) -> None:

@@ -62,10 +62,13 @@ def test_routes_import_neither_the_worker_nor_each_other(path: Path) -> None:
 
 @pytest.mark.parametrize(
     "path",
-    sorted(p for p in BACKEND.rglob("*.py") if p.name != "cli.py"),
+    sorted(BACKEND.rglob("*.py")),
     ids=lambda p: str(p.relative_to(BACKEND)),
 )
 def test_no_queries_outside_the_repository(path: Path) -> None:
-    """Statements are built in storage.repository (cli.py is on its way there)."""
-    bad = {m for m in _imports(path) if m in ("sqlalchemy.select", "sqlalchemy.update")}
+    """Statements are built in storage.repository, nowhere in the backend."""
+    bad = {
+        m for m in _imports(path)
+        if m in ("sqlalchemy.select", "sqlalchemy.update", "sqlalchemy.delete", "sqlalchemy.func")
+    }
     assert not bad
