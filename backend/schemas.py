@@ -193,6 +193,31 @@ class JobOut(BaseModel):
     result_url: str
 
 
+class TraceFamilyOut(BaseModel):
+    """One family of trace names (solver/traces.py owns them): what a dashboard or script reads
+    instead of building names from patterns."""
+
+    family: str = Field(description="the family's key (volume, setting, cso, ...)")
+    pattern: str = Field(description="how its names are made, e.g. V_{tank}")
+    over: Literal["tank", "orifice", "structure", "inflow"] | None = Field(
+        description="the kind of object each name is for; null: one trace"
+    )
+    names: list[str]
+    by_object: dict[str, str] | None = Field(
+        description="object name -> trace name (V2 -> setting_V2); null when over no objects"
+    )
+    unit: str = Field(description="m3, m3/s, s, or 1 (dimensionless)")
+    description: str
+    controllers: list[str] | None = Field(
+        description="only runs of these controllers have it; null: every run"
+    )
+
+
+#: A KPI's unit: a string for a number, or for every entry of a mapping (``cso``: m3 per
+#: structure); a mapping of units for a mapping whose entries differ (``continuity``).
+KpiUnits = dict[str, str | dict[str, str]]
+
+
 class RunOut(JobOut):
     event: str | None
     controller: str
@@ -204,17 +229,35 @@ class RunOut(JobOut):
     timings: dict[str, Any] | None
     warnings: list[str]
     trace_names: list[str]
+    kpi_units: KpiUnits | None = Field(
+        None,
+        description="the unit of each KPI, keyed as kpis (m3 for volumes, % for continuity "
+        "errors); null without KPIs",
+    )
+    traces: list[TraceFamilyOut] | None = Field(
+        None,
+        description="GET /runs/{id} only (null in lists): the trace families of this run, "
+        "listing only the names it has",
+    )
 
 
 class TraceSeries(BaseModel):
     t: list[float] = Field(description="seconds after the simulation start")
     values: list[float | None]
+    unit: str | None = Field(
+        None, description="m3, m3/s, s or 1 (dimensionless); null: not a catalogue name"
+    )
+    times: list[Utc] | None = Field(
+        None,
+        description="ISO 8601 UTC time of each point (start_time + t); null without a start "
+        "time",
+    )
 
 
 class TracesOut(BaseModel):
     run_id: int
     dt: float
-    start_time: Utc | None = Field(description="the simulation start (model time)")
+    start_time: Utc | None = Field(description="the simulation start (model time, UTC)")
     steps: int = Field(description="steps in the whole run")
     window: tuple[float, float]
     downsampled: bool

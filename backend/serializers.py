@@ -11,6 +11,7 @@ from backend.schemas import (
     ForecastData,
     ForecastOut,
     JobOut,
+    KpiUnits,
     PlanOut,
     RunOut,
     SeriesBand,
@@ -22,6 +23,7 @@ from backend.services.forecasts import Stored
 from backend.services.sweeps import SweepStatus
 from backend.services.traces import TraceWindow
 from solver.network import Network
+from solver.traces import TraceNames
 from storage import repository as repo
 from storage.models import Forecast, ForecastKind, JobKind, Run
 
@@ -52,8 +54,52 @@ def job_out(run: Run) -> JobOut:
     )
 
 
-def run_out(run: Run, trace_names: list[str]) -> RunOut:
-    """``trace_names``: from :func:`storage.repository.trace_names` (one query per page)."""
+#: The unit of each KPI of solver/kpi.py (``KPIs.to_dict``): every volume is m3 (the weighted
+#: cost and the overflow priority too: their weights are dimensionless). Entries of a mapping
+#: take the mapping's unit, except continuity errors (``*_pct``), which are %. A KPI not listed
+#: here gets no unit (rather than a guessed one).
+KPI_UNITS: dict[str, str] = {
+    "cso": "m3",
+    "river": "m3",
+    "creek": "m3",
+    "total": "m3",
+    "wwtp": "m3",
+    "other_flooding": "m3",
+    "weighted_cost": "m3",
+    "overflow_priority": "m3",
+    "continuity": "m3",
+}
+PERCENT_SUFFIX = "_pct"
+
+
+def _unit(key: str, default: str | None) -> str | None:
+    return "%" if key.endswith(PERCENT_SUFFIX) else default
+
+
+def kpi_units(kpis: dict[str, Any] | None) -> KpiUnits | None:
+    """The unit of each KPI in ``kpis``, keyed as it is: a string for a number or for a mapping
+    whose entries share it, a mapping of units where they differ (``continuity``)."""
+    if kpis is None:
+        return None
+    out: KpiUnits = {}
+    for key, value in kpis.items():
+        unit = _unit(key, KPI_UNITS.get(key))
+        if isinstance(value, dict):
+            units = {k: _unit(k, unit) for k in value}
+            if any(u != unit for u in units.values()):
+                out[key] = {k: u for k, u in units.items() if u is not None}
+                continue
+        if unit is not None:
+            out[key] = unit
+    return out
+
+
+def run_out(
+    run: Run, trace_names: list[str], catalogue: TraceNames | None = None
+) -> RunOut:
+    """``trace_names``: from :func:`storage.repository.trace_names` (one query per page);
+    ``catalogue``: the served network's trace names (the run detail lists the run's families
+    from it)."""
     return RunOut(
         **job_out(run).model_dump(),
         event=run.event,
@@ -66,18 +112,31 @@ def run_out(run: Run, trace_names: list[str]) -> RunOut:
         timings=run.timings,
         warnings=list((run.result or {}).get("warnings", [])),
         trace_names=trace_names,
+        kpi_units=kpi_units(run.kpis),
+        traces=None if catalogue is None else catalogue.catalogue(trace_names),
     )
 
 
 def traces_out(w: TraceWindow) -> TracesOut:
+    """Each series with its unit and the ISO time of every point (``start_time + t``): a
+    downsampled series is not on a regular grid, so a start and a step alone would not place
+    its points."""
+    start = w.start_time
+
+    def times(t: list[float]) -> list[datetime] | None:
+        return None if start is None else [start + timedelta(seconds=x) for x in t]
+
     return TracesOut(
         run_id=w.run_id,
         dt=w.dt,
-        start_time=w.start_time,
+        start_time=start,
         steps=w.steps,
         window=w.window,
         downsampled=w.downsampled,
-        series={n: TraceSeries(t=t, values=v) for n, (t, v) in w.series.items()},
+        series={
+            n: TraceSeries(t=t, values=v, unit=w.units.get(n), times=times(t))
+            for n, (t, v) in w.series.items()
+        },
     )
 
 
@@ -166,6 +225,7 @@ def network_out(network: Network) -> dict[str, Any]:
             {"node": node, "label": label, "receiving": recv}
             for node, label, recv in network.structures()
         ],
+        "traces": TraceNames(network).catalogue(),
     }
 
 

@@ -8,14 +8,19 @@ order, object by object (``setting_V2, planned_V2, realized_V2, realized_mean_V2
 ...``).
 
 :class:`TraceNames` gives the names for one network (``names.volume("T1") == "V_T1"``), every
-name a run has (:meth:`TraceNames.all`), a JSON-friendly description of every family
-(:meth:`TraceNames.catalogue`), and builds a run's traces dict from per-family arrays
-(:meth:`TraceNames.assemble`).
+name a run has (:meth:`TraceNames.all`), the family and unit of a name
+(:meth:`TraceNames.family_of`, :meth:`TraceNames.unit`), a JSON-friendly description of every
+family (:meth:`TraceNames.catalogue`, served by ``GET /api/v1/network`` and, restricted to the
+names a run has, by ``GET /api/v1/runs/{id}``), and builds a run's traces dict from per-family
+arrays (:meth:`TraceNames.assemble`).
+
+Units are SI as the solver computes them: ``m3`` (volume), ``m3/s`` (flow), ``s`` (time), ``1``
+(dimensionless: a setting, a flag).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -107,6 +112,7 @@ class TraceNames:
             "structure": tuple(label for _, label, _ in network.structures()),
             "inflow": tuple(w.name for w in network.inflows),
         }
+        self._family_of = {name: key for name, key, _ in self._layout(predictions=True)}
 
     # --- single names
 
@@ -158,22 +164,52 @@ class TraceNames:
         :data:`PREDICTING` controllers."""
         return [name for name, _, _ in self._layout(predictions)]
 
-    def catalogue(self) -> list[dict[str, Any]]:
-        """Every family as JSON-friendly data: key, pattern, object kind, names, unit, what it
-        is, and whether only the :data:`PREDICTING` controllers' runs have it."""
-        return [
-            {
-                "family": fam.key,
-                "pattern": fam.prefix if g.over is None else f"{fam.prefix}{{{g.over}}}",
-                "over": g.over,
-                "names": self.family(fam.key),
-                "unit": fam.unit,
-                "description": fam.description,
-                "controllers": list(PREDICTING) if g.predicting_only else None,
-            }
-            for g in GROUPS
-            for fam in g.families
-        ]
+    def family_of(self, name: str) -> Family | None:
+        """The family of trace ``name`` (None: not a name of a run on this network). Exact: a
+        prefix test would take ``realized_mean_V2`` for a ``realized_`` trace."""
+        key = self._family_of.get(name)
+        return None if key is None else FAMILIES[key]
+
+    def unit(self, name: str) -> str | None:
+        """The unit of trace ``name`` (``"V_T1"`` -> ``"m3"``); None: not a name of a run on
+        this network."""
+        fam = self.family_of(name)
+        return None if fam is None else fam.unit
+
+    def catalogue(self, have: Iterable[str] | None = None) -> list[dict[str, Any]]:
+        """Every family as JSON-friendly data: key, pattern, object kind, names, the name of
+        each object (``by_object``, None for a family over no objects), unit, what it is, and
+        the controllers whose runs alone have it (None: every run).
+
+        ``have``: only these names (a stored run's): families with none of them are left out
+        and the others list only the names in ``have``."""
+        keep = None if have is None else set(have)
+        out: list[dict[str, Any]] = []
+        for g in GROUPS:
+            for fam in g.families:
+                if g.over is None:
+                    pairs: list[tuple[str | None, str]] = [(None, fam.name())]
+                else:
+                    pairs = [(item, fam.name(item)) for item in self.items[g.over]]
+                if keep is not None:
+                    pairs = [(item, name) for item, name in pairs if name in keep]
+                    if not pairs:
+                        continue
+                out.append(
+                    {
+                        "family": fam.key,
+                        "pattern": fam.prefix if g.over is None else f"{fam.prefix}{{{g.over}}}",
+                        "over": g.over,
+                        "names": [name for _, name in pairs],
+                        "by_object": None
+                        if g.over is None
+                        else {item: name for item, name in pairs if item is not None},
+                        "unit": fam.unit,
+                        "description": fam.description,
+                        "controllers": list(PREDICTING) if g.predicting_only else None,
+                    }
+                )
+        return out
 
     def assemble(
         self, series: Mapping[str, np.ndarray], predictions: bool

@@ -14,7 +14,10 @@ router = APIRouter()
 
 @router.get("/network", tags=["network"])
 def network_description(network: NetworkDep, _: Reader) -> dict[str, Any]:
-    """Tanks (maximum volumes, orifices), inflow points, rain gauges, CSO structures."""
+    """Tanks (maximum volumes, orifices), inflow points, rain gauges, CSO structures, and the
+    trace catalogue (`traces`): every family of trace names a run on this network can have,
+    with its pattern, names, the name of each object, unit, description and the controllers
+    whose runs alone have it."""
     return network_out(network)
 
 

@@ -23,6 +23,7 @@ from backend.schemas import JobOut, Page, RunOut, RunRequest
 from backend.serializers import job_out, run_out
 from backend.services import runs as service
 from solver.simulation import RunParams
+from solver.traces import TraceNames
 from storage import repository as repo
 from storage.models import JobKind
 
@@ -76,6 +77,8 @@ def list_runs(
 
 
 @router.get("/runs/{run_id}", response_model=RunOut)
-def read_run(run_id: IdPath, session: SessionDep, _: Reader) -> RunOut:
+def read_run(run_id: IdPath, session: SessionDep, network: NetworkDep, _: Reader) -> RunOut:
+    """A run with its KPIs (and their units) and the trace families it has (`traces`)."""
     run = service.get_run(session, run_id)
-    return run_out(run, repo.trace_names(session, [run.id])[run.id])
+    names = repo.trace_names(session, [run.id])[run.id]
+    return run_out(run, names, TraceNames(network))

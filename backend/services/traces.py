@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 from backend.downsample import minmax_indices
 from backend.services.errors import Invalid
 from solver.network import Network
+from solver.traces import TraceNames
 from storage import repository as repo
 from storage.models import Run
 
@@ -25,6 +26,7 @@ class TraceWindow:
     window: tuple[float, float]  # seconds after the start
     downsampled: bool
     series: dict[str, tuple[list[float], list[float | None]]]  # name -> (t, values)
+    units: dict[str, str | None]  # name -> unit (solver/traces.py); None: not a catalogue name
 
 
 def trace_window(
@@ -67,4 +69,6 @@ def trace_window(
         del values, v
     hi = end if end is not None else steps * dt
     start_time = network.event(run.event).start if run.event in network.events else None
-    return TraceWindow(run.id, dt, start_time, steps, (lo, hi), down, series)
+    catalogue = TraceNames(network)
+    units = {name: catalogue.unit(name) for name in series}
+    return TraceWindow(run.id, dt, start_time, steps, (lo, hi), down, series, units)
