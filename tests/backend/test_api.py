@@ -70,6 +70,9 @@ def test_health_and_descriptions(api: Api) -> None:
     net = api.get(f"{V1}/network").json()
     assert [t["name"] for t in net["tanks"]] == ["T1", "T2", "T3", "T4", "T5", "T6"]
     assert net["gauges"] == ["RG1", "RG2", "RG3", "RG4"] and len(net["inflows"]) == 6
+    volume = next(f for f in net["traces"] if f["family"] == "volume")  # the trace catalogue
+    assert volume["by_object"] == {t["name"]: f"V_{t['name']}" for t in net["tanks"]}
+    assert volume["unit"] == "m3" and volume["pattern"] == "V_{tank}"
     events = {e["name"]: e for e in api.get(f"{V1}/events").json()}
     assert set(events) == {"aug2000", "oct2000", "oct2005", "aug2008"}
     assert events["oct2005"]["steps"] == 1151
@@ -288,6 +291,7 @@ def test_run_is_queued_as_a_job_and_can_be_cancelled(api: Api) -> None:
     assert job["status"] == "queued" and job["result_url"] == f"/api/v1/runs/{job['id']}"
     run = api.get(f"{V1}/runs/{job['id']}").json()
     assert run["params"]["horizon"] == 12 and run["kpis"] is None and run["trace_names"] == []
+    assert run["kpi_units"] is None and run["traces"] == []  # no KPIs, no traces yet
     c = api.post(f"{V1}/jobs/{job['id']}/cancel")
     assert c.status_code == 200 and c.json()["status"] == "cancelled"
     assert api.post(f"{V1}/jobs/{job['id']}/cancel").status_code == 409
