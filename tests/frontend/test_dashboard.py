@@ -301,6 +301,73 @@ def test_run_detail_traces_window_and_kpis(
         assert volume_text(kpis[key]) in totals, key
 
 
+RUN_CHARTS = {  # chart -> (the families it draws, its y-axis quantity)
+    "chart-volumes": (("volume",), "volume"),
+    "chart-settings": (("setting",), "setting"),
+    "chart-outflows": (("planned", "realized"), "flow"),
+    "chart-cso": (("cso",), "CSO flow"),
+    "chart-inflows": (("w_mean", "w_std", "w_actual"), "inflow"),
+}
+
+
+def unit_text(unit: str) -> str:
+    return unit.replace("m3", "m³")
+
+
+@pytest.mark.slow
+def test_run_charts_take_names_and_units_from_the_catalogue(
+    new_tab: Any, server: Server, two_runs: list[dict[str, Any]]
+) -> None:
+    """The run page labels its charts with the units of the run's trace catalogue (GET
+    /runs/{id} `traces`) and asks only for the names it lists: served as is, and served with
+    other units and without the CSO family, the page follows."""
+    run_id = two_runs[0]["id"]
+    detail = server.get(f"{V1}/runs/{run_id}").json()
+    fams = {f["family"]: f for f in detail["traces"]}
+    assert set(fams) >= {k for keys, _ in RUN_CHARTS.values() for k in keys}
+    tab: Tab = new_tab(token="read")
+    page = tab.open(f"#/runs/{run_id}")
+    for div, (keys, quantity) in RUN_CHARTS.items():
+        wait_drawn(page, div)
+        unit = fams[keys[-1]]["unit"]
+        want = "setting (0–1, fraction open)" if unit == "1" else f"{quantity} ({unit_text(unit)})"
+        assert set(y_titles(page, div)) == {want}, div
+    head = page.locator("#kpi-cso thead th.num").text_content()
+    assert head == f"CSO volume ({unit_text(detail['kpi_units']['cso'])})"
+
+    other = {"m3": "ML", "m3/s": "L/s", "1": "%"}
+
+    def altered(route: Any) -> None:
+        response = route.fetch()
+        body = response.json()
+        body["traces"] = [
+            {**f, "unit": other.get(f["unit"], f["unit"])}
+            for f in body["traces"]
+            if f["family"] != "cso"
+        ]
+        body["kpi_units"] = {**body["kpi_units"], "cso": "ML"}
+        route.fulfill(response=response, json=body)
+
+    tab = new_tab(token="read")
+    tab.page.route(re.compile(rf"/api/v1/runs/{run_id}$"), altered)
+    asked: list[str] = []
+    tab.page.on("request", lambda r: asked.append(r.url) if "/traces?" in r.url else None)
+    page = tab.open(f"#/runs/{run_id}")
+    for div, (_, quantity) in RUN_CHARTS.items():
+        if div == "chart-cso":
+            continue
+        wait_drawn(page, div)
+        unit = {"setting": "%", "volume": "ML"}.get(quantity, "L/s")
+        assert set(y_titles(page, div)) == {f"{quantity} ({unit})"}, div
+    hover = page.evaluate("document.getElementById('chart-volumes').data[0].hovertemplate")
+    assert " ML<extra>" in hover, hover
+    assert page.locator("#chart-cso").count() == 0
+    assert page.get_by_text("This run has no such traces.").count() == 1
+    assert len(asked) == 4 and not any("cso_" in u for u in asked), asked
+    assert page.locator("#kpi-cso thead th.num").text_content() == "CSO volume (ML)"
+    tab.shot("run-detail-units")
+
+
 @pytest.mark.slow
 def test_compare_tables_equal_the_api(
     new_tab: Any, server: Server, two_runs: list[dict[str, Any]], tmp_path: Path

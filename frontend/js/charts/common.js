@@ -162,8 +162,12 @@ export function hline(y, { xref = 'x', yref = 'y', color = '#B00020', label } = 
   };
 }
 
-/** Trace series of the API ({t, values}) on a date axis starting at startMs. */
+/**
+ * The x values (ms since 1970) of a trace series of the API: its ISO UTC `times`, or
+ * startMs + t when a series has none (a run not on a shipped event).
+ */
 export function dates(series, startMs) {
+  if (series.times) return series.times.map((iso) => Date.parse(iso));
   return series.t.map((t) => startMs + t * 1000);
 }
 

@@ -3,24 +3,27 @@
 
 import { MAX_LINE } from '../colors.js';
 import { num } from '../format.js';
+import { axisTitle, hoverUnit } from '../traces.js';
 import { axis, baseLayout, draw, grid, hline, nulls } from './common.js';
 
 /**
  * scenarios: [{label, color, traces}] (traces: GET /runs/{id}/traces or null), tanks: the
- * network's tanks to show ({name, max_volume}).
+ * network's tanks to show ({name, max_volume}), cat: the network's TraceCatalogue (names and
+ * unit of the `volume` family).
  */
-export function drawCompareVolumes(div, scenarios, tanks) {
+export function drawCompareVolumes(div, scenarios, tanks, cat) {
+  const unit = cat.unitText('volume');
   const g = grid(tanks.length, 2, {
     titles: tanks.map((t) => `${t.name} · max ${num(t.max_volume)} m³`),
     xAxis: axis('time since the event start (h)', { rangemode: 'tozero' }),
-    yAxis: (i) => axis('volume (m³)', { range: [0, tanks[i].max_volume * 1.12] }),
+    yAxis: (i) => axis(axisTitle('volume', unit), { range: [0, tanks[i].max_volume * 1.12] }),
   });
   const data = [];
   const marks = [];
   tanks.forEach((tank, i) => {
     const ref = g.refs[i];
     scenarios.forEach((sc) => {
-      const s = sc.traces && sc.traces.series[`V_${tank.name}`];
+      const s = sc.traces && sc.traces.series[cat.name('volume', tank.name)];
       if (!s) return;
       data.push({
         type: 'scatter',
@@ -33,7 +36,7 @@ export function drawCompareVolumes(div, scenarios, tanks) {
         yaxis: ref.y,
         legendgroup: sc.label,
         showlegend: i === 0,
-        hovertemplate: `${sc.label}: %{y:,.0f} m³<extra></extra>`,
+        hovertemplate: `${sc.label}: %{y:,.0f}${hoverUnit(unit)}<extra></extra>`,
       });
     });
     marks.push(hline(tank.max_volume, { xref: ref.x, yref: ref.y, color: MAX_LINE, label: 'max' }));

@@ -1,10 +1,15 @@
 // Run detail: the overflow rate at each CSO structure (tanks T1..T6, pipes P7..P10).
 
 import { elementColor } from '../colors.js';
+import { axisTitle, hoverUnit } from '../traces.js';
 import { axis, baseLayout, dates, draw, grid, nulls, timeAxis } from './common.js';
 
-/** structures: the network's [{label, receiving}]; tanks and pipes get a panel each. */
-export function drawCsoFlows(div, traces, structures, startMs) {
+/**
+ * structures: the network's [{label, receiving}]; tanks and pipes get a panel each; cat: the
+ * run's TraceCatalogue (names and unit of the `cso` family).
+ */
+export function drawCsoFlows(div, traces, structures, startMs, cat) {
+  const unit = cat.unitText('cso');
   const groups = [
     { title: 'tank overflows', items: structures.filter((s) => /^T/.test(s.label)) },
     { title: 'pipe CSO structures', items: structures.filter((s) => !/^T/.test(s.label)) },
@@ -12,13 +17,13 @@ export function drawCsoFlows(div, traces, structures, startMs) {
   const g = grid(groups.length, 2, {
     titles: groups.map((gr) => gr.title),
     xAxis: timeAxis('model time (UTC)'),
-    yAxis: axis('CSO flow (m³/s)', { rangemode: 'tozero' }),
+    yAxis: axis(axisTitle('CSO flow', unit), { rangemode: 'tozero' }),
   });
   const data = [];
   groups.forEach((gr, i) => {
     const ref = g.refs[i];
     for (const s of gr.items) {
-      const tr = traces.series[`cso_${s.label}`];
+      const tr = traces.series[cat.name('cso', s.label)];
       if (!tr) continue;
       data.push({
         type: 'scatter',
@@ -29,7 +34,7 @@ export function drawCsoFlows(div, traces, structures, startMs) {
         line: { color: elementColor(s.label), width: 1.3 },
         xaxis: ref.x,
         yaxis: ref.y,
-        hovertemplate: `${s.label} %{y:.3f} m³/s<extra></extra>`,
+        hovertemplate: `${s.label} %{y:.3f}${hoverUnit(unit)}<extra></extra>`,
       });
     }
   });

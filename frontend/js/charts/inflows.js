@@ -2,22 +2,25 @@
 // the actual inflow of the run, per inflow point w1..w6.
 
 import { elementColor } from '../colors.js';
+import { axisTitle, hoverUnit } from '../traces.js';
 import { axis, band, baseLayout, dates, draw, grid, nulls, timeAxis } from './common.js';
 
-export function drawInflows(div, traces, inflows, startMs) {
+/** cat: the run's TraceCatalogue (the `w_mean`, `w_std` and `w_actual` families, one unit). */
+export function drawInflows(div, traces, inflows, startMs, cat) {
+  const unit = cat.unitText('w_actual');
   const g = grid(inflows.length, 3, {
     titles: inflows,
     xAxis: timeAxis('model time (UTC)'),
-    yAxis: axis('inflow (m³/s)', { rangemode: 'tozero' }),
+    yAxis: axis(axisTitle('inflow', unit), { rangemode: 'tozero' }),
   });
   const data = [];
   let withForecast = false;
   inflows.forEach((w, i) => {
     const ref = g.refs[i];
     const color = elementColor(w, i);
-    const mean = traces.series[`w_mean_${w}`];
-    const std = traces.series[`w_std_${w}`];
-    const actual = traces.series[`w_actual_${w}`];
+    const mean = traces.series[cat.name('w_mean', w)];
+    const std = traces.series[cat.name('w_std', w)];
+    const actual = traces.series[cat.name('w_actual', w)];
     const hasMean = mean && mean.values.some((v) => v !== null && v !== 0);
     if (hasMean && std && std.t.length === mean.t.length) {
       const x = dates(mean, startMs);
@@ -44,7 +47,7 @@ export function drawInflows(div, traces, inflows, startMs) {
         yaxis: ref.y,
         legendgroup: 'mean',
         showlegend: !withForecast,
-        hovertemplate: `${w} forecast %{y:.3f} m³/s<extra></extra>`,
+        hovertemplate: `${w} forecast %{y:.3f}${hoverUnit(cat.unitText('w_mean'))}<extra></extra>`,
       });
       withForecast = true;
     }
@@ -60,7 +63,7 @@ export function drawInflows(div, traces, inflows, startMs) {
         yaxis: ref.y,
         legendgroup: 'actual',
         showlegend: i === 0,
-        hovertemplate: `${w} actual %{y:.3f} m³/s<extra></extra>`,
+        hovertemplate: `${w} actual %{y:.3f}${hoverUnit(unit)}<extra></extra>`,
       });
     }
   });

@@ -1,20 +1,23 @@
 // Run detail: the outflow the controller planned for each orifice against the flow SWMM realized.
 
 import { elementColor } from '../colors.js';
+import { axisTitle, hoverUnit } from '../traces.js';
 import { axis, baseLayout, dates, draw, grid, nulls, timeAxis } from './common.js';
 
-export function drawOutflows(div, traces, orifices, startMs) {
+/** cat: the run's TraceCatalogue (the `planned` and `realized` families, one unit). */
+export function drawOutflows(div, traces, orifices, startMs, cat) {
+  const unit = cat.unitText('realized');
   const g = grid(orifices.length, 2, {
     titles: orifices.map((o) => `${o} outflow`),
     xAxis: timeAxis('model time (UTC)'),
-    yAxis: axis('flow (m³/s)', { rangemode: 'tozero' }),
+    yAxis: axis(axisTitle('flow', unit), { rangemode: 'tozero' }),
   });
   const data = [];
   orifices.forEach((o, i) => {
     const ref = g.refs[i];
     const color = elementColor(o);
-    const planned = traces.series[`planned_${o}`];
-    const realized = traces.series[`realized_${o}`];
+    const planned = traces.series[cat.name('planned', o)];
+    const realized = traces.series[cat.name('realized', o)];
     if (planned) {
       data.push({
         type: 'scatter',
@@ -27,7 +30,7 @@ export function drawOutflows(div, traces, orifices, startMs) {
         yaxis: ref.y,
         legendgroup: 'planned',
         showlegend: i === 0,
-        hovertemplate: `${o} planned %{y:.3f} m³/s<extra></extra>`,
+        hovertemplate: `${o} planned %{y:.3f}${hoverUnit(cat.unitText('planned'))}<extra></extra>`,
       });
     }
     if (realized) {
@@ -42,7 +45,7 @@ export function drawOutflows(div, traces, orifices, startMs) {
         yaxis: ref.y,
         legendgroup: 'realized',
         showlegend: i === 0,
-        hovertemplate: `${o} realized %{y:.3f} m³/s<extra></extra>`,
+        hovertemplate: `${o} realized %{y:.3f}${hoverUnit(unit)}<extra></extra>`,
       });
     }
   });

@@ -2,20 +2,25 @@
 
 import { elementColor, MAX_LINE } from '../colors.js';
 import { num } from '../format.js';
+import { axisTitle, hoverUnit } from '../traces.js';
 import { axis, baseLayout, dates, draw, grid, hline, nulls, timeAxis } from './common.js';
 
-/** traces: GET /runs/{id}/traces (V_T1..V_T6); tanks: the network's tanks; startMs: x origin. */
-export function drawTankVolumes(div, traces, tanks, startMs) {
+/**
+ * traces: GET /runs/{id}/traces (the volumes); tanks: the network's tanks; startMs: x origin;
+ * cat: the run's TraceCatalogue (names and unit of the `volume` family).
+ */
+export function drawTankVolumes(div, traces, tanks, startMs, cat) {
+  const unit = cat.unitText('volume');
   const g = grid(tanks.length, 3, {
     titles: tanks.map((t) => `${t.name} · max ${num(t.max_volume)} m³`),
     xAxis: timeAxis('model time (UTC)'),
-    yAxis: (i) => axis('volume (m³)', { range: [0, tanks[i].max_volume * 1.12] }),
+    yAxis: (i) => axis(axisTitle('volume', unit), { range: [0, tanks[i].max_volume * 1.12] }),
   });
   const data = [];
   const marks = [];
   tanks.forEach((tank, i) => {
     const ref = g.refs[i];
-    const s = traces.series[`V_${tank.name}`];
+    const s = traces.series[cat.name('volume', tank.name)];
     if (s) {
       data.push({
         type: 'scatter',
@@ -27,7 +32,7 @@ export function drawTankVolumes(div, traces, tanks, startMs) {
         xaxis: ref.x,
         yaxis: ref.y,
         showlegend: false,
-        hovertemplate: `${tank.name} %{y:,.0f} m³<extra></extra>`,
+        hovertemplate: `${tank.name} %{y:,.0f}${hoverUnit(unit)}<extra></extra>`,
       });
     }
     marks.push(hline(tank.max_volume, { xref: ref.x, yref: ref.y, color: MAX_LINE, label: 'max' }));

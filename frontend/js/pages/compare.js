@@ -11,6 +11,7 @@ import { scenarioColor } from '../colors.js';
 import { download, h, select } from '../dom.js';
 import { dateTime, describeParams, runLabel } from '../format.js';
 import { reportTables } from '../report.js';
+import { TraceCatalogue } from '../traces.js';
 import { errorBox, loading, section, swatch } from '../ui.js';
 
 export const title = 'Compare';
@@ -143,7 +144,8 @@ function legend(scenarios, colors) {
 async function drawVolumes(div, scenarios, ctx) {
   const network = await api.network();
   const tanks = network.tanks.filter((t) => t.controlled);
-  const names = tanks.map((t) => `V_${t.name}`);
+  const cat = new TraceCatalogue(network.traces);
+  const names = cat.names('volume', tanks.map((t) => t.name));
   const maxPoints = pointsFor(div, 2);
   const withTraces = await Promise.all(
     scenarios.map(async (sc) => {
@@ -156,7 +158,7 @@ async function drawVolumes(div, scenarios, ctx) {
     }),
   );
   if (!ctx.alive()) return;
-  await drawCompareVolumes(div, withTraces, tanks);
+  await drawCompareVolumes(div, withTraces, tanks, cat);
 }
 
 const key = (params) => JSON.stringify(Object.keys(params || {}).sort().map((k) => [k, params[k]]));

@@ -13,6 +13,7 @@ import { drawTankVolumes } from '../charts/tank_volumes.js';
 import { chartDiv, pointsFor } from '../charts/common.js';
 import { h } from '../dom.js';
 import { controllerLabel, dateTime, describeParams, duration, num, parseTime, runLabel, volume } from '../format.js';
+import { TraceCatalogue, unitText } from '../traces.js';
 import { alertBox, errorBox, kvTable, loading, progressBar, section, statusBadge } from '../ui.js';
 
 export const title = 'Run';
@@ -46,47 +47,49 @@ export async function render(root, ctx) {
   }
   const total = run.sim_time || (event ? event.duration_s : 0);
   const startMs = event ? parseTime(event.start) : 0;
-  const have = new Set(run.trace_names);
+  // the run's trace families as the API lists them: names and units, never built here
+  const cat = new TraceCatalogue(run.traces);
+  const tanks = network.tanks.map((t) => t.name);
   const orifices = network.tanks.filter((t) => t.controlled).map((t) => t.orifice);
+  const labels = network.structures.map((s) => s.label);
   const charts = [
     {
       title: 'Tank volumes T1…T6 and their maxima',
       id: 'chart-volumes',
       cols: 3,
-      names: network.tanks.map((t) => `V_${t.name}`),
-      draw: (div, tr) => drawTankVolumes(div, tr, network.tanks, startMs),
+      names: cat.names('volume', tanks),
+      draw: (div, tr) => drawTankVolumes(div, tr, network.tanks, startMs, cat),
     },
     {
       title: 'Orifice settings',
       id: 'chart-settings',
       cols: 1,
-      names: orifices.map((o) => `setting_${o}`),
-      draw: (div, tr) => drawOrificeSettings(div, tr, orifices, startMs),
+      names: cat.names('setting', orifices),
+      draw: (div, tr) => drawOrificeSettings(div, tr, orifices, startMs, cat),
     },
     {
       title: 'Planned and realized outflows',
       id: 'chart-outflows',
       cols: 2,
-      names: orifices.flatMap((o) => [`planned_${o}`, `realized_${o}`]),
-      draw: (div, tr) => drawOutflows(div, tr, orifices, startMs),
+      names: orifices.flatMap((o) => cat.names('planned', [o]).concat(cat.names('realized', [o]))),
+      draw: (div, tr) => drawOutflows(div, tr, orifices, startMs, cat),
     },
     {
       title: 'CSO flow per structure',
       id: 'chart-cso',
       cols: 2,
-      names: network.structures.map((s) => `cso_${s.label}`),
-      draw: (div, tr) => drawCsoFlows(div, tr, network.structures, startMs),
+      names: cat.names('cso', labels),
+      draw: (div, tr) => drawCsoFlows(div, tr, network.structures, startMs, cat),
     },
     {
       title: 'Inflow forecast and actual inflow',
       id: 'chart-inflows',
       cols: 3,
-      names: network.inflows.flatMap((w) => [`w_mean_${w}`, `w_std_${w}`, `w_actual_${w}`]),
-      draw: (div, tr) => drawInflows(div, tr, network.inflows, startMs),
+      names: network.inflows.flatMap((w) => ['w_mean', 'w_std', 'w_actual'].flatMap((k) => cat.names(k, [w]))),
+      draw: (div, tr) => drawInflows(div, tr, network.inflows, startMs, cat),
     },
   ];
   for (const c of charts) {
-    c.names = c.names.filter((n) => have.has(n));
     c.div = chartDiv(c.id);
     c.status = h('p', { class: 'chart-status muted small' });
   }
@@ -253,23 +256,29 @@ function kpiSection(run, network) {
   const k = run.kpis;
   if (!k) return section('KPIs', h('p', { class: 'empty' }, 'No KPIs.'));
   const receiving = Object.fromEntries(network.structures.map((s) => [s.label, s.receiving]));
+  // the units the API names beside the KPIs (a string, or a mapping for continuity)
+  const units = run.kpi_units || {};
+  const unit = (key, entry) => {
+    const u = units[key];
+    return unitText(u && typeof u === 'object' ? u[entry] : u);
+  };
   const cso = h(
     'table',
     { class: 'data kpi', id: 'kpi-cso' },
     h('caption', {}, 'CSO volume per structure'),
-    h('thead', {}, h('tr', {}, h('th', {}, 'structure'), h('th', {}, 'receiving water'), h('th', { class: 'num' }, 'CSO volume (m³)'))),
+    h('thead', {}, h('tr', {}, h('th', {}, 'structure'), h('th', {}, 'receiving water'), h('th', { class: 'num' }, `CSO volume (${unit('cso')})`))),
     h('tbody', {}, Object.entries(k.cso).map(([label, v]) => h('tr', { dataset: { row: label } }, h('th', { scope: 'row' }, label), h('td', {}, receiving[label] || ''), h('td', { class: 'num' }, volume(v))))),
   );
   const t = run.timings || {};
   const other = Object.entries(k.other_flooding || {});
   const totals = kvTable([
-    ['River', volume(k.river), 'm³'],
-    ['Creek', volume(k.creek), 'm³'],
-    ['Total CSO', volume(k.total), 'm³'],
-    ['WWTP volume', volume(k.wwtp), 'm³'],
-    ['weighted cost (2 · CSO − WWTP)', volume(k.weighted_cost), 'm³'],
-    ['other flooding', other.length ? other.map(([n, v]) => `${n} ${volume(v)}`).join(', ') : '0', 'm³'],
-    ['SWMM continuity error', k.continuity && k.continuity.continuity_error_pct !== undefined ? num(k.continuity.continuity_error_pct, 3) : 'n/a', '%'],
+    ['River', volume(k.river), unit('river')],
+    ['Creek', volume(k.creek), unit('creek')],
+    ['Total CSO', volume(k.total), unit('total')],
+    ['WWTP volume', volume(k.wwtp), unit('wwtp')],
+    ['weighted cost (2 · CSO − WWTP)', volume(k.weighted_cost), unit('weighted_cost')],
+    ['other flooding', other.length ? other.map(([n, v]) => `${n} ${volume(v)}`).join(', ') : '0', unit('other_flooding')],
+    ['SWMM continuity error', k.continuity && k.continuity.continuity_error_pct !== undefined ? num(k.continuity.continuity_error_pct, 3) : 'n/a', unit('continuity', 'continuity_error_pct')],
   ], 'kv kpi');
   totals.id = 'kpi-totals';
   const timings = kvTable([

@@ -1,0 +1,60 @@
+// The trace catalogue the API serves (GET /network `traces`: every family a run on the network
+// can have; GET /runs/{id} `traces`: the families of that run, with only the names it has).
+// The dashboard finds a trace's name and unit here and never builds one from a pattern: the
+// names belong to solver/traces.py.
+
+export class TraceCatalogue {
+  /** families: [{family, names, by_object, unit, ...}] as the API gives them (null: none). */
+  constructor(families) {
+    this.families = new Map((families || []).map((f) => [f.family, f]));
+  }
+
+  /** Whether any name of family `key` is there. */
+  has(key) {
+    const f = this.families.get(key);
+    return !!f && f.names.length > 0;
+  }
+
+  /**
+   * The trace name of family `key` for object `item` (a tank, orifice, structure label or
+   * inflow point); for a family over no objects, its one name. undefined: there is none.
+   */
+  name(key, item) {
+    const f = this.families.get(key);
+    if (!f) return undefined;
+    if (!f.by_object) return item === undefined ? f.names[0] : undefined;
+    return Object.hasOwn(f.by_object, item) ? f.by_object[item] : undefined;
+  }
+
+  /** The names of family `key` for each of `items` that has one, in the order of `items`. */
+  names(key, items) {
+    return items.map((item) => this.name(key, item)).filter((n) => n !== undefined);
+  }
+
+  /** The unit of family `key` as the API names it ("m3", "m3/s", "s", "1"); '' if unknown. */
+  unit(key) {
+    const f = this.families.get(key);
+    return f ? f.unit : '';
+  }
+
+  /** The unit of family `key` for reading ("m³/s"); see unitText. */
+  unitText(key, dimensionless = '') {
+    return unitText(this.unit(key), dimensionless);
+  }
+}
+
+/** An API unit for reading: m3 -> m³, m2 -> m², "1" (dimensionless) -> `dimensionless`. */
+export function unitText(unit, dimensionless = '') {
+  if (unit === '1') return dimensionless;
+  return String(unit || '').replace(/m([23])\b/g, (_, d) => (d === '2' ? 'm²' : 'm³'));
+}
+
+/** "quantity (unit)"; just the quantity when there is no unit to show. */
+export function axisTitle(quantity, unit) {
+  return unit ? `${quantity} (${unit})` : quantity;
+}
+
+/** " unit" to append to a number in a hover label ('' for none). */
+export function hoverUnit(unit) {
+  return unit ? ` ${unit}` : '';
+}
