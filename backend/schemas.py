@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any, Generic, Literal, TypeVar
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, WithJsonSchema
 
 from solver.params import Bound, Gamma, Horizon, Offset, RunParams, Scale, Seed
 
@@ -29,6 +29,9 @@ def _utc(t: datetime) -> datetime:
 #: A time in a response: the database keeps UTC without an offset; answers carry it (``Z``), as
 #: the OpenAPI ``date-time`` format requires. Model times (an event's start) are UTC too.
 Utc = Annotated[datetime, AfterValidator(_utc)]
+#: A UTC time the server already wrote as ISO 8601 text (``2005-10-19T00:05:00Z``): for long
+#: lists (a trace's time axis), where a datetime per point would cost more than the values.
+IsoUtc = Annotated[str, WithJsonSchema({"type": "string", "format": "date-time"})]
 
 # The API's names of the fixed vocabularies of storage.models (RunStatus, JobKind, ForecastKind,
 # IngestionStatus), spelled out as Literals so the OpenAPI document and the 422 messages stay as
@@ -247,7 +250,7 @@ class TraceSeries(BaseModel):
     unit: str | None = Field(
         None, description="m3, m3/s, s or 1 (dimensionless); null: not a catalogue name"
     )
-    times: list[Utc] | None = Field(
+    times: list[IsoUtc] | None = Field(
         None,
         description="ISO 8601 UTC time of each point (start_time + t); null without a start "
         "time",

@@ -4,7 +4,9 @@ response needs besides the row)."""
 from __future__ import annotations
 
 from datetime import UTC, datetime, timedelta
-from typing import Any
+from typing import Any, Literal
+
+import numpy as np
 
 from backend.schemas import (
     ForecastCreated,
@@ -117,15 +119,31 @@ def run_out(
     )
 
 
+def iso_times(start: datetime, ts: list[list[float]]) -> list[list[str]]:
+    """``start + t`` as ISO 8601 UTC text (``2005-10-19T00:05:00Z``; to the millisecond where
+    a ``t`` has a fraction), for each list of ``ts``. A window's series share their time
+    points, so each distinct ``t`` is written once, in one numpy call."""
+    if start.tzinfo is not None:
+        start = start.astimezone(UTC).replace(tzinfo=None)
+    distinct = np.array(sorted(set().union(*ts)), dtype=float)
+    ms = np.round(distinct * 1000.0).astype("timedelta64[ms]")
+    unit: Literal["s", "ms"] = "s" if np.all(distinct == np.round(distinct)) else "ms"
+    text = np.datetime_as_string(np.datetime64(start, "ms") + ms, unit=unit, timezone="UTC")
+    lookup = dict(zip(distinct.tolist(), text.tolist(), strict=True))
+    return [list(map(lookup.__getitem__, t)) for t in ts]  # one str object per distinct t
+
+
 def traces_out(w: TraceWindow) -> TracesOut:
     """Each series with its unit and the ISO time of every point (``start_time + t``): a
     downsampled series is not on a regular grid, so a start and a step alone would not place
-    its points."""
+    its points without ``t``; with the time per point a client plots them as they are."""
     start = w.start_time
-
-    def times(t: list[float]) -> list[datetime] | None:
-        return None if start is None else [start + timedelta(seconds=x) for x in t]
-
+    names = list(w.series)
+    iso = (
+        dict(zip(names, iso_times(start, [w.series[n][0] for n in names]), strict=True))
+        if start is not None
+        else {}
+    )
     return TracesOut(
         run_id=w.run_id,
         dt=w.dt,
@@ -134,7 +152,7 @@ def traces_out(w: TraceWindow) -> TracesOut:
         window=w.window,
         downsampled=w.downsampled,
         series={
-            n: TraceSeries(t=t, values=v, unit=w.units.get(n), times=times(t))
+            n: TraceSeries(t=t, values=v, unit=w.units.get(n), times=iso.get(n))
             for n, (t, v) in w.series.items()
         },
     )

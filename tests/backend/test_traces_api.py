@@ -8,14 +8,14 @@ stores, not the catalogue's own list.
 
 from __future__ import annotations
 
-from datetime import UTC, datetime, timedelta
+from datetime import UTC, datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-from backend.serializers import kpi_units
+from backend.serializers import iso_times, kpi_units
 from backend.worker import store_result
 from solver.network import Network
 from solver.simulation import RunParams, SimulationResult, run
@@ -192,3 +192,14 @@ def test_kpi_units_give_no_unit_to_a_kpi_they_do_not_know() -> None:
     units = kpi_units({"total": 1.0, "novel": 2.0, "novel_pct": 3.0, "cso": {"T1": 1.0}})
     assert units == {"total": "m3", "novel_pct": "%", "cso": "m3"}
     assert kpi_units(None) is None
+
+
+def test_iso_times_are_utc_text_of_start_plus_t() -> None:
+    naive = datetime(2005, 10, 19)
+    aware = datetime(2005, 10, 19, 2, tzinfo=timezone(timedelta(hours=2)))
+    assert iso_times(naive, [[0.0, 300.0], [300.0, 86400.0]]) == [
+        ["2005-10-19T00:00:00Z", "2005-10-19T00:05:00Z"],
+        ["2005-10-19T00:05:00Z", "2005-10-20T00:00:00Z"],
+    ]
+    assert iso_times(aware, [[0.5]]) == [["2005-10-19T00:00:00.500Z"]]  # a fraction: ms
+    assert iso_times(naive, [[]]) == [[]] and iso_times(naive, []) == []
