@@ -14,6 +14,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.exc import OperationalError
 
 import backend.routes.ui as ui
+from backend.apidocs import install_docs
 from backend.config import Settings
 from backend.ingest import Ingestor
 from backend.jobs import JobRunner
@@ -105,10 +106,13 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
         version=health.VERSION,
         summary="CC-MPC for the Astlingen urban drainage benchmark: forecasts, plans, runs.",
         lifespan=lifespan,
+        docs_url=None,  # served from installed files by backend.apidocs, not from a CDN
+        redoc_url=None,
     )
     for module in ROUTERS:
         app.include_router(module.router, prefix=API)
     app.include_router(ui.router)
+    install_docs(app, "ccmpc")
     document_errors(app)
 
     # request and response guards (security.py); the last added is the outermost
@@ -122,8 +126,7 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
 
     app.add_middleware(BodyLimit, limit=body_limit)
     install_cors(app, settings.cors_origins)
-    docs = {app.docs_url, app.redoc_url, app.swagger_ui_oauth2_redirect_url}
-    app.add_middleware(SecurityHeaders, docs_paths=frozenset(p for p in docs if p))
+    app.add_middleware(SecurityHeaders)
 
     install_error_handlers(app)
     return app

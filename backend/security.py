@@ -4,9 +4,8 @@ request-body limits, CORS (closed unless configured) and the rate limit on faile
 - :class:`SecurityHeaders` adds ``X-Content-Type-Options: nosniff``, ``Referrer-Policy:
   no-referrer`` and ``X-Frame-Options: DENY`` to every response and a Content-Security-Policy to
   every HTML one, each only where the route did not set it already (the dashboard's routes set
-  their own). HTML gets :data:`STRICT_CSP` (only ``'self'``); the interactive API docs, which load
-  Swagger UI / ReDoc from their CDN and start them with one inline script, get a policy that
-  allows exactly those origins and that script (by its SHA-256), nothing inline otherwise.
+  their own, and so do the API docs of :mod:`backend.apidocs`). HTML gets :data:`STRICT_CSP`
+  (only ``'self'``).
 - :class:`BodyLimit` refuses a request body above its limit with 413 before the route sees it
   (declared ``Content-Length``) or as soon as the streamed body passes it (chunked): uploads may
   be ``max_upload_bytes`` plus multipart overhead, every other body :data:`MAX_JSON_BODY`.
@@ -20,11 +19,8 @@ request-body limits, CORS (closed unless configured) and the rate limit on faile
 
 from __future__ import annotations
 
-import base64
-import hashlib
 import json
 import math
-import re
 import threading
 import time
 from collections import OrderedDict, deque
@@ -61,58 +57,18 @@ STRICT_CSP = "; ".join(
 )
 MAX_JSON_BODY = 1_000_000  # bytes of a request body other than a forecast upload
 MULTIPART_OVERHEAD = 64 * 1024  # boundaries and part headers around an upload's file
-MAX_DOCS_HTML = 1_000_000  # a docs page is a few KB; larger HTML is not buffered for hashing
-
-_INLINE_SCRIPT = re.compile(r"<script(?![^>]*\bsrc=)[^>]*>(.*?)</script>", re.S | re.I)
-_SCRIPT_ORIGIN = re.compile(r"""<script\b[^>]*\bsrc\s*=\s*["'](https://[^/"']+)""", re.I)
-_LINK_ORIGIN = re.compile(r"""<link\b[^>]*\bhref\s*=\s*["'](https://[^/"']+)""", re.I)
-
-
-def docs_csp(html: bytes) -> str:
-    """The policy for one of the API docs pages: the origins its own tags load from, and its own
-    inline scripts by hash; nothing else. The pages hold the service's OpenAPI, no stored data."""
-    text = html.decode("utf-8", errors="replace")
-    hashes = [
-        "'sha256-" + base64.b64encode(hashlib.sha256(m.encode()).digest()).decode() + "'"
-        for m in _INLINE_SCRIPT.findall(text)
-    ]
-    scripts = sorted(set(_SCRIPT_ORIGIN.findall(text)))
-    links = sorted(set(_LINK_ORIGIN.findall(text)))  # style sheets, fonts' CSS, the favicon
-    return "; ".join(
-        [
-            "default-src 'none'",
-            " ".join(["script-src 'self'", *scripts, *hashes]),
-            # Swagger UI and ReDoc set style attributes from their scripts
-            " ".join(["style-src 'self'", *links, "'unsafe-inline'"]),
-            " ".join(["img-src 'self' data:", *links]),
-            "font-src 'self' https://fonts.gstatic.com data:",
-            "worker-src blob:",  # ReDoc's search
-            "connect-src 'self'",
-            "object-src 'none'",
-            "base-uri 'none'",
-            "form-action 'none'",
-            "frame-ancestors 'none'",
-        ]
-    )
-
-
 class SecurityHeaders:
     """Adds the headers of :data:`BASE_HEADERS` and a CSP on HTML, only where missing."""
 
-    def __init__(self, app: ASGIApp, docs_paths: frozenset[str] = frozenset()) -> None:
+    def __init__(self, app: ASGIApp) -> None:
         self.app = app
-        self.docs_paths = docs_paths
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        docs = scope.get("path") in self.docs_paths
-        held: Message | None = None  # a docs page's start, sent with its complete body
-        body: list[bytes] = []
 
         async def send_with_headers(message: Message) -> None:
-            nonlocal held
             if message["type"] == "http.response.start":
                 headers = list(message.get("headers", []))
                 names = {k.lower() for k, _ in headers}
@@ -120,36 +76,12 @@ class SecurityHeaders:
                     if name.encode() not in names:
                         headers.append((name.encode(), value.encode()))
                 ctype = next((v for k, v in headers if k.lower() == b"content-type"), b"")
-                needs_csp = (
+                if (
                     ctype.lower().startswith(b"text/html")
                     and b"content-security-policy" not in names
-                )
-                message["headers"] = headers
-                if needs_csp and docs:
-                    held = message
-                    return
-                if needs_csp:
+                ):
                     headers.append((b"content-security-policy", STRICT_CSP.encode()))
-                await send(message)
-                return
-            if held is not None and message["type"] == "http.response.body":
-                body.append(message.get("body", b""))
-                size = sum(len(b) for b in body)
-                if message.get("more_body", False) and size <= MAX_DOCS_HTML:
-                    return
-                csp = docs_csp(b"".join(body)) if size <= MAX_DOCS_HTML else STRICT_CSP
-                held["headers"].append((b"content-security-policy", csp.encode()))
-                await send(held)
-                await send(
-                    {
-                        "type": "http.response.body",
-                        "body": b"".join(body),
-                        "more_body": message.get("more_body", False),
-                    }
-                )
-                held = None
-                body.clear()
-                return
+                message["headers"] = headers
             await send(message)
 
         await self.app(scope, receive, send_with_headers)

@@ -304,17 +304,39 @@ def test_security_headers_on_every_kind_of_response(api: Api) -> None:
         assert "content-security-policy" not in r.headers  # JSON: no page to protect
 
 
-def test_docs_pages_get_a_csp_that_names_their_own_script(api: Api) -> None:
-    r = api.client.get("/docs")
+ASSET_TYPES = {".js": "text/javascript", ".css": "text/css", ".png": "image/png"}
+
+
+@pytest.mark.parametrize("path", ["/docs", "/redoc", "/docs/oauth2-redirect"])
+def test_docs_pages_load_nothing_from_elsewhere(api: Api, path: str) -> None:
+    """The API docs work offline (issue 18): no external URL in the page, every file it names
+    is served here with its type, and the policy allows nothing but this server and the
+    page's own inline script (by its hash)."""
+    r = api.client.get(path)
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    html = r.text
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html, re.I), html
+    assert "cdn." not in html and "fonts.googleapis" not in html
+    refs = re.findall(r"""(?:src|href)\s*=\s*["']([^"']+)["']""", html, re.I)
+    if path != "/docs/oauth2-redirect":
+        assert refs and all(ref.startswith("/docs/assets/") for ref in refs), refs
+    for ref in refs:
+        asset = api.client.get(ref)
+        assert asset.status_code == 200, ref
+        assert asset.headers["content-type"].startswith(ASSET_TYPES[Path(ref).suffix]), ref
+        assert len(asset.content) > 1000
     parts = r.headers["content-security-policy"].split(";")
     csp = dict(part.strip().split(" ", 1) for part in parts)
     assert csp["default-src"] == "'none'" and csp["frame-ancestors"] == "'none'"
-    assert "'unsafe-inline'" not in csp["script-src"] and "'sha256-" in csp["script-src"]
-    assert "https://cdn.jsdelivr.net" in csp["script-src"]  # where FastAPI loads Swagger UI from
+    for directive, sources in csp.items():
+        assert "http" not in sources and "*" not in sources, (directive, sources)
+    assert "'unsafe-inline'" not in csp["script-src"] and "'unsafe-eval'" not in csp["script-src"]
+    inline = re.findall(r"<script(?![^>]*\bsrc=)[^>]*>", html)
+    assert csp["script-src"].count("'sha256-") == len(inline)
+    if path == "/docs":
+        assert len(inline) == 1 and csp["style-src"] == "'self'"
+        assert '"validatorUrl": null' in html  # no call to validator.swagger.io
     assert r.headers["x-frame-options"] == "DENY"
-    redoc = api.client.get("/redoc").headers["content-security-policy"]
-    assert redoc.startswith("default-src 'none'") and "'unsafe-inline'" not in redoc.split(";")[1]
 
 
 def test_headers_set_by_a_route_are_kept() -> None:
