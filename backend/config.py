@@ -8,6 +8,7 @@ Example ``ccmpc.toml``::
     reads_open = false
     cors_origins = ["https://ops.example.org"]   # default: none (no CORS headers)
     auth_failures_per_minute = 20                # per client address, then 429; 0: no limit
+    trusted_proxies = ["127.0.0.1"]              # default: none (forwarded headers ignored)
 
     [[ingest]]
     name = "radar-folder"
@@ -25,6 +26,7 @@ Example ``ccmpc.toml``::
 
 from __future__ import annotations
 
+import ipaddress
 import re
 import tomllib
 from pathlib import Path
@@ -96,6 +98,9 @@ class Settings(BaseSettings):
     # requests with an unknown or revoked token from one client address within a minute before
     # that address gets 429 (with Retry-After); 0: no limit
     auth_failures_per_minute: int = Field(20, ge=0, le=1000)
+    # reverse proxies (addresses or CIDR networks) whose X-Forwarded-For / Forwarded header names
+    # the client address that limit counts; empty: trust none, count the peer's address
+    trusted_proxies: list[str] = Field(default_factory=list)
     ingest: list[IngestSource] = Field(default_factory=list)
 
     @field_validator("cors_origins")
@@ -110,6 +115,20 @@ class Settings(BaseSettings):
                     "or '*'"
                 )
             out.append(origin)
+        return out
+
+    @field_validator("trusted_proxies")
+    @classmethod
+    def _proxies(cls, value: list[str]) -> list[str]:
+        out = []
+        for entry in value:
+            try:
+                out.append(str(ipaddress.ip_network(entry.strip(), strict=False)))
+            except ValueError:
+                raise ValueError(
+                    f"trusted_proxies: {entry!r} is not an IP address or network (CIDR, e.g. "
+                    "10.0.0.0/8)"
+                ) from None
         return out
 
     @property

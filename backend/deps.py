@@ -15,6 +15,7 @@ from backend.config import Settings
 from backend.ingest import Ingestor
 from backend.jobs import JobRunner
 from backend.schemas import MAX_ID, Status
+from backend.security import client_address
 from backend.services.errors import Invalid
 from solver.network import Network
 
@@ -26,6 +27,12 @@ Offset = OffsetQuery
 Limit = Annotated[int, Query(ge=1, le=500)]
 StatusQuery = Annotated[Status | None, Query(alias="status")]
 
+#: the 401 for a token this server does not know: what to check, naming nothing of the server
+UNKNOWN_TOKEN = (
+    "unknown or revoked token: tokens are kept per database, and this server accepts only "
+    "those created in the database it was started with (`ccmpc token create --db DB`, with "
+    "DB the file given to `ccmpc serve --db`)"
+)
 bearer = HTTPBearer(auto_error=False, description="a token from `ccmpc token create`")
 
 
@@ -76,25 +83,29 @@ def _principal(
             detail=f"a bearer token with {needed} scope is required",
             headers={"WWW-Authenticate": "Bearer"},
         )
-    limiter = getattr(request.app.state, "auth_limiter", None)
-    client = request.client.host if request.client is not None else "unknown"
-    if limiter is not None:
-        wait = limiter.retry_after(client, settings.auth_failures_per_minute)
-        if wait is not None:  # refused before the token is looked up: guessing gets nowhere
-            raise HTTPException(
-                status.HTTP_429_TOO_MANY_REQUESTS,
-                detail="too many requests with an unknown or revoked token from this address; "
-                f"retry in {wait} s",
-                headers={"Retry-After": str(wait)},
-            )
     with request.app.state.sessions() as session:
         principal = auth.verify(session, creds.credentials)
     if principal is None:
+        # a valid token is never refused: only requests with an unknown one are counted, per
+        # client address (behind a trusted proxy: the forwarded one)
+        limiter = getattr(request.app.state, "auth_limiter", None)
         if limiter is not None:
-            limiter.failed(client)
+            client = client_address(
+                request.client.host if request.client is not None else None,
+                request.headers.items(),  # every header, repeated ones too
+                settings.trusted_proxies,
+            )
+            wait = limiter.failed(client, settings.auth_failures_per_minute)
+            if wait is not None:
+                raise HTTPException(
+                    status.HTTP_429_TOO_MANY_REQUESTS,
+                    detail="too many requests with an unknown or revoked token from this "
+                    f"address; retry in {wait} s",
+                    headers={"Retry-After": str(wait)},
+                )
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
-            detail="unknown or revoked token",
+            detail=UNKNOWN_TOKEN,
             headers={"WWW-Authenticate": 'Bearer error="invalid_token"'},
         )
     if not principal.allows(needed):

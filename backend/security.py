@@ -12,23 +12,27 @@ request-body limits, CORS (closed unless configured) and the rate limit on faile
 - :func:`install_cors` adds CORS only for the configured ``cors_origins``; without them no
   response carries ``Access-Control-Allow-Origin`` and a browser on another site cannot read any.
 - :class:`FailureLimiter` counts requests whose bearer token is unknown or revoked, per client
-  address, in a sliding window of one minute; at ``auth_failures_per_minute`` the address gets 429
-  with ``Retry-After`` (before its token is even looked up) until the oldest failure is a minute
-  old. A request without a token is not a guess and is not counted.
+  address, in a moving window of one minute; past ``auth_failures_per_minute`` such requests
+  get 429 with ``Retry-After`` until the oldest failure is a minute old. A valid token is looked
+  up first and always accepted, so no one is refused for someone else's failures; a request
+  without a token is not a guess and is not counted. :func:`client_address` is the address
+  counted: the peer's, or, from a configured trusted proxy only, the forwarded one.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import math
-import threading
 import time
-from collections import OrderedDict, deque
 from collections.abc import Awaitable, Callable, Iterable, Iterator, MutableMapping
 from typing import Any
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
+from limits import RateLimitItemPerMinute
+from limits.storage import MemoryStorage
+from limits.strategies import MovingWindowRateLimiter
 from starlette.exceptions import HTTPException
 
 Scope = MutableMapping[str, Any]
@@ -36,6 +40,7 @@ Message = MutableMapping[str, Any]
 Receive = Callable[[], Awaitable[Message]]
 Send = Callable[[Message], Awaitable[None]]
 ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
+IPNetwork = ipaddress.IPv4Network | ipaddress.IPv6Network
 
 BASE_HEADERS = {
     "x-content-type-options": "nosniff",
@@ -185,58 +190,103 @@ def install_cors(app: FastAPI, origins: list[str]) -> None:
 
 
 class FailureLimiter:
-    """Failed authentications per client address in a sliding window (thread-safe; the sync
-    dependencies run in a thread pool). At most ``max_clients`` addresses are tracked; past that
-    the one whose latest failure is oldest is forgotten."""
+    """Requests with an unknown or revoked token per client address, in a moving window of one
+    minute: ``limits``' moving-window strategy in memory (thread-safe; the sync dependencies
+    run in a thread pool; an address's entries expire with its window). ``clock`` must be the
+    clock ``limits`` uses (``time.time``); tests replace both."""
 
-    def __init__(
-        self,
-        window_s: float = 60.0,
-        max_clients: int = 10_000,
-        clock: Callable[[], float] = time.monotonic,
-    ) -> None:
-        self.window_s = float(window_s)
-        self.max_clients = int(max_clients)
+    NAMESPACE = "auth-failures"
+
+    def __init__(self, clock: Callable[[], float] = time.time) -> None:
         self.clock = clock
-        self._failures: OrderedDict[str, deque[float]] = OrderedDict()
-        self._lock = threading.Lock()
+        self._storage = MemoryStorage()
+        self._limiter = MovingWindowRateLimiter(self._storage)
 
-    def _recent(self, key: str, now: float) -> deque[float] | None:
-        times = self._failures.get(key)
-        if times is None:
-            return None
-        while times and times[0] <= now - self.window_s:
-            times.popleft()
-        if not times:
-            del self._failures[key]
-            return None
-        return times
-
-    def retry_after(self, key: str, limit: int) -> int | None:
-        """Seconds until ``key`` may try again, or None if it may now."""
+    def failed(self, key: str, limit: int) -> int | None:
+        """Count one failure of ``key``: None while ``key`` has at most ``limit`` in the last
+        minute (``limit`` 0: no limit), else the seconds until it may fail again (and this
+        failure is not counted)."""
         if limit <= 0:
             return None
-        with self._lock:
-            now = self.clock()
-            times = self._recent(key, now)
-            if times is None or len(times) < limit:
-                return None
-            return max(1, math.ceil(times[-limit] + self.window_s - now))
-
-    def failed(self, key: str) -> None:
-        with self._lock:
-            now = self.clock()
-            times = self._recent(key, now)
-            if times is None:
-                times = self._failures[key] = deque(maxlen=1000)
-            times.append(now)
-            self._failures.move_to_end(key)
-            while len(self._failures) > self.max_clients:
-                self._failures.popitem(last=False)
+        item = RateLimitItemPerMinute(limit)
+        if self._limiter.hit(item, self.NAMESPACE, key):
+            return None
+        stats = self._limiter.get_window_stats(item, self.NAMESPACE, key)
+        # ``reset_time`` is the oldest failure's age of a minute, which still counts
+        return max(1, math.floor(stats.reset_time - self.clock()) + 1)
 
     def reset(self) -> None:
-        with self._lock:
-            self._failures.clear()
+        self._storage.reset()
+
+
+def _networks(proxies: Iterable[str]) -> list[IPNetwork]:
+    return [ipaddress.ip_network(p, strict=False) for p in proxies]
+
+
+def _address(text: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
+    try:
+        return ipaddress.ip_address(text)
+    except ValueError:
+        return None
+
+
+def _node(value: str) -> str:
+    """One hop of ``Forwarded: for=`` or ``X-Forwarded-For`` without quotes, brackets or port:
+    ``"[2001:db8::1]:4711"`` -> ``2001:db8::1``, ``192.0.2.1:80`` -> ``192.0.2.1``; a name
+    that is no address (``unknown``, ``_hidden``) is kept as it is."""
+    node = value.strip().strip('"').strip()
+    if node.startswith("["):
+        return node[1:].split("]", 1)[0]
+    if node.count(":") == 1:  # IPv4 with a port (a bare IPv6 address has several colons)
+        return node.split(":", 1)[0]
+    return node
+
+
+def forwarded_chain(headers: Iterable[tuple[str, str]]) -> list[str]:
+    """The addresses a request passed, client first, from ``Forwarded`` (RFC 7239) if present,
+    else from ``X-Forwarded-For``; ``headers``: (lower-case name, value) pairs."""
+    pairs = list(headers)
+    forwarded = [v for k, v in pairs if k == "forwarded"]
+    if forwarded:
+        hops = []
+        for value in forwarded:
+            for element in value.split(","):
+                for param in element.split(";"):
+                    name, _, node = param.partition("=")
+                    if name.strip().lower() == "for" and node.strip():
+                        hops.append(_node(node))
+        return hops
+    return [
+        _node(hop)
+        for k, v in pairs
+        if k == "x-forwarded-for"
+        for hop in v.split(",")
+        if hop.strip()
+    ]
+
+
+def client_address(
+    peer: str | None, headers: Iterable[tuple[str, str]], trusted_proxies: Iterable[str]
+) -> str:
+    """The address a request comes from: the peer's, unless the peer is one of the trusted
+    proxies (addresses or CIDR networks); then the forwarded chain is read from the right, and
+    the first hop that is not a trusted proxy is the client. Forwarded headers from anyone else
+    are ignored, so a client cannot choose its own address."""
+    nets = _networks(trusted_proxies)
+
+    def trusted(hop: str) -> bool:
+        ip = _address(hop)
+        return ip is not None and any(ip in net for net in nets)
+
+    if peer is None:
+        return "unknown"
+    if not nets or not trusted(peer):
+        return peer
+    hops = forwarded_chain(headers)
+    for hop in reversed(hops):
+        if not trusted(hop):
+            return hop
+    return hops[0] if hops else peer
 
 
 # --- the OpenAPI document ------------------------------------------------------------------------

@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import limits.storage.memory
 import pytest
 from fastapi import FastAPI
 from fastapi.responses import HTMLResponse
@@ -18,7 +19,13 @@ from pydantic import ValidationError
 
 from backend import auth
 from backend.config import Settings, load_settings
-from backend.security import STRICT_CSP, FailureLimiter, SecurityHeaders, api_routes
+from backend.security import (
+    STRICT_CSP,
+    FailureLimiter,
+    SecurityHeaders,
+    api_routes,
+    client_address,
+)
 from tests.backend.conftest import Api, _tokens, forecast_bytes, make_settings
 
 V1 = "/api/v1"
@@ -169,66 +176,174 @@ def test_uvicorn_access_log_has_no_headers() -> None:
 
 
 class Clock:
+    """The wall clock of the limiter and of ``limits``' memory storage, moved by hand."""
+
     def __init__(self) -> None:
-        self.now = 1000.0
+        self.now = 1_000_000.0
 
     def __call__(self) -> float:
         return self.now
 
+    def time(self) -> float:
+        return self.now
+
 
 @pytest.fixture
-def clock(api: Api) -> Clock:
+def clock(api: Api, monkeypatch: pytest.MonkeyPatch) -> Clock:
     c = Clock()
+    monkeypatch.setattr(limits.storage.memory, "time", c)  # only that module's name
     api.app.state.auth_limiter.clock = c
     return c
 
 
+BAD = {"Authorization": "Bearer ccmpc_wrong"}
+
+
 def test_failed_sign_ins_are_rate_limited_per_address(api: Api, clock: Clock) -> None:
-    bad = {"Authorization": "Bearer ccmpc_wrong"}
     limit = api.app.state.settings.auth_failures_per_minute
     assert limit == 20
     for _ in range(limit):
-        assert api.get(f"{V1}/runs", headers=bad).status_code == 401
+        assert api.get(f"{V1}/runs", headers=BAD).status_code == 401
         clock.now += 1.0
-    blocked = api.get(f"{V1}/runs", headers=bad)
+    blocked = api.get(f"{V1}/runs", headers=BAD)
     assert blocked.status_code == 429
-    assert blocked.headers["retry-after"] == "40"  # the first failure leaves the window then
-    # a right token from the same address waits too: it is not even looked up
-    assert api.get(f"{V1}/runs").status_code == 429
+    assert blocked.headers["retry-after"] == "41"  # the first failure has left the window then
+    # a valid token from the same address is never refused for the failures (issue 18)
+    assert api.get(f"{V1}/runs").status_code == 200
+    assert api.post(f"{V1}/plans", json={}).status_code == 422  # a write goes through too
+    assert api.get(f"{V1}/runs", headers=BAD).status_code == 429  # the guesses still wait
     # another address is not affected
     other = TestClient(api.app, client=("10.0.0.7", 4321))
     assert other.get(f"{V1}/runs", headers=api.read).status_code == 200
-    assert other.get(f"{V1}/runs", headers=bad).status_code == 401
+    assert other.get(f"{V1}/runs", headers=BAD).status_code == 401
     # no token at all is not a guess: it is answered 401 and not counted
     for _ in range(3 * limit):
         assert other.get(f"{V1}/runs").status_code == 401
-    assert other.get(f"{V1}/runs", headers=api.read).status_code == 200
-    # the window slides: once the oldest failures are a minute old, the address may try again
-    clock.now += 40.0
-    assert api.get(f"{V1}/runs").status_code == 200
-    assert api.get(f"{V1}/runs", headers=bad).status_code == 401  # counted again
-    assert api.get(f"{V1}/runs", headers=bad).status_code == 429
+    assert other.get(f"{V1}/runs", headers=BAD).status_code == 401
+    # the window moves: once the oldest failures are a minute old, the address may try again
+    clock.now += 39.5
+    assert api.get(f"{V1}/runs", headers=BAD).status_code == 429  # not quite a minute
+    clock.now += 1.0
+    assert api.get(f"{V1}/runs", headers=BAD).status_code == 401  # counted again
+    assert api.get(f"{V1}/runs", headers=BAD).status_code == 429
+
+
+def test_an_unknown_token_is_told_where_tokens_come_from(api: Api, tmp_path: Path) -> None:
+    """The 401 says the token is unknown and where a token for this server must be created
+    (issue 18), naming nothing of the server: not its database, not the token sent."""
+    with api.app.state.sessions.begin() as s:
+        row, revoked = auth.create_token(s, "gone", "read")
+        auth.revoke(s, row.id)
+    answers = [api.get(f"{V1}/runs", headers={"Authorization": f"Bearer {t}"})
+               for t in ("ccmpc_wrong", revoked)]
+    for r in answers:
+        assert r.status_code == 401
+        assert r.headers["www-authenticate"] == 'Bearer error="invalid_token"'
+        detail = r.json()["detail"]
+        assert detail.startswith("unknown or revoked token: tokens are kept per database")
+        assert "ccmpc token create --db" in detail and "ccmpc serve --db" in detail
+        db = Path(api.app.state.settings.database)
+        for secret in (str(tmp_path), db.name, "ccmpc_wrong", revoked, "gone"):
+            assert secret not in detail
+    assert answers[0].json() == answers[1].json()  # a revoked token looks like a guessed one
 
 
 def test_rate_limit_can_be_turned_off(api: Api, clock: Clock) -> None:
     api.app.state.settings.auth_failures_per_minute = 0
-    bad = {"Authorization": "Bearer ccmpc_wrong"}
-    assert all(api.get(f"{V1}/runs", headers=bad).status_code == 401 for _ in range(30))
+    assert all(api.get(f"{V1}/runs", headers=BAD).status_code == 401 for _ in range(30))
 
 
-def test_limiter_window_and_memory_bound() -> None:
+def _via(api: Api, proxy: str, headers: dict[str, str]) -> Any:
+    return TestClient(api.app, client=(proxy, 443), headers=headers)
+
+
+@pytest.mark.parametrize(
+    "forwarded",
+    [
+        lambda ip: {"X-Forwarded-For": f"{ip}, 10.1.2.3"},  # the client, then an inner proxy
+        lambda ip: {"Forwarded": f'for="{ip}:4711";proto=https, for=10.1.2.3'},
+    ],
+    ids=["x-forwarded-for", "forwarded"],
+)
+def test_behind_a_trusted_proxy_each_client_is_counted_alone(
+    api: Api, clock: Clock, forwarded: Any
+) -> None:
+    """Behind a reverse proxy every request comes from the proxy's address: one bad client
+    must not lock everyone out. The forwarded address is used, from the trusted proxies only."""
+    api.app.state.settings.trusted_proxies = ["10.0.0.0/8"]
+    limit = api.app.state.settings.auth_failures_per_minute
+    guesser = _via(api, "10.0.0.2", forwarded("203.0.113.5"))
+    for _ in range(limit):
+        assert guesser.get(f"{V1}/runs", headers=BAD).status_code == 401
+    assert guesser.get(f"{V1}/runs", headers=BAD).status_code == 429
+    neighbour = _via(api, "10.0.0.2", forwarded("198.51.100.7"))
+    assert neighbour.get(f"{V1}/runs", headers=BAD).status_code == 401
+    assert neighbour.get(f"{V1}/runs", headers=api.read).status_code == 200
+    # the proxy's own address is not the one counted
+    assert _via(api, "10.0.0.2", {}).get(f"{V1}/runs", headers=BAD).status_code == 401
+
+
+def test_forwarded_headers_from_anyone_else_are_ignored(api: Api, clock: Clock) -> None:
+    """Without trusted proxies (the default) a client cannot pick a new address per guess."""
+    assert api.app.state.settings.trusted_proxies == []
+    limit = api.app.state.settings.auth_failures_per_minute
+    for k in range(limit):
+        spoof = {"X-Forwarded-For": f"192.0.2.{k}", "Forwarded": f"for=192.0.2.{k}"}
+        assert api.get(f"{V1}/runs", headers=BAD | spoof).status_code == 401
+    assert api.get(f"{V1}/runs", headers=BAD | {"X-Forwarded-For": "192.0.2.99"}).status_code \
+        == 429
+    # and a trusted list does not trust a peer outside it
+    api.app.state.settings.trusted_proxies = ["10.0.0.0/8"]
+    assert api.get(f"{V1}/runs", headers=BAD | {"X-Forwarded-For": "192.0.2.98"}).status_code \
+        == 429
+
+
+@pytest.mark.parametrize(
+    ("peer", "headers", "client"),
+    [
+        ("10.0.0.2", [], "10.0.0.2"),  # a trusted proxy without a header: itself
+        ("10.0.0.2", [("x-forwarded-for", "1.2.3.4")], "1.2.3.4"),
+        # a client's own X-Forwarded-For is kept by the proxy, which appends the real address
+        ("10.0.0.2", [("x-forwarded-for", "6.6.6.6, 1.2.3.4")], "1.2.3.4"),
+        ("10.0.0.2", [("x-forwarded-for", "6.6.6.6"), ("x-forwarded-for", "1.2.3.4, 10.9.9.9")],
+         "1.2.3.4"),
+        ("10.0.0.2", [("forwarded", 'for="[2001:db8:cafe::17]:4711"')], "2001:db8:cafe::17"),
+        ("10.0.0.2", [("forwarded", "for=192.0.2.60:80;proto=http;by=10.0.0.2")], "192.0.2.60"),
+        # Forwarded wins over X-Forwarded-For; an obfuscated name is kept as it is
+        ("10.0.0.2", [("x-forwarded-for", "1.2.3.4"), ("forwarded", "for=_gw1")], "_gw1"),
+        ("10.0.0.2", [("x-forwarded-for", "10.0.0.9")], "10.0.0.9"),  # all trusted: the first
+        ("192.0.2.1", [("x-forwarded-for", "1.2.3.4")], "192.0.2.1"),  # peer not trusted
+        (None, [], "unknown"),
+    ],
+)
+def test_client_address(peer: str | None, headers: list[tuple[str, str]], client: str) -> None:
+    assert client_address(peer, headers, ["10.0.0.0/8", "2001:db8:1::/48"]) == client
+    if peer is not None:
+        assert client_address(peer, headers, []) == peer  # none trusted: the peer
+
+
+def test_trusted_proxies_setting(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CCMPC_TRUSTED_PROXIES", '["10.0.0.1", "192.168.0.0/16", "::1"]')
+    assert load_settings().trusted_proxies == ["10.0.0.1/32", "192.168.0.0/16", "::1/128"]
+    monkeypatch.delenv("CCMPC_TRUSTED_PROXIES")
+    assert Settings().trusted_proxies == []
+    with pytest.raises(ValidationError, match="trusted_proxies: 'proxy.local' is not an IP"):
+        Settings(trusted_proxies=["proxy.local"])
+
+
+def test_the_limiter_window_and_its_memory(monkeypatch: pytest.MonkeyPatch) -> None:
     clock = Clock()
-    lim = FailureLimiter(window_s=60.0, max_clients=3, clock=clock)
-    for _ in range(3):
-        lim.failed("a")
-    assert lim.retry_after("a", 3) == 60 and lim.retry_after("a", 4) is None
+    monkeypatch.setattr(limits.storage.memory, "time", clock)
+    lim = FailureLimiter(clock=clock)
+    assert [lim.failed("a", 3) for _ in range(4)] == [None, None, None, 61]
+    assert lim.failed("b", 3) is None  # per key
     clock.now += 59.5
-    assert lim.retry_after("a", 3) == 1
-    clock.now += 0.5
-    assert lim.retry_after("a", 3) is None
-    for key in ("b", "c", "d", "e"):
-        lim.failed(key)
-    assert len(lim._failures) == 3 and "b" not in lim._failures  # the oldest was forgotten
+    assert lim.failed("a", 3) == 1
+    clock.now += 0.6
+    assert lim.failed("a", 3) is None  # the first failure left the window
+    assert lim.failed("a", 0) is None  # 0: no limit
+    lim.reset()
+    assert lim.failed("a", 1) is None and lim.failed("a", 1) == 61
 
 
 # --- CORS -----------------------------------------------------------------------------------------
