@@ -33,12 +33,14 @@ from backend.routes import (
 from backend.security import (
     MAX_JSON_BODY,
     MULTIPART_OVERHEAD,
+    BodyCap,
     BodyLimit,
     FailureLimiter,
     Scope,
     SecurityHeaders,
     document_errors,
     install_cors,
+    too_large,
 )
 from backend.services.errors import Conflict, Invalid, NotFound, ServiceError
 from solver.network import load_network
@@ -119,10 +121,11 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
     app.state.auth_limiter = FailureLimiter()
     upload_path = f"{API}/forecasts"
 
-    def body_limit(scope: Scope) -> int:
-        if scope.get("path") == upload_path:
-            return settings.max_upload_bytes + MULTIPART_OVERHEAD
-        return MAX_JSON_BODY
+    def body_limit(scope: Scope) -> BodyCap:
+        if scope.get("path") == upload_path:  # the file's limit, and room for the multipart
+            limit = settings.max_upload_bytes
+            return BodyCap(limit + MULTIPART_OVERHEAD, too_large("upload", limit))
+        return BodyCap(MAX_JSON_BODY, too_large("request body", MAX_JSON_BODY))
 
     app.add_middleware(BodyLimit, limit=body_limit)
     install_cors(app, settings.cors_origins)

@@ -8,7 +8,8 @@ request-body limits, CORS (closed unless configured) and the rate limit on faile
   (only ``'self'``).
 - :class:`BodyLimit` refuses a request body above its limit with 413 before the route sees it
   (declared ``Content-Length``) or as soon as the streamed body passes it (chunked): uploads may
-  be ``max_upload_bytes`` plus multipart overhead, every other body :data:`MAX_JSON_BODY`.
+  be ``max_upload_bytes`` plus multipart overhead, every other body :data:`MAX_JSON_BODY`. The
+  message states the configured limit (:func:`too_large`), never the overhead.
 - :func:`install_cors` adds CORS only for the configured ``cors_origins``; without them no
   response carries ``Access-Control-Allow-Origin`` and a browser on another site cannot read any.
 - :class:`FailureLimiter` counts requests whose bearer token is unknown or revoked, per client
@@ -26,6 +27,7 @@ import json
 import math
 import time
 from collections.abc import Awaitable, Callable, Iterable, Iterator, MutableMapping
+from dataclasses import dataclass
 from typing import Any
 
 from fastapi import FastAPI
@@ -92,19 +94,30 @@ class SecurityHeaders:
         await self.app(scope, receive, send_with_headers)
 
 
-def _too_large(limit: int) -> str:
-    return f"the request body is larger than the limit of {limit:,} bytes"
+def too_large(what: str, limit: int) -> str:
+    """The 413's message: the limit as configured (an upload's is the file's size, whatever
+    the multipart overhead the request may add), in bytes and MB as the README states it."""
+    size = f"{limit:,} bytes" + (f" ({limit / 1e6:g} MB)" if limit >= 1_000_000 else "")
+    return f"the {what} is larger than the limit of {size}"
+
+
+@dataclass(frozen=True)
+class BodyCap:
+    """How large a request body may be: ``allowed`` bytes, refused with ``detail``."""
+
+    allowed: int
+    detail: str
 
 
 class _TooLarge(HTTPException):
-    def __init__(self, limit: int) -> None:
-        super().__init__(413, detail=_too_large(limit))
+    def __init__(self, cap: BodyCap) -> None:
+        super().__init__(413, detail=cap.detail)
 
 
 class BodyLimit:
-    """413 for a request body above ``limit(scope)`` bytes, declared or streamed."""
+    """413 for a request body above ``limit(scope).allowed`` bytes, declared or streamed."""
 
-    def __init__(self, app: ASGIApp, limit: Callable[[Scope], int]) -> None:
+    def __init__(self, app: ASGIApp, limit: Callable[[Scope], BodyCap]) -> None:
         self.app = app
         self.limit = limit
 
@@ -112,10 +125,10 @@ class BodyLimit:
         if scope["type"] != "http" or scope["method"] in ("GET", "HEAD", "OPTIONS"):
             await self.app(scope, receive, send)
             return
-        limit = self.limit(scope)
+        cap = self.limit(scope)
         declared = _content_length(scope)
-        if declared is not None and declared > limit:
-            await _send_413(send, limit)
+        if declared is not None and declared > cap.allowed:
+            await _send_413(send, cap)
             return
         seen = 0
         exceeded = False
@@ -126,9 +139,9 @@ class BodyLimit:
             message = await receive()
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
-                if seen > limit:
+                if seen > cap.allowed:
                     exceeded = True
-                    raise _TooLarge(limit)
+                    raise _TooLarge(cap)
             return message
 
         async def guarded_send(message: Message) -> None:
@@ -136,7 +149,7 @@ class BodyLimit:
             if exceeded:  # whatever the route made of the cut-off body, the answer is 413
                 if message["type"] == "http.response.start" and not started:
                     started = True
-                    await _send_413(send, limit)
+                    await _send_413(send, cap)
                 return
             if message["type"] == "http.response.start":
                 started = True
@@ -146,7 +159,7 @@ class BodyLimit:
             await self.app(scope, counting_receive, guarded_send)
         except _TooLarge:
             if not started:
-                await _send_413(send, limit)
+                await _send_413(send, cap)
 
 
 def _content_length(scope: Scope) -> int | None:
@@ -157,8 +170,8 @@ def _content_length(scope: Scope) -> int | None:
     return None
 
 
-async def _send_413(send: Send, limit: int) -> None:
-    body = json.dumps({"detail": _too_large(limit)}).encode()
+async def _send_413(send: Send, cap: BodyCap) -> None:
+    body = json.dumps({"detail": cap.detail}).encode()
     await send(
         {
             "type": "http.response.start",

@@ -22,6 +22,7 @@ from backend.deps import (
     problems_error,
 )
 from backend.schemas import ForecastCreated, ForecastData, ForecastKindName, ForecastOut, Page
+from backend.security import too_large
 from backend.services import forecasts as service
 from backend.services.forecasts import Stored, get_forecast, safe_name
 from storage import repository as repo
@@ -54,7 +55,7 @@ async def read_upload(request: Request, limit: int) -> tuple[bytes, str, str]:
     """The uploaded file: (bytes, media type, file name). 413 past ``limit`` bytes."""
     too_big = HTTPException(
         status.HTTP_413_CONTENT_TOO_LARGE,
-        detail=f"the upload is larger than the limit of {limit:,} bytes",
+        detail=too_large("upload", limit),
     )
     length = request.headers.get("content-length")
     ctype = request.headers.get("content-type", "")
