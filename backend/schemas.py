@@ -150,7 +150,11 @@ class PlanOut(BaseModel):
     solve_time: float
     objective: float | None
     warnings: list[str]
-    stale: bool = Field(description="a newer forecast exists or the plan is old")
+    stale: bool = Field(
+        description="a newer forecast (by issue time) exists, the forecast was issued more than "
+        "`stale_after_s` before the plan's time, or the plan was made more than `stale_after_s` "
+        "ago; each reason is also one of the warnings"
+    )
     forecast_mean: dict[str, list[float]] = Field(default_factory=dict)
     forecast_std: dict[str, list[float]] = Field(default_factory=dict)
 

@@ -3,7 +3,7 @@ response needs besides the row)."""
 
 from __future__ import annotations
 
-from datetime import UTC, datetime, timedelta
+from datetime import datetime, timedelta
 from typing import Any
 
 from backend.schemas import (
@@ -19,6 +19,7 @@ from backend.schemas import (
     TracesOut,
 )
 from backend.services.forecasts import Stored
+from backend.services.plans import PlanStatus
 from backend.services.sweeps import SweepStatus
 from backend.services.traces import TraceWindow
 from solver.network import Network
@@ -96,17 +97,16 @@ def sweep_out(status: SweepStatus) -> SweepOut:
     )
 
 
-def plan_out(run: Run, newest_inflow_id: int, stale_after_s: float) -> PlanOut:
-    """``newest_inflow_id``: :func:`storage.repository.newest_inflow_id` (a list asks once)."""
+def plan_out(run: Run, status: PlanStatus) -> PlanOut:
+    """``status``: :func:`backend.services.plans.plan_statuses` (a list asks once)."""
     res: dict[str, Any] = dict(run.result or {})
-    newer = newest_inflow_id > (run.forecast_id or 0)
-    old = (datetime.now(UTC) - run.created_at).total_seconds() > stale_after_s
+    res["warnings"] = status.warnings
     return PlanOut(
         id=run.id,
         created_at=run.created_at,
         forecast_id=run.forecast_id or 0,
         time=datetime.fromisoformat(res.pop("time")),
-        stale=newer or old,
+        stale=status.stale,
         **res,
     )
 

@@ -41,7 +41,7 @@ def create_plan(
     run = service.plan_from_forecast(session, network, spec, stale_after_s=settings.stale_after_s)
     session.commit()
     response.headers["Location"] = f"/api/v1/plans/{run.id}"
-    return plan_out(run, repo.newest_inflow_id(session), settings.stale_after_s)
+    return plan_out(run, service.plan_status(session, run, settings.stale_after_s))
 
 
 @router.get("", response_model=Page[PlanOut])
@@ -55,8 +55,8 @@ def list_plans(
 ) -> Page[PlanOut]:
     stmt = repo.runs_query(kinds=[JobKind.PLAN], controller=controller)
     rows, total = repo.page(session, stmt, limit, offset)
-    newest = repo.newest_inflow_id(session)
-    items = [plan_out(r, newest, settings.stale_after_s) for r in rows]
+    statuses = service.plan_statuses(session, rows, settings.stale_after_s)
+    items = [plan_out(r, st) for r, st in zip(rows, statuses, strict=True)]
     return Page[PlanOut](items=items, total=total, limit=limit, offset=offset)
 
 
@@ -67,10 +67,10 @@ def list_plans(
 )
 def latest_plan(session: SessionDep, settings: SettingsDep, _: Reader) -> PlanOut:
     run = service.latest_plan(session)
-    return plan_out(run, repo.newest_inflow_id(session), settings.stale_after_s)
+    return plan_out(run, service.plan_status(session, run, settings.stale_after_s))
 
 
 @router.get("/{plan_id}", response_model=PlanOut)
 def read_plan(plan_id: IdPath, session: SessionDep, settings: SettingsDep, _: Reader) -> PlanOut:
     run = service.get_plan(session, plan_id)
-    return plan_out(run, repo.newest_inflow_id(session), settings.stale_after_s)
+    return plan_out(run, service.plan_status(session, run, settings.stale_after_s))

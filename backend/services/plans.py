@@ -50,9 +50,9 @@ def _aware(t: datetime) -> datetime:
 
 def plan_forecast(session: Session, forecast_id: int | None) -> Forecast:
     """The inflow forecast a plan uses: the one named (a rain forecast's derived inflow), or
-    the newest."""
+    the newest by issue time (:func:`storage.repository.newest_issued`)."""
     if forecast_id is None:
-        fc = repo.newest_forecast(session, ForecastKind.INFLOW)
+        fc = repo.newest_issued(session, ForecastKind.INFLOW)
         if fc is None:
             raise Invalid("forecast_id", "no inflow forecast is stored yet; upload one")
         return fc
@@ -115,9 +115,9 @@ def plan_from_forecast(
             f"the forecast covers {aligned.covered} of the {spec.horizon} horizon steps; "
             "its last step is repeated"
         )
-    age = (t - ref).total_seconds()
-    if age > stale_after_s:
-        out["warnings"].append(f"the forecast was issued {age / 3600:.1f} h before this plan")
+    old = _forecast_age(t, ref, stale_after_s)
+    if old:  # also judged whenever the plan is read (plan_statuses), with the settings then
+        out["warnings"].append(old)
     out["forecast_mean"] = {n: mean[idx, i].tolist() for i, n in enumerate(fc.inflows)}
     out["forecast_std"] = {n: std[idx, i].tolist() for i, n in enumerate(fc.inflows)}
     out["time"] = t.isoformat()
@@ -129,6 +129,73 @@ def plan_from_forecast(
         result=out,
         timings={"solve_s": plan.solve_time},
     )
+
+
+# --- staleness: when a plan's settings should not be acted on -------------------------------------
+
+FORECAST_AGE = "the forecast was issued "  # how the forecast-age warning starts
+
+
+def _forecast_age(t: datetime, issued: datetime, stale_after_s: float) -> str | None:
+    age = (t - issued).total_seconds()
+    if age <= stale_after_s:
+        return None
+    return f"{FORECAST_AGE}{age / 3600:.1f} h before this plan"
+
+
+@dataclass(frozen=True)
+class PlanStatus:
+    """What a plan's answer says about its freshness: ``warnings`` (the solve's, then every
+    reason the plan is stale) and ``stale`` (there is such a reason)."""
+
+    warnings: list[str]
+    stale_reasons: list[str]
+
+    @property
+    def stale(self) -> bool:
+        return bool(self.stale_reasons)
+
+
+def plan_statuses(
+    session: Session, runs: list[Run], stale_after_s: float, now: datetime | None = None
+) -> list[PlanStatus]:
+    """Each plan's :class:`PlanStatus` (two queries for any number of plans). A plan is stale
+    when its forecast was issued more than ``stale_after_s`` before the plan's time, when a
+    newer forecast exists by issue time (the same time and stored later: a re-issue; a late
+    arrival with an older time is not newer), or when it was made more than ``stale_after_s``
+    ago; each reason is one of its warnings, so the flag and the warnings always agree."""
+    now = _aware(now or datetime.now(UTC))
+    newest = repo.newest_issued(session, ForecastKind.INFLOW)
+    issued = repo.issue_times(session, [r.forecast_id for r in runs if r.forecast_id])
+    out = []
+    for run in runs:
+        res = run.result or {}
+        # the forecast's age is judged now, with today's stale_after_s (not the stored text)
+        warnings = [w for w in res.get("warnings", []) if not w.startswith(FORECAST_AGE)]
+        reasons = []
+        ref = issued.get(run.forecast_id or 0)
+        if ref is not None and res.get("time"):
+            old = _forecast_age(_aware(datetime.fromisoformat(res["time"])), _aware(ref),
+                                stale_after_s)
+            if old:
+                reasons.append(old)
+        if newest is not None and newest.reference_time is not None and (
+            ref is None
+            or (_aware(newest.reference_time), newest.id) > (_aware(ref), run.forecast_id or 0)
+        ):
+            reasons.append(
+                f"a newer forecast exists (forecast {newest.id}, issued "
+                f"{_aware(newest.reference_time).isoformat()}); make a new plan"
+            )
+        made = (now - _aware(run.created_at)).total_seconds()
+        if made > stale_after_s:
+            reasons.append(f"this plan was made {made / 3600:.1f} h ago")
+        out.append(PlanStatus(warnings + reasons, reasons))
+    return out
+
+
+def plan_status(session: Session, run: Run, stale_after_s: float) -> PlanStatus:
+    return plan_statuses(session, [run], stale_after_s)[0]
 
 
 def _known_depths(network: Network, depths: dict[str, float]) -> dict[str, float]:

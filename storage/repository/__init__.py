@@ -19,8 +19,9 @@ from storage.repository.forecasts import (
     forecast_members,
     forecasts_query,
     get_forecast,
+    issue_times,
     newest_forecast,
-    newest_inflow_id,
+    newest_issued,
 )
 from storage.repository.jobs import (
     cancel_requested,
@@ -90,8 +91,9 @@ __all__ = [
     "list_runs",
     "list_tokens",
     "load_traces",
+    "issue_times",
     "newest_forecast",
-    "newest_inflow_id",
+    "newest_issued",
     "newest_plan",
     "page",
     "queued_ids",

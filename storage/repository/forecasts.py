@@ -8,7 +8,7 @@ from datetime import datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Select, func, select
+from sqlalchemy import Select, select
 from sqlalchemy.orm import Session
 
 from storage.arrays import from_bytes, to_bytes
@@ -93,10 +93,23 @@ def newest_forecast(session: Session, kind: str = ForecastKind.INFLOW) -> Foreca
     )
 
 
-def newest_inflow_id(session: Session) -> int:
-    """The newest inflow forecast's id (0: none); a plan on an older one is stale."""
-    stmt = select(func.max(Forecast.id)).where(Forecast.kind == ForecastKind.INFLOW)
-    return int(session.scalar(stmt) or 0)
+def newest_issued(session: Session, kind: str = ForecastKind.INFLOW) -> Forecast | None:
+    """The newest forecast by issue (reference) time; of two issued at the same time, the one
+    stored last (a re-issue). A forecast that arrives late with an older time is not newer."""
+    return session.scalar(
+        select(Forecast)
+        .where(Forecast.kind == kind, Forecast.reference_time.is_not(None))
+        .order_by(Forecast.reference_time.desc(), Forecast.id.desc())
+        .limit(1)
+    )
+
+
+def issue_times(session: Session, forecast_ids: list[int]) -> dict[int, datetime | None]:
+    """Each forecast's issue (reference) time, by id (one query for a page of plans)."""
+    if not forecast_ids:
+        return {}
+    stmt = select(Forecast.id, Forecast.reference_time).where(Forecast.id.in_(set(forecast_ids)))
+    return {int(i): t for i, t in session.execute(stmt)}
 
 
 def derived_forecast(session: Session, parent_id: int) -> Forecast | None:

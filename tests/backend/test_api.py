@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import numpy as np
 import pytest
@@ -249,6 +250,85 @@ def test_plan_on_the_newest_forecast(api: Api) -> None:
     # a newer forecast makes the plan stale
     upload(api, forecast_bytes(steps=48, seed=9))
     assert api.get(f"{V1}/plans/{plan['id']}").json()["stale"] is True
+
+
+STALE_REASONS = ("the forecast was issued ", "a newer forecast exists", "this plan was made ")
+
+
+def _stale_warnings(plan: dict[str, Any]) -> list[str]:
+    return [w for w in plan["warnings"] if w.startswith(STALE_REASONS)]
+
+
+def _agree(api: Api) -> list[dict[str, Any]]:
+    """Every plan, each checked both ways: stale if and only if a warning says why."""
+    plans = api.get(f"{V1}/plans", params={"limit": 200}).json()["items"]
+    for plan in plans:
+        assert plan["stale"] == bool(_stale_warnings(plan)), plan["warnings"]
+        assert api.get(f"{V1}/plans/{plan['id']}").json()["stale"] == plan["stale"]
+    return plans
+
+
+def test_a_plan_on_an_old_forecast_is_stale_and_says_why(api: Api) -> None:
+    """Issue 18: "stale: false" beside "the forecast was issued 95.0 h before this plan"."""
+    upload(api, forecast_bytes(steps=1200))  # 100 h from REF
+    r = api.post(f"{V1}/plans", json={"volumes": EMPTY, "time": iso(REF, 95 * 60)})
+    assert r.status_code == 201, r.text
+    plan = r.json()
+    assert _stale_warnings(plan) == ["the forecast was issued 95.0 h before this plan"]
+    assert plan["stale"] is True
+    fresh = api.post(f"{V1}/plans", json={"volumes": EMPTY, "time": iso(REF, 30)}).json()
+    assert fresh["stale"] is False and _stale_warnings(fresh) == []
+    assert len(_agree(api)) == 2
+    # the age is judged with the settings of the moment: a longer allowance, no longer stale
+    api.app.state.settings.stale_after_s = 100 * 3600.0
+    again = api.get(f"{V1}/plans/{plan['id']}").json()
+    assert again["stale"] is False and _stale_warnings(again) == []
+    _agree(api)
+
+
+def test_newer_means_issued_later_not_stored_later(api: Api) -> None:
+    """A forecast that arrives late with an older issue time (a higher id) does not make a plan
+    on a newer one stale, nor is it the default forecast of a plan; one issued later does."""
+    from datetime import timedelta
+
+    current = upload(api, forecast_bytes(steps=48, ref=REF)).json()
+    plan = api.post(f"{V1}/plans", json={"volumes": EMPTY}).json()
+    assert plan["forecast_id"] == current["id"] and plan["stale"] is False
+    late = upload(api, forecast_bytes(steps=48, ref=REF - timedelta(hours=6), seed=3)).json()
+    assert late["id"] > current["id"]
+    assert api.get(f"{V1}/plans/{plan['id']}").json()["stale"] is False
+    # the default forecast of a new plan is the newest by issue time, and that plan is fresh
+    second = api.post(f"{V1}/plans", json={"volumes": EMPTY}).json()
+    assert second["forecast_id"] == current["id"] and second["stale"] is False
+    # a plan on the late, older forecast is stale: a newer one exists
+    on_late = api.post(f"{V1}/plans", json={"volumes": EMPTY, "forecast_id": late["id"]}).json()
+    assert on_late["stale"] is True
+    assert _stale_warnings(on_late) == [
+        f"a newer forecast exists (forecast {current['id']}, issued 2005-10-19T00:00:00+00:00); "
+        "make a new plan"
+    ]
+    # a forecast issued later makes the others stale, each saying so
+    newer = upload(api, forecast_bytes(steps=48, ref=REF + timedelta(minutes=15), seed=4)).json()
+    for p in (plan, second):
+        got = api.get(f"{V1}/plans/{p['id']}").json()
+        assert got["stale"] is True
+        assert any(f"forecast {newer['id']}" in w for w in _stale_warnings(got))
+    assert len(_agree(api)) == 3
+
+
+def test_an_old_plan_is_stale_and_says_why(api: Api) -> None:
+    from datetime import UTC, datetime, timedelta
+
+    from storage.models import Run
+
+    upload(api, forecast_bytes(steps=48))
+    plan = api.post(f"{V1}/plans", json={"volumes": EMPTY}).json()
+    assert plan["stale"] is False
+    with api.app.state.sessions.begin() as s:
+        s.get(Run, plan["id"]).created_at = datetime.now(UTC) - timedelta(hours=3)
+    got = api.get(f"{V1}/plans/latest").json()
+    assert got["stale"] is True and _stale_warnings(got) == ["this plan was made 3.0 h ago"]
+    _agree(api)
 
 
 def test_plan_from_depths_and_its_errors(api: Api) -> None:
