@@ -207,10 +207,10 @@ def test_failed_sign_ins_are_rate_limited_per_address(api: Api, clock: Clock) ->
         clock.now += 1.0
     blocked = api.get(f"{V1}/runs", headers=BAD)
     assert blocked.status_code == 429
-    assert blocked.headers["retry-after"] == "41"  # the first failure has left the window then
     # a valid token from the same address is never refused for the failures (issue 18)
     assert api.get(f"{V1}/runs").status_code == 200
     assert api.post(f"{V1}/plans", json={}).status_code == 422  # a write goes through too
+    assert blocked.headers["retry-after"] == "41"  # the first failure has left the window then
     assert api.get(f"{V1}/runs", headers=BAD).status_code == 429  # the guesses still wait
     # another address is not affected
     other = TestClient(api.app, client=("10.0.0.7", 4321))
