@@ -4,35 +4,37 @@ request-body limits, CORS (closed unless configured) and the rate limit on faile
 - :class:`SecurityHeaders` adds ``X-Content-Type-Options: nosniff``, ``Referrer-Policy:
   no-referrer`` and ``X-Frame-Options: DENY`` to every response and a Content-Security-Policy to
   every HTML one, each only where the route did not set it already (the dashboard's routes set
-  their own). HTML gets :data:`STRICT_CSP` (only ``'self'``); the interactive API docs, which load
-  Swagger UI / ReDoc from their CDN and start them with one inline script, get a policy that
-  allows exactly those origins and that script (by its SHA-256), nothing inline otherwise.
+  their own, and so do the API docs of :mod:`backend.apidocs`). HTML gets :data:`STRICT_CSP`
+  (only ``'self'``).
 - :class:`BodyLimit` refuses a request body above its limit with 413 before the route sees it
   (declared ``Content-Length``) or as soon as the streamed body passes it (chunked): uploads may
-  be ``max_upload_bytes`` plus multipart overhead, every other body :data:`MAX_JSON_BODY`.
+  be ``max_upload_bytes`` plus multipart overhead, every other body :data:`MAX_JSON_BODY`. The
+  message states the configured limit (:func:`too_large`), never the overhead.
 - :func:`install_cors` adds CORS only for the configured ``cors_origins``; without them no
   response carries ``Access-Control-Allow-Origin`` and a browser on another site cannot read any.
 - :class:`FailureLimiter` counts requests whose bearer token is unknown or revoked, per client
-  address, in a sliding window of one minute; at ``auth_failures_per_minute`` the address gets 429
-  with ``Retry-After`` (before its token is even looked up) until the oldest failure is a minute
-  old. A request without a token is not a guess and is not counted.
+  address, in a moving window of one minute; past ``auth_failures_per_minute`` such requests
+  get 429 with ``Retry-After`` until the oldest failure is a minute old. A valid token is looked
+  up first and always accepted, so no one is refused for someone else's failures; a request
+  without a token is not a guess and is not counted. :func:`client_address` is the address
+  counted: the peer's, or, from a configured trusted proxy only, the forwarded one.
 """
 
 from __future__ import annotations
 
-import base64
-import hashlib
+import ipaddress
 import json
 import math
-import re
-import threading
 import time
-from collections import OrderedDict, deque
 from collections.abc import Awaitable, Callable, Iterable, Iterator, MutableMapping
+from dataclasses import dataclass
 from typing import Any
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
+from limits import RateLimitItemPerMinute
+from limits.storage import MemoryStorage
+from limits.strategies import MovingWindowRateLimiter
 from starlette.exceptions import HTTPException
 
 Scope = MutableMapping[str, Any]
@@ -40,6 +42,7 @@ Message = MutableMapping[str, Any]
 Receive = Callable[[], Awaitable[Message]]
 Send = Callable[[Message], Awaitable[None]]
 ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
+IPNetwork = ipaddress.IPv4Network | ipaddress.IPv6Network
 
 BASE_HEADERS = {
     "x-content-type-options": "nosniff",
@@ -61,58 +64,18 @@ STRICT_CSP = "; ".join(
 )
 MAX_JSON_BODY = 1_000_000  # bytes of a request body other than a forecast upload
 MULTIPART_OVERHEAD = 64 * 1024  # boundaries and part headers around an upload's file
-MAX_DOCS_HTML = 1_000_000  # a docs page is a few KB; larger HTML is not buffered for hashing
-
-_INLINE_SCRIPT = re.compile(r"<script(?![^>]*\bsrc=)[^>]*>(.*?)</script>", re.S | re.I)
-_SCRIPT_ORIGIN = re.compile(r"""<script\b[^>]*\bsrc\s*=\s*["'](https://[^/"']+)""", re.I)
-_LINK_ORIGIN = re.compile(r"""<link\b[^>]*\bhref\s*=\s*["'](https://[^/"']+)""", re.I)
-
-
-def docs_csp(html: bytes) -> str:
-    """The policy for one of the API docs pages: the origins its own tags load from, and its own
-    inline scripts by hash; nothing else. The pages hold the service's OpenAPI, no stored data."""
-    text = html.decode("utf-8", errors="replace")
-    hashes = [
-        "'sha256-" + base64.b64encode(hashlib.sha256(m.encode()).digest()).decode() + "'"
-        for m in _INLINE_SCRIPT.findall(text)
-    ]
-    scripts = sorted(set(_SCRIPT_ORIGIN.findall(text)))
-    links = sorted(set(_LINK_ORIGIN.findall(text)))  # style sheets, fonts' CSS, the favicon
-    return "; ".join(
-        [
-            "default-src 'none'",
-            " ".join(["script-src 'self'", *scripts, *hashes]),
-            # Swagger UI and ReDoc set style attributes from their scripts
-            " ".join(["style-src 'self'", *links, "'unsafe-inline'"]),
-            " ".join(["img-src 'self' data:", *links]),
-            "font-src 'self' https://fonts.gstatic.com data:",
-            "worker-src blob:",  # ReDoc's search
-            "connect-src 'self'",
-            "object-src 'none'",
-            "base-uri 'none'",
-            "form-action 'none'",
-            "frame-ancestors 'none'",
-        ]
-    )
-
-
 class SecurityHeaders:
     """Adds the headers of :data:`BASE_HEADERS` and a CSP on HTML, only where missing."""
 
-    def __init__(self, app: ASGIApp, docs_paths: frozenset[str] = frozenset()) -> None:
+    def __init__(self, app: ASGIApp) -> None:
         self.app = app
-        self.docs_paths = docs_paths
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        docs = scope.get("path") in self.docs_paths
-        held: Message | None = None  # a docs page's start, sent with its complete body
-        body: list[bytes] = []
 
         async def send_with_headers(message: Message) -> None:
-            nonlocal held
             if message["type"] == "http.response.start":
                 headers = list(message.get("headers", []))
                 names = {k.lower() for k, _ in headers}
@@ -120,54 +83,41 @@ class SecurityHeaders:
                     if name.encode() not in names:
                         headers.append((name.encode(), value.encode()))
                 ctype = next((v for k, v in headers if k.lower() == b"content-type"), b"")
-                needs_csp = (
+                if (
                     ctype.lower().startswith(b"text/html")
                     and b"content-security-policy" not in names
-                )
-                message["headers"] = headers
-                if needs_csp and docs:
-                    held = message
-                    return
-                if needs_csp:
+                ):
                     headers.append((b"content-security-policy", STRICT_CSP.encode()))
-                await send(message)
-                return
-            if held is not None and message["type"] == "http.response.body":
-                body.append(message.get("body", b""))
-                size = sum(len(b) for b in body)
-                if message.get("more_body", False) and size <= MAX_DOCS_HTML:
-                    return
-                csp = docs_csp(b"".join(body)) if size <= MAX_DOCS_HTML else STRICT_CSP
-                held["headers"].append((b"content-security-policy", csp.encode()))
-                await send(held)
-                await send(
-                    {
-                        "type": "http.response.body",
-                        "body": b"".join(body),
-                        "more_body": message.get("more_body", False),
-                    }
-                )
-                held = None
-                body.clear()
-                return
+                message["headers"] = headers
             await send(message)
 
         await self.app(scope, receive, send_with_headers)
 
 
-def _too_large(limit: int) -> str:
-    return f"the request body is larger than the limit of {limit:,} bytes"
+def too_large(what: str, limit: int) -> str:
+    """The 413's message: the limit as configured (an upload's is the file's size, whatever
+    the multipart overhead the request may add), in bytes and MB as the README states it."""
+    size = f"{limit:,} bytes" + (f" ({limit / 1e6:g} MB)" if limit >= 1_000_000 else "")
+    return f"the {what} is larger than the limit of {size}"
+
+
+@dataclass(frozen=True)
+class BodyCap:
+    """How large a request body may be: ``allowed`` bytes, refused with ``detail``."""
+
+    allowed: int
+    detail: str
 
 
 class _TooLarge(HTTPException):
-    def __init__(self, limit: int) -> None:
-        super().__init__(413, detail=_too_large(limit))
+    def __init__(self, cap: BodyCap) -> None:
+        super().__init__(413, detail=cap.detail)
 
 
 class BodyLimit:
-    """413 for a request body above ``limit(scope)`` bytes, declared or streamed."""
+    """413 for a request body above ``limit(scope).allowed`` bytes, declared or streamed."""
 
-    def __init__(self, app: ASGIApp, limit: Callable[[Scope], int]) -> None:
+    def __init__(self, app: ASGIApp, limit: Callable[[Scope], BodyCap]) -> None:
         self.app = app
         self.limit = limit
 
@@ -175,10 +125,10 @@ class BodyLimit:
         if scope["type"] != "http" or scope["method"] in ("GET", "HEAD", "OPTIONS"):
             await self.app(scope, receive, send)
             return
-        limit = self.limit(scope)
+        cap = self.limit(scope)
         declared = _content_length(scope)
-        if declared is not None and declared > limit:
-            await _send_413(send, limit)
+        if declared is not None and declared > cap.allowed:
+            await _send_413(send, cap)
             return
         seen = 0
         exceeded = False
@@ -189,9 +139,9 @@ class BodyLimit:
             message = await receive()
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
-                if seen > limit:
+                if seen > cap.allowed:
                     exceeded = True
-                    raise _TooLarge(limit)
+                    raise _TooLarge(cap)
             return message
 
         async def guarded_send(message: Message) -> None:
@@ -199,7 +149,7 @@ class BodyLimit:
             if exceeded:  # whatever the route made of the cut-off body, the answer is 413
                 if message["type"] == "http.response.start" and not started:
                     started = True
-                    await _send_413(send, limit)
+                    await _send_413(send, cap)
                 return
             if message["type"] == "http.response.start":
                 started = True
@@ -209,7 +159,7 @@ class BodyLimit:
             await self.app(scope, counting_receive, guarded_send)
         except _TooLarge:
             if not started:
-                await _send_413(send, limit)
+                await _send_413(send, cap)
 
 
 def _content_length(scope: Scope) -> int | None:
@@ -220,8 +170,8 @@ def _content_length(scope: Scope) -> int | None:
     return None
 
 
-async def _send_413(send: Send, limit: int) -> None:
-    body = json.dumps({"detail": _too_large(limit)}).encode()
+async def _send_413(send: Send, cap: BodyCap) -> None:
+    body = json.dumps({"detail": cap.detail}).encode()
     await send(
         {
             "type": "http.response.start",
@@ -253,58 +203,103 @@ def install_cors(app: FastAPI, origins: list[str]) -> None:
 
 
 class FailureLimiter:
-    """Failed authentications per client address in a sliding window (thread-safe; the sync
-    dependencies run in a thread pool). At most ``max_clients`` addresses are tracked; past that
-    the one whose latest failure is oldest is forgotten."""
+    """Requests with an unknown or revoked token per client address, in a moving window of one
+    minute: ``limits``' moving-window strategy in memory (thread-safe; the sync dependencies
+    run in a thread pool; an address's entries expire with its window). ``clock`` must be the
+    clock ``limits`` uses (``time.time``); tests replace both."""
 
-    def __init__(
-        self,
-        window_s: float = 60.0,
-        max_clients: int = 10_000,
-        clock: Callable[[], float] = time.monotonic,
-    ) -> None:
-        self.window_s = float(window_s)
-        self.max_clients = int(max_clients)
+    NAMESPACE = "auth-failures"
+
+    def __init__(self, clock: Callable[[], float] = time.time) -> None:
         self.clock = clock
-        self._failures: OrderedDict[str, deque[float]] = OrderedDict()
-        self._lock = threading.Lock()
+        self._storage = MemoryStorage()
+        self._limiter = MovingWindowRateLimiter(self._storage)
 
-    def _recent(self, key: str, now: float) -> deque[float] | None:
-        times = self._failures.get(key)
-        if times is None:
-            return None
-        while times and times[0] <= now - self.window_s:
-            times.popleft()
-        if not times:
-            del self._failures[key]
-            return None
-        return times
-
-    def retry_after(self, key: str, limit: int) -> int | None:
-        """Seconds until ``key`` may try again, or None if it may now."""
+    def failed(self, key: str, limit: int) -> int | None:
+        """Count one failure of ``key``: None while ``key`` has at most ``limit`` in the last
+        minute (``limit`` 0: no limit), else the seconds until it may fail again (and this
+        failure is not counted)."""
         if limit <= 0:
             return None
-        with self._lock:
-            now = self.clock()
-            times = self._recent(key, now)
-            if times is None or len(times) < limit:
-                return None
-            return max(1, math.ceil(times[-limit] + self.window_s - now))
-
-    def failed(self, key: str) -> None:
-        with self._lock:
-            now = self.clock()
-            times = self._recent(key, now)
-            if times is None:
-                times = self._failures[key] = deque(maxlen=1000)
-            times.append(now)
-            self._failures.move_to_end(key)
-            while len(self._failures) > self.max_clients:
-                self._failures.popitem(last=False)
+        item = RateLimitItemPerMinute(limit)
+        if self._limiter.hit(item, self.NAMESPACE, key):
+            return None
+        stats = self._limiter.get_window_stats(item, self.NAMESPACE, key)
+        # ``reset_time`` is the oldest failure's age of a minute, which still counts
+        return max(1, math.floor(stats.reset_time - self.clock()) + 1)
 
     def reset(self) -> None:
-        with self._lock:
-            self._failures.clear()
+        self._storage.reset()
+
+
+def _networks(proxies: Iterable[str]) -> list[IPNetwork]:
+    return [ipaddress.ip_network(p, strict=False) for p in proxies]
+
+
+def _address(text: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
+    try:
+        return ipaddress.ip_address(text)
+    except ValueError:
+        return None
+
+
+def _node(value: str) -> str:
+    """One hop of ``Forwarded: for=`` or ``X-Forwarded-For`` without quotes, brackets or port:
+    ``"[2001:db8::1]:4711"`` -> ``2001:db8::1``, ``192.0.2.1:80`` -> ``192.0.2.1``; a name
+    that is no address (``unknown``, ``_hidden``) is kept as it is."""
+    node = value.strip().strip('"').strip()
+    if node.startswith("["):
+        return node[1:].split("]", 1)[0]
+    if node.count(":") == 1:  # IPv4 with a port (a bare IPv6 address has several colons)
+        return node.split(":", 1)[0]
+    return node
+
+
+def forwarded_chain(headers: Iterable[tuple[str, str]]) -> list[str]:
+    """The addresses a request passed, client first, from ``Forwarded`` (RFC 7239) if present,
+    else from ``X-Forwarded-For``; ``headers``: (lower-case name, value) pairs."""
+    pairs = list(headers)
+    forwarded = [v for k, v in pairs if k == "forwarded"]
+    if forwarded:
+        hops = []
+        for value in forwarded:
+            for element in value.split(","):
+                for param in element.split(";"):
+                    name, _, node = param.partition("=")
+                    if name.strip().lower() == "for" and node.strip():
+                        hops.append(_node(node))
+        return hops
+    return [
+        _node(hop)
+        for k, v in pairs
+        if k == "x-forwarded-for"
+        for hop in v.split(",")
+        if hop.strip()
+    ]
+
+
+def client_address(
+    peer: str | None, headers: Iterable[tuple[str, str]], trusted_proxies: Iterable[str]
+) -> str:
+    """The address a request comes from: the peer's, unless the peer is one of the trusted
+    proxies (addresses or CIDR networks); then the forwarded chain is read from the right, and
+    the first hop that is not a trusted proxy is the client. Forwarded headers from anyone else
+    are ignored, so a client cannot choose its own address."""
+    nets = _networks(trusted_proxies)
+
+    def trusted(hop: str) -> bool:
+        ip = _address(hop)
+        return ip is not None and any(ip in net for net in nets)
+
+    if peer is None:
+        return "unknown"
+    if not nets or not trusted(peer):
+        return peer
+    hops = forwarded_chain(headers)
+    for hop in reversed(hops):
+        if not trusted(hop):
+            return hop
+    return hops[0] if hops else peer
 
 
 # --- the OpenAPI document ------------------------------------------------------------------------
