@@ -12,6 +12,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import OperationalError
+from starlette.middleware.gzip import GZipMiddleware
 
 import backend.routes.ui as ui
 from backend.apidocs import install_docs
@@ -127,6 +128,10 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
             return BodyCap(limit + MULTIPART_OVERHEAD, too_large("upload", limit))
         return BodyCap(MAX_JSON_BODY, too_large("request body", MAX_JSON_BODY))
 
+    # JSON answers of 1 KB or more go gzip-compressed to clients that accept it (a trace window
+    # is megabytes of repetitive numbers and times); the dashboard's static files come
+    # pre-compressed from routes/ui.py, which the middleware leaves as they are
+    app.add_middleware(GZipMiddleware, minimum_size=1024)
     app.add_middleware(BodyLimit, limit=body_limit)
     install_cors(app, settings.cors_origins)
     app.add_middleware(SecurityHeaders)

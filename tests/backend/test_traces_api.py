@@ -203,3 +203,21 @@ def test_iso_times_are_utc_text_of_start_plus_t() -> None:
     ]
     assert iso_times(aware, [[0.5]]) == [["2005-10-19T00:00:00.500Z"]]  # a fraction: ms
     assert iso_times(naive, [[]]) == [[]] and iso_times(naive, []) == []
+
+
+def test_trace_windows_are_gzip_compressed_for_clients_that_accept_it(
+    api: Api, stored: dict[str, int]
+) -> None:
+    """Per-point ISO times double a window's JSON; gzip takes most of it back, and a client
+    that does not ask for it gets the plain JSON."""
+    import json
+
+    url = f"{V1}/runs/{stored['mpc']}/traces"
+    params = {"names": "V_T1,V_T2,setting_V2,cso_P7", "max_points": 100_000}
+    packed = api.client.get(url, params=params, headers={**api.read, "Accept-Encoding": "gzip"})
+    assert packed.headers["content-encoding"] == "gzip"
+    plain = api.client.get(url, params=params, headers={**api.read, "Accept-Encoding": "identity"})
+    assert "content-encoding" not in plain.headers
+    raw = plain.content
+    assert json.loads(raw) == packed.json()
+    assert packed.num_bytes_downloaded < len(raw) / 4  # what the wire carries
