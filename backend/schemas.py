@@ -158,6 +158,10 @@ class PlanOut(BaseModel):
         "`stale_after_s` before the plan's time, or the plan was made more than `stale_after_s` "
         "ago; each reason is also one of the warnings"
     )
+    stale_reasons: list[str] = Field(
+        default_factory=list,
+        description="why the plan is stale (empty when it is not): the warnings that make it so",
+    )
     forecast_mean: dict[str, list[float]] = Field(default_factory=dict)
     forecast_std: dict[str, list[float]] = Field(default_factory=dict)
 

@@ -184,6 +184,7 @@ def plan_out(run: Run, status: PlanStatus) -> PlanOut:
         forecast_id=run.forecast_id or 0,
         time=datetime.fromisoformat(res.pop("time")),
         stale=status.stale,
+        stale_reasons=status.stale_reasons,
         **res,
     )
 

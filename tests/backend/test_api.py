@@ -267,6 +267,7 @@ def _agree(api: Api) -> list[dict[str, Any]]:
     plans = api.get(f"{V1}/plans", params={"limit": 200}).json()["items"]
     for plan in plans:
         assert plan["stale"] == bool(_stale_warnings(plan)), plan["warnings"]
+        assert plan["stale_reasons"] == _stale_warnings(plan)
         assert api.get(f"{V1}/plans/{plan['id']}").json()["stale"] == plan["stale"]
     return plans
 

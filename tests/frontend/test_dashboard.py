@@ -504,4 +504,7 @@ def test_make_a_plan_and_see_it_on_now(new_tab: Any, server: Server) -> None:
     stale = page.locator("#plan-alerts [data-kind='stale']")
     stale.wait_for()
     assert "newer forecast" in stale.inner_text()
+    reasons = server.get(f"{V1}/plans/{plan['id']}").json()["stale_reasons"]
+    assert reasons and [li.inner_text() for li in stale.locator("li").all()] == reasons
+    assert all(alerts.inner_text().count(r) == 1 for r in reasons)  # not again among the notes
     tab.shot("now-stale")

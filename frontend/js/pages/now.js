@@ -67,15 +67,14 @@ export async function render(root, ctx) {
 }
 
 function renderPlan(root, plan, network, forecastList) {
-  const newest = forecastList.length ? forecastList[0] : null;
   const alerts = h('div', { class: 'alerts', id: 'plan-alerts' });
+  const staleReasons = plan.stale_reasons || [];
   const ageS = (Date.now() - parseTime(plan.created_at)) / 1000;
   if (plan.stale) {
-    const why = newest && newest.id > plan.forecast_id
-      ? `a newer forecast (#${newest.id}, ${newest.name || 'unnamed'}) has arrived since`
-      : `it was computed ${duration(ageS)} ago`;
-    alerts.append(alertBox('warning', 'Stale plan:', `${why}. Make a new plan before acting on these settings.`));
-    alerts.lastChild.dataset.kind = 'stale';
+    // the server's reasons (a newer forecast by issue time, an old forecast, an old plan)
+    alerts.append(h('div', { class: 'alert alert-warning', role: 'alert', 'data-kind': 'stale' },
+      h('strong', {}, 'Stale plan: '), 'make a new plan before acting on these settings.',
+      h('ul', {}, staleReasons.map((w) => h('li', {}, w)))));
   }
   if (plan.fallback) {
     alerts.append(alertBox('danger', 'Fallback settings:', `the optimizer did not solve (status “${plan.status}”), so these are the safe base-case settings, not an optimized plan.`));
@@ -89,7 +88,7 @@ function renderPlan(root, plan, network, forecastList) {
   } else {
     alerts.append(alertBox('ok', 'No overflow expected', `within the next ${duration(plan.horizon * plan.dt)}.`));
   }
-  const notes = plan.warnings.filter((w) => !/^CSO expected/.test(w));
+  const notes = plan.warnings.filter((w) => !/^CSO expected/.test(w) && !staleReasons.includes(w));
   if (notes.length) {
     alerts.append(h('div', { class: 'alert alert-warning', role: 'status' }, h('strong', {}, 'Notes from the planner:'), h('ul', {}, notes.map((w) => h('li', {}, w)))));
   }
