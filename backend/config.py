@@ -26,11 +26,12 @@ Example ``ccmpc.toml``::
 from __future__ import annotations
 
 import re
+import tempfile
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field, field_validator, model_validator
+from pydantic import BaseModel, Field, PrivateAttr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from backend.schemas import DEFAULT_RUN, ForecastKindName, PlanControllerName
@@ -78,11 +79,13 @@ class IngestSource(BaseModel):
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="CCMPC_", extra="forbid")
 
-    database: Path = Path("ccmpc.db")
+    database: Path = Path("ccmpc.db")  # relative: in the current folder
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)
     workers: int = Field(2, ge=0, le=64)  # job worker processes; 0 = do not run jobs
-    workdir: Path | None = None  # SWMM files; default: <database>.work beside the database
+    # the jobs' SWMM copies and caches; default: a temporary directory (see work_path), never
+    # beside the database
+    workdir: Path | None = None
     reads_open: bool = False  # reads without a token
     max_upload_bytes: int = Field(5_000_000, ge=1)
     poll_s: float = Field(0.5, gt=0)  # how often the job runner looks for queued jobs
@@ -97,6 +100,7 @@ class Settings(BaseSettings):
     # that address gets 429 (with Retry-After); 0: no limit
     auth_failures_per_minute: int = Field(20, ge=0, le=1000)
     ingest: list[IngestSource] = Field(default_factory=list)
+    _work_tmp: Path | None = PrivateAttr(None)
 
     @field_validator("cors_origins")
     @classmethod
@@ -118,7 +122,13 @@ class Settings(BaseSettings):
 
     @property
     def work_path(self) -> Path:
-        return self.workdir if self.workdir is not None else Path(f"{self.database}.work")
+        """``workdir``, or (unset) a temporary directory made on first use in the system's
+        temporary folder. ``ccmpc serve`` sets ``workdir`` to one it removes when it stops."""
+        if self.workdir is not None:
+            return self.workdir
+        if self._work_tmp is None:
+            self._work_tmp = Path(tempfile.mkdtemp(prefix="ccmpc-work-"))
+        return self._work_tmp
 
 
 def load_settings(config: Path | None = None, **overrides: Any) -> Settings:

@@ -93,7 +93,7 @@ class Service:
         self.proc: subprocess.Popen[bytes] | None = None
 
     def token(self) -> str:
-        return _cli("token", "create", "--name", "load", "--scope", "write", "--db",
+        return _cli("token", "create", "--create", "--name", "load", "--scope", "write", "--db",
                     str(self.db), cwd=self.root)
 
     def start(self) -> None:

@@ -13,16 +13,19 @@ Renderers: Markdown (thousands separators, volumes as whole m3, percents with 4 
 paper), CSV (plain numbers at full precision, one file holding both tables), HTML (a standalone
 page, formatted as the Markdown) and JSON (scenarios with their parameters and KPIs, plus the
 table rows). No simulation; the only I/O is :func:`write_family_results`, which writes the
-renderings of a sweep's families to a directory.
+renderings of a sweep's families to a directory, each file atomically (:func:`write_atomic`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import html
 import io
 import json
 import math
+import os
+import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -385,11 +388,27 @@ def parse_csv(text: str) -> dict[str, dict[str, list[float | None]]]:
 # --- files -------------------------------------------------------------------------------------
 
 
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename, so
+    ``path`` is either its old content or the whole new one, never a part (an interrupted
+    write leaves no ``path``)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        with tmp.open("x", encoding="utf-8") as f:  # the umask's permissions, as write_text
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
 def write_family_results(
     reports: Mapping[str, Report], out: Path, combined: str | None = None
 ) -> list[Path]:
     """``<family>.md/.csv/.json`` per family (``reports``: family name -> its report), and
-    ``<combined>.md/.json`` over all of them; returns the files written, in that order."""
+    ``<combined>.md/.json`` over all of them; returns the files written, in that order. Each
+    file is written atomically (:func:`write_atomic`)."""
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     for name, report in reports.items():
@@ -399,13 +418,13 @@ def write_family_results(
             (".json", json.dumps({"family": name, **report.to_dict()}, indent=2) + "\n"),
         ):
             path = out / f"{name}{suffix}"
-            path.write_text(text, encoding="utf-8")
+            write_atomic(path, text)
             written.append(path)
     if combined is not None:
         md = out / f"{combined}.md"
-        md.write_text("\n".join(r.to_markdown() for r in reports.values()), encoding="utf-8")
+        write_atomic(md, "\n".join(r.to_markdown() for r in reports.values()))
         js = out / f"{combined}.json"
         data = {"family": combined, "families": {n: r.to_dict() for n, r in reports.items()}}
-        js.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        write_atomic(js, json.dumps(data, indent=2) + "\n")
         written += [md, js]
     return written

@@ -1,8 +1,10 @@
 """What the commands share: option types, the check of run parameters that names the option at
-fault, the executor option, and the one-line ``Error:`` exit."""
+fault, the check of output paths before any work, the executor option, and the one-line
+``Error:`` exit."""
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import fields
 from pathlib import Path
@@ -12,16 +14,30 @@ import typer
 
 from solver.experiments.execute import Executor, executor_for
 from solver.network import Network, NetworkError, load_network
-from solver.params import RunParams
+from solver.params import RunParams, rules
 
 DEFAULTS = RunParams()
 FIELDS = tuple(f.name for f in fields(RunParams))
+#: Local worker processes at most (as the service's ``workers`` setting).
+MAX_WORKERS = 64
+
+
+def bounds(name: str) -> str:
+    """The bounds of a run parameter, in the words of :mod:`solver.params` (for ``--help``)."""
+    return rules()[name].requirement
+
 
 EventOpt = Annotated[str, typer.Option(help="Rain event (see `ccmpc events`).")]
-HorizonOpt = Annotated[int, typer.Option(help="MPC prediction horizon, steps of 300 s.")]
+HorizonOpt = Annotated[
+    int,
+    typer.Option(help=f"MPC prediction horizon, steps of 300 s: {bounds('horizon')}."),
+]
 NetworkOpt = Annotated[str, typer.Option(help="Network description (shipped name or .toml).")]
 WorkersOpt = Annotated[
-    int | None, typer.Option(min=1, help="Local worker processes [default: CPU count].")
+    int | None,
+    typer.Option(
+        min=1, max=MAX_WORKERS, help="Local worker processes [default: CPU count]."
+    ),
 ]
 ExecutorOpt = Annotated[
     str | None,
@@ -63,6 +79,52 @@ def validated(ctx: typer.Context, params: RunParams) -> Network:
         hint = f"'{_option(name)}'" if name is not None else None
         raise typer.BadParameter(msg, ctx=ctx, param_hint=hint) from None
     return network
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def dir_problem(path: Path) -> str | None:
+    """Why a directory cannot be made or written at ``path`` (``None``: it can)."""
+    if path.exists():
+        if not path.is_dir():
+            return f"{path} is a file, not a directory"
+        if not os.access(path, os.W_OK | os.X_OK):
+            return f"cannot write in {path}"
+        return None
+    above = _nearest_existing(path)
+    if not above.is_dir():
+        return f"cannot create {path}: {above} is a file, not a directory"
+    if not os.access(above, os.W_OK | os.X_OK):
+        return f"cannot create {path}: no permission to write in {above}"
+    return None
+
+
+def file_problem(path: Path) -> str | None:
+    """Why a file cannot be written at ``path`` (``None``: it can)."""
+    if path.is_dir():
+        return f"{path} is a directory, not a file"
+    if path.exists():
+        return None if os.access(path, os.W_OK) else f"{path} is not writable"
+    problem = dir_problem(path.parent)
+    return f"cannot write {path}: {problem}" if problem is not None else None
+
+
+def check_output(
+    ctx: typer.Context, path: Path | None, option: str, kind: str = "directory"
+) -> None:
+    """A usage error naming ``option`` if nothing can be written at ``path`` (a file where a
+    directory must be, a parent that is a file or not writable, ...). Checks only: creates
+    nothing, so a command can check all its paths before it writes or runs anything."""
+    if path is None:
+        return
+    problem = dir_problem(path) if kind == "directory" else file_problem(path)
+    if problem is not None:
+        raise typer.BadParameter(problem, ctx=ctx, param_hint=f"'{option}'")
 
 
 def executor(ctx: typer.Context, spec: str | None, workers: int | None) -> Executor:

@@ -1,5 +1,9 @@
 """The research commands: ``simulate``, ``sweep``, ``events``, ``reproduce``, ``montecarlo`` and
-``forecast export``; closed-loop runs and the paper's experiments, no service or database."""
+``forecast export``; closed-loop runs and the paper's experiments, no service or database.
+
+Every command checks its parameters and every path it will write (``--out``, ``--json``,
+``--workdir``) before it runs or writes anything (:func:`backend.cli.options.check_output`).
+"""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ import json
 import sys
 import tempfile
 from collections.abc import Iterator
+from dataclasses import replace
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -24,15 +29,23 @@ from backend.cli.options import (
     NetworkOpt,
     WorkdirOpt,
     WorkersOpt,
+    bounds,
+    check_output,
     fail,
     validated,
 )
 from solver.controllers import CONTROLLERS, controllers_where
 from solver.experiments.families import distinct, families
-from solver.experiments.members import run_families
+from solver.experiments.members import MemberStore, run_families
 from solver.network import NetworkError, load_network
 from solver.params import RunParams
-from solver.report import Scenario, build_report, controller_label, write_family_results
+from solver.report import (
+    Scenario,
+    build_report,
+    controller_label,
+    write_atomic,
+    write_family_results,
+)
 from solver.simulation import SimulationResult, run
 
 
@@ -123,6 +136,8 @@ def simulate(
         outflow_limit=outflow_limit,
     )
     validated(ctx, params)
+    check_output(ctx, json_path, "--json", "file")
+    check_output(ctx, workdir, "--workdir")
     typer.echo(f"Simulating {_describe(params)}", err=True)
     with (
         _workdir(workdir) as wd,
@@ -167,7 +182,7 @@ def _simulation_json(result: SimulationResult) -> dict[str, Any]:
 
 def _write_json(path: Path, data: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    write_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 
 def sweep(
@@ -177,22 +192,44 @@ def sweep(
     workers: WorkersOpt = None,
     horizon: HorizonOpt = DEFAULTS.horizon,
     network: NetworkOpt = DEFAULTS.network,
-    out: Annotated[Path, typer.Option(help="Directory for <family>.md/.csv/.json.")] = Path(
-        "results"
-    ),
+    out: Annotated[
+        Path,
+        typer.Option(
+            help="Directory for <family>.md/.csv/.json, and members/ with each finished run."
+        ),
+    ] = Path("results"),
     outflow_limit: Annotated[
         str, typer.Option(help="MPC outflow bound: linear (the paper's beta V) or orifice.")
     ] = DEFAULTS.outflow_limit,
     workdir: WorkdirOpt = None,
     executor: ExecutorOpt = None,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume",
+            help="Run only the members not already in --out/members (from an interrupted or "
+            "failed sweep with the same parameters).",
+        ),
+    ] = False,
 ) -> None:
-    """Run an experiment family (or all four: paper) and write its paper-style tables."""
+    """Run an experiment family (or all four: paper) and write its paper-style tables.
+
+    Each run is kept in --out/members/ as it finishes, so an interrupted sweep keeps what it
+    finished and --resume picks up from there."""
     base = RunParams(event=event, horizon=horizon, network=network, outflow_limit=outflow_limit)
     validated(ctx, base)
+    check_output(ctx, out, "--out")
+    check_output(ctx, out / "members", "--out")
+    check_output(ctx, workdir, "--workdir")
     execute = options.executor(ctx, executor, workers)
     fams = families(family.value, base)
     runs = distinct([p for f in fams for p in f.params])
+    store = MemberStore(out / "members")
     typer.echo(f"Sweep {family.value} on {event}: {len(runs)} runs, horizon {horizon}", err=True)
+    if resume:
+        kept = sum(store.load(p) is not None for p in runs)
+        typer.echo(f"Resuming: {kept} of {len(runs)} runs already in {store.root}", err=True)
+    store.root.mkdir(parents=True, exist_ok=True)
     with (
         _workdir(workdir) as wd,
         tqdm(total=len(runs), unit="run", desc=f"sweep {family.value}") as bar,
@@ -201,7 +238,16 @@ def sweep(
         def progress(done: int, total: int) -> None:
             bar.update(done - bar.n)
 
-        results = run_families(fams, wd, workers=workers, progress=progress, executor=execute)
+        try:
+            results = run_families(fams, wd, workers=workers, progress=progress,
+                                   executor=execute, store=store, resume=resume)
+        except KeyboardInterrupt:
+            kept = sum(store.path(p).exists() for p in runs)
+            typer.echo(f"\nInterrupted: {kept} of {len(runs)} runs kept in {store.root}; "
+                       "the same command with --resume runs the rest", err=True)
+            raise typer.Exit(130) from None
+        except OSError as exc:
+            raise fail(f"cannot write a run's result under {store.root}: {exc}") from None
     written = write_family_results(
         {fr.family.name: fr.report() for fr in results},
         out,
@@ -259,12 +305,16 @@ def forecast_export(
     network = validated(
         ctx, RunParams(event=event, bound=bound, scale=scale, offset=offset, seed=seed)
     )
+    check_output(ctx, out, "--out", "file")
+    check_output(ctx, workdir, "--workdir")
     with _workdir(workdir) as wd:
         data = event_forecast_file(
             network, event, wd, format.value, scale=scale, offset=offset, bound=bound, seed=seed
         )
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_bytes(data)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_bytes(data)
+    tmp.replace(out)
     typer.echo(f"wrote {out} ({len(data):,} bytes)")
 
 
@@ -285,13 +335,17 @@ def reproduce(
     from solver.experiments.reproduce import reproduce as run_reproduce
 
     chosen = [e for item in (events or DEFAULT_EVENTS) for e in item.split(",") if e]
-    network = validated(ctx, RunParams(event=chosen[0] if chosen else "", horizon=horizon))
+    network = validated(ctx, RunParams(horizon=horizon))
+    known = ", ".join(sorted(network.events))
+    if not chosen:
+        raise typer.BadParameter(f"no event given; known: {known}", ctx=ctx,
+                                 param_hint="'--events'")
     for e in chosen:
         if e not in network.events:
-            raise typer.BadParameter(
-                f"unknown event {e!r}; known: {', '.join(sorted(network.events))}",
-                ctx=ctx, param_hint="'--events'",
-            )
+            raise typer.BadParameter(f"unknown event {e!r}; known: {known}", ctx=ctx,
+                                     param_hint="'--events'")
+    check_output(ctx, out, "--out")
+    check_output(ctx, workdir, "--workdir")
     execute = options.executor(ctx, executor, workers)
     bars: dict[str, tqdm] = {}
 
@@ -325,10 +379,19 @@ def reproduce(
     )
 
 
+#: Realizations of one ``montecarlo`` at most (each keeps its traces until the report is made).
+MAX_REALIZATIONS = 1000
+
+
 def montecarlo(
     ctx: typer.Context,
-    runs: Annotated[int, typer.Option("--runs", min=1, help="Seeded realizations K.")] = 20,
-    seed: Annotated[int, typer.Option(help="Seed of the first realization.")] = 0,
+    runs: Annotated[
+        int,
+        typer.Option("--runs", min=1, max=MAX_REALIZATIONS, help="Seeded realizations K."),
+    ] = 20,
+    seed: Annotated[
+        int, typer.Option(help=f"Seed of the first realization: {bounds('seed')}.")
+    ] = 0,
     event: EventOpt = DEFAULTS.event,
     controller: Annotated[str, typer.Option(help="mpc or ccmpc.")] = "ccmpc",
     gamma: Annotated[float, typer.Option(help="Confidence level.")] = DEFAULTS.gamma,
@@ -353,7 +416,9 @@ def montecarlo(
         )
     base = RunParams(event=event, controller=controller, gamma=gamma, bound=bound, scale=scale,
                      offset=offset, horizon=horizon)
-    network = validated(ctx, base)
+    network = validated(ctx, replace(base, seed=seed))  # the seeds are seed .. seed + runs - 1
+    check_output(ctx, out, "--out")
+    check_output(ctx, workdir, "--workdir")
     execute = options.executor(ctx, executor, workers)
     with (
         _workdir(workdir) as wd,
@@ -368,7 +433,7 @@ def montecarlo(
     typer.echo(report.to_markdown())
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "montecarlo.md").write_text(report.to_markdown(), encoding="utf-8")
+        write_atomic(out / "montecarlo.md", report.to_markdown())
         _write_json(out / "montecarlo.json", report.to_dict())
         typer.echo(f"Wrote {out / 'montecarlo.md'} and montecarlo.json", err=True)
     if report.failed:

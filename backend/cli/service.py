@@ -1,28 +1,49 @@
 """The service commands: ``serve`` (the REST API and its job runner), ``token`` (bearer tokens)
-and ``ingest`` (one ingestion pass); they open the service's database."""
+and ``ingest`` (one ingestion pass); they open the service's database and print its path on
+stderr. ``token`` commands never create a database unless ``--create`` is given (a token made
+in a new database of another folder would be unknown to the service)."""
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import os
+import signal
+import socket
+import tempfile
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from backend.cli.options import ExecutorOpt, WorkdirOpt, fail
+from backend.cli.options import ExecutorOpt, dir_problem, fail, file_problem
 from solver.network import load_network
 
 DbOpt = Annotated[
-    Path | None, typer.Option("--db", help="SQLite database file [default: ccmpc.db].")
+    Path | None,
+    typer.Option(
+        "--db",
+        help="SQLite database file [default: ccmpc.db in the current folder; env "
+        "CCMPC_DATABASE].",
+    ),
 ]
 ConfigOpt = Annotated[
     Path | None,
     typer.Option(help="TOML settings file (see backend/config.py) [env: CCMPC_CONFIG]."),
 ]
+CreateOpt = Annotated[
+    bool,
+    typer.Option(
+        "--create", help="Create the database if it does not exist (otherwise: an error)."
+    ),
+]
+#: The option of a setting, where it is not ``--<name>``.
+_OPTION_OF = {"database": "--db"}
 
 
 def _settings(config: Path | None, **overrides: Any) -> Any:
-    import os
+    from pydantic import ValidationError
 
     from backend.config import load_settings
 
@@ -30,17 +51,77 @@ def _settings(config: Path | None, **overrides: Any) -> Any:
         config = Path(os.environ["CCMPC_CONFIG"])
     try:
         return load_settings(config, **overrides)
-    except Exception as exc:  # pydantic's ValidationError or a config file problem
+    except ValidationError as exc:
+        raise fail(_settings_error(exc, config, overrides), 2) from None
+    except ValueError as exc:  # the config file cannot be read or parsed
         raise fail(f"settings: {exc}", 2) from None
 
 
-def _sessions(settings: Any) -> Any:
+def _settings_error(exc: Any, config: Path | None, overrides: dict[str, Any]) -> str:
+    """One line for a pydantic error: the option (or setting) at fault, what is allowed."""
+    errors = exc.errors()
+    first = errors[0]
+    name = str(first["loc"][0]) if first["loc"] else "settings"
+    if overrides.get(name) is not None:
+        where = f"'{_OPTION_OF.get(name, '--' + name.replace('_', '-'))}'"
+    else:
+        where = f"setting {name!r} (from {config or 'the CCMPC_* environment'})"
+    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+    return f"Invalid value for {where}: {first['msg']}, got {first['input']!r}{more}"
+
+
+def _database(settings: Any, create: bool = True, announce: bool = True) -> Path:
+    """The database file of ``settings``, printed on stderr (with ``announce``); an error
+    (exit 2) if it cannot be written, or if it does not exist and ``create`` is false."""
+    path = Path(settings.database).absolute()
+    if not create and not path.exists():
+        raise fail(
+            f"no database at {path}; give --db with the service's database, or add --create "
+            "to create a new one there",
+            2,
+        )
+    problem = file_problem(path)
+    if problem is not None:
+        raise fail(f"Invalid value for '--db': {problem}", 2)
+    if announce:
+        typer.echo(f"Database: {path}", err=True)
+    return path
+
+
+def _sessions(settings: Any, create: bool = True) -> Any:
     from storage.db import make_engine, session_factory, upgrade
 
-    Path(settings.database).parent.mkdir(parents=True, exist_ok=True)
+    _database(settings, create).parent.mkdir(parents=True, exist_ok=True)
     engine = make_engine(settings.database_url)
     upgrade(engine)
     return session_factory(engine)
+
+
+def _listen(host: str, port: int) -> socket.socket:
+    """A socket bound to ``host:port`` (uvicorn listens on it); an error (exit 2) naming the
+    option if the address cannot be had, before anything says the service started."""
+    try:
+        family, kind, proto, _, addr = socket.getaddrinfo(
+            host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
+        )[0]
+    except socket.gaierror as exc:
+        raise fail(f"Invalid value for '--host': cannot resolve {host!r}: {exc.strerror}", 2) \
+            from None
+    sock = socket.socket(family, kind, proto)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn does
+    try:
+        sock.bind(addr)
+    except OSError as exc:
+        sock.close()
+        option = "--port" if exc.errno in (errno.EADDRINUSE, errno.EACCES) else "--host"
+        raise fail(
+            f"Invalid value for '{option}': cannot listen on {host}:{port}: {exc.strerror}", 2
+        ) from None
+    return sock
+
+
+def _exit_on_sigterm(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)
 
 
 def serve(
@@ -53,11 +134,20 @@ def serve(
     reads_open: Annotated[
         bool | None, typer.Option("--reads-open", help="Allow reads without a token.")
     ] = None,
-    workdir: WorkdirOpt = None,
+    workdir: Annotated[
+        Path | None,
+        typer.Option(
+            help="Directory for the jobs' SWMM copies and the perfect-forecast cache [default: "
+            "a temporary directory, removed when the service stops; env CCMPC_WORKDIR]."
+        ),
+    ] = None,
     config: ConfigOpt = None,
     executor: ExecutorOpt = None,
 ) -> None:
-    """Run the REST service (OpenAPI docs at /docs); creates and migrates the database."""
+    """Run the REST service (OpenAPI docs at /docs); creates and migrates the database.
+
+    The database is ccmpc.db in the current folder unless --db (or CCMPC_DATABASE, or the
+    config file) names another; nothing else is written outside --workdir."""
     import uvicorn
 
     from backend.main import create_app
@@ -72,18 +162,27 @@ def serve(
         workdir=workdir,
         executor=executor,
     )
-    typer.echo(
-        f"ccmpc service on http://{settings.host}:{settings.port} "
-        f"(database {settings.database}, {settings.workers} workers)"
-    )
-    # no X-Forwarded-For trust: the failed-auth limiter keys on the real client address
-    uvicorn.run(
-        create_app(settings),
-        host=settings.host,
-        port=settings.port,
-        log_level="info",
-        proxy_headers=False,
-    )
+    database = _database(settings, announce=False)  # in the line below, once listening
+    if settings.workdir is not None and (problem := dir_problem(settings.workdir)) is not None:
+        raise fail(f"Invalid value for '--workdir': {problem}", 2)
+    sock = _listen(settings.host, settings.port)
+    # uvicorn re-raises the SIGTERM it handled once it has stopped: exit through Python then,
+    # so the temporary work folder below is removed
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(sock)
+        if settings.workdir is None:
+            tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="ccmpc-serve-"))
+            settings = settings.model_copy(update={"workdir": Path(tmp)})
+        bound_port = sock.getsockname()[1]
+        typer.echo(
+            f"ccmpc service on http://{settings.host}:{bound_port} (database {database}, "
+            f"work folder {settings.workdir}, {settings.workers} workers)",
+            err=True,
+        )
+        # no X-Forwarded-For trust: the failed-auth limiter keys on the real client address
+        config_ = uvicorn.Config(create_app(settings), log_level="info", proxy_headers=False)
+        uvicorn.Server(config_).run(sockets=[sock])
 
 
 token_app = typer.Typer(help="Bearer tokens for the service.", no_args_is_help=True)
@@ -100,11 +199,12 @@ def token_create(
     scope: Annotated[Scope, typer.Option(help="read, or write (write can also read).")],
     db: DbOpt = None,
     config: ConfigOpt = None,
+    create: CreateOpt = False,
 ) -> None:
     """Create a token and print it once (only its hash is stored)."""
     from backend.auth import create_token
 
-    sessions = _sessions(_settings(config, database=db))
+    sessions = _sessions(_settings(config, database=db), create)
     try:
         with sessions.begin() as s:
             row, secret = create_token(s, name, scope.value)
@@ -116,11 +216,11 @@ def token_create(
 
 
 @token_app.command("list")
-def token_list(db: DbOpt = None, config: ConfigOpt = None) -> None:
+def token_list(db: DbOpt = None, config: ConfigOpt = None, create: CreateOpt = False) -> None:
     """List tokens (never their secrets)."""
     from storage import repository as repo
 
-    sessions = _sessions(_settings(config, database=db))
+    sessions = _sessions(_settings(config, database=db), create)
     with sessions() as s:
         typer.echo(f"{'id':>4} {'scope':<6} {'revoked':<8} {'created':<20} name")
         for t in repo.list_tokens(s):
@@ -135,10 +235,12 @@ def token_revoke(
     token_id: Annotated[int, typer.Argument(help="The id from `ccmpc token list`.")],
     db: DbOpt = None,
     config: ConfigOpt = None,
+    create: CreateOpt = False,
 ) -> None:
+    """Revoke a token: requests with it get 401 from then on."""
     from backend.auth import revoke
 
-    sessions = _sessions(_settings(config, database=db))
+    sessions = _sessions(_settings(config, database=db), create)
     with sessions.begin() as s:
         if not revoke(s, token_id):
             raise fail(f"no token with id {token_id}", 2)

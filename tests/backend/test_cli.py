@@ -133,7 +133,9 @@ def test_sweep_writes_tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     )
     assert result.exit_code == 1, result.output  # one member failed
     assert calls[0]["fams"] == ["bound"] and calls[0]["workers"] == 3
-    assert sorted(p.name for p in out.iterdir()) == ["bound.csv", "bound.json", "bound.md"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "bound.csv", "bound.json", "bound.md", "members"
+    ]
     md = (out / "bound.md").read_text()
     assert "| Tank & Pipes | MPC | CC-MPC 25% | CC-MPC 50% | CC-MPC 75% |" in md
     assert "| Total | 1,000 | 1,010 | failed | 1,030 |" in md
@@ -156,7 +158,7 @@ def test_sweep_paper_writes_every_family(tmp_path: Path, monkeypatch: pytest.Mon
     expected = {
         f"{n}.{ext}" for n in ("gamma", "bound", "scale", "offset") for ext in ["md", "csv", "json"]
     }
-    assert set(names) == expected | {"paper.md", "paper.json"}
+    assert set(names) == expected | {"paper.md", "paper.json", "members"}
     paper = json.loads((tmp_path / "results" / "paper.json").read_text())
     assert list(paper["families"]) == ["gamma", "bound", "scale", "offset"]
     assert "22 runs" in result.output

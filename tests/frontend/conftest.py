@@ -120,7 +120,7 @@ def _free_port() -> int:
 
 def _token(cmd: list[str], db: Path, name: str, scope: str, cwd: Path) -> str:
     res = subprocess.run(
-        [*cmd, "token", "create", "--name", name, "--scope", scope, "--db", str(db)],
+        [*cmd, "token", "create", "--name", name, "--scope", scope, "--db", str(db), "--create"],
         capture_output=True,
         text=True,
         cwd=cwd,
