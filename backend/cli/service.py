@@ -120,8 +120,12 @@ def _listen(host: str, port: int) -> socket.socket:
     return sock
 
 
-def _exit_on_sigterm(signum: int, frame: Any) -> None:
-    raise SystemExit(128 + signum)
+class _Stopped(Exception):
+    """The service was stopped by a signal after it shut down cleanly."""
+
+
+def _stopped(signum: int, frame: Any) -> None:
+    raise _Stopped
 
 
 def serve(
@@ -166,9 +170,9 @@ def serve(
     if settings.workdir is not None and (problem := dir_problem(settings.workdir)) is not None:
         raise fail(f"Invalid value for '--workdir': {problem}", 2)
     sock = _listen(settings.host, settings.port)
-    # uvicorn re-raises the SIGTERM it handled once it has stopped: exit through Python then,
-    # so the temporary work folder below is removed
-    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    # uvicorn re-raises the SIGINT or SIGTERM it handled once it has stopped: leave through
+    # Python then (exit code 0, a clean stop), so the temporary work folder below is removed
+    signal.signal(signal.SIGTERM, _stopped)
     with contextlib.ExitStack() as stack:
         stack.enter_context(sock)
         if settings.workdir is None:
@@ -182,7 +186,8 @@ def serve(
         )
         # no X-Forwarded-For trust: the failed-auth limiter keys on the real client address
         config_ = uvicorn.Config(create_app(settings), log_level="info", proxy_headers=False)
-        uvicorn.Server(config_).run(sockets=[sock])
+        with contextlib.suppress(KeyboardInterrupt, _Stopped):
+            uvicorn.Server(config_).run(sockets=[sock])
 
 
 token_app = typer.Typer(help="Bearer tokens for the service.", no_args_is_help=True)

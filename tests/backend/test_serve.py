@@ -12,6 +12,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -40,7 +41,7 @@ def ccmpc(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 
 
 class Server:
-    def __init__(self, tmp: Path, workdir: Path, workers: int = 2) -> None:
+    def __init__(self, tmp: Path, workdir: Path | None, workers: int = 2) -> None:
         self.tmp, self.workdir, self.workers = tmp, workdir, workers
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -49,10 +50,10 @@ class Server:
 
     def start(self) -> None:
         out = self.log.open("ab")
+        work = ["--workdir", str(self.workdir)] if self.workdir is not None else []
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "backend.cli", "serve", "--db", str(self.tmp / "svc.db"),
-             "--port", str(self.port), "--workers", str(self.workers),
-             "--workdir", str(self.workdir)],
+             "--port", str(self.port), "--workers", str(self.workers), *work],
             cwd=self.tmp,
             stdout=out,
             stderr=subprocess.STDOUT,
@@ -199,3 +200,25 @@ def _small_csv() -> bytes:
     from tests.backend.conftest import forecast_bytes
 
     return forecast_bytes(steps=30)
+
+
+def test_serve_writes_only_its_database_by_default(tmp_path: Path) -> None:
+    """Without --workdir a run's SWMM files go to a temporary directory, removed on stop:
+    the folder holds the database and the log only (no `svc.db.work/`)."""
+    srv = Server(tmp_path, None, workers=1)
+    srv.start()
+    try:
+        token = _token(tmp_path)
+        h = {"Authorization": f"Bearer {token}"}
+        with httpx.Client(base_url=srv.url, headers=h, timeout=30) as c:
+            job = c.post("/api/v1/runs", json={"controller": "static"}).json()["id"]
+            assert _wait(c, job)["status"] == "done"
+    finally:
+        srv.stop()
+    assert srv.proc is not None and srv.proc.returncode == 0, srv.log.read_text()
+    log = srv.log.read_text()
+    work = Path(log.split("work folder ", 1)[1].split(",", 1)[0])
+    assert work.parent == Path(tempfile.gettempdir()) and not work.exists()
+    assert f"Database: {tmp_path / 'svc.db'}" not in log  # the service says it once, below
+    assert f"(database {tmp_path / 'svc.db'}" in log
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["serve.log", "svc.db"]

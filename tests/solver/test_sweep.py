@@ -21,7 +21,13 @@ from solver.experiments.families import (
     grid,
     grid_family,
 )
-from solver.experiments.members import MemberResult, family_report, run_families, run_members
+from solver.experiments.members import (
+    MemberResult,
+    MemberStore,
+    family_report,
+    run_families,
+    run_members,
+)
 from solver.kpi import KPIs
 from solver.params import RunParams
 from solver.simulation import SimulationResult
@@ -206,6 +212,57 @@ def test_run_families_maps_deduplicated_results_back(tmp_path: Path) -> None:
     assert report.cso.value("Total", "CC-MPC 70%") is None
     # the reference (total 90) against CC-MPC 60% (total 60): less overflow, positive
     assert report.cso.value("Tot. %", "CC-MPC 60%") == pytest.approx(100 / 3)
+
+
+def test_member_store_keeps_a_result_under_its_parameters(tmp_path: Path) -> None:
+    store = MemberStore(tmp_path / "members")
+    p = RunParams(bound=0.25, horizon=6)
+    assert store.load(p) is None
+    path = store.save(MemberResult(p, result=_fake_result(p, 42.0)))
+    assert path.parent == store.root and path.name.startswith("ccmpc-")
+    assert [q.name for q in store.root.iterdir()] == [path.name]  # no temporary file left
+    back = store.load(p)
+    assert back is not None and back.ok and back.result is not None
+    assert back.result.kpis.total == 42.0 and back.params == p
+    # every field is part of the key: another value is another file, never this one
+    for change in ({"bound": 0.5}, {"horizon": 7}, {"seed": 1}, {"event": "oct2000"},
+                   {"controller": "mpc"}, {"outflow_limit": "orifice"}):
+        other = dataclasses.replace(p, **change)
+        assert store.path(other) != path and store.load(other) is None
+    path.write_text("{ cut short")  # an unreadable file is not a result
+    assert store.load(p) is None
+    with pytest.raises(ValueError, match="only a member with a result"):
+        store.save(MemberResult(p, error="failed"))
+
+
+def test_run_members_with_a_store_resumes(tmp_path: Path) -> None:
+    ran: list[RunParams] = []
+
+    def executor(
+        fn: Callable[[Any], MemberResult], items: Sequence[Any]
+    ) -> Iterator[tuple[int, MemberResult | BaseException]]:
+        for i, (params, _) in enumerate(items):
+            ran.append(params)
+            if params.gamma == 0.7:
+                yield i, RuntimeError("boom")
+            else:
+                yield i, MemberResult(params, result=_fake_result(params, 100.0 * params.gamma))
+
+    store = MemberStore(tmp_path / "members")
+    members = family("gamma").params
+    first = run_members(members, tmp_path, executor=executor, store=store)
+    assert [r.ok for r in first] == [True, True, True, True, False, True]
+    assert len(list(store.root.iterdir())) == 5  # each success kept, the failure not
+    ran.clear()
+    seen: list[tuple[int, int]] = []
+    again = run_members(members, tmp_path, executor=executor, store=store, resume=True,
+                        progress=lambda d, t: seen.append((d, t)))
+    assert [p.gamma for p in ran] == [0.7]  # only the member that is not kept
+    assert seen == [(5, 6), (6, 6)]
+    assert [r.params for r in again] == members
+    assert [r.result.kpis.total if r.result else None for r in again] == [
+        r.result.kpis.total if r.result else None for r in first
+    ]
 
 
 def test_family_report_labels_and_params() -> None:
