@@ -135,7 +135,7 @@ BOUNDS = [
     (["montecarlo", "--runs", "100000000"], "--runs", "less than or equal to 1000"),
     (["montecarlo", "--seed", "-1"], "--seed", ">= 0"),
     (["montecarlo", "--offset", "11"], "--offset", "<= 10"),
-    (["sweep", "--family", "gamma", "--workers", "100000"], "--workers", "less than or equal to 64"),
+    (["sweep", "--family", "gamma", "--workers", "1000"], "--workers", "less than or equal to 64"),
     (["montecarlo", "--workers", "100000"], "--workers", "less than or equal to 64"),
     (["reproduce", "--out", "r", "--workers", "100000"], "--workers", "less than or equal to 64"),
     (["reproduce", "--out", "r", "--events", "nosuch"], "--events", "oct2005"),
