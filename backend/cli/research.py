@@ -36,7 +36,7 @@ from backend.cli.options import (
 )
 from solver.controllers import CONTROLLERS, controllers_where
 from solver.experiments.families import distinct, families
-from solver.experiments.members import MemberStore, run_families
+from solver.experiments.members import MemberStore, StoreError, run_families
 from solver.network import NetworkError, load_network
 from solver.params import RunParams
 from solver.report import (
@@ -246,8 +246,8 @@ def sweep(
             typer.echo(f"\nInterrupted: {kept} of {len(runs)} runs kept in {store.root}; "
                        "the same command with --resume runs the rest", err=True)
             raise typer.Exit(130) from None
-        except OSError as exc:
-            raise fail(f"cannot write a run's result under {store.root}: {exc}") from None
+        except StoreError as exc:
+            raise fail(str(exc)) from None
     written = write_family_results(
         {fr.family.name: fr.report() for fr in results},
         out,

@@ -49,6 +49,10 @@ def _run_task(task: tuple[RunParams, str]) -> MemberResult:
         )
 
 
+class StoreError(Exception):
+    """A finished member could not be written to its :class:`MemberStore` file."""
+
+
 class MemberStore:
     """Finished members, one JSON file each under ``root``, named by a hash of the member's
     parameters (:meth:`key`): a file written for other parameters is never read back for these.
@@ -70,13 +74,17 @@ class MemberStore:
         return self.root / f"{self.key(params)}.json"
 
     def save(self, res: MemberResult) -> Path:
-        """Keep a finished member (``res.ok``); returns its file."""
+        """Keep a finished member (``res.ok``); returns its file. :class:`StoreError` if it
+        cannot be written."""
         if res.result is None:
             raise ValueError("only a member with a result is kept")
-        self.root.mkdir(parents=True, exist_ok=True)
         path = self.path(res.params)
         data = {"params": json_safe(res.params.to_dict()), "result": res.result.to_dict()}
-        write_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            write_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
+        except OSError as exc:
+            raise StoreError(f"cannot write {path}: {exc.strerror or exc}") from exc
         return path
 
     def load(self, params: RunParams) -> MemberResult | None:

@@ -168,3 +168,17 @@ def test_resume_gives_the_tables_of_an_uninterrupted_sweep(
     assert "Resuming: 2 of 4 runs already in" in resumed.output
     assert _csv_and_md(tmp_path / "part") == _csv_and_md(tmp_path / "whole")
 
+
+
+def test_a_member_that_cannot_be_kept_ends_the_sweep_with_one_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def full(path: Path, text: str) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(members_mod, "write_atomic", full)
+    result = _sweep(monkeypatch, FakeRun(), tmp_path / "res")
+    assert result.exit_code == 1, result.output
+    errors = [ln for ln in result.output.splitlines() if ln.startswith("Error:")]
+    assert len(errors) == 1 and errors[0].endswith(": No space left on device"), result.output
+    assert "Traceback" not in result.output
