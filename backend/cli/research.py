@@ -230,24 +230,24 @@ def sweep(
         kept = sum(store.load(p) is not None for p in runs)
         typer.echo(f"Resuming: {kept} of {len(runs)} runs already in {store.root}", err=True)
     store.root.mkdir(parents=True, exist_ok=True)
-    with (
-        _workdir(workdir) as wd,
-        tqdm(total=len(runs), unit="run", desc=f"sweep {family.value}") as bar,
-    ):
+    try:
+        with (
+            _workdir(workdir) as wd,
+            tqdm(total=len(runs), unit="run", desc=f"sweep {family.value}") as bar,
+        ):
 
-        def progress(done: int, total: int) -> None:
-            bar.update(done - bar.n)
+            def progress(done: int, total: int) -> None:
+                bar.update(done - bar.n)
 
-        try:
             results = run_families(fams, wd, workers=workers, progress=progress,
                                    executor=execute, store=store, resume=resume)
-        except KeyboardInterrupt:
-            kept = sum(store.path(p).exists() for p in runs)
-            typer.echo(f"\nInterrupted: {kept} of {len(runs)} runs kept in {store.root}; "
-                       "the same command with --resume runs the rest", err=True)
-            raise typer.Exit(130) from None
-        except StoreError as exc:
-            raise fail(str(exc)) from None
+    except KeyboardInterrupt:  # (the progress bar has ended its line)
+        kept = sum(store.path(p).exists() for p in runs)
+        typer.echo(f"Interrupted: {kept} of {len(runs)} runs kept in {store.root}; "
+                   "the same command with --resume runs the rest", err=True)
+        raise typer.Exit(130) from None
+    except StoreError as exc:
+        raise fail(str(exc)) from None
     written = write_family_results(
         {fr.family.name: fr.report() for fr in results},
         out,
