@@ -509,7 +509,7 @@ class _ModelChecker:
 def _todo_warnings(text: str) -> list[Problem]:
     out = []
     for lineno, raw in enumerate(text.splitlines(), start=1):
-        m = re.search(r"#.*?\b(?:TODO|CANNOT HANDLE):?\s*(.*)$", raw)
+        m = re.search(r"#.*?\b(?:TODO|CANNOT HANDLE):\s*(.*)$", raw)
         if m:
             out.append(
                 Problem(

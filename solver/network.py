@@ -198,6 +198,23 @@ class Network:
             known = ", ".join(sorted(self.events))
             raise NetworkError(f"unknown event {name!r}; this network has: {known}") from None
 
+    def summary(self) -> str:
+        """A few lines a person can check: tanks, volumes, outlets, receiving waters."""
+        out = [f"{self.name}: {len(self.tanks)} tanks, dt {self.dt:g} s, {self.inp_path.name}"]
+        for t in self.tanks:
+            ctrl = " (controlled)" if t.controlled else ""
+            delay = f", delay {t.delay}" if t.downstream != "WWTP" else ""
+            out.append(
+                f"  {t.name:<10} {t.max_volume:>10.1f} m3  outlet {t.orifice.name}{ctrl}"
+                f" -> {t.downstream}{delay}; overflow to {t.receiving}"
+            )
+        out.append(f"  controlled outlets: {', '.join(t.orifice.name for t in self.controlled)}")
+        waters = dict.fromkeys(r for _, _, r in self.structures())
+        out.append(f"  receiving waters: {', '.join(waters)}")
+        out.append(f"  treatment plant: {self.wwtp_outfall}")
+        out.append(f"  events: {', '.join(sorted(self.events))}")
+        return "\n".join(out)
+
     def structures(self) -> list[tuple[str, str, str]]:
         """All overflow structures as (swmm node, report label, receiving water)."""
         return [(t.name, t.name, t.receiving) for t in self.tanks] + [

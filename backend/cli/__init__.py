@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import typer
 
-from backend.cli import research, service
+from backend.cli import network, research, service
 
 app = typer.Typer(
     name="ccmpc",
@@ -34,6 +34,7 @@ app.command()(service.ingest)
 app.add_typer(research.forecast_app, name="forecast")
 app.command()(research.reproduce)
 app.command()(research.montecarlo)
+app.add_typer(network.network_app, name="network")
 
 
 def main() -> None:
