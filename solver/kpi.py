@@ -26,14 +26,16 @@ class KPIs:
     """Closed-loop results of one run, in m3."""
 
     cso: dict[str, float]  # report label -> overflow volume, in network.structures() order
-    river: float  # sum of ``cso`` over structures draining to the river
-    creek: float  # sum of ``cso`` over structures draining to the creek
-    total: float  # river + creek
+    river: float  # sum of ``cso`` over structures draining to a water named "river" (else 0)
+    creek: float  # sum of ``cso`` over structures draining to a water named "creek" (else 0)
+    total: float  # sum of ``cso`` over all structures (Astlingen: river + creek)
     wwtp: float  # volume delivered to network.wwtp_outfall
     other_flooding: dict[str, float] = field(default_factory=dict)  # non-CSO nodes that flooded
     weighted_cost: float = 0.0  # see weighted_cost()
     continuity: dict[str, float] = field(default_factory=dict)  # SWMM flow-routing continuity
     overflow_priority: float = 0.0  # see overflow_priority()
+    # receiving water -> sum of ``cso`` over its structures, in network.receiving_waters order
+    by_receiving: dict[str, float] = field(default_factory=dict)
 
     @property
     def flooding(self) -> float:
@@ -51,6 +53,7 @@ class KPIs:
             "weighted_cost": float(self.weighted_cost),
             "continuity": {k: float(v) for k, v in self.continuity.items()},
             "overflow_priority": float(self.overflow_priority),
+            "by_receiving": {k: float(v) for k, v in self.by_receiving.items()},
         }
 
     @classmethod
@@ -65,7 +68,17 @@ class KPIs:
             weighted_cost=float(d.get("weighted_cost", 0.0)),
             continuity={k: float(v) for k, v in d.get("continuity", {}).items()},
             overflow_priority=float(d.get("overflow_priority", 0.0)),
+            # stored before receiving waters were a mapping: Astlingen's two
+            by_receiving={
+                k: float(v)
+                for k, v in d.get("by_receiving", _astlingen_waters(d)).items()
+            },
         )
+
+
+def _astlingen_waters(d: dict[str, Any]) -> dict[str, float]:
+    """The mapping of a run stored before KPIs had one: Astlingen's two waters."""
+    return {"river": float(d["river"]), "creek": float(d["creek"])}
 
 
 def _check(network: Network, cso: dict[str, float]) -> dict[str, str]:
@@ -81,16 +94,28 @@ def weighted_cost(network: Network, cso: dict[str, float], wwtp: float) -> float
 
     ``w_river_creek * (total CSO of all structures) + w_wwtp * wwtp`` in m3, with the weights of
     ``network.weights`` (2 and -1: overflow to river or creek costs twice what water sent to the
-    plant gains). Summed over a run, the step-wise flow terms become these volumes.
+    plant gains), each structure's overflow times the weight of its receiving water (Astlingen:
+    1 for both). Summed over a run, the step-wise flow terms become these volumes.
 
     The paper's other term, the accumulated overflow volume weighted per tank (Table 2: 1000 for
     T1 up to 10000 for T6), is a penalty device that ranks where an unavoidable overflow should
     happen inside the horizon; it is reported separately as :func:`overflow_priority`.
     """
     labels = _check(network, cso)
-    total = sum(cso[label] for label in labels.values())
+    weight = _receiving_weights(network)
+    if all(v == 1.0 for v in weight.values()):  # as before receiving waters had weights
+        total = sum(cso[label] for label in labels.values())
+    else:
+        total = sum(weight[rw] * cso[label] for _, label, rw in network.structures())
     w = network.weights
     return float(w.river_creek_flow * total + w.wwtp_flow * wwtp)
+
+
+def _receiving_weights(network: Network) -> dict[str, float]:
+    weights = dict(network.receiving_waters)
+    for _, _, rw in network.structures():
+        weights.setdefault(rw, 1.0)
+    return weights
 
 
 def overflow_priority(network: Network, cso: dict[str, float]) -> float:
@@ -112,20 +137,26 @@ def compute_kpis(
     """
     structures = network.structures()
     cso = {label: float(flooding.get(node, 0.0)) for node, label, _ in structures}
-    river = sum(cso[label] for _, label, rw in structures if rw == "river")
-    creek = sum(cso[label] for _, label, rw in structures if rw == "creek")
+    by_receiving = {
+        r: float(sum(cso[label] for _, label, rw in structures if rw == r))
+        for r in _receiving_weights(network)
+    }
+    river = by_receiving.get("river", 0.0)
+    creek = by_receiving.get("creek", 0.0)
+    others = sum(v for r, v in by_receiving.items() if r not in ("river", "creek"))
     nodes = {node for node, _, _ in structures}
     other = {n: float(v) for n, v in flooding.items() if n not in nodes and v > 0.0}
     return KPIs(
         cso=cso,
         river=float(river),
         creek=float(creek),
-        total=float(river + creek),
+        total=float(river + creek) + others,
         wwtp=float(wwtp),
         other_flooding=other,
         weighted_cost=weighted_cost(network, cso, wwtp),
         continuity=dict(continuity or {}),
         overflow_priority=overflow_priority(network, cso),
+        by_receiving=by_receiving,
     )
 
 

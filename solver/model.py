@@ -40,7 +40,7 @@ class LinearModel:
     Bu: np.ndarray  # (nx, nu)
     Bo: np.ndarray  # (nx, nt)
     Bw: np.ndarray  # (nx, nw)
-    wwtp_x: np.ndarray  # (nx,) WWTP flow = wwtp_x @ x + wwtp_u @ u
+    wwtp_x: np.ndarray  # (nx,) WWTP flow = wwtp_x @ x + wwtp_u @ u (all tanks draining to it)
     wwtp_u: np.ndarray  # (nu,)
     outflow_x: np.ndarray  # (nt, nx) outflow of each tank: outflow_x @ x + outflow_u @ u
     outflow_u: np.ndarray  # (nt, nu)
@@ -133,7 +133,12 @@ def build_model(network: Network) -> LinearModel:
         row = route(w.tank, w.delay)
         Bw[row, j] += dt if w.delay == 0 else 1.0
 
-    wt = t_idx[network.wwtp_tank]
+    # the WWTP flow: the outflows of the tanks draining to it (Astlingen: T1's alone)
+    wt = [t_idx[name] for name in network.wwtp_tanks]
+    wwtp_x, wwtp_u = outflow_x[wt[0]].copy(), outflow_u[wt[0]].copy()
+    for i in wt[1:]:
+        wwtp_x += outflow_x[i]
+        wwtp_u += outflow_u[i]
     return LinearModel(
         network=network,
         dt=dt,
@@ -141,8 +146,8 @@ def build_model(network: Network) -> LinearModel:
         Bu=Bu,
         Bo=Bo,
         Bw=Bw,
-        wwtp_x=outflow_x[wt].copy(),
-        wwtp_u=outflow_u[wt].copy(),
+        wwtp_x=wwtp_x,
+        wwtp_u=wwtp_u,
         outflow_x=outflow_x,
         outflow_u=outflow_u,
         delay_cells=tuple(cells),

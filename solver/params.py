@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import functools
 import typing
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Annotated, Any
 
 import numpy as np
 from pydantic import Field, TypeAdapter, ValidationError
 
-from solver.controllers import CONTROLLERS
+from solver.controllers import CONTROLLERS, unavailable
 from solver.forecast import InflowForecast, synthetic
 from solver.network import Network
 
@@ -81,6 +81,10 @@ class ParamError(ValueError):
         self.message = message
 
 
+#: The default event: Astlingen's; other networks replace it by their own (:meth:`for_network`).
+DEFAULT_EVENT = "oct2005"
+
+
 @dataclass(frozen=True)
 class RunParams:
     """One closed-loop experiment (defaults: the paper's baseline CC-MPC on oct2005).
@@ -89,7 +93,7 @@ class RunParams:
     :meth:`validate` does.
     """
 
-    event: str = "oct2005"
+    event: str = "oct2005"  # DEFAULT_EVENT; see for_network
     controller: str = "ccmpc"  # one of solver.controllers.CONTROLLERS
     gamma: Gamma = 0.9
     bound: Bound = 0.5
@@ -102,12 +106,23 @@ class RunParams:
     # beta V, eq. 19); see solver/mpc.py
     outflow_limit: str = "linear"
 
+    def for_network(self, network: Network) -> RunParams:
+        """These parameters with ``network``'s default event when the event was left at the
+        default (Astlingen's oct2005) and ``network`` has no such event (theta: "model")."""
+        if self.event == DEFAULT_EVENT and self.event not in network.events:
+            return replace(self, event=network.default_event)
+        return self
+
     def validate(self, network: Network) -> None:
         """Raise :class:`ParamError` naming the first field whose value cannot be run on
-        ``network`` (fields in their order)."""
-        if self.event not in network.events:
+        ``network`` (fields in their order). The event is the one of :meth:`for_network`."""
+        event = self.for_network(network).event
+        if event not in network.events:
             known = ", ".join(sorted(network.events))
-            raise ParamError("event", f"event: unknown event {self.event!r}; known: {known}")
+            raise ParamError("event", f"event: unknown event {event!r}; known: {known}")
+        reason = unavailable(self.controller, network)
+        if reason is not None:
+            raise ParamError("controller", f"controller: {reason}")
         self.check()
 
     def check(self) -> None:

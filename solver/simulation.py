@@ -424,6 +424,7 @@ def run(
     wall0 = time.perf_counter()
     network = shared_network(params.network)
     params.validate(network)
+    params = params.for_network(network)  # the network's own default event
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     actual = perfect_forecast(network, params.event, workdir)

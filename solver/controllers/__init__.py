@@ -14,12 +14,11 @@ from typing import Any
 from solver.controllers.base import Action, Controller, Prediction, SolverInfo
 from solver.controllers.mpc import MPCController
 from solver.controllers.rules import (
-    BC_SETTINGS,
-    EFD_THROTTLE,
-    EFD_TRIGGER_DEPTH,
     BaseCaseController,
+    ControllerUnavailable,
     EFDController,
     StaticController,
+    unavailable,
 )
 from solver.network import Network
 from solver.qp.settings import MPCSettings
@@ -75,28 +74,36 @@ def make_controller(name: str, network: Network, **options: Any) -> Controller:
     """Build a controller by name: static, bc, efd, mpc, ccmpc.
 
     ``options`` (horizon, gamma, solver, ... : :class:`MPCSettings` fields) configure the MPC
-    controllers; the rule-based ones take none and ignore them.
+    controllers; the rule-based ones take none and ignore them. A controller the network's
+    description does not provide (bc, efd: ``"none"``) raises :class:`ControllerUnavailable`.
     """
     spec = CONTROLLERS.get(name)
     if spec is None:
         raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
+    reason = unavailable(name, network)
+    if reason is not None:
+        raise ControllerUnavailable(reason)
     return spec.factory(network, **options)
 
 
+def available_controllers(network: Network) -> tuple[str, ...]:
+    """The controllers that can run on ``network`` (bc and efd only where it has them)."""
+    return tuple(name for name in CONTROLLERS if unavailable(name, network) is None)
+
+
 __all__ = [
-    "BC_SETTINGS",
     "CONTROLLERS",
-    "EFD_THROTTLE",
-    "EFD_TRIGGER_DEPTH",
     "Action",
     "BaseCaseController",
     "Controller",
     "ControllerSpec",
+    "ControllerUnavailable",
     "EFDController",
     "MPCController",
     "Prediction",
     "SolverInfo",
     "StaticController",
+    "available_controllers",
     "controllers_where",
     "make_controller",
 ]

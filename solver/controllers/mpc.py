@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 
 from solver.controllers.base import Action, Prediction, SolverInfo
-from solver.controllers.rules import BC_SETTINGS
 from solver.forecast import ForecastWindow
 from solver.model import build_model
 from solver.network import Network
@@ -44,7 +43,8 @@ class MPCController:
         self.ctrl = [network.tank_index[t.name] for t in network.controlled]
         self._seg_a, self._seg_b = self._segment_arrays()
         self.fallback = {
-            t.orifice.name: BC_SETTINGS.get(t.orifice.name, 1.0) for t in network.controlled
+            t.orifice.name: (network.bc_settings or {}).get(t.orifice.name, 1.0)
+            for t in network.controlled
         }
         self.reset()
 
@@ -123,7 +123,9 @@ class MPCController:
         x0 = np.concatenate([volumes, self._cells])
         var_x0 = np.concatenate([np.zeros(m.nt), self._var_cells])
         mean, std = forecast.mean[: self.horizon], forecast.std[: self.horizon]
-        if self.skip_fill > 0 and self.clear_ahead(x0, mean, std, var_x0):
+        # a flow limit binds whatever the fill: opening fully would break it (theta)
+        skip = self.skip_fill > 0 and not m.network.limits
+        if skip and self.clear_ahead(x0, mean, std, var_x0):
             settings, planned, applied = self._open_fully(volumes)
             self._remember(volumes, applied, mean, std)
             self.last_plan = None

@@ -1,5 +1,10 @@
-"""The rule-based controllers: no control (static), the Astlingen base case (BC) and the equal
-filling degree rule (EFD)."""
+"""The rule-based controllers: no control (static), the base case (BC: fixed settings) and the
+equal filling degree rule (EFD).
+
+BC and EFD take their parameters from the network's description (``[controllers.bc]``,
+``[controllers.efd]``; Astlingen's are those of the benchmark); a network whose description says
+``"none"`` has no such controller (:func:`unavailable` says why).
+"""
 
 from __future__ import annotations
 
@@ -9,11 +14,21 @@ from solver.controllers.base import Action
 from solver.forecast import ForecastWindow
 from solver.network import Network
 
-#: Astlingen base case (BC): fixed throttle settings.
-BC_SETTINGS = {"V2": 0.2366, "V3": 0.6508, "V4": 0.3523, "V6": 0.4303}
-#: Equal-filling-degree rule: throttle setting for the emptiest tank.
-EFD_THROTTLE = {"V2": 0.1075, "V3": 0.3159, "V4": 0.1894, "V6": 0.1687}
-EFD_TRIGGER_DEPTH = 1.0  # m
+
+class ControllerUnavailable(ValueError):
+    """A controller the network's description does not provide (``"none"``)."""
+
+
+def unavailable(name: str, network: Network) -> str | None:
+    """Why controller ``name`` cannot run on ``network`` (None: it can)."""
+    if name == "bc" and network.bc_settings is None:
+        return f"network {network.name} has no base case: [controllers.bc] is \"none\""
+    if name == "efd" and network.efd is None:
+        return (
+            f"network {network.name} has no equal-filling-degree rule: [controllers.efd] is"
+            ' "none"'
+        )
+    return None
 
 
 class StaticController:
@@ -33,12 +48,16 @@ class StaticController:
 
 
 class BaseCaseController(StaticController):
-    """Astlingen base case: fixed throttle settings."""
+    """The base case: fixed throttle settings (``[controllers.bc]`` of the description)."""
 
     name = "bc"
 
     def __init__(self, network: Network, settings: dict[str, float] | None = None) -> None:
-        self.settings = dict(settings or BC_SETTINGS)
+        if settings is None:
+            if network.bc_settings is None:
+                raise ControllerUnavailable(unavailable("bc", network))
+            settings = network.bc_settings
+        self.settings = dict(settings)
         missing = {t.orifice.name for t in network.controlled} - set(self.settings)
         if missing:
             raise ValueError(f"base case settings missing for {sorted(missing)}")
@@ -56,12 +75,18 @@ class EFDController:
         network: Network,
         base: dict[str, float] | None = None,
         throttle: dict[str, float] | None = None,
-        trigger_depth: float = EFD_TRIGGER_DEPTH,
+        trigger_depth: float | None = None,
     ) -> None:
+        """Parameters not given come from ``[controllers.efd]`` of the description."""
         self.network = network
-        self.base = dict(base or BC_SETTINGS)
-        self.throttle = dict(throttle or EFD_THROTTLE)
-        self.trigger = trigger_depth
+        efd = network.efd
+        if efd is not None:
+            base = efd.base if base is None else base
+            throttle = efd.throttle if throttle is None else throttle
+            trigger_depth = efd.trigger_depth if trigger_depth is None else trigger_depth
+        if base is None or throttle is None or trigger_depth is None:
+            raise ControllerUnavailable(unavailable("efd", network))
+        self.base, self.throttle, self.trigger = dict(base), dict(throttle), trigger_depth
         self.idx = [network.tank_index[t.name] for t in network.controlled]
 
     def reset(self) -> None:

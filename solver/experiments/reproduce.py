@@ -26,7 +26,7 @@ from typing import Any
 from solver.experiments.execute import Executor
 from solver.experiments.families import families
 from solver.experiments.figures import (
-    FIG_TANKS,
+    figure_tanks,
     figure_window,
     volumes_csv,
     volumes_figure,
@@ -141,6 +141,7 @@ class EventRuns:
     offset: Members
     dt: float
     window: tuple[float, float]
+    tanks: tuple[str, ...]  # the figure tanks (Astlingen: T2, T3, T4, T6)
 
 
 def _members(fr: FamilyResult) -> Members:
@@ -149,17 +150,19 @@ def _members(fr: FamilyResult) -> Members:
             if r.result is not None]
 
 
-def event_runs(event: str, fams: dict[str, FamilyResult], dt: float) -> EventRuns | None:
+def event_runs(event: str, fams: dict[str, FamilyResult], network: Network) -> EventRuns | None:
     """The event's runs, or ``None`` if a member failed (the event is then left out instead of
     inventing numbers)."""
+    dt = float(network.dt)
+    first = f"V_{network.tanks[0].name}"
     duration = max(
-        (len(r.result.traces["V_T1"]) for fr in fams.values() for r in fr.results
+        (len(r.result.traces[first]) for fr in fams.values() for r in fr.results
          if r.result is not None), default=0) * dt
     if not all(r.ok for fr in fams.values() for r in fr.results):
         return None
     return EventRuns(event, _members(fams["gamma"]), _members(fams["bound"]),
                      _members(fams["scale"]), _members(fams["offset"]), dt,
-                     figure_window(event, duration))
+                     figure_window(network, event, duration), figure_tanks(network))
 
 
 def _pct(value: float, ref: float) -> float:
@@ -167,16 +170,17 @@ def _pct(value: float, ref: float) -> float:
     return 100.0 * (value - ref) / ref if ref else math.nan
 
 
-def _stored(result: SimulationResult, dt: float, window: tuple[float, float]) -> float:
-    """Mean over the figure window of the volume stored in T2, T3, T4 and T6 together (m3).
+def _stored(result: SimulationResult, ev: EventRuns) -> float:
+    """Mean over the figure window of the volume stored in the figure tanks together (m3;
+    Astlingen: T2, T3, T4 and T6).
 
     The paper reads its figures at the peaks; on these events every controller fills the four
     tanks to the brim at the storm's peak (equal maxima), so the mean stored volume is the
     measure that can tell the scenarios apart."""
     total = 0.0
-    for t in FIG_TANKS:
+    for t in ev.tanks:
         v = result.traces[f"V_{t}"]
-        total += float(v[window_index(len(v), dt, window)].mean())
+        total += float(v[window_index(len(v), ev.dt, ev.window)].mean())
     return total
 
 
@@ -201,7 +205,7 @@ def gamma_evidence(ev: EventRuns) -> dict[str, Evidence]:
         "largest change against MPC " + f"{worst:.2f} % ("
         + ", ".join(f"gamma {gm:g}: CSO {c:+.2f} %, WWTP {w:+.2f} %" for gm, c, w in devs)
         + ")")
-    stored = [(p.gamma, _stored(r, ev.dt, ev.window)) for p, r in g[1:]]
+    stored = [(p.gamma, _stored(r, ev)) for p, r in g[1:]]
     rho = _corr_sign([x for x, _ in stored], [y for _, y in stored])
     peaks = Evidence(
         ev.event, bool(rho < 0),
@@ -218,7 +222,7 @@ def bound_evidence(ev: EventRuns) -> dict[str, Evidence]:
     close = Evidence(
         ev.event, max(abs(x[2]) for x in bd) <= 1.0,
         ", ".join(f"p {bb:g}: {d:+,.0f} m3 ({pc:+.2f} %)" for bb, d, pc in bd))
-    bp = sorted((p.bound, _stored(r, ev.dt, ev.window), r.kpis.total) for p, r in b[1:])
+    bp = sorted((p.bound, _stored(r, ev), r.kpis.total) for p, r in b[1:])
     cons = bp[-1][1] < bp[0][1] and bp[-1][2] < bp[0][2]
     conservative = Evidence(
         ev.event, cons,
@@ -320,7 +324,7 @@ def findings(
     succeeded."""
     found = {key: Finding(key, section, claim) for key, (section, claim) in CLAIMS.items()}
     for event, fams in sorted(by_event.items()):
-        ev = event_runs(event, fams, float(network.dt))
+        ev = event_runs(event, fams, network)
         if ev is None:
             continue
         for check in CHECKS:
@@ -370,7 +374,7 @@ def write_event(
     CSV; returns every member's parameters, KPIs and error for ``summary.json``."""
     edir = out / event
     edir.mkdir(parents=True, exist_ok=True)
-    window = figure_window(event, network.event(event).duration_s)
+    window = figure_window(network, event, network.event(event).duration_s)
     members: dict[str, Any] = {}
     for fr in results:
         rep = fr.report()
@@ -381,7 +385,8 @@ def write_event(
         (edir / f"{name}.html").write_text(
             to_html(rep, f"{fr.family.title} ({event})"), encoding="utf-8")
         (edir / f"{name}-volumes.csv").write_text(
-            volumes_csv(fr, float(network.dt), window), encoding="utf-8")
+            volumes_csv(fr, float(network.dt), window, figure_tanks(network)),
+            encoding="utf-8")
         fig = volumes_figure(fr, network, event, window)
         fig.write_html(edir / f"{name}-volumes.html", include_plotlyjs="directory")
         for m, r in zip(fr.family.members, fr.results, strict=True):

@@ -87,10 +87,8 @@ def test_model_names_and_missing_model(tmp_path):
 
 
 def test_extensions_validate_and_are_checked(tmp_path):
-    text = astlingen_text().replace(
-        "[weights]",
-        '[receiving_waters]\nriver = 2.0\n\n[[limits]]\nlink = "C14"\nmax_flow = 0\n\n[weights]',
-    )
+    text = astlingen_text().replace("river = 1.0\ncreek = 1.0\n", "river = 2.0\n")
+    text = text.replace("[weights]", '[[limits]]\nlink = "C14"\nmax_flow = 0\n\n[weights]')
     problems = errors(check(write(tmp_path, text)))
     # "creek" is now undeclared; max_flow must be positive
     assert {p.path for p in problems} == {

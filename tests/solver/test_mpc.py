@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 
 from solver.chance import truncated_quantile
-from solver.controllers import BC_SETTINGS, MPCController
+from solver.controllers import MPCController
 from solver.forecast import ForecastWindow
 from solver.model import build_model
 from solver.network import load_network
 from solver.qp import MPCProblem, MPCSettings
 from solver.reference import solve_reference
+
+BC_SETTINGS = load_network("astlingen").bc_settings or {}  # the benchmark's base case
 
 TOL_REF = 1e-4  # fast path vs the CVXPY formulation (solved by PIQP through CVXPY)
 TOL_TIGHT = 1e-6  # fast path vs Clarabel at 1e-10 on the unscaled cost (the tight reference)

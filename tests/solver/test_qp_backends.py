@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.controllers import BC_SETTINGS, MPCController
+from solver.controllers import MPCController
 from solver.forecast import ForecastWindow
 from solver.model import build_model
 from solver.network import load_network
@@ -23,6 +23,8 @@ from solver.qp import (
     Solution,
     make_backend,
 )
+
+BC_SETTINGS = load_network("astlingen").bc_settings or {}  # the benchmark's base case
 
 TOL_TIGHT = 1e-6
 

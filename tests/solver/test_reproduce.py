@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from solver.experiments.families import families
-from solver.experiments.figures import figure_window, volumes_csv
+from solver.experiments.figures import figure_tanks, figure_window, volumes_csv
 from solver.experiments.members import FamilyResult, MemberResult
 from solver.experiments.reproduce import findings, results_markdown
 from solver.kpi import KPIs
@@ -80,11 +80,13 @@ def test_tables_and_volume_csv(network) -> None:
     fr = _fams(_paper_like)["bound"]
     page = to_html(fr.report(), "bound")
     assert page.count("<table>") == 2 and "Tank &amp; Pipes" in page and "1,000" in page
-    text = volumes_csv(fr, 300.0, (0.0, 3000.0))
+    text = volumes_csv(fr, 300.0, (0.0, 3000.0), figure_tanks(network))
     lines = text.splitlines()
     assert lines[0].startswith("time_h,MPC T2 (m3)") and len(lines) == 1 + 11
-    assert figure_window("aug2000", 13 * 86400) == (9 * 86400, 11 * 86400)
-    assert figure_window("oct2005", 4 * 86400) == (0.0, 4 * 86400)
+    assert figure_tanks(network) == ("T2", "T3", "T4", "T6")  # from [figures] of the file
+    assert figure_window(network, "aug2000", 13 * 86400) == (9 * 86400, 11 * 86400)
+    assert figure_window(network, "aug2000", 10 * 86400) == (0.0, 10 * 86400)
+    assert figure_window(network, "oct2005", 4 * 86400) == (0.0, 4 * 86400)
 
 
 def test_reproduce_rejects_an_unknown_event(tmp_path: Path) -> None:

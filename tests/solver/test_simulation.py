@@ -441,7 +441,9 @@ def test_every_fallback_is_recorded_with_its_step_and_reason(
 ) -> None:
     """A controller whose solves all miss their deadline runs on the base case at those steps;
     the run says where and why."""
-    from solver.controllers import BC_SETTINGS, MPCController
+    from solver.controllers import MPCController
+
+    BC_SETTINGS = network.bc_settings or {}
 
     ctrl = MPCController(network, chance=True, horizon=12, deadline=0.0)
     fc = synthetic(actual, bound=0.5)

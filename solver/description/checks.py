@@ -1,20 +1,17 @@
-"""The network description's typed schema, and ``check``: every problem with its key and line.
+"""``check``: every problem of a description with its key path and line, without building it.
 
-A description is the TOML file of :mod:`solver.network` (``solver/networks/astlingen.toml`` is
-one). :func:`check` reports, without building anything:
+:func:`check` reports:
 
 * TOML syntax errors (with the parser's line);
-* schema errors: a missing key, a wrong type, a value out of range, an unknown key, each with
-  its TOML key path (``tanks[2].orifice``), the line of that key in the file (or of the table
-  it is missing from) and what is allowed;
-* consistency errors: duplicated names, a receiving water that is not declared;
+* schema errors (:mod:`solver.description.schema`): a missing key, a wrong type, a value out of
+  range, an unknown key, each with its TOML key path (``tanks[2].orifice``), the line of that key
+  in the file (or of the table it is missing from) and what is allowed;
+* consistency errors: duplicated names, a receiving water that is not declared, rule-based
+  settings for outlets that are not controlled, figure tanks that are not tanks;
 * model errors: a name that must exist in the .inp (storage nodes, outlets, outfalls, gauges,
-  links, subcatchments, junctions) and does not, or an outlet that does not drain the tank;
-* warnings: ``# TODO`` comments left from ``network init``, an event pattern matching nothing.
-
-The keys ``receiving_waters``, ``limits``, ``inflows[].subcatchments`` and a tank without an
-``orifice`` are the schema's additions for networks other than Astlingen (issue 11); the solver
-reads them once it supports them.
+  links, subcatchments, junctions) and does not, or an outlet that does not drain the tank, an
+  unknown default event;
+* warnings: ``# TODO:`` comments left from ``network init``, an event pattern matching nothing.
 """
 
 from __future__ import annotations
@@ -22,102 +19,33 @@ from __future__ import annotations
 import re
 import tomllib
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt, ValidationError
+from pydantic import BaseModel, ValidationError
 
+from solver.description.schema import (
+    DEFAULT_RECEIVING,
+    MODEL_EVENT,
+    ControllersSpec,
+    CSOSpec,
+    FiguresSpec,
+    InflowSpec,
+    LimitSpec,
+    Loc,
+    NetworkDescription,
+    Problem,
+    Severity,
+    TankSpec,
+    key_lines,
+    line_of,
+    path_text,
+    schema_problems,
+)
 from solver.netdraft.hydraulics import follow
 from solver.netdraft.inpfile import InpModel, InpParseError, LinkKind, NodeKind, read_inp
 
-DEFAULT_RECEIVING = ("river", "creek")  # without [receiving_waters], as the solver has today
 OUTLET_KINDS = (LinkKind.ORIFICE, LinkKind.WEIR, LinkKind.PUMP, LinkKind.OUTLET)
-
-
-class Severity(StrEnum):
-    ERROR = "error"
-    WARNING = "warning"
-
-
-@dataclass(frozen=True)
-class Problem:
-    """One problem of a description: where (key path and line), what, and what is allowed."""
-
-    path: str  # TOML key path, e.g. "tanks[2].orifice"; "" for the whole file
-    line: int | None
-    message: str
-    allowed: str = ""
-    severity: Severity = Severity.ERROR
-
-    def __str__(self) -> str:
-        where = f"line {self.line}: " if self.line else ""
-        key = f"{self.path}: " if self.path else ""
-        allowed = f" (allowed: {self.allowed})" if self.allowed else ""
-        return f"{self.severity.value}: {where}{key}{self.message}{allowed}"
-
-
-# ----- the schema -----------------------------------------------------------------------------
-
-_STRICT = ConfigDict(extra="forbid", strict=True)
-Name = Field(min_length=1)
-
-
-class WeightsSpec(BaseModel):
-    model_config = _STRICT
-    river_creek_flow: float
-    wwtp_flow: float
-    roughness: float = Field(ge=0)
-    slack: float = Field(ge=0)
-
-
-class TankSpec(BaseModel):
-    model_config = _STRICT
-    name: str = Name
-    orifice: str | None = Field(default=None, min_length=1)  # the outlet link (any structure)
-    controlled: StrictBool
-    receiving: str = Name
-    overflow_weight: float = Field(ge=0)
-    delay: StrictInt = Field(default=0, ge=0)
-
-
-class InflowSpec(BaseModel):
-    model_config = _STRICT
-    name: str = Name
-    links: list[str] = Field(default_factory=list)
-    subcatchments: list[str] = Field(default_factory=list)
-    delay: StrictInt = Field(default=0, ge=0)
-
-
-class CSOSpec(BaseModel):
-    model_config = _STRICT
-    name: str = Name
-    label: str | None = None
-    receiving: str = Name
-
-
-class LimitSpec(BaseModel):
-    model_config = _STRICT
-    link: str = Name
-    max_flow: float = Field(gt=0)
-
-
-class NetworkDescription(BaseModel):
-    """The whole file. Floats accept TOML integers (``dt = 300``), as in strict JSON mode."""
-
-    model_config = _STRICT
-    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
-    inp: str = Name
-    dt: float = Field(gt=0)
-    wwtp_outfall: str = Name
-    gauges: list[str] = Field(min_length=1)
-    event_series: str | None = Field(default=None, pattern=r"\{event\}")
-    weights: WeightsSpec
-    receiving_waters: dict[str, float] | None = None
-    tanks: list[TankSpec] = Field(min_length=1)
-    inflows: list[InflowSpec] = Field(default_factory=list)
-    csos: list[CSOSpec] = Field(default_factory=list)
-    limits: list[LimitSpec] = Field(default_factory=list)
 
 
 @dataclass
@@ -134,6 +62,9 @@ class _Parts:
     inflows: list[InflowSpec | None]
     csos: list[CSOSpec | None]
     limits: list[LimitSpec | None]
+    controllers: ControllersSpec | None
+    figures: FiguresSpec | None
+    default_event: str | None
     raw: dict[str, Any]
 
     def raw_text(self, key: str, i: int, field: str) -> str | None:
@@ -164,8 +95,15 @@ class _Parts:
                     out.append(None)
             return out
 
+        def table(key: str, model: type[BaseModel]) -> Any:
+            try:
+                return model.model_validate(raw.get(key, {}))
+            except ValidationError:
+                return None
+
         gauges = raw.get("gauges", [])
         rw = raw.get("receiving_waters")
+        de = raw.get("default_event")
         return cls(
             inp=text("inp"),
             wwtp_outfall=text("wwtp_outfall"),
@@ -178,115 +116,11 @@ class _Parts:
             inflows=items("inflows", InflowSpec),
             csos=items("csos", CSOSpec),
             limits=items("limits", LimitSpec),
+            controllers=table("controllers", ControllersSpec),
+            figures=table("figures", FiguresSpec) if "figures" in raw else None,
+            default_event=de if isinstance(de, str) and de else None,
             raw=raw,
         )
-
-
-# ----- where keys are in the text -------------------------------------------------------------
-
-_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\"' -]+?)\s*\]\]?\s*(#.*)?$")
-_KEY = re.compile(
-    r"^\s*((?:[A-Za-z0-9_-]+|\"[^\"]*\"|'[^']*')(?:\s*\.\s*(?:[A-Za-z0-9_-]+|\"[^\"]*\"|'[^']*'))*)\s*="
-)
-Loc = tuple[str | int, ...]
-
-
-def _split_key(key: str) -> list[str]:
-    parts = re.findall(r"\"[^\"]*\"|'[^']*'|[A-Za-z0-9_-]+", key)
-    return [p[1:-1] if p[:1] in "\"'" else p for p in parts]
-
-
-def key_lines(text: str) -> dict[Loc, int]:
-    """``{key path: line}`` for every table header and key of a TOML text (1-based lines)."""
-    lines: dict[Loc, int] = {}
-    table: Loc = ()
-    counts: dict[Loc, int] = {}
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        h = _HEADER.match(raw)
-        if h:
-            name = tuple(_split_key(h.group(2)))
-            if h.group(1) == "[[":
-                counts[name] = counts.get(name, -1) + 1
-                table = (*name, counts[name])
-            else:
-                table = name
-            lines.setdefault(table, lineno)
-            continue
-        k = _KEY.match(raw)
-        if k:
-            lines.setdefault((*table, *_split_key(k.group(1))), lineno)
-    return lines
-
-
-def line_of(lines: dict[Loc, int], loc: Loc) -> int | None:
-    """The line of ``loc``, or of its nearest enclosing key or table that is in the file."""
-    for n in range(len(loc), 0, -1):
-        if loc[:n] in lines:
-            return lines[loc[:n]]
-    return None
-
-
-def path_text(loc: Loc) -> str:
-    out = ""
-    for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
-    return out
-
-
-# ----- schema errors ---------------------------------------------------------------------------
-
-_ALLOWED = {
-    "missing": "a value for this required key",
-    "bool_type": "true or false",
-    "int_type": "an integer",
-    "float_type": "a number",
-    "string_type": "a string",
-    "list_type": "an array",
-    "dict_type": "a table",
-    "model_type": "a table",
-}
-
-
-def _fields_at(loc: Loc) -> list[str]:
-    model: type[BaseModel] | None = NetworkDescription
-    for part in loc:
-        if model is None or isinstance(part, int):
-            continue
-        field = model.model_fields.get(part)
-        if field is None:
-            return []
-        ann = field.annotation
-        args = getattr(ann, "__args__", ())
-        model = next(
-            (a for a in (ann, *args) if isinstance(a, type) and issubclass(a, BaseModel)), None
-        )
-    return list(model.model_fields) if model else []
-
-
-def _schema_problems(exc: ValidationError, lines: dict[Loc, int]) -> list[Problem]:
-    out = []
-    for err in exc.errors():
-        loc = tuple(err["loc"])
-        kind, ctx = err["type"], err.get("ctx", {})
-        if kind == "extra_forbidden":
-            allowed = ", ".join(_fields_at(loc[:-1]))
-            msg = "unknown key"
-        elif "ge" in ctx or "gt" in ctx:
-            allowed = f">= {ctx['ge']}" if "ge" in ctx else f"> {ctx['gt']}"
-            msg = err["msg"]
-        elif "pattern" in ctx:
-            allowed = f"text matching {ctx['pattern']}"
-            msg = "does not match the required form"
-        elif "min_length" in ctx:
-            allowed = f"at least {ctx['min_length']} item(s) or character(s)"
-            msg = "too short"
-        else:
-            allowed = _ALLOWED.get(kind, "")
-            msg = err["msg"] if kind != "missing" else "required key missing"
-        if kind != "missing" and "input" in err and not isinstance(err["input"], dict | list):
-            msg += f", got {err['input']!r}"
-        out.append(Problem(path_text(loc), line_of(lines, loc), msg, allowed))
-    return out
 
 
 def _consistency(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
@@ -357,6 +191,82 @@ def _consistency(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
                     "non-empty links or subcatchments",
                 )
             )
+    out += _rule_problems(d, lines) + _figure_problems(d, lines)
+    return out
+
+
+def _rule_problems(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
+    """The rule-based settings name exactly the outlets of the controlled tanks."""
+    out: list[Problem] = []
+    c = d.controllers
+    if c is None or any(t is None for t in d.tanks):
+        return out
+    outlets = [t.orifice for t in d.tanks if t and t.controlled and t.orifice]
+
+    def cover(loc: Loc, settings: dict[str, float]) -> None:
+        for name in settings:
+            if name not in outlets:
+                where = (*loc, name)
+                out.append(
+                    Problem(
+                        path_text(where),
+                        line_of(lines, where),
+                        f"{name!r} is not the outlet of a controlled tank",
+                        ", ".join(outlets) or "none",
+                    )
+                )
+        missing = [o for o in outlets if o not in settings]
+        if missing:
+            out.append(
+                Problem(
+                    path_text(loc),
+                    line_of(lines, loc),
+                    f"no setting for {', '.join(missing)}",
+                    "a setting (0..1) for every controlled outlet",
+                )
+            )
+
+    if not isinstance(c.bc, str):
+        cover(("controllers", "bc", "settings"), c.bc.settings)
+    if not isinstance(c.efd, str):
+        cover(("controllers", "efd", "throttle"), c.efd.throttle)
+        if c.efd.base is not None:
+            cover(("controllers", "efd", "base"), c.efd.base)
+        elif isinstance(c.bc, str):
+            loc: Loc = ("controllers", "efd")
+            out.append(
+                Problem(
+                    path_text(loc),
+                    line_of(lines, loc),
+                    "equal filling degree needs its base settings",
+                    "`base = {...}`, or a [controllers.bc] whose settings it takes",
+                )
+            )
+    return out
+
+
+def _figure_problems(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
+    out: list[Problem] = []
+    f = d.figures
+    if f is None:
+        return out
+    names = d.names("tanks")
+    for i, t in enumerate(f.tanks):
+        if t not in names:
+            loc: Loc = ("figures", "tanks", i)
+            msg = f"{t!r} is not a tank"
+            out.append(Problem(path_text(loc), line_of(lines, loc), msg, ", ".join(names)))
+    for event, (a, b) in f.windows.items():
+        if not 0 <= a < b:
+            loc = ("figures", "windows", event)
+            out.append(
+                Problem(
+                    path_text(loc),
+                    line_of(lines, loc),
+                    f"window [{a:g}, {b:g}] is empty or negative",
+                    "[first day, last day] from the start, 0 <= first < last",
+                )
+            )
     return out
 
 
@@ -418,6 +328,13 @@ class _ModelChecker:
                 )
         if d.event_series is not None:
             self.events()
+        elif d.default_event not in (None, MODEL_EVENT):
+            self.add(
+                ("default_event",),
+                f"{d.default_event!r} is not an event: without event_series the model's own"
+                " period is the only one",
+                repr(MODEL_EVENT),
+            )
         return self.out
 
     def tank(self, i: int, t: TankSpec) -> None:
@@ -497,7 +414,15 @@ class _ModelChecker:
 
         assert self.d.event_series is not None
         gauges = [g for g in self.d.gauges if g]
-        if not find_events(read_sections(self.m.path), gauges, self.d.event_series):
+        found = find_events(read_sections(self.m.path), gauges, self.d.event_series)
+        default = self.d.default_event
+        if default is not None and default not in found and found:
+            self.add(
+                ("default_event",),
+                f"{default!r} is not one of the events named by event_series",
+                ", ".join(sorted(found)),
+            )
+        if not found:
             self.add(
                 ("event_series",),
                 "no time series of the model match this pattern",
@@ -541,7 +466,7 @@ def check_text(text: str, base: Path, inp_path: Path | None = None) -> list[Prob
     try:
         NetworkDescription.model_validate(raw)
     except ValidationError as exc:
-        problems += _schema_problems(exc, lines)
+        problems += schema_problems(exc, lines)
     d = _Parts.of(raw)
     problems += _consistency(d, lines)
     if d.inp is None and inp_path is None:
@@ -581,6 +506,26 @@ def check(path: str | Path, inp_path: str | Path | None = None) -> list[Problem]
 
 def errors(problems: list[Problem]) -> list[Problem]:
     return [p for p in problems if p.severity is Severity.ERROR]
+
+
+class InvalidDescription(ValueError):
+    """A description with errors; ``problems`` lists them (with their keys and lines)."""
+
+    def __init__(self, source: str, problems: list[Problem]) -> None:
+        self.source, self.problems = source, problems
+        listing = "".join(f"\n  {p}" for p in problems)
+        super().__init__(f"{source}: {len(problems)} problem(s) in the description:{listing}")
+
+
+def parse(
+    text: str, base: Path, inp_path: Path | None = None, source: str = "description"
+) -> tuple[NetworkDescription, dict[Loc, int]]:
+    """The typed description of ``text`` and the lines of its keys; raises
+    :class:`InvalidDescription` with every error of :func:`check_text` (warnings pass)."""
+    problems = errors(check_text(text, base, inp_path))
+    if problems:
+        raise InvalidDescription(source, problems)
+    return NetworkDescription.model_validate(tomllib.loads(text)), key_lines(text)
 
 
 def _order(p: Problem) -> tuple[int, str]:

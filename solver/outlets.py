@@ -1,0 +1,105 @@
+"""A controlled outlet as the internal model sees it: SWMM's rectangular orifice equations.
+
+Side orifices (Astlingen's V1..V6) and bottom orifices (pystorms' theta) with a rectangular
+opening (RECT_CLOSED or RECT_OPEN), free outflow (the downstream water level below the crest).
+:meth:`Orifice.flow` is SWMM's ``orifice_getInflow`` for that case; :meth:`setting_for_flow`
+inverts it at the present depth, which is how the MPC turns a planned flow into a setting.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+G = 9.81  # m/s2, as in SWMM
+SIDE, BOTTOM = "SIDE", "BOTTOM"
+
+
+@dataclass(frozen=True)
+class Orifice:
+    """A rectangular orifice; crest ``offset`` above the tank bottom."""
+
+    name: str
+    height: float  # full opening, m
+    width: float  # m
+    cd: float  # discharge coefficient
+    offset: float = 0.0  # crest above the tank bottom, m
+    kind: str = SIDE  # SIDE (in a wall) or BOTTOM (in the floor)
+
+    def flow(self, setting: float, depth: float) -> float:
+        """Free outflow (m3/s) at ``setting`` (0..1) and tank ``depth`` (m), as SWMM computes it.
+
+        Side orifice, fully submerged opening: Cd * a * w * sqrt(2 g (y - a/2)) with
+        a = setting * height; partly submerged (y < a): SWMM's weir form, which no longer
+        depends on the setting. Bottom orifice: Cd * a * w * sqrt(2 g y) above the critical
+        head h_c = Cd / 0.414 * a w / (2 (a + w)), the weir form (y / h_c)^1.5 below it.
+        """
+        if self.kind == BOTTOM:
+            return self._bottom(max(0.0, min(1.0, setting)) * self.height, depth - self.offset)
+        y = depth - self.offset
+        a = max(0.0, min(1.0, setting)) * self.height
+        if y <= 0.0 or a <= 0.0:
+            return 0.0
+        if y < a:
+            return self.cd * self.width * math.sqrt(G) * y**1.5
+        return self.cd * a * self.width * math.sqrt(2.0 * G * (y - a / 2.0))
+
+    @property
+    def knee(self) -> float:
+        """The depth above the tank bottom where the fully open outflow changes form (weir to
+        orifice flow): the top of a side opening, the critical head above a bottom one."""
+        if self.kind == BOTTOM:
+            return self.offset + self._critical(self.height)
+        return self.height + self.offset
+
+    def setting_for_flow(self, flow: float, depth: float) -> float:
+        """The setting (0..1) whose free outflow at ``depth`` is ``flow``; 1 if out of reach."""
+        if self.kind == BOTTOM:
+            return self._bottom_setting(flow, depth)
+        y = depth - self.offset
+        if flow <= 0.0 or y <= 0.0:
+            return 0.0
+        a_top = min(self.height, y)  # the flow stops growing once the opening is above water
+        if flow >= self.flow(1.0, depth) or flow >= self._submerged(a_top, y):
+            return 1.0
+        # q(a) = K a sqrt(y - a/2) is increasing for a <= y: bisection is exact enough and safe.
+        lo, hi = 0.0, a_top
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if self._submerged(mid, y) < flow:
+                lo = mid
+            else:
+                hi = mid
+        return min(1.0, 0.5 * (lo + hi) / self.height)
+
+    def _submerged(self, a: float, y: float) -> float:
+        return self.cd * a * self.width * math.sqrt(2.0 * G * max(y - a / 2.0, 0.0))
+
+    def _critical(self, a: float) -> float:
+        """SWMM's critical head of a bottom opening a high: (Cd / 0.414) * area / perimeter."""
+        return self.cd / 0.414 * (a * self.width) / (2.0 * (a + self.width))
+
+    def _bottom(self, a: float, y: float) -> float:
+        if y <= 0.0 or a <= 0.0:
+            return 0.0
+        q_orifice = self.cd * a * self.width * math.sqrt(2.0 * G)
+        hc = self._critical(a)
+        if y < hc:
+            return q_orifice * math.sqrt(hc) * (y / hc) ** 1.5
+        return q_orifice * math.sqrt(y)
+
+    def _bottom_setting(self, flow: float, depth: float) -> float:
+        y = depth - self.offset
+        if flow <= 0.0 or y <= 0.0:
+            return 0.0
+        if flow >= self.flow(1.0, depth):
+            return 1.0
+        # the flow increases with the opening in both forms (weir: 0.828 sqrt(2g) (a + w) y^1.5)
+        lo, hi = 0.0, 1.0
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            if self.flow(mid, depth) < flow:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
