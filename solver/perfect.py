@@ -18,7 +18,7 @@ import numpy as np
 from solver.controllers import StaticController
 from solver.forecast import InflowForecast
 from solver.inp import write_event_copy
-from solver.network import Network
+from solver.network import Inflow, Network
 from solver.swmm import SimulationError, open_swmm
 
 #: Bump when the way the perfect forecast is computed changes (invalidates the cache).
@@ -38,7 +38,10 @@ def forecast_key(network: Network, event: str) -> str:
                 ev.end.isoformat(),
                 sorted(ev.series.items()),
                 network.dt,
-                [(w.name, w.links) for w in network.inflows],
+                [
+                    (w.name, w.links) if not w.subcatchments else (w.name, w.links, w.subcatchments)
+                    for w in network.inflows
+                ],
                 sorted(t.orifice.name for t in network.controlled),
             )
         ).encode()
@@ -105,16 +108,17 @@ def record_uncontrolled(network: Network, inp: Path) -> np.ndarray:
     :func:`perfect_forecast` documents. The .out is removed, the .rpt is left next to ``inp``.
     """
     links = sorted({link for w in network.inflows for link in w.links})
+    subs = sorted({sc for w in network.inflows for sc in w.subcatchments})
     with open_swmm(inp) as run:
         idx = [run.index("LINK", name) for name in links]
         set_setting = run.setter()
         for name, s in StaticController(network).settings.items():
             set_setting(run.index("LINK", name), float(s))
         duration = run.duration
-        read = run.reader(flows=idx)
+        read = run.reader(flows=idx, runoff=[run.index("SUBCATCH", name) for name in subs])
         # one sample per routing step (about 10^6 for a year at 30 s): kept in a numpy buffer
         # that doubles when full, 8 bytes a value instead of a Python float in a list
-        buf = np.empty((4096, len(idx) + 1))
+        buf = np.empty((4096, len(idx) + len(subs) + 1))
         buf[0, 0] = 0.0
         buf[0, 1:] = read()
         n = 1
@@ -132,13 +136,20 @@ def record_uncontrolled(network: Network, inp: Path) -> np.ndarray:
             buf[n, 0] = duration
             buf[n, 1:] = row
             n += 1
-    return _mean_inflows(network, links, buf[:n], duration)
+    names = [*links, *(_runoff(sc) for sc in subs)]
+    return _mean_inflows(network, names, buf[:n], duration)
+
+
+def _runoff(subcatchment: str) -> str:
+    """The column name of a subcatchment's run-off among the link flows."""
+    return f"subcatchment {subcatchment}"
 
 
 def _mean_inflows(
     network: Network, links: list[str], samples: np.ndarray, duration: float
 ) -> np.ndarray:
-    """Per-step mean inflows from ``samples`` (time | flow of each of ``links``)."""
+    """Per-step mean inflows from ``samples`` (time | flow of each of ``links``, then the
+    run-off of the subcatchments)."""
     t = samples[:, 0].copy()
     if (np.diff(t) <= 0).any():
         raise SimulationError("SWMM's elapsed time did not increase while recording the forecast")
@@ -150,6 +161,8 @@ def _mean_inflows(
     vol = np.stack([np.interp(edges, t, cum[:, j]) for j in range(q.shape[1])], axis=1)
     per_link = np.diff(vol, axis=0) / np.diff(edges)[:, None]  # mean flow per step and link
     col = {name: j for j, name in enumerate(links)}
-    return np.stack(
-        [per_link[:, [col[link] for link in w.links]].sum(axis=1) for w in network.inflows], axis=1
-    )
+
+    def cols(w: Inflow) -> list[int]:
+        return [col[link] for link in w.links] + [col[_runoff(sc)] for sc in w.subcatchments]
+
+    return np.stack([per_link[:, cols(w)].sum(axis=1) for w in network.inflows], axis=1)

@@ -21,7 +21,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, Literal
 
-Kind = Literal["NODE", "LINK"]
+Kind = Literal["NODE", "LINK", "SUBCATCH"]
 Reader = Callable[[], list[float]]
 
 
@@ -67,7 +67,7 @@ class Swmm:
         self.sim.step_advance(int(dt))
 
     def index(self, kind: Kind, name: str) -> int:
-        """The toolkit index of node or link ``name``."""
+        """The toolkit index of node, link or subcatchment ``name``."""
         try:
             return int(toolkit().project_get_index(_object_type(kind), name))
         except Exception as exc:
@@ -91,17 +91,20 @@ class Swmm:
         flows: Sequence[int] = (),
         inflows: Sequence[int] = (),
         flooded: Sequence[int] = (),
+        runoff: Sequence[int] = (),
     ) -> Reader:
         """A function returning, in this order, the current volume (m3) of the ``volumes``
-        nodes, the flow (m3/s) of the ``flows`` links, the cumulative inflow volume (m3) of the
-        ``inflows`` nodes and the cumulative flooded volume (m3) of the ``flooded`` nodes."""
-        from pyswmm.toolkitapi import LinkResults, NodeResults
+        nodes, the flow (m3/s) of the ``flows`` links, the run-off (m3/s) of the ``runoff``
+        subcatchments, the cumulative inflow volume (m3) of the ``inflows`` nodes and the
+        cumulative flooded volume (m3) of the ``flooded`` nodes."""
+        from pyswmm.toolkitapi import LinkResults, NodeResults, SubcResults
 
         tk = toolkit()
         get_node, get_link = tk.node_get_result, tk.link_get_result
         node_stats, total_inflow = tk.node_get_stats, tk.node_get_total_inflow
         vol, flow = NodeResults.newVolume.value, LinkResults.newFlow.value
         probes = [(get_node, i, vol) for i in volumes] + [(get_link, i, flow) for i in flows]
+        probes += [(tk.subcatch_get_result, i, SubcResults.newRunoff.value) for i in runoff]
         inflow_idx, flooded_idx = list(inflows), list(flooded)
 
         def read() -> list[float]:

@@ -35,7 +35,11 @@ constraint rows, so it is the default. The slack s is a volume here for every
 tank; for a controlled tank it is weighted 10 beta per m3, i.e. 10 per m3/s of the paper's flow
 slack.
 
-Cost (eq. 43/47): roughness ``R sum (u[k] - u[k-1])^2``; river/creek flow ``2 sum qw``; WWTP
+Flow limits of the description (``[[limits]]``, e.g. theta's 0.5 m3/s downstream): ``sum u <=
+max_flow`` per step over the controlled tanks whose outlet path crosses the limited link.
+
+Cost (eq. 43/47): roughness ``R sum (u[k] - u[k-1])^2``; river/creek flow ``2 sum qw`` (times
+the receiving water's weight, 1 for Astlingen's two); WWTP
 ``-1 sum beta_T1 V_T1[k+1]``; accumulated overflow volume ``sum_k W' V^w[k]`` with
 ``V^w[k] = sum_{i<=k} dt qw[i]`` (so qw[i] is weighted ``W dt (N - i)``); slacks ``10`` per
 m3 of c and of the passive s, ``10`` per m3/s of the control-limit slack.
@@ -156,6 +160,10 @@ class MPCProblem:
         self.vmax = np.array([t.max_volume for t in tanks]) / dt
         self.umax = np.array([tanks[j].max_flow for j in ctrl])
         self.beta_ctrl = np.array([tanks[j].beta for j in ctrl])
+        jj_of = {tanks[j].name: jj for jj, j in enumerate(ctrl)}
+        self._limits = [
+            ([jj_of[name] for name in lim.tanks], lim.max_flow) for lim in m.network.limits
+        ]
         self.segments: list[tuple[tuple[float, float], ...]]
         if self.outflow_limit == "linear":  # the paper's q_u <= beta V (19)
             self.segments = [((0.0, float(b)),) for b in self.beta_ctrl]
@@ -227,6 +235,8 @@ class MPCProblem:
                         rr = g.add(entries, a_l)
                         if self.chance:  # - b sigma(V[k]) Q
                             g.h_sigma.append((rr, (k - 1) * nt + j, -b_l * self.Q))
+            for tanks_l, max_flow in self._limits:  # a downstream capacity: sum u <= max
+                g.add([(idx("u", k, jj, nu), 1.0) for jj in tanks_l], max_flow)
         self.G = sp.csc_matrix((g.vals, (g.rows, g.cols)), shape=(len(g.h_const), self.nz))
         self._h_const_arr = np.array(g.h_const)
         self._hs_rows, self._hs_idx, self._hs_fac = _split(g.h_sigma)
@@ -272,10 +282,11 @@ class MPCProblem:
         )
         self.P = sp.csc_matrix(P)
         W = np.array([t.overflow_weight for t in tanks])
+        rw = [m.network.receiving_waters.get(t.receiving, 1.0) for t in tanks]
         for k in range(N):
             for i in range(nt):
                 steps_counted = (N - k) if self.overflow_cost == "accumulated" else N
-                q[idx("qw", k, i, nt)] = w.river_creek_flow + W[i] * dt * steps_counted
+                q[idx("qw", k, i, nt)] = w.river_creek_flow * rw[i] + W[i] * dt * steps_counted
             # WWTP flow after the step: wwtp_x @ x[k+1] (+ wwtp_u @ u for a controlled WWTP tank)
             for col in np.flatnonzero(m.wwtp_x).tolist():
                 q[idx("x", k, col, nx)] += w.wwtp_flow * m.wwtp_x[col] / d[col]
