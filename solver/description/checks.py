@@ -473,11 +473,22 @@ def check_text(text: str, base: Path, inp_path: Path | None = None) -> list[Prob
         return sorted(problems, key=_order)
     try:
         inp = inp_path or resolve_inp(d.inp or "", base)
+        if not inp.exists():
+            raise FileNotFoundError(inp)
         model = read_inp(inp)
     except InpParseError as exc:
         problems.append(
             Problem(
                 "inp", line_of(lines, ("inp",)), f"the model: {exc}", "a readable SWMM 5 .inp file"
+            )
+        )
+    except FileNotFoundError as exc:
+        problems.append(
+            Problem(
+                "inp",
+                line_of(lines, ("inp",)),
+                f"SWMM model not found: {exc.args[0]}",
+                '"pystorms:<network>" or a path to a .inp file (relative to this file)',
             )
         )
     except (ValueError, ImportError) as exc:
