@@ -45,7 +45,7 @@ def _fail(message: str) -> typer.Exit:
 def init(
     model: Annotated[str, typer.Argument(help="The SWMM 5 model: a .inp path or pystorms:<name>.")],
     out: Annotated[Path, typer.Option("--out", help="Where to write the description (.toml).")],
-    force: Annotated[bool, typer.Option(help="Overwrite an existing --out file.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing --out.")] = False,
     name: Annotated[
         str | None, typer.Option(help="The network's name [default: the model's file name].")
     ] = None,
