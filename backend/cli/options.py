@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import fields
 from pathlib import Path
 from typing import Annotated
 
@@ -14,10 +13,9 @@ import typer
 
 from solver.experiments.execute import Executor, executor_for
 from solver.network import Network, NetworkError, load_network
-from solver.params import RunParams, rules
+from solver.params import ParamError, RunParams, rules
 
 DEFAULTS = RunParams()
-FIELDS = tuple(f.name for f in fields(RunParams))
 #: Local worker processes at most (as the service's ``workers`` setting).
 MAX_WORKERS = 64
 
@@ -53,12 +51,6 @@ WorkdirOpt = Annotated[
 ]
 
 
-def _field_of(message: str) -> str | None:
-    """The RunParams field a validation message starts with (``"gamma must be ..."``)."""
-    m = re.match(r"\s*([a-z_]+)", message)
-    return m.group(1) if m and m.group(1) in FIELDS else None
-
-
 def _option(name: str) -> str:
     return "--" + name.replace("_", "-")
 
@@ -71,13 +63,9 @@ def validated(ctx: typer.Context, params: RunParams) -> Network:
         raise typer.BadParameter(str(exc), ctx=ctx, param_hint=f"'{_option('network')}'") from None
     try:
         params.validate(network)
-    except ValueError as exc:
-        msg = str(exc)
-        name = _field_of(msg)
-        if name is not None:
-            msg = re.sub(rf"^\s*{name}:\s*", "", msg)  # the hint already names it
-        hint = f"'{_option(name)}'" if name is not None else None
-        raise typer.BadParameter(msg, ctx=ctx, param_hint=hint) from None
+    except ParamError as exc:
+        msg = re.sub(rf"^\s*{exc.field}:\s*", "", exc.message)  # the hint already names it
+        raise typer.BadParameter(msg, ctx=ctx, param_hint=f"'{_option(exc.field)}'") from None
     return network
 
 

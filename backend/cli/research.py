@@ -135,7 +135,7 @@ def simulate(
         network=network,
         outflow_limit=outflow_limit,
     )
-    validated(ctx, params)
+    params = params.for_network(validated(ctx, params))  # theta's default event is "model"
     check_output(ctx, json_path, "--json", "file")
     check_output(ctx, workdir, "--workdir")
     typer.echo(f"Simulating {_describe(params)}", err=True)
