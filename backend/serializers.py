@@ -65,6 +65,7 @@ KPI_UNITS: dict[str, str] = {
     "cso": "m3",
     "river": "m3",
     "creek": "m3",
+    "by_receiving": "m3",  # CSO per receiving water
     "total": "m3",
     "wwtp": "m3",
     "other_flooding": "m3",
