@@ -6,7 +6,8 @@ waters and weights, delays, inflow measurement points, flow limits, the rule-bas
 the figures. A second network is a second TOML file, not new code (``docs/networks.md``).
 
 What the internal model assumes (and :func:`build_network` refuses otherwise): every tank has
-a constant-area storage curve and one rectangular orifice (side or bottom) as its outlet, with
+a storage curve (constant area, FUNCTIONAL or TABULAR: :mod:`solver.storage`) and one outlet,
+a rectangular orifice (side or bottom) or a rectangular weir (transverse or side flow), with
 free outflow; each outlet drains, through conduits, to another tank or to the treatment plant;
 a flow limit applies to the sum of the controlled outflows whose path crosses its link.
 """
@@ -22,7 +23,8 @@ import numpy as np
 
 from solver.description import MODEL_EVENT, InvalidDescription, NetworkDescription, parse
 from solver.inp import Event, InpError
-from solver.outlets import Orifice
+from solver.outlets import Orifice, Outlet, Weir
+from solver.storage import StorageCurve
 
 __all__ = [
     "CSOStructure",
@@ -34,6 +36,7 @@ __all__ = [
     "Orifice",
     "Tank",
     "Weights",
+    "Weir",
     "available_networks",
     "load_network",
 ]
@@ -46,18 +49,33 @@ class NetworkError(ValueError):
 @dataclass(frozen=True)
 class Tank:
     name: str
-    area: float  # m2 (constant-area storage curve)
+    area: float  # m2: the constant area, or the mean area (max volume / max depth) of a curve
     max_depth: float  # m
-    orifice: Orifice
+    orifice: Outlet  # the outlet (an orifice or a weir)
     controlled: bool
     receiving: str  # a receiving water of the network
     overflow_weight: float
     downstream: str  # a tank name, or "WWTP"
     delay: int  # steps from this outlet to the downstream tank
+    curve: StorageCurve | None = None  # None: constant area ``area``
 
     @property
     def max_volume(self) -> float:
-        return self.area * self.max_depth
+        if self.curve is None:
+            return self.area * self.max_depth
+        return self.curve.volume(self.max_depth)
+
+    def depth(self, volume: float) -> float:
+        """The depth (m) at ``volume`` (m3): ``volume / area``, or the storage curve's inverse."""
+        if self.curve is None:
+            return volume / self.area
+        return self.curve.depth(volume)
+
+    def volume(self, depth: float) -> float:
+        """The volume (m3) at ``depth`` (m): ``area * depth``, or the storage curve."""
+        if self.curve is None:
+            return self.area * depth
+        return self.curve.volume(depth)
 
     @property
     def max_flow(self) -> float:
@@ -83,10 +101,11 @@ class Tank:
         """
 
         def f(v: float) -> float:
-            return self.orifice.flow(1.0, v / self.area)
+            return self.orifice.flow(1.0, self.depth(v))
 
         vmax = self.max_volume
-        v_open = min(self.orifice.knee, self.max_depth) * self.area
+        knee = min(self.orifice.knee, self.max_depth)
+        v_open = knee * self.area if self.curve is None else self.curve.volume(knee)
         points = [0.0, v_open]
         grid = np.linspace(0.0, 1.0, 41)[1:]
         while points[-1] < vmax * (1 - 1e-12):
@@ -218,8 +237,9 @@ class Network:
         for t in self.tanks:
             ctrl = " (controlled)" if t.controlled else ""
             delay = f", delay {t.delay}" if t.downstream != "WWTP" else ""
+            what = "weir" if isinstance(t.orifice, Weir) else "orifice"
             out.append(
-                f"  {t.name:<10} {t.max_volume:>10.1f} m3  {t.orifice.kind.lower()} orifice "
+                f"  {t.name:<10} {t.max_volume:>10.1f} m3  {t.orifice.kind.lower()} {what} "
                 f"{t.orifice.name}{ctrl} -> {t.downstream}{delay}; overflow to {t.receiving}"
             )
         out.append(f"  controlled outlets: {', '.join(t.orifice.name for t in self.controlled)}")

@@ -22,7 +22,8 @@ from solver.network import (
     Tank,
     Weights,
 )
-from solver.outlets import BOTTOM, SIDE, Orifice
+from solver.outlets import BOTTOM, SIDE, SIDEFLOW, TRANSVERSE, Orifice, Outlet, Weir
+from solver.storage import StorageCurve, constant, functional, tabular
 
 Loc = tuple[str | int, ...]
 
@@ -136,7 +137,8 @@ class Builder:
             default_event=default,
         )
 
-    def area(self, i: int, row: list[str]) -> float:
+    def curve(self, i: int, row: list[str]) -> StorageCurve:
+        """The tank's storage curve; a constant area comes back as :func:`constant`."""
         shape = row[4].upper()
         loc: Loc = ("tanks", i, "name")
         if shape == "TABULAR":
@@ -145,16 +147,64 @@ class Builder:
                 if crow[0] == row[5]:
                     vals = crow[2:] if len(crow) >= 4 and not _is_number(crow[1]) else crow[1:]
                     pts.append((float(vals[0]), float(vals[1])))
-            areas = {a for _, a in pts}
-            if len(areas) != 1:
-                raise self.fail(loc, "only constant-area storage curves are supported")
-            return areas.pop()
+            if not pts:
+                raise self.fail(loc, f"storage curve {row[5]!r} not in [CURVES]")
+            if len({a for _, a in pts}) == 1:
+                return constant(pts[0][1])
+            try:
+                return tabular(pts)
+            except ValueError as exc:
+                raise self.fail(loc, f"storage curve {row[5]!r}: {exc}") from None
         if shape == "FUNCTIONAL":
             a, b, c = (float(x) for x in row[5:8])
-            if b != 0.0:
-                raise self.fail(loc, "only constant-area storage curves are supported")
-            return a + c
+            if b == 0.0 or a == 0.0:
+                return constant(a + c)
+            if a + c <= 0.0 and b < 0.0:
+                raise self.fail(loc, "a FUNCTIONAL storage curve needs a positive area")
+            return functional(a, b, c)
         raise self.fail(loc, f"storage shape {shape} not supported")
+
+    def outlet(self, i: int) -> tuple[Outlet, str]:
+        """The tank's outlet (an orifice or a weir) and the node it discharges to."""
+        td = self.d.tanks[i]
+        loc: Loc = ("tanks", i, "orifice")
+        orifices = {r[0]: r for r in self.sec.get("ORIFICES", [])}
+        weirs = {r[0]: r for r in self.sec.get("WEIRS", [])}
+        xsections = {r[0]: r for r in self.sec.get("XSECTIONS", [])}
+        if (wrow := weirs.get(str(td.orifice))) is not None and wrow[1] == td.name:
+            kind = wrow[3].upper()
+            contractions = float(wrow[7]) if len(wrow) > 7 and _is_number(wrow[7]) else 0.0
+            xrow = xsections[wrow[0]]
+            if kind not in (TRANSVERSE, SIDEFLOW) or xrow[1].upper() != "RECT_OPEN":
+                raise self.fail(
+                    loc,
+                    f"weir {wrow[0]}: only rectangular transverse or side-flow "
+                    "weirs (RECT_OPEN) are supported",
+                )
+            if contractions != 0.0:
+                raise self.fail(loc, f"weir {wrow[0]}: end contractions are not supported")
+            weir = Weir(
+                wrow[0], float(xrow[2]), float(xrow[3]), float(wrow[5]), float(wrow[4]), kind
+            )
+            return weir, wrow[2]
+        orow = orifices.get(str(td.orifice))
+        if orow is None or orow[1] != td.name:
+            raise self.fail(
+                loc, f"{td.orifice!r}: only an orifice or a weir leaving the tank is supported"
+            )
+        xrow = xsections[orow[0]]
+        kind = orow[3].upper()
+        if kind not in (SIDE, BOTTOM) or xrow[1].upper() not in ("RECT_CLOSED", "RECT_OPEN"):
+            raise self.fail(loc, f"orifice {orow[0]}: only rectangular orifices are supported")
+        orifice = Orifice(
+            name=orow[0],
+            height=float(xrow[2]),
+            width=float(xrow[3]),
+            cd=float(orow[5]),
+            offset=float(orow[4]),
+            kind=kind,
+        )
+        return orifice, orow[2]
 
     def tank(self, i: int) -> Tank:
         td = self.d.tanks[i]
@@ -162,35 +212,23 @@ class Builder:
         loc: Loc = ("tanks", i, "orifice")
         if td.orifice is None:
             raise self.fail(("tanks", i), "a tank without an outlet is not supported yet")
-        orifices = {r[0]: r for r in self.sec.get("ORIFICES", [])}
-        xsections = {r[0]: r for r in self.sec.get("XSECTIONS", [])}
-        orow = orifices.get(td.orifice)
-        if orow is None or orow[1] != td.name:
-            raise self.fail(loc, f"{td.orifice!r}: only an orifice leaving the tank is supported")
-        xrow = xsections[td.orifice]
-        kind = orow[3].upper()
-        if kind not in (SIDE, BOTTOM) or xrow[1].upper() not in ("RECT_CLOSED", "RECT_OPEN"):
-            raise self.fail(loc, f"orifice {td.orifice}: only rectangular orifices are supported")
-        orifice = Orifice(
-            name=td.orifice,
-            height=float(xrow[2]),
-            width=float(xrow[3]),
-            cd=float(orow[5]),
-            offset=float(orow[4]),
-            kind=kind,
-        )
-        down, path = self.follow(orow[2], loc)
-        self.paths[td.name] = (td.orifice, *path)
+        outlet, to = self.outlet(i)
+        down, path = self.follow(to, loc)
+        self.paths[td.name] = (outlet.name, *path)
+        curve = self.curve(i, row)
+        max_depth = float(row[2])
+        area = curve.constant_area
         return Tank(
             name=td.name,
-            area=self.area(i, row),
-            max_depth=float(row[2]),
-            orifice=orifice,
+            area=area if area is not None else curve.volume(max_depth) / max_depth,
+            max_depth=max_depth,
+            orifice=outlet,
             controlled=td.controlled,
             receiving=td.receiving,
             overflow_weight=float(td.overflow_weight),
             downstream="WWTP" if down == self.d.wwtp_outfall else down,
             delay=td.delay,
+            curve=None if area is not None else curve,
         )
 
     def inflows(self, names: set[str]) -> tuple[Inflow, ...]:

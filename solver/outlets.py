@@ -103,3 +103,69 @@ class Orifice:
             else:
                 hi = mid
         return 0.5 * (lo + hi)
+
+
+TRANSVERSE, SIDEFLOW = "TRANSVERSE", "SIDEFLOW"
+
+
+@dataclass(frozen=True)
+class Weir:
+    """A rectangular weir (TRANSVERSE or SIDEFLOW) as a tank's controlled outlet.
+
+    As SWMM's ``weir_getInflow``: the setting lowers the opening from the crown, the effective
+    crest is ``offset + (1 - setting) * height``; below the crown the flow is the weir equation
+    on the head above the effective crest (transverse ``Cw L h^1.5``, side flow
+    ``Cw L h^(5/3)``); above the crown (a surcharged weir) it is an orifice through the opening,
+    ``q_crown * sqrt((h - a/2) / (a/2))`` with ``a = setting * height`` and ``q_crown`` the weir
+    flow with the water at the crown, continuous there. ``cd`` is the weir coefficient in the
+    model's units (SI: m^0.5/s). End contractions are not modelled (refused at load).
+    """
+
+    name: str
+    height: float  # opening, crest to crown, m
+    width: float  # crest length, m
+    cd: float  # weir coefficient (SI)
+    offset: float = 0.0  # crest above the tank bottom, m
+    kind: str = TRANSVERSE
+
+    def _weir(self, head: float) -> float:
+        if head <= 0.0:
+            return 0.0
+        exp = 5.0 / 3.0 if self.kind == SIDEFLOW else 1.5
+        return self.cd * self.width * head**exp
+
+    def flow(self, setting: float, depth: float) -> float:
+        """Free outflow (m3/s) at ``setting`` (0..1) and tank ``depth`` (m)."""
+        a = max(0.0, min(1.0, setting)) * self.height
+        if a <= 0.0:
+            return 0.0
+        crest = self.offset + self.height - a
+        head = depth - crest
+        if head <= a:
+            return self._weir(head)
+        return self._weir(a) * math.sqrt((head - a / 2.0) / (a / 2.0))
+
+    @property
+    def knee(self) -> float:
+        """The crown: weir flow below, orifice flow above."""
+        return self.offset + self.height
+
+    def setting_for_flow(self, flow: float, depth: float) -> float:
+        """The setting (0..1) whose free outflow at ``depth`` is ``flow``; 1 if out of reach.
+
+        The flow increases with the setting (the crest drops, the opening grows): bisection."""
+        if flow <= 0.0 or depth <= self.offset:
+            return 0.0
+        if flow >= self.flow(1.0, depth):
+            return 1.0
+        lo, hi = 0.0, 1.0
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            if self.flow(mid, depth) < flow:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
+
+
+Outlet = Orifice | Weir

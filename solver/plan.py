@@ -119,8 +119,8 @@ def _controller(
 
 
 def volumes_from_depths(network: Network, depths: Mapping[str, float]) -> dict[str, float]:
-    """Tank depths (m) to volumes (m3) with each tank's constant area."""
-    return {name: float(d) * network.tank(name).area for name, d in depths.items()}
+    """Tank depths (m) to volumes (m3) with each tank's storage curve."""
+    return {name: network.tank(name).volume(float(d)) for name, d in depths.items()}
 
 
 def state_vector(network: Network, volumes: Mapping[str, float]) -> np.ndarray:
@@ -240,5 +240,5 @@ def previous_flows(
         if not 0.0 <= s <= 1.0:
             raise ValueError(f"previous_settings.{tk.orifice.name}: must be in [0, 1]")
         i = network.tank_index[tk.name]
-        u_prev[jj] = tk.orifice.flow(s, x[i] / tk.area)
+        u_prev[jj] = tk.orifice.flow(s, tk.depth(x[i]))
     return u_prev

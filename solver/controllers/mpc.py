@@ -185,7 +185,7 @@ class MPCController:
             tk = tanks[i]
             settings[tk.orifice.name] = 1.0
             planned[tk.orifice.name] = self._limit_now(jj, volumes[i])
-            applied[jj] = tk.orifice.flow(1.0, volumes[i] / tk.area)
+            applied[jj] = tk.orifice.flow(1.0, tk.depth(volumes[i]))
         return settings, planned, applied
 
     def _follow(
@@ -198,7 +198,7 @@ class MPCController:
         applied = np.zeros(self.model.nu)
         for jj, i in enumerate(self.ctrl):
             tk = tanks[i]
-            depth = volumes[i] / tk.area
+            depth = tk.depth(volumes[i])
             q = float(max(plan.u[0, jj], 0.0))
             if q >= self._limit_now(jj, volumes[i]) * (1.0 - 1e-4):
                 # the plan asks for all the outlet can pass: open fully (the model's bound
@@ -220,7 +220,7 @@ class MPCController:
         applied = np.zeros(self.model.nu)
         for jj, i in enumerate(self.ctrl):
             tk = tanks[i]
-            applied[jj] = tk.orifice.flow(settings[tk.orifice.name], volumes[i] / tk.area)
+            applied[jj] = tk.orifice.flow(settings[tk.orifice.name], tk.depth(volumes[i]))
         return settings, {}, applied
 
     def _prediction(self, plan: Plan) -> Prediction:

@@ -95,7 +95,7 @@ class EFDController:
     def act(self, volumes: np.ndarray, t: float, forecast: ForecastWindow) -> Action:
         tanks = self.network.controlled
         settings = {tk.orifice.name: self.base[tk.orifice.name] for tk in tanks}
-        depth = np.array([volumes[i] / tk.area for i, tk in zip(self.idx, tanks, strict=True)])
+        depth = np.array([tk.depth(volumes[i]) for i, tk in zip(self.idx, tanks, strict=True)])
         if (depth > self.trigger).any():
             fill = np.array(
                 [volumes[i] / tk.max_volume for i, tk in zip(self.idx, tanks, strict=True)]
