@@ -216,7 +216,15 @@ class Builder:
         down, path = self.follow(to, loc)
         self.paths[td.name] = (outlet.name, *path)
         curve = self.curve(i, row)
-        max_depth = float(row[2])
+        # the internal model's full tank: the storage's maximum depth, or the crest of an
+        # overflow weir leaving the tank (other than its outlet) if that is lower: above it the
+        # tank spills
+        crests = [
+            float(w[4])
+            for w in self.sec.get("WEIRS", [])
+            if w[1] == td.name and w[0] != outlet.name and _is_number(w[4])
+        ]
+        max_depth = min([float(row[2]), *[c for c in crests if c > 0.0]])
         area = curve.constant_area
         return Tank(
             name=td.name,

@@ -155,7 +155,7 @@ def closed_loop(
         while running:  # SWMM's end lies beyond n steps (should not happen): finish uncontrolled
             running = swmm.advance(sim)
             drained += 1
-        flooding = sim.flooding()
+        flooding = sim.flooding([node for node, _, _ in network.structures()])
         wwtp = sim.total_inflow(plant.wwtp)
     report = read_report(inp_path.with_suffix(".rpt"))
     if report.errors:

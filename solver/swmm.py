@@ -96,7 +96,8 @@ class Swmm:
         """A function returning, in this order, the current volume (m3) of the ``volumes``
         nodes, the flow (m3/s) of the ``flows`` links, the run-off (m3/s) of the ``runoff``
         subcatchments, the cumulative inflow volume (m3) of the ``inflows`` nodes and the
-        cumulative flooded volume (m3) of the ``flooded`` nodes."""
+        cumulative flooded volume (m3) of the ``flooded`` nodes (of an outfall: its cumulative
+        inflow, the volume an overflow weir spilled to that receiving water)."""
         from pyswmm.toolkitapi import LinkResults, NodeResults, SubcResults
 
         tk = toolkit()
@@ -106,11 +107,15 @@ class Swmm:
         probes = [(get_node, i, vol) for i in volumes] + [(get_link, i, flow) for i in flows]
         probes += [(tk.subcatch_get_result, i, SubcResults.newRunoff.value) for i in runoff]
         inflow_idx, flooded_idx = list(inflows), list(flooded)
+        outfalls = {i for i in flooded_idx if self._is_outfall(i)}
 
         def read() -> list[float]:
             row = [f(i, what) for f, i, what in probes]
             row += [total_inflow(i) for i in inflow_idx]
-            row += [node_stats(i).volFlooded for i in flooded_idx]
+            row += [
+                total_inflow(i) if i in outfalls else node_stats(i).volFlooded
+                for i in flooded_idx
+            ]
             return row
 
         return read
@@ -124,10 +129,21 @@ class Swmm:
         """The cumulative inflow volume (m3) of ``node`` so far."""
         return float(toolkit().node_get_total_inflow(node))
 
-    def flooding(self) -> dict[str, float]:
-        """The cumulative flooded volume (m3) of every node so far."""
+    def _is_outfall(self, node: int) -> bool:
+        from pyswmm.toolkitapi import NodeType
+
+        kind = toolkit().node_get_type(node)  # an enum of swmm.toolkit's
+        return bool(getattr(kind, "value", kind) == NodeType.outfall.value)
+
+    def flooding(self, structures: Sequence[str] = ()) -> dict[str, float]:
+        """The cumulative flooded volume (m3) of every node so far; of an outfall among the
+        overflow ``structures``, its cumulative inflow (what an overflow weir spilled to it)."""
         tk = toolkit()
-        return {name: tk.node_get_stats(i).volFlooded for i, name in enumerate(self.node_names())}
+        out = {}
+        for i, name in enumerate(self.node_names()):
+            spill = name in structures and self._is_outfall(i)
+            out[name] = tk.node_get_total_inflow(i) if spill else tk.node_get_stats(i).volFlooded
+        return out
 
     def routing_step(self) -> float | None:
         """One SWMM routing step; the elapsed time (s) after it, None at the end.

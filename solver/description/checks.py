@@ -313,12 +313,20 @@ class _ModelChecker:
         for i, f in enumerate(d.inflows):
             if f is not None:
                 self.inflow(i, f)
-        junctions = [n for n, v in m.nodes.items() if v.kind is NodeKind.JUNCTION]
+        # a CSO structure floods (a junction) or receives an overflow weir's spill (an outfall)
+        kinds = (NodeKind.JUNCTION, NodeKind.OUTFALL)
+        junctions = [n for n, v in m.nodes.items() if v.kind in kinds]
         for i, c in enumerate(d.csos):
             if c is None:
                 continue
-            if c.name not in m.nodes or m.nodes[c.name].kind is not NodeKind.JUNCTION:
-                self.add(("csos", i, "name"), f"{c.name!r} is not a junction", _some(junctions))
+            if c.name not in m.nodes or m.nodes[c.name].kind not in kinds:
+                self.add(
+                    ("csos", i, "name"),
+                    f"{c.name!r} is not a junction or an outfall",
+                    _some(junctions),
+                )
+            elif c.name == d.wwtp_outfall:
+                self.add(("csos", i, "name"), "the treatment plant is not an overflow structure")
         for i, lim in enumerate(d.limits):
             if lim is not None and lim.link not in m.links:
                 self.add(
