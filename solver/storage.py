@@ -64,7 +64,7 @@ class StorageCurve:
             a, b, c = self.params
             return a * d ** (b + 1.0) / (b + 1.0) + c * d
         v = 0.0
-        for (d0, a0), (d1, a1) in zip(self.points[:-1], self.points[1:], strict=True):
+        for (d0, a0), (d1, _) in zip(self.points[:-1], self.points[1:], strict=True):
             top = min(d, d1)
             if top > d0:
                 v += (top - d0) * (a0 + 0.5 * (self.area(top) - a0))

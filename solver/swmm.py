@@ -113,8 +113,7 @@ class Swmm:
             row = [f(i, what) for f, i, what in probes]
             row += [total_inflow(i) for i in inflow_idx]
             row += [
-                total_inflow(i) if i in outfalls else node_stats(i).volFlooded
-                for i in flooded_idx
+                total_inflow(i) if i in outfalls else node_stats(i).volFlooded for i in flooded_idx
             ]
             return row
 
