@@ -106,6 +106,10 @@ class Forecast(Base):
     members: Mapped[bytes | None] = mapped_column(LargeBinary)
     # an inflow forecast computed from a rain forecast points at it
     parent_id: Mapped[int | None] = mapped_column(ForeignKey("forecasts.id"))
+    # the network this row belongs to (a name of the service's ``networks`` setting)
+    network: Mapped[str] = mapped_column(
+        String(255), default="astlingen", server_default="astlingen", index=True
+    )
 
 
 class Sweep(Base):
@@ -117,6 +121,10 @@ class Sweep(Base):
     family: Mapped[str] = mapped_column(String(32))  # gamma | bound | scale | offset | grid
     title: Mapped[str] = mapped_column(String(255), default="")
     params: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    # the network this row belongs to (a name of the service's ``networks`` setting)
+    network: Mapped[str] = mapped_column(
+        String(255), default="astlingen", server_default="astlingen", index=True
+    )
     runs: Mapped[list[Run]] = relationship(back_populates="sweep")
 
 
@@ -148,6 +156,10 @@ class Run(Base):
     result: Mapped[dict[str, Any] | None] = mapped_column(JSON)  # plans: the plan; runoff: ids
     attempts: Mapped[int] = mapped_column(default=0)  # times a worker started this job
     cancel_requested: Mapped[bool] = mapped_column(default=False)
+    # the network this row belongs to (a name of the service's ``networks`` setting)
+    network: Mapped[str] = mapped_column(
+        String(255), default="astlingen", server_default="astlingen", index=True
+    )
 
     sweep: Mapped[Sweep | None] = relationship(back_populates="runs")
     traces: Mapped[list[Trace]] = relationship(

@@ -35,15 +35,22 @@ def add_forecast(
     meta: Mapping[str, Any] | None = None,
     members: np.ndarray | None = None,
     parent_id: int | None = None,
+    network: str = "astlingen",
 ) -> tuple[Forecast, bool]:
     """Store a parsed forecast beside its raw file; an identical file is not stored twice.
 
     Returns ``(forecast, created)``; ``created`` is False when a forecast with the same content
-    hash already exists (that one is returned).
+    hash already exists (that one is returned). The same file stored for another network is
+    refused (``ValueError`` naming that network): a forecast belongs to one network.
     """
     digest = content_hash(raw)
     existing = session.scalar(select(Forecast).where(Forecast.content_hash == digest))
     if existing is not None:
+        if existing.network != network:
+            raise ValueError(
+                f"this file is already stored as forecast {existing.id} of network "
+                f"{existing.network!r}, not {network!r}"
+            )
         return existing, False
     mean = np.asarray(mean, dtype=float)
     std = np.asarray(std, dtype=float)
@@ -68,6 +75,7 @@ def add_forecast(
         meta=dict(meta or {}),
         members=to_bytes(np.asarray(members, dtype=float)) if members is not None else None,
         parent_id=parent_id,
+        network=network,
     )
     session.add(fc)
     session.flush()
@@ -87,20 +95,27 @@ def get_forecast(session: Session, forecast_id: int) -> Forecast | None:
     return session.get(Forecast, forecast_id)
 
 
-def newest_forecast(session: Session, kind: str = ForecastKind.INFLOW) -> Forecast | None:
-    return session.scalar(
-        select(Forecast).where(Forecast.kind == kind).order_by(Forecast.id.desc()).limit(1)
-    )
+def newest_forecast(
+    session: Session, kind: str = ForecastKind.INFLOW, network: str | None = None
+) -> Forecast | None:
+    """The forecast of ``kind`` stored last (of ``network``; None: of any network)."""
+    stmt = select(Forecast).where(Forecast.kind == kind)
+    if network is not None:
+        stmt = stmt.where(Forecast.network == network)
+    return session.scalar(stmt.order_by(Forecast.id.desc()).limit(1))
 
 
-def newest_issued(session: Session, kind: str = ForecastKind.INFLOW) -> Forecast | None:
+def newest_issued(
+    session: Session, kind: str = ForecastKind.INFLOW, network: str | None = None
+) -> Forecast | None:
     """The newest forecast by issue (reference) time; of two issued at the same time, the one
-    stored last (a re-issue). A forecast that arrives late with an older time is not newer."""
+    stored last (a re-issue). A forecast that arrives late with an older time is not newer.
+    ``network``: only that network's forecasts (None: any network's)."""
+    stmt = select(Forecast).where(Forecast.kind == kind, Forecast.reference_time.is_not(None))
+    if network is not None:
+        stmt = stmt.where(Forecast.network == network)
     return session.scalar(
-        select(Forecast)
-        .where(Forecast.kind == kind, Forecast.reference_time.is_not(None))
-        .order_by(Forecast.reference_time.desc(), Forecast.id.desc())
-        .limit(1)
+        stmt.order_by(Forecast.reference_time.desc(), Forecast.id.desc()).limit(1)
     )
 
 
@@ -125,9 +140,12 @@ def forecasts_query(
     source: str | None = None,
     created_after: datetime | None = None,
     created_before: datetime | None = None,
+    network: str | None = None,
 ) -> Select[Any]:
     """Forecasts, newest first, for :func:`storage.repository.page`."""
     stmt = select(Forecast)
+    if network is not None:
+        stmt = stmt.where(Forecast.network == network)
     if kind is not None:
         stmt = stmt.where(Forecast.kind == kind)
     if source is not None:

@@ -25,8 +25,10 @@ def create_run(
     event: str | None = None,
     forecast_id: int | None = None,
     sweep_id: int | None = None,
+    network: str = "astlingen",
 ) -> Run:
     run = Run(
+        network=network,
         kind=kind,
         controller=controller,
         params=dict(params),
@@ -103,10 +105,16 @@ def add_plan(
     forecast_id: int,
     result: dict[str, Any],
     timings: dict[str, Any],
+    network: str = "astlingen",
 ) -> Run:
     """A plan, done as it is stored (a plan is solved at once, not queued)."""
     run = create_run(
-        session, kind=JobKind.PLAN, controller=controller, params=params, forecast_id=forecast_id
+        session,
+        kind=JobKind.PLAN,
+        controller=controller,
+        params=params,
+        forecast_id=forecast_id,
+        network=network,
     )
     run.status = RunStatus.DONE
     run.progress = 100.0
@@ -117,10 +125,12 @@ def add_plan(
     return run
 
 
-def newest_plan(session: Session) -> Run | None:
-    return session.scalar(
-        select(Run).where(Run.kind == JobKind.PLAN).order_by(Run.id.desc()).limit(1)
-    )
+def newest_plan(session: Session, network: str | None = None) -> Run | None:
+    """The plan stored last (of ``network``; None: of any network)."""
+    stmt = select(Run).where(Run.kind == JobKind.PLAN)
+    if network is not None:
+        stmt = stmt.where(Run.network == network)
+    return session.scalar(stmt.order_by(Run.id.desc()).limit(1))
 
 
 def runoff_job(session: Session, forecast_id: int) -> Run | None:
@@ -160,6 +170,7 @@ def runs_query(
     sweep_id: int | None = None,
     created_after: datetime | None = None,
     created_before: datetime | None = None,
+    network: str | None = None,
 ) -> Select[Any]:
     """Runs, newest first, for :func:`storage.repository.page`; each filter given narrows."""
     stmt = select(Run)
@@ -170,6 +181,7 @@ def runs_query(
         (Run.controller, controller),
         (Run.event, event),
         (Run.sweep_id, sweep_id),
+        (Run.network, network),
     ):
         if value is not None:
             stmt = stmt.where(column == value)
@@ -200,9 +212,15 @@ def list_runs(
 
 
 def add_sweep(
-    session: Session, *, name: str, family: str, title: str, params: dict[str, Any]
+    session: Session,
+    *,
+    name: str,
+    family: str,
+    title: str,
+    params: dict[str, Any],
+    network: str = "astlingen",
 ) -> Sweep:
-    sweep = Sweep(name=name, family=family, title=title, params=params)
+    sweep = Sweep(name=name, family=family, title=title, params=params, network=network)
     session.add(sweep)
     session.flush()
     return sweep
@@ -217,6 +235,9 @@ def sweep_members(session: Session, sweep_id: int) -> list[Run]:
     return list(session.scalars(select(Run).where(Run.sweep_id == sweep_id).order_by(Run.id)))
 
 
-def sweeps_query() -> Select[Any]:
-    """Sweeps, newest first, for :func:`storage.repository.page`."""
-    return select(Sweep).order_by(Sweep.id.desc())
+def sweeps_query(network: str | None = None) -> Select[Any]:
+    """Sweeps (of ``network``; None: of any), newest first, for :func:`storage.repository.page`."""
+    stmt = select(Sweep)
+    if network is not None:
+        stmt = stmt.where(Sweep.network == network)
+    return stmt.order_by(Sweep.id.desc())
