@@ -4,6 +4,7 @@ TOML file given with ``--config`` / ``CCMPC_CONFIG``.
 Example ``ccmpc.toml``::
 
     database = "/var/lib/ccmpc/ccmpc.db"
+    networks = ["astlingen", "theta", "/etc/ccmpc/mine.toml"]  # the first is the default
     workers = 2
     reads_open = false
     cors_origins = ["https://ops.example.org"]   # default: none (no CORS headers)
@@ -84,6 +85,9 @@ class Settings(BaseSettings):
     database: Path = Path("ccmpc.db")  # relative: in the current folder
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)
+    # the networks served: shipped names (solver/networks) or paths of description files
+    # (docs/networks.md); the first is the default. Each is loaded and validated at start.
+    networks: list[str] = Field(default_factory=lambda: ["astlingen"], min_length=1)
     workers: int = Field(2, ge=0, le=64)  # job worker processes; 0 = do not run jobs
     # the jobs' SWMM copies and caches; default: a temporary directory (see work_path), never
     # beside the database
@@ -106,6 +110,18 @@ class Settings(BaseSettings):
     trusted_proxies: list[str] = Field(default_factory=list)
     ingest: list[IngestSource] = Field(default_factory=list)
     _work_tmp: Path | None = PrivateAttr(None)
+
+    @field_validator("networks")
+    @classmethod
+    def _networks(cls, value: list[str]) -> list[str]:
+        out = [entry.strip() for entry in value]
+        for entry in out:
+            if not entry:
+                raise ValueError("networks: an entry is empty; give a network name or a path")
+        dupes = sorted({e for e in out if out.count(e) > 1})
+        if dupes:
+            raise ValueError(f"networks: {', '.join(map(repr, dupes))} given more than once")
+        return out
 
     @field_validator("cors_origins")
     @classmethod

@@ -17,6 +17,7 @@ from backend.jobs import JobRunner
 from backend.schemas import MAX_ID, Status
 from backend.security import client_address
 from backend.services.errors import Invalid
+from backend.services.networks import Networks
 from solver.network import Network
 
 # ids, offsets and id filters are bounded by SQLite's largest integer (a larger one cannot even
@@ -58,6 +59,10 @@ def get_network(request: Request) -> Network:
     return request.app.state.network
 
 
+def get_networks(request: Request) -> Networks:
+    return request.app.state.networks
+
+
 def get_ingestor(request: Request) -> Ingestor:
     return request.app.state.ingestor
 
@@ -67,6 +72,11 @@ SessionMakerDep = Annotated[sessionmaker[Session], Depends(get_sessions)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RunnerDep = Annotated[JobRunner, Depends(get_runner)]
 NetworkDep = Annotated[Network, Depends(get_network)]
+NetworksDep = Annotated[Networks, Depends(get_networks)]
+#: ``?network=NAME`` of an upload or a list (None: the default network, or every network)
+NetworkQuery = Annotated[
+    str | None, Query(max_length=255, description="a network's name (GET /api/v1/networks)")
+]
 IngestorDep = Annotated[Ingestor, Depends(get_ingestor)]
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 

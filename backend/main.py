@@ -44,7 +44,7 @@ from backend.security import (
     too_large,
 )
 from backend.services.errors import Conflict, Invalid, NotFound, ServiceError
-from solver.network import load_network
+from backend.services.networks import Networks
 from storage.db import make_engine, session_factory, upgrade
 
 log = logging.getLogger("ccmpc.service")
@@ -71,11 +71,12 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        networks = Networks.load(settings.networks)  # NetworksError: every problem, at once
+        net = networks.default
         Path(settings.database).parent.mkdir(parents=True, exist_ok=True)
         engine = make_engine(settings.database_url)
         upgrade(engine)
         sessions = session_factory(engine)
-        net = load_network("astlingen")
         runner = JobRunner(
             settings.database_url,
             sessions,
@@ -89,7 +90,8 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
         app.state.settings = settings
         app.state.engine = engine
         app.state.sessions = sessions
-        app.state.network = net
+        app.state.network = net  # the default network
+        app.state.networks = networks
         app.state.runner = runner
         app.state.ingestor = ingestor
         if start_jobs:

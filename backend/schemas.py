@@ -81,6 +81,7 @@ class ForecastOut(BaseModel):
     inflows: list[str] = Field(description="inflow points (inflow) or rain gauges (rain)")
     meta: dict[str, Any]
     parent_id: int | None = None
+    network: str = "astlingen"
 
 
 class ForecastCreated(ForecastOut):
@@ -121,11 +122,15 @@ class PlanRequest(BaseModel):
     controller: PlanControllerName = "ccmpc"
     gamma: Gamma = DEFAULT_RUN.gamma
     horizon: Horizon = DEFAULT_RUN.horizon
+    network: str | None = Field(
+        None, max_length=255, description="the network's name; default: the default network"
+    )
 
 
 class PlanOut(BaseModel):
     id: int
     created_at: Utc
+    network: str = "astlingen"
     forecast_id: int
     time: Utc
     controller: str
@@ -187,10 +192,14 @@ class RunRequest(BaseModel):
         le=MAX_ID,
         description="steer by this uploaded inflow forecast instead of the synthetic one",
     )
+    network: str | None = Field(
+        None, max_length=255, description="the network's name; default: the default network"
+    )
 
 
 class JobOut(BaseModel):
     id: int
+    network: str = "astlingen"
     kind: str
     status: Status
     progress: float = Field(description="percent")
@@ -290,10 +299,14 @@ class SweepRequest(BaseModel):
     axes: dict[
         Literal["controller", "gamma", "bound", "scale", "offset", "horizon", "seed"], list[Any]
     ] = Field(default_factory=dict, description="grid: parameter -> values")
+    network: str | None = Field(
+        None, max_length=255, description="the network's name; default: the default network"
+    )
 
 
 class SweepOut(BaseModel):
     id: int
+    network: str = "astlingen"
     name: str
     family: str
     title: str

@@ -43,6 +43,7 @@ def result_url(run: Run) -> str:
 def job_out(run: Run) -> JobOut:
     return JobOut(
         id=run.id,
+        network=run.network,
         kind=run.kind,
         status=run.status,  # a RunStatus value (schemas.Status)
         progress=run.progress,
@@ -163,6 +164,7 @@ def sweep_out(status: SweepStatus) -> SweepOut:
     sweep = status.sweep
     return SweepOut(
         id=sweep.id,
+        network=sweep.network,
         name=sweep.name,
         family=sweep.family,
         title=sweep.title,
@@ -180,6 +182,7 @@ def plan_out(run: Run, status: PlanStatus) -> PlanOut:
     res["warnings"] = status.warnings
     return PlanOut(
         id=run.id,
+        network=run.network,
         created_at=run.created_at,
         forecast_id=run.forecast_id or 0,
         time=datetime.fromisoformat(res.pop("time")),
@@ -221,9 +224,12 @@ def forecast_data(fc: Forecast) -> ForecastData:
     )
 
 
-def network_out(network: Network) -> dict[str, Any]:
+def network_out(network: Network, default: bool = True) -> dict[str, Any]:
+    """A network's description: tanks with maxima, outlets, inflow points, gauges, overflow
+    structures, receiving waters, events, the trace catalogue, and its ``topology``."""
     return {
         "name": network.name,
+        "default": default,
         "dt": network.dt,
         "tanks": [
             {
@@ -244,8 +250,49 @@ def network_out(network: Network) -> dict[str, Any]:
             {"node": node, "label": label, "receiving": recv}
             for node, label, recv in network.structures()
         ],
+        "outlets": [
+            {"name": t.orifice.name, "tank": t.name, "controlled": t.controlled}
+            for t in network.tanks
+        ],
+        "receiving_waters": [
+            {"name": name, "weight": weight} for name, weight in network.receiving_waters.items()
+        ],
+        "wwtp_outfall": network.wwtp_outfall,
+        "default_event": network.default_event,
+        "events": events_out(network),
+        "topology": topology_out(network),
         "traces": TraceNames(network).catalogue(),
     }
+
+
+def topology_out(network: Network) -> dict[str, Any]:
+    """What a schematic draws: the nodes (tanks, the treatment plant's outfall, receiving
+    waters) and the edges: each inflow point to its tank, each tank's outlet to the tank (or the
+    plant) it drains to, each overflow structure to its receiving water."""
+    nodes = [{"id": t.name, "kind": "tank"} for t in network.tanks]
+    nodes.append({"id": network.wwtp_outfall, "kind": "outfall"})
+    nodes += [{"id": r, "kind": "receiving_water"} for r in network.receiving_waters]
+    tanks = {t.name for t in network.tanks}
+    nodes += [{"id": c.name, "kind": "structure"} for c in network.csos if c.name not in tanks]
+    edges: list[dict[str, Any]] = [
+        {"from": w.name, "to": w.tank, "kind": "inflow", "delay": w.delay}
+        for w in network.inflows
+    ]
+    for t in network.tanks:
+        to_plant = t.downstream not in tanks
+        edges.append(
+            {
+                "from": t.name,
+                "to": network.wwtp_outfall if to_plant else t.downstream,
+                "kind": "outlet",
+                "via": t.orifice.name,
+                "delay": 0 if to_plant else t.delay,
+            }
+        )
+    edges += [
+        {"from": node, "to": recv, "kind": "overflow"} for node, _, recv in network.structures()
+    ]
+    return {"nodes": nodes, "edges": edges}
 
 
 def events_out(network: Network) -> list[dict[str, Any]]:

@@ -171,6 +171,7 @@ def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int |
             reference_time=ref,
             meta=json_safe(dict(inflow.meta, rain_forecast_id=run.forecast_id)),
             parent_id=run.forecast_id,
+            network=run.network,
         )
         repo.save_result(s, row, kpis={}, timings={}, traces={})
         row.result = {"forecast_id": fc.id}

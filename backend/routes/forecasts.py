@@ -12,7 +12,8 @@ from starlette.concurrency import run_in_threadpool
 from backend import serializers
 from backend.deps import (
     IdPath,
-    NetworkDep,
+    NetworkQuery,
+    NetworksDep,
     OffsetQuery,
     Reader,
     RunnerDep,
@@ -102,23 +103,27 @@ async def upload_forecast(
     response: Response,
     session: SessionDep,
     settings: SettingsDep,
-    network: NetworkDep,
+    networks: NetworksDep,
     runner: RunnerDep,
     _: Writer,
+    network: NetworkQuery = None,
     kind: Annotated[ForecastKindName, Query()] = "inflow",
     name: Annotated[str, Query(max_length=255)] = "",
     min_steps: Annotated[int, Query(ge=1, le=100_000)] = 24,
 ) -> ForecastCreated:
     """Upload an inflow or rain forecast. Nothing is stored from a rejected upload; an identical
     file uploaded again returns the stored forecast (200, `duplicate: true`). A rain forecast
-    queues a run-off job that makes its inflow forecast (202)."""
+    queues a run-off job that makes its inflow forecast (202). The forecast belongs to
+    `network` (default: the default network) and is checked against its inflow points (or rain
+    gauges) and its step."""
+    net = networks.get(network)
     data, media_type, filename = await read_upload(request, settings.max_upload_bytes)
 
     def store() -> Stored:
         try:
             stored = service.store_upload(
                 session,
-                network,
+                net,
                 data=data,
                 media_type=media_type,
                 filename=filename,
@@ -126,6 +131,7 @@ async def upload_forecast(
                 source="upload",
                 name=name,
                 min_steps=min_steps,
+                load_as=networks.source(net),
             )
             session.commit()
         except Exception:
@@ -164,11 +170,16 @@ def list_forecasts(
     source: str | None = None,
     created_after: datetime | None = None,
     created_before: datetime | None = None,
+    network: NetworkQuery = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: OffsetQuery = 0,
 ) -> Page[ForecastOut]:
     stmt = repo.forecasts_query(
-        kind=kind, source=source, created_after=created_after, created_before=created_before
+        kind=kind,
+        source=source,
+        created_after=created_after,
+        created_before=created_before,
+        network=network,
     )
     rows, total = repo.page(session, stmt, limit, offset)
     items = [ForecastOut.model_validate(r) for r in rows]

@@ -11,7 +11,16 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response
 
-from backend.deps import IdPath, NetworkDep, OffsetQuery, Reader, SessionDep, SettingsDep, Writer
+from backend.deps import (
+    IdPath,
+    NetworkQuery,
+    NetworksDep,
+    OffsetQuery,
+    Reader,
+    SessionDep,
+    SettingsDep,
+    Writer,
+)
 from backend.schemas import ErrorOut, Page, PlanOut, PlanRequest
 from backend.serializers import plan_out
 from backend.services import plans as service
@@ -31,13 +40,15 @@ def create_plan(
     req: PlanRequest,
     response: Response,
     session: SessionDep,
-    network: NetworkDep,
+    networks: NetworksDep,
     settings: SettingsDep,
     _: Writer,
 ) -> PlanOut:
-    """One solve from the present state; returns the settings for V2, V3, V4, V6 now and the
+    """One solve from the present state on `network` (default: the default network), with a
+    forecast of that network; returns the settings of its controlled outlets now and the
     planned trajectory over the horizon."""
-    spec = service.PlanInput(**req.model_dump())
+    network = networks.get(req.network)
+    spec = service.PlanInput(**req.model_dump(exclude={"network"}))
     run = service.plan_from_forecast(session, network, spec, stale_after_s=settings.stale_after_s)
     session.commit()
     response.headers["Location"] = f"/api/v1/plans/{run.id}"
@@ -50,10 +61,11 @@ def list_plans(
     settings: SettingsDep,
     _: Reader,
     controller: str | None = None,
+    network: NetworkQuery = None,
     limit: Annotated[int, Query(ge=1, le=200)] = 20,
     offset: OffsetQuery = 0,
 ) -> Page[PlanOut]:
-    stmt = repo.runs_query(kinds=[JobKind.PLAN], controller=controller)
+    stmt = repo.runs_query(kinds=[JobKind.PLAN], controller=controller, network=network)
     rows, total = repo.page(session, stmt, limit, offset)
     statuses = service.plan_statuses(session, rows, settings.stale_after_s)
     items = [plan_out(r, st) for r, st in zip(rows, statuses, strict=True)]
@@ -65,8 +77,15 @@ def list_plans(
     response_model=PlanOut,
     responses={404: {"model": ErrorOut, "description": "no plan has been made yet"}},
 )
-def latest_plan(session: SessionDep, settings: SettingsDep, _: Reader) -> PlanOut:
-    run = service.latest_plan(session)
+def latest_plan(
+    session: SessionDep,
+    settings: SettingsDep,
+    networks: NetworksDep,
+    _: Reader,
+    network: NetworkQuery = None,
+) -> PlanOut:
+    """The plan made last for `network` (default: the default network)."""
+    run = service.latest_plan(session, networks.get(network).name)
     return plan_out(run, service.plan_status(session, run, settings.stale_after_s))
 
 

@@ -11,7 +11,8 @@ from backend.deps import (
     MAX_ID,
     IdPath,
     Limit,
-    NetworkDep,
+    NetworkQuery,
+    NetworksDep,
     Offset,
     Reader,
     RunnerDep,
@@ -35,12 +36,16 @@ def create_run(
     req: RunRequest,
     response: Response,
     session: SessionDep,
-    network: NetworkDep,
+    networks: NetworksDep,
     runner: RunnerDep,
     _: Writer,
 ) -> JobOut:
-    """Queue a closed-loop simulation; poll the job at the `Location` header."""
-    params = RunParams(**req.model_dump(exclude={"forecast_id"}), network=network.name)
+    """Queue a closed-loop simulation on `network` (default: the default network); poll the
+    job at the `Location` header."""
+    network = networks.get(req.network)
+    params = RunParams(
+        **req.model_dump(exclude={"forecast_id", "network"}), network=networks.source(network)
+    )
     run = service.create_run(session, network, params, req.forecast_id)
     session.commit()
     runner.notify()
@@ -58,6 +63,7 @@ def list_runs(
     sweep_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
     created_after: datetime | None = None,
     created_before: datetime | None = None,
+    network: NetworkQuery = None,
     limit: Limit = 50,
     offset: Offset = 0,
 ) -> Page[RunOut]:
@@ -69,6 +75,7 @@ def list_runs(
         sweep_id=sweep_id,
         created_after=created_after,
         created_before=created_before,
+        network=network,
     )
     rows, total = repo.page(session, stmt, limit, offset)
     names = repo.trace_names(session, [r.id for r in rows])
@@ -77,8 +84,10 @@ def list_runs(
 
 
 @router.get("/runs/{run_id}", response_model=RunOut)
-def read_run(run_id: IdPath, session: SessionDep, network: NetworkDep, _: Reader) -> RunOut:
+def read_run(run_id: IdPath, session: SessionDep, networks: NetworksDep, _: Reader) -> RunOut:
     """A run with its KPIs (and their units) and the trace families it has (`traces`)."""
     run = service.get_run(session, run_id)
     names = repo.trace_names(session, [run.id])[run.id]
-    return run_out(run, names, TraceNames(network))
+    # a run of a network no longer served is still read, without its trace catalogue
+    catalogue = TraceNames(networks.of_row(run.network)) if run.network in networks else None
+    return run_out(run, names, catalogue)

@@ -8,10 +8,21 @@ from typing import Any, Literal
 from fastapi import APIRouter, Response
 from fastapi.responses import PlainTextResponse
 
-from backend.deps import IdPath, Limit, NetworkDep, Offset, Reader, RunnerDep, SessionDep, Writer
+from backend.deps import (
+    IdPath,
+    Limit,
+    NetworkQuery,
+    NetworksDep,
+    Offset,
+    Reader,
+    RunnerDep,
+    SessionDep,
+    Writer,
+)
 from backend.schemas import Page, RunRequest, SweepOut, SweepRequest
 from backend.serializers import sweep_out
 from backend.services import sweeps as service
+from backend.services.errors import Invalid
 from solver.report import to_csv, to_markdown
 from solver.simulation import RunParams
 from storage import repository as repo
@@ -24,22 +35,28 @@ def create_sweep(
     req: SweepRequest,
     response: Response,
     session: SessionDep,
-    network: NetworkDep,
+    networks: NetworksDep,
     runner: RunnerDep,
     _: Writer,
 ) -> SweepOut:
-    """A paper family (or all four, ``paper``) or a grid; one job per distinct member."""
-    base_req = req.base or RunRequest.model_validate({"event": req.event})
+    """A paper family (or all four, ``paper``) or a grid on `network` (default: the default
+    network; the default event becomes that network's); one job per distinct member."""
+    network = networks.get(req.network)
+    if req.base is not None and req.base.network not in (None, network.name):
+        networks.get(req.base.network, "base.network")  # an unknown name is named as such
+        raise Invalid("base.network", f"the sweep runs on {network.name!r}; omit base.network")
+    event = RunParams(event=req.event).for_network(network).event
+    base_req = req.base or RunRequest.model_validate({"event": event})
     base = RunParams(
-        **base_req.model_dump(exclude={"forecast_id"})
-        | {"event": req.event, "horizon": req.horizon, "outflow_limit": req.outflow_limit},
-        network=network.name,
+        **base_req.model_dump(exclude={"forecast_id", "network"})
+        | {"event": event, "horizon": req.horizon, "outflow_limit": req.outflow_limit},
+        network=networks.source(network),
     )
     sweep = service.create_sweep(
         session,
         network,
         family=req.family,
-        event=req.event,
+        event=event,
         base=base,
         axes={str(k): v for k, v in req.axes.items()},
         name=req.name,
@@ -52,9 +69,13 @@ def create_sweep(
 
 @router.get("/sweeps", response_model=Page[SweepOut], tags=["sweeps"])
 def list_sweeps(
-    session: SessionDep, _: Reader, limit: Limit = 20, offset: Offset = 0
+    session: SessionDep,
+    _: Reader,
+    network: NetworkQuery = None,
+    limit: Limit = 20,
+    offset: Offset = 0,
 ) -> Page[SweepOut]:
-    rows, total = repo.page(session, repo.sweeps_query(), limit, offset)
+    rows, total = repo.page(session, repo.sweeps_query(network), limit, offset)
     items = [sweep_out(service.sweep_status(session, s)) for s in rows]
     return Page[SweepOut](items=items, total=total, limit=limit, offset=offset)
 

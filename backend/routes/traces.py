@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
-from backend.deps import IdPath, NetworkDep, Reader, SessionDep
+from backend.deps import IdPath, NetworksDep, Reader, SessionDep
 from backend.schemas import TracesOut
 from backend.serializers import traces_out
 from backend.services.runs import get_run
@@ -19,7 +19,7 @@ router = APIRouter(tags=["runs"])
 def read_traces(
     run_id: IdPath,
     session: SessionDep,
-    network: NetworkDep,
+    networks: NetworksDep,
     _: Reader,
     names: Annotated[
         str | None, Query(description="comma-separated trace names; default: all")
@@ -33,4 +33,5 @@ def read_traces(
     """Traces of a finished run in a time window, downsampled keeping peaks."""
     run = get_run(session, run_id)
     wanted = [n.strip() for n in names.split(",") if n.strip()] if names else None
+    network = networks.of_row(run.network)
     return traces_out(trace_window(session, network, run, wanted, start, end, max_points))

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import math
 import re
-from datetime import UTC
+from collections.abc import Sequence
+from datetime import UTC, datetime
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -56,9 +57,11 @@ def store_upload(
     source: str,
     name: str,
     min_steps: int,
+    load_as: str | None = None,
 ) -> Stored:
     """Parse, validate and store one forecast (the caller commits); a rain forecast gets its
-    run-off job queued (again, if the last one failed or was cancelled).
+    run-off job queued (again, if the last one failed or was cancelled). The forecast belongs
+    to ``network``; ``load_as`` is what a job loads that network from (default: its name).
 
     Raises :class:`Invalid` (``loc`` ``file``) with the parser's problems."""
     try:
@@ -89,22 +92,12 @@ def store_upload(
             }
     except uploads.UploadError as exc:
         raise Invalid.of([p.to_dict() for p in exc.problems], "file", str(exc)) from exc
-    fc, created = repo.add_forecast(
-        session,
-        raw=data,
-        source=source,
-        kind=kind,
-        inflows=names,
-        mean=mean,
-        std=std,
-        dt=float(network.dt),
-        name=safe_name(name or filename),
-        # what the file was read as, not what the client called it (served back by /raw)
-        media_type="application/json" if fmt == "json" else "text/csv",
-        reference_time=reference_time,
-        meta=meta,
-        members=members,
-    )
+    try:
+        fc, created = _add(session, network, data, kind=kind, source=source, names=names,
+                           mean=mean, std=std, fmt=fmt, name=safe_name(name or filename),
+                           reference_time=reference_time, meta=meta, members=members)
+    except repo.OtherNetwork as exc:
+        raise Invalid.of([{"msg": str(exc), "field": "network"}], "query", str(exc)) from exc
     job = None
     if kind == ForecastKind.RAIN:
         job = repo.runoff_job(session, fc.id)
@@ -113,10 +106,46 @@ def store_upload(
                 session,
                 kind=JobKind.RUNOFF,
                 controller="static",
-                params={"network": network.name},
+                params={"network": load_as or network.name},
                 forecast_id=fc.id,
+                network=network.name,
             )
     return Stored(fc, created, job)
+
+
+def _add(
+    session: Session,
+    network: Network,
+    data: bytes,
+    *,
+    kind: str,
+    source: str,
+    names: Sequence[str],
+    mean: np.ndarray,
+    std: np.ndarray,
+    fmt: str,
+    name: str,
+    reference_time: datetime | None,
+    meta: dict[str, Any],
+    members: np.ndarray | None,
+) -> tuple[Forecast, bool]:
+    return repo.add_forecast(
+        session,
+        raw=data,
+        source=source,
+        kind=kind,
+        inflows=names,
+        mean=mean,
+        std=std,
+        dt=float(network.dt),
+        name=name,
+        # what the file was read as, not what the client called it (served back by /raw)
+        media_type="application/json" if fmt == "json" else "text/csv",
+        reference_time=reference_time,
+        meta=meta,
+        members=members,
+        network=network.name,
+    )
 
 
 def event_forecast(
@@ -129,6 +158,11 @@ def event_forecast(
     end the last row is repeated (persistence), which is reported as a warning.
     Raises :class:`Invalid` for ``forecast_id``.
     """
+    if fc.network != network.name:
+        raise Invalid(
+            "forecast_id",
+            f"forecast {fc.id} is a forecast of network {fc.network!r}, not of {network.name!r}",
+        )
     mean, std = repo.forecast_arrays(fc)
     names = [w.name for w in network.inflows]
     if list(fc.inflows) != names:

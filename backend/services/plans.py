@@ -48,17 +48,26 @@ def _aware(t: datetime) -> datetime:
     return t.replace(tzinfo=UTC) if t.tzinfo is None else t.astimezone(UTC)
 
 
-def plan_forecast(session: Session, forecast_id: int | None) -> Forecast:
-    """The inflow forecast a plan uses: the one named (a rain forecast's derived inflow), or
-    the newest by issue time (:func:`storage.repository.newest_issued`)."""
+def plan_forecast(session: Session, forecast_id: int | None, network: str) -> Forecast:
+    """The inflow forecast of ``network`` a plan uses: the one named (a rain forecast's derived
+    inflow), or the newest by issue time (:func:`storage.repository.newest_issued`). A
+    forecast of another network is refused (Invalid ``forecast_id``)."""
     if forecast_id is None:
-        fc = repo.newest_issued(session, ForecastKind.INFLOW)
+        fc = repo.newest_issued(session, ForecastKind.INFLOW, network)
         if fc is None:
-            raise Invalid("forecast_id", "no inflow forecast is stored yet; upload one")
+            raise Invalid(
+                "forecast_id",
+                f"no inflow forecast of network {network!r} is stored yet; upload one",
+            )
         return fc
     found = repo.get_forecast(session, forecast_id)
     if found is None:
         raise NotFound(f"forecast {forecast_id} does not exist")
+    if found.network != network:
+        raise Invalid(
+            "forecast_id",
+            f"forecast {found.id} is a forecast of network {found.network!r}, not of {network!r}",
+        )
     if found.kind == ForecastKind.INFLOW:
         return found
     derived = repo.derived_forecast(session, found.id)
@@ -74,7 +83,7 @@ def plan_from_forecast(
     session: Session, network: Network, spec: PlanInput, *, stale_after_s: float
 ) -> Run:
     """Solve and store one plan (the caller commits). Raises NotFound and Invalid."""
-    fc = plan_forecast(session, spec.forecast_id)
+    fc = plan_forecast(session, spec.forecast_id, network.name)
     if (spec.volumes is None) == (spec.depths is None):
         raise Invalid("volumes", "give the present state as either volumes or depths")
     volumes = spec.volumes if spec.volumes is not None else volumes_from_depths(
@@ -128,6 +137,7 @@ def plan_from_forecast(
         forecast_id=fc.id,
         result=out,
         timings={"solve_s": plan.solve_time},
+        network=network.name,
     )
 
 
@@ -165,7 +175,9 @@ def plan_statuses(
     arrival with an older time is not newer), or when it was made more than ``stale_after_s``
     ago; each reason is one of its warnings, so the flag and the warnings always agree."""
     now = _aware(now or datetime.now(UTC))
-    newest = repo.newest_issued(session, ForecastKind.INFLOW)
+    # the newest forecast of each plan's network (one query per network on the page)
+    newest_of = {n: repo.newest_issued(session, ForecastKind.INFLOW, n) for n in
+                 sorted({r.network for r in runs})}
     issued = repo.issue_times(session, [r.forecast_id for r in runs if r.forecast_id])
     out = []
     for run in runs:
@@ -174,6 +186,7 @@ def plan_statuses(
         warnings = [w for w in res.get("warnings", []) if not w.startswith(FORECAST_AGE)]
         reasons = []
         ref = issued.get(run.forecast_id or 0)
+        newest = newest_of[run.network]
         if ref is not None and res.get("time"):
             old = _forecast_age(_aware(datetime.fromisoformat(res["time"])), _aware(ref),
                                 stale_after_s)
@@ -206,10 +219,12 @@ def _known_depths(network: Network, depths: dict[str, float]) -> dict[str, float
     return depths
 
 
-def latest_plan(session: Session) -> Run:
-    run = repo.newest_plan(session)
+def latest_plan(session: Session, network: str | None = None) -> Run:
+    """The plan made last (of ``network``; None: of any network)."""
+    run = repo.newest_plan(session, network)
     if run is None:
-        raise NotFound("no plan has been made yet")
+        of = "" if network is None else f" for network {network!r}"
+        raise NotFound(f"no plan has been made yet{of}")
     return run
 
 
@@ -224,7 +239,7 @@ def state_from_latest(session: Session, network: Network, latest: bool) -> dict[
     """The state a scheduled plan starts from: the previous plan's starting volumes
     (``latest``), else empty tanks."""
     if latest:
-        last = repo.newest_plan(session)
+        last = repo.newest_plan(session, network.name)
         if last is not None and last.params.get("volumes"):
             return {k: float(v) for k, v in last.params["volumes"].items()}
     return {t.name: 0.0 for t in network.tanks}

@@ -46,7 +46,9 @@ def validate_run(
 def create_run(
     session: Session, network: Network, params: RunParams, forecast_id: int | None = None
 ) -> Run:
-    """Queue one closed-loop simulation (the caller commits and wakes the runner)."""
+    """Queue one closed-loop simulation on ``network`` (the caller commits and wakes the
+    runner); the event left at the default becomes the network's default event."""
+    params = params.for_network(network)
     validate_run(session, network, params, forecast_id)
     return repo.create_run(
         session,
@@ -55,6 +57,7 @@ def create_run(
         params=params.to_dict(),
         event=params.event,
         forecast_id=forecast_id,
+        network=network.name,
     )
 
 

@@ -84,6 +84,7 @@ def create_sweep(
         family=family,
         title=fams[0]["title"] if len(fams) == 1 else "The paper's four experiment families",
         params={"event": event, "families": fams},
+        network=network.name,
     )
     all_params = [RunParams.from_dict(m["params"]) for f in fams for m in f["members"]]
     labels: dict[str, str] = {}
@@ -98,6 +99,7 @@ def create_sweep(
             params=p.to_dict(),
             event=p.event,
             sweep_id=sweep.id,
+            network=network.name,
         ).label = labels.get(_key(p.to_dict()), describe(p))
     return sweep
 

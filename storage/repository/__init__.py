@@ -12,6 +12,7 @@ transaction, so a failure rolls back whole. ``*_query`` functions build the stat
 
 from storage.repository.common import page
 from storage.repository.forecasts import (
+    OtherNetwork,
     add_forecast,
     content_hash,
     derived_forecast,
@@ -69,6 +70,7 @@ __all__ = [
     "add_forecast",
     "add_ingestion",
     "add_plan",
+    "OtherNetwork",
     "add_sweep",
     "add_token",
     "cancel_requested",

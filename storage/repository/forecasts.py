@@ -15,6 +15,10 @@ from storage.arrays import from_bytes, to_bytes
 from storage.models import Forecast, ForecastKind
 
 
+class OtherNetwork(ValueError):
+    """The file is already stored as a forecast of another network."""
+
+
 def content_hash(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
@@ -41,13 +45,13 @@ def add_forecast(
 
     Returns ``(forecast, created)``; ``created`` is False when a forecast with the same content
     hash already exists (that one is returned). The same file stored for another network is
-    refused (``ValueError`` naming that network): a forecast belongs to one network.
+    refused (:class:`OtherNetwork` naming that network): a forecast belongs to one network.
     """
     digest = content_hash(raw)
     existing = session.scalar(select(Forecast).where(Forecast.content_hash == digest))
     if existing is not None:
         if existing.network != network:
-            raise ValueError(
+            raise OtherNetwork(
                 f"this file is already stored as forecast {existing.id} of network "
                 f"{existing.network!r}, not {network!r}"
             )
