@@ -64,6 +64,7 @@ def test_invalid_with_many_problems_is_the_upload_shape() -> None:
 )
 def test_plan_input_stores_the_request_as_the_api_did(fields: dict) -> None:
     req = PlanRequest(**fields)
-    stored = PlanInput(**req.model_dump()).stored_params(42)
-    assert stored == req.model_dump(mode="json") | {"forecast_id": 42}
-    assert list(stored) == list(req.model_dump(mode="json"))
+    # the network is the plan row's column, not one of its params
+    stored = PlanInput(**req.model_dump(exclude={"network"})).stored_params(42)
+    assert stored == req.model_dump(mode="json", exclude={"network"}) | {"forecast_id": 42}
+    assert list(stored) == list(req.model_dump(mode="json", exclude={"network"}))
