@@ -157,5 +157,9 @@ def test_theta_end_to_end_closed_loop_run(tmp_path: Path, sim_workdir: Path) -> 
         assert job["status"] == "done", job
         run = api.get(f"/api/v1/runs/{job['id']}").json()
         assert run["network"] == "theta" and run["event"] == "model"
-        assert run["kpis"] and run["kpis"]["total_cso"] >= 0  # volumes, m3
-        assert any(n.startswith("V_P1") or n == "V_P1" for n in run["trace_names"])
+        kpis = run["kpis"]
+        assert kpis["total"] >= 0 and kpis["wwtp"] > 0  # m3
+        assert set(kpis["cso"]) == {label for _, label, _ in THETA.structures()}
+        assert set(kpis["by_receiving"]) <= set(THETA.receiving_waters)
+        assert {"V_P1", "V_P2"} <= set(run["trace_names"])
+        assert run["params"]["network"] == "theta"
