@@ -46,10 +46,12 @@ class Ingestor:
         sessions: sessionmaker[Session],
         network: Network,
         notify: Callable[[], None] = lambda: None,
+        load_as: str | None = None,
     ) -> None:
         self.settings = settings
         self.sessions = sessions
-        self.network = network
+        self.network = network  # every source's forecasts belong to it (the default network)
+        self.load_as = load_as  # what a run-off job loads it from (default: its name)
         self.notify = notify
         self.sources: dict[str, IngestSource] = {s.name: s for s in settings.ingest}
         self._seen: dict[str, tuple[int, int]] = {}
@@ -150,6 +152,7 @@ class Ingestor:
                     source="ingest",
                     name=filename,
                     min_steps=src.plan.horizon if src.plan else 1,
+                    load_as=self.load_as,
                 )
             except Invalid as exc:
                 s.rollback()

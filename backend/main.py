@@ -86,7 +86,9 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
             max_attempts=settings.max_attempts,
             executor=settings.executor,
         )
-        ingestor = Ingestor(settings, sessions, net, notify=runner.notify)
+        ingestor = Ingestor(
+            settings, sessions, net, notify=runner.notify, load_as=networks.source(net)
+        )
         app.state.settings = settings
         app.state.engine = engine
         app.state.sessions = sessions

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from datetime import UTC
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from solver.network import load_network
 from tests.backend.conftest import Api, _tokens, forecast_bytes, make_settings
 
 THETA = load_network("theta")
+THETA_TOML = resources.files("solver.networks") / "theta.toml"
 THETA_START = THETA.event("model").start.replace(tzinfo=UTC)
 
 
@@ -163,3 +165,25 @@ def test_theta_end_to_end_closed_loop_run(tmp_path: Path, sim_workdir: Path) -> 
         assert set(kpis["by_receiving"]) <= set(THETA.receiving_waters)
         assert {"V_P1", "V_P2"} <= set(run["trace_names"])
         assert run["params"]["network"] == "theta"
+
+
+def test_a_network_from_a_description_file_is_served_and_run(
+    tmp_path: Path, sim_workdir: Path
+) -> None:
+    """A description given by path: served under its own name; its jobs load it from the file."""
+    text = Path(str(THETA_TOML)).read_text(encoding="utf-8")
+    mine = tmp_path / "mine.toml"
+    mine.write_text(text.replace('name = "theta"', 'name = "mine"', 1), encoding="utf-8")
+    settings = make_settings(tmp_path, networks=["astlingen", str(mine)], workers=1, poll_s=0.2)
+    settings.workdir = sim_workdir
+    app = create_app(settings)
+    with TestClient(app) as client:
+        api = Api(client, *_tokens(app))
+        assert [n["name"] for n in api.get("/api/v1/networks").json()] == ["astlingen", "mine"]
+        r = api.post("/api/v1/runs", json={"network": "mine", "controller": "mpc"})
+        assert r.status_code == 202, r.text
+        job = api.wait(r.json()["id"], timeout=300)
+        assert job["status"] == "done", job
+        run = api.get(f"/api/v1/runs/{job['id']}").json()
+        assert run["network"] == "mine" and run["params"]["network"] == str(mine)
+        assert run["kpis"]["wwtp"] > 0 and set(run["kpis"]["cso"]) == {"P1", "P2"}
