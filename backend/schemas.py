@@ -110,7 +110,12 @@ class ForecastData(BaseModel):
 
 
 class PlanRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [{"volumes": {f"T{i}": 100.0 for i in range(1, 7)}, "gamma": 0.9}]
+        },
+    )
 
     forecast_id: int | None = Field(
         None, ge=1, le=MAX_ID, description="default: the newest inflow forecast"
@@ -123,7 +128,10 @@ class PlanRequest(BaseModel):
     gamma: Gamma = DEFAULT_RUN.gamma
     horizon: Horizon = DEFAULT_RUN.horizon
     network: str | None = Field(
-        None, max_length=255, description="the network's name; default: the default network"
+        None,
+        max_length=255,
+        description="the network's name (GET /api/v1/networks); default: the default network",
+        examples=["astlingen"],
     )
 
 
@@ -175,7 +183,10 @@ class PlanOut(BaseModel):
 
 
 class RunRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [{"event": "oct2005", "controller": "ccmpc"}]},
+    )
 
     event: str = DEFAULT_RUN.event
     controller: ControllerName = "ccmpc"
@@ -193,7 +204,10 @@ class RunRequest(BaseModel):
         description="steer by this uploaded inflow forecast instead of the synthetic one",
     )
     network: str | None = Field(
-        None, max_length=255, description="the network's name; default: the default network"
+        None,
+        max_length=255,
+        description="the network's name (GET /api/v1/networks); default: the default network",
+        examples=["astlingen"],
     )
 
 
@@ -288,7 +302,9 @@ class TracesOut(BaseModel):
 
 
 class SweepRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid", json_schema_extra={"examples": [{"family": "gamma", "event": "oct2005"}]}
+    )
 
     family: Literal["gamma", "bound", "scale", "offset", "paper", "grid"]
     event: str = "oct2005"
@@ -300,7 +316,10 @@ class SweepRequest(BaseModel):
         Literal["controller", "gamma", "bound", "scale", "offset", "horizon", "seed"], list[Any]
     ] = Field(default_factory=dict, description="grid: parameter -> values")
     network: str | None = Field(
-        None, max_length=255, description="the network's name; default: the default network"
+        None,
+        max_length=255,
+        description="the network's name (GET /api/v1/networks); default: the default network",
+        examples=["astlingen"],
     )
 
 
