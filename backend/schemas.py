@@ -81,6 +81,7 @@ class ForecastOut(BaseModel):
     inflows: list[str] = Field(description="inflow points (inflow) or rain gauges (rain)")
     meta: dict[str, Any]
     parent_id: int | None = None
+    network: str = "astlingen"
 
 
 class ForecastCreated(ForecastOut):
@@ -109,7 +110,12 @@ class ForecastData(BaseModel):
 
 
 class PlanRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [{"volumes": {f"T{i}": 100.0 for i in range(1, 7)}, "gamma": 0.9}]
+        },
+    )
 
     forecast_id: int | None = Field(
         None, ge=1, le=MAX_ID, description="default: the newest inflow forecast"
@@ -121,11 +127,18 @@ class PlanRequest(BaseModel):
     controller: PlanControllerName = "ccmpc"
     gamma: Gamma = DEFAULT_RUN.gamma
     horizon: Horizon = DEFAULT_RUN.horizon
+    network: str | None = Field(
+        None,
+        max_length=255,
+        description="the network's name (GET /api/v1/networks); default: the default network",
+        examples=["astlingen"],
+    )
 
 
 class PlanOut(BaseModel):
     id: int
     created_at: Utc
+    network: str = "astlingen"
     forecast_id: int
     time: Utc
     controller: str
@@ -170,7 +183,10 @@ class PlanOut(BaseModel):
 
 
 class RunRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [{"event": "oct2005", "controller": "ccmpc"}]},
+    )
 
     event: str = DEFAULT_RUN.event
     controller: ControllerName = "ccmpc"
@@ -187,10 +203,17 @@ class RunRequest(BaseModel):
         le=MAX_ID,
         description="steer by this uploaded inflow forecast instead of the synthetic one",
     )
+    network: str | None = Field(
+        None,
+        max_length=255,
+        description="the network's name (GET /api/v1/networks); default: the default network",
+        examples=["astlingen"],
+    )
 
 
 class JobOut(BaseModel):
     id: int
+    network: str = "astlingen"
     kind: str
     status: Status
     progress: float = Field(description="percent")
@@ -279,7 +302,9 @@ class TracesOut(BaseModel):
 
 
 class SweepRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid", json_schema_extra={"examples": [{"family": "gamma", "event": "oct2005"}]}
+    )
 
     family: Literal["gamma", "bound", "scale", "offset", "paper", "grid"]
     event: str = "oct2005"
@@ -290,10 +315,17 @@ class SweepRequest(BaseModel):
     axes: dict[
         Literal["controller", "gamma", "bound", "scale", "offset", "horizon", "seed"], list[Any]
     ] = Field(default_factory=dict, description="grid: parameter -> values")
+    network: str | None = Field(
+        None,
+        max_length=255,
+        description="the network's name (GET /api/v1/networks); default: the default network",
+        examples=["astlingen"],
+    )
 
 
 class SweepOut(BaseModel):
     id: int
+    network: str = "astlingen"
     name: str
     family: str
     title: str
