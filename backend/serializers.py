@@ -73,7 +73,6 @@ KPI_UNITS: dict[str, str] = {
     "weighted_cost": "m3",
     "overflow_priority": "m3",
     "continuity": "m3",
-    "by_receiving": "m3",  # overflow volume per receiving water
 }
 PERCENT_SUFFIX = "_pct"
 

@@ -155,6 +155,7 @@ def serve(
     import uvicorn
 
     from backend.main import create_app
+    from backend.services.networks import Networks, NetworksError
 
     settings = _settings(
         config,
@@ -166,6 +167,10 @@ def serve(
         workdir=workdir,
         executor=executor,
     )
+    try:  # the service loads them again at start; a bad one is an Error line here, not a traceback
+        Networks.load(settings.networks)
+    except NetworksError as exc:
+        raise fail(f"Invalid value for 'networks': {exc}", 2) from None
     database = _database(settings, announce=False)  # in the line below, once listening
     if settings.workdir is not None and (problem := dir_problem(settings.workdir)) is not None:
         raise fail(f"Invalid value for '--workdir': {problem}", 2)

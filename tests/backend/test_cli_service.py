@@ -86,6 +86,19 @@ def test_a_bad_setting_from_the_environment_names_the_setting(
     assert "setting 'port' (from the CCMPC_* environment)" in error and "65535" in error
 
 
+def test_a_network_that_cannot_load_is_one_error_line_before_starting(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, no_server: None
+) -> None:
+    monkeypatch.setenv("CCMPC_NETWORKS", '["astlingen", "nosuch"]')
+    result = runner.invoke(cli.app, ["serve", "--db", "svc.db"])
+    assert result.exit_code == 2, result.output
+    error = _error_line(result.output)
+    assert error.startswith("Error: Invalid value for 'networks':")
+    assert "'nosuch'" in result.output.split(error, 1)[1]  # each problem below it
+    assert "Traceback" not in result.output and "ccmpc service on" not in result.output
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_serve_on_a_port_in_use_says_so_before_starting(
     tmp_path: Path, taken_port: int
 ) -> None:
