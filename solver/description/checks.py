@@ -24,9 +24,9 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from solver.description.model_checks import ModelChecker, resolve_inp
 from solver.description.schema import (
     DEFAULT_RECEIVING,
-    MODEL_EVENT,
     ControllersSpec,
     CSOSpec,
     FiguresSpec,
@@ -42,14 +42,11 @@ from solver.description.schema import (
     path_text,
     schema_problems,
 )
-from solver.netdraft.hydraulics import follow
-from solver.netdraft.inpfile import InpModel, InpParseError, LinkKind, NodeKind, read_inp
-
-OUTLET_KINDS = (LinkKind.ORIFICE, LinkKind.WEIR, LinkKind.PUMP, LinkKind.OUTLET)
+from solver.netdraft.inpfile import InpParseError, read_inp
 
 
 @dataclass
-class _Parts:
+class Parts:
     """The parts of a description that are valid on their own (None where an item is not), so
     that consistency and model checks run even when the schema check found problems."""
 
@@ -80,7 +77,7 @@ class _Parts:
         return [x for i in range(n) if (x := self.raw_text(key, i, "name"))]
 
     @classmethod
-    def of(cls, raw: dict[str, Any]) -> _Parts:
+    def of(cls, raw: dict[str, Any]) -> Parts:
         def text(key: str) -> str | None:
             v = raw.get(key)
             return v if isinstance(v, str) and v else None
@@ -123,7 +120,7 @@ class _Parts:
         )
 
 
-def _consistency(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
+def _consistency(d: Parts, lines: dict[Loc, int]) -> list[Problem]:
     out = []
 
     def dup(items: list[str | None], key: str, field: str) -> None:
@@ -195,7 +192,7 @@ def _consistency(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
     return out
 
 
-def _rule_problems(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
+def _rule_problems(d: Parts, lines: dict[Loc, int]) -> list[Problem]:
     """The rule-based settings name exactly the outlets of the controlled tanks."""
     out: list[Problem] = []
     c = d.controllers
@@ -245,7 +242,7 @@ def _rule_problems(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
     return out
 
 
-def _figure_problems(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
+def _figure_problems(d: Parts, lines: dict[Loc, int]) -> list[Problem]:
     out: list[Problem] = []
     f = d.figures
     if f is None:
@@ -271,172 +268,6 @@ def _figure_problems(d: _Parts, lines: dict[Loc, int]) -> list[Problem]:
 
 
 # ----- against the model -----------------------------------------------------------------------
-
-
-def resolve_inp(spec: str, base: Path) -> Path:
-    """``"pystorms:<name>"`` or a path (relative to the description's folder)."""
-    if spec.startswith("pystorms:"):
-        from pystorms.networks import load_network as pystorms_network
-
-        return Path(pystorms_network(spec.split(":", 1)[1]))
-    path = Path(spec)
-    return path if path.is_absolute() else base / path
-
-
-def _some(names: list[str], n: int = 12) -> str:
-    shown = ", ".join(names[:n])
-    return shown + (f", ... ({len(names)} in all)" if len(names) > n else "") if names else "none"
-
-
-class _ModelChecker:
-    def __init__(self, d: _Parts, m: InpModel, lines: dict[Loc, int]) -> None:
-        self.d, self.m, self.lines = d, m, lines
-        self.out: list[Problem] = []
-
-    def add(self, loc: Loc, msg: str, allowed: str = "", sev: Severity = Severity.ERROR) -> None:
-        self.out.append(Problem(path_text(loc), line_of(self.lines, loc), msg, allowed, sev))
-
-    def run(self) -> list[Problem]:
-        d, m = self.d, self.m
-        if d.wwtp_outfall is not None and d.wwtp_outfall not in m.outfalls:
-            self.add(
-                ("wwtp_outfall",),
-                f"{d.wwtp_outfall!r} is not an outfall of the model",
-                _some(m.outfalls),
-            )
-        for i, g in enumerate(d.gauges):
-            if g is not None and g not in m.gauges:
-                self.add(("gauges", i), f"{g!r} is not a rain gauge", _some(list(m.gauges)))
-        for i, t in enumerate(d.tanks):
-            if t is not None:
-                self.tank(i, t)
-        for i, f in enumerate(d.inflows):
-            if f is not None:
-                self.inflow(i, f)
-        # a CSO structure floods (a junction) or receives an overflow weir's spill (an outfall)
-        kinds = (NodeKind.JUNCTION, NodeKind.OUTFALL)
-        junctions = [n for n, v in m.nodes.items() if v.kind in kinds]
-        for i, c in enumerate(d.csos):
-            if c is None:
-                continue
-            if c.name not in m.nodes or m.nodes[c.name].kind not in kinds:
-                self.add(
-                    ("csos", i, "name"),
-                    f"{c.name!r} is not a junction or an outfall",
-                    _some(junctions),
-                )
-            elif c.name == d.wwtp_outfall:
-                self.add(("csos", i, "name"), "the treatment plant is not an overflow structure")
-        for i, lim in enumerate(d.limits):
-            if lim is not None and lim.link not in m.links:
-                self.add(
-                    ("limits", i, "link"),
-                    f"{lim.link!r} is not a link of the model",
-                    _some(list(m.links)),
-                )
-        if d.event_series is not None:
-            self.events()
-        elif d.default_event not in (None, MODEL_EVENT):
-            self.add(
-                ("default_event",),
-                f"{d.default_event!r} is not an event: without event_series the model's own"
-                " period is the only one",
-                repr(MODEL_EVENT),
-            )
-        return self.out
-
-    def tank(self, i: int, t: TankSpec) -> None:
-        m = self.m
-        if t.name not in m.storage:
-            self.add(
-                ("tanks", i, "name"), f"{t.name!r} is not a storage node", _some(list(m.storage))
-            )
-            return
-        if t.orifice is None:
-            return
-        link = m.links.get(t.orifice)
-        structures = [n for n, lk in m.links.items() if lk.kind in OUTLET_KINDS]
-        if link is None or link.kind not in OUTLET_KINDS:
-            self.add(
-                ("tanks", i, "orifice"),
-                f"{t.orifice!r} is not an orifice, weir, pump or outlet of the model",
-                _some(structures),
-            )
-            return
-        node, seen = t.name, {t.name}
-        while link.src != node:  # the outlet leaves the tank, or follows a chain of conduits
-            nxt = [lk for lk in m.links_from(node) if lk.kind is LinkKind.CONDUIT]
-            if len(nxt) != 1 or nxt[0].dst in seen:
-                leaving = [lk.name for lk in m.links_from(t.name) if lk.kind in OUTLET_KINDS]
-                self.add(
-                    ("tanks", i, "orifice"),
-                    f"{t.orifice!r} does not drain tank {t.name}",
-                    _some(leaving),
-                )
-                return
-            node = nxt[0].dst
-            seen.add(node)
-        end = follow(m, link.dst, set(m.storage)).end
-        names = set(self.d.names("tanks"))
-        if m.nodes[end].kind is NodeKind.STORAGE and end not in names:
-            self.add(
-                ("tanks", i, "orifice"),
-                f"drains to storage node {end!r}, which is not one of the tanks",
-                "list that tank too",
-            )
-        elif m.nodes[end].kind is NodeKind.OUTFALL and end != (self.d.wwtp_outfall or end):
-            self.add(
-                ("tanks", i, "orifice"),
-                f"drains to outfall {end!r}, not to the treatment plant {self.d.wwtp_outfall!r}",
-                sev=Severity.WARNING,
-            )
-
-    def inflow(self, i: int, f: InflowSpec) -> None:
-        m, names = self.m, set(self.d.names("tanks"))
-        for j, name in enumerate(f.links):
-            if name not in m.links:
-                self.add(
-                    ("inflows", i, "links", j),
-                    f"{name!r} is not a link of the model",
-                    _some([n for n, lk in m.links.items() if lk.kind is LinkKind.CONDUIT]),
-                )
-                continue
-            dst = m.links[name].dst
-            end = dst if dst in m.storage else follow(m, dst, set(m.storage)).end
-            if end not in names:
-                self.add(
-                    ("inflows", i, "links", j),
-                    f"{name!r} drains to {end!r}, not to a tank",
-                    "a link upstream of one of the tanks",
-                )
-        for j, name in enumerate(f.subcatchments):
-            if name not in m.subcatchments:
-                self.add(
-                    ("inflows", i, "subcatchments", j),
-                    f"{name!r} is not a subcatchment",
-                    _some(list(m.subcatchments)),
-                )
-
-    def events(self) -> None:
-        from solver.inp import find_events, read_sections
-
-        assert self.d.event_series is not None
-        gauges = [g for g in self.d.gauges if g]
-        found = find_events(read_sections(self.m.path), gauges, self.d.event_series)
-        default = self.d.default_event
-        if default is not None and default not in found and found:
-            self.add(
-                ("default_event",),
-                f"{default!r} is not one of the events named by event_series",
-                ", ".join(sorted(found)),
-            )
-        if not found:
-            self.add(
-                ("event_series",),
-                "no time series of the model match this pattern",
-                'e.g. "{event}raingage{index}" for series oct2005raingage1 read by RG1',
-                Severity.WARNING,
-            )
 
 
 def _todo_warnings(text: str) -> list[Problem]:
@@ -475,7 +306,7 @@ def check_text(text: str, base: Path, inp_path: Path | None = None) -> list[Prob
         NetworkDescription.model_validate(raw)
     except ValidationError as exc:
         problems += schema_problems(exc, lines)
-    d = _Parts.of(raw)
+    d = Parts.of(raw)
     problems += _consistency(d, lines)
     if d.inp is None and inp_path is None:
         return sorted(problems, key=_order)
@@ -509,7 +340,7 @@ def check_text(text: str, base: Path, inp_path: Path | None = None) -> list[Prob
             )
         )
     else:
-        problems += _ModelChecker(d, model, lines).run()
+        problems += ModelChecker(d, model, lines).run()
     return sorted(problems, key=_order)
 
 
