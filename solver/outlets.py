@@ -9,7 +9,10 @@ inverts it at the present depth, which is how the MPC turns a planned flow into 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+
+from scipy.optimize import brentq
 
 G = 9.81  # m/s2, as in SWMM
 SIDE, BOTTOM = "SIDE", "BOTTOM"
@@ -95,14 +98,7 @@ class Orifice:
         if flow >= self.flow(1.0, depth):
             return 1.0
         # the flow increases with the opening in both forms (weir: 0.828 sqrt(2g) (a + w) y^1.5)
-        lo, hi = 0.0, 1.0
-        for _ in range(50):
-            mid = 0.5 * (lo + hi)
-            if self.flow(mid, depth) < flow:
-                lo = mid
-            else:
-                hi = mid
-        return 0.5 * (lo + hi)
+        return _invert(self.flow, flow, depth)
 
 
 TRANSVERSE, SIDEFLOW = "TRANSVERSE", "SIDEFLOW"
@@ -153,19 +149,18 @@ class Weir:
     def setting_for_flow(self, flow: float, depth: float) -> float:
         """The setting (0..1) whose free outflow at ``depth`` is ``flow``; 1 if out of reach.
 
-        The flow increases with the setting (the crest drops, the opening grows): bisection."""
+        The flow increases with the setting (the crest drops, the opening grows)."""
         if flow <= 0.0 or depth <= self.offset:
             return 0.0
         if flow >= self.flow(1.0, depth):
             return 1.0
-        lo, hi = 0.0, 1.0
-        for _ in range(50):
-            mid = 0.5 * (lo + hi)
-            if self.flow(mid, depth) < flow:
-                lo = mid
-            else:
-                hi = mid
-        return 0.5 * (lo + hi)
+        return _invert(self.flow, flow, depth)
+
+
+def _invert(flow_of: Callable[[float, float], float], flow: float, depth: float) -> float:
+    """The setting in (0, 1) where ``flow_of(setting, depth)``, increasing in the setting,
+    equals ``flow`` (0 < flow < flow_of(1, depth)); Brent's method."""
+    return float(brentq(lambda s: flow_of(s, depth) - flow, 0.0, 1.0, xtol=1e-12))
 
 
 Outlet = Orifice | Weir

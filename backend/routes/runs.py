@@ -23,7 +23,7 @@ from backend.deps import (
 from backend.schemas import JobOut, Page, RunOut, RunRequest
 from backend.serializers import job_out, run_out
 from backend.services import runs as service
-from solver.simulation import RunParams
+from solver.params import RunParams
 from solver.traces import TraceNames
 from storage import repository as repo
 from storage.models import JobKind

@@ -23,8 +23,8 @@ from backend.schemas import Page, RunRequest, SweepOut, SweepRequest
 from backend.serializers import sweep_out
 from backend.services import sweeps as service
 from backend.services.errors import Invalid
+from solver.params import RunParams
 from solver.report import to_csv, to_markdown
-from solver.simulation import RunParams
 from storage import repository as repo
 
 router = APIRouter(tags=["runs"])

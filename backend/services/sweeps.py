@@ -13,8 +13,8 @@ from backend.services.errors import Invalid, NotFound
 from backend.services.runs import scenario
 from solver.experiments.families import describe, distinct, families, grid_family
 from solver.network import Network
+from solver.params import RunParams
 from solver.report import Report, build_report
-from solver.simulation import RunParams
 from storage import repository as repo
 from storage.models import JobKind, Run, RunStatus, Sweep
 

@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from backend.main import create_app
 from solver.experiments.execute import serial_executor
 from solver.experiments.members import run_members
-from solver.simulation import RunParams
+from solver.params import RunParams
 from tests.backend.conftest import Api, _tokens, make_settings
 from tests.solver.test_dask import Cluster
 

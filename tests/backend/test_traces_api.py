@@ -18,7 +18,8 @@ import pytest
 from backend.serializers import iso_times, kpi_units
 from backend.worker import store_result
 from solver.network import Network
-from solver.simulation import RunParams, SimulationResult, run
+from solver.params import RunParams
+from solver.simulation import SimulationResult, run
 from solver.traces import FAMILIES, TraceNames
 from storage import repository as repo
 from storage.models import RunStatus
