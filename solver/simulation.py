@@ -333,10 +333,10 @@ class _Record:
             self.planned[k] = [plan.get(o, math.nan) for o in self.onames]
         self.solve_time[k] = action.solve_time
         self.solved[k] = action.solved
-        if action.info:
-            for key, arr in self.prediction.items():
-                if key in action.info:
-                    arr[k] = action.info[key]
+        info = action.info  # a property that builds its dict: once per step, not per key
+        for key, arr in self.prediction.items():
+            if key in info:
+                arr[k] = info[key]
         if action.status.startswith("fallback"):
             self.fallback[k] = 1.0
             self.notes.append(f"fallback at step {k} (t = {t:.0f} s): {action.status}")
