@@ -1,9 +1,13 @@
-"""Bearer tokens with read and write scopes, stored as SHA-256 hashes.
+"""Bearer tokens with scopes, stored as SHA-256 hashes.
+
+Scopes, least privilege first: ``observe`` (a SCADA gateway: post observations, nothing else),
+``read`` (every read), ``operate`` (reads, acknowledging alarms, posting applied settings and
+overrides), ``write`` (everything).
 
 A token is 32 random bytes (``secrets.token_urlsafe``) behind the prefix ``ccmpc_``; it is shown
 once, at creation, and only its hash is kept. With that much entropy a plain SHA-256 is the
 right hash (a slow password hash protects guessable secrets, not random ones), and the look-up
-by hash never compares the secret itself. A write token can also read.
+by hash never compares the secret itself.
 """
 
 from __future__ import annotations
@@ -19,7 +23,14 @@ from storage import repository as repo
 from storage.models import Token
 
 PREFIX = "ccmpc_"
-SCOPES = ("read", "write")
+SCOPES = ("read", "write", "observe", "operate")
+#: what each scope may do (a route needs one of these)
+GRANTS: dict[str, frozenset[str]] = {
+    "observe": frozenset({"observe"}),
+    "read": frozenset({"read"}),
+    "operate": frozenset({"read", "operate"}),
+    "write": frozenset({"read", "write", "observe", "operate"}),
+}
 
 
 def hash_token(token: str) -> str:
@@ -44,7 +55,7 @@ class Principal:
     scope: str
 
     def allows(self, needed: str) -> bool:
-        return self.scope == "write" or needed == "read"
+        return needed in GRANTS.get(self.scope, frozenset())
 
 
 def verify(session: Session, secret: str) -> Principal | None:

@@ -37,6 +37,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, Field, PrivateAttr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from backend.alarms.settings import AlarmSettings
+from backend.operations.settings import OperationsSettings
 from backend.schemas import DEFAULT_RUN, ForecastKindName, PlanControllerName
 from solver.params import Gamma, Horizon
 
@@ -109,6 +111,8 @@ class Settings(BaseSettings):
     # the client address that limit counts; empty: trust none, count the peer's address
     trusted_proxies: list[str] = Field(default_factory=list)
     ingest: list[IngestSource] = Field(default_factory=list)
+    operations: OperationsSettings = Field(default_factory=OperationsSettings)
+    alarms: AlarmSettings = Field(default_factory=AlarmSettings)
     _work_tmp: Path | None = PrivateAttr(None)
 
     @field_validator("networks")

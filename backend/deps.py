@@ -134,8 +134,18 @@ def require_write(request: Request, creds: Credentials) -> auth.Principal:
     return _principal(request, creds, "write")
 
 
+def require_observe(request: Request, creds: Credentials) -> auth.Principal:
+    return _principal(request, creds, "observe")
+
+
+def require_operate(request: Request, creds: Credentials) -> auth.Principal:
+    return _principal(request, creds, "operate")
+
+
 Reader = Annotated[auth.Principal, Depends(require_read)]
 Writer = Annotated[auth.Principal, Depends(require_write)]
+Observer = Annotated[auth.Principal, Depends(require_observe)]  # posts observations
+Operator = Annotated[auth.Principal, Depends(require_operate)]  # acknowledges, overrides
 
 
 def problems_error(problems: list[dict[str, Any]], where: str = "body") -> HTTPException:

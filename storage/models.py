@@ -203,3 +203,161 @@ class Ingestion(Base):
     problems: Mapped[list[Any]] = mapped_column(default=list)
     forecast_id: Mapped[int | None] = mapped_column(ForeignKey("forecasts.id"))
     plan_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id"))
+
+
+# --- live operations (issue 12): observations, the operations log, overrides, alarms --------------
+
+
+class Quantity(StrEnum):
+    """What an observation measures; stored in SI units (the unit sent is kept beside)."""
+
+    DEPTH = "depth"  # m, a tank's water depth above its invert
+    VOLUME = "volume"  # m3, a tank's stored volume
+    FLOW = "flow"  # m3/s, the flow in a link
+    RAIN = "rain"  # mm/h, a rain gauge's intensity
+
+
+class StepSource(StrEnum):
+    """Where the settings in force of one control step came from."""
+
+    PLAN = "plan"  # the operations loop's plan of this step
+    FALLBACK = "fallback"  # the network's safe rule (no valid plan: expired, failed, no input)
+    OVERRIDE = "override"  # at least one outlet held by an operator's override
+
+
+class AlarmState(StrEnum):
+    RAISED = "raised"
+    ACKNOWLEDGED = "acknowledged"
+    CLEARED = "cleared"
+
+
+class DeliveryStatus(StrEnum):
+    PENDING = "pending"
+    SENT = "sent"
+    FAILED = "failed"  # gave up after the target's attempts
+
+
+class Observation(Base):
+    """One measured value of one sensor at one time; unique by (network, sensor, quantity,
+    time): a re-sent value changes nothing, a different value for the same key replaces it
+    (``revised`` counts how often)."""
+
+    __tablename__ = "observations"
+    __table_args__ = (
+        Index("ux_observations_key", "network", "sensor", "quantity", "time", unique=True),
+        Index("ix_observations_time", "network", "time"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    network: Mapped[str] = mapped_column(String(255))
+    sensor: Mapped[str] = mapped_column(String(255))  # a tank, link or rain gauge of the network
+    quantity: Mapped[str] = mapped_column(String(16))  # Quantity
+    time: Mapped[datetime]  # when it was measured (UTC)
+    value: Mapped[float]  # SI: m, m3, m3/s, mm/h
+    unit: Mapped[str] = mapped_column(String(16), default="")  # the unit it was sent in
+    arrived_at: Mapped[datetime] = mapped_column(default=utcnow)  # when the service got it
+    source: Mapped[str] = mapped_column(String(255), default="")  # token or ingest source name
+    revised: Mapped[int] = mapped_column(default=0)
+
+
+class OperationStep(Base):
+    """One control step of the operations loop: the settings in force from ``time`` until
+    ``valid_until``, where they came from and the inputs behind them."""
+
+    __tablename__ = "operation_steps"
+    __table_args__ = (Index("ux_operation_steps_time", "network", "time", unique=True),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    network: Mapped[str] = mapped_column(String(255))
+    time: Mapped[datetime]  # the control step's start (the service clock's time)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)  # wall time it was made
+    valid_until: Mapped[datetime]
+    source: Mapped[str] = mapped_column(String(16))  # StepSource
+    settings: Mapped[dict[str, Any]] = mapped_column(default=dict)  # outlet -> setting in [0, 1]
+    plan_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id"))  # the plan (runs row)
+    forecast_id: Mapped[int | None] = mapped_column(ForeignKey("forecasts.id"))
+    # per tank: {"volume": m3, "source": "observed" | "estimated", "time": iso, "age_s": s}
+    state: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    inputs: Mapped[dict[str, Any]] = mapped_column(default=dict)  # ages, controller, gamma, ...
+    warnings: Mapped[list[Any]] = mapped_column(default=list)
+
+
+class AppliedSetting(Base):
+    """What was actually applied at an outlet, as reported by the operator or the plant."""
+
+    __tablename__ = "applied_settings"
+    __table_args__ = (Index("ix_applied_time", "network", "time"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    network: Mapped[str] = mapped_column(String(255))
+    time: Mapped[datetime]
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    settings: Mapped[dict[str, Any]] = mapped_column(default=dict)  # outlet -> setting
+    by: Mapped[str] = mapped_column(String(255), default="")  # the token's name
+    note: Mapped[str] = mapped_column(Text, default="")
+
+
+class Override(Base):
+    """An operator holds one outlet at a setting from ``start`` to ``until`` (or until
+    cancelled); the plans made meanwhile keep that outlet fixed."""
+
+    __tablename__ = "overrides"
+    __table_args__ = (Index("ix_overrides_until", "network", "until"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    network: Mapped[str] = mapped_column(String(255))
+    outlet: Mapped[str] = mapped_column(String(255))
+    setting: Mapped[float]
+    start: Mapped[datetime]
+    until: Mapped[datetime]
+    reason: Mapped[str] = mapped_column(Text)
+    by: Mapped[str] = mapped_column(String(255), default="")
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    cancelled_at: Mapped[datetime | None]
+    cancelled_by: Mapped[str | None] = mapped_column(String(255))
+
+
+class Alarm(Base):
+    """One alarm condition's life: raised, acknowledged, cleared. At most one alarm per
+    (network, key) is not cleared (the de-duplication)."""
+
+    __tablename__ = "alarms"
+    __table_args__ = (Index("ix_alarms_key", "network", "key", "state"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    network: Mapped[str] = mapped_column(String(255))
+    key: Mapped[str] = mapped_column(String(255))  # the condition, e.g. "cso_expected:T1"
+    rule: Mapped[str] = mapped_column(String(64))
+    severity: Mapped[str] = mapped_column(String(16))  # warning | critical
+    state: Mapped[str] = mapped_column(String(16), default=AlarmState.RAISED)  # AlarmState
+    message: Mapped[str] = mapped_column(Text)
+    detail: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    raised_at: Mapped[datetime]  # service clock
+    updated_at: Mapped[datetime]  # service clock: the condition last seen
+    acknowledged_at: Mapped[datetime | None]
+    acknowledged_by: Mapped[str | None] = mapped_column(String(255))
+    cleared_at: Mapped[datetime | None]
+    step_id: Mapped[int | None] = mapped_column(ForeignKey("operation_steps.id"))  # the cause
+
+
+class Delivery(Base):
+    """One message to one target (the outbox): an alarm's change or the settings in force,
+    sent at least once and recorded once (unique by target and event)."""
+
+    __tablename__ = "deliveries"
+    __table_args__ = (
+        Index("ux_deliveries_event", "target", "event", unique=True),
+        Index("ix_deliveries_due", "status", "next_attempt_at"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    target: Mapped[str] = mapped_column(String(255))  # a configured target's name
+    channel: Mapped[str] = mapped_column(String(16))  # webhook | email | mqtt
+    event: Mapped[str] = mapped_column(String(255))  # e.g. "alarm:12:raised", "step:345"
+    payload: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    status: Mapped[str] = mapped_column(String(16), default=DeliveryStatus.PENDING)
+    attempts: Mapped[int] = mapped_column(default=0)
+    next_attempt_at: Mapped[datetime] = mapped_column(default=utcnow)  # wall time
+    last_error: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    sent_at: Mapped[datetime | None]

@@ -201,12 +201,20 @@ token_app = typer.Typer(help="Bearer tokens for the service.", no_args_is_help=T
 class Scope(StrEnum):
     read = "read"
     write = "write"
+    observe = "observe"
+    operate = "operate"
 
 
 @token_app.command("create")
 def token_create(
     name: Annotated[str, typer.Option(help="Who or what uses the token.")],
-    scope: Annotated[Scope, typer.Option(help="read, or write (write can also read).")],
+    scope: Annotated[
+        Scope,
+        typer.Option(
+            help="read; observe (post observations only, for a SCADA gateway); operate "
+            "(read, acknowledge alarms, post applied settings and overrides); write (all)."
+        ),
+    ],
     db: DbOpt = None,
     config: ConfigOpt = None,
     create: CreateOpt = False,

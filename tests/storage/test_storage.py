@@ -48,11 +48,13 @@ def _forecast(sessions, raw: bytes = b"t,w1\n0,0.1\n"):
 def test_migration_creates_every_table_and_is_idempotent(engine) -> None:
     names = set(inspect(engine).get_table_names())
     assert {
-        "forecasts", "runs", "traces", "sweeps", "tokens", "ingestions", "alembic_version"
+        "forecasts", "runs", "traces", "sweeps", "tokens", "ingestions", "alembic_version",
+        "observations", "operation_steps", "applied_settings", "overrides", "alarms",
+        "deliveries",
     } <= names
     upgrade(engine)  # a second start on the same file changes nothing
     with engine.connect() as c:
-        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0003"
+        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0004"
 
 
 def test_schema_matches_models_and_old_database_migrates(tmp_path) -> None:
