@@ -23,6 +23,7 @@ import numpy as np
 
 from solver.chance import check_gamma
 from solver.controllers import CONTROLLERS, MPCController, controllers_where
+from solver.controllers.base import Action
 from solver.forecast import ForecastWindow
 from solver.network import Network
 from solver.qp import MPCSettings, Plan
@@ -107,14 +108,7 @@ def _controller(
     if ctrl is None:
         if len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
-        settings = MPCSettings(
-            horizon=horizon,
-            chance=CONTROLLERS[controller].chance_constrained,
-            gamma=gamma,
-            outflow_limit=outflow_limit,
-            skip_fill=0.0,  # always solve: there is always a trajectory to show
-        )
-        ctrl = _CACHE[key] = MPCController(network, settings)
+        ctrl = _CACHE[key] = plan_controller(network, controller, gamma, horizon, outflow_limit)
     return ctrl
 
 
@@ -153,8 +147,11 @@ def make_plan(
     horizon: int = DEFAULT_HORIZON,
     previous_settings: Mapping[str, float] | None = None,
     outflow_limit: str = "linear",
+    fixed: Mapping[str, float] | None = None,
 ) -> OperationalPlan:
-    """One solve from ``volumes`` (m3 per tank) with the forecast ``window`` (>= horizon rows)."""
+    """One solve from ``volumes`` (m3 per tank) with the forecast ``window`` (>= horizon rows).
+    ``fixed``: outlets held at a setting (a manual override), see
+    :meth:`MPCController.act`."""
     if controller not in PLAN_CONTROLLERS:
         raise ValueError(f"controller: must be one of {', '.join(PLAN_CONTROLLERS)} for a plan")
     check_gamma(gamma)
@@ -167,12 +164,34 @@ def make_plan(
     with _LOCK:
         ctrl = _controller(network, controller, float(gamma), int(horizon), outflow_limit)
         ctrl.reset(u_prev=u_prev)
-        action = ctrl.act(x, 0.0, window)
-        plan: Plan | None = ctrl.last_plan
-        quantile = float(ctrl.problem.Q) if ctrl.problem.chance else 0.0
+        action = ctrl.act(x, 0.0, window, fixed=fixed)
+        return plan_of(ctrl, x, action)
+
+
+def plan_controller(
+    network: Network, controller: str, gamma: float, horizon: int, outflow_limit: str = "linear"
+) -> MPCController:
+    """A controller that always solves (no skip rule), as plans need: the one
+    :func:`make_plan` caches, or the one an operations loop keeps from step to step."""
+    settings = MPCSettings(
+        horizon=horizon,
+        chance=CONTROLLERS[controller].chance_constrained,
+        gamma=gamma,
+        outflow_limit=outflow_limit,
+        skip_fill=0.0,  # always solve: there is always a trajectory to show
+    )
+    return MPCController(network, settings)
+
+
+def plan_of(ctrl: MPCController, x: np.ndarray, action: Action) -> OperationalPlan:
+    """The :class:`OperationalPlan` of the step ``ctrl`` just made from volumes ``x``
+    (``action`` and ``ctrl.last_plan``): the settings, the trajectory, the expected CSO."""
+    network = ctrl.network
+    plan: Plan | None = ctrl.last_plan
+    quantile = float(ctrl.problem.Q) if ctrl.problem.chance else 0.0
     nt = len(network.tanks)
     onames = [t.orifice.name for t in network.controlled]
-    N = int(horizon)
+    N = int(ctrl.horizon)
     warnings: list[str] = []
     fallback = action.status.startswith("fallback")
     if plan is not None and plan.ok:
@@ -201,8 +220,8 @@ def make_plan(
             f"(most at {worst}: {expected[worst]:,.0f} m3)"
         )
     return OperationalPlan(
-        controller=controller,
-        gamma=float(gamma),
+        controller=ctrl.name,
+        gamma=float(ctrl.settings.gamma),
         horizon=N,
         dt=float(network.dt),
         settings={k: float(v) for k, v in action.settings.items()},

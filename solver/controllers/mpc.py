@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
@@ -116,15 +117,42 @@ class MPCController:
                 return False
         return True
 
-    def act(self, volumes: np.ndarray, t: float, forecast: ForecastWindow) -> Action:
+    def pinned_flows(self, volumes: np.ndarray, fixed: Mapping[str, float]) -> dict[int, float]:
+        """The flow each fixed outlet passes at its setting and the present depth, by index in
+        the controlled tanks (what :meth:`MPCProblem.solve` pins)."""
+        names = {t.orifice.name: jj for jj, t in enumerate(self.network.controlled)}
+        unknown = sorted(set(fixed) - set(names))
+        if unknown:
+            raise ValueError(f"fixed: unknown controlled outlet(s) {unknown}; known: {list(names)}")
+        out: dict[int, float] = {}
+        for name, s in fixed.items():
+            if not 0.0 <= float(s) <= 1.0:
+                raise ValueError(f"fixed.{name}: a setting must be in [0, 1], got {s}")
+            jj = names[name]
+            tk = self.network.controlled[jj]
+            out[jj] = float(tk.orifice.flow(float(s), tk.depth(volumes[self.ctrl[jj]])))
+        return out
+
+    def act(
+        self,
+        volumes: np.ndarray,
+        t: float,
+        forecast: ForecastWindow,
+        fixed: Mapping[str, float] | None = None,
+    ) -> Action:
+        """One step. ``fixed`` (outlet -> setting) holds outlets at a setting, e.g. a manual
+        override: the QP keeps their flow at what that setting passes now over the horizon
+        (at most that, if the tank would run dry) and optimizes the others around them."""
         volumes = np.asarray(volumes, dtype=float)
+        held = {k: float(v) for k, v in (fixed or {}).items()}
+        pins = self.pinned_flows(volumes, held) if held else {}
         self._advance_cells(volumes)
         m = self.model
         x0 = np.concatenate([volumes, self._cells])
         var_x0 = np.concatenate([np.zeros(m.nt), self._var_cells])
         mean, std = forecast.mean[: self.horizon], forecast.std[: self.horizon]
         # a flow limit binds whatever the fill: opening fully would break it (theta)
-        skip = self.skip_fill > 0 and not m.network.limits
+        skip = self.skip_fill > 0 and not m.network.limits and not pins
         if skip and self.clear_ahead(x0, mean, std, var_x0):
             settings, planned, applied = self._open_fully(volumes)
             self._remember(volumes, applied, mean, std)
@@ -135,14 +163,26 @@ class MPCController:
                 status="ok: clear ahead, open fully",
                 prediction=Prediction(overflow=np.zeros(m.nt)),
             )
-        plan = self.problem.solve(x0, mean, std, var_x0, self.u_prev)
+        plan = self.problem.solve(x0, mean, std, var_x0, self.u_prev, pins or None)
+        at_most = False
+        if pins and not plan.ok:  # a pinned flow would run its tank dry: at most that flow
+            plan = self.problem.solve(x0, mean, std, var_x0, self.u_prev, pins, True)
+            at_most = True
         self.last_plan = plan
         late = self.deadline is not None and plan.solve_time > self.deadline
         if plan.ok and not late:
             settings, planned, applied = self._follow(plan, volumes)
             status = "ok (retried)" if plan.retried else "ok"
+            for jj, flow in pins.items():  # a fixed outlet keeps its setting exactly
+                tk = self.network.controlled[jj]
+                name = tk.orifice.name
+                settings[name] = held[name]
+                planned[name] = float(plan.u[0, jj]) if at_most else flow
+                applied[jj] = tk.orifice.flow(settings[name], tk.depth(volumes[self.ctrl[jj]]))
+            if at_most:
+                status += " (fixed outlets at most their flow: a tank would run dry)"
         else:
-            settings, planned, applied = self._fall_back(volumes)
+            settings, planned, applied = self._fall_back(volumes, held)
             if late:
                 status = (
                     f"fallback: the solve took {plan.solve_time:.3f} s, over the deadline of "
@@ -212,11 +252,12 @@ class MPCController:
         return settings, planned, applied
 
     def _fall_back(
-        self, volumes: np.ndarray
+        self, volumes: np.ndarray, fixed: Mapping[str, float] | None = None
     ) -> tuple[dict[str, float], dict[str, float], np.ndarray]:
-        """The base-case settings (no usable plan) and the flows they pass."""
+        """The base-case settings (no usable plan; fixed outlets keep their setting) and the
+        flows they pass."""
         tanks = self.network.tanks
-        settings = dict(self.fallback)
+        settings = dict(self.fallback) | {k: float(v) for k, v in (fixed or {}).items()}
         applied = np.zeros(self.model.nu)
         for jj, i in enumerate(self.ctrl):
             tk = tanks[i]

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +81,11 @@ class _Rows:
             self.vals.append(v_)
         self.h_const.append(const)
         return r
+
+
+#: added to the right-hand side of a pinned outlet's outflow-bound rows so that they never bind
+#: (scaled flows are O(0.01..10); a finite number keeps every back end's input finite)
+FREE_ROW = 1e6
 
 
 def _split(rows: list[tuple[int, int, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -205,6 +211,7 @@ class MPCProblem:
         N, nx, nt, nu, dt = self.N, self.nx, self.nt, self.nu, self.model.dt
         tanks, idx, vmax = self.model.network.tanks, self._idx, self.vmax
         g = _Rows([], [], [], [], [], [])
+        u_rows: list[list[int]] = [[] for _ in self.ctrl_tanks]  # outflow-bound rows per outlet
         for k in range(N):
             for i, t in enumerate(tanks):
                 vi = idx("x", k, i, nx)
@@ -235,12 +242,14 @@ class MPCProblem:
                         rr = g.add(entries, a_l)
                         if self.chance:  # - b sigma(V[k]) Q
                             g.h_sigma.append((rr, (k - 1) * nt + j, -b_l * self.Q))
+                    u_rows[jj].append(rr)
             for tanks_l, max_flow in self._limits:  # a downstream capacity: sum u <= max
                 g.add([(idx("u", k, jj, nu), 1.0) for jj in tanks_l], max_flow)
         self.G = sp.csc_matrix((g.vals, (g.rows, g.cols)), shape=(len(g.h_const), self.nz))
         self._h_const_arr = np.array(g.h_const)
         self._hs_rows, self._hs_idx, self._hs_fac = _split(g.h_sigma)
         self._hx_rows, self._hx_tank, self._hx_fac = _split(g.h_x0)
+        self._u_rows = [np.array(r, dtype=int) for r in u_rows]
 
     def _bounds(self) -> None:
         """0 <= V <= Vmax, 0 <= u <= umax, qw, c, s >= 0; the bound on s is set per solve."""
@@ -331,8 +340,16 @@ class MPCProblem:
         w_std: np.ndarray | None = None,
         var_x0: np.ndarray | None = None,
         u_prev: np.ndarray | None = None,
+        fixed: Mapping[int, float] | None = None,
+        fixed_at_most: bool = False,
     ) -> tuple[QPData, np.ndarray]:
-        """The QP for one state and forecast window; returns it and sigma of tank volumes."""
+        """The QP for one state and forecast window; returns it and sigma of tank volumes.
+
+        ``fixed`` pins controlled outlets (index in the controlled tanks -> flow, m3/s) over the
+        whole horizon: their flow bounds become ``flow <= u <= flow`` (``fixed_at_most``:
+        ``0 <= u <= flow``, for a tank that would run dry) and their volume-dependent outflow
+        bound is lifted (the flow is the real orifice's at a fixed setting, not the model's
+        line). The other outlets are optimized around them."""
         N, nx, nt = self.N, self.nx, self.nt
         w_mean = np.asarray(w_mean, dtype=float)
         if w_mean.shape != (N, self.nw):
@@ -359,6 +376,14 @@ class MPCProblem:
             ub[a : a + N * nt] = np.maximum(bounds.reshape(-1), 0.0)
         else:
             std = np.zeros(N * nt)
+        lb = self.lb0
+        if fixed:
+            lb = lb.copy()
+            for jj, flow in fixed.items():
+                cols = [self._idx("u", k, jj, self.nu) for k in range(N)]
+                lb[cols] = 0.0 if fixed_at_most else float(flow)
+                ub[cols] = float(flow)
+                h[self._u_rows[jj]] += FREE_ROW
         q = self.q0.copy()
         const = 0.0
         if u_prev is not None:
@@ -367,7 +392,7 @@ class MPCProblem:
             q[a : a + self.nu] += -2.0 * self._R * up
             const = float(self._R * up @ up)
         return (
-            QPData(self.P, q, self.Aeq, beq, self.G, h, self.lb0, ub, const),
+            QPData(self.P, q, self.Aeq, beq, self.G, h, lb, ub, const),
             std.reshape(N, nt),
         )
 
@@ -386,9 +411,12 @@ class MPCProblem:
         w_std: np.ndarray | None = None,
         var_x0: np.ndarray | None = None,
         u_prev: np.ndarray | None = None,
+        fixed: Mapping[int, float] | None = None,
+        fixed_at_most: bool = False,
     ) -> Plan:
-        """Solve for one state and forecast; a failed solve goes once to the retry solver."""
-        qp, std = self.data(x0, w_mean, w_std, var_x0, u_prev)
+        """Solve for one state and forecast; a failed solve goes once to the retry solver.
+        ``fixed``, ``fixed_at_most``: pinned outlets (:meth:`data`)."""
+        qp, std = self.data(x0, w_mean, w_std, var_x0, u_prev, fixed, fixed_at_most)
         t0 = time.perf_counter()
         sol = self.backend.solve(self.scaled(qp))
         elapsed = time.perf_counter() - t0
@@ -398,7 +426,7 @@ class MPCProblem:
         retry = self.retry_problem()
         if retry is None:
             return plan
-        again = retry.solve(x0, w_mean, w_std, var_x0, u_prev)
+        again = retry.solve(x0, w_mean, w_std, var_x0, u_prev, fixed, fixed_at_most)
         again.status = f"{plan.status}; retried with {self.retry_solver}: {again.status}"
         again.solve_time += plan.solve_time
         again.iterations += plan.iterations
