@@ -19,13 +19,17 @@ from backend.apidocs import install_docs
 from backend.config import Settings
 from backend.ingest import Ingestor
 from backend.jobs import JobRunner
+from backend.operations.clock import make_clock
+from backend.operations.loop import OperationsLoop, Subscriber
 from backend.routes import (
+    clock,
     compare,
     forecasts,
     health,
     ingestions,
     jobs,
     network,
+    operations,
     plans,
     runs,
     sweeps,
@@ -50,7 +54,8 @@ from storage.db import make_engine, session_factory, upgrade
 log = logging.getLogger("ccmpc.service")
 API = "/api/v1"
 #: the API's routers, in the order of the OpenAPI document (and of matching)
-ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions)
+ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions,
+           operations, clock)
 #: the answer to each domain error of the services (one handler, below)
 SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
 
@@ -96,14 +101,28 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
         app.state.networks = networks
         app.state.runner = runner
         app.state.ingestor = ingestor
+        # --- live operations: the service clock, the loop, who hears of each step
+        app.state.clock = make_clock(settings.operations.clock)
+        subscribers: list[Subscriber] = []  # each called (session, StepFacts) after a step
+        app.state.step_subscribers = subscribers
+        app.state.operations = None
+        if settings.operations.enabled:  # NetworksError: operations.network is not served
+            app.state.operations = OperationsLoop(
+                settings, sessions, networks, app.state.clock, subscribers
+            )
+        # ---
         if start_jobs:
             runner.start()
             ingestor.start()
+            if app.state.operations is not None:
+                app.state.operations.start()
         else:
             runner.recover()
         try:
             yield
         finally:
+            if app.state.operations is not None:
+                app.state.operations.stop()
             ingestor.stop()
             runner.stop()
             engine.dispose()

@@ -7,10 +7,11 @@ synchronously and stored as a ``runs`` row of kind ``plan`` with the plan as its
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, Depends, Query, Response
 
+from backend.config import Settings
 from backend.deps import (
     IdPath,
     NetworkQuery,
@@ -21,6 +22,7 @@ from backend.deps import (
     SettingsDep,
     Writer,
 )
+from backend.operations.clock import Clock, get_clock, now_or_none
 from backend.schemas import ErrorOut, Page, PlanOut, PlanRequest
 from backend.serializers import plan_out
 from backend.services import plans as service
@@ -28,6 +30,13 @@ from storage import repository as repo
 from storage.models import JobKind
 
 router = APIRouter(prefix="/plans", tags=["plans"])
+ClockDep = Annotated[Clock, Depends(get_clock)]
+
+
+def _ages(settings: Settings, clock: Clock) -> dict[str, Any]:
+    """How a plan's staleness is judged: now on the service clock, the configured ages."""
+    return {"now": now_or_none(clock),
+            "observation_max_age_s": settings.operations.observation_max_age_s}
 
 
 @router.post(
@@ -42,6 +51,7 @@ def create_plan(
     session: SessionDep,
     networks: NetworksDep,
     settings: SettingsDep,
+    clock: ClockDep,
     _: Writer,
 ) -> PlanOut:
     """One solve from the present state on `network` (default: the default network), with a
@@ -49,16 +59,21 @@ def create_plan(
     planned trajectory over the horizon."""
     network = networks.get(req.network)
     spec = service.PlanInput(**req.model_dump(exclude={"network"}))
-    run = service.plan_from_forecast(session, network, spec, stale_after_s=settings.stale_after_s)
+    run = service.plan_from_forecast(
+        session, network, spec, stale_after_s=settings.stale_after_s, now=now_or_none(clock)
+    )
     session.commit()
     response.headers["Location"] = f"/api/v1/plans/{run.id}"
-    return plan_out(run, service.plan_status(session, run, settings.stale_after_s))
+    return plan_out(
+        run, service.plan_status(session, run, settings.stale_after_s, **_ages(settings, clock))
+    )
 
 
 @router.get("", response_model=Page[PlanOut])
 def list_plans(
     session: SessionDep,
     settings: SettingsDep,
+    clock: ClockDep,
     _: Reader,
     controller: str | None = None,
     network: NetworkQuery = None,
@@ -67,7 +82,9 @@ def list_plans(
 ) -> Page[PlanOut]:
     stmt = repo.runs_query(kinds=[JobKind.PLAN], controller=controller, network=network)
     rows, total = repo.page(session, stmt, limit, offset)
-    statuses = service.plan_statuses(session, rows, settings.stale_after_s)
+    statuses = service.plan_statuses(
+        session, rows, settings.stale_after_s, **_ages(settings, clock)
+    )
     items = [plan_out(r, st) for r, st in zip(rows, statuses, strict=True)]
     return Page[PlanOut](items=items, total=total, limit=limit, offset=offset)
 
@@ -81,15 +98,22 @@ def latest_plan(
     session: SessionDep,
     settings: SettingsDep,
     networks: NetworksDep,
+    clock: ClockDep,
     _: Reader,
     network: NetworkQuery = None,
 ) -> PlanOut:
     """The plan made last for `network` (default: the default network)."""
     run = service.latest_plan(session, networks.get(network).name)
-    return plan_out(run, service.plan_status(session, run, settings.stale_after_s))
+    return plan_out(
+        run, service.plan_status(session, run, settings.stale_after_s, **_ages(settings, clock))
+    )
 
 
 @router.get("/{plan_id}", response_model=PlanOut)
-def read_plan(plan_id: IdPath, session: SessionDep, settings: SettingsDep, _: Reader) -> PlanOut:
+def read_plan(
+    plan_id: IdPath, session: SessionDep, settings: SettingsDep, clock: ClockDep, _: Reader
+) -> PlanOut:
     run = service.get_plan(session, plan_id)
-    return plan_out(run, service.plan_status(session, run, settings.stale_after_s))
+    return plan_out(
+        run, service.plan_status(session, run, settings.stale_after_s, **_ages(settings, clock))
+    )

@@ -80,9 +80,15 @@ def plan_forecast(session: Session, forecast_id: int | None, network: str) -> Fo
 
 
 def plan_from_forecast(
-    session: Session, network: Network, spec: PlanInput, *, stale_after_s: float
+    session: Session,
+    network: Network,
+    spec: PlanInput,
+    *,
+    stale_after_s: float,
+    now: datetime | None = None,
 ) -> Run:
-    """Solve and store one plan (the caller commits). Raises NotFound and Invalid."""
+    """Solve and store one plan (the caller commits). Raises NotFound and Invalid. ``now``:
+    the service clock's time, kept as the plan's ``made_at`` (its age is judged from it)."""
     fc = plan_forecast(session, spec.forecast_id, network.name)
     if (spec.volumes is None) == (spec.depths is None):
         raise Invalid("volumes", "give the present state as either volumes or depths")
@@ -130,6 +136,8 @@ def plan_from_forecast(
     out["forecast_mean"] = {n: mean[idx, i].tolist() for i, n in enumerate(fc.inflows)}
     out["forecast_std"] = {n: std[idx, i].tolist() for i, n in enumerate(fc.inflows)}
     out["time"] = t.isoformat()
+    if now is not None:
+        out["made_at"] = _aware(now).isoformat()
     return repo.add_plan(
         session,
         controller=spec.controller,
@@ -167,13 +175,20 @@ class PlanStatus:
 
 
 def plan_statuses(
-    session: Session, runs: list[Run], stale_after_s: float, now: datetime | None = None
+    session: Session,
+    runs: list[Run],
+    stale_after_s: float,
+    now: datetime | None = None,
+    observation_max_age_s: float | None = None,
 ) -> list[PlanStatus]:
     """Each plan's :class:`PlanStatus` (two queries for any number of plans). A plan is stale
-    when its forecast was issued more than ``stale_after_s`` before the plan's time, when a
-    newer forecast exists by issue time (the same time and stored later: a re-issue; a late
-    arrival with an older time is not newer), or when it was made more than ``stale_after_s``
-    ago; each reason is one of its warnings, so the flag and the warnings always agree."""
+    when a newer forecast exists by issue time (the same time and stored later: a re-issue; a
+    late arrival with an older time is not newer, whatever its id), when its inputs were older
+    than the configured ages at the plan's time (its forecast issued more than
+    ``stale_after_s`` before; a tank's state an estimate or observed more than
+    ``observation_max_age_s`` before), or when it was made more than ``stale_after_s`` before
+    ``now`` (the service clock; default: the wall clock); each reason is one of its warnings,
+    so the flag and the warnings always agree."""
     now = _aware(now or datetime.now(UTC))
     # the newest forecast of each plan's network (one query per network on the page)
     newest_of = {n: repo.newest_issued(session, ForecastKind.INFLOW, n) for n in
@@ -200,15 +215,38 @@ def plan_statuses(
                 f"a newer forecast exists (forecast {newest.id}, issued "
                 f"{_aware(newest.reference_time).isoformat()}); make a new plan"
             )
-        made = (now - _aware(run.created_at)).total_seconds()
+        if observation_max_age_s is not None:
+            reasons += _old_state(res.get("state") or {}, observation_max_age_s)
+        made_at = res.get("made_at")
+        made_time = _aware(datetime.fromisoformat(made_at)) if made_at else _aware(run.created_at)
+        made = (now - made_time).total_seconds()
         if made > stale_after_s:
             reasons.append(f"this plan was made {made / 3600:.1f} h ago")
         out.append(PlanStatus(warnings + reasons, reasons))
     return out
 
 
-def plan_status(session: Session, run: Run, stale_after_s: float) -> PlanStatus:
-    return plan_statuses(session, [run], stale_after_s)[0]
+def _old_state(state: dict[str, Any], max_age_s: float) -> list[str]:
+    """A reason per tank whose state (a plan of the operations loop) was not a young enough
+    observation at the plan's time."""
+    out = []
+    for tank, st in state.items():
+        age = st.get("age_s")
+        if st.get("source") == "estimated":
+            out.append(f"the state of {tank} was an estimate, not an observation")
+        elif isinstance(age, int | float) and age > max_age_s:
+            out.append(f"the observation of {tank} was {age / 60:.0f} min old")
+    return out
+
+
+def plan_status(
+    session: Session,
+    run: Run,
+    stale_after_s: float,
+    now: datetime | None = None,
+    observation_max_age_s: float | None = None,
+) -> PlanStatus:
+    return plan_statuses(session, [run], stale_after_s, now, observation_max_age_s)[0]
 
 
 def _known_depths(network: Network, depths: dict[str, float]) -> dict[str, float]:

@@ -329,7 +329,11 @@ def test_an_old_plan_is_stale_and_says_why(api: Api) -> None:
     plan = api.post(f"{V1}/plans", json={"volumes": EMPTY}).json()
     assert plan["stale"] is False
     with api.app.state.sessions.begin() as s:
-        s.get(Run, plan["id"]).created_at = datetime.now(UTC) - timedelta(hours=3)
+        run = s.get(Run, plan["id"])
+        then = datetime.now(UTC) - timedelta(hours=3)
+        # the plan's age is judged from the service clock's time it was made at (made_at)
+        run.created_at = then
+        run.result = {**run.result, "made_at": then.isoformat()}
     got = api.get(f"{V1}/plans/latest").json()
     assert got["stale"] is True and _stale_warnings(got) == ["this plan was made 3.0 h ago"]
     _agree(api)

@@ -1,0 +1,34 @@
+"""The timing and safety rules every part of operations shares: the control-step grid, the
+safe rule, and how overrides change the settings in force."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from datetime import UTC, datetime, timedelta
+
+from solver.network import Network
+from storage.models import Override
+
+
+def boundary(now: datetime, dt: float) -> datetime:
+    """The start of the control step containing ``now``: the newest multiple of ``dt`` seconds
+    since the UNIX epoch (UTC) at or before it."""
+    k = math.floor(now.timestamp() / dt + 1e-9)
+    return datetime.fromtimestamp(k * dt, UTC)
+
+
+def valid_until(t: datetime, dt: float, valid_steps: int) -> datetime:
+    return t + timedelta(seconds=valid_steps * dt)
+
+
+def safe_settings(network: Network) -> dict[str, float]:
+    """The network's safe rule: its base-case settings (``bc_settings``), an outlet without one
+    fully open (the same as :attr:`solver.controllers.MPCController.fallback`)."""
+    bc = network.bc_settings or {}
+    return {t.orifice.name: float(bc.get(t.orifice.name, 1.0)) for t in network.controlled}
+
+
+def held(overrides: Iterable[Override]) -> dict[str, float]:
+    """Outlet -> setting of the overrides in force (given oldest first: a later one wins)."""
+    return {o.outlet: float(o.setting) for o in overrides}

@@ -1,0 +1,209 @@
+"""What the operations routes do: the settings in force (with expiry and the safe rule), the
+history, overrides and applied settings. Plain functions over a Session that raise the
+services' ``NotFound``, ``Conflict`` and ``Invalid``; the caller commits."""
+
+from __future__ import annotations
+
+from datetime import datetime, timedelta
+from typing import Any
+
+from sqlalchemy.orm import Session
+
+from backend.operations.rules import held, safe_settings
+from backend.services.errors import Conflict, Invalid, NotFound
+from solver.network import Network
+from storage import repository as repo
+from storage.models import AppliedSetting, OperationStep, Override, StepSource
+from storage.repository import operations as ops_repo
+
+#: the longest override (a manual setting must come back to the plan eventually)
+MAX_OVERRIDE_S = 7 * 24 * 3600.0
+
+
+def _iso(t: datetime | None) -> str | None:
+    return None if t is None else t.isoformat()
+
+
+def current(session: Session, network: Network, now: datetime | None) -> dict[str, Any]:
+    """The settings in force at ``now`` (service clock; None: a replay clock not set yet): the
+    newest step's, or the safe rule when there is none or it has expired; overrides in force
+    at ``now`` hold their outlets either way."""
+    step = ops_repo.last_step(session, network.name)
+    expired = step is None or now is None or now >= step.valid_until
+    overrides = ops_repo.active_overrides(session, network.name, now) if now is not None else []
+    fixed = held(overrides)
+    warnings: list[str] = list(step.warnings) if step is not None else []
+    if expired:
+        settings = safe_settings(network) | fixed
+        source = str(StepSource.FALLBACK)
+        why = (
+            "no control step yet" if step is None
+            else "the service clock is not set" if now is None
+            else f"the settings of the step at {step.time.isoformat()} expired at "
+            f"{step.valid_until.isoformat()}"
+        )
+        warnings.append(f"safe rule in force: {why}")
+    else:
+        assert step is not None
+        settings = {k: float(v) for k, v in step.settings.items()} | fixed
+        source = step.source if not fixed or step.source == StepSource.FALLBACK else str(
+            StepSource.OVERRIDE
+        )
+    return {
+        "network": network.name,
+        "time": _iso(step.time) if step is not None else None,
+        "valid_until": _iso(step.valid_until) if step is not None else None,
+        "source": source,
+        "settings": settings,
+        "expired": expired,
+        "plan_id": step.plan_id if step is not None else None,
+        "forecast_id": step.forecast_id if step is not None else None,
+        "state": dict(step.state) if step is not None else {},
+        "inputs": dict(step.inputs) if step is not None else {},
+        "warnings": warnings,
+        "step_id": step.id if step is not None else None,
+        "now": _iso(now),
+        "overrides": [override_out(o, now) for o in overrides],
+    }
+
+
+def step_out(step: OperationStep, missed_before: int | None = None) -> dict[str, Any]:
+    return {
+        "id": step.id,
+        "network": step.network,
+        "time": _iso(step.time),
+        "valid_until": _iso(step.valid_until),
+        "created_at": _iso(step.created_at),
+        "source": step.source,
+        "settings": dict(step.settings),
+        "plan_id": step.plan_id,
+        "forecast_id": step.forecast_id,
+        "state": dict(step.state),
+        "inputs": dict(step.inputs),
+        "warnings": list(step.warnings),
+        # control steps with no row between this one and the one before it (None: the oldest)
+        "missed_before": missed_before,
+    }
+
+
+def override_out(o: Override, now: datetime | None) -> dict[str, Any]:
+    active = (
+        now is not None and o.cancelled_at is None and o.start <= now < o.until
+    )
+    return {
+        "id": o.id, "network": o.network, "outlet": o.outlet, "setting": o.setting,
+        "start": _iso(o.start), "until": _iso(o.until), "reason": o.reason, "by": o.by,
+        "created_at": _iso(o.created_at), "cancelled_at": _iso(o.cancelled_at),
+        "cancelled_by": o.cancelled_by, "active": active,
+    }
+
+
+def applied_out(a: AppliedSetting) -> dict[str, Any]:
+    return {
+        "id": a.id, "network": a.network, "time": _iso(a.time), "settings": dict(a.settings),
+        "by": a.by, "note": a.note, "created_at": _iso(a.created_at),
+    }
+
+
+def history(
+    session: Session, network: Network, now: datetime | None, limit: int, offset: int
+) -> dict[str, Any]:
+    """Steps (with the steps missed before each), applied settings and overrides, newest first;
+    each list is one page of ``limit`` from ``offset`` with its total."""
+    rows, total = repo.page(session, ops_repo.steps_query(network.name), limit + 1, offset)
+    dt = network.dt
+    steps, gaps = [], []
+    for i, step in enumerate(rows[:limit]):
+        older = rows[i + 1] if i + 1 < len(rows) else None
+        missed = None
+        if older is not None:
+            missed = max(0, round((step.time - older.time).total_seconds() / dt) - 1)
+            if missed:
+                gaps.append({
+                    "from": _iso(older.time + timedelta(seconds=dt)),
+                    "to": _iso(step.time),
+                    "missed_steps": missed,
+                })
+        steps.append(step_out(step, missed))
+    applied, n_applied = repo.page(session, ops_repo.applied_query(network.name), limit, offset)
+    overrides, n_over = repo.page(session, ops_repo.overrides_query(network.name), limit, offset)
+    return {
+        "network": network.name,
+        "limit": limit,
+        "offset": offset,
+        "steps": {"items": steps, "total": total},
+        "gaps": gaps,
+        "applied": {"items": [applied_out(a) for a in applied], "total": n_applied},
+        "overrides": {"items": [override_out(o, now) for o in overrides], "total": n_over},
+    }
+
+
+def _controlled(network: Network, outlet: str, field: str) -> None:
+    known = [t.orifice.name for t in network.controlled]
+    if outlet not in known:
+        raise Invalid(field, f"unknown controlled outlet {outlet!r}; known: {known}")
+
+
+def _setting(value: float, field: str) -> float:
+    if not 0.0 <= float(value) <= 1.0:
+        raise Invalid(field, f"a setting must be in [0, 1], got {value}")
+    return float(value)
+
+
+def add_override(
+    session: Session,
+    network: Network,
+    now: datetime | None,
+    *,
+    outlet: str,
+    setting: float,
+    duration_s: float,
+    reason: str,
+    by: str,
+) -> Override:
+    """An override from ``now`` (service clock) for ``duration_s``."""
+    if now is None:
+        raise Conflict("the service clock is not set yet (PUT /api/v1/clock)")
+    _controlled(network, outlet, "outlet")
+    value = _setting(setting, "setting")
+    if not 0 < duration_s <= MAX_OVERRIDE_S:
+        raise Invalid("duration_s", f"must be > 0 and at most {MAX_OVERRIDE_S:g} s")
+    if not reason.strip():
+        raise Invalid("reason", "give the reason for the override")
+    return ops_repo.add_override(
+        session, network=network.name, outlet=outlet, setting=value, start=now,
+        until=now + timedelta(seconds=duration_s), reason=reason.strip(), by=by,
+    )
+
+
+def cancel_override(session: Session, override_id: int, now: datetime | None, by: str) -> Override:
+    o = ops_repo.get_override(session, override_id)
+    if o is None:
+        raise NotFound(f"override {override_id} does not exist")
+    if o.cancelled_at is not None:
+        raise Conflict(f"override {override_id} was cancelled already")
+    o.cancelled_at = now if now is not None else o.start
+    o.cancelled_by = by
+    session.flush()
+    return o
+
+
+def add_applied(
+    session: Session,
+    network: Network,
+    *,
+    time: datetime,
+    settings: dict[str, float],
+    note: str,
+    by: str,
+) -> AppliedSetting:
+    """What was actually applied at ``time`` (every outlet must be a controlled one)."""
+    if not settings:
+        raise Invalid("settings", "give at least one outlet's setting")
+    clean = {}
+    for outlet, value in settings.items():
+        _controlled(network, outlet, f"settings.{outlet}")
+        clean[outlet] = _setting(value, f"settings.{outlet}")
+    return ops_repo.add_applied(
+        session, network=network.name, time=time, settings=clean, by=by, note=note
+    )
