@@ -4,9 +4,11 @@ and time (see :class:`storage.models.Observation`)."""
 from __future__ import annotations
 
 from collections.abc import Iterable
-from datetime import datetime
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any, Protocol
 
-from sqlalchemy import func, select
+from sqlalchemy import Select, func, select
 from sqlalchemy.orm import Session
 
 from storage.models import Observation
@@ -47,3 +49,129 @@ def newest_per_sensor(
         ).where(Observation.network == network)
     )
     return {(r.sensor, r.quantity): r for r in rows}
+
+
+# --- storing a batch, listing ---------------------------------------------------------------------
+
+
+class NewObservation(Protocol):
+    """What :func:`add_observations` stores of one observation (value in SI units)."""
+
+    @property
+    def sensor(self) -> str: ...
+    @property
+    def quantity(self) -> str: ...
+    @property
+    def time(self) -> datetime: ...
+    @property
+    def value(self) -> float: ...
+    @property
+    def unit(self) -> str: ...
+
+
+@dataclass(frozen=True)
+class Counts:
+    """What a batch did: new rows, rows already stored with the same value, rows revised."""
+
+    stored: int = 0
+    unchanged: int = 0
+    revised: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {"stored": self.stored, "unchanged": self.unchanged, "revised": self.revised}
+
+
+def _utc(t: datetime) -> datetime:
+    return t.replace(tzinfo=UTC) if t.tzinfo is None else t.astimezone(UTC)
+
+
+def add_observations(
+    session: Session,
+    network: str,
+    rows: Iterable[NewObservation],
+    source: str,
+    arrived_at: datetime,
+) -> Counts:
+    """Store a batch, idempotent by (network, sensor, quantity, time): a key already stored
+    with the same value is left as it is (``unchanged``); with another value its value, unit,
+    source and arrival time are replaced and ``revised`` is counted up. One select of the keys
+    already stored, then inserts and updates (flushed; the caller commits). Rows must have one
+    (sensor, quantity, time) each (the parser drops repeats)."""
+    batch = list(rows)
+    if not batch:
+        return Counts()
+    existing = _existing(session, network, batch)
+    stored = unchanged = revised = 0
+    for obs in batch:
+        key = (obs.sensor, obs.quantity, _utc(obs.time))
+        row = existing.get(key)
+        if row is None:
+            session.add(
+                Observation(
+                    network=network,
+                    sensor=obs.sensor,
+                    quantity=obs.quantity,
+                    time=key[2],
+                    value=float(obs.value),
+                    unit=obs.unit,
+                    arrived_at=arrived_at,
+                    source=source,
+                    revised=0,
+                )
+            )
+            stored += 1
+        elif row.value == float(obs.value):
+            unchanged += 1
+        else:
+            row.value, row.unit = float(obs.value), obs.unit
+            row.arrived_at, row.source = arrived_at, source
+            row.revised += 1
+            revised += 1
+    session.flush()
+    return Counts(stored, unchanged, revised)
+
+
+def _existing(
+    session: Session, network: str, batch: list[NewObservation]
+) -> dict[tuple[str, str, datetime], Observation]:
+    """The stored rows of the batch's keys (one query over its sensors and time span)."""
+    keys = {(o.sensor, o.quantity, _utc(o.time)) for o in batch}
+    times = [k[2] for k in keys]
+    stmt = select(Observation).where(
+        Observation.network == network,
+        Observation.sensor.in_({k[0] for k in keys}),
+        Observation.quantity.in_({k[1] for k in keys}),
+        Observation.time >= min(times),
+        Observation.time <= max(times),
+    )
+    out: dict[tuple[str, str, datetime], Observation] = {}
+    for row in session.scalars(stmt):
+        key = (row.sensor, row.quantity, _utc(row.time))
+        if key in keys:
+            out[key] = row
+    return out
+
+
+def observations_query(
+    *,
+    network: str | None = None,
+    sensor: str | None = None,
+    quantity: str | None = None,
+    since: datetime | None = None,
+    until: datetime | None = None,
+) -> Select[Any]:
+    """Observations, newest measurement first (then the newest row), for
+    :func:`storage.repository.common.page`; ``since`` and ``until`` bound the measuring time
+    (both inclusive)."""
+    stmt = select(Observation)
+    if network is not None:
+        stmt = stmt.where(Observation.network == network)
+    if sensor is not None:
+        stmt = stmt.where(Observation.sensor == sensor)
+    if quantity is not None:
+        stmt = stmt.where(Observation.quantity == quantity)
+    if since is not None:
+        stmt = stmt.where(Observation.time >= since)
+    if until is not None:
+        stmt = stmt.where(Observation.time <= until)
+    return stmt.order_by(Observation.time.desc(), Observation.id.desc())
