@@ -26,6 +26,7 @@ from backend.routes import (
     ingestions,
     jobs,
     network,
+    observations,
     plans,
     runs,
     sweeps,
@@ -50,7 +51,8 @@ from storage.db import make_engine, session_factory, upgrade
 log = logging.getLogger("ccmpc.service")
 API = "/api/v1"
 #: the API's routers, in the order of the OpenAPI document (and of matching)
-ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions)
+ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions,
+           observations)
 #: the answer to each domain error of the services (one handler, below)
 SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
 
@@ -124,10 +126,10 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
 
     # request and response guards (security.py); the last added is the outermost
     app.state.auth_limiter = FailureLimiter()
-    upload_path = f"{API}/forecasts"
+    upload_paths = (f"{API}/forecasts", f"{API}/observations")  # file uploads
 
     def body_limit(scope: Scope) -> BodyCap:
-        if scope.get("path") == upload_path:  # the file's limit, and room for the multipart
+        if scope.get("path") in upload_paths:  # the file's limit, and room for the multipart
             limit = settings.max_upload_bytes
             return BodyCap(limit + MULTIPART_OVERHEAD, too_large("upload", limit))
         return BodyCap(MAX_JSON_BODY, too_large("request body", MAX_JSON_BODY))
