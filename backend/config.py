@@ -20,6 +20,13 @@ Example ``ccmpc.toml``::
     plan = { controller = "ccmpc", volumes_from = "latest" }
 
     [[ingest]]
+    name = "scada"
+    folder = "/data/levels"        # observation batches (CSV or JSON)
+    kind = "observations"
+    network = "theta"              # one of the served networks; default: the first
+    interval_s = 60
+
+    [[ingest]]
     name = "provider"
     url = "https://forecasts.example.org/astlingen/latest.json"
     cron = "*/15 * * * *"
@@ -43,6 +50,8 @@ from backend.schemas import DEFAULT_RUN, ForecastKindName, PlanControllerName
 from solver.params import Gamma, Horizon
 
 _ORIGIN = re.compile(r"https?://[A-Za-z0-9.\-\[\]:]+")
+#: what an ingest source's files hold: a forecast (inflow, rain) or an observation batch
+IngestKindName = ForecastKindName | Literal["observations"]
 
 
 class PlanTrigger(BaseModel):
@@ -60,14 +69,18 @@ class IngestSource(BaseModel):
     folder: Path | None = None
     glob: str = "*"
     url: str | None = None
-    kind: ForecastKindName = "inflow"
+    kind: IngestKindName = "inflow"
     interval_s: float | None = Field(None, gt=0)
     cron: str | None = None
     plan: PlanTrigger | None = None
     timeout_s: float = Field(30.0, gt=0)
+    # the served network (by name) its files belong to; None: the default network
+    network: str | None = Field(None, min_length=1, max_length=255)
 
     @model_validator(mode="after")
     def _one_location(self) -> IngestSource:
+        if self.kind == "observations" and self.plan is not None:
+            raise ValueError(f"ingest source {self.name!r}: observations make no plan")
         if (self.folder is None) == (self.url is None):
             raise ValueError(f"ingest source {self.name!r}: give exactly one of folder or url")
         if self.url is not None and not self.url.startswith(("http://", "https://")):

@@ -5,13 +5,19 @@ scheduler, one job per source, never two passes of one source at once). A pass r
 matching file (or the URL), sends it through the same parsing and validation as an upload, and
 records one outcome per file in ``ingestions``:
 
-- ``ok``: a new forecast was stored (and, if the source says so, a plan was made on it);
-- ``unchanged``: the content is already stored (same hash): nothing new;
+- ``ok``: a new forecast was stored (and, if the source says so, a plan was made on it), or an
+  observation batch stored or revised observations (the counts are in ``detail``);
+- ``unchanged``: the content is already stored (same hash; every observation of a batch
+  already stored with the same value): nothing new;
 - ``rejected``: validation failed; the problems are kept with the outcome;
 - ``error``: the file or URL could not be read.
 
 A file already seen unchanged is skipped without a new row (its size and modification time are
 remembered), so a folder of old forecasts does not fill the table every five minutes.
+
+A source of ``kind = "observations"`` stores its files through the observation service (as
+``POST /api/v1/observations``). A source's ``network`` names one of the served networks (checked
+when the ingestor is made); without one its files belong to the default network.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from __future__ import annotations
 import logging
 import threading
 import urllib.request
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -31,7 +37,9 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from backend.config import IngestSource, Settings
 from backend.services import forecasts, plans
+from backend.services import observations as observations_service
 from backend.services.errors import Invalid
+from backend.services.networks import Networks
 from solver.network import Network
 from storage import repository as repo
 from storage.models import ForecastKind, Ingestion, IngestionStatus, Run
@@ -47,16 +55,38 @@ class Ingestor:
         network: Network,
         notify: Callable[[], None] = lambda: None,
         load_as: str | None = None,
+        networks: Networks | None = None,
     ) -> None:
         self.settings = settings
         self.sessions = sessions
-        self.network = network  # every source's forecasts belong to it (the default network)
+        self.network = network  # a source's files belong to it unless it names another
         self.load_as = load_as  # what a run-off job loads it from (default: its name)
+        # the served networks a source may name (None: only ``network``)
+        self.networks = networks if networks is not None else Networks.of(network)
         self.notify = notify
         self.sources: dict[str, IngestSource] = {s.name: s for s in settings.ingest}
+        self._check_networks(self.sources.values())
         self._seen: dict[str, tuple[int, int]] = {}
         self._locks = {name: threading.Lock() for name in self.sources}
         self._scheduler: BackgroundScheduler | None = None
+
+    def _check_networks(self, sources: Iterable[IngestSource]) -> None:
+        """ValueError naming every source whose network is not served."""
+        bad = [
+            f"ingest source {src.name!r}: unknown network {src.network!r}; this service "
+            f"serves: {', '.join(self.networks.by_name)}"
+            for src in sources
+            if src.network is not None and src.network not in self.networks
+        ]
+        if bad:
+            raise ValueError("\n".join(bad))
+
+    def network_of(self, src: IngestSource) -> tuple[Network, str | None]:
+        """The network a source's files belong to, and what a job loads it from."""
+        if src.network is None or src.network == self.network.name:
+            return self.network, self.load_as
+        net = self.networks.by_name[src.network]
+        return net, self.networks.source(net)
 
     # --- scheduling ---------------------------------------------------------------------------
 
@@ -140,11 +170,14 @@ class Ingestor:
                 src, location, IngestionStatus.REJECTED,
                 f"larger than the limit of {self.settings.max_upload_bytes:,} bytes",
             )
+        if src.kind == "observations":
+            return self._observations(src, location, data, media_type, filename)
+        network, load_as = self.network_of(src)
         with self.sessions() as s:
             try:
                 fc, created, job = forecasts.store_upload(
                     s,
-                    self.network,
+                    network,
                     data=data,
                     media_type=media_type,
                     filename=filename,
@@ -152,7 +185,7 @@ class Ingestor:
                     source="ingest",
                     name=filename,
                     min_steps=src.plan.horizon if src.plan else 1,
-                    load_as=self.load_as,
+                    load_as=load_as,
                 )
             except Invalid as exc:
                 s.rollback()
@@ -171,7 +204,7 @@ class Ingestor:
             detail = f"stored as forecast {fc.id}"
             if src.plan is not None and src.kind == ForecastKind.INFLOW:
                 try:
-                    plan = self._plan(s, src, fc.id)
+                    plan = self._plan(s, src, network, fc.id)
                     plan_id = plan.id
                     detail += f"; plan {plan.id} made"
                 except Exception as exc:  # the forecast is still worth keeping
@@ -194,19 +227,44 @@ class Ingestor:
             self.notify()
         return row
 
-    def _plan(self, s: Session, src: IngestSource, forecast_id: int) -> Run:
+    def _observations(
+        self, src: IngestSource, location: str, data: bytes, media_type: str, filename: str
+    ) -> Ingestion:
+        """One observation batch stored as ``POST /api/v1/observations`` does; the counts
+        go into the outcome's ``detail`` (a batch has no forecast)."""
+        network, _ = self.network_of(src)
+        with self.sessions() as s:
+            try:
+                result = observations_service.store_batch(
+                    s, network, data=data, media_type=media_type, filename=filename,
+                    source=src.name,
+                )
+            except Invalid as exc:
+                s.rollback()
+                return self._record(
+                    src, location, IngestionStatus.REJECTED, exc.message, problems=exc.problems
+                )
+        c = result.counts
+        status = IngestionStatus.OK if c.stored or c.revised else IngestionStatus.UNCHANGED
+        detail = (
+            f"observations of {network.name}: {c.stored} stored, {c.unchanged} unchanged, "
+            f"{c.revised} revised"
+        )
+        return self._record(src, location, status, detail)
+
+    def _plan(self, s: Session, src: IngestSource, network: Network, forecast_id: int) -> Run:
         """The plan a source's trigger asks for, on the forecast just stored."""
         assert src.plan is not None
         trigger = src.plan
         spec = plans.PlanInput(
             forecast_id=forecast_id,
-            volumes=plans.state_from_latest(s, self.network, trigger.volumes_from == "latest"),
+            volumes=plans.state_from_latest(s, network, trigger.volumes_from == "latest"),
             controller=trigger.controller,
             gamma=trigger.gamma,
             horizon=trigger.horizon,
         )
         return plans.plan_from_forecast(
-            s, self.network, spec, stale_after_s=self.settings.stale_after_s
+            s, network, spec, stale_after_s=self.settings.stale_after_s
         )
 
     def _record(

@@ -89,7 +89,8 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
             executor=settings.executor,
         )
         ingestor = Ingestor(
-            settings, sessions, net, notify=runner.notify, load_as=networks.source(net)
+            settings, sessions, net, notify=runner.notify, load_as=networks.source(net),
+            networks=networks,  # a source may name another served network
         )
         app.state.settings = settings
         app.state.engine = engine
