@@ -18,7 +18,6 @@ from typing import Annotated, Any
 import typer
 
 from backend.cli.options import ExecutorOpt, dir_problem, fail, file_problem
-from solver.network import load_network
 
 DbOpt = Annotated[
     Path | None,
@@ -268,6 +267,7 @@ def token_revoke(
 class Kind(StrEnum):
     inflow = "inflow"
     rain = "rain"
+    observations = "observations"  # observation batches (backend/uploads/FORMATS.md)
 
 
 def ingest(
@@ -289,8 +289,14 @@ def ingest(
 
     settings = _settings(config, database=db)
     sessions = _sessions(settings)
-    network = load_network("astlingen")
-    ingestor = Ingestor(settings, sessions, network)
+    from backend.services.networks import Networks, NetworksError
+
+    try:  # the served networks: a configured source may name any of them
+        networks = Networks.load(settings.networks)
+        ingestor = Ingestor(settings, sessions, networks.default,
+                            load_as=networks.source(networks.default), networks=networks)
+    except (NetworksError, ValueError) as exc:
+        raise fail(str(exc), 2) from None
     if once in ingestor.sources:
         name = once
     else:

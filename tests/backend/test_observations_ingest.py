@@ -130,3 +130,21 @@ def test_observation_sources_make_no_plan() -> None:
         IngestSource(name="x", folder=Path("."), kind="observations", plan=PlanTrigger())
     with pytest.raises(ValidationError):
         IngestSource(name="x", folder=Path("."), kind="levels")
+
+
+def test_ingest_once_reads_an_observation_batch_from_the_command_line(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    batch = tmp_path / "levels.csv"
+    batch.write_bytes(LEVELS)
+    db = str(tmp_path / "cli.db")
+    cmd = [sys.executable, "-m", "backend.cli", "ingest", "--once", str(batch),
+           "--kind", "observations", "--db", db]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False,
+                       cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("ok") and "3 stored, 0 unchanged" in r.stdout
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False,
+                           cwd=tmp_path)
+    assert again.returncode == 0 and again.stdout.startswith("unchanged"), again.stdout
