@@ -20,7 +20,7 @@ from backend.deps import (
     SettingsDep,
     problems_error,
 )
-from backend.schemas import Page
+from backend.schemas import ErrorOut, Page
 from backend.schemas_observations import (
     LatestObservation,
     LatestOut,
@@ -94,6 +94,10 @@ async def _read_body(request: Request, limit: int) -> tuple[bytes, str, str]:
     response_model=ObservationsStored,
     openapi_extra=_BODY_DOC,
     responses={
+        # backend.security.document_errors derives these for read and write routes only
+        401: {"model": ErrorOut, "description": "no token, or an unknown or revoked one"},
+        403: {"model": ErrorOut, "description": "the token's scope has no observe"},
+        429: {"model": ErrorOut, "description": "too many failed sign-ins from this address"},
         413: {"description": "the batch is larger than the configured upload limit"},
         422: {"description": "every problem, each naming its row and field; nothing stored"},
     },
