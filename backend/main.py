@@ -29,6 +29,7 @@ from backend.routes import (
     ingestions,
     jobs,
     network,
+    observations,
     operations,
     plans,
     runs,
@@ -55,7 +56,7 @@ log = logging.getLogger("ccmpc.service")
 API = "/api/v1"
 #: the API's routers, in the order of the OpenAPI document (and of matching)
 ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions,
-           operations, clock)
+           observations, operations, clock)
 #: the answer to each domain error of the services (one handler, below)
 SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
 
@@ -92,7 +93,8 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
             executor=settings.executor,
         )
         ingestor = Ingestor(
-            settings, sessions, net, notify=runner.notify, load_as=networks.source(net)
+            settings, sessions, net, notify=runner.notify, load_as=networks.source(net),
+            networks=networks,  # a source may name another served network
         )
         app.state.settings = settings
         app.state.engine = engine
@@ -143,10 +145,10 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
 
     # request and response guards (security.py); the last added is the outermost
     app.state.auth_limiter = FailureLimiter()
-    upload_path = f"{API}/forecasts"
+    upload_paths = (f"{API}/forecasts", f"{API}/observations")  # file uploads
 
     def body_limit(scope: Scope) -> BodyCap:
-        if scope.get("path") == upload_path:  # the file's limit, and room for the multipart
+        if scope.get("path") in upload_paths:  # the file's limit, and room for the multipart
             limit = settings.max_upload_bytes
             return BodyCap(limit + MULTIPART_OVERHEAD, too_large("upload", limit))
         return BodyCap(MAX_JSON_BODY, too_large("request body", MAX_JSON_BODY))
