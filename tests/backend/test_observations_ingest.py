@@ -97,13 +97,14 @@ def test_sources_of_another_served_network(tmp_path: Path) -> None:
     ]
     settings = make_settings(tmp_path, workers=0, ingest=sources,
                              networks=["astlingen", "theta"])
+    # the files are in place before the scheduler starts: a pass never sees one half-written
+    (levels / "p.csv").write_bytes(
+        b"time,sensor,quantity,value,unit\n2005-10-19T06:00:00Z,P1,depth,0.5,m\n"
+    )
+    mean = np.full((12, 2), 0.3)
+    ref = datetime(2005, 10, 19, 6, tzinfo=UTC)
+    (fcs / "f.csv").write_bytes(inflow_csv(ref, 300.0, ("w1", "w2"), mean, 0.1 * mean))
     for api in _api(settings):
-        (levels / "p.csv").write_bytes(
-            b"time,sensor,quantity,value,unit\n2005-10-19T06:00:00Z,P1,depth,0.5,m\n"
-        )
-        mean = np.full((12, 2), 0.3)
-        ref = datetime(2005, 10, 19, 6, tzinfo=UTC)
-        (fcs / "f.csv").write_bytes(inflow_csv(ref, 300.0, ("w1", "w2"), mean, 0.1 * mean))
         _wait(api, 2)
         by_source = {i["source"]: i for i in api.get(f"{V1}/ingestions").json()["items"]}
         assert by_source["theta-levels"]["status"] == "ok", by_source
