@@ -7,8 +7,9 @@ the figures. A second network is a second TOML file, not new code (``docs/networ
 
 What the internal model assumes (and :func:`build_network` refuses otherwise): every tank has
 a storage curve (constant area, FUNCTIONAL or TABULAR: :mod:`solver.storage`) and one outlet,
-a rectangular orifice (side or bottom) or a rectangular weir (transverse or side flow), with
-free outflow; each outlet drains, through conduits, to another tank or to the treatment plant;
+a rectangular orifice (side or bottom), a rectangular weir (transverse or side flow) or a
+pump (curve types 1 to 4), with free outflow, or, uncontrolled, the one conduit draining it;
+each outlet drains, through conduits, to another tank or to the treatment plant;
 a flow limit applies to the sum of the controlled outflows whose path crosses its link.
 """
 
@@ -23,7 +24,7 @@ import numpy as np
 
 from solver.description import MODEL_EVENT, InvalidDescription, NetworkDescription, parse
 from solver.inp import Event, InpError
-from solver.outlets import Orifice, Outlet, Weir
+from solver.outlets import FreeConduit, Orifice, Outlet, Pump, Weir
 from solver.storage import StorageCurve
 
 __all__ = [
@@ -34,6 +35,7 @@ __all__ = [
     "Network",
     "NetworkError",
     "Orifice",
+    "Pump",
     "Tank",
     "Weights",
     "Weir",
@@ -237,10 +239,12 @@ class Network:
         for t in self.tanks:
             ctrl = " (controlled)" if t.controlled else ""
             delay = f", delay {t.delay}" if t.downstream != "WWTP" else ""
-            what = "weir" if isinstance(t.orifice, Weir) else "orifice"
+            o = t.orifice
+            what = {Weir: "weir", Pump: "pump", FreeConduit: ""}.get(type(o), "orifice")
+            desc = f"{o.kind.lower()} {what}".strip()
             out.append(
-                f"  {t.name:<10} {t.max_volume:>10.1f} m3  {t.orifice.kind.lower()} {what} "
-                f"{t.orifice.name}{ctrl} -> {t.downstream}{delay}; overflow to {t.receiving}"
+                f"  {t.name:<10} {t.max_volume:>10.1f} m3  {desc} "
+                f"{o.name}{ctrl} -> {t.downstream}{delay}; overflow to {t.receiving}"
             )
         out.append(f"  controlled outlets: {', '.join(t.orifice.name for t in self.controlled)}")
         waters = ", ".join(f"{r} (weight {w:g})" for r, w in self.receiving_waters.items())

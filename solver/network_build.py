@@ -22,7 +22,16 @@ from solver.network import (
     Tank,
     Weights,
 )
-from solver.outlets import BOTTOM, SIDE, SIDEFLOW, TRANSVERSE, Orifice, Outlet, Weir
+from solver.outlets import (
+    BOTTOM,
+    SIDE,
+    SIDEFLOW,
+    TRANSVERSE,
+    Orifice,
+    Outlet,
+    Weir,
+)
+from solver.pumps_build import free_conduit, pump
 from solver.storage import StorageCurve, constant, functional, tabular
 
 Loc = tuple[str | int, ...]
@@ -164,10 +173,15 @@ class Builder:
             return functional(a, b, c)
         raise self.fail(loc, f"storage shape {shape} not supported")
 
-    def outlet(self, i: int) -> tuple[Outlet, str]:
-        """The tank's outlet (an orifice or a weir) and the node it discharges to."""
+    def outlet(self, i: int, curve: StorageCurve) -> tuple[Outlet, str]:
+        """The tank's outlet (an orifice, a weir or a pump) and the node it discharges to."""
         td = self.d.tanks[i]
         loc: Loc = ("tanks", i, "orifice")
+        if td.orifice is None:  # no structure: the conduit draining the tank, uncontrolled
+            return free_conduit(self, i, loc)
+        prow = next((r for r in self.sec.get("PUMPS", []) if r[0] == str(td.orifice)), None)
+        if prow is not None and prow[1] == td.name:
+            return pump(self, prow, curve, loc), prow[2]
         orifices = {r[0]: r for r in self.sec.get("ORIFICES", [])}
         weirs = {r[0]: r for r in self.sec.get("WEIRS", [])}
         xsections = {r[0]: r for r in self.sec.get("XSECTIONS", [])}
@@ -190,7 +204,8 @@ class Builder:
         orow = orifices.get(str(td.orifice))
         if orow is None or orow[1] != td.name:
             raise self.fail(
-                loc, f"{td.orifice!r}: only an orifice or a weir leaving the tank is supported"
+                loc,
+                f"{td.orifice!r}: only an orifice, a weir or a pump leaving the tank is supported",
             )
         xrow = xsections[orow[0]]
         kind = orow[3].upper()
@@ -210,12 +225,10 @@ class Builder:
         td = self.d.tanks[i]
         row = self.storage[td.name]
         loc: Loc = ("tanks", i, "orifice")
-        if td.orifice is None:
-            raise self.fail(("tanks", i), "a tank without an outlet is not supported yet")
-        outlet, to = self.outlet(i)
+        curve = self.curve(i, row)
+        outlet, to = self.outlet(i, curve)
         down, path = self.follow(to, loc)
         self.paths[td.name] = (outlet.name, *path)
-        curve = self.curve(i, row)
         # the internal model's full tank: the storage's maximum depth, or the crest of an
         # overflow weir leaving the tank (other than its outlet) if that is lower: above it the
         # tank spills

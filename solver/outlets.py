@@ -1,16 +1,18 @@
-"""A controlled outlet as the internal model sees it: SWMM's rectangular orifice equations.
+"""A tank's outlet as the internal model sees it: SWMM's orifice, weir and pump equations.
 
 Side orifices (Astlingen's V1..V6) and bottom orifices (pystorms' theta) with a rectangular
 opening (RECT_CLOSED or RECT_OPEN), free outflow (the downstream water level below the crest).
 :meth:`Orifice.flow` is SWMM's ``orifice_getInflow`` for that case; :meth:`setting_for_flow`
 inverts it at the present depth, which is how the MPC turns a planned flow into a setting.
+:class:`Weir` and :class:`Pump` do the same for SWMM's rectangular weirs and pump curves
+(types 1 to 4); :class:`FreeConduit` is the uncontrolled outlet of a tank drained by a conduit.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from scipy.optimize import brentq
 
@@ -163,4 +165,143 @@ def _invert(flow_of: Callable[[float, float], float], flow: float, depth: float)
     return float(brentq(lambda s: flow_of(s, depth) - flow, 0.0, 1.0, xtol=1e-12))
 
 
-Outlet = Orifice | Weir
+PUMP_TYPES = ("TYPE1", "TYPE2", "TYPE3", "TYPE4")
+
+
+@dataclass(frozen=True)
+class Pump:
+    """A pump as a tank's controlled outlet: SWMM's ``pump_getInflow`` for curves of type 1 to 4.
+
+    The setting is SWMM's speed setting: it scales the curve's flow (``flow = setting *
+    curve(x)``). ``x`` is the tank's volume (TYPE1, a step function), its depth (TYPE2 steps,
+    TYPE4 linear between points) or the head the pump lifts against (TYPE3, linear between
+    points): with free outflow (the downstream node dry) that is ``lift - depth``, ``lift`` the
+    downstream node's invert above the tank's. Linear curves are held at their end values
+    outside the points (SWMM's ``table_lookup``); step curves take the flow of the first point
+    whose x exceeds the value, the last one beyond (``table_intervalLookup``). ``points`` are
+    (x, flow) in SI (m3 or m, m3/s). An empty tank pumps nothing.
+    """
+
+    name: str
+    curve_type: str  # TYPE1 .. TYPE4
+    points: tuple[tuple[float, float], ...]
+    lift: float = 0.0  # TYPE3: downstream invert minus the tank's invert, m
+    volume_of: Callable[[float], float] | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def kind(self) -> str:
+        return self.curve_type
+
+    def curve_flow(self, depth: float) -> float:
+        """The pump curve's flow (m3/s) at tank ``depth``, at full speed."""
+        if depth <= 0.0:
+            return 0.0
+        if self.curve_type == "TYPE1":
+            x = self.volume_of(depth) if self.volume_of is not None else depth
+        elif self.curve_type == "TYPE3":
+            x = max(self.lift - depth, 0.0)
+        else:
+            x = depth
+        if self.curve_type in ("TYPE1", "TYPE2"):
+            return max(0.0, next((q for xi, q in self.points if x < xi), self.points[-1][1]))
+        return max(0.0, _lookup(self.points, x))
+
+    def flow(self, setting: float, depth: float) -> float:
+        """Outflow (m3/s) at ``setting`` (0..1, the speed) and tank ``depth`` (m)."""
+        return max(0.0, min(1.0, setting)) * self.curve_flow(depth)
+
+    @property
+    def knee(self) -> float:
+        """The first depth (above 0) where the fully open flow's form changes: a breakpoint of
+        the curve in depth terms (the first chord of the outflow bound ends there)."""
+        if self.curve_type == "TYPE3":
+            depths = [self.lift - x for x, _ in self.points]
+        elif self.curve_type == "TYPE1" and self.volume_of is not None:
+            depths = [_depth_at(self.volume_of, x) for x, _ in self.points]
+        else:
+            depths = [x for x, _ in self.points]
+        positive = [d for d in depths if d > 1e-9]
+        return min(positive) if positive else 1e-3
+
+    def setting_for_flow(self, flow: float, depth: float) -> float:
+        """The speed (0..1) pumping ``flow`` at ``depth``: ``flow / curve(depth)``; 1 if out of
+        reach, 0 if the curve gives nothing there."""
+        full = self.curve_flow(depth)
+        if flow <= 0.0 or full <= 0.0:
+            return 0.0
+        return min(1.0, flow / full)
+
+
+def _lookup(points: tuple[tuple[float, float], ...], x: float) -> float:
+    """SWMM's ``table_lookup``: linear between points, the end values outside them."""
+    if x <= points[0][0]:
+        return points[0][1]
+    for (x0, y0), (x1, y1) in zip(points[:-1], points[1:], strict=True):
+        if x <= x1:
+            return y0 if x1 == x0 else y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+    return points[-1][1]
+
+
+def _depth_at(volume_of: Callable[[float], float], volume: float) -> float:
+    """The depth whose volume is ``volume`` (bisection on the increasing ``volume_of``)."""
+    if volume <= 0.0:
+        return 0.0
+    hi = 1.0
+    while volume_of(hi) < volume and hi < 1e4:
+        hi *= 2.0
+    return float(brentq(lambda d: volume_of(d) - volume, 0.0, hi, xtol=1e-9))
+
+
+@dataclass(frozen=True)
+class FreeConduit:
+    """The uncontrolled outlet of a tank drained by a conduit (no orifice, weir or pump).
+
+    Its flow is Manning's normal flow of the conduit at the flow depth ``depth - offset``
+    (capped at the conduit's height), for circular and rectangular sections; the setting does
+    not change it (:meth:`setting_for_flow` is always 1). A passive tank of the internal model
+    uses only its flow at full depth (the linear reservoir's ``beta``).
+    """
+
+    name: str
+    shape: str  # CIRCULAR, RECT_CLOSED or RECT_OPEN
+    height: float  # m (the diameter of a circular conduit)
+    width: float  # m (rectangular sections)
+    roughness: float  # Manning n
+    slope: float  # invert slope
+    offset: float = 0.0  # the conduit's inlet above the tank bottom, m
+    barrels: int = 1
+
+    @property
+    def kind(self) -> str:
+        return "conduit"
+
+    def _area_radius(self, y: float) -> tuple[float, float]:
+        if self.shape == "CIRCULAR":
+            r = self.height / 2.0
+            theta = 2.0 * math.acos(max(-1.0, min(1.0, 1.0 - y / r)))
+            area = r * r * (theta - math.sin(theta)) / 2.0
+            perimeter = r * theta
+        else:
+            area = self.width * y
+            closed = self.shape == "RECT_CLOSED" and y >= self.height
+            perimeter = self.width + 2.0 * y + (self.width if closed else 0.0)
+        return area, area / perimeter if perimeter > 0.0 else 0.0
+
+    def flow(self, setting: float, depth: float) -> float:
+        """Manning's flow (m3/s) at tank ``depth``; ``setting`` is ignored."""
+        y = min(depth - self.offset, self.height)
+        if y <= 0.0:
+            return 0.0
+        area, radius = self._area_radius(y)
+        v = radius ** (2.0 / 3.0) * math.sqrt(self.slope) / self.roughness
+        return self.barrels * area * v
+
+    @property
+    def knee(self) -> float:
+        return self.offset + self.height
+
+    def setting_for_flow(self, flow: float, depth: float) -> float:
+        return 1.0
+
+
+Outlet = Orifice | Weir | Pump | FreeConduit

@@ -83,7 +83,7 @@ class Draft:
     event_series: str | None
     events: list[str]
     receiving_waters: dict[str, str]  # name -> why
-    csos: list[tuple[str, str]]  # (node, receiving water)
+    csos: list[tuple[str, str, str]]  # (node, label, receiving water)
     limits: list[LimitDraft]
     cannot: list[str]  # what the draft cannot handle, in words
 
@@ -134,15 +134,15 @@ def draft_network(
     for t in tanks:
         if t.storage.shape not in ("TABULAR", "FUNCTIONAL"):
             cannot.append(f"tank {t.name}: storage shape {t.storage.shape} is not read")
-        if t.outlet is None:
+        if t.outlet is None and not _drains_by_one_conduit(model, t.name):
             cannot.append(f"tank {t.name}: no outlet structure found downstream")
     gauges = sorted(model.gauges, key=natural_key)
     pattern, events = _event_pattern(model, gauges)
     receiving: dict[str, str] = {}
     for r in dict.fromkeys(t.receiving for t in tanks):
         receiving[r] = _receiving_why(r, [t for t in tanks if t.receiving == r])
-    csos = _draft_csos(model)
-    for _, r in csos:
+    csos = _draft_csos(model) + _overflow_outfalls(model, tanks, wwtp)
+    for _, _, r in csos:
         receiving.setdefault(r, "pipe CSO structure floods")
     return Draft(
         name=name or Path(inp_path).stem,
@@ -202,7 +202,10 @@ def _draft_tank(model: InpModel, storage: Storage, dt: float) -> TankDraft:
     if outlet is None:
         controlled, why = False, "no orifice, weir, pump or outlet downstream of the tank"
         path = follow(model, name, stops - {name})
-        todo.append("no outlet structure: the tank drains through conduits only")
+        todo.append(
+            "no outlet structure: the tank drains through conduits only (the internal model"
+            " takes the Manning flow of the one conduit leaving it, uncontrolled)"
+        )
     else:
         path = follow(model, outlet.dst, stops)
         path = FlowPath((outlet, *path.links), path.end, path.ambiguous)
@@ -388,9 +391,30 @@ def _receiving_why(name: str, tanks: list[TankDraft]) -> str:
     return f"the overflow weirs of {names} reach outfall {name}"
 
 
-def _draft_csos(model: InpModel) -> list[tuple[str, str]]:
+def _drains_by_one_conduit(model: InpModel, tank: str) -> bool:
+    """The tank has no outlet structure and one conduit leaving it (an uncontrolled outlet)."""
+    return [lk.kind for lk in model.links_from(tank)] == [LinkKind.CONDUIT]
+
+
+def _overflow_outfalls(
+    model: InpModel, tanks: list[TankDraft], wwtp: str | None
+) -> list[tuple[str, str, str]]:
+    """The outfalls the tanks' overflow weirs spill to: each an overflow structure (an outfall
+    counts the volume it received), labelled by its weir, its receiving water the outfall's."""
+    found: list[tuple[str, str, str]] = []
+    for t in tanks:
+        o = t.overflow
+        if o.kind != "weir" or not o.reaches or o.link is None:
+            continue
+        outfall = model.nodes[o.reaches].kind is NodeKind.OUTFALL and o.reaches != wwtp
+        if outfall and all(node != o.reaches for node, _, _ in found):
+            found.append((o.reaches, o.link, o.reaches))
+    return found
+
+
+def _draft_csos(model: InpModel) -> list[tuple[str, str, str]]:
     """Junctions with a weir to an outfall, and junctions named like a CSO (flooding)."""
-    found: list[tuple[str, str]] = []
+    found: list[tuple[str, str, str]] = []
     stops = set(model.storage)
     for node in sorted(model.nodes.values(), key=lambda n: natural_key(n.name)):
         if node.kind is not NodeKind.JUNCTION:
@@ -399,9 +423,9 @@ def _draft_csos(model: InpModel) -> list[tuple[str, str]]:
         ends = [follow(model, w.dst, stops).end for w in weirs]
         to_outfall = [e for e in ends if model.nodes[e].kind is NodeKind.OUTFALL]
         if to_outfall:
-            found.append((node.name, to_outfall[0]))
+            found.append((node.name, node.name, to_outfall[0]))
         elif re.search(r"cso", node.name, re.IGNORECASE):
-            found.append((node.name, "flooding"))
+            found.append((node.name, node.name, "flooding"))
     return found
 
 

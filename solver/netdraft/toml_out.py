@@ -108,13 +108,20 @@ def draft_to_toml(d: Draft) -> str:
         out += ["", *tank_lines(t)]
     for f in d.inflows:
         out += ["", *inflow_lines(f)]
-    for node, receiving in d.csos:
+    for node, label, receiving in d.csos:
+        weir = label != node
         out += [
             "",
             "[[csos]]",
-            line("name", q(node)),
-            line("label", q(node)),
-            line("receiving", q(receiving), todo="check: a pipe overflow structure?"),
+            line("name", q(node), f"outfall of the overflow weir {label}" if weir else ""),
+            line("label", q(label)),
+            line(
+                "receiving",
+                q(receiving),
+                todo="name the water body of this outfall"
+                if weir
+                else "check: a pipe overflow structure?",
+            ),
         ]
     for lim in d.limits:
         if lim.max_flow <= 0:

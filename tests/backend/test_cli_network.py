@@ -23,6 +23,7 @@ def test_init_writes_a_draft_and_refuses_to_overwrite(tmp_path):
     assert "P1" in res.stdout and "controlled outlets: 1, 2" in res.stdout
     text = out.read_text()
     assert 'inp = "pystorms:theta"' in text and "TODO" in text
+    assert text.endswith("\n") and not text.endswith("\n\n")  # one final newline
     out.write_text("kept")
     res = runner.invoke(app, ["network", "init", "pystorms:theta", "--out", str(out)])
     assert res.exit_code == 2 and "--force" in res.output and out.read_text() == "kept"

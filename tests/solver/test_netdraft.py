@@ -119,3 +119,22 @@ def test_broken_inp_gives_the_parser_message_with_its_line(tmp_path):
     desc.write_text(draft_network(model_path("theta"), inp_spec="broken.inp").to_toml())
     (p,) = errors(check(desc))
     assert p.path == "inp" and f"broken.inp:{n + 1}:" in p.message
+
+
+def test_an_overflow_weirs_outfall_is_drafted_as_an_overflow_structure():
+    data = Path(__file__).parent / "data"
+    draft = draft_network(data / "weirtank.inp", inp_spec="weirtank.inp")
+    assert draft.csos == [("CREEK", "OW1", "CREEK")]
+    text = draft.to_toml()
+    got = tomllib.loads(text)
+    assert got["csos"] == [{"name": "CREEK", "label": "OW1", "receiving": "CREEK"}]
+    assert set(got["receiving_waters"]) == {"flooding", "CREEK"}
+    assert text.endswith("\n") and not text.endswith("\n\n")  # one final newline
+
+
+def test_a_tank_drained_by_a_conduit_only_is_drafted_uncontrolled():
+    data = Path(__file__).parent / "data"
+    draft = draft_network(data / "pumptank.inp", inp_spec="pumptank.inp")
+    t2 = next(t for t in draft.tanks if t.name == "T2")
+    assert t2.outlet is None and not t2.controlled and draft.cannot == []
+    assert "Manning flow of the one conduit" in draft.to_toml()

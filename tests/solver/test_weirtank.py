@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 import shutil
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +47,7 @@ def complete(text: str) -> str:
     for pattern, value in fills.items():
         text, n = re.subn(pattern, value, text)
         assert n, pattern
-    text += '\n[[csos]]\nname = "CREEK"\nlabel = "OW1"\nreceiving = "creek"\n'
+    text = text.replace("# outfall of the overflow weir OW1", "")  # (the drafted comment)
     assert "TODO:" not in text
     return text
 
@@ -65,6 +66,8 @@ def test_init_check_accepts_the_completed_draft(tmp_path: Path) -> None:
     done = tmp_path / "weirtank.toml"
     done.write_text(complete(out.read_text()))
     assert errors(check(done)) == []
+    csos = tomllib.loads(done.read_text())["csos"]
+    assert csos == [{"name": "CREEK", "label": "OW1", "receiving": "creek"}]
     res = runner.invoke(app, ["network", "check", str(done)])
     assert res.exit_code == 0, res.output
     assert "transverse weir W1 (controlled)" in res.output
