@@ -65,14 +65,19 @@ def service_error_response(exc: ServiceError) -> JSONResponse:
     return JSONResponse({"detail": detail}, status_code=status)
 
 
-def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
+def create_app(
+    settings: Settings, *, start_jobs: bool = True, networks: Networks | None = None
+) -> FastAPI:
     """The service for ``settings``. ``start_jobs=False`` keeps the runner and the scheduler
-    stopped (jobs stay queued): for tests that drive :meth:`JobRunner.tick` themselves."""
+    stopped (jobs stay queued): for tests that drive :meth:`JobRunner.tick` themselves.
+    ``networks``: the networks of ``settings.networks`` already loaded (``ccmpc serve`` checks
+    them before it listens); without it they are loaded at start."""
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        networks = Networks.load(settings.networks)  # NetworksError: every problem, at once
-        net = networks.default
+        # NetworksError: every problem, at once
+        loaded = networks if networks is not None else Networks.load(settings.networks)
+        net = loaded.default
         Path(settings.database).parent.mkdir(parents=True, exist_ok=True)
         engine = make_engine(settings.database_url)
         upgrade(engine)
@@ -87,13 +92,13 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
             executor=settings.executor,
         )
         ingestor = Ingestor(
-            settings, sessions, net, notify=runner.notify, load_as=networks.source(net)
+            settings, sessions, net, notify=runner.notify, load_as=loaded.source(net)
         )
         app.state.settings = settings
         app.state.engine = engine
         app.state.sessions = sessions
         app.state.network = net  # the default network
-        app.state.networks = networks
+        app.state.networks = loaded
         app.state.runner = runner
         app.state.ingestor = ingestor
         if start_jobs:

@@ -188,7 +188,9 @@ class RunRequest(BaseModel):
         json_schema_extra={"examples": [{"event": "oct2005", "controller": "ccmpc"}]},
     )
 
-    event: str = DEFAULT_RUN.event
+    event: str | None = Field(
+        DEFAULT_RUN.event, description="default: the network's own default event"
+    )
     controller: ControllerName = "ccmpc"
     gamma: Gamma = DEFAULT_RUN.gamma
     bound: Bound = DEFAULT_RUN.bound
@@ -307,7 +309,7 @@ class SweepRequest(BaseModel):
     )
 
     family: Literal["gamma", "bound", "scale", "offset", "paper", "grid"]
-    event: str = "oct2005"
+    event: str | None = Field(None, description="default: the network's own default event")
     horizon: int = Field(24, ge=1, le=288)
     outflow_limit: Literal["linear", "orifice"] = "linear"
     name: str = Field("", max_length=255)

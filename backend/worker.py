@@ -90,7 +90,8 @@ def run_forecast(session_maker: Sessions, run: Run) -> tuple[InflowForecast | No
         fc = repo.get_forecast(s, run.forecast_id)
         if fc is None:
             raise JobError(f"forecast {run.forecast_id} does not exist")
-        return forecast_for_event(shared_network(params.network), fc, params.event)
+        network = shared_network(params.network)
+        return forecast_for_event(network, fc, params.event_on(network))
 
 
 def store_result(

@@ -220,7 +220,10 @@ class Network:
     def tank(self, name: str) -> Tank:
         return self.tanks[self.tank_index[name]]
 
-    def event(self, name: str) -> Event:
+    def event(self, name: str | None = None) -> Event:
+        """The event ``name``; None: the network's default event."""
+        if name is None:
+            name = self.default_event
         try:
             return self.events[name]
         except KeyError:

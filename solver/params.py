@@ -81,19 +81,18 @@ class ParamError(ValueError):
         self.message = message
 
 
-#: The default event: Astlingen's; other networks replace it by their own (:meth:`for_network`).
-DEFAULT_EVENT = "oct2005"
-
-
 @dataclass(frozen=True)
 class RunParams:
-    """One closed-loop experiment (defaults: the paper's baseline CC-MPC on oct2005).
+    """One closed-loop experiment (defaults: the paper's baseline CC-MPC on the network's own
+    default event: Astlingen's oct2005).
 
     Construction checks nothing (sweeps build members before validating them);
     :meth:`validate` does.
     """
 
-    event: str = "oct2005"  # DEFAULT_EVENT; see for_network
+    # None: the network's own default event (its description's ``default_event``, the model's
+    # simulation period or the earliest listed event), resolved by :meth:`for_network`
+    event: str | None = None
     controller: str = "ccmpc"  # one of solver.controllers.CONTROLLERS
     gamma: Gamma = 0.9
     bound: Bound = 0.5
@@ -107,16 +106,21 @@ class RunParams:
     outflow_limit: str = "linear"
 
     def for_network(self, network: Network) -> RunParams:
-        """These parameters with ``network``'s default event when the event was left at the
-        default (Astlingen's oct2005) and ``network`` has no such event (theta: "model")."""
-        if self.event == DEFAULT_EVENT and self.event not in network.events:
+        """These parameters with the event resolved: left at None, it becomes ``network``'s
+        default event (Astlingen: oct2005, theta: "model"). The one place that resolves it;
+        what is stored and reported is the resolved event."""
+        if self.event is None:
             return replace(self, event=network.default_event)
         return self
+
+    def event_on(self, network: Network) -> str:
+        """The event this run simulates on ``network`` (:meth:`for_network`)."""
+        return self.event if self.event is not None else network.default_event
 
     def validate(self, network: Network) -> None:
         """Raise :class:`ParamError` naming the first field whose value cannot be run on
         ``network`` (fields in their order). The event is the one of :meth:`for_network`."""
-        event = self.for_network(network).event
+        event = self.event_on(network)
         if event not in network.events:
             known = ", ".join(sorted(network.events))
             raise ParamError("event", f"event: unknown event {event!r}; known: {known}")

@@ -55,7 +55,7 @@ def cache_path(network: Network, event: str, workdir: Path) -> Path:
     return Path(workdir) / "cache" / f"perfect-{network.name}-{event}-{key}.npz"
 
 
-def perfect_forecast(network: Network, event: str, workdir: Path) -> InflowForecast:
+def perfect_forecast(network: Network, event: str | None, workdir: Path) -> InflowForecast:
     """The inflows w of ``event`` as an uncontrolled SWMM run records them (all orifices open).
 
     Row k is the mean flow of step k, [k dt, (k+1) dt), of every ``network.inflows`` entry (sum
@@ -63,8 +63,10 @@ def perfect_forecast(network: Network, event: str, workdir: Path) -> InflowForec
     ROUTING_STEP), integrated with the trapezoid rule, and the cumulative volume is evaluated at
     the step boundaries; the mean is that volume over the step length (the last step may be
     shorter). Cached as ``workdir/cache/perfect-<network>-<event>-<key>.npz``, the key covering
-    the .inp contents, the event and the inflow definitions.
+    the .inp contents, the event and the inflow definitions. ``event`` None: the network's
+    default event.
     """
+    event = network.event(event).name
     workdir = Path(workdir)
     cache = cache_path(network, event, workdir)
     names = tuple(w.name for w in network.inflows)

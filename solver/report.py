@@ -3,8 +3,9 @@
 A report has two tables over the same columns (one column per scenario, the first column is the
 reference, normally the perfect-forecast MPC):
 
-- the CSO table: volume (m3) per structure (T1..T6, P7..P10), River, Creek, Total, then the change
-  against the reference in percent for river, creek and total (``R. %``, ``C. %``, ``Tot. %``);
+- the CSO table: volume (m3) per structure (T1..T6, P7..P10), one row per receiving water of the
+  network (Astlingen: River, Creek), Total, then the change against the reference in percent for
+  each receiving water and the total (``R. %``, ``C. %``, ``Tot. %``; another water ``Name %``);
   positive = less overflow than the reference, empty for the reference column;
 - the WWTP table: the volume sent to the treatment plant (``WWTP Vol.``) and its change in percent
   (``Imp. %``); positive = more water to the WWTP than the reference.
@@ -231,6 +232,31 @@ def _structure_labels(scenarios: Iterable[Scenario]) -> list[str]:
     return list(seen)
 
 
+def _receiving_waters(scenarios: Iterable[Scenario]) -> list[str]:
+    """The receiving waters in first-seen order (the network's order)."""
+    seen: dict[str, None] = {}
+    for s in scenarios:
+        if s.kpis is not None:
+            for water in _by_receiving(s.kpis):
+                seen.setdefault(water, None)
+    return list(seen)
+
+
+def _by_receiving(k: KPIs) -> Mapping[str, float]:
+    """Overflow per receiving water; KPIs made without it: Astlingen's river and creek."""
+    return k.by_receiving or {"river": k.river, "creek": k.creek}
+
+
+def water_label(water: str) -> str:
+    """A receiving water's row label: ``river`` -> ``River``."""
+    return water[:1].upper() + water[1:]
+
+
+def water_pct_label(water: str) -> str:
+    """A receiving water's percent-row label: Astlingen's ``R. %``, ``C. %``, else ``Name %``."""
+    return {"river": RIVER_PCT, "creek": CREEK_PCT}.get(water, f"{water_label(water)} %")
+
+
 def build_report(scenarios: Sequence[ScenarioLike], title: str = "") -> Report:
     """Build the CSO and WWTP tables; ``scenarios[0]`` is the reference column."""
     items = tuple(_as_scenario(s) for s in scenarios)
@@ -256,14 +282,15 @@ def build_report(scenarios: Sequence[ScenarioLike], title: str = "") -> Report:
     cso_rows: list[Row] = []
     for name in _structure_labels(items):
         cso_rows.append(Row(name, "volume", volumes(lambda k, n=name: k.cso.get(n, 0.0))))
-    cso_rows += [
-        Row("River", "volume", volumes(lambda k: k.river)),
-        Row("Creek", "volume", volumes(lambda k: k.creek)),
-        Row("Total", "volume", volumes(lambda k: k.total)),
-        Row(RIVER_PCT, "percent", percents(lambda k: k.river, less_overflow_pct)),
-        Row(CREEK_PCT, "percent", percents(lambda k: k.creek, less_overflow_pct)),
-        Row(TOTAL_PCT, "percent", percents(lambda k: k.total, less_overflow_pct)),
-    ]
+    waters = _receiving_waters(items)
+    for w in waters:
+        get = lambda k, w=w: _by_receiving(k).get(w, 0.0)  # noqa: E731
+        cso_rows.append(Row(water_label(w), "volume", volumes(get)))
+    cso_rows.append(Row("Total", "volume", volumes(lambda k: k.total)))
+    for w in waters:
+        get = lambda k, w=w: _by_receiving(k).get(w, 0.0)  # noqa: E731
+        cso_rows.append(Row(water_pct_label(w), "percent", percents(get, less_overflow_pct)))
+    cso_rows.append(Row(TOTAL_PCT, "percent", percents(lambda k: k.total, less_overflow_pct)))
     wwtp_rows = [
         Row(WWTP_VOL, "volume", volumes(lambda k: k.wwtp)),
         Row(WWTP_PCT, "percent", percents(lambda k: k.wwtp, more_treated_pct)),

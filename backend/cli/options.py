@@ -25,7 +25,10 @@ def bounds(name: str) -> str:
     return rules()[name].requirement
 
 
-EventOpt = Annotated[str, typer.Option(help="Rain event (see `ccmpc events`).")]
+EventOpt = Annotated[
+    str | None,
+    typer.Option(help="Rain event (see `ccmpc events`) [default: the network's own default]."),
+]
 HorizonOpt = Annotated[
     int,
     typer.Option(help=f"MPC prediction horizon, steps of 300 s: {bounds('horizon')}."),

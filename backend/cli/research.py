@@ -217,7 +217,8 @@ def sweep(
     Each run is kept in --out/members/ as it finishes, so an interrupted sweep keeps what it
     finished and --resume picks up from there."""
     base = RunParams(event=event, horizon=horizon, network=network, outflow_limit=outflow_limit)
-    validated(ctx, base)
+    base = base.for_network(validated(ctx, base))
+    event = base.event
     check_output(ctx, out, "--out")
     check_output(ctx, out / "members", "--out")
     check_output(ctx, workdir, "--workdir")
@@ -302,9 +303,9 @@ def forecast_export(
     """Write an event's synthetic inflow forecast (the paper's model) as an upload file."""
     from backend.exports import event_forecast_file
 
-    network = validated(
-        ctx, RunParams(event=event, bound=bound, scale=scale, offset=offset, seed=seed)
-    )
+    asked = RunParams(event=event, bound=bound, scale=scale, offset=offset, seed=seed)
+    network = validated(ctx, asked)
+    event = asked.event_on(network)
     check_output(ctx, out, "--out", "file")
     check_output(ctx, workdir, "--workdir")
     with _workdir(workdir) as wd:
@@ -417,6 +418,7 @@ def montecarlo(
     base = RunParams(event=event, controller=controller, gamma=gamma, bound=bound, scale=scale,
                      offset=offset, horizon=horizon)
     network = validated(ctx, replace(base, seed=seed))  # the seeds are seed .. seed + runs - 1
+    base = base.for_network(network)
     check_output(ctx, out, "--out")
     check_output(ctx, workdir, "--workdir")
     execute = options.executor(ctx, executor, workers)

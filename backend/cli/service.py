@@ -167,8 +167,8 @@ def serve(
         workdir=workdir,
         executor=executor,
     )
-    try:  # the service loads them again at start; a bad one is an Error line here, not a traceback
-        Networks.load(settings.networks)
+    try:  # loaded once, here: a bad one is an Error line, not a traceback; the app takes them
+        networks = Networks.load(settings.networks)
     except NetworksError as exc:
         raise fail(f"Invalid value for 'networks': {exc}", 2) from None
     database = _database(settings, announce=False)  # in the line below, once listening
@@ -190,7 +190,8 @@ def serve(
             err=True,
         )
         # no X-Forwarded-For trust: the failed-auth limiter keys on the real client address
-        config_ = uvicorn.Config(create_app(settings), log_level="info", proxy_headers=False)
+        app = create_app(settings, networks=networks)
+        config_ = uvicorn.Config(app, log_level="info", proxy_headers=False)
         with contextlib.suppress(KeyboardInterrupt, _Stopped):
             uvicorn.Server(config_).run(sockets=[sock])
 

@@ -45,7 +45,7 @@ def create_sweep(
     if req.base is not None and req.base.network not in (None, network.name):
         networks.get(req.base.network, "base.network")  # an unknown name is named as such
         raise Invalid("base.network", f"the sweep runs on {network.name!r}; omit base.network")
-    event = RunParams(event=req.event).for_network(network).event
+    event = RunParams(event=req.event).event_on(network)
     base_req = req.base or RunRequest.model_validate({"event": event})
     base = RunParams(
         **base_req.model_dump(exclude={"forecast_id", "network"})

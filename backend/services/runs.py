@@ -40,7 +40,7 @@ def validate_run(
         raise Invalid("forecast_id", f"forecast {fc.id} is a {fc.kind} forecast")
     if not CONTROLLERS[params.controller].uses_forecast:
         raise Invalid("forecast_id", f"{params.controller} does not use a forecast")
-    event_forecast(network, fc, params.event)  # the worker's check, now
+    event_forecast(network, fc, params.event_on(network))  # the worker's check, now
 
 
 def create_run(

@@ -183,31 +183,72 @@ function once(key, fn) {
   return memo.get(key);
 }
 
+// --- the network the dashboard shows -------------------------------------------------------
+// One of GET /networks' names, chosen in the header and kept in sessionStorage; '' = the
+// service's default network (no ?network= is sent then).
+const NETWORK_KEY = 'ccmpc.network';
+
+export function currentNetwork() {
+  try {
+    return sessionStorage.getItem(NETWORK_KEY) || '';
+  } catch {
+    return '';
+  }
+}
+
+export function setNetwork(name) {
+  try {
+    if (name) sessionStorage.setItem(NETWORK_KEY, name);
+    else sessionStorage.removeItem(NETWORK_KEY);
+  } catch {
+    /* storage refused: the choice lasts until the page reloads */
+  }
+}
+
+/** ``params`` with the chosen network's ``network`` (none for the default). */
+function withNetwork(params = {}) {
+  const name = currentNetwork();
+  return name && params.network === undefined ? { ...params, network: name } : params;
+}
+
+/** The description of network ``name`` ('' or none: the chosen one). */
+function networkNamed(name) {
+  const n = name || currentNetwork();
+  return once(`network:${n}`, () => (n ? get(`/networks/${encodeURIComponent(n)}`) : get('/network')));
+}
+
 export const api = {
   // network and health
   health: () => get('/health'),
-  network: () => once('network', () => get('/network')),
-  events: () => once('events', () => get('/events')),
+  networks: () => once('networks', () => get('/networks')),
+  /** The chosen network's description (tanks, outlets, structures, traces). */
+  network: () => networkNamed(''),
+  /** The description of the network ``name`` (a run's own network). */
+  networkNamed,
+  events: (name) => {
+    const n = name || currentNetwork();
+    return once(`events:${n}`, () => get('/events', n ? { network: n } : undefined));
+  },
 
   // forecasts
-  forecasts: (params) => get('/forecasts', params),
+  forecasts: (params) => get('/forecasts', withNetwork(params)),
   forecast: (id) => get(`/forecasts/${id}`),
   forecastData: (id) => get(`/forecasts/${id}/data`),
   /** Upload a file (File or Blob) as multipart `file`; params: {kind, name, min_steps}. */
   uploadForecast(file, filename, params) {
     const form = new FormData();
     form.append('file', file, filename);
-    return request('POST', '/forecasts', { body: form, params });
+    return request('POST', '/forecasts', { body: form, params: withNetwork(params) });
   },
 
   // plans
-  latestPlan: () => get('/plans/latest'),
+  latestPlan: () => get('/plans/latest', withNetwork()),
   plan: (id) => get(`/plans/${id}`),
-  plans: (params) => get('/plans', params),
-  createPlan: (body) => post('/plans', body),
+  plans: (params) => get('/plans', withNetwork(params)),
+  createPlan: (body) => post('/plans', withNetwork(body)),
 
   // runs, jobs, sweeps
-  runs: (params) => get('/runs', params),
+  runs: (params) => get('/runs', withNetwork(params)),
   run: (id) => get(`/runs/${id}`),
   /** Traces in a window: {names: [...], start, end (s after the start), maxPoints}. */
   traces: (id, { names, start, end, maxPoints, signal } = {}) =>
@@ -216,12 +257,12 @@ export const api = {
       { names, start, end, max_points: maxPoints ? Math.max(4, Math.round(maxPoints)) : undefined },
       { signal },
     ),
-  createRun: (body) => post('/runs', body),
+  createRun: (body) => post('/runs', withNetwork(body)),
   job: (id) => get(`/jobs/${id}`),
   cancelJob: (id) => post(`/jobs/${id}/cancel`),
-  sweeps: (params) => get('/sweeps', params),
+  sweeps: (params) => get('/sweeps', withNetwork(params)),
   sweep: (id) => get(`/sweeps/${id}`),
-  createSweep: (body) => post('/sweeps', body),
+  createSweep: (body) => post('/sweeps', withNetwork(body)),
   cancelSweep: (id) => post(`/sweeps/${id}/cancel`),
   sweepTable: (id, format = 'json') =>
     get(`/sweeps/${id}/table`, { format }, { as: format === 'json' ? 'json' : 'text' }),

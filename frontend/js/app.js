@@ -7,7 +7,16 @@
 //   #/compare?runs=1,2        the paper's tables and volume traces across runs (first = reference)
 //   #/compare?sweep=N         the same for a sweep's families
 
-import { askToken, getToken, onAuthNeeded, onTokenChange, setToken } from './api.js';
+import {
+  api,
+  askToken,
+  currentNetwork,
+  getToken,
+  onAuthNeeded,
+  onTokenChange,
+  setNetwork,
+  setToken,
+} from './api.js';
 import { h } from './dom.js';
 import * as compare from './pages/compare.js';
 import * as forecasts from './pages/forecasts.js';
@@ -149,12 +158,38 @@ function showAuthState() {
   document.getElementById('auth-forget').hidden = !token;
 }
 
+// --- the network selector --------------------------------------------------------------------
+
+/** Fill the header's network selector from GET /networks (shown when there are several);
+ *  choosing one renders the page again on that network. */
+async function showNetworks() {
+  let list;
+  try {
+    list = await api.networks();
+  } catch (exc) {
+    return; // no token yet: asked again when one arrives
+  }
+  const select = document.getElementById('network-select');
+  const fallback = (list.find((n) => n.default) || list[0] || {}).name || '';
+  if (currentNetwork() && !list.some((n) => n.name === currentNetwork())) setNetwork('');
+  select.replaceChildren(...list.map((n) => h('option', { value: n.name }, `${n.name} (${n.tanks.length} tanks)`)));
+  select.value = currentNetwork() || fallback;
+  document.getElementById('network-pick').hidden = list.length < 2;
+  select.onchange = () => {
+    setNetwork(select.value === fallback ? '' : select.value);
+    route();
+  };
+}
+
 function init() {
   onAuthNeeded(tokenDialog);
   document.getElementById('token-cancel').addEventListener('click', () => {
     document.getElementById('token-dialog').close('cancel');
   });
-  onTokenChange(showAuthState);
+  onTokenChange(() => {
+    showAuthState();
+    showNetworks();
+  });
   showAuthState();
   document.getElementById('auth-change').addEventListener('click', async () => {
     const token = await askToken('Enter the token to use for this session.');
@@ -169,6 +204,7 @@ function init() {
     console.error(`CSP violation: ${e.violatedDirective} ${e.blockedURI}`);
   });
   route();
+  showNetworks();
 }
 
 init();

@@ -83,7 +83,8 @@ def test_simulate_static_writes_json(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     data = json.loads(js.read_text())
     assert {"params", "kpis", "timings"} <= set(data)
-    assert data["params"] == RunParams(controller="static").to_dict()
+    # the stored parameters record the resolved event (Astlingen's default)
+    assert data["params"] == RunParams(controller="static", event="oct2005").to_dict()
     kpis = KPIs.from_dict(data["kpis"])
     assert list(kpis.cso) == ["T1", "T2", "T3", "T4", "T5", "T6", "P7", "P8", "P9", "P10"]
     assert kpis.total == pytest.approx(kpis.river + kpis.creek)

@@ -187,3 +187,29 @@ def test_a_network_from_a_description_file_is_served_and_run(
         run = api.get(f"/api/v1/runs/{job['id']}").json()
         assert run["network"] == "mine" and run["params"]["network"] == str(mine)
         assert run["kpis"]["wwtp"] > 0 and set(run["kpis"]["cso"]) == {"P1", "P2"}
+
+
+def test_networks_loaded_once_are_the_ones_served(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``ccmpc serve`` loads (and checks) the networks before it listens and hands them to the
+    app: the lifespan loads nothing again."""
+    from backend.services.networks import Networks
+
+    loaded = Networks.load(["astlingen", "theta"])
+    calls: list[object] = []
+    real = Networks.load.__func__  # type: ignore[attr-defined]
+
+    def counting(cls: type[Networks], entries: object) -> Networks:
+        calls.append(entries)
+        return real(cls, entries)
+
+    monkeypatch.setattr(Networks, "load", classmethod(counting))
+    settings = make_settings(tmp_path, networks=["astlingen", "theta"])
+    app = create_app(settings, start_jobs=False, networks=loaded)
+    with TestClient(app):
+        assert app.state.networks is loaded
+    assert calls == []
+    with TestClient(create_app(settings, start_jobs=False)):
+        pass
+    assert len(calls) == 1  # without them the app loads them itself

@@ -131,7 +131,9 @@ def _token(cmd: list[str], db: Path, name: str, scope: str, cwd: Path) -> str:
     return res.stdout.strip().splitlines()[0]
 
 
-def _start(cmd: list[str], root: Path, db: Path) -> tuple[subprocess.Popen[bytes], str, Path]:
+def _start(
+    cmd: list[str], root: Path, db: Path, extra: tuple[str, ...] = ()
+) -> tuple[subprocess.Popen[bytes], str, Path]:
     for attempt in range(3):
         port = _free_port()
         log = root / f"serve-{attempt}.log"
@@ -139,7 +141,7 @@ def _start(cmd: list[str], root: Path, db: Path) -> tuple[subprocess.Popen[bytes
             proc = subprocess.Popen(
                 [
                     *cmd, "serve", "--db", str(db), "--host", "127.0.0.1", "--port", str(port),
-                    "--workers", "2", "--workdir", str(root / "work"),
+                    "--workers", "2", "--workdir", str(root / "work"), *extra,
                 ],
                 cwd=root,
                 env=_env(),

@@ -184,9 +184,7 @@ def test_html_page_has_both_tables_escaped(report: Report) -> None:
     assert "<th>Tank &amp; Pipes</th>" in page and "<td>93,251</td>" in page
 
 
-def test_family_results_are_written_per_family_and_combined(
-    report: Report, tmp_path: Path
-) -> None:
+def test_family_results_are_written_per_family_and_combined(report: Report, tmp_path: Path) -> None:
     out = tmp_path / "res"
     written = write_family_results({"gamma": report, "bound": report}, out, combined="paper")
     names = ["gamma.md", "gamma.csv", "gamma.json", "bound.md", "bound.csv", "bound.json"]
@@ -197,4 +195,26 @@ def test_family_results_are_written_per_family_and_combined(
     paper = json.loads((out / "paper.json").read_text())
     assert paper["family"] == "paper" and list(paper["families"]) == ["gamma", "bound"]
     assert write_family_results({"gamma": report}, tmp_path / "one") == [
-        tmp_path / "one" / n for n in ("gamma.md", "gamma.csv", "gamma.json")]
+        tmp_path / "one" / n for n in ("gamma.md", "gamma.csv", "gamma.json")
+    ]
+
+
+def test_rows_are_the_networks_receiving_waters():
+    """theta overflows to one water, surface: its rows, no River or Creek rows of zeros."""
+    from solver.kpi import compute_kpis
+    from solver.network import load_network
+
+    theta = load_network("theta")
+    mpc = compute_kpis(theta, {"P1": 10.0, "P2": 30.0}, 5.0)
+    static = compute_kpis(theta, {"P1": 20.0, "P2": 60.0}, 5.0)
+    report = build_report([("MPC", "mpc", mpc), ("Static", "static", static)])
+    assert [r.label for r in report.cso.rows] == [
+        "P1",
+        "P2",
+        "Surface",
+        "Total",
+        "Surface %",
+        "Tot. %",
+    ]
+    assert report.cso.value("Surface", "Static") == 80.0
+    assert report.cso.value("Surface %", "Static") == pytest.approx(-100.0)

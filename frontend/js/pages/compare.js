@@ -142,7 +142,9 @@ function legend(scenarios, colors) {
 }
 
 async function drawVolumes(div, scenarios, ctx) {
-  const network = await api.network();
+  // the compared runs' network (the first scenario's), whichever network is chosen
+  const first = scenarios.length ? await api.run(scenarios[0].id) : null;
+  const network = await api.networkNamed(first ? first.network : '');
   const tanks = network.tanks.filter((t) => t.controlled);
   const cat = new TraceCatalogue(network.traces);
   const names = cat.names('volume', tanks.map((t) => t.name));

@@ -24,7 +24,9 @@ const dayLabel = new Intl.DateTimeFormat('en-GB', { day: 'numeric', month: 'shor
 export async function render(root, ctx) {
   const id = Number(ctx.match[1]);
   root.replaceChildren(h('h1', {}, `Run #${id}`), loading());
-  const [run, network, events] = await Promise.all([api.run(id), api.network(), api.events()]);
+  const run = await api.run(id);
+  // the run's own network (its tanks, outlets and events), whichever network is chosen
+  const [network, events] = await Promise.all([api.networkNamed(run.network), api.events(run.network)]);
   if (!ctx.alive()) return;
   const event = events.find((e) => e.name === run.event);
   root.replaceChildren(header(run));
