@@ -70,7 +70,8 @@ def _tables(out: Path) -> dict[str, str]:
 
 
 def _bound_runs(horizon: int = 12) -> list[RunParams]:
-    return family("bound", RunParams(horizon=horizon)).params
+    # the sweep resolves the event to the network's default (oct2005) before it keys its members
+    return family("bound", RunParams(event="oct2005", horizon=horizon)).params
 
 
 def test_an_interrupted_sweep_keeps_its_members_and_resume_runs_the_rest(

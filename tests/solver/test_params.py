@@ -185,3 +185,16 @@ def test_synthetic_forecasts_follow_the_params(actual: InflowForecast) -> None:
     np.testing.assert_array_equal(mpc_s.mean, cc_s.mean)
     assert (mpc_s.std == 0).all() and (cc_s.std > 0).any()
     assert not np.array_equal(mpc_s.mean, mpc.mean)
+
+
+def test_the_event_left_out_is_the_networks_own_default() -> None:
+    from solver.network import load_network
+
+    astlingen, theta = load_network("astlingen"), load_network("theta")
+    assert RunParams().event is None
+    assert RunParams().for_network(astlingen).event == "oct2005"
+    assert RunParams(network="theta").for_network(theta).event == "model"
+    assert RunParams(event="aug2000").for_network(astlingen).event == "aug2000"  # kept
+    assert RunParams().for_network(astlingen).to_dict()["event"] == "oct2005"  # stored resolved
+    with pytest.raises(ParamError, match="unknown event 'oct2005'"):
+        RunParams(event="oct2005", network="theta").validate(theta)
