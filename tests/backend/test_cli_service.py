@@ -129,8 +129,9 @@ def test_serve_works_in_a_temporary_folder_and_announces_after_binding(
 
     seen: dict[str, Any] = {}
 
-    def create_app(settings: Settings) -> object:
+    def create_app(settings: Settings, **kw: Any) -> object:
         seen["settings"] = settings
+        seen["networks"] = kw.get("networks")  # loaded once, before listening
         return object()
 
     def run(self: Any, sockets: list[socket.socket] | None = None) -> None:
@@ -142,6 +143,7 @@ def test_serve_works_in_a_temporary_folder_and_announces_after_binding(
     monkeypatch.setattr(uvicorn.Server, "run", run)
     result = runner.invoke(cli.app, ["serve", "--db", "svc.db", "--port", "0"])
     assert result.exit_code == 0, result.output
+    assert [n.name for n in seen["networks"]] == ["astlingen"]
     work = Path(seen["settings"].workdir)
     assert seen["workdir_existed"] and not work.exists()  # removed afterwards
     assert work.parent == Path(tempfile.gettempdir())

@@ -419,7 +419,8 @@ def test_swmm_errors_carry_swmms_message(network: Network, tmp_path: Path) -> No
 def test_run_leaves_no_files(sim_workdir: Path, runs: _Runs) -> None:
     static = runs["static"]
     assert not [p for p in sim_workdir.iterdir() if p.suffix in (".inp", ".rpt", ".out")]
-    assert static.params == RunParams(controller="static").to_dict()
+    # the stored parameters record the resolved event (Astlingen's default)
+    assert static.params == RunParams(controller="static", event="oct2005").to_dict()
 
 
 def test_a_worker_process_gives_the_same_result(sim_workdir: Path, runs: _Runs) -> None:
