@@ -71,14 +71,19 @@ def service_error_response(exc: ServiceError) -> JSONResponse:
     return JSONResponse({"detail": detail}, status_code=status)
 
 
-def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
+def create_app(
+    settings: Settings, *, start_jobs: bool = True, networks: Networks | None = None
+) -> FastAPI:
     """The service for ``settings``. ``start_jobs=False`` keeps the runner and the scheduler
-    stopped (jobs stay queued): for tests that drive :meth:`JobRunner.tick` themselves."""
+    stopped (jobs stay queued): for tests that drive :meth:`JobRunner.tick` themselves.
+    ``networks``: the networks of ``settings.networks`` already loaded (``ccmpc serve`` checks
+    them before it listens); without it they are loaded at start."""
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        networks = Networks.load(settings.networks)  # NetworksError: every problem, at once
-        net = networks.default
+        # NetworksError: every problem, at once
+        loaded = networks if networks is not None else Networks.load(settings.networks)
+        net = loaded.default
         Path(settings.database).parent.mkdir(parents=True, exist_ok=True)
         engine = make_engine(settings.database_url)
         upgrade(engine)
@@ -93,14 +98,14 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
             executor=settings.executor,
         )
         ingestor = Ingestor(
-            settings, sessions, net, notify=runner.notify, load_as=networks.source(net),
-            networks=networks,  # a source may name another served network
+            settings, sessions, net, notify=runner.notify, load_as=loaded.source(net),
+            networks=loaded,  # a source may name another served network
         )
         app.state.settings = settings
         app.state.engine = engine
         app.state.sessions = sessions
         app.state.network = net  # the default network
-        app.state.networks = networks
+        app.state.networks = loaded
         app.state.runner = runner
         app.state.ingestor = ingestor
         # --- live operations: the service clock, the loop, who hears of each step
@@ -110,7 +115,7 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
         app.state.operations = None
         if settings.operations.enabled:  # NetworksError: operations.network is not served
             app.state.operations = OperationsLoop(
-                settings, sessions, networks, app.state.clock, subscribers
+                settings, sessions, loaded, app.state.clock, subscribers
             )
         # ---
         if start_jobs:
