@@ -15,6 +15,7 @@ from __future__ import annotations
 import typer
 
 from backend.cli import network, research, service
+from backend.cli import twin as twin_cmd
 
 app = typer.Typer(
     name="ccmpc",
@@ -35,6 +36,7 @@ app.add_typer(research.forecast_app, name="forecast")
 app.command()(research.reproduce)
 app.command()(research.montecarlo)
 app.add_typer(network.network_app, name="network")
+app.command()(twin_cmd.twin)
 
 
 def main() -> None:

@@ -1,0 +1,244 @@
+"""``ccmpc twin``: SWMM plays the real network against a running service.
+
+The twin advances a rain event one control step at a time, in (accelerated) real time, and
+talks to the service over its REST API only (the loop: :func:`backend.cli.twin_client.run_twin`):
+observations of every tank in, the synthetic forecasts of ``ccmpc simulate`` in, the service's
+replay clock set to the twin's model time, the settings in force out of
+``/operations/current``, what was applied back. At the end it writes the JSON of
+``ccmpc simulate --json`` (with a ``twin`` entry among the parameters) and prints the tables.
+
+Exit codes: 0 done, 2 bad arguments, 1 the service could not be used at the start (unreachable,
+token refused or without the write scope, no replay clock) or posts were left undelivered.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from datetime import UTC
+from pathlib import Path
+from typing import Annotated, Any
+
+import httpx
+import typer
+
+from backend.cli.options import (
+    DEFAULTS,
+    EventOpt,
+    HorizonOpt,
+    NetworkOpt,
+    WorkdirOpt,
+    check_output,
+    fail,
+    validated,
+)
+from backend.cli.research import _workdir
+from backend.cli.twin_client import API, Outbox, Service, TwinConfig, TwinStats, run_twin
+from solver.controllers import CONTROLLERS
+from solver.network import Network
+from solver.params import RunParams, forecast_for
+from solver.perfect import perfect_forecast
+from solver.report import Scenario, build_report, controller_label, write_atomic
+from solver.simulation import SimulationResult
+from solver.twin import Plant
+
+#: Wall seconds to wait for a step's settings when the twin runs flat out (``--speed max``).
+MAX_SPEED_WAIT_S = 30.0
+#: Wall seconds at the end for the posts still queued.
+DRAIN_S = 60.0
+
+
+def _speed(ctx: typer.Context, text: str) -> float | None:
+    """``--speed``: a number > 0, or 0 / "max" for as fast as the service answers (None)."""
+    if text.strip().lower() == "max":
+        return None
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not math.isfinite(x) or x < 0:
+        raise typer.BadParameter(
+            f"must be a number >= 0 or 'max', got {text!r}", ctx=ctx, param_hint="'--speed'"
+        )
+    return None if x == 0 else x
+
+
+def _every(ctx: typer.Context, seconds: float | None, dt: float) -> int:
+    """``--forecast-every`` in control steps (default: every step)."""
+    if seconds is None:
+        return 1
+    steps = seconds / dt
+    if not math.isfinite(steps) or steps < 1 or abs(steps - round(steps)) > 1e-9:
+        raise typer.BadParameter(
+            f"must be a whole number of the network's control steps ({dt:g} s), got {seconds:g}",
+            ctx=ctx,
+            param_hint="'--forecast-every'",
+        )
+    return int(round(steps))
+
+
+def _run_params(ctx: typer.Context, p: RunParams) -> tuple[RunParams, Network]:
+    network = validated(ctx, p)
+    if not CONTROLLERS[p.controller].uses_forecast:
+        raise typer.BadParameter(
+            f"the twin posts the forecast of an MPC controller: mpc or ccmpc, got {p.controller!r}",
+            ctx=ctx,
+            param_hint="'--controller'",
+        )
+    return p.for_network(network), network
+
+
+def twin(
+    ctx: typer.Context,
+    server: Annotated[str, typer.Option(help="The service's base URL (http://host:8000).")],
+    token: Annotated[
+        str,
+        typer.Option(help="Bearer token with the write scope.",
+                     envvar="CCMPC_TOKEN"),
+    ],
+    event: EventOpt = DEFAULTS.event,
+    network: NetworkOpt = DEFAULTS.network,
+    speed: Annotated[
+        str,
+        typer.Option(help="Model seconds per wall second; 0 or 'max': as fast as the service "
+                     "answers."),
+    ] = "max",
+    forecast_every: Annotated[
+        float | None,
+        typer.Option(help="Post a forecast every S seconds of model time [default: every "
+                     "control step]."),
+    ] = None,
+    controller: Annotated[
+        str, typer.Option(help="Whose forecast to post (as `simulate`): mpc or ccmpc.")
+    ] = DEFAULTS.controller,
+    gamma: Annotated[
+        float, typer.Option(help="The service's gamma, recorded in the JSON.")
+    ] = DEFAULTS.gamma,
+    bound: Annotated[float, typer.Option(help="Forecast uncertainty bound p.")] = DEFAULTS.bound,
+    scale: Annotated[float, typer.Option(help="Scaled forecast bias a.")] = DEFAULTS.scale,
+    offset: Annotated[float, typer.Option(help="Offset forecast bias b, m3/s.")] = DEFAULTS.offset,
+    horizon: HorizonOpt = DEFAULTS.horizon,
+    seed: Annotated[int | None, typer.Option(help="Seed of the forecast draw.")] = DEFAULTS.seed,
+    wait: Annotated[
+        float | None,
+        typer.Option(min=0.0, help="Wall seconds to wait for a step's settings [default: two "
+                     f"control steps at --speed; {MAX_SPEED_WAIT_S:g} at max]."),
+    ] = None,
+    workdir: WorkdirOpt = None,
+    json_path: Annotated[
+        Path | None, typer.Option("--json", help="Write KPIs, parameters and timings here.")
+    ] = None,
+) -> None:
+    """Play the network in SWMM against a running service: levels and forecasts in, the
+    settings in force out; print and write the KPIs as `simulate` does."""
+    params, net = _run_params(ctx, RunParams(
+        event=event, controller=controller, gamma=gamma, bound=bound, scale=scale,
+        offset=offset, horizon=horizon, seed=seed, network=network,
+    ))
+    x = _speed(ctx, speed)
+    every = _every(ctx, forecast_every, float(net.dt))
+    if not server.startswith(("http://", "https://")):
+        raise typer.BadParameter(f"must be an http(s) URL, got {server!r}", ctx=ctx,
+                                 param_hint="'--server'")
+    check_output(ctx, json_path, "--json", "file")
+    check_output(ctx, workdir, "--workdir")
+    wait_s = wait if wait is not None else (2 * net.dt / x if x else MAX_SPEED_WAIT_S)
+    cfg = TwinConfig(speed=x, forecast_every=every, rows=params.horizon + every - 1,
+                     wait_s=wait_s)
+    base = server.rstrip("/") + API
+    with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"},
+                      timeout=httpx.Timeout(10.0, connect=3.0)) as client:
+        service = Service(client, net.name)
+        _start(service, net, params, cfg)
+        with _workdir(workdir) as wd:
+            result, stats, outbox = _play(client, service, net, params, cfg, wd)
+    result.params = params.to_dict() | {"twin": _twin_params(server, x, every, net, stats,
+                                                              outbox)}
+    _report(params, result, stats)
+    if json_path is not None:
+        try:
+            _write_json(json_path, result.to_dict(traces=False))
+        except OSError as exc:
+            raise fail(f"cannot write {json_path}: {exc}") from None
+        typer.echo(f"Wrote {json_path}", err=True)
+    if outbox.pending:
+        raise fail(f"{len(outbox.pending)} posts could not be delivered to the service")
+
+
+def _log(message: str) -> None:
+    typer.echo(f"twin: {message}", err=True)
+
+
+def _start(service: Service, net: Network, params: RunParams, cfg: TwinConfig) -> None:
+    """Exit 1 unless the service can be used: reachable, the token's scope, a replay clock."""
+    problem = service.check()
+    if problem is not None:
+        raise fail(problem)
+    start = net.event(params.event).start.replace(tzinfo=UTC)
+    done, why = service.set_clock(start, cfg.clock_speed)
+    if not done:
+        raise fail(f"cannot set the service's clock (PUT {API}/clock: {why}); the service needs "
+                   'the replay clock: [operations] clock = "replay"')
+    _log(f"{net.name} / {params.event} against {service.client.base_url}, speed "
+         f"{cfg.speed if cfg.speed else 'max'}, a forecast every {cfg.forecast_every} steps")
+
+
+def _play(
+    client: httpx.Client, service: Service, net: Network, params: RunParams, cfg: TwinConfig,
+    wd: Path,
+) -> tuple[SimulationResult, TwinStats, Outbox]:
+    actual = perfect_forecast(net, params.event, wd)
+    forecast = forecast_for(params, actual)
+    outbox = Outbox(client, _log)
+    try:
+        with Plant(net, params.event, wd) as plant:
+            stats = run_twin(plant, service, outbox, cfg, forecast, _log)
+            result = plant.finish()
+    except KeyboardInterrupt:
+        raise fail("interrupted", 130) from None
+    except Exception as exc:
+        raise fail(f"twin failed: {type(exc).__name__}: {exc}") from None
+    if not outbox.drain(DRAIN_S):
+        _log(f"{len(outbox.pending)} posts still queued after {DRAIN_S:g} s")
+    return result, stats, outbox
+
+
+def _twin_params(
+    server: str, speed: float | None, every: int, net: Network, stats: TwinStats, outbox: Outbox
+) -> dict[str, Any]:
+    return {
+        "server": server,
+        "speed": speed if speed is not None else "max",
+        "forecast_every": every * float(net.dt),
+        "steps": stats.steps,
+        "fresh_steps": stats.fresh_steps,
+        "held_steps": stats.held_steps,
+        "fallback_steps": stats.fallback_steps,
+        "local_fallback_steps": stats.local_fallback_steps,
+        "retries": outbox.retries,
+        "max_gap_s": stats.max_gap_s,
+        "clock_failures": stats.clock_failures,
+        "sent": dict(outbox.sent),
+        "rejected": list(outbox.rejected),
+        "undelivered": len(outbox.pending),
+        "events": list(stats.events),
+    }
+
+
+def _report(params: RunParams, result: SimulationResult, stats: TwinStats) -> None:
+    report = build_report([Scenario(controller_label(params.controller), params.controller,
+                                    result.kpis, params.to_dict(), dict(result.timings))])
+    typer.echo(report.to_markdown())
+    k = result.kpis
+    typer.echo(f"Twin: total CSO {k.total:,.0f} m3, WWTP {k.wwtp:,.0f} m3; {stats.steps} steps, "
+               f"{stats.fresh_steps} with the service's plan, {stats.held_steps} held, "
+               f"{stats.fallback_steps} on the safe rule ({stats.local_fallback_steps} by the "
+               f"twin), longest gap {stats.max_gap_s:g} s")
+    for w in result.warnings:
+        typer.echo(f"SWMM warning: {w}", err=True)
+
+
+def _write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+
