@@ -1,0 +1,221 @@
+"""The digital twin against a real ``ccmpc serve`` process on oct2005 (issue 12).
+
+- The twin, flat out, gives the total CSO and WWTP volume of ``ccmpc simulate`` with the same
+  controller and forecast within 1 %. Not identical: the service plans each step from what it
+  was sent and stored (observations, the uploaded forecast rows) with its own controller state
+  between steps (the previous settings of its stored step), where the closed loop keeps one
+  controller object for the whole event.
+- Kill -9 of the service in the middle of a twin run in (accelerated) real time, then a restart
+  on the same database: no observation is lost (the twin queues and retries), the loop resumes,
+  past the last step's validity the twin applied the safe rule (the base case), and the gap is
+  visible in the steps the service stored.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from solver.network import load_network
+
+pytestmark = pytest.mark.slow
+
+STEPS = 1151  # oct2005 in 300 s steps
+DT = 300.0
+START = datetime(2005, 10, 19, tzinfo=UTC)
+CONFIG = """
+[operations]
+enabled = true
+network = "astlingen"
+controller = "ccmpc"
+gamma = 0.9
+horizon = 24
+clock = "replay"
+tick_s = 0.02
+"""
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _cli(*args: str, cwd: Path, timeout: float = 900) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "backend.cli", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout, check=False)
+
+
+class Service:
+    """``ccmpc serve`` on a free port with the replay clock and the operations loop."""
+
+    def __init__(self, tmp: Path, workdir: Path) -> None:
+        self.tmp, self.workdir = tmp, workdir
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.config = tmp / "ccmpc.toml"
+        self.config.write_text(CONFIG)
+        self.db = tmp / "svc.db"
+        self.log = tmp / "serve.log"
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> None:
+        out = self.log.open("ab")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "backend.cli", "serve", "--db", str(self.db), "--port",
+             str(self.port), "--config", str(self.config), "--workdir", str(self.workdir)],
+            cwd=self.tmp, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+        )
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"{self.url}/api/v1/health/ready", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            if self.proc.poll() is not None:
+                raise AssertionError(f"server exited: {self.log.read_text()}")
+            time.sleep(0.2)
+        raise AssertionError(f"server not ready: {self.log.read_text()}")
+
+    def kill(self) -> None:
+        assert self.proc is not None
+        os.kill(self.proc.pid, signal.SIGKILL)
+        self.proc.wait(10)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(15)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+
+    def token(self) -> str:
+        r = _cli("token", "create", "--name", "twin", "--scope", "write", "--db", str(self.db),
+                 "--config", str(self.config), "--create", cwd=self.tmp)
+        assert r.returncode == 0, r.stderr
+        return r.stdout.strip()
+
+    def rows(self, sql: str, *args: Any) -> list[tuple[Any, ...]]:
+        with sqlite3.connect(self.db) as con:
+            return con.execute(sql, args).fetchall()
+
+
+@pytest.fixture
+def service(tmp_path: Path, sim_workdir: Path) -> Any:
+    svc = Service(tmp_path, sim_workdir)
+    token = svc.token()
+    svc.start()
+    yield svc, token
+    svc.stop()
+
+
+def _t(text: str) -> datetime:
+    t = datetime.fromisoformat(text.replace("Z", "+00:00"))
+    return t.replace(tzinfo=UTC) if t.tzinfo is None else t.astimezone(UTC)
+
+
+def _twin_args(svc: Service, token: str, tmp: Path, *extra: str) -> list[str]:
+    return ["twin", "--server", svc.url, "--token", token, "--event", "oct2005",
+            "--controller", "ccmpc", "--horizon", "24", "--workdir", str(svc.workdir),
+            "--json", str(tmp / "twin.json"), *extra]
+
+
+def test_the_twin_gives_simulates_kpis_within_one_percent(
+    service: tuple[Service, str], tmp_path: Path
+) -> None:
+    svc, token = service
+    sim = _cli("simulate", "--event", "oct2005", "--controller", "ccmpc", "--horizon", "24",
+               "--workdir", str(svc.workdir), "--json", str(tmp_path / "sim.json"), cwd=tmp_path)
+    assert sim.returncode == 0, sim.stderr
+    run = _cli(*_twin_args(svc, token, tmp_path, "--speed", "max"), cwd=tmp_path)
+    assert run.returncode == 0, run.stderr[-3000:]
+    want = json.loads((tmp_path / "sim.json").read_text())
+    got = json.loads((tmp_path / "twin.json").read_text())
+    assert got.keys() == want.keys()
+    for kpi in ("total", "wwtp"):
+        assert got["kpis"][kpi] == pytest.approx(want["kpis"][kpi], rel=0.01), kpi
+    tw = got["params"]["twin"]
+    assert tw["steps"] == STEPS and tw["undelivered"] == 0 and not tw["rejected"]
+    assert tw["local_fallback_steps"] == 0
+    stored = svc.rows("SELECT count(*) FROM observations WHERE network = 'astlingen'")[0][0]
+    assert stored == STEPS * 6 * 2  # every tank's volume and depth at every step
+
+
+def _wait_for_model_time(svc: Service, token: str, until: datetime, timeout: float) -> None:
+    h = {"Authorization": f"Bearer {token}"}
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            r = httpx.get(f"{svc.url}/api/v1/operations/current", headers=h, timeout=2,
+                          params={"network": "astlingen"})
+            if r.status_code == 200 and _t(r.json()["time"]) >= until:
+                return
+        except (httpx.HTTPError, KeyError, TypeError):
+            pass
+        time.sleep(0.1)
+    raise AssertionError(f"the service did not reach {until}: {svc.log.read_text()[-3000:]}")
+
+
+def test_kill_9_of_the_service_in_the_middle_of_a_twin_run(
+    service: tuple[Service, str], tmp_path: Path
+) -> None:
+    svc, token = service
+    speed = 4000.0  # 0.075 wall seconds per control step: about 90 s for the event
+    twin = subprocess.Popen(
+        [sys.executable, "-m", "backend.cli", *_twin_args(svc, token, tmp_path, "--speed",
+                                                          str(speed))],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=(tmp_path / "twin.log").open("wb"),
+    )
+    try:
+        _wait_for_model_time(svc, token, START + timedelta(seconds=400 * DT), 120)
+        svc.kill()
+        time.sleep(4.0)  # about 50 control steps: far past the settings' validity (2 steps)
+        svc.start()
+        out, _ = twin.communicate(timeout=600)
+    finally:
+        if twin.poll() is None:
+            twin.kill()
+    log = (tmp_path / "twin.log").read_text()
+    assert twin.returncode == 0, log[-3000:]
+    tw = json.loads((tmp_path / "twin.json").read_text())["params"]["twin"]
+    assert tw["steps"] == STEPS and tw["undelivered"] == 0 and not tw["rejected"]
+    assert tw["retries"] > 0 and tw["local_fallback_steps"] > 0 and tw["max_gap_s"] >= 3 * DT
+    # no observation lost: every tank's volume and depth at every step, once
+    count, distinct = svc.rows(
+        "SELECT count(*), count(DISTINCT time) FROM observations WHERE network = 'astlingen'")[0]
+    assert count == STEPS * 12 and distinct == STEPS
+    # the loop resumed, and the gap is visible in the steps it stored
+    steps = {_t(str(t)): _t(str(v)) for t, v in svc.rows(
+        "SELECT time, valid_until FROM operation_steps WHERE network = 'astlingen'")}
+    times = sorted(steps)
+    gaps = [(a, b) for a, b in zip(times, times[1:], strict=False)
+            if (b - a).total_seconds() > 2 * DT]
+    assert gaps, "no gap in the stored steps"
+    assert times[-1] >= START + timedelta(seconds=(STEPS - 10) * DT)
+    # in the gap, past the last step's validity, the twin applied the safe rule (base case)
+    before, after = gaps[0]
+    until = steps[before]
+    safe = load_network("astlingen").bc_settings
+    applied = svc.rows("SELECT time, settings, note FROM applied_settings "
+                       "WHERE network = 'astlingen' ORDER BY time")
+    assert len({str(r[0]) for r in applied}) == STEPS
+    in_gap = [(t, json.loads(s), n) for t, s, n in applied
+              if until <= _t(str(t)) < after]
+    assert in_gap and all(s == safe for _, s, _ in in_gap)
+    assert any(n.startswith("twin fallback") for _, _, n in in_gap)  # decided by the twin
