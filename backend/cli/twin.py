@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-from datetime import UTC
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -170,15 +169,10 @@ def _log(message: str) -> None:
 
 
 def _start(service: Service, net: Network, params: RunParams, cfg: TwinConfig) -> None:
-    """Exit 1 unless the service can be used: reachable, the token's scope, a replay clock."""
+    """Exit 1 unless the service can be used: reachable, the token and its scope."""
     problem = service.check()
     if problem is not None:
         raise fail(problem)
-    start = net.event(params.event).start.replace(tzinfo=UTC)
-    done, why = service.set_clock(start, cfg.clock_speed)
-    if not done:
-        raise fail(f"cannot set the service's clock (PUT {API}/clock: {why}); the service needs "
-                   'the replay clock: [operations] clock = "replay"')
     _log(f"{net.name} / {params.event} against {service.client.base_url}, speed "
          f"{cfg.speed if cfg.speed else 'max'}, a forecast every {cfg.forecast_every} steps")
 
@@ -187,13 +181,25 @@ def _play(
     client: httpx.Client, service: Service, net: Network, params: RunParams, cfg: TwinConfig,
     wd: Path,
 ) -> tuple[SimulationResult, TwinStats, Outbox]:
-    actual = perfect_forecast(net, params.event, wd)
+    """The forecast, the plant, the clock set to the event's start (exit 1 if it cannot be:
+    no replay clock), the loop, the posts still queued."""
+    try:
+        actual = perfect_forecast(net, params.event, wd)
+    except Exception as exc:
+        raise fail(f"twin failed: {type(exc).__name__}: {exc}") from None
     forecast = forecast_for(params, actual)
     outbox = Outbox(client, _log)
     try:
         with Plant(net, params.event, wd) as plant:
+            # set only now: the service's clock would otherwise run on while SWMM starts
+            done, why = service.set_clock(plant.start, cfg.clock_speed)
+            if not done:
+                raise _NoClock(why)
             stats = run_twin(plant, service, outbox, cfg, forecast, _log)
             result = plant.finish()
+    except _NoClock as exc:
+        raise fail(f"cannot set the service's clock (PUT {API}/clock: {exc}); the service "
+                   'needs the replay clock: [operations] clock = "replay"') from None
     except KeyboardInterrupt:
         raise fail("interrupted", 130) from None
     except Exception as exc:
@@ -201,6 +207,10 @@ def _play(
     if not outbox.drain(DRAIN_S):
         _log(f"{len(outbox.pending)} posts still queued after {DRAIN_S:g} s")
     return result, stats, outbox
+
+
+class _NoClock(Exception):
+    """The service's clock cannot be set."""
 
 
 def _twin_params(
