@@ -190,7 +190,7 @@ def _play(
     forecast = forecast_for(params, actual)
     outbox = Outbox(client, _log)
     try:
-        with Plant(net, params.event, wd) as plant:
+        with Plant(net, params.event_on(net), wd) as plant:
             # set only now: the service's clock would otherwise run on while SWMM starts
             done, why = service.set_clock(plant.start, cfg.clock_speed)
             if not done:
