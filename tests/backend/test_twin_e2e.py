@@ -164,7 +164,8 @@ def _wait_for_model_time(svc: Service, token: str, until: datetime, timeout: flo
         try:
             r = httpx.get(f"{svc.url}/api/v1/operations/current", headers=h, timeout=2,
                           params={"network": "astlingen"})
-            if r.status_code == 200 and _t(r.json()["time"]) >= until:
+            now = r.json().get("time") if r.status_code == 200 else None
+            if now is not None and _t(now) >= until:  # None: no step yet
                 return
         except (httpx.HTTPError, KeyError, TypeError):
             pass
