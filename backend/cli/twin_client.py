@@ -369,9 +369,9 @@ def run_twin(
 ) -> TwinStats:
     """Drive ``plant`` with the service's settings until the event's last control step.
 
-    At each step k (model time t_k): wait for the wall time of t_k (``cfg.speed``); queue the
-    tanks' volumes and depths at t_k as observations and, every ``cfg.forecast_every`` steps,
-    the forecast issued at t_k; send what is queued; set the service's clock to t_k (after the
+    At each step k (model time t_k): wait for the wall time of t_k (``cfg.speed``); queue,
+    every ``cfg.forecast_every`` steps, the forecast issued at t_k, then the tanks' volumes
+    and depths at t_k as observations (the service plans once every tank reported); send what is queued; set the service's clock to t_k (after the
     data, so the plan for t_k finds it); wait for ``/operations/current`` to show a step of
     time >= t_k and apply its settings, else keep the settings held while they are valid, else
     apply the safe rule; queue what was applied; advance SWMM one step.
@@ -389,10 +389,11 @@ def run_twin(
         k = plant.step
         pace.wait(k)
         t_k = plant.now
-        body = _observations(plant.observe(), cfg.source)
-        outbox.put(Post("observations", "/observations", query, json=body))
+        # the forecast first: the service plans a step as soon as every tank has reported
         if forecast is not None and k % cfg.forecast_every == 0:
             outbox.put(forecast_post(forecast, k, cfg.rows, t_k, net.name))
+        body = _observations(plant.observe(), cfg.source)
+        outbox.put(Post("observations", "/observations", query, json=body))
         outbox.flush()
         clock_set, why = service.set_clock(t_k, cfg.clock_speed)
         if not clock_set:

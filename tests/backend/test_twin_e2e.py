@@ -152,7 +152,7 @@ def test_the_twin_gives_simulates_kpis_within_one_percent(
         assert got["kpis"][kpi] == pytest.approx(want["kpis"][kpi], rel=0.01), kpi
     tw = got["params"]["twin"]
     assert tw["steps"] == STEPS and tw["undelivered"] == 0 and not tw["rejected"]
-    assert tw["local_fallback_steps"] == 0
+    assert tw["local_fallback_steps"] == 0 and tw["fallback_steps"] == 0  # every step planned
     stored = svc.rows("SELECT count(*) FROM observations WHERE network = 'astlingen'")[0][0]
     assert stored == STEPS * 6 * 2  # every tank's volume and depth at every step
 
