@@ -37,7 +37,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, Field, PrivateAttr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from backend.alarms.settings import AlarmSettings
+from backend.alarms.settings import AlarmSettings, Targets
 from backend.operations.settings import OperationsSettings
 from backend.schemas import DEFAULT_RUN, ForecastKindName, PlanControllerName
 from solver.params import Gamma, Horizon
@@ -113,6 +113,7 @@ class Settings(BaseSettings):
     ingest: list[IngestSource] = Field(default_factory=list)
     operations: OperationsSettings = Field(default_factory=OperationsSettings)
     alarms: AlarmSettings = Field(default_factory=AlarmSettings)
+    targets: Targets = Field(default_factory=list)  # where alarms and settings are delivered
     _work_tmp: Path | None = PrivateAttr(None)
 
     @field_validator("networks")

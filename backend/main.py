@@ -15,10 +15,12 @@ from sqlalchemy.exc import OperationalError
 from starlette.middleware.gzip import GZipMiddleware
 
 import backend.routes.ui as ui
+from backend.alarms.outbox import Dispatcher
 from backend.apidocs import install_docs
 from backend.config import Settings
 from backend.ingest import Ingestor
 from backend.jobs import JobRunner
+from backend.routes import alarms as alarm_routes
 from backend.routes import (
     compare,
     forecasts,
@@ -50,7 +52,8 @@ from storage.db import make_engine, session_factory, upgrade
 log = logging.getLogger("ccmpc.service")
 API = "/api/v1"
 #: the API's routers, in the order of the OpenAPI document (and of matching)
-ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions)
+ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions,
+           alarm_routes)
 #: the answer to each domain error of the services (one handler, below)
 SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
 
@@ -101,9 +104,18 @@ def create_app(settings: Settings, *, start_jobs: bool = True) -> FastAPI:
             ingestor.start()
         else:
             runner.recover()
+        # alarms: the outbox's dispatcher and the loop's watchdog (on the service clock)
+        dispatcher = Dispatcher(
+            sessions, settings, now=lambda: alarm_routes.service_now_of(app),
+            network=settings.operations.network or net.name,
+        )
+        app.state.dispatcher = dispatcher
+        if start_jobs:
+            dispatcher.start()
         try:
             yield
         finally:
+            dispatcher.stop()
             ingestor.stop()
             runner.stop()
             engine.dispose()

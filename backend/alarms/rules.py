@@ -1,0 +1,273 @@
+"""The alarm rules: a control step's facts in, the conditions that hold out.
+
+A condition's ``key`` is its identity ("cso_expected:T1"): while a condition with that key
+holds, it is one alarm (:mod:`backend.alarms.engine`). The rules judge only what the facts say;
+which rules were judged at all (:func:`evaluated`) decides what may clear: without a plan the
+plan's rules are not judged, so an expected CSO is not cleared by a failed solve.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from datetime import datetime, timedelta
+from typing import Any, Literal
+
+from backend.alarms.settings import AlarmSettings
+from backend.operations.facts import StepFacts
+from backend.operations.settings import OperationsSettings
+
+Severity = Literal["warning", "critical"]
+
+#: every rule; "loop_not_running" is the dispatcher's watchdog (a step clears it)
+RULES = (
+    "cso_expected",
+    "fill_high",
+    "time_to_overflow",
+    "forecast_old",
+    "observation_old",
+    "sensor_missing",
+    "fallback_used",
+    "loop_not_running",
+)
+PLAN_RULES = frozenset({"cso_expected", "time_to_overflow"})
+#: an interval whose planned spill is below this (m3) is solver noise, not the onset
+ONSET_M3 = 1e-3
+#: a planned volume this close to the tank's top (relative) counts as full (the QP's tolerance)
+FULL_TOL = 1e-4
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One alarm condition that holds at a step."""
+
+    key: str  # the identity, e.g. "cso_expected:T1"
+    rule: str  # one of RULES
+    severity: Severity
+    message: str  # for a person
+    detail: dict[str, Any] = field(default_factory=dict)  # JSON-ready
+
+
+def minutes(seconds: float) -> str:
+    """A duration for a person: "25 min", "2 h 05 min", "now"."""
+    if seconds <= 0:
+        return "now"
+    m = int(round(seconds / 60.0))
+    if m < 60:
+        return f"{max(m, 1)} min"
+    return f"{m // 60} h {m % 60:02d} min"
+
+
+def _iso(t: datetime | None) -> str | None:
+    return t.isoformat() if t is not None else None
+
+
+def _plan_time(facts: StepFacts, plan: dict[str, Any]) -> datetime:
+    value = plan.get("time")
+    if isinstance(value, datetime):
+        return value
+    if isinstance(value, str):
+        return datetime.fromisoformat(value.replace("Z", "+00:00"))
+    return facts.time
+
+
+def usable_plan(facts: StepFacts) -> dict[str, Any] | None:
+    """The step's plan when it has a trajectory (not missing, not a failed solve)."""
+    plan = facts.plan
+    if plan is None or plan.get("fallback"):
+        return None
+    return plan
+
+
+def evaluated(facts: StepFacts) -> set[str]:
+    """The rules :func:`evaluate` judges for these facts (the others keep their alarms)."""
+    seen = set(RULES)
+    if usable_plan(facts) is None:
+        seen -= PLAN_RULES
+    return seen
+
+
+def _fill(facts: StepFacts, tank: str) -> float:
+    st = facts.state.get(tank)
+    top = facts.network.tank(tank).max_volume
+    return 100.0 * st.volume / top if st is not None and top > 0 else float("nan")
+
+
+def _cso(facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings) -> list[Condition]:
+    out = []
+    dt = float(plan["dt"])
+    start = _plan_time(facts, plan)
+    for tank, rates in plan.get("overflow", {}).items():
+        spills = [float(q) * dt if q is not None and math.isfinite(q) else 0.0 for q in rates]
+        volume = sum(spills)
+        if volume <= rules.cso_expected_m3:
+            continue
+        k = next((i for i, v in enumerate(spills) if v > ONSET_M3), 0)
+        onset = start + timedelta(seconds=k * dt)
+        lead = (onset - facts.time).total_seconds()
+        when = "now" if lead <= 0 else f"from {onset:%H:%M} UTC (in {minutes(lead)})"
+        out.append(Condition(
+            key=f"cso_expected:{tank}",
+            rule="cso_expected",
+            severity="critical",
+            message=f"tank {tank}: CSO of {volume:,.0f} m3 expected {when}",
+            detail={"tank": tank, "volume_m3": round(volume, 3), "onset": onset.isoformat(),
+                    "onset_in_s": lead, "threshold_m3": rules.cso_expected_m3},
+        ))
+    return out
+
+
+def _reach(values: list[Any], top: float) -> int | None:
+    """The first index of ``values`` at the tank's top (None: never within the horizon)."""
+    for i, v in enumerate(values):
+        if v is not None and math.isfinite(v) and v >= top * (1.0 - FULL_TOL):
+            return i
+    return None
+
+
+def _overflow_time(facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings) -> list[Condition]:
+    out = []
+    dt = float(plan["dt"])
+    start = _plan_time(facts, plan)
+    limit = rules.time_to_overflow_s
+    for tank, top in plan.get("max_volume", {}).items():
+        found: dict[str, float | None] = {}
+        for name, series in (("expected", plan.get("volumes", {})),
+                             ("upper", plan.get("volume_upper", {}))):
+            k = _reach(list(series.get(tank, [])), float(top))
+            found[name] = None if k is None else (
+                start + timedelta(seconds=k * dt) - facts.time).total_seconds()
+        exp, upper = found["expected"], found["upper"]
+        if (exp is None or exp >= limit) and (upper is None or upper >= limit):
+            continue
+        fill = _fill(facts, tank)
+        if exp is not None and exp < limit:
+            severity: Severity = "critical"
+            what = "overflow now" if exp <= 0 else f"overflow expected in {minutes(exp)}"
+        else:
+            assert upper is not None
+            severity = "warning"
+            q = int(round(100 * float(plan.get("gamma", 0.0))))
+            what = f"overflow possible in {minutes(upper)} ({q} % quantile)"
+        out.append(Condition(
+            key=f"time_to_overflow:{tank}",
+            rule="time_to_overflow",
+            severity=severity,
+            message=f"tank {tank} at {fill:.0f} %: {what}",
+            detail={"tank": tank, "expected_s": exp, "upper_s": upper, "fill_pct": fill,
+                    "gamma": plan.get("gamma"), "threshold_s": limit},
+        ))
+    return out
+
+
+def _fill_high(facts: StepFacts, rules: AlarmSettings) -> list[Condition]:
+    out = []
+    for tank, st in facts.state.items():
+        fill = _fill(facts, tank)
+        if not fill > rules.fill_pct:
+            continue
+        note = " (estimated)" if st.source == "estimated" else ""
+        out.append(Condition(
+            key=f"fill_high:{tank}",
+            rule="fill_high",
+            severity="warning",
+            message=f"tank {tank} at {fill:.0f} %{note} (limit {rules.fill_pct:g} %)",
+            detail={"tank": tank, "fill_pct": fill, "volume_m3": st.volume,
+                    "source": st.source, "threshold_pct": rules.fill_pct},
+        ))
+    return out
+
+
+def _sensors(facts: StepFacts, max_age: float) -> list[Condition]:
+    out = []
+    for tank, st in facts.state.items():
+        estimate = "; the plan uses an estimate" if st.source == "estimated" else ""
+        if st.time is None:
+            out.append(Condition(
+                key=f"sensor_missing:{tank}",
+                rule="sensor_missing",
+                severity="warning",
+                message=f"tank {tank}: no level received{estimate}",
+                detail={"tank": tank, "source": st.source},
+            ))
+        elif st.source == "estimated" or (st.age_s is not None and st.age_s > max_age):
+            age = st.age_s if st.age_s is not None else (facts.time - st.time).total_seconds()
+            out.append(Condition(
+                key=f"observation_old:{tank}",
+                rule="observation_old",
+                severity="warning",
+                message=f"tank {tank}: newest level is {minutes(age)} old "
+                f"(limit {minutes(max_age)}){estimate}",
+                detail={"tank": tank, "age_s": age, "last": _iso(st.time),
+                        "source": st.source, "threshold_s": max_age},
+            ))
+    return out
+
+
+def _forecast(facts: StepFacts, max_age: float) -> list[Condition]:
+    age = facts.forecast_age_s
+    if facts.forecast_id is not None and age is not None and age <= max_age:
+        return []
+    message = (
+        "no forecast for the horizon" if facts.forecast_id is None or age is None
+        else f"the newest forecast is {minutes(age)} old (limit {minutes(max_age)})"
+    )
+    return [Condition(
+        key="forecast_old",
+        rule="forecast_old",
+        severity="warning",
+        message=message,
+        detail={"forecast_id": facts.forecast_id, "age_s": age, "threshold_s": max_age},
+    )]
+
+
+def _fallback(facts: StepFacts) -> list[Condition]:
+    if facts.source != "fallback":
+        return []
+    reason = facts.fallback_reason or "no valid plan"
+    return [Condition(
+        key="fallback_used",
+        rule="fallback_used",
+        severity="critical",
+        message=f"the safe rule (base case) is in force: {reason}",
+        detail={"reason": reason, "settings": dict(facts.settings),
+                "valid_until": facts.valid_until.isoformat()},
+    )]
+
+
+def evaluate(facts: StepFacts, rules: AlarmSettings) -> list[Condition]:
+    """The conditions that hold at this step (every rule but the watchdog's)."""
+    defaults = OperationsSettings()
+    obs_age = rules.observation_max_age_s or defaults.observation_max_age_s
+    fc_age = rules.forecast_max_age_s or defaults.forecast_max_age_s
+    out: list[Condition] = []
+    plan = usable_plan(facts)
+    if plan is not None:
+        out += _cso(facts, plan, rules)
+        out += _overflow_time(facts, plan, rules)
+    out += _fill_high(facts, rules)
+    out += _sensors(facts, obs_age)
+    out += _forecast(facts, fc_age)
+    out += _fallback(facts)
+    return out
+
+
+def loop_not_running(
+    network: str, now: datetime, last_step: datetime | None, since: datetime, rules: AlarmSettings
+) -> Condition | None:
+    """The watchdog's condition: no control step for ``loop_silent_s`` (``since``: when the
+    watch began, for a loop that never made a step)."""
+    ref = last_step if last_step is not None else since
+    silent = (now - ref).total_seconds()
+    if silent <= rules.loop_silent_s:
+        return None
+    last = f"last step {last_step:%Y-%m-%d %H:%M}" if last_step is not None else "no step yet"
+    return Condition(
+        key="loop_not_running",
+        rule="loop_not_running",
+        severity="critical",
+        message=f"network {network}: the operations loop made no step for {minutes(silent)} "
+        f"({last})",
+        detail={"last_step": _iso(last_step), "silent_s": silent,
+                "threshold_s": rules.loop_silent_s},
+    )

@@ -1,0 +1,66 @@
+"""What the operations loop calls after it stored a control step: ``subscriber(session,
+facts)``, in the step's transaction (the caller commits).
+
+- :func:`alarm_subscriber`: the rules, the alarms' changes and their messages to the targets;
+- :func:`settings_subscriber`: the step's settings to every target subscribed to "settings"
+  (event ``step:{id}``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from sqlalchemy.orm import Session
+
+from backend.alarms.engine import Change, publish, reconcile
+from backend.alarms.outbox import enqueue
+from backend.alarms.rules import evaluate, evaluated
+from backend.config import Settings
+from backend.operations.facts import StepFacts
+
+Subscriber = Callable[[Session, StepFacts], None]
+
+
+def alarm_subscriber(settings: Settings) -> Subscriber:
+    """Evaluate the rules on each step, reconcile the alarms, queue their changes. A step is
+    itself proof that the loop runs: it clears "loop_not_running"."""
+    rules = settings.alarms.resolved(settings.operations)
+    targets = list(settings.targets)
+
+    def on_step(session: Session, facts: StepFacts) -> None:
+        if not settings.alarms.enabled:
+            return
+        changes: list[Change] = reconcile(
+            session, facts.network.name, facts.time, evaluate(facts, rules), evaluated(facts),
+            facts.step_id,
+        )
+        publish(session, targets, changes, facts.time)
+
+    return on_step
+
+
+def settings_payload(facts: StepFacts) -> dict[str, Any]:
+    """The message that tells a target the settings in force."""
+    return {
+        "type": "settings",
+        "network": facts.network.name,
+        "step_id": facts.step_id,
+        "time": facts.time.isoformat(),
+        "valid_until": facts.valid_until.isoformat(),
+        "source": facts.source,
+        "settings": dict(facts.settings),
+        "fallback_reason": facts.fallback_reason,
+        "plan_id": facts.plan_id,
+        "forecast_id": facts.forecast_id,
+    }
+
+
+def settings_subscriber(settings: Settings) -> Subscriber:
+    """Queue each step's settings for the targets subscribed to "settings"."""
+    targets = list(settings.targets)
+
+    def on_step(session: Session, facts: StepFacts) -> None:
+        enqueue(session, targets, f"step:{facts.step_id}", "settings", settings_payload(facts))
+
+    return on_step
