@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.operations.facts import StepFacts, TankState
@@ -91,7 +92,11 @@ def database(tmp_path: Path) -> sessionmaker[Session]:
 
 
 def add_step(session: Session, time: datetime, network: str = "astlingen") -> int:
-    """An operation_steps row (alarms name their step)."""
+    """The operation_steps row of ``time`` (alarms name their step), made if new."""
+    found = session.scalar(select(OperationStep.id).where(
+        OperationStep.network == network, OperationStep.time == time))
+    if found is not None:
+        return int(found)
     row = OperationStep(network=network, time=time, valid_until=time + timedelta(minutes=10),
                         source="plan", settings={})
     session.add(row)
