@@ -14,8 +14,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from backend.alarms.engine import acknowledge, publish, reconcile
 from backend.alarms.outbox import Dispatcher
 from backend.alarms.rules import RULES, evaluate, evaluated
-from backend.alarms.subscriber import alarm_subscriber, settings_subscriber
 from backend.alarms.settings import AlarmSettings
+from backend.alarms.subscriber import alarm_subscriber, settings_subscriber
 from backend.config import Settings
 from backend.operations.facts import TankState
 from backend.services.errors import Conflict, NotFound

@@ -118,7 +118,8 @@ def test_old_and_missing_observations() -> None:
     got = by_key(evaluate(st, RULES_DEFAULT))
     assert got["observation_old:T1"].message == \
         "tank T1: newest level is 25 min old (limit 15 min); the plan uses an estimate"
-    assert got["sensor_missing:T2"].message == "tank T2: no level received; the plan uses an estimate"
+    assert got["sensor_missing:T2"].message == \
+        "tank T2: no level received; the plan uses an estimate"
     assert got["observation_old:T4"].message == "tank T4: newest level is 20 min old (limit 15 min)"
     assert {k for k in got if k.split(":")[0] in ("observation_old", "sensor_missing")} == {
         "observation_old:T1", "sensor_missing:T2", "observation_old:T4"}
