@@ -1,0 +1,160 @@
+"""Alarms over REST: listed (filters, pages, newest first), read, acknowledged with the operate
+scope (not read, not observe), 409 once cleared; the outbox's deliveries; the dispatcher that
+starts with the service delivers an acknowledgement to a local receiver."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from datetime import timedelta
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from backend.alarms.subscriber import alarm_subscriber
+from backend.alarms.webhook import verify
+from backend.auth import create_token
+from backend.main import create_app
+from tests.backend.alarm_helpers import (
+    SECRET,
+    T0,
+    Receiver,
+    add_step,
+    facts,
+    plan_dict,
+    receiver,
+    webhook,
+)
+from tests.backend.conftest import make_settings
+
+V1 = "/api/v1"
+
+
+def _bearer(secret: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {secret}"}
+
+
+class Ops:
+    def __init__(self, client: TestClient) -> None:
+        self.client = client
+        with self.app.state.sessions.begin() as s:
+            self.tokens = {
+                scope: _bearer(create_token(s, f"{scope}-token", scope)[1])
+                for scope in ("read", "observe", "operate", "write")
+            }
+
+    @property
+    def app(self) -> Any:
+        return self.client.app
+
+    def step(self, k: int, **kw: Any) -> None:
+        """Control step ``k`` (5 min each) through the alarm subscriber."""
+        t = T0 + timedelta(minutes=5 * k)
+        with self.app.state.sessions.begin() as s:
+            f = facts(kw.pop("plan", plan_dict(0.1, 0.05)), time=t, step_id=add_step(s, t), **kw)
+            alarm_subscriber(self.app.state.settings)(s, f)
+
+
+@pytest.fixture
+def hook() -> Iterator[Receiver]:
+    yield from receiver()
+
+
+@pytest.fixture
+def ops(tmp_path: Path, hook: Receiver) -> Iterator[Ops]:
+    settings = make_settings(tmp_path, targets=[webhook("ops", hook.url)])
+    app = create_app(settings, start_jobs=False)
+    with TestClient(app) as client:
+        yield Ops(client)
+
+
+def test_list_filter_and_read_alarms(ops: Ops) -> None:
+    ops.step(0, fill=0.95, plan=plan_dict(0.95, 1.0))  # 6 CSOs, 6 overflows, 6 fills
+    ops.step(1, fill=0.1, source="fallback", fallback_reason="the solve failed", plan=None)
+    read = ops.tokens["read"]
+    r = ops.client.get(f"{V1}/alarms", headers=read, params={"limit": 5})
+    assert r.status_code == 200
+    page = r.json()
+    assert page["total"] == 19 and len(page["items"]) == 5
+    assert page["items"][0]["rule"] == "fallback_used"  # newest first
+    assert page["items"][0]["raised_at"] == "2005-10-19T06:05:00Z"
+    # the step without a plan cleared the fills (judged on the state), not the plan's alarms
+    states = {a["key"]: a["state"] for a in ops.client.get(
+        f"{V1}/alarms", headers=read, params={"limit": 50}).json()["items"]}
+    assert states["fill_high:T1"] == "cleared" and states["cso_expected:T1"] == "raised"
+    cso = ops.client.get(f"{V1}/alarms", headers=read,
+                         params={"rule": "cso_expected", "state": "raised"}).json()
+    assert cso["total"] == 6 and {a["key"] for a in cso["items"]} == {
+        f"cso_expected:T{i}" for i in range(1, 7)}
+    assert ops.client.get(f"{V1}/alarms", headers=read,
+                          params={"network": "other"}).json()["total"] == 0
+    bad = ops.client.get(f"{V1}/alarms", headers=read, params={"rule": "nope"})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["field"] == "query.rule"
+    one = cso["items"][0]
+    got = ops.client.get(f"{V1}/alarms/{one['id']}", headers=read).json()
+    assert got == one and got["detail"]["volume_m3"] > 1.0
+    assert ops.client.get(f"{V1}/alarms/999", headers=read).status_code == 404
+    assert ops.client.get(f"{V1}/alarms", headers=ops.tokens["observe"]).status_code == 403
+    assert ops.client.get(f"{V1}/alarms").status_code == 401
+
+
+def test_acknowledge_over_rest_by_scope(ops: Ops, hook: Receiver) -> None:
+    ops.step(0, fill=0.1, source="fallback", fallback_reason="expired", plan=None)
+    [alarm] = ops.client.get(f"{V1}/alarms", headers=ops.tokens["read"]).json()["items"]
+    url = f"{V1}/alarms/{alarm['id']}/acknowledge"
+    for scope in ("read", "observe"):
+        r = ops.client.post(url, headers=ops.tokens[scope], json={"note": "x"})
+        assert r.status_code == 403, (scope, r.text)
+    assert ops.client.post(url).status_code == 401
+    r = ops.client.post(url, headers=ops.tokens["operate"], json={"note": "crew on site"})
+    assert r.status_code == 200, r.text
+    acked = r.json()
+    assert acked["state"] == "acknowledged" and acked["acknowledged_by"] == "operate-token"
+    assert acked["detail"]["acknowledged_note"] == "crew on site"
+    assert acked["acknowledged_at"] is not None
+    again = ops.client.post(url, headers=ops.tokens["write"])  # no body: fine, unchanged
+    assert again.status_code == 200 and again.json()["acknowledged_by"] == "operate-token"
+    extra = ops.client.post(url, headers=ops.tokens["operate"], json={"notes": "typo"})
+    assert extra.status_code == 422
+    ops.step(1, fill=0.1)  # a plan again: the fallback clears
+    gone = ops.client.post(url, headers=ops.tokens["operate"])
+    assert gone.status_code == 409 and "cleared at 2005-10-19 06:05:00" in gone.json()["detail"]
+    assert ops.client.post(f"{V1}/alarms/999/acknowledge",
+                           headers=ops.tokens["operate"]).status_code == 404
+    # the outbox: raised, acknowledged, cleared for the one target, each once
+    d = ops.client.get(f"{V1}/deliveries", headers=ops.tokens["read"]).json()
+    assert [x["event"] for x in d["items"]] == [
+        f"alarm:{alarm['id']}:{c}" for c in ("cleared", "acknowledged", "raised")]
+    assert {x["status"] for x in d["items"]} == {"pending"}
+    assert ops.app.state.dispatcher.deliver_due() == 3
+    assert [r.json["change"] for r in hook.got] == ["raised", "acknowledged", "cleared"]
+    assert all(verify(SECRET.encode(), r.body, r.headers["x-ccmpc-signature"]) for r in hook.got)
+    sent = ops.client.get(f"{V1}/deliveries", headers=ops.tokens["read"],
+                          params={"status": "sent", "event": "alarm:"}).json()
+    assert sent["total"] == 3
+    targets = ops.client.get(f"{V1}/deliveries/targets", headers=ops.tokens["read"]).json()
+    assert targets == [{"name": "ops", "kind": "webhook", "events": ["alarms"], "pending": 0,
+                        "sent": 3, "failed": 0}]
+    assert ops.client.get(f"{V1}/deliveries", headers=ops.tokens["observe"]).status_code == 403
+
+
+def test_the_service_starts_the_dispatcher(tmp_path: Path, hook: Receiver) -> None:
+    """With the service's threads running (no job workers), an acknowledgement made over REST
+    reaches the receiver by itself."""
+    settings = make_settings(tmp_path, workers=0, targets=[webhook("ops", hook.url)],
+                             alarms={"outbox_poll_s": 0.1})
+    app = create_app(settings)
+    with TestClient(app) as client:
+        o = Ops(client)
+        o.step(0, fill=0.1, source="fallback", plan=None)
+        [alarm] = client.get(f"{V1}/alarms", headers=o.tokens["read"]).json()["items"]
+        r = client.post(f"{V1}/alarms/{alarm['id']}/acknowledge", headers=o.tokens["operate"])
+        assert r.status_code == 200
+        deadline = time.monotonic() + 20
+        while len(hook.got) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert [r.json["change"] for r in hook.got] == ["raised", "acknowledged"]
+        assert app.state.dispatcher._thread is not None
+    assert app.state.dispatcher._thread is None  # stopped with the service
