@@ -355,7 +355,7 @@ class IngestionOut(BaseModel):
 
 class WhoAmI(BaseModel):
     name: str = Field(description="the token's name, or 'anonymous' when reads are open")
-    scope: Literal["read", "write"]
+    scope: Literal["read", "write", "observe", "operate"]  # backend.auth.SCOPES
     token_id: int | None
     reads_open: bool
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from functools import cache
@@ -170,7 +170,7 @@ def _handler(rec: Receiver) -> type[BaseHTTPRequestHandler]:
     return Handler
 
 
-def receiver(fail: int = 0, delay_s: float = 0.0) -> Iterator[Receiver]:
+def receiver(fail: int = 0, delay_s: float = 0.0) -> Generator[Receiver, None, None]:
     """A running receiver (a generator for a fixture)."""
     rec = Receiver(url="", fail=fail, delay_s=delay_s)
     server = ThreadingHTTPServer(("127.0.0.1", 0), _handler(rec))

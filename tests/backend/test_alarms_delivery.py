@@ -11,7 +11,7 @@ import threading
 from collections.abc import Iterator
 from datetime import timedelta
 from email import message_from_bytes, policy
-from email.message import Message
+from email.message import EmailMessage, Message
 from pathlib import Path
 from typing import Any
 
@@ -278,7 +278,8 @@ def _check_mails(inbox: Inbox, rows: list[Delivery]) -> None:
     env, first = inbox.messages[0]
     assert env.rcpt_tos == ["ops@example.org", "duty@example.org"]
     assert env.mail_from == "ccmpc@example.org"
-    body = str(first.get_payload(decode=True), "utf-8")
+    assert isinstance(first, EmailMessage)
+    body = first.get_content()
     assert "state      raised" in body and "reason: no forecast covers the horizon" in body
     assert "http" not in body  # no links
     assert [m["X-Ccmpc-Delivery"] for _, m in inbox.messages] == [str(r.id) for r in rows]

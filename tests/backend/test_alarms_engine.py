@@ -17,7 +17,7 @@ from backend.alarms.rules import RULES, evaluate, evaluated
 from backend.alarms.settings import AlarmSettings
 from backend.alarms.subscriber import alarm_subscriber, settings_subscriber
 from backend.config import Settings
-from backend.operations.facts import TankState
+from backend.operations.facts import StepFacts, TankState
 from backend.services.errors import Conflict, NotFound
 from storage.models import Alarm, Delivery
 from tests.backend.alarm_helpers import T0, Clock, add_step, database, facts, plan_dict, webhook
@@ -44,7 +44,7 @@ def alarms(s: Session) -> list[Alarm]:
     return list(s.scalars(select(Alarm).order_by(Alarm.id)))
 
 
-def silent_t1(step_facts, minutes_old: float):  # type: ignore[no-untyped-def]
+def silent_t1(step_facts: StepFacts, minutes_old: float) -> StepFacts:
     st = TankState(100.0, "estimated", T0 - timedelta(minutes=5), minutes_old * 60.0)
     return replace(step_facts, state=step_facts.state | {"T1": st})
 

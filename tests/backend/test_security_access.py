@@ -1,6 +1,8 @@
 """Access (issue 6): every write refuses no token and a read token, enumerated from the app's
-routes; tokens compared in constant time and never logged; CORS closed unless configured;
-security headers on every response; failed sign-ins rate limited per client address."""
+routes; every route refuses every scope too small for it (issue 12: observe, operate), the
+scope each needs read from its dependencies; tokens compared in constant time and never logged;
+CORS closed unless configured; security headers on every response; failed sign-ins rate limited
+per client address."""
 
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ from fastapi.responses import HTMLResponse
 from fastapi.testclient import TestClient
 from pydantic import ValidationError
 
-from backend import auth
+from backend import auth, deps
 from backend.config import Settings, load_settings
 from backend.security import (
     STRICT_CSP,
@@ -99,6 +101,101 @@ def test_every_api_read_refuses_no_token(api: Api) -> None:
     for method, path in reads:
         r = api.client.request(method, _url(path))
         assert r.status_code == 401, (method, path, r.status_code)
+
+
+# --- every route, every scope (issue 12) ---------------------------------------------------------
+
+#: the scope each guard of backend.deps needs
+GUARDS = {
+    deps.require_read: "read",
+    deps.require_write: "write",
+    deps.require_observe: "observe",
+    deps.require_operate: "operate",
+}
+#: the only writes below "write": what a SCADA gateway and an operator may do
+OBSERVE_WRITES = {("POST", f"{V1}/observations")}
+OPERATE_WRITES = {
+    ("POST", f"{V1}/alarms/{{alarm_id}}/acknowledge"),
+    ("POST", f"{V1}/operations/applied"),
+    ("POST", f"{V1}/operations/overrides"),
+    ("DELETE", f"{V1}/operations/overrides/{{override_id}}"),
+}
+
+
+def _needs(route: Any) -> set[str]:
+    """The scopes a route's guards need (its dependencies, walked to the bottom)."""
+    out: set[str] = set()
+    stack = [route.dependant]
+    while stack:
+        dep = stack.pop()
+        if dep.call in GUARDS:
+            out.add(GUARDS[dep.call])
+        stack.extend(dep.dependencies)
+    return out
+
+
+def _scoped(api: Api) -> dict[str, dict[str, str]]:
+    with api.app.state.sessions.begin() as s:
+        return {scope: {"Authorization": f"Bearer {auth.create_token(s, scope, scope)[1]}"}
+                for scope in auth.SCOPES}
+
+
+def test_every_route_refuses_every_scope_too_small(api: Api) -> None:
+    """Each route, with each scope: refused (403) unless the scope grants what the route's
+    guard needs; when it does, the guard lets it through (a bad body or an unknown id
+    answers, not 401/403). New routes are walked as they are added."""
+    tokens = _scoped(api)
+    guarded = [(m, p, _needs(r)) for m, p, r in _routes(api.app) if _needs(r)]
+    assert len(guarded) >= 25
+    allowed: dict[str, set[tuple[str, str]]] = {scope: set() for scope in auth.SCOPES}
+    for method, path, needs in guarded:
+        assert len(needs) == 1, (method, path, needs)  # one guard per route
+        [need] = needs
+        for scope, headers in tokens.items():
+            # valid JSON (a body that does not parse is refused before any guard) that no
+            # route's model accepts: an allowed write fails validation instead of acting
+            r = api.client.request(method, _url(path), json=[], headers=headers)
+            if need in auth.GRANTS[scope]:
+                allowed[scope].add((method, path))
+                assert r.status_code not in (401, 403), (scope, method, path, r.text)
+            else:
+                assert r.status_code == 403, (scope, method, path, r.status_code, r.text)
+                assert f"has {scope} scope; this needs {need}" in r.json()["detail"]
+    writes = {scope: {x for x in got if x[0] in WRITE_METHODS} for scope, got in allowed.items()}
+    # observe: observations only, and no read at all
+    assert allowed["observe"] <= OBSERVE_WRITES, allowed["observe"]
+    # operate: every read, and of the writes only acknowledging, applied settings, overrides
+    assert writes["operate"] <= OPERATE_WRITES, writes["operate"] - OPERATE_WRITES
+    assert ("POST", f"{V1}/alarms/{{alarm_id}}/acknowledge") in writes["operate"]
+    reads = {x for x in allowed["write"] if x[0] == "GET"}
+    assert allowed["read"] == reads and allowed["operate"] - writes["operate"] == reads
+    # read: no write; write: everything
+    assert writes["read"] == set()
+    assert allowed["write"] == {(m, p) for m, p, _ in guarded}
+    for table in ("forecasts", "runs", "sweeps", "alarms", "deliveries"):
+        assert api.count(table) == 0, table
+
+
+def test_tokens_of_the_new_scopes_from_the_command_line(tmp_path: Path) -> None:
+    """``ccmpc token create --scope observe|operate``: a token the service accepts with
+    exactly that scope."""
+    from typer.testing import CliRunner
+
+    import backend.cli as cli
+    from storage.db import make_engine, session_factory
+
+    db = tmp_path / "svc.db"
+    for scope in ("observe", "operate"):
+        made = CliRunner().invoke(cli.app, ["token", "create", "--name", f"gw-{scope}",
+                                            "--scope", scope, "--db", str(db), "--create"])
+        assert made.exit_code == 0, made.output
+        secret = made.stdout.strip()
+        with session_factory(make_engine(f"sqlite:///{db}"))() as s:
+            who = auth.verify(s, secret)
+        assert who is not None and (who.name, who.scope) == (f"gw-{scope}", scope)
+    bad = CliRunner().invoke(cli.app, ["token", "create", "--name", "x", "--scope", "admin",
+                                       "--db", str(db)])
+    assert bad.exit_code == 2 and "admin" in bad.output
 
 
 # --- tokens ---------------------------------------------------------------------------------------
