@@ -94,8 +94,7 @@ def service_now_of(app: Any) -> datetime:
         return utcnow()
     now = clock.now
     value = now() if callable(now) else now
-    assert isinstance(value, datetime)
-    return value
+    return value if isinstance(value, datetime) else utcnow()  # a replay clock not yet set
 
 
 @router.get("/alarms", response_model=Page[AlarmOut])
