@@ -366,11 +366,12 @@ def document_errors(app: FastAPI) -> None:
                 continue
             calls = _calls(route.dependant)
             codes = []
-            if deps.require_write in calls:
+            # every guard may refuse a token's scope, reads too (an observe token reads nothing)
+            guards = {deps.require_read, deps.require_write, deps.require_observe,
+                      deps.require_operate}
+            if calls & guards:
                 codes += ["401", "403", "429"]
-            elif deps.require_read in calls:
-                codes += ["401", "429"]
-            if calls & {deps.get_session, deps.require_read, deps.require_write}:
+            if calls & (guards | {deps.get_session}):
                 codes.append("503")
             if route.dependant.path_params:
                 codes.append("404")
