@@ -15,12 +15,15 @@ from sqlalchemy.exc import OperationalError
 from starlette.middleware.gzip import GZipMiddleware
 
 import backend.routes.ui as ui
+from backend.alarms.outbox import Dispatcher
+from backend.alarms.subscriber import alarm_subscriber, settings_subscriber
 from backend.apidocs import install_docs
 from backend.config import Settings
 from backend.ingest import Ingestor
 from backend.jobs import JobRunner
 from backend.operations.clock import make_clock
 from backend.operations.loop import OperationsLoop, Subscriber
+from backend.routes import alarms as alarm_routes
 from backend.routes import (
     clock,
     compare,
@@ -56,7 +59,7 @@ log = logging.getLogger("ccmpc.service")
 API = "/api/v1"
 #: the API's routers, in the order of the OpenAPI document (and of matching)
 ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions,
-           observations, operations, clock)
+           observations, operations, clock, alarm_routes)
 #: the answer to each domain error of the services (one handler, below)
 SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
 
@@ -110,7 +113,8 @@ def create_app(
         app.state.ingestor = ingestor
         # --- live operations: the service clock, the loop, who hears of each step
         app.state.clock = make_clock(settings.operations.clock)
-        subscribers: list[Subscriber] = []  # each called (session, StepFacts) after a step
+        # each called (session, StepFacts) after a step: the alarm rules, the settings delivery
+        subscribers: list[Subscriber] = [alarm_subscriber(settings), settings_subscriber(settings)]
         app.state.step_subscribers = subscribers
         app.state.operations = None
         if settings.operations.enabled:  # NetworksError: operations.network is not served
@@ -125,11 +129,20 @@ def create_app(
                 app.state.operations.start()
         else:
             runner.recover()
+        # alarms: the outbox's dispatcher and the loop's watchdog (on the service clock)
+        dispatcher = Dispatcher(
+            sessions, settings, now=lambda: alarm_routes.service_now_of(app),
+            network=settings.operations.network or net.name,
+        )
+        app.state.dispatcher = dispatcher
+        if start_jobs:
+            dispatcher.start()
         try:
             yield
         finally:
             if app.state.operations is not None:
                 app.state.operations.stop()
+            dispatcher.stop()
             ingestor.stop()
             runner.stop()
             engine.dispose()

@@ -371,8 +371,9 @@ def run_twin(
 
     At each step k (model time t_k): wait for the wall time of t_k (``cfg.speed``); queue,
     every ``cfg.forecast_every`` steps, the forecast issued at t_k, then the tanks' volumes
-    and depths at t_k as observations (the service plans once every tank reported); send what is queued; set the service's clock to t_k (after the
-    data, so the plan for t_k finds it); wait for ``/operations/current`` to show a step of
+    and depths at t_k as observations (the service plans once every tank reported); send what
+    is queued; set the service's clock to t_k (after the data, so the plan for t_k finds it);
+    wait for ``/operations/current`` to show a step of
     time >= t_k and apply its settings, else keep the settings held while they are valid, else
     apply the safe rule; queue what was applied; advance SWMM one step.
     """
