@@ -78,10 +78,13 @@ def step(k: int) -> datetime:
 
 
 @contextmanager
-def ops_app(tmp_path: Path, **ops: Any) -> Iterator[OpsApi]:
+def ops_app(
+    tmp_path: Path, targets: list[dict[str, Any]] | None = None, **ops: Any
+) -> Iterator[OpsApi]:
+    """The app with ``[operations]`` = the test defaults | ``ops`` and delivery ``targets``."""
     options = {"enabled": True, "clock": "replay", "horizon": HORIZON, "grace_s": 30.0,
                "controller": "ccmpc"} | ops
-    settings = make_settings(tmp_path, operations=options)
+    settings = make_settings(tmp_path, operations=options, targets=targets or [])
     app = create_app(settings, start_jobs=False)
     with TestClient(app) as client:
         write, read = _tokens(app)
