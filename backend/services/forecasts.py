@@ -14,10 +14,13 @@ from sqlalchemy.orm import Session
 
 from backend import uploads
 from backend.services.errors import Invalid, NotFound
+from backend.services.forecast_netcdf import parse_netcdf_upload
 from solver.forecast import AlignmentError, InflowForecast, align, lead_steps
 from solver.network import Network
 from storage import repository as repo
 from storage.models import Forecast, ForecastKind, JobKind, Run, RunStatus
+
+_MEDIA_TYPES = {"json": "application/json", "netcdf": "application/x-netcdf"}
 
 
 class Stored(NamedTuple):
@@ -66,7 +69,12 @@ def store_upload(
     Raises :class:`Invalid` (``loc`` ``file``) with the parser's problems."""
     try:
         fmt = uploads.detect_format(data, media_type, filename)
-        if kind == ForecastKind.INFLOW:
+        meta: dict[str, Any]
+        if fmt == "netcdf":  # NetCDF-CF (backend/uploads/netcdf.py)
+            names, mean, std, reference_time, members, meta = parse_netcdf_upload(
+                network, data, kind, min_steps
+            )
+        elif kind == ForecastKind.INFLOW:
             parsed = uploads.parse_inflow(
                 data, inflows=[w.name for w in network.inflows], fmt=fmt, min_steps=min_steps,
                 dt=network.dt,
@@ -74,7 +82,7 @@ def store_upload(
             mean, std, names = parsed.mean, parsed.std, parsed.names
             reference_time = parsed.reference_time
             members = None
-            meta: dict[str, Any] = {"layout": parsed.layout}
+            meta = {"layout": parsed.layout}
         else:
             rain = uploads.parse_rain(
                 data, gauges=network.gauges, fmt=fmt, min_steps=min_steps, dt=network.dt
@@ -140,7 +148,7 @@ def _add(
         dt=float(network.dt),
         name=name,
         # what the file was read as, not what the client called it (served back by /raw)
-        media_type="application/json" if fmt == "json" else "text/csv",
+        media_type=_MEDIA_TYPES.get(fmt, "text/csv"),
         reference_time=reference_time,
         meta=meta,
         members=members,

@@ -27,6 +27,7 @@ from backend.uploads.csv_long import long_table
 from backend.uploads.csv_wide import wide_table
 from backend.uploads.csvfile import read_csv
 from backend.uploads.json_docs import MAX_JSON_DEPTH, read_inflow_json, read_rain_json
+from backend.uploads.netcdf import is_netcdf
 from backend.uploads.problems import MAX_PROBLEMS, Full, Problem, Problems, UploadError
 from backend.uploads.timeaxis import DEFAULT_DT
 
@@ -77,6 +78,8 @@ class ParsedRain:
 
 def detect_format(data: bytes, media_type: str | None, filename: str | None) -> str:
     """``"json"`` or ``"csv"``: from the media type, else the file name, else the content."""
+    if is_netcdf(data, media_type, filename):  # "netcdf": read by backend.uploads.netcdf
+        return "netcdf"
     media = (media_type or "").split(";", 1)[0].strip().lower()
     name = (filename or "").strip().lower()
     if "json" in media or name.endswith(".json"):
