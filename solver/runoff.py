@@ -22,11 +22,16 @@ contains the model's dry-weather flow, as the perfect forecast does.
   std = their population standard deviation (ddof 0). An ensemble with ``std`` is rejected
   (combining the two would need an assumption this module does not make).
 
-Every run starts from the initial state in the .inp (its initial depths; for Astlingen empty
-pipes and tanks), exactly as the event copies behind the perfect forecast do, so the first steps
-of a forecast show the model filling with dry-weather flow (about the first half hour for
-Astlingen). The dry-weather flow follows the model's time patterns, so ``start`` (naive local
-model time) matters through its time of day.
+By default every run starts from the initial state in the .inp (its initial depths; for
+Astlingen empty pipes and tanks), exactly as the event copies behind the perfect forecast do, so
+the first steps of a forecast show the model filling with dry-weather flow (about the first half
+hour for Astlingen). An :class:`InitialState` starts it from the network's state at the
+forecast's issue time instead: a warm-up of rain before ``start`` (observed rain; the simulation
+starts that much earlier and the warm-up's rows are dropped) or a SWMM hot start file
+(``[FILES] USE HOTSTART``). ``meta["initial_state"]`` says which.
+
+The dry-weather flow follows the model's time patterns, so ``start`` (naive local model time)
+matters through its time of day.
 """
 
 from __future__ import annotations
@@ -166,11 +171,22 @@ def _check_values(name: str, a: np.ndarray) -> None:
         raise ValueError(f"{name} must be >= 0 (mm/h), got a minimum of {a.min():g}")
 
 
+@dataclass(frozen=True)
+class InitialState:
+    """Where the run-off starts: the .inp's state ("empty"), a warm-up or a hot start file."""
+
+    warmup: np.ndarray | None = None  # (steps, gauges) mm/h on the rain's dt, ending at start
+    hotstart: Path | None = None  # a SWMM hot start file (used as is: its time is not checked)
+    label: str = "empty"  # what meta["initial_state"] says
+
+
 # --------------------------------------------------------------------------------------------
 # The forecast
 
 
-def rain_to_inflow(network: Network, rain: RainForecast, workdir: Path) -> InflowForecast:
+def rain_to_inflow(
+    network: Network, rain: RainForecast, workdir: Path, initial: InitialState | None = None
+) -> InflowForecast:
     """The inflow forecast of ``network.inflows`` that SWMM computes from ``rain``.
 
     Runs the model uncontrolled once per rain scenario (see the module docstring: one run for a
@@ -203,22 +219,26 @@ def rain_to_inflow(network: Network, rain: RainForecast, workdir: Path) -> Inflo
         scenarios = [rain.intensity[0]]
         method = "none"
 
+    initial = initial or InitialState()
+    warm, skip = _warmup(initial, rain, float(network.dt))
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     tag = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
     flows = []
     for i, scenario in enumerate(scenarios):
         inp = workdir / f"rain-{tag}-{i}.inp"
+        full = np.concatenate([warm, scenario])
         try:
             write_rain_copy(
                 network.inp_path,
                 inp,
-                {g: scenario[:, j] * to_model for j, g in enumerate(rain.gauges)},
+                {g: full[:, j] * to_model for j, g in enumerate(rain.gauges)},
                 series,
-                rain.start_time,
+                rain.start_time - timedelta(seconds=len(warm) * rain.dt),
                 rain.dt,
+                hotstart=initial.hotstart,
             )
-            flows.append(record_uncontrolled(network, inp))
+            flows.append(record_uncontrolled(network, inp)[skip:])
         finally:
             for suffix in (".inp", ".rpt", ".out"):
                 inp.with_suffix(suffix).unlink(missing_ok=True)
@@ -241,9 +261,25 @@ def rain_to_inflow(network: Network, rain: RainForecast, workdir: Path) -> Inflo
         "rain_steps": rain.steps,
         "std_method": method,
         "runs": len(scenarios),
+        "initial_state": initial.label,
     }
     names = tuple(w.name for w in network.inflows)
     return InflowForecast(names, mean, std, float(network.dt), 0.0, meta)
+
+
+def _warmup(initial: InitialState, rain: RainForecast, dt: float) -> tuple[np.ndarray, int]:
+    """The warm-up rain (steps, gauges) and the rows of the network's step it covers."""
+    if initial.warmup is None:
+        return np.zeros((0, len(rain.gauges))), 0
+    warm = _float_array("warmup", initial.warmup)
+    if warm.ndim != 2 or warm.shape[1] != len(rain.gauges):
+        raise ValueError(f"warmup must have shape (steps, {len(rain.gauges)}), got {warm.shape}")
+    _check_values("warmup", warm)
+    covered = len(warm) * rain.dt / dt
+    if not float(covered).is_integer():
+        raise ValueError(f"the warm-up ({len(warm)} x {rain.dt:g} s) is not a whole number of "
+                         f"the network's {dt:g} s steps")
+    return warm, int(covered)
 
 
 def _check_gauges(given: Sequence[str], model_gauges: list[str], network: Network) -> None:
@@ -278,6 +314,8 @@ def write_rain_copy(
     series: dict[str, str],
     start: datetime,
     dt: float,
+    *,
+    hotstart: Path | None = None,
 ) -> Path:
     """Write a copy of ``src`` whose gauges read ``rain`` and whose window is the forecast's.
 
@@ -294,7 +332,8 @@ def write_rain_copy(
     SWMM holds each value for one interval, so a step function with the forecast's steps results.
 
     [OPTIONS] START, REPORT_START (both ``start``) and END (``start + len * dt``) are set (added
-    when absent); every other line is copied byte for byte.
+    when absent); every other line is copied byte for byte. ``hotstart``: a [FILES] row
+    ``USE HOTSTART "<file>"`` is added (SWMM starts from the state saved in that file).
     """
     steps = {len(v) for v in rain.values()}
     if len(steps) != 1 or not set(rain) <= set(series):
@@ -309,7 +348,8 @@ def write_rain_copy(
     absent = [f"{k:<20} {options[k]}" for k in _WINDOW_OPTIONS if k not in seen_options]
     ts_rows = _series_rows(rain, series, start, dt)
     inserts: list[tuple[int, list[str]]] = []
-    for section, rows in (("OPTIONS", absent), ("TIMESERIES", ts_rows)):
+    files = [f'USE HOTSTART "{Path(hotstart).resolve()}"'] if hotstart is not None else []
+    for section, rows in (("OPTIONS", absent), ("TIMESERIES", ts_rows), ("FILES", files)):
         if section in at:
             inserts.append((at[section], rows))
         elif rows:  # no such section: add it at the end
@@ -365,7 +405,7 @@ def _rewrite_rows(
         if m:
             current = m.group(1).strip().upper()
             out.append(raw)
-            if current in ("OPTIONS", "TIMESERIES"):
+            if current in ("OPTIONS", "TIMESERIES", "FILES"):
                 at.setdefault(current, len(out))
             continue
         tokens = raw.split(";", 1)[0].split()
