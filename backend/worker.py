@@ -125,6 +125,7 @@ def remote_run(params: dict[str, Any], forecast: InflowForecast | None) -> Simul
 
 
 def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int | None) -> None:
+    from backend.runoff_state import initial_state
     from solver.runoff import RainForecast, rain_to_inflow
 
     network = shared_network(run.params.get("network", "astlingen"))
@@ -139,6 +140,10 @@ def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int |
         has_std = bool(rain.meta.get("has_std"))
         ref = rain.reference_time
         forecast_hash, name = rain.content_hash, rain.name
+        # the network's state at the issue time (backend/runoff_state.py)
+        initial, state_meta = initial_state(
+            s, rain.network, tuple(rain.inflows), ref, float(rain.dt), run.params
+        )
     start = ref.replace(tzinfo=None) if ref is not None else None
     inflow = rain_to_inflow(
         network,
@@ -150,9 +155,11 @@ def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int |
             start=start,
         ),
         workdir,
+        initial,
     )
     raw = json.dumps(
-        {"derived_from": forecast_hash, "method": "swmm-runoff", "version": 1}
+        {"derived_from": forecast_hash, "method": "swmm-runoff", "version": 1,
+         "initial_state": initial.label}
     ).encode()
     with session_maker.begin() as s:
         row = repo.current_attempt(s, run.id, attempt)
@@ -170,7 +177,7 @@ def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int |
             name=f"inflow from {name}" if name else f"inflow from rain forecast {rain.id}",
             media_type="application/json",
             reference_time=ref,
-            meta=json_safe(dict(inflow.meta, rain_forecast_id=run.forecast_id)),
+            meta=json_safe(dict(inflow.meta, **state_meta, rain_forecast_id=run.forecast_id)),
             parent_id=run.forecast_id,
             network=run.network,
         )

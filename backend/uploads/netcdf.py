@@ -291,6 +291,7 @@ def station_values(
     names: tuple[str, ...], problems: Problems,
 ) -> tuple[np.ndarray, np.ndarray | None, dict[str, Any]] | None:
     """(members, steps, n) values in the order of ``names``, the std, meta additions."""
+    before = len(problems.items)
     given = station_names(ds, station)
     where = {n.strip().casefold(): i for i, n in enumerate(given)}
     what = "gauge" if kind == "rain" else "inflow point"
@@ -308,7 +309,7 @@ def station_values(
     if extra_dims:
         problems.add(f"variable {var!r} has dimensions {extra_dims} besides time, station and "
                      "member", field=var)
-    if problems:
+    if len(problems.items) > before:
         return None
     order = [i for i in found if i is not None]
     dims = ([member] if member else []) + [tname, station]

@@ -1,0 +1,120 @@
+"""Where a run-off job starts SWMM: the network's state at the rain forecast's issue time.
+
+In order: a hot start file named in the job's params (``"hotstart": path``); else a warm-up of
+the ``warmup_s`` seconds (default :data:`WARMUP_S`, 24 h) before the issue time with the rain
+observed at each gauge (observations, quantity ``rain``, sensor = gauge name); else, when no
+gauge has an observation in that window, the rain of the earlier stored rain forecasts of the
+network (each step from the newest forecast issued at or before it that covers it: their first
+steps); else the model's initial state ("empty"). Steps without a value count as dry (0 mm/h);
+how many steps had one is stated (``coverage``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from solver.runoff import InitialState
+from storage import repository as repo
+from storage.models import Forecast, ForecastKind, Observation
+from storage.repository import observations as obs_repo
+
+WARMUP_S = 86400.0
+
+
+def initial_state(
+    session: Session,
+    network: str,
+    gauges: Sequence[str],
+    issue: datetime | None,
+    dt: float,
+    params: dict[str, Any],
+) -> tuple[InitialState, dict[str, Any]]:
+    """The initial state of a run-off job and what the stored forecast's meta says of it."""
+    hot = params.get("hotstart")
+    if hot:
+        path = Path(str(hot))
+        if not path.is_file():
+            raise ValueError(f"hot start file {path.name} does not exist")
+        return InitialState(hotstart=path, label=f"hotstart {path.name}"), {}
+    warmup_s = float(params.get("warmup_s", WARMUP_S))
+    steps = int(warmup_s // dt)
+    if issue is None or steps <= 0:
+        return InitialState(), {}
+    issue = issue.astimezone(UTC)
+    start = issue - timedelta(seconds=steps * dt)
+    hours = f"{warmup_s / 3600:g} h"
+    for what, rain in (
+        ("observed rain", _observed(session, network, gauges, start, steps, dt)),
+        ("earlier rain forecasts", _forecast(session, network, gauges, start, steps, dt)),
+    ):
+        value, seen = rain
+        if seen.any():
+            detail = {
+                "warmup": {
+                    "source": what,
+                    "start": start.isoformat(),
+                    "steps": steps,
+                    "coverage": {g: float(seen[:, j].mean()) for j, g in enumerate(gauges)},
+                    "depth_mm": {
+                        g: float(value[:, j].sum() * dt / 3600) for j, g in enumerate(gauges)
+                    },
+                }
+            }
+            return InitialState(value, label=f"warm-up from {what} {hours}"), detail
+    return InitialState(), {"warmup": f"no rain observed or forecast in the {hours} before"}
+
+
+def _observed(
+    session: Session, network: str, gauges: Sequence[str], start: datetime, steps: int, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean observed intensity per step and gauge, and which (step, gauge) had an observation."""
+    total = np.zeros((steps, len(gauges)))
+    count = np.zeros((steps, len(gauges)))
+    end = start + timedelta(seconds=steps * dt)
+    stmt = obs_repo.observations_query(network=network, quantity="rain", since=start)
+    col = {g: j for j, g in enumerate(gauges)}
+    for ob in session.scalars(stmt.where(Observation.time < end)):
+        j = col.get(ob.sensor)
+        if j is None:
+            continue
+        k = int((ob.time.astimezone(UTC) - start).total_seconds() // dt)
+        if 0 <= k < steps:
+            total[k, j] += float(ob.value)
+            count[k, j] += 1
+    seen = count > 0
+    return np.where(seen, total / np.maximum(count, 1), 0.0), seen
+
+
+def _forecast(
+    session: Session, network: str, gauges: Sequence[str], start: datetime, steps: int, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per step, the row of the newest rain forecast issued at or before it that covers it."""
+    value = np.zeros((steps, len(gauges)))
+    seen = np.zeros((steps, len(gauges)), dtype=bool)
+    end = start + timedelta(seconds=steps * dt)
+    stmt = (
+        select(Forecast)
+        .where(Forecast.network == network, Forecast.kind == ForecastKind.RAIN)
+        .where(Forecast.reference_time.is_not(None), Forecast.reference_time < end)
+        .order_by(Forecast.reference_time, Forecast.id)
+    )
+    for fc in session.scalars(stmt):  # oldest first: newer forecasts overwrite
+        if fc.dt != dt or fc.reference_time is None:
+            continue
+        mean, _ = repo.forecast_arrays(fc)
+        cols = [list(fc.inflows).index(g) if g in fc.inflows else -1 for g in gauges]
+        k0 = int(round((fc.reference_time.astimezone(UTC) - start).total_seconds() / dt))
+        for r in range(mean.shape[0]):
+            k = k0 + r
+            if 0 <= k < steps:
+                for j, c in enumerate(cols):
+                    if c >= 0:
+                        value[k, j], seen[k, j] = float(mean[r, c]), True
+    return value, seen
