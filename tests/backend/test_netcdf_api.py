@@ -4,13 +4,18 @@ Astlingen's gauges; bad files rejected with their problems and nothing stored.""
 
 from __future__ import annotations
 
+import time
 from datetime import timedelta
+from pathlib import Path
 
 import numpy as np
 import pytest
+from fastapi.testclient import TestClient
 
+from backend.config import IngestSource, PlanTrigger
+from backend.main import create_app
 from backend.uploads.netcdf_write import grid_file, station_file
-from tests.backend.conftest import INFLOWS, REF, Api, iso
+from tests.backend.conftest import INFLOWS, REF, Api, _tokens, iso, make_settings
 
 V1 = "/api/v1"
 GAUGES = ("RG1", "RG2", "RG3", "RG4")
@@ -105,3 +110,30 @@ def test_bad_netcdf_files_are_rejected_with_their_problems(api: Api) -> None:
                  params={"kind": "inflow"})
     assert r.status_code == 422 and "cannot be read" in r.text
     assert api.count("forecasts") == 0 and api.count("runs") == 0
+
+
+def test_scheduled_ingestion_of_netcdf_files(tmp_path: Path) -> None:
+    inbox = tmp_path / "inbox"
+    inbox.mkdir()
+    sources = [
+        IngestSource(name="nc-inflow", folder=inbox, glob="inflow*.nc", interval_s=0.3,
+                     plan=PlanTrigger(controller="mpc", horizon=12)),
+        IngestSource(name="nc-rain", folder=inbox, glob="rain*.nc", interval_s=0.3, kind="rain"),
+    ]
+    app = create_app(make_settings(tmp_path, workers=0, ingest=sources))
+    with TestClient(app) as client:
+        api = Api(client, *_tokens(app))
+        mean = np.random.default_rng(5).uniform(0.01, 0.3, (30, 6))
+        (inbox / "inflow-0600.nc").write_bytes(station_file("inflow", REF, 300, INFLOWS, mean))
+        (inbox / "rain-0600.nc").write_bytes(_rain("ingested"))
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline:
+            items = api.get(f"{V1}/ingestions").json()["items"]
+            if len(items) >= 2:
+                break
+            time.sleep(0.1)
+        by = {i["source"]: i for i in items}
+        assert by["nc-inflow"]["status"] == "ok" and by["nc-inflow"]["plan_id"], by
+        assert by["nc-rain"]["status"] == "ok" and "run-off job" in by["nc-rain"]["detail"], by
+        fc = api.get(f"{V1}/forecasts/{by['nc-inflow']['forecast_id']}").json()
+        assert fc["media_type"] == NC and fc["meta"]["format"] == "netcdf-cf"
