@@ -109,6 +109,11 @@ def _read(
     if tname is None:
         return None
     times = decode_times(ds[tname], problems)
+    bounds = str(ds[tname].attrs.get("bounds", ""))
+    if times is not None and bounds in ds.variables and ds[bounds].ndim == 2:
+        # CF cell bounds: a row covers [lower, upper); the lower bound is its time
+        lower = ds[bounds].isel({ds[bounds].dims[1]: 0}).assign_attrs(ds[tname].attrs)
+        times = decode_times(lower.rename(tname), problems)
     var = data_variable(ds, kind, tname, problems)
     if times is None or var is None:
         return None

@@ -203,3 +203,15 @@ def test_result_type() -> None:
     fc = read_netcdf(station_file("rain", T0 + timedelta(minutes=5), 300, GAUGES,
                                   np.ones((2, 4))), kind="rain", names=GAUGES, dt=300)
     assert isinstance(fc, NcForecast) and fc.reference_time == T0 + timedelta(minutes=5)
+
+
+def test_time_bounds_give_the_start_of_each_row() -> None:
+    """Period values stamped at the period's end, with CF bounds: row 0 starts at the bound."""
+    v = rng(8).uniform(0, 4, (6, 4))
+    ds = xr.open_dataset(_bytes_io(station_file("rain", T0, 300, GAUGES, v)), engine="scipy",
+                         decode_times=False).load()
+    t = ds["time"].values
+    ds = ds.assign_coords(time=("time", t + 300.0, dict(ds["time"].attrs, bounds="time_bnds")))
+    ds["time_bnds"] = (("time", "nv"), np.stack([t, t + 300.0], axis=1))
+    fc = read_netcdf(to_bytes(ds), kind="rain", names=GAUGES, dt=300)
+    assert fc.reference_time == T0 and np.array_equal(fc.value[0], v)
