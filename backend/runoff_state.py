@@ -26,6 +26,8 @@ from storage.models import Forecast, ForecastKind, Observation
 from storage.repository import observations as obs_repo
 
 WARMUP_S = 86400.0
+#: earlier rain forecasts issued more than this before the warm-up are not looked at
+LOOKBACK = timedelta(days=7)
 
 
 def initial_state(
@@ -92,6 +94,10 @@ def _observed(
     return np.where(seen, total / np.maximum(count, 1), 0.0), seen
 
 
+def _ends_after(ref: datetime, steps: int, dt: float, t: datetime) -> bool:
+    return ref.astimezone(UTC) + timedelta(seconds=steps * dt) > t
+
+
 def _forecast(
     session: Session, network: str, gauges: Sequence[str], start: datetime, steps: int, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -100,13 +106,19 @@ def _forecast(
     seen = np.zeros((steps, len(gauges)), dtype=bool)
     end = start + timedelta(seconds=steps * dt)
     stmt = (
-        select(Forecast)
+        select(Forecast.id, Forecast.reference_time, Forecast.steps, Forecast.dt)
         .where(Forecast.network == network, Forecast.kind == ForecastKind.RAIN)
-        .where(Forecast.reference_time.is_not(None), Forecast.reference_time < end)
+        .where(Forecast.reference_time >= start - LOOKBACK, Forecast.reference_time < end)
         .order_by(Forecast.reference_time, Forecast.id)
     )
-    for fc in session.scalars(stmt):  # oldest first: newer forecasts overwrite
-        if fc.dt != dt or fc.reference_time is None:
+    covering = [
+        i
+        for i, ref, n, step in session.execute(stmt)
+        if step == dt and ref is not None and _ends_after(ref, n, dt, start)
+    ]
+    for fc_id in covering:  # oldest issue first: newer forecasts overwrite
+        fc = session.get(Forecast, fc_id)
+        if fc is None or fc.reference_time is None:
             continue
         mean, _ = repo.forecast_arrays(fc)
         cols = [list(fc.inflows).index(g) if g in fc.inflows else -1 for g in gauges]
