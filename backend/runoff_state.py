@@ -17,13 +17,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from solver.runoff import InitialState
 from storage import repository as repo
-from storage.models import Forecast, ForecastKind, Observation
-from storage.repository import observations as obs_repo
+from storage.models import Forecast
+from storage.repository import warmup as warmup_repo
 
 WARMUP_S = 86400.0
 #: earlier rain forecasts issued more than this before the warm-up are not looked at
@@ -80,9 +79,8 @@ def _observed(
     total = np.zeros((steps, len(gauges)))
     count = np.zeros((steps, len(gauges)))
     end = start + timedelta(seconds=steps * dt)
-    stmt = obs_repo.observations_query(network=network, quantity="rain", since=start)
     col = {g: j for j, g in enumerate(gauges)}
-    for ob in session.scalars(stmt.where(Observation.time < end)):
+    for ob in warmup_repo.rain_observations(session, network, gauges, start, end):
         j = col.get(ob.sensor)
         if j is None:
             continue
@@ -105,15 +103,11 @@ def _forecast(
     value = np.zeros((steps, len(gauges)))
     seen = np.zeros((steps, len(gauges)), dtype=bool)
     end = start + timedelta(seconds=steps * dt)
-    stmt = (
-        select(Forecast.id, Forecast.reference_time, Forecast.steps, Forecast.dt)
-        .where(Forecast.network == network, Forecast.kind == ForecastKind.RAIN)
-        .where(Forecast.reference_time >= start - LOOKBACK, Forecast.reference_time < end)
-        .order_by(Forecast.reference_time, Forecast.id)
-    )
     covering = [
         i
-        for i, ref, n, step in session.execute(stmt)
+        for i, ref, n, step in warmup_repo.rain_forecasts_issued(
+            session, network, start - LOOKBACK, end
+        )
         if step == dt and ref is not None and _ends_after(ref, n, dt, start)
     ]
     for fc_id in covering:  # oldest issue first: newer forecasts overwrite
