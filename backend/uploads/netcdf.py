@@ -79,21 +79,11 @@ def _open(data: bytes, problems: Problems) -> xr.Dataset | None:
     if not head.startswith(SIGNATURES):
         problems.add("not a NetCDF file: it starts with neither 'CDF' (classic) nor HDF5")
         return None
-    if engine == "h5netcdf" and not _has_h5py():
-        problems.add("a NetCDF-4 (HDF5) file cannot be read here: the h5py library is not "
-                     "installed; send NetCDF-3 classic (e.g. nccopy -k classic in.nc out.nc)")
-        return None
     try:
         return xr.open_dataset(io.BytesIO(bytes(data)), engine=engine, decode_times=False)
     except Exception as exc:  # a broken file: whatever the library says is the reason
         problems.add(f"the NetCDF file cannot be read: {type(exc).__name__}: {exc}")
         return None
-
-
-def _has_h5py() -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec("h5py") is not None
 
 
 def _read(

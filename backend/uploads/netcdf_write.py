@@ -1,5 +1,5 @@
 """NetCDF-CF forecast files as :mod:`.netcdf` reads them: NetCDF-3 classic (64-bit offset),
-written with xarray's scipy engine (NetCDF-4 needs h5py, which h5netcdf writes with)."""
+written with xarray's scipy engine, or NetCDF-4 (HDF5) through h5netcdf."""
 
 from __future__ import annotations
 
@@ -107,8 +107,13 @@ def grid_file(
     return to_bytes(ds)
 
 
-def to_bytes(ds: xr.Dataset) -> bytes:
+def to_bytes(ds: xr.Dataset, netcdf4: bool = False) -> bytes:
+    """The file's bytes: NetCDF-3 64-bit offset (classic, read everywhere), or NetCDF-4 (HDF5,
+    through h5netcdf)."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "forecast.nc"
-        ds.to_netcdf(path, engine="scipy", format="NETCDF3_64BIT")
+        if netcdf4:
+            ds.to_netcdf(path, engine="h5netcdf", format="NETCDF4")
+        else:
+            ds.to_netcdf(path, engine="scipy", format="NETCDF3_64BIT")
         return path.read_bytes()

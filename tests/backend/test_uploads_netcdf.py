@@ -39,6 +39,17 @@ def test_station_rain_round_trip_in_another_order() -> None:
     assert fc.meta["layout"] == "netcdf-station" and fc.meta["members"] == 1
 
 
+def test_a_netcdf4_file_reads_like_a_classic_one() -> None:
+    v = rng(11).uniform(0, 8, (1, 12, 4))
+    classic = station_file("rain", T0, 300, GAUGES, v, attrs=ATTRS)
+    ds = xr.open_dataset(_bytes_io(classic), engine="scipy", decode_times=False)
+    data = to_bytes(ds, netcdf4=True)
+    assert data.startswith(b"\x89HDF") and detect_format(data, None, None) == "netcdf"
+    fc = read_netcdf(data, kind="rain", names=GAUGES, dt=300)
+    assert fc.reference_time == T0 and np.array_equal(fc.value, v)
+    assert {k: fc.meta["attributes"][k] for k in ATTRS} == ATTRS
+
+
 def test_rain_ensemble_round_trip() -> None:
     v = rng(2).uniform(0, 3, (5, 24, 4))
     fc = read_netcdf(station_file("rain", T0, 300, GAUGES, v), kind="rain", names=GAUGES, dt=300)
@@ -165,7 +176,7 @@ def _rename_station(ds: xr.Dataset) -> xr.Dataset:
     [
         (lambda: b"CDF\x01 nonsense", "cannot be read"),
         (lambda: b"time,RG1\n", "not a NetCDF file"),
-        (lambda: b"\x89HDF\r\n\x1a\n" + b"\0" * 64, "h5py"),
+        (lambda: b"\x89HDF\r\n\x1a\n" + b"\0" * 64, "cannot be read"),
         (_edited(lambda ds: _set(ds, "rain", {"time": 3, "station": 1}, float("nan"))),
          "rain[member=0,time=3,point=1]: missing value in 'rain' at time index 3"),
         (_edited(lambda ds: _set(ds, "rain", {"time": 2, "station": 0}, -1.0)),
