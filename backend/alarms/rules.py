@@ -15,6 +15,7 @@ from typing import Any, Literal
 
 from backend.alarms.settings import AlarmSettings
 from backend.operations.facts import StepFacts
+from backend.operations.overflow import time_to_overflow
 from backend.operations.settings import OperationsSettings
 
 Severity = Literal["warning", "critical"]
@@ -33,8 +34,6 @@ RULES = (
 PLAN_RULES = frozenset({"cso_expected", "time_to_overflow"})
 #: an interval whose planned spill is below this (m3) is solver noise, not the onset
 ONSET_M3 = 1e-3
-#: a planned volume this close to the tank's top (relative) counts as full (the QP's tolerance)
-FULL_TOL = 1e-4
 
 
 @dataclass(frozen=True)
@@ -117,26 +116,11 @@ def _cso(facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings) -> list[C
     return out
 
 
-def _reach(values: list[Any], top: float) -> int | None:
-    """The first index of ``values`` at the tank's top (None: never within the horizon)."""
-    for i, v in enumerate(values):
-        if v is not None and math.isfinite(v) and v >= top * (1.0 - FULL_TOL):
-            return i
-    return None
-
-
 def _overflow_time(facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings) -> list[Condition]:
     out = []
-    dt = float(plan["dt"])
-    start = _plan_time(facts, plan)
     limit = rules.time_to_overflow_s
-    for tank, top in plan.get("max_volume", {}).items():
-        found: dict[str, float | None] = {}
-        for name, series in (("expected", plan.get("volumes", {})),
-                             ("upper", plan.get("volume_upper", {}))):
-            k = _reach(list(series.get(tank, [])), float(top))
-            found[name] = None if k is None else (
-                start + timedelta(seconds=k * dt) - facts.time).total_seconds()
+    reached = time_to_overflow(plan, _plan_time(facts, plan), facts.time)
+    for tank, found in reached.items():
         exp, upper = found["expected"], found["upper"]
         if (exp is None or exp >= limit) and (upper is None or upper >= limit):
             continue

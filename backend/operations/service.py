@@ -4,16 +4,17 @@ services' ``NotFound``, ``Conflict`` and ``Invalid``; the caller commits."""
 
 from __future__ import annotations
 
-from datetime import datetime, timedelta
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
 from sqlalchemy.orm import Session
 
+from backend.operations.overflow import time_to_overflow
 from backend.operations.rules import held, safe_settings
 from backend.services.errors import Conflict, Invalid, NotFound
 from solver.network import Network
 from storage import repository as repo
-from storage.models import AppliedSetting, OperationStep, Override, StepSource
+from storage.models import AppliedSetting, OperationStep, Override, Run, StepSource
 from storage.repository import operations as ops_repo
 
 #: the longest override (a manual setting must come back to the plan eventually)
@@ -64,7 +65,27 @@ def current(session: Session, network: Network, now: datetime | None) -> dict[st
         "step_id": step.id if step is not None else None,
         "now": _iso(now),
         "overrides": [override_out(o, now) for o in overrides],
+        "time_to_overflow": step_overflow(session, step),
     }
+
+
+def step_overflow(
+    session: Session, step: OperationStep | None
+) -> dict[str, dict[str, float | None]]:
+    """Seconds from the step's time until its plan's expected volume and gamma-quantile reach
+    each tank's top (the alarm rule's definition; {} without a plan or for a fallback)."""
+    if step is None or step.plan_id is None:
+        return {}
+    run = session.get(Run, step.plan_id)
+    plan = run.result if run is not None else None
+    if not plan or plan.get("fallback") or "time" not in plan:
+        return {}
+    start = datetime.fromisoformat(str(plan["time"]).replace("Z", "+00:00"))
+    return time_to_overflow(plan, _utc(start), _utc(step.time))
+
+
+def _utc(t: datetime) -> datetime:
+    return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
 
 
 def step_out(step: OperationStep, missed_before: int | None = None) -> dict[str, Any]:
