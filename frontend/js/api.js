@@ -268,4 +268,16 @@ export const api = {
     get(`/sweeps/${id}/table`, { format }, { as: format === 'json' ? 'json' : 'text' }),
   compare: (ids, format = 'json') =>
     get('/compare', { runs: ids, format }, { as: format === 'json' ? 'json' : 'text' }),
+
+  // --- live operations (the Now page's situational picture); ``network``: '' = the
+  // operations network (the service's [operations] network)
+  operationsCurrent: (network) => get('/operations/current', network ? { network } : withNetwork()),
+  operationsHistory: (network, params = {}) => get('/operations/history', { network, ...params }),
+  alarms: (network, params = {}) => get('/alarms', { network, ...params }),
+  acknowledgeAlarm: (id) => post(`/alarms/${id}/acknowledge`, {}),
+  observations: (network, params = {}) => get('/observations', { network, ...params }),
+  observationsLatest: (network) => get('/observations/latest', { network }),
+  ingestions: (params) => get('/ingestions', params),
+  latestPlanOf: (network) => get('/plans/latest', { network }),
+  me: () => get('/auth/me'),
 };

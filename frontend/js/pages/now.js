@@ -1,265 +1,167 @@
-// Now: the latest plan. The settings to apply to V2, V3, V4, V6 and when they were computed,
-// the planned tank volumes over the horizon against each maximum with the band the plan was
-// made for, the expected overflow per structure, the forecast it was planned on, and warnings
-// when the plan is stale, fell back to the safe settings, or expects overflow. A form below
-// makes a new plan.
+// Now: the operator's situational picture of the network the operations loop runs, refreshed
+// by itself (polling with back-off, no reload): a headline ("No overflow expected", or "tank T1
+// at 99 % - overflow expected in 25 min"), the schematic with each tank's fill and state, the
+// per-tank table (fill, trend, time to overflow expected and at the gamma-quantile, alarms), a
+// timeline per tank, the settings in force and the history, the alarms (with Acknowledge for
+// operate or write tokens), the ages of the data and the ingestions. Below: the latest plan and
+// the form that makes one (js/now/plan.js), which works without live operations too.
 
-import { api, ApiError } from '../api.js';
-import { drawExpectedCso } from '../charts/expected_cso.js';
-import { drawForecastBands } from '../charts/forecast_bands.js';
-import { drawPlanVolumes } from '../charts/plan_volumes.js';
+import { api } from '../api.js';
 import { chartDiv } from '../charts/common.js';
-import { field, h, select, showFieldErrors, clearFieldErrors } from '../dom.js';
-import { controllerLabel, dateTime, duration, flow, num, parseTime, volume } from '../format.js';
-import { truncatedQuantile } from '../stats.js';
-import { alertBox, errorBox, kvTable, loading, section } from '../ui.js';
+import { h } from '../dom.js';
+import { dateTime, parseTime } from '../format.js';
+import { errorBox, loading, section } from '../ui.js';
+import { headline, seriesPerTank, tankRows } from '../now/model.js';
+import { agesPanel, alarmsPanel, historyPanel, settingsPanel, tankTable } from '../now/panels.js';
+import { latestOrNull, renderPlanPart } from '../now/plan.js';
+import { schematic } from '../now/schematic.js';
+import { drawTimeline } from '../now/timeline.js';
 
 export const title = 'Now';
 
-const CSO_THRESHOLD = 0.5; // m3: less than this is numerical noise, not an expected overflow
+const POLL_MS = 5000;
+const MAX_POLL_MS = 60000;
+const HOURS_BACK = 3;
+const OPERATE = new Set(['operate', 'write']);
 
-async function latestOrNull() {
-  try {
-    return await api.latestPlan();
-  } catch (exc) {
-    if (exc instanceof ApiError && exc.status === 404) return null;
-    throw exc;
+function box(id, title, note) {
+  const body = h('div', { class: 'box-body', id: `${id}-body` });
+  const s = section(title, note ? h('p', { class: 'note' }, note) : null, body);
+  s.id = id;
+  return { section: s, body };
+}
+
+/** The page's fixed frame: sections whose bodies each refresh replaces. */
+function frame() {
+  const parts = {
+    status: h('p', { class: 'now-status muted', id: 'now-updated', role: 'status' }, 'Loading the situation…'),
+    headline: h('div', { id: 'now-headline' }),
+    schematic: box('now-map', 'Network'),
+    tanks: box('now-tank-table', 'Tanks', 'Fill now from the newest observation (or the step’s estimate, marked). Time to overflow: from the step’s time until the plan’s expected volume, and its γ-quantile, reach the maximum (the alarm rule’s definition).'),
+    timelines: box('now-timelines', 'Observed and planned', `The last ${HOURS_BACK} h of observations, the plan’s expectation with its band ahead, the maximum (dashed) and now.`),
+    settings: box('now-settings', 'Settings in force'),
+    alarms: box('now-alarms', 'Alarms'),
+    history: box('now-history', 'History: steps, applied settings, overrides'),
+    ages: box('now-data', 'Data: ages and ingestions'),
+  };
+  return parts;
+}
+
+async function load(ctx, st) {
+  const current = await api.operationsCurrent();
+  const net = current.network;
+  const nowMs = current.now ? parseTime(current.now) : Date.now();
+  const since = new Date(nowMs - HOURS_BACK * 3600 * 1000).toISOString();
+  const planOf = async (id) => {
+    if (!id) return null;
+    if (!st.plans.has(id)) st.plans.set(id, await api.plan(id));
+    return st.plans.get(id);
+  };
+  const [network, alarms, latest, obs, history, ingestions, plan, newest] = await Promise.all([
+    api.networkNamed(net),
+    api.alarms(net, { limit: 200 }),
+    api.observationsLatest(net),
+    api.observations(net, { since, limit: 500 }),
+    api.operationsHistory(net, { limit: 20 }),
+    api.ingestions({ limit: 20 }).catch(() => ({ items: [] })),
+    planOf(current.plan_id).catch(() => null),
+    latestOrNull(net),
+  ]);
+  return { current, network, alarms: alarms.items, latest, obs: obs.items, history, ingestions, plan, newest };
+}
+
+function drawHeadline(el, rows, d) {
+  const lines = headline(rows);
+  const horizon = d.plan ? ` within the next ${Math.round((d.plan.horizon * d.plan.dt) / 60)} min` : '';
+  if (!d.plan) {
+    el.replaceChildren(h('div', { class: 'alert alert-info', dataset: { kind: 'no-plan' } }, h('strong', {}, 'No plan in force: '), 'no overflow can be judged ahead.'));
+  } else if (!lines.length) {
+    el.replaceChildren(h('div', { class: 'alert alert-ok', dataset: { kind: 'ok' } }, h('strong', {}, 'No overflow expected'), horizon));
+  } else {
+    el.replaceChildren(h('div', { class: 'alert alert-danger', role: 'alert', dataset: { kind: 'overflow' } },
+      h('ul', { class: 'headline' }, lines.map((l) => h('li', { dataset: { tank: l.tank } }, l.text)))));
   }
+}
+
+async function paint(parts, d, st, ackFn) {
+  const series = seriesPerTank(d.network, d.obs);
+  const rows = tankRows({ network: d.network, current: d.current, plan: d.plan, alarms: d.alarms, latest: d.latest.items || [], series });
+  drawHeadline(parts.headline, rows, d);
+  parts.schematic.body.replaceChildren(schematic(d.network, rows, d.plan));
+  parts.tanks.body.replaceChildren(tankTable(rows, d.plan ? d.plan.gamma : null));
+  parts.settings.body.replaceChildren(...settingsPanel(d.current, d.newest, d.network));
+  parts.alarms.body.replaceChildren(...alarmsPanel(d.alarms, ackFn));
+  parts.history.body.replaceChildren(historyPanel(d.history));
+  parts.ages.body.replaceChildren(...agesPanel(d.current, d.latest, d.ingestions));
+  if (st.chartsFor !== d.network.name) {
+    st.chartsFor = d.network.name;
+    st.charts = Object.fromEntries(d.network.tanks.map((t) => [t.name, chartDiv(`chart-now-${t.name}`)]));
+    parts.timelines.body.replaceChildren(h('div', { class: 'grid-timelines' }, Object.values(st.charts)));
+  }
+  await Promise.all(d.network.tanks.map((t) => drawTimeline(st.charts[t.name], {
+    tank: t.name, maxVolume: t.max_volume, points: series[t.name], plan: d.plan, now: d.current.now,
+  })));
 }
 
 export async function render(root, ctx) {
   root.replaceChildren(h('h1', {}, 'Now'), loading());
-  const [network, plan, fcPage] = await Promise.all([
-    api.network(),
-    latestOrNull(),
-    api.forecasts({ kind: 'inflow', limit: 100 }),
-  ]);
+  const me = await api.me().catch(() => null);
   if (!ctx.alive()) return;
-  root.replaceChildren(h('h1', {}, 'Now'));
-  const forecastList = fcPage.items;
-  if (!plan) {
-    root.append(
-      alertBox('info', 'No plan has been made yet.', forecastList.length
-        ? 'Make one below from the present tank volumes and the newest forecast.'
-        : 'Upload an inflow forecast on the Forecasts page first, then make a plan here.'),
-    );
-  } else {
-    renderPlan(root, plan, network, forecastList);
-  }
-  root.append(planForm(network, plan, forecastList, ctx));
-  // plans also arrive from scheduled ingestion: say so when a newer one exists
-  ctx.nowPlanId = plan ? plan.id : null;
-  if (ctx.nowPolling) return;
-  ctx.nowPolling = true;
-  ctx.every(30000, async () => {
-    const latest = await latestOrNull();
-    if (!ctx.alive()) return false;
-    if (latest && latest.id !== ctx.nowPlanId && !document.getElementById('newer-plan')) {
-      root.insertBefore(
-        h('div', { class: 'alert alert-info', id: 'newer-plan', role: 'status' },
-          h('strong', {}, `A newer plan (#${latest.id}) is available. `),
-          h('button', { type: 'button', class: 'btn small', onclick: () => render(root, ctx) }, 'Show it')),
-        root.children[1] || null,
-      );
-    }
-    return true;
-  });
-}
-
-function renderPlan(root, plan, network, forecastList) {
-  const alerts = h('div', { class: 'alerts', id: 'plan-alerts' });
-  const staleReasons = plan.stale_reasons || [];
-  const ageS = (Date.now() - parseTime(plan.created_at)) / 1000;
-  if (plan.stale) {
-    // the server's reasons (a newer forecast by issue time, an old forecast, an old plan)
-    alerts.append(h('div', { class: 'alert alert-warning', role: 'alert', 'data-kind': 'stale' },
-      h('strong', {}, 'Stale plan: '), 'make a new plan before acting on these settings.',
-      h('ul', {}, staleReasons.map((w) => h('li', {}, w)))));
-  }
-  if (plan.fallback) {
-    alerts.append(alertBox('danger', 'Fallback settings:', `the optimizer did not solve (status “${plan.status}”), so these are the safe base-case settings, not an optimized plan.`));
-    alerts.lastChild.dataset.kind = 'fallback';
-  }
-  const cso = plan.total_expected_cso || 0;
-  if (cso > CSO_THRESHOLD) {
-    const worst = Object.entries(plan.expected_cso).sort((a, b) => b[1] - a[1])[0];
-    alerts.append(alertBox('danger', 'Overflow expected:', `${volume(cso)} m³ of CSO within the next ${duration(plan.horizon * plan.dt)}, most at ${worst[0]} (${volume(worst[1])} m³).`));
-    alerts.lastChild.dataset.kind = 'cso';
-  } else {
-    alerts.append(alertBox('ok', 'No overflow expected', `within the next ${duration(plan.horizon * plan.dt)}.`));
-  }
-  const notes = plan.warnings.filter((w) => !/^CSO expected/.test(w) && !staleReasons.includes(w));
-  if (notes.length) {
-    alerts.append(h('div', { class: 'alert alert-warning', role: 'status' }, h('strong', {}, 'Notes from the planner:'), h('ul', {}, notes.map((w) => h('li', {}, w)))));
-  }
-  root.append(alerts);
-
-  const fc = forecastList.find((f) => f.id === plan.forecast_id);
-  const fcLink = h('a', { href: `#/forecasts?id=${plan.forecast_id}`, id: 'plan-forecast-link' }, `forecast #${plan.forecast_id}${fc && fc.name ? ` (${fc.name})` : ''}`);
-  root.append(
-    section(
-      `Recommended settings · plan #${plan.id}`,
-      h(
-        'p',
-        { class: 'plan-meta', id: 'plan-meta' },
-        'Computed ', h('strong', { id: 'plan-computed' }, dateTime(plan.created_at)), ` (${duration(ageS)} ago) for `,
-        h('strong', {}, dateTime(plan.time)), ' model time by ', controllerLabel(plan.controller),
-        plan.controller === 'ccmpc' ? ` with γ = ${plan.gamma}` : '',
-        `, horizon ${plan.horizon} steps (${duration(plan.horizon * plan.dt)}), planned on `, fcLink,
-        `. Solver: ${plan.status}, ${num(plan.solve_time * 1000, 0)} ms.`,
-      ),
-      h(
-        'div',
-        { class: 'settings-grid', id: 'plan-settings' },
-        Object.entries(plan.settings).map(([orifice, value]) => {
-          const tank = network.tanks.find((t) => t.orifice === orifice);
-          return h(
-            'div',
-            { class: 'setting', dataset: { orifice, value: String(value) } },
-            h('div', { class: 'setting-name' }, orifice, tank ? h('span', { class: 'muted' }, ` · ${tank.name} outlet`) : null),
-            h('div', { class: 'setting-value' }, num(value, 3)),
-            h('div', { class: 'setting-pct' }, `${num(value * 100, 1)} % open`),
-            h('div', { class: 'muted' }, `planned ${flow(plan.planned_flow[orifice])} m³/s`),
-          );
-        }),
-      ),
-    ),
+  const parts = frame();
+  const planPart = h('div', { id: 'plan-part' });
+  root.replaceChildren(
+    h('h1', {}, 'Now'), parts.status, parts.headline, parts.schematic.section,
+    h('div', { class: 'split now-split' }, parts.tanks.section, parts.settings.section),
+    parts.alarms.section, parts.timelines.section, parts.history.section, parts.ages.section,
+    h('h2', { class: 'plans-title' }, 'Plans'), planPart,
   );
-
-  const chance = plan.controller === 'ccmpc';
-  const q = chance ? truncatedQuantile(plan.gamma) : 1;
-  const bandLabel = chance
-    ? `E ± Q(γ)·σ, γ = ${plan.gamma}, Q = ${num(q, 2)}`
-    : 'E ± σ (MPC plans on E only)';
-  const volumesDiv = chartDiv('chart-plan-volumes');
-  root.append(
-    section(
-      'Planned tank volumes over the horizon',
-      h('p', { class: 'note' }, chance
-        ? `Line: the expected volume E. Band: E ± Q(γ)·σ with σ the standard deviation the plan propagated from the forecast and Q(γ) = ${num(q, 2)} the γ = ${plan.gamma} quantile of the truncated normal (solver/chance.py); its upper edge is the volume not exceeded with probability γ, which the CC-MPC keeps below the maximum (dashed).`
-        : 'Line: the expected volume E. Band: ± one standard deviation σ of the forecast propagated through the tanks (the MPC plans on E only). Dashed: the maximum volume.'),
-      volumesDiv,
-    ),
-  );
-  drawPlanVolumes(volumesDiv, plan, { q, bandLabel });
-
-  const csoDiv = chartDiv('chart-expected-cso');
-  const structures = Object.keys(plan.expected_cso);
-  const receiving = Object.fromEntries(network.structures.map((s) => [s.label, s.receiving]));
-  root.append(
-    section(
-      'Expected CSO per structure over the horizon',
-      h(
-        'div',
-        { class: 'split' },
-        csoDiv,
-        h(
-          'table',
-          { class: 'data', id: 'expected-cso-table' },
-          h('thead', {}, h('tr', {}, h('th', {}, 'structure'), h('th', {}, 'receiving water'), h('th', { class: 'num' }, 'expected CSO (m³)'))),
-          h(
-            'tbody',
-            {},
-            structures.map((s) => h('tr', {}, h('th', { scope: 'row' }, s), h('td', {}, receiving[s] || ''), h('td', { class: 'num' }, volume(plan.expected_cso[s])))),
-            h('tr', { class: 'total' }, h('th', { scope: 'row' }, 'Total'), h('td', {}, ''), h('td', { class: 'num' }, volume(cso))),
-          ),
-        ),
-      ),
-    ),
-  );
-  drawExpectedCso(csoDiv, plan.expected_cso);
-
-  const names = Object.keys(plan.forecast_mean || {});
-  if (names.length) {
-    const t0 = parseTime(plan.time);
-    const n = plan.forecast_mean[names[0]].length;
-    const fcDiv = chartDiv('chart-plan-forecast');
-    root.append(
-      section(
-        'The forecast it was planned on',
-        h('p', { class: 'note' }, 'The part of ', h('a', { href: `#/forecasts?id=${plan.forecast_id}` }, `forecast #${plan.forecast_id}`), ' the plan used: expectation E and the band E ± σ, per inflow point.'),
-        fcDiv,
-      ),
-    );
-    drawForecastBands(fcDiv, {
-      x: Array.from({ length: n }, (_, k) => t0 + k * plan.dt * 1000),
-      unit: 'm3/s',
-      series: Object.fromEntries(names.map((w) => [w, { mean: plan.forecast_mean[w], std: plan.forecast_std[w] }])),
-      height: 420,
-    });
-  }
-  root.append(
-    section(
-      'Plan details',
-      kvTable([
-        ['objective', plan.objective === null ? 'n/a' : num(plan.objective, 0)],
-        ['expected CSO, total', volume(cso), 'm³'],
-        ['time step', num(plan.dt), 's'],
-        ...Object.entries(plan.planned_flow).map(([o, v]) => [`planned outflow ${o} now`, flow(v), 'm³/s']),
-      ]),
-    ),
-  );
-}
-
-function planForm(network, plan, forecastList, ctx) {
-  const tankInputs = network.tanks.map((t) => {
-    const start = plan && plan.volumes[t.name] ? plan.volumes[t.name][0] : 0;
-    const input = h('input', { type: 'number', name: `volume-${t.name}`, min: 0, max: t.max_volume, step: 'any', value: String(Number(start.toFixed(1))), required: true, inputmode: 'decimal' });
-    return { tank: t, input, node: field(`${t.name}`, input, { name: `volumes.${t.name}`, unit: `m³, max ${num(t.max_volume)}` }) };
-  });
-  const forecastSel = select({ name: 'forecast_id' }, [
-    { value: '', label: 'the newest inflow forecast' },
-    ...forecastList.map((f) => ({ value: f.id, label: `#${f.id} ${f.name || ''} · ${dateTime(f.reference_time)} · ${num(f.steps)} steps · ${f.source}` })),
-  ], '');
-  const timeInput = h('input', { type: 'datetime-local', name: 'time', step: 300 });
-  const controllerSel = select({ name: 'controller' }, [{ value: 'ccmpc', label: 'CC-MPC' }, { value: 'mpc', label: 'MPC (deterministic)' }], plan ? plan.controller : 'ccmpc');
-  const gammaInput = h('input', { type: 'number', name: 'gamma', min: 0.01, max: 1, step: 0.01, value: String(plan ? plan.gamma : 0.9), required: true });
-  const horizonInput = h('input', { type: 'number', name: 'horizon', min: 1, max: 288, step: 1, value: String(plan ? plan.horizon : 24), required: true });
-  const message = h('div', { class: 'form-message', id: 'plan-message' });
-  const submit = h('button', { type: 'submit', class: 'btn primary', id: 'plan-submit' }, 'Make plan');
-  const form = h(
-    'form',
-    { class: 'form', id: 'plan-form', novalidate: true },
-    h('fieldset', {}, h('legend', {}, 'Present tank volumes'), h('div', { class: 'grid-6' }, tankInputs.map((t) => t.node))),
-    h(
-      'div',
-      { class: 'grid-4' },
-      field('Forecast', forecastSel, { name: 'forecast_id' }),
-      field('Plan for', timeInput, { name: 'time', unit: 'UTC, model time', hint: 'empty: the forecast’s start' }),
-      field('Controller', controllerSel, { name: 'controller' }),
-      field('Confidence γ', gammaInput, { name: 'gamma', hint: 'CC-MPC only, in (0, 1]' }),
-      field('Horizon', horizonInput, { name: 'horizon', unit: 'steps of 5 min' }),
-    ),
-    h('div', { class: 'actions' }, submit),
-    message,
-  );
-  form.addEventListener('submit', async (ev) => {
-    ev.preventDefault();
-    clearFieldErrors(form);
-    message.replaceChildren();
-    const body = {
-      volumes: Object.fromEntries(tankInputs.map((t) => [t.tank.name, Number(t.input.value)])),
-      controller: controllerSel.value,
-      gamma: Number(gammaInput.value),
-      horizon: Number(horizonInput.value),
-    };
-    if (forecastSel.value) body.forecast_id = Number(forecastSel.value);
-    if (timeInput.value) body.time = `${timeInput.value.length === 16 ? `${timeInput.value}:00` : timeInput.value}Z`;
-    submit.disabled = true;
-    submit.textContent = 'Planning…';
+  const st = { plans: new Map(), charts: {}, chartsFor: null, busy: null, delay: Number(ctx.params.get('poll')) || POLL_MS };
+  const base = st.delay;
+  const canAck = me && OPERATE.has(me.scope);
+  const refresh = () => {
+    if (st.busy) return st.busy;
+    st.busy = (async () => {
+      const t0 = performance.now();
+      const d = await load(ctx, st);
+      if (!ctx.alive()) return;
+      await paint(parts, d, st, canAck ? ack : null);
+      const ms = performance.now() - t0;
+      parts.status.replaceChildren(`Updated ${dateTime(new Date().toISOString(), { seconds: true })} (wall) · network ${d.network.name} · ${d.current.time ? `step of ${dateTime(d.current.time)}` : 'no control step'} · refreshed every ${Math.round(st.delay / 1000)} s`);
+      Object.assign(parts.status.dataset, { stepId: String(d.current.step_id ?? ''), network: d.network.name, renders: String(Number(parts.status.dataset.renders || 0) + 1), ms: ms.toFixed(1) });
+    })().finally(() => { st.busy = null; });
+    return st.busy;
+  };
+  async function ack(alarm) {
     try {
-      await api.createPlan(body);
-      if (!ctx.alive()) return;
-      await render(document.getElementById('main'), ctx);
-      window.scrollTo(0, 0);
+      await api.acknowledgeAlarm(alarm.id);
     } catch (exc) {
-      if (!ctx.alive()) return;
-      const rest = exc instanceof ApiError ? showFieldErrors(form, exc.problems) : [];
-      if (!(exc instanceof ApiError) || exc.status !== 422 || rest.length) message.append(errorBox(exc));
-    } finally {
-      submit.disabled = false;
-      submit.textContent = 'Make plan';
+      parts.alarms.body.prepend(errorBox(exc));
+      return;
     }
-  });
-  return section('Make a new plan', h('p', { class: 'note' }, 'One CC-MPC (or MPC) solve from the present tank volumes and a forecast; it takes a fraction of a second.'), form);
+    await refresh();
+  }
+  try {
+    await refresh();
+  } catch (exc) {
+    parts.status.replaceChildren(errorBox(exc));
+  }
+  if (!ctx.alive()) return;
+  await renderPlanPart(planPart, ctx, () => render(root, ctx));
+  let timer = null;
+  const gen = (ctx.nowGen = (ctx.nowGen || 0) + 1); // a new plan renders the page again
+  const tick = async () => {
+    if (!ctx.alive() || ctx.nowGen !== gen) return;
+    try {
+      await refresh();
+      st.delay = base;
+      parts.status.classList.remove('stale');
+    } catch (exc) {
+      st.delay = Math.min(st.delay * 2, MAX_POLL_MS); // back off while the service is away
+      parts.status.classList.add('stale');
+      parts.status.replaceChildren(`Refresh failed (${exc.message}); next try in ${Math.round(st.delay / 1000)} s. The picture below may be old.`);
+    }
+    if (ctx.alive() && ctx.nowGen === gen) timer = setTimeout(tick, st.delay);
+  };
+  timer = setTimeout(tick, st.delay);
+  ctx.onCleanup(() => clearTimeout(timer));
 }

@@ -1,0 +1,124 @@
+// What the Now page derives from the API's answers: each tank's fill now (newest observation,
+// else the step's state, marked estimated), its state (normal / high / overflow expected), its
+// trend and time to overflow (the API's, GET /operations/current `time_to_overflow`, the
+// alarm rule's definition), and the headline.
+
+import { parseTime } from '../format.js';
+
+export const HIGH_PCT = 90; // the alarm rule fill_high's default limit (an alarm's own wins)
+export const CSO_M3 = 0.5; // less expected spill than this is solver noise
+export const ACTIVE = new Set(['raised']);
+
+/** "25 min", "2 h 05 min", "now": backend/alarms/rules.py minutes(). */
+export function minutes(seconds) {
+  if (seconds <= 0) return 'now';
+  const m = Math.round(seconds / 60);
+  if (m < 60) return `${Math.max(m, 1)} min`;
+  return `${Math.floor(m / 60)} h ${String(m % 60).padStart(2, '0')} min`;
+}
+
+/** Volume (m3) of an observation of tank ``t`` (depth times area), null for other quantities. */
+export function obsVolume(o, t) {
+  if (o.quantity === 'volume') return o.value;
+  if (o.quantity === 'depth') return o.value * t.area;
+  return null;
+}
+
+/** Newest volume-or-depth observation per tank: {T1: {volume, time}}. */
+export function newestPerTank(network, latestItems) {
+  const out = {};
+  for (const t of network.tanks) {
+    for (const o of latestItems) {
+      if (o.sensor !== t.name) continue;
+      const v = obsVolume(o, t);
+      if (v === null) continue;
+      const ms = parseTime(o.time);
+      if (!out[t.name] || ms > out[t.name].ms) out[t.name] = { volume: v, ms, time: o.time };
+    }
+  }
+  return out;
+}
+
+/** Observed volumes of each tank in time order: {T1: [[ms, m3], ...]}. */
+export function seriesPerTank(network, items) {
+  const out = Object.fromEntries(network.tanks.map((t) => [t.name, []]));
+  const byName = Object.fromEntries(network.tanks.map((t) => [t.name, t]));
+  const seen = new Set();
+  for (const o of items) {
+    const t = byName[o.sensor];
+    const v = t ? obsVolume(o, t) : null;
+    if (v === null || seen.has(`${o.sensor}@${o.time}`)) continue;
+    seen.add(`${o.sensor}@${o.time}`);
+    out[o.sensor].push([parseTime(o.time), v]);
+  }
+  for (const s of Object.values(out)) s.sort((a, b) => a[0] - b[0]);
+  return out;
+}
+
+/** One row per tank: what the schematic and the table show. */
+export function tankRows({ network, current, plan, alarms, latest, series }) {
+  const newest = newestPerTank(network, latest);
+  const ttf = current.time_to_overflow || {};
+  const active = alarms.filter((a) => a.state !== 'cleared');
+  return network.tanks.map((t) => {
+    const st = (current.state || {})[t.name];
+    const obs = newest[t.name];
+    const stMs = st && st.time ? parseTime(st.time) : -Infinity;
+    let volume = null;
+    let source = 'none';
+    let time = null;
+    if (obs && (!st || st.source !== 'estimated' || obs.ms > stMs)) {
+      ({ volume, time } = obs);
+      source = 'observed';
+    } else if (st) {
+      volume = st.volume;
+      source = st.source;
+      time = st.time;
+    }
+    const fill = volume === null ? null : (100 * volume) / t.max_volume;
+    const mine = active.filter((a) => a.detail && a.detail.tank === t.name);
+    const fillAlarm = mine.find((a) => a.rule === 'fill_high');
+    const limit = fillAlarm && fillAlarm.detail.threshold_pct ? fillAlarm.detail.threshold_pct : HIGH_PCT;
+    const reach = ttf[t.name] || { expected: null, upper: null };
+    const spill = plan && plan.expected_cso ? plan.expected_cso[t.name] || 0 : 0;
+    let state = 'normal';
+    if (reach.expected !== null || spill > CSO_M3) state = 'overflow';
+    else if (fillAlarm || (fill !== null && fill > limit) || reach.upper !== null) state = 'high';
+    return {
+      tank: t, volume, fill, source, time, state, reach, spill, alarms: mine,
+      trend: trendOf(series ? series[t.name] : [], plan, t),
+      flow: plan && plan.planned_flow ? plan.planned_flow[t.orifice] : null,
+      setting: (current.settings || {})[t.orifice],
+    };
+  });
+}
+
+/** m3/h from the last two observations (else the plan's first step), with where it came from. */
+function trendOf(points, plan, t) {
+  if (points && points.length >= 2) {
+    const [a, b] = points.slice(-2);
+    if (b[0] > a[0]) return { rate: ((b[1] - a[1]) * 3600000) / (b[0] - a[0]), from: 'observed' };
+  }
+  const v = plan && plan.volumes ? plan.volumes[t.name] : null;
+  if (v && v.length >= 2 && v[0] !== null && v[1] !== null) {
+    return { rate: ((v[1] - v[0]) * 3600) / plan.dt, from: 'planned' };
+  }
+  return null;
+}
+
+/** The headline: null when no tank is near its maximum within the horizon, else the worst
+ *  tanks' sentences ("tank T1 at 99 % - overflow expected in 25 min"). */
+export function headline(rows) {
+  const near = rows.filter((r) => r.reach.expected !== null || r.reach.upper !== null || r.spill > CSO_M3);
+  const key = (r) => (r.reach.expected !== null ? r.reach.expected : r.reach.upper !== null ? 1e9 + r.reach.upper : 2e9);
+  near.sort((a, b) => key(a) - key(b));
+  return near.map((r) => {
+    const pct = r.fill === null ? '?' : Math.round(r.fill);
+    const what = r.reach.expected !== null
+      ? (r.reach.expected <= 0 ? 'overflow now' : `overflow expected in ${minutes(r.reach.expected)}`)
+      : r.reach.upper !== null
+        ? `overflow possible in ${minutes(r.reach.upper)} (quantile)`
+        : `overflow expected within the horizon`;
+    return { tank: r.tank.name, text: `tank ${r.tank.name} at ${pct} % - ${what}` };
+  });
+}

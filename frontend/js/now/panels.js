@@ -1,0 +1,122 @@
+// The Now page's panels: the tank table, the settings in force (and the newest plan's when they
+// differ), the history of steps, applied settings and overrides, the alarms with an Acknowledge
+// button, and the ages of the data with the ingestion outcomes.
+
+import { h } from '../dom.js';
+import { dateTime, duration, num, parseTime } from '../format.js';
+import { minutes } from './model.js';
+
+const STATE = { normal: 'normal', high: 'high', overflow: 'overflow expected' };
+
+function ttfCell(s, cls) {
+  return h('td', { class: `num ${cls}` }, s === null || s === undefined ? '—' : minutes(s));
+}
+
+export function tankTable(rows, gamma) {
+  const q = gamma ? ` (γ = ${gamma})` : '';
+  return h('div', { class: 'table-box' }, h('table', { class: 'data', id: 'now-tanks' },
+    h('thead', {}, h('tr', {}, ['tank', 'fill', 'volume (m³)', 'source', 'trend (m³/h)', 'time to overflow, expected', `at the quantile${q}`, 'state', 'alarms'].map((c, i) => h('th', { class: i > 0 && i < 7 && i !== 3 ? 'num' : '' }, c)))),
+    h('tbody', {}, rows.map((r) => h('tr', { dataset: { tank: r.tank.name, state: r.state } },
+      h('th', { scope: 'row' }, r.tank.name),
+      h('td', { class: 'num fill' }, r.fill === null ? '—' : `${num(r.fill, 0)} %`),
+      h('td', { class: 'num' }, r.volume === null ? '—' : `${num(r.volume, 0)} / ${num(r.tank.max_volume, 0)}`),
+      h('td', { class: `source src-${r.source}` }, r.source === 'estimated' ? 'estimated' : r.source === 'observed' ? 'observed' : 'no data'),
+      h('td', { class: 'num trend' }, r.trend ? `${r.trend.rate > 0.5 ? '↑' : r.trend.rate < -0.5 ? '↓' : '→'} ${num(r.trend.rate, 0)}${r.trend.from === 'planned' ? ' (plan)' : ''}` : '—'),
+      ttfCell(r.reach.expected, 'ttf-expected'),
+      ttfCell(r.reach.upper, 'ttf-upper'),
+      h('td', {}, h('span', { class: `pill state-${r.state}` }, STATE[r.state])),
+      h('td', { class: 'alarm-state' }, r.alarms.length ? r.alarms.map((a) => `${a.rule} (${a.state})`).join(', ') : '—'),
+    ))),
+  ));
+}
+
+function settingsTable(id, settings, network) {
+  return h('table', { class: 'data compact', id },
+    h('thead', {}, h('tr', {}, h('th', {}, 'outlet'), h('th', {}, 'tank'), h('th', { class: 'num' }, 'setting'))),
+    h('tbody', {}, Object.entries(settings || {}).map(([o, v]) => {
+      const t = network.tanks.find((x) => x.orifice === o);
+      return h('tr', { dataset: { outlet: o } }, h('th', { scope: 'row' }, o), h('td', {}, t ? t.name : ''), h('td', { class: 'num' }, `${num(v * 100, 1)} %`));
+    })));
+}
+
+export function settingsPanel(current, latestPlan, network) {
+  const parts = [];
+  if (current.time === null) {
+    parts.push(h('p', { class: 'alert alert-info', id: 'ops-none' }, 'No control step yet: the operations loop is not running (operations disabled) or has not planned. The safe rule (base case) is shown.'));
+  }
+  parts.push(h('p', { id: 'ops-in-force' },
+    h('strong', {}, `In force (${current.source}${current.expired ? ', expired' : ''})`),
+    current.time ? ` since ${dateTime(current.time)} until ` : '',
+    current.valid_until ? h('strong', { id: 'ops-valid-until' }, dateTime(current.valid_until)) : '',
+    current.plan_id ? [' · ', h('a', { href: `#/now?plan=${current.plan_id}` }, `plan #${current.plan_id}`)] : ''));
+  parts.push(settingsTable('ops-settings', current.settings, network));
+  if ((current.overrides || []).length) {
+    parts.push(h('p', { class: 'note' }, 'Overrides in force: ', current.overrides.map((o) => `${o.outlet} at ${num(o.setting * 100, 0)} % until ${dateTime(o.until)} (${o.by}: ${o.reason})`).join('; ')));
+  }
+  if (latestPlan && latestPlan.id !== current.plan_id) {
+    const differs = Object.entries(latestPlan.settings).some(([o, v]) => Math.abs(v - (current.settings[o] ?? NaN)) > 1e-6 || !(o in current.settings));
+    if (differs) {
+      parts.push(h('p', { class: 'note', id: 'newest-plan-note' }, `The newest plan (#${latestPlan.id}, ${dateTime(latestPlan.created_at)}) recommends other settings:`));
+      parts.push(settingsTable('newest-plan-settings', latestPlan.settings, network));
+    }
+  }
+  if ((current.warnings || []).length) {
+    parts.push(h('ul', { class: 'warnings', id: 'ops-warnings' }, current.warnings.map((w) => h('li', {}, w))));
+  }
+  return parts;
+}
+
+const fmtSettings = (s) => Object.entries(s || {}).map(([o, v]) => `${o} ${num(v * 100, 0)} %`).join(', ');
+
+export function historyPanel(history) {
+  const steps = (history.steps && history.steps.items) || [];
+  const applied = (history.applied && history.applied.items) || [];
+  const overrides = (history.overrides && history.overrides.items) || [];
+  const rows = [
+    ...steps.map((s) => ({ t: s.time, kind: `step (${s.source})`, what: fmtSettings(s.settings), who: 'the loop', why: s.plan_id ? `plan #${s.plan_id}${s.warnings.length ? `; ${s.warnings[0]}` : ''}` : (s.inputs && s.inputs.fallback_reason) || (s.warnings[0] || '') })),
+    ...applied.map((a) => ({ t: a.time, kind: 'applied', what: fmtSettings(a.settings), who: a.by, why: a.note || '' })),
+    ...overrides.map((o) => ({ t: o.start, kind: o.cancelled_at ? 'override (cancelled)' : o.active ? 'override (active)' : 'override', what: `${o.outlet} ${num(o.setting * 100, 0)} % until ${dateTime(o.until)}`, who: o.by, why: o.reason })),
+  ].sort((a, b) => parseTime(b.t) - parseTime(a.t)).slice(0, 40);
+  if (!rows.length) return h('p', { class: 'empty' }, 'No steps, applied settings or overrides yet.');
+  return h('div', { class: 'table-box scroll' }, h('table', { class: 'data compact', id: 'ops-history' },
+    h('thead', {}, h('tr', {}, ['time', 'what', 'settings', 'who', 'why'].map((c) => h('th', {}, c)))),
+    h('tbody', {}, rows.map((r) => h('tr', { dataset: { kind: r.kind.split(' ')[0] } }, h('td', {}, dateTime(r.t)), h('td', {}, r.kind), h('td', {}, r.what), h('td', {}, r.who), h('td', {}, r.why))))));
+}
+
+/** Alarms by state; ``onAck(alarm)`` given (operate or write scope): an Acknowledge button. */
+export function alarmsPanel(alarms, onAck) {
+  const group = (id, title, list, withButton) => h('div', { class: 'alarm-group', id },
+    h('h3', {}, `${title} (${list.length})`),
+    list.length ? h('ul', { class: 'alarm-list' }, list.map((a) => h('li', { class: `alarm sev-${a.severity}`, dataset: { alarmId: String(a.id), key: a.key, state: a.state } },
+      h('span', { class: 'pill' }, a.severity), ' ', h('strong', {}, a.message),
+      h('span', { class: 'muted' }, ` · raised ${dateTime(a.raised_at)}${a.acknowledged_by ? ` · acknowledged by ${a.acknowledged_by}` : ''}${a.cleared_at ? ` · cleared ${dateTime(a.cleared_at)}` : ''}`),
+      a.step_id ? h('span', { class: 'muted' }, ` · step #${a.step_id}`) : '',
+      withButton && onAck ? h('button', { type: 'button', class: 'btn small ack', onclick: (ev) => { ev.target.disabled = true; onAck(a); } }, 'Acknowledge') : null,
+    ))) : h('p', { class: 'empty' }, 'none'));
+  return [
+    group('alarms-active', 'Active', alarms.filter((a) => a.state === 'raised'), true),
+    group('alarms-acknowledged', 'Acknowledged', alarms.filter((a) => a.state === 'acknowledged'), false),
+    group('alarms-cleared', 'Cleared', alarms.filter((a) => a.state === 'cleared').slice(0, 10), false),
+  ];
+}
+
+export function agesPanel(current, latest, ingestions) {
+  const nowMs = current.now ? parseTime(current.now) : Date.now();
+  const items = latest.items || [];
+  const newestObs = items.reduce((m, o) => Math.max(m, parseTime(o.time)), -Infinity);
+  const inp = current.inputs || {};
+  const fcAge = inp.forecast_issued ? (nowMs - parseTime(inp.forecast_issued)) / 1000 : null;
+  const rows = [
+    ['service clock', current.now ? dateTime(current.now) : 'not set'],
+    ['newest observation', Number.isFinite(newestObs) ? `${dateTime(new Date(newestObs).toISOString())} (${duration(Math.max(0, (nowMs - newestObs) / 1000))} old)` : 'none'],
+    ['newest forecast used', inp.forecast_issued ? `#${inp.forecast_id} issued ${dateTime(inp.forecast_issued)} (${duration(Math.max(0, fcAge))} old)` : 'none'],
+  ];
+  const ing = (ingestions && ingestions.items) || [];
+  return [
+    h('table', { class: 'kv', id: 'now-ages' }, h('tbody', {}, rows.map(([k, v]) => h('tr', {}, h('th', { scope: 'row' }, k), h('td', {}, v))))),
+    h('h3', {}, 'Ingestions'),
+    ing.length ? h('div', { class: 'table-box scroll' }, h('table', { class: 'data compact', id: 'now-ingestions' },
+      h('thead', {}, h('tr', {}, ['when', 'source', 'status', 'detail', 'result'].map((c) => h('th', {}, c)))),
+      h('tbody', {}, ing.slice(0, 20).map((i) => h('tr', { dataset: { status: i.status } }, h('td', {}, dateTime(i.created_at)), h('td', {}, i.source), h('td', {}, h('span', { class: `pill ing-${i.status}` }, i.status)), h('td', {}, i.detail), h('td', {}, i.forecast_id ? `forecast #${i.forecast_id}` : i.plan_id ? `plan #${i.plan_id}` : '')))))) : h('p', { class: 'empty', id: 'now-ingestions' }, 'No ingestion has run (no [[ingest]] source, or none yet).'),
+  ];
+}
