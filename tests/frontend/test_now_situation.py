@@ -35,7 +35,7 @@ def minutes(seconds: float | None) -> str:
 def ops(request: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[OpsServer]:
     root = tmp_path_factory.mktemp(f"now-{request.param}")
     with ops_server(root, request.param) as o:
-        o.forecast(step_time(T0, -2), level=0.05 if request.param == "astlingen" else 0.5)
+        o.forecast(step_time(T0, -2), level=0.05 if request.param == "astlingen" else 0.1)
         o.step_at(T0, {t["name"]: LOW for t in o.tanks})
         yield o
 
@@ -114,7 +114,8 @@ def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
         assert head.startswith("No overflow expected")
 
     page.set_viewport_size({"width": 1440, "height": 900})
-    page.screenshot(path=str(tmp_path / f"now-{ops.network}-1440x900.png"))
+    page.evaluate("() => window.scrollTo(0, 0)")
+    page.screenshot(path=str(tmp_path / f"now-{ops.network}-1440x900.png"), full_page=True)
     # acknowledge (operate token): out of the active list, into the acknowledged one
     item.locator("button.ack").click()
     page.locator(f"#alarms-acknowledged li[data-key='fill_high:{hot}']").wait_for()
@@ -123,7 +124,8 @@ def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
     assert acked["state"] == "acknowledged" and acked["acknowledged_by"] == "operator-anna"
     page.set_viewport_size({"width": 800, "height": 1100})
     page.wait_for_timeout(300)
-    page.screenshot(path=str(tmp_path / f"now-{ops.network}-800x1100.png"))
+    page.evaluate("() => window.scrollTo(0, 0)")
+    page.screenshot(path=str(tmp_path / f"now-{ops.network}-800x1100.png"), full_page=True)
     assert page.evaluate("() => document.documentElement.scrollWidth <= window.innerWidth + 1")
 
 

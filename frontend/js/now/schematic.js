@@ -6,7 +6,7 @@
 import { flow, num, volume } from '../format.js';
 
 const NS = 'http://www.w3.org/2000/svg';
-const COL = 170;
+const COL = 250;
 const ROW = 96;
 const TW = 112;
 const TH = 62;
@@ -73,24 +73,30 @@ export function schematic(network, rows, plan) {
     const y1 = a.y + TH / 2;
     const x2 = b.x;
     const y2 = b.y + TH / 2;
-    links.append(s('path', { d: `M${x1},${y1} C${x1 + 30},${y1} ${x2 - 30},${y2} ${x2 - 2},${y2}`, class: `sch-outlet${t.controlled ? ' controlled' : ''}`, 'marker-end': 'url(#arrow)' }));
-    const label = `${t.orifice}${r.flow !== null && r.flow !== undefined ? ` ${flow(r.flow)} m³/s` : ''}${t.controlled && r.setting !== undefined ? ` · ${num(r.setting * 100, 0)} %` : ''}`;
-    links.append(s('text', { x: (x1 + x2) / 2, y: (y1 + y2) / 2 - 6, class: 'sch-label', 'text-anchor': 'middle', 'data-outlet': t.orifice }, label));
+    links.append(s('path', { d: `M${x1},${y1} C${x1 + 60},${y1} ${x2 - 50},${y2} ${x2 - 2},${y2}`, class: `sch-outlet${t.controlled ? ' controlled' : ''}`, 'marker-end': 'url(#arrow)' }));
+    const head = `${t.orifice}${t.controlled && r.setting !== undefined ? ` · ${num(r.setting * 100, 0)} % open` : ' (fixed)'}`;
+    const rate = r.flow !== null && r.flow !== undefined ? `${flow(r.flow)} m³/s` : '';
+    links.append(s('text', { x: x1 + 6, y: y1 - 6, class: 'sch-label', 'data-outlet': t.orifice }, head));
+    if (rate) links.append(s('text', { x: x1 + 6, y: y1 + 13, class: 'sch-label sch-flow', 'data-flow': t.orifice }, rate));
   }
   // overflow structures to their receiving waters
   const spill = (plan && plan.expected_cso) || {};
   for (const st of network.structures) {
-    const a = byTank[st.node] ? xy[st.node] : xy[`__cso:${st.node}`];
-    const b = xy[`__water:${st.receiving}`];
-    if (!a || !b) continue;
-    const x1 = a.x + (byTank[st.node] ? TW / 2 : 30);
-    const y1 = a.y + (byTank[st.node] ? TH : 24);
     const v = spill[st.label];
     const hot = v !== undefined && v > 0.5;
-    links.append(s('path', { d: `M${x1},${y1} L${b.x + TW / 2},${b.y}`, class: `sch-overflow${hot ? ' hot' : ''}` }));
-    if (v !== undefined) {
-      links.append(s('text', { x: x1 + 4, y: y1 + 14, class: `sch-spill${hot ? ' hot' : ''}`, 'data-structure': st.label }, `${st.label}: ${volume(v)} m³`));
+    const amount = v !== undefined ? ` ${volume(v)} m³` : '';
+    if (byTank[st.node]) {
+      // a tank's own overflow: a short stub under it, named with its receiving water
+      const a = xy[st.node];
+      links.append(s('path', { d: `M${a.x + 14},${a.y + TH} l0,16`, class: `sch-overflow${hot ? ' hot' : ''}` }));
+      links.append(s('text', { x: a.x + 20, y: a.y + TH + 15, class: `sch-spill${hot ? ' hot' : ''}`, 'data-structure': st.label }, `overflow → ${st.receiving}:${amount}`));
+      continue;
     }
+    const a = xy[`__cso:${st.node}`];
+    const b = xy[`__water:${st.receiving}`];
+    if (!a || !b) continue;
+    links.append(s('path', { d: `M${a.x + 30},${a.y + 24} L${b.x + TW / 2},${b.y}`, class: `sch-overflow${hot ? ' hot' : ''}` }));
+    links.append(s('text', { x: a.x + 30, y: a.y - 4, 'text-anchor': 'middle', class: `sch-spill${hot ? ' hot' : ''}`, 'data-structure': st.label }, `${amount.trim() || ' '}`));
   }
   for (const r of rows) nodes.append(tankNode(r, xy[r.tank.name]));
   nodes.append(s('g', { class: 'sch-plant' }, s('rect', { x: xy.__plant.x, y: xy.__plant.y, width: TW, height: TH, rx: 30 }), s('text', { x: xy.__plant.x + TW / 2, y: xy.__plant.y + TH / 2 + 4, 'text-anchor': 'middle' }, network.wwtp_outfall || 'WWTP')));
