@@ -59,7 +59,7 @@ export function schematic(network, rows, plan) {
   const wx = (i) => PAD + ((i + 0.5) * (width - 2 * PAD)) / Math.max(1, waters.length) - TW / 2;
   waters.forEach((w, i) => { xy[`__water:${w}`] = { x: wx(i), y: yWater }; });
   others.forEach((st, i) => { xy[`__cso:${st.node}`] = { x: PAD + ((i + 0.5) * (width - 2 * PAD)) / others.length - 30, y: yStruct }; });
-  const svg = s('svg', { viewBox: `0 0 ${width} ${height}`, class: 'schematic', id: 'now-schematic', role: 'img', 'aria-label': `schematic of ${network.name}` },
+  const svg = s('svg', { viewBox: `0 0 ${width} ${height}`, width, height, class: 'schematic', id: 'now-schematic', role: 'img', 'aria-label': `schematic of ${network.name}` },
     s('defs', {}, s('marker', { id: 'arrow', viewBox: '0 0 10 10', refX: 9, refY: 5, markerWidth: 7, markerHeight: 7, orient: 'auto-start-reverse' }, s('path', { d: 'M0,0 L10,5 L0,10 z', class: 'sch-arrowhead' }))));
   const links = s('g', { class: 'sch-links' });
   const nodes = s('g', { class: 'sch-nodes' });

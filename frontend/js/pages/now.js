@@ -105,8 +105,7 @@ async function paint(parts, d, st, ackFn) {
 
 export async function render(root, ctx) {
   root.replaceChildren(h('h1', {}, 'Now'), loading());
-  const me = await api.me().catch(() => null);
-  if (!ctx.alive()) return;
+  const mePromise = api.me().catch(() => null); // the scope: Acknowledge needs operate or write
   const parts = frame();
   const planPart = h('div', { id: 'plan-part' });
   root.replaceChildren(
@@ -117,12 +116,12 @@ export async function render(root, ctx) {
   );
   const st = { plans: new Map(), charts: {}, chartsFor: null, busy: null, delay: Number(ctx.params.get('poll')) || POLL_MS };
   const base = st.delay;
-  const canAck = me && OPERATE.has(me.scope);
   const refresh = () => {
     if (st.busy) return st.busy;
     st.busy = (async () => {
       const t0 = performance.now();
-      const d = await load(ctx, st);
+      const [d, me] = await Promise.all([load(ctx, st), mePromise]);
+      const canAck = me && OPERATE.has(me.scope);
       if (!ctx.alive()) return;
       await paint(parts, d, st, canAck ? ack : null);
       const ms = performance.now() - t0;

@@ -1,0 +1,26 @@
+"""The Now page on a service without live operations (the dashboard's default server): it says
+there is no control step, still draws the network's schematic (no levels yet) and keeps the
+latest plan and the form that makes one."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from tests.frontend.conftest import Server
+
+
+def test_now_without_operations(new_tab: Any, server: Server) -> None:
+    tab = new_tab("read")
+    page = tab.open("#/now")
+    page.wait_for_selector("#ops-none")
+    assert "No control step yet" in page.locator("#ops-none").inner_text()
+    tanks = server.get("/api/v1/network").json()["tanks"]
+    groups = page.locator("#now-schematic g.sch-tank")
+    assert groups.count() == len(tanks)
+    assert {g.get_attribute("data-source") for g in groups.all()} <= {"none", "observed"}
+    assert page.locator("#now-headline [data-kind='no-plan']").count() == 1
+    # the safe rule is what is in force, per outlet
+    assert page.locator("#ops-settings tbody tr").count() == len(
+        server.get("/api/v1/operations/current").json()["settings"])
+    page.wait_for_selector("#plan-form")
+    assert page.locator("#now-alarms button.ack").count() == 0
