@@ -95,7 +95,7 @@ async function paint(parts, d, st, ackFn) {
   parts.ages.body.replaceChildren(...agesPanel(d.current, d.latest, d.ingestions));
   if (st.chartsFor !== d.network.name) {
     st.chartsFor = d.network.name;
-    st.charts = Object.fromEntries(d.network.tanks.map((t) => [t.name, chartDiv(`chart-now-${t.name}`)]));
+    st.charts = Object.fromEntries(d.network.tanks.map((t) => [t.name, chartDiv(`chart-now-${t.name}`, 'chart now-chart')]));
     parts.timelines.body.replaceChildren(h('div', { class: 'grid-timelines' }, Object.values(st.charts)));
   }
   await Promise.all(d.network.tanks.map((t) => drawTimeline(st.charts[t.name], {
