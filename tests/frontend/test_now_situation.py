@@ -135,5 +135,5 @@ def test_read_token_sees_no_acknowledge(new_tab: Any, ops: OpsServer) -> None:
     page.wait_for_selector("#now-schematic g.sch-tank")
     page.locator("#alarms-active").wait_for()
     assert page.locator("#now-alarms button.ack").count() == 0
-    assert page.locator("#ops-settings tr").count() == 1 + len(
-        [t for t in ops.tanks]) or page.locator("#ops-settings tr").count() > 1
+    settings = ops.current()["settings"]
+    assert page.locator("#ops-settings tbody tr").count() == len(settings)

@@ -48,7 +48,7 @@ export function settingsPanel(current, latestPlan, network) {
     h('strong', {}, `In force (${current.source}${current.expired ? ', expired' : ''})`),
     current.time ? ` since ${dateTime(current.time)} until ` : '',
     current.valid_until ? h('strong', { id: 'ops-valid-until' }, dateTime(current.valid_until)) : '',
-    current.plan_id ? [' · ', h('a', { href: `#/now?plan=${current.plan_id}` }, `plan #${current.plan_id}`)] : ''));
+    current.plan_id ? ` · plan #${current.plan_id}` : ''));
   parts.push(settingsTable('ops-settings', current.settings, network));
   if ((current.overrides || []).length) {
     parts.push(h('p', { class: 'note' }, 'Overrides in force: ', current.overrides.map((o) => `${o.outlet} at ${num(o.setting * 100, 0)} % until ${dateTime(o.until)} (${o.by}: ${o.reason})`).join('; ')));
