@@ -30,6 +30,11 @@ Example ``ccmpc.toml``::
     name = "provider"
     url = "https://forecasts.example.org/astlingen/latest.json"
     cron = "*/15 * * * *"
+
+    [mapping]                      # sender's ids (PI-XML) -> the network's (FORMATS.md)
+    locations = { "FEWS_LOC_1" = "w1" }
+    parameters = { "Q.sim" = "inflow", "P.fcst" = "rain", "H.obs" = "depth" }
+    fill = "none"                  # or "linear": interior missing values interpolated
 """
 
 from __future__ import annotations
@@ -41,12 +46,13 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field, PrivateAttr, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from backend.alarms.settings import AlarmSettings, Targets
 from backend.operations.settings import OperationsSettings
 from backend.schemas import DEFAULT_RUN, ForecastKindName, PlanControllerName
+from backend.uploads.mapping import NameMap
 from solver.params import Gamma, Horizon
 
 _ORIGIN = re.compile(r"https?://[A-Za-z0-9.\-\[\]:]+")
@@ -64,6 +70,18 @@ class PlanTrigger(BaseModel):
     volumes_from: Literal["latest", "empty"] = "latest"
 
 
+class NameMapping(BaseModel):
+    """Sender's ids -> the network's names (issue 16; FORMATS.md "Names and units")."""
+
+    model_config = ConfigDict(extra="forbid")
+    locations: dict[str, str] = Field(default_factory=dict)  # "FEWS_LOC_1" = "w1"
+    parameters: dict[str, str] = Field(default_factory=dict)  # "Q.sim" = "inflow"
+    fill: Literal["none", "linear"] = "none"  # missing values: a problem, or interior filled
+
+    def to_map(self) -> NameMap:
+        return NameMap(dict(self.locations), dict(self.parameters), self.fill)
+
+
 class IngestSource(BaseModel):
     name: str = Field(min_length=1, max_length=100)
     folder: Path | None = None
@@ -76,6 +94,7 @@ class IngestSource(BaseModel):
     timeout_s: float = Field(30.0, gt=0)
     # the served network (by name) its files belong to; None: the default network
     network: str | None = Field(None, min_length=1, max_length=255)
+    mapping: NameMapping | None = None  # on top of the settings' [mapping] (issue 16)
 
     @model_validator(mode="after")
     def _one_location(self) -> IngestSource:
@@ -124,6 +143,7 @@ class Settings(BaseSettings):
     # the client address that limit counts; empty: trust none, count the peer's address
     trusted_proxies: list[str] = Field(default_factory=list)
     ingest: list[IngestSource] = Field(default_factory=list)
+    mapping: NameMapping = Field(default_factory=NameMapping)  # issue 16: ids, units, fill
     operations: OperationsSettings = Field(default_factory=OperationsSettings)
     alarms: AlarmSettings = Field(default_factory=AlarmSettings)
     targets: Targets = Field(default_factory=list)  # where alarms and settings are delivered

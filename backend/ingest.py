@@ -40,6 +40,7 @@ from backend.services import forecasts, plans
 from backend.services import observations as observations_service
 from backend.services.errors import Invalid
 from backend.services.networks import Networks
+from backend.uploads.mapping import NameMap
 from solver.network import Network
 from storage import repository as repo
 from storage.models import ForecastKind, Ingestion, IngestionStatus, Run
@@ -87,6 +88,11 @@ class Ingestor:
             return self.network, self.load_as
         net = self.networks.by_name[src.network]
         return net, self.networks.source(net)
+
+    def mapping(self, src: IngestSource) -> NameMap:
+        """The settings' name mapping with the source's own on top (issue 16)."""
+        own = src.mapping.to_map() if src.mapping is not None else None
+        return self.settings.mapping.to_map().over(own)
 
     # --- scheduling ---------------------------------------------------------------------------
 
@@ -186,6 +192,7 @@ class Ingestor:
                     name=filename,
                     min_steps=src.plan.horizon if src.plan else 1,
                     load_as=load_as,
+                    mapping=self.mapping(src),
                 )
             except Invalid as exc:
                 s.rollback()
@@ -237,7 +244,7 @@ class Ingestor:
             try:
                 result = observations_service.store_batch(
                     s, network, data=data, media_type=media_type, filename=filename,
-                    source=src.name,
+                    source=src.name, mapping=self.mapping(src),
                 )
             except Invalid as exc:
                 s.rollback()

@@ -132,6 +132,7 @@ async def upload_forecast(
                 name=name,
                 min_steps=min_steps,
                 load_as=networks.source(net),
+                mapping=settings.mapping.to_map(),
             )
             session.commit()
         except Exception:

@@ -120,7 +120,7 @@ async def post_observations(
     def store() -> service.BatchResult:
         return service.store_batch(
             session, net, data=data, media_type=media_type, filename=filename,
-            source=caller.name,
+            source=caller.name, mapping=settings.mapping.to_map(),
         )
 
     result = await run_in_threadpool(store)  # services.errors.Invalid: 422 with the problems

@@ -58,6 +58,7 @@ def store_upload(
     name: str,
     min_steps: int,
     load_as: str | None = None,
+    mapping: uploads.NameMap = uploads.NO_MAP,
 ) -> Stored:
     """Parse, validate and store one forecast (the caller commits); a rain forecast gets its
     run-off job queued (again, if the last one failed or was cancelled). The forecast belongs
@@ -69,15 +70,16 @@ def store_upload(
         if kind == ForecastKind.INFLOW:
             parsed = uploads.parse_inflow(
                 data, inflows=[w.name for w in network.inflows], fmt=fmt, min_steps=min_steps,
-                dt=network.dt,
+                dt=network.dt, mapping=mapping,
             )
             mean, std, names = parsed.mean, parsed.std, parsed.names
             reference_time = parsed.reference_time
             members = None
-            meta: dict[str, Any] = {"layout": parsed.layout}
+            meta: dict[str, Any] = {"layout": parsed.layout, **parsed.meta}
         else:
             rain = uploads.parse_rain(
-                data, gauges=network.gauges, fmt=fmt, min_steps=min_steps, dt=network.dt
+                data, gauges=network.gauges, fmt=fmt, min_steps=min_steps, dt=network.dt,
+                mapping=mapping,
             )
             names = rain.gauges
             reference_time = rain.reference_time
@@ -89,6 +91,7 @@ def store_upload(
                 "members": int(rain.intensity.shape[0]),
                 "has_std": rain.std is not None,
                 "unit": "mm/h",
+                **rain.meta,
             }
     except uploads.UploadError as exc:
         raise Invalid.of([p.to_dict() for p in exc.problems], "file", str(exc)) from exc
@@ -140,7 +143,7 @@ def _add(
         dt=float(network.dt),
         name=name,
         # what the file was read as, not what the client called it (served back by /raw)
-        media_type="application/json" if fmt == "json" else "text/csv",
+        media_type={"json": "application/json", "pi-xml": "application/xml"}.get(fmt, "text/csv"),
         reference_time=reference_time,
         meta=meta,
         members=members,

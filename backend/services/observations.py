@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 from backend import uploads
 from backend.services.errors import Invalid
 from backend.uploads import observations as parser
+from backend.uploads.pixml_obs import parse_pixml_observations
 from solver.network import Network
 from storage.models import Observation, Quantity
 from storage.repository import observations as obs_repo
@@ -72,6 +73,7 @@ def store_batch(
     filename: str = "",
     source: str,
     arrived_at: datetime | None = None,
+    mapping: uploads.NameMap = uploads.NO_MAP,
 ) -> BatchResult:
     """Parse, check and store one batch of ``network``'s observations, and commit.
 
@@ -81,7 +83,10 @@ def store_batch(
     attempt finds the other's rows)."""
     try:
         fmt = uploads.detect_format(data, media_type, filename)
-        batch = parser.parse_observations(data, sensors=sensors(network), fmt=fmt)
+        if fmt == "pi-xml":  # issue 16: the sender's ids through the mapping
+            batch, _ = parse_pixml_observations(data, sensors=sensors(network), mapping=mapping)
+        else:
+            batch = parser.parse_observations(data, sensors=sensors(network), fmt=fmt)
     except uploads.UploadError as exc:
         raise Invalid.of([p.to_dict() for p in exc.problems], "file", str(exc)) from exc
     name = (batch.source or source)[: parser.MAX_SOURCE]

@@ -15,10 +15,12 @@ The formats are specified in ``FORMATS.md`` next to this file. The modules: :mod
 from __future__ import annotations
 
 import codecs
+import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime
+from typing import Any
 
 import numpy as np
 
@@ -27,13 +29,19 @@ from backend.uploads.csv_long import long_table
 from backend.uploads.csv_wide import wide_table
 from backend.uploads.csvfile import read_csv
 from backend.uploads.json_docs import MAX_JSON_DEPTH, read_inflow_json, read_rain_json
+from backend.uploads.mapping import NO_MAP, NameMap
+from backend.uploads.pixml import looks_like_pixml
+from backend.uploads.pixml_forecast import forecast_table
 from backend.uploads.problems import MAX_PROBLEMS, Full, Problem, Problems, UploadError
-from backend.uploads.timeaxis import DEFAULT_DT
+from backend.uploads.resample import MEAN, StepError, check_step, resample
+from backend.uploads.timeaxis import DEFAULT_DT, check_horizon, parse_time
 
 __all__ = [
     "DEFAULT_DT",
     "MAX_JSON_DEPTH",
     "MAX_PROBLEMS",
+    "NO_MAP",
+    "NameMap",
     "ParsedInflow",
     "ParsedRain",
     "Problem",
@@ -54,7 +62,8 @@ class ParsedInflow:
     names: tuple[str, ...]  # inflow point names in the order given by the `inflows` argument
     mean: np.ndarray  # (steps, n) m3/s, float
     std: np.ndarray  # (steps, n) m3/s, float (zeros if the file gives none)
-    layout: str  # "long" | "wide" | "json"
+    layout: str  # "long" | "wide" | "json" | "pi-xml"
+    meta: dict[str, Any] = field(default_factory=dict)  # format, resampling, issue time
 
     @property
     def steps(self) -> int:
@@ -69,6 +78,7 @@ class ParsedRain:
     intensity: np.ndarray  # (members, steps, g) mm/h, members >= 1
     std: np.ndarray | None  # (steps, g) mm/h or None
     layout: str
+    meta: dict[str, Any] = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
@@ -76,9 +86,12 @@ class ParsedRain:
 
 
 def detect_format(data: bytes, media_type: str | None, filename: str | None) -> str:
-    """``"json"`` or ``"csv"``: from the media type, else the file name, else the content."""
+    """``"json"``, ``"csv"`` or ``"pi-xml"``: from the media type, else the file name, else the
+    content."""
     media = (media_type or "").split(";", 1)[0].strip().lower()
     name = (filename or "").strip().lower()
+    if "xml" in media or name.endswith(".xml") or looks_like_pixml(data):
+        return "pi-xml"
     if "json" in media or name.endswith(".json"):
         return "json"
     if media in _CSV_MEDIA_TYPES or name.endswith((".csv", ".txt")):
@@ -97,12 +110,13 @@ def parse_inflow(
     fmt: str,
     min_steps: int = 1,
     dt: float = DEFAULT_DT,
+    mapping: NameMap = NO_MAP,
 ) -> ParsedInflow:
-    """Parse an inflow forecast (CSV long/wide or JSON) on the step ``dt`` (the network's);
-    see FORMATS.md."""
-    names, step, table = _parse(INFLOW, data, inflows, fmt, min_steps, dt)
+    """Parse an inflow forecast (CSV long/wide, JSON or PI-XML) onto the step ``dt`` (the
+    network's; other steps are resampled); see FORMATS.md."""
+    names, step, table, meta = _parse(INFLOW, data, inflows, fmt, min_steps, dt, mapping)
     std = table.std if table.std is not None else np.zeros_like(table.value[0])
-    return ParsedInflow(table.t0, step, names, table.value[0], std, table.layout)
+    return ParsedInflow(table.t0, step, names, table.value[0], std, table.layout, meta)
 
 
 def parse_rain(
@@ -112,35 +126,99 @@ def parse_rain(
     fmt: str,
     min_steps: int = 1,
     dt: float = DEFAULT_DT,
+    mapping: NameMap = NO_MAP,
 ) -> ParsedRain:
-    """Parse a rain forecast (CSV long/wide, JSON per gauge or JSON ensemble) on the step
-    ``dt`` (the network's); see FORMATS.md."""
-    names, step, table = _parse(RAIN, data, gauges, fmt, min_steps, dt)
-    return ParsedRain(table.t0, step, names, table.value, table.std, table.layout)
+    """Parse a rain forecast (CSV long/wide, JSON per gauge or ensemble, PI-XML) onto the step
+    ``dt`` (the network's; other steps are resampled); see FORMATS.md."""
+    names, step, table, meta = _parse(RAIN, data, gauges, fmt, min_steps, dt, mapping)
+    return ParsedRain(table.t0, step, names, table.value, table.std, table.layout, meta)
 
 
 def _parse(
-    kind: Kind, data: bytes, points: Sequence[str], fmt: str, min_steps: int, dt: float
-) -> tuple[tuple[str, ...], float, Table]:
-    """The checked names and step, and the table of an upload; raises UploadError."""
+    kind: Kind,
+    data: bytes,
+    points: Sequence[str],
+    fmt: str,
+    min_steps: int,
+    dt: float,
+    mapping: NameMap,
+) -> tuple[tuple[str, ...], float, Table, dict[str, Any]]:
+    """The checked names and step, the table of an upload (on ``dt``) and its meta; raises
+    UploadError."""
     names = _check_names(points, kind.arg)
     fmt = _check_fmt(fmt)
     need = _check_min_steps(min_steps)
     step = _check_dt(dt)
     problems = Problems()
     table: Table | None = None
+    meta: dict[str, Any] = {}
     try:
-        if fmt == "csv":
-            table = _csv_table(data, kind, names, need, step, problems)
-        elif kind is INFLOW:
-            table = read_inflow_json(data, names, need, step, problems)
+        if fmt == "pi-xml":
+            got = forecast_table(data, kind, names, need, step, mapping, problems)
+            if got is not None:
+                table, meta = got
         else:
-            table = read_rain_json(data, names, need, step, problems)
+            table, meta = _csv_json_table(kind, data, names, fmt, need, step, problems)
     except Full:
         table = None
     if table is None or problems:
         raise problems.error()
-    return names, step, table
+    return names, step, table, meta
+
+
+def _csv_json_table(
+    kind: Kind, data: bytes, names: tuple[str, ...], fmt: str, need: int, dt: float,
+    problems: Problems,
+) -> tuple[Table | None, dict[str, Any]]:
+    """A CSV or JSON table read on its own step, then resampled (as period means) onto ``dt``."""
+    src = _sent_step(data, fmt) or dt
+    try:
+        ratio = check_step(src, dt)
+    except StepError as exc:
+        if fmt == "csv":
+            problems.add(str(exc), column="time")
+            return None, {}
+        src, ratio = dt, 1  # the JSON reader names dt, and goes on collecting problems
+    need_src = need * ratio if src < dt else -(-need // ratio)
+    if fmt == "csv":
+        table = _csv_table(data, kind, names, need_src, src, problems)
+    elif kind is INFLOW:
+        table = read_inflow_json(data, names, need_src, src, problems)
+    else:
+        table = read_rain_json(data, names, need_src, src, problems)
+    if table is None or src == dt:
+        return table, {}
+    value, method = resample(table.value, src, dt, MEAN)
+    std = None if table.std is None else resample(table.std, src, dt, MEAN)[0]
+    check_horizon(value.shape[1], need, dt, problems)
+    meta = {"resampling": {"from_s": src, "to_s": dt, "type": "mean", "methods": [method]}}
+    return Table(table.t0, value, std, table.layout), meta
+
+
+def _sent_step(data: bytes, fmt: str) -> float | None:
+    """The step a CSV (its most common time difference) or JSON (``dt``) file is on, if any."""
+    if fmt == "json":
+        try:
+            doc = json.loads(bytes(data).lstrip(codecs.BOM_UTF8))
+        except (ValueError, RecursionError):
+            return None
+        given = doc.get("dt") if isinstance(doc, dict) else None
+        if not isinstance(given, int | float) or isinstance(given, bool):
+            return None
+        return float(given) if math.isfinite(given) and given > 0 else None
+    scratch = Problems()
+    try:
+        table = read_csv(data, "", scratch)
+    except Full:
+        return None
+    if table is None or "time" not in table.index:
+        return None
+    col = table.index["time"]
+    times = sorted({t for _, c in table.records if len(c) > col and (t := parse_time(c[col]))})
+    diffs = [(b - a).total_seconds() for a, b in zip(times, times[1:], strict=False)]
+    if not diffs:
+        return None
+    return max(sorted(set(diffs)), key=diffs.count)  # the most common; ties: the smallest
 
 
 def _csv_table(
@@ -180,8 +258,8 @@ def _check_names(names: Sequence[str], arg: str) -> tuple[str, ...]:
 
 def _check_fmt(fmt: str) -> str:
     f = str(fmt).strip().lower()
-    if f not in ("csv", "json"):
-        raise ValueError(f"fmt must be 'csv' or 'json', got {fmt!r}")
+    if f not in ("csv", "json", "pi-xml"):
+        raise ValueError(f"fmt must be 'csv', 'json' or 'pi-xml', got {fmt!r}")
     return f
 
 

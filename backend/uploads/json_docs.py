@@ -25,6 +25,7 @@ from backend.uploads.common import (
     unknown_point,
 )
 from backend.uploads.problems import Problems, short
+from backend.uploads.resample import StepError, check_step
 from backend.uploads.timeaxis import check_horizon, parse_time, time_problem
 
 MAX_JSON_DEPTH = 16  # the formats need 4 levels of nesting
@@ -200,8 +201,13 @@ def _json_header(
     t0 = parse_time(reference_time)
     if t0 is None:
         problems.add(time_problem(reference_time), field="reference_time")
-    if given_dt is not None and given_dt != dt:
-        problems.add(f"dt must be {dt:g} s (the only accepted step), got {given_dt:g}", field="dt")
+    if given_dt is not None and given_dt != dt:  # a step resampling cannot bring onto dt
+        try:
+            check_step(given_dt, dt)
+        except StepError as exc:
+            problems.add(str(exc), field="dt")
+        else:
+            problems.add(f"dt must be {dt:g} s, got {given_dt:g}", field="dt")
     return t0
 
 

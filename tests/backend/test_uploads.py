@@ -235,20 +235,25 @@ def test_the_step_is_passed_in() -> None:
     assert rain.dt == 600.0 and rain.steps == 2
 
 
-def test_a_file_off_the_step_is_rejected() -> None:
+def test_a_file_on_another_step_is_resampled_or_refused() -> None:
+    """Adapted (issue 16): other steps are resampled onto the network's; a step that does not
+    divide it (nor is a multiple of it) is refused."""
     lines = ["time,w1", "2026-12-13T06:00:00Z,1", "2026-12-13T06:05:00Z,2"]
+    got = parse_inflow(to_bytes(lines), inflows=("w1",), fmt="csv", dt=600)
+    assert got.steps == 1 and got.mean[0, 0] == 1.5
+    assert got.meta["resampling"]["methods"] == ["block-mean"]
+    lines = ["time,w1", "2026-12-13T06:00:00Z,1", "2026-12-13T06:07:00Z,2"]
     with pytest.raises(UploadError) as info:
         parse_inflow(to_bytes(lines), inflows=("w1",), fmt="csv", dt=600, min_steps=3)
-    assert [p.msg for p in info.value.problems] == [
-        "time 2026-12-13T06:05:00Z is not on the 600 s grid: it is 300 s after the first time "
-        "2026-12-13T06:00:00Z",
+    assert [(p.msg, p.column) for p in info.value.problems] == [
+        ("the time step of 420 s does not divide the network's step of 600 s and is not a "
+         "multiple of it; send steps such as 600 s, its divisors or its multiples", "time"),
     ]
     doc = inflow_doc(steps=2)
     with pytest.raises(UploadError) as info:
         parse_inflow(json.dumps(doc).encode(), inflows=NAMES, fmt="json", dt=600, min_steps=3)
     assert [(p.msg, p.field) for p in info.value.problems] == [
-        ("dt must be 600 s (the only accepted step), got 300", "dt"),
-        ("forecast horizon too short: 2 time steps of 600 s given, at least 3 needed", None),
+        ("forecast horizon too short: 2 time steps of 300 s given, at least 6 needed", None),
     ]
 
 
