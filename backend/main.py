@@ -39,6 +39,7 @@ from backend.routes import (
     sweeps,
     traces,
 )
+from backend.routes import pixml as pixml_routes  # issue 16
 from backend.security import (
     MAX_JSON_BODY,
     MULTIPART_OVERHEAD,
@@ -59,7 +60,8 @@ log = logging.getLogger("ccmpc.service")
 API = "/api/v1"
 #: the API's routers, in the order of the OpenAPI document (and of matching)
 ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions,
-           observations, operations, clock, alarm_routes)
+           observations, operations, clock, alarm_routes,
+           pixml_routes)  # issue 16: PI-XML exports
 #: the answer to each domain error of the services (one handler, below)
 SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
 

@@ -207,6 +207,7 @@ def forecast_raw(forecast_id: IdPath, session: SessionDep, _: Reader) -> Respons
     """The file exactly as it was uploaded or ingested."""
     fc = get_forecast(session, forecast_id)
     ext = "json" if "json" in fc.media_type else "csv"
+    ext = "xml" if "xml" in fc.media_type else ext  # issue 16: PI-XML
     fname = safe_name(fc.name) or f"forecast-{fc.id}.{ext}"
     # header values are Latin-1: an ASCII name, and the full one RFC 5987-encoded (RFC 6266)
     plain = fname.encode("ascii", "replace").decode("ascii").replace("?", "_")
@@ -215,6 +216,6 @@ def forecast_raw(forecast_id: IdPath, session: SessionDep, _: Reader) -> Respons
         disposition += f"; filename*=UTF-8''{quote(fname, safe='')}"
     return Response(
         content=fc.raw or b"",
-        media_type="application/json" if ext == "json" else "text/csv",
+        media_type={"json": "application/json", "xml": "application/xml"}.get(ext, "text/csv"),
         headers={"Content-Disposition": disposition},
     )

@@ -89,7 +89,8 @@ def _place(
     problems: Problems,
 ) -> tuple[int, str, int] | None:
     """(member, "value"|"std", point index) of a series, or None (a problem)."""
-    mapped = mapping.parameter(s.parameter) or role
+    own = s.parameter.strip().casefold()  # a parameter named like a role is that role
+    mapped = mapping.parameter(s.parameter) or (own if own in (role, f"{role}_std") else role)
     if mapped not in (role, f"{role}_std"):
         problems.add(
             f"{s.where()}: parameter {s.parameter!r} is mapped to {mapped!r}, which is not part "

@@ -34,6 +34,7 @@ class OutSeries:
     member: int | None = None
     forecast: datetime | None = None
     flags: Sequence[str] = field(default_factory=list)
+    comments: Sequence[str] = field(default_factory=list)  # per event (PI ``comment``)
 
 
 def _date(parent: Element, tag: str, t: datetime, tz: float) -> None:
@@ -76,11 +77,15 @@ def series_xml(series: Sequence[OutSeries], time_zone: float = 0.0) -> bytes:
         SubElement(h, "missVal").text = f"{MISSING:g}"
         SubElement(h, "units").text = s.units
         flags = list(s.flags) or ["0"] * len(times)
-        for t, v, f in zip(times, s.values, flags, strict=True):
+        comments = list(s.comments) or [""] * len(times)
+        for t, v, f, c in zip(times, s.values, flags, comments, strict=True):
             local = t.astimezone(UTC) + timedelta(hours=time_zone)
             value = MISSING if math.isnan(float(v)) else float(v)
-            SubElement(el, "event", date=local.strftime("%Y-%m-%d"),
-                       time=local.strftime("%H:%M:%S"), value=repr(value), flag=f)
+            attrs = {"date": local.strftime("%Y-%m-%d"), "time": local.strftime("%H:%M:%S"),
+                     "value": repr(value), "flag": f}
+            if c:
+                attrs["comment"] = c
+            SubElement(el, "event", attrs)
     indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root, encoding="utf-8") + b"\n"
 
