@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from backend.uploads import writers
+from backend.uploads.pixml_write import inflow_pixml
 from solver.forecast import InflowForecast, synthetic
 from solver.network import Network
 
@@ -39,8 +40,10 @@ def event_forecast_file(
     bound: float = 0.5,
     seed: int | None = None,
 ) -> bytes:
-    """:func:`event_forecast` written as an upload file (``fmt`` csv or json)."""
+    """:func:`event_forecast` written as an upload file (``fmt`` csv, json or pi-xml)."""
     fc = event_forecast(network, event, workdir, scale=scale, offset=offset, bound=bound, seed=seed)
     start = network.event(event).start
+    if fmt == "pi-xml":  # issue 16
+        return inflow_pixml(start, fc.dt, fc.names, fc.mean, fc.std)
     writer = writers.inflow_csv if fmt == "csv" else writers.inflow_json
     return writer(start, fc.dt, fc.names, fc.mean, fc.std)

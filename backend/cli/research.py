@@ -286,6 +286,7 @@ forecast_app = typer.Typer(help="Forecast files.", no_args_is_help=True)
 class FileFormat(StrEnum):
     csv = "csv"
     json = "json"
+    pixml = "pi-xml"  # issue 16: Delft-FEWS PI-XML
 
 
 @forecast_app.command("export")
@@ -297,7 +298,9 @@ def forecast_export(
     scale: Annotated[float, typer.Option(help="Scaled bias a.")] = DEFAULTS.scale,
     offset: Annotated[float, typer.Option(help="Offset bias b, m3/s.")] = DEFAULTS.offset,
     seed: Annotated[int | None, typer.Option(help="Draw the expectation (seeded).")] = None,
-    format: Annotated[FileFormat, typer.Option(help="csv (wide) or json.")] = FileFormat.csv,
+    format: Annotated[
+        FileFormat, typer.Option(help="csv (wide), json or pi-xml.")
+    ] = FileFormat.csv,
     workdir: WorkdirOpt = None,
 ) -> None:
     """Write an event's synthetic inflow forecast (the paper's model) as an upload file."""

@@ -22,7 +22,9 @@ from storage.models import Alarm, ForecastKind, OperationStep
 router = APIRouter(prefix="/export/pi-xml", tags=["export"])
 XML = "application/xml"
 TimeZone = Annotated[float, Query(ge=-12, le=14, description="hours east of GMT")]
-_DOC: dict[int | str, dict[str, Any]] = {200: {"content": {XML: {}}, "description": "a PI-XML TimeSeries document"}}
+_DOC: dict[int | str, dict[str, Any]] = {
+    200: {"content": {XML: {}}, "description": "a PI-XML TimeSeries document"}
+}
 
 
 def _xml(data: bytes, name: str) -> Response:

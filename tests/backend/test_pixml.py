@@ -219,3 +219,24 @@ def test_csv_and_json_on_other_steps_are_resampled() -> None:
     flow = parse_inflow(json.dumps(doc).encode(), inflows=("w1",), fmt="json", min_steps=6)
     assert flow.mean[:, 0].tolist() == [1.0, 1.0, 1.0, 2.0, 2.0, 2.0]
     assert flow.meta["resampling"]["methods"] == ["repeat"]
+
+
+# --- ccmpc forecast export --format pi-xml --------------------------------------------------
+
+
+def test_cli_forecast_export_writes_pi_xml_the_reader_reads(
+    tmp_path: Path, sim_workdir: Path
+) -> None:
+    from typer.testing import CliRunner
+
+    import backend.cli as cli
+
+    out = tmp_path / "oct2005.xml"
+    args = ["forecast", "export", "--event", "oct2005", "--out", str(out), "--format", "pi-xml",
+            "--workdir", str(sim_workdir)]
+    result = CliRunner().invoke(cli.app, args)
+    assert result.exit_code == 0, result.output
+    data = out.read_bytes()
+    got = parse_inflow(data, inflows=INFLOWS, fmt=detect_format(data, "", out.name))
+    assert got.reference_time == REF and got.steps > 24 and float(got.mean.max()) > 0
+    assert got.meta["issue_time"] == "2005-10-19T00:00:00Z"
