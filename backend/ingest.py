@@ -15,6 +15,10 @@ records one outcome per file in ``ingestions``:
 A file already seen unchanged is skipped without a new row (its size and modification time are
 remembered), so a folder of old forecasts does not fill the table every five minutes.
 
+Every format of the uploads is taken (CSV, JSON, Delft-FEWS PI-XML: by the file's extension
+``.xml`` or its content), through the settings' ``[mapping]`` with the source's own ``mapping``
+on top.
+
 A source of ``kind = "observations"`` stores its files through the observation service (as
 ``POST /api/v1/observations``). A source's ``network`` names one of the served networks (checked
 when the ingestor is made); without one its files belong to the default network.

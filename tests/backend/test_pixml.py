@@ -240,3 +240,14 @@ def test_cli_forecast_export_writes_pi_xml_the_reader_reads(
     got = parse_inflow(data, inflows=INFLOWS, fmt=detect_format(data, "", out.name))
     assert got.reference_time == REF and got.steps > 24 and float(got.mean.max()) > 0
     assert got.meta["issue_time"] == "2005-10-19T00:00:00Z"
+
+
+def test_a_15_minute_rain_forecast_onto_300_s_keeps_its_total() -> None:
+    ends = [REF + timedelta(minutes=15 * (k + 1)) for k in range(8)]
+    mm = [0.0, 1.5, 4.0, 2.25, 0.5, 0.0, 3.0, 1.0]  # mm per 15 minutes
+    data = series_xml([OutSeries("RG1", "rain", "mm", ends, mm, "accumulative", 900.0,
+                                 forecast=REF)])
+    got = parse_rain(data, gauges=("RG1",), fmt="pi-xml")
+    assert got.steps == 24 and got.reference_time == REF
+    assert got.intensity[0, :, 0].sum() * 300 / 3600 == pytest.approx(sum(mm))
+    assert got.intensity[0, 3:6, 0] == pytest.approx([6.0] * 3)  # 1.5 mm in 15 min = 6 mm/h
