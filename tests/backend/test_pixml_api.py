@@ -167,3 +167,26 @@ def test_a_scheduled_folder_ingests_pi_xml_with_its_own_mapping(tmp_path: Path) 
         assert by["fews-obs"]["status"] == "ok" and "6 stored" in by["fews-obs"]["detail"]
         fc = api.get(f"{V1}/forecasts/{by['fews']['forecast_id']}").json()
         assert fc["inflows"] == list(INFLOWS) and fc["meta"]["ingest_source"] == "fews"
+
+
+def test_the_mapping_is_read_from_the_settings_file(tmp_path: Path) -> None:
+    from backend.config import load_settings
+    from backend.ingest import Ingestor
+
+    path = tmp_path / "ccmpc.toml"
+    path.write_text(
+        '[mapping]\nlocations = { "FEWS_LOC_1" = "w1" }\nparameters = { "Q.sim" = "inflow" }\n'
+        '[[ingest]]\nname = "fews"\nfolder = "in"\n'
+        'mapping = { locations = { "FEWS_LOC_1" = "w2" }, fill = "linear" }\n',
+        encoding="utf-8",
+    )
+    settings = load_settings(path, database=tmp_path / "x.db")
+    assert settings.mapping.parameters == {"Q.sim": "inflow"}
+    src = settings.ingest[0]
+    from solver.network import load_network
+
+    merged = Ingestor(settings, None, load_network()).mapping(src)  # type: ignore[arg-type]
+    assert merged.location("fews_loc_1") == "w2" and merged.parameter("Q.SIM") == "inflow"
+    assert merged.fill == "linear"
+    with pytest.raises(ValueError, match="fill"):
+        NameMapping.model_validate({"fill": "zero"})
