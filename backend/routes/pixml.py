@@ -7,7 +7,6 @@ from datetime import datetime
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Response
-from sqlalchemy import select
 
 from backend.deps import IdPath, NetworkQuery, NetworksDep, Reader, SessionDep, SettingsDep
 from backend.exports_pixml import alarms_pixml, plan_pixml, steps_pixml
@@ -17,7 +16,9 @@ from backend.services import plans as plan_service
 from backend.services.errors import Invalid
 from backend.uploads.pixml_write import inflow_pixml, rain_pixml
 from storage import repository as repo
-from storage.models import Alarm, ForecastKind, OperationStep
+from storage.models import ForecastKind, OperationStep
+from storage.repository import alarms as alarm_repo
+from storage.repository import operations as ops_repo
 
 router = APIRouter(prefix="/export/pi-xml", tags=["export"])
 XML = "application/xml"
@@ -77,12 +78,12 @@ def export_operations(
 ) -> Response:
     """The settings in force: the newest `limit` operation steps (in `since`..`until`)."""
     net = networks.get(network).name
-    stmt = select(OperationStep).where(OperationStep.network == net)
+    stmt = ops_repo.steps_query(net)  # newest first
     if since is not None:
         stmt = stmt.where(OperationStep.time >= since)
     if until is not None:
         stmt = stmt.where(OperationStep.time <= until)
-    rows = list(session.scalars(stmt.order_by(OperationStep.time.desc()).limit(limit)))
+    rows = list(session.scalars(stmt.limit(limit)))
     return _xml(steps_pixml(rows, time_zone), f"operations-{net}.xml")
 
 
@@ -98,8 +99,6 @@ def export_alarms(
 ) -> Response:
     """Alarms (newest `limit`, optionally of one `state`) as PI-XML."""
     net = networks.get(network).name
-    stmt = select(Alarm).where(Alarm.network == net)
-    if state is not None:
-        stmt = stmt.where(Alarm.state == state)
-    rows = list(session.scalars(stmt.order_by(Alarm.raised_at.desc()).limit(limit)))
+    stmt = alarm_repo.alarms_query(state=state, network=net)  # newest first
+    rows = list(session.scalars(stmt.limit(limit)))
     return _xml(alarms_pixml(rows, time_zone), f"alarms-{net}.xml")
