@@ -15,6 +15,10 @@ records one outcome per file in ``ingestions``:
 A file already seen unchanged is skipped without a new row (its size and modification time are
 remembered), so a folder of old forecasts does not fill the table every five minutes.
 
+Every format of the uploads is taken (CSV, JSON, Delft-FEWS PI-XML: by the file's extension
+``.xml`` or its content), through the settings' ``[mapping]`` with the source's own ``mapping``
+on top.
+
 A source of ``kind = "observations"`` stores its files through the observation service (as
 ``POST /api/v1/observations``). A source's ``network`` names one of the served networks (checked
 when the ingestor is made); without one its files belong to the default network.
@@ -40,6 +44,7 @@ from backend.services import forecasts, plans
 from backend.services import observations as observations_service
 from backend.services.errors import Invalid
 from backend.services.networks import Networks
+from backend.uploads.mapping import NameMap
 from solver.network import Network
 from storage import repository as repo
 from storage.models import ForecastKind, Ingestion, IngestionStatus, Run
@@ -87,6 +92,11 @@ class Ingestor:
             return self.network, self.load_as
         net = self.networks.by_name[src.network]
         return net, self.networks.source(net)
+
+    def mapping(self, src: IngestSource) -> NameMap:
+        """The settings' name mapping with the source's own on top (issue 16)."""
+        own = src.mapping.to_map() if src.mapping is not None else None
+        return self.settings.mapping.to_map().over(own)
 
     # --- scheduling ---------------------------------------------------------------------------
 
@@ -186,6 +196,7 @@ class Ingestor:
                     name=filename,
                     min_steps=src.plan.horizon if src.plan else 1,
                     load_as=load_as,
+                    mapping=self.mapping(src),
                 )
             except Invalid as exc:
                 s.rollback()
@@ -237,7 +248,7 @@ class Ingestor:
             try:
                 result = observations_service.store_batch(
                     s, network, data=data, media_type=media_type, filename=filename,
-                    source=src.name,
+                    source=src.name, mapping=self.mapping(src),
                 )
             except Invalid as exc:
                 s.rollback()

@@ -20,7 +20,9 @@ from solver.network import Network
 from storage import repository as repo
 from storage.models import Forecast, ForecastKind, JobKind, Run, RunStatus
 
-_MEDIA_TYPES = {"json": "application/json", "netcdf": "application/x-netcdf"}
+_MEDIA_TYPES = {
+    "json": "application/json", "netcdf": "application/x-netcdf", "pi-xml": "application/xml"
+}
 
 
 class Stored(NamedTuple):
@@ -61,6 +63,7 @@ def store_upload(
     name: str,
     min_steps: int,
     load_as: str | None = None,
+    mapping: uploads.NameMap = uploads.NO_MAP,
 ) -> Stored:
     """Parse, validate and store one forecast (the caller commits); a rain forecast gets its
     run-off job queued (again, if the last one failed or was cancelled). The forecast belongs
@@ -77,15 +80,16 @@ def store_upload(
         elif kind == ForecastKind.INFLOW:
             parsed = uploads.parse_inflow(
                 data, inflows=[w.name for w in network.inflows], fmt=fmt, min_steps=min_steps,
-                dt=network.dt,
+                dt=network.dt, mapping=mapping,
             )
             mean, std, names = parsed.mean, parsed.std, parsed.names
             reference_time = parsed.reference_time
             members = None
-            meta = {"layout": parsed.layout}
+            meta = {"layout": parsed.layout, **parsed.meta}
         else:
             rain = uploads.parse_rain(
-                data, gauges=network.gauges, fmt=fmt, min_steps=min_steps, dt=network.dt
+                data, gauges=network.gauges, fmt=fmt, min_steps=min_steps, dt=network.dt,
+                mapping=mapping,
             )
             names = rain.gauges
             reference_time = rain.reference_time
@@ -97,6 +101,7 @@ def store_upload(
                 "members": int(rain.intensity.shape[0]),
                 "has_std": rain.std is not None,
                 "unit": "mm/h",
+                **rain.meta,
             }
     except uploads.UploadError as exc:
         raise Invalid.of([p.to_dict() for p in exc.problems], "file", str(exc)) from exc
