@@ -220,6 +220,8 @@ function networkNamed(name) {
 export const api = {
   // network and health
   health: () => get('/health'),
+  /** Who the token is ({name, scope, token_id, reads_open}); asked again after a new token. */
+  me: () => once(`me:${currentToken()}`, () => get('/auth/me')),
   networks: () => once('networks', () => get('/networks')),
   /** The chosen network's description (tanks, outlets, structures, traces). */
   network: () => networkNamed(''),
@@ -242,7 +244,12 @@ export const api = {
   },
 
   // plans
-  latestPlan: () => get('/plans/latest', withNetwork()),
+  /** The newest plan, or null when the network has none: asks the list first, so a first visit
+   *  to an empty database makes no failing request (no 404 from /plans/latest). */
+  latestPlan: async () => {
+    const page = await get('/plans', withNetwork({ limit: 1 }));
+    return page.total ? get('/plans/latest', withNetwork()) : null;
+  },
   plan: (id) => get(`/plans/${id}`),
   plans: (params) => get('/plans', withNetwork(params)),
   createPlan: (body) => post('/plans', withNetwork(body)),
@@ -269,3 +276,15 @@ export const api = {
   compare: (ids, format = 'json') =>
     get('/compare', { runs: ids, format }, { as: format === 'json' ? 'json' : 'text' }),
 };
+
+// --- what the token may do (GET /auth/me) ------------------------------------------------------
+
+/** true when the current token may write (upload forecasts, make plans, launch runs); false for
+ *  read, observe and operate tokens and when who the caller is cannot be told. */
+export async function canWrite() {
+  try {
+    return (await api.me()).scope === 'write';
+  } catch {
+    return false;
+  }
+}

@@ -71,11 +71,18 @@ export function statusBadge(status) {
 
 /** A job's progress: <progress> and its text (percent, simulated time). */
 export function progressBar(job) {
-  const pct = job.status === 'done' ? 100 : Math.max(0, Math.min(100, job.progress || 0));
+  // queued (or not started) is 0 %, whatever the job reports, so its bar looks empty
+  const started = job.status !== 'queued';
+  const pct = job.status === 'done' ? 100 : started ? Math.max(0, Math.min(100, job.progress || 0)) : 0;
   const bar = h('progress', { max: 100, value: pct.toFixed(1), class: `job-progress status-${job.status}` });
   bar.setAttribute('aria-label', `progress ${pct.toFixed(0)} %`);
+  // what is seen: a track and a fill as wide as the percent (set through the CSSOM: the CSP
+  // allows no inline style attributes); the native <progress> stays for assistive technology
+  const fillBar = h('span', { class: 'progress-fill' });
+  fillBar.style.width = `${pct}%`;
+  const track = h('span', { class: 'progress-track', 'aria-hidden': 'true' }, fillBar);
   const text = h('span', { class: 'progress-text' }, progressText(job, pct));
-  return h('div', { class: 'progress', dataset: { job: job.id, status: job.status, progress: pct.toFixed(1) } }, bar, text);
+  return h('div', { class: 'progress', dataset: { job: job.id, status: job.status, progress: pct.toFixed(1), empty: pct === 0 ? 'true' : 'false' } }, bar, track, text);
 }
 
 export function progressText(job, pct = job.progress) {
@@ -128,4 +135,21 @@ export function swatch(color) {
   const el = h('span', { class: 'swatch', 'aria-hidden': 'true' });
   if (color) el.style.backgroundColor = color;
   return el;
+}
+
+/** In place of a write form, for a token without the write scope (GET /auth/me). */
+export function readOnlyNote(what) {
+  return h(
+    'section',
+    { class: 'card read-only', id: 'read-only-note' },
+    h('p', { class: 'muted' }, `${what} needs a token with the write scope; this token can read only. `,
+      h('button', {
+        type: 'button',
+        class: 'btn small',
+        onclick: async () => {
+          const token = await askToken('Enter a token with the write scope.');
+          if (token) window.dispatchEvent(new HashChangeEvent('hashchange'));
+        },
+      }, 'Use a write token')),
+  );
 }

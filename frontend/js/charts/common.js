@@ -1,7 +1,8 @@
-// What every chart shares: Plotly (served by the backend), the layout defaults, small-multiple
+// What every chart shares: Plotly (served by the backend, loaded on the first draw), the layout defaults, small-multiple
 // grids, uncertainty bands and the time axes. One file per chart builds on this.
 
 import { alpha } from '../colors.js';
+import { loadPlotly } from '../plotly.js';
 
 export const FONT = {
   family: 'system-ui, -apple-system, "Segoe UI", Roboto, "Helvetica Neue", Arial, sans-serif',
@@ -16,18 +17,9 @@ export const CONFIG = {
   modeBarButtonsToRemove: ['toImage', 'lasso2d', 'select2d', 'autoScale2d'],
 };
 
-/** Plotly, once plotly.min.js has run (it is a deferred script before the app's modules). */
+/** Plotly, loaded on the first chart (see ../plotly.js). */
 export function plotly() {
-  if (window.Plotly) return Promise.resolve(window.Plotly);
-  return new Promise((resolve, reject) => {
-    const started = Date.now();
-    const poll = () => {
-      if (window.Plotly) resolve(window.Plotly);
-      else if (Date.now() - started > 15000) reject(new Error('Plotly did not load'));
-      else setTimeout(poll, 50);
-    };
-    poll();
-  });
+  return loadPlotly();
 }
 
 export function baseLayout(extra = {}) {

@@ -2,12 +2,12 @@
 // validation problems shown next to the form, at the row, column or field they name; the list
 // of stored forecasts with their source; the selected one plotted with its uncertainty band.
 
-import { api, ApiError } from '../api.js';
+import { api, ApiError, canWrite } from '../api.js';
 import { drawForecastBands } from '../charts/forecast_bands.js';
 import { chartDiv } from '../charts/common.js';
 import { field, fill, h, select } from '../dom.js';
 import { dateTime, duration, num, parseTime } from '../format.js';
-import { errorBox, kvTable, loading, pager, progressBar, section } from '../ui.js';
+import { errorBox, kvTable, loading, pager, progressBar, readOnlyNote, section } from '../ui.js';
 
 export const title = 'Forecasts';
 
@@ -15,6 +15,9 @@ const PAGE = 20;
 const MAX_PROBLEMS = 12;
 
 export async function render(root, ctx) {
+  root.replaceChildren(h('h1', {}, 'Forecasts'), loading());
+  const writable = await canWrite();
+  if (!ctx.alive()) return;
   const state = {
     offset: 0,
     kind: '',
@@ -25,11 +28,13 @@ export async function render(root, ctx) {
   const plotBox = h('div', { id: 'forecast-plot' });
   root.replaceChildren(
     h('h1', {}, 'Forecasts'),
-    uploadCard(ctx, async (fc) => {
-      state.offset = 0;
-      state.selected = fc.id;
-      await refresh();
-    }),
+    writable
+      ? uploadCard(ctx, async (fc) => {
+          state.offset = 0;
+          state.selected = fc.id;
+          await refresh();
+        })
+      : readOnlyNote('Uploading forecasts'),
     section('Stored forecasts', filters(state, () => refresh()), listBox),
     plotBox,
   );

@@ -2,10 +2,10 @@
 // (polled), a form to launch a run or one of the paper's sweep families, and a selection to
 // compare.
 
-import { api, ApiError } from '../api.js';
+import { api, ApiError, canWrite } from '../api.js';
 import { clearFieldErrors, field, h, select, showFieldErrors } from '../dom.js';
 import { CONTROLLERS, dateTime, describeParams, duration, num, runLabel } from '../format.js';
-import { errorBox, loading, pager, progressBar, section, statusBadge } from '../ui.js';
+import { errorBox, loading, pager, progressBar, readOnlyNote, section, statusBadge } from '../ui.js';
 
 export const title = 'Runs';
 
@@ -21,7 +21,7 @@ const FAMILIES = [
 
 export async function render(root, ctx) {
   root.replaceChildren(h('h1', {}, 'Runs'), loading());
-  const [events, fcPage] = await Promise.all([api.events(), api.forecasts({ kind: 'inflow', limit: 100 })]);
+  const [events, fcPage, writable] = await Promise.all([api.events(), api.forecasts({ kind: 'inflow', limit: 100 }), canWrite()]);
   if (!ctx.alive()) return;
   const state = { offset: 0, status: '', controller: '', event: '', chosen: [], runs: [], sweeps: [] };
   const runsBox = h('div', { id: 'runs-list' }, loading());
@@ -32,11 +32,13 @@ export async function render(root, ctx) {
   });
   root.replaceChildren(
     h('h1', {}, 'Runs'),
-    launchCard(events, fcPage.items, ctx, async (what) => {
-      state.offset = 0;
-      await refresh();
-      return what;
-    }),
+    writable
+      ? launchCard(events, fcPage.items, ctx, async (what) => {
+          state.offset = 0;
+          await refresh();
+          return what;
+        })
+      : readOnlyNote('Launching runs and sweeps'),
     section('Closed-loop runs', h('div', { class: 'toolbar' }, filters(state, events, () => refresh()), h('span', { class: 'spacer' }), compareBtn), runsBox),
     section('Sweeps', sweepsBox),
   );
