@@ -33,6 +33,12 @@ def safe_name(name: str) -> str:
     return base[:200]
 
 
+def display_name(name: str) -> str:
+    """A name given with an upload, kept as typed (shown as uploaded): only control
+    characters go and runs of white space become one space; at most 200 characters."""
+    return " ".join(re.sub(r"[\x00-\x1f\x7f]", " ", name).split())[:200]
+
+
 def get_forecast(session: Session, forecast_id: int) -> Forecast:
     fc = repo.get_forecast(session, forecast_id)
     if fc is None:
@@ -92,9 +98,10 @@ def store_upload(
             }
     except uploads.UploadError as exc:
         raise Invalid.of([p.to_dict() for p in exc.problems], "file", str(exc)) from exc
+    shown = display_name(name) if name.strip() else safe_name(filename)  # a typed name as typed
     try:
         fc, created = _add(session, network, data, kind=kind, source=source, names=names,
-                           mean=mean, std=std, fmt=fmt, name=safe_name(name or filename),
+                           mean=mean, std=std, fmt=fmt, name=shown,
                            reference_time=reference_time, meta=meta, members=members)
     except repo.OtherNetwork as exc:
         raise Invalid.of([{"msg": str(exc), "field": "network"}], "query", str(exc)) from exc

@@ -13,7 +13,7 @@ from solver.controllers import CONTROLLERS
 from solver.kpi import KPIs
 from solver.network import Network
 from solver.params import ParamError, RunParams
-from solver.report import Report, Scenario, build_report
+from solver.report import Report, Scenario, build_report, controller_label
 from storage import repository as repo
 from storage.models import RUNNER_KINDS, ForecastKind, JobKind, Run, RunStatus
 
@@ -99,7 +99,8 @@ def compare(session: Session, run_ids: Sequence[int]) -> Report:
     seen: set[str] = set()
     for rid in run_ids:
         run = get_run(session, rid)
-        label = run.label or f"#{run.id} {run.controller}"
+        # "#4 MPC": the dashboard's run label (the paper's controller names)
+        label = run.label or f"#{run.id} {controller_label(run.controller)}"
         if label in seen:
             label = f"{label} (#{run.id})"
         seen.add(label)

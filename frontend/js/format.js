@@ -87,16 +87,26 @@ export function controllerLabel(c) {
   return CONTROLLERS[c] || c || '?';
 }
 
-/** A short description of a run's parameters ("CC-MPC, γ 0.9, p 0.5, a 1, b 0, N 24"). */
+/** The uncertainty bound p as the paper writes it: 0.5 -> "50 %". */
+export function boundPercent(p) {
+  if (p === null || p === undefined || !Number.isFinite(Number(p))) return 'n/a';
+  return `${Number((Number(p) * 100).toFixed(6))} %`;
+}
+
+/** A short description of a run's parameters, every one named
+ *  ("CC-MPC, γ = 0.9, p = 50 %, a = 1, b = 0, N = 24"). */
 export function describeParams(p = {}) {
   const parts = [controllerLabel(p.controller)];
   if (p.controller === 'mpc' || p.controller === 'ccmpc') {
-    if (p.controller === 'ccmpc') parts.push(`γ ${p.gamma}`, `p ${p.bound}`);
-    parts.push(`a ${p.scale}`, `b ${p.offset}`, `N ${p.horizon}`);
-    if (p.seed !== null && p.seed !== undefined) parts.push(`seed ${p.seed}`);
+    if (p.controller === 'ccmpc') parts.push(`γ = ${p.gamma}`, `p = ${boundPercent(p.bound)}`);
+    parts.push(`a = ${p.scale}`, `b = ${p.offset}`, `N = ${p.horizon}`);
+    if (p.seed !== null && p.seed !== undefined) parts.push(`seed = ${p.seed}`);
   }
   return parts.join(', ');
 }
+
+/** What the symbols of describeParams mean (a title for the element showing them). */
+export const PARAM_NAMES = 'γ: confidence level; p: uncertainty bound (σ = p · actual / 3); a: forecast scale; b: forecast offset (m³/s); N: horizon (steps of 5 min)';
 
 export function runLabel(run) {
   return run.label || `#${run.id} ${controllerLabel(run.controller)}`;

@@ -10,20 +10,24 @@ import { swatch } from './ui.js';
 /**
  * report: {scenarios: [{label, error, kpis}], tables: {cso, wwtp}}; colors: one per column.
  */
-export function reportTables(report, colors) {
+export function reportTables(report, colors, { percents = true } = {}) {
   const okColumns = report.scenarios.map((s) => s.kpis !== null && s.kpis !== undefined);
   const single = report.tables.cso.columns.length === 1;
+  // percents: false (runs of different events or networks) prints the percent rows empty
+  const opts = { percents };
   return h(
     'div',
     { class: 'report' },
     h(
       'div',
       { class: 'report-tables' },
-      paperTable(report.tables.cso, colors, okColumns, single, 'table-cso'),
-      paperTable(report.tables.wwtp, colors, okColumns, single, 'table-wwtp'),
+      paperTable(report.tables.cso, colors, okColumns, single, 'table-cso', opts),
+      paperTable(report.tables.wwtp, colors, okColumns, single, 'table-wwtp', opts),
     ),
     h('p', { class: 'note' }, single
       ? 'Volumes in m³.'
+      : !percents
+        ? 'Volumes in m³. No percent changes: the runs are not of one event on one network.'
       : 'Volumes in m³. R. %, C. %, Tot. %: change of the river, creek and total overflow against the reference (positive = less overflow). Imp. %: change of the volume sent to the WWTP (positive = more to the WWTP).'),
     report.scenarios.some((s) => s.error)
       ? h('ul', { class: 'notes' }, report.scenarios.filter((s) => s.error).map((s) => h('li', {}, `${s.label}: ${s.error}`)))
@@ -31,7 +35,7 @@ export function reportTables(report, colors) {
   );
 }
 
-function paperTable(table, colors, okColumns, single, className) {
+function paperTable(table, colors, okColumns, single, className, { percents = true } = {}) {
   const head = h(
     'tr',
     {},
@@ -55,7 +59,7 @@ function paperTable(table, colors, okColumns, single, className) {
         h('th', { scope: 'row' }, r.label),
         r.values.map((v, j) => {
           let text;
-          if (r.kind === 'percent') text = j === 0 ? '' : v === null ? 'n/a' : percent(v);
+          if (r.kind === 'percent') text = j === 0 || !percents ? '' : v === null ? 'n/a' : percent(v);
           else text = okColumns[j] ? volume(v) : 'failed';
           return h('td', { class: 'num', dataset: { column: table.columns[j] } }, text);
         }),

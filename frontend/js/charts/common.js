@@ -56,8 +56,11 @@ export function timeAxis(title = 'time (UTC)', extra = {}) {
  * {x: 'x2', y: 'y2', xaxis: 'xaxis2', yaxis: 'yaxis2'} and each panel has a heading.
  * The x axes all follow the first one (zoom one, zoom all).
  */
-export function grid(n, cols, { titles = [], xAxis, yAxis, gapX = 0.08, gapY = 0.16 } = {}) {
+export function grid(n, colsWide, { titles = [], xAxis, yAxis, gapX = 0.08, gapY: gapWide = 0.16 } = {}) {
+  // narrow screens (a tablet at 800 px): one column, the panels stacked, each as tall as before
+  const cols = narrowScreen() ? 1 : colsWide;
   const rows = Math.ceil(n / cols);
+  const gapY = cols === colsWide || rows < 2 ? gapWide : Math.min(gapWide, 0.3 / (rows - 1));
   const w = (1 - gapX * (cols - 1)) / cols;
   const hgt = (1 - gapY * (rows - 1)) / rows;
   const layout = { annotations: [] };
@@ -167,9 +170,28 @@ export function nulls(values) {
   return values.map((v) => (v === null || v === undefined || !Number.isFinite(v) ? null : v));
 }
 
+/** true on screens up to 900 px wide, where the small multiples stack in one column. */
+export function narrowScreen() {
+  return typeof window.matchMedia === 'function' && window.matchMedia('(max-width: 900px)').matches;
+}
+
+/** The panels (distinct y domains) of a layout, stacked one above the other. */
+function stackedPanels(layout) {
+  const xs = new Set();
+  const ys = new Set();
+  for (const [k, v] of Object.entries(layout)) {
+    if (/^xaxis\d*$/.test(k) && v && v.domain) xs.add(v.domain.join(','));
+    if (/^yaxis\d*$/.test(k) && v && v.domain) ys.add(v.domain.join(','));
+  }
+  return xs.size === 1 ? ys.size : 0;
+}
+
 /** Draw (or redraw in place) a figure. */
 export async function draw(div, traces, layout, config = {}) {
   const Plotly = await plotly();
+  const rows = narrowScreen() ? stackedPanels(layout) : 0;
+  if (rows > 1) layout = { ...layout, height: Math.max(layout.height || 0, 110 + rows * 210) };
+  div.dataset.columns = rows > 1 ? '1' : '';
   await Plotly.react(div, traces, layout, { ...CONFIG, ...config });
   div.dataset.drawn = 'true';
   return div;
@@ -187,6 +209,42 @@ export function chartDiv(id, className = 'chart') {
 export function pointsFor(div, columns = 1) {
   const w = div && div.clientWidth ? div.clientWidth : 900;
   return Math.max(200, Math.min(4000, Math.round(w / columns)));
+}
+
+/**
+ * The y range and ticks of a volume axis printed in whole units (tickformat ',.0f') whose
+ * values are all >= 0: never ticks at fractions (which would print as 0, 0, 0, 1, 1, 1); an axis
+ * of zeros runs 0 to 5 in steps of 1.
+ */
+export function wholeUnitAxis(values) {
+  const finite = values.filter((v) => Number.isFinite(v));
+  const max = finite.length ? Math.max(0, ...finite) : 0;
+  const top = max < 0.5 ? 5 : max * 1.2;
+  const out = { range: [0, top], tickformat: ',.0f' };
+  if (top <= 8) out.dtick = 1;
+  return out;
+}
+
+/** true when no value is above ``eps`` (nothing to see but zeros, or no values at all). */
+export function allZero(values, eps = 1e-9) {
+  return !values.some((v) => Number.isFinite(v) && Math.abs(v) > eps);
+}
+
+/** An annotation in the middle of one panel (or the whole plot) saying it has nothing. */
+export function emptyAnnotation(text, { xref = 'paper', yref = 'paper', x = 0.5, y = 0.5 } = {}) {
+  return {
+    text,
+    xref,
+    yref,
+    x,
+    y,
+    xanchor: 'center',
+    yanchor: 'middle',
+    showarrow: false,
+    font: { size: 13, color: '#52606d' },
+    bgcolor: 'rgba(255,255,255,0.85)',
+    name: 'empty-note',
+  };
 }
 
 export function emptyNote(div, text) {

@@ -1,6 +1,6 @@
 // Compare: the CSO volume per structure, one bar per scenario (colours as in the tables).
 
-import { axis, baseLayout, draw } from './common.js';
+import { allZero, axis, baseLayout, draw, emptyAnnotation, wholeUnitAxis } from './common.js';
 
 /** table: the report's CSO table; colors: one per column. */
 export function drawCompareCso(div, table, colors) {
@@ -19,8 +19,11 @@ export function drawCompareCso(div, table, colors) {
     hovermode: 'closest',
     margin: { l: 64, r: 16, t: 16, b: 48 },
     xaxis: axis('structure', { type: 'category' }),
-    yaxis: axis('CSO volume (m³)', { rangemode: 'tozero', tickformat: ',.0f' }),
+    yaxis: axis('CSO volume (m³)', wholeUnitAxis(data.flatMap((d) => d.y))),
     legend: { orientation: 'h', x: 0, y: 1.02, yanchor: 'bottom' },
   });
+  const none = allZero(data.flatMap((d) => d.y), 0.5);
+  if (none) layout.annotations = [emptyAnnotation('No CSO at any structure in these runs')];
+  div.dataset.empty = none ? 'true' : 'false';
   return draw(div, data, layout);
 }

@@ -2,7 +2,7 @@
 
 import { elementColor } from '../colors.js';
 import { axisTitle, hoverUnit } from '../traces.js';
-import { axis, baseLayout, dates, draw, grid, nulls, timeAxis } from './common.js';
+import { allZero, axis, baseLayout, dates, draw, emptyAnnotation, grid, nulls, timeAxis } from './common.js';
 
 /**
  * structures: the network's [{label, receiving}]; tanks and pipes get a panel each; cat: the
@@ -20,8 +20,15 @@ export function drawCsoFlows(div, traces, structures, startMs, cat) {
     yAxis: axis(axisTitle('CSO flow', unit), { rangemode: 'tozero' }),
   });
   const data = [];
+  const notes = [];
   groups.forEach((gr, i) => {
     const ref = g.refs[i];
+    const values = gr.items.flatMap((s) => (traces.series[cat.name('cso', s.label)] || { values: [] }).values);
+    if (allZero(values)) {
+      // a panel of zeros: say so, and give it a 0-1 axis instead of Plotly's -1..1 guess
+      g.layout[ref.yaxis] = { ...g.layout[ref.yaxis], range: [0, 1], rangemode: undefined };
+      notes.push(emptyAnnotation(`no ${gr.title.replace(/s$/, '')} in this window`, { xref: `${ref.x} domain`, yref: `${ref.y} domain` }));
+    }
     for (const s of gr.items) {
       const tr = traces.series[cat.name('cso', s.label)];
       if (!tr) continue;
@@ -38,8 +45,10 @@ export function drawCsoFlows(div, traces, structures, startMs, cat) {
       });
     }
   });
+  div.dataset.emptyPanels = String(notes.length);
   const layout = baseLayout({
     ...g.layout,
+    annotations: [...g.layout.annotations, ...notes],
     height: 340,
     margin: { l: 64, r: 16, t: 30, b: 40 },
     legend: { orientation: 'h', x: 0, y: 1.08, yanchor: 'bottom' },

@@ -2,7 +2,7 @@
 
 import { elementColor } from '../colors.js';
 import { num } from '../format.js';
-import { axis, baseLayout, draw } from './common.js';
+import { allZero, axis, baseLayout, draw, emptyAnnotation, wholeUnitAxis } from './common.js';
 
 export function drawExpectedCso(div, expected) {
   const names = Object.keys(expected);
@@ -18,14 +18,16 @@ export function drawExpectedCso(div, expected) {
     hovertemplate: '%{x}: %{y:,.0f} m³<extra></extra>',
     name: 'expected CSO',
   };
-  const top = Math.max(1, ...values) * 1.2;
+  const none = allZero(values, 0.5);
   const layout = baseLayout({
     height: 280,
     showlegend: false,
     hovermode: 'closest',
     margin: { l: 64, r: 16, t: 16, b: 48 },
     xaxis: axis('structure (tank)', { type: 'category' }),
-    yaxis: axis('expected CSO volume (m³)', { range: [0, top], tickformat: ',.0f' }),
+    yaxis: axis('expected CSO volume (m³)', wholeUnitAxis(values)),
+    annotations: none ? [emptyAnnotation('No overflow expected over the horizon (every structure below 1 m³)')] : [],
   });
+  div.dataset.empty = none ? 'true' : 'false';
   return draw(div, [trace], layout);
 }

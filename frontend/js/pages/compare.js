@@ -103,8 +103,9 @@ function picker(runs, sweeps, chosenIds, sweepId) {
 async function compareRuns(box, ids, ctx) {
   box.replaceChildren(loading('Building the tables…'));
   let report;
+  let runs;
   try {
-    report = await api.compare(ids);
+    [report, runs] = await Promise.all([api.compare(ids), Promise.all(ids.map((id) => api.run(id)))]);
   } catch (exc) {
     box.replaceChildren(errorBox(exc));
     return;
@@ -119,18 +120,44 @@ async function compareRuns(box, ids, ctx) {
   }, 'Export CSV');
   const barDiv = chartDiv('chart-compare-cso');
   const volDiv = chartDiv('chart-compare-volumes');
+  const mixed = mixedRuns(runs);
   box.replaceChildren(
     section(
       `Comparison of ${ids.map((i) => `#${i}`).join(', ')}`,
+      mixed ? mixedWarning(mixed) : null,
       legend(report.scenarios, colors),
-      reportTables(report, colors),
+      reportTables(report, colors, { percents: !mixed }),
       h('div', { class: 'actions' }, csv, h('span', { class: 'muted small' }, ' both tables, full precision, as the API’s format=csv')),
     ),
     section('CSO volume per structure', barDiv),
     section('Volumes of the controlled tanks', volDiv),
   );
   drawCompareCso(barDiv, report.tables.cso, colors);
+  if (mixed && mixed.networks.length > 1) {
+    volDiv.replaceChildren(h('p', { class: 'empty' }, 'The runs are on different networks: their tanks are not the same, so their volumes are not overlaid.'));
+    return;
+  }
   await drawVolumes(volDiv, ids.map((id, j) => ({ id, label: report.scenarios[j].label, color: colors[j], ok: !!report.scenarios[j].kpis })), ctx);
+}
+
+/** {events, networks} when the runs are not all of one event on one network, else null. */
+function mixedRuns(runs) {
+  const events = [...new Set(runs.map((r) => r.event || '?'))];
+  const networks = [...new Set(runs.map((r) => r.network || '?'))];
+  return events.length > 1 || networks.length > 1 ? { events, networks, runs } : null;
+}
+
+function mixedWarning(mixed) {
+  const what = [];
+  if (mixed.events.length > 1) what.push(`rain events (${mixed.events.join(', ')})`);
+  if (mixed.networks.length > 1) what.push(`networks (${mixed.networks.join(', ')})`);
+  return h(
+    'div',
+    { class: 'alert alert-warning', role: 'alert', id: 'compare-mixed', dataset: { kind: 'mixed' } },
+    h('strong', {}, `These runs are of different ${what.join(' and ')}.`),
+    h('p', {}, 'Their volumes are shown side by side, but an improvement of one over another means nothing here, so no percent changes are printed. Compare runs of one event on one network.'),
+    h('ul', {}, mixed.runs.map((r) => h('li', {}, `${runLabel(r)}: ${r.event || '?'} on ${r.network || '?'}`))),
+  );
 }
 
 function legend(scenarios, colors) {

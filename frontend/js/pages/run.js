@@ -4,7 +4,7 @@
 // again at about one point per pixel (its min-max downsampling keeps the peaks), so a 13-day run
 // stays light.
 
-import { api } from '../api.js';
+import { api, ApiError } from '../api.js';
 import { drawCsoFlows } from '../charts/cso_flows.js';
 import { drawInflows } from '../charts/inflows.js';
 import { drawOrificeSettings } from '../charts/orifice_settings.js';
@@ -24,7 +24,14 @@ const dayLabel = new Intl.DateTimeFormat('en-GB', { day: 'numeric', month: 'shor
 export async function render(root, ctx) {
   const id = Number(ctx.match[1]);
   root.replaceChildren(h('h1', {}, `Run #${id}`), loading());
-  const run = await api.run(id);
+  let run;
+  try {
+    run = await api.run(id);
+  } catch (exc) {
+    if (!(exc instanceof ApiError) || exc.status !== 404) throw exc;
+    if (ctx.alive()) root.replaceChildren(missingRun(id));
+    return;
+  }
   // the run's own network (its tanks, outlets and events), whichever network is chosen
   const [network, events] = await Promise.all([api.networkNamed(run.network), api.events(run.network)]);
   if (!ctx.alive()) return;
@@ -106,7 +113,8 @@ export async function render(root, ctx) {
   for (const c of charts) {
     root.append(section(c.title, c.status, c.names.length ? c.div : h('p', { class: 'empty' }, 'This run has no such traces.')));
   }
-  root.append(kpiSection(run, network));
+  const kpiScope = h('p', { class: 'note kpi-scope', id: 'kpi-scope' });
+  root.append(kpiSection(run, network, kpiScope));
 
   let controller = null;
   let suppress = false;
@@ -119,6 +127,7 @@ export async function render(root, ctx) {
       win.end = total;
     }
     windowBox.update(win);
+    showKpiScope(kpiScope, win, total, startMs);
     ctx.setQuery(win.start === 0 && win.end === total ? {} : { start: Math.round(win.start), end: Math.round(win.end) });
     return load();
   }
@@ -142,6 +151,9 @@ export async function render(root, ctx) {
           c.status.textContent = `${num(n)} points per series${traces.downsampled ? ` (of ${num(steps)} steps in the window, min-max downsampled on the server: peaks kept)` : ' (every step)'}`;
           c.div.dataset.points = String(n);
           c.div.dataset.window = `${win.start},${win.end}`;
+          if (c.id === 'chart-cso' && noCso(traces)) {
+            c.status.append(h('strong', { class: 'no-cso', id: 'no-cso-window' }, ' No CSO at any structure in this window.'));
+          }
           if (!c.listening && c.div.on) {
             c.listening = true;
             c.div.on('plotly_relayout', (ev) => onZoom(ev));
@@ -179,12 +191,35 @@ export async function render(root, ctx) {
     clearTimeout(zoomTimer);
     zoomTimer = setTimeout(() => setWindow(s, e), 250);
   }
+  showKpiScope(kpiScope, win, total, startMs);
   ctx.onCleanup(() => {
     clearTimeout(zoomTimer);
     if (controller) controller.abort();
   });
 
   await load();
+}
+
+/** A run that does not exist: say so, with the ways back. */
+function missingRun(id) {
+  return h(
+    'section',
+    { class: 'card missing', id: 'missing-run', dataset: { run: id } },
+    h('h1', {}, `Run #${id} not found`),
+    h('p', {}, `There is no run #${id} on this server (it may have been deleted, or the link is from another server).`),
+    h('p', { class: 'actions' }, h('a', { class: 'btn primary', href: '#/runs', id: 'back-to-runs' }, '← Back to the runs'), ' ', h('a', { class: 'btn', href: '#/now' }, 'Go to Now')),
+  );
+}
+
+const noCso = (traces) => Object.values(traces.series).every((sr) => sr.values.every((v) => !Number.isFinite(v) || Math.abs(v) <= 1e-9));
+
+/** Say whether the KPIs are the whole run's or not the window's (they are always the run's). */
+function showKpiScope(node, win, total, startMs) {
+  const whole = win.start <= 0 && win.end >= total;
+  node.dataset.scope = whole ? 'run' : 'run-not-window';
+  node.textContent = whole
+    ? `These KPIs are for the whole run (${dateTime(startMs)} → ${dateTime(startMs + total * 1000)}), the same span the charts show.`
+    : `These KPIs are for the whole run (${dateTime(startMs)} → ${dateTime(startMs + total * 1000)}), not only the window the charts show (${dateTime(startMs + win.start * 1000)} → ${dateTime(startMs + win.end * 1000)}).`;
 }
 
 function clamp(v, lo, hi) {
@@ -223,16 +258,16 @@ function windowSelector(total, startMs, win, onApply) {
       type: 'button',
       class: 'chip',
       dataset: { day: d },
-      title: `day ${d} to ${d + 1} after the start`,
+      title: `day ${d + 1} of the run (${d} to ${d + 1} days after the start)`,
       onclick: () => onApply(d * DAY, Math.min(total, (d + 1) * DAY)),
-    }, dayLabel.format(new Date(startMs + d * DAY * 1000))));
+    }, `day ${d + 1} · ${dayLabel.format(new Date(startMs + d * DAY * 1000))}`));
   }
   const form = h(
     'form',
     { class: 'window-form', id: 'window-form' },
-    h('label', { for: 'window-from' }, 'From day'), from,
-    h('label', { for: 'window-to' }, 'to day'), to,
-    h('span', { class: 'muted' }, ` (days after the start, ${dateTime(startMs)})`),
+    h('label', { for: 'window-from' }, 'From'), from,
+    h('label', { for: 'window-to' }, 'to'), to,
+    h('span', { class: 'muted', id: 'window-days-note' }, ` days after the start (0 = ${dateTime(startMs)}; day 1 of the run is 0 to 1)`),
     apply, whole,
   );
   form.addEventListener('submit', (ev) => {
@@ -254,9 +289,9 @@ function windowSelector(total, startMs, win, onApply) {
   return { node, update, busy: (b) => node.classList.toggle('busy', b) };
 }
 
-function kpiSection(run, network) {
+function kpiSection(run, network, scope) {
   const k = run.kpis;
-  if (!k) return section('KPIs', h('p', { class: 'empty' }, 'No KPIs.'));
+  if (!k) return section('KPIs of the whole run', h('p', { class: 'empty' }, 'No KPIs.'));
   const receiving = Object.fromEntries(network.structures.map((s) => [s.label, s.receiving]));
   // the units the API names beside the KPIs (a string, or a mapping for continuity)
   const units = run.kpi_units || {};
@@ -291,6 +326,6 @@ function kpiSection(run, network) {
     ['solves', num(t.solves), ''],
   ], 'kv');
   timings.id = 'kpi-timings';
-  return section('KPIs', h('div', { class: 'kpi-grid' }, cso, h('div', {}, totals, h('h3', {}, 'Timings'), timings)));
+  return section('KPIs of the whole run', scope, h('div', { class: 'kpi-grid' }, cso, h('div', {}, totals, h('h3', {}, 'Timings'), timings)));
 }
 
