@@ -18,6 +18,7 @@ from fastapi.testclient import TestClient
 
 from backend.config import Settings
 from backend.main import create_app
+from solver.report import controller_label
 from tests.frontend.conftest import Server, Tab, forecast_csv
 
 V1 = "/api/v1"
@@ -121,23 +122,29 @@ def test_token_dialog_401_and_403(new_tab: Any, server: Server) -> None:
     tab.shot("token-dialog")
     page.fill("#token-input", server.read_token)
     page.click("#token-ok")
-    page.wait_for_selector("#launch-form")
+    page.wait_for_selector("#read-only-note")  # a read token: no launch form (GET /auth/me)
     assert not dialog.is_visible()
     stored = page.evaluate("sessionStorage.getItem('ccmpc.token')")
     assert stored == server.read_token
     page.reload()  # kept for the session: no second question
-    page.wait_for_selector("#launch-form")
-    assert not dialog.is_visible()
-    # a write with a read token: 403, said plainly next to the form, and nothing queued
+    page.wait_for_selector("#read-only-note")
+    assert not dialog.is_visible() and page.locator("#launch-form").count() == 0
+    # a write with a read token (the API, as a script would): 403 naming the scopes, nothing queued
     runs_before = server.get(f"{V1}/runs").json()["total"]
-    page.click("#launch-submit")
-    alert = page.locator("#launch-message .alert-auth")
-    alert.wait_for()
-    text = alert.inner_text()
-    assert "Forbidden (403)" in text and "read scope" in text and "write" in text
-    assert alert.locator("button", has_text="Use a different token").count() == 1
-    tab.shot("runs-403")
+    status, text = page.evaluate(
+        "async (t) => { const r = await fetch('/api/v1/runs', {method: 'POST', headers: "
+        "{Authorization: `Bearer ${t}`, 'Content-Type': 'application/json'}, body: '{}'}); "
+        "return [r.status, await r.text()]; }",
+        server.read_token,
+    )
+    assert status == 403 and "read" in text and "write" in text, (status, text)
+    tab.shot("runs-read-only")
     assert server.get(f"{V1}/runs").json()["total"] == runs_before
+    # the note's button takes a write token, and the form appears
+    page.click("#read-only-note button")
+    page.fill("#token-input", server.write_token)
+    page.click("#token-ok")
+    page.wait_for_selector("#launch-form")
 
 
 @pytest.mark.slow
@@ -380,7 +387,7 @@ def test_compare_tables_equal_the_api(
     rows = cso.locator("tbody th").all_inner_texts()
     assert rows == CSO_ROWS + PCT_ROWS
     heads = cso.locator("thead th").all_inner_texts()
-    labels = [f"#{r['id']} {r['controller']}" for r in two_runs]
+    labels = [f"#{r['id']} {controller_label(r['controller'])}" for r in two_runs]
     assert heads[0] == "Tank & Pipes" and labels[0] in heads[1] and "(reference)" in heads[1]
     assert labels[1] in heads[2] and "(reference)" not in heads[2]
     kpis = [server.get(f"{V1}/runs/{i}").json()["kpis"] for i in ids]
