@@ -97,7 +97,9 @@ class IngestSource(BaseModel):
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="CCMPC_", extra="forbid")
 
-    database: Path = Path("ccmpc.db")  # relative: in the current folder
+    # a SQLite file (relative: in the current folder) or a SQLAlchemy URL of a database server,
+    # e.g. postgresql+psycopg://user:password@host:5432/ccmpc (docs/deployment.md)
+    database: Path | str = Path("ccmpc.db")
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)
     # the networks served: shipped names (solver/networks) or paths of description files
@@ -111,6 +113,10 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(5_000_000, ge=1)
     poll_s: float = Field(0.5, gt=0)  # how often the job runner looks for queued jobs
     max_attempts: int = Field(2, ge=1)  # a job interrupted by a restart is re-run this often
+    # several instances on one database (docs/deployment.md): this instance's id (default:
+    # host:pid:random) and the length of its lease and of the leader lease, renewed every third
+    instance_id: str | None = None
+    lease_s: float = Field(30.0, ge=0.3)
     stale_after_s: float = Field(3600.0, gt=0)  # a plan's forecast older than this is stale
     # closed-loop runs (and sweep members) on a dask.distributed cluster, e.g. tcp://host:8786;
     # None or "local": the service's own worker processes
@@ -169,9 +175,26 @@ class Settings(BaseSettings):
                 ) from None
         return out
 
+    @field_validator("database", mode="before")
+    @classmethod
+    def _database(cls, value: Any) -> Path | str:
+        text = str(value).strip()
+        if "://" in text:
+            return text  # a URL, as given
+        if not text:
+            raise ValueError("database: empty; give a file path or a SQLAlchemy URL")
+        return Path(value)
+
+    @property
+    def database_is_file(self) -> bool:
+        """SQLite in a file (not a database server's URL)."""
+        return isinstance(self.database, Path)
+
     @property
     def database_url(self) -> str:
-        return f"sqlite:///{self.database}"
+        if isinstance(self.database, Path):
+            return f"sqlite:///{self.database}"
+        return self.database
 
     @property
     def work_path(self) -> Path:

@@ -36,6 +36,7 @@ from apscheduler.triggers.interval import IntervalTrigger
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.config import IngestSource, Settings
+from backend.leases import Leases
 from backend.services import forecasts, plans
 from backend.services import observations as observations_service
 from backend.services.errors import Invalid
@@ -69,6 +70,7 @@ class Ingestor:
         self._seen: dict[str, tuple[int, int]] = {}
         self._locks = {name: threading.Lock() for name in self.sources}
         self._scheduler: BackgroundScheduler | None = None
+        self.leader: Leases | None = None  # several instances: scheduled passes on the leader
 
     def _check_networks(self, sources: Iterable[IngestSource]) -> None:
         """ValueError naming every source whose network is not served."""
@@ -102,7 +104,7 @@ class Ingestor:
                 else IntervalTrigger(seconds=float(src.interval_s or 0))
             )
             self._scheduler.add_job(
-                self.run_source,
+                self._scheduled,
                 trigger,
                 args=[src.name],
                 id=f"ingest-{src.name}",
@@ -116,6 +118,11 @@ class Ingestor:
         if self._scheduler is not None:
             self._scheduler.shutdown(wait=False)
             self._scheduler = None
+
+    def _scheduled(self, name: str) -> list[Ingestion]:
+        if self.leader is not None and not self.leader.held():
+            return []  # another instance is the leader
+        return self.run_source(name)
 
     # --- one pass -----------------------------------------------------------------------------
 

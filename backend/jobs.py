@@ -12,7 +12,11 @@ so the database is the queue and survives a restart:
 - a worker that dies (killed, crashed) leaves its job failed with the exit reason;
 - a cancel request kills the worker and marks the job cancelled;
 - on start, jobs left ``running`` by a service that died are re-queued while they have attempts
-  left (``max_attempts``), else marked failed with the reason;
+  left (``max_attempts``), else marked failed with the reason; with several instances on one
+  database only the jobs of instances that are gone: each job records the instance that claimed
+  it (``runs.claimed_by``), each instance holds a lease it renews (:mod:`backend.leases`), and
+  every ``lease_s / 3`` seconds each runner re-queues the jobs of instances whose lease expired
+  (on start also those of instances of this host whose process has ended);
 - on a clean stop, running jobs are put back in the queue for the next start.
 """
 
@@ -24,6 +28,7 @@ import multiprocessing as mp
 import shutil
 import signal
 import threading
+import time
 from dataclasses import dataclass
 from multiprocessing.process import BaseProcess
 from pathlib import Path
@@ -31,8 +36,10 @@ from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from backend.leases import gone_locally
 from storage import repository as repo
 from storage.models import RUNNER_KINDS, JobKind, RunStatus
+from storage.repository import leases as lease_repo
 
 log = logging.getLogger("ccmpc.jobs")
 
@@ -88,6 +95,8 @@ class JobRunner:
         max_attempts: int = 2,
         executor: str | None = None,
         remote_inflight: int = 64,
+        instance: str | None = None,
+        lease_s: float = 30.0,
     ) -> None:
         self.database_url = database_url
         self.sessions = sessions
@@ -107,14 +116,26 @@ class JobRunner:
         self.remote_inflight = int(remote_inflight)
         self._remote: dict[int, _Remote] = {}
         self._client: Any = None
+        self.instance = instance  # this service instance's id (its jobs' runs.claimed_by)
+        self.lease_s = float(lease_s)
+        self._next_recover = 0.0  # time.monotonic() of the next look for orphaned jobs
 
     # --- lifecycle ------------------------------------------------------------------------
 
-    def recover(self) -> dict[str, int]:
-        """Resolve jobs a previous service left running; returns counts by outcome."""
+    def recover(self, starting: bool = True) -> dict[str, int]:
+        """Resolve jobs left running by a service instance that is gone (``starting``: also
+        those of this host's ended processes); returns counts by outcome."""
         out = {"requeued": 0, "failed": 0}
         with self.sessions.begin() as s:
-            for run in repo.running_jobs(s):
+            jobs = repo.running_jobs(s, lock=True)
+            live = lease_repo.live_instances(s, [r.claimed_by for r in jobs if r.claimed_by])
+            for run in jobs:
+                owner = run.claimed_by
+                if owner is not None and (
+                    owner == self.instance
+                    or (owner in live and not (starting and gone_locally(owner)))
+                ):
+                    continue  # a live instance's job (or this one's)
                 if run.cancel_requested:
                     repo.set_status(
                         s, run, RunStatus.CANCELLED, error="cancelled (service restarted)"
@@ -136,7 +157,7 @@ class JobRunner:
                     )
                     out["failed"] += 1
         if any(out.values()):
-            log.info("recovered jobs after restart: %s", out)
+            log.info("recovered jobs of stopped instances: %s", out)
         return out
 
     def start(self) -> None:
@@ -200,6 +221,9 @@ class JobRunner:
             self._wake.clear()
 
     def tick(self) -> None:
+        if self.instance is not None and time.monotonic() >= self._next_recover:
+            self._next_recover = time.monotonic() + self.lease_s / 3
+            self.recover(starting=False)  # jobs of instances that stopped meanwhile
         self._reap()
         self._cancel()
         if self.executor is not None:
@@ -265,7 +289,7 @@ class JobRunner:
 
     def _claim(self, run_id: int) -> int | None:
         with self.sessions.begin() as s:
-            return repo.claim(s, run_id)
+            return repo.claim(s, run_id, self.instance)
 
     # --- dask.distributed -----------------------------------------------------------------
 

@@ -21,6 +21,7 @@ from backend.apidocs import install_docs
 from backend.config import Settings
 from backend.ingest import Ingestor
 from backend.jobs import JobRunner
+from backend.leases import Leases, new_instance_id
 from backend.operations.clock import make_clock
 from backend.operations.loop import OperationsLoop, Subscriber
 from backend.routes import alarms as alarm_routes
@@ -87,7 +88,8 @@ def create_app(
         # NetworksError: every problem, at once
         loaded = networks if networks is not None else Networks.load(settings.networks)
         net = loaded.default
-        Path(settings.database).parent.mkdir(parents=True, exist_ok=True)
+        if settings.database_is_file:
+            Path(settings.database).parent.mkdir(parents=True, exist_ok=True)
         engine = make_engine(settings.database_url)
         upgrade(engine)
         sessions = session_factory(engine)
@@ -99,7 +101,10 @@ def create_app(
             poll_s=settings.poll_s,
             max_attempts=settings.max_attempts,
             executor=settings.executor,
+            instance=(instance := settings.instance_id or new_instance_id()),
+            lease_s=settings.lease_s,
         )
+        leases = app.state.leases = Leases(sessions, instance, settings.lease_s)
         ingestor = Ingestor(
             settings, sessions, net, notify=runner.notify, load_as=loaded.source(net),
             networks=loaded,  # a source may name another served network
@@ -123,6 +128,10 @@ def create_app(
             )
         # ---
         if start_jobs:
+            leases.start()  # the loop and the scheduled ingestion run on the leader only
+            ingestor.leader = leases
+            if app.state.operations is not None:
+                app.state.operations.leader = leases
             runner.start()
             ingestor.start()
             if app.state.operations is not None:
@@ -145,6 +154,7 @@ def create_app(
             dispatcher.stop()
             ingestor.stop()
             runner.stop()
+            leases.stop()
             engine.dispose()
 
     app = FastAPI(

@@ -1,4 +1,6 @@
-"""Engine and sessions: SQLite (WAL, foreign keys on) by default; schema by Alembic migrations.
+"""Engine and sessions: SQLite (WAL, foreign keys on) by default, or PostgreSQL (psycopg 3,
+``postgresql+psycopg://...``: a connection pool checked before use); schema by Alembic
+migrations, the same on both.
 
 No engine is built at import time: the service, the CLI and the tests each call
 :func:`make_engine` with their own URL and :func:`upgrade` to bring the schema to the newest
@@ -17,6 +19,9 @@ from sqlalchemy.orm import Session, sessionmaker
 
 MIGRATIONS = Path(__file__).with_name("migrations")
 BUSY_TIMEOUT_MS = 5000
+POOL_SIZE = 5  # connections kept open per process (database servers)
+POOL_OVERFLOW = 10  # more while busy
+POOL_RECYCLE_S = 1800
 
 
 def sqlite_url(path: str | Path) -> str:
@@ -24,8 +29,15 @@ def sqlite_url(path: str | Path) -> str:
 
 
 def make_engine(url: str) -> Engine:
-    """An engine for ``url``; for SQLite with WAL journaling, foreign keys and a busy timeout."""
-    engine = create_engine(url)
+    """An engine for ``url``; for SQLite with WAL journaling, foreign keys and a busy timeout,
+    for a database server with a pool that drops connections the server closed."""
+    if url.startswith("sqlite"):
+        engine = create_engine(url)
+    else:
+        engine = create_engine(
+            url, pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW, pool_pre_ping=True,
+            pool_recycle=POOL_RECYCLE_S,
+        )
     if engine.dialect.name == "sqlite":
 
         @event.listens_for(engine, "connect")

@@ -156,6 +156,9 @@ class Run(Base):
     result: Mapped[dict[str, Any] | None] = mapped_column(JSON)  # plans: the plan; runoff: ids
     attempts: Mapped[int] = mapped_column(default=0)  # times a worker started this job
     cancel_requested: Mapped[bool] = mapped_column(default=False)
+    # the service instance running it (its lease "instance:<id>" in ``leases``); None: queued,
+    # finished, or claimed before instances had ids
+    claimed_by: Mapped[str | None] = mapped_column(String(255))
     # the network this row belongs to (a name of the service's ``networks`` setting)
     network: Mapped[str] = mapped_column(
         String(255), default="astlingen", server_default="astlingen", index=True
@@ -361,3 +364,17 @@ class Delivery(Base):
     last_error: Mapped[str | None] = mapped_column(Text)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     sent_at: Mapped[datetime | None]
+
+
+class Lease(Base):
+    """A named lease held by one service instance until ``expires_at`` (wall time), renewed by
+    its holder and taken over by another once expired: ``instance:<id>`` (the instance is alive:
+    its running jobs are its own) and ``leader`` (the one instance running the operations loop
+    and the scheduled ingestion)."""
+
+    __tablename__ = "leases"
+
+    name: Mapped[str] = mapped_column(String(255), primary_key=True)
+    holder: Mapped[str] = mapped_column(String(255))
+    expires_at: Mapped[datetime]
+    renewed_at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -20,11 +20,11 @@ import typer
 from backend.cli.options import ExecutorOpt, dir_problem, fail, file_problem
 
 DbOpt = Annotated[
-    Path | None,
+    str | None,
     typer.Option(
         "--db",
-        help="SQLite database file [default: ccmpc.db in the current folder; env "
-        "CCMPC_DATABASE].",
+        help="SQLite database file, or a database URL (postgresql+psycopg://user@host/name) "
+        "[default: ccmpc.db in the current folder; env CCMPC_DATABASE].",
     ),
 ]
 ConfigOpt = Annotated[
@@ -69,9 +69,16 @@ def _settings_error(exc: Any, config: Path | None, overrides: dict[str, Any]) ->
     return f"Invalid value for {where}: {first['msg']}, got {first['input']!r}{more}"
 
 
-def _database(settings: Any, create: bool = True, announce: bool = True) -> Path:
+def _database(settings: Any, create: bool = True, announce: bool = True) -> Path | None:
     """The database file of ``settings``, printed on stderr (with ``announce``); an error
-    (exit 2) if it cannot be written, or if it does not exist and ``create`` is false."""
+    (exit 2) if it cannot be written, or if it does not exist and ``create`` is false. A
+    database server's URL: printed without its password, None."""
+    if not settings.database_is_file:
+        if announce:
+            from sqlalchemy.engine import make_url
+
+            typer.echo(f"Database: {make_url(settings.database_url)!r}", err=True)
+        return None
     path = Path(settings.database).absolute()
     if not create and not path.exists():
         raise fail(
@@ -90,7 +97,9 @@ def _database(settings: Any, create: bool = True, announce: bool = True) -> Path
 def _sessions(settings: Any, create: bool = True) -> Any:
     from storage.db import make_engine, session_factory, upgrade
 
-    _database(settings, create).parent.mkdir(parents=True, exist_ok=True)
+    path = _database(settings, create)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
     engine = make_engine(settings.database_url)
     upgrade(engine)
     return session_factory(engine)

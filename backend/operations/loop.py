@@ -29,6 +29,7 @@ import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.config import Settings
+from backend.leases import Leases
 from backend.operations.clock import Clock
 from backend.operations.facts import StepFacts, TankState
 from backend.operations.rules import boundary, held, safe_settings, valid_until
@@ -105,6 +106,7 @@ class OperationsLoop:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.errors = 0  # ticks that raised (logged)
+        self.leader: Leases | None = None  # several instances: step only while leading
 
     # --- the thread -----------------------------------------------------------------------
 
@@ -138,6 +140,8 @@ class OperationsLoop:
 
     def tick(self) -> StepFacts | None:
         """Make the step that is due, if any; returns its facts (None: nothing due yet)."""
+        if self.leader is not None and not self.leader.held():
+            return None  # another instance is the leader
         if not self.clock.is_set:
             return None
         now = self.clock.now()

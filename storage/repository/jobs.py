@@ -43,13 +43,25 @@ def queued_ids(session: Session, kinds: Iterable[str], limit: int) -> list[int]:
     )
 
 
-def claim(session: Session, run_id: int) -> int | None:
-    """Take queued job ``run_id`` (atomically: two runners on one database never both get it);
-    returns its attempt number, or None if it was not queued any more."""
+def claim(session: Session, run_id: int, instance: str | None = None) -> int | None:
+    """Take queued job ``run_id`` for ``instance`` (atomically: two runners on one database
+    never both get it); returns its attempt number, or None if it was not queued any more.
+
+    On PostgreSQL the row is locked first (``SELECT ... FOR UPDATE SKIP LOCKED``: a row another
+    instance is claiming is skipped, not waited for); on SQLite the guarded update is atomic."""
+    if session.get_bind().dialect.name == "postgresql":
+        locked = session.scalar(
+            select(Run.id)
+            .where(Run.id == run_id, Run.status == RunStatus.QUEUED)
+            .with_for_update(skip_locked=True)
+        )
+        if locked is None:
+            return None
     res: Any = session.execute(
         update(Run)
         .where(Run.id == run_id, Run.status == RunStatus.QUEUED)
         .values(
+            claimed_by=instance,
             status=RunStatus.RUNNING,
             attempts=Run.attempts + 1,
             started_at=utcnow(),
@@ -63,9 +75,12 @@ def claim(session: Session, run_id: int) -> int | None:
     return int(session.scalar(select(Run.attempts).where(Run.id == run_id)) or 0)
 
 
-def running_jobs(session: Session) -> list[Run]:
-    """Jobs marked running (after a restart: left by the service that stopped)."""
+def running_jobs(session: Session, lock: bool = False) -> list[Run]:
+    """Jobs marked running (after a restart: left by the service that stopped); ``lock``: rows
+    locked for this transaction (PostgreSQL; skipping those another instance has locked)."""
     stmt = select(Run).where(Run.status == RunStatus.RUNNING, Run.kind.in_(list(RUNNER_KINDS)))
+    if lock and session.get_bind().dialect.name == "postgresql":
+        stmt = stmt.with_for_update(skip_locked=True)
     return list(session.scalars(stmt))
 
 
@@ -75,6 +90,7 @@ def requeue(session: Session, run: Run, reason: str) -> None:
     run.progress = 0.0
     run.sim_time = 0.0
     run.error = reason
+    run.claimed_by = None
 
 
 def requeue_attempt(session: Session, run_id: int, attempt: int, reason: str) -> bool:
@@ -87,6 +103,7 @@ def requeue_attempt(session: Session, run_id: int, attempt: int, reason: str) ->
     run.attempts = max(0, run.attempts - 1)
     run.progress = 0.0
     run.error = reason
+    run.claimed_by = None
     return True
 
 

@@ -144,10 +144,11 @@ def test_rain_forecast_becomes_an_inflow_forecast(live_api: Api) -> None:
 
 
 @pytest.fixture
-def db(tmp_path: Path):
-    engine = make_engine(sqlite_url(tmp_path / "jobs.db"))
+def db(db_url: str):
+    """SQLite and PostgreSQL (tests/conftest.py ``db_url``)."""
+    engine = make_engine(db_url)
     upgrade(engine)
-    yield sqlite_url(tmp_path / "jobs.db"), session_factory(engine)
+    yield db_url, session_factory(engine)
     engine.dispose()
 
 

@@ -12,8 +12,9 @@ from storage.models import JobKind, RunStatus
 
 
 @pytest.fixture
-def sessions(tmp_path: Path):
-    eng = make_engine(sqlite_url(tmp_path / "ccmpc.db"))
+def sessions(db_url: str):
+    """SQLite and PostgreSQL (tests/conftest.py ``db_url``)."""
+    eng = make_engine(db_url)
     upgrade(eng)
     yield session_factory(eng)
     eng.dispose()

@@ -15,8 +15,9 @@ from storage.models import Forecast, Run, Trace
 
 
 @pytest.fixture
-def engine(tmp_path: Path):
-    eng = make_engine(sqlite_url(tmp_path / "ccmpc.db"))
+def engine(db_url: str):
+    """SQLite and PostgreSQL (tests/conftest.py ``db_url``)."""
+    eng = make_engine(db_url)
     upgrade(eng)
     yield eng
     eng.dispose()
@@ -54,7 +55,7 @@ def test_migration_creates_every_table_and_is_idempotent(engine) -> None:
     } <= names
     upgrade(engine)  # a second start on the same file changes nothing
     with engine.connect() as c:
-        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0004"
+        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0005"
 
 
 def test_schema_matches_models_and_old_database_migrates(tmp_path) -> None:
@@ -81,6 +82,9 @@ def test_schema_matches_models_and_old_database_migrates(tmp_path) -> None:
 
 
 def test_sqlite_pragmas(engine) -> None:
+    if engine.dialect.name != "sqlite":
+        assert engine.pool.size() > 1  # a database server: a pool of connections
+        return
     with engine.connect() as c:
         assert c.execute(text("PRAGMA journal_mode")).scalar() == "wal"
         assert c.execute(text("PRAGMA foreign_keys")).scalar() == 1
