@@ -5,7 +5,7 @@ COPY solver ./solver
 COPY backend ./backend
 COPY storage ./storage
 COPY frontend ./frontend
-RUN pip install --no-cache-dir -c constraints.txt . && useradd --create-home --uid 1000 ccmpc \
+RUN pip install --no-cache-dir -c constraints.txt .[postgres] && useradd --create-home --uid 1000 ccmpc \
     && mkdir -p /data /results && chown ccmpc /data /results
 USER ccmpc
 ENV CCMPC_DATABASE=/data/ccmpc.db CCMPC_WORKDIR=/data/work

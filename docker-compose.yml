@@ -8,6 +8,10 @@
 #   docker compose exec service ccmpc token create --name ops --scope write
 # Closed-loop runs and sweeps on a dask cluster beside the service (profile "dask"):
 #   CCMPC_EXECUTOR=tcp://dask-scheduler:8786 docker compose --profile dask up
+# Several instances on PostgreSQL (profile "cluster", docs/deployment.md): the database, two
+# service instances sharing it (jobs claimed once, one leader for the loop and the ingestion)
+# and the dask cluster doing the runs:
+#   POSTGRES_PASSWORD=... docker compose --profile cluster up   (set a password of your own)
 services:
   service:
     build: .
@@ -37,13 +41,13 @@ services:
 
   dask-scheduler:
     build: .
-    profiles: ["dask"]
+    profiles: ["dask", "cluster"]
     entrypoint: ["dask"]
     command: ["scheduler", "--host", "0.0.0.0", "--port", "8786", "--no-dashboard"]
 
   dask-worker:
     build: .
-    profiles: ["dask"]
+    profiles: ["dask", "cluster"]
     entrypoint: ["dask"]
     # one thread per worker process: one SWMM simulation at a time per process
     command: ["worker", "tcp://dask-scheduler:8786", "--nthreads", "1", "--no-dashboard"]
@@ -51,6 +55,56 @@ services:
     deploy:
       replicas: 2
 
+  postgres:
+    image: postgres:15
+    profiles: ["cluster"]
+    environment:
+      POSTGRES_USER: ccmpc
+      POSTGRES_DB: ccmpc
+      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:-change-me}
+    volumes:
+      - ccmpc-pg:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD", "pg_isready", "-U", "ccmpc", "-d", "ccmpc"]
+      interval: 5s
+      timeout: 5s
+      retries: 10
+    restart: unless-stopped
+
+  service-a: &instance
+    build: .
+    profiles: ["cluster"]
+    command: ["serve", "--host", "0.0.0.0", "--port", "8000"]
+    environment: &instance-env
+      CCMPC_DATABASE: postgresql+psycopg://ccmpc:${POSTGRES_PASSWORD:-change-me}@postgres:5432/ccmpc
+      CCMPC_INSTANCE_ID: service-a
+      CCMPC_LEASE_S: "30"
+      CCMPC_WORKDIR: /tmp/ccmpc-work
+      CCMPC_WORKERS: "2"
+      CCMPC_EXECUTOR: tcp://dask-scheduler:8786
+    ports:
+      - "127.0.0.1:8001:8000"
+    depends_on:
+      postgres:
+        condition: service_healthy
+      dask-scheduler:
+        condition: service_started
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/v1/health/ready', timeout=3)"]
+      interval: 30s
+      timeout: 5s
+      retries: 3
+    restart: unless-stopped
+
+  service-b:
+    <<: *instance
+    environment:
+      <<: *instance-env
+      CCMPC_INSTANCE_ID: service-b
+    ports:
+      - "127.0.0.1:8002:8000"
+
 volumes:
   ccmpc-data:
   ccmpc-results:
+  ccmpc-pg:
