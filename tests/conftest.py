@@ -48,3 +48,12 @@ def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
         return f"sqlite:///{tmp_path / 'test.db'}"
     server: PgServer = request.getfixturevalue("pg_server")
     return server.database()
+
+
+@pytest.fixture(params=DATABASES)
+def db_url_migrated(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """As ``db_url``; on PostgreSQL already at the newest schema (faster: a template's copy)."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'test.db'}"
+    server: PgServer = request.getfixturevalue("pg_server")
+    return server.migrated()

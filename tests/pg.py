@@ -39,6 +39,7 @@ class PgServer:
         self.data = self.root / "data"
         self.port = _free_port()
         self._as_user: list[str] = []
+        self._template = ""
         if os.geteuid() == 0:
             os.chmod(self.root, 0o755)
             shutil.chown(self.root, "postgres", "postgres")
@@ -62,6 +63,19 @@ class PgServer:
 
     def url(self, name: str) -> str:
         return f"postgresql+psycopg://postgres@127.0.0.1:{self.port}/{name}"
+
+    def migrated(self) -> str:
+        """A new database with the newest schema (a copy of one migrated once per session: the
+        migrations themselves are tested on empty databases); its URL."""
+        if not self._template:
+            from storage.db import make_engine, upgrade
+
+            url = self.database()
+            engine = make_engine(url)
+            upgrade(engine)
+            engine.dispose()  # a template must have no connections
+            self._template = url.rsplit("/", 1)[1]
+        return self.database(self._template)
 
     def database(self, template: str = "template1") -> str:
         """A new empty (or ``template``'s copy) database; its URL."""

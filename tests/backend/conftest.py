@@ -69,12 +69,22 @@ def _tokens(app: Any) -> tuple[str, str]:
 
 
 def make_settings(tmp_path: Path, **kw: Any) -> Settings:
-    return Settings(database=tmp_path / "ccmpc.db", workdir=tmp_path / "work", **kw)
+    kw.setdefault("database", tmp_path / "ccmpc.db")
+    return Settings(workdir=tmp_path / "work", **kw)
 
 
 @pytest.fixture
 def api(tmp_path: Path) -> Iterator[Api]:
     app = create_app(make_settings(tmp_path), start_jobs=False)
+    with TestClient(app) as client:
+        yield Api(client, *_tokens(app))
+
+
+@pytest.fixture
+def api_both(db_url_migrated: str, tmp_path: Path) -> Iterator[Api]:
+    """``api`` on SQLite and on PostgreSQL (tests/conftest.py ``db_url_migrated``); a module runs
+    on both by defining its ``api`` fixture as this one."""
+    app = create_app(make_settings(tmp_path, database=db_url_migrated), start_jobs=False)
     with TestClient(app) as client:
         yield Api(client, *_tokens(app))
 

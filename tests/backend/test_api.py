@@ -10,6 +10,12 @@ import pytest
 
 from tests.backend.conftest import REF, Api, forecast_bytes, iso
 
+
+@pytest.fixture
+def api(api_both: Api) -> Api:
+    """Every test here on SQLite and on PostgreSQL."""
+    return api_both
+
 V1 = "/api/v1"
 EMPTY = {"T1": 0, "T2": 0, "T3": 0, "T4": 0, "T5": 0, "T6": 0}
 

@@ -16,7 +16,7 @@ from backend.exports import event_forecast_file
 from backend.jobs import JobRunner
 from backend.worker import execute
 from storage import repository as repo
-from storage.db import make_engine, session_factory, sqlite_url, upgrade
+from storage.db import make_engine, session_factory, upgrade
 from storage.models import Run, Trace
 from tests.backend.conftest import REF, Api, iso
 

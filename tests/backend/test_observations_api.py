@@ -13,6 +13,12 @@ from backend.auth import create_token
 from storage.models import Observation
 from tests.backend.conftest import Api
 
+
+@pytest.fixture
+def api(api_both: Api) -> Api:
+    """Every test here on SQLite and on PostgreSQL."""
+    return api_both
+
 V1 = "/api/v1"
 URL = f"{V1}/observations"
 T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)

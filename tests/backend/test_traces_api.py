@@ -25,6 +25,12 @@ from storage import repository as repo
 from storage.models import RunStatus
 from tests.backend.conftest import Api
 
+
+@pytest.fixture
+def api(api_both: Api) -> Api:
+    """Every test here on SQLite and on PostgreSQL."""
+    return api_both
+
 V1 = "/api/v1"
 REQUESTS: dict[str, dict[str, Any]] = {
     "bc": {"event": "oct2005", "controller": "bc"},

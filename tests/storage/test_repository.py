@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from storage import repository as repo
-from storage.db import make_engine, session_factory, sqlite_url, upgrade
+from storage.db import make_engine, session_factory, upgrade
 from storage.models import JobKind, RunStatus
 
 

@@ -3,8 +3,6 @@ deduplicated by content, results are written whole or not at all, traces round-t
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from sqlalchemy import inspect, text
