@@ -69,15 +69,19 @@ def _settings_error(exc: Any, config: Path | None, overrides: dict[str, Any]) ->
     return f"Invalid value for {where}: {first['msg']}, got {first['input']!r}{more}"
 
 
+def _shown_url(url: str) -> str:
+    from sqlalchemy.engine import make_url
+
+    return make_url(url).render_as_string(hide_password=True)
+
+
 def _database(settings: Any, create: bool = True, announce: bool = True) -> Path | None:
     """The database file of ``settings``, printed on stderr (with ``announce``); an error
     (exit 2) if it cannot be written, or if it does not exist and ``create`` is false. A
     database server's URL: printed without its password, None."""
     if not settings.database_is_file:
         if announce:
-            from sqlalchemy.engine import make_url
-
-            typer.echo(f"Database: {make_url(settings.database_url)!r}", err=True)
+            typer.echo(f"Database: {_shown_url(settings.database_url)}", err=True)
         return None
     path = Path(settings.database).absolute()
     if not create and not path.exists():
@@ -179,7 +183,8 @@ def serve(
         networks = Networks.load(settings.networks)
     except NetworksError as exc:
         raise fail(f"Invalid value for 'networks': {exc}", 2) from None
-    database = _database(settings, announce=False)  # in the line below, once listening
+    # in the line below, once listening (a server's URL without its password)
+    database = _database(settings, announce=False) or _shown_url(settings.database_url)
     if settings.workdir is not None and (problem := dir_problem(settings.workdir)) is not None:
         raise fail(f"Invalid value for '--workdir': {problem}", 2)
     sock = _listen(settings.host, settings.port)

@@ -190,3 +190,23 @@ def test_the_leader_lease_moves_the_schedules_without_double_ingestion(two: Any)
     assert forecasts == 2
     assert len(ok) == 2 and all(r[2] == 1 for r in ok)  # each file once
     assert took <= LEASE_S + 2
+
+
+def test_the_cli_takes_a_database_url_and_hides_its_password(
+    pg_server: PgServer, tmp_path: Path
+) -> None:
+    url = pg_server.database().replace("postgres@", "postgres:s3cret@")  # trust: any password
+    r = subprocess.run([sys.executable, "-m", "backend.cli", "token", "create", "--name", "ops",
+                        "--scope", "read", "--db", url, "--create"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=120, check=False)
+    assert r.returncode == 0, r.stderr
+    assert "Database: postgresql+psycopg://postgres:***@127.0.0.1" in r.stderr
+    assert "s3cret" not in r.stderr and list(tmp_path.iterdir()) == []  # no file made
+    engine = make_engine(url)
+    with engine.connect() as c:
+        assert c.execute(text("SELECT count(*) FROM tokens")).scalar() == 1
+    engine.dispose()
+    from backend.config import Settings
+
+    assert Settings(database=url).database_url == url
+    assert Settings(database=tmp_path / "a.db").database == tmp_path / "a.db"
