@@ -16,7 +16,7 @@ from backend.exports import event_forecast_file
 from backend.jobs import JobRunner
 from backend.worker import execute
 from storage import repository as repo
-from storage.db import make_engine, session_factory, sqlite_url, upgrade
+from storage.db import make_engine, session_factory, upgrade
 from storage.models import Run, Trace
 from tests.backend.conftest import REF, Api, iso
 
@@ -144,10 +144,11 @@ def test_rain_forecast_becomes_an_inflow_forecast(live_api: Api) -> None:
 
 
 @pytest.fixture
-def db(tmp_path: Path):
-    engine = make_engine(sqlite_url(tmp_path / "jobs.db"))
+def db(db_url: str):
+    """SQLite and PostgreSQL (tests/conftest.py ``db_url``)."""
+    engine = make_engine(db_url)
     upgrade(engine)
-    yield sqlite_url(tmp_path / "jobs.db"), session_factory(engine)
+    yield db_url, session_factory(engine)
     engine.dispose()
 
 

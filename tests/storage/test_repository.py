@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from storage import repository as repo
-from storage.db import make_engine, session_factory, sqlite_url, upgrade
+from storage.db import make_engine, session_factory, upgrade
 from storage.models import JobKind, RunStatus
 
 
 @pytest.fixture
-def sessions(tmp_path: Path):
-    eng = make_engine(sqlite_url(tmp_path / "ccmpc.db"))
+def sessions(db_url: str):
+    """SQLite and PostgreSQL (tests/conftest.py ``db_url``)."""
+    eng = make_engine(db_url)
     upgrade(eng)
     yield session_factory(eng)
     eng.dispose()
