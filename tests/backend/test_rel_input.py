@@ -368,7 +368,7 @@ def test_valid_json_round_trips(kind: str, data: st.DataObject) -> None:
     name=st.one_of(st.none(), st.text(max_size=40)),
 )
 def test_detect_format_never_fails(data: bytes, media: str | None, name: str | None) -> None:
-    assert detect_format(data, media, name) in ("csv", "json")
+    assert detect_format(data, media, name) in ("csv", "json", "pi-xml", "netcdf")
 
 
 def test_the_json_depth_scan_is_linear(tmp_path: Path) -> None:
