@@ -285,7 +285,11 @@ export const api = {
   observations: (network, params = {}) => get('/observations', { network, ...params }),
   observationsLatest: (network) => get('/observations/latest', { network }),
   ingestions: (params) => get('/ingestions', params),
-  latestPlanOf: (network) => get('/plans/latest', { network }),
+  /** The newest plan of ``network``, or null when it has none (the list first: no 404). */
+  latestPlanOf: async (network) => {
+    const page = await get('/plans', { network, limit: 1 });
+    return page.total ? get('/plans/latest', { network }) : null;
+  },
   me: () => get('/auth/me'),
 };
 

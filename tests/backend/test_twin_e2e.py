@@ -210,7 +210,8 @@ def test_kill_9_of_the_service_in_the_middle_of_a_twin_run(
     assert gaps, "no gap in the stored steps"
     assert times[-1] >= START + timedelta(seconds=(STEPS - 10) * DT)
     # in the gap, past the last step's validity, the twin applied the safe rule (base case)
-    before, after = gaps[0]
+    # the kill's gap: the longest (a loaded machine may leave shorter ones elsewhere)
+    before, after = max(gaps, key=lambda g: g[1] - g[0])
     until = steps[before]
     safe = load_network("astlingen").bc_settings
     applied = svc.rows("SELECT time, settings, note FROM applied_settings "
