@@ -5,7 +5,8 @@ that runs the operations loop and the scheduled ingestion).
 A daemon thread renews both every ``ttl / 3`` seconds; an instance counts itself the leader only
 until two thirds of the lease it last took have passed, so it stops leading before another may
 take over. On a clean stop both leases are given up (another takes over at once); after a crash
-they expire after ``ttl`` seconds.
+they expire after ``ttl`` seconds, except that a leader lease held by an ended process of this
+same host (a killed service restarted beside its database) is taken over at once.
 """
 
 from __future__ import annotations
@@ -80,6 +81,11 @@ class Leases:
             return False
         with self.sessions.begin() as s:
             leading = lease_repo.take(s, LEADER, self.instance, self.ttl_s)
+            holder = None if leading else lease_repo.holder_of(s, LEADER)
+            if holder is not None and holder != self.instance and gone_locally(holder):
+                leading = lease_repo.take_over(s, LEADER, holder, self.instance, self.ttl_s)
+                if leading:
+                    log.info("leader %s has ended on this host: taken over", holder)
         was = self.held()
         self._leader_until = t0 + self.ttl_s * 2 / 3 if leading else 0.0
         if leading != was:

@@ -45,6 +45,21 @@ def take(
     return True
 
 
+def take_over(
+    session: Session, name: str, old: str, holder: str, ttl_s: float, now: datetime | None = None
+) -> bool:
+    """Take lease ``name`` from holder ``old`` whatever its expiry (``old`` is known to be gone);
+    False if somebody else holds it by now."""
+    now = now or utcnow()
+    res: Any = session.execute(
+        update(Lease)
+        .where(Lease.name == name, Lease.holder == old)
+        .values(holder=holder, expires_at=now + timedelta(seconds=ttl_s), renewed_at=now)
+        .execution_options(synchronize_session=False)
+    )
+    return bool(res.rowcount == 1)
+
+
 def release(session: Session, name: str, holder: str) -> None:
     """Give lease ``name`` up (if ``holder`` holds it): another may take it at once."""
     session.execute(delete(Lease).where(Lease.name == name, Lease.holder == holder))

@@ -27,6 +27,13 @@ def _running(sessions: sessionmaker[Session], owner: str | None) -> int:
         return run.id
 
 
+def _ended_pid() -> str:
+    """The process id of a process that has ended (likely not reused within a test)."""
+    code = "import os; print(os.getpid())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return out.stdout.strip()
+
+
 def test_recovery_keeps_live_instances_jobs(db_url: str, tmp_path: Path) -> None:
     engine = make_engine(db_url)
     upgrade(engine)
@@ -34,8 +41,7 @@ def test_recovery_keeps_live_instances_jobs(db_url: str, tmp_path: Path) -> None
     with sessions.begin() as s:
         lease_repo.take(s, "instance:live", "live", 60)
         lease_repo.take(s, "instance:dead", "dead", 1, now=utcnow() - timedelta(seconds=5))
-    ended = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                           capture_output=True, text=True, check=True).stdout.strip()
+    ended = _ended_pid()
     gone_here = new_instance_id().replace(f":{os.getpid()}:", f":{ended}:")
     assert gone_locally(gone_here)
     with sessions.begin() as s:  # its lease still runs, but its process has ended
@@ -66,4 +72,24 @@ def test_leases_elect_one_leader_and_hand_over_on_stop(db_url: str) -> None:
     with sessions() as s:
         assert lease_repo.holder_of(s, "leader") == "b"
         assert lease_repo.live_instances(s, ["a", "b"]) == {"b"}
+    engine.dispose()
+
+
+def test_leader_lease_of_an_ended_local_process_is_taken_at_once(db_url: str) -> None:
+    engine = make_engine(db_url)
+    upgrade(engine)
+    sessions = session_factory(engine)
+    ended = _ended_pid()
+    gone_here = new_instance_id().replace(f":{os.getpid()}:", f":{ended}:")
+    other_host = "elsewhere.example:" + ended + ":abc123"
+    with sessions.begin() as s:  # a killed service's lease: 60 s still to run
+        lease_repo.take(s, "leader", other_host, 60)
+    me = Leases(sessions, new_instance_id(), 3.0)
+    assert not me.renew()  # another host's process cannot be checked: wait for the expiry
+    with sessions.begin() as s:
+        lease_repo.release(s, "leader", other_host)
+        lease_repo.take(s, "leader", gone_here, 60)
+    assert me.renew() and me.held()
+    with sessions() as s:
+        assert lease_repo.holder_of(s, "leader") == me.instance
     engine.dispose()
