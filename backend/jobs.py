@@ -27,7 +27,6 @@ import logging
 import multiprocessing as mp
 import shutil
 import signal
-import threading
 import time
 from dataclasses import dataclass
 from multiprocessing.process import BaseProcess
@@ -37,6 +36,7 @@ from typing import Any
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.leases import gone_locally
+from backend.periodic import Periodic
 from storage import repository as repo
 from storage.models import RUNNER_KINDS, JobKind, RunStatus
 from storage.repository import leases as lease_repo
@@ -105,11 +105,8 @@ class JobRunner:
         self.poll_s = float(poll_s)
         self.max_attempts = int(max_attempts)
         self._active: dict[int, _Active] = {}
-        self._wake = threading.Event()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._thread = Periodic("ccmpc-jobs", self.tick, self.poll_s)
         self._ctx = mp.get_context("spawn")
-        self.last_error: str | None = None
         # closed-loop runs go to a dask.distributed cluster when an address is configured
         # (run-off jobs stay local): the worker returns the result, this process stores it
         self.executor = executor if executor not in (None, "", "local") else None
@@ -166,17 +163,11 @@ class JobRunner:
         self.recover()
         if self.workers <= 0:
             return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._loop, name="ccmpc-jobs", daemon=True)
         self._thread.start()
 
     def stop(self, timeout: float = 5.0) -> None:
         """Stop dispatching; running jobs are killed and put back in the queue."""
-        self._stop.set()
-        self._wake.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
-            self._thread = None
+        self._thread.stop(timeout)
         for act in list(self._active.values()):
             act.process.kill()
             act.process.join(timeout)
@@ -197,28 +188,22 @@ class JobRunner:
 
     def notify(self) -> None:
         """New jobs were queued: look now instead of at the next poll."""
-        self._wake.set()
+        self._thread.wake()
 
     @property
     def alive(self) -> bool:
-        return self.workers <= 0 or (self._thread is not None and self._thread.is_alive())
+        return self.workers <= 0 or self._thread.running
+
+    @property
+    def last_error(self) -> str | None:
+        """The error of the last tick (the database may be busy for a while), None if it went."""
+        return self._thread.last_error
 
     @property
     def running(self) -> list[int]:
         return sorted([*self._active, *self._remote])
 
     # --- the loop -------------------------------------------------------------------------
-
-    def _loop(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.tick()
-                self.last_error = None
-            except Exception as exc:  # keep dispatching; the database may be busy for a while
-                self.last_error = f"{type(exc).__name__}: {exc}"
-                log.exception("job runner tick failed")
-            self._wake.wait(self.poll_s)
-            self._wake.clear()
 
     def tick(self) -> None:
         if self.instance is not None and time.monotonic() >= self._next_recover:

@@ -16,11 +16,11 @@ import logging
 import os
 import secrets
 import socket
-import threading
 import time
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from backend.periodic import Periodic
 from storage.repository import leases as lease_repo
 
 log = logging.getLogger("ccmpc.leases")
@@ -60,9 +60,9 @@ class Leases:
         self.ttl_s = float(ttl_s)
         self.lead = lead  # compete for the leader lease
         self._leader_until = 0.0  # time.monotonic() until which this instance leads
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.last_error: str | None = None
+        self._thread = Periodic(
+            "ccmpc-leases", self.renew, self.ttl_s / 3, first_wait=True, on_error=self._lost
+        )
 
     @property
     def instance_lease(self) -> str:
@@ -94,28 +94,20 @@ class Leases:
 
     def start(self) -> None:
         """Take the leases now, then keep them in a daemon thread."""
-        self._stop.clear()
         with contextlib.suppress(Exception):
             self.renew()
-        self._thread = threading.Thread(target=self._run, name="ccmpc-leases", daemon=True)
         self._thread.start()
 
-    def _run(self) -> None:
-        while not self._stop.wait(self.ttl_s / 3):
-            try:
-                self.renew()
-                self.last_error = None
-            except Exception as exc:  # the database may be away for a while: no longer lead
-                self._leader_until = 0.0
-                self.last_error = f"{type(exc).__name__}: {exc}"
-                log.exception("renewing the leases failed")
+    def _lost(self, exc: Exception) -> None:
+        self._leader_until = 0.0  # the database may be away for a while: no longer lead
+
+    @property
+    def last_error(self) -> str | None:
+        return self._thread.last_error
 
     def stop(self) -> None:
         """Stop renewing and give both leases up."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(5.0)
-            self._thread = None
+        self._thread.stop(5.0)
         self._leader_until = 0.0
         with contextlib.suppress(Exception), self.sessions.begin() as s:
             lease_repo.release(s, LEADER, self.instance)

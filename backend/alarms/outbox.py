@@ -12,7 +12,6 @@ newest control step with the service clock (``now``), which a replay clock may s
 from __future__ import annotations
 
 import logging
-import threading
 from collections.abc import Callable, Sequence
 from datetime import datetime, timedelta
 from typing import Any
@@ -23,6 +22,7 @@ from backend.alarms.email import send_email
 from backend.alarms.settings import EmailTarget, WebhookTarget
 from backend.alarms.webhook import SendError, send_webhook
 from backend.config import Settings
+from backend.periodic import Periodic
 from storage.models import Delivery, utcnow
 from storage.repository import alarms as alarm_repo
 
@@ -85,8 +85,7 @@ class Dispatcher:
         self.targets: dict[str, AnyTarget] = {t.name: t for t in settings.targets}
         self.rules = settings.alarms.resolved(settings.operations)
         self._since: datetime | None = None  # when the watch began (service clock)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._thread = Periodic("ccmpc-alarms", self.tick, lambda: settings.alarms.outbox_poll_s)
 
     # --- delivery -----------------------------------------------------------------------
 
@@ -164,20 +163,12 @@ class Dispatcher:
             except Exception:  # the database busy, a bug: log, try again next tick
                 log.exception("alarm dispatcher: %s", step.__name__)
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self.tick()
-            self._stop.wait(self.settings.alarms.outbox_poll_s)
-
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="ccmpc-alarms", daemon=True)
         self._thread.start()
 
     def stop(self, timeout: float = 10.0) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
-            self._thread = None
+        self._thread.stop(timeout)
+
+    @property
+    def running(self) -> bool:
+        return self._thread.running

@@ -19,7 +19,6 @@ at ``t_k`` hold their outlets in the QP and in the settings (source ``override``
 from __future__ import annotations
 
 import logging
-import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
@@ -40,6 +39,7 @@ from backend.operations.state import (
     state_json,
     state_of_json,
 )
+from backend.periodic import Periodic
 from backend.services.networks import Networks, NetworksError
 from solver.forecast import AlignmentError, ForecastWindow, align, lead_steps
 from solver.plan import plan_controller, plan_of, previous_flows, state_vector
@@ -103,38 +103,25 @@ class OperationsLoop:
         )
         self._ctrl_time: datetime | None = None  # the step the controller last acted on
         self._chain: _Chain | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.errors = 0  # ticks that raised (logged)
+        self._thread = Periodic("ccmpc-operations", self.tick, lambda: self.ops.tick_s)
         self.leader: Leases | None = None  # several instances: step only while leading
 
     # --- the thread -----------------------------------------------------------------------
 
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="ccmpc-operations", daemon=True)
         self._thread.start()
 
     def stop(self, timeout: float = 10.0) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
-            self._thread = None
+        self._thread.stop(timeout)
 
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self._thread.running
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.tick()
-            except Exception:  # the loop must outlive one bad step (a busy database, a bug)
-                self.errors += 1
-                log.exception("operations loop: the tick failed")
-            self._stop.wait(self.ops.tick_s)
+    @property
+    def errors(self) -> int:
+        """Ticks that raised (logged; the loop goes on: a busy database, a bug)."""
+        return self._thread.errors
 
     # --- one look at the clock --------------------------------------------------------------
 

@@ -156,5 +156,5 @@ def test_the_service_starts_the_dispatcher(tmp_path: Path, hook: Receiver) -> No
         while len(hook.got) < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert [r.json["change"] for r in hook.got] == ["raised", "acknowledged"]
-        assert app.state.dispatcher._thread is not None
-    assert app.state.dispatcher._thread is None  # stopped with the service
+        assert app.state.dispatcher.running
+    assert not app.state.dispatcher.running  # stopped with the service
