@@ -3,12 +3,14 @@
 
 from __future__ import annotations
 
+from datetime import datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends
 
 from backend.deps import (
     IdPath,
+    Limit,
     NetworkQuery,
     NetworksDep,
     OffsetQuery,
@@ -21,64 +23,64 @@ from backend.operations import service
 from backend.operations.clock import Clock, get_clock, now_or_none
 from backend.operations.schemas import AppliedRequest, OverrideRequest
 from backend.schemas import ErrorOut
-from backend.services.networks import Networks
 from solver.network import Network
 
 router = APIRouter(prefix="/operations", tags=["operations"])
-ClockDep = Annotated[Clock, Depends(get_clock)]
 
 
-def _network(networks: Networks, settings: Any, name: str | None) -> Network:
+def ops_network(
+    networks: NetworksDep, settings: SettingsDep, network: NetworkQuery = None
+) -> Network:
     """``?network=``, else the operations network, else the default one."""
-    return networks.get(name if name is not None else settings.operations.network)
+    return networks.get(network if network is not None else settings.operations.network)
+
+
+def service_now(clock: Annotated[Clock, Depends(get_clock)]) -> datetime | None:
+    """The service clock's time; None while a replay clock is not set."""
+    return now_or_none(clock)
+
+
+OpsNetwork = Annotated[Network, Depends(ops_network)]
+Now = Annotated[datetime | None, Depends(service_now)]
 
 
 @router.get("/current")
 def current(
     session: SessionDep,
-    networks: NetworksDep,
-    settings: SettingsDep,
-    clock: ClockDep,
+    net: OpsNetwork,
+    now: Now,
     _: Reader,
-    network: NetworkQuery = None,
 ) -> dict[str, Any]:
     """The settings in force now: the newest control step's until its `valid_until`; past it,
     or before the first step, the network's safe rule (`source` "fallback", `expired` true).
     Overrides in force hold their outlets."""
-    net = _network(networks, settings, network)
-    return service.current(session, net, now_or_none(clock))
+    return service.current(session, net, now)
 
 
 @router.get("/history")
 def history(
     session: SessionDep,
-    networks: NetworksDep,
-    settings: SettingsDep,
-    clock: ClockDep,
+    net: OpsNetwork,
+    now: Now,
     _: Reader,
-    network: NetworkQuery = None,
-    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    limit: Limit = 50,
     offset: OffsetQuery = 0,
 ) -> dict[str, Any]:
     """Control steps (newest first, each with `missed_before`: the steps with no row before
     it), the gaps, applied settings and overrides; each list paged by `limit` and `offset`."""
-    net = _network(networks, settings, network)
-    return service.history(session, net, now_or_none(clock), limit, offset)
+    return service.history(session, net, now, limit, offset)
 
 
 @router.get("/overrides")
 def list_overrides(
     session: SessionDep,
-    networks: NetworksDep,
-    settings: SettingsDep,
-    clock: ClockDep,
+    net: OpsNetwork,
+    now: Now,
     _: Reader,
-    network: NetworkQuery = None,
-    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    limit: Limit = 50,
     offset: OffsetQuery = 0,
 ) -> dict[str, Any]:
-    net = _network(networks, settings, network)
-    page = service.history(session, net, now_or_none(clock), limit, offset)["overrides"]
+    page = service.history(session, net, now, limit, offset)["overrides"]
     return {"items": page["items"], "total": page["total"], "limit": limit, "offset": offset}
 
 
@@ -90,16 +92,12 @@ def list_overrides(
 def add_override(
     body: OverrideRequest,
     session: SessionDep,
-    networks: NetworksDep,
-    settings: SettingsDep,
-    clock: ClockDep,
+    net: OpsNetwork,
+    now: Now,
     who: Operator,
-    network: NetworkQuery = None,
 ) -> dict[str, Any]:
     """Hold `outlet` at `setting` from now for `duration_s` (service clock): the next plans
     keep it fixed in the optimization and the settings in force show it."""
-    net = _network(networks, settings, network)
-    now = now_or_none(clock)
     row = service.add_override(
         session, net, now, outlet=body.outlet, setting=body.setting,
         duration_s=body.duration_s, reason=body.reason, by=who.name,
@@ -113,10 +111,9 @@ def add_override(
     responses={404: {"model": ErrorOut}, 409: {"model": ErrorOut}},
 )
 def cancel_override(
-    override_id: IdPath, session: SessionDep, clock: ClockDep, who: Operator
+    override_id: IdPath, session: SessionDep, now: Now, who: Operator
 ) -> dict[str, Any]:
     """End an override now (it stays in the history, cancelled)."""
-    now = now_or_none(clock)
     row = service.cancel_override(session, override_id, now, who.name)
     session.commit()
     return service.override_out(row, now)
@@ -126,13 +123,10 @@ def cancel_override(
 def add_applied(
     body: AppliedRequest,
     session: SessionDep,
-    networks: NetworksDep,
-    settings: SettingsDep,
+    net: OpsNetwork,
     who: Operator,
-    network: NetworkQuery = None,
 ) -> dict[str, Any]:
     """What was actually applied at `time` (logged with the token's name)."""
-    net = _network(networks, settings, network)
     row = service.add_applied(
         session, net, time=body.time, settings=body.settings, note=body.note, by=who.name
     )
