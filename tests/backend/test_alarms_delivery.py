@@ -5,7 +5,9 @@ two dispatchers on one database never send one delivery twice."""
 
 from __future__ import annotations
 
+import contextlib
 import socket
+import ssl
 import subprocess
 import threading
 from collections.abc import Iterator
@@ -286,35 +288,45 @@ def _check_mails(inbox: Inbox, rows: list[Delivery]) -> None:
     assert all(r.status == "sent" and r.channel == "email" for r in rows)
 
 
-def test_one_email_per_alarm_change(tmp_path: Path, sessions: sessionmaker[Session]) -> None:
-    inbox = Inbox()
-    port = _free_port()
-    server = Controller(inbox, hostname="127.0.0.1", port=port)
+@contextlib.contextmanager
+def _smtp(security: str, cert: tuple[Path, Path]) -> Iterator[tuple[Inbox, int]]:
+    """A local SMTP server: plain, STARTTLS required with a login, or SMTPS."""
+    inbox, port = Inbox(), _free_port()
+    kw: dict[str, Any] = {}
+    if security != "none":
+        ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+        ctx.load_cert_chain(*cert)
+        kw = {"ssl_context": ctx} if security == "ssl" else {
+            "tls_context": ctx, "require_starttls": True, "authenticator": _login,
+            "auth_require_tls": True}
+    server = Controller(inbox, hostname="127.0.0.1", port=port, **kw)
     server.start()
     try:
-        settings = _settings(tmp_path, _mail_target(port, security="none"))
+        yield inbox, port
+    finally:
+        server.stop()
+
+
+@pytest.mark.parametrize("security", ["none", "starttls", "ssl"])
+def test_one_email_per_alarm_change(
+    security: str, tmp_path: Path, sessions: sessionmaker[Session], cert: tuple[Path, Path]
+) -> None:
+    extra: dict[str, Any] = {} if security == "none" else {"ca_file": str(cert[0])}
+    if security == "starttls":
+        extra |= {"username": "ccmpc", "password": "smtp-pw"}
+    with _smtp(security, cert) as (inbox, port):
+        settings = _settings(tmp_path, _mail_target(port, security=security, **extra))
         _steps(sessions, settings)  # the e-mail target does not want the settings
         d = Dispatcher(sessions, settings)
         assert d.deliver_due() == 2 and d.deliver_due() == 0
-    finally:
-        server.stop()
     _check_mails(inbox, _rows(sessions))
 
 
-def test_email_over_starttls_with_a_login(
+def test_starttls_refuses_a_wrong_login_and_an_untrusted_certificate(
     tmp_path: Path, sessions: sessionmaker[Session], cert: tuple[Path, Path]
 ) -> None:
-    import ssl
-
-    crt, key = cert
-    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
-    ctx.load_cert_chain(crt, key)
-    inbox = Inbox()
-    port = _free_port()
-    server = Controller(inbox, hostname="127.0.0.1", port=port, tls_context=ctx,
-                        require_starttls=True, authenticator=_login, auth_require_tls=True)
-    server.start()
-    try:
+    crt = cert[0]
+    with _smtp("starttls", cert) as (inbox, port):
         wrong = _settings(tmp_path, _mail_target(port, security="starttls", ca_file=str(crt),
                                                  username="ccmpc", password="nope",
                                                  max_attempts=1))
@@ -328,34 +340,4 @@ def test_email_over_starttls_with_a_login(
             enqueue(s, untrusted.targets, "alarm:0:raised", "alarms", {"alarm": {}})
         Dispatcher(sessions, untrusted).deliver_due()
         assert "CERTIFICATE_VERIFY_FAILED" in (_rows(sessions)[1].last_error or "")
-        good = _settings(tmp_path, _mail_target(port, security="starttls", ca_file=str(crt),
-                                                username="ccmpc", password="smtp-pw",
-                                                name="good"))
-        (tmp_path / "good").mkdir()
-        fresh = database(tmp_path / "good")
-        _steps(fresh, good)
-        assert Dispatcher(fresh, good).deliver_due() == 2
-    finally:
-        server.stop()
-    _check_mails(inbox, _rows(fresh))
-
-
-def test_email_over_smtps(
-    tmp_path: Path, sessions: sessionmaker[Session], cert: tuple[Path, Path]
-) -> None:
-    import ssl
-
-    crt, key = cert
-    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
-    ctx.load_cert_chain(crt, key)
-    inbox = Inbox()
-    port = _free_port()
-    server = Controller(inbox, hostname="127.0.0.1", port=port, ssl_context=ctx)
-    server.start()
-    try:
-        settings = _settings(tmp_path, _mail_target(port, security="ssl", ca_file=str(crt)))
-        _steps(sessions, settings)
-        assert Dispatcher(sessions, settings).deliver_due() == 2
-    finally:
-        server.stop()
-    _check_mails(inbox, _rows(sessions))
+    assert inbox.messages == []
