@@ -15,7 +15,7 @@ from backend.config import Settings
 from backend.ingest import Ingestor
 from backend.jobs import JobRunner
 from backend.schemas import MAX_ID, Status
-from backend.security import client_address
+from backend.security import MULTIPART_OVERHEAD, client_address, too_large
 from backend.services.errors import Invalid
 from backend.services.networks import Networks
 from solver.network import Network
@@ -154,3 +154,39 @@ def problems_error(problems: list[dict[str, Any]], where: str = "body") -> HTTPE
     :class:`~backend.services.errors.Invalid` (for errors found before a service is called)."""
     detail = Invalid.of(problems, where, "").detail()
     return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=detail)
+
+
+async def read_upload(request: Request, limit: int) -> tuple[bytes, str, str]:
+    """An uploaded file, sent as the body or as the ``file`` field of a multipart form:
+    (bytes, media type, file name; "" when sent as the body). 413 past ``limit`` bytes, as
+    soon as the header or the bytes read say so."""
+    too_big = HTTPException(
+        status.HTTP_413_CONTENT_TOO_LARGE,
+        detail=too_large("upload", limit),
+    )
+    length = request.headers.get("content-length")
+    ctype = request.headers.get("content-type", "")
+    overhead = MULTIPART_OVERHEAD if ctype.startswith("multipart/") else 0
+    if length is not None and length.isdigit() and int(length) > limit + overhead:
+        raise too_big
+    if ctype.startswith("multipart/form-data"):
+        try:
+            form = await request.form(max_files=1, max_fields=10)
+        except Exception as exc:
+            raise HTTPException(422, detail=f"cannot read the multipart body: {exc}") from exc
+        file = form.get("file")
+        if file is None or isinstance(file, str):
+            raise problems_error([{"msg": "a multipart upload needs a `file` field",
+                                   "field": "file"}])
+        data = await file.read(limit + 1)
+        if len(data) > limit:
+            raise too_big
+        return data, file.content_type or "", file.filename or ""
+    chunks: list[bytes] = []
+    size = 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            raise too_big
+        chunks.append(chunk)
+    return b"".join(chunks), ctype.split(";")[0].strip(), ""

@@ -6,7 +6,7 @@ from datetime import datetime
 from typing import Annotated, Any
 from urllib.parse import quote
 
-from fastapi import APIRouter, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from backend import serializers
@@ -20,10 +20,9 @@ from backend.deps import (
     SessionDep,
     SettingsDep,
     Writer,
-    problems_error,
+    read_upload,
 )
 from backend.schemas import ForecastCreated, ForecastData, ForecastKindName, ForecastOut, Page
-from backend.security import too_large
 from backend.services import forecasts as service
 from backend.services.forecasts import Stored, get_forecast, safe_name
 from storage import repository as repo
@@ -50,40 +49,6 @@ _BODY_DOC: dict[str, Any] = {
         },
     }
 }
-
-
-async def read_upload(request: Request, limit: int) -> tuple[bytes, str, str]:
-    """The uploaded file: (bytes, media type, file name). 413 past ``limit`` bytes."""
-    too_big = HTTPException(
-        status.HTTP_413_CONTENT_TOO_LARGE,
-        detail=too_large("upload", limit),
-    )
-    length = request.headers.get("content-length")
-    ctype = request.headers.get("content-type", "")
-    overhead = 64 * 1024 if ctype.startswith("multipart/") else 0
-    if length is not None and length.isdigit() and int(length) > limit + overhead:
-        raise too_big
-    if ctype.startswith("multipart/form-data"):
-        try:
-            form = await request.form(max_files=1, max_fields=10)
-        except Exception as exc:
-            raise HTTPException(422, detail=f"cannot read the multipart body: {exc}") from exc
-        file = form.get("file")
-        if file is None or isinstance(file, str):
-            raise problems_error([{"msg": "a multipart upload needs a `file` field",
-                                   "field": "file"}])
-        data = await file.read(limit + 1)
-        if len(data) > limit:
-            raise too_big
-        return data, file.content_type or "", file.filename or ""
-    chunks: list[bytes] = []
-    size = 0
-    async for chunk in request.stream():
-        size += len(chunk)
-        if size > limit:
-            raise too_big
-        chunks.append(chunk)
-    return b"".join(chunks), ctype.split(";")[0].strip(), ""
 
 
 @router.post(

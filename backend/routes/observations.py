@@ -6,7 +6,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Query, Request, status
+from fastapi import APIRouter, Query, Request
 from starlette.concurrency import run_in_threadpool
 
 from backend.deps import (
@@ -18,7 +18,7 @@ from backend.deps import (
     Reader,
     SessionDep,
     SettingsDep,
-    problems_error,
+    read_upload,
 )
 from backend.schemas import ErrorOut, Page
 from backend.schemas_observations import (
@@ -28,7 +28,6 @@ from backend.schemas_observations import (
     ObservationsStored,
     QuantityName,
 )
-from backend.security import MULTIPART_OVERHEAD, too_large
 from backend.services import observations as service
 from storage.repository import observations as obs_repo
 from storage.repository.common import page
@@ -58,37 +57,6 @@ _BODY_DOC: dict[str, Any] = {
 }
 
 
-async def _read_body(request: Request, limit: int) -> tuple[bytes, str, str]:
-    """The batch: (bytes, media type, file name); 413 past ``limit`` bytes."""
-    too_big = HTTPException(status.HTTP_413_CONTENT_TOO_LARGE, detail=too_large("upload", limit))
-    ctype = request.headers.get("content-type", "")
-    length = request.headers.get("content-length")
-    overhead = MULTIPART_OVERHEAD if ctype.startswith("multipart/") else 0
-    if length is not None and length.isdigit() and int(length) > limit + overhead:
-        raise too_big
-    if ctype.startswith("multipart/form-data"):
-        try:
-            form = await request.form(max_files=1, max_fields=10)
-        except Exception as exc:
-            raise HTTPException(422, detail=f"cannot read the multipart body: {exc}") from exc
-        file = form.get("file")
-        if file is None or isinstance(file, str):
-            raise problems_error([{"msg": "a multipart upload needs a `file` field",
-                                   "field": "file"}])
-        data = await file.read(limit + 1)
-        if len(data) > limit:
-            raise too_big
-        return data, file.content_type or "", file.filename or ""
-    chunks: list[bytes] = []
-    size = 0
-    async for chunk in request.stream():
-        size += len(chunk)
-        if size > limit:
-            raise too_big
-        chunks.append(chunk)
-    return b"".join(chunks), ctype.split(";")[0].strip(), ""
-
-
 @router.post(
     "",
     response_model=ObservationsStored,
@@ -115,7 +83,7 @@ async def post_observations(
     stored time replaces it (`revised`). Times may come in any order. A batch with any bad row
     is rejected whole (422 listing every problem)."""
     net = networks.get(network)
-    data, media_type, filename = await _read_body(request, settings.max_upload_bytes)
+    data, media_type, filename = await read_upload(request, settings.max_upload_bytes)
 
     def store() -> service.BatchResult:
         return service.store_batch(
