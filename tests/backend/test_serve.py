@@ -7,11 +7,6 @@ same database.
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Iterator
@@ -20,75 +15,14 @@ from pathlib import Path
 import httpx
 import pytest
 
+from tests.backend.served import Served, ccmpc
+
 pytestmark = pytest.mark.slow
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def ccmpc(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "backend.cli", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
-
-
-class Server:
-    def __init__(self, tmp: Path, workdir: Path | None, workers: int = 2) -> None:
-        self.tmp, self.workdir, self.workers = tmp, workdir, workers
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.proc: subprocess.Popen[bytes] | None = None
-        self.log = tmp / "serve.log"
-
-    def start(self) -> None:
-        out = self.log.open("ab")
-        work = ["--workdir", str(self.workdir)] if self.workdir is not None else []
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "backend.cli", "serve", "--db", str(self.tmp / "svc.db"),
-             "--port", str(self.port), "--workers", str(self.workers), *work],
-            cwd=self.tmp,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{self.url}/api/v1/health/ready", timeout=1).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            if self.proc.poll() is not None:
-                raise AssertionError(f"server exited: {self.log.read_text()}")
-            time.sleep(0.2)
-        raise AssertionError(f"server not ready: {self.log.read_text()}")
-
-    def kill(self) -> None:
-        assert self.proc is not None
-        os.kill(self.proc.pid, signal.SIGKILL)
-        self.proc.wait(10)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(5)
-
-
 @pytest.fixture
-def server(tmp_path: Path, sim_workdir: Path) -> Iterator[Server]:
-    srv = Server(tmp_path, sim_workdir)
+def server(tmp_path: Path, sim_workdir: Path) -> Iterator[Served]:
+    srv = Served(tmp_path, sim_workdir, workers=2)
     srv.start()
     yield srv
     srv.stop()
@@ -113,7 +47,7 @@ def _wait(client: httpx.Client, job: int, timeout: float = 120) -> dict:
     raise AssertionError(f"job {job} did not finish: {j}")
 
 
-def test_operator_path_over_http(server: Server, tmp_path: Path) -> None:
+def test_operator_path_over_http(server: Served, tmp_path: Path) -> None:
     token = _token(tmp_path)
     exported = ccmpc("forecast", "export", "--event", "oct2005", "--out", "oct2005.csv",
                      "--workdir", str(server.workdir), cwd=tmp_path)
@@ -148,7 +82,7 @@ def test_operator_path_over_http(server: Server, tmp_path: Path) -> None:
         assert listed["total"] == 2
 
 
-def test_sigkill_during_a_run_then_restart(server: Server, tmp_path: Path) -> None:
+def test_sigkill_during_a_run_then_restart(server: Served, tmp_path: Path) -> None:
     token = _token(tmp_path)
     reader = _token(tmp_path, "read")
     revoked = _token(tmp_path, "read")
@@ -205,7 +139,7 @@ def _small_csv() -> bytes:
 def test_serve_writes_only_its_database_by_default(tmp_path: Path) -> None:
     """Without --workdir a run's SWMM files go to a temporary directory, removed on stop:
     the folder holds the database and the log only (no `svc.db.work/`)."""
-    srv = Server(tmp_path, None, workers=1)
+    srv = Served(tmp_path, None, workers=1)
     srv.start()
     try:
         token = _token(tmp_path)

@@ -14,9 +14,6 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import sqlite3
 import subprocess
 import sys
 import time
@@ -28,6 +25,7 @@ import httpx
 import pytest
 
 from solver.network import load_network
+from tests.backend.served import Served, ccmpc
 
 pytestmark = pytest.mark.slow
 
@@ -46,80 +44,14 @@ tick_s = 0.02
 """
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _cli(*args: str, cwd: Path, timeout: float = 900) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "backend.cli", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=timeout, check=False)
-
-
-class Service:
-    """``ccmpc serve`` on a free port with the replay clock and the operations loop."""
-
-    def __init__(self, tmp: Path, workdir: Path) -> None:
-        self.tmp, self.workdir = tmp, workdir
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.config = tmp / "ccmpc.toml"
-        self.config.write_text(CONFIG)
-        self.db = tmp / "svc.db"
-        self.log = tmp / "serve.log"
-        self.proc: subprocess.Popen[bytes] | None = None
-
-    def start(self) -> None:
-        out = self.log.open("ab")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "backend.cli", "serve", "--db", str(self.db), "--port",
-             str(self.port), "--config", str(self.config), "--workdir", str(self.workdir)],
-            cwd=self.tmp, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
-        )
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{self.url}/api/v1/health/ready", timeout=1).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            if self.proc.poll() is not None:
-                raise AssertionError(f"server exited: {self.log.read_text()}")
-            time.sleep(0.2)
-        raise AssertionError(f"server not ready: {self.log.read_text()}")
-
-    def kill(self) -> None:
-        assert self.proc is not None
-        os.kill(self.proc.pid, signal.SIGKILL)
-        self.proc.wait(10)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(5)
-
-    def token(self) -> str:
-        r = _cli("token", "create", "--name", "twin", "--scope", "write", "--db", str(self.db),
-                 "--config", str(self.config), "--create", cwd=self.tmp)
-        assert r.returncode == 0, r.stderr
-        return r.stdout.strip()
-
-    def rows(self, sql: str, *args: Any) -> list[tuple[Any, ...]]:
-        with sqlite3.connect(self.db) as con:
-            return con.execute(sql, args).fetchall()
+    return ccmpc(*args, cwd=cwd, timeout=timeout)
 
 
 @pytest.fixture
 def service(tmp_path: Path, sim_workdir: Path) -> Any:
-    svc = Service(tmp_path, sim_workdir)
-    token = svc.token()
+    svc = Served(tmp_path, sim_workdir, config=CONFIG)
+    token = svc.token(name="twin")
     svc.start()
     yield svc, token
     svc.stop()
@@ -130,14 +62,14 @@ def _t(text: str) -> datetime:
     return t.replace(tzinfo=UTC) if t.tzinfo is None else t.astimezone(UTC)
 
 
-def _twin_args(svc: Service, token: str, tmp: Path, *extra: str) -> list[str]:
+def _twin_args(svc: Served, token: str, tmp: Path, *extra: str) -> list[str]:
     return ["twin", "--server", svc.url, "--token", token, "--event", "oct2005",
             "--controller", "ccmpc", "--horizon", "24", "--workdir", str(svc.workdir),
             "--json", str(tmp / "twin.json"), *extra]
 
 
 def test_the_twin_gives_simulates_kpis_within_one_percent(
-    service: tuple[Service, str], tmp_path: Path
+    service: tuple[Served, str], tmp_path: Path
 ) -> None:
     svc, token = service
     sim = _cli("simulate", "--event", "oct2005", "--controller", "ccmpc", "--horizon", "24",
@@ -157,7 +89,7 @@ def test_the_twin_gives_simulates_kpis_within_one_percent(
     assert stored == STEPS * 6 * 2  # every tank's volume and depth at every step
 
 
-def _wait_for_model_time(svc: Service, token: str, until: datetime, timeout: float) -> None:
+def _wait_for_model_time(svc: Served, token: str, until: datetime, timeout: float) -> None:
     h = {"Authorization": f"Bearer {token}"}
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -174,7 +106,7 @@ def _wait_for_model_time(svc: Service, token: str, until: datetime, timeout: flo
 
 
 def test_kill_9_of_the_service_in_the_middle_of_a_twin_run(
-    service: tuple[Service, str], tmp_path: Path
+    service: tuple[Served, str], tmp_path: Path
 ) -> None:
     svc, token = service
     speed = 4000.0  # 0.075 wall seconds per control step: about 90 s for the event
