@@ -6,7 +6,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Depends, Query, Request
 from starlette.concurrency import run_in_threadpool
 
 from backend.deps import (
@@ -20,6 +20,7 @@ from backend.deps import (
     SettingsDep,
     read_upload,
 )
+from backend.operations.clock import Clock, get_clock, now_or_none
 from backend.schemas import ErrorOut, Page
 from backend.schemas_observations import (
     LatestObservation,
@@ -123,18 +124,22 @@ def list_observations(
 def latest_observations(
     session: SessionDep,
     networks: NetworksDep,
+    clock: Annotated[Clock, Depends(get_clock)],
     _: Reader,
     network: NetworkQuery = None,
     quantity: QuantityName | None = None,
     now: Annotated[
         datetime | None,
-        Query(description="the time the ages are measured at (default: the wall clock now)"),
+        Query(
+            description="the time the ages are measured at (default: the service clock's now, "
+            "the replay clock's time where one is set, else the wall clock)"
+        ),
     ] = None,
 ) -> LatestOut:
     """The newest observation of each sensor and quantity of `network` measured at or before
     `now`, with its age in seconds."""
     net = networks.get(network)
-    at = _utc(now) or datetime.now(UTC)
+    at = _utc(now) or now_or_none(clock) or datetime.now(UTC)
     quantities = (quantity,) if quantity is not None else service.ALL_QUANTITIES
     found = service.latest(session, net, at, quantities)
     items = [

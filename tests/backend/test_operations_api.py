@@ -55,6 +55,17 @@ def test_the_replay_clock_runs_from_the_time_it_was_set(ops: OpsApi) -> None:
         assert r.status_code == 422, bad
 
 
+def test_observation_ages_are_measured_on_the_service_clock(ops: OpsApi) -> None:
+    ops.observe(step(0), {"T1": 100.0})
+    ops.observe(step(2), {"T2": 50.0})
+    ops.at(step(3))  # the replay clock, 2005: a wall-clock age would be ~20 years
+    got = ops.get(f"{V1}/observations/latest").json()
+    assert got["now"].startswith("2005-10-19T06:15")
+    assert {i["sensor"]: i["age_s"] for i in got["items"]} == {"T1": 900.0, "T2": 300.0}
+    asked = ops.get(f"{V1}/observations/latest", params={"now": step(1).isoformat()}).json()
+    assert {i["sensor"]: i["age_s"] for i in asked["items"]} == {"T1": 300.0}
+
+
 # --- overrides ----------------------------------------------------------------------------------
 
 
