@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from backend.uploads import writers
+from backend.uploads.netcdf_write import station_file
 from backend.uploads.pixml_write import inflow_pixml
 from solver.forecast import InflowForecast, synthetic
 from solver.network import Network
@@ -40,10 +41,18 @@ def event_forecast_file(
     bound: float = 0.5,
     seed: int | None = None,
 ) -> bytes:
-    """:func:`event_forecast` written as an upload file (``fmt`` csv, json or pi-xml)."""
+    """:func:`event_forecast` written as an upload file (``fmt`` csv, json, pi-xml or netcdf:
+    a CF station file, ``inflow`` and ``inflow_std`` per inflow point, that the NetCDF import
+    reads back)."""
     fc = event_forecast(network, event, workdir, scale=scale, offset=offset, bound=bound, seed=seed)
     start = network.event(event).start
     if fmt == "pi-xml":  # issue 16
         return inflow_pixml(start, fc.dt, fc.names, fc.mean, fc.std)
+    if fmt == "netcdf":  # issue 16
+        attrs = {"title": f"synthetic inflow forecast of {network.name} event {event}",
+                 "source": f"ccmpc forecast export (scale {scale:g}, offset {offset:g}, "
+                           f"bound {bound:g}, seed {seed})"}
+        return station_file("inflow", start, fc.dt, fc.names, fc.mean, fc.std, attrs=attrs,
+                            forecast_reference_time=start)
     writer = writers.inflow_csv if fmt == "csv" else writers.inflow_json
     return writer(start, fc.dt, fc.names, fc.mean, fc.std)

@@ -287,6 +287,7 @@ class FileFormat(StrEnum):
     csv = "csv"
     json = "json"
     pixml = "pi-xml"  # issue 16: Delft-FEWS PI-XML
+    netcdf = "netcdf"  # issue 16: NetCDF-CF station file
 
 
 @forecast_app.command("export")
@@ -299,7 +300,7 @@ def forecast_export(
     offset: Annotated[float, typer.Option(help="Offset bias b, m3/s.")] = DEFAULTS.offset,
     seed: Annotated[int | None, typer.Option(help="Draw the expectation (seeded).")] = None,
     format: Annotated[
-        FileFormat, typer.Option(help="csv (wide), json or pi-xml.")
+        FileFormat, typer.Option(help="csv (wide), json, pi-xml or netcdf.")
     ] = FileFormat.csv,
     workdir: WorkdirOpt = None,
 ) -> None:

@@ -1,0 +1,46 @@
+"""``ccmpc forecast export`` in every format: each file reads back through its own import with
+the same values, times and step as the others (CSV, JSON, PI-XML, NetCDF-CF)."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+from typer.testing import CliRunner
+
+import backend.cli as cli
+from backend.uploads import detect_format, parse_inflow
+from backend.uploads.netcdf import read_netcdf
+
+INFLOWS = ("w1", "w2", "w3", "w4", "w5", "w6")
+REF = datetime(2005, 10, 19, tzinfo=UTC)  # the start of the event oct2005
+
+
+def _export(tmp_path: Path, sim_workdir: Path, fmt: str, suffix: str) -> Path:
+    out = tmp_path / f"oct2005.{suffix}"
+    args = ["forecast", "export", "--event", "oct2005", "--out", str(out), "--format", fmt,
+            "--seed", "3", "--workdir", str(sim_workdir)]
+    result = CliRunner().invoke(cli.app, args)
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_every_format_reads_back_the_same_forecast(tmp_path: Path, sim_workdir: Path) -> None:
+    files = {fmt: _export(tmp_path, sim_workdir, fmt, suffix)
+             for fmt, suffix in (("csv", "csv"), ("json", "json"), ("pi-xml", "xml"),
+                                 ("netcdf", "nc"))}
+    nc = files["netcdf"].read_bytes()
+    assert detect_format(nc, None, files["netcdf"].name) == "netcdf" and nc.startswith(b"CDF")
+    back = read_netcdf(nc, kind="inflow", names=INFLOWS, dt=300)
+    assert back.reference_time == REF and back.std is not None
+    assert back.meta["forecast_reference_time"] == REF.isoformat()
+    assert "oct2005" in back.meta["attributes"]["title"]
+    mean, std = back.value[0], back.std
+    assert mean.shape[0] > 24 and float(mean.max()) > 0 and float(std.max()) > 0
+    for fmt in ("csv", "json", "pi-xml"):
+        data = files[fmt].read_bytes()
+        got = parse_inflow(data, inflows=INFLOWS, fmt=detect_format(data, "", files[fmt].name))
+        assert got.reference_time == REF and got.dt == 300.0, fmt
+        assert np.array_equal(got.mean, mean), fmt  # full precision in every format
+        assert np.array_equal(got.std, std), fmt
