@@ -1,5 +1,8 @@
-"""PI-XML time series written as a Delft-FEWS import reads them (``pi_timeseries.xsd``
-version 1.2: the header elements in the schema's order, events with date, time, value, flag).
+"""PI-XML time series written as a Delft-FEWS import reads them (``pi_timeseries.xsd``: the
+header elements in the schema's order, events with date, time, value, flag). The documents say
+``version="1.5"``, the first PI version with everything they may use (event ``comment`` 1.3,
+``ensembleMemberIndex`` 1.4, ``forecastDate`` 1.5); no ``moduleInstanceId`` (a later, optional
+header element: a FEWS import sets its own), so they are valid for 1.5 and every later version.
 
 Forecast rows are period means stamped at the end of their period (type ``mean``), so the
 reader (:mod:`.pixml_forecast`) gives back the same rows from the same reference time, which is
@@ -19,6 +22,7 @@ import numpy as np
 from backend.uploads.pixml import PI_NS
 
 MISSING = -999.0
+PI_VERSION = "1.5"
 _SCHEMA = "http://fews.wldelft.nl/schemas/version1.0/pi-schemas/pi_timeseries.xsd"
 
 
@@ -55,7 +59,7 @@ def series_xml(series: Sequence[OutSeries], time_zone: float = 0.0) -> bytes:
         "xmlns": PI_NS,
         "xmlns:xsi": "http://www.w3.org/2001/XMLSchema-instance",
         "xsi:schemaLocation": f"{PI_NS} {_SCHEMA}",
-        "version": "1.2",
+        "version": PI_VERSION,
     })
     SubElement(root, "timeZone").text = f"{time_zone:.1f}"
     for s in series:
