@@ -35,6 +35,10 @@ Example ``ccmpc.toml``::
     locations = { "FEWS_LOC_1" = "w1" }
     parameters = { "Q.sim" = "inflow", "P.fcst" = "rain", "H.obs" = "depth" }
     fill = "none"                  # or "linear": interior missing values interpolated
+
+    [runoff]                       # a rain forecast's starting state (backend/runoff_settings.py)
+    warmup_s = 86400
+    chain = true                   # each conversion saves SWMM's state for the next one
 """
 
 from __future__ import annotations
@@ -51,6 +55,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from backend.alarms.settings import AlarmSettings, Targets
 from backend.operations.settings import OperationsSettings
+from backend.runoff_settings import RunoffOverride, RunoffSettings
 from backend.schemas import DEFAULT_RUN, ForecastKindName, PlanControllerName
 from backend.uploads.mapping import NameMap
 from solver.params import Gamma, Horizon
@@ -95,6 +100,7 @@ class IngestSource(BaseModel):
     # the served network (by name) its files belong to; None: the default network
     network: str | None = Field(None, min_length=1, max_length=255)
     mapping: NameMapping | None = None  # on top of the settings' [mapping] (issue 16)
+    runoff: RunoffOverride | None = None  # on top of the settings' [runoff] (issue 16)
 
     @model_validator(mode="after")
     def _one_location(self) -> IngestSource:
@@ -150,6 +156,7 @@ class Settings(BaseSettings):
     trusted_proxies: list[str] = Field(default_factory=list)
     ingest: list[IngestSource] = Field(default_factory=list)
     mapping: NameMapping = Field(default_factory=NameMapping)  # issue 16: ids, units, fill
+    runoff: RunoffSettings = Field(default_factory=RunoffSettings)  # issue 16: starting state
     operations: OperationsSettings = Field(default_factory=OperationsSettings)
     alarms: AlarmSettings = Field(default_factory=AlarmSettings)
     targets: Targets = Field(default_factory=list)  # where alarms and settings are delivered
@@ -215,6 +222,16 @@ class Settings(BaseSettings):
         if isinstance(self.database, Path):
             return f"sqlite:///{self.database}"
         return self.database
+
+    def runoff_params(self, src: IngestSource | None = None) -> dict[str, Any]:
+        """A run-off job's params from ``[runoff]`` (and a source's own): issue 16."""
+        if isinstance(self.database, Path):
+            default = self.database.parent / f"{self.database.stem}-runoff-states"
+        else:
+            default = self.work_path / "runoff-states"
+        if src is None:
+            return self.runoff.job_params(default)
+        return self.runoff.job_params(default, src.runoff, src.interval_s)
 
     @property
     def work_path(self) -> Path:

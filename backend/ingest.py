@@ -16,8 +16,9 @@ A file already seen unchanged is skipped without a new row (its size and modific
 remembered), so a folder of old forecasts does not fill the table every five minutes.
 
 Every format of the uploads is taken (CSV, JSON, Delft-FEWS PI-XML: by the file's extension
-``.xml`` or its content), through the settings' ``[mapping]`` with the source's own ``mapping``
-on top.
+``.xml`` or its content; NetCDF), through the settings' ``[mapping]`` with the source's own
+``mapping`` on top; a rain forecast's run-off starts as the settings' ``[runoff]`` with the
+source's own ``runoff`` on top say (its ``interval_s``: the next expected issue time).
 
 A source of ``kind = "observations"`` stores its files through the observation service (as
 ``POST /api/v1/observations``). A source's ``network`` names one of the served networks (checked
@@ -204,6 +205,7 @@ class Ingestor:
                     min_steps=src.plan.horizon if src.plan else 1,
                     load_as=load_as,
                     mapping=self.mapping(src),
+                    runoff=self.settings.runoff_params(src),
                 )
             except Invalid as exc:
                 s.rollback()

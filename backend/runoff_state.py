@@ -1,12 +1,16 @@
 """Where a run-off job starts SWMM: the network's state at the rain forecast's issue time.
 
-In order: a hot start file named in the job's params (``"hotstart": path``); else a warm-up of
-the ``warmup_s`` seconds (default :data:`WARMUP_S`, 24 h) before the issue time with the rain
-observed at each gauge (observations, quantity ``rain``, sensor = gauge name); else, when no
-gauge has an observation in that window, the rain of the earlier stored rain forecasts of the
-network (each step from the newest forecast issued at or before it that covers it: their first
-steps); else the model's initial state ("empty"). Steps without a value count as dry (0 mm/h);
-how many steps had one is stated (``coverage``).
+In order: a hot start file named in the job's params (``"hotstart": path``); else the newest
+saved state at or before the issue time (at most ``state_max_age_s`` older) from the chain of
+earlier conversions or a folder of states (``"hotstart": folder``; :mod:`backend.runoff_chain`),
+with a warm-up from the state's time to the issue time (observed rain, else earlier rain
+forecasts, else dry); else a warm-up of the ``warmup_s`` seconds (default :data:`WARMUP_S`,
+24 h) before the issue time with the rain observed at each gauge (observations, quantity
+``rain``, sensor = gauge name); else, when no gauge has an observation in that window, the rain
+of the earlier stored rain forecasts of the network (each step from the newest forecast issued
+at or before it that covers it: their first steps); else the model's initial state ("empty").
+Steps without a value count as dry (0 mm/h); how many steps had one is stated (``coverage``).
+The job params come from the settings' ``[runoff]`` (backend/runoff_settings.py).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy.orm import Session
 
+from backend import runoff_chain
 from solver.runoff import InitialState
 from storage import repository as repo
 from storage.models import Forecast
@@ -39,37 +44,73 @@ def initial_state(
 ) -> tuple[InitialState, dict[str, Any]]:
     """The initial state of a run-off job and what the stored forecast's meta says of it."""
     hot = params.get("hotstart")
-    if hot:
+    if hot and not Path(str(hot)).is_dir():
         path = Path(str(hot))
         if not path.is_file():
             raise ValueError(f"hot start file {path.name} does not exist")
         return InitialState(hotstart=path, label=f"hotstart {path.name}"), {}
     warmup_s = float(params.get("warmup_s", WARMUP_S))
-    steps = int(warmup_s // dt)
-    if issue is None or steps <= 0:
+    if issue is None:
         return InitialState(), {}
     issue = issue.astimezone(UTC)
+    saved = runoff_chain.newest(params, network, issue)
+    if saved is not None:
+        return _from_saved(session, network, gauges, issue, dt, saved)
+    steps = int(warmup_s // dt)
+    if steps <= 0:
+        return InitialState(), {}
     start = issue - timedelta(seconds=steps * dt)
     hours = f"{warmup_s / 3600:g} h"
+    found = _rain_before(session, network, gauges, start, steps, dt)
+    if found is not None:
+        what, value, detail = found
+        return InitialState(value, label=f"warm-up from {what} {hours}"), {"warmup": detail}
+    return InitialState(), {"warmup": f"no rain observed or forecast in the {hours} before"}
+
+
+def _rain_before(
+    session: Session, network: str, gauges: Sequence[str], start: datetime, steps: int, dt: float
+) -> tuple[str, np.ndarray, dict[str, Any]] | None:
+    """The rain of ``steps`` steps from ``start``: observed, else earlier forecasts (None:
+    neither has a value); what it is, the rain and the meta's ``warmup``."""
     for what, rain in (
         ("observed rain", _observed(session, network, gauges, start, steps, dt)),
         ("earlier rain forecasts", _forecast(session, network, gauges, start, steps, dt)),
     ):
         value, seen = rain
         if seen.any():
-            detail = {
-                "warmup": {
-                    "source": what,
-                    "start": start.isoformat(),
-                    "steps": steps,
-                    "coverage": {g: float(seen[:, j].mean()) for j, g in enumerate(gauges)},
-                    "depth_mm": {
-                        g: float(value[:, j].sum() * dt / 3600) for j, g in enumerate(gauges)
-                    },
-                }
+            return what, value, {
+                "source": what,
+                "start": start.isoformat(),
+                "steps": steps,
+                "coverage": {g: float(seen[:, j].mean()) for j, g in enumerate(gauges)},
+                "depth_mm": {g: float(value[:, j].sum() * dt / 3600) for j, g in enumerate(gauges)},
             }
-            return InitialState(value, label=f"warm-up from {what} {hours}"), detail
-    return InitialState(), {"warmup": f"no rain observed or forecast in the {hours} before"}
+    return None
+
+
+def _from_saved(
+    session: Session, network: str, gauges: Sequence[str], issue: datetime, dt: float,
+    saved: runoff_chain.SavedState,
+) -> tuple[InitialState, dict[str, Any]]:
+    """SWMM from a saved state, warmed up from the state's time (on the step grid before the
+    issue time) to the issue time."""
+    steps = int((issue - saved.time).total_seconds() // dt)
+    meta: dict[str, Any] = {"hotstart": saved.to_meta()}
+    if steps <= 0:
+        meta["warmup"] = "none: the state is at the issue time"
+        return InitialState(hotstart=saved.path, label=saved.describe()), meta
+    start = issue - timedelta(seconds=steps * dt)
+    span = f"{steps * dt / 3600:g} h"
+    found = _rain_before(session, network, gauges, start, steps, dt)
+    if found is None:
+        value = np.zeros((steps, len(gauges)))
+        what = "no rain (none observed or forecast)"
+        meta["warmup"] = {"source": "dry", "start": start.isoformat(), "steps": steps}
+    else:
+        what, value, meta["warmup"] = found
+    label = f"{saved.describe()} + warm-up from {what} {span}"
+    return InitialState(value, hotstart=saved.path, label=label), meta
 
 
 def _observed(

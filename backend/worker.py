@@ -125,6 +125,7 @@ def remote_run(params: dict[str, Any], forecast: InflowForecast | None) -> Simul
 
 
 def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int | None) -> None:
+    from backend import runoff_chain
     from backend.runoff_state import initial_state
     from solver.runoff import RainForecast, rain_to_inflow
 
@@ -144,6 +145,9 @@ def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int |
         initial, state_meta = initial_state(
             s, rain.network, tuple(rain.inflows), ref, float(rain.dt), run.params
         )
+        save = runoff_chain.save_target(  # the state for the next conversion (issue 16)
+            run.params, rain.network, ref, rain.steps * float(rain.dt), float(rain.dt), rain.id
+        )
     start = ref.replace(tzinfo=None) if ref is not None else None
     inflow = rain_to_inflow(
         network,
@@ -156,6 +160,7 @@ def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int |
         ),
         workdir,
         initial,
+        (save.offset_s, save.tmp) if save is not None else None,
     )
     raw = json.dumps(
         {"derived_from": forecast_hash, "method": "swmm-runoff", "version": 1,
@@ -164,7 +169,9 @@ def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int |
     with session_maker.begin() as s:
         row = repo.current_attempt(s, run.id, attempt)
         if row is None:
+            runoff_chain.discard(save)
             return
+        state_meta |= runoff_chain.keep(save)
         fc, _ = repo.add_forecast(
             s,
             raw=raw,

@@ -103,11 +103,15 @@ def _record_event(network: Network, event: str, workdir: Path) -> np.ndarray:
         inp.with_suffix(".rpt").unlink(missing_ok=True)
 
 
-def record_uncontrolled(network: Network, inp: Path) -> np.ndarray:
+def record_uncontrolled(
+    network: Network, inp: Path, save_state: tuple[float, Path] | None = None
+) -> np.ndarray:
     """Per-step mean inflows (steps, len(network.inflows)) of an uncontrolled run of ``inp``.
 
     All controlled orifices fully open (the static controller); the recording is the one
     :func:`perfect_forecast` documents. The .out is removed, the .rpt is left next to ``inp``.
+    ``save_state`` (elapsed s, file): SWMM's hot start file saved after the first routing step
+    that reaches that time (issue 16: the next run-off starts from it).
     """
     links = sorted({link for w in network.inflows for link in w.links})
     subs = sorted({sc for w in network.inflows for sc in w.subcatchments})
@@ -125,6 +129,9 @@ def record_uncontrolled(network: Network, inp: Path) -> np.ndarray:
         buf[0, 1:] = read()
         n = 1
         while (elapsed := run.routing_step()) is not None:
+            if save_state is not None and elapsed >= save_state[0] - 1e-6:
+                run.sim.save_hotstart(str(save_state[1]))
+                save_state = None
             if n == buf.shape[0]:
                 buf = np.concatenate([buf, np.empty_like(buf)])
             buf[n, 0] = elapsed

@@ -185,7 +185,11 @@ class InitialState:
 
 
 def rain_to_inflow(
-    network: Network, rain: RainForecast, workdir: Path, initial: InitialState | None = None
+    network: Network,
+    rain: RainForecast,
+    workdir: Path,
+    initial: InitialState | None = None,
+    save_state: tuple[float, Path] | None = None,
 ) -> InflowForecast:
     """The inflow forecast of ``network.inflows`` that SWMM computes from ``rain``.
 
@@ -195,6 +199,9 @@ def rain_to_inflow(
     network's grid (``network.dt``, t0 = 0 at ``rain.start``) with
     ``ceil(rain.steps * rain.dt / network.dt)`` rows; a last partial step holds the mean over its
     shorter length, as in the perfect forecast.
+
+    ``save_state`` (s after ``rain.start``, file): the first scenario's SWMM state saved there as
+    a hot start file (the chain of backend/runoff_state.py).
 
     Raises ValueError when ``rain.gauges`` does not match the gauges of the .inp, and
     :class:`~solver.swmm.SimulationError` when SWMM fails.
@@ -238,7 +245,10 @@ def rain_to_inflow(
                 rain.dt,
                 hotstart=initial.hotstart,
             )
-            flows.append(record_uncontrolled(network, inp)[skip:])
+            save = None
+            if save_state is not None and i == 0:
+                save = (len(warm) * rain.dt + save_state[0], save_state[1])
+            flows.append(record_uncontrolled(network, inp, save)[skip:])
         finally:
             for suffix in (".inp", ".rpt", ".out"):
                 inp.with_suffix(suffix).unlink(missing_ok=True)

@@ -133,6 +133,7 @@ async def upload_forecast(
                 min_steps=min_steps,
                 load_as=networks.source(net),
                 mapping=settings.mapping.to_map(),
+                runoff=settings.runoff_params(),  # issue 16: the run-off's starting state
             )
             session.commit()
         except Exception:

@@ -70,10 +70,12 @@ def store_upload(
     min_steps: int,
     load_as: str | None = None,
     mapping: uploads.NameMap = uploads.NO_MAP,
+    runoff: dict[str, Any] | None = None,
 ) -> Stored:
     """Parse, validate and store one forecast (the caller commits); a rain forecast gets its
     run-off job queued (again, if the last one failed or was cancelled). The forecast belongs
-    to ``network``; ``load_as`` is what a job loads that network from (default: its name).
+    to ``network``; ``load_as`` is what a job loads that network from (default: its name);
+    ``runoff``: the run-off job's starting-state params (``Settings.runoff_params``).
 
     Raises :class:`Invalid` (``loc`` ``file``) with the parser's problems."""
     try:
@@ -126,7 +128,7 @@ def store_upload(
                 session,
                 kind=JobKind.RUNOFF,
                 controller="static",
-                params={"network": load_as or network.name},
+                params={"network": load_as or network.name, **(runoff or {})},
                 forecast_id=fc.id,
                 network=network.name,
             )
