@@ -245,10 +245,10 @@ def rain_to_inflow(
                 rain.dt,
                 hotstart=initial.hotstart,
             )
-            save = None
+            save: dict[str, tuple[float, Path]] = {}  # only asked for: the plain call otherwise
             if save_state is not None and i == 0:
-                save = (len(warm) * rain.dt + save_state[0], save_state[1])
-            flows.append(record_uncontrolled(network, inp, save)[skip:])
+                save["save_state"] = (len(warm) * rain.dt + save_state[0], save_state[1])
+            flows.append(record_uncontrolled(network, inp, **save)[skip:])
         finally:
             for suffix in (".inp", ".rpt", ".out"):
                 inp.with_suffix(suffix).unlink(missing_ok=True)
