@@ -6,6 +6,11 @@ the other (drawn with a seeded generator) with dry periods between them (seeded,
 are the events' own (the gauges' VOLUME per 5 min), moved in time; dry-weather flow comes from
 the model's patterns as in every run.
 
+``rain_scale`` multiplies every rain value (a milder or a wetter climate from the same storm
+shapes): :data:`PAPER_LIKE` is the series that stands in for the paper's long, mild record (its
+CSO is a few % of the plant's volume, where the shipped events spill 12-140 % of it, so every
+tank fills whatever the controller does).
+
 The series is written as a new model: a copy of the network's .inp with the series added to
 [TIMESERIES] under the network's event naming (``<name>raingage<i>``), and a network
 description (.toml) beside it that points at that copy. Loading that description gives a
@@ -34,6 +39,20 @@ DT = 300  # the gauges' interval, s
 
 
 @dataclass(frozen=True)
+class Recipe:
+    """The arguments of :func:`build_series` that make a named series."""
+
+    days: float
+    seed: int
+    rain_scale: float = 1.0
+    dry_days: tuple[float, float] = DEFAULT_DRY_DAYS
+
+
+#: the paper-like series: 90 days of the shipped storms at a fraction of their rain
+PAPER_LIKE = Recipe(days=90, seed=0, rain_scale=0.4)
+
+
+@dataclass(frozen=True)
 class Placement:
     event: str
     start: datetime  # where the event's first rain value lands in the series
@@ -53,8 +72,9 @@ class Series:
         return (self.end - self.start).total_seconds() / 86400.0
 
 
-def series_name(days: float, seed: int) -> str:
-    return f"series{days:g}d{seed}".replace(".", "p")
+def series_name(days: float, seed: int, rain_scale: float = 1.0) -> str:
+    scale = "" if rain_scale == 1.0 else f"x{rain_scale:g}"
+    return f"series{days:g}d{seed}{scale}".replace(".", "p")
 
 
 def _event_rows(
@@ -76,14 +96,17 @@ def build_series(
     start: datetime = DEFAULT_START,
     dry_days: tuple[float, float] = DEFAULT_DRY_DAYS,
     events: tuple[str, ...] | None = None,
+    rain_scale: float = 1.0,
 ) -> Series:
     """Write the series' model and description into ``out_dir`` (reused if already there)."""
     if not days > 0:
         raise ValueError(f"days must be > 0, got {days!r}")
+    if not 0 < rain_scale < 100:
+        raise ValueError(f"rain_scale must be > 0 (and < 100), got {rain_scale!r}")
     lo, hi = dry_days
     if not 0 <= lo <= hi:
         raise ValueError(f"dry_days must be 0 <= low <= high, got {dry_days!r}")
-    name = series_name(days, seed)
+    name = series_name(days, seed, rain_scale)
     chosen = tuple(sorted(events or network.events))
     unknown = [e for e in chosen if e not in network.events]
     if unknown:
@@ -112,6 +135,8 @@ def build_series(
                 moved = when + shift
                 if moved >= last:
                     break
+                if rain_scale != 1.0:
+                    value = f"{float(value) * rain_scale:.6g}"
                 lines[g].append(f"{moved:%m/%d/%Y} {moved:%H:%M:%S} {value}")
         t = on_grid(e.end + shift + timedelta(days=float(rng.uniform(lo, hi))))
     pattern = _pattern(network)
@@ -138,6 +163,12 @@ def build_series(
     desc = re.sub(r'(?m)^name\s*=.*$', f'name = "{network.name}-{name}"', desc, count=1)
     toml.write_text(desc, encoding="utf-8")
     return Series(name, toml, inp, start, end, tuple(placements))
+
+
+def build_recipe(network: Network, recipe: Recipe, out_dir: Path) -> Series:
+    """:func:`build_series` with the arguments of ``recipe``."""
+    return build_series(network, recipe.days, recipe.seed, out_dir, dry_days=recipe.dry_days,
+                        rain_scale=recipe.rain_scale)
 
 
 def _description_text(network: Network) -> str:

@@ -49,6 +49,19 @@ def test_series_places_events_with_dry_gaps_and_loads_as_an_event(network, tmp_p
         build_series(network, 0, 1, tmp_path)
 
 
+def test_a_rain_scale_scales_every_value_and_names_the_series(network, tmp_path) -> None:
+    full = build_series(network, 30, 5, tmp_path / "full")
+    mild = build_series(network, 30, 5, tmp_path / "mild", rain_scale=0.4)
+    assert mild.placements == full.placements and mild.name == "series30d5x0p4"
+    ev_full, ev_mild = (load_network(str(s.toml)).event(s.name) for s in (full, mild))
+    for g in network.gauges:
+        a = [float(r[3]) for r in _series_rows(full.inp, ev_full.series[g])]
+        b = [float(r[3]) for r in _series_rows(mild.inp, ev_mild.series[g])]
+        assert sum(a) > 0 and b == pytest.approx([0.4 * x for x in a], rel=1e-5)
+    with pytest.raises(ValueError, match="rain_scale"):
+        build_series(network, 30, 5, tmp_path / "bad", rain_scale=0)
+
+
 @pytest.mark.slow
 def test_closed_loop_on_a_series(network, tmp_path) -> None:
     s = build_series(network, 8, 3, tmp_path / "s", dry_days=(0.5, 1.0))
