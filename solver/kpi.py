@@ -13,9 +13,14 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from solver.accounting import MassBalance, mass_balance, spills_of_traces
 
 if TYPE_CHECKING:
     from solver.network import Network
@@ -36,11 +41,37 @@ class KPIs:
     overflow_priority: float = 0.0  # see overflow_priority()
     # receiving water -> sum of ``cso`` over its structures, in network.receiving_waters order
     by_receiving: dict[str, float] = field(default_factory=dict)
+    # report label -> spill events under the 12/24 rule, and hours spilled (solver/accounting)
+    spill_events: dict[str, float] = field(default_factory=dict)
+    spill_hours: dict[str, float] = field(default_factory=dict)
 
     @property
     def flooding(self) -> float:
         """All flooding: the overflow structures plus every other node that flooded."""
         return self.total + sum(self.other_flooding.values())
+
+    @property
+    def total_spill(self) -> float:
+        """Every spill of the run: the overflow structures and the other flooded nodes."""
+        return self.flooding
+
+    @property
+    def stored_end(self) -> float | None:
+        """Water still stored in the network at the end (SWMM's final stored volume), m3."""
+        v = self.continuity.get("final_stored_volume")
+        return None if v is None else float(v)
+
+    def mass_balance(self) -> MassBalance | None:
+        """Inflow against WWTP, CSO, other flooding, other outflow, losses and the water stored
+        at the end (:func:`solver.accounting.mass_balance`); ``None`` without continuity."""
+        return mass_balance(
+            self.continuity, self.wwtp, self.total, sum(self.other_flooding.values())
+        )
+
+    def accounting(self) -> dict[str, float]:
+        """The mass balance as a mapping (empty without continuity)."""
+        mb = self.mass_balance()
+        return {} if mb is None else mb.to_dict()
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -54,6 +85,9 @@ class KPIs:
             "continuity": {k: float(v) for k, v in self.continuity.items()},
             "overflow_priority": float(self.overflow_priority),
             "by_receiving": {k: float(v) for k, v in self.by_receiving.items()},
+            "spill_events": {k: float(v) for k, v in self.spill_events.items()},
+            "spill_hours": {k: float(v) for k, v in self.spill_hours.items()},
+            "accounting": self.accounting(),  # derived: not read back
         }
 
     @classmethod
@@ -73,7 +107,17 @@ class KPIs:
                 k: float(v)
                 for k, v in d.get("by_receiving", _astlingen_waters(d)).items()
             },
+            spill_events={k: float(v) for k, v in (d.get("spill_events") or {}).items()},
+            spill_hours={k: float(v) for k, v in (d.get("spill_hours") or {}).items()},
         )
+
+    def with_spills(self, traces: Mapping[str, np.ndarray], dt: float) -> KPIs:
+        """These KPIs with each structure's spill events and hours from a run's ``cso_<label>``
+        traces (mean overflow rate per step of ``dt`` s)."""
+        counts = spills_of_traces(list(self.cso), traces, dt)
+        self.spill_events = {k: v["events"] for k, v in counts.items()}
+        self.spill_hours = {k: v["hours"] for k, v in counts.items()}
+        return self
 
 
 def _astlingen_waters(d: dict[str, Any]) -> dict[str, float]:

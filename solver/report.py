@@ -47,7 +47,9 @@ RIVER_PCT, CREEK_PCT, TOTAL_PCT = "R. %", "C. %", "Tot. %"
 WWTP_VOL, WWTP_PCT = "WWTP Vol.", "Imp. %"
 CSO_CORNER = "Tank & Pipes"
 
-RowKind = Literal["volume", "percent"]
+#: ``volume`` (m3), ``percent`` (change against the reference column: empty there), ``pct``
+#: (a plain percentage, every column), ``count`` (whole numbers), ``hours``.
+RowKind = Literal["volume", "percent", "pct", "count", "hours"]
 
 
 def controller_label(controller: str) -> str:
@@ -172,10 +174,19 @@ class Report:
     scenarios: tuple[Scenario, ...]
     cso: Table
     wwtp: Table
+    # the accounting beside them (solver/report_extra.py): the volume balance, the spill counts
+    # and the distance to the floor, each only where the scenarios carry it
+    extra: tuple[Table, ...] = ()
 
     @property
-    def tables(self) -> tuple[Table, Table]:
-        return (self.cso, self.wwtp)
+    def tables(self) -> tuple[Table, ...]:
+        return (self.cso, self.wwtp, *self.extra)
+
+    def table(self, name: str) -> Table:
+        for t in self.tables:
+            if t.name == name:
+                return t
+        raise KeyError(f"no table {name!r} in the report")
 
     @property
     def reference(self) -> Scenario:
@@ -208,6 +219,9 @@ class Report:
             scenarios=tuple(Scenario.from_dict(s) for s in d["scenarios"]),
             cso=Table.from_dict(d["tables"]["cso"]),
             wwtp=Table.from_dict(d["tables"]["wwtp"]),
+            extra=tuple(
+                Table.from_dict(t) for k, t in d["tables"].items() if k not in ("cso", "wwtp")
+            ),
         )
 
     @classmethod
@@ -257,8 +271,13 @@ def water_pct_label(water: str) -> str:
     return {"river": RIVER_PCT, "creek": CREEK_PCT}.get(water, f"{water_label(water)} %")
 
 
-def build_report(scenarios: Sequence[ScenarioLike], title: str = "") -> Report:
-    """Build the CSO and WWTP tables; ``scenarios[0]`` is the reference column."""
+def build_report(
+    scenarios: Sequence[ScenarioLike], title: str = "", floor: float | None = None
+) -> Report:
+    """Build the CSO and WWTP tables; ``scenarios[0]`` is the reference column. Beside them
+    (:func:`solver.report_extra.extra_tables`): the volume balance and the spill counts where
+    the KPIs carry them, and with a ``floor`` (m3 of total CSO) each column's distance to it."""
+    from solver.report_extra import extra_tables  # it builds on Row and Table
     items = tuple(_as_scenario(s) for s in scenarios)
     if not items:
         raise ValueError("a report needs at least one scenario (the reference)")
@@ -298,7 +317,8 @@ def build_report(scenarios: Sequence[ScenarioLike], title: str = "") -> Report:
     columns = tuple(labels)
     cso = Table("cso", "CSO volume (m3)", CSO_CORNER, columns, tuple(cso_rows))
     wwtp = Table("wwtp", "Volume to the WWTP (m3)", "", columns, tuple(wwtp_rows))
-    return Report(title=title, scenarios=items, cso=cso, wwtp=wwtp)
+    extra = extra_tables(items, floor)
+    return Report(title=title, scenarios=items, cso=cso, wwtp=wwtp, extra=extra)
 
 
 # --- rendering ---------------------------------------------------------------------------------
@@ -310,6 +330,29 @@ def format_volume(v: float | None) -> str:
 
 def format_percent(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.4f}"
+
+
+def format_count(v: float | None) -> str:
+    return "n/a" if v is None else f"{int(round(v)):,}"
+
+
+def format_hours(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:,.1f}"
+
+
+def format_pct(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.3f}"
+
+
+def formatter(kind: RowKind) -> Any:
+    """The cell format of a row kind (Markdown and HTML)."""
+    return {
+        "volume": format_volume,
+        "percent": format_percent,
+        "pct": format_pct,
+        "count": format_count,
+        "hours": format_hours,
+    }[kind]
 
 
 def _md_escape(text: str) -> str:
@@ -331,7 +374,7 @@ def _markdown_table(table: Table, scenarios: Sequence[Scenario]) -> list[str]:
             if row.kind == "percent":
                 cells.append("" if j == 0 else format_percent(v))
             else:
-                cells.append("failed" if not scenarios[j].ok else format_volume(v))
+                cells.append("failed" if not scenarios[j].ok else formatter(row.kind)(v))
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
@@ -390,7 +433,7 @@ def to_html(report: Report, title: str) -> str:
         parts += [f"<th>{html.escape(c)}</th>" for c in table.columns]
         parts.append("</tr>")
         for row in table.rows:
-            fmt = format_percent if row.kind == "percent" else format_volume
+            fmt = formatter(row.kind)
             cells = "".join(f"<td>{fmt(v)}</td>" for v in row.values)
             parts.append(f"<tr><td>{html.escape(row.label)}</td>{cells}</tr>")
         parts.append("</table>")

@@ -167,7 +167,7 @@ def closed_loop(
     m = steps
     series = _series(network, plant, obs[: m + 1], rec, m, duration, actual)
     traces = TraceNames(network).assemble(series, controller.name in PREDICTING)
-    kpis = compute_kpis(network, flooding, wwtp, _continuity(report))
+    kpis = compute_kpis(network, flooding, wwtp, _continuity(report)).with_spills(traces, dt)
     timings = {
         "wall_s": time.perf_counter() - wall0,
         "solver_s": float(traces["solve_time"].sum()),

@@ -285,7 +285,7 @@ class Plant:
         m = self.step
         series = _series(net, self._plant, self._obs[: m + 1], self._rec, m, self.duration, None)
         traces = TraceNames(net).assemble(series, False)
-        kpis = compute_kpis(net, flooding, wwtp, _continuity(report))
+        kpis = compute_kpis(net, flooding, wwtp, _continuity(report)).with_spills(traces, self.dt)
         timings = {
             "wall_s": time.perf_counter() - self._wall0,
             "solver_s": 0.0,
