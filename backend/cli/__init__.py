@@ -16,6 +16,7 @@ import typer
 
 from backend.cli import network, research, service
 from backend.cli import twin as twin_cmd
+from backend.cli.limit import limit as limit_cmd
 
 app = typer.Typer(
     name="ccmpc",
@@ -37,6 +38,7 @@ app.command()(research.reproduce)
 app.command()(research.montecarlo)
 app.add_typer(network.network_app, name="network")
 app.command()(twin_cmd.twin)
+app.command(name="limit")(limit_cmd)
 
 
 def main() -> None:
