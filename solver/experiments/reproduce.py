@@ -94,8 +94,10 @@ CLAIMS: dict[str, tuple[str, str]] = {
     "scale_over": (
         "4.3 (Tables 7, 8)",
         "with an overestimating forecast (a > 1) both MPC types get worse in CSO as the "
-        "overestimation grows, with a slightly larger WWTP volume (checked: total CSO at "
-        "a 1.2 > a 1.1 > perfect for MPC and CC-MPC, WWTP at a 1.2 >= perfect)"),
+        "overestimation grows, and the WWTP volume falls slightly (Table 8; the text says "
+        "a slight improvement, its table a fall: the table is followed) (checked for each "
+        "controller against its own a 1 run: total CSO at a 1.2 > a 1.1 > a 1, WWTP at "
+        "a 1.2 <= a 1)"),
     "scale_under_mpc": (
         "4.3 (Table 7)",
         "with an underestimating forecast the deterministic MPC is clearly worse in CSO "
@@ -113,12 +115,12 @@ CLAIMS: dict[str, tuple[str, str]] = {
         "4.4 (Tables 9, 10)",
         "an offset of 0.1 m3/s (10 times the dry-weather inflow) makes CSO clearly worse, "
         "the worst of the offsets, and the WWTP volume worse too (checked for MPC and "
-        "CC-MPC: total CSO at b 0.1 more than 0.5 % above the reference and the largest, "
-        "WWTP below)"),
+        "CC-MPC: total CSO at b 0.1 more than 0.5 % above the MPC reference and above the "
+        "controller's own b 0 run, and the largest; WWTP below its own b 0 run)"),
     "offset_small": (
         "4.4 (Tables 9, 10)",
         "the small offsets 0.005 and 0.02 m3/s make CSO worse too (checked for MPC and "
-        "CC-MPC: total CSO at both above the reference)"),
+        "CC-MPC: total CSO at both above the controller's own b 0 run)"),
     "only_biases": (
         "Conclusion",
         "only the biases affect the CC-MPC's performance: the confidence level and the "
@@ -241,17 +243,23 @@ def _kpis_at(members: Members, controller: str, a: float, ref: KPIs) -> KPIs:
 
 
 def scale_evidence(ev: EventRuns) -> dict[str, Evidence]:
-    """Overestimation worsens both; underestimation the MPC more than the CC-MPC (4.3)."""
+    """Overestimation worsens both; underestimation the MPC more than the CC-MPC (4.3).
+
+    Each controller's overestimation is judged against its own perfect-forecast run (the
+    CC-MPC against the CC-MPC at a 1, not the MPC: against the MPC a CC-MPC that starts better
+    could hide its own deterioration); the WWTP direction is Table 8's (it falls)."""
     s = ev.scale
     ref = s[0][1].kpis
     over = []
     shown_over = True
     for ctrl in ("mpc", "ccmpc"):
+        own = _kpis_at(s, ctrl, 1.0, ref)
         k11, k12 = _kpis_at(s, ctrl, 1.1, ref), _kpis_at(s, ctrl, 1.2, ref)
-        shown_over &= k12.total > k11.total > ref.total and k12.wwtp >= ref.wwtp
-        over.append(f"{ctrl} a 1.1: CSO {_pct(k11.total, ref.total):+.2f} %, a 1.2: "
-                    f"{_pct(k12.total, ref.total):+.2f} % (WWTP "
-                    f"{_pct(k12.wwtp, ref.wwtp):+.2f} %)")
+        shown_over &= k12.total > k11.total > own.total and k12.wwtp <= own.wwtp
+        over.append(f"{ctrl} against its own a 1: a 1.1 CSO {_pct(k11.total, own.total):+.2f} %, "
+                    f"a 1.2 {_pct(k12.total, own.total):+.2f} % (WWTP "
+                    f"{_pct(k12.wwtp, own.wwtp):+.2f} %; against the MPC reference: a 1.2 CSO "
+                    f"{_pct(k12.total, ref.total):+.2f} %)")
     m08, c08 = _kpis_at(s, "mpc", 0.8, ref), _kpis_at(s, "ccmpc", 0.8, ref)
     dm, dc = _pct(m08.total, ref.total), _pct(c08.total, ref.total)
     return {
@@ -278,15 +286,17 @@ def offset_evidence(ev: EventRuns) -> dict[str, Evidence]:
     for ctrl in ("mpc", "ccmpc"):
         ks = {p.offset: r.kpis for p, r in o if p.controller == ctrl}
         ks.setdefault(0.0, ref)
+        own = ks[0.0]  # the controller's own b 0 run (the CC-MPC's, not the MPC's)
         t01 = ks[0.1].total
-        large &= (_pct(t01, ref.total) > 0.5
+        large &= (_pct(t01, own.total) > 0.5 and _pct(t01, ref.total) > 0.5
                   and t01 == max(k.total for k in ks.values())
-                  and ks[0.1].wwtp < ref.wwtp)
-        small &= ks[0.005].total > ref.total and ks[0.02].total > ref.total
-        parts.append(f"{ctrl}: b 0.005 {_pct(ks[0.005].total, ref.total):+.2f} %, "
-                     f"0.02 {_pct(ks[0.02].total, ref.total):+.2f} %, 0.1 "
-                     f"{_pct(t01, ref.total):+.2f} % (WWTP at 0.1 "
-                     f"{_pct(ks[0.1].wwtp, ref.wwtp):+.2f} %)")
+                  and ks[0.1].wwtp < own.wwtp)
+        small &= ks[0.005].total > own.total and ks[0.02].total > own.total
+        parts.append(f"{ctrl} against its own b 0: b 0.005 {_pct(ks[0.005].total, own.total):+.2f}"
+                     f" %, 0.02 {_pct(ks[0.02].total, own.total):+.2f} %, 0.1 "
+                     f"{_pct(t01, own.total):+.2f} % (WWTP at 0.1 "
+                     f"{_pct(ks[0.1].wwtp, own.wwtp):+.2f} %; against the MPC reference: 0.1 "
+                     f"{_pct(t01, ref.total):+.2f} %)")
     return {
         "offset_large": Evidence(ev.event, large, "; ".join(parts)),
         "offset_small": Evidence(ev.event, small, "; ".join(parts)),

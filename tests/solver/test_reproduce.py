@@ -37,7 +37,7 @@ def _paper_like(p: RunParams) -> MemberResult:
     if p.scale != 1.0:
         over = p.scale - 1.0
         total += 100 * over if over > 0 else (-60 * over if p.controller == "mpc" else -2 * over)
-        wwtp += 5 * over if over > 0 else 0
+        wwtp -= 5 * over if over > 0 else 0  # Table 8: the WWTP volume falls slightly
         creek += 30 * -over if (over < 0 and p.controller == "ccmpc") else 0
     if p.offset:
         total += 200 * p.offset + 5
@@ -74,6 +74,36 @@ def test_contrary_numbers_are_reported_as_not_shown(network) -> None:
     fams = _fams(_paper_like)
     fams["gamma"].results[2] = MemberResult(fams["gamma"].results[2].params, error="boom")
     assert all(f.verdict == "not tested" for f in findings({"oct2005": fams}, network))
+
+
+def _scale_case(cc: dict[float, float], wwtp_up: bool = False):
+    """Paper-like numbers, with the CC-MPC's total CSO of the scale family at a 1, 1.1, 1.2
+    set to ``cc`` (and the WWTP volume rising with a when ``wwtp_up``: the paper's text)."""
+    def make(p: RunParams) -> MemberResult:
+        r = _paper_like(p)
+        assert r.result is not None
+        k = r.result.kpis
+        if p.controller == "ccmpc" and p.offset == 0.0 and p.scale in cc and p.bound == 0.5 \
+                and p.gamma == 0.9:
+            k.total = cc[p.scale]
+        if wwtp_up and p.scale > 1.0:
+            k.wwtp = 500.0 + 10 * (p.scale - 1.0)
+        return r
+    return make
+
+
+def test_scale_over_judges_each_controller_against_its_own_baseline(network) -> None:
+    def scale_over(make) -> bool:
+        found = {f.key: f for f in findings({"oct2005": _fams(make)}, network)}
+        return found["scale_over"].evidence[0].shown
+
+    # the CC-MPC gets worse with a (its own a 1: 980) while staying below the MPC's 1000:
+    # against the MPC reference a 1.1 would look better than perfect; against its own, shown
+    assert scale_over(_scale_case({1.0: 980.0, 1.1: 990.0, 1.2: 999.0}))
+    # above the MPC's reference but better than its own a 1 (1050): no deterioration
+    assert not scale_over(_scale_case({1.0: 1050.0, 1.1: 1030.0, 1.2: 1040.0}))
+    # Table 8 over the text: a WWTP volume that rises with overestimation is not the finding
+    assert not scale_over(_scale_case({}, wwtp_up=True))
 
 
 def test_tables_and_volume_csv(network) -> None:
