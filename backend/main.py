@@ -40,6 +40,7 @@ from backend.routes import (
     sweeps,
     traces,
 )
+from backend.routes import limits as limit_routes  # issue 15
 from backend.routes import pixml as pixml_routes  # issue 16
 from backend.security import (
     MAX_JSON_BODY,
@@ -62,7 +63,8 @@ API = "/api/v1"
 #: the API's routers, in the order of the OpenAPI document (and of matching)
 ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions,
            observations, operations, clock, alarm_routes,
-           pixml_routes)  # issue 16: PI-XML exports
+           pixml_routes,  # issue 16: PI-XML exports
+           limit_routes)  # issue 15: the floor of an event
 #: the answer to each domain error of the services (one handler, below)
 SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
 

@@ -73,6 +73,9 @@ KPI_UNITS: dict[str, str] = {
     "weighted_cost": "m3",
     "overflow_priority": "m3",
     "continuity": "m3",
+    "spill_events": "events (12/24 rule)",  # issue 15: per structure
+    "spill_hours": "h",
+    "accounting": "m3",  # the volume balance; residual_pct, continuity_error_pct in %
 }
 PERCENT_SUFFIX = "_pct"
 
