@@ -3,13 +3,13 @@
 // first), the WWTP table with its percent row, both exportable as CSV, and the volumes of the
 // controlled tanks T2, T3, T4, T6 overlaid, one colour per scenario on every chart and table.
 
-import { api } from '../api.js';
+import { api, request } from '../api.js';
 import { drawCompareCso } from '../charts/compare_cso.js';
 import { drawCompareVolumes } from '../charts/compare_volumes.js';
 import { chartDiv, pointsFor } from '../charts/common.js';
 import { scenarioColor } from '../colors.js';
 import { download, h, select } from '../dom.js';
-import { dateTime, describeParams, runLabel } from '../format.js';
+import { dateTime, describeParams, num, runLabel, volume } from '../format.js';
 import { reportTables } from '../report.js';
 import { TraceCatalogue } from '../traces.js';
 import { errorBox, loading, section, swatch } from '../ui.js';
@@ -121,6 +121,7 @@ async function compareRuns(box, ids, ctx) {
   const barDiv = chartDiv('chart-compare-cso');
   const volDiv = chartDiv('chart-compare-volumes');
   const mixed = mixedRuns(runs);
+  const floorBox = h('div', { id: 'compare-floor' });
   box.replaceChildren(
     section(
       `Comparison of ${ids.map((i) => `#${i}`).join(', ')}`,
@@ -129,15 +130,48 @@ async function compareRuns(box, ids, ctx) {
       reportTables(report, colors, { percents: !mixed }),
       h('div', { class: 'actions' }, csv, h('span', { class: 'muted small' }, ' both tables, full precision, as the API’s format=csv')),
     ),
+    floorBox,
     section('CSO volume per structure', barDiv),
     section('Volumes of the controlled tanks', volDiv),
   );
+  if (!mixed && runs.length) drawFloor(floorBox, report, runs[0], ctx);
   drawCompareCso(barDiv, report.tables.cso, colors);
   if (mixed && mixed.networks.length > 1) {
     volDiv.replaceChildren(h('p', { class: 'empty' }, 'The runs are on different networks: their tanks are not the same, so their volumes are not overlaid.'));
     return;
   }
   await drawVolumes(volDiv, ids.map((id, j) => ({ id, label: report.scenarios[j].label, color: colors[j], ok: !!report.scenarios[j].kpis })), ctx);
+}
+
+/** Each run's total CSO against the event's floor (GET /limits): a "to floor" column. */
+async function drawFloor(box, report, run, ctx) {
+  if (!run.event) return;
+  box.replaceChildren(loading('Computing the event’s floor…'));
+  let floor;
+  try {
+    floor = await request('GET', '/limits', { params: { event: run.event, network: run.network } });
+  } catch (exc) {
+    box.replaceChildren(errorBox(exc));
+    return;
+  }
+  if (!ctx.alive()) return;
+  const totals = report.tables.cso.rows.find((r) => r.label === 'Total');
+  const rows = report.scenarios.map((s, j) => {
+    const total = totals ? totals.values[j] : null;
+    const to = total == null ? null : total - floor.floor;
+    return h('tr', {},
+      h('td', {}, s.label),
+      h('td', { class: 'num' }, total == null ? 'n/a' : volume(total)),
+      h('td', { class: 'num', dataset: { col: 'to-floor' } }, to == null ? 'n/a' : volume(to)),
+      h('td', { class: 'num' }, to == null || !floor.floor ? 'n/a' : `${num(100 * to / floor.floor, 2)} %`));
+  });
+  box.replaceChildren(section(
+    `Distance to the floor of ${floor.event}`,
+    h('p', { class: 'muted small' }, `Floor ${volume(floor.floor)} m³: the all-open run’s ${volume(floor.all_open)} m³ less the ${volume(floor.avoidable)} m³ it spills while the plant takes less than its capacity (${num(floor.capacity_m3s, 4)} m³/s). An estimate, not a proof: ${floor.assumptions.join('; ')}.`),
+    h('table', { class: 'table', id: 'compare-floor-table' },
+      h('thead', {}, h('tr', {}, h('th', {}, 'Run'), h('th', { class: 'num' }, 'Total CSO (m³)'), h('th', { class: 'num' }, 'to floor (m³)'), h('th', { class: 'num' }, 'to floor (%)'))),
+      h('tbody', {}, rows)),
+  ));
 }
 
 /** {events, networks} when the runs are not all of one event on one network, else null. */
