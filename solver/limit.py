@@ -137,8 +137,7 @@ class Floor:
 
 
 ASSUMPTIONS = [
-    "capacity: the largest step-mean flow the plant received with every outlet open, "
-    "unless given",
+    "capacity: the largest step-mean flow the plant received with every outlet open, unless given",
     "a spill while the plant runs within the tolerance of its capacity is unavoidable",
     "a spill while the plant runs below capacity is avoidable in full, upstream of any "
     "control too (optimistic for control)",
@@ -201,9 +200,7 @@ class PlanFollower:
         self.network = network
         self.horizon = steps
         self.every = every
-        self.inner: MPCController = make_controller(
-            "mpc", network, horizon=steps, solver=solver
-        )  # type: ignore[assignment]
+        self.inner: MPCController = make_controller("mpc", network, horizon=steps, solver=solver)  # type: ignore[assignment]
         self.name = "mpc"
         self.solves = 0
         self.reset()
@@ -236,14 +233,16 @@ class PlanFollower:
         for jj, tk in enumerate(self.network.controlled):
             depth = tk.depth(float(volumes[self.network.tank_index[tk.name]]))
             full = tk.orifice.flow(1.0, depth)
-            s = 1.0 if q[jj] >= full * (1.0 - 1e-4) else tk.orifice.setting_for_flow(
-                max(float(q[jj]), 0.0), depth)
+            s = (
+                1.0
+                if q[jj] >= full * (1.0 - 1e-4)
+                else tk.orifice.setting_for_flow(max(float(q[jj]), 0.0), depth)
+            )
             settings[tk.orifice.name] = s
             applied[jj] = tk.orifice.flow(s, depth)
         # keep the MPC's internal state (pipe cells, last flows) moving with the plant
         self.inner._advance_cells(np.asarray(volumes, dtype=float))
-        self.inner._remember(np.asarray(volumes, dtype=float), applied,
-                             forecast.mean, forecast.std)
+        self.inner._remember(np.asarray(volumes, dtype=float), applied, forecast.mean, forecast.std)
         return Action(settings, {k2: float(v) for k2, v in zip(settings, q, strict=True)})
 
 
@@ -281,10 +280,20 @@ def event_optimum(
     finally:
         inp.unlink(missing_ok=True)
         inp.with_suffix(".rpt").unlink(missing_ok=True)
-    result.params = {"network": network.name, "event": event, "controller": "optimum",
-                     "every": every, "solver": solver}
-    return Optimum(result, every, ctrl.solves, time.perf_counter() - t0,
-                   float(result.timings.get("solver_s", 0.0)))
+    result.params = {
+        "network": network.name,
+        "event": event,
+        "controller": "optimum",
+        "every": every,
+        "solver": solver,
+    }
+    return Optimum(
+        result,
+        every,
+        ctrl.solves,
+        time.perf_counter() - t0,
+        float(result.timings.get("solver_s", 0.0)),
+    )
 
 
 def distance(total: float, floor: Floor | float) -> Mapping[str, float]:

@@ -99,26 +99,40 @@ def limit(
             for c in names:
                 p = RunParams(event=base.event, network=network, controller=c)
                 r = run(p, wd)
-                scenarios.append(Scenario(controller_label(c), c, r.kpis, p.to_dict(),
-                                          dict(r.timings)))
+                scenarios.append(
+                    Scenario(controller_label(c), c, r.kpis, p.to_dict(), dict(r.timings))
+                )
             if optimum:
                 o = event_optimum(net, ev, wd, every)
                 label = "Optimum" if every == 0 else f"Optimum /{every}"
-                scenarios.append(Scenario(label, "optimum", o.result.kpis,
-                                          dict(o.result.params), dict(o.result.timings)))
+                scenarios.append(
+                    Scenario(
+                        label,
+                        "optimum",
+                        o.result.kpis,
+                        dict(o.result.params),
+                        dict(o.result.timings),
+                    )
+                )
                 data["optimum"] = o.to_dict()
         except Exception as exc:
             raise fail(f"limit failed: {type(exc).__name__}: {exc}") from None
     typer.echo(_floor_text(f))
-    report = build_report(scenarios, title=f"{base.event}: controllers against the floor",
-                          floor=f.floor) if scenarios else None
+    report = (
+        build_report(scenarios, title=f"{base.event}: controllers against the floor", floor=f.floor)
+        if scenarios
+        else None
+    )
     if report is not None:
         typer.echo(report.to_markdown())
     data["floor"] = f.to_dict()
     data["runs"] = [
-        {"label": s.label, "controller": s.controller,
-         "kpis": s.kpis.to_dict() if s.kpis else None,
-         **(distance(s.kpis.total, f) if s.kpis else {})}
+        {
+            "label": s.label,
+            "controller": s.controller,
+            "kpis": s.kpis.to_dict() if s.kpis else None,
+            **(distance(s.kpis.total, f) if s.kpis else {}),
+        }
         for s in scenarios
     ]
     if report is not None:

@@ -71,8 +71,15 @@ def test_threshold_and_nan() -> None:
 
 
 def _kpis(total: float) -> KPIs:
-    return KPIs(cso={"A": total}, river=total, creek=0.0, total=total, wwtp=100.0,
-                spill_events={"A": 2.0}, spill_hours={"A": 3.5})
+    return KPIs(
+        cso={"A": total},
+        river=total,
+        creek=0.0,
+        total=total,
+        wwtp=100.0,
+        spill_events={"A": 2.0},
+        spill_hours={"A": 3.5},
+    )
 
 
 def test_report_keeps_the_paper_tables_and_adds_spills_and_floor() -> None:

@@ -43,8 +43,17 @@ def test_cli_limit_on_theta(tmp_path: Path) -> None:
     out = tmp_path / "limit.json"
     res = CliRunner().invoke(
         app,
-        ["limit", "--network", "theta", "--controllers", "static", "--json", str(out),
-         "--workdir", str(tmp_path / "wd")],
+        [
+            "limit",
+            "--network",
+            "theta",
+            "--controllers",
+            "static",
+            "--json",
+            str(out),
+            "--workdir",
+            str(tmp_path / "wd"),
+        ],
     )
     assert res.exit_code == 0, res.output
     assert "Floor of model (theta)" in res.output
