@@ -1,4 +1,5 @@
-"""The QP solvers behind one protocol: PIQP, Clarabel and OSQP.
+"""The QP solvers behind one protocol: PIQP, Clarabel and OSQP (and HiGHS for the LP form,
+solver/qp/highs.py).
 
 A back end is set up with the matrices of the first QP it solves and afterwards only updates
 the vectors (the constraint layout of an :class:`~solver.qp.problem.MPCProblem` is fixed), so one
@@ -22,6 +23,9 @@ class Solution(NamedTuple):
     status: str  # the solver's own status text
     ok: bool  # solved to the tolerance
     iterations: int
+    # row multipliers of [Aeq; G] (c - A'y = reduced costs) from an LP back end, for the
+    # certificate of solver/qp/lp.py; None from the QP back ends
+    y: np.ndarray | None = None
 
 
 class Backend(Protocol):
@@ -181,4 +185,8 @@ def make_backend(solver: str, eps: float) -> Backend:
         return ClarabelBackend(tol_gap_abs=eps, tol_gap_rel=eps, tol_feas=eps)
     if solver == "osqp":
         return OsqpBackend(eps_abs=eps, eps_rel=eps)
+    if solver == "highs":  # feasibility tolerances 1e-3 eps: 1e-10 at the default eps
+        from solver.qp.highs import HighsBackend
+
+        return HighsBackend(primal_tol=eps * 1e-3, dual_tol=eps * 1e-3)
     raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")

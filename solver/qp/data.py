@@ -58,3 +58,7 @@ class Plan:
     s: np.ndarray | None = None  # (N, nt)
     z: np.ndarray | None = field(default=None, repr=False)
     retried: bool = False  # solved by the retry solver after the first one failed
+    # an LP back end's certificate: a rigorous lower bound of the LP objective (the L1 form,
+    # not ``objective``, which is the cost of eq. 43) and (f_LP - bound) / max(1, |f_LP|)
+    bound: float | None = None
+    gap: float | None = None

@@ -59,7 +59,8 @@ from solver.chance import truncated_quantile
 from solver.model import LinearModel, stacked
 from solver.qp.backends import Backend, make_backend
 from solver.qp.data import Plan, QPData
-from solver.qp.settings import MPCSettings
+from solver.qp.lp import BoxMaker, Certificate, certify, l1_rows, quadratic_cost
+from solver.qp.settings import LP_SOLVERS, MPCSettings
 
 
 @dataclass
@@ -119,6 +120,7 @@ class MPCProblem:
         self.outflow_limit = s.outflow_limit
         self.outflow_tol = s.outflow_tol
         self.overflow_cost = s.overflow_cost
+        self.l1 = s.l1  # the roughness as an L1 term with difference variables: an LP
         self._layout()
         self._equalities()
         self._inequalities()
@@ -130,6 +132,7 @@ class MPCProblem:
         self.retry_solver = None if self.retry_settings is None else self.retry_settings.solver
         self._retry_backend = retry_backend
         self._retry: MPCProblem | None = None  # built on first use
+        self._box: BoxMaker | None = None
 
     # ------------------------------------------------------------------ layout
     def _idx(self, name: str, k: int, i: int, width: int) -> int:
@@ -153,8 +156,10 @@ class MPCProblem:
 
         off = {}
         n = 0
-        for name, size in (("x", N * nx), ("u", N * nu), ("qw", N * nt)) + (
-            (("c", N * nt), ("s", N * nt)) if self.chance else ()
+        for name, size in (
+            (("x", N * nx), ("u", N * nu), ("qw", N * nt))
+            + ((("c", N * nt), ("s", N * nt)) if self.chance else ())
+            + ((("dp", N * nu), ("dm", N * nu)) if self.l1 else ())
         ):
             off[name] = (n, n + size)
             n += size
@@ -202,6 +207,9 @@ class MPCProblem:
             ),
             shape=(N * nx, self.nz),
         )
+        if self.l1:  # u[k] - u[k-1] - dp[k] + dm[k] = 0 (u[-1] = u_prev on the right)
+            rows = l1_rows(N, nu, off["u"][0], off["dp"][0], self.nz)
+            self.Aeq = sp.csc_matrix(sp.vstack([self.Aeq, rows]))
         self.Aeq.eliminate_zeros()
 
     def _inequalities(self) -> None:
@@ -211,6 +219,7 @@ class MPCProblem:
         N, nx, nt, nu, dt = self.N, self.nx, self.nt, self.nu, self.model.dt
         tanks, idx, vmax = self.model.network.tanks, self._idx, self.vmax
         g = _Rows([], [], [], [], [], [])
+        c_rows: list[int] = []  # the row of each c~ (in the order of the c block)
         u_rows: list[list[int]] = [[] for _ in self.ctrl_tanks]  # outflow-bound rows per outlet
         for k in range(N):
             for i, t in enumerate(tanks):
@@ -221,6 +230,7 @@ class MPCProblem:
                     si = idx("s", k, i, nt)
                     # (11)/(26): v~[k+1] + qw[k] - c~[k] <= vmax - sigma~ Q
                     rr = g.add([(vi, 1.0), (qi, 1.0), (ci, -1.0)], vmax[i])
+                    c_rows.append(rr)
                     g.h_sigma.append((rr, k * nt + i, -self.Q / dt))
                     if not t.controlled:
                         # (10): -v~[k+1] - s~[k] <= -sigma~ Q
@@ -250,6 +260,7 @@ class MPCProblem:
         self._hs_rows, self._hs_idx, self._hs_fac = _split(g.h_sigma)
         self._hx_rows, self._hx_tank, self._hx_fac = _split(g.h_x0)
         self._u_rows = [np.array(r, dtype=int) for r in u_rows]
+        self._c_rows = np.array(c_rows, dtype=int)
 
     def _bounds(self) -> None:
         """0 <= V <= Vmax, 0 <= u <= umax, qw, c, s >= 0; the bound on s is set per solve."""
@@ -265,6 +276,8 @@ class MPCProblem:
                 ub[idx("u", k, jj, nu)] = self.umax[jj]
         a, b = off["qw"]
         lb[a:b] = 0.0
+        if self.l1:
+            lb[off["dp"][0] : off["dm"][1]] = 0.0
         if self.chance:
             for name in ("c", "s"):
                 a, b = off[name]
@@ -289,7 +302,7 @@ class MPCProblem:
             [sp.csc_matrix((N * nx, N * nx)), Pu, sp.csc_matrix((n - N * nx - N * nu,) * 2)],
             format="csc",
         )
-        self.P = sp.csc_matrix(P)
+        self.P = sp.csc_matrix((n, n)) if self.l1 else sp.csc_matrix(P)
         W = np.array([t.overflow_weight for t in tanks])
         rw = [m.network.receiving_waters.get(t.receiving, 1.0) for t in tanks]
         for k in range(N):
@@ -309,6 +322,8 @@ class MPCProblem:
             # (29) is beta * s, so weighing s by 10 beta keeps its cost of 10 per m3/s
             s_w = np.array([w.slack * dt * (t.beta if t.controlled else 1.0) for t in tanks])
             q[a:b] = np.tile(s_w, N)
+        if self.l1:
+            q[off["dp"][0] : off["dm"][1]] = self.settings.l1_weight
         # Weight scaling: the cost spans 1e-2 (roughness) to ~1e8 (early overflow); the solvers
         # see it divided by ``cost_scale`` (objective values are reported unscaled). The default,
         # 1/100 of the largest overflow weight, was the most accurate for PIQP among 1e0..1e4
@@ -360,6 +375,11 @@ class MPCProblem:
         beq = w_mean @ self.Bwt.T
         beq[0] += self.At @ xt0
         beq = beq.reshape(-1)
+        if self.l1:
+            tail = np.zeros(N * self.nu)
+            if u_prev is not None:
+                tail[: self.nu] = np.asarray(u_prev, dtype=float)
+            beq = np.concatenate([beq, tail])
         h = self._h_const_arr.copy()
         h[self._hx_rows] += self._hx_fac * xt0[self._hx_tank]  # beta dt * V0/dt
         ub = self.ub0.copy()
@@ -386,7 +406,7 @@ class MPCProblem:
                 h[self._u_rows[jj]] += FREE_ROW
         q = self.q0.copy()
         const = 0.0
-        if u_prev is not None:
+        if u_prev is not None and not self.l1:
             up = np.asarray(u_prev, dtype=float)
             a, _ = self.off["u"]
             q[a : a + self.nu] += -2.0 * self._R * up
@@ -415,23 +435,49 @@ class MPCProblem:
         fixed_at_most: bool = False,
     ) -> Plan:
         """Solve for one state and forecast; a failed solve goes once to the retry solver.
-        ``fixed``, ``fixed_at_most``: pinned outlets (:meth:`data`)."""
+        ``fixed``, ``fixed_at_most``: pinned outlets (:meth:`data`).
+
+        An LP back end's solve (one that returns row duals) is accepted only with a
+        certificate (:func:`solver.qp.lp.certify`, its time counted in ``solve_time``);
+        without one, or when the LP is infeasible, the retry is the QP path
+        (``MPCSettings.retry``) and the status says ``"highs <why> -> piqp: <its status>"``."""
         qp, std = self.data(x0, w_mean, w_std, var_x0, u_prev, fixed, fixed_at_most)
         t0 = time.perf_counter()
-        sol = self.backend.solve(self.scaled(qp))
+        scaled = self.scaled(qp)
+        sol = self.backend.solve(scaled)
+        status, ok, cert = sol.status, sol.ok, None
+        if sol.y is not None and sol.z is not None:
+            cert = certify(self, qp, scaled, sol.z, sol.y, u_prev)
+            ok = sol.ok and cert.ok
+            if not cert.ok:
+                status = (
+                    f"{sol.status} uncertified (gap {cert.gap:.1e}, violation {cert.violation:.1e})"
+                )
         elapsed = time.perf_counter() - t0
-        plan = self._plan(qp, sol.z, std, sol.status, sol.ok, sol.iterations, elapsed)
+        plan = self._plan(qp, sol.z, std, status, ok, sol.iterations, elapsed, u_prev, cert)
         if plan.ok:
             return plan
         retry = self.retry_problem()
         if retry is None:
             return plan
         again = retry.solve(x0, w_mean, w_std, var_x0, u_prev, fixed, fixed_at_most)
-        again.status = f"{plan.status}; retried with {self.retry_solver}: {again.status}"
+        if self.solver_name in LP_SOLVERS:  # the fall-back to the QP path
+            again.status = (
+                f"{self.solver_name} {plan.status} -> {self.retry_solver}: {again.status}"
+            )
+        else:
+            again.status = f"{plan.status}; retried with {self.retry_solver}: {again.status}"
         again.solve_time += plan.solve_time
         again.iterations += plan.iterations
         again.retried = True
         return again
+
+    @property
+    def box_maker(self) -> BoxMaker:
+        """The finite box of the certificate (:mod:`solver.qp.lp`), built on first use."""
+        if self._box is None:
+            self._box = BoxMaker(self)
+        return self._box
 
     def retry_problem(self) -> MPCProblem | None:
         """The problem of the retry solver (built on first use), or None without one."""
@@ -450,24 +496,13 @@ class MPCProblem:
         ok: bool,
         iters: int,
         elapsed: float,
+        u_prev: np.ndarray | None = None,
+        cert: Certificate | None = None,
     ) -> Plan:
         N, nx, nt, nu = self.N, self.nx, self.nt, self.nu
         if z is None or not np.all(np.isfinite(z)):
-
-            def nan(shape: tuple[int, int]) -> np.ndarray:
-                return np.full(shape, np.nan)
-
-            return Plan(
-                status,
-                False,
-                math.nan,
-                elapsed,
-                iters,
-                nan((N, nu)),
-                nan((N, nt)),
-                nan((N, nx)),
-                std,
-            )
+            u, qw, x = (np.full(shape, np.nan) for shape in ((N, nu), (N, nt), (N, nx)))
+            return Plan(status, False, math.nan, elapsed, iters, u, qw, x, std)
         o = self.off
         x = z[o["x"][0] : o["x"][1]].reshape(N, nx) / self.d
         u = z[o["u"][0] : o["u"][1]].reshape(N, nu)
@@ -476,4 +511,8 @@ class MPCProblem:
         if self.chance:
             c = z[o["c"][0] : o["c"][1]].reshape(N, nt) * self.model.dt
             s = z[o["s"][0] : o["s"][1]].reshape(N, nt) * self.model.dt
-        return Plan(status, ok, qp.objective(z), elapsed, iters, u, qw, x, std, c, s, z)
+        f = quadratic_cost(self, z, u_prev) if self.l1 else qp.objective(z)
+        plan = Plan(status, ok, f, elapsed, iters, u, qw, x, std, c, s, z)
+        if cert is not None:
+            plan.bound, plan.gap = cert.bound, cert.gap
+        return plan

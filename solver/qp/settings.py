@@ -7,7 +7,12 @@ from dataclasses import dataclass, replace
 
 from solver.chance import check_gamma
 
-SOLVERS = ("piqp", "clarabel", "osqp")
+SOLVERS = ("piqp", "clarabel", "osqp", "highs")
+#: solvers of linear programs only: their problem takes the roughness as an L1 term
+LP_SOLVERS = ("highs",)
+ROUGHNESS = ("quadratic", "l1")
+#: the fall-back path of an LP solve that fails its certificate (with its own retry solver)
+LP_FALLBACK = "piqp"
 OUTFLOW_LIMITS = ("linear", "orifice")
 OVERFLOW_COSTS = ("accumulated", "volume")
 #: the retry solve: unscaled cost and a tight tolerance (slower, but robust where the first fails)
@@ -38,6 +43,16 @@ class MPCSettings:
     skip_fill: float = 0.9
     # a solve slower than this (s) counts as failed: its plan arrives too late to apply
     deadline: float | None = None
+    # the roughness term: "quadratic" (eq. 43) or "l1" (l1_weight * sum |u[k] - u[k-1]|, with
+    # difference variables, an LP); None: "l1" for an LP solver (highs), "quadratic" otherwise
+    roughness: str | None = None
+    # weight of the L1 roughness per m3/s of |du| (bench/lp_weight.py: the plan's eq.-43 cost
+    # stays within 1e-4 of the QP optimum, and the plan unique, from 1e-6 to 1e-4)
+    l1_weight: float = 1e-5
+    # an LP solve is accepted when its point violates no constraint by more than cert_violation
+    # (scaled units) and (f - dual bound) / max(1, |f|) <= cert_gap; otherwise the fall-back
+    cert_violation: float = 1e-9
+    cert_gap: float = 1e-6
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
@@ -55,6 +70,12 @@ class MPCSettings:
             )
         if self.retry_solver is not None and self.retry_solver not in SOLVERS:
             raise ValueError(f"unknown retry solver {self.retry_solver!r}")
+        if self.roughness is not None and self.roughness not in ROUGHNESS:
+            raise ValueError(f"roughness must be 'quadratic' or 'l1', not {self.roughness!r}")
+        if self.solver in LP_SOLVERS and self.roughness == "quadratic":
+            raise ValueError(f"{self.solver} solves LPs: roughness must be 'l1', not 'quadratic'")
+        if not self.l1_weight >= 0.0:
+            raise ValueError(f"l1_weight must be >= 0, got {self.l1_weight}")
         normal = {
             "horizon": int(self.horizon),
             "chance": bool(self.chance),
@@ -62,6 +83,7 @@ class MPCSettings:
             "outflow_tol": float(self.outflow_tol),
             "skip_fill": float(self.skip_fill),
             "deadline": None if self.deadline is None else float(self.deadline),
+            "l1_weight": float(self.l1_weight),
         }
         for name, value in normal.items():
             object.__setattr__(self, name, value)
@@ -72,10 +94,22 @@ class MPCSettings:
         return "ccmpc" if self.chance else "mpc"
 
     @property
+    def l1(self) -> bool:
+        """True when the roughness is the L1 term (the problem is an LP)."""
+        if self.roughness is None:
+            return self.solver in LP_SOLVERS
+        return self.roughness == "l1"
+
+    @property
     def retry(self) -> MPCSettings | None:
-        """The settings of the retry solve, or None when there is none."""
+        """The settings of the retry solve, or None when there is none. An LP solver's
+        fall-back is the QP path (``LP_FALLBACK`` with the quadratic roughness, the project's
+        tolerance and its own retry by ``retry_solver``)."""
         if self.retry_solver is None or self.retry_solver == self.solver:
             return None
+        if self.solver in LP_SOLVERS:
+            plain = MPCSettings()
+            return replace(self, solver=LP_FALLBACK, roughness=None, eps=plain.eps, cost_scale=None)
         return replace(
             self,
             solver=self.retry_solver,

@@ -138,6 +138,16 @@ INFEASIBLE_STATUS = {
     "piqp": "PIQP_MAX_ITER_REACHED",
     "clarabel": "PrimalInfeasible",
     "osqp": "primal infeasible",
+    "highs": "Infeasible",
+}
+#: what the controller's status gives as the reason, by first solver (the QP path retries with
+#: Clarabel; HiGHS falls back to that path)
+QP_PATH = "PIQP_MAX_ITER_REACHED; retried with clarabel: PrimalInfeasible"
+FALLBACK_REASON = {
+    "piqp": QP_PATH,
+    "clarabel": "PrimalInfeasible",
+    "osqp": "primal infeasible; retried with clarabel: PrimalInfeasible",
+    "highs": f"highs Infeasible -> piqp: {QP_PATH}",
 }
 
 
@@ -174,8 +184,7 @@ def test_the_controller_falls_back_to_the_base_case_on_an_infeasible_qp(model, s
     x0, w = infeasible(model)
     vols = x0[: model.nt]
     action = ctl.act(vols, 0.0, ForecastWindow(w, np.abs(w) / 6))
-    first = INFEASIBLE_STATUS[solver]
-    reason = first if solver == "clarabel" else f"{first}; retried with clarabel: PrimalInfeasible"
+    reason = FALLBACK_REASON[solver]
     assert action.status == f"fallback: solver status {reason}"
     assert action.solved and action.planned_flow is None and action.prediction is None
     assert action.settings == BC_SETTINGS

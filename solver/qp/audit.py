@@ -1,0 +1,150 @@
+"""The audited optimum of one MPC / CC-MPC problem: a bracket [lower, upper] of its optimal cost.
+
+* upper: the cost (eq. 43/47, quadratic roughness) of the best candidate point whose largest
+  constraint violation is at most ``MAX_VIOLATION`` (1e-12, scaled units) after polishing.
+  Candidates: Clarabel at 1e-12 (looser if it stops short) on the QP, and HiGHS at 1e-11 on the
+  L1 form (its point, without the difference variables, is a point of the QP). Polishing clips
+  each variable into its bounds and recomputes the predicted states from the dynamics, so the
+  equalities hold to rounding; what the inequalities then say is measured, not assumed.
+* lower: the larger of two rigorous bounds (:mod:`solver.qp.bounds`): the linearization of the
+  QP's cost at Clarabel's point with Clarabel's duals, and the LP without the roughness term
+  (roughness >= 0 everywhere) with HiGHS's duals.
+
+"Within 1e-4 of the optimum" is then ``(f - lower) / max(1, |lower|) <= 1e-4`` for a point that
+is feasible to the tolerance, and ``f < lower`` means the point buys its cost with infeasibility.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+
+import numpy as np
+import scipy.sparse as sp
+
+from solver.model import LinearModel
+from solver.qp.backends import ClarabelBackend
+from solver.qp.bounds import lp_bound
+from solver.qp.data import QPData
+from solver.qp.highs import HighsBackend
+from solver.qp.problem import MPCProblem
+from solver.qp.settings import MPCSettings
+
+MAX_VIOLATION = 1e-12
+CLARABEL_TOLS = (1e-12, 1e-11, 1e-10)
+
+
+@dataclass
+class Audit:
+    lower: float  # rigorous lower bound of the optimal cost
+    upper: float  # cost of the best point with violation <= MAX_VIOLATION (nan: none)
+    z: np.ndarray | None  # that point (the QP's layout)
+    violation: float  # its violation
+    source: str  # "clarabel" or "highs"; "" without a point
+    status: str  # what the solvers said
+
+    @property
+    def width(self) -> float:
+        """(upper - lower) / max(1, |upper|): how tight the bracket is."""
+        return (self.upper - self.lower) / max(1.0, abs(self.upper))
+
+    def error(self, f: float) -> float:
+        """How far the cost ``f`` is above the optimum at most: (f - lower) / max(1, |lower|)."""
+        return (f - self.lower) / max(1.0, abs(self.lower))
+
+
+class Auditor:
+    """The audits of one controller configuration (keeps its solvers between audits)."""
+
+    def __init__(self, model: LinearModel, settings: MPCSettings) -> None:
+        base = replace(settings, retry_solver=None, cost_scale=1.0, eps=1e-10)
+        self.qp = MPCProblem(model, replace(base, solver="clarabel", roughness="quadratic"))
+        self.l1 = MPCProblem(
+            model, replace(base, solver="highs", roughness="l1"), backend=HighsBackend(1e-11, 1e-11)
+        )
+        flat = replace(base, solver="highs", roughness="l1", l1_weight=0.0)
+        self.flat = MPCProblem(model, flat, backend=HighsBackend(1e-11, 1e-11))
+
+    def polish(self, z: np.ndarray, qp: QPData) -> np.ndarray:
+        """``z`` clipped into its bounds, its states recomputed from the dynamics."""
+        p = self.qp
+        z = np.clip(z[: p.nz], qp.lb, qp.ub)
+        N, nx, nu, nt, o = p.N, p.nx, p.nu, p.nt, p.off
+        beq = qp.beq[: N * nx].reshape(N, nx)
+        u = z[o["u"][0] : o["u"][1]].reshape(N, nu)
+        qw = z[o["qw"][0] : o["qw"][1]].reshape(N, nt)
+        x = np.zeros((N, nx))
+        prev = np.zeros(nx)
+        for k in range(N):
+            # x~[k+1] = At x~[k] + But u[k] + Bot qw[k] + beq[k] (beq[0] holds At x~0)
+            prev = (p.At @ prev if k else 0.0) + p._But @ u[k] + p._Bot @ qw[k] + beq[k]
+            x[k] = prev
+        z[o["x"][0] : o["x"][1]] = x.reshape(-1)
+        return z
+
+    def clarabel(self, qp: QPData) -> tuple[np.ndarray | None, np.ndarray | None, str]:
+        """Clarabel's point and conic duals at the tightest tolerance that solves."""
+        import clarabel
+
+        A = ClarabelBackend.conic_matrix(qp)
+        b = ClarabelBackend.conic_rhs(qp)
+        neq = qp.Aeq.shape[0]
+        cones = [clarabel.ZeroConeT(neq), clarabel.NonnegativeConeT(A.shape[0] - neq)]
+        status = "none"
+        for tol in CLARABEL_TOLS:
+            st = clarabel.DefaultSettings()
+            st.verbose, st.presolve_enable, st.max_iter = False, False, 400
+            st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = tol
+            sol = clarabel.DefaultSolver(sp.triu(qp.P, format="csc"), qp.q, A, b, cones, st).solve()
+            status = f"clarabel {sol.status} at {tol:g}"
+            if str(sol.status) == "Solved":
+                return np.array(sol.x), np.array(sol.z), status
+        return None, None, status
+
+    def conic_bound(self, qp: QPData, z: np.ndarray, duals: np.ndarray) -> float:
+        """The QP's bound from Clarabel's duals (``P z + q + A' dual = 0``, dual >= 0 on the
+        inequality rows ``A z <= b``) through the cost's linearization at ``z``."""
+        A = ClarabelBackend.conic_matrix(qp)
+        b = ClarabelBackend.conic_rhs(qp)
+        neq = qp.Aeq.shape[0]
+        lo = np.concatenate([b[:neq], np.full(b.size - neq, -np.inf)])
+        grad = qp.P @ z + qp.q
+        const = qp.objective(z) - float(grad @ z)
+        box_lo, box_hi = self.qp.box_maker.box(qp, None)
+        return lp_bound(grad, const, A, lo, b, box_lo, box_hi, -duals)
+
+    def audit(
+        self,
+        x0: np.ndarray,
+        w_mean: np.ndarray,
+        w_std: np.ndarray | None = None,
+        var_x0: np.ndarray | None = None,
+        u_prev: np.ndarray | None = None,
+        fixed: Mapping[int, float] | None = None,
+    ) -> Audit:
+        args = (x0, w_mean, w_std, var_x0, u_prev, fixed)
+        qp, _ = self.qp.data(*args)
+        z_c, duals, status = self.clarabel(qp)
+        lowers, points = [], []
+        if z_c is not None and duals is not None:
+            lowers.append(self.conic_bound(qp, z_c, duals))
+            points.append(("clarabel", z_c))
+        plan = self.l1.solve(*args)
+        status += f"; highs {plan.status}"
+        if plan.z is not None:
+            points.append(("highs", plan.z[: self.qp.nz]))
+        flat = self.flat.solve(*args)
+        if flat.bound is not None:
+            # the LP's bound is of its own cost: eq. 43 without the roughness, which is >= 0
+            lowers.append(flat.bound)
+        best: tuple[float, np.ndarray | None, float, str] = (math.inf, None, math.inf, "")
+        for name, z in points:
+            zp = self.polish(z, qp)
+            viol = qp.violation(zp)
+            f = qp.objective(zp)
+            if viol <= MAX_VIOLATION and f < best[0]:
+                best = (f, zp, viol, name)
+        upper = best[0] if best[1] is not None else math.nan
+        lower = max(lowers) if lowers else -math.inf
+        return Audit(lower, upper, best[1], best[2], best[3], status)
