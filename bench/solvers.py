@@ -1,16 +1,18 @@
 """QP solver benchmark on realistic MPC / CC-MPC inputs recorded in a closed loop.
 
-1. Record: a closed loop of the event (default oct2005) with the default controller (horizon 24)
-   whose ``problem.solve`` is wrapped to record what the controller passes it at every solve:
+1. Record (bench/qp_states.py): a closed loop of the event (default oct2005) with the default
+   controller (horizon 24) whose ``problem.solve`` records what the controller passes it:
    x0 (tank volumes and the controller's delay cells), var_x0, u_prev and the step index.
    Forecast windows for any horizon N are the rows k..k+N-1 of the same forecast table
    (``InflowForecast.window``), exactly what a horizon-N controller in that state is given; the
    recorded 24-row window is checked against it.
 2. Sample: a seeded subset of the recorded states per horizon, all wet ones first (see
    :func:`wet_states`), topped up with dry ones.
-3. Solve each sampled state, in time order, with every solver configuration and with the tight
-   reference (``MPCSettings(solver="clarabel", cost_scale=1.0, eps=1e-10)``); for N = 24 also with
-   the CVXPY formulation (:func:`solver.reference.solve_reference`) on a smaller subset.
+3. Audit each sampled state (:class:`solver.qp.audit.Auditor`: the best point with violation
+   <= 1e-12 and a rigorous lower bound from LP duals), then solve it, in time order, with every
+   solver configuration (one problem per configuration for the whole sweep, so HiGHS keeps its
+   basis from state to state as in the closed loop); for N = 24 also with the CVXPY formulation
+   (:func:`solver.reference.solve_reference`) on a smaller subset.
 
 Prints Markdown tables (``--out FILE`` writes them too). Run from the repository root::
 
@@ -27,6 +29,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -42,32 +45,31 @@ from _common import (
     p95,
     work_directory,
 )
+from qp_states import (
+    GAMMA,
+    OPTIONS,
+    WET_INFLOW_FACTOR,
+    WET_TANK_FILL,
+    Record,
+    Recording,
+    record,
+    sample,
+    settings,
+    wet_states,
+)
 
-from solver.controllers import CONTROLLERS, MPCController, controllers_where
-from solver.inp import write_event_copy
+from solver.controllers import CONTROLLERS, controllers_where
 from solver.qp import Backend, MPCProblem, MPCSettings, OsqpBackend, Plan
+from solver.qp.audit import Audit, Auditor
+from solver.qp.highs import HighsBackend
 from solver.reference import solve_reference
-from solver.simulation import closed_loop
 
 TOL = 1e-4  # the relative objective error a solver must stay below
 OSQP_MAX_ITER = 4000
-WET_INFLOW_FACTOR = 1.5  # inflow above 1.5x the dry-weather daily peak
-WET_TANK_FILL = 0.10  # tank more than 10 % of its volume above its dry-weather fill
 OPTIMIZERS = controllers_where(optimizer=True)  # the controllers with a QP: mpc, ccmpc
 DEFAULT_STATES = "300,150,75"  # per controller, for N = 24, 48, 96
 DEFAULT_OSQP_STATES = "60,30,15"  # OSQP hits its iteration cap: few states show it
 DEFAULT_CVXPY_STATES = 20  # per controller; CVXPY rebuilds the problem (seconds per call)
-GAMMA = 0.9  # RunParams default
-#: MPCSettings fields shared by the recording controller, every configuration, the reference and
-#: the CVXPY formulation (set from the command line; empty = the project's defaults)
-OPTIONS: dict[str, Any] = {}
-
-
-def settings(controller: str, **fields: Any) -> MPCSettings:
-    """The benchmark's settings for ``controller`` (mpc or ccmpc) with ``fields`` changed."""
-    chance = CONTROLLERS[controller].chance_constrained
-    return MPCSettings(chance=chance, **{**OPTIONS, **fields})
-
 
 # ------------------------------------------------------------------------------ configurations
 OSQP_DEFAULT_ITER = OsqpBackend().max_iter
@@ -99,16 +101,30 @@ class Config:
         text = f"{s.solver} eps={s.eps:g} scale={p.cost_scale:g}"
         if isinstance(p.backend, OsqpBackend) and p.backend.max_iter < OSQP_DEFAULT_ITER:
             text += f" iter<={p.backend.max_iter}"
+        if isinstance(p.backend, HighsBackend):
+            text = f"highs tol={p.backend.primal_tol:g} L1 {s.l1_weight:g}"
+            text += "" if p.backend.warm else " cold"
+            return text + (f" ->{p.retry_solver} fall-back" if p.retry_solver else "")
         return text + (f" +{p.retry_solver} retry" if p.retry_solver else "")
 
 
 NO_RETRY: dict[str, Any] = {"retry_solver": None}
 
 
+def cold_highs(s: MPCSettings) -> Backend:
+    """HiGHS with the project's tolerances, its basis forgotten before every solve."""
+    return HighsBackend(primal_tol=s.eps * 1e-3, dual_tol=s.eps * 1e-3, warm=False)
+
+
 def configs(osqp_max_iter: int) -> list[Config]:
-    """The project default (with its retry), each solver on its own, OSQP capped."""
+    """The project default (with its retry), each solver on its own, OSQP capped; HiGHS with
+    its fall-back, alone, at a looser tolerance, and cold-started."""
     capped = capped_osqp(osqp_max_iter)
     return [
+        Config("highs", dict(solver="highs")),
+        Config("highs-alone", dict(solver="highs", **NO_RETRY)),
+        Config("highs-1e-9", dict(solver="highs", eps=1e-6, **NO_RETRY)),
+        Config("highs-cold", dict(solver="highs", **NO_RETRY), cold_highs, limited=True),
         Config("piqp", dict(solver="piqp")),
         Config("piqp-alone", dict(solver="piqp", **NO_RETRY)),
         Config("clarabel", dict(solver="clarabel", **NO_RETRY)),
@@ -116,134 +132,6 @@ def configs(osqp_max_iter: int) -> list[Config]:
         Config("osqp", dict(solver="osqp", **NO_RETRY), capped, limited=True),
         Config("osqp-1e-3", dict(solver="osqp", eps=1e-3, **NO_RETRY), capped, limited=True),
     ]
-
-
-REFERENCE = Config("reference", dict(solver="clarabel", cost_scale=1.0, eps=1e-10, **NO_RETRY))
-
-
-# ------------------------------------------------------------------------------ recording
-@dataclass
-class Record:
-    k: int  # control step
-    x0: np.ndarray
-    var_x0: np.ndarray
-    u_prev: np.ndarray
-    w_mean: np.ndarray  # the window the controller passed (its own horizon)
-    w_std: np.ndarray
-
-
-@dataclass
-class Recording:
-    controller: str
-    steps: int
-    records: list[Record]
-    fills: np.ndarray  # (steps, nt) tank fill (volume / max volume) at every step
-    wall_s: float
-    skip: str  # how the controller's skip rule was set
-
-
-class RecordingController(MPCController):
-    """The project's MPCController; its problem's ``solve`` records its inputs first."""
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.records: list[Record] = []
-        self._k = 0
-        inner = self.problem.solve
-
-        def recording_solve(
-            x0: np.ndarray,
-            w_mean: np.ndarray,
-            w_std: np.ndarray | None = None,
-            var_x0: np.ndarray | None = None,
-            u_prev: np.ndarray | None = None,
-        ) -> Plan:
-            nx, nu = self.model.nx, self.model.nu
-            self.records.append(
-                Record(
-                    self._k,
-                    np.array(x0, dtype=float),
-                    np.zeros(nx) if var_x0 is None else np.array(var_x0, dtype=float),
-                    np.zeros(nu) if u_prev is None else np.array(u_prev, dtype=float),
-                    np.array(w_mean, dtype=float),
-                    np.zeros_like(w_mean) if w_std is None else np.array(w_std, dtype=float),
-                )
-            )
-            return inner(x0, w_mean, w_std, var_x0, u_prev)
-
-        self.problem.solve = recording_solve  # type: ignore[method-assign]
-
-    def act(self, volumes: np.ndarray, t: float, forecast: Any) -> Any:
-        self._k = int(round(t / self.model.dt))
-        return super().act(volumes, t, forecast)
-
-
-def record(data: EventData, controller: str, workdir: Path, every_step: bool) -> Recording:
-    net = data.network
-    if every_step:
-        s = settings(controller, skip_fill=0.0)
-        skip = "skip rule off (skip_fill=0): every step solved"
-    else:
-        s = settings(controller)
-        skip = "controller default (skip rule on)"
-    ctl = RecordingController(net, s)
-    inp = write_event_copy(
-        net.inp_path, workdir / f"{data.event}-record-{controller}.inp", net.event(data.event)
-    )
-    try:
-        res = closed_loop(net, ctl, inp, data.forecasts[controller], actual=data.actual)
-    finally:
-        inp.unlink(missing_ok=True)
-        inp.with_suffix(".rpt").unlink(missing_ok=True)
-    vmax = np.array([t.max_volume for t in net.tanks])
-    fills = np.column_stack([res.traces[f"V_{t.name}"] for t in net.tanks]) / vmax
-    fc = data.forecasts[controller]
-    for r in ctl.records:  # the windows a horizon-N controller gets are rows k..k+N-1
-        w = fc.window(r.k, r.w_mean.shape[0])
-        if not (np.array_equal(w.mean, r.w_mean) and np.array_equal(w.std, r.w_std)):
-            raise RuntimeError(f"recorded window at step {r.k} differs from forecast.window")
-    return Recording(controller, fills.shape[0], ctl.records, fills, res.timings["wall_s"], skip)
-
-
-# ------------------------------------------------------------------------------ sampling
-def daily_min(x: np.ndarray, steps_per_day: int, skip_first_day: bool) -> np.ndarray:
-    """Per time of day (row k mod steps_per_day), the lowest value over the event's days."""
-    out = np.full((steps_per_day, x.shape[1]), np.inf)
-    first = steps_per_day if skip_first_day and x.shape[0] >= 2 * steps_per_day else 0
-    for k in range(first, x.shape[0]):
-        out[k % steps_per_day] = np.minimum(out[k % steps_per_day], x[k])
-    return np.where(np.isfinite(out), out, 0.0)
-
-
-def wet_states(data: EventData, rec: Recording, window: int) -> np.ndarray:
-    """Per record: True when the state is "wet".
-
-    Wet: any forecast inflow in the next ``window`` steps above 1.5 times its dry-weather daily
-    peak, or any tank more than 10 % of its volume above its dry-weather fill at that time of day.
-    Dry weather per time of day is the lowest value over the event's days (for the tanks without
-    the first day, when they start empty).
-    """
-    per_day = int(round(86400 / data.network.dt))
-    dwf_peak = daily_min(data.actual.mean, per_day, False).max(axis=0)
-    dry_fill = daily_min(rec.fills, per_day, True)
-    fc = data.forecasts[rec.controller]
-    wet = np.zeros(len(rec.records), dtype=bool)
-    for i, r in enumerate(rec.records):
-        rain = (fc.window(r.k, window).mean > WET_INFLOW_FACTOR * dwf_peak).any()
-        full = (rec.fills[r.k] > dry_fill[r.k % per_day] + WET_TANK_FILL).any()
-        wet[i] = rain or full
-    return wet
-
-
-def sample(wet: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    """Indices (sorted, i.e. in time order) of ``n`` states: all wet ones if they fit, the rest
-    dry; with more wet states than that, a random 80 % wet and 20 % dry (as many as there are)."""
-    wet_i, dry_i = np.flatnonzero(wet), np.flatnonzero(~wet)
-    n_dry = max(n - wet_i.size, min(dry_i.size, n // 5))
-    n_dry = min(n_dry, dry_i.size)
-    n_wet = min(n - n_dry, wet_i.size)
-    picks = [rng.choice(wet_i, n_wet, replace=False), rng.choice(dry_i, n_dry, replace=False)]
-    return np.sort(np.concatenate(picks))
 
 
 # ------------------------------------------------------------------------------ measuring
@@ -257,13 +145,27 @@ class Row:
     wall: list[float] = field(default_factory=list)  # solve() incl. vector assembly, s
     iters: list[float] = field(default_factory=list)
     objective: dict[int, float] = field(default_factory=dict)  # record index -> f
-    error: list[float] = field(default_factory=list)  # vs the tight reference
+    error: list[float] = field(default_factory=list)  # vs the audited bracket
     violation: list[float] = field(default_factory=list)
     failures: int = 0
-    retried: int = 0  # solved by MPCProblem's retry solver after the first one failed
+    retried: int = 0  # solved by MPCProblem's retry solver (or fall-back) after the first failed
+    below: int = 0  # f below the audited lower bound (bought with infeasibility)
     statuses: dict[str, int] = field(default_factory=dict)  # status of each failure
     states: int = 0
     wet: int = 0
+    audits: dict[int, Audit] = field(default_factory=dict)  # the audit row only
+
+
+def audit_error(f: float, a: Audit) -> float:
+    """The largest |f - f*| / max(1, |upper|) that the bracket [lower, upper] of f* allows."""
+    if not (math.isfinite(f) and math.isfinite(a.lower) and math.isfinite(a.upper)):
+        return math.nan
+    return max(f - a.lower, a.upper - f) / max(1.0, abs(a.upper))
+
+
+def below(f: float, a: Audit) -> bool:
+    """f below the rigorous lower bound by more than rounding (1e-9 relative)."""
+    return math.isfinite(f) and f < a.lower - 1e-9 * max(1.0, abs(a.lower))
 
 
 def rel_error(f: float, ref: float) -> float:
@@ -287,31 +189,39 @@ def bench_horizon(
     cfgs: list[Config],
     limited: np.ndarray,
 ) -> list[Row]:
-    """Every configuration on ``picks`` (the ``limited`` ones on the subset ``limited``)."""
+    """Every configuration on ``picks`` (the ``limited`` ones on the subset ``limited``), each
+    state audited first (:class:`solver.qp.audit.Auditor`)."""
     from solver.model import build_model
 
     model = build_model(data.network)
     fc = data.forecasts[rec.controller]
-    ref_p = REFERENCE.build(model, horizon, rec.controller)
+    auditor = Auditor(model, settings(rec.controller, horizon=horizon, gamma=GAMMA))
     problems = [c.build(model, horizon, rec.controller) for c in cfgs]
     rows = [
         Row(horizon, rec.controller, Config.label(p), c.key)
         for c, p in zip(cfgs, problems, strict=True)
     ]
-    ref_row = Row(horizon, rec.controller, "reference: " + Config.label(ref_p), "reference")
+    ref_row = Row(
+        horizon, rec.controller, "audit: Clarabel 1e-12 | HiGHS 1e-11 + dual bounds", "ref"
+    )
     small = {int(i) for i in limited}
     for i in picks:
         r = rec.records[i]
         w = fc.window(r.k, horizon)
-        ref, ref_wall = timed_solve(ref_p, r, w.mean, w.std)
-        f_ref = ref.objective if ref.ok else math.nan
-        qp, _ = ref_p.data(r.x0, w.mean, w.std, r.var_x0, r.u_prev)
-        runs = [(ref_row, ref, ref_wall)] + [
-            (row, *timed_solve(p, r, w.mean, w.std))
-            for row, p, c in zip(rows, problems, cfgs, strict=True)
-            if not c.limited or int(i) in small
-        ]
-        for row, plan, wall in runs:
+        t0 = time.perf_counter()
+        a = auditor.audit(r.x0, w.mean, w.std, r.var_x0, r.u_prev)
+        ref_row.audits[int(i)] = a
+        ref_row.states += 1
+        ref_row.wet += int(wet[i])
+        ref_row.wall.append(time.perf_counter() - t0)
+        ref_row.objective[int(i)] = a.upper
+        ref_row.error.append(a.width)
+        ref_row.violation.append(a.violation)
+        ref_row.failures += int(not math.isfinite(a.width))
+        for row, p, c in zip(rows, problems, cfgs, strict=True):
+            if c.limited and int(i) not in small:
+                continue
+            plan, wall = timed_solve(p, r, w.mean, w.std)
             row.states += 1
             row.wet += int(wet[i])
             row.solve.append(plan.solve_time)
@@ -322,9 +232,14 @@ def bench_horizon(
             if not plan.ok:
                 row.failures += 1
                 row.statuses[plan.status] = row.statuses.get(plan.status, 0) + 1
-            row.error.append(rel_error(plan.objective, f_ref) if row is not ref_row else 0.0)
+            row.error.append(audit_error(plan.objective, a))
+            row.below += int(below(plan.objective, a))
             if plan.z is not None:
-                row.violation.append(qp.violation(plan.z))
+                own = (p.retry_problem() or p) if plan.retried else p
+                qp, _ = own.data(r.x0, w.mean, w.std, r.var_x0, r.u_prev)
+                if qp.n == plan.z.size:
+                    row.violation.append(qp.violation(plan.z))
+    ref_row.solve = list(ref_row.wall)
     return [ref_row] + rows
 
 
@@ -334,6 +249,8 @@ class CvxpyRow:
     label: str
     errors: list[float] = field(default_factory=list)
     below: int = 0  # states where the objective is below CVXPY's by more than 1e-6 (relative)
+    audit: list[float] = field(default_factory=list)  # CVXPY's own error against the audit
+    audit_below: int = 0  # CVXPY's objective below the audited lower bound
 
 
 def bench_cvxpy(
@@ -372,6 +289,9 @@ def bench_cvxpy(
         times.append(time.perf_counter() - t0)
         statuses.append(ref.status)
         f_ref = ref.objective if ref.status == "optimal" else math.nan
+        a = rows[0].audits[int(i)]
+        out[0].audit.append(audit_error(f_ref, a))
+        out[0].audit_below += int(below(f_ref, a))
         for c, row in zip(out, rows, strict=True):
             if int(i) in row.objective:
                 f = row.objective[int(i)]
@@ -398,16 +318,17 @@ def main_table(rows: list[Row]) -> str:
         "solve() p95 ms",
         "iters med",
         "us/iter",
-        "rel err med",
-        "rel err max",
+        "err med",
+        "err max",
         f"> {TOL:g}",
+        "below",
         "max viol",
         "fail",
         "retried",
     ]
     body = []
     for r in rows:
-        ref = r.key == "reference"
+        ref = r.key == "ref"
         per_iter = np.asarray(r.solve) / np.maximum(np.asarray(r.iters), 1)
         body.append(
             [
@@ -421,9 +342,10 @@ def main_table(rows: list[Row]) -> str:
                 fmt(p95(r.wall) * 1e3),
                 fmt(median(r.iters), 0),
                 fmt(median(per_iter) * 1e6, 0),
-                "-" if ref else fmt_sci(median(r.error)),
-                "-" if ref else fmt_sci(float(np.nanmax(r.error)) if r.error else math.nan),
-                "-" if ref else str(count_above(r.error, TOL)),
+                fmt_sci(median(r.error)),
+                fmt_sci(float(np.nanmax(r.error)) if r.error else math.nan),
+                str(count_above(r.error, TOL)),
+                "-" if ref else str(r.below),
                 fmt_sci(max(r.violation, default=math.nan)),
                 str(r.failures),
                 str(r.retried),
@@ -438,7 +360,7 @@ def verdicts(rows: list[Row]) -> list[str]:
     lines = []
     groups: dict[tuple[int, str], list[Row]] = {}
     for r in rows:
-        if r.key != "reference":
+        if r.key != "ref":
             groups.setdefault((r.horizon, r.controller), []).append(r)
 
     def fastest(rs: list[Row]) -> str:
@@ -552,6 +474,7 @@ def main(argv: list[str] | None = None) -> int:
         OPTIONS["outflow_limit"] = args.outflow_limit
     cfgs = configs(args.osqp_max_iter)
     out: list[str] = ["## Solver benchmark", "", *[f"- {ln}" for ln in machine_info()]]
+    out.append(f"- highspy {metadata.version('highspy')}")
     cmd = " ".join(["python bench/solvers.py", *(sys.argv[1:] if argv is None else argv)])
     out.append(f"- command: `{cmd}`")
     rows: list[Row] = []
@@ -631,12 +554,17 @@ def main(argv: list[str] | None = None) -> int:
             right=2,
         ),
         "",
-        "### Solve time and accuracy against the tight reference",
+        "### Solve time and accuracy against the audited optimum",
         "",
-        "`solve` = Plan.solve_time (the solver call only); `solve()` = wall time of "
-        "MPCProblem.solve (vector assembly + solver + plan). rel err = |f - f_ref| / "
-        "max(1, |f_ref|) against the tight reference; max viol = largest constraint violation "
-        "of the returned point (scaled units, m3/s); fail = status not solved.",
+        "`solve` = Plan.solve_time (the solver call, and for HiGHS its certificate, and a "
+        "fall-back's solve when there is one); `solve()` = wall time of "
+        "MPCProblem.solve (vector assembly + solver + plan). err = max(f - lower, upper - f) / "
+        "max(1, |upper|), the largest error the audited bracket [lower, upper] of the optimum "
+        "allows (solver/qp/audit.py; f is the cost of eq. 43/47 at the plan, quadratic "
+        "roughness, also for the L1 LP); the audit row's err is the bracket's own width; below = "
+        "f under the rigorous lower bound (a point that buys cost with infeasibility); max viol "
+        "= largest constraint violation of the returned point in its own problem (scaled "
+        "units, m3/s); fail = status not solved (after the retry / fall-back).",
         "",
         main_table(rows),
         "",
@@ -648,17 +576,18 @@ def main(argv: list[str] | None = None) -> int:
         body = []
         for ctrl, (times, statuses) in cvx_time.items():
             n_opt = sum(s == "optimal" for s in statuses)
+            own = next(c for c in cvx_rows if c.controller == ctrl)  # the audit row's
             body.append(
                 [
                     ctrl,
-                    "CVXPY solve_reference (PIQP via CVXPY, rebuilt per call)",
+                    "CVXPY solve_reference (PIQP via CVXPY, rebuilt per call) vs the audit",
                     f"{len(times)} ({n_opt} optimal)",
                     fmt(median(times) * 1e3, 0),
                     fmt(p95(times) * 1e3, 0),
-                    "-",
-                    "-",
-                    "-",
-                    "-",
+                    fmt_sci(median(own.audit)),
+                    fmt_sci(float(np.nanmax(own.audit)) if own.audit else math.nan),
+                    str(count_above(own.audit, TOL)),
+                    f"{own.audit_below} below the audit's lower bound",
                 ]
             )
             for c in cvx_rows:
@@ -678,7 +607,7 @@ def main(argv: list[str] | None = None) -> int:
                     )
         out += [
             "",
-            "### N = 24 against the CVXPY reference",
+            "### N = 24 against the CVXPY formulation",
             "",
             markdown_table(
                 [

@@ -33,16 +33,19 @@ def lp_bound(
     lo: np.ndarray,
     hi: np.ndarray,
     y: np.ndarray,
+    transposed: bool = False,
 ) -> float:
-    """The lower bound above; -inf when ``[lo, hi]`` is not finite where ``r`` needs it."""
-    y = np.asarray(y, dtype=float)
-    y = np.where((y > 0) & ~np.isfinite(row_lo), 0.0, y)
-    y = np.where((y < 0) & ~np.isfinite(row_hi), 0.0, y)
-    with np.errstate(invalid="ignore"):
-        rows = np.where(y > 0, y * row_lo, np.where(y < 0, y * row_hi, 0.0))
-        r = c - A.T @ y
-        cols = np.where(r > 0, r * lo, np.where(r < 0, r * hi, 0.0))
-    total = float(const + rows.sum() + cols.sum())
+    """The lower bound above; -inf when ``[lo, hi]`` is not finite where ``r`` needs it.
+    ``transposed``: ``A`` is given as its transpose (A', e.g. kept in CSR for speed)."""
+    y = np.array(y, dtype=float)
+    pos, neg = y > 0, y < 0
+    y[(pos & (row_lo == -np.inf)) | (neg & (row_hi == np.inf))] = 0.0
+    pos, neg = y > 0, y < 0
+    r = c - (A @ y if transposed else A.T @ y)
+    rows = y[pos] @ row_lo[pos] + y[neg] @ row_hi[neg]
+    up, down = r > 0, r < 0
+    cols = r[up] @ lo[up] + r[down] @ hi[down]
+    total = float(const + rows + cols)
     return total if np.isfinite(total) else -np.inf
 
 

@@ -62,8 +62,8 @@ class HighsBackend:
         self.warm = warm  # False: forget the basis before every solve (cold starts)
         self.time_limit = time_limit
         self._h: Any = None
-        self._cols: np.ndarray | None = None
-        self._rows: np.ndarray | None = None
+        self._last: tuple[np.ndarray, ...] = ()
+        self._const = 0.0
 
     def _setup(self, qp: QPData) -> None:
         import highspy
@@ -94,23 +94,38 @@ class HighsBackend:
         lp.a_matrix_.index_ = A.indices
         lp.a_matrix_.value_ = A.data
         h.passModel(lp)
+        h.disableCallbacks()  # highspy's Python callbacks cost ~1 ms a solve; none is used
         self._h = h
-        self._cols = np.arange(qp.n, dtype=np.int32)
-        self._rows = np.arange(A.shape[0], dtype=np.int32)
+        self._last = (qp.q.copy(), qp.lb.copy(), qp.ub.copy(), lo.copy(), hi.copy())
+        self._const = qp.const
+
+    def _update(self, qp: QPData) -> None:
+        """Pass HiGHS only the costs and bounds that changed since the last solve (an unchanged
+        cost keeps the basis dual feasible: the dual simplex goes on from it)."""
+        h, last = self._h, self._last
+        lo, hi = row_bounds(qp)
+        new = (qp.q, qp.lb, qp.ub, lo, hi)
+        if not self.warm:
+            h.clearSolver()
+        q0, lb0, ub0, lo0, hi0 = last
+        i = np.flatnonzero(qp.q != q0).astype(np.int32)
+        if i.size:
+            h.changeColsCost(i.size, i, qp.q[i])
+        i = np.flatnonzero((qp.lb != lb0) | (qp.ub != ub0)).astype(np.int32)
+        if i.size:
+            h.changeColsBounds(i.size, i, qp.lb[i], qp.ub[i])
+        i = np.flatnonzero((lo != lo0) | (hi != hi0)).astype(np.int32)
+        if i.size:
+            h.changeRowsBounds(i.size, i, lo[i], hi[i])
+        if qp.const != self._const:
+            h.changeObjectiveOffset(qp.const)
+        self._last, self._const = new, qp.const
 
     def solve(self, qp: QPData) -> Solution:
         if self._h is None:
             self._setup(qp)
         else:
-            h, cols, rows = self._h, self._cols, self._rows
-            assert cols is not None and rows is not None
-            if not self.warm:
-                h.clearSolver()
-            lo, hi = row_bounds(qp)
-            h.changeColsCost(cols.size, cols, qp.q)
-            h.changeColsBounds(cols.size, cols, qp.lb, qp.ub)
-            h.changeRowsBounds(rows.size, rows, lo, hi)
-            h.changeObjectiveOffset(qp.const)
+            self._update(qp)
         h = self._h
         h.run()
         status = h.modelStatusToString(h.getModelStatus())

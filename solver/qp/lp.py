@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-from solver.qp.bounds import lp_bound, relative_gap, rows_of
+from solver.qp.bounds import lp_bound, relative_gap, row_bounds
 from solver.qp.data import QPData
 
 if TYPE_CHECKING:
@@ -47,51 +47,103 @@ class Certificate(NamedTuple):
     ok: bool
 
 
+def nilpotency(M: np.ndarray, limit: int) -> int:
+    """The least L <= limit with |M|^L = 0 (``limit`` if there is none)."""
+    P = np.abs(M)
+    Q = np.eye(M.shape[0])
+    for L in range(1, limit + 1):
+        Q = Q @ P
+        if not Q.any():
+            return L
+    return limit
+
+
 class BoxMaker:
-    """The per-solve finite box of one problem (see the module text)."""
+    """The per-solve finite box of one problem (see the module text), and its constraint
+    matrix ``[Aeq; G]`` (transposed, for the reduced costs) kept for the bound."""
 
     def __init__(self, p: MPCProblem) -> None:
         nt, nx = p.nt, p.nx
         Bo = p._Bot
-        self.valid = bool(
-            np.allclose(Bo[:nt], -np.eye(nt)) and not np.any(Bo[nt:]) and p.At.shape == (nx, nx)
-        )
+        self.valid = bool(np.allclose(Bo[:nt], -np.eye(nt)) and not np.any(Bo[nt:]))
         self.p = p
-        self.Ap, self.An = np.maximum(p.At, 0.0), np.minimum(p.At, 0.0)
-        self.Bp, self.Bn = np.maximum(p._But, 0.0), np.minimum(p._But, 0.0)
+        Ap, An = np.maximum(p.At, 0.0), np.minimum(p.At, 0.0)
+        self.Bp, self.Bn = np.maximum(p._But, 0.0).T, np.minimum(p._But, 0.0).T
+        self.Tp, self.Tn = Ap[:, :nt].T, An[:, :nt].T  # tanks at k-1 -> every row at k
+        self.Cp, self.Cn = Ap[:, nt:].T, An[:, nt:].T  # cells at k-1 -> every row at k
+        # the cells' recursion settles after this many sweeps (a chain of delays)
+        self.sweeps = nilpotency(p.At[nt:, nt:], p.N)
+        self.AT = sp.csr_matrix(sp.vstack([p.Aeq, p.G]).T)
+        steps = np.arange(p.N)[:, None] * nx
+        self.cells = (p.off["x"][0] + steps + np.arange(nt, nx)[None, :]).reshape(-1)
+        self._cached: tuple[np.ndarray, ...] | None = None
+
+    def _core(
+        self, b_lo: np.ndarray, b_hi: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Interval arithmetic on the dynamics with the right-hand side in [b_lo, b_hi]
+        ((N, nx) each) and the variables' bounds lo, hi: the cells' (N, nc) lower and upper
+        bounds and (N, nt) what each tank could hold before its overflow is taken out."""
+        p = self.p
+        N, nx, nt, nu, o = p.N, p.nx, p.nt, p.nu, p.off
+        xs, us = o["x"][0], o["u"][0]
+        ul, uh = lo[us : us + N * nu].reshape(N, nu), hi[us : us + N * nu].reshape(N, nu)
+        xl, xh = lo[xs : xs + N * nx].reshape(N, nx), hi[xs : xs + N * nx].reshape(N, nx)
+        # every row at k from the inflows, u[k] and the tanks at k-1 (x~0 is in beq[0])
+        g_hi = b_hi + uh @ self.Bp + ul @ self.Bn
+        g_lo = b_lo + ul @ self.Bp + uh @ self.Bn
+        g_hi[1:] += xh[:-1, :nt] @ self.Tp + xl[:-1, :nt] @ self.Tn
+        g_lo[1:] += xl[:-1, :nt] @ self.Tp + xh[:-1, :nt] @ self.Tn
+        c_hi, c_lo = g_hi[:, nt:].copy(), g_lo[:, nt:].copy()
+        for _ in range(self.sweeps):  # cells at k from cells at k-1, until settled
+            new_hi, new_lo = g_hi[:, nt:].copy(), g_lo[:, nt:].copy()
+            new_hi[1:] += c_hi[:-1] @ self.Cp[:, nt:] + c_lo[:-1] @ self.Cn[:, nt:]
+            new_lo[1:] += c_lo[:-1] @ self.Cp[:, nt:] + c_hi[:-1] @ self.Cn[:, nt:]
+            c_hi, c_lo = new_hi, new_lo
+        c_hi, c_lo = np.minimum(c_hi, xh[:, nt:]), np.maximum(c_lo, xl[:, nt:])
+        t_hi = g_hi[:, :nt].copy()
+        t_hi[1:] += c_hi[:-1] @ self.Cp[:, :nt] + c_lo[:-1] @ self.Cn[:, :nt]
+        return c_lo, c_hi, t_hi
+
+    def _unit(self) -> tuple[np.ndarray, ...]:
+        """The core at the problem's own bounds for a right-hand side in [0, 0] and the change
+        per unit of M for one in [-M, M] (the core is affine in M where no bound clips)."""
+        if self._cached is None:
+            p = self.p
+            shape = (p.N, p.nx)
+            zero = self._core(np.zeros(shape), np.zeros(shape), p.lb0, p.ub0)
+            one = self._core(-np.ones(shape), np.ones(shape), p.lb0, p.ub0)
+            self._cached = (*zero, *(b - a for a, b in zip(zero, one, strict=True)))
+        return self._cached
 
     def box(self, qp: QPData, u_prev: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         p = self.p
         lo, hi = qp.lb.copy(), qp.ub.copy()
         if not self.valid:
             return lo, hi
-        N, nx, nt, nu, o = p.N, p.nx, p.nt, p.nu, p.off
-        xs, us, qs = o["x"][0], o["u"][0], o["qw"][0]
+        N, nx, nt, o = p.N, p.nx, p.nt, p.off
+        xs, qs = o["x"][0], o["qw"][0]
         beq = qp.beq[: N * nx].reshape(N, nx)
-        x_lo = x_hi = np.zeros(nx)  # x~0 is in beq[0]
-        for k in range(N):
-            ul, uh = lo[us + k * nu : us + (k + 1) * nu], hi[us + k * nu : us + (k + 1) * nu]
-            g_hi = beq[k] + self.Bp @ uh + self.Bn @ ul
-            g_lo = beq[k] + self.Bp @ ul + self.Bn @ uh
-            if k > 0:
-                g_hi = g_hi + self.Ap @ x_hi + self.An @ x_lo
-                g_lo = g_lo + self.Ap @ x_lo + self.An @ x_hi
-            a = xs + k * nx
-            tl, th = lo[a : a + nx], hi[a : a + nx]
-            q = slice(qs + k * nt, qs + (k + 1) * nt)
-            hi[q] = np.minimum(hi[q], np.maximum(g_hi[:nt] - tl[:nt], 0.0))
-            # cells: the interval of their row; tanks: their bounds
-            x_lo = np.concatenate([tl[:nt], np.maximum(tl[nt:], g_lo[nt:])])
-            x_hi = np.concatenate([th[:nt], np.minimum(th[nt:], g_hi[nt:])])
-            lo[a + nt : a + nx], hi[a + nt : a + nx] = x_lo[nt:], x_hi[nt:]
+        xu = slice(xs, o["u"][1])  # the x and u blocks: the bounds the core reads
+        if np.array_equal(qp.lb[xu], p.lb0[xu]) and np.array_equal(qp.ub[xu], p.ub0[xu]):
+            # the usual case: a coarser box, from max |beq| alone (the bound only needs a box
+            # that holds an optimal point; its width enters the bound times ~1e-12)
+            m = float(np.abs(beq).max(initial=0.0))
+            c_lo0, c_hi0, t_hi0, d_lo, d_hi, d_t = self._unit()
+            c_lo, c_hi, t_hi = c_lo0 + m * d_lo, c_hi0 + m * d_hi, t_hi0 + m * d_t
+        else:  # pinned outlets: the exact intervals
+            c_lo, c_hi, t_hi = self._core(beq, beq, lo, hi)
+        xl = lo[xs : xs + N * nx].reshape(N, nx)
+        qw = np.maximum(t_hi - xl[:, :nt], 0.0).reshape(-1)
+        hi[qs : qs + N * nt] = np.minimum(hi[qs : qs + N * nt], qw)
+        lo[self.cells], hi[self.cells] = c_lo.reshape(-1), c_hi.reshape(-1)
         if p.chance:  # c >= V + qw - h of its row, at its least at an optimum
             a, b = o["c"]
-            x_t = hi[xs : xs + N * nx].reshape(N, nx)[:, :nt].reshape(-1)
-            need = x_t + hi[qs : qs + N * nt] - qp.h[p._c_rows]
-            hi[a:b] = np.maximum(need, 0.0)
+            x_hi = hi[xs : xs + N * nx].reshape(N, nx)[:, :nt].reshape(-1)
+            hi[a:b] = np.maximum(x_hi + hi[qs : qs + N * nt] - qp.h[p._c_rows], 0.0)
         if p.l1:
             a, b = o["dp"][0], o["dm"][1]
-            top = float(np.max(hi[us : us + N * nu], initial=0.0))
+            top = float(np.max(hi[o["u"][0] : o["u"][1]], initial=0.0))
             top += 0.0 if u_prev is None else float(np.max(np.abs(u_prev), initial=0.0))
             hi[a:b] = top
         return lo, hi
@@ -119,9 +171,11 @@ def certify(
 ) -> Certificate:
     """The dual bound of ``qp`` (an LP) from the row multipliers ``y`` of the ``scaled`` one
     (:func:`~solver.qp.bounds.rows_of` order) and the acceptance test of ``p.settings``."""
-    lo, hi = p.box_maker.box(qp, u_prev)
-    A, rlo, rhi = rows_of(scaled)
-    bound = lp_bound(scaled.q, scaled.const, A, rlo, rhi, lo, hi, y) * p.cost_scale
+    bm = p.box_maker
+    lo, hi = bm.box(qp, u_prev)
+    rlo, rhi = row_bounds(scaled)
+    bound = lp_bound(scaled.q, scaled.const, bm.AT, rlo, rhi, lo, hi, y, transposed=True)
+    bound *= p.cost_scale
     f = qp.objective(z)
     gap = relative_gap(f, bound)
     viol = qp.violation(z)
