@@ -25,9 +25,10 @@ import scipy.sparse as sp
 
 from solver.model import LinearModel
 from solver.qp.backends import ClarabelBackend
-from solver.qp.bounds import lp_bound
+from solver.qp.bounds import lp_bound, rows_of
 from solver.qp.data import QPData
 from solver.qp.highs import HighsBackend
+from solver.qp.lp import polish
 from solver.qp.problem import MPCProblem
 from solver.qp.settings import MPCSettings
 
@@ -60,28 +61,22 @@ class Auditor:
     def __init__(self, model: LinearModel, settings: MPCSettings) -> None:
         base = replace(settings, retry_solver=None, cost_scale=1.0, eps=1e-10)
         self.qp = MPCProblem(model, replace(base, solver="clarabel", roughness="quadratic"))
+        self.flat_P = sp.csc_matrix((self.qp.nz, self.qp.nz))
         self.l1 = MPCProblem(
-            model, replace(base, solver="highs", roughness="l1"), backend=HighsBackend(1e-11, 1e-11)
+            model,
+            replace(base, solver="highs", roughness="l1"),
+            backend=HighsBackend(1e-11, 1e-11, warm=False),
         )
         flat = replace(base, solver="highs", roughness="l1", l1_weight=0.0)
-        self.flat = MPCProblem(model, flat, backend=HighsBackend(1e-11, 1e-11))
+        self.flat = MPCProblem(model, flat, backend=HighsBackend(1e-11, 1e-11, warm=False))
+        self.lin = HighsBackend(
+            1e-11, 1e-11, warm=False
+        )  # the QP's cost linearized at the best point
+        self.lin_scale = MPCProblem(model, replace(settings, cost_scale=None)).cost_scale
 
     def polish(self, z: np.ndarray, qp: QPData) -> np.ndarray:
-        """``z`` clipped into its bounds, its states recomputed from the dynamics."""
-        p = self.qp
-        z = np.clip(z[: p.nz], qp.lb, qp.ub)
-        N, nx, nu, nt, o = p.N, p.nx, p.nu, p.nt, p.off
-        beq = qp.beq[: N * nx].reshape(N, nx)
-        u = z[o["u"][0] : o["u"][1]].reshape(N, nu)
-        qw = z[o["qw"][0] : o["qw"][1]].reshape(N, nt)
-        x = np.zeros((N, nx))
-        prev = np.zeros(nx)
-        for k in range(N):
-            # x~[k+1] = At x~[k] + But u[k] + Bot qw[k] + beq[k] (beq[0] holds At x~0)
-            prev = (p.At @ prev if k else 0.0) + p._But @ u[k] + p._Bot @ qw[k] + beq[k]
-            x[k] = prev
-        z[o["x"][0] : o["x"][1]] = x.reshape(-1)
-        return z
+        """``z`` (a point of the QP, or of the L1 LP: its tail is dropped) polished."""
+        return polish(self.qp, qp, z[: self.qp.nz])
 
     def clarabel(self, qp: QPData) -> tuple[np.ndarray | None, np.ndarray | None, str]:
         """Clarabel's point and conic duals at the tightest tolerance that solves."""
@@ -114,6 +109,20 @@ class Auditor:
         box_lo, box_hi = self.qp.box_maker.box(qp, None)
         return lp_bound(grad, const, A, lo, b, box_lo, box_hi, -duals)
 
+    def linear_bound(self, qp: QPData, z: np.ndarray) -> float:
+        """The QP's bound from HiGHS's duals of the LP with the cost linearized at ``z``: tight
+        when ``z`` is optimal (then it is optimal for that LP too)."""
+        grad = qp.P @ z + qp.q
+        f = 1.0 / self.lin_scale
+        lin = QPData(self.flat_P, grad * f, qp.Aeq, qp.beq, qp.G, qp.h, qp.lb, qp.ub)
+        sol = self.lin.solve(lin)
+        if sol.y is None:
+            return -math.inf
+        box_lo, box_hi = self.qp.box_maker.box(qp, None)
+        A, rlo, rhi = rows_of(qp)
+        const = qp.objective(z) - float(grad @ z)
+        return lp_bound(grad, const, A, rlo, rhi, box_lo, box_hi, sol.y / f)
+
     def audit(
         self,
         x0: np.ndarray,
@@ -145,6 +154,8 @@ class Auditor:
             f = qp.objective(zp)
             if viol <= MAX_VIOLATION and f < best[0]:
                 best = (f, zp, viol, name)
+        if best[1] is not None:
+            lowers.append(self.linear_bound(qp, best[1]))
         upper = best[0] if best[1] is not None else math.nan
         lower = max(lowers) if lowers else -math.inf
         return Audit(lower, upper, best[1], best[2], best[3], status)

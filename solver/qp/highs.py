@@ -126,6 +126,17 @@ class HighsBackend:
             self._setup(qp)
         else:
             self._update(qp)
+        return self._run()
+
+    def solve_cold(self, qp: QPData) -> Solution:
+        """The same LP again from no basis (after a warm solve the certificate refused: the
+        kept basis can end at a point that uses the tolerance where T1 is full)."""
+        self.solve(qp)  # the model up to date (no-op solve when it already is)
+        self._h.clearSolver()
+        sol = self._run()
+        return sol._replace(status=f"{sol.status} (cold restart)")
+
+    def _run(self) -> Solution:
         h = self._h
         h.run()
         status = h.modelStatusToString(h.getModelStatus())
@@ -133,4 +144,5 @@ class HighsBackend:
         if status != "Optimal":
             return Solution(None, status, False, iters)
         sol = h.getSolution()
-        return Solution(np.asarray(sol.col_value), status, True, iters, y=np.asarray(sol.row_dual))
+        z, y = np.array(sol.col_value, dtype=float), np.array(sol.row_dual, dtype=float)
+        return Solution(z, status, True, iters, y=y)

@@ -45,6 +45,7 @@ class Certificate(NamedTuple):
     gap: float  # (f - bound) / max(1, |f|)
     violation: float  # largest constraint violation of the point (scaled units)
     ok: bool
+    z: np.ndarray  # the point certified: the solver's, or it polished when that was needed
 
 
 def nilpotency(M: np.ndarray, limit: int) -> int:
@@ -149,6 +150,44 @@ class BoxMaker:
         return lo, hi
 
 
+def polish(p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:
+    """``z`` clipped into its bounds with the dependent variables recomputed: the predicted
+    states from the dynamics (a tank over its top by rounding overflows that much more, one
+    below empty with an overflow overflows less), the chance slacks c at least what their rows
+    need, the L1 differences from u. Removes a solver's tolerance-sized infeasibility (which
+    T1's overflow weight turns into a cheaper objective) where it can; the caller measures what
+    is left."""
+    z = np.clip(z, qp.lb, qp.ub)
+    N, nx, nu, nt, o = p.N, p.nx, p.nu, p.nt, p.off
+    beq = qp.beq[: N * nx].reshape(N, nx)
+    u = z[o["u"][0] : o["u"][1]].reshape(N, nu)
+    qw = z[o["qw"][0] : o["qw"][1]].reshape(N, nt).copy()
+    x = np.zeros((N, nx))
+    prev = np.zeros(nx)
+    vlo, vhi = qp.lb[o["x"][0] : o["x"][0] + nt], qp.ub[o["x"][0] : o["x"][0] + nt]
+    for k in range(N):
+        # x~[k+1] = At x~[k] + But u[k] + Bot qw[k] + beq[k] (beq[0] holds At x~0; Bot = -1
+        # on the tanks, checked by BoxMaker.valid)
+        prev = (p.At @ prev if k else 0.0) + p._But @ u[k] + p._Bot @ qw[k] + beq[k]
+        over = np.maximum(prev[:nt] - vhi, 0.0)
+        under = np.minimum(np.maximum(vlo - prev[:nt], 0.0), qw[k])
+        qw[k] += over - under
+        prev[:nt] += under - over
+        x[k] = prev
+    z[o["x"][0] : o["x"][1]] = x.reshape(-1)
+    z[o["qw"][0] : o["qw"][1]] = qw.reshape(-1)
+    if p.chance:  # v + qw - c <= h
+        a, b = o["c"]
+        need = x[:, :nt].reshape(-1) + qw.reshape(-1) - qp.h[p._c_rows]
+        z[a:b] = np.maximum(z[a:b], need)
+    if p.l1:
+        up = qp.beq[N * nx : N * nx + nu]  # u[-1]
+        du = np.diff(np.vstack([up[None, :], u]), axis=0).reshape(-1)
+        z[o["dp"][0] : o["dp"][1]] = np.maximum(du, 0.0)
+        z[o["dm"][0] : o["dm"][1]] = np.maximum(-du, 0.0)
+    return z
+
+
 def quadratic_cost(p: MPCProblem, z: np.ndarray, u_prev: np.ndarray | None) -> float:
     """The cost of eq. 43/47 (quadratic roughness) at a point of the L1 problem ``p``: its L1
     term replaced by the quadratic one (what :attr:`Plan.objective` reports)."""
@@ -170,14 +209,18 @@ def certify(
     u_prev: np.ndarray | None,
 ) -> Certificate:
     """The dual bound of ``qp`` (an LP) from the row multipliers ``y`` of the ``scaled`` one
-    (:func:`~solver.qp.bounds.rows_of` order) and the acceptance test of ``p.settings``."""
+    (:func:`~solver.qp.bounds.rows_of` order) and the acceptance test of ``p.settings``: the
+    point violates nothing by more than ``cert_violation`` (if the solver's does, it polished,
+    :func:`polish`) and its objective is within ``cert_gap`` of the bound."""
     bm = p.box_maker
     lo, hi = bm.box(qp, u_prev)
     rlo, rhi = row_bounds(scaled)
     bound = lp_bound(scaled.q, scaled.const, bm.AT, rlo, rhi, lo, hi, y, transposed=True)
     bound *= p.cost_scale
-    f = qp.objective(z)
-    gap = relative_gap(f, bound)
-    viol = qp.violation(z)
     s = p.settings
-    return Certificate(bound, gap, viol, viol <= s.cert_violation and gap <= s.cert_gap)
+    viol = qp.violation(z)
+    if viol > s.cert_violation and bm.valid:
+        z = polish(p, qp, z)
+        viol = qp.violation(z)
+    gap = relative_gap(qp.objective(z), bound)
+    return Certificate(bound, gap, viol, viol <= s.cert_violation and gap <= s.cert_gap, z)

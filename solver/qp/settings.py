@@ -49,9 +49,11 @@ class MPCSettings:
     # weight of the L1 roughness per m3/s of |du| (bench/lp_weight.py: the plan's eq.-43 cost
     # stays within 1e-4 of the QP optimum, and the plan unique, from 1e-6 to 1e-4)
     l1_weight: float = 1e-5
-    # an LP solve is accepted when its point violates no constraint by more than cert_violation
-    # (scaled units) and (f - dual bound) / max(1, |f|) <= cert_gap; otherwise the fall-back
-    cert_violation: float = 1e-9
+    # an LP solve is accepted when its point (polished if need be, solver/qp/lp.py) violates no
+    # constraint by more than cert_violation (scaled units: at T1's overflow weight a violation
+    # of 1e-10 buys a cost of about 1e-4 of a dry-weather objective) and (f - dual bound) /
+    # max(1, |f|) <= cert_gap; otherwise the fall-back
+    cert_violation: float = 1e-12
     cert_gap: float = 1e-6
 
     def __post_init__(self) -> None:
