@@ -164,8 +164,9 @@ def audit_error(f: float, a: Audit) -> float:
 
 
 def below(f: float, a: Audit) -> bool:
-    """f below the rigorous lower bound by more than rounding (1e-9 relative)."""
-    return math.isfinite(f) and f < a.lower - 1e-9 * max(1.0, abs(a.lower))
+    """f below the rigorous lower bound by more than 1e-6 (relative; a violation of 1e-12 can
+    buy about that at T1's overflow weight)."""
+    return math.isfinite(f) and f < a.lower - 1e-6 * max(1.0, abs(a.lower))
 
 
 def rel_error(f: float, ref: float) -> float:

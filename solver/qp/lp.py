@@ -160,12 +160,22 @@ def polish(p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:
     z = np.clip(z, qp.lb, qp.ub)
     N, nx, nu, nt, o = p.N, p.nx, p.nu, p.nt, p.off
     beq = qp.beq[: N * nx].reshape(N, nx)
-    u = z[o["u"][0] : o["u"][1]].reshape(N, nu)
+    u = z[o["u"][0] : o["u"][1]].reshape(N, nu).copy()
     qw = z[o["qw"][0] : o["qw"][1]].reshape(N, nt).copy()
     x = np.zeros((N, nx))
     prev = np.zeros(nx)
     vlo, vhi = qp.lb[o["x"][0] : o["x"][0] + nt], qp.ub[o["x"][0] : o["x"][0] + nt]
+    G = sp.csr_matrix(qp.G)
+    lines = [r.size // N for r in p._u_rows]
     for k in range(N):
+        if k:  # the outflow bounds of u[k] read V[k] (now final): u lowered to meet them
+            z[o["x"][0] + (k - 1) * nx : o["x"][0] + k * nx] = x[k - 1]
+        for jj, rows in enumerate(p._u_rows):
+            r = rows[k * lines[jj] : (k + 1) * lines[jj]]
+            excess = float(np.max(G[r] @ z - qp.h[r], initial=0.0))
+            if excess > 0.0:
+                u[k, jj] = max(u[k, jj] - excess, qp.lb[o["u"][0] + k * nu + jj])
+                z[o["u"][0] + k * nu + jj] = u[k, jj]
         # x~[k+1] = At x~[k] + But u[k] + Bot qw[k] + beq[k] (beq[0] holds At x~0; Bot = -1
         # on the tanks, checked by BoxMaker.valid)
         prev = (p.At @ prev if k else 0.0) + p._But @ u[k] + p._Bot @ qw[k] + beq[k]
@@ -176,6 +186,7 @@ def polish(p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:
         x[k] = prev
     z[o["x"][0] : o["x"][1]] = x.reshape(-1)
     z[o["qw"][0] : o["qw"][1]] = qw.reshape(-1)
+    z[o["u"][0] : o["u"][1]] = u.reshape(-1)
     if p.chance:  # v + qw - c <= h
         a, b = o["c"]
         need = x[:, :nt].reshape(-1) + qw.reshape(-1) - qp.h[p._c_rows]
