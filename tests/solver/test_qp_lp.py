@@ -50,9 +50,12 @@ def model():
 
 
 def recorded(ctrl: str) -> list[Case]:
+    def arr(s: dict, key: str) -> np.ndarray:
+        return np.array(s[key], dtype=float)
+
     data = json.loads(DATA.read_text())[ctrl]
     return [
-        tuple(np.array(s[k], dtype=float) for k in ("x0", "w_mean", "w_std", "var_x0", "u_prev"))
+        (arr(s, "x0"), arr(s, "w_mean"), arr(s, "w_std"), arr(s, "var_x0"), arr(s, "u_prev"))
         for s in data
     ]
 
@@ -202,10 +205,11 @@ def test_an_infeasible_lp_says_so_and_uses_the_fall_back(model, cases):
 def test_pinned_outlets_with_highs(model, cases):
     """A pinned outlet (a manual override) keeps its flow in the LP too; the cost matches the
     QP path's with the same pin."""
-    s, _ = cases["mpc"][2]
+    (x0, w, sd, vx, up), _ = cases["mpc"][2]
     pins = {1: 0.05}
-    h = MPCProblem(model, MPCSettings(horizon=N, solver="highs")).solve(*s, pins)
-    q = MPCProblem(model, MPCSettings(horizon=N, solver="clarabel", eps=1e-10)).solve(*s, pins)
+    h = MPCProblem(model, MPCSettings(horizon=N, solver="highs")).solve(x0, w, sd, vx, up, pins)
+    clarabel = MPCProblem(model, MPCSettings(horizon=N, solver="clarabel", eps=1e-10))
+    q = clarabel.solve(x0, w, sd, vx, up, pins)
     assert h.ok and not h.retried
     np.testing.assert_allclose(h.u[:, 1], 0.05, atol=1e-12)
     assert abs(h.objective - q.objective) <= 1e-5 * max(1.0, abs(q.objective))
