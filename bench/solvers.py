@@ -330,7 +330,9 @@ def main_table(rows: list[Row]) -> str:
     body = []
     for r in rows:
         ref = r.key == "ref"
-        per_iter = np.asarray(r.solve) / np.maximum(np.asarray(r.iters), 1)
+        per_iter = (
+            np.asarray(r.solve) / np.maximum(np.asarray(r.iters), 1) if r.iters else [math.nan]
+        )
         body.append(
             [
                 str(r.horizon),
