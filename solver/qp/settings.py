@@ -46,8 +46,9 @@ class MPCSettings:
     # the roughness term: "quadratic" (eq. 43) or "l1" (l1_weight * sum |u[k] - u[k-1]|, with
     # difference variables, an LP); None: "l1" for an LP solver (highs), "quadratic" otherwise
     roughness: str | None = None
-    # weight of the L1 roughness per m3/s of |du| (bench/lp_weight.py: the plan's eq.-43 cost
-    # stays within 1e-4 of the QP optimum, and the plan unique, from 1e-6 to 1e-4)
+    # weight of the L1 roughness per m3/s of |du| (bench/lp_weight.py, oct2005: from 1e-7 to
+    # 1e-3 every plan's eq.-43 cost is within 1e-4 of the audited QP optimum; without the term
+    # (0) the LP's vertex is off by up to 1.7e-4 on 2 of 120 CC-MPC states)
     l1_weight: float = 1e-5
     # an LP solve is accepted when its point (polished if need be, solver/qp/lp.py) violates no
     # constraint by more than cert_violation (scaled units: at T1's overflow weight a violation
