@@ -1,4 +1,5 @@
-"""The MPC / CC-MPC quadratic program: its settings, its matrices and the solvers behind it."""
+"""The MPC / CC-MPC quadratic program: its settings, its matrices and the solvers behind it
+(and its LP form for HiGHS, with a certificate, solver/qp/lp.py; the audit, solver/qp/audit.py)."""
 
 from solver.qp.backends import (
     Backend,
@@ -9,6 +10,7 @@ from solver.qp.backends import (
     make_backend,
 )
 from solver.qp.data import Plan, QPData
+from solver.qp.highs import HighsBackend
 from solver.qp.problem import MPCProblem
 from solver.qp.settings import SOLVERS, MPCSettings
 
@@ -16,6 +18,7 @@ __all__ = [
     "SOLVERS",
     "Backend",
     "ClarabelBackend",
+    "HighsBackend",
     "MPCProblem",
     "MPCSettings",
     "OsqpBackend",
