@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
+from solver.qp.backends import Solution
 from solver.qp.bounds import lp_bound, relative_gap, row_bounds
 from solver.qp.data import QPData
 
@@ -235,3 +236,25 @@ def certify(
         viol = qp.violation(z)
     gap = relative_gap(qp.objective(z), bound)
     return Certificate(bound, gap, viol, viol <= s.cert_violation and gap <= s.cert_gap, z)
+
+
+def certified(
+    p: MPCProblem, qp: QPData, scaled: QPData, sol: Solution, u_prev: np.ndarray | None
+) -> tuple[str, bool, np.ndarray | None, Certificate | None, Solution]:
+    """An LP back end's solve with its certificate; refused, once more from no basis
+    (``solve_cold``) when the back end can. Status, ok, the point, certificate, solution."""
+    cert = None
+    for attempt in range(2):
+        if attempt:
+            cold = getattr(p.backend, "solve_cold", None)
+            if cold is None:
+                break
+            sol = cold(scaled)
+        if sol.y is None or sol.z is None:
+            return sol.status, False, sol.z, None, sol
+        cert = certify(p, qp, scaled, sol.z, sol.y, u_prev)
+        if cert.ok:
+            return sol.status, sol.ok, cert.z, cert, sol
+    assert cert is not None
+    why = f"{sol.status} uncertified (gap {cert.gap:.1e}, violation {cert.violation:.1e})"
+    return why, False, cert.z, cert, sol

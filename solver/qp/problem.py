@@ -57,9 +57,9 @@ import scipy.sparse as sp
 
 from solver.chance import truncated_quantile
 from solver.model import LinearModel, stacked
-from solver.qp.backends import Backend, Solution, make_backend
+from solver.qp.backends import Backend, make_backend
 from solver.qp.data import Plan, QPData
-from solver.qp.lp import BoxMaker, Certificate, certify, l1_rows, quadratic_cost
+from solver.qp.lp import BoxMaker, Certificate, certified, l1_rows, quadratic_cost
 from solver.qp.settings import LP_SOLVERS, MPCSettings
 
 
@@ -447,7 +447,7 @@ class MPCProblem:
         sol = self.backend.solve(scaled)
         status, ok, z, cert = sol.status, sol.ok, sol.z, None
         if sol.y is not None:
-            status, ok, z, cert, sol = self._certified(qp, scaled, sol, u_prev)
+            status, ok, z, cert, sol = certified(self, qp, scaled, sol, u_prev)
         elapsed = time.perf_counter() - t0
         plan = self._plan(qp, z, std, status, ok, sol.iterations, elapsed, u_prev, cert)
         if plan.ok:
@@ -466,27 +466,6 @@ class MPCProblem:
         again.iterations += plan.iterations
         again.retried = True
         return again
-
-    def _certified(
-        self, qp: QPData, scaled: QPData, sol: Solution, u_prev: np.ndarray | None
-    ) -> tuple[str, bool, np.ndarray | None, Certificate | None, Solution]:
-        """An LP back end's solve with its certificate; refused, once more from no basis
-        (``solve_cold``) when the back end can. Status, ok, the point, certificate, solution."""
-        cert = None
-        for attempt in range(2):
-            if attempt:
-                cold = getattr(self.backend, "solve_cold", None)
-                if cold is None:
-                    break
-                sol = cold(scaled)
-            if sol.y is None or sol.z is None:
-                return sol.status, False, sol.z, None, sol
-            cert = certify(self, qp, scaled, sol.z, sol.y, u_prev)
-            if cert.ok:
-                return sol.status, sol.ok, cert.z, cert, sol
-        assert cert is not None
-        why = f"{sol.status} uncertified (gap {cert.gap:.1e}, violation {cert.violation:.1e})"
-        return why, False, cert.z, cert, sol
 
     @property
     def box_maker(self) -> BoxMaker:
