@@ -80,6 +80,7 @@ def test_a_failed_solve_is_retried_and_the_retry_solution_used(model):
     the status and iterations tell both; the next solve needs no retry."""
     x0, w, up = state(model)
     settings = MPCSettings(horizon=12)
+    assert settings.retry is not None
     retry = Spy(make_backend("clarabel", settings.retry.eps))
     first = FailsFirst(1)
     p = MPCProblem(model, settings, backend=first, retry_backend=retry)
