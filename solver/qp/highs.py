@@ -1,0 +1,148 @@
+"""HiGHS (dual simplex) on the LP form of the problem, with the basis kept between solves.
+
+The model is passed once; every later solve changes only the costs, the column bounds and the
+row bounds in place, so HiGHS starts from the previous optimal basis (one instance belongs to
+one :class:`~solver.qp.problem.MPCProblem`, which lives for a whole closed-loop run, skip gaps
+included). Presolve is off: it would discard the basis. The returned ``Solution.y`` are the row
+duals (``c - A'y`` = reduced costs) that :mod:`solver.qp.lp` turns into a certificate.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any
+
+import numpy as np
+
+from solver.qp.backends import Solution
+from solver.qp.bounds import row_bounds, rows_of
+from solver.qp.data import QPData
+
+_quiet = False
+
+
+def _new_highs() -> Any:
+    """A Highs instance; the library's banner (printed on stdout by the first one in a
+    process) is sent to /dev/null so that it cannot mix with a command's output."""
+    global _quiet
+    import highspy
+
+    if _quiet:
+        return highspy.Highs()
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            h = highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+    _quiet = True
+    return h
+
+
+class HighsBackend:
+    """HiGHS simplex (dual by default) for an LP (``qp.P`` must be zero)."""
+
+    name = "highs"
+
+    def __init__(
+        self,
+        primal_tol: float = 1e-10,
+        dual_tol: float = 1e-10,
+        strategy: int = 1,  # simplex_strategy: 1 dual, 4 primal
+        warm: bool = True,
+        time_limit: float = 10.0,
+    ) -> None:
+        self.primal_tol = primal_tol
+        self.dual_tol = dual_tol
+        self.strategy = strategy
+        self.warm = warm  # False: forget the basis before every solve (cold starts)
+        self.time_limit = time_limit
+        self._h: Any = None
+        self._last: tuple[np.ndarray, ...] = ()
+        self._const = 0.0
+
+    def _setup(self, qp: QPData) -> None:
+        import highspy
+
+        if qp.P.nnz and np.any(qp.P.data):
+            raise ValueError("the highs back end solves LPs: the problem has a quadratic cost")
+        A, lo, hi = rows_of(qp)
+        A = A.tocsc()
+        h = _new_highs()
+        for name, value in (
+            ("output_flag", False),
+            ("presolve", "off"),
+            ("solver", "simplex"),
+            ("simplex_strategy", self.strategy),
+            ("primal_feasibility_tolerance", self.primal_tol),
+            ("dual_feasibility_tolerance", self.dual_tol),
+            ("time_limit", self.time_limit),
+            ("threads", 1),
+        ):
+            h.setOptionValue(name, value)
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = qp.n, A.shape[0]
+        lp.col_cost_, lp.col_lower_, lp.col_upper_ = qp.q, qp.lb, qp.ub
+        lp.row_lower_, lp.row_upper_ = lo, hi
+        lp.offset_ = qp.const
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = A.indptr
+        lp.a_matrix_.index_ = A.indices
+        lp.a_matrix_.value_ = A.data
+        h.passModel(lp)
+        h.disableCallbacks()  # highspy's Python callbacks cost ~1 ms a solve; none is used
+        self._h = h
+        self._last = (qp.q.copy(), qp.lb.copy(), qp.ub.copy(), lo.copy(), hi.copy())
+        self._const = qp.const
+
+    def _update(self, qp: QPData) -> None:
+        """Pass HiGHS only the costs and bounds that changed since the last solve (an unchanged
+        cost keeps the basis dual feasible: the dual simplex goes on from it)."""
+        h, last = self._h, self._last
+        lo, hi = row_bounds(qp)
+        new = (qp.q, qp.lb, qp.ub, lo, hi)
+        if not self.warm:
+            h.clearSolver()
+        q0, lb0, ub0, lo0, hi0 = last
+        i = np.flatnonzero(qp.q != q0).astype(np.int32)
+        if i.size:
+            h.changeColsCost(i.size, i, qp.q[i])
+        i = np.flatnonzero((qp.lb != lb0) | (qp.ub != ub0)).astype(np.int32)
+        if i.size:
+            h.changeColsBounds(i.size, i, qp.lb[i], qp.ub[i])
+        i = np.flatnonzero((lo != lo0) | (hi != hi0)).astype(np.int32)
+        if i.size:
+            h.changeRowsBounds(i.size, i, lo[i], hi[i])
+        if qp.const != self._const:
+            h.changeObjectiveOffset(qp.const)
+        self._last, self._const = new, qp.const
+
+    def solve(self, qp: QPData) -> Solution:
+        if self._h is None:
+            self._setup(qp)
+        else:
+            self._update(qp)
+        return self._run()
+
+    def solve_cold(self, qp: QPData) -> Solution:
+        """The same LP again from no basis (after a warm solve the certificate refused: the
+        kept basis can end at a point that uses the tolerance where T1 is full)."""
+        self.solve(qp)  # the model up to date (no-op solve when it already is)
+        self._h.clearSolver()
+        sol = self._run()
+        return sol._replace(status=f"{sol.status} (cold restart)")
+
+    def _run(self) -> Solution:
+        h = self._h
+        h.run()
+        status = h.modelStatusToString(h.getModelStatus())
+        iters = int(h.getInfo().simplex_iteration_count)
+        if status != "Optimal":
+            return Solution(None, status, False, iters)
+        sol = h.getSolution()
+        z, y = np.array(sol.col_value, dtype=float), np.array(sol.row_dual, dtype=float)
+        return Solution(z, status, True, iters, y=y)

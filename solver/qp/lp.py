@@ -1,0 +1,260 @@
+"""The LP side of :class:`~solver.qp.problem.MPCProblem`: the L1 roughness rows, the finite box
+that holds an optimal point, and the dual-bound certificate of an LP solve.
+
+L1 roughness (``MPCSettings.roughness == "l1"``): two blocks ``dp, dm >= 0`` of N*nu variables
+with ``u[k] - u[k-1] - dp[k] + dm[k] = 0`` (``u[-1]`` = the previous control, on the right-hand
+side) and cost ``l1_weight`` on each, so that ``dp + dm = |u[k] - u[k-1]|`` at an optimum.
+
+The box (:func:`implied_box`): the bounds of the problem, and where it has none,
+* delay cells and overflows: interval arithmetic on the dynamics, step by step (a cell is a sum
+  of flows bounded by the boxes of the step before; a tank's overflow is at most what the tank
+  could hold plus what could enter it, as its volume after the step is >= its lower bound);
+* the chance slacks c and the differences dp, dm: their cost is positive and each enters rows
+  that it only loosens, so every optimal point has them at the least value its other variables
+  allow, which is at most the given bound.
+Every optimal point lies in this box, which is all :func:`solver.qp.bounds.lp_bound` needs.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+
+from solver.qp.backends import Solution
+from solver.qp.bounds import lp_bound, relative_gap, row_bounds
+from solver.qp.data import QPData
+
+if TYPE_CHECKING:
+    from solver.qp.problem import MPCProblem
+
+
+def l1_rows(N: int, nu: int, u_off: int, d_off: int, nz: int) -> sp.csc_matrix:
+    """The N*nu rows ``u[k] - u[k-1] - dp[k] + dm[k] = 0`` (dp at ``d_off``, dm after it)."""
+    n = N * nu
+    eye = sp.identity(n, format="csr")
+    diff = eye - sp.eye(n, k=-nu, format="csr")  # u[k] - u[k-1]
+    blocks = sp.hstack([diff, -eye, eye], format="csr")
+    cols = np.concatenate([np.arange(u_off, u_off + n), np.arange(d_off, d_off + 2 * n)])
+    coo = blocks.tocoo()
+    return sp.csc_matrix((coo.data, (coo.row, cols[coo.col])), shape=(n, nz))
+
+
+class Certificate(NamedTuple):
+    bound: float  # rigorous lower bound of the LP objective (unscaled)
+    gap: float  # (f - bound) / max(1, |f|)
+    violation: float  # largest constraint violation of the point (scaled units)
+    ok: bool
+    z: np.ndarray  # the point certified: the solver's, or it polished when that was needed
+
+
+def nilpotency(M: np.ndarray, limit: int) -> int:
+    """The least L <= limit with |M|^L = 0 (``limit`` if there is none)."""
+    P = np.abs(M)
+    Q = np.eye(M.shape[0])
+    for L in range(1, limit + 1):
+        Q = Q @ P
+        if not Q.any():
+            return L
+    return limit
+
+
+class BoxMaker:
+    """The per-solve finite box of one problem (see the module text), and its constraint
+    matrix ``[Aeq; G]`` (transposed, for the reduced costs) kept for the bound."""
+
+    def __init__(self, p: MPCProblem) -> None:
+        nt, nx = p.nt, p.nx
+        Bo = p._Bot
+        self.valid = bool(np.allclose(Bo[:nt], -np.eye(nt)) and not np.any(Bo[nt:]))
+        self.p = p
+        Ap, An = np.maximum(p.At, 0.0), np.minimum(p.At, 0.0)
+        self.Bp, self.Bn = np.maximum(p._But, 0.0).T, np.minimum(p._But, 0.0).T
+        self.Tp, self.Tn = Ap[:, :nt].T, An[:, :nt].T  # tanks at k-1 -> every row at k
+        self.Cp, self.Cn = Ap[:, nt:].T, An[:, nt:].T  # cells at k-1 -> every row at k
+        # the cells' recursion settles after this many sweeps (a chain of delays)
+        self.sweeps = nilpotency(p.At[nt:, nt:], p.N)
+        self.AT = sp.csr_matrix(sp.vstack([p.Aeq, p.G]).T)
+        steps = np.arange(p.N)[:, None] * nx
+        self.cells = (p.off["x"][0] + steps + np.arange(nt, nx)[None, :]).reshape(-1)
+        self._cached: tuple[np.ndarray, ...] | None = None
+
+    def _core(
+        self, b_lo: np.ndarray, b_hi: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Interval arithmetic on the dynamics with the right-hand side in [b_lo, b_hi]
+        ((N, nx) each) and the variables' bounds lo, hi: the cells' (N, nc) lower and upper
+        bounds and (N, nt) what each tank could hold before its overflow is taken out."""
+        p = self.p
+        N, nx, nt, nu, o = p.N, p.nx, p.nt, p.nu, p.off
+        xs, us = o["x"][0], o["u"][0]
+        ul, uh = lo[us : us + N * nu].reshape(N, nu), hi[us : us + N * nu].reshape(N, nu)
+        xl, xh = lo[xs : xs + N * nx].reshape(N, nx), hi[xs : xs + N * nx].reshape(N, nx)
+        # every row at k from the inflows, u[k] and the tanks at k-1 (x~0 is in beq[0])
+        g_hi = b_hi + uh @ self.Bp + ul @ self.Bn
+        g_lo = b_lo + ul @ self.Bp + uh @ self.Bn
+        g_hi[1:] += xh[:-1, :nt] @ self.Tp + xl[:-1, :nt] @ self.Tn
+        g_lo[1:] += xl[:-1, :nt] @ self.Tp + xh[:-1, :nt] @ self.Tn
+        c_hi, c_lo = g_hi[:, nt:].copy(), g_lo[:, nt:].copy()
+        for _ in range(self.sweeps):  # cells at k from cells at k-1, until settled
+            new_hi, new_lo = g_hi[:, nt:].copy(), g_lo[:, nt:].copy()
+            new_hi[1:] += c_hi[:-1] @ self.Cp[:, nt:] + c_lo[:-1] @ self.Cn[:, nt:]
+            new_lo[1:] += c_lo[:-1] @ self.Cp[:, nt:] + c_hi[:-1] @ self.Cn[:, nt:]
+            c_hi, c_lo = new_hi, new_lo
+        c_hi, c_lo = np.minimum(c_hi, xh[:, nt:]), np.maximum(c_lo, xl[:, nt:])
+        t_hi = g_hi[:, :nt].copy()
+        t_hi[1:] += c_hi[:-1] @ self.Cp[:, :nt] + c_lo[:-1] @ self.Cn[:, :nt]
+        return c_lo, c_hi, t_hi
+
+    def _unit(self) -> tuple[np.ndarray, ...]:
+        """The core at the problem's own bounds for a right-hand side in [0, 0] and the change
+        per unit of M for one in [-M, M] (the core is affine in M where no bound clips)."""
+        if self._cached is None:
+            p = self.p
+            shape = (p.N, p.nx)
+            zero = self._core(np.zeros(shape), np.zeros(shape), p.lb0, p.ub0)
+            one = self._core(-np.ones(shape), np.ones(shape), p.lb0, p.ub0)
+            self._cached = (*zero, *(b - a for a, b in zip(zero, one, strict=True)))
+        return self._cached
+
+    def box(self, qp: QPData, u_prev: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        p = self.p
+        lo, hi = qp.lb.copy(), qp.ub.copy()
+        if not self.valid:
+            return lo, hi
+        N, nx, nt, o = p.N, p.nx, p.nt, p.off
+        xs, qs = o["x"][0], o["qw"][0]
+        beq = qp.beq[: N * nx].reshape(N, nx)
+        xu = slice(xs, o["u"][1])  # the x and u blocks: the bounds the core reads
+        if np.array_equal(qp.lb[xu], p.lb0[xu]) and np.array_equal(qp.ub[xu], p.ub0[xu]):
+            # the usual case: a coarser box, from max |beq| alone (the bound only needs a box
+            # that holds an optimal point; its width enters the bound times ~1e-12)
+            m = float(np.abs(beq).max(initial=0.0))
+            c_lo0, c_hi0, t_hi0, d_lo, d_hi, d_t = self._unit()
+            c_lo, c_hi, t_hi = c_lo0 + m * d_lo, c_hi0 + m * d_hi, t_hi0 + m * d_t
+        else:  # pinned outlets: the exact intervals
+            c_lo, c_hi, t_hi = self._core(beq, beq, lo, hi)
+        xl = lo[xs : xs + N * nx].reshape(N, nx)
+        qw = np.maximum(t_hi - xl[:, :nt], 0.0).reshape(-1)
+        hi[qs : qs + N * nt] = np.minimum(hi[qs : qs + N * nt], qw)
+        lo[self.cells], hi[self.cells] = c_lo.reshape(-1), c_hi.reshape(-1)
+        if p.chance:  # c >= V + qw - h of its row, at its least at an optimum
+            a, b = o["c"]
+            x_hi = hi[xs : xs + N * nx].reshape(N, nx)[:, :nt].reshape(-1)
+            hi[a:b] = np.maximum(x_hi + hi[qs : qs + N * nt] - qp.h[p._c_rows], 0.0)
+        if p.l1:
+            a, b = o["dp"][0], o["dm"][1]
+            top = float(np.max(hi[o["u"][0] : o["u"][1]], initial=0.0))
+            top += 0.0 if u_prev is None else float(np.max(np.abs(u_prev), initial=0.0))
+            hi[a:b] = top
+        return lo, hi
+
+
+def polish(p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:
+    """``z`` clipped into its bounds with the dependent variables recomputed: the predicted
+    states from the dynamics (a tank over its top by rounding overflows that much more, one
+    below empty with an overflow overflows less), the chance slacks c at least what their rows
+    need, the L1 differences from u. Removes a solver's tolerance-sized infeasibility (which
+    T1's overflow weight turns into a cheaper objective) where it can; the caller measures what
+    is left."""
+    z = np.clip(z, qp.lb, qp.ub)
+    N, nx, nu, nt, o = p.N, p.nx, p.nu, p.nt, p.off
+    beq = qp.beq[: N * nx].reshape(N, nx)
+    u = z[o["u"][0] : o["u"][1]].reshape(N, nu).copy()
+    qw = z[o["qw"][0] : o["qw"][1]].reshape(N, nt).copy()
+    x = np.zeros((N, nx))
+    prev = np.zeros(nx)
+    vlo, vhi = qp.lb[o["x"][0] : o["x"][0] + nt], qp.ub[o["x"][0] : o["x"][0] + nt]
+    G = sp.csr_matrix(qp.G)
+    lines = [r.size // N for r in p._u_rows]
+    for k in range(N):
+        if k:  # the outflow bounds of u[k] read V[k] (now final): u lowered to meet them
+            z[o["x"][0] + (k - 1) * nx : o["x"][0] + k * nx] = x[k - 1]
+        for jj, rows in enumerate(p._u_rows):
+            r = rows[k * lines[jj] : (k + 1) * lines[jj]]
+            excess = float(np.max(G[r] @ z - qp.h[r], initial=0.0))
+            if excess > 0.0:
+                u[k, jj] = max(u[k, jj] - excess, qp.lb[o["u"][0] + k * nu + jj])
+                z[o["u"][0] + k * nu + jj] = u[k, jj]
+        # x~[k+1] = At x~[k] + But u[k] + Bot qw[k] + beq[k] (beq[0] holds At x~0; Bot = -1
+        # on the tanks, checked by BoxMaker.valid)
+        prev = (p.At @ prev if k else 0.0) + p._But @ u[k] + p._Bot @ qw[k] + beq[k]
+        over = np.maximum(prev[:nt] - vhi, 0.0)
+        under = np.minimum(np.maximum(vlo - prev[:nt], 0.0), qw[k])
+        qw[k] += over - under
+        prev[:nt] += under - over
+        x[k] = prev
+    z[o["x"][0] : o["x"][1]] = x.reshape(-1)
+    z[o["qw"][0] : o["qw"][1]] = qw.reshape(-1)
+    z[o["u"][0] : o["u"][1]] = u.reshape(-1)
+    if p.chance:  # v + qw - c <= h
+        a, b = o["c"]
+        need = x[:, :nt].reshape(-1) + qw.reshape(-1) - qp.h[p._c_rows]
+        z[a:b] = np.maximum(z[a:b], need)
+    if p.l1:
+        up = qp.beq[N * nx : N * nx + nu]  # u[-1]
+        du = np.diff(np.vstack([up[None, :], u]), axis=0).reshape(-1)
+        z[o["dp"][0] : o["dp"][1]] = np.maximum(du, 0.0)
+        z[o["dm"][0] : o["dm"][1]] = np.maximum(-du, 0.0)
+    return z
+
+
+def quadratic_cost(p: MPCProblem, z: np.ndarray, u_prev: np.ndarray | None) -> float:
+    """The cost of eq. 43/47 (quadratic roughness) at a point of the L1 problem ``p``: its L1
+    term replaced by the quadratic one (what :attr:`Plan.objective` reports)."""
+    o, N, nu = p.off, p.N, p.nu
+    q_lin = p.q0.copy()
+    q_lin[o["dp"][0] : o["dm"][1]] = 0.0
+    u = z[o["u"][0] : o["u"][1]].reshape(N, nu)
+    up = np.zeros(nu) if u_prev is None else np.asarray(u_prev, dtype=float)
+    du = np.diff(np.vstack([up[None, :], u]), axis=0)
+    return float(q_lin @ z + p._R * np.sum(du * du))
+
+
+def certify(
+    p: MPCProblem,
+    qp: QPData,
+    scaled: QPData,
+    z: np.ndarray,
+    y: np.ndarray,
+    u_prev: np.ndarray | None,
+) -> Certificate:
+    """The dual bound of ``qp`` (an LP) from the row multipliers ``y`` of the ``scaled`` one
+    (:func:`~solver.qp.bounds.rows_of` order) and the acceptance test of ``p.settings``: the
+    point violates nothing by more than ``cert_violation`` (if the solver's does, it polished,
+    :func:`polish`) and its objective is within ``cert_gap`` of the bound."""
+    bm = p.box_maker
+    lo, hi = bm.box(qp, u_prev)
+    rlo, rhi = row_bounds(scaled)
+    bound = lp_bound(scaled.q, scaled.const, bm.AT, rlo, rhi, lo, hi, y, transposed=True)
+    bound *= p.cost_scale
+    s = p.settings
+    viol = qp.violation(z)
+    if viol > s.cert_violation and bm.valid:
+        z = polish(p, qp, z)
+        viol = qp.violation(z)
+    gap = relative_gap(qp.objective(z), bound)
+    return Certificate(bound, gap, viol, viol <= s.cert_violation and gap <= s.cert_gap, z)
+
+
+def certified(
+    p: MPCProblem, qp: QPData, scaled: QPData, sol: Solution, u_prev: np.ndarray | None
+) -> tuple[str, bool, np.ndarray | None, Certificate | None, Solution]:
+    """An LP back end's solve with its certificate; refused, once more from no basis
+    (``solve_cold``) when the back end can. Status, ok, the point, certificate, solution."""
+    cert = None
+    for attempt in range(2):
+        if attempt:
+            cold = getattr(p.backend, "solve_cold", None)
+            if cold is None:
+                break
+            sol = cold(scaled)
+        if sol.y is None or sol.z is None:
+            return sol.status, False, sol.z, None, sol
+        cert = certify(p, qp, scaled, sol.z, sol.y, u_prev)
+        if cert.ok:
+            return sol.status, sol.ok, cert.z, cert, sol
+    assert cert is not None
+    why = f"{sol.status} uncertified (gap {cert.gap:.1e}, violation {cert.violation:.1e})"
+    return why, False, cert.z, cert, sol
