@@ -91,8 +91,8 @@ def list_plans(
 
 @router.get(
     "/latest",
-    response_model=PlanOut,
-    responses={404: {"model": ErrorOut, "description": "no plan has been made yet"}},
+    response_model=PlanOut | None,
+    responses={200: {"description": "the newest plan, or `null` when none has been made yet"}},
 )
 def latest_plan(
     session: SessionDep,
@@ -101,9 +101,12 @@ def latest_plan(
     clock: ClockDep,
     _: Reader,
     network: NetworkQuery = None,
-) -> PlanOut:
-    """The plan made last for `network` (default: the default network)."""
-    run = service.latest_plan(session, networks.get(network).name)
+) -> PlanOut | None:
+    """The plan made last for `network` (default: the default network); `null` (200) when no
+    plan has been made for it yet, so a first visit needs no second request and logs no 404."""
+    run = repo.newest_plan(session, networks.get(network).name)
+    if run is None:
+        return None
     return plan_out(
         run, service.plan_status(session, run, settings.stale_after_s, **_ages(settings, clock))
     )

@@ -105,7 +105,8 @@ def test_forecast_of_one_network_is_refused_for_another(multi: Api) -> None:
     assert r.json()["forecast_id"] == theta_id and r.json()["network"] == "theta"
     assert set(r.json()["settings"]) == {t.orifice.name for t in THETA.controlled}
     # the default network's latest plan is not theta's
-    assert multi.get("/api/v1/plans/latest").status_code == 404
+    r = multi.get("/api/v1/plans/latest")
+    assert r.status_code == 200 and r.json() is None
     assert multi.get("/api/v1/plans/latest?network=theta").json()["network"] == "theta"
 
 
