@@ -244,12 +244,9 @@ export const api = {
   },
 
   // plans
-  /** The newest plan, or null when the network has none: asks the list first, so a first visit
-   *  to an empty database makes no failing request (no 404 from /plans/latest). */
-  latestPlan: async () => {
-    const page = await get('/plans', withNetwork({ limit: 1 }));
-    return page.total ? get('/plans/latest', withNetwork()) : null;
-  },
+  /** The newest plan of the chosen network, or null when it has none (GET /plans/latest
+   *  answers 200 with null then: one request, no 404 on a first visit). */
+  latestPlan: () => get('/plans/latest', withNetwork()),
   plan: (id) => get(`/plans/${id}`),
   plans: (params) => get('/plans', withNetwork(params)),
   createPlan: (body) => post('/plans', withNetwork(body)),
@@ -276,20 +273,18 @@ export const api = {
   compare: (ids, format = 'json') =>
     get('/compare', { runs: ids, format }, { as: format === 'json' ? 'json' : 'text' }),
 
-  // --- live operations (the Now page's situational picture); ``network``: '' = the
-  // operations network (the service's [operations] network)
-  operationsCurrent: (network) => get('/operations/current', network ? { network } : withNetwork()),
+  // --- live operations (the Now page's situational picture) of ``network``
+  operationsCurrent: (network) => get('/operations/current', { network }),
+  /** The settings in force on the network the operations loop runs ([operations] network). */
+  operationsHome: () => get('/operations/current'),
   operationsHistory: (network, params = {}) => get('/operations/history', { network, ...params }),
   alarms: (network, params = {}) => get('/alarms', { network, ...params }),
   acknowledgeAlarm: (id) => post(`/alarms/${id}/acknowledge`, {}),
   observations: (network, params = {}) => get('/observations', { network, ...params }),
   observationsLatest: (network) => get('/observations/latest', { network }),
   ingestions: (params) => get('/ingestions', params),
-  /** The newest plan of ``network``, or null when it has none (the list first: no 404). */
-  latestPlanOf: async (network) => {
-    const page = await get('/plans', { network, limit: 1 });
-    return page.total ? get('/plans/latest', { network }) : null;
-  },
+  /** The newest plan of ``network``, or null when it has none (one request). */
+  latestPlanOf: (network) => get('/plans/latest', { network }),
   me: () => get('/auth/me'),
 };
 

@@ -474,8 +474,11 @@ def test_make_a_plan_and_see_it_on_now(new_tab: Any, server: Server) -> None:
     assert "greater than 0" in err.inner_text()
     page.fill("input[name='gamma']", "0.9")
     page.click("#plan-submit")
-    page.wait_for_selector("#plan-settings .setting")
+    made = page.locator("#plan-made")
+    made.wait_for()
     plan = server.get(f"{V1}/plans/latest").json()
+    assert made.get_attribute("data-plan-id") == str(plan["id"])
+    page.wait_for_selector(f"#plan-summary[data-plan-id='{plan['id']}'] #plan-settings .setting")
     assert plan["forecast_id"] == fc["id"] and plan["time"].startswith("2005-10-19T06:00")
     assert {k: plan["volumes"][k][0] for k in volumes} == pytest.approx(volumes)
     cards = page.locator("#plan-settings .setting")
@@ -490,12 +493,11 @@ def test_make_a_plan_and_see_it_on_now(new_tab: Any, server: Server) -> None:
     assert page.locator("#plan-computed").inner_text() == created
     link = page.locator("#plan-forecast-link")
     assert link.get_attribute("href") == f"#/forecasts?id={fc['id']}"
-    wait_drawn(page, "chart-plan-volumes")
-    assert traces_in(page, "chart-plan-volumes") == 12  # band and expectation per tank
-    assert all("(m³)" in t for t in y_titles(page, "chart-plan-volumes"))
-    assert page.locator("#chart-plan-volumes .legendtext", has_text="Q(γ)").count() == 1
-    wait_drawn(page, "chart-expected-cso")
-    assert "(m³)" in y_titles(page, "chart-expected-cso")[0]
+    # the plan's volumes are drawn once, in the tanks' timelines (expectation and band each)
+    for tank in volumes:
+        page.wait_for_selector(f"#chart-now-{tank} .trace", state="attached")
+        assert traces_in(page, f"chart-now-{tank}") == 4  # observed, band low/high, planned E
+    assert page.locator("#chart-plan-volumes, #chart-expected-cso").count() == 0
     table = page.locator("#expected-cso-table").inner_text()
     for tank, v in plan["expected_cso"].items():
         assert tank in table and volume_text(v) in table

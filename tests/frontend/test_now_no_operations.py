@@ -1,6 +1,6 @@
 """The Now page on a service without live operations (the dashboard's default server): it says
 there is no control step, still draws the network's schematic (no levels yet) and keeps the
-latest plan and the form that makes one."""
+latest plan (the form that makes one needs the write scope)."""
 
 from __future__ import annotations
 
@@ -21,6 +21,9 @@ def test_now_without_operations(new_tab: Any, server: Server) -> None:
     assert page.locator("#now-headline [data-kind='no-plan']").count() == 1
     # the safe rule is what is in force, per outlet
     assert page.locator("#ops-settings tbody tr").count() == len(
-        server.get("/api/v1/operations/current").json()["settings"])
-    page.wait_for_selector("#plan-form")
+        server.get("/api/v1/operations/current").json()["settings"]
+    )
+    # a read token: the plan form is replaced by what it would need
+    page.wait_for_selector("#plan-read-only")
+    assert page.locator("#plan-form").count() == 0
     assert page.locator("#now-alarms button.ack").count() == 0

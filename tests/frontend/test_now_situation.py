@@ -53,23 +53,38 @@ def fills_on_page(page: Any) -> dict[str, float]:
     }
 
 
+def on_network(tab: Any, name: str) -> Any:
+    """The tab with ``name`` chosen in the header (kept in sessionStorage, as the selector does)."""
+    tab.page.context.add_init_script(
+        "sessionStorage.getItem('ccmpc.network') || "
+        f"sessionStorage.setItem('ccmpc.network', {name!r});"
+    )
+    return tab
+
+
 def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
     names = [t["name"] for t in ops.tanks]
-    tab = new_tab(ops.operate_token)
+    tab = on_network(new_tab(ops.operate_token), ops.network)
     page = tab.open("#/now?poll=700")
     page.wait_for_selector("#now-schematic g.sch-tank")
     page.wait_for_selector("#now-updated[data-step-id]:not([data-step-id=''])", state="attached")
     # every tank, with the fill of the posted observation
     assert sorted(fills_on_page(page)) == sorted(names)
     assert all(v == pytest.approx(100 * LOW, abs=0.05) for v in fills_on_page(page).values())
-    states = {g.get_attribute("data-tank"): g.get_attribute("data-state")
-              for g in page.locator("#now-schematic g.sch-tank").all()}
+    states = {
+        g.get_attribute("data-tank"): g.get_attribute("data-state")
+        for g in page.locator("#now-schematic g.sch-tank").all()
+    }
     hot = names[0]
     assert states[hot] == "normal"
     colour_before = page.eval_on_selector(
-        f"#now-schematic g[data-tank='{hot}'] .sch-level", "e => getComputedStyle(e).fill")
-    assert page.locator("#now-headline [data-kind='ok']").inner_text().startswith(
-        "No overflow expected")
+        f"#now-schematic g[data-tank='{hot}'] .sch-level", "e => getComputedStyle(e).fill"
+    )
+    assert (
+        page.locator("#now-headline [data-kind='ok']")
+        .inner_text()
+        .startswith("No overflow expected")
+    )
     assert page.locator("#chart-now-" + hot + " .main-svg").count() > 0
     first_step = page.get_attribute("#now-updated", "data-step-id")
     renders = int(page.get_attribute("#now-updated", "data-renders") or 0)
@@ -83,11 +98,14 @@ def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
     assert cur["step_id"] != int(first_step or 0)
     assert int(page.get_attribute("#now-updated", "data-renders") or 0) > renders
     page.wait_for_selector(
-        f"#now-schematic g[data-tank='{hot}']:not([data-state='normal'])", state="attached")
+        f"#now-schematic g[data-tank='{hot}']:not([data-state='normal'])", state="attached"
+    )
     assert float(page.get_attribute(f"#now-schematic g[data-tank='{hot}']", "data-fill")) == (
-        pytest.approx(100 * HIGH, abs=0.05))
+        pytest.approx(100 * HIGH, abs=0.05)
+    )
     colour_after = page.eval_on_selector(
-        f"#now-schematic g[data-tank='{hot}'] .sch-level", "e => getComputedStyle(e).fill")
+        f"#now-schematic g[data-tank='{hot}'] .sch-level", "e => getComputedStyle(e).fill"
+    )
     assert colour_after != colour_before
     raised = [a for a in ops.alarms("raised") if a["key"] == f"fill_high:{hot}"]
     assert len(raised) == 1
@@ -106,12 +124,17 @@ def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
     head = page.locator("#now-headline").inner_text()
     if near:
         assert "No overflow expected" not in head
-        first = min(near, key=lambda n: ttf[n]["expected"] if ttf[n]["expected"] is not None
-                    else 1e9 + ttf[n]["upper"])
+        first = min(
+            near,
+            key=lambda n: (
+                ttf[n]["expected"] if ttf[n]["expected"] is not None else 1e9 + ttf[n]["upper"]
+            ),
+        )
         if ttf[first]["expected"] is not None:
             assert f"tank {first} at " in head and minutes(ttf[first]["expected"]) in head
-    else:
-        assert head.startswith("No overflow expected")
+    else:  # the tank is at its fill limit: never the green "No overflow expected"
+        assert "No overflow expected" not in head
+        assert f"tank {hot} at 95 % - at or above the 90 % fill limit" in head
 
     page.set_viewport_size({"width": 1440, "height": 900})
     page.evaluate("() => window.scrollTo(0, 0)")
@@ -130,10 +153,183 @@ def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
 
 
 def test_read_token_sees_no_acknowledge(new_tab: Any, ops: OpsServer) -> None:
-    tab = new_tab("read")
+    tab = on_network(new_tab("read"), ops.network)
     page = tab.open("#/now?poll=700")
     page.wait_for_selector("#now-schematic g.sch-tank")
     page.locator("#alarms-active").wait_for()
     assert page.locator("#now-alarms button.ack").count() == 0
     settings = ops.current()["settings"]
     assert page.locator("#ops-settings tbody tr").count() == len(settings)
+
+
+def near_max(ops: OpsServer, cur: dict[str, Any], limit: float = 90.0) -> dict[str, str]:
+    """What the headline must say per tank from the API's numbers: "danger" (the plan's
+    expected volume reaches the maximum), "warning" (the gamma-quantile does, the fill now is at
+    or above the limit, or the gamma-quantile's peak over the horizon is), or nothing."""
+    plan = ops.srv.get(f"/api/v1/plans/{cur['plan_id']}").json()
+    fills = {
+        o["sensor"]: o["value"]
+        for o in ops.srv.get("/api/v1/observations/latest", params={"network": ops.network}).json()[
+            "items"
+        ]
+        if o["quantity"] == "volume"
+    }
+    out: dict[str, str] = {}
+    for t in ops.tanks:
+        n, top = t["name"], t["max_volume"]
+        reach = cur["time_to_overflow"][n]
+        peak = 100 * max(plan["volume_upper"][n]) / top
+        if reach["expected"] is not None or plan["expected_cso"].get(n, 0) > 0.5:
+            out[n] = "danger"
+        elif reach["upper"] is not None or 100 * fills[n] / top >= limit or peak >= limit:
+            out[n] = "warning"
+    return out
+
+
+def test_headline_is_never_green_at_the_fill_limit(new_tab: Any, ops: OpsServer) -> None:
+    names = [t["name"] for t in ops.tanks]
+    tab = on_network(new_tab("read"), ops.network)
+    page = tab.open("#/now?poll=500")
+    for k, fills in (
+        (2, {n: 0.99 if n == names[-1] else LOW for n in names}),
+        (3, {n: 0.91 if n == names[0] else LOW for n in names}),
+        (4, {n: 0.2 for n in names}),
+    ):
+        cur = ops.step_at(step_time(T0, k), fills)
+        page.wait_for_selector(f"#now-updated[data-step-id='{cur['step_id']}']", state="attached")
+        expected = near_max(ops, cur)
+        head = page.locator("#now-headline")
+        lines = {
+            li.get_attribute("data-tank"): (li.get_attribute("data-level"), li.inner_text())
+            for li in head.locator("li").all()
+        }
+        assert {n: lv for n, (lv, _) in lines.items()} == expected, (k, lines, expected)
+        for n, (_, text) in lines.items():
+            pct = round(100 * fills[n])
+            assert text.startswith(f"tank {n} at {pct} % - "), text
+            if cur["time_to_overflow"][n]["expected"] is not None:
+                assert (
+                    f"overflow expected in {minutes(cur['time_to_overflow'][n]['expected'])}"
+                    in text
+                    or "overflow now" in text
+                )
+        green = head.locator("[data-kind='ok']").count() == 1
+        assert green == (not expected), (k, head.inner_text())
+        if any(f >= 0.9 for f in fills.values()):
+            assert "No overflow expected" not in head.inner_text()
+
+
+def boxes(page: Any) -> list[dict[str, Any]]:
+    return page.evaluate("""() => [...document.querySelectorAll('main .chart, #now-schematic')]
+        .map((e) => { const r = e.getBoundingClientRect();
+                      return {id: e.id, x: r.x, y: r.y, w: r.width, h: r.height}; })""")
+
+
+def overlapping(bs: list[dict[str, Any]]) -> list[tuple[str, str]]:
+    out = []
+    for i, a in enumerate(bs):
+        for b in bs[i + 1 :]:
+            if (
+                a["x"] < b["x"] + b["w"] - 0.5
+                and b["x"] < a["x"] + a["w"] - 0.5
+                and a["y"] < b["y"] + b["h"] - 0.5
+                and b["y"] < a["y"] + a["h"] - 0.5
+            ):
+                out.append((a["id"], b["id"]))
+    return out
+
+
+def test_one_plan_request_per_refresh_and_no_overlap(new_tab: Any, ops: OpsServer) -> None:
+    tab = on_network(new_tab("write"), ops.network)
+    page = tab.page
+    seen: list[tuple[str, int]] = []
+    page.on("response", lambda r: seen.append((r.url, r.status)))
+    tab.open("#/now?poll=400")
+    page.wait_for_selector("#plan-form")
+    renders = int(page.get_attribute("#now-updated", "data-renders") or 0)
+    # from the end of one refresh (the next starts a poll later) to the end of the third after
+    page.wait_for_selector(f"#now-updated[data-renders='{renders + 1}']", state="attached")
+    seen.clear()
+    page.wait_for_selector(f"#now-updated[data-renders='{renders + 4}']", state="attached")
+    plans = [u for u, _ in seen if "/api/v1/plans" in u]
+    assert len(plans) == 3 and all("/api/v1/plans/latest" in u for u in plans), plans
+    assert [u for u, code in seen if code >= 400] == []
+    # the old plan section's charts are gone: the plan's volumes are in the timelines
+    assert page.locator("#chart-plan-volumes, #chart-expected-cso").count() == 0
+    assert page.locator("#plan-summary #expected-cso-table").count() == 1
+    for w, h in ((1440, 900), (800, 1100)):
+        page.set_viewport_size({"width": w, "height": h})
+        page.wait_for_timeout(400)
+        bs = boxes(page)
+        assert len(bs) == len(ops.tanks) + 1, bs
+        assert overlapping(bs) == [], (w, bs)
+        assert all(b["x"] >= 0 and b["x"] + b["w"] <= w + 1 for b in bs), (w, bs)
+        assert page.evaluate("() => document.documentElement.scrollWidth <= window.innerWidth + 1")
+
+
+def test_screenshots_of_now(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
+    """Now at 1440x900 and 800x1100 with a tank over its fill limit (for the closing note)."""
+    names = [t["name"] for t in ops.tanks]
+    tab = on_network(new_tab(ops.operate_token), ops.network)
+    page = tab.open("#/now?poll=700")
+    cur = ops.step_at(step_time(T0, 5), {n: (0.97 if n == names[0] else 0.6) for n in names})
+    page.wait_for_selector(f"#now-updated[data-step-id='{cur['step_id']}']", state="attached")
+    for name in names:
+        page.wait_for_selector(f"#chart-now-{name}[data-drawn]", state="attached")
+    for w, h in ((1440, 900), (800, 1100)):
+        page.set_viewport_size({"width": w, "height": h})
+        page.wait_for_timeout(500)
+        page.evaluate("() => window.scrollTo(0, 0)")
+        for full in (False, True):
+            path = tmp_path / f"now-{ops.network}-{w}x{h}{'-full' if full else ''}.png"
+            page.screenshot(path=str(path), full_page=full)
+            assert path.stat().st_size > 10_000
+    assert (
+        page.locator(f"#now-schematic g[data-tank='{names[0]}']").get_attribute("data-state")
+        != "normal"
+    )
+
+
+def test_plan_form_follows_the_header_network(new_tab: Any, ops: OpsServer) -> None:
+    """The page (and its plan form) shows the network chosen in the header, the service's
+    default (astlingen) when none is; when the operations loop runs another one (theta), the page
+    says so and switches to it on a click. A plan made in the form, or posted to the API, shows
+    without a reload."""
+    tab = new_tab("write")
+    page = tab.open("#/now?poll=500")
+    page.wait_for_selector("#plan-form")
+    shown = {g.get_attribute("data-tank") for g in page.locator("#now-schematic g.sch-tank").all()}
+    default = ops.srv.get("/api/v1/network").json()
+    assert shown == {t["name"] for t in default["tanks"]}
+    assert page.get_attribute("#plan-form", "data-network") == default["name"]
+    note = page.locator("#now-ops-note")
+    if ops.network == default["name"]:
+        assert note.count() == 0
+    else:
+        assert f"The operations loop runs network {ops.network}" in note.inner_text()
+        page.click("#now-ops-switch")
+        page.wait_for_selector(f"#plan-form[data-network='{ops.network}']")
+        assert page.locator("#now-ops-note").count() == 0
+        assert page.locator("#network-select").input_value() == ops.network
+    names = [t["name"] for t in ops.tanks]
+    fields = page.eval_on_selector_all("input[name^='volume-']", "els => els.map((e) => e.name)")
+    assert fields == [f"volume-{n}" for n in names]
+    page.evaluate("() => { window.__noReload = true; }")
+    page.fill("input[name='time']", step_time(T0, 5).strftime("%Y-%m-%dT%H:%M"))
+    page.click("#plan-submit")
+    made = page.locator("#plan-made")
+    made.wait_for()
+    pid = made.get_attribute("data-plan-id")
+    latest = ops.srv.get("/api/v1/plans/latest", params={"network": ops.network}).json()
+    assert str(latest["id"]) == pid and latest["network"] == ops.network
+    page.wait_for_selector(f"#plan-summary[data-plan-id='{pid}']", state="attached")
+    # a plan from elsewhere (the API) arrives: the page follows by itself
+    r = ops.srv.post(
+        "/api/v1/plans",
+        json={"network": ops.network, "controller": "mpc", "volumes": {n: 0 for n in names}},
+    )
+    assert r.status_code == 201, r.text
+    new = r.json()["id"]
+    page.wait_for_selector(f"#now-updated[data-plan-id='{new}']", state="attached")
+    page.wait_for_selector(f"#plan-summary[data-plan-id='{new}']", state="attached")
+    assert page.evaluate("() => window.__noReload") is True

@@ -465,6 +465,9 @@ def test_first_visit_to_an_empty_database_makes_no_failing_request(
             page.wait_for_selector("main h1")
             page.wait_for_load_state("networkidle")
         assert failed == [] and errors == [], (failed, errors)
-        assert "/plans/latest" not in srv.log.read_text(errors="replace")
+        # /plans/latest answers 200 with null: asked, never a 404
+        log = srv.log.read_text(errors="replace").splitlines()
+        asked = [line for line in log if "/plans/latest" in line]
+        assert asked and not [line for line in asked if " 404" in line], asked
     finally:
         ctx.close()

@@ -81,16 +81,26 @@ export function tankRows({ network, current, plan, alarms, latest, series }) {
     const limit = fillAlarm && fillAlarm.detail.threshold_pct ? fillAlarm.detail.threshold_pct : HIGH_PCT;
     const reach = ttf[t.name] || { expected: null, upper: null };
     const spill = plan && plan.expected_cso ? plan.expected_cso[t.name] || 0 : 0;
+    const peak = peakPct(plan, t);
     let state = 'normal';
     if (reach.expected !== null || spill > CSO_M3) state = 'overflow';
-    else if (fillAlarm || (fill !== null && fill > limit) || reach.upper !== null) state = 'high';
+    else if (fillAlarm || (fill !== null && fill >= limit) || reach.upper !== null || (peak !== null && peak >= limit)) state = 'high';
     return {
-      tank: t, volume, fill, source, time, state, reach, spill, alarms: mine,
+      tank: t, volume, fill, source, time, state, reach, spill, alarms: mine, limit, peak,
       trend: trendOf(series ? series[t.name] : [], plan, t),
       flow: plan && plan.planned_flow ? plan.planned_flow[t.orifice] : null,
       setting: (current.settings || {})[t.orifice],
     };
   });
+}
+
+/** The highest fill (%) the plan's gamma-quantile volume (else its expectation) reaches over
+ *  the horizon, null without a plan. */
+function peakPct(plan, t) {
+  const v = plan ? ((plan.volume_upper || {})[t.name] || (plan.volumes || {})[t.name]) : null;
+  if (!v || !v.length) return null;
+  const top = Math.max(...v.filter((x) => x !== null));
+  return Number.isFinite(top) ? (100 * top) / t.max_volume : null;
 }
 
 /** m3/h from the last two observations (else the plan's first step), with where it came from. */
@@ -106,19 +116,43 @@ function trendOf(points, plan, t) {
   return null;
 }
 
-/** The headline: null when no tank is near its maximum within the horizon, else the worst
- *  tanks' sentences ("tank T1 at 99 % - overflow expected in 25 min"). */
-export function headline(rows) {
-  const near = rows.filter((r) => r.reach.expected !== null || r.reach.upper !== null || r.spill > CSO_M3);
-  const key = (r) => (r.reach.expected !== null ? r.reach.expected : r.reach.upper !== null ? 1e9 + r.reach.upper : 2e9);
-  near.sort((a, b) => key(a) - key(b));
-  return near.map((r) => {
+/** The headline: {level, lines}. level "ok" (green) only when no tank is at or above its fill
+ *  limit now and none is near its maximum within the horizon (the plan's time to overflow,
+ *  expected or at the gamma-quantile, its spill, its peak at or above the fill limit); else
+ *  "danger" (an overflow expected) or "warning", with one sentence per tank at risk, the worst
+ *  first ("tank T1 at 99 % - overflow expected in 25 min"). */
+export function headline(rows, horizonS) {
+  const within = horizonS ? ` within the next ${minutes(horizonS)}` : ' within the horizon';
+  const out = [];
+  for (const r of rows) {
     const pct = r.fill === null ? '?' : Math.round(r.fill);
-    const what = r.reach.expected !== null
-      ? (r.reach.expected <= 0 ? 'overflow now' : `overflow expected in ${minutes(r.reach.expected)}`)
-      : r.reach.upper !== null
-        ? `overflow possible in ${minutes(r.reach.upper)} (quantile)`
-        : `overflow expected within the horizon`;
-    return { tank: r.tank.name, text: `tank ${r.tank.name} at ${pct} % - ${what}` };
-  });
+    const head = `tank ${r.tank.name} at ${pct} %`;
+    let what = null;
+    let level = 'warning';
+    let key = 3e9;
+    if (r.reach.expected !== null) {
+      what = r.reach.expected <= 0 ? 'overflow now' : `overflow expected in ${minutes(r.reach.expected)}`;
+      level = 'danger';
+      key = r.reach.expected;
+    } else if (r.spill > CSO_M3) {
+      what = `overflow expected${within}`;
+      level = 'danger';
+      key = 1e9;
+    } else if (r.reach.upper !== null) {
+      what = `overflow possible in ${minutes(r.reach.upper)} (at the γ-quantile)`;
+      key = 1.5e9 + r.reach.upper;
+    } else if (r.fill !== null && r.fill >= r.limit) {
+      what = `at or above the ${num0(r.limit)} % fill limit`;
+      key = 2e9 - r.fill;
+    } else if (r.peak !== null && r.peak >= r.limit) {
+      what = `near its maximum: up to ${Math.round(r.peak)} %${within} (at the γ-quantile)`;
+      key = 2.5e9 - r.peak;
+    }
+    if (what) out.push({ tank: r.tank.name, level, key, text: `${head} - ${what}` });
+  }
+  out.sort((a, b) => a.key - b.key);
+  const level = out.some((l) => l.level === 'danger') ? 'danger' : out.length ? 'warning' : 'ok';
+  return { level, lines: out };
 }
+
+const num0 = (x) => String(Math.round(x));

@@ -1,53 +1,24 @@
-// The latest plan (its settings, planned volumes, expected CSO and forecast) and the form that
-// makes a new one: the part of the Now page that works without live operations.
+// The newest plan of the page's network (its settings, how it was made, its expected CSO per
+// structure, whether it is stale) and the form that makes a new one. Drawn from the one
+// GET /plans/latest of each refresh (js/pages/now.js); the planned volumes are in the tanks'
+// timelines and the spills on the schematic, so this part draws no chart of its own.
 
 import { api, ApiError } from '../api.js';
-import { drawExpectedCso } from '../charts/expected_cso.js';
-import { drawForecastBands } from '../charts/forecast_bands.js';
-import { drawPlanVolumes } from '../charts/plan_volumes.js';
-import { chartDiv } from '../charts/common.js';
 import { field, h, select, showFieldErrors, clearFieldErrors } from '../dom.js';
 import { controllerLabel, dateTime, duration, flow, num, parseTime, volume } from '../format.js';
-import { truncatedQuantile } from '../stats.js';
-import { alertBox, errorBox, kvTable, section } from '../ui.js';
+import { alertBox, errorBox } from '../ui.js';
 
 export const CSO_THRESHOLD = 0.5; // m3: less than this is numerical noise, not an expected overflow
 
-/** The newest plan of the chosen network (``network``: of that one), null when there is none. */
-export async function latestOrNull(network) {
-  try {
-    return await (network ? api.latestPlanOf(network) : api.latestPlan());
-  } catch (exc) {
-    if (exc instanceof ApiError && exc.status === 404) return null;
-    throw exc;
-  }
-}
-
-export async function renderPlanPart(root, ctx, rerender) {
-  const [network, plan, fcPage] = await Promise.all([
-    api.network(),
-    latestOrNull(),
-    api.forecasts({ kind: 'inflow', limit: 100 }),
-  ]);
-  if (!ctx.alive()) return null;
-  const forecastList = fcPage.items;
+/** The newest plan's part, or what to do when there is none (``forecasts``: the inflow list). */
+export function planSummary(plan, network, forecasts) {
   if (!plan) {
-    root.append(
-      alertBox('info', 'No plan has been made yet.', forecastList.length
-        ? 'Make one below from the present tank volumes and the newest forecast.'
-        : 'Upload an inflow forecast on the Forecasts page first, then make a plan here.'),
-    );
-  } else {
-    renderPlan(root, plan, network, forecastList);
+    return [alertBox('info', 'No plan has been made yet.', forecasts.length
+      ? 'Make one below from the present tank volumes and the newest forecast.'
+      : 'Upload an inflow forecast on the Forecasts page first, then make a plan here.')];
   }
-  root.append(planForm(network, plan, forecastList, ctx, rerender));
-  return plan;
-}
-
-function renderPlan(root, plan, network, forecastList) {
   const alerts = h('div', { class: 'alerts', id: 'plan-alerts' });
   const staleReasons = plan.stale_reasons || [];
-  const ageS = (Date.now() - parseTime(plan.created_at)) / 1000;
   if (plan.stale) {
     // the server's reasons (a newer forecast by issue time, an old forecast, an old plan)
     alerts.append(h('div', { class: 'alert alert-warning', role: 'alert', 'data-kind': 'stale' },
@@ -61,127 +32,48 @@ function renderPlan(root, plan, network, forecastList) {
   const cso = plan.total_expected_cso || 0;
   if (cso > CSO_THRESHOLD) {
     const worst = Object.entries(plan.expected_cso).sort((a, b) => b[1] - a[1])[0];
-    alerts.append(alertBox('danger', 'Overflow expected:', `${volume(cso)} m³ of CSO within the next ${duration(plan.horizon * plan.dt)}, most at ${worst[0]} (${volume(worst[1])} m³).`));
+    alerts.append(alertBox('danger', 'This plan expects an overflow:', `${volume(cso)} m³ of CSO within the next ${duration(plan.horizon * plan.dt)}, most at ${worst[0]} (${volume(worst[1])} m³).`));
     alerts.lastChild.dataset.kind = 'cso';
-  } else {
-    alerts.append(alertBox('ok', 'No overflow expected', `within the next ${duration(plan.horizon * plan.dt)}.`));
   }
   const notes = plan.warnings.filter((w) => !/^CSO expected/.test(w) && !staleReasons.includes(w));
   if (notes.length) {
     alerts.append(h('div', { class: 'alert alert-warning', role: 'status' }, h('strong', {}, 'Notes from the planner:'), h('ul', {}, notes.map((w) => h('li', {}, w)))));
   }
-  root.append(alerts);
-
-  const fc = forecastList.find((f) => f.id === plan.forecast_id);
+  const ageS = (Date.now() - parseTime(plan.created_at)) / 1000;
+  const fc = forecasts.find((f) => f.id === plan.forecast_id);
   const fcLink = h('a', { href: `#/forecasts?id=${plan.forecast_id}`, id: 'plan-forecast-link' }, `forecast #${plan.forecast_id}${fc && fc.name ? ` (${fc.name})` : ''}`);
-  root.append(
-    section(
-      `Recommended settings · plan #${plan.id}`,
-      h(
-        'p',
-        { class: 'plan-meta', id: 'plan-meta' },
-        'Computed ', h('strong', { id: 'plan-computed' }, dateTime(plan.created_at)), ` (${duration(ageS)} ago) for `,
-        h('strong', {}, dateTime(plan.time)), ' model time by ', controllerLabel(plan.controller),
-        plan.controller === 'ccmpc' ? ` with γ = ${plan.gamma}` : '',
-        `, horizon ${plan.horizon} steps (${duration(plan.horizon * plan.dt)}), planned on `, fcLink,
-        `. Solver: ${plan.status}, ${num(plan.solve_time * 1000, 0)} ms.`,
-      ),
-      h(
-        'div',
-        { class: 'settings-grid', id: 'plan-settings' },
-        Object.entries(plan.settings).map(([orifice, value]) => {
-          const tank = network.tanks.find((t) => t.orifice === orifice);
-          return h(
-            'div',
-            { class: 'setting', dataset: { orifice, value: String(value) } },
-            h('div', { class: 'setting-name' }, orifice, tank ? h('span', { class: 'muted' }, ` · ${tank.name} outlet`) : null),
-            h('div', { class: 'setting-value' }, num(value, 3)),
-            h('div', { class: 'setting-pct' }, `${num(value * 100, 1)} % open`),
-            h('div', { class: 'muted' }, `planned ${flow(plan.planned_flow[orifice])} m³/s`),
-          );
-        }),
-      ),
-    ),
-  );
-
-  const chance = plan.controller === 'ccmpc';
-  const q = chance ? truncatedQuantile(plan.gamma) : 1;
-  const bandLabel = chance
-    ? `E ± Q(γ)·σ, γ = ${plan.gamma}, Q = ${num(q, 2)}`
-    : 'E ± σ (MPC plans on E only)';
-  const volumesDiv = chartDiv('chart-plan-volumes');
-  root.append(
-    section(
-      'Planned tank volumes over the horizon',
-      h('p', { class: 'note' }, chance
-        ? `Line: the expected volume E. Band: E ± Q(γ)·σ with σ the standard deviation the plan propagated from the forecast and Q(γ) = ${num(q, 2)} the γ = ${plan.gamma} quantile of the truncated normal (solver/chance.py); its upper edge is the volume not exceeded with probability γ, which the CC-MPC keeps below the maximum (dashed).`
-        : 'Line: the expected volume E. Band: ± one standard deviation σ of the forecast propagated through the tanks (the MPC plans on E only). Dashed: the maximum volume.'),
-      volumesDiv,
-    ),
-  );
-  drawPlanVolumes(volumesDiv, plan, { q, bandLabel });
-
-  const csoDiv = chartDiv('chart-expected-cso');
-  const structures = Object.keys(plan.expected_cso);
-  const receiving = Object.fromEntries(network.structures.map((s) => [s.label, s.receiving]));
-  root.append(
-    section(
-      'Expected CSO per structure over the horizon',
-      h(
-        'div',
-        { class: 'split' },
-        csoDiv,
-        h(
-          'table',
-          { class: 'data', id: 'expected-cso-table' },
-          h('thead', {}, h('tr', {}, h('th', {}, 'structure'), h('th', {}, 'receiving water'), h('th', { class: 'num' }, 'expected CSO (m³)'))),
-          h(
-            'tbody',
-            {},
-            structures.map((s) => h('tr', {}, h('th', { scope: 'row' }, s), h('td', {}, receiving[s] || ''), h('td', { class: 'num' }, volume(plan.expected_cso[s])))),
-            h('tr', { class: 'total' }, h('th', { scope: 'row' }, 'Total'), h('td', {}, ''), h('td', { class: 'num' }, volume(cso))),
-          ),
-        ),
-      ),
-    ),
-  );
-  drawExpectedCso(csoDiv, plan.expected_cso);
-
-  const names = Object.keys(plan.forecast_mean || {});
-  if (names.length) {
-    const t0 = parseTime(plan.time);
-    const n = plan.forecast_mean[names[0]].length;
-    const fcDiv = chartDiv('chart-plan-forecast');
-    root.append(
-      section(
-        'The forecast it was planned on',
-        h('p', { class: 'note' }, 'The part of ', h('a', { href: `#/forecasts?id=${plan.forecast_id}` }, `forecast #${plan.forecast_id}`), ' the plan used: expectation E and the band E ± σ, per inflow point.'),
-        fcDiv,
-      ),
-    );
-    drawForecastBands(fcDiv, {
-      x: Array.from({ length: n }, (_, k) => t0 + k * plan.dt * 1000),
-      unit: 'm3/s',
-      series: Object.fromEntries(names.map((w) => [w, { mean: plan.forecast_mean[w], std: plan.forecast_std[w] }])),
-      height: 420,
-    });
-  }
-  root.append(
-    section(
-      'Plan details',
-      kvTable([
-        ['objective', plan.objective === null ? 'n/a' : num(plan.objective, 0)],
-        ['expected CSO, total', volume(cso), 'm³'],
-        ['time step', num(plan.dt), 's'],
-        ...Object.entries(plan.planned_flow).map(([o, v]) => [`planned outflow ${o} now`, flow(v), 'm³/s']),
-      ]),
-    ),
-  );
+  const meta = h('p', { class: 'plan-meta', id: 'plan-meta' },
+    h('strong', {}, `Plan #${plan.id}`), ' computed ', h('strong', { id: 'plan-computed' }, dateTime(plan.created_at)), ` (${duration(Math.max(0, ageS))} ago) for `,
+    h('strong', {}, dateTime(plan.time)), ' model time by ', controllerLabel(plan.controller),
+    plan.controller === 'ccmpc' ? ` with γ = ${plan.gamma}` : '',
+    `, horizon ${plan.horizon} steps (${duration(plan.horizon * plan.dt)}), planned on `, fcLink,
+    `. Solver: ${plan.status}, ${num(plan.solve_time * 1000, 0)} ms; objective ${plan.objective === null ? 'n/a' : num(plan.objective, 0)}.`);
+  const cards = h('div', { class: 'settings-grid', id: 'plan-settings' },
+    Object.entries(plan.settings).map(([orifice, value]) => {
+      const tank = network.tanks.find((t) => t.orifice === orifice);
+      return h('div', { class: 'setting', dataset: { orifice, value: String(value) } },
+        h('div', { class: 'setting-name' }, orifice, tank ? h('span', { class: 'muted' }, ` · ${tank.name} outlet`) : null),
+        h('div', { class: 'setting-value' }, num(value, 3)),
+        h('div', { class: 'setting-pct' }, `${num(value * 100, 1)} % open`),
+        h('div', { class: 'muted' }, `planned ${flow(plan.planned_flow[orifice])} m³/s`));
+    }));
+  const receiving = Object.fromEntries(network.structures.map((st) => [st.label, st.receiving]));
+  const table = h('div', { class: 'table-box' }, h('table', { class: 'data compact', id: 'expected-cso-table' },
+    h('thead', {}, h('tr', {}, h('th', {}, 'structure'), h('th', {}, 'receiving water'), h('th', { class: 'num' }, 'expected CSO (m³)'))),
+    h('tbody', {},
+      Object.keys(plan.expected_cso).map((st) => h('tr', {}, h('th', { scope: 'row' }, st), h('td', {}, receiving[st] || ''), h('td', { class: 'num' }, volume(plan.expected_cso[st])))),
+      h('tr', { class: 'total' }, h('th', { scope: 'row' }, 'Total'), h('td', {}, ''), h('td', { class: 'num' }, volume(cso))))));
+  const wrap = h('div', { id: 'plan-summary', dataset: { planId: String(plan.id) } }, alerts, meta, cards,
+    h('h3', {}, 'Expected CSO per structure over the horizon'), table);
+  return [wrap];
 }
 
-function planForm(network, plan, forecastList, ctx, rerender) {
+/** The form that makes a plan on ``network`` (the page's, the header's choice); ``rows``: the
+ *  tanks' volumes now (model.tankRows) as defaults; ``onMade(plan)`` after a plan is made. */
+export function planForm(network, plan, rows, forecastList, ctx, onMade) {
   const tankInputs = network.tanks.map((t) => {
-    const start = plan && plan.volumes[t.name] ? plan.volumes[t.name][0] : 0;
+    const now = (rows || []).find((r) => r.tank.name === t.name);
+    const start = now && now.volume !== null ? now.volume : plan && plan.volumes[t.name] ? plan.volumes[t.name][0] : 0;
     const input = h('input', { type: 'number', name: `volume-${t.name}`, min: 0, max: t.max_volume, step: 'any', value: String(Number(start.toFixed(1))), required: true, inputmode: 'decimal' });
     return { tank: t, input, node: field(`${t.name}`, input, { name: `volumes.${t.name}`, unit: `m³, max ${num(t.max_volume)}` }) };
   });
@@ -206,7 +98,7 @@ function planForm(network, plan, forecastList, ctx, rerender) {
       field('Plan for', timeInput, { name: 'time', unit: 'UTC, model time', hint: 'empty: the forecast’s start' }),
       field('Controller', controllerSel, { name: 'controller' }),
       field('Confidence γ', gammaInput, { name: 'gamma', hint: 'CC-MPC only, in (0, 1]' }),
-      field('Horizon', horizonInput, { name: 'horizon', unit: 'steps of 5 min' }),
+      field('Horizon', horizonInput, { name: 'horizon', unit: `steps of ${num((network.dt || 300) / 60)} min` }),
     ),
     h('div', { class: 'actions' }, submit),
     message,
@@ -226,10 +118,10 @@ function planForm(network, plan, forecastList, ctx, rerender) {
     submit.disabled = true;
     submit.textContent = 'Planning…';
     try {
-      await api.createPlan(body);
+      const made = await api.createPlan(body);
       if (!ctx.alive()) return;
-      await rerender();
-      window.scrollTo(0, 0);
+      message.append(h('p', { class: 'ok', id: 'plan-made', dataset: { planId: String(made.id) } }, `Plan #${made.id} made; shown above.`));
+      await onMade(made);
     } catch (exc) {
       if (!ctx.alive()) return;
       const rest = exc instanceof ApiError ? showFieldErrors(form, exc.problems) : [];
@@ -239,5 +131,6 @@ function planForm(network, plan, forecastList, ctx, rerender) {
       submit.textContent = 'Make plan';
     }
   });
-  return section('Make a new plan', h('p', { class: 'note' }, 'One CC-MPC (or MPC) solve from the present tank volumes and a forecast; it takes a fraction of a second.'), form);
+  form.dataset.network = network.name;
+  return [h('p', { class: 'note' }, `One CC-MPC (or MPC) solve on network ${network.name} (the one chosen in the header) from the present tank volumes and a forecast; it takes a fraction of a second.`), form];
 }

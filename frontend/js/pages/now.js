@@ -1,19 +1,21 @@
-// Now: the operator's situational picture of the network the operations loop runs, refreshed
-// by itself (polling with back-off, no reload): a headline ("No overflow expected", or "tank T1
-// at 99 % - overflow expected in 25 min"), the schematic with each tank's fill and state, the
-// per-tank table (fill, trend, time to overflow expected and at the gamma-quantile, alarms), a
-// timeline per tank, the settings in force and the history, the alarms (with Acknowledge for
-// operate or write tokens), the ages of the data and the ingestions. Below: the latest plan and
-// the form that makes one (js/now/plan.js), which works without live operations too.
+// Now: the operator's situational picture of the network chosen in the header (its default:
+// the service's default network), refreshed by itself (polling with back-off, no reload): a
+// headline ("No overflow expected" only when no tank is at its fill limit or near its maximum,
+// else "tank T1 at 99 % - overflow expected in 25 min"), the schematic with each tank's fill and
+// state, the per-tank table (fill, trend, time to overflow expected and at the gamma-quantile,
+// alarms), a timeline per tank, the settings in force and the history, the alarms (with
+// Acknowledge for operate or write tokens), the newest plan and the form that makes one (on the
+// same network), the ages of the data and the ingestions. When the operations loop runs another
+// network, the page says so. One GET /plans/latest per refresh (js/now/plan.js).
 
-import { api } from '../api.js';
+import { api, currentNetwork } from '../api.js';
 import { chartDiv } from '../charts/common.js';
 import { h } from '../dom.js';
 import { dateTime, parseTime } from '../format.js';
 import { errorBox, loading, section } from '../ui.js';
 import { headline, seriesPerTank, tankRows } from '../now/model.js';
 import { agesPanel, alarmsPanel, historyPanel, settingsPanel, tankTable } from '../now/panels.js';
-import { latestOrNull, renderPlanPart } from '../now/plan.js';
+import { planForm, planSummary } from '../now/plan.js';
 import { schematic } from '../now/schematic.js';
 import { drawTimeline } from '../now/timeline.js';
 
@@ -38,7 +40,9 @@ function frame() {
     headline: h('div', { id: 'now-headline' }),
     schematic: box('now-map', 'Network'),
     tanks: box('now-tank-table', 'Tanks', 'Fill now from the newest observation (or the step’s estimate, marked). Time to overflow: from the step’s time until the plan’s expected volume, and its γ-quantile, reach the maximum (the alarm rule’s definition).'),
-    timelines: box('now-timelines', 'Observed and planned', `The last ${HOURS_BACK} h of observations, the plan’s expectation with its band ahead, the maximum (dashed) and now.`),
+    timelines: box('now-timelines', 'Observed and planned', `The last ${HOURS_BACK} h of observations, the plan’s expectation with its band ahead (the step’s plan, else the newest plan), the maximum (dashed) and now.`),
+    plan: box('now-plan', 'Newest plan'),
+    form: box('now-plan-form', 'Make a new plan'),
     settings: box('now-settings', 'Settings in force'),
     alarms: box('now-alarms', 'Alarms'),
     history: box('now-history', 'History: steps, applied settings, overrides'),
@@ -47,86 +51,130 @@ function frame() {
   return parts;
 }
 
-async function load(ctx, st) {
-  const current = await api.operationsCurrent();
-  const net = current.network;
+async function load(st) {
+  const net = st.network;
+  const current = await api.operationsCurrent(net);
   const nowMs = current.now ? parseTime(current.now) : Date.now();
   const since = new Date(nowMs - HOURS_BACK * 3600 * 1000).toISOString();
-  const planOf = async (id) => {
-    if (!id) return null;
-    if (!st.plans.has(id)) st.plans.set(id, await api.plan(id));
-    return st.plans.get(id);
-  };
-  const [network, alarms, latest, obs, history, ingestions, plan, newest] = await Promise.all([
+  const [network, alarms, latest, obs, history, ingestions, newest] = await Promise.all([
     api.networkNamed(net),
     api.alarms(net, { limit: 200 }),
     api.observationsLatest(net),
     api.observations(net, { since, limit: 500 }),
     api.operationsHistory(net, { limit: 20 }),
     api.ingestions({ limit: 20 }).catch(() => ({ items: [] })),
-    planOf(current.plan_id).catch(() => null),
-    latestOrNull(net),
+    api.latestPlanOf(net),
   ]);
+  // the step's plan: the newest plan as a rule (the loop's), else asked once and kept
+  let plan = null;
+  const id = current.plan_id;
+  if (id && newest && newest.id === id) plan = newest;
+  else if (id) {
+    if (!st.plans.has(id)) st.plans.set(id, await api.plan(id).catch(() => null));
+    plan = st.plans.get(id);
+  }
   return { current, network, alarms: alarms.items, latest, obs: obs.items, history, ingestions, plan, newest };
 }
 
 function drawHeadline(el, rows, d) {
-  const lines = headline(rows);
-  const horizon = d.plan ? ` within the next ${Math.round((d.plan.horizon * d.plan.dt) / 60)} min` : '';
+  const { level, lines } = headline(rows, d.plan ? d.plan.horizon * d.plan.dt : null);
+  const list = () => h('ul', { class: 'headline' }, lines.map((l) => h('li', { dataset: { tank: l.tank, level: l.level } }, l.text)));
   if (!d.plan) {
-    el.replaceChildren(h('div', { class: 'alert alert-info', dataset: { kind: 'no-plan' } }, h('strong', {}, 'No plan in force: '), 'no overflow can be judged ahead.'));
-  } else if (!lines.length) {
-    el.replaceChildren(h('div', { class: 'alert alert-ok', dataset: { kind: 'ok' } }, h('strong', {}, 'No overflow expected'), horizon));
+    el.replaceChildren(h('div', { class: `alert ${lines.length ? 'alert-warning' : 'alert-info'}`, dataset: { kind: 'no-plan', level } },
+      h('strong', {}, 'No plan in force: '), 'no overflow can be judged ahead.', lines.length ? list() : null));
+  } else if (level === 'ok') {
+    el.replaceChildren(h('div', { class: 'alert alert-ok', dataset: { kind: 'ok', level } }, h('strong', {}, 'No overflow expected'), ` within the next ${Math.round((d.plan.horizon * d.plan.dt) / 60)} min`));
   } else {
-    el.replaceChildren(h('div', { class: 'alert alert-danger', role: 'alert', dataset: { kind: 'overflow' } },
-      h('ul', { class: 'headline' }, lines.map((l) => h('li', { dataset: { tank: l.tank } }, l.text)))));
+    el.replaceChildren(h('div', { class: `alert alert-${level}`, role: 'alert', dataset: { kind: level === 'danger' ? 'overflow' : 'near', level } }, list()));
   }
 }
 
 async function paint(parts, d, st, ackFn) {
   const series = seriesPerTank(d.network, d.obs);
+  const shown = d.plan || d.newest; // the schematic's spills and the timelines' plan
   const rows = tankRows({ network: d.network, current: d.current, plan: d.plan, alarms: d.alarms, latest: d.latest.items || [], series });
   drawHeadline(parts.headline, rows, d);
-  parts.schematic.body.replaceChildren(schematic(d.network, rows, d.plan));
+  parts.schematic.body.replaceChildren(schematic(d.network, rows, shown));
   parts.tanks.body.replaceChildren(tankTable(rows, d.plan ? d.plan.gamma : null));
   parts.settings.body.replaceChildren(...settingsPanel(d.current, d.newest, d.network));
   parts.alarms.body.replaceChildren(...alarmsPanel(d.alarms, ackFn));
   parts.history.body.replaceChildren(historyPanel(d.history));
   parts.ages.body.replaceChildren(...agesPanel(d.current, d.latest, d.ingestions));
+  parts.plan.body.replaceChildren(...planSummary(d.newest, d.network, st.forecasts));
   if (st.chartsFor !== d.network.name) {
     st.chartsFor = d.network.name;
     st.charts = Object.fromEntries(d.network.tanks.map((t) => [t.name, chartDiv(`chart-now-${t.name}`, 'chart now-chart')]));
     parts.timelines.body.replaceChildren(h('div', { class: 'grid-timelines' }, Object.values(st.charts)));
   }
   await Promise.all(d.network.tanks.map((t) => drawTimeline(st.charts[t.name], {
-    tank: t.name, maxVolume: t.max_volume, points: series[t.name], plan: d.plan, now: d.current.now,
+    tank: t.name, maxVolume: t.max_volume, points: series[t.name], plan: shown, now: d.current.now,
   })));
+  return rows;
+}
+
+/** The network the page shows: the header's choice, else the service's default; and a note
+ *  when the operations loop runs another one (with a button that switches the header). */
+async function networkOf() {
+  const [list, home] = await Promise.all([api.networks(), api.operationsHome().catch(() => null)]);
+  const chosen = currentNetwork();
+  const fallback = (list.find((n) => n.default) || list[0] || {}).name || '';
+  const net = chosen && list.some((n) => n.name === chosen) ? chosen : fallback;
+  let note = null;
+  if (home && home.network !== net && home.step_id !== null) {
+    const go = h('button', { type: 'button', class: 'btn small', id: 'now-ops-switch' }, `Show ${home.network}`);
+    go.addEventListener('click', () => {
+      const sel = document.getElementById('network-select');
+      if (!sel) return;
+      sel.value = home.network;
+      sel.dispatchEvent(new Event('change'));
+    });
+    note = h('div', { class: 'alert alert-info', id: 'now-ops-note', dataset: { opsNetwork: home.network } },
+      h('strong', {}, `The operations loop runs network ${home.network}`),
+      ` (its newest control step: ${dateTime(home.time)}); this page shows ${net}, the network chosen in the header. `, go);
+  }
+  return { net, note };
 }
 
 export async function render(root, ctx) {
   root.replaceChildren(h('h1', {}, 'Now'), loading());
   const mePromise = api.me().catch(() => null); // the scope: Acknowledge needs operate or write
+  const [{ net, note }, fcPage] = await Promise.all([
+    networkOf(),
+    api.forecasts({ kind: 'inflow', limit: 100 }).catch(() => ({ items: [] })),
+  ]);
+  if (!ctx.alive()) return;
   const parts = frame();
-  const planPart = h('div', { id: 'plan-part' });
   root.replaceChildren(
-    h('h1', {}, 'Now'), parts.status, parts.headline, parts.schematic.section,
+    h('h1', {}, 'Now'), parts.status, note || '', parts.headline, parts.schematic.section,
     h('div', { class: 'split now-split' }, parts.tanks.section, parts.settings.section),
-    parts.alarms.section, parts.timelines.section, parts.history.section, parts.ages.section,
-    h('h2', { class: 'plans-title' }, 'Plans'), planPart,
+    parts.alarms.section, parts.timelines.section, parts.plan.section, parts.form.section,
+    parts.history.section, parts.ages.section,
   );
-  const st = { plans: new Map(), charts: {}, chartsFor: null, busy: null, delay: Number(ctx.params.get('poll')) || POLL_MS };
+  const st = {
+    network: net, forecasts: fcPage.items, plans: new Map(), charts: {}, chartsFor: null, busy: null,
+    form: false, delay: Number(ctx.params.get('poll')) || POLL_MS,
+  };
   const base = st.delay;
   const refresh = () => {
     if (st.busy) return st.busy;
     st.busy = (async () => {
       const t0 = performance.now();
-      const [d, me] = await Promise.all([load(ctx, st), mePromise]);
+      const [d, me] = await Promise.all([load(st), mePromise]);
       const canAck = me && OPERATE.has(me.scope);
       if (!ctx.alive()) return;
-      await paint(parts, d, st, canAck ? ack : null);
+      const rows = await paint(parts, d, st, canAck ? ack : null);
+      if (!st.form) {
+        st.form = true; // built once: a refresh does not undo what is being typed
+        parts.form.body.replaceChildren(...(me && me.scope === 'write'
+          ? planForm(d.network, d.newest, rows, st.forecasts, ctx, () => refresh())
+          : [h('p', { class: 'muted', id: 'plan-read-only' }, `Making a plan needs a token with the write scope; this token’s scope is ${me ? me.scope : 'unknown'}.`)]));
+      }
       const ms = performance.now() - t0;
       parts.status.replaceChildren(`Updated ${dateTime(new Date().toISOString(), { seconds: true })} (wall) · network ${d.network.name} · ${d.current.time ? `step of ${dateTime(d.current.time)}` : 'no control step'} · refreshed every ${Math.round(st.delay / 1000)} s`);
-      Object.assign(parts.status.dataset, { stepId: String(d.current.step_id ?? ''), network: d.network.name, renders: String(Number(parts.status.dataset.renders || 0) + 1), ms: ms.toFixed(1) });
+      Object.assign(parts.status.dataset, {
+        stepId: String(d.current.step_id ?? ''), planId: String(d.newest ? d.newest.id : ''), network: d.network.name,
+        renders: String(Number(parts.status.dataset.renders || 0) + 1), ms: ms.toFixed(1),
+      });
     })().finally(() => { st.busy = null; });
     return st.busy;
   };
@@ -145,11 +193,9 @@ export async function render(root, ctx) {
     parts.status.replaceChildren(errorBox(exc));
   }
   if (!ctx.alive()) return;
-  await renderPlanPart(planPart, ctx, () => render(root, ctx));
   let timer = null;
-  const gen = (ctx.nowGen = (ctx.nowGen || 0) + 1); // a new plan renders the page again
   const tick = async () => {
-    if (!ctx.alive() || ctx.nowGen !== gen) return;
+    if (!ctx.alive()) return;
     try {
       await refresh();
       st.delay = base;
@@ -159,7 +205,7 @@ export async function render(root, ctx) {
       parts.status.classList.add('stale');
       parts.status.replaceChildren(`Refresh failed (${exc.message}); next try in ${Math.round(st.delay / 1000)} s. The picture below may be old.`);
     }
-    if (ctx.alive() && ctx.nowGen === gen) timer = setTimeout(tick, st.delay);
+    if (ctx.alive()) timer = setTimeout(tick, st.delay);
   };
   timer = setTimeout(tick, st.delay);
   ctx.onCleanup(() => clearTimeout(timer));
