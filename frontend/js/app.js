@@ -1,6 +1,6 @@
 // The single-page app: hash routes, the navigation, the token dialog and each page's lifetime.
 //
-//   #/now                     the latest plan (and a form for a new one)
+//   #/now                     the situational picture, the newest plan and a form for a new one
 //   #/forecasts[?id=N]        upload, list and plot forecasts
 //   #/runs                    runs and sweeps, with live progress; launch a run or a sweep
 //   #/runs/N[?start=s&end=s]  one run's traces in a window, its KPIs

@@ -186,6 +186,30 @@ def near_max(ops: OpsServer, cur: dict[str, Any], limit: float = 90.0) -> dict[s
     return out
 
 
+def fmt(v: float, digits: int) -> str:
+    """format.js num(): en-US separators, no "-0"."""
+    return f"{round(v, digits) + 0.0:,.{digits}f}"
+
+
+def schematic_shows_the_plan(page: Any, ops: OpsServer, cur: dict[str, Any]) -> None:
+    """Each controlled outlet's setting in force and planned flow, each structure's expected
+    spill (the step's plan), on the schematic; a plan without CSO says so in words."""
+    plan = ops.srv.get(f"/api/v1/plans/{cur['plan_id']}").json()
+    svg = page.locator("#now-schematic")
+    for outlet, setting in cur["settings"].items():
+        label = svg.locator(f"text[data-outlet='{outlet}']").text_content() or ""
+        assert label == f"{outlet} · {fmt(100 * setting, 0)} % open", label
+        rate = svg.locator(f"text[data-flow='{outlet}']").text_content()
+        assert rate == f"{fmt(plan['planned_flow'][outlet], 3)} m³/s", (outlet, rate)
+    for st in ops.description["structures"]:
+        if st["label"] in plan["expected_cso"]:
+            text = svg.locator(f"text[data-structure='{st['label']}']").text_content() or ""
+            assert f"{fmt(plan['expected_cso'][st['label']], 0)} m³" in text, (st, text)
+    page.wait_for_selector(f"#plan-summary[data-plan-id='{plan['id']}']", state="attached")
+    no_cso = page.locator("#plan-alerts [data-kind='no-cso']").count()
+    assert no_cso == (1 if plan["total_expected_cso"] <= 0.5 else 0)
+
+
 def test_headline_is_never_green_at_the_fill_limit(new_tab: Any, ops: OpsServer) -> None:
     names = [t["name"] for t in ops.tanks]
     tab = on_network(new_tab("read"), ops.network)
@@ -213,6 +237,7 @@ def test_headline_is_never_green_at_the_fill_limit(new_tab: Any, ops: OpsServer)
                     in text
                     or "overflow now" in text
                 )
+        schematic_shows_the_plan(page, ops, cur)
         green = head.locator("[data-kind='ok']").count() == 1
         assert green == (not expected), (k, head.inner_text())
         if any(f >= 0.9 for f in fills.values()):

@@ -80,46 +80,12 @@ def test_compare_warns_on_mixed_events_and_prints_no_percents(
 # --- empty charts ----------------------------------------------------------------------------
 
 
-def _draw_in_page(page: Any, module: str, call: str) -> None:
-    """Import a chart module of the dashboard in the page and draw into a new div #probe."""
-    page.evaluate(
-        f"""async () => {{
-            const m = await import('/static/js/charts/{module}');
-            const div = document.createElement('div');
-            div.id = 'probe';
-            div.className = 'chart';
-            document.getElementById('main').prepend(div);
-            await m.{call};
-        }}"""
-    )
-
-
 def _y_ticks(page: Any, div: str) -> list[str]:
     return page.locator(f"#{div} .yaxislayer-above .ytick text").all_text_contents()
 
 
-@pytest.mark.slow
-def test_zero_expected_cso_chart_has_sensible_axes_and_says_so(new_tab: Any) -> None:
-    tab: Tab = new_tab(token="read")
-    page = tab.open("#/runs")
-    page.wait_for_selector("#runs-list table, #runs-list .empty")
-    zeros = {"T1": 0.0, "T2": 0.0, "T3": 0.2, "T4": 0.0, "T5": 0.0, "T6": 0.0}
-    _draw_in_page(page, "expected_cso.js", f"drawExpectedCso(div, {zeros!r})")
-    wait_drawn(page, "probe")
-    ticks = _y_ticks(page, "probe")
-    assert ticks == ["0", "1", "2", "3", "4", "5"], ticks  # not 0, 0, 0, 1, 1, 1
-    assert len(set(ticks)) == len(ticks)
-    assert page.locator("#probe").get_attribute("data-empty") == "true"
-    notes = page.locator("#probe .annotation-text").all_text_contents()
-    assert any("No overflow expected" in n for n in notes), notes
-    # with an overflow: no empty note, whole-number ticks without repeats
-    page.evaluate("document.getElementById('probe').remove()")
-    _draw_in_page(page, "expected_cso.js", "drawExpectedCso(div, {T1: 3, T2: 0, T3: 1250})")
-    wait_drawn(page, "probe")
-    ticks = _y_ticks(page, "probe")
-    assert len(set(ticks)) == len(ticks) and ticks[0] == "0", ticks
-    assert page.locator("#probe").get_attribute("data-empty") == "false"
-    tab.shot("expected-cso-empty")
+# (Now draws no expected-CSO chart any more: its zero-CSO plan is said in words, see
+# tests/frontend/test_now_situation.py::test_headline_is_never_green_at_the_fill_limit.)
 
 
 @pytest.mark.slow

@@ -34,6 +34,9 @@ export function planSummary(plan, network, forecasts) {
     const worst = Object.entries(plan.expected_cso).sort((a, b) => b[1] - a[1])[0];
     alerts.append(alertBox('danger', 'This plan expects an overflow:', `${volume(cso)} m³ of CSO within the next ${duration(plan.horizon * plan.dt)}, most at ${worst[0]} (${volume(worst[1])} m³).`));
     alerts.lastChild.dataset.kind = 'cso';
+  } else {
+    // said plainly, not in green: the headline alone says whether a tank is at risk now
+    alerts.append(h('p', { class: 'note', 'data-kind': 'no-cso' }, `This plan expects no CSO (${volume(cso)} m³) within the next ${duration(plan.horizon * plan.dt)}.`));
   }
   const notes = plan.warnings.filter((w) => !/^CSO expected/.test(w) && !staleReasons.includes(w));
   if (notes.length) {
