@@ -289,7 +289,9 @@ def test_run_detail_traces_window_and_kpis(
         page.wait_for_selector(f"#{div}[data-window='86400,172800']")
     assert len(asked) == 5 and all("start=86400" in u and "end=172800" in u for u in asked)
     url = next(u for u in asked if "setting_V2" in u)
-    points = int(re.search(r"max_points=(\d+)", url).group(1))
+    found = re.search(r"max_points=(\d+)", url)
+    assert found, url
+    points = int(found.group(1))
     width = page.evaluate("document.getElementById('chart-settings').clientWidth")
     assert 200 <= points <= 4000 and abs(points - width) <= max(50, width * 0.1), (points, width)
     start_ms = page.evaluate("Date.parse('2005-10-19T00:00:00Z')")
