@@ -63,7 +63,8 @@ export function schematic(network, rows, plan) {
     s('defs', {}, s('marker', { id: 'arrow', viewBox: '0 0 10 10', refX: 9, refY: 5, markerWidth: 7, markerHeight: 7, orient: 'auto-start-reverse' }, s('path', { d: 'M0,0 L10,5 L0,10 z', class: 'sch-arrowhead' }))));
   const links = s('g', { class: 'sch-links' });
   const nodes = s('g', { class: 'sch-nodes' });
-  svg.append(links, nodes);
+  const labels = s('g', { class: 'sch-labels' }); // over every curve (each with a white halo)
+  svg.append(links, labels, nodes);
   // outlets
   for (const r of rows) {
     const t = r.tank;
@@ -76,8 +77,8 @@ export function schematic(network, rows, plan) {
     links.append(s('path', { d: `M${x1},${y1} C${x1 + 60},${y1} ${x2 - 50},${y2} ${x2 - 2},${y2}`, class: `sch-outlet${t.controlled ? ' controlled' : ''}`, 'marker-end': 'url(#arrow)' }));
     const head = `${t.orifice}${t.controlled && r.setting !== undefined ? ` · ${num(r.setting * 100, 0)} % open` : ' (fixed)'}`;
     const rate = r.flow !== null && r.flow !== undefined ? `${flow(r.flow)} m³/s` : '';
-    links.append(s('text', { x: x1 + 6, y: y1 - 6, class: 'sch-label', 'data-outlet': t.orifice }, head));
-    if (rate) links.append(s('text', { x: x1 + 6, y: y1 + 13, class: 'sch-label sch-flow', 'data-flow': t.orifice }, rate));
+    labels.append(s('text', { x: x1 + 6, y: y1 - 6, class: 'sch-label', 'data-outlet': t.orifice }, head));
+    if (rate) labels.append(s('text', { x: x1 + 6, y: y1 + 13, class: 'sch-label sch-flow', 'data-flow': t.orifice }, rate));
   }
   // overflow structures to their receiving waters
   const spill = (plan && plan.expected_cso) || {};
@@ -89,14 +90,14 @@ export function schematic(network, rows, plan) {
       // a tank's own overflow: a short stub under it, named with its receiving water
       const a = xy[st.node];
       links.append(s('path', { d: `M${a.x + 14},${a.y + TH} l0,16`, class: `sch-overflow${hot ? ' hot' : ''}` }));
-      links.append(s('text', { x: a.x + 20, y: a.y + TH + 15, class: `sch-spill${hot ? ' hot' : ''}`, 'data-structure': st.label }, `overflow → ${st.receiving}:${amount}`));
+      labels.append(s('text', { x: a.x + 20, y: a.y + TH + 15, class: `sch-spill${hot ? ' hot' : ''}`, 'data-structure': st.label }, `overflow → ${st.receiving}:${amount}`));
       continue;
     }
     const a = xy[`__cso:${st.node}`];
     const b = xy[`__water:${st.receiving}`];
     if (!a || !b) continue;
     links.append(s('path', { d: `M${a.x + 30},${a.y + 24} L${b.x + TW / 2},${b.y}`, class: `sch-overflow${hot ? ' hot' : ''}` }));
-    links.append(s('text', { x: a.x + 30, y: a.y - 4, 'text-anchor': 'middle', class: `sch-spill${hot ? ' hot' : ''}`, 'data-structure': st.label }, `${amount.trim() || ' '}`));
+    labels.append(s('text', { x: a.x + 30, y: a.y - 4, 'text-anchor': 'middle', class: `sch-spill${hot ? ' hot' : ''}`, 'data-structure': st.label }, `${amount.trim() || ' '}`));
   }
   for (const r of rows) nodes.append(tankNode(r, xy[r.tank.name]));
   nodes.append(s('g', { class: 'sch-plant' }, s('rect', { x: xy.__plant.x, y: xy.__plant.y, width: TW, height: TH, rx: 30 }), s('text', { x: xy.__plant.x + TW / 2, y: xy.__plant.y + TH / 2 + 4, 'text-anchor': 'middle' }, network.wwtp_outfall || 'WWTP')));
