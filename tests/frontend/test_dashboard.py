@@ -289,7 +289,9 @@ def test_run_detail_traces_window_and_kpis(
         page.wait_for_selector(f"#{div}[data-window='86400,172800']")
     assert len(asked) == 5 and all("start=86400" in u and "end=172800" in u for u in asked)
     url = next(u for u in asked if "setting_V2" in u)
-    points = int(re.search(r"max_points=(\d+)", url).group(1))
+    found = re.search(r"max_points=(\d+)", url)
+    assert found, url
+    points = int(found.group(1))
     width = page.evaluate("document.getElementById('chart-settings').clientWidth")
     assert 200 <= points <= 4000 and abs(points - width) <= max(50, width * 0.1), (points, width)
     start_ms = page.evaluate("Date.parse('2005-10-19T00:00:00Z')")
@@ -474,8 +476,11 @@ def test_make_a_plan_and_see_it_on_now(new_tab: Any, server: Server) -> None:
     assert "greater than 0" in err.inner_text()
     page.fill("input[name='gamma']", "0.9")
     page.click("#plan-submit")
-    page.wait_for_selector("#plan-settings .setting")
+    made = page.locator("#plan-made")
+    made.wait_for()
     plan = server.get(f"{V1}/plans/latest").json()
+    assert made.get_attribute("data-plan-id") == str(plan["id"])
+    page.wait_for_selector(f"#plan-summary[data-plan-id='{plan['id']}'] #plan-settings .setting")
     assert plan["forecast_id"] == fc["id"] and plan["time"].startswith("2005-10-19T06:00")
     assert {k: plan["volumes"][k][0] for k in volumes} == pytest.approx(volumes)
     cards = page.locator("#plan-settings .setting")
@@ -490,12 +495,14 @@ def test_make_a_plan_and_see_it_on_now(new_tab: Any, server: Server) -> None:
     assert page.locator("#plan-computed").inner_text() == created
     link = page.locator("#plan-forecast-link")
     assert link.get_attribute("href") == f"#/forecasts?id={fc['id']}"
-    wait_drawn(page, "chart-plan-volumes")
-    assert traces_in(page, "chart-plan-volumes") == 12  # band and expectation per tank
-    assert all("(m³)" in t for t in y_titles(page, "chart-plan-volumes"))
-    assert page.locator("#chart-plan-volumes .legendtext", has_text="Q(γ)").count() == 1
-    wait_drawn(page, "chart-expected-cso")
-    assert "(m³)" in y_titles(page, "chart-expected-cso")[0]
+    # the plan's volumes are drawn once, in the tanks' timelines (expectation and band each)
+    for tank in volumes:
+        page.wait_for_selector(f"#chart-now-{tank} .trace", state="attached")
+        drawn = page.eval_on_selector(
+            f"#chart-now-{tank}", "d => Object.fromEntries(d.data.map((t) => [t.name, t.y]))"
+        )
+        assert drawn["planned E"] == pytest.approx(plan["volumes"][tank]), tank
+    assert page.locator("#chart-plan-volumes, #chart-expected-cso").count() == 0
     table = page.locator("#expected-cso-table").inner_text()
     for tank, v in plan["expected_cso"].items():
         assert tank in table and volume_text(v) in table
