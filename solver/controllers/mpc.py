@@ -9,8 +9,9 @@ from typing import Any
 import numpy as np
 
 from solver.controllers.base import Action, Prediction, SolverInfo
+from solver.controllers.rollout import OpenRollout
 from solver.forecast import ForecastWindow
-from solver.model import build_model
+from solver.model import build_model, stacked
 from solver.network import Network
 from solver.qp import MPCProblem, MPCSettings, Plan
 
@@ -43,6 +44,33 @@ class MPCController:
         self.problem = MPCProblem(self.model, s)
         self.ctrl = [network.tank_index[t.name] for t in network.controlled]
         self._seg_a, self._seg_b = self._segment_arrays()
+        m, nt = self.model, self.model.nt
+        self._cell_rows = tuple(
+            np.ascontiguousarray(a)
+            for a in (
+                m.A[nt:, :nt],
+                m.A[nt:, nt:],
+                m.Bu[nt:],
+                m.Bw[nt:],
+                (m.A**2)[nt:, nt:],
+                (m.Bw**2)[nt:],
+            )
+        )
+        # the stacked variance of the tank volumes V[1..N] (the chance margin of the skip rule)
+        self._var_map = np.zeros((0, m.nx + self.horizon * m.nw))
+        if s.chance:
+            pred = stacked(m, self.horizon)
+            rows = (np.arange(self.horizon)[:, None] * m.nx + np.arange(nt)).reshape(-1)
+            self._var_map = np.hstack([pred.Sx2[rows], pred.Sw2[rows].toarray()])
+        self._rollout = OpenRollout(
+            self.model,
+            self.ctrl,
+            self._seg_a,
+            self._seg_b,
+            self.problem.umax,
+            self.horizon,
+            self.skip_fill * self.problem.vmax * self.model.dt,
+        )
         self.fallback = {
             t.orifice.name: (network.bc_settings or {}).get(t.orifice.name, 1.0)
             for t in network.controlled
@@ -77,12 +105,11 @@ class MPCController:
     def _advance_cells(self, volumes: np.ndarray) -> None:
         if self._last is None:
             return
-        m = self.model
         v_prev, u_prev, w0, var_w0 = self._last
-        x_prev = np.concatenate([v_prev, self._cells])
-        var_prev = np.concatenate([np.zeros(m.nt), self._var_cells])
-        self._cells = (m.A @ x_prev + m.Bu @ u_prev + m.Bw @ w0)[m.nt :]
-        self._var_cells = m.step_variance(var_prev, var_w0)[m.nt :]
+        # the cell rows of x' = A x + Bu u + Bw w and of the variance recursion (tanks measured)
+        a_v, a_c, bu, bw, a2_c, bw2 = self._cell_rows
+        self._cells = a_v @ v_prev + a_c @ self._cells + bu @ u_prev + bw @ w0
+        self._var_cells = a2_c @ self._var_cells + bw2 @ var_w0
 
     def clear_ahead(
         self, x0: np.ndarray, mean: np.ndarray, std: np.ndarray, var_x0: np.ndarray
@@ -95,27 +122,12 @@ class MPCController:
         the plan is "open fully" (what the QP returns then, up to the tiny roughness term), so
         the solve is skipped. tests/solver/test_simulation.py checks that results do not change.
         """
-        m, p = self.model, self.problem
-        nt, ctrl = m.nt, self.ctrl
-        q_up = mean + p.Q * std if p.chance else mean
-        inflow = q_up @ m.Bw.T  # (N, nx): what the inflows add at each step
-        limit = self.skip_fill * p.vmax * m.dt
+        p = self.problem
         if p.chance:  # the gamma-quantile of each volume must stay below the limit
-            margin = p.tank_std(var_x0, std**2).reshape(-1, nt) * p.Q
-            lower = np.vstack([np.zeros((1, nt)), margin[:-1]])[:, ctrl]  # sigma(V[k]) Q
-        else:
-            margin = np.zeros((self.horizon, nt))
-            lower = margin[:, ctrl]
-        A, Bu = m.A, m.Bu
-        seg_a, seg_b, umax = self._seg_a, self._seg_b, p.umax
-        x = x0
-        for k in range(self.horizon):
-            v = x[ctrl] - lower[k]
-            u = np.maximum(np.minimum(umax, (seg_a + seg_b * v[:, None]).min(axis=1)), 0.0)
-            x = A @ x + Bu @ u + inflow[k]
-            if (x[:nt] + margin[k] > limit).any():
-                return False
-        return True
+            var = self._var_map @ np.concatenate([var_x0, (std**2).reshape(-1)])
+            margin = np.sqrt(np.maximum(var, 0.0)).reshape(self.horizon, -1) * p.Q
+            return self._rollout.clear(x0, mean + p.Q * std, margin)
+        return self._rollout.clear(x0, mean)
 
     def pinned_flows(self, volumes: np.ndarray, fixed: Mapping[str, float]) -> dict[int, float]:
         """The flow each fixed outlet passes at its setting and the present depth, by index in

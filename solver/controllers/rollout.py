@@ -1,0 +1,180 @@
+"""The skip rule's open-outlet rollout (:meth:`MPCController.clear_ahead`), in one matrix product.
+
+Every controlled outlet passes the model's outflow bound ``u = clip(min_s(a_s + b_s v), 0, umax)``
+with ``v`` its tank's volume minus the chance margin. While each tank stays on one line ``s``
+of its bound (inside ``[0, umax]``), the rollout is linear::
+
+    x[k+1] = M x[k] + c[k],   M = A + Bu diag(b_s) E,   c[k] = Bu (a_s - b_s lower[k]) + Bw w[k]
+
+so the whole horizon is one product with a matrix of stacked powers of M instead of a Python
+loop of N steps; the same product checks that every outlet stayed on its line. If some step
+leaves the line assumed (a tank runs dry under the chance margin, the outlet reaches ``umax``,
+another line binds) before a limit is crossed, the step loop (:meth:`OpenRollout.clear_loop`,
+the definition) decides instead. On oct2005 (linear bound) the product decides about 95 % of
+the calls; the others end on a tank near its limit, where the loop stops early.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from solver.model import LinearModel
+
+
+@dataclass(frozen=True)
+class _Lift:
+    """The stacked linear rollout for one choice of bound line per controlled tank, as one map
+    ``y = S z + s0`` of ``z = [x0, q (N*nw), margin (N*nt)]`` whose rows must lie in
+    ``[lo, hi]``: first ``V[k+1] + margin[k] <= limit`` (N*nt rows, step-major), then per step
+    the line's flow in ``[0, umax]`` and every other line of the tank at least as high."""
+
+    S: np.ndarray
+    S_dry: np.ndarray  # S without the margin's columns (no margin: MPC)
+    s0: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    n_volume: int  # rows of the volume block
+
+
+class OpenRollout:
+    """Whether the open-outlet rollout keeps every tank below ``limit`` over the horizon.
+
+    ``seg_a``, ``seg_b``: the bound lines, (nu, lines), padded with lines that never bind
+    (``a = inf``); ``umax`` (nu,); ``ctrl`` the controlled tanks' indices among the tanks;
+    ``limit`` (nt,) the volume no tank may pass.
+    """
+
+    def __init__(
+        self,
+        model: LinearModel,
+        ctrl: list[int],
+        seg_a: np.ndarray,
+        seg_b: np.ndarray,
+        umax: np.ndarray,
+        horizon: int,
+        limit: np.ndarray,
+    ) -> None:
+        self.model = model
+        self.ctrl = np.asarray(ctrl, dtype=int)
+        self.seg_a, self.seg_b, self.umax = seg_a, seg_b, np.asarray(umax, dtype=float)
+        self.horizon = horizon
+        self.limit = np.asarray(limit, dtype=float)
+        self._one_line = seg_a.shape[1] == 1
+        self._lifts: dict[tuple[int, ...], _Lift] = {}
+
+    def clear(self, x0: np.ndarray, q: np.ndarray, margin: np.ndarray | None = None) -> bool:
+        """The rollout's answer: True when no tank's ``V[k+1] + margin[k]`` exceeds the limit.
+
+        ``q`` (N, nw) is the inflow rolled forward (its gamma-quantile for CC-MPC), ``margin``
+        (N, nt) the margin on each volume (None: 0); each controlled volume less the previous
+        step's margin (the chance tightening, 0 at the first step) sets its outlet's bound."""
+        if self._one_line:
+            key: tuple[int, ...] = (0,) * len(self.ctrl)
+        else:  # the line that binds now (the first step has no margin)
+            lines0 = self.seg_a + self.seg_b * x0[self.ctrl][:, None]
+            key = tuple(int(s) for s in lines0.argmin(axis=1))
+        lift = self._lifts.get(key)
+        if lift is None:
+            lift = self._lifts[key] = self._lift(key)
+        if margin is None:
+            y = lift.S_dry @ np.concatenate([x0, q.reshape(-1)]) + lift.s0
+        else:
+            y = lift.S @ np.concatenate([x0, q.reshape(-1), margin.reshape(-1)]) + lift.s0
+        ok = (y >= lift.lo) & (y <= lift.hi)
+        if ok.all():
+            return True
+        n, nv = self.horizon, lift.n_volume
+        over = ~ok[:nv].reshape(n, -1).all(axis=1)
+        held = ok[nv:].reshape(n, -1).all(axis=1)
+        k_held = n if held.all() else int(np.argmin(held))  # the first step off the line
+        k_over = n if not over.any() else int(np.argmax(over))  # the first step over a limit
+        if k_over < k_held:
+            return False  # exact: every step up to k_over followed the line
+        return self.clear_loop(x0, q, margin)
+
+    def clear_loop(self, x0: np.ndarray, q: np.ndarray, margin: np.ndarray | None = None) -> bool:
+        """The same answer, step by step (the definition; the fallback of :meth:`clear`)."""
+        m = self.model
+        nt, ctrl = m.nt, self.ctrl
+        if margin is None:
+            margin = np.zeros((self.horizon, nt))
+        A, Bu = m.A, m.Bu
+        inflow = q @ m.Bw.T  # (N, nx): what the inflows add at each step
+        lower = np.vstack([np.zeros((1, nt)), margin[:-1]])[:, ctrl]
+        seg_a, seg_b, umax, limit = self.seg_a, self.seg_b, self.umax, self.limit
+        x = x0
+        for k in range(self.horizon):
+            v = x[ctrl] - lower[k]
+            u = np.maximum(np.minimum(umax, (seg_a + seg_b * v[:, None]).min(axis=1)), 0.0)
+            x = A @ x + Bu @ u + inflow[k]
+            if (x[:nt] + margin[k] > limit).any():
+                return False
+        return True
+
+    def _lift(self, key: tuple[int, ...]) -> _Lift:
+        m, n = self.model, self.horizon
+        nt, nx, nw, nu = m.nt, m.nx, m.nw, len(key)
+        rows = np.arange(nu)
+        a = self.seg_a[rows, list(key)].astype(float)
+        b = self.seg_b[rows, list(key)].astype(float)
+        select = np.zeros((nu, nx))
+        select[rows, self.ctrl] = 1.0
+        M = m.A + m.Bu @ (b[:, None] * select)
+        powers = [np.eye(nx)]
+        for _ in range(n):
+            powers.append(M @ powers[-1])
+        nz = nx + n * nw + n * nt
+        # the full states x[1..N] = X z + x_const; z = [x0, q, margin]
+        X = np.zeros((n * nx, nz))
+        x_const = np.zeros(n * nx)
+        bub = m.Bu * b[None, :]  # Bu diag(b)
+        for k in range(n):
+            blk = slice(k * nx, (k + 1) * nx)
+            X[blk, :nx] = powers[k + 1]
+            for j in range(k + 1):  # c[j] = Bw q[j] + Bu a - Bu diag(b) lower[j]
+                P = powers[k - j]
+                X[blk, nx + j * nw : nx + (j + 1) * nw] = P @ m.Bw
+                x_const[blk] += P @ (m.Bu @ a)
+                if j > 0:  # lower[j] = margin[j-1][ctrl]
+                    cols = nx + n * nw + (j - 1) * nt + self.ctrl
+                    X[blk, cols] -= P @ bub
+        # volumes: V[k+1] + margin[k] <= limit
+        tank_rows = (np.arange(n)[:, None] * nx + np.arange(nt)[None, :]).reshape(-1)
+        S_v = X[tank_rows].copy()
+        S_v[:, nx + n * nw :] += np.eye(n * nt)
+        s_v = x_const[tank_rows]
+        # per step k: v = x[k][ctrl] - lower[k]; the line's flow a + b v in [0, umax], every
+        # other real line of the tank at least as high: (a_s - a) + (b_s - b) v >= 0
+        S_h, s_h, lo_h, hi_h = [], [], [], []
+        for k in range(n):
+            if k == 0:
+                V = np.zeros((nu, nz))
+                V[rows, self.ctrl] = 1.0
+                v0 = np.zeros(nu)
+            else:
+                V = X[(k - 1) * nx + self.ctrl].copy()
+                V[rows, nx + n * nw + (k - 1) * nt + self.ctrl] -= 1.0
+                v0 = x_const[(k - 1) * nx + self.ctrl]
+            S_h.append(b[:, None] * V)
+            s_h.append(a + b * v0)
+            lo_h.append(np.zeros(nu))
+            hi_h.append(self.umax)
+            for jj in range(nu):
+                for s_, (a_s, b_s) in enumerate(zip(self.seg_a[jj], self.seg_b[jj], strict=True)):
+                    if s_ == key[jj] or not np.isfinite(a_s):
+                        continue
+                    S_h.append((b_s - b[jj]) * V[jj][None, :])
+                    s_h.append(np.array([a_s - a[jj] + (b_s - b[jj]) * v0[jj]]))
+                    lo_h.append(np.zeros(1))
+                    hi_h.append(np.full(1, np.inf))
+        S = np.vstack([S_v, *S_h])
+        return _Lift(
+            S=S,
+            S_dry=np.ascontiguousarray(S[:, : nx + n * nw]),
+            s0=np.concatenate([s_v, *s_h]),
+            lo=np.concatenate([np.full(n * nt, -np.inf), *lo_h]),
+            hi=np.concatenate([np.tile(self.limit, n), *hi_h]),
+            n_volume=n * nt,
+        )
