@@ -44,6 +44,8 @@ class MPCController:
         self.problem = MPCProblem(self.model, s)
         self.ctrl = [network.tank_index[t.name] for t in network.controlled]
         self._seg_a, self._seg_b = self._segment_arrays()
+        self._segments = self.problem.segments
+        self._umax = [float(u) for u in self.problem.umax]
         m, nt = self.model, self.model.nt
         self._cell_rows = tuple(
             np.ascontiguousarray(a)
@@ -99,8 +101,8 @@ class MPCController:
 
     def _limit_now(self, jj: int, volume: float) -> float:
         """The model's outflow bound of controlled tank ``jj`` at ``volume`` (m3/s)."""
-        bound = min(a + b * volume for a, b in self.problem.segments[jj])
-        return min(bound, float(self.problem.umax[jj]))
+        bound = min(a + b * volume for a, b in self._segments[jj])
+        return min(bound, self._umax[jj])
 
     def _advance_cells(self, volumes: np.ndarray) -> None:
         if self._last is None:

@@ -22,11 +22,10 @@ class ControllerUnavailable(ValueError):
 def unavailable(name: str, network: Network) -> str | None:
     """Why controller ``name`` cannot run on ``network`` (None: it can)."""
     if name == "bc" and network.bc_settings is None:
-        return f"network {network.name} has no base case: [controllers.bc] is \"none\""
+        return f'network {network.name} has no base case: [controllers.bc] is "none"'
     if name == "efd" and network.efd is None:
         return (
-            f"network {network.name} has no equal-filling-degree rule: [controllers.efd] is"
-            ' "none"'
+            f'network {network.name} has no equal-filling-degree rule: [controllers.efd] is "none"'
         )
     return None
 
