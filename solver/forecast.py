@@ -13,7 +13,6 @@ from datetime import datetime
 from typing import Literal
 
 import numpy as np
-from scipy import stats
 
 #: a lead within this many steps of a row boundary counts as on it (float round-off)
 LEAD_TOL = 1e-9
@@ -159,6 +158,8 @@ def synthetic(
 
 def draw_truncated(mean: np.ndarray, std: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """One draw per element from N(mean, std) truncated to [0, mean + 3 std]."""
+    from scipy import stats  # here, not at import: scipy.stats takes a second to import
+
     out = mean.copy()
     pos = std > 0
     m, s = mean[pos], std[pos]

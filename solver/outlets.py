@@ -14,8 +14,6 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from scipy.optimize import brentq
-
 G = 9.81  # m/s2, as in SWMM
 SIDE, BOTTOM = "SIDE", "BOTTOM"
 
@@ -189,6 +187,8 @@ class Weir:
 def _invert(flow_of: Callable[[float, float], float], flow: float, depth: float) -> float:
     """The setting in (0, 1) where ``flow_of(setting, depth)``, increasing in the setting,
     equals ``flow`` (0 < flow < flow_of(1, depth)); Brent's method."""
+    from scipy.optimize import brentq  # here: scipy.optimize is slow to import
+
     return float(brentq(lambda s: flow_of(s, depth) - flow, 0.0, 1.0, xtol=1e-12))
 
 
@@ -271,6 +271,8 @@ def _lookup(points: tuple[tuple[float, float], ...], x: float) -> float:
 
 def _depth_at(volume_of: Callable[[float], float], volume: float) -> float:
     """The depth whose volume is ``volume`` (bisection on the increasing ``volume_of``)."""
+    from scipy.optimize import brentq
+
     if volume <= 0.0:
         return 0.0
     hi = 1.0

@@ -6,16 +6,134 @@ written. The rules live in :meth:`solver.params.RunParams.validate`; this packag
 the field it names to the option (:mod:`backend.cli.options`).
 
 The commands: :mod:`backend.cli.research` (simulate, sweep, events, forecast export, reproduce,
-montecarlo) and :mod:`backend.cli.service` (serve, token, ingest). They are registered here in the
-order ``ccmpc --help`` lists them.
+montecarlo) and :mod:`backend.cli.service` (serve, token, ingest), :mod:`backend.cli.network`
+and :mod:`backend.cli.twin`. They are listed in :data:`LAZY` in the order ``ccmpc --help``
+lists them and imported only when one of them runs (or shows its own help): ``ccmpc --help``
+imports typer and nothing else. A command registered the usual way (``app.command()(fn)``)
+works too, listed after these.
 """
 
 from __future__ import annotations
 
-import typer
+import importlib
+from dataclasses import dataclass
 
-from backend.cli import network, research, service
-from backend.cli import twin as twin_cmd
+import typer
+from typer._click import Command, Context, HelpFormatter
+from typer._click.utils import make_default_short_help
+from typer.core import TyperGroup
+
+
+@dataclass(frozen=True)
+class Lazy:
+    """A command imported when used: ``module.attribute``, a command function or a Typer
+    group; ``summary`` is its help's first paragraph (what ``ccmpc --help`` shortens)."""
+
+    module: str
+    attribute: str
+    summary: str
+    group: bool = False
+
+
+#: The commands, in the order of ``ccmpc --help`` (commands, then groups, as Typer lists them).
+LAZY: dict[str, Lazy] = {
+    "simulate": Lazy(
+        "backend.cli.research",
+        "simulate",
+        "Run one closed-loop simulation and print its CSO and WWTP tables.",
+    ),
+    "sweep": Lazy(
+        "backend.cli.research",
+        "sweep",
+        "Run an experiment family (or all four: paper) and write its paper-style tables.",
+    ),
+    "events": Lazy(
+        "backend.cli.research", "events", "List the rain events of the network's SWMM model."
+    ),
+    "serve": Lazy(
+        "backend.cli.service",
+        "serve",
+        "Run the REST service (OpenAPI docs at /docs); creates and migrates the database.",
+    ),
+    "ingest": Lazy(
+        "backend.cli.service",
+        "ingest",
+        "One ingestion pass from the command line; prints each file's outcome.",
+    ),
+    "reproduce": Lazy(
+        "backend.cli.research",
+        "reproduce",
+        "Run the paper's four families on the events; write tables, figures and results.md.",
+    ),
+    "montecarlo": Lazy(
+        "backend.cli.research",
+        "montecarlo",
+        "K realizations of forecast noise: CSO and WWTP distribution, chance-constraint "
+        "violation frequency per tank against 1 - gamma.",
+    ),
+    "twin": Lazy(
+        "backend.cli.twin",
+        "twin",
+        "Play the network in SWMM against a running service: levels and forecasts in, the "
+        "settings in force out; print and write the KPIs as `simulate` does.",
+    ),
+    "token": Lazy("backend.cli.service", "token_app", "Bearer tokens for the service.", True),
+    "forecast": Lazy("backend.cli.research", "forecast_app", "Forecast files.", True),
+    "network": Lazy(
+        "backend.cli.network",
+        "network_app",
+        "Bring your own network: draft a description from a SWMM model, and check it.",
+        True,
+    ),
+}
+
+_SETTINGS = {"rich_markup_mode": None, "pretty_exceptions_enable": False}
+
+
+class LazyGroup(TyperGroup):
+    """A Typer group that imports a command of :data:`LAZY` when it is asked for."""
+
+    def list_commands(self, ctx: Context) -> list[str]:
+        return [*LAZY, *(name for name in self.commands if name not in LAZY)]
+
+    def get_command(self, ctx: Context, cmd_name: str) -> Command | None:
+        if cmd_name not in self.commands and cmd_name in LAZY:
+            self.commands[cmd_name] = load(cmd_name)
+        return self.commands.get(cmd_name)
+
+    def format_commands(self, ctx: Context, formatter: HelpFormatter) -> None:
+        """As Typer's, with the summaries of the commands not imported yet."""
+        names = self.list_commands(ctx)
+        limit = formatter.width - 6 - max(len(name) for name in names)
+        rows = []
+        for name in names:
+            cmd = self.commands.get(name)
+            if cmd is None and name in LAZY:
+                rows.append((name, make_default_short_help(LAZY[name].summary, limit)))
+            elif cmd is not None and not cmd.hidden:
+                rows.append((name, cmd.get_short_help_str(limit)))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
+def load(name: str) -> Command:
+    """Import the command ``name`` of :data:`LAZY` and build it as ``app`` would have."""
+    spec = LAZY[name]
+    target = getattr(importlib.import_module(spec.module), spec.attribute)
+    holder = typer.Typer(**_SETTINGS)  # type: ignore[arg-type]
+    if spec.group:
+        holder.add_typer(target, name=name)
+    else:
+        holder.command(name)(target)
+    holder.callback()(_root)  # a group, so that even a single command keeps its name
+    command = typer.main.get_group(holder).commands[name]
+    return command
+
+
+def _root() -> None:
+    """The group's callback (no options of its own)."""
+
 
 app = typer.Typer(
     name="ccmpc",
@@ -24,19 +142,9 @@ app = typer.Typer(
     no_args_is_help=True,
     rich_markup_mode=None,  # plain click errors: one "Error:" line, no wrapped panel
     pretty_exceptions_enable=False,
+    cls=LazyGroup,
 )
-
-app.command()(research.simulate)
-app.command()(research.sweep)
-app.command()(research.events)
-app.command()(service.serve)
-app.add_typer(service.token_app, name="token")
-app.command()(service.ingest)
-app.add_typer(research.forecast_app, name="forecast")
-app.command()(research.reproduce)
-app.command()(research.montecarlo)
-app.add_typer(network.network_app, name="network")
-app.command()(twin_cmd.twin)
+app.callback()(_root)
 
 
 def main() -> None:

@@ -12,7 +12,7 @@ from typing import Annotated
 import typer
 
 from solver.experiments.execute import Executor, executor_for
-from solver.network import Network, NetworkError, load_network
+from solver.network import Network, NetworkError
 from solver.params import ParamError, RunParams, rules
 
 DEFAULTS = RunParams()
@@ -60,8 +60,10 @@ def _option(name: str) -> str:
 
 def validated(ctx: typer.Context, params: RunParams) -> Network:
     """Load the network and validate ``params``; a usage error (exit 2) naming the option."""
+    from solver.simulation import shared_network  # the run loads it again: parse it once
+
     try:
-        network = load_network(params.network)
+        network = shared_network(params.network)
     except NetworkError as exc:
         raise typer.BadParameter(str(exc), ctx=ctx, param_hint=f"'{_option('network')}'") from None
     try:

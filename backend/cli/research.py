@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from tqdm import tqdm
 
 from backend.cli import options
 from backend.cli.options import (
@@ -35,17 +34,9 @@ from backend.cli.options import (
     validated,
 )
 from solver.controllers import CONTROLLERS, controllers_where
-from solver.experiments.families import distinct, families
 from solver.experiments.members import MemberStore, StoreError, run_families
 from solver.network import NetworkError, load_network
 from solver.params import RunParams
-from solver.report import (
-    Scenario,
-    build_report,
-    controller_label,
-    write_atomic,
-    write_family_results,
-)
 from solver.simulation import SimulationResult, run
 
 
@@ -123,6 +114,10 @@ def simulate(
     ] = None,
 ) -> None:
     """Run one closed-loop simulation and print its CSO and WWTP tables."""
+    from tqdm import tqdm
+
+    from solver.report import Scenario, build_report, controller_label
+
     params = RunParams(
         event=event,
         controller=controller,
@@ -181,6 +176,8 @@ def _simulation_json(result: SimulationResult) -> dict[str, Any]:
 
 
 def _write_json(path: Path, data: Any) -> None:
+    from solver.report import write_atomic
+
     path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
@@ -216,6 +213,11 @@ def sweep(
 
     Each run is kept in --out/members/ as it finishes, so an interrupted sweep keeps what it
     finished and --resume picks up from there."""
+    from tqdm import tqdm
+
+    from solver.experiments.families import distinct, families
+    from solver.report import write_family_results
+
     base = RunParams(event=event, horizon=horizon, network=network, outflow_limit=outflow_limit)
     base = base.for_network(validated(ctx, base))
     event = base.event
@@ -335,6 +337,8 @@ def reproduce(
     workdir: WorkdirOpt = None,
 ) -> None:
     """Run the paper's four families on the events; write tables, figures and results.md."""
+    from tqdm import tqdm
+
     from solver.experiments.reproduce import DEFAULT_EVENTS
     from solver.experiments.reproduce import reproduce as run_reproduce
 
@@ -412,7 +416,10 @@ def montecarlo(
 ) -> None:
     """K realizations of forecast noise: CSO and WWTP distribution, chance-constraint
     violation frequency per tank against 1 - gamma."""
+    from tqdm import tqdm
+
     from solver.experiments.montecarlo import monte_carlo
+    from solver.report import write_atomic
 
     if controller not in (forecast_users := controllers_where(uses_forecast=True)):
         raise typer.BadParameter(

@@ -9,10 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from solver.controllers.base import Action, Controller, Prediction, SolverInfo
-from solver.controllers.mpc import MPCController
 from solver.controllers.rules import (
     BaseCaseController,
     ControllerUnavailable,
@@ -21,7 +20,17 @@ from solver.controllers.rules import (
     unavailable,
 )
 from solver.network import Network
-from solver.qp.settings import MPCSettings
+
+if TYPE_CHECKING:  # imported when first used: the QP back ends take a while to import
+    from solver.controllers.mpc import MPCController
+
+
+def __getattr__(name: str) -> object:
+    if name == "MPCController":
+        from solver.controllers.mpc import MPCController
+
+        return MPCController
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -45,6 +54,9 @@ def _mpc(chance: bool) -> Callable[..., Controller]:
     """``options`` are :class:`MPCSettings` fields (horizon, gamma, solver, ...)."""
 
     def make(network: Network, **options: Any) -> Controller:
+        from solver.controllers.mpc import MPCController
+        from solver.qp.settings import MPCSettings
+
         return MPCController(network, MPCSettings(chance=chance, **options))
 
     return make

@@ -8,11 +8,12 @@ and returns orifice settings for the controlled tanks (and, for MPC, the planned
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from solver.forecast import ForecastWindow
+if TYPE_CHECKING:
+    from solver.forecast import ForecastWindow
 
 
 @dataclass(frozen=True)

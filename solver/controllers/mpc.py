@@ -4,16 +4,18 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from solver.controllers.base import Action, Prediction, SolverInfo
 from solver.controllers.rollout import OpenRollout
-from solver.forecast import ForecastWindow
 from solver.model import build_model, stacked
 from solver.network import Network
 from solver.qp import MPCProblem, MPCSettings, Plan
+
+if TYPE_CHECKING:
+    from solver.forecast import ForecastWindow
 
 
 class MPCController:

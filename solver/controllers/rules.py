@@ -8,11 +8,15 @@ BC and EFD take their parameters from the network's description (``[controllers.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from solver.controllers.base import Action
-from solver.forecast import ForecastWindow
 from solver.network import Network
+
+if TYPE_CHECKING:
+    from solver.forecast import ForecastWindow
 
 
 class ControllerUnavailable(ValueError):

@@ -4,6 +4,7 @@ drains its tank, the default event and the event pattern exist (used by :mod:`.c
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -29,9 +30,17 @@ if TYPE_CHECKING:  # checks.py imports this module; Parts is only a type here
 def resolve_inp(spec: str, base: Path) -> Path:
     """``"pystorms:<name>"`` or a path (relative to the description's folder)."""
     if spec.startswith("pystorms:"):
-        from pystorms.networks import load_network as pystorms_network
+        # pystorms ships its networks as pystorms/networks/<name>.inp; find the package without
+        # importing it (its __init__ imports pyswmm and all its scenarios, a second of start-up)
+        found = importlib.util.find_spec("pystorms")
+        folders = list(found.submodule_search_locations or []) if found is not None else []
+        name = spec.split(":", 1)[1]
+        for folder in folders:
+            if (path := Path(folder) / "networks" / f"{name}.inp").is_file():
+                return path
+        from pystorms.networks import load_network as pystorms_network  # its own error
 
-        return Path(pystorms_network(spec.split(":", 1)[1]))
+        return Path(pystorms_network(name))
     path = Path(spec)
     return path if path.is_absolute() else base / path
 

@@ -1,0 +1,89 @@
+"""``ccmpc --help`` and ``ccmpc events`` start without the heavy libraries; the lazily listed
+commands are the ones that load, with the same help.
+
+Each case runs in a fresh interpreter (a subprocess), where ``sys.modules`` shows what the
+command imported. Speed itself is measured by bench/startup.py, not here."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer._click.utils import make_default_short_help
+from typer.testing import CliRunner
+
+from backend.cli import LAZY, app, load
+
+ROOT = Path(__file__).resolve().parents[2]
+#: never imported by --help or events
+HEAVY = ("pyswmm", "cvxpy", "fastapi", "dask", "distributed", "plotly", "sqlalchemy")
+
+PROBE = """
+import json, sys
+from backend.cli import app
+try:
+    app(sys.argv[1:])
+except SystemExit as exc:
+    code = exc.code
+else:
+    code = 0
+print(json.dumps({"code": code, "modules": sorted({m.split('.')[0] for m in sys.modules})}),
+      file=sys.stderr)
+"""
+
+
+def probe(*args: str) -> tuple[str, int, set[str]]:
+    """Run ``ccmpc args`` in a fresh interpreter: its output, exit code and top-level modules."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONDONTWRITEBYTECODE="1")
+    done = subprocess.run(
+        [sys.executable, "-c", PROBE, *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+    report = json.loads(done.stderr.strip().splitlines()[-1])
+    return done.stdout, int(report["code"] or 0), set(report["modules"])
+
+
+def test_help_imports_typer_and_nothing_of_the_project_below_it() -> None:
+    out, code, modules = probe("--help")
+    assert code == 0
+    for name in LAZY:
+        assert f"  {name}" in out
+    loaded = modules & {*HEAVY, "numpy", "scipy", "pydantic", "solver", "httpx", "tqdm"}
+    assert not loaded, f"--help imported {sorted(loaded)}"
+
+
+def test_events_lists_the_events_without_the_heavy_libraries() -> None:
+    out, code, modules = probe("events")
+    assert code == 0
+    assert "oct2005" in out
+    loaded = modules & set(HEAVY)
+    assert not loaded, f"events imported {sorted(loaded)}"
+
+
+def test_lazy_summaries_are_the_commands_own_help() -> None:
+    """The short help ``--help`` shows without importing a command is the first paragraph of
+    that command's own help (edit one, the other must follow)."""
+    for name, spec in LAZY.items():
+        command = load(name)
+        first = (command.help or "").split("\n\n")[0]
+        assert spec.summary == " ".join(first.split()), name
+        for limit in (30, 45, 80):
+            short = command.get_short_help_str(limit)
+            assert make_default_short_help(spec.summary, limit) == short, (name, limit)
+
+
+@pytest.mark.parametrize("name", list(LAZY))
+def test_every_lazy_command_shows_its_own_help(name: str) -> None:
+    result = CliRunner().invoke(app, [name, "--help"])
+    assert result.exit_code == 0, result.output
+    assert f" {name} " in result.output.splitlines()[0] + " "
+    assert " ".join(LAZY[name].summary.split()[:4]) in " ".join(result.output.split())
