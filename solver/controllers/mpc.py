@@ -103,8 +103,12 @@ class MPCController:
 
     def _limit_now(self, jj: int, volume: float) -> float:
         """The model's outflow bound of controlled tank ``jj`` at ``volume`` (m3/s)."""
-        bound = min(a + b * volume for a, b in self._segments[jj])
-        return min(bound, self._umax[jj])
+        bound = self._umax[jj]
+        for a, b in self._segments[jj]:
+            line = a + b * volume
+            if line < bound:
+                bound = line
+        return bound
 
     def _advance_cells(self, volumes: np.ndarray) -> None:
         if self._last is None:
