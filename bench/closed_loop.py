@@ -72,6 +72,7 @@ class Stats:
     build: list[float] = field(default_factory=list)
     skip_check: list[float] = field(default_factory=list)  # in MPCController.clear_ahead, s
     assembly: list[float] = field(default_factory=list)  # problem.solve() minus solver time, s
+    non_solver: list[float] = field(default_factory=list)  # (controller - solver) / steps, s
     fallbacks: list[float] = field(default_factory=list)  # steps on fallback settings (no plan)
     retried: list[float] = field(default_factory=list)  # solves finished by the retry solver
     steps: list[float] = field(default_factory=list)
@@ -126,6 +127,7 @@ def run_controller(
     stats.controller.append(tm["controller_s"])
     stats.solver.append(tm["solver_s"])
     stats.skip_check.append(skip_s[0])
+    stats.non_solver.append((tm["controller_s"] - tm["solver_s"]) / max(tm["steps"], 1.0))
     stats.fallbacks.append(fallbacks[0])
     stats.retried.append(retried[0])
     stats.assembly.append(solve_s[0] - tm["solver_s"] if problem is not None else 0.0)
@@ -149,6 +151,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
         "solver s",
         "assembly s",
         "skip check s",
+        "non-solver ms/step",
         "SWMM step s",
         "solves / steps",
         "retried",
@@ -163,6 +166,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
             "swmm (bare, uncontrolled)",
             fmt(ref, 3),
             "1.00",
+            "-",
             "-",
             "-",
             "-",
@@ -187,6 +191,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
                 fmt(median(s.solver), 3),
                 fmt(median(s.assembly), 3),
                 fmt(median(s.skip_check), 3),
+                fmt(median(s.non_solver) * 1e3, 3),
                 fmt(median(s.swmm), 3),
                 f"{median(s.solves):.0f} / {median(s.steps):.0f}",
                 f"{median(s.retried):.0f}",
@@ -201,7 +206,8 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
 
 
 def aims(bare: list[float], stats: dict[str, Stats], horizon: int) -> list[str]:
-    """The issue's aims: a CC-MPC run within 5x of bare SWMM, a solve median <= 1 ms at N=24."""
+    """Issue 14's aims: MPC and CC-MPC runs within 3x of bare SWMM, a solve median <= 1 ms at
+    N=24, at most 0.3 ms per step of non-solver work."""
     lines = []
     for name in controllers_where(optimizer=True):
         s = stats.get(name)
@@ -209,9 +215,11 @@ def aims(bare: list[float], stats: dict[str, Stats], horizon: int) -> list[str]:
             continue
         ratio = median(s.wall) / median(bare)
         med = median(s.solve_med) * 1e3
+        rest = median(s.non_solver) * 1e3
         lines.append(
-            f"- {name}: closed loop {ratio:.1f}x the bare SWMM run (aim for ccmpc: <= 5x); "
-            f"solve median {med:.2f} ms at N={horizon} (aim at N=24: <= 1 ms)"
+            f"- {name}: closed loop {ratio:.1f}x the bare SWMM run (aim: <= 3x); "
+            f"solve median {med:.2f} ms at N={horizon} (aim at N=24: <= 1 ms); "
+            f"non-solver work {rest:.3f} ms per step (aim: <= 0.3 ms)"
         )
     return lines
 
@@ -272,7 +280,9 @@ def main(argv: list[str] | None = None) -> int:
         "controller s: time in act() (forecast handling, skip rule, vector assembly, solver, "
         "settings); solver s: sum of Action.solve_time; assembly s: the rest of "
         "MPCProblem.solve (QP vectors, plan); skip check s: MPCController.clear_ahead (the "
-        "open-outlet rollout that decides whether to solve); SWMM step s: time in SWMM's steps; "
+        "open-outlet rollout that decides whether to solve); non-solver ms/step: controller s less "
+        "solver s, per control step (everything act() does besides the solver itself); SWMM "
+        "step s: time in SWMM's steps; "
         "retried: solves the first solver did not finish and MPCProblem's retry solver did; "
         "fallbacks: steps where the solver failed and the controller used its fallback settings; "
         "solve med / p95: per-step Action.solve_time over the steps with a solve; build ms: "

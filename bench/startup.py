@@ -7,7 +7,9 @@ robin, ``--repeat`` times (default 7); the table shows the median and the fastes
 (``--json``) gives the closed loop's own time (``wall_s - setup_s`` of
 :func:`solver.simulation.run`: opening SWMM to the KPIs); "outside" is the command's wall time
 less that. The first ``simulate`` fills the perfect-forecast cache of the work directory (one
-more SWMM run) and is left out of the medians. Run from the repository root::
+more SWMM run) and is left out of the medians. Bytecode is cached in a temporary
+``PYTHONPYCACHEPREFIX`` (never in the source tree), as an installed package has its ``.pyc``;
+``--no-bytecode`` compiles the sources at every start instead. Run from the repository root::
 
     python bench/startup.py [--repeat 7] [--event oct2005] [--out FILE]
 
@@ -32,9 +34,12 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"--help": 0.3, "events": 1.0, "simulate static (outside the simulation)": 0.5}
 
 
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+
+
 def timed(args: list[str]) -> float:
     """Wall time (s) of ``python args`` in a fresh interpreter, run from the repository root."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = ENV
     t0 = time.perf_counter()
     done = subprocess.run(
         [sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, check=False
@@ -72,6 +77,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--event", default="oct2005")
     ap.add_argument("--out", default=None, help="also write the table as Markdown to FILE")
+    ap.add_argument(
+        "--no-bytecode",
+        action="store_true",
+        help="compile the sources at every start (as with PYTHONDONTWRITEBYTECODE) instead of "
+        "caching bytecode in a temporary PYTHONPYCACHEPREFIX",
+    )
     args = ap.parse_args(argv)
 
     rows: dict[str, list[float]] = {
@@ -84,7 +95,13 @@ def main(argv: list[str] | None = None) -> int:
     }
     with tempfile.TemporaryDirectory(prefix="ccmpc-startup-") as tmp:
         wd = Path(tmp)
-        cold, _ = simulate(args.event, wd)  # fills the perfect-forecast cache
+        if args.no_bytecode:
+            ENV["PYTHONDONTWRITEBYTECODE"] = "1"
+        else:  # as an installed package: bytecode compiled once (here outside the source tree)
+            ENV.pop("PYTHONDONTWRITEBYTECODE", None)
+            ENV["PYTHONPYCACHEPREFIX"] = str(wd / "pycache")
+        cold, _ = simulate(args.event, wd)  # fills the perfect-forecast cache (and bytecode)
+        timed(["-m", "backend.cli", "--help"])  # warm-up: the bytecode of the lazy group
         for r in range(args.repeat):
             rows["python -c pass"].append(timed(["-c", "pass"]))
             rows["--help"].append(timed(["-m", "backend.cli", "--help"]))
@@ -119,7 +136,12 @@ def main(argv: list[str] | None = None) -> int:
             *[f"- {ln}" for ln in machine_info()],
             f"- command: `{cmd}`",
             f"- medians of {args.repeat} fresh interpreters per command, round robin; the "
-            f"first simulate (perfect-forecast cache cold: {cold:.3f} s) left out",
+            f"first simulate (perfect-forecast cache cold: {cold:.3f} s) left out; "
+            + (
+                "sources compiled at every start (--no-bytecode)"
+                if args.no_bytecode
+                else "bytecode cached after the first start, as an installed package has it"
+            ),
             "",
             markdown_table(["command", "median s", "fastest s", "target s", "target"], body),
             "",
