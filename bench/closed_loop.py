@@ -105,7 +105,7 @@ def run_controller(
     # instance-level timing wrappers (the classes are left alone)
     skip_s, solve_s = [0.0], [0.0]
     if hasattr(ctl, "clear_ahead"):
-        ctl.clear_ahead = timed(ctl.clear_ahead, skip_s)  # type: ignore[method-assign]
+        ctl.clear_ahead = timed(ctl.clear_ahead, skip_s)
     problem = getattr(ctl, "problem", None)
     if problem is not None:
         problem.solve = timed(problem.solve, solve_s)

@@ -48,24 +48,8 @@ class MPCController:
         self._seg_a, self._seg_b = self._segment_arrays()
         self._segments = self.problem.segments
         self._umax = [float(u) for u in self.problem.umax]
-        m, nt = self.model, self.model.nt
-        self._cell_rows = tuple(
-            np.ascontiguousarray(a)
-            for a in (
-                m.A[nt:, :nt],
-                m.A[nt:, nt:],
-                m.Bu[nt:],
-                m.Bw[nt:],
-                (m.A**2)[nt:, nt:],
-                (m.Bw**2)[nt:],
-            )
-        )
-        # the stacked variance of the tank volumes V[1..N] (the chance margin of the skip rule)
-        self._var_map = np.zeros((0, m.nx + self.horizon * m.nw))
-        if s.chance:
-            pred = stacked(m, self.horizon)
-            rows = (np.arange(self.horizon)[:, None] * m.nx + np.arange(nt)).reshape(-1)
-            self._var_map = np.hstack([pred.Sx2[rows], pred.Sw2[rows].toarray()])
+        self._cell_rows = self._cell_matrices()
+        self._var_map = self._margin_map() if s.chance else np.zeros((0, 0))
         self._rollout = OpenRollout(
             self.model,
             self.ctrl,
@@ -101,6 +85,21 @@ class MPCController:
                 a[jj, j], b[jj, j] = aj, bj
         return a, b
 
+    def _cell_matrices(self) -> tuple[np.ndarray, ...]:
+        """The delay cells' rows of the step (A by tanks and cells, Bu, Bw) and of its variance
+        recursion (A**2 on the cells, Bw**2), contiguous: what :meth:`_advance_cells` needs."""
+        m, nt = self.model, self.model.nt
+        rows = (m.A[nt:, :nt], m.A[nt:, nt:], m.Bu[nt:], m.Bw[nt:], (m.A**2)[nt:, nt:])
+        return tuple(np.ascontiguousarray(a) for a in (*rows, (m.Bw**2)[nt:]))
+
+    def _margin_map(self) -> np.ndarray:
+        """``[Sx o Sx | Sw o Sw]`` on the tank rows: the stacked variance of V[1..N] from
+        ``[var x0, var w]`` (paper eq. 50; the skip rule's chance margin), dense."""
+        m = self.model
+        pred = stacked(m, self.horizon)
+        rows = (np.arange(self.horizon)[:, None] * m.nx + np.arange(m.nt)).reshape(-1)
+        return np.hstack([pred.Sx2[rows], pred.Sw2[rows].toarray()])
+
     def _limit_now(self, jj: int, volume: float) -> float:
         """The model's outflow bound of controlled tank ``jj`` at ``volume`` (m3/s)."""
         bound = self._umax[jj]
@@ -128,7 +127,8 @@ class MPCController:
         tightened bound for CC-MPC) and the inflow at its gamma-quantile. If every tank stays
         below ``skip_fill`` of its maximum volume, no overflow, slack or upper limit can bind and
         the plan is "open fully" (what the QP returns then, up to the tiny roughness term), so
-        the solve is skipped. tests/solver/test_simulation.py checks that results do not change.
+        the solve is skipped. tests/solver/test_simulation.py checks that results do not change;
+        the rollout is one matrix product (:class:`OpenRollout`, tests/solver/test_rollout.py).
         """
         p = self.problem
         if p.chance:  # the gamma-quantile of each volume must stay below the limit
