@@ -4,15 +4,18 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from solver.controllers.base import Action, Prediction, SolverInfo
-from solver.forecast import ForecastWindow
-from solver.model import build_model
+from solver.controllers.rollout import OpenRollout
+from solver.model import build_model, stacked
 from solver.network import Network
 from solver.qp import MPCProblem, MPCSettings, Plan
+
+if TYPE_CHECKING:
+    from solver.forecast import ForecastWindow
 
 
 class MPCController:
@@ -43,6 +46,19 @@ class MPCController:
         self.problem = MPCProblem(self.model, s)
         self.ctrl = [network.tank_index[t.name] for t in network.controlled]
         self._seg_a, self._seg_b = self._segment_arrays()
+        self._segments = self.problem.segments
+        self._umax = [float(u) for u in self.problem.umax]
+        self._cell_rows = self._cell_matrices()
+        self._var_map = self._margin_map() if s.chance else np.zeros((0, 0))
+        self._rollout = OpenRollout(
+            self.model,
+            self.ctrl,
+            self._seg_a,
+            self._seg_b,
+            self.problem.umax,
+            self.horizon,
+            self.skip_fill * self.problem.vmax * self.model.dt,
+        )
         self.fallback = {
             t.orifice.name: (network.bc_settings or {}).get(t.orifice.name, 1.0)
             for t in network.controlled
@@ -69,20 +85,38 @@ class MPCController:
                 a[jj, j], b[jj, j] = aj, bj
         return a, b
 
+    def _cell_matrices(self) -> tuple[np.ndarray, ...]:
+        """The delay cells' rows of the step (A by tanks and cells, Bu, Bw) and of its variance
+        recursion (A**2 on the cells, Bw**2), contiguous: what :meth:`_advance_cells` needs."""
+        m, nt = self.model, self.model.nt
+        rows = (m.A[nt:, :nt], m.A[nt:, nt:], m.Bu[nt:], m.Bw[nt:], (m.A**2)[nt:, nt:])
+        return tuple(np.ascontiguousarray(a) for a in (*rows, (m.Bw**2)[nt:]))
+
+    def _margin_map(self) -> np.ndarray:
+        """``[Sx o Sx | Sw o Sw]`` on the tank rows: the stacked variance of V[1..N] from
+        ``[var x0, var w]`` (paper eq. 50; the skip rule's chance margin), dense."""
+        m = self.model
+        pred = stacked(m, self.horizon)
+        rows = (np.arange(self.horizon)[:, None] * m.nx + np.arange(m.nt)).reshape(-1)
+        return np.hstack([pred.Sx2[rows], pred.Sw2[rows].toarray()])
+
     def _limit_now(self, jj: int, volume: float) -> float:
         """The model's outflow bound of controlled tank ``jj`` at ``volume`` (m3/s)."""
-        bound = min(a + b * volume for a, b in self.problem.segments[jj])
-        return min(bound, float(self.problem.umax[jj]))
+        bound = self._umax[jj]
+        for a, b in self._segments[jj]:
+            line = a + b * volume
+            if line < bound:
+                bound = line
+        return bound
 
     def _advance_cells(self, volumes: np.ndarray) -> None:
         if self._last is None:
             return
-        m = self.model
         v_prev, u_prev, w0, var_w0 = self._last
-        x_prev = np.concatenate([v_prev, self._cells])
-        var_prev = np.concatenate([np.zeros(m.nt), self._var_cells])
-        self._cells = (m.A @ x_prev + m.Bu @ u_prev + m.Bw @ w0)[m.nt :]
-        self._var_cells = m.step_variance(var_prev, var_w0)[m.nt :]
+        # the cell rows of x' = A x + Bu u + Bw w and of the variance recursion (tanks measured)
+        a_v, a_c, bu, bw, a2_c, bw2 = self._cell_rows
+        self._cells = a_v @ v_prev + a_c @ self._cells + bu @ u_prev + bw @ w0
+        self._var_cells = a2_c @ self._var_cells + bw2 @ var_w0
 
     def clear_ahead(
         self, x0: np.ndarray, mean: np.ndarray, std: np.ndarray, var_x0: np.ndarray
@@ -93,29 +127,15 @@ class MPCController:
         tightened bound for CC-MPC) and the inflow at its gamma-quantile. If every tank stays
         below ``skip_fill`` of its maximum volume, no overflow, slack or upper limit can bind and
         the plan is "open fully" (what the QP returns then, up to the tiny roughness term), so
-        the solve is skipped. tests/solver/test_simulation.py checks that results do not change.
+        the solve is skipped. tests/solver/test_simulation.py checks that results do not change;
+        the rollout is one matrix product (:class:`OpenRollout`, tests/solver/test_rollout.py).
         """
-        m, p = self.model, self.problem
-        nt, ctrl = m.nt, self.ctrl
-        q_up = mean + p.Q * std if p.chance else mean
-        inflow = q_up @ m.Bw.T  # (N, nx): what the inflows add at each step
-        limit = self.skip_fill * p.vmax * m.dt
+        p = self.problem
         if p.chance:  # the gamma-quantile of each volume must stay below the limit
-            margin = p.tank_std(var_x0, std**2).reshape(-1, nt) * p.Q
-            lower = np.vstack([np.zeros((1, nt)), margin[:-1]])[:, ctrl]  # sigma(V[k]) Q
-        else:
-            margin = np.zeros((self.horizon, nt))
-            lower = margin[:, ctrl]
-        A, Bu = m.A, m.Bu
-        seg_a, seg_b, umax = self._seg_a, self._seg_b, p.umax
-        x = x0
-        for k in range(self.horizon):
-            v = x[ctrl] - lower[k]
-            u = np.maximum(np.minimum(umax, (seg_a + seg_b * v[:, None]).min(axis=1)), 0.0)
-            x = A @ x + Bu @ u + inflow[k]
-            if (x[:nt] + margin[k] > limit).any():
-                return False
-        return True
+            var = self._var_map @ np.concatenate([var_x0, (std**2).reshape(-1)])
+            margin = np.sqrt(np.maximum(var, 0.0)).reshape(self.horizon, -1) * p.Q
+            return self._rollout.clear(x0, mean + p.Q * std, margin)
+        return self._rollout.clear(x0, mean)
 
     def pinned_flows(self, volumes: np.ndarray, fixed: Mapping[str, float]) -> dict[int, float]:
         """The flow each fixed outlet passes at its setting and the present depth, by index in

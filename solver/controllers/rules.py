@@ -8,11 +8,15 @@ BC and EFD take their parameters from the network's description (``[controllers.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from solver.controllers.base import Action
-from solver.forecast import ForecastWindow
 from solver.network import Network
+
+if TYPE_CHECKING:
+    from solver.forecast import ForecastWindow
 
 
 class ControllerUnavailable(ValueError):
@@ -22,11 +26,10 @@ class ControllerUnavailable(ValueError):
 def unavailable(name: str, network: Network) -> str | None:
     """Why controller ``name`` cannot run on ``network`` (None: it can)."""
     if name == "bc" and network.bc_settings is None:
-        return f"network {network.name} has no base case: [controllers.bc] is \"none\""
+        return f'network {network.name} has no base case: [controllers.bc] is "none"'
     if name == "efd" and network.efd is None:
         return (
-            f"network {network.name} has no equal-filling-degree rule: [controllers.efd] is"
-            ' "none"'
+            f'network {network.name} has no equal-filling-degree rule: [controllers.efd] is "none"'
         )
     return None
 
