@@ -6,7 +6,9 @@
   between steps (the previous settings of its stored step), where the closed loop keeps one
   controller object for the whole event.
 - Kill -9 of the service in the middle of a twin run in (accelerated) real time, then a restart
-  on the same database: no observation is lost (the twin queues and retries), the loop resumes,
+  on the same database (before the kill, the dashboard's Now page is photographed at 1440x900
+  and 800x1100 in Chromium, every tank drawn with its fill): no observation is lost (the twin
+  queues and retries), the loop resumes,
   past the last step's validity the twin applied the safe rule (the base case), and the gap is
   visible in the steps the service stored.
 """
@@ -105,6 +107,35 @@ def _wait_for_model_time(svc: Served, token: str, until: datetime, timeout: floa
     raise AssertionError(f"the service did not reach {until}: {svc.log.read_text()[-3000:]}")
 
 
+def _photograph_now(svc: Served, token: str, tmp: Path) -> None:
+    """Now during the twin run, at both sizes: every tank drawn with a fill (observed)."""
+    from playwright.sync_api import sync_playwright
+
+    from tests.frontend.conftest import CHROMIUM, CHROMIUM_ARGS
+
+    tanks = {t.name for t in load_network("astlingen").tanks}
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            ctx = browser.new_context(viewport={"width": 1440, "height": 900})
+            ctx.add_init_script(f"sessionStorage.setItem('ccmpc.token', {token!r});")
+            page = ctx.new_page()
+            page.goto(f"{svc.url}/#/now?poll=500")
+            for name in sorted(tanks):
+                sel = f"#now-schematic g[data-tank='{name}'][data-fill]:not([data-fill=''])"
+                page.wait_for_selector(sel, state="attached", timeout=30_000)
+            for w, h in ((1440, 900), (800, 1100)):
+                page.set_viewport_size({"width": w, "height": h})
+                page.wait_for_timeout(700)
+                page.screenshot(path=str(tmp / f"now-twin-{w}x{h}.png"))
+                assert (tmp / f"now-twin-{w}x{h}.png").stat().st_size > 10_000
+            drawn = {g.get_attribute("data-tank"): g.get_attribute("data-source")
+                     for g in page.locator("#now-schematic g.sch-tank").all()}
+            assert set(drawn) == tanks and "none" not in drawn.values(), drawn
+        finally:
+            browser.close()
+
+
 def test_kill_9_of_the_service_in_the_middle_of_a_twin_run(
     service: tuple[Served, str], tmp_path: Path
 ) -> None:
@@ -117,6 +148,7 @@ def test_kill_9_of_the_service_in_the_middle_of_a_twin_run(
     )
     try:
         _wait_for_model_time(svc, token, START + timedelta(seconds=400 * DT), 120)
+        _photograph_now(svc, token, tmp_path)
         svc.kill()
         time.sleep(4.0)  # about 50 control steps: far past the settings' validity (2 steps)
         svc.start()
