@@ -1,20 +1,25 @@
 """What control can reach on an event: the floor of its total CSO, and the whole-event optimum.
 
-**The floor** (:func:`event_floor`). In the all-open run (every controlled outlet fully open,
-the ``static`` controller), a structure that spills while the treatment plant takes less than
-its capacity spills water the plant could have taken; while the plant runs at capacity, every
-litre that is not stored spills somewhere. The avoidable CSO is what the structures spill in
-the steps where the flow to the plant is below ``(1 - tolerance) * capacity``; the floor is the
-all-open total CSO minus it. Assumptions (stated with every floor):
+**The floor** (:func:`event_floor`) is a lower bound on the total CSO any control of the outlets
+can reach, from the all-open run (every controlled outlet fully open, the ``static``
+controller) and a relaxation of the network into one bucket:
 
-- the plant's capacity is the largest step-mean flow it received in the all-open run (with all
-  outlets open the plant's inlet is at its limit at the storm peaks), unless given;
-- a spill in a step at capacity is unavoidable, as if the storage were full then; control can
-  still move water between such steps through the storage (Astlingen: 5,900 m3 in its tanks),
-  so the floor is an estimate of what control can win, not a proof: a controller may beat it
-  by at most the storage it can empty into the plant's spare capacity before a capacity step;
-- a spill in a step below capacity is avoidable in full, even where it spills upstream of any
-  control (a pipe CSO): this makes the floor lower, i.e. optimistic for control.
+- the overflow structures that are not tanks (pipe CSOs upstream of the tanks, Astlingen's
+  P7-P10) spill what they spill all-open: control does not reach them;
+- the tanks become one bucket holding their summed volume, fed by what entered them all-open
+  (the plant's inflow + the tanks' spills + the change of their stored volume, step by step)
+  and emptied into the plant at most at its capacity; the bucket's least spill is what the
+  greedy policy spills (send all it can, as early as it can: keeping water back never lowers a
+  later spill). Any controller's tank spills are at least that: it has the same inflows, no
+  more storage and no larger outlet, and in addition must route water tank by tank.
+
+The floor is that bound: the pipe CSOs + the bucket's spill. Its assumptions are stated with
+every floor (:data:`ASSUMPTIONS`); where one fails (a pipe CSO fed back by a full tank, water
+held in the pipes between tanks) the bound may be beaten by that much.
+
+Beside it, ``below_capacity`` keeps the earlier estimate: what the all-open run spills while
+the plant runs below ``(1 - tolerance) * capacity``. Controllers beat that estimate (they store
+water while the plant is full and send it on later), so it is not a floor.
 
 **The whole-event optimum** (:func:`event_optimum`): the MPC's QP over the whole event with a
 perfect forecast, solved once at the start (``every=0``) or re-solved every ``every`` steps
@@ -54,10 +59,34 @@ class AllOpen:
     dt: float
     wwtp: np.ndarray
     cso: dict[str, np.ndarray]  # report label -> rate per step
+    tanks: frozenset[str] = frozenset()  # the labels in ``cso`` that are tanks
+    storage: np.ndarray | None = None  # the tanks' summed volume (m3) at each step boundary
+    max_storage: float = 0.0  # their summed full volume, m3
 
     @property
     def total(self) -> float:
         return float(sum(v.sum() for v in self.cso.values()) * self.dt)
+
+    def tank_inflow(self) -> np.ndarray:
+        """The rate (m3/s) entering the tanks in each step: to the plant + spilled + stored."""
+        if self.storage is None:
+            raise ValueError("the all-open run has no storage series")
+        spilled = sum((self.cso[k] for k in self.tanks), np.zeros(len(self.wwtp)))
+        return np.asarray(self.wwtp + spilled + np.diff(self.storage) / self.dt)
+
+
+def bucket_spill(
+    inflow: np.ndarray, capacity: float, max_storage: float, stored: float, dt: float
+) -> float:
+    """The least volume (m3) a bucket of ``max_storage`` m3 holding ``stored`` spills when fed
+    ``inflow`` (m3/s per step of ``dt`` s) and emptied at most at ``capacity`` m3/s."""
+    s, spill = float(stored), 0.0
+    for q in inflow:
+        s = max(0.0, s + float(q) * dt - capacity * dt)
+        if s > max_storage:
+            spill += s - max_storage
+            s = max_storage
+    return spill
 
 
 def all_open(network: Network, event: str, workdir: Path) -> AllOpen:
@@ -74,7 +103,9 @@ def all_open(network: Network, event: str, workdir: Path) -> AllOpen:
             n = max(1, int(math.ceil(sim.duration / dt - 1e-9)))
             plant = sim.index("NODE", network.wwtp_outfall)
             links = [sim.index("LINK", t.orifice.name) for t in network.controlled]
+            volumes = sim.reader(volumes=[sim.index("NODE", t.name) for t in network.tanks])
             set_setting = sim.setter()
+            stored = [float(sum(volumes()))]
             cum_w = [0.0]
             cum_f = [np.zeros(len(nodes))]
             for _ in range(n):
@@ -82,6 +113,7 @@ def all_open(network: Network, event: str, workdir: Path) -> AllOpen:
                     set_setting(link, 1.0)
                 running = swmm.advance(sim)
                 cum_w.append(sim.total_inflow(plant))
+                stored.append(float(sum(volumes())))
                 f = sim.flooding(nodes)
                 cum_f.append(np.array([f[node] for node in nodes]))
                 if not running:
@@ -91,7 +123,11 @@ def all_open(network: Network, event: str, workdir: Path) -> AllOpen:
         inp.with_suffix(".rpt").unlink(missing_ok=True)
     w = np.diff(np.asarray(cum_w)) / dt
     f_rate = np.diff(np.vstack(cum_f), axis=0) / dt
-    return AllOpen(dt, w, {label: f_rate[:, i] for i, (_, label, _) in enumerate(structures)})
+    return AllOpen(
+        dt, w, {label: f_rate[:, i] for i, (_, label, _) in enumerate(structures)},
+        tanks=frozenset(t.name for t in network.tanks), storage=np.asarray(stored),
+        max_storage=float(sum(t.max_volume for t in network.tanks)),
+    )
 
 
 @dataclass(frozen=True)
@@ -101,17 +137,23 @@ class Floor:
     network: str
     event: str
     all_open: float  # total CSO of the all-open run
-    avoidable: float  # what it spills while the plant is below capacity
+    floor: float  # the bound: the pipe CSOs + the bucket's least spill
     capacity: float  # m3/s
     capacity_source: str
+    storage: float  # the tanks' summed volume, m3
+    upstream: float  # what the structures that are not tanks spill all-open
+    tanks_all_open: float  # what the tanks spill all-open
+    bucket: float  # the bucket's least spill
+    below_capacity: float  # the earlier estimate: spilled while the plant is below capacity
     tolerance: float
     steps_below: int  # steps below capacity with a spill
     steps: int
-    by_structure: dict[str, float] = field(default_factory=dict)  # label -> avoidable m3
+    by_structure: dict[str, float] = field(default_factory=dict)  # label -> below capacity m3
 
     @property
-    def floor(self) -> float:
-        return self.all_open - self.avoidable
+    def avoidable(self) -> float:
+        """What control can avoid at most: the all-open total less the floor."""
+        return self.all_open - self.floor
 
     @property
     def floor_pct(self) -> float:
@@ -128,21 +170,28 @@ class Floor:
             "floor_pct": self.floor_pct,
             "capacity_m3s": self.capacity,
             "capacity_source": self.capacity_source,
+            "storage_m3": self.storage,
+            "upstream_of_control": self.upstream,
+            "tanks_all_open": self.tanks_all_open,
+            "tanks_bucket": self.bucket,
+            "below_capacity": self.below_capacity,
+            "below_capacity_by_structure": dict(self.by_structure),
             "tolerance": self.tolerance,
             "steps_below_capacity_spilling": self.steps_below,
             "steps": self.steps,
-            "avoidable_by_structure": dict(self.by_structure),
             "assumptions": ASSUMPTIONS,
         }
 
 
 ASSUMPTIONS = [
-    "capacity: the largest step-mean flow the plant received with every outlet open, unless given",
-    "a spill while the plant runs within the tolerance of its capacity is unavoidable",
-    "a spill while the plant runs below capacity is avoidable in full, upstream of any "
-    "control too (optimistic for control)",
-    "storage can shift water between capacity steps, so a controller may beat the floor by "
-    "at most the storage it empties into spare capacity before them",
+    "capacity: the largest step-mean flow the plant received with every outlet open, unless "
+    "given (Astlingen: T1's orifice at full depth)",
+    "the overflow structures that are not tanks spill as they do all-open (no backwater from "
+    "the tanks reaches them)",
+    "the tanks' inflows are those of the all-open run (no backwater upstream); water held in "
+    "the pipes between the tanks is not storage",
+    "the tanks relaxed into one bucket of their summed volume, emptied into the plant at most "
+    "at its capacity: any control of the outlets spills at least the bucket's least spill",
 ]
 
 
@@ -158,6 +207,8 @@ def floor_of(
         raise ValueError(f"capacity must be > 0 m3/s, got {capacity}")
     if not 0.0 <= tolerance < 1.0:
         raise ValueError(f"tolerance must be in [0, 1), got {tolerance}")
+    if run.storage is None:
+        raise ValueError("the all-open run has no storage series")
     cap = float(run.wwtp.max()) if capacity is None else float(capacity)
     source = "given" if capacity is not None else "peak of the all-open run"
     below = run.wwtp < (1.0 - tolerance) * cap
@@ -165,13 +216,22 @@ def floor_of(
     spilling = np.zeros(len(run.wwtp), dtype=bool)
     for v in run.cso.values():
         spilling |= v > 0.0
+    upstream = float(sum(v.sum() for k, v in run.cso.items() if k not in run.tanks) * run.dt)
+    bucket = bucket_spill(
+        run.tank_inflow(), cap, run.max_storage, float(run.storage[0]), run.dt
+    )
     return Floor(
         network=network,
         event=event,
         all_open=run.total,
-        avoidable=float(sum(by.values())),
+        floor=upstream + bucket,
         capacity=cap,
         capacity_source=source,
+        storage=run.max_storage,
+        upstream=upstream,
+        tanks_all_open=run.total - upstream,
+        bucket=bucket,
+        below_capacity=float(sum(by.values())),
         tolerance=tolerance,
         steps_below=int((below & spilling).sum()),
         steps=len(run.wwtp),

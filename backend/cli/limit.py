@@ -37,12 +37,16 @@ def _floor_text(f: Floor) -> str:
         "| | m3 |",
         "| :--- | ---: |",
         f"| total CSO, all outlets open | {f.all_open:,.0f} |",
-        f"| avoidable (spilled while the plant is below capacity) | {f.avoidable:,.0f} |",
-        f"| floor | {f.floor:,.0f} ({f.floor_pct:+.2f} %) |",
+        f"| of it upstream of control (structures that are not tanks) | {f.upstream:,.0f} |",
+        f"| of it from the tanks | {f.tanks_all_open:,.0f} |",
+        f"| the tanks as one bucket of {f.storage:,.0f} m3: its least spill | {f.bucket:,.0f} |",
+        f"| floor (upstream + bucket) | {f.floor:,.0f} ({f.floor_pct:+.2f} %) |",
+        f"| avoidable at most (all-open - floor) | {f.avoidable:,.0f} |",
         "",
-        f"Plant capacity {f.capacity:.4f} m3/s ({f.capacity_source}); below capacity: under "
-        f"{100 * (1 - f.tolerance):g} % of it; {f.steps_below} of {f.steps} steps spill below "
-        "capacity. Assumptions:",
+        f"Plant capacity {f.capacity:.4f} m3/s ({f.capacity_source}). Not a floor, for "
+        f"comparison: the all-open run spills {f.below_capacity:,.0f} m3 while the plant runs "
+        f"under {100 * (1 - f.tolerance):g} % of it ({f.steps_below} of {f.steps} steps). "
+        "Assumptions:",
         "",
     ]
     lines += [f"- {a}" for a in ASSUMPTIONS]

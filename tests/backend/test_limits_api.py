@@ -14,7 +14,8 @@ def test_floor_of_an_event(api: Api) -> None:
     assert d["event"] == "oct2005" and d["network"] == "astlingen"
     assert d["floor"] == pytest.approx(d["all_open"] - d["avoidable"])
     assert 0.0 < d["avoidable"] < d["all_open"]
-    assert d["avoidable"] == pytest.approx(sum(d["avoidable_by_structure"].values()))
+    assert d["floor"] == pytest.approx(d["upstream_of_control"] + d["tanks_bucket"])
+    assert d["below_capacity"] == pytest.approx(sum(d["below_capacity_by_structure"].values()))
     assert d["assumptions"]
     # kept: the second answer is the same
     again = api.get("/api/v1/limits", params={"event": "oct2005"}).json()

@@ -5,36 +5,49 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from backend.cli import app
-from solver.limit import AllOpen, distance, floor_of
+from solver.limit import AllOpen, bucket_spill, distance, floor_of
 
 
 def test_floor_by_hand() -> None:
-    # 6 steps of 100 s; the plant takes at most 0.5 m3/s, reached in steps 2-4
+    # 6 steps of 100 s; the plant takes at most 0.5 m3/s, reached in steps 2-4; tank A
+    # (a bucket of 50 m3, empty at the start), pipe CSO B upstream of it
     wwtp = np.array([0.1, 0.3, 0.5, 0.5, 0.499, 0.2])
     a = np.array([0.0, 0.2, 1.0, 1.0, 0.0, 0.1])  # spills below capacity in steps 1 and 5
     b = np.array([0.05, 0.0, 0.0, 0.3, 0.0, 0.0])  # spills below capacity in step 0
-    run = AllOpen(100.0, wwtp, {"A": a, "B": b})
+    storage = np.array([0.0, 10.0, 50.0, 50.0, 50.0, 20.0, 20.0])
+    run = AllOpen(100.0, wwtp, {"A": a, "B": b}, tanks=frozenset({"A"}), storage=storage,
+                  max_storage=50.0)
     f = floor_of(run, "net", "ev", tolerance=0.01)
     # all-open total: (0.2 + 1 + 1 + 0.1 + 0.05 + 0.3) * 100 = 265 m3
     assert run.total == pytest.approx(265.0)
-    assert f.capacity == 0.5
-    # below 0.495 m3/s: steps 0, 1, 5 (step 4 at 0.499 counts as at capacity)
+    assert f.capacity == 0.5 and f.upstream == pytest.approx(35.0)
+    # into the tank per step: plant + spill + change of storage, m3/s
+    into = wwtp + a + np.diff(storage) / 100.0
+    assert run.tank_inflow() == pytest.approx(into)  # 0.2, 0.9, 1.5, 1.5, 0.199, 0.3
+    # the bucket, greedy at 0.5 m3/s (50 m3 per step): 0 -> 0 -> 40 -> 50 (spill 90) ->
+    # 50 (spill 100) -> 0 -> 0; all-open the tank spilled 230 m3
+    assert bucket_spill(into, 0.5, 50.0, 0.0, 100.0) == pytest.approx(190.0)
+    assert f.bucket == pytest.approx(190.0) and f.tanks_all_open == pytest.approx(230.0)
+    assert f.floor == pytest.approx(35.0 + 190.0) and f.avoidable == pytest.approx(40.0)
+    assert f.floor_pct == pytest.approx(-100 * 40 / 265)
+    # a larger outlet or a larger bucket spills less; a full bucket at the start more
+    assert bucket_spill(into, 1.0, 50.0, 0.0, 100.0) == pytest.approx(0.0 + 50.0)
+    assert bucket_spill(into, 0.5, 500.0, 0.0, 100.0) == pytest.approx(0.0)
+    assert bucket_spill(into, 0.5, 50.0, 50.0, 100.0) > 190.0
+    # the earlier estimate: spilled below 0.495 m3/s, steps 0, 1, 5 (step 4 at 0.499 counts
+    # as at capacity)
     assert f.by_structure == pytest.approx({"A": 30.0, "B": 5.0})
-    assert f.avoidable == pytest.approx(35.0)
-    assert f.floor == pytest.approx(230.0)
-    assert f.floor_pct == pytest.approx(-100 * 35 / 265)
-    assert f.steps_below == 3
-    # without tolerance step 4 is below capacity too (it spills nothing)
-    assert floor_of(run, "net", "ev", tolerance=0.0).avoidable == pytest.approx(35.0)
+    assert f.below_capacity == pytest.approx(35.0) and f.steps_below == 3
     # a given capacity: 0.3 puts steps 1-4 at capacity -> only steps 0 and 5 count
-    assert floor_of(run, "net", "ev", capacity=0.3).avoidable == pytest.approx(15.0)
-    assert distance(240.0, f) == pytest.approx({"to_floor": 10.0, "to_floor_pct": 100 / 23})
+    assert floor_of(run, "net", "ev", capacity=0.3).below_capacity == pytest.approx(15.0)
+    assert distance(240.0, f) == pytest.approx({"to_floor": 15.0, "to_floor_pct": 100 * 15 / 225})
     with pytest.raises(ValueError, match="capacity"):
         floor_of(run, "net", "ev", capacity=0.0)
 
@@ -77,3 +90,21 @@ def test_cli_limit_rejects_bad_options(tmp_path: Path) -> None:
     assert "--capacity" in res.output
     res = CliRunner().invoke(app, ["limit", "--network", "theta", "--controllers", "nope"])
     assert res.exit_code == 2
+
+
+def test_no_controller_goes_below_the_floor(network: Any, tmp_path: Path) -> None:
+    """The bound holds on a real event: the all-open run and the MPC spill at least the floor,
+    the pipe CSOs spill the same under both (the assumption behind it)."""
+    from solver.limit import event_floor
+    from solver.params import RunParams
+    from solver.simulation import run
+
+    f = event_floor(network, "oct2000", tmp_path / "floor")
+    tanks = {t.name for t in network.tanks}
+    for controller in ("static", "mpc"):
+        k = run(RunParams(event="oct2000", controller=controller), tmp_path / controller).kpis
+        assert k.total >= f.floor
+        upstream = sum(v for name, v in k.cso.items() if name not in tanks)
+        assert upstream == pytest.approx(f.upstream, rel=1e-6)
+        assert k.total - upstream >= f.bucket
+    assert 0.0 < f.bucket < f.tanks_all_open and f.floor < f.all_open
