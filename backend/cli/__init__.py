@@ -83,6 +83,11 @@ LAZY: dict[str, Lazy] = {
         "The floor of an event's total CSO, its whole-event optimum, and the controllers' "
         "distance to the floor.",
     ),
+    "series": Lazy(
+        "backend.cli.series",
+        "series",
+        "Write a long rain series of the shipped events as a network with one more event.",
+    ),
     "token": Lazy("backend.cli.service", "token_app", "Bearer tokens for the service.", True),
     "forecast": Lazy("backend.cli.research", "forecast_app", "Forecast files.", True),
     "network": Lazy(

@@ -336,6 +336,11 @@ def reproduce(
     workers: WorkersOpt = None,
     horizon: HorizonOpt = DEFAULTS.horizon,
     workdir: WorkdirOpt = None,
+    network_ref: Annotated[
+        str,
+        typer.Option("--network", help="Network description (shipped name or .toml, e.g. a "
+                     "series from `ccmpc series`)."),
+    ] = DEFAULTS.network,
 ) -> None:
     """Run the paper's four families on the events; write tables, figures and results.md."""
     from tqdm import tqdm
@@ -344,7 +349,7 @@ def reproduce(
     from solver.experiments.reproduce import reproduce as run_reproduce
 
     chosen = [e for item in (events or DEFAULT_EVENTS) for e in item.split(",") if e]
-    network = validated(ctx, RunParams(horizon=horizon))
+    network = validated(ctx, RunParams(horizon=horizon, network=network_ref))
     known = ", ".join(sorted(network.events))
     if not chosen:
         raise typer.BadParameter(f"no event given; known: {known}", ctx=ctx,
@@ -377,7 +382,7 @@ def reproduce(
     with _workdir(workdir) as wd:
         found, wall = run_reproduce(
             network, chosen, out, wd, executor=execute, executor_name=executor or "local",
-            horizon=horizon, progress=progress, commit=commit,
+            horizon=horizon, progress=progress, commit=commit, network_ref=network_ref,
         )
     for f in found:
         typer.echo(f"{f.verdict:<24} {f.section}: {f.claim}")

@@ -419,15 +419,18 @@ def reproduce(
     horizon: int = 24,
     progress: Callable[[str, int, int], None] | None = None,
     commit: str = "",
+    network_ref: str | None = None,
 ) -> tuple[list[Finding], dict[str, float]]:
     """Run the paper's families on every event, write the files (see the module docstring) and
-    return the findings and each event's wall time (s)."""
+    return the findings and each event's wall time (s). ``network_ref``: how the runs name the
+    network (a shipped name or a .toml path; default ``network.name``)."""
     out.mkdir(parents=True, exist_ok=True)
     by_event: dict[str, dict[str, FamilyResult]] = {}
     wall: dict[str, float] = {}
     summary: dict[str, Any] = {"executor": executor_name, "horizon": horizon, "events": {}}
     for event in events:
-        base = replace(RunParams(), event=event, horizon=horizon, network=network.name)
+        base = replace(RunParams(), event=event, horizon=horizon,
+                       network=network_ref or network.name)
         fams = families("paper", base)
         t0 = time.perf_counter()
 

@@ -198,3 +198,20 @@ def test_installed_console_script(tmp_path: Path) -> None:
     assert not (tmp_path / "x.json").exists()
     ok = subprocess.run([exe, "events"], capture_output=True, text=True, env=env, timeout=120)
     assert ok.returncode == 0 and "oct2005" in ok.stdout
+
+
+def test_series_writes_a_network_with_one_more_event(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from backend.cli import app
+    from solver.network import load_network
+
+    res = CliRunner().invoke(app, ["series", "--out", str(tmp_path / "s"), "--days", "12",
+                                   "--seed", "3", "--rain-scale", "0.5"])
+    assert res.exit_code == 0, res.output
+    toml = Path(res.stdout.strip().splitlines()[0])
+    net = load_network(str(toml))
+    assert "series12d3x0p5" in net.events and "oct2005" in net.events
+    assert (net.event("series12d3x0p5").end - net.event("series12d3x0p5").start).days == 11
+    bad = CliRunner().invoke(app, ["series", "--out", str(tmp_path / "b"), "--network", "nope"])
+    assert bad.exit_code == 2 and "nope" in bad.output
