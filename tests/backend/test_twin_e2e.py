@@ -77,8 +77,18 @@ def test_the_twin_gives_simulates_kpis_within_one_percent(
     sim = _cli("simulate", "--event", "oct2005", "--controller", "ccmpc", "--horizon", "24",
                "--workdir", str(svc.workdir), "--json", str(tmp_path / "sim.json"), cwd=tmp_path)
     assert sim.returncode == 0, sim.stderr
-    run = _cli(*_twin_args(svc, token, tmp_path, "--speed", "max"), cwd=tmp_path)
-    assert run.returncode == 0, run.stderr[-3000:]
+    twin = subprocess.Popen(
+        [sys.executable, "-m", "backend.cli", *_twin_args(svc, token, tmp_path, "--speed", "max")],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=(tmp_path / "twin.log").open("wb"),
+    )
+    try:
+        _wait_for_model_time(svc, token, START + timedelta(seconds=400 * DT), 300)
+        _photograph_now(svc, token, tmp_path, "flat-out")  # the storm of the second day
+        twin.communicate(timeout=900)
+    finally:
+        if twin.poll() is None:
+            twin.kill()
+    assert twin.returncode == 0, (tmp_path / "twin.log").read_text()[-3000:]
     want = json.loads((tmp_path / "sim.json").read_text())
     got = json.loads((tmp_path / "twin.json").read_text())
     assert got.keys() == want.keys()
@@ -107,7 +117,7 @@ def _wait_for_model_time(svc: Served, token: str, until: datetime, timeout: floa
     raise AssertionError(f"the service did not reach {until}: {svc.log.read_text()[-3000:]}")
 
 
-def _photograph_now(svc: Served, token: str, tmp: Path) -> None:
+def _photograph_now(svc: Served, token: str, tmp: Path, tag: str) -> None:
     """Now during the twin run, at both sizes: every tank drawn with a fill (observed)."""
     from playwright.sync_api import sync_playwright
 
@@ -127,8 +137,9 @@ def _photograph_now(svc: Served, token: str, tmp: Path) -> None:
             for w, h in ((1440, 900), (800, 1100)):
                 page.set_viewport_size({"width": w, "height": h})
                 page.wait_for_timeout(700)
-                page.screenshot(path=str(tmp / f"now-twin-{w}x{h}.png"))
-                assert (tmp / f"now-twin-{w}x{h}.png").stat().st_size > 10_000
+                shot = tmp / f"now-twin-{tag}-{w}x{h}.png"
+                page.screenshot(path=str(shot))
+                assert shot.stat().st_size > 10_000
             drawn = {g.get_attribute("data-tank"): g.get_attribute("data-source")
                      for g in page.locator("#now-schematic g.sch-tank").all()}
             assert set(drawn) == tanks and "none" not in drawn.values(), drawn
@@ -148,7 +159,7 @@ def test_kill_9_of_the_service_in_the_middle_of_a_twin_run(
     )
     try:
         _wait_for_model_time(svc, token, START + timedelta(seconds=400 * DT), 120)
-        _photograph_now(svc, token, tmp_path)
+        _photograph_now(svc, token, tmp_path, "before-kill")
         svc.kill()
         time.sleep(4.0)  # about 50 control steps: far past the settings' validity (2 steps)
         svc.start()
