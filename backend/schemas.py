@@ -17,6 +17,7 @@ DEFAULT_RUN = RunParams()
 ControllerName = Literal["static", "bc", "efd", "mpc", "ccmpc"]
 PlanControllerName = Literal["mpc", "ccmpc"]
 OutflowLimitName = Literal["linear", "orifice"]
+SolverName = Literal["piqp", "clarabel", "osqp", "highs"]  # solver.qp.settings.SOLVERS
 
 T = TypeVar("T")
 MAX_ID = 2**63 - 1  # SQLite's largest integer
@@ -199,6 +200,11 @@ class RunRequest(BaseModel):
     horizon: Horizon = DEFAULT_RUN.horizon
     seed: Seed = DEFAULT_RUN.seed
     outflow_limit: OutflowLimitName = "linear"
+    solver: SolverName | None = Field(
+        None,
+        description="the optimization back end of mpc and ccmpc; default: the project's "
+        "(piqp: PIQP with a Clarabel retry; highs: the LP path with a certificate)",
+    )
     forecast_id: int | None = Field(
         None,
         ge=1,

@@ -104,14 +104,23 @@ class RunParams:
     # MPC outflow bound: "orifice" (piecewise-linear orifice curve) or "linear" (the paper's
     # beta V, eq. 19); see solver/qp/problem.py
     outflow_limit: str = "linear"
+    # the optimization back end of mpc and ccmpc (solver.qp.settings.SOLVERS); None: the
+    # project's default, resolved (and so stored) by for_network
+    solver: str | None = None
 
     def for_network(self, network: Network) -> RunParams:
         """These parameters with the event resolved: left at None, it becomes ``network``'s
-        default event (Astlingen: oct2005, theta: "model"). The one place that resolves it;
-        what is stored and reported is the resolved event."""
-        if self.event is None:
-            return replace(self, event=network.default_event)
-        return self
+        default event (Astlingen: oct2005, theta: "model"); likewise the solver of mpc and
+        ccmpc (None: the default of :class:`~solver.qp.settings.MPCSettings`). The one place
+        that resolves them; what is stored and reported is the resolved value."""
+        out = self
+        if out.event is None:
+            out = replace(out, event=network.default_event)
+        if out.solver is None and out.controller in ("mpc", "ccmpc"):
+            from solver.qp.settings import MPCSettings
+
+            out = replace(out, solver=MPCSettings().solver)
+        return out
 
     def event_on(self, network: Network) -> str:
         """The event this run simulates on ``network`` (:meth:`for_network`)."""
@@ -151,6 +160,13 @@ class RunParams:
                 f"outflow_limit must be one of {', '.join(OUTFLOW_LIMITS)}, "
                 f"got {self.outflow_limit!r}",
             )
+        if self.solver is not None:
+            from solver.qp.settings import SOLVERS
+
+            if self.solver not in SOLVERS:
+                raise ParamError(
+                    "solver", f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}"
+                )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -108,6 +108,11 @@ def simulate(
             "(piecewise-linear orifice curve)."
         ),
     ] = DEFAULTS.outflow_limit,
+    solver: Annotated[
+        str | None,
+        typer.Option(help="Optimization back end of mpc/ccmpc: piqp, clarabel, osqp or highs "
+                     "[default: the project's, piqp]."),
+    ] = None,
     workdir: WorkdirOpt = None,
     json_path: Annotated[
         Path | None, typer.Option("--json", help="Write KPIs, parameters and timings here.")
@@ -129,6 +134,7 @@ def simulate(
         seed=seed,
         network=network,
         outflow_limit=outflow_limit,
+        solver=solver,
     )
     params = params.for_network(validated(ctx, params))  # theta's default event is "model"
     check_output(ctx, json_path, "--json", "file")

@@ -215,3 +215,23 @@ def test_series_writes_a_network_with_one_more_event(tmp_path: Path) -> None:
     assert (net.event("series12d3x0p5").end - net.event("series12d3x0p5").start).days == 11
     bad = CliRunner().invoke(app, ["series", "--out", str(tmp_path / "b"), "--network", "nope"])
     assert bad.exit_code == 2 and "nope" in bad.output
+
+
+def test_simulate_with_the_lp_solver(tmp_path: Path) -> None:
+    """--solver highs runs the MPC on the LP path and stores the solver; its KPIs are those of
+    the default QP path to within a percent (the same optimum, another vertex)."""
+    from typer.testing import CliRunner
+
+    from backend.cli import app
+
+    out = {}
+    for solver in ("highs", None):
+        args = ["simulate", "--event", "oct2000", "--controller", "mpc", "--json",
+                str(tmp_path / f"{solver}.json"), "--workdir", str(tmp_path / "wd")]
+        res = CliRunner().invoke(app, args + (["--solver", solver] if solver else []))
+        assert res.exit_code == 0, res.output
+        out[solver] = json.loads((tmp_path / f"{solver}.json").read_text())
+    assert out["highs"]["params"]["solver"] == "highs"
+    assert out[None]["params"]["solver"] == "piqp"  # the default, stored resolved
+    for kpi in ("total", "wwtp"):
+        assert abs(out["highs"]["kpis"][kpi] / out[None]["kpis"][kpi] - 1) < 0.01

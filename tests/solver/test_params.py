@@ -31,6 +31,7 @@ from solver.params import Gamma, Horizon, Must, ParamError, RunParams, forecast_
         ("horizon", 2.5, "horizon"),
         ("seed", 1.5, "seed"),
         ("outflow_limit", "cubic", "outflow_limit"),
+        ("solver", "gurobi", "solver.*highs"),
     ],
 )
 def test_run_params_validate(network: Network, field: str, value: Any, match: str) -> None:
@@ -49,6 +50,17 @@ def test_run_params_defaults_are_valid(network: Network) -> None:
     RunParams(gamma=1.0, bound=0.0, scale=0.0, offset=-0.1, horizon=1, seed=3).validate(network)
     assert RunParams.from_dict({**params.to_dict(), "forecast_id": 3}) == params
     assert dataclasses.replace(params, gamma=0.7).gamma == 0.7
+
+
+def test_the_solver_is_resolved_for_the_mpcs_only(network: Network) -> None:
+    from backend.schemas import RunRequest, SolverName
+    from solver.qp.settings import SOLVERS, MPCSettings
+
+    assert RunParams(controller="mpc").for_network(network).solver == MPCSettings().solver
+    assert RunParams(solver="highs").for_network(network).solver == "highs"
+    assert RunParams(controller="static").for_network(network).solver is None
+    assert set(typing.get_args(SolverName)) == set(SOLVERS)
+    assert RunRequest.model_fields["solver"].default is None
 
 
 def test_the_first_field_in_error_is_named(network: Network) -> None:
