@@ -11,7 +11,7 @@ from datetime import datetime
 from pathlib import Path
 
 from solver.description import MODEL_EVENT, NetworkDescription, resolve_inp
-from solver.inp import Event, find_events, read_sections
+from solver.inp import Event, inp_events, read_sections
 from solver.network import (
     CSOStructure,
     EFDParams,
@@ -68,7 +68,7 @@ class Builder:
         self.inp = inp_path or resolve_inp(d.inp, base)
         if not self.inp.exists():
             raise NetworkError(f"SWMM model not found: {self.inp}")
-        self.sec = read_sections(self.inp)
+        self.sec = read_sections(self.inp, skip=("TIMESERIES",))  # events: inp_events
         self.graph: dict[str, list[tuple[str, str]]] = {}  # node -> [(link, downstream node)]
         for s in ("CONDUITS", "ORIFICES", "WEIRS", "PUMPS", "OUTLETS"):
             for row in self.sec.get(s, []):
@@ -114,7 +114,7 @@ class Builder:
             raise self.fail(("tanks",), "no tank drains to the treatment plant")
         # the events listed as time series of the gauges or, without them, the model's period
         if d.event_series:
-            events = find_events(self.sec, list(d.gauges), d.event_series)
+            events = inp_events(self.inp, list(d.gauges), d.event_series)
         else:
             events = {MODEL_EVENT: model_event(self.sec)}
         if not events:

@@ -288,28 +288,52 @@ def _todo_warnings(text: str) -> list[Problem]:
 
 def check_text(text: str, base: Path, inp_path: Path | None = None) -> list[Problem]:
     """Every problem of a description given as text; ``base`` resolves a relative ``inp``."""
+    return _checked(text, base, inp_path).problems
+
+
+@dataclass
+class _Checked:
+    problems: list[Problem]
+    description: NetworkDescription | None = None  # None: not valid against the schema
+    lines: dict[Loc, int] | None = None
+
+
+def _checked(text: str, base: Path, inp_path: Path | None) -> _Checked:
+    """The problems of :func:`check_text`, with the typed description and the key lines."""
     try:
         raw: dict[str, Any] = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"line (\d+)", str(exc))
-        return [
-            Problem(
-                "",
-                int(m.group(1)) if m else None,
-                f"not valid TOML: {exc}",
-                "TOML syntax (https://toml.io)",
-            )
-        ]
+        return _Checked(
+            [
+                Problem(
+                    "",
+                    int(m.group(1)) if m else None,
+                    f"not valid TOML: {exc}",
+                    "TOML syntax (https://toml.io)",
+                )
+            ]
+        )
     lines = key_lines(text)
     problems = _todo_warnings(text)
+    desc: NetworkDescription | None = None
     try:
-        NetworkDescription.model_validate(raw)
+        desc = NetworkDescription.model_validate(raw)
     except ValidationError as exc:
         problems += schema_problems(exc, lines)
     d = Parts.of(raw)
     problems += _consistency(d, lines)
     if d.inp is None and inp_path is None:
-        return sorted(problems, key=_order)
+        return _Checked(sorted(problems, key=_order), desc, lines)
+    problems += _model_problems(d, base, inp_path, lines)
+    return _Checked(sorted(problems, key=_order), desc, lines)
+
+
+def _model_problems(
+    d: Parts, base: Path, inp_path: Path | None, lines: dict[Loc, int]
+) -> list[Problem]:
+    """The problems of ``d`` against its SWMM model (or the one reason it cannot be read)."""
+    problems: list[Problem] = []
     try:
         inp = inp_path or resolve_inp(d.inp or "", base)
         if not inp.exists():
@@ -341,7 +365,7 @@ def check_text(text: str, base: Path, inp_path: Path | None = None) -> list[Prob
         )
     else:
         problems += ModelChecker(d, model, lines).run()
-    return sorted(problems, key=_order)
+    return problems
 
 
 def check(path: str | Path, inp_path: str | Path | None = None) -> list[Problem]:
@@ -372,10 +396,13 @@ def parse(
 ) -> tuple[NetworkDescription, dict[Loc, int]]:
     """The typed description of ``text`` and the lines of its keys; raises
     :class:`InvalidDescription` with every error of :func:`check_text` (warnings pass)."""
-    problems = errors(check_text(text, base, inp_path))
+    checked = _checked(text, base, inp_path)
+    problems = errors(checked.problems)
     if problems:
         raise InvalidDescription(source, problems)
-    return NetworkDescription.model_validate(tomllib.loads(text)), key_lines(text)
+    if checked.description is None or checked.lines is None:  # no error, yet not valid
+        return NetworkDescription.model_validate(tomllib.loads(text)), key_lines(text)
+    return checked.description, checked.lines
 
 
 def _order(p: Problem) -> tuple[int, str]:

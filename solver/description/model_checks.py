@@ -180,11 +180,11 @@ class ModelChecker:
                 )
 
     def events(self) -> None:
-        from solver.inp import find_events, read_sections
+        from solver.inp import inp_events
 
         assert self.d.event_series is not None
         gauges = [g for g in self.d.gauges if g]
-        found = find_events(read_sections(self.m.path), gauges, self.d.event_series)
+        found = inp_events(self.m.path, gauges, self.d.event_series)
         default = self.d.default_event
         if default is not None and default not in found and found:
             self.add(

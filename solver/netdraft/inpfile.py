@@ -9,11 +9,13 @@ A row that a section cannot read raises :class:`InpParseError` naming the file, 
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
 from typing import TypedDict
+
+from solver.inp import InpText, inp_text
 
 _SECTION = re.compile(r"^\s*\[([^\]]+)\]")
 US_UNITS = {"CFS", "GPM", "MGD"}
@@ -182,33 +184,54 @@ class InpModel:
         return [lk for lk in self.links.values() if lk.dst == node]
 
 
-def read_rows(path: Path) -> dict[str, list[Row]]:
-    """``{SECTION: [Row, ...]}`` with comments and blank lines removed, lines kept."""
+def _text(path: Path) -> InpText:
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        text = inp_text(path)
     except OSError as exc:
         raise InpParseError(path, 0, f"cannot read the file ({exc.strerror})") from exc
-    sections: dict[str, list[Row]] = {}
-    current: str | None = None
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        m = _SECTION.match(raw)
-        if m:
-            current = m.group(1).strip().upper()
-            sections.setdefault(current, [])
-            continue
-        body = raw.split(";", 1)[0].strip()
-        if not body:
-            continue
-        if current is None:
-            raise InpParseError(path, lineno, "data before the first [SECTION] header")
-        sections[current].append(Row(tuple(_split(body)), lineno))
-    if not sections:
+    if text.orphan is not None:
+        raise InpParseError(path, text.orphan, "data before the first [SECTION] header")
+    if not text.sections:
         raise InpParseError(path, 1, "no [SECTION] headers: not a SWMM .inp file")
-    return sections
+    return text
+
+
+def _rows(text: InpText, section: str) -> list[Row]:
+    return [Row(tuple(_split(body)), line) for line, body in text.bodies(section)]
+
+
+def read_rows(path: Path) -> dict[str, list[Row]]:
+    """``{SECTION: [Row, ...]}`` with comments and blank lines removed, lines kept."""
+    text = _text(path)
+    return {section: _rows(text, section) for section in text.sections}
+
+
+class _Rows(Mapping[str, list[Row]]):
+    """The rows of a section, split when it is first asked for (most of a .inp is time series,
+    which :func:`read_inp` only counts)."""
+
+    def __init__(self, text: InpText) -> None:
+        self.text = text
+        self._done: dict[str, list[Row]] = {}
+
+    def __getitem__(self, section: str) -> list[Row]:
+        if section not in self.text.sections:
+            raise KeyError(section)
+        if section not in self._done:
+            self._done[section] = _rows(self.text, section)
+        return self._done[section]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.text.sections)
+
+    def __len__(self) -> int:
+        return len(self.text.sections)
 
 
 def _split(body: str) -> list[str]:
     """Tokens, with double-quoted strings (SWMM allows them, e.g. "" patterns) kept whole."""
+    if '"' not in body:
+        return body.split()
     return [t.strip('"') if t.startswith('"') else t for t in re.findall(r'"[^"]*"|\S+', body)]
 
 
@@ -250,12 +273,14 @@ class _RowReader:
 def read_inp(path: str | Path) -> InpModel:
     """Read ``path`` into an :class:`InpModel`; raises :class:`InpParseError` with the line."""
     path = Path(path)
-    sections = read_rows(path)
+    text = _text(path)
+    sections = _Rows(text)
     model = InpModel(path=path)
     for row in sections.get("OPTIONS", []):
         if len(row.tokens) >= 2:
             model.options[row.tokens[0].upper()] = row.tokens[1]
     _read_curves(path, sections, model)
+    _count_series(text, model.timeseries)
     _read_nodes(path, sections, model)
     _read_links(path, sections, model)
     _read_rest(path, sections, model)
@@ -263,7 +288,19 @@ def read_inp(path: str | Path) -> InpModel:
     return model
 
 
-def _read_curves(path: Path, sections: dict[str, list[Row]], model: InpModel) -> None:
+def _count_series(text: InpText, counts: dict[str, int]) -> None:
+    """The rows of each time series (its name is a row's first token), by runs of rows."""
+    bodies = text.bodies("TIMESERIES")
+    for name, start, stop in text.runs("TIMESERIES"):
+        if any('"' in body for _, body in bodies[start:stop]):  # a quoted name: row by row
+            for _, body in bodies[start:stop]:
+                first = _split(body)[0]
+                counts[first] = counts.get(first, 0) + 1
+        else:
+            counts[name] = counts.get(name, 0) + stop - start
+
+
+def _read_curves(path: Path, sections: Mapping[str, list[Row]], model: InpModel) -> None:
     for row in sections.get("CURVES", []):
         r = _RowReader(path, "CURVES", row)
         r.need(3, "name, x, y")
@@ -276,11 +313,9 @@ def _read_curves(path: Path, sections: dict[str, list[Row]], model: InpModel) ->
         pts = model.curves.setdefault(row.tokens[0], [])
         for i in range(0, len(toks), 2):
             pts.append((pairs.num(i, "x value"), pairs.num(i + 1, "y value")))
-    for row in sections.get("TIMESERIES", []):
-        model.timeseries[row.tokens[0]] = model.timeseries.get(row.tokens[0], 0) + 1
 
 
-def _read_nodes(path: Path, sections: dict[str, list[Row]], model: InpModel) -> None:
+def _read_nodes(path: Path, sections: Mapping[str, list[Row]], model: InpModel) -> None:
     kinds = {
         "JUNCTIONS": NodeKind.JUNCTION,
         "OUTFALLS": NodeKind.OUTFALL,
@@ -322,7 +357,7 @@ def _read_storage(path: Path, row: Row, curves: dict[str, list[tuple[float, floa
     return Storage(name, max_depth, shape, None, other, (), row.line)
 
 
-def _read_links(path: Path, sections: dict[str, list[Row]], model: InpModel) -> None:
+def _read_links(path: Path, sections: Mapping[str, list[Row]], model: InpModel) -> None:
     readers: dict[str, tuple[LinkKind, Callable[[_RowReader, Row], _LinkFields]]] = {
         "CONDUITS": (LinkKind.CONDUIT, _conduit_fields),
         "ORIFICES": (LinkKind.ORIFICE, _orifice_fields),
@@ -407,7 +442,7 @@ def _outlet_fields(r: _RowReader, row: Row) -> _LinkFields:
 _ACTION = re.compile(r"^(PUMP|ORIFICE|WEIR|OUTLET)$", re.IGNORECASE)
 
 
-def _read_rest(path: Path, sections: dict[str, list[Row]], model: InpModel) -> None:
+def _read_rest(path: Path, sections: Mapping[str, list[Row]], model: InpModel) -> None:
     for row in sections.get("RAINGAGES", []):
         r = _RowReader(path, "RAINGAGES", row)
         r.need(6, "name, format, interval, SCF, source, series or file")
