@@ -101,6 +101,9 @@ class InpText:
     sections: dict[str, tuple[tuple[int, str], ...]]
     orphan: int | None  # the line of the first data row before any [SECTION] header
     _tokens: dict[str, list[list[str]]] = field(default_factory=dict, repr=False, compare=False)
+    _runs: dict[str, list[tuple[str, int, int]]] = field(
+        default_factory=dict, repr=False, compare=False
+    )
 
     def bodies(self, section: str) -> tuple[tuple[int, str], ...]:
         return self.sections.get(section, ())
@@ -114,7 +117,13 @@ class InpText:
 
     def runs(self, section: str) -> list[tuple[str, int, int]]:
         """``(first token, start, stop)`` of each run of consecutive rows with the same first
-        token (a time series' rows), found without splitting every row."""
+        token (a time series' rows), found once without splitting every row (shared)."""
+        found = self._runs.get(section)
+        if found is None:
+            found = self._runs[section] = self._find_runs(section)
+        return found
+
+    def _find_runs(self, section: str) -> list[tuple[str, int, int]]:
         out: list[tuple[str, int, int]] = []
         bodies = self.bodies(section)
         name, n, start = "", 0, 0
@@ -239,9 +248,12 @@ def write_event_copy(
     current = None
     seen_gauges: set[str] = set()
     for raw in Path(src).read_text(encoding="utf-8", errors="replace").splitlines():
-        m = _SECTION.match(raw)
+        m = _SECTION.match(raw) if "[" in raw else None
         if m:
             current = m.group(1).strip().upper()
+            out.append(raw)
+            continue
+        if current not in ("OPTIONS", "RAINGAGES"):  # copied as it is
             out.append(raw)
             continue
         body = raw.split(";", 1)[0]
