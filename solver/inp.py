@@ -100,6 +100,7 @@ class InpText:
     key: tuple[str, int, int]  # resolved path, modification time (ns) and size when read
     sections: dict[str, tuple[tuple[int, str], ...]]
     orphan: int | None  # the line of the first data row before any [SECTION] header
+    quoted: bool = False  # a double quote somewhere in the file
     _tokens: dict[str, list[list[str]]] = field(default_factory=dict, repr=False, compare=False)
     _runs: dict[str, list[tuple[str, int, int]]] = field(
         default_factory=dict, repr=False, compare=False
@@ -165,7 +166,8 @@ def _read_text(path: Path, key: tuple[str, int, int]) -> InpText:
             orphan = orphan or lineno
             continue
         rows.append((lineno, body))
-    return InpText(path, key, {k: tuple(v) for k, v in sections.items()}, orphan)
+    rows_of = {k: tuple(v) for k, v in sections.items()}
+    return InpText(path, key, rows_of, orphan, quoted='"' in text)
 
 
 def inp_text(path: str | Path) -> InpText:

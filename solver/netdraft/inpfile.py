@@ -292,7 +292,7 @@ def _count_series(text: InpText, counts: dict[str, int]) -> None:
     """The rows of each time series (its name is a row's first token), by runs of rows."""
     bodies = text.bodies("TIMESERIES")
     for name, start, stop in text.runs("TIMESERIES"):
-        if any('"' in body for _, body in bodies[start:stop]):  # a quoted name: row by row
+        if text.quoted and any('"' in b for _, b in bodies[start:stop]):  # quotes: row by row
             for _, body in bodies[start:stop]:
                 first = _split(body)[0]
                 counts[first] = counts.get(first, 0) + 1
