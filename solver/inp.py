@@ -7,6 +7,7 @@ and a copy with the rain gauges pointed at one event and the simulation dates se
 from __future__ import annotations
 
 import re
+import threading
 from collections import OrderedDict, defaultdict
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field, replace
@@ -143,6 +144,7 @@ class InpText:
 _TEXTS: OrderedDict[tuple[str, int, int], InpText] = OrderedDict()
 _EVENTS: dict[tuple[tuple[str, int, int], tuple[str, ...], str], dict[str, Event]] = {}
 _CACHED = 8  # files kept per process
+_LOCK = threading.Lock()  # networks may load in several threads at once
 
 
 def _key(path: Path) -> tuple[str, int, int]:
@@ -175,16 +177,18 @@ def inp_text(path: str | Path) -> InpText:
     size stay the same (a changed file is read again). Raises OSError as reading it does."""
     path = Path(path)
     key = _key(path)
-    found = _TEXTS.get(key)
-    if found is None:
-        found = _read_text(path, key)
+    with _LOCK:
+        found = _TEXTS.get(key)
+        if found is not None:
+            _TEXTS.move_to_end(key)
+            return found
+    found = _read_text(path, key)
+    with _LOCK:
         _TEXTS[key] = found
         while len(_TEXTS) > _CACHED:
             old, _ = _TEXTS.popitem(last=False)
             for k in [k for k in _EVENTS if k[0] == old]:
                 del _EVENTS[k]
-    else:
-        _TEXTS.move_to_end(key)
     return found
 
 
@@ -202,7 +206,10 @@ def inp_events(path: str | Path, gauges: Sequence[str], pattern: str) -> dict[st
     key = (text.key, tuple(gauges), pattern)
     found = _EVENTS.get(key)
     if found is None:
-        found = _EVENTS[key] = find_events(_spans(text), list(gauges), pattern)
+        found = find_events(_spans(text), list(gauges), pattern)
+        with _LOCK:
+            if text.key in _TEXTS:  # not kept for a file already dropped from the cache
+                _EVENTS[key] = found
     return {name: replace(ev, series=dict(ev.series)) for name, ev in found.items()}
 
 
