@@ -134,6 +134,8 @@ def _photograph_now(svc: Served, token: str, tmp: Path, tag: str) -> None:
             for name in sorted(tanks):
                 sel = f"#now-schematic g[data-tank='{name}'][data-fill]:not([data-fill=''])"
                 page.wait_for_selector(sel, state="attached", timeout=30_000)
+            # the first refresh complete (status written after the charts), not mid-render
+            page.wait_for_selector("#now-updated[data-renders]", state="attached", timeout=30_000)
             for w, h in ((1440, 900), (800, 1100)):
                 page.set_viewport_size({"width": w, "height": h})
                 page.wait_for_timeout(700)
