@@ -43,6 +43,14 @@ the receiving water's weight, 1 for Astlingen's two); WWTP
 ``-1 sum beta_T1 V_T1[k+1]``; accumulated overflow volume ``sum_k W' V^w[k]`` with
 ``V^w[k] = sum_{i<=k} dt qw[i]`` (so qw[i] is weighted ``W dt (N - i)``); slacks ``10`` per
 m3 of c and of the passive s, ``10`` per m3/s of the control-limit slack.
+
+``overflow_cost`` (:class:`MPCSettings`): ``"accumulated"`` is the paper's eq. 45 above (the
+formulation "paper"); ``"volume"`` weights qw[i] ``W dt N`` at every step, so an overflow late
+in the horizon costs what an early one does; ``"priority"`` weights it ``W dt ((N - i) +
+late_weight N)``: still cheaper late than early, but never by the factor of up to N that lets
+eq. 45 prefer a late overflow of a high-priority tank to an early one of a low-priority tank (the
+priority inversion of issue 15), plus, with ``terminal_weight`` > 0, a terminal cost
+``terminal_weight W (1 + late_weight) N`` per m3 left in each tank after step N.
 """
 
 from __future__ import annotations
@@ -307,13 +315,17 @@ class MPCProblem:
         rw = [m.network.receiving_waters.get(t.receiving, 1.0) for t in tanks]
         for k in range(N):
             for i in range(nt):
-                steps_counted = (N - k) if self.overflow_cost == "accumulated" else N
+                steps_counted = self._steps_counted(k)
                 q[idx("qw", k, i, nt)] = w.river_creek_flow * rw[i] + W[i] * dt * steps_counted
             # WWTP flow after the step: wwtp_x @ x[k+1] (+ wwtp_u @ u for a controlled WWTP tank)
             for col in np.flatnonzero(m.wwtp_x).tolist():
                 q[idx("x", k, col, nx)] += w.wwtp_flow * m.wwtp_x[col] / d[col]
             for jj in np.flatnonzero(m.wwtp_u).tolist():
                 q[idx("u", k, jj, nu)] += w.wwtp_flow * m.wwtp_u[jj]
+        if self.overflow_cost == "priority":  # the terminal cost of stored water (V[N], m3)
+            tw = self.settings.terminal_weight
+            for i in range(nt):
+                q[idx("x", N - 1, i, nx)] += tw * W[i] * self._steps_counted(0) * dt
         if self.chance:
             a, b = off["c"]
             q[a:b] = w.slack * dt
@@ -333,6 +345,15 @@ class MPCProblem:
         self.q0 = q
         self._R = R
         self._P_scaled = sp.csc_matrix(self.P / self.cost_scale)
+
+    def _steps_counted(self, k: int) -> float:
+        """How many steps of the accumulated overflow volume qw[k] is counted in (times W dt)."""
+        N, cost = self.N, self.overflow_cost
+        if cost == "accumulated":  # eq. 45: qw[k] enters V^w[k..N-1]
+            return float(N - k)
+        if cost == "priority":
+            return float(N - k) + self.settings.late_weight * N
+        return float(N)
 
     def _variances(self) -> None:
         """The stacked squared sensitivities of the tank volumes (for sigma, eq. 50)."""

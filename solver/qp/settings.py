@@ -14,7 +14,12 @@ ROUGHNESS = ("quadratic", "l1")
 #: the fall-back path of an LP solve that fails its certificate (with its own retry solver)
 LP_FALLBACK = "piqp"
 OUTFLOW_LIMITS = ("linear", "orifice")
-OVERFLOW_COSTS = ("accumulated", "volume")
+#: "accumulated": the paper's eq. 43/45 (qw[k] weighted W dt (N - k)); "volume": W dt N at every
+#: step; "priority": W dt ((N - k) + late_weight N), plus an optional terminal cost of the water
+#: stored at the end of the horizon (terminal_weight)
+OVERFLOW_COSTS = ("accumulated", "volume", "priority")
+#: named formulations: the overflow_cost each one sets (``formulation_settings``)
+FORMULATIONS: dict[str, str] = {"paper": "accumulated", "priority": "priority"}
 #: the retry solve: unscaled cost and a tight tolerance (slower, but robust where the first fails)
 RETRY_EPS = 1e-9
 RETRY_COST_SCALE = 1.0
@@ -34,7 +39,17 @@ class MPCSettings:
     eps: float = 1e-7  # solver tolerance (each back end maps it to its own settings)
     cost_scale: float | None = None  # cost divisor the solver sees; None = max weight / 100
     outflow_limit: str = "linear"  # "linear" (beta V, eq. 19) or "orifice" (piecewise linear)
-    overflow_cost: str = "accumulated"  # "accumulated" (eq. 43) or "volume"
+    overflow_cost: str = "accumulated"  # one of OVERFLOW_COSTS ("accumulated": eq. 43)
+    # overflow_cost "priority": qw[k] weighted W dt ((N - k) + late_weight N): eq. 45's
+    # discount of late overflows, but the last step's overflow costs (1 + late_weight N) /
+    # ((1 + late_weight) N) of the first's (0.52 at 1 and N = 24), so a later overflow of a tank
+    # of twice the weight (Astlingen: T6 10000 against 5000, 5000 against T1's 1000) never
+    # costs less than an earlier one of the lower-weight tank; 0 is eq. 45
+    late_weight: float = 1.0
+    # overflow_cost "priority": each m3 left in tank i after the last step costs terminal_weight
+    # times a m3 of its overflow at the first step (W_i (1 + late_weight) N); 0 = none (measured
+    # in docs/results.md, "Formulations": every value tried spilled more)
+    terminal_weight: float = 0.0
     outflow_tol: float = 0.05  # relative gap of the piecewise-linear orifice bound
     # a second solver for the rare states the first cannot finish (PIQP stalls at its iteration
     # limit on some states with every tank full); None, or the same as ``solver``, disables it
@@ -69,8 +84,13 @@ class MPCSettings:
             )
         if self.overflow_cost not in OVERFLOW_COSTS:
             raise ValueError(
-                f"overflow_cost must be 'accumulated' or 'volume', not {self.overflow_cost!r}"
+                f"overflow_cost must be one of {', '.join(OVERFLOW_COSTS)}, "
+                f"not {self.overflow_cost!r}"
             )
+        if not (math.isfinite(self.terminal_weight) and self.terminal_weight >= 0.0):
+            raise ValueError(f"terminal_weight must be finite and >= 0, got {self.terminal_weight}")
+        if not (math.isfinite(self.late_weight) and self.late_weight >= 0.0):
+            raise ValueError(f"late_weight must be finite and >= 0, got {self.late_weight}")
         if self.retry_solver is not None and self.retry_solver not in SOLVERS:
             raise ValueError(f"unknown retry solver {self.retry_solver!r}")
         if self.roughness is not None and self.roughness not in ROUGHNESS:
@@ -87,9 +107,19 @@ class MPCSettings:
             "skip_fill": float(self.skip_fill),
             "deadline": None if self.deadline is None else float(self.deadline),
             "l1_weight": float(self.l1_weight),
+            "terminal_weight": float(self.terminal_weight),
+            "late_weight": float(self.late_weight),
         }
         for name, value in normal.items():
             object.__setattr__(self, name, value)
+
+    @property
+    def formulation(self) -> str:
+        """The name in FORMULATIONS these settings follow ("paper", "priority"), or "custom"."""
+        for name, cost in FORMULATIONS.items():
+            if self.overflow_cost == cost:
+                return name
+        return "custom"
 
     @property
     def controller(self) -> str:
@@ -120,3 +150,11 @@ class MPCSettings:
             cost_scale=RETRY_COST_SCALE,
             retry_solver=None,
         )
+
+
+def formulation_settings(name: str, base: MPCSettings | None = None) -> MPCSettings:
+    """``base`` (default ``MPCSettings()``) with the fields of formulation ``name`` (FORMULATIONS:
+    "paper" is the paper's eq. 43/45); an unknown name raises a ValueError naming the field."""
+    if name not in FORMULATIONS:
+        raise ValueError(f"formulation must be one of {', '.join(FORMULATIONS)}, not {name!r}")
+    return replace(MPCSettings() if base is None else base, overflow_cost=FORMULATIONS[name])

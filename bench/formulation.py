@@ -1,0 +1,123 @@
+"""The MPC formulations side by side (issue 15): the paper's accumulated overflow cost against the
+alternatives, closed loop on every event, for mpc and ccmpc, in one process run.
+
+Per event: the floor (:func:`solver.limit.event_floor`), the all-open run (static) and each
+controller with each variant. A variant is ``NAME`` or ``NAME:FIELD=VALUE[;FIELD=VALUE]`` with
+:class:`MPCSettings` fields, e.g. ``paper`` (overflow_cost accumulated, eq. 45), ``volume``
+(overflow_cost volume), ``priority`` (volume plus the terminal cost of stored water),
+``priority:terminal_weight=0.05``. Columns: total CSO, its distance to the floor, WWTP volume,
+the overflow-priority measure (:func:`solver.kpi.overflow_priority`, sum W_tank CSO_tank) and
+its change against the all-open run (negative: better than all-open). Run from the repository
+root::
+
+    python bench/formulation.py [--events aug2000,oct2000,oct2005,aug2008]
+        [--variants paper,priority] [--controllers mpc,ccmpc] [--solver piqp]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+from _common import event_data, machine_info, markdown_table, work_directory
+
+from solver.controllers import StaticController, make_controller
+from solver.inp import write_event_copy
+from solver.kpi import KPIs
+from solver.limit import event_floor
+from solver.qp.settings import FORMULATIONS, MPCSettings
+from solver.simulation import closed_loop
+
+NAMED: dict[str, dict[str, Any]] = {
+    **{k: {"overflow_cost": v} for k, v in FORMULATIONS.items()},
+    "volume": {"overflow_cost": "volume"},
+}
+
+
+def variant(spec: str) -> dict[str, Any]:
+    """The MPCSettings overrides of ``NAME[:FIELD=VALUE;...]``."""
+    name, _, rest = spec.partition(":")
+    if name not in NAMED:
+        raise SystemExit(f"unknown variant {name!r}; choose one of {', '.join(NAMED)}")
+    out: dict[str, Any] = dict(NAMED[name])
+    fields = MPCSettings.__dataclass_fields__
+    for item in filter(None, rest.split(";")):
+        key, _, value = item.partition("=")
+        if key not in fields:
+            raise SystemExit(f"variant {spec!r}: unknown MPCSettings field {key!r}")
+        out[key] = type(getattr(MPCSettings(), key))(value)
+    return out
+
+
+def kpi_row(event: str, run: str, k: KPIs, floor: float, static: KPIs | None) -> list[str]:
+    d_pri = (
+        ""
+        if static is None
+        else f"{100 * (k.overflow_priority / static.overflow_priority - 1):+.2f} %"
+    )
+    d_cso = "" if static is None else f"{100 * (k.total / static.total - 1):+.2f} %"
+    return [
+        event,
+        run,
+        f"{k.total:,.0f}",
+        d_cso,
+        f"{k.total - floor:+,.0f}",
+        f"{k.wwtp:,.0f}",
+        f"{k.overflow_priority / 1e6:.2f}",
+        d_pri,
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--events", default="aug2000,oct2000,oct2005,aug2008")
+    ap.add_argument("--controllers", default="mpc,ccmpc")
+    ap.add_argument("--variants", default="paper,volume,priority")
+    ap.add_argument("--solver", default="piqp")
+    ap.add_argument("--horizon", type=int, default=24)
+    args = ap.parse_args(argv)
+    variants = {v: variant(v) for v in args.variants.split(",")}
+    t0 = time.perf_counter()
+    rows = []
+    with work_directory(None) as wd:
+        for event in args.events.split(","):
+            data = event_data(event, wd)
+            net = data.network
+            floor = event_floor(net, event, wd).floor
+            inp = write_event_copy(net.inp_path, wd / f"{event}-form.inp", net.event(event))
+            static = closed_loop(net, StaticController(net), inp, None).kpis
+            rows.append(kpi_row(event, "static", static, floor, None))
+            rows[-1][4] = f"{static.total - floor:+,.0f} (floor {floor:,.0f})"
+            for ctrl in args.controllers.split(","):
+                for name, over in variants.items():
+                    c = make_controller(ctrl, net, horizon=args.horizon, solver=args.solver, **over)
+                    res = closed_loop(net, c, inp, data.forecasts[ctrl], actual=data.actual)
+                    Path(inp).with_suffix(".rpt").unlink(missing_ok=True)
+                    rows.append(kpi_row(event, f"{ctrl} {name}", res.kpis, floor, static))
+                    print(
+                        f"{event} {ctrl} {name}: {res.kpis.total:,.0f} m3 "
+                        f"({time.perf_counter() - t0:.0f} s)",
+                        flush=True,
+                    )
+    headers = [
+        "event",
+        "run",
+        "CSO m3",
+        "vs all-open",
+        "to floor m3",
+        "WWTP m3",
+        "priority 1e6",
+        "priority vs all-open",
+    ]
+    print()
+    print("\n".join(f"- {ln}" for ln in machine_info()))
+    print(f"- solver {args.solver}, horizon {args.horizon}")
+    print(markdown_table(headers, rows, right=2))
+    print(f"\ntotal {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
