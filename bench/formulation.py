@@ -11,7 +11,8 @@ its change against the all-open run (negative: better than all-open). Run from t
 root::
 
     python bench/formulation.py [--events aug2000,oct2000,oct2005,aug2008]
-        [--variants paper,priority] [--controllers mpc,ccmpc] [--solver piqp]
+        [--variants paper,priority] [--controllers mpc,ccmpc] [--solver piqp] [--horizon 24]
+        [--network NAME_OR_TOML]   # e.g. the paper-like series of ``ccmpc series --paper``
 """
 
 from __future__ import annotations
@@ -77,13 +78,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variants", default="paper,volume,priority")
     ap.add_argument("--solver", default="piqp")
     ap.add_argument("--horizon", type=int, default=24)
+    ap.add_argument("--network", default="astlingen", help="a shipped name or a .toml path")
     args = ap.parse_args(argv)
     variants = {v: variant(v) for v in args.variants.split(",")}
     t0 = time.perf_counter()
     rows = []
     with work_directory(None) as wd:
         for event in args.events.split(","):
-            data = event_data(event, wd)
+            data = event_data(event, wd, args.network)
             net = data.network
             floor = event_floor(net, event, wd).floor
             inp = write_event_copy(net.inp_path, wd / f"{event}-form.inp", net.event(event))

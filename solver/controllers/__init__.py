@@ -51,13 +51,21 @@ def _rule(cls: Callable[[Network], Controller]) -> Callable[..., Controller]:
 
 
 def _mpc(chance: bool) -> Callable[..., Controller]:
-    """``options`` are :class:`MPCSettings` fields (horizon, gamma, solver, ...)."""
+    """``options`` are :class:`MPCSettings` fields (horizon, gamma, solver, ...) and
+    ``formulation`` ("paper", "priority": :data:`solver.qp.settings.FORMULATIONS`), which sets
+    the overflow cost (it may not be given together with ``overflow_cost``)."""
 
     def make(network: Network, **options: Any) -> Controller:
         from solver.controllers.mpc import MPCController
-        from solver.qp.settings import MPCSettings
+        from solver.qp.settings import MPCSettings, formulation_settings
 
-        return MPCController(network, MPCSettings(chance=chance, **options))
+        formulation = options.pop("formulation", None)
+        if formulation is None:
+            return MPCController(network, MPCSettings(chance=chance, **options))
+        if "overflow_cost" in options:
+            raise ValueError("give formulation or overflow_cost, not both")
+        settings = formulation_settings(str(formulation), MPCSettings(chance=chance, **options))
+        return MPCController(network, settings)
 
     return make
 
@@ -85,9 +93,10 @@ def controllers_where(**capabilities: bool) -> tuple[str, ...]:
 def make_controller(name: str, network: Network, **options: Any) -> Controller:
     """Build a controller by name: static, bc, efd, mpc, ccmpc.
 
-    ``options`` (horizon, gamma, solver, ... : :class:`MPCSettings` fields) configure the MPC
-    controllers; the rule-based ones take none and ignore them. A controller the network's
-    description does not provide (bc, efd: ``"none"``) raises :class:`ControllerUnavailable`.
+    ``options`` (horizon, gamma, solver, ... : :class:`MPCSettings` fields, and ``formulation``:
+    "paper" or "priority") configure the MPC controllers; the rule-based ones take none and
+    ignore them. A controller the network's description does not provide (bc, efd: ``"none"``)
+    raises :class:`ControllerUnavailable`.
     """
     spec = CONTROLLERS.get(name)
     if spec is None:

@@ -127,3 +127,19 @@ def test_priority_does_not_hold_the_water_the_paper_holds_between_two_storms(
     up_prio = prio.qw[:, 1:].sum() * dt
     assert up_prio < up_paper - 100.0
     assert (prio.qw * W).sum() < (paper.qw * W).sum()
+
+
+def test_make_controller_takes_a_formulation() -> None:
+    from solver.controllers import make_controller
+    from solver.controllers.mpc import MPCController
+
+    net = load_network("astlingen")
+    c = make_controller("ccmpc", net, formulation="priority", horizon=6)
+    assert isinstance(c, MPCController)
+    assert c.settings.overflow_cost == "priority" and c.settings.horizon == 6 and c.settings.chance
+    paper = make_controller("mpc", net, formulation="paper")
+    assert isinstance(paper, MPCController) and paper.settings.overflow_cost == "accumulated"
+    with pytest.raises(ValueError, match="formulation"):
+        make_controller("mpc", net, formulation="fast")
+    with pytest.raises(ValueError, match="overflow_cost"):
+        make_controller("mpc", net, formulation="paper", overflow_cost="volume")
