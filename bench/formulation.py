@@ -71,6 +71,48 @@ def kpi_row(event: str, run: str, k: KPIs, floor: float, static: KPIs | None) ->
     ]
 
 
+def side_by_side(
+    runs: dict[tuple[str, str, str], KPIs],
+    statics: dict[str, tuple[KPIs, float]],
+    ref: str,
+    other: str,
+    controllers: list[str],
+) -> str:
+    """Variant ``other`` against ``ref`` per event and controller, one row each."""
+    rows = []
+    for event, (st, floor) in statics.items():
+        rows.append(
+            [event, "static", f"{st.total:,.0f}", "", "", f"{st.total - floor:+,.0f}", ""]
+            + [f"{st.overflow_priority / 1e6:.2f}e6"]
+        )
+        for c in controllers:
+            a, b = runs[(event, c, ref)], runs[(event, c, other)]
+            pa, pb = (100 * (k.overflow_priority / st.overflow_priority - 1) for k in (a, b))
+            rows.append(
+                [
+                    event,
+                    c,
+                    f"{a.total:,.0f}",
+                    f"{b.total:,.0f}",
+                    f"{100 * (b.total / a.total - 1):+.2f} %",
+                    f"{a.total - floor:+,.0f} / {b.total - floor:+,.0f}",
+                    f"{a.wwtp:,.0f} / {b.wwtp:,.0f}",
+                    f"{pa:+.2f} % / {pb:+.2f} %",
+                ]
+            )
+    headers = [
+        "event",
+        "ctrl",
+        f"CSO {ref}",
+        f"CSO {other}",
+        "change",
+        "to floor",
+        "WWTP m3",
+        "priority vs all-open",
+    ]
+    return markdown_table(headers, rows, right=2)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--events", default="aug2000,oct2000,oct2005,aug2008")
@@ -83,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     variants = {v: variant(v) for v in args.variants.split(",")}
     t0 = time.perf_counter()
     rows = []
+    runs: dict[tuple[str, str, str], KPIs] = {}
+    statics: dict[str, tuple[KPIs, float]] = {}
     with work_directory(None) as wd:
         for event in args.events.split(","):
             data = event_data(event, wd, args.network)
@@ -90,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
             floor = event_floor(net, event, wd).floor
             inp = write_event_copy(net.inp_path, wd / f"{event}-form.inp", net.event(event))
             static = closed_loop(net, StaticController(net), inp, None).kpis
+            statics[event] = (static, floor)
             rows.append(kpi_row(event, "static", static, floor, None))
             rows[-1][4] = f"{static.total - floor:+,.0f} (floor {floor:,.0f})"
             for ctrl in args.controllers.split(","):
@@ -98,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
                     res = closed_loop(net, c, inp, data.forecasts[ctrl], actual=data.actual)
                     Path(inp).with_suffix(".rpt").unlink(missing_ok=True)
                     rows.append(kpi_row(event, f"{ctrl} {name}", res.kpis, floor, static))
+                    runs[(event, ctrl, name)] = res.kpis
                     print(
                         f"{event} {ctrl} {name}: {res.kpis.total:,.0f} m3 "
                         f"({time.perf_counter() - t0:.0f} s)",
@@ -117,6 +163,10 @@ def main(argv: list[str] | None = None) -> int:
     print("\n".join(f"- {ln}" for ln in machine_info()))
     print(f"- solver {args.solver}, horizon {args.horizon}")
     print(markdown_table(headers, rows, right=2))
+    names = list(variants)
+    for other in names[1:]:
+        print(f"\n{other} against {names[0]} (to floor: {names[0]} / {other}, m3):\n")
+        print(side_by_side(runs, statics, names[0], other, args.controllers.split(",")))
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
     return 0
 
