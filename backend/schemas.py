@@ -205,6 +205,11 @@ class RunRequest(BaseModel):
         description="the optimization back end of mpc and ccmpc; default: the project's "
         "(piqp: PIQP with a Clarabel retry; highs: the LP path with a certificate)",
     )
+    formulation: Literal["paper", "priority"] | None = Field(
+        None,
+        description="the cost of mpc and ccmpc: paper (eqs. 43-50, the default) or priority "
+        "(overflows late in the horizon not discounted below earlier ones; docs/results.md)",
+    )
     forecast_id: int | None = Field(
         None,
         ge=1,

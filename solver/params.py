@@ -104,23 +104,20 @@ class RunParams:
     # MPC outflow bound: "orifice" (piecewise-linear orifice curve) or "linear" (the paper's
     # beta V, eq. 19); see solver/qp/problem.py
     outflow_limit: str = "linear"
-    # the optimization back end of mpc and ccmpc (solver.qp.settings.SOLVERS); None: the
-    # project's default, resolved (and so stored) by for_network
+    # the optimization back end of mpc and ccmpc (solver.qp.settings.SOLVERS) and their cost
+    # (solver.qp.settings.FORMULATIONS: "paper", eqs. 43-50, or "priority"); None: the
+    # project's default (MPCSettings). Left None, not resolved: the parameters are the key of
+    # stored sweep members, which must not change for runs that do not name them
     solver: str | None = None
+    formulation: str | None = None
 
     def for_network(self, network: Network) -> RunParams:
         """These parameters with the event resolved: left at None, it becomes ``network``'s
-        default event (Astlingen: oct2005, theta: "model"); likewise the solver of mpc and
-        ccmpc (None: the default of :class:`~solver.qp.settings.MPCSettings`). The one place
-        that resolves them; what is stored and reported is the resolved value."""
-        out = self
-        if out.event is None:
-            out = replace(out, event=network.default_event)
-        if out.solver is None and out.controller in ("mpc", "ccmpc"):
-            from solver.qp.settings import MPCSettings
-
-            out = replace(out, solver=MPCSettings().solver)
-        return out
+        default event (Astlingen: oct2005, theta: "model"). The one place that resolves it;
+        what is stored and reported is the resolved event."""
+        if self.event is None:
+            return replace(self, event=network.default_event)
+        return self
 
     def event_on(self, network: Network) -> str:
         """The event this run simulates on ``network`` (:meth:`for_network`)."""
@@ -160,6 +157,15 @@ class RunParams:
                 f"outflow_limit must be one of {', '.join(OUTFLOW_LIMITS)}, "
                 f"got {self.outflow_limit!r}",
             )
+        if self.formulation is not None:
+            from solver.qp.settings import FORMULATIONS
+
+            if self.formulation not in FORMULATIONS:
+                raise ParamError(
+                    "formulation",
+                    f"formulation must be one of {', '.join(FORMULATIONS)}, "
+                    f"got {self.formulation!r}",
+                )
         if self.solver is not None:
             from solver.qp.settings import SOLVERS
 

@@ -436,6 +436,7 @@ def run(
         gamma=params.gamma,
         outflow_limit=params.outflow_limit,
         **({"solver": params.solver} if params.solver is not None else {}),
+        **({"formulation": params.formulation} if params.formulation is not None else {}),
     )
     tag = f"{params.controller}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     inp = write_event_copy(

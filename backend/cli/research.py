@@ -113,6 +113,11 @@ def simulate(
         typer.Option(help="Optimization back end of mpc/ccmpc: piqp, clarabel, osqp or highs "
                      "[default: the project's, piqp]."),
     ] = None,
+    formulation: Annotated[
+        str | None,
+        typer.Option(help="Cost of mpc/ccmpc: paper (eqs. 43-50) or priority "
+                     "[default: paper]."),
+    ] = None,
     workdir: WorkdirOpt = None,
     json_path: Annotated[
         Path | None, typer.Option("--json", help="Write KPIs, parameters and timings here.")
@@ -135,6 +140,7 @@ def simulate(
         network=network,
         outflow_limit=outflow_limit,
         solver=solver,
+        formulation=formulation,
     )
     params = params.for_network(validated(ctx, params))  # theta's default event is "model"
     check_output(ctx, json_path, "--json", "file")

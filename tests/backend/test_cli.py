@@ -218,8 +218,10 @@ def test_series_writes_a_network_with_one_more_event(tmp_path: Path) -> None:
 
 
 def test_simulate_with_the_lp_solver(tmp_path: Path) -> None:
-    """--solver highs runs the MPC on the LP path and stores the solver; its KPIs are those of
-    the default QP path to within a percent (the same optimum, another vertex)."""
+    """--solver highs runs the MPC on the LP path, --formulation priority with the priority
+    cost, and both are stored; the KPIs are those of the default (QP path, the paper's cost)
+    to within a percent on oct2000 (the same optimum, another vertex; the two costs differ
+    little there)."""
     from typer.testing import CliRunner
 
     from backend.cli import app
@@ -228,10 +230,13 @@ def test_simulate_with_the_lp_solver(tmp_path: Path) -> None:
     for solver in ("highs", None):
         args = ["simulate", "--event", "oct2000", "--controller", "mpc", "--json",
                 str(tmp_path / f"{solver}.json"), "--workdir", str(tmp_path / "wd")]
-        res = CliRunner().invoke(app, args + (["--solver", solver] if solver else []))
+        more = ["--solver", solver, "--formulation", "priority"] if solver else []
+        res = CliRunner().invoke(app, args + more)
         assert res.exit_code == 0, res.output
         out[solver] = json.loads((tmp_path / f"{solver}.json").read_text())
     assert out["highs"]["params"]["solver"] == "highs"
-    assert out[None]["params"]["solver"] == "piqp"  # the default, stored resolved
+    assert out["highs"]["params"]["formulation"] == "priority"
+    assert out[None]["params"]["solver"] is None  # the defaults (piqp, paper), left unset
+    assert out[None]["params"]["formulation"] is None
     for kpi in ("total", "wwtp"):
         assert abs(out["highs"]["kpis"][kpi] / out[None]["kpis"][kpi] - 1) < 0.01

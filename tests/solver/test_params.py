@@ -32,6 +32,7 @@ from solver.params import Gamma, Horizon, Must, ParamError, RunParams, forecast_
         ("seed", 1.5, "seed"),
         ("outflow_limit", "cubic", "outflow_limit"),
         ("solver", "gurobi", "solver.*highs"),
+        ("formulation", "mine", "formulation.*priority"),
     ],
 )
 def test_run_params_validate(network: Network, field: str, value: Any, match: str) -> None:
@@ -52,14 +53,20 @@ def test_run_params_defaults_are_valid(network: Network) -> None:
     assert dataclasses.replace(params, gamma=0.7).gamma == 0.7
 
 
-def test_the_solver_is_resolved_for_the_mpcs_only(network: Network) -> None:
+def test_the_solver_and_formulation_are_the_apis_and_stay_unset_by_default(
+    network: Network,
+) -> None:
     from backend.schemas import RunRequest, SolverName
-    from solver.qp.settings import SOLVERS, MPCSettings
+    from solver.qp.settings import FORMULATIONS, SOLVERS
 
-    assert RunParams(controller="mpc").for_network(network).solver == MPCSettings().solver
-    assert RunParams(solver="highs").for_network(network).solver == "highs"
-    assert RunParams(controller="static").for_network(network).solver is None
+    # unset stays unset: the stored parameters (and sweep members' keys) of runs that do not
+    # name them are those of before the two fields existed
+    assert RunParams(controller="mpc").for_network(network).solver is None
+    assert "solver" not in {k for k, v in RunParams().to_dict().items() if v is not None}
+    assert RunParams(solver="highs", formulation="priority").for_network(network).solver == "highs"
     assert set(typing.get_args(SolverName)) == set(SOLVERS)
+    formulation = RunRequest.model_fields["formulation"].annotation
+    assert set(typing.get_args(typing.get_args(formulation)[0])) == set(FORMULATIONS)
     assert RunRequest.model_fields["solver"].default is None
 
 
