@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -166,30 +167,45 @@ def _start(
     raise AssertionError("no free port for ccmpc serve")
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    root = tmp_path_factory.mktemp("dashboard-server")
+def stop(proc: subprocess.Popen[bytes]) -> None:
+    proc.terminate()
+    try:
+        proc.wait(20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(10)
+
+
+@contextmanager
+def dashboard_server(
+    root: Path, name: str, extra: tuple[str, ...] = (), tokens: dict[str, str] | None = None
+) -> Iterator[tuple[Server, dict[str, str]]]:
+    """``ccmpc serve`` on ``root/ccmpc.db`` with tokens "<name>-writer" and "<name>-reader"
+    (and one per scope of ``tokens``: scope -> token name; returned by scope), stopped on
+    exit."""
     db = root / "ccmpc.db"
     cmd = ccmpc_command()
-    write = _token(cmd, db, "dashboard-writer", "write", root)
-    read = _token(cmd, db, "dashboard-reader", "read", root)
-    proc, base, log = _start(cmd, root, db)
+    write = _token(cmd, db, f"{name}-writer", "write", root)
+    read = _token(cmd, db, f"{name}-reader", "read", root)
+    more = {scope: _token(cmd, db, who, scope, root) for scope, who in (tokens or {}).items()}
+    proc, base, log = _start(cmd, root, db, extra)
     srv = Server(base=base, write_token=write, read_token=read, log=log, proc=proc)
-    # two baseline runs start now, so they run while the first browser tests do (see two_runs)
-    for controller in ("ccmpc", "mpc"):
-        r = srv.post("/api/v1/runs", json={"event": "oct2005", "controller": controller})
-        assert r.status_code == 202, r.text
-        srv.baseline_jobs.append(r.json()["id"])
     try:
-        yield srv
+        yield srv, more
     finally:
         srv.client.close()
-        proc.terminate()
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
+        stop(proc)
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    with dashboard_server(tmp_path_factory.mktemp("dashboard-server"), "dashboard") as (srv, _):
+        # two baseline runs start now, so they run while the first browser tests do (two_runs)
+        for controller in ("ccmpc", "mpc"):
+            r = srv.post("/api/v1/runs", json={"event": "oct2005", "controller": controller})
+            assert r.status_code == 202, r.text
+            srv.baseline_jobs.append(r.json()["id"])
+        yield srv
 
 
 @pytest.fixture(scope="module")

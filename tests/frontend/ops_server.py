@@ -4,7 +4,6 @@ PUT /clock, forecasts and observations posted over HTTP as a SCADA gateway would
 
 from __future__ import annotations
 
-import subprocess
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -16,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from backend.uploads.writers import inflow_csv
-from tests.frontend.conftest import Server, _start, _token, ccmpc_command
+from tests.frontend.conftest import Server, dashboard_server
 
 V1 = "/api/v1"
 
@@ -100,31 +99,13 @@ def config_toml(network: str, horizon: int = 12) -> str:
 
 @contextmanager
 def ops_server(root: Path, network: str) -> Iterator[OpsServer]:
-    db = root / "ccmpc.db"
-    cmd = ccmpc_command()
-    write = _token(cmd, db, "now-writer", "write", root)
-    read = _token(cmd, db, "now-reader", "read", root)
-    operate = _token(cmd, db, "operator-anna", "operate", root)
-    observe = _token(cmd, db, "scada-gateway", "observe", root)
     cfg = root / "ccmpc.toml"
     cfg.write_text(config_toml(network))
-    proc, base, log = _start(cmd, root, db, ("--workers", "0", "--config", str(cfg)))
-    srv = Server(base=base, write_token=write, read_token=read, log=log, proc=proc)
-    try:
+    extra = ("--workers", "0", "--config", str(cfg))
+    tokens = {"operate": "operator-anna", "observe": "scada-gateway"}
+    with dashboard_server(root, "now", extra, tokens) as (srv, more):
         desc = srv.get(f"{V1}/networks/{network}").json()
-        yield OpsServer(srv, operate, observe, network, desc)
-    finally:
-        srv.client.close()
-        stop(proc)
-
-
-def stop(proc: subprocess.Popen[bytes]) -> None:
-    proc.terminate()
-    try:
-        proc.wait(20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(10)
+        yield OpsServer(srv, more["operate"], more["observe"], network, desc)
 
 
 def step_time(t0: datetime, k: int) -> datetime:

@@ -3,37 +3,22 @@ selector lists GET /networks' names, and the Now page shows the chosen network's
 
 from __future__ import annotations
 
-import subprocess
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
 
-from tests.frontend.conftest import Server, _start, _token, ccmpc_command
+from tests.frontend.conftest import Server, dashboard_server
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """``ccmpc serve`` with ``networks = ["astlingen", "theta"]`` (astlingen the default)."""
     root = tmp_path_factory.mktemp("two-networks")
-    db = root / "ccmpc.db"
     config = root / "ccmpc.toml"
     config.write_text('networks = ["astlingen", "theta"]\n', encoding="utf-8")
-    cmd = ccmpc_command()
-    write = _token(cmd, db, "dashboard-writer", "write", root)
-    read = _token(cmd, db, "dashboard-reader", "read", root)
-    proc, base, log = _start(cmd, root, db, ("--config", str(config)))
-    srv = Server(base=base, write_token=write, read_token=read, log=log, proc=proc)
-    try:
+    with dashboard_server(root, "dashboard", ("--config", str(config))) as (srv, _):
         yield srv
-    finally:
-        srv.client.close()
-        proc.terminate()
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
 
 
 def tank_fields(page: Any) -> list[str]:

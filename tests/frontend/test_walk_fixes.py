@@ -7,7 +7,6 @@ page and a first visit to an empty database without a failing request."""
 from __future__ import annotations
 
 import re
-import subprocess
 from collections.abc import Iterator
 from typing import Any
 
@@ -18,9 +17,7 @@ from tests.frontend.conftest import (
     CHROMIUM_ARGS,
     Server,
     Tab,
-    _start,
-    _token,
-    ccmpc_command,
+    dashboard_server,
     forecast_csv,
 )
 from tests.frontend.test_dashboard import wait_drawn
@@ -389,23 +386,8 @@ def test_plotly_is_loaded_only_by_pages_with_charts(
 
 @pytest.fixture(scope="module")
 def empty_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    root = tmp_path_factory.mktemp("empty-server")
-    db = root / "ccmpc.db"
-    cmd = ccmpc_command()
-    write = _token(cmd, db, "empty-writer", "write", root)
-    read = _token(cmd, db, "empty-reader", "read", root)
-    proc, base, log = _start(cmd, root, db)
-    srv = Server(base=base, write_token=write, read_token=read, log=log, proc=proc)
-    try:
+    with dashboard_server(tmp_path_factory.mktemp("empty-server"), "empty") as (srv, _):
         yield srv
-    finally:
-        srv.client.close()
-        proc.terminate()
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
 
 
 @pytest.mark.slow
