@@ -151,27 +151,15 @@ class RunParams:
             except ValidationError:
                 msg = f"{name} must be {rule.requirement}, got {value!r}"
                 raise ParamError(name, msg) from None
-        if self.outflow_limit not in OUTFLOW_LIMITS:
-            raise ParamError(
-                "outflow_limit",
-                f"outflow_limit must be one of {', '.join(OUTFLOW_LIMITS)}, "
-                f"got {self.outflow_limit!r}",
-            )
-        if self.formulation is not None:
-            from solver.qp.settings import FORMULATIONS
+        from solver.qp.settings import FORMULATIONS, SOLVERS
 
-            if self.formulation not in FORMULATIONS:
+        choices = {"outflow_limit": OUTFLOW_LIMITS, "formulation": tuple(FORMULATIONS),
+                   "solver": SOLVERS}  # the last two may be None: the project's default
+        for name, allowed in choices.items():
+            value = getattr(self, name)
+            if value not in allowed and not (value is None and name != "outflow_limit"):
                 raise ParamError(
-                    "formulation",
-                    f"formulation must be one of {', '.join(FORMULATIONS)}, "
-                    f"got {self.formulation!r}",
-                )
-        if self.solver is not None:
-            from solver.qp.settings import SOLVERS
-
-            if self.solver not in SOLVERS:
-                raise ParamError(
-                    "solver", f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}"
+                    name, f"{name} must be one of {', '.join(allowed)}, got {value!r}"
                 )
 
     def to_dict(self) -> dict[str, Any]:
