@@ -12,9 +12,9 @@ import threading
 import time
 from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
-from typing import Literal, Protocol
+from typing import Annotated, Literal, Protocol
 
-from fastapi import Request
+from fastapi import Depends, Request
 
 
 class ClockNotSet(RuntimeError):
@@ -93,3 +93,12 @@ def get_clock(request: Request) -> Clock:
 def now_or_none(clock: Clock) -> datetime | None:
     """The clock's time, or None while a replay clock is not set."""
     return clock.now() if clock.is_set else None
+
+
+def service_now(clock: Annotated[Clock, Depends(get_clock)]) -> datetime | None:
+    """The service clock's time (a route dependency); None while a replay clock is not set."""
+    return now_or_none(clock)
+
+
+ClockDep = Annotated[Clock, Depends(get_clock)]
+ServiceNow = Annotated[datetime | None, Depends(service_now)]

@@ -6,7 +6,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query, Request
+from fastapi import APIRouter, Query, Request
 from starlette.concurrency import run_in_threadpool
 
 from backend.deps import (
@@ -20,7 +20,7 @@ from backend.deps import (
     SettingsDep,
     read_upload,
 )
-from backend.operations.clock import Clock, get_clock, now_or_none
+from backend.operations.clock import ServiceNow
 from backend.schemas import ErrorOut, Page
 from backend.schemas_observations import (
     LatestObservation,
@@ -124,7 +124,7 @@ def list_observations(
 def latest_observations(
     session: SessionDep,
     networks: NetworksDep,
-    clock: Annotated[Clock, Depends(get_clock)],
+    service_now: ServiceNow,
     _: Reader,
     network: NetworkQuery = None,
     quantity: QuantityName | None = None,
@@ -139,7 +139,7 @@ def latest_observations(
     """The newest observation of each sensor and quantity of `network` measured at or before
     `now`, with its age in seconds."""
     net = networks.get(network)
-    at = _utc(now) or now_or_none(clock) or datetime.now(UTC)
+    at = _utc(now) or service_now or datetime.now(UTC)
     quantities = (quantity,) if quantity is not None else service.ALL_QUANTITIES
     found = service.latest(session, net, at, quantities)
     items = [

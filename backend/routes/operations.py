@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends
@@ -20,7 +19,7 @@ from backend.deps import (
     SettingsDep,
 )
 from backend.operations import service
-from backend.operations.clock import Clock, get_clock, now_or_none
+from backend.operations.clock import ServiceNow
 from backend.operations.schemas import AppliedRequest, OverrideRequest
 from backend.schemas import ErrorOut
 from solver.network import Network
@@ -35,20 +34,14 @@ def ops_network(
     return networks.get(network if network is not None else settings.operations.network)
 
 
-def service_now(clock: Annotated[Clock, Depends(get_clock)]) -> datetime | None:
-    """The service clock's time; None while a replay clock is not set."""
-    return now_or_none(clock)
-
-
 OpsNetwork = Annotated[Network, Depends(ops_network)]
-Now = Annotated[datetime | None, Depends(service_now)]
 
 
 @router.get("/current")
 def current(
     session: SessionDep,
     net: OpsNetwork,
-    now: Now,
+    now: ServiceNow,
     _: Reader,
 ) -> dict[str, Any]:
     """The settings in force now: the newest control step's until its `valid_until`; past it,
@@ -61,7 +54,7 @@ def current(
 def history(
     session: SessionDep,
     net: OpsNetwork,
-    now: Now,
+    now: ServiceNow,
     _: Reader,
     limit: Limit = 50,
     offset: OffsetQuery = 0,
@@ -75,7 +68,7 @@ def history(
 def list_overrides(
     session: SessionDep,
     net: OpsNetwork,
-    now: Now,
+    now: ServiceNow,
     _: Reader,
     limit: Limit = 50,
     offset: OffsetQuery = 0,
@@ -93,7 +86,7 @@ def add_override(
     body: OverrideRequest,
     session: SessionDep,
     net: OpsNetwork,
-    now: Now,
+    now: ServiceNow,
     who: Operator,
 ) -> dict[str, Any]:
     """Hold `outlet` at `setting` from now for `duration_s` (service clock): the next plans
@@ -111,7 +104,7 @@ def add_override(
     responses={404: {"model": ErrorOut}, 409: {"model": ErrorOut}},
 )
 def cancel_override(
-    override_id: IdPath, session: SessionDep, now: Now, who: Operator
+    override_id: IdPath, session: SessionDep, now: ServiceNow, who: Operator
 ) -> dict[str, Any]:
     """End an override now (it stays in the history, cancelled)."""
     row = service.cancel_override(session, override_id, now, who.name)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query, Response
+from fastapi import APIRouter, Query, Response
 
 from backend.config import Settings
 from backend.deps import (
@@ -22,7 +22,7 @@ from backend.deps import (
     SettingsDep,
     Writer,
 )
-from backend.operations.clock import Clock, get_clock, now_or_none
+from backend.operations.clock import Clock, ClockDep, now_or_none
 from backend.schemas import ErrorOut, Page, PlanOut, PlanRequest
 from backend.serializers import plan_out
 from backend.services import plans as service
@@ -30,7 +30,6 @@ from storage import repository as repo
 from storage.models import JobKind
 
 router = APIRouter(prefix="/plans", tags=["plans"])
-ClockDep = Annotated[Clock, Depends(get_clock)]
 
 
 def _ages(settings: Settings, clock: Clock) -> dict[str, Any]:
