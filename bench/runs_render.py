@@ -19,82 +19,26 @@ cache), and prints medians of ``--repeat`` rounds and the eager/lazy ratios.
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-import httpx
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run"]
+from tests.frontend.conftest import CHROMIUM, CHROMIUM_ARGS, Server, dashboard_server  # noqa: E402
+
 PLOTLY_TAG = '<script src="/static/vendor/plotly.min.js" defer></script>\n'
 
 
-def _ccmpc() -> list[str]:
-    script = Path(sys.executable).parent / "ccmpc"
-    if script.exists():
-        return [str(script)]
-    found = shutil.which("ccmpc")
-    return [found] if found else [sys.executable, "-c", "from backend.cli import main; main()"]
-
-
-def _env() -> dict[str, str]:
-    return {k: v for k, v in os.environ.items() if not k.startswith("CCMPC_")}
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def start_server(root: Path, runs: int) -> tuple[subprocess.Popen[bytes], str, str]:
-    """``ccmpc serve`` on a free port with ``runs`` finished static runs; (proc, base, token)."""
-    cmd, db = _ccmpc(), root / "bench.db"
-    made = subprocess.run(
-        [*cmd, "token", "create", "--name", "bench", "--scope", "write", "--db", str(db),
-         "--create"],
-        capture_output=True, text=True, cwd=root, env=_env(), check=True,
-    )
-    token = made.stdout.strip().splitlines()[0]
-    port = _port()
-    log = (root / "serve.log").open("wb")
-    proc = subprocess.Popen(
-        [*cmd, "serve", "--db", str(db), "--host", "127.0.0.1", "--port", str(port),
-         "--workers", "2", "--workdir", str(root / "work")],
-        cwd=root, env=_env(), stdout=log, stderr=subprocess.STDOUT,
-    )
-    base = f"http://127.0.0.1:{port}"
-    client = httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=30)
-    deadline = time.monotonic() + 180
-    while True:
-        try:
-            if client.get("/api/v1/health/ready").status_code == 200:
-                break
-        except httpx.HTTPError:
-            pass
-        if time.monotonic() > deadline or proc.poll() is not None:
-            proc.terminate()
-            log.close()
-            tail = (root / "serve.log").read_text(errors="replace")[-2000:]
-            raise SystemExit(f"ccmpc serve did not start:\n{tail}")
-        time.sleep(0.2)
-    ids = [
-        client.post("/api/v1/runs", json={"event": "oct2005", "controller": "static"}).json()["id"]
-        for _ in range(runs)
-    ]
+def finish_runs(srv: Server, runs: int) -> None:
+    """Queue ``runs`` static runs and wait until they are done (the Runs page lists them)."""
+    ids = [srv.post("/api/v1/runs", json={"event": "oct2005", "controller": "static"}).json()["id"]
+           for _ in range(runs)]
     for job in ids:
-        while client.get(f"/api/v1/jobs/{job}").json()["status"] in ("queued", "running"):
-            time.sleep(0.5)
-    client.close()
-    return proc, base, token
+        srv.wait(job)
 
 
 def eager_index(route: Any) -> None:
@@ -141,18 +85,15 @@ def main() -> None:
     args = ap.parse_args()
     from playwright.sync_api import sync_playwright
 
-    with tempfile.TemporaryDirectory() as tmp:
-        proc, base, token = start_server(Path(tmp), args.runs)
-        try:
-            with sync_playwright() as pw:
-                browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-                measure(browser, base, token, False, 1)  # warm the server's static files
-                lazy = measure(browser, base, token, False, args.repeat)
-                eager = measure(browser, base, token, True, args.repeat)
-                browser.close()
-        finally:
-            proc.terminate()
-            proc.wait(20)
+    with tempfile.TemporaryDirectory() as tmp, dashboard_server(Path(tmp), "bench") as (srv, _):
+        finish_runs(srv, args.runs)
+        base, token = srv.base, srv.write_token
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+            measure(browser, base, token, False, 1)  # warm the server's static files
+            lazy = measure(browser, base, token, False, args.repeat)
+            eager = measure(browser, base, token, True, args.repeat)
+            browser.close()
     print(f"Runs page first render, median of {args.repeat} (ms)")
     print("| load | lazy Plotly (not loaded) | Plotly loaded first | ratio |")
     print("| --- | ---: | ---: | ---: |")
