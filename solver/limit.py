@@ -260,13 +260,15 @@ class PlanFollower:
         self.network = network
         self.horizon = steps
         self.every = every
-        self.inner: MPCController = make_controller("mpc", network, horizon=steps, solver=solver)  # type: ignore[assignment]
+        self.inner: MPCController = make_controller(  # type: ignore[assignment]
+            "mpc", network, horizon=steps, solver=solver, skip_fill=0.0
+        )  # no skip rule: the plan is followed between solves (its rollout would be N x N)
         self.name = "mpc"
-        self.solves = 0
         self.reset()
 
     def reset(self) -> None:
         self.inner.reset()
+        self.solves = 0
         self._plan: np.ndarray | None = None  # planned flows, steps x controlled outlets
         self._k0 = 0
         self._k = 0

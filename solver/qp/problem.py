@@ -134,7 +134,8 @@ class MPCProblem:
         self._inequalities()
         self._bounds()
         self._cost()
-        self._variances()
+        if self.chance:  # MPC needs no sigma (and at a whole event's N, Sw would not fit)
+            self._variances()
         self.backend = make_backend(s.solver, s.eps) if backend is None else backend
         self.retry_settings = s.retry
         self.retry_solver = None if self.retry_settings is None else self.retry_settings.solver

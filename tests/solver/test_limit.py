@@ -108,3 +108,19 @@ def test_no_controller_goes_below_the_floor(network: Any, tmp_path: Path) -> Non
         assert upstream == pytest.approx(f.upstream, rel=1e-6)
         assert k.total - upstream >= f.bucket
     assert 0.0 < f.bucket < f.tanks_all_open and f.floor < f.all_open
+
+
+def test_whole_event_optimum_on_astlingen(network: Any, tmp_path: Path) -> None:
+    """The optimum over a whole Astlingen event (1,440 steps) is one solve at the first step
+    whose plan is followed to the end; replayed in SWMM it spills no less than the floor. (Its
+    MPC needs no stacked variance and no skip-rule rollout, which at that N would not fit in
+    memory: the aug2000 optimum ran out of it.)"""
+    from solver.limit import event_floor, event_optimum
+
+    opt = event_optimum(network, "oct2000", tmp_path / "opt")
+    traces = opt.result.traces
+    solved = np.flatnonzero(np.asarray(traces["solved"], dtype=bool))
+    assert solved[0] == 0
+    assert opt.solves == len(solved) and opt.solves <= 2  # the window ends one step early
+    floor = event_floor(network, "oct2000", tmp_path / "floor").floor
+    assert opt.result.kpis.total >= floor
