@@ -42,12 +42,14 @@ def current(
     session: SessionDep,
     net: OpsNetwork,
     now: ServiceNow,
+    settings: SettingsDep,
     _: Reader,
 ) -> dict[str, Any]:
     """The settings in force now: the newest control step's until its `valid_until`; past it,
     or before the first step, the network's safe rule (`source` "fallback", `expired` true).
-    Overrides in force hold their outlets."""
-    return service.current(session, net, now)
+    Overrides in force hold their outlets. `fill_limit_pct` is the `[alarms] fill_pct` above
+    which a tank's fill raises `fill_high` (the Now page marks a tank "high" there)."""
+    return service.current(session, net, now) | {"fill_limit_pct": settings.alarms.fill_pct}
 
 
 @router.get("/history")

@@ -120,7 +120,8 @@ async function route() {
   }
   const ctx = new PageContext(path, params, found.match);
   current = ctx;
-  document.title = `${found.route.page.title} · Astlingen CC-MPC`;
+  pageTitle = found.route.page.title;
+  showTitle();
   main.dataset.page = found.route.nav;
   try {
     await found.route.page.render(main, ctx);
@@ -160,6 +161,16 @@ function showAuthState() {
 
 // --- the network selector --------------------------------------------------------------------
 
+let pageTitle = '';
+
+/** "Now · theta · CC-MPC": the page and the network it shows (the header's choice, else the
+ *  service's default once GET /networks has answered). */
+function showTitle() {
+  const select = document.getElementById('network-select');
+  const net = currentNetwork() || (select && select.value) || '';
+  document.title = [pageTitle, net, 'CC-MPC'].filter(Boolean).join(' · ');
+}
+
 /** Fill the header's network selector from GET /networks (shown when there are several);
  *  choosing one renders the page again on that network. */
 async function showNetworks() {
@@ -175,6 +186,7 @@ async function showNetworks() {
   select.replaceChildren(...list.map((n) => h('option', { value: n.name }, `${n.name} (${n.tanks.length} tanks)`)));
   select.value = currentNetwork() || fallback;
   document.getElementById('network-pick').hidden = list.length < 2;
+  showTitle();
   select.onchange = () => {
     setNetwork(select.value === fallback ? '' : select.value);
     route();

@@ -40,3 +40,20 @@ def test_current_gives_the_alarms_time_to_overflow(tmp_path: Path) -> None:
             tank = a["detail"]["tank"]
             assert ttf[tank]["expected"] == pytest.approx(a["detail"]["expected_s"])
             assert ttf[tank]["upper"] == pytest.approx(a["detail"]["upper_s"])
+
+
+def test_current_gives_the_fill_limit(tmp_path: Path) -> None:
+    """The Now page's "high" limit is the service's ``[alarms] fill_pct``, not a constant."""
+    from fastapi.testclient import TestClient
+
+    from backend.main import create_app
+    from tests.backend.conftest import Api, _tokens, make_settings
+
+    for fill_pct in (90.0, 75.0):
+        settings = make_settings(tmp_path / f"f{fill_pct:g}", alarms={"fill_pct": fill_pct})
+        app = create_app(settings, start_jobs=False)
+        with TestClient(app) as client:
+            api = Api(client, *_tokens(app))
+            r = api.get(f"{V1}/operations/current")
+            assert r.status_code == 200, r.text
+            assert r.json()["fill_limit_pct"] == fill_pct

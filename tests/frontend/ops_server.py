@@ -89,18 +89,20 @@ class OpsServer:
         return list(r.json()["items"])
 
 
-def config_toml(network: str, horizon: int = 12) -> str:
+def config_toml(network: str, horizon: int = 12, fill_pct: float | None = None) -> str:
+    """``fill_pct``: the ``[alarms] fill_pct`` (None: the default, 90)."""
+    alarms = "" if fill_pct is None else f"\n[alarms]\nfill_pct = {fill_pct}\n"
     return (
         'networks = ["astlingen", "theta"]\n\n[operations]\nenabled = true\n'
         f'network = "{network}"\nclock = "replay"\nhorizon = {horizon}\ngrace_s = 30\n'
-        'controller = "ccmpc"\ntick_s = 0.1\n'
+        'controller = "ccmpc"\ntick_s = 0.1\n' + alarms
     )
 
 
 @contextmanager
-def ops_server(root: Path, network: str) -> Iterator[OpsServer]:
+def ops_server(root: Path, network: str, fill_pct: float | None = None) -> Iterator[OpsServer]:
     cfg = root / "ccmpc.toml"
-    cfg.write_text(config_toml(network))
+    cfg.write_text(config_toml(network, fill_pct=fill_pct))
     extra = ("--workers", "0", "--config", str(cfg))
     tokens = {"operate": "operator-anna", "observe": "scada-gateway"}
     with dashboard_server(root, "now", extra, tokens) as (srv, more):

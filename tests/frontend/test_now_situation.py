@@ -3,7 +3,8 @@ operations loop on a replay clock and observations and a forecast posted over HT
 schematic shows every tank with the posted fill, a tank crossing the fill limit changes colour
 and raises an alarm on the page, acknowledging (operate token) moves it out of the active list,
 the time to overflow equals the API's, and a new step shows without a reload. On astlingen and
-on theta (the operations network of a service that serves both)."""
+on theta (the operations network of a service that serves both; theta's service sets
+``[alarms] fill_pct = 85``, which the page takes from ``/operations/current``)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ from tests.frontend.ops_server import OpsServer, ops_server, step_time
 
 T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)
 LOW = 0.5
-HIGH = 0.95  # above the fill_high limit (90 %)
+HIGH = 0.95  # above the fill_high limit (90 %; theta's service: 85 %)
+FILL_PCT = {"astlingen": None, "theta": 85.0}  # [alarms] fill_pct of each service
 
 
 def minutes(seconds: float | None) -> str:
@@ -34,7 +36,7 @@ def minutes(seconds: float | None) -> str:
 @pytest.fixture(scope="module", params=["astlingen", "theta"])
 def ops(request: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[OpsServer]:
     root = tmp_path_factory.mktemp(f"now-{request.param}")
-    with ops_server(root, request.param) as o:
+    with ops_server(root, request.param, FILL_PCT[request.param]) as o:
         o.forecast(step_time(T0, -2), level=0.05 if request.param == "astlingen" else 0.1)
         o.step_at(T0, {t["name"]: LOW for t in o.tanks})
         yield o
@@ -134,7 +136,8 @@ def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
             assert f"tank {first} at " in head and minutes(ttf[first]["expected"]) in head
     else:  # the tank is at its fill limit: never the green "No overflow expected"
         assert "No overflow expected" not in head
-        assert f"tank {hot} at 95 % - at or above the 90 % fill limit" in head
+        limit = ops.current()["fill_limit_pct"]
+        assert f"tank {hot} at 95 % - at or above the {limit:g} % fill limit" in head
 
     page.set_viewport_size({"width": 1440, "height": 900})
     page.evaluate("() => window.scrollTo(0, 0)")
@@ -162,10 +165,13 @@ def test_read_token_sees_no_acknowledge(new_tab: Any, ops: OpsServer) -> None:
     assert page.locator("#ops-settings tbody tr").count() == len(settings)
 
 
-def near_max(ops: OpsServer, cur: dict[str, Any], limit: float = 90.0) -> dict[str, str]:
+def near_max(ops: OpsServer, cur: dict[str, Any]) -> dict[str, str]:
     """What the headline must say per tank from the API's numbers: "danger" (the plan's
     expected volume reaches the maximum), "warning" (the gamma-quantile does, the fill now is at
-    or above the limit, or the gamma-quantile's peak over the horizon is), or nothing."""
+    or above the service's fill limit, or the gamma-quantile's peak over the horizon is), or
+    nothing."""
+    limit = cur["fill_limit_pct"]
+    assert limit == (FILL_PCT[ops.network] or 90.0)
     plan = ops.srv.get(f"/api/v1/plans/{cur['plan_id']}").json()
     fills = {
         o["sensor"]: o["value"]
@@ -214,10 +220,12 @@ def test_headline_is_never_green_at_the_fill_limit(new_tab: Any, ops: OpsServer)
     names = [t["name"] for t in ops.tanks]
     tab = on_network(new_tab("read"), ops.network)
     page = tab.open("#/now?poll=500")
+    assert page.title() == f"Now · {ops.network} · CC-MPC"
     for k, fills in (
         (2, {n: 0.99 if n == names[-1] else LOW for n in names}),
         (3, {n: 0.91 if n == names[0] else LOW for n in names}),
         (4, {n: 0.2 for n in names}),
+        (5, {n: 0.87 if n == names[0] else 0.2 for n in names}),  # between theta's 85 and 90
     ):
         cur = ops.step_at(step_time(T0, k), fills)
         page.wait_for_selector(f"#now-updated[data-step-id='{cur['step_id']}']", state="attached")
@@ -237,10 +245,17 @@ def test_headline_is_never_green_at_the_fill_limit(new_tab: Any, ops: OpsServer)
                     in text
                     or "overflow now" in text
                 )
+        first, reach, limit = names[0], cur["time_to_overflow"][names[0]], cur["fill_limit_pct"]
+        if k == 5 and reach["upper"] is None:  # 87 %: over theta's limit, under astlingen's
+            text = lines.get(first, ("", ""))[1]
+            if 100 * fills[first] >= limit:
+                assert f"at or above the {limit:g} % fill limit" in text
+            else:
+                assert "fill limit" not in text
         schematic_shows_the_plan(page, ops, cur)
         green = head.locator("[data-kind='ok']").count() == 1
         assert green == (not expected), (k, head.inner_text())
-        if any(f >= 0.9 for f in fills.values()):
+        if any(100 * f >= cur["fill_limit_pct"] for f in fills.values()):
             assert "No overflow expected" not in head.inner_text()
 
 

@@ -5,7 +5,7 @@
 
 import { parseTime } from '../format.js';
 
-export const HIGH_PCT = 90; // the alarm rule fill_high's default limit (an alarm's own wins)
+export const HIGH_PCT = 90; // fill_high's default limit: current.fill_limit_pct wins, an alarm's own over both
 export const CSO_M3 = 0.5; // less expected spill than this is solver noise
 export const ACTIVE = new Set(['raised']);
 
@@ -60,6 +60,7 @@ export function tankRows({ network, current, plan, alarms, latest, series }) {
   const newest = newestPerTank(network, latest);
   const ttf = current.time_to_overflow || {};
   const active = alarms.filter((a) => a.state !== 'cleared');
+  const configured = current.fill_limit_pct || HIGH_PCT; // [alarms] fill_pct
   return network.tanks.map((t) => {
     const st = (current.state || {})[t.name];
     const obs = newest[t.name];
@@ -78,7 +79,7 @@ export function tankRows({ network, current, plan, alarms, latest, series }) {
     const fill = volume === null ? null : (100 * volume) / t.max_volume;
     const mine = active.filter((a) => a.detail && a.detail.tank === t.name);
     const fillAlarm = mine.find((a) => a.rule === 'fill_high');
-    const limit = fillAlarm && fillAlarm.detail.threshold_pct ? fillAlarm.detail.threshold_pct : HIGH_PCT;
+    const limit = fillAlarm && fillAlarm.detail.threshold_pct ? fillAlarm.detail.threshold_pct : configured;
     const reach = ttf[t.name] || { expected: null, upper: null };
     const spill = plan && plan.expected_cso ? plan.expected_cso[t.name] || 0 : 0;
     const peak = peakPct(plan, t);
