@@ -60,6 +60,9 @@ class Tank:
     downstream: str  # a tank name, or "WWTP"
     delay: int  # steps from this outlet to the downstream tank
     curve: StorageCurve | None = None  # None: constant area ``area``
+    # the internal model's volume-flow coefficient (1/s) where it is identified against SWMM
+    # (solver/identify.py) instead of taken from the orifice; None: max outflow / max volume
+    model_beta: float | None = None
 
     @property
     def max_volume(self) -> float:
@@ -86,7 +89,10 @@ class Tank:
 
     @property
     def beta(self) -> float:
-        """Volume-flow coefficient of the linear reservoir, max outflow / max volume (1/s)."""
+        """Volume-flow coefficient of the linear reservoir, max outflow / max volume (1/s), or
+        the identified :attr:`model_beta` where one is given."""
+        if self.model_beta is not None:
+            return self.model_beta
         return self.max_flow / self.max_volume
 
     def outflow_segments(self, rel_tol: float = 0.05) -> tuple[tuple[float, float], ...]:
