@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import uuid
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from _common import markdown_table, work_directory
@@ -55,21 +56,50 @@ def records(net: Network, wd: Path) -> dict[tuple[str, str], ident.PlantRecord]:
 def prediction_rows(
     models: dict[str, Network], recs: dict[tuple[str, str], ident.PlantRecord]
 ) -> list[list[str]]:
+    """Per run: SWMM's totals, then each model's (the last row: the default model with the
+    passive tanks' real orifice curve, a replay only: no LP model)."""
     rows = []
+    Passive = Literal["model", "orifice"]
+    variants: list[tuple[str, Network, Passive]] = [(nm, n, "model") for nm, n in models.items()]
+    variants.append(("orifice curve (replay)", models["default"], "orifice"))
     for (ev, run_kind), rec in recs.items():
         held = "" if ev in IDENTIFY else " (held out)"
         dt = rec.dt
         swmm = f"{rec.overflow.sum() * dt:,.0f} / {rec.wwtp.sum() * dt:,.0f}"
         rows.append([f"{ev} {run_kind}{held}", "SWMM", swmm] + [""] * len(KS))
-        for name, net in models.items():
+        ctrl: Literal["model", "measured"] = "model" if run_kind == "open" else "measured"
+        for name, net, passive in variants:
             m = build_model(net)
-            ol = ident.replay(m, rec, 10**9, ctrl="model" if run_kind == "open" else "measured")
+            ol = ident.replay(m, rec, 10**9, ctrl=ctrl, passive=passive)
             cells = []
             for k in KS:
-                e = ident.tank_errors(rec, ident.replay(m, rec, k))
+                e = ident.tank_errors(rec, ident.replay(m, rec, k, passive=passive))
                 cells.append(" ".join(f"{e['rmse'][i]:.0f} ({e['bias'][i]:+.0f})" for i in (0, 4)))
             total = f"{ol.overflow.sum():,.0f} / {ol.wwtp.sum():,.0f}"
             rows.append(["", name, total, *cells])
+    return rows
+
+
+def decomposition_rows(
+    net: Network, recs: dict[tuple[str, str], ident.PlantRecord]
+) -> list[list[str]]:
+    """Open loop over each all-open run: the model as it is, then with SWMM's outflows of the
+    controlled tanks, then of every tank (what is left: the routing of the inflows)."""
+    m = build_model(net)
+    rows = []
+    for ev in EVENTS:
+        rec = recs[(ev, "open")]
+        runs = [
+            ident.replay(m, rec, 10**9, ctrl="model"),
+            ident.replay(m, rec, 10**9, ctrl="measured"),
+            ident.replay(ident.all_driven(m), rec, 10**9, ctrl="measured"),
+        ]
+        swmm = (rec.overflow.sum() * rec.dt, rec.wwtp.sum() * rec.dt)
+        row = [ev, f"{swmm[0]:,.0f} / {swmm[1]:,.0f}"]
+        row += [
+            f"{r.overflow.sum() - swmm[0]:+,.0f} / {r.wwtp.sum() - swmm[1]:+,.0f}" for r in runs
+        ]
+        rows.append(row)
     return rows
 
 
@@ -131,6 +161,14 @@ def main() -> None:
         heads = ["run", "model", "tank overflow / plant, m3"]
         heads += [f"k={k}: T1, T5 RMSE (bias) m3" for k in KS]
         print(markdown_table(heads, prediction_rows(models, recs)))
+        heads = [
+            "all-open run",
+            "SWMM overflow / plant",
+            "model - SWMM",
+            "+ SWMM's controlled outflows",
+            "+ SWMM's passive outflows",
+        ]
+        print(markdown_table(heads, decomposition_rows(net, recs)))
         if not args.closed_loop:
             return
 

@@ -44,6 +44,7 @@ from solver.perfect import perfect_forecast
 __all__ = [
     "PlantRecord",
     "Replay",
+    "all_driven",
     "fit_beta",
     "fit_beta_output",
     "fit_delays",
@@ -118,7 +119,7 @@ def record_plant(
     return PlantRecord(event, dt, vol, d_in, out, d_flood, d_plant, w)
 
 
-def _all_driven(model: LinearModel) -> LinearModel:
+def all_driven(model: LinearModel) -> LinearModel:
     """The model with every tank's outflow an input (passive ones too): its delay cells then
     depend on the inputs alone, which is how the measured state's cells are reconstructed."""
     net = model.network
@@ -128,7 +129,7 @@ def _all_driven(model: LinearModel) -> LinearModel:
 
 def measured_states(model: LinearModel, rec: PlantRecord) -> np.ndarray:
     """(n + 1, nx): SWMM's tank volumes and the delay cells driven by the measured outflows."""
-    full = _all_driven(model)
+    full = all_driven(model)
     nt, n = model.nt, rec.steps
     x = np.zeros((n + 1, model.nx))
     x[:, :nt] = rec.volume[: n + 1]
@@ -150,17 +151,27 @@ class Replay:
     wwtp: np.ndarray  # (S,) predicted volume to the plant over s .. s + k, m3
 
 
+def _orifice_table(network: Network, tank: str, points: int = 401) -> tuple[np.ndarray, np.ndarray]:
+    """(volumes, fully open outflows) of ``tank``'s outlet curve on a grid to its full volume."""
+    t = network.tank(tank)
+    v = np.linspace(0.0, t.max_volume, points)
+    return v, np.array([t.orifice.flow(1.0, t.depth(x)) for x in v])
+
+
 def replay(
     model: LinearModel,
     rec: PlantRecord,
     k: int,
     ctrl: Literal["measured", "model"] = "measured",
     every: int = 1,
+    passive: Literal["model", "orifice"] = "model",
 ) -> Replay:
     """Run ``model`` ``k`` steps from SWMM's measured state at every ``every``-th step.
 
     ``ctrl="measured"``: the controlled tanks release what they released in SWMM (a volume
     below zero is cut to zero); ``"model"``: they release the model's fully open flow ``beta V``.
+    ``passive="orifice"``: the passive tanks release their outlet's real (fully open) flow at
+    their volume instead of ``beta V``: the best a piecewise-linear curve could predict.
     ``k >= steps``: one open-loop run from the start over the whole record.
     """
     n, nt, dt = rec.steps, model.nt, model.dt
@@ -171,11 +182,24 @@ def replay(
     ctrl_rows = [net.tank_index[t.name] for t in net.controlled]
     vmax = np.array([t.max_volume for t in net.tanks])[:, None]
     beta_c = np.array([t.beta for t in net.controlled])[:, None]
+    curves = {}
+    if passive == "orifice":
+        curves = {net.tank_index[t.name]: _orifice_table(net, t.name) for t in net.passive}
+        model = all_driven(model)  # inputs: the controlled flows, then the passive ones
+        order = [t.name for t in model.network.controlled]
+        pos = [order.index(t.name) for t in net.controlled] + [
+            order.index(net.tanks[i].name) for i in curves
+        ]
     spill = np.zeros((nt, len(starts)))
     wwtp = np.zeros(len(starts))
     for j in range(k):
         v = X[ctrl_rows]
         u = rec.outflow[starts + j][:, ctrl_rows].T if ctrl == "measured" else beta_c * v
+        if curves:
+            q = [np.interp(X[i], curves[i][0], curves[i][1]) for i in curves]
+            u_all = np.zeros((model.nu, len(starts)))
+            u_all[pos] = np.vstack([u, *q])
+            u = u_all
         wwtp += (model.wwtp_x @ X + model.wwtp_u @ u) * dt
         X = model.A @ X + model.Bu @ u + (model.Bw @ rec.w[starts + j].T)
         over = np.maximum(X[:nt] - vmax, 0.0)
@@ -193,7 +217,7 @@ def tank_errors(rec: PlantRecord, rep: Replay) -> dict[str, np.ndarray]:
 def model_inflow(model: LinearModel, rec: PlantRecord) -> np.ndarray:
     """(n, nt): each tank's inflow as the model routes it (w and the measured outflows of the
     tanks upstream through the delays), to set against the measured ``rec.inflow``."""
-    full = _all_driven(model)
+    full = all_driven(model)
     x = measured_states(model, rec)
     nt, dt = model.nt, model.dt
     nxt = (full.A @ x[:-1].T + full.Bu @ rec.outflow.T + full.Bw @ rec.w.T)[:nt]

@@ -250,6 +250,7 @@ class Builder:
             downstream="WWTP" if down == self.d.wwtp_outfall else down,
             delay=td.delay,
             curve=None if area is not None else curve,
+            model_beta=td.model_beta,
         )
 
     def inflows(self, names: set[str]) -> tuple[Inflow, ...]:

@@ -64,6 +64,9 @@ class TankSpec(BaseModel):
     receiving: str = Name
     overflow_weight: float = Field(ge=0)
     delay: StrictInt = Field(default=0, ge=0)
+    # the internal model's volume-flow coefficient (1/s), identified against SWMM
+    # (solver/identify.py); absent: the outlet's max outflow / max volume
+    model_beta: float | None = Field(default=None, gt=0)
 
 
 class InflowSpec(BaseModel):

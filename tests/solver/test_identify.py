@@ -108,3 +108,45 @@ def test_default_model_is_unchanged_and_model_beta_is_optional(net):
     assert fitted.wwtp_x[0] == beta and fitted.outflow_x[0, 0] == beta
     diff = np.argwhere(fitted.A != base.A)
     assert diff.tolist() == [[0, 0]]  # T1 drains to the plant: no other row sees its outflow
+
+
+def _description_with(tmp_path, line: str) -> str:
+    from importlib import resources
+
+    text = (resources.files("solver.networks") / "astlingen.toml").read_text(encoding="utf-8")
+    anchor = 'name = "T5"\norifice = "V5"\n'
+    assert anchor in text
+    path = tmp_path / "astlingen-fit.toml"
+    path.write_text(text.replace(anchor, anchor + line + "\n"), encoding="utf-8")
+    return str(path)
+
+
+def test_model_beta_in_the_description_reaches_the_model(tmp_path, net):
+    fitted = load_network(_description_with(tmp_path, "model_beta = 1.2e-4"))
+    assert fitted.tank("T5").beta == 1.2e-4 and fitted.tank("T1").beta == net.tank("T1").beta
+    i = fitted.tank_index["T5"]
+    assert build_model(fitted).A[i, i] == pytest.approx(1.0 - fitted.dt * 1.2e-4)
+    with pytest.raises(ValueError, match="model_beta"):
+        load_network(_description_with(tmp_path, "model_beta = -1.0"))
+
+
+def test_replay_with_the_orifice_curve_follows_a_tank_draining_by_it(net):
+    """A T5 draining by its real orifice curve: the replay with ``passive="orifice"`` follows
+    its volume exactly, the linear beta V does not."""
+    model = build_model(net)
+    rec = synthetic_record(model, 150, seed=11)
+    i = net.tank_index["T5"]
+    t5 = net.tank("T5")
+    volume, outflow = rec.volume.copy(), rec.outflow.copy()
+    inflow = rec.inflow[:, i]  # T5 has no tank upstream: its inflow is w5 alone
+    for k in range(rec.steps):
+        v_grid = np.linspace(0.0, t5.max_volume, 401)
+        q_grid = [t5.orifice.flow(1.0, t5.depth(v)) for v in v_grid]
+        outflow[k, i] = np.interp(volume[k, i], v_grid, q_grid)
+        volume[k + 1, i] = volume[k, i] + net.dt * (inflow[k] - outflow[k, i])
+    rec = ident.PlantRecord(
+        "orifice", rec.dt, volume, rec.inflow, outflow, rec.overflow, rec.wwtp, rec.w
+    )
+    exact = ident.tank_errors(rec, ident.replay(model, rec, 24, passive="orifice"))
+    linear = ident.tank_errors(rec, ident.replay(model, rec, 24))
+    assert exact["rmse"][i] < 1e-6 < 1.0 < linear["rmse"][i]
