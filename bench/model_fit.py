@@ -155,6 +155,7 @@ def main() -> None:
         models = {
             "default": net,
             "beta (LS)": ident.variant(net, betas),
+            "T5 beta (LS)": ident.variant(net, {"T5": betas["T5"]}),
             "delays": ident.variant(net, None, delays),
             "beta + delays": ident.variant(net, betas, delays),
         }

@@ -150,3 +150,19 @@ def test_replay_with_the_orifice_curve_follows_a_tank_draining_by_it(net):
     exact = ident.tank_errors(rec, ident.replay(model, rec, 24, passive="orifice"))
     linear = ident.tank_errors(rec, ident.replay(model, rec, 24))
     assert exact["rmse"][i] < 1e-6 < 1.0 < linear["rmse"][i]
+
+
+def test_t5_beta_identified_on_one_event_removes_its_bias_on_another(tmp_path, net):
+    """SWMM, all outlets open: T5's beta fitted on oct2000 predicts T5's volume on
+    oct2005 (held out) 12 steps ahead with a smaller bias than the orifice's beta."""
+    fit = [ident.record_plant(net, "oct2000", tmp_path)]
+    beta = ident.fit_beta(fit, net, "T5")
+    assert 1.2 < beta / net.tank("T5").beta < 2.0  # the concave curve passes more than beta V
+    held = ident.record_plant(net, "oct2005", tmp_path)
+    i = net.tank_index["T5"]
+    before = ident.tank_errors(held, ident.replay(build_model(net), held, 12))
+    after = ident.tank_errors(
+        held, ident.replay(build_model(ident.variant(net, {"T5": beta})), held, 12)
+    )
+    assert abs(after["bias"][i]) < 0.25 * abs(before["bias"][i])
+    assert before["bias"][i] > 5.0  # the orifice's line holds T5 too full
