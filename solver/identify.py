@@ -9,14 +9,17 @@ to the plant, and the inflows the perfect forecast gives (``w``).
 :func:`replay` runs a :class:`~solver.model.LinearModel` on such a record, ``k`` steps ahead from
 SWMM's measured state at every step (``k = n``: open loop from the start), with the measured
 controlled outflows (or, ``ctrl="model"``, the model's fully open outflow ``beta V``) and the
-recorded ``w``; a tank spills what exceeds its volume. The delay cells of the measured state
+recorded ``w``; a tank spills what exceeds its volume. ``passive="orifice"`` replays the passive
+tanks with their outlet's real curve instead of ``beta V`` (no linear model can: a bound on
+what a piecewise-linear outflow could predict). The delay cells of the measured state
 are the cascade driven by the measured outflows of every tank (they hold flows already on their
 way, a function of the past inputs alone).
 
 Identification, each on records the evaluation does not use:
 
 - :func:`fit_beta`: a passive tank's volume-flow coefficient by least squares of its measured
-  outflow on its volume (``q = beta V``, through the origin);
+  outflow on its volume (``q = beta V``, through the origin); :func:`fit_beta_output` the one
+  that minimizes its k-step volume error instead (on Astlingen both agree within 3 %);
 - :func:`fit_delays`: the delays of the routes into each tank (upstream outflows and inflows
   ``w``) by least squares of the tank's measured inflow, coordinate descent over 0..``max_delay``
   steps;
