@@ -41,7 +41,10 @@ class MPCController:
         self.skip_fill = s.skip_fill  # 0 disables skipping
         self.deadline = s.deadline
         self.name = s.controller
-        self.horizon = s.horizon
+        # the forecast rows a step reads (what closed_loop hands it): the N fine steps and those
+        # of a coarse tail (MPCSettings.tail_steps); ``steps`` is N, the fine steps alone
+        self.horizon = s.window
+        self.steps = s.horizon
         self.model = build_model(network)
         self.problem = MPCProblem(self.model, s)
         self.ctrl = [network.tank_index[t.name] for t in network.controlled]
@@ -56,7 +59,7 @@ class MPCController:
             self._seg_a,
             self._seg_b,
             self.problem.umax,
-            self.horizon,
+            self.steps,
             self.skip_fill * self.problem.vmax * self.model.dt,
         )
         self.fallback = {
@@ -96,8 +99,8 @@ class MPCController:
         """``[Sx o Sx | Sw o Sw]`` on the tank rows: the stacked variance of V[1..N] from
         ``[var x0, var w]`` (paper eq. 50; the skip rule's chance margin), dense."""
         m = self.model
-        pred = stacked(m, self.horizon)
-        rows = (np.arange(self.horizon)[:, None] * m.nx + np.arange(m.nt)).reshape(-1)
+        pred = stacked(m, self.steps)
+        rows = (np.arange(self.steps)[:, None] * m.nx + np.arange(m.nt)).reshape(-1)
         return np.hstack([pred.Sx2[rows], pred.Sw2[rows].toarray()])
 
     def _limit_now(self, jj: int, volume: float) -> float:
@@ -131,9 +134,10 @@ class MPCController:
         the rollout is one matrix product (:class:`OpenRollout`, tests/solver/test_rollout.py).
         """
         p = self.problem
+        mean, std = mean[: self.steps], std[: self.steps]  # the fine steps (not the tail)
         if p.chance:  # the gamma-quantile of each volume must stay below the limit
             var = self._var_map @ np.concatenate([var_x0, (std**2).reshape(-1)])
-            margin = np.sqrt(np.maximum(var, 0.0)).reshape(self.horizon, -1) * p.Q
+            margin = np.sqrt(np.maximum(var, 0.0)).reshape(self.steps, -1) * p.Q
             return self._rollout.clear(x0, mean + p.Q * std, margin)
         return self._rollout.clear(x0, mean)
 

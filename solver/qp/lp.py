@@ -68,6 +68,7 @@ class BoxMaker:
         nt, nx = p.nt, p.nx
         Bo = p._Bot
         self.valid = bool(np.allclose(Bo[:nt], -np.eye(nt)) and not np.any(Bo[nt:]))
+        self.valid = self.valid and (p._tail is None or p._tail.valid)  # the coarse tail
         self.p = p
         Ap, An = np.maximum(p.At, 0.0), np.minimum(p.At, 0.0)
         self.Bp, self.Bn = np.maximum(p._But, 0.0).T, np.minimum(p._But, 0.0).T
@@ -148,6 +149,8 @@ class BoxMaker:
             top = float(np.max(hi[o["u"][0] : o["u"][1]], initial=0.0))
             top += 0.0 if u_prev is None else float(np.max(np.abs(u_prev), initial=0.0))
             hi[a:b] = top
+        if p._tail is not None:  # the coarse tail's blocks (solver/qp/tail.py)
+            p._tail.box(p, qp, lo, hi)
         return lo, hi
 
 
@@ -197,6 +200,8 @@ def polish(p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:
         du = np.diff(np.vstack([up[None, :], u]), axis=0).reshape(-1)
         z[o["dp"][0] : o["dp"][1]] = np.maximum(du, 0.0)
         z[o["dm"][0] : o["dm"][1]] = np.maximum(-du, 0.0)
+    if p._tail is not None:  # the coarse tail's blocks (solver/qp/tail.py)
+        z = p._tail.polish(p, qp, z)
     return z
 
 

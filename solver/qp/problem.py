@@ -51,6 +51,10 @@ late_weight N)``: still cheaper late than early, but never by the factor of up t
 eq. 45 prefer a late overflow of a high-priority tank to an early one of a low-priority tank (the
 priority inversion of issue 15), plus, with ``terminal_weight`` > 0, a terminal cost
 ``terminal_weight W (1 + late_weight) N`` per m3 left in each tank after step N.
+
+``tail_steps`` > 0 adds a coarse tail of held inputs after step N (:mod:`solver.qp.tail`); its
+blocks follow all of the above in z, and N in the overflow weights becomes the number of fine
+steps the horizon spans, N + tail_steps tail_every.
 """
 
 from __future__ import annotations
@@ -69,6 +73,7 @@ from solver.qp.backends import Backend, make_backend
 from solver.qp.data import Plan, QPData
 from solver.qp.lp import BoxMaker, Certificate, certified, l1_rows, quadratic_cost
 from solver.qp.settings import LP_SOLVERS, MPCSettings
+from solver.qp.tail import Tail, tail_sizes
 
 
 @dataclass
@@ -120,6 +125,7 @@ class MPCProblem:
         self.settings = s
         self.model = model
         self.N = s.horizon
+        self.Nf = s.window  # fine steps spanned, with the coarse tail
         self.chance = s.chance
         self.gamma = s.gamma
         self.Q = truncated_quantile(s.gamma, lower=s.lower_z) if s.chance else 0.0
@@ -135,6 +141,7 @@ class MPCProblem:
         self._bounds()
         self._cost()
         self._variances()
+        self._tail = Tail(self) if s.tail_steps else None
         self.backend = make_backend(s.solver, s.eps) if backend is None else backend
         self.retry_settings = s.retry
         self.retry_solver = None if self.retry_settings is None else self.retry_settings.solver
@@ -168,6 +175,7 @@ class MPCProblem:
             (("x", N * nx), ("u", N * nu), ("qw", N * nt))
             + ((("c", N * nt), ("s", N * nt)) if self.chance else ())
             + ((("dp", N * nu), ("dm", N * nu)) if self.l1 else ())
+            + tail_sizes(self.settings.tail_steps, nx, nu, nt, self.chance)
         ):
             off[name] = (n, n + size)
             n += size
@@ -323,9 +331,10 @@ class MPCProblem:
             for jj in np.flatnonzero(m.wwtp_u).tolist():
                 q[idx("u", k, jj, nu)] += w.wwtp_flow * m.wwtp_u[jj]
         if self.overflow_cost == "priority":  # the terminal cost of stored water (V[N], m3)
-            tw = self.settings.terminal_weight
+            tw, M = self.settings.terminal_weight, self.settings.tail_steps
+            last = ("xT", M - 1) if M else ("x", N - 1)  # the end of the horizon
             for i in range(nt):
-                q[idx("x", N - 1, i, nx)] += tw * W[i] * self._steps_counted(0) * dt
+                q[idx(last[0], last[1], i, nx)] += tw * W[i] * self._steps_counted(0) * dt
         if self.chance:
             a, b = off["c"]
             q[a:b] = w.slack * dt
@@ -348,7 +357,7 @@ class MPCProblem:
 
     def _steps_counted(self, k: int) -> float:
         """How many steps of the accumulated overflow volume qw[k] is counted in (times W dt)."""
-        N, cost = self.N, self.overflow_cost
+        N, cost = self.Nf, self.overflow_cost
         if cost == "accumulated":  # eq. 45: qw[k] enters V^w[k..N-1]
             return float(N - k)
         if cost == "priority":
@@ -387,11 +396,13 @@ class MPCProblem:
         bound is lifted (the flow is the real orifice's at a fixed setting, not the model's
         line). The other outlets are optimized around them."""
         N, nx, nt = self.N, self.nx, self.nt
-        w_mean = np.asarray(w_mean, dtype=float)
-        if w_mean.shape != (N, self.nw):
+        w_all = np.asarray(w_mean, dtype=float)
+        if w_all.shape != (self.Nf, self.nw):
             raise ValueError(
-                f"forecast window must have shape ({N}, {self.nw}), got {w_mean.shape}"
+                f"forecast window must have shape ({self.Nf}, {self.nw}), got {w_all.shape}"
             )
+        w_std_all = None if w_std is None else np.asarray(w_std, dtype=float)
+        w_mean, w_std = w_all[:N], None if w_std_all is None else w_std_all[:N]
         xt0 = self.d * np.asarray(x0, dtype=float)
         beq = w_mean @ self.Bwt.T
         beq[0] += self.At @ xt0
@@ -425,6 +436,9 @@ class MPCProblem:
                 lb[cols] = 0.0 if fixed_at_most else float(flow)
                 ub[cols] = float(flow)
                 h[self._u_rows[jj]] += FREE_ROW
+        if self._tail is not None:
+            beq = np.concatenate([beq, self._tail.beq(self, w_all)])
+            lb = self._tail.fill(self, h, lb, ub, std, w_std_all, var_x0, fixed, fixed_at_most)
         q = self.q0.copy()
         const = 0.0
         if u_prev is not None and not self.l1:

@@ -71,6 +71,11 @@ class MPCSettings:
     # max(1, |f|) <= cert_gap; otherwise the fall-back
     cert_violation: float = 1e-12
     cert_gap: float = 1e-6
+    # --- a coarse tail on the horizon (solver/qp/tail.py, docs/results.md "A coarse horizon
+    # tail"): after the N fine steps, tail_steps steps of tail_every fine steps each, controls
+    # and overflows held over each (move blocking), the exact lifted model; 0 = off
+    tail_steps: int = 0
+    tail_every: int = 6
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
@@ -112,6 +117,18 @@ class MPCSettings:
         }
         for name, value in normal.items():
             object.__setattr__(self, name, value)
+        # the coarse tail
+        if isinstance(self.tail_steps, bool) or int(self.tail_steps) < 0:
+            raise ValueError(f"tail_steps must be an integer >= 0, got {self.tail_steps!r}")
+        if isinstance(self.tail_every, bool) or int(self.tail_every) < 1:
+            raise ValueError(f"tail_every must be an integer >= 1, got {self.tail_every!r}")
+        object.__setattr__(self, "tail_steps", int(self.tail_steps))
+        object.__setattr__(self, "tail_every", int(self.tail_every))
+
+    @property
+    def window(self) -> int:
+        """Forecast rows a solve reads: the N fine steps and the fine steps of the tail."""
+        return self.horizon + self.tail_steps * self.tail_every
 
     @property
     def formulation(self) -> str:

@@ -1,0 +1,347 @@
+"""A coarse tail on the horizon of :class:`~solver.qp.problem.MPCProblem` (issue 15).
+
+After the N fine steps (dt each) come ``M = tail_steps`` coarse steps of ``m = tail_every`` fine
+steps each. Over a coarse step the controls and the overflows are held (move blocking), so the
+state at its end is exactly the state after m fine steps with those inputs (scaled units, At =
+D A D^-1 as in the problem)::
+
+    x[t+1] = At^m x[t] + S But u[t] + S Bot qw[t] + sum_j At^(m-1-j) Bwt w[j],  S = sum_j At^j
+
+with the forecast rows w[j] of the coarse step (known: the right-hand side). The tail's blocks
+``xT, uT, qwT (, cT, sT)`` follow every block of the fine problem in z, its equality rows follow
+the fine (and L1) rows and its inequality rows the fine ones, so the fine part's layout, which
+:mod:`solver.qp.lp` reads, is the same with and without a tail.
+
+Constraints per coarse step, at its end volume V (tank bounds ``0 <= V <= Vmax``): for CC-MPC
+``V + a_i qw_i <= Vmax - sigma Q + c`` (a_i = m for a controlled tank: the volume before its
+own overflow is taken out) and, passive, ``V >= sigma Q - s``; the outflow bound of a
+controlled tank holds at both the start and the end volume of the step (conservative: the
+bound is linear in V and V moves monotonically under held inputs only if the inflow does, so
+both ends are checked), each with its own sigma; the flow limits per coarse step. sigma is the
+exact stacked standard deviation (:func:`solver.model.stacked`) at the fine step ending the
+coarse one. Costs: each per-step term times m (the overflow cost of qw[t] is the sum of the
+fine weights of the m steps it stands for, so eq. 45 counts over all N + M m fine steps); the
+WWTP flow summed exactly over the m fine states of the step; no roughness in the tail.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import scipy.sparse as sp
+
+from solver.model import stacked
+from solver.qp.data import QPData
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from solver.qp.problem import MPCProblem
+
+#: the blocks of the tail in z, in order (c and s only for CC-MPC)
+BLOCKS = ("xT", "uT", "qwT", "cT", "sT")
+
+
+def tail_sizes(M: int, nx: int, nu: int, nt: int, chance: bool) -> tuple[tuple[str, int], ...]:
+    """(block, size) of the tail's blocks of z (none without a tail)."""
+    if M == 0:
+        return ()
+    sizes = {"xT": nx, "uT": nu, "qwT": nt, "cT": nt, "sT": nt}
+    names = BLOCKS if chance else BLOCKS[:3]
+    return tuple((n, M * sizes[n]) for n in names)
+
+
+def lifted(p: MPCProblem, m: int) -> tuple[np.ndarray, ...]:
+    """At^m, S But, S Bot, [At^(m-1) Bwt .. Bwt] and sum_{l<m} (m - l) At^l (scaled)."""
+    nx = p.nx
+    powers = [np.eye(nx)]
+    for _ in range(m):
+        powers.append(p.At @ powers[-1])
+    S = sum(powers[:m], np.zeros((nx, nx)))
+    K = sum(((m - ll) * powers[ll] for ll in range(m)), np.zeros((nx, nx)))
+    Bw = np.hstack([powers[m - 1 - j] @ p.Bwt for j in range(m)])
+    return powers[m], S @ p._But, S @ p._Bot, Bw, K, S
+
+
+class Tail:
+    """The tail's rows, bounds and costs, added to a built problem; filled per solve."""
+
+    def __init__(self, p: MPCProblem) -> None:
+        s = p.settings
+        self.M, self.m = s.tail_steps, s.tail_every
+        self.A, self.Bu, self.Bo, self.Bw, K, S = lifted(p, self.m)
+        nt = p.nt
+        self.own = -np.diag(self.Bo[:nt, :nt]).copy()  # > 0: a tank's own overflow out
+        # the box of solver.qp.lp needs overflows that only take water out
+        self.valid = bool(np.all(self.Bo <= 1e-14) and np.all(self.own > 0))
+        self._equalities(p)
+        self._inequalities(p)
+        self._bounds(p)
+        self._cost(p, K, S)
+        self._variances(p)
+        if not s.cost_scale:  # the default scale grows with the tail's largest overflow weight
+            # (HiGHS fails on 12 x 6 tails of storm states at the fine problem's scale)
+            p.cost_scale *= max(self.counted) / p.N
+            p._P_scaled = sp.csc_matrix(p.P / p.cost_scale)
+
+    def prev(self, p: MPCProblem, t: int, i: int) -> int:
+        """Position in z of element i of the state at the start of coarse step t."""
+        return p._idx("x", p.N - 1, i, p.nx) if t == 0 else p._idx("xT", t - 1, i, p.nx)
+
+    def _equalities(self, p: MPCProblem) -> None:
+        """xT[t] - At^m x[start] - S But uT[t] - S Bot qwT[t] = known inflow (appended)."""
+        nx, nu, nt, M = p.nx, p.nu, p.nt, self.M
+        blocks = []
+        eye = sp.identity(nx, format="csr")
+        for t in range(M):
+            row = []
+            start = self.prev(p, t, 0)
+            for c0, mat in (
+                (p._idx("xT", t, 0, nx), eye),
+                (start, -self.A),
+                (p._idx("uT", t, 0, nu), -self.Bu),
+                (p._idx("qwT", t, 0, nt), -self.Bo),
+            ):
+                coo = sp.coo_matrix(mat)
+                row.append((coo.row + t * nx, coo.col + c0, coo.data))
+            blocks += row
+        r, c, v = (np.concatenate([b[j] for b in blocks]) for j in range(3))
+        rows = sp.csc_matrix((v, (r, c)), shape=(M * nx, p.nz))
+        self.eq_start = p.Aeq.shape[0]
+        p.Aeq = sp.csc_matrix(sp.vstack([p.Aeq, rows]))
+        p.Aeq.eliminate_zeros()
+
+    def _inequalities(self, p: MPCProblem) -> None:
+        """The tank limits with their slacks, the outflow bounds (start and end), the limits."""
+        nx, nu, nt, dt, Q, N = p.nx, p.nu, p.nt, p.model.dt, p.Q, p.N
+        tanks = p.model.network.tanks
+        r0 = p.G.shape[0]
+        rows: list[int] = []
+        cols: list[int] = []
+        vals: list[float] = []
+        h: list[float] = []
+        sig: list[tuple[int, int, float]] = []  # (row, index in [fine std | tail std], factor)
+        c_rows: list[int] = []
+        u_rows: list[list[int]] = [[] for _ in p.ctrl_tanks]
+
+        def add(entries: list[tuple[int, float]], const: float) -> int:
+            r = r0 + len(h)
+            for c_, v_ in entries:
+                rows.append(r - r0)
+                cols.append(c_)
+                vals.append(v_)
+            h.append(const)
+            return r
+
+        for t in range(self.M):
+            end_sig = N * nt + t * nt  # the tail std of V at the end of step t
+            start_sig = (N - 1) * nt if t == 0 else N * nt + (t - 1) * nt
+            for i, tk in enumerate(tanks):
+                if not p.chance:
+                    continue
+                vi, qi = p._idx("xT", t, i, nx), p._idx("qwT", t, i, nt)
+                ci, si = p._idx("cT", t, i, nt), p._idx("sT", t, i, nt)
+                rr = add([(vi, 1.0), (qi, float(self.own[i])), (ci, -1.0)], float(p.vmax[i]))
+                c_rows.append(rr)
+                sig.append((rr, end_sig + i, -Q / dt))
+                if not tk.controlled:
+                    rr = add([(vi, -1.0), (si, -1.0)], 0.0)
+                    sig.append((rr, end_sig + i, -Q / dt))
+            for jj, j in enumerate(p.ctrl_tanks):
+                ui = p._idx("uT", t, jj, nu)
+                for a_l, b_l in p.segments[jj]:
+                    for vol, at in (
+                        (self.prev(p, t, j), start_sig),
+                        (p._idx("xT", t, j, nx), end_sig),
+                    ):
+                        entries = [(ui, 1.0), (vol, -b_l * dt)]
+                        if p.chance:
+                            entries.append((p._idx("sT", t, j, nt), -b_l * dt))
+                        rr = add(entries, a_l)
+                        if p.chance:
+                            sig.append((rr, at + j, -b_l * Q))
+                        u_rows[jj].append(rr)
+            for tanks_l, max_flow in p._limits:
+                add([(p._idx("uT", t, jj, nu), 1.0) for jj in tanks_l], max_flow)
+        G = sp.csc_matrix((vals, (rows, cols)), shape=(len(h), p.nz))
+        p.G = sp.csc_matrix(sp.vstack([p.G, G]))
+        p._h_const_arr = np.concatenate([p._h_const_arr, np.array(h, dtype=float)])
+        a = np.array(sig, dtype=float).reshape(-1, 3)
+        self.hs_rows, self.hs_idx, self.hs_fac = a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2]
+        self.c_rows = np.array(c_rows, dtype=int)
+        self.u_rows = [np.array(r, dtype=int) for r in u_rows]
+
+    def _bounds(self, p: MPCProblem) -> None:
+        nx, nt, nu = p.nx, p.nt, p.nu
+        lb, ub = p.lb0, p.ub0
+        for t in range(self.M):
+            x0 = p._idx("xT", t, 0, nx)
+            lb[x0 : x0 + nt], ub[x0 : x0 + nt] = 0.0, p.vmax
+            u0 = p._idx("uT", t, 0, nu)
+            lb[u0 : u0 + nu], ub[u0 : u0 + nu] = 0.0, p.umax
+        for name in ("qwT", "cT", "sT"):
+            if name in p.off:
+                a, b = p.off[name]
+                lb[a:b] = 0.0
+        if p.chance:
+            a, b = p.off["sT"]
+            ub[a:b] = 0.0  # per solve
+
+    def _cost(self, p: MPCProblem, K: np.ndarray, S: np.ndarray) -> None:
+        m, nt, nu, nx, dt = self.m, p.nt, p.nu, p.nx, p.model.dt
+        model, q = p.model, p.q0
+        self.counted: list[float] = []  # steps of eq. 45 that each tail overflow counts in
+        tanks = model.network.tanks
+        w = model.network.weights
+        W = np.array([tk.overflow_weight for tk in tanks])
+        rw = np.array([model.network.receiving_waters.get(tk.receiving, 1.0) for tk in tanks])
+        cw = w.wwtp_flow * model.wwtp_x / p.d  # WWTP cost per scaled state
+        wx = cw @ (S @ p.At)  # sum_{j=1..m} cw At^j: on the start state
+        wu = cw @ K @ p._But + m * w.wwtp_flow * model.wwtp_u
+        wo = cw @ K @ p._Bot
+        for t in range(self.M):
+            k0 = p.N + t * m
+            counted = sum(p._steps_counted(k0 + j) for j in range(m))
+            self.counted.append(counted)
+            a = p._idx("qwT", t, 0, nt)
+            q[a : a + nt] += m * w.river_creek_flow * rw + W * dt * counted + wo
+            a = p._idx("uT", t, 0, nu)
+            q[a : a + nu] += wu
+            for i in range(nx):
+                q[self.prev(p, t, i)] += wx[i]
+            if p.chance:
+                a = p._idx("cT", t, 0, nt)
+                q[a : a + nt] += m * w.slack * dt
+                s_w = np.array([w.slack * dt * (tk.beta if tk.controlled else 1.0) for tk in tanks])
+                a = p._idx("sT", t, 0, nt)
+                q[a : a + nt] += m * s_w
+
+    def _variances(self, p: MPCProblem) -> None:
+        """The squared sensitivities of the tail's end volumes, from the stacked prediction."""
+        if not p.chance:
+            return
+        nx, nt = p.nx, p.nt
+        pred = stacked(p.model, p.Nf)
+        ends = [p.N + (t + 1) * self.m - 1 for t in range(self.M)]
+        rows = np.concatenate([np.arange(k * nx, k * nx + nt) for k in ends])
+        self.Sx2 = pred.Sx2[rows]
+        self.Sw2 = sp.csr_matrix(pred.Sw2[rows])
+
+    # ------------------------------------------------------------------ per solve
+    def beq(self, p: MPCProblem, w_all: np.ndarray) -> np.ndarray:
+        """The known inflow of each coarse step (M*nx,)."""
+        blocks = w_all[p.N :].reshape(self.M, self.m * p.nw)
+        return (blocks @ self.Bw.T).reshape(-1)
+
+    def std(self, var_x0: np.ndarray, var_w: np.ndarray) -> np.ndarray:
+        """sigma of the tail's end volumes (M*nt,), m3."""
+        var = self.Sx2 @ var_x0 + self.Sw2 @ var_w.reshape(-1)
+        return np.sqrt(np.maximum(var, 0.0))
+
+    def fill(
+        self,
+        p: MPCProblem,
+        h: np.ndarray,
+        lb: np.ndarray,
+        ub: np.ndarray,
+        std: np.ndarray,
+        w_std_all: np.ndarray | None,
+        var_x0: np.ndarray | None,
+        fixed: Mapping[int, float] | None,
+        fixed_at_most: bool,
+    ) -> np.ndarray:
+        """The tail's part of h and of the bounds (in place; returns lb, copied if changed)."""
+        nt, nu, M = p.nt, p.nu, self.M
+        if p.chance:
+            var_w = np.zeros((p.Nf, p.nw)) if w_std_all is None else w_std_all**2
+            vx0 = np.zeros(p.nx) if var_x0 is None else np.asarray(var_x0, dtype=float)
+            tail = self.std(vx0, var_w)
+            both = np.concatenate([np.asarray(std).reshape(-1), tail])
+            h[self.hs_rows] += self.hs_fac * both[self.hs_idx]
+            sig = tail.reshape(M, nt)
+            prev = np.vstack([np.asarray(std).reshape(-1, nt)[-1:], sig[:-1]])
+            bounds = np.where(p._s_passive[None, :], sig, prev) * p.Q / p.model.dt
+            a, b = p.off["sT"]
+            ub[a:b] = np.maximum(bounds.reshape(-1), 0.0)
+        if fixed:
+            lb = lb.copy()
+            for jj, flow in fixed.items():
+                cols = [p._idx("uT", t, jj, nu) for t in range(M)]
+                lb[cols] = 0.0 if fixed_at_most else float(flow)
+                ub[cols] = float(flow)
+                h[self.u_rows[jj]] += 1e6  # never binds (problem.FREE_ROW)
+        return lb
+
+    # ------------------------------------------------------------------ LP certificate
+    def box(self, p: MPCProblem, qp: QPData, lo: np.ndarray, hi: np.ndarray) -> None:
+        """The tail's part of the certificate's box (in place), after the fine part's: interval
+        arithmetic on the lifted step (overflows take water out: Bo <= 0)."""
+        nx, nu, nt = p.nx, p.nu, p.nt
+        Ap, An = np.maximum(self.A, 0.0), np.minimum(self.A, 0.0)
+        Bp, Bn = np.maximum(self.Bu, 0.0), np.minimum(self.Bu, 0.0)
+        beq = qp.beq[self.eq_start :].reshape(self.M, nx)
+        for t in range(self.M):
+            s0 = self.prev(p, t, 0)
+            pl, ph = lo[s0 : s0 + nx], hi[s0 : s0 + nx]
+            u0 = p._idx("uT", t, 0, nu)
+            ul, uh = lo[u0 : u0 + nu], hi[u0 : u0 + nu]
+            g_hi = beq[t] + Ap @ ph + An @ pl + Bp @ uh + Bn @ ul
+            g_lo = beq[t] + Ap @ pl + An @ ph + Bp @ ul + Bn @ uh
+            x0 = p._idx("xT", t, 0, nx)
+            q0 = p._idx("qwT", t, 0, nt)
+            qw = np.maximum((g_hi[:nt] - lo[x0 : x0 + nt]) / self.own, 0.0)
+            hi[q0 : q0 + nt] = np.minimum(hi[q0 : q0 + nt], qw)
+            c_lo = g_lo[nt:] + self.Bo[nt:] @ hi[q0 : q0 + nt]
+            lo[x0 + nt : x0 + nx] = np.maximum(lo[x0 + nt : x0 + nx], c_lo)
+            hi[x0 + nt : x0 + nx] = np.minimum(hi[x0 + nt : x0 + nx], g_hi[nt:])
+            if p.chance:
+                c0 = p._idx("cT", t, 0, nt)
+                need = (
+                    hi[x0 : x0 + nt]
+                    + self.own * hi[q0 : q0 + nt]
+                    - qp.h[self.c_rows[t * nt : (t + 1) * nt]]
+                )
+                hi[c0 : c0 + nt] = np.maximum(need, 0.0)
+
+    def polish(self, p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:
+        """The tail's states recomputed from its (clipped) inputs, outflows lowered to their
+        bounds and overflows raised or lowered at the tank limits, as in lp.polish."""
+        nx, nu, nt = p.nx, p.nu, p.nt
+        G = sp.csr_matrix(qp.G)
+        beq = qp.beq[self.eq_start :].reshape(self.M, nx)
+        lines = [r.size // self.M for r in self.u_rows]
+        for t in range(self.M):
+            s0, x0 = self.prev(p, t, 0), p._idx("xT", t, 0, nx)
+            u0, q0 = p._idx("uT", t, 0, nu), p._idx("qwT", t, 0, nt)
+            vlo, vhi = qp.lb[x0 : x0 + nt], qp.ub[x0 : x0 + nt]
+            for _ in range(3):
+                z[x0 : x0 + nx] = (
+                    self.A @ z[s0 : s0 + nx]
+                    + self.Bu @ z[u0 : u0 + nu]
+                    + self.Bo @ z[q0 : q0 + nt]
+                    + beq[t]
+                )
+                over = np.maximum(z[x0 : x0 + nt] - vhi, 0.0)
+                under = np.maximum(vlo - z[x0 : x0 + nt], 0.0)
+                qw = z[q0 : q0 + nt]
+                z[q0 : q0 + nt] = np.maximum(
+                    qw + (over - np.minimum(under, qw * self.own)) / self.own, 0.0
+                )
+                z[x0 : x0 + nx] = (
+                    self.A @ z[s0 : s0 + nx]
+                    + self.Bu @ z[u0 : u0 + nu]
+                    + self.Bo @ z[q0 : q0 + nt]
+                    + beq[t]
+                )
+                for jj, rows in enumerate(self.u_rows):
+                    r = rows[t * lines[jj] : (t + 1) * lines[jj]]
+                    excess = float(np.max(G[r] @ z - qp.h[r], initial=0.0))
+                    if excess > 0.0:
+                        z[u0 + jj] = max(z[u0 + jj] - excess, qp.lb[u0 + jj])
+        if p.chance:
+            a, b = p.off["cT"]
+            xs = np.concatenate([z[p._idx("xT", t, 0, nx) :][:nt] for t in range(self.M)])
+            need = xs + np.tile(self.own, self.M) * z[p.off["qwT"][0] : p.off["qwT"][1]]
+            z[a:b] = np.maximum(z[a:b], need - qp.h[self.c_rows])
+        return z
