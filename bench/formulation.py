@@ -5,9 +5,11 @@ Per event: the floor (:func:`solver.limit.event_floor`), the all-open run (stati
 controller with each variant. A variant is ``NAME`` or ``NAME:FIELD=VALUE[;FIELD=VALUE]`` with
 :class:`MPCSettings` fields, e.g. ``paper`` (overflow_cost accumulated, eq. 45), ``volume``
 (overflow_cost volume), ``priority`` (volume plus the terminal cost of stored water),
-``priority:terminal_weight=0.05``. Columns: total CSO, its distance to the floor, WWTP volume,
+``priority:terminal_weight=0.05``, ``priority:tail_steps=12`` (a coarse tail of 12 x 30 min,
+:mod:`solver.qp.tail`). Columns: total CSO, its distance to the floor, WWTP volume,
 the overflow-priority measure (:func:`solver.kpi.overflow_priority`, sum W_tank CSO_tank) and
-its change against the all-open run (negative: better than all-open). Run from the repository
+its change against the all-open run (negative: better than all-open) and the median solve time
+of the steps that solved. Run from the repository
 root::
 
     python bench/formulation.py [--events aug2000,oct2000,oct2005,aug2008]
@@ -22,6 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from _common import event_data, machine_info, markdown_table, work_directory
 
 from solver.controllers import StaticController, make_controller
@@ -52,7 +55,9 @@ def variant(spec: str) -> dict[str, Any]:
     return out
 
 
-def kpi_row(event: str, run: str, k: KPIs, floor: float, static: KPIs | None) -> list[str]:
+def kpi_row(
+    event: str, run: str, k: KPIs, floor: float, static: KPIs | None, ms: str = ""
+) -> list[str]:
     d_pri = (
         ""
         if static is None
@@ -68,6 +73,7 @@ def kpi_row(event: str, run: str, k: KPIs, floor: float, static: KPIs | None) ->
         f"{k.wwtp:,.0f}",
         f"{k.overflow_priority / 1e6:.2f}",
         d_pri,
+        ms,
     ]
 
 
@@ -142,7 +148,11 @@ def main(argv: list[str] | None = None) -> int:
                     c = make_controller(ctrl, net, horizon=args.horizon, solver=args.solver, **over)
                     res = closed_loop(net, c, inp, data.forecasts[ctrl], actual=data.actual)
                     Path(inp).with_suffix(".rpt").unlink(missing_ok=True)
-                    rows.append(kpi_row(event, f"{ctrl} {name}", res.kpis, floor, static))
+                    solved = res.traces["solved"] > 0
+                    ms = float(np.median(res.traces["solve_time"][solved])) * 1e3
+                    rows.append(
+                        kpi_row(event, f"{ctrl} {name}", res.kpis, floor, static, f"{ms:.1f}")
+                    )
                     runs[(event, ctrl, name)] = res.kpis
                     print(
                         f"{event} {ctrl} {name}: {res.kpis.total:,.0f} m3 "
@@ -158,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         "WWTP m3",
         "priority 1e6",
         "priority vs all-open",
+        "solve ms (median)",
     ]
     print()
     print("\n".join(f"- {ln}" for ln in machine_info()))
