@@ -145,7 +145,8 @@ def main(argv: list[str] | None = None) -> int:
             rows[-1][4] = f"{static.total - floor:+,.0f} (floor {floor:,.0f})"
             for ctrl in args.controllers.split(","):
                 for name, over in variants.items():
-                    c = make_controller(ctrl, net, horizon=args.horizon, solver=args.solver, **over)
+                    opts = {"horizon": args.horizon, "solver": args.solver} | over
+                    c = make_controller(ctrl, net, **opts)
                     res = closed_loop(net, c, inp, data.forecasts[ctrl], actual=data.actual)
                     Path(inp).with_suffix(".rpt").unlink(missing_ok=True)
                     solved = res.traces["solved"] > 0
