@@ -76,6 +76,9 @@ class MPCSettings:
     # and overflows held over each (move blocking), the exact lifted model; 0 = off
     tail_steps: int = 0
     tail_every: int = 6
+    # the tail's outflow bound u <= f(V): at the coarse step's start and end volume ("both",
+    # conservative) or at its start only ("start")
+    tail_outflow: str = "both"
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
@@ -122,6 +125,8 @@ class MPCSettings:
             raise ValueError(f"tail_steps must be an integer >= 0, got {self.tail_steps!r}")
         if isinstance(self.tail_every, bool) or int(self.tail_every) < 1:
             raise ValueError(f"tail_every must be an integer >= 1, got {self.tail_every!r}")
+        if self.tail_outflow not in ("both", "start"):
+            raise ValueError(f"tail_outflow must be 'both' or 'start', not {self.tail_outflow!r}")
         object.__setattr__(self, "tail_steps", int(self.tail_steps))
         object.__setattr__(self, "tail_every", int(self.tail_every))
 

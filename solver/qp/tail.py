@@ -15,13 +15,12 @@ the fine (and L1) rows and its inequality rows the fine ones, so the fine part's
 Constraints per coarse step, at its end volume V (tank bounds ``0 <= V <= Vmax``): for CC-MPC
 ``V + a_i qw_i <= Vmax - sigma Q + c`` (a_i = m for a controlled tank: the volume before its
 own overflow is taken out) and, passive, ``V >= sigma Q - s``; the outflow bound of a
-controlled tank holds at both the start and the end volume of the step (conservative: the
-bound is linear in V and V moves monotonically under held inputs only if the inflow does, so
-both ends are checked), each with its own sigma; the flow limits per coarse step. sigma is the
-exact stacked standard deviation (:func:`solver.model.stacked`) at the fine step ending the
-coarse one. Costs: each per-step term times m (the overflow cost of qw[t] is the sum of the
-fine weights of the m steps it stands for, so eq. 45 counts over all N + M m fine steps); the
-WWTP flow summed exactly over the m fine states of the step; no roughness in the tail.
+controlled tank holds at both the start and the end volume of the step (conservative, each with
+its own sigma; ``tail_outflow="start"``: at the start only); the flow limits per coarse step.
+sigma is the exact stacked standard deviation (:func:`solver.model.stacked`) at the fine step
+ending the coarse one. Costs: each per-step term times m (the overflow cost of qw[t] is the sum
+of the fine weights of the m steps it stands for, so eq. 45 counts over all N + M m fine steps);
+the WWTP flow summed exactly over the m fine states of the step; no roughness in the tail.
 """
 
 from __future__ import annotations
@@ -150,11 +149,9 @@ class Tail:
                     sig.append((rr, end_sig + i, -Q / dt))
             for jj, j in enumerate(p.ctrl_tanks):
                 ui = p._idx("uT", t, jj, nu)
+                ends = [(self.prev(p, t, j), start_sig), (p._idx("xT", t, j, nx), end_sig)]
                 for a_l, b_l in p.segments[jj]:
-                    for vol, at in (
-                        (self.prev(p, t, j), start_sig),
-                        (p._idx("xT", t, j, nx), end_sig),
-                    ):
+                    for vol, at in ends[: 2 if p.settings.tail_outflow == "both" else 1]:
                         entries = [(ui, 1.0), (vol, -b_l * dt)]
                         if p.chance:
                             entries.append((p._idx("sT", t, j, nt), -b_l * dt))

@@ -83,11 +83,15 @@ def test_lifted_step_is_m_fine_steps(model) -> None:
     assert tail.valid and np.all(tail.own > 0)
 
 
+@pytest.mark.parametrize("outflow", ["both", "start"])
 @pytest.mark.parametrize("ctrl", ["mpc", "ccmpc"])
-def test_tail_solve_is_feasible(model, ctrl: str) -> None:
+def test_tail_solve_is_feasible(model, ctrl: str, outflow: str) -> None:
     """A solve with a tail (HiGHS, certified) is feasible, and its first step obeys the tank
     bounds, the flow bounds and the outflow bound at the measured volume."""
-    p = MPCProblem(model, MPCSettings(chance=ctrl == "ccmpc", solver="highs", tail_steps=M))
+    s = MPCSettings(chance=ctrl == "ccmpc", solver="highs", tail_steps=M, tail_outflow=outflow)
+    p = MPCProblem(model, s)
+    rows = {"both": 2, "start": 1}[outflow] * M * sum(len(sg) for sg in p.segments)
+    assert p._tail is not None and sum(r.size for r in p._tail.u_rows) == rows
     for x0, w, ws, vx, up in states(ctrl)[:4]:
         W, S = padded(w, p.Nf), padded(ws, p.Nf)
         plan = p.solve(x0, W, S, vx, up)
