@@ -389,6 +389,7 @@ class MPCProblem:
         fixed_at_most: bool = False,
     ) -> tuple[QPData, np.ndarray]:
         """The QP for one state and forecast window; returns it and sigma of tank volumes.
+        The window (``w_mean``, ``w_std``) has ``Nf`` = N + tail_steps tail_every rows.
 
         ``fixed`` pins controlled outlets (index in the controlled tanks -> flow, m3/s) over the
         whole horizon: their flow bounds become ``flow <= u <= flow`` (``fixed_at_most``:
