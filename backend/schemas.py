@@ -203,7 +203,8 @@ class RunRequest(BaseModel):
     solver: SolverName | None = Field(
         None,
         description="the optimization back end of mpc and ccmpc; default: the project's "
-        "(piqp: PIQP with a Clarabel retry; highs: the LP path with a certificate)",
+        "(highs, the default: the LP path with a certificate, PIQP its fall-back; piqp: PIQP with "
+        "a Clarabel retry)",
     )
     formulation: Literal["paper", "priority"] | None = Field(
         None,

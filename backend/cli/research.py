@@ -111,7 +111,7 @@ def simulate(
     solver: Annotated[
         str | None,
         typer.Option(help="Optimization back end of mpc/ccmpc: piqp, clarabel, osqp or highs "
-                     "[default: the project's, piqp]."),
+                     "[default: the project's, highs]."),
     ] = None,
     formulation: Annotated[
         str | None,

@@ -35,7 +35,7 @@ class Backend(Protocol):
 
 
 class PiqpBackend:
-    """PIQP (sparse interior point): the default; fast, and stops at ``max_iter``."""
+    """PIQP (sparse interior point): the LP path's fall-back; fast, and stops at ``max_iter``."""
 
     name = "piqp"
 

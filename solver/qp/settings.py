@@ -35,7 +35,7 @@ class MPCSettings:
     chance: bool = False  # CC-MPC (chance constraints with slacks) instead of MPC
     gamma: float = 0.9  # confidence of the chance constraints
     lower_z: float = -math.inf  # lower truncation of the inflow noise (solver/chance.py)
-    solver: str = "piqp"  # one of SOLVERS
+    solver: str = "highs"  # one of SOLVERS (highs: the LP path, PIQP+Clarabel its fall-back)
     eps: float = 1e-7  # solver tolerance (each back end maps it to its own settings)
     cost_scale: float | None = None  # cost divisor the solver sees; None = max weight / 100
     outflow_limit: str = "linear"  # "linear" (beta V, eq. 19) or "orifice" (piecewise linear)

@@ -204,12 +204,13 @@ def test_bad_settings_are_rejected(change, needle):
 
 
 def test_the_retry_settings_are_the_tight_unscaled_ones():
-    retry = MPCSettings(horizon=12, chance=True).retry
+    retry = MPCSettings(horizon=12, chance=True, solver="piqp").retry
     assert retry == MPCSettings(
         horizon=12, chance=True, solver="clarabel", eps=1e-9, cost_scale=1.0, retry_solver=None
     )
     assert MPCSettings(solver="clarabel").retry is None  # the same solver: no retry
-    assert MPCSettings(retry_solver=None).retry is None
+    assert MPCSettings(solver="piqp", retry_solver=None).retry is None
+    assert MPCSettings(retry_solver=None).retry is None  # the default (highs) likewise
 
 
 def test_a_solve_over_its_deadline_falls_back_to_the_base_case(network) -> None:

@@ -65,8 +65,11 @@ def test_closing_an_outlet_raises_the_planned_upstream_volume(network: Network) 
     kept = held.volumes[-1, i] - free.volumes[-1, i] + (held.expected_cso["T6"]
                                                         - free.expected_cso["T6"])
     assert kept == pytest.approx(let_out, rel=1e-3)
-    # the others respond: V3 is planned differently, and more CSO is expected
-    assert not np.allclose(free.flows["V3"], held.flows["V3"], atol=1e-4)
+    # the held plan is optimal over a smaller feasible set: it costs more and expects more CSO
+    # (V2 and V4 are at their limits in both plans and V3 stays shut in the LP's vertex; the QP's
+    # V3 differed only in its degenerate last steps)
+    assert held.objective is not None and free.objective is not None
+    assert held.objective > free.objective
     assert held.total_expected_cso > free.total_expected_cso + 100.0
 
 

@@ -79,7 +79,7 @@ def test_a_failed_solve_is_retried_and_the_retry_solution_used(model):
     """The first back end fails once: the retry back end is called once, its point is the plan,
     the status and iterations tell both; the next solve needs no retry."""
     x0, w, up = state(model)
-    settings = MPCSettings(horizon=12)
+    settings = MPCSettings(horizon=12, solver="piqp")
     assert settings.retry is not None
     retry = Spy(make_backend("clarabel", settings.retry.eps))
     first = FailsFirst(1)
@@ -122,7 +122,8 @@ def test_the_recorded_piqp_stall_is_finished_by_the_retry(model):
     best = tight.solve(x0, w, None, None, up)
     for backend in (None, PiqpBackend(max_iter=1)):
         retry = Spy(ClarabelBackend(1e-9, 1e-9, 1e-9))
-        p = MPCProblem(model, MPCSettings(horizon=24), backend=backend, retry_backend=retry)
+        settings = MPCSettings(horizon=24, solver="piqp")
+        p = MPCProblem(model, settings, backend=backend, retry_backend=retry)
         plan = p.solve(x0, w, None, None, up)
         assert len(retry.solutions) == 1, "PIQP no longer stalls here: refresh piqp_stall.json"
         assert plan.retried and plan.ok, plan.status
@@ -170,7 +171,7 @@ def test_each_back_end_reports_an_infeasible_qp(model, solver, chance):
 
 def test_an_infeasible_qp_goes_to_the_retry_which_fails_too(model):
     x0, w = infeasible(model)
-    plan = MPCProblem(model, MPCSettings(horizon=12)).solve(x0, w)
+    plan = MPCProblem(model, MPCSettings(horizon=12, solver="piqp")).solve(x0, w)
     assert not plan.ok and plan.retried
     assert plan.status == "PIQP_MAX_ITER_REACHED; retried with clarabel: PrimalInfeasible"
 

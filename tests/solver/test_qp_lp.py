@@ -217,7 +217,9 @@ def test_pinned_outlets_with_highs(model, cases):
 
 def test_settings_of_the_lp_path():
     s = MPCSettings(solver="highs")
-    assert s.l1 and not MPCSettings().l1 and MPCSettings(roughness="l1").l1
+    assert MPCSettings().solver == "highs" and MPCSettings().l1  # the default is the LP path
+    assert s.l1 and not MPCSettings(solver="piqp").l1
+    assert MPCSettings(solver="piqp", roughness="l1").l1
     retry = s.retry
     assert retry is not None and retry.solver == "piqp" and not retry.l1
     assert retry.retry_solver == "clarabel" and retry.retry is not None
