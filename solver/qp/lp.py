@@ -41,6 +41,10 @@ def l1_rows(N: int, nu: int, u_off: int, d_off: int, nz: int) -> sp.csc_matrix:
     return sp.csc_matrix((coo.data, (coo.row, cols[coo.col])), shape=(n, nz))
 
 
+#: one step's outflow-bound rows (BoxMaker.outflow_rows): block, rows, starts, outlets, columns
+OutflowRows = tuple[sp.csr_matrix | None, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
 class Certificate(NamedTuple):
     bound: float  # rigorous lower bound of the LP objective (unscaled)
     gap: float  # (f - bound) / max(1, |f|)
@@ -79,6 +83,41 @@ class BoxMaker:
         steps = np.arange(p.N)[:, None] * nx
         self.cells = (p.off["x"][0] + steps + np.arange(nt, nx)[None, :]).reshape(-1)
         self._cached: tuple[np.ndarray, ...] | None = None
+        self._outflow: tuple[sp.spmatrix, list[OutflowRows]] | None = None
+
+    def outflow_rows(self, G: sp.spmatrix) -> list[OutflowRows]:
+        """Per step k, the outflow-bound rows of ``G`` (:func:`polish`): their CSR block (None
+        when a row of one outlet reads another outlet's u[k]), the rows, where each outlet's
+        rows start in them, the outlets and their u[k] columns. Built once per matrix."""
+        if self._outflow is not None and self._outflow[0] is G:
+            return self._outflow[1]
+        p = self.p
+        N, nu, u0 = p.N, p.nu, p.off["u"][0]
+        Gr = sp.csr_matrix(G)
+        out: list[OutflowRows] = []
+        for k in range(N):
+            parts: list[np.ndarray] = []
+            starts: list[int] = []
+            jjs: list[int] = []
+            for jj, rows in enumerate(p._u_rows):
+                n = rows.size // N
+                if n:
+                    starts.append(sum(r.size for r in parts))
+                    parts.append(rows[k * n : (k + 1) * n])
+                    jjs.append(jj)
+            rk = np.concatenate(parts) if parts else np.zeros(0, dtype=int)
+            jj_arr = np.array(jjs, dtype=int)
+            Gk = Gr[rk]
+            # which outlets' u[k] each row reads: its own only, or the block is not used
+            us = Gk[:, u0 + k * nu : u0 + (k + 1) * nu].tocoo()
+            owner = np.repeat(np.arange(jj_arr.size), np.diff(np.append(starts, rk.size)))
+            own = bool(np.all(jj_arr[owner[us.row]] == us.col)) if rk.size else True
+            cols = u0 + k * nu + jj_arr
+            out.append(
+                (sp.csr_matrix(Gk) if own else None, rk, np.array(starts, dtype=int), jj_arr, cols)
+            )
+        self._outflow = (G, out)
+        return out
 
     def _core(
         self, b_lo: np.ndarray, b_hi: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -166,17 +205,24 @@ def polish(p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:
     x = np.zeros((N, nx))
     prev = np.zeros(nx)
     vlo, vhi = qp.lb[o["x"][0] : o["x"][0] + nt], qp.ub[o["x"][0] : o["x"][0] + nt]
-    G = sp.csr_matrix(qp.G)
-    lines = [r.size // N for r in p._u_rows]
-    for k in range(N):
+    steps = p.box_maker.outflow_rows(qp.G)
+    for k, (Gk, rk, starts, jjs, cols) in enumerate(steps):
         if k:  # the outflow bounds of u[k] read V[k] (now final): u lowered to meet them
             z[o["x"][0] + (k - 1) * nx : o["x"][0] + k * nx] = x[k - 1]
-        for jj, rows in enumerate(p._u_rows):
-            r = rows[k * lines[jj] : (k + 1) * lines[jj]]
-            excess = float(np.max(G[r] @ z - qp.h[r], initial=0.0))
-            if excess > 0.0:
-                u[k, jj] = max(u[k, jj] - excess, qp.lb[o["u"][0] + k * nu + jj])
-                z[o["u"][0] + k * nu + jj] = u[k, jj]
+        if rk.size and Gk is None:  # rows reading another outlet's u[k]: one after the other
+            for g, jj in enumerate(jjs):
+                r = rk[starts[g] : starts[g + 1] if g + 1 < starts.size else rk.size]
+                excess = float(np.max(qp.G[r] @ z - qp.h[r], initial=0.0))
+                if excess > 0.0:
+                    u[k, jj] = max(u[k, jj] - excess, qp.lb[cols[g]])
+                    z[cols[g]] = u[k, jj]
+        elif rk.size:  # each outlet's rows read only its own u[k]: all outlets at once
+            lower = np.maximum(np.maximum.reduceat(Gk @ z - qp.h[rk], starts), 0.0)
+            hit = lower > 0.0
+            if hit.any():
+                j, c = jjs[hit], cols[hit]
+                u[k, j] = np.maximum(u[k, j] - lower[hit], qp.lb[c])
+                z[c] = u[k, j]
         # x~[k+1] = At x~[k] + But u[k] + Bot qw[k] + beq[k] (beq[0] holds At x~0; Bot = -1
         # on the tanks, checked by BoxMaker.valid)
         prev = (p.At @ prev if k else 0.0) + p._But @ u[k] + p._Bot @ qw[k] + beq[k]
