@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from solver.qp.backends import Solution
-from solver.qp.bounds import row_bounds, rows_of
+from solver.qp.bounds import rows_of
 from solver.qp.data import QPData
 
 _quiet = False
@@ -96,30 +96,36 @@ class HighsBackend:
         h.passModel(lp)
         h.disableCallbacks()  # highspy's Python callbacks cost ~1 ms a solve; none is used
         self._h = h
-        self._last = (qp.q.copy(), qp.lb.copy(), qp.ub.copy(), lo.copy(), hi.copy())
+        self._last = (qp.q.copy(), qp.lb.copy(), qp.ub.copy(), qp.beq.copy(), qp.h.copy())
         self._const = qp.const
+        self._neq = qp.beq.size
+        self._n = qp.n
 
     def _update(self, qp: QPData) -> None:
         """Pass HiGHS only the costs and bounds that changed since the last solve (an unchanged
-        cost keeps the basis dual feasible: the dual simplex goes on from it)."""
-        h, last = self._h, self._last
-        lo, hi = row_bounds(qp)
-        new = (qp.q, qp.lb, qp.ub, lo, hi)
+        cost keeps the basis dual feasible: the dual simplex goes on from it). The row bounds
+        are those of :func:`~solver.qp.bounds.row_bounds`: ``beq`` on both sides of the
+        equalities, ``(-inf, h]`` for ``G z <= h``; only the changed entries are compared and
+        built. The arrays are kept by reference: :meth:`MPCProblem.data` makes new ones."""
+        h, (q0, lb0, ub0, beq0, h0) = self._h, self._last
         if not self.warm:
             h.clearSolver()
-        q0, lb0, ub0, lo0, hi0 = last
         i = np.flatnonzero(qp.q != q0).astype(np.int32)
         if i.size:
             h.changeColsCost(i.size, i, qp.q[i])
         i = np.flatnonzero((qp.lb != lb0) | (qp.ub != ub0)).astype(np.int32)
         if i.size:
             h.changeColsBounds(i.size, i, qp.lb[i], qp.ub[i])
-        i = np.flatnonzero((lo != lo0) | (hi != hi0)).astype(np.int32)
-        if i.size:
-            h.changeRowsBounds(i.size, i, lo[i], hi[i])
+        e = np.flatnonzero(qp.beq != beq0)
+        g = np.flatnonzero(qp.h != h0)
+        if e.size or g.size:
+            rows = np.concatenate([e, g + self._neq]).astype(np.int32)
+            lo = np.concatenate([qp.beq[e], np.full(g.size, -np.inf)])
+            hi = np.concatenate([qp.beq[e], qp.h[g]])
+            h.changeRowsBounds(rows.size, rows, lo, hi)
         if qp.const != self._const:
             h.changeObjectiveOffset(qp.const)
-        self._last, self._const = new, qp.const
+        self._last, self._const = (qp.q, qp.lb, qp.ub, qp.beq, qp.h), qp.const
 
     def solve(self, qp: QPData) -> Solution:
         if self._h is None:
@@ -140,9 +146,10 @@ class HighsBackend:
         h = self._h
         h.run()
         status = h.modelStatusToString(h.getModelStatus())
-        iters = int(h.getInfo().simplex_iteration_count)
+        iters = int(h.getInfoValue("simplex_iteration_count")[1])
         if status != "Optimal":
             return Solution(None, status, False, iters)
         sol = h.getSolution()
-        z, y = np.array(sol.col_value, dtype=float), np.array(sol.row_dual, dtype=float)
+        z = np.fromiter(sol.col_value, dtype=float, count=self._n)
+        y = np.fromiter(sol.row_dual, dtype=float, count=self._neq + self._last[4].size)
         return Solution(z, status, True, iters, y=y)

@@ -84,6 +84,16 @@ class BoxMaker:
         self.cells = (p.off["x"][0] + steps + np.arange(nt, nx)[None, :]).reshape(-1)
         self._cached: tuple[np.ndarray, ...] | None = None
         self._outflow: tuple[sp.spmatrix, list[OutflowRows]] | None = None
+        self._q_lin: tuple[np.ndarray, np.ndarray] | None = None
+
+    def linear_cost(self) -> np.ndarray:
+        """The problem's cost vector without its L1 term (:func:`quadratic_cost`), built once."""
+        p = self.p
+        if self._q_lin is None or self._q_lin[0] is not p.q0:
+            q_lin = p.q0.copy()
+            q_lin[p.off["dp"][0] : p.off["dm"][1]] = 0.0
+            self._q_lin = (p.q0, q_lin)
+        return self._q_lin[1]
 
     def outflow_rows(self, G: sp.spmatrix) -> list[OutflowRows]:
         """Per step k, the outflow-bound rows of ``G`` (:func:`polish`): their CSR block (None
@@ -250,8 +260,7 @@ def quadratic_cost(p: MPCProblem, z: np.ndarray, u_prev: np.ndarray | None) -> f
     """The cost of eq. 43/47 (quadratic roughness) at a point of the L1 problem ``p``: its L1
     term replaced by the quadratic one (what :attr:`Plan.objective` reports)."""
     o, N, nu = p.off, p.N, p.nu
-    q_lin = p.q0.copy()
-    q_lin[o["dp"][0] : o["dm"][1]] = 0.0
+    q_lin = p.box_maker.linear_cost()
     u = z[o["u"][0] : o["u"][1]].reshape(N, nu)
     up = np.zeros(nu) if u_prev is None else np.asarray(u_prev, dtype=float)
     du = np.diff(np.vstack([up[None, :], u]), axis=0)
@@ -280,7 +289,9 @@ def certify(
     if viol > s.cert_violation and bm.valid:
         z = polish(p, qp, z)
         viol = qp.violation(z)
-    gap = relative_gap(qp.objective(z), bound)
+    # an LP: the objective without the (zero) quadratic term, the same float as qp.objective
+    f = float(qp.q @ z + qp.const) if not qp.P.nnz else qp.objective(z)
+    gap = relative_gap(f, bound)
     return Certificate(bound, gap, viol, viol <= s.cert_violation and gap <= s.cert_gap, z)
 
 
