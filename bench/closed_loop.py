@@ -72,6 +72,7 @@ class Stats:
     build: list[float] = field(default_factory=list)
     skip_check: list[float] = field(default_factory=list)  # in MPCController.clear_ahead, s
     assembly: list[float] = field(default_factory=list)  # problem.solve() minus solver time, s
+    highs_run: list[float] = field(default_factory=list)  # inside HiGHS' run() (the LP path), s
     non_solver: list[float] = field(default_factory=list)  # (controller - solver) / steps, s
     fallbacks: list[float] = field(default_factory=list)  # steps on fallback settings (no plan)
     retried: list[float] = field(default_factory=list)  # solves finished by the retry solver
@@ -95,6 +96,21 @@ def timed(fn: Callable[..., Any], acc: list[float]) -> Callable[..., Any]:
     return wrapper
 
 
+def time_highs_runs(problem: Any, acc: list[float]) -> None:
+    """Add the wall time of every ``Highs.run()`` of ``problem``'s LP back end to ``acc[0]``
+    (the instance is made on the first solve: its ``run`` is wrapped then)."""
+    backend: Any = getattr(problem, "backend", None)
+    setup = getattr(backend, "_setup", None)
+    if setup is None:
+        return
+
+    def wrapped(qp: Any) -> None:
+        setup(qp)
+        backend._h.run = timed(backend._h.run, acc)
+
+    backend._setup = wrapped
+
+
 def run_controller(
     data: EventData, name: str, horizon: int, inp: Path, stats: Stats, options: dict[str, Any]
 ) -> None:
@@ -103,12 +119,13 @@ def run_controller(
     ctl = make_controller(name, net, horizon=horizon, **options)
     stats.build.append(time.perf_counter() - t0)
     # instance-level timing wrappers (the classes are left alone)
-    skip_s, solve_s = [0.0], [0.0]
+    skip_s, solve_s, run_s = [0.0], [0.0], [0.0]
     if hasattr(ctl, "clear_ahead"):
         ctl.clear_ahead = timed(ctl.clear_ahead, skip_s)
     problem = getattr(ctl, "problem", None)
     if problem is not None:
         problem.solve = timed(problem.solve, solve_s)
+        time_highs_runs(problem, run_s)
     fallbacks, retried = [0], [0]
     act = ctl.act
 
@@ -131,6 +148,7 @@ def run_controller(
     stats.fallbacks.append(fallbacks[0])
     stats.retried.append(retried[0])
     stats.assembly.append(solve_s[0] - tm["solver_s"] if problem is not None else 0.0)
+    stats.highs_run.append(run_s[0])
     stats.swmm.append(tm["swmm_s"])
     stats.steps.append(tm["steps"])
     stats.solves.append(tm["solves"])
@@ -150,6 +168,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
         "controller s",
         "solver s",
         "assembly s",
+        "HiGHS run s",
         "skip check s",
         "non-solver ms/step",
         "SWMM step s",
@@ -166,6 +185,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
             "swmm (bare, uncontrolled)",
             fmt(ref, 3),
             "1.00",
+            "-",
             "-",
             "-",
             "-",
@@ -190,6 +210,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
                 fmt(median(s.controller), 3),
                 fmt(median(s.solver), 3),
                 fmt(median(s.assembly), 3),
+                fmt(median(s.highs_run), 3),
                 fmt(median(s.skip_check), 3),
                 fmt(median(s.non_solver) * 1e3, 3),
                 fmt(median(s.swmm), 3),
@@ -279,7 +300,9 @@ def main(argv: list[str] | None = None) -> int:
         "wall s: closed_loop() from opening SWMM to the KPIs (the bare run: open, step, close); "
         "controller s: time in act() (forecast handling, skip rule, vector assembly, solver, "
         "settings); solver s: sum of Action.solve_time; assembly s: the rest of "
-        "MPCProblem.solve (QP vectors, plan); skip check s: MPCController.clear_ahead (the "
+        "MPCProblem.solve (QP vectors, plan); HiGHS run s: inside HiGHS' run(), the part of "
+        "solver s in the simplex itself (the rest: the changed bounds passed, the solution "
+        "read, the certificate); skip check s: MPCController.clear_ahead (the "
         "open-outlet rollout that decides whether to solve); non-solver ms/step: controller s less "
         "solver s, per control step (everything act() does besides the solver itself); SWMM "
         "step s: time in SWMM's steps; "
