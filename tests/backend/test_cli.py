@@ -236,7 +236,7 @@ def test_simulate_with_the_lp_solver(tmp_path: Path) -> None:
         out[solver] = json.loads((tmp_path / f"{solver}.json").read_text())
     assert out["highs"]["params"]["solver"] == "highs"
     assert out["highs"]["params"]["formulation"] == "priority"
-    assert out[None]["params"]["solver"] is None  # the defaults (piqp, paper), left unset
+    assert out[None]["params"]["solver"] is None  # the defaults (highs, paper), left unset
     assert out[None]["params"]["formulation"] is None
     for kpi in ("total", "wwtp"):
         assert abs(out["highs"]["kpis"][kpi] / out[None]["kpis"][kpi] - 1) < 0.01
