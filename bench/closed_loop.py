@@ -15,6 +15,7 @@ bare SWMM run. Controllers are built before the timed run (MPCProblem setup is r
 Run from the repository root::
 
     python bench/closed_loop.py [--event oct2005] [--horizon 24] [--repeat 3] [--out FILE]
+    python bench/closed_loop.py --solvers piqp,highs   # the QP path and the LP path side by side
 """
 
 from __future__ import annotations
@@ -114,6 +115,7 @@ def time_highs_runs(problem: Any, acc: list[float]) -> None:
 def run_controller(
     data: EventData, name: str, horizon: int, inp: Path, stats: Stats, options: dict[str, Any]
 ) -> None:
+    """One closed loop of controller ``name`` (made with ``options``) into ``stats``."""
     net = data.network
     t0 = time.perf_counter()
     ctl = make_controller(name, net, horizon=horizon, **options)
@@ -230,9 +232,9 @@ def aims(bare: list[float], stats: dict[str, Stats], horizon: int) -> list[str]:
     """Issue 14's aims: MPC and CC-MPC runs within 3x of bare SWMM, a solve median <= 1 ms at
     N=24, at most 0.3 ms per step of non-solver work."""
     lines = []
-    for name in controllers_where(optimizer=True):
-        s = stats.get(name)
-        if s is None or not s.wall:
+    optimizers = set(controllers_where(optimizer=True))
+    for name, s in stats.items():
+        if name.split(" ")[0] not in optimizers or not s.wall:
             continue
         ratio = median(s.wall) / median(bare)
         med = median(s.solve_med) * 1e3
@@ -258,6 +260,12 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="MPC outflow bound (default: the project's)",
     )
+    ap.add_argument(
+        "--solvers",
+        default="",
+        help="comma-separated solvers: each optimizing controller once per solver, side by side "
+        "(default: the project's solver only)",
+    )
     ap.add_argument("--workdir", default=None, help="kept if given; default a temporary one")
     ap.add_argument("--out", default=None, help="also write the table as Markdown to FILE")
     args = ap.parse_args(argv)
@@ -268,22 +276,30 @@ def main(argv: list[str] | None = None) -> int:
     if args.outflow_limit:
         options["outflow_limit"] = args.outflow_limit
     limit = args.outflow_limit or MPCSettings().outflow_limit
+    solvers = [x for x in args.solvers.split(",") if x]
+    optimizers = set(controllers_where(optimizer=True))
+    runs: list[tuple[str, str, dict[str, Any]]] = []  # label, controller, its options
+    for n in names:
+        if n in optimizers and solvers:
+            runs += [(f"{n} ({x})", n, {**options, "solver": x}) for x in solvers]
+        else:
+            runs.append((n, n, options))
     with work_directory(args.workdir) as wd:
         data = event_data(args.event, wd)  # the perfect forecast (one SWMM run, cached)
         net = data.network
         inp = write_event_copy(net.inp_path, wd / f"{args.event}-bench.inp", net.event(args.event))
         bare: list[float] = []
         bare_steps = 0
-        stats = {n: Stats(n) for n in names}
+        stats = {label: Stats(label) for label, _, _ in runs}
         for r in range(max(args.repeat, args.swmm_repeat)):
             if r < args.swmm_repeat:
                 wall, bare_steps = bare_swmm(inp, int(net.dt))
                 bare.append(wall)
                 print(f"round {r + 1}: swmm {wall:.3f} s", end="", flush=True)
             if r < args.repeat:
-                for n in names:
-                    run_controller(data, n, args.horizon, inp, stats[n], options)
-                    print(f", {n} {stats[n].wall[-1]:.3f} s", end="", flush=True)
+                for label, n, opts in runs:
+                    run_controller(data, n, args.horizon, inp, stats[label], opts)
+                    print(f", {label} {stats[label].wall[-1]:.3f} s", end="", flush=True)
             print(flush=True)
     cmd = " ".join(["python bench/closed_loop.py", *(sys.argv[1:] if argv is None else argv)])
     out = [
@@ -293,9 +309,10 @@ def main(argv: list[str] | None = None) -> int:
         f"- command: `{cmd}`",
         f"- event: {args.event}; horizon {args.horizon}; outflow bound {limit}; "
         f"medians of {args.repeat} runs per "
-        f"controller and {args.swmm_repeat} bare SWMM runs, round-robin in one process",
+        f"controller and {args.swmm_repeat} bare SWMM runs, round-robin in one process; "
+        f"solver {', '.join(solvers) or MPCSettings().solver + ' (the default)'}",
         "",
-        table(bare, bare_steps, [stats[n] for n in names]),
+        table(bare, bare_steps, list(stats.values())),
         "",
         "wall s: closed_loop() from opening SWMM to the KPIs (the bare run: open, step, close); "
         "controller s: time in act() (forecast handling, skip rule, vector assembly, solver, "
@@ -316,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
         "Wall times of every run (s):",
         "",
         "- swmm: " + ", ".join(f"{x:.3f}" for x in bare),
-        *[f"- {n}: " + ", ".join(f"{x:.3f}" for x in stats[n].wall) for n in names],
+        *[f"- {n}: " + ", ".join(f"{x:.3f}" for x in s.wall) for n, s in stats.items()],
         "",
         f"Total run time: {time.perf_counter() - t_start:.0f} s",
     ]
