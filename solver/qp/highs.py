@@ -106,7 +106,8 @@ class HighsBackend:
         cost keeps the basis dual feasible: the dual simplex goes on from it). The row bounds
         are those of :func:`~solver.qp.bounds.row_bounds`: ``beq`` on both sides of the
         equalities, ``(-inf, h]`` for ``G z <= h``; only the changed entries are compared and
-        built. The arrays are kept by reference: :meth:`MPCProblem.data` makes new ones."""
+        built. ``beq`` and ``h`` are kept as copies (a caller may change them in place), the
+        costs and column bounds by reference."""
         h, (q0, lb0, ub0, beq0, h0) = self._h, self._last
         if not self.warm:
             h.clearSolver()
@@ -125,7 +126,7 @@ class HighsBackend:
             h.changeRowsBounds(rows.size, rows, lo, hi)
         if qp.const != self._const:
             h.changeObjectiveOffset(qp.const)
-        self._last, self._const = (qp.q, qp.lb, qp.ub, qp.beq, qp.h), qp.const
+        self._last, self._const = (qp.q, qp.lb, qp.ub, qp.beq.copy(), qp.h.copy()), qp.const
 
     def solve(self, qp: QPData) -> Solution:
         if self._h is None:
