@@ -15,6 +15,7 @@ bare SWMM run. Controllers are built before the timed run (MPCProblem setup is r
 Run from the repository root::
 
     python bench/closed_loop.py [--event oct2005] [--horizon 24] [--repeat 3] [--out FILE]
+    python bench/closed_loop.py --solvers piqp,highs   # the QP path and the LP path side by side
 """
 
 from __future__ import annotations
@@ -72,6 +73,7 @@ class Stats:
     build: list[float] = field(default_factory=list)
     skip_check: list[float] = field(default_factory=list)  # in MPCController.clear_ahead, s
     assembly: list[float] = field(default_factory=list)  # problem.solve() minus solver time, s
+    highs_run: list[float] = field(default_factory=list)  # inside HiGHS' run() (the LP path), s
     non_solver: list[float] = field(default_factory=list)  # (controller - solver) / steps, s
     fallbacks: list[float] = field(default_factory=list)  # steps on fallback settings (no plan)
     retried: list[float] = field(default_factory=list)  # solves finished by the retry solver
@@ -95,20 +97,37 @@ def timed(fn: Callable[..., Any], acc: list[float]) -> Callable[..., Any]:
     return wrapper
 
 
+def time_highs_runs(problem: Any, acc: list[float]) -> None:
+    """Add the wall time of every ``Highs.run()`` of ``problem``'s LP back end to ``acc[0]``
+    (the instance is made on the first solve: its ``run`` is wrapped then)."""
+    backend: Any = getattr(problem, "backend", None)
+    setup = getattr(backend, "_setup", None)
+    if setup is None:
+        return
+
+    def wrapped(qp: Any) -> None:
+        setup(qp)
+        backend._h.run = timed(backend._h.run, acc)
+
+    backend._setup = wrapped
+
+
 def run_controller(
     data: EventData, name: str, horizon: int, inp: Path, stats: Stats, options: dict[str, Any]
 ) -> None:
+    """One closed loop of controller ``name`` (made with ``options``) into ``stats``."""
     net = data.network
     t0 = time.perf_counter()
     ctl = make_controller(name, net, horizon=horizon, **options)
     stats.build.append(time.perf_counter() - t0)
     # instance-level timing wrappers (the classes are left alone)
-    skip_s, solve_s = [0.0], [0.0]
+    skip_s, solve_s, run_s = [0.0], [0.0], [0.0]
     if hasattr(ctl, "clear_ahead"):
         ctl.clear_ahead = timed(ctl.clear_ahead, skip_s)
     problem = getattr(ctl, "problem", None)
     if problem is not None:
         problem.solve = timed(problem.solve, solve_s)
+        time_highs_runs(problem, run_s)
     fallbacks, retried = [0], [0]
     act = ctl.act
 
@@ -131,6 +150,7 @@ def run_controller(
     stats.fallbacks.append(fallbacks[0])
     stats.retried.append(retried[0])
     stats.assembly.append(solve_s[0] - tm["solver_s"] if problem is not None else 0.0)
+    stats.highs_run.append(run_s[0])
     stats.swmm.append(tm["swmm_s"])
     stats.steps.append(tm["steps"])
     stats.solves.append(tm["solves"])
@@ -150,6 +170,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
         "controller s",
         "solver s",
         "assembly s",
+        "HiGHS run s",
         "skip check s",
         "non-solver ms/step",
         "SWMM step s",
@@ -166,6 +187,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
             "swmm (bare, uncontrolled)",
             fmt(ref, 3),
             "1.00",
+            "-",
             "-",
             "-",
             "-",
@@ -190,6 +212,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
                 fmt(median(s.controller), 3),
                 fmt(median(s.solver), 3),
                 fmt(median(s.assembly), 3),
+                fmt(median(s.highs_run), 3),
                 fmt(median(s.skip_check), 3),
                 fmt(median(s.non_solver) * 1e3, 3),
                 fmt(median(s.swmm), 3),
@@ -209,9 +232,9 @@ def aims(bare: list[float], stats: dict[str, Stats], horizon: int) -> list[str]:
     """Issue 14's aims: MPC and CC-MPC runs within 3x of bare SWMM, a solve median <= 1 ms at
     N=24, at most 0.3 ms per step of non-solver work."""
     lines = []
-    for name in controllers_where(optimizer=True):
-        s = stats.get(name)
-        if s is None or not s.wall:
+    optimizers = set(controllers_where(optimizer=True))
+    for name, s in stats.items():
+        if name.split(" ")[0] not in optimizers or not s.wall:
             continue
         ratio = median(s.wall) / median(bare)
         med = median(s.solve_med) * 1e3
@@ -237,6 +260,12 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="MPC outflow bound (default: the project's)",
     )
+    ap.add_argument(
+        "--solvers",
+        default="",
+        help="comma-separated solvers: each optimizing controller once per solver, side by side "
+        "(default: the project's solver only)",
+    )
     ap.add_argument("--workdir", default=None, help="kept if given; default a temporary one")
     ap.add_argument("--out", default=None, help="also write the table as Markdown to FILE")
     args = ap.parse_args(argv)
@@ -247,22 +276,30 @@ def main(argv: list[str] | None = None) -> int:
     if args.outflow_limit:
         options["outflow_limit"] = args.outflow_limit
     limit = args.outflow_limit or MPCSettings().outflow_limit
+    solvers = [x for x in args.solvers.split(",") if x]
+    optimizers = set(controllers_where(optimizer=True))
+    runs: list[tuple[str, str, dict[str, Any]]] = []  # label, controller, its options
+    for n in names:
+        if n in optimizers and solvers:
+            runs += [(f"{n} ({x})", n, {**options, "solver": x}) for x in solvers]
+        else:
+            runs.append((n, n, options))
     with work_directory(args.workdir) as wd:
         data = event_data(args.event, wd)  # the perfect forecast (one SWMM run, cached)
         net = data.network
         inp = write_event_copy(net.inp_path, wd / f"{args.event}-bench.inp", net.event(args.event))
         bare: list[float] = []
         bare_steps = 0
-        stats = {n: Stats(n) for n in names}
+        stats = {label: Stats(label) for label, _, _ in runs}
         for r in range(max(args.repeat, args.swmm_repeat)):
             if r < args.swmm_repeat:
                 wall, bare_steps = bare_swmm(inp, int(net.dt))
                 bare.append(wall)
                 print(f"round {r + 1}: swmm {wall:.3f} s", end="", flush=True)
             if r < args.repeat:
-                for n in names:
-                    run_controller(data, n, args.horizon, inp, stats[n], options)
-                    print(f", {n} {stats[n].wall[-1]:.3f} s", end="", flush=True)
+                for label, n, opts in runs:
+                    run_controller(data, n, args.horizon, inp, stats[label], opts)
+                    print(f", {label} {stats[label].wall[-1]:.3f} s", end="", flush=True)
             print(flush=True)
     cmd = " ".join(["python bench/closed_loop.py", *(sys.argv[1:] if argv is None else argv)])
     out = [
@@ -272,14 +309,17 @@ def main(argv: list[str] | None = None) -> int:
         f"- command: `{cmd}`",
         f"- event: {args.event}; horizon {args.horizon}; outflow bound {limit}; "
         f"medians of {args.repeat} runs per "
-        f"controller and {args.swmm_repeat} bare SWMM runs, round-robin in one process",
+        f"controller and {args.swmm_repeat} bare SWMM runs, round-robin in one process; "
+        f"solver {', '.join(solvers) or MPCSettings().solver + ' (the default)'}",
         "",
-        table(bare, bare_steps, [stats[n] for n in names]),
+        table(bare, bare_steps, list(stats.values())),
         "",
         "wall s: closed_loop() from opening SWMM to the KPIs (the bare run: open, step, close); "
         "controller s: time in act() (forecast handling, skip rule, vector assembly, solver, "
         "settings); solver s: sum of Action.solve_time; assembly s: the rest of "
-        "MPCProblem.solve (QP vectors, plan); skip check s: MPCController.clear_ahead (the "
+        "MPCProblem.solve (QP vectors, plan); HiGHS run s: inside HiGHS' run(), the part of "
+        "solver s in the simplex itself (the rest: the changed bounds passed, the solution "
+        "read, the certificate); skip check s: MPCController.clear_ahead (the "
         "open-outlet rollout that decides whether to solve); non-solver ms/step: controller s less "
         "solver s, per control step (everything act() does besides the solver itself); SWMM "
         "step s: time in SWMM's steps; "
@@ -293,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
         "Wall times of every run (s):",
         "",
         "- swmm: " + ", ".join(f"{x:.3f}" for x in bare),
-        *[f"- {n}: " + ", ".join(f"{x:.3f}" for x in stats[n].wall) for n in names],
+        *[f"- {n}: " + ", ".join(f"{x:.3f}" for x in s.wall) for n, s in stats.items()],
         "",
         f"Total run time: {time.perf_counter() - t_start:.0f} s",
     ]
