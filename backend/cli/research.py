@@ -425,6 +425,15 @@ def montecarlo(
     scale: Annotated[float, typer.Option(help="Scaled bias a.")] = DEFAULTS.scale,
     offset: Annotated[float, typer.Option(help="Offset bias b, m3/s.")] = DEFAULTS.offset,
     horizon: HorizonOpt = DEFAULTS.horizon,
+    solver: Annotated[
+        str | None,
+        typer.Option(help="Optimization back end: piqp, clarabel, osqp or highs "
+                     "[default: the project's]."),
+    ] = None,
+    formulation: Annotated[
+        str | None,
+        typer.Option(help="Cost: paper (eqs. 43-50) or priority [default: paper]."),
+    ] = None,
     executor: ExecutorOpt = None,
     workers: WorkersOpt = None,
     out: Annotated[
@@ -444,7 +453,7 @@ def montecarlo(
             f"must be {' or '.join(forecast_users)}", ctx=ctx, param_hint="'--controller'"
         )
     base = RunParams(event=event, controller=controller, gamma=gamma, bound=bound, scale=scale,
-                     offset=offset, horizon=horizon)
+                     offset=offset, horizon=horizon, solver=solver, formulation=formulation)
     network = validated(ctx, replace(base, seed=seed))  # the seeds are seed .. seed + runs - 1
     base = base.for_network(network)
     check_output(ctx, out, "--out")

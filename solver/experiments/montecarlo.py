@@ -13,6 +13,12 @@ overflowed during it (more than ``min_volume`` m3). Two frequencies are given: o
 steps, and over the steps where the constraint was close to binding (the planned
 gamma-quantile of the next volume above ``near`` of the tank's maximum), the ones the chance
 constraint is about; both are compared with 1 - gamma.
+
+A third frequency counts only the near-limit steps on which the plan *met* its upper chance
+constraint, i.e. needed no slack c of (11)/(26): the planned gamma-quantile at most the maximum
+(with no planned overflow, ``c >= upper - Vmax``). On the other near-limit steps the plan itself
+accepted a violation (the slack is cheaper than holding water elsewhere, or the tank is full
+whatever the controller does), so they say nothing about the calibration of sigma.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from solver.simulation import SimulationResult
 EPS = 1e-6  # m3/s: a planned overflow below this is no overflow
 MIN_VOLUME = 1.0  # m3 in one step: a realized overflow below this is rounding
 NEAR = 0.9
+SLACK_TOL = 1e-6  # relative: a planned quantile up to (1 + this) Vmax needed no slack
 
 
 @dataclass
@@ -42,6 +49,8 @@ class TankViolations:
     violated: int = 0
     near_steps: int = 0  # of those, steps with the quantile above NEAR of the maximum
     near_violated: int = 0
+    met_steps: int = 0  # of the near steps, those whose plan needed no slack c
+    met_violated: int = 0
 
     @property
     def frequency(self) -> float | None:
@@ -51,11 +60,17 @@ class TankViolations:
     def near_frequency(self) -> float | None:
         return self.near_violated / self.near_steps if self.near_steps else None
 
+    @property
+    def met_frequency(self) -> float | None:
+        return self.met_violated / self.met_steps if self.met_steps else None
+
     def add(self, other: TankViolations) -> None:
         self.steps += other.steps
         self.violated += other.violated
         self.near_steps += other.near_steps
         self.near_violated += other.near_violated
+        self.met_steps += other.met_steps
+        self.met_violated += other.met_violated
 
 
 def violations(result: SimulationResult, network: Network) -> dict[str, TankViolations]:
@@ -70,12 +85,16 @@ def violations(result: SimulationResult, network: Network) -> dict[str, TankViol
         realized = tr[f"cso_{tank.name}"] * dt
         none = np.where(np.isnan(planned), False, planned <= EPS)
         over = realized > MIN_VOLUME
-        near = none & (np.nan_to_num(upper, nan=0.0) >= NEAR * tank.max_volume)
+        up = np.nan_to_num(upper, nan=0.0)
+        near = none & (up >= NEAR * tank.max_volume)
+        met = near & (up <= (1.0 + SLACK_TOL) * tank.max_volume)
         out[tank.name] = TankViolations(
             steps=int(none.sum()),
             violated=int((none & over).sum()),
             near_steps=int(near.sum()),
             near_violated=int((near & over).sum()),
+            met_steps=int(met.sum()),
+            met_violated=int((met & over).sum()),
         )
     return out
 
@@ -118,6 +137,9 @@ class MonteCarloReport:
                     "near_steps": v.near_steps,
                     "near_violated": v.near_violated,
                     "near_frequency": v.near_frequency,
+                    "met_steps": v.met_steps,
+                    "met_violated": v.met_violated,
+                    "met_frequency": v.met_frequency,
                 }
                 for name, v in self.tanks.items()
             },
@@ -140,15 +162,19 @@ class MonteCarloReport:
         lines += [
             "",
             f"Chance constraints (1 - gamma = {1 - float(p['gamma']):.2f}): steps planned "
-            "without overflow on which the tank overflowed.",
+            "without overflow on which the tank overflowed; near the limit: the planned "
+            "gamma-quantile above 90 % of the maximum; met: of those, the plans that needed "
+            "no slack.",
             "",
-            "| tank | steps | violated | frequency | near the limit | violated | frequency |",
-            "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+            "| tank | steps | violated | frequency | near the limit | violated | frequency "
+            "| met | violated | frequency |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
         ]
         for name, v in self.tanks.items():
             lines.append(
                 f"| {name} | {v.steps:,} | {v.violated:,} | {_p(v.frequency)} | "
-                f"{v.near_steps:,} | {v.near_violated:,} | {_p(v.near_frequency)} |"
+                f"{v.near_steps:,} | {v.near_violated:,} | {_p(v.near_frequency)} | "
+                f"{v.met_steps:,} | {v.met_violated:,} | {_p(v.met_frequency)} |"
             )
         if self.failed:
             lines += ["", "Failed realizations: " + ", ".join(

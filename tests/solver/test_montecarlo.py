@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from solver.experiments.execute import serial_executor
-from solver.experiments.montecarlo import MIN_VOLUME, monte_carlo, violations
+from solver.experiments.montecarlo import (
+    MIN_VOLUME,
+    MonteCarloReport,
+    monte_carlo,
+    violations,
+)
 from solver.kpi import KPIs
 from solver.params import RunParams
 from solver.simulation import SimulationResult, run
@@ -38,6 +43,22 @@ def test_violations_count_only_unplanned_overflow(network) -> None:
     assert (v["T2"].near_steps, v["T2"].near_violated) == (2, 1)
     assert v["T2"].frequency == pytest.approx(2 / 9) and v["T2"].near_frequency == 0.5
     assert v["T3"].steps == 0 and v["T3"].frequency is None
+
+
+def test_met_counts_only_plans_that_needed_no_slack(network) -> None:
+    tr = _traces(network)
+    vmax = network.tank("T1").max_volume
+    tr["pred_upper_T1"][[1, 2, 3, 4]] = [0.95 * vmax, vmax, 1.01 * vmax, 1.02 * vmax]
+    tr["cso_T1"][[2, 3, 4]] = 2 * MIN_VOLUME / 300.0  # full in SWMM: spills at 2, 3 and 4
+    res = SimulationResult({}, KPIs({}, 0, 0, 0, 0), tr, {})
+    v = violations(res, network)["T1"]
+    assert (v.near_steps, v.near_violated) == (4, 3)
+    assert (v.met_steps, v.met_violated) == (2, 1)  # steps 3, 4 bought a slack c
+    assert v.met_frequency == 0.5
+    params = {"gamma": 0.9, "controller": "ccmpc", "event": "x", "bound": 0.5, "scale": 1.0}
+    rep = MonteCarloReport(params | {"offset": 0.0}, [0], [1.0], [1.0], {"T1": v})
+    assert rep.to_dict()["chance_constraints"]["T1"]["met_frequency"] == 0.5
+    assert "| T1 | 10 | 3 | 0.300 | 4 | 3 | 0.750 | 2 | 1 | 0.500 |" in rep.to_markdown()
 
 
 def test_mpc_and_ccmpc_see_the_same_seeded_draw(sim_workdir: Path) -> None:
