@@ -63,6 +63,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from solver.calibration import model_error_std, model_error_variance
 from solver.chance import truncated_quantile
 from solver.model import LinearModel, stacked
 from solver.qp.backends import Backend, make_backend
@@ -362,6 +363,10 @@ class MPCProblem:
         tank_rows = np.concatenate([np.arange(k * nx, k * nx + nt) for k in range(N)])
         self._Sx2 = pred.Sx2[tank_rows]
         self._Sw2 = sp.csr_matrix(pred.Sw2[tank_rows])
+        # the identified model error (solver/calibration.py), on the upper limits only
+        e = model_error_std(self.model.network)
+        use = self.chance and self.settings.model_error != "none" and bool(e.any())
+        self._var_e = model_error_variance(self.model, N, e) if use else None
 
     # ------------------------------------------------------------------ data
     def tank_std(self, var_x0: np.ndarray, var_w: np.ndarray) -> np.ndarray:
@@ -415,6 +420,10 @@ class MPCProblem:
             # (13): passive s <= sigma(V[k+1]) Q ; (30): controlled s <= sigma(V[k]) Q
             bounds = np.where(self._s_passive[None, :], sig, prev) * self.Q / self.model.dt
             ub[a : a + N * nt] = np.maximum(bounds.reshape(-1), 0.0)
+            if self._var_e is not None:  # (11)/(26) with sigma of forecast and model error
+                wide = np.sqrt(std**2 + self._var_e)
+                h[self._c_rows] -= self.Q / self.model.dt * (wide - std)
+                std = wide
         else:
             std = np.zeros(N * nt)
         lb = self.lb0

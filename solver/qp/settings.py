@@ -20,6 +20,8 @@ OUTFLOW_LIMITS = ("linear", "orifice")
 OVERFLOW_COSTS = ("accumulated", "volume", "priority")
 #: named formulations: the overflow_cost each one sets (``formulation_settings``)
 FORMULATIONS: dict[str, str] = {"paper": "accumulated", "priority": "priority"}
+#: CC-MPC's model-error variance (solver/calibration.py): "none" is the paper's eq. 50
+MODEL_ERRORS = ("none", "identified")
 #: the retry solve: unscaled cost and a tight tolerance (slower, but robust where the first fails)
 RETRY_EPS = 1e-9
 RETRY_COST_SCALE = 1.0
@@ -71,6 +73,12 @@ class MPCSettings:
     # max(1, |f|) <= cert_gap; otherwise the fall-back
     cert_violation: float = 1e-12
     cert_gap: float = 1e-6
+    # CC-MPC: "identified" widens the upper chance constraints (11)/(26) by each tank's
+    # model-error sigma identified against SWMM (solver/calibration.py); "none" is the paper's
+    # sigma of the forecast noise alone (eq. 50; formulation "paper"). docs/results.md,
+    # "Chance-constraint calibration": near-limit violations of T1 0.369 -> 0.028 (oct2005,
+    # 20 draws), total CSO 0.2-1.9 % lower on the four events
+    model_error: str = "identified"
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
@@ -97,6 +105,10 @@ class MPCSettings:
             raise ValueError(f"roughness must be 'quadratic' or 'l1', not {self.roughness!r}")
         if self.solver in LP_SOLVERS and self.roughness == "quadratic":
             raise ValueError(f"{self.solver} solves LPs: roughness must be 'l1', not 'quadratic'")
+        if self.model_error not in MODEL_ERRORS:
+            raise ValueError(
+                f"model_error must be one of {', '.join(MODEL_ERRORS)}, not {self.model_error!r}"
+            )
         if not self.l1_weight >= 0.0:
             raise ValueError(f"l1_weight must be >= 0, got {self.l1_weight}")
         normal = {
@@ -117,7 +129,7 @@ class MPCSettings:
     def formulation(self) -> str:
         """The name in FORMULATIONS these settings follow ("paper", "priority"), or "custom"."""
         for name, cost in FORMULATIONS.items():
-            if self.overflow_cost == cost:
+            if self.overflow_cost == cost and (name != "paper" or self.model_error == "none"):
                 return name
         return "custom"
 
@@ -154,7 +166,9 @@ class MPCSettings:
 
 def formulation_settings(name: str, base: MPCSettings | None = None) -> MPCSettings:
     """``base`` (default ``MPCSettings()``) with the fields of formulation ``name`` (FORMULATIONS:
-    "paper" is the paper's eq. 43/45); an unknown name raises a ValueError naming the field."""
+    "paper" is the paper's eq. 43/45, with its sigma of eq. 50: no model error); an unknown name
+    raises a ValueError naming the field."""
     if name not in FORMULATIONS:
         raise ValueError(f"formulation must be one of {', '.join(FORMULATIONS)}, not {name!r}")
-    return replace(MPCSettings() if base is None else base, overflow_cost=FORMULATIONS[name])
+    out = replace(MPCSettings() if base is None else base, overflow_cost=FORMULATIONS[name])
+    return replace(out, model_error="none") if name == "paper" else out

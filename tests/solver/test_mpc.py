@@ -90,8 +90,9 @@ def check_plan_constraints(problem: MPCProblem, plan, x0, w_mean, chance: bool) 
 @pytest.mark.parametrize("chance", [False, True], ids=["mpc", "ccmpc"])
 def test_fast_path_equals_reference_and_constraints_hold(model, chance, limit):
     opts = dict(chance=chance, outflow_limit=limit)
-    problem = MPCProblem(model, MPCSettings(horizon=12, gamma=0.9, solver="piqp", **opts))
-    tight = MPCProblem(model, tight_settings(12, **opts))
+    paper = dict(model_error="none")  # the reference is the paper's sigma (eq. 50)
+    problem = MPCProblem(model, MPCSettings(horizon=12, gamma=0.9, solver="piqp", **opts, **paper))
+    tight = MPCProblem(model, tight_settings(12, **opts, **paper))
     errors, tight_errors = [], []
     for x0, w, u_prev in cases(model, 8 if limit == "orifice" else 4, seed=7 + chance):
         std = 0.5 * w / 3

@@ -157,7 +157,12 @@ def test_warm_starts_never_change_the_answer(model, cases):
             a = warm.solve(*s)
             b = MPCProblem(model, settings).solve(*s)
             assert a.ok and b.ok and not a.retried and not b.retried
-            assert abs(a.objective - b.objective) <= 1e-6 * max(1.0, abs(b.objective))
+            # the LP's optimum is the same; a degenerate LP may end on another optimal vertex,
+            # whose eq.-43 cost differs within the L1 stand-in's error (1.5e-6 seen)
+            qp, _ = warm.data(*s)
+            la, lb = qp.objective(a.z), qp.objective(b.z)
+            assert abs(la - lb) <= 1e-9 * max(1.0, abs(lb))
+            assert abs(a.objective - b.objective) <= TOL["highs"] * max(1.0, abs(b.objective))
 
 
 def test_the_basis_is_kept_between_solves(model, cases):
