@@ -27,16 +27,16 @@ from solver.perfect import perfect_forecast
 from solver.qp.settings import MODEL_ERRORS, MPCSettings
 from solver.simulation import closed_loop, shared_network
 
-Task = tuple[str, str, int | None, str, str]  # model_error, event, seed, solver, workdir
+Task = tuple[str, str, int | None, str, str, str]  # model_error, event, seed, solver, cost, wd
 
 
 def one(task: Task) -> tuple[Task, float, float, dict[str, TankViolations]]:
-    model_error, event, seed, solver, workdir = task
+    model_error, event, seed, solver, cost, workdir = task
     network = shared_network("astlingen")
     wd = Path(workdir)
     actual = perfect_forecast(network, event, wd)
     forecast = forecast_for(RunParams(event=event, seed=seed), actual)
-    settings = MPCSettings(chance=True, solver=solver, model_error=model_error)
+    settings = MPCSettings(chance=True, solver=solver, model_error=model_error, overflow_cost=cost)
     controller = MPCController(network, settings)
     inp = write_event_copy(
         network.inp_path, wd / f"{event}-{model_error}-{seed}.inp", network.event(event)
@@ -53,14 +53,19 @@ def main() -> None:
     ap.add_argument("--events", nargs="*", default=["aug2000", "oct2000", "oct2005", "aug2008"])
     ap.add_argument("--solver", default="highs")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--overflow-cost", default="accumulated", help="accumulated (paper), priority")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="calibration-") as tmp:
         tasks: list[Task] = [
-            (me, ev, s, args.solver, tmp)
+            (me, ev, s, args.solver, args.overflow_cost, tmp)
             for me in MODEL_ERRORS
             for ev in args.mc_event
             for s in range(args.seed, args.seed + args.runs)
-        ] + [(me, ev, None, args.solver, tmp) for me in MODEL_ERRORS for ev in args.events]
+        ] + [
+            (me, ev, None, args.solver, args.overflow_cost, tmp)
+            for me in MODEL_ERRORS
+            for ev in args.events
+        ]
         for ev in {t[1] for t in tasks}:  # the perfect-forecast cache, once per event
             perfect_forecast(shared_network("astlingen"), ev, Path(tmp))
         with ProcessPoolExecutor(args.workers) as pool:
@@ -70,7 +75,7 @@ def main() -> None:
         print("| tank | " + " | ".join(f"{me}: near | met" for me in MODEL_ERRORS) + " |")
         print("| --- |" + " ---: | ---: |" * len(MODEL_ERRORS))
         agg: dict[str, dict[str, TankViolations]] = {me: {} for me in MODEL_ERRORS}
-        for (me, e, s, _, _), _, _, v in results:
+        for (me, e, s, _, _, _), _, _, v in results:
             if e == ev and s is not None:
                 for name, tv in v.items():
                     agg[me].setdefault(name, TankViolations()).add(tv)
@@ -81,7 +86,7 @@ def main() -> None:
                 cells.append(f"{tv.near_frequency or 0:.3f} ({tv.near_violated}/{tv.near_steps})")
                 cells.append(f"{tv.met_frequency or 0:.3f} ({tv.met_violated}/{tv.met_steps})")
             print(f"| {name} | " + " | ".join(cells) + " |")
-    print(f"\n### Closed loop ({args.solver}, no draw): total CSO and WWTP, m3")
+    print(f"\n### Closed loop ({args.solver}, {args.overflow_cost}, no draw): CSO and WWTP, m3")
     print("| event | CSO none | CSO identified | change | WWTP none | WWTP identified |")
     print("| --- | ---: | ---: | ---: | ---: | ---: |")
     kpi = {(t[0], t[1]): (cso, w) for t, cso, w, _ in results if t[2] is None}
