@@ -67,6 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from solver.calibration import model_error_std, model_error_variance
 from solver.chance import truncated_quantile
 from solver.model import LinearModel, stacked
 from solver.qp.backends import Backend, make_backend
@@ -372,6 +373,10 @@ class MPCProblem:
         tank_rows = np.concatenate([np.arange(k * nx, k * nx + nt) for k in range(N)])
         self._Sx2 = pred.Sx2[tank_rows]
         self._Sw2 = sp.csr_matrix(pred.Sw2[tank_rows])
+        # the identified model error (solver/calibration.py), on the upper limits only
+        e = model_error_std(self.model.network)
+        use = self.chance and self.settings.model_error != "none" and bool(e.any())
+        self._var_e = model_error_variance(self.model, N, e) if use else None
 
     # ------------------------------------------------------------------ data
     def tank_std(self, var_x0: np.ndarray, var_w: np.ndarray) -> np.ndarray:
@@ -428,8 +433,13 @@ class MPCProblem:
             # (13): passive s <= sigma(V[k+1]) Q ; (30): controlled s <= sigma(V[k]) Q
             bounds = np.where(self._s_passive[None, :], sig, prev) * self.Q / self.model.dt
             ub[a : a + N * nt] = np.maximum(bounds.reshape(-1), 0.0)
+            paper = std  # the forecast noise's sigma (the tail's lower and slack rows read it)
+            if self._var_e is not None:  # (11)/(26) with sigma of forecast and model error
+                wide = np.sqrt(std**2 + self._var_e)
+                h[self._c_rows] -= self.Q / self.model.dt * (wide - std)
+                std = wide
         else:
-            std = np.zeros(N * nt)
+            std = paper = np.zeros(N * nt)
         lb = self.lb0
         if fixed:
             lb = lb.copy()
@@ -440,7 +450,7 @@ class MPCProblem:
                 h[self._u_rows[jj]] += FREE_ROW
         if self._tail is not None:
             beq = np.concatenate([beq, self._tail.beq(self, w_all)])
-            lb = self._tail.fill(self, h, lb, ub, std, w_std_all, var_x0, fixed, fixed_at_most)
+            lb = self._tail.fill(self, h, lb, ub, paper, w_std_all, var_x0, fixed, fixed_at_most)
         q = self.q0.copy()
         const = 0.0
         if u_prev is not None and not self.l1:

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
+from solver.calibration import model_error_std, model_error_variance
 from solver.model import stacked
 from solver.qp.data import QPData
 
@@ -224,6 +225,13 @@ class Tail:
         rows = np.concatenate([np.arange(k * nx, k * nx + nt) for k in ends])
         self.Sx2 = pred.Sx2[rows]
         self.Sw2 = sp.csr_matrix(pred.Sw2[rows])
+        # the model error (solver/calibration.py) widens the upper limits (11)/(26) only, as on
+        # the fine steps
+        self.var_e: np.ndarray | None = None
+        if p._var_e is not None:
+            e = model_error_std(p.model.network)
+            full = model_error_variance(p.model, p.Nf, e).reshape(p.Nf, nt)
+            self.var_e = full[ends].reshape(-1)
 
     # ------------------------------------------------------------------ per solve
     def beq(self, p: MPCProblem, w_all: np.ndarray) -> np.ndarray:
@@ -256,6 +264,9 @@ class Tail:
             tail = self.std(vx0, var_w)
             both = np.concatenate([np.asarray(std).reshape(-1), tail])
             h[self.hs_rows] += self.hs_fac * both[self.hs_idx]
+            if self.var_e is not None:  # c_rows: step by step, tank by tank, like tail
+                wide = np.sqrt(tail**2 + self.var_e)
+                h[self.c_rows] -= p.Q / p.model.dt * (wide - tail)
             sig = tail.reshape(M, nt)
             prev = np.vstack([np.asarray(std).reshape(-1, nt)[-1:], sig[:-1]])
             bounds = np.where(p._s_passive[None, :], sig, prev) * p.Q / p.model.dt

@@ -136,3 +136,30 @@ def test_controller_reads_the_tail_window(model) -> None:
     assert act.status.startswith("ok"), act.status
     with pytest.raises(ValueError, match="forecast window must have shape"):
         c.problem.data(x0, w, ws)
+
+
+def test_model_error_widens_the_tails_upper_rows_only(model) -> None:
+    """The identified model error (solver/calibration.py) tightens each coarse step's upper
+    limit by Q (sqrt(sigma^2 + var_e) - sigma), its variance at that fine step; every other
+    row of the tail is the paper's."""
+    from solver.calibration import model_error_std, model_error_variance
+
+    x0, w_mean, w_std, var_x0, u_prev = states("ccmpc")[0]
+    base = MPCSettings(chance=True, solver="highs", tail_steps=M, tail_every=EVERY)
+    rows = base.window
+    args = (x0, padded(w_mean, rows), padded(w_std, rows), var_x0, u_prev)
+    plain = MPCProblem(model, replace(base, model_error="none"))
+    wide = MPCProblem(model, base)
+    h0, h1 = plain.data(*args)[0].h, wide.data(*args)[0].h
+    tail = wide._tail
+    assert tail is not None and tail.var_e is not None
+    moved = np.flatnonzero(~np.isclose(h0, h1, rtol=0, atol=1e-12))
+    r0 = int(tail.c_rows.min())  # the tail's first row (its first upper row)
+    assert set(moved[moved >= r0].tolist()) == set(tail.c_rows.tolist())  # those alone
+    assert moved[moved < r0].size  # the fine part is widened as before
+    e = model_error_std(model.network)
+    var_e = model_error_variance(model, rows, e).reshape(rows, -1)
+    sig = tail.std(var_x0, padded(w_std, rows) ** 2)
+    ends = [base.horizon + (t + 1) * EVERY - 1 for t in range(M)]
+    want = wide.Q / model.dt * (np.sqrt(sig**2 + var_e[ends].reshape(-1)) - sig)
+    np.testing.assert_allclose(h0[tail.c_rows] - h1[tail.c_rows], want, rtol=1e-9, atol=1e-12)
