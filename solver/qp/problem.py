@@ -141,6 +141,7 @@ class MPCProblem:
         self._inequalities()
         self._bounds()
         self._cost()
+        self._var_e: np.ndarray | None = None  # the model error's variance (CC-MPC only)
         if self.chance:  # MPC needs no sigma (and at a whole event's N, Sw would not fit)
             self._variances()
         self._tail = Tail(self) if s.tail_steps else None
