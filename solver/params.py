@@ -151,13 +151,12 @@ class RunParams:
             except ValidationError:
                 msg = f"{name} must be {rule.requirement}, got {value!r}"
                 raise ParamError(name, msg) from None
-        from solver.qp.settings import FORMULATIONS, SOLVERS
-
-        choices = {"outflow_limit": OUTFLOW_LIMITS, "formulation": tuple(FORMULATIONS),
-                   "solver": SOLVERS}  # the last two may be None: the project's default
-        for name, allowed in choices.items():
+        for name in ("outflow_limit", "formulation", "solver"):
             value = getattr(self, name)
-            if value not in allowed and not (value is None and name != "outflow_limit"):
+            if value is None and name != "outflow_limit":
+                continue  # the project's default (the last two only)
+            allowed = _choices(name)
+            if value not in allowed:
                 raise ParamError(
                     name, f"{name} must be one of {', '.join(allowed)}, got {value!r}"
                 )
@@ -170,6 +169,16 @@ class RunParams:
         """The known fields of ``d`` (others, e.g. a stored ``forecast_id``, are ignored)."""
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in known})
+
+
+def _choices(name: str) -> tuple[str, ...]:
+    """The allowed values of a named choice; the solver's two are imported only when asked
+    for (solver.qp brings scipy.sparse and the back ends, which a static run never needs)."""
+    if name == "outflow_limit":
+        return OUTFLOW_LIMITS
+    from solver.qp.settings import FORMULATIONS, SOLVERS
+
+    return tuple(FORMULATIONS) if name == "formulation" else tuple(SOLVERS)
 
 
 @dataclass(frozen=True)
