@@ -7,13 +7,15 @@ from __future__ import annotations
 import os
 import re
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from solver.experiments.execute import Executor, executor_for
 from solver.network import Network, NetworkError
 from solver.params import ParamError, RunParams, rules
+
+if TYPE_CHECKING:  # the executors (multiprocessing, concurrent.futures): imported when used
+    from solver.experiments.execute import Executor
 
 DEFAULTS = RunParams()
 #: Local worker processes at most (as the service's ``workers`` setting).
@@ -122,6 +124,8 @@ def check_output(
 
 def executor(ctx: typer.Context, spec: str | None, workers: int | None) -> Executor:
     """The executor of ``--executor`` (and ``--workers``); a usage error naming the option."""
+    from solver.experiments.execute import executor_for
+
     try:
         return executor_for(spec, workers)
     except ValueError as exc:

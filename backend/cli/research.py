@@ -11,11 +11,11 @@ import contextlib
 import json
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import replace
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -34,10 +34,14 @@ from backend.cli.options import (
     validated,
 )
 from solver.controllers import CONTROLLERS, controllers_where
-from solver.experiments.members import MemberStore, StoreError, run_families
 from solver.network import NetworkError, load_network
 from solver.params import RunParams
-from solver.simulation import SimulationResult, run
+from solver.simulation import Progress, SimulationResult, run
+
+if TYPE_CHECKING:  # the sweeps' stores and executors: imported when a sweep runs
+    from solver.experiments.execute import Executor
+    from solver.experiments.families import Family
+    from solver.experiments.members import FamilyResult, MemberStore
 
 
 class FamilyName(StrEnum):
@@ -59,6 +63,24 @@ def _workdir(path: Path | None) -> Iterator[Path]:
         return
     with tempfile.TemporaryDirectory(prefix="ccmpc-") as tmp:
         yield Path(tmp)
+
+
+@contextlib.contextmanager
+def _percent_bar(desc: str | None) -> Iterator[Progress | None]:
+    """A progress bar (percent of the simulated time) on stderr when it is a terminal; else
+    none (``None``: the run reports no progress), without importing tqdm."""
+    if not sys.stderr.isatty():
+        yield None
+        return
+    from tqdm import tqdm
+
+    with tqdm(total=100, unit="%", desc=desc) as bar:
+
+        def progress(done: float, total: float) -> None:
+            bar.n = round(100.0 * done / total) if total > 0 else 100
+            bar.refresh()
+
+        yield progress
 
 
 def _format_timings(t: dict[str, float]) -> str:
@@ -124,8 +146,6 @@ def simulate(
     ] = None,
 ) -> None:
     """Run one closed-loop simulation and print its CSO and WWTP tables."""
-    from tqdm import tqdm
-
     from solver.report import Scenario, build_report, controller_label
 
     params = RunParams(
@@ -146,15 +166,7 @@ def simulate(
     check_output(ctx, json_path, "--json", "file")
     check_output(ctx, workdir, "--workdir")
     typer.echo(f"Simulating {_describe(params)}", err=True)
-    with (
-        _workdir(workdir) as wd,
-        tqdm(total=100, unit="%", desc=params.event, disable=not sys.stderr.isatty()) as bar,
-    ):
-
-        def progress(done: float, total: float) -> None:
-            bar.n = round(100.0 * done / total) if total > 0 else 100
-            bar.refresh()
-
+    with _workdir(workdir) as wd, _percent_bar(params.event) as progress:
         try:
             result = run(params, wd, progress)
         except Exception as exc:
@@ -194,6 +206,22 @@ def _write_json(path: Path, data: Any) -> None:
     write_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 
+def run_families(
+    fams: Sequence[Family],
+    workdir: str | Path,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
+    store: MemberStore | None = None,
+    resume: bool = False,
+) -> list[FamilyResult]:
+    """:func:`solver.experiments.members.run_families`, imported when a sweep runs (the other
+    commands do without the executors and stores)."""
+    from solver.experiments import members
+
+    return members.run_families(fams, workdir, workers, progress, executor, store, resume)
+
+
 def sweep(
     ctx: typer.Context,
     family: Annotated[FamilyName, typer.Option(help="Experiment family of the paper.")],
@@ -228,6 +256,7 @@ def sweep(
     from tqdm import tqdm
 
     from solver.experiments.families import distinct, families
+    from solver.experiments.members import MemberStore, StoreError
     from solver.report import write_family_results
 
     base = RunParams(event=event, horizon=horizon, network=network, outflow_limit=outflow_limit)

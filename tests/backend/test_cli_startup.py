@@ -22,6 +22,27 @@ ROOT = Path(__file__).resolve().parents[2]
 #: never imported by --help or events
 HEAVY = ("pyswmm", "cvxpy", "fastapi", "dask", "distributed", "plotly", "sqlalchemy")
 
+#: never imported by ``simulate --controller static``, from the command's import through the
+#: SWMM run to its report: the heavy libraries but SWMM's, the optimization back ends and the
+#: MPC's problem (only mpc and ccmpc use them), the sweeps' executors and stores, and the
+#: progress bar when stderr is no terminal
+STATIC_FREE = (
+    *(m for m in HEAVY if m != "pyswmm"),
+    "scipy",
+    "highspy",
+    "piqp",
+    "clarabel",
+    "osqp",
+    "solver.qp",
+    "solver.model",
+    "solver.chance",
+    "solver.controllers.mpc",
+    "solver.experiments",
+    "concurrent.futures",
+    "multiprocessing",
+    "tqdm",
+)
+
 PROBE = """
 import json, sys
 from backend.cli import app
@@ -31,13 +52,13 @@ except SystemExit as exc:
     code = exc.code
 else:
     code = 0
-print(json.dumps({"code": code, "modules": sorted({m.split('.')[0] for m in sys.modules})}),
-      file=sys.stderr)
+print(json.dumps({"code": code, "modules": sorted(sys.modules)}), file=sys.stderr)
 """
 
 
 def probe(*args: str) -> tuple[str, int, set[str]]:
-    """Run ``ccmpc args`` in a fresh interpreter: its output, exit code and top-level modules."""
+    """Run ``ccmpc args`` in a fresh interpreter: its output, exit code and the modules it
+    imported (``sys.modules``: dotted names and their top-level packages)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONDONTWRITEBYTECODE="1")
     done = subprocess.run(
         [sys.executable, "-c", PROBE, *args],
@@ -87,3 +108,20 @@ def test_every_lazy_command_shows_its_own_help(name: str) -> None:
     assert result.exit_code == 0, result.output
     assert f" {name} " in result.output.splitlines()[0] + " "
     assert " ".join(LAZY[name].summary.split()[:4]) in " ".join(result.output.split())
+
+
+def test_simulate_static_imports_no_optimization_stack(tmp_path: Path) -> None:
+    """A whole static run (parse, validation, the perfect forecast, SWMM, KPIs, report, JSON)
+    in a fresh interpreter imports none of :data:`STATIC_FREE` (nor a module inside one)."""
+    out_json = tmp_path / "run.json"
+    out, code, modules = probe(
+        "simulate", "--controller", "static", "--event", "oct2005",
+        "--workdir", str(tmp_path / "work"), "--json", str(out_json),
+    )  # fmt: skip
+    assert code == 0, out
+    assert "Timings:" in out
+    assert json.loads(out_json.read_text(encoding="utf-8"))["timings"]["steps"] > 0
+    assert {"pyswmm", "solver.simulation", "solver.report"} <= modules  # what the run needs
+    loaded = sorted(m for m in modules if m.startswith(tuple(f"{p}." for p in STATIC_FREE)))
+    loaded += sorted(set(STATIC_FREE) & modules)
+    assert not loaded, f"simulate --controller static imported {loaded}"
