@@ -15,6 +15,7 @@ works too, listed after these.
 
 from __future__ import annotations
 
+import gc
 import importlib
 from dataclasses import dataclass
 
@@ -99,6 +100,8 @@ LAZY: dict[str, Lazy] = {
 }
 
 _SETTINGS = {"rich_markup_mode": None, "pretty_exceptions_enable": False}
+#: set by :func:`main` (the console command, not an ``app`` invoked in a process that goes on)
+_FREEZE_LOADED = False
 
 
 class LazyGroup(TyperGroup):
@@ -110,6 +113,8 @@ class LazyGroup(TyperGroup):
     def get_command(self, ctx: Context, cmd_name: str) -> Command | None:
         if cmd_name not in self.commands and cmd_name in LAZY:
             self.commands[cmd_name] = load(cmd_name)
+            if _FREEZE_LOADED:  # the modules just imported live as long as the command
+                gc.freeze()  # no collection traverses them again, nor the one at exit
         return self.commands.get(cmd_name)
 
     def format_commands(self, ctx: Context, formatter: HelpFormatter) -> None:
@@ -159,5 +164,11 @@ app.callback()(_root)
 
 
 def main() -> None:
-    """Console entry point (``ccmpc``)."""
+    """Console entry point (``ccmpc``). Once the command is imported, the objects alive then
+    (the imported modules: numpy, pydantic, the network's code, ...) are moved out of the
+    cyclic garbage collector's reach (:func:`gc.freeze`), so that its collections during the
+    run and the final one at exit do not traverse them again (0.05 s or more of a short
+    ``simulate``; bench/startup.py)."""
+    global _FREEZE_LOADED
+    _FREEZE_LOADED = True
     app()

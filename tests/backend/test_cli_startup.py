@@ -125,3 +125,35 @@ def test_simulate_static_imports_no_optimization_stack(tmp_path: Path) -> None:
     loaded = sorted(m for m in modules if m.startswith(tuple(f"{p}." for p in STATIC_FREE)))
     loaded += sorted(set(STATIC_FREE) & modules)
     assert not loaded, f"simulate --controller static imported {loaded}"
+
+
+MAIN_PROBE = """
+import gc, json, sys
+import backend.cli
+before = gc.get_freeze_count()
+entry, sys.argv = sys.argv[1], ["ccmpc", *sys.argv[2:]]
+try:
+    backend.cli.main() if entry == "main" else backend.cli.app(sys.argv[1:])
+except SystemExit:
+    pass
+print(json.dumps({"before": before, "after": gc.get_freeze_count()}), file=sys.stderr)
+"""
+
+
+@pytest.mark.parametrize("entry", ["main", "app"])
+def test_only_the_console_entry_freezes_the_loaded_command(entry: str) -> None:
+    """``ccmpc`` (:func:`backend.cli.main`) moves the objects of the command it imported out of
+    the collector's reach (``gc.freeze``); ``app`` called in a process that goes on (as the tests'
+    CliRunner) freezes nothing."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONDONTWRITEBYTECODE="1")
+    done = subprocess.run(
+        [sys.executable, "-c", MAIN_PROBE, entry, "events"],
+        capture_output=True, text=True, cwd=ROOT, env=env, timeout=120, check=False,
+    )  # fmt: skip
+    assert "oct2005" in done.stdout, done.stderr
+    report = json.loads(done.stderr.strip().splitlines()[-1])
+    assert report["before"] == 0
+    if entry == "main":
+        assert report["after"] > 10_000  # the modules of `events`: numpy, pydantic, solver...
+    else:
+        assert report["after"] == 0
