@@ -35,7 +35,7 @@ from solver.qp.settings import FORMULATIONS, MPCSettings
 from solver.simulation import closed_loop
 
 NAMED: dict[str, dict[str, Any]] = {
-    **{k: {"overflow_cost": v} for k, v in FORMULATIONS.items()},
+    **{k: dict(v) for k, v in FORMULATIONS.items()},
     "volume": {"overflow_cost": "volume"},
 }
 

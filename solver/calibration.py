@@ -59,8 +59,10 @@ IDENTIFICATION_EVENTS = ("aug2000", "oct2000", "aug2008")
 #: identified model-error standard deviation per network and tank, m3 per step
 #: (``python -m solver.calibration``; tanks not listed get 0)
 MODEL_ERROR: dict[str, dict[str, float]] = {
-    # identified on aug2000, oct2000, aug2008 with HiGHS
-    "astlingen": {"T1": 3.43, "T2": 3.55, "T3": 19.09, "T4": 1.81, "T5": 2.17, "T6": 4.08},
+    # identified on aug2000, oct2000, aug2008 with HiGHS and the default controller (priority
+    # cost, coarse tail, T5's identified beta); with the paper's cost and model, no tail:
+    # T1 3.43, T2 3.55, T3 19.09, T4 1.81, T5 2.17, T6 4.08
+    "astlingen": {"T1": 2.02, "T2": 3.68, "T3": 18.98, "T4": 0.56, "T5": 6.54, "T6": 7.92},
 }
 
 

@@ -261,8 +261,9 @@ class PlanFollower:
         self.horizon = steps
         self.every = every
         self.inner: MPCController = make_controller(  # type: ignore[assignment]
-            "mpc", network, horizon=steps, solver=solver, skip_fill=0.0
-        )  # no skip rule: the plan is followed between solves (its rollout would be N x N)
+            "mpc", network, horizon=steps, solver=solver, skip_fill=0.0, formulation="paper"
+        )  # no skip rule: the plan is followed between solves (its rollout would be N x N);
+        # the paper's cost and model over the whole event (a tail would reach past its end)
         self.name = "mpc"
         self.reset()
 

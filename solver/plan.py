@@ -172,13 +172,17 @@ def plan_controller(
     network: Network, controller: str, gamma: float, horizon: int, outflow_limit: str = "linear"
 ) -> MPCController:
     """A controller that always solves (no skip rule), as plans need: the one
-    :func:`make_plan` caches, or the one an operations loop keeps from step to step."""
+    :func:`make_plan` caches, or the one an operations loop keeps from step to step. Its
+    horizon is ``horizon`` fine steps and no coarse tail (``MPCSettings.tail_steps``): a plan
+    reads exactly the ``horizon`` steps of the forecast it is given, which need not reach the
+    tail's 6 h beyond them; the rest of the default formulation holds."""
     settings = MPCSettings(
         horizon=horizon,
         chance=CONTROLLERS[controller].chance_constrained,
         gamma=gamma,
         outflow_limit=outflow_limit,
         skip_fill=0.0,  # always solve: there is always a trajectory to show
+        tail_steps=0,
     )
     return MPCController(network, settings)
 
@@ -191,7 +195,7 @@ def plan_of(ctrl: MPCController, x: np.ndarray, action: Action) -> OperationalPl
     quantile = float(ctrl.problem.Q) if ctrl.problem.chance else 0.0
     nt = len(network.tanks)
     onames = [t.orifice.name for t in network.controlled]
-    N = int(ctrl.horizon)
+    N = int(ctrl.steps)  # the fine steps the plan's arrays have (a tail is not shown)
     warnings: list[str] = []
     fallback = action.status.startswith("fallback")
     if plan is not None and plan.ok:

@@ -7,8 +7,9 @@ spec (``CONTROLLERS[name].uses_forecast``) instead of comparing names.
 
 from __future__ import annotations
 
+
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 from solver.controllers.base import Action, Controller, Prediction, SolverInfo
@@ -53,19 +54,22 @@ def _rule(cls: Callable[[Network], Controller]) -> Callable[..., Controller]:
 def _mpc(chance: bool) -> Callable[..., Controller]:
     """``options`` are :class:`MPCSettings` fields (horizon, gamma, solver, ...) and
     ``formulation`` ("paper", "priority": :data:`solver.qp.settings.FORMULATIONS`), which sets
-    the overflow cost (it may not be given together with ``overflow_cost``)."""
+    the overflow cost, the tail, the model error and the model (it may not be given together
+    with ``overflow_cost``). Without either, the default formulation (``DEFAULT_FORMULATION``);
+    an explicit field of ``options`` wins over the formulation's (e.g. ``tail_steps=0``)."""
 
     def make(network: Network, **options: Any) -> Controller:
         from solver.controllers.mpc import MPCController
-        from solver.qp.settings import MPCSettings, formulation_settings
+        from solver.qp.settings import DEFAULT_FORMULATION, MPCSettings, formulation_settings
 
         formulation = options.pop("formulation", None)
-        if formulation is None:
-            return MPCController(network, MPCSettings(chance=chance, **options))
         if "overflow_cost" in options:
-            raise ValueError("give formulation or overflow_cost, not both")
-        settings = formulation_settings(str(formulation), MPCSettings(chance=chance, **options))
-        return MPCController(network, settings)
+            if formulation is not None:
+                raise ValueError("give formulation or overflow_cost, not both")
+            return MPCController(network, MPCSettings(chance=chance, **options))
+        name = DEFAULT_FORMULATION if formulation is None else str(formulation)
+        settings = formulation_settings(name, MPCSettings(chance=chance))
+        return MPCController(network, replace(settings, **options))
 
     return make
 

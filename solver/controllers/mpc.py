@@ -45,7 +45,7 @@ class MPCController:
         # of a coarse tail (MPCSettings.tail_steps); ``steps`` is N, the fine steps alone
         self.horizon = s.window
         self.steps = s.horizon
-        self.model = build_model(network)
+        self.model = build_model(network, identified=s.model == "identified")
         self.problem = MPCProblem(self.model, s)
         self.ctrl = [network.tank_index[t.name] for t in network.controlled]
         self._seg_a, self._seg_b = self._segment_arrays()

@@ -429,8 +429,9 @@ def reproduce(
     wall: dict[str, float] = {}
     summary: dict[str, Any] = {"executor": executor_name, "horizon": horizon, "events": {}}
     for event in events:
+        # the paper's controller (its cost, sigma and model, no tail), not the project's default
         base = replace(RunParams(), event=event, horizon=horizon,
-                       network=network_ref or network.name)
+                       network=network_ref or network.name, formulation="paper")
         fams = families("paper", base)
         t0 = time.perf_counter()
 

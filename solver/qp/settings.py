@@ -18,8 +18,24 @@ OUTFLOW_LIMITS = ("linear", "orifice")
 #: step; "priority": W dt ((N - k) + late_weight N), plus an optional terminal cost of the water
 #: stored at the end of the horizon (terminal_weight)
 OVERFLOW_COSTS = ("accumulated", "volume", "priority")
-#: named formulations: the overflow_cost each one sets (``formulation_settings``)
-FORMULATIONS: dict[str, str] = {"paper": "accumulated", "priority": "priority"}
+#: the internal model: "identified" takes a tank's ``model_beta`` from the network description
+#: where one is given (solver/identify.py); "paper" the line of the orifice (max flow / volume)
+MODELS = ("identified", "paper")
+#: named formulations: the MPCSettings fields each one sets (``formulation_settings``). "paper"
+#: is the paper's controller (eqs. 43-50: the accumulated overflow cost, the forecast noise's
+#: sigma, the orifice line as the model, a horizon of N fine steps); "priority", the default,
+#: is measured in docs/results.md ("The default controller"): overflow priorities over time,
+#: a coarse tail of 12 x 30 min, the model-error sigma and the identified model
+FORMULATIONS: dict[str, dict[str, str | int]] = {
+    "paper": {"overflow_cost": "accumulated", "tail_steps": 0, "model_error": "none",
+              "model": "paper"},
+    "priority": {"overflow_cost": "priority", "tail_steps": 12, "model_error": "identified",
+                 "model": "identified"},
+}
+#: the formulation of a controller made by name (solver.controllers.make_controller) when none
+#: is given. MPCSettings() itself is that formulation on the fine horizon alone (tail_steps 0:
+#: a window of N forecast rows, what a plan reads)
+DEFAULT_FORMULATION = "priority"
 #: CC-MPC's model-error variance (solver/calibration.py): "none" is the paper's eq. 50
 MODEL_ERRORS = ("none", "identified")
 #: the retry solve: unscaled cost and a tight tolerance (slower, but robust where the first fails)
@@ -41,7 +57,7 @@ class MPCSettings:
     eps: float = 1e-7  # solver tolerance (each back end maps it to its own settings)
     cost_scale: float | None = None  # cost divisor the solver sees; None = max weight / 100
     outflow_limit: str = "linear"  # "linear" (beta V, eq. 19) or "orifice" (piecewise linear)
-    overflow_cost: str = "accumulated"  # one of OVERFLOW_COSTS ("accumulated": eq. 43)
+    overflow_cost: str = "priority"  # one of OVERFLOW_COSTS ("accumulated": eq. 43/45)
     # overflow_cost "priority": qw[k] weighted W dt ((N - k) + late_weight N): eq. 45's
     # discount of late overflows, but the last step's overflow costs (1 + late_weight N) /
     # ((1 + late_weight) N) of the first's (0.52 at 1 and N = 24), so a later overflow of a tank
@@ -87,6 +103,9 @@ class MPCSettings:
     # "Chance-constraint calibration": near-limit violations of T1 0.369 -> 0.028 (oct2005,
     # 20 draws), total CSO 0.2-1.9 % lower on the four events
     model_error: str = "identified"
+    # the internal model (MODELS): "identified" uses the description's model_beta (Astlingen:
+    # T5's, fitted on aug2000 and oct2000; docs/results.md "The internal model against SWMM")
+    model: str = "identified"
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
@@ -113,6 +132,8 @@ class MPCSettings:
             raise ValueError(f"roughness must be 'quadratic' or 'l1', not {self.roughness!r}")
         if self.solver in LP_SOLVERS and self.roughness == "quadratic":
             raise ValueError(f"{self.solver} solves LPs: roughness must be 'l1', not 'quadratic'")
+        if self.model not in MODELS:
+            raise ValueError(f"model must be one of {', '.join(MODELS)}, not {self.model!r}")
         if self.model_error not in MODEL_ERRORS:
             raise ValueError(
                 f"model_error must be one of {', '.join(MODEL_ERRORS)}, not {self.model_error!r}"
@@ -150,8 +171,8 @@ class MPCSettings:
     @property
     def formulation(self) -> str:
         """The name in FORMULATIONS these settings follow ("paper", "priority"), or "custom"."""
-        for name, cost in FORMULATIONS.items():
-            if self.overflow_cost == cost and (name != "paper" or self.model_error == "none"):
+        for name, fields in FORMULATIONS.items():
+            if all(getattr(self, k) == v for k, v in fields.items()):
                 return name
         return "custom"
 
@@ -188,9 +209,8 @@ class MPCSettings:
 
 def formulation_settings(name: str, base: MPCSettings | None = None) -> MPCSettings:
     """``base`` (default ``MPCSettings()``) with the fields of formulation ``name`` (FORMULATIONS:
-    "paper" is the paper's eq. 43/45, with its sigma of eq. 50: no model error); an unknown name
-    raises a ValueError naming the field."""
+    "paper" is the paper's controller, "priority" the default); an unknown name raises a
+    ValueError naming the field."""
     if name not in FORMULATIONS:
         raise ValueError(f"formulation must be one of {', '.join(FORMULATIONS)}, not {name!r}")
-    out = replace(MPCSettings() if base is None else base, overflow_cost=FORMULATIONS[name])
-    return replace(out, model_error="none") if name == "paper" else out
+    return replace(MPCSettings() if base is None else base, **FORMULATIONS[name])  # type: ignore[arg-type]

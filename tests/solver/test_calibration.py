@@ -113,8 +113,10 @@ def test_paper_formulation_keeps_the_paper_sigma() -> None:
 
 
 def test_mpc_and_unidentified_networks_are_unchanged(network: Network) -> None:
+    from solver.qp.settings import formulation_settings
+
     model = build_model(network)
     assert MPCProblem(model, MPCSettings(chance=False, horizon=3))._var_e is None
     assert MPCProblem(model, MPCSettings(chance=True, horizon=3))._var_e is not None
     assert MPCSettings().formulation == "custom"  # the default is not the paper's sigma
-    assert MPCSettings(model_error="none").formulation == "paper"
+    assert formulation_settings("paper").formulation == "paper"

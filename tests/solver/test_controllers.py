@@ -32,7 +32,7 @@ def test_make_controller_builds_each_by_name(network):
         assert ctrl.name == name
         assert isinstance(ctrl, MPCController) == spec.optimizer
         if spec.optimizer:
-            assert ctrl.horizon == 6 and ctrl.settings.gamma == 0.8
+            assert ctrl.steps == 6 and ctrl.settings.gamma == 0.8  # steps: N (horizon: + the tail)
             assert ctrl.settings.chance == spec.chance_constrained
     assert isinstance(make_controller("static", network), StaticController)
     with pytest.raises(ValueError, match="unknown controller 'pid'; choose one of static, bc"):

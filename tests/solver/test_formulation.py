@@ -54,7 +54,8 @@ def test_formulations_are_named_settings() -> None:
     assert paper.overflow_cost == "accumulated" and paper.horizon == 12
     assert paper.formulation == "paper"
     assert formulation_settings("priority").formulation == "priority"
-    assert MPCSettings(overflow_cost="priority").formulation == "priority"
+    assert MPCSettings(overflow_cost="priority").formulation == "custom"  # no tail, no name
+    assert formulation_settings("priority", MPCSettings(horizon=6)).tail_steps == 12
     assert MPCSettings(overflow_cost="volume").formulation == "custom"
     assert set(FORMULATIONS) == {"paper", "priority"}
     with pytest.raises(ValueError, match="formulation"):

@@ -12,7 +12,13 @@ from solver.network import Network, load_network
 
 @pytest.fixture(scope="module")
 def net() -> Network:
-    return load_network("astlingen")
+    """Astlingen with the orifice's line for every passive tank (its description's model_beta,
+    the result of this identification, removed)."""
+    import dataclasses
+
+    shipped = load_network("astlingen")
+    tanks = tuple(dataclasses.replace(t, model_beta=None) for t in shipped.tanks)
+    return dataclasses.replace(shipped, tanks=tanks)
 
 
 def synthetic_record(model: LinearModel, steps: int, seed: int) -> ident.PlantRecord:
@@ -117,6 +123,8 @@ def _description_with(tmp_path, line: str) -> str:
     anchor = 'name = "T5"\norifice = "V5"\n'
     assert anchor in text
     path = tmp_path / "astlingen-fit.toml"
+    shipped = [x for x in text.splitlines(keepends=True) if not x.startswith("model_beta =")]
+    text = "".join(shipped)
     path.write_text(text.replace(anchor, anchor + line + "\n"), encoding="utf-8")
     return str(path)
 

@@ -317,14 +317,13 @@ def test_skipping_clear_steps_does_not_change_the_result(
 ) -> None:
     """MPC solves only when a tank can get near a limit (clear_ahead); solving every step
     gives the same KPIs within 0.5 % (total CSO) and 0.05 % (WWTP)."""
-    from solver.controllers import MPCController
+    from solver.controllers import make_controller
 
-    skipping = runs["mpc"]
+    skipping = runs["mpc"]  # the default controller (its formulation's coarse tail included)
     assert 0 < skipping.timings["solves"] < 0.8 * STEPS  # the rule does skip
     inp = write_event_copy(network.inp_path, tmp_path / "every.inp", network.event(EVENT))
-    every = closed_loop(
-        network, MPCController(network, horizon=24, skip_fill=0.0), inp, actual, actual=actual
-    )
+    ctrl = make_controller("mpc", network, horizon=24, skip_fill=0.0)
+    every = closed_loop(network, ctrl, inp, actual, actual=actual)
     assert every.timings["solves"] == STEPS
     a, b = skipping.kpis, every.kpis
     assert a.total == pytest.approx(b.total, rel=5e-3)
