@@ -28,8 +28,9 @@ propagated by the model: ``Var_e V[k+1] = sum_{m<=k} (A^m E)^2 e^2`` (E: the tan
 widens only the *upper* limits (11)/(26) (and the reported gamma-quantile); the lower ones
 (10)/(29) keep the paper's sigma. ``MPCSettings.model_error`` selects it ("none" is eq. 50).
 
-The numbers in :data:`MODEL_ERROR` come from ``python -m solver.calibration`` (below); they are
-identified on aug2000, oct2000 and aug2008 and evaluated on oct2005 (docs/results.md,
+The numbers are each tank's ``model_error`` in the network description (Astlingen's in
+``solver/networks/astlingen.toml``); ``python -m solver.calibration [--network N]`` identifies
+them (for Astlingen on aug2000, oct2000 and aug2008, evaluated on oct2005: docs/results.md,
 "Chance-constraint calibration").
 """
 
@@ -37,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -56,20 +58,12 @@ LEVEL = 0.9
 #: the events the shipped numbers were identified on (oct2005, the paper's, is held out)
 IDENTIFICATION_EVENTS = ("aug2000", "oct2000", "aug2008")
 
-#: identified model-error standard deviation per network and tank, m3 per step
-#: (``python -m solver.calibration``; tanks not listed get 0)
-MODEL_ERROR: dict[str, dict[str, float]] = {
-    # identified on aug2000, oct2000, aug2008 with HiGHS and the default controller (priority
-    # cost, coarse tail, T5's identified beta); with the paper's cost and model, no tail:
-    # T1 3.43, T2 3.55, T3 19.09, T4 1.81, T5 2.17, T6 4.08
-    "astlingen": {"T1": 2.02, "T2": 3.68, "T3": 18.98, "T4": 0.56, "T5": 6.54, "T6": 7.92},
-}
 
 
 def model_error_std(network: Network) -> np.ndarray:
-    """The identified ``e_i`` of ``network``'s tanks (m3, zeros where none is identified)."""
-    known = MODEL_ERROR.get(network.name, {})
-    return np.array([float(known.get(t.name, 0.0)) for t in network.tanks])
+    """The identified ``e_i`` of ``network``'s tanks (m3, the description's ``[[tanks]]
+    model_error``; zeros where none is identified)."""
+    return np.array([float(t.model_error or 0.0) for t in network.tanks])
 
 
 def model_error_variance(model: LinearModel, horizon: int, std: np.ndarray) -> np.ndarray:
@@ -130,16 +124,17 @@ def identify(
     from solver.inp import write_event_copy
     from solver.params import RunParams, forecast_for
     from solver.perfect import perfect_forecast
-    from solver.qp.settings import MPCSettings
+    from solver.qp.settings import DEFAULT_FORMULATION, MPCSettings, formulation_settings
     from solver.simulation import closed_loop
 
     pooled: dict[str, list[np.ndarray]] = {t.name: [] for t in network.tanks}
     for event in events:
         actual = perfect_forecast(network, event, workdir)
         forecast = forecast_for(RunParams(event=event, network=network.name), actual)
-        controller = MPCController(
-            network, MPCSettings(chance=True, solver=solver, model_error="none")
-        )
+        # the default controller (its formulation, tail included) with the paper's sigma
+        base = MPCSettings(chance=True, solver=solver)
+        settings = formulation_settings(DEFAULT_FORMULATION, base)
+        controller = MPCController(network, replace(settings, model_error="none"))
         inp = write_event_copy(
             network.inp_path, workdir / f"{event}-calibration.inp", network.event(event)
         )
@@ -162,8 +157,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     network = load_network(args.network)
     with tempfile.TemporaryDirectory(prefix="calibration-") as tmp:
         found = identify(network, args.events, Path(tmp), args.solver)
-    print(f"# identified on {', '.join(args.events)} ({args.solver}), m3 per step")
-    print(f'"{network.name}": {found!r},')
+    print(f"# {network.name}: identified on {', '.join(args.events)} ({args.solver}), m3 per step;")
+    print("# each [[tanks]] entry of the description takes its line")
+    for name, value in found.items():
+        print(f'name = "{name}": model_error = {value}')
 
 
 if __name__ == "__main__":

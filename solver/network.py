@@ -63,6 +63,9 @@ class Tank:
     # the internal model's volume-flow coefficient (1/s) where it is identified against SWMM
     # (solver/identify.py) instead of taken from the orifice; None: max outflow / max volume
     model_beta: float | None = None
+    # the internal model's one-step error (m3, standard deviation) identified against SWMM
+    # (solver/calibration.py); None: none identified
+    model_error: float | None = None
 
     @property
     def max_volume(self) -> float:

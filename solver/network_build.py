@@ -251,6 +251,7 @@ class Builder:
             delay=td.delay,
             curve=None if area is not None else curve,
             model_beta=td.model_beta,
+            model_error=td.model_error,
         )
 
     def inflows(self, names: set[str]) -> tuple[Inflow, ...]:

@@ -7,7 +7,6 @@ spec (``CONTROLLERS[name].uses_forecast``) instead of comparing names.
 
 from __future__ import annotations
 
-
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any

@@ -67,6 +67,10 @@ class TankSpec(BaseModel):
     # the internal model's volume-flow coefficient (1/s), identified against SWMM
     # (solver/identify.py); absent: the outlet's max outflow / max volume
     model_beta: float | None = Field(default=None, gt=0)
+    # the internal model's one-step error (m3 per step, a standard deviation) identified against
+    # SWMM (python -m solver.calibration); CC-MPC widens the tank's upper chance constraints by
+    # it (MPCSettings.model_error "identified"); absent: none
+    model_error: float | None = Field(default=None, ge=0)
 
 
 class InflowSpec(BaseModel):

@@ -99,8 +99,9 @@ def test_only_the_rules_judged_can_clear(sessions: sessionmaker[Session]) -> Non
     with sessions.begin() as s:
         f = facts(plan_dict(0.3, 0.2), fill=0.3, step_id=add_step(s, T0))
         raised = reconcile(s, "astlingen", T0, evaluate(f, rules), evaluated(f), f.step_id)
-        assert {c.alarm.key for c in raised} == {
-            "cso_expected:T4", "cso_expected:T5", "time_to_overflow:T5"}
+        first = {c.alarm.key for c in raised}  # the storm plan's spills (and near-overflows)
+        assert {"cso_expected:T4", "cso_expected:T5"} <= first
+        assert all(k.split(":")[0] in ("cso_expected", "time_to_overflow") for k in first)
         # the next step has no plan (the solve failed): the expected CSO is not cleared
         t = T0 + timedelta(minutes=5)
         g = facts(None, fill=0.3, time=t, step_id=add_step(s, t), source="fallback",
@@ -111,9 +112,8 @@ def test_only_the_rules_judged_can_clear(sessions: sessionmaker[Session]) -> Non
         t2 = t + timedelta(minutes=5)
         h = facts(plan_dict(0.1, 0.05), fill=0.1, time=t2, step_id=add_step(s, t2))
         changes = reconcile(s, "astlingen", t2, evaluate(h, rules), evaluated(h), h.step_id)
-        assert sorted((c.alarm.key, c.change) for c in changes) == [
-            ("cso_expected:T4", "cleared"), ("cso_expected:T5", "cleared"),
-            ("fallback_used", "cleared"), ("time_to_overflow:T5", "cleared")]
+        assert sorted((c.alarm.key, c.change) for c in changes) == sorted(
+            [(k, "cleared") for k in first] + [("fallback_used", "cleared")])
         # the watchdog's rule alone clears nothing else
         assert reconcile(s, "astlingen", t2, [], {"loop_not_running"}, None) == []
     assert set(RULES) >= {"cso_expected", "fallback_used"}

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from solver.calibration import (
-    MODEL_ERROR,
     model_error_std,
     model_error_variance,
     residuals,
@@ -67,11 +66,19 @@ def test_identified_error_widens_only_the_upper_limits(network: Network) -> None
     assert np.all(dh[upper] < 0.0)  # every tank of Astlingen has an identified error
 
 
-def test_shipped_numbers_cover_every_tank(network: Network) -> None:
-    known = MODEL_ERROR[network.name]
-    assert set(known) == {t.name for t in network.tanks}
-    assert all(v > 0.0 for v in known.values())
-    np.testing.assert_array_equal(model_error_std(network), [known[t.name] for t in network.tanks])
+def test_shipped_numbers_cover_every_tank(network: Network, tmp_path) -> None:
+    """Astlingen's description gives every tank a model error; a description without them
+    (theta) has none, and a derived one (the paper-like series) keeps Astlingen's."""
+    from solver.network import load_network
+    from solver.series import PAPER_LIKE, build_recipe
+
+    e = model_error_std(network)
+    assert e.shape == (len(network.tanks),) and np.all(e > 0.0)
+    assert not model_error_std(load_network("theta")).any()
+    series = build_recipe(network, PAPER_LIKE, tmp_path)
+    np.testing.assert_array_equal(model_error_std(load_network(str(series.toml))), e)
+    with pytest.raises(ValueError, match="model_error"):
+        MPCSettings(model_error="fitted")
 
 
 def test_residuals_use_the_volume_before_the_overflow_near_the_limit(network: Network) -> None:
