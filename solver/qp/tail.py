@@ -75,6 +75,7 @@ class Tail:
         self.own = -np.diag(self.Bo[:nt, :nt]).copy()  # > 0: a tank's own overflow out
         # the box of solver.qp.lp needs overflows that only take water out
         self.valid = bool(np.all(self.Bo <= 1e-14) and np.all(self.own > 0))
+        self._blocks: tuple[sp.spmatrix, list[list[tuple[sp.csr_matrix, np.ndarray]]]] | None = None
         self._equalities(p)
         self._inequalities(p)
         self._bounds(p)
@@ -312,13 +313,26 @@ class Tail:
                 )
                 hi[c0 : c0 + nt] = np.maximum(need, 0.0)
 
+    def _outflow_blocks(self, G: sp.spmatrix) -> list[list[tuple[sp.csr_matrix, np.ndarray]]]:
+        """Per coarse step and controlled outlet, its outflow-bound rows of ``G`` (CSR) and their
+        indices, sliced once per matrix (G is the problem's own, the same at every solve)."""
+        if self._blocks is None or self._blocks[0] is not G:
+            Gr = sp.csr_matrix(G)
+            lines = [r.size // self.M for r in self.u_rows]
+            per_step = [
+                [(Gr[r], r) for r in (rows[t * n : (t + 1) * n] for rows, n in zip(
+                    self.u_rows, lines, strict=True))]
+                for t in range(self.M)
+            ]
+            self._blocks = (G, per_step)
+        return self._blocks[1]
+
     def polish(self, p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:
         """The tail's states recomputed from its (clipped) inputs, outflows lowered to their
         bounds and overflows raised or lowered at the tank limits, as in lp.polish."""
         nx, nu, nt = p.nx, p.nu, p.nt
-        G = sp.csr_matrix(qp.G)
+        blocks = self._outflow_blocks(qp.G)
         beq = qp.beq[self.eq_start :].reshape(self.M, nx)
-        lines = [r.size // self.M for r in self.u_rows]
         for t in range(self.M):
             s0, x0 = self.prev(p, t, 0), p._idx("xT", t, 0, nx)
             u0, q0 = p._idx("uT", t, 0, nu), p._idx("qwT", t, 0, nt)
@@ -342,9 +356,8 @@ class Tail:
                     + self.Bo @ z[q0 : q0 + nt]
                     + beq[t]
                 )
-                for jj, rows in enumerate(self.u_rows):
-                    r = rows[t * lines[jj] : (t + 1) * lines[jj]]
-                    excess = float(np.max(G[r] @ z - qp.h[r], initial=0.0))
+                for jj, (Gr, r) in enumerate(blocks[t]):
+                    excess = float(np.max(Gr @ z - qp.h[r], initial=0.0))
                     if excess > 0.0:
                         z[u0 + jj] = max(z[u0 + jj] - excess, qp.lb[u0 + jj])
         if p.chance:
