@@ -30,6 +30,11 @@ def volume_text(v: float) -> str:
     return f"{round(v):,}"
 
 
+def pct_text(v: float) -> str:
+    """format.js num(v, 4): en-US separators, no "-0.0000" for a change that rounds to zero."""
+    return f"{round(v, 4) + 0.0:,.4f}"
+
+
 def cell_number(text: str) -> float:
     return float(text.replace(",", ""))
 
@@ -407,13 +412,13 @@ def test_compare_tables_equal_the_api(
     for row, key in zip(PCT_ROWS, ("river", "creek", "total"), strict=True):
         cells = cso.locator(f"tr[data-row='{row}'] td").all_inner_texts()
         expected = (ref[key] - other[key]) / ref[key] * 100
-        assert cells[0] == "" and cells[1] == f"{expected:,.4f}", (row, cells, expected)
+        assert cells[0] == "" and cells[1] == pct_text(expected), (row, cells, expected)
     wwtp = page.locator("table.table-wwtp")
     assert wwtp.locator("tbody th").all_inner_texts() == ["WWTP Vol.", "Imp. %"]
     vol = wwtp.locator("tr[data-row='WWTP Vol.'] td").all_inner_texts()
     assert vol == [volume_text(ref["wwtp"]), volume_text(other["wwtp"])]
     imp = wwtp.locator("tr[data-row='Imp. %'] td").all_inner_texts()
-    assert imp == ["", f"{(other['wwtp'] - ref['wwtp']) / ref['wwtp'] * 100:,.4f}"]
+    assert imp == ["", pct_text((other["wwtp"] - ref["wwtp"]) / ref["wwtp"] * 100)]
 
     # T2, T3, T4, T6 overlaid, one line per scenario, in the scenario's colour everywhere
     wait_drawn(page, "chart-compare-volumes")
