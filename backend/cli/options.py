@@ -50,6 +50,17 @@ ExecutorOpt = Annotated[
         envvar="CCMPC_EXECUTOR",
     ),
 ]
+SolverOpt = Annotated[
+    str | None,
+    typer.Option(help="Optimization back end of mpc/ccmpc: piqp, clarabel, osqp or highs "
+                 "[default: highs, the LP path with PIQP as its fall-back]."),
+]
+FormulationOpt = Annotated[
+    str | None,
+    typer.Option(help="The controller of mpc/ccmpc: priority (overflow priorities, a coarse "
+                 "6-hour tail, the model-error sigma) or paper (the paper's eqs. 43-50) "
+                 "[default: priority]."),
+]
 WorkdirOpt = Annotated[
     Path | None,
     typer.Option(help="Directory for SWMM copies and caches [default: a temporary directory]."),

@@ -11,11 +11,11 @@ import contextlib
 import json
 import sys
 import tempfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import replace
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated, Any
 
 import typer
 
@@ -24,8 +24,10 @@ from backend.cli.options import (
     DEFAULTS,
     EventOpt,
     ExecutorOpt,
+    FormulationOpt,
     HorizonOpt,
     NetworkOpt,
+    SolverOpt,
     WorkdirOpt,
     WorkersOpt,
     bounds,
@@ -37,11 +39,6 @@ from solver.controllers import CONTROLLERS, controllers_where
 from solver.network import NetworkError, load_network
 from solver.params import RunParams
 from solver.simulation import Progress, SimulationResult, run
-
-if TYPE_CHECKING:  # the sweeps' stores and executors: imported when a sweep runs
-    from solver.experiments.execute import Executor
-    from solver.experiments.families import Family
-    from solver.experiments.members import FamilyResult, MemberStore
 
 
 class FamilyName(StrEnum):
@@ -130,16 +127,8 @@ def simulate(
             "(piecewise-linear orifice curve)."
         ),
     ] = DEFAULTS.outflow_limit,
-    solver: Annotated[
-        str | None,
-        typer.Option(help="Optimization back end of mpc/ccmpc: piqp, clarabel, osqp or highs "
-                     "[default: the project's, highs]."),
-    ] = None,
-    formulation: Annotated[
-        str | None,
-        typer.Option(help="Cost of mpc/ccmpc: paper (eqs. 43-50) or priority "
-                     "[default: paper]."),
-    ] = None,
+    solver: SolverOpt = None,
+    formulation: FormulationOpt = None,
     workdir: WorkdirOpt = None,
     json_path: Annotated[
         Path | None, typer.Option("--json", help="Write KPIs, parameters and timings here.")
@@ -206,22 +195,6 @@ def _write_json(path: Path, data: Any) -> None:
     write_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 
-def run_families(
-    fams: Sequence[Family],
-    workdir: str | Path,
-    workers: int | None = None,
-    progress: Callable[[int, int], None] | None = None,
-    executor: Executor | None = None,
-    store: MemberStore | None = None,
-    resume: bool = False,
-) -> list[FamilyResult]:
-    """:func:`solver.experiments.members.run_families`, imported when a sweep runs (the other
-    commands do without the executors and stores)."""
-    from solver.experiments import members
-
-    return members.run_families(fams, workdir, workers, progress, executor, store, resume)
-
-
 def sweep(
     ctx: typer.Context,
     family: Annotated[FamilyName, typer.Option(help="Experiment family of the paper.")],
@@ -255,6 +228,7 @@ def sweep(
     finished and --resume picks up from there."""
     from tqdm import tqdm
 
+    from solver.experiments import members
     from solver.experiments.families import distinct, families
     from solver.experiments.members import MemberStore, StoreError
     from solver.report import write_family_results
@@ -283,8 +257,8 @@ def sweep(
             def progress(done: int, total: int) -> None:
                 bar.update(done - bar.n)
 
-            results = run_families(fams, wd, workers=workers, progress=progress,
-                                   executor=execute, store=store, resume=resume)
+            results = members.run_families(fams, wd, workers=workers, progress=progress,
+                                           executor=execute, store=store, resume=resume)
     except KeyboardInterrupt:  # (the progress bar has ended its line)
         kept = sum(store.path(p).exists() for p in runs)
         typer.echo(f"Interrupted: {kept} of {len(runs)} runs kept in {store.root}; "
@@ -454,15 +428,8 @@ def montecarlo(
     scale: Annotated[float, typer.Option(help="Scaled bias a.")] = DEFAULTS.scale,
     offset: Annotated[float, typer.Option(help="Offset bias b, m3/s.")] = DEFAULTS.offset,
     horizon: HorizonOpt = DEFAULTS.horizon,
-    solver: Annotated[
-        str | None,
-        typer.Option(help="Optimization back end: piqp, clarabel, osqp or highs "
-                     "[default: the project's]."),
-    ] = None,
-    formulation: Annotated[
-        str | None,
-        typer.Option(help="Cost: paper (eqs. 43-50) or priority [default: paper]."),
-    ] = None,
+    solver: SolverOpt = None,
+    formulation: FormulationOpt = None,
     executor: ExecutorOpt = None,
     workers: WorkersOpt = None,
     out: Annotated[

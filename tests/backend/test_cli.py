@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 import backend.cli as cli
 from backend.cli import research
+from solver.experiments import members
 from solver.experiments.families import ALL_FAMILIES, families
 from solver.experiments.members import FamilyResult, MemberResult
 from solver.kpi import KPIs
@@ -126,7 +127,7 @@ def test_sweep_writes_tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
         calls.append({"fams": [f.name for f in fams], "workdir": workdir, **kw})
         return _fake_family_results(fams)
 
-    monkeypatch.setattr(research, "run_families", fake)
+    monkeypatch.setattr(members, "run_families", fake)
     out = tmp_path / "res"
     result = runner.invoke(
         cli.app,
@@ -152,7 +153,7 @@ def test_sweep_writes_tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
 
 
 def test_sweep_paper_writes_every_family(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(research, "run_families", lambda fams, *a, **k: _fake_family_results(fams))
+    monkeypatch.setattr(members, "run_families", lambda fams, *a, **k: _fake_family_results(fams))
     result = runner.invoke(cli.app, ["sweep", "--family", "paper"])  # default --out ./results
     assert result.exit_code == 1, result.output
     names = sorted(p.name for p in (tmp_path / "results").iterdir())

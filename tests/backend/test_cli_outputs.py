@@ -25,11 +25,12 @@ def _no_work(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
         raise AssertionError("the command started its work")
 
     import backend.exports
+    import solver.experiments.members as members
     import solver.experiments.montecarlo
     import solver.experiments.reproduce
 
     monkeypatch.setattr(research, "run", reached)
-    monkeypatch.setattr(research, "run_families", reached)
+    monkeypatch.setattr(members, "run_families", reached)
     monkeypatch.setattr(solver.experiments.reproduce, "reproduce", reached)
     monkeypatch.setattr(solver.experiments.montecarlo, "monte_carlo", reached)
     monkeypatch.setattr(backend.exports, "event_forecast_file", reached)
