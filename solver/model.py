@@ -24,7 +24,6 @@ inflow from T5 is correlated with its volume); the stacked form is the exact one
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,9 +73,8 @@ class LinearModel:
 def build_model(network: Network, identified: bool = True) -> LinearModel:
     """The internal model of ``network``; ``identified=False`` ignores the description's
     ``model_beta`` (the passive tanks drain by the orifice's line, as in the paper)."""
-    if not identified and any(t.model_beta is not None for t in network.tanks):
-        tanks = tuple(dataclasses.replace(t, model_beta=None) for t in network.tanks)
-        network = dataclasses.replace(network, tanks=tanks)
+    if not identified:
+        network = network.with_orifice_betas()
     dt = network.dt
     tanks = network.tanks
     nt = len(tanks)

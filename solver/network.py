@@ -15,7 +15,7 @@ a flow limit applies to the sum of the controlled outflows whose path crosses it
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -225,6 +225,13 @@ class Network:
                 f"({', '.join(self.wwtp_tanks)}), not one"
             )
         return self.wwtp_tanks[0]
+
+    def with_orifice_betas(self) -> Network:
+        """This network with every tank's identified ``model_beta`` dropped: the passive tanks
+        drain by the orifice's line, as in the paper (itself when none is given)."""
+        if all(t.model_beta is None for t in self.tanks):
+            return self
+        return replace(self, tanks=tuple(replace(t, model_beta=None) for t in self.tanks))
 
     def tank(self, name: str) -> Tank:
         return self.tanks[self.tank_index[name]]

@@ -14,11 +14,7 @@ from solver.network import Network, load_network
 def net() -> Network:
     """Astlingen with the orifice's line for every passive tank (its description's model_beta,
     the result of this identification, removed)."""
-    import dataclasses
-
-    shipped = load_network("astlingen")
-    tanks = tuple(dataclasses.replace(t, model_beta=None) for t in shipped.tanks)
-    return dataclasses.replace(shipped, tanks=tanks)
+    return load_network("astlingen").with_orifice_betas()
 
 
 def synthetic_record(model: LinearModel, steps: int, seed: int) -> ident.PlantRecord:
