@@ -208,8 +208,9 @@ class RunRequest(BaseModel):
     )
     formulation: Literal["paper", "priority"] | None = Field(
         None,
-        description="the cost of mpc and ccmpc: paper (eqs. 43-50, the default) or priority "
-        "(overflows late in the horizon not discounted below earlier ones; docs/results.md)",
+        description="the controller of mpc and ccmpc: priority (the default: overflow "
+        "priorities, a coarse 6-hour tail, the model-error sigma, the identified model; "
+        "docs/results.md, 'The default controller') or paper (the paper's eqs. 43-50)",
     )
     forecast_id: int | None = Field(
         None,

@@ -106,8 +106,9 @@ class RunParams:
     outflow_limit: str = "linear"
     # the optimization back end of mpc and ccmpc (solver.qp.settings.SOLVERS) and their cost
     # (solver.qp.settings.FORMULATIONS: "paper", eqs. 43-50, or "priority"); None: the
-    # project's default (MPCSettings). Left None, not resolved: the parameters are the key of
-    # stored sweep members, which must not change for runs that do not name them
+    # project's default (solver.qp.settings.DEFAULT_FORMULATION, HiGHS). Left None, not
+    # resolved: the parameters are the key of stored sweep members, which must not change for
+    # runs that do not name them
     solver: str | None = None
     formulation: str | None = None
 
