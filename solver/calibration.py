@@ -158,9 +158,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     with tempfile.TemporaryDirectory(prefix="calibration-") as tmp:
         found = identify(network, args.events, Path(tmp), args.solver)
     print(f"# {network.name}: identified on {', '.join(args.events)} ({args.solver}), m3 per step;")
-    print("# each [[tanks]] entry of the description takes its line")
+    print("# each tank's [[tanks]] entry of the description takes the line below its name")
     for name, value in found.items():
-        print(f'name = "{name}": model_error = {value}')
+        print(f"{name}: model_error = {value}")
 
 
 if __name__ == "__main__":

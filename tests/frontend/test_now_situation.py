@@ -246,7 +246,8 @@ def test_headline_is_never_green_at_the_fill_limit(new_tab: Any, ops: OpsServer)
                     or "overflow now" in text
                 )
         first, reach, limit = names[0], cur["time_to_overflow"][names[0]], cur["fill_limit_pct"]
-        if k == 5 and reach["upper"] is None:  # 87 %: over theta's limit, under astlingen's
+        if k == 5:  # 87 %: over theta's limit, under astlingen's
+            assert reach["upper"] is None, reach  # so the line is the fill's, if any
             text = lines.get(first, ("", ""))[1]
             if 100 * fills[first] >= limit:
                 assert f"at or above the {limit:g} % fill limit" in text
