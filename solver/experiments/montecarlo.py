@@ -19,6 +19,13 @@ constraint, i.e. needed no slack c of (11)/(26): the planned gamma-quantile at m
 (with no planned overflow, ``c >= upper - Vmax``). On the other near-limit steps the plan itself
 accepted a violation (the slack is cheaper than holding water elsewhere, or the tank is full
 whatever the controller does), so they say nothing about the calibration of sigma.
+
+Beside each near-limit frequency stands the one the plans predicted ("expected"): the mean over
+those steps of each plan's own probability that the tank overflows in the step, ``P(V[k+1] >
+Vmax)`` for the normal of the planned mean ``pred_V`` and the sigma its gamma-quantile implies,
+``(pred_upper - pred_V) / Q(gamma)``. A realized frequency well above it is a biased or too
+narrow prediction; one at or below it on steps where the plan accepted a violation is a plan
+that took a risk it knew (MPC, without a sigma, predicts 0).
 """
 
 from __future__ import annotations
@@ -29,7 +36,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.special import ndtr
 
+from solver.chance import truncated_quantile
 from solver.controllers import CONTROLLERS
 from solver.experiments.execute import Executor
 from solver.experiments.members import run_members
@@ -51,6 +60,8 @@ class TankViolations:
     near_violated: int = 0
     met_steps: int = 0  # of the near steps, those whose plan needed no slack c
     met_violated: int = 0
+    near_expected: float = 0.0  # the sum of the plans' overflow probabilities on the near steps
+    predicted: bool = False  # whether near_expected was computed (pred_V and Q known)
 
     @property
     def frequency(self) -> float | None:
@@ -64,6 +75,11 @@ class TankViolations:
     def met_frequency(self) -> float | None:
         return self.met_violated / self.met_steps if self.met_steps else None
 
+    @property
+    def near_expected_frequency(self) -> float | None:
+        """The plans' own mean overflow probability on the near steps."""
+        return self.near_expected / self.near_steps if self.near_steps and self.predicted else None
+
     def add(self, other: TankViolations) -> None:
         self.steps += other.steps
         self.violated += other.violated
@@ -71,9 +87,27 @@ class TankViolations:
         self.near_violated += other.near_violated
         self.met_steps += other.met_steps
         self.met_violated += other.met_violated
+        self.near_expected += other.near_expected
+        self.predicted = self.predicted or other.predicted
 
 
-def violations(result: SimulationResult, network: Network) -> dict[str, TankViolations]:
+def overflow_probability(
+    mean: np.ndarray, upper: np.ndarray, vmax: float, quantile: float
+) -> np.ndarray:
+    """``P(V > vmax)`` for V normal with ``mean`` and the sigma ``(upper - mean) / quantile``
+    (a point mass at ``mean`` where that sigma is not positive)."""
+    sigma = (upper - mean) / quantile if quantile > 0 else np.zeros_like(mean)
+    out = (mean > vmax).astype(float)
+    pos = sigma > 0
+    out[pos] = ndtr((mean[pos] - vmax) / sigma[pos])
+    return out
+
+
+def violations(
+    result: SimulationResult, network: Network, quantile: float | None = None
+) -> dict[str, TankViolations]:
+    """Per tank, the steps planned without overflow and how often SWMM overflowed on them;
+    with the chance constraints' ``quantile`` Q(gamma), the plans' expected frequency too."""
     out: dict[str, TankViolations] = {}
     tr = result.traces
     dt = float(network.dt)
@@ -88,6 +122,11 @@ def violations(result: SimulationResult, network: Network) -> dict[str, TankViol
         up = np.nan_to_num(upper, nan=0.0)
         near = none & (up >= NEAR * tank.max_volume)
         met = near & (up <= (1.0 + SLACK_TOL) * tank.max_volume)
+        mean = tr.get(f"pred_V_{tank.name}")
+        expected, predicted = 0.0, quantile is not None and mean is not None
+        if quantile is not None and mean is not None:
+            p = overflow_probability(np.nan_to_num(mean, nan=0.0), up, tank.max_volume, quantile)
+            expected = float(p[near].sum())
         out[tank.name] = TankViolations(
             steps=int(none.sum()),
             violated=int((none & over).sum()),
@@ -95,6 +134,8 @@ def violations(result: SimulationResult, network: Network) -> dict[str, TankViol
             near_violated=int((near & over).sum()),
             met_steps=int(met.sum()),
             met_violated=int((met & over).sum()),
+            near_expected=expected,
+            predicted=predicted,
         )
     return out
 
@@ -137,6 +178,7 @@ class MonteCarloReport:
                     "near_steps": v.near_steps,
                     "near_violated": v.near_violated,
                     "near_frequency": v.near_frequency,
+                    "near_expected_frequency": v.near_expected_frequency,
                     "met_steps": v.met_steps,
                     "met_violated": v.met_violated,
                     "met_frequency": v.met_frequency,
@@ -163,17 +205,18 @@ class MonteCarloReport:
             "",
             f"Chance constraints (1 - gamma = {1 - float(p['gamma']):.2f}): steps planned "
             "without overflow on which the tank overflowed; near the limit: the planned "
-            "gamma-quantile above 90 % of the maximum; met: of those, the plans that needed "
-            "no slack.",
+            "gamma-quantile above 90 % of the maximum; expected: the plans' own mean overflow "
+            "probability on those steps; met: of those, the plans that needed no slack.",
             "",
             "| tank | steps | violated | frequency | near the limit | violated | frequency "
-            "| met | violated | frequency |",
-            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+            "| expected | met | violated | frequency |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
         ]
         for name, v in self.tanks.items():
             lines.append(
                 f"| {name} | {v.steps:,} | {v.violated:,} | {_p(v.frequency)} | "
                 f"{v.near_steps:,} | {v.near_violated:,} | {_p(v.near_frequency)} | "
+                f"{_p(v.near_expected_frequency)} | "
                 f"{v.met_steps:,} | {v.met_violated:,} | {_p(v.met_frequency)} |"
             )
         if self.failed:
@@ -211,13 +254,16 @@ def monte_carlo(
                           executor=executor)
     totals, wwtp, failed = [], [], {}
     tanks: dict[str, TankViolations] = {}
+    # Q(gamma) of the chance constraints (MPCSettings' default truncation); MPC plans no sigma
+    chance = CONTROLLERS[base.controller].chance_constrained
+    quantile = truncated_quantile(base.gamma) if chance else 0.0
     for s, r in zip(seeds, results, strict=True):
         if r.result is None:
             failed[s] = r.error or "failed"
             continue
         totals.append(float(r.result.kpis.total))
         wwtp.append(float(r.result.kpis.wwtp))
-        for name, v in violations(r.result, network).items():
+        for name, v in violations(r.result, network, quantile).items():
             tanks.setdefault(name, TankViolations()).add(v)
     params = replace(base, seed=None).to_dict()
     return MonteCarloReport(params, seeds, totals, wwtp, tanks, failed)

@@ -50,4 +50,5 @@ def test_one_highs_realization_reports_the_met_frequency(tmp_path: Path) -> None
     assert d["params"]["solver"] == "highs" and d["params"]["formulation"] == "paper"
     cc = d["chance_constraints"]["T1"]
     assert cc["met_steps"] <= cc["near_steps"] and cc["met_violated"] <= cc["near_violated"]
-    assert "| met | violated | frequency |" in (out / "montecarlo.md").read_text()
+    assert cc["near_expected_frequency"] is None or 0.0 <= cc["near_expected_frequency"] <= 1.0
+    assert "| expected | met | violated | frequency |" in (out / "montecarlo.md").read_text()

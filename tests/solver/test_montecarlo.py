@@ -58,7 +58,31 @@ def test_met_counts_only_plans_that_needed_no_slack(network) -> None:
     params = {"gamma": 0.9, "controller": "ccmpc", "event": "x", "bound": 0.5, "scale": 1.0}
     rep = MonteCarloReport(params | {"offset": 0.0}, [0], [1.0], [1.0], {"T1": v})
     assert rep.to_dict()["chance_constraints"]["T1"]["met_frequency"] == 0.5
-    assert "| T1 | 10 | 3 | 0.300 | 4 | 3 | 0.750 | 2 | 1 | 0.500 |" in rep.to_markdown()
+    assert "| T1 | 10 | 3 | 0.300 | 4 | 3 | 0.750 |  | 2 | 1 | 0.500 |" in rep.to_markdown()
+
+
+def test_expected_frequency_is_the_plans_own_overflow_probability(network) -> None:
+    from solver.chance import truncated_quantile
+
+    tr = _traces(network)
+    vmax = network.tank("T4").max_volume
+    q = truncated_quantile(0.9)
+    tr["pred_V_T4"] = np.full(10, 0.5 * vmax)
+    # step 1: the quantile at the maximum (P = 1 - gamma); step 2: the mean at it (P = 1/2);
+    # step 3: a quantile above 90 % whose sigma puts the maximum 3 sigma out (P ~ 0.0013)
+    tr["pred_V_T4"][[1, 2, 3]] = [0.9 * vmax, vmax, 0.85 * vmax]
+    tr["pred_upper_T4"][[1, 2, 3]] = [vmax, 1.1 * vmax, 0.85 * vmax + 0.05 * q * vmax]
+    tr["cso_T4"][2] = 2 * MIN_VOLUME / 300.0
+    res = SimulationResult({}, KPIs({}, 0, 0, 0, 0), tr, {})
+    v = violations(res, network, q)["T4"]
+    assert v.near_steps == 3 and v.near_frequency == pytest.approx(1 / 3)
+    assert v.near_expected == pytest.approx(0.1 + 0.5 + 0.00135, abs=2e-3)
+    assert v.near_expected_frequency == pytest.approx(v.near_expected / 3)
+    # MPC (no sigma: Q 0) and traces without the planned mean predict nothing but the mean
+    assert violations(res, network, 0.0)["T4"].near_expected == 0.0
+    assert violations(res, network)["T4"].near_expected_frequency is None
+    del tr["pred_V_T4"]
+    assert violations(res, network, q)["T4"].near_expected_frequency is None
 
 
 def test_mpc_and_ccmpc_see_the_same_seeded_draw(sim_workdir: Path) -> None:
