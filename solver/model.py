@@ -45,6 +45,9 @@ class LinearModel:
     outflow_x: np.ndarray  # (nt, nx) outflow of each tank: outflow_x @ x + outflow_u @ u
     outflow_u: np.ndarray  # (nt, nu)
     delay_cells: tuple[tuple[str, int], ...]  # (target tank, steps remaining) per cell
+    # the state change of one m3/s leaving each passive tank for one step (its own row -dt, its
+    # outflow's row +dt or +1); zero columns for the controlled tanks (theirs is Bu's)
+    passive_out: np.ndarray  # (nx, nt)
 
     @property
     def nt(self) -> int:
@@ -64,6 +67,18 @@ class LinearModel:
 
     def step(self, x: np.ndarray, u: np.ndarray, qw: np.ndarray, w: np.ndarray) -> np.ndarray:
         return self.A @ x + self.Bu @ u + self.Bo @ qw + self.Bw @ w
+
+    def passive_offset(self, volumes: np.ndarray) -> np.ndarray:
+        """Per tank, the fully open orifice's flow at ``volumes`` (at most the volume over one
+        step) minus the model's ``beta V`` (m3/s; 0 for the controlled tanks): what the passive
+        outflow line misses at the present state (``MPCSettings.passive_anchor``)."""
+        out = np.zeros(self.nt)
+        for i, t in enumerate(self.network.tanks):
+            if not t.controlled:
+                v = max(float(volumes[i]), 0.0)
+                flow = min(t.orifice.flow(1.0, t.depth(v)), v / self.dt)
+                out[i] = flow - t.beta * v
+        return out
 
     def step_variance(self, var_x: np.ndarray, var_w: np.ndarray) -> np.ndarray:
         """The paper's step recursion of variances (eqs. 8, 23, 41), covariances dropped."""
@@ -122,17 +137,21 @@ def build_model(network: Network, identified: bool = True) -> LinearModel:
 
     outflow_x = np.zeros((nt, nx))
     outflow_u = np.zeros((nt, nu))
+    passive_out = np.zeros((nx, nt))
     for i, t in enumerate(tanks):
         if t.controlled:
             outflow_u[i, u_idx[t.name]] = 1.0
         else:
             outflow_x[i, i] = t.beta
+            passive_out[i, i] = -dt
         if t.downstream == "WWTP":
             continue
         row = route(t.downstream, t.delay)
         scale = dt if t.delay == 0 else 1.0  # into a tank: volume; into a cell: flow
         A[row] += scale * outflow_x[i]
         Bu[row] += scale * outflow_u[i]
+        if not t.controlled:
+            passive_out[row, i] += scale
     for j, w in enumerate(network.inflows):
         row = route(w.tank, w.delay)
         Bw[row, j] += dt if w.delay == 0 else 1.0
@@ -155,6 +174,7 @@ def build_model(network: Network, identified: bool = True) -> LinearModel:
         outflow_x=outflow_x,
         outflow_u=outflow_u,
         delay_cells=tuple(cells),
+        passive_out=passive_out,
     )
 
 

@@ -53,8 +53,14 @@ class MPCController:
         self._umax = [float(u) for u in self.problem.umax]
         self._cell_rows = self._cell_matrices()
         self._var_map = self._margin_map() if s.chance else np.zeros((0, 0))
+        # with the passive outflows anchored, their offsets are further inputs of the rollout
+        rollout_model = (
+            replace(self.model, Bw=np.hstack([self.model.Bw, self.model.passive_out]))
+            if s.passive_anchor
+            else self.model
+        )
         self._rollout = OpenRollout(
-            self.model,
+            rollout_model,
             self.ctrl,
             self._seg_a,
             self._seg_b,
@@ -119,6 +125,9 @@ class MPCController:
         # the cell rows of x' = A x + Bu u + Bw w and of the variance recursion (tanks measured)
         a_v, a_c, bu, bw, a2_c, bw2 = self._cell_rows
         self._cells = a_v @ v_prev + a_c @ self._cells + bu @ u_prev + bw @ w0
+        if self.problem.settings.passive_anchor:  # the passive outflow the plan was anchored to
+            offset = self.model.passive_offset(v_prev)
+            self._cells += self.model.passive_out[self.model.nt :] @ offset
         self._var_cells = a2_c @ self._var_cells + bw2 @ var_w0
 
     def clear_ahead(
@@ -135,11 +144,16 @@ class MPCController:
         """
         p = self.problem
         mean, std = mean[: self.steps], std[: self.steps]  # the fine steps (not the tail)
+        q = mean + p.Q * std if p.chance else mean
+        if self.settings.passive_anchor:  # the first step's offsets, as in the QP
+            offsets = np.zeros((self.steps, self.model.nt))
+            offsets[0] = self.model.passive_offset(x0[: self.model.nt])
+            q = np.hstack([q, offsets])
         if p.chance:  # the gamma-quantile of each volume must stay below the limit
             var = self._var_map @ np.concatenate([var_x0, (std**2).reshape(-1)])
             margin = np.sqrt(np.maximum(var, 0.0)).reshape(self.steps, -1) * p.Q
-            return self._rollout.clear(x0, mean + p.Q * std, margin)
-        return self._rollout.clear(x0, mean)
+            return self._rollout.clear(x0, q, margin)
+        return self._rollout.clear(x0, q)
 
     def pinned_flows(self, volumes: np.ndarray, fixed: Mapping[str, float]) -> dict[int, float]:
         """The flow each fixed outlet passes at its setting and the present depth, by index in

@@ -414,6 +414,9 @@ class MPCProblem:
         xt0 = self.d * np.asarray(x0, dtype=float)
         beq = w_mean @ self.Bwt.T
         beq[0] += self.At @ xt0
+        if self.settings.passive_anchor:  # the first step's passive outflows: the orifice's
+            offset = self.model.passive_offset(np.asarray(x0, dtype=float)[:nt])
+            beq[0] += self.d * (self.model.passive_out @ offset)
         beq = beq.reshape(-1)
         if self.l1:
             tail = np.zeros(N * self.nu)

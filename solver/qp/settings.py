@@ -25,12 +25,23 @@ MODELS = ("identified", "paper")
 #: is the paper's controller (eqs. 43-50: the accumulated overflow cost, the forecast noise's
 #: sigma, the orifice line as the model, a horizon of N fine steps); "priority", the default,
 #: is measured in docs/results.md ("The default controller"): overflow priorities over time,
-#: a coarse tail of 12 x 30 min, the model-error sigma and the identified model
-FORMULATIONS: dict[str, dict[str, str | int]] = {
-    "paper": {"overflow_cost": "accumulated", "tail_steps": 0, "model_error": "none",
-              "model": "paper"},
-    "priority": {"overflow_cost": "priority", "tail_steps": 12, "model_error": "identified",
-                 "model": "identified"},
+#: a coarse tail of 12 x 30 min, the model-error sigma and the identified model with its
+#: passive outflows anchored at the measured volumes
+FORMULATIONS: dict[str, dict[str, str | int | bool]] = {
+    "paper": {
+        "overflow_cost": "accumulated",
+        "tail_steps": 0,
+        "model_error": "none",
+        "model": "paper",
+        "passive_anchor": False,
+    },
+    "priority": {
+        "overflow_cost": "priority",
+        "tail_steps": 12,
+        "model_error": "identified",
+        "model": "identified",
+        "passive_anchor": True,
+    },
 }
 #: the formulation of a controller made by name (solver.controllers.make_controller) when none
 #: is given. MPCSettings() itself is that formulation on the fine horizon alone (tail_steps 0:
@@ -106,6 +117,12 @@ class MPCSettings:
     # the internal model (MODELS): "identified" uses the description's model_beta (Astlingen:
     # T5's, fitted on aug2000 and oct2000; docs/results.md "The internal model against SWMM")
     model: str = "identified"
+    # anchor each passive tank's first-step outflow at the measured volume: the fully open
+    # orifice's flow there instead of the model's beta V (LinearModel.passive_offset); later
+    # steps keep beta V (a constant offset held over the horizon would drain a tank the line
+    # keeps above empty: infeasible plans). docs/results.md, "The default controller's chance
+    # constraints": T5's near-limit violations 0.09-0.15 -> about 0.01
+    passive_anchor: bool = True
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
@@ -162,6 +179,9 @@ class MPCSettings:
             raise ValueError(f"tail_outflow must be 'both' or 'start', not {self.tail_outflow!r}")
         object.__setattr__(self, "tail_steps", int(self.tail_steps))
         object.__setattr__(self, "tail_every", int(self.tail_every))
+        if not isinstance(self.passive_anchor, bool):
+            raise ValueError(f"passive_anchor must be true or false, got {self.passive_anchor!r}")
+        object.__setattr__(self, "passive_anchor", bool(self.passive_anchor))
 
     @property
     def window(self) -> int:

@@ -91,7 +91,7 @@ def check_plan_constraints(problem: MPCProblem, plan, x0, w_mean, chance: bool) 
 def test_fast_path_equals_reference_and_constraints_hold(model, chance, limit):
     opts = dict(chance=chance, outflow_limit=limit)
     # the reference is the paper's cost (eq. 45) and sigma (eq. 50)
-    paper = dict(model_error="none", overflow_cost="accumulated")
+    paper = dict(model_error="none", overflow_cost="accumulated", passive_anchor=False)
     problem = MPCProblem(model, MPCSettings(horizon=12, gamma=0.9, solver="piqp", **opts, **paper))
     tight = MPCProblem(model, tight_settings(12, **opts, **paper))
     errors, tight_errors = [], []
