@@ -1,0 +1,71 @@
+"""Why a small forecast offset lowers CSO (issue 15, the paper's finding 4.4): the offset b added
+to some inflows only.
+
+The paper's Tables 9-10 find the small offsets 0.005 and 0.02 m3/s worse than none; here they
+lower CSO. This bench runs the MPC (``--formulation``, default the paper's) on each event with
+the perfect forecast times ``--scale`` plus ``--offset`` m3/s on no inflow, on every inflow, on
+``w1`` alone (the inflow that enters T1's delay cascade directly) and on all the others, and
+prints total CSO, WWTP volume and each tank's CSO::
+
+    python bench/offset_inflows.py --events oct2000,aug2008 --offset 0.02
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from solver.controllers import make_controller
+from solver.forecast import InflowForecast
+from solver.inp import write_event_copy
+from solver.network import load_network
+from solver.params import RunParams, forecast_for
+from solver.perfect import perfect_forecast
+from solver.simulation import closed_loop
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--events", default="oct2000,aug2008")
+    ap.add_argument("--offset", type=float, default=0.02)
+    ap.add_argument("--scale", type=float, default=1.0, help="scaled bias a on the same inflows")
+    ap.add_argument("--formulation", default="paper")
+    ap.add_argument("--first", default="w1", help="the inflow offset alone (default w1)")
+    args = ap.parse_args()
+    net = load_network("astlingen")
+    with tempfile.TemporaryDirectory(prefix="offset-") as tmp:
+        wd = Path(tmp)
+        for event in args.events.split(","):
+            actual = perfect_forecast(net, event, wd)
+            base = forecast_for(RunParams(event=event, controller="mpc"), actual)
+            if base is None:  # the MPC always steers by a forecast
+                raise SystemExit("no forecast for the MPC")
+            names = list(base.names)
+            others = [n for n in names if n != args.first]
+            for label, cols in (
+                ("none", []),
+                ("every inflow", names),
+                (f"{args.first} alone", [args.first]),
+                ("the others", others),
+            ):
+                mean = np.array(base.mean, dtype=float)
+                for c in cols:
+                    j = names.index(c)
+                    mean[:, j] = args.scale * mean[:, j] + args.offset
+                fc = InflowForecast(base.names, mean, base.std, base.dt, base.t0, base.meta)
+                ctl = make_controller("mpc", net, formulation=args.formulation)
+                inp = write_event_copy(net.inp_path, wd / f"{event}.inp", net.event(event))
+                k = closed_loop(net, ctl, inp, fc, actual=actual).kpis
+                tanks = ", ".join(f"{t.name} {k.cso[t.name]:,.0f}" for t in net.tanks)
+                print(
+                    f"{event} a {args.scale:g} b {args.offset:g} on {label}: CSO {k.total:,.0f}, "
+                    f"WWTP {k.wwtp:,.0f} | {tanks}",
+                    flush=True,
+                )
+
+
+if __name__ == "__main__":
+    main()
