@@ -1,14 +1,16 @@
 """The default CC-MPC's chance constraints against the weight of their slacks (issue 15).
 
-The slacks c and s of (11)/(13)/(26)/(29) cost ``[weights] slack`` (10 per m3, the paper's) while
-an overflow costs the tank's priority weight, thousands of times more: a plan rather buys a slack
-than holds water elsewhere, so on many near-limit steps it accepts a quantile above the maximum.
+The slacks c and s of (11)/(13)/(26)/(29) cost ``[weights] slack`` (10 per m3, the paper's; a
+tank's own ``slack_weight`` where the description gives one) while an overflow costs the tank's
+priority weight, thousands of times more: a plan rather buys a slack than holds water elsewhere,
+so on many near-limit steps it accepts a quantile above the maximum.
 This bench runs the Monte Carlo of ``ccmpc montecarlo`` (the default controller, ``--runs`` seeds
 on every ``--events`` event) for each slack weight in ``--slacks``, and with T5's orifice line
 instead of its identified beta (``--t5-line``), and prints per event the median total CSO and,
 per tank, the near-limit violation frequency, the plans' own expected one and the "met" one.
 
     python bench/chance_slack.py --runs 20 --slacks 10,1e4,1e6 --t5-line
+    python bench/chance_slack.py --runs 20 --slacks "" --tank-slacks T6:1e4,T6:1e5
 """
 
 from __future__ import annotations
@@ -34,12 +36,19 @@ Task = tuple[str, str, int, str]  # variant, event, seed, workdir
 
 
 def variant_network(variant: str) -> Network:
-    """``slack=<w>``: the slack weight w; ``t5line``: T5 drains by its orifice's line."""
+    """``slack=<w>``: the network's slack weight w (every tank without its own
+    ``slack_weight``; the description gives T6 one); ``<tank>:slack=<w>``: that tank's own;
+    ``t5line``: T5 drains by its orifice's line."""
     net = load_network("astlingen")
     if variant == "t5line":
         tanks = tuple(replace(t, model_beta=None) if t.name == "T5" else t for t in net.tanks)
         return replace(net, tanks=tanks)
-    weight = float(variant.removeprefix("slack="))
+    name, _, spec = variant.rpartition(":")
+    weight = float(spec.removeprefix("slack="))
+    if name:
+        net.tank(name)  # an unknown tank raises here
+        tanks = tuple(replace(t, slack_weight=weight) if t.name == name else t for t in net.tanks)
+        return replace(net, tanks=tanks)
     return replace(net, weights=replace(net.weights, slack=weight))
 
 
@@ -60,10 +69,15 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--events", default="aug2000,oct2000,oct2005,aug2008")
     ap.add_argument("--slacks", default="10,1e4,1e6", help="slack weights per m3, comma-separated")
+    ap.add_argument("--tank-slacks", default="", help="one tank's weights, e.g. T6:1e4,T6:1e5")
     ap.add_argument("--t5-line", action="store_true", help="also T5 on its orifice's line")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
-    variants = [f"slack={w}" for w in args.slacks.split(",")] + (["t5line"] if args.t5_line else [])
+    variants = [f"slack={w}" for w in filter(None, args.slacks.split(","))]
+    for item in filter(None, args.tank_slacks.split(",")):
+        tank, _, w = item.partition(":")
+        variants.append(f"{tank}:slack={w}")
+    variants += ["t5line"] if args.t5_line else []
     events = args.events.split(",")
     with tempfile.TemporaryDirectory(prefix="chance-slack-") as tmp:
         tasks = [(v, e, s, tmp) for v in variants for e in events for s in range(args.runs)]
@@ -82,7 +96,7 @@ def main() -> None:
                 for n, a in agg.items()
             )
             median = float(np.median([t for t, _ in rows]))
-            print(f"{v:12s} {e:8s} CSO {median:8,.0f} | {cells}", flush=True)
+            print(f"{v:14s} {e:8s} CSO {median:8,.0f} | {cells}", flush=True)
 
 
 def _f(x: float | None) -> str:

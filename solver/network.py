@@ -66,6 +66,9 @@ class Tank:
     # the internal model's one-step error (m3, standard deviation) identified against SWMM
     # (solver/calibration.py); None: none identified
     model_error: float | None = None
+    # the cost of this tank's chance-constraint slacks (c and s, per m3); None: the network's
+    # ``[weights] slack``
+    slack_weight: float | None = None
 
     @property
     def max_volume(self) -> float:
@@ -211,6 +214,14 @@ class Network:
     @property
     def controlled(self) -> tuple[Tank, ...]:
         return tuple(t for t in self.tanks if t.controlled)
+
+    def slack_weights(self, own: bool = True) -> np.ndarray:
+        """Each tank's chance-constraint slack weight (per m3): its own ``slack_weight`` where
+        it has one (``own``), else ``weights.slack``."""
+        w = self.weights.slack
+        return np.array(
+            [w if t.slack_weight is None or not own else t.slack_weight for t in self.tanks]
+        )
 
     @property
     def passive(self) -> tuple[Tank, ...]:

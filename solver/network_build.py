@@ -252,6 +252,7 @@ class Builder:
             curve=None if area is not None else curve,
             model_beta=td.model_beta,
             model_error=td.model_error,
+            slack_weight=td.slack_weight,
         )
 
     def inflows(self, names: set[str]) -> tuple[Inflow, ...]:

@@ -58,6 +58,7 @@ def solve_reference(
     solver: str = "PIQP",
     tol: float = 1e-9,
     outflow_limit: str = "linear",
+    tank_slack: bool = True,
 ) -> ReferenceSolution:
     """The MPC (``chance=False``) or CC-MPC problem of one state, stated in CVXPY as the paper
     writes it, solved to ``tol``: the audit the fast path (solver/qp) is tested against.
@@ -167,8 +168,9 @@ def solve_reference(
         if slack_c is not None and slack_s is not None:  # the chance-constrained problem
             # slacks: 10 per m3 of c and of the passive s; for a controlled tank s is a volume
             # here and beta * s the paper's flow slack of (29), weighted 10 per m3/s
-            s_w = np.array([w.slack * (t.beta if t.controlled else 1.0) for t in tanks])
-            cost += w.slack * cp.sum(slack_c[k]) + s_w @ slack_s[k]
+            sw = net.slack_weights(tank_slack)
+            s_w = np.array([sw[i] * (t.beta if t.controlled else 1.0) for i, t in enumerate(tanks)])
+            cost += sw @ slack_c[k] + s_w @ slack_s[k]
     # Same weight scaling as the fast path: divide by the largest overflow weight.
     scale = max(t.overflow_weight for t in tanks)
     prob = cp.Problem(cp.Minimize(cost / scale), cons)

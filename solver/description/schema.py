@@ -71,6 +71,9 @@ class TankSpec(BaseModel):
     # SWMM (python -m solver.calibration); CC-MPC widens the tank's upper chance constraints by
     # it (MPCSettings.model_error "identified"); absent: none
     model_error: float | None = Field(default=None, ge=0)
+    # the cost of this tank's chance-constraint slacks (per m3; absent: [weights] slack), e.g.
+    # higher for a tank spilling to a sensitive water
+    slack_weight: float | None = Field(default=None, ge=0)
 
 
 class InflowSpec(BaseModel):

@@ -136,6 +136,7 @@ class MPCProblem:
         self.outflow_tol = s.outflow_tol
         self.overflow_cost = s.overflow_cost
         self.l1 = s.l1  # the roughness as an L1 term with difference variables: an LP
+        self.slack_w = np.zeros(0)  # each tank's slack weight per m3 (CC-MPC only; _cost)
         self._layout()
         self._equalities()
         self._inequalities()
@@ -339,12 +340,16 @@ class MPCProblem:
             for i in range(nt):
                 q[idx(last[0], last[1], i, nx)] += tw * W[i] * self._steps_counted(0) * dt
         if self.chance:
+            # 10 per m3 (the paper's), or the tank's own (MPCSettings.slack_weights)
+            sw = self.slack_w = m.network.slack_weights(self.settings.slack_weights == "tank")
             a, b = off["c"]
-            q[a:b] = w.slack * dt
+            q[a:b] = np.tile(sw * dt, N)
             a, b = off["s"]
             # s is a volume (m3) for every tank; for a controlled tank the paper's flow slack of
             # (29) is beta * s, so weighing s by 10 beta keeps its cost of 10 per m3/s
-            s_w = np.array([w.slack * dt * (t.beta if t.controlled else 1.0) for t in tanks])
+            s_w = np.array(
+                [sw[i] * dt * (t.beta if t.controlled else 1.0) for i, t in enumerate(tanks)]
+            )
             q[a:b] = np.tile(s_w, N)
         if self.l1:
             q[off["dp"][0] : off["dm"][1]] = self.settings.l1_weight

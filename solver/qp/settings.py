@@ -21,6 +21,9 @@ OVERFLOW_COSTS = ("accumulated", "volume", "priority")
 #: the internal model: "identified" takes a tank's ``model_beta`` from the network description
 #: where one is given (solver/identify.py); "paper" the line of the orifice (max flow / volume)
 MODELS = ("identified", "paper")
+#: whose chance-constraint slack weights: "tank" (a tank's own [[tanks]] slack_weight where the
+#: description gives one), "network" ([weights] slack for every tank, the paper's)
+SLACK_WEIGHTS = ("tank", "network")
 #: named formulations: the MPCSettings fields each one sets (``formulation_settings``). "paper"
 #: is the paper's controller (eqs. 43-50: the accumulated overflow cost, the forecast noise's
 #: sigma, the orifice line as the model, a horizon of N fine steps); "priority", the default,
@@ -34,6 +37,7 @@ FORMULATIONS: dict[str, dict[str, str | int | bool]] = {
         "model_error": "none",
         "model": "paper",
         "passive_anchor": False,
+        "slack_weights": "network",
     },
     "priority": {
         "overflow_cost": "priority",
@@ -41,6 +45,7 @@ FORMULATIONS: dict[str, dict[str, str | int | bool]] = {
         "model_error": "identified",
         "model": "identified",
         "passive_anchor": True,
+        "slack_weights": "tank",
     },
 }
 #: the formulation of a controller made by name (solver.controllers.make_controller) when none
@@ -123,6 +128,10 @@ class MPCSettings:
     # keeps above empty: infeasible plans). docs/results.md, "The default controller's chance
     # constraints": T5's near-limit violations 0.09-0.15 -> about 0.01
     passive_anchor: bool = True
+    # the chance-constraint slacks' weights (SLACK_WEIGHTS): "tank" reads each tank's own
+    # slack_weight (Astlingen: T6's, docs/results.md "The default controller's chance
+    # constraints"), "network" the paper's [weights] slack for every tank
+    slack_weights: str = "tank"
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
@@ -182,6 +191,11 @@ class MPCSettings:
         if not isinstance(self.passive_anchor, bool):
             raise ValueError(f"passive_anchor must be true or false, got {self.passive_anchor!r}")
         object.__setattr__(self, "passive_anchor", bool(self.passive_anchor))
+        if self.slack_weights not in SLACK_WEIGHTS:
+            raise ValueError(
+                f"slack_weights must be one of {', '.join(SLACK_WEIGHTS)}, "
+                f"not {self.slack_weights!r}"
+            )
 
     @property
     def window(self) -> int:

@@ -211,8 +211,10 @@ class Tail:
                 q[self.prev(p, t, i)] += wx[i]
             if p.chance:
                 a = p._idx("cT", t, 0, nt)
-                q[a : a + nt] += m * w.slack * dt
-                s_w = np.array([w.slack * dt * (tk.beta if tk.controlled else 1.0) for tk in tanks])
+                sw = p.slack_w
+                q[a : a + nt] += m * sw * dt
+                beta = np.array([tk.beta if tk.controlled else 1.0 for tk in tanks])
+                s_w = sw * dt * beta
                 a = p._idx("sT", t, 0, nt)
                 q[a : a + nt] += m * s_w
 
@@ -320,8 +322,13 @@ class Tail:
             Gr = sp.csr_matrix(G)
             lines = [r.size // self.M for r in self.u_rows]
             per_step = [
-                [(Gr[r], r) for r in (rows[t * n : (t + 1) * n] for rows, n in zip(
-                    self.u_rows, lines, strict=True))]
+                [
+                    (Gr[r], r)
+                    for r in (
+                        rows[t * n : (t + 1) * n]
+                        for rows, n in zip(self.u_rows, lines, strict=True)
+                    )
+                ]
                 for t in range(self.M)
             ]
             self._blocks = (G, per_step)

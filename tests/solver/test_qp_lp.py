@@ -128,11 +128,15 @@ def test_highs_plans_are_certified_and_the_bound_is_below_every_feasible_point(m
         assert plan.gap <= p.settings.cert_gap
         qp, _ = p.data(*s)
         lifted = polish(p, qp, np.concatenate([a.z, np.zeros(p.nz - a.z.size)]))
-        assert qp.violation(lifted) <= 1e-12
-        assert plan.bound <= qp.objective(lifted) + 1e-12 * max(1.0, abs(plan.bound))
-        # the duals of this very state, perturbed: still a bound, a looser one
+        violation = qp.violation(lifted)
+        assert violation <= 1e-12
         sol = p.backend.solve(p.scaled(qp))
         assert sol.y is not None
+        # weak duality at a point feasible to within ``violation``: its objective is at least
+        # the bound less what the duals (unscaled) make of that violation
+        slack = p.cost_scale * float(np.abs(sol.y).sum()) * violation
+        assert plan.bound <= qp.objective(lifted) + slack + 1e-12 * max(1.0, abs(plan.bound))
+        # the duals of this very state, perturbed: still a bound, a looser one
         rng = np.random.default_rng(0)
         y = sol.y * (1.0 + 1e-3 * rng.standard_normal(sol.y.size)) + 1e-6 * rng.standard_normal(
             sol.y.size
