@@ -209,7 +209,8 @@ class RunRequest(BaseModel):
     formulation: Literal["paper", "priority"] | None = Field(
         None,
         description="the controller of mpc and ccmpc: priority (the default: overflow "
-        "priorities, a coarse 6-hour tail, the model-error sigma, the identified model; "
+        "priorities, a coarse 6-hour tail, the model-error sigma, the identified model with "
+        "its passive outflows anchored, each tank's own slack weight; "
         "docs/results.md, 'The default controller') or paper (the paper's eqs. 43-50)",
     )
     forecast_id: int | None = Field(

@@ -58,8 +58,8 @@ SolverOpt = Annotated[
 FormulationOpt = Annotated[
     str | None,
     typer.Option(help="The controller of mpc/ccmpc: priority (overflow priorities, a coarse "
-                 "6-hour tail, the model-error sigma) or paper (the paper's eqs. 43-50) "
-                 "[default: priority]."),
+                 "6-hour tail, the model-error sigma, the anchored passive outflows) or paper "
+                 "(the paper's eqs. 43-50) [default: priority]."),
 ]
 WorkdirOpt = Annotated[
     Path | None,
