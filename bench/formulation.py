@@ -51,7 +51,13 @@ def variant(spec: str) -> dict[str, Any]:
         key, _, value = item.partition("=")
         if key not in fields:
             raise SystemExit(f"variant {spec!r}: unknown MPCSettings field {key!r}")
-        out[key] = type(getattr(MPCSettings(), key))(value)
+        kind = type(getattr(MPCSettings(), key))
+        if kind is bool:  # bool("False") would be True
+            if value.lower() not in ("true", "false", "1", "0"):
+                raise SystemExit(f"variant {spec!r}: {key} must be true or false, not {value!r}")
+            out[key] = value.lower() in ("true", "1")
+        else:
+            out[key] = kind(value)
     return out
 
 
