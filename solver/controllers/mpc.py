@@ -125,7 +125,7 @@ class MPCController:
         # the cell rows of x' = A x + Bu u + Bw w and of the variance recursion (tanks measured)
         a_v, a_c, bu, bw, a2_c, bw2 = self._cell_rows
         self._cells = a_v @ v_prev + a_c @ self._cells + bu @ u_prev + bw @ w0
-        if self.problem.settings.passive_anchor:  # the passive outflow the plan was anchored to
+        if self.settings.passive_anchor:  # the passive outflow the plan was anchored to
             offset = self.model.passive_offset(v_prev)
             self._cells += self.model.passive_out[self.model.nt :] @ offset
         self._var_cells = a2_c @ self._var_cells + bw2 @ var_w0
