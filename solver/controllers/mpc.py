@@ -53,20 +53,16 @@ class MPCController:
         self._umax = [float(u) for u in self.problem.umax]
         self._cell_rows = self._cell_matrices()
         self._var_map = self._margin_map() if s.chance else np.zeros((0, 0))
-        # with the passive outflows anchored, their offsets are further inputs of the rollout
-        rollout_model = (
-            replace(self.model, Bw=np.hstack([self.model.Bw, self.model.passive_out]))
-            if s.passive_anchor
-            else self.model
-        )
         self._rollout = OpenRollout(
-            rollout_model,
+            self.model,
             self.ctrl,
             self._seg_a,
             self._seg_b,
             self.problem.umax,
             self.steps,
             self.skip_fill * self.problem.vmax * self.model.dt,
+            # the passive outflows' anchor offsets enter the first step, as in the QP
+            first=self.model.passive_out if s.passive_anchor else None,
         )
         self.fallback = {
             t.orifice.name: (network.bc_settings or {}).get(t.orifice.name, 1.0)
@@ -80,7 +76,10 @@ class MPCController:
         self._cells = np.zeros(m.nx - m.nt)
         self._var_cells = np.zeros(m.nx - m.nt)
         self.u_prev = np.zeros(m.nu) if u_prev is None else np.asarray(u_prev, dtype=float)
-        self._last: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        # the last step's volumes, flows, first forecast row (mean, variance), passive offsets
+        self._last: (
+            tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None] | None
+        ) = None
         self.last_plan: Plan | None = None
 
     def _segment_arrays(self) -> tuple[np.ndarray, np.ndarray]:
@@ -121,17 +120,21 @@ class MPCController:
     def _advance_cells(self, volumes: np.ndarray) -> None:
         if self._last is None:
             return
-        v_prev, u_prev, w0, var_w0 = self._last
+        v_prev, u_prev, w0, var_w0, offset = self._last
         # the cell rows of x' = A x + Bu u + Bw w and of the variance recursion (tanks measured)
         a_v, a_c, bu, bw, a2_c, bw2 = self._cell_rows
         self._cells = a_v @ v_prev + a_c @ self._cells + bu @ u_prev + bw @ w0
-        if self.settings.passive_anchor:  # the passive outflow the plan was anchored to
-            offset = self.model.passive_offset(v_prev)
+        if offset is not None:  # the passive outflow the plan was anchored to
             self._cells += self.model.passive_out[self.model.nt :] @ offset
         self._var_cells = a2_c @ self._var_cells + bw2 @ var_w0
 
     def clear_ahead(
-        self, x0: np.ndarray, mean: np.ndarray, std: np.ndarray, var_x0: np.ndarray
+        self,
+        x0: np.ndarray,
+        mean: np.ndarray,
+        std: np.ndarray,
+        var_x0: np.ndarray,
+        offset: np.ndarray | None = None,
     ) -> bool:
         """True when, with every outlet as open as the model allows, no tank gets near a limit.
 
@@ -141,19 +144,17 @@ class MPCController:
         the plan is "open fully" (what the QP returns then, up to the tiny roughness term), so
         the solve is skipped. tests/solver/test_simulation.py checks that results do not change;
         the rollout is one matrix product (:class:`OpenRollout`, tests/solver/test_rollout.py).
+        ``offset``: the passive offsets at ``x0`` where the caller has them (computed if needed).
         """
         p = self.problem
         mean, std = mean[: self.steps], std[: self.steps]  # the fine steps (not the tail)
-        q = mean + p.Q * std if p.chance else mean
-        if self.settings.passive_anchor:  # the first step's offsets, as in the QP
-            offsets = np.zeros((self.steps, self.model.nt))
-            offsets[0] = self.model.passive_offset(x0[: self.model.nt])
-            q = np.hstack([q, offsets])
+        if self.settings.passive_anchor and offset is None:
+            offset = self.model.passive_offset(x0[: self.model.nt])
         if p.chance:  # the gamma-quantile of each volume must stay below the limit
             var = self._var_map @ np.concatenate([var_x0, (std**2).reshape(-1)])
             margin = np.sqrt(np.maximum(var, 0.0)).reshape(self.steps, -1) * p.Q
-            return self._rollout.clear(x0, q, margin)
-        return self._rollout.clear(x0, q)
+            return self._rollout.clear(x0, mean + p.Q * std, margin, offset)
+        return self._rollout.clear(x0, mean, None, offset)
 
     def pinned_flows(self, volumes: np.ndarray, fixed: Mapping[str, float]) -> dict[int, float]:
         """The flow each fixed outlet passes at its setting and the present depth, by index in
@@ -186,14 +187,16 @@ class MPCController:
         pins = self.pinned_flows(volumes, held) if held else {}
         self._advance_cells(volumes)
         m = self.model
+        # the passive offsets at these volumes, once a step (skip rule, next step's cells)
+        offset = m.passive_offset(volumes) if self.settings.passive_anchor else None
         x0 = np.concatenate([volumes, self._cells])
         var_x0 = np.concatenate([np.zeros(m.nt), self._var_cells])
         mean, std = forecast.mean[: self.horizon], forecast.std[: self.horizon]
         # a flow limit binds whatever the fill: opening fully would break it (theta)
         skip = self.skip_fill > 0 and not m.network.limits and not pins
-        if skip and self.clear_ahead(x0, mean, std, var_x0):
+        if skip and self.clear_ahead(x0, mean, std, var_x0, offset):
             settings, planned, applied = self._open_fully(volumes)
-            self._remember(volumes, applied, mean, std)
+            self._remember(volumes, applied, mean, std, offset)
             self.last_plan = None
             return Action(
                 settings,
@@ -228,7 +231,7 @@ class MPCController:
                 )
             else:
                 status = f"fallback: solver status {plan.status}"
-        self._remember(volumes, applied, mean, std)
+        self._remember(volumes, applied, mean, std, offset)
         return Action(
             settings=settings,
             planned_flow=planned or None,
@@ -245,10 +248,18 @@ class MPCController:
         )
 
     def _remember(
-        self, volumes: np.ndarray, applied: np.ndarray, mean: np.ndarray, std: np.ndarray
+        self,
+        volumes: np.ndarray,
+        applied: np.ndarray,
+        mean: np.ndarray,
+        std: np.ndarray,
+        offset: np.ndarray | None = None,
     ) -> None:
-        """What the next step needs: this step's state, flows and first forecast row."""
-        self._last = (volumes, applied, mean[0].copy(), std[0].copy() ** 2)
+        """What the next step needs: this step's state, flows, first forecast row and, with
+        the passive outflows anchored, their offsets (computed here if not given)."""
+        if offset is None and self.settings.passive_anchor:
+            offset = self.model.passive_offset(volumes)
+        self._last = (volumes, applied, mean[0].copy(), std[0].copy() ** 2, offset)
         self.u_prev = applied
 
     def _open_fully(

@@ -26,7 +26,7 @@ from solver.model import LinearModel
 @dataclass(frozen=True)
 class _Lift:
     """The stacked linear rollout for one choice of bound line per controlled tank, as one map
-    ``y = S z + s0`` of ``z = [x0, q (N*nw), margin (N*nt)]`` whose rows must lie in
+    ``y = S z + s0`` of ``z = [x0, first (ne), q (N*nw), margin (N*nt)]`` whose rows must lie in
     ``[lo, hi]``: first ``V[k+1] + margin[k] <= limit`` (N*nt rows, step-major), then per step
     the line's flow in ``[0, umax]`` and every other line of the tank at least as high."""
 
@@ -43,7 +43,9 @@ class OpenRollout:
 
     ``seg_a``, ``seg_b``: the bound lines, (nu, lines), padded with lines that never bind
     (``a = inf``); ``umax`` (nu,); ``ctrl`` the controlled tanks' indices among the tanks;
-    ``limit`` (nt,) the volume no tank may pass.
+    ``limit`` (nt,) the volume no tank may pass; ``first`` (nx, ne), optional: inputs of the
+    first step alone, ``x[1] += first @ f`` for the ``f`` given to :meth:`clear` (the passive
+    outflows' anchor offsets, ``MPCSettings.passive_anchor``).
     """
 
     def __init__(
@@ -55,8 +57,10 @@ class OpenRollout:
         umax: np.ndarray,
         horizon: int,
         limit: np.ndarray,
+        first: np.ndarray | None = None,
     ) -> None:
         self.model = model
+        self.first = np.zeros((model.nx, 0)) if first is None else np.asarray(first, dtype=float)
         self.ctrl = np.asarray(ctrl, dtype=int)
         self.seg_a, self.seg_b, self.umax = seg_a, seg_b, np.asarray(umax, dtype=float)
         self.horizon = horizon
@@ -64,12 +68,21 @@ class OpenRollout:
         self._one_line = seg_a.shape[1] == 1
         self._lifts: dict[tuple[int, ...], _Lift] = {}
 
-    def clear(self, x0: np.ndarray, q: np.ndarray, margin: np.ndarray | None = None) -> bool:
+    def clear(
+        self,
+        x0: np.ndarray,
+        q: np.ndarray,
+        margin: np.ndarray | None = None,
+        first: np.ndarray | None = None,
+    ) -> bool:
         """The rollout's answer: True when no tank's ``V[k+1] + margin[k]`` exceeds the limit.
 
         ``q`` (N, nw) is the inflow rolled forward (its gamma-quantile for CC-MPC), ``margin``
         (N, nt) the margin on each volume (None: 0); each controlled volume less the previous
-        step's margin (the chance tightening, 0 at the first step) sets its outlet's bound."""
+        step's margin (the chance tightening, 0 at the first step) sets its outlet's bound.
+        ``first`` (ne,): the first step's inputs of ``self.first`` (None: 0)."""
+        ne = self.first.shape[1]
+        f = np.zeros(ne) if first is None else np.asarray(first, dtype=float)
         if self._one_line:
             key: tuple[int, ...] = (0,) * len(self.ctrl)
         else:  # the line that binds now (the first step has no margin)
@@ -79,9 +92,9 @@ class OpenRollout:
         if lift is None:
             lift = self._lifts[key] = self._lift(key)
         if margin is None:
-            y = lift.S_dry @ np.concatenate([x0, q.reshape(-1)]) + lift.s0
+            y = lift.S_dry @ np.concatenate([x0, f, q.reshape(-1)]) + lift.s0
         else:
-            y = lift.S @ np.concatenate([x0, q.reshape(-1), margin.reshape(-1)]) + lift.s0
+            y = lift.S @ np.concatenate([x0, f, q.reshape(-1), margin.reshape(-1)]) + lift.s0
         ok = (y >= lift.lo) & (y <= lift.hi)
         if ok.all():
             return True
@@ -92,9 +105,15 @@ class OpenRollout:
         k_over = n if not over.any() else int(np.argmax(over))  # the first step over a limit
         if k_over < k_held:
             return False  # exact: every step up to k_over followed the line
-        return self.clear_loop(x0, q, margin)
+        return self.clear_loop(x0, q, margin, f)
 
-    def clear_loop(self, x0: np.ndarray, q: np.ndarray, margin: np.ndarray | None = None) -> bool:
+    def clear_loop(
+        self,
+        x0: np.ndarray,
+        q: np.ndarray,
+        margin: np.ndarray | None = None,
+        first: np.ndarray | None = None,
+    ) -> bool:
         """The same answer, step by step (the definition; the fallback of :meth:`clear`)."""
         m = self.model
         nt, ctrl = m.nt, self.ctrl
@@ -102,6 +121,9 @@ class OpenRollout:
             margin = np.zeros((self.horizon, nt))
         A, Bu = m.A, m.Bu
         inflow = q @ m.Bw.T  # (N, nx): what the inflows add at each step
+        if first is not None:
+            inflow = inflow.copy()
+            inflow[0] += self.first @ first
         lower = np.vstack([np.zeros((1, nt)), margin[:-1]])[:, ctrl]
         seg_a, seg_b, umax, limit = self.seg_a, self.seg_b, self.umax, self.limit
         x = x0
@@ -125,7 +147,9 @@ class OpenRollout:
         powers = [np.eye(nx)]
         for _ in range(n):
             powers.append(M @ powers[-1])
-        nz = nx + n * nw + n * nt
+        ne = self.first.shape[1]
+        b0 = nx + ne  # the columns of x0 and of the first step's inputs
+        nz = b0 + n * nw + n * nt
         # the full states x[1..N] = X z + x_const; z = [x0, q, margin]
         X = np.zeros((n * nx, nz))
         x_const = np.zeros(n * nx)
@@ -133,17 +157,18 @@ class OpenRollout:
         for k in range(n):
             blk = slice(k * nx, (k + 1) * nx)
             X[blk, :nx] = powers[k + 1]
+            X[blk, nx:b0] = powers[k] @ self.first  # entered at the first step
             for j in range(k + 1):  # c[j] = Bw q[j] + Bu a - Bu diag(b) lower[j]
                 P = powers[k - j]
-                X[blk, nx + j * nw : nx + (j + 1) * nw] = P @ m.Bw
+                X[blk, b0 + j * nw : b0 + (j + 1) * nw] = P @ m.Bw
                 x_const[blk] += P @ (m.Bu @ a)
                 if j > 0:  # lower[j] = margin[j-1][ctrl]
-                    cols = nx + n * nw + (j - 1) * nt + self.ctrl
+                    cols = b0 + n * nw + (j - 1) * nt + self.ctrl
                     X[blk, cols] -= P @ bub
         # volumes: V[k+1] + margin[k] <= limit
         tank_rows = (np.arange(n)[:, None] * nx + np.arange(nt)[None, :]).reshape(-1)
         S_v = X[tank_rows].copy()
-        S_v[:, nx + n * nw :] += np.eye(n * nt)
+        S_v[:, b0 + n * nw :] += np.eye(n * nt)
         s_v = x_const[tank_rows]
         # per step k: v = x[k][ctrl] - lower[k]; the line's flow a + b v in [0, umax], every
         # other real line of the tank at least as high: (a_s - a) + (b_s - b) v >= 0
@@ -155,7 +180,7 @@ class OpenRollout:
                 v0 = np.zeros(nu)
             else:
                 V = X[(k - 1) * nx + self.ctrl].copy()
-                V[rows, nx + n * nw + (k - 1) * nt + self.ctrl] -= 1.0
+                V[rows, b0 + n * nw + (k - 1) * nt + self.ctrl] -= 1.0
                 v0 = x_const[(k - 1) * nx + self.ctrl]
             S_h.append(b[:, None] * V)
             s_h.append(a + b * v0)
@@ -172,7 +197,7 @@ class OpenRollout:
         S = np.vstack([S_v, *S_h])
         return _Lift(
             S=S,
-            S_dry=np.ascontiguousarray(S[:, : nx + n * nw]),
+            S_dry=np.ascontiguousarray(S[:, : b0 + n * nw]),
             s0=np.concatenate([s_v, *s_h]),
             lo=np.concatenate([np.full(n * nt, -np.inf), *lo_h]),
             hi=np.concatenate([np.tile(self.limit, n), *hi_h]),
