@@ -136,7 +136,9 @@ class MPCProblem:
         self.outflow_tol = s.outflow_tol
         self.overflow_cost = s.overflow_cost
         self.l1 = s.l1  # the roughness as an L1 term with difference variables: an LP
-        self.slack_w = np.zeros(0)  # each tank's slack weight per m3 (CC-MPC only; _cost)
+        # each tank's weight per m3 of its slacks c and s (CC-MPC only; set by _cost, read by
+        # the tail)
+        self.slack_c = self.slack_s = np.zeros(0)
         self._layout()
         self._equalities()
         self._inequalities()
@@ -341,16 +343,15 @@ class MPCProblem:
                 q[idx(last[0], last[1], i, nx)] += tw * W[i] * self._steps_counted(0) * dt
         if self.chance:
             # 10 per m3 (the paper's), or the tank's own (MPCSettings.slack_weights)
-            sw = self.slack_w = m.network.slack_weights(self.settings.slack_weights == "tank")
-            a, b = off["c"]
-            q[a:b] = np.tile(sw * dt, N)
-            a, b = off["s"]
+            self.slack_c = m.network.slack_weights(self.settings.slack_weights == "tank")
             # s is a volume (m3) for every tank; for a controlled tank the paper's flow slack of
             # (29) is beta * s, so weighing s by 10 beta keeps its cost of 10 per m3/s
-            s_w = np.array(
-                [sw[i] * dt * (t.beta if t.controlled else 1.0) for i, t in enumerate(tanks)]
-            )
-            q[a:b] = np.tile(s_w, N)
+            beta = np.array([t.beta if t.controlled else 1.0 for t in tanks])
+            self.slack_s = self.slack_c * beta
+            a, b = off["c"]
+            q[a:b] = np.tile(self.slack_c * dt, N)
+            a, b = off["s"]
+            q[a:b] = np.tile(self.slack_s * dt, N)
         if self.l1:
             q[off["dp"][0] : off["dm"][1]] = self.settings.l1_weight
         # Weight scaling: the cost spans 1e-2 (roughness) to ~1e8 (early overflow); the solvers

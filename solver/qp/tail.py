@@ -211,12 +211,9 @@ class Tail:
                 q[self.prev(p, t, i)] += wx[i]
             if p.chance:
                 a = p._idx("cT", t, 0, nt)
-                sw = p.slack_w
-                q[a : a + nt] += m * sw * dt
-                beta = np.array([tk.beta if tk.controlled else 1.0 for tk in tanks])
-                s_w = sw * dt * beta
+                q[a : a + nt] += m * p.slack_c * dt
                 a = p._idx("sT", t, 0, nt)
-                q[a : a + nt] += m * s_w
+                q[a : a + nt] += m * p.slack_s * dt
 
     def _variances(self, p: MPCProblem) -> None:
         """The squared sensitivities of the tail's end volumes, from the stacked prediction."""

@@ -79,9 +79,9 @@ def test_the_paper_formulation_keeps_the_papers_weight_and_the_tail_prices_the_t
     model = build_model(net)
     i6 = net.tank_index["T6"]
     paper = MPCProblem(model, replace(formulation_settings("paper"), chance=True, horizon=6))
-    assert (paper.slack_w == net.weights.slack).all()
+    assert (paper.slack_c == net.weights.slack).all()
     tail = MPCProblem(model, MPCSettings(chance=True, horizon=6, tail_steps=2))
-    assert tail.slack_w[i6] == 1000.0
+    assert tail.slack_c[i6] == 1000.0
     dt, m, nt = model.dt, tail.settings.tail_every, model.nt
     for name, steps, per in (("c", 6, 1.0), ("cT", 2, m)):
         a = tail.off[name][0]
