@@ -60,8 +60,8 @@ class TankViolations:
     near_violated: int = 0
     met_steps: int = 0  # of the near steps, those whose plan needed no slack c
     met_violated: int = 0
-    near_expected: float = 0.0  # the sum of the plans' overflow probabilities on the near steps
-    predicted: bool = False  # whether near_expected was computed (pred_V and Q known)
+    # the sum of the plans' overflow probabilities on the near steps (None: no pred_V or Q)
+    near_expected: float | None = None
 
     @property
     def frequency(self) -> float | None:
@@ -78,7 +78,9 @@ class TankViolations:
     @property
     def near_expected_frequency(self) -> float | None:
         """The plans' own mean overflow probability on the near steps."""
-        return self.near_expected / self.near_steps if self.near_steps and self.predicted else None
+        if self.near_expected is None or not self.near_steps:
+            return None
+        return self.near_expected / self.near_steps
 
     def add(self, other: TankViolations) -> None:
         self.steps += other.steps
@@ -87,8 +89,8 @@ class TankViolations:
         self.near_violated += other.near_violated
         self.met_steps += other.met_steps
         self.met_violated += other.met_violated
-        self.near_expected += other.near_expected
-        self.predicted = self.predicted or other.predicted
+        if other.near_expected is not None:
+            self.near_expected = (self.near_expected or 0.0) + other.near_expected
 
 
 def overflow_probability(
@@ -123,7 +125,7 @@ def violations(
         near = none & (up >= NEAR * tank.max_volume)
         met = near & (up <= (1.0 + SLACK_TOL) * tank.max_volume)
         mean = tr.get(f"pred_V_{tank.name}")
-        expected, predicted = 0.0, quantile is not None and mean is not None
+        expected = None
         if quantile is not None and mean is not None:
             p = overflow_probability(np.nan_to_num(mean, nan=0.0), up, tank.max_volume, quantile)
             expected = float(p[near].sum())
@@ -135,7 +137,6 @@ def violations(
             met_steps=int(met.sum()),
             met_violated=int((met & over).sum()),
             near_expected=expected,
-            predicted=predicted,
         )
     return out
 
