@@ -71,12 +71,14 @@ class LinearModel:
     def passive_offset(self, volumes: np.ndarray) -> np.ndarray:
         """Per tank, the fully open orifice's flow at ``volumes`` (at most the volume over one
         step) minus the model's ``beta V`` (m3/s; 0 for the controlled tanks): what the passive
-        outflow line misses at the present state (``MPCSettings.passive_anchor``)."""
+        outflow line misses at the present state (``MPCSettings.passive_anchor``). A volume
+        measured below zero passes nothing: the offset cancels the line's negative flow."""
         out = np.zeros(self.nt)
         for i, t in enumerate(self.network.tanks):
             if not t.controlled:
-                v = max(float(volumes[i]), 0.0)
-                flow = min(t.orifice.flow(1.0, t.depth(v)), v / self.dt)
+                v = float(volumes[i])
+                held = max(v, 0.0)
+                flow = min(t.orifice.flow(1.0, t.depth(held)), held / self.dt)
                 out[i] = flow - t.beta * v
         return out
 

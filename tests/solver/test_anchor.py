@@ -28,7 +28,6 @@ def test_passive_out_moves_one_tanks_outflow_to_where_it_drains(network: Network
 
 def test_the_offset_is_what_the_line_misses_of_the_orifice(network: Network) -> None:
     m = build_model(network)
-    t1, t5 = network.tank("T1"), network.tank("T5")
     full = np.array([t.max_volume for t in network.tanks])
     off = m.passive_offset(full)
     # T5's fitted beta drains the full tank faster than its orifice passes; T1's line is the
@@ -37,11 +36,12 @@ def test_the_offset_is_what_the_line_misses_of_the_orifice(network: Network) -> 
     assert off[network.tank_index["T1"]] == pytest.approx(0.0, abs=1e-9)
     assert m.passive_offset(0.3 * full)[network.tank_index["T1"]] > 0.0
     assert not off[[network.tank_index[t.name] for t in network.controlled]].any()
-    half = 0.5 * full
-    for t in (t1, t5):
-        i = network.tank_index[t.name]
-        line = t.beta * half[i] + m.passive_offset(half)[i]
-        assert line == pytest.approx(t.orifice.flow(1.0, t.depth(half[i])))
+    # a volume measured below zero (sensor noise) passes nothing: the line's negative flow
+    # (water out of nowhere) is cancelled
+    low = -0.01 * full
+    passive = [network.tank_index[t.name] for t in network.passive]
+    beta = np.array([t.beta for t in network.tanks])
+    np.testing.assert_allclose((beta * low + m.passive_offset(low))[passive], 0.0, atol=1e-15)
 
 
 @pytest.mark.parametrize("anchor", [False, True])
