@@ -14,12 +14,10 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from _common import event_data
 
 from solver.controllers import make_controller
 from solver.inp import write_event_copy
-from solver.network import load_network
-from solver.params import RunParams, forecast_for
-from solver.perfect import perfect_forecast
 from solver.simulation import closed_loop
 
 
@@ -28,19 +26,18 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--event", default="oct2005")
     args = ap.parse_args()
-    net = load_network("astlingen")
     runs: dict[tuple[str, bool], list[float]] = {}
     info: dict[tuple[str, bool], tuple[int, float]] = {}
     with tempfile.TemporaryDirectory(prefix="anchor-") as tmp:
         wd = Path(tmp)
-        actual = perfect_forecast(net, args.event, wd)
+        data = event_data(args.event, wd)
+        net = data.network
         inp = write_event_copy(net.inp_path, wd / f"{args.event}.inp", net.event(args.event))
         for _ in range(args.repeat):
             for name in ("mpc", "ccmpc"):
                 for anchor in (True, False):
-                    forecast = forecast_for(RunParams(event=args.event, controller=name), actual)
                     ctl = make_controller(name, net, passive_anchor=anchor)
-                    res = closed_loop(net, ctl, inp, forecast, actual=actual)
+                    res = closed_loop(net, ctl, inp, data.forecasts[name], actual=data.actual)
                     t = res.timings
                     ms = (t["controller_s"] - t["solver_s"]) / t["steps"] * 1e3
                     runs.setdefault((name, anchor), []).append(ms)

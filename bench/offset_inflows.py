@@ -17,13 +17,11 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from _common import event_data
 
 from solver.controllers import make_controller
 from solver.forecast import InflowForecast
 from solver.inp import write_event_copy
-from solver.network import load_network
-from solver.params import RunParams, forecast_for
-from solver.perfect import perfect_forecast
 from solver.simulation import closed_loop
 
 
@@ -35,14 +33,12 @@ def main() -> None:
     ap.add_argument("--formulation", default="paper")
     ap.add_argument("--first", default="w1", help="the inflow offset alone (default w1)")
     args = ap.parse_args()
-    net = load_network("astlingen")
     with tempfile.TemporaryDirectory(prefix="offset-") as tmp:
         wd = Path(tmp)
         for event in args.events.split(","):
-            actual = perfect_forecast(net, event, wd)
-            base = forecast_for(RunParams(event=event, controller="mpc"), actual)
-            if base is None:  # the MPC always steers by a forecast
-                raise SystemExit("no forecast for the MPC")
+            data = event_data(event, wd)
+            net, base = data.network, data.forecasts["mpc"]  # the MPC's: the perfect forecast
+            inp = write_event_copy(net.inp_path, wd / f"{event}.inp", net.event(event))
             names = list(base.names)
             others = [n for n in names if n != args.first]
             for label, cols in (
@@ -57,8 +53,7 @@ def main() -> None:
                     mean[:, j] = args.scale * mean[:, j] + args.offset
                 fc = InflowForecast(base.names, mean, base.std, base.dt, base.t0, base.meta)
                 ctl = make_controller("mpc", net, formulation=args.formulation)
-                inp = write_event_copy(net.inp_path, wd / f"{event}.inp", net.event(event))
-                k = closed_loop(net, ctl, inp, fc, actual=actual).kpis
+                k = closed_loop(net, ctl, inp, fc, actual=data.actual).kpis
                 tanks = ", ".join(f"{t.name} {k.cso[t.name]:,.0f}" for t in net.tanks)
                 print(
                     f"{event} a {args.scale:g} b {args.offset:g} on {label}: CSO {k.total:,.0f}, "
