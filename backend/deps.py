@@ -176,8 +176,9 @@ async def read_upload(request: Request, limit: int) -> tuple[bytes, str, str]:
             raise HTTPException(422, detail=f"cannot read the multipart body: {exc}") from exc
         file = form.get("file")
         if file is None or isinstance(file, str):
-            raise problems_error([{"msg": "a multipart upload needs a `file` field",
-                                   "field": "file"}])
+            raise problems_error(
+                [{"msg": "a multipart upload needs a `file` field", "field": "file"}]
+            )
         data = await file.read(limit + 1)
         if len(data) > limit:
             raise too_big

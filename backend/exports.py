@@ -49,10 +49,20 @@ def event_forecast_file(
     if fmt == "pi-xml":  # issue 16
         return inflow_pixml(start, fc.dt, fc.names, fc.mean, fc.std)
     if fmt == "netcdf":  # issue 16
-        attrs = {"title": f"synthetic inflow forecast of {network.name} event {event}",
-                 "source": f"ccmpc forecast export (scale {scale:g}, offset {offset:g}, "
-                           f"bound {bound:g}, seed {seed})"}
-        return station_file("inflow", start, fc.dt, fc.names, fc.mean, fc.std, attrs=attrs,
-                            forecast_reference_time=start)
+        attrs = {
+            "title": f"synthetic inflow forecast of {network.name} event {event}",
+            "source": f"ccmpc forecast export (scale {scale:g}, offset {offset:g}, "
+            f"bound {bound:g}, seed {seed})",
+        }
+        return station_file(
+            "inflow",
+            start,
+            fc.dt,
+            fc.names,
+            fc.mean,
+            fc.std,
+            attrs=attrs,
+            forecast_reference_time=start,
+        )
     writer = writers.inflow_csv if fmt == "csv" else writers.inflow_json
     return writer(start, fc.dt, fc.names, fc.mean, fc.std)

@@ -36,8 +36,11 @@ def plan_pixml(plan: dict[str, Any], time_zone: float = 0.0) -> bytes:
         ends = [t0 + timedelta(seconds=(k + 1) * dt) for k in range(len(vals))]
         out.append(OutSeries(outlet, "flow", "m3/s", ends, vals, "mean", dt, forecast=t0))
     for outlet, setting in plan["settings"].items():
-        out.append(OutSeries(outlet, "setting", "-", [t0], [float(setting)], "instantaneous",
-                             None, forecast=t0))
+        out.append(
+            OutSeries(
+                outlet, "setting", "-", [t0], [float(setting)], "instantaneous", None, forecast=t0
+            )
+        )
     return series_xml(out, time_zone)
 
 
@@ -49,12 +52,19 @@ def steps_pixml(steps: Sequence[OperationStep], time_zone: float = 0.0) -> bytes
     out = []
     for outlet in outlets:
         rows = [s for s in ordered if outlet in s.settings]
-        out.append(OutSeries(
-            outlet, "setting", "-", [s.time for s in rows],
-            [float(s.settings[outlet]) for s in rows], "instantaneous", None,
-            flags=["0" if s.source == "plan" else "3" for s in rows],
-            comments=[f"{s.source}; plan {s.plan_id}" if s.plan_id else s.source for s in rows],
-        ))
+        out.append(
+            OutSeries(
+                outlet,
+                "setting",
+                "-",
+                [s.time for s in rows],
+                [float(s.settings[outlet]) for s in rows],
+                "instantaneous",
+                None,
+                flags=["0" if s.source == "plan" else "3" for s in rows],
+                comments=[f"{s.source}; plan {s.plan_id}" if s.plan_id else s.source for s in rows],
+            )
+        )
     return series_xml(out, time_zone)
 
 
@@ -75,6 +85,16 @@ def alarms_pixml(alarms: Sequence[Alarm], time_zone: float = 0.0) -> bytes:
             times.append(a.cleared_at)
             values.append(0.0)
             comments.append("cleared")
-        out.append(OutSeries(a.key, f"alarm.{a.rule}", "-", times, values, "instantaneous",
-                             None, comments=comments))
+        out.append(
+            OutSeries(
+                a.key,
+                f"alarm.{a.rule}",
+                "-",
+                times,
+                values,
+                "instantaneous",
+                None,
+                comments=comments,
+            )
+        )
     return series_xml(out, time_zone)

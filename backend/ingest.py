@@ -185,7 +185,9 @@ class Ingestor:
         """Validate and store one file as the upload endpoint does; record the outcome."""
         if len(data) > self.settings.max_upload_bytes:
             return self._record(
-                src, location, IngestionStatus.REJECTED,
+                src,
+                location,
+                IngestionStatus.REJECTED,
                 f"larger than the limit of {self.settings.max_upload_bytes:,} bytes",
             )
         if src.kind == "observations":
@@ -215,8 +217,11 @@ class Ingestor:
             if not created:
                 s.rollback()
                 return self._record(
-                    src, location, IngestionStatus.UNCHANGED,
-                    f"same content as forecast {fc.id}", fc.id,
+                    src,
+                    location,
+                    IngestionStatus.UNCHANGED,
+                    f"same content as forecast {fc.id}",
+                    fc.id,
                 )
             if fc.meta is not None:
                 fc.meta = dict(fc.meta, ingest_source=src.name, location=location)
@@ -256,8 +261,13 @@ class Ingestor:
         with self.sessions() as s:
             try:
                 result = observations_service.store_batch(
-                    s, network, data=data, media_type=media_type, filename=filename,
-                    source=src.name, mapping=self.mapping(src),
+                    s,
+                    network,
+                    data=data,
+                    media_type=media_type,
+                    filename=filename,
+                    source=src.name,
+                    mapping=self.mapping(src),
                 )
             except Invalid as exc:
                 s.rollback()
@@ -283,9 +293,7 @@ class Ingestor:
             gamma=trigger.gamma,
             horizon=trigger.horizon,
         )
-        return plans.plan_from_forecast(
-            s, network, spec, stale_after_s=self.settings.stale_after_s
-        )
+        return plans.plan_from_forecast(s, network, spec, stale_after_s=self.settings.stale_after_s)
 
     def _record(
         self,

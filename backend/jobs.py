@@ -311,8 +311,12 @@ class JobRunner:
                 except Exception as exc:
                     self._fail(run_id, attempt, f"{type(exc).__name__}: {exc}")
                     continue
-            fut = client.submit(Serialized(_remote_call), (remote_run, params, forecast),
-                                pure=False, key=f"ccmpc-run-{run_id}-{attempt}")
+            fut = client.submit(
+                Serialized(_remote_call),
+                (remote_run, params, forecast),
+                pure=False,
+                key=f"ccmpc-run-{run_id}-{attempt}",
+            )
             self._remote[run_id] = _Remote(run_id, attempt, fut, warnings)
             log.info("job %s sent to %s (attempt %s)", run_id, self.executor, attempt)
 

@@ -61,10 +61,24 @@ from storage.db import make_engine, session_factory, upgrade
 log = logging.getLogger("ccmpc.service")
 API = "/api/v1"
 #: the API's routers, in the order of the OpenAPI document (and of matching)
-ROUTERS = (forecasts, plans, runs, traces, jobs, sweeps, compare, health, network, ingestions,
-           observations, operations, clock, alarm_routes,
-           pixml_routes,  # issue 16: PI-XML exports
-           limit_routes)  # issue 15: the floor of an event
+ROUTERS = (
+    forecasts,
+    plans,
+    runs,
+    traces,
+    jobs,
+    sweeps,
+    compare,
+    health,
+    network,
+    ingestions,
+    observations,
+    operations,
+    clock,
+    alarm_routes,
+    pixml_routes,  # issue 16: PI-XML exports
+    limit_routes,
+)  # issue 15: the floor of an event
 #: the answer to each domain error of the services (one handler, below)
 SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
 
@@ -72,9 +86,7 @@ SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, I
 def service_error_response(exc: ServiceError) -> JSONResponse:
     """A service's error as today's answer: 404 and 409 with the message as ``detail``, 422
     with FastAPI's list of problems."""
-    status = next(
-        (code for cls, code in SERVICE_STATUS.items() if isinstance(exc, cls)), 400
-    )
+    status = next((code for cls, code in SERVICE_STATUS.items() if isinstance(exc, cls)), 400)
     detail = exc.detail() if isinstance(exc, Invalid) else exc.message
     return JSONResponse({"detail": detail}, status_code=status)
 
@@ -110,7 +122,11 @@ def create_app(
         )
         leases = app.state.leases = Leases(sessions, instance, settings.lease_s)
         ingestor = Ingestor(
-            settings, sessions, net, notify=runner.notify, load_as=loaded.source(net),
+            settings,
+            sessions,
+            net,
+            notify=runner.notify,
+            load_as=loaded.source(net),
             networks=loaded,  # a source may name another served network
         )
         app.state.settings = settings
@@ -144,7 +160,9 @@ def create_app(
             runner.recover()
         # alarms: the outbox's dispatcher and the loop's watchdog (on the service clock)
         dispatcher = Dispatcher(
-            sessions, settings, now=lambda: alarm_routes.service_now_of(app),
+            sessions,
+            settings,
+            now=lambda: alarm_routes.service_now_of(app),
             network=settings.operations.network or net.name,
         )
         app.state.dispatcher = dispatcher

@@ -36,8 +36,12 @@ class SavedState:
         return f"hotstart from {self.path.name} (state at {at})"
 
     def to_meta(self) -> dict[str, Any]:
-        return {"file": self.path.name, "time": self.time.isoformat(), "source": self.source,
-                "rain_forecast_id": self.forecast_id}
+        return {
+            "file": self.path.name,
+            "time": self.time.isoformat(),
+            "source": self.source,
+            "rain_forecast_id": self.forecast_id,
+        }
 
 
 def network_dir(state_dir: str | Path, network: str) -> Path:
@@ -85,7 +89,11 @@ class SaveTarget:
 
 
 def save_target(
-    params: dict[str, Any], network: str, issue: datetime | None, horizon_s: float, dt: float,
+    params: dict[str, Any],
+    network: str,
+    issue: datetime | None,
+    horizon_s: float,
+    dt: float,
     forecast_id: int,
 ) -> SaveTarget | None:
     """Where and when a conversion saves its state: ``save_after_s`` after the issue time, on

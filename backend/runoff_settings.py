@@ -50,7 +50,9 @@ class RunoffSettings(BaseModel):
     state_max_age_s: float = Field(21600.0, ge=0, le=_MAX_S)
 
     def job_params(
-        self, default_dir: Path, override: RunoffOverride | None = None,
+        self,
+        default_dir: Path,
+        override: RunoffOverride | None = None,
         interval_s: float | None = None,
     ) -> dict[str, Any]:
         """A run-off job's params: these settings with ``override`` on top; a source's

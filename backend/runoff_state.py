@@ -79,18 +79,28 @@ def _rain_before(
     ):
         value, seen = rain
         if seen.any():
-            return what, value, {
-                "source": what,
-                "start": start.isoformat(),
-                "steps": steps,
-                "coverage": {g: float(seen[:, j].mean()) for j, g in enumerate(gauges)},
-                "depth_mm": {g: float(value[:, j].sum() * dt / 3600) for j, g in enumerate(gauges)},
-            }
+            return (
+                what,
+                value,
+                {
+                    "source": what,
+                    "start": start.isoformat(),
+                    "steps": steps,
+                    "coverage": {g: float(seen[:, j].mean()) for j, g in enumerate(gauges)},
+                    "depth_mm": {
+                        g: float(value[:, j].sum() * dt / 3600) for j, g in enumerate(gauges)
+                    },
+                },
+            )
     return None
 
 
 def _from_saved(
-    session: Session, network: str, gauges: Sequence[str], issue: datetime, dt: float,
+    session: Session,
+    network: str,
+    gauges: Sequence[str],
+    issue: datetime,
+    dt: float,
     saved: runoff_chain.SavedState,
 ) -> tuple[InitialState, dict[str, Any]]:
     """SWMM from a saved state, warmed up from the state's time (on the step grid before the

@@ -299,8 +299,7 @@ class TraceSeries(BaseModel):
     )
     times: list[IsoUtc] | None = Field(
         None,
-        description="ISO 8601 UTC time of each point (start_time + t); null without a start "
-        "time",
+        description="ISO 8601 UTC time of each point (start_time + t); null without a start time",
     )
 
 

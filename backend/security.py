@@ -64,6 +64,8 @@ STRICT_CSP = "; ".join(
 )
 MAX_JSON_BODY = 1_000_000  # bytes of a request body other than a forecast upload
 MULTIPART_OVERHEAD = 64 * 1024  # boundaries and part headers around an upload's file
+
+
 class SecurityHeaders:
     """Adds the headers of :data:`BASE_HEADERS` and a CSP on HTML, only where missing."""
 
@@ -367,8 +369,12 @@ def document_errors(app: FastAPI) -> None:
             calls = _calls(route.dependant)
             codes = []
             # every guard may refuse a token's scope, reads too (an observe token reads nothing)
-            guards = {deps.require_read, deps.require_write, deps.require_observe,
-                      deps.require_operate}
+            guards = {
+                deps.require_read,
+                deps.require_write,
+                deps.require_observe,
+                deps.require_operate,
+            }
             if calls & guards:
                 codes += ["401", "403", "429"]
             if calls & (guards | {deps.get_session}):

@@ -102,9 +102,7 @@ def kpi_units(kpis: dict[str, Any] | None) -> KpiUnits | None:
     return out
 
 
-def run_out(
-    run: Run, trace_names: list[str], catalogue: TraceNames | None = None
-) -> RunOut:
+def run_out(run: Run, trace_names: list[str], catalogue: TraceNames | None = None) -> RunOut:
     """``trace_names``: from :func:`storage.repository.trace_names` (one query per page);
     ``catalogue``: the served network's trace names (the run detail lists the run's families
     from it)."""
@@ -223,8 +221,14 @@ def forecast_data(fc: Forecast) -> ForecastData:
         ]
     unit = "m3/s" if fc.kind == ForecastKind.INFLOW else "mm/h"
     return ForecastData(
-        id=fc.id, kind=fc.kind, reference_time=fc.reference_time, dt=fc.dt, times=times,
-        unit=unit, series=series, members=members,
+        id=fc.id,
+        kind=fc.kind,
+        reference_time=fc.reference_time,
+        dt=fc.dt,
+        times=times,
+        unit=unit,
+        series=series,
+        members=members,
     )
 
 
@@ -279,8 +283,7 @@ def topology_out(network: Network) -> dict[str, Any]:
     tanks = {t.name for t in network.tanks}
     nodes += [{"id": c.name, "kind": "structure"} for c in network.csos if c.name not in tanks]
     edges: list[dict[str, Any]] = [
-        {"from": w.name, "to": w.tank, "kind": "inflow", "delay": w.delay}
-        for w in network.inflows
+        {"from": w.name, "to": w.tank, "kind": "inflow", "delay": w.delay} for w in network.inflows
     ]
     for t in network.tanks:
         to_plant = t.downstream not in tanks

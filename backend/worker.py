@@ -163,8 +163,12 @@ def _run_runoff(session_maker: Sessions, run: Run, workdir: Path, attempt: int |
         (save.offset_s, save.tmp) if save is not None else None,
     )
     raw = json.dumps(
-        {"derived_from": forecast_hash, "method": "swmm-runoff", "version": 1,
-         "initial_state": initial.label}
+        {
+            "derived_from": forecast_hash,
+            "method": "swmm-runoff",
+            "version": 1,
+            "initial_state": initial.label,
+        }
     ).encode()
     with session_maker.begin() as s:
         row = repo.current_attempt(s, run.id, attempt)

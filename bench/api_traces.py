@@ -28,11 +28,17 @@ from storage import repository as repo
 STEPS = 3743  # aug2000 at 300 s
 NAMES = (
     [f"V_{t}" for t in ("T1", "T2", "T3", "T4", "T5", "T6")]
-    + [f"{k}_{o}" for k in ("setting", "planned", "realized", "realized_mean")
-       for o in ("V2", "V3", "V4", "V6")]
+    + [
+        f"{k}_{o}"
+        for k in ("setting", "planned", "realized", "realized_mean")
+        for o in ("V2", "V3", "V4", "V6")
+    ]
     + [f"cso_{s}" for s in ("T1", "T2", "T3", "T4", "T5", "T6", "CSO7", "CSO8", "CSO9", "CSO10")]
-    + [f"w_{k}_{w}" for k in ("mean", "std", "actual") for w in ("w1", "w2", "w3", "w4", "w5",
-                                                                  "w6")]
+    + [
+        f"w_{k}_{w}"
+        for k in ("mean", "std", "actual")
+        for w in ("w1", "w2", "w3", "w4", "w5", "w6")
+    ]
     + ["solve_time", "solved", "wwtp", "fallback"]
 )
 
@@ -48,8 +54,7 @@ def main() -> None:
             rng = np.random.default_rng(0)
             with app.state.sessions.begin() as s:
                 _, token = create_token(s, "bench", "read")
-                run = repo.create_run(s, kind="run", controller="ccmpc", params={},
-                                      event="aug2000")
+                run = repo.create_run(s, kind="run", controller="ccmpc", params={}, event="aug2000")
                 run.status = "running"
                 traces = {n: rng.random(STEPS) for n in NAMES}
                 repo.save_result(s, run, kpis={}, timings={}, traces=traces)
@@ -59,7 +64,10 @@ def main() -> None:
                 f"all {len(NAMES)} series, full ({STEPS} steps)": {"max_points": 100000},
                 f"all {len(NAMES)} series, 2,000 points": {"max_points": 2000},
                 "V_T2,V_T3,V_T4,V_T6, day 10-11": {
-                    "names": "V_T2,V_T3,V_T4,V_T6", "start": 9 * 86400, "end": 10 * 86400},
+                    "names": "V_T2,V_T3,V_T4,V_T6",
+                    "start": 9 * 86400,
+                    "end": 10 * 86400,
+                },
                 "V_T1, full": {"names": "V_T1", "max_points": 100000},
             }
             print(f"GET /api/v1/runs/{{id}}/traces, 13-day run, median of {args.repeat}\n")
@@ -73,8 +81,10 @@ def main() -> None:
                     times.append(time.perf_counter() - t0)
                     assert r.status_code == 200, r.text
                     size = len(r.content)
-                print(f"| {label} | {1e3 * statistics.median(times):.1f} | "
-                      f"{1e3 * max(times):.1f} | {size / 1024:,.0f} |")
+                print(
+                    f"| {label} | {1e3 * statistics.median(times):.1f} | "
+                    f"{1e3 * max(times):.1f} | {size / 1024:,.0f} |"
+                )
 
 
 if __name__ == "__main__":

@@ -76,7 +76,11 @@ def _free_port() -> int:
 def _cli(*args: str, cwd: Path) -> str:
     out = subprocess.run(
         [sys.executable, "-m", "backend.cli", *args],
-        cwd=cwd, capture_output=True, text=True, timeout=120, check=True,
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
     )
     return out.stdout.strip()
 
@@ -93,16 +97,40 @@ class Service:
         self.proc: subprocess.Popen[bytes] | None = None
 
     def token(self) -> str:
-        return _cli("token", "create", "--create", "--name", "load", "--scope", "write", "--db",
-                    str(self.db), cwd=self.root)
+        return _cli(
+            "token",
+            "create",
+            "--create",
+            "--name",
+            "load",
+            "--scope",
+            "write",
+            "--db",
+            str(self.db),
+            cwd=self.root,
+        )
 
     def start(self) -> None:
         with self.log.open("ab") as out:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "backend.cli", "serve", "--db", str(self.db),
-                 "--port", str(self.port), "--workers", str(self.workers),
-                 "--workdir", str(self.root / "work")],
-                cwd=self.root, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+                [
+                    sys.executable,
+                    "-m",
+                    "backend.cli",
+                    "serve",
+                    "--db",
+                    str(self.db),
+                    "--port",
+                    str(self.port),
+                    "--workers",
+                    str(self.workers),
+                    "--workdir",
+                    str(self.root / "work"),
+                ],
+                cwd=self.root,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
             )
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
@@ -168,13 +196,13 @@ def _seed(c: httpx.Client) -> int:
     raise RuntimeError("the seed run did not finish")
 
 
-def _reader(url: str, headers: dict[str, str], run_id: int, stop: threading.Event,
-            reads: Reads, offset: int) -> None:
+def _reader(
+    url: str, headers: dict[str, str], run_id: int, stop: threading.Event, reads: Reads, offset: int
+) -> None:
     paths = [
         ("runs", f"{V1}/runs", {"limit": 20}),
         ("run", f"{V1}/runs/{run_id}", None),
-        ("traces", f"{V1}/runs/{run_id}/traces",
-         {"names": "V_T1,V_T2,cso_T1", "max_points": 2000}),
+        ("traces", f"{V1}/runs/{run_id}/traces", {"names": "V_T1,V_T2,cso_T1", "max_points": 2000}),
         ("plans/latest", f"{V1}/plans/latest", None),
         ("forecasts", f"{V1}/forecasts", {"limit": 20}),
         ("jobs", f"{V1}/jobs", {"limit": 20}),
@@ -198,8 +226,9 @@ def _reader(url: str, headers: dict[str, str], run_id: int, stop: threading.Even
                 reads.status[name][r.status_code] += 1
 
 
-def _writer(url: str, headers: dict[str, str], stop: threading.Event, writes: Writes,
-            every: float) -> None:
+def _writer(
+    url: str, headers: dict[str, str], stop: threading.Event, writes: Writes, every: float
+) -> None:
     seed = 1
     with httpx.Client(base_url=url, headers=headers, timeout=60) as c:
         while not stop.is_set():
@@ -224,9 +253,14 @@ def _writer(url: str, headers: dict[str, str], stop: threading.Event, writes: Wr
 
 def _sweeps(c: httpx.Client, writes: Writes, n: int, controllers: list[str]) -> None:
     for i in range(n):
-        r = c.post(f"{V1}/sweeps", json={
-            "family": "grid", "name": f"load {i + 1}", "axes": {"controller": controllers},
-        })
+        r = c.post(
+            f"{V1}/sweeps",
+            json={
+                "family": "grid",
+                "name": f"load {i + 1}",
+                "axes": {"controller": controllers},
+            },
+        )
         if r.status_code == 202:
             writes.sweeps[r.json()["id"]] = len(r.json()["members"])
         else:
@@ -307,12 +341,16 @@ def run_load(
             phases["seed_s"] = time.perf_counter() - wall0 - phases["start_s"]
             reads, writes, stop = Reads(), Writes(), threading.Event()
             threads = [
-                threading.Thread(target=_reader, args=(url, headers, run_id, stop, reads, i),
-                                 daemon=True)
+                threading.Thread(
+                    target=_reader, args=(url, headers, run_id, stop, reads, i), daemon=True
+                )
                 for i in range(readers)
             ]
-            threads.append(threading.Thread(
-                target=_writer, args=(url, headers, stop, writes, upload_every), daemon=True))
+            threads.append(
+                threading.Thread(
+                    target=_writer, args=(url, headers, stop, writes, upload_every), daemon=True
+                )
+            )
             t0 = time.perf_counter()
             for t in threads:
                 t.start()
@@ -350,9 +388,18 @@ def run_load(
         n = len(lat) + reads.failures.get(name, 0)
         err = sum(v for k, v in st.items() if k >= 400) + reads.failures.get(name, 0)
         s5 = sum(v for k, v in st.items() if k >= 500)
-        rows.append({"read": name, "requests": n, "errors": err, "5xx": s5,
-                     "p50_ms": 1000 * _pct(lat, 50), "p95_ms": 1000 * _pct(lat, 95),
-                     "p99_ms": 1000 * _pct(lat, 99), "max_ms": 1000 * max(lat, default=0.0)})
+        rows.append(
+            {
+                "read": name,
+                "requests": n,
+                "errors": err,
+                "5xx": s5,
+                "p50_ms": 1000 * _pct(lat, 50),
+                "p95_ms": 1000 * _pct(lat, 95),
+                "p99_ms": 1000 * _pct(lat, 99),
+                "max_ms": 1000 * max(lat, default=0.0),
+            }
+        )
         all_lat += lat
         total, errors, server_errors = total + n, errors + err, server_errors + s5
     all_lat.sort()
@@ -387,25 +434,47 @@ def run_load(
 
 def print_table(result: dict[str, Any]) -> None:
     s = result["summary"]
-    print(f"{s['readers']} readers for {s['duration_s']:.1f} s on {s['cpus']} CPUs: "
-          f"{s['reads']} reads, {s['reads_per_s']:.0f}/s")
-    head = f"{'read':<14}{'requests':>9}{'errors':>7}{'5xx':>5}" \
-           f"{'p50 ms':>9}{'p95 ms':>9}{'p99 ms':>9}{'max ms':>9}"
+    print(
+        f"{s['readers']} readers for {s['duration_s']:.1f} s on {s['cpus']} CPUs: "
+        f"{s['reads']} reads, {s['reads_per_s']:.0f}/s"
+    )
+    head = (
+        f"{'read':<14}{'requests':>9}{'errors':>7}{'5xx':>5}"
+        f"{'p50 ms':>9}{'p95 ms':>9}{'p99 ms':>9}{'max ms':>9}"
+    )
     print(head)
     print("-" * len(head))
-    for r in [*result["reads"], {"read": "all", "requests": s["reads"], "errors": s["read_errors"],
-                                 "5xx": s["read_5xx"], **{k: s[k] for k in (
-                                     "p50_ms", "p95_ms", "p99_ms", "max_ms")}}]:
-        print(f"{r['read']:<14}{r['requests']:>9}{r['errors']:>7}{r['5xx']:>5}"
-              f"{r['p50_ms']:>9.1f}{r['p95_ms']:>9.1f}{r['p99_ms']:>9.1f}{r['max_ms']:>9.1f}")
-    print(f"writes accepted: {s['uploads_accepted']} uploads (201), {s['plans_accepted']} plans "
-          f"(201), {s['sweeps_accepted']} sweeps (202) with {s['sweep_jobs']} SWMM runs "
-          f"({', '.join(sorted(set(s['sweep_state'].values()))) or '-'})")
-    print(f"writes refused: {s['writes_refused'] or 'none'}; transport errors: "
-          f"{len(s['write_errors'])}")
-    print(f"writes lost: {len(s['writes_lost'])}" + (
-        "" if s["writes_lost_after_restart"] is None
-        else f"; after a restart: {len(s['writes_lost_after_restart'])}"))
+    for r in [
+        *result["reads"],
+        {
+            "read": "all",
+            "requests": s["reads"],
+            "errors": s["read_errors"],
+            "5xx": s["read_5xx"],
+            **{k: s[k] for k in ("p50_ms", "p95_ms", "p99_ms", "max_ms")},
+        },
+    ]:
+        print(
+            f"{r['read']:<14}{r['requests']:>9}{r['errors']:>7}{r['5xx']:>5}"
+            f"{r['p50_ms']:>9.1f}{r['p95_ms']:>9.1f}{r['p99_ms']:>9.1f}{r['max_ms']:>9.1f}"
+        )
+    print(
+        f"writes accepted: {s['uploads_accepted']} uploads (201), {s['plans_accepted']} plans "
+        f"(201), {s['sweeps_accepted']} sweeps (202) with {s['sweep_jobs']} SWMM runs "
+        f"({', '.join(sorted(set(s['sweep_state'].values()))) or '-'})"
+    )
+    print(
+        f"writes refused: {s['writes_refused'] or 'none'}; transport errors: "
+        f"{len(s['write_errors'])}"
+    )
+    print(
+        f"writes lost: {len(s['writes_lost'])}"
+        + (
+            ""
+            if s["writes_lost_after_restart"] is None
+            else f"; after a restart: {len(s['writes_lost_after_restart'])}"
+        )
+    )
     print(f"token in the service's log: {'YES' if s['token_in_server_log'] else 'no'}")
 
 
@@ -415,8 +484,11 @@ def main() -> None:
     ap.add_argument("--readers", type=int, default=8, help="reader threads [8]")
     ap.add_argument("--upload-every", type=float, default=0.5, help="seconds between uploads")
     ap.add_argument("--sweeps", type=int, default=2, help="sweeps queued at the start [2]")
-    ap.add_argument("--sweep-controllers", default="static,bc,efd",
-                    help="each sweep: a grid over these (plus its reference MPC run)")
+    ap.add_argument(
+        "--sweep-controllers",
+        default="static,bc,efd",
+        help="each sweep: a grid over these (plus its reference MPC run)",
+    )
     ap.add_argument("--workers", type=int, default=2, help="the service's worker processes [2]")
     ap.add_argument("--restart", action="store_true", help="restart the service, verify again")
     ap.add_argument("--url", help="a running service instead of starting one")
@@ -427,10 +499,16 @@ def main() -> None:
     if (args.url is None) != (args.token is None):
         ap.error("--url and --token go together")
     result = run_load(
-        duration=args.duration, readers=args.readers, upload_every=args.upload_every,
-        sweeps=args.sweeps, sweep_controllers=args.sweep_controllers.split(","),
-        workers=args.workers, restart=args.restart, url=args.url,
-        token=args.token, workdir=args.workdir,
+        duration=args.duration,
+        readers=args.readers,
+        upload_every=args.upload_every,
+        sweeps=args.sweeps,
+        sweep_controllers=args.sweep_controllers.split(","),
+        workers=args.workers,
+        restart=args.restart,
+        url=args.url,
+        token=args.token,
+        workdir=args.workdir,
     )
     print_table(result)
     if args.json is not None:

@@ -33,18 +33,20 @@ def _child(task: tuple[str, str, str, str], q: Any) -> None:
     r = run(RunParams(network=toml, event=event, controller=controller), Path(workdir))
     wall = time.perf_counter() - t0
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    q.put({
-        "controller": controller,
-        "wall_s": wall,
-        "peak_mib": peak_mib,
-        "steps": int(r.timings["steps"]),
-        "solves": int(r.timings["solves"]),
-        "solver_s": r.timings["solver_s"],
-        "swmm_s": r.timings["swmm_s"],
-        "total": r.kpis.total,
-        "wwtp": r.kpis.wwtp,
-        "traces": {k: v for k, v in r.traces.items()} if controller == "ccmpc" else None,
-    })
+    q.put(
+        {
+            "controller": controller,
+            "wall_s": wall,
+            "peak_mib": peak_mib,
+            "steps": int(r.timings["steps"]),
+            "solves": int(r.timings["solves"]),
+            "solver_s": r.timings["solver_s"],
+            "swmm_s": r.timings["swmm_s"],
+            "total": r.kpis.total,
+            "wwtp": r.kpis.wwtp,
+            "traces": {k: v for k, v in r.traces.items()} if controller == "ccmpc" else None,
+        }
+    )
 
 
 def _perfect(task: tuple[str, str, str], q: Any) -> None:
@@ -54,8 +56,13 @@ def _perfect(task: tuple[str, str, str], q: Any) -> None:
 
     t0 = time.perf_counter()
     fc = perfect_forecast(load_network(toml), event, Path(workdir))
-    q.put({"wall_s": time.perf_counter() - t0, "steps": fc.steps,
-           "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0})
+    q.put(
+        {
+            "wall_s": time.perf_counter() - t0,
+            "steps": fc.steps,
+            "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        }
+    )
 
 
 def _in_child(target: Any, task: Any) -> dict[str, Any]:
@@ -85,8 +92,13 @@ def _api(traces: dict[str, Any], steps: int, tmp: Path) -> list[tuple[str, float
             run = repo.create_run(s, kind="run", controller="ccmpc", params={}, event=None)
             run.status = "running"
             t0 = time.perf_counter()
-            repo.save_result(s, run, kpis={}, timings={"steps": steps},
-                             traces={k: np.asarray(v, float) for k, v in traces.items()})
+            repo.save_result(
+                s,
+                run,
+                kpis={},
+                timings={"steps": steps},
+                traces={k: np.asarray(v, float) for k, v in traces.items()},
+            )
             store_s = time.perf_counter() - t0
             rid = run.id
         out.append((f"store {len(traces)} series", store_s, 0))
@@ -94,8 +106,7 @@ def _api(traces: dict[str, Any], steps: int, tmp: Path) -> list[tuple[str, float
         for label, params in (
             ("T2,T3,T4,T6 volumes, 2,000 points", {"names": "V_T2,V_T3,V_T4,V_T6"}),
             ("all series, 2,000 points", {}),
-            ("V_T2, one day, full", {"names": "V_T2", "start": 100 * 86400,
-                                     "end": 101 * 86400}),
+            ("V_T2, one day, full", {"names": "V_T2", "start": 100 * 86400, "end": 101 * 86400}),
         ):
             t0 = time.perf_counter()
             r = client.get(f"/api/v1/runs/{rid}/traces", params=params, headers=h)
@@ -116,22 +127,31 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="ccmpc-long-") as tmp:
         tmpd = Path(tmp)
         series = build_series(load_network("astlingen"), args.days, args.seed, tmpd / "series")
-        print(f"series {series.name}: {series.days:g} days, {len(series.placements)} events "
-              f"({', '.join(p.event for p in series.placements[:8])}"
-              f"{', ...' if len(series.placements) > 8 else ''})\n")
+        print(
+            f"series {series.name}: {series.days:g} days, {len(series.placements)} events "
+            f"({', '.join(p.event for p in series.placements[:8])}"
+            f"{', ...' if len(series.placements) > 8 else ''})\n"
+        )
         pf = _in_child(_perfect, (str(series.toml), series.name, str(tmpd / "work")))
-        print(f"perfect forecast (uncontrolled SWMM run, recorded): {pf['wall_s']:.1f} s, "
-              f"{pf['steps']:,} steps, peak {pf['peak_mib']:.0f} MiB\n")
-        print("| controller | wall s | peak MiB | steps | solves | solver s | SWMM s | "
-              "total CSO m3 | WWTP m3 |")
+        print(
+            f"perfect forecast (uncontrolled SWMM run, recorded): {pf['wall_s']:.1f} s, "
+            f"{pf['steps']:,} steps, peak {pf['peak_mib']:.0f} MiB\n"
+        )
+        print(
+            "| controller | wall s | peak MiB | steps | solves | solver s | SWMM s | "
+            "total CSO m3 | WWTP m3 |"
+        )
         print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
         traces = None
         for c in args.controllers.split(","):
             r = _in_child(_child, (str(series.toml), series.name, c, str(tmpd / "work")))
             traces = r.pop("traces") or traces
-            print(f"| {c} | {r['wall_s']:.1f} | {r['peak_mib']:.0f} | {r['steps']:,} | "
-                  f"{r['solves']:,} | {r['solver_s']:.1f} | {r['swmm_s']:.1f} | "
-                  f"{r['total']:,.0f} | {r['wwtp']:,.0f} |", flush=True)
+            print(
+                f"| {c} | {r['wall_s']:.1f} | {r['peak_mib']:.0f} | {r['steps']:,} | "
+                f"{r['solves']:,} | {r['solver_s']:.1f} | {r['swmm_s']:.1f} | "
+                f"{r['total']:,.0f} | {r['wwtp']:,.0f} |",
+                flush=True,
+            )
         if traces is not None:
             print("\n| API (ccmpc run) | s | response KiB |\n| --- | ---: | ---: |")
             for label, secs, size in _api(traces, r["steps"], tmpd):

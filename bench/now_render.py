@@ -65,8 +65,11 @@ def main() -> None:
     warm: list[float] = []
     update: list[float] = []
     refresh: list[float] = []
-    with tempfile.TemporaryDirectory() as tmp, ops_server(Path(tmp), "astlingen") as ops, \
-            sync_playwright() as pw:
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        ops_server(Path(tmp), "astlingen") as ops,
+        sync_playwright() as pw,
+    ):
         ops.forecast(step_time(T0, -2), level=0.05, steps=48 + args.repeat)
         ops.step_at(T0, {t["name"]: 0.5 for t in ops.tanks})
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
@@ -80,8 +83,9 @@ def main() -> None:
             t = step_time(T0, k + 1)
             t0 = time.perf_counter()
             cur = ops.step_at(t, {tk["name"]: 0.5 + 0.04 * (k + 1) for tk in ops.tanks})
-            page.wait_for_selector(f"#now-updated[data-step-id='{cur['step_id']}']",
-                                   state="attached", timeout=60_000)
+            page.wait_for_selector(
+                f"#now-updated[data-step-id='{cur['step_id']}']", state="attached", timeout=60_000
+            )
             update.append(time.perf_counter() - t0)
             refresh.append(float(page.get_attribute("#now-updated", "data-ms") or "nan") / 1000)
             ctx.close()
@@ -90,9 +94,12 @@ def main() -> None:
     print(f"rounds: {args.repeat}, page polling every {args.poll} ms, astlingen (6 tanks)")
     print("| measure | median (s) | min (s) | max (s) |")
     print("| --- | ---: | ---: | ---: |")
-    for name, xs in (("first render, cold", cold), ("first render, warm", warm),
-                     ("update latency (step posted -> shown)", update),
-                     ("one refresh (load + draw)", refresh)):
+    for name, xs in (
+        ("first render, cold", cold),
+        ("first render, warm", warm),
+        ("update latency (step posted -> shown)", update),
+        ("one refresh (load + draw)", refresh),
+    ):
         print(f"| {name} | {med(xs):.3f} | {min(xs):.3f} | {max(xs):.3f} |")
 
 

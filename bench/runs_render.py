@@ -35,8 +35,10 @@ PLOTLY_TAG = '<script src="/static/vendor/plotly.min.js" defer></script>\n'
 
 def finish_runs(srv: Server, runs: int) -> None:
     """Queue ``runs`` static runs and wait until they are done (the Runs page lists them)."""
-    ids = [srv.post("/api/v1/runs", json={"event": "oct2005", "controller": "static"}).json()["id"]
-           for _ in range(runs)]
+    ids = [
+        srv.post("/api/v1/runs", json={"event": "oct2005", "controller": "static"}).json()["id"]
+        for _ in range(runs)
+    ]
     for job in ids:
         srv.wait(job)
 
@@ -98,8 +100,7 @@ def main() -> None:
     print("| load | lazy Plotly (not loaded) | Plotly loaded first | ratio |")
     print("| --- | ---: | ---: | ---: |")
     for k in ("cold", "warm"):
-        print(f"| {k} | {lazy[k] * 1e3:,.0f} | {eager[k] * 1e3:,.0f} | "
-              f"{eager[k] / lazy[k]:.1f}x |")
+        print(f"| {k} | {lazy[k] * 1e3:,.0f} | {eager[k] * 1e3:,.0f} | {eager[k] / lazy[k]:.1f}x |")
 
 
 if __name__ == "__main__":

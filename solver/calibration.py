@@ -59,7 +59,6 @@ LEVEL = 0.9
 IDENTIFICATION_EVENTS = ("aug2000", "oct2000", "aug2008")
 
 
-
 def model_error_std(network: Network) -> np.ndarray:
     """The identified ``e_i`` of ``network``'s tanks (m3, the description's ``[[tanks]]
     model_error``; zeros where none is identified)."""

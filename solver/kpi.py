@@ -104,8 +104,7 @@ class KPIs:
             overflow_priority=float(d.get("overflow_priority", 0.0)),
             # stored before receiving waters were a mapping: Astlingen's two
             by_receiving={
-                k: float(v)
-                for k, v in d.get("by_receiving", _astlingen_waters(d)).items()
+                k: float(v) for k, v in d.get("by_receiving", _astlingen_waters(d)).items()
             },
             spill_events={k: float(v) for k, v in (d.get("spill_events") or {}).items()},
             spill_hours={k: float(v) for k, v in (d.get("spill_hours") or {}).items()},

@@ -124,8 +124,11 @@ def all_open(network: Network, event: str, workdir: Path) -> AllOpen:
     w = np.diff(np.asarray(cum_w)) / dt
     f_rate = np.diff(np.vstack(cum_f), axis=0) / dt
     return AllOpen(
-        dt, w, {label: f_rate[:, i] for i, (_, label, _) in enumerate(structures)},
-        tanks=frozenset(t.name for t in network.tanks), storage=np.asarray(stored),
+        dt,
+        w,
+        {label: f_rate[:, i] for i, (_, label, _) in enumerate(structures)},
+        tanks=frozenset(t.name for t in network.tanks),
+        storage=np.asarray(stored),
         max_storage=float(sum(t.max_volume for t in network.tanks)),
     )
 
@@ -217,9 +220,7 @@ def floor_of(
     for v in run.cso.values():
         spilling |= v > 0.0
     upstream = float(sum(v.sum() for k, v in run.cso.items() if k not in run.tanks) * run.dt)
-    bucket = bucket_spill(
-        run.tank_inflow(), cap, run.max_storage, float(run.storage[0]), run.dt
-    )
+    bucket = bucket_spill(run.tank_inflow(), cap, run.max_storage, float(run.storage[0]), run.dt)
     return Floor(
         network=network,
         event=event,

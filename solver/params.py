@@ -158,9 +158,7 @@ class RunParams:
                 continue  # the project's default (the last two only)
             allowed = _choices(name)
             if value not in allowed:
-                raise ParamError(
-                    name, f"{name} must be one of {', '.join(allowed)}, got {value!r}"
-                )
+                raise ParamError(name, f"{name} must be one of {', '.join(allowed)}, got {value!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

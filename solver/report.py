@@ -278,6 +278,7 @@ def build_report(
     (:func:`solver.report_extra.extra_tables`): the volume balance and the spill counts where
     the KPIs carry them, and with a ``floor`` (m3 of total CSO) each column's distance to it."""
     from solver.report_extra import extra_tables  # it builds on Row and Table
+
     items = tuple(_as_scenario(s) for s in scenarios)
     if not items:
         raise ValueError("a report needs at least one scenario (the reference)")

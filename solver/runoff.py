@@ -287,8 +287,10 @@ def _warmup(initial: InitialState, rain: RainForecast, dt: float) -> tuple[np.nd
     _check_values("warmup", warm)
     covered = len(warm) * rain.dt / dt
     if not float(covered).is_integer():
-        raise ValueError(f"the warm-up ({len(warm)} x {rain.dt:g} s) is not a whole number of "
-                         f"the network's {dt:g} s steps")
+        raise ValueError(
+            f"the warm-up ({len(warm)} x {rain.dt:g} s) is not a whole number of "
+            f"the network's {dt:g} s steps"
+        )
     return warm, int(covered)
 
 

@@ -77,9 +77,7 @@ def series_name(days: float, seed: int, rain_scale: float = 1.0) -> str:
     return f"series{days:g}d{seed}{scale}".replace(".", "p")
 
 
-def _event_rows(
-    sections: dict[str, list[list[str]]], series: str
-) -> list[tuple[datetime, str]]:
+def _event_rows(sections: dict[str, list[list[str]]], series: str) -> list[tuple[datetime, str]]:
     out = []
     for row in sections.get("TIMESERIES", []):
         if row and row[0] == series and len(row) >= 4:
@@ -113,8 +111,9 @@ def build_series(
         raise ValueError(f"events: unknown {unknown}; known: {sorted(network.events)}")
     sections = read_sections(network.inp_path)
     gauges = list(network.gauges)
-    rows = {e: {g: _event_rows(sections, network.event(e).series[g]) for g in gauges}
-            for e in chosen}
+    rows = {
+        e: {g: _event_rows(sections, network.event(e).series[g]) for g in gauges} for e in chosen
+    }
     rng = np.random.default_rng(seed)
     end = start + timedelta(days=float(days))
     last = end - timedelta(seconds=DT)
@@ -159,16 +158,22 @@ def build_series(
     inp.write_text("\n".join(out_lines) + "\n", encoding="utf-8")
     toml = out_dir / f"{network.name}-{name}.toml"
     desc = _description_text(network)
-    desc = re.sub(r'(?m)^inp\s*=.*$', f'inp = "{inp.resolve()}"', desc, count=1)
-    desc = re.sub(r'(?m)^name\s*=.*$', f'name = "{network.name}-{name}"', desc, count=1)
+    desc = re.sub(r"(?m)^inp\s*=.*$", f'inp = "{inp.resolve()}"', desc, count=1)
+    desc = re.sub(r"(?m)^name\s*=.*$", f'name = "{network.name}-{name}"', desc, count=1)
     toml.write_text(desc, encoding="utf-8")
     return Series(name, toml, inp, start, end, tuple(placements))
 
 
 def build_recipe(network: Network, recipe: Recipe, out_dir: Path) -> Series:
     """:func:`build_series` with the arguments of ``recipe``."""
-    return build_series(network, recipe.days, recipe.seed, out_dir, dry_days=recipe.dry_days,
-                        rain_scale=recipe.rain_scale)
+    return build_series(
+        network,
+        recipe.days,
+        recipe.seed,
+        out_dir,
+        dry_days=recipe.dry_days,
+        rain_scale=recipe.rain_scale,
+    )
 
 
 def _description_text(network: Network) -> str:

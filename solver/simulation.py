@@ -405,8 +405,6 @@ def shared_network(name: str) -> Network:
     return load_network(name)
 
 
-
-
 def run(
     params: RunParams,
     workdir: Path,

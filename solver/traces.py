@@ -59,34 +59,70 @@ class Group:
 
 
 TIME = Family("time", "time", "s", "start of step k: k dt seconds after the simulation start")
-VOLUME = Family("volume", "V_", "m3", "tank volume at the start of step k (what the "
-                "controller saw)")
-SETTING = Family("setting", "setting_", "1", "orifice setting applied over step k "
-                 "(0 closed, 1 fully open)")
-PLANNED = Family("planned", "planned_", "m3/s", "orifice outflow the controller planned for "
-                 "step k (NaN: no plan)")
-REALIZED = Family("realized", "realized_", "m3/s", "orifice flow SWMM reports at the end of "
-                  "step k")
-REALIZED_MEAN = Family("realized_mean", "realized_mean_", "m3/s", "mean orifice flow over step "
-                       "k from the tank balance (NaN where the orifice is not the tank's only "
-                       "outlet)")
+VOLUME = Family(
+    "volume", "V_", "m3", "tank volume at the start of step k (what the controller saw)"
+)
+SETTING = Family(
+    "setting", "setting_", "1", "orifice setting applied over step k (0 closed, 1 fully open)"
+)
+PLANNED = Family(
+    "planned",
+    "planned_",
+    "m3/s",
+    "orifice outflow the controller planned for step k (NaN: no plan)",
+)
+REALIZED = Family("realized", "realized_", "m3/s", "orifice flow SWMM reports at the end of step k")
+REALIZED_MEAN = Family(
+    "realized_mean",
+    "realized_mean_",
+    "m3/s",
+    "mean orifice flow over step "
+    "k from the tank balance (NaN where the orifice is not the tank's only "
+    "outlet)",
+)
 CSO = Family("cso", "cso_", "m3/s", "mean overflow (flooding) rate of the structure over step k")
-W_MEAN = Family("w_mean", "w_mean_", "m3/s", "forecast mean inflow of step k given to the "
-                "controller (0 for rule-based controllers)")
-W_STD = Family("w_std", "w_std_", "m3/s", "forecast standard deviation of the inflow of step k "
-               "(0 for rule-based controllers)")
-W_ACTUAL = Family("w_actual", "w_actual_", "m3/s", "actual mean inflow of step k (the perfect "
-                  "forecast; NaN when none was given)")
+W_MEAN = Family(
+    "w_mean",
+    "w_mean_",
+    "m3/s",
+    "forecast mean inflow of step k given to the controller (0 for rule-based controllers)",
+)
+W_STD = Family(
+    "w_std",
+    "w_std_",
+    "m3/s",
+    "forecast standard deviation of the inflow of step k (0 for rule-based controllers)",
+)
+W_ACTUAL = Family(
+    "w_actual",
+    "w_actual_",
+    "m3/s",
+    "actual mean inflow of step k (the perfect forecast; NaN when none was given)",
+)
 SOLVE_TIME = Family("solve_time", "solve_time", "s", "time spent in the optimizer at step k")
 SOLVED = Family("solved", "solved", "1", "1 where an optimization ran at step k")
-FALLBACK = Family("fallback", "fallback", "1", "1 where the controller fell back (e.g. to the "
-                  "base case) at step k")
-PRED_VOLUME = Family("pred_volume", "pred_V_", "m3", "volume the MPC expected at the end of "
-                     "step k (one step ahead; NaN when it did not solve)")
-PRED_UPPER = Family("pred_upper", "pred_upper_", "m3", "upper bound of that prediction the "
-                    "chance constraints were set on (CC-MPC; equals pred_V for MPC)")
-PRED_CSO = Family("pred_cso", "pred_cso_", "m3/s", "overflow of the tank the MPC planned for "
-                  "step k")
+FALLBACK = Family(
+    "fallback",
+    "fallback",
+    "1",
+    "1 where the controller fell back (e.g. to the base case) at step k",
+)
+PRED_VOLUME = Family(
+    "pred_volume",
+    "pred_V_",
+    "m3",
+    "volume the MPC expected at the end of step k (one step ahead; NaN when it did not solve)",
+)
+PRED_UPPER = Family(
+    "pred_upper",
+    "pred_upper_",
+    "m3",
+    "upper bound of that prediction the "
+    "chance constraints were set on (CC-MPC; equals pred_V for MPC)",
+)
+PRED_CSO = Family(
+    "pred_cso", "pred_cso_", "m3/s", "overflow of the tank the MPC planned for step k"
+)
 
 #: A run's traces, in this order.
 GROUPS: tuple[Group, ...] = (

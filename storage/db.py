@@ -35,7 +35,10 @@ def make_engine(url: str) -> Engine:
         engine = create_engine(url)
     else:
         engine = create_engine(
-            url, pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW, pool_pre_ping=True,
+            url,
+            pool_size=POOL_SIZE,
+            max_overflow=POOL_OVERFLOW,
+            pool_pre_ping=True,
             pool_recycle=POOL_RECYCLE_S,
         )
     if engine.dialect.name == "sqlite":

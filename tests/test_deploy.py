@@ -63,9 +63,20 @@ def test_dask_profile_runs_a_scheduler_and_single_threaded_workers() -> None:
     import json
 
     res = subprocess.run(
-        [_compose(), "-f", str(ROOT / "docker-compose.yml"), "--profile", "dask", "config",
-         "--format", "json"],
-        capture_output=True, text=True, cwd=ROOT, timeout=60,
+        [
+            _compose(),
+            "-f",
+            str(ROOT / "docker-compose.yml"),
+            "--profile",
+            "dask",
+            "config",
+            "--format",
+            "json",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
         env={"PATH": "/usr/bin:/bin", "CCMPC_EXECUTOR": "tcp://dask-scheduler:8786"},
     )
     assert res.returncode == 0, res.stderr
@@ -78,11 +89,16 @@ def test_dask_profile_runs_a_scheduler_and_single_threaded_workers() -> None:
     assert services["service"]["environment"]["CCMPC_EXECUTOR"] == "tcp://dask-scheduler:8786"
     plain = subprocess.run(
         [_compose(), "-f", str(ROOT / "docker-compose.yml"), "config", "--format", "json"],
-        capture_output=True, text=True, cwd=ROOT, timeout=60, env={"PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+        env={"PATH": "/usr/bin:/bin"},
     )
     assert "dask-worker" not in json.loads(plain.stdout)["services"]
-    assert json.loads(plain.stdout)["services"]["service"]["environment"][
-        "CCMPC_EXECUTOR"] == "local"
+    assert (
+        json.loads(plain.stdout)["services"]["service"]["environment"]["CCMPC_EXECUTOR"] == "local"
+    )
 
 
 def test_sweep_results_go_to_a_named_volume_the_image_user_owns() -> None:
@@ -91,9 +107,20 @@ def test_sweep_results_go_to_a_named_volume_the_image_user_owns() -> None:
     import json
 
     res = subprocess.run(
-        [_compose(), "-f", str(ROOT / "docker-compose.yml"), "--profile", "experiments",
-         "config", "--format", "json"],
-        capture_output=True, text=True, cwd=ROOT, timeout=60,
+        [
+            _compose(),
+            "-f",
+            str(ROOT / "docker-compose.yml"),
+            "--profile",
+            "experiments",
+            "config",
+            "--format",
+            "json",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
     )
     assert res.returncode == 0, res.stderr
     sweep = json.loads(res.stdout)["services"]["sweep"]
@@ -136,7 +163,8 @@ def test_ci_and_dockerfile_install_from_the_constraints() -> None:
 
 def test_python_versions_beyond_3_11_are_admitted() -> None:
     """Every dependency has wheels for 3.11-3.14; the code needs 3.11 (datetime.UTC, StrEnum)."""
-    requires = SpecifierSet(tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
-        "requires-python"])
+    requires = SpecifierSet(
+        tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["requires-python"]
+    )
     assert all(requires.contains(v) for v in ("3.11", "3.12", "3.13", "3.14"))
     assert not requires.contains("3.10")

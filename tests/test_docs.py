@@ -87,9 +87,7 @@ def test_benchmark_options_in_the_docs_exist(script: str) -> None:
 
 def _markdown_files() -> list[Path]:
     skip = {".git", ".venv", "venv", "node_modules", "results"}
-    return sorted(
-        p for p in ROOT.rglob("*.md") if not skip.intersection(p.relative_to(ROOT).parts)
-    )
+    return sorted(p for p in ROOT.rglob("*.md") if not skip.intersection(p.relative_to(ROOT).parts))
 
 
 @pytest.mark.parametrize("doc", _markdown_files(), ids=lambda p: str(p.relative_to(ROOT)))

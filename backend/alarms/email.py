@@ -65,8 +65,9 @@ def send_email(target: EmailTarget, delivery_id: int, payload: dict[str, Any]) -
     try:
         smtp: smtplib.SMTP
         if target.security == "ssl":
-            smtp = smtplib.SMTP_SSL(target.host, target.port, timeout=target.timeout_s,
-                                    context=tls_context(target))
+            smtp = smtplib.SMTP_SSL(
+                target.host, target.port, timeout=target.timeout_s, context=tls_context(target)
+            )
         else:
             smtp = smtplib.SMTP(target.host, target.port, timeout=target.timeout_s)
         with smtp:

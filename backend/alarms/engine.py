@@ -84,9 +84,16 @@ def reconcile(
         alarm = current.get(cond.key)
         if alarm is None:
             alarm = Alarm(
-                network=network, key=cond.key, rule=cond.rule, severity=cond.severity,
-                state=AlarmState.RAISED.value, message=cond.message, detail=dict(cond.detail),
-                raised_at=now, updated_at=now, step_id=step_id,
+                network=network,
+                key=cond.key,
+                rule=cond.rule,
+                severity=cond.severity,
+                state=AlarmState.RAISED.value,
+                message=cond.message,
+                detail=dict(cond.detail),
+                raised_at=now,
+                updated_at=now,
+                step_id=step_id,
             )
             session.add(alarm)
             session.flush()
@@ -116,8 +123,10 @@ def acknowledge(
     if alarm is None:
         raise NotFound(f"no alarm {alarm_id}")
     if alarm.state == AlarmState.CLEARED:
-        raise Conflict(f"alarm {alarm_id} cleared at {alarm.cleared_at:%Y-%m-%d %H:%M:%S}; "
-                       "there is nothing to acknowledge")
+        raise Conflict(
+            f"alarm {alarm_id} cleared at {alarm.cleared_at:%Y-%m-%d %H:%M:%S}; "
+            "there is nothing to acknowledge"
+        )
     if alarm.state == AlarmState.ACKNOWLEDGED:
         return alarm, None
     alarm.state = AlarmState.ACKNOWLEDGED.value

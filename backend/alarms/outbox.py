@@ -107,7 +107,11 @@ class Dispatcher:
         return (target.timeout_s if target is not None else 0.0) + LEASE_MARGIN_S
 
     def _attempt(
-        self, delivery_id: int, attempt: int, target: AnyTarget | None, name: str,
+        self,
+        delivery_id: int,
+        attempt: int,
+        target: AnyTarget | None,
+        name: str,
         payload: dict[str, Any],
     ) -> None:
         error: str | None = None
@@ -127,11 +131,18 @@ class Dispatcher:
         if error is None:
             log.info("delivery %s sent to %s", delivery_id, name)
         else:
-            log.warning("delivery %s to %s, attempt %s: %s%s", delivery_id, name, attempt,
-                        error, "" if retry_at else " (giving up)")
+            log.warning(
+                "delivery %s to %s, attempt %s: %s%s",
+                delivery_id,
+                name,
+                attempt,
+                error,
+                "" if retry_at else " (giving up)",
+            )
         with self.sessions.begin() as session:
-            alarm_repo.finish(session, delivery_id, attempt, now=self.wall(), error=error,
-                              retry_at=retry_at)
+            alarm_repo.finish(
+                session, delivery_id, attempt, now=self.wall(), error=error, retry_at=retry_at
+            )
 
     # --- the watchdog -------------------------------------------------------------------
 
@@ -149,8 +160,9 @@ class Dispatcher:
         with self.sessions.begin() as session:
             last = alarm_repo.newest_step_time(session, self.network)
             cond = loop_not_running(self.network, now, last, self._since, self.rules)
-            changes = reconcile(session, self.network, now, [cond] if cond else [],
-                                {"loop_not_running"}, None)
+            changes = reconcile(
+                session, self.network, now, [cond] if cond else [], {"loop_not_running"}, None
+            )
             publish(session, list(self.targets.values()), changes, now)
         return len(changes)
 

@@ -105,14 +105,21 @@ def _cso(facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings) -> list[C
         onset = start + timedelta(seconds=k * dt)
         lead = (onset - facts.time).total_seconds()
         when = "now" if lead <= 0 else f"from {onset:%H:%M} UTC (in {minutes(lead)})"
-        out.append(Condition(
-            key=f"cso_expected:{tank}",
-            rule="cso_expected",
-            severity="critical",
-            message=f"tank {tank}: CSO of {volume:,.0f} m3 expected {when}",
-            detail={"tank": tank, "volume_m3": round(volume, 3), "onset": onset.isoformat(),
-                    "onset_in_s": lead, "threshold_m3": rules.cso_expected_m3},
-        ))
+        out.append(
+            Condition(
+                key=f"cso_expected:{tank}",
+                rule="cso_expected",
+                severity="critical",
+                message=f"tank {tank}: CSO of {volume:,.0f} m3 expected {when}",
+                detail={
+                    "tank": tank,
+                    "volume_m3": round(volume, 3),
+                    "onset": onset.isoformat(),
+                    "onset_in_s": lead,
+                    "threshold_m3": rules.cso_expected_m3,
+                },
+            )
+        )
     return out
 
 
@@ -133,14 +140,22 @@ def _overflow_time(facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings)
             severity = "warning"
             q = int(round(100 * float(plan.get("gamma", 0.0))))
             what = f"overflow possible in {minutes(upper)} ({q} % quantile)"
-        out.append(Condition(
-            key=f"time_to_overflow:{tank}",
-            rule="time_to_overflow",
-            severity=severity,
-            message=f"tank {tank} at {fill:.0f} %: {what}",
-            detail={"tank": tank, "expected_s": exp, "upper_s": upper, "fill_pct": fill,
-                    "gamma": plan.get("gamma"), "threshold_s": limit},
-        ))
+        out.append(
+            Condition(
+                key=f"time_to_overflow:{tank}",
+                rule="time_to_overflow",
+                severity=severity,
+                message=f"tank {tank} at {fill:.0f} %: {what}",
+                detail={
+                    "tank": tank,
+                    "expected_s": exp,
+                    "upper_s": upper,
+                    "fill_pct": fill,
+                    "gamma": plan.get("gamma"),
+                    "threshold_s": limit,
+                },
+            )
+        )
     return out
 
 
@@ -151,14 +166,21 @@ def _fill_high(facts: StepFacts, rules: AlarmSettings) -> list[Condition]:
         if not fill > rules.fill_pct:
             continue
         note = " (estimated)" if st.source == "estimated" else ""
-        out.append(Condition(
-            key=f"fill_high:{tank}",
-            rule="fill_high",
-            severity="warning",
-            message=f"tank {tank} at {fill:.0f} %{note} (limit {rules.fill_pct:g} %)",
-            detail={"tank": tank, "fill_pct": fill, "volume_m3": st.volume,
-                    "source": st.source, "threshold_pct": rules.fill_pct},
-        ))
+        out.append(
+            Condition(
+                key=f"fill_high:{tank}",
+                rule="fill_high",
+                severity="warning",
+                message=f"tank {tank} at {fill:.0f} %{note} (limit {rules.fill_pct:g} %)",
+                detail={
+                    "tank": tank,
+                    "fill_pct": fill,
+                    "volume_m3": st.volume,
+                    "source": st.source,
+                    "threshold_pct": rules.fill_pct,
+                },
+            )
+        )
     return out
 
 
@@ -167,24 +189,33 @@ def _sensors(facts: StepFacts, max_age: float) -> list[Condition]:
     for tank, st in facts.state.items():
         estimate = "; the plan uses an estimate" if st.source == "estimated" else ""
         if st.time is None:
-            out.append(Condition(
-                key=f"sensor_missing:{tank}",
-                rule="sensor_missing",
-                severity="warning",
-                message=f"tank {tank}: no level received{estimate}",
-                detail={"tank": tank, "source": st.source},
-            ))
+            out.append(
+                Condition(
+                    key=f"sensor_missing:{tank}",
+                    rule="sensor_missing",
+                    severity="warning",
+                    message=f"tank {tank}: no level received{estimate}",
+                    detail={"tank": tank, "source": st.source},
+                )
+            )
         elif st.source == "estimated" or (st.age_s is not None and st.age_s > max_age):
             age = st.age_s if st.age_s is not None else (facts.time - st.time).total_seconds()
-            out.append(Condition(
-                key=f"observation_old:{tank}",
-                rule="observation_old",
-                severity="warning",
-                message=f"tank {tank}: newest level is {minutes(age)} old "
-                f"(limit {minutes(max_age)}){estimate}",
-                detail={"tank": tank, "age_s": age, "last": _iso(st.time),
-                        "source": st.source, "threshold_s": max_age},
-            ))
+            out.append(
+                Condition(
+                    key=f"observation_old:{tank}",
+                    rule="observation_old",
+                    severity="warning",
+                    message=f"tank {tank}: newest level is {minutes(age)} old "
+                    f"(limit {minutes(max_age)}){estimate}",
+                    detail={
+                        "tank": tank,
+                        "age_s": age,
+                        "last": _iso(st.time),
+                        "source": st.source,
+                        "threshold_s": max_age,
+                    },
+                )
+            )
     return out
 
 
@@ -193,30 +224,38 @@ def _forecast(facts: StepFacts, max_age: float) -> list[Condition]:
     if facts.forecast_id is not None and age is not None and age <= max_age:
         return []
     message = (
-        "no forecast for the horizon" if facts.forecast_id is None or age is None
+        "no forecast for the horizon"
+        if facts.forecast_id is None or age is None
         else f"the newest forecast is {minutes(age)} old (limit {minutes(max_age)})"
     )
-    return [Condition(
-        key="forecast_old",
-        rule="forecast_old",
-        severity="warning",
-        message=message,
-        detail={"forecast_id": facts.forecast_id, "age_s": age, "threshold_s": max_age},
-    )]
+    return [
+        Condition(
+            key="forecast_old",
+            rule="forecast_old",
+            severity="warning",
+            message=message,
+            detail={"forecast_id": facts.forecast_id, "age_s": age, "threshold_s": max_age},
+        )
+    ]
 
 
 def _fallback(facts: StepFacts) -> list[Condition]:
     if facts.source != "fallback":
         return []
     reason = facts.fallback_reason or "no valid plan"
-    return [Condition(
-        key="fallback_used",
-        rule="fallback_used",
-        severity="critical",
-        message=f"the safe rule (base case) is in force: {reason}",
-        detail={"reason": reason, "settings": dict(facts.settings),
-                "valid_until": facts.valid_until.isoformat()},
-    )]
+    return [
+        Condition(
+            key="fallback_used",
+            rule="fallback_used",
+            severity="critical",
+            message=f"the safe rule (base case) is in force: {reason}",
+            detail={
+                "reason": reason,
+                "settings": dict(facts.settings),
+                "valid_until": facts.valid_until.isoformat(),
+            },
+        )
+    ]
 
 
 def evaluate(facts: StepFacts, rules: AlarmSettings) -> list[Condition]:
@@ -252,6 +291,9 @@ def loop_not_running(
         severity="critical",
         message=f"network {network}: the operations loop made no step for {minutes(silent)} "
         f"({last})",
-        detail={"last_step": _iso(last_step), "silent_s": silent,
-                "threshold_s": rules.loop_silent_s},
+        detail={
+            "last_step": _iso(last_step),
+            "silent_s": silent,
+            "threshold_s": rules.loop_silent_s,
+        },
     )

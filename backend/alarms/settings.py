@@ -125,8 +125,7 @@ class WebhookTarget(_Target):
         self.secret = _secret(self.name, "secret", self.secret, self.secret_env)
         if self.secret is None or not self.secret.get_secret_value():
             raise ValueError(
-                f"target {self.name!r}: a webhook needs its signing secret (secret or "
-                "secret_env)"
+                f"target {self.name!r}: a webhook needs its signing secret (secret or secret_env)"
             )
         return self
 

@@ -32,7 +32,11 @@ def alarm_subscriber(settings: Settings) -> Subscriber:
         if not settings.alarms.enabled:
             return
         changes: list[Change] = reconcile(
-            session, facts.network.name, facts.time, evaluate(facts, rules), evaluated(facts),
+            session,
+            facts.network.name,
+            facts.time,
+            evaluate(facts, rules),
+            evaluated(facts),
             facts.step_id,
         )
         publish(session, targets, changes, facts.time)

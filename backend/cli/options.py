@@ -38,9 +38,7 @@ HorizonOpt = Annotated[
 NetworkOpt = Annotated[str, typer.Option(help="Network description (shipped name or .toml).")]
 WorkersOpt = Annotated[
     int | None,
-    typer.Option(
-        min=1, max=MAX_WORKERS, help="Local worker processes [default: CPU count]."
-    ),
+    typer.Option(min=1, max=MAX_WORKERS, help="Local worker processes [default: CPU count]."),
 ]
 ExecutorOpt = Annotated[
     str | None,
@@ -52,14 +50,18 @@ ExecutorOpt = Annotated[
 ]
 SolverOpt = Annotated[
     str | None,
-    typer.Option(help="Optimization back end of mpc/ccmpc: piqp, clarabel, osqp or highs "
-                 "[default: highs, the LP path with PIQP as its fall-back]."),
+    typer.Option(
+        help="Optimization back end of mpc/ccmpc: piqp, clarabel, osqp or highs "
+        "[default: highs, the LP path with PIQP as its fall-back]."
+    ),
 ]
 FormulationOpt = Annotated[
     str | None,
-    typer.Option(help="The controller of mpc/ccmpc: priority (overflow priorities, a coarse "
-                 "6-hour tail, the model-error sigma, the anchored passive outflows) or paper "
-                 "(the paper's eqs. 43-50) [default: priority]."),
+    typer.Option(
+        help="The controller of mpc/ccmpc: priority (overflow priorities, a coarse "
+        "6-hour tail, the model-error sigma, the anchored passive outflows) or paper "
+        "(the paper's eqs. 43-50) [default: priority]."
+    ),
 ]
 WorkdirOpt = Annotated[
     Path | None,

@@ -257,12 +257,22 @@ def sweep(
             def progress(done: int, total: int) -> None:
                 bar.update(done - bar.n)
 
-            results = members.run_families(fams, wd, workers=workers, progress=progress,
-                                           executor=execute, store=store, resume=resume)
+            results = members.run_families(
+                fams,
+                wd,
+                workers=workers,
+                progress=progress,
+                executor=execute,
+                store=store,
+                resume=resume,
+            )
     except KeyboardInterrupt:  # (the progress bar has ended its line)
         kept = sum(store.path(p).exists() for p in runs)
-        typer.echo(f"Interrupted: {kept} of {len(runs)} runs kept in {store.root}; "
-                   "the same command with --resume runs the rest", err=True)
+        typer.echo(
+            f"Interrupted: {kept} of {len(runs)} runs kept in {store.root}; "
+            "the same command with --resume runs the rest",
+            err=True,
+        )
         raise typer.Exit(130) from None
     except StoreError as exc:
         raise fail(str(exc)) from None
@@ -353,8 +363,10 @@ def reproduce(
     workdir: WorkdirOpt = None,
     network_ref: Annotated[
         str,
-        typer.Option("--network", help="Network description (shipped name or .toml, e.g. a "
-                     "series from `ccmpc series`)."),
+        typer.Option(
+            "--network",
+            help="Network description (shipped name or .toml, e.g. a series from `ccmpc series`).",
+        ),
     ] = DEFAULTS.network,
 ) -> None:
     """Run the paper's four families on the events; write tables, figures and results.md."""
@@ -367,12 +379,14 @@ def reproduce(
     network = validated(ctx, RunParams(horizon=horizon, network=network_ref))
     known = ", ".join(sorted(network.events))
     if not chosen:
-        raise typer.BadParameter(f"no event given; known: {known}", ctx=ctx,
-                                 param_hint="'--events'")
+        raise typer.BadParameter(
+            f"no event given; known: {known}", ctx=ctx, param_hint="'--events'"
+        )
     for e in chosen:
         if e not in network.events:
-            raise typer.BadParameter(f"unknown event {e!r}; known: {known}", ctx=ctx,
-                                     param_hint="'--events'")
+            raise typer.BadParameter(
+                f"unknown event {e!r}; known: {known}", ctx=ctx, param_hint="'--events'"
+            )
     check_output(ctx, out, "--out")
     check_output(ctx, workdir, "--workdir")
     execute = options.executor(ctx, executor, workers)
@@ -391,18 +405,31 @@ def reproduce(
         import subprocess
 
         commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
-            cwd=Path(__file__).resolve().parents[2], check=False,
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=Path(__file__).resolve().parents[2],
+            check=False,
         ).stdout.strip()
     with _workdir(workdir) as wd:
         found, wall = run_reproduce(
-            network, chosen, out, wd, executor=execute, executor_name=executor or "local",
-            horizon=horizon, progress=progress, commit=commit, network_ref=network_ref,
+            network,
+            chosen,
+            out,
+            wd,
+            executor=execute,
+            executor_name=executor or "local",
+            horizon=horizon,
+            progress=progress,
+            commit=commit,
+            network_ref=network_ref,
         )
     for f in found:
         typer.echo(f"{f.verdict:<24} {f.section}: {f.claim}")
     typer.echo(
-        "wall: " + ", ".join(f"{e} {s:.0f} s" for e, s in wall.items())
+        "wall: "
+        + ", ".join(f"{e} {s:.0f} s" for e, s in wall.items())
         + f"; wrote {out / 'results.md'}",
         err=True,
     )
@@ -448,8 +475,17 @@ def montecarlo(
         raise typer.BadParameter(
             f"must be {' or '.join(forecast_users)}", ctx=ctx, param_hint="'--controller'"
         )
-    base = RunParams(event=event, controller=controller, gamma=gamma, bound=bound, scale=scale,
-                     offset=offset, horizon=horizon, solver=solver, formulation=formulation)
+    base = RunParams(
+        event=event,
+        controller=controller,
+        gamma=gamma,
+        bound=bound,
+        scale=scale,
+        offset=offset,
+        horizon=horizon,
+        solver=solver,
+        formulation=formulation,
+    )
     network = validated(ctx, replace(base, seed=seed))  # the seeds are seed .. seed + runs - 1
     base = base.for_network(network)
     check_output(ctx, out, "--out")
@@ -463,8 +499,9 @@ def montecarlo(
         def progress(done: int, total: int) -> None:
             bar.update(done - bar.n)
 
-        report = monte_carlo(base, runs, network, wd, seed=seed, executor=execute,
-                             progress=progress)
+        report = monte_carlo(
+            base, runs, network, wd, seed=seed, executor=execute, progress=progress
+        )
     typer.echo(report.to_markdown())
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

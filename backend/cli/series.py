@@ -17,8 +17,11 @@ def series(
     out: Annotated[Path, typer.Option(help="Directory for the series' .inp and .toml.")],
     paper: Annotated[
         bool,
-        typer.Option("--paper", help="The paper-like series: 90 days, seed 0, rain x 0.4 "
-                     "(solver.series.PAPER_LIKE); --days, --seed, --rain-scale are ignored."),
+        typer.Option(
+            "--paper",
+            help="The paper-like series: 90 days, seed 0, rain x 0.4 "
+            "(solver.series.PAPER_LIKE); --days, --seed, --rain-scale are ignored.",
+        ),
     ] = False,
     days: Annotated[float, typer.Option(min=0.01, max=3660, help="Length, days.")] = 365.0,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the placement and the dry spells.")] = 0,

@@ -117,8 +117,9 @@ def _listen(host: str, port: int) -> socket.socket:
             host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
         )[0]
     except socket.gaierror as exc:
-        raise fail(f"Invalid value for '--host': cannot resolve {host!r}: {exc.strerror}", 2) \
-            from None
+        raise fail(
+            f"Invalid value for '--host': cannot resolve {host!r}: {exc.strerror}", 2
+        ) from None
     sock = socket.socket(family, kind, proto)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn does
     try:
@@ -308,8 +309,13 @@ def ingest(
 
     try:  # the served networks: a configured source may name any of them
         networks = Networks.load(settings.networks)
-        ingestor = Ingestor(settings, sessions, networks.default,
-                            load_as=networks.source(networks.default), networks=networks)
+        ingestor = Ingestor(
+            settings,
+            sessions,
+            networks.default,
+            load_as=networks.source(networks.default),
+            networks=networks,
+        )
     except (NetworksError, ValueError) as exc:
         raise fail(str(exc), 2) from None
     if once in ingestor.sources:

@@ -92,20 +92,21 @@ def twin(
     server: Annotated[str, typer.Option(help="The service's base URL (http://host:8000).")],
     token: Annotated[
         str,
-        typer.Option(help="Bearer token with the write scope.",
-                     envvar="CCMPC_TOKEN"),
+        typer.Option(help="Bearer token with the write scope.", envvar="CCMPC_TOKEN"),
     ],
     event: EventOpt = DEFAULTS.event,
     network: NetworkOpt = DEFAULTS.network,
     speed: Annotated[
         str,
-        typer.Option(help="Model seconds per wall second; 0 or 'max': as fast as the service "
-                     "answers."),
+        typer.Option(
+            help="Model seconds per wall second; 0 or 'max': as fast as the service answers."
+        ),
     ] = "max",
     forecast_every: Annotated[
         float | None,
-        typer.Option(help="Post a forecast every S seconds of model time [default: every "
-                     "control step]."),
+        typer.Option(
+            help="Post a forecast every S seconds of model time [default: every control step]."
+        ),
     ] = None,
     controller: Annotated[
         str, typer.Option(help="Whose forecast to post (as `simulate`): mpc or ccmpc.")
@@ -120,8 +121,11 @@ def twin(
     seed: Annotated[int | None, typer.Option(help="Seed of the forecast draw.")] = DEFAULTS.seed,
     wait: Annotated[
         float | None,
-        typer.Option(min=0.0, help="Wall seconds to wait for a step's settings [default: two "
-                     f"control steps at --speed; {MAX_SPEED_WAIT_S:g} at max]."),
+        typer.Option(
+            min=0.0,
+            help="Wall seconds to wait for a step's settings [default: two "
+            f"control steps at --speed; {MAX_SPEED_WAIT_S:g} at max].",
+        ),
     ] = None,
     workdir: WorkdirOpt = None,
     json_path: Annotated[
@@ -130,29 +134,41 @@ def twin(
 ) -> None:
     """Play the network in SWMM against a running service: levels and forecasts in, the
     settings in force out; print and write the KPIs as `simulate` does."""
-    params, net = _run_params(ctx, RunParams(
-        event=event, controller=controller, gamma=gamma, bound=bound, scale=scale,
-        offset=offset, horizon=horizon, seed=seed, network=network,
-    ))
+    params, net = _run_params(
+        ctx,
+        RunParams(
+            event=event,
+            controller=controller,
+            gamma=gamma,
+            bound=bound,
+            scale=scale,
+            offset=offset,
+            horizon=horizon,
+            seed=seed,
+            network=network,
+        ),
+    )
     x = _speed(ctx, speed)
     every = _every(ctx, forecast_every, float(net.dt))
     if not server.startswith(("http://", "https://")):
-        raise typer.BadParameter(f"must be an http(s) URL, got {server!r}", ctx=ctx,
-                                 param_hint="'--server'")
+        raise typer.BadParameter(
+            f"must be an http(s) URL, got {server!r}", ctx=ctx, param_hint="'--server'"
+        )
     check_output(ctx, json_path, "--json", "file")
     check_output(ctx, workdir, "--workdir")
     wait_s = wait if wait is not None else (2 * net.dt / x if x else MAX_SPEED_WAIT_S)
-    cfg = TwinConfig(speed=x, forecast_every=every, rows=params.horizon + every - 1,
-                     wait_s=wait_s)
+    cfg = TwinConfig(speed=x, forecast_every=every, rows=params.horizon + every - 1, wait_s=wait_s)
     base = server.rstrip("/") + API
-    with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"},
-                      timeout=httpx.Timeout(10.0, connect=3.0)) as client:
+    with httpx.Client(
+        base_url=base,
+        headers={"Authorization": f"Bearer {token}"},
+        timeout=httpx.Timeout(10.0, connect=3.0),
+    ) as client:
         service = Service(client, net.name)
         _start(service, net, params, cfg)
         with _workdir(workdir) as wd:
             result, stats, outbox = _play(client, service, net, params, cfg, wd)
-    result.params = params.to_dict() | {"twin": _twin_params(server, x, every, net, stats,
-                                                              outbox)}
+    result.params = params.to_dict() | {"twin": _twin_params(server, x, every, net, stats, outbox)}
     _report(params, result, stats)
     if json_path is not None:
         try:
@@ -173,12 +189,18 @@ def _start(service: Service, net: Network, params: RunParams, cfg: TwinConfig) -
     problem = service.check()
     if problem is not None:
         raise fail(problem)
-    _log(f"{net.name} / {params.event} against {service.client.base_url}, speed "
-         f"{cfg.speed if cfg.speed else 'max'}, a forecast every {cfg.forecast_every} steps")
+    _log(
+        f"{net.name} / {params.event} against {service.client.base_url}, speed "
+        f"{cfg.speed if cfg.speed else 'max'}, a forecast every {cfg.forecast_every} steps"
+    )
 
 
 def _play(
-    client: httpx.Client, service: Service, net: Network, params: RunParams, cfg: TwinConfig,
+    client: httpx.Client,
+    service: Service,
+    net: Network,
+    params: RunParams,
+    cfg: TwinConfig,
     wd: Path,
 ) -> tuple[SimulationResult, TwinStats, Outbox]:
     """The forecast, the plant, the clock set to the event's start (exit 1 if it cannot be:
@@ -198,8 +220,10 @@ def _play(
             stats = run_twin(plant, service, outbox, cfg, forecast, _log)
             result = plant.finish()
     except _NoClock as exc:
-        raise fail(f"cannot set the service's clock (PUT {API}/clock: {exc}); the service "
-                   'needs the replay clock: [operations] clock = "replay"') from None
+        raise fail(
+            f"cannot set the service's clock (PUT {API}/clock: {exc}); the service "
+            'needs the replay clock: [operations] clock = "replay"'
+        ) from None
     except KeyboardInterrupt:
         raise fail("interrupted", 130) from None
     except Exception as exc:
@@ -236,14 +260,25 @@ def _twin_params(
 
 
 def _report(params: RunParams, result: SimulationResult, stats: TwinStats) -> None:
-    report = build_report([Scenario(controller_label(params.controller), params.controller,
-                                    result.kpis, params.to_dict(), dict(result.timings))])
+    report = build_report(
+        [
+            Scenario(
+                controller_label(params.controller),
+                params.controller,
+                result.kpis,
+                params.to_dict(),
+                dict(result.timings),
+            )
+        ]
+    )
     typer.echo(report.to_markdown())
     k = result.kpis
-    typer.echo(f"Twin: total CSO {k.total:,.0f} m3, WWTP {k.wwtp:,.0f} m3; {stats.steps} steps, "
-               f"{stats.fresh_steps} with the service's plan, {stats.held_steps} held, "
-               f"{stats.fallback_steps} on the safe rule ({stats.local_fallback_steps} by the "
-               f"twin), longest gap {stats.max_gap_s:g} s")
+    typer.echo(
+        f"Twin: total CSO {k.total:,.0f} m3, WWTP {k.wwtp:,.0f} m3; {stats.steps} steps, "
+        f"{stats.fresh_steps} with the service's plan, {stats.held_steps} held, "
+        f"{stats.fallback_steps} on the safe rule ({stats.local_fallback_steps} by the "
+        f"twin), longest gap {stats.max_gap_s:g} s"
+    )
     for w in result.warnings:
         typer.echo(f"SWMM warning: {w}", err=True)
 
@@ -251,4 +286,3 @@ def _report(params: RunParams, result: SimulationResult, stats: TwinStats) -> No
 def _write_json(path: Path, data: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
-

@@ -229,10 +229,18 @@ def _observations(reading: Reading, source: str) -> dict[str, Any]:
     t = iso(reading.time)
     rows: list[dict[str, Any]] = []
     for tank, v in reading.volume.items():
-        rows.append({"time": t, "sensor": tank, "quantity": "volume", "value": max(0.0, v),
-                     "unit": "m3"})
-        rows.append({"time": t, "sensor": tank, "quantity": "depth",
-                     "value": max(0.0, reading.depth[tank]), "unit": "m"})
+        rows.append(
+            {"time": t, "sensor": tank, "quantity": "volume", "value": max(0.0, v), "unit": "m3"}
+        )
+        rows.append(
+            {
+                "time": t,
+                "sensor": tank,
+                "quantity": "depth",
+                "value": max(0.0, reading.depth[tank]),
+                "unit": "m",
+            }
+        )
     return {"source": source, "observations": rows}
 
 
@@ -335,8 +343,9 @@ def _decide(
                 kind = "service fallback" if source == "fallback" else "fresh"
                 return _Decision(settings, ident, kind), held
         elif source == "fallback":  # the service publishes its safe rule itself
-            return _Decision(settings, f"{ident}: expired, the service's safe rule",
-                             "service fallback"), held
+            return _Decision(
+                settings, f"{ident}: expired, the service's safe rule", "service fallback"
+            ), held
     if held is not None and held.valid_until is not None and held.valid_until > t_k:
         note = f"held: {held.source} settings valid until {iso(held.valid_until)}"
         return _Decision(dict(held.settings), note, "held"), held
@@ -410,12 +419,20 @@ def run_twin(
         gap = _count(stats, decision, gap, plant.dt)
         applied = plant.apply(decision.settings)
         note = decision.note
-        outbox.put(Post("applied", "/operations/applied", query,
-                        json={"time": iso(t_k), "settings": applied, "note": note}))
+        outbox.put(
+            Post(
+                "applied",
+                "/operations/applied",
+                query,
+                json={"time": iso(t_k), "settings": applied, "note": note},
+            )
+        )
         outbox.flush()
         stats.steps += 1
         if stats.steps % report_every == 0:
-            log(f"{iso(t_k)} step {stats.steps}/{plant.steps}: {stats.fresh_steps} planned, "
-                f"{stats.fallback_steps} fallback, {len(outbox.pending)} posts queued")
+            log(
+                f"{iso(t_k)} step {stats.steps}/{plant.steps}: {stats.fresh_steps} planned, "
+                f"{stats.fallback_steps} fallback, {len(outbox.pending)} posts queued"
+            )
         if not plant.advance() or (cfg.max_steps is not None and stats.steps >= cfg.max_steps):
             return stats

@@ -140,7 +140,8 @@ class OperationsLoop:
             observations = obs_repo.newest_per_sensor(session, name, LEVEL_QUANTITIES, until=now)
             waited = (now - t).total_seconds()
             missing = [
-                tk.name for tk in self.network.tanks
+                tk.name
+                for tk in self.network.tanks
                 if not any(
                     (tk.name, q) in observations and observations[(tk.name, q)].time >= t
                     for q in LEVEL_QUANTITIES
@@ -160,8 +161,9 @@ class OperationsLoop:
                 session.commit()
             except Exception:
                 session.rollback()
-                log.exception("operations loop: subscriber %r failed on step %s",
-                              subscriber, facts.step_id)
+                log.exception(
+                    "operations loop: subscriber %r failed on step %s", subscriber, facts.step_id
+                )
 
     # --- one step ---------------------------------------------------------------------------
 
@@ -179,7 +181,10 @@ class OperationsLoop:
                 "running"
             )
         state = planning_state(
-            net, t, observations, max_age_s=ops.observation_max_age_s,
+            net,
+            t,
+            observations,
+            max_age_s=ops.observation_max_age_s,
             predicted=chain.predicted if chain else None,
             previous=chain.state if chain else None,
         )
@@ -194,11 +199,16 @@ class OperationsLoop:
         planned = self._plan(session, t, state, fc, fixed, last)
         warnings += planned.warnings
         source = (
-            StepSource.FALLBACK if planned.reason is not None
-            else StepSource.OVERRIDE if fixed else StepSource.PLAN
+            StepSource.FALLBACK
+            if planned.reason is not None
+            else StepSource.OVERRIDE
+            if fixed
+            else StepSource.PLAN
         )
-        forecast_age = None if fc is None or fc.reference_time is None else (
-            (t - fc.reference_time).total_seconds()
+        forecast_age = (
+            None
+            if fc is None or fc.reference_time is None
+            else ((t - fc.reference_time).total_seconds())
         )
         if forecast_age is not None and forecast_age > ops.forecast_max_age_s:
             warnings.append(
@@ -222,18 +232,33 @@ class OperationsLoop:
         }
         end = valid_until(t, dt, ops.valid_steps)
         step = ops_repo.add_step(
-            session, network=net.name, time=t, valid_until=end, source=source,
-            settings=planned.settings, plan_id=planned.plan_id,
-            forecast_id=fc.id if fc else None, state=state_json(state.tanks), inputs=inputs,
+            session,
+            network=net.name,
+            time=t,
+            valid_until=end,
+            source=source,
+            settings=planned.settings,
+            plan_id=planned.plan_id,
+            forecast_id=fc.id if fc else None,
+            state=state_json(state.tanks),
+            inputs=inputs,
             warnings=warnings,
         )
         self._chain = _Chain(t, dict(state.tanks), planned.predicted)
         return StepFacts(
-            network=net, step_id=step.id, time=t, source=str(source),
-            settings=dict(planned.settings), valid_until=end, plan=planned.plan,
-            state=dict(state.tanks), forecast_id=fc.id if fc else None,
-            forecast_age_s=forecast_age, fallback_reason=planned.reason,
-            plan_id=planned.plan_id, warnings=list(warnings),
+            network=net,
+            step_id=step.id,
+            time=t,
+            source=str(source),
+            settings=dict(planned.settings),
+            valid_until=end,
+            plan=planned.plan,
+            state=dict(state.tanks),
+            forecast_id=fc.id if fc else None,
+            forecast_age_s=forecast_age,
+            fallback_reason=planned.reason,
+            plan_id=planned.plan_id,
+            warnings=list(warnings),
         )
 
     def _chain_from(self, last: OperationStep | None, t: datetime) -> _Chain | None:
@@ -298,9 +323,16 @@ class OperationsLoop:
         run = repo.add_plan(
             session,
             controller=self.ops.controller,
-            params={"forecast_id": fc.id, "volumes": state.volumes, "time": t.isoformat(),
-                    "controller": self.ops.controller, "gamma": float(self.ops.gamma),
-                    "horizon": horizon, "origin": "operations", "fixed": fixed},
+            params={
+                "forecast_id": fc.id,
+                "volumes": state.volumes,
+                "time": t.isoformat(),
+                "controller": self.ops.controller,
+                "gamma": float(self.ops.gamma),
+                "horizon": horizon,
+                "origin": "operations",
+                "fixed": fixed,
+            },
             forecast_id=fc.id,
             result=out,
             timings={"solve_s": plan.solve_time},
@@ -316,8 +348,9 @@ class OperationsLoop:
             warnings = [w for w in warnings if not w.startswith("the solve failed")]
             warnings.append(f"safe rule in force: {failed}")
         out["plan_id"] = run.id
-        return _Planned(dict(plan.settings), failed, out, run.id, predicted, warnings,
-                        action.status)
+        return _Planned(
+            dict(plan.settings), failed, out, run.id, predicted, warnings, action.status
+        )
 
     def _continue_controller(self, t: datetime, x: np.ndarray, last: OperationStep | None) -> None:
         """Keep the controller's delay cells and previous flows if it acted on the step right

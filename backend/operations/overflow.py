@@ -32,7 +32,8 @@ def time_to_overflow(
         found: dict[str, float | None] = {}
         for name, key in (("expected", "volumes"), ("upper", "volume_upper")):
             k = reach(list(plan.get(key, {}).get(tank, [])), float(top))
-            found[name] = None if k is None else (
-                start + timedelta(seconds=k * dt) - ref).total_seconds()
+            found[name] = (
+                None if k is None else (start + timedelta(seconds=k * dt) - ref).total_seconds()
+            )
         out[tank] = found
     return out

@@ -39,9 +39,11 @@ class ClockSet(BaseModel):
 class OverrideRequest(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
-        json_schema_extra={"examples": [
-            {"outlet": "V3", "setting": 0.0, "duration_s": 3600, "reason": "works at T3"}
-        ]},
+        json_schema_extra={
+            "examples": [
+                {"outlet": "V3", "setting": 0.0, "duration_s": 3600, "reason": "works at T3"}
+            ]
+        },
     )
 
     outlet: str = Field(min_length=1, max_length=255)
@@ -53,8 +55,11 @@ class OverrideRequest(BaseModel):
 class AppliedRequest(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
-        json_schema_extra={"examples": [{"time": "2005-10-19T00:05:00Z",
-                                         "settings": {"V2": 1.0, "V3": 0.4}, "note": ""}]},
+        json_schema_extra={
+            "examples": [
+                {"time": "2005-10-19T00:05:00Z", "settings": {"V2": 1.0, "V3": 0.4}, "note": ""}
+            ]
+        },
     )
 
     time: Time

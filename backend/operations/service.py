@@ -38,8 +38,10 @@ def current(session: Session, network: Network, now: datetime | None) -> dict[st
         settings = safe_settings(network) | fixed
         source = str(StepSource.FALLBACK)
         why = (
-            "no control step yet" if step is None
-            else "the service clock is not set" if now is None
+            "no control step yet"
+            if step is None
+            else "the service clock is not set"
+            if now is None
             else f"the settings of the step at {step.time.isoformat()} expired at "
             f"{step.valid_until.isoformat()}"
         )
@@ -47,8 +49,10 @@ def current(session: Session, network: Network, now: datetime | None) -> dict[st
     else:
         assert step is not None
         settings = {k: float(v) for k, v in step.settings.items()} | fixed
-        source = step.source if not fixed or step.source == StepSource.FALLBACK else str(
-            StepSource.OVERRIDE
+        source = (
+            step.source
+            if not fixed or step.source == StepSource.FALLBACK
+            else str(StepSource.OVERRIDE)
         )
     return {
         "network": network.name,
@@ -108,21 +112,32 @@ def step_out(step: OperationStep, missed_before: int | None = None) -> dict[str,
 
 
 def override_out(o: Override, now: datetime | None) -> dict[str, Any]:
-    active = (
-        now is not None and o.cancelled_at is None and o.start <= now < o.until
-    )
+    active = now is not None and o.cancelled_at is None and o.start <= now < o.until
     return {
-        "id": o.id, "network": o.network, "outlet": o.outlet, "setting": o.setting,
-        "start": _iso(o.start), "until": _iso(o.until), "reason": o.reason, "by": o.by,
-        "created_at": _iso(o.created_at), "cancelled_at": _iso(o.cancelled_at),
-        "cancelled_by": o.cancelled_by, "active": active,
+        "id": o.id,
+        "network": o.network,
+        "outlet": o.outlet,
+        "setting": o.setting,
+        "start": _iso(o.start),
+        "until": _iso(o.until),
+        "reason": o.reason,
+        "by": o.by,
+        "created_at": _iso(o.created_at),
+        "cancelled_at": _iso(o.cancelled_at),
+        "cancelled_by": o.cancelled_by,
+        "active": active,
     }
 
 
 def applied_out(a: AppliedSetting) -> dict[str, Any]:
     return {
-        "id": a.id, "network": a.network, "time": _iso(a.time), "settings": dict(a.settings),
-        "by": a.by, "note": a.note, "created_at": _iso(a.created_at),
+        "id": a.id,
+        "network": a.network,
+        "time": _iso(a.time),
+        "settings": dict(a.settings),
+        "by": a.by,
+        "note": a.note,
+        "created_at": _iso(a.created_at),
     }
 
 
@@ -140,11 +155,13 @@ def history(
         if older is not None:
             missed = max(0, round((step.time - older.time).total_seconds() / dt) - 1)
             if missed:
-                gaps.append({
-                    "from": _iso(older.time + timedelta(seconds=dt)),
-                    "to": _iso(step.time),
-                    "missed_steps": missed,
-                })
+                gaps.append(
+                    {
+                        "from": _iso(older.time + timedelta(seconds=dt)),
+                        "to": _iso(step.time),
+                        "missed_steps": missed,
+                    }
+                )
         steps.append(step_out(step, missed))
     applied, n_applied = repo.page(session, ops_repo.applied_query(network.name), limit, offset)
     overrides, n_over = repo.page(session, ops_repo.overrides_query(network.name), limit, offset)
@@ -192,8 +209,14 @@ def add_override(
     if not reason.strip():
         raise Invalid("reason", "give the reason for the override")
     return ops_repo.add_override(
-        session, network=network.name, outlet=outlet, setting=value, start=now,
-        until=now + timedelta(seconds=duration_s), reason=reason.strip(), by=by,
+        session,
+        network=network.name,
+        outlet=outlet,
+        setting=value,
+        start=now,
+        until=now + timedelta(seconds=duration_s),
+        reason=reason.strip(),
+        by=by,
     )
 
 

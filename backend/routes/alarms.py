@@ -152,8 +152,9 @@ def list_deliveries(
     _: Reader,
     target: Annotated[str | None, Query(max_length=255)] = None,
     status: DeliveryStatusName | None = None,
-    event: Annotated[str | None, Query(max_length=255, description="a prefix: alarm:, step:")]
-    = None,
+    event: Annotated[
+        str | None, Query(max_length=255, description="a prefix: alarm:, step:")
+    ] = None,
     limit: Limit = 50,
     offset: Offset = 0,
 ) -> Page[DeliveryOut]:

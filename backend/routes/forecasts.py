@@ -117,9 +117,14 @@ async def upload_forecast(
     if job is not None and job.status == RunStatus.QUEUED:
         runner.notify()
     out = await run_in_threadpool(created)
-    if kind == ForecastKind.RAIN and job is not None and job.status in (
-        RunStatus.QUEUED,
-        RunStatus.RUNNING,
+    if (
+        kind == ForecastKind.RAIN
+        and job is not None
+        and job.status
+        in (
+            RunStatus.QUEUED,
+            RunStatus.RUNNING,
+        )
     ):
         response.status_code = 202
         response.headers["Location"] = f"/api/v1/jobs/{job.id}"

@@ -23,8 +23,9 @@ def list_ingestions(
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: OffsetQuery = 0,
 ) -> Page[IngestionOut]:
-    rows, total = repo.page(session, repo.ingestions_query(source=source, status=status),
-                            limit, offset)
+    rows, total = repo.page(
+        session, repo.ingestions_query(source=source, status=status), limit, offset
+    )
     items = [IngestionOut.model_validate(r) for r in rows]
     return Page[IngestionOut](items=items, total=total, limit=limit, offset=offset)
 

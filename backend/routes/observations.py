@@ -38,10 +38,10 @@ router = APIRouter(prefix="/observations", tags=["observations"])
 _BODY_DOC: dict[str, Any] = {
     "requestBody": {
         "description": (
-            "The batch as the body (`application/json`: `{\"source\"?, \"observations\": "
+            'The batch as the body (`application/json`: `{"source"?, "observations": '
             "[{time, sensor, quantity, value, unit}]}`, or `text/csv` with the header "
             "`time,sensor,quantity,value,unit`), or `multipart/form-data` with a `file` field. "
-            "Format, units and checks: backend/uploads/FORMATS.md, \"Observations\"."
+            'Format, units and checks: backend/uploads/FORMATS.md, "Observations".'
         ),
         "content": {
             "application/json": {"schema": {"type": "object"}},
@@ -88,8 +88,13 @@ async def post_observations(
 
     def store() -> service.BatchResult:
         return service.store_batch(
-            session, net, data=data, media_type=media_type, filename=filename,
-            source=caller.name, mapping=settings.mapping.to_map(),
+            session,
+            net,
+            data=data,
+            media_type=media_type,
+            filename=filename,
+            source=caller.name,
+            mapping=settings.mapping.to_map(),
         )
 
     result = await run_in_threadpool(store)  # services.errors.Invalid: 422 with the problems

@@ -94,8 +94,14 @@ def add_override(
     """Hold `outlet` at `setting` from now for `duration_s` (service clock): the next plans
     keep it fixed in the optimization and the settings in force show it."""
     row = service.add_override(
-        session, net, now, outlet=body.outlet, setting=body.setting,
-        duration_s=body.duration_s, reason=body.reason, by=who.name,
+        session,
+        net,
+        now,
+        outlet=body.outlet,
+        setting=body.setting,
+        duration_s=body.duration_s,
+        reason=body.reason,
+        by=who.name,
     )
     session.commit()
     return service.override_out(row, now)

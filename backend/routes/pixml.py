@@ -29,8 +29,9 @@ _DOC: dict[int | str, dict[str, Any]] = {
 
 
 def _xml(data: bytes, name: str) -> Response:
-    return Response(data, media_type=XML,
-                    headers={"Content-Disposition": f'attachment; filename="{name}"'})
+    return Response(
+        data, media_type=XML, headers={"Content-Disposition": f'attachment; filename="{name}"'}
+    )
 
 
 @router.get("/forecasts/{forecast_id}", response_class=Response, responses=_DOC)
@@ -45,8 +46,13 @@ def export_forecast(
         raise Invalid("forecast_id", f"forecast {fc.id} has no reference time")
     if fc.kind == ForecastKind.RAIN:
         members = repo.forecast_members(fc)
-        data = rain_pixml(ref, fc.dt, fc.inflows, members if members is not None else mean[None],
-                          time_zone=time_zone)
+        data = rain_pixml(
+            ref,
+            fc.dt,
+            fc.inflows,
+            members if members is not None else mean[None],
+            time_zone=time_zone,
+        )
     else:
         data = inflow_pixml(ref, fc.dt, fc.inflows, mean, std, time_zone=time_zone)
     return _xml(data, f"forecast-{fc.id}.xml")
@@ -54,7 +60,10 @@ def export_forecast(
 
 @router.get("/plans/{plan_id}", response_class=Response, responses=_DOC)
 def export_plan(
-    plan_id: IdPath, session: SessionDep, settings: SettingsDep, _: Reader,
+    plan_id: IdPath,
+    session: SessionDep,
+    settings: SettingsDep,
+    _: Reader,
     time_zone: TimeZone = 0.0,
 ) -> Response:
     """A plan: planned volumes (and their gamma-quantile) per tank, planned flows and the

@@ -34,8 +34,10 @@ router = APIRouter(prefix="/plans", tags=["plans"])
 
 def _ages(settings: Settings, clock: Clock) -> dict[str, Any]:
     """How a plan's staleness is judged: now on the service clock, the configured ages."""
-    return {"now": now_or_none(clock),
-            "observation_max_age_s": settings.operations.observation_max_age_s}
+    return {
+        "now": now_or_none(clock),
+        "observation_max_age_s": settings.operations.observation_max_age_s,
+    }
 
 
 @router.post(

@@ -30,11 +30,21 @@ def parse_netcdf_upload(network: Network, data: bytes, kind: str, min_steps: int
         std = fc.std if fc.std is not None else np.zeros_like(fc.value[0])
         return NcParsed(names, fc.value[0], std, fc.reference_time, None, fc.meta)
     fc = read_netcdf(
-        data, kind="rain", names=network.gauges, dt=network.dt, min_steps=min_steps,
+        data,
+        kind="rain",
+        names=network.gauges,
+        dt=network.dt,
+        min_steps=min_steps,
         catchments=read_catchments(network.inp_path),
     )
     mean = fc.value.mean(axis=0)
     std = fc.std if fc.std is not None else np.zeros_like(mean)
     members = fc.value if fc.value.shape[0] > 1 else None
-    return NcParsed(tuple(network.gauges), mean, std, fc.reference_time, members,
-                    dict(fc.meta, unit="mm/h", source_unit=fc.meta.get("unit")))
+    return NcParsed(
+        tuple(network.gauges),
+        mean,
+        std,
+        fc.reference_time,
+        members,
+        dict(fc.meta, unit="mm/h", source_unit=fc.meta.get("unit")),
+    )

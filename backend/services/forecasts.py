@@ -21,7 +21,9 @@ from storage import repository as repo
 from storage.models import Forecast, ForecastKind, JobKind, Run, RunStatus
 
 _MEDIA_TYPES = {
-    "json": "application/json", "netcdf": "application/x-netcdf", "pi-xml": "application/xml"
+    "json": "application/json",
+    "netcdf": "application/x-netcdf",
+    "pi-xml": "application/xml",
 }
 
 
@@ -87,8 +89,12 @@ def store_upload(
             )
         elif kind == ForecastKind.INFLOW:
             parsed = uploads.parse_inflow(
-                data, inflows=[w.name for w in network.inflows], fmt=fmt, min_steps=min_steps,
-                dt=network.dt, mapping=mapping,
+                data,
+                inflows=[w.name for w in network.inflows],
+                fmt=fmt,
+                min_steps=min_steps,
+                dt=network.dt,
+                mapping=mapping,
             )
             mean, std, names = parsed.mean, parsed.std, parsed.names
             reference_time = parsed.reference_time
@@ -96,7 +102,11 @@ def store_upload(
             meta = {"layout": parsed.layout, **parsed.meta}
         else:
             rain = uploads.parse_rain(
-                data, gauges=network.gauges, fmt=fmt, min_steps=min_steps, dt=network.dt,
+                data,
+                gauges=network.gauges,
+                fmt=fmt,
+                min_steps=min_steps,
+                dt=network.dt,
                 mapping=mapping,
             )
             names = rain.gauges
@@ -115,9 +125,21 @@ def store_upload(
         raise Invalid.of([p.to_dict() for p in exc.problems], "file", str(exc)) from exc
     shown = display_name(name) if name.strip() else safe_name(filename)  # a typed name as typed
     try:
-        fc, created = _add(session, network, data, kind=kind, source=source, names=names,
-                           mean=mean, std=std, fmt=fmt, name=shown,
-                           reference_time=reference_time, meta=meta, members=members)
+        fc, created = _add(
+            session,
+            network,
+            data,
+            kind=kind,
+            source=source,
+            names=names,
+            mean=mean,
+            std=std,
+            fmt=fmt,
+            name=shown,
+            reference_time=reference_time,
+            meta=meta,
+            members=members,
+        )
     except repo.OtherNetwork as exc:
         raise Invalid.of([{"msg": str(exc), "field": "network"}], "query", str(exc)) from exc
     job = None
@@ -170,9 +192,7 @@ def _add(
     )
 
 
-def event_forecast(
-    network: Network, fc: Forecast, event: str
-) -> tuple[InflowForecast, list[str]]:
+def event_forecast(network: Network, fc: Forecast, event: str) -> tuple[InflowForecast, list[str]]:
     """An uploaded inflow forecast as the controller's forecast over ``event``'s simulation.
 
     Row k of the result is the step starting k dt after the event's start. The forecast must

@@ -35,8 +35,16 @@ class PlanInput:
     def stored_params(self, forecast_id: int) -> dict[str, Any]:
         """The plan row's ``params``: the request as JSON (the API's field order), with the
         forecast the plan used."""
-        keys = ("forecast_id", "volumes", "depths", "time", "previous_settings", "controller",
-                "gamma", "horizon")
+        keys = (
+            "forecast_id",
+            "volumes",
+            "depths",
+            "time",
+            "previous_settings",
+            "controller",
+            "gamma",
+            "horizon",
+        )
         as_json = _JSON.dump_python(self, mode="json")
         return {k: as_json[k] for k in keys} | {"forecast_id": forecast_id}
 
@@ -92,8 +100,10 @@ def plan_from_forecast(
     fc = plan_forecast(session, spec.forecast_id, network.name)
     if (spec.volumes is None) == (spec.depths is None):
         raise Invalid("volumes", "give the present state as either volumes or depths")
-    volumes = spec.volumes if spec.volumes is not None else volumes_from_depths(
-        network, _known_depths(network, spec.depths or {})
+    volumes = (
+        spec.volumes
+        if spec.volumes is not None
+        else volumes_from_depths(network, _known_depths(network, spec.depths or {}))
     )
     ref = _aware(fc.reference_time) if fc.reference_time is not None else None
     t = _aware(spec.time) if spec.time is not None else ref
@@ -191,8 +201,10 @@ def plan_statuses(
     so the flag and the warnings always agree."""
     now = _aware(now or datetime.now(UTC))
     # the newest forecast of each plan's network (one query per network on the page)
-    newest_of = {n: repo.newest_issued(session, ForecastKind.INFLOW, n) for n in
-                 sorted({r.network for r in runs})}
+    newest_of = {
+        n: repo.newest_issued(session, ForecastKind.INFLOW, n)
+        for n in sorted({r.network for r in runs})
+    }
     issued = repo.issue_times(session, [r.forecast_id for r in runs if r.forecast_id])
     out = []
     for run in runs:
@@ -203,13 +215,18 @@ def plan_statuses(
         ref = issued.get(run.forecast_id or 0)
         newest = newest_of[run.network]
         if ref is not None and res.get("time"):
-            old = _forecast_age(_aware(datetime.fromisoformat(res["time"])), _aware(ref),
-                                stale_after_s)
+            old = _forecast_age(
+                _aware(datetime.fromisoformat(res["time"])), _aware(ref), stale_after_s
+            )
             if old:
                 reasons.append(old)
-        if newest is not None and newest.reference_time is not None and (
-            ref is None
-            or (_aware(newest.reference_time), newest.id) > (_aware(ref), run.forecast_id or 0)
+        if (
+            newest is not None
+            and newest.reference_time is not None
+            and (
+                ref is None
+                or (_aware(newest.reference_time), newest.id) > (_aware(ref), run.forecast_id or 0)
+            )
         ):
             reasons.append(
                 f"a newer forecast exists (forecast {newest.id}, issued "
@@ -281,4 +298,3 @@ def state_from_latest(session: Session, network: Network, latest: bool) -> dict[
         if last is not None and last.params.get("volumes"):
             return {k: float(v) for k, v in last.params["volumes"].items()}
     return {t.name: 0.0 for t in network.tanks}
-

@@ -154,4 +154,3 @@ def sweep_tables(
             for m in fam["members"]
         }
     return reports, run_ids
-

@@ -170,7 +170,12 @@ def _parse(
 
 
 def _csv_json_table(
-    kind: Kind, data: bytes, names: tuple[str, ...], fmt: str, need: int, dt: float,
+    kind: Kind,
+    data: bytes,
+    names: tuple[str, ...],
+    fmt: str,
+    need: int,
+    dt: float,
     problems: Problems,
 ) -> tuple[Table | None, dict[str, Any]]:
     """A CSV or JSON table read on its own step, then resampled (as period means) onto ``dt``."""

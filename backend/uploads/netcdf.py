@@ -23,11 +23,25 @@ from solver.catchments import Catchments
 
 MEDIA_TYPES = frozenset({"application/x-netcdf", "application/netcdf", "application/x-hdf5"})
 SIGNATURES = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
-RAIN_NAMES = ("precipitation_flux", "lwe_precipitation_rate", "precipitation_amount",
-              "lwe_thickness_of_precipitation_amount")
+RAIN_NAMES = (
+    "precipitation_flux",
+    "lwe_precipitation_rate",
+    "precipitation_amount",
+    "lwe_thickness_of_precipitation_amount",
+)
 MEMBER_DIMS = ("realization", "member", "ensemble", "ensemble_member", "number")
-_UNIT_SECONDS = {"second": 1.0, "sec": 1.0, "s": 1.0, "minute": 60.0, "min": 60.0,
-                 "hour": 3600.0, "hr": 3600.0, "h": 3600.0, "day": 86400.0, "d": 86400.0}
+_UNIT_SECONDS = {
+    "second": 1.0,
+    "sec": 1.0,
+    "s": 1.0,
+    "minute": 60.0,
+    "min": 60.0,
+    "hour": 3600.0,
+    "hr": 3600.0,
+    "h": 3600.0,
+    "day": 86400.0,
+    "d": 86400.0,
+}
 _CALENDARS = ("standard", "gregorian", "proleptic_gregorian", "")
 _SPACE = re.compile(r"\s+")
 
@@ -157,8 +171,9 @@ def time_coordinate(ds: xr.Dataset, problems: Problems) -> str | None:
             return str(name)
     if "time" in ds.variables:
         return "time"
-    problems.add("no time coordinate (a variable with standard_name 'time' or axis 'T')",
-                 field="time")
+    problems.add(
+        "no time coordinate (a variable with standard_name 'time' or axis 'T')", field="time"
+    )
     return None
 
 
@@ -168,8 +183,10 @@ def parse_since(units: str, where: str, problems: Problems) -> tuple[float, date
     per = _UNIT_SECONDS.get(m.group(1).lower()) if m else None
     epoch = _iso(m.group(2)) if m else None
     if m is None or per is None or epoch is None:
-        problems.add(f"time units {short(units)} are not '<seconds|minutes|hours|days> since "
-                     "<ISO date>'", field=where)
+        problems.add(
+            f"time units {short(units)} are not '<seconds|minutes|hours|days> since <ISO date>'",
+            field=where,
+        )
         return None
     return per, epoch
 
@@ -178,8 +195,10 @@ def decode_times(v: xr.DataArray, problems: Problems) -> list[datetime] | None:
     where = f"{v.name}.units"
     cal = str(v.attrs.get("calendar", "")).lower()
     if cal not in _CALENDARS:
-        problems.add(f"calendar {cal!r} is not supported (standard, gregorian, "
-                     "proleptic_gregorian)", field=f"{v.name}.calendar")
+        problems.add(
+            f"calendar {cal!r} is not supported (standard, gregorian, proleptic_gregorian)",
+            field=f"{v.name}.calendar",
+        )
         return None
     since = parse_since(str(v.attrs.get("units", "")), where, problems)
     if since is None:
@@ -196,8 +215,9 @@ def reference_time(ds: xr.Dataset, problems: Problems) -> datetime | None:
     """The CF ``forecast_reference_time`` (a scalar variable or a global ISO attribute)."""
     if "forecast_reference_time" in ds.variables:
         v = ds["forecast_reference_time"]
-        since = parse_since(str(v.attrs.get("units", "")), "forecast_reference_time.units",
-                            problems)
+        since = parse_since(
+            str(v.attrs.get("units", "")), "forecast_reference_time.units", problems
+        )
         if since is None or v.size != 1:
             return None
         return since[1] + timedelta(seconds=float(np.asarray(v.values).ravel()[0]) * since[0])
@@ -206,8 +226,10 @@ def reference_time(ds: xr.Dataset, problems: Problems) -> datetime | None:
         return None
     t = _iso(str(text))
     if t is None:
-        problems.add(f"forecast_reference_time {short(text)} is not an ISO 8601 time",
-                     field="forecast_reference_time")
+        problems.add(
+            f"forecast_reference_time {short(text)} is not an ISO 8601 time",
+            field="forecast_reference_time",
+        )
     return t
 
 
@@ -221,12 +243,16 @@ def data_variable(ds: xr.Dataset, kind: str, tname: str, problems: Problems) -> 
     ]
     by_unit = [n for n in cands if _unit_factor(ds[n], kind, 300.0) is not None]
     found = by_name or by_unit
-    what = "rain (precipitation_flux, lwe_precipitation_rate; mm/h, kg m-2 s-1, mm)" \
-        if kind == "rain" else "inflow (m3 s-1, l s-1)"
+    what = (
+        "rain (precipitation_flux, lwe_precipitation_rate; mm/h, kg m-2 s-1, mm)"
+        if kind == "rain"
+        else "inflow (m3 s-1, l s-1)"
+    )
     if len(found) != 1:
         msg = "no" if not found else f"{len(found)} ({', '.join(found)})"
-        problems.add(f"{msg} variables of {what} over {tname!r}; exactly one is needed",
-                     field="variables")
+        problems.add(
+            f"{msg} variables of {what} over {tname!r}; exactly one is needed", field="variables"
+        )
         return None
     return found[0]
 
@@ -235,8 +261,11 @@ def to_unit(v: xr.DataArray, kind: str, dt: float, problems: Problems) -> float 
     """The factor to mm/h (rain) or m3/s (inflow)."""
     f = _unit_factor(v, kind, dt)
     if f is None:
-        problems.add(f"units {short(v.attrs.get('units'))} of {v.name!r} cannot be converted to "
-                     f"{'mm/h' if kind == 'rain' else 'm3/s'}", field=f"{v.name}.units")
+        problems.add(
+            f"units {short(v.attrs.get('units'))} of {v.name!r} cannot be converted to "
+            f"{'mm/h' if kind == 'rain' else 'm3/s'}",
+            field=f"{v.name}.units",
+        )
     return f
 
 
@@ -244,8 +273,17 @@ def _unit_factor(v: xr.DataArray, kind: str, dt: float) -> float | None:
     u = _SPACE.sub(" ", str(v.attrs.get("units", "")).strip().lower()).replace("**", "^")
     u = u.replace("^", "").replace(".", " ")
     if kind == "rain":
-        rate = {"mm/h": 1.0, "mm h-1": 1.0, "mm hr-1": 1.0, "mm/hr": 1.0, "kg m-2 s-1": 3600.0,
-                "mm s-1": 3600.0, "mm/s": 3600.0, "kg m-2 h-1": 1.0, "m s-1": 3.6e6}
+        rate = {
+            "mm/h": 1.0,
+            "mm h-1": 1.0,
+            "mm hr-1": 1.0,
+            "mm/hr": 1.0,
+            "kg m-2 s-1": 3600.0,
+            "mm s-1": 3600.0,
+            "mm/s": 3600.0,
+            "kg m-2 h-1": 1.0,
+            "m s-1": 3.6e6,
+        }
         amount = {"mm": 1.0, "kg m-2": 1.0, "m": 1000.0}
         if u in rate:
             return rate[u]
@@ -273,8 +311,11 @@ def member_dimension(ds: xr.Dataset, var: str) -> str | None:
 
 
 def station_names(ds: xr.Dataset, dim: str) -> list[str]:
-    v = next(v for v in ds.variables.values()
-             if v.attrs.get("cf_role") == "timeseries_id" and v.dims and v.dims[0] == dim)
+    v = next(
+        v
+        for v in ds.variables.values()
+        if v.attrs.get("cf_role") == "timeseries_id" and v.dims and v.dims[0] == dim
+    )
     a = np.asarray(v.values)
     if a.ndim == 2:  # char array (station, strlen)
         return [b"".join(r).decode().strip("\x00 ") for r in a.astype("S1")]
@@ -282,8 +323,13 @@ def station_names(ds: xr.Dataset, dim: str) -> list[str]:
 
 
 def station_values(
-    ds: xr.Dataset, var: str, tname: str, station: str, kind: str,
-    names: tuple[str, ...], problems: Problems,
+    ds: xr.Dataset,
+    var: str,
+    tname: str,
+    station: str,
+    kind: str,
+    names: tuple[str, ...],
+    problems: Problems,
 ) -> tuple[np.ndarray, np.ndarray | None, dict[str, Any]] | None:
     """(members, steps, n) values in the order of ``names``, the std, meta additions."""
     before = len(problems.items)
@@ -292,18 +338,24 @@ def station_values(
     what = "gauge" if kind == "rain" else "inflow point"
     for i, n in enumerate(given):
         if n.strip().casefold() not in {m.casefold() for m in names}:
-            problems.add(f"unknown {what} {short(n)} at dimension {station!r} index {i}; known: "
-                         f"{', '.join(names)}", field=f"{station}[{i}]")
+            problems.add(
+                f"unknown {what} {short(n)} at dimension {station!r} index {i}; known: "
+                f"{', '.join(names)}",
+                field=f"{station}[{i}]",
+            )
     found = [where.get(n.casefold()) for n in names]
     for n, at in zip(names, found, strict=True):
         if at is None:
-            problems.add(f"missing {what} {n}; all of {', '.join(names)} are required",
-                         field=station)
+            problems.add(
+                f"missing {what} {n}; all of {', '.join(names)} are required", field=station
+            )
     member = member_dimension(ds, var)
     extra_dims = [d for d in ds[var].dims if d not in (tname, station, member)]
     if extra_dims:
-        problems.add(f"variable {var!r} has dimensions {extra_dims} besides time, station and "
-                     "member", field=var)
+        problems.add(
+            f"variable {var!r} has dimensions {extra_dims} besides time, station and member",
+            field=var,
+        )
     if len(problems.items) > before:
         return None
     order = [i for i in found if i is not None]
@@ -315,8 +367,10 @@ def station_values(
         if sv in ds.variables and "standard_error" in str(ds[sv].attrs.get("standard_name", "")):
             std = np.asarray(ds[sv].transpose(tname, station).values, dtype=float)[:, order]
             if not np.isfinite(std).all() or (std < 0).any():
-                problems.add(f"variable {sv!r} (the standard deviation) has missing or "
-                             "negative values", field=sv)
+                problems.add(
+                    f"variable {sv!r} (the standard deviation) has missing or negative values",
+                    field=sv,
+                )
     extra: dict[str, Any] = {"layout": "netcdf-station", "dims": {"station": station}}
     if member:
         extra["dims"]["member"] = member
@@ -334,20 +388,27 @@ def _check_grid(tname: str, times: list[datetime], dt: float, need: int, p: Prob
     for k in range(1, len(times)):
         step = (times[k] - times[k - 1]).total_seconds()
         if abs(step - dt) > 1e-3:
-            p.add(f"time step {step:g} s between index {k - 1} and {k}; the network's step is "
-                  f"{dt:g} s", field=f"{tname}[{k}]")
+            p.add(
+                f"time step {step:g} s between index {k - 1} and {k}; the network's step is "
+                f"{dt:g} s",
+                field=f"{tname}[{k}]",
+            )
             return
     if times and (times[0].timestamp() % dt) > 1e-3:
-        p.add(f"time {times[0].isoformat()} is not on the network's {dt:g} s grid",
-              field=f"{tname}[0]")
+        p.add(
+            f"time {times[0].isoformat()} is not on the network's {dt:g} s grid",
+            field=f"{tname}[0]",
+        )
 
 
 def _check_values(var: str, value: np.ndarray, problems: Problems) -> None:
     bad = np.argwhere(~np.isfinite(value) | (value < 0))
     for m, k, i in bad[:5]:
         what = "missing" if not np.isfinite(value[m, k, i]) else f"negative ({value[m, k, i]:g})"
-        problems.add(f"{what} value in {var!r} at time index {k}, point index {i}, member {m}",
-                     field=f"{var}[member={m},time={k},point={i}]")
+        problems.add(
+            f"{what} value in {var!r} at time index {k}, point index {i}, member {m}",
+            field=f"{var}[member={m},time={k},point={i}]",
+        )
 
 
 def _iso(text: str) -> datetime | None:

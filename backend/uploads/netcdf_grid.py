@@ -44,17 +44,20 @@ def grid_rain(
     if xd is None or yd is None:
         problems.add(
             f"variable {var!r} has neither a station dimension (a variable with cf_role "
-            "'timeseries_id') nor an x/y (lon/lat) grid", field=var,
+            "'timeseries_id') nor an x/y (lon/lat) grid",
+            field=var,
         )
         return None
     other = [d for d in ds[var].dims if d not in (tname, xd, yd, member)]
     if other:
-        problems.add(f"variable {var!r} has dimensions {other} besides time, member and the grid",
-                     field=var)
+        problems.add(
+            f"variable {var!r} has dimensions {other} besides time, member and the grid", field=var
+        )
         return None
     if catchments is None:
-        problems.add("a rain grid needs the model's subcatchments to be reduced to the gauges",
-                     field=var)
+        problems.add(
+            "a rain grid needs the model's subcatchments to be reduced to the gauges", field=var
+        )
         return None
     x = np.asarray(ds[xd].values, dtype=float)
     y = np.asarray(ds[yd].values, dtype=float)

@@ -52,8 +52,9 @@ def station_file(
     )
     coords = {"time": _time(reference_time, dt, v.shape[1])}
     data: dict[str, xr.Variable] = {
-        f"{station}_name": xr.Variable(station, np.array(list(names), dtype=object),
-                                       {"cf_role": "timeseries_id"}),
+        f"{station}_name": xr.Variable(
+            station, np.array(list(names), dtype=object), {"cf_role": "timeseries_id"}
+        ),
     }
     if v.shape[0] > 1:
         coords["realization"] = xr.Variable(
@@ -65,17 +66,22 @@ def station_file(
     if std is not None:
         sn = f"{vattrs.get('standard_name', var)} standard_error"
         data[f"{var}_std"] = xr.Variable(
-            ("time", station), np.asarray(std, dtype=float), {"standard_name": sn,
-                                                               "units": vattrs["units"]}
+            ("time", station),
+            np.asarray(std, dtype=float),
+            {"standard_name": sn, "units": vattrs["units"]},
         )
         data[var].attrs["ancillary_variables"] = f"{var}_std"
     if forecast_reference_time is not None:
         data["forecast_reference_time"] = xr.Variable(
-            (), _seconds(forecast_reference_time),
+            (),
+            _seconds(forecast_reference_time),
             {"standard_name": "forecast_reference_time", "units": EPOCH},
         )
-    ds = xr.Dataset(data, coords=coords, attrs={"Conventions": "CF-1.8",
-                                                "featureType": "timeSeries", **(attrs or {})})
+    ds = xr.Dataset(
+        data,
+        coords=coords,
+        attrs={"Conventions": "CF-1.8", "featureType": "timeSeries", **(attrs or {})},
+    )
     return to_bytes(ds)
 
 
@@ -92,15 +98,30 @@ def grid_file(
     """A rain grid: ``rain`` (steps, ny, nx) at cell centres ``x``, ``y`` (model coordinates)."""
     r = np.asarray(rain, dtype=float)
     ds = xr.Dataset(
-        {"rain": (("time", "y", "x"), r, {"standard_name": "precipitation_flux"
-                                          if units == "kg m-2 s-1" else "lwe_precipitation_rate",
-                                          "units": units})},
+        {
+            "rain": (
+                ("time", "y", "x"),
+                r,
+                {
+                    "standard_name": "precipitation_flux"
+                    if units == "kg m-2 s-1"
+                    else "lwe_precipitation_rate",
+                    "units": units,
+                },
+            )
+        },
         coords={
             "time": _time(reference_time, dt, r.shape[0]),
-            "x": xr.Variable("x", np.asarray(x, float), {"standard_name": "projection_x_coordinate",
-                                                         "axis": "X", "units": "m"}),
-            "y": xr.Variable("y", np.asarray(y, float), {"standard_name": "projection_y_coordinate",
-                                                         "axis": "Y", "units": "m"}),
+            "x": xr.Variable(
+                "x",
+                np.asarray(x, float),
+                {"standard_name": "projection_x_coordinate", "axis": "X", "units": "m"},
+            ),
+            "y": xr.Variable(
+                "y",
+                np.asarray(y, float),
+                {"standard_name": "projection_y_coordinate", "axis": "Y", "units": "m"},
+            ),
         },
         attrs={"Conventions": "CF-1.8", **(attrs or {})},
     )

@@ -112,9 +112,7 @@ class _Checker:
     lookup: dict[str, dict[str, str]] = field(init=False)  # quantity -> casefolded -> name
 
     def __post_init__(self) -> None:
-        self.lookup = {
-            q: {n.strip().casefold(): n for n in self.sensors.names(q)} for q in UNITS
-        }
+        self.lookup = {q: {n.strip().casefold(): n for n in self.sensors.names(q)} for q in UNITS}
 
     def where(self, csv: bool, row: int, name: str) -> dict[str, Any]:
         return {"row": row, "column": name} if csv else {"row": row, "field": name}
@@ -134,8 +132,10 @@ class _Checker:
             return self.where(csv, row, name)
 
         t = None if "time" in reported else self._time(cells.get("time", ""), at("time"))
-        quantity = None if "quantity" in reported else self._quantity(
-            cells.get("quantity", ""), at("quantity")
+        quantity = (
+            None
+            if "quantity" in reported
+            else self._quantity(cells.get("quantity", ""), at("quantity"))
         )
         sensor = None
         if "sensor" not in reported:
@@ -205,8 +205,9 @@ class _Checker:
         if tank is None:
             return True
         full, what = (
-            (tank.full_depth, "full depth") if quantity == "depth" else (tank.max_volume,
-                                                                         "maximum volume")
+            (tank.full_depth, "full depth")
+            if quantity == "depth"
+            else (tank.max_volume, "maximum volume")
         )
         si_unit = UNITS[quantity][0]
         if si > full * (1.0 + TOLERANCE):
@@ -284,8 +285,9 @@ def _read_json(data: bytes, checker: _Checker, problems: Problems) -> str | None
         return None
     for key in doc:
         if key not in _JSON_KEYS:
-            problems.add("unexpected field; the document has 'source' and 'observations'",
-                         field=key)
+            problems.add(
+                "unexpected field; the document has 'source' and 'observations'", field=key
+            )
     source = _json_source(doc.get("source"), problems)
     items = doc.get("observations")
     if items is None:
@@ -303,30 +305,38 @@ def _json_source(given: object, problems: Problems) -> str | None:
     if given is None:
         return None
     if not isinstance(given, str) or not given.strip() or len(given) > MAX_SOURCE:
-        problems.add(f"must be a non-empty string of at most {MAX_SOURCE} characters, got "
-                     f"{_json_type(given)} {short(given)}", field="source")
+        problems.add(
+            f"must be a non-empty string of at most {MAX_SOURCE} characters, got "
+            f"{_json_type(given)} {short(given)}",
+            field="source",
+        )
         return None
     return given.strip()
 
 
 def _json_row(row: int, item: object, checker: _Checker, problems: Problems) -> None:
     if not isinstance(item, dict):
-        problems.add(f"an observation must be an object, got {_json_type(item)}", row=row,
-                     field="observations")
+        problems.add(
+            f"an observation must be an object, got {_json_type(item)}",
+            row=row,
+            field="observations",
+        )
         return
     cells: dict[str, str] = {}
     reported: set[str] = set()
     for key, given in item.items():
         if key not in _ROW_KEYS:
-            problems.add(f"unexpected field; an observation has {', '.join(CSV_COLUMNS)}",
-                         row=row, field=key)
+            problems.add(
+                f"unexpected field; an observation has {', '.join(CSV_COLUMNS)}", row=row, field=key
+            )
         elif key == "value":
             continue
         elif isinstance(given, str):
             cells[key] = given
         elif given is not None:
-            problems.add(f"must be a string, got {_json_type(given)} {short(given)}",
-                         row=row, field=key)
+            problems.add(
+                f"must be a string, got {_json_type(given)} {short(given)}", row=row, field=key
+            )
             reported.add(key)
     value = _json_value(item.get("value"), row, problems)
     checker.check(row, False, cells, value, frozenset(reported))
@@ -337,16 +347,20 @@ def _json_value(given: object, row: int, problems: Problems) -> float | None:
         problems.add("missing value", row=row, field="value")
         return None
     if isinstance(given, bool) or not isinstance(given, int | float):
-        problems.add(f"value must be a number, got {_json_type(given)} {short(given)}",
-                     row=row, field="value")
+        problems.add(
+            f"value must be a number, got {_json_type(given)} {short(given)}",
+            row=row,
+            field="value",
+        )
         return None
     try:
         x = float(given)
     except OverflowError:  # an integer of hundreds of digits
         x = math.inf
     if not math.isfinite(x):
-        problems.add("value must be finite: NaN or infinite values are not allowed", row=row,
-                     field="value")
+        problems.add(
+            "value must be finite: NaN or infinite values are not allowed", row=row, field="value"
+        )
         return None
     if x < 0:
         problems.add(f"negative value {x:g}; it must be >= 0", row=row, field="value")

@@ -102,9 +102,7 @@ def _place(
     point = look.get(name.strip().casefold())
     if point is None:
         where = f" (location {s.location!r})" if name != s.location else ""
-        problems.add(
-            unknown_point(kind, names, name, where), field=f"{s.path}.header.locationId"
-        )
+        problems.add(unknown_point(kind, names, name, where), field=f"{s.path}.header.locationId")
         return None
     return (s.member or 0, "std" if mapped.endswith("_std") else "value", point)
 
@@ -115,7 +113,8 @@ def _on_grid(
     if s.step_s is None:
         problems.add(
             f"{s.where()}: a nonequidistant series cannot be a forecast; send an equidistant "
-            "timeStep", field=f"{s.path}.header.timeStep",
+            "timeStep",
+            field=f"{s.path}.header.timeStep",
         )
         return None
     raw = _events_on_steps(s, problems)
@@ -140,8 +139,8 @@ def _on_grid(
     instantaneous = s.type == INSTANTANEOUS
     if instantaneous and per_step(unit, units):
         problems.add(
-            f"{s.where()}: unit {unit!r} is a total per step; an instantaneous series needs a "
-            "rate", field=f"{s.path}.header.units",
+            f"{s.where()}: unit {unit!r} is a total per step; an instantaneous series needs a rate",
+            field=f"{s.path}.header.units",
         )
         return None
     start = t_first if instantaneous else t_first - timedelta(seconds=s.step_s)
@@ -173,7 +172,8 @@ def _events_on_steps(s: PiSeries, problems: Problems) -> tuple[datetime, np.ndar
         if off % step:
             problems.add(
                 f"{s.where()}: event {k} at {fmt_time(t)} is not on the {s.step_s:g} s step "
-                f"from {fmt_time(first)}", field=f"{s.path}.event[{k}]",
+                f"from {fmt_time(first)}",
+                field=f"{s.path}.event[{k}]",
             )
             return None
         idx.append(off // step)
@@ -183,8 +183,10 @@ def _events_on_steps(s: PiSeries, problems: Problems) -> tuple[datetime, np.ndar
     arr = np.full(last + 1, np.nan)
     for k, (i, v) in enumerate(zip(idx, s.values, strict=True)):
         if not np.isnan(arr[i]):
-            problems.add(f"{s.where()}: event {k}: a second event at the same time",
-                         field=f"{s.path}.event[{k}]")
+            problems.add(
+                f"{s.where()}: event {k}: a second event at the same time",
+                field=f"{s.path}.event[{k}]",
+            )
         arr[i] = v
     return first, arr
 
@@ -213,7 +215,7 @@ def _missing(s: PiSeries, first: datetime, arr: np.ndarray, problems: Problems) 
         span = f"event {a}" if a == b else f"events {a} to {b}"
         problems.add(
             f"{s.where()}: missing value ({span}, from {t}) inside the horizon; send the "
-            "value, or set mapping.fill = \"linear\" to fill interior gaps",
+            'value, or set mapping.fill = "linear" to fill interior gaps',
             field=f"{s.path}.event[{a}]",
         )
 
@@ -229,35 +231,44 @@ def _assemble(
 ) -> tuple[Table, dict[str, Any]] | None:
     members = sorted({m for m, w in grids if w == "value"})
     if not members:
-        problems.add(f"no series of a {role} forecast; " + missing_point(kind, names, names[0],
-                     "no series"), field="TimeSeries")
+        problems.add(
+            f"no series of a {role} forecast; " + missing_point(kind, names, names[0], "no series"),
+            field="TimeSeries",
+        )
         return None
     if len(members) > 1 and any(w == "std" for _, w in grids):
         problems.add("an ensemble and std series exclude each other", field="TimeSeries")
     if len(members) > 1 and not kind.members:
-        problems.add(f"a {role} forecast has no ensemble members; got {len(members)}",
-                     field="TimeSeries")
+        problems.add(
+            f"a {role} forecast has no ensemble members; got {len(members)}", field="TimeSeries"
+        )
     every = [g for slot in grids.values() for g in slot.values()]
     for m in members:
         for i, n in enumerate(names):
             if i not in grids[(m, "value")]:
-                problems.add(missing_point(kind, names, n, f"member {m}: no series"),
-                             field="TimeSeries")
+                problems.add(
+                    missing_point(kind, names, n, f"member {m}: no series"), field="TimeSeries"
+                )
     issue = next((g.series.forecast for g in every if g.series.forecast is not None), None)
     start = max(g.start for g in every)
     t0 = issue if issue is not None else start
     if issue is not None and start > issue:
-        problems.add(f"the series start at {fmt_time(start)}, after the forecastDate "
-                     f"{fmt_time(issue)}; a forecast must cover its issue time",
-                     field="forecastDate")
+        problems.add(
+            f"the series start at {fmt_time(start)}, after the forecastDate "
+            f"{fmt_time(issue)}; a forecast must cover its issue time",
+            field="forecastDate",
+        )
     skips = {id(g): (t0 - g.start) / timedelta(seconds=dt) for g in every}
     for g in every:
         if skips[id(g)] != int(skips[id(g)]):
-            problems.add(f"{g.series.where()}: its rows start at {fmt_time(g.start)}, not on the "
-                         f"{dt:g} s grid of {fmt_time(t0)}", field=g.series.path)
+            problems.add(
+                f"{g.series.where()}: its rows start at {fmt_time(g.start)}, not on the "
+                f"{dt:g} s grid of {fmt_time(t0)}",
+                field=g.series.path,
+            )
     if problems:
         return None
-    cut = {id(g): g.values[int(skips[id(g)]):] for g in every}
+    cut = {id(g): g.values[int(skips[id(g)]) :] for g in every}
     steps = min(v.shape[0] for v in cut.values())
     check_horizon(steps, need, dt, problems)
     if problems:

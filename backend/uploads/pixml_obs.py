@@ -38,8 +38,12 @@ def parse_pixml_observations(
             if math.isnan(v):
                 skipped += 1
                 continue
-            row: dict[str, object] = {"time": fmt_time(t), "sensor": sensor,
-                                      "quantity": quantity, "value": v}
+            row: dict[str, object] = {
+                "time": fmt_time(t),
+                "sensor": sensor,
+                "quantity": quantity,
+                "value": v,
+            }
             if s.units:
                 row["unit"] = s.units
             rows.append(row)

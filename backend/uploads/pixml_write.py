@@ -55,12 +55,15 @@ def _step(header: Element, step_s: float | None) -> None:
 
 def series_xml(series: Sequence[OutSeries], time_zone: float = 0.0) -> bytes:
     """A ``<TimeSeries>`` document of ``series`` (times written in ``time_zone`` hours)."""
-    root = Element("TimeSeries", {
-        "xmlns": PI_NS,
-        "xmlns:xsi": "http://www.w3.org/2001/XMLSchema-instance",
-        "xsi:schemaLocation": f"{PI_NS} {_SCHEMA}",
-        "version": PI_VERSION,
-    })
+    root = Element(
+        "TimeSeries",
+        {
+            "xmlns": PI_NS,
+            "xmlns:xsi": "http://www.w3.org/2001/XMLSchema-instance",
+            "xsi:schemaLocation": f"{PI_NS} {_SCHEMA}",
+            "version": PI_VERSION,
+        },
+    )
     SubElement(root, "timeZone").text = f"{time_zone:.1f}"
     for s in series:
         el = SubElement(root, "series")
@@ -85,8 +88,12 @@ def series_xml(series: Sequence[OutSeries], time_zone: float = 0.0) -> bytes:
         for t, v, f, c in zip(times, s.values, flags, comments, strict=True):
             local = t.astimezone(UTC) + timedelta(hours=time_zone)
             value = MISSING if math.isnan(float(v)) else float(v)
-            attrs = {"date": local.strftime("%Y-%m-%d"), "time": local.strftime("%H:%M:%S"),
-                     "value": repr(value), "flag": f}
+            attrs = {
+                "date": local.strftime("%Y-%m-%d"),
+                "time": local.strftime("%H:%M:%S"),
+                "value": repr(value),
+                "flag": f,
+            }
             if c:
                 attrs["comment"] = c
             SubElement(el, "event", attrs)
@@ -113,11 +120,24 @@ def inflow_pixml(
     ends = _period_ends(reference_time, dt, mean.shape[0])
     out = []
     for i, n in enumerate(names):
-        out.append(OutSeries(n, parameter, "m3/s", ends, mean[:, i].tolist(), "mean", dt,
-                             forecast=reference_time))
+        out.append(
+            OutSeries(
+                n, parameter, "m3/s", ends, mean[:, i].tolist(), "mean", dt, forecast=reference_time
+            )
+        )
         if std is not None:
-            out.append(OutSeries(n, f"{parameter}_std", "m3/s", ends, std[:, i].tolist(), "mean",
-                                 dt, forecast=reference_time))
+            out.append(
+                OutSeries(
+                    n,
+                    f"{parameter}_std",
+                    "m3/s",
+                    ends,
+                    std[:, i].tolist(),
+                    "mean",
+                    dt,
+                    forecast=reference_time,
+                )
+            )
     return series_xml(out, time_zone)
 
 
@@ -135,8 +155,17 @@ def rain_pixml(
     members = intensity.shape[0]
     ends = _period_ends(reference_time, dt, intensity.shape[1])
     out = [
-        OutSeries(g, parameter, "mm/h", ends, intensity[m, :, i].tolist(), "mean", dt,
-                  member=m if members > 1 else None, forecast=reference_time)
+        OutSeries(
+            g,
+            parameter,
+            "mm/h",
+            ends,
+            intensity[m, :, i].tolist(),
+            "mean",
+            dt,
+            member=m if members > 1 else None,
+            forecast=reference_time,
+        )
         for m in range(members)
         for i, g in enumerate(gauges)
     ]

@@ -290,9 +290,7 @@ def schema_problems(exc: ValidationError, lines: dict[Loc, int]) -> list[Problem
             msg = "does not match the required form"
         elif "min_length" in ctx or "max_length" in ctx:
             n = ctx.get("min_length", ctx.get("max_length"))
-            allowed = f"{n} item(s) or character(s)" + (
-                "" if "max_length" in ctx else " at least"
-            )
+            allowed = f"{n} item(s) or character(s)" + ("" if "max_length" in ctx else " at least")
             msg = "wrong length"
         else:
             allowed = _ALLOWED.get(kind, "")

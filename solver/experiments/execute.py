@@ -171,5 +171,6 @@ def executor_for(spec: str | None, workers: int | None = None) -> Executor:
         return process_executor(workers)
     if spec.startswith(DASK_SCHEMES):
         return dask_executor(spec)
-    raise ValueError(f"executor must be 'local' or a dask scheduler address (tcp://host:port), "
-                     f"got {spec!r}")
+    raise ValueError(
+        f"executor must be 'local' or a dask scheduler address (tcp://host:port), got {spec!r}"
+    )

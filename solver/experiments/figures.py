@@ -18,8 +18,18 @@ from solver.experiments.members import FamilyResult
 from solver.network import Network
 
 #: Colours per scenario position, the same in every figure (Okabe-Ito, colour-blind safe).
-COLOURS = ("#000000", "#E69F00", "#56B4E9", "#009E73", "#D55E00", "#0072B2", "#CC79A7",
-           "#F0E442", "#999999", "#882255")
+COLOURS = (
+    "#000000",
+    "#E69F00",
+    "#56B4E9",
+    "#009E73",
+    "#D55E00",
+    "#0072B2",
+    "#CC79A7",
+    "#F0E442",
+    "#999999",
+    "#882255",
+)
 
 
 def figure_tanks(network: Network) -> tuple[str, ...]:
@@ -80,8 +90,13 @@ def volumes_figure(
     tanks = figure_tanks(network)
     cols = min(2, len(tanks))
     rows = -(-len(tanks) // cols)
-    fig = make_subplots(rows=rows, cols=cols, subplot_titles=[_title(t) for t in tanks],
-                        shared_xaxes=True, vertical_spacing=0.1)
+    fig = make_subplots(
+        rows=rows,
+        cols=cols,
+        subplot_titles=[_title(t) for t in tanks],
+        shared_xaxes=True,
+        vertical_spacing=0.1,
+    )
     dt = float(network.dt)
     for j, (member, res) in enumerate(zip(fr.family.members, fr.results, strict=True)):
         if res.result is None:
@@ -91,19 +106,32 @@ def volumes_figure(
             v = res.result.traces[f"V_{tank}"]
             idx = window_index(len(v), dt, window)
             fig.add_scatter(
-                x=idx * dt / 86400.0, y=v[idx], mode="lines", name=member.label,
-                legendgroup=member.label, showlegend=(p == 0),
+                x=idx * dt / 86400.0,
+                y=v[idx],
+                mode="lines",
+                name=member.label,
+                legendgroup=member.label,
+                showlegend=(p == 0),
                 line={"color": colour, "width": 1.5, "dash": "dot" if j == 0 else "solid"},
-                row=p // cols + 1, col=p % cols + 1,
+                row=p // cols + 1,
+                col=p % cols + 1,
             )
     for p, tank in enumerate(tanks):
         vmax = network.tank(tank).max_volume
-        fig.add_hline(y=vmax, line={"color": "#b00", "width": 1, "dash": "dash"},
-                      annotation_text=f"max {vmax:,.0f} m3", annotation_position="top left",
-                      row=p // cols + 1, col=p % cols + 1)
+        fig.add_hline(
+            y=vmax,
+            line={"color": "#b00", "width": 1, "dash": "dash"},
+            annotation_text=f"max {vmax:,.0f} m3",
+            annotation_position="top left",
+            row=p // cols + 1,
+            col=p % cols + 1,
+        )
         fig.update_yaxes(title_text="Volume (m3)", row=p // cols + 1, col=p % cols + 1)
-        fig.update_xaxes(title_text="Time since start (days)", row=p // cols + 1,
-                         col=p % cols + 1)
-    fig.update_layout(title=f"{fr.family.title}: tank volumes, {event}", height=375 * rows,
-                      template="plotly_white", legend={"orientation": "h", "y": -0.12})
+        fig.update_xaxes(title_text="Time since start (days)", row=p // cols + 1, col=p % cols + 1)
+    fig.update_layout(
+        title=f"{fr.family.title}: tank volumes, {event}",
+        height=375 * rows,
+        template="plotly_white",
+        legend={"orientation": "h", "y": -0.12},
+    )
     return fig

@@ -170,8 +170,15 @@ def run_families(
     """Run the distinct runs of all families once and hand each family its results
     (``store`` and ``resume``: see :func:`run_members`)."""
     runs = distinct([p for f in fams for p in f.params])
-    results = run_members(runs, workdir, workers=workers, progress=progress, executor=executor,
-                          store=store, resume=resume)
+    results = run_members(
+        runs,
+        workdir,
+        workers=workers,
+        progress=progress,
+        executor=executor,
+        store=store,
+        resume=resume,
+    )
     by_params = dict(zip(runs, results, strict=True))
     return [FamilyResult(f, [by_params[p] for p in f.params]) for f in fams]
 

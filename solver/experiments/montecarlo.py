@@ -221,8 +221,11 @@ class MonteCarloReport:
                 f"{v.met_steps:,} | {v.met_violated:,} | {_p(v.met_frequency)} |"
             )
         if self.failed:
-            lines += ["", "Failed realizations: " + ", ".join(
-                f"seed {s}: {e}" for s, e in self.failed.items())]
+            lines += [
+                "",
+                "Failed realizations: "
+                + ", ".join(f"seed {s}: {e}" for s, e in self.failed.items()),
+            ]
         return "\n".join(lines) + "\n"
 
 
@@ -251,8 +254,7 @@ def monte_carlo(
         raise ValueError("controller: Monte Carlo over forecast noise needs mpc or ccmpc")
     seeds = [seed + i for i in range(realizations)]
     members = [replace(base, seed=s) for s in seeds]
-    results = run_members(members, workdir, workers=workers, progress=progress,
-                          executor=executor)
+    results = run_members(members, workdir, workers=workers, progress=progress, executor=executor)
     totals, wwtp, failed = [], [], {}
     tanks: dict[str, TankViolations] = {}
     # Q(gamma) of the chance constraints (MPCSettings' default truncation); MPC plans no sigma

@@ -76,8 +76,14 @@ def add_delivery(
     if exists is not None:
         return None
     row = Delivery(
-        target=target, channel=channel, event=event, payload=payload,
-        status=DeliveryStatus.PENDING.value, attempts=0, next_attempt_at=now, created_at=now,
+        target=target,
+        channel=channel,
+        event=event,
+        payload=payload,
+        status=DeliveryStatus.PENDING.value,
+        attempts=0,
+        next_attempt_at=now,
+        created_at=now,
     )
     session.add(row)
     session.flush()
@@ -86,12 +92,14 @@ def add_delivery(
 
 def due_deliveries(session: Session, now: datetime, limit: int = 100) -> list[Delivery]:
     """Pending deliveries whose next attempt is due, oldest first."""
-    return list(session.scalars(
-        select(Delivery)
-        .where(Delivery.status == DeliveryStatus.PENDING.value, Delivery.next_attempt_at <= now)
-        .order_by(Delivery.next_attempt_at, Delivery.id)
-        .limit(limit)
-    ))
+    return list(
+        session.scalars(
+            select(Delivery)
+            .where(Delivery.status == DeliveryStatus.PENDING.value, Delivery.next_attempt_at <= now)
+            .order_by(Delivery.next_attempt_at, Delivery.id)
+            .limit(limit)
+        )
+    )
 
 
 def claim(session: Session, delivery: Delivery, now: datetime, lease_s: float) -> bool:
@@ -123,16 +131,22 @@ def finish(
     """Record the outcome of attempt ``attempt``: sent (``error`` None), retried at
     ``retry_at``, or failed (``retry_at`` None)."""
     if error is None:
-        values: dict[str, Any] = {"status": DeliveryStatus.SENT.value, "sent_at": now,
-                                  "last_error": None}
+        values: dict[str, Any] = {
+            "status": DeliveryStatus.SENT.value,
+            "sent_at": now,
+            "last_error": None,
+        }
     elif retry_at is not None:
         values = {"next_attempt_at": retry_at, "last_error": error}
     else:
         values = {"status": DeliveryStatus.FAILED.value, "last_error": error}
     session.execute(
         update(Delivery)
-        .where(Delivery.id == delivery_id, Delivery.attempts == attempt,
-               Delivery.status == DeliveryStatus.PENDING.value)
+        .where(
+            Delivery.id == delivery_id,
+            Delivery.attempts == attempt,
+            Delivery.status == DeliveryStatus.PENDING.value,
+        )
         .values(**values)
         .execution_options(synchronize_session=False)
     )

@@ -41,12 +41,14 @@ def newest_per_sensor(
         newest = newest.where(Observation.time >= since)
     sub = newest.subquery()
     rows = session.scalars(
-        select(Observation).join(
+        select(Observation)
+        .join(
             sub,
             (Observation.sensor == sub.c.sensor)
             & (Observation.quantity == sub.c.quantity)
             & (Observation.time == sub.c.time),
-        ).where(Observation.network == network)
+        )
+        .where(Observation.network == network)
     )
     return {(r.sensor, r.quantity): r for r in rows}
 

@@ -47,9 +47,7 @@ def plan_dict(
 ) -> dict[str, Any]:
     """A real CC-MPC plan from every tank at ``fill`` of its volume with a constant inflow
     forecast (m3/s per inflow), and its time, as the loop stores it."""
-    return json.loads(json.dumps(_plan(fill, inflow, horizon, gamma))) | {
-        "time": time.isoformat()
-    }
+    return json.loads(json.dumps(_plan(fill, inflow, horizon, gamma))) | {"time": time.isoformat()}
 
 
 def facts(
@@ -79,9 +77,17 @@ def facts(
     } | (states or {})
     settings = {t.orifice.name: 0.5 for t in net.controlled}
     return StepFacts(
-        network=net, step_id=step_id, time=time, source=source, settings=settings,
-        valid_until=time + timedelta(seconds=2 * net.dt), plan=plan, state=state,
-        forecast_id=forecast_id, forecast_age_s=forecast_age_s, fallback_reason=fallback_reason,
+        network=net,
+        step_id=step_id,
+        time=time,
+        source=source,
+        settings=settings,
+        valid_until=time + timedelta(seconds=2 * net.dt),
+        plan=plan,
+        state=state,
+        forecast_id=forecast_id,
+        forecast_age_s=forecast_age_s,
+        fallback_reason=fallback_reason,
     )
 
 
@@ -93,12 +99,18 @@ def database(tmp_path: Path) -> sessionmaker[Session]:
 
 def add_step(session: Session, time: datetime, network: str = "astlingen") -> int:
     """The operation_steps row of ``time`` (alarms name their step), made if new."""
-    found = session.scalar(select(OperationStep.id).where(
-        OperationStep.network == network, OperationStep.time == time))
+    found = session.scalar(
+        select(OperationStep.id).where(OperationStep.network == network, OperationStep.time == time)
+    )
     if found is not None:
         return int(found)
-    row = OperationStep(network=network, time=time, valid_until=time + timedelta(minutes=10),
-                        source="plan", settings={})
+    row = OperationStep(
+        network=network,
+        time=time,
+        valid_until=time + timedelta(minutes=10),
+        source="plan",
+        settings={},
+    )
     session.add(row)
     session.flush()
     return row.id

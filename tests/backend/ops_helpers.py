@@ -48,14 +48,20 @@ class OpsApi(Api):
         """Stop the replay clock at ``t`` (a speed so small it does not move in a test)."""
         self.clock.set(t, 1e-9)
 
-    def observe(
-        self, t: datetime, volumes: Mapping[str, float], quantity: str = "volume"
-    ) -> None:
+    def observe(self, t: datetime, volumes: Mapping[str, float], quantity: str = "volume") -> None:
         with self.app.state.sessions.begin() as s:
             for tank, value in volumes.items():
-                s.add(Observation(network="astlingen", sensor=tank, quantity=quantity, time=t,
-                                  value=float(value), unit="m3" if quantity == "volume" else "m",
-                                  source="test"))
+                s.add(
+                    Observation(
+                        network="astlingen",
+                        sensor=tank,
+                        quantity=quantity,
+                        time=t,
+                        value=float(value),
+                        unit="m3" if quantity == "volume" else "m",
+                        source="test",
+                    )
+                )
 
     def forecast(self, ref: datetime, steps: int = 48, level: float = 0.2, seed: int = 0) -> int:
         data = forecast_bytes(steps=steps, level=level, ref=ref, seed=seed)
@@ -82,8 +88,13 @@ def ops_app(
     tmp_path: Path, targets: list[dict[str, Any]] | None = None, **ops: Any
 ) -> Iterator[OpsApi]:
     """The app with ``[operations]`` = the test defaults | ``ops`` and delivery ``targets``."""
-    options = {"enabled": True, "clock": "replay", "horizon": HORIZON, "grace_s": 30.0,
-               "controller": "ccmpc"} | ops
+    options = {
+        "enabled": True,
+        "clock": "replay",
+        "horizon": HORIZON,
+        "grace_s": 30.0,
+        "controller": "ccmpc",
+    } | ops
     settings = make_settings(tmp_path, operations=options, targets=targets or [])
     app = create_app(settings, start_jobs=False)
     with TestClient(app) as client:

@@ -25,15 +25,25 @@ def free_port() -> int:
 
 def ccmpc(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     """The command line in a subprocess (not checked: the caller asserts on the result)."""
-    return subprocess.run([sys.executable, "-m", "backend.cli", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=timeout, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "backend.cli", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
 
 
 class Served:
     """``ccmpc serve --db tmp/svc.db`` with the given extra options; the log is tmp/serve.log."""
 
     def __init__(
-        self, tmp: Path, workdir: Path | None, *, workers: int | None = None,
+        self,
+        tmp: Path,
+        workdir: Path | None,
+        *,
+        workers: int | None = None,
         config: str | None = None,
     ) -> None:
         self.tmp, self.workdir, self.workers = tmp, workdir, workers
@@ -61,8 +71,11 @@ class Served:
             args += ["--workdir", str(self.workdir)]
         out = self.log.open("ab")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "backend.cli", *args], cwd=self.tmp, stdout=out,
-            stderr=subprocess.STDOUT, start_new_session=True,
+            [sys.executable, "-m", "backend.cli", *args],
+            cwd=self.tmp,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
         )
         deadline = time.monotonic() + ready_s
         while time.monotonic() < deadline:

@@ -81,15 +81,21 @@ def test_list_filter_and_read_alarms(ops: Ops) -> None:
     assert page["items"][0]["rule"] == "fallback_used"  # newest first
     assert page["items"][0]["raised_at"] == "2005-10-19T06:05:00Z"
     # the step without a plan cleared the fills (judged on the state), not the plan's alarms
-    states = {a["key"]: a["state"] for a in ops.client.get(
-        f"{V1}/alarms", headers=read, params={"limit": 50}).json()["items"]}
+    states = {
+        a["key"]: a["state"]
+        for a in ops.client.get(f"{V1}/alarms", headers=read, params={"limit": 50}).json()["items"]
+    }
     assert states["fill_high:T1"] == "cleared" and states["cso_expected:T1"] == "raised"
-    cso = ops.client.get(f"{V1}/alarms", headers=read,
-                         params={"rule": "cso_expected", "state": "raised"}).json()
+    cso = ops.client.get(
+        f"{V1}/alarms", headers=read, params={"rule": "cso_expected", "state": "raised"}
+    ).json()
     assert cso["total"] == 6 and {a["key"] for a in cso["items"]} == {
-        f"cso_expected:T{i}" for i in range(1, 7)}
-    assert ops.client.get(f"{V1}/alarms", headers=read,
-                          params={"network": "other"}).json()["total"] == 0
+        f"cso_expected:T{i}" for i in range(1, 7)
+    }
+    assert (
+        ops.client.get(f"{V1}/alarms", headers=read, params={"network": "other"}).json()["total"]
+        == 0
+    )
     bad = ops.client.get(f"{V1}/alarms", headers=read, params={"rule": "nope"})
     assert bad.status_code == 422 and bad.json()["detail"][0]["field"] == "query.rule"
     one = cso["items"][0]
@@ -121,30 +127,43 @@ def test_acknowledge_over_rest_by_scope(ops: Ops, hook: Receiver) -> None:
     ops.step(1, fill=0.1)  # a plan again: the fallback clears
     gone = ops.client.post(url, headers=ops.tokens["operate"])
     assert gone.status_code == 409 and "cleared at 2005-10-19 06:05:00" in gone.json()["detail"]
-    assert ops.client.post(f"{V1}/alarms/999/acknowledge",
-                           headers=ops.tokens["operate"]).status_code == 404
+    assert (
+        ops.client.post(f"{V1}/alarms/999/acknowledge", headers=ops.tokens["operate"]).status_code
+        == 404
+    )
     # the outbox: raised, acknowledged, cleared for the one target, each once
     d = ops.client.get(f"{V1}/deliveries", headers=ops.tokens["read"]).json()
     assert [x["event"] for x in d["items"]] == [
-        f"alarm:{alarm['id']}:{c}" for c in ("cleared", "acknowledged", "raised")]
+        f"alarm:{alarm['id']}:{c}" for c in ("cleared", "acknowledged", "raised")
+    ]
     assert {x["status"] for x in d["items"]} == {"pending"}
     assert ops.app.state.dispatcher.deliver_due() == 3
     assert [r.json["change"] for r in hook.got] == ["raised", "acknowledged", "cleared"]
     assert all(verify(SECRET.encode(), r.body, r.headers["x-ccmpc-signature"]) for r in hook.got)
-    sent = ops.client.get(f"{V1}/deliveries", headers=ops.tokens["read"],
-                          params={"status": "sent", "event": "alarm:"}).json()
+    sent = ops.client.get(
+        f"{V1}/deliveries", headers=ops.tokens["read"], params={"status": "sent", "event": "alarm:"}
+    ).json()
     assert sent["total"] == 3
     targets = ops.client.get(f"{V1}/deliveries/targets", headers=ops.tokens["read"]).json()
-    assert targets == [{"name": "ops", "kind": "webhook", "events": ["alarms"], "pending": 0,
-                        "sent": 3, "failed": 0}]
+    assert targets == [
+        {
+            "name": "ops",
+            "kind": "webhook",
+            "events": ["alarms"],
+            "pending": 0,
+            "sent": 3,
+            "failed": 0,
+        }
+    ]
     assert ops.client.get(f"{V1}/deliveries", headers=ops.tokens["observe"]).status_code == 403
 
 
 def test_the_service_starts_the_dispatcher(tmp_path: Path, hook: Receiver) -> None:
     """With the service's threads running (no job workers), an acknowledgement made over REST
     reaches the receiver by itself."""
-    settings = make_settings(tmp_path, workers=0, targets=[webhook("ops", hook.url)],
-                             alarms={"outbox_poll_s": 0.1})
+    settings = make_settings(
+        tmp_path, workers=0, targets=[webhook("ops", hook.url)], alarms={"outbox_poll_s": 0.1}
+    )
     app = create_app(settings)
     with TestClient(app) as client:
         o = Ops(client)

@@ -66,9 +66,14 @@ def _steps(sessions: sessionmaker[Session], settings: Settings, n: int = 6) -> N
         with sessions.begin() as s:
             step = add_step(s, t)
             fallback = 1 <= k <= 3
-            f = facts(None if fallback else plan_dict(0.1, 0.05), fill=0.1, time=t,
-                      step_id=step, source="fallback" if fallback else "plan",
-                      fallback_reason="no forecast covers the horizon" if fallback else None)
+            f = facts(
+                None if fallback else plan_dict(0.1, 0.05),
+                fill=0.1,
+                time=t,
+                step_id=step,
+                source="fallback" if fallback else "plan",
+                fallback_reason="no forecast covers the horizon" if fallback else None,
+            )
             for sub in subs:
                 sub(s, f)
 
@@ -99,8 +104,10 @@ def test_each_alarm_change_reaches_the_webhook_once_signed(
     assert kinds.count("settings") == 6
     alarm_msgs = [r.json for r in hook.got if r.headers["x-ccmpc-event"].startswith("alarm.")]
     assert [m["change"] for m in alarm_msgs] == ["raised", "cleared"]
-    assert alarm_msgs[0]["alarm"]["message"] == \
-        "the safe rule (base case) is in force: no forecast covers the horizon"
+    assert (
+        alarm_msgs[0]["alarm"]["message"]
+        == "the safe rule (base case) is in force: no forecast covers the horizon"
+    )
     assert alarm_msgs[1]["alarm"]["state"] == "cleared"
     ids = [r.headers["x-ccmpc-delivery"] for r in hook.got]
     assert len(set(ids)) == 8
@@ -123,15 +130,17 @@ def test_a_failing_receiver_gets_it_after_retries_recorded_once(
         [row] = _rows(sessions)
         assert row.status == "pending" and row.attempts == 1
         assert row.last_error is not None and row.last_error.startswith("HTTP 500")
-        assert row.next_attempt_at == pytest.approx(wall() + timedelta(seconds=30),
-                                                    abs=timedelta(seconds=1))
+        assert row.next_attempt_at == pytest.approx(
+            wall() + timedelta(seconds=30), abs=timedelta(seconds=1)
+        )
         wall.advance(29)
         assert d.deliver_due() == 0  # not due yet
         wall.advance(2)
         assert d.deliver_due() == 1  # 500 again; the wait doubles
         [row] = _rows(sessions)
-        assert row.next_attempt_at == pytest.approx(wall() + timedelta(seconds=60),
-                                                    abs=timedelta(seconds=1))
+        assert row.next_attempt_at == pytest.approx(
+            wall() + timedelta(seconds=60), abs=timedelta(seconds=1)
+        )
         wall.advance(61)
         assert d.deliver_due() == 1  # 204
         wall.advance(3600)
@@ -245,7 +254,9 @@ def _free_port() -> int:
 
 def _login(server: Any, session: Any, envelope: Any, mechanism: str, auth_data: Any) -> AuthResult:
     ok = isinstance(auth_data, LoginPassword) and (
-        bytes(auth_data.login), bytes(auth_data.password)) == (b"ccmpc", b"smtp-pw")
+        bytes(auth_data.login),
+        bytes(auth_data.password),
+    ) == (b"ccmpc", b"smtp-pw")
     return AuthResult(success=ok, handled=False)  # the server answers 235 or 535
 
 
@@ -256,18 +267,41 @@ def cert(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     d = tmp_path_factory.mktemp("tls")
     key, crt = d / "key.pem", d / "cert.pem"
     subprocess.run(
-        ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(key),
-         "-out", str(crt), "-days", "2", "-subj", "/CN=127.0.0.1",
-         "-addext", "subjectAltName=IP:127.0.0.1"],
-        check=True, capture_output=True,
+        [
+            "openssl",
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-keyout",
+            str(key),
+            "-out",
+            str(crt),
+            "-days",
+            "2",
+            "-subj",
+            "/CN=127.0.0.1",
+            "-addext",
+            "subjectAltName=IP:127.0.0.1",
+        ],
+        check=True,
+        capture_output=True,
     )
     return crt, key
 
 
 def _mail_target(port: int, **kw: Any) -> dict[str, Any]:
-    return {"kind": "email", "name": "on-call", "host": "127.0.0.1", "port": port,
-            "sender": "ccmpc@example.org", "to": ["ops@example.org", "duty@example.org"],
-            "timeout_s": 5, **kw}
+    return {
+        "kind": "email",
+        "name": "on-call",
+        "host": "127.0.0.1",
+        "port": port,
+        "sender": "ccmpc@example.org",
+        "to": ["ops@example.org", "duty@example.org"],
+        "timeout_s": 5,
+        **kw,
+    }
 
 
 def _check_mails(inbox: Inbox, rows: list[Delivery]) -> None:
@@ -296,9 +330,16 @@ def _smtp(security: str, cert: tuple[Path, Path]) -> Iterator[tuple[Inbox, int]]
     if security != "none":
         ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
         ctx.load_cert_chain(*cert)
-        kw = {"ssl_context": ctx} if security == "ssl" else {
-            "tls_context": ctx, "require_starttls": True, "authenticator": _login,
-            "auth_require_tls": True}
+        kw = (
+            {"ssl_context": ctx}
+            if security == "ssl"
+            else {
+                "tls_context": ctx,
+                "require_starttls": True,
+                "authenticator": _login,
+                "auth_require_tls": True,
+            }
+        )
     server = Controller(inbox, hostname="127.0.0.1", port=port, **kw)
     server.start()
     try:
@@ -327,9 +368,17 @@ def test_starttls_refuses_a_wrong_login_and_an_untrusted_certificate(
 ) -> None:
     crt = cert[0]
     with _smtp("starttls", cert) as (inbox, port):
-        wrong = _settings(tmp_path, _mail_target(port, security="starttls", ca_file=str(crt),
-                                                 username="ccmpc", password="nope",
-                                                 max_attempts=1))
+        wrong = _settings(
+            tmp_path,
+            _mail_target(
+                port,
+                security="starttls",
+                ca_file=str(crt),
+                username="ccmpc",
+                password="nope",
+                max_attempts=1,
+            ),
+        )
         _steps(sessions, wrong, n=2)
         Dispatcher(sessions, wrong).deliver_due()
         [bad] = _rows(sessions)

@@ -22,8 +22,10 @@ from backend.services.errors import Conflict, NotFound
 from storage.models import Alarm, Delivery
 from tests.backend.alarm_helpers import T0, Clock, add_step, database, facts, plan_dict, webhook
 
-HOOKS = [webhook("hook-a", "http://127.0.0.1:9/a", events=["alarms", "settings"]),
-         webhook("hook-b", "http://127.0.0.1:9/b")]
+HOOKS = [
+    webhook("hook-a", "http://127.0.0.1:9/a", events=["alarms", "settings"]),
+    webhook("hook-b", "http://127.0.0.1:9/b"),
+]
 
 
 @pytest.fixture
@@ -70,8 +72,11 @@ def test_one_alarm_per_condition_over_many_steps(
                 assert [(a.key, a.state) for a in rows] == [("observation_old:T1", "raised")]
                 assert rows[0].step_id == step and rows[0].raised_at == t
             if k == 24:
-                assert len(rows) == 1 and rows[0].updated_at == t and rows[0].raised_at \
-                    == T0 + timedelta(minutes=25)
+                assert (
+                    len(rows) == 1
+                    and rows[0].updated_at == t
+                    and rows[0].raised_at == T0 + timedelta(minutes=25)
+                )
                 assert rows[0].message.startswith("tank T1: newest level is 1 h 55 min old")
     with sessions() as s:
         [a] = alarms(s)
@@ -90,7 +95,9 @@ def test_one_alarm_per_condition_over_many_steps(
         on_step(s, silent_t1(facts(plan, fill=0.1, time=t, step_id=add_step(s, t)), 30))
     with sessions() as s:
         assert [(a.key, a.state) for a in alarms(s)] == [
-            ("observation_old:T1", "cleared"), ("observation_old:T1", "raised")]
+            ("observation_old:T1", "cleared"),
+            ("observation_old:T1", "raised"),
+        ]
         assert len(deliveries(s)) == 6
 
 
@@ -104,8 +111,14 @@ def test_only_the_rules_judged_can_clear(sessions: sessionmaker[Session]) -> Non
         assert all(k.split(":")[0] in ("cso_expected", "time_to_overflow") for k in first)
         # the next step has no plan (the solve failed): the expected CSO is not cleared
         t = T0 + timedelta(minutes=5)
-        g = facts(None, fill=0.3, time=t, step_id=add_step(s, t), source="fallback",
-                  fallback_reason="the solve failed")
+        g = facts(
+            None,
+            fill=0.3,
+            time=t,
+            step_id=add_step(s, t),
+            source="fallback",
+            fallback_reason="the solve failed",
+        )
         changes = reconcile(s, "astlingen", t, evaluate(g, rules), evaluated(g), g.step_id)
         assert [(c.alarm.key, c.change) for c in changes] == [("fallback_used", "raised")]
         # a plan again, without a spill: both clear, and the fallback
@@ -113,7 +126,8 @@ def test_only_the_rules_judged_can_clear(sessions: sessionmaker[Session]) -> Non
         h = facts(plan_dict(0.1, 0.05), fill=0.1, time=t2, step_id=add_step(s, t2))
         changes = reconcile(s, "astlingen", t2, evaluate(h, rules), evaluated(h), h.step_id)
         assert sorted((c.alarm.key, c.change) for c in changes) == sorted(
-            [(k, "cleared") for k in first] + [("fallback_used", "cleared")])
+            [(k, "cleared") for k in first] + [("fallback_used", "cleared")]
+        )
         # the watchdog's rule alone clears nothing else
         assert reconcile(s, "astlingen", t2, [], {"loop_not_running"}, None) == []
     assert set(RULES) >= {"cso_expected", "fallback_used"}
@@ -165,10 +179,16 @@ def test_settings_subscriber_queues_each_step_once(
         [d] = deliveries(s)  # only hook-a wants settings
         assert (d.target, d.event) == ("hook-a", f"step:{step}")
         assert d.payload == {
-            "type": "settings", "network": "astlingen", "step_id": step,
-            "time": T0.isoformat(), "valid_until": (T0 + timedelta(minutes=10)).isoformat(),
-            "source": "plan", "settings": f.settings, "fallback_reason": None,
-            "plan_id": None, "forecast_id": 1,
+            "type": "settings",
+            "network": "astlingen",
+            "step_id": step,
+            "time": T0.isoformat(),
+            "valid_until": (T0 + timedelta(minutes=10)).isoformat(),
+            "source": "plan",
+            "settings": f.settings,
+            "fallback_reason": None,
+            "plan_id": None,
+            "forecast_id": 1,
         }
 
 
@@ -178,8 +198,7 @@ def test_the_watchdog_raises_when_the_loop_is_silent(
     clock = Clock(T0)
     off = Settings(database=tmp_path / "alarms.db", targets=HOOKS)
     assert Dispatcher(sessions, off, now=clock).watch() == 0  # operations not enabled
-    on = Settings(database=tmp_path / "alarms.db", targets=HOOKS,
-                  operations={"enabled": True})
+    on = Settings(database=tmp_path / "alarms.db", targets=HOOKS, operations={"enabled": True})
     dog = Dispatcher(sessions, on, now=clock)
     assert dog.network == "astlingen"
     assert dog.watch() == 0  # no step yet, but the watch just began
@@ -192,14 +211,14 @@ def test_the_watchdog_raises_when_the_loop_is_silent(
     with sessions() as s:
         [a] = alarms(s)
         assert a.key == "loop_not_running" and a.state == "raised"
-        assert a.message == ("network astlingen: the operations loop made no step for 21 min "
-                             "(no step yet)")
+        assert a.message == (
+            "network astlingen: the operations loop made no step for 21 min (no step yet)"
+        )
         assert len(deliveries(s)) == 2
     # a step clears it: the subscriber (a step is made) or the watchdog (a fresh step seen)
     with sessions.begin() as s:
         step = add_step(s, clock())
-        alarm_subscriber(on)(s, facts(plan_dict(0.1, 0.05), fill=0.1, time=clock(),
-                                      step_id=step))
+        alarm_subscriber(on)(s, facts(plan_dict(0.1, 0.05), fill=0.1, time=clock(), step_id=step))
     with sessions() as s:
         assert alarms(s)[0].state == "cleared"
     clock.advance(1000)

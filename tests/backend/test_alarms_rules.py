@@ -56,8 +56,7 @@ def test_cso_expected_per_tank_with_volume_and_onset() -> None:
         assert c.detail["volume_m3"] == pytest.approx(volume, abs=1e-3)
         assert c.detail["onset"] == onset.isoformat()
         assert c.message == (
-            f"tank {tank}: CSO of {volume:,.0f} m3 expected from {onset:%H:%M} UTC "
-            f"(in {k * 5} min)"
+            f"tank {tank}: CSO of {volume:,.0f} m3 expected from {onset:%H:%M} UTC (in {k * 5} min)"
         )
     assert {"cso_expected:T4", "cso_expected:T5"} <= set(cso)  # this plan spills there
     # a higher threshold than the spill: no alarm
@@ -112,8 +111,9 @@ def test_fill_high_from_the_state_now() -> None:
     assert got["fill_high:T3"].message == "tank T3 at 93 % (estimated) (limit 90 %)"
     assert got["fill_high:T3"].severity == "warning"
     assert not [k for k in got if k.startswith("fill_high:") and k != "fill_high:T3"]
-    assert "fill_high:T3" not in by_key(evaluate(st, RULES_DEFAULT.model_copy(
-        update={"fill_pct": 95.0})))
+    assert "fill_high:T3" not in by_key(
+        evaluate(st, RULES_DEFAULT.model_copy(update={"fill_pct": 95.0}))
+    )
 
 
 def test_old_and_missing_observations() -> None:
@@ -124,13 +124,19 @@ def test_old_and_missing_observations() -> None:
     aging = TankState(90.0, "observed", T0 - timedelta(minutes=20), 1200.0)
     st = replace(base, state=base.state | {"T1": old, "T2": never, "T4": aging})
     got = by_key(evaluate(st, RULES_DEFAULT))
-    assert got["observation_old:T1"].message == \
-        "tank T1: newest level is 25 min old (limit 15 min); the plan uses an estimate"
-    assert got["sensor_missing:T2"].message == \
-        "tank T2: no level received; the plan uses an estimate"
+    assert (
+        got["observation_old:T1"].message
+        == "tank T1: newest level is 25 min old (limit 15 min); the plan uses an estimate"
+    )
+    assert (
+        got["sensor_missing:T2"].message == "tank T2: no level received; the plan uses an estimate"
+    )
     assert got["observation_old:T4"].message == "tank T4: newest level is 20 min old (limit 15 min)"
     assert {k for k in got if k.split(":")[0] in ("observation_old", "sensor_missing")} == {
-        "observation_old:T1", "sensor_missing:T2", "observation_old:T4"}
+        "observation_old:T1",
+        "sensor_missing:T2",
+        "observation_old:T4",
+    }
     # the alarm's own age, when set, wins over the loop's
     lax = RULES_DEFAULT.model_copy(update={"observation_max_age_s": 1300.0})
     assert "observation_old:T4" not in by_key(evaluate(st, lax))
@@ -141,10 +147,10 @@ def test_forecast_old_and_missing() -> None:
     plan = plan_dict(0.1, 0.05)
     assert not by_key(evaluate(facts(plan, fill=0.1, forecast_age_s=3500.0), RULES_DEFAULT))
     old = by_key(evaluate(facts(plan, fill=0.1, forecast_age_s=4500.0), RULES_DEFAULT))
-    assert old["forecast_old"].message == \
-        "the newest forecast is 1 h 15 min old (limit 1 h 00 min)"
-    none = by_key(evaluate(facts(None, fill=0.1, forecast_id=None, forecast_age_s=None),
-                           RULES_DEFAULT))
+    assert old["forecast_old"].message == "the newest forecast is 1 h 15 min old (limit 1 h 00 min)"
+    none = by_key(
+        evaluate(facts(None, fill=0.1, forecast_id=None, forecast_age_s=None), RULES_DEFAULT)
+    )
     assert none["forecast_old"].message == "no forecast for the horizon"
     # the operations' age is the default; resolved() fills it in
     ops = OperationsSettings(forecast_max_age_s=600.0)
@@ -157,8 +163,7 @@ def test_fallback_used_and_what_is_judged_without_a_plan() -> None:
     st = facts(None, fill=0.1, source="fallback", fallback_reason="the solve failed")
     got = by_key(evaluate(st, RULES_DEFAULT))
     assert got["fallback_used"].severity == "critical"
-    assert got["fallback_used"].message == \
-        "the safe rule (base case) is in force: the solve failed"
+    assert got["fallback_used"].message == "the safe rule (base case) is in force: the solve failed"
     assert evaluated(st) == set(RULES) - PLAN_RULES  # no plan: its alarms neither raise nor clear
     failed = plan_dict(0.1, 0.05) | {"fallback": True}
     assert evaluated(facts(failed)) == set(RULES) - PLAN_RULES
@@ -170,15 +175,24 @@ def test_loop_not_running_watch() -> None:
     assert loop_not_running("astlingen", T0, T0 - timedelta(minutes=15), T0, rules) is None
     c = loop_not_running("astlingen", T0, T0 - timedelta(minutes=16), T0, rules)
     assert c is not None and c.key == "loop_not_running" and c.severity == "critical"
-    assert c.message == ("network astlingen: the operations loop made no step for 16 min "
-                         "(last step 2005-10-19 05:44)")
+    assert c.message == (
+        "network astlingen: the operations loop made no step for 16 min "
+        "(last step 2005-10-19 05:44)"
+    )
     never = loop_not_running("astlingen", T0, None, T0 - timedelta(hours=2), rules)
     assert never is not None and never.message.endswith("for 2 h 00 min (no step yet)")
 
 
 def test_minutes() -> None:
     assert [minutes(s) for s in (0, -5, 20, 60, 1500, 3600, 7500)] == [
-        "now", "now", "1 min", "1 min", "25 min", "1 h 00 min", "2 h 05 min"]
+        "now",
+        "now",
+        "1 min",
+        "1 min",
+        "25 min",
+        "1 h 00 min",
+        "2 h 05 min",
+    ]
 
 
 # --- settings -------------------------------------------------------------------------------
@@ -234,12 +248,25 @@ def test_targets_from_toml_with_secrets_from_the_environment(
     [
         ({"kind": "webhook", "name": "a", "url": "https://x.example"}, "needs its signing secret"),
         ({"kind": "webhook", "name": "a", "url": "ftp://x", "secret": "k"}, "http:// or https://"),
-        ({"kind": "webhook", "name": "a", "url": "http://x", "secret": "k", "secret_env": "E"},
-         "give secret or secret_env, not both"),
-        ({"kind": "email", "name": "m", "host": "h", "sender": "s@x", "to": ["t@x"],
-          "events": ["settings"]}, "events.0"),
-        ({"kind": "email", "name": "m", "host": "h", "sender": "s@x", "to": ["nobody"]},
-         "'nobody' is not an e-mail address"),
+        (
+            {"kind": "webhook", "name": "a", "url": "http://x", "secret": "k", "secret_env": "E"},
+            "give secret or secret_env, not both",
+        ),
+        (
+            {
+                "kind": "email",
+                "name": "m",
+                "host": "h",
+                "sender": "s@x",
+                "to": ["t@x"],
+                "events": ["settings"],
+            },
+            "events.0",
+        ),
+        (
+            {"kind": "email", "name": "m", "host": "h", "sender": "s@x", "to": ["nobody"]},
+            "'nobody' is not an e-mail address",
+        ),
         ({"kind": "mqtt", "name": "q"}, "does not match any of the expected tags"),
     ],
 )

@@ -16,14 +16,13 @@ def api(api_both: Api) -> Api:
     """Every test here on SQLite and on PostgreSQL."""
     return api_both
 
+
 V1 = "/api/v1"
 EMPTY = {"T1": 0, "T2": 0, "T3": 0, "T4": 0, "T5": 0, "T6": 0}
 
 
 def upload(api: Api, data: bytes, name: str = "f.csv", **params: str) -> object:
-    return api.post(
-        f"{V1}/forecasts", files={"file": (name, data, "text/csv")}, params=params
-    )
+    return api.post(f"{V1}/forecasts", files={"file": (name, data, "text/csv")}, params=params)
 
 
 # --- tokens -----------------------------------------------------------------------------------
@@ -114,8 +113,11 @@ def test_upload_csv_then_duplicate_then_json(api: Api) -> None:
         "dt": 300,
         "inflows": {w: {"mean": [0.1] * 24, "std": [0.01] * 24} for w in fc["inflows"]},
     }
-    r = api.post(f"{V1}/forecasts", content=json.dumps(doc), headers=api.write | {
-        "Content-Type": "application/json"})
+    r = api.post(
+        f"{V1}/forecasts",
+        content=json.dumps(doc),
+        headers=api.write | {"Content-Type": "application/json"},
+    )
     assert r.status_code == 201, r.text
     assert r.json()["media_type"] == "application/json"
     listing = api.get(f"{V1}/forecasts", params={"limit": 1}).json()
@@ -250,8 +252,9 @@ def test_plan_on_the_newest_forecast(api: Api) -> None:
     # row 12 (one hour in) is the first row of the window
     from backend.uploads import parse_inflow
 
-    parsed = parse_inflow(forecast_bytes(steps=48, level=1.5), inflows=plan["forecast_mean"],
-                          fmt="csv")
+    parsed = parse_inflow(
+        forecast_bytes(steps=48, level=1.5), inflows=plan["forecast_mean"], fmt="csv"
+    )
     assert plan["forecast_mean"]["w2"][0] == pytest.approx(parsed.mean[12, 1])
     assert api.get(f"{V1}/plans/latest").json()["id"] == plan["id"]
     assert api.get(f"{V1}/plans/{plan['id']}").json()["settings"] == plan["settings"]
@@ -348,8 +351,10 @@ def test_an_old_plan_is_stale_and_says_why(api: Api) -> None:
 def test_plan_from_depths_and_its_errors(api: Api) -> None:
     fc = upload(api, forecast_bytes(steps=30)).json()
     depths = {"T1": 0.5, "T2": 0.5, "T3": 0.5, "T4": 0.5, "T5": 0.5, "T6": 0.5}
-    r = api.post(f"{V1}/plans", json={"forecast_id": fc["id"], "depths": depths,
-                                      "controller": "mpc", "horizon": 12})
+    r = api.post(
+        f"{V1}/plans",
+        json={"forecast_id": fc["id"], "depths": depths, "controller": "mpc", "horizon": 12},
+    )
     assert r.status_code == 201, r.text
     assert r.json()["controller"] == "mpc" and len(r.json()["flows"]["V2"]) == 12
     cases = [
@@ -389,9 +394,9 @@ def test_run_is_queued_as_a_job_and_can_be_cancelled(api: Api) -> None:
     assert api.get(f"{V1}/jobs", params={"status": "cancelled"}).json()["total"] == 1
     assert api.get(f"{V1}/runs", params={"controller": "ccmpc"}).json()["total"] == 0
     assert api.get(f"{V1}/runs", params={"event": "oct2005"}).json()["total"] == 1
-    assert api.get(f"{V1}/runs", params={"created_after": "2999-01-01T00:00:00Z"}).json()[
-        "total"
-    ] == 0
+    assert (
+        api.get(f"{V1}/runs", params={"created_after": "2999-01-01T00:00:00Z"}).json()["total"] == 0
+    )
     assert api.get(f"{V1}/jobs/12345").status_code == 404
 
 
@@ -446,12 +451,14 @@ def test_sweeps_create_one_job_per_distinct_member(api: Api) -> None:
     assert sorted(ids.values()) == sorted(m["id"] for m in grid["members"])
     cso = table["families"]["rules"]["tables"]["cso"]
     assert cso["columns"] and all(v is None for row in cso["rows"] for v in row["values"])
-    assert "Tank & Pipes" in api.get(f"{V1}/sweeps/{grid['id']}/table",
-                                     params={"format": "md"}).text
+    assert (
+        "Tank & Pipes" in api.get(f"{V1}/sweeps/{grid['id']}/table", params={"format": "md"}).text
+    )
     cancelled = api.post(f"{V1}/sweeps/{grid['id']}/cancel").json()
     assert cancelled["status"] == "cancelled" and cancelled["counts"]["cancelled"] == 3
-    labels = [r["label"] for r in api.get(f"{V1}/runs", params={"sweep_id": grid["id"]}).json()[
-        "items"]]
+    labels = [
+        r["label"] for r in api.get(f"{V1}/runs", params={"sweep_id": grid["id"]}).json()["items"]
+    ]
     assert sorted(labels) == ["BC", "MPC (perfect)", "Static"]
     assert api.get(f"{V1}/sweeps").json()["total"] == 3
     bad = api.post(f"{V1}/sweeps", json={"family": "grid", "axes": {"gamma": [0.5, 2.0]}})
@@ -468,8 +475,12 @@ def test_ingestions_list_and_unknown_source(api: Api) -> None:
 
 def test_whoami_names_the_token_and_its_scope(api: Api) -> None:
     me = api.get(f"{V1}/auth/me").json()
-    assert me == {"name": "test-reader", "scope": "read", "token_id": me["token_id"],
-                  "reads_open": False}
+    assert me == {
+        "name": "test-reader",
+        "scope": "read",
+        "token_id": me["token_id"],
+        "reads_open": False,
+    }
     assert api.get(f"{V1}/auth/me", headers=api.write).json()["scope"] == "write"
     assert api.client.get(f"{V1}/auth/me").status_code == 401
     api.app.state.settings.reads_open = True

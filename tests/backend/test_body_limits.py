@@ -32,21 +32,28 @@ def test_every_upload_413_states_the_configured_limit(api: Api) -> None:
     limit = api.app.state.settings.max_upload_bytes
     # refused by the middleware on its declared length (more than limit + overhead)
     past_all = b"x" * (limit + MULTIPART_OVERHEAD + 1)
-    r = api.post(f"{V1}/forecasts", content=past_all,
-                 headers=api.write | {"Content-Type": "text/csv"})
+    r = api.post(
+        f"{V1}/forecasts", content=past_all, headers=api.write | {"Content-Type": "text/csv"}
+    )
     assert r.status_code == 413 and r.json()["detail"] == UPLOAD_413
     # refused by the route: the file is one byte too large, the request within limit + overhead
     r = api.post(f"{V1}/forecasts", files={"file": ("f.csv", b"x" * (limit + 1), "text/csv")})
     assert r.status_code == 413 and r.json()["detail"] == UPLOAD_413
-    r = api.post(f"{V1}/forecasts", content=b"x" * (limit + 1),
-                 headers=api.write | {"Content-Type": "text/csv"})
+    r = api.post(
+        f"{V1}/forecasts",
+        content=b"x" * (limit + 1),
+        headers=api.write | {"Content-Type": "text/csv"},
+    )
     assert r.status_code == 413 and r.json()["detail"] == UPLOAD_413
     assert api.count("forecasts") == 0
 
 
 def test_a_json_body_413_states_its_limit(api: Api) -> None:
-    r = api.post(f"{V1}/plans", content=b" " * (MAX_JSON_BODY + 1),
-                 headers=api.write | {"Content-Type": "application/json"})
+    r = api.post(
+        f"{V1}/plans",
+        content=b" " * (MAX_JSON_BODY + 1),
+        headers=api.write | {"Content-Type": "application/json"},
+    )
     assert r.status_code == 413
     assert r.json()["detail"] == (
         "the request body is larger than the limit of 1,000,000 bytes (1 MB)"
@@ -55,7 +62,8 @@ def test_a_json_body_413_states_its_limit(api: Api) -> None:
 
 def test_a_small_configured_limit_is_stated_in_bytes(api: Api) -> None:
     api.app.state.settings.max_upload_bytes = 2000
-    r = api.post(f"{V1}/forecasts", content=b"x" * 100_000,
-                 headers=api.write | {"Content-Type": "text/csv"})
+    r = api.post(
+        f"{V1}/forecasts", content=b"x" * 100_000, headers=api.write | {"Content-Type": "text/csv"}
+    )
     assert r.status_code == 413
     assert r.json()["detail"] == "the upload is larger than the limit of 2,000 bytes"

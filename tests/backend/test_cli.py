@@ -136,7 +136,10 @@ def test_sweep_writes_tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     assert result.exit_code == 1, result.output  # one member failed
     assert calls[0]["fams"] == ["bound"] and calls[0]["workers"] == 3
     assert sorted(p.name for p in out.iterdir()) == [
-        "bound.csv", "bound.json", "bound.md", "members"
+        "bound.csv",
+        "bound.json",
+        "bound.md",
+        "members",
     ]
     md = (out / "bound.md").read_text()
     assert "| Tank & Pipes | MPC | CC-MPC 25% | CC-MPC 50% | CC-MPC 75% |" in md
@@ -207,8 +210,20 @@ def test_series_writes_a_network_with_one_more_event(tmp_path: Path) -> None:
     from backend.cli import app
     from solver.network import load_network
 
-    res = CliRunner().invoke(app, ["series", "--out", str(tmp_path / "s"), "--days", "12",
-                                   "--seed", "3", "--rain-scale", "0.5"])
+    res = CliRunner().invoke(
+        app,
+        [
+            "series",
+            "--out",
+            str(tmp_path / "s"),
+            "--days",
+            "12",
+            "--seed",
+            "3",
+            "--rain-scale",
+            "0.5",
+        ],
+    )
     assert res.exit_code == 0, res.output
     toml = Path(res.stdout.strip().splitlines()[0])
     net = load_network(str(toml))
@@ -229,8 +244,17 @@ def test_simulate_with_the_lp_solver(tmp_path: Path) -> None:
 
     out = {}
     for solver in ("highs", None):
-        args = ["simulate", "--event", "oct2000", "--controller", "mpc", "--json",
-                str(tmp_path / f"{solver}.json"), "--workdir", str(tmp_path / "wd")]
+        args = [
+            "simulate",
+            "--event",
+            "oct2000",
+            "--controller",
+            "mpc",
+            "--json",
+            str(tmp_path / f"{solver}.json"),
+            "--workdir",
+            str(tmp_path / "wd"),
+        ]
         more = ["--solver", solver, "--formulation", "priority"] if solver else []
         res = CliRunner().invoke(app, args + more)
         assert res.exit_code == 0, res.output

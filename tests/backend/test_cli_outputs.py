@@ -54,8 +54,13 @@ OUTPUTS = [
     (["montecarlo"], "--out", "directory"),
     *(
         (cmd, "--workdir", "directory")
-        for cmd in (["simulate"], ["sweep", "--family", "bound"], ["reproduce"],
-                    ["montecarlo"], ["forecast", "export"])
+        for cmd in (
+            ["simulate"],
+            ["sweep", "--family", "bound"],
+            ["reproduce"],
+            ["montecarlo"],
+            ["forecast", "export"],
+        )
     ),
 ]
 

@@ -42,8 +42,13 @@ class FakeRun:
         if params == self.fail:
             raise RuntimeError("solver failed")
         total = 1000.0 + 100.0 * params.bound + (0.0 if params.controller == "mpc" else 7.0)
-        kpis = KPIs(cso={"T1": total * 0.6, "T6": total * 0.4}, river=total * 0.6,
-                    creek=total * 0.4, total=total, wwtp=50000.0 - total)
+        kpis = KPIs(
+            cso={"T1": total * 0.6, "T6": total * 0.4},
+            river=total * 0.6,
+            creek=total * 0.4,
+            total=total,
+            wwtp=50000.0 - total,
+        )
         return SimulationResult(params.to_dict(), kpis, {}, {"wall_s": 1.5, "steps": 9.0})
 
 
@@ -136,8 +141,9 @@ def test_a_member_file_of_other_parameters_is_not_reused(
     shutil.copy(store.path(runs12[0]), store.path(runs6[0]))  # horizon 12 under a horizon-6 name
     fake = FakeRun()
     _fake(monkeypatch, fake)
-    result = runner.invoke(cli.app, ["sweep", "--family", "bound", "--horizon", "6", "--out",
-                                     str(out), "--resume"])
+    result = runner.invoke(
+        cli.app, ["sweep", "--family", "bound", "--horizon", "6", "--out", str(out), "--resume"]
+    )
     assert result.exit_code == 0, result.output
     assert fake.calls == runs6
     assert "Resuming: 0 of 4 runs already in" in result.output
@@ -156,8 +162,19 @@ def test_resume_gives_the_tables_of_an_uninterrupted_sweep(
 ) -> None:
     """Real closed-loop runs: the bound family (4 runs) with a short horizon; two member files
     are removed, as if the sweep had been interrupted after two."""
-    base = ["sweep", "--family", "bound", "--horizon", "2", "--event", "oct2005",
-            "--workers", "2", "--workdir", str(sim_workdir)]
+    base = [
+        "sweep",
+        "--family",
+        "bound",
+        "--horizon",
+        "2",
+        "--event",
+        "oct2005",
+        "--workers",
+        "2",
+        "--workdir",
+        str(sim_workdir),
+    ]
     whole = runner.invoke(cli.app, [*base, "--out", "whole"])
     assert whole.exit_code == 0, whole.output
     shutil.copytree(tmp_path / "whole" / "members", tmp_path / "part" / "members")
@@ -168,7 +185,6 @@ def test_resume_gives_the_tables_of_an_uninterrupted_sweep(
     assert resumed.exit_code == 0, resumed.output
     assert "Resuming: 2 of 4 runs already in" in resumed.output
     assert _csv_and_md(tmp_path / "part") == _csv_and_md(tmp_path / "whole")
-
 
 
 def test_a_member_that_cannot_be_kept_ends_the_sweep_with_one_error(

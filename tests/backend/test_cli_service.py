@@ -99,14 +99,25 @@ def test_a_network_that_cannot_load_is_one_error_line_before_starting(
     assert list(tmp_path.iterdir()) == []
 
 
-def test_serve_on_a_port_in_use_says_so_before_starting(
-    tmp_path: Path, taken_port: int
-) -> None:
+def test_serve_on_a_port_in_use_says_so_before_starting(tmp_path: Path, taken_port: int) -> None:
     """The real command, in its own process: the socket is bound before anything is printed."""
     res = subprocess.run(
-        [sys.executable, "-m", "backend.cli", "serve", "--db", "svc.db", "--port",
-         str(taken_port), "--workers", "0"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "backend.cli",
+            "serve",
+            "--db",
+            "svc.db",
+            "--port",
+            str(taken_port),
+            "--workers",
+            "0",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
     assert res.returncode == 2, res.stderr
@@ -197,8 +208,10 @@ def test_token_commands_do_not_create_a_database(tmp_path: Path, args: list[str]
 
 def test_token_commands_print_the_database_they_use(tmp_path: Path) -> None:
     db = tmp_path / "svc.db"
-    made = runner.invoke(cli.app, ["token", "create", "--name", "ops", "--scope", "read",
-                                   "--db", str(db), "--create"])
+    made = runner.invoke(
+        cli.app,
+        ["token", "create", "--name", "ops", "--scope", "read", "--db", str(db), "--create"],
+    )
     assert made.exit_code == 0, made.output
     assert made.stdout.startswith("ccmpc_") and len(made.stdout.splitlines()) == 1
     assert f"Database: {db}" in made.stderr.splitlines()

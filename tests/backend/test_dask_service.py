@@ -29,8 +29,7 @@ def test_a_sweep_runs_on_the_cluster(tmp_path: Path, sim_workdir: Path) -> None:
             api = Api(client, *_tokens(app))
             sweep = api.post(
                 "/api/v1/sweeps",
-                json={"family": "grid", "axes": {"controller": ["static", "bc"]},
-                      "horizon": 12},
+                json={"family": "grid", "axes": {"controller": ["static", "bc"]}, "horizon": 12},
             ).json()
             jobs = [api.wait(m["id"], 240) for m in sweep["members"]]
             assert [j["status"] for j in jobs] == ["done"] * 3, jobs

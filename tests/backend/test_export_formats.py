@@ -19,17 +19,30 @@ REF = datetime(2005, 10, 19, tzinfo=UTC)  # the start of the event oct2005
 
 def _export(tmp_path: Path, sim_workdir: Path, fmt: str, suffix: str) -> Path:
     out = tmp_path / f"oct2005.{suffix}"
-    args = ["forecast", "export", "--event", "oct2005", "--out", str(out), "--format", fmt,
-            "--seed", "3", "--workdir", str(sim_workdir)]
+    args = [
+        "forecast",
+        "export",
+        "--event",
+        "oct2005",
+        "--out",
+        str(out),
+        "--format",
+        fmt,
+        "--seed",
+        "3",
+        "--workdir",
+        str(sim_workdir),
+    ]
     result = CliRunner().invoke(cli.app, args)
     assert result.exit_code == 0, result.output
     return out
 
 
 def test_every_format_reads_back_the_same_forecast(tmp_path: Path, sim_workdir: Path) -> None:
-    files = {fmt: _export(tmp_path, sim_workdir, fmt, suffix)
-             for fmt, suffix in (("csv", "csv"), ("json", "json"), ("pi-xml", "xml"),
-                                 ("netcdf", "nc"))}
+    files = {
+        fmt: _export(tmp_path, sim_workdir, fmt, suffix)
+        for fmt, suffix in (("csv", "csv"), ("json", "json"), ("pi-xml", "xml"), ("netcdf", "nc"))
+    }
     nc = files["netcdf"].read_bytes()
     assert detect_format(nc, None, files["netcdf"].name) == "netcdf" and nc.startswith(b"CDF")
     back = read_netcdf(nc, kind="inflow", names=INFLOWS, dt=300)

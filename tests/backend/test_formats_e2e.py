@@ -60,14 +60,42 @@ def _formats() -> list[Fmt]:
     return [
         Fmt("csv", "inflow", "csv", "text/csv", csv, csv + b"\n", "wide"),
         Fmt("json", "inflow", "json", "application/json", js, js + b" ", "json"),
-        Fmt("pi-det", "inflow", "xml", "application/xml", pi_det, pi_det + b"<!-- again -->\n",
-            "pi-xml"),
-        Fmt("pi-ens", "rain", "xml", "application/xml", pi_ens, pi_ens + b"<!-- again -->\n",
-            "pi-xml"),
-        Fmt("nc-station", "rain", "nc", "application/x-netcdf", nc_station("rest"),
-            nc_station("ingested"), "netcdf-station"),
-        Fmt("nc-grid", "rain", "nc", "application/x-netcdf", nc_grid("rest"),
-            nc_grid("ingested"), "netcdf-grid"),
+        Fmt(
+            "pi-det",
+            "inflow",
+            "xml",
+            "application/xml",
+            pi_det,
+            pi_det + b"<!-- again -->\n",
+            "pi-xml",
+        ),
+        Fmt(
+            "pi-ens",
+            "rain",
+            "xml",
+            "application/xml",
+            pi_ens,
+            pi_ens + b"<!-- again -->\n",
+            "pi-xml",
+        ),
+        Fmt(
+            "nc-station",
+            "rain",
+            "nc",
+            "application/x-netcdf",
+            nc_station("rest"),
+            nc_station("ingested"),
+            "netcdf-station",
+        ),
+        Fmt(
+            "nc-grid",
+            "rain",
+            "nc",
+            "application/x-netcdf",
+            nc_grid("rest"),
+            nc_grid("ingested"),
+            "netcdf-grid",
+        ),
     ]
 
 
@@ -79,8 +107,16 @@ def e2e(tmp_path: Path, sim_workdir: Path) -> Iterator[Api]:
     sources = []
     for f in FORMATS:
         (tmp_path / f.name).mkdir()
-        sources.append(IngestSource(name=f.name, folder=tmp_path / f.name, glob=f"*.{f.suffix}",
-                                    kind=f.kind, interval_s=0.5, mapping=MAPPING))
+        sources.append(
+            IngestSource(
+                name=f.name,
+                folder=tmp_path / f.name,
+                glob=f"*.{f.suffix}",
+                kind=f.kind,
+                interval_s=0.5,
+                mapping=MAPPING,
+            )
+        )
     settings = make_settings(tmp_path, workers=2, poll_s=0.2, ingest=sources, mapping=MAPPING)
     settings.workdir = sim_workdir
     with TestClient(create_app(settings)) as client:
@@ -95,8 +131,7 @@ def _plan(api: Api, f: Fmt, forecast_id: int, job_id: int | None) -> dict[str, A
         job = api.wait(job_id)
         assert job["status"] == "done", (f.name, job)
         inflow_id = int(job["result_url"].rsplit("/", 1)[1])
-    r = api.post(f"{V1}/plans", json={"forecast_id": forecast_id, "volumes": TANKS,
-                                      "horizon": 12})
+    r = api.post(f"{V1}/plans", json={"forecast_id": forecast_id, "volumes": TANKS, "horizon": 12})
     assert r.status_code == 201, (f.name, r.text)
     plan = r.json()
     assert plan["forecast_id"] == inflow_id and set(plan["settings"]), f.name
@@ -114,8 +149,11 @@ def _stored(api: Api, f: Fmt, forecast_id: int) -> dict[str, Any]:
 def test_every_format_over_rest_and_ingestion_gives_a_plan(e2e: Api, tmp_path: Path) -> None:
     rest: dict[str, dict[str, Any]] = {}
     for f in FORMATS:
-        r = e2e.post(f"{V1}/forecasts", files={"file": (f"{f.name}.{f.suffix}", f.rest, f.media)},
-                     params={"kind": f.kind})
+        r = e2e.post(
+            f"{V1}/forecasts",
+            files={"file": (f"{f.name}.{f.suffix}", f.rest, f.media)},
+            params={"kind": f.kind},
+        )
         assert r.status_code == (202 if f.kind == "rain" else 201), (f.name, r.text)
         rest[f.name] = r.json()
     for f in FORMATS:  # the scheduled sources pick these up within half a second

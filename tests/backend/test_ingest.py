@@ -138,7 +138,11 @@ def test_ingest_once_from_the_command_line(tmp_path: Path, http_source) -> None:
     def run(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
             [sys.executable, "-m", "backend.cli", "ingest", *args, "--db", db],
-            capture_output=True, text=True, timeout=120, check=False, cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+            cwd=tmp_path,
         )
 
     r = run("--once", str(inbox))

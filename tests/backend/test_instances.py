@@ -52,9 +52,19 @@ class Instance:
 
     def start(self) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "backend.cli", "serve", "--config", str(self.config),
-             "--port", str(self.port)],
-            cwd=self.dir, stdout=self.log.open("ab"), stderr=subprocess.STDOUT,
+            [
+                sys.executable,
+                "-m",
+                "backend.cli",
+                "serve",
+                "--config",
+                str(self.config),
+                "--port",
+                str(self.port),
+            ],
+            cwd=self.dir,
+            stdout=self.log.open("ab"),
+            stderr=subprocess.STDOUT,
             start_new_session=True,
         )
         deadline = time.monotonic() + 60
@@ -126,27 +136,43 @@ def test_runs_are_done_once_and_a_killed_instance_s_job_moves_over(two: Any) -> 
     ids = []
     for i in range(20):
         inst = (a, b)[i % 2]
-        r = httpx.post(f"{inst.base}/api/v1/runs", headers=h, timeout=30,
-                       json={"network": "theta", "controller": "static"})
+        r = httpx.post(
+            f"{inst.base}/api/v1/runs",
+            headers=h,
+            timeout=30,
+            json={"network": "theta", "controller": "static"},
+        )
         assert r.status_code in (201, 202), r.text
         ids.append(r.json()["id"])
     # a mid-run: kill it (and its workers) while it runs a job
-    running_a = _until(lambda: _rows(sessions, "SELECT id FROM runs WHERE status = 'running' "
-                                     "AND claimed_by = 'a'"), 60, "a job running on a")
-    running_b = [r.id for r in _rows(sessions, "SELECT id FROM runs WHERE status = 'running' "
-                                     "AND claimed_by = 'b'")]
+    running_a = _until(
+        lambda: _rows(
+            sessions, "SELECT id FROM runs WHERE status = 'running' AND claimed_by = 'a'"
+        ),
+        60,
+        "a job running on a",
+    )
+    running_b = [
+        r.id
+        for r in _rows(
+            sessions, "SELECT id FROM runs WHERE status = 'running' AND claimed_by = 'b'"
+        )
+    ]
     a.kill()
     killed_at = time.time()
     orphans = {r.id for r in running_a}
 
     def all_done() -> bool:
-        done = _rows(sessions, "SELECT count(*) FROM runs WHERE status IN "
-                     "('done', 'failed', 'cancelled')")
+        done = _rows(
+            sessions, "SELECT count(*) FROM runs WHERE status IN ('done', 'failed', 'cancelled')"
+        )
         return done[0][0] == 20
 
     _until(all_done, 240, "all 20 runs finished")
-    rows = {r.id: r for r in _rows(sessions, "SELECT id, status, attempts, claimed_by, "
-                                   "started_at FROM runs")}
+    rows = {
+        r.id: r
+        for r in _rows(sessions, "SELECT id, status, attempts, claimed_by, started_at FROM runs")
+    }
     assert sorted(rows) == sorted(ids)  # none lost, none extra
     assert all(r.status == "done" for r in rows.values()), rows
     for rid in orphans:  # re-run by b, after a's lease expired
@@ -155,8 +181,12 @@ def test_runs_are_done_once_and_a_killed_instance_s_job_moves_over(two: Any) -> 
     others = [r for rid, r in rows.items() if rid not in orphans]
     assert all(r.attempts == 1 for r in others), others  # exactly once
     assert all(rows[rid].attempts == 1 and rows[rid].claimed_by == "b" for rid in running_b)
-    counts = {"runs": len(rows), "attempts": sum(r.attempts for r in rows.values()),
-              "re-run": len(orphans), "by_b": sum(r.claimed_by == "b" for r in rows.values())}
+    counts = {
+        "runs": len(rows),
+        "attempts": sum(r.attempts for r in rows.values()),
+        "re-run": len(orphans),
+        "by_b": sum(r.claimed_by == "b" for r in rows.values()),
+    }
     print("two instances:", counts)
     assert counts["attempts"] == 20 + len(orphans)
 
@@ -165,8 +195,11 @@ def test_the_leader_lease_moves_the_schedules_without_double_ingestion(two: Any)
     a, b, sessions, _, drop = two
 
     def leader() -> str | None:
-        rows = _rows(sessions, "SELECT holder FROM leases WHERE name = 'leader' "
-                     "AND expires_at > now() AT TIME ZONE 'UTC'")
+        rows = _rows(
+            sessions,
+            "SELECT holder FROM leases WHERE name = 'leader' "
+            "AND expires_at > now() AT TIME ZONE 'UTC'",
+        )
         return rows[0][0] if rows else None
 
     first = _until(leader, 10, "a leader")
@@ -179,14 +212,29 @@ def test_the_leader_lease_moves_the_schedules_without_double_ingestion(two: Any)
     _until(lambda: leader() == other.name, LEASE_S * 2 + 2, "the other takes over")
     took = time.monotonic() - killed
     (drop / "two.csv").write_bytes(forecast_bytes(seed=2))
-    _until(lambda: len(_rows(sessions, "SELECT id FROM forecasts")) == 2, 20,
-           "the second file ingested by the new leader")
+    _until(
+        lambda: len(_rows(sessions, "SELECT id FROM forecasts")) == 2,
+        20,
+        "the second file ingested by the new leader",
+    )
     time.sleep(2)
     forecasts = _rows(sessions, "SELECT count(*) FROM forecasts")[0][0]
-    ok = _rows(sessions, "SELECT source, location, count(*) FROM ingestions WHERE status = 'ok' "
-               "GROUP BY source, location")
-    print("leader:", first, "->", other.name, f"after {took:.1f} s;", "forecasts", forecasts,
-          "ingested", [tuple(r) for r in ok])
+    ok = _rows(
+        sessions,
+        "SELECT source, location, count(*) FROM ingestions WHERE status = 'ok' "
+        "GROUP BY source, location",
+    )
+    print(
+        "leader:",
+        first,
+        "->",
+        other.name,
+        f"after {took:.1f} s;",
+        "forecasts",
+        forecasts,
+        "ingested",
+        [tuple(r) for r in ok],
+    )
     assert forecasts == 2
     assert len(ok) == 2 and all(r[2] == 1 for r in ok)  # each file once
     assert took <= LEASE_S + 2
@@ -196,9 +244,27 @@ def test_the_cli_takes_a_database_url_and_hides_its_password(
     pg_server: PgServer, tmp_path: Path
 ) -> None:
     url = pg_server.database().replace("postgres@", "postgres:s3cret@")  # trust: any password
-    r = subprocess.run([sys.executable, "-m", "backend.cli", "token", "create", "--name", "ops",
-                        "--scope", "read", "--db", url, "--create"],
-                       cwd=tmp_path, capture_output=True, text=True, timeout=120, check=False)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "backend.cli",
+            "token",
+            "create",
+            "--name",
+            "ops",
+            "--scope",
+            "read",
+            "--db",
+            url,
+            "--create",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert r.returncode == 0, r.stderr
     assert "Database: postgresql+psycopg://postgres:***@127.0.0.1" in r.stderr
     assert "s3cret" not in r.stderr and list(tmp_path.iterdir()) == []  # no file made

@@ -134,8 +134,10 @@ def test_rain_forecast_becomes_an_inflow_forecast(live_api: Api) -> None:
     assert live_api.get(f"{V1}/forecasts/{up['id']}").json()["kind"] == "rain"
     plan = live_api.post(
         f"{V1}/plans",
-        json={"forecast_id": up["id"], "volumes": dict.fromkeys(
-            ("T1", "T2", "T3", "T4", "T5", "T6"), 0.0)},
+        json={
+            "forecast_id": up["id"],
+            "volumes": dict.fromkeys(("T1", "T2", "T3", "T4", "T5", "T6"), 0.0),
+        },
     )
     assert plan.status_code == 201 and plan.json()["forecast_id"] == fc_id
 
@@ -154,8 +156,9 @@ def db(db_url: str):
 
 def _job(sessions, status: str, attempts: int, **kw) -> int:
     with sessions.begin() as s:
-        run = repo.create_run(s, kind="run", controller="static", params={"event": "oct2005"},
-                              event="oct2005")
+        run = repo.create_run(
+            s, kind="run", controller="static", params={"event": "oct2005"}, event="oct2005"
+        )
         run.status, run.attempts = status, attempts
         for k, v in kw.items():
             setattr(run, k, v)

@@ -26,8 +26,9 @@ NC = "application/x-netcdf"
 def _rain(title: str) -> bytes:
     r = np.zeros((48, 4))
     r[12:24] = 8.0
-    return station_file("rain", REF, 300, GAUGES, r, attrs={"title": title},
-                        forecast_reference_time=REF)
+    return station_file(
+        "rain", REF, 300, GAUGES, r, attrs={"title": title}, forecast_reference_time=REF
+    )
 
 
 def _upload(api: Api, data: bytes, kind: str, name: str = "f.nc", media: str = NC) -> dict:
@@ -57,9 +58,15 @@ def test_netcdf_rain_runoff_from_empty_and_warm_state_and_plan(live_api: Api) ->
     assert empty["meta"]["initial_state"] == "empty"
     # 4 h of 6 mm/h observed at every gauge, ending 2 h before the issue time
     obs = [
-        {"time": iso(REF - timedelta(hours=6), 5 * k), "sensor": g, "quantity": "rain",
-         "value": 6.0, "unit": "mm/h"}
-        for k in range(48) for g in GAUGES
+        {
+            "time": iso(REF - timedelta(hours=6), 5 * k),
+            "sensor": g,
+            "quantity": "rain",
+            "value": 6.0,
+            "unit": "mm/h",
+        }
+        for k in range(48)
+        for g in GAUGES
     ]
     r = live_api.post(f"{V1}/observations", json={"observations": obs})
     assert r.status_code == 200 and r.json()["stored"] == 192, r.text
@@ -78,8 +85,9 @@ def test_netcdf_inflow_upload_and_plan(live_api: Api) -> None:
     mean = np.random.default_rng(3).uniform(0.01, 0.3, (48, 6))
     up = _upload(live_api, station_file("inflow", REF, 300, INFLOWS, mean, 0.1 * mean), "inflow")
     data = live_api.get(f"{V1}/forecasts/{up['id']}/data").json()["series"]
-    assert np.allclose(data["w3"]["mean"], mean[:, 2]) and np.allclose(data["w3"]["std"],
-                                                                       0.1 * mean[:, 2])
+    assert np.allclose(data["w3"]["mean"], mean[:, 2]) and np.allclose(
+        data["w3"]["std"], 0.1 * mean[:, 2]
+    )
     plan = live_api.post(f"{V1}/plans", json={"forecast_id": up["id"], "volumes": TANKS})
     assert plan.status_code == 201 and plan.json()["forecast_id"] == up["id"], plan.text
 
@@ -100,14 +108,20 @@ def test_a_radar_grid_is_reduced_to_the_gauges_over_rest(api: Api) -> None:
 def test_bad_netcdf_files_are_rejected_with_their_problems(api: Api) -> None:
     bad = np.ones((6, 4))
     bad[3, 1] = np.nan
-    r = api.post(f"{V1}/forecasts", files={"file": ("b.nc", station_file(
-        "rain", REF, 300, GAUGES, bad), NC)}, params={"kind": "rain"})
+    r = api.post(
+        f"{V1}/forecasts",
+        files={"file": ("b.nc", station_file("rain", REF, 300, GAUGES, bad), NC)},
+        params={"kind": "rain"},
+    )
     assert r.status_code == 422, r.text
     text = r.text
     assert "missing value in 'rain' at time index 3, point index 1" in text
     assert "6 time steps; at least 24 are needed" in text  # every problem, not just the first
-    r = api.post(f"{V1}/forecasts", files={"file": ("x.nc", b"CDF\x01garbage", NC)},
-                 params={"kind": "inflow"})
+    r = api.post(
+        f"{V1}/forecasts",
+        files={"file": ("x.nc", b"CDF\x01garbage", NC)},
+        params={"kind": "inflow"},
+    )
     assert r.status_code == 422 and "cannot be read" in r.text
     assert api.count("forecasts") == 0 and api.count("runs") == 0
 
@@ -116,8 +130,13 @@ def test_scheduled_ingestion_of_netcdf_files(tmp_path: Path) -> None:
     inbox = tmp_path / "inbox"
     inbox.mkdir()
     sources = [
-        IngestSource(name="nc-inflow", folder=inbox, glob="inflow*.nc", interval_s=0.3,
-                     plan=PlanTrigger(controller="mpc", horizon=12)),
+        IngestSource(
+            name="nc-inflow",
+            folder=inbox,
+            glob="inflow*.nc",
+            interval_s=0.3,
+            plan=PlanTrigger(controller="mpc", horizon=12),
+        ),
         IngestSource(name="nc-rain", folder=inbox, glob="rain*.nc", interval_s=0.3, kind="rain"),
     ]
     app = create_app(make_settings(tmp_path, workers=0, ingest=sources))

@@ -32,9 +32,7 @@ def theta_forecast(steps: int = 48, level: float = 0.05, seed: int = 0) -> bytes
 
 def upload(api: Api, data: bytes, network: str | None = None) -> object:
     params = {} if network is None else {"network": network}
-    return api.post(
-        "/api/v1/forecasts", params=params, files={"file": ("f.csv", data, "text/csv")}
-    )
+    return api.post("/api/v1/forecasts", params=params, files={"file": ("f.csv", data, "text/csv")})
 
 
 @pytest.fixture

@@ -19,6 +19,7 @@ def api(api_both: Api) -> Api:
     """Every test here on SQLite and on PostgreSQL."""
     return api_both
 
+
 V1 = "/api/v1"
 URL = f"{V1}/observations"
 T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)
@@ -41,17 +42,26 @@ def _rows(api: Api) -> list[Observation]:
         return list(s.scalars(select(Observation).order_by(Observation.id)))
 
 
-def _post_json(api: Api, doc: dict[str, Any], headers: dict[str, str] | None = None,
-               **params: str) -> Any:
-    return api.client.post(URL, content=json.dumps(doc), params=params,
-                           headers={**(api.write if headers is None else headers),
-                                    "Content-Type": "application/json"})
+def _post_json(
+    api: Api, doc: dict[str, Any], headers: dict[str, str] | None = None, **params: str
+) -> Any:
+    return api.client.post(
+        URL,
+        content=json.dumps(doc),
+        params=params,
+        headers={**(api.write if headers is None else headers), "Content-Type": "application/json"},
+    )
 
 
-def _obs(minutes: int, sensor: str, quantity: str, value: float, unit: str | None = None
-         ) -> dict[str, Any]:
-    out: dict[str, Any] = {"time": _iso(minutes), "sensor": sensor, "quantity": quantity,
-                           "value": value}
+def _obs(
+    minutes: int, sensor: str, quantity: str, value: float, unit: str | None = None
+) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "time": _iso(minutes),
+        "sensor": sensor,
+        "quantity": quantity,
+        "value": value,
+    }
     if unit is not None:
         out["unit"] = unit
     return out
@@ -71,8 +81,13 @@ def test_json_batch_is_stored_in_si_units_with_its_arrival_time(api: Api) -> Non
     }
     r = _post_json(api, doc)
     assert r.status_code == 200, r.text
-    assert r.json() == {"stored": 5, "unchanged": 0, "revised": 0, "network": "astlingen",
-                        "source": "scada-1"}
+    assert r.json() == {
+        "stored": 5,
+        "unchanged": 0,
+        "revised": 0,
+        "network": "astlingen",
+        "source": "scada-1",
+    }
     rows = {(o.sensor, o.quantity, o.time): o for o in _rows(api)}
     assert rows[("T1", "depth", T0)].value == pytest.approx(1.2)
     assert rows[("T1", "depth", T0)].unit == "cm"
@@ -103,8 +118,7 @@ def test_csv_batch_with_bom_semicolons_and_any_header_case(api: Api) -> None:
 
 def test_multipart_upload(api: Api) -> None:
     body = f"time,sensor,quantity,value,unit\n{_iso(0)},T5,depth,0.5,m\n".encode()
-    r = api.client.post(URL, files={"file": ("levels.csv", body, "text/csv")},
-                        headers=api.write)
+    r = api.client.post(URL, files={"file": ("levels.csv", body, "text/csv")}, headers=api.write)
     assert r.status_code == 200, r.text
     assert r.json()["stored"] == 1
 
@@ -127,8 +141,15 @@ def test_a_batch_with_bad_rows_is_rejected_whole_with_every_problem(api: Api) ->
     r = _post_json(api, doc)
     assert r.status_code == 422, r.text
     got = {(p["row"], p["field"]) for p in r.json()["detail"]}
-    assert got == {(2, "sensor"), (3, "value"), (4, "value"), (5, "time"), (6, "unit"),
-                   (7, "quantity"), (8, "value")}
+    assert got == {
+        (2, "sensor"),
+        (3, "value"),
+        (4, "value"),
+        (5, "time"),
+        (6, "unit"),
+        (7, "quantity"),
+        (8, "value"),
+    }
     msgs = " | ".join(p["msg"] for p in r.json()["detail"])
     assert "T99" in msgs and "ft" in msgs and "tolerance of 5%" in msgs
     assert len(_rows(api)) == before
@@ -193,17 +214,22 @@ def test_scopes_observe_posts_but_cannot_read_and_read_cannot_post(api: Api) -> 
     assert refused.status_code == 403
     assert _post_json(api, {"observations": []}, {}).status_code == 401
     operate = _token(api, "operate")
-    assert _post_json(api, {"observations": [_obs(5, "T1", "depth", 1.0)]},
-                      operate).status_code == 403
+    assert (
+        _post_json(api, {"observations": [_obs(5, "T1", "depth", 1.0)]}, operate).status_code == 403
+    )
     assert len(_rows(api)) == 1
 
 
 def test_latest_per_sensor_with_ages_and_list_filters(api: Api) -> None:
-    doc = {"observations": [
-        _obs(0, "T1", "depth", 1.0), _obs(10, "T1", "depth", 1.5), _obs(5, "T2", "volume", 80),
-        _obs(20, "T1", "depth", 2.0),  # after `now` below: not the latest at that time
-        _obs(0, "RG1", "rain", 3.0),
-    ]}
+    doc = {
+        "observations": [
+            _obs(0, "T1", "depth", 1.0),
+            _obs(10, "T1", "depth", 1.5),
+            _obs(5, "T2", "volume", 80),
+            _obs(20, "T1", "depth", 2.0),  # after `now` below: not the latest at that time
+            _obs(0, "RG1", "rain", 3.0),
+        ]
+    }
     assert _post_json(api, doc).status_code == 200
     now = T0 + timedelta(minutes=15)
     r = api.get(f"{URL}/latest", params={"now": now.isoformat()})
@@ -214,8 +240,10 @@ def test_latest_per_sensor_with_ages_and_list_filters(api: Api) -> None:
     assert items[("T2", "volume")]["age_s"] == 600
     only = api.get(f"{URL}/latest", params={"now": now.isoformat(), "quantity": "rain"}).json()
     assert [i["sensor"] for i in only["items"]] == ["RG1"]
-    page = api.get(URL, params={"quantity": "depth", "since": _iso(5), "until": _iso(20),
-                                "limit": 1, "offset": 1}).json()
+    page = api.get(
+        URL,
+        params={"quantity": "depth", "since": _iso(5), "until": _iso(20), "limit": 1, "offset": 1},
+    ).json()
     assert page["total"] == 2 and [i["time"] for i in page["items"]] == [_iso(10)]
     assert api.get(URL, params={"network": "nowhere"}).status_code == 422
 

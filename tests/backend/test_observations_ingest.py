@@ -49,8 +49,9 @@ LEVELS = (
 def test_a_folder_of_observation_batches(tmp_path: Path) -> None:
     inbox = tmp_path / "levels"
     inbox.mkdir()
-    src = IngestSource(name="scada", folder=inbox, glob="*.csv", interval_s=0.3,
-                       kind="observations")
+    src = IngestSource(
+        name="scada", folder=inbox, glob="*.csv", interval_s=0.3, kind="observations"
+    )
     for api in _api(make_settings(tmp_path, workers=0, ingest=[src])):
         (inbox / "a.csv").write_bytes(LEVELS)
         first = _wait(api, 1)[0]
@@ -75,13 +76,13 @@ def test_a_folder_of_observation_batches(tmp_path: Path) -> None:
         )
         bad = _wait(api, 1, status="rejected")[0]
         assert Path(bad["location"]).name == "d.csv"
-        assert [(p["row"], p["column"]) for p in bad["problems"]] == [
-            (3, "sensor"), (4, "value")
-        ]
+        assert [(p["row"], p["column"]) for p in bad["problems"]] == [(3, "sensor"), (4, "value")]
         assert api.get(f"{V1}/observations").json()["total"] == 3
         time.sleep(0.8)  # files stored or unchanged are not read again (a rejected one is)
-        count = {st: api.get(f"{V1}/ingestions", params={"status": st}).json()["total"]
-                 for st in ("ok", "unchanged")}
+        count = {
+            st: api.get(f"{V1}/ingestions", params={"status": st}).json()["total"]
+            for st in ("ok", "unchanged")
+        }
         assert count == {"ok": 2, "unchanged": 1}
         assert api.get(f"{V1}/observations").json()["total"] == 3
 
@@ -91,12 +92,12 @@ def test_sources_of_another_served_network(tmp_path: Path) -> None:
     levels.mkdir()
     fcs.mkdir()
     sources = [
-        IngestSource(name="theta-levels", folder=levels, interval_s=0.3, kind="observations",
-                     network="theta"),
+        IngestSource(
+            name="theta-levels", folder=levels, interval_s=0.3, kind="observations", network="theta"
+        ),
         IngestSource(name="theta-forecasts", folder=fcs, interval_s=0.3, network="theta"),
     ]
-    settings = make_settings(tmp_path, workers=0, ingest=sources,
-                             networks=["astlingen", "theta"])
+    settings = make_settings(tmp_path, workers=0, ingest=sources, networks=["astlingen", "theta"])
     # the files are in place before the scheduler starts: a pass never sees one half-written
     (levels / "p.csv").write_bytes(
         b"time,sensor,quantity,value,unit\n2005-10-19T06:00:00Z,P1,depth,0.5,m\n"
@@ -113,9 +114,7 @@ def test_sources_of_another_served_network(tmp_path: Path) -> None:
         fc = api.get(f"{V1}/forecasts/{by_source['theta-forecasts']['forecast_id']}").json()
         assert fc["network"] == "theta" and fc["inflows"] == ["w1", "w2"]
         assert api.get(f"{V1}/observations", params={"network": "theta"}).json()["total"] == 1
-        assert api.get(f"{V1}/observations", params={"network": "astlingen"}).json()[
-            "total"
-        ] == 0
+        assert api.get(f"{V1}/observations", params={"network": "astlingen"}).json()["total"] == 0
 
 
 def test_a_source_naming_a_network_not_served_stops_the_start(tmp_path: Path) -> None:
@@ -140,12 +139,22 @@ def test_ingest_once_reads_an_observation_batch_from_the_command_line(tmp_path: 
     batch = tmp_path / "levels.csv"
     batch.write_bytes(LEVELS)
     db = str(tmp_path / "cli.db")
-    cmd = [sys.executable, "-m", "backend.cli", "ingest", "--once", str(batch),
-           "--kind", "observations", "--db", db]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False,
-                       cwd=tmp_path)
+    cmd = [
+        sys.executable,
+        "-m",
+        "backend.cli",
+        "ingest",
+        "--once",
+        str(batch),
+        "--kind",
+        "observations",
+        "--db",
+        db,
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("ok") and "3 stored, 0 unchanged" in r.stdout
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False,
-                           cwd=tmp_path)
+    again = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=120, check=False, cwd=tmp_path
+    )
     assert again.returncode == 0 and again.stdout.startswith("unchanged"), again.stdout

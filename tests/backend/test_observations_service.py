@@ -41,7 +41,8 @@ def _curved(net: Network) -> Network:
     """astlingen with T3 on a tabular storage curve (the area grows with depth)."""
     tanks = tuple(
         dataclasses.replace(t, curve=tabular([(0.0, 200.0), (2.0, 400.0), (5.0, 800.0)]))
-        if t.name == "T3" else t
+        if t.name == "T3"
+        else t
         for t in net.tanks
     )
     return dataclasses.replace(net, tanks=tanks)
@@ -49,8 +50,13 @@ def _curved(net: Network) -> Network:
 
 def _batch(*obs: tuple[float, str, str, float, str]) -> bytes:
     rows = [
-        {"time": (T0 + timedelta(minutes=m)).isoformat(), "sensor": s, "quantity": q,
-         "value": v, "unit": u}
+        {
+            "time": (T0 + timedelta(minutes=m)).isoformat(),
+            "sensor": s,
+            "quantity": q,
+            "value": v,
+            "unit": u,
+        }
         for m, s, q, v, u in obs
     ]
     return json.dumps({"observations": rows}).encode()
@@ -58,8 +64,9 @@ def _batch(*obs: tuple[float, str, str, float, str]) -> bytes:
 
 def _store(sessions: sessionmaker[Session], net: Network, data: bytes, **kw: Any) -> Any:
     with sessions() as s:
-        return service.store_batch(s, net, data=data, media_type="application/json",
-                                   source="test", **kw)
+        return service.store_batch(
+            s, net, data=data, media_type="application/json", source="test", **kw
+        )
 
 
 def test_depth_is_converted_with_the_tank_storage_curve(
@@ -81,8 +88,15 @@ def test_depth_is_converted_with_the_tank_storage_curve(
 
 
 def test_max_age_and_the_time_asked_for(sessions: sessionmaker[Session], net: Network) -> None:
-    _store(sessions, net, _batch((0, "T1", "depth", 1.0, "m"), (30, "T1", "depth", 2.0, "m"),
-                                 (0, "T4", "volume", 100.0, "m3")))
+    _store(
+        sessions,
+        net,
+        _batch(
+            (0, "T1", "depth", 1.0, "m"),
+            (30, "T1", "depth", 2.0, "m"),
+            (0, "T4", "volume", 100.0, "m3"),
+        ),
+    )
     with sessions() as s:
         at = T0 + timedelta(minutes=20)
         got = service.tank_volumes(s, net, at, max_age_s=600)
@@ -93,12 +107,18 @@ def test_max_age_and_the_time_asked_for(sessions: sessionmaker[Session], net: Ne
         assert set(later) == {"T1"} and later["T1"].value == 2.0 and later["T1"].age_s == 60
 
 
-def test_the_newer_of_depth_and_volume_wins(
-    sessions: sessionmaker[Session], net: Network
-) -> None:
+def test_the_newer_of_depth_and_volume_wins(sessions: sessionmaker[Session], net: Network) -> None:
     t2 = net.tank("T2")
-    _store(sessions, net, _batch((0, "T2", "volume", 100.0, "m3"), (5, "T2", "depth", 3.0, "m"),
-                                 (5, "T6", "depth", 1.0, "m"), (5, "T6", "volume", 50.0, "m3")))
+    _store(
+        sessions,
+        net,
+        _batch(
+            (0, "T2", "volume", 100.0, "m3"),
+            (5, "T2", "depth", 3.0, "m"),
+            (5, "T6", "depth", 1.0, "m"),
+            (5, "T6", "volume", 50.0, "m3"),
+        ),
+    )
     with sessions() as s:
         got = service.tank_volumes(s, net, T0 + timedelta(minutes=5), max_age_s=900)
         assert got["T2"].quantity == "depth" and got["T2"].volume == pytest.approx(t2.volume(3))
@@ -121,12 +141,18 @@ def test_a_reading_within_the_tolerance_above_full_is_a_full_tank(
 def test_a_rejected_batch_names_every_problem_and_stores_nothing(
     sessions: sessionmaker[Session], net: Network
 ) -> None:
-    data = _batch((0, "T1", "depth", 1.0, "m"), (0, "RG9", "rain", 1.0, "mm/h"),
-                  (0, "V9", "flow", 1.0, "m3/s"), (0, "T1", "volume", 1.0, "gallon"))
+    data = _batch(
+        (0, "T1", "depth", 1.0, "m"),
+        (0, "RG9", "rain", 1.0, "mm/h"),
+        (0, "V9", "flow", 1.0, "m3/s"),
+        (0, "T1", "volume", 1.0, "gallon"),
+    )
     with pytest.raises(Invalid) as err:
         _store(sessions, net, data)
     assert [(p["row"], p["field"]) for p in err.value.problems] == [
-        (2, "sensor"), (3, "sensor"), (4, "unit")
+        (2, "sensor"),
+        (3, "sensor"),
+        (4, "unit"),
     ]
     with sessions() as s:
         assert service.latest(s, net, T0) == []
@@ -143,5 +169,6 @@ def test_arrival_time_counts_and_source(sessions: sessionmaker[Session], net: Ne
     with sessions() as s:
         rows = service.latest(s, net, T0 + timedelta(minutes=1))
     assert [(x.row.sensor, x.row.arrived_at, x.age_s) for x in rows] == [
-        ("T1", arrived, 60.0), ("V1", arrived, 60.0)
+        ("T1", arrived, 60.0),
+        ("V1", arrived, 60.0),
     ]

@@ -87,9 +87,7 @@ def test_depths_are_converted_with_the_storage_curve(ops: OpsApi, network: Netwo
         assert st.volume == pytest.approx(network.tank(name).volume(1.0))
 
 
-def test_a_step_waits_for_its_observations_within_the_grace(
-    ops: OpsApi, network: Network
-) -> None:
+def test_a_step_waits_for_its_observations_within_the_grace(ops: OpsApi, network: Network) -> None:
     ops.forecast(T0 - timedelta(hours=1))
     ops.observe(step(-1), fills(0.2, network))  # last step's: young enough, but before t_k
     ops.at(step(0) + timedelta(seconds=10))
@@ -198,9 +196,7 @@ def test_current_expires_into_the_safe_rule(ops: OpsApi, network: Network) -> No
     assert any("expired" in w for w in cur["warnings"])
 
 
-def test_subscribers_hear_of_each_step_after_it_is_stored(
-    ops: OpsApi, network: Network
-) -> None:
+def test_subscribers_hear_of_each_step_after_it_is_stored(ops: OpsApi, network: Network) -> None:
     heard: list[tuple[int, int]] = []
 
     def broken(session: object, facts: StepFacts) -> None:

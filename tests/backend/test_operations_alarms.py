@@ -45,9 +45,16 @@ def test_a_silent_sensor_raises_an_alarm_delivered_once_and_cleared(
     port = _free_port()
     smtp = Controller(inbox, hostname="127.0.0.1", port=port)
     smtp.start()
-    mail = {"kind": "email", "name": "on-call", "host": "127.0.0.1", "port": port,
-            "security": "none", "sender": "ccmpc@example.org", "to": ["duty@example.org"],
-            "timeout_s": 5}
+    mail = {
+        "kind": "email",
+        "name": "on-call",
+        "host": "127.0.0.1",
+        "port": port,
+        "security": "none",
+        "sender": "ccmpc@example.org",
+        "to": ["duty@example.org"],
+        "timeout_s": 5,
+    }
     targets = [webhook("scada", hook.url, events=["alarms"]), mail]
     try:
         with ops_app(tmp_path, observation_max_age_s=200.0, targets=targets) as ops:
@@ -78,11 +85,16 @@ def test_a_silent_sensor_raises_an_alarm_delivered_once_and_cleared(
             with ops.app.state.sessions() as s:
                 alarms = [a for a in s.query(Alarm).all() if a.key == key]
                 assert [a.state for a in alarms] == ["cleared"]
-                rows = [d for d in s.query(Delivery).all()
-                        if d.event.startswith(f"alarm:{alarms[0].id}:")]
+                rows = [
+                    d
+                    for d in s.query(Delivery).all()
+                    if d.event.startswith(f"alarm:{alarms[0].id}:")
+                ]
             assert sorted((d.target, d.event.rsplit(":", 1)[1], d.status) for d in rows) == [
-                ("on-call", "cleared", "sent"), ("on-call", "raised", "sent"),
-                ("scada", "cleared", "sent"), ("scada", "raised", "sent"),
+                ("on-call", "cleared", "sent"),
+                ("on-call", "raised", "sent"),
+                ("scada", "cleared", "sent"),
+                ("scada", "raised", "sent"),
             ]
     finally:
         smtp.stop()

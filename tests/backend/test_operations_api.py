@@ -30,8 +30,9 @@ def ops(tmp_path: Path):
 def test_the_wall_clock_cannot_be_set(api: Api) -> None:
     got = api.get(f"{V1}/clock").json()
     assert got["mode"] == "wall" and got["set"] is True and got["time"] is not None
-    r = api.client.put(f"{V1}/clock", json={"time": "2005-10-19T00:00:00Z", "speed": 1.0},
-                       headers=api.write)
+    r = api.client.put(
+        f"{V1}/clock", json={"time": "2005-10-19T00:00:00Z", "speed": 1.0}, headers=api.write
+    )
     assert r.status_code == 409 and "wall clock" in r.json()["detail"]
 
 
@@ -49,8 +50,11 @@ def test_the_replay_clock_runs_from_the_time_it_was_set(ops: OpsApi) -> None:
 
     elapsed = (datetime.fromisoformat(got["time"]) - T0).total_seconds()
     assert 300.0 <= elapsed < 3600.0 * 5 and got["speed"] == 3600.0
-    for bad in ({"time": "2005-10-19T06:00:00Z", "speed": 0}, {"time": "yesterday"},
-                {"time": "9999-12-31T23:59:59Z"}):
+    for bad in (
+        {"time": "2005-10-19T06:00:00Z", "speed": 0},
+        {"time": "yesterday"},
+        {"time": "9999-12-31T23:59:59Z"},
+    ):
         r = ops.client.put(f"{V1}/clock", json=bad, headers=ops.write)
         assert r.status_code == 422, bad
 
@@ -115,9 +119,12 @@ def test_an_override_can_be_cancelled_and_bad_ones_are_refused(
     r = ops.post(url, json=body, headers=ops.operate)
     assert r.status_code == 409  # the replay clock is not set
     ops.at(T0)
-    for bad, field in (({**body, "outlet": "V9"}, "outlet"), ({**body, "setting": 1.5}, "setting"),
-                       ({**body, "duration_s": 0}, "duration_s"), ({**body, "reason": ""},
-                                                                    "reason")):
+    for bad, field in (
+        ({**body, "outlet": "V9"}, "outlet"),
+        ({**body, "setting": 1.5}, "setting"),
+        ({**body, "duration_s": 0}, "duration_s"),
+        ({**body, "reason": ""}, "reason"),
+    ):
         r = ops.post(url, json=bad, headers=ops.operate)
         assert r.status_code == 422, bad
         assert any(d.get("field") == field for d in r.json()["detail"]), r.json()
@@ -145,8 +152,12 @@ def test_applied_settings_are_logged_with_the_token_name(ops: OpsApi) -> None:
     r = ops.post(url, json=body, headers=ops.operate)
     assert r.status_code == 201, r.text
     assert r.json()["by"] == "operator-anna" and r.json()["settings"] == {"V2": 1.0, "V3": 0.4}
-    for bad in ({**body, "settings": {"V9": 1.0}}, {**body, "settings": {"V2": 2.0}},
-                {**body, "settings": {}}, {**body, "time": "soon"}):
+    for bad in (
+        {**body, "settings": {"V9": 1.0}},
+        {**body, "settings": {"V2": 2.0}},
+        {**body, "settings": {}},
+        {**body, "time": "soon"},
+    ):
         assert ops.post(url, json=bad, headers=ops.operate).status_code == 422, bad
     with ops.app.state.sessions() as s:
         rows = s.query(AppliedSetting).all()
@@ -158,33 +169,37 @@ def test_applied_settings_are_logged_with_the_token_name(ops: OpsApi) -> None:
 # --- the restart gap ----------------------------------------------------------------------------
 
 
-def test_a_restart_resumes_and_the_gap_shows_in_the_history(
-    ops: OpsApi, network: Network
-) -> None:
+def test_a_restart_resumes_and_the_gap_shows_in_the_history(ops: OpsApi, network: Network) -> None:
     ops.forecast(T0 - timedelta(minutes=5), steps=96)
     for k in (0, 1):
         ops.observe(step(k), fills(0.2, network))
         ops.at(step(k))
         assert ops.loop.tick() is not None
     # the service stops; four steps later a new loop (a restarted service) takes over
-    again = OperationsLoop(ops.app.state.settings, ops.app.state.sessions, ops.app.state.networks,
-                           ops.clock)
+    again = OperationsLoop(
+        ops.app.state.settings, ops.app.state.sessions, ops.app.state.networks, ops.clock
+    )
     ops.at(step(6) + timedelta(seconds=5))
     cur = ops.current()
     assert cur["expired"] is True and cur["source"] == "fallback"  # expired safely meanwhile
     ops.observe(step(6), fills(0.25, network))
     facts = again.tick()
     assert facts is not None and facts.source == "plan"
-    gap = (f"no plan from {step(2).isoformat()} to {step(6).isoformat()}: the service was not "
-           "running")
+    gap = (
+        f"no plan from {step(2).isoformat()} to {step(6).isoformat()}: the service was not running"
+    )
     assert gap in facts.warnings
     hist = ops.get(f"{V1}/operations/history").json()
     steps = hist["steps"]["items"]
-    assert [s["time"] for s in steps] == [step(6).isoformat(), step(1).isoformat(),
-                                          step(0).isoformat()]
+    assert [s["time"] for s in steps] == [
+        step(6).isoformat(),
+        step(1).isoformat(),
+        step(0).isoformat(),
+    ]
     assert [s["missed_before"] for s in steps] == [4, 0, None]
-    assert hist["gaps"] == [{"from": step(2).isoformat(), "to": step(6).isoformat(),
-                             "missed_steps": 4}]
+    assert hist["gaps"] == [
+        {"from": step(2).isoformat(), "to": step(6).isoformat(), "missed_steps": 4}
+    ]
     assert steps[0]["source"] == "plan" and gap in steps[0]["warnings"]
     # paged
     page = ops.get(f"{V1}/operations/history", params={"limit": 1, "offset": 1}).json()
@@ -192,8 +207,9 @@ def test_a_restart_resumes_and_the_gap_shows_in_the_history(
     assert [s["time"] for s in page["steps"]["items"]] == [step(1).isoformat()]
     assert page["steps"]["items"][0]["missed_before"] == 0
     # a restart right after a step continues the estimate chain from the stored row
-    third = OperationsLoop(ops.app.state.settings, ops.app.state.sessions,
-                           ops.app.state.networks, ops.clock)
+    third = OperationsLoop(
+        ops.app.state.settings, ops.app.state.sessions, ops.app.state.networks, ops.clock
+    )
     ops.observe(step(7), fills(0.25, network))
     ops.at(step(7))
     nxt = third.tick()

@@ -15,12 +15,17 @@ from tests.backend.ops_helpers import T0, V1, fills, ops_app, step
 def test_reach_and_time_to_overflow() -> None:
     assert reach([1.0, None, 99.995, 100.0], 100.0) == 2
     assert reach([1.0, float("nan"), 50.0], 100.0) is None
-    plan = {"dt": 300.0, "max_volume": {"T1": 100.0, "T2": 10.0},
-            "volumes": {"T1": [90.0, 95.0, 100.0], "T2": [1.0, 2.0, 3.0]},
-            "volume_upper": {"T1": [95.0, 100.0, 100.0], "T2": [1.0, 2.0, 10.0]}}
+    plan = {
+        "dt": 300.0,
+        "max_volume": {"T1": 100.0, "T2": 10.0},
+        "volumes": {"T1": [90.0, 95.0, 100.0], "T2": [1.0, 2.0, 3.0]},
+        "volume_upper": {"T1": [95.0, 100.0, 100.0], "T2": [1.0, 2.0, 10.0]},
+    }
     got = time_to_overflow(plan, step(1), step(0))
-    assert got == {"T1": {"expected": 900.0, "upper": 600.0},
-                   "T2": {"expected": None, "upper": 900.0}}
+    assert got == {
+        "T1": {"expected": 900.0, "upper": 600.0},
+        "T2": {"expected": None, "upper": 900.0},
+    }
 
 
 def test_current_gives_the_alarms_time_to_overflow(tmp_path: Path) -> None:

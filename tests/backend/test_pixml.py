@@ -26,8 +26,13 @@ FEWS = NameMap(
     locations={f"FEWS_LOC_{i}": f"w{i}" for i in range(1, 7)}
     | {f"RAIN_{i}": f"RG{i}" for i in range(1, 5)}
     | {"FEWS_T1": "T1"},
-    parameters={"Q.fcst": "inflow", "Q.fcst.std": "inflow_std", "P.fcst": "rain",
-                "H.obs": "depth", "Q.obs": "flow"},
+    parameters={
+        "Q.fcst": "inflow",
+        "Q.fcst.std": "inflow_std",
+        "P.fcst": "rain",
+        "H.obs": "depth",
+        "Q.obs": "flow",
+    },
 )
 
 
@@ -55,8 +60,12 @@ def test_the_deterministic_sample_is_mapped_converted_and_resampled() -> None:
     # the missing value of FEWS_LOC_3 (event 3) is filled between its neighbours
     e2, e4 = 0.4 + 0.05 * np.sin(1.0), 0.4 + 0.05 * np.sin(2.0)
     assert got.mean[9, 2] == pytest.approx(round(e2 * 1000, 3) / 2000 + round(e4 * 1000, 3) / 2000)
-    assert got.meta["resampling"] == {"from_s": 900.0, "to_s": 300.0, "type": "mean",
-                                      "methods": ["repeat"]}
+    assert got.meta["resampling"] == {
+        "from_s": 900.0,
+        "to_s": 300.0,
+        "type": "mean",
+        "methods": ["repeat"],
+    }
     assert got.meta["filled"] == 1 and got.meta["issue_time"] == "2005-10-19T00:00:00Z"
 
 
@@ -161,8 +170,10 @@ def test_a_unit_that_cannot_be_converted() -> None:
     ends = [REF + timedelta(seconds=300 * (k + 1)) for k in range(3)]
     [(msg, field)] = _one(OutSeries("w1", "inflow", "ft3/s", ends, [1, 2, 3], "mean", 300))
     assert field == "series[0].header.units"
-    assert msg == ("location 'w1', parameter 'inflow': unit 'ft3/s' cannot be converted; known "
-                   "units: m3/s, m^3/s, l/s, m3/h")
+    assert msg == (
+        "location 'w1', parameter 'inflow': unit 'ft3/s' cannot be converted; known "
+        "units: m3/s, m^3/s, l/s, m3/h"
+    )
 
 
 def test_a_step_that_does_not_divide_the_network_step() -> None:
@@ -175,8 +186,7 @@ def test_malformed_xml_and_forbidden_entities() -> None:
     with pytest.raises(UploadError) as info:
         parse_inflow(b"<TimeSeries><series>", inflows=("w1",), fmt="pi-xml")
     assert "not well-formed XML" in info.value.problems[0].msg
-    bomb = (b'<?xml version="1.0"?><!DOCTYPE x [<!ENTITY a "aaaa">]>'
-            b"<TimeSeries>&a;</TimeSeries>")
+    bomb = b'<?xml version="1.0"?><!DOCTYPE x [<!ENTITY a "aaaa">]><TimeSeries>&a;</TimeSeries>'
     with pytest.raises(UploadError) as info:
         parse_inflow(bomb, inflows=("w1",), fmt="pi-xml")
     assert "forbidden" in info.value.problems[0].msg
@@ -214,8 +224,11 @@ def test_csv_and_json_on_other_steps_are_resampled() -> None:
     got = parse_rain("\n".join(lines).encode(), gauges=("RG1",), fmt="csv", min_steps=12)
     assert got.steps == 12 and got.meta["resampling"]["from_s"] == 60.0
     assert got.intensity.sum() * 300 == pytest.approx(sum(m % 7 for m in range(60)) * 60)
-    doc = {"reference_time": "2005-10-19T00:00:00Z", "dt": 900,
-           "inflows": {"w1": {"mean": [1.0, 2.0]}}}
+    doc = {
+        "reference_time": "2005-10-19T00:00:00Z",
+        "dt": 900,
+        "inflows": {"w1": {"mean": [1.0, 2.0]}},
+    }
     flow = parse_inflow(json.dumps(doc).encode(), inflows=("w1",), fmt="json", min_steps=6)
     assert flow.mean[:, 0].tolist() == [1.0, 1.0, 1.0, 2.0, 2.0, 2.0]
     assert flow.meta["resampling"]["methods"] == ["repeat"]
@@ -232,8 +245,18 @@ def test_cli_forecast_export_writes_pi_xml_the_reader_reads(
     import backend.cli as cli
 
     out = tmp_path / "oct2005.xml"
-    args = ["forecast", "export", "--event", "oct2005", "--out", str(out), "--format", "pi-xml",
-            "--workdir", str(sim_workdir)]
+    args = [
+        "forecast",
+        "export",
+        "--event",
+        "oct2005",
+        "--out",
+        str(out),
+        "--format",
+        "pi-xml",
+        "--workdir",
+        str(sim_workdir),
+    ]
     result = CliRunner().invoke(cli.app, args)
     assert result.exit_code == 0, result.output
     data = out.read_bytes()
@@ -245,8 +268,9 @@ def test_cli_forecast_export_writes_pi_xml_the_reader_reads(
 def test_a_15_minute_rain_forecast_onto_300_s_keeps_its_total() -> None:
     ends = [REF + timedelta(minutes=15 * (k + 1)) for k in range(8)]
     mm = [0.0, 1.5, 4.0, 2.25, 0.5, 0.0, 3.0, 1.0]  # mm per 15 minutes
-    data = series_xml([OutSeries("RG1", "rain", "mm", ends, mm, "accumulative", 900.0,
-                                 forecast=REF)])
+    data = series_xml(
+        [OutSeries("RG1", "rain", "mm", ends, mm, "accumulative", 900.0, forecast=REF)]
+    )
     got = parse_rain(data, gauges=("RG1",), fmt="pi-xml")
     assert got.steps == 24 and got.reference_time == REF
     assert got.intensity[0, :, 0].sum() * 300 / 3600 == pytest.approx(sum(mm))

@@ -31,9 +31,15 @@ GAUGES = ("RG1", "RG2", "RG3", "RG4")
 XML = {"Content-Type": "application/xml"}
 MAPPING = NameMapping(
     locations={f"FEWS_LOC_{i}": f"w{i}" for i in range(1, 7)}
-    | {f"RAIN_{i}": f"RG{i}" for i in range(1, 5)} | {"FEWS_T1": "T1"},
-    parameters={"Q.fcst": "inflow", "Q.fcst.std": "inflow_std", "P.fcst": "rain",
-                "H.obs": "depth", "Q.obs": "flow"},
+    | {f"RAIN_{i}": f"RG{i}" for i in range(1, 5)}
+    | {"FEWS_T1": "T1"},
+    parameters={
+        "Q.fcst": "inflow",
+        "Q.fcst.std": "inflow_std",
+        "P.fcst": "rain",
+        "H.obs": "depth",
+        "Q.obs": "flow",
+    },
     fill="linear",
 )
 VOLS = {"T1": 300, "T2": 500, "T3": 1500, "T4": 300, "T5": 300, "T6": 300}
@@ -48,8 +54,9 @@ def api(tmp_path: Path) -> Iterator[Api]:
 
 def _upload(api: Api, sample: str, **params: Any) -> Any:
     body = (DATA / sample).read_bytes()
-    return api.client.post(f"{V1}/forecasts", content=body, params=params,
-                           headers={**api.write, **XML})
+    return api.client.post(
+        f"{V1}/forecasts", content=body, params=params, headers={**api.write, **XML}
+    )
 
 
 def test_a_mapped_fews_forecast_is_stored_under_the_network_names_and_planned(api: Api) -> None:
@@ -84,8 +91,10 @@ def test_an_unmapped_location_is_rejected_and_nothing_stored(api: Api, tmp_path:
     body = (DATA / "pi_inflow_fews.xml").read_bytes().replace(b"FEWS_LOC_6", b"FEWS_LOC_9")
     r = api.client.post(f"{V1}/forecasts", content=body, headers={**api.write, **XML})
     assert r.status_code == 422
-    assert any("FEWS_LOC_9" in d["msg"] and d["field"] == "series[10].header.locationId"
-               for d in r.json()["detail"])
+    assert any(
+        "FEWS_LOC_9" in d["msg"] and d["field"] == "series[10].header.locationId"
+        for d in r.json()["detail"]
+    )
     assert api.count("forecasts") == 0
 
 
@@ -96,8 +105,12 @@ def test_the_ensemble_over_rest_and_its_export_round_trip(api: Api) -> None:
     assert fc["inflows"] == list(GAUGES) and fc["meta"]["members"] == 3
     x = api.get(f"{V1}/export/pi-xml/forecasts/{fc['id']}")
     again = parse_rain(x.content, gauges=GAUGES, fmt="pi-xml")
-    sent = parse_rain((DATA / "pi_rain_ensemble.xml").read_bytes(), gauges=GAUGES, fmt="pi-xml",
-                      mapping=MAPPING.to_map())
+    sent = parse_rain(
+        (DATA / "pi_rain_ensemble.xml").read_bytes(),
+        gauges=GAUGES,
+        fmt="pi-xml",
+        mapping=MAPPING.to_map(),
+    )
     assert np.array_equal(again.intensity, sent.intensity)
     assert again.reference_time == sent.reference_time == REF
 
@@ -116,8 +129,9 @@ def test_pi_xml_observations_over_rest(api: Api) -> None:
     with api.app.state.sessions.begin() as s:
         _, secret = create_token(s, "scada", "observe")
     body = (DATA / "pi_observations.xml").read_bytes()
-    r = api.client.post(f"{V1}/observations", content=body,
-                        headers={"Authorization": f"Bearer {secret}", **XML})
+    r = api.client.post(
+        f"{V1}/observations", content=body, headers={"Authorization": f"Bearer {secret}", **XML}
+    )
     assert r.status_code == 200, r.text
     assert r.json()["stored"] == 6
     rows = api.get(f"{V1}/observations", params={"sensor": "T1"}).json()["items"]
@@ -128,12 +142,28 @@ def test_settings_in_force_and_alarms_exported(api: Api) -> None:
     with api.app.state.sessions.begin() as s:
         for k in range(3):
             t = REF + timedelta(minutes=5 * k)
-            s.add(OperationStep(network="astlingen", time=t, valid_until=t + timedelta(minutes=10),
-                                source="plan" if k < 2 else "fallback",
-                                settings={"V2": 0.1 * (k + 1), "V3": 1.0}))
-        s.add(Alarm(network="astlingen", key="cso_expected:T1", rule="cso_expected",
-                    severity="critical", state="cleared", message="overflow expected at T1",
-                    raised_at=REF, updated_at=REF, cleared_at=REF + timedelta(minutes=20)))
+            s.add(
+                OperationStep(
+                    network="astlingen",
+                    time=t,
+                    valid_until=t + timedelta(minutes=10),
+                    source="plan" if k < 2 else "fallback",
+                    settings={"V2": 0.1 * (k + 1), "V3": 1.0},
+                )
+            )
+        s.add(
+            Alarm(
+                network="astlingen",
+                key="cso_expected:T1",
+                rule="cso_expected",
+                severity="critical",
+                state="cleared",
+                message="overflow expected at T1",
+                raised_at=REF,
+                updated_at=REF,
+                cleared_at=REF + timedelta(minutes=20),
+            )
+        )
     x = api.get(f"{V1}/export/pi-xml/operations")
     got = {s.location: s for s in read_series(x.content, Problems())}
     assert got["V2"].values == pytest.approx([0.1, 0.2, 0.3]) and got["V2"].flags[2] == "3"
@@ -147,10 +177,22 @@ def test_settings_in_force_and_alarms_exported(api: Api) -> None:
 def test_a_scheduled_folder_ingests_pi_xml_with_its_own_mapping(tmp_path: Path) -> None:
     inbox = tmp_path / "inbox"
     inbox.mkdir()
-    src = IngestSource(name="fews", folder=inbox, glob="*.xml", interval_s=0.3,
-                       plan=PlanTrigger(controller="mpc", horizon=12), mapping=MAPPING)
-    obs = IngestSource(name="fews-obs", folder=tmp_path / "levels", glob="*.xml",
-                       interval_s=0.3, kind="observations", mapping=MAPPING)
+    src = IngestSource(
+        name="fews",
+        folder=inbox,
+        glob="*.xml",
+        interval_s=0.3,
+        plan=PlanTrigger(controller="mpc", horizon=12),
+        mapping=MAPPING,
+    )
+    obs = IngestSource(
+        name="fews-obs",
+        folder=tmp_path / "levels",
+        glob="*.xml",
+        interval_s=0.3,
+        kind="observations",
+        mapping=MAPPING,
+    )
     (tmp_path / "levels").mkdir()
     app = create_app(make_settings(tmp_path, workers=0, ingest=[src, obs]))
     with TestClient(app) as client:

@@ -40,13 +40,30 @@ def _add_steps_and_alarms(api: Api) -> None:
     with api.app.state.sessions.begin() as s:
         for k in range(3):
             t = REF + timedelta(minutes=5 * k)
-            s.add(OperationStep(network="astlingen", time=t, valid_until=t + timedelta(minutes=10),
-                                source="plan" if k < 2 else "override",
-                                settings={"V2": 0.1 * (k + 1), "V3": 1.0}))
-        s.add(Alarm(network="astlingen", key="cso_expected:T1", rule="cso_expected",
-                    severity="warning", state="cleared", message="overflow <expected> & soon",
-                    raised_at=REF, updated_at=REF, acknowledged_at=REF + timedelta(minutes=3),
-                    acknowledged_by="operator", cleared_at=REF + timedelta(minutes=20)))
+            s.add(
+                OperationStep(
+                    network="astlingen",
+                    time=t,
+                    valid_until=t + timedelta(minutes=10),
+                    source="plan" if k < 2 else "override",
+                    settings={"V2": 0.1 * (k + 1), "V3": 1.0},
+                )
+            )
+        s.add(
+            Alarm(
+                network="astlingen",
+                key="cso_expected:T1",
+                rule="cso_expected",
+                severity="warning",
+                state="cleared",
+                message="overflow <expected> & soon",
+                raised_at=REF,
+                updated_at=REF,
+                acknowledged_at=REF + timedelta(minutes=3),
+                acknowledged_by="operator",
+                cleared_at=REF + timedelta(minutes=20),
+            )
+        )
 
 
 def test_every_export_is_valid_pi_xml(api: Api, schema: xmlschema.XMLSchema) -> None:

@@ -63,9 +63,35 @@ def examples(n: int) -> settings:
 
 #: cells a broken file might hold instead of a number or a time
 ODD_CELLS = st.sampled_from(
-    ["", " ", "nan", "NaN", "inf", "-inf", "1e400", "-1", "-0", "+1", "0,5", "1.2.3", "abc",
-     "0x10", "1_000", "\x00", "\u00a0", '"', "'", "2026-13-45T00:00", "9999-12-31T23:59:59+23:59",
-     "0001-01-01T00:00:00+01:00", "2026-12-13T06:00:00Z", "w1", "RG1", "9" * 400, "é" * 50]
+    [
+        "",
+        " ",
+        "nan",
+        "NaN",
+        "inf",
+        "-inf",
+        "1e400",
+        "-1",
+        "-0",
+        "+1",
+        "0,5",
+        "1.2.3",
+        "abc",
+        "0x10",
+        "1_000",
+        "\x00",
+        "\u00a0",
+        '"',
+        "'",
+        "2026-13-45T00:00",
+        "9999-12-31T23:59:59+23:59",
+        "0001-01-01T00:00:00+01:00",
+        "2026-12-13T06:00:00Z",
+        "w1",
+        "RG1",
+        "9" * 400,
+        "é" * 50,
+    ]
 )
 
 
@@ -85,11 +111,17 @@ def valid_csv(draw: st.DrawFn, kind: str) -> tuple[bytes, dict[str, Any]]:
     sep = draw(st.sampled_from([",", ";", "\t"]))
     style = draw(st.sampled_from(["Z", "+00:00", "space", "+02:00"]))
     finite = st.floats(0.0, 1e6, allow_nan=False, allow_infinity=False)
-    mean = np.array(draw(st.lists(finite, min_size=members * steps * len(names),
-                                  max_size=members * steps * len(names))))
+    mean = np.array(
+        draw(
+            st.lists(
+                finite, min_size=members * steps * len(names), max_size=members * steps * len(names)
+            )
+        )
+    )
     mean = mean.reshape(members, steps, len(names))
-    std = np.array(draw(st.lists(finite, min_size=steps * len(names),
-                                 max_size=steps * len(names)))).reshape(steps, len(names))
+    std = np.array(
+        draw(st.lists(finite, min_size=steps * len(names), max_size=steps * len(names)))
+    ).reshape(steps, len(names))
 
     def stamp(k: int) -> str:
         t = t0 + timedelta(seconds=DT * k)
@@ -159,8 +191,9 @@ def valid_json(draw: st.DrawFn, kind: str) -> tuple[bytes, dict[str, Any]]:
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner,
-                                                                  max_size=4),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4)
+    ),
     max_leaves=12,
 )
 
@@ -218,7 +251,7 @@ def byte_mutation(draw: st.DrawFn, data: bytes) -> bytes:
     chunk = draw(st.binary(min_size=1, max_size=8))
     if action == "insert":
         return data[:at] + chunk + data[at:]
-    return data[:at] + chunk + data[at + len(chunk):]
+    return data[:at] + chunk + data[at + len(chunk) :]
 
 
 @st.composite
@@ -363,8 +396,13 @@ def test_valid_json_round_trips(kind: str, data: st.DataObject) -> None:
 @examples(200)
 @given(
     data=st.binary(max_size=64),
-    media=st.one_of(st.none(), st.text(max_size=40), st.sampled_from(
-        ["application/json", "text/csv; charset=utf-8", "image/png", "multipart/form-data"])),
+    media=st.one_of(
+        st.none(),
+        st.text(max_size=40),
+        st.sampled_from(
+            ["application/json", "text/csv; charset=utf-8", "image/png", "multipart/form-data"]
+        ),
+    ),
     name=st.one_of(st.none(), st.text(max_size=40)),
 )
 def test_detect_format_never_fails(data: bytes, media: str | None, name: str | None) -> None:
@@ -384,7 +422,11 @@ def test_the_json_depth_scan_is_linear(tmp_path: Path) -> None:
         "    print(e.problems[0].msg)\n"
     )
     out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True,
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
         cwd=tmp_path,
     )
     assert "malformed JSON" in out.stdout
@@ -393,13 +435,38 @@ def test_the_json_depth_scan_is_linear(tmp_path: Path) -> None:
 # --- through the API: a rejected upload stores nothing --------------------------------------------
 
 CONTENT_TYPES = st.sampled_from(
-    ["text/csv", "application/json", "text/plain", "application/octet-stream", "image/png",
-     "text/html", "application/x-www-form-urlencoded", "application/xml", ""]
+    [
+        "text/csv",
+        "application/json",
+        "text/plain",
+        "application/octet-stream",
+        "image/png",
+        "text/html",
+        "application/x-www-form-urlencoded",
+        "application/xml",
+        "",
+    ]
 )
 FILE_NAMES = st.one_of(
-    st.sampled_from(["f.csv", "f.json", "../../etc/passwd", "..\\..\\boot.ini", "/abs/x.csv",
-                     "C:\\temp\\x.json", "a\x00b.csv", "\u65e5\u672c.csv", " .csv", "..", "",
-                     "x" * 1000 + ".csv", "CON", "a\r\nX-Evil: 1.csv", '"quoted".csv']),
+    st.sampled_from(
+        [
+            "f.csv",
+            "f.json",
+            "../../etc/passwd",
+            "..\\..\\boot.ini",
+            "/abs/x.csv",
+            "C:\\temp\\x.json",
+            "a\x00b.csv",
+            "\u65e5\u672c.csv",
+            " .csv",
+            "..",
+            "",
+            "x" * 1000 + ".csv",
+            "CON",
+            "a\r\nX-Evil: 1.csv",
+            '"quoted".csv',
+        ]
+    ),
     st.text(max_size=60),
 )
 
@@ -424,20 +491,40 @@ def test_rejected_uploads_store_nothing(api: Api) -> None:
         filename=FILE_NAMES,
         name=st.one_of(st.just(""), st.text(max_size=300)),
     )
-    @example(payload=forecast_bytes(steps=30), kind="inflow", multipart=True, ctype="text/html",
-             filename="../../\u65e5\u672c.csv", name="")
-    @example(payload=b"time,RG1,RG2,RG3,RG4\n2026-12-13T06:00:00Z,1,2,3,4\n", kind="rain",
-             multipart=False, ctype="text/csv", filename="", name="rain")
-    def upload(payload: bytes, kind: str, multipart: bool, ctype: str, filename: str,
-               name: str) -> None:
+    @example(
+        payload=forecast_bytes(steps=30),
+        kind="inflow",
+        multipart=True,
+        ctype="text/html",
+        filename="../../\u65e5\u672c.csv",
+        name="",
+    )
+    @example(
+        payload=b"time,RG1,RG2,RG3,RG4\n2026-12-13T06:00:00Z,1,2,3,4\n",
+        kind="rain",
+        multipart=False,
+        ctype="text/csv",
+        filename="",
+        name="rain",
+    )
+    def upload(
+        payload: bytes, kind: str, multipart: bool, ctype: str, filename: str, name: str
+    ) -> None:
         before = _stored(api)
         params = {"kind": kind, "min_steps": 1} | ({"name": name} if name else {})
         if multipart:
-            r = api.post(f"{V1}/forecasts", params=params,
-                         files={"file": (filename, payload, ctype or "application/octet-stream")})
+            r = api.post(
+                f"{V1}/forecasts",
+                params=params,
+                files={"file": (filename, payload, ctype or "application/octet-stream")},
+            )
         else:
-            r = api.post(f"{V1}/forecasts", params=params, content=payload,
-                         headers=api.write | ({"Content-Type": ctype} if ctype else {}))
+            r = api.post(
+                f"{V1}/forecasts",
+                params=params,
+                content=payload,
+                headers=api.write | ({"Content-Type": ctype} if ctype else {}),
+            )
         seen_status[r.status_code] = seen_status.get(r.status_code, 0) + 1
         after = _stored(api)
         assert r.status_code < 500, r.text
@@ -467,18 +554,20 @@ def test_oversized_uploads_are_refused_before_parsing(api: Api) -> None:
     limit = api.app.state.settings.max_upload_bytes = 100_000
     big = forecast_bytes(steps=600)
     assert len(big) > limit
-    declared = api.post(f"{V1}/forecasts", content=big,
-                        headers=api.write | {"Content-Type": "text/csv"})
+    declared = api.post(
+        f"{V1}/forecasts", content=big, headers=api.write | {"Content-Type": "text/csv"}
+    )
     assert declared.status_code == 413
     part = api.post(f"{V1}/forecasts", files={"file": ("f.csv", big, "text/csv")})
     assert part.status_code == 413
 
     def chunks() -> Any:  # no Content-Length: refused as the stream passes the limit
         for i in range(0, len(big), 8192):
-            yield big[i:i + 8192]
+            yield big[i : i + 8192]
 
-    streamed = api.post(f"{V1}/forecasts", content=chunks(),
-                        headers=api.write | {"Content-Type": "text/csv"})
+    streamed = api.post(
+        f"{V1}/forecasts", content=chunks(), headers=api.write | {"Content-Type": "text/csv"}
+    )
     assert streamed.status_code == 413
     assert "larger than the limit" in streamed.json()["detail"]
     assert _stored(api) == (0, 0, 0)
@@ -486,29 +575,35 @@ def test_oversized_uploads_are_refused_before_parsing(api: Api) -> None:
 
 def test_huge_and_deep_json_bodies_are_refused(api: Api) -> None:
     huge = b'{"volumes": {"T1": 1.0, "pad": "' + b"x" * 2_000_000 + b'"}}'
-    r = api.post(f"{V1}/plans", content=huge, headers=api.write | {
-        "Content-Type": "application/json"})
+    r = api.post(
+        f"{V1}/plans", content=huge, headers=api.write | {"Content-Type": "application/json"}
+    )
     assert r.status_code == 413
 
     def chunks() -> Any:
         for _ in range(300):
             yield b" " * 10_000
 
-    streamed = api.post(f"{V1}/runs", content=chunks(), headers=api.write | {
-        "Content-Type": "application/json"})
+    streamed = api.post(
+        f"{V1}/runs", content=chunks(), headers=api.write | {"Content-Type": "application/json"}
+    )
     assert streamed.status_code == 413
     deep = b"[" * 100_000 + b"]" * 100_000  # 200 KB: under the limit, nested 100,000 deep
     for path in ("/plans", "/runs", "/sweeps"):
-        r = api.post(f"{V1}{path}", content=deep, headers=api.write | {
-            "Content-Type": "application/json"})
+        r = api.post(
+            f"{V1}{path}", content=deep, headers=api.write | {"Content-Type": "application/json"}
+        )
         assert 400 <= r.status_code < 500, (path, r.status_code)
     nested = {"reference_time": "2026-12-13T06:00:00Z", "inflows": {}}
     node: dict[str, Any] = nested["inflows"]
     for _ in range(MAX_JSON_DEPTH + 5):
         node["w1"] = {}
         node = node["w1"]
-    r = api.post(f"{V1}/forecasts", content=json.dumps(nested),
-                 headers=api.write | {"Content-Type": "application/json"})
+    r = api.post(
+        f"{V1}/forecasts",
+        content=json.dumps(nested),
+        headers=api.write | {"Content-Type": "application/json"},
+    )
     assert r.status_code == 422 and "nested too deeply" in r.text
     assert _stored(api) == (0, 0, 0)
 
@@ -518,8 +613,11 @@ def test_wrong_content_types_are_refused(api: Api) -> None:
     for ctype in ("text/plain", "application/x-www-form-urlencoded", "text/csv", "image/png"):
         r = api.post(f"{V1}/runs", content=body, headers=api.write | {"Content-Type": ctype})
         assert 400 <= r.status_code < 500, (ctype, r.status_code)
-    csv_as_json = api.post(f"{V1}/forecasts", content=forecast_bytes(),
-                           headers=api.write | {"Content-Type": "application/json"})
+    csv_as_json = api.post(
+        f"{V1}/forecasts",
+        content=forecast_bytes(),
+        headers=api.write | {"Content-Type": "application/json"},
+    )
     assert csv_as_json.status_code == 422
     png = b"\x89PNG\r\n\x1a\n" + bytes(range(256))
     as_png = api.post(f"{V1}/forecasts", files={"file": ("x.png", png, "image/png")})
@@ -532,8 +630,11 @@ def test_wrong_content_types_are_refused(api: Api) -> None:
 def test_long_strings_are_refused(api: Api) -> None:
     long = "x" * 100_000
     cases = [
-        api.post(f"{V1}/forecasts", params={"name": "n" * 256},
-                 files={"file": ("f.csv", forecast_bytes())}),
+        api.post(
+            f"{V1}/forecasts",
+            params={"name": "n" * 256},
+            files={"file": ("f.csv", forecast_bytes())},
+        ),
         api.post(f"{V1}/runs", json={"event": long}),
         api.post(f"{V1}/runs", json={"controller": long}),
         api.post(f"{V1}/sweeps", json={"family": "gamma", "name": "n" * 256}),

@@ -20,10 +20,28 @@ REPO = Path(__file__).resolve().parents[2]
 def test_load_loses_nothing_and_never_fails(tmp_path: Path) -> None:
     out = tmp_path / "load.json"
     proc = subprocess.run(
-        [sys.executable, str(REPO / "bench" / "load.py"), "--duration", "6", "--readers", "4",
-         "--upload-every", "0.3", "--sweep-controllers", "static", "--restart",
-         "--workdir", str(tmp_path / "svc"), "--json", str(out)],
-        cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False,
+        [
+            sys.executable,
+            str(REPO / "bench" / "load.py"),
+            "--duration",
+            "6",
+            "--readers",
+            "4",
+            "--upload-every",
+            "0.3",
+            "--sweep-controllers",
+            "static",
+            "--restart",
+            "--workdir",
+            str(tmp_path / "svc"),
+            "--json",
+            str(out),
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
     )
     assert out.exists(), proc.stdout + proc.stderr
     s = json.loads(out.read_text())["summary"]

@@ -47,29 +47,59 @@ EXAMPLES = {GenerationMode.POSITIVE: 25 * SCALE, GenerationMode.NEGATIVE: 10 * S
 
 
 def _seed(client: TestClient, app: Any, headers: dict[str, str]) -> None:
-    up = client.post(f"{V1}/forecasts", files={"file": ("f.csv", forecast_bytes(steps=48))},
-                     headers=headers)
+    up = client.post(
+        f"{V1}/forecasts", files={"file": ("f.csv", forecast_bytes(steps=48))}, headers=headers
+    )
     assert up.status_code == 201, up.text
     rain = ["time,RG1,RG2,RG3,RG4"] + [f"{iso(REF, 5 * k)},1,2,3,4" for k in range(30)]
-    assert client.post(f"{V1}/forecasts", params={"kind": "rain"}, headers=headers,
-                       content="\n".join(rain), ).status_code == 202
-    doc = {"reference_time": iso(REF), "inflows": {
-        w: {"mean": [0.1] * 24} for w in ("w1", "w2", "w3", "w4", "w5", "w6")}}
-    assert client.post(f"{V1}/forecasts", content=json.dumps(doc), headers=headers | {
-        "Content-Type": "application/json"}).status_code == 201
-    plan = client.post(f"{V1}/plans", headers=headers, json={
-        "forecast_id": 1, "volumes": dict.fromkeys(("T1", "T2", "T3", "T4", "T5", "T6"), 10.0)})
+    assert (
+        client.post(
+            f"{V1}/forecasts",
+            params={"kind": "rain"},
+            headers=headers,
+            content="\n".join(rain),
+        ).status_code
+        == 202
+    )
+    doc = {
+        "reference_time": iso(REF),
+        "inflows": {w: {"mean": [0.1] * 24} for w in ("w1", "w2", "w3", "w4", "w5", "w6")},
+    }
+    assert (
+        client.post(
+            f"{V1}/forecasts",
+            content=json.dumps(doc),
+            headers=headers | {"Content-Type": "application/json"},
+        ).status_code
+        == 201
+    )
+    plan = client.post(
+        f"{V1}/plans",
+        headers=headers,
+        json={
+            "forecast_id": 1,
+            "volumes": dict.fromkeys(("T1", "T2", "T3", "T4", "T5", "T6"), 10.0),
+        },
+    )
     assert plan.status_code == 201, plan.text
     rng = np.random.default_rng(0)
     with app.state.sessions.begin() as s:
-        run = repo.create_run(s, kind="run", controller="static", params={"event": "oct2005"},
-                              event="oct2005")
+        run = repo.create_run(
+            s, kind="run", controller="static", params={"event": "oct2005"}, event="oct2005"
+        )
         run.status = "running"
-        repo.save_result(s, run, kpis={"total": 1.0, "cso": {}, "wwtp": 2.0},
-                         timings={"steps": 50}, traces={"V_T1": rng.random(50),
-                                                        "cso_T1": np.r_[rng.random(49), np.nan]})
-    sweep = client.post(f"{V1}/sweeps", headers=headers, json={
-        "family": "grid", "axes": {"controller": ["static", "bc"]}})
+        repo.save_result(
+            s,
+            run,
+            kpis={"total": 1.0, "cso": {}, "wwtp": 2.0},
+            timings={"steps": 50},
+            traces={"V_T1": rng.random(50), "cso_T1": np.r_[rng.random(49), np.nan]},
+        )
+    sweep = client.post(
+        f"{V1}/sweeps",
+        headers=headers,
+        json={"family": "grid", "axes": {"controller": ["static", "bc"]}},
+    )
     assert sweep.status_code == 202, sweep.text
 
 
@@ -88,8 +118,14 @@ def fuzz(op: Any, mode: GenerationMode, headers: dict[str, str], tally: Tally) -
     """EXAMPLES[mode] generated cases of one operation; failures are collected, not raised, so
     one run reports every operation."""
 
-    @settings(max_examples=EXAMPLES[mode], derandomize=True, database=None, deadline=None,
-              suppress_health_check=list(HealthCheck), phases=[Phase.explicit, Phase.generate])
+    @settings(
+        max_examples=EXAMPLES[mode],
+        derandomize=True,
+        database=None,
+        deadline=None,
+        suppress_health_check=list(HealthCheck),
+        phases=[Phase.explicit, Phase.generate],
+    )
     @given(case=op.as_strategy(generation_mode=mode))
     def call(case: Any) -> None:
         tally.cases[mode] += 1
@@ -121,9 +157,11 @@ def test_schemathesis_finds_no_server_error_and_no_schema_violation(tmp_path: Pa
             for mode in EXAMPLES:
                 fuzz(result.ok(), mode, headers, tally)
     pos, neg = tally.cases[GenerationMode.POSITIVE], tally.cases[GenerationMode.NEGATIVE]
-    print(f"schemathesis: {operations} operations ({tally.no_negative} without input), {pos} "
-          f"positive and {neg} negative cases; "
-          f"statuses {dict(sorted(tally.statuses.items()))}")  # shown with -s
+    print(
+        f"schemathesis: {operations} operations ({tally.no_negative} without input), {pos} "
+        f"positive and {neg} negative cases; "
+        f"statuses {dict(sorted(tally.statuses.items()))}"
+    )  # shown with -s
     assert operations >= 29
     report = "\n\n".join(f"{label}:\n{msgs[0]}" for label, msgs in tally.failures.items())
     assert not tally.failures, report

@@ -49,9 +49,13 @@ def _network_file(tmp: Path, inp: Path) -> Path:
 def _queue(api: Api, network: str, controller: str = "static") -> int:
     """A run job as POST /runs makes it, on ``network``, then wake the runner."""
     with api.app.state.sessions.begin() as s:
-        run = repo.create_run(s, kind="run", controller=controller, event="oct2005",
-                              params={"event": "oct2005", "controller": controller,
-                                      "network": network})
+        run = repo.create_run(
+            s,
+            kind="run",
+            controller=controller,
+            event="oct2005",
+            params={"event": "oct2005", "controller": controller, "network": network},
+        )
         run_id = run.id
     api.app.state.runner.notify()
     return run_id

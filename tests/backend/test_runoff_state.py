@@ -39,15 +39,25 @@ def sessions(tmp_path: Path) -> Iterator[sessionmaker[Session]]:
 
 def _rain_forecast(s: Session, ref: datetime, value: float, steps: int, tag: str) -> None:
     mean = np.full((steps, 2), value)
-    repo.add_forecast(s, raw=tag.encode(), source="upload", kind="rain", inflows=GAUGES,
-                      mean=mean, std=np.zeros_like(mean), dt=300.0, reference_time=ref)
+    repo.add_forecast(
+        s,
+        raw=tag.encode(),
+        source="upload",
+        kind="rain",
+        inflows=GAUGES,
+        mean=mean,
+        std=np.zeros_like(mean),
+        dt=300.0,
+        reference_time=ref,
+    )
 
 
 def test_observed_rain_is_averaged_onto_the_steps(sessions: sessionmaker[Session]) -> None:
     with sessions.begin() as s:
         # one-minute values at RG1 in the last 10 minutes: 1..10 mm/h; RG2 nothing
-        rows = [Ob("RG1", "rain", ISSUE - timedelta(minutes=10 - m), float(m + 1))
-                for m in range(10)]
+        rows = [
+            Ob("RG1", "rain", ISSUE - timedelta(minutes=10 - m), float(m + 1)) for m in range(10)
+        ]
         rows.append(Ob("RG1", "rain", ISSUE, 99.0))  # at the issue time: not warm-up
         rows.append(Ob("T1", "depth", ISSUE - timedelta(minutes=3), 1.0))
         obs_repo.add_observations(s, "astlingen", rows, "test", ISSUE)
@@ -80,8 +90,9 @@ def test_empty_or_hot_start(sessions: sessionmaker[Session], tmp_path: Path) -> 
     with sessions() as s:
         init, meta = initial_state(s, "astlingen", GAUGES, ISSUE, 300.0, {})
         assert init.label == "empty" and "no rain observed or forecast" in meta["warmup"]
-        assert initial_state(s, "astlingen", GAUGES, ISSUE, 300.0, {"warmup_s": 0})[0].label \
-            == "empty"
+        assert (
+            initial_state(s, "astlingen", GAUGES, ISSUE, 300.0, {"warmup_s": 0})[0].label == "empty"
+        )
         hot = tmp_path / "state.hsf"
         with pytest.raises(ValueError, match="hot start file state.hsf does not exist"):
             initial_state(s, "astlingen", GAUGES, ISSUE, 300.0, {"hotstart": str(hot)})

@@ -136,8 +136,10 @@ def _needs(route: Any) -> set[str]:
 
 def _scoped(api: Api) -> dict[str, dict[str, str]]:
     with api.app.state.sessions.begin() as s:
-        return {scope: {"Authorization": f"Bearer {auth.create_token(s, scope, scope)[1]}"}
-                for scope in auth.SCOPES}
+        return {
+            scope: {"Authorization": f"Bearer {auth.create_token(s, scope, scope)[1]}"}
+            for scope in auth.SCOPES
+        }
 
 
 def test_every_route_refuses_every_scope_too_small(api: Api) -> None:
@@ -186,15 +188,28 @@ def test_tokens_of_the_new_scopes_from_the_command_line(tmp_path: Path) -> None:
 
     db = tmp_path / "svc.db"
     for scope in ("observe", "operate"):
-        made = CliRunner().invoke(cli.app, ["token", "create", "--name", f"gw-{scope}",
-                                            "--scope", scope, "--db", str(db), "--create"])
+        made = CliRunner().invoke(
+            cli.app,
+            [
+                "token",
+                "create",
+                "--name",
+                f"gw-{scope}",
+                "--scope",
+                scope,
+                "--db",
+                str(db),
+                "--create",
+            ],
+        )
         assert made.exit_code == 0, made.output
         secret = made.stdout.strip()
         with session_factory(make_engine(f"sqlite:///{db}"))() as s:
             who = auth.verify(s, secret)
         assert who is not None and (who.name, who.scope) == (f"gw-{scope}", scope)
-    bad = CliRunner().invoke(cli.app, ["token", "create", "--name", "x", "--scope", "admin",
-                                       "--db", str(db)])
+    bad = CliRunner().invoke(
+        cli.app, ["token", "create", "--name", "x", "--scope", "admin", "--db", str(db)]
+    )
     assert bad.exit_code == 2 and "admin" in bad.output
 
 
@@ -238,10 +253,14 @@ def test_no_token_appears_in_any_log(api: Api, caplog: pytest.LogCaptureFixture)
             run = api.post(f"{V1}/runs", json={"controller": "static"})
             assert run.status_code == 202
             assert api.post(f"{V1}/runs", json={}, headers=api.read).status_code == 403
-            assert api.get(f"{V1}/runs", headers={"Authorization": f"Bearer {bogus}"}).status_code \
+            assert (
+                api.get(f"{V1}/runs", headers={"Authorization": f"Bearer {bogus}"}).status_code
                 == 401
-            assert api.get(f"{V1}/runs", headers={"Authorization": f"Bearer {revoked}"}) \
-                .status_code == 401
+            )
+            assert (
+                api.get(f"{V1}/runs", headers={"Authorization": f"Bearer {revoked}"}).status_code
+                == 401
+            )
             assert api.get(f"{V1}/runs/999").status_code == 404
             job = run.json()["id"]
             assert api.post(f"{V1}/jobs/{job}/cancel").status_code == 200
@@ -331,8 +350,10 @@ def test_an_unknown_token_is_told_where_tokens_come_from(api: Api, tmp_path: Pat
     with api.app.state.sessions.begin() as s:
         row, revoked = auth.create_token(s, "gone", "read")
         auth.revoke(s, row.id)
-    answers = [api.get(f"{V1}/runs", headers={"Authorization": f"Bearer {t}"})
-               for t in ("ccmpc_wrong", revoked)]
+    answers = [
+        api.get(f"{V1}/runs", headers={"Authorization": f"Bearer {t}"})
+        for t in ("ccmpc_wrong", revoked)
+    ]
     for r in answers:
         assert r.status_code == 401
         assert r.headers["www-authenticate"] == 'Bearer error="invalid_token"'
@@ -387,12 +408,10 @@ def test_forwarded_headers_from_anyone_else_are_ignored(api: Api, clock: Clock) 
     for k in range(limit):
         spoof = {"X-Forwarded-For": f"192.0.2.{k}", "Forwarded": f"for=192.0.2.{k}"}
         assert api.get(f"{V1}/runs", headers=BAD | spoof).status_code == 401
-    assert api.get(f"{V1}/runs", headers=BAD | {"X-Forwarded-For": "192.0.2.99"}).status_code \
-        == 429
+    assert api.get(f"{V1}/runs", headers=BAD | {"X-Forwarded-For": "192.0.2.99"}).status_code == 429
     # and a trusted list does not trust a peer outside it
     api.app.state.settings.trusted_proxies = ["10.0.0.0/8"]
-    assert api.get(f"{V1}/runs", headers=BAD | {"X-Forwarded-For": "192.0.2.98"}).status_code \
-        == 429
+    assert api.get(f"{V1}/runs", headers=BAD | {"X-Forwarded-For": "192.0.2.98"}).status_code == 429
 
 
 @pytest.mark.parametrize(
@@ -402,8 +421,11 @@ def test_forwarded_headers_from_anyone_else_are_ignored(api: Api, clock: Clock) 
         ("10.0.0.2", [("x-forwarded-for", "1.2.3.4")], "1.2.3.4"),
         # a client's own X-Forwarded-For is kept by the proxy, which appends the real address
         ("10.0.0.2", [("x-forwarded-for", "6.6.6.6, 1.2.3.4")], "1.2.3.4"),
-        ("10.0.0.2", [("x-forwarded-for", "6.6.6.6"), ("x-forwarded-for", "1.2.3.4, 10.9.9.9")],
-         "1.2.3.4"),
+        (
+            "10.0.0.2",
+            [("x-forwarded-for", "6.6.6.6"), ("x-forwarded-for", "1.2.3.4, 10.9.9.9")],
+            "1.2.3.4",
+        ),
         ("10.0.0.2", [("forwarded", 'for="[2001:db8:cafe::17]:4711"')], "2001:db8:cafe::17"),
         ("10.0.0.2", [("forwarded", "for=192.0.2.60:80;proto=http;by=10.0.0.2")], "192.0.2.60"),
         # Forwarded wins over X-Forwarded-For; an obfuscated name is kept as it is
@@ -452,8 +474,11 @@ def test_cors_is_closed_by_default(api: Api) -> None:
     assert r.status_code == 200 and "access-control-allow-origin" not in r.headers
     pre = api.client.options(
         f"{V1}/runs",
-        headers=origin | {"Access-Control-Request-Method": "GET",
-                          "Access-Control-Request-Headers": "authorization"},
+        headers=origin
+        | {
+            "Access-Control-Request-Method": "GET",
+            "Access-Control-Request-Headers": "authorization",
+        },
     )
     assert pre.status_code >= 400 and "access-control-allow-origin" not in pre.headers
 
@@ -475,8 +500,11 @@ def test_cors_for_configured_origins_only(cors_api: Api) -> None:
     assert "access-control-allow-credentials" not in r.headers
     pre = cors_api.client.options(
         f"{V1}/runs",
-        headers=ok | {"Access-Control-Request-Method": "POST",
-                      "Access-Control-Request-Headers": "authorization,content-type"},
+        headers=ok
+        | {
+            "Access-Control-Request-Method": "POST",
+            "Access-Control-Request-Headers": "authorization,content-type",
+        },
     )
     assert pre.status_code == 200
     assert pre.headers["access-control-allow-origin"] == "https://ops.example.org"
@@ -506,8 +534,11 @@ def test_security_headers_on_every_kind_of_response(api: Api) -> None:
         api.get(f"{V1}/runs", params={"limit": 0}),  # 422
         api.client.get("/no/such/page"),  # 404 outside the API
         api.client.get("/openapi.json"),
-        api.post(f"{V1}/plans", content=b"x" * 2_000_000,
-                 headers=api.write | {"Content-Type": "application/json"}),  # 413, middleware
+        api.post(
+            f"{V1}/plans",
+            content=b"x" * 2_000_000,
+            headers=api.write | {"Content-Type": "application/json"},
+        ),  # 413, middleware
     ]
     assert [r.status_code for r in responses] == [200, 401, 404, 422, 404, 200, 413]
     for r in responses:

@@ -29,8 +29,9 @@ def server(tmp_path: Path, sim_workdir: Path) -> Iterator[Served]:
 
 
 def _token(tmp: Path, scope: str = "write") -> str:
-    r = ccmpc("token", "create", "--name", "ops", "--scope", scope, "--db", str(tmp / "svc.db"),
-              cwd=tmp)
+    r = ccmpc(
+        "token", "create", "--name", "ops", "--scope", scope, "--db", str(tmp / "svc.db"), cwd=tmp
+    )
     assert r.returncode == 0, r.stderr
     token = r.stdout.strip()
     assert token.startswith("ccmpc_") and "not shown again" in r.stderr
@@ -49,8 +50,17 @@ def _wait(client: httpx.Client, job: int, timeout: float = 120) -> dict:
 
 def test_operator_path_over_http(server: Served, tmp_path: Path) -> None:
     token = _token(tmp_path)
-    exported = ccmpc("forecast", "export", "--event", "oct2005", "--out", "oct2005.csv",
-                     "--workdir", str(server.workdir), cwd=tmp_path)
+    exported = ccmpc(
+        "forecast",
+        "export",
+        "--event",
+        "oct2005",
+        "--out",
+        "oct2005.csv",
+        "--workdir",
+        str(server.workdir),
+        cwd=tmp_path,
+    )
     assert exported.returncode == 0, exported.stderr
     h = {"Authorization": f"Bearer {token}"}
     with httpx.Client(base_url=server.url, headers=h, timeout=30) as c:
@@ -86,8 +96,10 @@ def test_sigkill_during_a_run_then_restart(server: Served, tmp_path: Path) -> No
     token = _token(tmp_path)
     reader = _token(tmp_path, "read")
     revoked = _token(tmp_path, "read")
-    assert ccmpc("token", "revoke", "3", "--db", str(tmp_path / "svc.db"), cwd=tmp_path) \
-        .returncode == 0
+    assert (
+        ccmpc("token", "revoke", "3", "--db", str(tmp_path / "svc.db"), cwd=tmp_path).returncode
+        == 0
+    )
     h = {"Authorization": f"Bearer {token}"}
     with httpx.Client(base_url=server.url, headers=h, timeout=30) as c:
         first = c.post("/api/v1/runs", json={"controller": "static"}).json()["id"]
@@ -122,10 +134,18 @@ def test_sigkill_during_a_run_then_restart(server: Served, tmp_path: Path) -> No
         assert c.get(f"/api/v1/forecasts/{fc}/raw").content == _small_csv()
         assert c.get("/api/v1/plans/latest").json()["settings"] == plan["settings"]
     # tokens: the write token above, a read token and a revoked one, as they were
-    assert httpx.get(f"{server.url}/api/v1/runs", headers={
-        "Authorization": f"Bearer {reader}"}).status_code == 200
-    assert httpx.get(f"{server.url}/api/v1/runs", headers={
-        "Authorization": f"Bearer {revoked}"}).status_code == 401
+    assert (
+        httpx.get(
+            f"{server.url}/api/v1/runs", headers={"Authorization": f"Bearer {reader}"}
+        ).status_code
+        == 200
+    )
+    assert (
+        httpx.get(
+            f"{server.url}/api/v1/runs", headers={"Authorization": f"Bearer {revoked}"}
+        ).status_code
+        == 401
+    )
     listed = ccmpc("token", "list", "--db", str(tmp_path / "svc.db"), cwd=tmp_path).stdout
     assert len([ln for ln in listed.splitlines() if " ops" in ln]) == 3
 

@@ -31,6 +31,7 @@ def api(api_both: Api) -> Api:
     """Every test here on SQLite and on PostgreSQL."""
     return api_both
 
+
 V1 = "/api/v1"
 REQUESTS: dict[str, dict[str, Any]] = {
     "bc": {"event": "oct2005", "controller": "bc"},
@@ -40,10 +41,7 @@ REQUESTS: dict[str, dict[str, Any]] = {
 
 @pytest.fixture(scope="module")
 def results(sim_workdir: Path) -> dict[str, SimulationResult]:
-    return {
-        key: run(RunParams(**req), sim_workdir / "traces-api")
-        for key, req in REQUESTS.items()
-    }
+    return {key: run(RunParams(**req), sim_workdir / "traces-api") for key, req in REQUESTS.items()}
 
 
 def store(api: Api, key: str, result: SimulationResult) -> int:
@@ -123,7 +121,10 @@ def test_run_detail_leaves_out_names_a_run_lacks(api: Api, network: Network) -> 
     with api.app.state.sessions.begin() as s:
         row = repo.get_run(s, run_id)
         repo.save_result(
-            s, row, kpis={}, timings={"steps": 5},
+            s,
+            row,
+            kpis={},
+            timings={"steps": 5},
             traces={"V_T2": values, "setting_V2": values, "mystery": values},
         )
     own = api.get(f"{V1}/runs/{run_id}").json()["traces"]

@@ -72,8 +72,15 @@ class Fake:
 
 def planner(clock: datetime) -> dict[str, Any]:
     """A step made for the clock's time, valid two steps."""
-    return {"network": "theta", "time": iso(clock), "valid_until": iso(clock + 2 * DT),
-            "source": "plan", "settings": dict(PLAN), "expired": False, "step_id": 1}
+    return {
+        "network": "theta",
+        "time": iso(clock),
+        "valid_until": iso(clock + 2 * DT),
+        "source": "plan",
+        "settings": dict(PLAN),
+        "expired": False,
+        "step_id": 1,
+    }
 
 
 def _handler(fake: Fake) -> type[BaseHTTPRequestHandler]:
@@ -143,8 +150,9 @@ def _handler(fake: Fake) -> type[BaseHTTPRequestHandler]:
 def _multipart_json(headers: Any, body: bytes) -> dict[str, Any]:
     raw = f"Content-Type: {headers['Content-Type']}\r\n\r\n".encode() + body
     msg = BytesParser(policy=email_policy.default).parsebytes(raw)
-    (part,) = [p for p in msg.iter_parts() if p.get_param("name", header="content-disposition")
-               == "file"]
+    (part,) = [
+        p for p in msg.iter_parts() if p.get_param("name", header="content-disposition") == "file"
+    ]
     return dict(json.loads(part.get_content()))
 
 
@@ -171,8 +179,7 @@ def theta_forecast(tmp_path_factory: pytest.TempPathFactory) -> InflowForecast:
 
 
 def _client(url: str) -> httpx.Client:
-    return httpx.Client(base_url=url + API, headers={"Authorization": "Bearer secret"},
-                        timeout=5.0)
+    return httpx.Client(base_url=url + API, headers={"Authorization": "Bearer secret"}, timeout=5.0)
 
 
 def _twin(
@@ -181,8 +188,7 @@ def _twin(
     with _client(url) as client:
         outbox = Outbox(client, lambda m: None, backoff_s=0.005, backoff_max_s=0.02)
         with Plant(shared_network("theta"), "model", tmp_path) as plant:
-            stats = run_twin(plant, Service(client, "theta"), outbox, cfg, forecast,
-                             lambda m: None)
+            stats = run_twin(plant, Service(client, "theta"), outbox, cfg, forecast, lambda m: None)
             plant.finish()
         assert outbox.drain(5.0)
     return stats, outbox
@@ -206,8 +212,11 @@ def test_refused_posts_are_retried_until_each_arrives_once_in_order(
     for batch in f.observations:
         assert batch["query"] == {"network": ["theta"]} and batch["source"] == "twin"
         assert {(o["sensor"], o["quantity"], o["unit"]) for o in batch["observations"]} == {
-            ("P1", "volume", "m3"), ("P1", "depth", "m"), ("P2", "volume", "m3"),
-            ("P2", "depth", "m")}
+            ("P1", "volume", "m3"),
+            ("P1", "depth", "m"),
+            ("P2", "volume", "m3"),
+            ("P2", "depth", "m"),
+        }
         assert len({o["time"] for o in batch["observations"]}) == 1
     # the settings of the service's step for t_k, applied at t_k and reported, in order
     assert _times(f.applied) == steps
@@ -239,9 +248,18 @@ def test_posts_to_a_service_that_is_down_wait_for_it_and_keep_their_order() -> N
     with _client(url) as client:
         outbox = Outbox(client, lambda m: None, backoff_s=0.005, backoff_max_s=0.02)
         for k in range(5):
-            body = {"source": "twin", "observations": [
-                {"time": iso(T0 + k * DT), "sensor": "P1", "quantity": "volume", "value": k,
-                 "unit": "m3"}]}
+            body = {
+                "source": "twin",
+                "observations": [
+                    {
+                        "time": iso(T0 + k * DT),
+                        "sensor": "P1",
+                        "quantity": "volume",
+                        "value": k,
+                        "unit": "m3",
+                    }
+                ],
+            }
             outbox.put(Post("observations", "/observations", {}, json=body))
             assert not outbox.flush()  # connection refused: queued
         assert len(outbox.pending) == 5 and outbox.retries >= 1
@@ -273,8 +291,14 @@ def _stalled(valid_until: datetime) -> Policy:
     """A loop that made one step at T0 and no other; it does not judge the expiry itself."""
 
     def policy(clock: datetime) -> dict[str, Any]:
-        return {"time": iso(T0), "valid_until": iso(valid_until), "source": "plan",
-                "settings": dict(PLAN), "expired": False, "step_id": 7}
+        return {
+            "time": iso(T0),
+            "valid_until": iso(valid_until),
+            "source": "plan",
+            "settings": dict(PLAN),
+            "expired": False,
+            "step_id": 7,
+        }
 
     return policy
 
@@ -327,8 +351,14 @@ def test_the_services_own_fallback_is_applied_and_counted(
 ) -> None:
     f, url = fake
     theirs = {"1": 0.5, "2": 0.5}
-    f.policy = lambda clock: {"time": iso(clock), "valid_until": iso(clock), "expired": True,
-                              "source": "fallback", "settings": theirs, "step_id": None}
+    f.policy = lambda clock: {
+        "time": iso(clock),
+        "valid_until": iso(clock),
+        "expired": True,
+        "source": "fallback",
+        "settings": theirs,
+        "step_id": None,
+    }
     cfg = TwinConfig(speed=None, forecast_every=1, rows=24, wait_s=0.03, max_steps=4)
     stats, _ = _twin(url, tmp_path, None, cfg)
     assert [a["settings"] for a in f.applied] == [theirs] * 4
@@ -406,7 +436,10 @@ def test_a_service_that_cannot_be_reached_exits_1(tmp_path: Path) -> None:
     ids=["token", "scope", "wall-clock"],
 )
 def test_a_service_the_twin_cannot_use_exits_1(
-    fake: tuple[Fake, str], tmp_path: Path, setup: Callable[[Fake], None], token: str,
+    fake: tuple[Fake, str],
+    tmp_path: Path,
+    setup: Callable[[Fake], None],
+    token: str,
     words: str,
 ) -> None:
     f, url = fake
@@ -422,16 +455,45 @@ def test_a_whole_run_writes_the_json_of_simulate(fake: tuple[Fake, str], tmp_pat
     """theta's 936 steps flat out against the planner (a few seconds)."""
     f, url = fake
     js = tmp_path / "twin.json"
-    argv = ["twin", "--server", url, "--token", "secret", "--network", "theta",
-            "--controller", "mpc", "--horizon", "6", "--forecast-every", "3600",
-            "--workdir", str(tmp_path / "w"), "--json", str(js)]
+    argv = [
+        "twin",
+        "--server",
+        url,
+        "--token",
+        "secret",
+        "--network",
+        "theta",
+        "--controller",
+        "mpc",
+        "--horizon",
+        "6",
+        "--forecast-every",
+        "3600",
+        "--workdir",
+        str(tmp_path / "w"),
+        "--json",
+        str(js),
+    ]
     result = runner.invoke(cli.app, argv)
     assert result.exit_code == 0, result.output
     assert "Twin: total CSO" in result.output and "936 with the service's plan" in result.output
     doc = json.loads(js.read_text())
-    simulated = runner.invoke(cli.app, ["simulate", "--network", "theta", "--controller", "mpc",
-                                        "--horizon", "6", "--json", str(tmp_path / "sim.json"),
-                                        "--workdir", str(tmp_path / "w")])
+    simulated = runner.invoke(
+        cli.app,
+        [
+            "simulate",
+            "--network",
+            "theta",
+            "--controller",
+            "mpc",
+            "--horizon",
+            "6",
+            "--json",
+            str(tmp_path / "sim.json"),
+            "--workdir",
+            str(tmp_path / "w"),
+        ],
+    )
     assert simulated.exit_code == 0, simulated.output
     sim = json.loads((tmp_path / "sim.json").read_text())
     assert doc.keys() == sim.keys()

@@ -65,21 +65,50 @@ def _t(text: str) -> datetime:
 
 
 def _twin_args(svc: Served, token: str, tmp: Path, *extra: str) -> list[str]:
-    return ["twin", "--server", svc.url, "--token", token, "--event", "oct2005",
-            "--controller", "ccmpc", "--horizon", "24", "--workdir", str(svc.workdir),
-            "--json", str(tmp / "twin.json"), *extra]
+    return [
+        "twin",
+        "--server",
+        svc.url,
+        "--token",
+        token,
+        "--event",
+        "oct2005",
+        "--controller",
+        "ccmpc",
+        "--horizon",
+        "24",
+        "--workdir",
+        str(svc.workdir),
+        "--json",
+        str(tmp / "twin.json"),
+        *extra,
+    ]
 
 
 def test_the_twin_gives_simulates_kpis_within_one_percent(
     service: tuple[Served, str], tmp_path: Path
 ) -> None:
     svc, token = service
-    sim = _cli("simulate", "--event", "oct2005", "--controller", "ccmpc", "--horizon", "24",
-               "--workdir", str(svc.workdir), "--json", str(tmp_path / "sim.json"), cwd=tmp_path)
+    sim = _cli(
+        "simulate",
+        "--event",
+        "oct2005",
+        "--controller",
+        "ccmpc",
+        "--horizon",
+        "24",
+        "--workdir",
+        str(svc.workdir),
+        "--json",
+        str(tmp_path / "sim.json"),
+        cwd=tmp_path,
+    )
     assert sim.returncode == 0, sim.stderr
     twin = subprocess.Popen(
         [sys.executable, "-m", "backend.cli", *_twin_args(svc, token, tmp_path, "--speed", "max")],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=(tmp_path / "twin.log").open("wb"),
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=(tmp_path / "twin.log").open("wb"),
     )
     try:
         _wait_for_model_time(svc, token, START + timedelta(seconds=400 * DT), 300)
@@ -106,8 +135,12 @@ def _wait_for_model_time(svc: Served, token: str, until: datetime, timeout: floa
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:
-            r = httpx.get(f"{svc.url}/api/v1/operations/current", headers=h, timeout=2,
-                          params={"network": "astlingen"})
+            r = httpx.get(
+                f"{svc.url}/api/v1/operations/current",
+                headers=h,
+                timeout=2,
+                params={"network": "astlingen"},
+            )
             now = r.json().get("time") if r.status_code == 200 else None
             if now is not None and _t(now) >= until:  # None: no step yet
                 return
@@ -142,8 +175,10 @@ def _photograph_now(svc: Served, token: str, tmp: Path, tag: str) -> None:
                 shot = tmp / f"now-twin-{tag}-{w}x{h}.png"
                 page.screenshot(path=str(shot))
                 assert shot.stat().st_size > 10_000
-            drawn = {g.get_attribute("data-tank"): g.get_attribute("data-source")
-                     for g in page.locator("#now-schematic g.sch-tank").all()}
+            drawn = {
+                g.get_attribute("data-tank"): g.get_attribute("data-source")
+                for g in page.locator("#now-schematic g.sch-tank").all()
+            }
             assert set(drawn) == tanks and "none" not in drawn.values(), drawn
         finally:
             browser.close()
@@ -155,9 +190,15 @@ def test_kill_9_of_the_service_in_the_middle_of_a_twin_run(
     svc, token = service
     speed = 4000.0  # 0.075 wall seconds per control step: about 90 s for the event
     twin = subprocess.Popen(
-        [sys.executable, "-m", "backend.cli", *_twin_args(svc, token, tmp_path, "--speed",
-                                                          str(speed))],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=(tmp_path / "twin.log").open("wb"),
+        [
+            sys.executable,
+            "-m",
+            "backend.cli",
+            *_twin_args(svc, token, tmp_path, "--speed", str(speed)),
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=(tmp_path / "twin.log").open("wb"),
     )
     try:
         _wait_for_model_time(svc, token, START + timedelta(seconds=400 * DT), 120)
@@ -176,14 +217,20 @@ def test_kill_9_of_the_service_in_the_middle_of_a_twin_run(
     assert tw["retries"] > 0 and tw["local_fallback_steps"] > 0 and tw["max_gap_s"] >= 3 * DT
     # no observation lost: every tank's volume and depth at every step, once
     count, distinct = svc.rows(
-        "SELECT count(*), count(DISTINCT time) FROM observations WHERE network = 'astlingen'")[0]
+        "SELECT count(*), count(DISTINCT time) FROM observations WHERE network = 'astlingen'"
+    )[0]
     assert count == STEPS * 12 and distinct == STEPS
     # the loop resumed, and the gap is visible in the steps it stored
-    steps = {_t(str(t)): _t(str(v)) for t, v in svc.rows(
-        "SELECT time, valid_until FROM operation_steps WHERE network = 'astlingen'")}
+    steps = {
+        _t(str(t)): _t(str(v))
+        for t, v in svc.rows(
+            "SELECT time, valid_until FROM operation_steps WHERE network = 'astlingen'"
+        )
+    }
     times = sorted(steps)
-    gaps = [(a, b) for a, b in zip(times, times[1:], strict=False)
-            if (b - a).total_seconds() > 2 * DT]
+    gaps = [
+        (a, b) for a, b in zip(times, times[1:], strict=False) if (b - a).total_seconds() > 2 * DT
+    ]
     assert gaps, "no gap in the stored steps"
     assert times[-1] >= START + timedelta(seconds=(STEPS - 10) * DT)
     # in the gap, past the last step's validity, the twin applied the safe rule (base case)
@@ -191,10 +238,11 @@ def test_kill_9_of_the_service_in_the_middle_of_a_twin_run(
     before, after = max(gaps, key=lambda g: g[1] - g[0])
     until = steps[before]
     safe = load_network("astlingen").bc_settings
-    applied = svc.rows("SELECT time, settings, note FROM applied_settings "
-                       "WHERE network = 'astlingen' ORDER BY time")
+    applied = svc.rows(
+        "SELECT time, settings, note FROM applied_settings "
+        "WHERE network = 'astlingen' ORDER BY time"
+    )
     assert len({str(r[0]) for r in applied}) == STEPS
-    in_gap = [(t, json.loads(s), n) for t, s, n in applied
-              if until <= _t(str(t)) < after]
+    in_gap = [(t, json.loads(s), n) for t, s, n in applied if until <= _t(str(t)) < after]
     assert in_gap and all(s == safe for _, s, _ in in_gap)
     assert any(n.startswith("twin fallback") for _, _, n in in_gap)  # decided by the twin

@@ -246,8 +246,11 @@ def test_a_file_on_another_step_is_resampled_or_refused() -> None:
     with pytest.raises(UploadError) as info:
         parse_inflow(to_bytes(lines), inflows=("w1",), fmt="csv", dt=600, min_steps=3)
     assert [(p.msg, p.column) for p in info.value.problems] == [
-        ("the time step of 420 s does not divide the network's step of 600 s and is not a "
-         "multiple of it; send steps such as 600 s, its divisors or its multiples", "time"),
+        (
+            "the time step of 420 s does not divide the network's step of 600 s and is not a "
+            "multiple of it; send steps such as 600 s, its divisors or its multiples",
+            "time",
+        ),
     ]
     doc = inflow_doc(steps=2)
     with pytest.raises(UploadError) as info:

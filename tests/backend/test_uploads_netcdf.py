@@ -131,8 +131,9 @@ def test_a_uniform_grid_over_astlingen_gives_every_gauge_that_rain() -> None:
     assert all(len(s.outline) >= 3 for s in catch.subcatchments)
     x, y = np.linspace(-500, 10500, 23), np.linspace(-500, 10500, 23)
     r = np.full((4, 23, 23), 2.5)
-    fc = read_netcdf(grid_file(T0, 300, x, y, r), kind="rain", names=GAUGES, dt=300,
-                     catchments=catch)
+    fc = read_netcdf(
+        grid_file(T0, 300, x, y, r), kind="rain", names=GAUGES, dt=300, catchments=catch
+    )
     assert np.allclose(fc.value, 2.5)
     for g in GAUGES:
         assert sum(v for _, _, v in fc.meta["weights"][g]) == pytest.approx(1.0)
@@ -177,22 +178,35 @@ def _rename_station(ds: xr.Dataset) -> xr.Dataset:
         (lambda: b"CDF\x01 nonsense", "cannot be read"),
         (lambda: b"time,RG1\n", "not a NetCDF file"),
         (lambda: b"\x89HDF\r\n\x1a\n" + b"\0" * 64, "cannot be read"),
-        (_edited(lambda ds: _set(ds, "rain", {"time": 3, "station": 1}, float("nan"))),
-         "rain[member=0,time=3,point=1]: missing value in 'rain' at time index 3"),
-        (_edited(lambda ds: _set(ds, "rain", {"time": 2, "station": 0}, -1.0)),
-         "negative (-1)"),
+        (
+            _edited(lambda ds: _set(ds, "rain", {"time": 3, "station": 1}, float("nan"))),
+            "rain[member=0,time=3,point=1]: missing value in 'rain' at time index 3",
+        ),
+        (_edited(lambda ds: _set(ds, "rain", {"time": 2, "station": 0}, -1.0)), "negative (-1)"),
         (_edited(_rename_station), "station[2]: unknown gauge 'RG9' at dimension 'station'"),
         (_edited(_rename_station), "station: missing gauge RG3"),
-        (_edited(lambda ds: ds.assign(rain=ds["rain"].assign_attrs(units="furlong"))),
-         "rain.units: units 'furlong' of 'rain' cannot be converted to mm/h"),
-        (_edited(lambda ds: ds.assign(rain=ds["rain"].assign_attrs(units="K", standard_name="t"))),
-         "variables: no variables of rain"),
-        (_edited(lambda ds: ds.assign_coords(time=ds["time"].assign_attrs(units="fortnights"))),
-         "time.units: time units 'fortnights'"),
-        (_edited(lambda ds: ds.assign_coords(time=ds["time"].assign_attrs(calendar="360_day"))),
-         "time.calendar: calendar '360_day' is not supported"),
-        (_edited(lambda ds: ds.assign_coords(time=ds["time"] * 2)),
-         "time[1]: time step 600 s between index 0 and 1; the network's step is 300 s"),
+        (
+            _edited(lambda ds: ds.assign(rain=ds["rain"].assign_attrs(units="furlong"))),
+            "rain.units: units 'furlong' of 'rain' cannot be converted to mm/h",
+        ),
+        (
+            _edited(
+                lambda ds: ds.assign(rain=ds["rain"].assign_attrs(units="K", standard_name="t"))
+            ),
+            "variables: no variables of rain",
+        ),
+        (
+            _edited(lambda ds: ds.assign_coords(time=ds["time"].assign_attrs(units="fortnights"))),
+            "time.units: time units 'fortnights'",
+        ),
+        (
+            _edited(lambda ds: ds.assign_coords(time=ds["time"].assign_attrs(calendar="360_day"))),
+            "time.calendar: calendar '360_day' is not supported",
+        ),
+        (
+            _edited(lambda ds: ds.assign_coords(time=ds["time"] * 2)),
+            "time[1]: time step 600 s between index 0 and 1; the network's step is 300 s",
+        ),
     ],
 )
 def test_bad_files_give_clear_problems(make: Callable[[], bytes], expected: str) -> None:
@@ -202,25 +216,30 @@ def test_bad_files_give_clear_problems(make: Callable[[], bytes], expected: str)
 
 def test_an_inflow_file_with_a_gauge_grid_or_too_few_steps() -> None:
     names = tuple(f"w{i}" for i in range(1, 5))
-    short = _problems(_edited(lambda ds: ds, kind="inflow"), kind="inflow", names=names,
-                      min_steps=10)
+    short = _problems(
+        _edited(lambda ds: ds, kind="inflow"), kind="inflow", names=names, min_steps=10
+    )
     assert any("6 time steps; at least 10" in p for p in short)
-    grid = _problems(lambda: grid_file(T0, 300, np.arange(3.0), np.arange(3.0),
-                                       np.ones((2, 3, 3))))
+    grid = _problems(lambda: grid_file(T0, 300, np.arange(3.0), np.arange(3.0), np.ones((2, 3, 3))))
     assert any("needs the model's subcatchments" in p for p in grid)
 
 
 def test_result_type() -> None:
-    fc = read_netcdf(station_file("rain", T0 + timedelta(minutes=5), 300, GAUGES,
-                                  np.ones((2, 4))), kind="rain", names=GAUGES, dt=300)
+    fc = read_netcdf(
+        station_file("rain", T0 + timedelta(minutes=5), 300, GAUGES, np.ones((2, 4))),
+        kind="rain",
+        names=GAUGES,
+        dt=300,
+    )
     assert isinstance(fc, NcForecast) and fc.reference_time == T0 + timedelta(minutes=5)
 
 
 def test_time_bounds_give_the_start_of_each_row() -> None:
     """Period values stamped at the period's end, with CF bounds: row 0 starts at the bound."""
     v = rng(8).uniform(0, 4, (6, 4))
-    ds = xr.open_dataset(_bytes_io(station_file("rain", T0, 300, GAUGES, v)), engine="scipy",
-                         decode_times=False).load()
+    ds = xr.open_dataset(
+        _bytes_io(station_file("rain", T0, 300, GAUGES, v)), engine="scipy", decode_times=False
+    ).load()
     t = ds["time"].values
     ds = ds.assign_coords(time=("time", t + 300.0, dict(ds["time"].attrs, bounds="time_bnds")))
     ds["time_bnds"] = (("time", "nv"), np.stack([t, t + 300.0], axis=1))

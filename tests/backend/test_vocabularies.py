@@ -54,7 +54,8 @@ def _imports(path: Path) -> set[str]:
 @pytest.mark.parametrize("path", sorted((BACKEND / "routes").glob("*.py")), ids=lambda p: p.name)
 def test_routes_import_neither_the_worker_nor_each_other(path: Path) -> None:
     bad = {
-        m for m in _imports(path)
+        m
+        for m in _imports(path)
         if m.startswith(("backend.worker", "backend.jobs", "backend.routes"))
     }
     assert not bad
@@ -68,7 +69,8 @@ def test_routes_import_neither_the_worker_nor_each_other(path: Path) -> None:
 def test_no_queries_outside_the_repository(path: Path) -> None:
     """Statements are built in storage.repository, nowhere in the backend."""
     bad = {
-        m for m in _imports(path)
+        m
+        for m in _imports(path)
         if m in ("sqlalchemy.select", "sqlalchemy.update", "sqlalchemy.delete", "sqlalchemy.func")
     }
     assert not bad

@@ -141,8 +141,19 @@ def _start(
         with log.open("wb") as out:
             proc = subprocess.Popen(
                 [
-                    *cmd, "serve", "--db", str(db), "--host", "127.0.0.1", "--port", str(port),
-                    "--workers", "2", "--workdir", str(root / "work"), *extra,
+                    *cmd,
+                    "serve",
+                    "--db",
+                    str(db),
+                    "--host",
+                    "127.0.0.1",
+                    "--port",
+                    str(port),
+                    "--workers",
+                    "2",
+                    "--workdir",
+                    str(root / "work"),
+                    *extra,
                 ],
                 cwd=root,
                 env=_env(),

@@ -35,8 +35,9 @@ class OpsServer:
         return list(self.description["tanks"])
 
     def put_clock(self, t: datetime) -> None:
-        r = self.srv.client.put(f"{V1}/clock", headers=self.srv.headers(),
-                                json={"time": t.isoformat(), "speed": 1e-9})
+        r = self.srv.client.put(
+            f"{V1}/clock", headers=self.srv.headers(), json={"time": t.isoformat(), "speed": 1e-9}
+        )
         assert r.status_code == 200, r.text
 
     def forecast(self, ref: datetime, level: float, steps: int = 48, seed: int = 0) -> int:
@@ -44,19 +45,33 @@ class OpsServer:
         rng = np.random.default_rng(seed)
         mean = level * rng.uniform(0.8, 1.2, (steps, len(names)))
         data = inflow_csv(ref, 300.0, names, mean, 0.2 * mean)
-        r = self.srv.post(f"{V1}/forecasts", params={"network": self.network},
-                          files={"file": ("ops-forecast.csv", data, "text/csv")})
+        r = self.srv.post(
+            f"{V1}/forecasts",
+            params={"network": self.network},
+            files={"file": ("ops-forecast.csv", data, "text/csv")},
+        )
         assert r.status_code in (200, 201), r.text
         return int(r.json()["id"])
 
     def observe(self, t: datetime, fills: dict[str, float]) -> None:
         """Post each tank's volume at ``t`` (fill fractions) with the observe token."""
-        rows = [{"time": t.isoformat(), "sensor": tank["name"], "quantity": "volume",
-                 "value": fills[tank["name"]] * tank["max_volume"], "unit": "m3"}
-                for tank in self.tanks if tank["name"] in fills]
-        r = self.srv.client.post(f"{V1}/observations", params={"network": self.network},
-                                 headers=self.srv.headers(self.observe_token),
-                                 json={"source": "scada-test", "observations": rows})
+        rows = [
+            {
+                "time": t.isoformat(),
+                "sensor": tank["name"],
+                "quantity": "volume",
+                "value": fills[tank["name"]] * tank["max_volume"],
+                "unit": "m3",
+            }
+            for tank in self.tanks
+            if tank["name"] in fills
+        ]
+        r = self.srv.client.post(
+            f"{V1}/observations",
+            params={"network": self.network},
+            headers=self.srv.headers(self.observe_token),
+            json={"source": "scada-test", "observations": rows},
+        )
         assert r.status_code == 200, r.text
 
     def current(self) -> dict[str, Any]:

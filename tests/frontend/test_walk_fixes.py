@@ -321,8 +321,10 @@ def test_tablet_layout_at_800px(
         )
         assert outside == [], (route, outside)
         tab.shot("tablet-" + re.sub(r"\W+", "-", route).strip("-"))
-    runs_card = tab.open("#/runs").locator("#runs-table").evaluate(
-        "t => { const c = t.closest('.card'); return [c.scrollWidth, c.clientWidth]; }"
+    runs_card = (
+        tab.open("#/runs")
+        .locator("#runs-table")
+        .evaluate("t => { const c = t.closest('.card'); return [c.scrollWidth, c.clientWidth]; }")
     )
     assert runs_card[0] >= runs_card[1]
     # charts stack in one column, each panel the plot's full width, the axes labelled

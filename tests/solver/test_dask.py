@@ -37,16 +37,35 @@ class Cluster:
         return p
 
     def start(self, n_workers: int = 2) -> str:
-        self._spawn("scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                    "--scheduler-file", str(self.file))
+        self._spawn(
+            "scheduler",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            "0",
+            "--no-dashboard",
+            "--scheduler-file",
+            str(self.file),
+        )
         deadline = time.monotonic() + 60
         while not self.file.exists() and time.monotonic() < deadline:
             time.sleep(0.1)
         self.address = json.loads(self.file.read_text())["address"]
         for _ in range(n_workers):
-            self.workers.append(self._spawn(
-                "worker", self.address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                "--host", "127.0.0.1", "--local-directory", str(self.tmp / "dask-worker")))
+            self.workers.append(
+                self._spawn(
+                    "worker",
+                    self.address,
+                    "--nthreads",
+                    "1",
+                    "--no-nanny",
+                    "--no-dashboard",
+                    "--host",
+                    "127.0.0.1",
+                    "--local-directory",
+                    str(self.tmp / "dask-worker"),
+                )
+            )
         from distributed import Client
 
         with Client(self.address, timeout=30) as c:
@@ -74,8 +93,12 @@ def cluster(tmp_path: Path) -> Iterator[Cluster]:
 
 def test_members_equal_the_local_executor(cluster: Cluster, sim_workdir: Path) -> None:
     base = RunParams(event="oct2005", horizon=12)
-    members = [replace(base, controller="static"), replace(base, controller="bc"),
-               replace(base, controller="mpc"), replace(base, controller="ccmpc", gamma=0.8)]
+    members = [
+        replace(base, controller="static"),
+        replace(base, controller="bc"),
+        replace(base, controller="mpc"),
+        replace(base, controller="ccmpc", gamma=0.8),
+    ]
     on_dask = run_members(members, sim_workdir, executor=dask_executor(cluster.address))
     local = run_members(members, sim_workdir, executor=process_executor(2))
     for d, loc in zip(on_dask, local, strict=True):

@@ -22,8 +22,9 @@ def test_floor_by_hand() -> None:
     a = np.array([0.0, 0.2, 1.0, 1.0, 0.0, 0.1])  # spills below capacity in steps 1 and 5
     b = np.array([0.05, 0.0, 0.0, 0.3, 0.0, 0.0])  # spills below capacity in step 0
     storage = np.array([0.0, 10.0, 50.0, 50.0, 50.0, 20.0, 20.0])
-    run = AllOpen(100.0, wwtp, {"A": a, "B": b}, tanks=frozenset({"A"}), storage=storage,
-                  max_storage=50.0)
+    run = AllOpen(
+        100.0, wwtp, {"A": a, "B": b}, tanks=frozenset({"A"}), storage=storage, max_storage=50.0
+    )
     f = floor_of(run, "net", "ev", tolerance=0.01)
     # all-open total: (0.2 + 1 + 1 + 0.1 + 0.05 + 0.3) * 100 = 265 m3
     assert run.total == pytest.approx(265.0)

@@ -54,16 +54,20 @@ def test_a_fixed_outlet_passes_its_pinned_flow_over_the_horizon(
 def test_closing_an_outlet_raises_the_planned_upstream_volume(network: Network) -> None:
     vols = {t.name: 0.3 * t.max_volume for t in network.tanks}
     free = make_plan(network, vols, _window(0.6), controller="mpc", horizon=HORIZON)
-    held = make_plan(network, vols, _window(0.6), controller="mpc", horizon=HORIZON,
-                     fixed={"V6": 0.0})
+    held = make_plan(
+        network, vols, _window(0.6), controller="mpc", horizon=HORIZON, fixed={"V6": 0.0}
+    )
     i = network.tank_index["T6"]
     assert not held.fallback and held.settings["V6"] == 0.0
     np.testing.assert_allclose(held.flows["V6"], 0.0, atol=1e-7)
     let_out = float(free.flows["V6"].sum() * network.dt)
     assert let_out > 300.0  # the free plan lets water out of T6 ...
     # ... which the closed outlet keeps in T6 (or spills: planned overflow)
-    kept = held.volumes[-1, i] - free.volumes[-1, i] + (held.expected_cso["T6"]
-                                                        - free.expected_cso["T6"])
+    kept = (
+        held.volumes[-1, i]
+        - free.volumes[-1, i]
+        + (held.expected_cso["T6"] - free.expected_cso["T6"])
+    )
     assert kept == pytest.approx(let_out, rel=1e-3)
     # the held plan is optimal over a smaller feasible set: it costs more and expects more CSO
     # (V2 and V4 are at their limits in both plans and V3 stays shut in the LP's vertex; the QP's

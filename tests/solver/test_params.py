@@ -146,8 +146,12 @@ def test_the_api_request_has_the_same_bounds_and_defaults() -> None:
     defaults = RunParams()
     for name in rules():
         info = RunRequest.model_fields[name]
-        request = {a: float(getattr(m, a)) for m in info.metadata
-                   for a in ("gt", "ge", "lt", "le") if hasattr(m, a)}
+        request = {
+            a: float(getattr(m, a))
+            for m in info.metadata
+            for a in ("gt", "ge", "lt", "le")
+            if hasattr(m, a)
+        }
         assert request == _bounds(hints[name]), name
         assert info.default == getattr(defaults, name), name
 

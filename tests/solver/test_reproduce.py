@@ -47,15 +47,18 @@ def _paper_like(p: RunParams) -> MemberResult:
 
 def _fams(make) -> dict[str, FamilyResult]:
     base = RunParams(event="oct2005")
-    return {f.name: FamilyResult(f, [make(m.params) for m in f.members])
-            for f in families("paper", base)}
+    return {
+        f.name: FamilyResult(f, [make(m.params) for m in f.members])
+        for f in families("paper", base)
+    }
 
 
 def test_paper_like_numbers_show_every_finding(network) -> None:
     found = findings({"oct2005": _fams(_paper_like)}, network)
     assert len(found) == 11
     assert all(f.verdict == "shown (1 of 1 events)" for f in found), [
-        (f.key, f.evidence) for f in found if not f.evidence[0].shown]
+        (f.key, f.evidence) for f in found if not f.evidence[0].shown
+    ]
     text = results_markdown(found, ["oct2005"], {"oct2005": 12.0}, "local")
     assert "| oct2005 | 12 s |" in text and text.count("(yes)") == 11
 
@@ -66,8 +69,16 @@ def test_contrary_numbers_are_reported_as_not_shown(network) -> None:
 
     found = {f.key: f for f in findings({"oct2005": _fams(flat)}, network)}
     assert found["gamma_close"].evidence[0].shown  # equal is close
-    for key in ("gamma_peaks", "bound_conservative", "scale_over", "scale_under_mpc",
-                "scale_under_creek", "offset_large", "offset_small", "only_biases"):
+    for key in (
+        "gamma_peaks",
+        "bound_conservative",
+        "scale_over",
+        "scale_under_mpc",
+        "scale_under_creek",
+        "offset_large",
+        "offset_small",
+        "only_biases",
+    ):
         assert not found[key].evidence[0].shown, key
         assert found[key].verdict == "not shown (0 of 1 events)"
     # a failed member leaves the event out instead of inventing numbers
@@ -79,16 +90,23 @@ def test_contrary_numbers_are_reported_as_not_shown(network) -> None:
 def _scale_case(cc: dict[float, float], wwtp_up: bool = False):
     """Paper-like numbers, with the CC-MPC's total CSO of the scale family at a 1, 1.1, 1.2
     set to ``cc`` (and the WWTP volume rising with a when ``wwtp_up``: the paper's text)."""
+
     def make(p: RunParams) -> MemberResult:
         r = _paper_like(p)
         assert r.result is not None
         k = r.result.kpis
-        if p.controller == "ccmpc" and p.offset == 0.0 and p.scale in cc and p.bound == 0.5 \
-                and p.gamma == 0.9:
+        if (
+            p.controller == "ccmpc"
+            and p.offset == 0.0
+            and p.scale in cc
+            and p.bound == 0.5
+            and p.gamma == 0.9
+        ):
             k.total = cc[p.scale]
         if wwtp_up and p.scale > 1.0:
             k.wwtp = 500.0 + 10 * (p.scale - 1.0)
         return r
+
     return make
 
 
@@ -121,9 +139,20 @@ def test_tables_and_volume_csv(network) -> None:
 
 def test_reproduce_rejects_an_unknown_event(tmp_path: Path) -> None:
     r = subprocess.run(
-        [sys.executable, "-m", "backend.cli", "reproduce", "--events", "oct2005,jan1999",
-         "--out", str(tmp_path / "out")],
-        capture_output=True, text=True, timeout=120, check=False,
+        [
+            sys.executable,
+            "-m",
+            "backend.cli",
+            "reproduce",
+            "--events",
+            "oct2005,jan1999",
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert r.returncode == 2 and "jan1999" in r.stderr and "--events" in r.stderr
     assert not (tmp_path / "out").exists()
@@ -132,10 +161,21 @@ def test_reproduce_rejects_an_unknown_event(tmp_path: Path) -> None:
 @pytest.mark.parametrize("bad", ["foo", "http://x"])
 def test_reproduce_rejects_a_bad_executor(tmp_path: Path, bad: str) -> None:
     r = subprocess.run(
-        [sys.executable, "-m", "backend.cli", "reproduce", "--events", "oct2005",
-         "--executor", bad, "--out", str(tmp_path / "out")],
-        capture_output=True, text=True, timeout=120, check=False,
+        [
+            sys.executable,
+            "-m",
+            "backend.cli",
+            "reproduce",
+            "--events",
+            "oct2005",
+            "--executor",
+            bad,
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert r.returncode == 2 and "--executor" in r.stderr
-
-

@@ -79,8 +79,14 @@ def test_a_hot_start_file_gives_what_the_warm_up_gives(network: Network, tmp_pat
     inp = tmp_path / "save.inp"
     series = {g: f"warm_{g}" for g in GAUGES}
     warm = _warm_rain()
-    write_rain_copy(network.inp_path, inp, {g: warm[:, j] for j, g in enumerate(GAUGES)},
-                    series, ISSUE - timedelta(seconds=WARM * 300), 300.0)
+    write_rain_copy(
+        network.inp_path,
+        inp,
+        {g: warm[:, j] for j, g in enumerate(GAUGES)},
+        series,
+        ISSUE - timedelta(seconds=WARM * 300),
+        300.0,
+    )
     inp.write_text(inp.read_text() + f'\n[FILES]\nSAVE HOTSTART "{hot}"\n')
     record_uncontrolled(network, inp)
     assert hot.stat().st_size > 0

@@ -39,8 +39,11 @@ def test_series_places_events_with_dry_gaps_and_loads_as_an_event(network, tmp_p
     times = [datetime.strptime(f"{r[1]} {r[2]}", "%m/%d/%Y %H:%M:%S") for r in rows]
     assert times == sorted(times) and len(set(times)) == len(times)
     end_first = s.placements[0].start + (first.end - first.start)
-    placed = sum(float(r[3]) for r, t in zip(rows, times, strict=True)
-                 if s.placements[0].start <= t <= end_first)
+    placed = sum(
+        float(r[3])
+        for r, t in zip(rows, times, strict=True)
+        if s.placements[0].start <= t <= end_first
+    )
     assert placed == pytest.approx(shipped)
     # seeded: the same arguments give the same series, another seed another one
     assert build_series(network, 60, 7, tmp_path / "again").placements == s.placements

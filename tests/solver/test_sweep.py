@@ -225,8 +225,14 @@ def test_member_store_keeps_a_result_under_its_parameters(tmp_path: Path) -> Non
     assert back is not None and back.ok and back.result is not None
     assert back.result.kpis.total == 42.0 and back.params == p
     # every field is part of the key: another value is another file, never this one
-    for change in ({"bound": 0.5}, {"horizon": 7}, {"seed": 1}, {"event": "oct2000"},
-                   {"controller": "mpc"}, {"outflow_limit": "orifice"}):
+    for change in (
+        {"bound": 0.5},
+        {"horizon": 7},
+        {"seed": 1},
+        {"event": "oct2000"},
+        {"controller": "mpc"},
+        {"outflow_limit": "orifice"},
+    ):
         other = dataclasses.replace(p, **change)
         assert store.path(other) != path and store.load(other) is None
     path.write_text("{ cut short")  # an unreadable file is not a result
@@ -255,8 +261,14 @@ def test_run_members_with_a_store_resumes(tmp_path: Path) -> None:
     assert len(list(store.root.iterdir())) == 5  # each success kept, the failure not
     ran.clear()
     seen: list[tuple[int, int]] = []
-    again = run_members(members, tmp_path, executor=executor, store=store, resume=True,
-                        progress=lambda d, t: seen.append((d, t)))
+    again = run_members(
+        members,
+        tmp_path,
+        executor=executor,
+        store=store,
+        resume=True,
+        progress=lambda d, t: seen.append((d, t)),
+    )
     assert [p.gamma for p in ran] == [0.7]  # only the member that is not kept
     assert seen == [(5, 6), (6, 6)]
     assert [r.params for r in again] == members

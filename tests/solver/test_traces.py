@@ -36,13 +36,20 @@ def test_all_names_in_run_order(network: Network) -> None:
     assert names[:2] == ["time", "V_T1"]
     i = names.index("setting_V2")
     assert names[i : i + 5] == [
-        "setting_V2", "planned_V2", "realized_V2", "realized_mean_V2", "setting_V3"
+        "setting_V2",
+        "planned_V2",
+        "realized_V2",
+        "realized_mean_V2",
+        "setting_V3",
     ]
     assert names[-3:] == ["solve_time", "solved", "fallback"]
     with_pred = n.all(predictions=True)
     assert with_pred[: len(names)] == names
     assert with_pred[len(names) : len(names) + 4] == [
-        "pred_V_T1", "pred_upper_T1", "pred_cso_T1", "pred_V_T2"
+        "pred_V_T1",
+        "pred_upper_T1",
+        "pred_cso_T1",
+        "pred_V_T2",
     ]
     assert len(set(with_pred)) == len(with_pred)
     tanks, orifices = len(network.tanks), len(network.controlled)
@@ -76,8 +83,12 @@ def test_assemble_copies_each_column_in_order(network: Network) -> None:
     n = TraceNames(network)
     m = 5
     rng = np.random.default_rng(1)
-    width = {"tank": len(network.tanks), "orifice": len(network.controlled),
-             "structure": len(network.structures()), "inflow": len(network.inflows)}
+    width = {
+        "tank": len(network.tanks),
+        "orifice": len(network.controlled),
+        "structure": len(network.structures()),
+        "inflow": len(network.inflows),
+    }
     series = {}
     for g in GROUPS:
         for f in g.families:

@@ -31,8 +31,13 @@ def test_times_arrays_and_json_round_trip(sessions) -> None:
     t = datetime(2026, 7, 1, 14, 30, 15, 123456, tzinfo=cest)
     values = np.random.default_rng(3).normal(size=1151)
     with sessions.begin() as s:
-        run = repo.create_run(s, kind="run", controller="static",
-                              params={"nested": {"a": [1, 2.5, None, "ü"]}}, event="oct2005")
+        run = repo.create_run(
+            s,
+            kind="run",
+            controller="static",
+            params={"nested": {"a": [1, 2.5, None, "ü"]}},
+            event="oct2005",
+        )
         run.started_at = t
         s.add(Trace(run_id=run.id, name="V_T1", data=to_bytes(values)))
         rid = run.id

@@ -24,8 +24,12 @@ def test_database_at_0002_migrates_and_its_rows_read_as_astlingen(tmp_path) -> N
                 "'a.csv', 'abc', 'text/csv', 300, 1, '[]', x'00', x'00', '{}')"
             )
         )
-        c.execute(text("INSERT INTO sweeps (created_at, name, family, title, params) "
-                       "VALUES ('2026-01-01', 's', 'gamma', '', '{}')"))
+        c.execute(
+            text(
+                "INSERT INTO sweeps (created_at, name, family, title, params) "
+                "VALUES ('2026-01-01', 's', 'gamma', '', '{}')"
+            )
+        )
         c.execute(
             text(
                 "INSERT INTO runs (kind, status, params, controller, progress, sim_time, "
@@ -49,8 +53,15 @@ def test_database_at_0002_migrates_and_its_rows_read_as_astlingen(tmp_path) -> N
 
 def _add(s, raw: bytes, network: str) -> Forecast:
     fc, _ = repo.add_forecast(
-        s, raw=raw, source="upload", kind="inflow", inflows=["w1"], mean=np.ones((2, 1)),
-        std=np.zeros((2, 1)), dt=60.0, network=network,
+        s,
+        raw=raw,
+        source="upload",
+        kind="inflow",
+        inflows=["w1"],
+        mean=np.ones((2, 1)),
+        std=np.zeros((2, 1)),
+        dt=60.0,
+        network=network,
     )
     return fc
 

@@ -47,8 +47,18 @@ def _forecast(sessions, raw: bytes = b"t,w1\n0,0.1\n"):
 def test_migration_creates_every_table_and_is_idempotent(engine) -> None:
     names = set(inspect(engine).get_table_names())
     assert {
-        "forecasts", "runs", "traces", "sweeps", "tokens", "ingestions", "alembic_version",
-        "observations", "operation_steps", "applied_settings", "overrides", "alarms",
+        "forecasts",
+        "runs",
+        "traces",
+        "sweeps",
+        "tokens",
+        "ingestions",
+        "alembic_version",
+        "observations",
+        "operation_steps",
+        "applied_settings",
+        "overrides",
+        "alarms",
         "deliveries",
     } <= names
     upgrade(engine)  # a second start on the same file changes nothing

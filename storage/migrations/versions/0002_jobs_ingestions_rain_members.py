@@ -35,20 +35,14 @@ def upgrade() -> None:
     with op.batch_alter_table("forecasts", schema=None) as batch_op:
         batch_op.add_column(sa.Column("members", sa.LargeBinary(), nullable=True))
         batch_op.add_column(sa.Column("parent_id", sa.Integer(), nullable=True))
-        batch_op.create_foreign_key(
-            "fk_forecasts_parent_id", "forecasts", ["parent_id"], ["id"]
-        )
+        batch_op.create_foreign_key("fk_forecasts_parent_id", "forecasts", ["parent_id"], ["id"])
 
     with op.batch_alter_table("runs", schema=None) as batch_op:
         batch_op.add_column(sa.Column("label", sa.String(length=255), nullable=True))
         batch_op.add_column(sa.Column("result", sa.JSON(), nullable=True))
+        batch_op.add_column(sa.Column("attempts", sa.Integer(), nullable=False, server_default="0"))
         batch_op.add_column(
-            sa.Column("attempts", sa.Integer(), nullable=False, server_default="0")
-        )
-        batch_op.add_column(
-            sa.Column(
-                "cancel_requested", sa.Boolean(), nullable=False, server_default=sa.false()
-            )
+            sa.Column("cancel_requested", sa.Boolean(), nullable=False, server_default=sa.false())
         )
         batch_op.create_index("ix_runs_kind", ["kind"], unique=False)
 
