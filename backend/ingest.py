@@ -41,12 +41,12 @@ from apscheduler.triggers.interval import IntervalTrigger
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.config import IngestSource, Settings
-from backend.leases import Leases
+from backend.jobs.leases import Leases
 from backend.services import forecasts, plans
 from backend.services import observations as observations_service
 from backend.services.errors import Invalid
 from backend.services.networks import Networks
-from backend.uploads.mapping import NameMap
+from solver.formats import NameMap
 from solver.network import Network
 from storage import repository as repo
 from storage.models import ForecastKind, Ingestion, IngestionStatus, Run
@@ -97,7 +97,7 @@ class Ingestor:
         return net, self.networks.source(net)
 
     def mapping(self, src: IngestSource) -> NameMap:
-        """The settings' name mapping with the source's own on top (issue 16)."""
+        """The settings' name mapping with the source's own on top."""
         own = src.mapping.to_map() if src.mapping is not None else None
         return self.settings.mapping.to_map().over(own)
 

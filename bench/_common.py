@@ -19,7 +19,7 @@ import numpy as np
 
 from solver.forecast import InflowForecast, synthetic
 from solver.network import Network, load_network
-from solver.perfect import perfect_forecast
+from solver.plant import perfect_forecast
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("piqp", "clarabel", "osqp", "cvxpy", "pyswmm", "swmm-toolkit", "numpy", "scipy")
@@ -36,7 +36,8 @@ class EventData:
 
 
 def event_data(event: str, workdir: Path, network: str = "astlingen") -> EventData:
-    """The forecasts :func:`solver.simulation.run` gives MPC and CC-MPC with default RunParams."""
+    """The forecasts :func:`solver.plant.simulation.run` gives MPC and CC-MPC with default
+    RunParams."""
     net = load_network(network)
     actual = perfect_forecast(net, event, workdir)
     return EventData(

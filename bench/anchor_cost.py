@@ -17,8 +17,8 @@ import numpy as np
 from _common import event_data
 
 from solver.controllers import make_controller
-from solver.inp import write_event_copy
-from solver.simulation import closed_loop
+from solver.plant import closed_loop
+from solver.swmm import write_event_copy
 
 
 def main() -> None:

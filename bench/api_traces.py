@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 from fastapi.testclient import TestClient
 
-from backend.auth import create_token
+from backend.app import create_app
 from backend.config import Settings
-from backend.main import create_app
+from backend.services.tokens import create_token
 from storage import repository as repo
 
 STEPS = 3743  # aug2000 at 300 s

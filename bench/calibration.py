@@ -1,7 +1,7 @@
-"""Chance-constraint calibration (issue 15): the paper's sigma against the identified model error.
+"""Chance-constraint calibration: the paper's sigma against the identified model error.
 
 Side by side in one run, CC-MPC with ``MPCSettings.model_error`` "none" (the paper's eq. 50) and
-"identified" (solver/calibration.py):
+"identified" (solver/studies/calibration.py):
 
 * the Monte Carlo over forecast noise of ``ccmpc montecarlo`` (``--runs`` seeds from
   ``--seed`` on each ``--mc-event``): near-limit violation frequency per tank, and over the
@@ -19,13 +19,11 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from solver.controllers.mpc import MPCController
-from solver.experiments.montecarlo import TankViolations, violations
-from solver.inp import write_event_copy
-from solver.params import RunParams, forecast_for
-from solver.perfect import perfect_forecast
-from solver.qp.settings import MODEL_ERRORS, MPCSettings
-from solver.simulation import closed_loop, shared_network
+from solver.controllers import MPCController
+from solver.plant import RunParams, closed_loop, forecast_for, perfect_forecast, shared_network
+from solver.qp import MODEL_ERRORS, MPCSettings
+from solver.studies import TankViolations, violations
+from solver.swmm import write_event_copy
 
 Task = tuple[str, str, int | None, str, str, str]  # model_error, event, seed, solver, cost, wd
 

@@ -1,4 +1,4 @@
-"""The default CC-MPC's chance constraints against the weight of their slacks (issue 15).
+"""The default CC-MPC's chance constraints against the weight of their slacks.
 
 The slacks c and s of (11)/(13)/(26)/(29) cost ``[weights] slack`` (10 per m3, the paper's; a
 tank's own ``slack_weight`` where the description gives one) while an overflow costs the tank's
@@ -23,14 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.chance import truncated_quantile
 from solver.controllers import make_controller
-from solver.experiments.montecarlo import TankViolations, violations
-from solver.inp import write_event_copy
+from solver.model import truncated_quantile
 from solver.network import Network, load_network
-from solver.params import RunParams, forecast_for
-from solver.perfect import perfect_forecast
-from solver.simulation import closed_loop
+from solver.plant import RunParams, closed_loop, forecast_for, perfect_forecast
+from solver.studies import TankViolations, violations
+from solver.swmm import write_event_copy
 
 Task = tuple[str, str, int, str]  # variant, event, seed, workdir
 

@@ -5,8 +5,8 @@ In one process run, sequentially (pyswmm allows one open simulation per process)
 - ``swmm``: the bare uncontrolled SWMM run of the event copy: open the .inp, step with
   ``step_advance(300)``, close (repeated ``--swmm-repeat`` times, default 5);
 - ``static`` (every orifice open; a sanity row: the closed-loop machinery without a solver),
-  ``mpc`` and ``ccmpc`` through :func:`solver.simulation.closed_loop` with the forecasts that
-  :func:`solver.simulation.run` gives them (default RunParams), each ``--repeat`` times
+  ``mpc`` and ``ccmpc`` through :func:`solver.plant.simulation.closed_loop` with the forecasts that
+  :func:`solver.plant.simulation.run` gives them (default RunParams), each ``--repeat`` times
   (default 3).
 
 Runs go round-robin (one of each per round), so the machine's noise spreads over all of them;
@@ -41,9 +41,9 @@ from _common import (
 )
 
 from solver.controllers import controllers_where, make_controller
-from solver.inp import write_event_copy
+from solver.plant import closed_loop
 from solver.qp import MPCSettings
-from solver.simulation import closed_loop
+from solver.swmm import write_event_copy
 
 RUNS = ("static", "mpc", "ccmpc")
 
@@ -229,7 +229,7 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
 
 
 def aims(bare: list[float], stats: dict[str, Stats], horizon: int) -> list[str]:
-    """Issue 14's aims: MPC and CC-MPC runs within 3x of bare SWMM, a solve median <= 1 ms at
+    """The aims: MPC and CC-MPC runs within 3x of bare SWMM, a solve median <= 1 ms at
     N=24, at most 0.3 ms per step of non-solver work."""
     lines = []
     optimizers = set(controllers_where(optimizer=True))

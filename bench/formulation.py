@@ -1,13 +1,14 @@
-"""The MPC formulations side by side (issue 15): the paper's accumulated overflow cost against the
+"""The MPC formulations side by side: the paper's accumulated overflow cost against the
 alternatives, closed loop on every event, for mpc and ccmpc, in one process run.
 
-Per event: the floor (:func:`solver.limit.event_floor`), the all-open run (static) and each
+Per event: the floor (:func:`solver.studies.limit.event_floor`), the all-open run (static) and each
 controller with each variant. A variant is ``NAME`` or ``NAME:FIELD=VALUE[;FIELD=VALUE]`` with
 :class:`MPCSettings` fields, e.g. ``paper`` (overflow_cost accumulated, eq. 45), ``volume``
 (overflow_cost volume), ``priority`` (volume plus the terminal cost of stored water),
 ``priority:terminal_weight=0.05``, ``priority:tail_steps=12`` (a coarse tail of 12 x 30 min,
 :mod:`solver.qp.tail`). Columns: total CSO, its distance to the floor, WWTP volume,
-the overflow-priority measure (:func:`solver.kpi.overflow_priority`, sum W_tank CSO_tank) and
+the overflow-priority measure (:func:`solver.evaluation.kpi.overflow_priority`, sum W_tank CSO_tank)
+and
 its change against the all-open run (negative: better than all-open) and the median solve time
 of the steps that solved. Run from the repository
 root::
@@ -28,11 +29,11 @@ import numpy as np
 from _common import event_data, machine_info, markdown_table, work_directory
 
 from solver.controllers import StaticController, make_controller
-from solver.inp import write_event_copy
-from solver.kpi import KPIs
-from solver.limit import event_floor
-from solver.qp.settings import FORMULATIONS, MPCSettings
-from solver.simulation import closed_loop
+from solver.evaluation import KPIs
+from solver.plant import closed_loop
+from solver.qp import FORMULATIONS, MPCSettings
+from solver.studies import event_floor
+from solver.swmm import write_event_copy
 
 NAMED: dict[str, dict[str, Any]] = {
     **{k: dict(v) for k, v in FORMULATIONS.items()},

@@ -13,9 +13,8 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from solver.experiments.families import grid
-from solver.experiments.members import run_members
-from solver.params import RunParams
+from solver.plant import RunParams
+from solver.studies import grid, run_members
 
 
 def main() -> None:

@@ -1,7 +1,7 @@
 """A long continuous closed-loop run: wall time and peak memory for static, mpc and ccmpc.
 
 Builds a seeded continuous rain series of ``--days`` days from the shipped events with dry
-periods between them (``solver.series``), records its perfect forecast once (an uncontrolled
+periods between them (``solver.studies.series``), records its perfect forecast once (an uncontrolled
 SWMM run, timed on its own), then runs each controller in a fresh process and reports its wall
 time, its peak resident memory (``ru_maxrss`` of that process), the steps and solves, and the
 total CSO and WWTP volume. Then it stores the ccmpc run in a temporary database and times the
@@ -26,8 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def _child(task: tuple[str, str, str, str], q: Any) -> None:
     toml, event, controller, workdir = task
-    from solver.params import RunParams
-    from solver.simulation import run
+    from solver.plant import RunParams, run
 
     t0 = time.perf_counter()
     r = run(RunParams(network=toml, event=event, controller=controller), Path(workdir))
@@ -52,7 +51,7 @@ def _child(task: tuple[str, str, str, str], q: Any) -> None:
 def _perfect(task: tuple[str, str, str], q: Any) -> None:
     toml, event, workdir = task
     from solver.network import load_network
-    from solver.perfect import perfect_forecast
+    from solver.plant import perfect_forecast
 
     t0 = time.perf_counter()
     fc = perfect_forecast(load_network(toml), event, Path(workdir))
@@ -79,9 +78,9 @@ def _api(traces: dict[str, Any], steps: int, tmp: Path) -> list[tuple[str, float
     import numpy as np
     from fastapi.testclient import TestClient
 
-    from backend.auth import create_token
+    from backend.app import create_app
     from backend.config import Settings
-    from backend.main import create_app
+    from backend.services.tokens import create_token
     from storage import repository as repo
 
     app = create_app(Settings(database=tmp / "long.db", workdir=tmp / "w"), start_jobs=False)
@@ -122,7 +121,7 @@ def main() -> None:
     ap.add_argument("--controllers", default="static,mpc,ccmpc")
     args = ap.parse_args()
     from solver.network import load_network
-    from solver.series import build_series
+    from solver.studies import build_series
 
     with tempfile.TemporaryDirectory(prefix="ccmpc-long-") as tmp:
         tmpd = Path(tmp)

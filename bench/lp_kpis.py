@@ -4,7 +4,7 @@ and WWTP volume within 0.2 % of the QP path's on every event).
 
 Per event: the bare SWMM run of the event copy (once), then mpc and ccmpc with each solver
 (default: piqp, the QP path with its Clarabel retry, and highs, the LP path with its fall-back),
-with the forecasts :func:`solver.simulation.run` gives them. Run from the repository root::
+with the forecasts :func:`solver.plant.simulation.run` gives them. Run from the repository root::
 
     python bench/lp_kpis.py [--events aug2000,oct2000,oct2005,aug2008] [--solvers piqp,highs]
 """
@@ -20,8 +20,8 @@ from _common import event_data, fmt, machine_info, markdown_table, median, p95, 
 from closed_loop import bare_swmm
 
 from solver.controllers import make_controller
-from solver.inp import write_event_copy
-from solver.simulation import closed_loop
+from solver.plant import closed_loop
+from solver.swmm import write_event_copy
 
 
 def one_run(data: Any, ctrl: str, solver: str, inp: Path) -> dict[str, float]:

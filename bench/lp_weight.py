@@ -24,9 +24,7 @@ from _common import event_data, fmt, fmt_sci, markdown_table, median, p95, work_
 from qp_states import GAMMA, Recording, dump, record, sample, settings, state_of, wet_states
 
 from solver.model import build_model
-from solver.qp import MPCProblem
-from solver.qp.audit import Audit, Auditor
-from solver.qp.highs import HighsBackend
+from solver.qp import Audit, Auditor, HighsBackend, MPCProblem
 
 TOL = 1e-4
 WEIGHTS = (0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3)

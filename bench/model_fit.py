@@ -1,8 +1,8 @@
-"""The internal model against SWMM (issue 15): prediction errors and closed-loop KPIs of the
-default model and of the model re-identified by :mod:`solver.identify`, side by side.
+"""The internal model against SWMM: prediction errors and closed-loop KPIs of the
+default model and of the model re-identified by :mod:`solver.studies.identify`, side by side.
 
 1. SWMM runs of the four events all open and with the settings today's MPC (HiGHS) applied
-   are recorded on the model's grid (:func:`solver.identify.record_plant`).
+   are recorded on the model's grid (:func:`solver.studies.identify.record_plant`).
 2. The passive tanks' betas (least squares, ``outflow = beta V``) and the delays are
    identified on the IDENTIFY events only; every table marks which rows are held out.
 3. Per event and model: the open-loop totals (tank overflow and plant volume; all-open runs
@@ -26,16 +26,14 @@ from typing import Literal
 import numpy as np
 from _common import markdown_table, work_directory
 
-from solver import identify as ident
 from solver.controllers import make_controller
 from solver.forecast import synthetic
-from solver.inp import write_event_copy
 from solver.model import build_model
 from solver.network import Network, load_network
-from solver.params import RunParams
-from solver.perfect import perfect_forecast
-from solver.series import PAPER_LIKE, build_recipe
-from solver.simulation import closed_loop, run
+from solver.plant import RunParams, closed_loop, perfect_forecast, run
+from solver.studies import PAPER_LIKE, build_recipe
+from solver.studies import identify as ident
+from solver.swmm import write_event_copy
 
 EVENTS = ("aug2000", "oct2000", "oct2005", "aug2008")
 IDENTIFY = ("aug2000", "oct2000")

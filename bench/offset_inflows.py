@@ -1,4 +1,4 @@
-"""Why a small forecast offset lowers CSO (issue 15, the paper's finding 4.4): the offset b added
+"""Why a small forecast offset lowers CSO (the paper's finding 4.4): the offset b added
 to some inflows only.
 
 The paper's Tables 9-10 find the small offsets 0.005 and 0.02 m3/s worse than none; here they
@@ -21,8 +21,8 @@ from _common import event_data
 
 from solver.controllers import make_controller
 from solver.forecast import InflowForecast
-from solver.inp import write_event_copy
-from solver.simulation import closed_loop
+from solver.plant import closed_loop
+from solver.swmm import write_event_copy
 
 
 def main() -> None:

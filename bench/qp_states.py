@@ -19,12 +19,11 @@ from typing import Any
 import numpy as np
 from _common import EventData
 
-from solver.controllers import CONTROLLERS, MPCController
-from solver.controllers.base import Action
+from solver.controllers import CONTROLLERS, Action, MPCController
 from solver.forecast import ForecastWindow
-from solver.inp import write_event_copy
+from solver.plant import closed_loop
 from solver.qp import MPCSettings, Plan
-from solver.simulation import closed_loop
+from solver.swmm import write_event_copy
 
 WET_INFLOW_FACTOR = 1.5  # inflow above 1.5x the dry-weather daily peak
 WET_TANK_FILL = 0.10  # tank more than 10 % of its volume above its dry-weather fill

@@ -12,7 +12,7 @@
    <= 1e-12 and a rigorous lower bound from LP duals), then solve it, in time order, with every
    solver configuration (one problem per configuration for the whole sweep, so HiGHS keeps its
    basis from state to state as in the closed loop); for N = 24 also with the CVXPY formulation
-   (:func:`solver.reference.solve_reference`) on a smaller subset.
+   (:func:`solver.qp.reference.solve_reference`) on a smaller subset.
 
 Prints Markdown tables (``--out FILE`` writes them too). Run from the repository root::
 
@@ -59,10 +59,17 @@ from qp_states import (
 )
 
 from solver.controllers import CONTROLLERS, controllers_where
-from solver.qp import Backend, MPCProblem, MPCSettings, OsqpBackend, Plan
-from solver.qp.audit import Audit, Auditor
-from solver.qp.highs import HighsBackend
-from solver.reference import solve_reference
+from solver.qp import (
+    Audit,
+    Auditor,
+    Backend,
+    HighsBackend,
+    MPCProblem,
+    MPCSettings,
+    OsqpBackend,
+    Plan,
+    solve_reference,
+)
 
 TOL = 1e-4  # the relative objective error a solver must stay below
 OSQP_MAX_ITER = 4000

@@ -5,7 +5,8 @@ Each command runs in a fresh interpreter (``python -m backend.cli ...``, a subpr
 robin, ``--repeat`` times (default 7); the table shows the median and the fastest wall time.
 ``python -c pass`` is the floor (the interpreter alone). For ``simulate`` the run's JSON
 (``--json``) gives the closed loop's own time (``wall_s - setup_s`` of
-:func:`solver.simulation.run`: opening SWMM to the KPIs); "outside" is the command's wall time
+:func:`solver.plant.simulation.run`: opening SWMM to the KPIs); "outside" is the command's wall
+time
 less that. ``--baseline DIR`` times another source tree (a checkout of an earlier commit) in
 the same rounds, its commands and this tree's in turn, and gives both medians and their ratio:
 on a shared machine only numbers from one run compare. The first ``simulate`` fills the
@@ -16,7 +17,7 @@ medians. Bytecode is cached in a temporary
 
     python bench/startup.py [--repeat 7] [--event oct2005] [--baseline DIR] [--out FILE]
 
-Targets (issue 14): ``--help`` under 0.3 s, ``events`` under 1 s, ``simulate`` for static at
+Targets: ``--help`` under 0.3 s, ``events`` under 1 s, ``simulate`` for static at
 most 0.5 s outside the simulation.
 """
 

@@ -1,4 +1,4 @@
-"""Solve times of the coarse horizon tail (issue 15) against the fine horizons, in one run.
+"""Solve times of the coarse horizon tail against the fine horizons, in one run.
 
 On the 16 recorded oct2005 states of tests/solver/data/qp_states.json (8 MPC, 8 CC-MPC; their
 windows extended by the last row, as past an event's end), each configuration is built once and

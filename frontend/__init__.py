@@ -1,4 +1,4 @@
-"""The operators' dashboard: static HTML, CSS and JavaScript, served by ``backend.routes.ui``.
+"""The operators' dashboard: static HTML, CSS and JavaScript, served by ``backend.api.routes.ui``.
 
 No Python lives here; the module exists so the files ship as package data.
 """

@@ -208,7 +208,7 @@ class Ingestion(Base):
     plan_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id"))
 
 
-# --- live operations (issue 12): observations, the operations log, overrides, alarms --------------
+# --- live operations: observations, the operations log, overrides, alarms --------------
 
 
 class Quantity(StrEnum):

@@ -13,8 +13,8 @@ from email.message import EmailMessage
 from email.utils import formatdate, make_msgid
 from typing import Any
 
-from backend.alarms.settings import EmailTarget
 from backend.alarms.webhook import SendError
+from backend.config.alarms import EmailTarget
 
 
 def tls_context(target: EmailTarget) -> ssl.SSLContext:

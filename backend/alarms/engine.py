@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from backend.alarms.outbox import enqueue
 from backend.alarms.rules import Condition
-from backend.alarms.settings import EmailTarget, WebhookTarget
+from backend.config.alarms import EmailTarget, WebhookTarget
 from backend.services.errors import Conflict, NotFound
 from storage.models import Alarm, AlarmState
 from storage.repository import alarms as alarm_repo

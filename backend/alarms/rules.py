@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from typing import Any, Literal
 
-from backend.alarms.settings import AlarmSettings
+from backend.config.alarms import AlarmSettings
+from backend.config.operations import OperationsSettings
 from backend.operations.facts import StepFacts
 from backend.operations.overflow import time_to_overflow
-from backend.operations.settings import OperationsSettings
 
 Severity = Literal["warning", "critical"]
 

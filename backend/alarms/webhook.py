@@ -14,7 +14,7 @@ from typing import Any
 
 import httpx
 
-from backend.alarms.settings import WebhookTarget
+from backend.config.alarms import WebhookTarget
 
 
 class SendError(RuntimeError):

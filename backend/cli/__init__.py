@@ -2,7 +2,7 @@
 
 Bad input (unknown event or controller, gamma outside (0, 1], negative bound, horizon < 1,
 unknown family) ends with one ``Error:`` line naming the option, exit code 2, and nothing
-written. The rules live in :meth:`solver.params.RunParams.validate`; this package only maps
+written. The rules live in :meth:`solver.plant.params.RunParams.validate`; this package only maps
 the field it names to the option (:mod:`backend.cli.options`).
 
 The commands: :mod:`backend.cli.research` (simulate, sweep, events, forecast export, reproduce,

@@ -1,9 +1,9 @@
 """``ccmpc limit``: an event's floor, its whole-event optimum, and each controller against them.
 
-The floor and the optimum are :mod:`solver.limit`; the controllers are ordinary closed-loop
-runs (:func:`solver.simulation.run`) with the default parameters. The tables are the paper's
+The floor and the optimum are :mod:`solver.studies.limit`; the controllers are ordinary closed-loop
+runs (:func:`solver.plant.simulation.run`) with the default parameters. The tables are the paper's
 CSO and WWTP tables with the volume balance, the spill counts (12/24 rule) and each column's
-distance to the floor (:mod:`solver.report_extra`).
+distance to the floor (:mod:`solver.evaluation.extra`).
 """
 
 from __future__ import annotations
@@ -24,10 +24,9 @@ from backend.cli.options import (
     validated,
 )
 from backend.cli.research import _workdir
-from solver.limit import ASSUMPTIONS, Floor, distance, event_floor, event_optimum
-from solver.params import RunParams
-from solver.report import Scenario, build_report, controller_label, write_atomic
-from solver.simulation import json_safe, run
+from solver.evaluation import Scenario, build_report, controller_label, write_atomic
+from solver.plant import RunParams, json_safe, run
+from solver.studies import ASSUMPTIONS, Floor, distance, event_floor, event_optimum
 
 
 def _floor_text(f: Floor) -> str:

@@ -13,8 +13,8 @@ from typing import Annotated
 
 import typer
 
-from solver.description import Severity, check, errors
-from solver.netdraft import InpParseError, draft_network
+from solver.network import Severity, check, draft_network, errors
+from solver.swmm import InpParseError
 
 network_app = typer.Typer(
     help="Bring your own network: draft a description from a SWMM model, and check it.",
@@ -27,7 +27,7 @@ def _model(spec: str) -> tuple[Path, str | None]:
     """The .inp of ``spec`` (a path or ``pystorms:<name>``) and how the description names it
     (None: relative to the description, decided once the output folder is known)."""
     if spec.startswith("pystorms:"):
-        from solver.description import resolve_inp
+        from solver.network import resolve_inp
 
         try:
             return resolve_inp(spec, Path.cwd()), spec
@@ -85,7 +85,7 @@ def description_path(spec: str) -> Path:
         return path
     from importlib import resources
 
-    return Path(str(resources.files("solver.networks") / f"{spec}.toml"))
+    return Path(str(resources.files("solver.network.shipped") / f"{spec}.toml"))
 
 
 @network_app.command("check")

@@ -12,10 +12,10 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from solver.network import Network, NetworkError
-from solver.params import ParamError, RunParams, rules
+from solver.plant import ParamError, RunParams, rules
 
 if TYPE_CHECKING:  # the executors (multiprocessing, concurrent.futures): imported when used
-    from solver.experiments.execute import Executor
+    from solver.studies import Executor
 
 DEFAULTS = RunParams()
 #: Local worker processes at most (as the service's ``workers`` setting).
@@ -23,7 +23,8 @@ MAX_WORKERS = 64
 
 
 def bounds(name: str) -> str:
-    """The bounds of a run parameter, in the words of :mod:`solver.params` (for ``--help``)."""
+    """The bounds of a run parameter, in the words of :mod:`solver.plant.params` (for
+    ``--help``)."""
     return rules()[name].requirement
 
 
@@ -75,7 +76,7 @@ def _option(name: str) -> str:
 
 def validated(ctx: typer.Context, params: RunParams) -> Network:
     """Load the network and validate ``params``; a usage error (exit 2) naming the option."""
-    from solver.simulation import shared_network  # the run loads it again: parse it once
+    from solver.plant import shared_network  # the run loads it again: parse it once
 
     try:
         network = shared_network(params.network)
@@ -137,7 +138,7 @@ def check_output(
 
 def executor(ctx: typer.Context, spec: str | None, workers: int | None) -> Executor:
     """The executor of ``--executor`` (and ``--workers``); a usage error naming the option."""
-    from solver.experiments.execute import executor_for
+    from solver.studies import executor_for
 
     try:
         return executor_for(spec, workers)

@@ -37,12 +37,11 @@ from backend.cli.options import (
 )
 from solver.controllers import CONTROLLERS, controllers_where
 from solver.network import NetworkError, load_network
-from solver.params import RunParams
-from solver.simulation import Progress, SimulationResult, run
+from solver.plant import Progress, RunParams, SimulationResult, run
 
 
 class FamilyName(StrEnum):
-    """The choices of ``sweep --family``: :data:`solver.experiments.families.ALL_FAMILIES`."""
+    """The choices of ``sweep --family``: :data:`solver.studies.experiments.ALL_FAMILIES`."""
 
     gamma = "gamma"
     bound = "bound"
@@ -135,7 +134,7 @@ def simulate(
     ] = None,
 ) -> None:
     """Run one closed-loop simulation and print its CSO and WWTP tables."""
-    from solver.report import Scenario, build_report, controller_label
+    from solver.evaluation import Scenario, build_report, controller_label
 
     params = RunParams(
         event=event,
@@ -189,7 +188,7 @@ def _simulation_json(result: SimulationResult) -> dict[str, Any]:
 
 
 def _write_json(path: Path, data: Any) -> None:
-    from solver.report import write_atomic
+    from solver.evaluation import write_atomic
 
     path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
@@ -228,10 +227,8 @@ def sweep(
     finished and --resume picks up from there."""
     from tqdm import tqdm
 
-    from solver.experiments import members
-    from solver.experiments.families import distinct, families
-    from solver.experiments.members import MemberStore, StoreError
-    from solver.report import write_family_results
+    from solver.evaluation import write_family_results
+    from solver.studies import MemberStore, StoreError, distinct, families, run_families
 
     base = RunParams(event=event, horizon=horizon, network=network, outflow_limit=outflow_limit)
     base = base.for_network(validated(ctx, base))
@@ -257,7 +254,7 @@ def sweep(
             def progress(done: int, total: int) -> None:
                 bar.update(done - bar.n)
 
-            results = members.run_families(
+            results = run_families(
                 fams,
                 wd,
                 workers=workers,
@@ -313,8 +310,8 @@ forecast_app = typer.Typer(help="Forecast files.", no_args_is_help=True)
 class FileFormat(StrEnum):
     csv = "csv"
     json = "json"
-    pixml = "pi-xml"  # issue 16: Delft-FEWS PI-XML
-    netcdf = "netcdf"  # issue 16: NetCDF-CF station file
+    pixml = "pi-xml"  # Delft-FEWS PI-XML
+    netcdf = "netcdf"  # NetCDF-CF station file
 
 
 @forecast_app.command("export")
@@ -332,7 +329,7 @@ def forecast_export(
     workdir: WorkdirOpt = None,
 ) -> None:
     """Write an event's synthetic inflow forecast (the paper's model) as an upload file."""
-    from backend.exports import event_forecast_file
+    from backend.services.exports import event_forecast_file
 
     asked = RunParams(event=event, bound=bound, scale=scale, offset=offset, seed=seed)
     network = validated(ctx, asked)
@@ -372,8 +369,8 @@ def reproduce(
     """Run the paper's four families on the events; write tables, figures and results.md."""
     from tqdm import tqdm
 
-    from solver.experiments.reproduce import DEFAULT_EVENTS
-    from solver.experiments.reproduce import reproduce as run_reproduce
+    from solver.studies import DEFAULT_EVENTS
+    from solver.studies import reproduce as run_reproduce
 
     chosen = [e for item in (events or DEFAULT_EVENTS) for e in item.split(",") if e]
     network = validated(ctx, RunParams(horizon=horizon, network=network_ref))
@@ -468,8 +465,8 @@ def montecarlo(
     violation frequency per tank against 1 - gamma."""
     from tqdm import tqdm
 
-    from solver.experiments.montecarlo import monte_carlo
-    from solver.report import write_atomic
+    from solver.evaluation import write_atomic
+    from solver.studies import monte_carlo
 
     if controller not in (forecast_users := controllers_where(uses_forecast=True)):
         raise typer.BadParameter(

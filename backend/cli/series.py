@@ -1,5 +1,5 @@
 """``ccmpc series``: a long continuous rain series from the shipped events, written as a network
-description with one more event (:mod:`solver.series`), for ``simulate``, ``reproduce``,
+description with one more event (:mod:`solver.studies.series`), for ``simulate``, ``reproduce``,
 ``limit`` and the service (``--network <its .toml> --event <its name>``)."""
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ def series(
         typer.Option(
             "--paper",
             help="The paper-like series: 90 days, seed 0, rain x 0.4 "
-            "(solver.series.PAPER_LIKE); --days, --seed, --rain-scale are ignored.",
+            "(solver.studies.series.PAPER_LIKE); --days, --seed, --rain-scale "
+            "are ignored.",
         ),
     ] = False,
     days: Annotated[float, typer.Option(min=0.01, max=3660, help="Length, days.")] = 365.0,
@@ -32,7 +33,7 @@ def series(
 ) -> None:
     """Write a long rain series of the shipped events as a network with one more event."""
     from solver.network import NetworkError, load_network
-    from solver.series import PAPER_LIKE, Recipe, build_recipe
+    from solver.studies import PAPER_LIKE, Recipe, build_recipe
 
     check_output(ctx, out, "--out")
     try:

@@ -29,7 +29,7 @@ DbOpt = Annotated[
 ]
 ConfigOpt = Annotated[
     Path | None,
-    typer.Option(help="TOML settings file (see backend/config.py) [env: CCMPC_CONFIG]."),
+    typer.Option(help="TOML settings file (see docs/settings.md) [env: CCMPC_CONFIG]."),
 ]
 CreateOpt = Annotated[
     bool,
@@ -167,7 +167,7 @@ def serve(
     config file) names another; nothing else is written outside --workdir."""
     import uvicorn
 
-    from backend.main import create_app
+    from backend.app import create_app
     from backend.services.networks import Networks, NetworksError
 
     settings = _settings(
@@ -235,7 +235,7 @@ def token_create(
     create: CreateOpt = False,
 ) -> None:
     """Create a token and print it once (only its hash is stored)."""
-    from backend.auth import create_token
+    from backend.services.tokens import create_token
 
     sessions = _sessions(_settings(config, database=db), create)
     try:
@@ -271,7 +271,7 @@ def token_revoke(
     create: CreateOpt = False,
 ) -> None:
     """Revoke a token: requests with it get 401 from then on."""
-    from backend.auth import revoke
+    from backend.services.tokens import revoke
 
     sessions = _sessions(_settings(config, database=db), create)
     with sessions.begin() as s:
@@ -283,7 +283,7 @@ def token_revoke(
 class Kind(StrEnum):
     inflow = "inflow"
     rain = "rain"
-    observations = "observations"  # observation batches (backend/uploads/FORMATS.md)
+    observations = "observations"  # observation batches (solver/formats/FORMATS.md)
 
 
 def ingest(

@@ -32,14 +32,12 @@ from backend.cli.options import (
     validated,
 )
 from backend.cli.research import _workdir
-from backend.cli.twin_client import API, Outbox, Service, TwinConfig, TwinStats, run_twin
+from backend.cli.twin_client import Outbox, Service, TwinConfig, TwinStats, run_twin
+from backend.vocabulary import API
 from solver.controllers import CONTROLLERS
+from solver.evaluation import Scenario, build_report, controller_label, write_atomic
 from solver.network import Network
-from solver.params import RunParams, forecast_for
-from solver.perfect import perfect_forecast
-from solver.report import Scenario, build_report, controller_label, write_atomic
-from solver.simulation import SimulationResult
-from solver.twin import Plant
+from solver.plant import Plant, RunParams, SimulationResult, forecast_for, perfect_forecast
 
 #: Wall seconds to wait for a step's settings when the twin runs flat out (``--speed max``).
 MAX_SPEED_WAIT_S = 30.0

@@ -23,12 +23,11 @@ from typing import Any
 
 import httpx
 
-from backend.uploads.writers import inflow_json
 from solver.forecast import InflowForecast
-from solver.twin import Plant, Reading, safe_settings
+from solver.formats import inflow_json
+from solver.plant import Plant, Reading, safe_settings
 
 Log = Callable[[str], None]
-API = "/api/v1"
 #: Statuses after which the same request may succeed later.
 TRANSIENT = frozenset({408, 425, 429, 500, 502, 503, 504})
 POLL_S = 0.02  # wall seconds between two looks at /operations/current

@@ -31,7 +31,8 @@ class StepFacts:
     source: str  # storage.models.StepSource
     settings: dict[str, float]  # outlet -> setting in force
     valid_until: datetime
-    # the plan (solver.plan.OperationalPlan.to_dict() and its "time"); None: no plan was made
+    # the plan (solver.controllers.plan.OperationalPlan.to_dict() and its "time"); None: no plan
+    # was made
     plan: dict[str, Any] | None
     state: dict[str, TankState]  # per tank
     forecast_id: int | None

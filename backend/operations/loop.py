@@ -28,7 +28,8 @@ import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.config import Settings
-from backend.leases import Leases
+from backend.jobs.leases import Leases
+from backend.jobs.periodic import Periodic
 from backend.operations.clock import Clock
 from backend.operations.facts import StepFacts, TankState
 from backend.operations.rules import boundary, held, safe_settings, valid_until
@@ -39,10 +40,9 @@ from backend.operations.state import (
     state_json,
     state_of_json,
 )
-from backend.periodic import Periodic
 from backend.services.networks import Networks, NetworksError
+from solver.controllers import plan_controller, plan_of, previous_flows, state_vector
 from solver.forecast import AlignmentError, ForecastWindow, align, lead_steps
-from solver.plan import plan_controller, plan_of, previous_flows, state_vector
 from storage import repository as repo
 from storage.models import Forecast, OperationStep, StepSource
 from storage.repository import observations as obs_repo

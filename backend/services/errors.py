@@ -1,4 +1,4 @@
-"""Domain errors of the services. ``backend.main`` maps them to HTTP answers once:
+"""Domain errors of the services. ``backend.app`` maps them to HTTP answers once:
 :class:`NotFound` 404, :class:`Conflict` 409, :class:`Invalid` 422 (FastAPI's validation shape,
 each problem naming its field, row or column)."""
 

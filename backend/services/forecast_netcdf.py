@@ -7,9 +7,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from backend.uploads.netcdf import read_netcdf
-from solver.catchments import read_catchments
-from solver.network import Network
+from solver.formats import read_netcdf
+from solver.network import Network, read_catchments
 from storage.models import ForecastKind
 
 
@@ -23,7 +22,7 @@ class NcParsed(NamedTuple):
 
 
 def parse_netcdf_upload(network: Network, data: bytes, kind: str, min_steps: int) -> NcParsed:
-    """Raises :class:`backend.uploads.UploadError` with the file's problems."""
+    """Raises :class:`solver.formats.UploadError` with the file's problems."""
     if kind == ForecastKind.INFLOW:
         names = tuple(w.name for w in network.inflows)
         fc = read_netcdf(data, kind="inflow", names=names, dt=network.dt, min_steps=min_steps)

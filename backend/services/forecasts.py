@@ -12,9 +12,9 @@ from typing import Any, NamedTuple
 import numpy as np
 from sqlalchemy.orm import Session
 
-from backend import uploads
 from backend.services.errors import Invalid, NotFound
 from backend.services.forecast_netcdf import parse_netcdf_upload
+from solver import formats as uploads
 from solver.forecast import AlignmentError, InflowForecast, align, lead_steps
 from solver.network import Network
 from storage import repository as repo
@@ -83,7 +83,7 @@ def store_upload(
     try:
         fmt = uploads.detect_format(data, media_type, filename)
         meta: dict[str, Any]
-        if fmt == "netcdf":  # NetCDF-CF (backend/uploads/netcdf.py)
+        if fmt == "netcdf":  # NetCDF-CF (solver/formats/netcdf.py)
             names, mean, std, reference_time, members, meta = parse_netcdf_upload(
                 network, data, kind, min_steps
             )

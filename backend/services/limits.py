@@ -1,4 +1,4 @@
-"""The floor of an event's total CSO (:mod:`solver.limit`) for the API, computed once per
+"""The floor of an event's total CSO (:mod:`solver.studies.limit`) for the API, computed once per
 network and event in this process and kept.
 
 The all-open SWMM run behind a floor runs in a child process (pyswmm allows one simulation per
@@ -22,8 +22,8 @@ _LOCK = threading.Lock()
 
 def _compute(source: str, event: str) -> dict[str, Any]:
     """In the child: load the network and compute the floor in a temporary directory."""
-    from solver.limit import event_floor
     from solver.network import load_network
+    from solver.studies import event_floor
 
     network = load_network(source)
     with tempfile.TemporaryDirectory(prefix="ccmpc-floor-") as tmp:
@@ -32,7 +32,7 @@ def _compute(source: str, event: str) -> dict[str, Any]:
 
 def floor(networks: Networks, network: str | None, event: str) -> dict[str, Any]:
     """The floor of ``event`` on ``network`` (None: the default), as
-    :meth:`solver.limit.Floor.to_dict`. Raises Invalid for an unknown network or event."""
+    :meth:`solver.studies.limit.Floor.to_dict`. Raises Invalid for an unknown network or event."""
     net = networks.get(network)
     try:
         net.event(event)

@@ -9,10 +9,15 @@ from datetime import UTC, datetime, timedelta
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from backend import uploads
 from backend.services.errors import Invalid
-from backend.uploads import observations as parser
-from backend.uploads.pixml_obs import parse_pixml_observations
+from solver import formats as uploads
+from solver.formats import (
+    MAX_SOURCE,
+    Sensors,
+    parse_observations,
+    parse_pixml_observations,
+    sensors_of,
+)
 from solver.network import Network
 from storage.models import Observation, Quantity
 from storage.repository import observations as obs_repo
@@ -50,14 +55,14 @@ class Latest:
     age_s: float
 
 
-def sensors(network: Network) -> parser.Sensors:
+def sensors(network: Network) -> Sensors:
     """What a batch for ``network`` may name: its tanks (depth, volume); its links (flow): every
     tank's outlet, the inflow points' links and the flow limits' links; its rain gauges."""
     links = [t.orifice.name for t in network.tanks]
     links += [link for w in network.inflows for link in w.links]
     links += [lim.link for lim in network.limits]
     tanks = [(t.name, t.max_depth, t.max_volume) for t in network.tanks]
-    return parser.sensors_of(tanks, links, network.gauges)
+    return sensors_of(tanks, links, network.gauges)
 
 
 def _now() -> datetime:
@@ -83,13 +88,13 @@ def store_batch(
     attempt finds the other's rows)."""
     try:
         fmt = uploads.detect_format(data, media_type, filename)
-        if fmt == "pi-xml":  # issue 16: the sender's ids through the mapping
+        if fmt == "pi-xml":  # the sender's ids through the mapping
             batch, _ = parse_pixml_observations(data, sensors=sensors(network), mapping=mapping)
         else:
-            batch = parser.parse_observations(data, sensors=sensors(network), fmt=fmt)
+            batch = parse_observations(data, sensors=sensors(network), fmt=fmt)
     except uploads.UploadError as exc:
         raise Invalid.of([p.to_dict() for p in exc.problems], "file", str(exc)) from exc
-    name = (batch.source or source)[: parser.MAX_SOURCE]
+    name = (batch.source or source)[:MAX_SOURCE]
     when = arrived_at or _now()
     for attempt in (1, 2):
         try:

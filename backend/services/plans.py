@@ -12,9 +12,9 @@ from pydantic import TypeAdapter
 from sqlalchemy.orm import Session
 
 from backend.services.errors import Invalid, NotFound
+from solver.controllers import make_plan, volumes_from_depths
 from solver.forecast import AlignmentError, ForecastWindow, align, lead_steps
 from solver.network import Network
-from solver.plan import make_plan, volumes_from_depths
 from storage import repository as repo
 from storage.models import Forecast, ForecastKind, JobKind, Run
 

@@ -10,10 +10,9 @@ from sqlalchemy.orm import Session
 from backend.services.errors import Conflict, Invalid, NotFound
 from backend.services.forecasts import event_forecast
 from solver.controllers import CONTROLLERS
-from solver.kpi import KPIs
+from solver.evaluation import KPIs, Report, Scenario, build_report, controller_label
 from solver.network import Network
-from solver.params import ParamError, RunParams
-from solver.report import Report, Scenario, build_report, controller_label
+from solver.plant import ParamError, RunParams
 from storage import repository as repo
 from storage.models import RUNNER_KINDS, ForecastKind, JobKind, Run, RunStatus
 

@@ -11,10 +11,10 @@ from sqlalchemy.orm import Session
 
 from backend.services.errors import Invalid, NotFound
 from backend.services.runs import scenario
-from solver.experiments.families import describe, distinct, families, grid_family
+from solver.evaluation import Report, build_report
 from solver.network import Network
-from solver.params import RunParams
-from solver.report import Report, build_report
+from solver.plant import RunParams
+from solver.studies import describe, distinct, families, grid_family
 from storage import repository as repo
 from storage.models import JobKind, Run, RunStatus, Sweep
 

@@ -9,10 +9,10 @@ from datetime import datetime
 import numpy as np
 from sqlalchemy.orm import Session
 
-from backend.downsample import minmax_indices
+from backend.services.downsample import minmax_indices
 from backend.services.errors import Invalid
+from solver.evaluation import TraceNames
 from solver.network import Network
-from solver.traces import TraceNames
 from storage import repository as repo
 from storage.models import Run
 
@@ -26,7 +26,8 @@ class TraceWindow:
     window: tuple[float, float]  # seconds after the start
     downsampled: bool
     series: dict[str, tuple[list[float], list[float | None]]]  # name -> (t, values)
-    units: dict[str, str | None]  # name -> unit (solver/traces.py); None: not a catalogue name
+    # name -> unit (solver/evaluation/traces.py); None: no catalogue name
+    units: dict[str, str | None]
 
 
 def trace_window(

@@ -1,7 +1,7 @@
 // The paper's tables (Svensen et al., Tables 3-10) from a report of GET /compare or
 // GET /sweeps/{id}/table: the CSO table (T1..T6, P7..P10, River, Creek, Total, R. %, C. %,
 // Tot. %) and the WWTP table (WWTP Vol., Imp. %), one column per scenario, the reference first.
-// Volumes are whole m3 and percents have 4 decimals, as in the paper (solver/report.py).
+// Volumes are whole m3 and percents have 4 decimals, as in the paper (solver/evaluation/report.py).
 
 import { h } from './dom.js';
 import { percent, volume } from './format.js';

@@ -1,4 +1,4 @@
-// The quantile the chance constraints are tightened with (solver/chance.py): Q(gamma) of the
+// The quantile the chance constraints are tightened with (solver/model/chance.py): Q(gamma) of the
 // standard normal truncated to [-inf, 3], so Q(1.0) = 3. The plan reports the expectation and
 // the standard deviation of each tank volume; E + Q(gamma) sigma is the volume that is not
 // exceeded with probability gamma, the one the CC-MPC keeps below each tank's maximum.

@@ -1,7 +1,7 @@
 // The trace catalogue the API serves (GET /network `traces`: every family a run on the network
 // can have; GET /runs/{id} `traces`: the families of that run, with only the names it has).
 // The dashboard finds a trace's name and unit here and never builds one from a pattern: the
-// names belong to solver/traces.py.
+// names belong to solver/evaluation/traces.py.
 
 export class TraceCatalogue {
   /** families: [{family, names, by_object, unit, ...}] as the API gives them (null: none). */

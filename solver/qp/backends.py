@@ -9,23 +9,13 @@ instance belongs to one problem. Every solver setting is a constructor argument 
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import scipy.sparse as sp
 
-from solver.qp.data import QPData
+from solver.qp.data import QPData, Solution
 from solver.qp.settings import SOLVERS
-
-
-class Solution(NamedTuple):
-    z: np.ndarray | None  # the solver's point (scaled units), None when it returned none
-    status: str  # the solver's own status text
-    ok: bool  # solved to the tolerance
-    iterations: int
-    # row multipliers of [Aeq; G] (c - A'y = reduced costs) from an LP back end, for the
-    # certificate of solver/qp/lp.py; None from the QP back ends
-    y: np.ndarray | None = None
 
 
 class Backend(Protocol):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -62,3 +63,13 @@ class Plan:
     # not ``objective``, which is the cost of eq. 43) and (f_LP - bound) / max(1, |f_LP|)
     bound: float | None = None
     gap: float | None = None
+
+
+class Solution(NamedTuple):
+    z: np.ndarray | None  # the solver's point (scaled units), None when it returned none
+    status: str  # the solver's own status text
+    ok: bool  # solved to the tolerance
+    iterations: int
+    # row multipliers of [Aeq; G] (c - A'y = reduced costs) from an LP back end, for the
+    # certificate of solver/qp/lp.py; None from the QP back ends
+    y: np.ndarray | None = None

@@ -15,9 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from solver.qp.backends import Solution
 from solver.qp.bounds import rows_of
-from solver.qp.data import QPData
+from solver.qp.data import QPData, Solution
 
 _quiet = False
 

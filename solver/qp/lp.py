@@ -22,9 +22,8 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-from solver.qp.backends import Solution
 from solver.qp.bounds import lp_bound, relative_gap, row_bounds
-from solver.qp.data import QPData
+from solver.qp.data import QPData, Solution
 
 if TYPE_CHECKING:
     from solver.qp.problem import MPCProblem

@@ -27,11 +27,11 @@ line ``f(V) = beta V`` (19), and then ``beta s`` is exactly the paper's flow sla
 ``"orifice"`` uses the piecewise-linear interpolation of the real orifice curve instead (a few
 lines ``u <= a_j + b_j (...)``, still a QP). The line passes only half the orifice's flow at a
 quarter of the depth; on its own it made the MPC hold a standing dry-weather volume in every
-tank (T3 a quarter full on oct2005). The controller
-(:class:`~solver.controllers.mpc.MPCController`) therefore opens an orifice fully whenever the
-plan asks for all the bound allows; with that rule the two bounds gave the same closed-loop KPIs
-within 0.6 % on three events (README, "Modelling choices"), and the line needs a quarter of the
-constraint rows, so it is the default. The slack s is a volume here for every
+tank. The controller (:class:`~solver.controllers.mpc.MPCController`) therefore opens an orifice
+fully whenever the plan asks for all the bound allows; with that rule the two bounds give the
+same closed-loop KPIs within what docs/controllers.md ("Modelling choices") measured, and the
+line needs a quarter of the constraint rows, so it is the default. The slack s is a volume here for
+every
 tank; for a controlled tank it is weighted 10 beta per m3, i.e. 10 per m3/s of the paper's flow
 slack.
 
@@ -48,8 +48,8 @@ m3 of c and of the passive s, ``10`` per m3/s of the control-limit slack.
 formulation "paper"); ``"volume"`` weights qw[i] ``W dt N`` at every step, so an overflow late
 in the horizon costs what an early one does; ``"priority"`` weights it ``W dt ((N - i) +
 late_weight N)``: still cheaper late than early, but never by the factor of up to N that lets
-eq. 45 prefer a late overflow of a high-priority tank to an early one of a low-priority tank (the
-priority inversion of issue 15), plus, with ``terminal_weight`` > 0, a terminal cost
+eq. 45 prefer a late overflow of a high-priority tank to an early one of a low-priority tank (a
+priority inversion), plus, with ``terminal_weight`` > 0, a terminal cost
 ``terminal_weight W (1 + late_weight) N`` per m3 left in each tank after step N.
 
 ``tail_steps`` > 0 adds a coarse tail of held inputs after step N (:mod:`solver.qp.tail`); its
@@ -67,9 +67,13 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from solver.calibration import model_error_std, model_error_variance
-from solver.chance import truncated_quantile
-from solver.model import LinearModel, stacked
+from solver.model import (
+    LinearModel,
+    model_error_std,
+    model_error_variance,
+    stacked,
+    truncated_quantile,
+)
 from solver.qp.backends import Backend, make_backend
 from solver.qp.data import Plan, QPData
 from solver.qp.lp import BoxMaker, Certificate, certified, l1_rows, quadratic_cost
@@ -380,7 +384,7 @@ class MPCProblem:
         tank_rows = np.concatenate([np.arange(k * nx, k * nx + nt) for k in range(N)])
         self._Sx2 = pred.Sx2[tank_rows]
         self._Sw2 = sp.csr_matrix(pred.Sw2[tank_rows])
-        # the identified model error (solver/calibration.py), on the upper limits only
+        # the identified model error (solver/studies/calibration.py), on the upper limits only
         e = model_error_std(self.model.network)
         use = self.chance and self.settings.model_error != "none" and bool(e.any())
         self._var_e = model_error_variance(self.model, N, e) if use else None

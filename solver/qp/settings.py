@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from solver.chance import check_gamma
+from solver.model import check_gamma
 
 SOLVERS = ("piqp", "clarabel", "osqp", "highs")
 #: solvers of linear programs only: their problem takes the roughness as an L1 term
@@ -13,13 +13,15 @@ LP_SOLVERS = ("highs",)
 ROUGHNESS = ("quadratic", "l1")
 #: the fall-back path of an LP solve that fails its certificate (with its own retry solver)
 LP_FALLBACK = "piqp"
+#: The MPC outflow bounds: the piecewise-linear orifice curve, or the paper's beta V (eq. 19).
 OUTFLOW_LIMITS = ("linear", "orifice")
 #: "accumulated": the paper's eq. 43/45 (qw[k] weighted W dt (N - k)); "volume": W dt N at every
 #: step; "priority": W dt ((N - k) + late_weight N), plus an optional terminal cost of the water
 #: stored at the end of the horizon (terminal_weight)
 OVERFLOW_COSTS = ("accumulated", "volume", "priority")
 #: the internal model: "identified" takes a tank's ``model_beta`` from the network description
-#: where one is given (solver/identify.py); "paper" the line of the orifice (max flow / volume)
+#: where one is given (solver/studies/identify.py); "paper" the line of the orifice (max flow /
+#: volume)
 MODELS = ("identified", "paper")
 #: whose chance-constraint slack weights: "tank" (a tank's own [[tanks]] slack_weight where the
 #: description gives one), "network" ([weights] slack for every tank, the paper's)
@@ -52,7 +54,7 @@ FORMULATIONS: dict[str, dict[str, str | int | bool]] = {
 #: is given. MPCSettings() itself is that formulation on the fine horizon alone (tail_steps 0:
 #: a window of N forecast rows, what a plan reads)
 DEFAULT_FORMULATION = "priority"
-#: CC-MPC's model-error variance (solver/calibration.py): "none" is the paper's eq. 50
+#: CC-MPC's model-error variance (solver/studies/calibration.py): "none" is the paper's eq. 50
 MODEL_ERRORS = ("none", "identified")
 #: the retry solve: unscaled cost and a tight tolerance (slower, but robust where the first fails)
 RETRY_EPS = 1e-9
@@ -68,7 +70,7 @@ class MPCSettings:
     horizon: int = 24  # prediction steps N
     chance: bool = False  # CC-MPC (chance constraints with slacks) instead of MPC
     gamma: float = 0.9  # confidence of the chance constraints
-    lower_z: float = -math.inf  # lower truncation of the inflow noise (solver/chance.py)
+    lower_z: float = -math.inf  # lower truncation of the inflow noise (solver/model/chance.py)
     solver: str = "highs"  # one of SOLVERS (highs: the LP path, PIQP+Clarabel its fall-back)
     eps: float = 1e-7  # solver tolerance (each back end maps it to its own settings)
     cost_scale: float | None = None  # cost divisor the solver sees; None = max weight / 100
@@ -114,10 +116,9 @@ class MPCSettings:
     # conservative) or at its start only ("start")
     tail_outflow: str = "both"
     # CC-MPC: "identified" widens the upper chance constraints (11)/(26) by each tank's
-    # model-error sigma identified against SWMM (solver/calibration.py); "none" is the paper's
-    # sigma of the forecast noise alone (eq. 50; formulation "paper"). docs/results.md,
-    # "Chance-constraint calibration": near-limit violations of T1 0.369 -> 0.028 (oct2005,
-    # 20 draws), total CSO 0.2-1.9 % lower on the four events
+    # model-error sigma identified against SWMM (solver/studies/calibration.py); "none" is the
+    # paper's sigma of the forecast noise alone (eq. 50; formulation "paper"). What it changes
+    # is measured in docs/results.md, "Chance-constraint calibration"
     model_error: str = "identified"
     # the internal model (MODELS): "identified" uses the description's model_beta (Astlingen:
     # T5's, fitted on aug2000 and oct2000; docs/results.md "The internal model against SWMM")

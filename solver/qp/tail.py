@@ -1,4 +1,4 @@
-"""A coarse tail on the horizon of :class:`~solver.qp.problem.MPCProblem` (issue 15).
+"""A coarse tail on the horizon of :class:`~solver.qp.problem.MPCProblem`.
 
 After the N fine steps (dt each) come ``M = tail_steps`` coarse steps of ``m = tail_every`` fine
 steps each. Over a coarse step the controls and the overflows are held (move blocking), so the
@@ -30,8 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
-from solver.calibration import model_error_std, model_error_variance
-from solver.model import stacked
+from solver.model import model_error_std, model_error_variance, stacked
 from solver.qp.data import QPData
 
 if TYPE_CHECKING:
@@ -225,7 +224,8 @@ class Tail:
         rows = np.concatenate([np.arange(k * nx, k * nx + nt) for k in ends])
         self.Sx2 = pred.Sx2[rows]
         self.Sw2 = sp.csr_matrix(pred.Sw2[rows])
-        # the model error (solver/calibration.py) widens the upper limits (11)/(26) only, as on
+        # the model error (solver/studies/calibration.py) widens the upper limits (11)/(26) only,
+        # as on
         # the fine steps
         self.var_e: np.ndarray | None = None
         if p._var_e is not None:

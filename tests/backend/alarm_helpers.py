@@ -18,9 +18,9 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.operations.facts import StepFacts, TankState
+from solver.controllers import make_plan
 from solver.forecast import ForecastWindow
 from solver.network import Network, load_network
-from solver.plan import make_plan
 from storage.db import make_engine, session_factory, upgrade
 from storage.models import OperationStep
 

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.auth import create_token
+from backend.app import create_app
 from backend.config import Settings
-from backend.main import create_app
-from backend.uploads.writers import inflow_csv
+from backend.services.tokens import create_token
+from solver.formats import inflow_csv
 
 INFLOWS = ("w1", "w2", "w3", "w4", "w5", "w6")
 REF = datetime(2005, 10, 19, tzinfo=UTC)  # the oct2005 event's start

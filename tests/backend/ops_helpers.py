@@ -11,10 +11,10 @@ from typing import Any
 
 from fastapi.testclient import TestClient
 
-from backend.auth import create_token
-from backend.main import create_app
+from backend.app import create_app
 from backend.operations.clock import ReplayClock
 from backend.operations.loop import OperationsLoop
+from backend.services.tokens import create_token
 from storage.models import Observation
 from tests.backend.conftest import Api, _tokens, forecast_bytes, make_settings
 

@@ -15,8 +15,8 @@ from fastapi.testclient import TestClient
 
 from backend.alarms.subscriber import alarm_subscriber
 from backend.alarms.webhook import verify
-from backend.auth import create_token
-from backend.main import create_app
+from backend.app import create_app
+from backend.services.tokens import create_token
 from tests.backend.alarm_helpers import (
     SECRET,
     T0,

@@ -24,7 +24,8 @@ from aiosmtpd.smtp import Session as SmtpSession
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
-from backend.alarms.outbox import Dispatcher, enqueue
+from backend.alarms.dispatcher import Dispatcher
+from backend.alarms.outbox import enqueue
 from backend.alarms.subscriber import alarm_subscriber, settings_subscriber
 from backend.alarms.webhook import verify
 from backend.config import Settings

@@ -11,12 +11,12 @@ import pytest
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
+from backend.alarms.dispatcher import Dispatcher
 from backend.alarms.engine import acknowledge, publish, reconcile
-from backend.alarms.outbox import Dispatcher
 from backend.alarms.rules import RULES, evaluate, evaluated
-from backend.alarms.settings import AlarmSettings
 from backend.alarms.subscriber import alarm_subscriber, settings_subscriber
 from backend.config import Settings
+from backend.config.alarms import AlarmSettings
 from backend.operations.facts import StepFacts, TankState
 from backend.services.errors import Conflict, NotFound
 from storage.models import Alarm, Delivery

@@ -19,10 +19,10 @@ from backend.alarms.rules import (
     loop_not_running,
     minutes,
 )
-from backend.alarms.settings import AlarmSettings, EmailTarget, WebhookTarget
 from backend.config import Settings, load_settings
+from backend.config.alarms import AlarmSettings, EmailTarget, WebhookTarget
+from backend.config.operations import OperationsSettings
 from backend.operations.facts import TankState
-from backend.operations.settings import OperationsSettings
 from tests.backend.alarm_helpers import T0, astlingen, facts, plan_dict
 
 RULES_DEFAULT = AlarmSettings()

@@ -54,7 +54,7 @@ def test_reads_need_a_token_unless_open(api: Api) -> None:
 def test_revoked_token_is_refused(api: Api) -> None:
     from sqlalchemy import select
 
-    from backend.auth import hash_token, revoke
+    from backend.services.tokens import hash_token, revoke
     from storage.models import Token
 
     secret = api.read["Authorization"].split()[1]
@@ -104,7 +104,7 @@ def test_upload_csv_then_duplicate_then_json(api: Api) -> None:
     assert raw.content == data and raw.headers["content-type"].startswith("text/csv")
     series = api.get(f"{V1}/forecasts/{fc['id']}/data").json()
     assert len(series["times"]) == 30 and series["unit"] == "m3/s"
-    from backend.uploads import parse_inflow
+    from solver.formats import parse_inflow
 
     parsed = parse_inflow(data, inflows=fc["inflows"], fmt="csv")
     np.testing.assert_allclose(series["series"]["w3"]["mean"], parsed.mean[:, 2])
@@ -243,14 +243,14 @@ def test_plan_on_the_newest_forecast(api: Api) -> None:
     assert plan["controller"] == "ccmpc" and plan["gamma"] == 0.9 and plan["horizon"] == 24
     assert len(plan["volumes"]["T2"]) == 25 and plan["volumes"]["T2"][0] == 500
     assert len(plan["forecast_mean"]["w1"]) == 24 and plan["stale"] is False
-    from solver.chance import truncated_quantile
+    from solver.model import truncated_quantile
 
     assert plan["quantile"] == pytest.approx(truncated_quantile(0.9))
     for k in (0, 5, 24):
         v, sd, up = (plan[f][("T3")][k] for f in ("volumes", "volume_std", "volume_upper"))
         assert up == pytest.approx(v + plan["quantile"] * sd)
     # row 12 (one hour in) is the first row of the window
-    from backend.uploads import parse_inflow
+    from solver.formats import parse_inflow
 
     parsed = parse_inflow(
         forecast_bytes(steps=48, level=1.5), inflows=plan["forecast_mean"], fmt="csv"
@@ -282,7 +282,7 @@ def _agree(api: Api) -> list[dict[str, Any]]:
 
 
 def test_a_plan_on_an_old_forecast_is_stale_and_says_why(api: Api) -> None:
-    """Issue 18: "stale: false" beside "the forecast was issued 95.0 h before this plan"."""
+    """Not "stale: false" beside "the forecast was issued 95.0 h before this plan"."""
     upload(api, forecast_bytes(steps=1200))  # 100 h from REF
     r = api.post(f"{V1}/plans", json={"volumes": EMPTY, "time": iso(REF, 95 * 60)})
     assert r.status_code == 201, r.text

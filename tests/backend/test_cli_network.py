@@ -7,7 +7,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 from backend.cli import app
-from solver.description import resolve_inp
+from solver.network import resolve_inp
 
 runner = CliRunner()
 

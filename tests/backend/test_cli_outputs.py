@@ -24,16 +24,14 @@ def _no_work(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     def reached(*_: Any, **__: Any) -> Any:
         raise AssertionError("the command started its work")
 
-    import backend.exports
-    import solver.experiments.members as members
-    import solver.experiments.montecarlo
-    import solver.experiments.reproduce
+    import backend.services.exports
+    import solver.studies
 
     monkeypatch.setattr(research, "run", reached)
-    monkeypatch.setattr(members, "run_families", reached)
-    monkeypatch.setattr(solver.experiments.reproduce, "reproduce", reached)
-    monkeypatch.setattr(solver.experiments.montecarlo, "monte_carlo", reached)
-    monkeypatch.setattr(backend.exports, "event_forecast_file", reached)
+    monkeypatch.setattr(solver.studies, "run_families", reached)
+    monkeypatch.setattr(solver.studies, "reproduce", reached)
+    monkeypatch.setattr(solver.studies, "monte_carlo", reached)
+    monkeypatch.setattr(backend.services.exports, "event_forecast_file", reached)
 
 
 def _one_error(result: Any, option: str) -> str:
@@ -128,7 +126,8 @@ def test_sweep_checks_its_members_folder(tmp_path: Path) -> None:
     assert "members is a file, not a directory" in _one_error(result, "--out")
 
 
-# --- bounds: those of solver/params.py, and the commands' own ---------------------------------
+# --- bounds: those of solver/plant/params.py, and the commands' own
+# ---------------------------------
 
 BOUNDS = [
     (["simulate", "--horizon", "5000"], "--horizon", "<= 288"),

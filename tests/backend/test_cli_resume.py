@@ -15,14 +15,11 @@ import pytest
 from typer.testing import CliRunner
 
 import backend.cli as cli
-import solver.experiments.members as members_mod
+import solver.studies.members as members_mod
 from backend.cli import options
-from solver.experiments.execute import serial_executor
-from solver.experiments.families import family
-from solver.experiments.members import MemberStore
-from solver.kpi import KPIs
-from solver.params import RunParams
-from solver.simulation import SimulationResult
+from solver.evaluation import KPIs
+from solver.plant import RunParams, SimulationResult
+from solver.studies import MemberStore, family, serial_executor
 
 runner = CliRunner()
 TABLES = ("bound.md", "bound.csv", "bound.json")

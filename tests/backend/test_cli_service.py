@@ -136,7 +136,7 @@ def test_serve_works_in_a_temporary_folder_and_announces_after_binding(
     stops; nothing is created beside the database (not `svc.db.work/`)."""
     import uvicorn
 
-    import backend.main
+    import backend.app
 
     seen: dict[str, Any] = {}
 
@@ -150,7 +150,7 @@ def test_serve_works_in_a_temporary_folder_and_announces_after_binding(
         seen["port"] = sockets[0].getsockname()[1]
         seen["workdir_existed"] = Path(seen["settings"].workdir).is_dir()
 
-    monkeypatch.setattr(backend.main, "create_app", create_app)
+    monkeypatch.setattr(backend.app, "create_app", create_app)
     monkeypatch.setattr(uvicorn.Server, "run", run)
     result = runner.invoke(cli.app, ["serve", "--db", "svc.db", "--port", "0"])
     assert result.exit_code == 0, result.output

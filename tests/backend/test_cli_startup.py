@@ -35,9 +35,9 @@ STATIC_FREE = (
     "osqp",
     "solver.qp",
     "solver.model",
-    "solver.chance",
+    "solver.model.chance",
     "solver.controllers.mpc",
-    "solver.experiments",
+    "solver.studies",
     "concurrent.futures",
     "multiprocessing",
     "tqdm",
@@ -121,7 +121,7 @@ def test_simulate_static_imports_no_optimization_stack(tmp_path: Path) -> None:
     assert code == 0, out
     assert "Timings:" in out
     assert json.loads(out_json.read_text(encoding="utf-8"))["timings"]["steps"] > 0
-    assert {"pyswmm", "solver.simulation", "solver.report"} <= modules  # what the run needs
+    assert {"pyswmm", "solver.plant.simulation", "solver.evaluation.report"} <= modules
     loaded = sorted(m for m in modules if m.startswith(tuple(f"{p}." for p in STATIC_FREE)))
     loaded += sorted(set(STATIC_FREE) & modules)
     assert not loaded, f"simulate --controller static imported {loaded}"

@@ -8,10 +8,9 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.main import create_app
-from solver.experiments.execute import serial_executor
-from solver.experiments.members import run_members
-from solver.params import RunParams
+from backend.app import create_app
+from solver.plant import RunParams
+from solver.studies import run_members, serial_executor
 from tests.backend.conftest import Api, _tokens, make_settings
 from tests.solver.test_dask import Cluster
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from backend.downsample import minmax_indices
+from backend.services.downsample import minmax_indices
 
 
 @pytest.mark.parametrize("n", [5, 100, 1151, 3743, 10_007])

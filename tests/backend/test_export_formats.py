@@ -10,8 +10,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 import backend.cli as cli
-from backend.uploads import detect_format, parse_inflow
-from backend.uploads.netcdf import read_netcdf
+from solver.formats import detect_format, parse_inflow, read_netcdf
 
 INFLOWS = ("w1", "w2", "w3", "w4", "w5", "w6")
 REF = datetime(2005, 10, 19, tzinfo=UTC)  # the start of the event oct2005

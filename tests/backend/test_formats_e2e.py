@@ -1,4 +1,4 @@
-"""Issue 16's "done means": every format (CSV, JSON, PI-XML deterministic, PI-XML ensemble,
+"""Every format (CSV, JSON, PI-XML deterministic, PI-XML ensemble,
 NetCDF station, NetCDF radar grid) uploaded over REST and taken in by scheduled folder
 ingestion, and a plan made from each (a rain forecast's after its run-off job)."""
 
@@ -15,10 +15,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from backend.app import create_app
 from backend.config import IngestSource
-from backend.main import create_app
-from backend.uploads import writers
-from backend.uploads.netcdf_write import grid_file, station_file
+from solver.formats import grid_file, station_file, writers
 from tests.backend.conftest import INFLOWS, REF, Api, _tokens, make_settings
 from tests.backend.test_pixml_api import DATA, MAPPING
 

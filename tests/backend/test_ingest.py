@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
+from backend.app import create_app
 from backend.config import IngestSource, PlanTrigger, load_settings
-from backend.main import create_app
 from tests.backend.conftest import Api, _tokens, forecast_bytes, make_settings
 
 V1 = "/api/v1"

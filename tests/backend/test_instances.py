@@ -98,7 +98,7 @@ def two(pg_server: PgServer, tmp_path: Path, sim_workdir: Path) -> Iterator[tupl
     engine = make_engine(url)
     upgrade(engine)
     sessions = session_factory(engine)
-    from backend.auth import create_token
+    from backend.services.tokens import create_token
 
     with sessions.begin() as s:
         _, token = create_token(s, "ops", "write")

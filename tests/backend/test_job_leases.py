@@ -13,7 +13,7 @@ from pathlib import Path
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.jobs import JobRunner
-from backend.leases import Leases, gone_locally, new_instance_id
+from backend.jobs.leases import Leases, gone_locally, new_instance_id
 from storage import repository as repo
 from storage.db import make_engine, session_factory, upgrade
 from storage.models import Run, RunStatus, utcnow

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from sqlalchemy import select
 
-from backend.exports import event_forecast_file
 from backend.jobs import JobRunner
-from backend.worker import execute
+from backend.jobs.worker import execute
+from backend.services.exports import event_forecast_file
 from storage import repository as repo
 from storage.db import make_engine, session_factory, upgrade
 from storage.models import Run, Trace

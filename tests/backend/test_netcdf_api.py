@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from backend.app import create_app
 from backend.config import IngestSource, PlanTrigger
-from backend.main import create_app
-from backend.uploads.netcdf_write import grid_file, station_file
+from solver.formats import grid_file, station_file
 from tests.backend.conftest import INFLOWS, REF, Api, _tokens, iso, make_settings
 
 V1 = "/api/v1"

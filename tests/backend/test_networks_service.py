@@ -1,4 +1,4 @@
-"""The service on several networks (issue 11): settings, GET /networks, uploads, plans and runs
+"""The service on several networks: settings, GET /networks, uploads, plans and runs
 per network, and a forecast of one network refused for another."""
 
 from __future__ import annotations
@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.main import create_app
+from backend.app import create_app
 from backend.services.networks import NetworksError
-from backend.uploads.writers import inflow_csv
+from solver.formats import inflow_csv
 from solver.network import load_network
 from tests.backend.conftest import Api, _tokens, forecast_bytes, make_settings
 
 THETA = load_network("theta")
-THETA_TOML = resources.files("solver.networks") / "theta.toml"
+THETA_TOML = resources.files("solver.network.shipped") / "theta.toml"
 THETA_START = THETA.event("model").start.replace(tzinfo=UTC)
 
 

@@ -1,4 +1,4 @@
-"""Observations over REST (issue 12): JSON and CSV batches stored in SI with their arrival time,
+"""Observations over REST: JSON and CSV batches stored in SI with their arrival time,
 bad batches rejected whole with every problem, idempotent re-sends, revisions, the scopes."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from backend.auth import create_token
+from backend.services.tokens import create_token
 from storage.models import Observation
 from tests.backend.conftest import Api
 
@@ -251,7 +251,7 @@ def test_latest_per_sensor_with_ages_and_list_filters(api: Api) -> None:
 def test_another_network_by_query(tmp_path) -> None:
     from fastapi.testclient import TestClient
 
-    from backend.main import create_app
+    from backend.app import create_app
     from tests.backend.conftest import _tokens, make_settings
 
     app = create_app(make_settings(tmp_path, networks=["astlingen", "theta"]), start_jobs=False)

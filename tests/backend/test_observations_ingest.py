@@ -13,9 +13,9 @@ import pytest
 from fastapi.testclient import TestClient
 from pydantic import ValidationError
 
+from backend.app import create_app
 from backend.config import IngestSource, PlanTrigger
-from backend.main import create_app
-from backend.uploads.writers import inflow_csv
+from solver.formats import inflow_csv
 from tests.backend.conftest import Api, _tokens, make_settings
 
 V1 = "/api/v1"

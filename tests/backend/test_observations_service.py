@@ -16,9 +16,8 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from backend.services import observations as service
 from backend.services.errors import Invalid
-from backend.uploads.observations import TOLERANCE
-from solver.network import Network, load_network
-from solver.storage import tabular
+from solver.formats import TOLERANCE
+from solver.network import Network, load_network, tabular
 from storage.db import make_engine, session_factory, upgrade
 
 T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)

@@ -13,9 +13,9 @@ import pytest
 from backend.operations.facts import StepFacts
 from backend.operations.loop import OperationsLoop
 from backend.operations.rules import boundary, safe_settings
+from solver.controllers import plan_controller, state_vector
 from solver.forecast import ForecastWindow
 from solver.network import Network
-from solver.plan import plan_controller, state_vector
 from storage.models import OperationStep, Run
 from tests.backend.ops_helpers import DT, HORIZON, T0, V1, OpsApi, fills, ops_app, step
 

@@ -222,7 +222,7 @@ def test_a_restart_resumes_and_the_gap_shows_in_the_history(ops: OpsApi, network
 def test_a_fresh_plan_is_not_stale_when_an_older_forecast_arrives_later(
     ops: OpsApi, network: Network
 ) -> None:
-    """Issue 12: a plan made a second ago was "stale" because an older-issued forecast arrived
+    """A plan made a second ago was "stale" because an older-issued forecast arrived
     later with a higher id; and a plan's age is judged on the service clock."""
     current = ops.forecast(T0)
     ops.at(T0 + timedelta(seconds=1))

@@ -51,7 +51,7 @@ def test_current_gives_the_fill_limit(tmp_path: Path) -> None:
     """The Now page's "high" limit is the service's ``[alarms] fill_pct``, not a constant."""
     from fastapi.testclient import TestClient
 
-    from backend.main import create_app
+    from backend.app import create_app
     from tests.backend.conftest import Api, _tokens, make_settings
 
     for fill_pct in (90.0, 75.0):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import threading
 
-from backend.periodic import Periodic
+from backend.jobs.periodic import Periodic
 
 
 def test_a_failing_call_is_counted_and_the_thread_goes_on() -> None:

@@ -1,4 +1,4 @@
-"""Delft-FEWS PI-XML (issue 16): the samples in data/, round trips, mapping, units, missing
+"""Delft-FEWS PI-XML: the samples in data/, round trips, mapping, units, missing
 values, time zones; resampling of other steps (PI-XML, CSV, JSON)."""
 
 from __future__ import annotations
@@ -10,13 +10,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from backend.uploads import NameMap, UploadError, detect_format, parse_inflow, parse_rain
-from backend.uploads.observations import sensors_of
-from backend.uploads.pixml import read_series
-from backend.uploads.pixml_obs import parse_pixml_observations
-from backend.uploads.pixml_write import OutSeries, inflow_pixml, rain_pixml, series_xml
-from backend.uploads.problems import Problems
-from backend.uploads.resample import StepError, resample
+from solver.formats import (
+    NameMap,
+    OutSeries,
+    Problems,
+    StepError,
+    UploadError,
+    detect_format,
+    inflow_pixml,
+    parse_inflow,
+    parse_pixml_observations,
+    parse_rain,
+    rain_pixml,
+    read_series,
+    resample,
+    sensors_of,
+    series_xml,
+)
 
 DATA = Path(__file__).parent / "data"
 INFLOWS = ("w1", "w2", "w3", "w4", "w5", "w6")

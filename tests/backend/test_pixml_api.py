@@ -1,4 +1,4 @@
-"""PI-XML over the service (issue 16): REST uploads of a mapped FEWS forecast, an ensemble and
+"""PI-XML over the service: REST uploads of a mapped FEWS forecast, an ensemble and
 an observation series, a scheduled folder ingestion, a plan from a PI-XML forecast, and the
 PI-XML exports (forecasts, plans, settings in force, alarms)."""
 
@@ -14,12 +14,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.auth import create_token
+from backend.app import create_app
 from backend.config import IngestSource, NameMapping, PlanTrigger
-from backend.main import create_app
-from backend.uploads import parse_inflow, parse_rain
-from backend.uploads.pixml import read_series
-from backend.uploads.problems import Problems
+from backend.services.tokens import create_token
+from solver.formats import Problems, parse_inflow, parse_rain, read_series
 from storage.models import Alarm, OperationStep
 from tests.backend.conftest import Api, _tokens, make_settings
 

@@ -12,7 +12,7 @@ import pytest
 import xmlschema
 from fastapi.testclient import TestClient
 
-from backend.main import create_app
+from backend.app import create_app
 from storage.models import Alarm, OperationStep
 from tests.backend.conftest import Api, _tokens, make_settings
 from tests.backend.test_pixml_api import DATA, MAPPING, REF, V1, VOLS, _upload

@@ -1,4 +1,4 @@
-"""Bad input (issue 6): property-based tests of the forecast parsers and of the upload endpoint,
+"""Bad input: property-based tests of the forecast parsers and of the upload endpoint,
 and the hostile requests the issue names (oversized, deep or huge JSON, wrong content types,
 path-like file names, very long strings): each answered 4xx with nothing stored.
 
@@ -25,8 +25,8 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.configuration import set_hypothesis_home_dir
 
-from backend.uploads import DEFAULT_DT as DT
-from backend.uploads import (
+from solver.formats import DEFAULT_DT as DT
+from solver.formats import (
     MAX_JSON_DEPTH,
     ParsedInflow,
     ParsedRain,
@@ -414,7 +414,7 @@ def test_the_json_depth_scan_is_linear(tmp_path: Path) -> None:
     9 s, 5 MB: about a day, with the event loop blocked). Run in a child process so a regression
     fails by its timeout instead of hanging the suite; the fixed scan takes milliseconds."""
     code = (
-        "from backend.uploads import parse_inflow, UploadError\n"
+        "from solver.formats import parse_inflow, UploadError\n"
         "data = b'{\"a\": \"' + b'a\\\\\"' * 1_500_000\n"
         "try:\n"
         "    parse_inflow(data, inflows=['w1'], fmt='json')\n"

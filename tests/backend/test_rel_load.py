@@ -1,4 +1,4 @@
-"""Load (issue 6): ``bench/load.py`` briefly against a real ``ccmpc serve`` on 127.0.0.1 (it
+"""Load: ``bench/load.py`` briefly against a real ``ccmpc serve`` on 127.0.0.1 (it
 starts the service itself, in a temporary directory): concurrent readers while forecasts are
 uploaded, plans made and two sweeps run. No server error, every accepted write there afterwards
 (also after a restart), the token nowhere in the service's log. Speed is reported by the

@@ -1,4 +1,4 @@
-"""The service against its own OpenAPI document (issue 6): schemathesis generates requests for
+"""The service against its own OpenAPI document: schemathesis generates requests for
 every operation from the document (positive: data that fits the schema; negative: data that
 does not), sends them in-process to the ASGI app with a write token, and checks every response:
 no 5xx, the status documented, the body valid under the documented schema, the content type and
@@ -33,8 +33,8 @@ from hypothesis.errors import Unsatisfiable
 from schemathesis.checks import negative_data_rejection, positive_data_acceptance
 from schemathesis.generation.modes import GenerationMode
 
-from backend.auth import create_token
-from backend.main import create_app
+from backend.app import create_app
+from backend.services.tokens import create_token
 from storage import repository as repo
 from tests.backend.conftest import REF, forecast_bytes, iso, make_settings
 

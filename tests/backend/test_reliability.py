@@ -1,4 +1,4 @@
-"""Faults (issue 6): a SWMM error in a job (a broken .inp, a missing one, a step that fails half
+"""Faults: a SWMM error in a job (a broken .inp, a missing one, a step that fails half
 way), and the database file locked by another process, short and long.
 
 The other faults of the issue are tested where their machinery lives: a worker killed with
@@ -37,9 +37,9 @@ V1 = "/api/v1"
 
 def _network_file(tmp: Path, inp: Path) -> Path:
     """The shipped astlingen description with its model replaced by ``inp``."""
-    import solver.networks
+    import solver.network.shipped
 
-    text = (Path(solver.networks.__file__).parent / "astlingen.toml").read_text()
+    text = (Path(solver.network.shipped.__file__).parent / "astlingen.toml").read_text()
     assert 'inp = "pystorms:zeta"' in text
     out = tmp / f"{inp.stem}.toml"
     out.write_text(text.replace('inp = "pystorms:zeta"', f'inp = "{inp.as_posix()}"'))

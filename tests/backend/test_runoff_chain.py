@@ -1,4 +1,4 @@
-"""The chain of run-off states (backend/runoff_chain.py): each rain-to-inflow conversion saves
+"""The chain of run-off states (backend/runoff/chain.py): each rain-to-inflow conversion saves
 SWMM's state at the next expected issue time; the next starts from it (plus a warm-up of the
 rain since), and says so in the stored forecast's meta."""
 
@@ -13,14 +13,14 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session, sessionmaker
 
-from backend import runoff_chain
+from backend.app import create_app
 from backend.config import IngestSource, Settings
-from backend.main import create_app
-from backend.runoff_settings import RunoffOverride
-from backend.runoff_state import initial_state
-from backend.uploads.netcdf_write import station_file
+from backend.config.runoff import RunoffOverride
+from backend.runoff import chain as runoff_chain
+from backend.runoff.state import initial_state
+from solver.formats import station_file
 from solver.network import load_network
-from solver.runoff import RainForecast, rain_to_inflow
+from solver.plant import RainForecast, rain_to_inflow
 from storage.db import make_engine, session_factory, sqlite_url, upgrade
 from storage.repository import observations as obs_repo
 from tests.backend.conftest import INFLOWS, REF, Api, _tokens, make_settings

@@ -1,4 +1,4 @@
-"""Which state a run-off job starts from (backend/runoff_state.py), on a temporary database."""
+"""Which state a run-off job starts from (backend/runoff/state.py), on a temporary database."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from sqlalchemy.orm import Session, sessionmaker
 
-from backend.runoff_state import initial_state
+from backend.runoff.state import initial_state
 from storage import repository as repo
 from storage.db import make_engine, session_factory, sqlite_url, upgrade
 from storage.repository import observations as obs_repo

@@ -1,5 +1,5 @@
-"""Access (issue 6): every write refuses no token and a read token, enumerated from the app's
-routes; every route refuses every scope too small for it (issue 12: observe, operate), the
+"""Access: every write refuses no token and a read token, enumerated from the app's
+routes; every route refuses every scope too small for it (observe, operate too), the
 scope each needs read from its dependencies; tokens compared in constant time and never logged;
 CORS closed unless configured; security headers on every response; failed sign-ins rate limited
 per client address."""
@@ -19,15 +19,16 @@ from fastapi.responses import HTMLResponse
 from fastapi.testclient import TestClient
 from pydantic import ValidationError
 
-from backend import auth, deps
-from backend.config import Settings, load_settings
-from backend.security import (
+from backend.api import deps
+from backend.api.docs import api_routes
+from backend.api.security import (
     STRICT_CSP,
     FailureLimiter,
     SecurityHeaders,
-    api_routes,
     client_address,
 )
+from backend.config import Settings, load_settings
+from backend.services import tokens as auth
 from tests.backend.conftest import Api, _tokens, forecast_bytes, make_settings
 
 V1 = "/api/v1"
@@ -103,9 +104,9 @@ def test_every_api_read_refuses_no_token(api: Api) -> None:
         assert r.status_code == 401, (method, path, r.status_code)
 
 
-# --- every route, every scope (issue 12) ---------------------------------------------------------
+# --- every route, every scope ---------------------------------------------------------
 
-#: the scope each guard of backend.deps needs
+#: the scope each guard of backend.api.deps needs
 GUARDS = {
     deps.require_read: "read",
     deps.require_write: "write",
@@ -323,7 +324,7 @@ def test_failed_sign_ins_are_rate_limited_per_address(api: Api, clock: Clock) ->
         clock.now += 1.0
     blocked = api.get(f"{V1}/runs", headers=BAD)
     assert blocked.status_code == 429
-    # a valid token from the same address is never refused for the failures (issue 18)
+    # a valid token from the same address is never refused for the failures
     assert api.get(f"{V1}/runs").status_code == 200
     assert api.post(f"{V1}/plans", json={}).status_code == 422  # a write goes through too
     assert blocked.headers["retry-after"] == "41"  # the first failure has left the window then
@@ -346,7 +347,7 @@ def test_failed_sign_ins_are_rate_limited_per_address(api: Api, clock: Clock) ->
 
 def test_an_unknown_token_is_told_where_tokens_come_from(api: Api, tmp_path: Path) -> None:
     """The 401 says the token is unknown and where a token for this server must be created
-    (issue 18), naming nothing of the server: not its database, not the token sent."""
+    , naming nothing of the server: not its database, not the token sent."""
     with api.app.state.sessions.begin() as s:
         row, revoked = auth.create_token(s, "gone", "read")
         auth.revoke(s, row.id)
@@ -486,7 +487,7 @@ def test_cors_is_closed_by_default(api: Api) -> None:
 @pytest.fixture
 def cors_api(tmp_path: Path) -> Iterator[Api]:
     settings = make_settings(tmp_path, cors_origins=["https://ops.example.org"])
-    from backend.main import create_app
+    from backend.app import create_app
 
     app = create_app(settings, start_jobs=False)
     with TestClient(app) as client:
@@ -552,7 +553,7 @@ ASSET_TYPES = {".js": "text/javascript", ".css": "text/css", ".png": "image/png"
 
 @pytest.mark.parametrize("path", ["/docs", "/redoc", "/docs/oauth2-redirect"])
 def test_docs_pages_load_nothing_from_elsewhere(api: Api, path: str) -> None:
-    """The API docs work offline (issue 18): no external URL in the page, every file it names
+    """The API docs work offline: no external URL in the page, every file it names
     is served here with its type, and the policy allows nothing but this server and the
     page's own inline script (by its hash)."""
     r = api.client.get(path)

@@ -85,8 +85,7 @@ def test_operator_path_over_http(server: Served, tmp_path: Path) -> None:
             assert run["kpis"]["total"] > 0 and run["kpis"]["wwtp"] > 0
             tr = c.get(f"/api/v1/runs/{run['id']}/traces", params={"names": "V_T2"}).json()
             assert len(tr["series"]["V_T2"]["values"]) == 1151
-        # CC-MPC sends no more overflow to the receiving waters than MPC here (issue 2: 76,115
-        # against 76,267 m3 on this event and forecast)
+        # CC-MPC sends no more overflow to the receiving waters than MPC on this event and forecast
         assert runs["ccmpc"]["kpis"]["total"] <= runs["mpc"]["kpis"]["total"]
         listed = c.get("/api/v1/runs", params={"event": "oct2005"}).json()
         assert listed["total"] == 2

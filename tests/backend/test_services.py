@@ -8,9 +8,9 @@ from datetime import UTC, datetime
 
 import pytest
 
-from backend.deps import problems_error
-from backend.main import service_error_response
-from backend.schemas import PlanRequest
+from backend.api.deps import problems_error
+from backend.api.schemas import PlanRequest
+from backend.app import service_error_response
 from backend.services.errors import Conflict, Invalid, NotFound
 from backend.services.plans import PlanInput
 

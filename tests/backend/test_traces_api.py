@@ -15,12 +15,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from backend.serializers import iso_times, kpi_units
-from backend.worker import store_result
+from backend.api.serializers import iso_times, kpi_units
+from backend.jobs.worker import store_result
+from solver.evaluation import FAMILIES, TraceNames
 from solver.network import Network
-from solver.params import RunParams
-from solver.simulation import SimulationResult, run
-from solver.traces import FAMILIES, TraceNames
+from solver.plant import RunParams, SimulationResult, run
 from storage import repository as repo
 from storage.models import RunStatus
 from tests.backend.conftest import Api

@@ -39,10 +39,7 @@ from backend.cli.twin_client import (
     run_twin,
 )
 from solver.forecast import InflowForecast
-from solver.params import RunParams, forecast_for
-from solver.perfect import perfect_forecast
-from solver.simulation import shared_network
-from solver.twin import Plant
+from solver.plant import Plant, RunParams, forecast_for, perfect_forecast, shared_network
 
 runner = CliRunner()
 T0 = datetime(2018, 2, 25, tzinfo=UTC)  # theta's model period starts here

@@ -1,4 +1,4 @@
-"""The digital twin against a real ``ccmpc serve`` process on oct2005 (issue 12).
+"""The digital twin against a real ``ccmpc serve`` process on oct2005.
 
 - The twin, flat out, gives the total CSO and WWTP volume of ``ccmpc simulate`` with the same
   controller and forecast within 1 %. Not identical: the service plans each step from what it

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from backend.uploads import (
+from solver.formats import (
     DEFAULT_DT,
     ParsedInflow,
     ParsedRain,
@@ -236,7 +236,7 @@ def test_the_step_is_passed_in() -> None:
 
 
 def test_a_file_on_another_step_is_resampled_or_refused() -> None:
-    """Adapted (issue 16): other steps are resampled onto the network's; a step that does not
+    """Adapted: other steps are resampled onto the network's; a step that does not
     divide it (nor is a multiple of it) is refused."""
     lines = ["time,w1", "2026-12-13T06:00:00Z,1", "2026-12-13T06:05:00Z,2"]
     got = parse_inflow(to_bytes(lines), inflows=("w1",), fmt="csv", dt=600)

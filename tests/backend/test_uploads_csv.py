@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from backend.uploads import (
+from solver.formats import (
     MAX_PROBLEMS,
     UploadError,
     parse_inflow,

@@ -98,7 +98,7 @@ JSON_CASES: list[Case] = [
         {},
         {"field": "reference_time", "contains": "unparseable time 'yesterday'"},
     ),
-    # adapted (issue 16): 600 s is resampled now; 420 s does not divide 300 s
+    # adapted: 600 s is resampled now; 420 s does not divide 300 s
     ("dt", _doc_bytes(set_at(["dt"], 420)), {}, {"field": "dt", "contains": "420 s does not"}),
     (
         "nan literal",
@@ -185,7 +185,7 @@ def test_json_problem(
 
 def test_json_problems_are_collected() -> None:
     doc = inflow_doc()
-    doc["dt"] = 420  # adapted (issue 16): 60 s is resampled now
+    doc["dt"] = 420  # adapted: 60 s is resampled now
     doc["reference_time"] = "soon"
     doc["inflows"]["w2"]["mean"][3] = -1.0
     del doc["inflows"]["w5"]

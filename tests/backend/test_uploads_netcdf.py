@@ -11,12 +11,23 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from backend.uploads import detect_format
-from backend.uploads.netcdf import NcForecast, read_netcdf
-from backend.uploads.netcdf_write import grid_file, station_file, to_bytes
-from backend.uploads.problems import UploadError
-from solver.catchments import Catchments, Subcatchment, clip_to_box, polygon_area, read_catchments
-from solver.network import load_network
+from solver.formats import (
+    NcForecast,
+    UploadError,
+    detect_format,
+    grid_file,
+    read_netcdf,
+    station_file,
+    to_bytes,
+)
+from solver.network import (
+    Catchments,
+    Subcatchment,
+    clip_to_box,
+    load_network,
+    polygon_area,
+    read_catchments,
+)
 
 T0 = datetime(2026, 5, 1, 6, 0, tzinfo=UTC)
 GAUGES = ("RG1", "RG2", "RG3", "RG4")

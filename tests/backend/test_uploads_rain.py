@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from backend.uploads import (
+from solver.formats import (
     ParsedRain,
     parse_rain,
 )

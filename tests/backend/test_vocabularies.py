@@ -9,10 +9,9 @@ from typing import get_args
 
 import pytest
 
-from backend import schemas
-from solver.controllers import CONTROLLERS
-from solver.params import OUTFLOW_LIMITS
-from solver.plan import PLAN_CONTROLLERS
+from backend import vocabulary as schemas
+from solver.controllers import CONTROLLERS, PLAN_CONTROLLERS
+from solver.qp import OUTFLOW_LIMITS
 from storage.models import RUNNER_KINDS, ForecastKind, IngestionStatus, JobKind, RunStatus
 
 BACKEND = Path(__file__).resolve().parents[2] / "backend"
@@ -56,7 +55,7 @@ def test_routes_import_neither_the_worker_nor_each_other(path: Path) -> None:
     bad = {
         m
         for m in _imports(path)
-        if m.startswith(("backend.worker", "backend.jobs", "backend.routes"))
+        if m.startswith(("backend.jobs.worker", "backend.jobs", "backend.api.routes"))
     }
     assert not bad
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from backend.uploads import (
+from solver.formats import (
     DEFAULT_DT,
     MAX_PROBLEMS,
     Problem,

@@ -26,7 +26,7 @@ import httpx
 import numpy as np
 import pytest
 
-from backend.uploads.writers import inflow_csv
+from solver.formats import inflow_csv
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [

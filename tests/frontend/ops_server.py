@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from backend.uploads.writers import inflow_csv
+from solver.formats import inflow_csv
 from tests.frontend.conftest import Server, dashboard_server
 
 V1 = "/api/v1"

@@ -1,4 +1,4 @@
-"""The interactive API docs work offline (issue 18): Swagger UI at ``/docs`` and ReDoc at
+"""The interactive API docs work offline: Swagger UI at ``/docs`` and ReDoc at
 ``/redoc`` render every operation in headless Chromium from the service's own files, with no
 Content-Security-Policy violation (but ReDoc's logo, below) and no request leaving the server
 (every other request is aborted, as it would fail without internet)."""
@@ -17,8 +17,8 @@ import httpx
 import pytest
 import uvicorn
 
+from backend.app import create_app
 from backend.config import Settings
-from backend.main import create_app
 
 # collects every violation the page reports, from before its first script runs
 CSP_LISTENER = """

@@ -16,9 +16,9 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
+from backend.app import create_app
 from backend.config import Settings
-from backend.main import create_app
-from solver.report import controller_label
+from solver.evaluation import controller_label
 from tests.frontend.conftest import Server, Tab, forecast_csv
 
 V1 = "/api/v1"

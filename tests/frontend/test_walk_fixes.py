@@ -1,4 +1,4 @@
-"""The fixes from the dashboard walk (issue 13), each in a real browser against a real
+"""The fixes from the dashboard walk, each in a real browser against a real
 ``ccmpc serve``: mixed runs on Compare, empty CSO charts, empty progress bars and names as
 uploaded, the KPIs' scope and the day numbering on Run detail, named labels, read tokens without
 write forms, the 800 px tablet layout, Plotly loaded only where charts are drawn, a missing run's
@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from solver.report import controller_label
+from solver.evaluation import controller_label
 from tests.frontend.conftest import (
     CHROMIUM_ARGS,
     Server,

@@ -9,11 +9,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.accounting import count_events, count_spills, spill_intervals
-from solver.kpi import KPIs
-from solver.params import RunParams
-from solver.report import Report, Scenario, build_report
-from solver.simulation import run
+from solver.evaluation import (
+    KPIs,
+    Report,
+    Scenario,
+    build_report,
+    count_events,
+    count_spills,
+    spill_intervals,
+)
+from solver.plant import RunParams, run
 
 DT = 300.0  # s
 PER_H = 12  # steps per hour

@@ -8,8 +8,7 @@ import pytest
 from solver.controllers import MPCController
 from solver.model import build_model
 from solver.network import Network
-from solver.qp import MPCProblem, MPCSettings
-from solver.qp.settings import formulation_settings
+from solver.qp import MPCProblem, MPCSettings, formulation_settings
 
 
 def test_passive_out_moves_one_tanks_outflow_to_where_it_drains(network: Network) -> None:

@@ -1,21 +1,17 @@
-"""The model-error variance of the chance constraints (solver/calibration.py) and its QP use."""
+"""The model-error variance of the chance constraints (solver/studies/calibration.py) and its QP
+use."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from solver.calibration import (
-    model_error_std,
-    model_error_variance,
-    residuals,
-    tail_std,
-)
-from solver.kpi import KPIs
-from solver.model import build_model
+from solver.evaluation import KPIs
+from solver.model import build_model, model_error_std, model_error_variance
 from solver.network import Network
+from solver.plant import SimulationResult
 from solver.qp import MPCProblem, MPCSettings
-from solver.simulation import SimulationResult
+from solver.studies import residuals, tail_std
 
 
 def test_process_noise_accumulates_on_a_controlled_tank_and_decays_on_a_passive(
@@ -70,7 +66,7 @@ def test_shipped_numbers_cover_every_tank(network: Network, tmp_path) -> None:
     """Astlingen's description gives every tank a model error; a description without them
     (theta) has none, and a derived one (the paper-like series) keeps Astlingen's."""
     from solver.network import load_network
-    from solver.series import PAPER_LIKE, build_recipe
+    from solver.studies import PAPER_LIKE, build_recipe
 
     e = model_error_std(network)
     assert e.shape == (len(network.tanks),) and np.all(e > 0.0)
@@ -111,7 +107,7 @@ def test_tail_std_matches_the_normal_quantile() -> None:
 
 
 def test_paper_formulation_keeps_the_paper_sigma() -> None:
-    from solver.qp.settings import formulation_settings
+    from solver.qp import formulation_settings
 
     base = MPCSettings(chance=True, model_error="identified")
     assert formulation_settings("paper", base).model_error == "none"
@@ -120,7 +116,7 @@ def test_paper_formulation_keeps_the_paper_sigma() -> None:
 
 
 def test_mpc_and_unidentified_networks_are_unchanged(network: Network) -> None:
-    from solver.qp.settings import formulation_settings
+    from solver.qp import formulation_settings
 
     model = build_model(network)
     assert MPCProblem(model, MPCSettings(chance=False, horizon=3))._var_e is None

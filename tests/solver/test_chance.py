@@ -7,7 +7,7 @@ import math
 import pytest
 from scipy import stats
 
-from solver.chance import truncated_quantile
+from solver.model import truncated_quantile
 
 
 @pytest.mark.parametrize("gamma", [0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99, 1.0])

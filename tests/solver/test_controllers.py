@@ -11,12 +11,12 @@ import pytest
 
 from solver.controllers import (
     CONTROLLERS,
+    PLAN_CONTROLLERS,
     MPCController,
     StaticController,
     controllers_where,
     make_controller,
 )
-from solver.plan import PLAN_CONTROLLERS
 
 
 def test_registry_names_and_capabilities():
@@ -58,7 +58,7 @@ MODULES = [
     "solver.controllers.base",
     "solver.controllers.rules",
     "solver.controllers.mpc",
-    "solver.plan",
+    "solver.controllers.plan",
 ]
 
 

@@ -15,9 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from solver.experiments.execute import dask_executor, process_executor
-from solver.experiments.members import run_members
-from solver.params import RunParams
+from solver.plant import RunParams
+from solver.studies import dask_executor, process_executor, run_members
 
 pytestmark = pytest.mark.slow
 DASK = str(Path(sys.executable).parent / "dask")

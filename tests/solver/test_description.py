@@ -7,11 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from solver.description import Severity, check, check_text, errors, key_lines
+from solver.network import Severity, check, check_text, errors, key_lines
 
 
 def astlingen_text() -> str:
-    return (resources.files("solver.networks") / "astlingen.toml").read_text(encoding="utf-8")
+    return (resources.files("solver.network.shipped") / "astlingen.toml").read_text(
+        encoding="utf-8"
+    )
 
 
 def line_no(text: str, needle: str, after: str = "") -> int:
@@ -26,7 +28,7 @@ def write(tmp_path: Path, text: str) -> Path:
 
 
 def test_astlingen_validates_unchanged():
-    res = resources.files("solver.networks") / "astlingen.toml"
+    res = resources.files("solver.network.shipped") / "astlingen.toml"
     assert check(Path(str(res))) == []
 
 

@@ -1,4 +1,4 @@
-"""The overflow-cost formulations of the MPC (issue 15): the paper's accumulated overflow (eq. 45)
+"""The overflow-cost formulations of the MPC: the paper's accumulated overflow (eq. 45)
 and the priority variant, their cost terms and what they do on a constructed two-storm state."""
 
 from __future__ import annotations
@@ -11,8 +11,7 @@ import pytest
 
 from solver.model import LinearModel, build_model
 from solver.network import load_network
-from solver.qp import MPCProblem, MPCSettings
-from solver.qp.settings import FORMULATIONS, formulation_settings
+from solver.qp import FORMULATIONS, MPCProblem, MPCSettings, formulation_settings
 
 N = 24
 
@@ -131,8 +130,7 @@ def test_priority_does_not_hold_the_water_the_paper_holds_between_two_storms(
 
 
 def test_make_controller_takes_a_formulation() -> None:
-    from solver.controllers import make_controller
-    from solver.controllers.mpc import MPCController
+    from solver.controllers import MPCController, make_controller
 
     net = load_network("astlingen")
     c = make_controller("ccmpc", net, formulation="priority", horizon=6)

@@ -1,13 +1,14 @@
-"""solver.identify: the replay of the internal model on recorded runs, and its identification."""
+"""solver.studies.identify: the replay of the internal model on recorded runs, and its
+identification."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from solver import identify as ident
 from solver.model import LinearModel, build_model
 from solver.network import Network, load_network
+from solver.studies import identify as ident
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +116,9 @@ def test_default_model_is_unchanged_and_model_beta_is_optional(net):
 def _description_with(tmp_path, line: str) -> str:
     from importlib import resources
 
-    text = (resources.files("solver.networks") / "astlingen.toml").read_text(encoding="utf-8")
+    text = (resources.files("solver.network.shipped") / "astlingen.toml").read_text(
+        encoding="utf-8"
+    )
     anchor = 'name = "T5"\norifice = "V5"\n'
     assert anchor in text
     path = tmp_path / "astlingen-fit.toml"

@@ -12,10 +12,16 @@ from pathlib import Path
 
 import pytest
 
-from solver.description import resolve_inp
-from solver.inp import find_events, inp_events, inp_text, read_sections
-from solver.netdraft.inpfile import InpParseError, read_inp, read_rows
-from solver.network import load_network
+from solver.network import load_network, resolve_inp
+from solver.swmm import (
+    InpParseError,
+    find_events,
+    inp_events,
+    inp_text,
+    read_inp,
+    read_rows,
+    read_sections,
+)
 
 GAUGES = ["RG1", "RG2", "RG3", "RG4"]
 PATTERN = "{event}raingage{index}"

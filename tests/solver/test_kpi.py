@@ -6,18 +6,17 @@ import math
 
 import pytest
 
-from solver.kpi import (
+from solver.evaluation import (
     KPIs,
-    ReportError,
     compute_kpis,
     cso_percent_change,
     overflow_priority,
-    parse_report,
     percent_change,
     weighted_cost,
     wwtp_percent_change,
 )
 from solver.network import Network
+from solver.swmm import ReportError, parse_report
 
 # An excerpt of the .rpt SWMM 5.2.4 writes for the static oct2005 run (CMS units).
 REPORT = """

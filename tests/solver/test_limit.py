@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from backend.cli import app
-from solver.limit import AllOpen, bucket_spill, distance, floor_of
+from solver.studies import AllOpen, bucket_spill, distance, floor_of
 
 
 def test_floor_by_hand() -> None:
@@ -96,9 +96,8 @@ def test_cli_limit_rejects_bad_options(tmp_path: Path) -> None:
 def test_no_controller_goes_below_the_floor(network: Any, tmp_path: Path) -> None:
     """The bound holds on a real event: the all-open run and the MPC spill at least the floor,
     the pipe CSOs spill the same under both (the assumption behind it)."""
-    from solver.limit import event_floor
-    from solver.params import RunParams
-    from solver.simulation import run
+    from solver.plant import RunParams, run
+    from solver.studies import event_floor
 
     f = event_floor(network, "oct2000", tmp_path / "floor")
     tanks = {t.name for t in network.tanks}
@@ -117,7 +116,7 @@ def test_whole_event_optimum_on_astlingen(network: Any, tmp_path: Path) -> None:
     whose plan is followed to the end; replayed in SWMM it spills no less than the floor. (Its
     MPC needs no stacked variance and no skip-rule rollout, which at that N would not fit in
     memory: the aug2000 optimum ran out of it.)"""
-    from solver.limit import event_floor, event_optimum
+    from solver.studies import event_floor, event_optimum
 
     opt = event_optimum(network, "oct2000", tmp_path / "opt")
     traces = opt.result.traces

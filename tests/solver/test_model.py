@@ -7,7 +7,7 @@ import pytest
 
 from solver.model import build_model, predict_std, stacked
 from solver.network import load_network
-from solver.reference import covariance_std
+from solver.qp import covariance_std
 
 
 @pytest.fixture(scope="module")

@@ -7,16 +7,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.experiments.execute import serial_executor
-from solver.experiments.montecarlo import (
+from solver.evaluation import KPIs
+from solver.plant import RunParams, SimulationResult, run
+from solver.studies import (
     MIN_VOLUME,
     MonteCarloReport,
     monte_carlo,
+    serial_executor,
     violations,
 )
-from solver.kpi import KPIs
-from solver.params import RunParams
-from solver.simulation import SimulationResult, run
 
 
 def _traces(network, n: int = 10) -> dict[str, np.ndarray]:
@@ -62,7 +61,7 @@ def test_met_counts_only_plans_that_needed_no_slack(network) -> None:
 
 
 def test_expected_frequency_is_the_plans_own_overflow_probability(network) -> None:
-    from solver.chance import truncated_quantile
+    from solver.model import truncated_quantile
 
     tr = _traces(network)
     vmax = network.tank("T4").max_volume

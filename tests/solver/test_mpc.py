@@ -8,13 +8,11 @@ import warnings
 import numpy as np
 import pytest
 
-from solver.chance import truncated_quantile
 from solver.controllers import MPCController
 from solver.forecast import ForecastWindow
-from solver.model import build_model
+from solver.model import build_model, truncated_quantile
 from solver.network import load_network
-from solver.qp import MPCProblem, MPCSettings
-from solver.reference import solve_reference
+from solver.qp import MPCProblem, MPCSettings, solve_reference
 
 BC_SETTINGS = load_network("astlingen").bc_settings or {}  # the benchmark's base case
 

@@ -8,9 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from solver.description import check, errors
-from solver.netdraft import InpParseError, draft_network
-from solver.netdraft.delays import measure_delays
+from solver.network import check, draft_network, errors, measure_delays
+from solver.swmm import InpParseError
 
 
 def pystorms_models() -> list[str]:
@@ -26,7 +25,7 @@ def model_path(name: str) -> Path:
 
 
 def shipped(name: str) -> dict:
-    return tomllib.loads((resources.files("solver.networks") / f"{name}.toml").read_text())
+    return tomllib.loads((resources.files("solver.network.shipped") / f"{name}.toml").read_text())
 
 
 @pytest.mark.parametrize("name", pystorms_models())

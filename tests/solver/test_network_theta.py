@@ -18,18 +18,17 @@ from typer.testing import CliRunner
 
 from backend.cli import app
 from solver.controllers import ControllerUnavailable, available_controllers, make_controller
-from solver.description import check, errors
 from solver.model import build_model
-from solver.network import Network, NetworkError, load_network
-from solver.params import ParamError, RunParams
-from solver.simulation import SimulationResult
+from solver.network import Network, NetworkError, check, errors, load_network
+from solver.plant import ParamError, RunParams, SimulationResult
 
 runner = CliRunner()
 LIMIT = 0.5  # m3/s through link 8
 
 
 def complete(text: str) -> str:
-    """Fill in the TODOs of theta's draft as solver/networks/theta.toml does (deterministic)."""
+    """Fill in the TODOs of theta's draft as solver/network/shipped/theta.toml does
+    (deterministic)."""
     fills = {
         r"(dt = 300 +# sampling time of the internal model, s); TODO: .*": r"\1 (10 routing steps)",
         r"(wwtp_outfall = \"O\" +# the outlets of P1, P2 end here); TODO: .*": r"\1",
@@ -64,7 +63,7 @@ def test_init_then_completed_is_the_shipped_description(tmp_path: Path) -> None:
     res = runner.invoke(app, ["network", "check", str(out)])
     assert res.exit_code == 0 and "warning" not in res.output, res.output
     assert "limit: link 8 <= 0.5 m3/s (P1, P2)" in res.stdout
-    shipped = (resources.files("solver.networks") / "theta.toml").read_text(encoding="utf-8")
+    shipped = (resources.files("solver.network.shipped") / "theta.toml").read_text(encoding="utf-8")
     assert tomllib.loads(out.read_text()) == tomllib.loads(shipped)
     assert 'inp = "pystorms:theta"' in shipped
 
@@ -106,7 +105,7 @@ def test_rules_theta_has_not_are_refused_by_name(theta: Network) -> None:
 
 
 def test_an_invalid_description_is_refused_with_key_and_line(tmp_path: Path) -> None:
-    text = (resources.files("solver.networks") / "theta.toml").read_text(encoding="utf-8")
+    text = (resources.files("solver.network.shipped") / "theta.toml").read_text(encoding="utf-8")
     path = tmp_path / "theta.toml"
     path.write_text(text.replace('orifice = "2"', 'orifice = "22"'), encoding="utf-8")
     line = text[: text.index('orifice = "2"')].count("\n") + 1
@@ -118,7 +117,7 @@ def test_an_invalid_description_is_refused_with_key_and_line(tmp_path: Path) -> 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, SimulationResult]:
-    from solver.simulation import run
+    from solver.plant import run
 
     wd = tmp_path_factory.mktemp("theta")
     return {

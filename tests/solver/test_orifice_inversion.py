@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver.network import Network
-from solver.outlets import Orifice
+from solver.network import Network, Orifice
 
 
 def bisection(o: Orifice, flow: float, y: float, a_top: float) -> float:

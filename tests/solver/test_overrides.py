@@ -6,10 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver.controllers import MPCController
+from solver.controllers import MPCController, make_plan, state_vector
 from solver.forecast import ForecastWindow
 from solver.network import Network
-from solver.plan import make_plan, state_vector
 from solver.qp import MPCSettings
 
 HORIZON = 8

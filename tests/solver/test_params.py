@@ -13,7 +13,7 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from solver.forecast import InflowForecast, synthetic
 from solver.network import Network
-from solver.params import Gamma, Horizon, Must, ParamError, RunParams, forecast_for, rules
+from solver.plant import Gamma, Horizon, Must, ParamError, RunParams, forecast_for, rules
 
 
 @pytest.mark.parametrize(
@@ -56,8 +56,9 @@ def test_run_params_defaults_are_valid(network: Network) -> None:
 def test_the_solver_and_formulation_are_the_apis_and_stay_unset_by_default(
     network: Network,
 ) -> None:
-    from backend.schemas import RunRequest, SolverName
-    from solver.qp.settings import FORMULATIONS, SOLVERS
+    from backend.api.schemas import RunRequest
+    from backend.vocabulary import SolverName
+    from solver.qp import FORMULATIONS, SOLVERS
 
     # unset stays unset: the stored parameters (and sweep members' keys) of runs that do not
     # name them are those of before the two fields existed
@@ -139,8 +140,8 @@ def test_every_message_states_its_bounds() -> None:
 
 
 def test_the_api_request_has_the_same_bounds_and_defaults() -> None:
-    """backend.schemas.RunRequest repeats the bounds until it is built from RunParams."""
-    from backend.schemas import RunRequest
+    """backend.api.schemas.RunRequest repeats the bounds until it is built from RunParams."""
+    from backend.api.schemas import RunRequest
 
     hints = typing.get_type_hints(RunParams, include_extras=True)
     defaults = RunParams()

@@ -5,9 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver.controllers import MPCController
+from solver.controllers import (
+    MPCController,
+    make_plan,
+    previous_flows,
+    state_vector,
+    volumes_from_depths,
+)
 from solver.forecast import ForecastWindow
-from solver.plan import make_plan, previous_flows, state_vector, volumes_from_depths
 from solver.qp import MPCSettings
 
 

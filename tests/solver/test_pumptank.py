@@ -16,12 +16,9 @@ import pytest
 from typer.testing import CliRunner
 
 from backend.cli import app
-from solver.description import check, errors
-from solver.network import Network, NetworkError, load_network
-from solver.outlets import FreeConduit, Pump
-from solver.params import RunParams
-from solver.simulation import SimulationResult
-from solver.traces import TraceNames
+from solver.evaluation import TraceNames
+from solver.network import FreeConduit, Network, NetworkError, Pump, check, errors, load_network
+from solver.plant import RunParams, SimulationResult
 
 DATA = Path(__file__).parent / "data"
 runner = CliRunner()
@@ -113,7 +110,7 @@ def test_init_drafts_the_pump_and_the_conduit_tank(tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, SimulationResult]:
-    from solver.simulation import run
+    from solver.plant import run
 
     wd = tmp_path_factory.mktemp("pumptank")
     net = str(DATA / "pumptank.toml")

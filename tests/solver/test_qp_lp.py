@@ -7,7 +7,7 @@ random ones (some tanks exactly full). An error is ``max(f - lower, upper - f) /
 |upper|)``, the largest distance from the optimum that the audited bracket allows.
 
 OSQP is not in the comparison: first order, it reaches 1e-4 on a small share of these states
-even rescaled and warm-started (issue 14's study; ``bench/solvers.py`` shows its errors), so
+even rescaled and warm-started (``bench/solvers.py`` shows its errors), so
 a bound on its error would test nothing but its iteration cap. Its infeasible case is in
 test_qp_backends.py.
 """
@@ -24,11 +24,17 @@ import pytest
 
 from solver.model import build_model
 from solver.network import load_network
-from solver.qp import MPCProblem, MPCSettings
-from solver.qp.audit import Audit, Auditor
-from solver.qp.bounds import lp_bound, relative_gap, row_bounds
-from solver.qp.highs import HighsBackend
-from solver.qp.lp import polish
+from solver.qp import (
+    Audit,
+    Auditor,
+    HighsBackend,
+    MPCProblem,
+    MPCSettings,
+    lp_bound,
+    polish,
+    relative_gap,
+    row_bounds,
+)
 
 DATA = Path(__file__).parent / "data" / "qp_states.json"
 N = 24

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from solver.kpi import KPIs
-from solver.report import (
+from solver.evaluation import (
     CSO_CORNER,
+    KPIs,
     Report,
     Scenario,
     build_report,
@@ -201,7 +201,7 @@ def test_family_results_are_written_per_family_and_combined(report: Report, tmp_
 
 def test_rows_are_the_networks_receiving_waters():
     """theta overflows to one water, surface: its rows, no River or Creek rows of zeros."""
-    from solver.kpi import compute_kpis
+    from solver.evaluation import compute_kpis
     from solver.network import load_network
 
     theta = load_network("theta")

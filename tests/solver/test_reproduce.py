@@ -10,14 +10,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.experiments.families import families
-from solver.experiments.figures import figure_tanks, figure_window, volumes_csv
-from solver.experiments.members import FamilyResult, MemberResult
-from solver.experiments.reproduce import findings, results_markdown
-from solver.kpi import KPIs
-from solver.params import RunParams
-from solver.report import to_html
-from solver.simulation import SimulationResult
+from solver.evaluation import KPIs, to_html
+from solver.plant import RunParams, SimulationResult
+from solver.studies import (
+    FamilyResult,
+    MemberResult,
+    families,
+    figure_tanks,
+    figure_window,
+    findings,
+    results_markdown,
+    volumes_csv,
+)
 
 N = 200
 

@@ -1,4 +1,4 @@
-"""Rain forecast -> inflow forecast through SWMM (solver/runoff.py).
+"""Rain forecast -> inflow forecast through SWMM (solver/plant/runoff.py).
 
 Short horizons keep this module at a few seconds: the oct2005 check runs its first two days
 (576 steps, about 0.25 s of SWMM), the other checks its first day, which holds the onset of the
@@ -16,11 +16,9 @@ import numpy as np
 import pytest
 
 from solver.forecast import InflowForecast
-from solver.inp import read_sections
 from solver.network import Network
-from solver.perfect import perfect_forecast
-from solver.runoff import DEFAULT_START, RainForecast, rain_to_inflow
-from solver.swmm import SimulationError
+from solver.plant import DEFAULT_START, RainForecast, perfect_forecast, rain_to_inflow
+from solver.swmm import SimulationError, read_sections
 
 EVENT = "oct2005"
 GAUGES = ("RG1", "RG2", "RG3", "RG4")
@@ -314,7 +312,7 @@ def test_no_files_left_when_recording_fails(
         seen.append(inp)
         raise RuntimeError("recording failed")
 
-    monkeypatch.setattr("solver.runoff.record_uncontrolled", fail)
+    monkeypatch.setattr("solver.plant.runoff.record_uncontrolled", fail)
     with pytest.raises(RuntimeError, match="recording failed"):
         rain_to_inflow(network, RainForecast(GAUGES, GOOD, std=np.ones((4, 4))), tmp_path)
     assert len(seen) == 1 and list(tmp_path.iterdir()) == []

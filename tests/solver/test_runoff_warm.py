@@ -1,4 +1,5 @@
-"""Run-off from the network's state at the issue time (solver/runoff.py InitialState): a warm-up
+"""Run-off from the network's state at the issue time (solver/plant/runoff.py InitialState): a
+warm-up
 of observed rain, or a SWMM hot start file, against the empty model, on Astlingen."""
 
 from __future__ import annotations
@@ -11,8 +12,13 @@ import pytest
 
 from solver.forecast import InflowForecast
 from solver.network import Network
-from solver.perfect import record_uncontrolled
-from solver.runoff import InitialState, RainForecast, rain_to_inflow, write_rain_copy
+from solver.plant import (
+    InitialState,
+    RainForecast,
+    rain_to_inflow,
+    record_uncontrolled,
+    write_rain_copy,
+)
 
 GAUGES = ("RG1", "RG2", "RG3", "RG4")
 ISSUE = datetime(2000, 1, 8, 6, 0)  # naive model time

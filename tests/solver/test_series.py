@@ -7,11 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from solver.inp import read_sections
 from solver.network import load_network
-from solver.params import RunParams
-from solver.series import build_series
-from solver.simulation import run
+from solver.plant import RunParams, run
+from solver.studies import build_series
+from solver.swmm import read_sections
 
 
 def _series_rows(inp: Path, name: str) -> list[list[str]]:

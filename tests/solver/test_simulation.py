@@ -14,16 +14,12 @@ import numpy as np
 import pytest
 
 from solver.controllers import CONTROLLERS, Action, Prediction, StaticController, make_controller
-from solver.experiments.members import run_members
+from solver.evaluation import PREDICTING, TraceNames
 from solver.forecast import ForecastWindow, InflowForecast, synthetic
-from solver.inp import read_sections, write_event_copy
-from solver.kpi import read_report
 from solver.network import Network
-from solver.params import RunParams
-from solver.perfect import perfect_forecast
-from solver.simulation import SimulationResult, closed_loop, run
-from solver.swmm import SimulationError
-from solver.traces import PREDICTING, TraceNames
+from solver.plant import RunParams, SimulationResult, closed_loop, perfect_forecast, run
+from solver.studies import run_members
+from solver.swmm import SimulationError, read_report, read_sections, write_event_copy
 
 EVENT = "oct2005"
 STEPS = 1151  # 10/19/2005 00:00 .. 10/22/2005 23:55 in 300 s steps

@@ -12,8 +12,7 @@ import pytest
 
 from solver.model import build_model
 from solver.network import Network, NetworkError, load_network
-from solver.qp import MPCProblem, MPCSettings
-from solver.reference import solve_reference
+from solver.qp import MPCProblem, MPCSettings, solve_reference
 
 
 def with_t6(network: Network, weight: float) -> Network:
@@ -22,7 +21,9 @@ def with_t6(network: Network, weight: float) -> Network:
 
 
 def test_the_description_carries_it_and_refuses_a_negative_one(tmp_path: Path) -> None:
-    text = (resources.files("solver.networks") / "astlingen.toml").read_text(encoding="utf-8")
+    text = (resources.files("solver.network.shipped") / "astlingen.toml").read_text(
+        encoding="utf-8"
+    )
     tank = 'name = "T4"\n'
     assert text.count(tank) == 1
     own = tmp_path / "own.toml"
@@ -73,7 +74,7 @@ def test_the_fast_path_and_the_reference_price_it_alike(seed: int) -> None:
 
 
 def test_the_paper_formulation_keeps_the_papers_weight_and_the_tail_prices_the_tanks() -> None:
-    from solver.qp.settings import formulation_settings
+    from solver.qp import formulation_settings
 
     net = with_t6(load_network("astlingen"), 1000.0)
     model = build_model(net)

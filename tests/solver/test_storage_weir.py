@@ -1,11 +1,11 @@
-"""Storage curves (:mod:`solver.storage`) and the weir outlet (:class:`solver.outlets.Weir`)."""
+"""Storage curves (:mod:`solver.network.curves`) and the weir outlet
+(:class:`solver.network.outlets.Weir`)."""
 
 from __future__ import annotations
 
 import pytest
 
-from solver.outlets import SIDEFLOW, Weir
-from solver.storage import constant, functional, tabular
+from solver.network import SIDEFLOW, Weir, constant, functional, tabular
 
 
 def test_constant_area_is_exactly_volume_over_area() -> None:

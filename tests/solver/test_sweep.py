@@ -11,26 +11,24 @@ from typing import Any
 
 import pytest
 
-from solver.experiments.execute import process_executor, serial_executor
-from solver.experiments.families import (
+from solver.evaluation import KPIs
+from solver.plant import RunParams, SimulationResult
+from solver.studies import (
     FAMILY_NAMES,
     Family,
+    MemberResult,
+    MemberStore,
     distinct,
     families,
     family,
+    family_report,
     grid,
     grid_family,
-)
-from solver.experiments.members import (
-    MemberResult,
-    MemberStore,
-    family_report,
+    process_executor,
     run_families,
     run_members,
+    serial_executor,
 )
-from solver.kpi import KPIs
-from solver.params import RunParams
-from solver.simulation import SimulationResult
 
 
 def _values(fam: Family, attr: str, controller: str) -> list[Any]:

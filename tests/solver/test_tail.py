@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.controllers.mpc import MPCController
+from solver.controllers import MPCController
 from solver.forecast import ForecastWindow
 from solver.model import build_model
 from solver.network import load_network
@@ -139,10 +139,10 @@ def test_controller_reads_the_tail_window(model) -> None:
 
 
 def test_model_error_widens_the_tails_upper_rows_only(model) -> None:
-    """The identified model error (solver/calibration.py) tightens each coarse step's upper
+    """The identified model error (solver/studies/calibration.py) tightens each coarse step's upper
     limit by Q (sqrt(sigma^2 + var_e) - sigma), its variance at that fine step; every other
     row of the tail is the paper's."""
-    from solver.calibration import model_error_std, model_error_variance
+    from solver.model import model_error_std, model_error_variance
 
     x0, w_mean, w_std, var_x0, u_prev = states("ccmpc")[0]
     base = MPCSettings(chance=True, solver="highs", tail_steps=M, tail_every=EVERY)

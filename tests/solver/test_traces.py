@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 
+from solver.evaluation import FAMILIES, GROUPS, PREDICTING, TraceNames
 from solver.network import Network
-from solver.traces import FAMILIES, GROUPS, PREDICTING, TraceNames
 
 
 def test_single_names_keep_their_spelling(network: Network) -> None:

@@ -1,6 +1,8 @@
-"""The twin's plant (solver/twin.py): SWMM stepped from outside gives what the closed loop gives.
+"""The twin's plant (solver/plant/twin.py): SWMM stepped from outside gives what the closed loop
+gives.
 
-Driven step by step with the controller and the synthetic forecast :func:`solver.simulation.run`
+Driven step by step with the controller and the synthetic forecast
+:func:`solver.plant.simulation.run`
 uses, a :class:`Plant` must reproduce run()'s KPIs exactly (theta: 936 steps, well under a
 second per run; MPC with a short horizon).
 """
@@ -16,10 +18,16 @@ import pytest
 
 from solver.controllers import make_controller
 from solver.forecast import ForecastWindow
-from solver.params import RunParams, forecast_for
-from solver.perfect import perfect_forecast
-from solver.simulation import SimulationResult, run, shared_network
-from solver.twin import Plant, safe_settings
+from solver.plant import (
+    Plant,
+    RunParams,
+    SimulationResult,
+    forecast_for,
+    perfect_forecast,
+    run,
+    safe_settings,
+    shared_network,
+)
 
 
 def _drive(params: RunParams, workdir: Path) -> SimulationResult:

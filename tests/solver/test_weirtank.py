@@ -18,11 +18,8 @@ import pytest
 from typer.testing import CliRunner
 
 from backend.cli import app
-from solver.description import check, errors
-from solver.network import Network, load_network
-from solver.outlets import Weir
-from solver.params import RunParams
-from solver.simulation import SimulationResult
+from solver.network import Network, Weir, check, errors, load_network
+from solver.plant import RunParams, SimulationResult
 
 DATA = Path(__file__).parent / "data"
 runner = CliRunner()
@@ -106,7 +103,7 @@ def test_weir_flow_matches_swmm(net: Network, tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, SimulationResult]:
-    from solver.simulation import run
+    from solver.plant import run
 
     wd = tmp_path_factory.mktemp("weirtank")
     net = str(DATA / "weirtank.toml")

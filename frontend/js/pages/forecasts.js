@@ -148,7 +148,7 @@ function uploadCard(ctx, onStored) {
   const fileInput = h('input', { type: 'file', name: 'file', id: 'upload-file', accept: '.csv,.json,text/csv,application/json' });
   const text = h('textarea', { name: 'text', id: 'upload-text', rows: 8, spellcheck: 'false', placeholder: 'time,w1_mean,w1_std,…\n2005-10-19T00:00:00Z,0.01,0.001,…' });
   const name = h('input', { type: 'text', name: 'name', id: 'upload-name', maxlength: 255, placeholder: 'default: the file name' });
-  const fileField = field('File', fileInput, { name: 'file', hint: 'CSV (wide: time, <w>_mean, <w>_std, … or long) or JSON; see the README.' });
+  const fileField = field('File', fileInput, { name: 'file', hint: 'CSV (wide: time, <w>_mean, <w>_std, … or long) or JSON; see docs/api.md.' });
   const textField = field('Forecast text', text, { name: 'text' });
   textField.hidden = true;
   const submit = h('button', { type: 'submit', class: 'btn primary', id: 'upload-submit' }, 'Upload');

@@ -1,0 +1,194 @@
+"""Dependencies shared by the routes: the session, the settings, the runner, the caller, and the
+query parameters several routes share."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated, Any
+
+from fastapi import Depends, HTTPException, Path, Query, Request, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy.orm import Session, sessionmaker
+
+from backend.api.schemas import MAX_ID
+from backend.api.security import MULTIPART_OVERHEAD, client_address, too_large
+from backend.config import Settings
+from backend.ingest import Ingestor
+from backend.jobs import JobRunner
+from backend.services import tokens as auth
+from backend.services.errors import Invalid
+from backend.services.networks import Networks
+from backend.vocabulary import Status
+from solver.network import Network
+
+# ids, offsets and id filters are bounded by SQLite's largest integer (a larger one cannot even
+# be sent to the database)
+IdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
+OffsetQuery = Annotated[int, Query(ge=0, le=MAX_ID)]
+Offset = OffsetQuery
+Limit = Annotated[int, Query(ge=1, le=500)]
+StatusQuery = Annotated[Status | None, Query(alias="status")]
+
+#: the 401 for a token this server does not know: what to check, naming nothing of the server
+UNKNOWN_TOKEN = (
+    "unknown or revoked token: tokens are kept per database, and this server accepts only "
+    "those created in the database it was started with (`ccmpc token create --db DB`, with "
+    "DB the file given to `ccmpc serve --db`)"
+)
+bearer = HTTPBearer(auto_error=False, description="a token from `ccmpc token create`")
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    with request.app.state.sessions() as session:
+        yield session
+
+
+def get_sessions(request: Request) -> sessionmaker[Session]:
+    """The session factory itself (for a route that must not fail when the database does)."""
+    return request.app.state.sessions
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_runner(request: Request) -> JobRunner:
+    return request.app.state.runner
+
+
+def get_network(request: Request) -> Network:
+    return request.app.state.network
+
+
+def get_networks(request: Request) -> Networks:
+    return request.app.state.networks
+
+
+def get_ingestor(request: Request) -> Ingestor:
+    return request.app.state.ingestor
+
+
+SessionDep = Annotated[Session, Depends(get_session)]
+SessionMakerDep = Annotated[sessionmaker[Session], Depends(get_sessions)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+RunnerDep = Annotated[JobRunner, Depends(get_runner)]
+NetworkDep = Annotated[Network, Depends(get_network)]
+NetworksDep = Annotated[Networks, Depends(get_networks)]
+#: ``?network=NAME`` of an upload or a list (None: the default network, or every network)
+NetworkQuery = Annotated[
+    str | None, Query(max_length=255, description="a network's name (GET /api/v1/networks)")
+]
+IngestorDep = Annotated[Ingestor, Depends(get_ingestor)]
+Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+
+
+def _principal(
+    request: Request, creds: HTTPAuthorizationCredentials | None, needed: str
+) -> auth.Principal:
+    settings: Settings = request.app.state.settings
+    if creds is None:
+        if needed == "read" and settings.reads_open:
+            return auth.Principal(None, "anonymous", "read")
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            detail=f"a bearer token with {needed} scope is required",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    with request.app.state.sessions() as session:
+        principal = auth.verify(session, creds.credentials)
+    if principal is None:
+        # a valid token is never refused: only requests with an unknown one are counted, per
+        # client address (behind a trusted proxy: the forwarded one)
+        limiter = getattr(request.app.state, "auth_limiter", None)
+        if limiter is not None:
+            client = client_address(
+                request.client.host if request.client is not None else None,
+                request.headers.items(),  # every header, repeated ones too
+                settings.trusted_proxies,
+            )
+            wait = limiter.failed(client, settings.auth_failures_per_minute)
+            if wait is not None:
+                raise HTTPException(
+                    status.HTTP_429_TOO_MANY_REQUESTS,
+                    detail="too many requests with an unknown or revoked token from this "
+                    f"address; retry in {wait} s",
+                    headers={"Retry-After": str(wait)},
+                )
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            detail=UNKNOWN_TOKEN,
+            headers={"WWW-Authenticate": 'Bearer error="invalid_token"'},
+        )
+    if not principal.allows(needed):
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN,
+            detail=f"token {principal.name!r} has {principal.scope} scope; this needs {needed}",
+        )
+    return principal
+
+
+def require_read(request: Request, creds: Credentials) -> auth.Principal:
+    return _principal(request, creds, "read")
+
+
+def require_write(request: Request, creds: Credentials) -> auth.Principal:
+    return _principal(request, creds, "write")
+
+
+def require_observe(request: Request, creds: Credentials) -> auth.Principal:
+    return _principal(request, creds, "observe")
+
+
+def require_operate(request: Request, creds: Credentials) -> auth.Principal:
+    return _principal(request, creds, "operate")
+
+
+Reader = Annotated[auth.Principal, Depends(require_read)]
+Writer = Annotated[auth.Principal, Depends(require_write)]
+Observer = Annotated[auth.Principal, Depends(require_observe)]  # posts observations
+Operator = Annotated[auth.Principal, Depends(require_operate)]  # acknowledges, overrides
+
+
+def problems_error(problems: list[dict[str, Any]], where: str = "body") -> HTTPException:
+    """422 in FastAPI's shape (``detail`` is a list with ``loc`` and ``msg``), plus the row,
+    column or field each problem names; the same body as a service's
+    :class:`~backend.services.errors.Invalid` (for errors found before a service is called)."""
+    detail = Invalid.of(problems, where, "").detail()
+    return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=detail)
+
+
+async def read_upload(request: Request, limit: int) -> tuple[bytes, str, str]:
+    """An uploaded file, sent as the body or as the ``file`` field of a multipart form:
+    (bytes, media type, file name; "" when sent as the body). 413 past ``limit`` bytes, as
+    soon as the header or the bytes read say so."""
+    too_big = HTTPException(
+        status.HTTP_413_CONTENT_TOO_LARGE,
+        detail=too_large("upload", limit),
+    )
+    length = request.headers.get("content-length")
+    ctype = request.headers.get("content-type", "")
+    overhead = MULTIPART_OVERHEAD if ctype.startswith("multipart/") else 0
+    if length is not None and length.isdigit() and int(length) > limit + overhead:
+        raise too_big
+    if ctype.startswith("multipart/form-data"):
+        try:
+            form = await request.form(max_files=1, max_fields=10)
+        except Exception as exc:
+            raise HTTPException(422, detail=f"cannot read the multipart body: {exc}") from exc
+        file = form.get("file")
+        if file is None or isinstance(file, str):
+            raise problems_error(
+                [{"msg": "a multipart upload needs a `file` field", "field": "file"}]
+            )
+        data = await file.read(limit + 1)
+        if len(data) > limit:
+            raise too_big
+        return data, file.content_type or "", file.filename or ""
+    chunks: list[bytes] = []
+    size = 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            raise too_big
+        chunks.append(chunk)
+    return b"".join(chunks), ctype.split(";")[0].strip(), ""

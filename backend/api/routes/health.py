@@ -1,0 +1,62 @@
+"""Health (liveness and readiness) and who the caller is."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request, Response
+
+from backend.api.deps import Reader, RunnerDep, SessionMakerDep
+from backend.api.schemas import HealthOut, WhoAmI
+from backend.services.health import database_ok
+
+router = APIRouter()
+VERSION = "0.1.0"
+
+
+def _health(sessions: SessionMakerDep, runner: RunnerDep) -> HealthOut:
+    db_ok = database_ok(sessions)
+    workers = {
+        "configured": runner.workers,
+        "alive": runner.alive,
+        "running": runner.running,
+        "last_error": runner.last_error,
+    }
+    ok = db_ok and runner.alive
+    return HealthOut(
+        status="ok" if ok else "degraded", database=db_ok, workers=workers, version=VERSION
+    )
+
+
+@router.get("/health", response_model=HealthOut, tags=["health"])
+def health(sessions: SessionMakerDep, runner: RunnerDep) -> HealthOut:
+    """Liveness and readiness together (no token needed)."""
+    return _health(sessions, runner)
+
+
+@router.get("/health/live", tags=["health"])
+def live() -> dict[str, str]:
+    return {"status": "alive"}
+
+
+@router.get(
+    "/health/ready",
+    response_model=HealthOut,
+    tags=["health"],
+    responses={503: {"model": HealthOut, "description": "database or workers not ready"}},
+)
+def ready(sessions: SessionMakerDep, runner: RunnerDep, response: Response) -> HealthOut:
+    out = _health(sessions, runner)
+    if out.status != "ok":
+        response.status_code = 503
+        response.headers["Retry-After"] = "5"
+    return out
+
+
+@router.get("/auth/me", response_model=WhoAmI, tags=["auth"])
+def whoami(principal: Reader, request: Request) -> WhoAmI:
+    """Who the caller's token is and what it may do (the dashboard hides writes for reads)."""
+    return WhoAmI(
+        name=principal.name,
+        scope=principal.scope,
+        token_id=principal.token_id,
+        reads_open=bool(request.app.state.settings.reads_open),
+    )

@@ -1,0 +1,135 @@
+"""Live operations: the settings in force, their history, overrides and applied settings
+(:mod:`backend.operations.service`)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends
+
+from backend.api.deps import (
+    IdPath,
+    Limit,
+    NetworkQuery,
+    NetworksDep,
+    OffsetQuery,
+    Operator,
+    Reader,
+    SessionDep,
+    SettingsDep,
+)
+from backend.api.schemas import ErrorOut
+from backend.operations import service
+from backend.operations.clock import ServiceNow
+from backend.operations.schemas import AppliedRequest, OverrideRequest
+from solver.network import Network
+
+router = APIRouter(prefix="/operations", tags=["operations"])
+
+
+def ops_network(
+    networks: NetworksDep, settings: SettingsDep, network: NetworkQuery = None
+) -> Network:
+    """``?network=``, else the operations network, else the default one."""
+    return networks.get(network if network is not None else settings.operations.network)
+
+
+OpsNetwork = Annotated[Network, Depends(ops_network)]
+
+
+@router.get("/current")
+def current(
+    session: SessionDep,
+    net: OpsNetwork,
+    now: ServiceNow,
+    settings: SettingsDep,
+    _: Reader,
+) -> dict[str, Any]:
+    """The settings in force now: the newest control step's until its `valid_until`; past it,
+    or before the first step, the network's safe rule (`source` "fallback", `expired` true).
+    Overrides in force hold their outlets. `fill_limit_pct` is the `[alarms] fill_pct` above
+    which a tank's fill raises `fill_high` (the Now page marks a tank "high" there)."""
+    return service.current(session, net, now) | {"fill_limit_pct": settings.alarms.fill_pct}
+
+
+@router.get("/history")
+def history(
+    session: SessionDep,
+    net: OpsNetwork,
+    now: ServiceNow,
+    _: Reader,
+    limit: Limit = 50,
+    offset: OffsetQuery = 0,
+) -> dict[str, Any]:
+    """Control steps (newest first, each with `missed_before`: the steps with no row before
+    it), the gaps, applied settings and overrides; each list paged by `limit` and `offset`."""
+    return service.history(session, net, now, limit, offset)
+
+
+@router.get("/overrides")
+def list_overrides(
+    session: SessionDep,
+    net: OpsNetwork,
+    now: ServiceNow,
+    _: Reader,
+    limit: Limit = 50,
+    offset: OffsetQuery = 0,
+) -> dict[str, Any]:
+    page = service.history(session, net, now, limit, offset)["overrides"]
+    return {"items": page["items"], "total": page["total"], "limit": limit, "offset": offset}
+
+
+@router.post(
+    "/overrides",
+    status_code=201,
+    responses={409: {"model": ErrorOut, "description": "the replay clock is not set"}},
+)
+def add_override(
+    body: OverrideRequest,
+    session: SessionDep,
+    net: OpsNetwork,
+    now: ServiceNow,
+    who: Operator,
+) -> dict[str, Any]:
+    """Hold `outlet` at `setting` from now for `duration_s` (service clock): the next plans
+    keep it fixed in the optimization and the settings in force show it."""
+    row = service.add_override(
+        session,
+        net,
+        now,
+        outlet=body.outlet,
+        setting=body.setting,
+        duration_s=body.duration_s,
+        reason=body.reason,
+        by=who.name,
+    )
+    session.commit()
+    return service.override_out(row, now)
+
+
+@router.delete(
+    "/overrides/{override_id}",
+    responses={404: {"model": ErrorOut}, 409: {"model": ErrorOut}},
+)
+def cancel_override(
+    override_id: IdPath, session: SessionDep, now: ServiceNow, who: Operator
+) -> dict[str, Any]:
+    """End an override now (it stays in the history, cancelled)."""
+    row = service.cancel_override(session, override_id, now, who.name)
+    session.commit()
+    return service.override_out(row, now)
+
+
+@router.post("/applied", status_code=201)
+def add_applied(
+    body: AppliedRequest,
+    session: SessionDep,
+    net: OpsNetwork,
+    who: Operator,
+) -> dict[str, Any]:
+    """What was actually applied at `time` (logged with the token's name)."""
+    row = service.add_applied(
+        session, net, time=body.time, settings=body.settings, note=body.note, by=who.name
+    )
+    session.commit()
+    return service.applied_out(row)

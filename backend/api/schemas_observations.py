@@ -1,0 +1,47 @@
+"""Answer models of the observation routes (kept apart from :mod:`backend.api.schemas`)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict
+
+from backend.api.schemas import Utc
+
+#: storage.models.Quantity, spelled out for the OpenAPI document
+QuantityName = Literal["depth", "volume", "flow", "rain"]
+
+
+class ObservationsStored(BaseModel):
+    """What a batch did: new rows, rows already stored with the same value, revised rows."""
+
+    stored: int
+    unchanged: int
+    revised: int
+    network: str
+    source: str
+
+
+class ObservationOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    network: str
+    sensor: str
+    quantity: str
+    time: Utc
+    value: float  # SI: m, m3, m3/s, mm/h
+    unit: str  # the unit it was sent in
+    arrived_at: Utc
+    source: str
+    revised: int
+
+
+class LatestObservation(ObservationOut):
+    age_s: float  # seconds between its time and `now`
+
+
+class LatestOut(BaseModel):
+    network: str
+    now: Utc
+    items: list[LatestObservation]

@@ -1,0 +1,66 @@
+"""What a network is: the description (its typed schema and checks, with the key path and line
+of every problem), its outlets, pumps, storage curves and catchments, building a
+:class:`Network` from a description and its SWMM model, loading a shipped description by name
+(``shipped/*.toml``) or one by path, and drafting a description from any SWMM model.
+"""
+
+from solver.network.catchments import (
+    Catchments,
+    Subcatchment,
+    clip_to_box,
+    gauge_weights,
+    polygon_area,
+    read_catchments,
+)
+from solver.network.curves import constant, functional, tabular
+from solver.network.description import Severity, check, check_text, errors, key_lines, resolve_inp
+from solver.network.draft import draft_network
+from solver.network.draft.delays import measure_delays
+from solver.network.load import available_networks, build_network, load_network
+from solver.network.outlets import SIDEFLOW, FreeConduit, Orifice, Pump, Weir
+from solver.network.types import (
+    CSOStructure,
+    EFDParams,
+    FlowLimit,
+    Inflow,
+    Network,
+    NetworkError,
+    Tank,
+    Weights,
+)
+
+__all__ = [
+    "CSOStructure",
+    "Catchments",
+    "EFDParams",
+    "FlowLimit",
+    "FreeConduit",
+    "Inflow",
+    "Network",
+    "NetworkError",
+    "Orifice",
+    "Pump",
+    "SIDEFLOW",
+    "Severity",
+    "Subcatchment",
+    "Tank",
+    "Weights",
+    "Weir",
+    "available_networks",
+    "build_network",
+    "check",
+    "check_text",
+    "clip_to_box",
+    "constant",
+    "draft_network",
+    "errors",
+    "functional",
+    "gauge_weights",
+    "key_lines",
+    "load_network",
+    "measure_delays",
+    "polygon_area",
+    "read_catchments",
+    "resolve_inp",
+    "tabular",
+]

@@ -1,0 +1,118 @@
+"""Reading a tank's pump, or the conduit draining a tank without a structure, from the .inp.
+
+The two outlets :mod:`solver.network.build` adds to orifices and weirs; each refusal names the
+description's key (and its line) through the builder's :meth:`~Builder.fail`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from solver.network.curves import StorageCurve
+from solver.network.draft.hydraulics import MIN_SLOPE
+from solver.network.outlets import PUMP_TYPES, FreeConduit, Pump
+
+if TYPE_CHECKING:
+    from solver.network.build import Builder, Loc
+
+#: m3/s per model flow unit (the pump curves' flows are in the model's flow units)
+SI_FLOW = {"CMS": 1.0, "LPS": 1e-3, "MLD": 1.0 / 86.4}
+
+
+def _number(s: str) -> float | None:
+    try:
+        return float(s)
+    except ValueError:
+        return None
+
+
+def _invert(b: Builder, node: str) -> float:
+    for sec in ("JUNCTIONS", "OUTFALLS", "STORAGE", "DIVIDERS"):
+        for r in b.sec.get(sec, []):
+            if r[0] == node and len(r) > 1 and (z := _number(r[1])) is not None:
+                return z
+    return 0.0
+
+
+def flow_units(b: Builder) -> str:
+    opts = {r[0].upper(): r[1].upper() for r in b.sec.get("OPTIONS", []) if len(r) >= 2}
+    return opts.get("FLOW_UNITS", "CFS")
+
+
+def pump(b: Builder, row: list[str], curve: StorageCurve, loc: Loc) -> Pump:
+    """The pump of ``row`` ([PUMPS]: name, from, to, curve, status, startup, shutoff)."""
+    name = row[0]
+    if len(row) < 4 or row[3] == "*":
+        raise b.fail(loc, f"pump {name}: an IDEAL pump (no curve) pumps its inflow; not supported")
+    startup = _number(row[5]) if len(row) > 5 else 0.0
+    shutoff = _number(row[6]) if len(row) > 6 else 0.0
+    if startup or shutoff:
+        raise b.fail(
+            loc,
+            f"pump {name}: startup/shutoff depths ({row[5]}, {row[6]}) switch the pump "
+            "themselves; set both to 0 in the model, the controller sets its speed",
+        )
+    units = flow_units(b)
+    if units not in SI_FLOW:
+        raise b.fail(loc, f"pump {name}: flow units {units}: pump curves are read in SI only")
+    ctype, points = "", []
+    for crow in b.sec.get("CURVES", []):
+        if crow[0] != row[3]:
+            continue
+        vals = crow[1:]
+        if len(crow) >= 4 and _number(crow[1]) is None:
+            ctype, vals = crow[1].upper(), crow[2:]
+        x, q = _number(vals[0]), _number(vals[1]) if len(vals) > 1 else None
+        if x is None or q is None:
+            raise b.fail(loc, f"pump {name}: curve {row[3]!r} has a row that is not numbers")
+        points.append((x, q * SI_FLOW[units]))
+    if not points:
+        raise b.fail(loc, f"pump {name}: curve {row[3]!r} not in [CURVES]")
+    kind = ctype.replace("PUMP", "TYPE")
+    if kind not in PUMP_TYPES:
+        raise b.fail(
+            loc,
+            f"pump {name}: curve {row[3]!r} is of type {ctype or '?'}; supported: PUMP1 "
+            "(volume), PUMP2 (depth, steps), PUMP3 (head), PUMP4 (depth); not PUMP5 "
+            "(variable speed) or IDEAL",
+        )
+    if any(x1 < x0 for (x0, _), (x1, _) in zip(points[:-1], points[1:], strict=False)):
+        raise b.fail(loc, f"pump {name}: the x values of curve {row[3]!r} must increase")
+    lift = _invert(b, row[2]) - _invert(b, row[1])
+    return Pump(name, kind, tuple(points), lift, curve.volume if kind == "TYPE1" else None)
+
+
+def free_conduit(b: Builder, i: int, loc: Loc) -> tuple[FreeConduit, str]:
+    """The one conduit leaving tank ``i``, which has no outlet structure, and its end node."""
+    td = b.d.tanks[i]
+    conduits = [r for r in b.sec.get("CONDUITS", []) if r[1] == td.name]
+    if len(conduits) != 1:
+        raise b.fail(
+            ("tanks", i),
+            f"tank {td.name} has no outlet structure and {len(conduits)} conduits leaving it: "
+            "an uncontrolled tank needs one conduit draining it (or name its outlet in `orifice`)",
+        )
+    row = conduits[0]
+    xs = next((r for r in b.sec.get("XSECTIONS", []) if r[0] == row[0]), None)
+    shape = xs[1].upper() if xs else "?"
+    if xs is None or shape not in ("CIRCULAR", "RECT_CLOSED", "RECT_OPEN"):
+        raise b.fail(
+            ("tanks", i),
+            f"conduit {row[0]} draining tank {td.name}: shape {shape} is not supported "
+            "(CIRCULAR, RECT_CLOSED, RECT_OPEN)",
+        )
+    length, n = float(row[3]), float(row[4])
+    in_off = _number(row[5]) if len(row) > 5 else 0.0
+    out_off = _number(row[6]) if len(row) > 6 else 0.0
+    opts = {r[0].upper(): r[1].upper() for r in b.sec.get("OPTIONS", []) if len(r) >= 2}
+    z1, z2 = _invert(b, row[1]), _invert(b, row[2])
+    if opts.get("LINK_OFFSETS", "DEPTH") == "ELEVATION":
+        top, bottom = in_off if in_off is not None else z1, out_off if out_off is not None else z2
+    else:
+        top, bottom = z1 + (in_off or 0.0), z2 + (out_off or 0.0)
+    slope = max((top - bottom) / length, MIN_SLOPE) if length > 0 else MIN_SLOPE
+    barrels = int(float(xs[6])) if len(xs) > 6 and _number(xs[6]) else 1
+    outlet = FreeConduit(
+        row[0], shape, float(xs[2]), float(xs[3]), n, slope, top - z1, max(barrels, 1)
+    )
+    return outlet, row[2]

@@ -1,0 +1,67 @@
+"""The SWMM engine and its files: reading a .inp (its sections, events, a copy pointed at one
+event; and the typed model with the line of every row, for messages), the engine adapter that
+steps a simulation and reads and writes by index, and SWMM's report file.
+
+Nothing here knows what a network description is; :mod:`solver.network` builds on it.
+"""
+
+from solver.swmm.engine import (
+    Reader,
+    SimulationError,
+    Swmm,
+    SwmmFailure,
+    advance,
+    open_swmm,
+    report_error,
+    toolkit,
+)
+from solver.swmm.inp import (
+    Event,
+    InpError,
+    find_events,
+    inp_events,
+    inp_text,
+    read_sections,
+    write_event_copy,
+)
+from solver.swmm.inpfile import (
+    InpModel,
+    InpParseError,
+    Link,
+    LinkKind,
+    NodeKind,
+    Storage,
+    read_inp,
+    read_rows,
+)
+from solver.swmm.report import Report, ReportError, parse_report, read_report
+
+__all__ = [
+    "Event",
+    "InpError",
+    "InpModel",
+    "InpParseError",
+    "Link",
+    "LinkKind",
+    "NodeKind",
+    "Report",
+    "Reader",
+    "ReportError",
+    "SimulationError",
+    "Storage",
+    "Swmm",
+    "SwmmFailure",
+    "advance",
+    "find_events",
+    "inp_events",
+    "inp_text",
+    "open_swmm",
+    "parse_report",
+    "read_inp",
+    "read_report",
+    "read_rows",
+    "read_sections",
+    "report_error",
+    "toolkit",
+    "write_event_copy",
+]
