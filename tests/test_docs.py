@@ -1,4 +1,4 @@
-"""The documentation says what the code does: every command and option the README shows exists
+"""The documentation says what the code does: every command and option docs/cli.md shows exists
 (and every option a command has is shown), every option a benchmark's usage line shows exists,
 and every relative link in the Markdown files resolves."""
 
@@ -27,9 +27,9 @@ def _help(argv: list[str]) -> str:
 
 
 def _cli_usage() -> dict[str, set[str]]:
-    """The README's command-line block: command (``token create``, ``sweep``) -> its options."""
-    text = (ROOT / "README.md").read_text()
-    block = text.split("## Command line", 1)[1].split("```text", 1)[1].split("```", 1)[0]
+    """docs/cli.md's usage block: command (``token create``, ``sweep``) -> its options."""
+    text = (ROOT / "docs" / "cli.md").read_text()
+    block = text.split("# Command line", 1)[1].split("```text", 1)[1].split("```", 1)[0]
     usage: dict[str, set[str]] = {}
     current = ""
     for line in block.splitlines():
@@ -49,21 +49,21 @@ USAGE = _cli_usage()
 CLI = [sys.executable, "-c", "from backend.cli import main; main()"]
 
 
-def test_the_readme_lists_the_commands() -> None:
+def test_the_cli_page_lists_the_commands() -> None:
     help_text = _help(CLI)
     listed = {c.split()[0] for c in USAGE}
     shown = set(re.findall(r"^\s{2,}([a-z][a-z-]+)\s", help_text.split("Commands:", 1)[1], re.M))
-    assert listed == shown, f"README {sorted(listed)} vs --help {sorted(shown)}"
+    assert listed == shown, f"docs/cli.md {sorted(listed)} vs --help {sorted(shown)}"
 
 
 @pytest.mark.parametrize("command", sorted(USAGE))
-def test_readme_options_are_the_commands_options(command: str) -> None:
-    """Both ways: an option in the README that the command lacks is a stale doc, an option of
-    the command that the README leaves out is a missing one."""
+def test_cli_page_options_are_the_commands_options(command: str) -> None:
+    """Both ways: an option in docs/cli.md that the command lacks is a stale doc, an option of
+    the command that docs/cli.md leaves out is a missing one."""
     has = set(OPTION.findall(_help(CLI + command.split()))) - {"--help"}
     shown = USAGE[command]
-    assert shown <= has, f"README shows {sorted(shown - has)} that `ccmpc {command}` lacks"
-    assert has <= shown, f"`ccmpc {command}` has {sorted(has - shown)} the README leaves out"
+    assert shown <= has, f"docs/cli.md shows {sorted(shown - has)} that `ccmpc {command}` lacks"
+    assert has <= shown, f"`ccmpc {command}` has {sorted(has - shown)} docs/cli.md leaves out"
 
 
 def _bench_usage() -> dict[str, set[str]]:

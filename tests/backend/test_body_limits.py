@@ -1,4 +1,4 @@
-"""The 413 states the limit the README states (issue 18): the configured upload limit (the
+"""The 413 states the limit docs/api.md states: the configured upload limit (the
 file's size), not the larger request size the multipart overhead allows; the JSON body limit
 likewise. Whichever check refuses the body (the middleware on the declared length, or the
 route on the file it read), the message is the same."""
@@ -8,18 +8,18 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from backend.api.security import MAX_JSON_BODY, MULTIPART_OVERHEAD
 from backend.config import Settings
-from backend.security import MAX_JSON_BODY, MULTIPART_OVERHEAD
 from tests.backend.conftest import Api
 
 V1 = "/api/v1"
-README = Path(__file__).resolve().parents[2] / "README.md"
+API_DOC = Path(__file__).resolve().parents[2] / "docs" / "api.md"
 UPLOAD_413 = "the upload is larger than the limit of 5,000,000 bytes (5 MB)"
 
 
-def test_the_readme_states_the_default_upload_limit() -> None:
+def test_the_api_doc_states_the_default_upload_limit() -> None:
     assert Settings().max_upload_bytes == 5_000_000
-    text = " ".join(README.read_text(encoding="utf-8").split())
+    text = " ".join(API_DOC.read_text(encoding="utf-8").split())
     stated = re.search(
         r"413 for a file above `max_upload_bytes` \(default ([\d,]+) bytes \((\d+) MB\)", text
     )
