@@ -8,8 +8,7 @@ controller with each variant. A variant is ``NAME`` or ``NAME:FIELD=VALUE[;FIELD
 ``priority:terminal_weight=0.05``, ``priority:tail_steps=12`` (a coarse tail of 12 x 30 min,
 :mod:`solver.qp.tail`). Columns: total CSO, its distance to the floor, WWTP volume,
 the overflow-priority measure (:func:`solver.evaluation.kpi.overflow_priority`, sum W_tank CSO_tank)
-and
-its change against the all-open run (negative: better than all-open) and the median solve time
+and its change against the all-open run (negative: better than all-open) and the median solve time
 of the steps that solved. Run from the repository
 root::
 

@@ -6,8 +6,7 @@ robin, ``--repeat`` times (default 7); the table shows the median and the fastes
 ``python -c pass`` is the floor (the interpreter alone). For ``simulate`` the run's JSON
 (``--json``) gives the closed loop's own time (``wall_s - setup_s`` of
 :func:`solver.plant.simulation.run`: opening SWMM to the KPIs); "outside" is the command's wall
-time
-less that. ``--baseline DIR`` times another source tree (a checkout of an earlier commit) in
+time less that. ``--baseline DIR`` times another source tree (a checkout of an earlier commit) in
 the same rounds, its commands and this tree's in turn, and gives both medians and their ratio:
 on a shared machine only numbers from one run compare. The first ``simulate`` fills the
 perfect-forecast cache of the work directory (one more SWMM run) and is left out of the

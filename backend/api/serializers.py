@@ -59,10 +59,9 @@ def job_out(run: Run) -> JobOut:
 
 
 #: The unit of each KPI of solver/evaluation/kpi.py (``KPIs.to_dict``): every volume is m3 (the
-#: weighted
-#: cost and the overflow priority too: their weights are dimensionless). Entries of a mapping
-#: take the mapping's unit, except continuity errors (``*_pct``), which are %. A KPI not listed
-#: here gets no unit (rather than a guessed one).
+#: weighted cost and the overflow priority too: their weights are dimensionless). Entries of a
+#: mapping take the mapping's unit, except continuity errors (``*_pct``), which are %. A KPI not
+#: listed here gets no unit (rather than a guessed one).
 KPI_UNITS: dict[str, str] = {
     "cso": "m3",
     "river": "m3",

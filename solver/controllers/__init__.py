@@ -3,8 +3,7 @@ settings out), the registry that states what each one needs and does (``CONTROLL
 operational plan: one solve from a measured state (``make_plan``, ``plan_of``).
 
 The MPC controller and the plan are imported when first used: the QP back ends take a while to
-import.
-"""
+import."""
 
 from __future__ import annotations
 

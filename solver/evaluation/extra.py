@@ -1,8 +1,7 @@
 """The tables a report carries beside the paper's CSO and WWTP tables.
 
 - ``balance``: the volume balance of each run (:func:`solver.evaluation.accounting.mass_balance`):
-the
-  CSO of the structures, the other flooded nodes (Astlingen: J15, J1), the total spill, the
+  the CSO of the structures, the other flooded nodes (Astlingen: J15, J1), the total spill, the
   water stored at the end, the WWTP, other outflow and losses against the inflow, the residual
   and SWMM's own continuity error; only when a scenario's KPIs carry SWMM's continuity.
 - ``spills``: spill events per structure under the 12/24 rule and hours spilled

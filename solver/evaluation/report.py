@@ -52,8 +52,7 @@ def less_overflow_pct(reference: float, value: float) -> float | None:
     """Change of an overflow volume against the reference, % (positive = less overflow).
 
     :func:`solver.evaluation.kpi.cso_percent_change`, with ``None`` where it is undefined (a zero
-    reference
-    with a non-zero value).
+    reference with a non-zero value).
     """
     return _defined(cso_percent_change(value, reference))
 

@@ -2,13 +2,11 @@
 
 - :func:`closed_loop` is the generic loop (one .inp, one controller, optional forecast);
 - :func:`run` does one experiment from :class:`~solver.plant.params.RunParams` (event copy,
-forecast,
-  controller, loop, KPIs);
+  forecast, controller, loop, KPIs);
 - :class:`SimulationResult` is what both return, :func:`json_safe` its JSON form.
 
 The SWMM toolkit lives in :mod:`solver.swmm`, the trace names in :mod:`solver.evaluation.traces`,
-the
-parameters in :mod:`solver.plant.params`, the perfect forecast in :mod:`solver.plant.perfect`.
+the parameters in :mod:`solver.plant.params`, the perfect forecast in :mod:`solver.plant.perfect`.
 
 Timing of the loop (control step k, t = k dt seconds after the start): the tank volumes are read,
 the controller acts on them and on the forecast window starting at row k, its settings are applied,

@@ -1,8 +1,8 @@
 """The digital twin's plant: SWMM advanced one control step at a time by someone else's loop.
 
 :func:`solver.plant.simulation.closed_loop` owns its loop: it asks a controller for settings at
-every
-step. A digital twin turns this around: SWMM plays the real network, and the settings come from
+every step. A digital twin turns this around: SWMM plays the real network, and the settings come
+from
 outside (the service's operations loop, read over REST). :class:`Plant` is that network:
 
 - ``with Plant(network, event, workdir) as plant:`` writes the event's copy of the .inp (as
@@ -15,8 +15,7 @@ outside (the service's operations loop, read over REST). :class:`Plant` is that 
 - :meth:`Plant.advance` moves SWMM one control step; it answers whether another step is due;
 - :meth:`Plant.finish` runs SWMM to its end and returns the same
   :class:`~solver.plant.simulation.SimulationResult` (KPIs, traces, timings, warnings) as the
-  closed
-  loop, so a twin run writes the same JSON as ``ccmpc simulate --json``.
+  closed loop, so a twin run writes the same JSON as ``ccmpc simulate --json``.
 
 Driven with the same controller and forecast as :func:`~solver.plant.simulation.run`, a Plant gives
 the same KPIs to the last digit (tests/solver/test_twin.py).

@@ -20,8 +20,8 @@ OUTFLOW_LIMITS = ("linear", "orifice")
 #: stored at the end of the horizon (terminal_weight)
 OVERFLOW_COSTS = ("accumulated", "volume", "priority")
 #: the internal model: "identified" takes a tank's ``model_beta`` from the network description
-#: where one is given (solver/studies/identify.py); "paper" the line of the orifice (max flow /
-#: volume)
+#: where one is given (solver/studies/identify.py); "paper" the line of the orifice (max flow
+#: / volume)
 MODELS = ("identified", "paper")
 #: whose chance-constraint slack weights: "tank" (a tank's own [[tanks]] slack_weight where the
 #: description gives one), "network" ([weights] slack for every tank, the paper's)

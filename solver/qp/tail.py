@@ -225,8 +225,7 @@ class Tail:
         self.Sx2 = pred.Sx2[rows]
         self.Sw2 = sp.csr_matrix(pred.Sw2[rows])
         # the model error (solver/studies/calibration.py) widens the upper limits (11)/(26) only,
-        # as on
-        # the fine steps
+        # as on the fine steps
         self.var_e: np.ndarray | None = None
         if p._var_e is not None:
             e = model_error_std(p.model.network)

@@ -30,9 +30,8 @@ widens only the *upper* limits (11)/(26) (and the reported gamma-quantile); the 
 
 The numbers are each tank's ``model_error`` in the network description (Astlingen's in
 ``solver/network/shipped/astlingen.toml``); ``python -m solver.studies.calibration [--network N]``
-identifies
-them (for Astlingen on aug2000, oct2000 and aug2008, evaluated on oct2005: docs/results.md,
-"Chance-constraint calibration").
+identifies them (for Astlingen on aug2000, oct2000 and aug2008, evaluated on oct2005:
+docs/results.md, "Chance-constraint calibration").
 """
 
 from __future__ import annotations

@@ -1,6 +1,5 @@
 """The whole chain of live operations in one service: the operations loop plans from posted levels,
-a
-tank's sensor falls silent, the plan uses the estimate, flags it, and an alarm is raised, then
+a tank's sensor falls silent, the plan uses the estimate, flags it, and an alarm is raised, then
 cleared when the sensor returns; each change reaches a local webhook receiver (signed) and a
 local SMTP server (aiosmtpd) exactly once."""
 

@@ -1,6 +1,5 @@
 """Run-off from the network's state at the issue time (solver/plant/runoff.py InitialState): a
-warm-up
-of observed rain, or a SWMM hot start file, against the empty model, on Astlingen."""
+warm-up of observed rain, or a SWMM hot start file, against the empty model, on Astlingen."""
 
 from __future__ import annotations
 

@@ -27,8 +27,7 @@ def event_limits(
     """The floor of the event's total CSO (m3), a lower bound for any control of the outlets:
     the all-open run's spills upstream of control plus the least spill of the tanks relaxed into
     one bucket emptied at the plant's capacity (solver/studies/limit.py), with its parts, the
-    capacity
-    and the assumptions. Beside it the earlier estimate (not a floor: controllers beat it),
+    capacity and the assumptions. Beside it the earlier estimate (not a floor: controllers beat it),
     `below_capacity`: what the all-open run spills while the plant takes less than its
     capacity, per structure. A run's distance to the floor is its total CSO minus `floor`.
     Computed once per network and event (a few seconds)."""

@@ -1,8 +1,7 @@
 """The network description: its typed schema (:mod:`.schema`) and ``check`` (:mod:`.checks`).
 
 A description is the TOML file of :mod:`solver.network` (``solver/network/shipped/astlingen.toml``
-is
-one); ``docs/networks.md`` explains every key. :func:`check` lists every problem with its key
+is one); ``docs/networks.md`` explains every key. :func:`check` lists every problem with its key
 path and line; :func:`parse` gives the typed description of a valid file.
 """
 

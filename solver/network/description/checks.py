@@ -4,9 +4,8 @@
 
 * TOML syntax errors (with the parser's line);
 * schema errors (:mod:`solver.network.description.schema`): a missing key, a wrong type, a value
-out of
-  range, an unknown key, each with its TOML key path (``tanks[2].orifice``), the line of that key
-  in the file (or of the table it is missing from) and what is allowed;
+  out of range, an unknown key, each with its TOML key path (``tanks[2].orifice``), the line of
+  that key in the file (or of the table it is missing from) and what is allowed;
 * consistency errors: duplicated names, a receiving water that is not declared, rule-based
   settings for outlets that are not controlled, figure tanks that are not tanks;
 * model errors: a name that must exist in the .inp (storage nodes, outlets, outfalls, gauges,
