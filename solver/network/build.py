@@ -1,8 +1,7 @@
 """Building a :class:`~solver.network.Network` from a checked description and its .inp.
 
 The description has passed :func:`solver.network.description.check` (names exist, outlets drain
-their
-tanks); what is refused here is what the internal model cannot represent, each refusal naming
+their tanks); what is refused here is what the internal model cannot represent, each refusal naming
 the key (and its line) that asks for it.
 """
 
@@ -33,7 +32,13 @@ from solver.network.types import (
     Tank,
     Weights,
 )
-from solver.swmm import Event, inp_events, read_sections
+from solver.swmm import (
+    Event,
+    flow_units_of,
+    inp_events,
+    read_sections,
+    units_refusal,
+)
 
 Loc = tuple[str | int, ...]
 
@@ -103,6 +108,8 @@ class Builder:
 
     def network(self) -> Network:
         d = self.d
+        if (refusal := units_refusal(flow_units_of(self.sec))) is not None:
+            raise self.fail(("inp",), refusal)
         if d.wwtp_outfall not in self.outfalls:
             raise self.fail(("wwtp_outfall",), f"outfall {d.wwtp_outfall!r} not in {self.inp}")
         tanks = tuple(self.tank(i) for i in range(len(d.tanks)))

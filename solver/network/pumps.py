@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 from solver.network.curves import StorageCurve
 from solver.network.draft.hydraulics import MIN_SLOPE
 from solver.network.outlets import PUMP_TYPES, FreeConduit, Pump
+from solver.swmm import flow_units_of
 
 if TYPE_CHECKING:
     from solver.network.build import Builder, Loc
@@ -35,8 +36,7 @@ def _invert(b: Builder, node: str) -> float:
 
 
 def flow_units(b: Builder) -> str:
-    opts = {r[0].upper(): r[1].upper() for r in b.sec.get("OPTIONS", []) if len(r) >= 2}
-    return opts.get("FLOW_UNITS", "CFS")
+    return flow_units_of(b.sec)
 
 
 def pump(b: Builder, row: list[str], curve: StorageCurve, loc: Loc) -> Pump:

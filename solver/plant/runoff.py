@@ -50,14 +50,13 @@ import numpy as np
 from solver.forecast import InflowForecast
 from solver.network import Network
 from solver.plant.perfect import record_uncontrolled
-from solver.swmm import InpError, read_sections
+from solver.swmm import US_UNITS, InpError, flow_units_of, read_sections
 
 #: Simulation start when a forecast gives none (a Saturday, midnight).
 DEFAULT_START = datetime(2000, 1, 1)
 #: Name prefix of the time series the copies add (one per gauge).
 SERIES_PREFIX = "rainforecast_"
-#: SWMM flow units whose rainfall intensity unit is in/h (all others: mm/h).
-_US_FLOW_UNITS = ("CFS", "GPM", "MGD")
+#: mm per inch: a model in US units (US_UNITS) reads rain intensities in in/h, others in mm/h
 _MM_PER_INCH = 25.4
 #: [OPTIONS] entries the copies set (the window of the forecast).
 _WINDOW_OPTIONS = (
@@ -208,10 +207,7 @@ def rain_to_inflow(
     """
     sections = read_sections(network.inp_path)
     _check_gauges(rain.gauges, [row[0] for row in sections.get("RAINGAGES", [])], network)
-    flow_units = next(
-        (r[1].upper() for r in sections.get("OPTIONS", []) if r[0].upper() == "FLOW_UNITS"), "CFS"
-    )
-    to_model = 1.0 / _MM_PER_INCH if flow_units in _US_FLOW_UNITS else 1.0
+    to_model = 1.0 / _MM_PER_INCH if flow_units_of(sections) in US_UNITS else 1.0
     taken = {row[0] for row in sections.get("TIMESERIES", [])}
     series = {g: _free_name(f"{SERIES_PREFIX}{g}", taken) for g in rain.gauges}
 

@@ -16,12 +16,16 @@ from solver.swmm.engine import (
     toolkit,
 )
 from solver.swmm.inp import (
+    DEFAULT_FLOW_UNITS,
+    US_UNITS,
     Event,
     InpError,
     find_events,
+    flow_units_of,
     inp_events,
     inp_text,
     read_sections,
+    units_refusal,
     write_event_copy,
 )
 from solver.swmm.inpfile import (
@@ -37,6 +41,10 @@ from solver.swmm.inpfile import (
 from solver.swmm.report import Report, ReportError, parse_report, read_report
 
 __all__ = [
+    "DEFAULT_FLOW_UNITS",
+    "US_UNITS",
+    "flow_units_of",
+    "units_refusal",
     "Event",
     "InpError",
     "InpModel",

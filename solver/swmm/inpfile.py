@@ -15,10 +15,14 @@ from enum import StrEnum
 from pathlib import Path
 from typing import TypedDict
 
-from solver.swmm.inp import InpText, inp_text
+from solver.swmm.inp import DEFAULT_FLOW_UNITS, US_UNITS, InpText, inp_text
 
 _SECTION = re.compile(r"^\s*\[([^\]]+)\]")
-US_UNITS = {"CFS", "GPM", "MGD"}
+#: Why a model in US customary units is refused: every number read from it would be taken for SI
+US_UNITS_REFUSED = (
+    "lengths in ft, volumes in ft3 and flows in cfs; this version reads SWMM models in SI units"
+    " only (FLOW_UNITS CMS, LPS or MLD) and refuses the others rather than take ft3 for m3"
+)
 
 
 class InpParseError(ValueError):
@@ -170,8 +174,14 @@ class InpModel:
     curves: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
 
     @property
+    def flow_units(self) -> str:
+        """FLOW_UNITS of [OPTIONS]; SWMM's own default, CFS, where the model gives none."""
+        return self.options.get("FLOW_UNITS", DEFAULT_FLOW_UNITS).upper()
+
+    @property
     def us_units(self) -> bool:
-        return self.options.get("FLOW_UNITS", "CMS").upper() in US_UNITS
+        """US customary units (ft, ft3, cfs): what SWMM assumes for CFS, GPM and MGD flows."""
+        return self.flow_units in US_UNITS
 
     @property
     def outfalls(self) -> list[str]:

@@ -19,7 +19,7 @@ from solver.network.description.schema import (
     path_text,
 )
 from solver.network.draft.hydraulics import follow
-from solver.swmm import InpModel, LinkKind, NodeKind
+from solver.swmm import InpModel, LinkKind, NodeKind, units_refusal
 
 OUTLET_KINDS = (LinkKind.ORIFICE, LinkKind.WEIR, LinkKind.PUMP, LinkKind.OUTLET)
 
@@ -60,6 +60,8 @@ class ModelChecker:
 
     def run(self) -> list[Problem]:
         d, m = self.d, self.m
+        if (refusal := units_refusal(m.flow_units)) is not None:
+            self.add(("inp",), refusal, "a model with FLOW_UNITS CMS")
         if d.wwtp_outfall is not None and d.wwtp_outfall not in m.outfalls:
             self.add(
                 ("wwtp_outfall",),

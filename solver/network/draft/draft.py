@@ -11,7 +11,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from solver.network.draft.hydraulics import FlowPath, follow, full_flow, travel_time, upstream_nodes
-from solver.swmm import InpModel, Link, LinkKind, NodeKind, Storage, read_inp
+from solver.swmm import (
+    InpModel,
+    Link,
+    LinkKind,
+    NodeKind,
+    Storage,
+    read_inp,
+    units_refusal,
+)
 
 DEFAULT_DT = 300.0
 CONTROL_KINDS = (LinkKind.ORIFICE, LinkKind.WEIR, LinkKind.PUMP, LinkKind.OUTLET)
@@ -116,11 +124,8 @@ def draft_network(
     """
     model = read_inp(inp_path)
     cannot: list[str] = []
-    if model.us_units:
-        cannot.append(
-            f"flow units {model.options.get('FLOW_UNITS')}: volumes are in ft3 and flows in cfs;"
-            " the internal model's weights and limits assume SI (m3, m3/s)"
-        )
+    if (refusal := units_refusal(model.flow_units)) is not None:
+        cannot.append(refusal)
     if not model.storage:
         cannot.append("no [STORAGE] nodes: the internal model needs at least one tank")
     tanks = [_draft_tank(model, s, dt) for s in model.storage.values()]
