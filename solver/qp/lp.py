@@ -5,7 +5,7 @@ L1 roughness (``MPCSettings.roughness == "l1"``): two blocks ``dp, dm >= 0`` of 
 with ``u[k] - u[k-1] - dp[k] + dm[k] = 0`` (``u[-1]`` = the previous control, on the right-hand
 side) and cost ``l1_weight`` on each, so that ``dp + dm = |u[k] - u[k-1]|`` at an optimum.
 
-The box (:func:`implied_box`): the bounds of the problem, and where it has none,
+The box (:meth:`BoxMaker.box`): the bounds of the problem, and where it has none,
 * delay cells and overflows: interval arithmetic on the dynamics, step by step (a cell is a sum
   of flows bounded by the boxes of the step before; a tank's overflow is at most what the tank
   could hold plus what could enter it, as its volume after the step is >= its lower bound);
@@ -69,12 +69,12 @@ class BoxMaker:
 
     def __init__(self, p: MPCProblem) -> None:
         nt, nx = p.nt, p.nx
-        Bo = p._Bot
+        Bo = p.Bot
         self.valid = bool(np.allclose(Bo[:nt], -np.eye(nt)) and not np.any(Bo[nt:]))
-        self.valid = self.valid and (p._tail is None or p._tail.valid)  # the coarse tail
+        self.valid = self.valid and (p.tail is None or p.tail.valid)  # the coarse tail
         self.p = p
         Ap, An = np.maximum(p.At, 0.0), np.minimum(p.At, 0.0)
-        self.Bp, self.Bn = np.maximum(p._But, 0.0).T, np.minimum(p._But, 0.0).T
+        self.Bp, self.Bn = np.maximum(p.But, 0.0).T, np.minimum(p.But, 0.0).T
         self.Tp, self.Tn = Ap[:, :nt].T, An[:, :nt].T  # tanks at k-1 -> every row at k
         self.Cp, self.Cn = Ap[:, nt:].T, An[:, nt:].T  # cells at k-1 -> every row at k
         # the cells' recursion settles after this many sweeps (a chain of delays)
@@ -109,7 +109,7 @@ class BoxMaker:
             parts: list[np.ndarray] = []
             starts: list[int] = []
             jjs: list[int] = []
-            for jj, rows in enumerate(p._u_rows):
+            for jj, rows in enumerate(p.layout.outflow_rows):
                 n = rows.size // N
                 if n:
                     starts.append(sum(r.size for r in parts))
@@ -191,14 +191,14 @@ class BoxMaker:
         if p.chance:  # c >= V + qw - h of its row, at its least at an optimum
             a, b = o["c"]
             x_hi = hi[xs : xs + N * nx].reshape(N, nx)[:, :nt].reshape(-1)
-            hi[a:b] = np.maximum(x_hi + hi[qs : qs + N * nt] - qp.h[p._c_rows], 0.0)
+            hi[a:b] = np.maximum(x_hi + hi[qs : qs + N * nt] - qp.h[p.layout.upper_rows], 0.0)
         if p.l1:
             a, b = o["dp"][0], o["dm"][1]
             top = float(np.max(hi[o["u"][0] : o["u"][1]], initial=0.0))
             top += 0.0 if u_prev is None else float(np.max(np.abs(u_prev), initial=0.0))
             hi[a:b] = top
-        if p._tail is not None:  # the coarse tail's blocks (solver/qp/tail.py)
-            p._tail.box(p, qp, lo, hi)
+        if p.tail is not None:  # the coarse tail's blocks (solver/qp/tail.py)
+            p.tail.box(p, qp, lo, hi)
         return lo, hi
 
 
@@ -237,7 +237,7 @@ def polish(p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:
                 z[c] = u[k, j]
         # x~[k+1] = At x~[k] + But u[k] + Bot qw[k] + beq[k] (beq[0] holds At x~0; Bot = -1
         # on the tanks, checked by BoxMaker.valid)
-        prev = (p.At @ prev if k else 0.0) + p._But @ u[k] + p._Bot @ qw[k] + beq[k]
+        prev = (p.At @ prev if k else 0.0) + p.But @ u[k] + p.Bot @ qw[k] + beq[k]
         over = np.maximum(prev[:nt] - vhi, 0.0)
         under = np.minimum(np.maximum(vlo - prev[:nt], 0.0), qw[k])
         qw[k] += over - under
@@ -248,15 +248,15 @@ def polish(p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:
     z[o["u"][0] : o["u"][1]] = u.reshape(-1)
     if p.chance:  # v + qw - c <= h
         a, b = o["c"]
-        need = x[:, :nt].reshape(-1) + qw.reshape(-1) - qp.h[p._c_rows]
+        need = x[:, :nt].reshape(-1) + qw.reshape(-1) - qp.h[p.layout.upper_rows]
         z[a:b] = np.maximum(z[a:b], need)
     if p.l1:
         up = qp.beq[N * nx : N * nx + nu]  # u[-1]
         du = np.diff(np.vstack([up[None, :], u]), axis=0).reshape(-1)
         z[o["dp"][0] : o["dp"][1]] = np.maximum(du, 0.0)
         z[o["dm"][0] : o["dm"][1]] = np.maximum(-du, 0.0)
-    if p._tail is not None:  # the coarse tail's blocks (solver/qp/tail.py)
-        z = p._tail.polish(p, qp, z)
+    if p.tail is not None:  # the coarse tail's blocks (solver/qp/tail.py)
+        z = p.tail.polish(p, qp, z)
     return z
 
 
@@ -268,7 +268,7 @@ def quadratic_cost(p: MPCProblem, z: np.ndarray, u_prev: np.ndarray | None) -> f
     u = z[o["u"][0] : o["u"][1]].reshape(N, nu)
     up = np.zeros(nu) if u_prev is None else np.asarray(u_prev, dtype=float)
     du = np.diff(np.vstack([up[None, :], u]), axis=0)
-    return float(q_lin @ z + p._R * np.sum(du * du))
+    return float(q_lin @ z + p.R * np.sum(du * du))
 
 
 def certify(

@@ -5,6 +5,8 @@ constraint matrices keep a fixed banded sparsity pattern)::
 
     z = [ x~[1..N] | u[0..N-1] | qw[0..N-1] | c~[0..N-1] | s~[0..N-1] ]   (c, s only for CC-MPC)
 
+(:class:`~solver.qp.layout.Layout` is the index map of z and of the constraint rows.)
+
 Scaling: tank volumes and volume-like slacks are divided by dt ("m3/s for one step"), so the
 mass balance has unit coefficients and volumes, flows and slacks are all O(0.01..10).
 Only vectors change between solves: the equality right-hand side (initial state and expected
@@ -76,9 +78,10 @@ from solver.model import (
 )
 from solver.qp.backends import Backend, make_backend
 from solver.qp.data import Plan, QPData
+from solver.qp.layout import Layout
 from solver.qp.lp import BoxMaker, Certificate, certified, l1_rows, quadratic_cost
 from solver.qp.settings import LP_SOLVERS, MPCSettings
-from solver.qp.tail import Tail, tail_sizes
+from solver.qp.tail import Tail
 
 
 @dataclass
@@ -143,15 +146,18 @@ class MPCProblem:
         # each tank's weight per m3 of its slacks c and s (CC-MPC only; set by _cost, read by
         # the tail)
         self.slack_c = self.slack_s = np.zeros(0)
-        self._layout()
+        self._sizes()
         self._equalities()
         self._inequalities()
         self._bounds()
         self._cost()
-        self._var_e: np.ndarray | None = None  # the model error's variance (CC-MPC only)
+        self.var_e: np.ndarray | None = None  # the model error's variance (CC-MPC only)
         if self.chance:  # MPC needs no sigma (and at a whole event's N, Sw would not fit)
             self._variances()
-        self._tail = Tail(self) if s.tail_steps else None
+        self.tail = Tail(self) if s.tail_steps else None
+        if self.tail is not None:
+            self._add_tail(self.tail)
+        self._P_scaled = sp.csc_matrix(self.P / self.cost_scale)
         self.backend = make_backend(s.solver, s.eps) if backend is None else backend
         self.retry_settings = s.retry
         self.retry_solver = None if self.retry_settings is None else self.retry_settings.solver
@@ -159,14 +165,10 @@ class MPCProblem:
         self._retry: MPCProblem | None = None  # built on first use
         self._box: BoxMaker | None = None
 
-    # ------------------------------------------------------------------ layout
-    def _idx(self, name: str, k: int, i: int, width: int) -> int:
-        """Position in z of element ``i`` of block ``name`` at step ``k``."""
-        return self.off[name][0] + k * width + i
-
-    def _layout(self) -> None:
-        """Sizes, state scaling, the offsets of the blocks of z and the tank limits."""
-        m, N = self.model, self.N
+    # ------------------------------------------------------------------ build
+    def _sizes(self) -> None:
+        """Sizes, state scaling, the tank limits and the layout of z and of the rows."""
+        m = self.model
         dt = m.dt
         nt, nx, nu, nw = m.nt, m.nx, m.nu, m.nw
         self.nt, self.nx, self.nu, self.nw = nt, nx, nu, nw
@@ -176,20 +178,8 @@ class MPCProblem:
         self.d = d
         self.At = (d[:, None] * m.A) / d[None, :]
         self.Bwt = d[:, None] * m.Bw
-        self._But = d[:, None] * m.Bu
-        self._Bot = d[:, None] * m.Bo
-
-        off = {}
-        n = 0
-        for name, size in (
-            (("x", N * nx), ("u", N * nu), ("qw", N * nt))
-            + ((("c", N * nt), ("s", N * nt)) if self.chance else ())
-            + ((("dp", N * nu), ("dm", N * nu)) if self.l1 else ())
-            + tail_sizes(self.settings.tail_steps, nx, nu, nt, self.chance)
-        ):
-            off[name] = (n, n + size)
-            n += size
-        self.off, self.nz = off, n
+        self.But = d[:, None] * m.Bu
+        self.Bot = d[:, None] * m.Bo
 
         tanks = m.network.tanks
         ctrl = [j for j, t in enumerate(tanks) if t.controlled]
@@ -198,7 +188,9 @@ class MPCProblem:
         self.umax = np.array([tanks[j].max_flow for j in ctrl])
         self.beta_ctrl = np.array([tanks[j].beta for j in ctrl])
         jj_of = {tanks[j].name: jj for jj, j in enumerate(ctrl)}
-        self._limits = [
+        #: the flow limits of the description: (controlled outlets whose path crosses the
+        #: limited link, max_flow)
+        self.flow_limits = [
             ([jj_of[name] for name in lim.tanks], lim.max_flow) for lim in m.network.limits
         ]
         self.segments: list[tuple[tuple[float, float], ...]]
@@ -206,10 +198,13 @@ class MPCProblem:
             self.segments = [((0.0, float(b)),) for b in self.beta_ctrl]
         else:  # piecewise-linear orifice curve (see Tank.outflow_segments)
             self.segments = [tanks[j].outflow_segments(self.outflow_tol) for j in ctrl]
+        lines = [len(sg) for sg in self.segments]
+        self.layout = Layout.of(self.settings, m, lines, len(self.flow_limits))
+        self.off, self.nz = self.layout.off, self.layout.nz  # each block's (start, stop), len(z)
 
     def _equalities(self) -> None:
         """x~[k+1] - At x~[k] - But u[k] - Bot qw[k] = Bwt w[k] (+ At x~0 for k = 0)."""
-        N, nx, nu, nt, off = self.N, self.nx, self.nu, self.nt, self.off
+        N, nx, L = self.N, self.nx, self.layout
         Ix = sp.identity(nx, format="csr")
         blocks_rows, blocks_cols, blocks_vals = [], [], []
 
@@ -221,11 +216,11 @@ class MPCProblem:
 
         for k in range(N):
             r = k * nx
-            add(r, off["x"][0] + k * nx, Ix)
+            add(r, L.at("x", k), Ix)
             if k > 0:
-                add(r, off["x"][0] + (k - 1) * nx, -self.At)
-            add(r, off["u"][0] + k * nu, -self._But)
-            add(r, off["qw"][0] + k * nt, -self._Bot)
+                add(r, L.at("x", k - 1), -self.At)
+            add(r, L.at("u", k), -self.But)
+            add(r, L.at("qw", k), -self.Bot)
         self.Aeq = sp.csc_matrix(
             (
                 np.concatenate(blocks_vals),
@@ -234,89 +229,80 @@ class MPCProblem:
             shape=(N * nx, self.nz),
         )
         if self.l1:  # u[k] - u[k-1] - dp[k] + dm[k] = 0 (u[-1] = u_prev on the right)
-            rows = l1_rows(N, nu, off["u"][0], off["dp"][0], self.nz)
+            rows = l1_rows(N, self.nu, L.at("u", 0), L.at("dp", 0), self.nz)
             self.Aeq = sp.csc_matrix(sp.vstack([self.Aeq, rows]))
         self.Aeq.eliminate_zeros()
 
     def _inequalities(self) -> None:
         """G z <= h: the upper tank limits with their slacks and the outflow bounds.
 
-        The rows' kinds are recorded so that :meth:`data` fills h per solve."""
-        N, nx, nt, nu, dt = self.N, self.nx, self.nt, self.nu, self.model.dt
-        tanks, idx, vmax = self.model.network.tanks, self._idx, self.vmax
+        The rows come in the order of :class:`~solver.qp.layout.Layout`, which names them; how
+        each one's h depends on sigma and on x~0 is recorded so that :meth:`data` fills h per
+        solve."""
+        N, nt, dt, L = self.N, self.nt, self.model.dt, self.layout
+        tanks, at, vmax = self.model.network.tanks, L.at, self.vmax
         g = _Rows([], [], [], [], [], [])
-        c_rows: list[int] = []  # the row of each c~ (in the order of the c block)
-        u_rows: list[list[int]] = [[] for _ in self.ctrl_tanks]  # outflow-bound rows per outlet
         for k in range(N):
             for i, t in enumerate(tanks):
-                vi = idx("x", k, i, nx)
-                qi = idx("qw", k, i, nt)
+                vi = at("x", k, i)
+                qi = at("qw", k, i)
                 if self.chance:
-                    ci = idx("c", k, i, nt)
-                    si = idx("s", k, i, nt)
+                    ci = at("c", k, i)
+                    si = at("s", k, i)
                     # (11)/(26): v~[k+1] + qw[k] - c~[k] <= vmax - sigma~ Q
                     rr = g.add([(vi, 1.0), (qi, 1.0), (ci, -1.0)], vmax[i])
-                    c_rows.append(rr)
                     g.h_sigma.append((rr, k * nt + i, -self.Q / dt))
                     if not t.controlled:
                         # (10): -v~[k+1] - s~[k] <= -sigma~ Q
                         rr = g.add([(vi, -1.0), (si, -1.0)], 0.0)
                         g.h_sigma.append((rr, k * nt + i, -self.Q / dt))
             for jj, j in enumerate(self.ctrl_tanks):
-                ui = idx("u", k, jj, nu)
+                ui = at("u", k, jj)
                 # (19)/(29) per line of the outflow bound: u <= a + b (E V[k] - sigma Q + s)
                 for a_l, b_l in self.segments[jj]:
                     b_dt = b_l * dt
                     entries = [(ui, 1.0)]
                     if self.chance:
-                        entries.append((idx("s", k, j, nt), -b_dt))
+                        entries.append((at("s", k, j), -b_dt))
                     if k == 0:
                         rr = g.add(entries, a_l)
                         g.h_x0.append((rr, j, b_dt))
                     else:
-                        entries.append((idx("x", k - 1, j, nx), -b_dt))
+                        entries.append((at("x", k - 1, j), -b_dt))
                         rr = g.add(entries, a_l)
                         if self.chance:  # - b sigma(V[k]) Q
                             g.h_sigma.append((rr, (k - 1) * nt + j, -b_l * self.Q))
-                    u_rows[jj].append(rr)
-            for tanks_l, max_flow in self._limits:  # a downstream capacity: sum u <= max
-                g.add([(idx("u", k, jj, nu), 1.0) for jj in tanks_l], max_flow)
+            for tanks_l, max_flow in self.flow_limits:  # a downstream capacity: sum u <= max
+                g.add([(at("u", k, jj), 1.0) for jj in tanks_l], max_flow)
+        if len(g.h_const) != L.ineq_fine.stop:  # the rows that lp.py and data() read by kind
+            raise RuntimeError("the inequality rows are not in the order of the layout")
         self.G = sp.csc_matrix((g.vals, (g.rows, g.cols)), shape=(len(g.h_const), self.nz))
         self._h_const_arr = np.array(g.h_const)
         self._hs_rows, self._hs_idx, self._hs_fac = _split(g.h_sigma)
         self._hx_rows, self._hx_tank, self._hx_fac = _split(g.h_x0)
-        self._u_rows = [np.array(r, dtype=int) for r in u_rows]
-        self._c_rows = np.array(c_rows, dtype=int)
 
     def _bounds(self) -> None:
         """0 <= V <= Vmax, 0 <= u <= umax, qw, c, s >= 0; the bound on s is set per solve."""
-        N, nt, nx, nu, idx, off = self.N, self.nt, self.nx, self.nu, self._idx, self.off
+        nt, blocks = self.nt, self.layout.blocks
         lb = np.full(self.nz, -np.inf)
         ub = np.full(self.nz, np.inf)
-        for k in range(N):
-            for i in range(nt):
-                lb[idx("x", k, i, nx)] = 0.0
-                ub[idx("x", k, i, nx)] = self.vmax[i]
-            for jj in range(nu):
-                lb[idx("u", k, jj, nu)] = 0.0
-                ub[idx("u", k, jj, nu)] = self.umax[jj]
-        a, b = off["qw"]
-        lb[a:b] = 0.0
+        for k in range(self.N):
+            x, u = blocks["x"].at(k), blocks["u"].step(k)
+            lb[x : x + nt], ub[x : x + nt] = 0.0, self.vmax
+            lb[u], ub[u] = 0.0, self.umax
+        lb[blocks["qw"].span] = 0.0
         if self.l1:
-            lb[off["dp"][0] : off["dm"][1]] = 0.0
+            lb[blocks["dp"].start : blocks["dm"].stop] = 0.0
         if self.chance:
-            for name in ("c", "s"):
-                a, b = off[name]
-                lb[a:b] = 0.0
-            a, b = off["s"]
-            ub[a:b] = 0.0  # filled per solve from sigma
-            self._s_passive = np.array([not t.controlled for t in self.model.network.tanks])
+            lb[blocks["c"].span] = lb[blocks["s"].span] = 0.0
+            ub[blocks["s"].span] = 0.0  # filled per solve from sigma
         self.lb0, self.ub0 = lb, ub
 
     def _cost(self) -> None:
         """P and the constant part q0 of q (eq. 43/47), and the cost scale the solvers see."""
         m, N, nx, nu, nt, n = self.model, self.N, self.nx, self.nu, self.nt, self.nz
-        dt, d, idx, off = m.dt, self.d, self._idx, self.off
+        dt, d, at, blocks = m.dt, self.d, self.layout.at, self.layout.blocks
+        counted = self.settings.steps_counted
         tanks = m.network.tanks
         w = m.network.weights
         R = w.roughness
@@ -333,18 +319,17 @@ class MPCProblem:
         rw = [m.network.receiving_waters.get(t.receiving, 1.0) for t in tanks]
         for k in range(N):
             for i in range(nt):
-                steps_counted = self._steps_counted(k)
-                q[idx("qw", k, i, nt)] = w.river_creek_flow * rw[i] + W[i] * dt * steps_counted
+                steps_counted = counted(k)
+                q[at("qw", k, i)] = w.river_creek_flow * rw[i] + W[i] * dt * steps_counted
             # WWTP flow after the step: wwtp_x @ x[k+1] (+ wwtp_u @ u for a controlled WWTP tank)
             for col in np.flatnonzero(m.wwtp_x).tolist():
-                q[idx("x", k, col, nx)] += w.wwtp_flow * m.wwtp_x[col] / d[col]
+                q[at("x", k, col)] += w.wwtp_flow * m.wwtp_x[col] / d[col]
             for jj in np.flatnonzero(m.wwtp_u).tolist():
-                q[idx("u", k, jj, nu)] += w.wwtp_flow * m.wwtp_u[jj]
+                q[at("u", k, jj)] += w.wwtp_flow * m.wwtp_u[jj]
         if self.overflow_cost == "priority":  # the terminal cost of stored water (V[N], m3)
             tw, M = self.settings.terminal_weight, self.settings.tail_steps
-            last = ("xT", M - 1) if M else ("x", N - 1)  # the end of the horizon
             for i in range(nt):
-                q[idx(last[0], last[1], i, nx)] += tw * W[i] * self._steps_counted(0) * dt
+                q[self.layout.state_after(M, i)] += tw * W[i] * counted(0) * dt
         if self.chance:
             # 10 per m3 (the paper's), or the tank's own (MPCSettings.slack_weights)
             self.slack_c = m.network.slack_weights(self.settings.slack_weights == "tank")
@@ -352,12 +337,10 @@ class MPCProblem:
             # (29) is beta * s, so weighing s by 10 beta keeps its cost of 10 per m3/s
             beta = np.array([t.beta if t.controlled else 1.0 for t in tanks])
             self.slack_s = self.slack_c * beta
-            a, b = off["c"]
-            q[a:b] = np.tile(self.slack_c * dt, N)
-            a, b = off["s"]
-            q[a:b] = np.tile(self.slack_s * dt, N)
+            q[blocks["c"].span] = np.tile(self.slack_c * dt, N)
+            q[blocks["s"].span] = np.tile(self.slack_s * dt, N)
         if self.l1:
-            q[off["dp"][0] : off["dm"][1]] = self.settings.l1_weight
+            q[blocks["dp"].start : blocks["dm"].stop] = self.settings.l1_weight
         # Weight scaling: the cost spans 1e-2 (roughness) to ~1e8 (early overflow); the solvers
         # see it divided by ``cost_scale`` (objective values are reported unscaled). The default,
         # 1/100 of the largest overflow weight, was the most accurate for PIQP among 1e0..1e4
@@ -365,17 +348,18 @@ class MPCProblem:
         # tolerances in dry weather.
         self.cost_scale = float(self.settings.cost_scale or W.max() / 100.0)
         self.q0 = q
-        self._R = R
-        self._P_scaled = sp.csc_matrix(self.P / self.cost_scale)
+        self.R = R  # the roughness weight (eq. 43)
 
-    def _steps_counted(self, k: int) -> float:
-        """How many steps of the accumulated overflow volume qw[k] is counted in (times W dt)."""
-        N, cost = self.Nf, self.overflow_cost
-        if cost == "accumulated":  # eq. 45: qw[k] enters V^w[k..N-1]
-            return float(N - k)
-        if cost == "priority":
-            return float(N - k) + self.settings.late_weight * N
-        return float(N)
+    def _add_tail(self, tail: Tail) -> None:
+        """The coarse tail's rows after the fine ones (the tail set its columns' bounds and costs
+        in place), and the default cost scale grown with its largest overflow weight (HiGHS
+        fails on 12 x 6 tails of storm states at the fine problem's scale)."""
+        self.Aeq = sp.csc_matrix(sp.vstack([self.Aeq, tail.Aeq]))
+        self.Aeq.eliminate_zeros()
+        self.G = sp.csc_matrix(sp.vstack([self.G, tail.G]))
+        self._h_const_arr = np.concatenate([self._h_const_arr, tail.h_const])
+        if not self.settings.cost_scale:
+            self.cost_scale *= max(tail.counted) / self.N
 
     def _variances(self) -> None:
         """The stacked squared sensitivities of the tank volumes (for sigma, eq. 50)."""
@@ -387,7 +371,7 @@ class MPCProblem:
         # the identified model error (solver/studies/calibration.py), on the upper limits only
         e = model_error_std(self.model.network)
         use = self.chance and self.settings.model_error != "none" and bool(e.any())
-        self._var_e = model_error_variance(self.model, N, e) if use else None
+        self.var_e = model_error_variance(self.model, N, e) if use else None
 
     # ------------------------------------------------------------------ data
     def tank_std(self, var_x0: np.ndarray, var_w: np.ndarray) -> np.ndarray:
@@ -441,16 +425,15 @@ class MPCProblem:
             vx0 = np.zeros(nx) if var_x0 is None else np.asarray(var_x0, dtype=float)
             std = self.tank_std(vx0, var_w)
             h[self._hs_rows] += self._hs_fac * std[self._hs_idx]
-            a, _ = self.off["s"]
             sig = std.reshape(N, nt)
             prev = np.vstack([np.zeros((1, nt)), sig[:-1]])  # sigma(V[k]); V[0] is measured
             # (13): passive s <= sigma(V[k+1]) Q ; (30): controlled s <= sigma(V[k]) Q
-            bounds = np.where(self._s_passive[None, :], sig, prev) * self.Q / self.model.dt
-            ub[a : a + N * nt] = np.maximum(bounds.reshape(-1), 0.0)
+            bounds = np.where(self.layout.passive_mask[None, :], sig, prev) * self.Q / self.model.dt
+            ub[self.layout.blocks["s"].span] = np.maximum(bounds.reshape(-1), 0.0)
             paper = std  # the forecast noise's sigma (the tail's lower and slack rows read it)
-            if self._var_e is not None:  # (11)/(26) with sigma of forecast and model error
-                wide = np.sqrt(std**2 + self._var_e)
-                h[self._c_rows] -= self.Q / self.model.dt * (wide - std)
+            if self.var_e is not None:  # (11)/(26) with sigma of forecast and model error
+                wide = np.sqrt(std**2 + self.var_e)
+                h[self.layout.upper_rows] -= self.Q / self.model.dt * (wide - std)
                 std = wide
         else:
             std = paper = np.zeros(N * nt)
@@ -458,20 +441,19 @@ class MPCProblem:
         if fixed:
             lb = lb.copy()
             for jj, flow in fixed.items():
-                cols = [self._idx("u", k, jj, self.nu) for k in range(N)]
+                cols = self.layout.blocks["u"].series(jj)
                 lb[cols] = 0.0 if fixed_at_most else float(flow)
                 ub[cols] = float(flow)
-                h[self._u_rows[jj]] += FREE_ROW
-        if self._tail is not None:
-            beq = np.concatenate([beq, self._tail.beq(self, w_all)])
-            lb = self._tail.fill(self, h, lb, ub, paper, w_std_all, var_x0, fixed, fixed_at_most)
+                h[self.layout.outflow_rows[jj]] += FREE_ROW
+        if self.tail is not None:
+            beq = np.concatenate([beq, self.tail.beq(self, w_all)])
+            lb = self.tail.fill(self, h, lb, ub, paper, w_std_all, var_x0, fixed, fixed_at_most)
         q = self.q0.copy()
         const = 0.0
         if u_prev is not None and not self.l1:
             up = np.asarray(u_prev, dtype=float)
-            a, _ = self.off["u"]
-            q[a : a + self.nu] += -2.0 * self._R * up
-            const = float(self._R * up @ up)
+            q[self.layout.blocks["u"].step(0)] += -2.0 * self.R * up
+            const = float(self.R * up @ up)
         return (
             QPData(self.P, q, self.Aeq, beq, self.G, h, lb, ub, const),
             std.reshape(N, nt),
@@ -559,14 +541,14 @@ class MPCProblem:
         if z is None or not np.all(np.isfinite(z)):
             u, qw, x = (np.full(shape, np.nan) for shape in ((N, nu), (N, nt), (N, nx)))
             return Plan(status, False, math.nan, elapsed, iters, u, qw, x, std)
-        o = self.off
-        x = z[o["x"][0] : o["x"][1]].reshape(N, nx) / self.d
-        u = z[o["u"][0] : o["u"][1]].reshape(N, nu)
-        qw = z[o["qw"][0] : o["qw"][1]].reshape(N, nt)
+        blocks = self.layout.blocks
+        x = blocks["x"].of(z) / self.d
+        u = blocks["u"].of(z)
+        qw = blocks["qw"].of(z)
         c = s = None
         if self.chance:
-            c = z[o["c"][0] : o["c"][1]].reshape(N, nt) * self.model.dt
-            s = z[o["s"][0] : o["s"][1]].reshape(N, nt) * self.model.dt
+            c = blocks["c"].of(z) * self.model.dt
+            s = blocks["s"].of(z) * self.model.dt
         f = quadratic_cost(self, z, u_prev) if self.l1 else qp.objective(z)
         plan = Plan(status, ok, f, elapsed, iters, u, qw, x, std, c, s, z)
         if cert is not None:

@@ -203,6 +203,16 @@ class MPCSettings:
         """Forecast rows a solve reads: the N fine steps and the fine steps of the tail."""
         return self.horizon + self.tail_steps * self.tail_every
 
+    def steps_counted(self, k: int) -> float:
+        """How many steps of the accumulated overflow volume the overflow of fine step ``k``
+        is counted in (its weight is that times W dt; N is the ``window``)."""
+        N, cost = self.window, self.overflow_cost
+        if cost == "accumulated":  # eq. 45: qw[k] enters V^w[k..N-1]
+            return float(N - k)
+        if cost == "priority":
+            return float(N - k) + self.late_weight * N
+        return float(N)
+
     @property
     def formulation(self) -> str:
         """The name in FORMULATIONS these settings follow ("paper", "priority"), or "custom"."""

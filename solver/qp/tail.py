@@ -9,8 +9,10 @@ D A D^-1 as in the problem)::
 
 with the forecast rows w[j] of the coarse step (known: the right-hand side). The tail's blocks
 ``xT, uT, qwT (, cT, sT)`` follow every block of the fine problem in z, its equality rows follow
-the fine (and L1) rows and its inequality rows the fine ones, so the fine part's layout, which
-:mod:`solver.qp.lp` reads, is the same with and without a tail.
+the fine (and L1) rows and its inequality rows the fine ones (:class:`~solver.qp.layout.Layout`
+names them all), so the fine part's layout, which :mod:`solver.qp.lp` reads, is the same with
+and without a tail. The tail sets its columns' bounds and costs in the problem's vectors; its
+rows (``Aeq``, ``G``, ``h_const``) the problem stacks under its own.
 
 Constraints per coarse step, at its end volume V (tank bounds ``0 <= V <= Vmax``): for CC-MPC
 ``V + a_i qw_i <= Vmax - sigma Q + c`` (a_i = m for a controlled tank: the volume before its
@@ -38,18 +40,6 @@ if TYPE_CHECKING:
 
     from solver.qp.problem import MPCProblem
 
-#: the blocks of the tail in z, in order (c and s only for CC-MPC)
-BLOCKS = ("xT", "uT", "qwT", "cT", "sT")
-
-
-def tail_sizes(M: int, nx: int, nu: int, nt: int, chance: bool) -> tuple[tuple[str, int], ...]:
-    """(block, size) of the tail's blocks of z (none without a tail)."""
-    if M == 0:
-        return ()
-    sizes = {"xT": nx, "uT": nu, "qwT": nt, "cT": nt, "sT": nt}
-    names = BLOCKS if chance else BLOCKS[:3]
-    return tuple((n, M * sizes[n]) for n in names)
-
 
 def lifted(p: MPCProblem, m: int) -> tuple[np.ndarray, ...]:
     """At^m, S But, S Bot, [At^(m-1) Bwt .. Bwt] and sum_{l<m} (m - l) At^l (scaled)."""
@@ -60,11 +50,11 @@ def lifted(p: MPCProblem, m: int) -> tuple[np.ndarray, ...]:
     S = sum(powers[:m], np.zeros((nx, nx)))
     K = sum(((m - ll) * powers[ll] for ll in range(m)), np.zeros((nx, nx)))
     Bw = np.hstack([powers[m - 1 - j] @ p.Bwt for j in range(m)])
-    return powers[m], S @ p._But, S @ p._Bot, Bw, K, S
+    return powers[m], S @ p.But, S @ p.Bot, Bw, K, S
 
 
 class Tail:
-    """The tail's rows, bounds and costs, added to a built problem; filled per solve."""
+    """The tail's rows, bounds and costs for a built fine problem; filled per solve."""
 
     def __init__(self, p: MPCProblem) -> None:
         s = p.settings
@@ -80,50 +70,38 @@ class Tail:
         self._bounds(p)
         self._cost(p, K, S)
         self._variances(p)
-        if not s.cost_scale:  # the default scale grows with the tail's largest overflow weight
-            # (HiGHS fails on 12 x 6 tails of storm states at the fine problem's scale)
-            p.cost_scale *= max(self.counted) / p.N
-            p._P_scaled = sp.csc_matrix(p.P / p.cost_scale)
-
-    def prev(self, p: MPCProblem, t: int, i: int) -> int:
-        """Position in z of element i of the state at the start of coarse step t."""
-        return p._idx("x", p.N - 1, i, p.nx) if t == 0 else p._idx("xT", t - 1, i, p.nx)
 
     def _equalities(self, p: MPCProblem) -> None:
-        """xT[t] - At^m x[start] - S But uT[t] - S Bot qwT[t] = known inflow (appended)."""
-        nx, nu, nt, M = p.nx, p.nu, p.nt, self.M
+        """xT[t] - At^m x[start] - S But uT[t] - S Bot qwT[t] = known inflow (``Aeq``)."""
+        nx, M, L = p.nx, self.M, p.layout
         blocks = []
         eye = sp.identity(nx, format="csr")
         for t in range(M):
             row = []
-            start = self.prev(p, t, 0)
+            start = L.state_after(t)
             for c0, mat in (
-                (p._idx("xT", t, 0, nx), eye),
+                (L.at("xT", t), eye),
                 (start, -self.A),
-                (p._idx("uT", t, 0, nu), -self.Bu),
-                (p._idx("qwT", t, 0, nt), -self.Bo),
+                (L.at("uT", t), -self.Bu),
+                (L.at("qwT", t), -self.Bo),
             ):
                 coo = sp.coo_matrix(mat)
                 row.append((coo.row + t * nx, coo.col + c0, coo.data))
             blocks += row
         r, c, v = (np.concatenate([b[j] for b in blocks]) for j in range(3))
-        rows = sp.csc_matrix((v, (r, c)), shape=(M * nx, p.nz))
-        self.eq_start = p.Aeq.shape[0]
-        p.Aeq = sp.csc_matrix(sp.vstack([p.Aeq, rows]))
-        p.Aeq.eliminate_zeros()
+        self.Aeq = sp.csc_matrix((v, (r, c)), shape=(M * nx, p.nz))
 
     def _inequalities(self, p: MPCProblem) -> None:
-        """The tank limits with their slacks, the outflow bounds (start and end), the limits."""
-        nx, nu, nt, dt, Q, N = p.nx, p.nu, p.nt, p.model.dt, p.Q, p.N
-        tanks = p.model.network.tanks
-        r0 = p.G.shape[0]
+        """The tank limits with their slacks, the outflow bounds (start and end), the limits
+        (``G``, ``h_const``: rows ``Layout.ineq_tail`` of the problem, in the layout's order)."""
+        nt, dt, Q, N, L = p.nt, p.model.dt, p.Q, p.N, p.layout
+        tanks, at = p.model.network.tanks, L.at
+        r0 = L.ineq_tail.start
         rows: list[int] = []
         cols: list[int] = []
         vals: list[float] = []
         h: list[float] = []
         sig: list[tuple[int, int, float]] = []  # (row, index in [fine std | tail std], factor)
-        c_rows: list[int] = []
-        u_rows: list[list[int]] = [[] for _ in p.ctrl_tanks]
 
         def add(entries: list[tuple[int, float]], const: float) -> int:
             r = r0 + len(h)
@@ -140,54 +118,51 @@ class Tail:
             for i, tk in enumerate(tanks):
                 if not p.chance:
                     continue
-                vi, qi = p._idx("xT", t, i, nx), p._idx("qwT", t, i, nt)
-                ci, si = p._idx("cT", t, i, nt), p._idx("sT", t, i, nt)
+                vi, qi = at("xT", t, i), at("qwT", t, i)
+                ci, si = at("cT", t, i), at("sT", t, i)
                 rr = add([(vi, 1.0), (qi, float(self.own[i])), (ci, -1.0)], float(p.vmax[i]))
-                c_rows.append(rr)
                 sig.append((rr, end_sig + i, -Q / dt))
                 if not tk.controlled:
                     rr = add([(vi, -1.0), (si, -1.0)], 0.0)
                     sig.append((rr, end_sig + i, -Q / dt))
             for jj, j in enumerate(p.ctrl_tanks):
-                ui = p._idx("uT", t, jj, nu)
-                ends = [(self.prev(p, t, j), start_sig), (p._idx("xT", t, j, nx), end_sig)]
+                ui = at("uT", t, jj)
+                ends = [(L.state_after(t, j), start_sig), (at("xT", t, j), end_sig)]
                 for a_l, b_l in p.segments[jj]:
-                    for vol, at in ends[: 2 if p.settings.tail_outflow == "both" else 1]:
+                    for vol, sig_at in ends[: L.ends]:
                         entries = [(ui, 1.0), (vol, -b_l * dt)]
                         if p.chance:
-                            entries.append((p._idx("sT", t, j, nt), -b_l * dt))
+                            entries.append((at("sT", t, j), -b_l * dt))
                         rr = add(entries, a_l)
                         if p.chance:
-                            sig.append((rr, at + j, -b_l * Q))
-                        u_rows[jj].append(rr)
-            for tanks_l, max_flow in p._limits:
-                add([(p._idx("uT", t, jj, nu), 1.0) for jj in tanks_l], max_flow)
-        G = sp.csc_matrix((vals, (rows, cols)), shape=(len(h), p.nz))
-        p.G = sp.csc_matrix(sp.vstack([p.G, G]))
-        p._h_const_arr = np.concatenate([p._h_const_arr, np.array(h, dtype=float)])
+                            sig.append((rr, sig_at + j, -b_l * Q))
+            for tanks_l, max_flow in p.flow_limits:
+                add([(at("uT", t, jj), 1.0) for jj in tanks_l], max_flow)
+        if r0 + len(h) != L.ineq_tail.stop:  # the rows that fill, box and polish read by kind
+            raise RuntimeError("the tail's inequality rows are not in the order of the layout")
+        self.G = sp.csc_matrix((vals, (rows, cols)), shape=(len(h), p.nz))
+        self.h_const = np.array(h, dtype=float)
         a = np.array(sig, dtype=float).reshape(-1, 3)
         self.hs_rows, self.hs_idx, self.hs_fac = a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2]
-        self.c_rows = np.array(c_rows, dtype=int)
-        self.u_rows = [np.array(r, dtype=int) for r in u_rows]
 
     def _bounds(self, p: MPCProblem) -> None:
-        nx, nt, nu = p.nx, p.nt, p.nu
+        """The tail's columns of the problem's bounds (in place): as on the fine steps."""
+        nt, blocks = p.nt, p.layout.blocks
         lb, ub = p.lb0, p.ub0
         for t in range(self.M):
-            x0 = p._idx("xT", t, 0, nx)
+            x0 = blocks["xT"].at(t)
             lb[x0 : x0 + nt], ub[x0 : x0 + nt] = 0.0, p.vmax
-            u0 = p._idx("uT", t, 0, nu)
-            lb[u0 : u0 + nu], ub[u0 : u0 + nu] = 0.0, p.umax
+            u = blocks["uT"].step(t)
+            lb[u], ub[u] = 0.0, p.umax
         for name in ("qwT", "cT", "sT"):
-            if name in p.off:
-                a, b = p.off[name]
-                lb[a:b] = 0.0
+            if name in blocks:
+                lb[blocks[name].span] = 0.0
         if p.chance:
-            a, b = p.off["sT"]
-            ub[a:b] = 0.0  # per solve
+            ub[blocks["sT"].span] = 0.0  # per solve
 
     def _cost(self, p: MPCProblem, K: np.ndarray, S: np.ndarray) -> None:
-        m, nt, nu, nx, dt = self.m, p.nt, p.nu, p.nx, p.model.dt
+        """The tail's part of the problem's linear cost (in place; the module text)."""
+        m, nt, nu, nx, dt, L = self.m, p.nt, p.nu, p.nx, p.model.dt, p.layout
         model, q = p.model, p.q0
         self.counted: list[float] = []  # steps of eq. 45 that each tail overflow counts in
         tanks = model.network.tanks
@@ -196,22 +171,22 @@ class Tail:
         rw = np.array([model.network.receiving_waters.get(tk.receiving, 1.0) for tk in tanks])
         cw = w.wwtp_flow * model.wwtp_x / p.d  # WWTP cost per scaled state
         wx = cw @ (S @ p.At)  # sum_{j=1..m} cw At^j: on the start state
-        wu = cw @ K @ p._But + m * w.wwtp_flow * model.wwtp_u
-        wo = cw @ K @ p._Bot
+        wu = cw @ K @ p.But + m * w.wwtp_flow * model.wwtp_u
+        wo = cw @ K @ p.Bot
         for t in range(self.M):
             k0 = p.N + t * m
-            counted = sum(p._steps_counted(k0 + j) for j in range(m))
+            counted = sum(p.settings.steps_counted(k0 + j) for j in range(m))
             self.counted.append(counted)
-            a = p._idx("qwT", t, 0, nt)
+            a = L.at("qwT", t)
             q[a : a + nt] += m * w.river_creek_flow * rw + W * dt * counted + wo
-            a = p._idx("uT", t, 0, nu)
+            a = L.at("uT", t)
             q[a : a + nu] += wu
             for i in range(nx):
-                q[self.prev(p, t, i)] += wx[i]
+                q[L.state_after(t, i)] += wx[i]
             if p.chance:
-                a = p._idx("cT", t, 0, nt)
+                a = L.at("cT", t)
                 q[a : a + nt] += m * p.slack_c * dt
-                a = p._idx("sT", t, 0, nt)
+                a = L.at("sT", t)
                 q[a : a + nt] += m * p.slack_s * dt
 
     def _variances(self, p: MPCProblem) -> None:
@@ -227,7 +202,7 @@ class Tail:
         # the model error (solver/studies/calibration.py) widens the upper limits (11)/(26) only,
         # as on the fine steps
         self.var_e: np.ndarray | None = None
-        if p._var_e is not None:
+        if p.var_e is not None:
             e = model_error_std(p.model.network)
             full = model_error_variance(p.model, p.Nf, e).reshape(p.Nf, nt)
             self.var_e = full[ends].reshape(-1)
@@ -256,73 +231,75 @@ class Tail:
         fixed_at_most: bool,
     ) -> np.ndarray:
         """The tail's part of h and of the bounds (in place; returns lb, copied if changed)."""
-        nt, nu, M = p.nt, p.nu, self.M
+        nt, M, L = p.nt, self.M, p.layout
         if p.chance:
             var_w = np.zeros((p.Nf, p.nw)) if w_std_all is None else w_std_all**2
             vx0 = np.zeros(p.nx) if var_x0 is None else np.asarray(var_x0, dtype=float)
             tail = self.std(vx0, var_w)
             both = np.concatenate([np.asarray(std).reshape(-1), tail])
             h[self.hs_rows] += self.hs_fac * both[self.hs_idx]
-            if self.var_e is not None:  # c_rows: step by step, tank by tank, like tail
+            if self.var_e is not None:  # the upper rows: step by step, tank by tank, like tail
                 wide = np.sqrt(tail**2 + self.var_e)
-                h[self.c_rows] -= p.Q / p.model.dt * (wide - tail)
+                h[L.tail_upper_rows] -= p.Q / p.model.dt * (wide - tail)
             sig = tail.reshape(M, nt)
             prev = np.vstack([np.asarray(std).reshape(-1, nt)[-1:], sig[:-1]])
-            bounds = np.where(p._s_passive[None, :], sig, prev) * p.Q / p.model.dt
-            a, b = p.off["sT"]
-            ub[a:b] = np.maximum(bounds.reshape(-1), 0.0)
+            bounds = np.where(L.passive_mask[None, :], sig, prev) * p.Q / p.model.dt
+            ub[L.blocks["sT"].span] = np.maximum(bounds.reshape(-1), 0.0)
         if fixed:
             lb = lb.copy()
             for jj, flow in fixed.items():
-                cols = [p._idx("uT", t, jj, nu) for t in range(M)]
+                cols = L.blocks["uT"].series(jj)
                 lb[cols] = 0.0 if fixed_at_most else float(flow)
                 ub[cols] = float(flow)
-                h[self.u_rows[jj]] += 1e6  # never binds (problem.FREE_ROW)
+                h[L.tail_outflow_rows[jj]] += 1e6  # never binds (problem.FREE_ROW)
         return lb
 
     # ------------------------------------------------------------------ LP certificate
     def box(self, p: MPCProblem, qp: QPData, lo: np.ndarray, hi: np.ndarray) -> None:
         """The tail's part of the certificate's box (in place), after the fine part's: interval
         arithmetic on the lifted step (overflows take water out: Bo <= 0)."""
-        nx, nu, nt = p.nx, p.nu, p.nt
+        nx, nu, nt, L = p.nx, p.nu, p.nt, p.layout
         Ap, An = np.maximum(self.A, 0.0), np.minimum(self.A, 0.0)
         Bp, Bn = np.maximum(self.Bu, 0.0), np.minimum(self.Bu, 0.0)
-        beq = qp.beq[self.eq_start :].reshape(self.M, nx)
+        beq = qp.beq[L.eq_tail].reshape(self.M, nx)
+        upper = L.tail_upper_rows
         for t in range(self.M):
-            s0 = self.prev(p, t, 0)
+            s0 = L.state_after(t)
             pl, ph = lo[s0 : s0 + nx], hi[s0 : s0 + nx]
-            u0 = p._idx("uT", t, 0, nu)
+            u0 = L.at("uT", t)
             ul, uh = lo[u0 : u0 + nu], hi[u0 : u0 + nu]
             g_hi = beq[t] + Ap @ ph + An @ pl + Bp @ uh + Bn @ ul
             g_lo = beq[t] + Ap @ pl + An @ ph + Bp @ ul + Bn @ uh
-            x0 = p._idx("xT", t, 0, nx)
-            q0 = p._idx("qwT", t, 0, nt)
+            x0 = L.at("xT", t)
+            q0 = L.at("qwT", t)
             qw = np.maximum((g_hi[:nt] - lo[x0 : x0 + nt]) / self.own, 0.0)
             hi[q0 : q0 + nt] = np.minimum(hi[q0 : q0 + nt], qw)
             c_lo = g_lo[nt:] + self.Bo[nt:] @ hi[q0 : q0 + nt]
             lo[x0 + nt : x0 + nx] = np.maximum(lo[x0 + nt : x0 + nx], c_lo)
             hi[x0 + nt : x0 + nx] = np.minimum(hi[x0 + nt : x0 + nx], g_hi[nt:])
             if p.chance:
-                c0 = p._idx("cT", t, 0, nt)
+                c0 = L.at("cT", t)
                 need = (
                     hi[x0 : x0 + nt]
                     + self.own * hi[q0 : q0 + nt]
-                    - qp.h[self.c_rows[t * nt : (t + 1) * nt]]
+                    - qp.h[upper[t * nt : (t + 1) * nt]]
                 )
                 hi[c0 : c0 + nt] = np.maximum(need, 0.0)
 
-    def _outflow_blocks(self, G: sp.spmatrix) -> list[list[tuple[sp.csr_matrix, np.ndarray]]]:
+    def _outflow_blocks(
+        self, p: MPCProblem, G: sp.spmatrix
+    ) -> list[list[tuple[sp.csr_matrix, np.ndarray]]]:
         """Per coarse step and controlled outlet, its outflow-bound rows of ``G`` (CSR) and their
         indices, sliced once per matrix (G is the problem's own, the same at every solve)."""
         if self._blocks is None or self._blocks[0] is not G:
             Gr = sp.csr_matrix(G)
-            lines = [r.size // self.M for r in self.u_rows]
+            u_rows = p.layout.tail_outflow_rows
+            lines = [r.size // self.M for r in u_rows]
             per_step = [
                 [
                     (Gr[r], r)
                     for r in (
-                        rows[t * n : (t + 1) * n]
-                        for rows, n in zip(self.u_rows, lines, strict=True)
+                        rows[t * n : (t + 1) * n] for rows, n in zip(u_rows, lines, strict=True)
                     )
                 ]
                 for t in range(self.M)
@@ -333,12 +310,12 @@ class Tail:
     def polish(self, p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:
         """The tail's states recomputed from its (clipped) inputs, outflows lowered to their
         bounds and overflows raised or lowered at the tank limits, as in lp.polish."""
-        nx, nu, nt = p.nx, p.nu, p.nt
-        blocks = self._outflow_blocks(qp.G)
-        beq = qp.beq[self.eq_start :].reshape(self.M, nx)
+        nx, nu, nt, L = p.nx, p.nu, p.nt, p.layout
+        blocks = self._outflow_blocks(p, qp.G)
+        beq = qp.beq[L.eq_tail].reshape(self.M, nx)
         for t in range(self.M):
-            s0, x0 = self.prev(p, t, 0), p._idx("xT", t, 0, nx)
-            u0, q0 = p._idx("uT", t, 0, nu), p._idx("qwT", t, 0, nt)
+            s0, x0 = L.state_after(t), L.at("xT", t)
+            u0, q0 = L.at("uT", t), L.at("qwT", t)
             vlo, vhi = qp.lb[x0 : x0 + nt], qp.ub[x0 : x0 + nt]
             for _ in range(3):
                 z[x0 : x0 + nx] = (
@@ -364,8 +341,8 @@ class Tail:
                     if excess > 0.0:
                         z[u0 + jj] = max(z[u0 + jj] - excess, qp.lb[u0 + jj])
         if p.chance:
-            a, b = p.off["cT"]
-            xs = np.concatenate([z[p._idx("xT", t, 0, nx) :][:nt] for t in range(self.M)])
-            need = xs + np.tile(self.own, self.M) * z[p.off["qwT"][0] : p.off["qwT"][1]]
-            z[a:b] = np.maximum(z[a:b], need - qp.h[self.c_rows])
+            c = L.blocks["cT"].span
+            xs = np.concatenate([z[L.at("xT", t) :][:nt] for t in range(self.M)])
+            need = xs + np.tile(self.own, self.M) * z[L.blocks["qwT"].span]
+            z[c] = np.maximum(z[c], need - qp.h[L.tail_upper_rows])
         return z

@@ -51,7 +51,7 @@ def test_identified_error_widens_only_the_upper_limits(network: Network) -> None
     e = model_error_std(network)
     var_e = model_error_variance(model, N, e).reshape(N, model.nt)
     np.testing.assert_allclose(std1, np.sqrt(std0**2 + var_e))
-    upper = paper._c_rows
+    upper = paper.layout.upper_rows
     dh = qp1.h - qp0.h
     np.testing.assert_allclose(
         dh[upper], -paper.Q / model.dt * (std1 - std0).reshape(-1), rtol=1e-12
@@ -119,7 +119,7 @@ def test_mpc_and_unidentified_networks_are_unchanged(network: Network) -> None:
     from solver.qp import formulation_settings
 
     model = build_model(network)
-    assert MPCProblem(model, MPCSettings(chance=False, horizon=3))._var_e is None
-    assert MPCProblem(model, MPCSettings(chance=True, horizon=3))._var_e is not None
+    assert MPCProblem(model, MPCSettings(chance=False, horizon=3)).var_e is None
+    assert MPCProblem(model, MPCSettings(chance=True, horizon=3)).var_e is not None
     assert MPCSettings().formulation == "custom"  # the default is not the paper's sigma
     assert formulation_settings("paper").formulation == "paper"

@@ -52,7 +52,7 @@ def test_tail_off_is_the_fine_problem(model, chance: bool, solver: str) -> None:
         assert (getattr(a, name) != getattr(b, name)).nnz == 0
     for name in ("q", "beq", "h", "lb", "ub"):
         assert np.array_equal(getattr(a, name), getattr(b, name))
-    assert off._tail is None and off.nz == on.off["xT"][0]
+    assert off.tail is None and off.nz == on.off["xT"][0]
     assert all(on.off[k] == v for k, v in off.off.items())
     c, _ = on.data(x0, padded(w, on.Nf), padded(ws, on.Nf), vx, up)
     n, ne, ng = off.nz, a.Aeq.shape[0], a.G.shape[0]
@@ -68,7 +68,7 @@ def test_lifted_step_is_m_fine_steps(model) -> None:
     """The coarse step's matrices give the state after m fine steps with u and qw held and the
     inflow of each fine step, on Astlingen's model, from a random state."""
     p = MPCProblem(model, MPCSettings(tail_steps=2, tail_every=EVERY))
-    tail = p._tail
+    tail = p.tail
     assert tail is not None
     rng = np.random.default_rng(7)
     x = rng.uniform(0, 1, model.nx) * np.r_[p.vmax * model.dt, np.ones(model.nx - model.nt)]
@@ -91,7 +91,7 @@ def test_tail_solve_is_feasible(model, ctrl: str, outflow: str) -> None:
     s = MPCSettings(chance=ctrl == "ccmpc", solver="highs", tail_steps=M, tail_outflow=outflow)
     p = MPCProblem(model, s)
     rows = {"both": 2, "start": 1}[outflow] * M * sum(len(sg) for sg in p.segments)
-    assert p._tail is not None and sum(r.size for r in p._tail.u_rows) == rows
+    assert p.tail is not None and sum(r.size for r in p.layout.tail_outflow_rows) == rows
     for x0, w, ws, vx, up in states(ctrl)[:4]:
         W, S = padded(w, p.Nf), padded(ws, p.Nf)
         plan = p.solve(x0, W, S, vx, up)
@@ -151,15 +151,15 @@ def test_model_error_widens_the_tails_upper_rows_only(model) -> None:
     plain = MPCProblem(model, replace(base, model_error="none"))
     wide = MPCProblem(model, base)
     h0, h1 = plain.data(*args)[0].h, wide.data(*args)[0].h
-    tail = wide._tail
+    tail, upper = wide.tail, wide.layout.tail_upper_rows
     assert tail is not None and tail.var_e is not None
     moved = np.flatnonzero(~np.isclose(h0, h1, rtol=0, atol=1e-12))
-    r0 = int(tail.c_rows.min())  # the tail's first row (its first upper row)
-    assert set(moved[moved >= r0].tolist()) == set(tail.c_rows.tolist())  # those alone
+    r0 = int(upper.min())  # the tail's first row (its first upper row)
+    assert set(moved[moved >= r0].tolist()) == set(upper.tolist())  # those alone
     assert moved[moved < r0].size  # the fine part is widened as before
     e = model_error_std(model.network)
     var_e = model_error_variance(model, rows, e).reshape(rows, -1)
     sig = tail.std(var_x0, padded(w_std, rows) ** 2)
     ends = [base.horizon + (t + 1) * EVERY - 1 for t in range(M)]
     want = wide.Q / model.dt * (np.sqrt(sig**2 + var_e[ends].reshape(-1)) - sig)
-    np.testing.assert_allclose(h0[tail.c_rows] - h1[tail.c_rows], want, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(h0[upper] - h1[upper], want, rtol=1e-9, atol=1e-12)
