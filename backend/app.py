@@ -33,6 +33,7 @@ from backend.api.routes import (
     runs,
     sweeps,
     traces,
+    vocabulary,
 )
 from backend.api.routes import limits as limit_routes
 from backend.api.routes import pixml as pixml_routes
@@ -76,8 +77,9 @@ ROUTERS = (
     clock,
     alarm_routes,
     pixml_routes,  # PI-XML exports
-    limit_routes,
-)  # the floor of an event
+    limit_routes,  # the floor of an event
+    vocabulary,  # names, labels, statuses, defaults and bounds
+)
 #: the answer to each domain error of the services (one handler, below)
 SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
 

@@ -17,14 +17,17 @@ from solver.plant import RunParams
 API = "/api/v1"
 
 #: The defaults of every run parameter are RunParams' (solver/plant/params.py owns them and their
-#: bounds); the Literals below are the names of solver.controllers.CONTROLLERS and of
-#: solver.plant.params.OUTFLOW_LIMITS, spelled out for the OpenAPI document (tests/backend/
-#: test_vocabularies.py keeps them equal).
+#: bounds); the Literals below are the names of solver.controllers.CONTROLLERS, of
+#: solver.qp's OUTFLOW_LIMITS, SOLVERS and FORMULATIONS and of solver.studies.ALL_FAMILIES,
+#: spelled out for the OpenAPI document (tests/backend/test_vocabularies.py keeps them equal).
 DEFAULT_RUN = RunParams()
 ControllerName = Literal["static", "bc", "efd", "mpc", "ccmpc"]
 PlanControllerName = Literal["mpc", "ccmpc"]
 OutflowLimitName = Literal["linear", "orifice"]
 SolverName = Literal["piqp", "clarabel", "osqp", "highs"]  # solver.qp.settings.SOLVERS
+FormulationName = Literal["paper", "priority"]  # solver.qp.FORMULATIONS
+#: the paper's experiment families (solver.studies.ALL_FAMILIES); a sweep also takes "grid"
+FamilyName = Literal["gamma", "bound", "scale", "offset", "paper"]
 
 # The API's names of the fixed vocabularies of storage.models (RunStatus, JobKind, ForecastKind,
 # IngestionStatus), spelled out as Literals so the OpenAPI document and the 422 messages stay as

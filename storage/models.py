@@ -49,6 +49,16 @@ class RunStatus(StrEnum):
     def finished(self) -> bool:
         return self in (RunStatus.DONE, RunStatus.FAILED, RunStatus.CANCELLED)
 
+    @property
+    def waiting(self) -> bool:
+        """In the queue: no worker has taken it yet."""
+        return self is RunStatus.QUEUED
+
+    @property
+    def succeeded(self) -> bool:
+        """Finished with a result (its KPIs, traces or plan)."""
+        return self is RunStatus.DONE
+
 
 class JobKind(StrEnum):
     """What a ``runs`` row is: a closed loop, an operational plan, or a run-off computation."""

@@ -10,6 +10,9 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, WithJsonSchem
 from backend.vocabulary import (
     DEFAULT_RUN,
     ControllerName,
+    FamilyName,
+    ForecastKindName,
+    FormulationName,
     OutflowLimitName,
     PlanControllerName,
     SolverName,
@@ -196,7 +199,7 @@ class RunRequest(BaseModel):
         "(highs, the default: the LP path with a certificate, PIQP its fall-back; piqp: PIQP with "
         "a Clarabel retry)",
     )
-    formulation: Literal["paper", "priority"] | None = Field(
+    formulation: FormulationName | None = Field(
         None,
         description="the controller of mpc and ccmpc: priority (the default: overflow "
         "priorities, a coarse 6-hour tail, the model-error sigma, the identified model with "
@@ -235,8 +238,7 @@ class JobOut(BaseModel):
 
 class TraceFamilyOut(BaseModel):
     """One family of trace names (solver/evaluation/traces.py owns them): what a dashboard or script
-    reads
-    instead of building names from patterns."""
+    reads instead of building names from patterns."""
 
     family: str = Field(description="the family's key (volume, setting, cso, ...)")
     pattern: str = Field(description="how its names are made, e.g. V_{tank}")
@@ -312,7 +314,7 @@ class SweepRequest(BaseModel):
         extra="forbid", json_schema_extra={"examples": [{"family": "gamma", "event": "oct2005"}]}
     )
 
-    family: Literal["gamma", "bound", "scale", "offset", "paper", "grid"]
+    family: Literal[FamilyName, "grid"]
     event: str | None = Field(None, description="default: the network's own default event")
     horizon: int = Field(24, ge=1, le=288)
     outflow_limit: Literal["linear", "orifice"] = "linear"
@@ -371,3 +373,77 @@ class HealthOut(BaseModel):
     database: bool
     workers: dict[str, Any]
     version: str
+
+
+# --- vocabulary --------------------------------------------------------------------------------
+
+
+class ControllerOut(BaseModel):
+    name: ControllerName
+    label: str = Field(description="the column label, as the paper writes it")
+    uses_forecast: bool = Field(description="acts on an inflow forecast (rules read volumes only)")
+    optimizer: bool = Field(description="solves an optimization problem; can make a plan")
+    chance_constrained: bool = Field(
+        description="tightens its constraints by the forecast uncertainty (gamma, bound)"
+    )
+
+
+class RunStatusOut(BaseModel):
+    name: Status
+    waiting: bool = Field(description="in the queue: no worker has taken it yet")
+    finished: bool = Field(description="it will not change any more")
+    succeeded: bool = Field(description="finished with a result")
+
+
+class OutflowLimitOut(BaseModel):
+    name: OutflowLimitName
+    label: str
+
+
+class FamilyOut(BaseModel):
+    name: FamilyName
+    label: str = Field(description="the family's title")
+    runs: int = Field(description="the distinct runs a sweep of it queues (default parameters)")
+
+
+class RunParameterOut(BaseModel):
+    """A parameter of POST /runs: its default and the bounds its validation applies (JSON
+    schema's, e.g. gamma: exclusive_minimum 0, maximum 1)."""
+
+    type: Literal["number", "integer", "string"]
+    nullable: bool = Field(
+        description="null is accepted (for event, solver, formulation: the default)"
+    )
+    default: float | int | str | None = Field(
+        description="null for event: the network's default_event (GET /networks)"
+    )
+    minimum: float | None = None
+    maximum: float | None = None
+    exclusive_minimum: float | None = None
+    exclusive_maximum: float | None = None
+    requirement: str | None = Field(
+        None, description="what a refused value's message says it must be"
+    )
+    description: str | None = None
+
+
+class VocabularyOut(BaseModel):
+    """The names, labels, statuses, defaults and bounds the service's owners define, for clients
+    that would otherwise spell them (the dashboard reads this once)."""
+
+    controllers: list[ControllerOut]
+    run_statuses: list[RunStatusOut]
+    outflow_limits: list[OutflowLimitOut]
+    solvers: list[SolverName]
+    default_solver: SolverName = Field(description="the solver of mpc and ccmpc when none is given")
+    formulations: list[FormulationName]
+    default_formulation: FormulationName = Field(
+        description="the formulation of mpc and ccmpc when none is given"
+    )
+    families: list[FamilyOut] = Field(
+        description="the paper's sweep families (POST /sweeps also takes grid)"
+    )
+    forecast_kinds: list[ForecastKindName]
+    run_parameters: dict[str, RunParameterOut] = Field(
+        description="every parameter of POST /runs but network and forecast_id, in order"
+    )

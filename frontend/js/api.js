@@ -227,6 +227,9 @@ export const api = {
   network: () => networkNamed(''),
   /** The description of the network ``name`` (a run's own network). */
   networkNamed,
+  /** The names, labels, statuses, defaults and bounds the service owns (GET /vocabulary), asked
+   *  once: read it through js/vocabulary.js. */
+  vocabulary: () => once('vocabulary', () => get('/vocabulary')),
   events: (name) => {
     const n = name || currentNetwork();
     return once(`events:${n}`, () => get('/events', n ? { network: n } : undefined));

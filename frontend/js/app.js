@@ -24,6 +24,7 @@ import * as now from './pages/now.js';
 import * as run from './pages/run.js';
 import * as runs from './pages/runs.js';
 import { errorBox } from './ui.js';
+import { loadVocabulary } from './vocabulary.js';
 
 const ROUTES = [
   { re: /^\/?$/, page: now, nav: 'now' },
@@ -124,6 +125,8 @@ async function route() {
   showTitle();
   main.dataset.page = found.route.nav;
   try {
+    await loadVocabulary(); // once: every page reads its names, labels and bounds from it
+    if (!ctx.alive()) return;
     await found.route.page.render(main, ctx);
   } catch (exc) {
     if (!ctx.alive()) return;
@@ -163,12 +166,15 @@ function showAuthState() {
 
 let pageTitle = '';
 
+/** The dashboard's name, as the page's header writes it (index.html). */
+const BRAND = (document.querySelector('.brand abbr') || {}).textContent || '';
+
 /** "Now · theta · CC-MPC": the page and the network it shows (the header's choice, else the
  *  service's default once GET /networks has answered). */
 function showTitle() {
   const select = document.getElementById('network-select');
   const net = currentNetwork() || (select && select.value) || '';
-  document.title = [pageTitle, net, 'CC-MPC'].filter(Boolean).join(' · ');
+  document.title = [pageTitle, net, BRAND].filter(Boolean).join(' · ');
 }
 
 /** Fill the header's network selector from GET /networks (shown when there are several);

@@ -1,6 +1,8 @@
 // Numbers, times and labels, formatted the same way on every page (en-US separators so that
 // screenshots, exports and tests read alike on every machine).
 
+import { can, controller } from './vocabulary.js';
+
 const LOCALE = 'en-US';
 const formatters = new Map();
 
@@ -75,16 +77,10 @@ export function duration(seconds) {
   return parts.join(' ');
 }
 
-export const CONTROLLERS = {
-  static: 'Static',
-  bc: 'BC',
-  efd: 'EFD',
-  mpc: 'MPC',
-  ccmpc: 'CC-MPC',
-};
-
+/** A controller's label, as the registry gives it (GET /vocabulary); its name when unknown. */
 export function controllerLabel(c) {
-  return CONTROLLERS[c] || c || '?';
+  const known = c ? controller(c) : null;
+  return known ? known.label : c || '?';
 }
 
 /** The uncertainty bound p as the paper writes it: 0.5 -> "50 %". */
@@ -97,11 +93,12 @@ export function boundPercent(p) {
  *  ("CC-MPC, γ = 0.9, p = 50 %, a = 1, b = 0, N = 24"). */
 export function describeParams(p = {}) {
   const parts = [controllerLabel(p.controller)];
-  if (p.controller === 'mpc' || p.controller === 'ccmpc') {
-    if (p.controller === 'ccmpc') parts.push(`γ = ${p.gamma}`, `p = ${boundPercent(p.bound)}`);
-    parts.push(`a = ${p.scale}`, `b = ${p.offset}`, `N = ${p.horizon}`);
-    if (p.seed !== null && p.seed !== undefined) parts.push(`seed = ${p.seed}`);
-  }
+  // what the controller reads: γ and p its chance constraints, a and b (and a seed) its
+  // forecast, N its optimization
+  if (can(p.controller, 'chance_constrained')) parts.push(`γ = ${p.gamma}`, `p = ${boundPercent(p.bound)}`);
+  if (can(p.controller, 'uses_forecast')) parts.push(`a = ${p.scale}`, `b = ${p.offset}`);
+  if (can(p.controller, 'optimizer')) parts.push(`N = ${p.horizon}`);
+  if (can(p.controller, 'uses_forecast') && p.seed !== null && p.seed !== undefined) parts.push(`seed = ${p.seed}`);
   return parts.join(', ');
 }
 

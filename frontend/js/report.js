@@ -60,14 +60,14 @@ function paperTable(table, colors, okColumns, single, className, { percents = tr
         r.values.map((v, j) => {
           let text;
           if (r.kind === 'percent') text = j === 0 || !percents ? '' : v === null ? 'n/a' : percent(v);
-          else text = okColumns[j] ? volume(v) : 'failed';
+          else text = okColumns[j] ? volume(v) : 'n/a'; // no KPIs: why is in the notes below
           return h('td', { class: 'num', dataset: { column: table.columns[j] } }, text);
         }),
       ),
     );
   return h(
     'table',
-    { class: ['paper', className], dataset: { table: table.name } },
+    { class: ['paper-table', className], dataset: { table: table.name } },
     h('caption', {}, h('strong', {}, table.title)),
     h('thead', {}, head),
     h('tbody', {}, body),

@@ -3,6 +3,7 @@
 import { askToken, ApiError } from './api.js';
 import { h } from './dom.js';
 import { duration, num } from './format.js';
+import { isActive, isDone, isWaiting } from './vocabulary.js';
 
 /** A visible error; 401/403 say what is wrong with the token and offer to enter another. */
 export function errorBox(exc, { onRetry } = {}) {
@@ -72,8 +73,7 @@ export function statusBadge(status) {
 /** A job's progress: <progress> and its text (percent, simulated time). */
 export function progressBar(job) {
   // queued (or not started) is 0 %, whatever the job reports, so its bar looks empty
-  const started = job.status !== 'queued';
-  const pct = job.status === 'done' ? 100 : started ? Math.max(0, Math.min(100, job.progress || 0)) : 0;
+  const pct = isDone(job.status) ? 100 : isWaiting(job.status) ? 0 : Math.max(0, Math.min(100, job.progress || 0));
   const bar = h('progress', { max: 100, value: pct.toFixed(1), class: `job-progress status-${job.status}` });
   bar.setAttribute('aria-label', `progress ${pct.toFixed(0)} %`);
   // what is seen: a track and a fill as wide as the percent (set through the CSSOM: the CSP
@@ -86,9 +86,12 @@ export function progressBar(job) {
 }
 
 export function progressText(job, pct = job.progress) {
-  if (job.status === 'queued') return 'queued';
-  if (job.status === 'failed') return `failed${job.error ? `: ${job.error.split('\n')[0].slice(0, 140)}` : ''}`;
-  if (job.status === 'cancelled') return 'cancelled';
+  if (isWaiting(job.status)) return job.status;
+  if (!isActive(job.status) && !isDone(job.status)) {
+    // failed or cancelled, with the first line of its error (which may say the status itself)
+    const error = job.error ? job.error.split('\n')[0].slice(0, 140) : '';
+    return !error ? job.status : error.startsWith(job.status) ? error : `${job.status}: ${error}`;
+  }
   const sim = job.sim_time ? ` · ${duration(job.sim_time)} simulated` : '';
   return `${num(pct, 0)} %${sim}`;
 }

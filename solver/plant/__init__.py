@@ -4,6 +4,7 @@ the trace-name contract, perfect forecasts and rain to inflow through SWMM's run
 """
 
 from solver.plant.params import (
+    OUTFLOW_LIMIT_LABELS,
     Bound,
     Gamma,
     Horizon,
@@ -41,6 +42,7 @@ __all__ = [
     "Horizon",
     "InitialState",
     "Must",
+    "OUTFLOW_LIMIT_LABELS",
     "Offset",
     "ParamError",
     "Plant",

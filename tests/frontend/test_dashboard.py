@@ -215,11 +215,46 @@ def test_forecast_upload_errors_list_and_plot(new_tab: Any, server: Server) -> N
     tab.shot("forecasts")
 
 
+def assert_launch_form_is_the_vocabulary(page: Any, server: Server) -> None:
+    """The launch form as GET /vocabulary and the network's description say: the choices with
+    their labels, every default and bound, and the network's default event selected."""
+    vocab = server.get(f"{V1}/vocabulary").json()
+    params = vocab["run_parameters"]
+    network = server.get(f"{V1}/network").json()
+    assert page.locator("#run-event").input_value() == network["default_event"]
+
+    def options(select: str) -> list[tuple[str, str]]:
+        return page.eval_on_selector(select, "s => [...s.options].map(o => [o.value, o.text])")
+
+    assert options("#run-controller") == [[c["name"], c["label"]] for c in vocab["controllers"]]
+    assert page.locator("#run-controller").input_value() == params["controller"]["default"]
+    assert options("#run-outflow-limit") == [
+        [o["name"], o["label"]] for o in vocab["outflow_limits"]
+    ]
+    assert page.locator("#run-outflow-limit").input_value() == params["outflow_limit"]["default"]
+    assert [v for v, _ in options("#sweep-family")] == [f["name"] for f in vocab["families"]]
+    for name in ("gamma", "bound", "scale", "offset", "horizon", "seed"):
+        p, box = params[name], page.locator(f"#run-{name}")
+        shown = box.input_value()
+        assert (float(shown) if shown else None) == p["default"], name
+        for attr, bound in (("min", "minimum"), ("max", "maximum")):
+            want = p[bound] if p[bound] is not None else p[f"exclusive_{bound}"]
+            got = box.get_attribute(attr)
+            assert (float(got) if got is not None else None) == want, (name, attr)
+        assert box.get_attribute("step") == ("1" if p["type"] == "integer" else "any"), name
+    gamma = page.locator("#run-gamma")
+    assert float(gamma.get_attribute("min")) == params["gamma"]["exclusive_minimum"] == 0
+    assert float(gamma.get_attribute("data-exclusive-min")) == 0  # the API refuses 0 itself
+    hint = page.locator(".field[data-field='gamma'] .hint").inner_text()
+    assert hint.endswith(f"in (0, {params['gamma']['maximum']:g}]"), hint
+
+
 @pytest.mark.slow
 def test_launch_run_and_watch_its_progress(new_tab: Any, server: Server) -> None:
     tab: Tab = new_tab()
     page = tab.open("#/runs")
     page.wait_for_selector("#launch-form")
+    assert_launch_form_is_the_vocabulary(page, server)
     page.select_option("#run-event", "oct2005")
     page.select_option("#run-controller", "ccmpc")
     page.fill("#run-gamma", "0.95")

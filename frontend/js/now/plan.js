@@ -7,6 +7,17 @@ import { api, ApiError } from '../api.js';
 import { field, h, select, showFieldErrors, clearFieldErrors } from '../dom.js';
 import { controllerLabel, dateTime, duration, flow, num, parseTime, volume } from '../format.js';
 import { alertBox, errorBox } from '../ui.js';
+import { boundsText, can, controllersWhere, numberAttrs, parameter } from '../vocabulary.js';
+
+/** "CC-MPC": the labels of the controllers with the given capabilities. */
+const labelsWhere = (capabilities) => controllersWhere(capabilities).map((c) => c.label).join(' / ');
+
+/** The plan form's words for the two run parameters a plan takes (their defaults and bounds are
+ *  the vocabulary's: POST /plans validates them as POST /runs does). */
+const PLAN_NUMBERS = {
+  gamma: { label: 'Confidence γ', hint: () => `${labelsWhere({ chance_constrained: true })} only` },
+  horizon: { label: 'Horizon', unit: (network) => `steps of ${num((network.dt || 300) / 60)} min` },
+};
 
 export const CSO_THRESHOLD = 0.5; // m3: less than this is numerical noise, not an expected overflow
 
@@ -48,7 +59,7 @@ export function planSummary(plan, network, forecasts) {
   const meta = h('p', { class: 'plan-meta', id: 'plan-meta' },
     h('strong', {}, `Plan #${plan.id}`), ' computed ', h('strong', { id: 'plan-computed' }, dateTime(plan.created_at)), ` (${duration(Math.max(0, ageS))} ago) for `,
     h('strong', {}, dateTime(plan.time)), ' model time by ', controllerLabel(plan.controller),
-    plan.controller === 'ccmpc' ? ` with γ = ${plan.gamma}` : '',
+    can(plan.controller, 'chance_constrained') ? ` with γ = ${plan.gamma}` : '',
     `, horizon ${plan.horizon} steps (${duration(plan.horizon * plan.dt)}), planned on `, fcLink,
     `. Solver: ${plan.status}, ${num(plan.solve_time * 1000, 0)} ms; objective ${plan.objective === null ? 'n/a' : num(plan.objective, 0)}.`);
   const cards = h('div', { class: 'settings-grid', id: 'plan-settings' },
@@ -85,9 +96,12 @@ export function planForm(network, plan, rows, forecastList, ctx, onMade) {
     ...forecastList.map((f) => ({ value: f.id, label: `#${f.id} ${f.name || ''} · ${dateTime(f.reference_time)} · ${num(f.steps)} steps · ${f.source}` })),
   ], '');
   const timeInput = h('input', { type: 'datetime-local', name: 'time', step: 300 });
-  const controllerSel = select({ name: 'controller' }, [{ value: 'ccmpc', label: 'CC-MPC' }, { value: 'mpc', label: 'MPC (deterministic)' }], plan ? plan.controller : 'ccmpc');
-  const gammaInput = h('input', { type: 'number', name: 'gamma', min: 0.01, max: 1, step: 0.01, value: String(plan ? plan.gamma : 0.9), required: true });
-  const horizonInput = h('input', { type: 'number', name: 'horizon', min: 1, max: 288, step: 1, value: String(plan ? plan.horizon : 24), required: true });
+  // the controllers that can make a plan (those that optimize), the deterministic ones said so
+  const planners = controllersWhere({ optimizer: true });
+  const controllerSel = select({ name: 'controller' }, planners.map((c) => ({ value: c.name, label: c.chance_constrained ? c.label : `${c.label} (deterministic)` })), plan ? plan.controller : parameter('controller').default);
+  // the newest plan's values, else the run parameters' defaults; their bounds (POST /plans
+  // validates gamma and horizon as POST /runs does)
+  const numbers = Object.fromEntries(Object.keys(PLAN_NUMBERS).map((name) => [name, h('input', numberAttrs(name, plan ? plan[name] : undefined))]));
   const message = h('div', { class: 'form-message', id: 'plan-message' });
   const submit = h('button', { type: 'submit', class: 'btn primary', id: 'plan-submit' }, 'Make plan');
   const form = h(
@@ -100,8 +114,12 @@ export function planForm(network, plan, rows, forecastList, ctx, onMade) {
       field('Forecast', forecastSel, { name: 'forecast_id' }),
       field('Plan for', timeInput, { name: 'time', unit: 'UTC, model time', hint: 'empty: the forecast’s start' }),
       field('Controller', controllerSel, { name: 'controller' }),
-      field('Confidence γ', gammaInput, { name: 'gamma', hint: 'CC-MPC only, in (0, 1]' }),
-      field('Horizon', horizonInput, { name: 'horizon', unit: `steps of ${num((network.dt || 300) / 60)} min` }),
+      ...Object.entries(PLAN_NUMBERS).map(([name, words]) =>
+        field(words.label, numbers[name], {
+          name,
+          hint: words.hint ? `${words.hint()}, ${boundsText(name)}` : undefined,
+          unit: words.unit ? words.unit(network) : undefined,
+        })),
     ),
     h('div', { class: 'actions' }, submit),
     message,
@@ -113,8 +131,8 @@ export function planForm(network, plan, rows, forecastList, ctx, onMade) {
     const body = {
       volumes: Object.fromEntries(tankInputs.map((t) => [t.tank.name, Number(t.input.value)])),
       controller: controllerSel.value,
-      gamma: Number(gammaInput.value),
-      horizon: Number(horizonInput.value),
+      gamma: Number(numbers.gamma.value),
+      horizon: Number(numbers.horizon.value),
     };
     if (forecastSel.value) body.forecast_id = Number(forecastSel.value);
     if (timeInput.value) body.time = `${timeInput.value.length === 16 ? `${timeInput.value}:00` : timeInput.value}Z`;
@@ -135,5 +153,5 @@ export function planForm(network, plan, rows, forecastList, ctx, onMade) {
     }
   });
   form.dataset.network = network.name;
-  return [h('p', { class: 'note' }, `One CC-MPC (or MPC) solve on network ${network.name} (the one chosen in the header) from the present tank volumes and a forecast; it takes a fraction of a second.`), form];
+  return [h('p', { class: 'note' }, `One ${planners.map((c) => c.label).join(' or ')} solve on network ${network.name} (the one chosen in the header) from the present tank volumes and a forecast; it takes a fraction of a second.`), form];
 }

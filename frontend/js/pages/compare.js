@@ -13,6 +13,7 @@ import { dateTime, describeParams, num, runLabel, volume } from '../format.js';
 import { reportTables } from '../report.js';
 import { TraceCatalogue } from '../traces.js';
 import { errorBox, loading, section, swatch } from '../ui.js';
+import { doneStatus, isDone } from '../vocabulary.js';
 
 export const title = 'Compare';
 
@@ -21,7 +22,7 @@ export async function render(root, ctx) {
   const sweepId = Number(ctx.params.get('sweep')) || null;
   const results = h('div', { id: 'compare-results' });
   root.replaceChildren(h('h1', {}, 'Compare'), loading());
-  const [donePage, sweeps] = await Promise.all([api.runs({ status: 'done', limit: 100 }), api.sweeps({ limit: 50 })]);
+  const [donePage, sweeps] = await Promise.all([api.runs({ status: doneStatus(), limit: 100 }), api.sweeps({ limit: 50 })]);
   if (!ctx.alive()) return;
   root.replaceChildren(h('h1', {}, 'Compare'), picker(donePage.items, sweeps.items, ids, sweepId), results);
   if (ids.length) await compareRuns(results, ids, ctx);
@@ -263,5 +264,5 @@ async function compareSweep(box, sweepId, ctx) {
     section('Volumes of the controlled tanks', volDiv),
   );
   for (const p of parts) drawCompareCso(p.bars, p.report.tables.cso, p.colors);
-  await drawVolumes(volDiv, runs.map((r, j) => ({ id: r.id, label: runLabel(r), color: scenarioColor(j), ok: r.status === 'done' })), ctx);
+  await drawVolumes(volDiv, runs.map((r, j) => ({ id: r.id, label: runLabel(r), color: scenarioColor(j), ok: isDone(r.status) })), ctx);
 }

@@ -8,6 +8,7 @@ import { chartDiv } from '../charts/common.js';
 import { field, fill, h, select } from '../dom.js';
 import { dateTime, duration, num, parseTime } from '../format.js';
 import { errorBox, kvTable, loading, pager, progressBar, readOnlyNote, section } from '../ui.js';
+import { isActive, isDone, statusesWhere, vocabulary } from '../vocabulary.js';
 
 export const title = 'Forecasts';
 
@@ -96,7 +97,7 @@ export async function render(root, ctx) {
 }
 
 function filters(state, onChange) {
-  const kind = select({ name: 'kind', 'aria-label': 'kind' }, [{ value: '', label: 'all kinds' }, 'inflow', 'rain'], state.kind);
+  const kind = select({ name: 'kind', 'aria-label': 'kind' }, [{ value: '', label: 'all kinds' }, ...vocabulary().forecast_kinds], state.kind);
   const source = h('input', { type: 'text', name: 'source', placeholder: 'any source (upload, ingest, rain, …)', 'aria-label': 'source', size: 28 });
   kind.addEventListener('change', () => {
     state.kind = kind.value;
@@ -231,19 +232,19 @@ function uploadCard(ctx, onStored) {
 }
 
 function watchRunoff(ctx, fc, box, onStored) {
-  const line = h('div', { class: 'runoff' }, h('span', {}, `Run-off job #${fc.job_id} turns the rain into an inflow forecast: `), progressBar({ id: fc.job_id, status: 'queued', progress: 0 }));
+  const line = h('div', { class: 'runoff' }, h('span', {}, `Run-off job #${fc.job_id} turns the rain into an inflow forecast: `), progressBar({ id: fc.job_id, status: statusesWhere({ waiting: true })[0], progress: 0 }));
   box.append(line);
   ctx.every(1000, async () => {
     const job = await api.job(fc.job_id);
     if (!ctx.alive()) return false;
     line.lastChild.replaceWith(progressBar(job));
-    if (job.status === 'done') {
+    if (isDone(job.status)) {
       const m = /forecasts\/(\d+)/.exec(job.result_url || '');
       if (m) line.append(' ', h('a', { href: `#/forecasts?id=${m[1]}` }, `inflow forecast #${m[1]}`));
       await onStored({ id: m ? Number(m[1]) : fc.id });
       return false;
     }
-    return job.status === 'queued' || job.status === 'running';
+    return isActive(job.status);
   });
 }
 

@@ -15,6 +15,7 @@ import { h } from '../dom.js';
 import { controllerLabel, dateTime, describeParams, duration, num, parseTime, runLabel, volume } from '../format.js';
 import { TraceCatalogue, unitText } from '../traces.js';
 import { alertBox, errorBox, kvTable, loading, progressBar, section, statusBadge } from '../ui.js';
+import { isActive, isDone } from '../vocabulary.js';
 
 export const title = 'Run';
 
@@ -37,19 +38,19 @@ export async function render(root, ctx) {
   if (!ctx.alive()) return;
   const event = events.find((e) => e.name === run.event);
   root.replaceChildren(header(run));
-  if (run.status !== 'done') {
+  if (!isDone(run.status)) {
     const box = h('div', { id: 'run-progress' }, progressBar(run));
-    root.append(section('Progress', box, run.status === 'failed' ? h('pre', { class: 'error-text' }, run.error || 'failed') : null));
-    if (run.status === 'queued' || run.status === 'running') {
+    root.append(section('Progress', box, run.error ? h('pre', { class: 'error-text' }, run.error) : null));
+    if (isActive(run.status)) {
       ctx.every(1000, async () => {
         const job = await api.job(id);
         if (!ctx.alive()) return false;
         box.replaceChildren(progressBar(job));
-        if (job.status === 'done') {
+        if (isDone(job.status)) {
           await render(root, ctx);
           return false;
         }
-        return job.status === 'queued' || job.status === 'running';
+        return isActive(job.status);
       });
     }
     return;
@@ -63,7 +64,7 @@ export async function render(root, ctx) {
   const labels = network.structures.map((s) => s.label);
   const charts = [
     {
-      title: 'Tank volumes T1…T6 and their maxima',
+      title: `Tank volumes ${tanks.length > 1 ? `${tanks[0]}…${tanks[tanks.length - 1]}` : tanks.join('')} and their maxima`,
       id: 'chart-volumes',
       cols: 3,
       names: cat.names('volume', tanks),

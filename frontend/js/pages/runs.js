@@ -4,25 +4,20 @@
 
 import { api, ApiError, canWrite } from '../api.js';
 import { clearFieldErrors, field, h, select, showFieldErrors } from '../dom.js';
-import { CONTROLLERS, dateTime, describeParams, duration, num, runLabel } from '../format.js';
+import { dateTime, describeParams, duration, num, runLabel } from '../format.js';
 import { errorBox, loading, pager, progressBar, readOnlyNote, section, statusBadge } from '../ui.js';
+import { boundsText, controllerOptions, controllersWhere, doneStatus, isActive, isDone, numberAttrs, parameter, statusesWhere, vocabulary } from '../vocabulary.js';
 
 export const title = 'Runs';
 
 const PAGE = 25;
-const ACTIVE = new Set(['queued', 'running']);
-const FAMILIES = [
-  { value: 'gamma', label: 'gamma: confidence level γ (paper Tables 3–4)' },
-  { value: 'bound', label: 'bound: uncertainty bound p (Tables 5–6)' },
-  { value: 'scale', label: 'scale: scaled forecast bias a (Tables 7–8)' },
-  { value: 'offset', label: 'offset: offset forecast bias b (Tables 9–10)' },
-  { value: 'paper', label: 'paper: all four families' },
-];
 
 export async function render(root, ctx) {
   root.replaceChildren(h('h1', {}, 'Runs'), loading());
-  const [events, fcPage, writable] = await Promise.all([api.events(), api.forecasts({ kind: 'inflow', limit: 100 }), canWrite()]);
+  // the chosen network's description: its events and its default event
+  const [network, fcPage, writable] = await Promise.all([api.network(), api.forecasts({ kind: 'inflow', limit: 100 }), canWrite()]);
   if (!ctx.alive()) return;
+  const { events } = network;
   const state = { offset: 0, status: '', controller: '', event: '', chosen: [], runs: [], sweeps: [] };
   const runsBox = h('div', { id: 'runs-list' }, loading());
   const sweepsBox = h('div', { id: 'sweeps-list' });
@@ -33,7 +28,7 @@ export async function render(root, ctx) {
   root.replaceChildren(
     h('h1', {}, 'Runs'),
     writable
-      ? launchCard(events, fcPage.items, ctx, async (what) => {
+      ? launchCard(network, fcPage.items, ctx, async (what) => {
           state.offset = 0;
           await refresh();
           return what;
@@ -71,7 +66,7 @@ export async function render(root, ctx) {
   ctx.every(1000, async () => {
     ticks += 1;
     let finished = false;
-    const active = state.runs.filter((r) => ACTIVE.has(r.status));
+    const active = state.runs.filter((r) => isActive(r.status));
     if (active.length > 4) {
       await refresh(); // many at once (a sweep): one request for the list, not one per job
       return true;
@@ -83,17 +78,17 @@ export async function render(root, ctx) {
       if (node) node.replaceWith(progressBar(job));
       const badge = runsBox.querySelector(`tr[data-id="${run.id}"] .badge`);
       if (badge && badge.dataset.status !== job.status) badge.replaceWith(statusBadge(job.status));
-      if (!ACTIVE.has(job.status)) finished = true;
+      if (!isActive(job.status)) finished = true;
       run.status = job.status;
     }
-    for (const sw of state.sweeps.filter((s) => ACTIVE.has(s.status))) {
+    for (const sw of state.sweeps.filter((s) => isActive(s.status))) {
       const fresh = await api.sweep(sw.id);
       if (!ctx.alive()) return false;
       const node = sweepsBox.querySelector(`tr[data-id="${sw.id}"] .progress`);
       if (node) node.replaceWith(progressBar({ ...fresh, sim_time: 0 }));
       const counts = sweepsBox.querySelector(`tr[data-id="${sw.id}"] .counts`);
       if (counts) counts.textContent = countsText(fresh.counts);
-      if (!ACTIVE.has(fresh.status)) finished = true;
+      if (!isActive(fresh.status)) finished = true;
     }
     if (finished || ticks % 10 === 0) await refresh();
     return true;
@@ -103,8 +98,8 @@ export async function render(root, ctx) {
 }
 
 function filters(state, events, onChange) {
-  const status = select({ 'aria-label': 'status' }, [{ value: '', label: 'any status' }, 'queued', 'running', 'done', 'failed', 'cancelled'], state.status);
-  const controller = select({ 'aria-label': 'controller' }, [{ value: '', label: 'any controller' }, ...Object.entries(CONTROLLERS).map(([value, label]) => ({ value, label }))], state.controller);
+  const status = select({ 'aria-label': 'status' }, [{ value: '', label: 'any status' }, ...statusesWhere()], state.status);
+  const controller = select({ 'aria-label': 'controller' }, [{ value: '', label: 'any controller' }, ...controllerOptions()], state.controller);
   const event = select({ 'aria-label': 'event' }, [{ value: '', label: 'any event' }, ...events.map((e) => e.name)], state.event);
   for (const [el, key] of [[status, 'status'], [controller, 'controller'], [event, 'event']]) {
     el.addEventListener('change', () => {
@@ -126,13 +121,13 @@ function runsTable(runs, state, onChoose) {
       'tbody',
       {},
       runs.map((r) => {
-        const box = h('input', { type: 'checkbox', 'aria-label': `compare run ${r.id}`, checked: state.chosen.includes(r.id), disabled: r.status !== 'done' && !state.chosen.includes(r.id) });
+        const box = h('input', { type: 'checkbox', 'aria-label': `compare run ${r.id}`, checked: state.chosen.includes(r.id), disabled: !isDone(r.status) && !state.chosen.includes(r.id) });
         box.addEventListener('change', () => {
           if (box.checked) state.chosen.push(r.id);
           else state.chosen = state.chosen.filter((x) => x !== r.id);
           onChoose();
         });
-        const cancel = ACTIVE.has(r.status)
+        const cancel = isActive(r.status)
           ? h('button', {
               type: 'button',
               class: 'btn small',
@@ -164,13 +159,12 @@ function runsTable(runs, state, onChoose) {
   );
 }
 
+/** "3 of 22 done, 2 running, 17 queued": a sweep's members by status (the API's counts). */
 function countsText(c) {
   const total = Object.values(c).reduce((a, b) => a + b, 0);
-  const parts = [`${num(c.done || 0)} of ${num(total)} done`];
-  if (c.running) parts.push(`${c.running} running`);
-  if (c.queued) parts.push(`${c.queued} queued`);
-  if (c.failed) parts.push(`${c.failed} failed`);
-  if (c.cancelled) parts.push(`${c.cancelled} cancelled`);
+  const done = doneStatus();
+  const parts = [`${num(c[done] || 0)} of ${num(total)} ${done}`];
+  for (const s of statusesWhere({ succeeded: false })) if (c[s]) parts.push(`${num(c[s])} ${s}`);
   return parts.join(', ');
 }
 
@@ -203,35 +197,49 @@ function sweepsTable(sweeps) {
 
 // --- launch ----------------------------------------------------------------------------------------
 
-function launchCard(events, forecasts, ctx, onQueued) {
+/** The launch form's words for each numeric run parameter; its name, default and bounds are the
+ *  vocabulary's (run_parameters: what POST /runs validates). ``needs``: the capability of the
+ *  controllers that read it (shown in its hint). */
+const NUMBERS = {
+  gamma: { label: 'Confidence level γ (gamma)', needs: 'chance_constrained' },
+  bound: { label: 'Uncertainty bound p', hint: 'σ = p · actual / 3; 0.5 = 50 %', needs: 'chance_constrained' },
+  scale: { label: 'Scale a', hint: 'E = a · actual', needs: 'uses_forecast' },
+  offset: { label: 'Offset b', unit: 'm³/s', needs: 'uses_forecast' },
+  horizon: { label: 'Horizon N', needs: 'optimizer' },
+  seed: { label: 'Seed', hint: 'draw E with this seed', needs: 'uses_forecast' },
+};
+
+/** "MPC / CC-MPC": the labels of the controllers with ``capability``. */
+const labelsOf = (capability) => controllersWhere({ [capability]: true }).map((c) => c.label).join(' / ');
+
+function launchCard(network, forecasts, ctx, onQueued) {
   const kindRun = h('input', { type: 'radio', name: 'what', value: 'run', id: 'launch-run', checked: true });
   const kindSweep = h('input', { type: 'radio', name: 'what', value: 'sweep', id: 'launch-sweep' });
-  const eventOpts = events.map((e) => ({ value: e.name, label: `${e.name} · ${e.start.slice(0, 10)} · ${duration(e.duration_s)}` }));
-  const input = (name, attrs) => h('input', { type: 'number', name, step: 'any', required: true, ...attrs });
+  const eventOpts = network.events.map((e) => ({ value: e.name, label: `${e.name} · ${e.start.slice(0, 10)} · ${duration(e.duration_s)}` }));
+  const vocab = vocabulary();
+  const numbers = Object.fromEntries(Object.keys(NUMBERS).map((name) => [name, h('input', { ...numberAttrs(name), id: `run-${name}`, placeholder: parameter(name).nullable ? 'none' : undefined })]));
+  const numberField = (name) => {
+    const words = NUMBERS[name];
+    const unit = name === 'horizon' ? `steps of ${num(network.dt / 60)} min` : words.unit;
+    const hint = [labelsOf(words.needs), words.hint, boundsText(name)].filter(Boolean).join(', ');
+    return field(words.label, numbers[name], { name, hint, unit });
+  };
   const ctl = {
-    event: select({ name: 'event', id: 'run-event' }, eventOpts, 'oct2005'),
-    controller: select({ name: 'controller', id: 'run-controller' }, Object.entries(CONTROLLERS).map(([value, label]) => ({ value, label })), 'ccmpc'),
-    gamma: input('gamma', { value: '0.9', min: 0.01, max: 1, id: 'run-gamma' }),
-    bound: input('bound', { value: '0.5', min: 0, max: 10, id: 'run-bound' }),
-    scale: input('scale', { value: '1', min: 0, max: 10, id: 'run-scale' }),
-    offset: input('offset', { value: '0', min: -10, max: 10, id: 'run-offset' }),
-    horizon: input('horizon', { value: '24', min: 1, max: 288, step: 1, id: 'run-horizon' }),
-    seed: h('input', { type: 'number', name: 'seed', min: 0, step: 1, id: 'run-seed', placeholder: 'none' }),
-    outflow_limit: select({ name: 'outflow_limit', id: 'run-outflow-limit' }, [{ value: 'linear', label: 'linear (the paper’s β V)' }, { value: 'orifice', label: 'orifice curve' }], 'linear'),
+    ...numbers,
+    // the chosen network's own default event, as its description gives it
+    event: select({ name: 'event', id: 'run-event' }, eventOpts, network.default_event),
+    controller: select({ name: 'controller', id: 'run-controller' }, controllerOptions(), parameter('controller').default),
+    outflow_limit: select({ name: 'outflow_limit', id: 'run-outflow-limit' }, vocab.outflow_limits.map((o) => ({ value: o.name, label: o.label })), parameter('outflow_limit').default),
     forecast_id: select({ name: 'forecast_id', id: 'run-forecast' }, [{ value: '', label: 'synthetic (from p, a, b)' }, ...forecasts.map((f) => ({ value: f.id, label: `#${f.id} ${f.name || ''} · ${dateTime(f.reference_time)}` }))], ''),
-    family: select({ name: 'family', id: 'sweep-family' }, FAMILIES, 'gamma'),
+    family: select({ name: 'family', id: 'sweep-family' }, vocab.families.map((f) => ({ value: f.name, label: `${f.name}: ${f.label} (${num(f.runs)} runs)` })), vocab.families[0].name),
     name: h('input', { type: 'text', name: 'name', id: 'sweep-name', maxlength: 255, placeholder: 'default: <family> on <event>' }),
   };
   const runOnly = h(
     'div',
     { class: 'grid-4', id: 'run-fields' },
     field('Controller', ctl.controller, { name: 'controller' }),
-    field('Confidence level γ (gamma)', ctl.gamma, { name: 'gamma', hint: 'CC-MPC, in (0, 1]' }),
-    field('Uncertainty bound p', ctl.bound, { name: 'bound', hint: 'σ = p · actual / 3; 0.5 = 50 %' }),
-    field('Scale a', ctl.scale, { name: 'scale', hint: 'E = a · actual' }),
-    field('Offset b', ctl.offset, { name: 'offset', unit: 'm³/s' }),
-    field('Seed', ctl.seed, { name: 'seed', hint: 'draw E with this seed' }),
-    field('Forecast', ctl.forecast_id, { name: 'forecast_id', hint: 'MPC / CC-MPC steer by it' }),
+    ...Object.keys(NUMBERS).filter((name) => name !== 'horizon').map(numberField),
+    field('Forecast', ctl.forecast_id, { name: 'forecast_id', hint: `${labelsOf('uses_forecast')} steer by it` }),
   );
   const sweepOnly = h('div', { class: 'grid-4', id: 'sweep-fields', hidden: true }, field('Family', ctl.family, { name: 'family' }), field('Name', ctl.name, { name: 'name' }));
   const submit = h('button', { type: 'submit', class: 'btn primary', id: 'launch-submit' }, 'Launch run');
@@ -240,7 +248,7 @@ function launchCard(events, forecasts, ctx, onQueued) {
     'form',
     { class: 'form', id: 'launch-form', novalidate: true },
     h('fieldset', { class: 'inline' }, h('legend', {}, 'Launch'), h('label', { for: 'launch-run' }, kindRun, ' a run'), h('label', { for: 'launch-sweep' }, kindSweep, ' a sweep (a paper family)')),
-    h('div', { class: 'grid-4' }, field('Event', ctl.event, { name: 'event' }), field('Horizon N', ctl.horizon, { name: 'horizon', unit: 'steps of 5 min' }), field('Outflow limit', ctl.outflow_limit, { name: 'outflow_limit' })),
+    h('div', { class: 'grid-4' }, field('Event', ctl.event, { name: 'event' }), numberField('horizon'), field('Outflow limit', ctl.outflow_limit, { name: 'outflow_limit' })),
     runOnly,
     sweepOnly,
     h('div', { class: 'actions' }, submit),
