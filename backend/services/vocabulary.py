@@ -18,8 +18,15 @@ from typing import Any
 from pydantic import TypeAdapter
 
 from solver.controllers import CONTROLLERS
-from solver.plant import OUTFLOW_LIMIT_LABELS, RunParams, rules
-from solver.qp import DEFAULT_FORMULATION, FORMULATIONS, OUTFLOW_LIMITS, SOLVERS, MPCSettings
+from solver.plant import RunParams, rules
+from solver.qp import (
+    DEFAULT_FORMULATION,
+    FORMULATIONS,
+    OUTFLOW_LIMIT_LABELS,
+    OUTFLOW_LIMITS,
+    SOLVERS,
+    MPCSettings,
+)
 from solver.studies import ALL_FAMILIES, distinct, families
 from storage.models import ForecastKind, RunStatus
 

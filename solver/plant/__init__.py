@@ -4,7 +4,6 @@ the trace-name contract, perfect forecasts and rain to inflow through SWMM's run
 """
 
 from solver.plant.params import (
-    OUTFLOW_LIMIT_LABELS,
     Bound,
     Gamma,
     Horizon,
@@ -42,7 +41,6 @@ __all__ = [
     "Horizon",
     "InitialState",
     "Must",
-    "OUTFLOW_LIMIT_LABELS",
     "Offset",
     "ParamError",
     "Plant",

@@ -27,15 +27,6 @@ from solver.forecast import InflowForecast, synthetic
 from solver.network import Network
 from solver.qp import OUTFLOW_LIMITS
 
-#: The dashboard's words for each MPC outflow bound (solver.qp.OUTFLOW_LIMITS owns the names;
-#: tests/backend/test_vocabularies.py keeps the keys equal to them). They would sit beside
-#: OUTFLOW_LIMITS in solver/qp/settings.py; they are here, beside the run parameter that takes
-#: them, until that module is free to change.
-OUTFLOW_LIMIT_LABELS: dict[str, str] = {
-    "linear": "linear (the paper's beta V)",
-    "orifice": "orifice curve",
-}
-
 
 @dataclass(frozen=True)
 class Must:

@@ -15,6 +15,12 @@ ROUGHNESS = ("quadratic", "l1")
 LP_FALLBACK = "piqp"
 #: The MPC outflow bounds: the piecewise-linear orifice curve, or the paper's beta V (eq. 19).
 OUTFLOW_LIMITS = ("linear", "orifice")
+#: The dashboard's words for each outflow bound (tests/backend/test_vocabularies.py keeps the keys
+#: equal to OUTFLOW_LIMITS).
+OUTFLOW_LIMIT_LABELS: dict[str, str] = {
+    "linear": "linear (the paper's beta V)",
+    "orifice": "orifice curve",
+}
 #: "accumulated": the paper's eq. 43/45 (qw[k] weighted W dt (N - k)); "volume": W dt N at every
 #: step; "priority": W dt ((N - k) + late_weight N), plus an optional terminal cost of the water
 #: stored at the end of the horizon (terminal_weight)

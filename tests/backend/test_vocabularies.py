@@ -15,8 +15,15 @@ import pytest
 from backend import vocabulary as schemas
 from backend.api.schemas import RunRequest, SweepRequest
 from solver.controllers import CONTROLLERS, PLAN_CONTROLLERS
-from solver.plant import OUTFLOW_LIMIT_LABELS, RunParams
-from solver.qp import DEFAULT_FORMULATION, FORMULATIONS, OUTFLOW_LIMITS, SOLVERS, MPCSettings
+from solver.plant import RunParams
+from solver.qp import (
+    DEFAULT_FORMULATION,
+    FORMULATIONS,
+    OUTFLOW_LIMIT_LABELS,
+    OUTFLOW_LIMITS,
+    SOLVERS,
+    MPCSettings,
+)
 from solver.studies import ALL_FAMILIES, distinct, families
 from storage.models import RUNNER_KINDS, ForecastKind, IngestionStatus, JobKind, RunStatus
 from tests.backend.conftest import Api

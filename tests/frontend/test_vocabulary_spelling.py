@@ -21,8 +21,7 @@ import pytest
 
 from solver.controllers import CONTROLLERS
 from solver.network import available_networks, load_network
-from solver.plant import OUTFLOW_LIMIT_LABELS
-from solver.qp import FORMULATIONS, OUTFLOW_LIMITS, SOLVERS
+from solver.qp import FORMULATIONS, OUTFLOW_LIMIT_LABELS, OUTFLOW_LIMITS, SOLVERS
 from solver.studies import ALL_FAMILIES, family
 from storage.models import RunStatus
 
