@@ -196,7 +196,7 @@ class Token(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     name: Mapped[str] = mapped_column(String(255))
-    scope: Mapped[str] = mapped_column(String(16))  # read | write
+    scope: Mapped[str] = mapped_column(String(16))  # backend.services.tokens.SCOPES
     token_hash: Mapped[str] = mapped_column(String(128), unique=True)
     revoked: Mapped[bool] = mapped_column(default=False)
 

@@ -143,10 +143,15 @@ def require_operate(request: Request, creds: Credentials) -> auth.Principal:
     return _principal(request, creds, "operate")
 
 
+def require_forecast(request: Request, creds: Credentials) -> auth.Principal:
+    return _principal(request, creds, "forecast")
+
+
 Reader = Annotated[auth.Principal, Depends(require_read)]
 Writer = Annotated[auth.Principal, Depends(require_write)]
 Observer = Annotated[auth.Principal, Depends(require_observe)]  # posts observations
 Operator = Annotated[auth.Principal, Depends(require_operate)]  # acknowledges, overrides
+Forecaster = Annotated[auth.Principal, Depends(require_forecast)]  # uploads forecasts
 
 
 def problems_error(problems: list[dict[str, Any]], where: str = "body") -> HTTPException:

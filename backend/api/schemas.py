@@ -363,7 +363,7 @@ class IngestionOut(BaseModel):
 
 class WhoAmI(BaseModel):
     name: str = Field(description="the token's name, or 'anonymous' when reads are open")
-    scope: Literal["read", "write", "observe", "operate"]  # backend.services.tokens.SCOPES
+    scope: Literal["read", "write", "observe", "operate", "forecast"]  # tokens.SCOPES
     token_id: int | None
     reads_open: bool
 

@@ -218,6 +218,7 @@ class Scope(StrEnum):
     write = "write"
     observe = "observe"
     operate = "operate"
+    forecast = "forecast"
 
 
 @token_app.command("create")
@@ -227,7 +228,8 @@ def token_create(
         Scope,
         typer.Option(
             help="read; observe (post observations only, for a SCADA gateway); operate "
-            "(read, acknowledge alarms, post applied settings and overrides); write (all)."
+            "(read, acknowledge alarms, post applied settings and overrides); forecast (upload "
+            "forecasts only, for a forecasting system); write (all)."
         ),
     ],
     db: DbOpt = None,

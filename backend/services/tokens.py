@@ -1,8 +1,9 @@
 """Bearer tokens with scopes, stored as SHA-256 hashes.
 
 Scopes, least privilege first: ``observe`` (a SCADA gateway: post observations, nothing else),
-``read`` (every read), ``operate`` (reads, acknowledging alarms, posting applied settings and
-overrides), ``write`` (everything).
+``forecast`` (a forecasting system: upload forecasts, nothing else), ``read`` (every read),
+``operate`` (reads, acknowledging alarms, posting applied settings and overrides), ``write``
+(everything).
 
 A token is 32 random bytes (``secrets.token_urlsafe``) behind the prefix ``ccmpc_``; it is shown
 once, at creation, and only its hash is kept. With that much entropy a plain SHA-256 is the
@@ -23,13 +24,14 @@ from storage import repository as repo
 from storage.models import Token
 
 PREFIX = "ccmpc_"
-SCOPES = ("read", "write", "observe", "operate")
+SCOPES = ("read", "write", "observe", "operate", "forecast")
 #: what each scope may do (a route needs one of these)
 GRANTS: dict[str, frozenset[str]] = {
     "observe": frozenset({"observe"}),
+    "forecast": frozenset({"forecast"}),
     "read": frozenset({"read"}),
     "operate": frozenset({"read", "operate"}),
-    "write": frozenset({"read", "write", "observe", "operate"}),
+    "write": frozenset({"read", "write", "observe", "operate", "forecast"}),
 }
 
 

@@ -112,9 +112,11 @@ GUARDS = {
     deps.require_write: "write",
     deps.require_observe: "observe",
     deps.require_operate: "operate",
+    deps.require_forecast: "forecast",
 }
 #: the only writes below "write": what a SCADA gateway and an operator may do
 OBSERVE_WRITES = {("POST", f"{V1}/observations")}
+FORECAST_WRITES = {("POST", f"{V1}/forecasts")}
 OPERATE_WRITES = {
     ("POST", f"{V1}/alarms/{{alarm_id}}/acknowledge"),
     ("POST", f"{V1}/operations/applied"),
@@ -165,8 +167,9 @@ def test_every_route_refuses_every_scope_too_small(api: Api) -> None:
                 assert r.status_code == 403, (scope, method, path, r.status_code, r.text)
                 assert f"has {scope} scope; this needs {need}" in r.json()["detail"]
     writes = {scope: {x for x in got if x[0] in WRITE_METHODS} for scope, got in allowed.items()}
-    # observe: observations only, and no read at all
+    # observe: observations only, and no read at all; forecast: forecast uploads only
     assert allowed["observe"] <= OBSERVE_WRITES, allowed["observe"]
+    assert allowed["forecast"] == FORECAST_WRITES, allowed["forecast"]
     # operate: every read, and of the writes only acknowledging, applied settings, overrides
     assert writes["operate"] <= OPERATE_WRITES, writes["operate"] - OPERATE_WRITES
     assert ("POST", f"{V1}/alarms/{{alarm_id}}/acknowledge") in writes["operate"]
@@ -179,16 +182,36 @@ def test_every_route_refuses_every_scope_too_small(api: Api) -> None:
         assert api.count(table) == 0, table
 
 
+def test_a_forecast_token_uploads_forecasts_and_nothing_else(api: Api) -> None:
+    """A forecasting system's token: its upload is stored (201); a run, the replay clock and
+    a read are refused (403), and nothing else is stored."""
+    headers = _scoped(api)["forecast"]
+    up = api.client.post(
+        f"{V1}/forecasts", content=forecast_bytes(), headers={**headers, "content-type": "text/csv"}
+    )
+    assert up.status_code == 201, up.text
+    assert api.count("forecasts") == 1
+    for method, url in (
+        ("POST", f"{V1}/runs"),
+        ("PUT", f"{V1}/clock"),
+        ("GET", f"{V1}/forecasts"),
+        ("POST", f"{V1}/observations"),
+    ):
+        r = api.client.request(method, url, json={}, headers=headers)
+        assert r.status_code == 403, (method, url, r.status_code, r.text)
+    assert api.count("runs") == 0
+
+
 def test_tokens_of_the_new_scopes_from_the_command_line(tmp_path: Path) -> None:
-    """``ccmpc token create --scope observe|operate``: a token the service accepts with
-    exactly that scope."""
+    """``ccmpc token create --scope observe|operate|forecast``: a token the service accepts
+    with exactly that scope."""
     from typer.testing import CliRunner
 
     import backend.cli as cli
     from storage.db import make_engine, session_factory
 
     db = tmp_path / "svc.db"
-    for scope in ("observe", "operate"):
+    for scope in ("observe", "operate", "forecast"):
         made = CliRunner().invoke(
             cli.app,
             [

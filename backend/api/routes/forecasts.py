@@ -11,6 +11,7 @@ from starlette.concurrency import run_in_threadpool
 
 from backend.api import serializers
 from backend.api.deps import (
+    Forecaster,
     IdPath,
     NetworkQuery,
     NetworksDep,
@@ -19,7 +20,6 @@ from backend.api.deps import (
     RunnerDep,
     SessionDep,
     SettingsDep,
-    Writer,
     read_upload,
 )
 from backend.api.schemas import ForecastCreated, ForecastData, ForecastOut, Page
@@ -71,7 +71,7 @@ async def upload_forecast(
     settings: SettingsDep,
     networks: NetworksDep,
     runner: RunnerDep,
-    _: Writer,
+    _: Forecaster,
     network: NetworkQuery = None,
     kind: Annotated[ForecastKindName, Query()] = "inflow",
     name: Annotated[str, Query(max_length=255)] = "",
