@@ -170,11 +170,12 @@ let pageTitle = '';
 const BRAND = (document.querySelector('.brand abbr') || {}).textContent || '';
 
 /** "Now · theta · CC-MPC": the page and the network it shows (the header's choice, else the
- *  service's default once GET /networks has answered). */
+ *  service's default once GET /networks has answered); the header names that network too. */
 function showTitle() {
   const select = document.getElementById('network-select');
   const net = currentNetwork() || (select && select.value) || '';
   document.title = [pageTitle, net, BRAND].filter(Boolean).join(' · ');
+  document.getElementById('brand-network').textContent = net;
 }
 
 /** Fill the header's network selector from GET /networks (shown when there are several);

@@ -1,5 +1,6 @@
 """The dashboard on a service serving two networks (astlingen and theta): the header's network
-selector lists GET /networks' names, and the Now page shows the chosen network's tanks."""
+selector lists GET /networks' names, the header names the chosen network, and the Now page
+shows its tanks."""
 
 from __future__ import annotations
 
@@ -34,6 +35,9 @@ def test_choosing_theta_shows_its_tanks_on_the_now_page(new_tab: Any, server: Se
     tab = new_tab()
     page = tab.open("#/now")
     assert tank_fields(page) == ["T1", "T2", "T3", "T4", "T5", "T6"]  # the default network
+    brand = page.locator(".brand")
+    page.wait_for_function("() => document.getElementById('brand-network').textContent")
+    assert brand.inner_text().split() == ["astlingen", "CC-MPC"]  # the header names the network
     select = page.locator("#network-select")
     select.wait_for(state="visible")
     options = select.locator("option").evaluate_all("els => els.map((e) => e.value)")
@@ -44,6 +48,7 @@ def test_choosing_theta_shows_its_tanks_on_the_now_page(new_tab: Any, server: Se
         " && !!document.querySelector(\"input[name='volume-P1']\")"
     )
     assert tank_fields(page) == ["P1", "P2"]
+    assert brand.inner_text().split() == ["theta", "CC-MPC"]
     maxima = page.locator("fieldset", has_text="Present tank volumes").inner_text()
     assert "max 2,000" in maxima or "max 2000" in maxima, maxima
     # the choice holds when the page is opened again in this tab
