@@ -88,8 +88,8 @@ export function tankRows({ network, current, plan, alarms, latest, series }) {
     else if (fillAlarm || (fill !== null && fill >= limit) || reach.upper !== null || (peak !== null && peak >= limit)) state = 'high';
     return {
       tank: t, volume, fill, source, time, state, reach, spill, alarms: mine, limit, peak,
-      trend: trendOf(series ? series[t.name] : [], plan, t),
-      flow: plan && plan.planned_flow ? plan.planned_flow[t.orifice] : null,
+      trend: trendOf(source === 'observed' ? (series || {})[t.name] : [], plan, t, time),
+      flow: flowOf(current, plan, t.orifice),
       setting: (current.settings || {})[t.orifice],
     };
   });
@@ -104,11 +104,22 @@ function peakPct(plan, t) {
   return Number.isFinite(top) ? (100 * top) / t.max_volume : null;
 }
 
-/** m3/h from the last two observations (else the plan's first step), with where it came from. */
-function trendOf(points, plan, t) {
+/** m3/s through ``outlet`` now: the plan's flow, unless an override holds the outlet (then 0
+ *  when it is closed, else unknown: the plan's flow is for another opening). */
+export function flowOf(current, plan, outlet) {
+  const held = (current.overrides || []).find((o) => o.active && o.outlet === outlet);
+  if (held) return held.setting === 0 ? 0 : null;
+  return plan && plan.planned_flow && plan.planned_flow[outlet] !== undefined ? plan.planned_flow[outlet] : null;
+}
+
+/** m3/h from the last two observations when the newest of them is the volume shown (``time``),
+ *  else from the plan's first step, with where it came from: readings older than an estimate
+ *  say nothing of where the tank goes now. */
+export function trendOf(points, plan, t, time) {
   if (points && points.length >= 2) {
     const [a, b] = points.slice(-2);
-    if (b[0] > a[0]) return { rate: ((b[1] - a[1]) * 3600000) / (b[0] - a[0]), from: 'observed' };
+    const shown = time ? parseTime(time) : b[0];
+    if (b[0] > a[0] && b[0] >= shown) return { rate: ((b[1] - a[1]) * 3600000) / (b[0] - a[0]), from: 'observed' };
   }
   const v = plan && plan.volumes ? plan.volumes[t.name] : null;
   if (v && v.length >= 2 && v[0] !== null && v[1] !== null) {
