@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, replace
 
 from solver.model import check_gamma
+from solver.qp.vocabulary import OUTFLOW_LIMITS
 
 SOLVERS = ("piqp", "clarabel", "osqp", "highs")
 #: solvers of linear programs only: their problem takes the roughness as an L1 term
@@ -13,14 +14,6 @@ LP_SOLVERS = ("highs",)
 ROUGHNESS = ("quadratic", "l1")
 #: the fall-back path of an LP solve that fails its certificate (with its own retry solver)
 LP_FALLBACK = "piqp"
-#: The MPC outflow bounds: the piecewise-linear orifice curve, or the paper's beta V (eq. 19).
-OUTFLOW_LIMITS = ("linear", "orifice")
-#: The dashboard's words for each outflow bound (tests/backend/test_vocabularies.py keeps the keys
-#: equal to OUTFLOW_LIMITS).
-OUTFLOW_LIMIT_LABELS: dict[str, str] = {
-    "linear": "linear (the paper's beta V)",
-    "orifice": "orifice curve",
-}
 #: "accumulated": the paper's eq. 43/45 (qw[k] weighted W dt (N - k)); "volume": W dt N at every
 #: step; "priority": W dt ((N - k) + late_weight N), plus an optional terminal cost of the water
 #: stored at the end of the horizon (terminal_weight)

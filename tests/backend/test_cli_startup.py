@@ -25,7 +25,8 @@ HEAVY = ("pyswmm", "cvxpy", "fastapi", "dask", "distributed", "plotly", "sqlalch
 #: never imported by ``simulate --controller static``, from the command's import through the
 #: SWMM run to its report: the heavy libraries but SWMM's, the optimization back ends and the
 #: MPC's problem (only mpc and ccmpc use them), the sweeps' executors and stores, and the
-#: progress bar when stderr is no terminal
+#: progress bar when stderr is no terminal (of solver.qp only the names of the outflow bounds,
+#: STATIC_ALLOWED, which the run parameters check)
 STATIC_FREE = (
     *(m for m in HEAVY if m != "pyswmm"),
     "scipy",
@@ -42,6 +43,7 @@ STATIC_FREE = (
     "multiprocessing",
     "tqdm",
 )
+STATIC_ALLOWED = {"solver.qp", "solver.qp.vocabulary"}
 
 PROBE = """
 import json, sys
@@ -124,6 +126,7 @@ def test_simulate_static_imports_no_optimization_stack(tmp_path: Path) -> None:
     assert {"pyswmm", "solver.plant.simulation", "solver.evaluation.report"} <= modules
     loaded = sorted(m for m in modules if m.startswith(tuple(f"{p}." for p in STATIC_FREE)))
     loaded += sorted(set(STATIC_FREE) & modules)
+    loaded = [m for m in loaded if m not in STATIC_ALLOWED]
     assert not loaded, f"simulate --controller static imported {loaded}"
 
 
