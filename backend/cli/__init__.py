@@ -2,15 +2,16 @@
 
 Bad input (unknown event or controller, gamma outside (0, 1], negative bound, horizon < 1,
 unknown family) ends with one ``Error:`` line naming the option, exit code 2, and nothing
-written. The rules live in :meth:`solver.plant.params.RunParams.validate`; this package only maps
-the field it names to the option (:mod:`backend.cli.options`).
+written. The rules live in :meth:`solver.plant.params.RunParams.validate`; the commands only map
+the field it names to the option (:mod:`solver.studies.cli.options`).
 
-The commands: :mod:`backend.cli.research` (simulate, sweep, events, forecast export, reproduce,
-montecarlo) and :mod:`backend.cli.service` (serve, token, ingest), :mod:`backend.cli.network`
-and :mod:`backend.cli.twin`. They are listed in :data:`LAZY` in the order ``ccmpc --help``
-lists them and imported only when one of them runs (or shows its own help): ``ccmpc --help``
-imports typer and nothing else. A command registered the usual way (``app.command()(fn)``)
-works too, listed after these.
+The commands: those that drive only solver code from :mod:`solver.studies` (its command line,
+:mod:`solver.studies.cli`: simulate, sweep, events, reproduce, montecarlo, limit, series,
+network), and the service's here: :mod:`backend.cli.service` (serve, token, ingest),
+:mod:`backend.cli.twin` and :mod:`backend.cli.forecast` (forecast export). They are listed in
+:data:`LAZY` in the order ``ccmpc --help`` lists them and imported only when one of them runs (or
+shows its own help): ``ccmpc --help`` imports typer and nothing else. A command registered the
+usual way (``app.command()(fn)``) works too, listed after these.
 """
 
 from __future__ import annotations
@@ -39,17 +40,17 @@ class Lazy:
 #: The commands, in the order of ``ccmpc --help`` (commands, then groups, as Typer lists them).
 LAZY: dict[str, Lazy] = {
     "simulate": Lazy(
-        "backend.cli.research",
-        "simulate",
+        "solver.studies",
+        "simulate_cmd",
         "Run one closed-loop simulation and print its CSO and WWTP tables.",
     ),
     "sweep": Lazy(
-        "backend.cli.research",
-        "sweep",
+        "solver.studies",
+        "sweep_cmd",
         "Run an experiment family (or all four: paper) and write its paper-style tables.",
     ),
     "events": Lazy(
-        "backend.cli.research", "events", "List the rain events of the network's SWMM model."
+        "solver.studies", "events_cmd", "List the rain events of the network's SWMM model."
     ),
     "serve": Lazy(
         "backend.cli.service",
@@ -62,13 +63,13 @@ LAZY: dict[str, Lazy] = {
         "One ingestion pass from the command line; prints each file's outcome.",
     ),
     "reproduce": Lazy(
-        "backend.cli.research",
-        "reproduce",
+        "solver.studies",
+        "reproduce_cmd",
         "Run the paper's four families on the events; write tables, figures and results.md.",
     ),
     "montecarlo": Lazy(
-        "backend.cli.research",
-        "montecarlo",
+        "solver.studies",
+        "montecarlo_cmd",
         "K realizations of forecast noise: CSO and WWTP distribution, chance-constraint "
         "violation frequency per tank against 1 - gamma.",
     ),
@@ -79,20 +80,20 @@ LAZY: dict[str, Lazy] = {
         "settings in force out; print and write the KPIs as `simulate` does.",
     ),
     "limit": Lazy(
-        "backend.cli.limit",
-        "limit",
+        "solver.studies",
+        "limit_cmd",
         "The floor of an event's total CSO, its whole-event optimum, and the controllers' "
         "distance to the floor.",
     ),
     "series": Lazy(
-        "backend.cli.series",
-        "series",
+        "solver.studies",
+        "series_cmd",
         "Write a long rain series of the shipped events as a network with one more event.",
     ),
     "token": Lazy("backend.cli.service", "token_app", "Bearer tokens for the service.", True),
-    "forecast": Lazy("backend.cli.research", "forecast_app", "Forecast files.", True),
+    "forecast": Lazy("backend.cli.forecast", "forecast_app", "Forecast files.", True),
     "network": Lazy(
-        "backend.cli.network",
+        "solver.studies",
         "network_app",
         "Bring your own network: draft a description from a SWMM model, and check it.",
         True,

@@ -17,7 +17,7 @@ from typing import Annotated, Any
 
 import typer
 
-from backend.cli.options import ExecutorOpt, dir_problem, fail, file_problem
+from solver.studies import ExecutorOpt, dir_problem, fail, file_problem
 
 DbOpt = Annotated[
     str | None,

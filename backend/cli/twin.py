@@ -21,7 +21,13 @@ from typing import Annotated, Any
 import httpx
 import typer
 
-from backend.cli.options import (
+from backend.cli.twin_client import Outbox, Service, TwinConfig, TwinStats, run_twin
+from backend.vocabulary import API
+from solver.controllers import CONTROLLERS
+from solver.evaluation import Scenario, build_report, controller_label, write_atomic
+from solver.network import Network
+from solver.plant import Plant, RunParams, SimulationResult, forecast_for, perfect_forecast
+from solver.studies import (
     DEFAULTS,
     EventOpt,
     HorizonOpt,
@@ -29,15 +35,9 @@ from backend.cli.options import (
     WorkdirOpt,
     check_output,
     fail,
+    open_workdir,
     validated,
 )
-from backend.cli.research import _workdir
-from backend.cli.twin_client import Outbox, Service, TwinConfig, TwinStats, run_twin
-from backend.vocabulary import API
-from solver.controllers import CONTROLLERS
-from solver.evaluation import Scenario, build_report, controller_label, write_atomic
-from solver.network import Network
-from solver.plant import Plant, RunParams, SimulationResult, forecast_for, perfect_forecast
 
 #: Wall seconds to wait for a step's settings when the twin runs flat out (``--speed max``).
 MAX_SPEED_WAIT_S = 30.0
@@ -164,7 +164,7 @@ def twin(
     ) as client:
         service = Service(client, net.name)
         _start(service, net, params, cfg)
-        with _workdir(workdir) as wd:
+        with open_workdir(workdir) as wd:
             result, stats, outbox = _play(client, service, net, params, cfg, wd)
     result.params = params.to_dict() | {"twin": _twin_params(server, x, every, net, stats, outbox)}
     _report(params, result, stats)

@@ -13,11 +13,11 @@ import pytest
 from typer.testing import CliRunner
 
 import backend.cli as cli
-from backend.cli import research
-from solver import studies
+import solver.studies.members as members_mod
 from solver.evaluation import KPIs, parse_csv
 from solver.plant import RunParams, SimulationResult
 from solver.studies import ALL_FAMILIES, FamilyResult, MemberResult, families
+from solver.studies.cli import research
 
 runner = CliRunner()
 
@@ -124,7 +124,7 @@ def test_sweep_writes_tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
         calls.append({"fams": [f.name for f in fams], "workdir": workdir, **kw})
         return _fake_family_results(fams)
 
-    monkeypatch.setattr(studies, "run_families", fake)
+    monkeypatch.setattr(members_mod, "run_families", fake)
     out = tmp_path / "res"
     result = runner.invoke(
         cli.app,
@@ -153,7 +153,9 @@ def test_sweep_writes_tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
 
 
 def test_sweep_paper_writes_every_family(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(studies, "run_families", lambda fams, *a, **k: _fake_family_results(fams))
+    monkeypatch.setattr(
+        members_mod, "run_families", lambda fams, *a, **k: _fake_family_results(fams)
+    )
     result = runner.invoke(cli.app, ["sweep", "--family", "paper"])  # default --out ./results
     assert result.exit_code == 1, result.output
     names = sorted(p.name for p in (tmp_path / "results").iterdir())

@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 import backend.cli as cli
-from backend.cli import research
+from solver.studies.cli import research
 
 runner = CliRunner()
 
@@ -25,12 +25,14 @@ def _no_work(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
         raise AssertionError("the command started its work")
 
     import backend.services.exports
-    import solver.studies
+    import solver.studies.members
+    import solver.studies.montecarlo
+    import solver.studies.paper
 
     monkeypatch.setattr(research, "run", reached)
-    monkeypatch.setattr(solver.studies, "run_families", reached)
-    monkeypatch.setattr(solver.studies, "reproduce", reached)
-    monkeypatch.setattr(solver.studies, "monte_carlo", reached)
+    monkeypatch.setattr(solver.studies.members, "run_families", reached)
+    monkeypatch.setattr(solver.studies.paper, "reproduce", reached)
+    monkeypatch.setattr(solver.studies.montecarlo, "monte_carlo", reached)
     monkeypatch.setattr(backend.services.exports, "event_forecast_file", reached)
 
 

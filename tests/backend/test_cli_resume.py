@@ -16,10 +16,10 @@ from typer.testing import CliRunner
 
 import backend.cli as cli
 import solver.studies.members as members_mod
-from backend.cli import options
 from solver.evaluation import KPIs
 from solver.plant import RunParams, SimulationResult
 from solver.studies import MemberStore, family, serial_executor
+from solver.studies.cli import options
 
 runner = CliRunner()
 TABLES = ("bound.md", "bound.csv", "bound.json")

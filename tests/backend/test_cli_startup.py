@@ -22,11 +22,17 @@ ROOT = Path(__file__).resolve().parents[2]
 #: never imported by --help or events
 HEAVY = ("pyswmm", "cvxpy", "fastapi", "dask", "distributed", "plotly", "sqlalchemy")
 
+#: the modules of solver.studies but its command line (solver.studies.cli, where ``simulate`` is)
+STUDIES = tuple(
+    f"solver.studies.{p.stem}"
+    for p in sorted((ROOT / "solver" / "studies").glob("*.py"))
+    if p.stem != "__init__"
+)
 #: never imported by ``simulate --controller static``, from the command's import through the
 #: SWMM run to its report: the heavy libraries but SWMM's, the optimization back ends and the
-#: MPC's problem (only mpc and ccmpc use them), the sweeps' executors and stores, and the
-#: progress bar when stderr is no terminal (of solver.qp only the names of the outflow bounds,
-#: STATIC_ALLOWED, which the run parameters check)
+#: MPC's problem (only mpc and ccmpc use them), the sweeps' executors and stores (the studies),
+#: and the progress bar when stderr is no terminal (of solver.qp only the names of the outflow
+#: bounds, STATIC_ALLOWED, which the run parameters check)
 STATIC_FREE = (
     *(m for m in HEAVY if m != "pyswmm"),
     "scipy",
@@ -38,7 +44,7 @@ STATIC_FREE = (
     "solver.model",
     "solver.model.chance",
     "solver.controllers.mpc",
-    "solver.studies",
+    *STUDIES,
     "concurrent.futures",
     "multiprocessing",
     "tqdm",

@@ -14,19 +14,19 @@ from typing import Annotated, Any
 
 import typer
 
-from backend.cli.options import (
+from solver.evaluation import Scenario, build_report, controller_label, write_atomic
+from solver.plant import RunParams, json_safe, run
+from solver.studies.cli.options import (
     DEFAULTS,
     EventOpt,
     NetworkOpt,
     WorkdirOpt,
     check_output,
     fail,
+    open_workdir,
     validated,
 )
-from backend.cli.research import _workdir
-from solver.evaluation import Scenario, build_report, controller_label, write_atomic
-from solver.plant import RunParams, json_safe, run
-from solver.studies import ASSUMPTIONS, Floor, distance, event_floor, event_optimum
+from solver.studies.limit import ASSUMPTIONS, Floor, distance, event_floor, event_optimum
 
 
 def _floor_text(f: Floor) -> str:
@@ -96,7 +96,7 @@ def limit(
     check_output(ctx, workdir, "--workdir")
     scenarios: list[Scenario] = []
     data: dict[str, Any] = {"network": net.name, "event": base.event}
-    with _workdir(workdir) as wd:
+    with open_workdir(workdir) as wd:
         try:
             f = event_floor(net, ev, wd, capacity, tolerance)
             for c in names:

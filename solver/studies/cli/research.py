@@ -1,8 +1,8 @@
-"""The research commands: ``simulate``, ``sweep``, ``events``, ``reproduce``, ``montecarlo`` and
-``forecast export``; closed-loop runs and the paper's experiments, no service or database.
+"""The research commands: ``simulate``, ``sweep``, ``events``, ``reproduce`` and ``montecarlo``;
+closed-loop runs and the paper's experiments, no service or database.
 
 Every command checks its parameters and every path it will write (``--out``, ``--json``,
-``--workdir``) before it runs or writes anything (:func:`backend.cli.options.check_output`).
+``--workdir``) before it runs or writes anything (:func:`solver.studies.cli.options.check_output`).
 """
 
 from __future__ import annotations
@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import json
 import sys
-import tempfile
 from collections.abc import Iterator
 from dataclasses import replace
 from enum import StrEnum
@@ -19,8 +18,11 @@ from typing import Annotated, Any
 
 import typer
 
-from backend.cli import options
-from backend.cli.options import (
+from solver.controllers import CONTROLLERS, controllers_where
+from solver.network import NetworkError, load_network
+from solver.plant import Progress, RunParams, SimulationResult, run
+from solver.studies.cli import options
+from solver.studies.cli.options import (
     DEFAULTS,
     EventOpt,
     ExecutorOpt,
@@ -33,11 +35,9 @@ from backend.cli.options import (
     bounds,
     check_output,
     fail,
+    open_workdir,
     validated,
 )
-from solver.controllers import CONTROLLERS, controllers_where
-from solver.network import NetworkError, load_network
-from solver.plant import Progress, RunParams, SimulationResult, run
 
 
 class FamilyName(StrEnum):
@@ -48,17 +48,6 @@ class FamilyName(StrEnum):
     scale = "scale"
     offset = "offset"
     paper = "paper"
-
-
-@contextlib.contextmanager
-def _workdir(path: Path | None) -> Iterator[Path]:
-    """``path`` (created), or a temporary directory removed afterwards."""
-    if path is not None:
-        path.mkdir(parents=True, exist_ok=True)
-        yield path
-        return
-    with tempfile.TemporaryDirectory(prefix="ccmpc-") as tmp:
-        yield Path(tmp)
 
 
 @contextlib.contextmanager
@@ -154,7 +143,7 @@ def simulate(
     check_output(ctx, json_path, "--json", "file")
     check_output(ctx, workdir, "--workdir")
     typer.echo(f"Simulating {_describe(params)}", err=True)
-    with _workdir(workdir) as wd, _percent_bar(params.event) as progress:
+    with open_workdir(workdir) as wd, _percent_bar(params.event) as progress:
         try:
             result = run(params, wd, progress)
         except Exception as exc:
@@ -228,7 +217,8 @@ def sweep(
     from tqdm import tqdm
 
     from solver.evaluation import write_family_results
-    from solver.studies import MemberStore, StoreError, distinct, families, run_families
+    from solver.studies.experiments import distinct, families
+    from solver.studies.members import MemberStore, StoreError, run_families
 
     base = RunParams(event=event, horizon=horizon, network=network, outflow_limit=outflow_limit)
     base = base.for_network(validated(ctx, base))
@@ -247,7 +237,7 @@ def sweep(
     store.root.mkdir(parents=True, exist_ok=True)
     try:
         with (
-            _workdir(workdir) as wd,
+            open_workdir(workdir) as wd,
             tqdm(total=len(runs), unit="run", desc=f"sweep {family.value}") as bar,
         ):
 
@@ -304,49 +294,6 @@ def events(network: NetworkOpt = DEFAULTS.network) -> None:
         )
 
 
-forecast_app = typer.Typer(help="Forecast files.", no_args_is_help=True)
-
-
-class FileFormat(StrEnum):
-    csv = "csv"
-    json = "json"
-    pixml = "pi-xml"  # Delft-FEWS PI-XML
-    netcdf = "netcdf"  # NetCDF-CF station file
-
-
-@forecast_app.command("export")
-def forecast_export(
-    ctx: typer.Context,
-    out: Annotated[Path, typer.Option(help="File to write.")],
-    event: EventOpt = DEFAULTS.event,
-    bound: Annotated[float, typer.Option(help="Uncertainty bound p.")] = DEFAULTS.bound,
-    scale: Annotated[float, typer.Option(help="Scaled bias a.")] = DEFAULTS.scale,
-    offset: Annotated[float, typer.Option(help="Offset bias b, m3/s.")] = DEFAULTS.offset,
-    seed: Annotated[int | None, typer.Option(help="Draw the expectation (seeded).")] = None,
-    format: Annotated[
-        FileFormat, typer.Option(help="csv (wide), json, pi-xml or netcdf.")
-    ] = FileFormat.csv,
-    workdir: WorkdirOpt = None,
-) -> None:
-    """Write an event's synthetic inflow forecast (the paper's model) as an upload file."""
-    from backend.services.exports import event_forecast_file
-
-    asked = RunParams(event=event, bound=bound, scale=scale, offset=offset, seed=seed)
-    network = validated(ctx, asked)
-    event = asked.event_on(network)
-    check_output(ctx, out, "--out", "file")
-    check_output(ctx, workdir, "--workdir")
-    with _workdir(workdir) as wd:
-        data = event_forecast_file(
-            network, event, wd, format.value, scale=scale, offset=offset, bound=bound, seed=seed
-        )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_bytes(data)
-    tmp.replace(out)
-    typer.echo(f"wrote {out} ({len(data):,} bytes)")
-
-
 def reproduce(
     ctx: typer.Context,
     out: Annotated[Path, typer.Option(help="Directory for the tables, figures and results.md.")],
@@ -369,8 +316,8 @@ def reproduce(
     """Run the paper's four families on the events; write tables, figures and results.md."""
     from tqdm import tqdm
 
-    from solver.studies import DEFAULT_EVENTS
-    from solver.studies import reproduce as run_reproduce
+    from solver.studies.paper import DEFAULT_EVENTS
+    from solver.studies.paper import reproduce as run_reproduce
 
     chosen = [e for item in (events or DEFAULT_EVENTS) for e in item.split(",") if e]
     network = validated(ctx, RunParams(horizon=horizon, network=network_ref))
@@ -406,10 +353,10 @@ def reproduce(
             capture_output=True,
             text=True,
             timeout=5,
-            cwd=Path(__file__).resolve().parents[2],
+            cwd=Path(__file__).resolve().parents[3],  # the checkout, above solver/studies/cli
             check=False,
         ).stdout.strip()
-    with _workdir(workdir) as wd:
+    with open_workdir(workdir) as wd:
         found, wall = run_reproduce(
             network,
             chosen,
@@ -466,7 +413,7 @@ def montecarlo(
     from tqdm import tqdm
 
     from solver.evaluation import write_atomic
-    from solver.studies import monte_carlo
+    from solver.studies.montecarlo import monte_carlo
 
     if controller not in (forecast_users := controllers_where(uses_forecast=True)):
         raise typer.BadParameter(
@@ -489,7 +436,7 @@ def montecarlo(
     check_output(ctx, workdir, "--workdir")
     execute = options.executor(ctx, executor, workers)
     with (
-        _workdir(workdir) as wd,
+        open_workdir(workdir) as wd,
         tqdm(total=runs, unit="run", desc="monte carlo") as bar,
     ):
 

@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from backend.cli.options import DEFAULTS, NetworkOpt, check_output, fail
+from solver.studies.cli.options import DEFAULTS, NetworkOpt, check_output, fail
 
 
 def series(
@@ -33,7 +33,7 @@ def series(
 ) -> None:
     """Write a long rain series of the shipped events as a network with one more event."""
     from solver.network import NetworkError, load_network
-    from solver.studies import PAPER_LIKE, Recipe, build_recipe
+    from solver.studies.series import PAPER_LIKE, Recipe, build_recipe
 
     check_output(ctx, out, "--out")
     try:

@@ -1,11 +1,15 @@
-"""What the commands share: option types, the check of run parameters that names the option at
-fault, the check of output paths before any work, the executor option, and the one-line
-``Error:`` exit."""
+"""What the commands share (these and the service's, which take them from :mod:`solver.studies`):
+option types, the check of run parameters that names the option at fault, the check of output
+paths before any work, the work directory, the executor option, and the one-line ``Error:``
+exit."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -15,7 +19,7 @@ from solver.network import Network, NetworkError
 from solver.plant import ParamError, RunParams, rules
 
 if TYPE_CHECKING:  # the executors (multiprocessing, concurrent.futures): imported when used
-    from solver.studies import Executor
+    from solver.studies.execute import Executor
 
 DEFAULTS = RunParams()
 #: Local worker processes at most (as the service's ``workers`` setting).
@@ -136,9 +140,20 @@ def check_output(
         raise typer.BadParameter(problem, ctx=ctx, param_hint=f"'{option}'")
 
 
+@contextlib.contextmanager
+def open_workdir(path: Path | None) -> Iterator[Path]:
+    """``path`` (created), or a temporary directory removed afterwards (``--workdir``)."""
+    if path is not None:
+        path.mkdir(parents=True, exist_ok=True)
+        yield path
+        return
+    with tempfile.TemporaryDirectory(prefix="ccmpc-") as tmp:
+        yield Path(tmp)
+
+
 def executor(ctx: typer.Context, spec: str | None, workers: int | None) -> Executor:
     """The executor of ``--executor`` (and ``--workers``); a usage error naming the option."""
-    from solver.studies import executor_for
+    from solver.studies.execute import executor_for
 
     try:
         return executor_for(spec, workers)
