@@ -27,6 +27,12 @@ class Clock(Protocol):
     @property
     def is_set(self) -> bool: ...
 
+    @property
+    def generation(self) -> int:
+        """How many times the clock was set (0 for the wall clock): a step missed while it
+        changed was skipped by the clock, not by a stopped service."""
+        ...
+
     def now(self) -> datetime:
         """The service's present time (aware, UTC). Raises :class:`ClockNotSet`."""
         ...
@@ -41,6 +47,10 @@ class WallClock:
     def is_set(self) -> bool:
         return True
 
+    @property
+    def generation(self) -> int:
+        return 0
+
     def now(self) -> datetime:
         return datetime.now(UTC)
 
@@ -54,10 +64,15 @@ class ReplayClock:
         self._lock = threading.Lock()
         self._anchor: tuple[datetime, float, float] | None = None  # time, speed, monotonic
         self._monotonic = monotonic
+        self._generation = 0
 
     @property
     def is_set(self) -> bool:
         return self._anchor is not None
+
+    @property
+    def generation(self) -> int:
+        return self._generation
 
     @property
     def speed(self) -> float | None:
@@ -70,6 +85,7 @@ class ReplayClock:
         at = at.replace(tzinfo=UTC) if at.tzinfo is None else at.astimezone(UTC)
         with self._lock:
             self._anchor = (at, float(speed), self._monotonic())
+            self._generation += 1
 
     def now(self) -> datetime:
         anchor = self._anchor

@@ -103,6 +103,8 @@ class OperationsLoop:
         )
         self._ctrl_time: datetime | None = None  # the step the controller last acted on
         self._chain: _Chain | None = None
+        # the clock's generation at this loop's last step (None: no step since it started)
+        self._generation: int | None = None
         self._thread = Periodic("ccmpc-operations", self.tick, lambda: self.ops.tick_s)
         self.leader: Leases | None = None  # several instances: step only while leading
 
@@ -165,6 +167,14 @@ class OperationsLoop:
                     "operations loop: subscriber %r failed on step %s", subscriber, facts.step_id
                 )
 
+    def _missed_why(self) -> str:
+        """Why steps between the last one and this one were not made."""
+        if self._generation is None:
+            return "the service was not running"
+        if self.clock.generation != self._generation:
+            return "the replay clock was set past them (PUT /api/v1/clock)"
+        return "the loop fell behind the clock"
+
     # --- one step ---------------------------------------------------------------------------
 
     def _step(
@@ -177,9 +187,9 @@ class OperationsLoop:
         if last is not None and last.time < t - timedelta(seconds=dt):
             gap_from = last.time + timedelta(seconds=dt)
             warnings.append(
-                f"no plan from {gap_from.isoformat()} to {t.isoformat()}: the service was not "
-                "running"
+                f"no plan from {gap_from.isoformat()} to {t.isoformat()}: {self._missed_why()}"
             )
+        self._generation = self.clock.generation
         state = planning_state(
             net,
             t,

@@ -216,6 +216,27 @@ def test_a_restart_resumes_and_the_gap_shows_in_the_history(ops: OpsApi, network
     assert nxt is not None and not any("not running" in w for w in nxt.warnings)
 
 
+def test_a_gap_after_a_replay_clock_jump_says_the_clock_skipped_it(
+    ops: OpsApi, network: Network
+) -> None:
+    """The same loop, running all along: the replay clock set from step 1 to step 6 skips four
+    steps, and the history says so (it said the service was not running)."""
+    ops.forecast(T0 - timedelta(minutes=5), steps=96)
+    for k in (0, 1):
+        ops.observe(step(k), fills(0.2, network))
+        ops.at(step(k))
+        assert ops.loop.tick() is not None
+    ops.observe(step(6), fills(0.25, network))
+    ops.at(step(6))
+    facts = ops.loop.tick()
+    assert facts is not None
+    gaps = [w for w in facts.warnings if w.startswith("no plan from")]
+    assert gaps == [
+        f"no plan from {step(2).isoformat()} to {step(6).isoformat()}: the replay clock was set "
+        "past them (PUT /api/v1/clock)"
+    ]
+
+
 # --- staleness by issue time on the service clock ----------------------------------------------
 
 
