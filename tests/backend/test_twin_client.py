@@ -28,7 +28,6 @@ from typer.testing import CliRunner
 
 import backend.cli as cli
 from backend.cli.twin_client import (
-    API,
     Outbox,
     Post,
     Service,
@@ -38,6 +37,7 @@ from backend.cli.twin_client import (
     parse_time,
     run_twin,
 )
+from backend.vocabulary import API
 from solver.forecast import InflowForecast
 from solver.plant import Plant, RunParams, forecast_for, perfect_forecast, shared_network
 
