@@ -64,10 +64,9 @@ class MPCController:
             # the passive outflows' anchor offsets enter the first step, as in the QP
             first=self.model.passive_out if s.passive_anchor else None,
         )
-        self.fallback = {
-            t.orifice.name: (network.bc_settings or {}).get(t.orifice.name, 1.0)
-            for t in network.controlled
-        }
+        # the network's safe rule (solver.network.safe_rule): what a step without a usable
+        # solve applies
+        self.fallback = dict(network.safe_rule.settings)
         self.reset()
 
     def reset(self, u_prev: np.ndarray | None = None) -> None:
@@ -303,7 +302,7 @@ class MPCController:
     def _fall_back(
         self, volumes: np.ndarray, fixed: Mapping[str, float] | None = None
     ) -> tuple[dict[str, float], dict[str, float], np.ndarray]:
-        """The base-case settings (no usable plan; fixed outlets keep their setting) and the
+        """The safe rule's settings (no usable plan; fixed outlets keep their setting) and the
         flows they pass."""
         tanks = self.network.tanks
         settings = dict(self.fallback) | {k: float(v) for k, v in (fixed or {}).items()}

@@ -18,13 +18,16 @@ from solver.network.draft import draft_network
 from solver.network.draft.delays import measure_delays
 from solver.network.load import available_networks, build_network, load_network
 from solver.network.outlets import SIDEFLOW, FreeConduit, Orifice, Pump, Weir
+from solver.network.safe_rule import full_tank_flow, limit_flows, safe_rule_problems
 from solver.network.types import (
     CSOStructure,
     EFDParams,
     FlowLimit,
     Inflow,
+    LimitFlow,
     Network,
     NetworkError,
+    SafeRule,
     Tank,
     Weights,
 )
@@ -36,11 +39,13 @@ __all__ = [
     "FlowLimit",
     "FreeConduit",
     "Inflow",
+    "LimitFlow",
     "Network",
     "NetworkError",
     "Orifice",
     "Pump",
     "SIDEFLOW",
+    "SafeRule",
     "Severity",
     "Subcatchment",
     "Tank",
@@ -54,13 +59,16 @@ __all__ = [
     "constant",
     "draft_network",
     "errors",
+    "full_tank_flow",
     "functional",
     "gauge_weights",
     "key_lines",
+    "limit_flows",
     "load_network",
     "measure_delays",
     "polygon_area",
     "read_catchments",
     "resolve_inp",
+    "safe_rule_problems",
     "tabular",
 ]

@@ -22,6 +22,7 @@ from solver.network.outlets import (
     Weir,
 )
 from solver.network.pumps import free_conduit, pump
+from solver.network.safe_rule import safe_rule
 from solver.network.types import (
     CSOStructure,
     EFDParams,
@@ -131,6 +132,7 @@ class Builder:
         if default not in events:
             raise self.fail(("default_event",), f"{default!r} is not an event")
         bc, efd = self.rules()
+        limits = self.limits(tanks)
         return Network(
             name=d.name,
             inp_path=self.inp,
@@ -144,9 +146,10 @@ class Builder:
             events=events,
             gauges=tuple(d.gauges),
             receiving_waters=d.receiving(),
-            limits=self.limits(tanks),
+            limits=limits,
             bc_settings=bc,
             efd=efd,
+            safe=safe_rule(d.safe_rule, tanks, limits, bc),
             figure_tanks=tuple(d.figures.tanks) if d.figures else (),
             figure_windows={e: (w[0], w[1]) for e, w in d.figures.windows.items()}
             if d.figures

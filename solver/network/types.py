@@ -152,6 +152,68 @@ class FlowLimit:
 
 
 @dataclass(frozen=True)
+class LimitFlow:
+    """The flow (m3/s) some settings pass through a limit's link with every tank full."""
+
+    link: str
+    max_flow: float
+    flow: float
+
+    @property
+    def holds(self) -> bool:
+        return self.flow <= self.max_flow * (1 + 1e-9)
+
+
+#: how messages name each kind of safe rule
+SAFE_RULE_LABELS = {
+    "computed": "computed within the limits",
+    "settings": "fixed settings",
+    "static": "fully open",
+    "bc": "base case",
+}
+
+
+@dataclass(frozen=True)
+class SafeRule:
+    """The settings in force when no valid plan is (:mod:`solver.network.safe_rule`)."""
+
+    kind: str  # "computed", "settings", "static" (fully open) or "bc" (the base case)
+    settings: dict[str, float]  # one per controlled outlet
+    chosen: bool  # named by [safe_rule]; False: the default
+    flows: tuple[LimitFlow, ...] = ()  # per limit, under this rule, every tank full
+    all_open: tuple[LimitFlow, ...] = ()  # per limit, fully open, every tank full
+    note: str = ""  # why the default is not the base case (empty: it is, or there is none)
+
+    @property
+    def label(self) -> str:
+        return SAFE_RULE_LABELS[self.kind]
+
+    @property
+    def title(self) -> str:
+        """The rule's name with its settings, as the warnings name it:
+        ``computed within the limits: 1 = 0.0399, 2 = 0.0399``."""
+        values = ", ".join(f"{o} = {s:.4g}" for o, s in self.settings.items())
+        return f"{self.label}: {values}" if values else self.label
+
+    @property
+    def breaks(self) -> tuple[LimitFlow, ...]:
+        return tuple(f for f in self.flows if not f.holds)
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "rule": self.kind,
+            "label": self.label,
+            "title": self.title,
+            "settings": dict(self.settings),
+            "chosen": self.chosen,
+            "limits": [
+                {"link": f.link, "max_flow": f.max_flow, "flow": f.flow, "all_open": a.flow}
+                for f, a in zip(self.flows, self.all_open, strict=True)
+            ],
+        }
+
+
+@dataclass(frozen=True)
 class EFDParams:
     """Equal filling degree: base settings, the emptiest tank's throttle, the trigger (m)."""
 
@@ -177,6 +239,8 @@ class Network:
     limits: tuple[FlowLimit, ...] = ()
     bc_settings: dict[str, float] | None = None  # None: no base case for this network
     efd: EFDParams | None = None  # None: no equal-filling-degree rule for this network
+    # the settings in force when no valid plan is; None: fully open (a Network built by hand)
+    safe: SafeRule | None = None
     figure_tanks: tuple[str, ...] = ()  # the tanks of the volume figures
     figure_windows: dict[str, tuple[float, float]] = field(default_factory=dict)  # event -> days
     default_event: str = MODEL_EVENT
@@ -196,6 +260,13 @@ class Network:
         return np.array(
             [w if t.slack_weight is None or not own else t.slack_weight for t in self.tanks]
         )
+
+    @property
+    def safe_rule(self) -> SafeRule:
+        """The safe rule (:mod:`solver.network.safe_rule`); fully open where none was built."""
+        if self.safe is not None:
+            return self.safe
+        return SafeRule("static", {t.orifice.name: 1.0 for t in self.controlled}, False)
 
     @property
     def passive(self) -> tuple[Tank, ...]:
@@ -259,5 +330,14 @@ class Network:
             out.append(f"  limit: link {lim.link} <= {lim.max_flow:g} m3/s ({tanks})")
         rules = [n for n, v in (("bc", self.bc_settings), ("efd", self.efd)) if v is not None]
         out.append(f"  rule-based controllers: {', '.join(rules) or 'none'}")
+        rule = self.safe_rule
+        why = "[safe_rule]" if rule.chosen else "the default"
+        out.append(f"  safe rule: {rule.title} ({why})")
+        for f, a in zip(rule.flows, rule.all_open, strict=True):
+            verdict = "holds" if f.holds else "BREAKS the limit"
+            out.append(
+                f"    link {f.link}: {f.flow:.3f} m3/s with every tank full, limit "
+                f"{f.max_flow:g} m3/s ({verdict}; fully open: {a.flow:.3f} m3/s)"
+            )
         out.append(f"  events: {', '.join(sorted(self.events))} (default {self.default_event})")
         return "\n".join(out)

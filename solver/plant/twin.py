@@ -63,10 +63,9 @@ class Reading:
 
 
 def safe_settings(network: Network) -> dict[str, float]:
-    """The network's safe rule: its base case (``bc_settings``), fully open where it has none
-    (the settings the MPC controllers fall back to)."""
-    bc = network.bc_settings or {}
-    return {t.orifice.name: float(bc.get(t.orifice.name, 1.0)) for t in network.controlled}
+    """The network's safe rule's settings (:attr:`Network.safe_rule`, the settings the MPC
+    controllers fall back to)."""
+    return dict(network.safe_rule.settings)
 
 
 def _gauge_reader(network: Network) -> swmm.Reader:

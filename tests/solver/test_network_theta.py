@@ -39,6 +39,7 @@ def complete(text: str) -> str:
         r"(overflow_weight = 1000) +# TODO: .*": r"\1",
         r"max_flow = 6.766 .*": f"max_flow = {LIMIT}",
         r"# event_series = .*\n": "",
+        r"(rule = \"computed\" +# [^;\n]+); TODO: .*": r"\1",
     }
     for pattern, value in fills.items():
         text, n = re.subn(pattern, value, text)

@@ -134,8 +134,11 @@ def test_the_plant_reads_its_sensors_at_model_time(tmp_path: Path) -> None:
     assert not list(tmp_path.glob("*.inp")) and not list(tmp_path.glob("*.rpt"))
 
 
-def test_the_safe_rule_is_the_base_case_else_fully_open() -> None:
-    assert safe_settings(shared_network("theta")) == {"1": 1.0, "2": 1.0}
+def test_the_safe_rule_is_the_networks_own() -> None:
+    """theta's is computed within its plant limit (issue 27: it was fully open, 12.5 m3/s with
+    both tanks full against 0.5); Astlingen's stays its base case (it has no limits)."""
+    theta = shared_network("theta")
+    assert safe_settings(theta) == theta.safe_rule.settings == {"1": 0.0399, "2": 0.0399}
     astlingen = shared_network("astlingen")
     assert astlingen.bc_settings is not None
     assert safe_settings(astlingen) == astlingen.bc_settings

@@ -40,6 +40,7 @@ def complete(text: str) -> str:
         r"(overflow_weight = 1000) +# TODO: .*": r"\1",
         r"(max_flow = 2.768 +# m3/s \(model flow units\)); TODO: .*": r"\1",
         r"# event_series = .*\n": "",
+        r"(rule = \"computed\" +# [^;\n]+); TODO: .*": r"\1",
     }
     for pattern, value in fills.items():
         text, n = re.subn(pattern, value, text)

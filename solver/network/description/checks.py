@@ -7,7 +7,9 @@
   out of range, an unknown key, each with its TOML key path (``tanks[2].orifice``), the line of
   that key in the file (or of the table it is missing from) and what is allowed;
 * consistency errors: duplicated names, a receiving water that is not declared, rule-based
-  settings for outlets that are not controlled, figure tanks that are not tanks;
+  settings for outlets that are not controlled, figure tanks that are not tanks, a
+  ``[safe_rule]`` that names an unknown rule, a controller that is no fixed-setting rule, or
+  settings for outlets that are not controlled;
 * model errors: a name that must exist in the .inp (storage nodes, outlets, outfalls, gauges,
   links, subcatchments, junctions) and does not, or an outlet that does not drain the tank, an
   unknown default event;
@@ -27,6 +29,7 @@ from pydantic import BaseModel, ValidationError
 from solver.network.description.model_checks import ModelChecker, resolve_inp
 from solver.network.description.schema import (
     DEFAULT_RECEIVING,
+    SAFE_RULES,
     ControllersSpec,
     CSOSpec,
     FiguresSpec,
@@ -35,6 +38,7 @@ from solver.network.description.schema import (
     Loc,
     NetworkDescription,
     Problem,
+    SafeRuleSpec,
     Severity,
     TankSpec,
     key_lines,
@@ -60,6 +64,7 @@ class Parts:
     csos: list[CSOSpec | None]
     limits: list[LimitSpec | None]
     controllers: ControllersSpec | None
+    safe_rule: SafeRuleSpec | None
     figures: FiguresSpec | None
     default_event: str | None
     raw: dict[str, Any]
@@ -114,6 +119,7 @@ class Parts:
             csos=items("csos", CSOSpec),
             limits=items("limits", LimitSpec),
             controllers=table("controllers", ControllersSpec),
+            safe_rule=table("safe_rule", SafeRuleSpec) if "safe_rule" in raw else None,
             figures=table("figures", FiguresSpec) if "figures" in raw else None,
             default_event=de if isinstance(de, str) and de else None,
             raw=raw,
@@ -188,7 +194,7 @@ def _consistency(d: Parts, lines: dict[Loc, int]) -> list[Problem]:
                     "non-empty links or subcatchments",
                 )
             )
-    out += _rule_problems(d, lines) + _figure_problems(d, lines)
+    out += _rule_problems(d, lines) + _safe_rule_problems(d, lines) + _figure_problems(d, lines)
     return out
 
 
@@ -238,6 +244,65 @@ def _rule_problems(d: Parts, lines: dict[Loc, int]) -> list[Problem]:
                     "equal filling degree needs its base settings",
                     "`base = {...}`, or a [controllers.bc] whose settings it takes",
                 )
+            )
+    return out
+
+
+#: why a controller that is not a fixed-setting rule cannot be the safe rule
+_NOT_SAFE = {
+    "efd": "equal filling degree acts on the tanks' levels; the safe rule must hold without "
+    "them (a gateway applies it when it cannot reach the service)",
+    "mpc": "an optimizer, not a rule: the safe rule is what holds when no plan is available",
+    "ccmpc": "an optimizer, not a rule: the safe rule is what holds when no plan is available",
+}
+
+
+def _safe_rule_problems(d: Parts, lines: dict[Loc, int]) -> list[Problem]:
+    """``[safe_rule]`` names a known rule, its settings name exactly the controlled outlets."""
+    out: list[Problem] = []
+    s = d.safe_rule
+    if s is None:
+        return out
+    allowed = ", ".join(SAFE_RULES)
+
+    def add(loc: Loc, msg: str, allowed: str) -> None:
+        out.append(Problem(path_text(loc), line_of(lines, loc), msg, allowed))
+
+    if s.rule not in SAFE_RULES:
+        why = _NOT_SAFE.get(s.rule)
+        msg = f"{s.rule!r} cannot be the safe rule: {why}" if why else f"unknown rule {s.rule!r}"
+        add(("safe_rule", "rule"), msg, allowed)
+    elif s.rule == "settings" and s.settings is None:
+        add(("safe_rule",), 'rule = "settings" needs its `settings`', "settings = {outlet = 0..1}")
+    elif s.rule != "settings" and s.settings is not None:
+        add(
+            ("safe_rule", "settings"),
+            f'settings are for rule = "settings", not {s.rule!r}',
+            'rule = "settings", or no settings',
+        )
+    elif s.rule == "bc":
+        c = d.controllers
+        if c is not None and isinstance(c.bc, str):
+            add(
+                ("safe_rule", "rule"),
+                'the base case is the safe rule, but [controllers.bc] is "none"',
+                "a [controllers.bc] table, or another rule: " + allowed,
+            )
+    if s.rule == "settings" and s.settings is not None and all(t for t in d.tanks):
+        outlets = [t.orifice for t in d.tanks if t and t.controlled and t.orifice]
+        for name in s.settings:
+            if name not in outlets:
+                add(
+                    ("safe_rule", "settings", name),
+                    f"{name!r} is not the outlet of a controlled tank",
+                    ", ".join(outlets) or "none",
+                )
+        missing = [o for o in outlets if o not in s.settings]
+        if missing:
+            add(
+                ("safe_rule", "settings"),
+                f"no setting for {', '.join(missing)}",
+                "a setting (0..1) for every controlled outlet",
             )
     return out
 

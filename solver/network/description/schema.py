@@ -124,6 +124,24 @@ class ControllersSpec(BaseModel):
     efd: EFDSpec | NONE = "none"
 
 
+#: what ``[safe_rule] rule`` may name besides "computed" and "settings": the rule-based
+#: controllers whose settings do not depend on the tanks' levels (solver.controllers.rules), so
+#: that a gateway can apply the rule on its own when it cannot reach the service
+SAFE_RULE_CONTROLLERS = ("static", "bc")
+SAFE_RULES = ("computed", "settings", *SAFE_RULE_CONTROLLERS)
+
+
+class SafeRuleSpec(BaseModel):
+    """The settings in force when no valid plan is: ``rule = "computed"`` (the largest
+    openings that hold every flow limit with every tank full, computed from the outlets'
+    curves), ``"settings"`` (the table's ``settings``, one per controlled outlet), or a
+    rule-based controller with fixed settings (:data:`SAFE_RULE_CONTROLLERS`)."""
+
+    model_config = _STRICT
+    rule: str = Name
+    settings: dict[str, Setting] | None = None
+
+
 class FiguresSpec(BaseModel):
     """The tank-volume figures: which tanks, and per event the days shown (default: all)."""
 
@@ -153,6 +171,9 @@ class NetworkDescription(BaseModel):
     csos: list[CSOSpec] = Field(default_factory=list)
     limits: list[LimitSpec] = Field(default_factory=list)
     controllers: ControllersSpec = Field(default_factory=ControllersSpec)
+    # absent: the base case if it holds every limit with every tank full, else computed where
+    # the network has limits, else fully open (solver.network.safe_rule)
+    safe_rule: SafeRuleSpec | None = None
     figures: FiguresSpec | None = None
 
     def receiving(self) -> dict[str, float]:
@@ -165,7 +186,7 @@ class NetworkDescription(BaseModel):
 _SPECS = {
     m.__name__
     for m in (WeightsSpec, TankSpec, InflowSpec, CSOSpec, LimitSpec, BCSpec, EFDSpec)
-    + (ControllersSpec, FiguresSpec)
+    + (ControllersSpec, SafeRuleSpec, FiguresSpec)
 }
 
 # ----- where keys are in the text -------------------------------------------------------------

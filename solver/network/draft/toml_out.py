@@ -139,6 +139,20 @@ def draft_to_toml(d: Draft) -> str:
             line("link", q(lim.link), lim.why),
             line("max_flow", num(lim.max_flow), "m3/s (model flow units)", lim.todo or ""),
         ]
+    out += [
+        "",
+        "# The settings in force when no valid plan is (the operations loop's fallback). "
+        "`network check`",
+        "# prints them and the flow they pass through each limit with every tank full.",
+        "[safe_rule]",
+        line(
+            "rule",
+            q("computed"),
+            "the largest openings that hold every limit with every tank full",
+            'decide: "computed", "settings" (with settings = {outlet = 0..1}), "static" '
+            '(fully open) or "bc"',
+        ),
+    ]
     return "\n".join(out) + "\n"
 
 

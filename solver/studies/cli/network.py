@@ -95,7 +95,9 @@ def check_cmd(
     ],
 ) -> None:
     """Validate a description against its model: every problem with key, line and what is
-    allowed (exit 2), or "ok" and the network's summary."""
+    allowed (exit 2), or "ok" and the network's summary with its safe rule; a limit that the
+    outlets break fully open with every tank full, or that the safe rule breaks, is a
+    warning."""
     path = description_path(description)
     if not path.is_file():
         raise _fail(f"no such description: {description}")
@@ -105,11 +107,14 @@ def check_cmd(
     if errors(problems):
         n = len(errors(problems))
         raise _fail(f"{path}: {n} problem(s); nothing runs on an invalid network")
-    from solver.network import NetworkError, load_network
+    from solver.network import NetworkError, key_lines, load_network, safe_rule_problems
 
     try:
         net = load_network(str(path))
     except NetworkError as exc:
         raise _fail(str(exc)) from None
+    lines = key_lines(path.read_text(encoding="utf-8"))
+    for p in safe_rule_problems(net.safe_rule, net.limits, lines):  # the built outlets' flows
+        typer.echo(f"{path}: {p}")
     typer.echo(f"ok: {path}")
     typer.echo(net.summary())
