@@ -243,14 +243,17 @@ def _fallback(facts: StepFacts) -> list[Condition]:
     if facts.source != "fallback":
         return []
     reason = facts.fallback_reason or "no valid plan"
+    rule = facts.network.safe_rule  # by its name: the settings are in the detail
     return [
         Condition(
             key="fallback_used",
             rule="fallback_used",
             severity="critical",
-            message=f"the safe rule (base case) is in force: {reason}",
+            message=f"the safe rule ({rule.label}) is in force: {reason}",
             detail={
                 "reason": reason,
+                "safe_rule": rule.kind,
+                "safe_rule_title": rule.title,
                 "settings": dict(facts.settings),
                 "valid_until": facts.valid_until.isoformat(),
             },

@@ -234,7 +234,8 @@ def forecast_data(fc: Forecast) -> ForecastData:
 
 def network_out(network: Network, default: bool = True) -> dict[str, Any]:
     """A network's description: tanks with maxima, outlets, inflow points, gauges, overflow
-    structures, receiving waters, events, the trace catalogue, and its ``topology``."""
+    structures, receiving waters, events, the trace catalogue, its ``topology`` and its
+    ``safe_rule``."""
     return {
         "name": network.name,
         "default": default,
@@ -270,6 +271,8 @@ def network_out(network: Network, default: bool = True) -> dict[str, Any]:
         "events": events_out(network),
         "topology": topology_out(network),
         "traces": TraceNames(network).catalogue(),
+        # what a fallback applies: its rule by name, settings and flows per limit (full tanks)
+        "safe_rule": network.safe_rule.to_dict(),
     }
 
 

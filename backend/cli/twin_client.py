@@ -328,6 +328,7 @@ def _decide(
     t_k: datetime,
     names: list[str],
     safe: dict[str, float],
+    safe_title: str = "",
 ) -> tuple[_Decision, _Held | None]:
     """What to apply at ``t_k`` from the service's answer and the settings held before."""
     if step is not None and (settings := _settings_of(step, names)) is not None:
@@ -350,6 +351,7 @@ def _decide(
         return _Decision(dict(held.settings), note, "held"), held
     last = iso(held.valid_until) if held is not None and held.valid_until else "never"
     note = f"twin fallback: no settings in force from the service (last valid until {last})"
+    note += f"; the safe rule ({safe_title})" if safe_title else ""
     return _Decision(dict(safe), note, "local fallback"), held
 
 
@@ -408,7 +410,7 @@ def run_twin(
         if not clock_set:
             stats.clock_failures += 1
         step = _wait_for_step(service, t_k, cfg.wait_s, pace.next_start(k))
-        decision, held = _decide(step, held, t_k, names, safe)
+        decision, held = _decide(step, held, t_k, names, safe, net.safe_rule.title)
         if decision.kind != kind:
             what = decision.note if decision.kind != "fresh" else "settings from the service again"
             extra = f" (clock: {why})" if not clock_set else ""

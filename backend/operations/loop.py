@@ -32,7 +32,7 @@ from backend.jobs.leases import Leases
 from backend.jobs.periodic import Periodic
 from backend.operations.clock import Clock
 from backend.operations.facts import StepFacts, TankState
-from backend.operations.rules import boundary, held, safe_settings, valid_until
+from backend.operations.rules import boundary, held, safe_in_force, safe_settings, valid_until
 from backend.operations.state import (
     LEVEL_QUANTITIES,
     PlanningState,
@@ -237,6 +237,8 @@ class OperationsLoop:
             "unknown": state.unknown,
             "overrides": fixed,
             "fallback_reason": planned.reason,
+            # the rule in force by its name and settings when the step fell back
+            "safe_rule": net.safe_rule.title if planned.reason is not None else None,
             "status": planned.status,
             "predicted": planned.predicted,
         }
@@ -300,17 +302,17 @@ class OperationsLoop:
         if state.unknown:
             reason = f"the state of {', '.join(state.unknown)} is unknown (no observation, no "
             reason += "estimate)"
-            return _Planned(safe, reason, warnings=[f"safe rule in force: {reason}"])
+            return _Planned(safe, reason, warnings=[safe_in_force(self.network, reason)])
         if fc is None or fc.reference_time is None:
             reason = f"no inflow forecast issued by {t.isoformat()} covers this step"
-            return _Planned(safe, reason, warnings=[f"safe rule in force: {reason}"])
+            return _Planned(safe, reason, warnings=[safe_in_force(self.network, reason)])
         mean, std = repo.forecast_arrays(fc)
         horizon = int(self.ops.horizon)
         try:
             aligned = align(lead_steps(fc.reference_time, t, fc.dt), fc.steps, horizon)
         except AlignmentError as exc:  # newest_covering returned it: cannot happen
             reason = f"forecast {fc.id} does not cover this step ({exc})"
-            return _Planned(safe, reason, warnings=[f"safe rule in force: {reason}"])
+            return _Planned(safe, reason, warnings=[safe_in_force(self.network, reason)])
         window = ForecastWindow(mean[aligned.rows], std[aligned.rows])
         x = state_vector(self.network, state.volumes)
         self._continue_controller(t, x, last)
@@ -356,7 +358,7 @@ class OperationsLoop:
         if plan.fallback:
             failed = f"the solve failed ({action.status})"
             warnings = [w for w in warnings if not w.startswith("the solve failed")]
-            warnings.append(f"safe rule in force: {failed}")
+            warnings.append(safe_in_force(self.network, failed))
         out["plan_id"] = run.id
         return _Planned(
             dict(plan.settings), failed, out, run.id, predicted, warnings, action.status

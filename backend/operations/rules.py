@@ -23,10 +23,14 @@ def valid_until(t: datetime, dt: float, valid_steps: int) -> datetime:
 
 
 def safe_settings(network: Network) -> dict[str, float]:
-    """The network's safe rule: its base-case settings (``bc_settings``), an outlet without one
-    fully open (the same as :attr:`solver.controllers.MPCController.fallback`)."""
-    bc = network.bc_settings or {}
-    return {t.orifice.name: float(bc.get(t.orifice.name, 1.0)) for t in network.controlled}
+    """The network's safe rule's settings (:attr:`Network.safe_rule`: ``[safe_rule]`` of its
+    description, or the default; the same as :attr:`solver.controllers.MPCController.fallback`)."""
+    return dict(network.safe_rule.settings)
+
+
+def safe_in_force(network: Network, reason: str) -> str:
+    """The warning of a step or of the settings in force that falls back, naming the rule."""
+    return f"safe rule in force ({network.safe_rule.title}): {reason}"
 
 
 def held(overrides: Iterable[Override]) -> dict[str, float]:

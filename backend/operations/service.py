@@ -10,7 +10,7 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from backend.operations.overflow import time_to_overflow
-from backend.operations.rules import held, safe_settings
+from backend.operations.rules import held, safe_in_force, safe_settings
 from backend.services.errors import Conflict, Invalid, NotFound
 from solver.network import Network
 from storage import repository as repo
@@ -45,7 +45,7 @@ def current(session: Session, network: Network, now: datetime | None) -> dict[st
             else f"the settings of the step at {step.time.isoformat()} expired at "
             f"{step.valid_until.isoformat()}"
         )
-        warnings.append(f"safe rule in force: {why}")
+        warnings.append(safe_in_force(network, why))
     else:
         assert step is not None
         settings = {k: float(v) for k, v in step.settings.items()} | fixed
@@ -70,6 +70,9 @@ def current(session: Session, network: Network, now: datetime | None) -> dict[st
         "now": _iso(now),
         "overrides": [override_out(o, now) for o in overrides],
         "time_to_overflow": step_overflow(session, step),
+        # the network's safe rule: what a fallback applies, by its name (rule, label, title),
+        # its settings and the flow it passes through each limit with every tank full
+        "safe_rule": network.safe_rule.to_dict(),
     }
 
 

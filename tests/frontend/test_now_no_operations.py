@@ -14,6 +14,11 @@ def test_now_without_operations(new_tab: Any, server: Server) -> None:
     page = tab.open("#/now")
     page.wait_for_selector("#ops-none")
     assert "No control step yet" in page.locator("#ops-none").inner_text()
+    # which safe rule, by its real name and settings (issue 27: always "base case")
+    rule = server.get("/api/v1/operations/current").json()["safe_rule"]
+    assert rule["title"].startswith("base case: V2 = 0.2366")  # astlingen's, unchanged
+    assert f"The safe rule ({rule['title']}) is shown." in page.locator("#ops-none").inner_text()
+    assert f"safe rule: {rule['title']}" in page.locator("#ops-safe-rule").inner_text()
     tanks = server.get("/api/v1/network").json()["tanks"]
     groups = page.locator("#now-schematic g.sch-tank")
     assert groups.count() == len(tanks)

@@ -42,13 +42,14 @@ function settingsTable(id, settings, network) {
 export function settingsPanel(current, latestPlan, network) {
   const parts = [];
   if (current.time === null) {
-    parts.push(h('p', { class: 'alert alert-info', id: 'ops-none' }, 'No control step yet: the operations loop is not running (operations disabled) or has not planned. The safe rule (base case) is shown.'));
+    parts.push(h('p', { class: 'alert alert-info', id: 'ops-none' }, `No control step yet: the operations loop is not running (operations disabled) or has not planned. The safe rule (${current.safe_rule ? current.safe_rule.title : 'of the network'}) is shown.`));
   }
   parts.push(h('p', { id: 'ops-in-force' },
     h('strong', {}, `In force (${current.source}${current.expired ? ', expired' : ''})`),
     current.time ? ` since ${dateTime(current.time)} until ` : '',
     current.valid_until ? h('strong', { id: 'ops-valid-until' }, dateTime(current.valid_until)) : '',
-    current.plan_id ? ` · plan #${current.plan_id}` : ''));
+    current.plan_id ? ` · plan #${current.plan_id}` : '',
+    current.source === 'fallback' && current.safe_rule ? h('span', { id: 'ops-safe-rule' }, ` · safe rule: ${current.safe_rule.title}`) : ''));
   parts.push(settingsTable('ops-settings', current.settings, network));
   if ((current.overrides || []).length) {
     parts.push(h('p', { class: 'note' }, 'Overrides in force: ', current.overrides.map((o) => `${o.outlet} at ${num(o.setting * 100, 0)} % until ${dateTime(o.until)} (${o.by}: ${o.reason})`).join('; ')));

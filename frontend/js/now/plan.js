@@ -37,7 +37,7 @@ export function planSummary(plan, network, forecasts) {
       h('ul', {}, staleReasons.map((w) => h('li', {}, w)))));
   }
   if (plan.fallback) {
-    alerts.append(alertBox('danger', 'Fallback settings:', `the optimizer did not solve (status “${plan.status}”), so these are the safe base-case settings, not an optimized plan.`));
+    alerts.append(alertBox('danger', 'Fallback settings:', `the optimizer did not solve (status “${plan.status}”), so these are the settings of the safe rule (${network && network.safe_rule ? network.safe_rule.title : 'of the network'}), not an optimized plan.`));
     alerts.lastChild.dataset.kind = 'fallback';
   }
   const cso = plan.total_expected_cso || 0;
