@@ -74,7 +74,7 @@ export function historyPanel(history) {
   const applied = (history.applied && history.applied.items) || [];
   const overrides = (history.overrides && history.overrides.items) || [];
   const rows = [
-    ...steps.map((s) => ({ t: s.time, kind: `step (${s.source})`, what: fmtSettings(s.settings), who: 'the loop', why: s.plan_id ? `plan #${s.plan_id}${s.warnings.length ? `; ${s.warnings[0]}` : ''}` : (s.inputs && s.inputs.fallback_reason) || (s.warnings[0] || '') })),
+    ...steps.map((s) => ({ t: s.time, kind: `step (${s.source})`, what: fmtSettings(s.settings), who: 'the loop', why: s.plan_id ? `plan #${s.plan_id}${s.warnings.length ? `; ${s.warnings[0]}` : ''}` : (s.inputs && s.inputs.fallback_reason ? `${s.inputs.safe_rule ? `safe rule (${s.inputs.safe_rule}): ` : ''}${s.inputs.fallback_reason}` : (s.warnings[0] || '')) })),
     ...applied.map((a) => ({ t: a.time, kind: 'applied', what: fmtSettings(a.settings), who: a.by, why: a.note || '' })),
     ...overrides.map((o) => ({ t: o.start, kind: o.cancelled_at ? 'override (cancelled)' : o.active ? 'override (active)' : 'override', what: `${o.outlet} ${num(o.setting * 100, 0)} % until ${dateTime(o.until)}`, who: o.by, why: o.reason })),
   ].sort((a, b) => parseTime(b.t) - parseTime(a.t)).slice(0, 40);
