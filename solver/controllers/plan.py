@@ -8,7 +8,7 @@ outflows and the expected overflow per tank.
 The solve is the one the closed loop makes (:class:`solver.controllers.mpc.MPCController`), with two
 differences: it always solves (no skip rule, so there is always a trajectory to show), and the
 water on its way between tanks (the delay cells) is not measured, so it starts at zero unless the
-caller passes it. When the optimizer fails, the base-case settings are returned and
+caller passes it. When the optimizer fails, the network's safe rule's settings are returned and
 ``fallback`` says so with the solver's reason.
 """
 
@@ -213,7 +213,8 @@ def plan_of(ctrl: MPCController, x: np.ndarray, action: Action) -> OperationalPl
         overflow = {t.name: np.full(N, np.nan) for t in network.tanks}
         objective = None
     if fallback:
-        warnings.append(f"the solve failed ({action.status}); base-case settings returned")
+        rule = network.safe_rule.title
+        warnings.append(f"the solve failed ({action.status}); the safe rule's settings ({rule})")
     expected = {
         k: float(np.nansum(v) * network.dt) if np.isfinite(v).any() else 0.0
         for k, v in overflow.items()
