@@ -45,7 +45,7 @@ runner = CliRunner()
 T0 = datetime(2018, 2, 25, tzinfo=UTC)  # theta's model period starts here
 DT = timedelta(seconds=300)
 PLAN = {"1": 0.25, "2": 0.75}
-SAFE = {"1": 1.0, "2": 1.0}  # theta has no base case: fully open
+SAFE = {"1": 0.0399, "2": 0.0399}  # theta's safe rule: computed within its 0.5 m3/s limit
 Policy = Callable[[datetime], dict[str, Any] | None]
 
 
