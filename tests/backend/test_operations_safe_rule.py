@@ -15,7 +15,7 @@ from backend.app import create_app
 from backend.operations.rules import safe_settings
 from backend.services.tokens import create_token
 from tests.backend.conftest import _tokens, make_settings
-from tests.backend.ops_helpers import V1, T0, OpsApi
+from tests.backend.ops_helpers import T0, V1, OpsApi
 
 TITLE = "computed within the limits: 1 = 0.0399, 2 = 0.0399"
 

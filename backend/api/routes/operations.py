@@ -48,8 +48,9 @@ def current(
     """The settings in force now: the newest control step's until its `valid_until`; past it,
     or before the first step, the network's safe rule (`source` "fallback", `expired` true).
     `safe_rule` names that rule (`rule`, `label`, `title` with its settings, and per flow limit
-    the flow it passes with every tank full). Overrides in force hold their outlets. `fill_limit_pct` is the `[alarms] fill_pct` above
-    which a tank's fill raises `fill_high` (the Now page marks a tank "high" there)."""
+    the flow it passes with every tank full). Overrides in force hold their outlets.
+    `fill_limit_pct` is the `[alarms] fill_pct` above which a tank's fill raises `fill_high`
+    (the Now page marks a tank "high" there)."""
     return service.current(session, net, now) | {"fill_limit_pct": settings.alarms.fill_pct}
 
 
