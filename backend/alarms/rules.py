@@ -4,11 +4,18 @@ A condition's ``key`` is its identity ("cso_expected:T1"): while a condition wit
 holds, it is one alarm (:mod:`backend.alarms.engine`). The rules judge only what the facts say;
 which rules were judged at all (:func:`evaluated`) decides what may clear: without a plan the
 plan's rules are not judged, so an expected CSO is not cleared by a failed solve.
+
+Hysteresis: the threshold rules (``fill_high``, ``cso_expected``, ``time_to_overflow``) raise
+past their threshold and, for an alarm already open (``open_``: its key and severity), hold
+until the value is back beyond the threshold by the rule's deadband; a critical
+``time_to_overflow`` turns warning only past the deadband too. The age rules
+(``forecast_old``, ``observation_old``) need none: a fresh value resets the age to near zero.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from typing import Any, Literal
@@ -47,6 +54,17 @@ class Condition:
     detail: dict[str, Any] = field(default_factory=dict)  # JSON-ready
 
 
+def _time(value: Any) -> datetime | None:
+    if isinstance(value, datetime):
+        return value
+    if isinstance(value, str):
+        try:
+            return datetime.fromisoformat(value.replace("Z", "+00:00"))
+        except ValueError:
+            return None
+    return None
+
+
 def minutes(seconds: float) -> str:
     """A duration for a person: "25 min", "2 h 05 min", "now"."""
     if seconds <= 0:
@@ -62,12 +80,7 @@ def _iso(t: datetime | None) -> str | None:
 
 
 def _plan_time(facts: StepFacts, plan: dict[str, Any]) -> datetime:
-    value = plan.get("time")
-    if isinstance(value, datetime):
-        return value
-    if isinstance(value, str):
-        return datetime.fromisoformat(value.replace("Z", "+00:00"))
-    return facts.time
+    return _time(plan.get("time")) or facts.time
 
 
 def usable_plan(facts: StepFacts) -> dict[str, Any] | None:
@@ -92,14 +105,17 @@ def _fill(facts: StepFacts, tank: str) -> float:
     return 100.0 * st.volume / top if st is not None and top > 0 else float("nan")
 
 
-def _cso(facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings) -> list[Condition]:
+def _cso(
+    facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings, open_: Mapping[str, str]
+) -> list[Condition]:
     out = []
     dt = float(plan["dt"])
     start = _plan_time(facts, plan)
     for tank, rates in plan.get("overflow", {}).items():
         spills = [float(q) * dt if q is not None and math.isfinite(q) else 0.0 for q in rates]
         volume = sum(spills)
-        if volume <= rules.cso_expected_m3:
+        key = f"cso_expected:{tank}"
+        if not (volume > rules.cso_expected_m3 or (key in open_ and volume >= rules.cso_clear_m3)):
             continue
         k = next((i for i, v in enumerate(spills) if v > ONSET_M3), 0)
         onset = start + timedelta(seconds=k * dt)
@@ -107,7 +123,7 @@ def _cso(facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings) -> list[C
         when = "now" if lead <= 0 else f"from {onset:%H:%M} UTC (in {minutes(lead)})"
         out.append(
             Condition(
-                key=f"cso_expected:{tank}",
+                key=key,
                 rule="cso_expected",
                 severity="critical",
                 message=f"tank {tank}: CSO of {volume:,.0f} m3 expected {when}",
@@ -117,32 +133,41 @@ def _cso(facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings) -> list[C
                     "onset": onset.isoformat(),
                     "onset_in_s": lead,
                     "threshold_m3": rules.cso_expected_m3,
+                    "clears_below_m3": rules.cso_clear_m3,
                 },
             )
         )
     return out
 
 
-def _overflow_time(facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings) -> list[Condition]:
+def _overflow_time(
+    facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings, open_: Mapping[str, str]
+) -> list[Condition]:
     out = []
     limit = rules.time_to_overflow_s
+    band = rules.time_to_overflow_deadband_s
     reached = time_to_overflow(plan, _plan_time(facts, plan), facts.time)
     for tank, found in reached.items():
         exp, upper = found["expected"], found["upper"]
-        if (exp is None or exp >= limit) and (upper is None or upper >= limit):
-            continue
-        fill = _fill(facts, tank)
-        if exp is not None and exp < limit:
+        key = f"time_to_overflow:{tank}"
+        was = open_.get(key)
+        hold = limit + band if was is not None else limit  # an open alarm holds to here
+        critical = limit + band if was == "critical" else limit
+        if exp is not None and exp < critical:
             severity: Severity = "critical"
             what = "overflow now" if exp <= 0 else f"overflow expected in {minutes(exp)}"
-        else:
-            assert upper is not None
+            at = exp
+        elif upper is not None and upper < hold:
             severity = "warning"
             q = int(round(100 * float(plan.get("gamma", 0.0))))
             what = f"overflow possible in {minutes(upper)} ({q} % quantile)"
+            at = upper
+        else:
+            continue
+        fill = _fill(facts, tank)
         out.append(
             Condition(
-                key=f"time_to_overflow:{tank}",
+                key=key,
                 rule="time_to_overflow",
                 severity=severity,
                 message=f"tank {tank} at {fill:.0f} %: {what}",
@@ -153,22 +178,25 @@ def _overflow_time(facts: StepFacts, plan: dict[str, Any], rules: AlarmSettings)
                     "fill_pct": fill,
                     "gamma": plan.get("gamma"),
                     "threshold_s": limit,
+                    "clears_at_s": limit + band,
+                    "onset": (facts.time + timedelta(seconds=at)).isoformat(),
                 },
             )
         )
     return out
 
 
-def _fill_high(facts: StepFacts, rules: AlarmSettings) -> list[Condition]:
+def _fill_high(facts: StepFacts, rules: AlarmSettings, open_: Mapping[str, str]) -> list[Condition]:
     out = []
     for tank, st in facts.state.items():
         fill = _fill(facts, tank)
-        if not fill > rules.fill_pct:
+        key = f"fill_high:{tank}"
+        if not (fill > rules.fill_pct or (key in open_ and fill >= rules.fill_clear_pct)):
             continue
         note = " (estimated)" if st.source == "estimated" else ""
         out.append(
             Condition(
-                key=f"fill_high:{tank}",
+                key=key,
                 rule="fill_high",
                 severity="warning",
                 message=f"tank {tank} at {fill:.0f} %{note} (limit {rules.fill_pct:g} %)",
@@ -178,6 +206,7 @@ def _fill_high(facts: StepFacts, rules: AlarmSettings) -> list[Condition]:
                     "volume_m3": st.volume,
                     "source": st.source,
                     "threshold_pct": rules.fill_pct,
+                    "clears_below_pct": rules.fill_clear_pct,
                 },
             )
         )
@@ -261,17 +290,21 @@ def _fallback(facts: StepFacts) -> list[Condition]:
     ]
 
 
-def evaluate(facts: StepFacts, rules: AlarmSettings) -> list[Condition]:
-    """The conditions that hold at this step (every rule but the watchdog's)."""
+def evaluate(
+    facts: StepFacts, rules: AlarmSettings, open_: Mapping[str, str] | None = None
+) -> list[Condition]:
+    """The conditions that hold at this step (every rule but the watchdog's); ``open_``: the
+    severity of each alarm open before this step, by key (the threshold rules' hysteresis)."""
+    held: Mapping[str, str] = open_ or {}
     defaults = OperationsSettings()
     obs_age = rules.observation_max_age_s or defaults.observation_max_age_s
     fc_age = rules.forecast_max_age_s or defaults.forecast_max_age_s
     out: list[Condition] = []
     plan = usable_plan(facts)
     if plan is not None:
-        out += _cso(facts, plan, rules)
-        out += _overflow_time(facts, plan, rules)
-    out += _fill_high(facts, rules)
+        out += _cso(facts, plan, rules, held)
+        out += _overflow_time(facts, plan, rules, held)
+    out += _fill_high(facts, rules, held)
     out += _sensors(facts, obs_age)
     out += _forecast(facts, fc_age)
     out += _fallback(facts)

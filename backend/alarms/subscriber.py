@@ -18,24 +18,28 @@ from backend.alarms.outbox import enqueue
 from backend.alarms.rules import evaluate, evaluated
 from backend.config import Settings
 from backend.operations.facts import StepFacts
+from storage.repository import alarms as alarm_repo
 
 Subscriber = Callable[[Session, StepFacts], None]
 
 
 def alarm_subscriber(settings: Settings) -> Subscriber:
-    """Evaluate the rules on each step, reconcile the alarms, queue their changes. A step is
-    itself proof that the loop runs: it clears "loop_not_running"."""
+    """Evaluate the rules on each step (the open alarms' severities for the hysteresis),
+    reconcile the alarms, queue their changes. A step is itself proof that the loop runs: it
+    clears "loop_not_running"."""
     rules = settings.alarms.resolved(settings.operations)
     targets = list(settings.targets)
 
     def on_step(session: Session, facts: StepFacts) -> None:
         if not settings.alarms.enabled:
             return
+        network = facts.network.name
+        open_ = {k: a.severity for k, a in alarm_repo.open_alarms(session, network).items()}
         changes: list[Change] = reconcile(
             session,
-            facts.network.name,
+            network,
             facts.time,
-            evaluate(facts, rules),
+            evaluate(facts, rules, open_),
             evaluated(facts),
             facts.step_id,
         )

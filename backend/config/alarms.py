@@ -7,6 +7,8 @@ Example::
     cso_expected_m3 = 1.0        # a tank's planned spill over the horizon above this
     fill_pct = 90.0              # a tank fuller than this now
     time_to_overflow_s = 1800    # the planned (or gamma-quantile) volume reaches the top sooner
+    fill_deadband_pct = 5.0      # fill_high clears only below fill_pct minus this
+    # cso_deadband_m3: unset, half of cso_expected_m3; time_to_overflow_deadband_s = 300
     loop_silent_s = 900          # no control step for this long: the loop is not running
     # forecast_max_age_s / observation_max_age_s: unset, the [operations] ages
 
@@ -62,6 +64,39 @@ class AlarmSettings(BaseModel):
     observation_max_age_s: float | None = Field(None, gt=0)
     loop_silent_s: float = Field(900.0, gt=0)  # no control step for this long: the watchdog
     outbox_poll_s: float = Field(1.0, gt=0)  # how often the dispatcher looks for due messages
+    # hysteresis: an open alarm of a threshold rule clears only once its value is past the
+    # threshold by the deadband (below fill_pct - fill_deadband_pct, below cso_expected_m3 -
+    # cso_deadband_m3, both times to overflow at or beyond time_to_overflow_s + its deadband)
+    fill_deadband_pct: float = Field(5.0, ge=0)  # percentage points
+    cso_deadband_m3: float | None = Field(None, ge=0)  # None: half of cso_expected_m3
+    time_to_overflow_deadband_s: float = Field(300.0, ge=0)
+
+    @model_validator(mode="after")
+    def _deadbands(self) -> AlarmSettings:
+        if self.fill_deadband_pct >= self.fill_pct:
+            raise ValueError(
+                f"fill_deadband_pct ({self.fill_deadband_pct:g}) must be below fill_pct "
+                f"({self.fill_pct:g}): fill_high would never clear"
+            )
+        if self.cso_deadband_m3 is not None and self.cso_deadband_m3 >= self.cso_expected_m3:
+            raise ValueError(
+                f"cso_deadband_m3 ({self.cso_deadband_m3:g}) must be below cso_expected_m3 "
+                f"({self.cso_expected_m3:g}): cso_expected would never clear"
+            )
+        return self
+
+    @property
+    def fill_clear_pct(self) -> float:
+        """An open fill_high holds at or above this fill (%)."""
+        return self.fill_pct - self.fill_deadband_pct
+
+    @property
+    def cso_clear_m3(self) -> float:
+        """An open cso_expected holds at or above this planned volume (m3)."""
+        band = (
+            self.cso_deadband_m3 if self.cso_deadband_m3 is not None else self.cso_expected_m3 / 2
+        )
+        return self.cso_expected_m3 - band
 
     def resolved(self, operations: OperationsSettings) -> AlarmSettings:
         """These thresholds with the unset ages taken from ``operations``."""

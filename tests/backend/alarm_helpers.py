@@ -26,6 +26,8 @@ from storage.models import OperationStep
 
 T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)
 SECRET = "s3cret-for-tests"
+PLAN_DT = 300.0  # astlingen's control step
+PLAN_STEPS = 24
 
 
 @cache
@@ -48,6 +50,47 @@ def plan_dict(
     """A real CC-MPC plan from every tank at ``fill`` of its volume with a constant inflow
     forecast (m3/s per inflow), and its time, as the loop stores it."""
     return json.loads(json.dumps(_plan(fill, inflow, horizon, gamma))) | {"time": time.isoformat()}
+
+
+def step_at(k: int) -> datetime:
+    """Control step ``k`` (5 min each)."""
+    return T0 + timedelta(seconds=k * PLAN_DT)
+
+
+def reach_plan(
+    time: datetime, tank: str, *, expected: int | None, upper: int | None
+) -> dict[str, Any]:
+    """A plan (as the loop stores it) in which ``tank``'s expected volume and its
+    gamma-quantile reach the top at these plan steps (None: not within the horizon)."""
+    top = astlingen().tank(tank).max_volume
+
+    def path(k: int | None) -> list[float]:
+        return [top if k is not None and i >= k else 0.5 * top for i in range(PLAN_STEPS + 1)]
+
+    return {
+        "time": time.isoformat(),
+        "dt": PLAN_DT,
+        "gamma": 0.9,
+        "max_volume": {tank: top},
+        "volumes": {tank: path(expected)},
+        "volume_upper": {tank: path(upper)},
+        "overflow": {},
+    }
+
+
+def cso_plan(time: datetime, tank: str, volume: float, onset: datetime) -> dict[str, Any]:
+    """A plan that spills ``volume`` m3 at ``tank`` in one interval starting at ``onset``."""
+    k = int(round((onset - time).total_seconds() / PLAN_DT))
+    rates = [volume / PLAN_DT if i == k else 0.0 for i in range(PLAN_STEPS)]
+    return {
+        "time": time.isoformat(),
+        "dt": PLAN_DT,
+        "gamma": 0.9,
+        "max_volume": {},
+        "volumes": {},
+        "volume_upper": {},
+        "overflow": {tank: rates},
+    }
 
 
 def facts(
