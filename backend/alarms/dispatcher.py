@@ -116,7 +116,13 @@ class Dispatcher:
             last = alarm_repo.newest_step_time(session, self.network)
             cond = loop_not_running(self.network, now, last, self._since, self.rules)
             changes = reconcile(
-                session, self.network, now, [cond] if cond else [], {"loop_not_running"}, None
+                session,
+                self.network,
+                now,
+                [cond] if cond else [],
+                {"loop_not_running"},
+                None,
+                self.rules,
             )
             publish(session, list(self.targets.values()), changes, now)
         return len(changes)

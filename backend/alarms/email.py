@@ -30,7 +30,13 @@ def compose(target: EmailTarget, delivery_id: int, payload: dict[str, Any]) -> E
     change = str(payload.get("change", ""))
     severity = str(alarm.get("severity", "")).upper()
     network = alarm.get("network", "")
-    prefix = {"raised": "", "acknowledged": "acknowledged: ", "cleared": "cleared: "}
+    prefix = {
+        "raised": "",
+        "acknowledged": "acknowledged: ",
+        "escalated": "escalated: ",
+        "updated": "updated: ",
+        "cleared": "cleared: ",
+    }
     subject = f"[ccmpc {severity}] {network}: {prefix.get(change, '')}{alarm.get('message', '')}"
     lines = [
         str(alarm.get("message", "")),
@@ -45,7 +51,13 @@ def compose(target: EmailTarget, delivery_id: int, payload: dict[str, Any]) -> E
         if alarm.get(key):
             by = f" by {alarm['acknowledged_by']}" if key == "acknowledged_at" else ""
             lines.append(f"{label:<10} {alarm[key]}{by}")
-    detail = alarm.get("detail") or {}
+    previous = payload.get("previous")
+    if isinstance(previous, dict):
+        was = ", ".join(f"{k} {v}" for k, v in previous.items())
+        lines.append(f"{change:<10} {', '.join(payload.get('reasons', []))} (was: {was})")
+        if payload.get("reopened"):
+            lines.append("           the earlier acknowledgement no longer holds")
+    detail = {k: v for k, v in (alarm.get("detail") or {}).items() if k != "history"}
     if detail:
         lines += ["", "detail:"] + [f"  {k}: {v}" for k, v in sorted(detail.items())]
     lines += ["", f"delivery {delivery_id} of ccmpc, target {target.name!r}"]

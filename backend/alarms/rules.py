@@ -10,6 +10,7 @@ past their threshold and, for an alarm already open (``open_``: its key and seve
 until the value is back beyond the threshold by the rule's deadband; a critical
 ``time_to_overflow`` turns warning only past the deadband too. The age rules
 (``forecast_old``, ``observation_old``) need none: a fresh value resets the age to near zero.
+:func:`material` says when an open alarm changed enough to be told again.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from backend.operations.facts import StepFacts
 from backend.operations.overflow import time_to_overflow
 
 Severity = Literal["warning", "critical"]
+#: worst first: the order of active alarms (``GET /alarms``, the Now page)
+SEVERITIES: tuple[Severity, ...] = ("critical", "warning")
 
 #: every rule; "loop_not_running" is the dispatcher's watchdog (a step clears it)
 RULES = (
@@ -39,6 +42,8 @@ RULES = (
     "loop_not_running",
 )
 PLAN_RULES = frozenset({"cso_expected", "time_to_overflow"})
+#: per rule, the detail values whose material change is told again (besides the severity)
+TRACKED: dict[str, tuple[str, ...]] = {"cso_expected": ("volume_m3", "onset")}
 #: an interval whose planned spill is below this (m3) is solver noise, not the onset
 ONSET_M3 = 1e-3
 
@@ -63,6 +68,52 @@ def _time(value: Any) -> datetime | None:
         except ValueError:
             return None
     return None
+
+
+def tracked(cond: Condition) -> dict[str, Any]:
+    """What an alarm's message is judged against later: its severity and its rule's tracked
+    detail values (:data:`TRACKED`)."""
+    return {"severity": cond.severity} | {
+        k: cond.detail[k] for k in TRACKED.get(cond.rule, ()) if k in cond.detail
+    }
+
+
+def material(
+    before: Mapping[str, Any], cond: Condition, now: datetime, rules: AlarmSettings
+) -> tuple[list[str], bool]:
+    """How ``cond`` differs materially from ``before`` (:func:`tracked` of the last message):
+    the reasons ("severity", "volume", "onset"; none: not material) and whether it is worse
+    (a higher severity, more volume, an earlier onset). An onset already past counts as now,
+    so a spill under way does not move its onset step by step."""
+    reasons: list[str] = []
+    worse = False
+    was = before.get("severity")
+    if isinstance(was, str) and was != cond.severity:
+        reasons.append("severity")
+        worse |= severity_rank(cond.severity) < severity_rank(was)
+    if "volume_m3" in TRACKED.get(cond.rule, ()):
+        old, new = before.get("volume_m3"), cond.detail.get("volume_m3")
+        if isinstance(old, int | float) and isinstance(new, int | float):
+            change = float(new) - float(old)
+            if abs(change) >= rules.cso_volume_change_m3 and abs(change) >= (
+                rules.cso_volume_change_pct / 100.0 * abs(float(old))
+            ):
+                reasons.append("volume")
+                worse |= change > 0
+    if "onset" in TRACKED.get(cond.rule, ()):
+        t_old, t_new = _time(before.get("onset")), _time(cond.detail.get("onset"))
+        if t_old is not None and t_new is not None:
+            shift = (max(t_new, now) - max(t_old, now)).total_seconds()
+            if abs(shift) >= rules.cso_onset_shift_s:
+                reasons.append("onset")
+                worse |= shift < 0
+    return reasons, worse
+
+
+def severity_rank(severity: str) -> int:
+    """0 for the worst severity (an unknown one after every known)."""
+    ranks: tuple[str, ...] = SEVERITIES
+    return ranks.index(severity) if severity in ranks else len(ranks)
 
 
 def minutes(seconds: float) -> str:

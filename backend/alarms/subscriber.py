@@ -42,6 +42,7 @@ def alarm_subscriber(settings: Settings) -> Subscriber:
             evaluate(facts, rules, open_),
             evaluated(facts),
             facts.step_id,
+            rules,
         )
         publish(session, targets, changes, facts.time)
 

@@ -9,6 +9,9 @@ Example::
     time_to_overflow_s = 1800    # the planned (or gamma-quantile) volume reaches the top sooner
     fill_deadband_pct = 5.0      # fill_high clears only below fill_pct minus this
     # cso_deadband_m3: unset, half of cso_expected_m3; time_to_overflow_deadband_s = 300
+    cso_volume_change_pct = 25   # an open cso_expected whose volume changed this much (and
+    cso_volume_change_m3 = 10    # by this many m3) since its last message: a new message
+    cso_onset_shift_s = 600      # ... or whose onset moved this much
     loop_silent_s = 900          # no control step for this long: the loop is not running
     # forecast_max_age_s / observation_max_age_s: unset, the [operations] ages
 
@@ -70,6 +73,13 @@ class AlarmSettings(BaseModel):
     fill_deadband_pct: float = Field(5.0, ge=0)  # percentage points
     cso_deadband_m3: float | None = Field(None, ge=0)  # None: half of cso_expected_m3
     time_to_overflow_deadband_s: float = Field(300.0, ge=0)
+    # a material change of an open cso_expected since its last message (raised or changed):
+    # the volume by at least cso_volume_change_pct % of it and cso_volume_change_m3, or the
+    # onset by at least cso_onset_shift_s; with a change of severity, a delivered "escalated"
+    # (worse) or "updated" (better) that re-opens the acknowledgement
+    cso_volume_change_pct: float = Field(25.0, gt=0)
+    cso_volume_change_m3: float = Field(10.0, ge=0)
+    cso_onset_shift_s: float = Field(600.0, gt=0)
 
     @model_validator(mode="after")
     def _deadbands(self) -> AlarmSettings:

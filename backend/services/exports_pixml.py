@@ -10,6 +10,7 @@ from typing import Any
 
 from solver.formats import OutSeries, series_xml
 from storage.models import Alarm, AlarmState, OperationStep
+from storage.repository.alarms import history
 
 SEVERITY = {"warning": 1.0, "critical": 2.0}  # the value of an alarm event; 0: cleared
 
@@ -71,16 +72,20 @@ def steps_pixml(steps: Sequence[OperationStep], time_zone: float = 0.0) -> bytes
 def alarms_pixml(alarms: Sequence[Alarm], time_zone: float = 0.0) -> bytes:
     """Alarms: per alarm key a nonequidistant ``alarm.<rule>`` series; an event at
     ``raised_at`` (value 1 warning, 2 critical; the message as the comment), at
-    ``acknowledged_at`` (same value, comment "acknowledged by ...") and at ``cleared_at``
+    each acknowledgement of its history (same value, comment "acknowledged by ..."; an
+    escalation re-opens an alarm, the earlier acknowledgement stays) and at ``cleared_at``
     (value 0)."""
     out = []
     for a in sorted(alarms, key=lambda a: (a.key, a.raised_at)):
         level = SEVERITY.get(a.severity, 1.0)
         times, values, comments = [a.raised_at], [level], [a.message[:500]]
-        if a.acknowledged_at is not None:
-            times.append(a.acknowledged_at)
+        acks = [e for e in history(a) if e.get("change") == "acknowledged"]
+        if not acks and a.acknowledged_at is not None:  # an alarm older than its history
+            acks = [{"at": a.acknowledged_at.isoformat(), "by": a.acknowledged_by}]
+        for e in acks:  # every acknowledgement, also those an escalation re-opened
+            times.append(datetime.fromisoformat(str(e["at"])))
             values.append(level)
-            comments.append(f"acknowledged by {a.acknowledged_by or '?'}")
+            comments.append(f"acknowledged by {e.get('by') or '?'}")
         if a.state == AlarmState.CLEARED and a.cleared_at is not None:
             times.append(a.cleared_at)
             values.append(0.0)

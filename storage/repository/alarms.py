@@ -28,6 +28,14 @@ def open_alarms(session: Session, network: str) -> dict[str, Alarm]:
     return {row.key: row for row in rows}
 
 
+def history(alarm: Alarm) -> list[dict[str, Any]]:
+    """The alarm's changes (``detail["history"]``, kept by :mod:`backend.alarms.engine`),
+    oldest first: raised, acknowledged (by, note), escalated, updated, cleared, each with its
+    time ``at`` (service clock, ISO); empty for an alarm stored before they were kept."""
+    value = (alarm.detail or {}).get("history")
+    return list(value) if isinstance(value, list) else []
+
+
 def get_alarm(session: Session, alarm_id: int) -> Alarm | None:
     return session.get(Alarm, alarm_id)
 
