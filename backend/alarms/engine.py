@@ -22,7 +22,7 @@ from typing import Any, Literal
 from sqlalchemy.orm import Session
 
 from backend.alarms.outbox import enqueue
-from backend.alarms.rules import TRACKED, Condition, material, tracked
+from backend.alarms.rules import TRACKED, Condition, material, parse_time, severity_rank, tracked
 from backend.config.alarms import AlarmSettings, EmailTarget, WebhookTarget
 from backend.services.errors import Conflict, NotFound
 from storage.models import Alarm, AlarmState
@@ -102,6 +102,18 @@ def alarm_dict(alarm: Alarm) -> dict[str, Any]:
         "cleared_at": iso(alarm.cleared_at),
         "step_id": alarm.step_id,
     }
+
+
+def onset_of(alarm: Alarm) -> datetime:
+    """When the alarm's condition takes effect: a CSO's onset, the expected (or the
+    quantile's) overflow of time_to_overflow; else when it was raised (it is in effect)."""
+    return parse_time((alarm.detail or {}).get("onset")) or alarm.raised_at
+
+
+def worst_first(alarms: Iterable[Alarm]) -> list[Alarm]:
+    """Active alarms in the order a person should look at them: by severity, worst first
+    (``rules.SEVERITIES``), then by onset (:func:`onset_of`), then by when raised."""
+    return sorted(alarms, key=lambda a: (severity_rank(a.severity), onset_of(a), a.raised_at, a.id))
 
 
 def reconcile(

@@ -59,7 +59,8 @@ class Condition:
     detail: dict[str, Any] = field(default_factory=dict)  # JSON-ready
 
 
-def _time(value: Any) -> datetime | None:
+def parse_time(value: Any) -> datetime | None:
+    """A datetime, or an ISO time string as one; None for anything else."""
     if isinstance(value, datetime):
         return value
     if isinstance(value, str):
@@ -101,7 +102,7 @@ def material(
                 reasons.append("volume")
                 worse |= change > 0
     if "onset" in TRACKED.get(cond.rule, ()):
-        t_old, t_new = _time(before.get("onset")), _time(cond.detail.get("onset"))
+        t_old, t_new = parse_time(before.get("onset")), parse_time(cond.detail.get("onset"))
         if t_old is not None and t_new is not None:
             shift = (max(t_new, now) - max(t_old, now)).total_seconds()
             if abs(shift) >= rules.cso_onset_shift_s:
@@ -131,7 +132,7 @@ def _iso(t: datetime | None) -> str | None:
 
 
 def _plan_time(facts: StepFacts, plan: dict[str, Any]) -> datetime:
-    return _time(plan.get("time")) or facts.time
+    return parse_time(plan.get("time")) or facts.time
 
 
 def usable_plan(facts: StepFacts) -> dict[str, Any] | None:

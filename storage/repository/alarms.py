@@ -8,7 +8,7 @@ row due again after the lease (delivered at least once; the receiver de-duplicat
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
@@ -41,17 +41,35 @@ def get_alarm(session: Session, alarm_id: int) -> Alarm | None:
 
 
 def alarms_query(
-    *, state: str | None = None, network: str | None = None, rule: str | None = None
+    *,
+    state: str | None = None,
+    network: str | None = None,
+    rule: str | None = None,
+    states: Sequence[str] | None = None,
 ) -> Select[Any]:
-    """Alarms, newest first, for :func:`storage.repository.common.page`."""
+    """Alarms (of ``state``, or of any of ``states``), newest first, for
+    :func:`storage.repository.common.page`."""
     stmt = select(Alarm)
     if state is not None:
         stmt = stmt.where(Alarm.state == state)
+    if states is not None:
+        stmt = stmt.where(Alarm.state.in_(list(states)))
     if network is not None:
         stmt = stmt.where(Alarm.network == network)
     if rule is not None:
         stmt = stmt.where(Alarm.rule == rule)
     return stmt.order_by(Alarm.raised_at.desc(), Alarm.id.desc())
+
+
+def alarms_in(
+    session: Session,
+    states: Sequence[str],
+    *,
+    network: str | None = None,
+    rule: str | None = None,
+) -> list[Alarm]:
+    """Every alarm of one of ``states`` (unpaged: for the open ones, at most one per key)."""
+    return list(session.scalars(alarms_query(network=network, rule=rule, states=states)))
 
 
 def newest_step_time(session: Session, network: str) -> datetime | None:

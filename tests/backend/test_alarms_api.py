@@ -1,18 +1,20 @@
-"""Alarms over REST: listed (filters, pages, newest first), read, acknowledged with the operate
-scope (not read, not observe), 409 once cleared; the outbox's deliveries; the dispatcher that
-starts with the service delivers an acknowledgement to a local receiver."""
+"""Alarms over REST: listed (filters, pages, the active ones worst first), read, acknowledged
+with the operate scope (not read, not observe), 409 once cleared; the outbox's deliveries; the
+dispatcher that starts with the service delivers an acknowledgement to a local receiver."""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from datetime import timedelta
+from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
 
+from backend.alarms.engine import reconcile
+from backend.alarms.rules import Condition
 from backend.alarms.subscriber import alarm_subscriber
 from backend.alarms.webhook import verify
 from backend.app import create_app
@@ -78,8 +80,8 @@ def test_list_filter_and_read_alarms(ops: Ops) -> None:
     assert r.status_code == 200
     page = r.json()
     assert page["total"] == 19 and len(page["items"]) == 5
-    assert page["items"][0]["rule"] == "fallback_used"  # newest first
-    assert page["items"][0]["raised_at"] == "2005-10-19T06:05:00Z"
+    assert [a["severity"] for a in page["items"]] == ["critical"] * 5  # the worst first
+    assert page["items"][0]["raised_at"] == "2005-10-19T06:00:00Z"  # a spill from now
     # the step without a plan cleared the fills (judged on the state), not the plan's alarms
     states = {
         a["key"]: a["state"]
@@ -177,3 +179,71 @@ def test_the_service_starts_the_dispatcher(tmp_path: Path, hook: Receiver) -> No
         assert [r.json["change"] for r in hook.got] == ["raised", "acknowledged"]
         assert app.state.dispatcher.running
     assert not app.state.dispatcher.running  # stopped with the service
+
+
+def test_active_alarms_are_listed_worst_first(ops: Ops) -> None:
+    """GET /alarms: the active alarms (raised or acknowledged) by severity, critical first,
+    then by onset (a CSO's, an expected overflow's; else when raised), then the cleared ones,
+    newest first; pages cut that one order, and a state filter keeps it."""
+
+    def cond(key: str, severity: str, onset_min: int | None = None) -> Condition:
+        detail = {} if onset_min is None else {"onset": at(onset_min).isoformat()}
+        return Condition(key, key.split(":")[0], severity, key, detail)  # type: ignore[arg-type]
+
+    def at(minutes: int) -> datetime:
+        return T0 + timedelta(minutes=minutes)
+
+    steps: list[tuple[int, list[Condition], set[str]]] = [
+        (0, [cond("fill_high:T1", "warning"), cond("cso_expected:T2", "critical", 40)], set()),
+        (0, [cond("observation_old:T6", "warning")], set()),
+        (
+            5,
+            [
+                cond("time_to_overflow:T3", "warning", 30),
+                cond("cso_expected:T4", "critical", 20),
+                cond("fallback_used", "critical"),
+                cond("forecast_old", "warning"),
+            ],
+            set(),
+        ),
+        (10, [cond("sensor_missing:T5", "warning")], set()),
+        (15, [], {"observation_old"}),  # cleared at 06:15
+        (20, [], {"sensor_missing"}),  # cleared at 06:20
+    ]
+    with ops.app.state.sessions.begin() as s:
+        for minute, conds, clears in steps:
+            reconcile(s, "astlingen", at(minute), conds, clears, add_step(s, at(minute)))
+    read = ops.tokens["read"]
+    every = ops.client.get(f"{V1}/alarms", headers=read).json()
+    keys = [a["key"] for a in every["items"]]
+    assert keys == [
+        "fallback_used",  # critical, in effect since 06:05
+        "cso_expected:T4",  # critical, from 06:20
+        "cso_expected:T2",  # critical, from 06:40
+        "fill_high:T1",  # warning, since 06:00
+        "forecast_old",  # warning, since 06:05
+        "time_to_overflow:T3",  # warning, from 06:30
+        "sensor_missing:T5",  # cleared 06:20 (raised 06:10)
+        "observation_old:T6",  # cleared 06:15 (raised 06:00)
+    ]
+    assert every["total"] == 8
+    # acknowledged alarms stay in their place among the active ones
+    t2 = every["items"][2]["id"]
+    assert ops.client.post(
+        f"{V1}/alarms/{t2}/acknowledge", headers=ops.tokens["operate"]
+    ).is_success
+    again = ops.client.get(f"{V1}/alarms", headers=read).json()["items"]
+    assert [a["key"] for a in again] == keys and again[2]["state"] == "acknowledged"
+    # pages cut the one order
+    pages = [
+        ops.client.get(f"{V1}/alarms", headers=read, params={"limit": 3, "offset": o}).json()
+        for o in (0, 3, 6)
+    ]
+    assert [a["key"] for p in pages for a in p["items"]] == keys
+    assert {p["total"] for p in pages} == {8}
+    raised = ops.client.get(f"{V1}/alarms", headers=read, params={"state": "raised"}).json()
+    assert [a["key"] for a in raised["items"]] == [k for k in keys[:6] if k != "cso_expected:T2"]
+    cleared = ops.client.get(f"{V1}/alarms", headers=read, params={"state": "cleared"}).json()
+    assert [a["key"] for a in cleared["items"]] == keys[6:] and cleared["total"] == 2
+    warn = ops.client.get(f"{V1}/alarms", headers=read, params={"rule": "cso_expected"}).json()
+    assert [a["key"] for a in warn["items"]] == ["cso_expected:T4", "cso_expected:T2"]

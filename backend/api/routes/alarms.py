@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Body, Query, Request
 from pydantic import BaseModel, ConfigDict, Field
 
-from backend.alarms.engine import acknowledge, publish
+from backend.alarms.engine import acknowledge, publish, worst_first
 from backend.alarms.rules import RULES
 from backend.api.deps import (
     IdPath,
@@ -22,7 +22,7 @@ from backend.api.deps import (
 )
 from backend.api.schemas import Page, Utc
 from backend.services.errors import NotFound
-from storage.models import utcnow
+from storage.models import AlarmState, utcnow
 from storage.repository import alarms as alarm_repo
 from storage.repository.common import page
 
@@ -107,11 +107,22 @@ def list_alarms(
     limit: Limit = 50,
     offset: Offset = 0,
 ) -> Page[AlarmOut]:
-    """Alarms, newest first."""
-    stmt = alarm_repo.alarms_query(state=state, network=network, rule=rule)
-    rows, total = page(session, stmt, limit, offset)
-    items = [AlarmOut.model_validate(r) for r in rows]
-    return Page[AlarmOut](items=items, total=total, limit=limit, offset=offset)
+    """Alarms: the active ones (raised or acknowledged) first, worst first (critical before
+    warning), then by onset (a CSO's, an expected overflow's; else when raised); then the
+    cleared ones, newest first."""
+    active = [s for s in alarm_repo.OPEN if state in (None, s)]
+    rows = worst_first(alarm_repo.alarms_in(session, active, network=network, rule=rule))
+    n_active = len(rows)
+    items = rows[offset : offset + limit]
+    total = n_active
+    if state in (None, AlarmState.CLEARED):
+        stmt = alarm_repo.alarms_query(state=AlarmState.CLEARED.value, network=network, rule=rule)
+        cleared, n_cleared = page(session, stmt, limit - len(items), max(0, offset - n_active))
+        items += cleared
+        total += n_cleared
+    return Page[AlarmOut](
+        items=[AlarmOut.model_validate(r) for r in items], total=total, limit=limit, offset=offset
+    )
 
 
 @router.get("/alarms/{alarm_id}", response_model=AlarmOut)

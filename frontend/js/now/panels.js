@@ -84,13 +84,24 @@ export function historyPanel(history) {
     h('tbody', {}, rows.map((r) => h('tr', { dataset: { kind: r.kind.split(' ')[0] } }, h('td', {}, dateTime(r.t)), h('td', {}, r.kind), h('td', {}, r.what), h('td', {}, r.who), h('td', {}, r.why))))));
 }
 
-/** Alarms by state; ``onAck(alarm)`` given (operate or write scope): an Acknowledge button. */
+/** An alarm an escalation re-opened: " · re-opened 06:10 (acknowledged before by X)"; else "". */
+function reopened(a) {
+  const past = a.detail && Array.isArray(a.detail.history) ? a.detail.history : [];
+  const last = [...past].reverse().find((e) => e.reopened);
+  if (!last || a.acknowledged_by) return '';
+  const ack = [...past].reverse().find((e) => e.change === 'acknowledged');
+  return ` · re-opened ${dateTime(last.at)}${ack ? ` (acknowledged before by ${ack.by})` : ''}`;
+}
+
+/** Alarms by state, each group in the API's order (the active ones worst first, then by onset;
+ *  the cleared newest first); ``onAck(alarm)`` given (operate or write scope): an Acknowledge
+ *  button. */
 export function alarmsPanel(alarms, onAck) {
   const group = (id, title, list, withButton) => h('div', { class: 'alarm-group', id },
     h('h3', {}, `${title} (${list.length})`),
     list.length ? h('ul', { class: 'alarm-list' }, list.map((a) => h('li', { class: `alarm sev-${a.severity}`, dataset: { alarmId: String(a.id), key: a.key, state: a.state } },
       h('span', { class: 'pill' }, a.severity), ' ', h('strong', {}, a.message),
-      h('span', { class: 'muted' }, ` · raised ${dateTime(a.raised_at)}${a.acknowledged_by ? ` · acknowledged by ${a.acknowledged_by}` : ''}${a.cleared_at ? ` · cleared ${dateTime(a.cleared_at)}` : ''}`),
+      h('span', { class: 'muted' }, ` · raised ${dateTime(a.raised_at)}${a.acknowledged_by ? ` · acknowledged by ${a.acknowledged_by}` : ''}${reopened(a)}${a.cleared_at ? ` · cleared ${dateTime(a.cleared_at)}` : ''}`),
       a.step_id ? h('span', { class: 'muted' }, ` · step #${a.step_id}`) : '',
       withButton && onAck ? h('button', { type: 'button', class: 'btn small ack', onclick: (ev) => { ev.target.disabled = true; onAck(a); } }, 'Acknowledge') : null,
     ))) : h('p', { class: 'empty' }, 'none'));

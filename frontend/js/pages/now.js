@@ -58,7 +58,7 @@ async function load(st) {
   const since = new Date(nowMs - HOURS_BACK * 3600 * 1000).toISOString();
   const [network, alarms, latest, obs, history, ingestions, newest] = await Promise.all([
     api.networkNamed(net),
-    api.alarms(net, { limit: 200 }),
+    api.alarms(net, { limit: 200 }), // the active ones first, worst first
     api.observationsLatest(net),
     api.observations(net, { since, limit: 500 }),
     api.operationsHistory(net, { limit: 20 }),
