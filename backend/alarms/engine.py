@@ -187,10 +187,12 @@ def _changed(
     reasons: list[str],
     worse: bool,
 ) -> Change:
-    """An open alarm's condition changed materially: escalated or updated, and raised again
-    if it was acknowledged (the acknowledgement stays in the history)."""
+    """An open alarm's condition changed materially: escalated or updated. An escalation
+    raises it again if it was acknowledged (the acknowledgement stays in the history); an
+    update (better news: a lower severity, less volume, a later onset) is delivered and keeps
+    the acknowledgement, so that nobody on shift acknowledges good news."""
     name: ChangeName = "escalated" if worse else "updated"
-    reopened = alarm.state == AlarmState.ACKNOWLEDGED
+    reopened = worse and alarm.state == AlarmState.ACKNOWLEDGED
     if reopened:
         alarm.state = AlarmState.RAISED.value
         alarm.acknowledged_at = None

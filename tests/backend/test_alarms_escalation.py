@@ -1,7 +1,8 @@
 """An open alarm that changes is told again: a change of severity (time_to_overflow from
 warning to critical) and a material change of a CSO's volume or onset are one delivered message
-each (through the outbox, signed, once per target) that re-opens the acknowledgement, the
-history keeping the earlier one; changes below the thresholds are not messages."""
+each (through the outbox, signed, once per target); a change for the worse re-opens the
+acknowledgement, the history keeping the earlier one; changes below the thresholds are not
+messages."""
 
 from __future__ import annotations
 
@@ -131,8 +132,8 @@ def test_a_cso_volume_or_onset_change_is_told_only_when_material(
     tmp_path: Path, sessions: sessionmaker[Session], hook: Receiver
 ) -> None:
     """cso_expected:T1, acknowledged at 267 m3: 300 m3 (+12 %) is no message; 439 m3 is one
-    (escalated), and re-opens it; the onset 10 min earlier is another; 300 m3 again (-32 %) is
-    an "updated"; each to every target once."""
+    (escalated), and re-opens it; the onset 10 min earlier is another; acknowledged again, 300 m3
+    (-33 %) is an "updated" that keeps the acknowledgement; each to every target once."""
     loop = Loop(
         sessions, _settings(tmp_path, webhook("ops", hook.url), webhook("b", hook.url + "/b"))
     )
@@ -162,16 +163,23 @@ def test_a_cso_volume_or_onset_change_is_told_only_when_material(
     loop.step(5, cso_plan(step_at(5), "T1", 450.0, onset - timedelta(minutes=10)))
     assert loop.dispatcher.deliver_due() == 2
     assert hook.got[-1].json["reasons"] == ["onset"] and hook.got[-1].json["change"] == "escalated"
+    # acknowledged again; better news (300 m3, -33 %) is told and keeps the acknowledgement
+    loop.acknowledge(alarm.id, "operator-2", step_at(5))
+    assert loop.dispatcher.deliver_due() == 2
     loop.step(6, cso_plan(step_at(6), "T1", 300.0, onset - timedelta(minutes=10)))
     assert loop.dispatcher.deliver_due() == 2
-    assert hook.got[-1].json["change"] == "updated" and hook.got[-1].json["reasons"] == ["volume"]
+    body = hook.got[-1].json
+    assert body["change"] == "updated" and body["reasons"] == ["volume"]
+    assert body["reopened"] is False
+    kept = loop.alarm("cso_expected:T1")
+    assert kept.state == "acknowledged" and kept.acknowledged_by == "operator-2"
     events = loop.events()
-    assert len(events) == 10 and len(set(zip(events, range(10), strict=True))) == 10
+    assert len(events) == 12 and len(set(zip(events, range(12), strict=True))) == 12
     per_target = sorted(events)
     assert per_target.count(f"alarm:{alarm.id}:escalated") == 2  # one per target
     assert per_target.count(f"alarm:{alarm.id}:escalated:2") == 2
     assert per_target.count(f"alarm:{alarm.id}:updated") == 2
-    assert len(hook.got) == 10
+    assert len(hook.got) == 12
 
 
 def test_a_spill_under_way_does_not_move_its_onset_and_small_volumes_need_the_floor(
