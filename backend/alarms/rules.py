@@ -117,11 +117,17 @@ def severity_rank(severity: str) -> int:
     return ranks.index(severity) if severity in ranks else len(ranks)
 
 
+def rounded(x: float) -> int:
+    """``x`` to the nearest whole number, halves up: the dashboard's ``Math.round``, so that a
+    fill of 92.5 % is 93 % in an alarm and on the page (``round`` would give 92)."""
+    return math.floor(x + 0.5)
+
+
 def minutes(seconds: float) -> str:
     """A duration for a person: "25 min", "2 h 05 min", "now"."""
     if seconds <= 0:
         return "now"
-    m = int(round(seconds / 60.0))
+    m = rounded(seconds / 60.0)
     if m < 60:
         return f"{max(m, 1)} min"
     return f"{m // 60} h {m % 60:02d} min"
@@ -222,7 +228,7 @@ def _overflow_time(
                 key=key,
                 rule="time_to_overflow",
                 severity=severity,
-                message=f"tank {tank} at {fill:.0f} %: {what}",
+                message=f"tank {tank} at {rounded(fill)} %: {what}",
                 detail={
                     "tank": tank,
                     "expected_s": exp,
@@ -251,7 +257,7 @@ def _fill_high(facts: StepFacts, rules: AlarmSettings, open_: Mapping[str, str])
                 key=key,
                 rule="fill_high",
                 severity="warning",
-                message=f"tank {tank} at {fill:.0f} %{note} (limit {rules.fill_pct:g} %)",
+                message=f"tank {tank} at {rounded(fill)} %{note} (limit {rules.fill_pct:g} %)",
                 detail={
                     "tank": tank,
                     "fill_pct": fill,

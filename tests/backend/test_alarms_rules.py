@@ -116,6 +116,16 @@ def test_fill_high_from_the_state_now() -> None:
     )
 
 
+def test_a_half_percent_rounds_up_as_on_the_page() -> None:
+    """A fill of exactly 92.5 % is "93 %" in the alarm, as the Now page's Math.round shows it
+    (Python's round gave 92); 150 s is "3 min"."""
+    st = facts(plan_dict(0.1, 0.05), fill=0.1)
+    t3 = astlingen().tank("T3").max_volume
+    st = replace(st, state=st.state | {"T3": TankState(0.925 * t3, "observed", None, None)})
+    assert by_key(evaluate(st, RULES_DEFAULT))["fill_high:T3"].message.startswith("tank T3 at 93 %")
+    assert minutes(150.0) == "3 min" and minutes(90.0) == "2 min"
+
+
 def test_old_and_missing_observations() -> None:
     plan = plan_dict(0.1, 0.05)
     base = facts(plan, fill=0.1)
