@@ -23,32 +23,55 @@ source's own ``runoff`` on top say (its ``interval_s``: the next expected issue 
 A source of ``kind = "observations"`` stores its files through the observation service (as
 ``POST /api/v1/observations``). A source's ``network`` names one of the served networks (checked
 when the ingestor is made); without one its files belong to the default network.
+
+What a source's files or answers may make the service do (docs/settings.md "URL
+sources"):
+
+- a folder's symbolic links, files that are not regular and paths that resolve outside the
+  folder are not read: each is recorded once as ``rejected`` ("skipped, not read: ...");
+- a URL is fetched with httpx: no proxies or ``.netrc`` from the environment, within
+  ``timeout_s`` as a whole, cut past ``max_upload_bytes``; no redirect is followed unless the
+  source says ``redirects = "same-origin"`` (then only to the same scheme, host and port), only
+  http and https, only the hosts of ``allowed_hosts`` if it has any; every address the host
+  resolves to must be public unless ``allow_private = true``, and the connection goes to the
+  addresses checked (not to a second lookup);
+- what is stored and shown (:mod:`backend.services.ingestions`) has the URL without its user
+  info and query values, never a secret of the source (header, query and password values from
+  the environment), and no more of a file's text than a short, escaped excerpt per problem.
 """
 
 from __future__ import annotations
 
+import errno
+import ipaddress
 import logging
+import os
+import socket
+import stat
 import threading
-import urllib.request
+import time
+import traceback
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from datetime import UTC, datetime
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
+import httpx
 from apscheduler.schedulers.background import BackgroundScheduler
 from apscheduler.triggers.cron import CronTrigger
 from apscheduler.triggers.interval import IntervalTrigger
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.config import IngestSource, Settings
+from backend.config.transport import not_public, redact_url
 from backend.jobs.leases import Leases
-from backend.services import forecasts, plans
+from backend.services import forecasts, ingestions, plans
 from backend.services import observations as observations_service
 from backend.services.errors import Invalid
 from backend.services.networks import Networks
 from solver.formats import NameMap
 from solver.network import Network
-from storage import repository as repo
 from storage.models import ForecastKind, Ingestion, IngestionStatus, Run
 
 log = logging.getLogger("ccmpc.ingest")
@@ -144,39 +167,61 @@ class Ingestor:
             try:
                 return self._pass(src)
             except Exception as exc:  # a scheduler thread must not die
-                log.exception("ingestion from %s failed", name)
+                secrets = src.secrets()
+                log.error(  # the traceback without the source's secrets
+                    "ingestion from %s failed\n%s",
+                    name,
+                    scrub("".join(traceback.format_exception(exc)).rstrip(), secrets),
+                )
                 reason = f"{type(exc).__name__}: {exc}"
                 return [self._record(src, src.location, IngestionStatus.ERROR, reason)]
 
     def _pass(self, src: IngestSource) -> list[Ingestion]:
-        out: list[Ingestion] = []
         if src.folder is not None:
-            folder = Path(src.folder)
-            if not folder.is_dir():
-                return [
-                    self._record(src, str(folder), IngestionStatus.ERROR, "folder does not exist")
-                ]
-            for path in sorted(p for p in folder.glob(src.glob) if p.is_file()):
-                stat = path.stat()
-                key = (stat.st_size, stat.st_mtime_ns)
-                if self._seen.get(str(path)) == key:
-                    continue
-                try:
-                    data = path.read_bytes()
-                except OSError as exc:
-                    reason = f"cannot read: {exc}"
-                    out.append(self._record(src, str(path), IngestionStatus.ERROR, reason))
-                    continue
-                out.append(self.ingest_bytes(src, str(path), data, "", path.name))
-                if out[-1].status in (IngestionStatus.OK, IngestionStatus.UNCHANGED):
-                    self._seen[str(path)] = key
-        else:
-            url = str(src.url)
+            return self._folder(src, Path(src.folder))
+        limit = self.settings.max_upload_bytes
+        try:
+            got = fetch(src, limit)
+        except TooLarge as exc:
+            return [self._record(src, src.location, IngestionStatus.REJECTED, str(exc))]
+        except FetchError as exc:
+            reason = f"cannot fetch: {exc}"
+            return [self._record(src, src.location, IngestionStatus.ERROR, reason)]
+        filename = PurePosixPath(got.url.path).name or got.url.host
+        return [self.ingest_bytes(src, src.location, got.data, got.media_type, filename)]
+
+    def _folder(self, src: IngestSource, folder: Path) -> list[Ingestion]:
+        """Every regular file of the glob inside the folder; links and the rest are skipped
+        (recorded once, not read)."""
+        if not folder.is_dir():
+            return [self._record(src, str(folder), IngestionStatus.ERROR, "folder does not exist")]
+        root = folder.resolve()
+        out: list[Ingestion] = []
+        for path in sorted(folder.glob(src.glob)):
             try:
-                data, ctype = fetch(url, src.timeout_s, self.settings.max_upload_bytes)
-            except (OSError, ValueError) as exc:
-                return [self._record(src, url, IngestionStatus.ERROR, f"cannot fetch: {exc}")]
-            out.append(self.ingest_bytes(src, url, data, ctype, url.rsplit("/", 1)[-1]))
+                st = path.lstat()
+            except OSError:
+                continue  # gone since the listing
+            if stat.S_ISDIR(st.st_mode):
+                continue
+            key = (st.st_size, st.st_mtime_ns)
+            if self._seen.get(str(path)) == key:
+                continue
+            try:
+                refuse_outside(root, path, st)
+                data = read_regular(path, st, self.settings.max_upload_bytes)
+            except Skipped as exc:
+                detail = f"skipped, not read: {exc}"
+                out.append(self._record(src, str(path), IngestionStatus.REJECTED, detail))
+                self._seen[str(path)] = key  # once, until it changes
+                continue
+            except OSError as exc:
+                reason = f"cannot read: {exc.strerror or exc}"
+                out.append(self._record(src, str(path), IngestionStatus.ERROR, reason))
+                continue
+            out.append(self.ingest_bytes(src, str(path), data, "", path.name))
+            if out[-1].status in (IngestionStatus.OK, IngestionStatus.UNCHANGED):
+                self._seen[str(path)] = key
         return out
 
     def ingest_bytes(
@@ -224,7 +269,8 @@ class Ingestor:
                     fc.id,
                 )
             if fc.meta is not None:
-                fc.meta = dict(fc.meta, ingest_source=src.name, location=location)
+                shown = ingestions.shown_location(location)
+                fc.meta = dict(fc.meta, ingest_source=src.name, location=shown)
             plan_id = None
             detail = f"stored as forecast {fc.id}"
             if src.plan is not None and src.kind == ForecastKind.INFLOW:
@@ -236,12 +282,12 @@ class Ingestor:
                     detail += f"; no plan: {exc}"
             if job is not None:
                 detail += f"; run-off job {job.id} queued"
-            row = repo.add_ingestion(
+            row = ingestions.record(
                 s,
                 source=src.name,
                 location=location,
                 status=IngestionStatus.OK,
-                detail=detail,
+                detail=scrub(detail, src.secrets()),
                 problems=[],
                 forecast_id=fc.id,
                 plan_id=plan_id,
@@ -305,12 +351,12 @@ class Ingestor:
         problems: list[Any] | None = None,
     ) -> Ingestion:
         with self.sessions.begin() as s:
-            row = repo.add_ingestion(
+            row = ingestions.record(
                 s,
                 source=src.name,
                 location=location,
                 status=status,
-                detail=detail[:4000],
+                detail=scrub(detail, src.secrets()),
                 problems=problems,
                 forecast_id=forecast_id,
             )
@@ -318,22 +364,305 @@ class Ingestor:
         return row
 
 
-def fetch(url: str, timeout: float, limit: int) -> tuple[bytes, str]:
-    """GET ``url``; at most ``limit`` bytes (ValueError past it)."""
-    req = urllib.request.Request(url, headers={"User-Agent": "ccmpc-ingest/0.1"})
-    with urllib.request.urlopen(req, timeout=timeout) as resp:  # noqa: S310 (http/https only)
-        data = resp.read(limit + 1)
-        ctype = resp.headers.get("Content-Type", "")
-    if len(data) > limit:
-        raise ValueError(f"the response is larger than the limit of {limit:,} bytes")
-    return data, ctype.split(";")[0].strip()
+# --- a folder's files --------------------------------------------------------------------------
+
+
+class Skipped(Exception):
+    """A folder's entry that is not read; the message says why."""
+
+
+LINK = "a symbolic link (links are not followed)"
+
+
+def refuse_outside(root: Path, path: Path, st: os.stat_result) -> None:
+    """Skipped unless ``path`` (its ``lstat``: ``st``) is a regular file inside ``root``."""
+    if stat.S_ISLNK(st.st_mode):
+        raise Skipped(LINK)
+    if not stat.S_ISREG(st.st_mode):
+        raise Skipped("not a regular file")
+    try:
+        real = path.resolve(strict=True)
+    except (OSError, RuntimeError):
+        raise Skipped("its path cannot be resolved") from None
+    if not real.is_relative_to(root):
+        raise Skipped("its path leads outside the folder (through a linked directory)")
+
+
+def read_regular(path: Path, st: os.stat_result, limit: int) -> bytes:
+    """At most ``limit + 1`` bytes of the regular file ``path``, opened without following a
+    link and only if it is still the file ``st`` describes."""
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise Skipped(LINK) from None
+        raise
+    with open(fd, "rb") as f:
+        now = os.fstat(f.fileno())
+        if not stat.S_ISREG(now.st_mode) or (now.st_dev, now.st_ino) != (st.st_dev, st.st_ino):
+            raise Skipped("it was replaced while being opened")
+        return f.read(limit + 1)
+
+
+# --- a URL ------------------------------------------------------------------------------------
+
+USER_AGENT = "ccmpc-ingest/0.1"
+MAX_REDIRECTS = 5  # with redirects = "same-origin"
+_PORTS = {"http": 80, "https": 443}
+
+
+class FetchError(Exception):
+    """The URL could not be fetched; the message is safe to store and show (no secret)."""
+
+
+class TooLarge(FetchError):
+    """The answer is larger than the limit (it was cut there)."""
+
+
+@dataclass(frozen=True)
+class Fetched:
+    data: bytes
+    media_type: str
+    url: httpx.URL  # where the answer came from (after the redirects followed)
+
+
+#: host, port -> the addresses to connect to (``socket.getaddrinfo`` in :func:`resolve`)
+Resolver = Callable[[str, int], list[str]]
+
+
+def resolve(host: str, port: int) -> list[str]:
+    infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    return list(dict.fromkeys(str(info[4][0]) for info in infos))
+
+
+def scrub(text: str, secrets: Iterable[str]) -> str:
+    """``text`` with every secret replaced by ``***``."""
+    for secret in secrets:
+        text = text.replace(secret, "***")
+    return text
+
+
+def fetch(src: IngestSource, limit: int, resolver: Resolver = resolve) -> Fetched:
+    """GET the source's url as its settings allow (redirects, hosts, addresses, credentials);
+    at most ``limit`` bytes (:class:`TooLarge` past it), all within ``src.timeout_s``.
+
+    Raises :class:`FetchError` with a message that names the reason and no secret."""
+    deadline = time.monotonic() + src.timeout_s
+    url = httpx.URL(str(src.url))
+    if src.query:
+        url = url.copy_merge_params(src.query)
+    headers = {"User-Agent": USER_AGENT, "Accept-Encoding": "identity", **src.headers}
+    auth = httpx.BasicAuth(*src.basic_auth) if src.basic_auth is not None else None
+    secrets = src.secrets()
+    _keep_out_of_logs(secrets)
+    try:
+        with httpx.Client(trust_env=False, follow_redirects=False) as client:
+            for _ in range(MAX_REDIRECTS + 1):
+                if not src.host_allowed(url.host):
+                    raise FetchError(f"{url.host} is not in allowed_hosts {src.allowed_hosts}")
+                resp = _send(client, src, url, headers, auth, deadline, resolver)
+                try:
+                    if resp.is_redirect:
+                        url = _redirect(src, url, resp)
+                        continue
+                    if not resp.is_success:
+                        raise FetchError(f"HTTP {resp.status_code} {resp.reason_phrase}")
+                    data = _read(resp, limit, deadline, src.timeout_s)
+                    ctype = resp.headers.get("Content-Type", "")
+                    return Fetched(data, ctype.split(";")[0].strip(), url)
+                finally:
+                    resp.close()
+    except FetchError as exc:
+        raise type(exc)(scrub(str(exc), secrets)) from None
+    except (httpx.HTTPError, httpx.InvalidURL, OSError, ValueError) as exc:
+        reason = scrub(f"{type(exc).__name__}: {exc}", secrets)
+        raise FetchError(redact_url(reason) if "://" in reason else reason) from None
+    raise FetchError(f"more than {MAX_REDIRECTS} redirects")
+
+
+def _port(url: httpx.URL) -> int:
+    return url.port or _PORTS[url.scheme]
+
+
+def _origin(url: httpx.URL) -> tuple[str, str, int]:
+    return url.scheme, url.host.lower(), _port(url)
+
+
+def _timed_out(timeout_s: float) -> FetchError:
+    return FetchError(f"timed out: not done within timeout_s = {timeout_s:g} s")
+
+
+def _addresses(src: IngestSource, url: httpx.URL, resolver: Resolver) -> list[str | None]:
+    """The addresses to connect to: each checked (None: the host as it is, allow_private)."""
+    host = url.host
+    if src.allow_private:
+        return [None]
+    try:
+        literal = ipaddress.ip_address(host.split("%", 1)[0])
+    except ValueError:
+        literal = None
+    if literal is not None:
+        reason = not_public(literal)
+        if reason is not None:
+            raise FetchError(
+                f"{host} is {reason}: refused (a source with allow_private = true may fetch "
+                "from it)"
+            )
+        return [None]
+    try:
+        found = resolver(host, _port(url))
+    except (OSError, UnicodeError) as exc:
+        raise FetchError(
+            f"cannot resolve {host}: {getattr(exc, 'strerror', None) or exc}"
+        ) from None
+    if not found:
+        raise FetchError(f"cannot resolve {host}: no address")
+    for addr in found:
+        reason = not_public(ipaddress.ip_address(addr.split("%", 1)[0]))
+        if reason is not None:
+            raise FetchError(
+                f"{host} resolves to {addr}, {reason}: refused (a source with allow_private = "
+                "true may fetch from it)"
+            )
+    return list(found)
+
+
+def _send(
+    client: httpx.Client,
+    src: IngestSource,
+    url: httpx.URL,
+    headers: dict[str, str],
+    auth: httpx.Auth | None,
+    deadline: float,
+    resolver: Resolver,
+) -> httpx.Response:
+    """One GET of ``url``, connected to an address that was checked (not looked up again)."""
+    failed: Exception | None = None
+    for addr in _addresses(src, url, resolver):
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise _timed_out(src.timeout_s)
+        target, extra, ext = url, {}, {}
+        if addr is not None:  # the checked address, the name for Host, SNI and the certificate
+            target = url.copy_with(host=addr)
+            extra = {"Host": url.netloc.decode("ascii")}
+            if url.scheme == "https":
+                ext = {"sni_hostname": url.host}
+        req = client.build_request(
+            "GET", target, headers={**headers, **extra}, extensions=ext, timeout=remaining
+        )
+        try:
+            return client.send(req, auth=auth, stream=True)
+        except httpx.ConnectError as exc:
+            failed = exc  # the next address
+        except httpx.TimeoutException:
+            raise _timed_out(src.timeout_s) from None
+    raise FetchError(f"cannot connect to {url.host}:{_port(url)}: {failed}")
+
+
+def _redirect(src: IngestSource, url: httpx.URL, resp: httpx.Response) -> httpx.URL:
+    """Where a redirect leads, if the source allows it; FetchError naming why not."""
+    code = resp.status_code
+    try:
+        target = url.join(resp.headers["Location"])
+    except (httpx.InvalidURL, ValueError):
+        raise FetchError(f"HTTP {code}: a redirect to a URL that cannot be parsed") from None
+    shown = redact_url(str(target))
+    if target.scheme not in _PORTS:
+        raise FetchError(f"HTTP {code}: a redirect to {shown} refused: only http and https")
+    if src.redirects == "none":
+        raise FetchError(
+            f"HTTP {code}: a redirect to {shown} refused: this source follows none "
+            '(redirects = "none")'
+        )
+    if _origin(target) != _origin(url):
+        raise FetchError(
+            f"HTTP {code}: a redirect to {shown} refused: another origin than "
+            f'{url.scheme}://{url.netloc.decode("ascii")} (redirects = "same-origin")'
+        )
+    return target.copy_merge_params(src.query) if src.query else target
+
+
+def _read(resp: httpx.Response, limit: int, deadline: float, timeout_s: float) -> bytes:
+    declared = resp.headers.get("Content-Length", "")
+    if declared.isdigit() and int(declared) > limit:
+        raise TooLarge(
+            f"the answer is {int(declared):,} bytes, larger than the limit of {limit:,} bytes "
+            "(not read)"
+        )
+    buf = bytearray()
+    try:
+        for chunk in resp.iter_bytes():
+            buf += chunk
+            if len(buf) > limit:
+                raise TooLarge(
+                    f"the answer is larger than the limit of {limit:,} bytes (cut there)"
+                )
+            if time.monotonic() > deadline:
+                raise _timed_out(timeout_s)
+    except httpx.TimeoutException:
+        raise _timed_out(timeout_s) from None
+    except httpx.HTTPError as exc:
+        raise FetchError(f"the answer broke off: {type(exc).__name__}") from None
+    return bytes(buf)
+
+
+#: the secrets of every source fetched so far: never in what httpx and httpcore log
+_log_secrets: tuple[str, ...] = ()
+_log_lock = threading.Lock()
+#: the loggers of httpx (every request's URL, at INFO) and httpcore (headers, at DEBUG)
+HTTP_LOGGERS = (
+    "httpx",
+    "httpcore.connection",
+    "httpcore.http11",
+    "httpcore.http2",
+    "httpcore.proxy",
+    "httpcore.socks",
+)
+
+
+def _keep_out_of_logs(secrets: Iterable[str]) -> None:
+    global _log_secrets
+    new = set(secrets) - set(_log_secrets)
+    if new:
+        with _log_lock:
+            _log_secrets = tuple(sorted({*_log_secrets, *new}, key=len, reverse=True))
+
+
+class _Redacted(logging.Filter):
+    """What httpx and httpcore log: URLs without their user info and query values, and no
+    secret of an ingest source."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        args = record.args
+        if isinstance(args, tuple) and any(isinstance(a, httpx.URL) for a in args):
+            record.args = tuple(redact_url(str(a)) if isinstance(a, httpx.URL) else a for a in args)
+        secrets = _log_secrets
+        if secrets:
+            message = record.getMessage()
+            clean = scrub(message, secrets)
+            if clean != message:
+                record.msg, record.args = clean, ()
+        return True
+
+
+def _redact_http_logs() -> None:
+    for name in HTTP_LOGGERS:
+        logger = logging.getLogger(name)
+        if not any(type(f).__name__ == _Redacted.__name__ for f in logger.filters):
+            logger.addFilter(_Redacted())
+
+
+_redact_http_logs()
 
 
 def source_from_location(location: str, kind: str = "inflow") -> IngestSource:
-    """An ad-hoc source for ``ccmpc ingest --once``: a folder, a glob, a file or a URL."""
+    """An ad-hoc source for ``ccmpc ingest --once``: a folder, a glob, a file or a URL (the host
+    the operator typed may be a private one; no redirect is followed)."""
     fields: dict[str, Any] = {"name": "once", "kind": kind}
     if location.startswith(("http://", "https://")):
-        return IngestSource.model_validate(fields | {"url": location})
+        return IngestSource.model_validate(fields | {"url": location, "allow_private": True})
     p = Path(location)
     if p.is_dir():
         return IngestSource.model_validate(fields | {"folder": p, "glob": "*"})

@@ -12,6 +12,7 @@ from backend.api.schemas import (
     ForecastCreated,
     ForecastData,
     ForecastOut,
+    IngestionOut,
     JobOut,
     KpiUnits,
     PlanOut,
@@ -21,6 +22,7 @@ from backend.api.schemas import (
     TraceSeries,
     TracesOut,
 )
+from backend.services import ingestions
 from backend.services.forecasts import Stored
 from backend.services.plans import PlanStatus
 from backend.services.sweeps import SweepStatus
@@ -28,7 +30,7 @@ from backend.services.traces import TraceWindow
 from solver.evaluation import TraceNames
 from solver.network import Network
 from storage import repository as repo
-from storage.models import Forecast, ForecastKind, JobKind, Run
+from storage.models import Forecast, ForecastKind, Ingestion, JobKind, Run
 
 
 def result_url(run: Run) -> str:
@@ -38,6 +40,12 @@ def result_url(run: Run) -> str:
         return f"/api/v1/plans/{run.id}"
     fc = (run.result or {}).get("forecast_id")
     return f"/api/v1/forecasts/{fc}" if fc else f"/api/v1/forecasts/{run.forecast_id}"
+
+
+def ingestion_out(row: Ingestion) -> IngestionOut:
+    """An ingestion outcome: its location redacted, its detail and problems bounded
+    (``services.ingestions.shown``: also rows stored before those bounds)."""
+    return IngestionOut(**ingestions.shown(row))
 
 
 def job_out(run: Run) -> JobOut:

@@ -30,6 +30,7 @@ Example ``ccmpc.toml``::
     name = "provider"
     url = "https://forecasts.example.org/astlingen/latest.json"
     cron = "*/15 * * * *"
+    headers_env = { "Authorization" = "CCMPC_FEED_TOKEN" }  # the value from the environment
 
     [mapping]                      # sender's ids (PI-XML) -> the network's (FORMATS.md)
     locations = { "FEWS_LOC_1" = "w1" }
@@ -44,18 +45,29 @@ Example ``ccmpc.toml``::
 from __future__ import annotations
 
 import ipaddress
+import os
 import re
 import tempfile
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
+from urllib.parse import unquote_plus, urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    SecretStr,
+    field_validator,
+    model_validator,
+)
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from backend.config.alarms import AlarmSettings, Targets
 from backend.config.operations import OperationsSettings
 from backend.config.runoff import RunoffOverride, RunoffSettings
+from backend.config.transport import plain_text_credentials, redact_url
 from backend.vocabulary import DEFAULT_RUN, ForecastKindName, PlanControllerName
 from solver.formats import NameMap
 from solver.plant import Gamma, Horizon
@@ -88,6 +100,17 @@ class NameMapping(BaseModel):
 
 
 class IngestSource(BaseModel):
+    """A folder with a glob, or an HTTP(S) URL (docs/settings.md "URL sources").
+
+    A URL source sends what the settings give from environment variables (``headers_env``,
+    ``query_env``, ``username`` with ``password_env``; read once, when the settings load, and
+    an unset variable is an error then), fetches only public addresses (``allow_private``),
+    follows no redirect (``redirects``) and only the hosts of ``allowed_hosts`` if any. Its
+    :attr:`location`, as stored and shown, has no user info and no query values.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
     name: str = Field(min_length=1, max_length=100)
     folder: Path | None = None
     glob: str = "*"
@@ -96,11 +119,25 @@ class IngestSource(BaseModel):
     interval_s: float | None = Field(None, gt=0)
     cron: str | None = None
     plan: PlanTrigger | None = None
-    timeout_s: float = Field(30.0, gt=0)
+    timeout_s: float = Field(30.0, gt=0)  # a URL's whole fetch, connecting included
     # the served network (by name) its files belong to; None: the default network
     network: str | None = Field(None, min_length=1, max_length=255)
     mapping: NameMapping | None = None  # on top of the settings' [mapping]
     runoff: RunoffOverride | None = None  # on top of the settings' [runoff]
+    # --- URL sources only ---
+    # "none": a redirect is an error; "same-origin": followed to the same scheme, host and port
+    redirects: Literal["none", "same-origin"] = "none"
+    # the hosts it may fetch from (names as in the URL, "*.example.org" for subdomains); empty: any
+    allowed_hosts: list[str] = Field(default_factory=list)
+    allow_private: bool = False  # fetch from loopback, private and link-local addresses too
+    headers_env: dict[str, str] = Field(default_factory=dict)  # header -> environment variable
+    query_env: dict[str, str] = Field(default_factory=dict)  # query parameter -> variable
+    username: str | None = None  # HTTP basic authentication, with password_env
+    password_env: str | None = None
+    allow_insecure: bool = False  # credentials over http:// to a host that is not loopback
+    _headers: dict[str, SecretStr] = PrivateAttr(default_factory=dict)
+    _query: dict[str, SecretStr] = PrivateAttr(default_factory=dict)
+    _password: SecretStr | None = PrivateAttr(None)
 
     @model_validator(mode="after")
     def _one_location(self) -> IngestSource:
@@ -112,11 +149,113 @@ class IngestSource(BaseModel):
             raise ValueError(f"ingest source {self.name!r}: url must be http:// or https://")
         if self.interval_s is not None and self.cron is not None:
             raise ValueError(f"ingest source {self.name!r}: give interval_s or cron, not both")
+        if self.url is None:
+            given = sorted(k for k in _URL_ONLY if k in self.model_fields_set)
+            if given:
+                raise ValueError(
+                    f"ingest source {self.name!r}: {', '.join(given)} only for a url source"
+                )
+            return self
+        self._check_url(self.url)
         return self
+
+    def _check_url(self, url: str) -> None:
+        what = f"ingest source {self.name!r}"
+        try:
+            parts = urlsplit(url)
+            parts.port  # noqa: B018 (raises on a bad port)
+        except ValueError as exc:
+            raise ValueError(f"{what}: url cannot be parsed: {exc}") from None
+        if not parts.hostname:
+            raise ValueError(f"{what}: url has no host")
+        if "@" in parts.netloc:
+            raise ValueError(
+                f"{what}: no user or password in the url (it is shown and stored); give "
+                "username and password_env"
+            )
+        self.allowed_hosts = [h.strip().rstrip(".").lower() for h in self.allowed_hosts]
+        if self.allowed_hosts and not self.host_allowed(parts.hostname):
+            raise ValueError(
+                f"{what}: the url's host {parts.hostname!r} is not in allowed_hosts "
+                f"{self.allowed_hosts}"
+            )
+        self._headers = {
+            h: _env(what, f"headers_env[{h!r}]", v) for h, v in self.headers_env.items()
+        }
+        self._query = {q: _env(what, f"query_env[{q!r}]", v) for q, v in self.query_env.items()}
+        if (self.username is None) != (self.password_env is None):
+            raise ValueError(f"{what}: give username and password_env together")
+        if self.username is not None and "authorization" in {h.lower() for h in self.headers_env}:
+            raise ValueError(f"{what}: give username or an Authorization header, not both")
+        if self.password_env is not None:
+            self._password = _env(what, "password_env", self.password_env)
+        if parts.scheme == "http" and (self._headers or self._query or self.username is not None):
+            plain_text_credentials(what, parts.hostname, self.allow_insecure)
+
+    def host_allowed(self, host: str) -> bool:
+        """``host`` is one of ``allowed_hosts`` (any host when that is empty)."""
+        if not self.allowed_hosts:
+            return True
+        host = host.rstrip(".").lower()
+        return any(
+            host == h or (h.startswith("*.") and host.endswith(h[1:])) for h in self.allowed_hosts
+        )
+
+    @property
+    def headers(self) -> dict[str, str]:
+        """The headers a fetch sends (their values from ``headers_env``)."""
+        return {h: v.get_secret_value() for h, v in self._headers.items()}
+
+    @property
+    def query(self) -> dict[str, str]:
+        """The query parameters added to the url (their values from ``query_env``)."""
+        return {q: v.get_secret_value() for q, v in self._query.items()}
+
+    @property
+    def basic_auth(self) -> tuple[str, str] | None:
+        if self.username is None or self._password is None:
+            return None
+        return self.username, self._password.get_secret_value()
+
+    def secrets(self) -> list[str]:
+        """Every value a message about this source must not show: the header, query and
+        password values given by the environment, and the url's query values of 8 characters
+        or more."""
+        out = [v.get_secret_value() for v in (*self._headers.values(), *self._query.values())]
+        if self._password is not None:
+            out.append(self._password.get_secret_value())
+        out = [s for s in out if len(s) >= 4]
+        if self.url is not None:  # its query values, those long enough to be keys
+            values = [p.split("=", 1)[-1] for p in urlsplit(self.url).query.split("&") if p]
+            out += [v for raw in values for v in (raw, unquote_plus(raw)) if len(v) >= 8]
+        return sorted(set(out), key=len, reverse=True)
 
     @property
     def location(self) -> str:
-        return str(self.folder / self.glob) if self.folder is not None else str(self.url)
+        """Where it reads, as stored and shown: the folder and glob, or the url redacted."""
+        return (
+            str(self.folder / self.glob) if self.folder is not None else redact_url(str(self.url))
+        )
+
+
+#: the settings of an ingest source that only a url source takes
+_URL_ONLY = (
+    "redirects",
+    "allowed_hosts",
+    "allow_private",
+    "headers_env",
+    "query_env",
+    "username",
+    "password_env",
+    "allow_insecure",
+)
+
+
+def _env(what: str, field: str, name: str) -> SecretStr:
+    """The environment variable ``name`` (ValueError if it is not set)."""
+    if name not in os.environ:
+        raise ValueError(f"{what}: {field} names {name!r}, which is not set")
+    return SecretStr(os.environ[name])
 
 
 class Settings(BaseSettings):

@@ -34,7 +34,10 @@ Example::
     to = ["on-call@example.org"]
 
 The secrets are read once, when the settings are loaded; a ``*_env`` variable that is not set
-is an error then, not at the first alarm.
+is an error then, not at the first alarm. Credentials never travel without TLS: a webhook's
+``url`` is https (its signature is made with the secret, and the messages carry the settings),
+an e-mail target with a username uses ``starttls`` or ``ssl``, unless the host is loopback or
+the target says ``allow_insecure = true`` (then a warning in the log when the settings load).
 """
 
 from __future__ import annotations
@@ -42,10 +45,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 from typing import Annotated, Literal
+from urllib.parse import urlsplit
 
 from pydantic import AfterValidator, BaseModel, Field, SecretStr, model_validator
 
 from backend.config.operations import OperationsSettings
+from backend.config.transport import plain_text_credentials
 
 EventKind = Literal["alarms", "settings"]
 
@@ -162,6 +167,7 @@ class WebhookTarget(_Target):
     secret: SecretStr | None = None
     secret_env: str | None = None
     events: list[EventKind] = Field(default_factory=_alarm_events, min_length=1)
+    allow_insecure: bool = False  # http:// to a host that is not loopback (a warning at start)
 
     @model_validator(mode="after")
     def _check(self) -> WebhookTarget:
@@ -172,6 +178,14 @@ class WebhookTarget(_Target):
             raise ValueError(
                 f"target {self.name!r}: a webhook needs its signing secret (secret or secret_env)"
             )
+        try:
+            host = urlsplit(self.url).hostname
+        except ValueError:
+            host = None
+        if not host:
+            raise ValueError(f"target {self.name!r}: url has no host")
+        if self.url.startswith("http://"):
+            plain_text_credentials(f"target {self.name!r}", host, self.allow_insecure)
         return self
 
     @property
@@ -194,12 +208,16 @@ class EmailTarget(_Target):
     sender: str = Field(min_length=3)
     to: list[str] = Field(min_length=1)
     events: list[Literal["alarms"]] = Field(default_factory=_alarms_only, min_length=1)
+    # a login with security = "none" to a host that is not loopback (a warning at start)
+    allow_insecure: bool = False
 
     @model_validator(mode="after")
     def _check(self) -> EmailTarget:
         self.password = _secret(self.name, "password", self.password, self.password_env)
         if self.password is not None and self.username is None:
             raise ValueError(f"target {self.name!r}: a password needs a username")
+        if self.security == "none" and self.username is not None:
+            plain_text_credentials(f"target {self.name!r}", self.host, self.allow_insecure)
         for addr in [self.sender, *self.to]:
             if "@" not in addr:
                 raise ValueError(f"target {self.name!r}: {addr!r} is not an e-mail address")

@@ -286,6 +286,6 @@ def test_bad_targets_are_refused_naming_the_problem(target: dict[str, object], e
 
 
 def test_target_names_are_unique() -> None:
-    t = {"kind": "webhook", "name": "a", "url": "http://x", "secret": "k"}
+    t = {"kind": "webhook", "name": "a", "url": "https://x", "secret": "k"}
     with pytest.raises(ValidationError, match="targets: 'a' named more than once"):
         Settings(targets=[t, t])

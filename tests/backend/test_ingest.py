@@ -107,7 +107,7 @@ def http_source() -> Iterator[tuple[str, type[_Handler]]]:
 
 def test_http_source_polled_by_the_service(tmp_path: Path, http_source) -> None:
     url, handler = http_source
-    src = IngestSource(name="provider", url=url, interval_s=0.3)
+    src = IngestSource(name="provider", url=url, interval_s=0.3, allow_private=True)
     for api in _api(make_settings(tmp_path, workers=0, ingest=[src])):
         first = _outcomes(api, 1)[-1]  # the oldest: on a busy machine a second poll may be in
         assert first["status"] == "ok" and first["location"] == url

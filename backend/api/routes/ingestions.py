@@ -8,6 +8,7 @@ from fastapi import APIRouter, Query
 
 from backend.api.deps import IngestorDep, OffsetQuery, Reader, SessionDep, Writer
 from backend.api.schemas import IngestionOut, Page
+from backend.api.serializers import ingestion_out
 from backend.services.errors import NotFound
 from backend.vocabulary import IngestionStatusName
 from storage import repository as repo
@@ -27,7 +28,7 @@ def list_ingestions(
     rows, total = repo.page(
         session, repo.ingestions_query(source=source, status=status), limit, offset
     )
-    items = [IngestionOut.model_validate(r) for r in rows]
+    items = [ingestion_out(r) for r in rows]
     return Page[IngestionOut](items=items, total=total, limit=limit, offset=offset)
 
 
@@ -37,4 +38,4 @@ def run_ingestion(source: str, ingestor: IngestorDep, _: Writer) -> list[Ingesti
     if source not in ingestor.sources:
         known = sorted(ingestor.sources)
         raise NotFound(f"no ingest source {source!r}; configured: {known}")
-    return [IngestionOut.model_validate(r) for r in ingestor.run_source(source)]
+    return [ingestion_out(r) for r in ingestor.run_source(source)]
