@@ -253,6 +253,8 @@ class Ingestor:
                     load_as=load_as,
                     mapping=self.mapping(src),
                     runoff=self.settings.runoff_params(src),
+                    limits=self.settings.limits.value(),
+                    isolation=self.settings.limits.isolation(),
                 )
             except Invalid as exc:
                 s.rollback()

@@ -65,6 +65,7 @@ from pydantic import (
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from backend.config.alarms import AlarmSettings, Targets
+from backend.config.limits import UploadLimits
 from backend.config.operations import OperationsSettings
 from backend.config.runoff import RunoffOverride, RunoffSettings
 from backend.config.transport import plain_text_credentials, redact_url
@@ -275,6 +276,8 @@ class Settings(BaseSettings):
     workdir: Path | None = None
     reads_open: bool = False  # reads without a token
     max_upload_bytes: int = Field(5_000_000, ge=1)
+    # what an upload or ingested file may declare, the NetCDF reader's child (config/limits.py)
+    limits: UploadLimits = Field(default_factory=UploadLimits)
     poll_s: float = Field(0.5, gt=0)  # how often the job runner looks for queued jobs
     max_attempts: int = Field(2, ge=1)  # a job interrupted by a restart is re-run this often
     # several instances on one database (docs/deployment.md): this instance's id (default:

@@ -7,7 +7,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from solver.formats import read_netcdf
+from solver.formats import DEFAULT_ISOLATION, DEFAULT_LIMITS, Isolation, Limits
+from solver.formats import read_netcdf_isolated as read_netcdf
 from solver.network import Network, read_catchments
 from storage.models import ForecastKind
 
@@ -21,11 +22,27 @@ class NcParsed(NamedTuple):
     meta: dict[str, Any]
 
 
-def parse_netcdf_upload(network: Network, data: bytes, kind: str, min_steps: int) -> NcParsed:
-    """Raises :class:`solver.formats.UploadError` with the file's problems."""
+def parse_netcdf_upload(
+    network: Network,
+    data: bytes,
+    kind: str,
+    min_steps: int,
+    limits: Limits = DEFAULT_LIMITS,
+    isolation: Isolation = DEFAULT_ISOLATION,
+) -> NcParsed:
+    """Read in a child process bounded by ``isolation``, what the file declares within
+    ``limits``. Raises :class:`solver.formats.UploadError` with the file's problems."""
     if kind == ForecastKind.INFLOW:
         names = tuple(w.name for w in network.inflows)
-        fc = read_netcdf(data, kind="inflow", names=names, dt=network.dt, min_steps=min_steps)
+        fc = read_netcdf(
+            data,
+            kind="inflow",
+            names=names,
+            dt=network.dt,
+            min_steps=min_steps,
+            limits=limits,
+            isolation=isolation,
+        )
         std = fc.std if fc.std is not None else np.zeros_like(fc.value[0])
         return NcParsed(names, fc.value[0], std, fc.reference_time, None, fc.meta)
     fc = read_netcdf(
@@ -35,6 +52,8 @@ def parse_netcdf_upload(network: Network, data: bytes, kind: str, min_steps: int
         dt=network.dt,
         min_steps=min_steps,
         catchments=read_catchments(network.inp_path),
+        limits=limits,
+        isolation=isolation,
     )
     mean = fc.value.mean(axis=0)
     std = fc.std if fc.std is not None else np.zeros_like(mean)

@@ -73,11 +73,15 @@ def store_upload(
     load_as: str | None = None,
     mapping: uploads.NameMap = uploads.NO_MAP,
     runoff: dict[str, Any] | None = None,
+    limits: uploads.Limits = uploads.DEFAULT_LIMITS,
+    isolation: uploads.Isolation = uploads.DEFAULT_ISOLATION,
 ) -> Stored:
     """Parse, validate and store one forecast (the caller commits); a rain forecast gets its
     run-off job queued (again, if the last one failed or was cancelled). The forecast belongs
     to ``network``; ``load_as`` is what a job loads that network from (default: its name);
-    ``runoff``: the run-off job's starting-state params (``Settings.runoff_params``).
+    ``runoff``: the run-off job's starting-state params (``Settings.runoff_params``);
+    ``limits``: the most the file may declare; ``isolation``: the NetCDF reader's child process
+    (``Settings.limits``).
 
     Raises :class:`Invalid` (``loc`` ``file``) with the parser's problems."""
     try:
@@ -85,7 +89,7 @@ def store_upload(
         meta: dict[str, Any]
         if fmt == "netcdf":  # NetCDF-CF (solver/formats/netcdf.py)
             names, mean, std, reference_time, members, meta = parse_netcdf_upload(
-                network, data, kind, min_steps
+                network, data, kind, min_steps, limits, isolation
             )
         elif kind == ForecastKind.INFLOW:
             parsed = uploads.parse_inflow(
@@ -95,6 +99,7 @@ def store_upload(
                 min_steps=min_steps,
                 dt=network.dt,
                 mapping=mapping,
+                limits=limits,
             )
             mean, std, names = parsed.mean, parsed.std, parsed.names
             reference_time = parsed.reference_time
@@ -108,6 +113,7 @@ def store_upload(
                 min_steps=min_steps,
                 dt=network.dt,
                 mapping=mapping,
+                limits=limits,
             )
             names = rain.gauges
             reference_time = rain.reference_time

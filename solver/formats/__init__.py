@@ -28,7 +28,9 @@ from solver.formats.common import INFLOW, RAIN, Kind, Table
 from solver.formats.csv_long import long_table
 from solver.formats.csv_wide import wide_table
 from solver.formats.csvfile import read_csv
+from solver.formats.isolated import DEFAULT_ISOLATION, Isolation, read_netcdf_isolated
 from solver.formats.json_docs import MAX_JSON_DEPTH, read_inflow_json, read_rain_json
+from solver.formats.limits import DEFAULT_LIMITS, Limits, check_table
 from solver.formats.mapping import NO_MAP, NameMap
 from solver.formats.netcdf import NcForecast, is_netcdf, read_netcdf
 from solver.formats.netcdf_write import grid_file, station_file, to_bytes
@@ -50,10 +52,14 @@ from solver.formats.writers import inflow_csv, inflow_json
 
 __all__ = [
     "DEFAULT_DT",
+    "DEFAULT_ISOLATION",
+    "DEFAULT_LIMITS",
     "MAX_JSON_DEPTH",
     "MAX_PROBLEMS",
     "MAX_SOURCE",
     "TOLERANCE",
+    "Isolation",
+    "Limits",
     "NameMap",
     "NcForecast",
     "OutSeries",
@@ -75,6 +81,7 @@ __all__ = [
     "parse_rain",
     "rain_pixml",
     "read_netcdf",
+    "read_netcdf_isolated",
     "read_series",
     "resample",
     "sensors_of",
@@ -145,10 +152,12 @@ def parse_inflow(
     min_steps: int = 1,
     dt: float = DEFAULT_DT,
     mapping: NameMap = NO_MAP,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> ParsedInflow:
     """Parse an inflow forecast (CSV long/wide, JSON or PI-XML) onto the step ``dt`` (the
-    network's; other steps are resampled); see FORMATS.md."""
-    names, step, table, meta = _parse(INFLOW, data, inflows, fmt, min_steps, dt, mapping)
+    network's; other steps are resampled); see FORMATS.md. ``limits``: the most it may declare
+    (members, steps, points, PI-XML series, decoded bytes), checked before its arrays are made."""
+    names, step, table, meta = _parse(INFLOW, data, inflows, fmt, min_steps, dt, mapping, limits)
     std = table.std if table.std is not None else np.zeros_like(table.value[0])
     return ParsedInflow(table.t0, step, names, table.value[0], std, table.layout, meta)
 
@@ -161,10 +170,11 @@ def parse_rain(
     min_steps: int = 1,
     dt: float = DEFAULT_DT,
     mapping: NameMap = NO_MAP,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> ParsedRain:
     """Parse a rain forecast (CSV long/wide, JSON per gauge or ensemble, PI-XML) onto the step
-    ``dt`` (the network's; other steps are resampled); see FORMATS.md."""
-    names, step, table, meta = _parse(RAIN, data, gauges, fmt, min_steps, dt, mapping)
+    ``dt`` (the network's; other steps are resampled); see FORMATS.md and :func:`parse_inflow`."""
+    names, step, table, meta = _parse(RAIN, data, gauges, fmt, min_steps, dt, mapping, limits)
     return ParsedRain(table.t0, step, names, table.value, table.std, table.layout, meta)
 
 
@@ -176,6 +186,7 @@ def _parse(
     min_steps: int,
     dt: float,
     mapping: NameMap,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> tuple[tuple[str, ...], float, Table, dict[str, Any]]:
     """The checked names and step, the table of an upload (on ``dt``) and its meta; raises
     UploadError."""
@@ -188,11 +199,11 @@ def _parse(
     meta: dict[str, Any] = {}
     try:
         if fmt == "pi-xml":
-            got = forecast_table(data, kind, names, need, step, mapping, problems)
+            got = forecast_table(data, kind, names, need, step, mapping, problems, limits)
             if got is not None:
                 table, meta = got
         else:
-            table, meta = _csv_json_table(kind, data, names, fmt, need, step, problems)
+            table, meta = _csv_json_table(kind, data, names, fmt, need, step, problems, limits)
     except Full:
         table = None
     if table is None or problems:
@@ -208,8 +219,10 @@ def _csv_json_table(
     need: int,
     dt: float,
     problems: Problems,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> tuple[Table | None, dict[str, Any]]:
-    """A CSV or JSON table read on its own step, then resampled (as period means) onto ``dt``."""
+    """A CSV or JSON table read on its own step, then resampled (as period means) onto ``dt``;
+    its members, steps (its own and on ``dt``) and points within ``limits`` first."""
     src = _sent_step(data, fmt) or dt
     try:
         ratio = check_step(src, dt)
@@ -225,7 +238,15 @@ def _csv_json_table(
         table = read_inflow_json(data, names, need_src, src, problems)
     else:
         table = read_rain_json(data, names, need_src, src, problems)
-    if table is None or src == dt:
+    if table is None:
+        return table, {}
+    members, src_steps, points = (int(n) for n in table.value.shape)
+    steps = src_steps * ratio if src > dt else src_steps // ratio
+    if not check_table(
+        problems, limits, members=members, src_steps=src_steps, steps=steps, points=points
+    ):
+        return None, {}
+    if src == dt:
         return table, {}
     value, method = resample(table.value, src, dt, MEAN)
     std = None if table.std is None else resample(table.std, src, dt, MEAN)[0]

@@ -3,6 +3,10 @@ and gridded rain (radar nowcasts) reduced to the gauges by area weights; see FOR
 
 :func:`read_netcdf` returns a :class:`NcForecast` or raises :class:`UploadError` with every
 problem found (the variable, dimension and index in ``field``, e.g. ``rain[time=3,station=1]``).
+What the file declares (members, steps, stations, grid cells, the decoded bytes of each array
+read) is checked against :class:`~solver.formats.limits.Limits` before any array is read
+(:mod:`.netcdf_limits`); :mod:`.isolated` runs the reader in a child process with a memory
+limit and a timeout.
 :mod:`.netcdf_grid` does the grid, :mod:`.netcdf_write` writes the files read here.
 """
 
@@ -18,8 +22,10 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from solver.formats.netcdf_cf import member_dimension
-from solver.formats.netcdf_grid import grid_rain
+from solver.formats.limits import DEFAULT_LIMITS, Limits
+from solver.formats.netcdf_cf import member_dimension, station_dimension
+from solver.formats.netcdf_grid import grid_axes, grid_rain
+from solver.formats.netcdf_limits import check_declared
 from solver.formats.problems import Full, Problems, UploadError, short
 from solver.network import Catchments
 
@@ -71,16 +77,19 @@ def read_netcdf(
     dt: float,
     min_steps: int = 1,
     catchments: Catchments | None = None,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> NcForecast:
     """A rain (``kind`` "rain", names = gauges) or inflow forecast (names = inflow points) on the
-    network's step ``dt``. ``catchments``: the model's, to reduce a rain grid to the gauges."""
+    network's step ``dt``. ``catchments``: the model's, to reduce a rain grid to the gauges;
+    ``limits``: the most the file may declare (checked before anything is read)."""
     problems = Problems()
     out: NcForecast | None = None
     try:
         ds = _open(data, problems)
         if ds is not None:
             with ds:
-                out = _read(ds, kind, tuple(names), float(dt), min_steps, catchments, problems)
+                if _declared_ok(ds, kind, limits, problems):
+                    out = _read(ds, kind, tuple(names), float(dt), min_steps, catchments, problems)
     except Full:
         out = None
     if out is None or problems:
@@ -95,10 +104,32 @@ def _open(data: bytes, problems: Problems) -> xr.Dataset | None:
         problems.add("not a NetCDF file: it starts with neither 'CDF' (classic) nor HDF5")
         return None
     try:
-        return xr.open_dataset(io.BytesIO(bytes(data)), engine=engine, decode_times=False)
+        return xr.open_dataset(  # lazily: no index either (it would read the coordinates)
+            io.BytesIO(bytes(data)),
+            engine=engine,
+            decode_times=False,
+            create_default_indexes=False,
+        )
     except Exception as exc:  # a broken file: whatever the library says is the reason
         problems.add(f"the NetCDF file cannot be read: {type(exc).__name__}: {exc}")
         return None
+
+
+def _declared_ok(ds: xr.Dataset, kind: str, limits: Limits, problems: Problems) -> bool:
+    """What :func:`_read` will read is within ``limits`` (else problems); only metadata is
+    looked at. A file without a time coordinate or forecast variable passes: :func:`_read`
+    names what is missing (and reads nothing sized by them)."""
+    scratch = Problems()
+    tname = time_coordinate(ds, scratch)
+    if tname is None:
+        return True
+    var = data_variable(ds, kind, tname, scratch)
+    grid: tuple[str, str] | None = None
+    if var is not None and station_dimension(ds, var) is None:
+        xd, yd = grid_axes(ds, var)
+        if xd is not None and yd is not None:
+            grid = (yd, xd)
+    return check_declared(ds, tname, var, grid, limits, problems)
 
 
 def _read(
@@ -291,13 +322,6 @@ def _unit_factor(v: xr.DataArray, kind: str, dt: float) -> float | None:
         return None
     flow = {"m3 s-1": 1.0, "m3/s": 1.0, "m3s-1": 1.0, "l s-1": 1e-3, "l/s": 1e-3}
     return flow.get(u)
-
-
-def station_dimension(ds: xr.Dataset, var: str) -> str | None:
-    for v in ds.variables.values():
-        if v.attrs.get("cf_role") == "timeseries_id" and v.dims and v.dims[0] in ds[var].dims:
-            return str(v.dims[0])
-    return None
 
 
 def station_names(ds: xr.Dataset, dim: str) -> list[str]:

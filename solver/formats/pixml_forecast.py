@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from solver.formats.common import INFLOW, Kind, Table, lookup, missing_point, unknown_point
+from solver.formats.limits import DEFAULT_LIMITS, Limits, check_table, over
 from solver.formats.mapping import NameMap
 from solver.formats.pixml import PiSeries, read_series
 from solver.formats.problems import Problems
@@ -49,10 +50,15 @@ def forecast_table(
     dt: float,
     mapping: NameMap,
     problems: Problems,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> tuple[Table, dict[str, Any]] | None:
-    """The table of a PI-XML forecast and what its meta records, or None (problems)."""
+    """The table of a PI-XML forecast and what its meta records, or None (problems). The
+    series, each one's steps (from its events and ``endDate``, on its own step and on ``dt``)
+    and the members are checked against ``limits`` before their arrays are made."""
     series = read_series(data, problems)
     if problems:
+        return None
+    if over(problems, "the document", len(series), limits.series, "series", "TimeSeries"):
         return None
     role = "inflow" if kind is INFLOW else "rain"
     look = lookup(names)
@@ -62,7 +68,8 @@ def forecast_table(
         if key is None:
             continue
         member, which, point = key
-        g = _on_grid(s, dt, mapping.fill, INFLOW_UNITS if kind is INFLOW else RAIN_UNITS, problems)
+        units = INFLOW_UNITS if kind is INFLOW else RAIN_UNITS
+        g = _on_grid(s, dt, mapping.fill, units, problems, limits)
         if g is None:
             continue
         slot = grids.setdefault((member, which), {})
@@ -76,7 +83,7 @@ def forecast_table(
         slot[point] = g
     if problems:
         return None
-    return _assemble(grids, role, kind, names, need, dt, problems)
+    return _assemble(grids, role, kind, names, need, dt, problems, limits)
 
 
 def _place(
@@ -108,7 +115,12 @@ def _place(
 
 
 def _on_grid(
-    s: PiSeries, dt: float, fill: str, units: dict[str, tuple[float, bool]], problems: Problems
+    s: PiSeries,
+    dt: float,
+    fill: str,
+    units: dict[str, tuple[float, bool]],
+    problems: Problems,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> _OnGrid | None:
     if s.step_s is None:
         problems.add(
@@ -117,7 +129,7 @@ def _on_grid(
             field=f"{s.path}.header.timeStep",
         )
         return None
-    raw = _events_on_steps(s, problems)
+    raw = _events_on_steps(s, problems, limits)
     if raw is None:
         return None
     t_first, arr = raw
@@ -144,6 +156,11 @@ def _on_grid(
         )
         return None
     start = t_first if instantaneous else t_first - timedelta(seconds=s.step_s)
+    if s.step_s > dt and s.step_s % dt == 0:  # repeated onto the network's step
+        on_dt = arr.size * int(s.step_s // dt)
+        what = f"{s.where()}: its events on the network's {dt:g} s step"
+        if over(problems, what, on_dt, limits.steps, "steps", s.path):
+            return None
     try:
         values, method = resample(
             conv[:, None], s.step_s, dt, INSTANTANEOUS if instantaneous else MEAN
@@ -156,8 +173,11 @@ def _on_grid(
     return _OnGrid(s, start, values[:, 0], method, filled)
 
 
-def _events_on_steps(s: PiSeries, problems: Problems) -> tuple[datetime, np.ndarray] | None:
-    """The events on the series' step from its start (NaN: missing or absent)."""
+def _events_on_steps(
+    s: PiSeries, problems: Problems, limits: Limits = DEFAULT_LIMITS
+) -> tuple[datetime, np.ndarray] | None:
+    """The events on the series' step from its start (NaN: missing or absent); at most
+    ``limits.steps`` of them, counted before the array is made."""
     assert s.step_s is not None
     if not s.times:
         problems.add(f"{s.where()}: the series has no events", field=s.path)
@@ -180,6 +200,9 @@ def _events_on_steps(s: PiSeries, problems: Problems) -> tuple[datetime, np.ndar
     last = max(idx)
     if s.end is not None and s.end > first + last * step and not (s.end - first) % step:
         last = (s.end - first) // step
+    what = f"{s.where()}: from {fmt_time(first)} to {fmt_time(first + last * step)} it"
+    if over(problems, what, last + 1, limits.steps, "steps", s.path):
+        return None
     arr = np.full(last + 1, np.nan)
     for k, (i, v) in enumerate(zip(idx, s.values, strict=True)):
         if not np.isnan(arr[i]):
@@ -228,6 +251,7 @@ def _assemble(
     need: int,
     dt: float,
     problems: Problems,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> tuple[Table, dict[str, Any]] | None:
     members = sorted({m for m, w in grids if w == "value"})
     if not members:
@@ -272,6 +296,16 @@ def _assemble(
     steps = min(v.shape[0] for v in cut.values())
     check_horizon(steps, need, dt, problems)
     if problems:
+        return None
+    if not check_table(
+        problems,
+        limits,
+        members=len(members),
+        src_steps=steps,
+        steps=steps,
+        points=len(names),
+        field="TimeSeries",
+    ):
         return None
     value = np.zeros((len(members), steps, len(names)))
     for j, m in enumerate(members):

@@ -100,6 +100,8 @@ async def upload_forecast(
                 load_as=networks.source(net),
                 mapping=settings.mapping.to_map(),
                 runoff=settings.runoff_params(),  # the run-off's starting state
+                limits=settings.limits.value(),
+                isolation=settings.limits.isolation(),
             )
             session.commit()
         except Exception:
