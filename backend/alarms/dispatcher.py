@@ -18,6 +18,7 @@ from backend.alarms.rules import loop_not_running
 from backend.alarms.webhook import SendError
 from backend.config import Settings
 from backend.jobs.periodic import Periodic
+from backend.operations.clock import ClockNotSet
 from storage.models import utcnow
 from storage.repository import alarms as alarm_repo
 
@@ -43,6 +44,7 @@ class Dispatcher:
         self.targets: dict[str, AnyTarget] = {t.name: t for t in settings.targets}
         self.rules = settings.alarms.resolved(settings.operations)
         self._since: datetime | None = None  # when the watch began (service clock)
+        self._clock_waited = False  # the watchdog said once that it waits for the clock
         self._thread = Periodic("ccmpc-alarms", self.tick, lambda: settings.alarms.outbox_poll_s)
 
     # --- delivery -----------------------------------------------------------------------
@@ -133,8 +135,15 @@ class Dispatcher:
         for step in (self.watch, self.deliver_due):
             try:
                 step()
+            except ClockNotSet as exc:  # a replay clock not set yet: said once, not each tick
+                if not self._clock_waited:
+                    log.info("alarm dispatcher: the watchdog waits for the service clock: %s", exc)
+                    self._clock_waited = True
             except Exception:  # the database busy, a bug: log, try again next tick
                 log.exception("alarm dispatcher: %s", step.__name__)
+            else:
+                if step == self.watch:
+                    self._clock_waited = False
 
     def start(self) -> None:
         self._thread.start()

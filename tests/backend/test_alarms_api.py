@@ -4,6 +4,7 @@ dispatcher that starts with the service delivers an acknowledgement to a local r
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Iterator
 from datetime import datetime, timedelta
@@ -15,9 +16,11 @@ from fastapi.testclient import TestClient
 
 from backend.alarms.engine import reconcile
 from backend.alarms.rules import Condition
+from backend.alarms.dispatcher import Dispatcher
 from backend.alarms.subscriber import alarm_subscriber
 from backend.alarms.webhook import verify
 from backend.app import create_app
+from backend.operations.clock import ReplayClock
 from backend.services.tokens import create_token
 from tests.backend.alarm_helpers import (
     SECRET,
@@ -247,3 +250,37 @@ def test_active_alarms_are_listed_worst_first(ops: Ops) -> None:
     assert [a["key"] for a in cleared["items"]] == keys[6:] and cleared["total"] == 2
     warn = ops.client.get(f"{V1}/alarms", headers=read, params={"rule": "cso_expected"}).json()
     assert [a["key"] for a in warn["items"]] == ["cso_expected:T4", "cso_expected:T2"]
+def test_an_unset_replay_clock_is_a_409_and_one_log_line(
+    tmp_path: Path, hook: Receiver, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Before a twin sets the replay clock (PUT /clock), acknowledging answers 409 saying so
+    (it was a 500), and the dispatcher's watchdog says once that it waits (it logged a
+    traceback every tick)."""
+    ops = {"enabled": True, "clock": "replay"}
+    settings = make_settings(tmp_path, targets=[webhook("ops", hook.url)], operations=ops)
+    app = create_app(settings, start_jobs=False)
+    with TestClient(app) as client:
+        o = Ops(client)
+        o.step(0, fill=0.1, source="fallback", fallback_reason="expired", plan=None)
+        [alarm] = client.get(f"{V1}/alarms", headers=o.tokens["read"]).json()["items"]
+        url = f"{V1}/alarms/{alarm['id']}/acknowledge"
+        r = client.post(url, headers=o.tokens["operate"])
+        assert r.status_code == 409, r.text
+        assert r.json()["detail"] == (
+            "the replay clock is not set yet: an acknowledgement is stamped with the service "
+            "clock; set it first (PUT /api/v1/clock)"
+        )
+        clock = ReplayClock()
+        d = Dispatcher(app.state.sessions, settings, now=clock.now)
+        caplog.set_level(logging.DEBUG)
+        for _ in range(5):
+            d.tick()
+        said = [r for r in caplog.records if "dispatcher" in r.getMessage()]
+        assert [r.getMessage() for r in said] == [
+            "alarm dispatcher: the watchdog waits for the service clock: the replay clock is "
+            "not set yet (PUT /api/v1/clock)"
+        ]
+        assert said[0].levelno == logging.INFO and said[0].exc_info is None
+        clock.set(T0)
+        d.tick()  # the watch runs; a later unset clock would be said again
+        assert not [r for r in caplog.records if r.levelno >= logging.ERROR]

@@ -21,7 +21,8 @@ from backend.api.deps import (
     SettingsDep,
 )
 from backend.api.schemas import Page, Utc
-from backend.services.errors import NotFound
+from backend.operations.clock import ClockNotSet
+from backend.services.errors import Conflict, NotFound
 from storage.models import AlarmState, utcnow
 from storage.repository import alarms as alarm_repo
 from storage.repository.common import page
@@ -136,7 +137,7 @@ def read_alarm(alarm_id: IdPath, session: SessionDep, _: Reader) -> AlarmOut:
 @router.post(
     "/alarms/{alarm_id}/acknowledge",
     response_model=AlarmOut,
-    responses={409: {"description": "the alarm has cleared"}},
+    responses={409: {"description": "the alarm has cleared, or the replay clock is not set"}},
 )
 def acknowledge_alarm(
     alarm_id: IdPath,
@@ -147,8 +148,15 @@ def acknowledge_alarm(
     body: Annotated[AcknowledgeIn | None, Body()] = None,
 ) -> AlarmOut:
     """An operator has seen the alarm (raised -> acknowledged; again: unchanged). The change
-    is delivered to the alarm targets."""
-    now = service_now(request)
+    is delivered to the alarm targets. With a replay clock, only once it is set (the
+    acknowledgement is stamped with the service clock)."""
+    try:
+        now = service_now(request)
+    except ClockNotSet:
+        raise Conflict(
+            "the replay clock is not set yet: an acknowledgement is stamped with the service "
+            "clock; set it first (PUT /api/v1/clock)"
+        ) from None
     note = body.note if body is not None else ""
     alarm, change = acknowledge(session, alarm_id, who.name, now, note)
     if change is not None:
