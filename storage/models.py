@@ -269,7 +269,10 @@ class Observation(Base):
     value: Mapped[float]  # SI: m, m3, m3/s, mm/h
     unit: Mapped[str] = mapped_column(String(16), default="")  # the unit it was sent in
     arrived_at: Mapped[datetime] = mapped_column(default=utcnow)  # when the service got it
-    source: Mapped[str] = mapped_column(String(255), default="")  # token or ingest source name
+    # the batch's own label (free text from its sender), else who sent it
+    source: Mapped[str] = mapped_column(String(255), default="")
+    # who sent it: the token's or the ingest source's name, never from the batch; "" before 0006
+    sent_by: Mapped[str] = mapped_column(String(255), default="", server_default="")
     revised: Mapped[int] = mapped_column(default=0)
 
 

@@ -19,7 +19,8 @@ class ObservationsStored(BaseModel):
     unchanged: int
     revised: int
     network: str
-    source: str
+    source: str  # the label: the batch's own "source", else the sender
+    sent_by: str  # the token that sent it
 
 
 class ObservationOut(BaseModel):
@@ -33,7 +34,8 @@ class ObservationOut(BaseModel):
     value: float  # SI: m, m3, m3/s, mm/h
     unit: str  # the unit it was sent in
     arrived_at: Utc
-    source: str
+    source: str  # the batch's label (free text), else who sent it
+    sent_by: str  # who sent it (a token's or an ingest source's name; "" if stored before)
     revised: int
 
 

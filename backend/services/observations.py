@@ -29,7 +29,8 @@ ALL_QUANTITIES = tuple(q.value for q in Quantity)
 @dataclass(frozen=True)
 class BatchResult:
     counts: obs_repo.Counts
-    source: str  # what the rows were stored with
+    source: str  # the label the rows were stored with (the batch's own, else the sender)
+    sent_by: str  # who sent them (the token's or the ingest source's name)
     layout: str  # "csv" | "json"
 
     def as_dict(self) -> dict[str, int]:
@@ -82,7 +83,8 @@ def store_batch(
 ) -> BatchResult:
     """Parse, check and store one batch of ``network``'s observations, and commit.
 
-    ``source`` is used unless the JSON document names its own; ``arrived_at`` defaults to the
+    ``source`` (who sends it: a token's name) is stored as ``sent_by``, and as the label unless
+    the JSON document names its own ``source``; ``arrived_at`` defaults to the
     wall clock now. Raises :class:`Invalid` (``loc`` ``file``) with every problem; nothing is
     stored then. A batch racing another one with the same keys is retried once (the second
     attempt finds the other's rows)."""
@@ -94,11 +96,14 @@ def store_batch(
             batch = parse_observations(data, sensors=sensors(network), fmt=fmt)
     except uploads.UploadError as exc:
         raise Invalid.of([p.to_dict() for p in exc.problems], "file", str(exc)) from exc
-    name = (batch.source or source)[:MAX_SOURCE]
+    name = (batch.source or source)[:MAX_SOURCE]  # a label: the sender's words
+    sent_by = source[:MAX_SOURCE]  # who sent it: never from the batch
     when = arrived_at or _now()
     for attempt in (1, 2):
         try:
-            counts = obs_repo.add_observations(session, network.name, batch.rows, name, when)
+            counts = obs_repo.add_observations(
+                session, network.name, batch.rows, name, when, sent_by=sent_by
+            )
             session.commit()
         except IntegrityError:
             session.rollback()
@@ -108,7 +113,7 @@ def store_batch(
         except Exception:
             session.rollback()
             raise
-        return BatchResult(counts, name, batch.layout)
+        return BatchResult(counts, name, sent_by, batch.layout)
     raise AssertionError("unreachable")
 
 

@@ -93,12 +93,13 @@ def add_observations(
     rows: Iterable[NewObservation],
     source: str,
     arrived_at: datetime,
+    sent_by: str = "",
 ) -> Counts:
     """Store a batch, idempotent by (network, sensor, quantity, time): a key already stored
     with the same value is left as it is (``unchanged``); with another value its value, unit,
-    source and arrival time are replaced and ``revised`` is counted up. One select of the keys
-    already stored, then inserts and updates (flushed; the caller commits). Rows must have one
-    (sensor, quantity, time) each (the parser drops repeats)."""
+    source, sender (``sent_by``) and arrival time are replaced and ``revised`` is counted up.
+    One select of the keys already stored, then inserts and updates (flushed; the caller
+    commits). Rows must have one (sensor, quantity, time) each (the parser drops repeats)."""
     batch = list(rows)
     if not batch:
         return Counts()
@@ -118,6 +119,7 @@ def add_observations(
                     unit=obs.unit,
                     arrived_at=arrived_at,
                     source=source,
+                    sent_by=sent_by,
                     revised=0,
                 )
             )
@@ -126,7 +128,7 @@ def add_observations(
             unchanged += 1
         else:
             row.value, row.unit = float(obs.value), obs.unit
-            row.arrived_at, row.source = arrived_at, source
+            row.arrived_at, row.source, row.sent_by = arrived_at, source, sent_by
             row.revised += 1
             revised += 1
     session.flush()

@@ -87,6 +87,7 @@ def test_json_batch_is_stored_in_si_units_with_its_arrival_time(api: Api) -> Non
         "revised": 0,
         "network": "astlingen",
         "source": "scada-1",
+        "sent_by": "test-writer",
     }
     rows = {(o.sensor, o.quantity, o.time): o for o in _rows(api)}
     assert rows[("T1", "depth", T0)].value == pytest.approx(1.2)
@@ -98,6 +99,7 @@ def test_json_batch_is_stored_in_si_units_with_its_arrival_time(api: Api) -> Non
     for o in rows.values():
         assert before <= o.arrived_at <= datetime.now(UTC)
         assert o.source == "scada-1" and o.network == "astlingen" and o.revised == 0
+        assert o.sent_by == "test-writer"
 
 
 def test_csv_batch_with_bom_semicolons_and_any_header_case(api: Api) -> None:
@@ -218,6 +220,27 @@ def test_scopes_observe_posts_but_cannot_read_and_read_cannot_post(api: Api) -> 
         _post_json(api, {"observations": [_obs(5, "T1", "depth", 1.0)]}, operate).status_code == 403
     )
     assert len(_rows(api)) == 1
+
+
+def test_a_batch_label_never_replaces_the_sender(api: Api) -> None:
+    """Issue 31: a batch's "source" is a free-text label; the token that sent it is stored
+    apart, so an observe token cannot pass its rows off as another sender's."""
+    observe = _token(api, "observe")
+    label = '<img src=x onerror="alert(1)"> test-writer'
+    doc = {"source": label, "observations": [_obs(0, "T1", "depth", 1.0)]}
+    out = _post_json(api, doc, observe).json()
+    assert out["source"] == label and out["sent_by"] == "test-observe"
+    doc["observations"][0]["value"] = 2.0  # revised by the other token, with no label
+    del doc["source"]
+    out = _post_json(api, doc).json()
+    assert out["revised"] == 1 and out["source"] == out["sent_by"] == "test-writer"
+    [item] = api.get(URL).json()["items"]
+    assert item["source"] == "test-writer" and item["sent_by"] == "test-writer"
+    doc["observations"].append(_obs(5, "T1", "depth", 1.0))
+    doc["source"] = "test-writer"  # the other's name as a label: still this sender
+    assert _post_json(api, doc, observe).json()["sent_by"] == "test-observe"
+    newest = api.get(URL).json()["items"][0]
+    assert newest["source"] == "test-writer" and newest["sent_by"] == "test-observe"
 
 
 def test_latest_per_sensor_with_ages_and_list_filters(api: Api) -> None:

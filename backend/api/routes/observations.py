@@ -98,7 +98,9 @@ async def post_observations(
         )
 
     result = await run_in_threadpool(store)  # services.errors.Invalid: 422 with the problems
-    return ObservationsStored(**result.as_dict(), network=net.name, source=result.source)
+    return ObservationsStored(
+        **result.as_dict(), network=net.name, source=result.source, sent_by=result.sent_by
+    )
 
 
 @router.get("", response_model=Page[ObservationOut])
