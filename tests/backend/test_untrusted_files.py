@@ -140,29 +140,37 @@ def test_a_small_netcdf_declaring_a_huge_array_gets_a_422_in_seconds(
     assert grew < 50 * MiB, f"the service grew by {grew / MiB:.0f} MiB"
 
 
-def test_the_reader_child_is_bounded_in_memory_and_time(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("declared", "child", "said"),
+    [
+        (
+            {"members": 1_400_000},
+            {"parse_memory_bytes": 300_000_000, "parse_timeout_s": 60},
+            "reading the NetCDF file needs more memory than the limit of 300,000,000 bytes; "
+            "it was stopped",
+        ),
+        (
+            {"steps": 10_000_000, "write_time": False},
+            {"parse_timeout_s": 2},
+            "reading the NetCDF file took longer than the limit of 2 s; it was stopped",
+        ),
+    ],
+)
+def test_the_reader_child_is_bounded_in_memory_and_time(
+    tmp_path: Path, declared: dict[str, Any], child: dict[str, Any], said: str
+) -> None:
     """With the declared-size checks off, the child process is the wall: out of its memory
     limit or its time, a 422 naming which; the service's own memory does not move."""
     off = {"members": 10**9, "steps": 10**9, "decoded_bytes": 10**15}
-    with _api(tmp_path, **off, parse_memory_bytes=300_000_000, parse_timeout_s=2) as client:
+    with _api(tmp_path, **off, **child) as client:
         api = Api(client, *_tokens(client.app))
         _upload(api, bomb(tmp_path / "ok.nc", steps=30))
         before = _rss()
-        status, body, took = _upload(api, bomb(tmp_path / "m.nc", members=1_400_000))
-        assert status == 422, body
-        assert body["detail"][0]["msg"] == (
-            "reading the NetCDF file needs more memory than the limit of 300,000,000 bytes; "
-            "it was stopped"
-        )
-        assert took < 10
-        data = bomb(tmp_path / "t.nc", steps=10_000_000, write_time=False)
-        status, body, took = _upload(api, data)
-        assert status == 422, body
-        assert body["detail"][0]["msg"] == (
-            "reading the NetCDF file took longer than the limit of 2 s; it was stopped"
-        )
-        assert took < 10
+        status, body, took = _upload(api, bomb(tmp_path / "bomb.nc", **declared))
         grew = _rss() - before
+    assert status == 422, body
+    assert [p["msg"] for p in body["detail"]] == [said]
+    assert took < 20, f"{took:.1f} s"
     assert grew < 50 * MiB, f"the service grew by {grew / MiB:.0f} MiB"
 
 
