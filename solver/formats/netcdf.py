@@ -25,7 +25,7 @@ import xarray as xr
 from solver.formats.limits import DEFAULT_LIMITS, Limits
 from solver.formats.netcdf_cf import member_dimension, station_dimension
 from solver.formats.netcdf_grid import grid_axes, grid_rain
-from solver.formats.netcdf_limits import check_declared
+from solver.formats.netcdf_limits import check_declared, outside_the_file
 from solver.formats.problems import Full, Problems, UploadError, short
 from solver.network import Catchments
 
@@ -102,6 +102,8 @@ def _open(data: bytes, problems: Problems) -> xr.Dataset | None:
     engine = "scipy" if head.startswith(b"CDF") else "h5netcdf"
     if not head.startswith(SIGNATURES):
         problems.add("not a NetCDF file: it starts with neither 'CDF' (classic) nor HDF5")
+        return None
+    if engine == "h5netcdf" and not outside_the_file(data, problems):
         return None
     try:
         return xr.open_dataset(  # lazily: no index either (it would read the coordinates)

@@ -6,10 +6,13 @@ variable along an unlimited dimension).
 
 Only metadata is touched here (dimensions, dtypes, attributes, chunk shapes): the dataset is
 opened lazily, without indexes (``create_default_indexes=False``), so nothing was read yet.
+Before that, :func:`outside_the_file` refuses a NetCDF-4 file whose values would be read from
+other files of the server.
 """
 
 from __future__ import annotations
 
+import io
 import math
 from collections.abc import Mapping
 
@@ -18,7 +21,7 @@ import xarray as xr
 
 from solver.formats.limits import VALUE_BYTES, Limits, decoded, over, shape_text
 from solver.formats.netcdf_cf import member_dimension, station_variable
-from solver.formats.problems import Problems
+from solver.formats.problems import Problems, short
 
 
 def check_declared(
@@ -118,3 +121,41 @@ def _item_bytes(v: xr.DataArray) -> int:
     """The bytes of one stored value (a string counts as its pointer: its text is in the file)."""
     dtype = np.dtype(v.encoding.get("dtype", v.dtype))
     return 8 if dtype.kind == "O" else max(int(dtype.itemsize), 1)
+
+
+def outside_the_file(data: bytes, problems: Problems) -> bool:
+    """True if a NetCDF-4 (HDF5) file's values are all inside it (else a problem per
+    reference out of it). HDF5 lets a dataset keep its values in other files (external
+    storage, a virtual dataset) and a group link to objects of other files (external links):
+    read on the server, they would load the server's own files into a forecast that anybody
+    with a read token can download. The NetCDF-4 data model has none of them (nor soft links),
+    so each is refused, before xarray opens the file."""
+    import h5py  # type: ignore[import-untyped]
+
+    before = len(problems.items)
+
+    def refuse(name: str, how: str) -> None:
+        problems.add(
+            f"the NetCDF-4 file {how} ({short(name)}): refused; its values must be in the file",
+            field=name,
+        )
+
+    def visit(name: str, link: object) -> None:
+        if isinstance(link, h5py.ExternalLink):
+            refuse(name, "links to an object of another file")
+        elif isinstance(link, h5py.SoftLink):
+            refuse(name, "has a soft link")
+        elif isinstance(link, h5py.HardLink):
+            obj = f.get(name)
+            if isinstance(obj, h5py.Dataset):
+                if obj.external:
+                    refuse(name, "keeps a variable's values in another file (external storage)")
+                elif obj.is_virtual:
+                    refuse(name, "maps a variable onto other files (a virtual dataset)")
+
+    try:
+        with h5py.File(io.BytesIO(bytes(data)), "r") as f:
+            f.visititems_links(visit)
+    except Exception:  # a broken file (xarray's open names it), or too many problems
+        pass
+    return len(problems.items) == before

@@ -372,3 +372,62 @@ def test_csv_and_json_members_and_rows_over_the_limits_are_refused() -> None:
             parse_rain(data, gauges=gauges, fmt=fmt, limits=Limits(decoded_bytes=100))
         assert "= 192 bytes decoded; the limit is 100 bytes" in str(err.value), fmt
     assert math.isclose(CENTURY / 300, 10_512_000)
+
+
+# --- values from outside the file -------------------------------------------------------------
+
+
+def _pointing_out(path: Path, how: str, target: Path) -> bytes:
+    """A valid NetCDF-4 inflow file whose ``inflow`` (uint8, 2 x 6) is read from ``target``:
+    HDF5 external storage, a virtual dataset, or an external link."""
+    with h5netcdf.File(path, "w") as f:
+        f.dimensions = {"time": 2, "station": 6}
+        t = f.create_variable("time", ("time",), "f8")
+        t[:] = [0.0, 300.0]
+        t.attrs.update({"standard_name": "time", "units": EPOCH, "axis": "T"})
+        s = f.create_variable("station", ("station",), h5py.string_dtype())
+        s[:] = np.array(INFLOWS, dtype=object)
+        s.attrs["cf_role"] = "timeseries_id"
+        f.create_variable("inflow", ("time", "station"), "u1").attrs["units"] = "m3 s-1"
+    with h5py.File(path, "a") as h:
+        del h["inflow"]
+        if how == "external":
+            d = h.create_dataset("inflow", (2, 6), "u1", external=[(str(target), 0, 12)])
+        elif how == "virtual":
+            layout = h5py.VirtualLayout(shape=(2, 6), dtype="u1")
+            layout[:] = h5py.VirtualSource(str(target), "data", shape=(2, 6))
+            d = h.create_virtual_dataset("inflow", layout)
+        else:
+            h["inflow"] = h5py.ExternalLink(str(target), "data")
+        if how != "link":
+            d.attrs["units"] = "m3 s-1"
+            d.dims[0].attach_scale(h["time"])
+            d.dims[1].attach_scale(h["station"])
+    return path.read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("how", "said"),
+    [
+        ("external", "keeps a variable's values in another file (external storage)"),
+        ("virtual", "maps a variable onto other files (a virtual dataset)"),
+        ("link", "links to an object of another file"),
+    ],
+)
+def test_values_from_other_files_of_the_server_are_refused(
+    tmp_path: Path, how: str, said: str
+) -> None:
+    """On the base code an external-storage file was accepted with the server's file as its
+    values (b"SECRETSECRET" read back from the forecast)."""
+    secret = tmp_path / "secret.bin"
+    secret.write_bytes(b"SECRETSECRETSECRET")
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as o:
+        o["data"] = np.frombuffer(b"OTHERFILEDAT", dtype="u1").reshape(2, 6)
+    target = secret if how == "external" else other
+    data = _pointing_out(tmp_path / f"{how}.nc", how, target)
+    with pytest.raises(UploadError) as err:
+        read_netcdf(data, kind="inflow", names=INFLOWS, dt=300.0)
+    assert [p.msg for p in err.value.problems] == [
+        f"the NetCDF-4 file {said} ('inflow'): refused; its values must be in the file"
+    ]
