@@ -14,9 +14,9 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
+from backend.alarms.dispatcher import Dispatcher
 from backend.alarms.engine import reconcile
 from backend.alarms.rules import Condition
-from backend.alarms.dispatcher import Dispatcher
 from backend.alarms.subscriber import alarm_subscriber
 from backend.alarms.webhook import verify
 from backend.app import create_app
@@ -250,6 +250,8 @@ def test_active_alarms_are_listed_worst_first(ops: Ops) -> None:
     assert [a["key"] for a in cleared["items"]] == keys[6:] and cleared["total"] == 2
     warn = ops.client.get(f"{V1}/alarms", headers=read, params={"rule": "cso_expected"}).json()
     assert [a["key"] for a in warn["items"]] == ["cso_expected:T4", "cso_expected:T2"]
+
+
 def test_an_unset_replay_clock_is_a_409_and_one_log_line(
     tmp_path: Path, hook: Receiver, caplog: pytest.LogCaptureFixture
 ) -> None:
