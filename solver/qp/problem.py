@@ -42,7 +42,9 @@ max_flow`` per step over the controlled tanks whose outlet path crosses the limi
 
 Cost (eq. 43/47): roughness ``R sum (u[k] - u[k-1])^2``; river/creek flow ``2 sum qw`` (times
 the receiving water's weight, 1 for Astlingen's two); WWTP
-``-1 sum beta_T1 V_T1[k+1]``; accumulated overflow volume ``sum_k W' V^w[k]`` with
+``-1 sum beta_T1 V_T1[k+1]``; stored water ``store_weight |wwtp_flow| / dt sum_i V_i[k+1]``
+(not the paper's: 0 in the formulation "paper"; :class:`MPCSettings` says why); accumulated
+overflow volume ``sum_k W' V^w[k]`` with
 ``V^w[k] = sum_{i<=k} dt qw[i]`` (so qw[i] is weighted ``W dt (N - i)``); slacks ``10`` per
 m3 of c and of the passive s, ``10`` per m3/s of the control-limit slack.
 
@@ -317,13 +319,20 @@ class MPCProblem:
         self.P = sp.csc_matrix((n, n)) if self.l1 else sp.csc_matrix(P)
         W = np.array([t.overflow_weight for t in tanks])
         rw = [m.network.receiving_waters.get(t.receiving, 1.0) for t in tanks]
+        # the cost of each scaled state after a step: the WWTP flow wwtp_x @ x[k+1] and the water
+        # held in the tanks (store_weight |wwtp_flow| / dt per m3); the tail sums it exactly
+        # over the fine states of its steps
+        x_cost = w.wwtp_flow * m.wwtp_x / d
+        x_cost[:nt] += self.settings.store_weight * abs(w.wwtp_flow) / dt / d[:nt]
+        self.x_cost = x_cost
+        cols = np.flatnonzero(x_cost).tolist()
         for k in range(N):
             for i in range(nt):
                 steps_counted = counted(k)
                 q[at("qw", k, i)] = w.river_creek_flow * rw[i] + W[i] * dt * steps_counted
-            # WWTP flow after the step: wwtp_x @ x[k+1] (+ wwtp_u @ u for a controlled WWTP tank)
-            for col in np.flatnonzero(m.wwtp_x).tolist():
-                q[at("x", k, col)] += w.wwtp_flow * m.wwtp_x[col] / d[col]
+            # the state after the step (+ wwtp_u @ u for a controlled WWTP tank)
+            for col in cols:
+                q[at("x", k, col)] += x_cost[col]
             for jj in np.flatnonzero(m.wwtp_u).tolist():
                 q[at("u", k, jj)] += w.wwtp_flow * m.wwtp_u[jj]
         if self.overflow_cost == "priority":  # the terminal cost of stored water (V[N], m3)

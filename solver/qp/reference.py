@@ -58,9 +58,14 @@ def solve_reference(
     tol: float = 1e-9,
     outflow_limit: str = "linear",
     tank_slack: bool = True,
+    store_weight: float = 0.0,
 ) -> ReferenceSolution:
     """The MPC (``chance=False``) or CC-MPC problem of one state, stated in CVXPY as the paper
     writes it, solved to ``tol``: the audit the fast path (solver/qp) is tested against.
+
+    ``store_weight`` > 0 adds the one term that is not the paper's, the cost of stored water
+    (:attr:`MPCSettings.store_weight`): every m3 in a tank after a step costs ``store_weight``
+    times what a m3 sent to the WWTP earns, ``|wwtp_flow| / dt``.
 
     One long function on purpose: it reads top to bottom like eqs. 43-50 (dynamics, bounds,
     chance constraints, cost), which is what makes it a reference; splitting it would scatter
@@ -162,6 +167,8 @@ def solve_reference(
         cost += w.wwtp_flow * (
             wt.beta * V[k + 1, tix[wt.name]] if not wt.controlled else u[k, uix[wt.name]]
         )
+        # the water held after the step, m3 (not the paper's; 0 there)
+        cost += store_weight * abs(w.wwtp_flow) / dt * cp.sum(V[k + 1])
         acc = dt * cp.sum(qw[: k + 1], axis=0)  # V^w_k, eq. (45)
         cost += np.array([t.overflow_weight for t in tanks]) @ acc
         if slack_c is not None and slack_s is not None:  # the chance-constrained problem

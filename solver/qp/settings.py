@@ -25,13 +25,17 @@ MODELS = ("identified", "paper")
 #: whose chance-constraint slack weights: "tank" (a tank's own [[tanks]] slack_weight where the
 #: description gives one), "network" ([weights] slack for every tank, the paper's)
 SLACK_WEIGHTS = ("tank", "network")
+#: the cost of stored water of the default formulation (MPCSettings.store_weight; chosen by
+#: measurement: docs/results.md, "Draining early")
+STORE_WEIGHT = 1e-5
 #: named formulations: the MPCSettings fields each one sets (``formulation_settings``). "paper"
 #: is the paper's controller (eqs. 43-50: the accumulated overflow cost, the forecast noise's
-#: sigma, the orifice line as the model, a horizon of N fine steps); "priority", the default,
-#: is measured in docs/results.md ("The default controller"): overflow priorities over time,
-#: a coarse tail of 12 x 30 min, the model-error sigma and the identified model with its
-#: passive outflows anchored at the measured volumes
-FORMULATIONS: dict[str, dict[str, str | int | bool]] = {
+#: sigma, the orifice line as the model, a horizon of N fine steps, no cost of stored water);
+#: "priority", the default, is measured in docs/results.md ("The default controller"):
+#: overflow priorities over time, a coarse tail of 12 x 30 min, the model-error sigma and the
+#: identified model with its passive outflows anchored at the measured volumes, and a small
+#: cost of stored water ("Draining early")
+FORMULATIONS: dict[str, dict[str, str | int | bool | float]] = {
     "paper": {
         "overflow_cost": "accumulated",
         "tail_steps": 0,
@@ -39,6 +43,7 @@ FORMULATIONS: dict[str, dict[str, str | int | bool]] = {
         "model": "paper",
         "passive_anchor": False,
         "slack_weights": "network",
+        "store_weight": 0.0,
     },
     "priority": {
         "overflow_cost": "priority",
@@ -47,6 +52,7 @@ FORMULATIONS: dict[str, dict[str, str | int | bool]] = {
         "model": "identified",
         "passive_anchor": True,
         "slack_weights": "tank",
+        "store_weight": STORE_WEIGHT,
     },
 }
 #: the formulation of a controller made by name (solver.controllers.make_controller) when none
@@ -85,6 +91,20 @@ class MPCSettings:
     # times a m3 of its overflow at the first step (W_i (1 + late_weight) N); 0 = none (measured
     # in docs/results.md, "Formulations": every value tried spilled more)
     terminal_weight: float = 0.0
+    # a cost of the water held in the tanks, per step: each m3 in a tank after a step (fine
+    # steps and every fine step of the coarse tail) costs store_weight times what a m3 sent to
+    # the WWTP earns (|weights.wwtp_flow| / dt). Without it nothing in eq. 43 prefers draining
+    # early: the WWTP reward of a m3 is the same whenever it leaves within the horizon and an
+    # overflow costs only once a tank is full, so where no flow limit binds the LP is
+    # indifferent, the roughness term breaks the tie towards holding the previous flow, and the
+    # receding horizon postpones draining until the tanks are full to the brim (theta's draft,
+    # its plant limit the pipe's capacity: the MPC spilled 25.37 m3, all-open 0). A tie-break:
+    # far below a passive tank's WWTP reward per m3 and step (Astlingen's T1: beta dt = 0.116
+    # of a m3 sent) and every overflow and slack weight. Measured (docs/results.md, "Draining
+    # early"): 1e-5 spills 0 on theta's draft (1e-6 does too) and changes no Astlingen total
+    # CSO by more than +0.5 / -14 m3 on the four events; 1e-4 put 6.6 m3 more on aug2008's
+    # CC-MPC, 1e-3 22 m3 more on its MPC. 0 = none (formulation "paper")
+    store_weight: float = STORE_WEIGHT
     outflow_tol: float = 0.05  # relative gap of the piecewise-linear orifice bound
     # a second solver for the rare states the first cannot finish (PIQP stalls at its iteration
     # limit on some states with every tank full); None, or the same as ``solver``, disables it
@@ -152,6 +172,8 @@ class MPCSettings:
             raise ValueError(f"terminal_weight must be finite and >= 0, got {self.terminal_weight}")
         if not (math.isfinite(self.late_weight) and self.late_weight >= 0.0):
             raise ValueError(f"late_weight must be finite and >= 0, got {self.late_weight}")
+        if not (math.isfinite(self.store_weight) and self.store_weight >= 0.0):
+            raise ValueError(f"store_weight must be finite and >= 0, got {self.store_weight}")
         if self.retry_solver is not None and self.retry_solver not in SOLVERS:
             raise ValueError(f"unknown retry solver {self.retry_solver!r}")
         if self.roughness is not None and self.roughness not in ROUGHNESS:
@@ -176,6 +198,7 @@ class MPCSettings:
             "l1_weight": float(self.l1_weight),
             "terminal_weight": float(self.terminal_weight),
             "late_weight": float(self.late_weight),
+            "store_weight": float(self.store_weight),
         }
         for name, value in normal.items():
             object.__setattr__(self, name, value)

@@ -22,7 +22,8 @@ its own sigma; ``tail_outflow="start"``: at the start only); the flow limits per
 sigma is the exact stacked standard deviation (:func:`solver.model.stacked`) at the fine step
 ending the coarse one. Costs: each per-step term times m (the overflow cost of qw[t] is the sum
 of the fine weights of the m steps it stands for, so eq. 45 counts over all N + M m fine steps);
-the WWTP flow summed exactly over the m fine states of the step; no roughness in the tail.
+the WWTP flow and the stored water (``MPCSettings.store_weight``) summed exactly over the m fine
+states of the step; no roughness in the tail.
 """
 
 from __future__ import annotations
@@ -169,7 +170,7 @@ class Tail:
         w = model.network.weights
         W = np.array([tk.overflow_weight for tk in tanks])
         rw = np.array([model.network.receiving_waters.get(tk.receiving, 1.0) for tk in tanks])
-        cw = w.wwtp_flow * model.wwtp_x / p.d  # WWTP cost per scaled state
+        cw = p.x_cost  # the cost per scaled state after a fine step (WWTP flow, stored water)
         wx = cw @ (S @ p.At)  # sum_{j=1..m} cw At^j: on the start state
         wu = cw @ K @ p.But + m * w.wwtp_flow * model.wwtp_u
         wo = cw @ K @ p.Bot

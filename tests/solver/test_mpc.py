@@ -88,8 +88,10 @@ def check_plan_constraints(problem: MPCProblem, plan, x0, w_mean, chance: bool) 
 @pytest.mark.parametrize("chance", [False, True], ids=["mpc", "ccmpc"])
 def test_fast_path_equals_reference_and_constraints_hold(model, chance, limit):
     opts = dict(chance=chance, outflow_limit=limit)
-    # the reference is the paper's cost (eq. 45) and sigma (eq. 50)
-    paper = dict(model_error="none", overflow_cost="accumulated", passive_anchor=False)
+    # the reference is the paper's cost (eq. 45, no cost of stored water) and sigma (eq. 50)
+    paper = dict(
+        model_error="none", overflow_cost="accumulated", passive_anchor=False, store_weight=0.0
+    )
     problem = MPCProblem(model, MPCSettings(horizon=12, gamma=0.9, solver="piqp", **opts, **paper))
     tight = MPCProblem(model, tight_settings(12, **opts, **paper))
     errors, tight_errors = [], []
