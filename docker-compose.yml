@@ -11,7 +11,11 @@
 # Several instances on PostgreSQL (profile "cluster", docs/deployment.md): the database, two
 # service instances sharing it (jobs claimed once, one leader for the loop and the ingestion)
 # and the dask cluster doing the runs:
-#   POSTGRES_PASSWORD=... docker compose --profile cluster up   (set a password of your own)
+#   POSTGRES_PASSWORD=... docker compose --profile cluster up   (a password of your own: there
+#   is no default, and PostgreSQL refuses to start without one)
+# The dask scheduler takes work from anyone who reaches it (no authentication, no TLS): it and
+# its workers sit on the internal network "dask" alone with the services that use them, and
+# its port is published nowhere (docs/deployment.md says what must stay private).
 services:
   service:
     build: .
@@ -23,6 +27,7 @@ services:
       CCMPC_EXECUTOR: ${CCMPC_EXECUTOR:-local}
     ports:
       - "127.0.0.1:8000:8000"
+    networks: [default, dask]
     volumes:
       - ccmpc-data:/data
     healthcheck:
@@ -44,6 +49,7 @@ services:
     profiles: ["dask", "cluster"]
     entrypoint: ["dask"]
     command: ["scheduler", "--host", "0.0.0.0", "--port", "8786", "--no-dashboard"]
+    networks: [dask]
 
   dask-worker:
     build: .
@@ -52,6 +58,7 @@ services:
     # one thread per worker process: one SWMM simulation at a time per process
     command: ["worker", "tcp://dask-scheduler:8786", "--nthreads", "1", "--no-dashboard"]
     depends_on: ["dask-scheduler"]
+    networks: [dask]
     deploy:
       replicas: 2
 
@@ -61,7 +68,7 @@ services:
     environment:
       POSTGRES_USER: ccmpc
       POSTGRES_DB: ccmpc
-      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:-change-me}
+      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD}
     volumes:
       - ccmpc-pg:/var/lib/postgresql/data
     healthcheck:
@@ -76,7 +83,7 @@ services:
     profiles: ["cluster"]
     command: ["serve", "--host", "0.0.0.0", "--port", "8000"]
     environment: &instance-env
-      CCMPC_DATABASE: postgresql+psycopg://ccmpc:${POSTGRES_PASSWORD:-change-me}@postgres:5432/ccmpc
+      CCMPC_DATABASE: postgresql+psycopg://ccmpc:${POSTGRES_PASSWORD}@postgres:5432/ccmpc
       CCMPC_INSTANCE_ID: service-a
       CCMPC_LEASE_S: "30"
       CCMPC_WORKDIR: /tmp/ccmpc-work
@@ -84,6 +91,7 @@ services:
       CCMPC_EXECUTOR: tcp://dask-scheduler:8786
     ports:
       - "127.0.0.1:8001:8000"
+    networks: [default, dask]
     depends_on:
       postgres:
         condition: service_healthy
@@ -103,6 +111,12 @@ services:
       CCMPC_INSTANCE_ID: service-b
     ports:
       - "127.0.0.1:8002:8000"
+
+networks:
+  default:
+  # the dask scheduler's and workers' own: no way out, nothing else on it
+  dask:
+    internal: true
 
 volumes:
   ccmpc-data:

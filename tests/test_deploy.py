@@ -101,6 +101,48 @@ def test_dask_profile_runs_a_scheduler_and_single_threaded_workers() -> None:
     )
 
 
+def _cluster(env: dict[str, str]) -> dict:
+    import json
+
+    res = subprocess.run(
+        [_compose(), "-f", str(ROOT / "docker-compose.yml"), "--profile", "cluster", "config"]
+        + ["--format", "json"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+        env={"PATH": "/usr/bin:/bin", **env},
+    )
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)
+
+
+def test_the_database_password_comes_from_the_environment_only() -> None:
+    """No default password: unset, PostgreSQL gets none (and refuses to initialise); set, the
+    database and both instances' URLs take it."""
+    assert "change-me" not in (ROOT / "docker-compose.yml").read_text()
+    unset = _cluster({})["services"]
+    assert unset["postgres"]["environment"]["POSTGRES_PASSWORD"] == ""
+    given = _cluster({"POSTGRES_PASSWORD": "s3cret-of-ours"})["services"]
+    assert given["postgres"]["environment"]["POSTGRES_PASSWORD"] == "s3cret-of-ours"
+    for name in ("service-a", "service-b"):
+        url = given[name]["environment"]["CCMPC_DATABASE"]
+        assert url.startswith("postgresql+psycopg://ccmpc:s3cret-of-ours@postgres:"), url
+
+
+def test_the_dask_scheduler_is_reachable_only_on_its_internal_network() -> None:
+    """The scheduler runs whatever it is sent: it and its workers are on the internal network
+    "dask" only, with no published port; on it besides them only the services that use them."""
+    config = _cluster({"POSTGRES_PASSWORD": "x"})
+    assert config["networks"]["dask"].get("internal") is True
+    services = config["services"]
+    for name in ("dask-scheduler", "dask-worker"):
+        assert set(services[name]["networks"]) == {"dask"}, name
+        assert not services[name].get("ports"), name
+    on_dask = {n for n, svc in services.items() if "dask" in svc.get("networks", {})}
+    assert on_dask == {"dask-scheduler", "dask-worker", "service", "service-a", "service-b"}
+
+
 def test_sweep_results_go_to_a_named_volume_the_image_user_owns() -> None:
     """A bind mount of ./results, missing on a fresh clone, is created owned by root and the
     image's user cannot write it; a named volume starts as a copy of the image's /results."""
