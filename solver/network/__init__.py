@@ -13,11 +13,17 @@ from solver.network.catchments import (
     read_catchments,
 )
 from solver.network.curves import constant, functional, tabular
-from solver.network.description import Severity, check, check_text, errors, key_lines, resolve_inp
+from solver.network.description import Severity, errors, key_lines, resolve_inp
 from solver.network.draft import draft_network
 from solver.network.draft.delays import measure_delays
-from solver.network.load import available_networks, build_network, load_network
-from solver.network.outlets import SIDEFLOW, FreeConduit, Orifice, Pump, Weir
+from solver.network.load import (
+    available_networks,
+    build_network,
+    check,
+    check_text,
+    load_network,
+)
+from solver.network.outlets import SIDEFLOW, Chained, FreeConduit, Orifice, Pump, Weir
 from solver.network.safe_rule import full_tank_flow, limit_flows, safe_rule_problems
 from solver.network.types import (
     CSOStructure,
@@ -35,6 +41,7 @@ from solver.network.types import (
 __all__ = [
     "CSOStructure",
     "Catchments",
+    "Chained",
     "EFDParams",
     "FlowLimit",
     "FreeConduit",

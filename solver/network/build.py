@@ -2,26 +2,48 @@
 
 The description has passed :func:`solver.network.description.check` (names exist, outlets drain
 their tanks); what is refused here is what the internal model cannot represent, each refusal naming
-the key (and its line) that asks for it.
+the key (and its line) that asks for it. Every item (tank, inflow, limit) is built on its own and
+every refusal is collected: :func:`model_problems` gives them all as problems (``network check``
+lists them with the others), :meth:`Builder.network` raises with all of them.
 """
 
 from __future__ import annotations
 
+import math
+import re
+from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from solver.network.curves import StorageCurve, constant, functional, tabular
-from solver.network.description import MODEL_EVENT, NetworkDescription, resolve_inp
+from solver.network.description import (
+    MODEL_EVENT,
+    NetworkDescription,
+    Problem,
+    Severity,
+    resolve_inp,
+)
+from solver.network.description.schema import (
+    InflowSpec,
+    LimitSpec,
+    TankSpec,
+    WeightsSpec,
+    line_of,
+    path_text,
+)
 from solver.network.outlets import (
     BOTTOM,
     SIDE,
     SIDEFLOW,
     TRANSVERSE,
+    Chained,
     Orifice,
     Outlet,
+    Pump,
     Weir,
 )
-from solver.network.pumps import free_conduit, pump
+from solver.network.pumps import conduit_outlet, free_conduit, full_capacity, node_invert, pump
 from solver.network.safe_rule import safe_rule
 from solver.network.types import (
     CSOStructure,
@@ -41,7 +63,11 @@ from solver.swmm import (
     units_refusal,
 )
 
+if TYPE_CHECKING:
+    from solver.network.description.checks import Parts
+
 Loc = tuple[str | int, ...]
+T = TypeVar("T")
 
 
 def _is_number(s: str) -> bool:
@@ -67,6 +93,14 @@ def model_event(sections: dict[str, list[list[str]]]) -> Event:
     return Event(MODEL_EVENT, at("START_DATE", "START_TIME"), at("END_DATE", "END_TIME"), {})
 
 
+class BuildError(NetworkError):
+    """One refusal of the builder: the problem (key path, line, message) and its text."""
+
+    def __init__(self, problem: Problem, text: str) -> None:
+        super().__init__(text)
+        self.problem = problem
+
+
 class Builder:
     def __init__(
         self, d: NetworkDescription, base: Path, inp_path: Path | None, lines: dict[Loc, int]
@@ -77,22 +111,32 @@ class Builder:
             raise NetworkError(f"SWMM model not found: {self.inp}")
         self.sec = read_sections(self.inp, skip=("TIMESERIES",))  # events: inp_events
         self.graph: dict[str, list[tuple[str, str]]] = {}  # node -> [(link, downstream node)]
+        self.link_kind: dict[str, str] = {}  # link -> its section (CONDUITS, ORIFICES, ...)
+        self.link_ends: dict[str, tuple[str, str]] = {}  # link -> (upstream, downstream node)
         for s in ("CONDUITS", "ORIFICES", "WEIRS", "PUMPS", "OUTLETS"):
             for row in self.sec.get(s, []):
                 self.graph.setdefault(row[1], []).append((row[0], row[2]))
+                self.link_kind[row[0]] = s
+                self.link_ends[row[0]] = (row[1], row[2])
         self.storage = {r[0]: r for r in self.sec.get("STORAGE", [])}
         self.outfalls = {r[0] for r in self.sec.get("OUTFALLS", [])}
         self.stops = set(self.storage) | self.outfalls
-        self.paths: dict[str, tuple[str, ...]] = {}  # tank -> links from its outlet to a stop
+        self.paths: dict[str, tuple[str, ...]] = {}  # tank -> links from the tank to a stop
+        self.problems: list[BuildError] = []
+        opts = {r[0].upper(): r[1].upper() for r in self.sec.get("OPTIONS", []) if len(r) >= 2}
+        self.elevation_offsets = opts.get("LINK_OFFSETS", "DEPTH") == "ELEVATION"
 
-    def fail(self, loc: Loc, message: str) -> NetworkError:
-        where = ""
-        for n in range(len(loc), 0, -1):
-            if loc[:n] in self.lines:
-                where = f"line {self.lines[loc[:n]]}: "
-                break
-        key = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc).lstrip(".")
-        return NetworkError(f"{self.d.name}: {where}{key}: {message}")
+    def fail(self, loc: Loc, message: str) -> BuildError:
+        where = line_of(self.lines, loc)
+        key = path_text(loc)
+        text = f"{self.d.name}: {f'line {where}: ' if where else ''}{key}: {message}"
+        return BuildError(Problem(key, where, message), text)
+
+    def offset(self, value: str, node: str) -> float:
+        """A structure's offset above ``node``'s invert ([OPTIONS] LINK_OFFSETS: DEPTH or
+        ELEVATION)."""
+        z = float(value)
+        return z - node_invert(self, node) if self.elevation_offsets else z
 
     def follow(self, start: str, loc: Loc) -> tuple[str, tuple[str, ...]]:
         """The first tank or outfall downstream of ``start``, and the links on the way."""
@@ -101,7 +145,12 @@ class Builder:
             nxt = self.graph.get(node, [])
             if len(nxt) != 1 or node in seen:
                 names = [lk for lk, _ in nxt]
-                raise self.fail(loc, f"cannot follow the flow downstream of {node!r} ({names})")
+                what = "nothing leaves it" if not nxt else f"the flow splits into {names}"
+                raise self.fail(
+                    loc,
+                    f"cannot follow the flow downstream of {node!r} ({what}): the internal "
+                    "model needs one path to a tank or an outfall",
+                )
             seen.add(node)
             links.append(nxt[0][0])
             node = nxt[0][1]
@@ -113,24 +162,17 @@ class Builder:
             raise self.fail(("inp",), refusal)
         if d.wwtp_outfall not in self.outfalls:
             raise self.fail(("wwtp_outfall",), f"outfall {d.wwtp_outfall!r} not in {self.inp}")
-        tanks = tuple(self.tank(i) for i in range(len(d.tanks)))
-        names = {t.name for t in tanks}
-        for i, t in enumerate(tanks):
-            if t.downstream != "WWTP" and t.downstream not in names:
-                raise self.fail(("tanks", i), f"drains to {t.downstream}, which is not a tank")
+        built = self.tanks(list(enumerate(d.tanks)), {t.name for t in d.tanks})
+        tanks = tuple(built.values())
         wwtp_tanks = tuple(t.name for t in tanks if t.downstream == "WWTP")
-        if not wwtp_tanks:
-            raise self.fail(("tanks",), "no tank drains to the treatment plant")
-        # the events listed as time series of the gauges or, without them, the model's period
-        if d.event_series:
-            events = inp_events(self.inp, list(d.gauges), d.event_series)
-        else:
-            events = {MODEL_EVENT: model_event(self.sec)}
-        if not events:
-            raise self.fail(("event_series",), "no time series of the model match this pattern")
-        default = d.default_event or min(events.values(), key=lambda e: e.start).name
-        if default not in events:
-            raise self.fail(("default_event",), f"{default!r} is not an event")
+        inflows = self.inflows(list(enumerate(d.inflows)), {t.name for t in d.tanks})
+        limits = self.limits(list(enumerate(d.limits)), built, complete=True)
+        events, default = self.events()
+        if self.problems:
+            if len(self.problems) == 1:
+                raise self.problems[0]
+            listing = "".join(f"\n  {p}" for p in self.problems)
+            raise NetworkError(f"{d.name}: {len(self.problems)} problem(s):{listing}")
         bc, efd = self.rules()
         limits = self.limits(tanks)
         return Network(
@@ -138,7 +180,7 @@ class Builder:
             inp_path=self.inp,
             dt=float(d.dt),
             tanks=tanks,
-            inflows=self.inflows(names),
+            inflows=inflows,
             csos=tuple(CSOStructure(c.name, c.label or c.name, c.receiving) for c in d.csos),
             weights=Weights(**d.weights.model_dump()),
             wwtp_outfall=d.wwtp_outfall,
@@ -156,6 +198,72 @@ class Builder:
             else {},
             default_event=default,
         )
+
+    def collect(self, loc: Loc, build: Callable[..., T], *args: Any) -> T | None:
+        """``build(*args)``, or None with its refusal kept in :attr:`problems`."""
+        try:
+            return build(*args)
+        except BuildError as exc:
+            self.problems.append(exc)
+            return None
+        except (KeyError, IndexError, ValueError) as exc:  # a row too short, a bad number
+            self.problems.append(self.fail(loc, f"cannot read the model here: {exc}"))
+            return None
+
+    def tanks(
+        self, items: list[tuple[int, TankSpec]], names: set[str], ends: bool = True
+    ) -> dict[int, Tank]:
+        """The tanks that build, by index; each refusal in :attr:`problems`. With ``ends``, a
+        tank draining to something that is not one of ``names`` (or the plant) is refused, and
+        so are tanks none of which drains to the plant."""
+        built: dict[int, Tank] = {}
+        for i, td in items:
+            tank = self.collect(("tanks", i), self.tank, i, td)
+            if tank is not None:
+                built[i] = tank
+        if not ends:
+            return built
+        for i, t in built.items():
+            if t.downstream != "WWTP" and t.downstream not in names:
+                kind = "outfall" if t.downstream in self.outfalls else "storage node"
+                extra = (
+                    f", not the treatment plant {self.d.wwtp_outfall!r}"
+                    if kind == "outfall"
+                    else ", which is not one of the tanks (list that tank too)"
+                )
+                self.problems.append(
+                    self.fail(("tanks", i, "orifice"), f"drains to {kind} {t.downstream!r}{extra}")
+                )
+        if (
+            len(built) == len(items)
+            and items
+            and not any(t.downstream == "WWTP" for t in built.values())
+        ):
+            self.problems.append(self.fail(("tanks",), "no tank drains to the treatment plant"))
+        return built
+
+    def events(self) -> tuple[dict[str, Event], str]:
+        """The events listed as time series of the gauges or, without them, the model's
+        period, and the default event."""
+        d = self.d
+        events: dict[str, Event] = {}
+        try:
+            if d.event_series:
+                events = inp_events(self.inp, list(d.gauges), d.event_series)
+            else:
+                events = {MODEL_EVENT: model_event(self.sec)}
+        except NetworkError as exc:
+            self.problems.append(self.fail(("inp",), str(exc)))
+            return events, MODEL_EVENT
+        if not events:
+            self.problems.append(
+                self.fail(("event_series",), "no time series of the model match this pattern")
+            )
+            return events, MODEL_EVENT
+        default = d.default_event or min(events.values(), key=lambda e: e.start).name
+        if default not in events:
+            self.problems.append(self.fail(("default_event",), f"{default!r} is not an event"))
+        return events, default
 
     def curve(self, i: int, row: list[str]) -> StorageCurve:
         """The tank's storage curve; a constant area comes back as :func:`constant`."""
@@ -178,29 +286,56 @@ class Builder:
         if shape == "FUNCTIONAL":
             a, b, c = (float(x) for x in row[5:8])
             if b == 0.0 or a == 0.0:
+                if a + c <= 0.0:
+                    raise self.fail(loc, "a FUNCTIONAL storage curve needs a positive area")
                 return constant(a + c)
             if a + c <= 0.0 and b < 0.0:
                 raise self.fail(loc, "a FUNCTIONAL storage curve needs a positive area")
             return functional(a, b, c)
         raise self.fail(loc, f"storage shape {shape} not supported")
 
-    def outlet(self, i: int, curve: StorageCurve) -> tuple[Outlet, str]:
-        """The tank's outlet (an orifice, a weir or a pump) and the node it discharges to."""
-        td = self.d.tanks[i]
-        loc: Loc = ("tanks", i, "orifice")
-        if td.orifice is None:  # no structure: the conduit draining the tank, uncontrolled
-            return free_conduit(self, i, loc)
-        prow = next((r for r in self.sec.get("PUMPS", []) if r[0] == str(td.orifice)), None)
-        if prow is not None and prow[1] == td.name:
-            return pump(self, prow, curve, loc), prow[2]
-        orifices = {r[0]: r for r in self.sec.get("ORIFICES", [])}
-        weirs = {r[0]: r for r in self.sec.get("WEIRS", [])}
+    def chain(self, i: int, td: TankSpec, start: str, loc: Loc) -> list[str]:
+        """The conduits from the tank to ``start`` (the node its outlet leaves): none when the
+        outlet leaves the tank, else one conduit leaving each node on the way."""
+        node, seen, via = td.name, {td.name}, []
+        while node != start:
+            nxt = [lk for lk, _ in self.graph.get(node, []) if self.link_kind[lk] == "CONDUITS"]
+            if len(nxt) != 1 or self.link_ends[nxt[0]][1] in seen:
+                leaving = [lk for lk, _ in self.graph.get(td.name, [])]
+                raise self.fail(
+                    loc,
+                    f"{td.orifice!r} does not drain tank {td.name} (neither leaving it nor "
+                    f"after a chain of single conduits; links leaving it: {leaving or 'none'})",
+                )
+            via.append(nxt[0])
+            node = self.link_ends[nxt[0]][1]
+            seen.add(node)
+        return via
+
+    def structure(
+        self, td: TankSpec, curve: StorageCurve, loc: Loc, chained: bool
+    ) -> Orifice | Weir | Pump:
+        """The orifice, weir or pump ``td.orifice`` (its own node's frame: depth and offset
+        above the invert of the node it leaves)."""
+        name = str(td.orifice)
+        kind = self.link_kind.get(name)
         xsections = {r[0]: r for r in self.sec.get("XSECTIONS", [])}
-        if (wrow := weirs.get(str(td.orifice))) is not None and wrow[1] == td.name:
-            kind = wrow[3].upper()
+        if kind == "PUMPS":
+            prow = next(r for r in self.sec["PUMPS"] if r[0] == name)
+            p = pump(self, prow, curve, loc)
+            if chained and p.curve_type == "TYPE1":
+                raise self.fail(
+                    loc,
+                    f"pump {name}: a PUMP1 curve reads its wet well's volume; reached through "
+                    f"conduits from tank {td.name}, its wet well is not the tank",
+                )
+            return p
+        if kind == "WEIRS":
+            wrow = next(r for r in self.sec["WEIRS"] if r[0] == name)
+            wkind = wrow[3].upper()
             contractions = float(wrow[7]) if len(wrow) > 7 and _is_number(wrow[7]) else 0.0
             xrow = xsections[wrow[0]]
-            if kind not in (TRANSVERSE, SIDEFLOW) or xrow[1].upper() != "RECT_OPEN":
+            if wkind not in (TRANSVERSE, SIDEFLOW) or xrow[1].upper() != "RECT_OPEN":
                 raise self.fail(
                     loc,
                     f"weir {wrow[0]}: only rectangular transverse or side-flow "
@@ -208,46 +343,77 @@ class Builder:
                 )
             if contractions != 0.0:
                 raise self.fail(loc, f"weir {wrow[0]}: end contractions are not supported")
-            weir = Weir(
-                wrow[0], float(xrow[2]), float(xrow[3]), float(wrow[5]), float(wrow[4]), kind
+            return Weir(
+                wrow[0],
+                float(xrow[2]),
+                float(xrow[3]),
+                float(wrow[5]),
+                self.offset(wrow[4], wrow[1]),
+                wkind,
             )
-            return weir, wrow[2]
-        orow = orifices.get(str(td.orifice))
-        if orow is None or orow[1] != td.name:
+        if kind != "ORIFICES":
             raise self.fail(
                 loc,
-                f"{td.orifice!r}: only an orifice, a weir or a pump leaving the tank is supported",
+                f"{name!r}: only an orifice, a weir or a pump (leaving the tank or after a chain "
+                "of conduits) is supported",
             )
+        orow = next(r for r in self.sec["ORIFICES"] if r[0] == name)
         xrow = xsections[orow[0]]
-        kind = orow[3].upper()
-        if kind not in (SIDE, BOTTOM) or xrow[1].upper() not in ("RECT_CLOSED", "RECT_OPEN"):
+        okind = orow[3].upper()
+        if okind not in (SIDE, BOTTOM) or xrow[1].upper() not in ("RECT_CLOSED", "RECT_OPEN"):
             raise self.fail(loc, f"orifice {orow[0]}: only rectangular orifices are supported")
-        orifice = Orifice(
+        return Orifice(
             name=orow[0],
             height=float(xrow[2]),
             width=float(xrow[3]),
             cd=float(orow[5]),
-            offset=float(orow[4]),
-            kind=kind,
+            offset=self.offset(orow[4], orow[1]),
+            kind=okind,
         )
-        return orifice, orow[2]
 
-    def tank(self, i: int) -> Tank:
-        td = self.d.tanks[i]
+    def outlet(self, i: int, td: TankSpec, curve: StorageCurve) -> tuple[Outlet, str, list[str]]:
+        """The tank's outlet (an orifice, a weir or a pump, leaving the tank or reached through
+        a chain of conduits; or the one conduit draining it), the node it discharges to and the
+        conduits before it."""
+        loc: Loc = ("tanks", i, "orifice")
+        if td.orifice is None:  # no structure: the conduit draining the tank, uncontrolled
+            outlet, to = free_conduit(self, i, td, loc)
+            return outlet, to, []
+        if td.orifice not in self.link_kind:
+            raise self.fail(loc, f"{td.orifice!r} is not a link of the model")
+        src, dst = self.link_ends[td.orifice]
+        via = self.chain(i, td, src, loc)
+        inner = self.structure(td, curve, loc, bool(via))
+        if not via:
+            return inner, dst, []
+        first = conduit_outlet(self, ("tanks", i, "orifice"), via[0], td.name)
+        caps = [full_capacity(self, c) for c in via[1:]]
+        shift = node_invert(self, td.name) - node_invert(self, src)
+        return Chained(inner, shift, first, min(caps, default=math.inf), tuple(via)), dst, via
+
+    def overflow_crests(self, td: TankSpec, outlet: Outlet, via: list[str]) -> list[float]:
+        """The crests (above the tank's bottom) of the overflow weirs: the weirs leaving the
+        tank, or the node its outlet leaves, other than the outlet."""
+        node = self.link_ends[via[-1]][1] if via else td.name
+        z = node_invert(self, td.name)
+        return [
+            self.offset(w[4], w[1]) + node_invert(self, w[1]) - z
+            for w in self.sec.get("WEIRS", [])
+            if w[1] in (td.name, node) and w[0] != outlet.name and _is_number(w[4])
+        ]
+
+    def tank(self, i: int, td: TankSpec) -> Tank:
+        if td.name not in self.storage:
+            raise self.fail(("tanks", i, "name"), f"{td.name!r} is not a storage node")
         row = self.storage[td.name]
         loc: Loc = ("tanks", i, "orifice")
         curve = self.curve(i, row)
-        outlet, to = self.outlet(i, curve)
+        outlet, to, via = self.outlet(i, td, curve)
         down, path = self.follow(to, loc)
-        self.paths[td.name] = (outlet.name, *path)
+        self.paths[td.name] = (*via, outlet.name, *path)
         # the internal model's full tank: the storage's maximum depth, or the crest of an
-        # overflow weir leaving the tank (other than its outlet) if that is lower: above it the
-        # tank spills
-        crests = [
-            float(w[4])
-            for w in self.sec.get("WEIRS", [])
-            if w[1] == td.name and w[0] != outlet.name and _is_number(w[4])
-        ]
+        # overflow weir (other than its outlet) if that is lower: above it the tank spills
+        crests = self.overflow_crests(td, outlet, via)
         max_depth = min([float(row[2]), *[c for c in crests if c > 0.0]])
         area = curve.constant_area
         return Tank(
@@ -266,43 +432,59 @@ class Builder:
             slack_weight=td.slack_weight,
         )
 
-    def inflows(self, names: set[str]) -> tuple[Inflow, ...]:
-        conduits = {r[0]: r for r in self.sec.get("CONDUITS", [])}
-        outlets = {r[0]: r[2] for r in self.sec.get("SUBCATCHMENTS", []) if len(r) >= 3}
+    def inflows(self, items: list[tuple[int, InflowSpec]], names: set[str]) -> tuple[Inflow, ...]:
         out = []
-        for i, fd in enumerate(self.d.inflows):
-            targets = set()
-            for j, link in enumerate(fd.links):
-                if link not in conduits:
-                    raise self.fail(("inflows", i, "links", j), f"{link!r} is not a conduit")
-                loc: Loc = ("inflows", i, "links", j)
-                targets.add(self.follow(conduits[link][2], loc)[0])
-            for j, sc in enumerate(fd.subcatchments):
-                node, seen = outlets.get(sc, ""), {sc}
-                while node in outlets and node not in seen:  # run-off routed onto another one
-                    seen.add(node)
-                    node = outlets[node]
-                targets.add(self.follow(node, ("inflows", i, "subcatchments", j))[0])
-            if len(targets) != 1 or (tank := targets.pop()) not in names:
-                raise self.fail(("inflows", i), "links must all drain to one tank")
-            out.append(Inflow(fd.name, tuple(fd.links), tank, fd.delay, tuple(fd.subcatchments)))
+        for i, fd in items:
+            inflow = self.collect(("inflows", i), self.inflow, i, fd, names)
+            if inflow is not None:
+                out.append(inflow)
         return tuple(out)
 
-    def limits(self, tanks: tuple[Tank, ...]) -> tuple[FlowLimit, ...]:
+    def inflow(self, i: int, fd: InflowSpec, names: set[str]) -> Inflow:
+        outlets = {r[0]: r[2] for r in self.sec.get("SUBCATCHMENTS", []) if len(r) >= 3}
+        targets: dict[str, str] = {}  # tank -> the first link or subcatchment reaching it
+        for j, link in enumerate(fd.links):
+            loc: Loc = ("inflows", i, "links", j)
+            if link not in self.link_ends:
+                raise self.fail(loc, f"{link!r} is not a link of the model")
+            targets.setdefault(self.follow(self.link_ends[link][1], loc)[0], link)
+        for j, sc in enumerate(fd.subcatchments):
+            node, seen = outlets.get(sc, ""), {sc}
+            while node in outlets and node not in seen:  # run-off routed onto another one
+                seen.add(node)
+                node = outlets[node]
+            loc = ("inflows", i, "subcatchments", j)
+            targets.setdefault(self.follow(node, loc)[0], sc)
+        if len(targets) != 1 or next(iter(targets)) not in names:
+            reach = ", ".join(f"{what} -> {end}" for end, what in targets.items())
+            raise self.fail(("inflows", i), f"links must all drain to one tank ({reach})")
+        tank = next(iter(targets))
+        return Inflow(fd.name, tuple(fd.links), tank, fd.delay, tuple(fd.subcatchments))
+
+    def limits(
+        self, items: list[tuple[int, LimitSpec]], tanks: dict[int, Tank], complete: bool
+    ) -> tuple[FlowLimit, ...]:
+        """The flow limits; ``complete``: every tank was built (else a limit that carries no
+        built tank's outflow is not refused: it may carry a tank that did not build)."""
         out = []
-        by_name = {t.name: t for t in tanks}
-        for i, lim in enumerate(self.d.limits):
+        by_name = {t.name: t for t in tanks.values()}
+        for i, lim in items:
             through = tuple(n for n, path in self.paths.items() if lim.link in path)
             loc: Loc = ("limits", i, "link")
             if not through:
-                raise self.fail(loc, f"{lim.link!r} carries no tank's outflow")
+                if complete:
+                    self.problems.append(self.fail(loc, f"{lim.link!r} carries no tank's outflow"))
+                continue
             passive = [n for n in through if not by_name[n].controlled]
             if passive:
-                raise self.fail(
-                    loc,
-                    f"{lim.link!r} carries the outflow of {', '.join(passive)}, which is not "
-                    "controlled: the internal model limits controlled outflows only",
+                self.problems.append(
+                    self.fail(
+                        loc,
+                        f"{lim.link!r} carries the outflow of {', '.join(passive)}, which is not "
+                        "controlled: the internal model limits controlled outflows only",
+                    )
                 )
+                continue
             out.append(FlowLimit(lim.link, float(lim.max_flow), through))
         return tuple(out)
 
@@ -314,3 +496,53 @@ class Builder:
             base = dict(c.efd.base) if c.efd.base is not None else dict(bc or {})
             efd = EFDParams(base, dict(c.efd.throttle), float(c.efd.trigger_depth))
         return bc, efd
+
+
+_ROOT = re.compile(r"^[A-Za-z_]+(?:\[\d+\])?")
+
+
+def _root(path: str) -> str:
+    """The item a key path belongs to: ``tanks[2].orifice`` -> ``tanks[2]``."""
+    m = _ROOT.match(path)
+    return m.group(0) if m else path
+
+
+def model_problems(
+    parts: Parts, base: Path, inp_path: Path | None, lines: dict[Loc, int], found: list[Problem]
+) -> list[Problem]:
+    """What the builder refuses in a description whose other problems are ``found``: every
+    tank, inflow and limit that is valid so far is built, each refusal a problem with its key
+    path and line. Items with a problem already found are left out, and so is everything when
+    the model cannot be read."""
+    reported = {_root(p.path) for p in found if p.severity is Severity.ERROR}
+    if "inp" in reported or (parts.inp is None and inp_path is None):
+        return []
+    stub = NetworkDescription.model_construct(
+        name=str(parts.raw.get("name", "network")),
+        inp=parts.inp or "",
+        wwtp_outfall=parts.wwtp_outfall or "",
+        gauges=[g for g in parts.gauges if g],
+        event_series=parts.event_series,
+        default_event=parts.default_event,
+        dt=0.0,
+        weights=WeightsSpec.model_construct(
+            river_creek_flow=0.0, wwtp_flow=0.0, roughness=0.0, slack=0.0
+        ),
+        tanks=[],
+    )
+    try:
+        b = Builder(stub, base, inp_path, lines)
+    except (NetworkError, OSError):
+        return []
+    names = set(parts.names("tanks"))
+    tanks = [(i, t) for i, t in enumerate(parts.tanks) if t and f"tanks[{i}]" not in reported]
+    ends = parts.wwtp_outfall is not None and "wwtp_outfall" not in reported
+    built = b.tanks(tanks, names, ends=ends and len(tanks) == len(parts.tanks))
+    inflows = [(i, f) for i, f in enumerate(parts.inflows) if f and f"inflows[{i}]" not in reported]
+    b.inflows(inflows, names)
+    limits = [(i, x) for i, x in enumerate(parts.limits) if x and f"limits[{i}]" not in reported]
+    b.limits(limits, built, complete=len(built) == len(parts.tanks))
+    if parts.event_series is None:
+        b.events()
+    paths = {p.path for p in found}
+    return [e.problem for e in b.problems if e.problem.path not in paths]

@@ -15,13 +15,45 @@ a flow limit applies to the sum of the controlled outflows whose path crosses it
 
 from __future__ import annotations
 
+import tomllib
 from importlib import resources
 from pathlib import Path
 
-from solver.network.build import Builder
-from solver.network.description import InvalidDescription, NetworkDescription, parse
+from solver.network.build import Builder, model_problems
+from solver.network.description import (
+    InvalidDescription,
+    NetworkDescription,
+    Problem,
+    errors,
+    key_lines,
+)
+from solver.network.description.checks import checked, order
 from solver.network.types import Network, NetworkError
 from solver.swmm import InpError
+
+
+def check_text(text: str, base: Path, inp_path: Path | None = None) -> list[Problem]:
+    """Every problem of a description given as text, in one list by line: the description's
+    own (:func:`solver.network.description.check_text`: syntax, schema, names in the model)
+    and what the builder refuses (:func:`solver.network.build.model_problems`: where each
+    outlet drains, what the internal model cannot represent). ``base`` resolves a relative
+    ``inp``."""
+    found = checked(text, base, inp_path)
+    problems = list(found.problems)
+    if found.parts is not None:
+        problems += model_problems(found.parts, base, inp_path, found.lines or {}, problems)
+    return sorted(problems, key=order)
+
+
+def check(path: str | Path, inp_path: str | Path | None = None) -> list[Problem]:
+    """Every problem of the description file at ``path`` (errors and warnings, by line):
+    exactly what :func:`load_network` refuses it for."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        return [Problem("", None, f"cannot read {path}: {exc.strerror}")]
+    return check_text(text, path.parent, Path(inp_path) if inp_path else None)
 
 
 def available_networks() -> list[str]:
@@ -45,8 +77,8 @@ def build_network(
 def load_network(name_or_path: str = "astlingen", inp_path: str | Path | None = None) -> Network:
     """Load a shipped description by name, or a description file by path.
 
-    The description is checked first (:func:`solver.network.description.check`): an invalid one is
-    refused with every problem, its key path and line; nothing runs on it.
+    The description is checked first (:func:`check_text`): an invalid one is refused with every
+    problem, its key path and line; nothing runs on it.
     """
     path = Path(name_or_path)
     if path.suffix == ".toml" and path.exists():
@@ -60,11 +92,19 @@ def load_network(name_or_path: str = "astlingen", inp_path: str | Path | None = 
             )
         base = Path(str(res)).parent
         text = res.read_text(encoding="utf-8")
-    inp = Path(inp_path) if inp_path else None
+    return network_from_text(text, base, Path(inp_path) if inp_path else None, str(name_or_path))
+
+
+def network_from_text(
+    text: str, base: Path, inp_path: Path | None = None, source: str = "description"
+) -> Network:
+    """The network of a description's text, checked first (:func:`check_text`): an invalid
+    one is refused with every problem; ``base`` resolves a relative ``inp``."""
     try:
-        desc, lines = parse(text, base, inp, source=str(name_or_path))
-        return build_network(desc, base, inp, lines)
-    except InvalidDescription as exc:
-        raise NetworkError(str(exc)) from None
+        problems = errors(check_text(text, base, inp_path))
+        if problems:
+            raise NetworkError(str(InvalidDescription(source, problems)))
+        desc = NetworkDescription.model_validate(tomllib.loads(text))
+        return build_network(desc, base, inp_path, key_lines(text))
     except InpError as exc:
-        raise NetworkError(f"{name_or_path}: {exc}") from exc
+        raise NetworkError(f"{source}: {exc}") from exc

@@ -5,7 +5,8 @@ opening (RECT_CLOSED or RECT_OPEN), free outflow (the downstream water level bel
 :meth:`Orifice.flow` is SWMM's ``orifice_getInflow`` for that case; :meth:`setting_for_flow`
 inverts it at the present depth, which is how the MPC turns a planned flow into a setting.
 :class:`Weir` and :class:`Pump` do the same for SWMM's rectangular weirs and pump curves
-(types 1 to 4); :class:`FreeConduit` is the uncontrolled outlet of a tank drained by a conduit.
+(types 1 to 4); :class:`FreeConduit` is the uncontrolled outlet of a tank drained by a conduit;
+:class:`Chained` is a structure reached from the tank through a chain of conduits.
 """
 
 from __future__ import annotations
@@ -333,4 +334,53 @@ class FreeConduit:
         return 1.0
 
 
-Outlet = Orifice | Weir | Pump | FreeConduit
+@dataclass(frozen=True)
+class Chained:
+    """An orifice, weir or pump reached from the tank through a chain of conduits.
+
+    The structure sees the tank's water level (the conduits hold no head loss: the structure
+    backs the water up to the tank): its depth is the tank's depth plus ``shift``, the tank's
+    invert above the invert of the node the structure leaves. The conduits pass at most their
+    own flow: the first one Manning's flow at the tank's depth (as :class:`FreeConduit`), the
+    further ones their full-flow ``capacity``. The outflow is the least of the three; the
+    setting acts on the structure (named by it, as SWMM's control rules).
+    """
+
+    inner: Orifice | Weir | Pump
+    shift: float  # m: the tank's invert minus the invert of the structure's upstream node
+    conduit: FreeConduit  # the conduit leaving the tank
+    capacity: float = math.inf  # m3/s: the least full flow of the further conduits
+    via: tuple[str, ...] = ()  # the conduits, from the tank on
+
+    @property
+    def name(self) -> str:
+        return self.inner.name
+
+    @property
+    def kind(self) -> str:
+        return self.inner.kind
+
+    def _cap(self, depth: float) -> float:
+        return min(self.conduit.flow(1.0, depth), self.capacity)
+
+    def flow(self, setting: float, depth: float) -> float:
+        """Outflow (m3/s) at ``setting`` and the tank's ``depth`` (m)."""
+        if depth <= 0.0:
+            return 0.0
+        return min(self.inner.flow(setting, depth + self.shift), self._cap(depth))
+
+    @property
+    def knee(self) -> float:
+        """The first change of form above the tank's bottom: the structure's knee or the
+        conduit's crown, whichever is lower."""
+        knees = [k for k in (self.inner.knee - self.shift, self.conduit.knee) if k > 1e-9]
+        return min(knees) if knees else 1e-3
+
+    def setting_for_flow(self, flow: float, depth: float) -> float:
+        """The structure's setting passing ``flow``; 1 when the conduits pass no more."""
+        if flow >= self._cap(depth):
+            return 1.0
+        return self.inner.setting_for_flow(flow, depth + self.shift)
+
+
+Outlet = Orifice | Weir | Pump | FreeConduit | Chained

@@ -15,6 +15,7 @@ from solver.swmm import flow_units_of
 
 if TYPE_CHECKING:
     from solver.network.build import Builder, Loc
+    from solver.network.description.schema import TankSpec
 
 #: m3/s per model flow unit (the pump curves' flows are in the model's flow units)
 SI_FLOW = {"CMS": 1.0, "LPS": 1e-3, "MLD": 1.0 / 86.4}
@@ -27,7 +28,8 @@ def _number(s: str) -> float | None:
         return None
 
 
-def _invert(b: Builder, node: str) -> float:
+def node_invert(b: Builder, node: str) -> float:
+    """The invert elevation of ``node`` (0 if the model gives none)."""
     for sec in ("JUNCTIONS", "OUTFALLS", "STORAGE", "DIVIDERS"):
         for r in b.sec.get(sec, []):
             if r[0] == node and len(r) > 1 and (z := _number(r[1])) is not None:
@@ -78,41 +80,52 @@ def pump(b: Builder, row: list[str], curve: StorageCurve, loc: Loc) -> Pump:
         )
     if any(x1 < x0 for (x0, _), (x1, _) in zip(points[:-1], points[1:], strict=False)):
         raise b.fail(loc, f"pump {name}: the x values of curve {row[3]!r} must increase")
-    lift = _invert(b, row[2]) - _invert(b, row[1])
+    lift = node_invert(b, row[2]) - node_invert(b, row[1])
     return Pump(name, kind, tuple(points), lift, curve.volume if kind == "TYPE1" else None)
 
 
-def free_conduit(b: Builder, i: int, loc: Loc) -> tuple[FreeConduit, str]:
+def free_conduit(b: Builder, i: int, td: TankSpec, loc: Loc) -> tuple[FreeConduit, str]:
     """The one conduit leaving tank ``i``, which has no outlet structure, and its end node."""
-    td = b.d.tanks[i]
     conduits = [r for r in b.sec.get("CONDUITS", []) if r[1] == td.name]
     if len(conduits) != 1:
+        others = [lk for lk, _ in b.graph.get(td.name, [])]
         raise b.fail(
             ("tanks", i),
-            f"tank {td.name} has no outlet structure and {len(conduits)} conduits leaving it: "
-            "an uncontrolled tank needs one conduit draining it (or name its outlet in `orifice`)",
+            f"tank {td.name} has no outlet structure and {len(conduits)} conduits leaving it "
+            f"(links leaving it: {others or 'none'}): an uncontrolled tank needs one conduit "
+            "draining it (or name its outlet in `orifice`)",
         )
-    row = conduits[0]
+    return conduit_outlet(b, ("tanks", i), conduits[0][0], td.name), conduits[0][2]
+
+
+def conduit_outlet(b: Builder, loc: Loc, name: str, tank: str) -> FreeConduit:
+    """Conduit ``name`` leaving ``tank`` as an outlet: Manning's flow at the tank's depth."""
+    row = next(r for r in b.sec.get("CONDUITS", []) if r[0] == name)
     xs = next((r for r in b.sec.get("XSECTIONS", []) if r[0] == row[0]), None)
     shape = xs[1].upper() if xs else "?"
     if xs is None or shape not in ("CIRCULAR", "RECT_CLOSED", "RECT_OPEN"):
         raise b.fail(
-            ("tanks", i),
-            f"conduit {row[0]} draining tank {td.name}: shape {shape} is not supported "
+            loc,
+            f"conduit {row[0]} draining tank {tank}: shape {shape} is not supported "
             "(CIRCULAR, RECT_CLOSED, RECT_OPEN)",
         )
     length, n = float(row[3]), float(row[4])
     in_off = _number(row[5]) if len(row) > 5 else 0.0
     out_off = _number(row[6]) if len(row) > 6 else 0.0
-    opts = {r[0].upper(): r[1].upper() for r in b.sec.get("OPTIONS", []) if len(r) >= 2}
-    z1, z2 = _invert(b, row[1]), _invert(b, row[2])
-    if opts.get("LINK_OFFSETS", "DEPTH") == "ELEVATION":
+    z1, z2 = node_invert(b, row[1]), node_invert(b, row[2])
+    if b.elevation_offsets:
         top, bottom = in_off if in_off is not None else z1, out_off if out_off is not None else z2
     else:
         top, bottom = z1 + (in_off or 0.0), z2 + (out_off or 0.0)
     slope = max((top - bottom) / length, MIN_SLOPE) if length > 0 else MIN_SLOPE
     barrels = int(float(xs[6])) if len(xs) > 6 and _number(xs[6]) else 1
-    outlet = FreeConduit(
+    return FreeConduit(
         row[0], shape, float(xs[2]), float(xs[3]), n, slope, top - z1, max(barrels, 1)
     )
-    return outlet, row[2]
+
+
+def full_capacity(b: Builder, name: str) -> float:
+    """Manning's flow of conduit ``name`` flowing full (m3/s)."""
+    row = next(r for r in b.sec.get("CONDUITS", []) if r[0] == name)
+    c = conduit_outlet(b, ("inp",), name, row[1])
+    return c.flow(1.0, c.offset + c.height)

@@ -14,8 +14,16 @@ import numpy as np
 
 from solver.network.curves import StorageCurve
 from solver.network.description import MODEL_EVENT
-from solver.network.outlets import FreeConduit, Outlet, Pump, Weir
+from solver.network.outlets import Chained, FreeConduit, Outlet, Pump, Weir
 from solver.swmm import Event
+
+
+def outlet_text(o: Outlet) -> str:
+    """``bottom orifice 1``, ``transverse weir W1 after conduits C1``, ``conduit C0``."""
+    if isinstance(o, Chained):
+        return f"{outlet_text(o.inner)} after conduits {', '.join(o.via)}"
+    what = {Weir: "weir", Pump: "pump", FreeConduit: ""}.get(type(o), "orifice")
+    return f"{o.kind.lower()} {what} {o.name}".replace("  ", " ").strip()
 
 
 class NetworkError(ValueError):
@@ -61,6 +69,21 @@ class Tank:
         if self.curve is None:
             return self.area * depth
         return self.curve.volume(depth)
+
+    def area_at(self, depth: float) -> float:
+        """The surface area (m2) at ``depth`` (m): the constant area, or the storage curve's."""
+        return self.area if self.curve is None else self.curve.area(depth)
+
+    @property
+    def figures(self) -> str:
+        """The numbers the internal model uses, as ``network init`` and ``network check``
+        print them: the full volume, the area from empty to full, the full outflow."""
+        a0, a1 = self.area_at(0.0), self.area_at(self.max_depth)
+        area = f"{a0:.1f}" if abs(a1 - a0) < 0.05 else f"{a0:.1f}..{a1:.1f}"
+        return (
+            f"{self.max_volume:>10.1f} m3, depth {self.max_depth:.3f} m, area {area} m2,"
+            f" max outflow {self.max_flow:.4f} m3/s"
+        )
 
     @property
     def max_flow(self) -> float:
@@ -314,14 +337,12 @@ class Network:
         for t in self.tanks:
             ctrl = " (controlled)" if t.controlled else ""
             delay = f", delay {t.delay}" if t.downstream != "WWTP" else ""
-            o = t.orifice
-            what = {Weir: "weir", Pump: "pump", FreeConduit: ""}.get(type(o), "orifice")
-            desc = f"{o.kind.lower()} {what}".strip()
             out.append(
-                f"  {t.name:<10} {t.max_volume:>10.1f} m3  {desc} "
-                f"{o.name}{ctrl} -> {t.downstream}{delay}; overflow to {t.receiving}"
+                f"  {t.name:<10} {t.figures}\n  {'':<10} {outlet_text(t.orifice)}{ctrl}"
+                f" -> {t.downstream}{delay}; overflow to {t.receiving}"
             )
-        out.append(f"  controlled outlets: {', '.join(t.orifice.name for t in self.controlled)}")
+        controlled = ", ".join(t.orifice.name for t in self.controlled)
+        out.append(f"  controlled outlets: {controlled or 'none'}")
         waters = ", ".join(f"{r} (weight {w:g})" for r, w in self.receiving_waters.items())
         out.append(f"  receiving waters: {waters}")
         out.append(f"  treatment plant: {self.wwtp_outfall} (from {', '.join(self.wwtp_tanks)})")

@@ -31,14 +31,15 @@ def shipped(name: str) -> dict:
 @pytest.mark.parametrize("name", pystorms_models())
 def test_every_pystorms_model_drafts_a_valid_description_or_says_why_not(name, tmp_path):
     draft = draft_network(model_path(name), inp_spec=f"pystorms:{name}")
-    text = draft.to_toml()
-    tomllib.loads(text)  # always well-formed TOML
+    done = draft.finish()
+    if done.network is None:  # refused, each reason naming what of the model
+        assert done.refusals and done.text == "" or done.refusals
+        return
+    tomllib.loads(done.text)  # always well-formed TOML
     out = tmp_path / f"{name}.toml"
-    out.write_text(text, encoding="utf-8")
-    problems = errors(check(out))
-    if problems:  # only when the draft said what it cannot handle, in the file too
-        assert draft.cannot and "# CANNOT HANDLE:" in text, [str(p) for p in problems]
-    summary = draft.summary()
+    out.write_text(done.text, encoding="utf-8")
+    assert errors(check(out)) == []
+    summary = draft.summary(done.network)
     assert all(t.name in summary for t in draft.tanks)
 
 
@@ -93,7 +94,9 @@ def test_theta_draft():
     ]
     assert [lim["link"] for lim in got["limits"]] == ["8"]  # the downstream flow limit's link
     assert all(t.downstream == "WWTP" and t.volume == pytest.approx(2000) for t in draft.tanks)
-    assert "TODO" in draft.to_toml() and "WWTP (TO CHECK): O" in draft.summary()
+    done = draft.finish()
+    assert done.network is not None and "TODO" in done.text
+    assert "WWTP (TO CHECK): O" in draft.summary(done.network)
 
 
 def test_theta_delays_measured_by_lagged_correlation(tmp_path):

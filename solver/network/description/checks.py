@@ -353,23 +353,27 @@ def _todo_warnings(text: str) -> list[Problem]:
 
 def check_text(text: str, base: Path, inp_path: Path | None = None) -> list[Problem]:
     """Every problem of a description given as text; ``base`` resolves a relative ``inp``."""
-    return _checked(text, base, inp_path).problems
+    return checked(text, base, inp_path).problems
 
 
 @dataclass
-class _Checked:
+class Checked:
+    """What :func:`checked` found: the problems, the typed description (None: not valid
+    against the schema), the lines of the keys and the parts valid on their own."""
+
     problems: list[Problem]
-    description: NetworkDescription | None = None  # None: not valid against the schema
+    description: NetworkDescription | None = None
     lines: dict[Loc, int] | None = None
+    parts: Parts | None = None
 
 
-def _checked(text: str, base: Path, inp_path: Path | None) -> _Checked:
+def checked(text: str, base: Path, inp_path: Path | None) -> Checked:
     """The problems of :func:`check_text`, with the typed description and the key lines."""
     try:
         raw: dict[str, Any] = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"line (\d+)", str(exc))
-        return _Checked(
+        return Checked(
             [
                 Problem(
                     "",
@@ -389,9 +393,9 @@ def _checked(text: str, base: Path, inp_path: Path | None) -> _Checked:
     d = Parts.of(raw)
     problems += _consistency(d, lines)
     if d.inp is None and inp_path is None:
-        return _Checked(sorted(problems, key=_order), desc, lines)
+        return Checked(sorted(problems, key=order), desc, lines, d)
     problems += _model_problems(d, base, inp_path, lines)
-    return _Checked(sorted(problems, key=_order), desc, lines)
+    return Checked(sorted(problems, key=order), desc, lines, d)
 
 
 def _model_problems(
@@ -461,14 +465,14 @@ def parse(
 ) -> tuple[NetworkDescription, dict[Loc, int]]:
     """The typed description of ``text`` and the lines of its keys; raises
     :class:`InvalidDescription` with every error of :func:`check_text` (warnings pass)."""
-    checked = _checked(text, base, inp_path)
-    problems = errors(checked.problems)
+    found = checked(text, base, inp_path)
+    problems = errors(found.problems)
     if problems:
         raise InvalidDescription(source, problems)
-    if checked.description is None or checked.lines is None:  # no error, yet not valid
+    if found.description is None or found.lines is None:  # no error, yet not valid
         return NetworkDescription.model_validate(tomllib.loads(text)), key_lines(text)
-    return checked.description, checked.lines
+    return found.description, found.lines
 
 
-def _order(p: Problem) -> tuple[int, str]:
+def order(p: Problem) -> tuple[int, str]:
     return (p.line or 0, p.path)

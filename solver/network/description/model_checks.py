@@ -1,6 +1,8 @@
 """The checks of a description against its SWMM model: every name that must exist in the .inp
 (storage nodes, outlets, outfalls, gauges, links, subcatchments, junctions) does, each outlet
-drains its tank, the default event and the event pattern exist (used by :mod:`.checks`)."""
+leaves its tank or follows a chain of conduits from it, the default event and the event pattern
+exist (used by :mod:`.checks`). Where the flow goes from there, and what the internal model cannot
+represent, is the builder's check (:func:`solver.network.build.model_problems`)."""
 
 from __future__ import annotations
 
@@ -18,7 +20,6 @@ from solver.network.description.schema import (
     line_of,
     path_text,
 )
-from solver.network.draft.hydraulics import follow
 from solver.swmm import InpModel, LinkKind, NodeKind, units_refusal
 
 OUTLET_KINDS = (LinkKind.ORIFICE, LinkKind.WEIR, LinkKind.PUMP, LinkKind.OUTLET)
@@ -140,38 +141,16 @@ class ModelChecker:
                 return
             node = nxt[0].dst
             seen.add(node)
-        end = follow(m, link.dst, set(m.storage)).end
-        names = set(self.d.names("tanks"))
-        if m.nodes[end].kind is NodeKind.STORAGE and end not in names:
-            self.add(
-                ("tanks", i, "orifice"),
-                f"drains to storage node {end!r}, which is not one of the tanks",
-                "list that tank too",
-            )
-        elif m.nodes[end].kind is NodeKind.OUTFALL and end != (self.d.wwtp_outfall or end):
-            self.add(
-                ("tanks", i, "orifice"),
-                f"drains to outfall {end!r}, not to the treatment plant {self.d.wwtp_outfall!r}",
-                sev=Severity.WARNING,
-            )
+        # where it drains to (one path, to a tank or the plant): the builder's check
 
     def inflow(self, i: int, f: InflowSpec) -> None:
-        m, names = self.m, set(self.d.names("tanks"))
-        for j, name in enumerate(f.links):
+        m = self.m
+        for j, name in enumerate(f.links):  # where they drain to: the builder's check
             if name not in m.links:
                 self.add(
                     ("inflows", i, "links", j),
                     f"{name!r} is not a link of the model",
                     _some([n for n, lk in m.links.items() if lk.kind is LinkKind.CONDUIT]),
-                )
-                continue
-            dst = m.links[name].dst
-            end = dst if dst in m.storage else follow(m, dst, set(m.storage)).end
-            if end not in names:
-                self.add(
-                    ("inflows", i, "links", j),
-                    f"{name!r} drains to {end!r}, not to a tank",
-                    "a link upstream of one of the tanks",
                 )
         for j, name in enumerate(f.subcatchments):
             if name not in m.subcatchments:
@@ -185,7 +164,7 @@ class ModelChecker:
         from solver.swmm import inp_events
 
         assert self.d.event_series is not None
-        gauges = [g for g in self.d.gauges if g]
+        gauges = [g for g in self.d.gauges if g and g in self.m.gauges]  # others: reported
         found = inp_events(self.m.path, gauges, self.d.event_series)
         default = self.d.default_event
         if default is not None and default not in found and found:
@@ -199,5 +178,4 @@ class ModelChecker:
                 ("event_series",),
                 "no time series of the model match this pattern",
                 'e.g. "{event}raingage{index}" for series oct2005raingage1 read by RG1',
-                Severity.WARNING,
             )

@@ -160,7 +160,7 @@ class NetworkDescription(BaseModel):
     inp: str = Name
     dt: float = Field(gt=0)
     wwtp_outfall: str = Name
-    gauges: list[str] = Field(min_length=1)
+    gauges: list[str]  # may be empty: a model without rain gauges (constant inflows)
     event_series: str | None = Field(default=None, pattern=r"\{event\}")
     # default: "model" without event_series, else the earliest of the events it names
     default_event: str | None = Field(default=None, min_length=1)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from solver.network.draft.hydraulics import FlowPath, follow, full_flow, travel_time, upstream_nodes
 from solver.swmm import (
@@ -20,6 +21,9 @@ from solver.swmm import (
     read_inp,
     units_refusal,
 )
+
+if TYPE_CHECKING:
+    from solver.network.types import Network
 
 DEFAULT_DT = 300.0
 CONTROL_KINDS = (LinkKind.ORIFICE, LinkKind.WEIR, LinkKind.PUMP, LinkKind.OUTLET)
@@ -72,6 +76,7 @@ class LimitDraft:
     max_flow: float
     why: str
     todo: str | None = None
+    refused: str | None = None  # why check refuses it (written as a comment, not a limit)
 
 
 @dataclass
@@ -95,15 +100,63 @@ class Draft:
     limits: list[LimitDraft]
     cannot: list[str]  # what the draft cannot handle, in words
 
-    def to_toml(self) -> str:
+    def to_toml(self, network: Network | None = None) -> str:
         from solver.network.draft.toml_out import draft_to_toml
 
-        return draft_to_toml(self)
+        return draft_to_toml(self, network)
 
-    def summary(self) -> str:
+    def summary(self, network: Network) -> str:
         from solver.network.draft.toml_out import draft_summary
 
-        return draft_summary(self)
+        return draft_summary(self, network)
+
+    def finish(self) -> Finished:
+        """The description as check accepts it, and the network built from it; or, when the
+        model cannot be drafted so, every reason, each naming the model's element.
+
+        The text is checked as ``network check`` checks it: a flow limit check refuses (on a
+        link no controlled outflow crosses, or one an uncontrolled outflow crosses too) is
+        written as a comment saying why; any other problem refuses the model."""
+        from solver.network.load import check_text, network_from_text
+
+        if self.cannot:
+            return Finished("", None, list(self.cannot))
+        base, inp = self.model.path.parent, self.model.path
+        while True:
+            text = self.to_toml()
+            problems = [p for p in check_text(text, base, inp) if p.severity.value == "error"]
+            written = [lim for lim in self.limits if lim.refused is None and lim.max_flow > 0]
+            at_limits = [(m, p) for p in problems if (m := _LIMIT.match(p.path))]
+            if not at_limits or len(at_limits) < len(problems):
+                break
+            for m, p in at_limits:
+                written[int(m.group(1))].refused = p.message
+        if problems:
+            return Finished(text, None, [self.element(p.path) + p.message for p in problems])
+        network = network_from_text(text, base, inp, self.name)
+        return Finished(self.to_toml(network), network, [])
+
+    def element(self, path: str) -> str:
+        """The model's element a problem of the drafted text is about, as a prefix."""
+        m = re.match(r"(tanks|inflows)\[(\d+)\]", path)
+        if m and m.group(1) == "tanks" and int(m.group(2)) < len(self.tanks):
+            return f"tank {self.tanks[int(m.group(2))].name}: "
+        if m and int(m.group(2)) < len(self.inflows):
+            f = self.inflows[int(m.group(2))]
+            return f"inflow of {f.tank} ({', '.join(f.links + f.subcatchments)}): "
+        return f"{path}: " if path else ""
+
+
+_LIMIT = re.compile(r"^limits\[(\d+)\]")
+
+
+@dataclass
+class Finished:
+    """:meth:`Draft.finish`: the text and network, or the reasons the model is refused."""
+
+    text: str
+    network: Network | None
+    refusals: list[str]
 
 
 def natural_key(name: str) -> list[object]:
@@ -125,7 +178,7 @@ def draft_network(
     model = read_inp(inp_path)
     cannot: list[str] = []
     if (refusal := units_refusal(model.flow_units)) is not None:
-        cannot.append(refusal)
+        cannot.append(f"[OPTIONS] FLOW_UNITS: {refusal}")
     if not model.storage:
         cannot.append("no [STORAGE] nodes: the internal model needs at least one tank")
     tanks = [_draft_tank(model, s, dt) for s in model.storage.values()]
@@ -140,7 +193,7 @@ def draft_network(
         if t.storage.shape not in ("TABULAR", "FUNCTIONAL"):
             cannot.append(f"tank {t.name}: storage shape {t.storage.shape} is not read")
         if t.outlet is None and not _drains_by_one_conduit(model, t.name):
-            cannot.append(f"tank {t.name}: no outlet structure found downstream")
+            cannot.append(_no_outlet(model, t.name))
     gauges = sorted(model.gauges, key=natural_key)
     pattern, events = _event_pattern(model, gauges)
     receiving: dict[str, str] = {}
@@ -171,24 +224,40 @@ def draft_network(
 
 def _find_outlet(model: InpModel, tank: str) -> tuple[Link | None, list[str], list[Link]]:
     """The outlet structure of ``tank`` (leaving it, or after a chain of conduits), the conduits
-    before it, and the other structures leaving the tank (overflow candidates)."""
+    before it, and the other structures leaving the tank or that node (overflow candidates).
+
+    An orifice, pump or outlet leaving the tank comes first; then a structure after a chain of
+    single conduits (as in pystorms' delta and epsilon); a weir leaving the tank last (weirs
+    beside a conduit mostly overflow)."""
     leaving = model.links_from(tank)
     structures = [lk for lk in leaving if lk.kind in CONTROL_KINDS]
     # the through-flow outlet: an orifice, pump or outlet before a weir (weirs mostly overflow)
     rank = {LinkKind.ORIFICE: 0, LinkKind.PUMP: 1, LinkKind.OUTLET: 2, LinkKind.WEIR: 3}
-    if structures:
-        structures.sort(key=lambda lk: (lk.name not in model.controlled_links, rank[lk.kind]))
+    structures.sort(key=lambda lk: (lk.name not in model.controlled_links, rank[lk.kind]))
+    if structures and structures[0].kind is not LinkKind.WEIR:
         return structures[0], [], structures[1:]
+    chained, via, others = _chained_outlet(model, tank, rank)
+    if chained is not None:
+        return chained, via, structures + others
+    if structures:
+        return structures[0], [], structures[1:]
+    return None, via, []
+
+
+def _chained_outlet(
+    model: InpModel, tank: str, rank: dict[LinkKind, int]
+) -> tuple[Link | None, list[str], list[Link]]:
+    """The first structure after a chain of single conduits from ``tank``."""
     via: list[str] = []
     node = tank
     seen = {tank}
-    while True:  # a chain of single conduits to the first structure (as in pystorms' delta)
+    while True:
         out = model.links_from(node)
         conduits = [lk for lk in out if lk.kind is LinkKind.CONDUIT]
         structs = sorted(
             (lk for lk in out if lk.kind in CONTROL_KINDS), key=lambda lk: rank[lk.kind]
         )
-        if structs:
+        if structs and node != tank:
             return structs[0], via, structs[1:]
         if len(conduits) != 1:
             return None, via, []
@@ -394,6 +463,23 @@ def _receiving_why(name: str, tanks: list[TankDraft]) -> str:
     if name == "flooding":
         return f"{names} overflow by node flooding"
     return f"the overflow weirs of {names} reach outfall {name}"
+
+
+def _no_outlet(model: InpModel, tank: str) -> str:
+    """Why ``tank`` has no outlet the internal model can take, naming the links at it."""
+    leaving = model.links_from(tank)
+    filled = ", ".join(f"{lk.kind.value} {lk.name}" for lk in model.links_to(tank))
+    if not leaving:
+        by = f" (filled by {filled})" if filled else ""
+        return (
+            f"tank {tank}: no link leaves it{by}: nothing drains it, and the internal model"
+            " needs an outlet for every tank"
+        )
+    names = ", ".join(f"{lk.kind.value} {lk.name}" for lk in leaving)
+    return (
+        f"tank {tank}: no orifice, weir or pump leaves it or follows a chain of single conduits"
+        f" from it, and it is not drained by one conduit alone (leaving it: {names})"
+    )
 
 
 def _drains_by_one_conduit(model: InpModel, tank: str) -> bool:

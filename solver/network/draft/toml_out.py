@@ -10,6 +10,7 @@ from solver.network.draft.hydraulics import FlowPath
 
 if TYPE_CHECKING:
     from solver.network.draft.draft import Draft, InflowDraft, TankDraft
+    from solver.network.types import Network
 
 COMMENT_COLUMN = 32
 DEFAULT_WEIGHTS = (  # Astlingen's weights, as a starting point
@@ -47,7 +48,9 @@ def path_text(path: FlowPath | None) -> str:
     return " -> ".join([*(f"{lk.name} -> {lk.dst}" for lk in path.links)]) or path.end
 
 
-def draft_to_toml(d: Draft) -> str:
+def draft_to_toml(d: Draft, network: Network | None = None) -> str:
+    """The description's text; ``network``: the network built from it, whose numbers (volume,
+    area, outflow) the tanks' comments give."""
     m = d.model
     out = [
         f"# Network description drafted from {m.path.name} by `ccmpc network init`.",
@@ -106,7 +109,8 @@ def draft_to_toml(d: Draft) -> str:
         )
         out.append(line(q(name), "1.0", why, todo))
     for t in d.tanks:
-        out += ["", *tank_lines(t)]
+        built = network.tank(t.name).figures.strip() if network is not None else None
+        out += ["", *tank_lines(t, built)]
     for f in d.inflows:
         out += ["", *inflow_lines(f)]
     for node, label, receiving in d.csos:
@@ -125,6 +129,14 @@ def draft_to_toml(d: Draft) -> str:
             ),
         ]
     for lim in d.limits:
+        if lim.refused is not None:
+            out += [
+                "",
+                f"# [[limits]]   # TODO: not a limit check accepts: {lim.refused}",
+                f"# link = {q(lim.link)}   # {lim.why}",
+                f"# max_flow = {num(lim.max_flow)}",
+            ]
+            continue
         if lim.max_flow <= 0:
             out += [
                 "",
@@ -156,22 +168,11 @@ def draft_to_toml(d: Draft) -> str:
     return "\n".join(out) + "\n"
 
 
-def tank_lines(t: TankDraft) -> list[str]:
+def tank_lines(t: TankDraft, built: str | None = None) -> list[str]:
+    """The tank's table; ``built``: the internal model's numbers (:attr:`Tank.figures`)."""
     s = t.storage
     shape = f"{s.shape} {s.curve}" if s.curve else s.shape
-    area = (
-        f"area {num(round(s.area(0.0), 3))}"
-        if s.constant_area
-        else f"area {num(round(s.area(0.0), 3))}..{num(round(s.area(s.max_depth), 3))}"
-    )
-    lines = [
-        "[[tanks]]",
-        line(
-            "name",
-            q(t.name),
-            f"{shape}, {area}, depth {num(s.max_depth)}, volume {num(round(t.volume, 1))}",
-        ),
-    ]
+    lines = ["[[tanks]]", line("name", q(t.name), f"{shape}: {built}" if built else shape)]
     if t.outlet is not None:
         via = f" after conduits {', '.join(t.outlet_via)}" if t.outlet_via else ""
         lines.append(
@@ -249,28 +250,33 @@ def inflow_lines(f: InflowDraft) -> list[str]:
     return lines
 
 
-def draft_summary(d: Draft) -> str:
-    vol = "ft3" if d.model.us_units else "m3"
+def draft_summary(d: Draft, network: Network) -> str:
+    """What init drafted, with the numbers of the network built from it (those of ``network
+    check``)."""
+    from solver.network.types import outlet_text
+
     out = [f"{d.name}: {len(d.tanks)} tanks from {d.model.path.name}"]
-    for t in d.tanks:
-        outlet = (
-            f"{t.outlet.kind.value} {t.outlet.name}{' (controlled)' if t.controlled else ''}"
-            if t.outlet
-            else "no outlet"
-        )
-        delay = f", delay {t.delay}" if t.downstream != "WWTP" and t.delay is not None else ""
+    for t in network.tanks:
+        ctrl = " (controlled)" if t.controlled else ""
+        delay = f", delay {t.delay}" if t.downstream != "WWTP" else ""
+        td = next(x for x in d.tanks if x.name == t.name)
+        over = f"weir to {td.overflow.reaches}" if td.overflow.kind == "weir" else "flooding"
         out.append(
-            f"  {t.name:<10} {t.volume:>12.1f} {vol}  {outlet} -> {t.downstream}{delay};"
-            f" overflow: {t.overflow.kind}"
-            f"{' to ' + t.overflow.reaches if t.overflow.reaches else ''}"
+            f"  {t.name:<10} {t.figures}\n  {'':<10} {outlet_text(t.orifice)}{ctrl}"
+            f" -> {t.downstream}{delay}; overflow: {over}"
         )
-    controlled = [t.outlet.name for t in d.tanks if t.controlled and t.outlet]
+    controlled = [t.orifice.name for t in network.controlled]
     out.append(f"  controlled outlets: {', '.join(controlled) or 'none'}")
     out.append(f"  receiving waters: {', '.join(d.receiving_waters) or 'none'}")
     out.append(f"  WWTP (TO CHECK): {d.wwtp} ({d.wwtp_why})")
-    out.append(f"  gauges: {', '.join(f'{g}<-{s}' for g, s in d.gauge_series.items())}")
+    gauges = ", ".join(f"{g}<-{s}" for g, s in d.gauge_series.items())
+    out.append(f"  gauges: {gauges or 'none (the model has no rain gauge)'}")
     out.append(f"  inflows: {', '.join(f'{f.name}->{f.tank}' for f in d.inflows) or 'none'}")
-    if d.limits:
-        out.append("  limits: " + ", ".join(f"{lim.link} {lim.max_flow:g}" for lim in d.limits))
-    out += [f"  cannot handle: {c}" for c in d.cannot]
+    for fl in network.limits:
+        out.append(f"  limit: link {fl.link} <= {fl.max_flow:g} m3/s ({', '.join(fl.tanks)})")
+    for lim in d.limits:
+        if lim.refused is not None:
+            out.append(f"  not a limit: link {lim.link} ({lim.refused})")
+        elif lim.max_flow <= 0:
+            out.append(f"  limit to fill in: link {lim.link} ({lim.why})")
     return "\n".join(out)

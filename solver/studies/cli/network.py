@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from solver.network import Severity, check, draft_network, errors
+from solver.network import check, draft_network, errors
 from solver.swmm import InpParseError
 
 network_app = typer.Typer(
@@ -53,7 +53,9 @@ def init(
         float, typer.Option(min=1.0, help="Sampling time of the internal model, s.")
     ] = 300.0,
 ) -> None:
-    """Draft a network description from a SWMM model; print a summary to check it by."""
+    """Draft a network description from a SWMM model; print a summary to check it by (the
+    numbers `network check` uses). A model it cannot draft so that check accepts it: exit 2,
+    every reason naming the model's element, nothing written."""
     inp, spec = _model(model)
     if out.suffix != ".toml":
         raise _fail(f"--out {out}: a description is a .toml file")
@@ -63,15 +65,20 @@ def init(
         spec = Path(os.path.relpath(inp.resolve(), out.resolve().parent)).as_posix()
     try:
         draft = draft_network(inp, inp_spec=spec, name=name, dt=dt)
+        done = draft.finish()
     except InpParseError as exc:
         raise _fail(str(exc)) from None
+    if done.network is None:
+        for reason in done.refusals:
+            typer.echo(f"Error: {inp.name}: {reason}", err=True)
+        raise _fail(f"{inp.name}: cannot draft a description of this model; nothing written")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(draft.to_toml(), encoding="utf-8")
+        out.write_text(done.text, encoding="utf-8")
     except OSError as exc:
         raise _fail(f"cannot write {out}: {exc.strerror}") from None
-    typer.echo(draft.summary())
-    todo = draft.to_toml().count("TODO")
+    typer.echo(draft.summary(done.network))
+    todo = done.text.count("TODO")
     typer.echo(
         f"Wrote {out}: fill in the {todo} TODO(s), then run `ccmpc network check {out}`.",
         err=True,
@@ -95,15 +102,15 @@ def check_cmd(
     ],
 ) -> None:
     """Validate a description against its model: every problem with key, line and what is
-    allowed (exit 2), or "ok" and the network's summary with its safe rule; a limit that the
-    outlets break fully open with every tank full, or that the safe rule breaks, is a
-    warning."""
+    allowed on stdout (exit 2 if any is an error), or "ok" and the network's summary with its
+    safe rule; a limit that the outlets break fully open with every tank full, or that the safe
+    rule breaks, is a warning."""
     path = description_path(description)
     if not path.is_file():
         raise _fail(f"no such description: {description}")
     problems = check(path)
     for p in problems:
-        typer.echo(f"{path}: {p}", err=p.severity is Severity.ERROR)
+        typer.echo(f"{path}: {p}")
     if errors(problems):
         n = len(errors(problems))
         raise _fail(f"{path}: {n} problem(s); nothing runs on an invalid network")
@@ -111,8 +118,9 @@ def check_cmd(
 
     try:
         net = load_network(str(path))
-    except NetworkError as exc:
-        raise _fail(str(exc)) from None
+    except NetworkError as exc:  # check and load are one: this is a bug of check
+        typer.echo(f"{path}: error: {exc}")
+        raise _fail(f"{path}: the network does not load") from None
     lines = key_lines(path.read_text(encoding="utf-8"))
     for p in safe_rule_problems(net.safe_rule, net.limits, lines):  # the built outlets' flows
         typer.echo(f"{path}: {p}")
