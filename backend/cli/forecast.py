@@ -14,7 +14,15 @@ from typing import Annotated
 import typer
 
 from solver.plant import RunParams
-from solver.studies import DEFAULTS, EventOpt, WorkdirOpt, check_output, open_workdir, validated
+from solver.studies import (
+    DEFAULTS,
+    EventOpt,
+    NetworkOpt,
+    WorkdirOpt,
+    check_output,
+    open_workdir,
+    validated,
+)
 
 forecast_app = typer.Typer(help="Forecast files.", no_args_is_help=True)
 
@@ -31,6 +39,7 @@ def forecast_export(
     ctx: typer.Context,
     out: Annotated[Path, typer.Option(help="File to write.")],
     event: EventOpt = DEFAULTS.event,
+    network: NetworkOpt = DEFAULTS.network,
     bound: Annotated[float, typer.Option(help="Uncertainty bound p.")] = DEFAULTS.bound,
     scale: Annotated[float, typer.Option(help="Scaled bias a.")] = DEFAULTS.scale,
     offset: Annotated[float, typer.Option(help="Offset bias b, m3/s.")] = DEFAULTS.offset,
@@ -43,14 +52,16 @@ def forecast_export(
     """Write an event's synthetic inflow forecast (the paper's model) as an upload file."""
     from backend.services.exports import event_forecast_file
 
-    asked = RunParams(event=event, bound=bound, scale=scale, offset=offset, seed=seed)
-    network = validated(ctx, asked)
-    event = asked.event_on(network)
+    asked = RunParams(
+        event=event, network=network, bound=bound, scale=scale, offset=offset, seed=seed
+    )
+    net = validated(ctx, asked)
+    event = asked.event_on(net)
     check_output(ctx, out, "--out", "file")
     check_output(ctx, workdir, "--workdir")
     with open_workdir(workdir) as wd:
         data = event_forecast_file(
-            network, event, wd, format.value, scale=scale, offset=offset, bound=bound, seed=seed
+            net, event, wd, format.value, scale=scale, offset=offset, bound=bound, seed=seed
         )
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")

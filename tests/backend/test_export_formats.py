@@ -56,3 +56,24 @@ def test_every_format_reads_back_the_same_forecast(tmp_path: Path, sim_workdir: 
         assert got.reference_time == REF and got.dt == 300.0, fmt
         assert np.array_equal(got.mean, mean), fmt  # full precision in every format
         assert np.array_equal(got.std, std), fmt
+
+
+def test_export_takes_the_network_and_knows_its_events(tmp_path: Path) -> None:
+    """``--network theta --event model``: theta's own event, theta's inflow points (it had no
+    ``--network`` and ``model`` was "unknown event 'model'; known: aug2000, ...")."""
+    out = tmp_path / "theta.csv"
+    args = ["forecast", "export", "--network", "theta", "--event", "model", "--out", str(out)]
+    result = CliRunner().invoke(cli.app, [*args, "--workdir", str(tmp_path / "wd")])
+    assert result.exit_code == 0, result.output
+    got = parse_inflow(out.read_bytes(), inflows=("w1", "w2"), fmt="csv")
+    assert got.reference_time == datetime(2018, 2, 25, tzinfo=UTC) and got.dt == 300.0
+    assert got.mean.shape[1] == 2 and float(got.mean.max()) > 0
+    wrong = CliRunner().invoke(cli.app, [*args[:-4], "--event", "oct2005", "--out", str(out)])
+    assert wrong.exit_code == 2 and "unknown event 'oct2005'" in wrong.output
+
+
+def test_montecarlo_takes_the_network_and_knows_its_events(tmp_path: Path) -> None:
+    args = ["montecarlo", "--network", "theta", "--runs", "1", "--out", str(tmp_path)]
+    wrong = CliRunner().invoke(cli.app, [*args, "--event", "oct2005"])
+    assert wrong.exit_code == 2 and "unknown event 'oct2005'" in wrong.output
+    assert "model" in wrong.output  # theta's events are named

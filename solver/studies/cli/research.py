@@ -401,6 +401,7 @@ def montecarlo(
     horizon: HorizonOpt = DEFAULTS.horizon,
     solver: SolverOpt = None,
     formulation: FormulationOpt = None,
+    network: NetworkOpt = DEFAULTS.network,
     executor: ExecutorOpt = None,
     workers: WorkersOpt = None,
     out: Annotated[
@@ -429,9 +430,10 @@ def montecarlo(
         horizon=horizon,
         solver=solver,
         formulation=formulation,
+        network=network,
     )
-    network = validated(ctx, replace(base, seed=seed))  # the seeds are seed .. seed + runs - 1
-    base = base.for_network(network)
+    net = validated(ctx, replace(base, seed=seed))  # the seeds are seed .. seed + runs - 1
+    base = base.for_network(net)
     check_output(ctx, out, "--out")
     check_output(ctx, workdir, "--workdir")
     execute = options.executor(ctx, executor, workers)
@@ -443,9 +445,7 @@ def montecarlo(
         def progress(done: int, total: int) -> None:
             bar.update(done - bar.n)
 
-        report = monte_carlo(
-            base, runs, network, wd, seed=seed, executor=execute, progress=progress
-        )
+        report = monte_carlo(base, runs, net, wd, seed=seed, executor=execute, progress=progress)
     typer.echo(report.to_markdown())
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
