@@ -9,7 +9,6 @@ and limits init printed.
 
 from __future__ import annotations
 
-import importlib.util
 import re
 from pathlib import Path
 
@@ -17,6 +16,12 @@ import pytest
 from typer.testing import CliRunner
 
 from backend.cli import app
+from tests.solver.chained_models import (
+    pump_into_dead_end,
+    pumptank_chained,
+    pyswmm_model,
+    weirtank_chained,
+)
 
 runner = CliRunner()
 DATA = Path(__file__).resolve().parents[1] / "solver" / "data"
@@ -30,52 +35,6 @@ LIMIT = re.compile(r"^\s+limit: link (\S+) <= (\S+) m3/s")
 ELEMENT = re.compile(r"tank \S+:|\[OPTIONS\] FLOW_UNITS|\[STORAGE\]|inflow of \S+|\.inp:\d+:")
 
 
-def pyswmm_model(name: str) -> Path:
-    spec = importlib.util.find_spec("pyswmm")
-    assert spec is not None and spec.submodule_search_locations
-    return Path(spec.submodule_search_locations[0]) / "tests" / "data" / f"{name}.inp"
-
-
-def weirtank_chained(tmp_path: Path) -> Path:
-    """weirtank with both outlets reached through a conduit: T1 -> C4 -> J4 -> weir W1, and
-    T2 -> C3 -> J3 -> orifice O2 (T1 keeps its overflow weir OW1 beside the conduit)."""
-    text = (DATA / "weirtank.inp").read_text()
-    for old, new in (
-        ("O2      T2   J2  SIDE", "O2      J3   J2  SIDE"),
-        ("W1      T1   J1    TRANSVERSE", "W1      J4   J1    TRANSVERSE"),
-        (
-            "[OUTFALLS]",
-            "J3      92.8      2.7   0   0   0\nJ4      97.9   3.1   0   0   0\n\n[OUTFALLS]",
-        ),
-        (
-            "[ORIFICES]",
-            "C3  T2  J3  10  0.013  0  0  0  0\nC4  T1  J4  10  0.013  0  0  0  0\n\n[ORIFICES]",
-        ),
-        (
-            "[CURVES]",
-            "C3  CIRCULAR  1.0  0  0  0  1\nC4  RECT_CLOSED  3.0  1.5  0  0  1\n\n[CURVES]",
-        ),
-    ):
-        assert old in text
-        text = text.replace(old, new, 1)
-    out = tmp_path / "chained.inp"
-    out.write_text(text)
-    return out
-
-
-def pump_into_dead_end(tmp_path: Path) -> Path:
-    """pyswmm's model_storage_pump in CMS: pump P1 fills storage SU1, which nothing drains."""
-    text = (
-        pyswmm_model("model_storage_pump")
-        .read_text()
-        .replace("FLOW_UNITS           CFS", "FLOW_UNITS           CMS")
-    )
-    assert "FLOW_UNITS           CMS" in text
-    out = tmp_path / "deadend.inp"
-    out.write_text(text)
-    return out
-
-
 #: model -> what must happen: "ok" (check accepts the draft), a text the refusal names, or
 #: None (either: US models are refused today, and may be converted one day)
 MODELS: dict[str, str | None] = {
@@ -84,6 +43,7 @@ MODELS: dict[str, str | None] = {
     "weirtank": "ok",
     "pumptank": "ok",
     "chained": "ok",
+    "pumpchained": "ok",
     "deadend": "tank SU1: no link leaves it (filled by pump P1)",
     "model_constantinflow_constanteffluent": "ok",  # no rain gauge
     "model_rain": "ok",  # a MaxFlow-less limit on an uncontrolled tank's conduit
@@ -101,6 +61,8 @@ def model_of(name: str, tmp_path: Path) -> str:
         return str(DATA / f"{name}.inp")
     if name == "chained":
         return str(weirtank_chained(tmp_path))
+    if name == "pumpchained":
+        return str(pumptank_chained(tmp_path))
     if name == "deadend":
         return str(pump_into_dead_end(tmp_path))
     return str(pyswmm_model(name))
