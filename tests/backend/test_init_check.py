@@ -20,6 +20,7 @@ from tests.solver.chained_models import (
     pump_into_dead_end,
     pumptank_chained,
     pyswmm_model,
+    relabelled_cms,
     weirtank_chained,
 )
 
@@ -47,6 +48,8 @@ MODELS: dict[str, str | None] = {
     "deadend": "tank SU1: no link leaves it (filled by pump P1)",
     "model_constantinflow_constanteffluent": "ok",  # no rain gauge
     "model_rain": "ok",  # a MaxFlow-less limit on an uncontrolled tank's conduit
+    "gamma_cms": "ok",  # the tank of 1,048,170 (init) and 942,563 (check)
+    "epsilon_cms": "ok",  # weirs after a conduit; inflow w8 measured at weir ISD009
     "model_storage_pump": None,
     "model_storage_pump_MGD": None,
     "model_full_features": None,
@@ -63,6 +66,8 @@ def model_of(name: str, tmp_path: Path) -> str:
         return str(weirtank_chained(tmp_path))
     if name == "pumpchained":
         return str(pumptank_chained(tmp_path))
+    if name.endswith("_cms"):
+        return str(relabelled_cms(name.removesuffix("_cms"), tmp_path))
     if name == "deadend":
         return str(pump_into_dead_end(tmp_path))
     return str(pyswmm_model(name))

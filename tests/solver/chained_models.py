@@ -69,3 +69,16 @@ def pump_into_dead_end(folder: Path) -> Path:
     out = folder / "deadend.inp"
     out.write_text(text)
     return out
+
+
+def relabelled_cms(name: str, folder: Path) -> Path:
+    """pystorms' US network ``name`` with FLOW_UNITS CMS: its structure (the issue's failures:
+    gamma's tabular tanks, epsilon's weirs after a conduit and an inflow at weir ISD009), its
+    numbers read as SI (they are ft and cfs: for the structure only)."""
+    spec = importlib.util.find_spec("pystorms")
+    assert spec is not None and spec.submodule_search_locations
+    src = Path(spec.submodule_search_locations[0]) / "networks" / f"{name}.inp"
+    text = _edit(src.read_text(), (("FLOW_UNITS           CFS", "FLOW_UNITS           CMS"),))
+    out = folder / f"{name}_cms.inp"
+    out.write_text(text)
+    return out
