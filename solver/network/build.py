@@ -395,9 +395,9 @@ class Builder:
         """The crests (above the tank's bottom) of the overflow weirs: the weirs leaving the
         tank, or the node its outlet leaves, other than the outlet."""
         node = self.link_ends[via[-1]][1] if via else td.name
-        z = node_invert(self, td.name)
+        shift = node_invert(self, node) - node_invert(self, td.name) if via else 0.0
         return [
-            self.offset(w[4], w[1]) + node_invert(self, w[1]) - z
+            self.offset(w[4], w[1]) + (shift if w[1] != td.name else 0.0)
             for w in self.sec.get("WEIRS", [])
             if w[1] in (td.name, node) and w[0] != outlet.name and _is_number(w[4])
         ]

@@ -118,6 +118,7 @@ class Draft:
         link no controlled outflow crosses, or one an uncontrolled outflow crosses too) is
         written as a comment saying why; any other problem refuses the model."""
         from solver.network.load import check_text, network_from_text
+        from solver.network.types import NetworkError
 
         if self.cannot:
             return Finished("", None, list(self.cannot))
@@ -126,14 +127,19 @@ class Draft:
             text = self.to_toml()
             problems = [p for p in check_text(text, base, inp) if p.severity.value == "error"]
             written = [lim for lim in self.limits if lim.refused is None and lim.max_flow > 0]
-            at_limits = [(m, p) for p in problems if (m := _LIMIT.match(p.path))]
+            at_limits = [(int(m.group(1)), p) for p in problems if (m := _LIMIT.match(p.path))]
             if not at_limits or len(at_limits) < len(problems):
                 break
-            for m, p in at_limits:
-                written[int(m.group(1))].refused = p.message
+            if any(k >= len(written) for k, _ in at_limits):
+                break
+            for k, p in at_limits:
+                written[k].refused = p.message
         if problems:
             return Finished(text, None, [self.element(p.path) + p.message for p in problems])
-        network = network_from_text(text, base, inp, self.name)
+        try:
+            network = network_from_text(text, base, inp, self.name)
+        except NetworkError as exc:  # check accepted what the builder refuses: a bug of check
+            return Finished(text, None, [f"the draft does not load: {exc}"])
         return Finished(self.to_toml(network), network, [])
 
     def element(self, path: str) -> str:
