@@ -8,8 +8,9 @@ the figures. A second network is a second TOML file, not new code (``docs/networ
 What the internal model assumes (and :func:`build_network` refuses otherwise): every tank has
 a storage curve (constant area, FUNCTIONAL or TABULAR: :mod:`solver.network.curves`) and one outlet,
 a rectangular orifice (side or bottom), a rectangular weir (transverse or side flow) or a
-pump (curve types 1 to 4), with free outflow, or, uncontrolled, the one conduit draining it;
-each outlet drains, through conduits, to another tank or to the treatment plant;
+pump (curve types 1 to 4), with free outflow, leaving the tank or after a chain of single
+conduits, or, uncontrolled, the one conduit draining it; each outlet drains, along one path, to
+another tank or to the treatment plant;
 a flow limit applies to the sum of the controlled outflows whose path crosses its link.
 """
 
