@@ -10,7 +10,6 @@ lists them with the others), :meth:`Builder.network` raises with all of them.
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
@@ -498,25 +497,69 @@ class Builder:
         return bc, efd
 
 
-_ROOT = re.compile(r"^[A-Za-z_]+(?:\[\d+\])?")
+def _raw_item(parts: Parts, key: str, i: int) -> dict[str, Any]:
+    items = parts.raw.get(key)
+    item = items[i] if isinstance(items, list) and i < len(items) else None
+    return item if isinstance(item, dict) else {}
 
 
-def _root(path: str) -> str:
-    """The item a key path belongs to: ``tanks[2].orifice`` -> ``tanks[2]``."""
-    m = _ROOT.match(path)
-    return m.group(0) if m else path
+def _strings(value: Any) -> list[str] | None:
+    return value if isinstance(value, list) and all(isinstance(v, str) for v in value) else None
+
+
+def _lenient_tank(parts: Parts, i: int) -> TankSpec | None:
+    """Tank ``i`` as far as the builder needs it, when other keys of it fail the schema: its
+    name and outlet as written, ``controlled`` as written or else true (an unknown one refuses
+    no limit), the rest neutral."""
+    raw = _raw_item(parts, "tanks", i)
+    name, orifice, controlled = raw.get("name"), raw.get("orifice"), raw.get("controlled")
+    if not isinstance(name, str) or not (orifice is None or isinstance(orifice, str)):
+        return None
+    return TankSpec.model_construct(
+        name=name,
+        orifice=orifice,
+        controlled=controlled if isinstance(controlled, bool) else True,
+        receiving="",
+        overflow_weight=0.0,
+        delay=0,
+        model_beta=None,
+        model_error=None,
+        slack_weight=None,
+    )
+
+
+def _lenient_inflow(parts: Parts, i: int) -> InflowSpec | None:
+    raw = _raw_item(parts, "inflows", i)
+    links, subs = _strings(raw.get("links", [])), _strings(raw.get("subcatchments", []))
+    if links is None or subs is None or not isinstance(raw.get("name", ""), str):
+        return None
+    return InflowSpec.model_construct(
+        name=str(raw.get("name", "")), links=links, subcatchments=subs, delay=0
+    )
+
+
+def _lenient_limit(parts: Parts, i: int) -> LimitSpec | None:
+    link = _raw_item(parts, "limits", i).get("link")
+    return LimitSpec.model_construct(link=link, max_flow=1.0) if isinstance(link, str) else None
 
 
 def model_problems(
     parts: Parts, base: Path, inp_path: Path | None, lines: dict[Loc, int], found: list[Problem]
 ) -> list[Problem]:
     """What the builder refuses in a description whose other problems are ``found``: every
-    tank, inflow and limit that is valid so far is built, each refusal a problem with its key
-    path and line. Items with a problem already found are left out, and so is everything when
-    the model cannot be read."""
-    reported = {_root(p.path) for p in found if p.severity is Severity.ERROR}
-    if "inp" in reported or (parts.inp is None and inp_path is None):
+    tank, inflow and limit is built as far as its keys allow (a tank whose ``controlled`` or
+    ``receiving`` is wrong is still followed from its outlet), each refusal a problem with its
+    key path and line. Left out: an item whose keys the builder reads have a problem found
+    already (a tank's name or outlet, an inflow's links), and everything when the model
+    cannot be read."""
+    errs = {p.path for p in found if p.severity is Severity.ERROR}
+    if "inp" in errs or (parts.inp is None and inp_path is None):
         return []
+
+    def blocked(key: str, i: int, fields: tuple[str, ...]) -> bool:
+        root = f"{key}[{i}]"
+        return any(e == root or any(e.startswith(f"{root}.{f}") for f in fields) for e in errs)
+
     stub = NetworkDescription.model_construct(
         name=str(parts.raw.get("name", "network")),
         inp=parts.inp or "",
@@ -535,12 +578,27 @@ def model_problems(
     except (NetworkError, OSError):
         return []
     names = set(parts.names("tanks"))
-    tanks = [(i, t) for i, t in enumerate(parts.tanks) if t and f"tanks[{i}]" not in reported]
-    ends = parts.wwtp_outfall is not None and "wwtp_outfall" not in reported
+    tanks = [
+        (i, spec)
+        for i, t in enumerate(parts.tanks)
+        if not blocked("tanks", i, ("name", "orifice"))
+        and (spec := t or _lenient_tank(parts, i)) is not None
+    ]
+    ends = parts.wwtp_outfall is not None and "wwtp_outfall" not in errs
     built = b.tanks(tanks, names, ends=ends and len(tanks) == len(parts.tanks))
-    inflows = [(i, f) for i, f in enumerate(parts.inflows) if f and f"inflows[{i}]" not in reported]
+    inflows = [
+        (i, fspec)
+        for i, f in enumerate(parts.inflows)
+        if not blocked("inflows", i, ("links", "subcatchments"))
+        and (fspec := f or _lenient_inflow(parts, i)) is not None
+    ]
     b.inflows(inflows, names)
-    limits = [(i, x) for i, x in enumerate(parts.limits) if x and f"limits[{i}]" not in reported]
+    limits = [
+        (i, lspec)
+        for i, x in enumerate(parts.limits)
+        if not blocked("limits", i, ("link",))
+        and (lspec := x or _lenient_limit(parts, i)) is not None
+    ]
     b.limits(limits, built, complete=len(built) == len(parts.tanks))
     if parts.event_series is None:
         b.events()

@@ -183,3 +183,24 @@ def test_check_lists_every_problem_of_a_description_in_one_run_on_stdout(tmp_pat
         "drain to one tank (C2 -> WWTP)" in res.stdout and "carries the outflow of T1" in res.stdout
     )
     assert f"{len(want)} problem(s)" in res.stderr
+
+
+def test_a_tank_with_a_schema_error_is_still_followed_from_its_outlet(tmp_path):
+    """T1's ``controlled`` is not a boolean and its outlet OW1 drains to the creek: both in one
+    run (the builder takes the tank as far as its name and outlet are valid)."""
+    text = (DATA / "weirtank.toml").read_text()
+    old = 'orifice = "W1"                  # weir TRANSVERSE\ncontrolled = true'
+    assert old in text
+    text = text.replace(old, 'orifice = "OW1"\ncontrolled = "yes"').replace(
+        'inp = "weirtank.inp"', f'inp = "{(DATA / "weirtank.inp").as_posix()}"'
+    )
+    desc = tmp_path / "bad.toml"
+    desc.write_text(text)
+    res = runner.invoke(app, ["network", "check", str(desc)])
+    assert res.exit_code == 2
+    errors = [ln.split(": error: ", 1)[1] for ln in res.stdout.splitlines() if ": error: " in ln]
+    assert any("tanks[1].controlled: Input should be a valid boolean" in e for e in errors)
+    assert any(
+        "tanks[1].orifice: drains to outfall 'CREEK', not the treatment plant 'WWTP'" in e
+        for e in errors
+    ), errors

@@ -92,8 +92,10 @@ def test_extensions_validate_and_are_checked(tmp_path):
     text = astlingen_text().replace("river = 1.0\ncreek = 1.0\n", "river = 2.0\n")
     text = text.replace("[weights]", '[[limits]]\nlink = "C14"\nmax_flow = 0\n\n[weights]')
     problems = errors(check(write(tmp_path, text)))
-    # "creek" is now undeclared; max_flow must be positive
+    # "creek" is now undeclared; max_flow must be positive; and C14 carries T1's outflow, which
+    # is not controlled (the builder's refusal, listed in the same run)
     assert {p.path for p in problems} == {
+        "limits[0].link",
         "limits[0].max_flow",
         "tanks[5].receiving",
         "csos[0].receiving",
