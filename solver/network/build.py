@@ -173,7 +173,6 @@ class Builder:
             listing = "".join(f"\n  {p}" for p in self.problems)
             raise NetworkError(f"{d.name}: {len(self.problems)} problem(s):{listing}")
         bc, efd = self.rules()
-        limits = self.limits(tanks)
         return Network(
             name=d.name,
             inp_path=self.inp,
