@@ -222,7 +222,8 @@ class Ingestion(Base):
 
 
 class Quantity(StrEnum):
-    """What an observation measures; stored in SI units (the unit sent is kept beside)."""
+    """What an observation measures; stored in SI units (the value and unit sent are kept
+    beside)."""
 
     DEPTH = "depth"  # m, a tank's water depth above its invert
     VOLUME = "volume"  # m3, a tank's stored volume
@@ -267,7 +268,11 @@ class Observation(Base):
     quantity: Mapped[str] = mapped_column(String(16))  # Quantity
     time: Mapped[datetime]  # when it was measured (UTC)
     value: Mapped[float]  # SI: m, m3, m3/s, mm/h
-    unit: Mapped[str] = mapped_column(String(16), default="")  # the unit it was sent in
+    unit: Mapped[str] = mapped_column(String(16), default="")  # the SI unit of ``value``
+    # the value and unit as sent (e.g. 55 cm for a depth of 0.55 m); None: not known (a row
+    # stored without them; before revision 0007 only the unit sent was kept)
+    sent_value: Mapped[float | None]
+    sent_unit: Mapped[str] = mapped_column(String(16), default="", server_default="")
     arrived_at: Mapped[datetime] = mapped_column(default=utcnow)  # when the service got it
     # the batch's own label (free text from its sender), else who sent it
     source: Mapped[str] = mapped_column(String(255), default="")

@@ -32,7 +32,9 @@ class ObservationOut(BaseModel):
     quantity: str
     time: Utc
     value: float  # SI: m, m3, m3/s, mm/h
-    unit: str  # the unit it was sent in
+    unit: str  # the SI unit of `value`
+    sent_value: float | None  # the value as sent (None: not kept, a row stored without it)
+    sent_unit: str  # the unit it was sent in ("" where not kept)
     arrived_at: Utc
     source: str  # the batch's label (free text), else who sent it
     sent_by: str  # who sent it (a token's or an ingest source's name; "" if stored before)

@@ -62,14 +62,21 @@ class Sensors:
 
 @dataclass(frozen=True)
 class ObservationRow:
-    """One valid observation, in SI units (``unit`` is the unit it was sent in)."""
+    """One valid observation: ``value`` in the SI unit of its quantity (``unit``), beside the
+    value and unit it was sent in (``sent_value``, ``sent_unit``; no unit sent: the SI unit)."""
 
     time: datetime  # tz-aware UTC
     sensor: str  # the network's spelling
     quantity: str
-    value: float
-    unit: str
+    value: float  # SI
+    sent_value: float
+    sent_unit: str  # the accepted spelling (UNITS), e.g. "cm", "l"
     row: int  # CSV line, or 1-based position in the JSON array
+
+    @property
+    def unit(self) -> str:
+        """The SI unit of ``value``."""
+        return UNITS[self.quantity][0]
 
 
 @dataclass(frozen=True)
@@ -147,7 +154,8 @@ class _Checker:
             return
         si = value * factor + 0.0
         if self._physical(sensor, quantity, si, at("value")):
-            self._add(ObservationRow(t, sensor, quantity, si, unit, row), at("value"))
+            obs = ObservationRow(t, sensor, quantity, si, value, unit, row)
+            self._add(obs, at("value"))
 
     def _quantity(self, given: str, at: dict[str, Any]) -> str | None:
         quantity = given.strip().casefold()

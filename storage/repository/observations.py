@@ -68,7 +68,11 @@ class NewObservation(Protocol):
     @property
     def value(self) -> float: ...
     @property
-    def unit(self) -> str: ...
+    def unit(self) -> str: ...  # the SI unit of ``value``
+    @property
+    def sent_value(self) -> float: ...
+    @property
+    def sent_unit(self) -> str: ...
 
 
 @dataclass(frozen=True)
@@ -96,8 +100,9 @@ def add_observations(
     sent_by: str = "",
 ) -> Counts:
     """Store a batch, idempotent by (network, sensor, quantity, time): a key already stored
-    with the same value is left as it is (``unchanged``); with another value its value, unit,
-    source, sender (``sent_by``) and arrival time are replaced and ``revised`` is counted up.
+    with the same (SI) value is left as it is (``unchanged``); with another value its value,
+    units, value as sent, source, sender (``sent_by``) and arrival time are replaced and
+    ``revised`` is counted up.
     One select of the keys already stored, then inserts and updates (flushed; the caller
     commits). Rows must have one (sensor, quantity, time) each (the parser drops repeats)."""
     batch = list(rows)
@@ -117,6 +122,8 @@ def add_observations(
                     time=key[2],
                     value=float(obs.value),
                     unit=obs.unit,
+                    sent_value=float(obs.sent_value),
+                    sent_unit=obs.sent_unit,
                     arrived_at=arrived_at,
                     source=source,
                     sent_by=sent_by,
@@ -128,6 +135,7 @@ def add_observations(
             unchanged += 1
         else:
             row.value, row.unit = float(obs.value), obs.unit
+            row.sent_value, row.sent_unit = float(obs.sent_value), obs.sent_unit
             row.arrived_at, row.source, row.sent_by = arrived_at, source, sent_by
             row.revised += 1
             revised += 1

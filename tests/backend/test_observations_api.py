@@ -91,7 +91,8 @@ def test_json_batch_is_stored_in_si_units_with_its_arrival_time(api: Api) -> Non
     }
     rows = {(o.sensor, o.quantity, o.time): o for o in _rows(api)}
     assert rows[("T1", "depth", T0)].value == pytest.approx(1.2)
-    assert rows[("T1", "depth", T0)].unit == "cm"
+    assert (rows[("T1", "depth", T0)].unit, rows[("T1", "depth", T0)].sent_unit) == ("m", "cm")
+    assert rows[("T1", "depth", T0)].sent_value == 120
     assert rows[("T2", "volume", T0)].value == pytest.approx(250.0)
     assert rows[("V2", "flow", T0)].value == pytest.approx(0.035)
     assert rows[("RG1", "rain", T0)].value == pytest.approx(4.5)
@@ -100,6 +101,45 @@ def test_json_batch_is_stored_in_si_units_with_its_arrival_time(api: Api) -> Non
         assert before <= o.arrived_at <= datetime.now(UTC)
         assert o.source == "scada-1" and o.network == "astlingen" and o.revised == 0
         assert o.sent_by == "test-writer"
+
+
+def test_values_read_back_in_si_units_beside_the_value_and_unit_sent(api: Api) -> None:
+    """55 cm reads back as 0.55 m (not "0.55 cm"), 350000 l as 350 m3, each with what was
+    sent; the same in the list and in the newest per sensor."""
+    doc = {
+        "observations": [
+            _obs(0, "T1", "depth", 55, "cm"),
+            _obs(0, "T2", "volume", 350_000, "l"),
+            _obs(0, "V2", "flow", 35, "L/S"),  # any case: the accepted spelling is kept
+            _obs(0, "T3", "depth", 1.5),  # no unit: sent in the SI unit
+        ]
+    }
+    assert _post_json(api, doc).status_code == 200
+    listed = {i["sensor"]: i for i in api.get(URL).json()["items"]}
+    got = {k: (i["value"], i["unit"], i["sent_value"], i["sent_unit"]) for k, i in listed.items()}
+    assert got == {
+        "T1": (pytest.approx(0.55), "m", 55.0, "cm"),
+        "T2": (pytest.approx(350.0), "m3", 350_000.0, "l"),
+        "V2": (pytest.approx(0.035), "m3/s", 35.0, "l/s"),
+        "T3": (1.5, "m", 1.5, "m"),
+    }
+    latest = api.get(f"{URL}/latest", params={"now": _iso(5)}).json()["items"]
+    t1 = next(i for i in latest if i["sensor"] == "T1")
+    assert (t1["value"], t1["unit"], t1["sent_value"], t1["sent_unit"]) == (
+        pytest.approx(0.55),
+        "m",
+        55.0,
+        "cm",
+    )
+    doc["observations"][0]["value"] = 56  # a revision keeps its own sent value and unit
+    assert _post_json(api, doc).json()["revised"] == 1
+    t1 = next(i for i in api.get(URL).json()["items"] if i["sensor"] == "T1")
+    assert (t1["value"], t1["unit"], t1["sent_value"], t1["sent_unit"]) == (
+        pytest.approx(0.56),
+        "m",
+        56.0,
+        "cm",
+    )
 
 
 def test_csv_batch_with_bom_semicolons_and_any_header_case(api: Api) -> None:
