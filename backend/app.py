@@ -139,6 +139,7 @@ def create_app(
         app.state.ingestor = ingestor
         # --- live operations: the service clock, the loop, who hears of each step
         app.state.clock = make_clock(settings.operations.clock)
+        ingestor.clock = app.state.clock  # observations are bounded by the service clock
         # each called (session, StepFacts) after a step: the alarm rules, the settings delivery
         subscribers: list[Subscriber] = [alarm_subscriber(settings), settings_subscriber(settings)]
         app.state.step_subscribers = subscribers

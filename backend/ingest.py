@@ -66,6 +66,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from backend.config import IngestSource, Settings
 from backend.config.transport import not_public, redact_url
 from backend.jobs.leases import Leases
+from backend.operations.clock import Clock, now_or_none
 from backend.services import forecasts, ingestions, plans
 from backend.services import observations as observations_service
 from backend.services.errors import Invalid
@@ -100,6 +101,8 @@ class Ingestor:
         self._locks = {name: threading.Lock() for name in self.sources}
         self._scheduler: BackgroundScheduler | None = None
         self.leader: Leases | None = None  # several instances: scheduled passes on the leader
+        # the service clock observations are bounded by (None: the wall clock; the app sets it)
+        self.clock: Clock | None = None
 
     def _check_networks(self, sources: Iterable[IngestSource]) -> None:
         """ValueError naming every source whose network is not served."""
@@ -300,6 +303,11 @@ class Ingestor:
             self.notify()
         return row
 
+    def _now(self) -> datetime:
+        """The service clock's time; the wall clock's without one or while it is not set."""
+        now = now_or_none(self.clock) if self.clock is not None else None
+        return now or datetime.now(UTC)
+
     def _observations(
         self, src: IngestSource, location: str, data: bytes, media_type: str, filename: str
     ) -> Ingestion:
@@ -316,6 +324,7 @@ class Ingestor:
                     filename=filename,
                     source=src.name,
                     mapping=self.mapping(src),
+                    bounds=self.settings.operations.time_bounds(self._now()),
                 )
             except Invalid as exc:
                 s.rollback()

@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
+from datetime import UTC, datetime, timedelta
 from typing import Literal
 
 from pydantic import BaseModel, Field
 
 from backend.vocabulary import DEFAULT_RUN, PlanControllerName
+from solver.formats import TimeBounds
 from solver.plant import Gamma, Horizon
+
+#: no observation or applied setting is dated before it: the control steps' grid starts there,
+#: and a clock that was never set reads it (or 1900-01-01)
+EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
+
+
+def fmt_time(t: datetime) -> str:
+    return t.astimezone(UTC).isoformat().replace("+00:00", "Z")
 
 
 class OperationsSettings(BaseModel):
@@ -30,3 +40,24 @@ class OperationsSettings(BaseModel):
     # the settings of a step are valid this many control steps from its start
     valid_steps: int = Field(2, ge=1, le=100)
     tick_s: float = Field(0.2, gt=0)  # wall seconds between the loop's looks at the clock
+    # an observation or applied setting dated more than this ahead of the service clock is
+    # refused (the batch whole); more than this before it, if set (None: only the epoch bound)
+    max_future_s: float = Field(300.0, ge=0)
+    max_past_s: float | None = Field(None, gt=0)
+
+    def time_bounds(self, now: datetime) -> TimeBounds:
+        """The times an observation or an applied setting may have at ``now`` (the service
+        clock's time): at most ``max_future_s`` after it, not before the UNIX epoch and, with
+        ``max_past_s``, at most that long before it."""
+        late = (
+            f"more than [operations] max_future_s = {self.max_future_s:g} s ahead of the "
+            f"service clock ({fmt_time(now)})"
+        )
+        earliest, early = EPOCH, f"before {fmt_time(EPOCH)} (the UNIX epoch)"
+        if self.max_past_s is not None and now - timedelta(seconds=self.max_past_s) > EPOCH:
+            earliest = now - timedelta(seconds=self.max_past_s)
+            early = (
+                f"more than [operations] max_past_s = {self.max_past_s:g} s before the service "
+                f"clock ({fmt_time(now)})"
+            )
+        return TimeBounds(earliest, now + timedelta(seconds=self.max_future_s), early, late)

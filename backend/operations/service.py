@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 from backend.operations.overflow import time_to_overflow
 from backend.operations.rules import held, safe_in_force, safe_settings
 from backend.services.errors import Conflict, Invalid, NotFound
+from solver.formats import NO_BOUNDS, TimeBounds
 from solver.network import Network
 from storage import repository as repo
 from storage.models import AppliedSetting, OperationStep, Override, Run, StepSource
@@ -243,8 +244,15 @@ def add_applied(
     settings: dict[str, float],
     note: str,
     by: str,
+    bounds: TimeBounds = NO_BOUNDS,
 ) -> AppliedSetting:
-    """What was actually applied at ``time`` (every outlet must be a controlled one)."""
+    """What was actually applied at ``time`` (every outlet must be a controlled one; the time
+    within ``bounds``, the ``[operations]`` ones: ``OperationsSettings.time_bounds``)."""
+    t = time.replace(tzinfo=UTC) if time.tzinfo is None else time.astimezone(UTC)
+    if bounds.earliest is not None and t < bounds.earliest:
+        raise Invalid("time", f"time {_iso(t)} is {bounds.too_early}")
+    if bounds.latest is not None and t > bounds.latest:
+        raise Invalid("time", f"time {_iso(t)} is {bounds.too_late}")
     if not settings:
         raise Invalid("settings", "give at least one outlet's setting")
     clean = {}

@@ -80,20 +80,24 @@ def store_batch(
     source: str,
     arrived_at: datetime | None = None,
     mapping: uploads.NameMap = uploads.NO_MAP,
+    bounds: uploads.TimeBounds = uploads.NO_BOUNDS,
 ) -> BatchResult:
     """Parse, check and store one batch of ``network``'s observations, and commit.
 
     ``source`` (who sends it: a token's name) is stored as ``sent_by``, and as the label unless
-    the JSON document names its own ``source``; ``arrived_at`` defaults to the
-    wall clock now. Raises :class:`Invalid` (``loc`` ``file``) with every problem; nothing is
-    stored then. A batch racing another one with the same keys is retried once (the second
-    attempt finds the other's rows)."""
+    the JSON document names its own ``source``; ``arrived_at`` defaults to the wall clock now;
+    a measuring time outside ``bounds`` is a problem of its row (the ``[operations]`` bounds:
+    ``OperationsSettings.time_bounds``). Raises :class:`Invalid` (``loc`` ``file``) with every
+    problem; nothing is stored then. A batch racing another one with the same keys is retried
+    once (the second attempt finds the other's rows)."""
     try:
         fmt = uploads.detect_format(data, media_type, filename)
         if fmt == "pi-xml":  # the sender's ids through the mapping
-            batch, _ = parse_pixml_observations(data, sensors=sensors(network), mapping=mapping)
+            batch, _ = parse_pixml_observations(
+                data, sensors=sensors(network), mapping=mapping, bounds=bounds
+            )
         else:
-            batch = parse_observations(data, sensors=sensors(network), fmt=fmt)
+            batch = parse_observations(data, sensors=sensors(network), fmt=fmt, bounds=bounds)
     except uploads.UploadError as exc:
         raise Invalid.of([p.to_dict() for p in exc.problems], "file", str(exc)) from exc
     name = (batch.source or source)[:MAX_SOURCE]  # a label: the sender's words

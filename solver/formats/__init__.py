@@ -36,8 +36,10 @@ from solver.formats.netcdf import NcForecast, is_netcdf, read_netcdf
 from solver.formats.netcdf_write import grid_file, station_file, to_bytes
 from solver.formats.observations import (
     MAX_SOURCE,
+    NO_BOUNDS,
     TOLERANCE,
     Sensors,
+    TimeBounds,
     parse_observations,
     sensors_of,
 )
@@ -57,6 +59,7 @@ __all__ = [
     "MAX_JSON_DEPTH",
     "MAX_PROBLEMS",
     "MAX_SOURCE",
+    "NO_BOUNDS",
     "TOLERANCE",
     "Isolation",
     "Limits",
@@ -69,6 +72,7 @@ __all__ = [
     "Problems",
     "Sensors",
     "StepError",
+    "TimeBounds",
     "UploadError",
     "detect_format",
     "grid_file",

@@ -61,6 +61,20 @@ class Sensors:
 
 
 @dataclass(frozen=True)
+class TimeBounds:
+    """The measuring times a batch may hold: not before ``earliest``, not after ``latest`` (None:
+    no bound); ``too_early`` and ``too_late`` say the rule in a problem's message ("is <rule>")."""
+
+    earliest: datetime | None = None
+    latest: datetime | None = None
+    too_early: str = "too early"
+    too_late: str = "too late"
+
+
+NO_BOUNDS = TimeBounds()
+
+
+@dataclass(frozen=True)
 class ObservationRow:
     """One valid observation: ``value`` in the SI unit of its quantity (``unit``), beside the
     value and unit it was sent in (``sent_value``, ``sent_unit``; no unit sent: the SI unit)."""
@@ -86,12 +100,15 @@ class ParsedBatch:
     layout: str  # "csv" | "json"
 
 
-def parse_observations(data: bytes, *, sensors: Sensors, fmt: str) -> ParsedBatch:
-    """The observations of a JSON or CSV batch; raises UploadError with every problem."""
+def parse_observations(
+    data: bytes, *, sensors: Sensors, fmt: str, bounds: TimeBounds = NO_BOUNDS
+) -> ParsedBatch:
+    """The observations of a JSON or CSV batch; raises UploadError with every problem (a time
+    outside ``bounds`` is one, on its row's ``time``)."""
     if fmt not in ("csv", "json"):
         raise ValueError(f"fmt must be 'csv' or 'json', got {fmt!r}")
     problems = Problems()
-    checker = _Checker(sensors, problems)
+    checker = _Checker(sensors, problems, bounds)
     source: str | None = None
     try:
         if fmt == "csv":
@@ -114,6 +131,7 @@ def parse_observations(data: bytes, *, sensors: Sensors, fmt: str) -> ParsedBatc
 class _Checker:
     sensors: Sensors
     problems: Problems
+    bounds: TimeBounds = NO_BOUNDS
     rows: list[ObservationRow] = field(default_factory=list)
     first: dict[tuple[str, str, datetime], ObservationRow] = field(default_factory=dict)
     lookup: dict[str, dict[str, str]] = field(init=False)  # quantity -> casefolded -> name
@@ -173,6 +191,14 @@ class _Checker:
         t = parse_time(text) if text else None
         if t is None:
             self.problems.add(time_problem(text) if text else "missing time", **at)
+            return None
+        b = self.bounds
+        if b.earliest is not None and t < b.earliest:
+            self.problems.add(f"time {fmt_time(t)} is {b.too_early}", **at)
+            return None
+        if b.latest is not None and t > b.latest:
+            self.problems.add(f"time {fmt_time(t)} is {b.too_late}", **at)
+            return None
         return t
 
     def _sensor(self, given: str, quantity: str | None, at: dict[str, Any]) -> str | None:
@@ -387,10 +413,12 @@ def sensors_of(
 __all__ = [
     "TOLERANCE",
     "UNITS",
+    "NO_BOUNDS",
     "ObservationRow",
     "ParsedBatch",
     "Sensors",
     "TankLimits",
+    "TimeBounds",
     "UploadError",
     "parse_observations",
     "sensors_of",

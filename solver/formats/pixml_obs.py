@@ -13,17 +13,23 @@ import math
 from dataclasses import replace
 
 from solver.formats.mapping import NameMap
-from solver.formats.observations import ParsedBatch, Sensors, parse_observations
+from solver.formats.observations import (
+    NO_BOUNDS,
+    ParsedBatch,
+    Sensors,
+    TimeBounds,
+    parse_observations,
+)
 from solver.formats.pixml import read_series
 from solver.formats.problems import Problem, Problems, UploadError
 from solver.formats.timeaxis import fmt_time
 
 
 def parse_pixml_observations(
-    data: bytes, *, sensors: Sensors, mapping: NameMap
+    data: bytes, *, sensors: Sensors, mapping: NameMap, bounds: TimeBounds = NO_BOUNDS
 ) -> tuple[ParsedBatch, int]:
     """The observations of a PI-XML file and the number of missing values skipped; raises
-    UploadError with every problem."""
+    UploadError with every problem (a time outside ``bounds`` is one)."""
     problems = Problems()
     series = read_series(data, problems)
     if problems:
@@ -50,7 +56,7 @@ def parse_pixml_observations(
             where.append((f"{s.path}.event[{k}]", s.where()))
     doc = json.dumps({"observations": rows}).encode()
     try:
-        batch = parse_observations(doc, sensors=sensors, fmt="json")
+        batch = parse_observations(doc, sensors=sensors, fmt="json", bounds=bounds)
     except UploadError as exc:
         raise UploadError([_placed(p, where) for p in exc.problems], exc.truncated) from exc
     return replace(batch, layout="pi-xml"), skipped

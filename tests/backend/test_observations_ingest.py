@@ -158,3 +158,28 @@ def test_ingest_once_reads_an_observation_batch_from_the_command_line(tmp_path: 
         cmd, capture_output=True, text=True, timeout=120, check=False, cwd=tmp_path
     )
     assert again.returncode == 0 and again.stdout.startswith("unchanged"), again.stdout
+
+
+def test_an_ingested_batch_is_bounded_by_the_service_clock(tmp_path: Path) -> None:
+    """On a replay clock at 2005-10-19T06:00: a file with a row 301 s ahead is rejected whole,
+    naming the row and column; before the clock is set, the wall clock bounds (2005 passes)."""
+    inbox = tmp_path / "levels"
+    inbox.mkdir()
+    src = IngestSource(name="scada", folder=inbox, interval_s=60, kind="observations")
+    settings = make_settings(
+        tmp_path, ingest=[src], operations={"enabled": False, "clock": "replay"}
+    )
+    app = create_app(settings, start_jobs=False)
+    with TestClient(app):
+        ingestor = app.state.ingestor
+        app.state.clock.set(datetime(2005, 10, 19, 6, 0, tzinfo=UTC), 1e-9)
+        (inbox / "a.csv").write_bytes(
+            LEVELS + b"2005-10-19T06:05:01Z,T2,depth,1.0,m\n"  # line 5: 301 s ahead
+        )
+        [out] = ingestor.run_source("scada")
+        assert out.status == "rejected"
+        assert [(p["row"], p["column"]) for p in out.problems] == [(5, "time")]
+        assert "max_future_s = 300 s ahead" in out.problems[0]["msg"]
+        (inbox / "a.csv").write_bytes(LEVELS)  # up to 06:05:00: within 300 s
+        [out] = ingestor.run_source("scada")
+        assert out.status == "ok", out.detail

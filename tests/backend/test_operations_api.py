@@ -4,8 +4,9 @@ staleness of plans by issue time on the service clock."""
 from __future__ import annotations
 
 import time
-from datetime import timedelta
+from datetime import datetime, timedelta
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -46,8 +47,6 @@ def test_the_replay_clock_runs_from_the_time_it_was_set(ops: OpsApi) -> None:
     assert r.status_code == 200 and r.json()["set"] is True
     time.sleep(0.1)
     got = ops.get(f"{V1}/clock").json()
-    from datetime import datetime
-
     elapsed = (datetime.fromisoformat(got["time"]) - T0).total_seconds()
     assert 300.0 <= elapsed < 3600.0 * 5 and got["speed"] == 3600.0
     for bad in (
@@ -68,6 +67,58 @@ def test_observation_ages_are_measured_on_the_service_clock(ops: OpsApi) -> None
     assert {i["sensor"]: i["age_s"] for i in got["items"]} == {"T1": 900.0, "T2": 300.0}
     asked = ops.get(f"{V1}/observations/latest", params={"now": step(1).isoformat()}).json()
     assert {i["sensor"]: i["age_s"] for i in asked["items"]} == {"T1": 300.0}
+
+
+def _post_observations(ops: OpsApi, rows: list[dict[str, object]]) -> Any:
+    return ops.client.post(f"{V1}/observations", json={"observations": rows}, headers=ops.write)
+
+
+def _rain(t: datetime, value: float = 1.0) -> dict[str, object]:
+    return {"time": t.isoformat(), "sensor": "RG1", "quantity": "rain", "value": value}
+
+
+def test_times_beyond_max_future_s_of_the_service_clock_are_refused(ops: OpsApi) -> None:
+    """On the replay clock: a rain value dated a year ahead is refused with its row and field,
+    and with it the whole batch; up to max_future_s (300 s) ahead is accepted; before 1970 is
+    refused; applied settings are bounded the same way."""
+    ops.at(step(0))
+    year_ahead = step(0) + timedelta(days=365)
+    r = _post_observations(
+        ops, [_rain(step(0)), _rain(year_ahead), _rain(step(0) - timedelta(days=365 * 105))]
+    )
+    assert r.status_code == 422, r.text
+    problems = {(p["row"], p["field"]): p["msg"] for p in r.json()["detail"]}
+    assert set(problems) == {(2, "time"), (3, "time")}
+    assert (
+        "max_future_s = 300 s ahead of the service clock (2005-10-19T06:00" in problems[2, "time"]
+    )
+    assert "before 1970-01-01T00:00:00Z" in problems[3, "time"]
+    assert ops.get(f"{V1}/observations").json()["total"] == 0  # nothing of the batch
+    r = _post_observations(ops, [_rain(step(0)), _rain(step(0) + timedelta(seconds=300))])
+    assert r.status_code == 200 and r.json()["stored"] == 2, r.text
+    assert _post_observations(ops, [_rain(step(0) + timedelta(seconds=301))]).status_code == 422
+    url = f"{V1}/operations/applied"
+    body = {"time": year_ahead.isoformat(), "settings": {"V2": 1.0}, "note": ""}
+    r = ops.post(url, json=body, headers=ops.operate)
+    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "time", r.text
+    assert "max_future_s" in r.json()["detail"][0]["msg"]
+    body["time"] = "1901-01-01T00:00:00Z"
+    assert ops.post(url, json=body, headers=ops.operate).status_code == 422
+    body["time"] = step(1).isoformat()
+    assert ops.post(url, json=body, headers=ops.operate).status_code == 201
+    with ops.app.state.sessions() as s:
+        assert s.query(AppliedSetting).count() == 1
+
+
+def test_max_past_s_bounds_old_times_when_set(tmp_path: Path) -> None:
+    with ops_app(tmp_path, max_past_s=3600.0, max_future_s=0.0) as ops:
+        ops.at(step(0))
+        r = _post_observations(ops, [_rain(step(0) - timedelta(seconds=3601))])
+        assert r.status_code == 422
+        assert "max_past_s = 3600 s before the service clock" in r.json()["detail"][0]["msg"]
+        r = _post_observations(ops, [_rain(step(0) - timedelta(seconds=3600)), _rain(step(0))])
+        assert r.status_code == 200, r.text
+        assert _post_observations(ops, [_rain(step(0) + timedelta(seconds=1))]).status_code == 422
 
 
 # --- overrides ----------------------------------------------------------------------------------

@@ -77,14 +77,18 @@ async def post_observations(
     settings: SettingsDep,
     networks: NetworksDep,
     caller: Observer,
+    service_now: ServiceNow,
     network: NetworkQuery = None,
 ) -> ObservationsStored:
     """Store a batch of observations of `network` (default: the default network). Idempotent
     by (sensor, quantity, time): a value sent again is `unchanged`, a different value for a
-    stored time replaces it (`revised`). Times may come in any order. A batch with any bad row
-    is rejected whole (422 listing every problem)."""
+    stored time replaces it (`revised`). Times may come in any order, but none more than
+    `[operations] max_future_s` ahead of the service clock (the replay clock's time where one
+    is set, else the wall clock), before 1970 or, with `max_past_s`, older than that. A batch
+    with any bad row is rejected whole (422 listing every problem)."""
     net = networks.get(network)
     data, media_type, filename = await read_upload(request, settings.max_upload_bytes)
+    bounds = settings.operations.time_bounds(service_now or datetime.now(UTC))
 
     def store() -> service.BatchResult:
         return service.store_batch(
@@ -95,6 +99,7 @@ async def post_observations(
             filename=filename,
             source=caller.name,
             mapping=settings.mapping.to_map(),
+            bounds=bounds,
         )
 
     result = await run_in_threadpool(store)  # services.errors.Invalid: 422 with the problems

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends
@@ -126,12 +127,23 @@ def cancel_override(
 def add_applied(
     body: AppliedRequest,
     session: SessionDep,
+    settings: SettingsDep,
     net: OpsNetwork,
     who: Operator,
+    now: ServiceNow,
 ) -> dict[str, Any]:
-    """What was actually applied at `time` (logged with the token's name)."""
+    """What was actually applied at `time` (logged with the token's name); a `time` more than
+    `[operations] max_future_s` ahead of the service clock, before 1970 or, with `max_past_s`,
+    older than that is refused (422 on `time`)."""
+    bounds = settings.operations.time_bounds(now or datetime.now(UTC))
     row = service.add_applied(
-        session, net, time=body.time, settings=body.settings, note=body.note, by=who.name
+        session,
+        net,
+        time=body.time,
+        settings=body.settings,
+        note=body.note,
+        by=who.name,
+        bounds=bounds,
     )
     session.commit()
     return service.applied_out(row)
