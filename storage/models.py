@@ -253,8 +253,9 @@ class DeliveryStatus(StrEnum):
 
 class Observation(Base):
     """One measured value of one sensor at one time; unique by (network, sensor, quantity,
-    time): a re-sent value changes nothing, a different value for the same key replaces it
-    (``revised`` counts how often)."""
+    time): a re-sent value changes nothing, a different value for the same key is a new
+    revision (``revised`` counts them) and the value in force here. Every value it ever had is
+    a row of :class:`ObservationRevision`, the newest being the one in force."""
 
     __tablename__ = "observations"
     __table_args__ = (
@@ -281,6 +282,28 @@ class Observation(Base):
     revised: Mapped[int] = mapped_column(default=0)
 
 
+class ObservationRevision(Base):
+    """One value an observation was sent with, kept for good: ``revision`` 0 is the first
+    value, each different value sent later for the same key the next; the highest is the one
+    in force (and the observation's own value). A control step records the ids of those it
+    planned from (``OperationStep.planned_from``)."""
+
+    __tablename__ = "observation_revisions"
+    __table_args__ = (Index("ux_observation_revisions", "observation_id", "revision", unique=True),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    observation_id: Mapped[int] = mapped_column(ForeignKey("observations.id", ondelete="CASCADE"))
+    revision: Mapped[int]
+    value: Mapped[float]  # SI
+    unit: Mapped[str] = mapped_column(String(16), default="")  # the SI unit
+    sent_value: Mapped[float | None]
+    sent_unit: Mapped[str] = mapped_column(String(16), default="")
+    arrived_at: Mapped[datetime] = mapped_column(default=utcnow)  # when the service got it
+    source: Mapped[str] = mapped_column(String(255), default="")  # the batch's label
+    # who sent it (the token's or the ingest source's name, never from the batch)
+    sent_by: Mapped[str] = mapped_column(String(255), default="", server_default="")
+
+
 class OperationStep(Base):
     """One control step of the operations loop: the settings in force from ``time`` until
     ``valid_until``, where they came from and the inputs behind them."""
@@ -301,6 +324,10 @@ class OperationStep(Base):
     state: Mapped[dict[str, Any]] = mapped_column(default=dict)
     inputs: Mapped[dict[str, Any]] = mapped_column(default=dict)  # ages, controller, gamma, ...
     warnings: Mapped[list[Any]] = mapped_column(default=list)
+    # what the step planned from, enough to plan it again (backend.operations.replay): the
+    # observation revisions, the forecast and its rows, the overrides, the estimates and the
+    # controller's carried state; None: a step made before revision 0007
+    planned_from: Mapped[dict[str, Any] | None] = mapped_column(JSON)
 
 
 class AppliedSetting(Base):

@@ -41,6 +41,28 @@ class ObservationOut(BaseModel):
     revised: int
 
 
+class ObservationRevisionOut(BaseModel):
+    """One value an observation was sent with; the last of its list is the one in force."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int  # what a control step records in `planned_from.observations[].revision_id`
+    observation_id: int
+    revision: int  # 0: the first value sent
+    value: float  # SI
+    unit: str  # the SI unit
+    sent_value: float | None
+    sent_unit: str
+    arrived_at: Utc
+    source: str  # the batch's label (free text; without one, the sender)
+    sent_by: str  # who sent it (a token's or an ingest source's name; "" if stored before)
+
+
+class ObservationRevisionsOut(BaseModel):
+    observation: ObservationOut
+    revisions: list[ObservationRevisionOut]
+
+
 class LatestObservation(ObservationOut):
     age_s: float  # seconds between its time and `now`
 

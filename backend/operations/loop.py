@@ -36,6 +36,7 @@ from backend.operations.rules import boundary, held, safe_in_force, safe_setting
 from backend.operations.state import (
     LEVEL_QUANTITIES,
     PlanningState,
+    Reading,
     planning_state,
     state_json,
     state_of_json,
@@ -74,6 +75,8 @@ class _Planned:
     predicted: dict[str, float] | None = None
     warnings: list[str] = field(default_factory=list)
     status: str = ""
+    forecast_rows: list[int] | None = None  # the forecast's rows the solve read
+    carried: dict[str, Any] | None = None  # the controller's carried state it solved from
 
 
 class OperationsLoop:
@@ -139,7 +142,7 @@ class OperationsLoop:
         with self.sessions() as session:
             if ops_repo.step_at(session, name, t) is not None:
                 return None
-            observations = obs_repo.newest_per_sensor(session, name, LEVEL_QUANTITIES, until=now)
+            observations = self._readings(session, now)
             waited = (now - t).total_seconds()
             missing = [
                 tk.name
@@ -155,6 +158,14 @@ class OperationsLoop:
             session.commit()
             self._publish(session, facts)
             return facts
+
+    def _readings(self, session: Session, now: datetime) -> dict[tuple[str, str], Reading]:
+        """The newest level observation per (tank, quantity) measured by ``now``, each with its
+        revision in force: the values a step plans from and records."""
+        name = self.network.name
+        newest = obs_repo.newest_per_sensor(session, name, LEVEL_QUANTITIES, until=now)
+        revs = obs_repo.in_force(session, newest.values())
+        return {k: Reading.of(o, revs.get(o.id)) for k, o in newest.items()}
 
     def _publish(self, session: Session, facts: StepFacts) -> None:
         for subscriber in list(self.subscribers):
@@ -178,7 +189,11 @@ class OperationsLoop:
     # --- one step ---------------------------------------------------------------------------
 
     def _step(
-        self, session: Session, t: datetime, observations: Any, missing: list[str]
+        self,
+        session: Session,
+        t: datetime,
+        observations: dict[tuple[str, str], Reading],
+        missing: list[str],
     ) -> StepFacts:
         net, ops, dt = self.network, self.ops, self.network.dt
         warnings: list[str] = []
@@ -204,7 +219,8 @@ class OperationsLoop:
                 f"no observation at or after the step's start from {', '.join(missing)} within "
                 f"the grace of {ops.grace_s:g} s"
             )
-        fixed = held(ops_repo.active_overrides(session, net.name, t))
+        overrides = ops_repo.active_overrides(session, net.name, t)
+        fixed = held(overrides)
         fc = ops_repo.newest_covering(session, net.name, t)
         planned = self._plan(session, t, state, fc, fixed, last)
         warnings += planned.warnings
@@ -242,6 +258,21 @@ class OperationsLoop:
             "status": planned.status,
             "predicted": planned.predicted,
         }
+        planned_from = {
+            "observations": [observations[k].ref() for k in sorted(observations)],
+            "max_age_s": float(ops.observation_max_age_s),
+            "estimates": chain.predicted if chain else None,
+            "forecast_id": fc.id if fc else None,
+            "forecast_rows": planned.forecast_rows,
+            "overrides": [o.id for o in overrides],
+            "fixed": fixed,
+            "controller": {
+                "name": ops.controller,
+                "gamma": float(ops.gamma),
+                "horizon": int(ops.horizon),
+                "carried": planned.carried,
+            },
+        }
         end = valid_until(t, dt, ops.valid_steps)
         step = ops_repo.add_step(
             session,
@@ -255,6 +286,7 @@ class OperationsLoop:
             state=state_json(state.tanks),
             inputs=inputs,
             warnings=warnings,
+            planned_from=planned_from,
         )
         self._chain = _Chain(t, dict(state.tanks), planned.predicted)
         return StepFacts(
@@ -316,6 +348,7 @@ class OperationsLoop:
         window = ForecastWindow(mean[aligned.rows], std[aligned.rows])
         x = state_vector(self.network, state.volumes)
         self._continue_controller(t, x, last)
+        carried = self.ctrl.carried()  # what a replay of this step resumes from
         action = self.ctrl.act(x, 0.0, window, fixed=fixed or None)
         self._ctrl_time = t
         plan = plan_of(self.ctrl, x, action)
@@ -361,7 +394,15 @@ class OperationsLoop:
             warnings.append(safe_in_force(self.network, failed))
         out["plan_id"] = run.id
         return _Planned(
-            dict(plan.settings), failed, out, run.id, predicted, warnings, action.status
+            dict(plan.settings),
+            failed,
+            out,
+            run.id,
+            predicted,
+            warnings,
+            action.status,
+            [int(r) for r in aligned.rows],
+            carried,
         )
 
     def _continue_controller(self, t: datetime, x: np.ndarray, last: OperationStep | None) -> None:

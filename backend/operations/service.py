@@ -66,6 +66,7 @@ def current(session: Session, network: Network, now: datetime | None) -> dict[st
         "forecast_id": step.forecast_id if step is not None else None,
         "state": dict(step.state) if step is not None else {},
         "inputs": dict(step.inputs) if step is not None else {},
+        "planned_from": planned_from_out(step),
         "warnings": warnings,
         "step_id": step.id if step is not None else None,
         "now": _iso(now),
@@ -96,6 +97,19 @@ def _utc(t: datetime) -> datetime:
     return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
 
 
+def planned_from_out(step: OperationStep | None) -> dict[str, Any] | None:
+    """What the step planned from (the observation revisions, the forecast and its rows, the
+    overrides, the estimates, the controller) without the controller's carried state (it is
+    in the database for a replay); None: no step, or one made before storage revision 0007."""
+    if step is None or not step.planned_from:
+        return None
+    out = dict(step.planned_from)
+    out["controller"] = {
+        k: v for k, v in dict(out.get("controller") or {}).items() if k != "carried"
+    }
+    return out
+
+
 def step_out(step: OperationStep, missed_before: int | None = None) -> dict[str, Any]:
     return {
         "id": step.id,
@@ -109,6 +123,7 @@ def step_out(step: OperationStep, missed_before: int | None = None) -> dict[str,
         "forecast_id": step.forecast_id,
         "state": dict(step.state),
         "inputs": dict(step.inputs),
+        "planned_from": planned_from_out(step),
         "warnings": list(step.warnings),
         # control steps with no row between this one and the one before it (None: the oldest)
         "missed_before": missed_before,

@@ -13,14 +13,55 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import datetime
-from typing import Literal
+from typing import Any, Literal, Protocol
 
 from backend.operations.facts import TankState
 from solver.network import Network
-from storage.models import Observation
+from storage.models import Observation, ObservationRevision
 
 #: the quantities a tank's level may be observed as
 LEVEL_QUANTITIES = ("depth", "volume")
+
+
+class Level(Protocol):
+    """What the state reads of one observation: an :class:`Observation` or a :class:`Reading`."""
+
+    @property
+    def time(self) -> datetime: ...
+    @property
+    def quantity(self) -> str: ...
+    @property
+    def value(self) -> float: ...
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One observation's value in force as a step read it: the revision (its id) and the
+    observation's key. ``revision_id`` None: a row stored without a revision (inserted around
+    the repository); its value is the observation's."""
+
+    sensor: str
+    quantity: str
+    time: datetime
+    value: float
+    observation_id: int
+    revision_id: int | None
+
+    @classmethod
+    def of(cls, obs: Observation, rev: ObservationRevision | None) -> Reading:
+        value = obs.value if rev is None else rev.value
+        rid = None if rev is None else rev.id
+        return cls(obs.sensor, obs.quantity, obs.time, float(value), obs.id, rid)
+
+    def ref(self) -> dict[str, Any]:
+        """The step's record of it (``planned_from.observations``)."""
+        return {
+            "sensor": self.sensor,
+            "quantity": self.quantity,
+            "time": self.time.isoformat(),
+            "observation_id": self.observation_id,
+            "revision_id": self.revision_id,
+        }
 
 
 @dataclass(frozen=True)
@@ -41,7 +82,7 @@ class PlanningState:
 
 
 def newest_level(
-    network: Network, observations: Mapping[tuple[str, str], Observation], tank: str
+    network: Network, observations: Mapping[tuple[str, str], Level], tank: str
 ) -> tuple[float, datetime] | None:
     """The newest observed volume of ``tank`` (m3, from a depth or a volume) and its time."""
     found = [observations[(tank, q)] for q in LEVEL_QUANTITIES if (tank, q) in observations]
@@ -56,14 +97,15 @@ def newest_level(
 def planning_state(
     network: Network,
     t: datetime,
-    observations: Mapping[tuple[str, str], Observation],
+    observations: Mapping[tuple[str, str], Level],
     *,
     max_age_s: float,
     predicted: Mapping[str, float] | None = None,
     previous: Mapping[str, TankState] | None = None,
 ) -> PlanningState:
     """The state at step time ``t``. ``observations``: the newest per (sensor, quantity)
-    (:func:`storage.repository.observations.newest_per_sensor`); ``predicted``: the previous
+    (:func:`storage.repository.observations.newest_per_sensor`, or the :class:`Reading` of each,
+    the revision in force); ``predicted``: the previous
     step's one-step-ahead expected volume per tank (None: no previous step right before this
     one); ``previous``: that step's states (for the time of a silent sensor's last value)."""
     tanks: dict[str, TankState] = {}

@@ -9,7 +9,7 @@ from datetime import UTC, datetime, timedelta
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from backend.services.errors import Invalid
+from backend.services.errors import Invalid, NotFound
 from solver import formats as uploads
 from solver.formats import (
     MAX_SOURCE,
@@ -119,6 +119,13 @@ def store_batch(
             raise
         return BatchResult(counts, name, sent_by, batch.layout)
     raise AssertionError("unreachable")
+
+
+def get_observation(session: Session, observation_id: int) -> Observation:
+    obs = obs_repo.get_observation(session, observation_id)
+    if obs is None:
+        raise NotFound(f"observation {observation_id} does not exist")
+    return obs
 
 
 def latest(

@@ -81,6 +81,43 @@ class MPCController:
         ) = None
         self.last_plan: Plan | None = None
 
+    def carried(self) -> dict[str, Any]:
+        """What this controller carries into its next :meth:`act` (what :meth:`reset` forgets),
+        as JSON (lists of floats, exact through JSON): the delay cells and their variance, the
+        flows applied last, and the last step's volumes, flows, first forecast row (mean,
+        variance) and passive offsets. :meth:`resume` sets it again: a controller resumed
+        from it acts as this one would."""
+
+        def floats(a: np.ndarray | None) -> list[float] | None:
+            return None if a is None else [float(v) for v in np.ravel(a)]
+
+        return {
+            "cells": floats(self._cells),
+            "var_cells": floats(self._var_cells),
+            "u_prev": floats(self.u_prev),
+            "last": None if self._last is None else [floats(a) for a in self._last],
+        }
+
+    def resume(self, carried: Mapping[str, Any]) -> None:
+        """Carry on from :meth:`carried` (of a controller of the same network and settings)."""
+
+        def array(v: Any) -> np.ndarray:
+            return np.asarray(v, dtype=float)
+
+        self.reset(array(carried["u_prev"]))
+        self._cells = array(carried["cells"])
+        self._var_cells = array(carried["var_cells"])
+        last = carried.get("last")
+        if last is not None:
+            v, u, w0, var_w0, offset = last
+            self._last = (
+                array(v),
+                array(u),
+                array(w0),
+                array(var_w0),
+                None if offset is None else array(offset),
+            )
+
     def _segment_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """The outflow-bound lines as (nu, lines) arrays, padded with lines that never bind."""
         segs = self.problem.segments

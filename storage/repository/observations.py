@@ -1,5 +1,6 @@
 """Observations: measured tank levels, flows and rain intensities, one row per sensor, quantity
-and time (see :class:`storage.models.Observation`)."""
+and time (see :class:`storage.models.Observation`), and every value each was sent with (its
+revisions, :class:`storage.models.ObservationRevision`)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from typing import Any, Protocol
 from sqlalchemy import Select, func, select
 from sqlalchemy.orm import Session
 
-from storage.models import Observation
+from storage.models import Observation, ObservationRevision
 
 
 def newest_per_sensor(
@@ -100,36 +101,38 @@ def add_observations(
     sent_by: str = "",
 ) -> Counts:
     """Store a batch, idempotent by (network, sensor, quantity, time): a key already stored
-    with the same (SI) value is left as it is (``unchanged``); with another value its value,
-    units, value as sent, source, sender (``sent_by``) and arrival time are replaced and
-    ``revised`` is counted up.
-    One select of the keys already stored, then inserts and updates (flushed; the caller
-    commits). Rows must have one (sensor, quantity, time) each (the parser drops repeats)."""
+    with the same (SI) value is left as it is (``unchanged``); with another value that value is
+    a new revision (an :class:`ObservationRevision` row: value, units, value as sent, source,
+    sender, arrival time) and the observation's value in force, and ``revised`` is counted up.
+    Every new observation gets its revision 0. One select of the keys already stored, then
+    inserts and updates (flushed; the caller commits). Rows must have one (sensor, quantity,
+    time) each (the parser drops repeats)."""
     batch = list(rows)
     if not batch:
         return Counts()
     existing = _existing(session, network, batch)
     stored = unchanged = revised = 0
+    changed: list[Observation] = []  # new rows and revised ones: each gets a revision
     for obs in batch:
         key = (obs.sensor, obs.quantity, _utc(obs.time))
         row = existing.get(key)
         if row is None:
-            session.add(
-                Observation(
-                    network=network,
-                    sensor=obs.sensor,
-                    quantity=obs.quantity,
-                    time=key[2],
-                    value=float(obs.value),
-                    unit=obs.unit,
-                    sent_value=float(obs.sent_value),
-                    sent_unit=obs.sent_unit,
-                    arrived_at=arrived_at,
-                    source=source,
-                    sent_by=sent_by,
-                    revised=0,
-                )
+            row = Observation(
+                network=network,
+                sensor=obs.sensor,
+                quantity=obs.quantity,
+                time=key[2],
+                value=float(obs.value),
+                unit=obs.unit,
+                sent_value=float(obs.sent_value),
+                sent_unit=obs.sent_unit,
+                arrived_at=arrived_at,
+                source=source,
+                sent_by=sent_by,
+                revised=0,
             )
+            session.add(row)
+            changed.append(row)
             stored += 1
         elif row.value == float(obs.value):
             unchanged += 1
@@ -138,9 +141,71 @@ def add_observations(
             row.sent_value, row.sent_unit = float(obs.sent_value), obs.sent_unit
             row.arrived_at, row.source, row.sent_by = arrived_at, source, sent_by
             row.revised += 1
+            changed.append(row)
             revised += 1
+    session.flush()  # the new rows' ids
+    session.add_all(
+        ObservationRevision(
+            observation_id=row.id,
+            revision=row.revised,
+            value=row.value,
+            unit=row.unit,
+            sent_value=row.sent_value,
+            sent_unit=row.sent_unit,
+            arrived_at=row.arrived_at,
+            source=row.source,
+            sent_by=row.sent_by,
+        )
+        for row in changed
+    )
     session.flush()
     return Counts(stored, unchanged, revised)
+
+
+def in_force(
+    session: Session, observations: Iterable[Observation]
+) -> dict[int, ObservationRevision]:
+    """The revision in force (the newest) of each observation, by observation id; an
+    observation stored without a revision row (inserted around the repository) is left out."""
+    ids = sorted({o.id for o in observations})
+    if not ids:
+        return {}
+    newest = (
+        select(func.max(ObservationRevision.id))
+        .where(ObservationRevision.observation_id.in_(ids))
+        .group_by(ObservationRevision.observation_id)
+    )
+    rows = session.scalars(select(ObservationRevision).where(ObservationRevision.id.in_(newest)))
+    return {r.observation_id: r for r in rows}
+
+
+def revisions(session: Session, observation_id: int) -> list[ObservationRevision]:
+    """Every revision of one observation, the first first (the last is the one in force)."""
+    stmt = (
+        select(ObservationRevision)
+        .where(ObservationRevision.observation_id == observation_id)
+        .order_by(ObservationRevision.revision)
+    )
+    return list(session.scalars(stmt))
+
+
+def revisions_by_id(
+    session: Session, ids: Iterable[int]
+) -> dict[int, tuple[ObservationRevision, Observation]]:
+    """Revisions by their id, each with its observation (sensor, quantity, time)."""
+    wanted = sorted(set(ids))
+    if not wanted:
+        return {}
+    stmt = (
+        select(ObservationRevision, Observation)
+        .join(Observation, Observation.id == ObservationRevision.observation_id)
+        .where(ObservationRevision.id.in_(wanted))
+    )
+    return {rev.id: (rev, obs) for rev, obs in session.execute(stmt)}
+
+
+def get_observation(session: Session, observation_id: int) -> Observation | None:
+    return session.get(Observation, observation_id)
 
 
 def _existing(

@@ -15,7 +15,8 @@ from backend.app import create_app
 from backend.operations.clock import ReplayClock
 from backend.operations.loop import OperationsLoop
 from backend.services.tokens import create_token
-from storage.models import Observation
+from solver.formats.observations import ObservationRow
+from storage.repository.observations import add_observations
 from tests.backend.conftest import Api, _tokens, forecast_bytes, make_settings
 
 V1 = "/api/v1"
@@ -48,20 +49,21 @@ class OpsApi(Api):
         """Stop the replay clock at ``t`` (a speed so small it does not move in a test)."""
         self.clock.set(t, 1e-9)
 
-    def observe(self, t: datetime, volumes: Mapping[str, float], quantity: str = "volume") -> None:
+    def observe(
+        self,
+        t: datetime,
+        volumes: Mapping[str, float],
+        quantity: str = "volume",
+        arrived_at: datetime | None = None,
+    ) -> None:
+        """Store observations as a batch does (a changed value is a revision)."""
+        unit = "m3" if quantity == "volume" else "m"
+        rows = [
+            ObservationRow(t, tank, quantity, float(v), float(v), unit, k + 1)
+            for k, (tank, v) in enumerate(volumes.items())
+        ]
         with self.app.state.sessions.begin() as s:
-            for tank, value in volumes.items():
-                s.add(
-                    Observation(
-                        network="astlingen",
-                        sensor=tank,
-                        quantity=quantity,
-                        time=t,
-                        value=float(value),
-                        unit="m3" if quantity == "volume" else "m",
-                        source="test",
-                    )
-                )
+            add_observations(s, "astlingen", rows, "test", arrived_at or datetime.now(UTC))
 
     def forecast(self, ref: datetime, steps: int = 48, level: float = 0.2, seed: int = 0) -> int:
         data = forecast_bytes(steps=steps, level=level, ref=ref, seed=seed)
@@ -85,9 +87,13 @@ def step(k: int) -> datetime:
 
 @contextmanager
 def ops_app(
-    tmp_path: Path, targets: list[dict[str, Any]] | None = None, **ops: Any
+    tmp_path: Path,
+    targets: list[dict[str, Any]] | None = None,
+    database: str | None = None,
+    **ops: Any,
 ) -> Iterator[OpsApi]:
-    """The app with ``[operations]`` = the test defaults | ``ops`` and delivery ``targets``."""
+    """The app with ``[operations]`` = the test defaults | ``ops`` and delivery ``targets``
+    (on ``database``, a URL, if given; else a SQLite file in ``tmp_path``)."""
     options = {
         "enabled": True,
         "clock": "replay",
@@ -95,7 +101,8 @@ def ops_app(
         "grace_s": 30.0,
         "controller": "ccmpc",
     } | ops
-    settings = make_settings(tmp_path, operations=options, targets=targets or [])
+    extra = {"database": database} if database is not None else {}
+    settings = make_settings(tmp_path, operations=options, targets=targets or [], **extra)
     app = create_app(settings, start_jobs=False)
     with TestClient(app) as client:
         write, read = _tokens(app)

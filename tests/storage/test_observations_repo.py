@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
 import pytest
 from sqlalchemy import select, text
 
 from storage.db import make_engine, session_factory, sqlite_url, upgrade
-from storage.models import Observation
-from storage.repository.observations import newest_per_sensor
+from storage.models import Observation, ObservationRevision
+from storage.repository.observations import add_observations, in_force, newest_per_sensor
 
 T0 = datetime(2026, 1, 1, tzinfo=UTC)
 
@@ -95,3 +96,50 @@ def test_rows_stored_before_0007_read_back_in_si_with_the_value_and_unit_sent(db
         "RG1": (4.5, "mm/h", 4.5, "mm/h"),
         "T3": (1.5, "m", None, ""),
     }
+
+
+def test_0007_keeps_every_revision_and_gives_old_rows_the_one_in_force(db_url) -> None:
+    """An observation stored before 0007 gets one revision (its value in force, numbered by
+    its ``revised`` count); from then on every value sent is a revision of its own."""
+    engine = make_engine(db_url)
+    upgrade(engine, "0006")
+    with engine.begin() as c:
+        c.execute(
+            text(
+                "INSERT INTO observations (network, sensor, quantity, time, value, unit, "
+                "sent_value, sent_unit, arrived_at, source, revised) "
+                "VALUES ('n', 'P1', 'depth', :t, 1.84, 'm', 1.84, 'm', :t, 'scada', 1)"
+            ),
+            {"t": "2026-01-01 00:00:00.000000"},  # T0, as SQLAlchemy writes it on SQLite
+        )
+    upgrade(engine)
+    sessions = session_factory(engine)
+    with sessions() as s:
+        [rev] = s.scalars(select(ObservationRevision)).all()
+        assert (rev.observation_id, rev.revision, rev.value, rev.source) == (1, 1, 1.84, "scada")
+
+    @dataclass(frozen=True)
+    class New:
+        sensor: str
+        quantity: str
+        time: datetime
+        value: float
+        sent_value: float
+        sent_unit: str
+        unit: str = "m"
+
+    later = T0 + timedelta(minutes=3)
+    with sessions.begin() as s:
+        got = add_observations(s, "n", [New("P1", "depth", T0, 1.83, 183, "cm")], "gw-2", later)
+        assert got.revised == 1
+    with sessions() as s:
+        revs = s.scalars(select(ObservationRevision).order_by(ObservationRevision.revision)).all()
+        assert [(r.revision, r.value, r.source) for r in revs] == [
+            (1, 1.84, "scada"),
+            (2, 1.83, "gw-2"),
+        ]
+        assert (revs[-1].sent_value, revs[-1].sent_unit, revs[-1].arrived_at) == (183, "cm", later)
+        obs = s.get(Observation, 1)
+        assert (obs.value, obs.revised) == (1.83, 2)
+        assert in_force(s, [obs])[1].id == revs[-1].id
+    engine.dispose()

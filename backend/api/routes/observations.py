@@ -10,6 +10,7 @@ from fastapi import APIRouter, Query, Request
 from starlette.concurrency import run_in_threadpool
 
 from backend.api.deps import (
+    IdPath,
     Limit,
     NetworkQuery,
     NetworksDep,
@@ -25,6 +26,8 @@ from backend.api.schemas_observations import (
     LatestObservation,
     LatestOut,
     ObservationOut,
+    ObservationRevisionOut,
+    ObservationRevisionsOut,
     ObservationsStored,
     QuantityName,
 )
@@ -82,10 +85,11 @@ async def post_observations(
 ) -> ObservationsStored:
     """Store a batch of observations of `network` (default: the default network). Idempotent
     by (sensor, quantity, time): a value sent again is `unchanged`, a different value for a
-    stored time replaces it (`revised`). Times may come in any order, but none more than
-    `[operations] max_future_s` ahead of the service clock (the replay clock's time where one
-    is set, else the wall clock), before 1970 or, with `max_past_s`, older than that. A batch
-    with any bad row is rejected whole (422 listing every problem)."""
+    stored time is a new revision (`revised`; the earlier ones are kept). Times may come in
+    any order, but none more than `[operations] max_future_s` ahead of the service clock (the
+    replay clock's time where one is set, else the wall clock), before 1970 or, with
+    `max_past_s`, older than that. A batch with any bad row is rejected whole (422 listing
+    every problem)."""
     net = networks.get(network)
     data, media_type, filename = await read_upload(request, settings.max_upload_bytes)
     bounds = settings.operations.time_bounds(service_now or datetime.now(UTC))
@@ -161,6 +165,20 @@ def latest_observations(
         for x in found
     ]
     return LatestOut(network=net.name, now=at, items=items)
+
+
+@router.get("/{observation_id}/revisions", response_model=ObservationRevisionsOut)
+def observation_revisions(
+    observation_id: IdPath, session: SessionDep, _: Reader
+) -> ObservationRevisionsOut:
+    """Every value the observation was sent with (value, units, arrival time, sender), the
+    first first; the last is the one in force."""
+    obs = service.get_observation(session, observation_id)
+    revisions = obs_repo.revisions(session, observation_id)
+    return ObservationRevisionsOut(
+        observation=ObservationOut.model_validate(obs),
+        revisions=[ObservationRevisionOut.model_validate(r) for r in revisions],
+    )
 
 
 def _utc(t: datetime | None) -> datetime | None:
