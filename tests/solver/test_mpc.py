@@ -230,3 +230,33 @@ def test_a_solve_over_its_deadline_falls_back_to_the_base_case(network) -> None:
     assert (ok.info["upper_V"] >= ok.info["expected_V"] - 1e-9).all()
     assert ok.prediction is not None
     np.testing.assert_array_equal(ok.prediction.upper_volume, ok.info["upper_V"])
+
+
+def test_a_controller_resumed_from_what_another_carried_acts_as_it_does(network) -> None:
+    """``carried`` is exact through JSON: a fresh controller resumed from it makes the same
+    step (the delay cells, their variance and the flows applied last carry over)."""
+    import json
+
+    from solver.controllers import plan_controller
+
+    rng = np.random.default_rng(7)
+    vmax = np.array([t.max_volume for t in network.tanks])
+    first = plan_controller(network, "ccmpc", 0.9, 8)
+    for _ in range(3):  # water in the delay cells
+        x = vmax * rng.uniform(0.3, 0.8, len(vmax))
+        mean = rng.uniform(0.1, 0.8, (8, len(network.inflows)))
+        first.act(x, 0.0, ForecastWindow(mean, 0.1 * mean))
+    carried = json.loads(json.dumps(first.carried()))
+    assert any(abs(v) > 0 for v in carried["cells"])
+    second = plan_controller(network, "ccmpc", 0.9, 8)
+    second.resume(carried)
+    x = vmax * 0.7
+    mean = rng.uniform(0.1, 0.8, (8, len(network.inflows)))
+    a = first.act(x, 0.0, ForecastWindow(mean, 0.1 * mean))
+    b = second.act(x, 0.0, ForecastWindow(mean, 0.1 * mean))
+    assert a.settings.keys() == b.settings.keys()
+    for name, s in a.settings.items():
+        assert b.settings[name] == pytest.approx(s, abs=1e-7)
+    after_a, after_b = first.carried(), second.carried()
+    for key in ("cells", "var_cells", "u_prev"):
+        assert after_b[key] == pytest.approx(after_a[key], abs=1e-9), key
