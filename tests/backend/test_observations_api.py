@@ -276,6 +276,12 @@ def test_a_batch_label_never_replaces_the_sender(api: Api) -> None:
     assert out["revised"] == 1 and out["source"] == out["sent_by"] == "test-writer"
     [item] = api.get(URL).json()["items"]
     assert item["source"] == "test-writer" and item["sent_by"] == "test-writer"
+    # each revision keeps its own label and sender
+    revs = api.get(f"{URL}/{item['id']}/revisions").json()["revisions"]
+    assert [(r["source"], r["sent_by"]) for r in revs] == [
+        (label, "test-observe"),
+        ("test-writer", "test-writer"),
+    ]
     doc["observations"].append(_obs(5, "T1", "depth", 1.0))
     doc["source"] = "test-writer"  # the other's name as a label: still this sender
     assert _post_json(api, doc, observe).json()["sent_by"] == "test-observe"

@@ -98,17 +98,17 @@ def test_rows_stored_before_0007_read_back_in_si_with_the_value_and_unit_sent(db
     }
 
 
-def test_0007_keeps_every_revision_and_gives_old_rows_the_one_in_force(db_url) -> None:
-    """An observation stored before 0007 gets one revision (its value in force, numbered by
+def test_0008_keeps_every_revision_and_gives_old_rows_the_one_in_force(db_url) -> None:
+    """An observation stored before 0008 gets one revision (its value in force, numbered by
     its ``revised`` count); from then on every value sent is a revision of its own."""
     engine = make_engine(db_url)
-    upgrade(engine, "0006")
+    upgrade(engine, "0007")
     with engine.begin() as c:
         c.execute(
             text(
                 "INSERT INTO observations (network, sensor, quantity, time, value, unit, "
-                "sent_value, sent_unit, arrived_at, source, revised) "
-                "VALUES ('n', 'P1', 'depth', :t, 1.84, 'm', 1.84, 'm', :t, 'scada', 1)"
+                "sent_value, sent_unit, arrived_at, source, sent_by, revised) "
+                "VALUES ('n', 'P1', 'depth', :t, 1.84, 'm', 1.84, 'm', :t, 'scada', 'gw', 1)"
             ),
             {"t": "2026-01-01 00:00:00.000000"},  # T0, as SQLAlchemy writes it on SQLite
         )
@@ -116,7 +116,13 @@ def test_0007_keeps_every_revision_and_gives_old_rows_the_one_in_force(db_url) -
     sessions = session_factory(engine)
     with sessions() as s:
         [rev] = s.scalars(select(ObservationRevision)).all()
-        assert (rev.observation_id, rev.revision, rev.value, rev.source) == (1, 1, 1.84, "scada")
+        assert (rev.observation_id, rev.revision, rev.value, rev.source, rev.sent_by) == (
+            1,
+            1,
+            1.84,
+            "scada",
+            "gw",
+        )
 
     @dataclass(frozen=True)
     class New:
