@@ -1,5 +1,5 @@
 """Tables (SQLAlchemy 2.0): forecasts, runs (closed loops, plans, sweep members; their status is
-the job's), traces (one compact array per series and run), sweeps, tokens.
+the job's), traces (one compact array per series and run), sweeps, tokens, users and their sessions.
 
 Arrays are stored as ``.npy`` bytes (see :mod:`storage.arrays`), not one row per value.
 """
@@ -199,6 +199,40 @@ class Token(Base):
     scope: Mapped[str] = mapped_column(String(16))  # backend.services.tokens.SCOPES
     token_hash: Mapped[str] = mapped_column(String(128), unique=True)
     revoked: Mapped[bool] = mapped_column(default=False)
+
+
+class User(Base):
+    """A person's account (``ccmpc user``): the role maps to a scope
+    (backend.services.users.ROLES); only the password's argon2 hash is kept."""
+
+    __tablename__ = "users"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    role: Mapped[str] = mapped_column(String(16))  # read, operate, admin
+    password_hash: Mapped[str] = mapped_column(String(255))
+    disabled: Mapped[bool] = mapped_column(default=False)
+    failed_attempts: Mapped[int] = mapped_column(default=0)  # since the last success or lock
+    locked_until: Mapped[datetime | None] = mapped_column(default=None)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    changed_at: Mapped[datetime] = mapped_column(default=utcnow)
+    changed_by: Mapped[str] = mapped_column(String(255), default="")  # who made the change
+
+
+class UserSession(Base):
+    """A signed-in person's session: the cookie's random id is kept as its SHA-256 only."""
+
+    __tablename__ = "sessions"
+    __table_args__ = (Index("ix_sessions_user", "user_id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_hash: Mapped[str] = mapped_column(String(128), unique=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    last_seen: Mapped[datetime] = mapped_column(default=utcnow)
+    expires_at: Mapped[datetime] = mapped_column()  # the absolute end
+
+    user: Mapped[User] = relationship()
 
 
 class Ingestion(Base):

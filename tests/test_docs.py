@@ -36,7 +36,7 @@ def _cli_usage() -> dict[str, set[str]]:
         if line.startswith("ccmpc "):
             words = line.split()
             cmd = [words[1]]
-            if words[1] in ("token", "forecast", "network") and len(words) > 2:
+            if words[1] in ("token", "user", "forecast", "network") and len(words) > 2:
                 cmd.append(words[2])
             current = " ".join(cmd)
             usage.setdefault(current, set())

@@ -91,6 +91,7 @@ LAZY: dict[str, Lazy] = {
         "Write a long rain series of the shipped events as a network with one more event.",
     ),
     "token": Lazy("backend.cli.service", "token_app", "Bearer tokens for the service.", True),
+    "user": Lazy("backend.cli.service", "user_app", "People's accounts for the dashboard.", True),
     "forecast": Lazy("backend.cli.forecast", "forecast_app", "Forecast files.", True),
     "network": Lazy(
         "solver.studies",

@@ -1,7 +1,8 @@
-"""The service commands: ``serve`` (the REST API and its job runner), ``token`` (bearer tokens)
-and ``ingest`` (one ingestion pass); they open the service's database and print its path on
-stderr. ``token`` commands never create a database unless ``--create`` is given (a token made
-in a new database of another folder would be unknown to the service)."""
+"""The service commands: ``serve`` (the REST API and its job runner), ``token`` (bearer tokens
+for machines), ``user`` (people's accounts) and ``ingest`` (one ingestion pass); they open the
+service's database and print its path on stderr. ``token`` and ``user`` commands never create a
+database unless ``--create`` is given (a token or account made in a new database of another
+folder would be unknown to the service)."""
 
 from __future__ import annotations
 
@@ -280,6 +281,136 @@ def token_revoke(
         if not revoke(s, token_id):
             raise fail(f"no token with id {token_id}", 2)
     typer.echo(f"token {token_id} revoked")
+
+
+user_app = typer.Typer(help="People's accounts for the dashboard.", no_args_is_help=True)
+
+
+class Role(StrEnum):
+    read = "read"
+    operate = "operate"
+    admin = "admin"
+
+
+UserArg = Annotated[str, typer.Argument(help="The person's sign-in name.", show_default=False)]
+PasswordStdinOpt = Annotated[
+    bool,
+    typer.Option(
+        "--password-stdin", help="Read the password from the first line of stdin (no prompt)."
+    ),
+]
+
+
+def _changer() -> str:
+    """Who makes a change from the command line: ``cli:<login>`` in the audit."""
+    import getpass
+
+    try:
+        return f"cli:{getpass.getuser()}"
+    except Exception:
+        return "cli:unknown"
+
+
+def _password(from_stdin: bool) -> str:
+    import sys
+
+    if from_stdin:
+        line = sys.stdin.readline()
+        return line.rstrip("\r\n")
+    return str(typer.prompt("Password", hide_input=True, confirmation_prompt=True))
+
+
+@user_app.command("add")
+def user_add(
+    name: UserArg,
+    role: Annotated[
+        Role,
+        typer.Option(
+            help="read (every read); operate (reads, acknowledging alarms, applied settings, "
+            "overrides); admin (everything, as a write token)."
+        ),
+    ],
+    password_stdin: PasswordStdinOpt = False,
+    db: DbOpt = None,
+    config: ConfigOpt = None,
+    create: CreateOpt = False,
+) -> None:
+    """Add an account; the password is asked twice (or read from stdin), only its hash is
+    stored."""
+    from backend.services import users
+
+    sessions = _sessions(_settings(config, database=db), create)
+    try:
+        users.check_name(name)
+        password = _password(password_stdin)
+        with sessions.begin() as s:
+            users.add_user(s, name, role.value, password, _changer())
+    except users.AccountError as exc:
+        raise fail(str(exc), 2) from None
+    typer.echo(f"user {name!r} ({role.value}) added")
+
+
+@user_app.command("list")
+def user_list(db: DbOpt = None, config: ConfigOpt = None, create: CreateOpt = False) -> None:
+    """List accounts (never their passwords)."""
+    from storage import repository as repo
+
+    sessions = _sessions(_settings(config, database=db), create)
+    with sessions() as s:
+        typer.echo(f"{'role':<8} {'state':<9} {'changed':<20} {'by':<16} name")
+        for u in repo.list_users(s):
+            state = "disabled" if u.disabled else "locked" if u.locked_until else "active"
+            typer.echo(
+                f"{u.role:<8} {state:<9} {u.changed_at:%Y-%m-%d %H:%M:%S}  {u.changed_by:<16} "
+                f"{u.name}"
+            )
+
+
+@user_app.command("disable")
+def user_disable(
+    name: UserArg, db: DbOpt = None, config: ConfigOpt = None, create: CreateOpt = False
+) -> None:
+    """Disable an account: it can no longer sign in, and its sessions end at once."""
+    from backend.services import users
+
+    sessions = _sessions(_settings(config, database=db), create)
+    try:
+        with sessions.begin() as s:
+            users.disable(s, name, _changer())
+    except users.AccountError as exc:
+        raise fail(str(exc), 2) from None
+    typer.echo(f"user {name!r} disabled")
+
+
+@user_app.command("passwd")
+def user_passwd(
+    name: UserArg,
+    role: Annotated[
+        Role | None, typer.Option(help="A new role as well [default: unchanged].")
+    ] = None,
+    password_stdin: PasswordStdinOpt = False,
+    db: DbOpt = None,
+    config: ConfigOpt = None,
+    create: CreateOpt = False,
+) -> None:
+    """Set a new password (and a role with --role); ends the account's sessions, lifts a lock
+    and enables a disabled account."""
+    from backend.services import users
+    from storage import repository as repo
+
+    sessions = _sessions(_settings(config, database=db), create)
+    try:
+        with sessions() as s:  # before the prompt: no password for a name that is not there
+            if repo.user_by_name(s, name) is None:
+                raise users.AccountError(f"no user {name!r}")
+        password = _password(password_stdin)
+        with sessions.begin() as s:
+            users.set_password(s, name, password, _changer())
+            if role is not None:
+                users.set_role(s, name, role.value, _changer())
+    except users.AccountError as exc:
+        raise fail(str(exc), 2) from None
+    typer.echo(f"user {name!r}: password set" + (f", role {role.value}" if role else ""))
 
 
 class Kind(StrEnum):

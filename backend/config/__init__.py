@@ -64,6 +64,7 @@ from pydantic import (
 )
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from backend.config.accounts import AccountSettings
 from backend.config.alarms import AlarmSettings, Targets
 from backend.config.limits import UploadLimits
 from backend.config.operations import OperationsSettings
@@ -301,6 +302,7 @@ class Settings(BaseSettings):
     runoff: RunoffSettings = Field(default_factory=RunoffSettings)  # starting state
     operations: OperationsSettings = Field(default_factory=OperationsSettings)
     alarms: AlarmSettings = Field(default_factory=AlarmSettings)
+    accounts: AccountSettings = Field(default_factory=AccountSettings)  # sessions, lock-out
     targets: Targets = Field(default_factory=list)  # where alarms and settings are delivered
     _work_tmp: Path | None = PrivateAttr(None)
 

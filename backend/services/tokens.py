@@ -52,12 +52,23 @@ def create_token(session: Session, name: str, scope: str) -> tuple[Token, str]:
 
 @dataclass(frozen=True)
 class Principal:
-    token_id: int | None  # None: anonymous (reads open)
+    """Who makes a request: a machine's token, a signed-in person (``kind`` "user", the scope
+    of their role; backend.services.users) or no one (reads open)."""
+
+    token_id: int | None  # None: a person, or anonymous (reads open)
     name: str
     scope: str
+    kind: str = "token"  # token, user, anonymous
+    role: str | None = None  # a person's role (read, operate, admin)
+    csrf: str | None = None  # a person's session: the token unsafe requests must send
 
     def allows(self, needed: str) -> bool:
         return needed in GRANTS.get(self.scope, frozenset())
+
+    @property
+    def by(self) -> str:
+        """How the audit names the caller: ``user:anna``, ``token:scada-1`` (or ``anonymous``)."""
+        return self.name if self.kind == "anonymous" else f"{self.kind}:{self.name}"
 
 
 def verify(session: Session, secret: str) -> Principal | None:

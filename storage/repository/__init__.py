@@ -8,6 +8,7 @@ transaction, so a failure rolls back whole. ``*_query`` functions build the stat
 - :mod:`.runs`: runs, plans, traces and sweeps
 - :mod:`.jobs`: the job queue (claims, attempts, re-queueing)
 - :mod:`.tokens`: API tokens and ingestion outcomes
+- :mod:`.users`: people's accounts and their sessions
 """
 
 from storage.repository.common import page
@@ -64,8 +65,22 @@ from storage.repository.tokens import (
     list_tokens,
     token_by_hash,
 )
+from storage.repository.users import (
+    add_session,
+    add_user,
+    end_sessions,
+    list_users,
+    session_by_hash,
+    user_by_name,
+)
 
 __all__ = [
+    "add_session",
+    "add_user",
+    "end_sessions",
+    "list_users",
+    "session_by_hash",
+    "user_by_name",
     "STATUSES",
     "add_forecast",
     "add_ingestion",
