@@ -20,6 +20,7 @@ from backend.alarms.subscriber import alarm_subscriber, settings_subscriber
 from backend.api.docs import document_errors, install_docs
 from backend.api.routes import alarms as alarm_routes
 from backend.api.routes import (
+    auth,
     clock,
     compare,
     forecasts,
@@ -70,6 +71,7 @@ ROUTERS = (
     sweeps,
     compare,
     health,
+    auth,  # sign-in, sign-out, who the caller is
     network,
     ingestions,
     observations,

@@ -3,6 +3,7 @@ query parameters several routes share."""
 
 from __future__ import annotations
 
+import hmac
 from collections.abc import Iterator
 from typing import Annotated, Any
 
@@ -16,6 +17,7 @@ from backend.config import Settings
 from backend.ingest import Ingestor
 from backend.jobs import JobRunner
 from backend.services import tokens as auth
+from backend.services import users
 from backend.services.errors import Invalid
 from backend.services.networks import Networks
 from backend.vocabulary import Status
@@ -82,16 +84,80 @@ IngestorDep = Annotated[Ingestor, Depends(get_ingestor)]
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 
 
+#: the session cookie of a signed-in person (POST /api/v1/auth/login) and the header that an
+#: unsafe request with it must carry: the session's CSRF token (from the login or GET /auth/me)
+SESSION_COOKIE = "ccmpc_session"
+CSRF_HEADER = "X-CSRF-Token"
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+SESSION_ENDED = (
+    "the session has ended (signed out, idle too long, expired or disabled): sign in again"
+)
+
+
+def cross_site(request: Request) -> str | None:
+    """Why a browser's request comes from another site (None: it does not): ``Sec-Fetch-Site``
+    other than same-origin or none (typed or bookmarked), or an ``Origin`` that is not this
+    server's. A session cookie never authorizes such a request."""
+    site = request.headers.get("sec-fetch-site")
+    if site is not None and site not in ("same-origin", "none"):
+        return f"Sec-Fetch-Site is {site}"
+    origin = request.headers.get("origin")
+    if origin is not None:
+        own = f"{request.url.scheme}://{request.url.netloc}"
+        if origin.rstrip("/") != own:
+            return f"Origin {origin} is not this server's"
+    return None
+
+
+def session_principal(request: Request, session_id: str, needed: str | None) -> auth.Principal:
+    """The person of a session cookie, checked: from this site only, the CSRF token on unsafe
+    methods, the role's scope for ``needed`` (None: any)."""
+    settings: Settings = request.app.state.settings
+    why = cross_site(request)
+    if why is not None:
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN,
+            detail=f"a session cookie is not accepted from another site ({why})",
+        )
+    with request.app.state.sessions.begin() as session:
+        principal = users.verify_session(session, session_id, settings.accounts)
+    if principal is None:
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            detail=SESSION_ENDED,
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    if request.method not in SAFE_METHODS:
+        sent = request.headers.get(CSRF_HEADER, "")
+        if not (principal.csrf and hmac.compare_digest(sent.encode(), principal.csrf.encode())):
+            raise HTTPException(
+                status.HTTP_403_FORBIDDEN,
+                detail=f"a {request.method} with a session cookie needs the {CSRF_HEADER} "
+                "header with the session's CSRF token (from the login, or GET /api/v1/auth/me)",
+            )
+    if needed is not None and not principal.allows(needed):
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN,
+            detail=f"user {principal.name!r} (role {principal.role}) has {principal.scope} "
+            f"scope; this needs {needed}",
+        )
+    return principal
+
+
 def _principal(
     request: Request, creds: HTTPAuthorizationCredentials | None, needed: str
 ) -> auth.Principal:
     settings: Settings = request.app.state.settings
     if creds is None:
+        session_id = request.cookies.get(SESSION_COOKIE)
+        if session_id:
+            return session_principal(request, session_id, needed)
         if needed == "read" and settings.reads_open:
-            return auth.Principal(None, "anonymous", "read")
+            return auth.Principal(None, "anonymous", "read", kind="anonymous")
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
-            detail=f"a bearer token with {needed} scope is required",
+            detail=f"a bearer token with {needed} scope (or a person's session: sign in) is "
+            "required",
             headers={"WWW-Authenticate": "Bearer"},
         )
     with request.app.state.sessions() as session:
@@ -101,12 +167,7 @@ def _principal(
         # client address (behind a trusted proxy: the forwarded one)
         limiter = getattr(request.app.state, "auth_limiter", None)
         if limiter is not None:
-            client = client_address(
-                request.client.host if request.client is not None else None,
-                request.headers.items(),  # every header, repeated ones too
-                settings.trusted_proxies,
-            )
-            wait = limiter.failed(client, settings.auth_failures_per_minute)
+            wait = limiter.failed(client_of(request), settings.auth_failures_per_minute)
             if wait is not None:
                 raise HTTPException(
                     status.HTTP_429_TOO_MANY_REQUESTS,
@@ -125,6 +186,16 @@ def _principal(
             detail=f"token {principal.name!r} has {principal.scope} scope; this needs {needed}",
         )
     return principal
+
+
+def client_of(request: Request) -> str:
+    """The client address the failed sign-in limiter counts (behind a trusted proxy: the
+    forwarded one)."""
+    return client_address(
+        request.client.host if request.client is not None else None,
+        request.headers.items(),  # every header, repeated ones too
+        request.app.state.settings.trusted_proxies,
+    )
 
 
 def require_read(request: Request, creds: Credentials) -> auth.Principal:

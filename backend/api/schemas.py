@@ -362,9 +362,19 @@ class IngestionOut(BaseModel):
 
 
 class WhoAmI(BaseModel):
-    name: str = Field(description="the token's name, or 'anonymous' when reads are open")
+    name: str = Field(
+        description="the token's or the person's name, or 'anonymous' when reads are open"
+    )
+    kind: Literal["token", "user", "anonymous"] = Field(
+        description="a machine's token, a signed-in person, or no one (reads open)"
+    )
+    by: str = Field(description="how the audit names the caller: token:NAME or user:NAME")
     scope: Literal["read", "write", "observe", "operate", "forecast"]  # tokens.SCOPES
+    role: Literal["read", "operate", "admin"] | None = Field(description="a person's role")
     token_id: int | None
+    csrf_token: str | None = Field(
+        description="a person's session: send as X-CSRF-Token with every unsafe request"
+    )
     reads_open: bool
 
 

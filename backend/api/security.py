@@ -12,12 +12,14 @@ request-body limits, CORS (closed unless configured) and the rate limit on faile
   message states the configured limit (:func:`too_large`), never the overhead.
 - :func:`install_cors` adds CORS only for the configured ``cors_origins``; without them no
   response carries ``Access-Control-Allow-Origin`` and a browser on another site cannot read any.
-- :class:`FailureLimiter` counts requests whose bearer token is unknown or revoked, per client
-  address, in a moving window of one minute; past ``auth_failures_per_minute`` such requests
-  get 429 with ``Retry-After`` until the oldest failure is a minute old. A valid token is looked
-  up first and always accepted, so no one is refused for someone else's failures; a request
-  without a token is not a guess and is not counted. :func:`client_address` is the address
-  counted: the peer's, or, from a configured trusted proxy only, the forwarded one.
+- :class:`FailureLimiter` counts requests whose bearer token is unknown or revoked, and
+  sign-ins with a wrong name or password (POST /api/v1/auth/login), per client address, in a
+  moving window of one minute; past ``auth_failures_per_minute`` such requests get 429 with
+  ``Retry-After`` until the oldest failure is a minute old. A valid token is looked up first and
+  always accepted, so no one is refused for someone else's failures; a request without a token
+  is not a guess and is not counted. A sign-in from an address past the limit is refused before
+  its password is checked. :func:`client_address` is the address counted: the peer's, or, from a
+  configured trusted proxy only, the forwarded one.
 """
 
 from __future__ import annotations
@@ -190,7 +192,8 @@ async def _send_413(send: Send, cap: BodyCap) -> None:
 
 def install_cors(app: FastAPI, origins: list[str]) -> None:
     """CORS for ``origins`` only (none: no CORS headers at all). Tokens travel in the
-    Authorization header, never in cookies, so credentials are not allowed."""
+    Authorization header; a person's session cookie is for this site only, so credentials are
+    not allowed (another site's page never reads an answer made with the cookie)."""
     if not origins:
         return
     app.add_middleware(
@@ -228,6 +231,18 @@ class FailureLimiter:
             return None
         stats = self._limiter.get_window_stats(item, self.NAMESPACE, key)
         # ``reset_time`` is the oldest failure's age of a minute, which still counts
+        return max(1, math.floor(stats.reset_time - self.clock()) + 1)
+
+    def waiting(self, key: str, limit: int) -> int | None:
+        """None while ``key`` may fail once more, else the seconds until it may (counting
+        nothing): a sign-in with a password is refused before it is checked, so that an
+        address past the limit learns nothing from its guesses."""
+        if limit <= 0:
+            return None
+        item = RateLimitItemPerMinute(limit)
+        if self._limiter.test(item, self.NAMESPACE, key):
+            return None
+        stats = self._limiter.get_window_stats(item, self.NAMESPACE, key)
         return max(1, math.floor(stats.reset_time - self.clock()) + 1)
 
     def reset(self) -> None:

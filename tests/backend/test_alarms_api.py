@@ -122,11 +122,11 @@ def test_acknowledge_over_rest_by_scope(ops: Ops, hook: Receiver) -> None:
     r = ops.client.post(url, headers=ops.tokens["operate"], json={"note": "crew on site"})
     assert r.status_code == 200, r.text
     acked = r.json()
-    assert acked["state"] == "acknowledged" and acked["acknowledged_by"] == "operate-token"
+    assert acked["state"] == "acknowledged" and acked["acknowledged_by"] == "token:operate-token"
     assert acked["detail"]["acknowledged_note"] == "crew on site"
     assert acked["acknowledged_at"] is not None
     again = ops.client.post(url, headers=ops.tokens["write"])  # no body: fine, unchanged
-    assert again.status_code == 200 and again.json()["acknowledged_by"] == "operate-token"
+    assert again.status_code == 200 and again.json()["acknowledged_by"] == "token:operate-token"
     extra = ops.client.post(url, headers=ops.tokens["operate"], json={"notes": "typo"})
     assert extra.status_code == 422
     ops.step(1, fill=0.1)  # a plan again: the fallback clears

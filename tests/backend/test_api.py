@@ -477,8 +477,12 @@ def test_whoami_names_the_token_and_its_scope(api: Api) -> None:
     me = api.get(f"{V1}/auth/me").json()
     assert me == {
         "name": "test-reader",
+        "kind": "token",
+        "by": "token:test-reader",
         "scope": "read",
+        "role": None,
         "token_id": me["token_id"],
+        "csrf_token": None,
         "reads_open": False,
     }
     assert api.get(f"{V1}/auth/me", headers=api.write).json()["scope"] == "write"
@@ -486,3 +490,4 @@ def test_whoami_names_the_token_and_its_scope(api: Api) -> None:
     api.app.state.settings.reads_open = True
     anon = api.client.get(f"{V1}/auth/me").json()
     assert anon["name"] == "anonymous" and anon["token_id"] is None and anon["reads_open"]
+    assert anon["kind"] == "anonymous" and anon["by"] == "anonymous"

@@ -135,7 +135,7 @@ def test_an_override_is_fixed_in_the_plan_and_the_settings_in_force(
     r = ops.post(f"{V1}/operations/overrides", json=body, headers=ops.operate)
     assert r.status_code == 201, r.text
     ov = r.json()
-    assert ov["by"] == "operator-anna" and ov["active"] is True
+    assert ov["by"] == "token:operator-anna" and ov["active"] is True
     assert ov["until"] == (step(0) + timedelta(seconds=540)).isoformat()
     # in force at once, on top of the safe rule (no step yet)
     cur = ops.current()
@@ -184,7 +184,7 @@ def test_an_override_can_be_cancelled_and_bad_ones_are_refused(
     assert ops.current()["settings"]["V3"] == 1.0
     assert ops.client.delete(f"{url}/{ov['id']}", headers=ops.read).status_code == 403
     r = ops.client.delete(f"{url}/{ov['id']}", headers=ops.operate)
-    assert r.status_code == 200 and r.json()["cancelled_by"] == "operator-anna"
+    assert r.status_code == 200 and r.json()["cancelled_by"] == "token:operator-anna"
     assert r.json()["active"] is False
     assert ops.client.delete(f"{url}/{ov['id']}", headers=ops.operate).status_code == 409
     assert ops.client.delete(f"{url}/999", headers=ops.operate).status_code == 404
@@ -202,7 +202,10 @@ def test_applied_settings_are_logged_with_the_token_name(ops: OpsApi) -> None:
     assert ops.post(url, json=body, headers=ops.read).status_code == 403
     r = ops.post(url, json=body, headers=ops.operate)
     assert r.status_code == 201, r.text
-    assert r.json()["by"] == "operator-anna" and r.json()["settings"] == {"V2": 1.0, "V3": 0.4}
+    assert r.json()["by"] == "token:operator-anna" and r.json()["settings"] == {
+        "V2": 1.0,
+        "V3": 0.4,
+    }
     for bad in (
         {**body, "settings": {"V9": 1.0}},
         {**body, "settings": {"V2": 2.0}},
@@ -214,7 +217,9 @@ def test_applied_settings_are_logged_with_the_token_name(ops: OpsApi) -> None:
         rows = s.query(AppliedSetting).all()
         assert len(rows) == 1 and rows[0].time == step(1) and rows[0].note == "SCADA"
     hist = ops.get(f"{V1}/operations/history").json()
-    assert hist["applied"]["total"] == 1 and hist["applied"]["items"][0]["by"] == "operator-anna"
+    assert (
+        hist["applied"]["total"] == 1 and hist["applied"]["items"][0]["by"] == "token:operator-anna"
+    )
 
 
 # --- the restart gap ----------------------------------------------------------------------------

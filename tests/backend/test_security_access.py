@@ -75,13 +75,29 @@ def test_enumeration_covers_every_documented_operation(api: Api) -> None:
         ("POST", f"{V1}/jobs/{{job_id}}/cancel"),
         ("POST", f"{V1}/sweeps/{{sweep_id}}/cancel"),
         ("POST", f"{V1}/ingestions/{{source}}/run"),
+        *SIGN_IN,
     } <= writes
 
 
+#: the only writes open to anyone: signing in and out (a person has no token yet)
+SIGN_IN = {("POST", f"{V1}/auth/login"), ("POST", f"{V1}/auth/logout")}
+
+
 def test_every_write_route_refuses_no_token_and_a_read_token(api: Api) -> None:
-    writes = [(m, p) for m, p, _ in _routes(api.app) if m in WRITE_METHODS]
+    writes = [(m, p) for m, p, r in _routes(api.app) if m in WRITE_METHODS]
     assert writes
+    # signing in and out need no token: a sign-in without a name and password is 422, a
+    # wrong one 401; a sign-out without a session has nothing to do
+    assert {(m, p) for m, p, r in _routes(api.app) if m in WRITE_METHODS and not _needs(r)} == (
+        SIGN_IN
+    )
+    assert api.client.post(f"{V1}/auth/login", json={}).status_code == 422
+    wrong = api.client.post(f"{V1}/auth/login", json={"name": "x", "password": "y"})
+    assert wrong.status_code == 401
+    assert api.client.post(f"{V1}/auth/logout").status_code == 204
     for method, path in writes:
+        if (method, path) in SIGN_IN:
+            continue
         url = _url(path)
         none = api.client.request(method, url, json={})
         assert none.status_code == 401, (method, path, none.status_code, none.text)
@@ -145,27 +161,52 @@ def _scoped(api: Api) -> dict[str, dict[str, str]]:
         }
 
 
+def _signed_in(api: Api, role: str) -> tuple[TestClient, dict[str, str]]:
+    """A browser of a person with ``role``: a client holding the session cookie, and the
+    headers of its unsafe requests (the session's CSRF token)."""
+    from backend.services import users
+
+    with api.app.state.sessions.begin() as s:
+        users.add_user(s, f"person-{role}", role, "a long password", "cli:test")
+    client = TestClient(api.app)
+    r = client.post(
+        f"{V1}/auth/login", json={"name": f"person-{role}", "password": "a long password"}
+    )
+    assert r.status_code == 200, r.text
+    return client, {"X-CSRF-Token": r.json()["csrf_token"]}
+
+
 def test_every_route_refuses_every_scope_too_small(api: Api) -> None:
-    """Each route, with each scope: refused (403) unless the scope grants what the route's
-    guard needs; when it does, the guard lets it through (a bad body or an unknown id
-    answers, not 401/403). New routes are walked as they are added."""
+    """Each route, with each scope, and with the session of a person of each role: refused
+    (403) unless the scope (the role's scope) grants what the route's guard needs; when it
+    does, the guard lets it through (a bad body or an unknown id answers, not 401/403). New
+    routes are walked as they are added."""
+    from backend.services.users import ROLES
+
     tokens = _scoped(api)
     guarded = [(m, p, _needs(r)) for m, p, r in _routes(api.app) if _needs(r)]
     assert len(guarded) >= 25
-    allowed: dict[str, set[tuple[str, str]]] = {scope: set() for scope in auth.SCOPES}
+    callers = {scope: (api.client, headers) for scope, headers in tokens.items()}
+    callers |= {f"role {role}": _signed_in(api, role) for role in ROLES}
+    scope_of = {caller: ROLES.get(caller[5:], caller) for caller in callers}
+    allowed: dict[str, set[tuple[str, str]]] = {caller: set() for caller in callers}
     for method, path, needs in guarded:
         assert len(needs) == 1, (method, path, needs)  # one guard per route
         [need] = needs
-        for scope, headers in tokens.items():
+        for caller, (client, headers) in callers.items():
+            scope = scope_of[caller]
             # valid JSON (a body that does not parse is refused before any guard) that no
             # route's model accepts: an allowed write fails validation instead of acting
-            r = api.client.request(method, _url(path), json=[], headers=headers)
+            r = client.request(method, _url(path), json=[], headers=headers)
             if need in auth.GRANTS[scope]:
-                allowed[scope].add((method, path))
-                assert r.status_code not in (401, 403), (scope, method, path, r.text)
+                allowed[caller].add((method, path))
+                assert r.status_code not in (401, 403), (caller, method, path, r.text)
             else:
-                assert r.status_code == 403, (scope, method, path, r.status_code, r.text)
+                assert r.status_code == 403, (caller, method, path, r.status_code, r.text)
                 assert f"has {scope} scope; this needs {need}" in r.json()["detail"]
+    # a person is allowed exactly what a token of the role's scope is
+    for role, scope in ROLES.items():
+        assert allowed[f"role {role}"] == allowed[scope], role
     writes = {scope: {x for x in got if x[0] in WRITE_METHODS} for scope, got in allowed.items()}
     # observe: observations only, and no read at all; forecast: forecast uploads only
     assert allowed["observe"] <= OBSERVE_WRITES, allowed["observe"]

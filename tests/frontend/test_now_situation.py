@@ -147,7 +147,7 @@ def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
     page.locator(f"#alarms-acknowledged li[data-key='fill_high:{hot}']").wait_for()
     assert page.locator(f"#alarms-active li[data-key='fill_high:{hot}']").count() == 0
     [acked] = [a for a in ops.alarms() if a["key"] == f"fill_high:{hot}"]
-    assert acked["state"] == "acknowledged" and acked["acknowledged_by"] == "operator-anna"
+    assert acked["state"] == "acknowledged" and acked["acknowledged_by"] == "token:operator-anna"
     page.set_viewport_size({"width": 800, "height": 1100})
     page.wait_for_timeout(300)
     page.evaluate("() => window.scrollTo(0, 0)")

@@ -158,7 +158,7 @@ def acknowledge_alarm(
             "clock; set it first (PUT /api/v1/clock)"
         ) from None
     note = body.note if body is not None else ""
-    alarm, change = acknowledge(session, alarm_id, who.name, now, note)
+    alarm, change = acknowledge(session, alarm_id, who.by, now, note)
     if change is not None:
         publish(session, settings.targets, [change], now)
     session.commit()

@@ -1,11 +1,11 @@
-"""Health (liveness and readiness) and who the caller is."""
+"""Health (liveness and readiness); who the caller is: routes/auth.py."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, Response
+from fastapi import APIRouter, Response
 
-from backend.api.deps import Reader, RunnerDep, SessionMakerDep
-from backend.api.schemas import HealthOut, WhoAmI
+from backend.api.deps import RunnerDep, SessionMakerDep
+from backend.api.schemas import HealthOut
 from backend.services.health import database_ok
 
 router = APIRouter()
@@ -49,14 +49,3 @@ def ready(sessions: SessionMakerDep, runner: RunnerDep, response: Response) -> H
         response.status_code = 503
         response.headers["Retry-After"] = "5"
     return out
-
-
-@router.get("/auth/me", response_model=WhoAmI, tags=["auth"])
-def whoami(principal: Reader, request: Request) -> WhoAmI:
-    """Who the caller's token is and what it may do (the dashboard hides writes for reads)."""
-    return WhoAmI(
-        name=principal.name,
-        scope=principal.scope,
-        token_id=principal.token_id,
-        reads_open=bool(request.app.state.settings.reads_open),
-    )

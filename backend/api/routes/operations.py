@@ -104,7 +104,7 @@ def add_override(
         setting=body.setting,
         duration_s=body.duration_s,
         reason=body.reason,
-        by=who.name,
+        by=who.by,
     )
     session.commit()
     return service.override_out(row, now)
@@ -118,7 +118,7 @@ def cancel_override(
     override_id: IdPath, session: SessionDep, now: ServiceNow, who: Operator
 ) -> dict[str, Any]:
     """End an override now (it stays in the history, cancelled)."""
-    row = service.cancel_override(session, override_id, now, who.name)
+    row = service.cancel_override(session, override_id, now, who.by)
     session.commit()
     return service.override_out(row, now)
 
@@ -132,9 +132,9 @@ def add_applied(
     who: Operator,
     now: ServiceNow,
 ) -> dict[str, Any]:
-    """What was actually applied at `time` (logged with the token's name); a `time` more than
-    `[operations] max_future_s` ahead of the service clock, before 1970 or, with `max_past_s`,
-    older than that is refused (422 on `time`)."""
+    """What was actually applied at `time` (logged with who sent it: token:NAME or user:NAME);
+    a `time` more than `[operations] max_future_s` ahead of the service clock, before 1970 or,
+    with `max_past_s`, older than that is refused (422 on `time`)."""
     bounds = settings.operations.time_bounds(now or datetime.now(UTC))
     row = service.add_applied(
         session,
@@ -142,7 +142,7 @@ def add_applied(
         time=body.time,
         settings=body.settings,
         note=body.note,
-        by=who.name,
+        by=who.by,
         bounds=bounds,
     )
     session.commit()
