@@ -194,6 +194,7 @@ def document_errors(app: FastAPI) -> None:
                 deps.require_write,
                 deps.require_observe,
                 deps.require_operate,
+                deps.require_forecast,
             }
             if calls & guards:
                 codes += ["401", "403", "429"]

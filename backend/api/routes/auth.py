@@ -74,13 +74,26 @@ def _too_many(wait: int, what: str) -> HTTPException:
     )
 
 
+_CREDENTIALS = LoginRequest.model_json_schema()
+
+
 @router.post(
     "/auth/login",
     response_model=LoginOut,
     responses={
         401: {"model": ErrorOut, "description": "wrong name or password"},
         403: {"model": ErrorOut, "description": "from another site"},
+        422: {"model": ErrorOut, "description": "no name or password"},
         429: {"model": ErrorOut, "description": "too many failures: address or account"},
+    },
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": _CREDENTIALS},
+                "application/x-www-form-urlencoded": {"schema": _CREDENTIALS},
+            },
+        }
     },
 )
 async def login(request: Request, response: Response) -> LoginOut:
