@@ -1,9 +1,14 @@
 // The REST client: the only module that talks to the server (the public API under /api/v1).
 //
-// Authentication: a bearer token kept in sessionStorage for this tab's session. When the server
-// answers 401, the handler registered with onAuthNeeded() is asked for a token once (all
-// requests waiting at that moment share the one question) and the request is sent again; 403
-// (a read token used for a write) is not retried and surfaces as an ApiError with status 403.
+// Authentication: a person signs in (POST /auth/login); the server keeps the session in an
+// HttpOnly cookie the browser sends by itself, and every POST, PUT or DELETE carries the
+// session's CSRF token as X-CSRF-Token (kept in memory; after a reload asked again from GET
+// /auth/me). A machine, or an advanced user, may use a bearer token instead, kept in
+// sessionStorage for this tab's session; a token, when set, is sent in place of the cookie.
+// When the server answers 401, the handler registered with onAuthNeeded() is asked once (all
+// requests waiting at that moment share the one question): it signs in (SIGNED_IN) or gives a
+// token, and the request is sent again; 403 (a read role or token used for a write) is not
+// retried and surfaces as an ApiError with status 403.
 
 export const BASE = '/api/v1';
 const TOKEN_KEY = 'ccmpc.token';
@@ -81,17 +86,22 @@ export function onTokenChange(fn) {
 let authHandler = null;
 let pendingAsk = null;
 
-/** fn(reason) -> Promise<string|null>: ask the user for a token (null = cancelled). */
+/** What the sign-in handler answers when a person has signed in (the cookie is set). */
+export const SIGNED_IN = Symbol('signed in');
+
+/** fn(reason, {hadToken}) -> Promise<string|SIGNED_IN|null>: sign the user in, or ask for a
+ *  token (null = cancelled); hadToken: this tab was using a token (ask for another one). */
 export function onAuthNeeded(fn) {
   authHandler = fn;
 }
 
-/** Ask for a token (one dialog for every request that needs it right now). */
-export function askToken(reason) {
+/** Sign in or ask for a token (one dialog for every request that needs it right now). */
+export function askToken(reason, { hadToken = Boolean(currentToken()) } = {}) {
   if (!authHandler) return Promise.resolve(null);
   if (!pendingAsk) {
-    pendingAsk = Promise.resolve(authHandler(reason))
+    pendingAsk = Promise.resolve(authHandler(reason, { hadToken }))
       .then((token) => {
+        if (token === SIGNED_IN) return token;
         if (token) setToken(token);
         return token || null;
       })
@@ -100,6 +110,77 @@ export function askToken(reason) {
       });
   }
   return pendingAsk;
+}
+
+// --- a person's session ------------------------------------------------------------------------
+
+let csrfToken = '';
+const UNSAFE = new Set(['POST', 'PUT', 'PATCH', 'DELETE']);
+
+/** The session's CSRF token: the one from the sign-in, else asked from GET /auth/me ('' when
+ *  there is no session). */
+async function sessionCsrf() {
+  if (csrfToken) return csrfToken;
+  try {
+    const res = await fetch(BASE + '/auth/me', { headers: { Accept: 'application/json' }, cache: 'no-store' });
+    if (res.ok) csrfToken = (await res.json()).csrf_token || '';
+  } catch {
+    /* the request itself will say what is wrong */
+  }
+  return csrfToken;
+}
+
+/** Who the caller is (GET /auth/me), or null: never asks anyone to sign in (the header's
+ *  state); keeps the session's CSRF token. */
+export async function whoAmI() {
+  const headers = { Accept: 'application/json' };
+  const token = currentToken();
+  if (token) headers.Authorization = `Bearer ${token}`;
+  try {
+    const res = await fetch(BASE + '/auth/me', { headers, cache: 'no-store' });
+    if (!res.ok) return null;
+    const me = await res.json();
+    if (me.csrf_token) csrfToken = me.csrf_token;
+    return me;
+  } catch {
+    return null;
+  }
+}
+
+/** Sign in with a name and password: {name, role, scope, csrf_token, expires_at}; throws
+ *  ApiError (401 wrong name or password, 429 locked or too many failures). */
+export async function login(name, password) {
+  let res;
+  try {
+    res = await fetch(BASE + '/auth/login', {
+      method: 'POST',
+      headers: { 'Content-Type': 'application/json', Accept: 'application/json' },
+      body: JSON.stringify({ name, password }),
+      cache: 'no-store',
+    });
+  } catch (exc) {
+    throw new ApiError(0, String(exc.message || exc), { method: 'POST', path: '/auth/login' });
+  }
+  if (!res.ok) {
+    const retryAfter = Number(res.headers.get('retry-after')) || null;
+    throw new ApiError(res.status, await errorDetail(res), { method: 'POST', path: '/auth/login', retryAfter });
+  }
+  const me = await res.json();
+  csrfToken = me.csrf_token;
+  if (currentToken()) setToken(''); // a person signed in uses the session, not the tab's token
+  else for (const fn of tokenListeners) fn(currentToken());
+  return me;
+}
+
+/** End the session (the server clears the cookie). */
+export async function logout() {
+  const csrf = await sessionCsrf();
+  try {
+    await fetch(BASE + '/auth/logout', { method: 'POST', headers: csrf ? { 'X-CSRF-Token': csrf } : {}, cache: 'no-store' });
+  } finally {
+    csrfToken = '';
+    for (const fn of tokenListeners) fn(currentToken());
+  }
 }
 
 // --- requests ----------------------------------------------------------------------------------
@@ -134,6 +215,10 @@ export async function request(method, path, { params, json, body, as = 'json', s
     const headers = { Accept: as === 'text' ? 'text/csv, text/plain, */*' : 'application/json' };
     const token = currentToken();
     if (token) headers.Authorization = `Bearer ${token}`;
+    else if (UNSAFE.has(method)) {
+      const csrf = await sessionCsrf();
+      if (csrf) headers['X-CSRF-Token'] = csrf;
+    }
     let payload = body;
     if (json !== undefined) {
       headers['Content-Type'] = 'application/json';
@@ -150,11 +235,12 @@ export async function request(method, path, { params, json, body, as = 'json', s
       asks += 1;
       const detail = await errorDetail(res);
       if (currentToken() && currentToken() !== token) continue; // a new token arrived meanwhile
+      if (!token) csrfToken = ''; // the session has ended
       const reason = token
         ? `The server refused the token: ${detail || 'unknown or revoked token'}.`
-        : `The server needs a token: ${detail || 'a bearer token is required'}.`;
+        : `Sign in to continue: ${detail || 'a sign-in is required'}.`;
       if (token && currentToken() === token) setToken('');
-      const fresh = await askToken(reason);
+      const fresh = await askToken(reason, { hadToken: Boolean(token) });
       if (fresh) continue;
       throw new ApiError(401, detail, { method, path });
     }
@@ -220,8 +306,6 @@ function networkNamed(name) {
 export const api = {
   // network and health
   health: () => get('/health'),
-  /** Who the token is ({name, scope, token_id, reads_open}); asked again after a new token. */
-  me: () => once(`me:${currentToken()}`, () => get('/auth/me')),
   networks: () => once('networks', () => get('/networks')),
   /** The chosen network's description (tanks, outlets, structures, traces). */
   network: () => networkNamed(''),
@@ -288,6 +372,8 @@ export const api = {
   ingestions: (params) => get('/ingestions', params),
   /** The newest plan of ``network``, or null when it has none (one request). */
   latestPlanOf: (network) => get('/plans/latest', { network }),
+  /** Who the caller is ({name, kind: token|user|anonymous, by, scope, role, token_id,
+   *  csrf_token, reads_open}). */
   me: () => get('/auth/me'),
 };
 

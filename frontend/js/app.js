@@ -1,4 +1,5 @@
-// The single-page app: hash routes, the navigation, the token dialog and each page's lifetime.
+// The single-page app: hash routes, the navigation, the sign-in form, the token dialog and each
+// page's lifetime.
 //
 //   #/now                     the situational picture, the newest plan and a form for a new one
 //   #/forecasts[?id=N]        upload, list and plot forecasts
@@ -12,10 +13,14 @@ import {
   askToken,
   currentNetwork,
   getToken,
+  login,
+  logout,
   onAuthNeeded,
   onTokenChange,
   setNetwork,
   setToken,
+  SIGNED_IN,
+  whoAmI,
 } from './api.js';
 import { h } from './dom.js';
 import * as compare from './pages/compare.js';
@@ -156,10 +161,73 @@ function tokenDialog(reason) {
   });
 }
 
-function showAuthState() {
+// --- the sign-in form ---------------------------------------------------------------------------
+
+/** Sign a person in: resolves SIGNED_IN (the session cookie is set), a token when "Use a
+ *  token…" is chosen, or null when cancelled. A wrong password or a lock keeps the form open
+ *  with the server's reason. */
+function loginDialog(reason) {
+  const dialog = document.getElementById('login-dialog');
+  const form = document.getElementById('login-form');
+  const name = document.getElementById('login-name');
+  const password = document.getElementById('login-password');
+  const error = document.getElementById('login-error');
+  document.getElementById('login-reason').textContent = reason || '';
+  error.hidden = true;
+  password.value = '';
+  return new Promise((resolve) => {
+    const finish = (value) => {
+      form.removeEventListener('submit', submit);
+      document.getElementById('login-cancel').onclick = null;
+      document.getElementById('login-token').onclick = null;
+      password.value = '';
+      if (dialog.open) dialog.close();
+      resolve(value);
+    };
+    const submit = async (e) => {
+      e.preventDefault();
+      const ok = document.getElementById('login-ok');
+      ok.disabled = true;
+      try {
+        await login(name.value.trim(), password.value);
+        finish(SIGNED_IN);
+      } catch (exc) {
+        error.textContent = exc.message;
+        error.hidden = false;
+        password.value = '';
+        password.focus();
+      } finally {
+        ok.disabled = false;
+      }
+    };
+    form.addEventListener('submit', submit);
+    document.getElementById('login-cancel').onclick = () => finish(null);
+    document.getElementById('login-token').onclick = async () => {
+      dialog.close();
+      finish(await tokenDialog(reason));
+    };
+    dialog.oncancel = (e) => {
+      e.preventDefault();
+      finish(null);
+    };
+    if (!dialog.open) dialog.showModal();
+    (name.value ? password : name).focus();
+  });
+}
+
+/** The header: who is signed in (GET /auth/me) or which token this tab uses. */
+async function showAuthState() {
   const token = getToken();
-  document.getElementById('auth-state').textContent = token ? `token …${token.slice(-4)} (this session)` : 'no token';
+  const me = token ? null : await whoAmI();
+  const person = me && me.kind === 'user';
+  document.getElementById('auth-state').textContent = token
+    ? `token …${token.slice(-4)} (this session)`
+    : person
+      ? `${me.name} (${me.role})`
+      : 'not signed in';
   document.getElementById('auth-forget').hidden = !token;
+  document.getElementById('auth-login').hidden = Boolean(token || person);
+  document.getElementById('auth-logout').hidden = !person;
 }
 
 // --- the network selector --------------------------------------------------------------------
@@ -201,7 +269,8 @@ async function showNetworks() {
 }
 
 function init() {
-  onAuthNeeded(tokenDialog);
+  // a person signs in; a tab that was using a token is asked for another token
+  onAuthNeeded((reason, { hadToken } = {}) => (hadToken ? tokenDialog(reason) : loginDialog(reason)));
   document.getElementById('token-cancel').addEventListener('click', () => {
     document.getElementById('token-dialog').close('cancel');
   });
@@ -211,8 +280,19 @@ function init() {
   });
   showAuthState();
   document.getElementById('auth-change').addEventListener('click', async () => {
-    const token = await askToken('Enter the token to use for this session.');
-    if (token) route();
+    const token = await tokenDialog('Enter the token to use for this session.');
+    if (token) {
+      setToken(token);
+      route();
+    }
+  });
+  document.getElementById('auth-login').addEventListener('click', async () => {
+    const got = await askToken('Sign in with your account.');
+    if (got) route();
+  });
+  document.getElementById('auth-logout').addEventListener('click', async () => {
+    await logout();
+    route();
   });
   document.getElementById('auth-forget').addEventListener('click', () => {
     setToken('');

@@ -117,9 +117,13 @@ def test_static_files_plotly_and_schema(client: TestClient) -> None:
 def test_token_dialog_401_and_403(new_tab: Any, server: Server) -> None:
     tab: Tab = new_tab(token=None)
     page = tab.open("#/runs")
+    # without a session or a token: the sign-in form, which offers a token for machines
+    page.locator("#login-dialog").wait_for(state="visible")
+    assert "Sign in to continue" in page.locator("#login-reason").inner_text()
+    page.click("#login-token")
     dialog = page.locator("#token-dialog")
     dialog.wait_for(state="visible")
-    assert "needs a token" in page.locator("#token-reason").inner_text()
+    assert "Sign in to continue" in page.locator("#token-reason").inner_text()
     page.fill("#token-input", "not-a-token")
     page.click("#token-ok")
     page.locator("#token-reason", has_text="refused").wait_for()  # the CSP forbids eval
