@@ -353,13 +353,15 @@ def user_add(
 @user_app.command("list")
 def user_list(db: DbOpt = None, config: ConfigOpt = None, create: CreateOpt = False) -> None:
     """List accounts (never their passwords)."""
+    from backend.services.users import now
     from storage import repository as repo
 
     sessions = _sessions(_settings(config, database=db), create)
     with sessions() as s:
         typer.echo(f"{'role':<8} {'state':<9} {'changed':<20} {'by':<16} name")
         for u in repo.list_users(s):
-            state = "disabled" if u.disabled else "locked" if u.locked_until else "active"
+            locked = u.locked_until is not None and u.locked_until > now()
+            state = "disabled" if u.disabled else "locked" if locked else "active"
             typer.echo(
                 f"{u.role:<8} {state:<9} {u.changed_at:%Y-%m-%d %H:%M:%S}  {u.changed_by:<16} "
                 f"{u.name}"

@@ -319,3 +319,34 @@ def test_a_fresh_plan_is_not_stale_when_an_older_forecast_arrives_later(
     ops.at(T0 + timedelta(hours=2, seconds=1))
     got = ops.get(f"{V1}/plans/{plan['id']}").json()
     assert got["stale"] is True and got["stale_reasons"] == ["this plan was made 2.0 h ago"]
+
+
+def test_overrides_and_applied_settings_through_a_session_name_the_person(ops: OpsApi) -> None:
+    """A person signed in (the dashboard's session cookie and its CSRF token): the override,
+    its cancellation and an applied setting are recorded as ``user:NAME``, a token's as
+    ``token:NAME``, in the answers and in the history."""
+    from fastapi.testclient import TestClient
+
+    from backend.services import users
+
+    with ops.app.state.sessions.begin() as s:
+        users.add_user(s, "anna", "operate", "a long password", "cli:test")
+    person = TestClient(ops.app)
+    login = person.post(f"{V1}/auth/login", json={"name": "anna", "password": "a long password"})
+    csrf = {"X-CSRF-Token": login.json()["csrf_token"]}
+    ops.at(T0)
+    url = f"{V1}/operations/overrides"
+    body = {"outlet": "V3", "setting": 1.0, "duration_s": 3600, "reason": "flush"}
+    ov = person.post(url, json=body, headers=csrf)
+    assert ov.status_code == 201, ov.text
+    assert ov.json()["by"] == "user:anna"
+    gone = person.delete(f"{url}/{ov.json()['id']}", headers=csrf)
+    assert gone.status_code == 200 and gone.json()["cancelled_by"] == "user:anna"
+    applied = {"time": "2005-10-19T06:05:00Z", "settings": {"V2": 1.0}, "note": "by hand"}
+    mine = person.post(f"{V1}/operations/applied", json=applied, headers=csrf)
+    assert mine.status_code == 201 and mine.json()["by"] == "user:anna"
+    gateway = ops.post(f"{V1}/operations/applied", json=applied, headers=ops.operate)
+    assert gateway.json()["by"] == "token:operator-anna"
+    hist = ops.get(f"{V1}/operations/history").json()
+    assert sorted(a["by"] for a in hist["applied"]["items"]) == ["token:operator-anna", "user:anna"]
+    assert [o["by"] for o in ops.get(url).json()["items"]] == ["user:anna"]
