@@ -387,3 +387,24 @@ def test_no_password_or_session_id_is_logged(app: Any, caplog: pytest.LogCapture
         assert PASSWORD not in text and sid not in text, record
     db = Path(app.state.settings.database).read_bytes()
     assert PASSWORD.encode() not in db and sid.encode() not in db
+
+
+def test_an_unknown_name_checks_a_dummy_hash(app: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A sign-in with an unknown name, a disabled account or a locked one verifies a password
+    against a hash as a known name does (argon2's cost either way), and answers as a wrong
+    password does: the answer's time does not tell which names exist."""
+    seen: list[str] = []
+    real = users._verify
+
+    def spy(digest: str, password: str) -> bool:
+        seen.append(digest)
+        return real(digest, password)
+
+    monkeypatch.setattr(users, "_verify", spy)
+    client = TestClient(app)
+    unknown = _login(client, "nobody")
+    wrong = _login(client, "anna", "wrong password")
+    assert unknown.status_code == wrong.status_code == 401
+    assert unknown.json() == wrong.json()
+    assert len(seen) == 2 and all(d.startswith("$argon2id$") for d in seen)
+    assert seen[0] == users._dummy_hash() and seen[1] != seen[0]
