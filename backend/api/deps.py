@@ -6,6 +6,7 @@ from __future__ import annotations
 import hmac
 from collections.abc import Iterator
 from typing import Annotated, Any
+from urllib.parse import urlsplit
 
 from fastapi import Depends, HTTPException, Path, Query, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -96,15 +97,18 @@ SESSION_ENDED = (
 
 def cross_site(request: Request) -> str | None:
     """Why a browser's request comes from another site (None: it does not): ``Sec-Fetch-Site``
-    other than same-origin or none (typed or bookmarked), or an ``Origin`` that is not this
-    server's. A session cookie never authorizes such a request."""
+    other than same-origin or none (typed or bookmarked), or an ``Origin`` whose host is not
+    the one the request was sent to (``Host``; ``Origin: null`` included). A session cookie
+    never authorizes such a request."""
     site = request.headers.get("sec-fetch-site")
     if site is not None and site not in ("same-origin", "none"):
         return f"Sec-Fetch-Site is {site}"
     origin = request.headers.get("origin")
     if origin is not None:
-        own = f"{request.url.scheme}://{request.url.netloc}"
-        if origin.rstrip("/") != own:
+        # the host (and port) the browser asked for; not the scheme, which a proxy that
+        # terminates TLS changes (https outside, http here)
+        host = request.headers.get("host", request.url.netloc).lower()
+        if urlsplit(origin.strip()).netloc.lower() != host:
             return f"Origin {origin} is not this server's"
     return None
 

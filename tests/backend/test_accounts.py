@@ -324,8 +324,13 @@ def test_a_post_with_the_cookie_needs_the_csrf_token_and_this_site(app: Any) -> 
         assert r.status_code == 403 and "another site" in r.json()["detail"], site
         assert client.get(f"{V1}/runs", headers=site).status_code == 403
         assert _login(TestClient(app), headers=site).status_code == 403  # no login CSRF
+    for site in ({"Origin": "null"}, {"Origin": "http://testserver.evil.example"}):
+        assert client.post(url, json={}, headers=ok | site).status_code == 403, site
     same = {"Origin": "http://testserver", "Sec-Fetch-Site": "same-origin"}
     assert client.post(url, json={}, headers=ok | same).status_code == 422  # through the guard
+    # behind a proxy that terminates TLS the page's origin is https, the request here http
+    tls = {"Origin": "https://testserver"}
+    assert client.post(url, json={}, headers=ok | tls).status_code == 422
     assert client.get(f"{V1}/runs").status_code == 200
     # a read-role person past the CSRF check is still refused a write
     assert app.state.sessions is not None
