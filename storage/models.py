@@ -360,7 +360,7 @@ class OperationStep(Base):
     warnings: Mapped[list[Any]] = mapped_column(default=list)
     # what the step planned from, enough to plan it again (backend.operations.replay): the
     # observation revisions, the forecast and its rows, the overrides, the estimates and the
-    # controller's carried state; None: a step made before revision 0007
+    # controller's carried state; None: a step made before revision 0008
     planned_from: Mapped[dict[str, Any] | None] = mapped_column(JSON)
 
 
