@@ -171,6 +171,13 @@ class PlanOut(BaseModel):
     )
     forecast_mean: dict[str, list[float]] = Field(default_factory=dict)
     forecast_std: dict[str, list[float]] = Field(default_factory=dict)
+    planned_with: dict[str, Any] | None = Field(
+        default=None,
+        description="which controller made the plan and why: `tail` true is the controller of "
+        "`ccmpc simulate` (the default formulation with its coarse tail), false the same "
+        "without the tail because the forecast does not reach the tail's end (`covered_h` "
+        "against `needed_h`); `rows` the forecast rows read, `reason` in words",
+    )
 
 
 # --- runs and jobs -----------------------------------------------------------------------------

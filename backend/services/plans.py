@@ -12,7 +12,7 @@ from pydantic import TypeAdapter
 from sqlalchemy.orm import Session
 
 from backend.services.errors import Invalid, NotFound
-from solver.controllers import make_plan, volumes_from_depths
+from solver.controllers import PLAN_CONTROLLERS, make_plan, plan_rows, volumes_from_depths
 from solver.forecast import AlignmentError, ForecastWindow, align, lead_steps
 from solver.network import Network
 from storage import repository as repo
@@ -110,7 +110,10 @@ def plan_from_forecast(
     if ref is None or t is None:
         raise Invalid("forecast_id", f"forecast {fc.id} has no reference time")
     try:
-        aligned = align(lead_steps(ref, t, fc.dt), fc.steps, spec.horizon)
+        # the rows of the horizon and the coarse tail (fewer real ones: a plan without the tail)
+        known = spec.controller in PLAN_CONTROLLERS  # else make_plan refuses it below
+        rows = plan_rows(spec.horizon, spec.controller) if known else spec.horizon
+        aligned = align(lead_steps(ref, t, fc.dt), fc.steps, rows)
     except AlignmentError as exc:
         if exc.reason == "before":
             msg = f"{t.isoformat()} is before the forecast starts ({ref})"
@@ -119,23 +122,24 @@ def plan_from_forecast(
             msg = f"the forecast ends at {end.isoformat()}; upload a newer one"
         raise Invalid("time", msg) from exc
     mean, std = repo.forecast_arrays(fc)
-    idx = aligned.rows
     try:
         plan = make_plan(
             network,
             volumes,
-            ForecastWindow(mean[idx], std[idx]),
+            ForecastWindow(mean[aligned.rows], std[aligned.rows]),
             controller=spec.controller,
             gamma=spec.gamma,
             horizon=spec.horizon,
             previous_settings=spec.previous_settings,
+            covered=aligned.covered,
         )
     except ValueError as exc:
         msg = str(exc)
         head = msg.split(":")[0]
         raise Invalid(head if re.fullmatch(r"[a-z_]+(\.\w+)?", head) else "body", msg) from exc
     out = plan.to_dict()
-    if aligned.persisted:
+    idx = aligned.rows[: (plan.planned_with or {}).get("rows", spec.horizon)]  # the rows read
+    if aligned.covered < spec.horizon:
         out["warnings"].append(
             f"the forecast covers {aligned.covered} of the {spec.horizon} horizon steps; "
             "its last step is repeated"

@@ -29,9 +29,12 @@ if TYPE_CHECKING:
     from solver.controllers.mpc import MPCController
     from solver.controllers.plan import (
         PLAN_CONTROLLERS,
+        PlanChoice,
+        PlanControllers,
         make_plan,
         plan_controller,
         plan_of,
+        plan_rows,
         previous_flows,
         state_vector,
         volumes_from_depths,
@@ -40,9 +43,12 @@ if TYPE_CHECKING:
 _PLAN = frozenset(
     {
         "PLAN_CONTROLLERS",
+        "PlanChoice",
+        "PlanControllers",
         "make_plan",
         "plan_controller",
         "plan_of",
+        "plan_rows",
         "previous_flows",
         "state_vector",
         "volumes_from_depths",
@@ -72,6 +78,8 @@ __all__ = [
     "ControllerUnavailable",
     "EFDController",
     "MPCController",
+    "PlanChoice",
+    "PlanControllers",
     "Prediction",
     "SolverInfo",
     "StaticController",
@@ -81,6 +89,7 @@ __all__ = [
     "make_plan",
     "plan_controller",
     "plan_of",
+    "plan_rows",
     "previous_flows",
     "state_vector",
     "unavailable",

@@ -118,6 +118,27 @@ class MPCController:
                 None if offset is None else array(offset),
             )
 
+    def take_over(self, other: MPCController) -> None:
+        """Go on from where ``other`` stopped: its delay cells (and their variance), the flows
+        it applied last and its last step, so the next :meth:`act` continues ``other``'s
+        closed loop (e.g. the same formulation with and without its coarse tail). ``other``
+        must have the same internal model; the tail does not change it."""
+        if other is self:
+            return
+        mine, theirs = self.model, other.model
+        if not (
+            mine.A.shape == theirs.A.shape
+            and np.array_equal(mine.A, theirs.A)
+            and np.array_equal(mine.Bu, theirs.Bu)
+            and np.array_equal(mine.Bw, theirs.Bw)
+        ):
+            raise ValueError("take_over: the two controllers' internal models differ")
+        self._cells = other._cells.copy()
+        self._var_cells = other._var_cells.copy()
+        self.u_prev = np.array(other.u_prev, dtype=float)
+        self._last = other._last
+        self.last_plan = None
+
     def _segment_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """The outflow-bound lines as (nu, lines) arrays, padded with lines that never bind."""
         segs = self.problem.segments

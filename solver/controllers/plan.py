@@ -5,10 +5,14 @@ and this forecast?" and shows why: the planned tank volumes over the horizon (ex
 for CC-MPC, the standard deviation the chance constraints were tightened with), the planned
 outflows and the expected overflow per tank.
 
-The solve is the one the closed loop makes (:class:`solver.controllers.mpc.MPCController`), with two
-differences: it always solves (no skip rule, so there is always a trajectory to show), and the
+The solve is the one the closed loop of ``ccmpc simulate`` makes (the default formulation with
+its coarse tail, :class:`solver.controllers.mpc.MPCController`) whenever the forecast reaches the
+end of the tail (:class:`PlanControllers`); a shorter forecast is planned by the same formulation
+without the tail, which reads only the ``horizon`` fine steps (no forecast value is invented for
+the tail), and the plan says so (``planned_with``, a warning). Two differences from the closed
+loop: a plan always solves (no skip rule, so there is always a trajectory to show), and the
 water on its way between tanks (the delay cells) is not measured, so it starts at zero unless the
-caller passes it. When the optimizer fails, the network's safe rule's settings are returned and
+caller carries it. When the optimizer fails, the network's safe rule's settings are returned and
 ``fallback`` says so with the solver's reason.
 """
 
@@ -16,18 +20,18 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from solver.controllers.base import Action
 from solver.controllers.mpc import MPCController
-from solver.controllers.registry import CONTROLLERS, controllers_where
+from solver.controllers.registry import CONTROLLERS, controllers_where, make_controller
 from solver.forecast import ForecastWindow
 from solver.model import check_gamma
 from solver.network import Network
-from solver.qp import MPCSettings, Plan
+from solver.qp import DEFAULT_FORMULATION, MPCSettings, Plan, formulation_settings
 
 #: the controllers that can make a plan: those that optimize
 PLAN_CONTROLLERS = controllers_where(optimizer=True)
@@ -55,6 +59,9 @@ class OperationalPlan:
     solve_time: float
     objective: float | None
     warnings: list[str] = field(default_factory=list)
+    # which controller made the plan and why (PlanChoice.to_dict): the default formulation with
+    # its coarse tail, or without it when the forecast was too short
+    planned_with: dict[str, Any] | None = None
 
     @property
     def total_expected_cso(self) -> float:
@@ -90,26 +97,157 @@ class OperationalPlan:
             "solve_time": self.solve_time,
             "objective": self.objective,
             "warnings": list(self.warnings),
+            "planned_with": None if self.planned_with is None else dict(self.planned_with),
         }
 
 
-_CACHE: dict[tuple[Any, ...], MPCController] = {}
+def _hours(h: float) -> str:
+    """Hours as short text: 6, 7.92, 8."""
+    return f"{h:.2f}".rstrip("0").rstrip(".")
+
+
+@dataclass(frozen=True)
+class PlanChoice:
+    """Which controller of :class:`PlanControllers` planned a step, and why."""
+
+    tail: bool  # the default formulation with its coarse tail: the controller of ccmpc simulate
+    formulation: str  # the formulation's name (solver.qp.settings.FORMULATIONS) or "custom"
+    tail_steps: int  # the coarse steps of the controller used (0: none)
+    tail_every: int  # fine steps per coarse step
+    rows: int  # forecast rows the controller read: the fine horizon and the tail's fine steps
+    covered_h: float  # hours of forecast values from the step's start (no repeated rows)
+    needed_h: float  # hours the fine horizon and the tail span
+    reason: str
+
+    @property
+    def warning(self) -> str | None:
+        """The step's warning when the tail was left out for a short forecast (None: the
+        controller of ccmpc simulate)."""
+        return None if self.tail or self.needed_h == 0 else self.reason
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "tail": self.tail,
+            "formulation": self.formulation,
+            "tail_steps": self.tail_steps,
+            "tail_every": self.tail_every,
+            "rows": self.rows,
+            "covered_h": self.covered_h,
+            "needed_h": self.needed_h,
+            "reason": self.reason,
+        }
+
+
+class PlanControllers:
+    """The controller of ``ccmpc simulate`` (the default formulation with its coarse tail), and
+    the same formulation without the tail for forecasts that do not reach the tail's end.
+
+    One carried state for both: before a step, the controller chosen takes over the delay
+    cells, their variance, the flows applied last and the last step from the one that acted
+    before (:meth:`MPCController.take_over`), so switching between them keeps the closed loop
+    of one controller. Both always solve (no skip rule: a plan always has a trajectory)."""
+
+    def __init__(
+        self,
+        network: Network,
+        controller: str,
+        gamma: float,
+        horizon: int,
+        outflow_limit: str = "linear",
+    ) -> None:
+        self.network = network
+        self.full = plan_controller(network, controller, gamma, horizon, outflow_limit, tail=True)
+        self.short = (
+            self.full
+            if self.full.settings.tail_steps == 0
+            else MPCController(network, replace(self.full.settings, tail_steps=0))
+        )
+        self.used = self.full  # the one that acted last (whose state is the carried one)
+
+    @property
+    def rows(self) -> int:
+        """The forecast rows the controller with the tail reads (N + tail_steps tail_every)."""
+        return int(self.full.horizon)
+
+    @property
+    def last_plan(self) -> Plan | None:
+        return self.used.last_plan
+
+    def reset(self, u_prev: np.ndarray | None = None) -> None:
+        """Forget the past (:meth:`MPCController.reset`) in both."""
+        self.full.reset(u_prev=u_prev)
+        if self.short is not self.full:
+            self.short.reset(u_prev=u_prev)
+        self.used = self.full
+
+    def choose(self, covered: int) -> tuple[MPCController, PlanChoice]:
+        """The controller for a forecast with ``covered`` rows of values from the step: the
+        one with the tail when they reach its end, else the one without."""
+        s = self.full.settings
+        dt = float(self.network.dt)
+        covered_h = round(covered * dt / 3600.0, 4)
+        needed_h = round(self.rows * dt / 3600.0, 4)
+        name = s.formulation
+        if s.tail_steps == 0:
+            why = f"the {name} formulation has no coarse tail: the controller of ccmpc simulate"
+            return self.full, PlanChoice(
+                False, name, 0, s.tail_every, self.rows, covered_h, 0.0, why
+            )
+        if covered >= self.rows:
+            why = (
+                f"the forecast covers {_hours(covered_h)} h, the horizon and the tail need "
+                f"{_hours(needed_h)} h: the {name} formulation with its coarse tail "
+                f"({s.tail_steps} x {_hours(s.tail_every * dt / 3600.0)} h), as ccmpc simulate"
+            )
+            return self.full, PlanChoice(
+                True, name, s.tail_steps, s.tail_every, self.rows, covered_h, needed_h, why
+            )
+        why = (
+            f"the forecast covers {_hours(covered_h)} h, the tail needs {_hours(needed_h)} h: "
+            "planned without the coarse tail"
+        )
+        return self.short, PlanChoice(
+            False, name, 0, s.tail_every, int(self.short.horizon), covered_h, needed_h, why
+        )
+
+    def act(
+        self,
+        volumes: np.ndarray,
+        window: ForecastWindow,
+        *,
+        covered: int | None = None,
+        fixed: Mapping[str, float] | None = None,
+    ) -> tuple[MPCController, Action, PlanChoice]:
+        """One step from ``volumes`` with ``window`` (at least the fine horizon's rows), of
+        which the first ``covered`` are forecast values (default: all; the rest repeat the
+        last row and never feed the tail). Returns the controller that acted, its action and
+        the choice (for :func:`plan_of`)."""
+        n = window.horizon if covered is None else min(int(covered), window.horizon)
+        ctrl, choice = self.choose(n)
+        ctrl.take_over(self.used)
+        self.used = ctrl
+        rows = int(ctrl.horizon)
+        view = ForecastWindow(window.mean[:rows], window.std[:rows])
+        return ctrl, ctrl.act(volumes, 0.0, view, fixed=fixed), choice
+
+
+_CACHE: dict[tuple[Any, ...], PlanControllers] = {}
 _CACHE_SIZE = 16
 _LOCK = threading.Lock()
 
 
 def _controller(
     network: Network, controller: str, gamma: float, horizon: int, outflow_limit: str
-) -> MPCController:
-    """Building the QP takes tens of milliseconds; plans with the same parameters share it.
+) -> PlanControllers:
+    """Building the QPs takes tens of milliseconds; plans with the same parameters share them.
 
-    Callers hold :data:`_LOCK` while they use the controller (it carries solver state)."""
+    Callers hold :data:`_LOCK` while they use the controllers (they carry solver state)."""
     key = (network.name, str(network.inp_path), controller, gamma, horizon, outflow_limit)
     ctrl = _CACHE.get(key)
     if ctrl is None:
         if len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
-        ctrl = _CACHE[key] = plan_controller(network, controller, gamma, horizon, outflow_limit)
+        ctrl = _CACHE[key] = PlanControllers(network, controller, gamma, horizon, outflow_limit)
     return ctrl
 
 
@@ -149,10 +287,14 @@ def make_plan(
     previous_settings: Mapping[str, float] | None = None,
     outflow_limit: str = "linear",
     fixed: Mapping[str, float] | None = None,
+    covered: int | None = None,
 ) -> OperationalPlan:
     """One solve from ``volumes`` (m3 per tank) with the forecast ``window`` (>= horizon rows).
-    ``fixed``: outlets held at a setting (a manual override), see
-    :meth:`MPCController.act`."""
+    With as many rows as the horizon and the coarse tail span (:attr:`PlanControllers.rows`),
+    of which the first ``covered`` (default: all) are forecast values and not a repeated last
+    row, the plan is the one of ``ccmpc simulate``'s controller; otherwise the same formulation
+    without the tail (``planned_with`` and a warning say so). ``fixed``: outlets held at a
+    setting (a manual override), see :meth:`MPCController.act`."""
     if controller not in PLAN_CONTROLLERS:
         raise ValueError(f"controller: must be one of {', '.join(PLAN_CONTROLLERS)} for a plan")
     check_gamma(gamma)
@@ -163,34 +305,54 @@ def make_plan(
     x = state_vector(network, volumes)
     u_prev = previous_flows(network, x, previous_settings)
     with _LOCK:
-        ctrl = _controller(network, controller, float(gamma), int(horizon), outflow_limit)
-        ctrl.reset(u_prev=u_prev)
-        action = ctrl.act(x, 0.0, window, fixed=fixed)
-        return plan_of(ctrl, x, action)
+        pair = _controller(network, controller, float(gamma), int(horizon), outflow_limit)
+        pair.reset(u_prev=u_prev)
+        ctrl, action, choice = pair.act(x, window, covered=covered, fixed=fixed)
+        return plan_of(ctrl, x, action, choice)
+
+
+def plan_rows(horizon: int, controller: str = "ccmpc") -> int:
+    """The forecast rows (from the step) a plan needs for the controller of ``ccmpc
+    simulate``: the fine ``horizon`` and the default formulation's coarse tail (24 + 12 x 6)."""
+    chance = CONTROLLERS[controller].chance_constrained
+    base = formulation_settings(DEFAULT_FORMULATION, MPCSettings(chance=chance))
+    return int(replace(base, horizon=horizon).window)
 
 
 def plan_controller(
-    network: Network, controller: str, gamma: float, horizon: int, outflow_limit: str = "linear"
+    network: Network,
+    controller: str,
+    gamma: float,
+    horizon: int,
+    outflow_limit: str = "linear",
+    *,
+    tail: bool = False,
 ) -> MPCController:
-    """A controller that always solves (no skip rule), as plans need: the one
-    :func:`make_plan` caches, or the one an operations loop keeps from step to step. Its
-    horizon is ``horizon`` fine steps and no coarse tail (``MPCSettings.tail_steps``): a plan
-    reads exactly the ``horizon`` steps of the forecast it is given, which need not reach the
-    tail's 6 h beyond them; the rest of the default formulation holds."""
-    settings = MPCSettings(
-        horizon=horizon,
-        chance=CONTROLLERS[controller].chance_constrained,
-        gamma=gamma,
-        outflow_limit=outflow_limit,
-        skip_fill=0.0,  # always solve: there is always a trajectory to show
-        tail_steps=0,
-    )
-    return MPCController(network, settings)
+    """A controller that always solves (no skip rule), as plans need: the default formulation
+    as ``ccmpc simulate`` builds it (``make_controller``), with its coarse tail (``tail``: it
+    reads :func:`plan_rows` forecast rows) or without it (``tail_steps=0``: it reads exactly
+    ``horizon`` rows). :class:`PlanControllers` keeps one of each."""
+    if controller not in PLAN_CONTROLLERS:
+        raise ValueError(f"controller: must be one of {', '.join(PLAN_CONTROLLERS)} for a plan")
+    options: dict[str, Any] = {
+        "horizon": horizon,
+        "gamma": gamma,
+        "outflow_limit": outflow_limit,
+        "skip_fill": 0.0,  # always solve: there is always a trajectory to show
+    }
+    if not tail:
+        options["tail_steps"] = 0
+    ctrl = make_controller(controller, network, **options)
+    assert isinstance(ctrl, MPCController)
+    return ctrl
 
 
-def plan_of(ctrl: MPCController, x: np.ndarray, action: Action) -> OperationalPlan:
+def plan_of(
+    ctrl: MPCController, x: np.ndarray, action: Action, choice: PlanChoice | None = None
+) -> OperationalPlan:
     """The :class:`OperationalPlan` of the step ``ctrl`` just made from volumes ``x``
-    (``action`` and ``ctrl.last_plan``): the settings, the trajectory, the expected CSO."""
+    (``action`` and ``ctrl.last_plan``): the settings, the trajectory, the expected CSO;
+    ``choice`` (:meth:`PlanControllers.act`): which controller and why, with its warning."""
     network = ctrl.network
     plan: Plan | None = ctrl.last_plan
     quantile = float(ctrl.problem.Q) if ctrl.problem.chance else 0.0
@@ -212,6 +374,8 @@ def plan_of(ctrl: MPCController, x: np.ndarray, action: Action) -> OperationalPl
         flows = {o: np.full(N, np.nan) for o in onames}
         overflow = {t.name: np.full(N, np.nan) for t in network.tanks}
         objective = None
+    if choice is not None and choice.warning is not None:
+        warnings.append(choice.warning)
     if fallback:
         rule = network.safe_rule.title
         warnings.append(f"the solve failed ({action.status}); the safe rule's settings ({rule})")
@@ -245,6 +409,7 @@ def plan_of(ctrl: MPCController, x: np.ndarray, action: Action) -> OperationalPl
         solve_time=float(action.solve_time),
         objective=objective,
         warnings=warnings,
+        planned_with=None if choice is None else choice.to_dict(),
     )
 
 

@@ -22,10 +22,11 @@ def _window(level: float, n: int = 24, std: float = 0.0) -> ForecastWindow:
 
 def test_dry_weather_plan_opens_fully_and_expects_no_cso(network) -> None:
     vols = {t.name: 0.05 * t.max_volume for t in network.tanks}
-    plan = make_plan(network, vols, _window(0.02), controller="mpc")
+    plan = make_plan(network, vols, _window(0.02, n=96), controller="mpc")
     assert plan.settings == {"V2": 1.0, "V3": 1.0, "V4": 1.0, "V6": 1.0}
     assert plan.total_expected_cso < 1.0
     assert not plan.fallback and not plan.warnings
+    assert plan.planned_with is not None and plan.planned_with["tail"] is True
     assert plan.volumes.shape == (25, 6)
     np.testing.assert_allclose(plan.volumes[0], state_vector(network, vols))
 
