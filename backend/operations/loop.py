@@ -42,7 +42,7 @@ from backend.operations.state import (
     state_of_json,
 )
 from backend.services.networks import Networks, NetworksError
-from solver.controllers import plan_controller, plan_of, previous_flows, state_vector
+from solver.controllers import PlanControllers, plan_of, previous_flows, state_vector
 from solver.forecast import AlignmentError, ForecastWindow, align, lead_steps
 from storage import repository as repo
 from storage.models import Forecast, OperationStep, StepSource
@@ -77,6 +77,7 @@ class _Planned:
     status: str = ""
     forecast_rows: list[int] | None = None  # the forecast's rows the solve read
     carried: dict[str, Any] | None = None  # the controller's carried state it solved from
+    covered: int | None = None  # of forecast_rows, those of forecast values (the rest repeat)
 
 
 class OperationsLoop:
@@ -101,7 +102,9 @@ class OperationsLoop:
         self.network = networks.get(self.ops.network)
         self.clock = clock
         self.subscribers = subscribers  # read at each step: a list may grow after the start
-        self.ctrl = plan_controller(
+        # ccmpc simulate's controller (the default formulation with its coarse tail) and the
+        # same without the tail for forecasts too short for it, with one carried state
+        self.ctrl = PlanControllers(
             self.network, self.ops.controller, float(self.ops.gamma), int(self.ops.horizon)
         )
         self._ctrl_time: datetime | None = None  # the step the controller last acted on
@@ -257,6 +260,7 @@ class OperationsLoop:
             "safe_rule": net.safe_rule.title if planned.reason is not None else None,
             "status": planned.status,
             "predicted": planned.predicted,
+            "planned_with": planned.plan.get("planned_with") if planned.plan else None,
         }
         planned_from = {
             "observations": [observations[k].ref() for k in sorted(observations)],
@@ -264,6 +268,7 @@ class OperationsLoop:
             "estimates": chain.predicted if chain else None,
             "forecast_id": fc.id if fc else None,
             "forecast_rows": planned.forecast_rows,
+            "forecast_covered": planned.covered,
             "overrides": [o.id for o in overrides],
             "fixed": fixed,
             "controller": {
@@ -341,7 +346,7 @@ class OperationsLoop:
         mean, std = repo.forecast_arrays(fc)
         horizon = int(self.ops.horizon)
         try:
-            aligned = align(lead_steps(fc.reference_time, t, fc.dt), fc.steps, horizon)
+            aligned = align(lead_steps(fc.reference_time, t, fc.dt), fc.steps, self.ctrl.rows)
         except AlignmentError as exc:  # newest_covering returned it: cannot happen
             reason = f"forecast {fc.id} does not cover this step ({exc})"
             return _Planned(safe, reason, warnings=[safe_in_force(self.network, reason)])
@@ -349,12 +354,16 @@ class OperationsLoop:
         x = state_vector(self.network, state.volumes)
         self._continue_controller(t, x, last)
         carried = self.ctrl.carried()  # what a replay of this step resumes from
-        action = self.ctrl.act(x, 0.0, window, fixed=fixed or None)
+        # with the tail where the forecast's own rows reach its end, else without it
+        ctrl, action, choice = self.ctrl.act(
+            x, window, covered=aligned.covered, fixed=fixed or None
+        )
         self._ctrl_time = t
-        plan = plan_of(self.ctrl, x, action)
+        plan = plan_of(ctrl, x, action, choice)
+        rows = aligned.rows[: ctrl.horizon]  # the rows the controller read
         out = plan.to_dict()
         warnings = list(plan.warnings)
-        if aligned.persisted:
+        if aligned.covered < horizon:
             warnings.append(
                 f"the forecast covers {aligned.covered} of the {horizon} horizon steps; its last "
                 "step is repeated"
@@ -363,8 +372,8 @@ class OperationsLoop:
         out["time"] = t.isoformat()
         out["made_at"] = self.clock.now().isoformat()  # the service clock's time
         out["state"] = state_json(state.tanks)
-        out["forecast_mean"] = {n: mean[aligned.rows, i].tolist() for i, n in enumerate(fc.inflows)}
-        out["forecast_std"] = {n: std[aligned.rows, i].tolist() for i, n in enumerate(fc.inflows)}
+        out["forecast_mean"] = {n: mean[rows, i].tolist() for i, n in enumerate(fc.inflows)}
+        out["forecast_std"] = {n: std[rows, i].tolist() for i, n in enumerate(fc.inflows)}
         run = repo.add_plan(
             session,
             controller=self.ops.controller,
@@ -403,6 +412,7 @@ class OperationsLoop:
             action.status,
             [int(r) for r in aligned.rows],
             carried,
+            int(aligned.covered),
         )
 
     def _continue_controller(self, t: datetime, x: np.ndarray, last: OperationStep | None) -> None:

@@ -21,7 +21,7 @@ from sqlalchemy.orm import Session
 
 from backend.operations.rules import safe_settings
 from backend.operations.state import Reading, planning_state
-from solver.controllers import plan_controller, plan_of, state_vector
+from solver.controllers import PlanControllers, plan_of, state_vector
 from solver.forecast import ForecastWindow
 from solver.network import Network
 from storage import repository as repo
@@ -72,13 +72,16 @@ def replay(session: Session, network: Network, step: OperationStep) -> Replayed:
         raise NotReplayable(f"step {step.id}: forecast {pf['forecast_id']} is gone")
     mean, std = repo.forecast_arrays(fc)
     window = ForecastWindow(mean[rows], std[rows])
-    ctrl = plan_controller(
+    ctrl = PlanControllers(
         network, str(ctrl_rec["name"]), float(ctrl_rec["gamma"]), int(ctrl_rec["horizon"])
     )
     ctrl.resume(ctrl_rec["carried"])
     x = state_vector(network, state.volumes)
-    action = ctrl.act(x, 0.0, window, fixed=fixed or None)
-    plan = plan_of(ctrl, x, action)
+    covered = pf.get("forecast_covered")  # None: recorded before the coarse tail was used live
+    used, action, choice = ctrl.act(
+        x, window, covered=None if covered is None else int(covered), fixed=fixed or None
+    )
+    plan = plan_of(used, x, action, choice)
     return Replayed(dict(plan.settings), action.status, state.volumes)
 
 

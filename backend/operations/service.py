@@ -67,6 +67,8 @@ def current(session: Session, network: Network, now: datetime | None) -> dict[st
         "state": dict(step.state) if step is not None else {},
         "inputs": dict(step.inputs) if step is not None else {},
         "planned_from": planned_from_out(step),
+        # which controller planned the step and why (the coarse tail, or none: a short forecast)
+        "planned_with": (step.inputs or {}).get("planned_with") if step is not None else None,
         "warnings": warnings,
         "step_id": step.id if step is not None else None,
         "now": _iso(now),

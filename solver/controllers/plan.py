@@ -173,6 +173,16 @@ class PlanControllers:
     def last_plan(self) -> Plan | None:
         return self.used.last_plan
 
+    def carried(self) -> dict[str, Any]:
+        """The carried state the next :meth:`act` goes on from (that of the controller that
+        acted last; :meth:`MPCController.carried`)."""
+        return self.used.carried()
+
+    def resume(self, carried: Mapping[str, Any]) -> None:
+        """Go on from :meth:`carried` (of controllers of the same network and settings)."""
+        self.full.resume(carried)
+        self.used = self.full
+
     def reset(self, u_prev: np.ndarray | None = None) -> None:
         """Forget the past (:meth:`MPCController.reset`) in both."""
         self.full.reset(u_prev=u_prev)
