@@ -264,6 +264,60 @@ def test_plan_on_the_newest_forecast(api: Api) -> None:
     assert api.get(f"{V1}/plans/{plan['id']}").json()["stale"] is True
 
 
+#: a state and a storm beyond the 2-hour fine horizon where the tail changes the action: without
+#: the tail T3 holds its water (V3 closed), with it T3 drains before its storm arrives
+TAIL_STATE = {"T1": 525, "T2": 510, "T3": 800, "T4": 390, "T5": 310, "T6": 270}
+
+
+def _late_storm(steps: int = 120) -> bytes:
+    """10 h of forecast: light inflow for 2 h, then a storm (heaviest at T3 and T4)."""
+    mean = np.tile([0.5, 0.7, 0.15, 0.3, 1.0, 1.0], (steps, 1))
+    mean[24:] = [2.5, 1.6, 4.0, 3.9, 2.8, 2.6]
+    from solver.formats import inflow_csv
+
+    return inflow_csv(REF, 300.0, ("w1", "w2", "w3", "w4", "w5", "w6"), mean, 0.1 * mean)
+
+
+def test_a_plan_on_a_long_forecast_is_simulates_first_action(api: Api, network: Any) -> None:
+    """A forecast that reaches the end of the coarse tail (24 + 12 x 6 rows from the step): the
+    plan's settings are the first action of ccmpc simulate's controller (make_controller as
+    run_simulation builds it) for the same state and forecast rows, not those of the same
+    formulation without the tail; a shorter one is planned without the tail and says so."""
+    from solver.controllers import make_controller, plan_controller, state_vector
+    from solver.forecast import ForecastWindow
+    from solver.formats import parse_inflow
+
+    data = _late_storm()
+    fc = upload(api, data).json()
+    r = api.post(f"{V1}/plans", json={"volumes": TAIL_STATE, "time": iso(REF)})
+    assert r.status_code == 201, r.text
+    plan = r.json()
+    assert plan["forecast_id"] == fc["id"]
+    used = plan["planned_with"]
+    assert used["tail"] is True and used["formulation"] == "priority", used
+    assert used["tail_steps"] == 12 and used["rows"] == 96 and used["needed_h"] == 8.0
+    assert used["covered_h"] == 8.0  # the 96 rows read are forecast values
+    assert not any("coarse tail" in w for w in plan["warnings"])
+    assert len(plan["forecast_mean"]["w1"]) == 96 and len(plan["flows"]["V2"]) == 24
+    parsed = parse_inflow(data, inflows=plan["forecast_mean"], fmt="csv")
+    x = state_vector(network, TAIL_STATE)
+    window = ForecastWindow(parsed.mean[:96], parsed.std[:96])
+    sim = make_controller("ccmpc", network, horizon=24, gamma=0.9, outflow_limit="linear")
+    action = sim.act(x, 0.0, window)
+    assert action.solved and action.status == "ok", action.status
+    assert plan["settings"] == pytest.approx(action.settings, abs=1e-9)
+    # the no-tail controller (what plans used before) acts otherwise here
+    no_tail = plan_controller(network, "ccmpc", 0.9, 24).act(x, 0.0, window)
+    assert no_tail.settings["V3"] < 0.5 < plan["settings"]["V3"]
+    # 3 h in, 84 rows are left: without the tail (no row is invented for it), and told
+    r = api.post(f"{V1}/plans", json={"volumes": TAIL_STATE, "time": iso(REF, 180)})
+    short = r.json()
+    assert short["planned_with"]["tail"] is False and short["planned_with"]["rows"] == 24
+    words = "the forecast covers 7 h, the tail needs 8 h: planned without the coarse tail"
+    assert short["planned_with"]["reason"] == words and words in short["warnings"]
+    assert len(short["forecast_mean"]["w1"]) == 24
+
+
 STALE_REASONS = ("the forecast was issued ", "a newer forecast exists", "this plan was made ")
 
 

@@ -13,7 +13,7 @@ import pytest
 from backend.operations.facts import StepFacts
 from backend.operations.loop import OperationsLoop
 from backend.operations.rules import boundary, safe_settings
-from solver.controllers import plan_controller, state_vector
+from solver.controllers import PlanControllers, plan_controller, state_vector
 from solver.forecast import ForecastWindow
 from solver.network import Network
 from storage.models import OperationStep, Run
@@ -242,6 +242,48 @@ def test_the_loop_is_the_closed_loop_controller(ops: OpsApi, network: Network) -
         rows = np.clip(np.arange(k, k + HORIZON), 0, 47)
         action = ref.act(state_vector(network, vols), 0.0, ForecastWindow(mean[rows], std[rows]))
         assert facts.settings == pytest.approx(action.settings, abs=1e-9)
+
+
+def test_the_loop_plans_with_the_tail_when_the_forecast_covers_it(
+    ops: OpsApi, network: Network
+) -> None:
+    """The horizon (6 steps) and the coarse tail (12 x 6) need 78 rows (6.5 h) from the step:
+    a 10-h forecast is planned by ccmpc simulate's controller (the default formulation with its
+    tail), a 4-h one issued later without the tail (said in the step's inputs, a warning and
+    `current`), the next 10-h one with the tail again; the settings are those of one
+    PlanControllers fed the same volumes and rows, whose state goes on across the switches."""
+    from storage import repository as repo
+    from storage.models import Forecast
+
+    gamma = float(ops.loop.ops.gamma)
+    ref = PlanControllers(network, "ccmpc", gamma, HORIZON)
+    assert ref.rows == 78
+    rng = np.random.default_rng(2)
+    plan = [(120, True), (48, False), (120, True), (120, True)]  # (rows issued at step k, tail)
+    words = "the forecast covers 4 h, the tail needs 6.5 h: planned without the coarse tail"
+    for k, (rows, tail) in enumerate(plan):
+        fc_id = ops.forecast(step(k), steps=rows, level=1.0, seed=k)
+        vols = {t.name: float(rng.uniform(0.3, 0.8)) * t.max_volume for t in network.tanks}
+        ops.observe(step(k), vols)
+        ops.at(step(k))
+        facts = ops.loop.tick()
+        assert facts is not None and facts.source == "plan" and facts.forecast_id == fc_id
+        with ops.app.state.sessions() as s:
+            mean, std = repo.forecast_arrays(s.get(Forecast, fc_id))
+            row = s.get(OperationStep, facts.step_id)
+            assert row is not None
+            used = dict(row.inputs["planned_with"])
+        idx = np.clip(np.arange(78), 0, rows - 1)
+        _, action, choice = ref.act(
+            state_vector(network, vols), ForecastWindow(mean[idx], std[idx]), covered=min(rows, 78)
+        )
+        assert facts.settings == pytest.approx(action.settings, abs=1e-9), k
+        assert used["tail"] is tail and choice.tail is tail, k
+        assert (words in facts.warnings) is (not tail) and (used["reason"] == words) is (not tail)
+        assert used["needed_h"] == 6.5 and used["rows"] == (78 if tail else HORIZON)
+        cur = ops.current()
+        assert cur["planned_with"] == used and cur["inputs"]["planned_with"] == used
+        assert (words in cur["warnings"]) is (not tail)
 
 
 def test_the_loop_thread_makes_steps_by_itself(ops: OpsApi, network: Network) -> None:

@@ -7,7 +7,11 @@ import pytest
 
 from solver.controllers import (
     MPCController,
+    PlanControllers,
+    make_controller,
     make_plan,
+    plan_controller,
+    plan_rows,
     previous_flows,
     state_vector,
     volumes_from_depths,
@@ -94,3 +98,71 @@ def test_previous_settings_are_the_previous_control_of_the_solve(network) -> Non
     assert plan.settings == pytest.approx(action.settings, abs=1e-9)
     assert plan.objective == pytest.approx(ref.last_plan.objective, rel=1e-12)
     assert previous_flows(network, x, None) is None
+
+
+def _late_storm(n: int) -> ForecastWindow:
+    """Light inflow for 2 h, then a storm (heaviest at T3 and T4): where the tail matters."""
+    mean = np.tile([0.5, 0.7, 0.15, 0.3, 1.0, 1.0], (n, 1))
+    mean[24:] = [2.5, 1.6, 4.0, 3.9, 2.8, 2.6]
+    return ForecastWindow(mean, 0.1 * mean)
+
+
+TAIL_STATE = {"T1": 525, "T2": 510, "T3": 800, "T4": 390, "T5": 310, "T6": 270}
+
+
+def test_a_long_forecast_is_planned_by_simulates_controller(network) -> None:
+    """With the rows of the horizon and the tail, the plan is the first action of ``ccmpc
+    simulate``'s controller (make_controller, the default formulation with its tail); with
+    fewer real rows (a repeated last row does not count) the same formulation without the
+    tail, and the plan says why."""
+    x = state_vector(network, TAIL_STATE)
+    long = _late_storm(96)
+    plan = make_plan(network, TAIL_STATE, long, controller="ccmpc", gamma=0.9)
+    sim = make_controller("ccmpc", network, horizon=24, gamma=0.9)
+    assert sim.horizon == plan_rows(24) == 96  # type: ignore[attr-defined]
+    action = sim.act(x, 0.0, long)
+    assert action.status == "ok"
+    assert plan.settings == pytest.approx(action.settings, abs=1e-9)
+    assert plan.planned_with is not None and plan.planned_with["tail"] is True
+    assert not any("coarse tail" in w for w in plan.warnings)
+    # the same rows, only 90 of them real: no tail (and the no-tail controller's action)
+    short = make_plan(network, TAIL_STATE, long, controller="ccmpc", gamma=0.9, covered=90)
+    ref = plan_controller(network, "ccmpc", 0.9, 24).act(x, 0.0, long)
+    assert short.settings == pytest.approx(ref.settings, abs=1e-9)
+    assert short.settings["V3"] < 0.5 < plan.settings["V3"]  # the tail drains T3 before its storm
+    words = "the forecast covers 7.5 h, the tail needs 8 h: planned without the coarse tail"
+    assert short.planned_with is not None and short.planned_with["reason"] == words
+    assert short.planned_with["tail"] is False and words in short.warnings
+
+
+def test_switching_between_tail_and_no_tail_keeps_the_carried_state(network) -> None:
+    """Long, short, long forecasts in turn: each step's action is that of a lone controller of
+    the kind chosen whose history applied the same settings (outlets fixed to them), so the
+    delay cells and the previous flows go on across a switch as in one closed loop."""
+    pair = PlanControllers(network, "ccmpc", 0.9, 24)
+    rng = np.random.default_rng(4)
+    states = [
+        state_vector(network, {t.name: rng.uniform(0.3, 0.8) * t.max_volume for t in network.tanks})
+        for _ in range(4)
+    ]
+    covered = [96, 30, 96, 30]  # tail, none, tail, none
+    window = _late_storm(96)
+    done: list[dict[str, float]] = []
+    for k, x in enumerate(states):
+        ctrl, action, choice = pair.act(x, window, covered=covered[k])
+        assert choice.tail is (covered[k] == 96) and ctrl is (
+            pair.full if choice.tail else pair.short
+        )
+        # the reference: a lone controller of that kind fed the same steps, the earlier ones
+        # with every outlet fixed at what the pair applied
+        ref = plan_controller(network, "ccmpc", 0.9, 24, tail=choice.tail)
+        for j in range(k):
+            ref.act(states[j], 0.0, window, fixed=done[j])
+        want = ref.act(x, 0.0, window)
+        assert action.settings == pytest.approx(want.settings, abs=1e-7), k
+        np.testing.assert_allclose(ctrl.u_prev, ref.u_prev, rtol=1e-9, atol=1e-12)
+        done.append(dict(action.settings))
+    # without the hand-over the cells would be forgotten: a fresh controller differs
+    fresh = plan_controller(network, "ccmpc", 0.9, 24)
+    fresh.act(states[3], 0.0, window)
+    assert not np.allclose(fresh._cells, pair.short._cells)  # noqa: SLF001
