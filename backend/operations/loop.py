@@ -10,7 +10,8 @@ Timing (service clock, :mod:`backend.operations.clock`):
 * its settings are valid until ``t_k + valid_steps * dt``.
 
 One MPC controller lives as long as the loop and carries the water in the delay cells and the
-flows of the previous step from step to step (like ``ccmpc simulate``'s closed loop); it always
+flows of the previous step from step to step (like ``ccmpc simulate``'s closed loop; with its
+coarse tail where the forecast covers it, else without: ``PlanControllers``); it always
 solves, so every step has a trajectory. Without a state, a forecast or a usable solve, the step's
 settings are the network's safe rule (source ``fallback``, with the reason). Overrides in force
 at ``t_k`` hold their outlets in the QP and in the settings (source ``override``).

@@ -57,7 +57,7 @@ FORMULATIONS: dict[str, dict[str, str | int | bool | float]] = {
 }
 #: the formulation of a controller made by name (solver.controllers.make_controller) when none
 #: is given. MPCSettings() itself is that formulation on the fine horizon alone (tail_steps 0:
-#: a window of N forecast rows, what a plan reads)
+#: a window of N forecast rows, what a plan reads when its forecast does not reach the tail)
 DEFAULT_FORMULATION = "priority"
 #: CC-MPC's model-error variance (solver/studies/calibration.py): "none" is the paper's eq. 50
 MODEL_ERRORS = ("none", "identified")
