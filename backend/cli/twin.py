@@ -23,7 +23,7 @@ import typer
 
 from backend.cli.twin_client import Outbox, Service, TwinConfig, TwinStats, run_twin
 from backend.vocabulary import API
-from solver.controllers import CONTROLLERS
+from solver.controllers import CONTROLLERS, plan_rows
 from solver.evaluation import Scenario, build_report, controller_label, write_atomic
 from solver.network import Network
 from solver.plant import Plant, RunParams, SimulationResult, forecast_for, perfect_forecast
@@ -155,7 +155,10 @@ def twin(
     check_output(ctx, json_path, "--json", "file")
     check_output(ctx, workdir, "--workdir")
     wait_s = wait if wait is not None else (2 * net.dt / x if x else MAX_SPEED_WAIT_S)
-    cfg = TwinConfig(speed=x, forecast_every=every, rows=params.horizon + every - 1, wait_s=wait_s)
+    # the rows ccmpc simulate's controller reads (the horizon and the coarse tail), so the
+    # service plans with the tail as the closed loop does, until the next forecast
+    rows = plan_rows(params.horizon, params.controller) + every - 1
+    cfg = TwinConfig(speed=x, forecast_every=every, rows=rows, wait_s=wait_s)
     base = server.rstrip("/") + API
     with httpx.Client(
         base_url=base,

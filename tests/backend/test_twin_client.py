@@ -502,6 +502,7 @@ def test_a_whole_run_writes_the_json_of_simulate(fake: tuple[Fake, str], tmp_pat
     assert tw["max_gap_s"] == 0.0 and tw["undelivered"] == 0
     assert len(f.observations) == len(f.applied) == 936 and len(f.forecasts) == 78
     assert all(q == {"network": ["theta"]} for p, q in f.queries if p.endswith("current"))
-    # a forecast every 12 steps covers the horizon of each step until the next one: 6 + 11 rows
-    assert {len(doc_["inflows"]["w1"]["mean"]) for _, doc_ in f.forecasts} == {17}
+    # a forecast every 12 steps covers the horizon and the coarse tail of each step until the
+    # next one (what ccmpc simulate's controller reads): 6 + 12 x 6 + 11 rows
+    assert {len(doc_["inflows"]["w1"]["mean"]) for _, doc_ in f.forecasts} == {6 + 72 + 11}
     assert not list((tmp_path / "w").glob("*.inp"))
