@@ -356,9 +356,8 @@ class OperationsLoop:
         self._continue_controller(t, x, last)
         carried = self.ctrl.carried()  # what a replay of this step resumes from
         # with the tail where the forecast's own rows reach its end, else without it
-        ctrl, action, choice = self.ctrl.act(
-            x, window, covered=aligned.covered, fixed=fixed or None
-        )
+        covered = fc.steps - aligned.k  # the forecast's rows from the step
+        ctrl, action, choice = self.ctrl.act(x, window, covered=covered, fixed=fixed or None)
         self._ctrl_time = t
         plan = plan_of(ctrl, x, action, choice)
         rows = aligned.rows[: ctrl.horizon]  # the rows the controller read

@@ -131,7 +131,7 @@ def plan_from_forecast(
             gamma=spec.gamma,
             horizon=spec.horizon,
             previous_settings=spec.previous_settings,
-            covered=aligned.covered,
+            covered=fc.steps - aligned.k,  # the forecast's rows from the plan's time
         )
     except ValueError as exc:
         msg = str(exc)

@@ -228,11 +228,14 @@ class PlanControllers:
         covered: int | None = None,
         fixed: Mapping[str, float] | None = None,
     ) -> tuple[MPCController, Action, PlanChoice]:
-        """One step from ``volumes`` with ``window`` (at least the fine horizon's rows), of
-        which the first ``covered`` are forecast values (default: all; the rest repeat the
-        last row and never feed the tail). Returns the controller that acted, its action and
-        the choice (for :func:`plan_of`)."""
-        n = window.horizon if covered is None else min(int(covered), window.horizon)
+        """One step from ``volumes`` with ``window`` (at least the fine horizon's rows).
+        ``covered``: the rows of forecast values from the step (default: the window's; rows
+        beyond them repeat the last one and never feed the tail; it may exceed the window,
+        which then needs only the rows read). Returns the controller that acted, its action
+        and the choice (for :func:`plan_of`)."""
+        n = window.horizon if covered is None else int(covered)
+        if window.horizon < self.rows:
+            n = min(n, window.horizon)
         ctrl, choice = self.choose(n)
         ctrl.take_over(self.used)
         self.used = ctrl

@@ -296,7 +296,7 @@ def test_a_plan_on_a_long_forecast_is_simulates_first_action(api: Api, network: 
     used = plan["planned_with"]
     assert used["tail"] is True and used["formulation"] == "priority", used
     assert used["tail_steps"] == 12 and used["rows"] == 96 and used["needed_h"] == 8.0
-    assert used["covered_h"] == 8.0  # the 96 rows read are forecast values
+    assert used["covered_h"] == 10.0  # the forecast's 120 rows from the plan's time
     assert not any("coarse tail" in w for w in plan["warnings"])
     assert len(plan["forecast_mean"]["w1"]) == 96 and len(plan["flows"]["V2"]) == 24
     parsed = parse_inflow(data, inflows=plan["forecast_mean"], fmt="csv")

@@ -281,6 +281,7 @@ def test_the_loop_plans_with_the_tail_when_the_forecast_covers_it(
         assert used["tail"] is tail and choice.tail is tail, k
         assert (words in facts.warnings) is (not tail) and (used["reason"] == words) is (not tail)
         assert used["needed_h"] == 6.5 and used["rows"] == (78 if tail else HORIZON)
+        assert used["covered_h"] == rows * DT / 3600  # issued at the step: all its rows
         cur = ops.current()
         assert cur["planned_with"] == used and cur["inputs"]["planned_with"] == used
         assert (words in cur["warnings"]) is (not tail)
