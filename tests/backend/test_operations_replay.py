@@ -81,7 +81,11 @@ def test_every_stored_step_replays_to_its_settings_from_the_rows_it_recorded(
         # what step 0 recorded: T1's third revision (the one in force then), the forecast rows
         pf = steps[0].planned_from
         assert pf is not None and pf["forecast_id"] == steps[0].forecast_id
-        assert pf["forecast_rows"] == [6, 7, 8, 9, 10, 11]  # issued 30 min before, horizon 6
+        # issued 30 min before, horizon 6: the rows from the step, the horizon's first; 42 of
+        # its 48 rows from the step, short of the coarse tail's 78 (planned without it)
+        assert pf["forecast_rows"][:6] == [6, 7, 8, 9, 10, 11]
+        assert pf["forecast_covered"] == 42
+        assert steps[0].inputs["planned_with"]["tail"] is False
         [ref] = [o for o in pf["observations"] if o["sensor"] == "T1"]
         revs = list(
             s.scalars(
