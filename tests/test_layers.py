@@ -38,6 +38,7 @@ LAYERS: tuple[str, ...] = (
     "backend.ingest",
     "backend.api",
     "backend.app",
+    "backend.gateway",
     "backend.cli",
 )
 #: the rooms of solver, whose insides are private to them

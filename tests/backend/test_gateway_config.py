@@ -1,0 +1,178 @@
+"""The gateway's parts without a plant: its configuration (every problem named by its key),
+the disk queue across a restart, the decision between the settings in force, the settings held
+and the safe rule, and where the safe rule comes from; the package talks to the service over
+its REST API only."""
+
+from __future__ import annotations
+
+import copy
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from backend.gateway.config import GatewayConfigError, load_config, parse_config
+from backend.gateway.queue import DiskQueue, Reading
+from backend.gateway.rules import (
+    FRESH,
+    HELD,
+    LOCAL_FALLBACK,
+    SERVICE_FALLBACK,
+    Held,
+    decide,
+    safe_rule_from,
+)
+
+T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)
+BASE: dict[str, Any] = {
+    "network": "astlingen",
+    "service": {"url": "http://ccmpc:8000", "observe_token_env": "OBS", "operate_token_env": "OPS"},
+    "opcua": {"endpoint": "opc.tcp://plc:4840"},
+    "tanks": {"T1": {"node": "ns=2;s=T1.Level", "unit": "cm"}},
+    "outlets": {"V2": {"setpoint": "ns=2;s=V2.Sp", "feedback": "ns=2;s=V2.Pos", "scale": 100}},
+}
+
+
+@pytest.fixture(autouse=True)
+def tokens(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("OBS", "ccmpc_observe")
+    monkeypatch.setenv("OPS", "ccmpc_operate")
+
+
+def _problem(change: Any) -> str:
+    data = copy.deepcopy(BASE)
+    change(data)
+    with pytest.raises(GatewayConfigError) as err:
+        parse_config(data)
+    return str(err.value)
+
+
+def test_a_good_config_and_its_conversions() -> None:
+    cfg = parse_config(copy.deepcopy(BASE))
+    assert cfg.protocol == "opcua" and cfg.service.observe_token == "ccmpc_observe"
+    assert cfg.tanks["T1"].value(123.0) == 123.0 and cfg.tanks["T1"].unit == "cm"
+    v2 = cfg.outlets["V2"]
+    assert v2.plant_value(0.25) == 25.0 and v2.setting_of(25.0) == 0.25
+    assert cfg.tolerance("V2") == cfg.control.tolerance
+    assert "ccmpc_operate" not in repr(cfg)  # the tokens are secrets
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda d: d["tanks"]["T1"].update(unit="ft"), "tanks.T1.unit: 'ft' is not a unit"),
+        (lambda d: d["tanks"]["T1"].update(topic="a/b"), "tanks.T1.topic: not used with OPC UA"),
+        (lambda d: d["tanks"]["T1"].pop("node"), "tanks.T1.node: missing (OPC UA)"),
+        (lambda d: d["tanks"]["T1"].update(scale=0), "tanks.T1: scale must be finite and not 0"),
+        (lambda d: d["service"].update(operate_token_env="NOPE"), "service.operate_token_env"),
+        (lambda d: d["service"].update(url="ftp://x"), "service.url: must be http"),
+        (lambda d: d.update(mqtt={"host": "broker"}), "give exactly one of [opcua] or [mqtt]"),
+        (lambda d: d.pop("opcua"), "give exactly one of [opcua] or [mqtt]"),
+        (lambda d: d["opcua"].update(security="Basic256Sha256"), "opcua.certificate: security"),
+        (lambda d: d["opcua"].update(security="Basic128"), "opcua.security: Input should be"),
+        (lambda d: d["opcua"].update(mode="Encrypt"), "opcua.mode: Input should be"),
+        (lambda d: d["opcua"].update(password_env="OBS"), "opcua.password_env: a password needs"),
+        (lambda d: d["opcua"].update(endpoint="http://plc"), "opcua.endpoint: must be opc.tcp"),
+        (lambda d: d["opcua"].update(secrity="None"), "opcua.secrity: unknown key"),
+        (lambda d: d["outlets"]["V2"].update(tolerance=2), "outlets.V2.tolerance: Input should"),
+        (lambda d: d["outlets"]["V2"].pop("setpoint"), "outlets.V2.setpoint: Field required"),
+        (lambda d: d.pop("network"), "network: Field required"),
+    ],
+)
+def test_every_bad_key_is_named(change: Any, message: str) -> None:
+    assert message in _problem(change)
+
+
+def test_tokens_are_read_from_the_environment_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("OBS")
+    assert "'OBS', which is not set" in _problem(lambda d: None)
+    text = _problem(lambda d: d["service"].update(observe_token="ccmpc_x"))
+    assert "service.observe_token: unknown key" in text
+
+
+def test_load_config_reads_toml_and_resolves_paths(tmp_path: Path) -> None:
+    (tmp_path / "gateway.toml").write_text(
+        'network = "astlingen"\nstate = "gw.db"\n[service]\nurl = "http://ccmpc"\n'
+        'observe_token_env = "OBS"\noperate_token_env = "OPS"\n[mqtt]\nhost = "broker"\n'
+        '[tanks.T1]\ntopic = "plant/T1/level"\n[outlets.V2]\nsetpoint = "plant/V2/set"\n'
+    )
+    cfg = load_config(tmp_path / "gateway.toml")
+    assert cfg.protocol == "mqtt" and cfg.state == tmp_path / "gw.db"
+    assert cfg.mqtt is not None and cfg.mqtt.qos == 1
+    (tmp_path / "bad.toml").write_text("network = \n")
+    with pytest.raises(GatewayConfigError, match="not valid TOML"):
+        load_config(tmp_path / "bad.toml")
+    with pytest.raises(GatewayConfigError, match="cannot read"):
+        load_config(tmp_path / "none.toml")
+
+
+def test_the_disk_queue_keeps_readings_in_order_across_a_restart(tmp_path: Path) -> None:
+    q = DiskQueue(tmp_path / "gw.db")
+    readings = [Reading(f"2005-10-19T06:0{i}:00Z", "T1", "depth", 1.0 + i, "m") for i in range(5)]
+    q.put_readings(readings[:3])
+    q.put_applied({"time": "2005-10-19T06:00:00Z", "settings": {"V2": 0.5}, "note": ""})
+    q.set("safe_rule", {"V2": 0.25})
+    q.close()  # the gateway stops (or is killed: every put has committed)
+    q = DiskQueue(tmp_path / "gw.db")
+    q.put_readings(readings[3:])
+    head = q.head_readings(2)
+    assert [r for _, r in head] == readings[:2]
+    q.drop_readings([i for i, _ in head])
+    assert [r for _, r in q.head_readings(10)] == readings[2:]
+    assert q.sizes() == (3, 1) and q.get("safe_rule") == {"V2": 0.25}
+    applied = q.head_applied()
+    assert applied is not None and applied[1]["settings"] == {"V2": 0.5}
+
+
+STEP = {
+    "time": "2005-10-19T06:00:00+00:00",
+    "valid_until": "2005-10-19T06:10:00+00:00",
+    "source": "plan",
+    "settings": {"V2": 0.5, "V3": 0.4},
+    "expired": False,
+    "step_id": 7,
+    "overrides": [],
+}
+SAFE = {"V2": 0.2, "V3": 0.6}
+
+
+def test_decide_fresh_then_held_then_safe_rule() -> None:
+    outlets = ["V2", "V3"]
+    d, held = decide(STEP, None, T0, SAFE, outlets)
+    assert d.kind == FRESH and d.settings == {"V2": 0.5, "V3": 0.4} and held is not None
+    d, held = decide(None, held, T0 + timedelta(seconds=300), SAFE, outlets)
+    assert d.kind == HELD and d.settings == {"V2": 0.5, "V3": 0.4}
+    d, _ = decide(None, held, T0 + timedelta(seconds=600), SAFE, outlets, T0)
+    assert d.kind == LOCAL_FALLBACK and d.settings == SAFE
+    assert "valid until 2005-10-19T06:10:00Z" in d.note and "since 2005-10-19T06:00:00Z" in d.note
+    expired = STEP | {"source": "fallback", "expired": True, "settings": SAFE}
+    d, _ = decide(expired, held, T0 + timedelta(seconds=900), {}, outlets)
+    assert d.kind == SERVICE_FALLBACK and d.settings == SAFE
+    assert Held.of_json(held.to_json() if held else None) == held
+
+
+def test_the_safe_rule_comes_from_the_description_or_the_published_fallback() -> None:
+    assert safe_rule_from({"safe_rule": {"V2": 0.3}}, None) == {"V2": 0.3}
+    assert safe_rule_from({"safe_rule": {"settings": {"V2": 0.3}}}, None) == {"V2": 0.3}
+    fallback = STEP | {
+        "source": "fallback",
+        "settings": {"V2": 0.2, "V3": 1.0},
+        "overrides": [{"outlet": "V3", "setting": 1.0}],
+    }
+    assert safe_rule_from({"name": "astlingen"}, fallback) == {"V2": 0.2}  # V3: an override
+    assert safe_rule_from(None, STEP) == {}  # a plan says nothing of the safe rule
+
+
+def test_the_gateway_uses_the_rest_api_only() -> None:
+    """backend.gateway imports no module of the project outside itself (it runs beside the
+    plant, talks to the service over HTTP), and its API prefix is the service's."""
+    from backend.gateway.service import API
+    from backend.vocabulary import API as SERVICE_API
+    from tests.test_layers import graph
+
+    assert API == SERVICE_API
+    for module, targets in graph().items():
+        if module.startswith("backend.gateway"):
+            outside = {t for t in targets if not t.startswith("backend.gateway")}
+            assert not outside, (module, outside)

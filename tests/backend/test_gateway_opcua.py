@@ -1,0 +1,253 @@
+"""``ccmpc gateway`` on the real protocols: an asyncua server plays the plant (levels in cm, a
+setpoint and a feedback node per outlet), the service's app is served by uvicorn on a replay
+clock with its operations loop running, and the gateway talks to both as it would in a plant.
+
+- levels arrive as observations (converted: cm to m), the service plans the step from them,
+  its settings reach the setpoint nodes and an applied record with the feedback appears;
+- the service stopped: the readings stay queued on disk, the settings are held until their
+  ``valid_until``, past it the network's safe rule (learnt from the service) is written; the
+  service back: every reading is delivered, in order, and the applied log has the hold and the
+  safe rule;
+- a stuck actuator and a setpoint that cannot be written are reported in the applied record.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Iterator
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from backend.gateway.config import GatewayConfig, parse_config
+from backend.gateway.loop import Gateway, StepReport
+from backend.gateway.opcua import OpcUaPlant
+from backend.gateway.queue import DiskQueue
+from backend.gateway.rules import FRESH, HELD, LOCAL_FALLBACK
+from backend.gateway.service import ServiceClient
+from tests.backend.gateway_helpers import OUTLETS, TANKS, Service, UaPlant, ua_plant
+
+T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)  # a step boundary
+DT = timedelta(seconds=300)
+LATE = timedelta(seconds=2)  # the gateway's step runs this long after the boundary
+#: astlingen's base case: the safe rule the service publishes
+SAFE = {"V2": 0.2366, "V3": 0.6508, "V4": 0.3523, "V6": 0.4303}
+
+
+@pytest.fixture(scope="module")
+def plant() -> Iterator[UaPlant]:
+    yield from ua_plant()
+
+
+@pytest.fixture
+def service(tmp_path: Path, plant: UaPlant) -> Iterator[Service]:
+    plant.reset()
+    svc = Service(tmp_path)
+    svc.start(T0 + LATE)
+    svc.forecast(T0)
+    try:
+        yield svc
+    finally:
+        svc.stop()
+
+
+class Clock:
+    def __init__(self, t: datetime) -> None:
+        self.t = t
+
+    def __call__(self) -> datetime:
+        return self.t
+
+
+def config(
+    plant: UaPlant, svc: Service, monkeypatch: pytest.MonkeyPatch, **outlet_nodes: str
+) -> GatewayConfig:
+    monkeypatch.setenv("GW_OBSERVE", svc.tokens["observe"])
+    monkeypatch.setenv("GW_OPERATE", svc.tokens["operate"])
+    return parse_config(
+        {
+            "network": "astlingen",
+            "source": "plc-1",
+            "service": {
+                "url": svc.url,
+                "observe_token_env": "GW_OBSERVE",
+                "operate_token_env": "GW_OPERATE",
+                "timeout_s": 2,
+                "connect_timeout_s": 0.5,
+                "settings_wait_s": 5,
+            },
+            "opcua": {"endpoint": plant.endpoint, "interval_s": 0.05, "reconnect_s": 0.2},
+            "control": {"feedback_wait_s": 1.0},
+            "tanks": {
+                t: {"node": plant.node(f"{t}.level"), "unit": "cm", "quantity": "depth"}
+                for t in TANKS
+            },
+            "outlets": {
+                o: {
+                    "setpoint": outlet_nodes.get(o, plant.node(f"{o}.setpoint")),
+                    "feedback": plant.node(f"{o}.feedback"),
+                }
+                for o in OUTLETS
+            },
+        }
+    )
+
+
+class Run:
+    """A gateway on the test's clock, its log and health lines kept."""
+
+    def __init__(self, cfg: GatewayConfig, state: Path, clock: Clock) -> None:
+        self.logs: list[str] = []
+        self.lines: list[str] = []
+        self.queue = DiskQueue(state)
+        self.plant = OpcUaPlant(cfg, self.logs.append)
+        self.client = ServiceClient(cfg.service, cfg.network)
+        self.gw = Gateway(
+            cfg,
+            self.plant,
+            self.client,
+            self.queue,
+            now=clock,
+            log=self.logs.append,
+            health=self.lines.append,
+        )
+
+    async def close(self) -> None:
+        await self.plant.close()
+        await self.client.close()
+        self.queue.close()
+
+
+def _setpoints(plant: UaPlant) -> dict[str, float]:
+    return {o: round(plant.get(f"{o}.setpoint"), 6) for o in OUTLETS}
+
+
+def _approx(d: dict[str, float]) -> Any:
+    return pytest.approx(d, abs=1e-6)
+
+
+def test_levels_in_settings_out_and_the_applied_record(
+    plant: UaPlant, service: Service, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cfg = config(plant, service, monkeypatch)
+    clock = Clock(T0 + LATE)
+    for i, t in enumerate(TANKS):
+        plant.set(f"{t}.level", 50.0 + 10 * i)  # cm
+
+    async def scenario() -> StepReport:
+        run = Run(cfg, tmp_path / "gw.db", clock)
+        try:
+            await run.gw.start()
+            return await run.gw.step()
+        finally:
+            await run.close()
+
+    report = asyncio.run(scenario())
+    assert report.kind == FRESH, report
+    latest = service.get("/observations/latest", quantity="depth")["items"]
+    got = {o["sensor"]: o["value"] for o in latest}
+    assert got == _approx({t: 0.5 + 0.1 * i for i, t in enumerate(TANKS)})  # cm -> m
+    current = service.get("/operations/current")
+    assert current["source"] == "plan" and current["time"].startswith("2005-10-19T06:00")
+    assert _setpoints(plant) == _approx(current["settings"])
+    applied = service.get("/operations/history")["applied"]["items"]
+    assert len(applied) == 1
+    assert applied[0]["settings"] == _approx(current["settings"])  # the feedback followed
+    assert applied[0]["by"] == "gw-operate" and "plc-1" in applied[0]["note"]
+    assert report.queued_readings == 0 and report.queued_applied == 0
+    assert report.levels_sent >= 6 and report.written == 4
+    assert "levels sent" in report.line() and "settings written 4" in report.line()
+
+
+def test_service_away_queue_holds_then_safe_rule_then_delivers_in_order(
+    plant: UaPlant, service: Service, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cfg = config(plant, service, monkeypatch)
+    clock = Clock(T0 + LATE)
+    reports: list[StepReport] = []
+
+    async def step(t: datetime, level_cm: float) -> StepReport:
+        clock.t = t + LATE
+        if service.server is not None:
+            service.at(clock.t)  # the service's clock shows the gateway's time
+        for tank in TANKS:
+            plant.set(f"{tank}.level", level_cm)
+        await asyncio.sleep(0.2)  # the data changes reach the gateway
+        report = await run.gw.step()
+        reports.append(report)
+        return report
+
+    run: Run
+
+    async def scenario() -> None:
+        nonlocal run
+        run = Run(cfg, tmp_path / "gw.db", clock)
+        try:
+            await run.gw.start()
+            first = await step(T0, 100)
+            assert first.kind == FRESH
+            plan = dict(first.applied["settings"])
+            service.stop()
+            held = await step(T0 + DT, 110)  # the plan is valid until T0 + 2 dt
+            assert held.kind == HELD and _setpoints(plant) == _approx(plan)
+            assert held.queued_readings >= 6 and held.queued_applied == 1
+            fallback = await step(T0 + 2 * DT, 120)
+            assert fallback.kind == LOCAL_FALLBACK
+            assert _setpoints(plant) == _approx(SAFE)  # learnt from the service at the start
+            assert fallback.queued_readings >= 12 and fallback.queued_applied == 2
+            assert any("SAFE RULE" in m for m in run.logs), run.logs
+            service.start(T0 + 3 * DT + LATE)
+            back = await step(T0 + 3 * DT, 130)
+            assert back.kind == FRESH, run.logs
+            assert back.queued_readings == 0 and back.queued_applied == 0
+        finally:
+            await run.close()
+
+    asyncio.run(scenario())
+    for tank in TANKS:
+        rows = service.rows(
+            "SELECT time, value FROM observations WHERE sensor = ? AND quantity = 'depth' "
+            "ORDER BY id",
+            tank,
+        )
+        times = [r[0] for r in rows]
+        assert times == sorted(times), tank  # delivered in the order they were read
+        by_step = {round(v, 6) for _, v in rows}
+        assert {1.0, 1.1, 1.2, 1.3} <= by_step, (tank, rows)  # none lost while away
+    applied = service.get("/operations/history")["applied"]["items"]
+    notes = [a["note"] for a in sorted(applied, key=lambda a: a["time"])]
+    assert len(notes) == 4, notes
+    assert "held" in notes[1]
+    assert "gateway safe rule" in notes[2]
+    safe = sorted(applied, key=lambda a: a["time"])[2]["settings"]
+    assert safe == _approx(SAFE)
+    assert [r.line() for r in reports] and all("queue" in line for line in run.lines)
+
+
+def test_failed_write_and_stuck_actuator_are_reported(
+    plant: UaPlant, service: Service, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cfg = config(plant, service, monkeypatch, V6=plant.node("V6.locked"))
+    plant.stuck.add("V3")
+    plant.set("V3.feedback", 0.95)
+    clock = Clock(T0 + LATE)
+
+    async def scenario() -> StepReport:
+        run = Run(cfg, tmp_path / "gw.db", clock)
+        try:
+            await run.gw.start()
+            return await run.gw.step()
+        finally:
+            await run.close()
+
+    report = asyncio.run(scenario())
+    assert report.failed == ["V6"]
+    assert set(report.off) == {"V3"} or set(report.off) == {"V3", "V6"}
+    (applied,) = service.get("/operations/history")["applied"]["items"]
+    assert applied["settings"]["V3"] == pytest.approx(0.95)
+    note = applied["note"]
+    assert "V6: writing" in note and "failed" in note
+    assert "V3: feedback 0.95" in note and "difference" in note
+    assert "write failed: V6" in report.line() and "off setpoint: V3" in report.line()
