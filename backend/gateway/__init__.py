@@ -7,6 +7,6 @@ safe rule by itself.
 
 It talks to the service over the REST API only and imports nothing of the service: config
 (:mod:`.config`), the disk queue (:mod:`.queue`), the REST client (:mod:`.service`), the
-decision rules (:mod:`.rules`), the plant adapters (:mod:`.plant`, :mod:`.opcua`) and the
-loop (:mod:`.loop`).
+decision rules (:mod:`.rules`), the plant adapters (:mod:`.plant`, :mod:`.opcua`,
+:mod:`.mqtt`) and the loop (:mod:`.loop`). docs/gateway.md is the reference.
 """

@@ -163,6 +163,14 @@ class Gateway:
         file); True once known. Names the gateway maps that the network lacks are an error."""
         if self.described:
             return True
+        me = await self.service.whoami()
+        if me.ok and isinstance(me.body, dict) and me.body.get("scope") != "operate":
+            raise GatewayError(
+                f"service.operate_token_env: the token's scope is {me.body.get('scope')!r}; the "
+                "gateway takes an operate token (and an observe token), never a write token"
+            )
+        if me.refused:
+            raise GatewayError(f"service.operate_token_env: the service refused it: {me.detail}")
         answer = await self.service.describe()
         if answer.ok and isinstance(answer.body, dict):
             self.queue.set(NETWORK_KEY, answer.body)
@@ -335,7 +343,9 @@ class Gateway:
                 report.failed.append(outlet)
                 problems.append(f"{outlet}: writing {setting:.4g} failed ({why})")
         report.written = len(written)
-        feedback = await self._feedback(written)
+        feedback = await self._feedback(
+            written, [o for o in self.outlets if o in decision.settings]
+        )
         applied: dict[str, float] = {}
         for outlet in self.outlets:
             if outlet not in decision.settings:
@@ -361,12 +371,17 @@ class Gateway:
             note += "; " + "; ".join(problems)
         return {"time": iso(t_k), "settings": applied, "note": note[:2000]}
 
-    async def _feedback(self, written: dict[str, float]) -> dict[str, float]:
-        """Each written outlet's feedback as a setting, once all are within their tolerance
+    async def _feedback(self, written: dict[str, float], outlets: list[str]) -> dict[str, float]:
+        """Each outlet's feedback as a setting, once every written one is within its tolerance
         or ``feedback_wait_s`` passed (the last values read)."""
         with_fb = [o for o in written if self.cfg.outlets[o].feedback is not None]
         end = time.monotonic() + self.cfg.control.feedback_wait_s
         out: dict[str, float] = {}
+        for outlet in outlets:  # those not written too: what they report is what they do
+            if outlet not in written and self.cfg.outlets[outlet].feedback is not None:
+                raw = await self.plant.read_feedback(outlet)
+                if raw is not None and math.isfinite(raw):
+                    out[outlet] = self.cfg.outlets[outlet].setting_of(raw)
         while True:
             for outlet in with_fb:
                 raw = await self.plant.read_feedback(outlet)
@@ -419,7 +434,10 @@ class Gateway:
         report.kind, report.step = decision.kind, decision.note.split(":")[0]
         body = await self.drive(decision, t_k, report)
         report.applied = body
-        self.queue.put_applied(body)
+        if body["settings"]:
+            self.queue.put_applied(body)
+        else:  # the service takes no record without a setting
+            self.log(f"!!! nothing applied can be confirmed at {iso(t_k)}: {body['note']}")
         await self.flush()
         report.levels_sent = self.sent
         report.queued_readings, report.queued_applied = self.queue.sizes()
@@ -456,3 +474,31 @@ def _rows(batch: list[tuple[int, Reading]]) -> list[dict[str, Any]]:
 
 class GatewayError(Exception):
     """The gateway cannot go on (the message says why)."""
+
+
+def make_plant(cfg: GatewayConfig, log: Log) -> Plant:
+    if cfg.opcua is not None:
+        from backend.gateway.opcua import OpcUaPlant
+
+        return OpcUaPlant(cfg, log)
+    from backend.gateway.mqtt import MqttPlant
+
+    return MqttPlant(cfg, log)
+
+
+async def run_gateway(cfg: GatewayConfig, steps: int | None = None) -> None:
+    """``ccmpc gateway``: the loop on the wall clock until ``steps`` steps (None: forever)."""
+    queue = DiskQueue(cfg.state)
+    plant = make_plant(cfg, stderr_log)
+    service = ServiceClient(cfg.service, cfg.network)
+    r, a = queue.sizes()
+    stderr_log(
+        f"{cfg.network} at {cfg.service.url} over {cfg.protocol}; state {cfg.state} "
+        f"({r} readings, {a} applied records queued)"
+    )
+    try:
+        await Gateway(cfg, plant, service, queue).run(steps)
+    finally:
+        await plant.close()
+        await service.close()
+        queue.close()
