@@ -8,7 +8,8 @@ the field it names to the option (:mod:`solver.studies.cli.options`).
 The commands: those that drive only solver code from :mod:`solver.studies` (its command line,
 :mod:`solver.studies.cli`: simulate, sweep, events, reproduce, montecarlo, limit, series,
 network), and the service's here: :mod:`backend.cli.service` (serve, token, ingest),
-:mod:`backend.cli.twin` and :mod:`backend.cli.forecast` (forecast export). They are listed in
+:mod:`backend.cli.twin`, :mod:`backend.cli.forecast` (forecast export) and
+:mod:`backend.cli.gateway`. They are listed in
 :data:`LAZY` in the order ``ccmpc --help`` lists them and imported only when one of them runs (or
 shows its own help): ``ccmpc --help`` imports typer and nothing else. A command registered the
 usual way (``app.command()(fn)``) works too, listed after these.
@@ -78,6 +79,13 @@ LAZY: dict[str, Lazy] = {
         "twin",
         "Play the network in SWMM against a running service: levels and forecasts in, the "
         "settings in force out; print and write the KPIs as `simulate` does.",
+    ),
+    "gateway": Lazy(
+        "backend.cli.gateway",
+        "gateway",
+        "Connect the plant to the service: levels from OPC UA or MQTT in as observations, the "
+        "settings in force out to the actuators each control step, the safe rule when the "
+        "service cannot be reached.",
     ),
     "limit": Lazy(
         "solver.studies",

@@ -431,7 +431,7 @@ class Gateway:
         elif decision.kind == LOCAL_FALLBACK:
             self.log(f"!!! SAFE RULE still in force ({decision.note})")
         self.kind = decision.kind
-        report.kind, report.step = decision.kind, decision.note.split(":")[0]
+        report.kind, report.step = decision.kind, decision.note.split(": ")[0]
         body = await self.drive(decision, t_k, report)
         report.applied = body
         if body["settings"]:

@@ -44,7 +44,7 @@ def plant() -> Iterator[UaPlant]:
 @pytest.fixture
 def service(tmp_path: Path, plant: UaPlant) -> Iterator[Service]:
     plant.reset()
-    svc = Service(tmp_path)
+    svc = Service(tmp_path, grace_s=290.0)  # a step waits for the gateway's levels
     svc.start(T0 + LATE)
     svc.forecast(T0)
     try:
@@ -251,3 +251,78 @@ def test_failed_write_and_stuck_actuator_are_reported(
     assert "V6: writing" in note and "failed" in note
     assert "V3: feedback 0.95" in note and "difference" in note
     assert "write failed: V6" in report.line() and "off setpoint: V3" in report.line()
+
+
+def _toml(plant: UaPlant, svc: Service) -> str:
+    tanks = "".join(
+        f'[tanks.{t}]\nnode = "{plant.node(t + ".level")}"\nunit = "cm"\n' for t in TANKS
+    )
+    outlets = "".join(
+        f'[outlets.{o}]\nsetpoint = "{plant.node(o + ".setpoint")}"\n'
+        f'feedback = "{plant.node(o + ".feedback")}"\n'
+        for o in OUTLETS
+    )
+    return (
+        'network = "astlingen"\nstate = "gw.db"\nsource = "cli-gw"\n'
+        f'[service]\nurl = "{svc.url}"\nobserve_token_env = "GW_OBSERVE"\n'
+        'operate_token_env = "GW_OPERATE"\nsettings_wait_s = 10\n'
+        f'[opcua]\nendpoint = "{plant.endpoint}"\ninterval_s = 0.1\n'
+        "[control]\nfeedback_wait_s = 2\n" + tanks + outlets
+    )
+
+
+def test_the_command_runs_steps_on_the_wall_clock_and_refuses_a_write_token(
+    plant: UaPlant, service: Service, tmp_path: Path
+) -> None:
+    """``ccmpc gateway --config gateway.toml --steps 1`` in its own process: one step on the
+    wall clock (the service's replay clock runs at wall time), its health line on stdout and
+    its applied record in the service's log; the same with a write token: exit 1 (in this
+    process)."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    wall = datetime.now(UTC)
+    if 300 - wall.timestamp() % 300 < 15:  # do not cross a step boundary during the test
+        time.sleep(300 - wall.timestamp() % 300 + 1)
+        wall = datetime.now(UTC)
+    start = datetime.fromtimestamp(wall.timestamp() // 300 * 300, UTC)
+    service.forecast(start)
+    service.app.state.clock.set(datetime.now(UTC), 1.0)
+    (tmp_path / "gateway.toml").write_text(_toml(plant, service))
+    root = Path(__file__).resolve().parents[2]
+    env = dict(os.environ, PYTHONPATH=str(root), GW_OBSERVE=service.tokens["observe"])
+
+    def gateway(operate: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "backend.cli", "gateway", "--config", "gateway.toml"]
+            + ["--steps", "1"],
+            cwd=tmp_path,
+            env=env | {"GW_OPERATE": operate},
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
+
+    done = gateway(service.tokens["operate"])
+    assert done.returncode == 0, done.stderr
+    (line,) = done.stdout.splitlines()
+    assert "settings written 4 (fresh: step" in line and "queue 0 readings 0 applied" in line
+    (applied,) = service.get("/operations/history")["applied"]["items"]
+    assert applied["by"] == "gw-operate" and "cli-gw" in applied["note"]
+    assert (tmp_path / "gw.db").is_file()  # the state file beside the config
+    from typer.testing import CliRunner
+
+    import backend.cli as cli
+
+    os.environ["GW_OBSERVE"], os.environ["GW_OPERATE"] = "x", service.tokens["write"]
+    try:
+        refused = CliRunner().invoke(
+            cli.app, ["gateway", "--config", str(tmp_path / "gateway.toml"), "--steps", "1"]
+        )
+    finally:
+        del os.environ["GW_OBSERVE"], os.environ["GW_OPERATE"]
+    assert refused.exit_code == 1, refused.output
+    assert "the token's scope is 'write'" in refused.output
