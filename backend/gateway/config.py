@@ -103,6 +103,8 @@ class OpcUaConfig(_Section):
     certificate: Path | None = None  # the gateway's client certificate (DER or PEM)
     private_key: Path | None = None  # its private key (PEM)
     server_certificate: Path | None = None  # pin the server's certificate (optional)
+    # the gateway's application URI: the URI in its certificate's subject alternative name
+    application_uri: str = Field("urn:ccmpc:gateway", min_length=1)
     user: str | None = None
     password_env: str | None = None
     # "subscribe": data changes pushed by the server (and every level read at each step);

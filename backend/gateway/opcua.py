@@ -46,6 +46,7 @@ class OpcUaPlant:
 
         self._next_try = time.monotonic() + self.ua.reconnect_s
         client = Client(self.ua.endpoint, timeout=self.ua.timeout_s)
+        client.application_uri = self.ua.application_uri
         try:
             if self.ua.security == "Basic256Sha256":
                 mode = getattr(ua.MessageSecurityMode, self.ua.mode)

@@ -66,8 +66,29 @@ class UaPlant:
             self.set(f"{o}.feedback", 0.0)
 
 
+def certificate(folder: Path, name: str, uri: str, server: bool) -> tuple[Path, Path]:
+    """A self-signed OPC UA application certificate (DER) and its key (PEM) for ``uri``."""
+    from asyncua.crypto import cert_gen
+    from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
+    from cryptography.x509.oid import ExtendedKeyUsageOID
+
+    key = cert_gen.generate_private_key()
+    usage = ExtendedKeyUsageOID.SERVER_AUTH if server else ExtendedKeyUsageOID.CLIENT_AUTH
+    sans: list[x509.GeneralName] = [x509.UniformResourceIdentifier(uri), x509.DNSName("localhost")]
+    cert = cert_gen.generate_self_signed_app_certificate(key, name, {}, sans, [usage])
+    der, pem = folder / f"{name}.der", folder / f"{name}.pem"
+    der.write_bytes(cert.public_bytes(serialization.Encoding.DER))
+    pem.write_bytes(cert_gen.dump_private_key_as_pem(key))
+    return der, pem
+
+
 async def _serve_plant(
-    ready: threading.Event, box: dict[str, Any], stop: asyncio.Event, stuck: set[str]
+    ready: threading.Event,
+    box: dict[str, Any],
+    stop: asyncio.Event,
+    stuck: set[str],
+    folder: Path,
 ) -> None:
     from asyncua import Server, ua
 
@@ -75,7 +96,18 @@ async def _serve_plant(
     await server.init()
     port = free_port()
     server.set_endpoint(f"opc.tcp://127.0.0.1:{port}/plant/")
-    server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
+    # unsecured, and Basic256Sha256 signed or signed and encrypted with the server's certificate
+    await server.set_application_uri("urn:ccmpc:test-plant")
+    server.set_security_policy(
+        [
+            ua.SecurityPolicyType.NoSecurity,
+            ua.SecurityPolicyType.Basic256Sha256_Sign,
+            ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt,
+        ]
+    )
+    der, pem = certificate(folder, "plant", "urn:ccmpc:test-plant", server=True)
+    await server.load_certificate(str(der))
+    await server.load_private_key(str(pem))
     idx = await server.register_namespace(NS)
     plant = await server.nodes.objects.add_object(idx, "Plant")
     nodes: dict[str, Any] = {}
@@ -104,8 +136,9 @@ async def _serve_plant(
         await server.stop()
 
 
-def ua_plant() -> Iterator[UaPlant]:
-    """The server for a module's tests (its start takes seconds: the standard address space)."""
+def ua_plant(folder: Path) -> Iterator[UaPlant]:
+    """The server for a module's tests (its start takes seconds: the standard address space);
+    its certificate in ``folder``."""
     loop = asyncio.new_event_loop()
     ready = threading.Event()
     box: dict[str, Any] = {}
@@ -114,7 +147,7 @@ def ua_plant() -> Iterator[UaPlant]:
 
     def run() -> None:
         asyncio.set_event_loop(loop)
-        loop.run_until_complete(_serve_plant(ready, box, stop, stuck))
+        loop.run_until_complete(_serve_plant(ready, box, stop, stuck, folder))
 
     thread = threading.Thread(target=run, daemon=True, name="opcua-plant")
     thread.start()

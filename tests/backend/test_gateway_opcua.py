@@ -27,7 +27,7 @@ from backend.gateway.opcua import OpcUaPlant
 from backend.gateway.queue import DiskQueue
 from backend.gateway.rules import FRESH, HELD, LOCAL_FALLBACK
 from backend.gateway.service import ServiceClient
-from tests.backend.gateway_helpers import OUTLETS, TANKS, Service, UaPlant, ua_plant
+from tests.backend.gateway_helpers import OUTLETS, TANKS, Service, UaPlant, certificate, ua_plant
 
 T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)  # a step boundary
 DT = timedelta(seconds=300)
@@ -37,8 +37,8 @@ SAFE = {"V2": 0.2366, "V3": 0.6508, "V4": 0.3523, "V6": 0.4303}
 
 
 @pytest.fixture(scope="module")
-def plant() -> Iterator[UaPlant]:
-    yield from ua_plant()
+def plant(tmp_path_factory: pytest.TempPathFactory) -> Iterator[UaPlant]:
+    yield from ua_plant(tmp_path_factory.mktemp("opcua-server"))
 
 
 @pytest.fixture
@@ -62,7 +62,11 @@ class Clock:
 
 
 def config(
-    plant: UaPlant, svc: Service, monkeypatch: pytest.MonkeyPatch, **outlet_nodes: str
+    plant: UaPlant,
+    svc: Service,
+    monkeypatch: pytest.MonkeyPatch,
+    opcua: dict[str, Any] | None = None,
+    **outlet_nodes: str,
 ) -> GatewayConfig:
     monkeypatch.setenv("GW_OBSERVE", svc.tokens["observe"])
     monkeypatch.setenv("GW_OPERATE", svc.tokens["operate"])
@@ -78,7 +82,8 @@ def config(
                 "connect_timeout_s": 0.5,
                 "settings_wait_s": 5,
             },
-            "opcua": {"endpoint": plant.endpoint, "interval_s": 0.05, "reconnect_s": 0.2},
+            "opcua": {"endpoint": plant.endpoint, "interval_s": 0.05, "reconnect_s": 0.2}
+            | (opcua or {}),
             "control": {"feedback_wait_s": 1.0},
             "tanks": {
                 t: {"node": plant.node(f"{t}.level"), "unit": "cm", "quantity": "depth"}
@@ -251,6 +256,40 @@ def test_failed_write_and_stuck_actuator_are_reported(
     assert "V6: writing" in note and "failed" in note
     assert "V3: feedback 0.95" in note and "difference" in note
     assert "write failed: V6" in report.line() and "off setpoint: V3" in report.line()
+
+
+@pytest.mark.parametrize("mode", ["Sign", "SignAndEncrypt"])
+def test_a_secured_connection_basic256sha256(
+    plant: UaPlant,
+    service: Service,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    mode: str,
+) -> None:
+    """The gateway's own certificate and key, Basic256Sha256 signed (and encrypted): the
+    same step as unsecured."""
+    from asyncua import ua
+
+    der, pem = certificate(tmp_path, "gateway", "urn:ccmpc:gateway", server=False)
+    secured = {"security": "Basic256Sha256", "mode": mode, "certificate": str(der)}
+    cfg = config(plant, service, monkeypatch, secured | {"private_key": str(pem)})
+    clock = Clock(T0 + LATE)
+
+    async def scenario() -> tuple[StepReport, str]:
+        run = Run(cfg, tmp_path / "gw.db", clock)
+        try:
+            await run.gw.start()
+            report = await run.gw.step()
+            policy = run.plant.client.security_policy
+            assert policy.URI.endswith("#Basic256Sha256")
+            return report, ua.MessageSecurityMode(policy.Mode).name
+        finally:
+            await run.close()
+
+    report, used = asyncio.run(scenario())
+    assert used == mode
+    assert report.kind == FRESH and report.written == 4 and not report.failed
+    assert _setpoints(plant) == _approx(service.get("/operations/current")["settings"])
 
 
 def _toml(plant: UaPlant, svc: Service) -> str:
