@@ -147,7 +147,14 @@ def ua_plant(folder: Path) -> Iterator[UaPlant]:
 
     def run() -> None:
         asyncio.set_event_loop(loop)
-        loop.run_until_complete(_serve_plant(ready, box, stop, stuck, folder))
+        try:
+            loop.run_until_complete(_serve_plant(ready, box, stop, stuck, folder))
+        finally:  # the sessions of clients that went away without closing them
+            pending = asyncio.all_tasks(loop)
+            for task in pending:
+                task.cancel()
+            loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
+            loop.close()
 
     thread = threading.Thread(target=run, daemon=True, name="opcua-plant")
     thread.start()

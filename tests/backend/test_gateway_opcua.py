@@ -8,7 +8,11 @@ clock with its operations loop running, and the gateway talks to both as it woul
   ``valid_until``, past it the network's safe rule (learnt from the service) is written; the
   service back: every reading is delivered, in order, and the applied log has the hold and the
   safe rule;
-- a stuck actuator and a setpoint that cannot be written are reported in the applied record.
+- a stuck actuator and a setpoint that cannot be written are reported in the applied record;
+- Basic256Sha256, signed and signed and encrypted, with the gateway's own certificate;
+- ``ccmpc gateway`` in its own process: one step on the wall clock; a write token refused; a
+  kill -9 while the service is down loses no reading (the state file), the restart delivers
+  them in order.
 """
 
 from __future__ import annotations
@@ -365,3 +369,80 @@ def test_the_command_runs_steps_on_the_wall_clock_and_refuses_a_write_token(
         del os.environ["GW_OBSERVE"], os.environ["GW_OPERATE"]
     assert refused.exit_code == 1, refused.output
     assert "the token's scope is 'write'" in refused.output
+
+
+def test_kill_9_of_the_gateway_loses_no_reading(
+    plant: UaPlant, service: Service, tmp_path: Path
+) -> None:
+    """The gateway runs (its own process) while the service is down: the levels it reads wait
+    in its state file; kill -9; started again with the service back, it delivers every one."""
+    import os
+    import signal
+    import sqlite3
+    import subprocess
+    import sys
+    import time
+
+    wall = datetime.now(UTC)
+    if 300 - wall.timestamp() % 300 < 25:  # do not cross a step boundary during the test
+        time.sleep(300 - wall.timestamp() % 300 + 1)
+    start = datetime.fromtimestamp(datetime.now(UTC).timestamp() // 300 * 300, UTC)
+    service.forecast(start)
+    (tmp_path / "gateway.toml").write_text(
+        _toml(plant, service).replace("[control]\n", "[control]\nstep_s = 300\n")
+    )
+    service.stop()
+    root = Path(__file__).resolve().parents[2]
+    env = dict(
+        os.environ,
+        PYTHONPATH=str(root),
+        GW_OBSERVE=service.tokens["observe"],
+        GW_OPERATE=service.tokens["operate"],
+    )
+    args = [sys.executable, "-m", "backend.cli", "gateway", "--config", "gateway.toml"]
+    state = tmp_path / "gw.db"
+
+    def queued() -> list[tuple[str, float]]:
+        if not state.is_file():
+            return []
+        try:
+            with sqlite3.connect(state) as con:
+                return con.execute("SELECT sensor, value FROM readings ORDER BY id").fetchall()
+        except sqlite3.OperationalError:  # the gateway is creating it
+            return []
+
+    log = (tmp_path / "gw.log").open("wb")
+    proc = subprocess.Popen(args, cwd=tmp_path, env=env, stdout=log, stderr=log)
+    try:
+        deadline = time.monotonic() + 60
+        while not any(s == "T1" for s, _ in queued()):  # the first step's sample
+            assert time.monotonic() < deadline and proc.poll() is None, (
+                tmp_path / "gw.log"
+            ).read_text()
+            time.sleep(0.1)
+        for cm in (210.0, 220.0, 230.0):  # data changes, each on the disk as it comes
+            plant.set("T1.level", cm)
+            deadline = time.monotonic() + 10
+            while (cm, "T1") not in {(v, s) for s, v in queued()}:  # in its unit, cm
+                assert time.monotonic() < deadline, queued()
+                time.sleep(0.05)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    before = queued()
+    assert [v for s, v in before if s == "T1"][-3:] == [210.0, 220.0, 230.0]
+    service.start(datetime.now(UTC))
+    service.app.state.clock.set(datetime.now(UTC), 1.0)
+    done = subprocess.run(
+        [*args, "--steps", "1"], cwd=tmp_path, env=env, capture_output=True, text=True,
+        timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "queue 0 readings 0 applied" in done.stdout
+    rows = service.rows("SELECT value FROM observations WHERE sensor = 'T1' ORDER BY id")
+    values = [round(v, 6) for (v,) in rows]
+    changes = [v for v in values if v in (2.1, 2.2, 2.3)]  # a step's sample may repeat one
+    assert list(dict.fromkeys(changes)) == [2.1, 2.2, 2.3]  # every one, in order
+    assert len(rows) >= len([s for s, _ in before if s == "T1"])
+    applied = service.get("/operations/history")["applied"]["items"]
+    assert any("gateway safe rule" in a["note"] for a in applied)  # the step while away
