@@ -7,12 +7,12 @@ the field it names to the option (:mod:`solver.studies.cli.options`).
 
 The commands: those that drive only solver code from :mod:`solver.studies` (its command line,
 :mod:`solver.studies.cli`: simulate, sweep, events, reproduce, montecarlo, limit, series,
-network), and the service's here: :mod:`backend.cli.service` (serve, token, ingest),
+network), and the service's here: :mod:`backend.cli.service` (serve, token, user, ingest),
 :mod:`backend.cli.twin`, :mod:`backend.cli.forecast` (forecast export) and
-:mod:`backend.cli.gateway`. They are listed in
-:data:`LAZY` in the order ``ccmpc --help`` lists them and imported only when one of them runs (or
-shows its own help): ``ccmpc --help`` imports typer and nothing else. A command registered the
-usual way (``app.command()(fn)``) works too, listed after these.
+:mod:`backend.cli.gateway`. They are listed in :data:`LAZY` in the order ``ccmpc --help`` lists
+them and imported only when one of them runs (or shows its own help): ``ccmpc --help`` imports
+typer and nothing else. A command registered the usual way (``app.command()(fn)``) works too,
+listed after these.
 """
 
 from __future__ import annotations
