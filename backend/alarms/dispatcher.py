@@ -1,8 +1,10 @@
 """The dispatcher: one thread that sends the outbox's due deliveries and runs the watchdog that
-raises "loop_not_running" when the operations loop stops making steps.
+raises "loop_not_running" when the operations loop stops making steps and "gateway_silent" when
+a watched gateway stops calling.
 
 Times: the outbox's (``next_attempt_at``, ``sent_at``) are wall time; the watchdog compares the
-newest control step with the service clock (``now``), which a replay clock may set.
+newest control step with the service clock (``now``), which a replay clock may set, and a
+gateway's last contact (when its observations or applied settings arrived) with wall time.
 """
 
 from __future__ import annotations
@@ -14,13 +16,14 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from backend.alarms.engine import publish, reconcile
 from backend.alarms.outbox import LEASE_MARGIN_S, AnyTarget, Clock, log, send
-from backend.alarms.rules import loop_not_running
+from backend.alarms.rules import gateway_silent, loop_not_running
 from backend.alarms.webhook import SendError
 from backend.config import Settings
 from backend.jobs.periodic import Periodic
 from backend.operations.clock import ClockNotSet
 from storage.models import utcnow
 from storage.repository import alarms as alarm_repo
+from storage.repository import operations as ops_repo
 
 
 class Dispatcher:
@@ -45,6 +48,7 @@ class Dispatcher:
         self.rules = settings.alarms.resolved(settings.operations)
         self._since: datetime | None = None  # when the watch began (service clock)
         self._clock_waited = False  # the watchdog said once that it waits for the clock
+        self._wall_since: datetime | None = None  # the same, wall time (the gateways' watch)
         self._thread = Periodic("ccmpc-alarms", self.tick, lambda: settings.alarms.outbox_poll_s)
 
     # --- delivery -----------------------------------------------------------------------
@@ -107,13 +111,16 @@ class Dispatcher:
     # --- the watchdog -------------------------------------------------------------------
 
     def watch(self) -> int:
-        """Raise (or clear) "loop_not_running"; how many alarm changes that made. Only when
-        the operations loop is enabled."""
+        """Raise (or clear) "loop_not_running" and "gateway_silent"; how many alarm changes
+        that made. Only when the operations loop is enabled."""
         if not self.settings.operations.enabled or not self.settings.alarms.enabled:
             return 0
         now = self.now()
         if self._since is None:
             self._since = now
+        wall = self.wall()
+        if self._wall_since is None:
+            self._wall_since = wall
         with self.sessions.begin() as session:
             last = alarm_repo.newest_step_time(session, self.network)
             cond = loop_not_running(self.network, now, last, self._since, self.rules)
@@ -126,6 +133,12 @@ class Dispatcher:
                 None,
                 self.rules,
             )
+            if self.rules.gateways:
+                contacts = ops_repo.last_contacts(session, self.network, self.rules.gateways)
+                silent = gateway_silent(self.network, wall, contacts, self._wall_since, self.rules)
+                changes += reconcile(
+                    session, self.network, now, silent, {"gateway_silent"}, None, self.rules
+                )
             publish(session, list(self.targets.values()), changes, now)
         return len(changes)
 

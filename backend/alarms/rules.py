@@ -30,7 +30,8 @@ Severity = Literal["warning", "critical"]
 #: worst first: the order of active alarms (``GET /alarms``, the Now page)
 SEVERITIES: tuple[Severity, ...] = ("critical", "warning")
 
-#: every rule; "loop_not_running" is the dispatcher's watchdog (a step clears it)
+#: every rule; "loop_not_running" and "gateway_silent" are the dispatcher's watchdog (a step
+#: clears the first, never the second)
 RULES = (
     "cso_expected",
     "fill_high",
@@ -40,10 +41,13 @@ RULES = (
     "sensor_missing",
     "fallback_used",
     "loop_not_running",
+    "gateway_silent",
 )
 PLAN_RULES = frozenset({"cso_expected", "time_to_overflow"})
 #: per rule, the detail values whose material change is told again (besides the severity)
 TRACKED: dict[str, tuple[str, ...]] = {"cso_expected": ("volume_m3", "onset")}
+#: judged by the dispatcher's watch alone: a control step neither raises nor clears them
+WATCH_ONLY = frozenset({"gateway_silent"})
 #: an interval whose planned spill is below this (m3) is solver noise, not the onset
 ONSET_M3 = 1e-3
 
@@ -151,7 +155,7 @@ def usable_plan(facts: StepFacts) -> dict[str, Any] | None:
 
 def evaluated(facts: StepFacts) -> set[str]:
     """The rules :func:`evaluate` judges for these facts (the others keep their alarms)."""
-    seen = set(RULES)
+    seen = set(RULES) - WATCH_ONLY
     if usable_plan(facts) is None:
         seen -= PLAN_RULES
     return seen
@@ -391,3 +395,37 @@ def loop_not_running(
             "threshold_s": rules.loop_silent_s,
         },
     )
+
+
+def gateway_silent(
+    network: str,
+    now: datetime,
+    contacts: dict[str, datetime | None],
+    since: datetime,
+    rules: AlarmSettings,
+) -> list[Condition]:
+    """One condition per watched gateway (``[alarms] gateways``: token names) whose last
+    contact (``contacts``, wall time; ``since``: when the watch began, for one never heard
+    from) is older than ``gateway_silent_s`` at ``now`` (wall time)."""
+    out = []
+    for name in rules.gateways:
+        last = contacts.get(name)
+        silent = (now - (last if last is not None else since)).total_seconds()
+        if silent <= rules.gateway_silent_s:
+            continue
+        when = f"last contact {last:%Y-%m-%d %H:%M} UTC" if last is not None else "never heard"
+        out.append(
+            Condition(
+                key=f"gateway_silent:{name}",
+                rule="gateway_silent",
+                severity="critical",
+                message=f"network {network}: gateway {name} silent for {minutes(silent)} ({when})",
+                detail={
+                    "gateway": name,
+                    "last_contact": _iso(last),
+                    "silent_s": silent,
+                    "threshold_s": rules.gateway_silent_s,
+                },
+            )
+        )
+    return out

@@ -279,3 +279,23 @@ def add_applied(
     return ops_repo.add_applied(
         session, network=network.name, time=time, settings=clean, by=by, note=note
     )
+
+
+def gateways(
+    session: Session, network: Network, names: list[str], silent_s: float, wall: datetime
+) -> list[dict[str, Any]]:
+    """The watched gateways (token names) with their last contact (wall time: when their
+    observations or applied settings arrived), its age at ``wall`` and whether it is older
+    than ``silent_s`` (the "gateway_silent" alarm's threshold)."""
+    out = []
+    for name, last in ops_repo.last_contacts(session, network.name, names).items():
+        age = (wall - last).total_seconds() if last is not None else None
+        out.append(
+            {
+                "name": name,
+                "last_contact": _iso(last),
+                "age_s": age,
+                "silent": age is None or age > silent_s,
+            }
+        )
+    return out

@@ -3,13 +3,20 @@ the forecast a step plans with."""
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import Select, select
+from sqlalchemy import Select, func, select
 from sqlalchemy.orm import Session
 
-from storage.models import AppliedSetting, Forecast, ForecastKind, OperationStep, Override
+from storage.models import (
+    AppliedSetting,
+    Forecast,
+    ForecastKind,
+    Observation,
+    OperationStep,
+    Override,
+)
 
 #: how many forecasts issued before a step are looked at for one that still covers it
 COVERING_CANDIDATES = 50
@@ -127,3 +134,25 @@ def newest_covering(session: Session, network: str, at: datetime) -> Forecast | 
         if (at - ref).total_seconds() < fc.steps * fc.dt:
             return fc
     return None
+
+
+def last_contacts(session: Session, network: str, names: list[str]) -> dict[str, datetime | None]:
+    """Each name's newest contact (wall time): the newest arrival of an observation it sent
+    (``source``) or of an applied setting it posted (``by``) for ``network``; None: never."""
+    out: dict[str, datetime | None] = {}
+    for name in names:
+        times = [
+            session.scalar(
+                select(func.max(Observation.arrived_at)).where(
+                    Observation.network == network, Observation.source == name
+                )
+            ),
+            session.scalar(
+                select(func.max(AppliedSetting.created_at)).where(
+                    AppliedSetting.network == network, AppliedSetting.by == name
+                )
+            ),
+        ]
+        found = [t if t.tzinfo is not None else t.replace(tzinfo=UTC) for t in times if t]
+        out[name] = max(found) if found else None
+    return out

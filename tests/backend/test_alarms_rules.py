@@ -13,6 +13,7 @@ from pydantic import ValidationError
 from backend.alarms.rules import (
     PLAN_RULES,
     RULES,
+    WATCH_ONLY,
     Condition,
     evaluate,
     evaluated,
@@ -174,10 +175,11 @@ def test_fallback_used_and_what_is_judged_without_a_plan() -> None:
     got = by_key(evaluate(st, RULES_DEFAULT))
     assert got["fallback_used"].severity == "critical"
     assert got["fallback_used"].message == "the safe rule (base case) is in force: the solve failed"
-    assert evaluated(st) == set(RULES) - PLAN_RULES  # no plan: its alarms neither raise nor clear
+    # no plan: its alarms neither raise nor clear (nor the watchdog's gateway_silent)
+    assert evaluated(st) == set(RULES) - PLAN_RULES - WATCH_ONLY
     failed = plan_dict(0.1, 0.05) | {"fallback": True}
-    assert evaluated(facts(failed)) == set(RULES) - PLAN_RULES
-    assert evaluated(facts(plan_dict(0.1, 0.05))) == set(RULES)
+    assert evaluated(facts(failed)) == set(RULES) - PLAN_RULES - WATCH_ONLY
+    assert evaluated(facts(plan_dict(0.1, 0.05))) == set(RULES) - WATCH_ONLY
 
 
 def test_loop_not_running_watch() -> None:

@@ -51,8 +51,19 @@ def current(
     `safe_rule` names that rule (`rule`, `label`, `title` with its settings, and per flow limit
     the flow it passes with every tank full). Overrides in force hold their outlets.
     `fill_limit_pct` is the `[alarms] fill_pct` above which a tank's fill raises `fill_high`
-    (the Now page marks a tank "high" there)."""
-    return service.current(session, net, now) | {"fill_limit_pct": settings.alarms.fill_pct}
+    (the Now page marks a tank "high" there). `gateways`: each gateway of `[alarms] gateways`
+    with its last contact (wall time), its age and whether it is past `gateway_silent_s`."""
+    watched = service.gateways(
+        session,
+        net,
+        settings.alarms.gateways,
+        settings.alarms.gateway_silent_s,
+        datetime.now(UTC),
+    )
+    return service.current(session, net, now) | {
+        "fill_limit_pct": settings.alarms.fill_pct,
+        "gateways": watched,
+    }
 
 
 @router.get("/history")

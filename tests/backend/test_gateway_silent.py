@@ -1,0 +1,102 @@
+"""The service's side of the gateways: ``[alarms] gateways`` (their tokens' names) are
+watched by the dispatcher's watchdog; one whose observations and applied settings stopped
+arriving for longer than ``gateway_silent_s`` (wall time) raises ``gateway_silent:NAME``, its
+next contact clears it, a control step does neither; ``/operations/current`` shows each
+watched gateway's last contact for the Now page."""
+
+from __future__ import annotations
+
+from datetime import timedelta
+from pathlib import Path
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
+
+from backend.alarms.dispatcher import Dispatcher
+from backend.alarms.rules import RULES, evaluated, gateway_silent
+from backend.alarms.subscriber import alarm_subscriber
+from backend.config import Settings
+from backend.config.alarms import AlarmSettings
+from storage.models import Alarm, AppliedSetting, Observation
+from tests.backend.alarm_helpers import T0, Clock, add_step, database, facts, plan_dict
+from tests.backend.ops_helpers import ops_app
+
+RULES_ON = AlarmSettings(gateways=["plc-observe", "plc-operate"], gateway_silent_s=600)
+
+
+def test_the_rule_counts_from_the_last_contact_or_the_watchs_start() -> None:
+    contacts = {"plc-observe": T0 - timedelta(minutes=5), "plc-operate": None}
+    assert gateway_silent("astlingen", T0, contacts, T0, RULES_ON) == []
+    later = T0 + timedelta(minutes=8)
+    (cond,) = gateway_silent("astlingen", later, contacts, T0, RULES_ON)
+    assert cond.key == "gateway_silent:plc-observe" and cond.severity == "critical"
+    assert cond.message == (
+        "network astlingen: gateway plc-observe silent for 13 min (last contact 2005-10-19 "
+        "05:55 UTC)"
+    )
+    assert cond.detail["threshold_s"] == 600
+    conds = gateway_silent("astlingen", T0 + timedelta(minutes=20), contacts, T0, RULES_ON)
+    assert [c.key for c in conds] == ["gateway_silent:plc-observe", "gateway_silent:plc-operate"]
+    assert "never heard" in conds[1].message
+    assert "gateway_silent" in RULES
+    assert "gateway_silent" not in evaluated(facts(plan_dict(0.1, 0.05)))  # not a step's
+
+
+def _alarms(sessions: sessionmaker[Session]) -> list[Alarm]:
+    with sessions() as s:
+        return list(s.scalars(select(Alarm).order_by(Alarm.id)))
+
+
+def test_the_watchdog_raises_and_clears_gateway_silent(tmp_path: Path) -> None:
+    sessions = database(tmp_path)
+    settings = Settings(
+        database=tmp_path / "alarms.db",
+        operations={"enabled": True},
+        alarms={"gateways": ["plc-observe"], "gateway_silent_s": 600},
+    )
+    clock, wall = Clock(T0), Clock(T0)
+    dog = Dispatcher(sessions, settings, now=clock, wall=wall)
+    with sessions.begin() as s:
+        add_step(s, T0)  # the loop runs: no loop_not_running
+        s.add(
+            Observation(
+                network="astlingen", sensor="T1", quantity="depth", time=T0, value=1.0,
+                unit="m", source="plc-observe", arrived_at=T0,
+            )
+        )  # fmt: skip
+    assert dog.watch() == 0
+    wall.advance(601)
+    assert dog.watch() == 1
+    (a,) = _alarms(sessions)
+    assert a.key == "gateway_silent:plc-observe" and a.state == "raised"
+    with sessions.begin() as s:  # a control step does not clear it
+        alarm_subscriber(settings)(
+            s, facts(plan_dict(0.1, 0.05), fill=0.1, step_id=add_step(s, T0))
+        )
+    assert _alarms(sessions)[0].state == "raised"
+    with sessions.begin() as s:  # the gateway calls again: an applied record arrives
+        s.add(
+            AppliedSetting(
+                network="astlingen", time=T0, settings={"V2": 1.0}, by="plc-observe",
+                created_at=wall(),
+            )
+        )  # fmt: skip
+    assert dog.watch() == 1
+    assert _alarms(sessions)[0].state == "cleared"
+
+
+def test_current_shows_each_watched_gateways_last_contact(tmp_path: Path) -> None:
+    with ops_app(tmp_path) as api:
+        api.app.state.settings.alarms.gateways = ["operator-anna", "plc-observe"]
+        api.at(T0)
+        r = api.client.post(
+            "/api/v1/operations/applied",
+            json={"time": "2005-10-19T06:00:00Z", "settings": {"V2": 0.5}, "note": ""},
+            headers=api.operate,
+        )
+        assert r.status_code == 201, r.text
+        gateways = api.current()["gateways"]
+    assert [g["name"] for g in gateways] == ["operator-anna", "plc-observe"]
+    anna, plc = gateways
+    assert anna["last_contact"] is not None and not anna["silent"] and anna["age_s"] < 60
+    assert plc == {"name": "plc-observe", "last_contact": None, "age_s": None, "silent": True}
