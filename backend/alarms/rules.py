@@ -404,7 +404,8 @@ def gateway_silent(
     since: datetime,
     rules: AlarmSettings,
 ) -> list[Condition]:
-    """One condition per watched gateway (``[alarms] gateways``: token names) whose last
+    """One condition per watched gateway (``[alarms] gateways``: batch sources or token names)
+    whose last
     contact (``contacts``, wall time; ``since``: when the watch began, for one never heard
     from) is older than ``gateway_silent_s`` at ``now`` (wall time)."""
     out = []

@@ -284,7 +284,7 @@ def add_applied(
 def gateways(
     session: Session, network: Network, names: list[str], silent_s: float, wall: datetime
 ) -> list[dict[str, Any]]:
-    """The watched gateways (token names) with their last contact (wall time: when their
+    """The watched gateways (batch sources or token names) with their last contact (when their
     observations or applied settings arrived), its age at ``wall`` and whether it is older
     than ``silent_s`` (the "gateway_silent" alarm's threshold)."""
     out = []

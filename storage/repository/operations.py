@@ -137,8 +137,9 @@ def newest_covering(session: Session, network: str, at: datetime) -> Forecast | 
 
 
 def last_contacts(session: Session, network: str, names: list[str]) -> dict[str, datetime | None]:
-    """Each name's newest contact (wall time): the newest arrival of an observation it sent
-    (``source``) or of an applied setting it posted (``by``) for ``network``; None: never."""
+    """Each name's newest contact (wall time): the newest arrival of an observation stored
+    under it (the batch's ``source``, else the token's name) or of an applied setting its token
+    posted (``by``) for ``network``; None: never."""
     out: dict[str, datetime | None] = {}
     for name in names:
         times = [

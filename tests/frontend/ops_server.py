@@ -104,9 +104,18 @@ class OpsServer:
         return list(r.json()["items"])
 
 
-def config_toml(network: str, horizon: int = 12, fill_pct: float | None = None) -> str:
-    """``fill_pct``: the ``[alarms] fill_pct`` (None: the default, 90)."""
-    alarms = "" if fill_pct is None else f"\n[alarms]\nfill_pct = {fill_pct}\n"
+def config_toml(
+    network: str,
+    horizon: int = 12,
+    fill_pct: float | None = None,
+    gateways: list[str] | None = None,
+) -> str:
+    """``fill_pct``: the ``[alarms] fill_pct`` (None: the default, 90); ``gateways``: the
+    ``[alarms] gateways`` watched (None: none)."""
+    lines = [] if fill_pct is None else [f"fill_pct = {fill_pct}"]
+    if gateways is not None:
+        lines.append(f"gateways = {gateways!r}".replace("'", '"'))
+    alarms = "" if not lines else "\n[alarms]\n" + "\n".join(lines) + "\n"
     return (
         'networks = ["astlingen", "theta"]\n\n[operations]\nenabled = true\n'
         f'network = "{network}"\nclock = "replay"\nhorizon = {horizon}\ngrace_s = 30\n'
@@ -115,9 +124,11 @@ def config_toml(network: str, horizon: int = 12, fill_pct: float | None = None) 
 
 
 @contextmanager
-def ops_server(root: Path, network: str, fill_pct: float | None = None) -> Iterator[OpsServer]:
+def ops_server(
+    root: Path, network: str, fill_pct: float | None = None, gateways: list[str] | None = None
+) -> Iterator[OpsServer]:
     cfg = root / "ccmpc.toml"
-    cfg.write_text(config_toml(network, fill_pct=fill_pct))
+    cfg.write_text(config_toml(network, fill_pct=fill_pct, gateways=gateways))
     extra = ("--workers", "0", "--config", str(cfg))
     tokens = {"operate": "operator-anna", "observe": "scada-gateway"}
     with dashboard_server(root, "now", extra, tokens) as (srv, more):

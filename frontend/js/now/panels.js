@@ -124,8 +124,12 @@ export function agesPanel(current, latest, ingestions) {
     ['newest forecast used', inp.forecast_issued ? `#${inp.forecast_id} issued ${dateTime(inp.forecast_issued)} (${duration(Math.max(0, fcAge))} old)` : 'none'],
   ];
   const ing = (ingestions && ingestions.items) || [];
+  // the gateways the service watches ([alarms] gateways): last contact in wall time
+  const gateways = (current.gateways || []).map((g) => h('tr', { dataset: { gateway: g.name, silent: String(g.silent) } },
+    h('th', { scope: 'row' }, `gateway ${g.name}`),
+    h('td', {}, g.last_contact ? `last contact ${dateTime(g.last_contact)} (${duration(Math.max(0, g.age_s))} ago)${g.silent ? ': silent' : ''}` : 'never heard from')));
   return [
-    h('table', { class: 'kv', id: 'now-ages' }, h('tbody', {}, rows.map(([k, v]) => h('tr', {}, h('th', { scope: 'row' }, k), h('td', {}, v))))),
+    h('table', { class: 'kv', id: 'now-ages' }, h('tbody', {}, [...rows.map(([k, v]) => h('tr', {}, h('th', { scope: 'row' }, k), h('td', {}, v))), ...gateways])),
     h('h3', {}, 'Ingestions'),
     ing.length ? h('div', { class: 'table-box scroll' }, h('table', { class: 'data compact', id: 'now-ingestions' },
       h('thead', {}, h('tr', {}, ['when', 'source', 'status', 'detail', 'result'].map((c) => h('th', {}, c)))),

@@ -5,8 +5,8 @@
 // state, the per-tank table (fill, trend, time to overflow expected and at the gamma-quantile,
 // alarms), a timeline per tank, the settings in force and the history, the alarms (with
 // Acknowledge for operate or write tokens), the newest plan and the form that makes one (on the
-// same network), the ages of the data and the ingestions. When the operations loop runs another
-// network, the page says so. One GET /plans/latest per refresh (js/now/plan.js).
+// same network), the ages of the data, the ingestions and the watched gateways' last contact.
+// When the operations loop runs another network, the page says so. One GET /plans/latest per refresh (js/now/plan.js).
 
 import { api, currentNetwork } from '../api.js';
 import { chartDiv } from '../charts/common.js';
