@@ -12,7 +12,9 @@ clock with its operations loop running, and the gateway talks to both as it woul
 - Basic256Sha256, signed and signed and encrypted, with the gateway's own certificate;
 - ``ccmpc gateway`` in its own process: one step on the wall clock; a write token refused; a
   kill -9 while the service is down loses no reading (the state file), the restart delivers
-  them in order.
+  them in order;
+- a real ``ccmpc serve`` killed with SIGKILL: the gateway holds, writes the safe rule past
+  ``valid_until`` and resumes with the service's settings once it is back.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from backend.gateway.opcua import OpcUaPlant
 from backend.gateway.queue import DiskQueue
 from backend.gateway.rules import FRESH, HELD, LOCAL_FALLBACK
 from backend.gateway.service import ServiceClient
+from tests.backend.conftest import forecast_bytes
 from tests.backend.gateway_helpers import OUTLETS, TANKS, Service, UaPlant, certificate, ua_plant
 
 T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)  # a step boundary
@@ -446,3 +449,94 @@ def test_kill_9_of_the_gateway_loses_no_reading(
     assert len(rows) >= len([s for s, _ in before if s == "T1"])
     applied = service.get("/operations/history")["applied"]["items"]
     assert any("gateway safe rule" in a["note"] for a in applied)  # the step while away
+
+
+def _tokens(db: Path) -> dict[str, str]:
+    from backend.services.tokens import create_token
+    from storage.db import make_engine, session_factory
+
+    engine = make_engine(f"sqlite:///{db}")
+    try:
+        with session_factory(engine).begin() as s:
+            return {scope: create_token(s, f"gw-{scope}", scope)[1] for scope in SCOPES}
+    finally:
+        engine.dispose()
+
+
+SCOPES = ("observe", "operate", "write")
+
+
+def test_kill_9_of_the_service_the_gateway_holds_then_safe_rule_then_resumes(
+    plant: UaPlant, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A real ``ccmpc serve`` process killed with SIGKILL between two steps and started again
+    on its database: the gateway holds the plan, then writes the safe rule, and once the
+    service is back delivers what it queued and takes the service's settings again; the
+    service's steps show the gap."""
+    import httpx
+
+    from tests.backend.served import Served
+
+    plant.reset()
+    config_text = (
+        '[operations]\nenabled = true\nclock = "replay"\nhorizon = 6\ngrace_s = 290\n'
+        'tick_s = 0.05\ncontroller = "ccmpc"\n'
+    )
+    svc = Served(tmp_path, None, workers=0, config=config_text)
+    svc.start()
+    tokens = _tokens(svc.db)  # in its database, which the service reads at every request
+    write = tokens["write"]
+    h = {"Authorization": f"Bearer {write}"}
+
+    def at(t: datetime) -> None:
+        r = httpx.put(
+            f"{svc.url}/api/v1/clock", json={"time": t.isoformat(), "speed": 1e-9}, headers=h
+        )
+        assert r.status_code == 200, r.text
+
+    class Fake:  # what config() needs of a service
+        url = svc.url
+
+    fake: Any = Fake()
+    fake.tokens = tokens
+    cfg = config(plant, fake, monkeypatch)
+    clock = Clock(T0 + LATE)
+    try:
+        at(T0 + LATE)
+        files = {"file": ("fc.csv", forecast_bytes(steps=48, ref=T0), "text/csv")}
+        assert (
+            httpx.post(
+                f"{svc.url}/api/v1/forecasts", files=files, headers=h, timeout=30
+            ).status_code
+            == 201
+        )
+
+        async def scenario() -> list[StepReport]:
+            run = Run(cfg, tmp_path / "gw.db", clock)
+            out = []
+            try:
+                await run.gw.start()
+                for k in range(4):
+                    clock.t = T0 + k * DT + LATE
+                    if k == 1:
+                        svc.kill()
+                    if k == 3:
+                        svc.start()
+                        at(clock.t)
+                    elif k == 0:
+                        at(clock.t)
+                    out.append(await run.gw.step())
+            finally:
+                await run.close()
+            return out
+
+        kinds = [r.kind for r in asyncio.run(scenario())]
+        assert kinds == [FRESH, HELD, LOCAL_FALLBACK, FRESH]
+        steps = svc.rows("SELECT time FROM operation_steps ORDER BY time")
+        assert [s[0][:16] for s in steps] == ["2005-10-19 06:00", "2005-10-19 06:15"]  # the gap
+        applied = svc.rows("SELECT time, note FROM applied_settings ORDER BY time")
+        assert len(applied) == 4 and "gateway safe rule" in applied[2][1]
+        t1 = svc.rows("SELECT count(DISTINCT time) FROM observations WHERE sensor = 'T1'")
+        assert t1[0][0] >= 4  # a reading of every step, none lost
+    finally:
+        svc.stop()
