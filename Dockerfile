@@ -5,8 +5,9 @@ COPY solver ./solver
 COPY backend ./backend
 COPY storage ./storage
 COPY frontend ./frontend
-RUN pip install --no-cache-dir -c constraints.txt .[postgres] && useradd --create-home --uid 1000 ccmpc \
-    && mkdir -p /data /results && chown ccmpc /data /results
+RUN pip install --no-cache-dir -c constraints.txt .[postgres,gateway] \
+    && useradd --create-home --uid 1000 ccmpc \
+    && mkdir -p /data /results /var/lib/ccmpc-gateway && chown ccmpc /data /results /var/lib/ccmpc-gateway
 USER ccmpc
 ENV CCMPC_DATABASE=/data/ccmpc.db CCMPC_WORKDIR=/data/work
 EXPOSE 8000

@@ -16,6 +16,10 @@
 # The dask scheduler takes work from anyone who reaches it (no authentication, no TLS): it and
 # its workers sit on the internal network "dask" alone with the services that use them, and
 # its port is published nowhere (docs/deployment.md says what must stay private).
+# The plant's gateway beside the service (profile "plant", docs/gateway.md): its gateway.toml
+# (and certificates) in ./gateway, with state = "/var/lib/ccmpc-gateway/gw.db" and the service
+# at http://service:8000; its two tokens from the environment:
+#   CCMPC_OBSERVE_TOKEN=... CCMPC_OPERATE_TOKEN=... docker compose --profile plant up
 services:
   service:
     build: .
@@ -35,6 +39,19 @@ services:
       interval: 30s
       timeout: 5s
       retries: 3
+    restart: unless-stopped
+
+  gateway:
+    build: .
+    profiles: ["plant"]
+    command: ["gateway", "--config", "/etc/ccmpc-gateway/gateway.toml"]
+    environment:
+      CCMPC_OBSERVE_TOKEN: ${CCMPC_OBSERVE_TOKEN:-}
+      CCMPC_OPERATE_TOKEN: ${CCMPC_OPERATE_TOKEN:-}
+    volumes:
+      - ./gateway:/etc/ccmpc-gateway:ro
+      - ccmpc-gateway:/var/lib/ccmpc-gateway   # the disk queue survives a new container
+    # no depends_on: the gateway drives the plant (the safe rule) while the service is away
     restart: unless-stopped
 
   sweep:
@@ -120,5 +137,6 @@ networks:
 
 volumes:
   ccmpc-data:
+  ccmpc-gateway:
   ccmpc-results:
   ccmpc-pg:

@@ -210,3 +210,29 @@ def test_python_versions_beyond_3_11_are_admitted() -> None:
     )
     assert all(requires.contains(v) for v in ("3.11", "3.12", "3.13", "3.14"))
     assert not requires.contains("3.10")
+
+
+def test_plant_profile_runs_the_gateway_with_its_queue_on_a_named_volume() -> None:
+    """``ccmpc gateway`` as its own service (profile "plant"): its configuration read-only, its
+    state file (the disk queue) on a named volume the image's user owns, the tokens from the
+    environment, restarted by itself and not waiting for the service."""
+    import json
+
+    res = subprocess.run(
+        [_compose(), "-f", str(ROOT / "docker-compose.yml"), "--profile", "plant", "config",
+         "--format", "json"],
+        capture_output=True, text=True, cwd=ROOT, timeout=60,
+        env={"PATH": "/usr/bin:/bin", "CCMPC_OBSERVE_TOKEN": "o", "CCMPC_OPERATE_TOKEN": "p"},
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    gw = json.loads(res.stdout)["services"]["gateway"]
+    assert gw["command"][:2] == ["gateway", "--config"]
+    assert gw["environment"] == {"CCMPC_OBSERVE_TOKEN": "o", "CCMPC_OPERATE_TOKEN": "p"}
+    state = next(v for v in gw["volumes"] if v["target"] == "/var/lib/ccmpc-gateway")
+    assert state["type"] == "volume"
+    conf = next(v for v in gw["volumes"] if v["target"] == "/etc/ccmpc-gateway")
+    assert conf.get("read_only") is True
+    assert "depends_on" not in gw and gw["restart"] == "unless-stopped"
+    dockerfile = (ROOT / "Dockerfile").read_text()
+    assert ".[postgres,gateway]" in dockerfile
+    assert re.search(r"chown ccmpc [^\n]*/var/lib/ccmpc-gateway", dockerfile)
