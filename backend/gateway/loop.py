@@ -236,11 +236,13 @@ class Gateway:
         return len(readings)
 
     async def flush(self) -> bool:
-        """Send the queue, oldest first: True when it is empty, False when the service is
-        away (the rest stays on the disk)."""
+        """Send the queue, oldest first: True when what was queued when it began is sent,
+        False when the service is away (the rest stays on the disk). Readings that come in
+        meanwhile wait for the next flush."""
         self._last_flush = time.monotonic()
         delivered = False
-        while batch := self.queue.head_readings(self.cfg.control.max_batch):
+        upto = self.queue.last_reading_id()
+        while batch := self.queue.head_readings(self.cfg.control.max_batch, upto):
             answer = await self.service.post_observations(self.cfg.source, _rows(batch))
             if answer.ok:
                 self.queue.drop_readings([i for i, _ in batch])
@@ -268,8 +270,14 @@ class Gateway:
     async def _refused(self, answer: Answer, batch: list[tuple[int, Reading]]) -> bool:
         """A batch not delivered: True when it was dealt with (go on), False to wait."""
         if answer.status == 422:
-            # a bad reading refuses the whole batch: each alone, the bad ones dropped
+            # a bad reading refuses the whole batch: each key alone, the refused ones dropped
+            keys: dict[tuple[str, str, str], list[tuple[int, Reading]]] = {}
             for ident, reading in batch:
+                keys.setdefault((reading.sensor, reading.quantity, reading.time), []).append(
+                    (ident, reading)
+                )
+            for same in keys.values():
+                reading = same[-1][1]  # the last value read wins, as in a batch
                 one = await self.service.post_observations(self.cfg.source, [reading.row()])
                 if one.ok or one.status == 422:
                     if not one.ok:
@@ -278,8 +286,8 @@ class Gateway:
                             f"{reading.time}: {one.detail}"
                         )
                     else:
-                        self.sent += 1
-                    self.queue.drop_readings([ident])
+                        self.sent += len(same)
+                    self.queue.drop_readings([i for i, _ in same])
                     continue
                 self._away("observations", one)
                 return False

@@ -33,12 +33,24 @@ class OpcUaPlant:
         self.on_level: OnLevel | None = None
         self._next_try = 0.0
         self._nodes: dict[str, Any] = {}
+        self._poller: asyncio.Task[None] | None = None
 
     # --- the connection --------------------------------------------------------------------
 
     async def start(self, on_level: OnLevel) -> None:
         self.on_level = on_level
+        if self.ua.levels == "poll" and self._poller is None:
+            self._poller = asyncio.create_task(self._poll(), name="ccmpc-gateway-opcua-poll")
         await self._connect()
+
+    async def _poll(self) -> None:
+        """``levels = "poll"``: every level read each ``interval_s`` (while connected)."""
+        while True:
+            await asyncio.sleep(self.ua.interval_s)
+            if self.client is None or self.on_level is None:
+                continue
+            for tank, (value, stamp) in (await self.read_levels()).items():
+                self.on_level(tank, value, stamp)
 
     async def _connect(self) -> None:
         from asyncua import Client, ua
@@ -110,6 +122,11 @@ class OpcUaPlant:
                 await asyncio.wait_for(client.disconnect(), self.ua.timeout_s)
 
     async def close(self) -> None:
+        poller, self._poller = self._poller, None
+        if poller is not None:
+            poller.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await poller
         client, self.client = self.client, None
         if client is not None:
             with contextlib.suppress(Exception):

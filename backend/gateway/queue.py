@@ -82,13 +82,17 @@ class DiskQueue:
                 [(r.time, r.sensor, r.quantity, r.value, r.unit) for r in readings],
             )
 
-    def head_readings(self, limit: int) -> list[tuple[int, Reading]]:
-        """The oldest ``limit`` readings with their ids, oldest first."""
+    def head_readings(self, limit: int, upto: int | None = None) -> list[tuple[int, Reading]]:
+        """The oldest ``limit`` readings with their ids (at most ``upto``), oldest first."""
         rows = self.db.execute(
-            "SELECT id, time, sensor, quantity, value, unit FROM readings ORDER BY id LIMIT ?",
-            (limit,),
+            "SELECT id, time, sensor, quantity, value, unit FROM readings WHERE id <= ? "
+            "ORDER BY id LIMIT ?",
+            (upto if upto is not None else 2**62, limit),
         ).fetchall()
         return [(r[0], Reading(r[1], r[2], r[3], float(r[4]), r[5])) for r in rows]
+
+    def last_reading_id(self) -> int:
+        return int(self.db.execute("SELECT coalesce(max(id), 0) FROM readings").fetchone()[0])
 
     def drop_readings(self, ids: list[int]) -> None:
         with self.db:

@@ -31,7 +31,7 @@ from backend.gateway.config import GatewayConfig, parse_config
 from backend.gateway.loop import Gateway, StepReport
 from backend.gateway.opcua import OpcUaPlant
 from backend.gateway.queue import DiskQueue
-from backend.gateway.rules import FRESH, HELD, LOCAL_FALLBACK
+from backend.gateway.rules import FRESH, HELD, LOCAL_FALLBACK, SERVICE_FALLBACK
 from backend.gateway.service import ServiceClient
 from tests.backend.conftest import forecast_bytes
 from tests.backend.gateway_helpers import OUTLETS, TANKS, Service, UaPlant, certificate, ua_plant
@@ -540,3 +540,39 @@ def test_kill_9_of_the_service_the_gateway_holds_then_safe_rule_then_resumes(
         assert t1[0][0] >= 4  # a reading of every step, none lost
     finally:
         svc.stop()
+
+
+def test_polled_levels_and_a_reading_the_service_refuses(
+    plant: UaPlant, service: Service, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``levels = "poll"``: every level read each interval. A reading above
+    its tank's full depth makes the service refuse the whole batch (422): the gateway sends the
+    readings one by one, drops only the refused one (logged) and the step goes on."""
+    cfg = config(plant, service, monkeypatch, {"levels": "poll", "interval_s": 0.05})
+    for t in TANKS:
+        plant.set(f"{t}.level", 120.0)
+    plant.set("T1.level", 900.0)  # 9 m: T1 is 5 m deep
+    clock = Clock(T0 + LATE)
+
+    async def scenario() -> tuple[StepReport, list[str]]:
+        run = Run(cfg, tmp_path / "gw.db", clock)
+        try:
+            await run.gw.start()
+            for _ in range(100):  # polled, not pushed: several reads of every tank
+                if run.queue.sizes()[0] >= 3 * len(TANKS):
+                    break
+                await asyncio.sleep(0.02)
+            assert run.queue.sizes()[0] >= 3 * len(TANKS)
+            return await run.gw.step(), run.logs
+        finally:
+            await run.close()
+
+    report, logs = asyncio.run(scenario())
+    latest = {o["sensor"]: o["value"] for o in service.get("/observations/latest")["items"]}
+    assert latest == _approx({t: 1.2 for t in TANKS[1:]})  # T1 refused, the others stored
+    # the step went on: the service, still waiting for T1 within its grace, publishes the
+    # safe rule (no step yet), and the gateway writes it
+    assert report.kind == SERVICE_FALLBACK and report.written == 4
+    refused = [m for m in logs if "refused" in m]
+    assert refused and all(m.startswith("the service refused T1 900 cm") for m in refused)
+    assert all(m.endswith("dropped") for m in refused)
