@@ -3,9 +3,9 @@
 Imports only the gateway (pydantic, httpx; asyncua or aiomqtt once it connects), none of the
 solver or the service: it runs on the machine beside the plant.
 
-Exit codes: 0 after ``--steps`` steps (or Ctrl-C), 2 a bad configuration (every key at fault
-named), 1 the gateway cannot go on (the service refused its configuration: a tank or outlet the
-network lacks, a token of the wrong scope).
+Exit codes: 0 after ``--steps`` steps (or SIGTERM, Ctrl-C), 2 a bad configuration (every key
+at fault named), 1 the gateway cannot go on (the service refused its configuration: a tank or
+outlet the network lacks, a token of the wrong scope).
 """
 
 from __future__ import annotations
@@ -47,5 +47,5 @@ def gateway(
         asyncio.run(run_gateway(cfg, steps or None))
     except GatewayError as exc:
         raise _error(str(exc), 1) from None
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # before the loop's handler was installed
         typer.echo("gateway: stopped", err=True)

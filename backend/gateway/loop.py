@@ -19,7 +19,9 @@ loop counts them) :meth:`Gateway.step`:
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
+import signal
 import sys
 import time
 from collections.abc import Callable
@@ -495,7 +497,8 @@ def make_plant(cfg: GatewayConfig, log: Log) -> Plant:
 
 
 async def run_gateway(cfg: GatewayConfig, steps: int | None = None) -> None:
-    """``ccmpc gateway``: the loop on the wall clock until ``steps`` steps (None: forever)."""
+    """``ccmpc gateway``: the loop on the wall clock until ``steps`` steps (None: forever) or
+    SIGTERM / SIGINT (what was read is on the disk already; the connections are closed)."""
     queue = DiskQueue(cfg.state)
     plant = make_plant(cfg, stderr_log)
     service = ServiceClient(cfg.service, cfg.network)
@@ -504,8 +507,15 @@ async def run_gateway(cfg: GatewayConfig, steps: int | None = None) -> None:
         f"{cfg.network} at {cfg.service.url} over {cfg.protocol}; state {cfg.state} "
         f"({r} readings, {a} applied records queued)"
     )
+    task = asyncio.current_task()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        with contextlib.suppress(NotImplementedError, RuntimeError):  # not the main thread
+            loop.add_signal_handler(sig, task.cancel if task is not None else (lambda: None))
     try:
         await Gateway(cfg, plant, service, queue).run(steps)
+    except asyncio.CancelledError:
+        stderr_log("stopped")
     finally:
         await plant.close()
         await service.close()

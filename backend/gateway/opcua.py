@@ -47,7 +47,7 @@ class OpcUaPlant:
         """``levels = "poll"``: every level read each ``interval_s`` (while connected)."""
         while True:
             await asyncio.sleep(self.ua.interval_s)
-            if self.client is None or self.on_level is None:
+            if self.on_level is None:
                 continue
             for tank, (value, stamp) in (await self.read_levels()).items():
                 self.on_level(tank, value, stamp)

@@ -325,12 +325,13 @@ def test_the_command_runs_steps_on_the_wall_clock_and_refuses_a_write_token(
     its applied record in the service's log; the same with a write token: exit 1 (in this
     process)."""
     import os
+    import signal
     import subprocess
     import sys
     import time
 
     wall = datetime.now(UTC)
-    if 300 - wall.timestamp() % 300 < 15:  # do not cross a step boundary during the test
+    if 300 - wall.timestamp() % 300 < 25:  # do not cross a step boundary during the test
         time.sleep(300 - wall.timestamp() % 300 + 1)
         wall = datetime.now(UTC)
     start = datetime.fromtimestamp(wall.timestamp() // 300 * 300, UTC)
@@ -359,6 +360,24 @@ def test_the_command_runs_steps_on_the_wall_clock_and_refuses_a_write_token(
     (applied,) = service.get("/operations/history")["applied"]["items"]
     assert applied["by"] == "gw-operate" and "cli-gw" in applied["note"]
     assert (tmp_path / "gw.db").is_file()  # the state file beside the config
+    # without --steps it runs until SIGTERM (docker stop), then exits 0
+    forever = subprocess.Popen(
+        [sys.executable, "-m", "backend.cli", "gateway", "--config", "gateway.toml"],
+        cwd=tmp_path,
+        env=env | {"GW_OPERATE": service.tokens["operate"]},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert forever.stdout is not None
+        assert "settings written 4" in forever.stdout.readline()  # its first step
+        forever.send_signal(signal.SIGTERM)
+        _, err = forever.communicate(timeout=30)
+    finally:
+        if forever.poll() is None:
+            forever.kill()
+    assert forever.returncode == 0 and "gateway: stopped" in err
     from typer.testing import CliRunner
 
     import backend.cli as cli
