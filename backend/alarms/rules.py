@@ -31,7 +31,7 @@ Severity = Literal["warning", "critical"]
 SEVERITIES: tuple[Severity, ...] = ("critical", "warning")
 
 #: every rule; "loop_not_running" and "gateway_silent" are the dispatcher's watchdog (a step
-#: clears the first, never the second)
+#: clears the first, never the second); "applied_off" is judged on each applied record
 RULES = (
     "cso_expected",
     "fill_high",
@@ -42,12 +42,14 @@ RULES = (
     "fallback_used",
     "loop_not_running",
     "gateway_silent",
+    "applied_off",
 )
 PLAN_RULES = frozenset({"cso_expected", "time_to_overflow"})
 #: per rule, the detail values whose material change is told again (besides the severity)
 TRACKED: dict[str, tuple[str, ...]] = {"cso_expected": ("volume_m3", "onset")}
-#: judged by the dispatcher's watch alone: a control step neither raises nor clears them
-WATCH_ONLY = frozenset({"gateway_silent"})
+#: judged outside the control steps (the watchdog, the applied records): a step neither
+#: raises nor clears them
+WATCH_ONLY = frozenset({"gateway_silent", "applied_off"})
 #: an interval whose planned spill is below this (m3) is solver noise, not the onset
 ONSET_M3 = 1e-3
 
@@ -426,6 +428,43 @@ def gateway_silent(
                     "last_contact": _iso(last),
                     "silent_s": silent,
                     "threshold_s": rules.gateway_silent_s,
+                },
+            )
+        )
+    return out
+
+
+def applied_off(
+    network: str,
+    time: datetime,
+    applied: dict[str, float],
+    in_force: dict[str, float],
+    by: str,
+    rules: AlarmSettings,
+) -> list[Condition]:
+    """One condition per outlet of an applied record (what its actuator reports at ``time``)
+    further than ``applied_tolerance`` from the setting in force then."""
+    out = []
+    for outlet, value in sorted(applied.items()):
+        target = in_force.get(outlet)
+        if target is None or abs(value - target) <= rules.applied_tolerance + 1e-9:
+            continue
+        diff = value - target
+        out.append(
+            Condition(
+                key=f"applied_off:{outlet}",
+                rule="applied_off",
+                severity="warning",
+                message=f"network {network}: {outlet} is at {value:.2f} where {target:.2f} is in "
+                f"force (difference {diff:+.2f}; {by or 'applied'} at {time:%H:%M} UTC)",
+                detail={
+                    "outlet": outlet,
+                    "applied": value,
+                    "in_force": target,
+                    "difference": diff,
+                    "by": by,
+                    "time": _iso(time),
+                    "tolerance": rules.applied_tolerance,
                 },
             )
         )

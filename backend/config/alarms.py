@@ -77,6 +77,9 @@ class AlarmSettings(BaseModel):
     # gateway_silent_s raises "gateway_silent"
     gateways: list[str] = Field(default_factory=list)
     gateway_silent_s: float = Field(900.0, gt=0)
+    # an applied setting (POST /operations/applied: what the actuator reports) further than
+    # this from the setting in force at its time raises "applied_off" for its outlet
+    applied_tolerance: float = Field(0.05, ge=0, le=1)
     outbox_poll_s: float = Field(1.0, gt=0)  # how often the dispatcher looks for due messages
     # hysteresis: an open alarm of a threshold rule clears only once its value is past the
     # threshold by the deadband (below fill_pct - fill_deadband_pct, below cso_expected_m3 -

@@ -299,3 +299,13 @@ def gateways(
             }
         )
     return out
+
+
+def in_force_at(session: Session, network: Network, t: datetime) -> dict[str, float]:
+    """The settings in force at ``t``: the newest step at or before ``t`` until its
+    ``valid_until``, else the safe rule; the overrides in force at ``t`` hold their outlets."""
+    step = ops_repo.last_step(session, network.name, before=t + timedelta(microseconds=1))
+    fixed = held(ops_repo.active_overrides(session, network.name, t))
+    if step is None or t >= _utc(step.valid_until):
+        return safe_settings(network) | fixed
+    return {k: float(v) for k, v in step.settings.items()} | fixed

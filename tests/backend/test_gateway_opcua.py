@@ -243,7 +243,7 @@ def test_failed_write_and_stuck_actuator_are_reported(
 ) -> None:
     cfg = config(plant, service, monkeypatch, V6=plant.node("V6.locked"))
     plant.stuck.add("V3")
-    plant.set("V3.feedback", 0.95)
+    plant.set("V3.feedback", 0.05)
     clock = Clock(T0 + LATE)
 
     async def scenario() -> StepReport:
@@ -258,11 +258,17 @@ def test_failed_write_and_stuck_actuator_are_reported(
     assert report.failed == ["V6"]
     assert set(report.off) == {"V3"} or set(report.off) == {"V3", "V6"}
     (applied,) = service.get("/operations/history")["applied"]["items"]
-    assert applied["settings"]["V3"] == pytest.approx(0.95)
+    assert applied["settings"]["V3"] == pytest.approx(0.05)
     note = applied["note"]
     assert "V6: writing" in note and "failed" in note
-    assert "V3: feedback 0.95" in note and "difference" in note
+    assert "V3: feedback 0.05" in note and "difference" in note
     assert "write failed: V6" in report.line() and "off setpoint: V3" in report.line()
+    # the service compares the record with the settings in force: an alarm for the stuck V3
+    current = service.get("/operations/current")["settings"]
+    off = {f"applied_off:{o}" for o, v in applied["settings"].items() if abs(v - current[o]) > 0.05}
+    alarms = service.get("/alarms", rule="applied_off")["items"]
+    assert "applied_off:V3" in off
+    assert {a["key"] for a in alarms if a["state"] == "raised"} == off
 
 
 @pytest.mark.parametrize("mode", ["Sign", "SignAndEncrypt"])

@@ -2,18 +2,20 @@
 watched by the dispatcher's watchdog; one whose observations and applied settings stopped
 arriving for longer than ``gateway_silent_s`` (wall time) raises ``gateway_silent:NAME``, its
 next contact clears it, a control step does neither; ``/operations/current`` shows each
-watched gateway's last contact for the Now page."""
+watched gateway's last contact for the Now page. An applied record whose outlet is away from
+the setting in force at its time raises ``applied_off:OUTLET``."""
 
 from __future__ import annotations
 
 from datetime import timedelta
 from pathlib import Path
 
+import pytest
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.alarms.dispatcher import Dispatcher
-from backend.alarms.rules import RULES, evaluated, gateway_silent
+from backend.alarms.rules import RULES, applied_off, evaluated, gateway_silent
 from backend.alarms.subscriber import alarm_subscriber
 from backend.config import Settings
 from backend.config.alarms import AlarmSettings
@@ -100,3 +102,40 @@ def test_current_shows_each_watched_gateways_last_contact(tmp_path: Path) -> Non
     anna, plc = gateways
     assert anna["last_contact"] is not None and not anna["silent"] and anna["age_s"] < 60
     assert plc == {"name": "plc-observe", "last_contact": None, "age_s": None, "silent": True}
+
+
+def test_applied_off_compares_with_the_setting_in_force_at_the_records_time() -> None:
+    in_force = {"V2": 0.25, "V3": 0.65}
+    conds = applied_off("astlingen", T0, {"V2": 0.27, "V3": 0.95}, in_force, "plc", RULES_ON)
+    (v3,) = conds  # V2 within the 0.05 tolerance
+    assert v3.key == "applied_off:V3" and v3.severity == "warning"
+    assert v3.detail["difference"] == pytest.approx(0.30)
+    assert v3.message == (
+        "network astlingen: V3 is at 0.95 where 0.65 is in force (difference +0.30; plc at "
+        "06:00 UTC)"
+    )
+    assert "applied_off" not in evaluated(facts(plan_dict(0.1, 0.05)))  # not a step's
+
+
+def test_an_applied_record_off_the_settings_in_force_raises_applied_off(tmp_path: Path) -> None:
+    """No step yet: the safe rule (the base case) is in force; an applied record with V3 away
+    from it raises applied_off:V3, one with V3 back clears it, and a record that does not name
+    V2 leaves V2's alarm open."""
+    safe = {"V2": 0.2366, "V3": 0.6508}
+    with ops_app(tmp_path) as api:
+        api.at(T0 + timedelta(minutes=1))
+
+        def applied(settings: dict[str, float]) -> list[tuple[str, str]]:
+            body = {"time": "2005-10-19T06:01:00Z", "settings": settings, "note": "gw"}
+            r = api.client.post("/api/v1/operations/applied", json=body, headers=api.operate)
+            assert r.status_code == 201, r.text
+            items = api.get("/api/v1/alarms", params={"rule": "applied_off"}).json()["items"]
+            return sorted((a["key"], a["state"]) for a in items)
+
+        assert applied(safe | {"V3": 0.95}) == [("applied_off:V3", "raised")]
+        assert applied({"V3": 0.66}) == [("applied_off:V3", "cleared")]
+        assert applied({"V2": 0.9}) == [("applied_off:V2", "raised"), ("applied_off:V3", "cleared")]
+        assert applied({"V3": 0.65}) == [
+            ("applied_off:V2", "raised"),
+            ("applied_off:V3", "cleared"),
+        ]

@@ -8,6 +8,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends
 
+from backend.alarms.applied import record_applied
 from backend.api.deps import (
     IdPath,
     Limit,
@@ -140,21 +141,26 @@ def add_applied(
     session: SessionDep,
     settings: SettingsDep,
     net: OpsNetwork,
+    now: ServiceNow,
+    settings: SettingsDep,
     who: Operator,
     now: ServiceNow,
 ) -> dict[str, Any]:
     """What was actually applied at `time` (logged with who sent it: token:NAME or user:NAME);
     a `time` more than `[operations] max_future_s` ahead of the service clock, before 1970 or,
-    with `max_past_s`, older than that is refused (422 on `time`)."""
-    bounds = settings.operations.time_bounds(now or datetime.now(UTC))
-    row = service.add_applied(
+    with `max_past_s`, older than that is refused (422 on `time`). An outlet further than
+    `[alarms] applied_tolerance` from the setting in force at `time` raises `applied_off` for
+    it (a later record within the tolerance clears it)."""
+    row = record_applied(
         session,
+        settings,
         net,
+        now,
         time=body.time,
-        settings=body.settings,
+        applied=body.settings,
         note=body.note,
         by=who.by,
-        bounds=bounds,
+        bounds=settings.operations.time_bounds(now or datetime.now(UTC)),
     )
     session.commit()
     return service.applied_out(row)
