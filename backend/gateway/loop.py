@@ -173,6 +173,14 @@ class Gateway:
             )
         if me.refused:
             raise GatewayError(f"service.operate_token_env: the service refused it: {me.detail}")
+        obs = await self.service.whoami(observe=True)  # an observe token may not read: 403
+        if obs.ok and isinstance(obs.body, dict):
+            raise GatewayError(
+                f"service.observe_token_env: the token's scope is {obs.body.get('scope')!r}; the "
+                "gateway posts the levels with an observe token, never a write token"
+            )
+        if obs.status == 401:
+            raise GatewayError(f"service.observe_token_env: the service refused it: {obs.detail}")
         answer = await self.service.describe()
         if answer.ok and isinstance(answer.body, dict):
             self.queue.set(NETWORK_KEY, answer.body)

@@ -72,9 +72,10 @@ class ServiceClient:
         detail = f"HTTP {r.status_code} {r.text[:500]}"
         return Answer(False, r.status_code in TRANSIENT, r.status_code, body, detail)
 
-    async def whoami(self) -> Answer:
-        """GET /auth/me with the operate token (an observe token may read nothing)."""
-        return await self._call(self._operate, "GET", "/auth/me")
+    async def whoami(self, observe: bool = False) -> Answer:
+        """GET /auth/me with the operate token, or the observe token (which may read nothing:
+        403 when it is one)."""
+        return await self._call(self._observe if observe else self._operate, "GET", "/auth/me")
 
     async def describe(self) -> Answer:
         """GET /networks/{name}: the network's tanks, outlets and ``dt``."""

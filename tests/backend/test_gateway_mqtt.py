@@ -100,7 +100,7 @@ def config(svc: Service, port: int, monkeypatch: pytest.MonkeyPatch) -> GatewayC
                 "operate_token_env": "GW_OPERATE",
                 "timeout_s": 2,
                 "connect_timeout_s": 0.5,
-                "settings_wait_s": 5,
+                "settings_wait_s": 30,  # it returns once the step is planned
             },
             "mqtt": {
                 "host": "127.0.0.1",

@@ -73,6 +73,7 @@ def config(
     svc: Service,
     monkeypatch: pytest.MonkeyPatch,
     opcua: dict[str, Any] | None = None,
+    wait_s: float = 30.0,
     **outlet_nodes: str,
 ) -> GatewayConfig:
     monkeypatch.setenv("GW_OBSERVE", svc.tokens["observe"])
@@ -87,7 +88,7 @@ def config(
                 "operate_token_env": "GW_OPERATE",
                 "timeout_s": 2,
                 "connect_timeout_s": 0.5,
-                "settings_wait_s": 5,
+                "settings_wait_s": wait_s,  # it returns once the step is planned
             },
             "opcua": {"endpoint": plant.endpoint, "interval_s": 0.05, "reconnect_s": 0.2}
             | (opcua or {}),
@@ -317,7 +318,7 @@ def _toml(plant: UaPlant, svc: Service) -> str:
     return (
         'network = "astlingen"\nstate = "gw.db"\nsource = "cli-gw"\n'
         f'[service]\nurl = "{svc.url}"\nobserve_token_env = "GW_OBSERVE"\n'
-        'operate_token_env = "GW_OPERATE"\nsettings_wait_s = 10\n'
+        'operate_token_env = "GW_OPERATE"\nsettings_wait_s = 60\n'
         f'[opcua]\nendpoint = "{plant.endpoint}"\ninterval_s = 0.1\n'
         "[control]\nfeedback_wait_s = 2\n" + tanks + outlets
     )
@@ -328,8 +329,8 @@ def test_the_command_runs_steps_on_the_wall_clock_and_refuses_a_write_token(
 ) -> None:
     """``ccmpc gateway --config gateway.toml --steps 1`` in its own process: one step on the
     wall clock (the service's replay clock runs at wall time), its health line on stdout and
-    its applied record in the service's log; the same with a write token: exit 1 (in this
-    process)."""
+    its applied record in the service's log; the same with a write token as either token: exit
+    1 (in this process)."""
     import os
     import signal
     import subprocess
@@ -388,7 +389,8 @@ def test_the_command_runs_steps_on_the_wall_clock_and_refuses_a_write_token(
 
     import backend.cli as cli
 
-    os.environ["GW_OBSERVE"], os.environ["GW_OPERATE"] = "x", service.tokens["write"]
+    tokens = service.tokens
+    os.environ["GW_OBSERVE"], os.environ["GW_OPERATE"] = tokens["observe"], tokens["write"]
     try:
         refused = CliRunner().invoke(
             cli.app, ["gateway", "--config", str(tmp_path / "gateway.toml"), "--steps", "1"]
@@ -396,7 +398,16 @@ def test_the_command_runs_steps_on_the_wall_clock_and_refuses_a_write_token(
     finally:
         del os.environ["GW_OBSERVE"], os.environ["GW_OPERATE"]
     assert refused.exit_code == 1, refused.output
-    assert "the token's scope is 'write'" in refused.output
+    assert "service.operate_token_env: the token's scope is 'write'" in refused.output
+    os.environ["GW_OBSERVE"], os.environ["GW_OPERATE"] = tokens["write"], tokens["operate"]
+    try:
+        refused = CliRunner().invoke(
+            cli.app, ["gateway", "--config", str(tmp_path / "gateway.toml"), "--steps", "1"]
+        )
+    finally:
+        del os.environ["GW_OBSERVE"], os.environ["GW_OPERATE"]
+    assert refused.exit_code == 1, refused.output
+    assert "service.observe_token_env: the token's scope is 'write'" in refused.output
 
 
 def test_kill_9_of_the_gateway_loses_no_reading(
@@ -458,7 +469,8 @@ def test_kill_9_of_the_gateway_loses_no_reading(
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
     before = queued()
-    assert [v for s, v in before if s == "T1"][-3:] == [210.0, 220.0, 230.0]
+    changes = [v for s, v in before if s == "T1" and v in (210.0, 220.0, 230.0)]
+    assert list(dict.fromkeys(changes)) == [210.0, 220.0, 230.0]  # a step may sample one again
     service.start(datetime.now(UTC))
     service.app.state.clock.set(datetime.now(UTC), 1.0)
     done = subprocess.run(
@@ -555,7 +567,8 @@ def test_kill_9_of_the_service_the_gateway_holds_then_safe_rule_then_resumes(
                 await run.close()
             return out
 
-        kinds = [r.kind for r in asyncio.run(scenario())]
+        # bounded: a step that hung would otherwise hang the test run (seen once under load)
+        kinds = [r.kind for r in asyncio.run(asyncio.wait_for(scenario(), 240))]
         assert kinds == [FRESH, HELD, LOCAL_FALLBACK, FRESH]
         steps = svc.rows("SELECT time FROM operation_steps ORDER BY time")
         assert [s[0][:16] for s in steps] == ["2005-10-19 06:00", "2005-10-19 06:15"]  # the gap
@@ -573,7 +586,7 @@ def test_polled_levels_and_a_reading_the_service_refuses(
     """``levels = "poll"``: every level read each interval. A reading above
     its tank's full depth makes the service refuse the whole batch (422): the gateway sends the
     readings one by one, drops only the refused one (logged) and the step goes on."""
-    cfg = config(plant, service, monkeypatch, {"levels": "poll", "interval_s": 0.05})
+    cfg = config(plant, service, monkeypatch, {"levels": "poll", "interval_s": 0.05}, 3.0)
     for t in TANKS:
         plant.set(f"{t}.level", 120.0)
     plant.set("T1.level", 900.0)  # 9 m: T1 is 5 m deep
