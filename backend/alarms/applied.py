@@ -47,9 +47,7 @@ def record_applied(
         if a.rule == "applied_off" and (a.detail or {}).get("outlet") not in row.settings
     ]
     at = now if now is not None else time
-    changes = reconcile(
-        session, network.name, at, found + carried, {"applied_off"}, None, rules
-    )
+    changes = reconcile(session, network.name, at, found + carried, {"applied_off"}, None, rules)
     publish(session, list(settings.targets), changes, at)
     return row
 

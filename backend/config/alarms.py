@@ -13,7 +13,7 @@ Example::
     cso_volume_change_m3 = 10    # by this many m3) since its last message: a new message
     cso_onset_shift_s = 600      # ... or whose onset moved this much
     loop_silent_s = 900          # no control step for this long: the loop is not running
-    gateways = ["plc-gateway"]   # batch sources or token names: quiet > gateway_silent_s
+    gateways = ["plc-observe"]   # gateways' token names: quiet > gateway_silent_s
     # forecast_max_age_s / observation_max_age_s: unset, the [operations] ages
 
     [[targets]]
@@ -72,8 +72,8 @@ class AlarmSettings(BaseModel):
     forecast_max_age_s: float | None = Field(None, gt=0)
     observation_max_age_s: float | None = Field(None, gt=0)
     loop_silent_s: float = Field(900.0, gt=0)  # no control step for this long: the watchdog
-    # the gateways watched, by the names they post under: an observation batch's source
-    # (gateway.toml `source`) or an applied setting's token name; one quiet for longer than
+    # the gateways watched, by their tokens' names: the observations a token sent (never a
+    # batch's own source label) and the applied settings it posted; one quiet for longer than
     # gateway_silent_s raises "gateway_silent"
     gateways: list[str] = Field(default_factory=list)
     gateway_silent_s: float = Field(900.0, gt=0)

@@ -137,20 +137,21 @@ def newest_covering(session: Session, network: str, at: datetime) -> Forecast | 
 
 
 def last_contacts(session: Session, network: str, names: list[str]) -> dict[str, datetime | None]:
-    """Each name's newest contact (wall time): the newest arrival of an observation stored
-    under it (the batch's ``source``, else the token's name) or of an applied setting its token
-    posted (``by``) for ``network``; None: never."""
+    """Each token name's newest contact (wall time): the newest arrival of an observation it
+    sent (``sent_by``, never a batch's own label) or of an applied setting it posted (``by``,
+    ``token:NAME``) for ``network``; None: never."""
     out: dict[str, datetime | None] = {}
     for name in names:
         times = [
             session.scalar(
                 select(func.max(Observation.arrived_at)).where(
-                    Observation.network == network, Observation.source == name
+                    Observation.network == network, Observation.sent_by == name
                 )
             ),
             session.scalar(
                 select(func.max(AppliedSetting.created_at)).where(
-                    AppliedSetting.network == network, AppliedSetting.by == name
+                    AppliedSetting.network == network,
+                    AppliedSetting.by.in_((name, f"token:{name}")),
                 )
             ),
         ]

@@ -168,7 +168,7 @@ def test_levels_in_settings_out_and_the_applied_record(
     applied = service.get("/operations/history")["applied"]["items"]
     assert len(applied) == 1
     assert applied[0]["settings"] == _approx(current["settings"])  # the feedback followed
-    assert applied[0]["by"] == "gw-operate" and "plc-1" in applied[0]["note"]
+    assert applied[0]["by"] == "token:gw-operate" and "plc-1" in applied[0]["note"]
     assert report.queued_readings == 0 and report.queued_applied == 0
     assert report.levels_sent >= 6 and report.written == 4
     assert "levels sent" in report.line() and "settings written 4" in report.line()
@@ -365,7 +365,7 @@ def test_the_command_runs_steps_on_the_wall_clock_and_refuses_a_write_token(
     (line,) = done.stdout.splitlines()
     assert "settings written 4 (fresh: step" in line and "queue 0 readings 0 applied" in line
     (applied,) = service.get("/operations/history")["applied"]["items"]
-    assert applied["by"] == "gw-operate" and "cli-gw" in applied["note"]
+    assert applied["by"] == "token:gw-operate" and "cli-gw" in applied["note"]
     assert (tmp_path / "gw.db").is_file()  # the state file beside the config
     # without --steps it runs until SIGTERM (docker stop), then exits 0
     forever = subprocess.Popen(

@@ -21,8 +21,9 @@ T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)
 @pytest.fixture(scope="module")
 def ops(tmp_path_factory: pytest.TempPathFactory) -> Iterator[OpsServer]:
     root = tmp_path_factory.mktemp("now-gateways")
-    # scada-test: the source of OpsServer.observe's batches; plc-gateway: never heard from
-    with ops_server(root, "astlingen", gateways=["scada-test", "plc-gateway"]) as o:
+    # scada-gateway: the token OpsServer.observe posts with (its batches are labelled
+    # scada-test, which does not name the sender); plc-gateway: never heard from
+    with ops_server(root, "astlingen", gateways=["scada-gateway", "plc-gateway"]) as o:
         o.forecast(step_time(T0, -2), level=0.05)
         o.step_at(T0, {t["name"]: 0.5 for t in o.tanks})
         yield o
@@ -35,10 +36,10 @@ def server(ops: OpsServer) -> Server:
 
 def test_the_now_page_shows_the_gateways_last_contact(new_tab: Any, ops: OpsServer) -> None:
     gateways = {g["name"]: g for g in ops.current()["gateways"]}
-    assert not gateways["scada-test"]["silent"] and gateways["plc-gateway"]["silent"]
+    assert not gateways["scada-gateway"]["silent"] and gateways["plc-gateway"]["silent"]
     page = new_tab(ops.operate_token).open("#/now?poll=700")
     page.wait_for_selector("#now-ages tr[data-gateway='plc-gateway']")
-    scada = page.locator("#now-ages tr[data-gateway='scada-test']")
+    scada = page.locator("#now-ages tr[data-gateway='scada-gateway']")
     assert scada.get_attribute("data-silent") == "false"
     assert "last contact" in scada.inner_text() and "silent" not in scada.inner_text()
     plc = page.locator("#now-ages tr[data-gateway='plc-gateway']")

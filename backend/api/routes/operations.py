@@ -141,8 +141,6 @@ def add_applied(
     session: SessionDep,
     settings: SettingsDep,
     net: OpsNetwork,
-    now: ServiceNow,
-    settings: SettingsDep,
     who: Operator,
     now: ServiceNow,
 ) -> dict[str, Any]:
