@@ -413,3 +413,16 @@ def test_an_unknown_name_checks_a_dummy_hash(app: Any, monkeypatch: pytest.Monke
     assert unknown.json() == wrong.json()
     assert len(seen) == 2 and all(d.startswith("$argon2id$") for d in seen)
     assert seen[0] == users._dummy_hash() and seen[1] != seen[0]
+
+
+def test_a_malformed_sign_in_is_a_422_that_says_why(app: Any) -> None:
+    """A form of too many fields (starlette's own 400 before) or without a password: 422 with
+    what is wrong, no session, the password never echoed."""
+    with TestClient(app) as client:
+        fields = {f"f{i}": "x" for i in range(11)} | {"name": "anna", "password": PASSWORD}
+        many = client.post(f"{V1}/auth/login", data=fields)
+        assert many.status_code == 422, many.text
+        assert "Too many fields" in many.json()["detail"]
+        assert PASSWORD not in many.text and "set-cookie" not in many.headers
+        short = client.post(f"{V1}/auth/login", json={"name": "anna"})
+        assert short.status_code == 422 and "password" in short.json()["detail"]

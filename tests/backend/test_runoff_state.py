@@ -22,11 +22,22 @@ GAUGES = ("RG1", "RG2")
 
 @dataclass(frozen=True)
 class Ob:
+    """An observation as the repository stores it (storage.repository.observations), sent in
+    its SI unit."""
+
     sensor: str
     quantity: str
     time: datetime
     value: float
     unit: str = "mm/h"
+
+    @property
+    def sent_value(self) -> float:
+        return self.value
+
+    @property
+    def sent_unit(self) -> str:
+        return self.unit
 
 
 @pytest.fixture

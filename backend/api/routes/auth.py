@@ -15,6 +15,7 @@ from typing import Any, Literal
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from pydantic import BaseModel, Field, ValidationError
 from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from backend.api.deps import (
     SESSION_COOKIE,
@@ -49,7 +50,10 @@ async def _credentials(request: Request) -> LoginRequest:
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     try:
         if ctype in ("application/x-www-form-urlencoded", "multipart/form-data"):
-            form = await request.form(max_files=0, max_fields=10)
+            try:
+                form = await request.form(max_files=0, max_fields=10)
+            except StarletteHTTPException as exc:  # too many fields, a file, a broken body
+                raise ValueError(exc.detail) from exc
             data: Any = {k: v for k, v in form.items() if isinstance(v, str)}
         else:
             data = json.loads(await request.body() or b"null")
@@ -57,8 +61,17 @@ async def _credentials(request: Request) -> LoginRequest:
     except (ValueError, ValidationError) as exc:  # json's errors are ValueErrors
         raise HTTPException(
             status.HTTP_422_UNPROCESSABLE_CONTENT,
-            detail="a sign-in needs `name` and `password` (JSON or a form)",
+            detail=f"a sign-in needs `name` and `password` (JSON or a form): {_why(exc)}",
         ) from exc
+
+
+def _why(exc: Exception) -> str:
+    """What was wrong with a sign-in's body, in one line (never the values sent)."""
+    if isinstance(exc, ValidationError):
+        return "; ".join(
+            f"{'.'.join(map(str, e['loc'])) or 'body'}: {e['msg']}" for e in exc.errors()
+        )
+    return str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
 
 
 def _secure(request: Request, settings: Settings) -> bool:
