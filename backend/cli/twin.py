@@ -24,7 +24,7 @@ import typer
 from backend.cli.twin_client import Outbox, Service, TwinConfig, TwinStats, run_twin
 from backend.vocabulary import API
 from solver.controllers import CONTROLLERS, plan_rows
-from solver.evaluation import Scenario, build_report, controller_label, write_atomic
+from solver.evaluation import write_atomic
 from solver.network import Network
 from solver.plant import Plant, RunParams, SimulationResult, forecast_for, perfect_forecast
 from solver.studies import (
@@ -261,18 +261,7 @@ def _twin_params(
 
 
 def _report(params: RunParams, result: SimulationResult, stats: TwinStats) -> None:
-    report = build_report(
-        [
-            Scenario(
-                controller_label(params.controller),
-                params.controller,
-                result.kpis,
-                params.to_dict(),
-                dict(result.timings),
-            )
-        ]
-    )
-    typer.echo(report.to_markdown())
+    typer.echo(result.report(params).to_markdown())
     k = result.kpis
     typer.echo(
         f"Twin: total CSO {k.total:,.0f} m3, WWTP {k.wwtp:,.0f} m3; {stats.steps} steps, "

@@ -30,7 +30,16 @@ import numpy as np
 
 from solver import swmm
 from solver.controllers import Controller, make_controller
-from solver.evaluation import PREDICTING, KPIs, TraceNames, compute_kpis
+from solver.evaluation import (
+    PREDICTING,
+    KPIs,
+    Report,
+    Scenario,
+    TraceNames,
+    build_report,
+    compute_kpis,
+    controller_label,
+)
 from solver.forecast import ForecastWindow, InflowForecast
 from solver.network import Network, load_network
 from solver.plant.params import RunParams, forecast_for
@@ -51,6 +60,18 @@ class SimulationResult:
     traces: dict[str, np.ndarray]  # equal-length float arrays, one value per control step
     timings: dict[str, float]  # wall_s, solver_s, swmm_s, steps, solves (+ details)
     warnings: list[str] = field(default_factory=list)  # SWMM's warnings from the .rpt
+
+    def report(self, params: RunParams) -> Report:
+        """The CSO and WWTP tables of this one run of ``params`` (what ``simulate`` and
+        ``twin`` print)."""
+        scenario = Scenario(
+            controller_label(params.controller),
+            params.controller,
+            self.kpis,
+            params.to_dict(),
+            dict(self.timings),
+        )
+        return build_report([scenario])
 
     def to_dict(self, traces: bool = False) -> dict[str, Any]:
         """JSON-safe (NaN becomes None); traces only when asked for."""

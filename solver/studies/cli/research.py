@@ -123,7 +123,6 @@ def simulate(
     ] = None,
 ) -> None:
     """Run one closed-loop simulation and print its CSO and WWTP tables."""
-    from solver.evaluation import Scenario, build_report, controller_label
 
     params = RunParams(
         event=event,
@@ -148,18 +147,7 @@ def simulate(
             result = run(params, wd, progress)
         except Exception as exc:
             raise fail(f"simulation failed: {type(exc).__name__}: {exc}") from None
-    report = build_report(
-        [
-            Scenario(
-                controller_label(params.controller),
-                params.controller,
-                result.kpis,
-                params.to_dict(),
-                dict(result.timings),
-            )
-        ]
-    )
-    typer.echo(report.to_markdown())
+    typer.echo(result.report(params).to_markdown())
     typer.echo(f"Timings: {_format_timings(result.timings)}")
     for w in result.warnings:
         typer.echo(f"SWMM warning: {w}", err=True)
