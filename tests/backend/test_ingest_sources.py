@@ -24,10 +24,10 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import text
 
-from backend import ingest
 from backend.app import create_app
 from backend.config import IngestSource
-from backend.ingest import FetchError, Skipped, fetch, read_regular, refuse_outside
+from backend.ingest import reading
+from backend.ingest.reading import FetchError, Skipped, fetch, read_regular, refuse_outside
 from backend.services import ingestions
 from storage import repository as repo
 from tests.backend.conftest import Api, _tokens, forecast_bytes, make_settings
@@ -222,7 +222,7 @@ def test_the_connection_goes_to_the_address_checked(
     the resolver gave, with the source's host name in Host."""
     feed = feeds()
     feed.routes["/latest.csv"] = body(b"forecast")
-    monkeypatch.setattr(ingest, "not_public", lambda ip: None)  # 127.0.0.1 passes for public
+    monkeypatch.setattr(reading, "not_public", lambda ip: None)  # 127.0.0.1 passes for public
     looked_up: list[tuple[str, int]] = []
 
     def resolver(host: str, port: int) -> list[str]:
