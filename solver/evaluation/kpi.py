@@ -12,7 +12,7 @@ two differ by about 0.011 %, far below anything reported here.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -43,6 +43,9 @@ class KPIs:
     # (solver/evaluation/accounting)
     spill_events: dict[str, float] = field(default_factory=dict)
     spill_hours: dict[str, float] = field(default_factory=dict)
+    # the part of ``total`` spilled to structures that are outfalls (an overflow weir to a
+    # river outfall): SWMM's continuity counts it as external outflow, not as flooding
+    cso_to_outfalls: float = 0.0
 
     @property
     def flooding(self) -> float:
@@ -65,7 +68,11 @@ class KPIs:
         at the end (:func:`solver.evaluation.accounting.mass_balance`); ``None`` without
         continuity."""
         return mass_balance(
-            self.continuity, self.wwtp, self.total, sum(self.other_flooding.values())
+            self.continuity,
+            self.wwtp,
+            self.total,
+            sum(self.other_flooding.values()),
+            self.cso_to_outfalls,
         )
 
     def accounting(self) -> dict[str, float]:
@@ -87,6 +94,7 @@ class KPIs:
             "by_receiving": {k: float(v) for k, v in self.by_receiving.items()},
             "spill_events": {k: float(v) for k, v in self.spill_events.items()},
             "spill_hours": {k: float(v) for k, v in self.spill_hours.items()},
+            "cso_to_outfalls": float(self.cso_to_outfalls),
             "accounting": self.accounting(),  # derived: not read back
         }
 
@@ -108,6 +116,7 @@ class KPIs:
             },
             spill_events={k: float(v) for k, v in (d.get("spill_events") or {}).items()},
             spill_hours={k: float(v) for k, v in (d.get("spill_hours") or {}).items()},
+            cso_to_outfalls=float(d.get("cso_to_outfalls", 0.0)),
         )
 
     def with_spills(self, traces: Mapping[str, np.ndarray], dt: float) -> KPIs:
@@ -172,11 +181,14 @@ def compute_kpis(
     flooding: dict[str, float],
     wwtp: float,
     continuity: dict[str, float] | None = None,
+    outfalls: Collection[str] = (),
 ) -> KPIs:
     """KPIs from the flooding volume of every node (SWMM node name -> m3) and the WWTP volume.
 
     Nodes that are overflow structures go to ``cso`` (by report label); any other node with a
-    flooding volume > 0 goes to ``other_flooding`` (by node name).
+    flooding volume > 0 goes to ``other_flooding`` (by node name). ``outfalls``: the structures
+    that are outfalls (their volume is what flowed into them; the balance takes it out of
+    SWMM's external outflow, where continuity counts it).
     """
     structures = network.structures()
     cso = {label: float(flooding.get(node, 0.0)) for node, label, _ in structures}
@@ -200,6 +212,7 @@ def compute_kpis(
         continuity=dict(continuity or {}),
         overflow_priority=overflow_priority(network, cso),
         by_receiving=by_receiving,
+        cso_to_outfalls=float(sum(cso[label] for node, label, _ in structures if node in outfalls)),
     )
 
 

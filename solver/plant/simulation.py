@@ -176,7 +176,9 @@ def closed_loop(
         while running:  # SWMM's end lies beyond n steps (should not happen): finish uncontrolled
             running = swmm.advance(sim)
             drained += 1
-        flooding = sim.flooding([node for node, _, _ in network.structures()])
+        nodes = [node for node, _, _ in network.structures()]
+        flooding = sim.flooding(nodes)
+        outfalls = sim.outfalls(nodes)
         wwtp = sim.total_inflow(plant.wwtp)
     report = read_report(inp_path.with_suffix(".rpt"))
     if report.errors:
@@ -188,7 +190,8 @@ def closed_loop(
     m = steps
     series = series_of(network, plant, obs[: m + 1], rec, m, duration, actual)
     traces = TraceNames(network).assemble(series, controller.name in PREDICTING)
-    kpis = compute_kpis(network, flooding, wwtp, continuity_of(report)).with_spills(traces, dt)
+    kpis = compute_kpis(network, flooding, wwtp, continuity_of(report), outfalls)
+    kpis = kpis.with_spills(traces, dt)
     timings = {
         "wall_s": time.perf_counter() - wall0,
         "solver_s": float(traces["solve_time"].sum()),

@@ -267,7 +267,9 @@ class Plant:
             self._running = swmm.advance(sim)
             drained += 1
         net = self.network
-        flooding = sim.flooding([node for node, _, _ in net.structures()])
+        nodes = [node for node, _, _ in net.structures()]
+        flooding = sim.flooding(nodes)
+        outfalls = sim.outfalls(nodes)
         wwtp = sim.total_inflow(self._plant.wwtp)
         self._stack.close()  # SWMM writes the report's summary on closing
         self._sim = None
@@ -278,7 +280,8 @@ class Plant:
         m = self.step
         series = series_of(net, self._plant, self._obs[: m + 1], self._rec, m, self.duration, None)
         traces = TraceNames(net).assemble(series, False)
-        kpis = compute_kpis(net, flooding, wwtp, continuity_of(report)).with_spills(traces, self.dt)
+        kpis = compute_kpis(net, flooding, wwtp, continuity_of(report), outfalls)
+        kpis = kpis.with_spills(traces, self.dt)
         timings = {
             "wall_s": time.perf_counter() - self._wall0,
             "solver_s": 0.0,

@@ -144,6 +144,11 @@ class Swmm:
             out[name] = tk.node_get_total_inflow(i) if spill else tk.node_get_stats(i).volFlooded
         return out
 
+    def outfalls(self, names: Sequence[str]) -> set[str]:
+        """Those of ``names`` that are outfalls (their volume is inflow, which SWMM's
+        continuity counts as external outflow, not as flooding)."""
+        return {n for i, n in enumerate(self.node_names()) if n in names and self._is_outfall(i)}
+
     def routing_step(self) -> float | None:
         """One SWMM routing step; the elapsed time (s) after it, None at the end.
 

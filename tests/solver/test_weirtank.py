@@ -124,6 +124,20 @@ def test_runs_balance_and_count_the_overflow_weir(runs: dict[str, SimulationResu
         assert k.wwtp + k.cso["OW1"] + flooding + stored == pytest.approx(inflow, rel=0.02)
 
 
+def test_the_reported_balance_closes_within_swmms_continuity(
+    runs: dict[str, SimulationResult],
+) -> None:
+    """The volume balance the report prints: the weir OW1 spills into an outfall, which SWMM's
+    continuity counts as external outflow; counted once as CSO it is not also "other outflow"
+    (it was: residual -16 % against SWMM's -0.4 %). The residual is SWMM's own error."""
+    for name, r in runs.items():
+        mb = r.kpis.mass_balance()
+        assert mb is not None
+        assert r.kpis.cso_to_outfalls == pytest.approx(r.kpis.cso["OW1"]), name
+        assert mb.other_outflow >= -0.001 * mb.inflow, (name, mb.other_outflow)
+        assert mb.residual_pct == pytest.approx(mb.continuity_error_pct, abs=0.05), name
+
+
 def test_mpc_spills_no_more_than_static(runs: dict[str, SimulationResult]) -> None:
     static = runs["static"].kpis.total
     for name in ("mpc", "ccmpc"):
