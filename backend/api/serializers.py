@@ -83,6 +83,7 @@ KPI_UNITS: dict[str, str] = {
     "continuity": "m3",
     "spill_events": "events (12/24 rule)",  # per structure
     "spill_hours": "h",
+    "cso_to_outfalls": "m3",  # the part of total spilled into outfall structures
     "accounting": "m3",  # the volume balance; residual_pct, continuity_error_pct in %
 }
 PERCENT_SUFFIX = "_pct"
