@@ -7,12 +7,18 @@ replay clock set to the twin's model time, the settings in force out of
 ``/operations/current``, what was applied back. At the end it writes the JSON of
 ``ccmpc simulate --json`` (with a ``twin`` entry among the parameters) and prints the tables.
 
+``--via opcua ENDPOINT``: the plant side goes through the plant's protocol instead
+(:mod:`backend.cli.twin_opcua`): the twin hosts an OPC UA server at ENDPOINT with its levels
+and its outlets' setpoints and feedback, and ``ccmpc gateway`` connects that server to the
+service; the twin still sets the clock and posts the forecasts.
+
 Exit codes: 0 done, 2 bad arguments, 1 the service could not be used at the start (unreachable,
 token refused or without the write scope, no replay clock) or posts were left undelivered.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from pathlib import Path
@@ -21,7 +27,7 @@ from typing import Annotated, Any
 import httpx
 import typer
 
-from backend.cli.twin_client import Outbox, Service, TwinConfig, TwinStats, run_twin
+from backend.cli.twin_client import Link, Outbox, Service, TwinConfig, TwinStats, run_twin
 from backend.vocabulary import API
 from solver.controllers import CONTROLLERS, plan_rows
 from solver.evaluation import write_atomic
@@ -129,6 +135,15 @@ def twin(
     json_path: Annotated[
         Path | None, typer.Option("--json", help="Write KPIs, parameters and timings here.")
     ] = None,
+    via: Annotated[
+        tuple[str, str] | None,
+        typer.Option(
+            metavar="opcua ENDPOINT",
+            help="Through the plant's protocol: host an OPC UA server at ENDPOINT "
+            "(opc.tcp://host:port/path) with the levels, setpoints and feedback, for `ccmpc "
+            "gateway` to connect to the service [default: the REST API directly].",
+        ),
+    ] = None,
 ) -> None:
     """Play the network in SWMM against a running service: levels and forecasts in, the
     settings in force out; print and write the KPIs as `simulate` does."""
@@ -152,6 +167,8 @@ def twin(
         raise typer.BadParameter(
             f"must be an http(s) URL, got {server!r}", ctx=ctx, param_hint="'--server'"
         )
+    if via is not None:
+        _check_via(ctx, via)
     check_output(ctx, json_path, "--json", "file")
     check_output(ctx, workdir, "--workdir")
     wait_s = wait if wait is not None else (2 * net.dt / x if x else MAX_SPEED_WAIT_S)
@@ -168,8 +185,11 @@ def twin(
         service = Service(client, net.name)
         _start(service, net, params, cfg)
         with open_workdir(workdir) as wd:
-            result, stats, outbox = _play(client, service, net, params, cfg, wd)
-    result.params = params.to_dict() | {"twin": _twin_params(server, x, every, net, stats, outbox)}
+            result, stats, outbox = _play(client, service, net, params, cfg, wd, via)
+    twin_params = _twin_params(server, x, every, net, stats, outbox)
+    if via is not None:
+        twin_params |= {"via": via[0], "endpoint": via[1]}
+    result.params = params.to_dict() | {"twin": twin_params}
     _report(params, result, stats)
     if json_path is not None:
         try:
@@ -179,6 +199,19 @@ def twin(
         typer.echo(f"Wrote {json_path}", err=True)
     if outbox.pending:
         raise fail(f"{len(outbox.pending)} posts could not be delivered to the service")
+
+
+def _check_via(ctx: typer.Context, via: tuple[str, str]) -> None:
+    from backend.cli.twin_opcua import check_endpoint
+
+    protocol, endpoint = via
+    if protocol != "opcua":
+        raise typer.BadParameter(
+            f"the protocol must be opcua, got {protocol!r}", ctx=ctx, param_hint="'--via'"
+        )
+    problem = check_endpoint(endpoint)
+    if problem is not None:
+        raise typer.BadParameter(f"ENDPOINT {problem}", ctx=ctx, param_hint="'--via'")
 
 
 def _log(message: str) -> None:
@@ -203,22 +236,58 @@ def _play(
     params: RunParams,
     cfg: TwinConfig,
     wd: Path,
+    via: tuple[str, str] | None = None,
 ) -> tuple[SimulationResult, TwinStats, Outbox]:
-    """The forecast, the plant, the clock set to the event's start (exit 1 if it cannot be:
-    no replay clock), the loop, the posts still queued."""
+    """The forecast, the plant (and with ``via`` its OPC UA server), the clock set to the
+    event's start (exit 1 if it cannot be: no replay clock), the loop, the posts still
+    queued."""
     try:
         actual = perfect_forecast(net, params.event, wd)
     except Exception as exc:
         raise fail(f"twin failed: {type(exc).__name__}: {exc}") from None
     forecast = forecast_for(params, actual)
     outbox = Outbox(client, _log)
+    with contextlib.ExitStack() as stack:
+        link = _opcua_link(stack, via[1], net, cfg) if via is not None else None
+        return _run(service, net, params, cfg, wd, forecast, outbox, link)
+
+
+def _opcua_link(stack: contextlib.ExitStack, endpoint: str, net: Network, cfg: TwinConfig) -> Link:
+    """The twin's OPC UA server started at ``endpoint`` (stopped when ``stack`` closes)."""
+    from backend.cli.twin_opcua import OpcUaLink, TwinServer, TwinServerError, node_ids
+
+    server = TwinServer(endpoint, net, _log)
+    stack.callback(server.stop)
+    try:
+        server.start()
+    except TwinServerError as exc:
+        raise fail(str(exc)) from None
+    ids = node_ids(net)
+    _log(
+        f"serving OPC UA at {endpoint} (no security): "
+        + ", ".join(ids[n] for n in ids if n.endswith((".volume", ".setpoint")))
+        + " and the .depth and .feedback of each"
+    )
+    return OpcUaLink(server, cfg.wait_s)
+
+
+def _run(
+    service: Service,
+    net: Network,
+    params: RunParams,
+    cfg: TwinConfig,
+    wd: Path,
+    forecast: Any,
+    outbox: Outbox,
+    link: Link | None,
+) -> tuple[SimulationResult, TwinStats, Outbox]:
     try:
         with Plant(net, params.event_on(net), wd) as plant:
             # set only now: the service's clock would otherwise run on while SWMM starts
             done, why = service.set_clock(plant.start, cfg.clock_speed)
             if not done:
                 raise _NoClock(why)
-            stats = run_twin(plant, service, outbox, cfg, forecast, _log)
+            stats = run_twin(plant, service, outbox, cfg, forecast, _log, link)
             result = plant.finish()
     except _NoClock as exc:
         raise fail(

@@ -19,12 +19,13 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, Protocol
 
 import httpx
 
 from solver.forecast import InflowForecast
 from solver.formats import inflow_json
+from solver.network import Network
 from solver.plant import Plant, Reading, safe_settings
 
 Log = Callable[[str], None]
@@ -316,7 +317,9 @@ def _wait_for_step(
 
 
 @dataclass
-class _Decision:
+class Decision:
+    """What the twin applies at a step, and why."""
+
     settings: dict[str, float]
     note: str
     kind: str  # "fresh", "held", "service fallback", "local fallback"
@@ -329,7 +332,7 @@ def _decide(
     names: list[str],
     safe: dict[str, float],
     safe_title: str = "",
-) -> tuple[_Decision, _Held | None]:
+) -> tuple[Decision, _Held | None]:
     """What to apply at ``t_k`` from the service's answer and the settings held before."""
     if step is not None and (settings := _settings_of(step, names)) is not None:
         t = parse_time(step.get("time"))
@@ -341,21 +344,21 @@ def _decide(
             held = _Held(settings, until, source)
             if t is not None and t >= t_k:
                 kind = "service fallback" if source == "fallback" else "fresh"
-                return _Decision(settings, ident, kind), held
+                return Decision(settings, ident, kind), held
         elif source == "fallback":  # the service publishes its safe rule itself
-            return _Decision(
+            return Decision(
                 settings, f"{ident}: expired, the service's safe rule", "service fallback"
             ), held
     if held is not None and held.valid_until is not None and held.valid_until > t_k:
         note = f"held: {held.source} settings valid until {iso(held.valid_until)}"
-        return _Decision(dict(held.settings), note, "held"), held
+        return Decision(dict(held.settings), note, "held"), held
     last = iso(held.valid_until) if held is not None and held.valid_until else "never"
     note = f"twin fallback: no settings in force from the service (last valid until {last})"
     note += f"; the safe rule ({safe_title})" if safe_title else ""
-    return _Decision(dict(safe), note, "local fallback"), held
+    return Decision(dict(safe), note, "local fallback"), held
 
 
-def _count(stats: TwinStats, d: _Decision, gap: int, dt: float) -> int:
+def _count(stats: TwinStats, d: Decision, gap: int, dt: float) -> int:
     """Count the decision; the steps without settings made for them so far (the gap)."""
     if d.kind == "fresh":
         stats.fresh_steps += 1
@@ -369,6 +372,54 @@ def _count(stats: TwinStats, d: _Decision, gap: int, dt: float) -> int:
     return gap
 
 
+class Link(Protocol):
+    """How the twin's plant talks to the outside at a step: its readings out, the settings to
+    apply in, and what it applied out. :class:`RestLink` is the service's REST API (the twin
+    is its own gateway); :class:`backend.cli.twin_opcua.OpcUaLink` is an OPC UA server the
+    twin hosts, which ``ccmpc gateway`` connects to the service."""
+
+    def publish(self, reading: Reading) -> None:
+        """The plant's readings at the step's time (before the service's clock is set)."""
+
+    def settings(self, t_k: datetime, down_until: float | None) -> Decision:
+        """What to apply at ``t_k`` (after the service's clock was set to it); while the
+        service does not answer, waiting stops at the monotonic time ``down_until``."""
+
+    def applied(self, t_k: datetime, settings: dict[str, float], note: str) -> None:
+        """What the plant applied at ``t_k``."""
+
+
+class RestLink:
+    """The twin is its own gateway: observations and applied settings posted through the
+    outbox, the settings in force read from ``/operations/current`` (held while valid, else
+    the network's safe rule)."""
+
+    def __init__(self, net: Network, service: Service, outbox: Outbox, cfg: TwinConfig) -> None:
+        self.net = net
+        self.service = service
+        self.outbox = outbox
+        self.cfg = cfg
+        self.names = [t.orifice.name for t in net.controlled]
+        self.safe = safe_settings(net)
+        self.held: _Held | None = None
+        self.query = {"network": net.name}
+
+    def publish(self, reading: Reading) -> None:
+        body = _observations(reading, self.cfg.source)
+        self.outbox.put(Post("observations", "/observations", self.query, json=body))
+
+    def settings(self, t_k: datetime, down_until: float | None) -> Decision:
+        step = _wait_for_step(self.service, t_k, self.cfg.wait_s, down_until)
+        decision, self.held = _decide(
+            step, self.held, t_k, self.names, self.safe, self.net.safe_rule.title
+        )
+        return decision
+
+    def applied(self, t_k: datetime, settings: dict[str, float], note: str) -> None:
+        body = {"time": iso(t_k), "settings": settings, "note": note}
+        self.outbox.put(Post("applied", "/operations/applied", self.query, json=body))
+
+
 def run_twin(
     plant: Plant,
     service: Service,
@@ -376,26 +427,26 @@ def run_twin(
     cfg: TwinConfig,
     forecast: InflowForecast | None,
     log: Log,
+    link: Link | None = None,
 ) -> TwinStats:
-    """Drive ``plant`` with the service's settings until the event's last control step.
+    """Drive ``plant`` with the settings that come through ``link`` (default: the service's
+    REST API, :class:`RestLink`) until the event's last control step.
 
     At each step k (model time t_k): wait for the wall time of t_k (``cfg.speed``); queue,
-    every ``cfg.forecast_every`` steps, the forecast issued at t_k, then the tanks' volumes
-    and depths at t_k as observations (the service plans once every tank reported); send what
-    is queued; set the service's clock to t_k (after the data, so the plan for t_k finds it);
-    wait for ``/operations/current`` to show a step of
-    time >= t_k and apply its settings, else keep the settings held while they are valid, else
-    apply the safe rule; queue what was applied; advance SWMM one step.
+    every ``cfg.forecast_every`` steps, the forecast issued at t_k; publish the tanks' volumes
+    and depths at t_k (as observations, or on the OPC UA server: the service plans once every
+    tank reported); send what is queued; set the service's clock to t_k (after the data, so
+    the plan for t_k finds it); take the settings for t_k from the link (REST: the step of
+    time >= t_k in ``/operations/current``, else the settings held while they are valid, else
+    the safe rule; OPC UA: the setpoints the gateway wrote); report what was applied; advance
+    SWMM one step.
     """
     net = plant.network
-    names = [t.orifice.name for t in net.controlled]
-    safe = safe_settings(net)
+    link = link if link is not None else RestLink(net, service, outbox, cfg)
     stats = TwinStats()
-    held: _Held | None = None
     pace = _Pace(cfg.speed, plant.dt)
     gap, kind = 0, "fresh"
     report_every = max(1, plant.steps // 10)
-    query = {"network": net.name}
     while True:
         k = plant.step
         pace.wait(k)
@@ -403,14 +454,12 @@ def run_twin(
         # the forecast first: the service plans a step as soon as every tank has reported
         if forecast is not None and k % cfg.forecast_every == 0:
             outbox.put(forecast_post(forecast, k, cfg.rows, t_k, net.name))
-        body = _observations(plant.observe(), cfg.source)
-        outbox.put(Post("observations", "/observations", query, json=body))
+        link.publish(plant.observe())
         outbox.flush()
         clock_set, why = service.set_clock(t_k, cfg.clock_speed)
         if not clock_set:
             stats.clock_failures += 1
-        step = _wait_for_step(service, t_k, cfg.wait_s, pace.next_start(k))
-        decision, held = _decide(step, held, t_k, names, safe, net.safe_rule.title)
+        decision = link.settings(t_k, pace.next_start(k))
         if decision.kind != kind:
             what = decision.note if decision.kind != "fresh" else "settings from the service again"
             extra = f" (clock: {why})" if not clock_set else ""
@@ -418,16 +467,7 @@ def run_twin(
             log(stats.events[-1])
         kind = decision.kind
         gap = _count(stats, decision, gap, plant.dt)
-        applied = plant.apply(decision.settings)
-        note = decision.note
-        outbox.put(
-            Post(
-                "applied",
-                "/operations/applied",
-                query,
-                json={"time": iso(t_k), "settings": applied, "note": note},
-            )
-        )
+        link.applied(t_k, plant.apply(decision.settings), decision.note)
         outbox.flush()
         stats.steps += 1
         if stats.steps % report_every == 0:

@@ -227,6 +227,11 @@ class ControlConfig(_Section):
     """Timing of the loop."""
 
     step_s: float | None = Field(None, gt=0, le=86400)  # default: the network's dt (service)
+    # whose time the steps follow: "wall" (a plant), or "service": the service's clock (GET
+    # /clock), for a replay or the digital twin (ccmpc twin --via opcua), read every
+    # clock_poll_s and extrapolated at its speed in between
+    clock: Literal["wall", "service"] = "wall"
+    clock_poll_s: float = Field(0.2, gt=0, le=60)
     tolerance: float = Field(0.02, ge=0, le=1)  # feedback further from the setpoint is reported
     feedback_wait_s: float = Field(10.0, ge=0, le=600)  # how long the actuators may take
     batch_s: float = Field(5.0, gt=0, le=3600)  # send queued readings at least this often

@@ -24,7 +24,7 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from typing import Any
@@ -57,6 +57,42 @@ def wall_clock() -> datetime:
 
 def stderr_log(message: str) -> None:
     print(f"gateway: {message}", file=sys.stderr, flush=True)
+
+
+class ServiceClock:
+    """``[control] clock = "service"``: the service's clock (GET /clock), read by
+    :meth:`refresh` and extrapolated at its speed in between; unknown (:attr:`known` False)
+    until the service has told a time (a replay clock not set yet tells none). While the
+    service does not answer it runs on from the last time it told."""
+
+    def __init__(self, service: ServiceClient) -> None:
+        self.service = service
+        self.t: datetime | None = None
+        self.speed = 1.0
+        self.mono = 0.0
+
+    @property
+    def known(self) -> bool:
+        return self.t is not None
+
+    async def refresh(self) -> bool:
+        """Read the service's clock; whether its time is known."""
+        answer = await self.service.clock()
+        body = answer.body if answer.ok and isinstance(answer.body, dict) else None
+        if body is not None:
+            t, speed = parse_time(body.get("time")), body.get("speed")
+            if t is not None:
+                self.t, self.mono = t, time.monotonic()
+                if isinstance(speed, int | float) and math.isfinite(speed) and speed >= 0:
+                    self.speed = float(speed)
+                else:
+                    self.speed = 1.0
+        return self.known
+
+    def __call__(self) -> datetime:
+        if self.t is None:
+            return wall_clock()
+        return self.t + timedelta(seconds=self.speed * (time.monotonic() - self.mono))
 
 
 def boundary(now: datetime, dt: float) -> datetime:
@@ -103,6 +139,7 @@ class Gateway:
         now: Clock = wall_clock,
         log: Log = stderr_log,
         health: Log | None = None,
+        tick: Callable[[], Awaitable[bool]] | None = None,
     ) -> None:
         self.cfg = cfg
         self.plant = plant
@@ -111,6 +148,8 @@ class Gateway:
         self.now = now
         self.log = log
         self.health = health or (lambda line: print(line, flush=True))
+        # a clock to read before looking at ``now`` (the service's); whether its time is known
+        self.tick = tick
         self.outlets = list(cfg.outlets)
         self.held = Held.of_json(queue.get(HELD_KEY))
         self.safe = self._initial_safe()
@@ -463,24 +502,35 @@ class Gateway:
         return report
 
     async def run(self, steps: int | None = None) -> None:
-        """Steps at each boundary of the wall clock (after a first one at once), sending the
-        queue every ``batch_s`` in between; ``steps``: stop after that many."""
+        """Steps at each boundary of the clock (after a first one at once), sending the queue
+        every ``batch_s`` in between; ``steps``: stop after that many. A step that ended
+        past the next boundary is followed at once by the step of the boundary it is in (none
+        is made twice in a row, none made for a boundary long past). On the service's clock
+        (``tick``) the first step waits until the service tells its time, and the clock is
+        read every ``clock_poll_s``."""
         await self.start()
         done = 0
+        last: datetime | None = None  # the time of the last step made
         while True:
             if not self.described:
                 await self.describe()
-            if self.dt is not None:
-                await self.step()
+            known = await self.tick() if self.tick is not None else True
+            dt = self.dt or self.cfg.control.batch_s
+            due = last is None or boundary(self.now(), dt) != last
+            if self.dt is not None and known and due:
+                last = (await self.step()).time
                 done += 1
                 if steps is not None and done >= steps:
                     return
-            dt = self.dt or self.cfg.control.batch_s
-            next_t = boundary(self.now(), dt) + timedelta(seconds=dt)
-            while (wait := (next_t - self.now()).total_seconds()) > 0:
-                await asyncio.sleep(min(wait, self.cfg.control.batch_s))
-                if time.monotonic() - self._last_flush >= self.cfg.control.batch_s:
-                    await self.flush()
+                continue
+            if self.tick is not None:
+                pause = self.cfg.control.clock_poll_s
+            else:
+                ahead = boundary(self.now(), dt) + timedelta(seconds=dt)
+                pause = max(0.0, (ahead - self.now()).total_seconds())
+            await asyncio.sleep(min(pause, self.cfg.control.batch_s))
+            if time.monotonic() - self._last_flush >= self.cfg.control.batch_s:
+                await self.flush()
 
 
 def _rows(batch: list[tuple[int, Reading]]) -> list[dict[str, Any]]:
@@ -520,8 +570,13 @@ async def run_gateway(cfg: GatewayConfig, steps: int | None = None) -> None:
     for sig in (signal.SIGTERM, signal.SIGINT):
         with contextlib.suppress(NotImplementedError, RuntimeError):  # not the main thread
             loop.add_signal_handler(sig, task.cancel if task is not None else (lambda: None))
+    clock = ServiceClock(service) if cfg.control.clock == "service" else None
     try:
-        await Gateway(cfg, plant, service, queue).run(steps)
+        if clock is None:
+            gateway = Gateway(cfg, plant, service, queue)
+        else:
+            gateway = Gateway(cfg, plant, service, queue, now=clock, tick=clock.refresh)
+        await gateway.run(steps)
     except asyncio.CancelledError:
         stderr_log("stopped")
     finally:

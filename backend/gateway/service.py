@@ -77,6 +77,11 @@ class ServiceClient:
         403 when it is one)."""
         return await self._call(self._observe if observe else self._operate, "GET", "/auth/me")
 
+    async def clock(self) -> Answer:
+        """GET /clock: the service's time (``time``, null while a replay clock is not set)
+        and ``speed``."""
+        return await self._call(self._operate, "GET", "/clock")
+
     async def describe(self) -> Answer:
         """GET /networks/{name}: the network's tanks, outlets and ``dt``."""
         return await self._call(self._operate, "GET", f"/networks/{self.network}")
