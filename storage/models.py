@@ -10,7 +10,7 @@ from datetime import UTC, datetime
 from enum import StrEnum
 from typing import Any
 
-from sqlalchemy import JSON, DateTime, Dialect, ForeignKey, Index, LargeBinary, String, Text
+from sqlalchemy import JSON, DateTime, Dialect, ForeignKey, Index, LargeBinary, String, Text, text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
@@ -377,6 +377,10 @@ class AppliedSetting(Base):
     settings: Mapped[dict[str, Any]] = mapped_column(default=dict)  # outlet -> setting
     by: Mapped[str] = mapped_column(String(255), default="")  # the token's name
     note: Mapped[str] = mapped_column(Text, default="")
+    # what went wrong at the actuators, as the sender reported it: [{"outlet", "kind"
+    # (write_failed | feedback_off | no_feedback), "setpoint", "feedback", "difference",
+    # "tolerance", "detail"}]; [] before revision 0010
+    problems: Mapped[list[Any]] = mapped_column(default=list, server_default=text("'[]'"))
 
 
 class Override(Base):

@@ -31,7 +31,8 @@ Severity = Literal["warning", "critical"]
 SEVERITIES: tuple[Severity, ...] = ("critical", "warning")
 
 #: every rule; "loop_not_running" and "gateway_silent" are the dispatcher's watchdog (a step
-#: clears the first, never the second); "applied_off" is judged on each applied record
+#: clears the first, never the second); "applied_off" and "actuator_fault" are judged on each
+#: applied record
 RULES = (
     "cso_expected",
     "fill_high",
@@ -43,13 +44,16 @@ RULES = (
     "loop_not_running",
     "gateway_silent",
     "applied_off",
+    "actuator_fault",
 )
 PLAN_RULES = frozenset({"cso_expected", "time_to_overflow"})
 #: per rule, the detail values whose material change is told again (besides the severity)
 TRACKED: dict[str, tuple[str, ...]] = {"cso_expected": ("volume_m3", "onset")}
 #: judged outside the control steps (the watchdog, the applied records): a step neither
 #: raises nor clears them
-WATCH_ONLY = frozenset({"gateway_silent", "applied_off"})
+WATCH_ONLY = frozenset({"gateway_silent", "applied_off", "actuator_fault"})
+#: judged on each applied record, per outlet
+APPLIED_RULES = frozenset({"applied_off", "actuator_fault"})
 #: an interval whose planned spill is below this (m3) is solver noise, not the onset
 ONSET_M3 = 1e-3
 
@@ -466,6 +470,49 @@ def applied_off(
                     "time": _iso(time),
                     "tolerance": rules.applied_tolerance,
                 },
+            )
+        )
+    return out
+
+
+#: what each kind of actuator problem says, and its severity
+_FAULTS: dict[str, tuple[str, Severity]] = {
+    "write_failed": ("its setpoint could not be written", "critical"),
+    "feedback_off": ("its feedback stays away from the setpoint", "warning"),
+    "no_feedback": ("it reports no feedback", "warning"),
+}
+
+
+def actuator_fault(
+    network: str, time: datetime, problems: list[dict[str, Any]], by: str
+) -> list[Condition]:
+    """One condition per outlet an applied record reports a problem for (the sender's own
+    judgement: a setpoint it could not write is critical, a feedback away from its setpoint
+    beyond its tolerance or none at all a warning)."""
+    out = []
+    for p in problems:
+        outlet, kind = str(p["outlet"]), str(p["kind"])
+        what, severity = _FAULTS.get(kind, (kind, "warning"))
+        facts = []
+        if p.get("setpoint") is not None:
+            facts.append(f"setpoint {p['setpoint']:.2f}")
+        if p.get("feedback") is not None:
+            facts.append(f"feedback {p['feedback']:.2f}")
+        if p.get("difference") is not None:
+            facts.append(f"difference {p['difference']:+.2f}")
+        if p.get("tolerance") is not None:
+            facts.append(f"tolerance {p['tolerance']:.2f}")
+        if p.get("detail"):
+            facts.append(str(p["detail"])[:200])
+        said = f" ({'; '.join(facts)})" if facts else ""
+        out.append(
+            Condition(
+                key=f"actuator_fault:{outlet}",
+                rule="actuator_fault",
+                severity=severity,
+                message=f"network {network}: {outlet}: {what}{said}; reported by "
+                f"{by or 'the plant'} at {time:%H:%M} UTC",
+                detail=dict(p) | {"by": by, "time": _iso(time)},
             )
         )
     return out

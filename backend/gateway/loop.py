@@ -12,7 +12,8 @@ loop counts them) :meth:`Gateway.step`:
    loudly, and said in the applied record);
 4. writes each outlet's setpoint, waits up to ``feedback_wait_s`` for the feedback to come
    within the tolerance, and queues the applied record: what the actuators report, with every
-   failed write and every difference beyond the tolerance in its note;
+   failed write, every difference beyond the tolerance and every missing feedback in its
+   ``problems`` (and its note);
 5. sends what is queued and prints one health line.
 """
 
@@ -303,6 +304,11 @@ class Gateway:
         while (head := self.queue.head_applied()) is not None:
             ident, body = head
             answer = await self.service.post_applied(body)
+            if answer.status == 422 and "problems" in body and "problems" in answer.detail:
+                # a service older than the structured problems: they are in the note too
+                answer = await self.service.post_applied(
+                    {k: v for k, v in body.items() if k != "problems"}
+                )
             if answer.ok or answer.status == 422:
                 if not answer.ok:
                     self._drop(f"applied record of {body.get('time')}: {answer.detail}")
@@ -386,9 +392,12 @@ class Gateway:
             await asyncio.sleep(0.1)
 
     async def drive(self, decision: Decision, t_k: datetime, report: StepReport) -> dict[str, Any]:
-        """Write the decision's setpoints, read the feedback, build the applied record."""
+        """Write the decision's setpoints, read the feedback, build the applied record: the
+        settings the actuators report, and ``problems``: every failed write, every feedback
+        further than its tolerance from the setpoint and every feedback missing (said in the
+        note as well)."""
         written: dict[str, float] = {}
-        problems: list[str] = []
+        problems: list[dict[str, Any]] = []
         for outlet in self.outlets:
             if outlet not in decision.settings:
                 continue
@@ -398,7 +407,7 @@ class Gateway:
                 written[outlet] = setting
             else:
                 report.failed.append(outlet)
-                problems.append(f"{outlet}: writing {setting:.4g} failed ({why})")
+                problems.append(_problem(outlet, "write_failed", setting, detail=why))
         report.written = len(written)
         feedback = await self._feedback(
             written, [o for o in self.outlets if o in decision.settings]
@@ -413,20 +422,25 @@ class Gateway:
                 if outlet in written:
                     applied[outlet] = target
                     if self.cfg.outlets[outlet].feedback is not None:
-                        problems.append(f"{outlet}: no feedback")
+                        problems.append(_problem(outlet, "no_feedback", target))
                 continue
             applied[outlet] = min(1.0, max(0.0, fb))
             diff = fb - target
-            if abs(diff) > self.cfg.tolerance(outlet) + 1e-9:
+            tol = self.cfg.tolerance(outlet)
+            if abs(diff) > tol + 1e-9:
                 report.off[outlet] = diff
-                problems.append(
-                    f"{outlet}: feedback {fb:.4g} for setpoint {target:.4g} (difference "
-                    f"{diff:+.4g}, tolerance {self.cfg.tolerance(outlet):g})"
-                )
+                failed = next((p for p in problems if p["outlet"] == outlet), None)
+                if failed is not None:  # one problem per outlet: the write, where it stands
+                    failed |= {"feedback": fb, "tolerance": tol}
+                else:
+                    problems.append(_problem(outlet, "feedback_off", target, fb, tol))
         note = f"gateway {self.cfg.source}: {decision.note}"
         if problems:
-            note += "; " + "; ".join(problems)
-        return {"time": iso(t_k), "settings": applied, "note": note[:2000]}
+            note += "; " + "; ".join(_said(p) for p in problems)
+        body: dict[str, Any] = {"time": iso(t_k), "settings": applied, "note": note[:2000]}
+        if problems:
+            body["problems"] = problems
+        return body
 
     async def _feedback(self, written: dict[str, float], outlets: list[str]) -> dict[str, float]:
         """Each outlet's feedback as a setting, once every written one is within its tolerance
@@ -491,9 +505,9 @@ class Gateway:
         report.kind, report.step = decision.kind, decision.note.split(": ")[0]
         body = await self.drive(decision, t_k, report)
         report.applied = body
-        if body["settings"]:
+        if body["settings"] or body.get("problems"):
             self.queue.put_applied(body)
-        else:  # the service takes no record without a setting
+        if not body["settings"]:  # only the problems go to the service
             self.log(f"!!! nothing applied can be confirmed at {iso(t_k)}: {body['note']}")
         await self.flush()
         report.levels_sent = self.sent
@@ -531,6 +545,40 @@ class Gateway:
             await asyncio.sleep(min(pause, self.cfg.control.batch_s))
             if time.monotonic() - self._last_flush >= self.cfg.control.batch_s:
                 await self.flush()
+
+
+def _problem(
+    outlet: str,
+    kind: str,
+    setpoint: float,
+    feedback: float | None = None,
+    tolerance: float | None = None,
+    detail: str = "",
+) -> dict[str, Any]:
+    """One entry of an applied record's ``problems`` (the service's ActuatorProblem)."""
+    out: dict[str, Any] = {"outlet": outlet, "kind": kind, "setpoint": setpoint}
+    if feedback is not None:
+        out["feedback"] = feedback
+    if tolerance is not None:
+        out["tolerance"] = tolerance
+    if detail:
+        out["detail"] = detail[:500]
+    return out
+
+
+def _said(p: dict[str, Any]) -> str:
+    """A problem in the note's words."""
+    outlet, setpoint = p["outlet"], p["setpoint"]
+    if p["kind"] == "write_failed":
+        at = f", feedback {p['feedback']:.4g}" if "feedback" in p else ""
+        return f"{outlet}: writing {setpoint:.4g} failed ({p.get('detail', '')}){at}"
+    if p["kind"] == "no_feedback":
+        return f"{outlet}: no feedback"
+    diff = p["feedback"] - setpoint
+    return (
+        f"{outlet}: feedback {p['feedback']:.4g} for setpoint {setpoint:.4g} (difference "
+        f"{diff:+.4g}, tolerance {p['tolerance']:g})"
+    )
 
 
 def _rows(batch: list[tuple[int, Reading]]) -> list[dict[str, Any]]:

@@ -4,7 +4,7 @@ see docs/operations.md)."""
 from __future__ import annotations
 
 from datetime import UTC, datetime
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
@@ -52,12 +52,52 @@ class OverrideRequest(BaseModel):
     reason: str = Field(min_length=1, max_length=2000)
 
 
+#: what a gateway reports about an actuator (``AppliedRequest.problems``)
+PROBLEM_KINDS = ("write_failed", "feedback_off", "no_feedback")
+
+
+class ActuatorProblem(BaseModel):
+    """One actuator that did not do what it was told at the record's time: its setpoint could
+    not be written (``write_failed``), its feedback stayed further than ``tolerance`` from
+    the setpoint (``feedback_off``; the service stores the difference, feedback - setpoint),
+    or it reported no feedback (``no_feedback``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    outlet: str = Field(min_length=1, max_length=255)
+    kind: Literal["write_failed", "feedback_off", "no_feedback"]
+    setpoint: Setting | None = None  # the setting that was to be written
+    feedback: float | None = Field(None, allow_inf_nan=False)  # as a setting (0..1 open)
+    tolerance: float | None = Field(None, ge=0.0, le=1.0)
+    detail: str = Field("", max_length=500)  # the plant's words (an OPC UA status)
+
+
 class AppliedRequest(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
         json_schema_extra={
             "examples": [
-                {"time": "2005-10-19T00:05:00Z", "settings": {"V2": 1.0, "V3": 0.4}, "note": ""}
+                {"time": "2005-10-19T00:05:00Z", "settings": {"V2": 1.0, "V3": 0.4}, "note": ""},
+                {
+                    "time": "2005-10-19T00:10:00Z",
+                    "settings": {"V2": 1.0, "V3": 0.05},
+                    "note": "gateway plc-1: step 12 (plan)",
+                    "problems": [
+                        {
+                            "outlet": "V3",
+                            "kind": "feedback_off",
+                            "setpoint": 0.4,
+                            "feedback": 0.05,
+                            "tolerance": 0.02,
+                        },
+                        {
+                            "outlet": "V6",
+                            "kind": "write_failed",
+                            "setpoint": 0.43,
+                            "detail": "BadNotWritable",
+                        },
+                    ],
+                },
             ]
         },
     )
@@ -65,3 +105,5 @@ class AppliedRequest(BaseModel):
     time: Time
     settings: dict[Annotated[str, Field(max_length=255)], Setting] = Field(max_length=100)
     note: str = Field("", max_length=2000)
+    # what went wrong at the actuators (a gateway's own judgement): each raises actuator_fault
+    problems: list[ActuatorProblem] = Field(default_factory=list, max_length=100)

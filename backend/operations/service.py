@@ -4,6 +4,7 @@ services' ``NotFound``, ``Conflict`` and ``Invalid``; the caller commits."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
@@ -158,6 +159,7 @@ def applied_out(a: AppliedSetting) -> dict[str, Any]:
         "settings": dict(a.settings),
         "by": a.by,
         "note": a.note,
+        "problems": list(a.problems or []),
         "created_at": _iso(a.created_at),
     }
 
@@ -262,23 +264,57 @@ def add_applied(
     note: str,
     by: str,
     bounds: TimeBounds = NO_BOUNDS,
+    problems: Sequence[Mapping[str, Any]] = (),
 ) -> AppliedSetting:
     """What was actually applied at ``time`` (every outlet must be a controlled one; the time
-    within ``bounds``, the ``[operations]`` ones: ``OperationsSettings.time_bounds``)."""
+    within ``bounds``, the ``[operations]`` ones: ``OperationsSettings.time_bounds``), with
+    what went wrong at the actuators (:func:`clean_problems`)."""
     t = time.replace(tzinfo=UTC) if time.tzinfo is None else time.astimezone(UTC)
     if bounds.earliest is not None and t < bounds.earliest:
         raise Invalid("time", f"time {_iso(t)} is {bounds.too_early}")
     if bounds.latest is not None and t > bounds.latest:
         raise Invalid("time", f"time {_iso(t)} is {bounds.too_late}")
-    if not settings:
-        raise Invalid("settings", "give at least one outlet's setting")
+    if not settings and not problems:
+        raise Invalid("settings", "give at least one outlet's setting (or a problem)")
     clean = {}
     for outlet, value in settings.items():
         _controlled(network, outlet, f"settings.{outlet}")
         clean[outlet] = _setting(value, f"settings.{outlet}")
+    found = clean_problems(network, problems)
     return ops_repo.add_applied(
-        session, network=network.name, time=time, settings=clean, by=by, note=note
+        session, network=network.name, time=time, settings=clean, by=by, note=note, problems=found
     )
+
+
+#: the fields a problem needs besides its outlet and kind
+PROBLEM_NEEDS = {"write_failed": ("setpoint",), "feedback_off": ("setpoint", "feedback")}
+
+
+def clean_problems(network: Network, problems: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The problems of an applied record as stored: each outlet a controlled one and named
+    once, what its kind needs given (``feedback_off``: setpoint and feedback, whose
+    difference is stored), the outlets in order."""
+    out: dict[str, dict[str, Any]] = {}
+    for i, p in enumerate(problems):
+        outlet, kind = str(p.get("outlet")), str(p.get("kind"))
+        _controlled(network, outlet, f"problems.{i}.outlet")
+        if outlet in out:
+            raise Invalid(f"problems.{i}.outlet", f"{outlet} has more than one problem")
+        for key in PROBLEM_NEEDS.get(kind, ()):
+            if p.get(key) is None:
+                raise Invalid(f"problems.{i}.{key}", f"a {kind} problem needs its {key}")
+        setpoint, feedback = p.get("setpoint"), p.get("feedback")
+        diff = feedback - setpoint if setpoint is not None and feedback is not None else None
+        out[outlet] = {
+            "outlet": outlet,
+            "kind": kind,
+            "setpoint": setpoint,
+            "feedback": feedback,
+            "difference": diff,
+            "tolerance": p.get("tolerance"),
+            "detail": str(p.get("detail") or ""),
+        }
+    return [out[k] for k in sorted(out)]
 
 
 def gateways(

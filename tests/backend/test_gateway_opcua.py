@@ -270,6 +270,20 @@ def test_failed_write_and_stuck_actuator_are_reported(
     alarms = service.get("/alarms", rule="applied_off")["items"]
     assert "applied_off:V3" in off
     assert {a["key"] for a in alarms if a["state"] == "raised"} == off
+    # and the gateway's own judgement, structured: one problem per outlet, each an alarm
+    problems = {p["outlet"]: p for p in applied["problems"]}
+    assert set(problems) == {"V3", "V6"}
+    v3, v6 = problems["V3"], problems["V6"]
+    assert v3["kind"] == "feedback_off" and v3["feedback"] == pytest.approx(0.05)
+    assert v3["setpoint"] == pytest.approx(current["V3"]) and v3["tolerance"] == 0.02
+    assert v3["difference"] == pytest.approx(0.05 - current["V3"])
+    assert v6["kind"] == "write_failed" and v6["setpoint"] == pytest.approx(current["V6"])
+    assert "BadNotWritable" in v6["detail"] or "Bad" in v6["detail"], v6
+    faults = {a["key"]: a for a in service.get("/alarms", rule="actuator_fault")["items"]}
+    assert set(faults) == {"actuator_fault:V3", "actuator_fault:V6"}
+    assert faults["actuator_fault:V6"]["severity"] == "critical"
+    assert faults["actuator_fault:V3"]["severity"] == "warning"
+    assert "could not be written" in faults["actuator_fault:V6"]["message"]
 
 
 @pytest.mark.parametrize("mode", ["Sign", "SignAndEncrypt"])

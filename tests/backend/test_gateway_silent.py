@@ -139,3 +139,73 @@ def test_an_applied_record_off_the_settings_in_force_raises_applied_off(tmp_path
             ("applied_off:V2", "raised"),
             ("applied_off:V3", "cleared"),
         ]
+
+
+def test_an_applied_records_problems_are_stored_and_raise_actuator_fault(tmp_path: Path) -> None:
+    """The gateway's own judgement, structured: a failed write (critical) and a feedback away
+    from its setpoint (warning) each raise actuator_fault:OUTLET and are stored with the record
+    (the difference computed); a record of only problems is taken; a later record that names
+    the outlet without one clears it, one that does not name it leaves it open. Bad problems
+    are refused with the field named, and nothing is stored."""
+    with ops_app(tmp_path) as api:
+        api.at(T0 + timedelta(minutes=1))
+
+        def applied(body: dict[str, object]) -> list[tuple[str, str, str]]:
+            body = {"time": "2005-10-19T06:01:00Z", "note": "gw"} | body
+            r = api.client.post("/api/v1/operations/applied", json=body, headers=api.operate)
+            assert r.status_code == 201, r.text
+            items = api.get("/api/v1/alarms", params={"rule": "actuator_fault"}).json()["items"]
+            return sorted((a["key"], a["state"], a["severity"]) for a in items)
+
+        stuck = {"outlet": "V3", "kind": "feedback_off", "setpoint": 0.65, "feedback": 0.05}
+        locked = {
+            "outlet": "V6",
+            "kind": "write_failed",
+            "setpoint": 0.43,
+            "detail": "BadNotWritable",
+        }
+        first = {
+            "settings": {"V2": 0.24, "V3": 0.05},
+            "problems": [stuck | {"tolerance": 0.02}, locked],
+        }
+        assert applied(first) == [
+            ("actuator_fault:V3", "raised", "warning"),
+            ("actuator_fault:V6", "raised", "critical"),
+        ]
+        record = api.get("/api/v1/operations/history").json()["applied"]["items"][0]
+        v3, v6 = record["problems"]
+        assert v3 == {
+            "outlet": "V3", "kind": "feedback_off", "setpoint": 0.65, "feedback": 0.05,
+            "difference": pytest.approx(-0.6), "tolerance": 0.02, "detail": "",
+        }  # fmt: skip
+        assert v6["kind"] == "write_failed" and v6["detail"] == "BadNotWritable"
+        (alarm,) = [
+            a
+            for a in api.get("/api/v1/alarms", params={"rule": "actuator_fault"}).json()["items"]
+            if a["key"] == "actuator_fault:V6"
+        ]
+        assert alarm["message"] == (
+            "network astlingen: V6: its setpoint could not be written (setpoint 0.43; "
+            "BadNotWritable); reported by token:operator-anna at 06:01 UTC"
+        )
+        # only problems, no setting confirmed (the plant unreachable): taken, V6 still raised
+        assert applied({"settings": {}, "problems": [locked]})[1][1] == "raised"
+        # V3 back within its tolerance and named: cleared; V6 not named: open
+        assert applied({"settings": {"V3": 0.65}}) == [
+            ("actuator_fault:V3", "cleared", "warning"),
+            ("actuator_fault:V6", "raised", "critical"),
+        ]
+        assert applied({"settings": {"V6": 0.43}})[1][:2] == ("actuator_fault:V6", "cleared")
+        count = len(api.get("/api/v1/operations/history").json()["applied"]["items"])
+        for problems, field in (
+            ([stuck | {"outlet": "V9"}], "problems.0.outlet"),
+            ([stuck, stuck | {"kind": "no_feedback"}], "problems.1.outlet"),
+            ([{"outlet": "V3", "kind": "feedback_off", "setpoint": 0.6}], "problems.0.feedback"),
+            ([stuck | {"kind": "stuck"}], "kind"),
+            ([stuck | {"feedback": "nan"}], "feedback"),
+            ([], "settings"),
+        ):
+            body = {"time": "2005-10-19T06:02:00Z", "settings": {}, "problems": problems}
+            r = api.client.post("/api/v1/operations/applied", json=body, headers=api.operate)
+            assert r.status_code == 422 and field in r.text, (problems, r.text)
+        assert len(api.get("/api/v1/operations/history").json()["applied"]["items"]) == count

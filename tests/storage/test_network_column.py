@@ -40,7 +40,7 @@ def test_database_at_0002_migrates_and_its_rows_read_as_astlingen(tmp_path) -> N
     upgrade(old)
     with old.connect() as c:
         assert compare_metadata(MigrationContext.configure(c), Base.metadata) == []
-        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0009"
+        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0010"
     sessions = session_factory(old)
     with sessions() as s:
         assert s.get(Forecast, 1).network == "astlingen"

@@ -63,7 +63,7 @@ def test_migration_creates_every_table_and_is_idempotent(engine) -> None:
     } <= names
     upgrade(engine)  # a second start on the same file changes nothing
     with engine.connect() as c:
-        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0009"
+        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0010"
 
 
 def test_schema_matches_models_and_old_database_migrates(tmp_path) -> None:

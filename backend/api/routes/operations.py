@@ -148,7 +148,10 @@ def add_applied(
     a `time` more than `[operations] max_future_s` ahead of the service clock, before 1970 or,
     with `max_past_s`, older than that is refused (422 on `time`). An outlet further than
     `[alarms] applied_tolerance` from the setting in force at `time` raises `applied_off` for
-    it (a later record within the tolerance clears it)."""
+    it (a later record within the tolerance clears it). Each of `problems` (what the sender saw
+    go wrong at an actuator: `write_failed`, `feedback_off`, `no_feedback`) is stored with the
+    record and raises `actuator_fault` for its outlet (a later record naming the outlet
+    without a problem clears it); a record may then have no `settings`."""
     row = record_applied(
         session,
         settings,
@@ -159,6 +162,7 @@ def add_applied(
         note=body.note,
         by=who.by,
         bounds=settings.operations.time_bounds(now or datetime.now(UTC)),
+        problems=[p.model_dump() for p in body.problems],
     )
     session.commit()
     return service.applied_out(row)
