@@ -236,3 +236,17 @@ def test_plant_profile_runs_the_gateway_with_its_queue_on_a_named_volume() -> No
     dockerfile = (ROOT / "Dockerfile").read_text()
     assert ".[postgres,gateway]" in dockerfile
     assert re.search(r"chown ccmpc [^\n]*/var/lib/ccmpc-gateway", dockerfile)
+
+
+def test_the_deployment_guide_shows_the_gateway_service_of_the_compose_file() -> None:
+    """docs/deployment.md shows the gateway as its own compose service: its block is the
+    compose file's, key for key."""
+    import yaml
+
+    guide = (ROOT / "docs" / "deployment.md").read_text()
+    section = guide[guide.index("## The plant's gateway") :]
+    block = re.search(r"```yaml\n(.*?)```", section, re.S)
+    assert block is not None, "no yaml block in the guide's gateway section"
+    shown = yaml.safe_load(block.group(1))
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    assert shown == {"gateway": compose["services"]["gateway"]}

@@ -176,3 +176,49 @@ def test_the_gateway_uses_the_rest_api_only() -> None:
         if module.startswith("backend.gateway"):
             outside = {t for t in targets if not t.startswith("backend.gateway")}
             assert not outside, (module, outside)
+
+
+DOCS = Path(__file__).resolve().parents[2] / "docs"
+
+
+def _toml_blocks(doc: str, start: str, end: str | None = None) -> list[str]:
+    import re
+
+    text = (DOCS / doc).read_text()
+    section = text[text.index(start) : text.index(end) if end else None]
+    return re.findall(r"```toml\n(.*?)```", section, re.S)
+
+
+@pytest.mark.parametrize(
+    ("doc", "start", "end", "count"),
+    [
+        ("operations.md", "## 7. Connecting the plant", "## 8. The clock", 2),
+        ("gateway.md", "## gateway.toml", "## When the service is away", 2),
+        ("gateway.md", "## The digital twin through OPC UA", "## Not yet", 1),
+    ],
+)
+def test_the_docs_example_configs_load(
+    doc: str,
+    start: str,
+    end: str,
+    count: int,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Every example gateway.toml of the docs is one the gateway takes (with its certificate
+    files beside it and the environment variables it names set)."""
+    blocks = _toml_blocks(doc, start, end)
+    assert len(blocks) == count
+    for name in ("CCMPC_OBSERVE_TOKEN", "CCMPC_OPERATE_TOKEN", "CCMPC_OPCUA_PASSWORD"):
+        monkeypatch.setenv(name, "x")
+    monkeypatch.setenv("CCMPC_MQTT_PASSWORD", "x")
+    for name in ("client.der", "client.pem"):
+        (tmp_path / name).write_bytes(b"")
+    for i, block in enumerate(blocks):
+        text = block.replace("# ...", "#").replace(
+            "/var/lib/ccmpc-gateway/gw.db", str(tmp_path / "gw.db")
+        )
+        path = tmp_path / f"example-{i}.toml"
+        path.write_text(text)
+        cfg = load_config(path)
+        assert cfg.network == "astlingen" and cfg.tanks, (doc, i)
