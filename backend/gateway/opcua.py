@@ -1,18 +1,59 @@
 """The plant over OPC UA (asyncua): a subscription to every level node (or polling), setpoints
 written as Double, feedback read. A lost connection is noticed at the next request and made
 again no sooner than ``reconnect_s`` later; meanwhile every request fails with
-:class:`~backend.gateway.plant.PlantError`."""
+:class:`~backend.gateway.plant.PlantError`.
+
+Every call into asyncua is bounded by :func:`bounded`, not by ``asyncio.wait_for``: asyncua's
+client swallows the cancellation of whoever awaits its own tasks' ends (``Client._cancel_task``,
+which ``disconnect`` calls), so ``wait_for(client.disconnect(), t)`` runs on past ``t`` until
+the close has finished by itself (Python 3.11's ``wait_for`` waits for the cancelled call to
+end); :func:`bounded` stops waiting at ``t`` and leaves the call to end on its own. A
+disconnect that overruns has its socket closed."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
 import time
+from collections.abc import Coroutine
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, TypeVar
 
 from backend.gateway.config import GatewayConfig, OpcUaConfig
 from backend.gateway.plant import Log, OnLevel, PlantError
+
+T = TypeVar("T")
+
+
+#: calls into asyncua that overran their bound, left to end by themselves (kept referenced)
+_STRAY: set[asyncio.Task[Any]] = set()
+
+
+async def bounded(aw: Coroutine[Any, Any, T], timeout: float) -> T:
+    """``await aw``, but no longer than ``timeout`` seconds (then :class:`TimeoutError`), even
+    when ``aw`` does not end on its cancellation: it is cancelled and left to end by itself."""
+    task = asyncio.ensure_future(aw)
+    try:
+        done, _ = await asyncio.wait({task}, timeout=timeout)
+    except asyncio.CancelledError:  # ours: do not wait for the call to end either
+        _abandon(task)
+        raise
+    if not done:
+        _abandon(task)
+        raise TimeoutError(f"no answer within {timeout:g} s")
+    return task.result()
+
+
+def _abandon(task: asyncio.Task[Any]) -> None:
+    task.cancel()
+    _STRAY.add(task)
+    task.add_done_callback(_ended)
+
+
+def _ended(task: asyncio.Task[Any]) -> None:
+    _STRAY.discard(task)
+    if not task.cancelled():
+        task.exception()  # retrieved: no "exception was never retrieved" at exit
 
 
 def _utc(t: Any) -> datetime | None:
@@ -75,31 +116,40 @@ class OpcUaPlant:
                 client.set_user(self.ua.user)
                 if self.ua.password is not None:
                     client.set_password(self.ua.password)
-            await asyncio.wait_for(client.connect(), self.ua.timeout_s * 2)
-            self._nodes = {
-                key: client.get_node(node)
-                for key, node in [
-                    *((f"level:{k}", v) for k, v in self.levels.items()),
-                    *((f"setpoint:{k}", v) for k, v in self.setpoints.items()),
-                    *((f"feedback:{k}", v) for k, v in self.feedbacks.items()),
-                ]
-            }
-            if self.ua.levels == "subscribe":
-                handler = _Changes(self)
-                sub = await client.create_subscription(self.ua.interval_s * 1000, handler)
-                nodes = [self._nodes[f"level:{k}"] for k in self.levels]
-                handles = await sub.subscribe_data_change(nodes)
-                bad = [
-                    k for k, h in zip(self.levels, handles, strict=True) if not isinstance(h, int)
-                ]
-                if bad:
-                    self.log(f"opcua: cannot subscribe to the levels of {', '.join(bad)}")
+            await bounded(self._open(client), self.ua.timeout_s * 3)
         except Exception as exc:
-            with contextlib.suppress(Exception):
-                await client.disconnect()
+            await self._close(client)
             raise PlantError(f"cannot connect to {self.ua.endpoint}: {_why(exc)}") from None
         self.client = client
         self.log(f"opcua: connected to {self.ua.endpoint} (security {self.ua.security})")
+
+    async def _open(self, client: Any) -> None:
+        """Connect ``client``, find the nodes, subscribe to the levels."""
+        await client.connect()
+        self._nodes = {
+            key: client.get_node(node)
+            for key, node in [
+                *((f"level:{k}", v) for k, v in self.levels.items()),
+                *((f"setpoint:{k}", v) for k, v in self.setpoints.items()),
+                *((f"feedback:{k}", v) for k, v in self.feedbacks.items()),
+            ]
+        }
+        if self.ua.levels == "subscribe":
+            handler = _Changes(self)
+            sub = await client.create_subscription(self.ua.interval_s * 1000, handler)
+            nodes = [self._nodes[f"level:{k}"] for k in self.levels]
+            handles = await sub.subscribe_data_change(nodes)
+            bad = [k for k, h in zip(self.levels, handles, strict=True) if not isinstance(h, int)]
+            if bad:
+                self.log(f"opcua: cannot subscribe to the levels of {', '.join(bad)}")
+
+    async def _close(self, client: Any) -> None:
+        """Disconnect ``client`` within ``timeout_s``; past it, close its socket."""
+        try:
+            await bounded(client.disconnect(), self.ua.timeout_s)
+        except Exception:
+            with contextlib.suppress(Exception):
+                client.disconnect_socket()
 
     async def _ready(self) -> None:
         if self.client is not None:
@@ -118,8 +168,7 @@ class OpcUaPlant:
         self._next_try = time.monotonic() + self.ua.reconnect_s
         self.log(f"opcua: connection to {self.ua.endpoint} lost ({_why(exc)})")
         if client is not None:
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(client.disconnect(), self.ua.timeout_s)
+            await self._close(client)
 
     async def close(self) -> None:
         poller, self._poller = self._poller, None
@@ -129,15 +178,14 @@ class OpcUaPlant:
                 await poller
         client, self.client = self.client, None
         if client is not None:
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(client.disconnect(), self.ua.timeout_s)
+            await self._close(client)
 
     # --- requests --------------------------------------------------------------------------
 
     async def _read(self, key: str) -> tuple[float, datetime | None]:
         await self._ready()
         try:
-            dv = await asyncio.wait_for(
+            dv = await bounded(
                 self._nodes[key].read_data_value(raise_on_bad_status=True), self.ua.timeout_s
             )
         except Exception as exc:
@@ -166,7 +214,7 @@ class OpcUaPlant:
         node = self._nodes[f"setpoint:{outlet}"]
         try:
             dv = ua.DataValue(ua.Variant(float(value), ua.VariantType.Double))
-            await asyncio.wait_for(node.write_value(dv), self.ua.timeout_s)
+            await bounded(node.write_value(dv), self.ua.timeout_s)
         except Exception as exc:
             await self._lost(exc)
             return _why(exc)

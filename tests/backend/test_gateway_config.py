@@ -5,6 +5,8 @@ its REST API only."""
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import copy
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -222,3 +224,44 @@ def test_the_docs_example_configs_load(
         path.write_text(text)
         cfg = load_config(path)
         assert cfg.network == "astlingen" and cfg.tanks, (doc, i)
+
+
+def test_bounded_stops_waiting_for_a_call_that_swallows_its_cancellation() -> None:
+    """asyncua's ``Client.disconnect`` awaits its own tasks' ends in ``Client._cancel_task``,
+    which swallows the cancellation of its caller: ``asyncio.wait_for`` around it waits until
+    the close has run to its end, whatever its timeout. The gateway's :func:`bounded` stops
+    waiting at its timeout and leaves the call to end by itself."""
+    from asyncua import Client
+
+    from backend.gateway.opcua import bounded
+
+    async def slow_to_stop() -> None:
+        try:
+            await asyncio.sleep(100)
+        except asyncio.CancelledError:
+            await asyncio.sleep(0.5)  # a request on its way
+            raise
+
+    async def close_like(done: list[str]) -> str:
+        task = asyncio.create_task(slow_to_stop())
+        await asyncio.sleep(0.01)
+        await Client._cancel_task(task)  # as Client.close_session does
+        await asyncio.sleep(0.5)  # the rest of the close
+        done.append("closed")
+        return "closed"
+
+    async def main() -> tuple[list[str], list[str], list[str]]:
+        by_wait_for: list[str] = []
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(close_like(by_wait_for), 0.1)
+        by_bounded: list[str] = []
+        with pytest.raises(TimeoutError, match="no answer within 0.1 s"):
+            await bounded(close_like(by_bounded), 0.1)
+        when_bounded_returned = list(by_bounded)
+        await asyncio.sleep(1.5)  # the abandoned close ends by itself
+        return by_wait_for, when_bounded_returned, by_bounded
+
+    by_wait_for, when_bounded_returned, later = asyncio.run(main())
+    assert by_wait_for == ["closed"]  # wait_for did not interrupt it
+    assert when_bounded_returned == []  # bounded did not wait for it
+    assert later == ["closed"]  # and it ended by itself, later

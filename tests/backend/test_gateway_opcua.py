@@ -202,7 +202,7 @@ def test_service_away_queue_holds_then_safe_rule_then_delivers_in_order(
             first = await step(T0, 100)
             assert first.kind == FRESH
             plan = dict(first.applied["settings"])
-            service.stop()
+            await asyncio.to_thread(service.stop)  # the event loop serves the OPC UA client
             held = await step(T0 + DT, 110)  # the plan is valid until T0 + 2 dt
             assert held.kind == HELD and _setpoints(plant) == _approx(plan)
             assert held.queued_readings >= 6 and held.queued_applied == 1
@@ -211,7 +211,7 @@ def test_service_away_queue_holds_then_safe_rule_then_delivers_in_order(
             assert _setpoints(plant) == _approx(SAFE)  # learnt from the service at the start
             assert fallback.queued_readings >= 12 and fallback.queued_applied == 2
             assert any("SAFE RULE" in m for m in run.logs), run.logs
-            service.start(T0 + 3 * DT + LATE)
+            await asyncio.to_thread(service.start, T0 + 3 * DT + LATE)
             back = await step(T0 + 3 * DT, 130)
             assert back.kind == FRESH, run.logs
             assert back.queued_readings == 0 and back.queued_applied == 0
@@ -569,19 +569,22 @@ def test_kill_9_of_the_service_the_gateway_holds_then_safe_rule_then_resumes(
                 await run.gw.start()
                 for k in range(4):
                     clock.t = T0 + k * DT + LATE
+                    # in a thread: the gateway's event loop, frozen for the service's start,
+                    # would starve the asyncua client (its 1 s health probe times out and it
+                    # drops the connection)
                     if k == 1:
-                        svc.kill()
+                        await asyncio.to_thread(svc.kill)
                     if k == 3:
-                        svc.start()
-                        at(clock.t)
-                    elif k == 0:
-                        at(clock.t)
+                        await asyncio.to_thread(svc.start)
+                    if k in (0, 3):
+                        await asyncio.to_thread(at, clock.t)
                     out.append(await run.gw.step())
             finally:
                 await run.close()
             return out
 
-        # bounded: a step that hung would otherwise hang the test run (seen once under load)
+        # bounded: a step that hung would otherwise hang the test run (seen once under load,
+        # before the gateway bounded its asyncua calls itself: backend.gateway.opcua.bounded)
         kinds = [r.kind for r in asyncio.run(asyncio.wait_for(scenario(), 240))]
         assert kinds == [FRESH, HELD, LOCAL_FALLBACK, FRESH]
         steps = svc.rows("SELECT time FROM operation_steps ORDER BY time")
