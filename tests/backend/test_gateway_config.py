@@ -265,3 +265,124 @@ def test_bounded_stops_waiting_for_a_call_that_swallows_its_cancellation() -> No
     assert by_wait_for == ["closed"]  # wait_for did not interrupt it
     assert when_bounded_returned == []  # bounded did not wait for it
     assert later == ["closed"]  # and it ended by itself, later
+
+
+class _ClockedService:
+    """What the gateway asks of the service, answered at once; the service's clock is
+    ``self.t`` (None: a replay clock not set yet)."""
+
+    def __init__(self) -> None:
+        self.t: datetime | None = None
+        self.applied: list[dict[str, Any]] = []
+
+    async def whoami(self, observe: bool = False) -> Any:
+        from backend.gateway.service import Answer
+
+        return (
+            Answer(False, False, 403) if observe else Answer(True, False, 200, {"scope": "operate"})
+        )
+
+    async def describe(self) -> Any:
+        from backend.gateway.service import Answer
+
+        body = {
+            "dt": 300,
+            "tanks": [{"name": "T1"}],
+            "outlets": [{"name": "V2", "controlled": True}],
+        }
+        return Answer(True, False, 200, body)
+
+    async def clock(self) -> Any:
+        from backend.gateway.service import Answer
+
+        time = None if self.t is None else self.t.isoformat()
+        return Answer(True, False, 200, {"mode": "replay", "time": time, "speed": 0.0})
+
+    async def current(self) -> Any:
+        from backend.gateway.service import Answer
+
+        assert self.t is not None, "asked for settings before the clock was set"
+        step = self.t - timedelta(seconds=self.t.timestamp() % 300)
+        body = {
+            "time": step.isoformat(), "valid_until": (step + timedelta(seconds=600)).isoformat(),
+            "source": "plan", "step_id": 1, "settings": {"V2": 0.5},
+        }  # fmt: skip
+        return Answer(True, False, 200, body)
+
+    async def post_observations(self, source: str, rows: list[dict[str, Any]]) -> Any:
+        from backend.gateway.service import Answer
+
+        return Answer(True, False, 200)
+
+    async def post_applied(self, body: dict[str, Any]) -> Any:
+        from backend.gateway.service import Answer
+
+        self.applied.append(body)
+        return Answer(True, False, 201)
+
+
+class _Plant:
+    def __init__(self) -> None:
+        self.written: dict[str, float] = {}
+
+    async def start(self, on_level: Any) -> None:
+        pass
+
+    async def read_levels(self) -> dict[str, tuple[float, datetime | None]]:
+        return {"T1": (100.0, None)}
+
+    async def write(self, outlet: str, value: float) -> str | None:
+        self.written[outlet] = value
+        return None
+
+    async def read_feedback(self, outlet: str) -> float | None:
+        return self.written.get(outlet)
+
+    async def close(self) -> None:
+        pass
+
+
+def test_on_the_services_clock_a_step_per_boundary_it_crosses_none_before_it_is_set(
+    tmp_path: Path,
+) -> None:
+    """``[control] clock = "service"``: no step while the replay clock is not set; then one
+    step at each boundary the clock crosses, each made once, also when the clock jumps
+    several steps ahead (the step of the boundary it is in) or stays within a step."""
+    from backend.gateway.loop import Gateway, ServiceClock
+
+    data = copy.deepcopy(BASE) | {"control": {"clock": "service", "clock_poll_s": 0.01}}
+    data["service"] |= {"settings_wait_s": 0}
+    cfg = parse_config(data)
+    svc, plant, lines = _ClockedService(), _Plant(), []
+    queue = DiskQueue(tmp_path / "gw.db")
+    clock = ServiceClock(svc)
+    gw = Gateway(
+        cfg, plant, svc, queue, now=clock, tick=clock.refresh,
+        log=lambda m: None, health=lines.append,
+    )  # fmt: skip
+    # (the service's clock, the steps made once the gateway has seen it)
+    moves = [(None, 0), (T0 + timedelta(seconds=2), 1), (T0 + timedelta(seconds=200), 1)]
+    moves += [(T0 + timedelta(seconds=301), 2), (T0 + timedelta(seconds=1210), 3)]
+    seen: list[int] = []
+
+    async def drive() -> None:
+        for t, steps in moves:
+            svc.t = t
+            await asyncio.sleep(0.2)  # many looks at the clock
+            while len(svc.applied) < steps:
+                await asyncio.sleep(0.01)
+            seen.append(len(svc.applied))
+
+    async def main() -> None:
+        mover = asyncio.create_task(drive())
+        await asyncio.wait_for(gw.run(steps=3), 60)
+        await asyncio.wait_for(mover, 60)
+
+    try:
+        asyncio.run(main())
+    finally:
+        queue.close()
+    times = [body["time"] for body in svc.applied]
+    assert times == ["2005-10-19T06:00:00Z", "2005-10-19T06:05:00Z", "2005-10-19T06:20:00Z"]
+    assert seen == [0, 1, 1, 2, 3]
+    assert plant.written == {"V2": 50.0} and len(lines) == 3  # scale 100
