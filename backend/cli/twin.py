@@ -31,6 +31,7 @@ from backend.cli.twin_client import Link, Outbox, Service, TwinConfig, TwinStats
 from backend.vocabulary import API
 from solver.controllers import CONTROLLERS, plan_rows
 from solver.evaluation import write_atomic
+from solver.forecast import InflowForecast
 from solver.network import Network
 from solver.plant import Plant, RunParams, SimulationResult, forecast_for, perfect_forecast
 from solver.studies import (
@@ -277,10 +278,12 @@ def _run(
     params: RunParams,
     cfg: TwinConfig,
     wd: Path,
-    forecast: Any,
+    forecast: InflowForecast | None,
     outbox: Outbox,
     link: Link | None,
 ) -> tuple[SimulationResult, TwinStats, Outbox]:
+    """SWMM opened, the service's clock set to the event's start, the loop through ``link``
+    (None: the REST API), the posts still queued delivered."""
     try:
         with Plant(net, params.event_on(net), wd) as plant:
             # set only now: the service's clock would otherwise run on while SWMM starts

@@ -24,6 +24,7 @@ rule) and writes the feedback.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import threading
 import time
@@ -166,7 +167,8 @@ class TwinServer:
         if self.thread is None:
             return
         if self._stop is not None:
-            self.loop.call_soon_threadsafe(self._stop.set)
+            with contextlib.suppress(RuntimeError):  # the loop ended already (it failed)
+                self.loop.call_soon_threadsafe(self._stop.set)
         self.thread.join(30)
         self.thread = None
 

@@ -186,3 +186,19 @@ def test_via_names_what_is_wrong_before_anything_runs(via: list[str], message: s
     result = CliRunner().invoke(cli.app, args)
     assert result.exit_code == 2, result.output
     assert "--via" in result.output and message in " ".join(result.output.split())
+
+
+def test_the_twins_server_on_a_port_in_use_is_a_clear_error() -> None:
+    """The twin cannot serve its OPC UA server: it says where, and nothing runs."""
+    import socket
+
+    from backend.cli.twin_opcua import TwinServer, TwinServerError
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        endpoint = f"opc.tcp://127.0.0.1:{busy.getsockname()[1]}/twin/"
+        server = TwinServer(endpoint, load_network("astlingen"), lambda m: None)
+        with pytest.raises(TwinServerError, match=f"cannot serve {re.escape(endpoint)}"):
+            server.start()
+        server.stop()
