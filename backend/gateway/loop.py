@@ -2,7 +2,8 @@
 every control step the settings in force onto the actuators, with what they really did back.
 
 At each control step ``t_k`` (multiples of the step since the UNIX epoch, as the service's
-loop counts them) :meth:`Gateway.step`:
+loop counts them; on the wall clock, or with ``[control] clock = "service"`` on the service's,
+:class:`ServiceClock`, for a replay or the digital twin) :meth:`Gateway.step`:
 
 1. reads every level and queues it (beside the data changes queued as they came);
 2. sends what is queued, oldest first;
