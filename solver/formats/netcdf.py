@@ -28,6 +28,7 @@ from solver.formats.netcdf_grid import grid_axes, grid_rain
 from solver.formats.netcdf_limits import check_declared, outside_the_file
 from solver.formats.problems import Full, Problems, UploadError, short
 from solver.network import Catchments
+from solver.swmm import RAIN_AMOUNTS, factor
 
 MEDIA_TYPES = frozenset({"application/x-netcdf", "application/netcdf", "application/x-hdf5"})
 SIGNATURES = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
@@ -305,25 +306,10 @@ def _unit_factor(v: xr.DataArray, kind: str, dt: float) -> float | None:
     u = _SPACE.sub(" ", str(v.attrs.get("units", "")).strip().lower()).replace("**", "^")
     u = u.replace("^", "").replace(".", " ")
     if kind == "rain":
-        rate = {
-            "mm/h": 1.0,
-            "mm h-1": 1.0,
-            "mm hr-1": 1.0,
-            "mm/hr": 1.0,
-            "kg m-2 s-1": 3600.0,
-            "mm s-1": 3600.0,
-            "mm/s": 3600.0,
-            "kg m-2 h-1": 1.0,
-            "m s-1": 3.6e6,
-        }
-        amount = {"mm": 1.0, "kg m-2": 1.0, "m": 1000.0}
-        if u in rate:
-            return rate[u]
-        if u in amount:  # an amount per step: mm per dt
-            return amount[u] * 3600.0 / dt
-        return None
-    flow = {"m3 s-1": 1.0, "m3/s": 1.0, "m3s-1": 1.0, "l s-1": 1e-3, "l/s": 1e-3}
-    return flow.get(u)
+        if u in RAIN_AMOUNTS:  # an amount per step: mm per dt
+            return RAIN_AMOUNTS[u] * 3600.0 / dt
+        return factor(u, "rain")
+    return factor(u, "flow")
 
 
 def station_names(ds: xr.Dataset, dim: str) -> list[str]:

@@ -20,23 +20,22 @@ import math
 
 import numpy as np
 
+from solver.swmm import RAIN_AMOUNTS, accepted
+
 MEAN = "mean"
 INSTANTANEOUS = "instantaneous"
 
 # unit (casefolded) -> factor to the SI-like unit of the service, and whether it is a total per
-# step (divided by the step in hours: "mm" is mm per time step)
+# step (divided by the step in hours: "mm" is mm per time step); the factors are those of the
+# one table of solver.swmm.units
+_RAIN = ("mm/h", "mm/hr", "mm/min", "mm/d", "in/h", "in/hr")
+_INFLOW = ("m3/s", "m^3/s", "l/s", "m3/h", "cfs", "gpm", "MGD")
 RAIN_UNITS: dict[str, tuple[float, bool]] = {
-    "mm/h": (1.0, False),
-    "mm/hr": (1.0, False),
-    "mm/min": (60.0, False),
-    "mm/d": (1.0 / 24.0, False),
-    "mm": (1.0, True),  # per time step of the series
+    **{u.casefold(): (accepted("rain")[u], False) for u in _RAIN},
+    **{u: (RAIN_AMOUNTS[u], True) for u in ("mm", "in")},  # per time step of the series
 }
 INFLOW_UNITS: dict[str, tuple[float, bool]] = {
-    "m3/s": (1.0, False),
-    "m^3/s": (1.0, False),
-    "l/s": (1e-3, False),
-    "m3/h": (1.0 / 3600.0, False),
+    u.casefold(): (accepted("flow")[u], False) for u in _INFLOW
 }
 
 

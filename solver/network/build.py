@@ -59,6 +59,7 @@ from solver.swmm import (
     flow_units_of,
     inp_events,
     read_sections,
+    si_sections,
     units_refusal,
 )
 
@@ -108,7 +109,8 @@ class Builder:
         self.inp = inp_path or resolve_inp(d.inp, base)
         if not self.inp.exists():
             raise NetworkError(f"SWMM model not found: {self.inp}")
-        self.sec = read_sections(self.inp, skip=("TIMESERIES",))  # events: inp_events
+        # every number in SI (solver.swmm.units); the events: inp_events
+        self.sec = si_sections(read_sections(self.inp, skip=("TIMESERIES",)))
         self.graph: dict[str, list[tuple[str, str]]] = {}  # node -> [(link, downstream node)]
         self.link_kind: dict[str, str] = {}  # link -> its section (CONDUITS, ORIFICES, ...)
         self.link_ends: dict[str, tuple[str, str]] = {}  # link -> (upstream, downstream node)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.swmm import read_sections
+from solver.swmm import read_sections, si_sections
 
 Point = tuple[float, float]
 
@@ -24,7 +24,7 @@ Point = tuple[float, float]
 class Subcatchment:
     name: str
     gauge: str
-    area: float  # in the model's area unit (ha for SI models, acres for US ones)
+    area: float  # ha
     outline: tuple[Point, ...] = ()  # [POLYGONS] vertices; empty: none in the model
 
 
@@ -39,7 +39,7 @@ class Catchments:
 
 def read_catchments(inp_path: str | Path) -> Catchments:
     """The subcatchments (with their gauges, areas and outlines) and gauge positions of a .inp."""
-    sections = read_sections(inp_path)
+    sections = si_sections(read_sections(inp_path))  # areas in ha
     outlines: dict[str, list[Point]] = {}
     for row in sections.get("POLYGONS", []):
         if len(row) >= 3:

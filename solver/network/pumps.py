@@ -11,14 +11,10 @@ from typing import TYPE_CHECKING
 from solver.network.curves import StorageCurve
 from solver.network.draft.hydraulics import MIN_SLOPE
 from solver.network.outlets import PUMP_TYPES, FreeConduit, Pump
-from solver.swmm import flow_units_of
 
 if TYPE_CHECKING:
     from solver.network.build import Builder, Loc
     from solver.network.description.schema import TankSpec
-
-#: m3/s per model flow unit (the pump curves' flows are in the model's flow units)
-SI_FLOW = {"CMS": 1.0, "LPS": 1e-3, "MLD": 1.0 / 86.4}
 
 
 def _number(s: str) -> float | None:
@@ -37,10 +33,6 @@ def node_invert(b: Builder, node: str) -> float:
     return 0.0
 
 
-def flow_units(b: Builder) -> str:
-    return flow_units_of(b.sec)
-
-
 def pump(b: Builder, row: list[str], curve: StorageCurve, loc: Loc) -> Pump:
     """The pump of ``row`` ([PUMPS]: name, from, to, curve, status, startup, shutoff)."""
     name = row[0]
@@ -54,9 +46,6 @@ def pump(b: Builder, row: list[str], curve: StorageCurve, loc: Loc) -> Pump:
             f"pump {name}: startup/shutoff depths ({row[5]}, {row[6]}) switch the pump "
             "themselves; set both to 0 in the model, the controller sets its speed",
         )
-    units = flow_units(b)
-    if units not in SI_FLOW:
-        raise b.fail(loc, f"pump {name}: flow units {units}: pump curves are read in SI only")
     ctype, points = "", []
     for crow in b.sec.get("CURVES", []):
         if crow[0] != row[3]:
@@ -67,7 +56,7 @@ def pump(b: Builder, row: list[str], curve: StorageCurve, loc: Loc) -> Pump:
         x, q = _number(vals[0]), _number(vals[1]) if len(vals) > 1 else None
         if x is None or q is None:
             raise b.fail(loc, f"pump {name}: curve {row[3]!r} has a row that is not numbers")
-        points.append((x, q * SI_FLOW[units]))
+        points.append((x, q))  # SI: the builder's sections are converted
     if not points:
         raise b.fail(loc, f"pump {name}: curve {row[3]!r} not in [CURVES]")
     kind = ctype.replace("PUMP", "TYPE")

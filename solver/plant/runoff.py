@@ -50,14 +50,12 @@ import numpy as np
 from solver.forecast import InflowForecast
 from solver.network import Network
 from solver.plant.perfect import record_uncontrolled
-from solver.swmm import US_UNITS, InpError, flow_units_of, read_sections
+from solver.swmm import InpError, model_units, read_sections
 
 #: Simulation start when a forecast gives none (a Saturday, midnight).
 DEFAULT_START = datetime(2000, 1, 1)
 #: Name prefix of the time series the copies add (one per gauge).
 SERIES_PREFIX = "rainforecast_"
-#: mm per inch: a model in US units (US_UNITS) reads rain intensities in in/h, others in mm/h
-_MM_PER_INCH = 25.4
 #: [OPTIONS] entries the copies set (the window of the forecast).
 _WINDOW_OPTIONS = (
     "START_DATE",
@@ -207,7 +205,7 @@ def rain_to_inflow(
     """
     sections = read_sections(network.inp_path)
     _check_gauges(rain.gauges, [row[0] for row in sections.get("RAINGAGES", [])], network)
-    to_model = 1.0 / _MM_PER_INCH if flow_units_of(sections) in US_UNITS else 1.0
+    units = model_units(sections)  # rain is written in the model's units (in/h, mm/h)
     taken = {row[0] for row in sections.get("TIMESERIES", [])}
     series = {g: _free_name(f"{SERIES_PREFIX}{g}", taken) for g in rain.gauges}
 
@@ -235,7 +233,7 @@ def rain_to_inflow(
             write_rain_copy(
                 network.inp_path,
                 inp,
-                {g: full[:, j] * to_model for j, g in enumerate(rain.gauges)},
+                {g: units.from_si(full[:, j], "rain") for j, g in enumerate(rain.gauges)},
                 series,
                 rain.start_time - timedelta(seconds=len(warm) * rain.dt),
                 rain.dt,

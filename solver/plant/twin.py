@@ -59,46 +59,13 @@ class Reading:
     volume: dict[str, float]  # tank -> m3
     depth: dict[str, float]  # tank -> m (SWMM's node depth)
     flow: dict[str, float]  # controlled outlet -> m3/s
-    rain: dict[str, float]  # rain gauge -> mm/h (the model's rain units)
+    rain: dict[str, float]  # rain gauge -> mm/h
 
 
 def safe_settings(network: Network) -> dict[str, float]:
     """The network's safe rule's settings (:attr:`Network.safe_rule`, the settings the MPC
     controllers fall back to)."""
     return dict(network.safe_rule.settings)
-
-
-def _gauge_reader(network: Network) -> swmm.Reader:
-    """A function returning each rain gauge's intensity now (``network.gauges`` order)."""
-    from pyswmm.toolkitapi import ObjectType
-    from swmm.toolkit.shared_enum import RainResult
-
-    tk = swmm.toolkit()
-    kind = int(ObjectType.GAGE.value)
-    idx = []
-    for g in network.gauges:
-        try:
-            idx.append(int(tk.project_get_index(kind, g)))
-        except Exception as exc:
-            raise swmm.SimulationError(f"rain gauge {g!r} not found in the SWMM model") from exc
-    total = RainResult.TOTAL
-
-    def read() -> list[float]:
-        return [float(tk.raingage_get_precipitation(i, total)) for i in idx]
-
-    return read
-
-
-def _depth_reader(tanks: list[int]) -> swmm.Reader:
-    from pyswmm.toolkitapi import NodeResults
-
-    tk = swmm.toolkit()
-    get, depth = tk.node_get_result, NodeResults.newDepth.value
-
-    def read() -> list[float]:
-        return [float(get(i, depth)) for i in tanks]
-
-    return read
 
 
 class Plant:
@@ -152,8 +119,8 @@ class Plant:
         self._plant = PlantIndex.of(sim, net)
         p = self._plant
         self._read = sim.reader(p.tanks, p.orifices, p.ctrl_tanks, p.structures)
-        self._depths = _depth_reader(p.tanks)
-        self._rain = _gauge_reader(net)
+        self._depths = sim.depth_reader(p.tanks)
+        self._rain = sim.rain_reader(net.gauges)
         self._apply = applier(sim, p, net, TWIN)
         self._rec = Record.empty(net, self.steps, False)
         self._obs = np.full((self.steps + 1, p.columns), np.nan)

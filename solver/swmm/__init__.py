@@ -1,4 +1,5 @@
-"""The SWMM engine and its files: reading a .inp (its sections, events, a copy pointed at one
+"""The SWMM engine and its files, behind one unit boundary (:mod:`solver.swmm.units`: what
+crosses it is SI inside): reading a .inp (its sections, events, a copy pointed at one
 event; and the typed model with the line of every row, for messages), the engine adapter that
 steps a simulation and reads and writes by index, and SWMM's report file.
 
@@ -16,16 +17,12 @@ from solver.swmm.engine import (
     toolkit,
 )
 from solver.swmm.inp import (
-    DEFAULT_FLOW_UNITS,
-    US_UNITS,
     Event,
     InpError,
     find_events,
-    flow_units_of,
     inp_events,
     inp_text,
     read_sections,
-    units_refusal,
     write_event_copy,
 )
 from solver.swmm.inpfile import (
@@ -39,11 +36,39 @@ from solver.swmm.inpfile import (
     read_rows,
 )
 from solver.swmm.report import Report, ReportError, parse_report, read_report
+from solver.swmm.units import (
+    DEFAULT_FLOW_UNITS,
+    DISPLAY,
+    RAIN_AMOUNTS,
+    SI_UNIT,
+    UNITS,
+    US_UNITS,
+    ModelUnits,
+    accepted,
+    display_unit,
+    factor,
+    flow_units_of,
+    model_units,
+    si_sections,
+    to_display,
+    units_refusal,
+)
 
 __all__ = [
     "DEFAULT_FLOW_UNITS",
+    "DISPLAY",
+    "RAIN_AMOUNTS",
+    "SI_UNIT",
+    "UNITS",
+    "accepted",
+    "display_unit",
+    "factor",
+    "to_display",
     "US_UNITS",
     "flow_units_of",
+    "model_units",
+    "ModelUnits",
+    "si_sections",
     "units_refusal",
     "Event",
     "InpError",

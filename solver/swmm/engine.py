@@ -7,6 +7,10 @@ Node/Link objects call): pyswmm's properties look the index up by name on every 
 costs about 2 us per value, and the node statistics (the flooded volume) are only offered by
 pyswmm as a dictionary built on each call.
 
+Every value read is converted to SI by the model's :class:`~solver.swmm.units.ModelUnits`
+(``Swmm.units``: SWMM answers in the model's own units, ft3 and cfs for a CFS model); what is
+written, a link's setting (an orifice's or weir's opening, a pump's speed), has no unit.
+
 A failure of SWMM itself leaves the context as :class:`SimulationError` carrying SWMM's message
 and the errors it wrote to the report. Inside, toolkit failures travel as :class:`SwmmFailure`,
 kept apart from errors raised by controllers.
@@ -20,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 from typing import Any, Literal
+
+from solver.swmm.units import ModelUnits
 
 Kind = Literal["NODE", "LINK", "SUBCATCH"]
 Reader = Callable[[], list[float]]
@@ -52,6 +58,7 @@ class Swmm:
 
     sim: Any  # pyswmm.Simulation
     inp: Path
+    units: ModelUnits  # the model's: every value read is converted to SI by them
 
     @property
     def rpt(self) -> Path:
@@ -117,6 +124,45 @@ class Swmm:
             ]
             return row
 
+        if self.units.identity:
+            return read
+        fv, fq = self.units.factor("volume"), self.units.factor("flow")
+        scale = [fv] * len(volumes) + [fq] * (len(flows) + len(runoff))
+        scale += [fv] * (len(inflow_idx) + len(flooded_idx))
+
+        def read_si() -> list[float]:
+            return [x * f for x, f in zip(read(), scale, strict=True)]
+
+        return read_si
+
+    def depth_reader(self, nodes: Sequence[int]) -> Reader:
+        """A function returning the current depth (m) of the ``nodes``."""
+        from pyswmm.toolkitapi import NodeResults
+
+        get, depth, f = toolkit().node_get_result, NodeResults.newDepth.value, self.units
+        idx = list(nodes)
+
+        def read() -> list[float]:
+            return [f.to_si(float(get(i, depth)), "length") for i in idx]
+
+        return read
+
+    def rain_reader(self, gauges: Sequence[str]) -> Reader:
+        """A function returning the current rain intensity (mm/h) of the rain ``gauges``."""
+        from pyswmm.toolkitapi import ObjectType
+        from swmm.toolkit.shared_enum import RainResult
+
+        tk, total, f = toolkit(), RainResult.TOTAL, self.units
+        idx = []
+        for g in gauges:
+            try:
+                idx.append(int(tk.project_get_index(int(ObjectType.GAGE.value), g)))
+            except Exception as exc:
+                raise SimulationError(f"rain gauge {g!r} not found in the SWMM model") from exc
+
+        def read() -> list[float]:
+            return [f.to_si(float(tk.raingage_get_precipitation(i, total)), "rain") for i in idx]
+
         return read
 
     def setter(self) -> Callable[[int, float], None]:
@@ -126,7 +172,7 @@ class Swmm:
 
     def total_inflow(self, node: int) -> float:
         """The cumulative inflow volume (m3) of ``node`` so far."""
-        return float(toolkit().node_get_total_inflow(node))
+        return self.units.to_si(float(toolkit().node_get_total_inflow(node)), "volume")
 
     def _is_outfall(self, node: int) -> bool:
         from pyswmm.toolkitapi import NodeType
@@ -141,7 +187,8 @@ class Swmm:
         out = {}
         for i, name in enumerate(self.node_names()):
             spill = name in structures and self._is_outfall(i)
-            out[name] = tk.node_get_total_inflow(i) if spill else tk.node_get_stats(i).volFlooded
+            vol = tk.node_get_total_inflow(i) if spill else tk.node_get_stats(i).volFlooded
+            out[name] = self.units.to_si(vol, "volume")
         return out
 
     def outfalls(self, names: Sequence[str]) -> set[str]:
@@ -195,7 +242,7 @@ def open_swmm(inp: Path) -> Iterator[Swmm]:
                 sim.start()
             except Exception as exc:
                 raise SwmmFailure(exc) from exc
-            yield Swmm(sim, inp)
+            yield Swmm(sim, inp, ModelUnits(str(sim.flow_units).upper()))
     except SwmmFailure as failure:
         raise report_error(inp, rpt, failure.__cause__) from failure.__cause__
     finally:

@@ -9,47 +9,10 @@ from __future__ import annotations
 import re
 import threading
 from collections import OrderedDict, defaultdict
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
-
-#: flow units in which SWMM reads every length in ft, area in ft2 and volume in ft3
-US_UNITS = frozenset({"CFS", "GPM", "MGD"})
-#: SWMM 5 reads a model without FLOW_UNITS in cfs
-DEFAULT_FLOW_UNITS = "CFS"
-
-
-#: what each flow unit makes SWMM read the model's numbers in
-_MEANS = {
-    "CFS": "lengths in ft, volumes in ft3 and flows in cfs",
-    "GPM": "lengths in ft, volumes in ft3 and flows in US gallons per minute",
-    "MGD": "lengths in ft, volumes in ft3 and flows in million US gallons per day",
-    "LPS": "flows in litres per second",
-    "MLD": "flows in million litres per day",
-}
-
-
-def units_refusal(units: str) -> str | None:
-    """Why a model in ``units`` is refused (None: CMS, read as it is). The engine and the .inp
-    give every number in the model's own units; until one boundary converts them, a model in
-    other units would have its ft3 taken for m3 and its L/s for m3/s."""
-    if units == "CMS":
-        return None
-    means = _MEANS.get(units, "units SWMM does not know")
-    return (
-        f"the model's flow units are {units} ({means}); this version reads SWMM models in CMS"
-        " only (m, m3, m3/s) and refuses the others rather than misread their numbers"
-    )
-
-
-def flow_units_of(sections: Mapping[str, list[list[str]]]) -> str:
-    """FLOW_UNITS of the model's [OPTIONS] (upper case), SWMM's default where it gives none."""
-    for row in sections.get("OPTIONS", []):
-        if len(row) >= 2 and row[0].upper() == "FLOW_UNITS":
-            return row[1].upper()
-    return DEFAULT_FLOW_UNITS
-
 
 _SECTION = re.compile(r"^\s*\[([^\]]+)\]")
 

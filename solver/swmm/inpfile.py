@@ -1,6 +1,7 @@
 """A SWMM 5 .inp read into typed objects, with the line of every row (for messages).
 
-Only the sections a network description needs are interpreted: options, rain gauges,
+Every number is SI as read (:mod:`solver.swmm.units` converts the rows of a model in other
+units). Only the sections a network description needs are interpreted: options, rain gauges,
 subcatchments, nodes (junctions, outfalls, dividers, storage), links (conduits, orifices, weirs,
 pumps, outlets), cross-sections, curves, time series, controls, dry-weather and direct inflows.
 A row that a section cannot read raises :class:`InpParseError` naming the file, line and field.
@@ -15,14 +16,10 @@ from enum import StrEnum
 from pathlib import Path
 from typing import TypedDict
 
-from solver.swmm.inp import DEFAULT_FLOW_UNITS, US_UNITS, InpText, inp_text
+from solver.swmm.inp import InpText, inp_text
+from solver.swmm.units import DEFAULT_FLOW_UNITS, US_UNITS, ModelUnits, model_units, si_section
 
 _SECTION = re.compile(r"^\s*\[([^\]]+)\]")
-#: Why a model in US customary units is refused: every number read from it would be taken for SI
-US_UNITS_REFUSED = (
-    "lengths in ft, volumes in ft3 and flows in cfs; this version reads SWMM models in SI units"
-    " only (FLOW_UNITS CMS, LPS or MLD) and refuses the others rather than take ft3 for m3"
-)
 
 
 class InpParseError(ValueError):
@@ -179,6 +176,11 @@ class InpModel:
         return self.options.get("FLOW_UNITS", DEFAULT_FLOW_UNITS).upper()
 
     @property
+    def units(self) -> ModelUnits:
+        """The model's units (its numbers here are SI already: these are what it was in)."""
+        return ModelUnits(self.flow_units)
+
+    @property
     def us_units(self) -> bool:
         """US customary units (ft, ft3, cfs): what SWMM assumes for CFS, GPM and MGD flows."""
         return self.flow_units in US_UNITS
@@ -206,29 +208,46 @@ def _text(path: Path) -> InpText:
     return text
 
 
-def _rows(text: InpText, section: str) -> list[Row]:
-    return [Row(tuple(_split(body)), line) for line, body in text.bodies(section)]
+def _rows(text: InpText, section: str, units: ModelUnits | None = None) -> list[Row]:
+    """The rows of ``section``; with ``units``, their numbers converted to SI."""
+    rows = [(_split(body), line) for line, body in text.bodies(section)]
+    if units is not None and not units.identity:
+        si = si_section(section, [toks for toks, _ in rows], units)
+        rows = [(toks, line) for toks, (_, line) in zip(si, rows, strict=True)]
+    return [Row(tuple(toks), line) for toks, line in rows]
 
 
 def read_rows(path: Path) -> dict[str, list[Row]]:
-    """``{SECTION: [Row, ...]}`` with comments and blank lines removed, lines kept."""
+    """``{SECTION: [Row, ...]}`` with comments and blank lines removed, lines kept, numbers
+    in SI."""
     text = _text(path)
-    return {section: _rows(text, section) for section in text.sections}
+    units = _units(path, text)
+    return {section: _rows(text, section, units) for section in text.sections}
+
+
+def _units(path: Path, text: InpText) -> ModelUnits:
+    """The model's units; an unknown FLOW_UNITS is an :class:`InpParseError` at its line."""
+    options = _rows(text, "OPTIONS")
+    try:
+        return model_units({"OPTIONS": [list(r.tokens) for r in options]})
+    except ValueError as exc:
+        line = next((r.line for r in options if r.tokens[0].upper() == "FLOW_UNITS"), 0)
+        raise InpParseError(path, line, f"[OPTIONS] FLOW_UNITS: {exc}") from None
 
 
 class _Rows(Mapping[str, list[Row]]):
     """The rows of a section, split when it is first asked for (most of a .inp is time series,
     which :func:`read_inp` only counts)."""
 
-    def __init__(self, text: InpText) -> None:
-        self.text = text
+    def __init__(self, text: InpText, units: ModelUnits | None = None) -> None:
+        self.text, self.units = text, units
         self._done: dict[str, list[Row]] = {}
 
     def __getitem__(self, section: str) -> list[Row]:
         if section not in self.text.sections:
             raise KeyError(section)
         if section not in self._done:
-            self._done[section] = _rows(self.text, section)
+            self._done[section] = _rows(self.text, section, self.units)
         return self._done[section]
 
     def __iter__(self) -> Iterator[str]:
@@ -284,11 +303,12 @@ def read_inp(path: str | Path) -> InpModel:
     """Read ``path`` into an :class:`InpModel`; raises :class:`InpParseError` with the line."""
     path = Path(path)
     text = _text(path)
-    sections = _Rows(text)
     model = InpModel(path=path)
-    for row in sections.get("OPTIONS", []):
+    for row in _Rows(text).get("OPTIONS", []):
         if len(row.tokens) >= 2:
             model.options[row.tokens[0].upper()] = row.tokens[1]
+    units = _units(path, text)
+    sections = _Rows(text, units)  # every number SI from here on
     _read_curves(path, sections, model)
     _count_series(text, model.timeseries)
     _read_nodes(path, sections, model)

@@ -1,6 +1,7 @@
 """Reading SWMM's report file (``.rpt``): the continuity blocks and the node and link summaries.
 
-SWMM's report prints volumes in 10^6 litres (CMS models) and converts them from its internal
+SWMM's report prints volumes in 10^6 litres (SI models) or 10^6 US gallons (US models), read
+into m3 by the factors of :mod:`solver.swmm.units`; it converts them from its internal
 cubic feet with a slightly different factor than the toolkit getters do; the two differ by
 about 0.011 %, far below anything reported here.
 """
@@ -12,8 +13,10 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-#: m3 per report volume unit (the second volume column of SWMM's continuity tables).
-_VOLUME_UNITS = {"10^6 ltr": 1000.0, "10^6 gal": 3785.411784}
+from solver.swmm.units import UNITS
+
+#: the report's volume units (the second volume column of SWMM's continuity tables)
+_VOLUME_UNITS = ("10^6 ltr", "10^6 gal")
 
 _RULE = re.compile(r"^\s*\*{5,}")  # banner rows (continuity banners also carry units)
 _DOTS = re.compile(r"^\s*(?P<label>[A-Za-z][A-Za-z ()%]*?)\s*\.{2,}\s*(?P<values>.*)$")
@@ -57,9 +60,9 @@ def _block(lines: list[str], title: str) -> tuple[str, list[str]]:
 
 
 def _unit(text: str) -> float:
-    for unit, factor in _VOLUME_UNITS.items():
+    for unit in _VOLUME_UNITS:
         if unit in text:
-            return factor
+            return UNITS[unit][1]
     raise ReportError(f"unknown volume units in {text.strip()[:80]!r}")
 
 
@@ -135,5 +138,5 @@ def parse_report(text: str) -> Report:
 
 
 def read_report(path: str | Path) -> Report:
-    """Parse a SWMM .rpt file (CMS or CFS flow units)."""
+    """Parse a SWMM .rpt file (any flow units: its volumes in m3)."""
     return parse_report(Path(path).read_text(encoding="utf-8", errors="replace"))

@@ -36,9 +36,8 @@ LIMIT = re.compile(r"^\s+limit: link (\S+) <= (\S+) m3/s")
 ELEMENT = re.compile(r"tank \S+:|\[OPTIONS\] FLOW_UNITS|\[STORAGE\]|inflow of \S+|\.inp:\d+:")
 
 
-#: model -> what must happen: "ok" (check accepts the draft), a text the refusal names, or
-#: None (either: US models are refused today, and may be converted one day)
-MODELS: dict[str, str | None] = {
+#: model -> what must happen: "ok" (check accepts the draft) or a text the refusal names
+MODELS: dict[str, str] = {
     "pystorms:theta": "ok",
     "pystorms:zeta": "ok",  # Astlingen's model
     "weirtank": "ok",
@@ -50,10 +49,15 @@ MODELS: dict[str, str | None] = {
     "model_rain": "ok",  # a MaxFlow-less limit on an uncontrolled tank's conduit
     "gamma_cms": "ok",  # the issue's tank of 1,048,170 (init) and 942,563 (check)
     "epsilon_cms": "ok",  # weirs after a conduit; inflow w8 measured at weir ISD009
-    "model_storage_pump": None,
-    "model_storage_pump_MGD": None,
-    "model_full_features": None,
-    "model_bad_input_1": None,
+    "pystorms:gamma": "ok",  # CFS, read in SI
+    "pystorms:epsilon": "ok",  # CFS, read in SI
+    "pystorms:alpha": "no [STORAGE] nodes",
+    "pystorms:beta": "tank ST0: orifice R0: only rectangular orifices are supported",
+    "pystorms:delta": "tank basin_C: no orifice, weir or pump leaves it",
+    "model_storage_pump": "tank SU1: no link leaves it (filled by pump P1)",  # CFS
+    "model_storage_pump_MGD": "tank SU1: no link leaves it (filled by pump P1)",  # MGD
+    "model_full_features": "model_full_features.inp:",
+    "model_bad_input_1": "model_bad_input_1.inp:",
 }
 
 
@@ -131,16 +135,17 @@ def test_init_refuses_a_pump_into_a_dead_end_and_writes_nothing(tmp_path):
     assert "nothing written" in res.stderr
 
 
-def test_init_refuses_a_us_model_naming_its_flow_units(tmp_path):
+def test_init_drafts_a_us_model_in_si(tmp_path):
+    """pystorms' gamma is in CFS: its tank 1 of 942,563 ft3 (the issue's) is 26,690 m3 at a
+    depth of 10 ft (3.048 m), and the draft says the model was converted."""
     out = tmp_path / "net.toml"
-    res = runner.invoke(
-        app, ["network", "init", str(pyswmm_model("model_storage_pump")), "--out", str(out)]
+    res = runner.invoke(app, ["network", "init", "pystorms:gamma", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "gamma: 11 tanks from gamma.inp (in CFS, read in SI)" in res.stdout
+    assert numbers(res.stdout)[0]["1"][:2] == ("26690.4", "3.048")
+    assert "# The model is in CFS (lengths in ft, areas in ft2, volumes in ft3, flows in cfs)" in (
+        out.read_text()
     )
-    if res.exit_code == 0:  # US units read one day: then check accepts the draft
-        assert runner.invoke(app, ["network", "check", str(out)]).exit_code == 0
-        return
-    assert res.exit_code == 2 and not out.exists()
-    assert "[OPTIONS] FLOW_UNITS: the model's flow units are CFS" in res.stderr
 
 
 def test_check_lists_every_problem_of_a_description_in_one_run_on_stdout(tmp_path):

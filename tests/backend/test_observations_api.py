@@ -175,7 +175,7 @@ def test_a_batch_with_bad_rows_is_rejected_whole_with_every_problem(api: Api) ->
             _obs(5, "T2", "depth", -0.1),  # negative
             _obs(5, "T3", "depth", 5.3),  # above the full 5 m by more than 5 %
             {"time": "yesterday", "sensor": "T4", "quantity": "depth", "value": 1.0},
-            _obs(5, "T5", "depth", 1.0, "ft"),  # unknown unit
+            _obs(5, "T5", "depth", 1.0, "fathom"),  # unknown unit
             _obs(5, "T6", "level", 1.0),  # unknown quantity
             _obs(5, "T6", "volume", 700.0),  # above T6's 600 m3 by more than 5 %
         ]
@@ -193,7 +193,7 @@ def test_a_batch_with_bad_rows_is_rejected_whole_with_every_problem(api: Api) ->
         (8, "value"),
     }
     msgs = " | ".join(p["msg"] for p in r.json()["detail"])
-    assert "T99" in msgs and "ft" in msgs and "tolerance of 5%" in msgs
+    assert "T99" in msgs and "fathom" in msgs and "tolerance of 5%" in msgs
     assert len(_rows(api)) == before
     # the same in CSV: the problems name the file's lines and columns
     body = (
@@ -203,7 +203,7 @@ def test_a_batch_with_bad_rows_is_rejected_whole_with_every_problem(api: Api) ->
         f"{_iso(5)},T2,depth,-0.1,m\n"
         f"{_iso(5)},T3,depth,530,cm\n"
         f"soon,T4,depth,1.0,m\n"
-        f"{_iso(5)},T5,depth,1.0,ft\n"
+        f"{_iso(5)},T5,depth,1.0,fathom\n"
     ).encode()
     r = api.client.post(URL, content=body, headers={**api.write, "Content-Type": "text/csv"})
     assert r.status_code == 422

@@ -182,7 +182,7 @@ def test_a_unit_that_cannot_be_converted() -> None:
     assert field == "series[0].header.units"
     assert msg == (
         "location 'w1', parameter 'inflow': unit 'ft3/s' cannot be converted; known "
-        "units: m3/s, m^3/s, l/s, m3/h"
+        "units: m3/s, m^3/s, l/s, m3/h, cfs, gpm, mgd"
     )
 
 

@@ -38,7 +38,7 @@ def complete(text: str) -> str:
         r"receiving = \"flooding\" .*": 'receiving = "surface"',
         r"receiving = \"CREEK\" .*": 'receiving = "creek"',
         r"(overflow_weight = 1000) +# TODO: .*": r"\1",
-        r"(max_flow = 2.768 +# m3/s \(model flow units\)); TODO: .*": r"\1",
+        r"(max_flow = 2.768 +# m3/s); TODO: .*": r"\1",
         r"# event_series = .*\n": "",
         r"(rule = \"computed\" +# [^;\n]+); TODO: .*": r"\1",
     }

@@ -62,7 +62,7 @@ class ModelChecker:
     def run(self) -> list[Problem]:
         d, m = self.d, self.m
         if (refusal := units_refusal(m.flow_units)) is not None:
-            self.add(("inp",), refusal, "a model with FLOW_UNITS CMS")
+            self.add(("inp",), refusal, "FLOW_UNITS CFS, GPM, MGD, CMS, LPS or MLD")
         if d.wwtp_outfall is not None and d.wwtp_outfall not in m.outfalls:
             self.add(
                 ("wwtp_outfall",),

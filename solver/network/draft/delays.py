@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from solver.network.draft.draft import Draft
+from solver.swmm import ModelUnits
 
 
 @dataclass(frozen=True)
@@ -58,9 +59,10 @@ def record_flows(
         rows: list[list[float]] = []
         with Simulation(str(copy)) as sim:
             objs = [Links(sim)[name] for name in links]
+            units = ModelUnits(str(sim.flow_units).upper())
             sim.step_advance(int(sample_s))
             for _ in sim:
-                rows.append([lk.flow for lk in objs])
+                rows.append([units.to_si(lk.flow, "flow") for lk in objs])
     data = np.array(rows, dtype=float).reshape(-1, len(links))
     return {name: data[:, i] for i, name in enumerate(links)}
 

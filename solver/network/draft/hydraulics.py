@@ -123,8 +123,7 @@ def full_flow(model: InpModel, link: Link) -> tuple[float, float] | None:
     if ar is None or link.roughness <= 0.0:
         return None
     area, radius = ar
-    k = 1.486 if model.us_units else 1.0
-    v = k / link.roughness * radius ** (2.0 / 3.0) * math.sqrt(conduit_slope(model, link))
+    v = 1.0 / link.roughness * radius ** (2.0 / 3.0) * math.sqrt(conduit_slope(model, link))
     barrels = model.xsections[link.name].barrels or 1
     return v, v * area * barrels
 

@@ -58,6 +58,11 @@ def draft_to_toml(d: Draft, network: Network | None = None) -> str:
         "# this file names what the model cannot tell. Check every line marked TODO, then run",
         "# `ccmpc network check` on this file.",
     ]
+    if not m.units.identity:
+        out.append(
+            f"# The model is in {m.flow_units} ({m.units.describe()}); every number here is SI"
+            " (m, m2, m3, m3/s), converted as the model is read."
+        )
     out += [f"# CANNOT HANDLE: {c}" for c in d.cannot]
     out += [
         "",
@@ -149,7 +154,7 @@ def draft_to_toml(d: Draft, network: Network | None = None) -> str:
             "",
             "[[limits]]",
             line("link", q(lim.link), lim.why),
-            line("max_flow", num(lim.max_flow), "m3/s (model flow units)", lim.todo or ""),
+            line("max_flow", num(lim.max_flow), "m3/s", lim.todo or ""),
         ]
     out += [
         "",
@@ -255,7 +260,8 @@ def draft_summary(d: Draft, network: Network) -> str:
     check``)."""
     from solver.network.types import outlet_text
 
-    out = [f"{d.name}: {len(d.tanks)} tanks from {d.model.path.name}"]
+    units = "" if d.model.units.identity else f" (in {d.model.flow_units}, read in SI)"
+    out = [f"{d.name}: {len(d.tanks)} tanks from {d.model.path.name}{units}"]
     for t in network.tanks:
         ctrl = " (controlled)" if t.controlled else ""
         delay = f", delay {t.delay}" if t.downstream != "WWTP" else ""
