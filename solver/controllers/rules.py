@@ -31,6 +31,11 @@ def unavailable(name: str, network: Network) -> str | None:
         return (
             f'network {network.name} has no equal-filling-degree rule: [controllers.efd] is "none"'
         )
+    if name in ("mpc", "ccmpc") and not network.controlled:
+        return (
+            f"network {network.name} has no controlled tank ([[tanks]] controlled = true): "
+            "nothing for an MPC to operate"
+        )
     return None
 
 

@@ -166,11 +166,16 @@ def _mean_inflows(
     cum = np.concatenate([np.zeros((1, q.shape[1])), np.cumsum(seg, axis=0)])
     steps = int(math.ceil(duration / network.dt - 1e-9))
     edges = np.minimum(np.arange(steps + 1) * network.dt, duration)
-    vol = np.stack([np.interp(edges, t, cum[:, j]) for j in range(q.shape[1])], axis=1)
+    vol = np.empty((len(edges), q.shape[1]))  # also for a network without inflows
+    for j in range(q.shape[1]):
+        vol[:, j] = np.interp(edges, t, cum[:, j])
     per_link = np.diff(vol, axis=0) / np.diff(edges)[:, None]  # mean flow per step and link
     col = {name: j for j, name in enumerate(links)}
 
     def cols(w: Inflow) -> list[int]:
         return [col[link] for link in w.links] + [col[_runoff(sc)] for sc in w.subcatchments]
 
-    return np.stack([per_link[:, cols(w)].sum(axis=1) for w in network.inflows], axis=1)
+    out = np.zeros((steps, len(network.inflows)))
+    for i, w in enumerate(network.inflows):
+        out[:, i] = per_link[:, cols(w)].sum(axis=1)
+    return out

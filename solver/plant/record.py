@@ -51,8 +51,9 @@ class PlantIndex:
         ctrl_tanks = [tanks[network.tank_index[t.name]] for t in network.controlled]
         orifices = [sim.index("LINK", t.orifice.name) for t in network.controlled]
         structures = [sim.index("NODE", node) for node, _, _ in network.structures()]
-        balance_ok = np.array(
-            [sim.single_outlet(li, ni) for li, ni in zip(orifices, ctrl_tanks, strict=True)]
+        balance_ok = np.array(  # bool also when no tank is controlled (an empty array)
+            [sim.single_outlet(li, ni) for li, ni in zip(orifices, ctrl_tanks, strict=True)],
+            dtype=bool,
         )
         wwtp = sim.index("NODE", network.wwtp_outfall)
         return cls(tanks, orifices, ctrl_tanks, structures, wwtp, balance_ok)
