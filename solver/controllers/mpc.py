@@ -342,20 +342,43 @@ class MPCController:
         settings: dict[str, float] = {}
         planned: dict[str, float] = {}
         applied = np.zeros(self.model.nu)
+        flows = np.maximum(plan.u[0], 0.0)
+        at_bound = [
+            float(flows[jj]) >= self._limit_now(jj, volumes[i]) * (1.0 - 1e-4)
+            for jj, i in enumerate(self.ctrl)
+        ]
+        caps = self._limit_caps(flows, at_bound)
         for jj, i in enumerate(self.ctrl):
             tk = tanks[i]
             depth = tk.depth(volumes[i])
-            q = float(max(plan.u[0, jj], 0.0))
-            if q >= self._limit_now(jj, volumes[i]) * (1.0 - 1e-4):
+            q = float(flows[jj])
+            if at_bound[jj]:
                 # the plan asks for all the outlet can pass: open fully (the model's bound
-                # lies up to 5 % below the real orifice curve)
-                s = 1.0
+                # lies up to 5 % below the real orifice curve), but not past what a flow
+                # limit downstream leaves it (pumptank: 103 m3 over the plant's limit)
+                full = tk.orifice.flow(1.0, depth)
+                s = 1.0 if full <= caps[jj] else tk.orifice.setting_for_flow(caps[jj], depth)
             else:
                 s = tk.orifice.setting_for_flow(q, depth)
             settings[tk.orifice.name] = s
             planned[tk.orifice.name] = q
             applied[jj] = tk.orifice.flow(s, depth)
         return settings, planned, applied
+
+    def _limit_caps(self, flows: np.ndarray, at_bound: list[bool]) -> np.ndarray:
+        """The most each outlet may pass now under the flow limits its path crosses: its
+        planned flow plus its share of what each limit leaves (shared equally among the
+        outlets the plan has at their bound); infinite under none."""
+        caps = np.full(len(self.ctrl), np.inf)
+        index = {t.name: jj for jj, t in enumerate(self.network.controlled)}
+        for lim in self.network.limits:
+            members = [index[n] for n in lim.tanks if n in index]
+            room = max(lim.max_flow - float(sum(flows[jj] for jj in members)), 0.0)
+            takers = [jj for jj in members if at_bound[jj]]
+            for jj in members:
+                share = room / len(takers) if takers and jj in takers else 0.0
+                caps[jj] = min(caps[jj], float(flows[jj]) + share)
+        return caps
 
     def _fall_back(
         self, volumes: np.ndarray, fixed: Mapping[str, float] | None = None

@@ -134,8 +134,9 @@ def test_closed_loop_balances_and_the_mpc_respects_the_plant(
     assert above["static"] > 400.0  # the pump at full speed gives more than the plant takes
     for c in ("mpc", "ccmpc"):
         # the MPC holds the limit but for the storm's rise, when the tank fills within a step
-        # at a speed set for its depth at the start of the step (and opens fully while the
-        # linear bound beta V is below the limit)
-        assert above[c] < 0.25 * above["static"], c  # measured: 108 against 579 m3
+        # at a speed set for its depth at the start of the step; opening fully where the
+        # plan asks for all the pump can pass stops at what the limit leaves (it did not:
+        # 108 m3 above, 103 of them at full speed)
+        assert above[c] < 0.05 * above["static"], c  # measured: 17.4 against 579 m3
         # holding the plant's limit costs flooding: what static sends on, the MPC stores
         assert runs[c].kpis.wwtp < runs["static"].kpis.wwtp
