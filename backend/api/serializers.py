@@ -29,6 +29,7 @@ from backend.services.sweeps import SweepStatus
 from backend.services.traces import TraceWindow
 from solver.evaluation import TraceNames
 from solver.network import Network
+from solver.swmm import SI_UNIT, UNITS, display_unit
 from storage import repository as repo
 from storage.models import Forecast, ForecastKind, Ingestion, JobKind, Run
 
@@ -282,6 +283,27 @@ def network_out(network: Network, default: bool = True) -> dict[str, Any]:
         "traces": TraceNames(network).catalogue(),
         # what a fallback applies: its rule by name, settings and flows per limit (full tanks)
         "safe_rule": network.safe_rule.to_dict(),
+        **display_out(network),
+    }
+
+
+#: the dimensions a display converts, and the SI unit every value of the API is in
+DISPLAYED = ("length", "area", "volume", "flow", "rain")
+
+
+def display_out(network: Network) -> dict[str, Any]:
+    """The units of the network's values (``units``: SI, what is stored and sent) and the units
+    its description displays them in (``display_units``: ``si`` or ``us``; ``display``: per
+    dimension the unit shown and ``per_unit``, the SI value of one of it: shown = value /
+    per_unit)."""
+    system = network.display_units
+    return {
+        "units": {d: SI_UNIT[d] for d in DISPLAYED},
+        "display_units": system,
+        "display": {
+            d: {"unit": display_unit(d, system), "per_unit": UNITS[display_unit(d, system)][1]}
+            for d in DISPLAYED
+        },
     }
 
 

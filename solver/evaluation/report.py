@@ -26,6 +26,7 @@ import io
 import json
 import math
 import os
+import re
 import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ from solver.controllers import CONTROLLERS
 from solver.evaluation.extra import extra_tables
 from solver.evaluation.kpi import KPIs, cso_percent_change, wwtp_percent_change
 from solver.evaluation.tables import Row, RowKind, Scenario, ScenarioLike, Table
+from solver.swmm import display_unit, to_display
 
 RIVER_PCT, CREEK_PCT, TOTAL_PCT = "R. %", "C. %", "Tot. %"
 WWTP_VOL, WWTP_PCT = "WWTP Vol.", "Imp. %"
@@ -92,6 +94,10 @@ class Report:
 
     def to_markdown(self) -> str:
         return to_markdown(self)
+
+    def in_units(self, system: str) -> Report:
+        """This report as a display in ``system`` shows it (:func:`in_display_units`)."""
+        return in_display_units(self, system)
 
     def to_csv(self) -> str:
         return to_csv(self)
@@ -217,6 +223,44 @@ def build_report(
     wwtp = Table("wwtp", "Volume to the WWTP (m3)", "", columns, tuple(wwtp_rows))
     extra = extra_tables(items, floor)
     return Report(title=title, scenarios=items, cso=cso, wwtp=wwtp, extra=extra)
+
+
+def in_display_units(report: Report, system: str) -> Report:
+    """``report`` for display in ``system`` (a network's ``display_units``): ``si`` as it is;
+    ``us`` with every volume row in ft3 and the units in the titles (m3, m3/s) those of the
+    display (ft3, cfs). Percentages, counts and hours have no unit. The KPIs stay SI."""
+    if system == "si":
+        return report
+    vol, flow = display_unit("volume", system), display_unit("flow", system)
+
+    def title(text: str) -> str:
+        text = re.sub(
+            r"([0-9.]+) m3/s",
+            lambda m: f"{to_display(float(m.group(1)), 'flow', system):.3g} {flow}",
+            text,
+        )
+        return text.replace("(m3)", f"({vol})")
+
+    def table(t: Table) -> Table:
+        rows = tuple(
+            Row(
+                r.label,
+                r.kind,
+                tuple(None if v is None else to_display(v, "volume", system) for v in r.values),
+            )
+            if r.kind == "volume"
+            else r
+            for r in t.rows
+        )
+        return Table(t.name, title(t.title), t.corner, t.columns, rows)
+
+    return Report(
+        title=report.title,
+        scenarios=report.scenarios,
+        cso=table(report.cso),
+        wwtp=table(report.wwtp),
+        extra=tuple(table(t) for t in report.extra),
+    )
 
 
 # --- rendering ---------------------------------------------------------------------------------

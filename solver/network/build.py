@@ -197,6 +197,7 @@ class Builder:
             if d.figures
             else {},
             default_event=default,
+            display_units=d.display_units,
         )
 
     def collect(self, loc: Loc, build: Callable[..., T], *args: Any) -> T | None:

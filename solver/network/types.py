@@ -267,6 +267,7 @@ class Network:
     figure_tanks: tuple[str, ...] = ()  # the tanks of the volume figures
     figure_windows: dict[str, tuple[float, float]] = field(default_factory=dict)  # event -> days
     default_event: str = MODEL_EVENT
+    display_units: str = "si"  # "si" or "us": what reports and the dashboard show (SI inside)
 
     @cached_property
     def tank_index(self) -> dict[str, int]:

@@ -63,7 +63,8 @@ class SimulationResult:
 
     def report(self, params: RunParams) -> Report:
         """The CSO and WWTP tables of this one run of ``params`` (what ``simulate`` and
-        ``twin`` print)."""
+        ``twin`` print), in the units the network's description displays (``display_units``:
+        ``us`` shows ft3 and cfs; the KPIs stay SI)."""
         scenario = Scenario(
             controller_label(params.controller),
             params.controller,
@@ -71,7 +72,7 @@ class SimulationResult:
             params.to_dict(),
             dict(self.timings),
         )
-        return build_report([scenario])
+        return build_report([scenario]).in_units(shared_network(params.network).display_units)
 
     def to_dict(self, traces: bool = False) -> dict[str, Any]:
         """JSON-safe (NaN becomes None); traces only when asked for."""

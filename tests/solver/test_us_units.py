@@ -179,3 +179,41 @@ def test_uploads_accept_us_units() -> None:
     assert cfs is not None and cfs.tolist() == pytest.approx([0.028316846592, 0.056633693184])
     inches = convert(np.array([0.1]), "in", RAIN_UNITS, 300.0)  # 0.1 in in 5 minutes
     assert inches is not None and inches[0] == pytest.approx(30.48)
+
+
+def test_display_units_us_show_ft3_and_cfs_and_store_si(tmp_path: Path) -> None:
+    """``display_units = "us"``: the report tables (what simulate prints) in ft3 and cfs, the
+    API's network in SI with its display units beside; the KPIs stay m3."""
+    from backend.api.serializers import network_out
+
+    desc = _twin(tmp_path, "weirtank", "CFS")
+    text = desc.read_text().replace('name = "weirtank"', 'name = "weirtank"\ndisplay_units = "us"')
+    desc.write_text(text)
+    net = load_network(str(desc))
+    assert net.display_units == "us"
+    params = RunParams(network=str(desc), controller="static")
+    result = run(params, tmp_path / "w")
+    report = result.report(params)
+    md = report.to_markdown()
+    assert "**CSO volume (ft3)**" in md and "**Volume balance (ft3)**" in md and "(m3)" not in md
+    assert "spilling: > 0.0353 cfs" in md
+    ft3 = 0.3048**3
+    assert report.wwtp.value("WWTP Vol.", 0) == pytest.approx(result.kpis.wwtp / ft3)
+    assert report.table("balance").value("Residual %", 0) == pytest.approx(
+        result.kpis.accounting()["residual_pct"]
+    )
+    out = network_out(net)
+    assert (
+        out["units"]["volume"] == "m3" and out["tanks"][0]["max_volume"] == net.tanks[0].max_volume
+    )
+    assert out["display_units"] == "us"
+    assert out["display"]["volume"] == {"unit": "ft3", "per_unit": pytest.approx(ft3)}
+    assert out["display"]["flow"]["unit"] == "cfs" and out["display"]["length"]["unit"] == "ft"
+    si = network_out(load_network("theta"))
+    assert si["display_units"] == "si" and si["display"]["volume"] == {
+        "unit": "m3",
+        "per_unit": 1.0,
+    }
+    desc.write_text(text.replace('display_units = "us"', 'display_units = "imperial"'))
+    [bad] = [p for p in check(desc) if p.path == "display_units"]
+    assert bad.message == "unknown display units, got 'imperial'" and bad.allowed == '"si" or "us"'

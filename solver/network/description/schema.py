@@ -175,6 +175,9 @@ class NetworkDescription(BaseModel):
     # the network has limits, else fully open (solver.network.safe_rule)
     safe_rule: SafeRuleSpec | None = None
     figures: FiguresSpec | None = None
+    # the units the report tables, the API's unit fields and the dashboard show ("us": ft,
+    # ft3, cfs); what is computed and stored is SI either way
+    display_units: Literal["si", "us"] = "si"
 
     def receiving(self) -> dict[str, float]:
         """The receiving waters and their weights, in the file's order."""
@@ -317,7 +320,9 @@ def schema_problems(exc: ValidationError, lines: dict[Loc, int]) -> list[Problem
         else:
             allowed = _ALLOWED.get(kind, "")
             msg = err["msg"] if kind != "missing" else "required key missing"
-        if kind == "literal_error":  # "none" or a table: say both
+        if kind == "literal_error" and loc == ("display_units",):
+            allowed, msg = '"si" or "us"', "unknown display units"
+        elif kind == "literal_error":  # "none" or a table: say both
             allowed, msg = '"none" or a table', 'neither "none" nor a table'
         if kind != "missing" and "input" in err and not isinstance(err["input"], dict | list):
             msg += f", got {err['input']!r}"
