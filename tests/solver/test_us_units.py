@@ -217,3 +217,24 @@ def test_display_units_us_show_ft3_and_cfs_and_store_si(tmp_path: Path) -> None:
     desc.write_text(text.replace('display_units = "us"', 'display_units = "imperial"'))
     [bad] = [p for p in check(desc) if p.path == "display_units"]
     assert bad.message == "unknown display units, got 'imperial'" and bad.allowed == '"si" or "us"'
+
+
+def test_the_twin_reads_depths_and_rain_in_si(tmp_path: Path) -> None:
+    """What the digital twin's sensors show (SWMM's node depth and gauge intensity, read
+    straight from the engine) of the CFS twin is the SI model's: m and mm/h."""
+    from solver.plant import Plant
+
+    desc = _twin(tmp_path, "weirtank", "CFS")
+    readings = []
+    for toml in (DATA / "weirtank.toml", desc):
+        net = load_network(str(toml))
+        with Plant(net, "model", tmp_path / net.inp_path.stem) as plant:
+            for _ in range(8):  # 40 minutes into the storm
+                plant.advance()
+            readings.append(plant.observe())
+    si, us = readings
+    assert si.rain["G1"] > 10.0 and us.rain["G1"] == pytest.approx(si.rain["G1"], rel=1e-6)
+    for tank in ("T1", "T2"):
+        assert si.depth[tank] > 0.1
+        assert us.depth[tank] == pytest.approx(si.depth[tank], rel=2e-3)
+        assert us.volume[tank] == pytest.approx(si.volume[tank], rel=2e-3)
