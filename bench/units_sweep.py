@@ -6,7 +6,7 @@ Prints the table of docs/networks.md: the model's flow units, its tanks and cont
 outlets, the spill (every flooded node and overflow structure, m3) all open and with the MPCs,
 the balance's residual against SWMM's continuity error, or init's refusal.
 
-    python bench/units_sweep.py                  # all of them; 10-20 minutes on a busy machine
+    python bench/units_sweep.py                  # all of them: about 3 minutes
     python bench/units_sweep.py --only gamma     # one
     python bench/units_sweep.py --workdir DIR    # keep the folder (descriptions, .json)
 """
