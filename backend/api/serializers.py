@@ -29,7 +29,7 @@ from backend.services.sweeps import SweepStatus
 from backend.services.traces import TraceWindow
 from solver.evaluation import TraceNames
 from solver.network import Network
-from solver.swmm import SI_UNIT, UNITS, display_unit
+from solver.swmm import OBSERVATION_UNITS, SI_UNIT, UNITS, display_unit
 from storage import repository as repo
 from storage.models import Forecast, ForecastKind, Ingestion, JobKind, Run
 
@@ -295,10 +295,12 @@ def display_out(network: Network) -> dict[str, Any]:
     """The units of the network's values (``units``: SI, what is stored and sent) and the units
     its description displays them in (``display_units``: ``si`` or ``us``; ``display``: per
     dimension the unit shown and ``per_unit``, the SI value of one of it: shown = value /
-    per_unit)."""
+    per_unit); ``observation_units``: per quantity the units POST /observations accepts, the
+    SI one first: what a gateway may send)."""
     system = network.display_units
     return {
         "units": {d: SI_UNIT[d] for d in DISPLAYED},
+        "observation_units": {q: list(names) for q, (_, names) in OBSERVATION_UNITS.items()},
         "display_units": system,
         "display": {
             d: {"unit": display_unit(d, system), "per_unit": UNITS[display_unit(d, system)][1]}

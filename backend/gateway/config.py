@@ -41,8 +41,10 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError, model_validator
 
-#: the units the service converts (docs/operations.md, "Observations in")
-UNITS = {"depth": ("m", "cm", "mm"), "volume": ("m3", "l")}
+#: the SI unit of each quantity (the default); the gateway sends the unit it is given on and the
+#: service converts: which units it accepts the service says (GET /networks/{name}
+#: ``observation_units``), checked when the gateway starts (loop.Gateway.describe)
+SI = {"depth": "m", "volume": "m3"}
 
 
 class GatewayConfigError(ValueError):
@@ -183,11 +185,8 @@ class TankMap(_Section):
 
     @model_validator(mode="after")
     def _check(self) -> TankMap:
-        if self.unit not in UNITS[self.quantity]:
-            raise ValueError(
-                f"unit: {self.unit!r} is not a unit of {self.quantity} "
-                f"({', '.join(UNITS[self.quantity])})"
-            )
+        if not self.unit.strip():
+            raise ValueError(f"unit: empty; give a unit of {self.quantity} ({SI[self.quantity]})")
         if not (math.isfinite(self.scale) and self.scale != 0 and math.isfinite(self.offset)):
             raise ValueError("scale must be finite and not 0, offset finite")
         return self

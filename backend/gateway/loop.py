@@ -252,11 +252,28 @@ class Gateway:
             for o in self.cfg.outlets
             if o not in controlled
         ]
+        problems += self._unit_problems(body)
         if problems:
             raise GatewayError(f"network {self.cfg.network!r}: " + "; ".join(problems))
         missing = sorted(controlled - set(self.cfg.outlets))
         if missing:
             self.log(f"outlets not mapped, not driven by this gateway: {', '.join(missing)}")
+
+    def _unit_problems(self, body: dict[str, Any]) -> list[str]:
+        """The tanks whose unit the service does not accept (its ``observation_units``, matched
+        case-insensitively as the service matches them; none: a service that does not say)."""
+        accepted = body.get("observation_units")
+        if not isinstance(accepted, dict):
+            return []
+        out = []
+        for name, m in self.cfg.tanks.items():
+            units = [str(u) for u in accepted.get(m.quantity, [])]
+            if m.unit.strip().casefold() not in {u.casefold() for u in units}:
+                out.append(
+                    f"tanks.{name}.unit: {m.unit!r} is not a unit of {m.quantity} the service "
+                    f"accepts ({', '.join(units)})"
+                )
+        return out
 
     # --- levels in -------------------------------------------------------------------------
 

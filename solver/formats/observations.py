@@ -20,18 +20,13 @@ from solver.formats.csvfile import Csv, number, read_csv
 from solver.formats.json_docs import _json_type, _load_json
 from solver.formats.problems import Full, Problems, UploadError, short
 from solver.formats.timeaxis import fmt_time, parse_time, time_problem
-from solver.swmm import accepted
+from solver.swmm import OBSERVATION_UNITS, accepted
 
 #: a depth (volume) may exceed the tank's full depth (maximum volume) by this fraction of it: a
 #: level sensor reads a little above the crest while the tank overflows
 TOLERANCE = 0.05
-#: the units each quantity accepts (their factors: the one table of solver.swmm.units)
-_ACCEPTED: dict[str, tuple[str, tuple[str, ...]]] = {
-    "depth": ("length", ("m", "cm", "mm", "ft", "in")),
-    "volume": ("volume", ("m3", "m^3", "m³", "l", "ft3", "gal", "Mgal")),
-    "flow": ("flow", ("m3/s", "m^3/s", "m³/s", "l/s", "cfs", "gpm", "MGD")),
-    "rain": ("rain", ("mm/h", "mm/hr", "in/h", "in/hr")),
-}
+#: the units each quantity accepts (their names and factors: the one table of solver.swmm.units)
+_ACCEPTED = OBSERVATION_UNITS
 #: per quantity: its SI unit (the unit stored, and the default when none is sent) and the units
 #: accepted, with their factor to the SI unit (matched case-insensitively)
 UNITS: dict[str, tuple[str, dict[str, float]]] = {

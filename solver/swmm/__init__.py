@@ -39,6 +39,7 @@ from solver.swmm.report import Report, ReportError, parse_report, read_report
 from solver.swmm.units import (
     DEFAULT_FLOW_UNITS,
     DISPLAY,
+    OBSERVATION_UNITS,
     RAIN_AMOUNTS,
     SI_UNIT,
     UNITS,
@@ -57,6 +58,7 @@ from solver.swmm.units import (
 __all__ = [
     "DEFAULT_FLOW_UNITS",
     "DISPLAY",
+    "OBSERVATION_UNITS",
     "RAIN_AMOUNTS",
     "SI_UNIT",
     "UNITS",

@@ -111,6 +111,15 @@ UNITS: dict[str, tuple[str, float]] = {
     "ft^0.5/s": ("weir_coefficient", math.sqrt(_FT)),
 }
 
+#: per quantity of an observation: its dimension and the units it accepts, its SI unit first
+#: (the service's uploads, solver.formats, and the gateway's map, backend.gateway.config)
+OBSERVATION_UNITS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "depth": ("length", ("m", "cm", "mm", "ft", "in")),
+    "volume": ("volume", ("m3", "m^3", "m³", "l", "ft3", "gal", "Mgal")),
+    "flow": ("flow", ("m3/s", "m^3/s", "m³/s", "l/s", "cfs", "gpm", "MGD")),
+    "rain": ("rain", ("mm/h", "mm/hr", "in/h", "in/hr")),
+}
+
 #: rain given as an amount per time step of its series (mm per unit; divided by the step in
 #: hours to mm/h)
 RAIN_AMOUNTS: dict[str, float] = {"mm": 1.0, "in": 25.4, "kg m-2": 1.0, "m": 1000.0}

@@ -63,7 +63,7 @@ def test_a_good_config_and_its_conversions() -> None:
 @pytest.mark.parametrize(
     ("change", "message"),
     [
-        (lambda d: d["tanks"]["T1"].update(unit="ft"), "tanks.T1.unit: 'ft' is not a unit"),
+        (lambda d: d["tanks"]["T1"].update(unit=" "), "tanks.T1.unit: empty"),
         (lambda d: d["tanks"]["T1"].update(topic="a/b"), "tanks.T1.topic: not used with OPC UA"),
         (lambda d: d["tanks"]["T1"].pop("node"), "tanks.T1.node: missing (OPC UA)"),
         (lambda d: d["tanks"]["T1"].update(scale=0), "tanks.T1: scale must be finite and not 0"),
@@ -84,6 +84,44 @@ def test_a_good_config_and_its_conversions() -> None:
 )
 def test_every_bad_key_is_named(change: Any, message: str) -> None:
     assert message in _problem(change)
+
+
+@pytest.mark.parametrize(
+    ("quantity", "unit", "ok"),
+    [
+        ("depth", "ft", True),
+        ("depth", "in", True),
+        ("depth", "CM", True),  # matched case-insensitively, as the service matches
+        ("volume", "ft3", True),
+        ("volume", "gal", True),
+        ("volume", "Mgal", True),
+        ("depth", "ft3", False),
+        ("volume", "cfs", False),
+        ("depth", "furlong", False),
+    ],
+)
+def test_tank_units_are_those_the_service_accepts(
+    tmp_path: Path, quantity: str, unit: str, ok: bool
+) -> None:
+    """The gateway checks a tank's unit against the service's own list (GET /networks/{name}
+    ``observation_units``, from solver.swmm.units) when it starts, and sends it on."""
+    from backend.api.serializers import network_out
+    from backend.gateway.loop import Gateway, GatewayError
+    from solver.network import load_network
+
+    data = copy.deepcopy(BASE)
+    data["tanks"]["T1"].update(quantity=quantity, unit=unit)
+    cfg = parse_config(data)
+    gw = Gateway(cfg, plant=None, service=None, queue=DiskQueue(tmp_path / "gw.db"))  # type: ignore[arg-type]
+    body = network_out(load_network("astlingen"))
+    assert "ft" in body["observation_units"]["depth"]
+    if ok:
+        gw._check_names(body)
+        assert gw._reading("T1", 2.0, None) is not None
+        assert gw._reading("T1", 2.0, None).unit == unit  # type: ignore[union-attr]
+    else:
+        with pytest.raises(GatewayError, match=f"tanks.T1.unit: '{unit}' is not a unit of"):
+            gw._check_names(body)
 
 
 def test_tokens_are_read_from_the_environment_only(monkeypatch: pytest.MonkeyPatch) -> None:
