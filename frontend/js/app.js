@@ -29,6 +29,7 @@ import * as now from './pages/now.js';
 import * as run from './pages/run.js';
 import * as runs from './pages/runs.js';
 import { errorBox } from './ui.js';
+import { useNetwork } from './units.js';
 import { loadVocabulary } from './vocabulary.js';
 
 const ROUTES = [
@@ -132,6 +133,7 @@ async function route() {
   try {
     await loadVocabulary(); // once: every page reads its names, labels and bounds from it
     if (!ctx.alive()) return;
+    useNetwork(null); // SI until the page names the network it shows (units.js)
     await found.route.page.render(main, ctx);
   } catch (exc) {
     if (!ctx.alive()) return;

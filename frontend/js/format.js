@@ -1,6 +1,7 @@
 // Numbers, times and labels, formatted the same way on every page (en-US separators so that
 // screenshots, exports and tests read alike on every machine).
 
+import { digitsFor, shown, unit } from './units.js';
 import { can, controller } from './vocabulary.js';
 
 const LOCALE = 'en-US';
@@ -24,19 +25,36 @@ export function num(value, digits = 0) {
   return formatter(digits).format(v);
 }
 
-/** A volume in whole m3, as the paper's tables print them ("22,607"). */
-export const volume = (v) => num(v, 0);
+/** A volume (SI, m3) in the display unit of the network in view (units.js), in whole units as
+ *  the paper's tables print them ("22,607"; more decimals for a unit larger than m3: Mgal). */
+export const volume = (v) => num(shown(v, 'volume'), digitsFor('volume', 0));
 
 /** A percent change with 4 decimals, as the paper's tables print them. */
 export const percent = (v) => num(v, 4);
 
-/** A flow in m3/s. */
-export const flow = (v) => num(v, 3);
+/** A flow (SI, m3/s) in the display unit of the network in view, 3 decimals. */
+export const flow = (v) => num(shown(v, 'flow'), digitsFor('flow', 3));
 
+/** A depth or level (SI, m) in the display unit of the network in view, 2 decimals. */
+export const length = (v) => num(shown(v, 'length'), digitsFor('length', 2));
+
+/** A volume per hour (SI, m3/h) in the display unit of volume per hour, whole units. */
+export const volumeRate = (v) => num(shown(v, 'volume'), digitsFor('volume', 0));
+
+/** The units shown (volume, flow, length, rain: those of the network in view, units.js). */
 export const UNIT = {
-  volume: 'm³',
-  flow: 'm³/s',
-  rain: 'mm/h',
+  get volume() {
+    return unit('volume');
+  },
+  get flow() {
+    return unit('flow');
+  },
+  get length() {
+    return unit('length');
+  },
+  get rain() {
+    return unit('rain');
+  },
   setting: '0–1, fraction open',
   time: 'UTC',
 };
@@ -96,7 +114,9 @@ export function describeParams(p = {}) {
   // what the controller reads: γ and p its chance constraints, a and b (and a seed) its
   // forecast, N its optimization
   if (can(p.controller, 'chance_constrained')) parts.push(`γ = ${p.gamma}`, `p = ${boundPercent(p.bound)}`);
-  if (can(p.controller, 'uses_forecast')) parts.push(`a = ${p.scale}`, `b = ${p.offset}`);
+  // b: a flow, in the display unit of the network in view (units.js)
+  const b = Number.isFinite(Number(p.offset)) && p.offset !== null ? Number(shown(p.offset, 'flow').toPrecision(6)) : p.offset;
+  if (can(p.controller, 'uses_forecast')) parts.push(`a = ${p.scale}`, `b = ${b}`);
   if (can(p.controller, 'optimizer')) parts.push(`N = ${p.horizon}`);
   if (can(p.controller, 'uses_forecast') && p.seed !== null && p.seed !== undefined) parts.push(`seed = ${p.seed}`);
   return parts.join(', ');

@@ -1,11 +1,13 @@
 // The paper's tables (Svensen et al., Tables 3-10) from a report of GET /compare or
 // GET /sweeps/{id}/table: the CSO table (T1..T6, P7..P10, River, Creek, Total, R. %, C. %,
 // Tot. %) and the WWTP table (WWTP Vol., Imp. %), one column per scenario, the reference first.
-// Volumes are whole m3 and percents have 4 decimals, as in the paper (solver/evaluation/report.py).
+// Volumes are whole m3 and percents have 4 decimals, as in the paper (solver/evaluation/report.py);
+// the report is SI and its volumes are shown in the display units of the network in view (units.js).
 
 import { h } from './dom.js';
 import { percent, volume } from './format.js';
 import { swatch } from './ui.js';
+import { unit } from './units.js';
 
 /**
  * report: {scenarios: [{label, error, kpis}], tables: {cso, wwtp}}; colors: one per column.
@@ -25,10 +27,10 @@ export function reportTables(report, colors, { percents = true } = {}) {
       paperTable(report.tables.wwtp, colors, okColumns, single, 'table-wwtp', opts),
     ),
     h('p', { class: 'note' }, single
-      ? 'Volumes in m³.'
+      ? `Volumes in ${unit('volume')}.`
       : !percents
-        ? 'Volumes in m³. No percent changes: the runs are not of one event on one network.'
-      : 'Volumes in m³. R. %, C. %, Tot. %: change of the river, creek and total overflow against the reference (positive = less overflow). Imp. %: change of the volume sent to the WWTP (positive = more to the WWTP).'),
+        ? `Volumes in ${unit('volume')}. No percent changes: the runs are not of one event on one network.`
+      : `Volumes in ${unit('volume')}. R. %, C. %, Tot. %: change of the river, creek and total overflow against the reference (positive = less overflow). Imp. %: change of the volume sent to the WWTP (positive = more to the WWTP).`),
     report.scenarios.some((s) => s.error)
       ? h('ul', { class: 'notes' }, report.scenarios.filter((s) => s.error).map((s) => h('li', {}, `${s.label}: ${s.error}`)))
       : null,
@@ -68,7 +70,7 @@ function paperTable(table, colors, okColumns, single, className, { percents = tr
   return h(
     'table',
     { class: ['paper-table', className], dataset: { table: table.name } },
-    h('caption', {}, h('strong', {}, table.title)),
+    h('caption', {}, h('strong', {}, table.title.replace('(m3)', `(${unit('volume')})`))),
     h('thead', {}, head),
     h('tbody', {}, body),
   );

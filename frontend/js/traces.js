@@ -1,7 +1,10 @@
 // The trace catalogue the API serves (GET /network `traces`: every family a run on the network
 // can have; GET /runs/{id} `traces`: the families of that run, with only the names it has).
 // The dashboard finds a trace's name and unit here and never builds one from a pattern: the
-// names belong to solver/evaluation/traces.py.
+// names belong to solver/evaluation/traces.py. Units: the catalogue's are SI (what the API
+// sends); unitText and shown() give them in the display units of the network in view (units.js).
+
+import { readable, shownUnit, shownValues } from './units.js';
 
 export class TraceCatalogue {
   /** families: [{family, names, by_object, unit, ...}] as the API gives them (null: none). */
@@ -37,16 +40,34 @@ export class TraceCatalogue {
     return f ? f.unit : '';
   }
 
-  /** The unit of family `key` for reading ("m³/s"); see unitText. */
+  /** The unit family `key`'s values are shown in, for reading ("m³/s"; "cfs" for a network
+   *  displayed in US units); see unitText. */
   unitText(key, dimensionless = '') {
-    return unitText(this.unit(key), dimensionless);
+    return shownUnit(this.unit(key), dimensionless);
+  }
+
+  /** The API's unit of the trace called `name` ('' when no family has it). */
+  unitOf(name) {
+    if (!this.byName) {
+      this.byName = new Map();
+      for (const f of this.families.values()) for (const n of f.names) this.byName.set(n, f.unit);
+    }
+    return this.byName.get(name) || '';
+  }
+
+  /** `traces` (GET /runs/{id}/traces) with every series' values in the display units of the
+   *  network in view (a copy; the same object when nothing is converted). */
+  shown(traces) {
+    if (!traces || !traces.series) return traces;
+    const series = {};
+    for (const [name, s] of Object.entries(traces.series)) series[name] = { ...s, values: shownValues(s.values, this.unitOf(name)) };
+    return { ...traces, series };
   }
 }
 
 /** An API unit for reading: m3 -> m³, m2 -> m², "1" (dimensionless) -> `dimensionless`. */
 export function unitText(unit, dimensionless = '') {
-  if (unit === '1') return dimensionless;
-  return String(unit || '').replace(/m([23])\b/g, (_, d) => (d === '2' ? 'm²' : 'm³'));
+  return readable(unit, dimensionless);
 }
 
 /** "quantity (unit)"; just the quantity when there is no unit to show. */

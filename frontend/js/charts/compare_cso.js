@@ -1,17 +1,19 @@
 // Compare: the CSO volume per structure, one bar per scenario (colours as in the tables).
 
+import { shown, unit } from '../units.js';
 import { allZero, axis, baseLayout, draw, emptyAnnotation, wholeUnitAxis } from './common.js';
 
-/** table: the report's CSO table; colors: one per column. */
+/** table: the report's CSO table (SI, m3; shown in the display units, units.js); colors: one per column. */
 export function drawCompareCso(div, table, colors) {
+  const u = unit('volume');
   const rows = table.rows.filter((r) => r.kind === 'volume' && !['River', 'Creek', 'Total'].includes(r.label));
   const data = table.columns.map((col, j) => ({
     type: 'bar',
     name: col,
     x: rows.map((r) => r.label),
-    y: rows.map((r) => r.values[j]),
+    y: rows.map((r) => shown(r.values[j], 'volume')),
     marker: { color: colors[j] },
-    hovertemplate: `${col}: %{x} %{y:,.0f} m³<extra></extra>`,
+    hovertemplate: `${col}: %{x} %{y:,.0f} ${u}<extra></extra>`,
   }));
   const layout = baseLayout({
     height: 320,
@@ -19,7 +21,7 @@ export function drawCompareCso(div, table, colors) {
     hovermode: 'closest',
     margin: { l: 64, r: 16, t: 16, b: 48 },
     xaxis: axis('structure', { type: 'category' }),
-    yaxis: axis('CSO volume (m³)', wholeUnitAxis(data.flatMap((d) => d.y))),
+    yaxis: axis(`CSO volume (${u})`, wholeUnitAxis(data.flatMap((d) => d.y))),
     legend: { orientation: 'h', x: 0, y: 1.02, yanchor: 'bottom' },
   });
   const none = allZero(data.flatMap((d) => d.y), 0.5);

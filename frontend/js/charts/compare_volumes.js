@@ -2,7 +2,8 @@
 // colour per scenario (the same colour as its table column).
 
 import { MAX_LINE } from '../colors.js';
-import { num } from '../format.js';
+import { volume } from '../format.js';
+import { shown } from '../units.js';
 import { axisTitle, hoverUnit } from '../traces.js';
 import { axis, baseLayout, draw, grid, hline, nulls } from './common.js';
 
@@ -14,9 +15,9 @@ import { axis, baseLayout, draw, grid, hline, nulls } from './common.js';
 export function drawCompareVolumes(div, scenarios, tanks, cat) {
   const unit = cat.unitText('volume');
   const g = grid(tanks.length, 2, {
-    titles: tanks.map((t) => `${t.name} · max ${num(t.max_volume)} m³`),
+    titles: tanks.map((t) => `${t.name} · max ${volume(t.max_volume)} ${unit}`),
     xAxis: axis('time since the event start (h)', { rangemode: 'tozero' }),
-    yAxis: (i) => axis(axisTitle('volume', unit), { range: [0, tanks[i].max_volume * 1.12] }),
+    yAxis: (i) => axis(axisTitle('volume', unit), { range: [0, shown(tanks[i].max_volume, 'volume') * 1.12] }),
   });
   const data = [];
   const marks = [];
@@ -39,7 +40,7 @@ export function drawCompareVolumes(div, scenarios, tanks, cat) {
         hovertemplate: `${sc.label}: %{y:,.0f}${hoverUnit(unit)}<extra></extra>`,
       });
     });
-    marks.push(hline(tank.max_volume, { xref: ref.x, yref: ref.y, color: MAX_LINE, label: 'max' }));
+    marks.push(hline(shown(tank.max_volume, 'volume'), { xref: ref.x, yref: ref.y, color: MAX_LINE, label: 'max' }));
   });
   const layout = baseLayout({
     ...g.layout,

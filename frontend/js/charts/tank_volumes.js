@@ -1,7 +1,8 @@
 // Run detail: the volume of each tank T1..T6 over the run, with its maximum.
 
 import { elementColor, MAX_LINE } from '../colors.js';
-import { num } from '../format.js';
+import { volume } from '../format.js';
+import { shown } from '../units.js';
 import { axisTitle, hoverUnit } from '../traces.js';
 import { axis, baseLayout, dates, draw, grid, hline, nulls, timeAxis } from './common.js';
 
@@ -12,9 +13,9 @@ import { axis, baseLayout, dates, draw, grid, hline, nulls, timeAxis } from './c
 export function drawTankVolumes(div, traces, tanks, startMs, cat) {
   const unit = cat.unitText('volume');
   const g = grid(tanks.length, 3, {
-    titles: tanks.map((t) => `${t.name} · max ${num(t.max_volume)} m³`),
+    titles: tanks.map((t) => `${t.name} · max ${volume(t.max_volume)} ${unit}`),
     xAxis: timeAxis('model time (UTC)'),
-    yAxis: (i) => axis(axisTitle('volume', unit), { range: [0, tanks[i].max_volume * 1.12] }),
+    yAxis: (i) => axis(axisTitle('volume', unit), { range: [0, shown(tanks[i].max_volume, 'volume') * 1.12] }),
   });
   const data = [];
   const marks = [];
@@ -35,7 +36,7 @@ export function drawTankVolumes(div, traces, tanks, startMs, cat) {
         hovertemplate: `${tank.name} %{y:,.0f}${hoverUnit(unit)}<extra></extra>`,
       });
     }
-    marks.push(hline(tank.max_volume, { xref: ref.x, yref: ref.y, color: MAX_LINE, label: 'max' }));
+    marks.push(hline(shown(tank.max_volume, 'volume'), { xref: ref.x, yref: ref.y, color: MAX_LINE, label: 'max' }));
   });
   const layout = baseLayout({
     ...g.layout,

@@ -3,7 +3,8 @@
 // button, and the ages of the data with the ingestion outcomes.
 
 import { h } from '../dom.js';
-import { dateTime, duration, num, parseTime } from '../format.js';
+import { dateTime, duration, num, parseTime, UNIT, volume, volumeRate } from '../format.js';
+import { shownText } from '../units.js';
 import { minutes } from './model.js';
 
 const STATE = { normal: 'normal', high: 'high', overflow: 'overflow expected' };
@@ -15,13 +16,13 @@ function ttfCell(s, cls) {
 export function tankTable(rows, gamma) {
   const q = gamma ? ` (γ = ${gamma})` : '';
   return h('div', { class: 'table-box' }, h('table', { class: 'data', id: 'now-tanks' },
-    h('thead', {}, h('tr', {}, ['tank', 'fill', 'volume (m³)', 'source', 'trend (m³/h)', 'time to overflow, expected', `at the quantile${q}`, 'state', 'alarms'].map((c, i) => h('th', { class: i > 0 && i < 7 && i !== 3 ? 'num' : '' }, c)))),
+    h('thead', {}, h('tr', {}, ['tank', 'fill', `volume (${UNIT.volume})`, 'source', `trend (${UNIT.volume}/h)`, 'time to overflow, expected', `at the quantile${q}`, 'state', 'alarms'].map((c, i) => h('th', { class: i > 0 && i < 7 && i !== 3 ? 'num' : '' }, c)))),
     h('tbody', {}, rows.map((r) => h('tr', { dataset: { tank: r.tank.name, state: r.state } },
       h('th', { scope: 'row' }, r.tank.name),
       h('td', { class: 'num fill' }, r.fill === null ? '—' : `${num(r.fill, 0)} %`),
-      h('td', { class: 'num' }, r.volume === null ? '—' : `${num(r.volume, 0)} / ${num(r.tank.max_volume, 0)}`),
+      h('td', { class: 'num' }, r.volume === null ? '—' : `${volume(r.volume)} / ${volume(r.tank.max_volume)}`),
       h('td', { class: `source src-${r.source}` }, r.source === 'estimated' ? 'estimated' : r.source === 'observed' ? 'observed' : 'no data'),
-      h('td', { class: 'num trend' }, r.trend ? `${r.trend.rate > 0.5 ? '↑' : r.trend.rate < -0.5 ? '↓' : '→'} ${num(r.trend.rate, 0)}${r.trend.from === 'planned' ? ' (plan)' : ''}` : '—'),
+      h('td', { class: 'num trend' }, r.trend ? `${r.trend.rate > 0.5 ? '↑' : r.trend.rate < -0.5 ? '↓' : '→'} ${volumeRate(r.trend.rate)}${r.trend.from === 'planned' ? ' (plan)' : ''}` : '—'),
       ttfCell(r.reach.expected, 'ttf-expected'),
       ttfCell(r.reach.upper, 'ttf-upper'),
       h('td', {}, h('span', { class: `pill state-${r.state}` }, STATE[r.state])),
@@ -100,7 +101,7 @@ export function alarmsPanel(alarms, onAck) {
   const group = (id, title, list, withButton) => h('div', { class: 'alarm-group', id },
     h('h3', {}, `${title} (${list.length})`),
     list.length ? h('ul', { class: 'alarm-list' }, list.map((a) => h('li', { class: `alarm sev-${a.severity}`, dataset: { alarmId: String(a.id), key: a.key, state: a.state } },
-      h('span', { class: 'pill' }, a.severity), ' ', h('strong', {}, a.message),
+      h('span', { class: 'pill' }, a.severity), ' ', h('strong', {}, shownText(a.message)),
       h('span', { class: 'muted' }, ` · raised ${dateTime(a.raised_at)}${a.acknowledged_by ? ` · acknowledged by ${a.acknowledged_by}` : ''}${reopened(a)}${a.cleared_at ? ` · cleared ${dateTime(a.cleared_at)}` : ''}`),
       a.step_id ? h('span', { class: 'muted' }, ` · step #${a.step_id}`) : '',
       withButton && onAck ? h('button', { type: 'button', class: 'btn small ack', onclick: (ev) => { ev.target.disabled = true; onAck(a); } }, 'Acknowledge') : null,

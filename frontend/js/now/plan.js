@@ -5,7 +5,8 @@
 
 import { api, ApiError } from '../api.js';
 import { field, h, select, showFieldErrors, clearFieldErrors } from '../dom.js';
-import { controllerLabel, dateTime, duration, flow, num, parseTime, volume } from '../format.js';
+import { controllerLabel, dateTime, duration, flow, num, parseTime, UNIT, volume } from '../format.js';
+import { shown, toSI } from '../units.js';
 import { alertBox, errorBox } from '../ui.js';
 import { boundsText, can, controllersWhere, numberAttrs, parameter } from '../vocabulary.js';
 
@@ -43,11 +44,11 @@ export function planSummary(plan, network, forecasts) {
   const cso = plan.total_expected_cso || 0;
   if (cso > CSO_THRESHOLD) {
     const worst = Object.entries(plan.expected_cso).sort((a, b) => b[1] - a[1])[0];
-    alerts.append(alertBox('danger', 'This plan expects an overflow:', `${volume(cso)} m³ of CSO within the next ${duration(plan.horizon * plan.dt)}, most at ${worst[0]} (${volume(worst[1])} m³).`));
+    alerts.append(alertBox('danger', 'This plan expects an overflow:', `${volume(cso)} ${UNIT.volume} of CSO within the next ${duration(plan.horizon * plan.dt)}, most at ${worst[0]} (${volume(worst[1])} ${UNIT.volume}).`));
     alerts.lastChild.dataset.kind = 'cso';
   } else {
     // said plainly, not in green: the headline alone says whether a tank is at risk now
-    alerts.append(h('p', { class: 'note', 'data-kind': 'no-cso' }, `This plan expects no CSO (${volume(cso)} m³) within the next ${duration(plan.horizon * plan.dt)}.`));
+    alerts.append(h('p', { class: 'note', 'data-kind': 'no-cso' }, `This plan expects no CSO (${volume(cso)} ${UNIT.volume}) within the next ${duration(plan.horizon * plan.dt)}.`));
   }
   const notes = plan.warnings.filter((w) => !/^CSO expected/.test(w) && !staleReasons.includes(w));
   if (notes.length) {
@@ -69,11 +70,11 @@ export function planSummary(plan, network, forecasts) {
         h('div', { class: 'setting-name' }, orifice, tank ? h('span', { class: 'muted' }, ` · ${tank.name} outlet`) : null),
         h('div', { class: 'setting-value' }, num(value, 3)),
         h('div', { class: 'setting-pct' }, `${num(value * 100, 1)} % open`),
-        h('div', { class: 'muted' }, `planned ${flow(plan.planned_flow[orifice])} m³/s`));
+        h('div', { class: 'muted' }, `planned ${flow(plan.planned_flow[orifice])} ${UNIT.flow}`));
     }));
   const receiving = Object.fromEntries(network.structures.map((st) => [st.label, st.receiving]));
   const table = h('div', { class: 'table-box' }, h('table', { class: 'data compact', id: 'expected-cso-table' },
-    h('thead', {}, h('tr', {}, h('th', {}, 'structure'), h('th', {}, 'receiving water'), h('th', { class: 'num' }, 'expected CSO (m³)'))),
+    h('thead', {}, h('tr', {}, h('th', {}, 'structure'), h('th', {}, 'receiving water'), h('th', { class: 'num' }, `expected CSO (${UNIT.volume})`))),
     h('tbody', {},
       Object.keys(plan.expected_cso).map((st) => h('tr', {}, h('th', { scope: 'row' }, st), h('td', {}, receiving[st] || ''), h('td', { class: 'num' }, volume(plan.expected_cso[st])))),
       h('tr', { class: 'total' }, h('th', { scope: 'row' }, 'Total'), h('td', {}, ''), h('td', { class: 'num' }, volume(cso))))));
@@ -88,8 +89,8 @@ export function planForm(network, plan, rows, forecastList, ctx, onMade) {
   const tankInputs = network.tanks.map((t) => {
     const now = (rows || []).find((r) => r.tank.name === t.name);
     const start = now && now.volume !== null ? now.volume : plan && plan.volumes[t.name] ? plan.volumes[t.name][0] : 0;
-    const input = h('input', { type: 'number', name: `volume-${t.name}`, min: 0, max: t.max_volume, step: 'any', value: String(Number(start.toFixed(1))), required: true, inputmode: 'decimal' });
-    return { tank: t, input, node: field(`${t.name}`, input, { name: `volumes.${t.name}`, unit: `m³, max ${num(t.max_volume)}` }) };
+    const input = h('input', { type: 'number', name: `volume-${t.name}`, min: 0, max: shown(t.max_volume, 'volume'), step: 'any', value: String(Number(shown(start, 'volume').toFixed(1))), required: true, inputmode: 'decimal' });
+    return { tank: t, input, node: field(`${t.name}`, input, { name: `volumes.${t.name}`, unit: `${UNIT.volume}, max ${volume(t.max_volume)}` }) };
   });
   const forecastSel = select({ name: 'forecast_id' }, [
     { value: '', label: 'the newest inflow forecast' },
@@ -129,7 +130,8 @@ export function planForm(network, plan, rows, forecastList, ctx, onMade) {
     clearFieldErrors(form);
     message.replaceChildren();
     const body = {
-      volumes: Object.fromEntries(tankInputs.map((t) => [t.tank.name, Number(t.input.value)])),
+      // typed in the display unit (units.js); sent in SI
+      volumes: Object.fromEntries(tankInputs.map((t) => [t.tank.name, toSI(Number(t.input.value), 'volume')])),
       controller: controllerSel.value,
       gamma: Number(numbers.gamma.value),
       horizon: Number(numbers.horizon.value),

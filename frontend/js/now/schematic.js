@@ -3,7 +3,7 @@
 // treatment plant they are, outlets as arrows with their flow and setting, overflow structures
 // as dashed links to their receiving waters with the spill expected over the horizon.
 
-import { flow, num, volume } from '../format.js';
+import { flow, num, UNIT, volume } from '../format.js';
 
 const NS = 'http://www.w3.org/2000/svg';
 const COL = 250;
@@ -76,7 +76,7 @@ export function schematic(network, rows, plan) {
     const y2 = b.y + TH / 2;
     links.append(s('path', { d: `M${x1},${y1} C${x1 + 60},${y1} ${x2 - 50},${y2} ${x2 - 2},${y2}`, class: `sch-outlet${t.controlled ? ' controlled' : ''}`, 'marker-end': 'url(#arrow)' }));
     const head = `${t.orifice}${t.controlled && r.setting !== undefined ? ` · ${num(r.setting * 100, 0)} % open` : ' (fixed)'}`;
-    const rate = r.flow !== null && r.flow !== undefined ? `${flow(r.flow)} m³/s` : '';
+    const rate = r.flow !== null && r.flow !== undefined ? `${flow(r.flow)} ${UNIT.flow}` : '';
     labels.append(s('text', { x: x1 + 6, y: y1 - 6, class: 'sch-label', 'data-outlet': t.orifice }, head));
     if (rate) labels.append(s('text', { x: x1 + 6, y: y1 + 13, class: 'sch-label sch-flow', 'data-flow': t.orifice }, rate));
   }
@@ -85,7 +85,7 @@ export function schematic(network, rows, plan) {
   for (const st of network.structures) {
     const v = spill[st.label];
     const hot = v !== undefined && v > 0.5;
-    const amount = v !== undefined ? ` ${volume(v)} m³` : '';
+    const amount = v !== undefined ? ` ${volume(v)} ${UNIT.volume}` : '';
     if (byTank[st.node]) {
       // a tank's own overflow: a short stub under it, named with its receiving water
       const a = xy[st.node];
@@ -120,10 +120,10 @@ function tankNode(r, p) {
     class: `sch-tank state-${r.state}`, 'data-tank': r.tank.name, 'data-state': r.state,
     'data-fill': r.fill === null ? '' : r.fill.toFixed(1), 'data-source': r.source,
   },
-  s('title', {}, `${r.tank.name}: ${r.fill === null ? 'no level' : `${num(r.volume, 0)} of ${num(r.tank.max_volume, 0)} m³ (${r.source})`}`),
+  s('title', {}, `${r.tank.name}: ${r.fill === null ? 'no level' : `${volume(r.volume)} of ${volume(r.tank.max_volume)} ${UNIT.volume} (${r.source})`}`),
   s('rect', { x: p.x, y: p.y, width: TW, height: TH, rx: 6, class: 'sch-shell' }),
   s('rect', { x: p.x + 2, y: p.y + TH - 2 - inner, width: TW - 4, height: inner, rx: 4, class: 'sch-level' }),
   s('text', { x: p.x + 8, y: p.y + 18, class: 'sch-name' }, r.tank.name),
   s('text', { x: p.x + TW - 8, y: p.y + 18, 'text-anchor': 'end', class: 'sch-fill' }, text),
-  s('text', { x: p.x + 8, y: p.y + TH - 8, class: 'sch-sub' }, `max ${num(r.tank.max_volume, 0)} m³`));
+  s('text', { x: p.x + 8, y: p.y + TH - 8, class: 'sch-sub' }, `max ${volume(r.tank.max_volume)} ${UNIT.volume}`));
 }

@@ -4,7 +4,8 @@
 
 import { alpha, MAX_LINE } from '../colors.js';
 import { axis, baseLayout, CONFIG, plotly, timeAxis } from '../charts/common.js';
-import { parseTime } from '../format.js';
+import { parseTime, UNIT } from '../format.js';
+import { shownValues } from '../units.js';
 
 const OBS = '#1f2933';
 const PLAN = '#0b5394';
@@ -12,10 +13,10 @@ const PLAN = '#0b5394';
 function planTraces(plan, tank) {
   if (!plan || !plan.volumes || !plan.volumes[tank]) return [];
   const t0 = parseTime(plan.time);
-  const e = plan.volumes[tank];
+  const e = shownValues(plan.volumes[tank], 'm3'); // SI in, the display unit out (units.js)
   const x = e.map((_, k) => new Date(t0 + k * plan.dt * 1000).toISOString());
-  const upper = (plan.volume_upper || {})[tank] || e;
-  const std = (plan.volume_std || {})[tank] || e.map(() => 0);
+  const upper = shownValues((plan.volume_upper || {})[tank] || plan.volumes[tank], 'm3');
+  const std = shownValues((plan.volume_std || {})[tank] || e.map(() => 0), 'm3');
   const q = plan.quantile || 0;
   const lower = e.map((v, k) => (v === null ? null : Math.max(0, v - q * (std[k] || 0))));
   return [
@@ -26,10 +27,11 @@ function planTraces(plan, tank) {
 }
 
 /** Draw (or redraw) the timeline of ``tank`` into ``div``. */
-export async function drawTimeline(div, { tank, maxVolume, points, plan, now }) {
+export async function drawTimeline(div, { tank, maxVolume: maxSI, points, plan, now }) {
   const Plotly = await plotly();
+  const maxVolume = shownValues([maxSI], 'm3')[0];
   const data = [
-    { x: points.map((p) => new Date(p[0]).toISOString()), y: points.map((p) => p[1]), mode: 'lines+markers', marker: { size: 4 }, line: { color: OBS, width: 1.5 }, name: 'observed' },
+    { x: points.map((p) => new Date(p[0]).toISOString()), y: shownValues(points.map((p) => p[1]), 'm3'), mode: 'lines+markers', marker: { size: 4 }, line: { color: OBS, width: 1.5 }, name: 'observed' },
     ...planTraces(plan, tank),
   ];
   const nowIso = now ? new Date(parseTime(now)).toISOString() : null;
@@ -43,7 +45,7 @@ export async function drawTimeline(div, { tank, maxVolume, points, plan, now }) 
     margin: { l: 56, r: 12, t: 28, b: 36 },
     showlegend: false,
     xaxis: timeAxis(''),
-    yaxis: axis('m³', { rangemode: 'tozero', range: [0, maxVolume * 1.08] }),
+    yaxis: axis(UNIT.volume, { rangemode: 'tozero', range: [0, maxVolume * 1.08] }),
     shapes,
     annotations: nowIso ? [{ x: nowIso, y: 1, yref: 'paper', text: 'now', showarrow: false, yanchor: 'bottom', font: { size: 10, color: '#8a5a00' } }] : [],
     uirevision: tank,

@@ -12,6 +12,7 @@ import { download, h, select } from '../dom.js';
 import { dateTime, describeParams, num, runLabel, volume } from '../format.js';
 import { reportTables } from '../report.js';
 import { TraceCatalogue } from '../traces.js';
+import { displaySystem, shown, unit, useNetwork } from '../units.js';
 import { errorBox, loading, section, swatch } from '../ui.js';
 import { doneStatus, isDone } from '../vocabulary.js';
 
@@ -112,6 +113,9 @@ async function compareRuns(box, ids, ctx) {
     return;
   }
   if (!ctx.alive()) return;
+  // the display units of the first run's network (units.js)
+  useNetwork(await api.networkNamed(runs[0].network).catch(() => null));
+  if (!ctx.alive()) return;
   const colors = ids.map((_, j) => scenarioColor(j));
   const csv = h('button', {
     type: 'button',
@@ -129,7 +133,7 @@ async function compareRuns(box, ids, ctx) {
       mixed ? mixedWarning(mixed) : null,
       legend(report.scenarios, colors),
       reportTables(report, colors, { percents: !mixed }),
-      h('div', { class: 'actions' }, csv, h('span', { class: 'muted small' }, ' both tables, full precision, as the API’s format=csv')),
+      h('div', { class: 'actions' }, csv, h('span', { class: 'muted small' }, ` both tables, full precision, as the API’s format=csv${displaySystem() === 'si' ? '' : ' (in SI: m³)'}`)),
     ),
     floorBox,
     section('CSO volume per structure', barDiv),
@@ -168,9 +172,9 @@ async function drawFloor(box, report, run, ctx) {
   });
   box.replaceChildren(section(
     `Distance to the floor of ${floor.event}`,
-    h('p', { class: 'muted small' }, `Floor ${volume(floor.floor)} m³: the all-open run’s ${volume(floor.all_open)} m³ less the ${volume(floor.avoidable)} m³ it spills while the plant takes less than its capacity (${num(floor.capacity_m3s, 4)} m³/s). An estimate, not a proof: ${floor.assumptions.join('; ')}.`),
+    h('p', { class: 'muted small' }, `Floor ${volume(floor.floor)} ${unit('volume')}: the all-open run’s ${volume(floor.all_open)} ${unit('volume')} less the ${volume(floor.avoidable)} ${unit('volume')} it spills while the plant takes less than its capacity (${num(shown(floor.capacity_m3s, 'flow'), 4)} ${unit('flow')}). An estimate, not a proof: ${floor.assumptions.join('; ')}.`),
     h('table', { class: 'table', id: 'compare-floor-table' },
-      h('thead', {}, h('tr', {}, h('th', {}, 'Run'), h('th', { class: 'num' }, 'Total CSO (m³)'), h('th', { class: 'num' }, 'to floor (m³)'), h('th', { class: 'num' }, 'to floor (%)'))),
+      h('thead', {}, h('tr', {}, h('th', {}, 'Run'), h('th', { class: 'num' }, `Total CSO (${unit('volume')})`), h('th', { class: 'num' }, `to floor (${unit('volume')})`), h('th', { class: 'num' }, 'to floor (%)'))),
       h('tbody', {}, rows)),
   ));
 }
@@ -215,7 +219,7 @@ async function drawVolumes(div, scenarios, ctx) {
     scenarios.map(async (sc) => {
       if (!sc.ok) return { ...sc, traces: null };
       try {
-        return { ...sc, traces: await api.traces(sc.id, { names, maxPoints }) };
+        return { ...sc, traces: cat.shown(await api.traces(sc.id, { names, maxPoints })) };
       } catch {
         return { ...sc, traces: null };
       }
@@ -240,6 +244,9 @@ async function compareSweep(box, sweepId, ctx) {
   }
   if (!ctx.alive()) return;
   const runs = members.items.slice().sort((a, b) => a.id - b.id);
+  // the display units of the sweep's network (units.js)
+  useNetwork(await api.networkNamed(runs.length ? runs[0].network : '').catch(() => null));
+  if (!ctx.alive()) return;
   const colorOf = new Map(runs.map((r, j) => [key(r.params), scenarioColor(j)]));
   const csv = h('button', {
     type: 'button',

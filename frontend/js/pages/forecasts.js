@@ -7,6 +7,7 @@ import { drawForecastBands } from '../charts/forecast_bands.js';
 import { chartDiv } from '../charts/common.js';
 import { field, fill, h, select } from '../dom.js';
 import { dateTime, duration, num, parseTime } from '../format.js';
+import { shownUnit, useNetwork } from '../units.js';
 import { errorBox, kvTable, loading, pager, progressBar, readOnlyNote, section } from '../ui.js';
 import { isActive, isDone, statusesWhere, vocabulary } from '../vocabulary.js';
 
@@ -17,8 +18,9 @@ const MAX_PROBLEMS = 12;
 
 export async function render(root, ctx) {
   root.replaceChildren(h('h1', {}, 'Forecasts'), loading());
-  const writable = await canWrite();
+  const [writable, network] = await Promise.all([canWrite(), api.network().catch(() => null)]);
   if (!ctx.alive()) return;
+  useNetwork(network); // the plots in its display units (units.js)
   const state = {
     offset: 0,
     kind: '',
@@ -82,7 +84,7 @@ export async function render(root, ctx) {
               ...(fc.kind === 'rain' ? [['ensemble members', num(members)]] : []),
               ...(fc.parent_id ? [['made from', `rain forecast #${fc.parent_id}`]] : []),
             ]),
-            h('p', { class: 'note' }, `Each panel: the expectation E (line) and the band E ± σ (shaded; clipped at 0), in ${data.unit === 'mm/h' ? 'mm/h' : 'm³/s'}. `, h('a', { href: '#/now' }, 'Plans'), ' use the newest inflow forecast unless told otherwise.'),
+            h('p', { class: 'note' }, `Each panel: the expectation E (line) and the band E ± σ (shaded; clipped at 0), in ${shownUnit(data.unit === 'mm/h' ? 'mm/h' : 'm3/s')}. `, h('a', { href: '#/now' }, 'Plans'), ' use the newest inflow forecast unless told otherwise.'),
           ),
           div,
         ),

@@ -18,6 +18,7 @@ import { agesPanel, alarmsPanel, historyPanel, settingsPanel, tankTable } from '
 import { planForm, planSummary } from '../now/plan.js';
 import { schematic } from '../now/schematic.js';
 import { drawTimeline } from '../now/timeline.js';
+import { useNetwork } from '../units.js';
 
 export const title = 'Now';
 
@@ -65,6 +66,7 @@ async function load(st) {
     api.ingestions({ limit: 20 }).catch(() => ({ items: [] })),
     api.latestPlanOf(net),
   ]);
+  useNetwork(network); // its display units, on every panel (units.js)
   // the step's plan: the newest plan as a rule (the loop's), else asked once and kept
   let plan = null;
   const id = current.plan_id;

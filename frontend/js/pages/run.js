@@ -13,8 +13,9 @@ import { drawTankVolumes } from '../charts/tank_volumes.js';
 import { chartDiv, pointsFor } from '../charts/common.js';
 import { h } from '../dom.js';
 import { controllerLabel, dateTime, describeParams, duration, num, parseTime, runLabel, volume } from '../format.js';
-import { TraceCatalogue, unitText } from '../traces.js';
+import { TraceCatalogue } from '../traces.js';
 import { alertBox, errorBox, kvTable, loading, progressBar, section, statusBadge } from '../ui.js';
+import { shownUnit, useNetwork } from '../units.js';
 import { isActive, isDone } from '../vocabulary.js';
 
 export const title = 'Run';
@@ -36,6 +37,7 @@ export async function render(root, ctx) {
   // the run's own network (its tanks, outlets and events), whichever network is chosen
   const [network, events] = await Promise.all([api.networkNamed(run.network), api.events(run.network)]);
   if (!ctx.alive()) return;
+  useNetwork(network); // its display units (units.js): volumes and flows in ft3 and cfs for "us"
   const event = events.find((e) => e.name === run.event);
   root.replaceChildren(header(run));
   if (!isDone(run.status)) {
@@ -145,7 +147,7 @@ export async function render(root, ctx) {
           const traces = await api.traces(id, { names: c.names, start: win.start, end: win.end, maxPoints, signal });
           if (!ctx.alive() || signal.aborted) return;
           suppress = true;
-          await c.draw(c.div, traces);
+          await c.draw(c.div, cat.shown(traces));
           suppress = false;
           const n = Math.max(...Object.values(traces.series).map((s) => s.t.length));
           const steps = Math.min(traces.steps, Math.floor((win.end - win.start) / traces.dt) + 1);
@@ -294,11 +296,11 @@ function kpiSection(run, network, scope) {
   const k = run.kpis;
   if (!k) return section('KPIs of the whole run', h('p', { class: 'empty' }, 'No KPIs.'));
   const receiving = Object.fromEntries(network.structures.map((s) => [s.label, s.receiving]));
-  // the units the API names beside the KPIs (a string, or a mapping for continuity)
+  // the units the API names beside the KPIs (a string, or a mapping for continuity), as shown
   const units = run.kpi_units || {};
   const unit = (key, entry) => {
     const u = units[key];
-    return unitText(u && typeof u === 'object' ? u[entry] : u);
+    return shownUnit(u && typeof u === 'object' ? u[entry] : u);
   };
   const cso = h(
     'table',

@@ -6,6 +6,7 @@ import { api, ApiError, canWrite } from '../api.js';
 import { clearFieldErrors, field, h, select, showFieldErrors } from '../dom.js';
 import { dateTime, describeParams, duration, num, runLabel } from '../format.js';
 import { errorBox, loading, pager, progressBar, readOnlyNote, section, statusBadge } from '../ui.js';
+import { shown, toSI, unit, useNetwork } from '../units.js';
 import { boundsText, controllerOptions, controllersWhere, doneStatus, isActive, isDone, numberAttrs, parameter, statusesWhere, vocabulary } from '../vocabulary.js';
 
 export const title = 'Runs';
@@ -17,6 +18,7 @@ export async function render(root, ctx) {
   // the chosen network's description: its events and its default event
   const [network, fcPage, writable] = await Promise.all([api.network(), api.forecasts({ kind: 'inflow', limit: 100 }), canWrite()]);
   if (!ctx.alive()) return;
+  useNetwork(network); // its display units (units.js)
   const { events } = network;
   const state = { offset: 0, status: '', controller: '', event: '', chosen: [], runs: [], sweeps: [] };
   const runsBox = h('div', { id: 'runs-list' }, loading());
@@ -204,10 +206,16 @@ const NUMBERS = {
   gamma: { label: 'Confidence level γ (gamma)', needs: 'chance_constrained' },
   bound: { label: 'Uncertainty bound p', hint: 'σ = p · actual / 3; 0.5 = 50 %', needs: 'chance_constrained' },
   scale: { label: 'Scale a', hint: 'E = a · actual', needs: 'uses_forecast' },
-  offset: { label: 'Offset b', unit: 'm³/s', needs: 'uses_forecast' },
+  offset: { label: 'Offset b', unit: () => unit('flow'), needs: 'uses_forecast', dimension: 'flow' },
   horizon: { label: 'Horizon N', needs: 'optimizer' },
   seed: { label: 'Seed', hint: 'draw E with this seed', needs: 'uses_forecast' },
 };
+
+/** A parameter's value (SI) as its field shows it: a flow in the display unit (units.js). */
+function inDisplay(name, value) {
+  const dim = NUMBERS[name] && NUMBERS[name].dimension;
+  return dim && value !== null && value !== undefined ? Number(shown(value, dim).toPrecision(6)) : value;
+}
 
 /** "MPC / CC-MPC": the labels of the controllers with ``capability``. */
 const labelsOf = (capability) => controllersWhere({ [capability]: true }).map((c) => c.label).join(' / ');
@@ -217,12 +225,12 @@ function launchCard(network, forecasts, ctx, onQueued) {
   const kindSweep = h('input', { type: 'radio', name: 'what', value: 'sweep', id: 'launch-sweep' });
   const eventOpts = network.events.map((e) => ({ value: e.name, label: `${e.name} · ${e.start.slice(0, 10)} · ${duration(e.duration_s)}` }));
   const vocab = vocabulary();
-  const numbers = Object.fromEntries(Object.keys(NUMBERS).map((name) => [name, h('input', { ...numberAttrs(name), id: `run-${name}`, placeholder: parameter(name).nullable ? 'none' : undefined })]));
+  const numbers = Object.fromEntries(Object.keys(NUMBERS).map((name) => [name, h('input', { ...numberAttrs(name, inDisplay(name, parameter(name).default)), id: `run-${name}`, placeholder: parameter(name).nullable ? 'none' : undefined })]));
   const numberField = (name) => {
     const words = NUMBERS[name];
-    const unit = name === 'horizon' ? `steps of ${num(network.dt / 60)} min` : words.unit;
+    const shownAs = name === 'horizon' ? `steps of ${num(network.dt / 60)} min` : typeof words.unit === 'function' ? words.unit() : words.unit;
     const hint = [labelsOf(words.needs), words.hint, boundsText(name)].filter(Boolean).join(', ');
-    return field(words.label, numbers[name], { name, hint, unit });
+    return field(words.label, numbers[name], { name, hint, unit: shownAs });
   };
   const ctl = {
     ...numbers,
@@ -278,7 +286,7 @@ function launchCard(network, forecasts, ctx, onQueued) {
         gamma: Number(ctl.gamma.value),
         bound: Number(ctl.bound.value),
         scale: Number(ctl.scale.value),
-        offset: Number(ctl.offset.value),
+        offset: toSI(Number(ctl.offset.value), 'flow'), // typed in the display unit (units.js)
       };
       if (ctl.seed.value !== '') body.seed = Number(ctl.seed.value);
       if (ctl.forecast_id.value) body.forecast_id = Number(ctl.forecast_id.value);
