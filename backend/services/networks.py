@@ -85,6 +85,12 @@ class Networks:
             raise NotFound(self._unknown(name))
         return self.by_name[name]
 
+    def display_units(self, name: str | None) -> str:
+        """The display units (``si`` or ``us``) of the network ``name`` (None: the default's);
+        ``si`` for one no longer served."""
+        net = self.default if name is None else self.by_name.get(name)
+        return "si" if net is None else net.display_units
+
     def of_row(self, name: str) -> Network:
         """The network a stored row names (a network no longer configured: NotFound)."""
         if name not in self.by_name:

@@ -102,15 +102,18 @@ def cancel_sweep(sweep_id: IdPath, session: SessionDep, runner: RunnerDep, _: Wr
 def sweep_table(
     sweep_id: IdPath,
     session: SessionDep,
+    networks: NetworksDep,
     _: Reader,
     format: Literal["json", "md", "csv"] = "json",
 ) -> Any:
     """The paper-style CSO and WWTP tables across the sweep's members, one per family; members
-    not done yet are empty columns."""
+    not done yet are empty columns. JSON and CSV in SI; Markdown in the display units of the
+    sweep's network (the titles name them)."""
     sweep = service.get_sweep(session, sweep_id)
     reports, run_ids = service.sweep_tables(session, sweep)
+    system = networks.display_units(sweep.network)
     if format == "md":
-        text = "\n\n".join(to_markdown(r) for _, r in reports)
+        text = "\n\n".join(to_markdown(r.in_units(system)) for _, r in reports)
         return PlainTextResponse(text, media_type="text/markdown")
     if format == "csv":
         text = "\n".join(f"# {name}\n{to_csv(r)}" for name, r in reports)
