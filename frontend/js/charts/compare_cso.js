@@ -1,6 +1,6 @@
 // Compare: the CSO volume per structure, one bar per scenario (colours as in the tables).
 
-import { shown, unit } from '../units.js';
+import { digitsFor, shown, unit } from '../units.js';
 import { allZero, axis, baseLayout, draw, emptyAnnotation, wholeUnitAxis } from './common.js';
 
 /** table: the report's CSO table (SI, m3; shown in the display units, units.js); colors: one per column. */
@@ -13,7 +13,7 @@ export function drawCompareCso(div, table, colors) {
     x: rows.map((r) => r.label),
     y: rows.map((r) => shown(r.values[j], 'volume')),
     marker: { color: colors[j] },
-    hovertemplate: `${col}: %{x} %{y:,.0f} ${u}<extra></extra>`,
+    hovertemplate: `${col}: %{x} %{y:,.${digitsFor('volume', 0)}f} ${u}<extra></extra>`,
   }));
   const layout = baseLayout({
     height: 320,

@@ -3,7 +3,7 @@
 
 import { MAX_LINE } from '../colors.js';
 import { volume } from '../format.js';
-import { shown } from '../units.js';
+import { digitsFor, shown } from '../units.js';
 import { axisTitle, hoverUnit } from '../traces.js';
 import { axis, baseLayout, draw, grid, hline, nulls } from './common.js';
 
@@ -37,7 +37,7 @@ export function drawCompareVolumes(div, scenarios, tanks, cat) {
         yaxis: ref.y,
         legendgroup: sc.label,
         showlegend: i === 0,
-        hovertemplate: `${sc.label}: %{y:,.0f}${hoverUnit(unit)}<extra></extra>`,
+        hovertemplate: `${sc.label}: %{y:,.${digitsFor('volume', 0)}f}${hoverUnit(unit)}<extra></extra>`,
       });
     });
     marks.push(hline(shown(tank.max_volume, 'volume'), { xref: ref.x, yref: ref.y, color: MAX_LINE, label: 'max' }));

@@ -2,7 +2,7 @@
 
 import { elementColor, MAX_LINE } from '../colors.js';
 import { volume } from '../format.js';
-import { shown } from '../units.js';
+import { digitsFor, shown } from '../units.js';
 import { axisTitle, hoverUnit } from '../traces.js';
 import { axis, baseLayout, dates, draw, grid, hline, nulls, timeAxis } from './common.js';
 
@@ -33,7 +33,7 @@ export function drawTankVolumes(div, traces, tanks, startMs, cat) {
         xaxis: ref.x,
         yaxis: ref.y,
         showlegend: false,
-        hovertemplate: `${tank.name} %{y:,.0f}${hoverUnit(unit)}<extra></extra>`,
+        hovertemplate: `${tank.name} %{y:,.${digitsFor('volume', 0)}f}${hoverUnit(unit)}<extra></extra>`,
       });
     }
     marks.push(hline(shown(tank.max_volume, 'volume'), { xref: ref.x, yref: ref.y, color: MAX_LINE, label: 'max' }));
