@@ -85,6 +85,7 @@ class BoxMaker:
         self._cached: tuple[np.ndarray, ...] | None = None
         self._outflow: tuple[sp.spmatrix, list[OutflowRows]] | None = None
         self._q_lin: tuple[np.ndarray, np.ndarray] | None = None
+        self._tail: tuple[tuple[np.ndarray, ...] | None] | None = None
 
     def linear_cost(self) -> np.ndarray:
         """The problem's cost vector without its L1 term (:func:`quadratic_cost`), built once."""
@@ -176,7 +177,9 @@ class BoxMaker:
         xs, qs = o["x"][0], o["qw"][0]
         beq = qp.beq[: N * nx].reshape(N, nx)
         xu = slice(xs, o["u"][1])  # the x and u blocks: the bounds the core reads
-        if np.array_equal(qp.lb[xu], p.lb0[xu]) and np.array_equal(qp.ub[xu], p.ub0[xu]):
+        usual = np.array_equal(qp.lb[xu], p.lb0[xu]) and np.array_equal(qp.ub[xu], p.ub0[xu])
+        m = 0.0
+        if usual:
             # the usual case: a coarser box, from max |beq| alone (the bound only needs a box
             # that holds an optimal point; its width enters the bound times ~1e-12)
             m = float(np.abs(beq).max(initial=0.0))
@@ -198,8 +201,26 @@ class BoxMaker:
             top += 0.0 if u_prev is None else float(np.max(np.abs(u_prev), initial=0.0))
             hi[a:b] = top
         if p.tail is not None:  # the coarse tail's blocks (solver/qp/tail.py)
-            p.tail.box(p, qp, lo, hi)
+            unit = self._tail_unit() if usual else None
+            tail_cols = slice(o["xT"][0], o["uT"][1])  # the tail's x and u blocks
+            if unit is not None and (
+                np.array_equal(qp.lb[tail_cols], p.lb0[tail_cols])
+                and np.array_equal(qp.ub[tail_cols], p.ub0[tail_cols])
+            ):  # the usual case again: the tail's box as a line in max |beq|
+                p.tail.box_at(p, qp, lo, hi, unit, m)
+            else:
+                p.tail.box(p, qp, lo, hi)
         return lo, hi
+
+    def _tail_unit(self) -> tuple[np.ndarray, ...] | None:
+        """The coarse tail's box as a line in M (:meth:`Tail.unit_box`), built on first use
+        from the fine core's last cells; None where that form does not apply."""
+        if self._tail is None:
+            p = self.p
+            assert p.tail is not None
+            c_lo0, c_hi0, _, d_lo, d_hi, _ = self._unit()
+            self._tail = (p.tail.unit_box(p, (c_lo0[-1], d_lo[-1]), (c_hi0[-1], d_hi[-1])),)
+        return self._tail[0]
 
 
 def polish(p: MPCProblem, qp: QPData, z: np.ndarray) -> np.ndarray:

@@ -65,7 +65,13 @@ class Tail:
         self.own = -np.diag(self.Bo[:nt, :nt]).copy()  # > 0: a tank's own overflow out
         # the box of solver.qp.lp needs overflows that only take water out
         self.valid = bool(np.all(self.Bo <= 1e-14) and np.all(self.own > 0))
-        self._blocks: tuple[sp.spmatrix, list[list[tuple[sp.csr_matrix, np.ndarray]]]] | None = None
+        # the certificate's box (:meth:`box`): the lifted step's signed parts, once
+        self._Ap, self._An = np.maximum(self.A, 0.0), np.minimum(self.A, 0.0)
+        self._Bp, self._Bn = np.maximum(self.Bu, 0.0), np.minimum(self.Bu, 0.0)
+        self._blocks: tuple[sp.spmatrix, list[tuple[sp.csr_matrix, np.ndarray, np.ndarray]]] | None
+        self._blocks = None
+        # the controls' terms of the box per coarse step, for the bounds they were taken at
+        self._u_terms: tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, ...]]] | None = None
         self._equalities(p)
         self._inequalities(p)
         self._bounds(p)
@@ -258,53 +264,146 @@ class Tail:
     # ------------------------------------------------------------------ LP certificate
     def box(self, p: MPCProblem, qp: QPData, lo: np.ndarray, hi: np.ndarray) -> None:
         """The tail's part of the certificate's box (in place), after the fine part's: interval
-        arithmetic on the lifted step (overflows take water out: Bo <= 0)."""
-        nx, nu, nt, L = p.nx, p.nu, p.nt, p.layout
-        Ap, An = np.maximum(self.A, 0.0), np.minimum(self.A, 0.0)
-        Bp, Bn = np.maximum(self.Bu, 0.0), np.minimum(self.Bu, 0.0)
-        beq = qp.beq[L.eq_tail].reshape(self.M, nx)
-        upper = L.tail_upper_rows
-        for t in range(self.M):
-            s0 = L.state_after(t)
+        arithmetic on the lifted step (overflows take water out: Bo <= 0), step by step (each
+        starts where the one before ended); the controls' terms are kept from the last call
+        while their bounds are the same (the QP's own, unless an outlet is pinned)."""
+        nx, nu, nt, L, M = p.nx, p.nu, p.nt, p.layout, self.M
+        Ap, An, Bp, Bn = self._Ap, self._An, self._Bp, self._Bn
+        Bo_cells, own = self.Bo[nt:], self.own
+        beq = qp.beq[L.eq_tail].reshape(M, nx)
+        u_span = L.blocks["uT"].span
+        ul, uh = lo[u_span], hi[u_span]
+        cached = self._u_terms
+        if cached is None or not (np.array_equal(cached[0], ul) and np.array_equal(cached[1], uh)):
+            l2, h2 = ul.reshape(M, nu), uh.reshape(M, nu)
+            terms: list[tuple[np.ndarray, ...]] = [
+                (Bp @ h2[t], Bn @ l2[t], Bp @ l2[t], Bn @ h2[t]) for t in range(M)
+            ]
+            self._u_terms = (ul.copy(), uh.copy(), terms)
+        else:
+            terms = cached[2]
+        xb, qb = L.blocks["xT"], L.blocks["qwT"]
+        s0 = L.state_after(0)
+        for t in range(M):
             pl, ph = lo[s0 : s0 + nx], hi[s0 : s0 + nx]
-            u0 = L.at("uT", t)
-            ul, uh = lo[u0 : u0 + nu], hi[u0 : u0 + nu]
-            g_hi = beq[t] + Ap @ ph + An @ pl + Bp @ uh + Bn @ ul
-            g_lo = beq[t] + Ap @ pl + An @ ph + Bp @ ul + Bn @ uh
-            x0 = L.at("xT", t)
-            q0 = L.at("qwT", t)
-            qw = np.maximum((g_hi[:nt] - lo[x0 : x0 + nt]) / self.own, 0.0)
-            hi[q0 : q0 + nt] = np.minimum(hi[q0 : q0 + nt], qw)
-            c_lo = g_lo[nt:] + self.Bo[nt:] @ hi[q0 : q0 + nt]
-            lo[x0 + nt : x0 + nx] = np.maximum(lo[x0 + nt : x0 + nx], c_lo)
-            hi[x0 + nt : x0 + nx] = np.minimum(hi[x0 + nt : x0 + nx], g_hi[nt:])
-            if p.chance:
-                c0 = L.at("cT", t)
-                need = (
-                    hi[x0 : x0 + nt]
-                    + self.own * hi[q0 : q0 + nt]
-                    - qp.h[upper[t * nt : (t + 1) * nt]]
-                )
-                hi[c0 : c0 + nt] = np.maximum(need, 0.0)
+            bp_h, bn_l, bp_l, bn_h = terms[t]
+            g_hi = beq[t] + Ap @ ph + An @ pl + bp_h + bn_l
+            g_lo = beq[t] + Ap @ pl + An @ ph + bp_l + bn_h
+            x0 = xb.start + t * nx
+            q0 = qb.start + t * nt
+            qw = np.maximum((g_hi[:nt] - lo[x0 : x0 + nt]) / own, 0.0)
+            q_hi = hi[q0 : q0 + nt] = np.minimum(hi[q0 : q0 + nt], qw)
+            cells = slice(x0 + nt, x0 + nx)
+            lo[cells] = np.maximum(lo[cells], g_lo[nt:] + Bo_cells @ q_hi)
+            hi[cells] = np.minimum(hi[cells], g_hi[nt:])
+            s0 = x0
+        if p.chance:  # every step's c at once (it reads the tanks' and overflows' highs)
+            x_hi = hi[xb.span].reshape(M, nx)[:, :nt]
+            need = x_hi + own * hi[qb.span].reshape(M, nt)
+            need = need.reshape(-1) - qp.h[L.tail_upper_rows]
+            hi[L.blocks["cT"].span] = np.maximum(need, 0.0)
+
+    def unit_box(
+        self,
+        p: MPCProblem,
+        cells_lo: tuple[np.ndarray, np.ndarray],
+        cells_hi: tuple[np.ndarray, ...],
+    ) -> tuple[np.ndarray, ...] | None:
+        """The tail's box for every right-hand side in ``[-M, M]`` (fine and tail rows) as
+        ``base + M slope``: the states' bounds (xT) and the overflows' highs (qwT), from the
+        fine box's last cells ``(base, slope)`` in the same form. Interval arithmetic on the
+        lifted step with every bound the QP's own; where an overflow's high clips at 0 the
+        line keeps the unclipped slope (``max(a + b M, 0) <= max(a, 0) + b M`` for ``b >= 0``),
+        so the box holds the exact one of :meth:`box` for every M >= 0 (tests/solver/
+        test_lp_box.py). None when the form does not apply (cells bounded in the QP, an
+        overflow that adds water to a cell): :meth:`box` then runs step by step."""
+        nx, nu, nt, L, M = p.nx, p.nu, p.nt, p.layout, self.M
+        xb, qb, ub_ = L.blocks["xT"], L.blocks["qwT"], L.blocks["uT"]
+        lb0, ub0 = p.lb0, p.ub0
+        x_lo = lb0[xb.span].reshape(M, nx)
+        x_hi = ub0[xb.span].reshape(M, nx)
+        fine = L.blocks["x"]
+        last = fine.at(p.N - 1)  # the fine horizon's last state: where the tail starts
+        cells = slice(last + nt, last + nx)
+        bounded = np.isfinite(x_lo[:, nt:]).any() or np.isfinite(x_hi[:, nt:]).any()
+        bounded = bounded or np.isfinite(lb0[cells]).any() or np.isfinite(ub0[cells]).any()
+        Bo_cells = self.Bo[nt:]
+        if bounded or np.any(Bo_cells > 0.0) or np.isfinite(ub0[qb.span]).any():
+            return None
+        Ap, An, Bp, Bn, own = self._Ap, self._An, self._Bp, self._Bn, self.own
+        ul, uh = lb0[ub_.span].reshape(M, nu), ub0[ub_.span].reshape(M, nu)
+        # the start state: tanks at their bounds (no slope), cells from the fine box
+        flat = np.zeros(nt)
+        pl_a = np.concatenate([lb0[last : last + nt], cells_lo[0]])
+        ph_a = np.concatenate([ub0[last : last + nt], cells_hi[0]])
+        pl_b, ph_b = np.concatenate([flat, cells_lo[1]]), np.concatenate([flat, cells_hi[1]])
+        lo_a, lo_b = x_lo.copy(), np.zeros((M, nx))
+        hi_a, hi_b = x_hi.copy(), np.zeros((M, nx))
+        q_a, q_b = np.zeros((M, nt)), np.zeros((M, nt))
+        ones = np.ones(nx)
+        for t in range(M):
+            g_hi_a = Ap @ ph_a + An @ pl_a + Bp @ uh[t] + Bn @ ul[t]
+            g_hi_b = ones + Ap @ ph_b + An @ pl_b
+            g_lo_a = Ap @ pl_a + An @ ph_a + Bp @ ul[t] + Bn @ uh[t]
+            g_lo_b = -ones + Ap @ pl_b + An @ ph_b
+            q_a[t] = np.maximum((g_hi_a[:nt] - x_lo[t, :nt]) / own, 0.0)
+            q_b[t] = g_hi_b[:nt] / own
+            lo_a[t, nt:] = g_lo_a[nt:] + Bo_cells @ q_a[t]
+            lo_b[t, nt:] = g_lo_b[nt:] + Bo_cells @ q_b[t]
+            hi_a[t, nt:], hi_b[t, nt:] = g_hi_a[nt:], g_hi_b[nt:]
+            pl_a, pl_b, ph_a, ph_b = lo_a[t], lo_b[t], hi_a[t], hi_b[t]
+        if np.any(q_b < 0.0) or np.any(hi_b < 0.0) or np.any(lo_b > 0.0):
+            return None  # not monotone in M: the line would not hold the box
+        return (
+            lo_a.reshape(-1),
+            lo_b.reshape(-1),
+            hi_a.reshape(-1),
+            hi_b.reshape(-1),
+            q_a.reshape(-1),
+            q_b.reshape(-1),
+        )
+
+    def box_at(
+        self,
+        p: MPCProblem,
+        qp: QPData,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        unit: tuple[np.ndarray, ...],
+        m: float,
+    ) -> None:
+        """The tail's part of the box from :meth:`unit_box` at ``M = max(m, max |tail beq|)``
+        (in place): ``m`` is the fine part's M, the QP's bounds on the tail are its own."""
+        L, M, nt = p.layout, self.M, p.nt
+        m = max(m, float(np.abs(qp.beq[L.eq_tail]).max(initial=0.0)))
+        lo_a, lo_b, hi_a, hi_b, q_a, q_b = unit
+        xs, qs = L.blocks["xT"].span, L.blocks["qwT"].span
+        lo[xs] = lo_a + m * lo_b
+        hi[xs] = hi_a + m * hi_b
+        q_hi = hi[qs] = q_a + m * q_b
+        if p.chance:
+            x_hi = hi[xs].reshape(M, -1)[:, :nt]
+            need = x_hi + self.own * q_hi.reshape(M, nt)
+            need = need.reshape(-1) - qp.h[L.tail_upper_rows]
+            hi[L.blocks["cT"].span] = np.maximum(need, 0.0)
 
     def _outflow_blocks(
         self, p: MPCProblem, G: sp.spmatrix
-    ) -> list[list[tuple[sp.csr_matrix, np.ndarray]]]:
-        """Per coarse step and controlled outlet, its outflow-bound rows of ``G`` (CSR) and their
-        indices, sliced once per matrix (G is the problem's own, the same at every solve)."""
+    ) -> list[tuple[sp.csr_matrix, np.ndarray, np.ndarray]]:
+        """Per coarse step, the outflow-bound rows of every controlled outlet of ``G`` (one CSR
+        block), their indices and where each outlet's rows start in them, sliced once per
+        matrix (G is the problem's own, the same at every solve). A tail outflow row reads its
+        own outlet's control only, so all outlets of a step are lowered at once."""
         if self._blocks is None or self._blocks[0] is not G:
             Gr = sp.csr_matrix(G)
             u_rows = p.layout.tail_outflow_rows
             lines = [r.size // self.M for r in u_rows]
-            per_step = [
-                [
-                    (Gr[r], r)
-                    for r in (
-                        rows[t * n : (t + 1) * n] for rows, n in zip(u_rows, lines, strict=True)
-                    )
-                ]
-                for t in range(self.M)
-            ]
+            per_step = []
+            for t in range(self.M):
+                parts = [rows[t * n : (t + 1) * n] for rows, n in zip(u_rows, lines, strict=True)]
+                r = np.concatenate(parts)
+                starts = np.cumsum([0] + [x.size for x in parts[:-1]])
+                per_step.append((sp.csr_matrix(Gr[r]), r, starts))
             self._blocks = (G, per_step)
         return self._blocks[1]
 
@@ -318,6 +417,8 @@ class Tail:
             s0, x0 = L.state_after(t), L.at("xT", t)
             u0, q0 = L.at("uT", t), L.at("qwT", t)
             vlo, vhi = qp.lb[x0 : x0 + nt], qp.ub[x0 : x0 + nt]
+            Gt, rows, starts = blocks[t]
+            h_t, u_lb = qp.h[rows], qp.lb[u0 : u0 + nu]
             for _ in range(3):
                 z[x0 : x0 + nx] = (
                     self.A @ z[s0 : s0 + nx]
@@ -337,10 +438,12 @@ class Tail:
                     + self.Bo @ z[q0 : q0 + nt]
                     + beq[t]
                 )
-                for jj, (Gr, r) in enumerate(blocks[t]):
-                    excess = float(np.max(Gr @ z - qp.h[r], initial=0.0))
-                    if excess > 0.0:
-                        z[u0 + jj] = max(z[u0 + jj] - excess, qp.lb[u0 + jj])
+                if rows.size:
+                    excess = np.maximum(np.maximum.reduceat(Gt @ z - h_t, starts), 0.0)
+                    hit = excess > 0.0
+                    if hit.any():
+                        u = z[u0 : u0 + nu]
+                        z[u0 : u0 + nu] = np.where(hit, np.maximum(u - excess, u_lb), u)
         if p.chance:
             c = L.blocks["cT"].span
             xs = np.concatenate([z[L.at("xT", t) :][:nt] for t in range(self.M)])
