@@ -10,7 +10,7 @@ import numpy as np
 
 from solver.controllers.base import Action, Prediction, SolverInfo
 from solver.controllers.rollout import OpenRollout
-from solver.model import build_model, stacked
+from solver.model import build_model, tank_variance_maps
 from solver.network import Network
 from solver.qp import MPCProblem, MPCSettings, Plan
 
@@ -160,10 +160,8 @@ class MPCController:
     def _margin_map(self) -> np.ndarray:
         """``[Sx o Sx | Sw o Sw]`` on the tank rows: the stacked variance of V[1..N] from
         ``[var x0, var w]`` (paper eq. 50; the skip rule's chance margin), dense."""
-        m = self.model
-        pred = stacked(m, self.steps)
-        rows = (np.arange(self.steps)[:, None] * m.nx + np.arange(m.nt)).reshape(-1)
-        return np.hstack([pred.Sx2[rows], pred.Sw2[rows].toarray()])
+        sx2, sw2 = tank_variance_maps(self.model, self.steps)
+        return np.hstack([sx2, sw2.toarray()])
 
     def _limit_now(self, jj: int, volume: float) -> float:
         """The model's outflow bound of controlled tank ``jj`` at ``volume`` (m3/s)."""

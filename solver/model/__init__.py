@@ -4,7 +4,14 @@ chance constraints, and the model error of their upper limits.
 """
 
 from solver.model.chance import check_gamma, truncated_quantile
-from solver.model.linear import LinearModel, Prediction, build_model, predict_std, stacked
+from solver.model.linear import (
+    LinearModel,
+    Prediction,
+    build_model,
+    predict_std,
+    stacked,
+    tank_variance_maps,
+)
 from solver.model.model_error import model_error_std, model_error_variance
 
 __all__ = [
@@ -16,5 +23,6 @@ __all__ = [
     "model_error_variance",
     "predict_std",
     "stacked",
+    "tank_variance_maps",
     "truncated_quantile",
 ]

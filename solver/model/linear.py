@@ -24,6 +24,7 @@ inflow from T5 is correlated with its volume); the stacked form is the exact one
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -216,6 +217,44 @@ def stacked(model: LinearModel, horizon: int) -> Prediction:
         Sx2=Sx**2,
         Sw2=sp.csr_matrix(Sw**2),
     )
+
+
+def tank_variance_maps(
+    model: LinearModel, horizon: int, steps: Sequence[int] | None = None
+) -> tuple[np.ndarray, sp.csr_matrix]:
+    """``Sx o Sx`` and ``Sw o Sw`` of :func:`stacked` on the tank rows of ``x[k+1]`` for each
+    ``k`` of ``steps`` (default: every step of the horizon, in order), without the dense
+    stacked matrices: the same values (the same powers of A, the same products), in memory
+    of the rows asked for and the nonzeros of ``Sw o Sw``. ``stacked`` holds four dense
+    ``(horizon nx) x (horizon n)`` blocks, which a network of 96 tanks and a 96-step window
+    takes gigabytes for (bench/scale.py)."""
+    nt, nw = model.nt, model.nw
+    ks = list(range(horizon)) if steps is None else [int(k) for k in steps]
+    if any(k < 0 or k >= horizon for k in ks):
+        raise ValueError(f"steps must lie in [0, {horizon}), got {ks}")
+    top = max(ks, default=-1) + 1
+    powers = [np.eye(model.nx)]
+    for _ in range(top):
+        powers.append(model.A @ powers[-1])
+    reach = [(powers[j] @ model.Bw)[:nt] ** 2 for j in range(top)]  # (A^j Bw)^2, tank rows
+    sx2 = np.vstack([powers[k + 1][:nt] ** 2 for k in ks]) if ks else np.zeros((0, model.nx))
+    rows: list[np.ndarray] = []
+    cols: list[np.ndarray] = []
+    vals: list[np.ndarray] = []
+    for r, k in enumerate(ks):  # row block r: x[k+1]; the input at step i through A^(k-i)
+        for i in range(k + 1):
+            blk = reach[k - i]
+            a, b = np.nonzero(blk)
+            rows.append(a + r * nt)
+            cols.append(b + i * nw)
+            vals.append(blk[a, b])
+    shape = (len(ks) * nt, horizon * nw)
+    if not vals:
+        return sx2, sp.csr_matrix(shape)
+    sw2 = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=shape
+    )
+    return sx2, sw2
 
 
 def predict_std(pred: Prediction, var_x0: np.ndarray, var_w: np.ndarray) -> np.ndarray:

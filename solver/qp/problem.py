@@ -75,7 +75,7 @@ from solver.model import (
     LinearModel,
     model_error_std,
     model_error_variance,
-    stacked,
+    tank_variance_maps,
     truncated_quantile,
 )
 from solver.qp.backends import Backend, make_backend
@@ -372,11 +372,8 @@ class MPCProblem:
 
     def _variances(self) -> None:
         """The stacked squared sensitivities of the tank volumes (for sigma, eq. 50)."""
-        N, nx, nt = self.N, self.nx, self.nt
-        pred = stacked(self.model, N)
-        tank_rows = np.concatenate([np.arange(k * nx, k * nx + nt) for k in range(N)])
-        self._Sx2 = pred.Sx2[tank_rows]
-        self._Sw2 = sp.csr_matrix(pred.Sw2[tank_rows])
+        N = self.N
+        self._Sx2, self._Sw2 = tank_variance_maps(self.model, N)
         # the identified model error (solver/studies/calibration.py), on the upper limits only
         e = model_error_std(self.model.network)
         use = self.chance and self.settings.model_error != "none" and bool(e.any())

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
-from solver.model import model_error_std, model_error_variance, stacked
+from solver.model import model_error_std, model_error_variance, tank_variance_maps
 from solver.qp.data import QPData
 
 if TYPE_CHECKING:
@@ -200,12 +200,9 @@ class Tail:
         """The squared sensitivities of the tail's end volumes, from the stacked prediction."""
         if not p.chance:
             return
-        nx, nt = p.nx, p.nt
-        pred = stacked(p.model, p.Nf)
+        nt = p.nt
         ends = [p.N + (t + 1) * self.m - 1 for t in range(self.M)]
-        rows = np.concatenate([np.arange(k * nx, k * nx + nt) for k in ends])
-        self.Sx2 = pred.Sx2[rows]
-        self.Sw2 = sp.csr_matrix(pred.Sw2[rows])
+        self.Sx2, self.Sw2 = tank_variance_maps(p.model, p.Nf, ends)
         # the model error (solver/studies/calibration.py) widens the upper limits (11)/(26) only,
         # as on the fine steps
         self.var_e: np.ndarray | None = None
