@@ -53,7 +53,7 @@ class HighsBackend:
         dual_tol: float = 1e-10,
         strategy: int = 1,  # simplex_strategy: 1 dual, 4 primal
         warm: bool = True,
-        time_limit: float = 10.0,
+        time_limit: float = 10.0,  # s, per solve
     ) -> None:
         self.primal_tol = primal_tol
         self.dual_tol = dual_tol
@@ -144,6 +144,11 @@ class HighsBackend:
 
     def _run(self) -> Solution:
         h = self._h
+        # HiGHS checks time_limit against its run clock, which adds up over every run() of an
+        # instance: a fixed limit of 10 s failed every solve after the instance's first 10 s
+        # in HiGHS (a one-year series, a network of 24 tanks), each then going to the QP
+        # fall-back. The limit is per solve: the clock so far plus time_limit.
+        h.setOptionValue("time_limit", h.getRunTime() + self.time_limit)
         h.run()
         status = h.modelStatusToString(h.getModelStatus())
         iters = int(h.getInfoValue("simplex_iteration_count")[1])

@@ -203,6 +203,29 @@ def test_the_basis_is_kept_between_solves(model, cases):
     assert cold.solve(*s).iterations > 0
 
 
+def test_the_time_limit_is_per_solve_not_per_instance(model, cases):
+    """HiGHS's run clock adds up over the runs of one instance; the limit holds for each solve,
+    so a long-lived problem (a year, an operations loop) keeps solving once the instance has
+    spent more than time_limit in HiGHS altogether (before: every later solve "Time limit
+    reached" and the QP fall-back)."""
+    s, _ = cases["ccmpc"][3]
+    limit = 0.2
+    p = MPCProblem(
+        model,
+        MPCSettings(horizon=N, chance=True, solver="highs"),
+        backend=HighsBackend(warm=False, time_limit=limit),  # cold: every solve costs time
+    )
+    runs = 0
+    while p.backend._h is None or p.backend._h.getRunTime() < 2.0 * limit:
+        plan = p.solve(*s)
+        assert plan.ok and not plan.retried, (runs, plan.status)
+        runs += 1
+        assert runs < 100_000
+    for _ in range(3):  # past twice the limit in all
+        plan = p.solve(*s)
+        assert plan.ok and not plan.retried and plan.status == "Optimal"
+
+
 def test_an_uncertified_solve_falls_back_to_the_qp_path(model, cases):
     """A certificate no solve can pass (cert_gap < 0): HiGHS once warm, once cold, then PIQP;
     the status says so and the plan is PIQP's, at the optimum."""
