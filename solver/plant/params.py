@@ -109,6 +109,11 @@ class RunParams:
     # runs that do not name them
     solver: str | None = None
     formulation: str | None = None
+    # what the MPC controllers take the forecast's uncertainty from: "paper" (the forecast as
+    # given: its mean, and the bound p's sigma) or "learned" (solver.uncertainty: the bias and
+    # spread learned online from the inflows that came). Left out of to_dict() when "paper",
+    # so the keys of stored members of every run before it existed do not change
+    uncertainty: str = "paper"
 
     def for_network(self, network: Network) -> RunParams:
         """These parameters with the event resolved: left at None, it becomes ``network``'s
@@ -150,16 +155,20 @@ class RunParams:
             except ValidationError:
                 msg = f"{name} must be {rule.requirement}, got {value!r}"
                 raise ParamError(name, msg) from None
-        for name in ("outflow_limit", "formulation", "solver"):
+        for name in ("outflow_limit", "formulation", "solver", "uncertainty"):
             value = getattr(self, name)
-            if value is None and name != "outflow_limit":
-                continue  # the project's default (the last two only)
+            if value is None and name in ("formulation", "solver"):
+                continue  # the project's default (these two only)
             allowed = _choices(name)
             if value not in allowed:
                 raise ParamError(name, f"{name} must be one of {', '.join(allowed)}, got {value!r}")
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The fields as a dict; ``uncertainty`` only when not the default ("paper")."""
+        d = asdict(self)
+        if d["uncertainty"] == "paper":
+            del d["uncertainty"]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RunParams:
@@ -173,6 +182,10 @@ def _choices(name: str) -> tuple[str, ...]:
     for (solver.qp brings scipy.sparse and the back ends, which a static run never needs)."""
     if name == "outflow_limit":
         return OUTFLOW_LIMITS
+    if name == "uncertainty":
+        from solver.uncertainty import UNCERTAINTIES
+
+        return UNCERTAINTIES
     from solver.qp import FORMULATIONS, SOLVERS
 
     return tuple(FORMULATIONS) if name == "formulation" else tuple(SOLVERS)

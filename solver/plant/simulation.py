@@ -288,6 +288,12 @@ def run(
         **({"solver": params.solver} if params.solver is not None else {}),
         **({"formulation": params.formulation} if params.formulation is not None else {}),
     )
+    if params.uncertainty == "learned" and steer_by is not None:
+        from solver.uncertainty import LearnedController
+
+        # the closed loop knows what came: the actual inflow of each step once it has passed
+        names = tuple(w.name for w in network.inflows)
+        controller = LearnedController(controller, names, network.dt, realized=actual)
     tag = f"{params.controller}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     inp = write_event_copy(
         network.inp_path, workdir / f"{params.event}-{tag}.inp", network.event(params.event)

@@ -488,10 +488,12 @@ def reproduce(
     progress: Callable[[str, int, int], None] | None = None,
     commit: str = "",
     network_ref: str | None = None,
+    uncertainty: str = "paper",
 ) -> tuple[list[Finding], dict[str, float]]:
     """Run the paper's families on every event, write the files (see the module docstring) and
     return the findings and each event's wall time (s). ``network_ref``: how the runs name the
-    network (a shipped name or a .toml path; default ``network.name``)."""
+    network (a shipped name or a .toml path; default ``network.name``). ``uncertainty``: the
+    runs' (``RunParams.uncertainty``; "paper", the paper's CC-MPC, by default)."""
     out.mkdir(parents=True, exist_ok=True)
     by_event: dict[str, dict[str, FamilyResult]] = {}
     wall: dict[str, float] = {}
@@ -504,6 +506,7 @@ def reproduce(
             horizon=horizon,
             network=network_ref or network.name,
             formulation="paper",
+            uncertainty=uncertainty,
         )
         fams = families("paper", base)
         t0 = time.perf_counter()

@@ -68,6 +68,14 @@ FormulationOpt = Annotated[
         "(the paper's eqs. 43-50) [default: priority]."
     ),
 ]
+UncertaintyOpt = Annotated[
+    str,
+    typer.Option(
+        help="What mpc/ccmpc take the forecast's uncertainty from: paper (the forecast as "
+        "given, sigma = p actual / 3) or learned (its bias and spread per lead time, learned "
+        "online from the inflows that came; solver/uncertainty)."
+    ),
+]
 WorkdirOpt = Annotated[
     Path | None,
     typer.Option(help="Directory for SWMM copies and caches [default: a temporary directory]."),

@@ -30,6 +30,7 @@ from solver.studies.cli.options import (
     HorizonOpt,
     NetworkOpt,
     SolverOpt,
+    UncertaintyOpt,
     WorkdirOpt,
     WorkersOpt,
     bounds,
@@ -86,6 +87,8 @@ def _describe(p: RunParams) -> str:
         text += f", gamma {p.gamma:g}, bound {p.bound:g}"
         if p.seed is not None:
             text += f", seed {p.seed}"
+    if spec.uses_forecast and p.uncertainty != "paper":
+        text += f", uncertainty {p.uncertainty}"
     return text
 
 
@@ -117,6 +120,7 @@ def simulate(
     ] = DEFAULTS.outflow_limit,
     solver: SolverOpt = None,
     formulation: FormulationOpt = None,
+    uncertainty: UncertaintyOpt = DEFAULTS.uncertainty,
     workdir: WorkdirOpt = None,
     json_path: Annotated[
         Path | None, typer.Option("--json", help="Write KPIs, parameters and timings here.")
@@ -137,6 +141,7 @@ def simulate(
         outflow_limit=outflow_limit,
         solver=solver,
         formulation=formulation,
+        uncertainty=uncertainty,
     )
     params = params.for_network(validated(ctx, params))  # theta's default event is "model"
     check_output(ctx, json_path, "--json", "file")
@@ -187,6 +192,7 @@ def sweep(
     outflow_limit: Annotated[
         str, typer.Option(help="MPC outflow bound: linear (the paper's beta V) or orifice.")
     ] = DEFAULTS.outflow_limit,
+    uncertainty: UncertaintyOpt = DEFAULTS.uncertainty,
     workdir: WorkdirOpt = None,
     executor: ExecutorOpt = None,
     resume: Annotated[
@@ -208,7 +214,13 @@ def sweep(
     from solver.studies.experiments import distinct, families
     from solver.studies.members import MemberStore, StoreError, run_families
 
-    base = RunParams(event=event, horizon=horizon, network=network, outflow_limit=outflow_limit)
+    base = RunParams(
+        event=event,
+        horizon=horizon,
+        network=network,
+        outflow_limit=outflow_limit,
+        uncertainty=uncertainty,
+    )
     base = base.for_network(validated(ctx, base))
     event = base.event
     check_output(ctx, out, "--out")
@@ -300,6 +312,7 @@ def reproduce(
             help="Network description (shipped name or .toml, e.g. a series from `ccmpc series`).",
         ),
     ] = DEFAULTS.network,
+    uncertainty: UncertaintyOpt = DEFAULTS.uncertainty,
 ) -> None:
     """Run the paper's four families on the events; write tables, figures and results.md."""
     from tqdm import tqdm
@@ -308,7 +321,9 @@ def reproduce(
     from solver.studies.paper import reproduce as run_reproduce
 
     chosen = [e for item in (events or DEFAULT_EVENTS) for e in item.split(",") if e]
-    network = validated(ctx, RunParams(horizon=horizon, network=network_ref))
+    network = validated(
+        ctx, RunParams(horizon=horizon, network=network_ref, uncertainty=uncertainty)
+    )
     known = ", ".join(sorted(network.events))
     if not chosen:
         raise typer.BadParameter(
@@ -356,6 +371,7 @@ def reproduce(
             progress=progress,
             commit=commit,
             network_ref=network_ref,
+            uncertainty=uncertainty,
         )
     for f in found:
         typer.echo(f"{f.verdict:<24} {f.section}: {f.claim}")
@@ -389,6 +405,7 @@ def montecarlo(
     horizon: HorizonOpt = DEFAULTS.horizon,
     solver: SolverOpt = None,
     formulation: FormulationOpt = None,
+    uncertainty: UncertaintyOpt = DEFAULTS.uncertainty,
     network: NetworkOpt = DEFAULTS.network,
     executor: ExecutorOpt = None,
     workers: WorkersOpt = None,
@@ -419,6 +436,7 @@ def montecarlo(
         solver=solver,
         formulation=formulation,
         network=network,
+        uncertainty=uncertainty,
     )
     net = validated(ctx, replace(base, seed=seed))  # the seeds are seed .. seed + runs - 1
     base = base.for_network(net)

@@ -1,0 +1,195 @@
+"""The forecast error model learned online (solver/uncertainty): on constructed series with a
+known bias and spread it recovers them; dry weather divides by nothing; nothing is used before
+the minimum of evidence; the steering wrapper pairs each realized row with the forecasts issued
+for it; in a closed loop a biased forecast's learned correction lowers the CSO the bias costs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solver.controllers import Action
+from solver.forecast import ForecastWindow, InflowForecast
+from solver.plant import ParamError, RunParams, run
+from solver.uncertainty import ErrorModel, LearnedController, LearningSettings
+
+NAMES = ("w1", "w2")
+
+
+def _storm_series(rng: np.random.Generator, steps: int) -> np.ndarray:
+    """Realized flows (steps, 2): a dry-weather base of 0.01-0.03 m3/s and storms up to ~1."""
+    t = np.arange(steps)
+    base = np.stack([0.02 + 0.01 * np.sin(t / 40.0), 0.015 + 0.005 * np.cos(t / 30.0)], axis=1)
+    storm = np.zeros((steps, 2))
+    for start in range(20, steps, 150):
+        peak = rng.uniform(0.3, 1.2, size=2)
+        shape = np.exp(-0.5 * ((t - start - 25) / 10.0) ** 2)
+        storm += shape[:, None] * peak[None, :]
+    return base + storm
+
+
+def _feed(model: ErrorModel, y: np.ndarray, f: np.ndarray, steered: np.ndarray) -> None:
+    h = model.horizon
+    for j in range(y.shape[0]):
+        model.update(np.repeat(f[j][None, :], h, axis=0), y[j], np.repeat(steered[j][None], h, 0))
+
+
+@pytest.mark.parametrize("memory", ["forgetting", "window"])
+def test_recovers_a_known_bias_and_spread(memory: str) -> None:
+    rng = np.random.default_rng(7)
+    y = _storm_series(rng, 900)
+    a_true, b_true, r_true = np.array([0.8, 1.2]), np.array([0.02, -0.005]), 0.1
+    noise = rng.standard_normal(y.shape)
+    # f = a y + b + e, e of deviation a r y: the correction (f - b) / a errs by r y
+    f = a_true * y + b_true + a_true * r_true * y * noise
+    settings = LearningSettings(memory=memory, forgetting=0.999, window=600)
+    model = ErrorModel(NAMES, 3, settings)
+    _feed(model, y, f, (f - b_true) / a_true)
+    lr = model.learned()
+    assert lr.used.all() and lr.spread_used.all()
+    np.testing.assert_allclose(lr.scale, np.broadcast_to(a_true, (3, 2)), rtol=0.03)
+    np.testing.assert_allclose(lr.offset, np.broadcast_to(b_true, (3, 2)), atol=0.004)
+    np.testing.assert_allclose(lr.spread, r_true, rtol=0.15)
+    mean, std = model.correct(f[-3:], np.zeros((3, 2)))
+    np.testing.assert_allclose(mean, np.maximum((f[-3:] - lr.offset) / lr.scale, 0.0))
+    np.testing.assert_allclose(std, lr.spread * mean)
+
+
+def test_an_unbiased_forecast_learns_no_bias() -> None:
+    rng = np.random.default_rng(3)
+    y = _storm_series(rng, 600)
+    model = ErrorModel(NAMES, 2, LearningSettings())
+    _feed(model, y, y, y)
+    lr = model.learned()
+    np.testing.assert_allclose(lr.scale, 1.0, atol=1e-9)
+    np.testing.assert_allclose(lr.offset, 0.0, atol=1e-9)
+    np.testing.assert_allclose(lr.spread, 0.0, atol=1e-9)
+    mean, _ = model.correct(y[:2], np.zeros((2, 2)))
+    np.testing.assert_allclose(mean, y[:2], atol=1e-9)
+
+
+def test_dry_weather_takes_the_bias_as_an_offset_and_divides_by_nothing() -> None:
+    model = ErrorModel(NAMES, 2, LearningSettings())
+    for _ in range(200):  # constant dry flows (one of them zero) and a forecast 0.1 too high
+        y = np.array([0.01, 0.0])
+        model.update(np.full((2, 2), 0.0) + (y + 0.1), y)
+    lr = model.learned()
+    for a in (lr.scale, lr.offset, lr.spread):
+        assert np.isfinite(a).all()
+    np.testing.assert_allclose(lr.scale, 1.0, atol=1e-3)
+    np.testing.assert_allclose(lr.offset, 0.1, atol=1e-3)
+    assert not lr.spread_used.any()  # no wet pair: the spread is not used
+    assert np.isnan(lr.coverage).all()
+    mean, std = model.correct(np.full((2, 2), 0.11), np.full((2, 2), 0.5))
+    np.testing.assert_allclose(mean, [[0.01, 0.01]] * 2, atol=1e-3)
+    np.testing.assert_array_equal(std, 0.5)  # the paper's deviation until wet evidence
+
+
+def test_nothing_is_used_before_the_minimum_of_evidence() -> None:
+    model = ErrorModel(NAMES, 4, LearningSettings(min_pairs=6.0, forgetting=1.0))
+    f = np.full((4, 2), np.nan)
+    f[0] = [0.5, 0.5]  # one lead's pair per step
+    mean, std = np.full((4, 2), 0.5), np.full((4, 2), 0.05)
+    for step in range(5):
+        model.update(f, np.array([0.25, 0.25]))
+        assert not model.learned().used.any(), step
+        out_mean, out_std = model.correct(mean, std)
+        np.testing.assert_array_equal(out_mean, mean)
+        np.testing.assert_array_equal(out_std, std)
+    model.update(f, np.array([0.25, 0.25]))
+    assert model.learned().used.all()
+    assert model.learned().pairs[0, 0] == 6.0
+    assert model.learned().pairs[1:].sum() == 0.0  # the other leads borrow the pooled sums
+    out_mean, _ = model.correct(mean, std)
+    assert (out_mean < 0.5).all()
+
+
+def test_the_window_forgets_what_left_it() -> None:
+    model = ErrorModel(NAMES, 1, LearningSettings(memory="window", window=50))
+    y = np.array([0.5, 0.5])
+    for _ in range(50):
+        model.update(np.array([[1.0, 1.0]]), y)  # a forecast 0.5 too high
+    for _ in range(50):
+        model.update(np.array([[0.5, 0.5]]), y)  # then a perfect one
+    lr = model.learned()
+    np.testing.assert_allclose(lr.offset, 0.0, atol=1e-9)
+    np.testing.assert_allclose(lr.pairs, 50.0)
+
+
+def test_settings_are_checked_by_name() -> None:
+    with pytest.raises(ValueError, match="learning.forgetting"):
+        LearningSettings(forgetting=1.5)
+    with pytest.raises(ValueError, match="learning.window"):
+        LearningSettings(window=0)
+    with pytest.raises(ValueError, match="memory"):
+        LearningSettings(memory="forever")  # type: ignore[arg-type]
+
+
+class _Recorder:
+    """A controller that records the windows it is given."""
+
+    name = "mpc"
+    horizon = 3
+
+    def __init__(self) -> None:
+        self.seen: list[ForecastWindow] = []
+
+    def reset(self) -> None:
+        self.seen.clear()
+
+    def act(self, volumes: np.ndarray, t: float, forecast: ForecastWindow) -> Action:
+        self.seen.append(forecast)
+        return Action({})
+
+
+def test_the_wrapper_pairs_each_row_with_the_forecasts_issued_for_it() -> None:
+    steps = 120
+    rng = np.random.default_rng(1)
+    y = _storm_series(rng, steps)
+    actual = InflowForecast(NAMES, y, np.zeros_like(y))
+    biased = 1.25 * y + 0.01  # the forecast table: E = a actual + b
+    inner = _Recorder()
+    ctrl = LearnedController(inner, NAMES, 300.0, LearningSettings(), realized=actual)
+    ctrl.reset()
+    for k in range(steps):
+        rows = np.minimum(np.arange(k, k + 3), steps - 1)
+        ctrl.act(np.zeros(1), k * 300.0, ForecastWindow(biased[rows], 0.1 * y[rows]))
+    assert len(inner.seen) == steps
+    np.testing.assert_array_equal(inner.seen[0].mean, biased[0:3])  # nothing learned yet
+    lr = ctrl.learned()
+    # rows 0..118 realized; row j is forecast at leads 0, 1, 2 (from steps j, j-1, j-2)
+    np.testing.assert_allclose(lr.pairs[:, 0].max(), lr.pairs[0, 0])
+    np.testing.assert_allclose(lr.scale, 1.25, rtol=0.02)
+    np.testing.assert_allclose(lr.offset, 0.01, atol=0.003)
+    last = inner.seen[-10]
+    k = steps - 10
+    np.testing.assert_allclose(last.mean, y[k : k + 3], rtol=0.02, atol=0.003)
+
+
+def test_run_params_take_uncertainty_and_keep_their_keys() -> None:
+    assert "uncertainty" not in RunParams().to_dict()  # stored members keep their keys
+    p = RunParams(uncertainty="learned")
+    assert p.to_dict()["uncertainty"] == "learned"
+    assert RunParams.from_dict(p.to_dict()) == p
+    with pytest.raises(ParamError, match="uncertainty must be one of paper, learned"):
+        RunParams(uncertainty="guess").check()
+
+
+@pytest.mark.slow
+def test_a_biased_forecasts_learned_correction_lowers_its_cso(sim_workdir: Path) -> None:
+    """oct2005, CC-MPC with the offset b = 0.1 m3/s: the paper's controller spills more than
+    with a perfect forecast; the learned one recovers at least half of that."""
+    base = RunParams(event="oct2005", controller="ccmpc")
+    perfect = run(base, sim_workdir).kpis.total
+    biased = run(RunParams(event="oct2005", controller="ccmpc", offset=0.1), sim_workdir)
+    learned = run(
+        RunParams(event="oct2005", controller="ccmpc", offset=0.1, uncertainty="learned"),
+        sim_workdir,
+    )
+    loss = biased.kpis.total - perfect
+    assert loss > 0.005 * perfect
+    assert learned.kpis.total - perfect < 0.5 * loss
+    assert learned.params["uncertainty"] == "learned"
