@@ -26,6 +26,7 @@ PlanControllerName = Literal["mpc", "ccmpc"]
 OutflowLimitName = Literal["linear", "orifice"]
 SolverName = Literal["piqp", "clarabel", "osqp", "highs"]  # solver.qp.settings.SOLVERS
 FormulationName = Literal["paper", "priority"]  # solver.qp.FORMULATIONS
+UncertaintyName = Literal["paper", "learned"]  # solver.uncertainty.UNCERTAINTIES
 #: the paper's experiment families (solver.studies.ALL_FAMILIES); a sweep also takes "grid"
 FamilyName = Literal["gamma", "bound", "scale", "offset", "paper"]
 

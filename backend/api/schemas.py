@@ -17,6 +17,7 @@ from backend.vocabulary import (
     PlanControllerName,
     SolverName,
     Status,
+    UncertaintyName,
 )
 from solver.plant import Bound, Gamma, Horizon, Offset, Scale, Seed
 
@@ -212,6 +213,13 @@ class RunRequest(BaseModel):
         "priorities, a coarse 6-hour tail, the model-error sigma, the identified model with "
         "its passive outflows anchored, each tank's own slack weight; "
         "docs/results.md, 'The default controller') or paper (the paper's eqs. 43-50)",
+    )
+    uncertainty: UncertaintyName = Field(
+        "paper",
+        description="what mpc and ccmpc take the forecast's uncertainty from: paper (the "
+        "forecast as given, sigma = p actual / 3; the default) or learned (its bias and spread "
+        "per lead time, learned online from the inflows that came; docs/results.md, 'Learning "
+        "the forecast's bias and spread')",
     )
     forecast_id: int | None = Field(
         None,

@@ -454,10 +454,19 @@ def test_run_is_queued_as_a_job_and_can_be_cancelled(api: Api) -> None:
     assert api.get(f"{V1}/jobs/12345").status_code == 404
 
 
+def test_a_run_takes_its_uncertainty(api: Api) -> None:
+    r = api.post(f"{V1}/runs", json={"controller": "ccmpc", "uncertainty": "learned"})
+    assert r.status_code == 202, r.text
+    assert api.get(f"{V1}/runs/{r.json()['id']}").json()["params"]["uncertainty"] == "learned"
+    r = api.post(f"{V1}/runs", json={"controller": "ccmpc"})
+    assert "uncertainty" not in api.get(f"{V1}/runs/{r.json()['id']}").json()["params"]
+
+
 @pytest.mark.parametrize(
     ("body", "field"),
     [
         ({"event": "jan1999"}, "event"),
+        ({"uncertainty": "guessed"}, "uncertainty"),
         ({"controller": "pid"}, "controller"),
         ({"gamma": 0}, "gamma"),
         ({"horizon": 0}, "horizon"),

@@ -25,6 +25,7 @@ from solver.qp import (
     MPCSettings,
 )
 from solver.studies import ALL_FAMILIES, distinct, families
+from solver.uncertainty import UNCERTAINTIES
 from storage.models import RUNNER_KINDS, ForecastKind, IngestionStatus, JobKind, RunStatus
 from tests.backend.conftest import Api
 
@@ -43,6 +44,7 @@ BACKEND = Path(__file__).resolve().parents[2] / "backend"
         (schemas.OutflowLimitName, list(OUTFLOW_LIMITS)),
         (schemas.SolverName, list(SOLVERS)),
         (schemas.FormulationName, list(FORMULATIONS)),
+        (schemas.UncertaintyName, list(UNCERTAINTIES)),
         (schemas.FamilyName, list(ALL_FAMILIES)),
     ],
 )
