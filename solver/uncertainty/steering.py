@@ -32,6 +32,77 @@ def check_uncertainty(value: str) -> str:
     return value
 
 
+class ForecastLearner:
+    """The error model with the windows issued, by step: :meth:`steer` corrects step k's
+    window (and remembers it), :meth:`observe` pairs a realized row with the windows issued
+    for it. ``horizon``: the lead times learned (the window's rows); ``quantile``: Q(gamma) of
+    the chance constraints whose coverage is tracked (None: none)."""
+
+    def __init__(
+        self,
+        names: tuple[str, ...] | list[str],
+        horizon: int,
+        settings: LearningSettings | None = None,
+        quantile: float | None = None,
+    ) -> None:
+        self.names = tuple(names)
+        self.horizon = int(horizon)
+        self.settings = settings if settings is not None else LearningSettings()
+        self.model = ErrorModel(self.names, self.horizon, self.settings)
+        self.quantile = quantile
+        self.reset()
+
+    def reset(self) -> None:
+        h, n = self.horizon, len(self.names)
+        self.model.reset()
+        # per step issued (ring by k mod H): the raw mean, the steered mean and quantile
+        self._raw = np.full((h, h, n), np.nan)
+        self._steered = np.full((h, h, n), np.nan)
+        self._upper = np.full((h, h, n), np.nan)
+        self._issued = np.full(h, -1, dtype=int)  # the step of each slot
+        self.next_row = 0  # the next row whose realized inflows are due
+
+    def observe(self, row: int, flows: np.ndarray) -> None:
+        """The realized inflows (m3/s, in ``names`` order; NaN: unknown) of step ``row``:
+        pairs them with the forecasts issued for it at every lead and updates the error
+        model. Rows come in order; a row already observed is ignored, rows skipped are lost."""
+        if row < self.next_row:
+            return
+        h = self.horizon
+        leads = np.arange(h)
+        k = row - leads
+        slots = k % h
+        mine = (k >= 0) & (self._issued[slots] == k)  # the windows issued for this row
+        f = np.where(mine[:, None], self._raw[slots, leads], np.nan)
+        g = np.where(mine[:, None], self._steered[slots, leads], np.nan)
+        u = np.where(mine[:, None], self._upper[slots, leads], np.nan)
+        y = np.asarray(flows, dtype=float)
+        self.model.update(f, y, g, u if self.quantile is not None else None)
+        self.next_row = row + 1
+
+    def steer(self, k: int, forecast: ForecastWindow) -> ForecastWindow:
+        """The window of step ``k`` corrected by what was learned (and remembered, to pair
+        with the inflows that come)."""
+        h = self.horizon
+        mean = np.asarray(forecast.mean, dtype=float)
+        std = np.asarray(forecast.std, dtype=float)
+        new_mean, new_std = self.model.correct(mean, std)
+        slot = k % h
+        rows = min(h, mean.shape[0])
+        self._raw[slot] = np.nan
+        self._steered[slot] = np.nan
+        self._upper[slot] = np.nan
+        self._raw[slot, :rows] = mean[:rows]
+        self._steered[slot, :rows] = new_mean[:rows]
+        if self.quantile is not None:
+            self._upper[slot, :rows] = new_mean[:rows] + self.quantile * new_std[:rows]
+        self._issued[slot] = k
+        return ForecastWindow(new_mean, new_std)
+
+    def learned(self) -> Learned:
+        return self.model.learned()
+
+
 class LearnedController:
     """``inner`` (a controller reading a forecast window) steered by the learned forecast error.
 
@@ -55,8 +126,6 @@ class LearnedController:
         self.horizon = int(inner.horizon)
         self.names = tuple(names)
         self.dt = float(dt)
-        self.learning = settings if settings is not None else LearningSettings()
-        self.model = ErrorModel(self.names, self.horizon, self.learning)
         self.realized = realized
         if realized is not None and tuple(realized.names) != self.names:
             raise ValueError(
@@ -69,28 +138,16 @@ class LearnedController:
             and getattr(inner_settings, "chance", False)
         ):
             gamma = float(inner_settings.gamma)
-        self.quantile = truncated_quantile(gamma) if gamma is not None else None
-        self.reset_learning()
-
-    # the controller interface ---------------------------------------------------------------
+        quantile = truncated_quantile(gamma) if gamma is not None else None
+        self.learner = ForecastLearner(self.names, self.horizon, settings, quantile)
 
     def reset(self, *args: Any, **kwargs: Any) -> None:
         """Reset the wrapped controller and forget what was learned."""
         self.inner.reset(*args, **kwargs)
-        self.reset_learning()
-
-    def reset_learning(self) -> None:
-        h, n = self.horizon, len(self.names)
-        self.model.reset()
-        # per step issued (ring by k mod H): the raw mean, the steered mean and quantile
-        self._raw = np.full((h, h, n), np.nan)
-        self._steered = np.full((h, h, n), np.nan)
-        self._upper = np.full((h, h, n), np.nan)
-        self._issued = np.full(h, -1, dtype=int)  # the step of each slot
-        self._next = 0  # the next row whose realized inflows are due
+        self.learner.reset()
 
     def __getattr__(self, name: str) -> Any:  # the wrapped controller's other attributes
-        if name == "inner":
+        if name in ("inner", "learner"):
             raise AttributeError(name)
         return getattr(self.inner, name)
 
@@ -98,49 +155,13 @@ class LearnedController:
         k = int(round(t / self.dt))
         if self.realized is not None:
             last = min(k, self.realized.steps)
-            for j in range(self._next, last):
-                self.observe(j, self.realized.mean[j])
-        window = self.steer(k, forecast)
+            for j in range(self.learner.next_row, last):
+                self.learner.observe(j, self.realized.mean[j])
+        window = self.learner.steer(k, forecast)
         return self.inner.act(volumes, t, window, **kw)
 
-    # learning and steering -----------------------------------------------------------------
-
     def observe(self, row: int, flows: np.ndarray) -> None:
-        """The realized inflows (m3/s, in ``names`` order) of step ``row``: pairs them with the
-        forecasts issued for it at every lead and updates the error model. Rows come in order;
-        a row already observed is ignored."""
-        if row < self._next:
-            return
-        h = self.horizon
-        leads = np.arange(h)
-        k = row - leads
-        slots = k % h
-        mine = (k >= 0) & (self._issued[slots] == k)  # the windows issued for this row
-        f = np.where(mine[:, None], self._raw[slots, leads], np.nan)
-        g = np.where(mine[:, None], self._steered[slots, leads], np.nan)
-        u = np.where(mine[:, None], self._upper[slots, leads], np.nan)
-        y = np.asarray(flows, dtype=float)
-        self.model.update(f, y, g, u if self.quantile is not None else None)
-        self._next = row + 1
-
-    def steer(self, k: int, forecast: ForecastWindow) -> ForecastWindow:
-        """The window of step ``k`` corrected by what was learned (and remembered, to pair
-        with the inflows that come)."""
-        h = self.horizon
-        mean = np.asarray(forecast.mean, dtype=float)
-        std = np.asarray(forecast.std, dtype=float)
-        new_mean, new_std = self.model.correct(mean, std)
-        slot = k % h
-        rows = min(h, mean.shape[0])
-        self._raw[slot] = np.nan
-        self._steered[slot] = np.nan
-        self._upper[slot] = np.nan
-        self._raw[slot, :rows] = mean[:rows]
-        self._steered[slot, :rows] = new_mean[:rows]
-        if self.quantile is not None:
-            self._upper[slot, :rows] = new_mean[:rows] + self.quantile * new_std[:rows]
-        self._issued[slot] = k
-        return ForecastWindow(new_mean, new_std)
+        self.learner.observe(row, flows)
 
     def learned(self) -> Learned:
-        return self.model.learned()
+        return self.learner.learned()

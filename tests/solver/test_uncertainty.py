@@ -1,7 +1,8 @@
 """The forecast error model learned online (solver/uncertainty): on constructed series with a
 known bias and spread it recovers them; dry weather divides by nothing; nothing is used before
 the minimum of evidence; the steering wrapper pairs each realized row with the forecasts issued
-for it; in a closed loop a biased forecast's learned correction lowers the CSO the bias costs.
+for it; in a closed loop a biased forecast's learned correction lowers the CSO the bias costs;
+the inflows reconstructed from the volumes meet the twin's truth.
 """
 
 from __future__ import annotations
@@ -13,8 +14,15 @@ import pytest
 
 from solver.controllers import Action
 from solver.forecast import ForecastWindow, InflowForecast
-from solver.plant import ParamError, RunParams, run
-from solver.uncertainty import ErrorModel, LearnedController, LearningSettings
+from solver.network import Network
+from solver.plant import ParamError, Plant, RunParams, perfect_forecast, run
+from solver.uncertainty import (
+    ErrorModel,
+    InflowReconstruction,
+    LearnedController,
+    LearningSettings,
+    RealizedRow,
+)
 
 NAMES = ("w1", "w2")
 
@@ -193,3 +201,36 @@ def test_a_biased_forecasts_learned_correction_lowers_its_cso(sim_workdir: Path)
     assert loss > 0.005 * perfect
     assert learned.kpis.total - perfect < 0.5 * loss
     assert learned.params["uncertainty"] == "learned"
+
+
+@pytest.mark.slow
+def test_the_reconstruction_meets_the_twins_truth(network: Network, sim_workdir: Path) -> None:
+    """oct2005 in the twin at fixed settings: the inflows reconstructed from the volumes by the
+    mass balance against the twin's truth (the actual inflow of the event)."""
+    actual = perfect_forecast(network, "oct2005", sim_workdir)
+    rec = InflowReconstruction(network)
+    got: dict[int, RealizedRow] = {}
+    settings = {t.orifice.name: 0.5 for t in network.controlled}
+    with Plant(network, "oct2005", sim_workdir) as plant:
+        k, more = 0, True
+        while more:
+            v0 = plant.volumes()
+            plant.apply(settings)
+            more = plant.advance()
+            row = rec.add(k, v0, plant.volumes(), settings)
+            if row is not None:
+                got[row.row] = row
+            k += 1
+    assert rec.lag == 2 and min(got) == 0  # w1 reaches T1 two steps after its inflow point
+    flows = np.array([got[j].flows if j in got else [np.nan] * 6 for j in range(actual.steps)])
+    std = np.array([got[j].std if j in got else [np.nan] * 6 for j in range(actual.steps)])
+    for i, name in enumerate(actual.names):
+        ok = np.isfinite(flows[:, i])
+        assert ok.mean() > 0.8, name  # a full tank's rows are left out
+        e = flows[ok, i] - actual.mean[ok, i]
+        assert np.median(np.abs(e)) < 0.01, name
+        assert (np.abs(e) <= 2 * std[ok, i]).mean() > 0.85, name  # the error estimate holds
+        ratio = flows[ok, i].sum() / actual.mean[ok, i].sum()
+        assert 0.8 < ratio < 1.25, (name, ratio)
+    with pytest.raises(ValueError, match="step 5 after step"):
+        rec.add(5, np.zeros(6), np.zeros(6), settings)
