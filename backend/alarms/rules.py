@@ -43,6 +43,7 @@ RULES = (
     "loop_not_running",
     "gateway_silent",
     "applied_off",
+    "forecast_bias",
 )
 PLAN_RULES = frozenset({"cso_expected", "time_to_overflow"})
 #: per rule, the detail values whose material change is told again (besides the severity)
@@ -160,6 +161,8 @@ def evaluated(facts: StepFacts) -> set[str]:
     seen = set(RULES) - WATCH_ONLY
     if usable_plan(facts) is None:
         seen -= PLAN_RULES
+    if facts.learning is None:  # the paper's uncertainty: nothing learned to judge
+        seen.discard("forecast_bias")
     return seen
 
 
@@ -332,6 +335,48 @@ def _forecast(facts: StepFacts, max_age: float) -> list[Condition]:
     ]
 
 
+def _bias(facts: StepFacts, rules: AlarmSettings) -> list[Condition]:
+    """``[operations] uncertainty = "learned"``: per inflow whose correction is in use, a
+    learned bias outside the band at some lead time (the forecasting system has drifted)."""
+    learning = facts.learning or {}
+    band, off = float(rules.forecast_scale_band), float(rules.forecast_offset_m3s)
+    leads = list(learning.get("leads") or [])
+    out: list[Condition] = []
+    for name, got in dict(learning.get("inflows") or {}).items():
+        if not got.get("used"):
+            continue
+        scales = [float(a) if a is not None else 1.0 for a in got.get("scale") or []]
+        offsets = [float(b) if b is not None else 0.0 for b in got.get("offset_m3s") or []]
+        bad_a = [i for i, a in enumerate(scales) if not 1.0 / band <= a <= band]
+        bad_b = [i for i, b in enumerate(offsets) if abs(b) > off]
+        if not bad_a and not bad_b:
+            continue
+        worst_a = max(scales, key=lambda a: abs(math.log(a)) if a > 0 else math.inf)
+        worst_b = max(offsets, key=abs)
+        parts = []
+        if bad_a:
+            parts.append(f"a multiplicative bias of {worst_a:.2f} (band {1 / band:.2f}-{band:.2f})")
+        if bad_b:
+            parts.append(f"an additive bias of {worst_b:+.3f} m3/s (band +-{off:g})")
+        out.append(
+            Condition(
+                key=f"forecast_bias:{name}",
+                rule="forecast_bias",
+                severity="warning",
+                message=f"the forecast of {name} has drifted: " + " and ".join(parts),
+                detail={
+                    "inflow": name,
+                    "scale": worst_a,
+                    "offset_m3s": worst_b,
+                    "scale_band": band,
+                    "offset_band_m3s": off,
+                    "leads": [leads[i] for i in sorted(set(bad_a) | set(bad_b)) if i < len(leads)],
+                },
+            )
+        )
+    return out
+
+
 def _fallback(facts: StepFacts) -> list[Condition]:
     if facts.source != "fallback":
         return []
@@ -372,6 +417,7 @@ def evaluate(
     out += _sensors(facts, obs_age)
     out += _forecast(facts, fc_age)
     out += _fallback(facts)
+    out += _bias(facts, rules)
     return out
 
 

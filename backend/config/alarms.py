@@ -80,6 +80,11 @@ class AlarmSettings(BaseModel):
     # an applied setting (POST /operations/applied: what the actuator reports) further than
     # this from the setting in force at its time raises "applied_off" for its outlet
     applied_tolerance: float = Field(0.05, ge=0, le=1)
+    # [operations] uncertainty = "learned": a forecast whose learned multiplicative bias (at any
+    # lead time) leaves [1 / forecast_scale_band, forecast_scale_band], or whose additive bias
+    # leaves +-forecast_offset_m3s, raises "forecast_bias" (the forecasting system has drifted)
+    forecast_scale_band: float = Field(1.25, gt=1)
+    forecast_offset_m3s: float = Field(0.05, gt=0)
     outbox_poll_s: float = Field(1.0, gt=0)  # how often the dispatcher looks for due messages
     # hysteresis: an open alarm of a threshold rule clears only once its value is past the
     # threshold by the deadband (below fill_pct - fill_deadband_pct, below cso_expected_m3 -

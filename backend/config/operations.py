@@ -7,7 +7,7 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
-from backend.vocabulary import DEFAULT_RUN, PlanControllerName
+from backend.vocabulary import DEFAULT_RUN, PlanControllerName, UncertaintyName
 from solver.formats import TimeBounds
 from solver.plant import Gamma, Horizon
 
@@ -31,6 +31,9 @@ class OperationsSettings(BaseModel):
     controller: PlanControllerName = "ccmpc"
     gamma: Gamma = DEFAULT_RUN.gamma
     horizon: Horizon = DEFAULT_RUN.horizon
+    # "paper": the forecast as given; "learned": its bias and spread per lead time learned from
+    # the inflows reconstructed from the levels (solver/uncertainty), and steered by
+    uncertainty: UncertaintyName = "paper"
     # "wall": the machine's UTC time; "replay": model time set by a digital twin (PUT /clock)
     clock: Literal["wall", "replay"] = "wall"
     observation_max_age_s: float = Field(900.0, gt=0)  # older: the tank's state is estimated

@@ -40,6 +40,9 @@ class StepFacts:
     fallback_reason: str | None = None  # why the safe rule is in force (None: it is not)
     plan_id: int | None = None
     warnings: list[str] = field(default_factory=list)
+    # [operations] uncertainty = "learned": what the error model held when the step was planned
+    # (backend.operations.learning.summary); None: the paper's uncertainty
+    learning: dict[str, Any] | None = None
 
     @property
     def estimated(self) -> list[str]:

@@ -33,6 +33,7 @@ from backend.jobs.leases import Leases
 from backend.jobs.periodic import Periodic
 from backend.operations.clock import Clock
 from backend.operations.facts import StepFacts, TankState
+from backend.operations.learning import OperationsLearning
 from backend.operations.rules import boundary, held, safe_in_force, safe_settings, valid_until
 from backend.operations.state import (
     LEVEL_QUANTITIES,
@@ -108,6 +109,14 @@ class OperationsLoop:
         self.ctrl = PlanControllers(
             self.network, self.ops.controller, float(self.ops.gamma), int(self.ops.horizon)
         )
+        # [operations] uncertainty = "learned": the forecast's error learned from the inflows
+        # reconstructed from the levels, and steered by (backend.operations.learning)
+        self.learning: OperationsLearning | None = None
+        if self.ops.uncertainty == "learned":
+            chance = self.ops.controller == "ccmpc"
+            self.learning = OperationsLearning(
+                self.network, self.ctrl.rows, float(self.ops.gamma) if chance else None
+            )
         self._ctrl_time: datetime | None = None  # the step the controller last acted on
         self._chain: _Chain | None = None
         # the clock's generation at this loop's last step (None: no step since it started)
@@ -228,6 +237,11 @@ class OperationsLoop:
         fc = ops_repo.newest_covering(session, net.name, t)
         planned = self._plan(session, t, state, fc, fixed, last)
         warnings += planned.warnings
+        learning = None
+        if self.learning is not None:
+            if not state.unknown:
+                self.learning.applied(t, state_vector(net, state.volumes), planned.settings)
+            learning = self.learning.summary(t)
         source = (
             StepSource.FALLBACK
             if planned.reason is not None
@@ -262,7 +276,10 @@ class OperationsLoop:
             "status": planned.status,
             "predicted": planned.predicted,
             "planned_with": planned.plan.get("planned_with") if planned.plan else None,
+            "uncertainty": ops.uncertainty,
         }
+        if learning is not None:
+            inputs["learning"] = learning
         planned_from = {
             "observations": [observations[k].ref() for k in sorted(observations)],
             "max_age_s": float(ops.observation_max_age_s),
@@ -309,6 +326,7 @@ class OperationsLoop:
             fallback_reason=planned.reason,
             plan_id=planned.plan_id,
             warnings=list(warnings),
+            learning=learning,
         )
 
     def _chain_from(self, last: OperationStep | None, t: datetime) -> _Chain | None:
@@ -353,6 +371,9 @@ class OperationsLoop:
             return _Planned(safe, reason, warnings=[safe_in_force(self.network, reason)])
         window = ForecastWindow(mean[aligned.rows], std[aligned.rows])
         x = state_vector(self.network, state.volumes)
+        if self.learning is not None:  # learn from the step just ended, steer this one
+            self.learning.observe(t, x)
+            window = self.learning.steer(t, window)
         self._continue_controller(t, x, last)
         carried = self.ctrl.carried()  # what a replay of this step resumes from
         # with the tail where the forecast's own rows reach its end, else without it

@@ -69,6 +69,11 @@ def current(session: Session, network: Network, now: datetime | None) -> dict[st
         "planned_from": planned_from_out(step),
         # which controller planned the step and why (the coarse tail, or none: a short forecast)
         "planned_with": (step.inputs or {}).get("planned_with") if step is not None else None,
+        # [operations] uncertainty: "paper", or "learned" with what the error model held at the
+        # step (per inflow: biases, spread, evidence, coverage by lead time; the last realized
+        # inflows reconstructed from the levels)
+        "uncertainty": (step.inputs or {}).get("uncertainty", "paper") if step else None,
+        "learning": (step.inputs or {}).get("learning") if step is not None else None,
         "warnings": warnings,
         "step_id": step.id if step is not None else None,
         "now": _iso(now),

@@ -65,7 +65,9 @@ class LearningSettings:
     ``prior_pairs`` pairs whose realized flows vary by ``flow_scale``. ``flow_floor`` (m3/s):
     the smallest flow a spread is relative to (dry weather) and below which a pair counts as dry
     for the coverage. ``pool_pairs``: the weight of the pooled sums in each lead's.
-    ``a_min``, ``a_max``: the multiplicative bias is held in between.
+    ``a_min``, ``a_max``: the multiplicative bias is held in between; ``spread_max``: the
+    relative spread at most (1: sigma at most the corrected mean; the paper's largest bound,
+    p = 0.75, is 0.25).
     """
 
     memory: Memory = "forgetting"
@@ -78,6 +80,7 @@ class LearningSettings:
     pool_pairs: float = 24.0
     a_min: float = 0.25
     a_max: float = 4.0
+    spread_max: float = 1.0
 
     def __post_init__(self) -> None:
         if self.memory not in MEMORIES:
@@ -91,6 +94,7 @@ class LearningSettings:
             ("pool_pairs", self.pool_pairs >= 0.0, ">= 0"),
             ("a_min", 0.0 < self.a_min <= 1.0, "in (0, 1]"),
             ("a_max", self.a_max >= 1.0, ">= 1"),
+            ("spread_max", self.spread_max > 0.0, "> 0"),
         )
         for name, ok, text in checks:
             value = getattr(self, name)
@@ -173,6 +177,7 @@ class ErrorModel:
     ) -> None:
         """One step's pairs. ``forecast`` (H, n): the forecasts issued for the step just ended,
         by lead (NaN where none was issued); ``realized`` (n,): its realized flows, m3/s.
+        A realized flow below 0 (a reconstruction's error) counts as 0.
         ``steered`` (H, n): the corrected means the controller steered by (default: the
         forecasts), for the spread; ``upper`` (H, n): the gamma-quantiles it steered by, for the
         coverage (default: none counted)."""
@@ -184,6 +189,7 @@ class ErrorModel:
             raise ValueError(
                 f"update: forecast must be ({h}, {n}) and realized ({n},), got {f.shape}, {y.shape}"
             )
+        y = np.maximum(y, 0.0)  # a reconstructed flow below 0 is its error: none came
         g = f if steered is None else np.asarray(steered, dtype=float)
         ok = np.isfinite(f) & np.isfinite(g) & np.isfinite(y)[None, :]
         f0, g0 = np.where(ok, f, 0.0), np.where(ok, g, 0.0)
@@ -240,6 +246,7 @@ class ErrorModel:
         ee = sums[_EE] + pooled[_EE][None, :] * wet_scale[None, :]
         dd = sums[_DD] + pooled[_DD][None, :] * wet_scale[None, :]
         spread = np.sqrt(np.where(dd > 0, ee / np.maximum(dd, 1e-300), 0.0))
+        spread = np.minimum(spread, s.spread_max)
         has = w > 0
         a = np.where(has, a, 1.0)
         b = np.where(has, b, 0.0)

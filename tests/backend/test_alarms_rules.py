@@ -175,11 +175,13 @@ def test_fallback_used_and_what_is_judged_without_a_plan() -> None:
     got = by_key(evaluate(st, RULES_DEFAULT))
     assert got["fallback_used"].severity == "critical"
     assert got["fallback_used"].message == "the safe rule (base case) is in force: the solve failed"
-    # no plan: its alarms neither raise nor clear (nor the watchdog's gateway_silent)
-    assert evaluated(st) == set(RULES) - PLAN_RULES - WATCH_ONLY
+    # no plan: its alarms neither raise nor clear (nor the watchdog's gateway_silent, nor
+    # forecast_bias without a learned uncertainty)
+    paper = {"forecast_bias"}
+    assert evaluated(st) == set(RULES) - PLAN_RULES - WATCH_ONLY - paper
     failed = plan_dict(0.1, 0.05) | {"fallback": True}
-    assert evaluated(facts(failed)) == set(RULES) - PLAN_RULES - WATCH_ONLY
-    assert evaluated(facts(plan_dict(0.1, 0.05))) == set(RULES) - WATCH_ONLY
+    assert evaluated(facts(failed)) == set(RULES) - PLAN_RULES - WATCH_ONLY - paper
+    assert evaluated(facts(plan_dict(0.1, 0.05))) == set(RULES) - WATCH_ONLY - paper
 
 
 def test_loop_not_running_watch() -> None:
