@@ -117,6 +117,13 @@ def twin(
     offset: Annotated[float, typer.Option(help="Offset forecast bias b, m3/s.")] = DEFAULTS.offset,
     horizon: HorizonOpt = DEFAULTS.horizon,
     seed: Annotated[int | None, typer.Option(help="Seed of the forecast draw.")] = DEFAULTS.seed,
+    uncertainty: Annotated[
+        str,
+        typer.Option(
+            help="The service's [operations] uncertainty (paper or learned), recorded in the "
+            "JSON; the twin warns when the service's last step says otherwise."
+        ),
+    ] = DEFAULTS.uncertainty,
     wait: Annotated[
         float | None,
         typer.Option(
@@ -144,6 +151,7 @@ def twin(
             horizon=horizon,
             seed=seed,
             network=network,
+            uncertainty=uncertainty,
         ),
     )
     x = _speed(ctx, speed)
@@ -169,6 +177,13 @@ def twin(
         _start(service, net, params, cfg)
         with open_workdir(workdir) as wd:
             result, stats, outbox = _play(client, service, net, params, cfg, wd)
+        last, _ = service.current()
+        theirs = (last or {}).get("uncertainty")
+        if theirs is not None and theirs != params.uncertainty:
+            _log(
+                f"the service steered with uncertainty {theirs!r}, not {params.uncertainty!r} "
+                "([operations] uncertainty)"
+            )
     result.params = params.to_dict() | {"twin": _twin_params(server, x, every, net, stats, outbox)}
     _report(params, result, stats)
     if json_path is not None:
