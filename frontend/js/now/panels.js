@@ -136,3 +136,43 @@ export function agesPanel(current, latest, ingestions) {
       h('tbody', {}, ing.slice(0, 20).map((i) => h('tr', { dataset: { status: i.status } }, h('td', {}, dateTime(i.created_at)), h('td', {}, i.source), h('td', {}, h('span', { class: `pill ing-${i.status}` }, i.status)), h('td', {}, i.detail), h('td', {}, i.forecast_id ? `forecast #${i.forecast_id}` : i.plan_id ? `plan #${i.plan_id}` : '')))))) : h('p', { class: 'empty', id: 'now-ingestions' }, 'No ingestion has run (no [[ingest]] source, or none yet).'),
   ];
 }
+
+const pct = (x) => (x === null || x === undefined ? '—' : `${num(x * 100, 0)} %`);
+const fixed = (x, d) => (x === null || x === undefined ? '—' : num(x, d));
+
+/** The forecast's error the loop learned ([operations] uncertainty = "learned"), per inflow by
+ *  lead time: multiplicative bias a, additive bias b (m³/s), relative spread r, the evidence
+ *  (pairs of the lead, wet pairs) and the coverage of the γ-quantile steered by; or, with the
+ *  paper's uncertainty, a line saying so. */
+export function learningPanel(current) {
+  const l = current.learning;
+  if (current.uncertainty !== 'learned' || !l) {
+    return [h('p', { class: 'note', id: 'now-learning-none' }, current.time === null ? 'No control step yet.' : 'The paper’s uncertainty: the forecast is steered by as given (sigma = p · actual / 3). [operations] uncertainty = "learned" learns its bias and spread from the inflows that came.')];
+  }
+  const leads = l.lead_minutes || [];
+  const head = h('tr', {}, h('th', {}, 'inflow'), h('th', {}, 'in use'), h('th', {}, 'quantity'), ...leads.map((m) => h('th', { class: 'num' }, `${num(m, 0)} min`)));
+  const body = [];
+  for (const [name, f] of Object.entries(l.inflows || {})) {
+    const use = f.used ? (f.spread_used ? 'bias and spread' : 'bias') : `not yet (${num(f.pooled_pairs || 0, 0)} of ${num(l.min_pairs, 0)} pairs)`;
+    const lines = [
+      ['a (forecast = a · realized + b)', f.scale, (x) => fixed(x, 2)],
+      ['b (m³/s)', f.offset_m3s, (x) => fixed(x, 3)],
+      ['spread r (sigma = r · mean)', f.spread, (x) => fixed(x, 2)],
+      ['pairs / wet pairs', (f.pairs || []).map((p, i) => [p, (f.wet_pairs || [])[i]]), ([p, w]) => `${num(p || 0, 0)} / ${num(w || 0, 0)}`],
+      [`coverage of the γ-quantile`, f.coverage, pct],
+    ];
+    lines.forEach(([label, values, fmt], i) => body.push(h('tr', { dataset: { inflow: name, quantity: String(i) } },
+      i === 0 ? h('th', { scope: 'row', rowSpan: lines.length }, name) : null,
+      i === 0 ? h('td', { rowSpan: lines.length, class: f.used ? 'learn-used' : 'learn-waiting' }, use) : null,
+      h('td', {}, label), ...(values || []).map((v) => h('td', { class: 'num' }, fmt(v))))));
+  }
+  const r = l.realized;
+  const realized = r ? h('p', { class: 'note', id: 'now-learning-realized' }, `Realized inflows of ${dateTime(r.row_time)} (mass balance of the levels, ± its error): `,
+    Object.entries(r.flows_m3s).map(([n, v]) => `${n} ${v === null ? '—' : num(v, 3)} ± ${fixed(r.std_m3s[n], 3)} m³/s`).join(', ')) : null;
+  const memory = l.memory === 'window' ? `a window of ${l.window} steps` : `a forgetting factor of ${l.forgetting}`;
+  return [
+    h('p', { class: 'note' }, `Learned from the inflows reconstructed from the levels, with ${memory}; used once an inflow has ${num(l.min_pairs, 0)} pairs. An alarm (forecast_bias) tells when a bias leaves its band.`),
+    h('div', { class: 'table-box scroll' }, h('table', { class: 'data compact', id: 'now-learning' }, h('thead', {}, head), h('tbody', {}, body))),
+    realized,
+  ].filter(Boolean);
+}

@@ -14,7 +14,7 @@ import { h } from '../dom.js';
 import { dateTime, parseTime } from '../format.js';
 import { errorBox, loading, section } from '../ui.js';
 import { headline, seriesPerTank, tankRows } from '../now/model.js';
-import { agesPanel, alarmsPanel, historyPanel, settingsPanel, tankTable } from '../now/panels.js';
+import { agesPanel, alarmsPanel, historyPanel, learningPanel, settingsPanel, tankTable } from '../now/panels.js';
 import { planForm, planSummary } from '../now/plan.js';
 import { schematic } from '../now/schematic.js';
 import { drawTimeline } from '../now/timeline.js';
@@ -47,6 +47,7 @@ function frame() {
     alarms: box('now-alarms', 'Alarms'),
     history: box('now-history', 'History: steps, applied settings, overrides'),
     ages: box('now-data', 'Data: ages and ingestions'),
+    learning: box('now-forecast-error', 'Forecast error: bias and spread by lead time'),
   };
   return parts;
 }
@@ -100,6 +101,7 @@ async function paint(parts, d, st, ackFn) {
   parts.alarms.body.replaceChildren(...alarmsPanel(d.alarms, ackFn));
   parts.history.body.replaceChildren(historyPanel(d.history));
   parts.ages.body.replaceChildren(...agesPanel(d.current, d.latest, d.ingestions));
+  parts.learning.body.replaceChildren(...learningPanel(d.current));
   parts.plan.body.replaceChildren(...planSummary(d.newest, d.network, st.forecasts));
   if (st.chartsFor !== d.network.name) {
     st.chartsFor = d.network.name;
@@ -148,7 +150,7 @@ export async function render(root, ctx) {
     h('h1', {}, 'Now'), parts.status, note || '', parts.headline, parts.schematic.section,
     h('div', { class: 'split now-split' }, parts.tanks.section, parts.settings.section),
     parts.alarms.section, parts.timelines.section, parts.plan.section, parts.form.section,
-    parts.history.section, parts.ages.section,
+    parts.history.section, parts.ages.section, parts.learning.section,
   );
   const st = {
     network: net, forecasts: fcPage.items, plans: new Map(), charts: {}, chartsFor: null, busy: null,
