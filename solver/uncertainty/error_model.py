@@ -63,8 +63,8 @@ class LearningSettings:
     steps, equally weighted). ``min_pairs``: the pooled weight of pairs of an inflow before its
     correction is used. ``flow_scale`` (m3/s) and ``prior_pairs``: the prior ``a = 1``, worth
     ``prior_pairs`` pairs whose realized flows vary by ``flow_scale``. ``flow_floor`` (m3/s):
-    the smallest flow a spread is relative to (dry weather) and below which a pair counts as dry
-    for the coverage. ``pool_pairs``: the weight of the pooled sums in each lead's.
+    a pair whose realized flow is above it is wet; the spread and the coverage are learned from
+    the wet pairs alone. ``pool_pairs``: the weight of the pooled sums in each lead's.
     ``a_min``, ``a_max``: the multiplicative bias is held in between; ``spread_max``: the
     relative spread at most (1: sigma at most the corrected mean; the paper's largest bound,
     p = 0.75, is 0.25).
@@ -121,27 +121,6 @@ class Learned:
     coverage: np.ndarray  # (H, n) share of those under the gamma-quantile steered by (NaN: none)
     used: np.ndarray  # (n,) bool: enough evidence, the bias correction is applied
     spread_used: np.ndarray  # (n,) bool: enough wet pairs, the learned spread is applied
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON: per inflow, the lists by lead time (NaN as None)."""
-
-        def col(a: np.ndarray, i: int) -> list[float | None]:
-            return [None if not math.isfinite(v) else float(v) for v in a[:, i]]
-
-        return {
-            name: {
-                "used": bool(self.used[i]),
-                "spread_used": bool(self.spread_used[i]),
-                "pooled_pairs": float(self.pooled[i]),
-                "scale": col(self.scale, i),
-                "offset": col(self.offset, i),
-                "spread": col(self.spread, i),
-                "pairs": col(self.pairs, i),
-                "wet_pairs": col(self.wet, i),
-                "coverage": col(self.coverage, i),
-            }
-            for i, name in enumerate(self.names)
-        }
 
 
 class ErrorModel:
@@ -281,28 +260,3 @@ class ErrorModel:
         out_mean = np.where(lr.used[None, :], fixed, mean)
         out_std = np.where((lr.used & lr.spread_used)[None, :], r * fixed, std)
         return out_mean, out_std
-
-    # --- carried state (operations: the learner goes on across restarts) ----------------------
-
-    def state(self) -> dict[str, Any]:
-        """The sums as JSON (lists of floats), :meth:`restore` sets them again."""
-        out: dict[str, Any] = {"steps": self._steps, "sums": self._sums.tolist()}
-        if self._ring is not None:
-            out["ring"] = self._ring.tolist()
-        return out
-
-    def restore(self, state: dict[str, Any]) -> None:
-        sums = np.asarray(state["sums"], dtype=float)
-        if sums.shape != self._sums.shape:
-            raise ValueError(f"error model: sums of shape {sums.shape}, need {self._sums.shape}")
-        ring = state.get("ring")
-        if self._ring is not None:
-            if ring is None:
-                raise ValueError("error model: a window memory needs its ring of pairs")
-            arr = np.asarray(ring, dtype=float)
-            if arr.shape != self._ring.shape:
-                raise ValueError(f"error model: ring of shape {arr.shape}, need {self._ring.shape}")
-            self._ring = arr
-        self._sums = sums
-        self._steps = int(state["steps"])
-        self._cache = None
