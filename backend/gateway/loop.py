@@ -2,7 +2,8 @@
 every control step the settings in force onto the actuators, with what they really did back.
 
 At each control step ``t_k`` (multiples of the step since the UNIX epoch, as the service's
-loop counts them) :meth:`Gateway.step`:
+loop counts them; on the wall clock, or with ``[control] clock = "service"`` on the service's,
+:class:`ServiceClock`, for a replay or the digital twin) :meth:`Gateway.step`:
 
 1. reads every level and queues it (beside the data changes queued as they came);
 2. sends what is queued, oldest first;
@@ -12,7 +13,8 @@ loop counts them) :meth:`Gateway.step`:
    loudly, and said in the applied record);
 4. writes each outlet's setpoint, waits up to ``feedback_wait_s`` for the feedback to come
    within the tolerance, and queues the applied record: what the actuators report, with every
-   failed write and every difference beyond the tolerance in its note;
+   failed write, every difference beyond the tolerance and every missing feedback in its
+   ``problems`` (and its note);
 5. sends what is queued and prints one health line.
 """
 
@@ -24,7 +26,7 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from typing import Any
@@ -57,6 +59,42 @@ def wall_clock() -> datetime:
 
 def stderr_log(message: str) -> None:
     print(f"gateway: {message}", file=sys.stderr, flush=True)
+
+
+class ServiceClock:
+    """``[control] clock = "service"``: the service's clock (GET /clock), read by
+    :meth:`refresh` and extrapolated at its speed in between; unknown (:attr:`known` False)
+    until the service has told a time (a replay clock not set yet tells none). While the
+    service does not answer it runs on from the last time it told."""
+
+    def __init__(self, service: ServiceClient) -> None:
+        self.service = service
+        self.t: datetime | None = None
+        self.speed = 1.0
+        self.mono = 0.0
+
+    @property
+    def known(self) -> bool:
+        return self.t is not None
+
+    async def refresh(self) -> bool:
+        """Read the service's clock; whether its time is known."""
+        answer = await self.service.clock()
+        body = answer.body if answer.ok and isinstance(answer.body, dict) else None
+        if body is not None:
+            t, speed = parse_time(body.get("time")), body.get("speed")
+            if t is not None:
+                self.t, self.mono = t, time.monotonic()
+                if isinstance(speed, int | float) and math.isfinite(speed) and speed >= 0:
+                    self.speed = float(speed)
+                else:
+                    self.speed = 1.0
+        return self.known
+
+    def __call__(self) -> datetime:
+        if self.t is None:
+            return wall_clock()
+        return self.t + timedelta(seconds=self.speed * (time.monotonic() - self.mono))
 
 
 def boundary(now: datetime, dt: float) -> datetime:
@@ -103,6 +141,7 @@ class Gateway:
         now: Clock = wall_clock,
         log: Log = stderr_log,
         health: Log | None = None,
+        tick: Callable[[], Awaitable[bool]] | None = None,
     ) -> None:
         self.cfg = cfg
         self.plant = plant
@@ -111,6 +150,8 @@ class Gateway:
         self.now = now
         self.log = log
         self.health = health or (lambda line: print(line, flush=True))
+        # a clock to read before looking at ``now`` (the service's); whether its time is known
+        self.tick = tick
         self.outlets = list(cfg.outlets)
         self.held = Held.of_json(queue.get(HELD_KEY))
         self.safe = self._initial_safe()
@@ -211,11 +252,28 @@ class Gateway:
             for o in self.cfg.outlets
             if o not in controlled
         ]
+        problems += self._unit_problems(body)
         if problems:
             raise GatewayError(f"network {self.cfg.network!r}: " + "; ".join(problems))
         missing = sorted(controlled - set(self.cfg.outlets))
         if missing:
             self.log(f"outlets not mapped, not driven by this gateway: {', '.join(missing)}")
+
+    def _unit_problems(self, body: dict[str, Any]) -> list[str]:
+        """The tanks whose unit the service does not accept (its ``observation_units``, matched
+        case-insensitively as the service matches them; none: a service that does not say)."""
+        accepted = body.get("observation_units")
+        if not isinstance(accepted, dict):
+            return []
+        out = []
+        for name, m in self.cfg.tanks.items():
+            units = [str(u) for u in accepted.get(m.quantity, [])]
+            if m.unit.strip().casefold() not in {u.casefold() for u in units}:
+                out.append(
+                    f"tanks.{name}.unit: {m.unit!r} is not a unit of {m.quantity} the service "
+                    f"accepts ({', '.join(units)})"
+                )
+        return out
 
     # --- levels in -------------------------------------------------------------------------
 
@@ -264,6 +322,11 @@ class Gateway:
         while (head := self.queue.head_applied()) is not None:
             ident, body = head
             answer = await self.service.post_applied(body)
+            if answer.status == 422 and "problems" in body and "problems" in answer.detail:
+                # a service older than the structured problems: they are in the note too
+                answer = await self.service.post_applied(
+                    {k: v for k, v in body.items() if k != "problems"}
+                )
             if answer.ok or answer.status == 422:
                 if not answer.ok:
                     self._drop(f"applied record of {body.get('time')}: {answer.detail}")
@@ -347,9 +410,12 @@ class Gateway:
             await asyncio.sleep(0.1)
 
     async def drive(self, decision: Decision, t_k: datetime, report: StepReport) -> dict[str, Any]:
-        """Write the decision's setpoints, read the feedback, build the applied record."""
+        """Write the decision's setpoints, read the feedback, build the applied record: the
+        settings the actuators report, and ``problems``: every failed write, every feedback
+        further than its tolerance from the setpoint and every feedback missing (said in the
+        note as well)."""
         written: dict[str, float] = {}
-        problems: list[str] = []
+        problems: list[dict[str, Any]] = []
         for outlet in self.outlets:
             if outlet not in decision.settings:
                 continue
@@ -359,7 +425,7 @@ class Gateway:
                 written[outlet] = setting
             else:
                 report.failed.append(outlet)
-                problems.append(f"{outlet}: writing {setting:.4g} failed ({why})")
+                problems.append(_problem(outlet, "write_failed", setting, detail=why))
         report.written = len(written)
         feedback = await self._feedback(
             written, [o for o in self.outlets if o in decision.settings]
@@ -374,20 +440,25 @@ class Gateway:
                 if outlet in written:
                     applied[outlet] = target
                     if self.cfg.outlets[outlet].feedback is not None:
-                        problems.append(f"{outlet}: no feedback")
+                        problems.append(_problem(outlet, "no_feedback", target))
                 continue
             applied[outlet] = min(1.0, max(0.0, fb))
             diff = fb - target
-            if abs(diff) > self.cfg.tolerance(outlet) + 1e-9:
+            tol = self.cfg.tolerance(outlet)
+            if abs(diff) > tol + 1e-9:
                 report.off[outlet] = diff
-                problems.append(
-                    f"{outlet}: feedback {fb:.4g} for setpoint {target:.4g} (difference "
-                    f"{diff:+.4g}, tolerance {self.cfg.tolerance(outlet):g})"
-                )
+                failed = next((p for p in problems if p["outlet"] == outlet), None)
+                if failed is not None:  # one problem per outlet: the write, where it stands
+                    failed |= {"feedback": fb, "tolerance": tol}
+                else:
+                    problems.append(_problem(outlet, "feedback_off", target, fb, tol))
         note = f"gateway {self.cfg.source}: {decision.note}"
         if problems:
-            note += "; " + "; ".join(problems)
-        return {"time": iso(t_k), "settings": applied, "note": note[:2000]}
+            note += "; " + "; ".join(_said(p) for p in problems)
+        body: dict[str, Any] = {"time": iso(t_k), "settings": applied, "note": note[:2000]}
+        if problems:
+            body["problems"] = problems
+        return body
 
     async def _feedback(self, written: dict[str, float], outlets: list[str]) -> dict[str, float]:
         """Each outlet's feedback as a setting, once every written one is within its tolerance
@@ -452,9 +523,9 @@ class Gateway:
         report.kind, report.step = decision.kind, decision.note.split(": ")[0]
         body = await self.drive(decision, t_k, report)
         report.applied = body
-        if body["settings"]:
+        if body["settings"] or body.get("problems"):
             self.queue.put_applied(body)
-        else:  # the service takes no record without a setting
+        if not body["settings"]:  # only the problems go to the service
             self.log(f"!!! nothing applied can be confirmed at {iso(t_k)}: {body['note']}")
         await self.flush()
         report.levels_sent = self.sent
@@ -463,24 +534,69 @@ class Gateway:
         return report
 
     async def run(self, steps: int | None = None) -> None:
-        """Steps at each boundary of the wall clock (after a first one at once), sending the
-        queue every ``batch_s`` in between; ``steps``: stop after that many."""
+        """Steps at each boundary of the clock (after a first one at once), sending the queue
+        every ``batch_s`` in between; ``steps``: stop after that many. A step that ended
+        past the next boundary is followed at once by the step of the boundary it is in (none
+        is made twice in a row, none made for a boundary long past). On the service's clock
+        (``tick``) the first step waits until the service tells its time, and the clock is
+        read every ``clock_poll_s``."""
         await self.start()
         done = 0
+        last: datetime | None = None  # the time of the last step made
         while True:
             if not self.described:
                 await self.describe()
-            if self.dt is not None:
-                await self.step()
+            known = await self.tick() if self.tick is not None else True
+            dt = self.dt or self.cfg.control.batch_s
+            due = last is None or boundary(self.now(), dt) != last
+            if self.dt is not None and known and due:
+                last = (await self.step()).time
                 done += 1
                 if steps is not None and done >= steps:
                     return
-            dt = self.dt or self.cfg.control.batch_s
-            next_t = boundary(self.now(), dt) + timedelta(seconds=dt)
-            while (wait := (next_t - self.now()).total_seconds()) > 0:
-                await asyncio.sleep(min(wait, self.cfg.control.batch_s))
-                if time.monotonic() - self._last_flush >= self.cfg.control.batch_s:
-                    await self.flush()
+                continue
+            if self.tick is not None:
+                pause = self.cfg.control.clock_poll_s
+            else:
+                ahead = boundary(self.now(), dt) + timedelta(seconds=dt)
+                pause = max(0.0, (ahead - self.now()).total_seconds())
+            await asyncio.sleep(min(pause, self.cfg.control.batch_s))
+            if time.monotonic() - self._last_flush >= self.cfg.control.batch_s:
+                await self.flush()
+
+
+def _problem(
+    outlet: str,
+    kind: str,
+    setpoint: float,
+    feedback: float | None = None,
+    tolerance: float | None = None,
+    detail: str = "",
+) -> dict[str, Any]:
+    """One entry of an applied record's ``problems`` (the service's ActuatorProblem)."""
+    out: dict[str, Any] = {"outlet": outlet, "kind": kind, "setpoint": setpoint}
+    if feedback is not None:
+        out["feedback"] = feedback
+    if tolerance is not None:
+        out["tolerance"] = tolerance
+    if detail:
+        out["detail"] = detail[:500]
+    return out
+
+
+def _said(p: dict[str, Any]) -> str:
+    """A problem in the note's words."""
+    outlet, setpoint = p["outlet"], p["setpoint"]
+    if p["kind"] == "write_failed":
+        at = f", feedback {p['feedback']:.4g}" if "feedback" in p else ""
+        return f"{outlet}: writing {setpoint:.4g} failed ({p.get('detail', '')}){at}"
+    if p["kind"] == "no_feedback":
+        return f"{outlet}: no feedback"
+    diff = p["feedback"] - setpoint
+    return (
+        f"{outlet}: feedback {p['feedback']:.4g} for setpoint {setpoint:.4g} (difference "
+        f"{diff:+.4g}, tolerance {p['tolerance']:g})"
+    )
 
 
 def _rows(batch: list[tuple[int, Reading]]) -> list[dict[str, Any]]:
@@ -520,8 +636,13 @@ async def run_gateway(cfg: GatewayConfig, steps: int | None = None) -> None:
     for sig in (signal.SIGTERM, signal.SIGINT):
         with contextlib.suppress(NotImplementedError, RuntimeError):  # not the main thread
             loop.add_signal_handler(sig, task.cancel if task is not None else (lambda: None))
+    clock = ServiceClock(service) if cfg.control.clock == "service" else None
     try:
-        await Gateway(cfg, plant, service, queue).run(steps)
+        if clock is None:
+            gateway = Gateway(cfg, plant, service, queue)
+        else:
+            gateway = Gateway(cfg, plant, service, queue, now=clock, tick=clock.refresh)
+        await gateway.run(steps)
     except asyncio.CancelledError:
         stderr_log("stopped")
     finally:

@@ -5,6 +5,8 @@ its REST API only."""
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import copy
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -61,7 +63,7 @@ def test_a_good_config_and_its_conversions() -> None:
 @pytest.mark.parametrize(
     ("change", "message"),
     [
-        (lambda d: d["tanks"]["T1"].update(unit="ft"), "tanks.T1.unit: 'ft' is not a unit"),
+        (lambda d: d["tanks"]["T1"].update(unit=" "), "tanks.T1.unit: empty"),
         (lambda d: d["tanks"]["T1"].update(topic="a/b"), "tanks.T1.topic: not used with OPC UA"),
         (lambda d: d["tanks"]["T1"].pop("node"), "tanks.T1.node: missing (OPC UA)"),
         (lambda d: d["tanks"]["T1"].update(scale=0), "tanks.T1: scale must be finite and not 0"),
@@ -82,6 +84,44 @@ def test_a_good_config_and_its_conversions() -> None:
 )
 def test_every_bad_key_is_named(change: Any, message: str) -> None:
     assert message in _problem(change)
+
+
+@pytest.mark.parametrize(
+    ("quantity", "unit", "ok"),
+    [
+        ("depth", "ft", True),
+        ("depth", "in", True),
+        ("depth", "CM", True),  # matched case-insensitively, as the service matches
+        ("volume", "ft3", True),
+        ("volume", "gal", True),
+        ("volume", "Mgal", True),
+        ("depth", "ft3", False),
+        ("volume", "cfs", False),
+        ("depth", "furlong", False),
+    ],
+)
+def test_tank_units_are_those_the_service_accepts(
+    tmp_path: Path, quantity: str, unit: str, ok: bool
+) -> None:
+    """The gateway checks a tank's unit against the service's own list (GET /networks/{name}
+    ``observation_units``, from solver.swmm.units) when it starts, and sends it on."""
+    from backend.api.serializers import network_out
+    from backend.gateway.loop import Gateway, GatewayError
+    from solver.network import load_network
+
+    data = copy.deepcopy(BASE)
+    data["tanks"]["T1"].update(quantity=quantity, unit=unit)
+    cfg = parse_config(data)
+    gw = Gateway(cfg, plant=None, service=None, queue=DiskQueue(tmp_path / "gw.db"))  # type: ignore[arg-type]
+    body = network_out(load_network("astlingen"))
+    assert "ft" in body["observation_units"]["depth"]
+    if ok:
+        gw._check_names(body)
+        assert gw._reading("T1", 2.0, None) is not None
+        assert gw._reading("T1", 2.0, None).unit == unit  # type: ignore[union-attr]
+    else:
+        with pytest.raises(GatewayError, match=f"tanks.T1.unit: '{unit}' is not a unit of"):
+            gw._check_names(body)
 
 
 def test_tokens_are_read_from_the_environment_only(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -176,3 +216,211 @@ def test_the_gateway_uses_the_rest_api_only() -> None:
         if module.startswith("backend.gateway"):
             outside = {t for t in targets if not t.startswith("backend.gateway")}
             assert not outside, (module, outside)
+
+
+DOCS = Path(__file__).resolve().parents[2] / "docs"
+
+
+def _toml_blocks(doc: str, start: str, end: str | None = None) -> list[str]:
+    import re
+
+    text = (DOCS / doc).read_text()
+    section = text[text.index(start) : text.index(end) if end else None]
+    return re.findall(r"```toml\n(.*?)```", section, re.S)
+
+
+@pytest.mark.parametrize(
+    ("doc", "start", "end", "count"),
+    [
+        ("operations.md", "## 7. Connecting the plant", "## 8. The clock", 2),
+        ("gateway.md", "## gateway.toml", "## When the service is away", 2),
+        ("gateway.md", "## The digital twin through OPC UA", "## Not yet", 1),
+    ],
+)
+def test_the_docs_example_configs_load(
+    doc: str,
+    start: str,
+    end: str,
+    count: int,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Every example gateway.toml of the docs is one the gateway takes (with its certificate
+    files beside it and the environment variables it names set)."""
+    blocks = _toml_blocks(doc, start, end)
+    assert len(blocks) == count
+    for name in ("CCMPC_OBSERVE_TOKEN", "CCMPC_OPERATE_TOKEN", "CCMPC_OPCUA_PASSWORD"):
+        monkeypatch.setenv(name, "x")
+    monkeypatch.setenv("CCMPC_MQTT_PASSWORD", "x")
+    for name in ("client.der", "client.pem"):
+        (tmp_path / name).write_bytes(b"")
+    for i, block in enumerate(blocks):
+        text = block.replace("# ...", "#").replace(
+            "/var/lib/ccmpc-gateway/gw.db", str(tmp_path / "gw.db")
+        )
+        path = tmp_path / f"example-{i}.toml"
+        path.write_text(text)
+        cfg = load_config(path)
+        assert cfg.network == "astlingen" and cfg.tanks, (doc, i)
+
+
+def test_bounded_stops_waiting_for_a_call_that_swallows_its_cancellation() -> None:
+    """asyncua's ``Client.disconnect`` awaits its own tasks' ends in ``Client._cancel_task``,
+    which swallows the cancellation of its caller: ``asyncio.wait_for`` around it waits until
+    the close has run to its end, whatever its timeout. The gateway's :func:`bounded` stops
+    waiting at its timeout and leaves the call to end by itself."""
+    from asyncua import Client
+
+    from backend.gateway.opcua import bounded
+
+    async def slow_to_stop() -> None:
+        try:
+            await asyncio.sleep(100)
+        except asyncio.CancelledError:
+            await asyncio.sleep(0.5)  # a request on its way
+            raise
+
+    async def close_like(done: list[str]) -> str:
+        task = asyncio.create_task(slow_to_stop())
+        await asyncio.sleep(0.01)
+        await Client._cancel_task(task)  # as Client.close_session does
+        await asyncio.sleep(0.5)  # the rest of the close
+        done.append("closed")
+        return "closed"
+
+    async def main() -> tuple[list[str], list[str], list[str]]:
+        by_wait_for: list[str] = []
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(close_like(by_wait_for), 0.1)
+        by_bounded: list[str] = []
+        with pytest.raises(TimeoutError, match="no answer within 0.1 s"):
+            await bounded(close_like(by_bounded), 0.1)
+        when_bounded_returned = list(by_bounded)
+        await asyncio.sleep(1.5)  # the abandoned close ends by itself
+        return by_wait_for, when_bounded_returned, by_bounded
+
+    by_wait_for, when_bounded_returned, later = asyncio.run(main())
+    assert by_wait_for == ["closed"]  # wait_for did not interrupt it
+    assert when_bounded_returned == []  # bounded did not wait for it
+    assert later == ["closed"]  # and it ended by itself, later
+
+
+class _ClockedService:
+    """What the gateway asks of the service, answered at once; the service's clock is
+    ``self.t`` (None: a replay clock not set yet)."""
+
+    def __init__(self) -> None:
+        self.t: datetime | None = None
+        self.applied: list[dict[str, Any]] = []
+
+    async def whoami(self, observe: bool = False) -> Any:
+        from backend.gateway.service import Answer
+
+        return (
+            Answer(False, False, 403) if observe else Answer(True, False, 200, {"scope": "operate"})
+        )
+
+    async def describe(self) -> Any:
+        from backend.gateway.service import Answer
+
+        body = {
+            "dt": 300,
+            "tanks": [{"name": "T1"}],
+            "outlets": [{"name": "V2", "controlled": True}],
+        }
+        return Answer(True, False, 200, body)
+
+    async def clock(self) -> Any:
+        from backend.gateway.service import Answer
+
+        time = None if self.t is None else self.t.isoformat()
+        return Answer(True, False, 200, {"mode": "replay", "time": time, "speed": 0.0})
+
+    async def current(self) -> Any:
+        from backend.gateway.service import Answer
+
+        assert self.t is not None, "asked for settings before the clock was set"
+        step = self.t - timedelta(seconds=self.t.timestamp() % 300)
+        body = {
+            "time": step.isoformat(), "valid_until": (step + timedelta(seconds=600)).isoformat(),
+            "source": "plan", "step_id": 1, "settings": {"V2": 0.5},
+        }  # fmt: skip
+        return Answer(True, False, 200, body)
+
+    async def post_observations(self, source: str, rows: list[dict[str, Any]]) -> Any:
+        from backend.gateway.service import Answer
+
+        return Answer(True, False, 200)
+
+    async def post_applied(self, body: dict[str, Any]) -> Any:
+        from backend.gateway.service import Answer
+
+        self.applied.append(body)
+        return Answer(True, False, 201)
+
+
+class _Plant:
+    def __init__(self) -> None:
+        self.written: dict[str, float] = {}
+
+    async def start(self, on_level: Any) -> None:
+        pass
+
+    async def read_levels(self) -> dict[str, tuple[float, datetime | None]]:
+        return {"T1": (100.0, None)}
+
+    async def write(self, outlet: str, value: float) -> str | None:
+        self.written[outlet] = value
+        return None
+
+    async def read_feedback(self, outlet: str) -> float | None:
+        return self.written.get(outlet)
+
+    async def close(self) -> None:
+        pass
+
+
+def test_on_the_services_clock_a_step_per_boundary_it_crosses_none_before_it_is_set(
+    tmp_path: Path,
+) -> None:
+    """``[control] clock = "service"``: no step while the replay clock is not set; then one
+    step at each boundary the clock crosses, each made once, also when the clock jumps
+    several steps ahead (the step of the boundary it is in) or stays within a step."""
+    from backend.gateway.loop import Gateway, ServiceClock
+
+    data = copy.deepcopy(BASE) | {"control": {"clock": "service", "clock_poll_s": 0.01}}
+    data["service"] |= {"settings_wait_s": 0}
+    cfg = parse_config(data)
+    svc, plant, lines = _ClockedService(), _Plant(), []
+    queue = DiskQueue(tmp_path / "gw.db")
+    clock = ServiceClock(svc)
+    gw = Gateway(
+        cfg, plant, svc, queue, now=clock, tick=clock.refresh,
+        log=lambda m: None, health=lines.append,
+    )  # fmt: skip
+    # (the service's clock, the steps made once the gateway has seen it)
+    moves = [(None, 0), (T0 + timedelta(seconds=2), 1), (T0 + timedelta(seconds=200), 1)]
+    moves += [(T0 + timedelta(seconds=301), 2), (T0 + timedelta(seconds=1210), 3)]
+    seen: list[int] = []
+
+    async def drive() -> None:
+        for t, steps in moves:
+            svc.t = t
+            await asyncio.sleep(0.2)  # many looks at the clock
+            while len(svc.applied) < steps:
+                await asyncio.sleep(0.01)
+            seen.append(len(svc.applied))
+
+    async def main() -> None:
+        mover = asyncio.create_task(drive())
+        await asyncio.wait_for(gw.run(steps=3), 60)
+        await asyncio.wait_for(mover, 60)
+
+    try:
+        asyncio.run(main())
+    finally:
+        queue.close()
+    times = [body["time"] for body in svc.applied]
+    assert times == ["2005-10-19T06:00:00Z", "2005-10-19T06:05:00Z", "2005-10-19T06:20:00Z"]
+    assert seen == [0, 1, 1, 2, 3]
+    assert plant.written == {"V2": 50.0} and len(lines) == 3  # scale 100
