@@ -465,6 +465,10 @@ class VocabularyOut(BaseModel):
     default_formulation: FormulationName = Field(
         description="the formulation of mpc and ccmpc when none is given"
     )
+    uncertainties: list[UncertaintyName]
+    default_uncertainty: UncertaintyName = Field(
+        description="what mpc and ccmpc take the forecast's uncertainty from when none is given"
+    )
     families: list[FamilyOut] = Field(
         description="the paper's sweep families (POST /sweeps also takes grid)"
     )

@@ -28,6 +28,7 @@ from solver.qp import (
     MPCSettings,
 )
 from solver.studies import ALL_FAMILIES, distinct, families
+from solver.uncertainty import UNCERTAINTIES
 from storage.models import ForecastKind, RunStatus
 
 #: RunParams fields that are no parameter of a request's run: the network is chosen apart (its
@@ -115,6 +116,8 @@ def vocabulary() -> dict[str, Any]:
         "default_solver": MPCSettings().solver,
         "formulations": list(FORMULATIONS),
         "default_formulation": DEFAULT_FORMULATION,
+        "uncertainties": list(UNCERTAINTIES),
+        "default_uncertainty": RunParams().uncertainty,
         "families": family_entries(),
         "forecast_kinds": [k.value for k in ForecastKind],
         "run_parameters": run_parameters(),

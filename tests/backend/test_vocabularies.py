@@ -115,6 +115,8 @@ def test_vocabulary_is_the_owners(vocab: dict[str, Any]) -> None:
     assert vocab["default_solver"] == MPCSettings().solver
     assert vocab["formulations"] == list(FORMULATIONS)
     assert vocab["default_formulation"] == DEFAULT_FORMULATION
+    assert vocab["uncertainties"] == list(UNCERTAINTIES) == ["paper", "learned"]
+    assert vocab["default_uncertainty"] == "paper"
     assert vocab["forecast_kinds"] == [k.value for k in ForecastKind]
     assert [f["name"] for f in vocab["families"]] == list(ALL_FAMILIES)
     for entry in vocab["families"]:
