@@ -25,6 +25,7 @@ from solver.qp import (
     MPCSettings,
 )
 from solver.studies import ALL_FAMILIES, distinct, families
+from solver.uncertainty import UNCERTAINTIES
 from storage.models import RUNNER_KINDS, ForecastKind, IngestionStatus, JobKind, RunStatus
 from tests.backend.conftest import Api
 
@@ -43,6 +44,7 @@ BACKEND = Path(__file__).resolve().parents[2] / "backend"
         (schemas.OutflowLimitName, list(OUTFLOW_LIMITS)),
         (schemas.SolverName, list(SOLVERS)),
         (schemas.FormulationName, list(FORMULATIONS)),
+        (schemas.UncertaintyName, list(UNCERTAINTIES)),
         (schemas.FamilyName, list(ALL_FAMILIES)),
     ],
 )
@@ -113,6 +115,8 @@ def test_vocabulary_is_the_owners(vocab: dict[str, Any]) -> None:
     assert vocab["default_solver"] == MPCSettings().solver
     assert vocab["formulations"] == list(FORMULATIONS)
     assert vocab["default_formulation"] == DEFAULT_FORMULATION
+    assert vocab["uncertainties"] == list(UNCERTAINTIES) == ["paper", "learned"]
+    assert vocab["default_uncertainty"] == "paper"
     assert vocab["forecast_kinds"] == [k.value for k in ForecastKind]
     assert [f["name"] for f in vocab["families"]] == list(ALL_FAMILIES)
     for entry in vocab["families"]:
