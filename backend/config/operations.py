@@ -10,6 +10,7 @@ from pydantic import BaseModel, Field
 from backend.vocabulary import DEFAULT_RUN, PlanControllerName, UncertaintyName
 from solver.formats import TimeBounds
 from solver.plant import Gamma, Horizon
+from solver.uncertainty import LearningSettings
 
 #: no observation or applied setting is dated before it: the control steps' grid starts there,
 #: and a clock that was never set reads it (or 1900-01-01)
@@ -34,6 +35,9 @@ class OperationsSettings(BaseModel):
     # "paper": the forecast as given; "learned": its bias and spread per lead time learned from
     # the inflows reconstructed from the levels (solver/uncertainty), and steered by
     uncertainty: UncertaintyName = "paper"
+    # [operations.learning]: how "learned" learns (memory "forgetting" or "window", forgetting,
+    # window, min_pairs, ...: solver.uncertainty.LearningSettings, its checks and defaults)
+    learning: LearningSettings = Field(default_factory=LearningSettings)
     # "wall": the machine's UTC time; "replay": model time set by a digital twin (PUT /clock)
     clock: Literal["wall", "replay"] = "wall"
     observation_max_age_s: float = Field(900.0, gt=0)  # older: the tank's state is estimated

@@ -115,7 +115,10 @@ class OperationsLoop:
         if self.ops.uncertainty == "learned":
             chance = self.ops.controller == "ccmpc"
             self.learning = OperationsLearning(
-                self.network, self.ctrl.rows, float(self.ops.gamma) if chance else None
+                self.network,
+                self.ctrl.rows,
+                float(self.ops.gamma) if chance else None,
+                self.ops.learning,
             )
         self._ctrl_time: datetime | None = None  # the step the controller last acted on
         self._chain: _Chain | None = None

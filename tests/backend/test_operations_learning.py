@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from backend.alarms.rules import evaluate, evaluated
+from backend.config import load_settings
 from backend.config.alarms import AlarmSettings
 from backend.operations.learning import OperationsLearning
 from solver.network import Network
@@ -99,3 +100,23 @@ def test_a_gap_restarts_the_reconstruction(network: Network) -> None:
     learn.applied(step(0), v, {})
     learn.observe(step(2), v)  # step 1 is missing: nothing is reconstructed
     assert learn.last_row is None
+
+
+def test_operations_learning_settings_reach_the_learner_and_a_bad_one_is_refused(
+    tmp_path: Path,
+) -> None:
+    """``[operations.learning]`` is solver.uncertainty.LearningSettings: a window of 48 steps
+    reaches the loop's learner; an unknown key or a value out of range is refused, naming it."""
+    with ops_app(
+        tmp_path, uncertainty="learned", learning={"memory": "window", "window": 48}
+    ) as ops:
+        assert ops.loop.learning is not None
+        got = ops.loop.learning.learner.settings
+        assert (got.memory, got.window, got.forgetting) == ("window", 48, 0.998)
+    config = tmp_path / "ccmpc.toml"
+    for table, field in (("forgetting = 1.5", "forgetting"), ("bogus = 1", "bogus")):
+        config.write_text(
+            f'[operations]\nuncertainty = "learned"\n[operations.learning]\n{table}\n'
+        )
+        with pytest.raises(ValueError, match=rf"operations\.learning(\.{field})?[\s\S]*{field}"):
+            load_settings(config)
