@@ -122,6 +122,7 @@ def create_app(
             executor=settings.executor,
             instance=(instance := settings.instance_id or new_instance_id()),
             lease_s=settings.lease_s,
+            nice=settings.worker_nice,
         )
         leases = app.state.leases = Leases(sessions, instance, settings.lease_s)
         ingestor = Ingestor(

@@ -272,6 +272,9 @@ class Settings(BaseSettings):
     # (docs/networks.md); the first is the default. Each is loaded and validated at start.
     networks: list[str] = Field(default_factory=lambda: ["astlingen"], min_length=1)
     workers: int = Field(2, ge=0, le=64)  # job worker processes; 0 = do not run jobs
+    # the worker processes' niceness (added to the service's): their SWMM runs yield the CPU to
+    # the API's reads and the operations loop; 0: the same priority as the service
+    worker_nice: int = Field(10, ge=0, le=19)
     # the jobs' SWMM copies and caches; default: a temporary directory (see work_path), never
     # beside the database
     workdir: Path | None = None

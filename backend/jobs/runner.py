@@ -5,7 +5,9 @@ so the database is the queue and survives a restart:
 
 - a dispatcher thread claims queued jobs (an atomic ``UPDATE ... WHERE status = 'queued'``, so
   two runners on one database never take the same job), up to ``workers`` at a time, oldest
-  first, and starts a fresh spawned process for each (one SWMM simulation per process);
+  first, and starts a fresh spawned process for each (one SWMM simulation per process), at the
+  niceness ``worker_nice`` (default 10: the service's requests and its operations loop come
+  before the SWMM runs when they compete for the CPU; a job alone still gets a whole core);
 - the worker writes progress while it runs and its result in one transaction at the end
   (:mod:`backend.jobs.worker`); it only writes while the row is still running under *its* attempt
   number, so a stale worker can never overwrite a re-run;
@@ -25,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing as mp
+import os
 import shutil
 import signal
 import time
@@ -64,12 +67,16 @@ def _exit_reason(code: int | None) -> str:
     return f"worker process exited with code {code} without a result"
 
 
-def _child(database_url: str, run_id: int, attempt: int, workdir: str) -> None:
-    """Worker process entry: die with the service (Linux), then run the job."""
+def _child(database_url: str, run_id: int, attempt: int, workdir: str, nice: int = 0) -> None:
+    """Worker process entry: die with the service (Linux), lower its priority by ``nice``, then
+    run the job."""
     with contextlib.suppress(Exception):
         import ctypes
 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if nice > 0:
+        with contextlib.suppress(OSError):  # a platform without nice: run at the same priority
+            os.nice(nice)
     from backend.jobs.worker import execute
 
     execute(database_url, run_id, workdir, attempt=attempt)
@@ -97,6 +104,7 @@ class JobRunner:
         remote_inflight: int = 64,
         instance: str | None = None,
         lease_s: float = 30.0,
+        nice: int = 0,
     ) -> None:
         self.database_url = database_url
         self.sessions = sessions
@@ -115,6 +123,7 @@ class JobRunner:
         self._client: Any = None
         self.instance = instance  # this service instance's id (its jobs' runs.claimed_by)
         self.lease_s = float(lease_s)
+        self.nice = int(nice)  # the worker processes' niceness (added to the service's)
         self._next_recover = 0.0  # time.monotonic() of the next look for orphaned jobs
 
     # --- lifecycle ------------------------------------------------------------------------
@@ -253,7 +262,7 @@ class JobRunner:
             jobdir = self._jobdir(run_id, attempt)
             proc = self._ctx.Process(
                 target=_child,
-                args=(self.database_url, run_id, attempt, str(jobdir)),
+                args=(self.database_url, run_id, attempt, str(jobdir), self.nice),
                 name=f"ccmpc-job-{run_id}",
                 daemon=True,
             )

@@ -34,6 +34,10 @@ def _wait_status(api: Api, job_id: int, wanted: str, timeout: float = 60.0) -> d
     raise AssertionError(f"job {job_id} never became {wanted}: {job}")
 
 
+def _niceness(pid: int) -> int:
+    return os.getpriority(os.PRIO_PROCESS, pid)
+
+
 def test_uploaded_forecast_run_equals_the_synthetic_run(live_api: Api, network, sim_workdir):
     """An event's synthetic forecast uploaded as a file steers CC-MPC exactly as the built-in
     one does; progress is visible while it runs; KPIs, traces and tables come back over REST."""
@@ -94,6 +98,11 @@ def test_cancel_a_running_job_and_a_killed_worker(live_api: Api) -> None:
 
     runner = live_api.app.state.runner
     pid = runner._active[other["id"]].process.pid
+    # the worker runs at worker_nice (10) above the service's niceness: reads come first
+    deadline = time.monotonic() + 10
+    while _niceness(pid) == os.getpriority(os.PRIO_PROCESS, 0) and time.monotonic() < deadline:
+        time.sleep(0.05)  # the child lowers its priority as it starts
+    assert _niceness(pid) == min(19, os.getpriority(os.PRIO_PROCESS, 0) + 10)
     os.kill(pid, signal.SIGKILL)
     failed = _wait_status(live_api, other["id"], "failed", 20)
     assert failed["error"] == "worker process was killed by SIGKILL"
