@@ -92,6 +92,9 @@ def store_batch(
     once (the second attempt finds the other's rows)."""
     try:
         fmt = uploads.detect_format(data, media_type, filename)
+        if fmt not in ("csv", "json", "pi-xml"):  # e.g. NetCDF: a forecast's format only
+            why = f"an observation batch is CSV, JSON or PI-XML; this file reads as {fmt}"
+            raise Invalid.of([{"msg": why}], "file", why)
         if fmt == "pi-xml":  # the sender's ids through the mapping
             batch, _ = parse_pixml_observations(
                 data, sensors=sensors(network), mapping=mapping, bounds=bounds

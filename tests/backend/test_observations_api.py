@@ -165,6 +165,17 @@ def test_multipart_upload(api: Api) -> None:
     assert r.json()["stored"] == 1
 
 
+def test_a_netcdf_file_is_not_an_observation_batch(api: Api) -> None:
+    """A file that reads as NetCDF (a forecast's format) is 422 naming the batch's formats,
+    not a server error; nothing is stored."""
+    body = f"time,sensor,quantity,value,unit\n{_iso(0)},T5,depth,0.5,m\n".encode()
+    r = api.client.post(URL, files={"file": ("levels.nc", body, "text/csv")}, headers=api.write)
+    assert r.status_code == 422, r.text
+    assert "CSV, JSON or PI-XML" in r.json()["detail"][0]["msg"]
+    assert "netcdf" in r.json()["detail"][0]["msg"]
+    assert api.count("observations") == 0
+
+
 def test_a_batch_with_bad_rows_is_rejected_whole_with_every_problem(api: Api) -> None:
     assert _post_json(api, {"observations": [_obs(0, "T1", "depth", 1.0)]}).status_code == 200
     before = len(_rows(api))
