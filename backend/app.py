@@ -3,6 +3,7 @@ at import time (the engine, the job runner and the scheduler start with the app'
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -54,6 +55,7 @@ from backend.ingest import Ingestor
 from backend.jobs import JobRunner
 from backend.jobs.leases import Leases, new_instance_id
 from backend.operations.clock import make_clock
+from backend.operations.events import StepEvents
 from backend.operations.loop import OperationsLoop, Subscriber
 from backend.services.errors import Conflict, Invalid, NotFound, ServiceError
 from backend.services.networks import Networks
@@ -82,6 +84,8 @@ ROUTERS = (
     limit_routes,  # the floor of an event
     vocabulary,  # names, labels, statuses, defaults and bounds
 )
+#: the API's gzip level (4: the bytes of level 9 for a third of its CPU on a trace window)
+GZIP_LEVEL = 4
 #: the answer to each domain error of the services (one handler, below)
 SERVICE_STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
 
@@ -144,7 +148,14 @@ def create_app(
         app.state.clock = make_clock(settings.operations.clock)
         ingestor.clock = app.state.clock  # observations are bounded by the service clock
         # each called (session, StepFacts) after a step: the alarm rules, the settings delivery
-        subscribers: list[Subscriber] = [alarm_subscriber(settings), settings_subscriber(settings)]
+        # and the event streams (GET /operations/events), told last: the alarms are stored then
+        app.state.step_events = StepEvents()
+        app.state.step_events.bind(asyncio.get_running_loop())
+        subscribers: list[Subscriber] = [
+            alarm_subscriber(settings),
+            settings_subscriber(settings),
+            app.state.step_events.subscriber,
+        ]
         app.state.step_subscribers = subscribers
         app.state.operations = None
         if settings.operations.enabled:  # NetworksError: operations.network is not served
@@ -210,8 +221,11 @@ def create_app(
 
     # JSON answers of 1 KB or more go gzip-compressed to clients that accept it (a trace window
     # is megabytes of repetitive numbers and times); the dashboard's static files come
-    # pre-compressed from routes/ui.py, which the middleware leaves as they are
-    app.add_middleware(GZipMiddleware, minimum_size=1024)
+    # pre-compressed from routes/ui.py, which the middleware leaves as they are. Level 4, not
+    # starlette's 9: a 200 KB trace window took 8 ms instead of 23 and came out 2 % smaller
+    # (level 1: 7 ms, 6 % larger than 9); docs/benchmarks.md, issue 30. The event stream
+    # (text/event-stream) is never compressed (starlette's default exclusion).
+    app.add_middleware(GZipMiddleware, minimum_size=1024, compresslevel=GZIP_LEVEL)
     app.add_middleware(BodyLimit, limit=body_limit)
     install_cors(app, settings.cors_origins)
     app.add_middleware(SecurityHeaders)

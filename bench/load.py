@@ -88,8 +88,8 @@ def _cli(*args: str, cwd: Path) -> str:
 class Service:
     """``ccmpc serve`` in a temporary directory (its database, work files and log)."""
 
-    def __init__(self, root: Path, workers: int) -> None:
-        self.root, self.workers = root, workers
+    def __init__(self, root: Path, workers: int, extra: tuple[str, ...] = ()) -> None:
+        self.root, self.workers, self.extra = root, workers, extra  # extra: more serve options
         self.db = root / "load.db"
         self.log = root / "serve.log"
         self.port = _free_port()
@@ -126,6 +126,7 @@ class Service:
                     str(self.workers),
                     "--workdir",
                     str(self.root / "work"),
+                    *self.extra,
                 ],
                 cwd=self.root,
                 stdout=out,

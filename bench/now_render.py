@@ -7,17 +7,21 @@ horizon), posts a forecast and every tank's observation, and drives headless Chr
   schematic, the tank table and every tank's timeline are drawn;
 * first render, warm: the same context opening it again (static files and Plotly cached);
 * update latency: after a new step is posted (observations, then the clock moved), wall time
-  until the page shows that step, with the page polling every ``--poll`` ms; and the time one
-  refresh takes (load + draw, measured by the page itself).
+  until the page shows that step: from the step's row (its ``created_at``, the service's wall
+  clock) and from the posting, with the page polling every ``--poll`` ms (default 60 s: the
+  step comes by the event stream, ``GET /operations/events``; ``--poll 1000`` and a service
+  without the stream measure the polling); and the time one refresh takes (load + draw,
+  measured by the page itself).
 
-Prints medians over ``--repeat`` rounds (the machine is noisy).
+Prints medians over ``--repeat`` rounds (the machine is noisy) and the load average.
 
-    python bench/now_render.py [--repeat 5] [--poll 1000]
+    python bench/now_render.py [--repeat 5] [--poll 60000]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -57,13 +61,15 @@ def context(browser: Any, ops: OpsServer) -> Any:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--poll", type=int, default=1000, help="the page's polling interval (ms)")
+    ap.add_argument("--poll", type=int, default=60000, help="the page's polling interval (ms)")
     args = ap.parse_args()
     from playwright.sync_api import sync_playwright
 
     cold: list[float] = []
     warm: list[float] = []
     update: list[float] = []
+    from_row: list[float] = []
+    load = [os.getloadavg()[0]]
     refresh: list[float] = []
     with (
         tempfile.TemporaryDirectory() as tmp,
@@ -87,17 +93,28 @@ def main() -> None:
                 f"#now-updated[data-step-id='{cur['step_id']}']", state="attached", timeout=60_000
             )
             update.append(time.perf_counter() - t0)
+            shown = time.time()
+            hist = ops.srv.get(
+                "/api/v1/operations/history", params={"network": ops.network, "limit": 1}
+            ).json()
+            made = datetime.fromisoformat(hist["steps"]["items"][0]["created_at"]).timestamp()
+            from_row.append(shown - made)
             refresh.append(float(page.get_attribute("#now-updated", "data-ms") or "nan") / 1000)
             ctx.close()
         browser.close()
+    load.append(os.getloadavg()[0])
     med = statistics.median
-    print(f"rounds: {args.repeat}, page polling every {args.poll} ms, astlingen (6 tanks)")
+    print(
+        f"rounds: {args.repeat}, page polling every {args.poll} ms, astlingen (6 tanks); "
+        f"load average {load[0]:.2f} before, {load[1]:.2f} after"
+    )
     print("| measure | median (s) | min (s) | max (s) |")
     print("| --- | ---: | ---: | ---: |")
     for name, xs in (
         ("first render, cold", cold),
         ("first render, warm", warm),
         ("update latency (step posted -> shown)", update),
+        ("update latency (step's row -> shown)", from_row),
         ("one refresh (load + draw)", refresh),
     ):
         print(f"| {name} | {med(xs):.3f} | {min(xs):.3f} | {max(xs):.3f} |")

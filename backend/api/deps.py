@@ -4,7 +4,7 @@ query parameters several routes share."""
 from __future__ import annotations
 
 import hmac
-from collections.abc import Iterator
+from collections.abc import AsyncIterator
 from typing import Annotated, Any
 from urllib.parse import urlsplit
 
@@ -41,33 +41,40 @@ UNKNOWN_TOKEN = (
 bearer = HTTPBearer(auto_error=False, description="a token from `ccmpc token create`")
 
 
-def get_session(request: Request) -> Iterator[Session]:
+# The dependencies that only look something up are ``async def``: FastAPI runs a plain ``def``
+# dependency in its thread pool, one thread hop (and a wake-up of the event loop) each, which a
+# busy CPU makes cost milliseconds per request (docs/benchmarks.md, issue 30). The session is
+# opened and closed on the event loop too (no database round trip: the connection is taken on
+# first use, in the route's thread, and closing it returns it to the pool).
+
+
+async def get_session(request: Request) -> AsyncIterator[Session]:
     with request.app.state.sessions() as session:
         yield session
 
 
-def get_sessions(request: Request) -> sessionmaker[Session]:
+async def get_sessions(request: Request) -> sessionmaker[Session]:
     """The session factory itself (for a route that must not fail when the database does)."""
     return request.app.state.sessions
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_runner(request: Request) -> JobRunner:
+async def get_runner(request: Request) -> JobRunner:
     return request.app.state.runner
 
 
-def get_network(request: Request) -> Network:
+async def get_network(request: Request) -> Network:
     return request.app.state.network
 
 
-def get_networks(request: Request) -> Networks:
+async def get_networks(request: Request) -> Networks:
     return request.app.state.networks
 
 
-def get_ingestor(request: Request) -> Ingestor:
+async def get_ingestor(request: Request) -> Ingestor:
     return request.app.state.ingestor
 
 

@@ -207,8 +207,12 @@ def serve(
         # no X-Forwarded-For trust: the failed-auth limiter keys on the real client address
         app = create_app(settings, networks=networks)
         config_ = uvicorn.Config(app, log_level="info", proxy_headers=False)
+        server = uvicorn.Server(config_)
+        # open event streams (GET /operations/events) end when the server is asked to stop,
+        # else uvicorn would wait for them before it stops
+        app.state.stopping = lambda: server.should_exit
         with contextlib.suppress(KeyboardInterrupt, _Stopped):
-            uvicorn.Server(config_).run(sockets=[sock])
+            server.run(sockets=[sock])
 
 
 token_app = typer.Typer(help="Bearer tokens for the service.", no_args_is_help=True)

@@ -47,6 +47,9 @@ class OperationsSettings(BaseModel):
     # the settings of a step are valid this many control steps from its start
     valid_steps: int = Field(2, ge=1, le=100)
     tick_s: float = Field(0.2, gt=0)  # wall seconds between the loop's looks at the clock
+    # an event stream (GET /operations/events) ends after this many wall seconds; the client
+    # connects again, and its token or session is checked again
+    events_max_s: float = Field(300.0, gt=0, le=86400)
     # an observation or applied setting dated more than this ahead of the service clock is
     # refused (the batch whole); more than this before it, if set (None: only the epoch bound)
     max_future_s: float = Field(300.0, ge=0)

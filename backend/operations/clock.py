@@ -100,7 +100,7 @@ def make_clock(mode: Literal["wall", "replay"]) -> WallClock | ReplayClock:
     return ReplayClock() if mode == "replay" else WallClock()
 
 
-def get_clock(request: Request) -> Clock:
+async def get_clock(request: Request) -> Clock:
     """The app's clock (a route dependency); a wall clock for an app started without one."""
     clock: Clock | None = getattr(request.app.state, "clock", None)
     return clock if clock is not None else WallClock()
@@ -111,7 +111,7 @@ def now_or_none(clock: Clock) -> datetime | None:
     return clock.now() if clock.is_set else None
 
 
-def service_now(clock: Annotated[Clock, Depends(get_clock)]) -> datetime | None:
+async def service_now(clock: Annotated[Clock, Depends(get_clock)]) -> datetime | None:
     """The service clock's time (a route dependency); None while a replay clock is not set."""
     return now_or_none(clock)
 

@@ -135,6 +135,10 @@ class OperationsLoop:
     def stop(self, timeout: float = 10.0) -> None:
         self._thread.stop(timeout)
 
+    def wake(self) -> None:
+        """Look at the clock now (new observations, a clock set) instead of after ``tick_s``."""
+        self._thread.wake()
+
     @property
     def running(self) -> bool:
         return self._thread.running

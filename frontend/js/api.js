@@ -377,6 +377,84 @@ export const api = {
   me: () => get('/auth/me'),
 };
 
+// --- the operations loop's steps as they are made (GET /operations/events) ---------------------
+
+/**
+ * Follow the event stream of ``network``'s control steps (server-sent events) with fetch, so
+ * that the tab's token goes in the Authorization header (an EventSource cannot send one; a
+ * person's session cookie goes either way). ``onStep(event)`` for every `step` event (the
+ * newest step first, then each new one: {network, step_id, time, valid_until, source, settings,
+ * plan_id, fallback_reason}); ``onState('open' | 'closed' | 'off')``: the stream is up, down
+ * (it connects again after the server's `retry`, longer while it keeps failing), or refused for
+ * good (401, 403, 404: the page keeps polling). Returns a function that stops it.
+ */
+export function followSteps(network, onStep, onState = () => {}) {
+  let stopped = false;
+  let controller = null;
+  let retryMs = 3000;
+  let failures = 0;
+  const target = url('/operations/events', { network });
+  const dispatch = (block) => {
+    let kind = 'message';
+    const data = [];
+    for (const line of block.split('\n')) {
+      if (line.startsWith(':')) continue; // a comment: the keep-alive
+      const i = line.indexOf(':');
+      const field = i < 0 ? line : line.slice(0, i);
+      const value = i < 0 ? '' : line.slice(i + 1).replace(/^ /, '');
+      if (field === 'event') kind = value;
+      else if (field === 'data') data.push(value);
+      else if (field === 'retry' && /^\d+$/.test(value)) retryMs = Number(value);
+    }
+    if (kind !== 'step' || !data.length) return;
+    try {
+      onStep(JSON.parse(data.join('\n')));
+    } catch (exc) {
+      console.warn('a step event could not be read', exc);
+    }
+  };
+  const connect = async () => {
+    if (stopped) return;
+    controller = new AbortController();
+    const headers = { Accept: 'text/event-stream' };
+    const token = currentToken();
+    if (token) headers.Authorization = `Bearer ${token}`;
+    try {
+      const res = await fetch(target, { headers, signal: controller.signal, cache: 'no-store' });
+      if ([401, 403, 404].includes(res.status)) {
+        onState('off');
+        return;
+      }
+      if (!res.ok || !res.body) throw new Error(`status ${res.status}`);
+      onState('open');
+      failures = 0;
+      const reader = res.body.pipeThrough(new TextDecoderStream()).getReader();
+      let buffer = '';
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done) break;
+        buffer += value.replace(/\r\n?/g, '\n');
+        let end;
+        while ((end = buffer.indexOf('\n\n')) >= 0) {
+          dispatch(buffer.slice(0, end));
+          buffer = buffer.slice(end + 2);
+        }
+      }
+    } catch (exc) {
+      if (stopped || exc.name === 'AbortError') return;
+      failures += 1;
+    }
+    if (stopped) return;
+    onState('closed');
+    setTimeout(connect, Math.min(retryMs * 2 ** Math.min(failures, 4), 60000));
+  };
+  connect();
+  return () => {
+    stopped = true;
+    if (controller) controller.abort();
+  };
+}
+
 // --- what the token may do (GET /auth/me) ------------------------------------------------------
 
 /** true when the current token may write (upload forecasts, make plans, launch runs); false for

@@ -18,6 +18,7 @@ from fastapi.testclient import TestClient
 
 from backend.app import create_app
 from backend.config import Settings
+from backend.config.operations import OperationsSettings
 from backend.services.tokens import create_token
 from solver.formats import inflow_csv
 
@@ -70,6 +71,8 @@ def _tokens(app: Any) -> tuple[str, str]:
 
 def make_settings(tmp_path: Path, **kw: Any) -> Settings:
     kw.setdefault("database", tmp_path / "ccmpc.db")
+    # the TestClient reads a response to its end: an event stream ends after its first events
+    kw.setdefault("operations", OperationsSettings(events_max_s=0.3))
     return Settings(workdir=tmp_path / "work", **kw)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Request
 
 from backend.api.deps import Reader, Writer
 from backend.api.schemas import ErrorOut
@@ -37,10 +37,13 @@ def read_clock(clock: ClockDep, _: Reader) -> dict[str, Any]:
     "",
     responses={409: {"model": ErrorOut, "description": "the service runs on the wall clock"}},
 )
-def set_clock(body: ClockSet, clock: ClockDep, _: Writer) -> dict[str, Any]:
+def set_clock(body: ClockSet, clock: ClockDep, request: Request, _: Writer) -> dict[str, Any]:
     """Set the replay clock: model time = `time` + `speed` x (wall seconds since this call).
     Only with the setting `operations.clock = "replay"`."""
     if not isinstance(clock, ReplayClock):
         raise Conflict('the service runs on the wall clock (operations.clock = "wall")')
     clock.set(body.time, body.speed)
+    loop = getattr(request.app.state, "operations", None)
+    if loop is not None:
+        loop.wake()  # the step now due is made now, not at the loop's next look
     return _out(clock)

@@ -107,6 +107,9 @@ async def post_observations(
         )
 
     result = await run_in_threadpool(store)  # services.errors.Invalid: 422 with the problems
+    loop = getattr(request.app.state, "operations", None)
+    if loop is not None:
+        loop.wake()  # a step waiting for these plans now, not at the loop's next look
     return ObservationsStored(
         **result.as_dict(), network=net.name, source=result.source, sent_by=result.sent_by
     )

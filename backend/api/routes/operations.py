@@ -6,7 +6,8 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Request
+from fastapi.responses import StreamingResponse
 
 from backend.alarms.applied import record_applied
 from backend.api.deps import (
@@ -18,18 +19,21 @@ from backend.api.deps import (
     Operator,
     Reader,
     SessionDep,
+    SessionMakerDep,
     SettingsDep,
 )
 from backend.api.schemas import ErrorOut
+from backend.operations import events as step_events
 from backend.operations import service
 from backend.operations.clock import ServiceNow
 from backend.operations.schemas import AppliedRequest, OverrideRequest
 from solver.network import Network
+from storage.repository import operations as ops_repo
 
 router = APIRouter(prefix="/operations", tags=["operations"])
 
 
-def ops_network(
+async def ops_network(
     networks: NetworksDep, settings: SettingsDep, network: NetworkQuery = None
 ) -> Network:
     """``?network=``, else the operations network, else the default one."""
@@ -65,6 +69,49 @@ def current(
         "fill_limit_pct": settings.alarms.fill_pct,
         "gateways": watched,
     }
+
+
+@router.get(
+    "/events",
+    response_class=StreamingResponse,
+    responses={
+        200: {
+            "content": {"text/event-stream": {"schema": {"type": "string"}}},
+            "description": "server-sent events: `step` events, each one line of JSON",
+        }
+    },
+)
+def events(
+    request: Request,
+    net: OpsNetwork,
+    sessions: SessionMakerDep,
+    settings: SettingsDep,
+    _: Reader,
+) -> StreamingResponse:
+    """Each new control step of the network as it is made (server-sent events,
+    `text/event-stream`; the same read permission as `/operations/current`: a token or a
+    person's session). First `retry: 3000`, then the newest step (if any) and every new one as
+    `event: step` with `id:` the step's id and `data:` one line of JSON (`network`, `step_id`,
+    `time`, `valid_until`, `source`, `settings`, `plan_id`, `fallback_reason`); a comment
+    line every 15 s while nothing happens. The stream ends after `[operations] events_max_s`
+    (300 s) or when the service stops: connect again (an EventSource does so by itself after
+    `retry` ms). A step is only pushed by the instance whose loop made it: a client keeps
+    polling `/operations/current` as well, less often (docs/dashboard.md)."""
+    hub: step_events.StepEvents = request.app.state.step_events
+    stopping = getattr(request.app.state, "stopping", None) or (lambda: False)
+
+    def newest() -> dict[str, Any] | None:
+        with sessions() as session:
+            step = ops_repo.last_step(session, net.name)
+            return step_events.row_event(step) if step is not None else None
+
+    return StreamingResponse(
+        step_events.stream(
+            hub, net.name, newest, stopping=stopping, max_s=settings.operations.events_max_s
+        ),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"},
+    )
 
 
 @router.get("/history")

@@ -23,6 +23,10 @@ the installed version), and index.html links them with the id and class Plotly l
 bundled map library adds one more ``<style>`` at load unless an element with a given id exists;
 index.html's ``<!-- plotly-style-guards -->`` marker is replaced by such elements (ids read out
 of plotly.min.js too), so the console stays free of CSP violations.
+
+index.html's ``<!-- module-preloads -->`` marker becomes one ``<link rel="modulepreload">`` per
+module under ``js/``: the browser asks for every module at once rather than one level of
+imports after another (each a revalidation: they are ``no-cache``).
 """
 
 from __future__ import annotations
@@ -73,6 +77,9 @@ APP_CACHE = "no-cache"  # revalidate (ETag) on every load
 VENDOR_CACHE = "public, max-age=86400"
 GZIP_MIN_BYTES = 1024
 GUARD_MARKER = "<!-- plotly-style-guards -->"
+#: replaced by a <link rel="modulepreload"> per module of js/: the browser asks for them all at
+#: once instead of one level of imports after the other (issue 30: the Now page's first render)
+MODULES_MARKER = "<!-- module-preloads -->"
 
 
 def _frontend_dir() -> Path:
@@ -171,12 +178,25 @@ def _plotly_text(path: str, version: int) -> str:
     return Path(path).read_text(encoding="utf-8", errors="replace")
 
 
+def _modules() -> tuple[str, ...]:
+    """The dashboard's JavaScript modules, as the URLs index.html preloads."""
+    root = FRONTEND / "js"
+    return tuple(
+        "/static/" + p.relative_to(FRONTEND).as_posix()
+        for p in sorted(root.rglob("*.js"))
+        if all(_SAFE_PART.match(part) for part in p.relative_to(FRONTEND).parts)
+    )
+
+
 @functools.lru_cache(maxsize=8)
-def _index_html(page: str, page_version: int, js: str | None, js_version: int) -> bytes:
+def _index_html(
+    page: str, page_version: int, js: str | None, js_version: int, modules: tuple[str, ...] = ()
+) -> bytes:
     html = Path(page).read_text(encoding="utf-8")
     guards = style_guards(_plotly_text(js, js_version)) if js else []
     tags = "\n  ".join(f'<meta name="plotly-style-guard" id="{g}">' for g in guards)
-    return html.replace(GUARD_MARKER, tags).encode("utf-8")
+    preloads = "\n  ".join(f'<link rel="modulepreload" href="{m}">' for m in modules)
+    return html.replace(GUARD_MARKER, tags).replace(MODULES_MARKER, preloads).encode("utf-8")
 
 
 def _respond(
@@ -219,7 +239,7 @@ def index(request: Request) -> Response:
         raise HTTPException(503, detail=f"the dashboard files are not installed ({FRONTEND})")
     js = _plotly_js()
     html = _index_html(
-        str(page), _version(page), str(js) if js else None, _version(js) if js else 0
+        str(page), _version(page), str(js) if js else None, _version(js) if js else 0, _modules()
     )
     return _respond(request, html, MEDIA_TYPES[".html"], APP_CACHE, HTML_HEADERS)
 

@@ -7,9 +7,11 @@
 // Acknowledge for operate or write tokens), the newest plan and the form that makes one (on the
 // same network), the ages of the data, the ingestions and the watched gateways' last contact.
 // When the operations loop runs another network, the page says so. One GET /plans/latest per refresh (js/now/plan.js).
+// Each new control step arrives at once on the event stream (GET /operations/events, followed
+// with fetch: js/api.js followSteps) and refreshes the page; the polling stays as the fallback.
 
-import { api, currentNetwork } from '../api.js';
-import { chartDiv } from '../charts/common.js';
+import { api, currentNetwork, followSteps } from '../api.js';
+import { chartDiv, plotly } from '../charts/common.js';
 import { h } from '../dom.js';
 import { dateTime, parseTime } from '../format.js';
 import { errorBox, loading, section } from '../ui.js';
@@ -55,10 +57,19 @@ function frame() {
 
 async function load(st) {
   const net = st.network;
-  const current = await api.operationsCurrent(net);
-  const nowMs = current.now ? parseTime(current.now) : Date.now();
+  // every request at once: the settings in force are the operations network's own answer
+  // when the page shows that network on its first load (networkOf asked for it already), and
+  // the observations' window starts 3 h before the service clock's time last seen (the
+  // operations network's answer, or the previous refresh), else before the settings' `now`
+  const home = st.home && st.home.network === net ? st.home : null;
+  st.home = null;
+  const currentP = home ? Promise.resolve(home) : api.operationsCurrent(net);
+  let seen = st.lastNow || (st.homeNow ?? null);
+  if (!seen) seen = (await currentP).now;
+  const nowMs = seen ? parseTime(seen) : Date.now();
   const since = new Date(nowMs - HOURS_BACK * 3600 * 1000).toISOString();
-  const [network, alarms, latest, obs, history, ingestions, newest] = await Promise.all([
+  const [current, network, alarms, latest, obs, history, ingestions, newest] = await Promise.all([
+    currentP,
     api.networkNamed(net),
     api.alarms(net, { limit: 200 }), // the active ones first, worst first
     api.observationsLatest(net),
@@ -76,6 +87,7 @@ async function load(st) {
     if (!st.plans.has(id)) st.plans.set(id, await api.plan(id).catch(() => null));
     plan = st.plans.get(id);
   }
+  st.lastNow = current.now;
   return { current, network, alarms: alarms.items, latest, obs: obs.items, history, ingestions, plan, newest };
 }
 
@@ -136,13 +148,15 @@ async function networkOf() {
       h('strong', {}, `The operations loop runs network ${home.network}`),
       ` (its newest control step: ${dateTime(home.time)}); this page shows ${net}, the network chosen in the header. `, go);
   }
-  return { net, note };
+  return { net, note, home };
 }
 
 export async function render(root, ctx) {
   root.replaceChildren(h('h1', {}, 'Now'), loading());
+  // Plotly (the timelines) loads and runs while the page's requests are out, not after them
+  plotly().catch(() => {}); // a failed load is tried again by the first timeline
   const mePromise = api.me().catch(() => null); // the scope: Acknowledge needs operate or write
-  const [{ net, note }, fcPage] = await Promise.all([
+  const [{ net, note, home }, fcPage] = await Promise.all([
     networkOf(),
     api.forecasts({ kind: 'inflow', limit: 100 }).catch(() => ({ items: [] })),
   ]);
@@ -155,8 +169,9 @@ export async function render(root, ctx) {
     parts.history.section, parts.ages.section, parts.learning.section,
   );
   const st = {
-    network: net, forecasts: fcPage.items, plans: new Map(), charts: {}, chartsFor: null, busy: null,
+    network: net, forecasts: fcPage.items, plans: new Map(), charts: {}, chartsFor: null, busy: null, again: false, stream: null,
     form: false, delay: Number(ctx.params.get('poll')) || POLL_MS,
+    home, homeNow: home ? home.now : null, lastNow: null,
   };
   const base = st.delay;
   const refresh = () => {
@@ -174,13 +189,26 @@ export async function render(root, ctx) {
           : [h('p', { class: 'muted', id: 'plan-read-only' }, `Making a plan needs a token with the write scope; this token’s scope is ${me ? me.scope : 'unknown'}.`)]));
       }
       const ms = performance.now() - t0;
-      parts.status.replaceChildren(`Updated ${dateTime(new Date().toISOString(), { seconds: true })} (wall) · network ${d.network.name} · ${d.current.time ? `step of ${dateTime(d.current.time)}` : 'no control step'} · refreshed every ${Math.round(st.delay / 1000)} s`);
+      parts.status.replaceChildren(`Updated ${dateTime(new Date().toISOString(), { seconds: true })} (wall) · network ${d.network.name} · ${d.current.time ? `step of ${dateTime(d.current.time)}` : 'no control step'} · ${st.stream === 'open' ? 'each new step at once (event stream), and ' : ''}refreshed every ${Math.round(st.delay / 1000)} s`);
       Object.assign(parts.status.dataset, {
         stepId: String(d.current.step_id ?? ''), planId: String(d.newest ? d.newest.id : ''), network: d.network.name,
         renders: String(Number(parts.status.dataset.renders || 0) + 1), ms: ms.toFixed(1),
       });
-    })().finally(() => { st.busy = null; });
+    })().finally(() => {
+      st.busy = null;
+      if (st.again && ctx.alive()) { // a step arrived while this refresh was loading
+        st.again = false;
+        refresh().catch(() => {});
+      }
+    });
     return st.busy;
+  };
+  // each new step of the network at once (GET /operations/events); the polling below stays,
+  // for what changes between steps and for when the stream is down
+  const onStep = (ev) => {
+    if (String(ev.step_id) === parts.status.dataset.stepId) return;
+    if (st.busy) st.again = true;
+    else refresh().catch(() => {});
   };
   async function ack(alarm) {
     try {
@@ -197,6 +225,11 @@ export async function render(root, ctx) {
     parts.status.replaceChildren(errorBox(exc));
   }
   if (!ctx.alive()) return;
+  const stopStream = followSteps(st.network, onStep, (state) => {
+    st.stream = state;
+    parts.status.dataset.stream = state;
+  });
+  ctx.onCleanup(stopStream);
   let timer = null;
   const tick = async () => {
     if (!ctx.alive()) return;
