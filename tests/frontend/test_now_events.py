@@ -72,10 +72,25 @@ def test_a_new_step_reaches_the_page_through_the_event_stream(new_tab: Any, ops:
     renders = int(page.get_attribute("#now-updated", "data-renders") or "0")
     cur = ops.step_at(step_time(T0, 1), {t["name"]: 0.6 for t in ops.tanks})
     assert cur["step_id"] != shown
+    # the event's settings are on the page at once, marked as pushed ...
     page.wait_for_selector(
-        f"#now-updated[data-step-id='{cur['step_id']}']", state="attached", timeout=5_000
+        f"#now-updated[data-pushed='{cur['step_id']}']", state="attached", timeout=5_000
     )
-    assert int(page.get_attribute("#now-updated", "data-renders") or "0") > renders
+    shown_settings = {
+        row.get_attribute("data-outlet"): float(
+            row.locator("td.num").inner_text().replace("%", "").replace(",", "")
+        )
+        for row in page.locator("#ops-settings tbody tr").all()
+    }
+    assert shown_settings == {
+        o: pytest.approx(100 * v, abs=0.051) for o, v in cur["settings"].items()
+    }
+    # ... and the refresh they start brings the rest of the picture
+    page.wait_for_function(
+        f"() => Number(document.querySelector('#now-updated').dataset.renders) > {renders}",
+        timeout=10_000,
+    )
+    assert page.get_attribute("#now-updated", "data-step-id") == str(cur["step_id"])
     assert "event stream" in page.locator("#now-updated").inner_text()
     fills = {
         g.get_attribute("data-tank"): float(g.get_attribute("data-fill"))

@@ -169,7 +169,7 @@ export async function render(root, ctx) {
     parts.history.section, parts.ages.section, parts.learning.section,
   );
   const st = {
-    network: net, forecasts: fcPage.items, plans: new Map(), charts: {}, chartsFor: null, busy: null, again: false, stream: null,
+    network: net, forecasts: fcPage.items, plans: new Map(), charts: {}, chartsFor: null, busy: null, again: false, stream: null, last: null,
     form: false, delay: Number(ctx.params.get('poll')) || POLL_MS,
     home, homeNow: home ? home.now : null, lastNow: null,
   };
@@ -182,6 +182,7 @@ export async function render(root, ctx) {
       const canAck = me && OPERATE.has(me.scope);
       if (!ctx.alive()) return;
       const rows = await paint(parts, d, st, canAck ? ack : null);
+      st.last = d;
       if (!st.form) {
         st.form = true; // built once: a refresh does not undo what is being typed
         parts.form.body.replaceChildren(...(me && me.scope === 'write'
@@ -205,8 +206,20 @@ export async function render(root, ctx) {
   };
   // each new step of the network at once (GET /operations/events); the polling below stays,
   // for what changes between steps and for when the stream is down
+  // The event carries the step's settings: they are on the page at once (the settings in
+  // force, the step in the status line), the rest of the picture follows with the refresh.
   const onStep = (ev) => {
     if (String(ev.step_id) === parts.status.dataset.stepId) return;
+    if (st.last && ev.network === st.last.network.name) {
+      const current = {
+        ...st.last.current,
+        time: ev.time, valid_until: ev.valid_until, source: ev.source, settings: ev.settings,
+        plan_id: ev.plan_id, step_id: ev.step_id, expired: false, warnings: [],
+      };
+      parts.settings.body.replaceChildren(...settingsPanel(current, st.last.newest, st.last.network));
+      parts.status.replaceChildren(`Step of ${dateTime(ev.time)} (${ev.source}) arrived by the event stream at ${dateTime(new Date().toISOString(), { seconds: true })} (wall) · network ${ev.network} · refreshing the rest…`);
+      Object.assign(parts.status.dataset, { stepId: String(ev.step_id), planId: String(ev.plan_id ?? ''), pushed: String(ev.step_id) });
+    }
     if (st.busy) st.again = true;
     else refresh().catch(() => {});
   };
