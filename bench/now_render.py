@@ -8,7 +8,8 @@ horizon), posts a forecast and every tank's observation, and drives headless Chr
 * first render, warm: the same context opening it again (static files and Plotly cached);
 * update latency: after a new step is posted (observations, then the clock moved), wall time
   until the page shows that step: from the step's row (its ``created_at``, the service's wall
-  clock) and from the posting, with the page polling every ``--poll`` ms (default 60 s: the
+  clock) to the page's own time of showing it (``#now-updated[data-shown-at]``), and from the
+  posting to this script seeing it, with the page polling every ``--poll`` ms (default 60 s: the
   step comes by the event stream, ``GET /operations/events``; ``--poll 1000`` and a service
   without the stream measure the polling); and the time one refresh takes (load + draw,
   measured by the page itself).
@@ -93,7 +94,8 @@ def main() -> None:
                 f"#now-updated[data-step-id='{cur['step_id']}']", state="attached", timeout=60_000
             )
             update.append(time.perf_counter() - t0)
-            shown = time.time()
+            # when the page showed it (its own wall clock, ms: the same machine's clock)
+            shown = float(page.get_attribute("#now-updated", "data-shown-at") or "nan") / 1000
             hist = ops.srv.get(
                 "/api/v1/operations/history", params={"network": ops.network, "limit": 1}
             ).json()

@@ -52,10 +52,12 @@ T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)  # the first step (oct2005)
 DT = 300.0
 
 
-def config_toml(horizon: int, tick_s: float) -> str:
+def config_toml(horizon: int, tick_s: float, grace_s: float = 280.0) -> str:
+    """``grace_s`` is model time: with a fast replay clock the loop must still wait for the
+    step's observations (280 s of a 300 s step), or it plans without them."""
     return (
         f'networks = ["{NETWORK}"]\n\n[operations]\nenabled = true\nnetwork = "{NETWORK}"\n'
-        f'clock = "replay"\ncontroller = "ccmpc"\nhorizon = {horizon}\ngrace_s = 60\n'
+        f'clock = "replay"\ncontroller = "ccmpc"\nhorizon = {horizon}\ngrace_s = {grace_s:g}\n'
         f"tick_s = {tick_s}\n"
     )
 
@@ -251,6 +253,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                         "posted_s": posted,
                         "source": cur.get("source"),
                         "why": (cur.get("inputs") or {}).get("fallback_reason"),
+                        # the step planned from this batch: every tank observed at its start
+                        "from_batch": all(
+                            (cur.get("state") or {}).get(name, {}).get("source") == "observed"
+                            and datetime.fromisoformat(cur["state"][name]["time"]) == tk
+                            for name, _ in tanks
+                        ),
                     }
                 )
             time.sleep(1.0)  # the last events
@@ -343,6 +351,9 @@ def main() -> None:
     print("| the step in /operations/current " + _stats([r["current_s"] for r in rows]))
     ev = "the step's event" + ("" if res["stream_status"] == 200 else " (no stream)")
     print(f"| {ev} " + _stats([r["event_s"] for r in rows]))
+    print(
+        f"steps planned from their own batch: {sum(r['from_batch'] for r in rows)} of {len(rows)}"
+    )
     sources = sorted({f"{r['source']}" + (f" ({r['why']})" if r["why"] else "") for r in rows})
     print(f"step sources: {', '.join(sources)}; sweeps: {sorted(set(res['sweep_state'].values()))}")
     print(

@@ -191,6 +191,7 @@ export async function render(root, ctx) {
       }
       const ms = performance.now() - t0;
       parts.status.replaceChildren(`Updated ${dateTime(new Date().toISOString(), { seconds: true })} (wall) · network ${d.network.name} · ${d.current.time ? `step of ${dateTime(d.current.time)}` : 'no control step'} · ${st.stream === 'open' ? 'each new step at once (event stream), and ' : ''}refreshed every ${Math.round(st.delay / 1000)} s`);
+      if (parts.status.dataset.stepId !== String(d.current.step_id ?? '')) parts.status.dataset.shownAt = String(Date.now());
       Object.assign(parts.status.dataset, {
         stepId: String(d.current.step_id ?? ''), planId: String(d.newest ? d.newest.id : ''), network: d.network.name,
         renders: String(Number(parts.status.dataset.renders || 0) + 1), ms: ms.toFixed(1),
@@ -218,7 +219,7 @@ export async function render(root, ctx) {
       };
       parts.settings.body.replaceChildren(...settingsPanel(current, st.last.newest, st.last.network));
       parts.status.replaceChildren(`Step of ${dateTime(ev.time)} (${ev.source}) arrived by the event stream at ${dateTime(new Date().toISOString(), { seconds: true })} (wall) · network ${ev.network} · refreshing the rest…`);
-      Object.assign(parts.status.dataset, { stepId: String(ev.step_id), planId: String(ev.plan_id ?? ''), pushed: String(ev.step_id) });
+      Object.assign(parts.status.dataset, { stepId: String(ev.step_id), planId: String(ev.plan_id ?? ''), pushed: String(ev.step_id), shownAt: String(Date.now()) });
     }
     if (st.busy) st.again = true;
     else refresh().catch(() => {});
