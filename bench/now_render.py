@@ -90,8 +90,11 @@ def main() -> None:
             t = step_time(T0, k + 1)
             t0 = time.perf_counter()
             cur = ops.step_at(t, {tk["name"]: 0.5 + 0.04 * (k + 1) for tk in ops.tanks})
+            sid = cur["step_id"]  # its settings pushed by the event stream, or the whole page
             page.wait_for_selector(
-                f"#now-updated[data-step-id='{cur['step_id']}']", state="attached", timeout=60_000
+                f"#now-updated[data-pushed='{sid}'], #now-updated[data-step-id='{sid}']",
+                state="attached",
+                timeout=60_000,
             )
             update.append(time.perf_counter() - t0)
             # when the page showed it (its own wall clock, ms: the same machine's clock)

@@ -90,7 +90,9 @@ def test_a_new_step_reaches_the_page_through_the_event_stream(new_tab: Any, ops:
         f"() => Number(document.querySelector('#now-updated').dataset.renders) > {renders}",
         timeout=10_000,
     )
-    assert page.get_attribute("#now-updated", "data-step-id") == str(cur["step_id"])
+    page.wait_for_selector(
+        f"#now-updated[data-step-id='{cur['step_id']}']", state="attached", timeout=10_000
+    )
     assert "event stream" in page.locator("#now-updated").inner_text()
     fills = {
         g.get_attribute("data-tank"): float(g.get_attribute("data-fill"))

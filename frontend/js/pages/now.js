@@ -191,7 +191,8 @@ export async function render(root, ctx) {
       }
       const ms = performance.now() - t0;
       parts.status.replaceChildren(`Updated ${dateTime(new Date().toISOString(), { seconds: true })} (wall) · network ${d.network.name} · ${d.current.time ? `step of ${dateTime(d.current.time)}` : 'no control step'} · ${st.stream === 'open' ? 'each new step at once (event stream), and ' : ''}refreshed every ${Math.round(st.delay / 1000)} s`);
-      if (parts.status.dataset.stepId !== String(d.current.step_id ?? '')) parts.status.dataset.shownAt = String(Date.now());
+      const stepNow = String(d.current.step_id ?? '');
+      if (parts.status.dataset.stepId !== stepNow && parts.status.dataset.pushed !== stepNow) parts.status.dataset.shownAt = String(Date.now());
       Object.assign(parts.status.dataset, {
         stepId: String(d.current.step_id ?? ''), planId: String(d.newest ? d.newest.id : ''), network: d.network.name,
         renders: String(Number(parts.status.dataset.renders || 0) + 1), ms: ms.toFixed(1),
@@ -210,7 +211,8 @@ export async function render(root, ctx) {
   // The event carries the step's settings: they are on the page at once (the settings in
   // force, the step in the status line), the rest of the picture follows with the refresh.
   const onStep = (ev) => {
-    if (String(ev.step_id) === parts.status.dataset.stepId) return;
+    const id = String(ev.step_id);
+    if (id === parts.status.dataset.stepId || id === parts.status.dataset.pushed) return;
     if (st.last && ev.network === st.last.network.name) {
       const current = {
         ...st.last.current,
@@ -218,8 +220,9 @@ export async function render(root, ctx) {
         plan_id: ev.plan_id, step_id: ev.step_id, expired: false, warnings: [],
       };
       parts.settings.body.replaceChildren(...settingsPanel(current, st.last.newest, st.last.network));
-      parts.status.replaceChildren(`Step of ${dateTime(ev.time)} (${ev.source}) arrived by the event stream at ${dateTime(new Date().toISOString(), { seconds: true })} (wall) · network ${ev.network} · refreshing the rest…`);
-      Object.assign(parts.status.dataset, { stepId: String(ev.step_id), planId: String(ev.plan_id ?? ''), pushed: String(ev.step_id), shownAt: String(Date.now()) });
+      // data-step-id stays the step of the whole picture (set by the refresh); data-pushed
+      // is the step whose settings are shown ahead of it, data-shown-at when (wall ms)
+      Object.assign(parts.status.dataset, { pushed: id, shownAt: String(Date.now()) });
     }
     if (st.busy) st.again = true;
     else refresh().catch(() => {});
