@@ -79,6 +79,14 @@ def test_index_has_security_and_cache_headers(client: TestClient) -> None:
     assert r.headers["referrer-policy"] == "no-referrer"
     assert r.headers["cache-control"] == "no-cache" and r.headers["etag"]
     assert "<!-- plotly-style-guards -->" not in r.text  # replaced by the guard elements
+    # every module is preloaded at once (not one level of imports after another), and each
+    # preload names a module the server serves
+    preloads = re.findall(r'<link rel="modulepreload" href="([^"]+)">', r.text)
+    assert "<!-- module-preloads -->" not in r.text
+    assert {"/static/js/app.js", "/static/js/pages/now.js", "/static/js/now/timeline.js"} <= set(
+        preloads
+    )
+    assert all(client.get(m).status_code == 200 for m in preloads)
     again = client.get("/", headers={"If-None-Match": r.headers["etag"]})
     assert again.status_code == 304 and again.content == b""
     assert client.head("/").status_code == 200
