@@ -28,6 +28,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import solver  # noqa: F401  # first: its CCMPC_BLAS_THREADS (OpenBLAS's threads) before numpy
+
+# isort: split
 import numpy as np
 from _common import (
     EventData,

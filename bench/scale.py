@@ -14,7 +14,8 @@ nonzeros), the solves, the solve median and p95 (``Action.solve_time``), the clo
 time against the bare SWMM run, the CSO and WWTP volume (a sanity check), the peak memory.
 
     python bench/scale.py [--tanks 6,24,96] [--controllers static,mpc,ccmpc] [--hours 12]
-    python bench/scale.py --blas-threads 1     # OpenBLAS on one thread in the timed processes
+    python bench/scale.py --blas-threads 0     # OpenBLAS's own default threads (project: 1)
+    python bench/scale.py --blas-threads 0,1   # both, alternated run by run
 
 Targets (issue 30): the solve median at K = 96 at most 16x that at K = 6, the closed loop at
 K = 96 within 10x the bare SWMM run, peak memory under 1 GB.
@@ -261,6 +262,7 @@ def _loop(task: tuple[str, str, str], q: Any) -> None:
         "solve_p95": float(np.percentile(st, 95)) if st.size else math.nan,
         "fallbacks": int(r.timings.get("fallbacks", 0)),
         "retried": retried[0],
+        "traces": _traces_hash(r.traces),
         "cso": r.kpis.total,
         "wwtp": r.kpis.wwtp,
     }
@@ -270,9 +272,27 @@ def _loop(task: tuple[str, str, str], q: Any) -> None:
     q.put(out)
 
 
+def _traces_hash(traces: dict[str, Any]) -> str:
+    """A short hash of every trace but the times (settings, volumes, flows, plans): equal
+    hashes, bit-identical runs."""
+    import hashlib
+
+    import numpy as np
+
+    h = hashlib.sha256()
+    for key in sorted(traces):
+        if "time" not in key:
+            h.update(key.encode())
+            h.update(np.ascontiguousarray(traces[key]).tobytes())
+    return h.hexdigest()[:10]
+
+
 def _guarded(target: Any, task: Any, q: Any, blas_threads: int) -> None:
-    """``target(task, q)``; an exception is put on ``q`` as its traceback. ``blas_threads``
-    > 0 limits OpenBLAS's threads (set before numpy is imported in this fresh process)."""
+    """``target(task, q)``; an exception is put on ``q`` as its traceback. ``blas_threads``:
+    OpenBLAS's threads in this fresh process (the solver's setting ``CCMPC_BLAS_THREADS``,
+    set before numpy is imported; 0: the library's default)."""
+    os.environ["CCMPC_BLAS_THREADS"] = str(blas_threads)
+    os.environ.pop("OPENBLAS_NUM_THREADS", None)
     if blas_threads > 0:
         os.environ["OPENBLAS_NUM_THREADS"] = str(blas_threads)
     try:
@@ -284,15 +304,16 @@ def _guarded(target: Any, task: Any, q: Any, blas_threads: int) -> None:
 
 
 #: OpenBLAS threads in the children (0: the library's default); set by --blas-threads
-BLAS_THREADS = [0]
+BLAS_THREADS = [1]
 
 
-def _in_child(target: Any, task: Any) -> dict[str, Any]:
+def _in_child(target: Any, task: Any, blas_threads: int | None = None) -> dict[str, Any]:
     """``target(task, q)`` in a fresh interpreter; its result, or RuntimeError with its
     traceback."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    p = ctx.Process(target=_guarded, args=(target, task, q, BLAS_THREADS[0]))
+    threads = BLAS_THREADS[0] if blas_threads is None else blas_threads
+    p = ctx.Process(target=_guarded, args=(target, task, q, threads))
     p.start()
     out: dict[str, Any] | None = None
     while out is None:
@@ -317,12 +338,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workdir", default=None, help="kept if given; default a temporary one")
     ap.add_argument(
         "--blas-threads",
-        type=int,
-        default=0,
-        help="OPENBLAS_NUM_THREADS of the timed processes (default: the library's own)",
+        default="1",
+        help="OpenBLAS's threads in the timed processes (CCMPC_BLAS_THREADS: default 1, as the "
+        "project sets it; 0: the library's own); a comma list runs each controller once per "
+        "value, alternated",
     )
     args = ap.parse_args(argv)
-    BLAS_THREADS[0] = args.blas_threads
+    threads = [int(x) for x in str(args.blas_threads).split(",") if x]
+    BLAS_THREADS[0] = threads[0]
     sizes = [int(x) for x in args.tanks.split(",") if x]
     controllers = [c for c in args.controllers.split(",") if c]
     t_start = time.perf_counter()
@@ -346,19 +369,22 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"K={k}: network check failed:\n{r.stdout}\n{r.stderr}")
                 return 1
             bare = _in_child(_bare, (str(toml), str(folder)))
+            summary[(k, "bare")] = bare
             print(
                 f"K={k}: init {t_init:.2f} s, check {t_check:.2f} s, bare SWMM "
                 f"{bare['wall_s']:.3f} s (peak {bare['peak_mib']:.0f} MiB)",
                 flush=True,
             )
-            for c in controllers:
-                res = _in_child(_loop, (str(toml), c, str(folder / "work")))
-                summary[(k, c)] = res
+            for c, bt in [(c, bt) for c in controllers for bt in threads]:
+                res = _in_child(_loop, (str(toml), c, str(folder / "work")), bt)
+                label = c if len(threads) == 1 else f"{c} (blas {bt or 'default'})"
+                if bt == threads[0]:
+                    summary[(k, c)] = res
                 lp = res.get("lp")
                 rows.append(
                     [
                         str(k),
-                        c,
+                        label,
                         "-" if lp is None else f"{lp[0]:,} x {lp[1]:,} ({lp[2]:,} nnz)",
                         f"{res['solves']} / {res['steps']}",
                         _ms(res["solve_med"]),
@@ -371,34 +397,35 @@ def main(argv: list[str] | None = None) -> int:
                         f"{res['build_s']:.2f}",
                         f"{res['cso']:,.0f}",
                         f"{res['wwtp']:,.0f}",
+                        res["traces"],
                     ]
                 )
+                x = res["loop_s"] / bare["wall_s"]
                 print(
-                    f"  {c}: loop {res['loop_s']:.2f} s ({res['loop_s'] / bare['wall_s']:.2f}x), "
+                    f"  {label}: loop {res['loop_s']:.2f} s ({x:.2f}x), "
                     f"solve median {_ms(res['solve_med'])} ms, peak {res['peak_mib']:.0f} MiB",
                     flush=True,
                 )
-            summary[(k, "bare")] = bare
     print()
     print(f"- command: `python bench/scale.py {' '.join(sys.argv[1:] if argv is None else argv)}`")
     print(f"- load average before the run: {load0}")
-    print(f"- OpenBLAS threads: {args.blas_threads or 'the default'}")
+    print(f"- OpenBLAS threads: {', '.join(str(t) if t else 'the default' for t in threads)}")
     print()
     head = (
         "| K | run | LP columns x rows | solves / steps | solve med ms | solve p95 ms | "
         "closed loop s | x bare SWMM | peak MiB | retried / fallbacks | solver s | build s | "
-        "CSO m3 | WWTP m3 |"
+        "CSO m3 | WWTP m3 | traces |"
     )
     print(head)
     print(
         "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
-        " ---: | ---: |"
+        " ---: | ---: | --- |"
     )
     for k in sizes:
         b = summary[(k, "bare")]
         print(
             f"| {k} | bare SWMM | - | - | - | - | {b['wall_s']:.2f} | 1.00 | {b['peak_mib']:.0f} |"
-            " - | - | - | - | - |"
+            " - | - | - | - | - | - |"
         )
         for r_ in rows:
             if r_[0] == str(k):

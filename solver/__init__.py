@@ -19,3 +19,27 @@ only what the room's ``__init__`` exports (tests/test_layers.py holds both):
 
 This module imports none of them, so importing one room does not pull in the others.
 """
+
+import os as _os
+
+#: OpenBLAS's threads for every process that imports the solver before numpy, and for every
+#: process it starts (they inherit the environment): the setting ``CCMPC_BLAS_THREADS``, default
+#: 1; 0 leaves OpenBLAS its own default (one thread per core). An ``OPENBLAS_NUM_THREADS``
+#: already set wins. The solver's products are small (a few hundred rows): on 2 shared cores
+#: OpenBLAS's threads made a 96-tank network's step products 50x slower and the closed loop
+#: slower at every size measured (docs/benchmarks.md, "Issue 30, the network's size").
+BLAS_THREADS_SETTING = "CCMPC_BLAS_THREADS"
+
+
+def _blas_threads() -> None:
+    raw = _os.environ.get(BLAS_THREADS_SETTING, "1").strip()
+    if not raw.isdigit():
+        raise ValueError(
+            f"{BLAS_THREADS_SETTING} must be a whole number >= 0 (0: OpenBLAS's own default), "
+            f"got {raw!r}"
+        )
+    if int(raw) > 0:
+        _os.environ.setdefault("OPENBLAS_NUM_THREADS", str(int(raw)))
+
+
+_blas_threads()

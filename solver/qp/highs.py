@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -54,12 +55,15 @@ class HighsBackend:
         strategy: int = 1,  # simplex_strategy: 1 dual, 4 primal
         warm: bool = True,
         time_limit: float = 10.0,  # s, per solve
+        options: Mapping[str, Any] | None = None,
     ) -> None:
         self.primal_tol = primal_tol
         self.dual_tol = dual_tol
         self.strategy = strategy
         self.warm = warm  # False: forget the basis before every solve (cold starts)
         self.time_limit = time_limit
+        # further HiGHS options (name -> value), set after the project's own and over them
+        self.options = dict(options or {})
         self._h: Any = None
         self._last: tuple[np.ndarray, ...] = ()
         self._const = 0.0
@@ -83,6 +87,9 @@ class HighsBackend:
             ("threads", 1),
         ):
             h.setOptionValue(name, value)
+        for name, value in self.options.items():
+            if h.setOptionValue(name, value) == highspy.HighsStatus.kError:
+                raise ValueError(f"HiGHS refused the option {name} = {value!r}")
         lp = highspy.HighsLp()
         lp.num_col_, lp.num_row_ = qp.n, A.shape[0]
         lp.col_cost_, lp.col_lower_, lp.col_upper_ = qp.q, qp.lb, qp.ub

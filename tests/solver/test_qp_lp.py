@@ -203,6 +203,20 @@ def test_the_basis_is_kept_between_solves(model, cases):
     assert cold.solve(*s).iterations > 0
 
 
+def test_further_highs_options_are_in_force_and_a_wrong_one_is_named(model, cases):
+    """HighsBackend(options=...): set over the project's own; one HiGHS refuses stops the
+    setup with its name and value (none is silently ignored)."""
+    s, _ = cases["mpc"][0]
+    settings = MPCSettings(horizon=N, chance=False, solver="highs")
+    p = MPCProblem(model, settings, backend=HighsBackend(options={"simplex_strategy": 4}))
+    assert p.solve(*s).ok
+    assert p.backend._h.getOptionValue("simplex_strategy")[1] == 4
+    assert p.backend._h.getOptionValue("presolve")[1] == "off"  # the project's own stay
+    bad = MPCProblem(model, settings, backend=HighsBackend(options={"no_such_option": 1}))
+    with pytest.raises(ValueError, match="HiGHS refused the option no_such_option = 1"):
+        bad.solve(*s)
+
+
 def test_the_time_limit_is_per_solve_not_per_instance(model, cases):
     """HiGHS's run clock adds up over the runs of one instance; the limit holds for each solve,
     so a long-lived problem (a year, an operations loop) keeps solving once the instance has
