@@ -56,3 +56,30 @@ def test_a_bad_value_names_the_setting(bad: str) -> None:
     assert r.returncode != 0
     assert "CCMPC_BLAS_THREADS must be a whole number >= 0" in r.stderr
     assert repr(bad) in r.stderr
+
+
+def test_a_spawned_worker_inherits_it_after_numpy_loaded_in_the_parent() -> None:
+    """The service imports numpy before the solver; its spawned workers start with the
+    setting in their environment, before their own numpy loads."""
+    script = (
+        "import multiprocessing as mp, os, numpy, solver\n"
+        "if __name__ == '__main__':\n"
+        "    p = mp.get_context('spawn').Process(target=os.system,\n"
+        "        args=('echo child $OPENBLAS_NUM_THREADS',))\n"
+        "    p.start(); p.join()\n"
+    )
+    base = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("CCMPC_BLAS_THREADS", "OPENBLAS_NUM_THREADS")
+    }
+    r = subprocess.run(
+        [sys.executable, "-c", script],
+        env={**base, "PYTHONPATH": str(ROOT), "CCMPC_BLAS_THREADS": "1"},
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=ROOT,
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["child", "1"]
