@@ -47,6 +47,7 @@ CONFIGS: dict[str, tuple[dict[str, Any], bool]] = {
     "dual-cold-presolve": ({"presolve": "on"}, False),
     "dual-presolve": ({"presolve": "on"}, True),
     "dual-noscale": ({"simplex_scale_strategy": 0}, True),
+    "dual-devex": ({"simplex_dual_edge_weight_strategy": 1}, True),
     "dual-scale4": ({"simplex_scale_strategy": 4}, True),
     "ipm": ({"solver": "ipm", "run_crossover": "on"}, False),
     "ipm-presolve": ({"solver": "ipm", "run_crossover": "on", "presolve": "on"}, False),
