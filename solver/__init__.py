@@ -24,15 +24,17 @@ import os as _os
 
 #: OpenBLAS's threads for every process that imports the solver before numpy, and for every
 #: process it starts (they inherit the environment): the setting ``CCMPC_BLAS_THREADS``, default
-#: 1; 0 leaves OpenBLAS its own default (one thread per core). An ``OPENBLAS_NUM_THREADS``
-#: already set wins. The solver's products are small (a few hundred rows): on 2 shared cores
-#: OpenBLAS's threads made a 96-tank network's step products 50x slower and the closed loop
-#: slower at every size measured (docs/benchmarks.md, "Issue 30, the network's size").
+#: 1 (also when empty); 0 leaves OpenBLAS its own default (one thread per core). An
+#: ``OPENBLAS_NUM_THREADS`` already set wins. The solver's products are small: on 2 shared cores
+#: a threaded one waits for its second thread whenever the other core is busy (a 96-tank
+#: network's tail product: mean 3.1 ms against 0.13 ms on one thread); the closed loops measured
+#: showed no difference beyond the noise, with identical traces (docs/benchmarks.md, "Issue 30,
+#: the network's size").
 BLAS_THREADS_SETTING = "CCMPC_BLAS_THREADS"
 
 
 def _blas_threads() -> None:
-    raw = _os.environ.get(BLAS_THREADS_SETTING, "1").strip()
+    raw = _os.environ.get(BLAS_THREADS_SETTING, "").strip() or "1"  # empty: unset
     if not raw.isdigit():
         raise ValueError(
             f"{BLAS_THREADS_SETTING} must be a whole number >= 0 (0: OpenBLAS's own default), "

@@ -37,6 +37,7 @@ def _probe(**env: str) -> subprocess.CompletedProcess[str]:
     ("env", "threads"),
     [
         ({}, "1"),  # the default
+        ({"CCMPC_BLAS_THREADS": ""}, "1"),  # empty: as unset
         ({"CCMPC_BLAS_THREADS": "2"}, "2"),
         ({"CCMPC_BLAS_THREADS": "0"}, "-"),  # OpenBLAS's own default
         ({"OPENBLAS_NUM_THREADS": "3"}, "3"),  # set by the caller: kept
