@@ -9,6 +9,8 @@ only what the room's ``__init__`` exports (tests/test_layers.py holds both):
 - :mod:`solver.model`: the internal model and its uncertainty (chance, model error);
 - :mod:`solver.qp`: the MPC / CC-MPC quadratic program, its back ends and its audit;
 - :mod:`solver.controllers`: the controllers, their registry and the operational plan;
+- :mod:`solver.uncertainty`: the forecast's error learned online and the controller steered by
+  it, the realized inflows reconstructed from the levels;
 - :mod:`solver.evaluation`: KPIs, accounting and the report tables;
 - :mod:`solver.plant`: the closed loop, the twin, run parameters, traces, perfect forecasts,
   run-off;

@@ -23,6 +23,7 @@ LAYERS: tuple[str, ...] = (
     "solver.model",
     "solver.qp",
     "solver.controllers",
+    "solver.uncertainty",
     "solver.evaluation",
     "solver.plant",
     "solver.studies",

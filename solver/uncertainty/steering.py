@@ -21,15 +21,7 @@ from solver.model import truncated_quantile
 from solver.uncertainty.error_model import ErrorModel, Learned, LearningSettings
 
 if TYPE_CHECKING:
-    from solver.controllers.base import Action, Controller
-
-UNCERTAINTIES: tuple[str, ...] = ("paper", "learned")
-
-
-def check_uncertainty(value: str) -> str:
-    if value not in UNCERTAINTIES:
-        raise ValueError(f"uncertainty must be one of {', '.join(UNCERTAINTIES)}, got {value!r}")
-    return value
+    from solver.controllers import Action, Controller
 
 
 class ForecastLearner:

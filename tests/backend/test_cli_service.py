@@ -11,6 +11,7 @@ import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -143,7 +144,7 @@ def test_serve_works_in_a_temporary_folder_and_announces_after_binding(
     def create_app(settings: Settings, **kw: Any) -> object:
         seen["settings"] = settings
         seen["networks"] = kw.get("networks")  # loaded once, before listening
-        return object()
+        return SimpleNamespace(state=SimpleNamespace())  # serve tells it how to see a stop
 
     def run(self: Any, sockets: list[socket.socket] | None = None) -> None:
         assert sockets is not None and len(sockets) == 1
