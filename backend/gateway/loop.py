@@ -3,7 +3,7 @@ every control step the settings in force onto the actuators, with what they real
 
 At each control step ``t_k`` (multiples of the step since the UNIX epoch, as the service's
 loop counts them; on the wall clock, or with ``[control] clock = "service"`` on the service's,
-:class:`ServiceClock`, for a replay or the digital twin) :meth:`Gateway.step`:
+:class:`backend.gateway.clock.ServiceClock`, for a replay or the digital twin) :meth:`Gateway.step`:
 
 1. reads every level and queues it (beside the data changes queued as they came);
 2. sends what is queued, oldest first;
@@ -28,9 +28,10 @@ import sys
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from datetime import UTC, datetime, timedelta
+from datetime import datetime, timedelta
 from typing import Any
 
+from backend.gateway.clock import ServiceClock, boundary, wall_clock
 from backend.gateway.config import GatewayConfig
 from backend.gateway.plant import Plant
 from backend.gateway.queue import DiskQueue, Reading
@@ -53,53 +54,8 @@ FEEDBACK_POLL_S = 0.1
 SAFE_KEY, HELD_KEY, NETWORK_KEY = "safe_rule", "held", "network"
 
 
-def wall_clock() -> datetime:
-    return datetime.now(UTC)
-
-
 def stderr_log(message: str) -> None:
     print(f"gateway: {message}", file=sys.stderr, flush=True)
-
-
-class ServiceClock:
-    """``[control] clock = "service"``: the service's clock (GET /clock), read by
-    :meth:`refresh` and extrapolated at its speed in between; unknown (:attr:`known` False)
-    until the service has told a time (a replay clock not set yet tells none). While the
-    service does not answer it runs on from the last time it told."""
-
-    def __init__(self, service: ServiceClient) -> None:
-        self.service = service
-        self.t: datetime | None = None
-        self.speed = 1.0
-        self.mono = 0.0
-
-    @property
-    def known(self) -> bool:
-        return self.t is not None
-
-    async def refresh(self) -> bool:
-        """Read the service's clock; whether its time is known."""
-        answer = await self.service.clock()
-        body = answer.body if answer.ok and isinstance(answer.body, dict) else None
-        if body is not None:
-            t, speed = parse_time(body.get("time")), body.get("speed")
-            if t is not None:
-                self.t, self.mono = t, time.monotonic()
-                if isinstance(speed, int | float) and math.isfinite(speed) and speed >= 0:
-                    self.speed = float(speed)
-                else:
-                    self.speed = 1.0
-        return self.known
-
-    def __call__(self) -> datetime:
-        if self.t is None:
-            return wall_clock()
-        return self.t + timedelta(seconds=self.speed * (time.monotonic() - self.mono))
-
-
-def boundary(now: datetime, dt: float) -> datetime:
-    k = math.floor(now.timestamp() / dt + 1e-9)
-    return datetime.fromtimestamp(k * dt, UTC)
 
 
 @dataclass

@@ -386,7 +386,8 @@ def test_on_the_services_clock_a_step_per_boundary_it_crosses_none_before_it_is_
     """``[control] clock = "service"``: no step while the replay clock is not set; then one
     step at each boundary the clock crosses, each made once, also when the clock jumps
     several steps ahead (the step of the boundary it is in) or stays within a step."""
-    from backend.gateway.loop import Gateway, ServiceClock
+    from backend.gateway.clock import ServiceClock
+    from backend.gateway.loop import Gateway
 
     data = copy.deepcopy(BASE) | {"control": {"clock": "service", "clock_poll_s": 0.01}}
     data["service"] |= {"settings_wait_s": 0}
