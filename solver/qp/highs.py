@@ -5,6 +5,10 @@ row bounds in place, so HiGHS starts from the previous optimal basis (one instan
 one :class:`~solver.qp.problem.MPCProblem`, which lives for a whole closed-loop run, skip gaps
 included). Presolve is off: it would discard the basis. The returned ``Solution.y`` are the row
 duals (``c - A'y`` = reduced costs) that :mod:`solver.qp.lp` turns into a certificate.
+
+A solve stops at :data:`ITERATION_LIMIT` simplex iterations, a bound that does not depend on
+the machine's load; one that reaches it returns no point ("Iteration limit reached") and goes to
+the QP path like any failed solve. The wall-clock :data:`TIME_LIMIT` is a guard far above it.
 """
 
 from __future__ import annotations
@@ -18,6 +22,16 @@ import numpy as np
 
 from solver.qp.bounds import rows_of
 from solver.qp.data import QPData, Solution
+
+#: simplex iterations a solve may take before it goes to the QP path (the deterministic bound:
+#: the same LPs stop at the same iteration on any machine and load). Measured (docs/benchmarks.md,
+#: "Issue 30, session 2"): Astlingen's largest solve takes 793 (oct2005 and aug2008, MPC and
+#: CC-MPC, a cold start), bench/scale.py's K = 24 network 3,732, K = 96 12,008 to 16,555 (its
+#: cold starts)
+ITERATION_LIMIT = 20_000
+#: s per solve: a last-resort guard only, far above what ITERATION_LIMIT takes (wall-clock time
+#: depends on the machine's load, so a solve that reaches it is not reproducible)
+TIME_LIMIT = 300.0
 
 _quiet = False
 
@@ -54,7 +68,8 @@ class HighsBackend:
         dual_tol: float = 1e-10,
         strategy: int = 1,  # simplex_strategy: 1 dual, 4 primal
         warm: bool = True,
-        time_limit: float = 10.0,  # s, per solve
+        time_limit: float = TIME_LIMIT,  # s, per solve
+        iteration_limit: int = ITERATION_LIMIT,  # simplex iterations, per solve
         options: Mapping[str, Any] | None = None,
     ) -> None:
         self.primal_tol = primal_tol
@@ -62,6 +77,9 @@ class HighsBackend:
         self.strategy = strategy
         self.warm = warm  # False: forget the basis before every solve (cold starts)
         self.time_limit = time_limit
+        if iteration_limit < 0:
+            raise ValueError(f"HighsBackend: iteration_limit must be >= 0, got {iteration_limit}")
+        self.iteration_limit = int(iteration_limit)
         # further HiGHS options (name -> value), set after the project's own and over them
         self.options = dict(options or {})
         self._h: Any = None
@@ -84,6 +102,7 @@ class HighsBackend:
             ("primal_feasibility_tolerance", self.primal_tol),
             ("dual_feasibility_tolerance", self.dual_tol),
             ("time_limit", self.time_limit),
+            ("simplex_iteration_limit", self.iteration_limit),
             ("threads", 1),
         ):
             h.setOptionValue(name, value)
@@ -154,7 +173,8 @@ class HighsBackend:
         # HiGHS checks time_limit against its run clock, which adds up over every run() of an
         # instance: a fixed limit of 10 s failed every solve after the instance's first 10 s
         # in HiGHS (a one-year series, a network of 24 tanks), each then going to the QP
-        # fall-back. The limit is per solve: the clock so far plus time_limit.
+        # fall-back. The limit is per solve: the clock so far plus time_limit. (The iteration
+        # count is HiGHS's per run: simplex_iteration_limit holds for each solve as it is.)
         h.setOptionValue("time_limit", h.getRunTime() + self.time_limit)
         h.run()
         status = h.modelStatusToString(h.getModelStatus())

@@ -35,6 +35,7 @@ from solver.qp import (
     relative_gap,
     row_bounds,
 )
+from solver.qp.highs import ITERATION_LIMIT
 
 DATA = Path(__file__).parent / "data" / "qp_states.json"
 N = 24
@@ -238,6 +239,28 @@ def test_the_time_limit_is_per_solve_not_per_instance(model, cases):
     for _ in range(3):  # past twice the limit in all
         plan = p.solve(*s)
         assert plan.ok and not plan.retried and plan.status == "Optimal"
+
+
+def test_a_solve_at_its_iteration_limit_falls_back_and_says_so(model, cases):
+    """The iteration limit is the deterministic bound of a solve: with 1 iteration allowed the
+    LP stops ("Iteration limit reached"), the QP path (PIQP) plans instead, the status and
+    ``retried`` record it, and the plan is at the optimum; the same state again does the same.
+    The project's own limit is far above what the state needs."""
+    s, a = cases["ccmpc"][3]
+    settings = MPCSettings(horizon=N, chance=True, solver="highs")
+    p = MPCProblem(model, settings, backend=HighsBackend(warm=False, iteration_limit=1))
+    for _ in range(2):
+        plan = p.solve(*s)
+        assert plan.ok and plan.retried
+        assert plan.status == "highs Iteration limit reached -> piqp: PIQP_SOLVED"
+        assert p.backend._h.getOptionValue("simplex_iteration_limit")[1] == 1
+        assert error(plan.objective, a) <= TOL["piqp"]
+    default = MPCProblem(model, settings)
+    plan = default.solve(*s)
+    assert plan.ok and not plan.retried and plan.status == "Optimal"
+    assert 0 < plan.iterations < ITERATION_LIMIT // 10
+    with pytest.raises(ValueError, match="iteration_limit must be >= 0, got -1"):
+        HighsBackend(iteration_limit=-1)
 
 
 def test_an_uncertified_solve_falls_back_to_the_qp_path(model, cases):
