@@ -16,6 +16,7 @@ time against the bare SWMM run, the CSO and WWTP volume (a sanity check), the pe
     python bench/scale.py [--tanks 6,24,96] [--controllers static,mpc,ccmpc] [--hours 12]
     python bench/scale.py --blas-threads 0     # OpenBLAS's own default threads (project: 1)
     python bench/scale.py --blas-threads 0,1   # both, alternated run by run
+    python bench/scale.py --set solver=piqp --set tail_steps=6   # MPCSettings fields changed
 
 Targets (issue 30): the solve median at K = 96 at most 16x that at K = 6, the closed loop at
 K = 96 within 10x the bare SWMM run, peak memory under 1 GB.
@@ -216,11 +217,12 @@ def _bare(task: tuple[str, str], q: Any) -> None:
     )
 
 
-def _loop(task: tuple[str, str, str], q: Any) -> None:
+def _loop(task: tuple[str, str, str, dict[str, Any]], q: Any) -> None:
     """One closed loop of ``controller`` in this (fresh) process, as ``solver.plant.run`` makes
-    it (the default formulation, the forecast of the default RunParams); the controller's
-    build and the perfect forecast are not timed."""
-    toml, controller, workdir = task
+    it (the default formulation, the forecast of the default RunParams; ``options``: MPCSettings
+    fields over the formulation's, ``--set``); the controller's build and the perfect forecast
+    are not timed."""
+    toml, controller, workdir, options = task
     import numpy as np
 
     from solver.controllers import make_controller
@@ -235,7 +237,7 @@ def _loop(task: tuple[str, str, str], q: Any) -> None:
     actual = perfect_forecast(net, "model", wd)
     steer_by = forecast_for(RunParams(network=toml, event="model", controller=controller), actual)
     t0 = time.perf_counter()
-    ctl: Any = make_controller(controller, net)
+    ctl: Any = make_controller(controller, net, **(options if controller != "static" else {}))
     build = time.perf_counter() - t0
     retried = [0]
     act = ctl.act
@@ -343,7 +345,19 @@ def main(argv: list[str] | None = None) -> int:
         "project sets it; 0: the library's own); a comma list runs each controller once per "
         "value, alternated",
     )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="an MPCSettings field for the MPC controllers (e.g. solver=piqp, tail_steps=6); "
+        "repeatable",
+    )
     args = ap.parse_args(argv)
+    try:
+        options = _settings(args.set)
+    except ValueError as e:
+        ap.error(str(e))
     threads = [int(x) for x in str(args.blas_threads).split(",") if x]
     BLAS_THREADS[0] = threads[0]
     sizes = [int(x) for x in args.tanks.split(",") if x]
@@ -376,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
             for c, bt in [(c, bt) for c in controllers for bt in threads]:
-                res = _in_child(_loop, (str(toml), c, str(folder / "work")), bt)
+                res = _in_child(_loop, (str(toml), c, str(folder / "work"), options), bt)
                 label = c if len(threads) == 1 else f"{c} (blas {bt or 'default'})"
                 if bt == threads[0]:
                     summary[(k, c)] = res
@@ -410,6 +424,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"- command: `python bench/scale.py {' '.join(sys.argv[1:] if argv is None else argv)}`")
     print(f"- load average before the run: {load0}")
     print(f"- OpenBLAS threads: {', '.join(str(t) if t else 'the default' for t in threads)}")
+    if options:
+        print(f"- MPCSettings changed: {', '.join(f'{k} = {v!r}' for k, v in options.items())}")
     print()
     head = (
         "| K | run | LP columns x rows | solves / steps | solve med ms | solve p95 ms | "
@@ -445,6 +461,29 @@ def main(argv: list[str] | None = None) -> int:
         )
     print(f"- load average after the run: {_load()}; total {time.perf_counter() - t_start:.0f} s")
     return 0
+
+
+def _settings(pairs: list[str]) -> dict[str, Any]:
+    """``--set FIELD=VALUE`` as MPCSettings fields: a number where the value reads as one."""
+    from dataclasses import fields
+
+    from solver.qp.settings import MPCSettings
+
+    known = {f.name for f in fields(MPCSettings)}
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep or key not in known:
+            raise ValueError(f"--set {pair!r}: expected FIELD=VALUE with an MPCSettings field")
+        value: Any = raw
+        for kind in (int, float):
+            try:
+                value = kind(raw)
+                break
+            except ValueError:
+                continue
+        out[key] = value
+    return out
 
 
 def _ms(x: float) -> str:

@@ -416,31 +416,33 @@ class Tail:
             vlo, vhi = qp.lb[x0 : x0 + nt], qp.ub[x0 : x0 + nt]
             Gt, rows, starts = blocks[t]
             h_t, u_lb = qp.h[rows], qp.lb[u0 : u0 + nu]
+            # the state before the step is final here: A x[t] once; A x + Bu u again only
+            # after u changed (the same sums in the same order as recomputing them)
+            a_x = self.A @ z[s0 : s0 + nx]
+            a_xu = a_x + self.Bu @ z[u0 : u0 + nu]
             for _ in range(3):
-                z[x0 : x0 + nx] = (
-                    self.A @ z[s0 : s0 + nx]
-                    + self.Bu @ z[u0 : u0 + nu]
-                    + self.Bo @ z[q0 : q0 + nt]
-                    + beq[t]
-                )
+                z[x0 : x0 + nx] = a_xu + self.Bo @ z[q0 : q0 + nt] + beq[t]
                 over = np.maximum(z[x0 : x0 + nt] - vhi, 0.0)
                 under = np.maximum(vlo - z[x0 : x0 + nt], 0.0)
-                qw = z[q0 : q0 + nt]
+                qw = z[q0 : q0 + nt].copy()
                 z[q0 : q0 + nt] = np.maximum(
                     qw + (over - np.minimum(under, qw * self.own)) / self.own, 0.0
                 )
-                z[x0 : x0 + nx] = (
-                    self.A @ z[s0 : s0 + nx]
-                    + self.Bu @ z[u0 : u0 + nu]
-                    + self.Bo @ z[q0 : q0 + nt]
-                    + beq[t]
-                )
+                # a pass that moved neither qw (to the bit) nor u is a fixed point: the next
+                # ones would repeat it exactly
+                moved = z[q0 : q0 + nt].tobytes() != qw.tobytes()
+                if moved:
+                    z[x0 : x0 + nx] = a_xu + self.Bo @ z[q0 : q0 + nt] + beq[t]
                 if rows.size:
                     excess = np.maximum(np.maximum.reduceat(Gt @ z - h_t, starts), 0.0)
                     hit = excess > 0.0
                     if hit.any():
                         u = z[u0 : u0 + nu]
                         z[u0 : u0 + nu] = np.where(hit, np.maximum(u - excess, u_lb), u)
+                        a_xu = a_x + self.Bu @ z[u0 : u0 + nu]
+                        moved = True
+                if not moved:
+                    break
         if p.chance:
             c = L.blocks["cT"].span
             xs = np.concatenate([z[L.at("xT", t) :][:nt] for t in range(self.M)])
