@@ -324,12 +324,13 @@ def certified(
     p: MPCProblem, qp: QPData, scaled: QPData, sol: Solution, u_prev: np.ndarray | None
 ) -> tuple[str, bool, np.ndarray | None, Certificate | None, Solution]:
     """An LP back end's solve with its certificate; refused, once more from no basis
-    (``solve_cold``) when the back end can. Status, ok, the point, certificate, solution."""
+    (``solve_cold``) when the back end can and the LP has at most
+    ``settings.cold_restart_columns`` columns. Status, ok, the point, certificate, solution."""
     cert = None
     for attempt in range(2):
         if attempt:
             cold = getattr(p.backend, "solve_cold", None)
-            if cold is None:
+            if cold is None or p.nz > p.settings.cold_restart_columns:
                 break
             sol = cold(scaled)
         if sol.y is None or sol.z is None:

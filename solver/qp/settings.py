@@ -126,6 +126,12 @@ class MPCSettings:
     # max(1, |f|) <= cert_gap; otherwise the fall-back
     cert_violation: float = 1e-12
     cert_gap: float = 1e-6
+    # an LP solve the certificate refuses is solved once more from no basis (a cold start) when
+    # the LP has at most this many columns, and goes straight to the fall-back above it: a cold
+    # start costs the 793 simplex iterations of Astlingen's 1,416 columns, but 12,000 to 20,000
+    # at bench/scale.py's K = 96 (21,888), where the 18 of 144 solves restarted took half of
+    # HiGHS's iterations (docs/benchmarks.md, "Issue 30, session 2"); 0 = never restart
+    cold_restart_columns: int = 5_000
     # --- a coarse tail on the horizon (solver/qp/tail.py, docs/results.md "A coarse horizon
     # tail"): after the N fine steps, tail_steps steps of tail_every fine steps each, controls
     # and overflows held over each (move blocking), the exact lifted model; 0 = off
@@ -188,6 +194,8 @@ class MPCSettings:
             )
         if not self.l1_weight >= 0.0:
             raise ValueError(f"l1_weight must be >= 0, got {self.l1_weight}")
+        if self.cold_restart_columns < 0:
+            raise ValueError(f"cold_restart_columns must be >= 0, got {self.cold_restart_columns}")
         normal = {
             "horizon": int(self.horizon),
             "chance": bool(self.chance),

@@ -275,6 +275,25 @@ def test_an_uncertified_solve_falls_back_to_the_qp_path(model, cases):
     assert error(plan.objective, a) <= TOL["piqp"]
 
 
+def test_above_cold_restart_columns_a_refused_solve_goes_straight_to_the_qp_path(model, cases):
+    """MPCSettings.cold_restart_columns: an LP with more columns than that is not solved again
+    from no basis when its certificate refuses the warm solve; the QP path plans at once and
+    the status says why (without "(cold restart)"). A negative value is refused by name."""
+    s, a = cases["mpc"][0]
+    for columns, cold in ((10**9, True), (0, False)):
+        settings = MPCSettings(
+            horizon=N, solver="highs", cert_gap=-1.0, cold_restart_columns=columns
+        )
+        plan = MPCProblem(model, settings).solve(*s)
+        assert plan.ok and plan.retried
+        head = "highs Optimal (cold restart) uncertified" if cold else "highs Optimal uncertified"
+        assert plan.status.startswith(head + " (gap "), plan.status
+        assert plan.status.endswith("-> piqp: PIQP_SOLVED")
+        assert error(plan.objective, a) <= TOL["piqp"]
+    with pytest.raises(ValueError, match="cold_restart_columns must be >= 0, got -1"):
+        MPCSettings(cold_restart_columns=-1)
+
+
 def test_an_infeasible_lp_says_so_and_uses_the_fall_back(model, cases):
     """Inflows so negative that the tanks would go below empty: HiGHS says Infeasible, the QP
     path says so too; the next feasible state is certified again from the same instance."""
