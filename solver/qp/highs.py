@@ -26,8 +26,9 @@ from solver.qp.data import QPData, Solution
 #: simplex iterations a solve may take before it goes to the QP path (the deterministic bound:
 #: the same LPs stop at the same iteration on any machine and load). Measured (docs/benchmarks.md,
 #: "Issue 30, session 2"): Astlingen's largest solve takes 793 (oct2005 and aug2008, MPC and
-#: CC-MPC, a cold start), bench/scale.py's K = 24 network 3,732, K = 96 12,008 to 16,555 (its
-#: cold starts)
+#: CC-MPC, a cold start), bench/scale.py's K = 24 network 3,732, K = 96 12,008 (its first
+#: solve, from no basis; one of its 144 later solves reached the limit in a loop with cold
+#: restarts)
 ITERATION_LIMIT = 20_000
 #: s per solve: a last-resort guard only, far above what ITERATION_LIMIT takes (wall-clock time
 #: depends on the machine's load, so a solve that reaches it is not reproducible)
