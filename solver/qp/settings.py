@@ -128,9 +128,10 @@ class MPCSettings:
     cert_gap: float = 1e-6
     # an LP solve the certificate refuses is solved once more from no basis (a cold start) when
     # the LP has at most this many columns, and goes straight to the fall-back above it: a cold
-    # start costs the 793 simplex iterations of Astlingen's 1,416 columns, but 12,000 to 20,000
-    # at bench/scale.py's K = 96 (21,888), where the 18 of 144 solves restarted took half of
-    # HiGHS's iterations (docs/benchmarks.md, "Issue 30, session 2"); 0 = never restart
+    # start costs up to 793 simplex iterations on Astlingen's 1,416 columns, but 12,000 to
+    # 20,000 on bench/scale.py's K = 96 (21,888): its ccmpc loop restarted 18 of 144 solves,
+    # and without the restarts took 127,843 iterations instead of 279,956 (docs/benchmarks.md,
+    # "Issue 30, session 2"); 0 = never restart
     cold_restart_columns: int = 5_000
     # --- a coarse tail on the horizon (solver/qp/tail.py, docs/results.md "A coarse horizon
     # tail"): after the N fine steps, tail_steps steps of tail_every fine steps each, controls
