@@ -4,8 +4,9 @@ Starts a real ``ccmpc serve`` with the operations loop on a replay clock (astlin
 horizon), posts a forecast and every tank's observation, and drives headless Chromium:
 
 * first render, cold: a fresh browser context (no cache) opening ``#/now`` until the
-  schematic, the tank table and every tank's timeline are drawn;
-* first render, warm: the same context opening it again (static files and Plotly cached);
+  schematic, the tank table and every tank's timeline are drawn (the light SVG timeline, or
+  Plotly's chart of a version before it: the script measures both);
+* first render, warm: the same context opening it again (static files cached);
 * update latency: after a new step is posted (observations, then the clock moved), wall time
   until the page shows that step: from the step's row (its ``created_at``, the service's wall
   clock) to the page's own time of showing it (``#now-updated[data-shown-at]``), and from the
@@ -41,8 +42,9 @@ T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)
 
 def drawn(page: Any, ops: OpsServer) -> None:
     page.wait_for_selector("#now-updated[data-step-id]:not([data-step-id=''])", state="attached")
-    for t in ops.tanks:
-        page.wait_for_selector(f"#chart-now-{t['name']} .main-svg", state="attached")
+    for t in ops.tanks:  # a timeline drawn: light SVG (since issue 30), or Plotly's (before)
+        box = f"#chart-now-{t['name']}"
+        page.wait_for_selector(f"{box} svg.timeline, {box} .main-svg", state="attached")
 
 
 def open_now(ctx: Any, ops: OpsServer, poll: int) -> tuple[Any, float]:

@@ -549,11 +549,9 @@ def test_make_a_plan_and_see_it_on_now(new_tab: Any, server: Server) -> None:
     assert link.get_attribute("href") == f"#/forecasts?id={fc['id']}"
     # the plan's volumes are drawn once, in the tanks' timelines (expectation and band each)
     for tank in volumes:
-        page.wait_for_selector(f"#chart-now-{tank} .trace", state="attached")
-        drawn = page.eval_on_selector(
-            f"#chart-now-{tank}", "d => Object.fromEntries(d.data.map((t) => [t.name, t.y]))"
-        )
-        assert drawn["planned E"] == pytest.approx(plan["volumes"][tank]), tank
+        page.wait_for_selector(f"#chart-now-{tank} svg.timeline .tl-expected[d^='M']")
+        drawn = page.eval_on_selector(f"#chart-now-{tank}", "d => d.series.plan.expected")
+        assert drawn == pytest.approx(plan["volumes"][tank]), tank
     assert page.locator("#chart-plan-volumes, #chart-expected-cso").count() == 0
     table = page.locator("#expected-cso-table").inner_text()
     for tank, v in plan["expected_cso"].items():

@@ -39,6 +39,20 @@ def maxima(page: Any) -> str:
     return str(page.locator("fieldset", has_text="Present tank volumes").inner_text())
 
 
+def axis(page: Any) -> dict[str, Any]:
+    """The Now page's timeline of P1 (light SVG): its value axis's title, top tick label and
+    the maximum it draws (display units)."""
+    page.wait_for_selector("#chart-now-P1 svg.timeline", state="attached")
+    return dict(
+        page.eval_on_selector(
+            "#chart-now-P1",
+            """(d) => ({ title: d.querySelector('.tl-ytitle').textContent,
+                         top: [...d.querySelectorAll('.tl-yaxis text')].pop().textContent,
+                         max: d.series.maxVolume })""",
+        )
+    )
+
+
 def test_us_network_shows_ft3_and_sends_m3_and_si_stays_m3(new_tab: Any, server: Server) -> None:
     net = server.get("/api/v1/networks/thetaus").json()
     assert net["display"]["volume"] == {"unit": "ft3", "per_unit": pytest.approx(FT3)}
@@ -48,6 +62,7 @@ def test_us_network_shows_ft3_and_sends_m3_and_si_stays_m3(new_tab: Any, server:
     si = maxima(page)
     assert "m³, max 2,000" in si and "ft³" not in si, si
     assert "volume (m³)" in str(page.locator("#now-tank-table thead").text_content())
+    assert axis(page) == {"title": "m³", "top": "2,000", "max": pytest.approx(MAX_M3)}
 
     page.locator("#network-select").select_option("thetaus")
     page.wait_for_function(
@@ -60,6 +75,11 @@ def test_us_network_shows_ft3_and_sends_m3_and_si_stays_m3(new_tab: Any, server:
     table = str(page.locator("#now-tank-table thead").text_content())
     assert "volume (ft³)" in table and "trend (ft³/h)" in table, table
     assert f"max {shown} ft³" in str(page.locator("#now-map").text_content())
+    # the timeline's value axis: ft³, ticks in thousands (0, 20k, 40k, 60k), the maximum in ft³
+    page.wait_for_function(
+        "() => document.querySelector('#chart-now-P1 .tl-ytitle').textContent === 'ft³'"
+    )
+    assert axis(page) == {"title": "ft³", "top": "60k", "max": pytest.approx(MAX_M3 / FT3)}
 
     # what the operator types in ft3 is sent in m3
     field = page.locator("input[name='volume-P1']")

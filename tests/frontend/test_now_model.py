@@ -1,6 +1,7 @@
 """What the Now page derives for a tank (frontend/js/now/model.js), run in the browser on the
 served module: the trend of a tank whose shown volume is an estimate newer than its last
-readings, and the flow through an outlet an override holds."""
+readings, and the flow through an outlet an override holds; and the numbers of its light SVG
+timelines (frontend/js/now/svgplot.js: scales, ticks, paths with gaps, a point alone, none)."""
 
 from __future__ import annotations
 
@@ -88,3 +89,60 @@ def test_an_overridden_outlet_shows_no_planned_flow(new_tab: Any) -> None:
     }
     [row] = rows(page, current=ended, plan=plan)
     assert row["flow"] == pytest.approx(0.03)
+
+
+def plot(page: Any, body: str) -> Any:
+    """``body`` (of an async function with ``p``, the served now/svgplot.js) run in the page."""
+    return page.evaluate(
+        f"async () => {{ const p = await import('/static/js/now/svgplot.js'); {body} }}"
+    )
+
+
+def test_the_timelines_scales_ticks_and_paths(new_tab: Any) -> None:
+    """The light SVG timeline's numbers (frontend/js/now/svgplot.js): a linear scale and its
+    inverse, nice value ticks and their labels, UTC time ticks, and the paths of a line and a
+    band with a gap at every missing value, a point alone, and nothing for an empty series."""
+    page = new_tab().open("#/forecasts")
+    out = plot(
+        page,
+        """
+        const sx = p.linear([0, 10], [50, 150]);
+        const sy = p.linear([0, 100], [200, 0]);
+        const flat = p.linear([5, 5], [0, 100]);
+        return {
+          sx: [sx(0), sx(5), sx(10), sx.invert(125)], sy: [sy(0), sy(25)], flat: flat(5),
+          ticks: p.niceTicks(0, 1080, 4), small: p.niceTicks(0, 0.54, 4),
+          one: p.niceTicks(3, 3), none: p.niceTicks(NaN, 1),
+          labels: [p.tickLabel(1000, 200), p.tickLabel(0.25, 0.05), p.tickLabel(20000, 5000, 75000),
+                   p.tickLabel(2500, 500, 12000), p.tickLabel(0, 5000, 75000)],
+          hours: p.timeTicks(Date.UTC(2005, 9, 19, 5, 28), Date.UTC(2005, 9, 19, 7, 0), 6),
+          clock: p.clock(Date.UTC(2005, 9, 19, 5, 30)), day: p.day(Date.UTC(2005, 9, 19, 5, 30)),
+          line: p.linePath([0, 1, 2, 3, 4, 5], [0, 10, null, 30, NaN, 50], sx, sy),
+          single: p.linePath([5], [50], sx, sy),
+          empty: p.linePath([], [], sx, sy), allNull: p.linePath([1, 2], [null, undefined], sx, sy),
+          band: p.bandPath([0, 1, 2, 3], [0, 0, null, 10], [10, 20, 30, 20], sx, sy),
+          noBand: p.bandPath([], [], [], sx, sy),
+          extent: p.extent([3, null, -1], [NaN, 7]), noExtent: p.extent([], [null]),
+          near: [p.nearest([0, 10, 20], 14), p.nearest([0, 10, 20], 16), p.nearest([], 3)],
+        };
+        """,
+    )
+    assert out["sx"] == [50, 100, 150, 7.5]
+    assert out["sy"] == [200, 150] and out["flat"] == 50
+    assert out["ticks"] == {"step": 200, "ticks": [0, 200, 400, 600, 800, 1000]}
+    assert out["small"]["ticks"] == pytest.approx([0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    assert out["one"] == {"step": 0, "ticks": [3]} and out["none"] == {"step": 0, "ticks": []}
+    assert out["labels"] == ["1,000", "0.25", "20k", "2.5k", "0"]
+    hour = 3600 * 1000
+    assert out["hours"]["step"] == hour / 2  # 92 min in at most 6 ticks: every 30 min
+    assert [t % (hour / 2) for t in out["hours"]["ticks"]] == [0, 0, 0, 0]
+    assert out["clock"] == "05:30" and out["day"] == "2005-10-19"
+    # broken at the null and at the NaN; 30 stands alone (a dot), 50 too
+    assert out["line"] == "M50,200L60,180M80,140h0M100,100h0"
+    assert out["single"] == "M100,100h0"
+    assert out["empty"] == "" and out["allNull"] == ""
+    # the band: one polygon over 0..1 (the top forward, the bottom back), 3 alone
+    assert out["band"] == "M50,180L60,160L60,200L50,200ZM80,160L80,180Z"
+    assert out["noBand"] == ""
+    assert out["extent"] == [-1, 7] and out["noExtent"] is None
+    assert out["near"] == [1, 2, -1]

@@ -4,7 +4,11 @@ schematic shows every tank with the posted fill, a tank crossing the fill limit 
 and raises an alarm on the page, acknowledging (operate token) moves it out of the active list,
 the time to overflow equals the API's, and a new step shows without a reload. On astlingen and
 on theta (the operations network of a service that serves both; theta's service sets
-``[alarms] fill_pct = 85``, which the page takes from ``/operations/current``)."""
+``[alarms] fill_pct = 85``, which the page takes from ``/operations/current``). The timelines
+are light SVG (no Plotly on the page until a timeline's "Interactive" is pressed), updated in
+place by a new step. Each test sets up its own clock state (its steps after the service's
+newest: an observation may be at most ``max_future_s`` ahead of the service clock), so any one
+of them runs alone (``pytest -k``) or in any order."""
 
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ from tests.frontend.ops_server import OpsServer, ops_server, step_time
 
 T0 = datetime(2005, 10, 19, 6, 0, tzinfo=UTC)
 LOW = 0.5
+BASE = 0.3  # test_now_situation's start: far enough below the limits for any step's plan
 HIGH = 0.95  # above the fill_high limit (90 %; theta's service: 85 %)
 FILL_PCT = {"astlingen": None, "theta": 85.0}  # [alarms] fill_pct of each service
 
@@ -48,6 +53,37 @@ def server(ops: OpsServer) -> Server:
     return ops.srv
 
 
+def next_step(ops: OpsServer, k: int = 1) -> datetime:
+    """The time ``k`` steps after the service's newest step (the module's tests share one
+    service and its clock, which only moves on)."""
+    return step_time(datetime.fromisoformat(ops.current()["time"]), k)
+
+
+PLOTLY = "/static/vendor/plotly.min.js"
+
+
+def timeline(page: Any, tank: str) -> dict[str, Any]:
+    """What the tank's SVG timeline shows: its series (display units), marker count, the axis
+    title and tick labels, whether the now line is drawn, and how often it was drawn."""
+    return dict(
+        page.eval_on_selector(
+            f"#chart-now-{tank}",
+            """(d) => ({
+                svg: d.querySelectorAll('svg.timeline').length,
+                maxVolume: d.series.maxVolume, observed: d.series.observed.y,
+                planned: d.series.plan ? d.series.plan.expected : null,
+                markers: d.querySelectorAll('.tl-markers circle').length,
+                path: d.querySelector('.tl-observed').getAttribute('d'),
+                title: d.querySelector('.tl-ytitle').textContent,
+                yticks: [...d.querySelectorAll('.tl-yaxis text')].map((t) => t.textContent),
+                xticks: [...d.querySelectorAll('.tl-xaxis g')].map((g) => g.dataset.time),
+                now: d.querySelector('.tl-now').getAttribute('visibility'),
+                drawn: Number(d.dataset.drawn), kept: Boolean(d.querySelector('svg').__kept),
+            })""",
+        )
+    )
+
+
 def fills_on_page(page: Any) -> dict[str, float]:
     return {
         g.get_attribute("data-tank"): float(g.get_attribute("data-fill"))
@@ -66,13 +102,17 @@ def on_network(tab: Any, name: str) -> Any:
 
 def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
     names = [t["name"] for t in ops.tanks]
+    start = next_step(ops)
+    ops.step_at(start, {n: BASE for n in names})  # every tank at BASE, whatever ran before
     tab = on_network(new_tab(ops.operate_token), ops.network)
+    asked: list[str] = []
+    tab.page.on("request", lambda r: asked.append(r.url) if PLOTLY in r.url else None)
     page = tab.open("#/now?poll=700")
     page.wait_for_selector("#now-schematic g.sch-tank")
     page.wait_for_selector("#now-updated[data-step-id]:not([data-step-id=''])", state="attached")
     # every tank, with the fill of the posted observation
     assert sorted(fills_on_page(page)) == sorted(names)
-    assert all(v == pytest.approx(100 * LOW, abs=0.05) for v in fills_on_page(page).values())
+    assert all(v == pytest.approx(100 * BASE, abs=0.05) for v in fills_on_page(page).values())
     states = {
         g.get_attribute("data-tank"): g.get_attribute("data-state")
         for g in page.locator("#now-schematic g.sch-tank").all()
@@ -87,18 +127,42 @@ def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
         .inner_text()
         .startswith("No overflow expected")
     )
-    assert page.locator("#chart-now-" + hot + " .main-svg").count() > 0
+    # the timelines: light SVG, no Plotly asked for
+    for n in names:
+        page.wait_for_selector(f"#chart-now-{n} svg.timeline", state="attached")
+    assert asked == [] and page.evaluate("typeof window.Plotly") == "undefined"
+    before = timeline(page, hot)
+    top = next(t["max_volume"] for t in ops.tanks if t["name"] == hot)
+    assert before["svg"] == 1 and before["maxVolume"] == pytest.approx(top)
+    assert before["markers"] == len(before["observed"]) > 0 and before["path"].startswith("M")
+    assert before["observed"][-1] == pytest.approx(BASE * top)
+    assert before["planned"] and before["now"] == "visible" and before["title"] == "m³"
+    assert before["yticks"][0] == "0" and len(before["yticks"]) >= 3 and len(before["xticks"]) >= 2
+    page.eval_on_selector(f"#chart-now-{hot} svg", "(s) => { s.__kept = true; }")
     first_step = page.get_attribute("#now-updated", "data-step-id")
     renders = int(page.get_attribute("#now-updated", "data-renders") or 0)
 
     # a new step: the first tank crosses the fill limit; the page follows without a reload
     page.evaluate("() => { window.__noReload = true; }")
-    t1 = step_time(T0, 1)
-    cur = ops.step_at(t1, {n: (HIGH if n == hot else LOW) for n in names})
+    t1 = step_time(start, 1)
+    cur = ops.step_at(t1, {n: (HIGH if n == hot else BASE) for n in names})
     page.wait_for_selector(f"#now-updated[data-step-id='{cur['step_id']}']", state="attached")
     assert page.evaluate("() => window.__noReload") is True
     assert cur["step_id"] != int(first_step or 0)
     assert int(page.get_attribute("#now-updated", "data-renders") or 0) > renders
+    # the same SVG, updated in place: one more observation, one more marker
+    after = timeline(page, hot)
+    assert after["kept"] and after["svg"] == 1 and after["drawn"] > before["drawn"]
+    assert after["markers"] == before["markers"] + 1 == len(after["observed"])
+    assert after["observed"][-1] == pytest.approx(HIGH * top)
+    # the readout at the now line: the observation's volume, in m³
+    page.locator(f"#chart-now-{hot}").scroll_into_view_if_needed()
+    line = page.locator(f"#chart-now-{hot} .tl-now").bounding_box()
+    page.mouse.move(line["x"] + line["width"] / 2, line["y"] + line["height"] / 2)
+    readout = page.locator(f"#chart-now-{hot} .tl-readout").inner_text()
+    assert readout.startswith(t1.strftime("%H:%M UTC")), readout
+    assert f"observed {fmt(HIGH * top, 0)}" in readout and readout.endswith("m³"), readout
+    assert page.evaluate("typeof window.Plotly") == "undefined"
     page.wait_for_selector(
         f"#now-schematic g[data-tank='{hot}']:not([data-state='normal'])", state="attached"
     )
@@ -110,7 +174,7 @@ def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
     )
     assert colour_after != colour_before
     raised = [a for a in ops.alarms("raised") if a["key"] == f"fill_high:{hot}"]
-    assert len(raised) == 1
+    assert len(raised) == 1  # (one alarm per condition until it clears)
     item = page.locator(f"#alarms-active li[data-key='fill_high:{hot}']")
     item.wait_for()
     assert f"tank {hot} at 95 %" in item.inner_text()
@@ -146,7 +210,7 @@ def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
     item.locator("button.ack").click()
     page.locator(f"#alarms-acknowledged li[data-key='fill_high:{hot}']").wait_for()
     assert page.locator(f"#alarms-active li[data-key='fill_high:{hot}']").count() == 0
-    [acked] = [a for a in ops.alarms() if a["key"] == f"fill_high:{hot}"]
+    [acked] = [a for a in ops.alarms() if a["id"] == raised[0]["id"]]
     assert acked["state"] == "acknowledged" and acked["acknowledged_by"] == "token:operator-anna"
     page.set_viewport_size({"width": 800, "height": 1100})
     page.wait_for_timeout(300)
@@ -218,16 +282,17 @@ def schematic_shows_the_plan(page: Any, ops: OpsServer, cur: dict[str, Any]) -> 
 
 def test_headline_is_never_green_at_the_fill_limit(new_tab: Any, ops: OpsServer) -> None:
     names = [t["name"] for t in ops.tanks]
+    start = next_step(ops)
     tab = on_network(new_tab("read"), ops.network)
     page = tab.open("#/now?poll=500")
     assert page.title() == f"Now · {ops.network} · CC-MPC"
     for k, fills in (
-        (2, {n: 0.99 if n == names[-1] else LOW for n in names}),
-        (3, {n: 0.91 if n == names[0] else LOW for n in names}),
-        (4, {n: 0.2 for n in names}),
-        (5, {n: 0.87 if n == names[0] else 0.2 for n in names}),  # between theta's 85 and 90
+        (0, {n: 0.99 if n == names[-1] else LOW for n in names}),
+        (1, {n: 0.91 if n == names[0] else LOW for n in names}),
+        (2, {n: 0.2 for n in names}),
+        (3, {n: 0.87 if n == names[0] else 0.2 for n in names}),  # between theta's 85 and 90
     ):
-        cur = ops.step_at(step_time(T0, k), fills)
+        cur = ops.step_at(step_time(start, k), fills)
         page.wait_for_selector(f"#now-updated[data-step-id='{cur['step_id']}']", state="attached")
         expected = near_max(ops, cur)
         head = page.locator("#now-headline")
@@ -246,7 +311,7 @@ def test_headline_is_never_green_at_the_fill_limit(new_tab: Any, ops: OpsServer)
                     or "overflow now" in text
                 )
         first, reach, limit = names[0], cur["time_to_overflow"][names[0]], cur["fill_limit_pct"]
-        if k == 5:  # 87 %: over theta's limit, under astlingen's
+        if k == 3:  # 87 %: over theta's limit, under astlingen's
             assert reach["upper"] is None, reach  # so the line is the fill's, if any
             text = lines.get(first, ("", ""))[1]
             if 100 * fills[first] >= limit:
@@ -306,17 +371,38 @@ def test_one_plan_request_per_refresh_and_no_overlap(new_tab: Any, ops: OpsServe
         assert overlapping(bs) == [], (w, bs)
         assert all(b["x"] >= 0 and b["x"] + b["w"] <= w + 1 for b in bs), (w, bs)
         assert page.evaluate("() => document.documentElement.scrollWidth <= window.innerWidth + 1")
+        # each timeline laid out again at its box's width (no SVG wider than its box)
+        widths = page.eval_on_selector_all(
+            ".now-chart",
+            "ds => ds.map((d) => [Number(d.querySelector('svg').getAttribute('width')),"
+            " d.clientWidth])",
+        )
+        assert all(svg == box for svg, box in widths), (w, widths)
 
 
 def test_screenshots_of_now(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
-    """Now at 1440x900 and 800x1100 with a tank over its fill limit (for the closing note)."""
+    """Now at 1440x900 and 800x1100 with a tank over its fill limit (for the closing note),
+    its timeline opened in Plotly ("Interactive": Plotly loaded then, the same series drawn)."""
     names = [t["name"] for t in ops.tanks]
     tab = on_network(new_tab(ops.operate_token), ops.network)
     page = tab.open("#/now?poll=700")
-    cur = ops.step_at(step_time(T0, 5), {n: (0.97 if n == names[0] else 0.6) for n in names})
+    cur = ops.step_at(next_step(ops), {n: (0.97 if n == names[0] else 0.6) for n in names})
     page.wait_for_selector(f"#now-updated[data-step-id='{cur['step_id']}']", state="attached")
     for name in names:
         page.wait_for_selector(f"#chart-now-{name}[data-drawn]", state="attached")
+    assert page.evaluate("typeof window.Plotly") == "undefined"
+    box = f"#chart-now-{names[0]}"
+    page.click(f"{box} .tl-toggle")
+    page.wait_for_selector(f"{box}[data-interactive] .tl-plotly .main-svg", state="attached")
+    assert page.get_attribute(f"{box} .tl-toggle", "aria-pressed") == "true"
+    assert page.locator(f"{box} svg.timeline").is_hidden()
+    drawn = page.eval_on_selector(
+        box,
+        "d => ({plotly: Object.fromEntries(d.querySelector('.tl-plotly').data"
+        ".map((t) => [t.name, t.y])), series: d.series})",
+    )
+    assert drawn["plotly"]["observed"] == drawn["series"]["observed"]["y"]
+    assert drawn["plotly"]["planned E"] == drawn["series"]["plan"]["expected"]
     for w, h in ((1440, 900), (800, 1100)):
         page.set_viewport_size({"width": w, "height": h})
         page.wait_for_timeout(500)
@@ -329,6 +415,10 @@ def test_screenshots_of_now(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None
         page.locator(f"#now-schematic g[data-tank='{names[0]}']").get_attribute("data-state")
         != "normal"
     )
+    # and back to the light SVG
+    page.click(f"{box} .tl-toggle")
+    page.wait_for_selector(f"{box} svg.timeline", state="visible")
+    assert page.locator(f"{box} .tl-plotly").count() == 0
 
 
 def test_plan_form_follows_the_header_network(new_tab: Any, ops: OpsServer) -> None:

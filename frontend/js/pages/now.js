@@ -9,9 +9,11 @@
 // When the operations loop runs another network, the page says so. One GET /plans/latest per refresh (js/now/plan.js).
 // Each new control step arrives at once on the event stream (GET /operations/events, followed
 // with fetch: js/api.js followSteps) and refreshes the page; the polling stays as the fallback.
+// The page draws no Plotly chart: the timelines are SVG updated in place (js/now/timeline.js),
+// a timeline's "Interactive" button opens it in Plotly (loaded then, not before).
 
 import { api, currentNetwork, followSteps } from '../api.js';
-import { chartDiv, plotly } from '../charts/common.js';
+import { chartDiv } from '../charts/common.js';
 import { h } from '../dom.js';
 import { dateTime, parseTime } from '../format.js';
 import { errorBox, loading, section } from '../ui.js';
@@ -153,8 +155,7 @@ async function networkOf() {
 
 export async function render(root, ctx) {
   root.replaceChildren(h('h1', {}, 'Now'), loading());
-  // Plotly (the timelines) loads and runs while the page's requests are out, not after them
-  plotly().catch(() => {}); // a failed load is tried again by the first timeline
+  // no Plotly here: the timelines are light SVG (now/timeline.js); it loads on "Interactive"
   const mePromise = api.me().catch(() => null); // the scope: Acknowledge needs operate or write
   const [{ net, note, home }, fcPage] = await Promise.all([
     networkOf(),
