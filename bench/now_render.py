@@ -74,6 +74,7 @@ def main() -> None:
     from_row: list[float] = []
     load = [os.getloadavg()[0]]
     refresh: list[float] = []
+    kinds: set[str] = set()
     with (
         tempfile.TemporaryDirectory() as tmp,
         ops_server(Path(tmp), "astlingen") as ops,
@@ -89,6 +90,8 @@ def main() -> None:
             page.close()
             page, s = open_now(ctx, ops, args.poll)
             warm.append(s)
+            svg = page.locator("#now-timelines svg.timeline").count()
+            kinds.add("light SVG" if svg else "Plotly")
             t = step_time(T0, k + 1)
             t0 = time.perf_counter()
             cur = ops.step_at(t, {tk["name"]: 0.5 + 0.04 * (k + 1) for tk in ops.tanks})
@@ -113,7 +116,8 @@ def main() -> None:
     med = statistics.median
     print(
         f"rounds: {args.repeat}, page polling every {args.poll} ms, astlingen (6 tanks); "
-        f"load average {load[0]:.2f} before, {load[1]:.2f} after"
+        f"load average {load[0]:.2f} before, {load[1]:.2f} after; "
+        f"timelines drawn as {' and '.join(sorted(kinds))}"
     )
     print("| measure | median (s) | min (s) | max (s) |")
     print("| --- | ---: | ---: | ---: |")

@@ -549,9 +549,12 @@ def test_make_a_plan_and_see_it_on_now(new_tab: Any, server: Server) -> None:
     assert link.get_attribute("href") == f"#/forecasts?id={fc['id']}"
     # the plan's volumes are drawn once, in the tanks' timelines (expectation and band each)
     for tank in volumes:
-        page.wait_for_selector(f"#chart-now-{tank} svg.timeline .tl-expected[d^='M']")
+        page.wait_for_selector(f"#chart-now-{tank} .tl-expected[d^='M']", state="attached")
         drawn = page.eval_on_selector(f"#chart-now-{tank}", "d => d.series.plan.expected")
         assert drawn == pytest.approx(plan["volumes"][tank]), tank
+        # over the plot's width (the service's clock, far from 2005, is not in its span)
+        line = page.locator(f"#chart-now-{tank} .tl-expected").bounding_box()
+        assert line is not None and line["width"] > 200, (tank, line)
     assert page.locator("#chart-plan-volumes, #chart-expected-cso").count() == 0
     table = page.locator("#expected-cso-table").inner_text()
     for tank, v in plan["expected_cso"].items():

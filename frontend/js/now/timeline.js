@@ -28,7 +28,8 @@ function s(tag, attrs = {}, ...children) {
 
 /** What the timeline of ``tank`` shows, in the display units (units.js), times in ms: the
  *  observed series, the plan's expectation and band (null without a plan for the tank), the
- *  maximum, now, the top of the value axis and the time span. */
+ *  maximum, now, the top of the value axis and the time span (the data's, with now when it is
+ *  within 3 h of it; the 3 h up to now without data). */
 export function timelineSeries({ tank, maxVolume: maxSI, points, plan, now }) {
   const observed = { x: points.map((p) => p[0]), y: shownValues(points.map((p) => p[1]), 'm3') };
   let planned = null;
@@ -51,7 +52,10 @@ export function timelineSeries({ tank, maxVolume: maxSI, points, plan, now }) {
   const ys = extent(observed.y, planned && planned.upper, planned && planned.expected);
   const top = Math.max(maxVolume * 1.08, ys ? ys[1] * 1.04 : 0) || 1;
   const at = nowMs ?? Date.now();
-  const span = extent(observed.x, planned && planned.x, nowMs === null ? [] : [nowMs]) || [at - BACK_MS, at];
+  // the data's span, with now when it is near (an old plan does not squash it to a line)
+  let span = extent(observed.x, planned && planned.x);
+  if (!span) span = [at - BACK_MS, at];
+  else if (nowMs !== null && nowMs >= span[0] - BACK_MS && nowMs <= span[1] + BACK_MS) span = [Math.min(span[0], nowMs), Math.max(span[1], nowMs)];
   if (span[0] === span[1]) span[0] -= BACK_MS; // one point alone: it stands at the right
   return { tank, observed, plan: planned, maxVolume, now: nowMs, top, span };
 }
@@ -122,11 +126,12 @@ function ticksX(tl, width, sx) {
   );
 }
 
-/** Lay the series out at the box's width: every attribute of the same elements, no new SVG. */
-function render(tl) {
+/** Lay the series out at the box's width (``box``: measured by the caller, else read here):
+ *  every attribute of the same elements, no new SVG. */
+function render(tl, box = tl.div.clientWidth) {
   const S = tl.series;
-  const width = Math.max(240, tl.div.clientWidth || 340);
-  tl.width = tl.div.clientWidth;
+  const width = Math.max(240, box || 340);
+  tl.width = box;
   tl.svg.setAttribute('width', width);
   tl.svg.setAttribute('viewBox', `0 0 ${width} ${HEIGHT}`);
   const sx = linear(S.span, [M.l, width - M.r]);
@@ -264,14 +269,15 @@ async function setInteractive(tl, on) {
   }
 }
 
-/** Draw (or update in place) the timeline of ``tank`` into ``div``. */
+/** Draw (or update in place) the timeline of ``tank`` into ``div``; ``args.width``: the box's
+ *  width if the caller measured it (the page measures all six at once: one layout, not six). */
 export async function drawTimeline(div, args) {
   const tl = div.timeline || (div.timeline = build(div));
   tl.series = timelineSeries(args);
   div.series = tl.series; // what is drawn, in the display units (the browser tests read it)
   tl.head.firstChild.textContent = args.tank;
   tl.svg.setAttribute('aria-label', `timeline of ${args.tank}: observed and planned volume (${UNIT.volume}), maximum and now`);
-  render(tl);
+  render(tl, args.width ?? div.clientWidth);
   div.dataset.drawn = String(Number(div.dataset.drawn || 0) + 1);
   if (tl.plotly) await drawInteractive(tl.plotly, tl.series, HEIGHT);
 }

@@ -124,8 +124,10 @@ async function paint(parts, d, st, ackFn) {
     st.charts = Object.fromEntries(d.network.tanks.map((t) => [t.name, chartDiv(`chart-now-${t.name}`, 'chart now-chart')]));
     parts.timelines.body.replaceChildren(h('div', { class: 'grid-timelines' }, Object.values(st.charts)));
   }
-  await Promise.all(d.network.tanks.map((t) => drawTimeline(st.charts[t.name], {
-    tank: t.name, maxVolume: t.max_volume, points: series[t.name], plan: shown, now: d.current.now,
+  // the boxes' widths read together (one layout), then the six SVGs written
+  const widths = d.network.tanks.map((t) => st.charts[t.name].clientWidth);
+  await Promise.all(d.network.tanks.map((t, i) => drawTimeline(st.charts[t.name], {
+    tank: t.name, maxVolume: t.max_volume, points: series[t.name], plan: shown, now: d.current.now, width: widths[i],
   })));
   return rows;
 }
