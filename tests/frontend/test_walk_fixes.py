@@ -198,7 +198,7 @@ def test_run_detail_says_the_kpis_are_the_whole_runs_and_numbers_days_from_one(
     assert page.locator("section h2", has_text="KPIs of the whole run").count() == 1
     # the chips count days from 1, as the docs and the paper do; the form says its 0 is the start
     chips = page.locator(".chips .chip")
-    assert chips.first.inner_text().startswith("day 1 · ")
+    assert chips.first.inner_text() == "day 1 · 19 Oct"  # (its day, by a lazily made format)
     assert chips.nth(1).inner_text().startswith("day 2 · ")
     note = page.locator("#window-days-note").inner_text()
     assert "days after the start (0 = 2005-10-19 00:00 UTC; day 1 of the run is 0 to 1)" in note

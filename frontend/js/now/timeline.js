@@ -279,5 +279,6 @@ export async function drawTimeline(div, args) {
   tl.svg.setAttribute('aria-label', `timeline of ${args.tank}: observed and planned volume (${UNIT.volume}), maximum and now`);
   render(tl, args.width ?? div.clientWidth);
   div.dataset.drawn = String(Number(div.dataset.drawn || 0) + 1);
-  if (tl.plotly) await drawInteractive(tl.plotly, tl.series, HEIGHT);
+  // an interactive copy follows; should Plotly fail here, the refresh (and the SVG) still stand
+  if (tl.plotly) await drawInteractive(tl.plotly, tl.series, HEIGHT).catch(() => {});
 }

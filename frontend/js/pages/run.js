@@ -21,7 +21,15 @@ import { isActive, isDone } from '../vocabulary.js';
 export const title = 'Run';
 
 const DAY = 86400;
-const dayLabel = new Intl.DateTimeFormat('en-GB', { day: 'numeric', month: 'short', timeZone: 'UTC' });
+// made on first use: building it when the module loads cost every page's first render (Now's
+// too: app.js imports every page) 9-39 ms at a load average of 9
+let dayFormat = null;
+const dayLabel = {
+  format(date) {
+    dayFormat ||= new Intl.DateTimeFormat('en-GB', { day: 'numeric', month: 'short', timeZone: 'UTC' });
+    return dayFormat.format(date);
+  },
+};
 
 export async function render(root, ctx) {
   const id = Number(ctx.match[1]);
