@@ -45,8 +45,9 @@ export function elementColor(name, fallbackIndex = 0) {
 export const MAX_LINE = '#B00020';
 
 /** The Now page's timelines (now/timeline.js, light SVG, and its interactive Plotly copy):
- *  the observations, the plan (its expectation, its band in this colour at 0.18) and "now". */
-export const TIMELINE = { observed: '#1f2933', planned: '#0b5394', now: '#8a5a00' };
+ *  the observations, the plan (its expectation, its band in this colour at 0.18), "now" and
+ *  the tank's fill limit (the fill_high alarm's, dotted; the maximum is MAX_LINE, dashed). */
+export const TIMELINE = { observed: '#1f2933', planned: '#0b5394', now: '#8a5a00', limit: '#d89b00' };
 
 /** '#rrggbb' -> 'rgba(r,g,b,a)'. */
 export function alpha(hex, a) {

@@ -63,14 +63,16 @@ PLOTLY = "/static/vendor/plotly.min.js"
 
 
 def timeline(page: Any, tank: str) -> dict[str, Any]:
-    """What the tank's SVG timeline shows: its series (display units), marker count, the axis
-    title and tick labels, whether the now line is drawn, and how often it was drawn."""
+    """What the tank's SVG timeline shows: its series (display units), maximum and fill limit,
+    marker count, the axis title and tick labels, whether the now and limit lines are drawn, and
+    how often it was drawn."""
     return dict(
         page.eval_on_selector(
             f"#chart-now-{tank}",
             """(d) => ({
                 svg: d.querySelectorAll('svg.timeline').length,
-                maxVolume: d.series.maxVolume, observed: d.series.observed.y,
+                maxVolume: d.series.maxVolume, limit: d.series.limit, observed: d.series.observed.y,
+                limitLine: d.querySelector('.tl-limit').getAttribute('visibility'),
                 planned: d.series.plan ? d.series.plan.expected : null,
                 markers: d.querySelectorAll('.tl-markers circle').length,
                 path: d.querySelector('.tl-observed').getAttribute('d'),
@@ -134,6 +136,9 @@ def test_now_situation(new_tab: Any, ops: OpsServer, tmp_path: Any) -> None:
     before = timeline(page, hot)
     top = next(t["max_volume"] for t in ops.tanks if t["name"] == hot)
     assert before["svg"] == 1 and before["maxVolume"] == pytest.approx(top)
+    limit_pct = ops.current()["fill_limit_pct"]  # the service's (theta's: 85 %), no alarm's yet
+    assert before["limit"] == pytest.approx(top * limit_pct / 100)
+    assert before["limitLine"] == "visible"
     assert before["markers"] == len(before["observed"]) > 0 and before["path"].startswith("M")
     assert before["observed"][-1] == pytest.approx(BASE * top)
     assert before["planned"] and before["now"] == "visible" and before["title"] == "m³"

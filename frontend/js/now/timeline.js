@@ -1,6 +1,6 @@
 // One observed-plus-planned timeline per tank, as light SVG (like the schematic): the last hours
 // of observations, the plan's expectation and its band (E - Q·σ .. the gamma-quantile
-// volume_upper) ahead, the maximum (dashed) and a "now" line, value and time ticks with the
+// volume_upper) ahead, the maximum (dashed), the fill limit (dotted) and a "now" line, value and time ticks with the
 // display unit (units.js), and a readout of the values under the pointer (or the arrow keys).
 // No Plotly: the page's first render needs none. Each refresh updates the same SVG in place
 // (its paths' data, one more marker for a new observation); "Interactive" opens the same series
@@ -30,7 +30,7 @@ function s(tag, attrs = {}, ...children) {
  *  observed series, the plan's expectation and band (null without a plan for the tank), the
  *  maximum, now, the top of the value axis and the time span (the data's, with now when it is
  *  within 3 h of it; the 3 h up to now without data). */
-export function timelineSeries({ tank, maxVolume: maxSI, points, plan, now }) {
+export function timelineSeries({ tank, maxVolume: maxSI, points, plan, now, limitPct = null }) {
   const observed = { x: points.map((p) => p[0]), y: shownValues(points.map((p) => p[1]), 'm3') };
   let planned = null;
   if (plan && plan.volumes && plan.volumes[tank]) {
@@ -57,7 +57,8 @@ export function timelineSeries({ tank, maxVolume: maxSI, points, plan, now }) {
   if (!span) span = [at - BACK_MS, at];
   else if (nowMs !== null && nowMs >= span[0] - BACK_MS && nowMs <= span[1] + BACK_MS) span = [Math.min(span[0], nowMs), Math.max(span[1], nowMs)];
   if (span[0] === span[1]) span[0] -= BACK_MS; // one point alone: it stands at the right
-  return { tank, observed, plan: planned, maxVolume, now: nowMs, top, span };
+  const limit = Number.isFinite(limitPct) && limitPct > 0 && limitPct < 100 ? (maxVolume * limitPct) / 100 : null;
+  return { tank, observed, plan: planned, maxVolume, limit, limitPct: limit === null ? null : limitPct, now: nowMs, top, span };
 }
 
 function build(div) {
@@ -73,6 +74,8 @@ function build(div) {
     markers: s('g', { class: 'tl-markers', fill: TIMELINE.observed }),
     max: s('line', { class: 'tl-max', stroke: MAX_LINE, 'stroke-width': 1.5, 'stroke-dasharray': '6 4' }),
     maxLabel: s('text', { class: 'tl-max-label', fill: MAX_LINE, 'text-anchor': 'end' }, 'max'),
+    limit: s('line', { class: 'tl-limit', stroke: TIMELINE.limit, 'stroke-width': 1.2, 'stroke-dasharray': '2 3' }),
+    limitLabel: s('text', { class: 'tl-limit-label', fill: TIMELINE.limit, 'text-anchor': 'end' }),
     now: s('line', { class: 'tl-now', stroke: TIMELINE.now, 'stroke-width': 1.5 }),
     nowLabel: s('text', { class: 'tl-now-label', fill: TIMELINE.now }, 'now'),
     xaxis: s('g', { class: 'tl-xaxis' }),
@@ -83,7 +86,7 @@ function build(div) {
     dots: s('g', { class: 'tl-dots' }),
   };
   const hover = s('g', { class: 'tl-hover', visibility: 'hidden' }, el.guide, el.dots);
-  svg.append(el.grid, el.band, el.expected, el.observed, el.markers, el.max, el.maxLabel, el.now, el.nowLabel, el.xaxis, el.yaxis, el.ytitle, el.empty, hover);
+  svg.append(el.grid, el.band, el.expected, el.observed, el.markers, el.limit, el.limitLabel, el.max, el.maxLabel, el.now, el.nowLabel, el.xaxis, el.yaxis, el.ytitle, el.empty, hover);
   div.replaceChildren(head, svg, readout);
   const tl = { div, head, svg, readout, toggle, hover, el, series: null, width: 0, sx: null, sy: null, cursor: null, plotly: null };
   svg.addEventListener('pointermove', (ev) => pointAt(tl, ev));
@@ -159,6 +162,16 @@ function render(tl, box = tl.div.clientWidth) {
   for (const [k, v] of Object.entries({ x1: M.l, x2: width - M.r, y1: yMax, y2: yMax })) el.max.setAttribute(k, v);
   el.maxLabel.setAttribute('x', width - M.r - 2);
   el.maxLabel.setAttribute('y', yMax - 3);
+  const hasLimit = S.limit !== null;
+  el.limit.setAttribute('visibility', hasLimit ? 'visible' : 'hidden');
+  el.limitLabel.setAttribute('visibility', hasLimit ? 'visible' : 'hidden');
+  if (hasLimit) {
+    const yLim = px(sy(S.limit));
+    for (const [k, v] of Object.entries({ x1: M.l, x2: width - M.r, y1: yLim, y2: yLim })) el.limit.setAttribute(k, v);
+    el.limitLabel.setAttribute('x', width - M.r - 2);
+    el.limitLabel.setAttribute('y', yLim + 11);
+    el.limitLabel.textContent = `fill limit ${num(S.limitPct, 0)} %`;
+  }
   const shown = S.now !== null && S.now >= S.span[0] && S.now <= S.span[1];
   el.now.setAttribute('visibility', shown ? 'visible' : 'hidden');
   el.nowLabel.setAttribute('visibility', shown ? 'visible' : 'hidden');

@@ -1,7 +1,8 @@
 // A tank's timeline as an interactive Plotly chart (zoom, pan, hover), drawn only when the
 // operator asks for it (the "Interactive" toggle of now/timeline.js): the first render of the
 // Now page draws light SVG and never loads Plotly. Draws the series timeline.js computed (in
-// the display units), the maximum dashed and the "now" line, as the SVG timeline does.
+// the display units), the maximum dashed, the fill limit dotted and the "now" line, as the SVG
+// timeline does.
 
 import { alpha, MAX_LINE, TIMELINE } from '../colors.js';
 import { axis, baseLayout, CONFIG, plotly, timeAxis } from '../charts/common.js';
@@ -27,6 +28,7 @@ export async function drawInteractive(div, series, height) {
   const shapes = [
     { type: 'line', xref: 'paper', x0: 0, x1: 1, y0: maxVolume, y1: maxVolume, line: { color: MAX_LINE, dash: 'dash', width: 1.5 } },
   ];
+  if (series.limit !== null) shapes.push({ type: 'line', xref: 'paper', x0: 0, x1: 1, y0: series.limit, y1: series.limit, line: { color: TIMELINE.limit, dash: 'dot', width: 1.2 } });
   if (now !== null) shapes.push({ type: 'line', yref: 'paper', y0: 0, y1: 1, x0: iso(now), x1: iso(now), line: { color: TIMELINE.now, width: 1.5 } });
   const layout = baseLayout({
     height,

@@ -45,7 +45,7 @@ function frame() {
     headline: h('div', { id: 'now-headline' }),
     schematic: box('now-map', 'Network'),
     tanks: box('now-tank-table', 'Tanks', 'Fill now from the newest observation (or the step’s estimate, marked). Time to overflow: from the step’s time until the plan’s expected volume, and its γ-quantile, reach the maximum (the alarm rule’s definition).'),
-    timelines: box('now-timelines', 'Observed and planned', `The last ${HOURS_BACK} h of observations, the plan’s expectation with its band ahead (the step’s plan, else the newest plan), the maximum (dashed) and now.`),
+    timelines: box('now-timelines', 'Observed and planned', `The last ${HOURS_BACK} h of observations, the plan’s expectation with its band ahead (the step’s plan, else the newest plan), the maximum (dashed), the fill limit (dotted) and now. Point at a timeline to read its values; Interactive opens it for zooming.`),
     plan: box('now-plan', 'Newest plan'),
     form: box('now-plan-form', 'Make a new plan'),
     settings: box('now-settings', 'Settings in force'),
@@ -128,6 +128,7 @@ async function paint(parts, d, st, ackFn) {
   const widths = d.network.tanks.map((t) => st.charts[t.name].clientWidth);
   await Promise.all(d.network.tanks.map((t, i) => drawTimeline(st.charts[t.name], {
     tank: t.name, maxVolume: t.max_volume, points: series[t.name], plan: shown, now: d.current.now, width: widths[i],
+    limitPct: rows[i].limit, // the fill limit of the tank's row: its alarm's, else the service's
   })));
   return rows;
 }
