@@ -8,6 +8,9 @@ The first tests check the static routes through the ASGI app (no browser, no ser
 
 from __future__ import annotations
 
+import base64
+import hashlib
+import json
 import re
 import time
 from pathlib import Path
@@ -83,10 +86,29 @@ def test_index_has_security_and_cache_headers(client: TestClient) -> None:
     # preload names a module the server serves
     preloads = re.findall(r'<link rel="modulepreload" href="([^"]+)">', r.text)
     assert "<!-- module-preloads -->" not in r.text
-    assert {"/static/js/app.js", "/static/js/pages/now.js", "/static/js/now/timeline.js"} <= set(
-        preloads
-    )
-    assert all(client.get(m).status_code == 200 for m in preloads)
+    plain = {p.split("?v=")[0] for p in preloads}
+    assert {"/static/js/app.js", "/static/js/pages/now.js", "/static/js/now/timeline.js"} <= plain
+    # each by its versioned URL (its bytes' hash), cached for a year; the import map sends the
+    # modules' plain imports there, and the CSP allows that one inline script by its hash
+    mapped = re.search(r'<script type="importmap">(.*?)</script>', r.text, re.S)
+    assert mapped is not None and r.text.count("<script") == 2  # the map and app.js
+    imports = json.loads(mapped.group(1))["imports"]
+    assert sorted(imports.values()) == sorted(preloads) and set(imports) == plain
+    digest = base64.b64encode(hashlib.sha256(mapped.group(1).encode()).digest()).decode()
+    assert f"script-src 'self' 'sha256-{digest}';" in csp
+    for url in preloads:
+        got = client.get(url)
+        assert got.status_code == 200 and "immutable" in got.headers["cache-control"], url
+        body = client.get(url.split("?v=")[0])
+        assert body.content == got.content and body.headers["cache-control"] == "no-cache"
+        assert url.endswith("?v=" + hashlib.sha256(got.content).hexdigest()[:16]), url
+    entry = re.search(r'<script type="module" src="([^"]+)">', r.text)
+    assert entry is not None and entry.group(1) == imports["/static/js/app.js"]
+    css = re.search(r'<link rel="stylesheet" href="(/static/css/app.css[^"]*)">', r.text)
+    assert css is not None and "immutable" in client.get(css.group(1)).headers["cache-control"]
+    # an old version's URL (a page loaded before an upgrade) is revalidated, never kept a year
+    stale = client.get("/static/js/app.js?v=0000000000000000")
+    assert stale.status_code == 200 and stale.headers["cache-control"] == "no-cache"
     again = client.get("/", headers={"If-None-Match": r.headers["etag"]})
     assert again.status_code == 304 and again.content == b""
     assert client.head("/").status_code == 200

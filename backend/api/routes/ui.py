@@ -11,8 +11,14 @@ Headers:
 - the HTML carries a Content-Security-Policy that allows only ``'self'`` (no inline scripts or
   styles, no frames, no other origins), ``X-Frame-Options: DENY``, ``nosniff`` and
   ``Referrer-Policy: no-referrer``;
-- the dashboard's own files are revalidated on every load (``no-cache`` with an ETag: there is no
-  build step that would give them versioned names); Plotly is cached for a day, then revalidated;
+- index.html is revalidated on every load (``no-cache`` with an ETag); it names the dashboard's
+  own files by versioned URLs (``/static/js/app.js?v=<content hash>``), which are cached for a
+  year as ``immutable``: a warm load asks for index.html and nothing else of the page. The
+  modules import each other by their plain paths; an import map in index.html (allowed by its
+  hash in the CSP, the page's only inline script) maps each one to its versioned URL, so an
+  edited file has a new URL at the next load and nothing stale is run. A file asked for without
+  its current version (an old page, a hand-typed URL) is served ``no-cache`` as before;
+  Plotly is cached for a day, then revalidated;
 - files of 1 KB or more go gzip-compressed to clients that accept it (plotly.min.js is ~4.8 MB,
   ~1.5 MB compressed); the compressed bytes are computed once per file version.
 
@@ -26,16 +32,18 @@ of plotly.min.js too), so the console stays free of CSP violations.
 
 index.html's ``<!-- module-preloads -->`` marker becomes one ``<link rel="modulepreload">`` per
 module under ``js/``: the browser asks for every module at once rather than one level of
-imports after another (each a revalidation: they are ``no-cache``).
+imports after another; ``<!-- import-map -->`` becomes the import map.
 """
 
 from __future__ import annotations
 
 import ast
+import base64
 import functools
 import gzip
 import hashlib
 import importlib.util
+import json
 import re
 from pathlib import Path
 
@@ -74,12 +82,17 @@ HTML_HEADERS = {
     "Cross-Origin-Opener-Policy": "same-origin",
 }
 APP_CACHE = "no-cache"  # revalidate (ETag) on every load
+#: a file asked for by its current versioned URL (?v=<its content hash>): it never changes
+IMMUTABLE_CACHE = "public, max-age=31536000, immutable"
 VENDOR_CACHE = "public, max-age=86400"
 GZIP_MIN_BYTES = 1024
 GUARD_MARKER = "<!-- plotly-style-guards -->"
 #: replaced by a <link rel="modulepreload"> per module of js/: the browser asks for them all at
 #: once instead of one level of imports after the other (issue 30: the Now page's first render)
 MODULES_MARKER = "<!-- module-preloads -->"
+IMPORT_MAP_MARKER = "<!-- import-map -->"
+#: a dashboard file named in index.html's src/href attributes (versioned when the page is made)
+_OWN_URL = re.compile(r'(src|href)="(/static/(?:js|css|img)/[^"?#]+)"')
 
 
 def _frontend_dir() -> Path:
@@ -188,15 +201,64 @@ def _modules() -> tuple[str, ...]:
     )
 
 
+def _static_path(url_path: str) -> Path | None:
+    """The file behind ``/static/<url_path>`` if it is one the dashboard serves, else None: only
+    css/, js/ and img/ of the frontend package, only known file types, no hidden files, no
+    ``..``."""
+    parts = url_path.split("/")
+    if (
+        len(parts) < 2
+        or parts[0] not in STATIC_DIRS
+        or not all(_SAFE_PART.match(p) for p in parts)
+        or Path(url_path).suffix.lower() not in MEDIA_TYPES
+    ):
+        return None
+    full = (FRONTEND / Path(*parts)).resolve()
+    if FRONTEND.resolve() not in full.parents or not full.is_file():
+        return None
+    return full
+
+
+def _content_version(path: Path) -> str:
+    """A file's version for its URL: the first 16 hex digits of its bytes' SHA-256."""
+    return _prepared(_read(str(path), _version(path)))[0][1:17]
+
+
+def _versioned(url: str) -> str:
+    """``/static/js/app.js`` -> ``/static/js/app.js?v=<hash>`` (unchanged if not served)."""
+    path = _static_path(url.removeprefix("/static/"))
+    return f"{url}?v={_content_version(path)}" if path is not None else url
+
+
+def _import_map(modules: tuple[str, ...]) -> str:
+    """The import map's JSON: each module's plain URL to its versioned one."""
+    return json.dumps({"imports": {m: _versioned(m) for m in modules}}, separators=(",", ":"))
+
+
+def _csp(import_map: str) -> str:
+    """The page's CSP, with the import map allowed by its hash (it is an inline script)."""
+    digest = base64.b64encode(hashlib.sha256(import_map.encode("utf-8")).digest()).decode()
+    return CSP.replace("script-src 'self'", f"script-src 'self' 'sha256-{digest}'")
+
+
 @functools.lru_cache(maxsize=8)
 def _index_html(
-    page: str, page_version: int, js: str | None, js_version: int, modules: tuple[str, ...] = ()
+    page: str,
+    page_version: int,
+    js: str | None,
+    js_version: int,
+    modules: tuple[str, ...] = (),
+    import_map: str = "",
 ) -> bytes:
     html = Path(page).read_text(encoding="utf-8")
     guards = style_guards(_plotly_text(js, js_version)) if js else []
     tags = "\n  ".join(f'<meta name="plotly-style-guard" id="{g}">' for g in guards)
     preloads = "\n  ".join(f'<link rel="modulepreload" href="{m}">' for m in modules)
-    return html.replace(GUARD_MARKER, tags).replace(MODULES_MARKER, preloads).encode("utf-8")
+    html = html.replace(GUARD_MARKER, tags).replace(MODULES_MARKER, preloads)
+    html = _OWN_URL.sub(lambda m: f'{m.group(1)}="{_versioned(m.group(2))}"', html)
+    # the map goes in after the versioning, so its keys stay the plain URLs
+    script = f'<script type="importmap">{import_map}</script>' if import_map else ""
+    return html.replace(IMPORT_MAP_MARKER, script).encode("utf-8")
 
 
 def _respond(
@@ -238,10 +300,18 @@ def index(request: Request) -> Response:
     if not page.is_file():
         raise HTTPException(503, detail=f"the dashboard files are not installed ({FRONTEND})")
     js = _plotly_js()
+    modules = _modules()
+    import_map = _import_map(modules)
     html = _index_html(
-        str(page), _version(page), str(js) if js else None, _version(js) if js else 0, _modules()
+        str(page),
+        _version(page),
+        str(js) if js else None,
+        _version(js) if js else 0,
+        modules,
+        import_map,
     )
-    return _respond(request, html, MEDIA_TYPES[".html"], APP_CACHE, HTML_HEADERS)
+    headers = {**HTML_HEADERS, "Content-Security-Policy": _csp(import_map)}
+    return _respond(request, html, MEDIA_TYPES[".html"], APP_CACHE, headers)
 
 
 @router.api_route("/static/vendor/plotly.min.js", methods=["GET", "HEAD"])
@@ -262,18 +332,12 @@ _SAFE_PART = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 
 @router.api_route("/static/{path:path}", methods=["GET", "HEAD"])
 def static_file(path: str, request: Request) -> Response:
-    """A file of the dashboard: only css/, js/ and img/ of the frontend package, only known file
-    types, no hidden files, no ``..``."""
-    parts = path.split("/")
-    suffix = Path(path).suffix.lower()
-    if (
-        len(parts) < 2
-        or parts[0] not in STATIC_DIRS
-        or not all(_SAFE_PART.match(p) for p in parts)
-        or suffix not in MEDIA_TYPES
-    ):
+    """A file of the dashboard (see :func:`_static_path`); cached for a year when asked for by
+    its current version (``?v=``), else revalidated on every use."""
+    full = _static_path(path)
+    if full is None:
         raise HTTPException(404, detail="not found")
-    full = (FRONTEND / Path(*parts)).resolve()
-    if FRONTEND.resolve() not in full.parents or not full.is_file():
-        raise HTTPException(404, detail="not found")
-    return _respond(request, _read(str(full), _version(full)), MEDIA_TYPES[suffix], APP_CACHE)
+    current = request.query_params.get("v") == _content_version(full)
+    cache = IMMUTABLE_CACHE if current else APP_CACHE
+    media = MEDIA_TYPES[full.suffix.lower()]
+    return _respond(request, _read(str(full), _version(full)), media, cache)
