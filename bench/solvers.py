@@ -70,6 +70,7 @@ from solver.qp import (
     Plan,
     solve_reference,
 )
+from solver.qp.audit import HIGHS_TOL
 
 TOL = 1e-4  # the relative objective error a solver must stay below
 OSQP_MAX_ITER = 4000
@@ -210,7 +211,7 @@ def bench_horizon(
         for c, p in zip(cfgs, problems, strict=True)
     ]
     ref_row = Row(
-        horizon, rec.controller, "audit: Clarabel 1e-12 | HiGHS 1e-11 + dual bounds", "ref"
+        horizon, rec.controller, f"audit: Clarabel 1e-12 | HiGHS {HIGHS_TOL:g} + dual bounds", "ref"
     )
     small = {int(i) for i in limited}
     for i in picks:

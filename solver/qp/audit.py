@@ -2,8 +2,11 @@
 
 * upper: the cost (eq. 43/47, quadratic roughness) of the best candidate point whose largest
   constraint violation is at most ``MAX_VIOLATION`` (1e-12, scaled units) after polishing.
-  Candidates: Clarabel at 1e-12 (looser if it stops short) on the QP, and HiGHS at 1e-11 on the
-  L1 form (its point, without the difference variables, is a point of the QP). Polishing clips
+  Candidates: Clarabel at 1e-12 (looser if it stops short) on the QP, and HiGHS at 1e-10 on the
+  L1 form (its point, without the difference variables, is a point of the QP). 1e-10 is the
+  smallest feasibility tolerance HiGHS accepts: it refuses 1e-11 (``setOptionValue`` returns
+  ``kError``) and keeps its default of 1e-7, which earlier audits ran at; an option HiGHS refuses
+  is now an error (:func:`highs_options`). Polishing clips
   each variable into its bounds and recomputes the predicted states from the dynamics, so the
   equalities hold to rounding; what the inequalities then say is measured, not assumed.
 * lower: the larger of two rigorous bounds (:mod:`solver.qp.bounds`): the linearization of the
@@ -34,6 +37,34 @@ from solver.qp.settings import MPCSettings
 
 MAX_VIOLATION = 1e-12
 CLARABEL_TOLS = (1e-12, 1e-11, 1e-10)
+HIGHS_TOL = 1e-10  # primal and dual feasibility: HiGHS's lower bound for both options
+
+
+def highs_options(tol: float = HIGHS_TOL) -> dict[str, float]:
+    """HiGHS's feasibility tolerances at ``tol``, each checked against HiGHS itself: a value it
+    refuses (below its lower bound of 1e-10, say) raises ``ValueError`` naming the option,
+    where HiGHS would keep its default (1e-7) and say so only in a log the back end turns off."""
+    import highspy
+
+    from solver.qp.highs import _new_highs
+
+    h = _new_highs()
+    h.setOptionValue("output_flag", False)
+    options = {"primal_feasibility_tolerance": tol, "dual_feasibility_tolerance": tol}
+    for name, value in options.items():
+        if h.setOptionValue(name, value) != highspy.HighsStatus.kOk:
+            raise ValueError(
+                f"the audit's HiGHS option {name} = {value:g}: HiGHS refuses it "
+                f"(it keeps {h.getOptionValue(name)[1]:g}); its feasibility tolerances go down "
+                f"to 1e-10"
+            )
+    return options
+
+
+def _highs(tol: float) -> HighsBackend:
+    """A cold-started HiGHS back end at ``tol``; its options are passed as ``options`` too, which
+    :class:`~solver.qp.highs.HighsBackend` checks again when it sets them."""
+    return HighsBackend(tol, tol, warm=False, options=highs_options(tol))
 
 
 @dataclass
@@ -58,20 +89,20 @@ class Audit:
 class Auditor:
     """The audits of one controller configuration (keeps its solvers between audits)."""
 
-    def __init__(self, model: LinearModel, settings: MPCSettings) -> None:
+    def __init__(
+        self, model: LinearModel, settings: MPCSettings, highs_tol: float = HIGHS_TOL
+    ) -> None:
         base = replace(settings, retry_solver=None, cost_scale=1.0, eps=1e-10)
         self.qp = MPCProblem(model, replace(base, solver="clarabel", roughness="quadratic"))
         self.flat_P = sp.csc_matrix((self.qp.nz, self.qp.nz))
         self.l1 = MPCProblem(
             model,
             replace(base, solver="highs", roughness="l1"),
-            backend=HighsBackend(1e-11, 1e-11, warm=False),
+            backend=_highs(highs_tol),
         )
         flat = replace(base, solver="highs", roughness="l1", l1_weight=0.0)
-        self.flat = MPCProblem(model, flat, backend=HighsBackend(1e-11, 1e-11, warm=False))
-        self.lin = HighsBackend(
-            1e-11, 1e-11, warm=False
-        )  # the QP's cost linearized at the best point
+        self.flat = MPCProblem(model, flat, backend=_highs(highs_tol))
+        self.lin = _highs(highs_tol)  # the QP's cost linearized at the best point
         self.lin_scale = MPCProblem(model, replace(settings, cost_scale=None)).cost_scale
 
     def polish(self, z: np.ndarray, qp: QPData) -> np.ndarray:

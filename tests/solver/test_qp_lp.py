@@ -35,6 +35,7 @@ from solver.qp import (
     relative_gap,
     row_bounds,
 )
+from solver.qp.audit import HIGHS_TOL, highs_options
 from solver.qp.highs import ITERATION_LIMIT
 
 DATA = Path(__file__).parent / "data" / "qp_states.json"
@@ -110,9 +111,33 @@ def test_the_audit_brackets_the_optimum_tightly(cases):
     for ctrl, items in cases.items():
         for _, a in items:
             assert a.z is not None and a.violation <= 1e-12, (ctrl, a.status)
-            # below -1e-12 by rounding: with the default cost recorded MPC state 7's point
-            # (violation 7e-16, T1's weight 7.2e6 per m3/s) is 5e-9 below the bound of 1406
-            assert -1e-11 <= a.width <= 2e-5, (ctrl, a.width)
+            # below zero by the points' violations: with the default cost recorded MPC state
+            # 7's point (violation 7e-16, T1's weight 7.2e6 per m3/s) is 5e-9 below the bound
+            # of 1406, state 6's (8.9e-16; HiGHS at 1e-10) 1.2e-8 below that of -6.407: what
+            # a violation of 1e-15 on two rows at T1's weight is worth (1.4e-8), not more
+            assert a.upper - a.lower >= -1e-11 * max(1.0, abs(a.upper)) - 2e-8, (ctrl, a.width)
+            assert a.width <= 2e-5, (ctrl, a.width)
+
+
+def test_the_audit_runs_highs_at_the_tolerance_it_asks_for(model, cases):
+    """The audit's HiGHS solves (the L1 plan, the flat LP's bound, the linearized cost) run at
+    1e-10, not at HiGHS's default 1e-7; a tolerance HiGHS refuses (1e-11: below its lower
+    bound) stops the audit before any solve, with the option's name and value."""
+    auditor = Auditor(model, MPCSettings(horizon=N, chance=False))
+    auditor.audit(*cases["mpc"][0][0])
+    for backend in (auditor.l1.backend, auditor.flat.backend, auditor.lin):
+        for name in ("primal_feasibility_tolerance", "dual_feasibility_tolerance"):
+            assert backend._h.getOptionValue(name)[1] == HIGHS_TOL == 1e-10, name
+    assert highs_options(1e-9) == dict.fromkeys(
+        ("primal_feasibility_tolerance", "dual_feasibility_tolerance"), 1e-9
+    )
+    with pytest.raises(ValueError, match="primal_feasibility_tolerance = 1e-11: HiGHS refuses"):
+        Auditor(model, MPCSettings(horizon=N), highs_tol=1e-11)
+    bad = HighsBackend(options={"dual_feasibility_tolerance": 1e-11})
+    with pytest.raises(ValueError, match="HiGHS refused the option dual_feasibility_tolerance"):
+        MPCProblem(model, MPCSettings(horizon=N, solver="highs"), backend=bad).solve(
+            *cases["mpc"][0][0]
+        )
 
 
 def test_the_audit_is_tight_without_the_cost_of_stored_water(model):
