@@ -96,6 +96,55 @@ def test_dry_weather_takes_the_bias_as_an_offset_and_divides_by_nothing() -> Non
     np.testing.assert_array_equal(std, 0.5)  # the paper's deviation until wet evidence
 
 
+def _coverage(bias: float, spread: float, steps: int = 2000, h: int = 4) -> np.ndarray:
+    """The coverage (h, 2) a ForecastLearner reports for forecasts whose errors are seeded
+    N(0, s_l) by lead l (s_l = 0.02 (l + 1) m3/s), issued with the mean ``bias`` s_l below the
+    expected and the deviation ``spread`` s_l, at gamma 0.9. Its minimum of evidence is never
+    reached, so every window is steered as issued (the quantile mean + Q(gamma) std). Every
+    third row is dry weather (below the wet floor outside the storms): it must not count."""
+    from solver.model import truncated_quantile
+    from solver.uncertainty import ForecastLearner
+
+    rng = np.random.default_rng(11)
+    t = np.arange(steps + h)
+    y = _storm_series(rng, steps + h) + np.where(t % 3 == 0, 0.0, 0.1)[:, None]
+    s = 0.02 * (np.arange(h) + 1.0)[:, None] * np.ones((1, 2))
+    settings = LearningSettings(min_pairs=1e12, forgetting=1.0)
+    learner = ForecastLearner(NAMES, h, settings, quantile=truncated_quantile(0.9))
+    for k in range(steps):
+        if k > 0:
+            learner.observe(k - 1, y[k - 1])
+        # y = mean + s z for the forecast's row k + l: the mean is y - s z, less the bias
+        mean = y[k : k + h] - s * rng.standard_normal((h, 2)) - bias * s
+        window = learner.steer(k, ForecastWindow(mean, spread * s))
+        np.testing.assert_array_equal(window.mean, mean)  # steered as issued
+    lr = learner.learned()
+    wet = (y[: steps - 1] > settings.flow_floor).sum(axis=0)  # the pairs at lead 0
+    np.testing.assert_array_equal(lr.wet[0], wet)
+    assert (wet > 1400).all() and (wet < steps - 300).all()  # 400 dry pairs or more
+    return lr.coverage
+
+
+def test_the_coverage_of_the_gamma_quantile_is_gamma_for_well_spread_errors() -> None:
+    """Normally distributed errors with the deviation the forecast states: the share of wet
+    pairs under the steered gamma-quantile is near gamma at every lead (Q(0.9) of N(0, 1)
+    truncated at 3 covers 0.8988; 1,400 pairs a cell or more: a binomial deviation of 0.008). An
+    under-spread forecast (a third of the deviation) covers about Phi(Q / 3) = 0.66, one biased
+    low by a deviation Phi(Q - 1) = 0.61: both clearly short of it."""
+    from scipy.special import ndtr
+
+    from solver.model import truncated_quantile
+
+    q = truncated_quantile(0.9)
+    right = _coverage(0.0, 1.0)
+    assert np.all(np.abs(right - 0.9) < 0.035), right
+    assert np.all(np.abs(right - ndtr(q)) < 0.035), right
+    under = _coverage(0.0, 1.0 / 3.0)
+    assert np.all(np.abs(under - ndtr(q / 3.0)) < 0.035) and np.all(under < 0.75), under
+    biased = _coverage(1.0, 1.0)
+    assert np.all(np.abs(biased - ndtr(q - 1.0)) < 0.035) and np.all(biased < 0.75), biased
+
+
 def test_nothing_is_used_before_the_minimum_of_evidence() -> None:
     model = ErrorModel(NAMES, 4, LearningSettings(min_pairs=6.0, forgetting=1.0))
     f = np.full((4, 2), np.nan)
