@@ -82,9 +82,11 @@ class Cluster:
                 p.kill()
 
 
-@pytest.fixture
-def cluster(tmp_path: Path) -> Iterator[Cluster]:
-    c = Cluster(tmp_path)
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
+    """One cluster for the file (its start and stop took 5-18 s a test): the test that kills a
+    worker comes last, and the other worker is left to it."""
+    c = Cluster(tmp_path_factory.mktemp("dask"))
     c.start()
     yield c
     c.stop()
