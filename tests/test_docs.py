@@ -56,11 +56,25 @@ def test_the_cli_page_lists_the_commands() -> None:
     assert listed == shown, f"docs/cli.md {sorted(listed)} vs --help {sorted(shown)}"
 
 
+def _command_help(command: str) -> str:
+    """``ccmpc COMMAND --help`` in this process (Typer's runner, the environment of
+    :func:`_help`): the same text as a process's (0.2 s a command against 1-4 s); the page's
+    list of commands above is read from a real process."""
+    from typer.testing import CliRunner
+
+    from backend.cli import app
+
+    env = {"COLUMNS": "200", "NO_COLOR": "1", "TERM": "dumb"}
+    res = CliRunner().invoke(app, [*command.split(), "--help"], env=env, terminal_width=200)
+    assert res.exit_code == 0, (command, res.output)
+    return res.output
+
+
 @pytest.mark.parametrize("command", sorted(USAGE))
 def test_cli_page_options_are_the_commands_options(command: str) -> None:
     """Both ways: an option in docs/cli.md that the command lacks is a stale doc, an option of
     the command that docs/cli.md leaves out is a missing one."""
-    has = set(OPTION.findall(_help(CLI + command.split()))) - {"--help"}
+    has = set(OPTION.findall(_command_help(command))) - {"--help"}
     shown = USAGE[command]
     assert shown <= has, f"docs/cli.md shows {sorted(shown - has)} that `ccmpc {command}` lacks"
     assert has <= shown, f"`ccmpc {command}` has {sorted(has - shown)} docs/cli.md leaves out"
