@@ -1,10 +1,10 @@
 """The digital twin against a real ``ccmpc serve`` process on oct2005.
 
 - The twin, flat out, gives the total CSO and WWTP volume of ``ccmpc simulate`` with the same
-  controller and forecast within 1 %. Not identical: the service plans each step from what it
-  was sent and stored (observations, the uploaded forecast rows) with its own controller state
-  between steps (the previous settings of its stored step), where the closed loop keeps one
-  controller object for the whole event.
+  controller and forecast within 1 % (on the event's first storm, 48 steps). Not identical:
+  the service plans each step from what it was sent and stored (observations, the uploaded
+  forecast rows) with its own controller state between steps (the previous settings of its
+  stored step), where the closed loop keeps one controller object for the whole event.
 - Kill -9 of the service in the middle of a twin run in (accelerated) real time, then a restart
   on the same database (before the kill, the dashboard's Now page is photographed at 1440x900
   and 800x1100 in Chromium, every tank drawn with its fill): no observation is lost (the twin
@@ -28,6 +28,8 @@ import pytest
 
 from solver.network import load_network
 from tests.backend.served import Served, ccmpc
+from tests.backend.test_twin_opcua import STEPS as STORM_STEPS
+from tests.backend.test_twin_opcua import storm_network
 
 pytestmark = pytest.mark.slow
 
@@ -86,48 +88,56 @@ def _twin_args(svc: Served, token: str, tmp: Path, *extra: str) -> list[str]:
 
 
 def test_the_twin_gives_simulates_kpis_within_one_percent(
-    service: tuple[Served, str], tmp_path: Path
+    tmp_path: Path, sim_workdir: Path
 ) -> None:
-    svc, token = service
-    sim = _cli(
-        "simulate",
-        "--event",
-        "oct2005",
-        "--controller",
-        "ccmpc",
-        "--horizon",
-        "24",
-        "--workdir",
-        str(svc.workdir),
-        "--json",
-        str(tmp_path / "sim.json"),
-        cwd=tmp_path,
-    )
-    assert sim.returncode == 0, sim.stderr
-    twin = subprocess.Popen(
-        [sys.executable, "-m", "backend.cli", *_twin_args(svc, token, tmp_path, "--speed", "max")],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=(tmp_path / "twin.log").open("wb"),
-    )
+    """Flat out on oct2005's first storm (:func:`storm_network`: 48 steps, CSO), not the
+    whole event (1151 steps, 380 s of the file's 520 s at load 8): the same comparison with
+    ``ccmpc simulate`` on the same window. The Now page's photograph during a twin run is
+    test_kill_9's (it was taken here too, at step 400)."""
+    network = storm_network(tmp_path)
+    svc = Served(tmp_path, sim_workdir, config=f'networks = ["{network}"]\n' + CONFIG)
+    token = svc.token(name="twin")
+    svc.start()
     try:
-        _wait_for_model_time(svc, token, START + timedelta(seconds=400 * DT), 300)
-        _photograph_now(svc, token, tmp_path, "flat-out")  # the storm of the second day
-        twin.communicate(timeout=900)
+        sim = _cli(
+            "simulate",
+            "--network",
+            str(network),
+            "--event",
+            "oct2005",
+            "--controller",
+            "ccmpc",
+            "--horizon",
+            "24",
+            "--workdir",
+            str(svc.workdir),
+            "--json",
+            str(tmp_path / "sim.json"),
+            cwd=tmp_path,
+        )
+        assert sim.returncode == 0, sim.stderr
+        args = _twin_args(svc, token, tmp_path, "--speed", "max", "--network", str(network))
+        twin = subprocess.run(
+            [sys.executable, "-m", "backend.cli", *args],
+            cwd=tmp_path,
+            stdout=subprocess.PIPE,
+            stderr=(tmp_path / "twin.log").open("wb"),
+            timeout=600,
+        )
+        assert twin.returncode == 0, (tmp_path / "twin.log").read_text()[-3000:]
+        stored = svc.rows("SELECT count(*) FROM observations WHERE network = 'astlingen'")[0][0]
     finally:
-        if twin.poll() is None:
-            twin.kill()
-    assert twin.returncode == 0, (tmp_path / "twin.log").read_text()[-3000:]
+        svc.stop()
     want = json.loads((tmp_path / "sim.json").read_text())
     got = json.loads((tmp_path / "twin.json").read_text())
     assert got.keys() == want.keys()
+    assert want["kpis"]["total"] > 100  # the window spills: the comparison says something
     for kpi in ("total", "wwtp"):
         assert got["kpis"][kpi] == pytest.approx(want["kpis"][kpi], rel=0.01), kpi
     tw = got["params"]["twin"]
-    assert tw["steps"] == STEPS and tw["undelivered"] == 0 and not tw["rejected"]
+    assert tw["steps"] == STORM_STEPS and tw["undelivered"] == 0 and not tw["rejected"]
     assert tw["local_fallback_steps"] == 0 and tw["fallback_steps"] == 0  # every step planned
-    stored = svc.rows("SELECT count(*) FROM observations WHERE network = 'astlingen'")[0][0]
-    assert stored == STEPS * 6 * 2  # every tank's volume and depth at every step
+    assert stored == STORM_STEPS * 6 * 2  # every tank's volume and depth at every step
 
 
 def _wait_for_model_time(svc: Served, token: str, until: datetime, timeout: float) -> None:
