@@ -120,15 +120,18 @@ def _free_port() -> int:
 
 
 def _token(cmd: list[str], db: Path, name: str, scope: str, cwd: Path) -> str:
-    res = subprocess.run(
-        [*cmd, "token", "create", "--name", name, "--scope", scope, "--db", str(db), "--create"],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        env=_env(),
-        timeout=60,
-    )
-    assert res.returncode == 0, res.stderr
+    """``ccmpc token create --create`` run in this process (Typer's runner, without the
+    CCMPC_* settings of :func:`_env`): the command's own code, without a Python start and its
+    imports for each token (about 2 s of CPU each, 2-4 tokens a server). ``cmd`` and ``cwd``
+    are those of the server's process: the database path is absolute."""
+    from typer.testing import CliRunner
+
+    from backend.cli import app
+
+    argv = ["token", "create", "--name", name, "--scope", scope, "--db", str(db), "--create"]
+    unset: dict[str, str | None] = {k: None for k in os.environ if k.startswith("CCMPC_")}
+    res = CliRunner().invoke(app, argv, env=unset)
+    assert res.exit_code == 0, (res.output, res.exception)
     return res.stdout.strip().splitlines()[0]
 
 
