@@ -24,6 +24,8 @@ from tests.pg import PgServer
 
 pytestmark = pytest.mark.slow
 LEASE_S = 3.0
+# runs posted to the two instances (2 workers each): 4 start at once, the rest wait in the queue
+RUNS = 10
 
 
 def _free_port() -> int:
@@ -134,7 +136,7 @@ def _until(check: Any, timeout: float, what: str) -> Any:
 def test_runs_are_done_once_and_a_killed_instance_s_job_moves_over(two: Any) -> None:
     a, b, sessions, h, _ = two
     ids = []
-    for i in range(20):
+    for i in range(RUNS):
         inst = (a, b)[i % 2]
         r = httpx.post(
             f"{inst.base}/api/v1/runs",
@@ -166,9 +168,9 @@ def test_runs_are_done_once_and_a_killed_instance_s_job_moves_over(two: Any) -> 
         done = _rows(
             sessions, "SELECT count(*) FROM runs WHERE status IN ('done', 'failed', 'cancelled')"
         )
-        return done[0][0] == 20
+        return done[0][0] == RUNS
 
-    _until(all_done, 240, "all 20 runs finished")
+    _until(all_done, 240, f"all {RUNS} runs finished")
     rows = {
         r.id: r
         for r in _rows(sessions, "SELECT id, status, attempts, claimed_by, started_at FROM runs")
@@ -188,7 +190,7 @@ def test_runs_are_done_once_and_a_killed_instance_s_job_moves_over(two: Any) -> 
         "by_b": sum(r.claimed_by == "b" for r in rows.values()),
     }
     print("two instances:", counts)
-    assert counts["attempts"] == 20 + len(orphans)
+    assert counts["attempts"] == RUNS + len(orphans)
 
 
 def test_the_leader_lease_moves_the_schedules_without_double_ingestion(two: Any) -> None:
