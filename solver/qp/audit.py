@@ -41,29 +41,15 @@ HIGHS_TOL = 1e-10  # primal and dual feasibility: HiGHS's lower bound for both o
 
 
 def highs_options(tol: float = HIGHS_TOL) -> dict[str, float]:
-    """HiGHS's feasibility tolerances at ``tol``, each checked against HiGHS itself: a value it
-    refuses (below its lower bound of 1e-10, say) raises ``ValueError`` naming the option,
-    where HiGHS would keep its default (1e-7) and say so only in a log the back end turns off."""
-    import highspy
-
-    from solver.qp.highs import _new_highs
-
-    h = _new_highs()
-    h.setOptionValue("output_flag", False)
-    options = {"primal_feasibility_tolerance": tol, "dual_feasibility_tolerance": tol}
-    for name, value in options.items():
-        if h.setOptionValue(name, value) != highspy.HighsStatus.kOk:
-            raise ValueError(
-                f"the audit's HiGHS option {name} = {value:g}: HiGHS refuses it "
-                f"(it keeps {h.getOptionValue(name)[1]:g}); its feasibility tolerances go down "
-                f"to 1e-10"
-            )
-    return options
+    """HiGHS's feasibility tolerances at ``tol``, as :class:`~solver.qp.highs.HighsBackend`
+    options: it checks each when it sets it, and a value HiGHS refuses (below its lower bound
+    of 1e-10, say) stops the solve with ``ValueError`` naming the option, where HiGHS alone
+    would keep its default (1e-7) and say so only in a log the back end turns off."""
+    return {"primal_feasibility_tolerance": tol, "dual_feasibility_tolerance": tol}
 
 
 def _highs(tol: float) -> HighsBackend:
-    """A cold-started HiGHS back end at ``tol``; its options are passed as ``options`` too, which
-    :class:`~solver.qp.highs.HighsBackend` checks again when it sets them."""
+    """A cold-started HiGHS back end at ``tol`` (the tolerances passed as checked options)."""
     return HighsBackend(tol, tol, warm=False, options=highs_options(tol))
 
 

@@ -122,22 +122,19 @@ def test_the_audit_brackets_the_optimum_tightly(cases):
 def test_the_audit_runs_highs_at_the_tolerance_it_asks_for(model, cases):
     """The audit's HiGHS solves (the L1 plan, the flat LP's bound, the linearized cost) run at
     1e-10, not at HiGHS's default 1e-7; a tolerance HiGHS refuses (1e-11: below its lower
-    bound) stops the audit before any solve, with the option's name and value."""
+    bound) stops the audit at its first HiGHS solve, with the option's name and value."""
+    state = cases["mpc"][0][0]
     auditor = Auditor(model, MPCSettings(horizon=N, chance=False))
-    auditor.audit(*cases["mpc"][0][0])
+    auditor.audit(*state)
     for backend in (auditor.l1.backend, auditor.flat.backend, auditor.lin):
         for name in ("primal_feasibility_tolerance", "dual_feasibility_tolerance"):
             assert backend._h.getOptionValue(name)[1] == HIGHS_TOL == 1e-10, name
     assert highs_options(1e-9) == dict.fromkeys(
         ("primal_feasibility_tolerance", "dual_feasibility_tolerance"), 1e-9
     )
-    with pytest.raises(ValueError, match="primal_feasibility_tolerance = 1e-11: HiGHS refuses"):
-        Auditor(model, MPCSettings(horizon=N), highs_tol=1e-11)
-    bad = HighsBackend(options={"dual_feasibility_tolerance": 1e-11})
-    with pytest.raises(ValueError, match="HiGHS refused the option dual_feasibility_tolerance"):
-        MPCProblem(model, MPCSettings(horizon=N, solver="highs"), backend=bad).solve(
-            *cases["mpc"][0][0]
-        )
+    refused = Auditor(model, MPCSettings(horizon=N, chance=False), highs_tol=1e-11)
+    with pytest.raises(ValueError, match="HiGHS refused the option primal_feasibility_tolerance"):
+        refused.audit(*state)
 
 
 def test_the_audit_is_tight_without_the_cost_of_stored_water(model):
