@@ -105,9 +105,8 @@ class HighsBackend:
             ("time_limit", self.time_limit),
             ("simplex_iteration_limit", self.iteration_limit),
             ("threads", 1),
-        ):
-            h.setOptionValue(name, value)
-        for name, value in self.options.items():
+            *self.options.items(),
+        ):  # every option checked: HiGHS keeps its default for one it refuses (e.g. 1e-11)
             if h.setOptionValue(name, value) == highspy.HighsStatus.kError:
                 raise ValueError(f"HiGHS refused the option {name} = {value!r}")
         lp = highspy.HighsLp()
