@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from solver.controllers.base import Action, Prediction, SolverInfo
-from solver.controllers.rollout import OpenRollout
+from solver.controllers.rollout import OpenBound, OpenRollout
 from solver.model import build_model, tank_variance_maps
 from solver.network import Network
 from solver.qp import MPCProblem, MPCSettings, Plan
@@ -63,6 +63,19 @@ class MPCController:
             self.skip_fill * self.problem.vmax * self.model.dt,
             # the passive outflows' anchor offsets enter the first step, as in the QP
             first=self.model.passive_out if s.passive_anchor else None,
+        )
+        # the cheap test before the rollout: where it says clear, so does the rollout
+        self._bound: OpenBound | None = OpenBound(
+            self.model,
+            self.ctrl,
+            self._seg_a,
+            self._seg_b,
+            self.problem.umax,
+            self.steps,
+            self.skip_fill * self.problem.vmax * self.model.dt,
+            first=self.model.passive_out if s.passive_anchor else None,
+            var_map=self._var_map if s.chance else None,
+            q=self.problem.Q if s.chance else 0.0,
         )
         # the network's safe rule (solver.network.safe_rule): what a step without a usable
         # solve applies
@@ -199,16 +212,24 @@ class MPCController:
         the plan is "open fully" (what the QP returns then, up to the tiny roughness term), so
         the solve is skipped. tests/solver/test_simulation.py checks that results do not change;
         the rollout is one matrix product (:class:`OpenRollout`, tests/solver/test_rollout.py).
+        Before it, a cheaper upper bound of the same rollout (:class:`OpenBound`) answers where
+        it is below the limits (most dry-weather steps): its True is the rollout's.
         ``offset``: the passive offsets at ``x0`` where the caller has them (computed if needed).
         """
         p = self.problem
         mean, std = mean[: self.steps], std[: self.steps]  # the fine steps (not the tail)
         if self.settings.passive_anchor and offset is None:
             offset = self.model.passive_offset(x0[: self.model.nt])
+        bound = self._bound
         if p.chance:  # the gamma-quantile of each volume must stay below the limit
-            var = self._var_map @ np.concatenate([var_x0, (std**2).reshape(-1)])
+            q, var_w = mean + p.Q * std, std**2
+            if bound is not None and bound.clear(x0, q, offset, var_x0, var_w):
+                return True
+            var = self._var_map @ np.concatenate([var_x0, var_w.reshape(-1)])
             margin = np.sqrt(np.maximum(var, 0.0)).reshape(self.steps, -1) * p.Q
-            return self._rollout.clear(x0, mean + p.Q * std, margin, offset)
+            return self._rollout.clear(x0, q, margin, offset)
+        if bound is not None and bound.clear(x0, mean, offset):
+            return True
         return self._rollout.clear(x0, mean, None, offset)
 
     def pinned_flows(self, volumes: np.ndarray, fixed: Mapping[str, float]) -> dict[int, float]:

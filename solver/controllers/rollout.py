@@ -12,6 +12,11 @@ leaves the line assumed (a tank runs dry under the chance margin, the outlet rea
 another line binds) before a limit is crossed, the step loop (:meth:`OpenRollout.clear_loop`,
 the definition) decides instead. On oct2005 (linear bound) the product decides about 95 % of
 the calls; the others end on a tank near its limit, where the loop stops early.
+
+:class:`OpenBound` answers first where it can: an upper bound on every volume (and margin) of
+the same rollout, a few products with N * nt rows instead of the lifted map's; where the bound
+stays below the limit the rollout's answer is certainly "clear" (in dry weather, almost every
+step), elsewhere the rollout decides.
 """
 
 from __future__ import annotations
@@ -203,3 +208,142 @@ class OpenRollout:
             hi=np.concatenate([np.tile(self.limit, n), *hi_h]),
             n_volume=n * nt,
         )
+
+
+class OpenBound:
+    """A sufficient test for :meth:`OpenRollout.clear`: True only where the rollout is clear.
+
+    The rollout's outflows are clipped, ``0 <= u[k] <= umax``. Take each controlled outflow as
+    0 in its own tank and as a bound ``ubar >= u[k]`` where it arrives, and the inflows at
+    their largest of the window, ``qbar >= q[k]``: with ``A >= 0`` and ``Bw >= 0`` the step
+    is monotone, so by induction over k ::
+
+        xbar[k] = A^k x0 + A^(k-1) (P f+ + N f-) + sum_(l<k) A^l (Bw qbar + max(Bu, 0) ubar)
+
+    bounds the rollout's state at every step (``first = P - N``, ``f = f+ - f-``, all four
+    nonnegative). A controlled tank's ``ubar`` is one of its bound lines, ``a + b top`` with
+    ``a, b >= 0``, at ``top``, the largest of its ``xbar`` over the window bounded column by
+    column (every coefficient is nonnegative): the line rises with the volume, and the chance
+    margin only lowers the volume it sees. ``top`` depends on the ``ubar`` upstream alone (the
+    tanks form a tree), so ``ubar`` and with it ``xbar`` are one linear map of
+    ``z+ = max([x0, f, -f, qbar], 0)``, precomputed. The margin is bounded likewise, the
+    variances of the inflows at their largest of the window (the variance map is nonnegative).
+    One product a step: :meth:`clear` is True where every bound volume plus bound margin stays
+    below the limit by a relative ``1e-9`` (far above the rounding of either computation), so
+    the rollout answers "clear" there too; ``False`` says nothing (the rollout decides).
+
+    ``usable`` is False (and :meth:`clear` always False) for a model the argument does not
+    cover: a negative entry in ``A`` or ``Bw``, a controlled tank without a rising line of
+    nonnegative intercept, outflows that reach back upstream, a negative quantile.
+    """
+
+    #: the relative room below the limit the bound must leave (rounding of either computation)
+    TOL = 1e-9
+
+    def __init__(
+        self,
+        model: LinearModel,
+        ctrl: list[int],
+        seg_a: np.ndarray,
+        seg_b: np.ndarray,
+        umax: np.ndarray,
+        horizon: int,
+        limit: np.ndarray,
+        first: np.ndarray | None = None,
+        var_map: np.ndarray | None = None,
+        q: float = 0.0,
+    ) -> None:
+        m, n = model, horizon
+        nt, nx, nw = m.nt, m.nx, m.nw
+        first = np.zeros((nx, 0)) if first is None else np.asarray(first, dtype=float)
+        ne = first.shape[1]
+        ctrl_idx = np.asarray(ctrl, dtype=int)
+        nu = len(ctrl_idx)
+        self.horizon, self.nt, self.ne = n, nt, ne
+        self.chance = var_map is not None
+        limit = np.asarray(limit, dtype=float)
+        self.room = np.tile(limit - self.TOL * np.maximum(np.abs(limit), 1.0), n)
+        # one line per controlled tank, a + b v with a, b >= 0: the lowest at a tenth of the
+        # limit (dry weather's volumes, where the bound is meant to decide)
+        seg_a, seg_b = np.asarray(seg_a, dtype=float), np.asarray(seg_b, dtype=float)
+        line_a, line_b = np.zeros(nu), np.zeros(nu)
+        lines_ok = True
+        for jj in range(nu):
+            ok = np.isfinite(seg_a[jj]) & (seg_a[jj] >= 0) & (seg_b[jj] >= 0)
+            if not ok.any():
+                lines_ok = False
+                continue
+            low = np.where(ok, seg_a[jj] + seg_b[jj] * 0.1 * limit[ctrl_idx[jj]], np.inf)
+            s = int(np.argmin(low))
+            line_a[jj], line_b[jj] = seg_a[jj, s], seg_b[jj, s]
+        self.usable = bool(
+            nu > 0 and lines_ok and (m.A >= 0).all() and (m.Bw >= 0).all() and q >= 0
+        )
+        # the tank rows of xbar[1..N] per column of z = [x0, f+, f-, qbar] and of ubar
+        f_pos, f_neg = np.maximum(first, 0.0), np.maximum(-first, 0.0)
+        bu_in = np.maximum(m.Bu, 0.0)
+        power, total = np.eye(nx), np.zeros((nx, nx))
+        rows_z, rows_u = [], []
+        for _ in range(n):
+            entered = power  # A^(k-1): the first step's inputs, k = 1..N
+            total = total + power
+            power = m.A @ power
+            rows_z.append(np.hstack([power, entered @ f_pos, entered @ f_neg, total @ m.Bw])[:nt])
+            rows_u.append((total @ bu_in)[:nt])
+        xz, xu = np.vstack(rows_z), np.vstack(rows_u)  # (N nt, nz), (N nt, nu)
+        # top = max over the window, column by column, of the controlled tanks' rows
+        top_z = xz.reshape(n, nt, -1)[:, ctrl_idx].max(axis=0)
+        top_u = xu.reshape(n, nt, nu)[:, ctrl_idx].max(axis=0)
+        # ubar = a + b (top_z z + top_u ubar): a tree, so I - diag(b) top_u inverts exactly
+        feed = line_b[:, None] * top_u
+        if nu and np.any(np.linalg.matrix_power((feed != 0).astype(float), nu)):
+            self.usable = False  # outflows reach back upstream: not a tree
+        solve = np.linalg.inv(np.eye(nu) - feed) if nu else np.zeros((0, 0))
+        solve = np.maximum(solve, 0.0)  # exact zeros and positives (a Neumann series)
+        u_of_z = solve @ (line_b[:, None] * top_z)  # ubar = u0 + u_of_z z+
+        u0 = solve @ line_a
+        fixed = xz + xu @ u_of_z
+        self._offset = xu @ u0  # zero for lines through the origin
+        self._any_offset = bool(np.any(self._offset))
+        if self.chance:
+            vm = np.asarray(var_map, dtype=float)
+            vx, vw = vm[:, :nx], vm[:, nx:].reshape(n * nt, n, nw).sum(axis=1)
+            self.usable = self.usable and bool((vm >= 0).all())
+            # margin**2 = q**2 var: the quantile folded into the rows
+            fixed = np.block(
+                [
+                    [fixed, np.zeros((n * nt, nx + nw))],
+                    [np.zeros((n * nt, fixed.shape[1])), q * q * vx, q * q * vw],
+                ]
+            )
+        self._map = np.ascontiguousarray(fixed)
+        self._split = n * nt
+
+    def clear(
+        self,
+        x0: np.ndarray,
+        q: np.ndarray,
+        first: np.ndarray | None = None,
+        var_x0: np.ndarray | None = None,
+        var_w: np.ndarray | None = None,
+    ) -> bool:
+        """True where the rollout of :meth:`OpenRollout.clear` with these ``x0``, ``q`` (N, nw)
+        and ``first`` is certainly clear; for CC-MPC ``var_x0`` (nx,) and ``var_w`` (N, nw),
+        the variances its margin is the ``q``-multiple of the square root of (``var_map``)."""
+        if not self.usable:
+            return False
+        f = np.zeros(self.ne) if first is None else first
+        if self.chance:
+            if var_x0 is None or var_w is None:
+                raise ValueError("OpenBound.clear: the chance margin needs var_x0 and var_w")
+            z = np.concatenate([x0, f, -f, q.max(axis=0), var_x0, var_w.max(axis=0)])
+        else:
+            z = np.concatenate([x0, f, -f, q.max(axis=0)])
+        y = self._map @ np.maximum(z, 0.0)
+        split = self._split
+        xbar = y[:split]
+        if self._any_offset:
+            xbar = xbar + self._offset
+        if self.chance:
+            return bool((xbar + np.sqrt(y[split:]) <= self.room).all())
+        return bool((xbar <= self.room).all())
