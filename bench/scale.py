@@ -453,9 +453,14 @@ def main(argv: list[str] | None = None) -> int:
         lo, hi = summary[(sizes[0], c)], summary[(sizes[-1], c)]
         ratio = hi["solve_med"] / lo["solve_med"]
         loop = hi["loop_s"] / summary[(sizes[-1], "bare")]["wall_s"]
+        growth = (  # the growth with K needs two sizes
+            f"solve median at K={sizes[-1]} {ratio:.1f}x that at K={sizes[0]} (target <= "
+            f"{sizes[-1] / sizes[0]:.0f}x); "
+            if sizes[-1] != sizes[0]
+            else ""
+        )
         print(
-            f"- {c}: solve median at K={sizes[-1]} {ratio:.1f}x that at K={sizes[0]} (target <= "
-            f"{sizes[-1] / sizes[0]:.0f}x); closed loop at K={sizes[-1]} {loop:.1f}x bare SWMM "
+            f"- {c}: {growth}closed loop at K={sizes[-1]} {loop:.1f}x bare SWMM "
             f"(target <= 10x); peak {max(summary[(k, c)]['peak_mib'] for k in sizes):.0f} MiB "
             "(target < 1024)"
         )
