@@ -53,7 +53,9 @@ class MPCController:
         self._umax = [float(u) for u in self.problem.umax]
         self._cell_rows = self._cell_matrices()
         self._var_map = self._margin_map() if s.chance else np.zeros((0, 0))
-        self._rollout = OpenRollout(
+        # the open-outlet rollout and the cheap test before it (where the test says clear, so
+        # does the rollout), on the same network, window and limits
+        open_args = (
             self.model,
             self.ctrl,
             self._seg_a,
@@ -61,19 +63,13 @@ class MPCController:
             self.problem.umax,
             self.steps,
             self.skip_fill * self.problem.vmax * self.model.dt,
-            # the passive outflows' anchor offsets enter the first step, as in the QP
-            first=self.model.passive_out if s.passive_anchor else None,
         )
-        # the cheap test before the rollout: where it says clear, so does the rollout
+        # the passive outflows' anchor offsets enter the first step, as in the QP
+        first = self.model.passive_out if s.passive_anchor else None
+        self._rollout = OpenRollout(*open_args, first=first)
         self._bound: OpenBound | None = OpenBound(
-            self.model,
-            self.ctrl,
-            self._seg_a,
-            self._seg_b,
-            self.problem.umax,
-            self.steps,
-            self.skip_fill * self.problem.vmax * self.model.dt,
-            first=self.model.passive_out if s.passive_anchor else None,
+            *open_args,
+            first=first,
             var_map=self._var_map if s.chance else None,
             q=self.problem.Q if s.chance else 0.0,
         )
