@@ -7,6 +7,7 @@ page and a first visit to an empty database without a failing request."""
 from __future__ import annotations
 
 import re
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -410,10 +411,32 @@ def test_first_visit_to_an_empty_database_makes_no_failing_request(
         errors: list[str] = []
         page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
         page.on("pageerror", lambda exc: errors.append(str(exc)))
+        # requests in flight: the Now page keeps its event stream open, so the document never
+        # reaches Playwright's "network idle"; every other request must end
+        pending: set[Any] = set()
+        page.on("request", pending.add)
+        page.on("requestfinished", pending.discard)
+        page.on("requestfailed", pending.discard)
+
+        def stream(r: Any) -> bool:
+            return "/operations/events" in r.url
+
+        def settled() -> None:  # 500 ms with nothing in flight but the stream
+            quiet, deadline = 0.0, time.monotonic() + 30
+            while quiet < 0.5:
+                busy = [r.url for r in pending if not stream(r)]
+                assert time.monotonic() < deadline, f"requests that never ended: {busy}"
+                quiet = 0.0 if busy else quiet + 0.05
+                page.wait_for_timeout(50)
+
         for route in ("#/now", "#/forecasts", "#/runs", "#/compare"):
             page.goto(f"{srv.base}/{route}")
             page.wait_for_selector("main h1")
-            page.wait_for_load_state("networkidle")
+            if route == "#/now":
+                page.wait_for_selector("#now-updated[data-renders][data-stream]", state="attached")
+            settled()
+            # the stream is open on the Now page only: leaving it closes it
+            assert any(stream(r) for r in pending) == (route == "#/now"), route
         assert failed == [] and errors == [], (failed, errors)
         # /plans/latest answers 200 with null: asked, never a 404
         log = srv.log.read_text(errors="replace").splitlines()
