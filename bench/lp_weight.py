@@ -28,7 +28,8 @@ from solver.qp import Audit, Auditor, HighsBackend, MPCProblem
 
 TOL = 1e-4
 WEIGHTS = (0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3)
-TOLERANCES = (1e-9, 1e-10, 1e-11)
+# HiGHS refuses feasibility tolerances below 1e-10 (HighsBackend raises on a refused option)
+TOLERANCES = (1e-8, 1e-9, 1e-10)
 FULL = 0.999  # a tank at this fill or more counts as full
 
 
