@@ -20,7 +20,7 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
-from solver.network.build import Builder, model_problems
+from solver.network.build import Builder
 from solver.network.description import (
     InvalidDescription,
     NetworkDescription,
@@ -29,6 +29,7 @@ from solver.network.description import (
     key_lines,
 )
 from solver.network.description.checks import checked, order
+from solver.network.refusals import model_problems
 from solver.network.types import Network, NetworkError
 from solver.swmm import InpError
 
@@ -36,7 +37,7 @@ from solver.swmm import InpError
 def check_text(text: str, base: Path, inp_path: Path | None = None) -> list[Problem]:
     """Every problem of a description given as text, in one list by line: the description's
     own (:func:`solver.network.description.check_text`: syntax, schema, names in the model)
-    and what the builder refuses (:func:`solver.network.build.model_problems`: where each
+    and what the builder refuses (:func:`solver.network.refusals.model_problems`: where each
     outlet drains, what the internal model cannot represent). ``base`` resolves a relative
     ``inp``."""
     found = checked(text, base, inp_path)

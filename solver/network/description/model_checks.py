@@ -2,7 +2,7 @@
 (storage nodes, outlets, outfalls, gauges, links, subcatchments, junctions) does, each outlet
 leaves its tank or follows a chain of conduits from it, the default event and the event pattern
 exist (used by :mod:`.checks`). Where the flow goes from there, and what the internal model cannot
-represent, is the builder's check (:func:`solver.network.build.model_problems`)."""
+represent, is the builder's check (:func:`solver.network.refusals.model_problems`)."""
 
 from __future__ import annotations
 
