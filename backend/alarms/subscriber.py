@@ -51,18 +51,7 @@ def alarm_subscriber(settings: Settings) -> Subscriber:
 
 def settings_payload(facts: StepFacts) -> dict[str, Any]:
     """The message that tells a target the settings in force."""
-    return {
-        "type": "settings",
-        "network": facts.network.name,
-        "step_id": facts.step_id,
-        "time": facts.time.isoformat(),
-        "valid_until": facts.valid_until.isoformat(),
-        "source": facts.source,
-        "settings": dict(facts.settings),
-        "fallback_reason": facts.fallback_reason,
-        "plan_id": facts.plan_id,
-        "forecast_id": facts.forecast_id,
-    }
+    return {"type": "settings", **facts.settings_message(), "forecast_id": facts.forecast_id}
 
 
 def settings_subscriber(settings: Settings) -> Subscriber:

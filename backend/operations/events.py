@@ -37,16 +37,7 @@ QUEUE_SIZE = 32
 
 def step_event(facts: StepFacts) -> dict[str, Any]:
     """What a ``step`` event carries: which step, when, what it set and why."""
-    return {
-        "network": facts.network.name,
-        "step_id": facts.step_id,
-        "time": facts.time.isoformat(),
-        "valid_until": facts.valid_until.isoformat(),
-        "source": facts.source,
-        "settings": dict(facts.settings),
-        "plan_id": facts.plan_id,
-        "fallback_reason": facts.fallback_reason,
-    }
+    return facts.settings_message()
 
 
 def row_event(step: OperationStep) -> dict[str, Any]:

@@ -44,6 +44,20 @@ class StepFacts:
     # (backend.operations.learning.summary); None: the paper's uncertainty
     learning: dict[str, Any] | None = None
 
+    def settings_message(self) -> dict[str, Any]:
+        """The settings in force as the step's messages carry them (the event stream's ``step``
+        event, the alarm targets' ``settings`` message): which step, when, what, why."""
+        return {
+            "network": self.network.name,
+            "step_id": self.step_id,
+            "time": self.time.isoformat(),
+            "valid_until": self.valid_until.isoformat(),
+            "source": self.source,
+            "settings": dict(self.settings),
+            "plan_id": self.plan_id,
+            "fallback_reason": self.fallback_reason,
+        }
+
     @property
     def estimated(self) -> list[str]:
         """The tanks whose state is an estimate (their sensor is silent or too old)."""

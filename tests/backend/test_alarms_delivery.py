@@ -103,6 +103,34 @@ def test_each_alarm_change_reaches_the_webhook_once_signed(
         assert r.headers["content-type"] == "application/json"
     kinds = [r.headers["x-ccmpc-event"] for r in hook.got]
     assert kinds.count("settings") == 6
+    # each step's settings message: the step's own fields, the event stream's plus the forecast
+    msgs = [r.json for r in hook.got if r.headers["x-ccmpc-event"] == "settings"][:6]
+    assert [m["time"] for m in msgs] == [
+        (T0 + timedelta(minutes=5 * k)).isoformat() for k in range(6)
+    ]
+    assert [m["source"] for m in msgs] == [
+        "plan",
+        "fallback",
+        "fallback",
+        "fallback",
+        "plan",
+        "plan",
+    ]
+    assert msgs[1]["fallback_reason"] == "no forecast covers the horizon"
+    assert msgs[0]["fallback_reason"] is None and len({m["step_id"] for m in msgs}) == 6
+    assert all(m["type"] == "settings" and m["network"] == "astlingen" for m in msgs)
+    assert set(msgs[0]) == {
+        "type",
+        "network",
+        "step_id",
+        "time",
+        "valid_until",
+        "source",
+        "settings",
+        "plan_id",
+        "fallback_reason",
+        "forecast_id",
+    }
     alarm_msgs = [r.json for r in hook.got if r.headers["x-ccmpc-event"].startswith("alarm.")]
     assert [m["change"] for m in alarm_msgs] == ["raised", "cleared"]
     assert (
