@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -61,6 +62,28 @@ def work_directory(path: str | None) -> Iterator[Path]:
     else:
         with tempfile.TemporaryDirectory(prefix="ccmpc-bench-") as tmp:
             yield Path(tmp)
+
+
+def highs_run_timer() -> list[float]:
+    """Wrap ``highspy.Highs.run`` in this process so that every call adds its wall time to
+    the returned list's one element (s): the time inside HiGHS's simplex itself, for the
+    floor of the LP path (SWMM and HiGHS's run()s alone, no Python around them)."""
+    import time
+
+    import highspy
+
+    spent = [0.0]
+    run0 = highspy.Highs.run
+
+    def timed_run(self: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return run0(self)
+        finally:
+            spent[0] += time.perf_counter() - t0
+
+    highspy.Highs.run = timed_run  # type: ignore[method-assign]
+    return spent
 
 
 # ------------------------------------------------------------------------------ statistics

@@ -233,7 +233,8 @@ def table(bare: list[float], bare_steps: int, rows: list[Stats]) -> str:
 
 def aims(bare: list[float], stats: dict[str, Stats], horizon: int) -> list[str]:
     """The aims: MPC and CC-MPC runs within 3x of bare SWMM, a solve median <= 1 ms at
-    N=24, at most 0.3 ms per step of non-solver work."""
+    N=24, at most 0.3 ms per step of non-solver work; and the floor of the LP path (the loop
+    with its SWMM steps and HiGHS runs alone, no Python around them)."""
     lines = []
     optimizers = set(controllers_where(optimizer=True))
     for name, s in stats.items():
@@ -247,6 +248,14 @@ def aims(bare: list[float], stats: dict[str, Stats], horizon: int) -> list[str]:
             f"solve median {med:.2f} ms at N={horizon} (aim at N=24: <= 1 ms); "
             f"non-solver work {rest:.3f} ms per step (aim: <= 0.3 ms)"
         )
+        if median(s.highs_run) > 0:
+            # what the loop would take with no Python at all: SWMM's steps and HiGHS's run()
+            floor = (median(s.swmm) + median(s.highs_run)) / median(bare)
+            lines.append(
+                f"  - its floor with this solver and these solves: SWMM step s + HiGHS run s "
+                f"= {floor:.2f}x the bare SWMM run ({median(s.solves):.0f} solves, "
+                f"{median(s.highs_run) / max(median(s.solves), 1.0) * 1e3:.2f} ms a run())"
+            )
     return lines
 
 

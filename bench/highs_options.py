@@ -15,6 +15,10 @@ controlled flows the plant would get, relative to the largest of them).
     python bench/highs_options.py --network astlingen --event oct2005 --controller mpc
     python bench/highs_options.py --blas-threads 1 ...   # set before numpy loads
 
+The option sets ``dual-shift`` and ``primal-shift`` start each solve from the last solve's
+basis moved along the horizon by the steps since it (:func:`shifted_basis`; its reading and
+setting timed with the solve) instead of the basis as it was.
+
 The certificate (solver/qp/lp.py) is not in the timed part: it is the same work for every
 option set that ends at the same vertex.
 """
@@ -48,10 +52,15 @@ CONFIGS: dict[str, tuple[dict[str, Any], bool]] = {
     "dual-presolve": ({"presolve": "on"}, True),
     "dual-noscale": ({"simplex_scale_strategy": 0}, True),
     "dual-devex": ({"simplex_dual_edge_weight_strategy": 1}, True),
+    # the kept basis moved along the horizon by the steps since the last solve (shifted_basis)
+    "dual-shift": ({}, True),
+    "primal-shift": ({"simplex_strategy": 4}, True),
     "dual-scale4": ({"simplex_scale_strategy": 4}, True),
     "ipm": ({"solver": "ipm", "run_crossover": "on"}, False),
     "ipm-presolve": ({"solver": "ipm", "run_crossover": "on", "presolve": "on"}, False),
 }
+#: the option sets that start each solve from the shifted basis
+SHIFTED = frozenset({"dual-shift", "primal-shift"})
 
 
 class _Enough(BaseException):
@@ -76,7 +85,8 @@ def _network(spec: str, workdir: Path) -> Any:
 
 
 def record(spec: str, event: str | None, controller: str, solves: int, workdir: Path) -> Any:
-    """The controller's problem and the recorded LPs (QPData, as HiGHS got them)."""
+    """The controller's problem, the recorded LPs (QPData, as HiGHS got them) and the control
+    step of each (the steps between two solves: the skip rule's gaps)."""
     from solver.controllers import make_controller
     from solver.plant import RunParams, closed_loop, perfect_forecast
     from solver.plant.params import forecast_for
@@ -92,7 +102,15 @@ def record(spec: str, event: str | None, controller: str, solves: int, workdir: 
     ctl: Any = make_controller(controller, net)
     backend = ctl.problem.backend
     got: list[QPData] = []
-    solve = backend.solve
+    steps: list[int] = []
+    step = [0]
+    solve, act = backend.solve, ctl.act
+
+    def counting(*args: Any, **kwargs: Any) -> Any:
+        step[0] += 1
+        return act(*args, **kwargs)
+
+    ctl.act = counting
 
     def recording(qp: QPData) -> Any:
         if solves and len(got) >= solves:
@@ -103,6 +121,7 @@ def record(spec: str, event: str | None, controller: str, solves: int, workdir: 
                 qp.lb.copy(), qp.ub.copy(), qp.const,
             )
         )  # fmt: skip
+        steps.append(step[0])
         return solve(qp)
 
     backend.solve = recording
@@ -111,10 +130,50 @@ def record(spec: str, event: str | None, controller: str, solves: int, workdir: 
     with contextlib.suppress(_Enough):
         closed_loop(net, ctl, inp, steer_by, actual=actual)
     print(f"recorded {len(got)} LPs in {time.perf_counter() - t0:.1f} s", flush=True)
-    return ctl.problem, got
+    return ctl.problem, got, steps
 
 
-def replay(problem: Any, lps: list[Any], name: str) -> dict[str, Any]:
+def shifted_basis(layout: Any, col: np.ndarray, row: np.ndarray, g: int) -> Any:
+    """A HiGHS basis from the statuses ``col``, ``row`` of the last solve moved ``g`` steps
+    earlier along the fine horizon: each fine block's step k takes step k+g's statuses (the
+    last step's kept where k+g is past it), the dynamics', L1 differences' and fine inequality
+    rows' likewise, the coarse tail's kept; the count of basic variables then repaired with
+    row slacks from the horizon's end (made nonbasic at their upper bound, or basic)."""
+    import highspy
+
+    src = np.arange(col.size)
+    for name, b in layout.blocks.items():
+        if name.endswith("T"):  # the coarse tail's blocks
+            continue
+        for k in range(b.steps):
+            kk = min(k + g, b.steps - 1)
+            src[b.step(k)] = np.arange(b.at(kk), b.at(kk) + b.width)
+    rsrc = np.arange(row.size)
+
+    def move(start: int, per: int, n: int) -> None:
+        for k in range(n):
+            kk = min(k + g, n - 1)
+            rsrc[start + k * per : start + (k + 1) * per] = start + kk * per + np.arange(per)
+
+    move(0, layout.nx, layout.N)
+    if layout.l1:
+        move(layout.eq_l1.start, layout.nu, layout.N)
+    move(layout.n_eq, layout.ineq_fine.stop // layout.N, layout.N)
+    c, r = col[src], row[rsrc]
+    basic = int(highspy.HighsBasisStatus.kBasic)
+    excess = int((c == basic).sum() + (r == basic).sum()) - r.size
+    if excess > 0:
+        r[np.flatnonzero(r == basic)[::-1][:excess]] = int(highspy.HighsBasisStatus.kUpper)
+    elif excess < 0:
+        r[np.flatnonzero(r != basic)[::-1][:-excess]] = basic
+    out = highspy.HighsBasis()
+    out.col_status = [highspy.HighsBasisStatus(int(v)) for v in c]
+    out.row_status = [highspy.HighsBasisStatus(int(v)) for v in r]
+    out.valid = True
+    return out
+
+
+def replay(problem: Any, lps: list[Any], name: str, steps: list[int]) -> dict[str, Any]:
     from solver.qp.highs import HighsBackend
 
     options, warm = CONFIGS[name]
@@ -123,9 +182,17 @@ def replay(problem: Any, lps: list[Any], name: str) -> dict[str, Any]:
     u0 = problem.layout.blocks["u"].step(0)
     times, iters, objs, first, ok = [], [], [], [], []
     statuses: set[str] = set()
-    for qp in lps:
+    for i, qp in enumerate(lps):
         t0 = time.perf_counter()
-        sol = be.solve(qp)
+        if name in SHIFTED and i:
+            be._update(qp)
+            basis = be._h.getBasis()
+            col = np.array([int(v) for v in basis.col_status])
+            row = np.array([int(v) for v in basis.row_status])
+            be._h.setBasis(shifted_basis(problem.layout, col, row, steps[i] - steps[i - 1]))
+            sol = be._run()
+        else:
+            sol = be.solve(qp)
         times.append(time.perf_counter() - t0)
         extra = 0
         if not warm:  # the interior point's and crossover's iterations
@@ -189,12 +256,12 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="ccmpc-highs-") as tmp:
         wd = Path(args.workdir or tmp)
         wd.mkdir(parents=True, exist_ok=True)
-        problem, lps = record(args.network, args.event, args.controller, args.solves, wd)
+        problem, lps, steps = record(args.network, args.event, args.controller, args.solves, wd)
     describe(lps)
     runs: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
     for _ in range(args.repeat):
         for n in names:
-            runs[n].append(replay(problem, lps, n))
+            runs[n].append(replay(problem, lps, n, steps))
             r = runs[n][-1]
             print(f"  {n}: {np.median(r['t']) * 1e3:.2f} ms median", flush=True)
     ref = runs[names[0]][0]

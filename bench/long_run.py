@@ -5,7 +5,10 @@ periods between them (``solver.studies.series``), records its perfect forecast o
 SWMM run, timed on its own), then runs each controller in a fresh process and reports its wall
 time, its peak resident memory (``ru_maxrss`` of that process), the steps and solves, and the
 total CSO and WWTP volume. Then it stores the ccmpc run in a temporary database and times the
-trace requests of the dashboard through the API.
+trace requests of the dashboard through the API. "x static" is the wall time against the
+static run's; "floor x static" the static run's wall time plus the time inside HiGHS's
+``run()`` alone (the lowest a controller of these solves could take with this solver, no Python
+around it), against the static run's.
 
     python bench/long_run.py [--days 365] [--seed 0] [--controllers static,mpc,ccmpc]
 """
@@ -26,8 +29,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def _child(task: tuple[str, str, str, str], q: Any) -> None:
     toml, event, controller, workdir = task
+    from _common import highs_run_timer
+
     from solver.plant import RunParams, run
 
+    in_run = highs_run_timer()  # the time inside HiGHS's run(), in this process only
     t0 = time.perf_counter()
     r = run(RunParams(network=toml, event=event, controller=controller), Path(workdir))
     wall = time.perf_counter() - t0
@@ -40,6 +46,7 @@ def _child(task: tuple[str, str, str, str], q: Any) -> None:
             "steps": int(r.timings["steps"]),
             "solves": int(r.timings["solves"]),
             "solver_s": r.timings["solver_s"],
+            "highs_s": in_run[0],
             "swmm_s": r.timings["swmm_s"],
             "total": r.kpis.total,
             "wwtp": r.kpis.wwtp,
@@ -137,18 +144,28 @@ def main() -> None:
             f"{pf['steps']:,} steps, peak {pf['peak_mib']:.0f} MiB\n"
         )
         print(
-            "| controller | wall s | peak MiB | steps | solves | solver s | SWMM s | "
-            "total CSO m3 | WWTP m3 |"
+            "| controller | wall s | x static | peak MiB | steps | solves | solver s | "
+            "HiGHS run s | floor x static | SWMM s | total CSO m3 | WWTP m3 |"
         )
-        print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+        print("| --- " + "| ---: " * 11 + "|")
         traces = None
+        static_s: float | None = None
         for c in args.controllers.split(","):
             r = _in_child(_child, (str(series.toml), series.name, c, str(tmpd / "work")))
             traces = r.pop("traces") or traces
+            if c == "static":
+                static_s = r["wall_s"]
+            # the floor: the static run's wall time (SWMM and the loop) plus HiGHS's run()s
+            # alone, as if no Python went around the solver and the skip rule cost nothing
+            ratio, floor = (
+                (f"{r['wall_s'] / static_s:.2f}", f"{(static_s + r['highs_s']) / static_s:.2f}")
+                if static_s
+                else ("-", "-")
+            )
             print(
-                f"| {c} | {r['wall_s']:.1f} | {r['peak_mib']:.0f} | {r['steps']:,} | "
-                f"{r['solves']:,} | {r['solver_s']:.1f} | {r['swmm_s']:.1f} | "
-                f"{r['total']:,.0f} | {r['wwtp']:,.0f} |",
+                f"| {c} | {r['wall_s']:.1f} | {ratio} | {r['peak_mib']:.0f} | {r['steps']:,} | "
+                f"{r['solves']:,} | {r['solver_s']:.1f} | {r['highs_s']:.1f} | {floor} | "
+                f"{r['swmm_s']:.1f} | {r['total']:,.0f} | {r['wwtp']:,.0f} |",
                 flush=True,
             )
         if traces is not None:

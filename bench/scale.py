@@ -11,7 +11,9 @@ uncontrolled SWMM run of the model's period (open, step 300 s, close) and the cl
 every controller (``--controllers static,mpc,ccmpc``, the default formulation, the perfect
 forecast recorded once per model). It prints per K and controller: the LP (columns, rows,
 nonzeros), the solves, the solve median and p95 (``Action.solve_time``), the closed loop's wall
-time against the bare SWMM run, the CSO and WWTP volume (a sanity check), the peak memory.
+time against the bare SWMM run, the CSO and WWTP volume (a sanity check), the peak memory,
+the time inside HiGHS's ``run()`` and the loop's floor with this solver: SWMM's steps plus
+those runs against the bare SWMM run (what no Python around the solver could go below).
 
     python bench/scale.py [--tanks 6,24,96] [--controllers static,mpc,ccmpc] [--hours 12]
     python bench/scale.py --blas-threads 0     # OpenBLAS's own default threads (project: 1)
@@ -224,6 +226,7 @@ def _loop(task: tuple[str, str, str, dict[str, Any]], q: Any) -> None:
     are not timed."""
     toml, controller, workdir, options = task
     import numpy as np
+    from _common import highs_run_timer
 
     from solver.controllers import make_controller
     from solver.network import load_network
@@ -249,6 +252,7 @@ def _loop(task: tuple[str, str, str, dict[str, Any]], q: Any) -> None:
 
     ctl.act = counting
     inp = write_event_copy(net.inp_path, wd / f"{controller}.inp", net.event("model"))
+    in_run = highs_run_timer()  # the time inside HiGHS's run()
     r = closed_loop(net, ctl, inp, steer_by, actual=actual)
     solved = r.traces["solved"] > 0
     st = r.traces["solve_time"][solved]
@@ -259,6 +263,7 @@ def _loop(task: tuple[str, str, str, dict[str, Any]], q: Any) -> None:
         "steps": int(r.timings["steps"]),
         "solves": int(r.timings["solves"]),
         "solver_s": r.timings["solver_s"],
+        "highs_s": in_run[0],
         "swmm_s": r.timings["swmm_s"],
         "solve_med": float(np.median(st)) if st.size else math.nan,
         "solve_p95": float(np.percentile(st, 95)) if st.size else math.nan,
@@ -408,6 +413,8 @@ def main(argv: list[str] | None = None) -> int:
                         f"{res['peak_mib']:.0f}",
                         f"{res['retried']} / {res['fallbacks']}",
                         f"{res['solver_s']:.2f}",
+                        f"{res['highs_s']:.2f}",
+                        f"{(res['swmm_s'] + res['highs_s']) / bare['wall_s']:.2f}",
                         f"{res['build_s']:.2f}",
                         f"{res['cso']:,.0f}",
                         f"{res['wwtp']:,.0f}",
@@ -429,19 +436,20 @@ def main(argv: list[str] | None = None) -> int:
     print()
     head = (
         "| K | run | LP columns x rows | solves / steps | solve med ms | solve p95 ms | "
-        "closed loop s | x bare SWMM | peak MiB | retried / fallbacks | solver s | build s | "
+        "closed loop s | x bare SWMM | peak MiB | retried / fallbacks | solver s | "
+        "HiGHS run s | floor x bare SWMM | build s | "
         "CSO m3 | WWTP m3 | traces |"
     )
     print(head)
     print(
         "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
-        " ---: | ---: | --- |"
+        " ---: | ---: | ---: | ---: | --- |"
     )
     for k in sizes:
         b = summary[(k, "bare")]
         print(
             f"| {k} | bare SWMM | - | - | - | - | {b['wall_s']:.2f} | 1.00 | {b['peak_mib']:.0f} |"
-            " - | - | - | - | - | - |"
+            " - | - | - | - | - | - | - | - |"
         )
         for r_ in rows:
             if r_[0] == str(k):
@@ -453,6 +461,7 @@ def main(argv: list[str] | None = None) -> int:
         lo, hi = summary[(sizes[0], c)], summary[(sizes[-1], c)]
         ratio = hi["solve_med"] / lo["solve_med"]
         loop = hi["loop_s"] / summary[(sizes[-1], "bare")]["wall_s"]
+        floor = (hi["swmm_s"] + hi["highs_s"]) / summary[(sizes[-1], "bare")]["wall_s"]
         growth = (  # the growth with K needs two sizes
             f"solve median at K={sizes[-1]} {ratio:.1f}x that at K={sizes[0]} (target <= "
             f"{sizes[-1] / sizes[0]:.0f}x); "
@@ -461,7 +470,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(
             f"- {c}: {growth}closed loop at K={sizes[-1]} {loop:.1f}x bare SWMM "
-            f"(target <= 10x); peak {max(summary[(k, c)]['peak_mib'] for k in sizes):.0f} MiB "
+            f"(target <= 10x; its floor, SWMM and HiGHS's run()s alone, {floor:.1f}x); "
+            f"peak {max(summary[(k, c)]['peak_mib'] for k in sizes):.0f} MiB "
             "(target < 1024)"
         )
     print(f"- load average after the run: {_load()}; total {time.perf_counter() - t_start:.0f} s")
