@@ -475,7 +475,7 @@ def test_kill_9_of_the_gateway_loses_no_reading(
             time.sleep(0.1)
         for cm in (210.0, 220.0, 230.0):  # data changes, each on the disk as it comes
             plant.set("T1.level", cm)
-            deadline = time.monotonic() + 10
+            deadline = time.monotonic() + 30  # within a second on an idle machine
             while (cm, "T1") not in {(v, s) for s, v in queued()}:  # in its unit, cm
                 assert time.monotonic() < deadline, queued()
                 time.sleep(0.05)

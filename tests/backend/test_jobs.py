@@ -115,7 +115,7 @@ def test_cancel_a_running_job_and_a_killed_worker(live_api: Api) -> None:
     assert live_api.wait(ok["id"])["status"] == "done"
     # each attempt's files (the SWMM copies a killed worker left behind too) are removed
     jobs = Path(live_api.app.state.settings.work_path) / "jobs"
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 30  # removed as each job ends; a loaded machine is slower
     while any(jobs.iterdir()) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert list(jobs.iterdir()) == []

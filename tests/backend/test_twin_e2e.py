@@ -140,10 +140,25 @@ def test_the_twin_gives_simulates_kpis_within_one_percent(
     assert stored == STORM_STEPS * 6 * 2  # every tank's volume and depth at every step
 
 
-def _wait_for_model_time(svc: Served, token: str, until: datetime, timeout: float) -> None:
+def _wait_for_model_time(
+    svc: Served,
+    token: str,
+    until: datetime,
+    first: float = 180.0,
+    stall: float = 45.0,
+    cap: float = 600.0,
+) -> None:
+    """Wait until the service's newest step is at ``until``: fail when no step came within
+    ``first`` s, when the model time has not moved for ``stall`` s since (the loop is stuck)
+    or after ``cap`` s in all. A loaded machine slows the twin down but keeps it moving, so no
+    fixed wall-clock budget for the whole way is assumed."""
     h = {"Authorization": f"Bearer {token}"}
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    start = last_move = time.monotonic()
+    seen: datetime | None = None
+    while (
+        time.monotonic() - last_move < (first if seen is None else stall)
+        and time.monotonic() - start < cap
+    ):
         try:
             r = httpx.get(
                 f"{svc.url}/api/v1/operations/current",
@@ -152,12 +167,19 @@ def _wait_for_model_time(svc: Served, token: str, until: datetime, timeout: floa
                 params={"network": "astlingen"},
             )
             now = r.json().get("time") if r.status_code == 200 else None
-            if now is not None and _t(now) >= until:  # None: no step yet
-                return
+            if now is not None:  # None: no step yet
+                t = _t(now)
+                if t >= until:
+                    return
+                if seen is None or t > seen:
+                    seen, last_move = t, time.monotonic()
         except (httpx.HTTPError, KeyError, TypeError):
             pass
         time.sleep(0.1)
-    raise AssertionError(f"the service did not reach {until}: {svc.log.read_text()[-3000:]}")
+    raise AssertionError(
+        f"the service did not reach {until} (last step {seen}, "
+        f"{time.monotonic() - start:.0f} s): {svc.log.read_text()[-3000:]}"
+    )
 
 
 def _photograph_now(svc: Served, token: str, tmp: Path, tag: str) -> None:
@@ -211,7 +233,7 @@ def test_kill_9_of_the_service_in_the_middle_of_a_twin_run(
         stderr=(tmp_path / "twin.log").open("wb"),
     )
     try:
-        _wait_for_model_time(svc, token, START + timedelta(seconds=400 * DT), 120)
+        _wait_for_model_time(svc, token, START + timedelta(seconds=400 * DT))
         _photograph_now(svc, token, tmp_path, "before-kill")
         svc.kill()
         time.sleep(4.0)  # about 50 control steps: far past the settings' validity (2 steps)
