@@ -64,6 +64,25 @@ def work_directory(path: str | None) -> Iterator[Path]:
             yield Path(tmp)
 
 
+def bench_network(spec: str, workdir: Path) -> Network:
+    """A network for a bench: a shipped name, a description file (a path, or relative to the
+    repository), or ``scale:K``, bench/scale.py's tree of K tanks, written into ``workdir``
+    and taken through ``ccmpc network init``."""
+    if not spec.startswith("scale:"):
+        path = REPO / spec
+        return load_network(str(path) if path.is_file() else spec)
+    import scale
+
+    k = int(spec.split(":", 1)[1])
+    inp = workdir / f"scale{k}.inp"
+    inp.write_text(scale.network_inp(k), encoding="utf-8")
+    toml = workdir / f"scale{k}.toml"
+    _, r = scale._cli("network", "init", str(inp), "--out", str(toml), "--force")
+    if r.returncode != 0:
+        raise RuntimeError(f"network init of {inp.name} failed:\n{r.stdout}\n{r.stderr}")
+    return load_network(str(toml))
+
+
 def highs_run_timer() -> list[float]:
     """Wrap ``highspy.Highs.run`` in this process so that every call adds its wall time to
     the returned list's one element (s): the time inside HiGHS's simplex itself, for the

@@ -67,33 +67,18 @@ class _Enough(BaseException):
     """Raised from the recording wrapper once enough solves are recorded."""
 
 
-def _network(spec: str, workdir: Path) -> Any:
-    from solver.network import load_network
-
-    if not spec.startswith("scale:"):
-        return load_network(spec)
-    import scale
-
-    k = int(spec.split(":", 1)[1])
-    inp = workdir / f"scale{k}.inp"
-    inp.write_text(scale.network_inp(k), encoding="utf-8")
-    toml = workdir / f"scale{k}.toml"
-    _, r = scale._cli("network", "init", str(inp), "--out", str(toml), "--force")
-    if r.returncode != 0:
-        raise RuntimeError(f"network init of {inp.name} failed:\n{r.stdout}\n{r.stderr}")
-    return load_network(str(toml))
-
-
 def record(spec: str, event: str | None, controller: str, solves: int, workdir: Path) -> Any:
     """The controller's problem, the recorded LPs (QPData, as HiGHS got them) and the control
     step of each (the steps between two solves: the skip rule's gaps)."""
+    from _common import bench_network
+
     from solver.controllers import make_controller
     from solver.plant import RunParams, closed_loop, perfect_forecast
     from solver.plant.params import forecast_for
     from solver.qp.data import QPData
     from solver.swmm import write_event_copy
 
-    net = _network(spec, workdir)
+    net = bench_network(spec, workdir)
     if event is None:
         event = "model" if spec.startswith("scale:") else RunParams().for_network(net).event
     ev = str(event)

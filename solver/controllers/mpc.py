@@ -66,12 +66,17 @@ class MPCController:
         )
         # the passive outflows' anchor offsets enter the first step, as in the QP
         first = self.model.passive_out if s.passive_anchor else None
-        self._rollout = OpenRollout(*open_args, first=first)
+        # the description's flow limits: open, the outlets crossing one may send at most
+        # skip_fill of its max_flow at every step (the fill rule's room, above the 5 % the
+        # model's outflow bound may lie below the orifice's curve)
+        limits = [(tanks, self.skip_fill * most) for tanks, most in self.problem.flow_limits]
+        self._rollout = OpenRollout(*open_args, first=first, flow_limits=limits)
         self._bound: OpenBound | None = OpenBound(
             *open_args,
             first=first,
             var_map=self._var_map if s.chance else None,
             q=self.problem.Q if s.chance else 0.0,
+            flow_limits=limits,
         )
         # the network's safe rule (solver.network.safe_rule): what a step without a usable
         # solve applies
@@ -204,10 +209,14 @@ class MPCController:
 
         Rolls the internal model forward over the horizon with the outflows at their bound (the
         tightened bound for CC-MPC) and the inflow at its gamma-quantile. If every tank stays
-        below ``skip_fill`` of its maximum volume, no overflow, slack or upper limit can bind and
-        the plan is "open fully" (what the QP returns then, up to the tiny roughness term), so
-        the solve is skipped. tests/solver/test_simulation.py checks that results do not change;
-        the rollout is one matrix product (:class:`OpenRollout`, tests/solver/test_rollout.py).
+        below ``skip_fill`` of its maximum volume and the outlets crossing each flow limit of
+        the description send at most ``skip_fill`` of its max_flow, no overflow, slack, upper
+        limit or flow limit can bind and the plan is "open fully" (what the QP returns then, up
+        to the tiny roughness term), so the solve is skipped (:meth:`act` also checks the
+        orifices' own flows at the present depths against the flow limits).
+        tests/solver/test_simulation.py checks that results do not change (Astlingen; theta
+        and the test networks with a limit: tests/solver/test_limit_skip.py); the rollout is
+        one matrix product (:class:`OpenRollout`, tests/solver/test_rollout.py).
         Before it, a cheaper upper bound of the same rollout (:class:`OpenBound`) answers where
         it is below the limits (most dry-weather steps): its True is the rollout's.
         ``offset``: the passive offsets at ``x0`` where the caller has them (computed if needed).
@@ -264,9 +273,12 @@ class MPCController:
         x0 = np.concatenate([volumes, self._cells])
         var_x0 = np.concatenate([np.zeros(m.nt), self._var_cells])
         mean, std = forecast.mean[: self.horizon], forecast.std[: self.horizon]
-        # a flow limit binds whatever the fill: opening fully would break it (theta)
-        skip = self.skip_fill > 0 and not m.network.limits and not pins
-        if skip and self.clear_ahead(x0, mean, std, var_x0, offset):
+        skip = self.skip_fill > 0 and not pins
+        if (
+            skip
+            and self.clear_ahead(x0, mean, std, var_x0, offset)
+            and self._open_within_limits(volumes)
+        ):
             settings, planned, applied = self._open_fully(volumes)
             self._remember(volumes, applied, mean, std, offset)
             self.last_plan = None
@@ -333,6 +345,19 @@ class MPCController:
             offset = self.model.passive_offset(volumes)
         self._last = (volumes, applied, mean[0].copy(), std[0].copy() ** 2, offset)
         self.u_prev = applied
+
+    def _open_within_limits(self, volumes: np.ndarray) -> bool:
+        """Every outlet fully open passes at most ``skip_fill`` of each flow limit's max_flow
+        now, by the orifices' own curves at the present depths (what the step would send; the
+        rollout checked the model's bounds over the horizon)."""
+        for tanks, most in self.problem.flow_limits:
+            flow = 0.0
+            for jj in tanks:
+                tk = self.network.controlled[jj]
+                flow += tk.orifice.flow(1.0, tk.depth(volumes[self.ctrl[jj]]))
+            if flow > self.skip_fill * most:
+                return False
+        return True
 
     def _open_fully(
         self, volumes: np.ndarray

@@ -11,21 +11,35 @@ loop of N steps; the same product checks that every outlet stayed on its line. I
 leaves the line assumed (a tank runs dry under the chance margin, the outlet reaches ``umax``,
 another line binds) before a limit is crossed, the step loop (:meth:`OpenRollout.clear_loop`,
 the definition) decides instead. On oct2005 (linear bound) the product decides about 95 % of
-the calls; the others end on a tank near its limit, where the loop stops early.
+the calls; the others end on a tank near its limit, where the loop stops early. A network
+whose lifted map would pass :data:`LIFT_MAX_ENTRIES` (bench/scale.py's 96 tanks) rolls out by
+the loop alone, which costs it less than the product.
 
 :class:`OpenBound` answers first where it can: an upper bound on every volume (and margin) of
 the same rollout, a few products with N * nt rows instead of the lifted map's; where the bound
 stays below the limit the rollout's answer is certainly "clear" (in dry weather, almost every
 step), elsewhere the rollout decides.
+
+Flow limits (``flow_limits``: the controlled outlets whose path crosses a limited link and the
+flow their sum may reach, e.g. 0.9 of a plant's capacity): the rollout is clear only where, at
+every step, the open outlets' flows stay within each limit too; the bound checks the same with
+each outflow at its bound ``ubar``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from solver.model import LinearModel
+
+#: the largest lifted map (rows x columns) :meth:`OpenRollout.clear` builds; a larger network
+#: rolls out step by step. Measured (one product against the loop, per call): Astlingen 73,440
+#: entries 0.02 against 0.33 ms, bench/scale.py's K = 24 1.4 million 0.18-0.36 against 0.39-0.47
+#: ms, K = 96 22 million 5.5-10.9 against 0.36-0.51 ms and 180 MB a map, 0.4-1.7 s to build
+LIFT_MAX_ENTRIES = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -33,7 +47,8 @@ class _Lift:
     """The stacked linear rollout for one choice of bound line per controlled tank, as one map
     ``y = S z + s0`` of ``z = [x0, first (ne), q (N*nw), margin (N*nt)]`` whose rows must lie in
     ``[lo, hi]``: first ``V[k+1] + margin[k] <= limit`` (N*nt rows, step-major), then per step
-    the line's flow in ``[0, umax]`` and every other line of the tank at least as high."""
+    the line's flow in ``[0, umax]`` and every other line of the tank at least as high, last
+    each flow limit's sum of the lines' flows at most its cap (N*nl rows, step-major)."""
 
     S: np.ndarray
     S_dry: np.ndarray  # S without the margin's columns (no margin: MPC)
@@ -41,6 +56,7 @@ class _Lift:
     lo: np.ndarray
     hi: np.ndarray
     n_volume: int  # rows of the volume block
+    n_limit: int  # rows of the flow-limit block (at the end)
 
 
 class OpenRollout:
@@ -50,7 +66,9 @@ class OpenRollout:
     (``a = inf``); ``umax`` (nu,); ``ctrl`` the controlled tanks' indices among the tanks;
     ``limit`` (nt,) the volume no tank may pass; ``first`` (nx, ne), optional: inputs of the
     first step alone, ``x[1] += first @ f`` for the ``f`` given to :meth:`clear` (the passive
-    outflows' anchor offsets, ``MPCSettings.passive_anchor``).
+    outflows' anchor offsets, ``MPCSettings.passive_anchor``); ``flow_limits``: per flow limit
+    the controlled outlets (indices in ``ctrl``'s order) whose flows it sums and the most that
+    sum may be at any step (:func:`limit_rows`).
     """
 
     def __init__(
@@ -63,6 +81,7 @@ class OpenRollout:
         horizon: int,
         limit: np.ndarray,
         first: np.ndarray | None = None,
+        flow_limits: Sequence[tuple[Sequence[int], float]] = (),
     ) -> None:
         self.model = model
         self.first = np.zeros((model.nx, 0)) if first is None else np.asarray(first, dtype=float)
@@ -70,7 +89,12 @@ class OpenRollout:
         self.seg_a, self.seg_b, self.umax = seg_a, seg_b, np.asarray(umax, dtype=float)
         self.horizon = horizon
         self.limit = np.asarray(limit, dtype=float)
+        self.L, self.cap = limit_rows(flow_limits, len(self.ctrl))
         self._one_line = seg_a.shape[1] == 1
+        m, n = model, horizon
+        rows = n * (m.nt + len(self.ctrl) * seg_a.shape[1] + self.cap.size)
+        cols = m.nx + self.first.shape[1] + n * (m.nw + m.nt)
+        self.lifted = rows * cols <= LIFT_MAX_ENTRIES  # False: clear() is the step loop
         self._lifts: dict[tuple[int, ...], _Lift] = {}
 
     def clear(
@@ -88,6 +112,8 @@ class OpenRollout:
         ``first`` (ne,): the first step's inputs of ``self.first`` (None: 0)."""
         ne = self.first.shape[1]
         f = np.zeros(ne) if first is None else np.asarray(first, dtype=float)
+        if not self.lifted:
+            return self.clear_loop(x0, q, margin, f)
         if self._one_line:
             key: tuple[int, ...] = (0,) * len(self.ctrl)
         else:  # the line that binds now (the first step has no margin)
@@ -103,9 +129,11 @@ class OpenRollout:
         ok = (y >= lift.lo) & (y <= lift.hi)
         if ok.all():
             return True
-        n, nv = self.horizon, lift.n_volume
+        n, nv, end = self.horizon, lift.n_volume, y.size - lift.n_limit
         over = ~ok[:nv].reshape(n, -1).all(axis=1)
-        held = ok[nv:].reshape(n, -1).all(axis=1)
+        if lift.n_limit:  # a limit's sum at step k: flows on their lines up to k
+            over |= ~ok[end:].reshape(n, -1).all(axis=1)
+        held = ok[nv:end].reshape(n, -1).all(axis=1)
         k_held = n if held.all() else int(np.argmin(held))  # the first step off the line
         k_over = n if not over.any() else int(np.argmax(over))  # the first step over a limit
         if k_over < k_held:
@@ -135,6 +163,8 @@ class OpenRollout:
         for k in range(self.horizon):
             v = x[ctrl] - lower[k]
             u = np.maximum(np.minimum(umax, (seg_a + seg_b * v[:, None]).min(axis=1)), 0.0)
+            if self.cap.size and (self.L @ u > self.cap).any():
+                return False
             x = A @ x + Bu @ u + inflow[k]
             if (x[:nt] + margin[k] > limit).any():
                 return False
@@ -178,6 +208,7 @@ class OpenRollout:
         # per step k: v = x[k][ctrl] - lower[k]; the line's flow a + b v in [0, umax], every
         # other real line of the tank at least as high: (a_s - a) + (b_s - b) v >= 0
         S_h, s_h, lo_h, hi_h = [], [], [], []
+        S_l, s_l = [], []  # per step, each flow limit's sum of the lines' flows
         for k in range(n):
             if k == 0:
                 V = np.zeros((nu, nz))
@@ -191,6 +222,9 @@ class OpenRollout:
             s_h.append(a + b * v0)
             lo_h.append(np.zeros(nu))
             hi_h.append(self.umax)
+            if self.cap.size:
+                S_l.append(self.L @ (b[:, None] * V))
+                s_l.append(self.L @ (a + b * v0))
             for jj in range(nu):
                 for s_, (a_s, b_s) in enumerate(zip(self.seg_a[jj], self.seg_b[jj], strict=True)):
                     if s_ == key[jj] or not np.isfinite(a_s):
@@ -199,14 +233,16 @@ class OpenRollout:
                     s_h.append(np.array([a_s - a[jj] + (b_s - b[jj]) * v0[jj]]))
                     lo_h.append(np.zeros(1))
                     hi_h.append(np.full(1, np.inf))
-        S = np.vstack([S_v, *S_h])
+        nl = self.cap.size
+        S = np.vstack([S_v, *S_h, *S_l])
         return _Lift(
             S=S,
             S_dry=np.ascontiguousarray(S[:, : b0 + n * nw]),
-            s0=np.concatenate([s_v, *s_h]),
-            lo=np.concatenate([np.full(n * nt, -np.inf), *lo_h]),
-            hi=np.concatenate([np.tile(self.limit, n), *hi_h]),
+            s0=np.concatenate([s_v, *s_h, *s_l]),
+            lo=np.concatenate([np.full(n * nt, -np.inf), *lo_h, np.full(n * nl, -np.inf)]),
+            hi=np.concatenate([np.tile(self.limit, n), *hi_h, np.tile(self.cap, n)]),
             n_volume=n * nt,
+            n_limit=n * nl,
         )
 
 
@@ -232,6 +268,10 @@ class OpenBound:
     below the limit by a relative ``1e-9`` (far above the rounding of either computation), so
     the rollout answers "clear" there too; ``False`` says nothing (the rollout decides).
 
+    With ``flow_limits``, each outflow is at most ``min(umax, max(ubar, a + b x0))`` at every
+    step (the line at the first step's volume, then at ``top``), and :meth:`clear` is True only
+    where each limit's sum of those stays below its cap by the same ``1e-9``.
+
     ``usable`` is False (and :meth:`clear` always False) for a model the argument does not
     cover: a negative entry in ``A`` or ``Bw``, a controlled tank without a rising line of
     nonnegative intercept, outflows that reach back upstream, a negative quantile.
@@ -252,6 +292,7 @@ class OpenBound:
         first: np.ndarray | None = None,
         var_map: np.ndarray | None = None,
         q: float = 0.0,
+        flow_limits: Sequence[tuple[Sequence[int], float]] = (),
     ) -> None:
         m, n = model, horizon
         nt, nx, nw = m.nt, m.nx, m.nw
@@ -302,6 +343,15 @@ class OpenBound:
         solve = np.maximum(solve, 0.0)  # exact zeros and positives (a Neumann series)
         u_of_z = solve @ (line_b[:, None] * top_z)  # ubar = u0 + u_of_z z+
         u0 = solve @ line_a
+        # the flow limits: each outflow's bound, from z+ (its first nx + 2 ne + nw columns)
+        L, cap = limit_rows(flow_limits, nu)
+        self._limits = (
+            (L, cap - self.TOL * np.maximum(np.abs(cap), 1.0), np.ascontiguousarray(u_of_z))
+            if cap.size
+            else None
+        )
+        self._u0, self._line_a, self._line_b = u0, line_a, line_b
+        self._ctrl, self._umax = ctrl_idx, np.asarray(umax, dtype=float)
         fixed = xz + xu @ u_of_z
         self._offset = xu @ u0  # zero for lines through the origin
         self._any_offset = bool(np.any(self._offset))
@@ -339,7 +389,15 @@ class OpenBound:
             z = np.concatenate([x0, f, -f, q.max(axis=0), var_x0, var_w.max(axis=0)])
         else:
             z = np.concatenate([x0, f, -f, q.max(axis=0)])
-        y = self._map @ np.maximum(z, 0.0)
+        zp = np.maximum(z, 0.0)
+        if self._limits is not None:
+            L, room, u_of_z = self._limits
+            ubar = self._u0 + u_of_z @ zp[: u_of_z.shape[1]]
+            first_step = self._line_a + self._line_b * np.maximum(x0[self._ctrl], 0.0)
+            flows = np.minimum(self._umax, np.maximum(ubar, first_step))
+            if not (L @ flows <= room).all():
+                return False
+        y = self._map @ zp
         split = self._split
         xbar = y[:split]
         if self._any_offset:
@@ -347,3 +405,16 @@ class OpenBound:
         if self.chance:
             return bool((xbar + np.sqrt(y[split:]) <= self.room).all())
         return bool((xbar <= self.room).all())
+
+
+def limit_rows(
+    flow_limits: Sequence[tuple[Sequence[int], float]], nu: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The flow limits as ``L u <= cap``: ``L`` (nl, nu) with a 1 for each outlet a limit sums,
+    ``cap`` (nl,) the most each sum may be."""
+    L = np.zeros((len(flow_limits), nu))
+    cap = np.zeros(len(flow_limits))
+    for i, (outlets, most) in enumerate(flow_limits):
+        L[i, list(outlets)] = 1.0
+        cap[i] = float(most)
+    return L, cap

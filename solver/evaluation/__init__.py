@@ -3,7 +3,12 @@ spill events and volume balance, and the paper-style report tables with their re
 (Markdown, CSV, JSON, HTML).
 """
 
-from solver.evaluation.accounting import count_events, count_spills, spill_intervals
+from solver.evaluation.accounting import (
+    count_events,
+    count_spills,
+    spill_intervals,
+    volume_over_limits,
+)
 from solver.evaluation.kpi import (
     KPIs,
     compute_kpis,
@@ -51,6 +56,7 @@ __all__ = [
     "parse_csv",
     "percent_change",
     "spill_intervals",
+    "volume_over_limits",
     "to_csv",
     "to_html",
     "to_markdown",

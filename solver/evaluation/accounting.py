@@ -10,6 +10,8 @@ Pure: numpy only, no SWMM. Two things the CSO table alone does not say:
   the next spill starts a new 12-hour block. A step counts as spilling when the structure's mean
   overflow rate over it exceeds :data:`SPILL_THRESHOLD` (m3/s). Beside the count: the hours
   spilled (the spilling steps' lengths summed).
+- :func:`volume_over_limits`: what the controlled outlets crossing each flow limit of the
+  description passed above its max_flow (the checks of a hard limit: do no harm, the skip rule).
 - :func:`mass_balance`: SWMM's flow-routing inflows (and the water stored at the start) against
   what left or stayed: the WWTP, the overflow structures, the other flooded nodes, other
   outfalls, losses and the water stored at the end; the residual is what SWMM's own continuity
@@ -21,10 +23,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from solver.evaluation.traces import CSO
+from solver.evaluation.traces import CSO, TraceNames
+
+if TYPE_CHECKING:
+    from solver.network import Network
 
 #: Mean overflow rate over a control step above which the step counts as spilling, m3/s
 #: (1 L/s: 0.3 m3 in a step of 300 s; SWMM leaves rates of 1e-6 m3/s and less after a spill).
@@ -211,3 +217,22 @@ def mass_balance(
         stored_end=float(continuity["final_stored_volume"]),
         continuity_error_pct=float(continuity.get("continuity_error_pct", math.nan)),
     )
+
+
+def volume_over_limits(network: Network, traces: Mapping[str, Sequence[float]]) -> float:
+    """m3 the controlled outlets crossing each flow limit of ``network`` passed above its
+    max_flow in a run's ``traces``: their realized mean flows of each step summed per limit,
+    what exceeds max_flow times the step, summed over the steps and the limits (NaN steps, the
+    run's first, count as 0)."""
+    names = TraceNames(network)
+    by_tank = {t.name: t for t in network.controlled}
+    total = 0.0
+    for lim in network.limits:
+        flows = [
+            np.nan_to_num(np.asarray(traces[names.realized_mean(by_tank[n].orifice.name)]))
+            for n in lim.tanks
+            if n in by_tank
+        ]
+        if flows:
+            total += float(np.maximum(sum(flows) - lim.max_flow, 0.0).sum() * network.dt)
+    return total

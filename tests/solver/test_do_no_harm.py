@@ -15,10 +15,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from solver.evaluation import TraceNames
+from solver.evaluation import volume_over_limits
 from solver.network import load_network
 from solver.plant import RunParams, SimulationResult
 from solver.plant.simulation import run
@@ -37,19 +36,7 @@ def tolerance(result: SimulationResult) -> float:
 def over_limits(network: str, result: SimulationResult) -> float:
     """The volume (m3) the controlled outlets crossing each flow limit pass above its max_flow
     (the mean flows over each step, summed over the limits)."""
-    net = load_network(network)
-    names = TraceNames(net)
-    by_tank = {t.name: t for t in net.controlled}
-    total = 0.0
-    for lim in net.limits:
-        flows = [
-            np.nan_to_num(np.asarray(result.traces[names.realized_mean(by_tank[n].orifice.name)]))
-            for n in lim.tanks
-            if n in by_tank
-        ]
-        if flows:
-            total += float(np.maximum(sum(flows) - lim.max_flow, 0.0).sum() * net.dt)
-    return total
+    return volume_over_limits(load_network(network), result.traces)
 
 
 @pytest.mark.slow
