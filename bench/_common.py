@@ -66,17 +66,18 @@ def work_directory(path: str | None) -> Iterator[Path]:
 
 def bench_network(spec: str, workdir: Path) -> Network:
     """A network for a bench: a shipped name, a description file (a path, or relative to the
-    repository), or ``scale:K``, bench/scale.py's tree of K tanks, written into ``workdir``
-    and taken through ``ccmpc network init``."""
+    repository), or ``scale:K`` (``scale:K:H``), bench/scale.py's tree of K tanks (its storm
+    and H hours in all, default 12), written into ``workdir`` and taken through ``ccmpc network
+    init``."""
     if not spec.startswith("scale:"):
         path = REPO / spec
         return load_network(str(path) if path.is_file() else spec)
     import scale
 
-    k = int(spec.split(":", 1)[1])
-    inp = workdir / f"scale{k}.inp"
-    inp.write_text(scale.network_inp(k), encoding="utf-8")
-    toml = workdir / f"scale{k}.toml"
+    k, _, hours = spec.split(":", 1)[1].partition(":")
+    inp = workdir / f"scale{k}-{hours or 12}h.inp"
+    inp.write_text(scale.network_inp(int(k), float(hours or 12)), encoding="utf-8")
+    toml = inp.with_suffix(".toml")
     _, r = scale._cli("network", "init", str(inp), "--out", str(toml), "--force")
     if r.returncode != 0:
         raise RuntimeError(f"network init of {inp.name} failed:\n{r.stdout}\n{r.stderr}")

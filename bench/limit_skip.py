@@ -2,15 +2,16 @@
 
 A network with a flow limit of its description (``[[limits]]``: a plant's capacity, a pipe's)
 is where a utility's network differs from Astlingen. For each network (``--networks``: shipped
-names, description files, or ``scale:K`` for bench/scale.py's tree of K tanks with its plant
-limit) and controller (``--controllers``), on the network's default event with the perfect
-forecast, it runs the closed loop twice in one process: with the controller's default skip rule
-(``skip_fill`` 0.9) and with ``skip_fill = 0`` (a solve at every step), and prints the solves,
+names, description files, ``scale:K`` for bench/scale.py's tree of K tanks with its plant
+limit, ``scale:K:H`` for its storm in a run of H hours) and controller (``--controllers``), on
+the network's default event with the perfect forecast, it runs the closed loop twice in one
+process: with the controller's default skip rule (``skip_fill`` 0.9) and with
+``skip_fill = 0`` (a solve at every step), and prints each as "rule / every step": the solves,
 the wall time, the total CSO and WWTP volume, all flooding, and the volume the controlled
-outlets passed over each flow limit (the mean flows of each step, summed over the limits), and
-the differences between the two.
+outlets passed over the flow limits (``solver.evaluation.volume_over_limits``).
 
     python bench/limit_skip.py [--networks theta,tests/solver/data/pumptank.toml,scale:24]
+    python bench/limit_skip.py --networks scale:24:48,scale:96:24 --controllers ccmpc
 """
 
 from __future__ import annotations

@@ -85,8 +85,8 @@ START_DATE           06/01/2020
 START_TIME           00:00:00
 REPORT_START_DATE    06/01/2020
 REPORT_START_TIME    00:00:00
-END_DATE             06/01/2020
-END_TIME             {end_h:02d}:00:00
+END_DATE             06/{1 + end_h // 24:02d}/2020
+END_TIME             {end_h % 24:02d}:00:00
 SWEEP_START          01/01
 SWEEP_END            12/31
 DRY_DAYS             0
