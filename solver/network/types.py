@@ -273,8 +273,10 @@ class Network:
     def tank_index(self) -> dict[str, int]:
         return {t.name: i for i, t in enumerate(self.tanks)}
 
-    @property
+    @cached_property
     def controlled(self) -> tuple[Tank, ...]:
+        """The tanks with a controlled outlet, in the tanks' order (built once: the
+        controller reads it at every step)."""
         return tuple(t for t in self.tanks if t.controlled)
 
     def slack_weights(self, own: bool = True) -> np.ndarray:
