@@ -70,6 +70,7 @@ class MPCController:
         # skip_fill of its max_flow at every step (the fill rule's room, above the 5 % the
         # model's outflow bound may lie below the orifice's curve)
         limits = [(tanks, self.skip_fill * most) for tanks, most in self.problem.flow_limits]
+        self._open_limits = limits  # what _open_within_limits checks now, by the orifices
         self._rollout = OpenRollout(*open_args, first=first, flow_limits=limits)
         self._bound: OpenBound | None = OpenBound(
             *open_args,
@@ -350,12 +351,12 @@ class MPCController:
         """Every outlet fully open passes at most ``skip_fill`` of each flow limit's max_flow
         now, by the orifices' own curves at the present depths (what the step would send; the
         rollout checked the model's bounds over the horizon)."""
-        for tanks, most in self.problem.flow_limits:
+        for tanks, most in self._open_limits:
             flow = 0.0
             for jj in tanks:
                 tk = self.network.controlled[jj]
                 flow += tk.orifice.flow(1.0, tk.depth(volumes[self.ctrl[jj]]))
-            if flow > self.skip_fill * most:
+            if flow > most:
                 return False
         return True
 

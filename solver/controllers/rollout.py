@@ -246,6 +246,27 @@ class OpenRollout:
         )
 
 
+@dataclass(frozen=True)
+class _BoundLimits:
+    """The flow limits of :class:`OpenBound`: ``L u <= room`` with each outflow at its bound,
+    ``ubar = u0 + u_of_z z+`` from ``top`` on, its line at the first step's volume before."""
+
+    L: np.ndarray
+    room: np.ndarray
+    u_of_z: np.ndarray  # the first nx + 2 ne + nw columns of z+
+    u0: np.ndarray
+    line_a: np.ndarray
+    line_b: np.ndarray
+    ctrl: np.ndarray
+    umax: np.ndarray
+
+    def within(self, x0: np.ndarray, zp: np.ndarray) -> bool:
+        ubar = self.u0 + self.u_of_z @ zp[: self.u_of_z.shape[1]]
+        first_step = self.line_a + self.line_b * np.maximum(x0[self.ctrl], 0.0)
+        flows = np.minimum(self.umax, np.maximum(ubar, first_step))
+        return bool((self.L @ flows <= self.room).all())
+
+
 class OpenBound:
     """A sufficient test for :meth:`OpenRollout.clear`: True only where the rollout is clear.
 
@@ -345,13 +366,21 @@ class OpenBound:
         u0 = solve @ line_a
         # the flow limits: each outflow's bound, from z+ (its first nx + 2 ne + nw columns)
         L, cap = limit_rows(flow_limits, nu)
+        room = cap - self.TOL * np.maximum(np.abs(cap), 1.0)
         self._limits = (
-            (L, cap - self.TOL * np.maximum(np.abs(cap), 1.0), np.ascontiguousarray(u_of_z))
+            _BoundLimits(
+                L,
+                room,
+                np.ascontiguousarray(u_of_z),
+                u0,
+                line_a,
+                line_b,
+                ctrl_idx,
+                np.asarray(umax, dtype=float),
+            )  # fmt: skip
             if cap.size
             else None
         )
-        self._u0, self._line_a, self._line_b = u0, line_a, line_b
-        self._ctrl, self._umax = ctrl_idx, np.asarray(umax, dtype=float)
         fixed = xz + xu @ u_of_z
         self._offset = xu @ u0  # zero for lines through the origin
         self._any_offset = bool(np.any(self._offset))
@@ -390,13 +419,8 @@ class OpenBound:
         else:
             z = np.concatenate([x0, f, -f, q.max(axis=0)])
         zp = np.maximum(z, 0.0)
-        if self._limits is not None:
-            L, room, u_of_z = self._limits
-            ubar = self._u0 + u_of_z @ zp[: u_of_z.shape[1]]
-            first_step = self._line_a + self._line_b * np.maximum(x0[self._ctrl], 0.0)
-            flows = np.minimum(self._umax, np.maximum(ubar, first_step))
-            if not (L @ flows <= room).all():
-                return False
+        if self._limits is not None and not self._limits.within(x0, zp):
+            return False
         y = self._map @ zp
         split = self._split
         xbar = y[:split]

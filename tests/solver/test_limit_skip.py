@@ -72,20 +72,14 @@ def test_rollout_with_a_limit_matches_the_step_loop(
     ctl._bound = None  # the product against the loop first
     free = without_limits(ctl)
     answers, by_limit, by_bound = [], 0, 0
-    p = ctl.problem
     for x0, mean, std, var_x0 in states(ctl, 300, seed=11 + chance):
         fast = ctl.clear_ahead(x0, mean, std, var_x0)
         assert fast == loop_answer(ctl, x0, mean, std, var_x0)
         answers.append(fast)
-        m, s = mean[: ctl.steps], std[: ctl.steps]
-        q, margin = (m + p.Q * s, None) if chance else (m, None)
-        if chance:  # the margin as clear_ahead makes it
-            var = ctl._var_map @ np.concatenate([var_x0, (s**2).reshape(-1)])
-            margin = np.sqrt(np.maximum(var, 0.0)).reshape(ctl.steps, -1) * p.Q
-        anchor = ctl.settings.passive_anchor
-        offset = ctl.model.passive_offset(x0[: ctl.model.nt]) if anchor else None
-        if not fast and free.clear_loop(x0, q, margin, offset):
+        ctl._rollout, limited = free, ctl._rollout  # the same step loop without the limit
+        if not fast and loop_answer(ctl, x0, mean, std, var_x0):
             by_limit += 1  # clear by the volumes, not by the limit
+        ctl._rollout = limited
         ctl._bound = bound
         if bound_answer(ctl, x0, mean, std, var_x0):
             by_bound += 1
@@ -160,3 +154,19 @@ def test_a_rollout_too_large_to_lift_rolls_out_by_the_loop(
     for x0, mean, std, var_x0 in states(ctl, 60, seed=5):
         assert ctl.clear_ahead(x0, mean, std, var_x0) == small.clear_ahead(x0, mean, std, var_x0)
     assert ctl._rollout._lifts == {} and small._rollout._lifts
+
+
+def test_volume_over_limits_by_hand(theta: Network) -> None:
+    """theta's limit (0.5 m3/s on link 8, P1 and P2): constructed mean flows of 0.3 + 0.3,
+    0.2 + 0.2 and 0.4 + 0.35 m3/s over three 300 s steps, and a first step of NaN, put
+    (0.1 + 0.25) * 300 = 105 m3 over it."""
+    from solver.evaluation import TraceNames
+
+    names = TraceNames(theta)
+    o1, o2 = (t.orifice.name for t in theta.controlled)
+    assert theta.dt == 300.0 and theta.limits[0].max_flow == 0.5
+    traces = {
+        names.realized_mean(o1): [np.nan, 0.3, 0.2, 0.4],
+        names.realized_mean(o2): [np.nan, 0.3, 0.2, 0.35],
+    }
+    assert volume_over_limits(theta, traces) == pytest.approx(105.0, rel=1e-12)
